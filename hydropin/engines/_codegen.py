@@ -1,0 +1,215 @@
+"""Generate C for a casadi RHS + the time-loop driver, compile with gcc, cache, load via ctypes.
+
+Step of the data flow: *engines / compiled*. One shared library per robot topology and options
+(the cache key is chosen by the caller: a hash of the Pinocchio model, the cylinder topology, the
+representation and the options). Design parameters are runtime inputs of the library, so one
+binary serves a whole sweep. Cache folder: ``$HYDROPIN_CACHE_DIR``, else
+``platformdirs.user_cache_dir("hydropin")``, else ``~/.cache/hydropin``.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+import threading
+from pathlib import Path
+
+import numpy as np
+
+from hydropin.engines._codegen_driver import DRIVER_VERSION, render_driver
+from hydropin.errors import SimulationError
+
+__all__ = ["CompiledKernel", "cache_dir", "find_compiler", "build_kernel", "METHOD_CODES"]
+
+METHOD_CODES = {"RK4": 0, "ABM4": 1, "RK45": 2, "RK23": 3}
+STATUS_TEXT = {
+    0: "ok",
+    -1: "the maximum number of steps was reached",
+    -2: "the step size fell below the minimum (10 ulp of t)",
+    -3: "the state became non-finite",
+    -9: "out of memory",
+}
+COMPILE_FLAGS = ("-O2", "-fPIC", "-shared", "-fno-math-errno")
+
+_lock = threading.Lock()
+_loaded: dict[str, "CompiledKernel"] = {}
+
+
+def cache_dir() -> Path:
+    """Folder of cached compiled kernels (created on demand)."""
+    env = os.environ.get("HYDROPIN_CACHE_DIR")
+    if env:
+        base = Path(env)
+    else:
+        try:
+            import platformdirs
+
+            base = Path(platformdirs.user_cache_dir("hydropin"))
+        except ImportError:  # platformdirs is optional
+            base = Path.home() / ".cache" / "hydropin"
+    path = base / "compiled"
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def find_compiler() -> str | None:
+    """Path of a C compiler (``$CC``, gcc, cc, clang) or None."""
+    for name in (os.environ.get("CC"), "gcc", "cc", "clang"):
+        if name:
+            path = shutil.which(name)
+            if path:
+                return path
+    return None
+
+
+class CompiledKernel:
+    """A loaded shared library exposing ``hp_simulate`` and ``hp_eval_rhs``.
+
+    Parameters
+    ----------
+    path : Path
+        The ``.so`` file.
+    nx, nu, np_ : int
+        State, input and parameter dimensions the library was generated for (checked on load).
+    """
+
+    def __init__(self, path: Path, nx: int, nu: int, np_: int):
+        self.path = Path(path)
+        lib = ctypes.CDLL(str(self.path))
+        if (lib.hp_nx(), lib.hp_nu(), lib.hp_np()) != (nx, nu, np_):
+            raise SimulationError(
+                f"cached kernel {self.path} has sizes (nx, nu, np) = {(lib.hp_nx(), lib.hp_nu(), lib.hp_np())}, "
+                f"expected {(nx, nu, np_)}; delete the file (or the cache folder) to rebuild it."
+            )
+        dp = ctypes.POINTER(ctypes.c_double)
+        lp = ctypes.POINTER(ctypes.c_long)
+        lib.hp_simulate.restype = ctypes.c_int
+        lib.hp_simulate.argtypes = [
+            ctypes.c_int, ctypes.c_long, dp, dp,
+            ctypes.c_double, ctypes.c_double, ctypes.c_double, ctypes.c_double, dp,
+            ctypes.c_double, ctypes.c_double, ctypes.c_long,
+            ctypes.c_int, ctypes.c_long, dp,
+            ctypes.c_long, dp, dp, lp,
+        ]
+        lib.hp_eval_rhs.restype = ctypes.c_int
+        lib.hp_eval_rhs.argtypes = [dp, dp, dp, dp]
+        self._lib = lib
+        self.nx, self.nu, self.np = nx, nu, np_
+
+    @staticmethod
+    def _ptr(a: np.ndarray):
+        return a.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
+
+    def eval_rhs(self, x: np.ndarray, u: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """One RHS evaluation ``xdot = f(x, u, p)`` (for tests), shape ``(nx,)``."""
+        x = np.ascontiguousarray(x, dtype=float)
+        u = np.ascontiguousarray(u if self.nu else np.zeros(1), dtype=float)
+        p = np.ascontiguousarray(p, dtype=float)
+        out = np.empty(self.nx)
+        self._lib.hp_eval_rhs(self._ptr(x), self._ptr(u), self._ptr(p), self._ptr(out))
+        return out
+
+    def simulate(self, method: str, x0: np.ndarray, p: np.ndarray, *, t0: float, t1: float,
+                 dt: float, rtol: float, atol: np.ndarray, first_step: float, max_step: float,
+                 max_steps: int, input_kind: int, input_n: int, input_data: np.ndarray,
+                 t_eval: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Run the compiled loop for a batch of designs.
+
+        Parameters
+        ----------
+        method : str
+            A key of :data:`METHOD_CODES`.
+        x0 : (B, nx) array
+        p : (B, np) array
+        t_eval : (N,) increasing array [s]
+
+        Returns
+        -------
+        X : (B, N, nx) array
+            States at ``t_eval`` (NaN after a failure).
+        stats : (B, 4) int array
+            RHS evaluations, accepted steps, rejected steps, status code.
+        """
+        x0 = np.ascontiguousarray(np.atleast_2d(x0), dtype=float)
+        p = np.ascontiguousarray(np.atleast_2d(p), dtype=float)
+        B = x0.shape[0]
+        t_eval = np.ascontiguousarray(t_eval, dtype=float)
+        atol = np.ascontiguousarray(np.broadcast_to(atol, (self.nx,)), dtype=float)
+        data = np.ascontiguousarray(input_data if np.size(input_data) else np.zeros(1), dtype=float)
+        out = np.empty((B, t_eval.size, self.nx))
+        stats = np.zeros((B, 4), dtype=np.int64 if ctypes.sizeof(ctypes.c_long) == 8 else np.int32)
+        self._lib.hp_simulate(
+            METHOD_CODES[method], B, self._ptr(x0), self._ptr(p),
+            float(t0), float(t1), float(dt), float(rtol), self._ptr(atol),
+            float(first_step), float(max_step), int(max_steps),
+            int(input_kind), int(input_n), self._ptr(data),
+            t_eval.size, self._ptr(t_eval), self._ptr(out),
+            stats.ctypes.data_as(ctypes.POINTER(ctypes.c_long)),
+        )
+        return out, stats
+
+
+def kernel_key(*parts: str) -> str:
+    """Cache key: SHA-256 over the caller's parts, the driver version and the compiler flags."""
+    h = hashlib.sha256()
+    for part in (*parts, DRIVER_VERSION, " ".join(COMPILE_FLAGS)):
+        h.update(part.encode())
+        h.update(b"\0")
+    return h.hexdigest()[:24]
+
+
+def build_kernel(key: str, make_function, *, nx: int, nu: int, np_: int, nq: int,
+                 compiler: str | None = None) -> CompiledKernel:
+    """Return the compiled kernel for ``key``, building it on a cache miss.
+
+    Parameters
+    ----------
+    key : str
+        Cache key (see :func:`kernel_key`).
+    make_function : callable
+        ``make_function() -> casadi.Function`` named ``hp_rhs`` with inputs ``(x, u, p)`` and one
+        dense output ``xdot``; only called on a cache miss.
+    nx, nu, np_, nq : int
+        Dimensions (checked against the library).
+    compiler : str, optional
+        C compiler; default :func:`find_compiler`.
+
+    Raises
+    ------
+    SimulationError
+        If no compiler is found or compilation fails (message contains the compiler output).
+    """
+    with _lock:
+        if key in _loaded:
+            return _loaded[key]
+    folder = cache_dir()
+    so = folder / f"hp_{key}.so"
+    if not so.exists():
+        cc = compiler or find_compiler()
+        if cc is None:
+            raise SimulationError("no C compiler found (tried $CC, gcc, cc, clang); install gcc or set $CC.")
+        import casadi as ca
+
+        f = make_function()
+        with tempfile.TemporaryDirectory(dir=folder) as tmp:
+            tmp = Path(tmp)
+            cg = ca.CodeGenerator("hp_rhs_gen.c", {"with_header": False})
+            cg.add(f)
+            cg.generate(str(tmp) + os.sep)
+            driver = render_driver(nx=nx, nu=nu, np_=np_, nq=nq, sz_arg=f.sz_arg(), sz_res=f.sz_res(),
+                                   sz_iw=f.sz_iw(), sz_w=f.sz_w())
+            (tmp / "hp_driver.c").write_text(driver)
+            out = tmp / "lib.so"
+            cmd = [cc, *COMPILE_FLAGS, "hp_driver.c", "-o", str(out), "-lm"]
+            res = subprocess.run(cmd, cwd=tmp, capture_output=True, text=True)
+            if res.returncode != 0:
+                raise SimulationError(f"compiling the kernel failed ({' '.join(cmd)}):\n{res.stderr[-4000:]}")
+            os.replace(out, so)  # atomic: concurrent builders never see a half-written file
+    kernel = CompiledKernel(so, nx, nu, np_)
+    with _lock:
+        _loaded[key] = kernel
+    return kernel

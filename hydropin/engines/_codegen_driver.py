@@ -1,0 +1,370 @@
+"""C source of the compiled time loop (integrators, inputs, output sampling).
+
+Step of the data flow: *engines / compiled*. The casadi-generated right-hand side
+``hp_rhs(x, u, p) -> xdot`` is ``#include``-d into this driver so that gcc sees one translation
+unit and can inline the RHS into the stepping loops. Python calls :c:func:`hp_simulate` once per
+simulation or per batch of designs; no Python runs per step.
+
+Integrators (``method`` codes):
+
+0. ``RK4``  classical fixed-step Runge–Kutta (4 RHS per step).
+1. ``ABM4`` Adams–Bashforth–Moulton 4 in PECE mode, started with three RK4 steps (2 RHS per step).
+2. ``RK45`` Dormand–Prince 5(4), error control, step-size rule, initial step and quartic dense output
+   exactly as :class:`scipy.integrate.RK45` (so it reproduces scipy's step sequence on the same RHS).
+3. ``RK23`` Bogacki–Shampine 3(2), likewise a transcription of :class:`scipy.integrate.RK23`.
+
+Input kinds (``input_kind``), ``data`` laid out as documented in :data:`INPUT_KINDS` of
+:mod:`hydropin.engines.compiled`: 0 zero, 1 sine, 2 step, 3 sampled (linear interpolation,
+held constant outside the samples), 4 piecewise constant (zero-order hold).
+"""
+
+DRIVER_VERSION = "3"
+
+DRIVER_TEMPLATE = r"""
+/* hydropin compiled time loop, driver version @VERSION@. Generated; do not edit. */
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "hp_rhs_gen.c"
+
+#define NX @NX@
+#define NU @NU@
+#define NP @NP@
+#define NQ @NQ@
+#define NU1 (NU > 0 ? NU : 1)
+
+#ifndef M_PI
+#define M_PI 3.14159265358979323846
+#endif
+
+typedef struct {
+  const casadi_real* arg[@SZ_ARG@];
+  casadi_real* res[@SZ_RES@];
+  casadi_int iw[@SZ_IW@ + 1];
+  casadi_real w[@SZ_W@ + 1];
+  const double* p;
+  int in_kind;
+  long in_n;
+  const double* in_data;
+  double u[NU1];
+  long nfev;
+} hp_ctx_t;
+
+static void hp_input(const hp_ctx_t* c, double t, double* u) {
+  int i;
+  switch (c->in_kind) {
+    case 1: { /* sine: A (NU), f (NU), phase (NU) */
+      const double* A = c->in_data; const double* f = A + NU; const double* ph = f + NU;
+      for (i = 0; i < NU; ++i) u[i] = A[i] * sin(2.0 * M_PI * f[i] * t + ph[i]);
+      return; }
+    case 2: { /* step: A (NU), t0 (NU) */
+      const double* A = c->in_data; const double* t0 = A + NU;
+      for (i = 0; i < NU; ++i) u[i] = (t >= t0[i]) ? A[i] : 0.0;
+      return; }
+    case 3: case 4: { /* sampled / piecewise constant: ts (K), us (K x NU, row-major) */
+      long K = c->in_n, lo = 0, hi;
+      const double* ts = c->in_data; const double* us = ts + K;
+      if (K <= 0) { for (i = 0; i < NU; ++i) u[i] = 0.0; return; }
+      if (t <= ts[0] || K == 1) { for (i = 0; i < NU; ++i) u[i] = us[i]; return; }
+      if (t >= ts[K - 1]) { for (i = 0; i < NU; ++i) u[i] = us[(K - 1) * NU + i]; return; }
+      hi = K - 1; /* invariant ts[lo] <= t < ts[hi] */
+      while (hi - lo > 1) { long mid = (lo + hi) / 2; if (ts[mid] <= t) lo = mid; else hi = mid; }
+      if (c->in_kind == 4) { for (i = 0; i < NU; ++i) u[i] = us[lo * NU + i]; return; }
+      { double s = (t - ts[lo]) / (ts[hi] - ts[lo]);
+        for (i = 0; i < NU; ++i) u[i] = us[lo * NU + i] + s * (us[hi * NU + i] - us[lo * NU + i]); }
+      return; }
+    default:
+      for (i = 0; i < NU; ++i) u[i] = 0.0;
+  }
+}
+
+static void hp_f(hp_ctx_t* c, double t, const double* x, double* dx) {
+  hp_input(c, t, c->u);
+  c->arg[0] = x; c->arg[1] = c->u; c->arg[2] = c->p;
+  c->res[0] = dx;
+  hp_rhs(c->arg, c->res, c->iw, c->w, 0);
+  c->nfev++;
+}
+
+static int hp_finite(const double* x) {
+  int i;
+  for (i = 0; i < NX; ++i) if (!isfinite(x[i])) return 0;
+  return 1;
+}
+
+/* Cubic Hermite interpolation on [ta, tb] from values and slopes at both ends. */
+static void hp_hermite(double ta, double tb, const double* xa, const double* fa,
+                       const double* xb, const double* fb, double t, double* out) {
+  double h = tb - ta, s = (t - ta) / h, s2 = s * s, s3 = s2 * s;
+  double h00 = 2 * s3 - 3 * s2 + 1, h10 = s3 - 2 * s2 + s, h01 = -2 * s3 + 3 * s2, h11 = s3 - s2;
+  int i;
+  for (i = 0; i < NX; ++i) out[i] = h00 * xa[i] + h10 * h * fa[i] + h01 * xb[i] + h11 * h * fb[i];
+}
+
+/* Emit outputs for t_eval in (ta, tb] (all of them up to tb, plus those at ta on the first call).
+   Points within 1e-9 of a step of a grid point take the grid value exactly. */
+static void hp_emit_fixed(double ta, double tb, const double* xa, const double* fa,
+                          const double* xb, const double* fb, long n_eval, const double* t_eval,
+                          long* je, double* out, int last) {
+  double tol = 1e-9 * (tb - ta);
+  while (*je < n_eval && (t_eval[*je] <= tb + tol || last)) {
+    double te = t_eval[*je];
+    double* o = out + (*je) * NX;
+    if (fabs(te - ta) <= tol) memcpy(o, xa, sizeof(double) * NX);
+    else if (fabs(te - tb) <= tol) memcpy(o, xb, sizeof(double) * NX);
+    else hp_hermite(ta, tb, xa, fa, xb, fb, te, o);
+    (*je)++;
+  }
+}
+
+/* ------------------------------------------------------------------------ fixed step */
+static void hp_rk4_step(hp_ctx_t* c, double t, double h, const double* x, const double* k1,
+                        double* xn, double* k2, double* k3, double* k4, double* tmp) {
+  int i;
+  for (i = 0; i < NX; ++i) tmp[i] = x[i] + 0.5 * h * k1[i];
+  hp_f(c, t + 0.5 * h, tmp, k2);
+  for (i = 0; i < NX; ++i) tmp[i] = x[i] + 0.5 * h * k2[i];
+  hp_f(c, t + 0.5 * h, tmp, k3);
+  for (i = 0; i < NX; ++i) tmp[i] = x[i] + h * k3[i];
+  hp_f(c, t + h, tmp, k4);
+  for (i = 0; i < NX; ++i) xn[i] = x[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+}
+
+/* Grid t_k = t0 + k*dt for k < n_steps and t_end at k = n_steps (last step possibly shorter). */
+static int hp_fixed(hp_ctx_t* c, int abm, const double* x0, double t0, double t1, double dt,
+                    long n_eval, const double* t_eval, double* out, long* nsteps_out) {
+  double x[NX], xn[NX], f[NX], fn[NX], k2[NX], k3[NX], k4[NX], tmp[NX];
+  double hist[4][NX]; /* f_n, f_{n-1}, f_{n-2}, f_{n-3} */
+  long n_steps = (long)ceil((t1 - t0) / dt - 1e-9), k, je = 0;
+  int i, status = 0;
+  if (n_steps < 1) n_steps = 1;
+  memcpy(x, x0, sizeof x);
+  hp_f(c, t0, x, f);
+  memcpy(hist[0], f, sizeof f);
+  for (k = 0; k < n_steps; ++k) {
+    double ta = t0 + k * dt;
+    double tb = (k + 1 == n_steps) ? t1 : t0 + (k + 1) * dt;
+    double h = tb - ta;
+    if (!abm || k < 3) {
+      hp_rk4_step(c, ta, h, x, f, xn, k2, k3, k4, tmp);
+    } else {
+      /* PECE: AB4 predictor, AM4 corrector, final evaluation (done below as fn) */
+      for (i = 0; i < NX; ++i)
+        tmp[i] = x[i] + h / 24.0 * (55.0 * hist[0][i] - 59.0 * hist[1][i] + 37.0 * hist[2][i] - 9.0 * hist[3][i]);
+      hp_f(c, tb, tmp, k2);
+      for (i = 0; i < NX; ++i)
+        xn[i] = x[i] + h / 24.0 * (9.0 * k2[i] + 19.0 * hist[0][i] - 5.0 * hist[1][i] + hist[2][i]);
+    }
+    hp_f(c, tb, xn, fn);
+    if (!hp_finite(xn)) { status = -3; memcpy(x, xn, sizeof x); memcpy(f, fn, sizeof f); *nsteps_out = k + 1; break; }
+    hp_emit_fixed(ta, tb, x, f, xn, fn, n_eval, t_eval, &je, out, k + 1 == n_steps);
+    memmove(hist[1], hist[0], sizeof(double) * 3 * NX);
+    memcpy(hist[0], fn, sizeof fn);
+    memcpy(x, xn, sizeof x);
+    memcpy(f, fn, sizeof f);
+    *nsteps_out = k + 1;
+  }
+  for (; je < n_eval; ++je) for (i = 0; i < NX; ++i) out[je * NX + i] = NAN;
+  return status;
+}
+
+/* ------------------------------------------------------------------------ adaptive ERK */
+/* Tableaux as in scipy.integrate._ivp.rk (same digits, same order of operations where it matters). */
+static const double RK45_C[6] = {0.0, 1.0 / 5, 3.0 / 10, 4.0 / 5, 8.0 / 9, 1.0};
+static const double RK45_A[6][5] = {
+  {0, 0, 0, 0, 0},
+  {1.0 / 5, 0, 0, 0, 0},
+  {3.0 / 40, 9.0 / 40, 0, 0, 0},
+  {44.0 / 45, -56.0 / 15, 32.0 / 9, 0, 0},
+  {19372.0 / 6561, -25360.0 / 2187, 64448.0 / 6561, -212.0 / 729, 0},
+  {9017.0 / 3168, -355.0 / 33, 46732.0 / 5247, 49.0 / 176, -5103.0 / 18656}};
+static const double RK45_B[6] = {35.0 / 384, 0, 500.0 / 1113, 125.0 / 192, -2187.0 / 6784, 11.0 / 84};
+static const double RK45_E[7] = {-71.0 / 57600, 0, 71.0 / 16695, -71.0 / 1920, 17253.0 / 339200, -22.0 / 525, 1.0 / 40};
+static const double RK45_P[7][4] = {
+  {1, -8048581381.0 / 2820520608, 8663915743.0 / 2820520608, -12715105075.0 / 11282082432},
+  {0, 0, 0, 0},
+  {0, 131558114200.0 / 32700410799, -68118460800.0 / 10900136933, 87487479700.0 / 32700410799},
+  {0, -1754552775.0 / 470086768, 14199869525.0 / 1410260304, -10690763975.0 / 1880347072},
+  {0, 127303824393.0 / 49829197408, -318862633887.0 / 49829197408, 701980252875.0 / 199316789632},
+  {0, -282668133.0 / 205662961, 2019193451.0 / 616988883, -1453857185.0 / 822651844},
+  {0, 40617522.0 / 29380423, -110615467.0 / 29380423, 69997945.0 / 29380423}};
+static const double RK23_C[3] = {0.0, 1.0 / 2, 3.0 / 4};
+static const double RK23_A[3][5] = {{0, 0, 0, 0, 0}, {1.0 / 2, 0, 0, 0, 0}, {0, 3.0 / 4, 0, 0, 0}};
+static const double RK23_B[3] = {2.0 / 9, 1.0 / 3, 4.0 / 9};
+static const double RK23_E[4] = {5.0 / 72, -1.0 / 12, -1.0 / 9, 1.0 / 8};
+static const double RK23_P[4][4] = {{1, -4.0 / 3, 5.0 / 9, 0}, {0, 1, -2.0 / 3, 0}, {0, 4.0 / 3, -8.0 / 9, 0}, {0, -1, 1, 0}};
+
+static double hp_rms(const double* v) {
+  double s = 0.0; int i;
+  for (i = 0; i < NX; ++i) s += v[i] * v[i];
+  return sqrt(s) / sqrt((double)NX);
+}
+
+static int hp_erk(hp_ctx_t* c, int m45, const double* x0, double t0, double t1, double rtol,
+                  const double* atol, double first_step, double max_step, long max_steps,
+                  long n_eval, const double* t_eval, double* out, long* nacc, long* nrej) {
+  const int S = m45 ? 6 : 3, ORD = m45 ? 4 : 3; /* stages; dense-output polynomial degree */
+  const double (*A)[5] = m45 ? RK45_A : RK23_A;
+  const double* Cc = m45 ? RK45_C : RK23_C;
+  const double* B = m45 ? RK45_B : RK23_B;
+  const double* E = m45 ? RK45_E : RK23_E;
+  const double err_exp = m45 ? -1.0 / 5.0 : -1.0 / 3.0;
+  double y[NX], ynew[NX], f[NX], K[7][NX], tmp[NX], sc[NX];
+  double t = t0, h_abs;
+  long je = 0, steps = 0;
+  int i, s, j, status = 0;
+  memcpy(y, x0, sizeof y);
+  hp_f(c, t, y, f);
+  if (first_step > 0) h_abs = first_step;
+  else { /* scipy.integrate._ivp.common.select_initial_step */
+    double d0, d1, d2, h0, h1, L = fabs(t1 - t0);
+    for (i = 0; i < NX; ++i) sc[i] = atol[i] + fabs(y[i]) * rtol;
+    for (i = 0; i < NX; ++i) tmp[i] = y[i] / sc[i];
+    d0 = hp_rms(tmp);
+    for (i = 0; i < NX; ++i) tmp[i] = f[i] / sc[i];
+    d1 = hp_rms(tmp);
+    h0 = (d0 < 1e-5 || d1 < 1e-5) ? 1e-6 : 0.01 * d0 / d1;
+    if (h0 > L) h0 = L;
+    for (i = 0; i < NX; ++i) ynew[i] = y[i] + h0 * f[i];
+    hp_f(c, t0 + h0, ynew, K[0]);
+    for (i = 0; i < NX; ++i) tmp[i] = (K[0][i] - f[i]) / sc[i];
+    d2 = hp_rms(tmp) / h0;
+    if (d1 <= 1e-15 && d2 <= 1e-15) h1 = fmax(1e-6, h0 * 1e-3);
+    else h1 = pow(0.01 / fmax(d1, d2), 1.0 / (ORD == 4 ? 5.0 : 3.0));
+    h_abs = fmin(fmin(100 * h0, h1), fmin(L, max_step));
+  }
+  /* outputs requested at t0 */
+  while (je < n_eval && t_eval[je] <= t0) { memcpy(out + je * NX, y, sizeof y); je++; }
+  while (t < t1) {
+    double min_step = 10.0 * fabs(nextafter(t, INFINITY) - t), h = 0.0, t_new = t;
+    int accepted = 0, rejected = 0;
+    if (steps >= max_steps) { status = -1; break; }
+    if (h_abs > max_step) h_abs = max_step;
+    else if (h_abs < min_step) h_abs = min_step;
+    while (!accepted) {
+      double err;
+      if (h_abs < min_step) { status = -2; break; }
+      h = h_abs; t_new = t + h;
+      if (t_new > t1) t_new = t1;
+      h = t_new - t; h_abs = fabs(h);
+      memcpy(K[0], f, sizeof f);
+      for (s = 1; s < S; ++s) {
+        for (i = 0; i < NX; ++i) { double a = 0.0; for (j = 0; j < s; ++j) a += K[j][i] * A[s][j]; tmp[i] = y[i] + a * h; }
+        hp_f(c, t + Cc[s] * h, tmp, K[s]);
+      }
+      for (i = 0; i < NX; ++i) { double a = 0.0; for (j = 0; j < S; ++j) a += K[j][i] * B[j]; ynew[i] = y[i] + h * a; }
+      hp_f(c, t + h, ynew, K[S]);
+      for (i = 0; i < NX; ++i) {
+        double e = 0.0, scale = atol[i] + fmax(fabs(y[i]), fabs(ynew[i])) * rtol;
+        for (j = 0; j <= S; ++j) e += K[j][i] * E[j];
+        tmp[i] = e * h / scale;
+      }
+      err = hp_rms(tmp);
+      if (err < 1.0) {
+        double factor = (err == 0.0) ? 10.0 : fmin(10.0, 0.9 * pow(err, err_exp));
+        if (rejected) factor = fmin(1.0, factor);
+        h_abs *= factor;
+        accepted = 1;
+      } else {
+        h_abs *= fmax(0.2, 0.9 * pow(err, err_exp));
+        rejected = 1;
+        (*nrej)++;
+      }
+    }
+    if (!accepted) break;
+    steps++;
+    /* dense output on (t, t_new] */
+    while (je < n_eval && t_eval[je] <= t_new) {
+      double xx = (t_eval[je] - t) / h, pw[4], *o = out + je * NX;
+      int r;
+      pw[0] = xx; for (r = 1; r < ORD; ++r) pw[r] = pw[r - 1] * xx;
+      for (i = 0; i < NX; ++i) {
+        double acc = 0.0;
+        for (r = 0; r < ORD; ++r) {
+          double q = 0.0;
+          for (j = 0; j <= S; ++j) q += K[j][i] * (m45 ? RK45_P[j][r] : RK23_P[j][r]);
+          acc += q * pw[r];
+        }
+        o[i] = h * acc + y[i];
+      }
+      je++;
+    }
+    t = t_new;
+    memcpy(y, ynew, sizeof y);
+    memcpy(f, K[S], sizeof f);
+  }
+  *nacc = steps;
+  for (; je < n_eval; ++je) for (i = 0; i < NX; ++i) out[je * NX + i] = NAN;
+  return status;
+}
+
+/* ------------------------------------------------------------------------ entry points */
+int hp_nx(void) { return NX; }
+int hp_nu(void) { return NU; }
+int hp_np(void) { return NP; }
+int hp_driver_version(void) { return @VERSION@; }
+
+/* One RHS evaluation (tests): xdot = f(x, u, p) with u given. */
+int hp_eval_rhs(const double* x, const double* u, const double* p, double* xdot) {
+  hp_ctx_t* c = (hp_ctx_t*)calloc(1, sizeof(hp_ctx_t));
+  if (!c) return -9;
+  c->arg[0] = x; c->arg[1] = u; c->arg[2] = p; c->res[0] = xdot;
+  hp_rhs(c->arg, c->res, c->iw, c->w, 0);
+  free(c);
+  return 0;
+}
+
+/* Simulate nbatch designs (rows of x0 and p) with one shared input; out is (nbatch, n_eval, NX),
+   stats is (nbatch, 4): RHS evaluations, accepted steps, rejected steps, status
+   (0 ok, -1 max_steps reached, -2 step size underflow, -3 non-finite state, -9 out of memory). */
+int hp_simulate(int method, long nbatch, const double* x0, const double* p,
+                double t0, double t1, double dt, double rtol, const double* atol,
+                double first_step, double max_step, long max_steps,
+                int in_kind, long in_n, const double* in_data,
+                long n_eval, const double* t_eval, double* out, long* stats) {
+  long b;
+  int worst = 0;
+  hp_ctx_t* c = (hp_ctx_t*)calloc(1, sizeof(hp_ctx_t));
+  if (!c) return -9;
+  c->in_kind = in_kind; c->in_n = in_n; c->in_data = in_data;
+  for (b = 0; b < nbatch; ++b) {
+    long nacc = 0, nrej = 0;
+    int st;
+    c->p = p + b * NP;
+    c->nfev = 0;
+    if (method <= 1) st = hp_fixed(c, method == 1, x0 + b * NX, t0, t1, dt, n_eval, t_eval, out + b * n_eval * NX, &nacc);
+    else st = hp_erk(c, method == 2, x0 + b * NX, t0, t1, rtol, atol, first_step, max_step, max_steps,
+                     n_eval, t_eval, out + b * n_eval * NX, &nacc, &nrej);
+    stats[4 * b + 0] = c->nfev; stats[4 * b + 1] = nacc; stats[4 * b + 2] = nrej; stats[4 * b + 3] = st;
+    if (st < worst) worst = st;
+  }
+  free(c);
+  return worst;
+}
+"""
+
+
+def render_driver(*, nx: int, nu: int, np_: int, nq: int, sz_arg: int, sz_res: int, sz_iw: int,
+                  sz_w: int) -> str:
+    """Fill the driver template with the sizes of one generated RHS.
+
+    Parameters
+    ----------
+    nx, nu, np_, nq : int
+        State, input, parameter and configuration dimensions.
+    sz_arg, sz_res, sz_iw, sz_w : int
+        Work sizes reported by the casadi Function (``f.sz_arg()`` ...).
+
+    Returns
+    -------
+    str
+        C source (expects ``hp_rhs_gen.c`` in the same folder).
+    """
+    src = DRIVER_TEMPLATE
+    for key, val in {
+        "VERSION": DRIVER_VERSION, "NX": nx, "NU": nu, "NP": np_, "NQ": nq,
+        "SZ_ARG": max(sz_arg, 3), "SZ_RES": max(sz_res, 1), "SZ_IW": sz_iw, "SZ_W": sz_w,
+    }.items():
+        src = src.replace(f"@{key}@", str(val))
+    return src
