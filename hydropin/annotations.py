@@ -1,0 +1,334 @@
+"""Step 1 of the data flow: read cylinder annotations (URDF elements or a sidecar TOML).
+
+Both sources are turned into the same plain :class:`HydraulicsSpec`; :mod:`hydropin.robot`
+resolves the link names against the Pinocchio model. The format is documented in
+``docs/annotations.md`` (version 1). Nothing here executes code from the files it reads.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from hydropin.errors import AnnotationError
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+NAMESPACE = "https://hydropin.org/schema/1"
+FORMAT_VERSION = 1
+
+_ROBOT_KEYS = {
+    "version", "urdf", "bulk_modulus", "bulk_modulus_slope", "supply_pressure", "tank_pressure",
+    "joint_damping", "end_effector", "nominal", "damping", "cylinder",
+}
+_CYLINDER_NUMBERS = {
+    # name: (required, strictly positive, allow zero)
+    "cap_area": (True, True),
+    "head_area": (True, True),
+    "stroke": (True, True),
+    "cap_dead_volume": (True, True),
+    "head_dead_volume": (True, True),
+    "flow_coefficient": (True, False),
+    "viscous_friction": (False, False),
+    "mid_length": (False, True),
+}
+_CYLINDER_KEYS = set(_CYLINDER_NUMBERS) | {"name", "base", "rod_end"}
+
+
+@dataclass(frozen=True)
+class AttachmentSpec:
+    """A pin point: a link name (``"world"`` allowed) and a point in that link's frame [m]."""
+
+    link: str
+    xyz: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class CylinderSpec:
+    """One cylinder as written in the annotation, units SI (see ``docs/annotations.md``)."""
+
+    name: str
+    base: AttachmentSpec
+    rod_end: AttachmentSpec
+    cap_area: float
+    head_area: float
+    stroke: float
+    cap_dead_volume: float
+    head_dead_volume: float
+    flow_coefficient: float
+    viscous_friction: float = 0.0
+    mid_length: float | None = None
+
+
+@dataclass(frozen=True)
+class HydraulicsSpec:
+    """Robot-level hydraulic data plus its cylinders, as read from one source."""
+
+    source: str
+    bulk_modulus: float
+    supply_pressure: float
+    tank_pressure: float = 0.0
+    bulk_modulus_slope: float = 0.0
+    joint_damping: float = 0.0
+    end_effector: str | None = None
+    nominal: dict[str, float] = field(default_factory=dict)
+    damping: dict[str, float] = field(default_factory=dict)
+    cylinders: tuple[CylinderSpec, ...] = ()
+    urdf: str | None = None
+
+
+def _number(value: Any, where: str, key: str) -> float:
+    try:
+        out = float(value)
+    except (TypeError, ValueError):
+        raise AnnotationError(
+            f"{where}: `{key}` must be a number, got {value!r}. Write it as a plain decimal, e.g. 7.0e-4."
+        ) from None
+    if not math.isfinite(out):
+        raise AnnotationError(f"{where}: `{key}` must be finite, got {value!r}. Replace it with a real value.")
+    return out
+
+
+def _xyz(value: Any, where: str) -> tuple[float, float, float]:
+    if isinstance(value, str):
+        parts: list[Any] = value.split()
+    elif isinstance(value, (list, tuple)):
+        parts = list(value)
+    else:
+        parts = []
+    if len(parts) != 3:
+        raise AnnotationError(f"{where}: `xyz` must have 3 numbers (x y z in metres), got {value!r}.")
+    return tuple(_number(p, where, "xyz") for p in parts)  # type: ignore[return-value]
+
+
+def _attachment(raw: Any, where: str) -> AttachmentSpec:
+    if not isinstance(raw, dict) or "link" not in raw or "xyz" not in raw:
+        raise AnnotationError(
+            f"{where}: expected a link name and a point, e.g. {{ link = \"link1\", xyz = [0.2, 0, 0] }}, got {raw!r}."
+        )
+    link = raw["link"]
+    if not isinstance(link, str) or not link:
+        raise AnnotationError(f"{where}: `link` must be a link name, got {link!r}.")
+    return AttachmentSpec(link, _xyz(raw["xyz"], where))
+
+
+def spec_from_mapping(raw: dict[str, Any], source: str) -> HydraulicsSpec:
+    """Validate a plain mapping (the ``[hydraulics]`` table) into a :class:`HydraulicsSpec`.
+
+    Parameters
+    ----------
+    raw : dict
+        Keys as in ``docs/annotations.md``; numbers may be strings (from XML attributes).
+    source : str
+        File (and element) the mapping came from, used in error messages.
+    """
+    unknown = set(raw) - _ROBOT_KEYS
+    if unknown:
+        raise AnnotationError(
+            f"{source}: unknown hydraulics field(s) {sorted(unknown)}; allowed: {sorted(_ROBOT_KEYS)}."
+        )
+    version = raw.get("version")
+    if version is None:
+        raise AnnotationError(f"{source}: missing `version`; add version = {FORMAT_VERSION}.")
+    if str(version).strip() != str(FORMAT_VERSION):
+        raise AnnotationError(
+            f"{source}: annotation format version {version!r} is not supported; this hydropin reads version {FORMAT_VERSION}."
+        )
+    for key in ("bulk_modulus", "supply_pressure"):
+        if key not in raw:
+            raise AnnotationError(f"{source}: missing required hydraulics field `{key}` (Pa).")
+    b = _number(raw["bulk_modulus"], source, "bulk_modulus")
+    if b <= 0:
+        raise AnnotationError(f"{source}: `bulk_modulus` must be > 0 Pa, got {b:g}. Typical mineral oil: 1.5e9.")
+    slope = _number(raw.get("bulk_modulus_slope", 0.0), source, "bulk_modulus_slope")
+    ps = _number(raw["supply_pressure"], source, "supply_pressure")
+    pt = _number(raw.get("tank_pressure", 0.0), source, "tank_pressure")
+    if ps <= pt:
+        raise AnnotationError(
+            f"{source}: `supply_pressure` ({ps:g} Pa) must exceed `tank_pressure` ({pt:g} Pa)."
+        )
+    damping = _number(raw.get("joint_damping", 0.0), source, "joint_damping")
+    if damping < 0:
+        raise AnnotationError(f"{source}: `joint_damping` must be >= 0, got {damping:g}.")
+    ee = raw.get("end_effector")
+    if ee is not None and (not isinstance(ee, str) or not ee):
+        raise AnnotationError(f"{source}: `end_effector` must be a frame name, got {ee!r}.")
+
+    def table(key: str) -> dict[str, float]:
+        val = raw.get(key, {}) or {}
+        if not isinstance(val, dict):
+            raise AnnotationError(f"{source}: `{key}` must be a table of joint name -> number, got {val!r}.")
+        return {str(k): _number(v, f"{source} [{key}]", str(k)) for k, v in val.items()}
+
+    nominal = table("nominal")
+    per_joint = table("damping")
+    for name, val in per_joint.items():
+        if val < 0:
+            raise AnnotationError(f"{source}: damping of joint '{name}' must be >= 0, got {val:g}.")
+
+    raw_cyls = raw.get("cylinder", [])
+    if not isinstance(raw_cyls, list) or not raw_cyls:
+        raise AnnotationError(f"{source}: no cylinder declared; add at least one [[hydraulics.cylinder]].")
+    cylinders = tuple(_cylinder(c, source, i) for i, c in enumerate(raw_cyls))
+    names = [c.name for c in cylinders]
+    dupes = sorted({n for n in names if names.count(n) > 1})
+    if dupes:
+        raise AnnotationError(f"{source}: cylinder names must be unique; repeated: {dupes}.")
+    urdf = raw.get("urdf")
+    if urdf is not None and not isinstance(urdf, str):
+        raise AnnotationError(f"{source}: `urdf` must be a path string, got {urdf!r}.")
+    return HydraulicsSpec(
+        source=source, bulk_modulus=b, supply_pressure=ps, tank_pressure=pt, bulk_modulus_slope=slope,
+        joint_damping=damping, end_effector=ee, nominal=nominal, damping=per_joint,
+        cylinders=cylinders, urdf=urdf,
+    )
+
+
+def _cylinder(raw: Any, source: str, index: int) -> CylinderSpec:
+    if not isinstance(raw, dict):
+        raise AnnotationError(f"{source}: cylinder #{index} must be a table, got {raw!r}.")
+    name = raw.get("name")
+    if not isinstance(name, str) or not name:
+        raise AnnotationError(f"{source}: cylinder #{index} has no `name`; give every cylinder a unique name.")
+    where = f"{source}: cylinder '{name}'"
+    unknown = set(raw) - _CYLINDER_KEYS
+    if unknown:
+        raise AnnotationError(f"{where}: unknown field(s) {sorted(unknown)}; allowed: {sorted(_CYLINDER_KEYS)}.")
+    for key in ("base", "rod_end"):
+        if key not in raw:
+            raise AnnotationError(f"{where}: missing `{key}` (a link name and a point xyz in metres).")
+    values: dict[str, float] = {}
+    for key, (required, positive) in _CYLINDER_NUMBERS.items():
+        if key not in raw:
+            if required:
+                raise AnnotationError(f"{where}: missing required field `{key}` (see docs/annotations.md).")
+            continue
+        val = _number(raw[key], where, key)
+        if positive and val <= 0:
+            raise AnnotationError(f"{where}: `{key}` must be > 0, got {val:g}.")
+        if not positive and val < 0:
+            raise AnnotationError(f"{where}: `{key}` must be >= 0, got {val:g}.")
+        values[key] = val
+    if values["head_area"] >= values["cap_area"]:
+        raise AnnotationError(
+            f"{where}: `head_area` ({values['head_area']:g} m²) must be smaller than `cap_area` "
+            f"({values['cap_area']:g} m²): the rod takes up part of the piston on the head side."
+        )
+    return CylinderSpec(
+        name=name, base=_attachment(raw["base"], f"{where} `base`"),
+        rod_end=_attachment(raw["rod_end"], f"{where} `rod_end`"), **values,
+    )
+
+
+def read_sidecar(path: str | Path) -> HydraulicsSpec:
+    """Read a sidecar annotation file (TOML, ``[hydraulics]`` table).
+
+    Parameters
+    ----------
+    path : str or Path
+        The ``*.hydro.toml`` file.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise AnnotationError(f"annotation file {path} does not exist; check the path.") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise AnnotationError(f"annotation file {path} cannot be read: {exc}.") from None
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise AnnotationError(f"annotation file {path} is not valid TOML: {exc}.") from None
+    if "hydraulics" not in doc or not isinstance(doc["hydraulics"], dict):
+        raise AnnotationError(f"annotation file {path}: expected a [hydraulics] table (see docs/annotations.md).")
+    return spec_from_mapping(doc["hydraulics"], str(path))
+
+
+def _local(tag: Any) -> str:
+    return tag.split("}", 1)[1] if isinstance(tag, str) and tag.startswith("{") else str(tag)
+
+
+def read_urdf_annotations(xml_text: str, source: str) -> HydraulicsSpec | None:
+    """Read ``<hydro:hydraulics>`` from URDF text, or return ``None`` when there is none.
+
+    Parameters
+    ----------
+    xml_text : str
+        The URDF file's text (the same bytes Pinocchio parses).
+    source : str
+        File name used in error messages.
+    """
+    from lxml import etree
+
+    # resolve_entities/no_network: loading a file never fetches or expands anything from it.
+    parser = etree.XMLParser(resolve_entities=False, no_network=True, huge_tree=False)
+    try:
+        root = etree.fromstring(xml_text.encode("utf-8"), parser)
+    except etree.XMLSyntaxError as exc:
+        msg = str(exc)
+        if "Namespace prefix" in msg:
+            raise AnnotationError(
+                f"{source}: {msg}. Declare the namespace on <robot>: "
+                f'<robot name="..." xmlns:hydro="{NAMESPACE}">.'
+            ) from None
+        raise AnnotationError(f"{source}: not well-formed XML: {msg}.") from None
+    if _local(root.tag) != "robot":
+        raise AnnotationError(f"{source}: the root element is <{_local(root.tag)}>, expected <robot>.")
+    blocks = root.findall(f"{{{NAMESPACE}}}hydraulics")
+    # A foreign namespace URI with our element name is a typo worth reporting, not silently ignoring.
+    for el in root:
+        if _local(el.tag) == "hydraulics" and el.tag != f"{{{NAMESPACE}}}hydraulics":
+            raise AnnotationError(
+                f"{source} line {el.sourceline}: <hydraulics> is not in the hydropin namespace "
+                f"(got {el.tag!r}); declare xmlns:hydro=\"{NAMESPACE}\" and write <hydro:hydraulics>."
+            )
+    if not blocks:
+        return None
+    if len(blocks) > 1:
+        raise AnnotationError(f"{source}: found {len(blocks)} <hydro:hydraulics> elements; write exactly one.")
+    block = blocks[0]
+    raw: dict[str, Any] = dict(block.attrib)
+    raw["nominal"], raw["damping"], raw["cylinder"] = {}, {}, []
+    for el in block:
+        if not isinstance(el.tag, str):
+            continue  # comments
+        tag = _local(el.tag)
+        where = f"{source} line {el.sourceline}: <hydro:{tag}>"
+        if el.tag != f"{{{NAMESPACE}}}{tag}":
+            raise AnnotationError(f"{where} is not in the hydropin namespace {NAMESPACE}.")
+        if tag == "nominal":
+            raw["nominal"][_require(el, "joint", where)] = _require(el, "position", where)
+        elif tag == "damping":
+            raw["damping"][_require(el, "joint", where)] = _require(el, "value", where)
+        elif tag == "cylinder":
+            cyl: dict[str, Any] = dict(el.attrib)
+            cwhere = f"{source} line {el.sourceline}: cylinder '{cyl.get('name', '?')}'"
+            for child in el:
+                if not isinstance(child.tag, str):
+                    continue
+                ctag = _local(child.tag)
+                if ctag not in ("base", "rod_end"):
+                    raise AnnotationError(
+                        f"{cwhere}: unexpected child <{ctag}>; a cylinder holds <hydro:base> and <hydro:rod_end>."
+                    )
+                cyl[ctag] = {"link": _require(child, "link", f"{cwhere} <{ctag}>"),
+                             "xyz": _require(child, "xyz", f"{cwhere} <{ctag}>")}
+            raw["cylinder"].append(cyl)
+        else:
+            raise AnnotationError(
+                f"{where}: unknown element; <hydro:hydraulics> holds <hydro:cylinder>, <hydro:nominal> and <hydro:damping>."
+            )
+    return spec_from_mapping(raw, source)
+
+
+def _require(el: Any, attr: str, where: str) -> str:
+    val = el.get(attr)
+    if val is None:
+        raise AnnotationError(f"{where}: missing attribute `{attr}`.")
+    return val

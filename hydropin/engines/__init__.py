@@ -1,0 +1,3 @@
+"""Engines evaluate the state derivative and own the time loop: ``reference`` (numpy + pin.aba) and ``compiled``."""
+
+ENGINES = ("reference", "compiled")

@@ -1,0 +1,236 @@
+"""Valve inputs u(t) [m of spool travel], one value per cylinder.
+
+Every input is an :class:`Input` with a ``kind`` and plain-number ``params`` (so the compiled
+engine can evaluate it in generated code) and ``__call__(t, x) -> (m,)`` for the reference engine.
+``None`` means valves closed. Any callable ``u(t)`` or ``u(t, x)`` (``x`` the state vector of
+the simulation's representation) is accepted by the reference engine.
+"""
+
+from __future__ import annotations
+
+import inspect
+from typing import Any, Callable
+
+import numpy as np
+
+from hydropin.errors import SimulationError
+
+
+class Input:
+    """Base class. Subclasses set ``kind`` and ``params`` and implement ``value(t)``."""
+
+    kind = "custom"
+
+    def __init__(self) -> None:
+        self.params: dict[str, Any] = {}
+
+    def value(self, t: float) -> np.ndarray:
+        raise NotImplementedError
+
+    def __call__(self, t: float, x: np.ndarray | None = None) -> np.ndarray:
+        return self.value(t)
+
+    def check(self, m: int) -> "Input":
+        """Validate against ``m`` cylinders; returns self. Raises SimulationError."""
+        for key, val in self.params.items():
+            arr = np.asarray(val, dtype=float)
+            if not np.all(np.isfinite(arr)):
+                raise SimulationError(f"input {self.kind}: `{key}` must be finite, got {val!r}.")
+            if arr.ndim == 1 and key not in ("t",) and arr.shape[0] not in (1, m):
+                raise SimulationError(
+                    f"input {self.kind}: `{key}` has {arr.shape[0]} entries but the robot has {m} cylinders; "
+                    "give one value per cylinder or a single shared value."
+                )
+        return self
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({self.params})"
+
+
+class Zero(Input):
+    """Valves closed, u = 0."""
+
+    kind = "zero"
+
+    def __init__(self, m: int = 1) -> None:
+        super().__init__()
+        self._m = m
+
+    def check(self, m: int) -> "Input":
+        self._m = m
+        return self
+
+    def value(self, t: float) -> np.ndarray:
+        return np.zeros(self._m)
+
+
+class Sine(Input):
+    """u(t) = offset + amplitude · sin(2π frequency t + phase); each may be per cylinder."""
+
+    kind = "sine"
+
+    def __init__(self, amplitude, frequency, phase=0.0, offset=0.0) -> None:
+        super().__init__()
+        self.params = {"amplitude": amplitude, "frequency": frequency, "phase": phase, "offset": offset}
+        self._a, self._f, self._ph, self._o = (np.asarray(v, dtype=float) for v in (amplitude, frequency, phase, offset))
+
+    def value(self, t: float) -> np.ndarray:
+        return np.atleast_1d(self._o + self._a * np.sin(2.0 * np.pi * self._f * t + self._ph))
+
+
+class Step(Input):
+    """u(t) = amplitude for t ≥ t0, else 0."""
+
+    kind = "step"
+
+    def __init__(self, amplitude, t0: float = 0.0) -> None:
+        super().__init__()
+        self.params = {"amplitude": amplitude, "t0": t0}
+        self._a = np.atleast_1d(np.asarray(amplitude, dtype=float))
+        self._t0 = float(t0)
+
+    def value(self, t: float) -> np.ndarray:
+        return self._a if t >= self._t0 else np.zeros_like(self._a)
+
+
+class Sampled(Input):
+    """Samples u_k at times t_k, interpolated linearly (``hold=False``) or held (piecewise constant).
+
+    Parameters
+    ----------
+    t : (K,) array [s], strictly increasing
+    u : (K,) or (K, m) array [m]
+    hold : bool
+        Piecewise-constant (zero-order hold) instead of linear interpolation.
+    Outside [t_0, t_K−1] the end values are held.
+    """
+
+    def __init__(self, t, u, hold: bool = False) -> None:
+        super().__init__()
+        t = np.asarray(t, dtype=float)
+        u = np.asarray(u, dtype=float)
+        if t.ndim != 1 or t.size < 1:
+            raise SimulationError(f"sampled input: `t` must be a 1-D array of times, got shape {t.shape}.")
+        if u.ndim == 1:
+            u = u[:, None]
+        if u.ndim != 2 or u.shape[0] != t.size:
+            raise SimulationError(f"sampled input: `u` must have shape ({t.size},) or ({t.size}, m), got {u.shape}.")
+        if t.size > 1 and np.any(np.diff(t) <= 0):
+            raise SimulationError("sampled input: `t` must be strictly increasing.")
+        self.kind = "piecewise_constant" if hold else "sampled"
+        self.t, self.u, self.hold = t, u, hold
+        self.params = {"t": t, "u": u}
+
+    def check(self, m: int) -> "Input":
+        super().check(m)
+        if self.u.shape[1] not in (1, m):
+            raise SimulationError(f"sampled input: `u` has {self.u.shape[1]} columns, the robot has {m} cylinders.")
+        return self
+
+    def value(self, t: float) -> np.ndarray:
+        if self.hold:
+            k = int(np.clip(np.searchsorted(self.t, t, side="right") - 1, 0, self.t.size - 1))
+            return self.u[k].copy()
+        return np.array([np.interp(t, self.t, col) for col in self.u.T])
+
+
+class Callback(Input):
+    """A user function u(t) or u(t, x); reference engine only."""
+
+    kind = "callable"
+
+    def __init__(self, fn: Callable) -> None:
+        super().__init__()
+        self.fn = fn
+        try:
+            n = len([p for p in inspect.signature(fn).parameters.values()
+                     if p.default is p.empty and p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)])
+        except (TypeError, ValueError):
+            n = 2
+        self._with_state = n >= 2
+
+    def __call__(self, t: float, x: np.ndarray | None = None) -> np.ndarray:
+        return np.atleast_1d(np.asarray(self.fn(t, x) if self._with_state else self.fn(t), dtype=float))
+
+    def value(self, t: float) -> np.ndarray:
+        return self(t, None)
+
+    def check(self, m: int) -> "Input":
+        return self
+
+
+def sine(amplitude, frequency, phase=0.0, offset=0.0) -> Sine:
+    """Sinusoidal spool input; ``frequency`` in Hz, ``amplitude`` in m (scalar or per cylinder)."""
+    return Sine(amplitude, frequency, phase, offset)
+
+
+def step(amplitude, t0: float = 0.0) -> Step:
+    """Step of the spool to ``amplitude`` [m] at ``t0`` [s]."""
+    return Step(amplitude, t0)
+
+
+def sampled(t, u, hold: bool = False) -> Sampled:
+    """Sampled input (see :class:`Sampled`)."""
+    return Sampled(t, u, hold)
+
+
+def piecewise_constant(t, u) -> Sampled:
+    """Zero-order-hold sequence: u[k] from t[k] until t[k+1]."""
+    return Sampled(t, u, hold=True)
+
+
+def from_csv(path) -> Sampled:
+    """Read ``t,u1,...,um`` rows (a header line allowed) into a linearly interpolated input."""
+    from pathlib import Path
+
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise SimulationError(f"input file {path}: cannot be read ({exc}).") from None
+    rows = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
+    if rows and not rows[0].replace(",", "").replace(".", "").replace("-", "").replace("e", "").replace("+", "").replace(" ", "").isdigit():
+        rows = rows[1:]
+    try:
+        data = np.array([[float(v) for v in ln.split(",")] for ln in rows])
+    except ValueError as exc:
+        raise SimulationError(f"input file {path}: expected numeric CSV rows t,u1,...,um ({exc}).") from None
+    if data.ndim != 2 or data.shape[1] < 2:
+        raise SimulationError(f"input file {path}: expected at least two columns t,u1[,u2,...].")
+    return Sampled(data[:, 0], data[:, 1:])
+
+
+def as_input(obj: Any, m: int) -> Input:
+    """Normalise ``None`` / Input / callable / constant into a checked :class:`Input`."""
+    if obj is None:
+        return Zero(m)
+    if isinstance(obj, Input):
+        return obj.check(m)
+    if callable(obj):
+        return Callback(obj)
+    arr = np.asarray(obj, dtype=float) if not isinstance(obj, str) else None
+    if arr is not None and arr.ndim <= 1:
+        return Step(arr, 0.0).check(m)
+    raise SimulationError(
+        f"`inputs` must be None, a hydropin.inputs object (sine/step/sampled), a constant, or a callable u(t[, x]); got {obj!r}."
+    )
+
+
+def parse_spec(spec: str) -> Input:
+    """CLI syntax: ``sine:AMP,FREQ``, ``step:AMP``, ``zero`` or a CSV file path."""
+    from pathlib import Path
+
+    kind, _, args = spec.partition(":")
+    try:
+        nums = [float(a) for a in args.split(",")] if args else []
+    except ValueError:
+        raise SimulationError(f"input {spec!r}: numbers expected after ':', e.g. sine:0.001,300.") from None
+    if kind == "sine" and len(nums) in (2, 3):
+        return Sine(nums[0], nums[1], nums[2] if len(nums) == 3 else 0.0)
+    if kind == "step" and len(nums) in (1, 2):
+        return Step(nums[0], nums[1] if len(nums) == 2 else 0.0)
+    if kind in ("zero", "none") and not nums:
+        return Zero()
+    if Path(spec).suffix == ".csv":
+        return from_csv(spec)
+    raise SimulationError(f"input {spec!r} not understood; use sine:AMP,FREQ[,PHASE], step:AMP[,T0], zero, or a .csv file.")

@@ -1,0 +1,112 @@
+"""Step 3 of the data flow: cylinder kinematics l(q), x(q), G(q) = ∂l/∂q and ẋ = G v (physics.md §1).
+
+Attachment points are fixed in Pinocchio *joint* frames (resolved once by :mod:`hydropin.robot`),
+so design changes never touch the Pinocchio model. Point Jacobians are LOCAL_WORLD_ALIGNED.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+import pinocchio as pin
+
+
+class Kin(NamedTuple):
+    """Cylinder kinematics at one configuration.
+
+    Attributes
+    ----------
+    l : (m,) array [m]       pin-to-pin lengths
+    x : (m,) array [m]       piston displacement from mid-stroke, l − l_mid
+    G : (m, nv) array        ∂l/∂q [m/rad or m/m]
+    xdot : (m,) array [m/s]  G v (zeros when v is not given)
+    e : (m, 3) array         unit vectors from base point to rod-end point (world)
+    r_base, r_rod : (m, 3) arrays [m]  world positions of the pin points
+    """
+
+    l: np.ndarray
+    x: np.ndarray
+    G: np.ndarray
+    xdot: np.ndarray
+    e: np.ndarray
+    r_base: np.ndarray
+    r_rod: np.ndarray
+
+
+def _skew(p: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -p[2], p[1]], [p[2], 0.0, -p[0]], [-p[1], p[0], 0.0]])
+
+
+def _point(model, data, joint: int, point: np.ndarray, nv: int) -> tuple[np.ndarray, np.ndarray]:
+    """World position (3,) and linear point Jacobian (3, nv) of a point fixed in a joint frame."""
+    if joint == 0:
+        return point.copy(), np.zeros((3, nv))
+    oMi = data.oMi[joint]
+    offset = oMi.rotation @ point
+    J = pin.getJointJacobian(model, data, joint, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+    # v_point = v_origin + ω × (R p) = v_origin − [R p]× ω
+    return oMi.translation + offset, J[:3] - _skew(offset) @ J[3:]
+
+
+def cylinder_kinematics(robot, data, q: np.ndarray, v: np.ndarray | None = None, *,
+                        params=None) -> Kin:
+    """Lengths, displacements and Jacobians of all cylinders.
+
+    Parameters
+    ----------
+    robot : Robot
+    data : pinocchio.Data
+        Scratch data of ``robot.model`` (overwritten).
+    q : (nq,) array
+    v : (nv,) array, optional
+    params : CylinderParams, optional
+        Override ``robot.params`` (design variants on a shared model).
+    """
+    model = robot.model
+    p = robot.params if params is None else params
+    nv = model.nv
+    pin.computeJointJacobians(model, data, q)
+    m = p.mid_length.shape[0]
+    G = np.empty((m, nv))
+    rb = np.empty((m, 3))
+    rr = np.empty((m, 3))
+    for i in range(m):
+        rb[i], Jb = _point(model, data, int(p.base_joint[i]), p.base_point[i], nv)
+        rr[i], Jr = _point(model, data, int(p.rod_joint[i]), p.rod_point[i], nv)
+        d = rr[i] - rb[i]
+        G[i] = (d / np.sqrt(d @ d)) @ (Jr - Jb)
+    d = rr - rb
+    l = np.sqrt(np.einsum("ij,ij->i", d, d))
+    e = d / l[:, None]
+    xdot = G @ v if v is not None else np.zeros(m)
+    return Kin(l, l - p.mid_length, G, xdot, e, rb, rr)
+
+
+def cylinder_lengths(robot, data, q: np.ndarray, *, params=None) -> np.ndarray:
+    """Pin-to-pin lengths l(q), shape (m,) [m] (forward kinematics only)."""
+    p = robot.params if params is None else params
+    pin.forwardKinematics(robot.model, data, q)
+
+    def world(j: int, pt: np.ndarray) -> np.ndarray:
+        return pt if j == 0 else data.oMi[j].act(pt)
+
+    return np.array([np.linalg.norm(world(int(p.rod_joint[i]), p.rod_point[i]) - world(int(p.base_joint[i]), p.base_point[i]))
+                     for i in range(p.mid_length.shape[0])])
+
+
+def point_jacobian_frame(robot, data, q: np.ndarray, frame: str | None = None) -> np.ndarray:
+    """Linear Jacobian (3, nv) of a frame origin (default: the end effector), LOCAL_WORLD_ALIGNED."""
+    fid = robot.end_effector_id if frame is None else robot.model.getFrameId(frame)
+    if fid is None:
+        from hydropin.errors import ModelError
+
+        raise ModelError(f"robot '{robot.name}' has no end_effector; set `end_effector` in its annotations.")
+    J = pin.computeFrameJacobian(robot.model, data, q, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+    return J[:3].copy()
+
+
+def frame_position(robot, data, frame_id: int) -> np.ndarray:
+    """World position (3,) of a frame after forward kinematics has run on ``data``."""
+    pin.updateFramePlacement(robot.model, data, frame_id)
+    return data.oMf[frame_id].translation.copy()

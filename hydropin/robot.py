@@ -1,0 +1,586 @@
+"""Step 2 of the data flow: Pinocchio model + cylinder specs + fluid -> a constant :class:`Robot`.
+
+``load_robot`` reads a URDF once, hands the same text to Pinocchio and to the annotation reader,
+resolves every attachment link to a Pinocchio joint and a point in that joint's frame, and applies
+the mid-stroke rule. A :class:`Robot` never changes; design variants are new robots made by
+:meth:`Robot.with_cylinders` / :meth:`Robot.replace_cylinder` that share the Pinocchio model.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib.metadata as md
+import os
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+import pinocchio as pin
+
+from hydropin.annotations import (AttachmentSpec, CylinderSpec, HydraulicsSpec, read_sidecar,
+                                  read_urdf_annotations)
+from hydropin.errors import AnnotationError, ModelError, RobotNotFoundError, StateError
+
+ERD_PREFIX = "example-robot-data:"
+ERD_ENV = "HYDROPIN_EXAMPLE_ROBOT_DATA"
+
+
+# --------------------------------------------------------------------------- locating files
+def robots_dir() -> Path:
+    """Folder of the bundled robots (package data ``hydropin.robots``)."""
+    try:
+        from importlib.resources import files
+
+        path = Path(str(files("hydropin.robots")))
+        if path.is_dir():
+            return path
+    except (ModuleNotFoundError, TypeError):
+        pass
+    # Running from a source checkout without installation: robots/ sits next to hydropin/.
+    return Path(__file__).resolve().parent.parent / "robots"
+
+
+def bundled_robots() -> dict[str, Path]:
+    """Bundled robot names mapped to their URDF or sidecar file."""
+    out: dict[str, Path] = {}
+    folder = robots_dir()
+    for path in sorted(folder.glob("*.urdf")) + sorted(folder.glob("*.hydro.toml")):
+        name = path.name[: -len(".hydro.toml")] if path.name.endswith(".hydro.toml") else path.stem
+        out.setdefault(name, path)
+    return out
+
+
+def example_robot_data_share() -> Path:
+    """``.../share`` folder of the installed example-robot-data wheel (ecosystem.md)."""
+    env = os.environ.get(ERD_ENV)
+    if env:
+        path = Path(env)
+        if not (path / "example-robot-data").is_dir():
+            raise RobotNotFoundError(f"${ERD_ENV}={env} does not contain example-robot-data/; point it at the share folder.")
+        return path
+    try:
+        dist = md.distribution("example-robot-data")
+    except md.PackageNotFoundError:
+        raise RobotNotFoundError(
+            "this robot uses example-robot-data, which is not installed; "
+            "run `pip install 'hydropin[robots]'` (or set $" + ERD_ENV + " to its share folder)."
+        ) from None
+    marker = "share/example-robot-data/package.xml"
+    hit = next((f for f in (dist.files or []) if f.as_posix().endswith(marker)), None)
+    if hit is None:
+        raise RobotNotFoundError(
+            "example-robot-data is installed but its share/example-robot-data/package.xml was not found; "
+            "reinstall it or set $" + ERD_ENV + "."
+        )
+    return Path(dist.locate_file(hit)).resolve().parent.parent
+
+
+def _resolve_urdf_reference(ref: str, relative_to: Path) -> tuple[Path, list[str]]:
+    if ref.startswith(ERD_PREFIX):
+        share = example_robot_data_share()
+        path = share / "example-robot-data" / "robots" / ref[len(ERD_PREFIX):]
+        if not path.is_file():
+            raise RobotNotFoundError(f"{ref}: no such file in example-robot-data ({path}).")
+        return path, [str(share)]
+    path = (relative_to / ref).resolve()
+    return path, [str(path.parent)]
+
+
+# --------------------------------------------------------------------------- data classes
+@dataclass(frozen=True)
+class Fluid:
+    """Oil and supply: β(p) = bulk_modulus + bulk_modulus_slope·p [Pa]; pressures [Pa].
+
+    ``valve_regularization`` [Pa] is the linear zone of the valve's square root (0 = exact).
+    """
+
+    bulk_modulus: float
+    supply_pressure: float
+    tank_pressure: float = 0.0
+    bulk_modulus_slope: float = 0.0
+    valve_regularization: float = 0.0
+
+    @property
+    def constant_bulk_modulus(self) -> bool:
+        return self.bulk_modulus_slope == 0.0
+
+
+@dataclass(frozen=True)
+class Cylinder:
+    """A double-acting cylinder resolved against the Pinocchio model. SI units.
+
+    ``base_joint``/``rod_joint`` are Pinocchio joint ids (0 = world) and
+    ``base_point_joint``/``rod_point_joint`` the pin points in those joints' frames [m];
+    ``base_point``/``rod_point`` are the points as written, in the links' frames.
+    ``mid_length`` is the resolved pin-to-pin length at mid-stroke [m];
+    ``mid_length_given`` says whether it was explicit (else it follows the nominal posture).
+    """
+
+    name: str
+    base_link: str
+    base_point: tuple[float, float, float]
+    rod_link: str
+    rod_point: tuple[float, float, float]
+    cap_area: float
+    head_area: float
+    stroke: float
+    cap_dead_volume: float
+    head_dead_volume: float
+    flow_coefficient: float
+    viscous_friction: float
+    mid_length: float
+    mid_length_given: bool
+    base_joint: int
+    base_point_joint: tuple[float, float, float]
+    rod_joint: int
+    rod_point_joint: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class CylinderParams:
+    """Cylinder data stacked into arrays, shape ``(m,)`` unless noted (what engines read)."""
+
+    cap_area: np.ndarray
+    head_area: np.ndarray
+    stroke: np.ndarray
+    cap_dead_volume: np.ndarray
+    head_dead_volume: np.ndarray
+    flow_coefficient: np.ndarray
+    viscous_friction: np.ndarray
+    mid_length: np.ndarray
+    base_joint: np.ndarray          # (m,) int
+    base_point: np.ndarray          # (m, 3) in the base joint's frame
+    rod_joint: np.ndarray           # (m,) int
+    rod_point: np.ndarray           # (m, 3) in the rod joint's frame
+
+    @classmethod
+    def from_cylinders(cls, cylinders: Sequence[Cylinder]) -> "CylinderParams":
+        def col(name: str) -> np.ndarray:
+            return np.array([getattr(c, name) for c in cylinders], dtype=float)
+
+        return cls(
+            cap_area=col("cap_area"), head_area=col("head_area"), stroke=col("stroke"),
+            cap_dead_volume=col("cap_dead_volume"), head_dead_volume=col("head_dead_volume"),
+            flow_coefficient=col("flow_coefficient"), viscous_friction=col("viscous_friction"),
+            mid_length=col("mid_length"),
+            base_joint=np.array([c.base_joint for c in cylinders], dtype=int),
+            base_point=np.array([c.base_point_joint for c in cylinders], dtype=float).reshape(-1, 3),
+            rod_joint=np.array([c.rod_joint for c in cylinders], dtype=int),
+            rod_point=np.array([c.rod_point_joint for c in cylinders], dtype=float).reshape(-1, 3),
+        )
+
+
+@dataclass(frozen=True)
+class State:
+    """A physical state, independent of representation.
+
+    Attributes
+    ----------
+    q : (nq,) array [rad or m]
+    v : (nv,) array [rad/s or m/s]
+    p_cap, p_head : (m,) arrays [Pa]
+    """
+
+    q: np.ndarray
+    v: np.ndarray
+    p_cap: np.ndarray
+    p_head: np.ndarray
+
+    def vector(self, robot: "Robot", representation: str = "pressure") -> np.ndarray:
+        """State vector ``[q, v, h1, h2]`` of the given representation, shape ``(nq + nv + 2m,)``."""
+        from hydropin.representations import get_representation
+
+        rep = get_representation(representation, robot)
+        h1, h2 = rep.state_from_pressures(robot, self.q, self.p_cap, self.p_head)
+        return np.concatenate([self.q, self.v, h1, h2])
+
+
+@dataclass(frozen=True, eq=False)
+class Robot:
+    """A hydraulic robot: Pinocchio model, cylinders, fluid and joint damping. Immutable.
+
+    Attributes
+    ----------
+    name : str
+    model : pinocchio.Model
+        Kinematics and rigid-body dynamics; shared between design variants.
+    cylinders : tuple of Cylinder
+    fluid : Fluid
+    joint_damping : (nv,) array [N·m·s/rad or N·s/m]
+    q_nominal : (nq,) array
+        The nominal posture (mid-stroke for cylinders without an explicit ``mid_length``).
+    end_effector : str or None
+        Frame of external forces and end-effector outputs.
+    urdf_path : Path or None
+    package_dirs : list of str
+        Where ``package://`` meshes resolve (viewer).
+    """
+
+    name: str
+    model: Any
+    cylinders: tuple[Cylinder, ...]
+    fluid: Fluid
+    joint_damping: np.ndarray
+    q_nominal: np.ndarray
+    end_effector: str | None = None
+    urdf_path: Path | None = None
+    urdf_text: str | None = field(default=None, repr=False)
+    package_dirs: tuple[str, ...] = ()
+    source: str = ""
+
+    # ------------------------------------------------------------------ derived, cached
+    @property
+    def m(self) -> int:
+        """Number of cylinders."""
+        return len(self.cylinders)
+
+    @property
+    def nq(self) -> int:
+        return self.model.nq
+
+    @property
+    def nv(self) -> int:
+        return self.model.nv
+
+    @property
+    def nx(self) -> int:
+        """Length of a state vector ``[q, v, h1, h2]``."""
+        return self.model.nq + self.model.nv + 2 * self.m
+
+    @cached_property
+    def params(self) -> CylinderParams:
+        return CylinderParams.from_cylinders(self.cylinders)
+
+    @cached_property
+    def end_effector_id(self) -> int | None:
+        return None if self.end_effector is None else self.model.getFrameId(self.end_effector)
+
+    @property
+    def cylinder_names(self) -> list[str]:
+        return [c.name for c in self.cylinders]
+
+    def data(self):
+        """A fresh ``pinocchio.Data`` (one per thread or process)."""
+        return self.model.createData()
+
+    def cylinder_index(self, name_or_index: str | int) -> int:
+        if isinstance(name_or_index, (int, np.integer)):
+            if not 0 <= int(name_or_index) < self.m:
+                raise ModelError(f"cylinder index {name_or_index} out of range 0..{self.m - 1}.")
+            return int(name_or_index)
+        names = self.cylinder_names
+        if name_or_index not in names:
+            raise ModelError(f"robot '{self.name}' has no cylinder '{name_or_index}'; cylinders: {names}.")
+        return names.index(name_or_index)
+
+    # ------------------------------------------------------------------ variants
+    def replace_cylinder(self, which: str | int, **changes: Any) -> "Robot":
+        """A new robot with one cylinder's fields changed (mid-stroke rule re-applied).
+
+        Accepted fields: ``base_point``, ``rod_point`` (in the links' frames [m]), ``cap_area``,
+        ``head_area``, ``stroke``, ``cap_dead_volume``, ``head_dead_volume``, ``flow_coefficient``,
+        ``viscous_friction``, ``mid_length`` (None restores the nominal-posture rule).
+        """
+        i = self.cylinder_index(which)
+        specs = [_spec_of(c) for c in self.cylinders]
+        allowed = {f.name for f in dataclasses.fields(CylinderSpec)} - {"name", "base", "rod_end"}
+        spec = specs[i]
+        for key, val in changes.items():
+            if key == "base_point":
+                spec = dataclasses.replace(spec, base=AttachmentSpec(spec.base.link, _point3(val, key)))
+            elif key == "rod_point":
+                spec = dataclasses.replace(spec, rod_end=AttachmentSpec(spec.rod_end.link, _point3(val, key)))
+            elif key in allowed:
+                spec = dataclasses.replace(spec, **{key: None if val is None else float(val)})
+            else:
+                raise ModelError(f"cannot change cylinder field `{key}`; allowed: {sorted(allowed | {'base_point', 'rod_point'})}.")
+        _validate_cylinder_numbers(spec, f"robot '{self.name}'")
+        specs[i] = spec
+        return self._with_specs(specs)
+
+    def with_fluid(self, **changes: Any) -> "Robot":
+        """A new robot with fluid fields changed (e.g. ``supply_pressure``, ``valve_regularization``)."""
+        fluid = dataclasses.replace(self.fluid, **changes)
+        if fluid.supply_pressure <= fluid.tank_pressure:
+            raise ModelError(f"`supply_pressure` ({fluid.supply_pressure:g} Pa) must exceed `tank_pressure` ({fluid.tank_pressure:g} Pa).")
+        if fluid.bulk_modulus <= 0 or fluid.valve_regularization < 0:
+            raise ModelError("`bulk_modulus` must be > 0 and `valve_regularization` >= 0.")
+        return dataclasses.replace(self, fluid=fluid)
+
+    def with_nominal(self, q_nominal: Any) -> "Robot":
+        """A new robot with another nominal posture (mid-stroke lengths recomputed)."""
+        q = _vector(q_nominal, self.nq, "q_nominal")
+        return dataclasses.replace(self, q_nominal=q)._with_specs([_spec_of(c) for c in self.cylinders])
+
+    def _with_specs(self, specs: Sequence[CylinderSpec]) -> "Robot":
+        cylinders = tuple(_resolve_cylinder(self.model, s, self.q_nominal, self.source) for s in specs)
+        return dataclasses.replace(self, cylinders=cylinders)
+
+    # ------------------------------------------------------------------ states
+    def state(self, q: Any = None, v: Any = None, p_cap: Any = None, p_head: Any = None) -> State:
+        """A checked physical state; defaults: q_nominal, v = 0, rest pressures.
+
+        Raises
+        ------
+        StateError
+            Wrong shapes, non-finite values, or a piston outside its stroke at q.
+        """
+        from hydropin.kinematics import cylinder_kinematics
+
+        q = self.q_nominal.copy() if q is None else _vector(q, self.nq, "q", StateError)
+        v = np.zeros(self.nv) if v is None else _vector(v, self.nv, "v", StateError)
+        kin = cylinder_kinematics(self, self.data(), q)
+        half = 0.5 * self.params.stroke
+        bad = np.flatnonzero(np.abs(kin.x) >= half)
+        if bad.size:
+            i = int(bad[0])
+            raise StateError(
+                f"cylinder '{self.cylinders[i].name}' is outside its stroke at q = {np.round(q, 6).tolist()}: "
+                f"x = {kin.x[i]:+.4g} m, but |x| must be < L/2 = {half[i]:.4g} m. Choose a posture closer to the nominal one."
+            )
+        if p_cap is None or p_head is None:
+            rest = self.rest_state(q)
+            p_cap = rest.p_cap if p_cap is None else p_cap
+            p_head = rest.p_head if p_head is None else p_head
+        return State(q, v, _vector(p_cap, self.m, "p_cap", StateError), _vector(p_head, self.m, "p_head", StateError))
+
+    def rest_state(self, q: Any = None, *, balance: bool = True, external_force: Any = None,
+                   strict: bool = True) -> State:
+        """Gravity-balanced state at rest (physics.md §8).
+
+        Cylinder forces solve ``Gᵀ f = g(q) − J_eᵀ d`` and each cylinder's pressures are split so
+        that ``p+ + p− = ps + pt``. With ``balance=False`` the net cylinder forces are zero instead
+        (the start of the paper's Fig. 3).
+
+        Parameters
+        ----------
+        q : (nq,) array, optional
+            Posture; default ``q_nominal``.
+        balance : bool
+            Balance gravity (and ``external_force``) or start with zero cylinder force.
+        external_force : (3,) array [N], optional
+            World-frame force at the end-effector frame to balance as well.
+        strict : bool
+            Raise if the cylinders cannot balance the load exactly (fewer cylinders than loaded
+            joints); with ``False`` the least-squares forces are used.
+        """
+        from hydropin.kinematics import cylinder_kinematics, point_jacobian_frame
+
+        q = self.q_nominal.copy() if q is None else _vector(q, self.nq, "q", StateError)
+        data = self.data()
+        kin = cylinder_kinematics(self, data, q)
+        if balance:
+            load = pin.computeGeneralizedGravity(self.model, data, q).copy()
+            if external_force is not None:
+                d = _vector(external_force, 3, "external_force", StateError)
+                load -= point_jacobian_frame(self, data, q).T @ d
+            f, *_ = np.linalg.lstsq(kin.G.T, load, rcond=None)
+            resid = np.linalg.norm(kin.G.T @ f - load)
+            if strict and resid > 1e-9 * max(1.0, np.linalg.norm(load)):
+                raise StateError(
+                    f"robot '{self.name}': the cylinders cannot balance the static load at q = {np.round(q, 6).tolist()} "
+                    f"(residual torque {resid:.3g} N·m on joints without a cylinder, or a zero moment arm). "
+                    "Use rest_state(..., strict=False) for the least-squares balance, or give pressures with state()."
+                )
+        else:
+            f = np.zeros(self.m)
+        p = self.params
+        total = self.fluid.supply_pressure + self.fluid.tank_pressure
+        p_cap = (f + p.head_area * total) / (p.cap_area + p.head_area)
+        return self.state(q, None, p_cap, total - p_cap)
+
+    def __repr__(self) -> str:
+        return f"Robot({self.name!r}, nq={self.nq}, nv={self.nv}, cylinders={self.cylinder_names})"
+
+
+# --------------------------------------------------------------------------- helpers
+def _vector(value: Any, n: int, name: str, error: type = ModelError) -> np.ndarray:
+    try:
+        arr = np.asarray(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise error(f"`{name}` must be an array of {n} numbers, got {value!r}.") from None
+    if arr.shape != (n,):
+        raise error(f"`{name}` must have shape ({n},), got shape {np.shape(value)}.")
+    if not np.all(np.isfinite(arr)):
+        raise error(f"`{name}` must be finite, got {arr.tolist()}.")
+    return arr
+
+
+def _point3(value: Any, name: str) -> tuple[float, float, float]:
+    return tuple(_vector(value, 3, name))  # type: ignore[return-value]
+
+
+def _spec_of(c: Cylinder) -> CylinderSpec:
+    return CylinderSpec(
+        name=c.name, base=AttachmentSpec(c.base_link, c.base_point), rod_end=AttachmentSpec(c.rod_link, c.rod_point),
+        cap_area=c.cap_area, head_area=c.head_area, stroke=c.stroke, cap_dead_volume=c.cap_dead_volume,
+        head_dead_volume=c.head_dead_volume, flow_coefficient=c.flow_coefficient,
+        viscous_friction=c.viscous_friction, mid_length=c.mid_length if c.mid_length_given else None,
+    )
+
+
+def _validate_cylinder_numbers(s: CylinderSpec, where: str) -> None:
+    for key in ("cap_area", "head_area", "stroke", "cap_dead_volume", "head_dead_volume"):
+        val = getattr(s, key)
+        if not np.isfinite(val) or val <= 0:
+            raise AnnotationError(f"{where}: cylinder '{s.name}': `{key}` must be > 0 and finite, got {val:g}.")
+    for key in ("flow_coefficient", "viscous_friction"):
+        val = getattr(s, key)
+        if not np.isfinite(val) or val < 0:
+            raise AnnotationError(f"{where}: cylinder '{s.name}': `{key}` must be >= 0 and finite, got {val:g}.")
+    if s.head_area >= s.cap_area:
+        raise AnnotationError(
+            f"{where}: cylinder '{s.name}': `head_area` ({s.head_area:g} m²) must be smaller than `cap_area` ({s.cap_area:g} m²)."
+        )
+    if s.mid_length is not None and (not np.isfinite(s.mid_length) or s.mid_length <= 0):
+        raise AnnotationError(f"{where}: cylinder '{s.name}': `mid_length` must be > 0, got {s.mid_length:g}.")
+
+
+def _link_anchor(model, link: str, where: str) -> tuple[int, pin.SE3]:
+    """Joint id and placement (in that joint's frame) of a link's body frame."""
+    if link == "world" and not model.existFrame("world"):
+        return 0, pin.SE3.Identity()
+    if model.existFrame(link):
+        frame = model.frames[model.getFrameId(link)]
+        return int(frame.parentJoint), frame.placement
+    links = sorted({f.name for f in model.frames if f.type == pin.FrameType.BODY} | {"world"})
+    raise AnnotationError(f"{where}: unknown link '{link}'. Links of this URDF: {links}.")
+
+
+def _resolve_cylinder(model, s: CylinderSpec, q_nominal: np.ndarray, source: str) -> Cylinder:
+    where = f"{source}: cylinder '{s.name}'"
+    jb, Mb = _link_anchor(model, s.base.link, f"{where} `base`")
+    jr, Mr = _link_anchor(model, s.rod_end.link, f"{where} `rod_end`")
+    pb = Mb.act(np.asarray(s.base.xyz, dtype=float))
+    pr = Mr.act(np.asarray(s.rod_end.xyz, dtype=float))
+    if jb == jr:
+        raise AnnotationError(
+            f"{where}: base ('{s.base.link}') and rod end ('{s.rod_end.link}') are on the same rigid body, "
+            "so the cylinder can never move. Attach the ends to bodies separated by at least one joint."
+        )
+    data = model.createData()
+    pin.forwardKinematics(model, data, q_nominal)
+    length_nominal = float(np.linalg.norm(data.oMi[jr].act(pr) - data.oMi[jb].act(pb)))
+    if length_nominal < 1e-9:
+        raise AnnotationError(
+            f"{where}: zero pin-to-pin length at the nominal posture (both points coincide); move an attachment point."
+        )
+    mid = s.mid_length if s.mid_length is not None else length_nominal
+    if abs(length_nominal - mid) >= 0.5 * s.stroke:
+        raise AnnotationError(
+            f"{where}: at the nominal posture the piston is outside its stroke (x = {length_nominal - mid:+.4g} m, "
+            f"|x| must be < L/2 = {0.5 * s.stroke:.4g} m). Adjust `mid_length` or `stroke`."
+        )
+    return Cylinder(
+        name=s.name, base_link=s.base.link, base_point=tuple(s.base.xyz), rod_link=s.rod_end.link,
+        rod_point=tuple(s.rod_end.xyz), cap_area=s.cap_area, head_area=s.head_area, stroke=s.stroke,
+        cap_dead_volume=s.cap_dead_volume, head_dead_volume=s.head_dead_volume,
+        flow_coefficient=s.flow_coefficient, viscous_friction=s.viscous_friction, mid_length=float(mid),
+        mid_length_given=s.mid_length is not None, base_joint=jb, base_point_joint=tuple(map(float, pb)),
+        rod_joint=jr, rod_point_joint=tuple(map(float, pr)),
+    )
+
+
+def _check_model(model, source: str) -> None:
+    for j in range(1, model.njoints):
+        joint = model.joints[j]
+        if joint.nq != joint.nv:
+            raise ModelError(
+                f"{source}: joint '{model.names[j]}' ({joint.shortname()}) has nq={joint.nq} != nv={joint.nv}; "
+                "hydropin integrates q̇ = v and supports revolute and prismatic joints only. "
+                "Give the joint limits (type=\"revolute\") or fix it in the URDF."
+            )
+
+
+def _build(urdf_path: Path, package_dirs: Sequence[str], spec: HydraulicsSpec, name: str | None) -> Robot:
+    source = spec.source
+    text = urdf_path.read_text(encoding="utf-8")
+    try:
+        model = pin.buildModelFromXML(text)
+    except (RuntimeError, ValueError) as exc:
+        raise ModelError(f"{urdf_path}: Pinocchio could not build the model: {exc}") from None
+    _check_model(model, str(urdf_path))
+    q_nom = pin.neutral(model)
+    for joint, value in spec.nominal.items():
+        if not model.existJointName(joint):
+            raise AnnotationError(f"{source}: nominal posture names unknown joint '{joint}'; joints: {list(model.names)[1:]}.")
+        jid = model.getJointId(joint)
+        q_nom[model.idx_qs[jid]] = value
+    damping = np.full(model.nv, spec.joint_damping)
+    for joint, value in spec.damping.items():
+        if not model.existJointName(joint):
+            raise AnnotationError(f"{source}: damping names unknown joint '{joint}'; joints: {list(model.names)[1:]}.")
+        damping[model.idx_vs[model.getJointId(joint)]] = value
+    if spec.end_effector is not None and not model.existFrame(spec.end_effector):
+        frames = sorted({f.name for f in model.frames})
+        raise AnnotationError(f"{source}: unknown end_effector frame '{spec.end_effector}'; frames: {frames}.")
+    cylinders = tuple(_resolve_cylinder(model, c, q_nom, source) for c in spec.cylinders)
+    fluid = Fluid(spec.bulk_modulus, spec.supply_pressure, spec.tank_pressure, spec.bulk_modulus_slope)
+    return Robot(
+        name=name or model.name or urdf_path.stem, model=model, cylinders=cylinders, fluid=fluid,
+        joint_damping=damping, q_nominal=q_nom, end_effector=spec.end_effector, urdf_path=urdf_path,
+        urdf_text=text, package_dirs=tuple(package_dirs), source=source,
+    )
+
+
+def load_robot(robot: str | os.PathLike, annotations: str | os.PathLike | None = None, *,
+               package_dirs: Sequence[str] = ()) -> Robot:
+    """Load a hydraulic robot.
+
+    Parameters
+    ----------
+    robot : str or path
+        A bundled robot name (see ``hydropin robots``), a URDF file with ``<hydro:hydraulics>``
+        annotations, or a sidecar ``*.hydro.toml`` that names its URDF.
+    annotations : str or path, optional
+        A sidecar TOML for a URDF that carries no (or other) annotations; it wins over the URDF's.
+    package_dirs : sequence of str
+        Extra folders for ``package://`` mesh lookup (viewer only).
+
+    Returns
+    -------
+    Robot
+
+    Raises
+    ------
+    RobotNotFoundError, AnnotationError, ModelError
+    """
+    path = Path(robot)
+    name: str | None = None
+    if not path.exists():
+        bundled = bundled_robots()
+        key = str(robot)
+        if key not in bundled:
+            raise RobotNotFoundError(
+                f"no robot '{robot}': not a file, and not a bundled robot ({sorted(bundled)}). "
+                "Pass a URDF path or one of the bundled names."
+            )
+        path, name = bundled[key], key
+    sidecar: HydraulicsSpec | None = read_sidecar(annotations) if annotations is not None else None
+    if path.name.endswith(".toml"):
+        if sidecar is not None:
+            raise AnnotationError(f"{path} is already an annotation file; pass it alone, or a URDF with annotations=.")
+        sidecar = read_sidecar(path)
+        if sidecar.urdf is None:
+            raise AnnotationError(f"{path}: a sidecar loaded on its own needs `urdf = \"...\"` naming the URDF it annotates.")
+        urdf_path, dirs = _resolve_urdf_reference(sidecar.urdf, path.parent)
+        if name is None and path.name.endswith(".hydro.toml"):
+            name = path.name[: -len(".hydro.toml")]
+    else:
+        urdf_path, dirs = path.resolve(), [str(path.resolve().parent)]
+    if not urdf_path.is_file():
+        raise RobotNotFoundError(f"URDF {urdf_path} does not exist.")
+    try:
+        text = urdf_path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise RobotNotFoundError(f"URDF {urdf_path} cannot be read: {exc}.") from None
+    inline = read_urdf_annotations(text, str(urdf_path))
+    spec = sidecar if sidecar is not None else inline
+    if spec is None:
+        raise AnnotationError(
+            f"{urdf_path}: no hydraulic annotations. Add a <hydro:hydraulics> element (docs/annotations.md) "
+            "or pass annotations='robot.hydro.toml'."
+        )
+    return _build(urdf_path, list(dirs) + list(package_dirs), spec, name)

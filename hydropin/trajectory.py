@@ -1,0 +1,280 @@
+"""The result of a simulation: time-major arrays, derived quantities, portable save/load.
+
+:func:`trajectory_from_states` turns raw states of any representation (from any engine) into a
+:class:`Trajectory` by re-evaluating the reference RHS at every sample, so every engine reports
+the same derived quantities. Files are ``.npz`` without pickle: numeric arrays plus one JSON
+string of metadata; writes go to a temporary file that replaces the target atomically.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+
+from hydropin import hydraulics
+from hydropin.errors import TrajectoryFileError
+
+FORMAT = "hydropin-trajectory/1"
+
+# name -> description (unit); every array is time-major, first axis N samples.
+ARRAYS = {
+    "t": "time (N,) [s]",
+    "q": "joint positions (N, nq) [rad or m]",
+    "v": "joint velocities (N, nv) [rad/s or m/s]",
+    "p_cap": "cap (+) chamber pressures (N, m) [Pa]",
+    "p_head": "head (−) chamber pressures (N, m) [Pa]",
+    "casimir_cap": "C+ = p+ + b ln(V+/V+(0)) (N, m) [Pa]",
+    "casimir_head": "C− = p− + b ln(V−/V−(0)) (N, m) [Pa]",
+    "x": "piston displacement from mid-stroke (N, m) [m]",
+    "xdot": "piston velocity (N, m) [m/s]",
+    "u": "valve spool input (N, m) [m]",
+    "flow_cap": "flow into the cap chamber (N, m) [m³/s]",
+    "flow_head": "flow out of the head chamber (N, m) [m³/s]",
+    "force": "cylinder force, rod pushed out positive (N, m) [N]",
+    "tau": "joint torque from cylinders, damping and external force (N, nv) [N·m or N]",
+    "ee_position": "end-effector position, world (N, 3) [m]; (N, 0) without end effector",
+    "ee_force": "endpoint force of the cylinders pinv(J_eᵀ) Gᵀ f, world (N, 3) [N]; (N, 0) without end effector",
+    "external_force": "applied world force at the end effector (N, 3) [N]",
+    "energy": "total energy H = T + U_g + Σ V e(p) (N,) [J]",
+    "power_damping": "−vᵀ D v (N,) [W]",
+    "power_friction": "−Σ c_f ẋ² (N,) [W]",
+    "power_external": "vᵀ J_eᵀ d (N,) [W]",
+    "power_hydraulic": "Σ b(e^{p+/b}−1) Q+ − b(e^{p−/b}−1) Q− (N,) [W]",
+    "states": "raw state vectors of the simulation's representation (N, nx)",
+}
+
+
+@dataclass
+class Trajectory:
+    """A simulated trajectory; all arrays time-major (see :data:`ARRAYS` for shapes and units).
+
+    Attributes
+    ----------
+    robot_name : str
+    representation : str
+    cylinder_names, joint_names : list of str
+    stats : dict
+        ``rhs_count``, ``steps``, ``wall_time`` [s], ``method``, ``engine``, ``rtol``, ``atol``, …
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    v: np.ndarray
+    p_cap: np.ndarray
+    p_head: np.ndarray
+    casimir_cap: np.ndarray
+    casimir_head: np.ndarray
+    x: np.ndarray
+    xdot: np.ndarray
+    u: np.ndarray
+    flow_cap: np.ndarray
+    flow_head: np.ndarray
+    force: np.ndarray
+    tau: np.ndarray
+    ee_position: np.ndarray
+    ee_force: np.ndarray
+    external_force: np.ndarray
+    energy: np.ndarray
+    power_damping: np.ndarray
+    power_friction: np.ndarray
+    power_external: np.ndarray
+    power_hydraulic: np.ndarray
+    states: np.ndarray
+    robot_name: str = ""
+    representation: str = "pressure"
+    cylinder_names: list[str] = field(default_factory=list)
+    joint_names: list[str] = field(default_factory=list)
+    robot_fingerprint: str = ""
+    stats: dict[str, Any] = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return int(self.t.shape[0])
+
+    @property
+    def power(self) -> dict[str, np.ndarray]:
+        """The power terms of dH/dt (physics.md §5) [W]."""
+        return {"damping": self.power_damping, "friction": self.power_friction,
+                "external": self.power_external, "hydraulic": self.power_hydraulic}
+
+    @property
+    def total_power(self) -> np.ndarray:
+        """Sum of the power terms, equal to dH/dt (N,) [W]."""
+        return self.power_damping + self.power_friction + self.power_external + self.power_hydraulic
+
+    def __repr__(self) -> str:
+        span = f"{self.t[0]:.4g}..{self.t[-1]:.4g} s" if len(self) else "empty"
+        return f"Trajectory({self.robot_name!r}, {self.representation}, N={len(self)}, t={span})"
+
+    # ------------------------------------------------------------------ files
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write an ``.npz`` (no pickle) atomically: an interrupted save leaves the old file intact."""
+        path = Path(path)
+        if path.suffix != ".npz":
+            path = path.with_suffix(path.suffix + ".npz") if path.suffix else path.with_suffix(".npz")
+        meta = {"format": FORMAT, "robot_name": self.robot_name, "representation": self.representation,
+                "cylinder_names": self.cylinder_names, "joint_names": self.joint_names,
+                "robot_fingerprint": self.robot_fingerprint, "stats": _jsonable(self.stats)}
+        arrays = {name: np.asarray(getattr(self, name)) for name in ARRAYS}
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+        try:
+            with os.fdopen(fd, "wb") as fh:
+                np.savez_compressed(fh, meta=np.array(json.dumps(meta)), **arrays)
+                fh.flush()
+                os.fsync(fh.fileno())
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+        return path
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> "Trajectory":
+        """Read a file written by :meth:`save`.
+
+        Raises
+        ------
+        TrajectoryFileError
+            Missing, corrupt, of another format, or with inconsistent array shapes.
+        """
+        path = Path(path)
+        if not path.is_file():
+            raise TrajectoryFileError(f"trajectory file {path} does not exist.")
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                contents = {k: z[k] for k in z.files}
+        except Exception as exc:  # zipfile, OSError, ValueError (pickled object arrays) …
+            raise TrajectoryFileError(
+                f"trajectory file {path} is not a readable hydropin .npz ({type(exc).__name__}: {exc}). "
+                "Re-run the simulation and save it again."
+            ) from None
+        try:
+            meta = json.loads(str(contents.pop("meta")))
+        except (KeyError, ValueError):
+            raise TrajectoryFileError(f"trajectory file {path} has no valid `meta` entry; it was not written by hydropin.") from None
+        if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+            raise TrajectoryFileError(f"trajectory file {path}: format {meta.get('format') if isinstance(meta, dict) else meta!r} is not {FORMAT!r}.")
+        missing = sorted(set(ARRAYS) - set(contents))
+        if missing:
+            raise TrajectoryFileError(f"trajectory file {path} lacks arrays {missing}; it is truncated or from another tool.")
+        n = contents["t"].shape[0] if contents["t"].ndim == 1 else -1
+        bad = [k for k, a in contents.items() if k in ARRAYS and (a.ndim == 0 or a.shape[0] != n)]
+        if n < 0 or bad:
+            raise TrajectoryFileError(f"trajectory file {path}: arrays {bad or ['t']} do not share the time axis of `t`.")
+        return cls(**{k: contents[k] for k in ARRAYS}, robot_name=meta.get("robot_name", ""),
+                   representation=meta.get("representation", ""), cylinder_names=list(meta.get("cylinder_names", [])),
+                   joint_names=list(meta.get("joint_names", [])), robot_fingerprint=meta.get("robot_fingerprint", ""),
+                   stats=dict(meta.get("stats", {})))
+
+    # ------------------------------------------------------------------ plots
+    def plot(self, path: str | os.PathLike | None = None, *, title: str | None = None):
+        """The paper's Fig. 3 panels: q, p+ and p− over time. Returns the matplotlib figure."""
+        from hydropin.plotting import plot_trajectory
+
+        return plot_trajectory(self, path, title=title)
+
+
+def _jsonable(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, (np.floating,)):
+        return float(obj)
+    if obj is None or isinstance(obj, (str, int, float, bool)):
+        return obj
+    return repr(obj)
+
+
+def robot_fingerprint(robot) -> str:
+    """A short hash of the robot's kinematic structure and cylinders (to match files to robots)."""
+    import hashlib
+
+    model = robot.model
+    parts = [robot.name, str(model.nq), str(model.nv), ",".join(model.names), ",".join(robot.cylinder_names)]
+    return hashlib.sha256("|".join(parts).encode()).hexdigest()[:16]
+
+
+def trajectory_from_states(robot, t: np.ndarray, states: np.ndarray, *, representation: str = "pressure",
+                           inputs=None, stats: dict | None = None, external_force=None,
+                           casimir_reference: str = "mid") -> Trajectory:
+    """Build a :class:`Trajectory` from raw states of any representation.
+
+    Parameters
+    ----------
+    robot : Robot
+    t : (N,) array [s]
+    states : (N, nx) array
+        State vectors ``[q, v, h1, h2]`` of ``representation``.
+    inputs : Input, optional
+        The valve input used (re-evaluated at the samples); None for closed valves.
+    stats : dict, optional
+        Integrator statistics to keep.
+    external_force : None, (3,) array or callable d(t)
+    """
+    from hydropin.engines.reference import ReferenceRHS
+    from hydropin.inputs import as_input
+    from hydropin.kinematics import frame_position
+
+    t = np.asarray(t, dtype=float)
+    states = np.asarray(states, dtype=float)
+    n, m, nq, nv = t.shape[0], robot.m, robot.nq, robot.nv
+    rhs = ReferenceRHS(robot, representation, as_input(inputs, m), external_force, casimir_reference)
+    b = robot.fluid.bulk_modulus
+    vr_cap, vr_head = hydraulics.reference_volumes(robot.params)
+    out = {k: np.empty((n, m)) for k in ("p_cap", "p_head", "casimir_cap", "casimir_head", "x", "xdot", "u",
+                                         "flow_cap", "flow_head", "force")}
+    ne = 3 if robot.end_effector_id is not None else 0
+    tau, ee_pos, ee_force = np.empty((n, nv)), np.empty((n, ne)), np.empty((n, ne))
+    ext = np.zeros((n, 3))
+    energy, p_damp, p_fric, p_ext, p_hyd = (np.empty(n) for _ in range(5))
+    model, data = robot.model, rhs.data
+    for i in range(n):
+        ev = rhs.evaluate(t[i], states[i])
+        q, v = states[i, :nq], states[i, nq:nq + nv]
+        kin = ev.kin
+        vals = {"p_cap": ev.p_cap, "p_head": ev.p_head, "x": kin.x, "xdot": kin.xdot, "u": ev.u,
+                "flow_cap": ev.q_cap, "flow_head": ev.q_head, "force": ev.force,
+                "casimir_cap": ev.p_cap + b * np.log(ev.v_cap / vr_cap),
+                "casimir_head": ev.p_head + b * np.log(ev.v_head / vr_head)}
+        for k, val in vals.items():
+            out[k][i] = val
+        tau[i] = ev.tau
+        ext[i] = ev.external_force
+        kinetic = pin.computeKineticEnergy(model, data, q, v)
+        potential = pin.computePotentialEnergy(model, data, q)
+        fluid = np.sum(ev.v_cap * hydraulics.oil_energy_density(ev.p_cap, b)
+                       + ev.v_head * hydraulics.oil_energy_density(ev.p_head, b))
+        energy[i] = kinetic + potential + fluid
+        p_damp[i] = -v @ (robot.joint_damping * v)
+        p_fric[i] = -np.sum(robot.params.viscous_friction * kin.xdot ** 2)
+        p_hyd[i] = np.sum(hydraulics.enthalpy_factor(ev.p_cap, b) * ev.q_cap
+                          - hydraulics.enthalpy_factor(ev.p_head, b) * ev.q_head)
+        if ne:
+            from hydropin.kinematics import point_jacobian_frame
+
+            Je = ev.ee_jacobian if ev.ee_jacobian is not None else point_jacobian_frame(robot, data, q)
+            pin.forwardKinematics(model, data, q)
+            ee_pos[i] = frame_position(robot, data, robot.end_effector_id)
+            ee_force[i] = np.linalg.lstsq(Je.T, kin.G.T @ ev.force, rcond=None)[0]
+            p_ext[i] = v @ (Je.T @ ev.external_force)
+        else:
+            p_ext[i] = 0.0
+    return Trajectory(
+        t=t, q=states[:, :nq].copy(), v=states[:, nq:nq + nv].copy(), tau=tau, ee_position=ee_pos,
+        ee_force=ee_force, external_force=ext, energy=energy, power_damping=p_damp, power_friction=p_fric,
+        power_external=p_ext, power_hydraulic=p_hyd, states=states.copy(), robot_name=robot.name,
+        representation=rhs.rep.name, cylinder_names=robot.cylinder_names, joint_names=list(model.names)[1:],
+        robot_fingerprint=robot_fingerprint(robot), stats=dict(stats or {}), **out,
+    )
