@@ -44,7 +44,8 @@ def _point(model, data, joint: int, point: np.ndarray, nv: int) -> tuple[np.ndar
         return point.copy(), np.zeros((3, nv))
     oMi = data.oMi[joint]
     offset = oMi.rotation @ point
-    J = pin.getJointJacobian(model, data, joint, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+    # reshape: for nv = 1 the binding returns a (6,) vector instead of (6, 1)
+    J = np.asarray(pin.getJointJacobian(model, data, joint, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)).reshape(6, nv)
     # v_point = v_origin + ω × (R p) = v_origin − [R p]× ω
     return oMi.translation + offset, J[:3] - _skew(offset) @ J[3:]
 
@@ -103,7 +104,7 @@ def point_jacobian_frame(robot, data, q: np.ndarray, frame: str | None = None) -
 
         raise ModelError(f"robot '{robot.name}' has no end_effector; set `end_effector` in its annotations.")
     J = pin.computeFrameJacobian(robot.model, data, q, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
-    return J[:3].copy()
+    return np.asarray(J).reshape(6, robot.model.nv)[:3].copy()
 
 
 def frame_position(robot, data, frame_id: int) -> np.ndarray:
