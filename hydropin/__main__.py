@@ -1,0 +1,5 @@
+import sys
+
+from hydropin.cli import main
+
+sys.exit(main())

@@ -1,0 +1,119 @@
+"""The command line: ``hydropin robots | simulate | paper | replay | optimize | sweep``.
+
+Every hydropin error is printed as one line (no traceback) with exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Sequence
+
+from hydropin.errors import HydropinError
+
+
+def _cmd_robots(args) -> int:
+    import hydropin as hp
+
+    rows = []
+    for name, path in hp.bundled_robots().items():
+        try:
+            r = hp.load_robot(name)
+            rows.append((name, str(r.nq), str(r.m), ", ".join(r.cylinder_names), path.name))
+        except HydropinError as exc:
+            rows.append((name, "-", "-", f"unavailable: {exc}", path.name))
+    head = ("robot", "nq", "m", "cylinders", "file")
+    widths = [max(len(r[i]) for r in rows + [head]) for i in range(5)]
+    for row in [head] + rows:
+        print("  ".join(c.ljust(w) for c, w in zip(row, widths)).rstrip())
+    return 0
+
+
+def _cmd_simulate(args) -> int:
+    import numpy as np
+
+    import hydropin as hp
+    from hydropin.inputs import parse_spec
+
+    robot = hp.load_robot(args.robot, annotations=args.annotations)
+    inp = parse_spec(args.input) if args.input else None
+    x0 = robot.rest_state(strict=False)
+    t_eval = np.linspace(0.0, args.duration, args.samples) if args.samples else None
+    traj = hp.simulate(robot, x0, args.duration, inp, representation=args.representation, method=args.method,
+                       rtol=args.rtol, dt=args.dt, t_eval=t_eval, engine=args.engine,
+                       progress=None if not args.quiet else False)
+    s = traj.stats
+    print(f"{robot.name}: {args.duration:g} s, {args.representation}, {args.method}: {len(traj)} samples, "
+          f"{s.get('rhs_count')} RHS evaluations, {s.get('wall_time', 0):.3f} s wall")
+    print("final q [rad]:", np.array2string(traj.q[-1], precision=6))
+    if args.out:
+        print("saved", traj.save(args.out))
+    if args.plot:
+        traj.plot(args.plot)
+        print("plot", args.plot)
+    return 0
+
+
+def _cmd_paper(args) -> int:
+    from hydropin.paper import run_paper
+
+    report = run_paper(args.out, quick=args.quick, engine=args.engine, method=args.method, rtol=args.rtol,
+                       plots=not args.no_plots, quiet=args.quiet)
+    print(f"report written to {report}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from hydropin.integrators import FIXED_STEP_METHODS, SCIPY_METHODS
+    from hydropin.representations import REPRESENTATIONS
+
+    parser = argparse.ArgumentParser(prog="hydropin", description="Hydraulic robots on Pinocchio.")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("robots", help="list the bundled robots")
+    p.set_defaults(func=_cmd_robots)
+
+    p = sub.add_parser("simulate", help="simulate a robot from its gravity-balanced rest state")
+    p.add_argument("robot", help="bundled robot name, URDF or sidecar .hydro.toml")
+    p.add_argument("--annotations", help="sidecar TOML for a URDF without annotations")
+    p.add_argument("--representation", default="pressure", choices=sorted(REPRESENTATIONS))
+    p.add_argument("--input", help="sine:AMP,FREQ | step:AMP | zero | file.csv (t,u1,...)")
+    p.add_argument("--duration", type=float, default=1.0, help="[s]")
+    p.add_argument("--method", default="RK45", choices=SCIPY_METHODS + FIXED_STEP_METHODS)
+    p.add_argument("--rtol", type=float, default=1e-7)
+    p.add_argument("--dt", type=float, help="step of RK4/ABM4 [s] (default 1e-5)")
+    p.add_argument("--samples", type=int, default=1001, help="output samples (0: every solver step)")
+    p.add_argument("--engine", default="reference", choices=["reference", "compiled"])
+    p.add_argument("--out", help="save the trajectory (.npz)")
+    p.add_argument("--plot", help="write the q / p+ / p− figure (PNG)")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=_cmd_simulate)
+
+    p = sub.add_parser("paper", help="the paper's experiments on paper_2dof, with a report")
+    p.add_argument("--out", default="hydropin-paper", help="output folder")
+    p.add_argument("--quick", action="store_true", help="short runs (smoke test)")
+    p.add_argument("--engine", default="reference", choices=["reference", "compiled"])
+    p.add_argument("--method", default="RK45")
+    p.add_argument("--rtol", type=float, default=1e-7)
+    p.add_argument("--no-plots", action="store_true")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=_cmd_paper)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except HydropinError as exc:
+        print(f"hydropin: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("hydropin: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
