@@ -25,7 +25,7 @@ FORMAT_VERSION = 1
 
 _ROBOT_KEYS = {
     "version", "urdf", "bulk_modulus", "bulk_modulus_slope", "supply_pressure", "tank_pressure",
-    "joint_damping", "end_effector", "nominal", "damping", "cylinder",
+    "joint_damping", "end_effector", "nominal", "damping", "cylinder", "valve_regularization",
 }
 _CYLINDER_NUMBERS = {
     # name: (required, strictly positive, allow zero)
@@ -81,6 +81,7 @@ class HydraulicsSpec:
     damping: dict[str, float] = field(default_factory=dict)
     cylinders: tuple[CylinderSpec, ...] = ()
     urdf: str | None = None
+    valve_regularization: float = 0.0
 
 
 def _number(value: Any, where: str, key: str) -> float:
@@ -180,13 +181,16 @@ def spec_from_mapping(raw: dict[str, Any], source: str) -> HydraulicsSpec:
     dupes = sorted({n for n in names if names.count(n) > 1})
     if dupes:
         raise AnnotationError(f"{source}: cylinder names must be unique; repeated: {dupes}.")
+    reg = _number(raw.get("valve_regularization", 0.0), source, "valve_regularization")
+    if reg < 0:
+        raise AnnotationError(f"{source}: `valve_regularization` must be >= 0 Pa, got {reg:g}.")
     urdf = raw.get("urdf")
     if urdf is not None and not isinstance(urdf, str):
         raise AnnotationError(f"{source}: `urdf` must be a path string, got {urdf!r}.")
     return HydraulicsSpec(
         source=source, bulk_modulus=b, supply_pressure=ps, tank_pressure=pt, bulk_modulus_slope=slope,
         joint_damping=damping, end_effector=ee, nominal=nominal, damping=per_joint,
-        cylinders=cylinders, urdf=urdf,
+        cylinders=cylinders, urdf=urdf, valve_regularization=reg,
     )
 
 

@@ -517,7 +517,8 @@ def _build(urdf_path: Path, package_dirs: Sequence[str], spec: HydraulicsSpec, n
         frames = sorted({f.name for f in model.frames})
         raise AnnotationError(f"{source}: unknown end_effector frame '{spec.end_effector}'; frames: {frames}.")
     cylinders = tuple(_resolve_cylinder(model, c, q_nom, source) for c in spec.cylinders)
-    fluid = Fluid(spec.bulk_modulus, spec.supply_pressure, spec.tank_pressure, spec.bulk_modulus_slope)
+    fluid = Fluid(spec.bulk_modulus, spec.supply_pressure, spec.tank_pressure, spec.bulk_modulus_slope,
+                  spec.valve_regularization)
     return Robot(
         name=name or model.name or urdf_path.stem, model=model, cylinders=cylinders, fluid=fluid,
         joint_damping=damping, q_nominal=q_nom, end_effector=spec.end_effector, urdf_path=urdf_path,
