@@ -1,0 +1,99 @@
+"""Shared fixtures: the bundled reference robots and a seeded random generator.
+
+Robots are loaded once per session (a :class:`hydropin.Robot` is immutable); every test that
+draws random numbers takes the ``rng`` fixture, a fresh ``numpy.random.Generator`` with a fixed
+seed, so a failure reproduces exactly.
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+
+import numpy as np
+import pytest
+
+import hydropin as hp
+
+SEED = 20260613
+
+#: bundled robots defined by URDFs in the repository
+LOCAL_ROBOTS = ("arm_1dof", "paper_2dof", "excavator_3dof")
+#: bundled sidecars for example-robot-data URDFs
+ERD_ROBOTS = ("hyq", "ur5")
+
+
+def _have_erd() -> bool:
+    # The wheel installs data only (no importable module): ask for the distribution.
+    try:
+        importlib.metadata.distribution("example-robot-data")
+    except importlib.metadata.PackageNotFoundError:
+        return False
+    return True
+
+
+HAVE_ERD = _have_erd()
+
+
+def erd_param(name: str):
+    """A pytest param for an example-robot-data robot, skipped when the package is missing."""
+    return pytest.param(name, marks=pytest.mark.skipif(not HAVE_ERD, reason="example-robot-data not installed"))
+
+
+ALL_ROBOTS = [*LOCAL_ROBOTS, *(erd_param(n) for n in ERD_ROBOTS)]
+REPRESENTATIONS = ("pressure", "casimir", "reduced")
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    """A seeded generator (fresh per test, so tests do not depend on their order)."""
+    return np.random.default_rng(SEED)
+
+
+_CACHE: dict[str, hp.Robot] = {}
+
+
+def robot_by_name(name: str) -> hp.Robot:
+    """Load a bundled robot once per session."""
+    if name not in _CACHE:
+        _CACHE[name] = hp.load_robot(name)
+    return _CACHE[name]
+
+
+@pytest.fixture(scope="session")
+def arm() -> hp.Robot:
+    return robot_by_name("arm_1dof")
+
+
+@pytest.fixture(scope="session")
+def paper() -> hp.Robot:
+    return robot_by_name("paper_2dof")
+
+
+@pytest.fixture(scope="session")
+def excavator() -> hp.Robot:
+    return robot_by_name("excavator_3dof")
+
+
+@pytest.fixture(scope="session")
+def hyq() -> hp.Robot:
+    if not HAVE_ERD:
+        pytest.skip("example-robot-data not installed")
+    return robot_by_name("hyq")
+
+
+def random_posture(robot: hp.Robot, rng: np.random.Generator, spread: float = 0.15,
+                   margin: float = 0.8) -> np.ndarray:
+    """A random q near the nominal posture with every piston inside ``margin`` × L/2.
+
+    Rejection sampling; ``spread`` [rad] is the std of the joint offsets.
+    """
+    from hydropin.kinematics import cylinder_lengths
+
+    half = 0.5 * robot.params.stroke
+    data = robot.data()
+    for _ in range(1000):
+        q = robot.q_nominal + spread * rng.standard_normal(robot.nq)
+        x = cylinder_lengths(robot, data, q) - robot.params.mid_length
+        if np.all(np.abs(x) < margin * half):
+            return q
+    raise RuntimeError(f"no posture inside the stroke found for {robot.name}")
