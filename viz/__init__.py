@@ -1,0 +1,172 @@
+"""Visualisation: replay a Trajectory on its robot with meshcat (recorded HTML, still drawings, live).
+
+The last step of the data flow (``viz/`` imports hydropin, never the reverse). meshcat is an
+optional dependency (``pip install hydropin[viz]``, pinned to 0.3.2) and is imported only when a
+function here is called, never when ``hydropin.viz`` is imported.
+
+* :func:`record` -- one self-contained HTML file replaying a trajectory (no server to record or view).
+* :func:`draw` -- a still drawing of a robot (or an optimised design) at a configuration.
+* :func:`serve` -- a live meshcat server bound to 127.0.0.1 (context manager, stops on exit).
+
+Drawing conventions (see :mod:`hydropin.viz.scene`): links from the URDF's visual geometry;
+every cylinder as a barrel (base end cap, cap chamber, piston, head chamber, gland) and a rod between
+its two pins, the piston following ``x(t)``; chambers coloured by pressure with the *plasma* map from
+tank (dark blue) to supply pressure (yellow), :mod:`hydropin.viz.colormap`.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from .colormap import rgb_from_pressure
+from .errors import ViewerServerError, VizError
+
+__all__ = ["record", "draw", "serve", "write_replays", "rgb_from_pressure", "VizError", "ViewerServerError"]
+
+
+def _need_meshcat():
+    try:
+        import meshcat  # noqa: F401
+    except ImportError as exc:
+        raise VizError(
+            "hydropin.viz needs meshcat: `pip install hydropin[viz]` (meshcat==0.3.2)"
+        ) from exc
+    import meshcat as _m
+
+    version = getattr(_m, "__version__", None)
+    if version is None:
+        import importlib.metadata as md
+
+        version = md.version("meshcat")
+    if version != "0.3.2":
+        raise VizError(
+            f"hydropin.viz records through meshcat internals tested with meshcat 0.3.2, found {version}; "
+            "fix: `pip install meshcat==0.3.2`"
+        )
+
+
+def record(robot, traj, path, fps: float = 30.0, speed: float = 1.0, *, forces: bool = False,
+           loop: bool = True, title: str | None = None, visual_model=None, package_dirs=None) -> Path:
+    """Record a trajectory replay as one self-contained HTML file.
+
+    Parameters
+    ----------
+    robot : hydropin.Robot
+        The robot the trajectory was simulated with (``traj.robot_name`` must equal ``robot.name``).
+    traj : hydropin.Trajectory
+        Uses ``t`` (N,) [s], ``q`` (N, nq), ``x`` (N, m) [m], ``p_cap``, ``p_head`` (N, m) [Pa] and,
+        with ``forces=True``, ``force`` (N, m) [N].
+    path : str or Path
+        Output ``.html`` file (folders are created).
+    fps : float
+        Frames per second of the replay (playback time).
+    speed : float
+        Playback speed: 1 = real time, 0.1 = ten times slower (frame k shows t0 + k speed / fps).
+    forces : bool
+        Draw cylinder force arrows.
+    loop : bool
+        Loop the animation in the viewer.
+    title : str, optional
+        Page title.
+    visual_model : pin.GeometryModel, optional
+        Visual geometry to draw instead of the URDF's.
+    package_dirs : list of str, optional
+        Extra folders for ``package://`` meshes (``HYDROPIN_PACKAGE_DIRS`` works too).
+
+    Returns
+    -------
+    Path
+        The written file. The page exposes ``viewer`` (meshcat), ``window.hydropin_ready`` and
+        ``window.hydropin_info`` (robot, frames, duration, cylinder scene paths).
+
+    Raises
+    ------
+    VizError
+        Trajectory of another robot, empty trajectory, wrong shapes, missing mesh, bad fps/speed.
+    """
+    _need_meshcat()
+    from . import recorder, scene
+
+    view = scene.robot_view(robot, visual_model=visual_model, package_dirs=package_dirs)
+    frames = scene.sample_frames(view, traj, fps=fps, speed=speed)
+    vis = recorder.recording_visualizer()
+    info = scene.build_scene(vis, view, frames, forces=forces, loop=loop)
+    return recorder.write_html(vis.window, path, info, title=title)
+
+
+def draw(robot, q=None, path=None, *, viewer=None, title: str | None = None, visual_model=None,
+         package_dirs=None):
+    """Still drawing of a robot (or a design: pass ``robot.with_design(...)``) at configuration ``q``.
+
+    Parameters
+    ----------
+    robot : hydropin.Robot
+    q : (nq,) array [rad or m], optional
+        Configuration; default ``robot.q_nominal`` (mid-stroke posture).
+    path : str or Path, optional
+        Write a self-contained HTML file there.
+    viewer : meshcat.Visualizer or LiveViewer, optional
+        Draw into this (live) viewer instead.
+
+    Returns
+    -------
+    Path, or str
+        The written path; the HTML text when neither ``path`` nor ``viewer`` is given; with
+        ``viewer``, the scene info.
+    """
+    _need_meshcat()
+    from . import recorder, scene
+
+    view = scene.robot_view(robot, visual_model=visual_model, package_dirs=package_dirs)
+    frames = scene.still_frames(view, q)
+    if viewer is not None:
+        vis = getattr(viewer, "visualizer", viewer)
+        return scene.build_scene(vis, view, frames)
+    vis = recorder.recording_visualizer()
+    info = scene.build_scene(vis, view, frames)
+    if path is not None:
+        return recorder.write_html(vis.window, path, info, title=title)
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as d:
+        p = recorder.write_html(vis.window, Path(d) / "still.html", info, title=title)
+        return p.read_text(encoding="utf-8")
+
+
+def serve(*, port: int | None = None, quiet: bool = False):
+    """Start a live meshcat server bound to 127.0.0.1 only; use as a context manager.
+
+    Example
+    -------
+    >>> with hp.viz.serve() as live:            # doctest: +SKIP
+    ...     live.replay(robot, traj)
+    ...     print(live.url); live.wait()        # until Ctrl-C / SIGTERM
+
+    The server runs in a thread of this process (tornado + zmq, meshcat 0.3.2's bridge with its web
+    port bound to loopback), so it cannot outlive the process; leaving the ``with`` block stops it.
+    """
+    _need_meshcat()
+    from .server import LiveViewer
+
+    return LiveViewer(port=port, quiet=quiet)
+
+
+def write_replays(runs, out_dir, *, fps: float = 30.0, speed: float = 1.0, forces: bool = False) -> list[Path]:
+    """Write one replay HTML per run (the hook of ``hydropin paper``).
+
+    Parameters
+    ----------
+    runs : mapping name -> (robot, traj)
+        E.g. ``{"fig3_gravity": (robot, traj), ...}``; names become file names ``<name>.html``.
+    out_dir : str or Path
+
+    Returns
+    -------
+    list of Path
+    """
+    out = Path(out_dir)
+    paths = []
+    for name, (robot, traj) in dict(runs).items():
+        safe = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in str(name))
+        paths.append(record(robot, traj, out / f"{safe}.html", fps=fps, speed=speed, forces=forces,
+                            title=f"hydropin replay: {name}"))
+    return paths

@@ -1,0 +1,179 @@
+"""Headless recording: meshcat commands captured into a scene tree -> one self-contained HTML file.
+
+Part of the visualisation step. No server, no browser and no network are needed to record or to
+view the result: the HTML embeds meshcat's viewer (``main.min.js``) and every drawing command as
+base64 msgpack, which a small script replays synchronously, in order (objects first, animation
+last), before it sets ``window.hydropin_ready = true``.
+
+This uses meshcat internals (``meshcat.servers.tree``, the lowered command format and
+``viewer/dist/main.min.js``): meshcat is pinned to 0.3.2 in ``pyproject.toml`` and the browser tests
+(``tests/test_viz_browser.py``) check the result in headless Chromium.
+"""
+from __future__ import annotations
+
+import base64
+import html as _html
+import json
+from pathlib import Path
+
+import umsgpack
+from meshcat.servers.tree import SceneTree, find_node, walk
+
+from .colormap import css_gradient
+from .errors import VizError
+
+SUPPORTED_MESHCAT = "0.3.2"
+
+
+def _viewer_js() -> str:
+    import meshcat
+
+    p = Path(meshcat.__file__).resolve().parent / "viewer" / "dist" / "main.min.js"
+    if not p.is_file():
+        raise VizError(f"meshcat's viewer script is missing at {p}; fix: `pip install --force-reinstall meshcat=={SUPPORTED_MESHCAT}`")
+    return p.read_text(encoding="utf-8")
+
+
+class RecordingWindow:
+    """Stand-in for ``meshcat.visualizer.ViewerWindow`` that keeps commands instead of sending them.
+
+    It applies the same scene-tree rules as meshcat's server (``set_object`` replaces an object and
+    its properties, ``delete`` removes a subtree), so the recorded file shows what a live viewer
+    would. Animations are kept apart and emitted last: meshcat binds animation tracks to the objects
+    that exist when the animation arrives.
+    """
+
+    def __init__(self):
+        self.tree = SceneTree()
+        self.animations: list[bytes] = []
+        self.web_url = None
+
+    def send(self, command) -> None:
+        data = command.lower()
+        kind = data["type"]
+        blob = umsgpack.packb(data)
+        path = [p for p in data.get("path", "").split("/") if p]
+        if kind == "set_animation":
+            self.animations = [blob]
+            return
+        node = find_node(self.tree, path)
+        if kind == "set_transform":
+            node.transform = blob
+        elif kind == "set_object":
+            node.object = blob
+            node.properties = []
+        elif kind == "set_property":
+            node.properties.append(blob)
+        elif kind == "delete":
+            if path:
+                parent = find_node(self.tree, path[:-1])
+                parent.pop(path[-1], None)
+            else:
+                self.tree = SceneTree()
+        else:
+            raise VizError(f"recording: meshcat command '{kind}' cannot be recorded")
+
+    def commands(self) -> list[bytes]:
+        """Recorded commands in replay order (tree order, animation last)."""
+        out = []
+        for node in walk(self.tree):
+            if node.object is not None:
+                out.append(node.object)
+            out.extend(node.properties)
+            if node.transform is not None:
+                out.append(node.transform)
+        return out + self.animations
+
+
+def recording_visualizer():
+    """A ``meshcat.Visualizer`` that records into a :class:`RecordingWindow` (``vis.window``)."""
+    import meshcat
+
+    return meshcat.Visualizer(window=RecordingWindow())
+
+
+_TEMPLATE = """<!DOCTYPE html>
+<html>
+<head>
+<meta charset="utf-8">
+<title>{title}</title>
+<style>
+body {{ margin: 0; }}
+#meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}
+#hydropin-legend {{ position: fixed; left: 10px; bottom: 10px; padding: 6px 9px;
+  font: 12px/1.35 sans-serif; color: #222; background: rgba(255,255,255,0.82);
+  border-radius: 4px; pointer-events: none; max-width: 360px; }}
+#hydropin-legend .bar {{ height: 10px; width: 220px; margin: 3px 0 1px 0; background: {gradient}; }}
+#hydropin-legend .ends {{ display: flex; justify-content: space-between; width: 220px; }}
+</style>
+</head>
+<body>
+<div id="meshcat-pane"></div>
+<div id="hydropin-legend">{legend}</div>
+<script>
+{viewer_js}
+</script>
+<script>
+var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
+var hydropin_commands = {commands};
+window.hydropin_info = {info};
+(function () {{
+  for (const c of hydropin_commands) {{
+    const bin = atob(c);
+    const bytes = new Uint8Array(bin.length);
+    for (let i = 0; i < bin.length; i++) bytes[i] = bin.charCodeAt(i);
+    viewer.handle_command_bytearray(bytes);
+  }}
+  hydropin_commands = null;
+  window.hydropin_ready = true;
+}})();
+</script>
+</body>
+</html>
+"""
+
+
+def legend_html(info) -> str:
+    """Legend text: robot, duration, speed and the pressure colour scale."""
+    lines = [f"<b>{_html.escape(info.robot)}</b>"]
+    if info.frames > 1:
+        lines.append(
+            f"{info.sim_duration:.3g} s simulated, played at {info.speed:g}x, {info.fps:g} fps "
+            "(controls: Animations, top right)"
+        )
+    if info.cylinder_paths:
+        lines.append(
+            "chamber pressure: cap (base end cap to piston) and head (piston to gland)"
+            '<div class="bar"></div><div class="ends">'
+            f"<span>tank {info.tank_pressure / 1e6:.3g} MPa</span>"
+            f"<span>supply {info.supply_pressure / 1e6:.3g} MPa</span></div>"
+        )
+    return "<br>".join(lines)
+
+
+def write_html(window: RecordingWindow, path, info, *, title: str | None = None) -> Path:
+    """Write the recorded scene as one self-contained HTML file; returns the path."""
+    path = Path(path)
+    cmds = [base64.b64encode(c).decode("ascii") for c in window.commands()]
+    meta = {
+        "robot": info.robot, "frames": info.frames, "duration": info.duration,
+        "sim_duration": info.sim_duration, "fps": info.fps, "speed": info.speed,
+        "cylinders": info.cylinder_paths, "tank_pressure": info.tank_pressure,
+        "supply_pressure": info.supply_pressure,
+        "camera": {"center": [float(v) for v in info.framing.center], "radius": info.framing.radius,
+                   "distance": info.framing.distance},
+    }
+    text = _TEMPLATE.format(
+        title=_html.escape(title or f"hydropin replay: {info.robot}"),
+        gradient=css_gradient(),
+        legend=legend_html(info),
+        viewer_js=_viewer_js().replace("</script", "<\\/script"),
+        commands=json.dumps(cmds),
+        info=json.dumps(meta),
+    )
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text, encoding="utf-8")
+    except OSError as exc:
+        raise VizError(f"cannot write the replay HTML to '{path}': {exc}") from exc
+    return path
