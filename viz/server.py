@@ -1,0 +1,190 @@
+"""Live viewing: a meshcat server bound to 127.0.0.1 only, running inside this process.
+
+Part of the visualisation step. meshcat 0.3.2's own ``meshcat.Visualizer()`` starts
+``python -m meshcat.servers.zmqserver`` in a new session whose web port listens on all interfaces
+(0.0.0.0 and ::) and which is cleaned up only by ``atexit`` (a killed parent leaves an orphan). Here
+the same bridge class (tornado web/websocket server + zmq REP socket) runs in a daemon thread of the
+calling process instead, with its web port bound to ``127.0.0.1`` and its zmq socket on
+``tcp://127.0.0.1``. It therefore cannot outlive the process, whatever ends it (return, Ctrl-C,
+SIGTERM, SIGKILL), and it never accepts connections from other machines.
+"""
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import io
+import threading
+
+from meshcat.servers.tree import walk
+from meshcat.servers.zmqserver import ZMQWebSocketBridge
+
+from .errors import ViewerServerError
+
+LOOPBACK = "127.0.0.1"
+
+
+class _LoopbackBridge(ZMQWebSocketBridge):
+    """meshcat's bridge with every listening socket on the loopback interface."""
+
+    def __init__(self, *, port=None, quiet=True):
+        self._servers = []
+        self._quiet = quiet
+        super().__init__(zmq_url=None, host=LOOPBACK, port=port)
+
+    def make_app(self):
+        app = super().make_app()
+        listen = app.listen
+
+        def listen_loopback(port, **kwargs):
+            # tornado binds every interface unless told an address: this is the fix
+            kwargs["address"] = LOOPBACK
+            server = listen(port, **kwargs)
+            self._servers.append(server)
+            return server
+
+        app.listen = listen_loopback
+        return app
+
+    def send_scene(self, websocket):
+        # meshcat keeps the animation on the root node, so its own walk would send it before the
+        # objects whose material tracks it binds to; send animations last instead.
+        animations = []
+        for node in walk(self.tree):
+            if node.object is not None:
+                websocket.write_message(node.object, binary=True)
+            for p in node.properties:
+                websocket.write_message(p, binary=True)
+            if node.transform is not None:
+                websocket.write_message(node.transform, binary=True)
+            if node.animation is not None:
+                animations.append(node.animation)
+        for a in animations:
+            websocket.write_message(a, binary=True)
+
+    def shutdown(self):
+        for s in self._servers:
+            s.stop()
+        with contextlib.suppress(Exception):
+            self.zmq_stream.close()
+        with contextlib.suppress(Exception):
+            self.zmq_socket.close(linger=0)
+
+
+class LiveViewer:
+    """A live meshcat viewer served on ``http://127.0.0.1:<port>/static/`` (context manager).
+
+    Parameters
+    ----------
+    port : int, optional
+        Web port; default: the first free one from 7000 (meshcat's rule).
+    quiet : bool
+        Do not print meshcat's connection messages.
+
+    Attributes
+    ----------
+    url : str
+        The address to open in a browser (loopback only; use an SSH tunnel from elsewhere).
+    visualizer : meshcat.Visualizer
+        Client connected to the server; :func:`hydropin.viz.draw` accepts this object as ``viewer``.
+    """
+
+    def __init__(self, port: int | None = None, quiet: bool = False):
+        self._port_request = port
+        self._quiet = quiet
+        self._thread = None
+        self._bridge = None
+        self._error = None
+        self._ready = threading.Event()
+        self._stopped = threading.Event()
+        self.visualizer = None
+        self.url = None
+        self.port = None
+        self.zmq_url = None
+
+    # ---------------------------------------------------------------------------- lifecycle
+    def start(self) -> "LiveViewer":
+        if self._thread is not None:
+            return self
+        self._thread = threading.Thread(target=self._run, name="hydropin-meshcat-server", daemon=True)
+        self._thread.start()
+        if not self._ready.wait(timeout=20.0):
+            raise ViewerServerError("the meshcat server thread did not start within 20 s")
+        if self._error is not None:
+            self._thread.join(timeout=5.0)
+            raise ViewerServerError(
+                f"cannot start the meshcat server on {LOOPBACK}"
+                + (f" port {self._port_request}" if self._port_request else "")
+                + f": {self._error}. Fix: choose another `--port` or stop the program that uses it"
+            ) from self._error
+        self.zmq_url = self._bridge.zmq_url
+        self.port = self._bridge.fileserver_port
+        self.url = self._bridge.web_url
+        import meshcat
+
+        sink = io.StringIO()
+        with contextlib.redirect_stdout(sink):  # meshcat prints the URL itself
+            self.visualizer = meshcat.Visualizer(zmq_url=self.zmq_url)
+        return self
+
+    def _run(self):
+        loop = asyncio.new_event_loop()
+        asyncio.set_event_loop(loop)
+        try:
+            err = io.StringIO()
+            with contextlib.redirect_stderr(err) if self._quiet else contextlib.nullcontext():
+                self._bridge = _LoopbackBridge(port=self._port_request)
+        except BaseException as exc:  # noqa: BLE001 - reported to the starting thread
+            self._error = exc
+            self._ready.set()
+            loop.close()
+            return
+        self._ready.set()
+        try:
+            self._bridge.ioloop.start()
+        finally:
+            self._bridge.shutdown()
+            with contextlib.suppress(Exception):
+                self._bridge.ioloop.close(all_fds=False)
+            loop.close()
+            self._stopped.set()
+
+    def close(self) -> None:
+        """Stop the server and release its ports (idempotent)."""
+        if self.visualizer is not None:
+            with contextlib.suppress(Exception):
+                self.visualizer.window.zmq_socket.close(linger=0)
+            self.visualizer = None
+        if self._thread is not None and self._bridge is not None and self._thread.is_alive():
+            self._bridge.ioloop.add_callback(self._bridge.ioloop.stop)
+            self._thread.join(timeout=10.0)
+        self._thread = None
+
+    def __enter__(self) -> "LiveViewer":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def wait(self, timeout: float | None = None) -> None:
+        """Block until ``timeout`` [s] passes (forever if None) or Ctrl-C / SIGTERM interrupts."""
+        ev = threading.Event()
+        ev.wait(timeout)
+
+    # ---------------------------------------------------------------------------- drawing
+    def replay(self, robot, traj, *, fps: float = 30.0, speed: float = 1.0, forces: bool = False,
+               loop: bool = True, visual_model=None, package_dirs=None):
+        """Show a trajectory replay (meshcat animation with time slider) in the live viewer."""
+        from . import scene
+
+        view = scene.robot_view(robot, visual_model=visual_model, package_dirs=package_dirs)
+        frames = scene.sample_frames(view, traj, fps=fps, speed=speed)
+        self.visualizer[scene.ROOT].delete()
+        return scene.build_scene(self.visualizer, view, frames, forces=forces, loop=loop)
+
+    def draw(self, robot, q=None, *, visual_model=None, package_dirs=None):
+        """Show a still drawing of ``robot`` at ``q`` in the live viewer."""
+        from . import scene
+
+        view = scene.robot_view(robot, visual_model=visual_model, package_dirs=package_dirs)
+        self.visualizer[scene.ROOT].delete()
+        return scene.build_scene(self.visualizer, view, scene.still_frames(view, q))
