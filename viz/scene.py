@@ -120,6 +120,7 @@ def load_visual_model(model: pin.Model, urdf_path=None, urdf_xml=None, package_d
     if urdf_path is not None:
         dirs.append(str(Path(urdf_path).resolve().parent))
     dirs += share_dirs()
+    dirs = list(dict.fromkeys(dirs))  # keep order, drop repeats
     where = f"URDF {urdf_path}" if urdf_path is not None else "the robot's URDF text"
     try:
         if urdf_path is not None:
@@ -128,7 +129,7 @@ def load_visual_model(model: pin.Model, urdf_path=None, urdf_xml=None, package_d
             gm = pin.buildGeomFromUrdfString(model, urdf_xml, pin.GeometryType.VISUAL, package_dirs=dirs)
     except (RuntimeError, ValueError, OSError) as exc:
         raise VizError(
-            f"cannot load the visual geometry of {where}: {exc}. Searched package folders: {dirs}. "
+            f"cannot load the visual geometry of {where}: {str(exc).rstrip('. ')}. Searched package folders: {dirs}. "
             "Fix: install the package that holds the meshes (e.g. `pip install example-robot-data`) "
             "or set HYDROPIN_PACKAGE_DIRS to the folder that contains it"
         ) from exc
