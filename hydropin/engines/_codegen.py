@@ -31,6 +31,7 @@ STATUS_TEXT = {
     -1: "the maximum number of steps was reached",
     -2: "the step size fell below the minimum (10 ulp of t)",
     -3: "the state became non-finite",
+    -4: "the output buffer was too small",
     -9: "out of memory",
 }
 COMPILE_FLAGS = ("-O2", "-fPIC", "-shared", "-fno-math-errno")
@@ -93,7 +94,7 @@ class CompiledKernel:
             ctypes.c_double, ctypes.c_double, ctypes.c_double, ctypes.c_double, dp,
             ctypes.c_double, ctypes.c_double, ctypes.c_long,
             ctypes.c_int, ctypes.c_long, dp,
-            ctypes.c_long, dp, dp, lp,
+            ctypes.c_long, dp, dp, dp, lp,
         ]
         lib.hp_eval_rhs.restype = ctypes.c_int
         lib.hp_eval_rhs.argtypes = [dp, dp, dp, dp]
@@ -109,6 +110,9 @@ class CompiledKernel:
         x = np.ascontiguousarray(x, dtype=float)
         u = np.ascontiguousarray(u if self.nu else np.zeros(1), dtype=float)
         p = np.ascontiguousarray(p, dtype=float)
+        if x.shape != (self.nx,) or u.shape != (max(self.nu, 1),) or p.shape != (self.np,):
+            raise SimulationError(f"eval_rhs expects x ({self.nx},), u ({self.nu},), p ({self.np},); "
+                                  f"got {x.shape}, {u.shape}, {p.shape}.")
         out = np.empty(self.nx)
         self._lib.hp_eval_rhs(self._ptr(x), self._ptr(u), self._ptr(p), self._ptr(out))
         return out
@@ -116,7 +120,7 @@ class CompiledKernel:
     def simulate(self, method: str, x0: np.ndarray, p: np.ndarray, *, t0: float, t1: float,
                  dt: float, rtol: float, atol: np.ndarray, first_step: float, max_step: float,
                  max_steps: int, input_kind: int, input_n: int, input_data: np.ndarray,
-                 t_eval: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                 t_eval: np.ndarray | None, capacity: int = 0):
         """Run the compiled loop for a batch of designs.
 
         Parameters
@@ -125,38 +129,79 @@ class CompiledKernel:
             A key of :data:`METHOD_CODES`.
         x0 : (B, nx) array
         p : (B, np) array
-        t_eval : (N,) increasing array [s]
+        t_eval : (N,) increasing array [s], or None
+            Output times. None (adaptive methods only): every accepted step, at most
+            ``capacity`` points per design (status -4 beyond, with the count needed in stats).
 
         Returns
         -------
+        t : (B, N) array or None
+            Recorded step times (only when ``t_eval`` is None).
         X : (B, N, nx) array
-            States at ``t_eval`` (NaN after a failure).
-        stats : (B, 4) int array
-            RHS evaluations, accepted steps, rejected steps, status code.
+            States (NaN where not reached after a failure).
+        stats : (B, 5) int array
+            RHS evaluations, accepted steps, rejected steps, status code, number of outputs.
         """
         x0 = np.ascontiguousarray(np.atleast_2d(x0), dtype=float)
         p = np.ascontiguousarray(np.atleast_2d(p), dtype=float)
         B = x0.shape[0]
-        t_eval = np.ascontiguousarray(t_eval, dtype=float)
+        if p.shape != (B, self.np) or x0.shape != (B, self.nx):
+            raise SimulationError(f"kernel expects x0 ({B}, {self.nx}) and p ({B}, {self.np}); got {x0.shape} and {p.shape}.")
+        record = t_eval is None
+        if record:
+            n = int(capacity)
+            t_eval = np.zeros(1)
+            t_rec = np.empty((B, n))
+            n_eval = -n
+        else:
+            t_eval = np.ascontiguousarray(t_eval, dtype=float)
+            n = t_eval.size
+            t_rec = np.zeros(1)
+            n_eval = n
         atol = np.ascontiguousarray(np.broadcast_to(atol, (self.nx,)), dtype=float)
         data = np.ascontiguousarray(input_data if np.size(input_data) else np.zeros(1), dtype=float)
-        out = np.empty((B, t_eval.size, self.nx))
-        stats = np.zeros((B, 4), dtype=np.int64 if ctypes.sizeof(ctypes.c_long) == 8 else np.int32)
+        out = np.empty((B, n, self.nx))
+        cl = np.int64 if ctypes.sizeof(ctypes.c_long) == 8 else np.int32
+        stats = np.zeros((B, 5), dtype=cl)
         self._lib.hp_simulate(
             METHOD_CODES[method], B, self._ptr(x0), self._ptr(p),
             float(t0), float(t1), float(dt), float(rtol), self._ptr(atol),
             float(first_step), float(max_step), int(max_steps),
             int(input_kind), int(input_n), self._ptr(data),
-            t_eval.size, self._ptr(t_eval), self._ptr(out),
+            n_eval, self._ptr(t_eval), self._ptr(out), self._ptr(t_rec),
             stats.ctypes.data_as(ctypes.POINTER(ctypes.c_long)),
         )
-        return out, stats
+        return (t_rec if record else None), out, stats
+
+
+def _generator_digest() -> str:
+    """Hash of the code that writes the kernels, so an edited generator never reuses stale binaries."""
+    here = Path(__file__).resolve().parent
+    h = hashlib.sha256()
+    for name in ("_casadi_model.py", "_casadi_rhs.py", "_codegen_driver.py", "_codegen.py"):
+        try:
+            h.update((here / name).read_bytes())
+        except OSError:  # e.g. a zipped install: fall back to the version strings
+            h.update(name.encode())
+    return h.hexdigest()
+
+
+_GENERATOR_DIGEST = _generator_digest()
+
+
+def _casadi_version() -> str:
+    import importlib.metadata as md
+
+    try:
+        return md.version("casadi")
+    except md.PackageNotFoundError:
+        return "none"
 
 
 def kernel_key(*parts: str) -> str:
-    """Cache key: SHA-256 over the caller's parts, the driver version and the compiler flags."""
+    """Cache key: SHA-256 over the caller's parts, the generator code, casadi's version and the flags."""
     h = hashlib.sha256()
-    for part in (*parts, DRIVER_VERSION, " ".join(COMPILE_FLAGS)):
+    for part in (*parts, DRIVER_VERSION, _GENERATOR_DIGEST, _casadi_version(), " ".join(COMPILE_FLAGS)):
         h.update(part.encode())
         h.update(b"\0")
     return h.hexdigest()[:24]

@@ -18,7 +18,7 @@ Input kinds (``input_kind``), ``data`` laid out as documented in :data:`INPUT_KI
 held constant outside the samples), 4 piecewise constant (zero-order hold).
 """
 
-DRIVER_VERSION = "3"
+DRIVER_VERSION = "4"
 
 DRIVER_TEMPLATE = r"""
 /* hydropin compiled time loop, driver version @VERSION@. Generated; do not edit. */
@@ -54,9 +54,9 @@ typedef struct {
 static void hp_input(const hp_ctx_t* c, double t, double* u) {
   int i;
   switch (c->in_kind) {
-    case 1: { /* sine: A (NU), f (NU), phase (NU) */
-      const double* A = c->in_data; const double* f = A + NU; const double* ph = f + NU;
-      for (i = 0; i < NU; ++i) u[i] = A[i] * sin(2.0 * M_PI * f[i] * t + ph[i]);
+    case 1: { /* sine: A (NU), f (NU), phase (NU), offset (NU) */
+      const double* A = c->in_data; const double* f = A + NU; const double* ph = f + NU; const double* off = ph + NU;
+      for (i = 0; i < NU; ++i) u[i] = off[i] + A[i] * sin(2.0 * M_PI * f[i] * t + ph[i]);
       return; }
     case 2: { /* step: A (NU), t0 (NU) */
       const double* A = c->in_data; const double* t0 = A + NU;
@@ -131,7 +131,8 @@ static void hp_rk4_step(hp_ctx_t* c, double t, double h, const double* x, const 
   for (i = 0; i < NX; ++i) xn[i] = x[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
 }
 
-/* Grid t_k = t0 + k*dt for k < n_steps and t_end at k = n_steps (last step possibly shorter). */
+/* Uniform grid t_k = t0 + k*dt, n_steps = ceil((t1 - t0)/dt - 1e-9) (the caller passes
+   dt = duration/n, as the reference engine's grid). */
 static int hp_fixed(hp_ctx_t* c, int abm, const double* x0, double t0, double t1, double dt,
                     long n_eval, const double* t_eval, double* out, long* nsteps_out) {
   double x[NX], xn[NX], f[NX], fn[NX], k2[NX], k3[NX], k4[NX], tmp[NX];
@@ -144,7 +145,7 @@ static int hp_fixed(hp_ctx_t* c, int abm, const double* x0, double t0, double t1
   memcpy(hist[0], f, sizeof f);
   for (k = 0; k < n_steps; ++k) {
     double ta = t0 + k * dt;
-    double tb = (k + 1 == n_steps) ? t1 : t0 + (k + 1) * dt;
+    double tb = t0 + (k + 1) * dt;
     double h = tb - ta;
     if (!abm || k < 3) {
       hp_rk4_step(c, ta, h, x, f, xn, k2, k3, k4, tmp);
@@ -203,7 +204,11 @@ static double hp_rms(const double* v) {
 
 static int hp_erk(hp_ctx_t* c, int m45, const double* x0, double t0, double t1, double rtol,
                   const double* atol, double first_step, double max_step, long max_steps,
-                  long n_eval, const double* t_eval, double* out, long* nacc, long* nrej) {
+                  long n_eval, const double* t_eval, double* out, double* t_rec, long* n_rec,
+                  long* nacc, long* nrej) {
+  const int record = n_eval < 0;
+  const long cap = record ? -n_eval : 0;
+  long nrec = 0;
   const int S = m45 ? 6 : 3, ORD = m45 ? 4 : 3; /* stages; dense-output polynomial degree */
   const double (*A)[5] = m45 ? RK45_A : RK23_A;
   const double* Cc = m45 ? RK45_C : RK23_C;
@@ -214,6 +219,7 @@ static int hp_erk(hp_ctx_t* c, int m45, const double* x0, double t0, double t1, 
   double t = t0, h_abs;
   long je = 0, steps = 0;
   int i, s, j, status = 0;
+  if (record) n_eval = 0;
   memcpy(y, x0, sizeof y);
   hp_f(c, t, y, f);
   if (first_step > 0) h_abs = first_step;
@@ -234,7 +240,8 @@ static int hp_erk(hp_ctx_t* c, int m45, const double* x0, double t0, double t1, 
     else h1 = pow(0.01 / fmax(d1, d2), 1.0 / (ORD == 4 ? 5.0 : 3.0));
     h_abs = fmin(fmin(100 * h0, h1), fmin(L, max_step));
   }
-  /* outputs requested at t0 */
+  /* outputs requested at t0 (record mode: the initial point) */
+  if (record) { if (cap > 0) { memcpy(out, y, sizeof y); t_rec[0] = t0; } nrec = 1; }
   while (je < n_eval && t_eval[je] <= t0) { memcpy(out + je * NX, y, sizeof y); je++; }
   while (t < t1) {
     double min_step = 10.0 * fabs(nextafter(t, INFINITY) - t), h = 0.0, t_new = t;
@@ -274,6 +281,10 @@ static int hp_erk(hp_ctx_t* c, int m45, const double* x0, double t0, double t1, 
     }
     if (!accepted) break;
     steps++;
+    if (record) {
+      if (nrec < cap) { memcpy(out + nrec * NX, ynew, sizeof ynew); t_rec[nrec] = t_new; }
+      nrec++;
+    }
     /* dense output on (t, t_new] */
     while (je < n_eval && t_eval[je] <= t_new) {
       double xx = (t_eval[je] - t) / h, pw[4], *o = out + je * NX;
@@ -296,6 +307,7 @@ static int hp_erk(hp_ctx_t* c, int m45, const double* x0, double t0, double t1, 
   }
   *nacc = steps;
   for (; je < n_eval; ++je) for (i = 0; i < NX; ++i) out[je * NX + i] = NAN;
+  if (record) { *n_rec = nrec; if (nrec > cap && status == 0) status = -4; }
   return status;
 }
 
@@ -315,28 +327,33 @@ int hp_eval_rhs(const double* x, const double* u, const double* p, double* xdot)
   return 0;
 }
 
-/* Simulate nbatch designs (rows of x0 and p) with one shared input; out is (nbatch, n_eval, NX),
-   stats is (nbatch, 4): RHS evaluations, accepted steps, rejected steps, status
-   (0 ok, -1 max_steps reached, -2 step size underflow, -3 non-finite state, -9 out of memory). */
+/* Simulate nbatch designs (rows of x0 and p) with one shared input; out is (nbatch, |n_eval|, NX).
+   n_eval < 0 (adaptive methods only): record every accepted step instead, capacity -n_eval per
+   design, times into t_rec (nbatch, -n_eval).
+   stats is (nbatch, 5): RHS evaluations, accepted steps, rejected steps, status, recorded points
+   (status 0 ok, -1 max_steps reached, -2 step size underflow, -3 non-finite state,
+   -4 record capacity exceeded, -9 out of memory). */
 int hp_simulate(int method, long nbatch, const double* x0, const double* p,
                 double t0, double t1, double dt, double rtol, const double* atol,
                 double first_step, double max_step, long max_steps,
                 int in_kind, long in_n, const double* in_data,
-                long n_eval, const double* t_eval, double* out, long* stats) {
+                long n_eval, const double* t_eval, double* out, double* t_rec, long* stats) {
+  const long nout = n_eval < 0 ? -n_eval : n_eval;
   long b;
   int worst = 0;
   hp_ctx_t* c = (hp_ctx_t*)calloc(1, sizeof(hp_ctx_t));
   if (!c) return -9;
   c->in_kind = in_kind; c->in_n = in_n; c->in_data = in_data;
   for (b = 0; b < nbatch; ++b) {
-    long nacc = 0, nrej = 0;
+    long nacc = 0, nrej = 0, nrec = 0;
     int st;
     c->p = p + b * NP;
     c->nfev = 0;
-    if (method <= 1) st = hp_fixed(c, method == 1, x0 + b * NX, t0, t1, dt, n_eval, t_eval, out + b * n_eval * NX, &nacc);
+    if (method <= 1) st = hp_fixed(c, method == 1, x0 + b * NX, t0, t1, dt, nout, t_eval, out + b * nout * NX, &nacc);
     else st = hp_erk(c, method == 2, x0 + b * NX, t0, t1, rtol, atol, first_step, max_step, max_steps,
-                     n_eval, t_eval, out + b * n_eval * NX, &nacc, &nrej);
-    stats[4 * b + 0] = c->nfev; stats[4 * b + 1] = nacc; stats[4 * b + 2] = nrej; stats[4 * b + 3] = st;
+                     n_eval, t_eval, out + b * nout * NX, t_rec + (n_eval < 0 ? b * nout : 0), &nrec, &nacc, &nrej);
+    stats[5 * b + 0] = c->nfev; stats[5 * b + 1] = nacc; stats[5 * b + 2] = nrej; stats[5 * b + 3] = st;
+    stats[5 * b + 4] = (n_eval < 0) ? nrec : nout;
     if (st < worst) worst = st;
   }
   free(c);

@@ -1,0 +1,161 @@
+"""Compiled-engine fallback without a C compiler: the time loop runs in casadi's virtual machine.
+
+Step of the data flow: *engines / compiled*. Used when no C compiler is available (a one-line
+warning is issued by :func:`hydropin.engines.compiled.get_kernel`). No Python runs per step:
+
+- ``RK4`` / ``ABM4``: one step is a casadi SX Function, ``mapaccum`` chains all ``n`` steps
+  (inputs are sampled on the grid beforehand in numpy); outputs by cubic Hermite interpolation
+  from the stored grid states and derivatives (as the reference engine).
+- ``RK45`` / ``RK23``: replaced by casadi's CVODES (Adams, error controlled) on the state scaled
+  by ``atol/rtol``, which reproduces per-component absolute tolerances. Its steps differ from
+  scipy's, so the statistics differ from the compiled RK45.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+__all__ = ["run_fallback", "input_values"]
+
+
+def input_values(input_code, m: int, t: np.ndarray) -> np.ndarray:
+    """Evaluate a driver-encoded input at times ``t`` (N,), returns ``(N, m)`` [m]."""
+    kind, n, data = input_code
+    t = np.asarray(t, dtype=float)
+    if kind == 0:
+        return np.zeros((t.size, m))
+    if kind == 1:
+        a, f, ph, off = (data[i * m:(i + 1) * m] for i in range(4))
+        return off + a * np.sin(2.0 * np.pi * f * t[:, None] + ph)
+    if kind == 2:
+        a, t0 = data[:m], data[m:2 * m]
+        return np.where(t[:, None] >= t0, a, 0.0)
+    ts, us = data[:n], data[n:n + n * m].reshape(n, m)
+    if kind == 4:
+        k = np.clip(np.searchsorted(ts, t, side="right") - 1, 0, n - 1)
+        return us[k]
+    return np.stack([np.interp(t, ts, us[:, j]) for j in range(m)], axis=1)
+
+
+def _symbolic_input(ca, input_code, m: int, t):
+    """The same input as an SX expression of time (for CVODES)."""
+    kind, n, data = input_code
+    if kind == 0:
+        return ca.SX.zeros(m)
+    if kind == 1:
+        a, f, ph, off = (data[i * m:(i + 1) * m] for i in range(4))
+        return ca.vertcat(*[off[j] + a[j] * ca.sin(2.0 * np.pi * f[j] * t + ph[j]) for j in range(m)])
+    if kind == 2:
+        a, t0 = data[:m], data[m:2 * m]
+        return ca.vertcat(*[ca.if_else(t >= t0[j], a[j], 0.0) for j in range(m)])
+    ts, us = data[:n], data[n:n + n * m].reshape(n, m)
+    out = []
+    for j in range(m):
+        expr = ca.SX(us[0, j])
+        for k in range(1, n):
+            if kind == 4:
+                expr = ca.if_else(t >= ts[k], us[k, j], expr)
+            else:
+                s = (t - ts[k - 1]) / (ts[k] - ts[k - 1])
+                lin = us[k - 1, j] + s * (us[k, j] - us[k - 1, j])
+                expr = ca.if_else(t >= ts[k - 1], ca.if_else(t < ts[k], lin, us[k, j]), expr)
+        out.append(expr)
+    return ca.vertcat(*out)
+
+
+def _hermite(tg, y, dy, t_out):
+    from hydropin.integrators import hermite
+
+    return hermite(tg, y, dy, t_out)
+
+
+def run_fallback(f, method: str, X0: np.ndarray, P: np.ndarray, *, duration: float, n: int, h: float,
+                 rtol: float, atol: np.ndarray, t_out, input_code, max_step: float = np.inf):
+    """Run a batch of designs in casadi's VM; same return convention as ``run_kernel``."""
+    import casadi as ca
+
+    B, nx = X0.shape
+    m = f.size1_in(1)
+    npar = f.size1_in(2)
+    start = time.perf_counter()
+    stats = np.zeros((B, 5), dtype=np.int64)
+    if method in ("RK4", "ABM4"):
+        tg = h * np.arange(n + 1)
+        x, fx = ca.SX.sym("x", nx), ca.SX.sym("fx", nx)
+        um, ue, p = ca.SX.sym("um", m), ca.SX.sym("ue", m), ca.SX.sym("p", npar)
+        k2 = f(x + 0.5 * h * fx, um, p)
+        k3 = f(x + 0.5 * h * k2, um, p)
+        k4 = f(x + h * k3, ue, p)
+        xn = x + (h / 6.0) * (fx + 2.0 * k2 + 2.0 * k3 + k4)
+        rk = ca.Function("rk4", [ca.vertcat(x, fx), um, ue, p], [ca.vertcat(xn, f(xn, ue, p))])
+        u_grid = input_values(input_code, m, tg).T                     # (m, n+1)
+        u_mid = input_values(input_code, m, tg[:-1] + 0.5 * h).T        # (m, n)
+        Xs, Fs = np.empty((B, n + 1, nx)), np.empty((B, n + 1, nx))
+        for b in range(B):
+            x0 = X0[b]
+            pb = P[b]
+            f0 = np.array(f(x0, u_grid[:, 0], pb)).ravel()
+            # The parameter is repeated per step rather than broadcast: casadi's map/mapaccum
+            # broadcasting of an input has given wrong results (performance.md).
+            if method == "RK4":
+                acc = rk.mapaccum("rk4_all", n)
+                out = np.array(acc(np.concatenate([x0, f0]), u_mid, u_grid[:, 1:], np.tile(pb[:, None], (1, n))))
+                traj = np.concatenate([np.concatenate([x0, f0])[:, None], out], axis=1).T
+                stats[b, 0] = 1 + 4 * n
+            else:
+                first = [np.concatenate([x0, f0])]
+                for k in range(min(3, n)):
+                    first.append(np.array(rk(first[-1], u_mid[:, k], u_grid[:, k + 1], pb)).ravel())
+                traj = np.array(first)
+                if n > 3:
+                    hist = ca.SX.sym("hist", 5 * nx)   # x, f_n, f_{n-1}, f_{n-2}, f_{n-3}
+                    xx = hist[:nx]
+                    fs = [hist[(i + 1) * nx:(i + 2) * nx] for i in range(4)]
+                    xp = xx + (h / 24.0) * (55.0 * fs[0] - 59.0 * fs[1] + 37.0 * fs[2] - 9.0 * fs[3])
+                    fp = f(xp, ue, p)
+                    xc = xx + (h / 24.0) * (9.0 * fp + 19.0 * fs[0] - 5.0 * fs[1] + fs[2])
+                    fc = f(xc, ue, p)
+                    abm = ca.Function("abm4", [hist, ue, p], [ca.vertcat(xc, fc, fs[0], fs[1], fs[2])])
+                    acc = abm.mapaccum("abm4_all", n - 3)
+                    h0 = np.concatenate([traj[3, :nx], traj[3, nx:], traj[2, nx:], traj[1, nx:], traj[0, nx:]])
+                    out = np.array(acc(h0, u_grid[:, 4:], np.tile(pb[:, None], (1, n - 3))))
+                    traj = np.concatenate([traj, out[: 2 * nx].T], axis=0)
+                stats[b, 0] = 1 + 4 * min(3, n) + 2 * max(0, n - 3)
+            Xs[b], Fs[b] = traj[:, :nx], traj[:, nx:]
+            stats[b, 1] = n
+        if t_out is None or (t_out.size == n + 1 and np.array_equal(t_out, tg)):
+            X = Xs
+        else:
+            X = np.stack([_hermite(tg, Xs[b], Fs[b], t_out) for b in range(B)])
+        stats[:, 3] = np.where(np.all(np.isfinite(X), axis=(1, 2)), 0, -3)
+        stats[:, 4] = X.shape[1]
+        return (tg if t_out is None else t_out), X, stats, time.perf_counter() - start
+
+    # adaptive: CVODES on the scaled state z = x / s, s = atol / rtol, so that CVODES' scalar
+    # absolute tolerance `rtol` on z equals the per-component `atol` on x.
+    t_grid = np.linspace(0.0, duration, 1001) if t_out is None else np.asarray(t_out, dtype=float)
+    scale = np.asarray(atol, dtype=float) / rtol
+    z, p, t = ca.SX.sym("z", nx), ca.SX.sym("p", npar), ca.SX.sym("t")
+    u = _symbolic_input(ca, input_code, m, t)
+    ode = f(z * scale, u, p) / scale
+    later = t_grid[t_grid > 0.0]
+    opts = {"abstol": rtol, "reltol": rtol, "linear_multistep_method": "adams",
+            "nonlinear_solver_iteration": "functional", "max_num_steps": 10_000_000}
+    if np.isfinite(max_step):
+        opts["max_step_size"] = float(max_step)
+    integ = ca.integrator("hp_cvodes", "cvodes", {"x": z, "p": p, "t": t, "ode": ode}, 0.0, list(later), opts)
+    X = np.empty((B, t_grid.size, nx))
+    for b in range(B):
+        res = integ(x0=X0[b] / scale, p=P[b])
+        zs = np.array(res["xf"]).T * scale
+        n0 = t_grid.size - later.size
+        X[b, :n0] = X0[b]
+        X[b, n0:] = zs
+        st = integ.stats()
+        stats[b, 0] = int(st.get("nfevals", 0) or 0)
+        stats[b, 1] = int(st.get("nsteps", 0) or 0)
+        stats[b, 3] = 0 if np.all(np.isfinite(X[b])) else -3
+        stats[b, 4] = t_grid.size
+    return t_grid, X, stats, time.perf_counter() - start

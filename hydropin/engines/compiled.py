@@ -1,0 +1,326 @@
+"""Compiled engine: the whole time loop (RHS + integrator + output sampling) in generated C.
+
+Step of the data flow: *engines*. For a robot topology and representation, the full hydraulic
+RHS is expressed in casadi SX (:mod:`hydropin.engines._casadi_rhs`, a symbolic Featherstone ABA
+built from the Pinocchio model), generated as C, ``#include``-d into a hand-written driver
+(:mod:`hydropin.engines._codegen_driver`: RK4, ABM4, and scipy-exact RK45 / RK23 with error
+control and dense output), compiled once with gcc and cached (:mod:`hydropin.engines._codegen`).
+Python calls the library once per simulation (or per batch); it never runs per step.
+
+Design parameters (attachment points, areas, stroke, dead volumes, valve coefficient, supply and
+tank pressure, bulk modulus, mid-stroke length, friction, damping, a constant end-effector force)
+are runtime inputs: every design of a sweep reuses one binary.
+
+Without a C compiler the engine falls back to casadi's own virtual machine (a one-line warning):
+fixed-step methods run as a casadi ``mapaccum`` over all steps and the adaptive methods are
+replaced by casadi's CVODES (Adams) with the same tolerances — still no Python per step.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from typing import Any
+
+import numpy as np
+
+from hydropin.engines._casadi_rhs import ParamLayout, build_rhs_function, pack_params, topology_key
+from hydropin.engines._codegen import (METHOD_CODES, STATUS_TEXT, CompiledKernel, build_kernel,
+                                       find_compiler, kernel_key)
+from hydropin.errors import SimulationError
+
+__all__ = ["simulate_compiled", "get_kernel", "encode_input", "COMPILED_METHODS", "INPUT_KINDS", "run_kernel"]
+
+COMPILED_METHODS = tuple(METHOD_CODES)
+#: Input kinds of :mod:`hydropin.inputs` -> code of the C driver and layout of its data.
+INPUT_KINDS = {
+    "zero": (0, "no data"),
+    "sine": (1, "amplitude (m), frequency (m) [Hz], phase (m) [rad], offset (m) [m]"),
+    "step": (2, "amplitude (m), t0 (m) [s]"),
+    "sampled": (3, "t (K) [s], u (K, m) row-major; linear, end values held outside"),
+    "piecewise_constant": (4, "t (K) [s], u (K, m) row-major; zero-order hold"),
+}
+DEFAULT_DT = 1e-5
+RECORD_CAPACITY = 4096
+
+
+def encode_input(inputs, m: int) -> tuple[int, int, np.ndarray]:
+    """Translate a :mod:`hydropin.inputs` object into the driver's ``(kind, n, data)``.
+
+    Parameters
+    ----------
+    inputs : hydropin.inputs.Input or None
+    m : int
+        Number of cylinders (per-cylinder values are broadcast to ``(m,)``).
+
+    Raises
+    ------
+    SimulationError
+        For a callable input (reference engine only) or an unknown kind.
+    """
+    if inputs is None:
+        return 0, 0, np.zeros(1)
+    kind = getattr(inputs, "kind", "callable")
+    if kind not in INPUT_KINDS:
+        raise SimulationError(
+            f"engine='compiled' cannot evaluate a {kind!r} input (a Python callable u(t) would run per step); "
+            "use hp.inputs.sine/step/sampled/piecewise_constant, or engine='reference' for arbitrary callables."
+        )
+    code = INPUT_KINDS[kind][0]
+    par = inputs.params
+    if kind == "zero":
+        return 0, 0, np.zeros(1)
+    if kind == "sine":
+        cols = [np.broadcast_to(np.asarray(par[k], float), (m,)) for k in ("amplitude", "frequency", "phase", "offset")]
+        return code, 0, np.concatenate(cols)
+    if kind == "step":
+        a = np.broadcast_to(np.asarray(par["amplitude"], float), (m,))
+        t0 = np.broadcast_to(np.asarray(par["t0"], float), (m,))
+        return code, 0, np.concatenate([a, t0])
+    t = np.asarray(par["t"], dtype=float).ravel()
+    u = np.asarray(par["u"], dtype=float).reshape(t.size, -1)
+    u = np.broadcast_to(u, (t.size, m))
+    return code, t.size, np.concatenate([t, np.ascontiguousarray(u).ravel()])
+
+
+def _external_force_vector(robot, external_force) -> np.ndarray | None:
+    if external_force is None:
+        return None
+    if callable(external_force):
+        raise SimulationError(
+            "engine='compiled' takes a constant `external_force` (3,) [N]; a callable d(t) needs engine='reference'."
+        )
+    if robot.end_effector_id is None:
+        raise SimulationError(
+            f"robot '{robot.name}': `external_force` needs an end-effector frame; set `end_effector` in its annotations."
+        )
+    d = np.asarray(external_force, dtype=float)
+    if d.shape != (3,) or not np.all(np.isfinite(d)):
+        raise SimulationError(f"`external_force` must be a finite (3,) world-frame force [N]; got {external_force!r}.")
+    return d
+
+
+class _Kernel:
+    """A compiled kernel, or its casadi fallback, with provenance (for stats)."""
+
+    def __init__(self, impl, source: str, build_time: float, function_factory):
+        self.impl = impl
+        self.source = source              # "memory", "disk", "built" or "casadi-fallback"
+        self.build_time = build_time
+        self.function_factory = function_factory
+        self._fn = None
+
+    def function(self):
+        if self._fn is None:
+            self._fn = self.function_factory()
+        return self._fn
+
+
+_kernels: dict[str, _Kernel] = {}
+_warned_fallback = False
+
+
+def get_kernel(robot, representation: str, *, with_external_force: bool = False,
+               compiler: str | None = None) -> _Kernel:
+    """The compiled kernel for a robot topology and representation (memory -> disk cache -> gcc).
+
+    Parameters
+    ----------
+    robot : Robot
+    representation : {"pressure", "casimir", "reduced"}
+    with_external_force : bool
+    compiler : str, optional
+        C compiler; default ``$CC``/gcc/cc/clang. ``"none"`` forces the casadi fallback.
+    """
+    global _warned_fallback
+    start = time.perf_counter()
+    topo = topology_key(robot, representation, with_external_force=with_external_force)
+    key = kernel_key(topo)
+    if key in _kernels and compiler != "none":
+        k = _kernels[key]
+        return _Kernel(k.impl, "memory", time.perf_counter() - start, k.function_factory)
+    nx, m, nq = robot.nx, robot.m, robot.nq
+    lay = ParamLayout(m, robot.nv)
+
+    def factory():
+        return build_rhs_function(robot, representation, with_external_force=with_external_force)
+
+    cc = None if compiler == "none" else (compiler or find_compiler())
+    if cc is None:
+        if not _warned_fallback:
+            warnings.warn("hydropin: no C compiler found; the compiled engine runs in casadi's virtual machine "
+                          "(slower; install gcc for full speed).", RuntimeWarning, stacklevel=3)
+            _warned_fallback = True
+        k = _Kernel(None, "casadi-fallback", 0.0, factory)
+        k.build_time = time.perf_counter() - start
+        return k
+    from hydropin.engines import _codegen
+
+    so = _codegen.cache_dir() / f"hp_{key}.so"
+    on_disk = so.exists()
+    impl = build_kernel(key, factory, nx=nx, nu=max(m, 1), np_=lay.size, nq=nq, compiler=cc)
+    k = _Kernel(impl, "disk" if on_disk else "built", time.perf_counter() - start, factory)
+    _kernels[key] = k
+    return k
+
+
+def _fixed_grid(duration: float, dt: float | None) -> tuple[int, float]:
+    """Step count and size exactly as the reference engine: n = ceil(T/dt − 1e-9), h = T/n."""
+    n = max(1, int(np.ceil(duration / (dt or DEFAULT_DT) - 1e-9)))
+    return n, duration / n
+
+
+def run_kernel(kernel: _Kernel, method: str, X0: np.ndarray, P: np.ndarray, *, duration: float,
+               dt: float | None, rtol: float, atol: np.ndarray, t_eval: np.ndarray | None,
+               input_code: tuple[int, int, np.ndarray], max_step: float = np.inf,
+               first_step: float | None = None, max_steps: int = 50_000_000):
+    """Run a batch through a kernel (compiled or fallback).
+
+    Returns
+    -------
+    t : (N,) array or list of (N_b,) arrays
+        Output times (a list only for adaptive runs without ``t_eval``, where each design has its
+        own steps).
+    X : (B, N, nx) array, or list of (N_b, nx) arrays (same case)
+    stats : (B, 5) int array
+        RHS count, accepted steps, rejected steps, status, outputs.
+    wall : float
+        Seconds spent in the loop.
+    """
+    kind, n_in, data = input_code
+    fixed = method in ("RK4", "ABM4")
+    if fixed:
+        n, h = _fixed_grid(duration, dt)
+        t_out = h * np.arange(n + 1) if t_eval is None else np.asarray(t_eval, dtype=float)
+    else:
+        n, h = 0, 0.0
+        t_out = None if t_eval is None else np.asarray(t_eval, dtype=float)
+    if kernel.impl is None:
+        from hydropin.engines._casadi_fallback import run_fallback
+
+        return run_fallback(kernel.function(), method, X0, P, duration=duration, n=n, h=h, rtol=rtol,
+                            atol=atol, t_out=t_out, input_code=input_code, max_step=max_step)
+    impl: CompiledKernel = kernel.impl
+    cap = RECORD_CAPACITY
+    while True:
+        start = time.perf_counter()
+        t_rec, X, stats = impl.simulate(
+            method, X0, P, t0=0.0, t1=duration, dt=h, rtol=rtol, atol=atol,
+            first_step=0.0 if first_step is None else first_step, max_step=max_step, max_steps=max_steps,
+            input_kind=kind, input_n=n_in, input_data=data, t_eval=t_out, capacity=cap)
+        wall = time.perf_counter() - start
+        if t_rec is None or not np.any(stats[:, 3] == -4):
+            break
+        cap = int(stats[:, 4].max()) + 1
+    if t_rec is not None:
+        counts = stats[:, 4]
+        return ([t_rec[b, :counts[b]] for b in range(X.shape[0])],
+                [X[b, :counts[b]] for b in range(X.shape[0])], stats, wall)
+    return t_out, X, stats, wall
+
+
+def _check_status(robot, method: str, stats: np.ndarray, labels=None) -> None:
+    bad = np.flatnonzero(stats[:, 3] != 0)
+    if bad.size:
+        b = int(bad[0])
+        code = int(stats[b, 3])
+        who = "" if labels is None else f" (design {labels[b]})"
+        if code == -3:
+            raise SimulationError(
+                f"the simulation of '{robot.name}'{who} produced non-finite values (a piston at its stroke end or a "
+                "pressure blow-up); reduce `dt`/`rtol`, the input amplitude, or the duration."
+            )
+        raise SimulationError(f"{method} on engine='compiled' failed for '{robot.name}'{who}: "
+                              f"{STATUS_TEXT.get(code, code)} (status {code}); loosen `rtol`/`atol` or use a smaller `max_step`.")
+
+
+def prepare(robot, *, representation: str, method: str, rtol: float, atol, external_force,
+            compiler: str | None = None):
+    """Shared argument handling of single and batched compiled runs."""
+    from hydropin.simulate import default_atol
+
+    if method not in COMPILED_METHODS:
+        raise SimulationError(
+            f"method {method!r} is not available on engine='compiled'; choose one of {list(COMPILED_METHODS)} "
+            "(RK45/RK23 reproduce scipy's step control), or use engine='reference'."
+        )
+    if representation == "reduced" and not robot.fluid.constant_bulk_modulus:
+        raise SimulationError(
+            f"robot '{robot.name}': the reduced representation needs a constant bulk modulus "
+            f"(bulk_modulus_slope = {robot.fluid.bulk_modulus_slope:g}); use representation='casimir'."
+        )
+    d = _external_force_vector(robot, external_force)
+    atol_v = default_atol(robot, representation, rtol) if atol is None else np.broadcast_to(
+        np.asarray(atol, dtype=float), (robot.nx,)).copy()
+    kernel = get_kernel(robot, representation, with_external_force=d is not None, compiler=compiler)
+    return kernel, d, atol_v
+
+
+def simulate_compiled(robot, x0, *, duration: float, inputs=None, representation: str = "pressure",
+                      method: str = "RK45", rtol: float = 1e-8, atol=None, t_eval=None, dt=None,
+                      external_force=None, casimir_reference: str = "mid", max_step: float = np.inf,
+                      first_step: float | None = None, max_steps: int = 50_000_000,
+                      compiler: str | None = None, raw: bool = False, **unknown: Any):
+    """Simulate with the compiled engine (``hp.simulate(..., engine="compiled")`` calls this).
+
+    Parameters
+    ----------
+    robot : Robot
+    x0 : (nx,) array
+        Initial state vector of ``representation`` (``hp.simulate`` converts it).
+    duration : float [s]
+    inputs : hydropin.inputs.Input or None
+        sine, step, sampled, piecewise_constant or zero; callables raise SimulationError.
+    representation : {"pressure", "casimir", "reduced"}
+    method : {"RK4", "ABM4", "RK45", "RK23"}
+        Fixed-step (``dt``, default 1e-5 s, grid as the reference engine) or error-controlled
+        (``rtol``, per-component ``atol``; default ``hydropin.simulate.default_atol``).
+    t_eval : (N,) array [s], optional
+        Output times (dense output / cubic Hermite between steps); default: every step.
+    external_force : (3,) array [N], optional
+        Constant world-frame force at the end-effector frame.
+    casimir_reference : {"mid", "area"}
+    max_step, first_step, max_steps : adaptive-step controls (scipy's meaning).
+    compiler : str, optional
+        C compiler path; ``"none"`` forces the casadi fallback.
+    raw : bool
+        Return ``(t, X, stats)`` instead of a Trajectory (skips the derived quantities, which are
+        computed in Python by :func:`hydropin.trajectory.trajectory_from_states`).
+
+    Returns
+    -------
+    Trajectory, or (t (N,), X (N, nx), stats dict) with ``raw=True``.
+    """
+    if unknown:
+        raise SimulationError(f"unknown options {sorted(unknown)} for engine='compiled'; "
+                              "known: max_step, first_step, max_steps, compiler, raw.")
+    kernel, d, atol_v = prepare(robot, representation=representation, method=method, rtol=rtol, atol=atol,
+                                external_force=external_force, compiler=compiler)
+    P = pack_params(robot, casimir_reference=casimir_reference, external_force=d)
+    x0 = np.asarray(x0, dtype=float).reshape(1, robot.nx)
+    code = encode_input(inputs, robot.m)
+    t, X, st, wall = run_kernel(kernel, method, x0, P[None, :], duration=duration, dt=dt, rtol=rtol,
+                                atol=atol_v, t_eval=None if t_eval is None else np.asarray(t_eval, float),
+                                input_code=code, max_step=max_step, first_step=first_step, max_steps=max_steps)
+    _check_status(robot, method, st)
+    if isinstance(X, list):
+        t, X = t[0], X[0]
+    else:
+        X = X[0]
+    if not np.all(np.isfinite(X)):
+        raise SimulationError(
+            f"the simulation of '{robot.name}' produced non-finite values (a piston at its stroke end or a "
+            "pressure blow-up); reduce `dt`/`rtol`, the input amplitude, or the duration."
+        )
+    stats = {"engine": "compiled", "method": method, "representation": representation, "rtol": rtol,
+             "atol": None if atol is None else np.asarray(atol).tolist(), "rhs_count": int(st[0, 0]),
+             "steps": int(st[0, 1]), "rejected_steps": int(st[0, 2]), "wall_time": wall,
+             "duration": duration, "kernel": kernel.source, "kernel_time": kernel.build_time}
+    if method in ("RK4", "ABM4"):
+        stats["dt"] = _fixed_grid(duration, dt)[1]
+    if raw:
+        return t, X, stats
+    from hydropin.trajectory import trajectory_from_states
+
+    return trajectory_from_states(robot, t, X, representation=representation, inputs=inputs, stats=stats,
+                                  external_force=external_force, casimir_reference=casimir_reference)

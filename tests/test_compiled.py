@@ -1,0 +1,312 @@
+"""The compiled engine against the reference engine: RHS, fixed-step trajectories, inputs, errors.
+
+The reference engine (numpy + pin.aba) is the ground truth; the compiled engine (casadi-generated
+C + C time loop) must reproduce it state by state:
+- RHS at random states: <= 1e-10 relative (per block: q̇, v̇, ḣ1, ḣ2), every robot, every form;
+- fixed-step RK4/ABM4 trajectories: <= 1e-9 relative;
+- the compiled RK45 is a transcription of scipy's: fed with the same RHS it takes the same steps.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("casadi")
+
+import hydropin as hp  # noqa: E402
+from conftest import ALL_ROBOTS, HAVE_ERD, REPRESENTATIONS, random_posture, robot_by_name  # noqa: E402
+from hydropin.engines import compiled as ce  # noqa: E402
+from hydropin.engines._casadi_rhs import pack_params  # noqa: E402
+from hydropin.engines._codegen import find_compiler  # noqa: E402
+from hydropin.engines.reference import ReferenceRHS  # noqa: E402
+from hydropin.errors import SimulationError  # noqa: E402
+from hydropin.simulate import default_atol, initial_vector  # noqa: E402
+
+needs_cc = pytest.mark.skipif(find_compiler() is None, reason="no C compiler")
+
+PANDA_SIDECAR = """
+[hydraulics]
+version = 1
+urdf = "example-robot-data:panda_description/urdf/panda.urdf"
+bulk_modulus = 1.5e9
+supply_pressure = 16.0e6
+joint_damping = 30.0
+end_effector = "panda_hand_tcp"
+
+[hydraulics.nominal]
+panda_joint2 = 0.3
+panda_joint4 = -1.5
+
+[[hydraulics.cylinder]]
+name = "shoulder"
+cap_area = 2.0e-4
+head_area = 1.2e-4
+stroke = 0.08
+cap_dead_volume = 2.0e-6
+head_dead_volume = 2.0e-6
+flow_coefficient = 2.0e-5
+base = { link = "panda_link1", xyz = [0.12, 0.0, -0.05] }
+rod_end = { link = "panda_link2", xyz = [0.0, -0.15, 0.06] }
+
+[[hydraulics.cylinder]]
+name = "elbow"
+cap_area = 2.0e-4
+head_area = 1.2e-4
+stroke = 0.08
+cap_dead_volume = 2.0e-6
+head_dead_volume = 2.0e-6
+flow_coefficient = 2.0e-5
+viscous_friction = 50.0
+base = { link = "panda_link2", xyz = [0.06, -0.1, 0.0] }
+rod_end = { link = "panda_link4", xyz = [-0.05, 0.1, 0.0] }
+"""
+
+
+@pytest.fixture(scope="session")
+def panda(tmp_path_factory):
+    if not HAVE_ERD:
+        pytest.skip("example-robot-data not installed")
+    path = tmp_path_factory.mktemp("panda") / "panda.hydro.toml"
+    path.write_text(PANDA_SIDECAR)
+    return hp.load_robot(path)
+
+
+def _robot(name, panda=None):
+    return panda if name == "panda" else robot_by_name(name)
+
+
+def _random_state(robot, rep, rng):
+    """A state vector of ``rep`` near rest with random posture, velocity and pressures."""
+    q = random_posture(robot, rng)
+    rest = robot.rest_state(q, strict=False)
+    ps = robot.fluid.supply_pressure
+    pc = np.clip(rest.p_cap + 0.2 * ps * rng.standard_normal(robot.m), 0.05 * ps, 0.95 * ps)
+    ph = np.clip(rest.p_head + 0.2 * ps * rng.standard_normal(robot.m), 0.05 * ps, 0.95 * ps)
+    st = robot.state(q, 0.5 * rng.standard_normal(robot.nv), pc, ph)
+    return st.vector(robot, rep)
+
+
+def _block_rel_err(robot, d, d_ref):
+    """Largest relative error over the blocks (q̇, v̇, ḣ1, ḣ2), each relative to its own max."""
+    n1, n2, m = robot.nq, robot.nq + robot.nv, robot.m
+    worst = 0.0
+    for sl in (slice(0, n1), slice(n1, n2), slice(n2, n2 + m), slice(n2 + m, n2 + 2 * m)):
+        scale = max(np.max(np.abs(d_ref[sl])), 1e-300)
+        worst = max(worst, np.max(np.abs(d[sl] - d_ref[sl])) / scale)
+    return worst
+
+
+ROBOTS_AND_PANDA = [*ALL_ROBOTS, pytest.param("panda", marks=pytest.mark.skipif(not HAVE_ERD, reason="no erd"))]
+
+
+@needs_cc
+@pytest.mark.parametrize("rep", REPRESENTATIONS)
+@pytest.mark.parametrize("name", ROBOTS_AND_PANDA)
+def test_compiled_rhs_matches_reference(name, rep, rng, panda):
+    robot = _robot(name, panda)
+    kernel = ce.get_kernel(robot, rep)
+    P = pack_params(robot)
+    for _ in range(5):
+        x = _random_state(robot, rep, rng)
+        u = 1e-3 * rng.uniform(-1.0, 1.0, robot.m)
+        d_ref = ReferenceRHS(robot, rep, lambda t, _x: u)(0.0, x)
+        d = kernel.impl.eval_rhs(x, u, P)
+        assert _block_rel_err(robot, d, d_ref) <= 1e-10
+
+
+@needs_cc
+@pytest.mark.parametrize("rep", REPRESENTATIONS)
+def test_rhs_with_design_changes_uses_one_binary(paper, rep, rng):
+    """Attachment points, areas, valve, supply... are runtime parameters: no recompilation."""
+    kernel = ce.get_kernel(paper, rep)
+    variant = (paper.replace_cylinder(0, base_point=(0.0, 0.0, 0.12), cap_area=8e-4, flow_coefficient=2e-7)
+               .replace_cylinder(1, rod_point=(0.25, 0.0, 0.0), head_dead_volume=3e-6, viscous_friction=200.0)
+               .with_fluid(supply_pressure=9e6, tank_pressure=2e5))
+    assert ce.get_kernel(variant, rep).impl is kernel.impl
+    x = _random_state(variant, rep, rng)
+    u = np.array([7e-4, -4e-4])
+    d_ref = ReferenceRHS(variant, rep, lambda t, _x: u)(0.0, x)
+    assert _block_rel_err(variant, kernel.impl.eval_rhs(x, u, pack_params(variant)), d_ref) <= 1e-10
+    # and the parameters really matter: the nominal design's parameters give another derivative
+    assert _block_rel_err(variant, kernel.impl.eval_rhs(x, u, pack_params(paper)), d_ref) > 1e-6
+
+
+@needs_cc
+@pytest.mark.parametrize("rep", ["pressure", "casimir"])
+def test_pressure_dependent_bulk_modulus_and_regularised_valve(paper, rep, rng):
+    robot = paper.with_fluid(bulk_modulus_slope=12.0, valve_regularization=2e5)
+    kernel = ce.get_kernel(robot, rep)
+    for _ in range(3):
+        x = _random_state(robot, rep, rng)
+        u = 1e-3 * rng.uniform(-1.0, 1.0, robot.m)
+        d_ref = ReferenceRHS(robot, rep, lambda t, _x: u)(0.0, x)
+        assert _block_rel_err(robot, kernel.impl.eval_rhs(x, u, pack_params(robot)), d_ref) <= 1e-10
+
+
+@needs_cc
+def test_external_force_at_end_effector(paper, rng):
+    d = np.array([15.0, 0.0, -40.0])
+    kernel = ce.get_kernel(paper, "casimir", with_external_force=True)
+    x = _random_state(paper, "casimir", rng)
+    u = np.array([3e-4, 5e-4])
+    d_ref = ReferenceRHS(paper, "casimir", lambda t, _x: u, external_force=d)(0.0, x)
+    got = kernel.impl.eval_rhs(x, u, pack_params(paper, external_force=d))
+    assert _block_rel_err(paper, got, d_ref) <= 1e-10
+
+
+def _rel_traj_err(X, X_ref):
+    scale = np.maximum(np.max(np.abs(X_ref), axis=0), 1e-300)
+    return float(np.max(np.abs(X - X_ref) / scale))
+
+
+@needs_cc
+@pytest.mark.parametrize("method", ["RK4", "ABM4"])
+@pytest.mark.parametrize("rep", REPRESENTATIONS)
+def test_fixed_step_trajectory_matches_reference(paper, rep, method):
+    inp = hp.inputs.sine(1e-3, 300.0)
+    kw = dict(duration=0.02, inputs=inp, representation=rep, method=method, dt=1e-5)
+    ref = hp.simulate(paper, paper.rest_state(), t_eval=np.linspace(0, 0.02, 21), **kw)
+    y0 = initial_vector(paper, paper.rest_state(), rep)
+    t, X, stats = ce.simulate_compiled(paper, y0, t_eval=np.linspace(0, 0.02, 21), raw=True, **kw)
+    assert _rel_traj_err(X, ref.states) <= 1e-9
+    assert stats["rhs_count"] == ref.stats["rhs_count"]
+
+
+@needs_cc
+@pytest.mark.parametrize("name", ["excavator_3dof", pytest.param("hyq", marks=pytest.mark.skipif(not HAVE_ERD, reason="no erd"))])
+def test_fixed_step_trajectory_larger_robots(name):
+    robot = robot_by_name(name)
+    kw = dict(duration=0.005, inputs=hp.inputs.sine(5e-4, 20.0), representation="casimir", method="RK4", dt=1e-5)
+    ref = hp.simulate(robot, robot.rest_state(strict=False), **kw)
+    y0 = initial_vector(robot, robot.rest_state(strict=False), "casimir")
+    t, X, _ = ce.simulate_compiled(robot, y0, raw=True, **kw)
+    np.testing.assert_allclose(t, ref.t, rtol=0, atol=1e-15)
+    assert _rel_traj_err(X, ref.states) <= 1e-9
+
+
+@needs_cc
+@pytest.mark.parametrize("inp", [
+    hp.inputs.step(np.array([8e-4, -5e-4]), t0=0.00123),
+    hp.inputs.sampled([0.0, 0.004, 0.011, 0.02], [[0.0, 1e-3], [1e-3, 0.0], [-5e-4, 5e-4], [0.0, 0.0]]),
+    hp.inputs.piecewise_constant([0.0, 0.00333, 0.0101], [[1e-3, -1e-3], [0.0, 5e-4], [-8e-4, 0.0]]),
+    hp.inputs.sine([1e-3, 5e-4], [300.0, 120.0], phase=[0.0, 1.0], offset=[1e-4, 0.0]),
+], ids=["step", "sampled", "piecewise", "sine-per-cylinder"])
+def test_inputs_evaluated_in_the_compiled_loop(paper, inp):
+    kw = dict(duration=0.02, inputs=inp, representation="pressure", method="RK4", dt=2e-5)
+    te = np.linspace(0.0, 0.02, 41)
+    ref = hp.simulate(paper, paper.rest_state(), t_eval=te, **kw)
+    y0 = initial_vector(paper, paper.rest_state(), "pressure")
+    _, X, _ = ce.simulate_compiled(paper, y0, t_eval=te, raw=True, **kw)
+    assert _rel_traj_err(X, ref.states) <= 1e-9
+
+
+@needs_cc
+@pytest.mark.parametrize("method", ["RK45", "RK23"])
+def test_adaptive_methods_reproduce_scipy_steps(paper, method):
+    """scipy's solver fed with the compiled RHS takes exactly the compiled loop's steps."""
+    from scipy.integrate import solve_ivp
+
+    rep, T = "casimir", 0.01
+    inp = hp.inputs.sine(1e-3, 300.0)
+    kernel = ce.get_kernel(paper, rep)
+    P = pack_params(paper)
+    y0 = initial_vector(paper, paper.rest_state(), rep)
+    atol = default_atol(paper, rep, 1e-7)
+    sol = solve_ivp(lambda t, y: kernel.impl.eval_rhs(y, np.broadcast_to(inp(t), (2,)), P), (0.0, T), y0, method=method,
+                    rtol=1e-7, atol=atol)
+    t, X, stats = ce.simulate_compiled(paper, y0, duration=T, inputs=inp, representation=rep, method=method,
+                                       rtol=1e-7, raw=True)
+    assert stats["rhs_count"] == sol.nfev
+    # Same step sequence; the error estimate is a difference of nearly equal stages, so rounding
+    # differences (numpy's dot vs C loops) move step sizes at the 1e-9 level, not more.
+    np.testing.assert_allclose(t, sol.t, rtol=1e-7, atol=1e-15)
+    assert _rel_traj_err(X, sol.y.T) <= 1e-7
+
+
+@needs_cc
+@pytest.mark.parametrize("rep", REPRESENTATIONS)
+def test_adaptive_compiled_is_accurate(paper, rep):
+    """Compiled RK45 at rtol 1e-9 against a tight reference DOP853: err_q <= 1e-6 rad."""
+    T, te = 0.1, np.linspace(0.0, 0.1, 11)
+    inp = hp.inputs.sine(1e-3, 300.0)
+    tight = hp.simulate(paper, paper.rest_state(), duration=T, inputs=inp, representation="pressure",
+                        method="DOP853", rtol=1e-12, t_eval=te)
+    traj = hp.simulate(paper, paper.rest_state(), duration=T, inputs=inp, representation=rep,
+                       method="RK45", rtol=1e-9, t_eval=te, engine="compiled")
+    assert np.max(np.abs(traj.q - tight.q)) <= 1e-6
+    assert traj.stats["engine"] == "compiled" and traj.stats["steps"] > 10
+
+
+@needs_cc
+def test_simulate_dispatch_returns_trajectory(paper):
+    traj = hp.simulate(paper, paper.rest_state(), duration=0.01, inputs=hp.inputs.sine(1e-3, 300.0),
+                       representation="reduced", method="ABM4", dt=1e-5, engine="compiled",
+                       t_eval=np.linspace(0, 0.01, 5))
+    ref = hp.simulate(paper, paper.rest_state(), duration=0.01, inputs=hp.inputs.sine(1e-3, 300.0),
+                      representation="reduced", method="ABM4", dt=1e-5, t_eval=np.linspace(0, 0.01, 5))
+    np.testing.assert_allclose(traj.p_cap, ref.p_cap, rtol=1e-9)
+    np.testing.assert_allclose(traj.q, ref.q, rtol=0, atol=1e-11)
+    assert traj.stats["engine"] == "compiled"
+
+
+def test_callable_input_is_refused(paper):
+    with pytest.raises(SimulationError, match="compiled.*callable.*engine='reference'"):
+        hp.simulate(paper, paper.rest_state(), duration=0.01, inputs=lambda t: np.zeros(2), engine="compiled")
+
+
+def test_unsupported_method_is_refused(paper):
+    with pytest.raises(SimulationError, match="'LSODA' is not available on engine='compiled'"):
+        hp.simulate(paper, paper.rest_state(), duration=0.01, method="LSODA", engine="compiled")
+
+
+def test_callable_external_force_is_refused(paper):
+    with pytest.raises(SimulationError, match="constant `external_force`"):
+        hp.simulate(paper, paper.rest_state(), duration=0.01, engine="compiled",
+                    external_force=lambda t: np.zeros(3))
+
+
+@needs_cc
+def test_kernel_cache_memory_and_disk(paper, tmp_path, monkeypatch):
+    monkeypatch.setenv("HYDROPIN_CACHE_DIR", str(tmp_path))
+    monkeypatch.setattr(ce, "_kernels", {})
+    from hydropin.engines import _codegen
+
+    monkeypatch.setattr(_codegen, "_loaded", {})
+    k1 = ce.get_kernel(paper, "pressure")
+    assert k1.source == "built"
+    assert list((tmp_path / "compiled").glob("hp_*.so"))
+    assert ce.get_kernel(paper, "pressure").source == "memory"
+    monkeypatch.setattr(ce, "_kernels", {})
+    monkeypatch.setattr(_codegen, "_loaded", {})
+    k3 = ce.get_kernel(paper, "pressure")
+    assert k3.source == "disk"
+    # another topology (the casimir form) is another binary
+    assert ce.get_kernel(paper, "casimir").impl.path != k3.impl.path
+
+
+@pytest.mark.parametrize("method", ["RK4", "ABM4"])
+def test_fallback_without_compiler_matches_reference(paper, method, recwarn):
+    kw = dict(duration=0.005, inputs=hp.inputs.sine(1e-3, 300.0), representation="casimir", method=method, dt=1e-5)
+    te = np.linspace(0, 0.005, 6)
+    ref = hp.simulate(paper, paper.rest_state(), t_eval=te, **kw)
+    y0 = initial_vector(paper, paper.rest_state(), "casimir")
+    monkey = ce._warned_fallback
+    try:
+        ce._warned_fallback = False
+        _, X, stats = ce.simulate_compiled(paper, y0, t_eval=te, raw=True, compiler="none", **kw)
+    finally:
+        ce._warned_fallback = monkey
+    assert stats["kernel"] == "casadi-fallback"
+    assert any("no C compiler" in str(w.message) for w in recwarn.list)
+    assert _rel_traj_err(X, ref.states) <= 1e-9
+
+
+def test_fallback_adaptive_uses_cvodes_accurately(paper):
+    y0 = initial_vector(paper, paper.rest_state(), "pressure")
+    te = np.linspace(0, 0.02, 5)
+    inp = hp.inputs.sine(1e-3, 300.0)
+    tight = hp.simulate(paper, paper.rest_state(), duration=0.02, inputs=inp, method="DOP853", rtol=1e-12, t_eval=te)
+    _, X, _ = ce.simulate_compiled(paper, y0, duration=0.02, inputs=inp, method="RK45", rtol=1e-9,
+                                   t_eval=te, raw=True, compiler="none")
+    assert np.max(np.abs(X[:, :2] - tight.q)) <= 1e-6
