@@ -1,0 +1,329 @@
+"""Optimisers over a :class:`~hydropin.design.problem.DesignProblem` (all *maximise* F).
+
+* :func:`pso` — particle swarm with the paper's settings (10 particles, inertia 1, c1 = c2 = 0.4,
+  bounds, a seed), one batch evaluation per iteration, full history.
+* :func:`run_pymoo` — any pymoo algorithm (GA, DE, PSO, NSGA2 with ``multi=True`` …) on the same
+  problem (:func:`pymoo_problem`).
+* :func:`run_differential_evolution` — scipy's ``differential_evolution`` (vectorised: one batch
+  per generation).
+
+Velocity clamping in :func:`pso` (why and what): with inertia w = 1 the velocity recursion
+``v ← v + c1 r1 (p − x) + c2 r2 (g − x)`` has no damping, so an unclamped swarm keeps its
+energy and oscillates around the best point forever (often with a growing amplitude). We clamp
+every velocity component to ``±vmax_k`` with ``vmax_k = velocity_clamp · (upper − lower) ·
+(1 − k/K)`` at iteration k of K (``clamp_schedule="linear"``; ``"constant"`` keeps
+``vmax_0``): the inertia stays 1 as in the paper, but the allowed step shrinks to zero, so the
+swarm settles around the global best by the last iteration. Positions are kept in the bounds
+by clipping, and a velocity component that pushed a particle through a bound is set to zero
+(absorbing walls), so particles can rest on a bound where an optimum often lies.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from hydropin.errors import DesignError
+
+PAPER_PSO = {"n_particles": 10, "inertia": 1.0, "c1": 0.4, "c2": 0.4}
+
+
+@dataclass
+class OptimizationResult:
+    """Outcome and full history of an optimisation (maximisation of the score).
+
+    Attributes
+    ----------
+    x : (dim,) array            best design found
+    score : float               its score F
+    result : DesignResult       its full evaluation (objective values, …)
+    names : list of str         design variable names
+    positions : (K+1, P, dim)   every particle's (or population member's) position per iteration
+    scores : (K+1, P)           their scores (−inf when infeasible)
+    best_x : (K+1, dim)         best-so-far design after each iteration
+    best_score : (K+1,)         best-so-far score
+    n_evaluations : int
+    wall_time : float [s]
+    method : str
+    settings : dict
+    """
+
+    x: np.ndarray
+    score: float
+    result: Any
+    names: list
+    positions: np.ndarray
+    scores: np.ndarray
+    best_x: np.ndarray
+    best_score: np.ndarray
+    n_evaluations: int
+    wall_time: float
+    method: str
+    settings: dict = field(default_factory=dict)
+
+    def summary(self) -> dict:
+        r = self.result
+        return {"method": self.method, "x": dict(zip(self.names, map(float, self.x))), "score": float(self.score),
+                "values": getattr(r, "values", {}), "normalized": getattr(r, "normalized", {}),
+                "n_evaluations": int(self.n_evaluations), "wall_time": float(self.wall_time),
+                "iterations": int(self.positions.shape[0] - 1), "settings": self.settings}
+
+    def save(self, path: str | Path) -> Path:
+        """Write the history as ``.npz`` (no pickle) with the summary as JSON metadata."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        np.savez_compressed(path, positions=self.positions, scores=self.scores, best_x=self.best_x,
+                            best_score=self.best_score, x=self.x,
+                            meta=np.array(json.dumps({**self.summary(), "names": self.names}, default=float)))
+        return path
+
+
+def _batch_scores(problem, X: np.ndarray, executor) -> tuple[np.ndarray, list]:
+    results = problem.evaluate_batch(X, executor)
+    return np.array([r.score if r.feasible else -np.inf for r in results]), results
+
+
+def pso(problem, *, n_particles: int = 10, iterations: int = 50, inertia: float = 1.0, c1: float = 0.4,
+        c2: float = 0.4, seed: int = 0, velocity_clamp: float = 0.2, clamp_schedule: str = "linear",
+        executor=None, progress: Callable[[int, int, float], None] | bool | None = None,
+        initial: np.ndarray | None = None) -> OptimizationResult:
+    """Particle swarm optimisation (maximisation) of ``problem.evaluate_batch``.
+
+    Parameters
+    ----------
+    problem : DesignProblem
+        Anything with ``space`` (bounds) and ``evaluate_batch(X, executor)``.
+    n_particles, iterations : int
+        Swarm size P and number of velocity updates K (K + 1 batches including the initial one).
+    inertia, c1, c2 : float
+        ``v ← w v + c1 r1 (pbest − x) + c2 r2 (gbest − x)``; r1, r2 ~ U(0, 1) per component.
+    seed : int
+        Seeds the initial positions (uniform in the bounds) and every r1, r2.
+    velocity_clamp : float
+        ``vmax_0`` as a fraction of each variable's range (see module docstring).
+    clamp_schedule : {"linear", "constant"}
+    executor : concurrent.futures.Executor-like, optional
+        Evaluates each iteration's batch in parallel.
+    progress : callable(k, K, best) or bool, optional
+        True shows a tqdm bar on stderr.
+    initial : (P, dim) array, optional
+        Initial positions instead of random ones.
+    """
+    space = problem.space
+    lo, hi = space.lower, space.upper
+    span = hi - lo
+    if n_particles < 1 or iterations < 0:
+        raise DesignError(f"`n_particles` must be >= 1 and `iterations` >= 0, got {n_particles}, {iterations}.")
+    if clamp_schedule not in ("linear", "constant"):
+        raise DesignError(f"`clamp_schedule` must be 'linear' or 'constant', got {clamp_schedule!r}.")
+    if not velocity_clamp > 0:
+        raise DesignError(f"`velocity_clamp` must be > 0 (a fraction of each range), got {velocity_clamp!r}.")
+    rng = np.random.default_rng(seed)
+    start = time.perf_counter()
+    x = lo + rng.random((n_particles, space.dim)) * span if initial is None else np.array(initial, dtype=float)
+    if x.shape != (n_particles, space.dim):
+        raise DesignError(f"`initial` must have shape ({n_particles}, {space.dim}), got {x.shape}.")
+    x = np.clip(x, lo, hi)
+    v = np.zeros_like(x)
+    bar = _progress(progress, iterations, "pso")
+    f, results = _batch_scores(problem, x, executor)
+    pbest_x, pbest_f = x.copy(), f.copy()
+    pbest_res = list(results)
+    g = int(np.argmax(pbest_f))
+    positions, scores = [x.copy()], [f.copy()]
+    best_x, best_score = [pbest_x[g].copy()], [pbest_f[g]]
+    n_eval = n_particles
+    bar(0, pbest_f[g])
+    for k in range(1, iterations + 1):
+        r1 = rng.random(x.shape)
+        r2 = rng.random(x.shape)
+        v = inertia * v + c1 * r1 * (pbest_x - x) + c2 * r2 * (pbest_x[g] - x)
+        scale = 1.0 - (k - 1) / iterations if clamp_schedule == "linear" else 1.0
+        vmax = velocity_clamp * span * scale
+        v = np.clip(v, -vmax, vmax)
+        x_new = x + v
+        hit = (x_new < lo) | (x_new > hi)
+        x = np.clip(x_new, lo, hi)
+        v[hit] = 0.0
+        f, results = _batch_scores(problem, x, executor)
+        n_eval += n_particles
+        better = f > pbest_f
+        pbest_x[better], pbest_f[better] = x[better], f[better]
+        for i in np.flatnonzero(better):
+            pbest_res[i] = results[i]
+        g = int(np.argmax(pbest_f))
+        positions.append(x.copy())
+        scores.append(f.copy())
+        best_x.append(pbest_x[g].copy())
+        best_score.append(pbest_f[g])
+        bar(k, pbest_f[g])
+    bar.close()
+    if not np.isfinite(pbest_f[g]):
+        raise DesignError("every design the swarm visited was infeasible; check the space bounds (see DesignResult.reason).")
+    settings = {"n_particles": n_particles, "iterations": iterations, "inertia": inertia, "c1": c1, "c2": c2,
+                "seed": seed, "velocity_clamp": velocity_clamp, "clamp_schedule": clamp_schedule}
+    return OptimizationResult(pbest_x[g].copy(), float(pbest_f[g]), pbest_res[g], space.names, np.array(positions),
+                              np.array(scores), np.array(best_x), np.array(best_score), n_eval,
+                              time.perf_counter() - start, "pso", settings)
+
+
+# --------------------------------------------------------------------------- progress
+class _NoBar:
+    def __call__(self, k, best):
+        pass
+
+    def close(self):
+        pass
+
+
+class _CallbackBar(_NoBar):
+    def __init__(self, fn, total):
+        self.fn, self.total = fn, total
+
+    def __call__(self, k, best):
+        self.fn(k, self.total, best)
+
+
+class _TqdmBar(_NoBar):
+    def __init__(self, total, label):
+        try:
+            from tqdm import tqdm
+        except ImportError:  # pragma: no cover
+            self.bar = None
+            return
+        import sys
+
+        self.bar = tqdm(total=total, desc=label, file=sys.stderr, leave=False, disable=not sys.stderr.isatty())
+
+    def __call__(self, k, best):
+        if self.bar is not None and k > 0:
+            self.bar.update(1)
+            self.bar.set_postfix(best=f"{best:.4f}")
+
+    def close(self):
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _progress(progress, total, label):
+    if callable(progress):
+        return _CallbackBar(progress, total)
+    if progress:
+        return _TqdmBar(total, label)
+    return _NoBar()
+
+
+# --------------------------------------------------------------------------- pymoo
+def pymoo_problem(problem, *, executor=None, multi: bool = False, recorder: list | None = None):
+    """A ``pymoo.core.problem.Problem`` minimising −F (or −ê_k each, ``multi=True``).
+
+    Infeasible designs get one constraint ``G = 1`` (feasible: ``G = −1``) and F = 0, so pymoo's
+    constraint handling ranks them behind every feasible design. ``recorder`` (a list) receives
+    ``(X, scores, results)`` for every batch.
+    """
+    from pymoo.core.problem import Problem
+
+    space = problem.space
+    n_obj = len(problem.names) if multi else 1
+
+    class _Design(Problem):
+        def __init__(self):
+            super().__init__(n_var=space.dim, n_obj=n_obj, n_ieq_constr=1, xl=space.lower, xu=space.upper)
+
+        def _evaluate(self, X, out, *args, **kwargs):
+            results = problem.evaluate_batch(np.asarray(X, dtype=float), executor)
+            ok = np.array([r.feasible for r in results])
+            if multi:
+                F = np.array([[-r.normalized.get(n, 0.0) for n in problem.names] if r.feasible else [0.0] * n_obj
+                              for r in results])
+            else:
+                F = np.array([[-r.score if r.feasible else 0.0] for r in results])
+            out["F"] = F
+            out["G"] = np.where(ok, -1.0, 1.0)[:, None]
+            if recorder is not None:
+                recorder.append((np.array(X, dtype=float), np.array([r.score for r in results]), results))
+
+    return _Design()
+
+
+def run_pymoo(problem, algorithm=None, *, n_gen: int = 20, seed: int = 0, executor=None, multi: bool = False,
+              verbose: bool = False) -> OptimizationResult:
+    """Run a pymoo algorithm (default: pymoo's PSO with the paper's settings) on the problem.
+
+    For ``multi=True`` (e.g. ``NSGA2``), ``result.x`` is the Pareto member of best weighted score
+    and ``settings["pareto_x"]`` holds the front.
+    """
+    from pymoo.optimize import minimize
+
+    if algorithm is None:
+        from pymoo.algorithms.soo.nonconvex.pso import PSO
+
+        algorithm = PSO(pop_size=10, w=1.0, c1=0.4, c2=0.4, adaptive=False)
+    rec: list = []
+    start = time.perf_counter()
+    res = minimize(pymoo_problem(problem, executor=executor, multi=multi, recorder=rec), algorithm,
+                   ("n_gen", n_gen), seed=seed, verbose=verbose)
+    out = _from_batches(problem, rec, time.perf_counter() - start, f"pymoo:{type(algorithm).__name__}",
+                        {"n_gen": n_gen, "seed": seed, "multi": multi})
+    if multi and res.X is not None:
+        out.settings["pareto_x"] = np.atleast_2d(res.X).tolist()
+    return out
+
+
+# --------------------------------------------------------------------------- scipy
+def run_differential_evolution(problem, *, maxiter: int = 20, popsize: int = 10, seed: int = 0, executor=None,
+                               polish: bool = False, **options) -> OptimizationResult:
+    """scipy's ``differential_evolution`` minimising −F, one vectorised batch per generation.
+
+    ``popsize`` is scipy's multiplier (population = popsize × dim). Infeasible designs cost
+    ``+1e6``. Extra ``options`` go to scipy (``tol``, ``mutation``, ``recombination`` …).
+    """
+    from scipy.optimize import differential_evolution
+
+    rec: list = []
+
+    def f(xT):
+        X = np.atleast_2d(np.asarray(xT, dtype=float).T)
+        X = np.clip(X, problem.space.lower, problem.space.upper)
+        results = problem.evaluate_batch(X, executor)
+        sc = np.array([r.score if r.feasible else -np.inf for r in results])
+        rec.append((X, sc, results))
+        return np.where(np.isfinite(sc), -sc, 1e6)
+
+    start = time.perf_counter()
+    differential_evolution(f, problem.space.bounds, maxiter=maxiter, popsize=popsize, rng=seed, vectorized=True,
+                           updating="deferred", polish=polish, **options)
+    return _from_batches(problem, rec, time.perf_counter() - start, "scipy:differential_evolution",
+                         {"maxiter": maxiter, "popsize": popsize, "seed": seed, **options})
+
+
+def _from_batches(problem, rec: list, wall: float, method: str, settings: dict) -> OptimizationResult:
+    if not rec:
+        raise DesignError(f"{method} evaluated no designs.")
+    # Batches may differ in size (scipy's initial population vs later ones): pad with NaN.
+    width = max(len(X) for X, _, _ in rec)
+    dim = problem.space.dim
+    positions = np.full((len(rec), width, dim), np.nan)
+    scores = np.full((len(rec), width), -np.inf)
+    best_x, best_score = [], []
+    best, best_res, bx = -np.inf, None, None
+    n_eval = 0
+    for k, (X, sc, results) in enumerate(rec):
+        positions[k, :len(X)] = X
+        sc = np.where(np.isfinite(sc), sc, -np.inf)
+        scores[k, :len(X)] = sc
+        n_eval += len(X)
+        i = int(np.argmax(sc))
+        if sc[i] > best:
+            best, best_res, bx = float(sc[i]), results[i], X[i].copy()
+        best_x.append(bx if bx is not None else np.full(dim, np.nan))
+        best_score.append(best)
+    if best_res is None:
+        raise DesignError(f"{method}: every evaluated design was infeasible.")
+    return OptimizationResult(bx, best, best_res, problem.space.names, positions, scores, np.array(best_x),
+                              np.array(best_score), n_eval, wall, method, settings)

@@ -1,0 +1,345 @@
+"""A design problem: space + objectives + weights + simulation settings -> scored designs.
+
+``F(x) = Σ_k w_k e_k(x) / e_k(x_nominal)`` is maximised (physics.md §9); the nominal design is the
+robot as loaded. :meth:`DesignProblem.evaluate_batch` scores a whole population at once, serially
+or through any ``concurrent.futures.Executor``-like object (``map``), and is the single entry
+point every optimiser (PSO, pymoo, scipy) and the sweeps use. Infeasible designs come back with
+``status = "infeasible"`` and a reason, failed simulations with ``status = "error"``; neither
+has objective values (never NaN scores).
+
+The simulation engine is an option (``engine="reference" | "compiled"``, passed to
+:func:`hydropin.simulate`); a batched simulator can be plugged in with ``batch_simulator``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+from functools import partial
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+
+from hydropin.design.objectives import Objective, get_objective
+from hydropin.design.space import DesignSpace, InfeasibleDesignError, check_feasible
+from hydropin.errors import DesignError, HydropinError
+
+CASES = {"I": {"e1": 0.4, "e2": 0.2, "e3": 0.4}, "II": {"e1": 0.2, "e2": 0.6, "e3": 0.2}}
+
+
+@dataclass(frozen=True)
+class StepResponse:
+    """The simulation behind e3 (and user objectives): a valve step from the rest state.
+
+    Parameters
+    ----------
+    amplitude : float [m]
+        Spool step applied on every valve at t = 0 (physics.md §9: +0.001).
+    duration : float [s]
+    n_samples : int
+        Output samples on a uniform grid over [0, duration] (0.5 ms spacing by default).
+    method, rtol : str, float
+        Integrator and relative tolerance (any method of :func:`hydropin.simulate`).
+    dt : float or None
+        Step of fixed-step methods (RK4/ABM4) [s].
+    """
+
+    amplitude: float = 1e-3
+    duration: float = 0.2
+    n_samples: int = 401
+    method: str = "RK45"
+    rtol: float = 1e-7
+    dt: float | None = None
+
+    def t_eval(self) -> np.ndarray:
+        return np.linspace(0.0, self.duration, self.n_samples)
+
+    def to_dict(self) -> dict:
+        return {"amplitude": self.amplitude, "duration": self.duration, "n_samples": self.n_samples,
+                "method": self.method, "rtol": self.rtol, "dt": self.dt}
+
+
+@dataclass
+class DesignResult:
+    """The score of one design.
+
+    Attributes
+    ----------
+    x : (dim,) array
+    status : {"ok", "infeasible", "error"}
+    reason : str
+        Why a design is infeasible, or the error message ("" when ok).
+    values : dict name -> float
+        Raw objective values in their units (empty unless ok).
+    normalized : dict name -> float
+        ``values / nominal values``.
+    score : float
+        Weighted sum of the normalised values; ``-inf`` unless ok.
+    stats : dict
+        Simulation statistics (``rhs_count``, ``steps``, ``sim_wall_time`` [s]).
+    wall_time : float [s]
+        Total evaluation time of this design.
+    """
+
+    x: np.ndarray
+    status: str
+    reason: str = ""
+    values: dict = field(default_factory=dict)
+    normalized: dict = field(default_factory=dict)
+    score: float = -np.inf
+    stats: dict = field(default_factory=dict)
+    wall_time: float = 0.0
+
+    @property
+    def feasible(self) -> bool:
+        return self.status == "ok"
+
+
+def default_simulator(robots: Sequence[Any], *, representation: str, engine: str, step: StepResponse) -> list:
+    """Step responses of several designs, one :func:`hydropin.simulate` call each.
+
+    The seam for a batched engine: ``DesignProblem(batch_simulator=f)`` replaces this with any
+    ``f(robots, representation=, engine=, step=) -> list`` returning, per robot, a Trajectory or
+    an Exception instance.
+    """
+    import hydropin as hp
+
+    out: list = []
+    inputs = hp.inputs.step(step.amplitude)
+    for robot in robots:
+        try:
+            x0 = robot.rest_state()
+            out.append(hp.simulate(robot, x0, step.duration, inputs, representation=representation,
+                                   method=step.method, rtol=step.rtol, dt=step.dt, t_eval=step.t_eval(),
+                                   engine=engine))
+        except HydropinError as exc:
+            out.append(exc)
+    return out
+
+
+class DesignProblem:
+    """Score design vectors of a space on a base robot.
+
+    Parameters
+    ----------
+    robot : Robot
+        The base (nominal) design; normalisation uses its objective values.
+    space : DesignSpace
+    objectives : sequence of str / Objective / callable
+        Default ``("e1", "e2", "e3")``.
+    weights : mapping name -> float or sequence, optional
+        Weights of the normalised objectives (default: all 1/k). ``"I"`` / ``"II"`` select the
+        paper's cases.
+    normalize : bool
+        Divide every objective by its nominal value (the paper's ê = e/e_nominal).
+    representation : {"pressure", "casimir", "reduced"}
+        State form of the step-response simulation.
+    engine : {"reference", "compiled"}
+    step : StepResponse
+    batch_simulator : callable, optional
+        See :func:`default_simulator`.
+    """
+
+    def __init__(self, robot, space: DesignSpace, objectives: Sequence = ("e1", "e2", "e3"), weights=None, *,
+                 normalize: bool = True, representation: str = "pressure", engine: str = "reference",
+                 step: StepResponse | None = None, batch_simulator: Callable | None = None):
+        from hydropin.engines import ENGINES
+        from hydropin.representations import REPRESENTATIONS
+
+        space.check_robot(robot)
+        self.robot = robot
+        self.space = space
+        self.objectives: tuple[Objective, ...] = tuple(get_objective(o) for o in objectives)
+        names = [o.name for o in self.objectives]
+        if len(set(names)) != len(names):
+            raise DesignError(f"objective names must be unique, got {names}.")
+        self.weights = self._weights(weights, names)
+        self.normalize = bool(normalize)
+        if representation not in REPRESENTATIONS:
+            raise DesignError(f"unknown representation {representation!r}; choose one of {sorted(REPRESENTATIONS)}.")
+        if engine not in ENGINES:
+            raise DesignError(f"unknown engine {engine!r}; choose one of {list(ENGINES)}.")
+        self.representation = representation
+        self.engine = engine
+        self.step = step or StepResponse()
+        self.batch_simulator = batch_simulator
+        self._nominal: dict[str, float] | None = None
+
+    @staticmethod
+    def _weights(weights, names: list[str]) -> dict[str, float]:
+        if weights is None:
+            return {n: 1.0 / len(names) for n in names}
+        if isinstance(weights, str):
+            if weights not in CASES:
+                raise DesignError(f"unknown case {weights!r}; the paper's cases are {sorted(CASES)}.")
+            weights = CASES[weights]
+        if isinstance(weights, Mapping):
+            unknown = sorted(set(weights) - set(names))
+            if unknown:
+                raise DesignError(f"weights for unknown objectives {unknown}; objectives are {names}.")
+            out = {n: float(weights.get(n, 0.0)) for n in names}
+        else:
+            w = list(weights)
+            if len(w) != len(names):
+                raise DesignError(f"{len(w)} weights given for {len(names)} objectives {names}.")
+            out = {n: float(v) for n, v in zip(names, w)}
+        if not all(np.isfinite(v) for v in out.values()) or all(v == 0 for v in out.values()):
+            raise DesignError(f"weights must be finite and not all zero, got {out}.")
+        return out
+
+    # ------------------------------------------------------------------ description
+    @property
+    def names(self) -> list[str]:
+        return [o.name for o in self.objectives]
+
+    @property
+    def needs_trajectory(self) -> bool:
+        return any(o.needs_trajectory for o in self.objectives)
+
+    def with_options(self, **changes) -> "DesignProblem":
+        """A copy with other ``representation``, ``engine``, ``weights``, ``step`` …"""
+        kw = dict(objectives=self.objectives, weights=self.weights, normalize=self.normalize,
+                  representation=self.representation, engine=self.engine, step=self.step,
+                  batch_simulator=self.batch_simulator)
+        kw.update(changes)
+        robot, space = kw.pop("robot", self.robot), kw.pop("space", self.space)
+        return DesignProblem(robot, space, **kw)
+
+    def describe(self) -> dict:
+        """Plain data identifying the problem (sweep databases store and compare it)."""
+        from hydropin.trajectory import robot_fingerprint
+
+        base = {c.name: [list(c.base_point), list(c.rod_point), c.cap_area, c.head_area, c.stroke,
+                         c.cap_dead_volume, c.head_dead_volume, c.flow_coefficient, c.viscous_friction]
+                for c in self.robot.cylinders}
+        return {"robot": self.robot.name, "robot_fingerprint": robot_fingerprint(self.robot), "base_design": base,
+                "q_nominal": self.robot.q_nominal.tolist(), "space": self.space.to_dict(),
+                "objectives": self.names, "weights": self.weights, "normalize": self.normalize,
+                "step": self.step.to_dict()}
+
+    # ------------------------------------------------------------------ nominal
+    @property
+    def nominal_values(self) -> dict[str, float]:
+        """Objective values of the base robot (computed once)."""
+        if self._nominal is None:
+            try:
+                check_feasible(self.robot)
+            except InfeasibleDesignError as exc:
+                raise DesignError(f"the nominal design of '{self.robot.name}' is infeasible ({exc.reason}); it cannot normalise objectives.") from None
+            res = self._score(self.robot, self._trajectories([self.robot])[0] if self.needs_trajectory else None,
+                              np.full(self.space.dim, np.nan), nominal={n: 1.0 for n in self.names})
+            if not res.feasible:
+                raise DesignError(f"the nominal design of '{self.robot.name}' could not be evaluated: {res.reason}")
+            zero = [n for n, v in res.values.items() if v == 0.0 and self.normalize]
+            if zero:
+                raise DesignError(f"objectives {zero} are zero at the nominal design; use normalize=False.")
+            self._nominal = res.values
+        return self._nominal
+
+    def set_nominal_values(self, values: Mapping[str, float]) -> None:
+        """Fix the normalisation values (e.g. computed once, shipped to workers)."""
+        self._nominal = {n: float(values[n]) for n in self.names}
+
+    def nominal_result(self) -> DesignResult:
+        """The nominal design scored like any other (score = Σ w when normalised)."""
+        x = self.space.nominal(self.robot)
+        nom = self.nominal_values
+        norm = {n: (v / nom[n] if self.normalize else v) for n, v in nom.items()}
+        return DesignResult(x, "ok", values=dict(nom), normalized=norm,
+                            score=float(sum(self.weights[n] * norm[n] for n in self.names)))
+
+    # ------------------------------------------------------------------ evaluation
+    def _trajectories(self, robots: list) -> list:
+        sim = self.batch_simulator or default_simulator
+        return list(sim(robots, representation=self.representation, engine=self.engine, step=self.step))
+
+    def _score(self, robot, traj, x: np.ndarray, nominal: Mapping[str, float] | None = None) -> DesignResult:
+        nominal = self.nominal_values if nominal is None else nominal
+        if isinstance(traj, BaseException):
+            return DesignResult(x, "error", reason=" ".join(str(traj).split()))
+        values = {}
+        try:
+            for o in self.objectives:
+                values[o.name] = o(robot, traj if o.needs_trajectory else None)
+        except InfeasibleDesignError as exc:
+            return DesignResult(x, "infeasible", reason=exc.reason)
+        bad = [n for n, v in values.items() if not np.isfinite(v)]
+        if bad:
+            return DesignResult(x, "error", reason=f"objectives {bad} are not finite", values=values)
+        norm = {n: (v / nominal[n] if self.normalize else v) for n, v in values.items()}
+        stats = {}
+        if traj is not None:
+            s = traj.stats
+            stats = {"rhs_count": int(s.get("rhs_count", -1)), "steps": int(s.get("steps", -1)),
+                     "sim_wall_time": float(s.get("wall_time", np.nan))}
+        return DesignResult(x, "ok", values=values, normalized=norm,
+                            score=float(sum(self.weights[n] * norm[n] for n in self.names)), stats=stats)
+
+    def evaluate(self, x) -> DesignResult:
+        """Score one design vector ``(dim,)``; never raises for infeasible designs or failed runs."""
+        return self._evaluate_serial(np.atleast_2d(np.asarray(x, dtype=float)))[0]
+
+    def _evaluate_serial(self, X: np.ndarray) -> list[DesignResult]:
+        nominal = self.nominal_values
+        start = time.perf_counter()
+        out: list[DesignResult | None] = [None] * len(X)
+        robots, where = [], []
+        for k, x in enumerate(X):
+            x = self.space.check_vector(x)
+            try:
+                robots.append(self.space.robot_at(self.robot, x))
+                where.append(k)
+            except InfeasibleDesignError as exc:
+                out[k] = DesignResult(x, "infeasible", reason=exc.reason)
+        trajs = self._trajectories(robots) if (self.needs_trajectory and robots) else [None] * len(robots)
+        for k, robot, traj in zip(where, robots, trajs):
+            out[k] = self._score(robot, traj, np.asarray(X[k], dtype=float), nominal)
+        per = (time.perf_counter() - start) / max(1, len(X))
+        for r in out:
+            r.wall_time = per if r.wall_time == 0.0 else r.wall_time
+        return out  # type: ignore[return-value]
+
+    def evaluate_batch(self, X, executor=None, *, chunksize: int = 1) -> list[DesignResult]:
+        """Score a population ``X`` of shape ``(n, dim)``.
+
+        Parameters
+        ----------
+        X : (n, dim) array
+        executor : concurrent.futures.Executor-like, optional
+            Anything with ``map(fn, iterable)`` (process pool, dask ``client.get_executor()``);
+            None evaluates here, as one batch (one ``batch_simulator`` call).
+        """
+        X = np.asarray(X, dtype=float)
+        if X.ndim != 2 or X.shape[1] != self.space.dim:
+            raise DesignError(f"a population must have shape (n, {self.space.dim}) for {self.space.names}, got {X.shape}.")
+        _ = self.nominal_values  # computed here once, shipped to the workers with the problem
+        if executor is None or len(X) <= 1:
+            return self._evaluate_serial(X)
+        kwargs = {"chunksize": chunksize} if _accepts_chunksize(executor) else {}
+        return list(executor.map(partial(_evaluate_one, self), list(X), **kwargs))
+
+    def __getstate__(self):
+        return dict(self.__dict__)
+
+    def __repr__(self) -> str:
+        return (f"DesignProblem({self.robot.name!r}, {self.space!r}, weights={self.weights}, "
+                f"representation={self.representation!r}, engine={self.engine!r})")
+
+
+def _accepts_chunksize(executor) -> bool:
+    from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
+
+    return isinstance(executor, (ProcessPoolExecutor, ThreadPoolExecutor))
+
+
+def _evaluate_one(problem: DesignProblem, x: np.ndarray) -> DesignResult:
+    """Worker entry point (module level, so process pools and dask can import it)."""
+    return problem._evaluate_serial(np.atleast_2d(x))[0]
+
+
+def case_weights(case: str) -> dict[str, float]:
+    """The paper's weights: Case I (0.4, 0.2, 0.4), Case II (0.2, 0.6, 0.2) for (e1, e2, e3)."""
+    key = str(case).upper()
+    if key not in CASES:
+        raise DesignError(f"unknown case {case!r}; choose 'I' or 'II'.")
+    return dict(CASES[key])

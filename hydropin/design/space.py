@@ -1,0 +1,463 @@
+"""Design spaces: named, bounded design variables that map a vector to a :class:`~hydropin.Robot`.
+
+A :class:`DesignVariable` sets one number of one cylinder (a coordinate of an attachment point,
+an area, the stroke, a dead volume, the valve coefficient, the friction) or of the fluid
+(``supply_pressure``) through an affine map ``field = offset + scale * value``, so that a
+variable can be the paper's "distance a below the joint" (``offset = H0``, ``scale = -1``) rather
+than a raw coordinate. :meth:`DesignSpace.robot_at` applies a design vector with
+``Robot.replace_cylinder`` (the Pinocchio model is shared, nothing is re-read and the mid-stroke
+rule is re-applied per design) and raises :class:`InfeasibleDesignError` with a reason when the
+design cannot work (piston outside its stroke at the nominal posture, zero pin-to-pin length, a
+zero moment arm at the nominal posture, a static load the cylinders cannot hold).
+
+Spaces are written in Python or in TOML (``[[variables]]`` tables, see :func:`space_from_mapping`).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import sys
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Iterable, Mapping, Sequence
+
+import numpy as np
+
+from hydropin.errors import AnnotationError, DesignError, HydropinError, ModelError, StateError
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+POINT_FIELDS = ("base_point", "rod_point")
+SCALAR_FIELDS = ("cap_area", "head_area", "stroke", "cap_dead_volume", "head_dead_volume",
+                 "flow_coefficient", "viscous_friction", "mid_length")
+FLUID_FIELDS = ("supply_pressure", "tank_pressure", "bulk_modulus")
+FIELDS = POINT_FIELDS + SCALAR_FIELDS + FLUID_FIELDS
+_COMPONENTS = {"x": 0, "y": 1, "z": 2, 0: 0, 1: 1, 2: 2}
+_UNITS = {"base_point": "m", "rod_point": "m", "cap_area": "m²", "head_area": "m²", "stroke": "m",
+          "cap_dead_volume": "m³", "head_dead_volume": "m³", "flow_coefficient": "m²/(s·√Pa)",
+          "viscous_friction": "N·s/m", "mid_length": "m", "supply_pressure": "Pa", "tank_pressure": "Pa",
+          "bulk_modulus": "Pa"}
+
+#: relative threshold on the smallest singular value of G (scaled by the attachment size) below
+#: which a design is reported as having a zero moment arm
+MOMENT_ARM_TOL = 1e-6
+
+
+class InfeasibleDesignError(DesignError):
+    """A design vector that maps to a robot that cannot work; ``reason`` says why (one line)."""
+
+    def __init__(self, reason: str):
+        super().__init__(reason)
+        self.reason = reason
+
+
+@dataclass(frozen=True)
+class DesignVariable:
+    """One bounded design variable.
+
+    Parameters
+    ----------
+    name : str
+        Identifier (letters, digits, underscores), e.g. ``"a1"``.
+    lower, upper : float
+        Bounds of the *variable* (not of the field) in its unit; ``lower < upper``.
+    cylinder : str or None
+        Cylinder name for cylinder fields; None for fluid fields.
+    field : str
+        One of :data:`FIELDS`.
+    component : int or None
+        0, 1, 2 (or "x", "y", "z") for ``base_point`` / ``rod_point``; None for scalars.
+    offset, scale : float
+        ``field value = offset + scale * variable`` (``scale != 0``).
+    description : str
+    """
+
+    name: str
+    lower: float
+    upper: float
+    field: str
+    cylinder: str | None = None
+    component: int | None = None
+    offset: float = 0.0
+    scale: float = 1.0
+    description: str = ""
+
+    def __post_init__(self) -> None:
+        where = f"design variable '{self.name}'"
+        if not isinstance(self.name, str) or not self.name.isidentifier():
+            raise DesignError(f"design variable name {self.name!r} must be an identifier (letters, digits, '_').")
+        for key in ("lower", "upper", "offset", "scale"):
+            val = getattr(self, key)
+            if not isinstance(val, (int, float, np.floating, np.integer)) or not math.isfinite(float(val)):
+                raise DesignError(f"{where}: `{key}` must be a finite number, got {val!r}.")
+            object.__setattr__(self, key, float(val))
+        if not self.lower < self.upper:
+            kind = "empty" if self.lower == self.upper else "inverted"
+            raise DesignError(
+                f"{where}: bounds [{self.lower:g}, {self.upper:g}] are {kind}; `lower` must be < `upper`. "
+                "Swap or widen them (fix a value by leaving the variable out of the space)."
+            )
+        if self.scale == 0.0:
+            raise DesignError(f"{where}: `scale` must be non-zero.")
+        if self.field not in FIELDS:
+            raise DesignError(f"{where}: unknown field {self.field!r}; choose one of {list(FIELDS)}.")
+        if self.field in POINT_FIELDS:
+            if self.component not in _COMPONENTS:
+                raise DesignError(f"{where}: field `{self.field}` needs `component` = x, y or z (0, 1, 2), got {self.component!r}.")
+            object.__setattr__(self, "component", _COMPONENTS[self.component])
+        elif self.component is not None:
+            raise DesignError(f"{where}: field `{self.field}` is a scalar; remove `component` ({self.component!r}).")
+        if self.field in FLUID_FIELDS:
+            if self.cylinder is not None:
+                raise DesignError(f"{where}: `{self.field}` is a fluid field; remove `cylinder` ({self.cylinder!r}).")
+        elif not self.cylinder:
+            raise DesignError(f"{where}: field `{self.field}` needs `cylinder` (a cylinder name).")
+
+    @property
+    def unit(self) -> str:
+        return _UNITS[self.field]
+
+    def field_value(self, value: float) -> float:
+        """The robot number this variable value sets."""
+        return self.offset + self.scale * float(value)
+
+    def value_of(self, field_value: float) -> float:
+        """Inverse map: the variable value for a given robot number."""
+        return (float(field_value) - self.offset) / self.scale
+
+
+@dataclass(frozen=True)
+class DesignSpace:
+    """An ordered set of design variables; a design vector ``x`` has shape ``(dim,)``.
+
+    Parameters
+    ----------
+    variables : sequence of DesignVariable
+    name : str
+    robot : str or None
+        Name of the robot the space was written for (checked by :meth:`check_robot` if given).
+    """
+
+    variables: tuple[DesignVariable, ...]
+    name: str = "space"
+    robot: str | None = None
+    extra: dict = field(default_factory=dict, compare=False)
+
+    def __post_init__(self) -> None:
+        vars_ = tuple(self.variables)
+        if not vars_:
+            raise DesignError(f"design space '{self.name}' has no variables; add at least one [[variables]] entry.")
+        names = [v.name for v in vars_]
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise DesignError(f"design space '{self.name}': variable names {dup} appear more than once.")
+        targets = [(v.cylinder, v.field, v.component) for v in vars_]
+        clash = [names[i] for i, t in enumerate(targets) if targets.count(t) > 1]
+        if clash:
+            raise DesignError(f"design space '{self.name}': variables {clash} set the same robot number; keep one.")
+        object.__setattr__(self, "variables", vars_)
+
+    # ------------------------------------------------------------------ basics
+    @property
+    def dim(self) -> int:
+        return len(self.variables)
+
+    @property
+    def names(self) -> list[str]:
+        return [v.name for v in self.variables]
+
+    @property
+    def lower(self) -> np.ndarray:
+        return np.array([v.lower for v in self.variables])
+
+    @property
+    def upper(self) -> np.ndarray:
+        return np.array([v.upper for v in self.variables])
+
+    @property
+    def bounds(self) -> np.ndarray:
+        """(dim, 2) array of [lower, upper]."""
+        return np.stack([self.lower, self.upper], axis=1)
+
+    def index(self, name: str) -> int:
+        if name not in self.names:
+            raise DesignError(f"design space '{self.name}' has no variable '{name}'; variables: {self.names}.")
+        return self.names.index(name)
+
+    def __repr__(self) -> str:
+        inner = ", ".join(f"{v.name}∈[{v.lower:g},{v.upper:g}]" for v in self.variables)
+        return f"DesignSpace({self.name!r}: {inner})"
+
+    def to_dict(self) -> dict:
+        """Plain data (TOML/JSON-able); :func:`space_from_mapping` reads it back."""
+        out: dict[str, Any] = {"name": self.name, "variables": []}
+        if self.robot is not None:
+            out["robot"] = self.robot
+        for v in self.variables:
+            d = {k: val for k, val in asdict(v).items() if val is not None and val != ""}
+            d["bounds"] = [d.pop("lower"), d.pop("upper")]
+            out["variables"].append(d)
+        return out
+
+    def fingerprint(self) -> str:
+        """Hash of the space definition (used to tie a sweep database to its space)."""
+        return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()[:16]
+
+    # ------------------------------------------------------------------ vectors
+    def check_vector(self, x: Any, *, tol: float = 1e-12) -> np.ndarray:
+        """A checked float copy of ``x``: shape ``(dim,)``, finite, inside the bounds.
+
+        Raises
+        ------
+        DesignError
+        """
+        try:
+            arr = np.asarray(x, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            raise DesignError(f"a design vector for space '{self.name}' must be {self.dim} numbers {self.names}, got {x!r}.") from None
+        if arr.shape != (self.dim,):
+            raise DesignError(f"a design vector for space '{self.name}' must have shape ({self.dim},) for {self.names}, got shape {np.shape(x)}.")
+        if not np.all(np.isfinite(arr)):
+            raise DesignError(f"design vector {arr.tolist()} has non-finite entries.")
+        span = self.upper - self.lower
+        bad = np.flatnonzero((arr < self.lower - tol * span) | (arr > self.upper + tol * span))
+        if bad.size:
+            v = self.variables[int(bad[0])]
+            raise DesignError(f"design variable '{v.name}' = {arr[bad[0]]:g} is outside its bounds [{v.lower:g}, {v.upper:g}].")
+        return arr
+
+    def as_dict(self, x: Any) -> dict[str, float]:
+        arr = np.asarray(x, dtype=float).reshape(-1)
+        return {n: float(val) for n, val in zip(self.names, arr)}
+
+    def from_dict(self, values: Mapping[str, float]) -> np.ndarray:
+        unknown = sorted(set(values) - set(self.names))
+        if unknown:
+            raise DesignError(f"unknown design variables {unknown}; space '{self.name}' has {self.names}.")
+        missing = [n for n in self.names if n not in values]
+        if missing:
+            raise DesignError(f"design values for {missing} are missing (space '{self.name}').")
+        return np.array([float(values[n]) for n in self.names])
+
+    def clip(self, x: np.ndarray) -> np.ndarray:
+        return np.clip(x, self.lower, self.upper)
+
+    def to_unit(self, x: np.ndarray) -> np.ndarray:
+        return (np.asarray(x) - self.lower) / (self.upper - self.lower)
+
+    def from_unit(self, z: np.ndarray) -> np.ndarray:
+        return self.lower + np.asarray(z) * (self.upper - self.lower)
+
+    # ------------------------------------------------------------------ robots
+    def check_robot(self, robot) -> None:
+        """Raise :class:`DesignError` if a variable names a cylinder or field the robot lacks."""
+        if self.robot is not None and self.robot != robot.name:
+            raise DesignError(
+                f"design space '{self.name}' was written for robot '{self.robot}', not '{robot.name}'; "
+                "load that robot, or remove/adjust `robot` in the space file."
+            )
+        for v in self.variables:
+            if v.cylinder is not None and v.cylinder not in robot.cylinder_names:
+                raise DesignError(
+                    f"design variable '{v.name}': robot '{robot.name}' has no cylinder '{v.cylinder}'; "
+                    f"cylinders: {robot.cylinder_names}. The space does not fit this robot."
+                )
+
+    def nominal(self, robot) -> np.ndarray:
+        """The variable values of ``robot`` as loaded, shape ``(dim,)`` (may lie outside the bounds)."""
+        self.check_robot(robot)
+        out = []
+        for v in self.variables:
+            if v.cylinder is None:
+                val = getattr(robot.fluid, v.field)
+            else:
+                cyl = robot.cylinders[robot.cylinder_index(v.cylinder)]
+                if v.field in POINT_FIELDS:
+                    val = getattr(cyl, v.field)[v.component]
+                elif v.field == "mid_length":
+                    val = cyl.mid_length
+                else:
+                    val = getattr(cyl, v.field)
+            out.append(v.value_of(val))
+        return np.array(out)
+
+    def robot_at(self, robot, x: Any, *, check_bounds: bool = True) -> Any:
+        """The robot of design ``x`` (a new Robot on the same Pinocchio model).
+
+        Parameters
+        ----------
+        robot : Robot
+            The base design; fields not in the space keep its values.
+        x : (dim,) array
+        check_bounds : bool
+            Reject vectors outside the bounds (DesignError).
+
+        Raises
+        ------
+        DesignError
+            Wrong shape, out of bounds, or a space that does not fit the robot.
+        InfeasibleDesignError
+            The design maps to a robot that cannot work (reason in the message).
+        """
+        self.check_robot(robot)
+        arr = self.check_vector(x) if check_bounds else np.asarray(x, dtype=float).reshape(-1)
+        changes: dict[str, dict[str, Any]] = {}
+        fluid: dict[str, float] = {}
+        for v, val in zip(self.variables, arr):
+            fv = v.field_value(val)
+            if v.cylinder is None:
+                fluid[v.field] = fv
+                continue
+            cyl = robot.cylinders[robot.cylinder_index(v.cylinder)]
+            ch = changes.setdefault(v.cylinder, {})
+            if v.field in POINT_FIELDS:
+                point = list(ch.get(v.field, getattr(cyl, v.field)))
+                point[v.component] = fv
+                ch[v.field] = tuple(point)
+            else:
+                ch[v.field] = fv
+        out = robot
+        try:
+            if fluid:
+                out = out.with_fluid(**fluid)
+            for name, ch in changes.items():
+                out = out.replace_cylinder(name, **ch)
+        except (AnnotationError, ModelError, StateError) as exc:
+            raise InfeasibleDesignError(_one_line(exc)) from None
+        check_feasible(out)
+        return out
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split())
+
+
+def check_feasible(robot) -> None:
+    """Raise :class:`InfeasibleDesignError` if ``robot`` cannot hold or move its nominal posture.
+
+    Checks: every piston strictly inside its stroke at ``q_nominal``; the moment-arm matrix
+    G(q_nominal) has full rank ``min(m, nv)`` (smallest singular value above
+    :data:`MOMENT_ARM_TOL` times the largest attachment distance); the gravity-balanced rest state
+    exists (``Robot.rest_state``).
+    """
+    from hydropin.kinematics import cylinder_kinematics
+
+    data = robot.data()
+    kin = cylinder_kinematics(robot, data, robot.q_nominal)
+    half = 0.5 * robot.params.stroke
+    for i, c in enumerate(robot.cylinders):
+        if abs(kin.x[i]) >= half[i]:
+            raise InfeasibleDesignError(
+                f"cylinder '{c.name}' is outside its stroke at the nominal posture (x = {kin.x[i]:+.4g} m, L/2 = {half[i]:.4g} m)")
+    sv = np.linalg.svd(kin.G, compute_uv=False)
+    scale = max(1e-3, float(np.max(np.abs(robot.params.rod_point))), float(np.max(np.abs(robot.params.base_point))))
+    if sv.size == 0 or sv[-1] < MOMENT_ARM_TOL * scale:
+        weakest = int(np.argmin(np.linalg.norm(kin.G, axis=1)))
+        raise InfeasibleDesignError(
+            f"zero moment arm at the nominal posture: G(q_nominal) is singular (smallest singular value "
+            f"{sv[-1] if sv.size else 0.0:.3g} m/rad; weakest cylinder '{robot.cylinders[weakest].name}', "
+            f"|G_i| = {np.linalg.norm(kin.G[weakest]):.3g} m/rad) — the cylinder line passes through its joint")
+    try:
+        robot.rest_state()
+    except (StateError, HydropinError) as exc:
+        raise InfeasibleDesignError(_one_line(exc)) from None
+
+
+# --------------------------------------------------------------------------- construction
+def space_from_mapping(raw: Mapping[str, Any], source: str = "<mapping>") -> DesignSpace:
+    """A space from plain data (a parsed TOML file or :meth:`DesignSpace.to_dict`).
+
+    Format (TOML)::
+
+        name = "paper"              # optional
+        robot = "paper_2dof"        # optional: the space refuses other robots
+        [[variables]]
+        name = "a1"
+        cylinder = "cyl1"
+        field = "base_point"        # base_point, rod_point, cap_area, ..., supply_pressure
+        component = "z"             # x, y, z for points
+        offset = 0.3                # field = offset + scale * value
+        scale = -1.0
+        bounds = [0.10, 0.25]       # or lower = ..., upper = ...
+
+    Other top-level tables (``[sweep]``, ``[objectives]``) are kept in ``space.extra``.
+    """
+    if not isinstance(raw, Mapping):
+        raise DesignError(f"{source}: a design space must be a table, got {type(raw).__name__}.")
+    entries = raw.get("variables", raw.get("variable"))
+    if not isinstance(entries, list) or not entries:
+        raise DesignError(f"{source}: no [[variables]] entries; give at least one design variable.")
+    allowed = {"name", "lower", "upper", "bounds", "cylinder", "field", "component", "offset", "scale", "description"}
+    variables = []
+    for k, ent in enumerate(entries):
+        if not isinstance(ent, Mapping):
+            raise DesignError(f"{source}: variables[{k}] must be a table.")
+        where = f"{source}: variable '{ent.get('name', k)}'"
+        unknown = sorted(set(ent) - allowed)
+        if unknown:
+            raise DesignError(f"{where}: unknown keys {unknown}; allowed: {sorted(allowed)}.")
+        ent = dict(ent)
+        if "bounds" in ent:
+            b = ent.pop("bounds")
+            if not (isinstance(b, (list, tuple)) and len(b) == 2):
+                raise DesignError(f"{where}: `bounds` must be [lower, upper], got {b!r}.")
+            ent["lower"], ent["upper"] = b
+        for key in ("name", "field", "lower", "upper"):
+            if key not in ent:
+                raise DesignError(f"{where}: missing `{key}`.")
+        try:
+            variables.append(DesignVariable(**ent))
+        except DesignError as exc:
+            raise DesignError(f"{source}: {exc}") from None
+    extra = {k: v for k, v in raw.items() if k not in ("variables", "variable", "name", "robot")}
+    return DesignSpace(tuple(variables), name=str(raw.get("name", "space")), robot=raw.get("robot"), extra=extra)
+
+
+def load_space(path: str | Path) -> DesignSpace:
+    """Read a design space TOML file (see :func:`space_from_mapping`)."""
+    path = Path(path)
+    if not path.is_file():
+        raise DesignError(f"design space file {path} does not exist.")
+    try:
+        raw = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise DesignError(f"{path}: not valid TOML ({exc}).") from None
+    return space_from_mapping(raw, str(path))
+
+
+def planar_arm_space(robot, *, a_bounds: Sequence[float] = (0.10, 0.25), b_bounds: Sequence[float] = (0.15, 0.30),
+                     name: str = "paper") -> DesignSpace:
+    """The paper's design space (physics.md §9) for a planar arm built as physics.md §8.
+
+    ``a_i`` is the distance of cylinder i's base point *before* its joint (below joint 1 on the
+    pedestal, along link i−1 before joint i), ``b_i`` the distance of its rod end along link i.
+    Offsets are read off the Pinocchio model (joint placements), so the same function serves
+    ``arm_1dof`` and ``paper_2dof``.
+    """
+    model = robot.model
+    variables: list[DesignVariable] = []
+    for i, cyl in enumerate(robot.cylinders, start=1):
+        jr = cyl.rod_joint
+        placement = model.jointPlacements[jr].translation
+        if cyl.base_joint == 0:
+            # base on the pedestal, below the joint: base z = H0 - a  (pedestal frame = world here)
+            off, comp = float(placement[2]), 2
+        else:
+            # base on the previous link, a before the joint: base x = l_{i-1} - a
+            off, comp = float(placement[0]), 0
+        variables.append(DesignVariable(f"a{i}", *a_bounds, field="base_point", cylinder=cyl.name, component=comp,
+                                        offset=off, scale=-1.0, description=f"base of {cyl.name}: distance before joint {i} [m]"))
+    for i, cyl in enumerate(robot.cylinders, start=1):
+        variables.append(DesignVariable(f"b{i}", *b_bounds, field="rod_point", cylinder=cyl.name, component=0,
+                                        description=f"rod end of {cyl.name}: distance along link {i} [m]"))
+    # the paper's order (a1, a2, b1, b2)
+    return DesignSpace(tuple(variables), name=name, robot=robot.name)
+
+
+def iter_variables(space: DesignSpace) -> Iterable[DesignVariable]:
+    return iter(space.variables)
