@@ -136,18 +136,23 @@ def run_fallback(f, method: str, X0: np.ndarray, P: np.ndarray, *, duration: flo
     # adaptive: CVODES on the scaled state z = x / s, s = atol / rtol, so that CVODES' scalar
     # absolute tolerance `rtol` on z equals the per-component `atol` on x.
     t_grid = np.linspace(0.0, duration, 1001) if t_out is None else np.asarray(t_out, dtype=float)
-    scale = np.asarray(atol, dtype=float) / rtol
+    atol = np.asarray(atol, dtype=float)
     z, p, t = ca.SX.sym("z", nx), ca.SX.sym("p", npar), ca.SX.sym("t")
     u = _symbolic_input(ca, input_code, m, t)
-    ode = f(z * scale, u, p) / scale
     later = t_grid[t_grid > 0.0]
     opts = {"abstol": rtol, "reltol": rtol, "linear_multistep_method": "adams",
             "nonlinear_solver_iteration": "functional", "max_num_steps": 10_000_000}
     if np.isfinite(max_step):
         opts["max_step_size"] = float(max_step)
-    integ = ca.integrator("hp_cvodes", "cvodes", {"x": z, "p": p, "t": t, "ode": ode}, 0.0, list(later), opts)
+    integrators: dict[bytes, object] = {}
     X = np.empty((B, t_grid.size, nx))
     for b in range(B):
+        scale = (atol[b] if atol.ndim == 2 else np.broadcast_to(atol, (nx,))) / rtol
+        integ = integrators.get(scale.tobytes())
+        if integ is None:
+            ode = f(z * scale, u, p) / scale
+            integ = ca.integrator("hp_cvodes", "cvodes", {"x": z, "p": p, "t": t, "ode": ode}, 0.0, list(later), opts)
+            integrators[scale.tobytes()] = integ
         res = integ(x0=X0[b] / scale, p=P[b])
         zs = np.array(res["xf"]).T * scale
         n0 = t_grid.size - later.size

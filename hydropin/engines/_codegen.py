@@ -91,7 +91,7 @@ class CompiledKernel:
         lib.hp_simulate.restype = ctypes.c_int
         lib.hp_simulate.argtypes = [
             ctypes.c_int, ctypes.c_long, dp, dp,
-            ctypes.c_double, ctypes.c_double, ctypes.c_double, ctypes.c_double, dp,
+            ctypes.c_double, ctypes.c_double, ctypes.c_double, ctypes.c_double, dp, ctypes.c_long,
             ctypes.c_double, ctypes.c_double, ctypes.c_long,
             ctypes.c_int, ctypes.c_long, dp,
             ctypes.c_long, dp, dp, dp, lp,
@@ -129,6 +129,7 @@ class CompiledKernel:
             A key of :data:`METHOD_CODES`.
         x0 : (B, nx) array
         p : (B, np) array
+        atol : (nx,) array, or (B, nx) for per-design absolute tolerances
         t_eval : (N,) increasing array [s], or None
             Output times. None (adaptive methods only): every accepted step, at most
             ``capacity`` points per design (status -4 beyond, with the count needed in stats).
@@ -158,14 +159,18 @@ class CompiledKernel:
             n = t_eval.size
             t_rec = np.zeros(1)
             n_eval = n
-        atol = np.ascontiguousarray(np.broadcast_to(atol, (self.nx,)), dtype=float)
+        atol = np.asarray(atol, dtype=float)
+        per_design = atol.ndim == 2
+        atol = np.ascontiguousarray(atol if per_design else np.broadcast_to(atol, (self.nx,)), dtype=float)
+        if per_design and atol.shape != (B, self.nx):
+            raise SimulationError(f"per-design `atol` must have shape ({B}, {self.nx}), got {atol.shape}.")
         data = np.ascontiguousarray(input_data if np.size(input_data) else np.zeros(1), dtype=float)
         out = np.empty((B, n, self.nx))
         cl = np.int64 if ctypes.sizeof(ctypes.c_long) == 8 else np.int32
         stats = np.zeros((B, 5), dtype=cl)
         self._lib.hp_simulate(
             METHOD_CODES[method], B, self._ptr(x0), self._ptr(p),
-            float(t0), float(t1), float(dt), float(rtol), self._ptr(atol),
+            float(t0), float(t1), float(dt), float(rtol), self._ptr(atol), self.nx if per_design else 0,
             float(first_step), float(max_step), int(max_steps),
             int(input_kind), int(input_n), self._ptr(data),
             n_eval, self._ptr(t_eval), self._ptr(out), self._ptr(t_rec),

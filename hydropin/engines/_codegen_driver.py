@@ -18,7 +18,7 @@ Input kinds (``input_kind``), ``data`` laid out as documented in :data:`INPUT_KI
 held constant outside the samples), 4 piecewise constant (zero-order hold).
 """
 
-DRIVER_VERSION = "4"
+DRIVER_VERSION = "5"
 
 DRIVER_TEMPLATE = r"""
 /* hydropin compiled time loop, driver version @VERSION@. Generated; do not edit. */
@@ -328,13 +328,14 @@ int hp_eval_rhs(const double* x, const double* u, const double* p, double* xdot)
 }
 
 /* Simulate nbatch designs (rows of x0 and p) with one shared input; out is (nbatch, |n_eval|, NX).
+   atol is (NX,) shared (atol_stride 0) or (nbatch, NX) (atol_stride NX).
    n_eval < 0 (adaptive methods only): record every accepted step instead, capacity -n_eval per
    design, times into t_rec (nbatch, -n_eval).
    stats is (nbatch, 5): RHS evaluations, accepted steps, rejected steps, status, recorded points
    (status 0 ok, -1 max_steps reached, -2 step size underflow, -3 non-finite state,
    -4 record capacity exceeded, -9 out of memory). */
 int hp_simulate(int method, long nbatch, const double* x0, const double* p,
-                double t0, double t1, double dt, double rtol, const double* atol,
+                double t0, double t1, double dt, double rtol, const double* atol, long atol_stride,
                 double first_step, double max_step, long max_steps,
                 int in_kind, long in_n, const double* in_data,
                 long n_eval, const double* t_eval, double* out, double* t_rec, long* stats) {
@@ -350,7 +351,7 @@ int hp_simulate(int method, long nbatch, const double* x0, const double* p,
     c->p = p + b * NP;
     c->nfev = 0;
     if (method <= 1) st = hp_fixed(c, method == 1, x0 + b * NX, t0, t1, dt, nout, t_eval, out + b * nout * NX, &nacc);
-    else st = hp_erk(c, method == 2, x0 + b * NX, t0, t1, rtol, atol, first_step, max_step, max_steps,
+    else st = hp_erk(c, method == 2, x0 + b * NX, t0, t1, rtol, atol + b * atol_stride, first_step, max_step, max_steps,
                      n_eval, t_eval, out + b * nout * NX, t_rec + (n_eval < 0 ? b * nout : 0), &nrec, &nacc, &nrej);
     stats[5 * b + 0] = c->nfev; stats[5 * b + 1] = nacc; stats[5 * b + 2] = nrej; stats[5 * b + 3] = st;
     stats[5 * b + 4] = (n_eval < 0) ? nrec : nout;

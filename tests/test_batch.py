@@ -1,0 +1,123 @@
+"""Batches of designs: batched results must equal single runs, serial or through executors."""
+
+from __future__ import annotations
+
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
+
+import numpy as np
+import pytest
+
+pytest.importorskip("casadi")
+
+import hydropin as hp  # noqa: E402
+from hydropin.batch import apply_design, simulate_batch  # noqa: E402
+from hydropin.engines._codegen import find_compiler  # noqa: E402
+from hydropin.engines.compiled import simulate_compiled  # noqa: E402
+from hydropin.errors import DesignError, SimulationError  # noqa: E402
+from hydropin.simulate import initial_vector  # noqa: E402
+
+pytestmark = pytest.mark.skipif(find_compiler() is None, reason="no C compiler")
+
+
+def _designs(rng, n):
+    """Paper §V designs (a1, a2, b1, b2) plus varied areas, valve and supply (physics.md §8-9)."""
+    out = []
+    for _ in range(n):
+        a1, a2, b1, b2 = rng.uniform([0.10, 0.10, 0.15, 0.15], [0.25, 0.25, 0.30, 0.30])
+        out.append({
+            0: {"base_point": (0.0, 0.0, 0.3 - a1), "rod_point": (b1, 0.0, 0.0),
+                "flow_coefficient": rng.uniform(1.2e-7, 2.0e-7)},
+            1: {"base_point": (0.5 - a2, 0.0, 0.0), "rod_point": (b2, 0.0, 0.0),
+                "cap_area": rng.uniform(6e-4, 8e-4)},
+            "fluid": {"supply_pressure": rng.uniform(6e6, 8e6)},
+        })
+    return out
+
+
+def test_paper_design_points_are_where_physics_says(paper):
+    """The test designs use the pedestal/link frames of physics.md §8 (guards the helper above)."""
+    c1, c2 = paper.cylinders
+    assert c1.base_link == "pedestal" and np.allclose(c1.base_point, (0.0, 0.0, 0.15))
+    assert c2.base_link == "link1" and np.allclose(c2.base_point, (0.35, 0.0, 0.0))
+
+
+@pytest.mark.parametrize("method,rep", [("RK45", "casimir"), ("RK4", "pressure"), ("ABM4", "reduced"), ("RK23", "pressure")])
+def test_batched_equals_single_runs(paper, rng, method, rep):
+    designs = _designs(rng, 5)
+    te = np.linspace(0.0, 0.02, 11)
+    kw = dict(duration=0.02, inputs=hp.inputs.sine(1e-3, 300.0), representation=rep, method=method,
+              rtol=1e-7, dt=2e-5, t_eval=te)
+    res = simulate_batch(paper, designs, **kw)
+    assert res.states.shape == (5, te.size, paper.nx)
+    for b, d in enumerate(designs):
+        robot = apply_design(paper, d)
+        y0 = initial_vector(robot, robot.rest_state(), rep)
+        _, X, stats = simulate_compiled(robot, y0, raw=True, **kw)
+        np.testing.assert_array_equal(res.states[b], X)
+        assert res.rhs_count[b] == stats["rhs_count"]
+    # the designs really differ
+    assert np.max(np.abs(res.states[0] - res.states[1])) > 1e-6
+
+
+def test_batched_equals_reference_engine(paper, rng):
+    """A batched design against the reference engine with the same fixed-step method."""
+    d = _designs(rng, 3)
+    te = np.linspace(0.0, 0.01, 6)
+    kw = dict(duration=0.01, inputs=hp.inputs.sine(1e-3, 300.0), representation="casimir", method="RK4",
+              dt=1e-5, t_eval=te)
+    res = simulate_batch(paper, d, **kw)
+    robot = apply_design(paper, d[2])
+    ref = hp.simulate(robot, robot.rest_state(), **kw)
+    scale = np.max(np.abs(ref.states), axis=0)
+    assert np.max(np.abs(res.states[2] - ref.states) / scale) <= 1e-9
+
+
+@pytest.mark.parametrize("pool", [ThreadPoolExecutor, ProcessPoolExecutor])
+def test_executor_results_equal_serial(paper, rng, pool):
+    designs = _designs(rng, 7)
+    kw = dict(duration=0.01, inputs=hp.inputs.step(8e-4), representation="pressure", method="RK45", rtol=1e-7)
+    serial = simulate_batch(paper, designs, **kw)
+    with pool(max_workers=2) as ex:
+        par = simulate_batch(paper, designs, executor=ex, chunks=3, **kw)
+    assert par.stats["chunks"] == 3
+    np.testing.assert_array_equal(par.states, serial.states)
+    np.testing.assert_array_equal(par.rhs_count, serial.rhs_count)
+
+
+def test_initial_states_options(paper, rng):
+    designs = _designs(rng, 2)
+    q0 = paper.q_nominal + np.array([0.05, -0.05])
+    res = simulate_batch(paper, designs, x0=lambda r: r.rest_state(q0), duration=0.005, method="RK4", dt=1e-4)
+    np.testing.assert_allclose(res.q[:, 0], np.tile(q0, (2, 1)))
+    with pytest.raises(SimulationError, match="`x0` must be"):
+        simulate_batch(paper, designs, x0=np.zeros(3), duration=0.005, method="RK4")
+
+
+def test_failed_design_raise_or_nan(paper, rng):
+    designs = _designs(rng, 3)
+    kw = dict(duration=0.05, inputs=hp.inputs.sine(1e-3, 300.0), method="RK45", rtol=1e-9, max_steps=20)
+    with pytest.raises(SimulationError, match=r"design 0.*maximum number of steps"):
+        simulate_batch(paper, designs, **kw)
+    res = simulate_batch(paper, designs, on_failure="nan", **kw)
+    assert np.all(res.status == -1) and not res.ok.any()
+    assert np.isnan(res.states[:, -1]).all()
+
+
+def test_design_errors(paper, arm):
+    with pytest.raises(DesignError, match="empty"):
+        simulate_batch(paper, [], duration=0.01)
+    with pytest.raises(DesignError, match="another topology"):
+        simulate_batch(paper, [arm], duration=0.01)
+    with pytest.raises(DesignError, match="must be a Robot or a mapping"):
+        simulate_batch(paper, [3.0], duration=0.01)
+
+
+def test_batch_result_helpers(paper, rng):
+    designs = _designs(rng, 2)
+    res = simulate_batch(paper, designs, duration=0.005, method="RK4", dt=1e-4, representation="casimir",
+                         inputs=hp.inputs.sine(1e-3, 300.0), t_eval=np.linspace(0, 0.005, 3))
+    traj = res.trajectory(1)
+    pc, ph = res.pressures(1)
+    np.testing.assert_allclose(traj.p_cap, pc, rtol=1e-12)
+    np.testing.assert_allclose(traj.q, res.q[1])
+    assert len(res) == 2
