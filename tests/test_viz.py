@@ -242,3 +242,15 @@ def test_cli_errors(paper_traj, tmp_path):
     assert r.returncode == 1 and "saved for robot 'paper_2dof'" in r.stderr
     r = _cli(tmp_path / "missing.npz", "--html", tmp_path / "o.html")
     assert r.returncode == 1 and "does not exist" in r.stderr
+
+
+def test_paper_section_writes_linked_replays(paper, paper_traj, tmp_path):
+    from types import SimpleNamespace
+
+    runs = [SimpleNamespace(key="fig3", title="Fig. 3", trajectories={"casimir": paper_traj, "pressure": paper_traj}),
+            SimpleNamespace(key="table2", title="Table II", trajectories={"pressure": paper_traj})]
+    lines = hp.viz.paper_section(paper, runs, tmp_path, {"quiet": True}, playback=4.0)
+    assert lines[0] == "## Replays"
+    for key in ("fig3", "table2"):
+        assert (tmp_path / f"replay_{key}.html").stat().st_size > 8e5
+        assert any(f"(replay_{key}.html)" in ln and "0.5x" in ln for ln in lines)

@@ -51,7 +51,8 @@ class RecordingWindow:
     def send(self, command) -> None:
         data = command.lower()
         kind = data["type"]
-        blob = umsgpack.packb(data)
+        # single precision (as three.js stores them anyway) halves the size of long animations
+        blob = umsgpack.packb(data, force_float_precision="single")
         path = [p for p in data.get("path", "").split("/") if p]
         if kind == "set_animation":
             self.animations = [blob]
@@ -100,11 +101,11 @@ _TEMPLATE = """<!DOCTYPE html>
 <style>
 body {{ margin: 0; }}
 #meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}
-#hydropin-legend {{ position: fixed; left: 10px; bottom: 10px; padding: 6px 9px;
-  font: 12px/1.35 sans-serif; color: #222; background: rgba(255,255,255,0.82);
-  border-radius: 4px; pointer-events: none; max-width: 360px; }}
-#hydropin-legend .bar {{ height: 10px; width: 220px; margin: 3px 0 1px 0; background: {gradient}; }}
-#hydropin-legend .ends {{ display: flex; justify-content: space-between; width: 220px; }}
+#hydropin-legend {{ position: fixed; left: 8px; bottom: 8px; padding: 4px 7px;
+  font: 11px/1.3 sans-serif; color: #222; background: rgba(255,255,255,0.75);
+  border-radius: 4px; pointer-events: none; max-width: 300px; }}
+#hydropin-legend .bar {{ height: 8px; width: 200px; margin: 2px 0 1px 0; background: {gradient}; }}
+#hydropin-legend .ends {{ display: flex; justify-content: space-between; width: 200px; }}
 </style>
 </head>
 <body>
@@ -137,13 +138,10 @@ def legend_html(info) -> str:
     """Legend text: robot, duration, speed and the pressure colour scale."""
     lines = [f"<b>{_html.escape(info.robot)}</b>"]
     if info.frames > 1:
-        lines.append(
-            f"{info.sim_duration:.3g} s simulated, played at {info.speed:g}x, {info.fps:g} fps "
-            "(controls: Animations, top right)"
-        )
+        lines[0] += f" &middot; {info.sim_duration:.3g} s at {info.speed:g}x (Open Controls &rarr; Animations)"
     if info.cylinder_paths:
         lines.append(
-            "chamber pressure: cap (base end cap to piston) and head (piston to gland)"
+            "chamber pressure, cap (base side of the piston) and head (rod side)"
             '<div class="bar"></div><div class="ends">'
             f"<span>tank {info.tank_pressure / 1e6:.3g} MPa</span>"
             f"<span>supply {info.supply_pressure / 1e6:.3g} MPa</span></div>"
