@@ -13,7 +13,8 @@ e3     max_t ‖J_e^{−T} Gᵀ f(t)‖₂ over a valve step response         N 
   √det(J_cᵀ J_c) equals |det| of the planar 2×2 map — the paper's √det(J_c J_cᵀ) in the plane
   (tip velocity per unit cylinder velocity). Needs m = nv (G square).
 * e2 integrates the area element √det(J_eᵀ J_e) (= |det J_planar|) over the joint-space set
-  within the strokes. That set is a box when every cylinder spans exactly one joint and every
+  within the strokes that the cylinders can drive to from q_nominal (not through a dead point of
+  zero moment arm, see :func:`stroke_box`). That set is a box when every cylinder spans exactly one joint and every
   joint has one cylinder (paper_2dof): its edges are found per joint by root finding on x_i(q_j)
   (the connected interval containing q_nominal), and the integral uses Gauss–Legendre quadrature.
   The area is exact when the tip map is one-to-one on the box (no elbow flip through q_2 = 0
@@ -101,15 +102,19 @@ def cylinder_joints(robot) -> list[set[int]]:
     return [_support(model, c.rod_joint) ^ _support(model, c.base_joint) for c in robot.cylinders]
 
 
-def stroke_box(robot, *, step: float = 0.01) -> np.ndarray:
+def stroke_box(robot) -> np.ndarray:
     """Joint intervals (nv, 2) [rad or m] on which every piston stays within ±L/2.
 
     Needs each cylinder to span exactly one joint and each joint to carry exactly one cylinder;
-    returns, per joint, the connected interval around q_nominal (bounded by the URDF limits).
+    returns, per joint, the connected interval around q_nominal on which the piston stays inside
+    its stroke *and* the moment arm ∂l/∂q keeps its sign (a cylinder cannot drive its joint
+    through a dead point, where its line passes through the joint axis), bounded by the URDF
+    limits (and q_nominal ± π for revolute joints). Exact: about one revolute joint the squared pin distance
+    is ``l²(q) = A + B cos δ + C sin δ`` (δ = q − q_nominal; a quadratic in δ for a prismatic
+    joint), so three evaluations give A, B, C and the stroke ends ``l = l_mid ± L/2`` are solved
+    in closed form.
     """
-    from scipy.optimize import brentq
-
-    from hydropin.kinematics import cylinder_lengths
+    from hydropin.design.fastkin import BatchKinematics
 
     model = robot.model
     spans = cylinder_joints(robot)
@@ -119,38 +124,60 @@ def stroke_box(robot, *, step: float = 0.01) -> np.ndarray:
             f"e2 (workspace) needs every cylinder to span exactly one joint and every joint to carry one cylinder; "
             f"robot '{robot.name}' has cylinders spanning joints {[sorted(s) for s in spans]} of {model.njoints - 1}."
         )
-    data = robot.data()
-    half = 0.5 * robot.params.stroke
-    mid = robot.params.mid_length
+    kin = BatchKinematics(robot)
+    params = robot.params
+    half = 0.5 * params.stroke
+    mid = params.mid_length
     q0 = robot.q_nominal
     box = np.empty((robot.nv, 2))
     for i, j in enumerate(joints):
         k = model.idx_qs[j]
-
-        def g(t: float, sign: float) -> float:
-            q = q0.copy()
-            q[k] = t
-            return sign * (cylinder_lengths(robot, data, q)[i] - mid[i]) - half[i]
-
-        lo_lim = max(float(model.lowerPositionLimit[k]), q0[k] - np.pi) if np.isfinite(model.lowerPositionLimit[k]) else q0[k] - np.pi
-        hi_lim = min(float(model.upperPositionLimit[k]), q0[k] + np.pi) if np.isfinite(model.upperPositionLimit[k]) else q0[k] + np.pi
-        for col, direction, limit in ((0, -1.0, lo_lim), (1, 1.0, hi_lim)):
-            t_prev, t = q0[k], q0[k]
-            edge = limit
-            while (t - limit) * direction < 0:
-                t = q0[k] + direction * min(abs(limit - q0[k]), abs(t - q0[k]) + step)
-                hit = [s for s in (1.0, -1.0) if g(t, s) >= 0]
-                if hit:
-                    edge = brentq(g, t_prev, t, args=(hit[0],), xtol=1e-13)
-                    break
-                t_prev = t
-            box[i, col] = edge
+        revolute = kin.kinds[j] == "R"
+        probe = np.array([0.0, 0.5 * np.pi, np.pi]) if revolute else np.array([0.0, 0.1, -0.1])
+        Q = np.repeat(q0[None, :], 3, axis=0)
+        Q[:, k] += probe
+        f = kin.cylinders(Q, params)[0][:, i] ** 2
+        roots = []
+        for target in (mid[i] + half[i], mid[i] - half[i]):
+            if target <= 0:
+                continue
+            T = target ** 2
+            if revolute:
+                A, B = 0.5 * (f[0] + f[2]), 0.5 * (f[0] - f[2])
+                C = f[1] - A
+                R = np.hypot(B, C)
+                if R > 0 and abs(T - A) <= R:
+                    phi, a = np.arctan2(C, B), np.arccos(np.clip((T - A) / R, -1.0, 1.0))
+                    roots += [float(np.angle(np.exp(1j * (phi + s * a)))) for s in (1.0, -1.0)]
+                if R > 0:
+                    # dead points: l² extremal at δ = φ and φ + π (zero moment arm)
+                    phi = np.arctan2(C, B)
+                    roots += [float(np.angle(np.exp(1j * (phi + s)))) for s in (0.0, np.pi)]
+            else:
+                c0 = f[0]
+                b1 = (f[1] - f[2]) / 0.2
+                a2 = (f[1] + f[2] - 2 * c0) / 0.02
+                poly = np.roots([a2, b1, c0 - T]) if a2 != 0 else np.array([(T - c0) / b1]) if b1 != 0 else []
+                roots += [float(r.real) for r in np.atleast_1d(poly) if abs(r.imag) < 1e-12]
+                if a2 != 0:
+                    roots.append(-b1 / (2 * a2))  # dead point of a prismatic joint
+        lo_lim = float(model.lowerPositionLimit[k]) - q0[k] if np.isfinite(model.lowerPositionLimit[k]) else -np.inf
+        hi_lim = float(model.upperPositionLimit[k]) - q0[k] if np.isfinite(model.upperPositionLimit[k]) else np.inf
+        if revolute:
+            lo_lim, hi_lim = max(lo_lim, -np.pi), min(hi_lim, np.pi)
+        neg = [r for r in roots if r < 0]
+        pos = [r for r in roots if r > 0]
+        lo_edge = max(max(neg) if neg else -np.inf, lo_lim)
+        hi_edge = min(min(pos) if pos else np.inf, hi_lim)
+        if not (np.isfinite(lo_edge) and np.isfinite(hi_edge)):
+            raise DesignError(f"e2: joint '{model.names[j]}' has no stroke end and no position limit; its range is unbounded.")
+        box[i] = q0[k] + lo_edge, q0[k] + hi_edge
     return box
 
 
 def workspace_area(robot, trajectory=None, *, order: int = GAUSS_ORDER) -> float:
     """e2: area [m²] of the tip positions reachable with every piston within its stroke."""
-    from hydropin.kinematics import point_jacobian_frame
+    from hydropin.design.fastkin import BatchKinematics
 
     if robot.nv != 2:
         raise DesignError(f"e2 (workspace area) is defined for 2-DOF arms; robot '{robot.name}' has nv = {robot.nv}.")
@@ -158,16 +185,14 @@ def workspace_area(robot, trajectory=None, *, order: int = GAUSS_ORDER) -> float
         raise DesignError(f"e2 needs an end effector; robot '{robot.name}' has none.")
     box = stroke_box(robot)
     nodes, weights = np.polynomial.legendre.leggauss(order)
-    data = robot.data()
     c = 0.5 * (box[:, 1] + box[:, 0])
     h = 0.5 * (box[:, 1] - box[:, 0])
-    total = 0.0
-    for a, wa in zip(nodes, weights):
-        for b, wb in zip(nodes, weights):
-            q = c + h * np.array([a, b])
-            Je = point_jacobian_frame(robot, data, q)
-            total += wa * wb * np.sqrt(max(np.linalg.det(Je.T @ Je), 0.0))
-    return float(total * h[0] * h[1])
+    A, B = np.meshgrid(nodes, nodes, indexing="ij")
+    Q = c + h * np.stack([A.ravel(), B.ravel()], axis=1)
+    _, Je = BatchKinematics(robot).end_effector(Q)
+    dA = np.sqrt(np.clip(np.linalg.det(np.einsum("nkv,nkw->nvw", Je, Je)), 0.0, None))
+    W = np.outer(weights, weights).ravel()
+    return float(np.sum(W * dA) * h[0] * h[1])
 
 
 # --------------------------------------------------------------------------- e3

@@ -95,23 +95,62 @@ class DesignResult:
         return self.status == "ok"
 
 
+class StepTrajectory:
+    """A light step-response result built from raw states (what the compiled engine returns).
+
+    Has the attributes objectives usually need — ``t`` (N,), ``states`` (N, nx), ``q``, ``v``,
+    ``ee_force`` (N, 3) = pinv(J_eᵀ) Gᵀ f [N] (vectorised, :func:`hydropin.design.fastkin.endpoint_forces`),
+    ``stats``, ``representation`` — and :meth:`full` for the complete
+    :class:`~hydropin.Trajectory` (all derived quantities, slower).
+    """
+
+    def __init__(self, robot, t, states, representation: str, stats: dict, inputs=None):
+        from hydropin.design.fastkin import endpoint_forces
+
+        self.robot = robot
+        self.t = np.asarray(t, dtype=float)
+        self.states = np.asarray(states, dtype=float)
+        self.representation = representation
+        self.stats = dict(stats)
+        self.inputs = inputs
+        self.q = self.states[:, :robot.nq]
+        self.v = self.states[:, robot.nq:robot.nq + robot.nv]
+        self.ee_force = endpoint_forces(robot, self.states, representation)
+
+    def full(self):
+        """The complete Trajectory (re-evaluates the reference RHS at every sample)."""
+        from hydropin.trajectory import trajectory_from_states
+
+        return trajectory_from_states(self.robot, self.t, self.states, representation=self.representation,
+                                      inputs=self.inputs, stats=self.stats)
+
+    def __len__(self) -> int:
+        return int(self.t.shape[0])
+
+
 def default_simulator(robots: Sequence[Any], *, representation: str, engine: str, step: StepResponse) -> list:
     """Step responses of several designs, one :func:`hydropin.simulate` call each.
 
-    The seam for a batched engine: ``DesignProblem(batch_simulator=f)`` replaces this with any
-    ``f(robots, representation=, engine=, step=) -> list`` returning, per robot, a Trajectory or
-    an Exception instance.
+    ``engine="reference"`` returns full Trajectories; ``engine="compiled"`` asks the compiled
+    engine for raw states (``raw=True``) and wraps them in a :class:`StepTrajectory`, so no
+    Python runs per sample. The seam for a batched engine: ``DesignProblem(batch_simulator=f)``
+    replaces this with any ``f(robots, representation=, engine=, step=) -> list`` returning, per
+    robot, an object with ``t``, ``ee_force`` and ``stats`` (or an Exception instance).
     """
     import hydropin as hp
 
     out: list = []
     inputs = hp.inputs.step(step.amplitude)
+    options = {"raw": True} if engine == "compiled" else {}
     for robot in robots:
         try:
             x0 = robot.rest_state()
-            out.append(hp.simulate(robot, x0, step.duration, inputs, representation=representation,
-                                   method=step.method, rtol=step.rtol, dt=step.dt, t_eval=step.t_eval(),
-                                   engine=engine))
+            res = hp.simulate(robot, x0, step.duration, inputs, representation=representation, method=step.method,
+                              rtol=step.rtol, dt=step.dt, t_eval=step.t_eval(), engine=engine, **options)
+            if engine == "compiled":
+                t, X, stats = res
+                res = StepTrajectory(robot, t, X, representation, stats, inputs)
+            out.append(res)
         except HydropinError as exc:
             out.append(exc)
     return out
