@@ -246,3 +246,116 @@ def test_linearised_spectra_agree_across_forms(paper):
     scale = np.abs(spectra[0]).max()
     for s in spectra[1:]:
         np.testing.assert_allclose(s, spectra[0], rtol=0, atol=1e-6 * scale)
+
+
+# ---------------------------------------------------------------- reduced form: potential and stiffness (§4)
+def _phi_prime_and_F0(robot, x):
+    """Φ'(x) = b[A+ ln(V+/Vr+) − A− ln(V−/Vr−)], F0 = b(A+²/V+ + A−²/V−), from the raw cylinder fields."""
+    b = robot.fluid.bulk_modulus
+    out = []
+    for c, xi in zip(robot.cylinders, x):
+        Vp, Vm = c.cap_dead_volume + c.cap_area * (c.stroke / 2 + xi), c.head_dead_volume + c.head_area * (c.stroke / 2 - xi)
+        Vp0, Vm0 = c.cap_dead_volume + c.cap_area * c.stroke / 2, c.head_dead_volume + c.head_area * c.stroke / 2
+        out.append((b * (c.cap_area * np.log(Vp / Vp0) - c.head_area * np.log(Vm / Vm0)),
+                    b * (c.cap_area ** 2 / Vp + c.head_area ** 2 / Vm)))
+    return np.array(out).T
+
+
+@pytest.mark.parametrize("name_fixture", ["paper", "excavator"])
+def test_reduced_force_is_the_gradient_of_the_oil_potential(name_fixture, request, rng):
+    """With C̄ fixed: f = −∂U_h/∂x, U_h = Σ[Φ(x) − ‖A‖C̄+ x], and ∂f/∂x = −F0 = −Φ''."""
+    from hydropin.kinematics import cylinder_kinematics
+
+    robot = request.getfixturevalue(name_fixture)
+    rhs = ReferenceRHS(robot, "reduced", hp.inputs.as_input(None, robot.m))
+    rep = rhs.rep
+    n = robot.nq + robot.nv
+    for _ in range(4):
+        q = random_posture(robot, rng)
+        ps = robot.fluid.supply_pressure
+        x = convert_state(robot, np.concatenate([q, np.zeros(robot.nv), rng.uniform(0.2 * ps, 0.8 * ps, 2 * robot.m)]),
+                          "pressure", "reduced")
+        ev = rhs.evaluate(0.0, x)
+        Cbar = x[n:n + robot.m]
+        norm = np.hypot(robot.params.cap_area, robot.params.head_area)
+        dphi, F0 = _phi_prime_and_F0(robot, ev.kin.x)
+        np.testing.assert_allclose(ev.force, norm * Cbar - dphi, rtol=1e-10, atol=1e-6)
+        # Φ' by differentiating Φ(x) = b Σ V (ln(V/Vr) − 1) numerically (errata 9: the closed form)
+        h = 1e-7
+        b = robot.fluid.bulk_modulus
+
+        def Phi(xx):
+            p = robot.params
+            Vp, Vm = p.cap_dead_volume + p.cap_area * (p.stroke / 2 + xx), p.head_dead_volume + p.head_area * (p.stroke / 2 - xx)
+            Vp0, Vm0 = p.cap_dead_volume + p.cap_area * p.stroke / 2, p.head_dead_volume + p.head_area * p.stroke / 2
+            return b * (Vp * (np.log(Vp / Vp0) - 1) + Vm * (np.log(Vm / Vm0) - 1))
+
+        np.testing.assert_allclose((Phi(ev.kin.x + h) - Phi(ev.kin.x - h)) / (2 * h), dphi, rtol=1e-5, atol=1e-2)
+        np.testing.assert_allclose(F0, rep.oil_stiffness(robot.params, ev.v_cap, ev.v_head, b), rtol=1e-13)
+        # stiffness in joint space at fixed C̄: −∂(Gᵀf)/∂q = Gᵀ diag(F0) G − Σ f_i ∇²l_i
+        data = robot.data()
+
+        def tau_h(qq):
+            e = rhs.evaluate(0.0, np.concatenate([qq, np.zeros(robot.nv), x[n:]]))
+            return e.kin.G.T @ e.force
+
+        hq = 1e-6
+        K_fd = -numerical_jacobian(tau_h, q, np.full(robot.nq, hq))
+        hess = [numerical_jacobian(lambda qq, i=i: cylinder_kinematics(robot, data, qq).G[i], q, np.full(robot.nq, hq))
+                for i in range(robot.m)]
+        G = ev.kin.G
+        K = G.T @ (F0[:, None] * G) - sum(ev.force[i] * hess[i] for i in range(robot.m))
+        np.testing.assert_allclose(K_fd, K, rtol=0, atol=1e-6 * np.abs(K).max())
+        np.testing.assert_allclose(K, K.T, rtol=0, atol=1e-6 * np.abs(K).max())  # a Hessian
+
+
+def test_linearised_pressure_coupling_blocks(excavator):
+    """Errata 7: ∂ṗ+/∂v = −b V+⁻¹ A+ G and ∂ṗ−/∂v = +b V−⁻¹ A− G, (m×n) blocks, not scalars."""
+    from hydropin.kinematics import cylinder_kinematics
+
+    robot = excavator
+    J = _linearisation(robot)
+    nq, nv, m = robot.nq, robot.nv, robot.m
+    s = robot.rest_state()
+    kin = cylinder_kinematics(robot, robot.data(), s.q)
+    p = robot.params
+    Vp = p.cap_dead_volume + p.cap_area * (p.stroke / 2 + kin.x)
+    Vm = p.head_dead_volume + p.head_area * (p.stroke / 2 - kin.x)
+    b = robot.fluid.bulk_modulus
+    J32 = -(b * p.cap_area / Vp)[:, None] * kin.G
+    J42 = (b * p.head_area / Vm)[:, None] * kin.G
+    np.testing.assert_allclose(J[nq + nv:nq + nv + m, nq:nq + nv], J32, rtol=1e-6, atol=1e-6 * np.abs(J32).max())
+    np.testing.assert_allclose(J[nq + nv + m:, nq:nq + nv], J42, rtol=1e-6, atol=1e-6 * np.abs(J42).max())
+    assert np.count_nonzero(np.abs(J32) > 1e-3 * np.abs(J32).max()) > m  # the spanning cylinder couples joints
+
+
+# ---------------------------------------------------------------- 3-D robots (example-robot-data)
+def test_casimirs_constant_on_hyq(hyq):
+    robot = with_friction(hyq, 500.0)
+    tr = hp.simulate(robot, robot.rest_state(balance=False), 0.01, None, method="DOP853", rtol=1e-11,
+                     t_eval=np.linspace(0, 0.01, 11))
+    assert np.ptp(tr.q, axis=0).max() > 1e-5
+    for C in (tr.casimir_cap, tr.casimir_head):
+        assert np.abs(C - C[0]).max() <= 1e-2  # ps = 16 MPa
+
+
+@pytest.mark.parametrize("name_fixture", ["hyq", "ur5"])
+def test_power_balance_pointwise_3d(name_fixture, request, rng):
+    from conftest import HAVE_ERD, robot_by_name
+
+    if not HAVE_ERD:
+        pytest.skip("example-robot-data not installed")
+    robot = with_friction(robot_by_name("hyq" if name_fixture == "hyq" else "ur5"), 300.0)
+    d = np.array([10.0, -5.0, -20.0])
+    for _ in range(3):
+        u = rng.uniform(-1e-3, 1e-3, robot.m)
+        rhs = ReferenceRHS(robot, "pressure", hp.inputs.step(u), external_force=d)
+        ps = robot.fluid.supply_pressure
+        x = np.concatenate([random_posture(robot, rng), 0.5 * rng.standard_normal(robot.nv),
+                            rng.uniform(0.05 * ps, 0.95 * ps, 2 * robot.m)])
+        fx = rhs(0.0, x)
+        eps = 1e-7
+        Hp, Hm = _energy(robot, [x + eps * fx, x - eps * fx])
+        tr = trajectory_from_states(robot, np.zeros(1), x[None], inputs=hp.inputs.step(u), external_force=d)
+        terms = np.array([tr.power_damping[0], tr.power_friction[0], tr.power_external[0], tr.power_hydraulic[0]])
+        assert abs((Hp - Hm) / (2 * eps) - terms.sum()) <= 1e-6 * np.abs(terms).sum()
