@@ -422,3 +422,26 @@ def test_every_error_class_is_a_hydropin_error_and_a_builtin():
                          (errors.SimulationError, RuntimeError), (errors.TrajectoryFileError, ValueError),
                          (errors.DesignError, ValueError)]:
         assert issubclass(cls, hp.HydropinError) and issubclass(cls, builtin)
+
+
+# ---------------------------------------------------------------- the CLI: one line, no traceback, exit 2
+@pytest.mark.parametrize("case", ["unknown_robot", "bad_annotation", "bad_input_spec"])
+def test_cli_prints_the_error_without_traceback(tmp_path, case):
+    import subprocess
+    import sys
+
+    if case == "unknown_robot":
+        argv, pattern = ["simulate", "paper_3dof"], r"no robot 'paper_3dof'.*Pass a URDF path"
+    elif case == "bad_annotation":
+        path = write(tmp_path, urdf(cyl=dict(head_area="9e-4")))
+        argv, pattern = ["simulate", str(path)], r"`head_area` \(0.0009 m²\) must be smaller than `cap_area`"
+    else:
+        argv, pattern = ["simulate", "arm_1dof", "--input", "square:1,2", "--duration", "1e-3"], r"input 'square:1,2' not understood"
+    proc = subprocess.run([sys.executable, "-m", "hydropin", *argv], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2, proc.stderr
+    assert "Traceback" not in proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("hydropin: error: "), proc.stderr
+    import re
+
+    assert re.search(pattern, lines[0]), lines[0]
