@@ -242,3 +242,19 @@ def test_initial_representation_vector_equals_state(paper, rng):
     b = hp.simulate(paper, xc, 2e-3, None, initial_representation="casimir", **kw)
     np.testing.assert_allclose(b.states, a.states, rtol=0, atol=1e-6)
     np.testing.assert_allclose(b.q, a.q, rtol=0, atol=1e-15)
+
+
+def test_area_reference_casimir_run_matches(paper):
+    """The paper's log(V/A) offset (|C| ≈ 5e9 Pa) still gives the same motion at rtol 1e-12, although
+    recovering p from C loses about three digits (errata 10: measured |Δp| ~0.2 Pa vs ~1e-3 Pa)."""
+    te = np.linspace(0.0, 0.02, 41)
+    inp = hp.inputs.sine(1e-3, 300.0)
+    a = hp.simulate(paper, paper.rest_state(), 0.02, inp, method="DOP853", rtol=1e-12, t_eval=te)
+    b = hp.simulate(paper, paper.rest_state(), 0.02, inp, representation="casimir", casimir_reference="area",
+                    method="DOP853", rtol=1e-12, t_eval=te)
+    n = paper.nq + paper.nv
+    assert np.all(np.abs(b.states[:, n:]) > 4e9)  # the states really are the offset Casimirs
+    assert np.abs(a.q - b.q).max() <= 1e-9
+    assert max(np.abs(a.p_cap - b.p_cap).max(), np.abs(a.p_head - b.p_head).max()) <= 1.0
+    # the trajectory's Casimir columns use the documented V(x = 0) reference whatever the run used
+    np.testing.assert_allclose(b.casimir_cap, a.casimir_cap, rtol=0, atol=1.0)
