@@ -125,3 +125,16 @@ def test_design_variant_moves_the_pin_and_reapplies_mid_stroke(paper):
     kin = cylinder_kinematics(robot, robot.data(), robot.q_nominal)
     np.testing.assert_allclose(kin.x, 0.0, atol=1e-15)
     np.testing.assert_allclose(kin.G[0, 0], a1 * B1 / np.hypot(a1, B1), rtol=1e-13)
+
+
+def test_with_nominal_recomputes_mid_stroke(paper):
+    q_new = np.array([0.1, -0.9])
+    robot = paper.with_nominal(q_new)
+    np.testing.assert_array_equal(robot.q_nominal, q_new)
+    kin = cylinder_kinematics(robot, robot.data(), q_new)
+    np.testing.assert_allclose(kin.x, 0.0, atol=1e-15)
+    l2 = np.sqrt(0.15 ** 2 + 0.20 ** 2 + 2 * 0.15 * 0.20 * np.cos(-0.9))
+    assert robot.cylinders[1].mid_length == pytest.approx(l2, rel=1e-14)
+    # an explicit mid_length is kept when the nominal posture changes
+    fixed = paper.replace_cylinder("cyl2", mid_length=0.30).with_nominal(q_new)
+    assert fixed.cylinders[1].mid_length == 0.30
