@@ -445,3 +445,14 @@ def test_cli_prints_the_error_without_traceback(tmp_path, case):
     import re
 
     assert re.search(pattern, lines[0]), lines[0]
+
+
+def test_trajectory_file_with_inconsistent_lengths(tmp_path, saved_bytes):
+    import io
+
+    with np.load(io.BytesIO(saved_bytes)) as z:
+        arrays = {k: z[k] for k in z.files}
+    arrays["q"] = arrays["q"][:-1]
+    np.savez(tmp_path / "short.npz", **arrays)
+    with pytest.raises(errors.TrajectoryFileError, match=r"short.npz: arrays \['q'\] do not share the time axis of `t`"):
+        hp.Trajectory.load(tmp_path / "short.npz")

@@ -359,3 +359,12 @@ def test_power_balance_pointwise_3d(name_fixture, request, rng):
         tr = trajectory_from_states(robot, np.zeros(1), x[None], inputs=hp.inputs.step(u), external_force=d)
         terms = np.array([tr.power_damping[0], tr.power_friction[0], tr.power_external[0], tr.power_hydraulic[0]])
         assert abs((Hp - Hm) / (2 * eps) - terms.sum()) <= 1e-6 * np.abs(terms).sum()
+
+
+def test_rest_state_with_tank_pressure(paper):
+    """pt ≠ 0: the split is p+ + p− = ps + pt, and the state is still an equilibrium."""
+    robot = paper.with_fluid(tank_pressure=0.5e6)
+    s = robot.rest_state()
+    np.testing.assert_allclose(s.p_cap + s.p_head, 7.5e6, rtol=1e-14)
+    rhs = ReferenceRHS(robot, "pressure", hp.inputs.as_input(None, 2))
+    assert np.abs(rhs(0.0, s.vector(robot))[2:4]).max() <= 1e-9
