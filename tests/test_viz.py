@@ -254,3 +254,31 @@ def test_paper_section_writes_linked_replays(paper, paper_traj, tmp_path):
     for key in ("fig3", "table2"):
         assert (tmp_path / f"replay_{key}.html").stat().st_size > 8e5
         assert any(f"(replay_{key}.html)" in ln and "0.5x" in ln for ln in lines)
+
+
+def test_hydropin_cli_wires_replay(paper_traj, tmp_path):
+    from hydropin import cli
+
+    parser = cli.build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, __import__("argparse")._SubParsersAction))
+    if "replay" not in sub.choices:
+        pytest.skip("hydropin.cli does not wire `replay` yet (hydropin.viz.cli.add_arguments / run)")
+    f = paper_traj.save(tmp_path / "t.npz")
+    r = subprocess.run([sys.executable, "-m", "hydropin", "replay", str(f), "--html", str(tmp_path / "o.html")],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "o.html").stat().st_size > 8e5
+
+
+def test_draw_designs_side_by_side(paper, tmp_path):
+    design = paper.replace_cylinder("cyl1", rod_point=(0.3, 0.0, 0.0))
+    path = hp.viz.draw({"nominal": paper, "optimised/1": design}, path=tmp_path / "cmp.html")
+    cmds = _commands(path.read_text())
+    roots = {c["path"]: c for c in cmds if c["type"] == "set_transform"}
+    a = np.array(roots["/meshcat/hydropin/nominal"]["matrix"]).reshape(4, 4).T
+    b = np.array(roots["/meshcat/hydropin/optimised_1"]["matrix"]).reshape(4, 4).T
+    assert b[0, 3] - a[0, 3] > 0.9  # side by side along x, no overlap of ~1 m wide arms
+    objs = {c["path"] for c in cmds if c["type"] == "set_object"}
+    assert "/meshcat/hydropin/optimised_1/cylinders/cyl1/rod" in objs
+    with pytest.raises(VizError, match="empty"):
+        hp.viz.draw({}, path=tmp_path / "none.html")

@@ -93,19 +93,36 @@ def record(robot, traj, path, fps: float = 30.0, speed: float = 1.0, *, forces: 
     return recorder.write_html(vis.window, path, info, title=title)
 
 
-def draw(robot, q=None, path=None, *, viewer=None, title: str | None = None, visual_model=None,
-         package_dirs=None):
+def _still(scene, robot, view, q, rest_pressures):
+    """Still frame; chambers coloured by the gravity-balanced rest pressures when available."""
+    pc = ph = None
+    if rest_pressures and view.m and hasattr(robot, "rest_state"):
+        try:
+            st = robot.rest_state(q=q, strict=False)
+            pc, ph = st.p_cap, st.p_head
+        except Exception:  # noqa: BLE001 - a posture the cylinders cannot hold is still drawable
+            pc = ph = None
+    return scene.still_frames(view, q, p_cap=pc, p_head=ph)
+
+
+def draw(robot, q=None, path=None, *, viewer=None, title: str | None = None, rest_pressures: bool = True,
+         visual_model=None, package_dirs=None):
     """Still drawing of a robot (or a design: pass ``robot.with_design(...)``) at configuration ``q``.
 
     Parameters
     ----------
-    robot : hydropin.Robot
-    q : (nq,) array [rad or m], optional
+    robot : hydropin.Robot, or mapping name -> Robot
+        A mapping draws several robots or designs side by side, left to right in its order
+        (e.g. ``{"nominal": robot, "optimised": robot.with_design(...)}``).
+    q : (nq,) array [rad or m], or mapping name -> array, optional
         Configuration; default ``robot.q_nominal`` (mid-stroke posture).
     path : str or Path, optional
         Write a self-contained HTML file there.
     viewer : meshcat.Visualizer or LiveViewer, optional
         Draw into this (live) viewer instead.
+    rest_pressures : bool
+        Colour the chambers by the gravity-balanced rest pressures at ``q``
+        (``robot.rest_state(q, strict=False)``); else they are grey.
 
     Returns
     -------
@@ -114,15 +131,28 @@ def draw(robot, q=None, path=None, *, viewer=None, title: str | None = None, vis
         ``viewer``, the scene info.
     """
     _need_meshcat()
+    from collections.abc import Mapping
+
     from . import recorder, scene
 
-    view = scene.robot_view(robot, visual_model=visual_model, package_dirs=package_dirs)
-    frames = scene.still_frames(view, q)
+    if isinstance(robot, Mapping):  # several designs, side by side, left to right
+        items = []
+        for name, r in robot.items():
+            view = scene.robot_view(r, visual_model=visual_model, package_dirs=package_dirs)
+            qi = q.get(name) if isinstance(q, Mapping) else q
+            safe = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in str(name)) or "design"
+            items.append((safe, view, _still(scene, r, view, qi, rest_pressures)))
+        if not items:
+            raise VizError("`robot` is an empty mapping: nothing to draw")
+    else:
+        view = scene.robot_view(robot, visual_model=visual_model, package_dirs=package_dirs)
+        items = [("", view, _still(scene, robot, view, q, rest_pressures))]
     if viewer is not None:
         vis = getattr(viewer, "visualizer", viewer)
-        return scene.build_scene(vis, view, frames)
+        vis[scene.ROOT].delete()
+        return scene.build_scenes(vis, items)
     vis = recorder.recording_visualizer()
-    info = scene.build_scene(vis, view, frames)
+    info = scene.build_scenes(vis, items)
     if path is not None:
         return recorder.write_html(vis.window, path, info, title=title)
     import tempfile

@@ -139,7 +139,7 @@ def legend_html(info) -> str:
     lines = [f"<b>{_html.escape(info.robot)}</b>"]
     if info.frames > 1:
         lines[0] += f" &middot; {info.sim_duration:.3g} s at {info.speed:g}x (Open Controls &rarr; Animations)"
-    if info.cylinder_paths:
+    if info.cylinder_paths and info.pressures:
         lines.append(
             "chamber pressure, cap (base side of the piston) and head (rod side)"
             '<div class="bar"></div><div class="ends">'

@@ -324,8 +324,11 @@ def sample_frames(view: RobotView, traj, *, fps: float = 30.0, speed: float = 1.
     )
 
 
-def still_frames(view: RobotView, q=None) -> Frames:
-    """A single frame at configuration ``q`` (default: the robot's nominal posture, else neutral)."""
+def still_frames(view: RobotView, q=None, *, p_cap=None, p_head=None) -> Frames:
+    """A single frame at configuration ``q`` (default: the robot's nominal posture, else neutral).
+
+    ``p_cap``, ``p_head`` (m,) [Pa] colour the chambers; without them they are drawn grey.
+    """
     if q is None:
         q = view.q_nominal if view.q_nominal is not None else pin.neutral(view.model)
     q = np.asarray(q, dtype=float).reshape(-1)
@@ -333,7 +336,9 @@ def still_frames(view: RobotView, q=None) -> Frames:
         raise VizError(
             f"`q` has shape {q.shape}, expected ({view.model.nq},) for robot '{view.name}'"
         )
-    return Frames(key=np.zeros(1), t=np.zeros(1), q=q[None, :], x=None, p_cap=None, p_head=None,
+    pc = None if p_cap is None else np.asarray(p_cap, dtype=float).reshape(1, view.m)
+    ph = None if p_head is None else np.asarray(p_head, dtype=float).reshape(1, view.m)
+    return Frames(key=np.zeros(1), t=np.zeros(1), q=q[None, :], x=None, p_cap=pc, p_head=ph,
                   force=None, fps=30.0, speed=1.0)
 
 
@@ -469,6 +474,7 @@ class SceneInfo:
     tank_pressure: float
     supply_pressure: float
     tracks: int = 0
+    pressures: bool = False  # chambers coloured by pressure (else grey)
 
 
 def _cyl_geom(radius, height=1.0):
@@ -534,28 +540,19 @@ def _load_geometry_object(vis_node, g: pin.GeometryObject):
         vis_node.set_object(obj, material)
 
 
-def build_scene(vis, view: RobotView, frames: Frames, *, forces: bool = False, loop: bool = True,
-                title: str | None = None) -> SceneInfo:
-    """Write the robot, its cylinders, the camera and (for several frames) the animation to ``vis``.
+def node_path(node) -> str:
+    """Scene path (``/meshcat/...``) of a visualizer node."""
+    return node.path.lower()
 
-    Parameters
-    ----------
-    vis : meshcat.Visualizer
-        Any visualizer: a live one or one whose window records commands (:mod:`.recorder`).
-    view : RobotView
-    frames : Frames
-        One frame gives a still drawing; several give an animation with meshcat's time slider.
-    forces : bool
-        Draw force arrows (needs ``frames.force``).
-    loop : bool
-        Loop the animation (else it plays once and stops at the end).
+
+def _draw_robot(root, view: RobotView, frames: Frames, *, forces: bool):
+    """Draw one robot under the visualizer node ``root``.
+
+    Returns (tracks, points, radii, cylinder_paths); track paths are relative to ``root``, points
+    (P, 3) and radii (P,) bound everything drawn, in ``root``'s frame.
     """
-    import meshcat.transformations as mtf
-    from meshcat.animation import Animation, AnimationClip, AnimationTrack
-
     poses = compute_poses(view, frames)
     F = frames.q.shape[0]
-    root = vis[ROOT]
     tracks: list[Track] = []
 
     # ---- links --------------------------------------------------------------------------------
@@ -607,7 +604,7 @@ def build_scene(vis, view: RobotView, frames: Frames, *, forces: bool = False, l
         s_e = d0 + Lv  # gland (head end of the barrel)
         t_p = max(0.06 * Lv, 0.3 * r_b)  # piston thickness (drawn, not physical)
         base = f"cylinders/{c.name}"
-        cyl_paths[c.name] = f"/meshcat/{ROOT}/{base}"
+        cyl_paths[c.name] = node_path(root[base])
         node = root[base]
         rgb = {}
         for name, p in (("cap", frames.p_cap), ("head", frames.p_head)):
@@ -703,12 +700,103 @@ def build_scene(vis, view: RobotView, frames: Frames, *, forces: bool = False, l
         sphere_pts += [p_b, p_r]
         sphere_r += [np.full(F, 1.2 * r_b), np.full(F, 1.2 * r_b)]
 
-    # ---- camera -------------------------------------------------------------------------------
     pts = np.concatenate(sphere_pts)
     rad = np.concatenate(sphere_r)
-    fr = frame_camera(pts, rad)
+    return tracks, pts, rad, cyl_paths
+
+
+def build_scene(vis, view: RobotView, frames: Frames, *, forces: bool = False, loop: bool = True) -> SceneInfo:
+    """Write the robot, its cylinders, the camera and (for several frames) the animation to ``vis``.
+
+    Parameters
+    ----------
+    vis : meshcat.Visualizer
+        Any visualizer: a live one or one whose window records commands (:mod:`.recorder`).
+    view : RobotView
+    frames : Frames
+        One frame gives a still drawing; several give an animation with meshcat's time slider.
+    forces : bool
+        Draw force arrows (needs ``frames.force``).
+    loop : bool
+        Loop the animation (else it plays once and stops at the end).
+    """
+    return build_scenes(vis, [("", view, frames)], forces=forces, loop=loop)
+
+
+def build_scenes(vis, items, *, forces: bool = False, loop: bool = True, gap: float = 0.25) -> SceneInfo:
+    """Several robots side by side (e.g. designs to compare), one camera, one animation.
+
+    Parameters
+    ----------
+    items : list of (name, RobotView, Frames)
+        Drawn left to right under ``/meshcat/hydropin/<name>`` (the first with name ``""`` directly
+        under ``/meshcat/hydropin``); all share the playback clock.
+    gap : float
+        Space between neighbours as a fraction of the widest robot.
+    """
+    import meshcat.transformations as mtf
+    from meshcat.animation import Animation, AnimationClip, AnimationTrack
+
+    top = vis[ROOT]
+    drawn = []
+    for name, view, frames in items:
+        root = top[name] if name else top
+        tracks, pts, rad, cyl_paths = _draw_robot(root, view, frames, forces=forces)
+        drawn.append((name, view, frames, root, tracks, pts, rad, cyl_paths))
+    # side by side along world x, which is the screen's horizontal for arms moving in x-z
+    all_pts, all_rad = [], []
+    if len(drawn) > 1:
+        widths = [float(np.ptp(p[:, 0]) + 2 * r.max()) for *_, p, r, _ in drawn]
+        step = (1.0 + gap) * max(widths)
+    x_off = 0.0
+    for k, (name, view, frames, root, tracks, pts, rad, cyl_paths) in enumerate(drawn):
+        offset = np.zeros(3)
+        if len(drawn) > 1:
+            offset[0] = k * step - float(pts[:, 0].min())
+            root.set_transform(mtf.translation_matrix(offset))
+        all_pts.append(pts + offset)
+        all_rad.append(rad)
+    fr = frame_camera(np.concatenate(all_pts), np.concatenate(all_rad))
+    _place_camera(vis, top, fr)
+
+    F = max(f.q.shape[0] for _, _, f, *_ in drawn)
+    if F > 1:
+        fps = drawn[0][2].fps
+        anim = Animation(default_framerate=fps)
+        for name, view, frames, root, tracks, *_ in drawn:
+            times = [float(v) for v in frames.key]
+            n = len(times)
+            for tr in tracks:
+                p = root[tr.path].path
+                clip = anim.clips.get(p)
+                if clip is None:
+                    clip = anim.clips[p] = AnimationClip(fps=fps)
+                vals = [[float(v) for v in row] for row in np.asarray(tr.values).reshape(n, -1)]
+                clip.tracks[tr.prop] = AnimationTrack(tr.prop, tr.jstype, list(times), vals)
+        vis.set_animation(anim, play=True, repetitions=(10**9 if loop else 1))
+    name, view, frames, root, tracks, pts, rad, cyl_paths = drawn[0]
+    return SceneInfo(
+        robot=" | ".join(v.name if not n else n for n, v, *_ in drawn),
+        frames=F,
+        duration=float(max(f.key[-1] for _, _, f, *_ in drawn) / frames.fps),
+        sim_duration=float(max(f.t[-1] - f.t[0] for _, _, f, *_ in drawn)),
+        fps=frames.fps,
+        speed=frames.speed,
+        framing=fr,
+        cylinder_paths={(f"{n}/" if n else "") + c: p for n, *_rest in drawn for c, p in _rest[-1].items()},
+        tank_pressure=view.tank_pressure,
+        supply_pressure=view.supply_pressure,
+        tracks=sum(len(d[4]) for d in drawn),
+        pressures=any(f.p_cap is not None or f.p_head is not None for _, _, f, *_ in drawn),
+    )
+
+
+def _place_camera(vis, top, fr: Framing) -> None:
+    import meshcat.transformations as mtf
+
+    # meshcat 0.3.2 cannot move the orbit target from the origin: shift the scene instead
     shift = mtf.translation_matrix(-fr.center)
-    root.set_transform(shift)
+    vis["/meshcat"].set_transform(shift)
     vis["/Grid"].set_transform(shift)
     vis["/Axes"].set_property("visible", False)
     # light background: the pressure colours (dark blue .. yellow) stay readable against it
@@ -722,32 +810,6 @@ def build_scene(vis, view: RobotView, frames: Frames, *, forces: bool = False, l
     vis["/Cameras/default/rotated/<object>"].set_property("fov", float(fr.fov))
     vis["/Cameras/default/rotated/<object>"].set_property("near", float(max(fr.distance - 4 * fr.radius, fr.radius * 0.01)))
     vis["/Cameras/default/rotated/<object>"].set_property("far", float(fr.distance + 8 * fr.radius))
-
-    # ---- animation ----------------------------------------------------------------------------
-    if F > 1:
-        anim = Animation(default_framerate=frames.fps)
-        times = [float(v) for v in frames.key]
-        for tr in tracks:
-            p = root[tr.path].path
-            clip = anim.clips.get(p)
-            if clip is None:
-                clip = anim.clips[p] = AnimationClip(fps=frames.fps)
-            vals = [[float(v) for v in row] for row in np.asarray(tr.values).reshape(F, -1)]
-            clip.tracks[tr.prop] = AnimationTrack(tr.prop, tr.jstype, list(times), vals)
-        vis.set_animation(anim, play=True, repetitions=(10**9 if loop else 1))
-    return SceneInfo(
-        robot=view.name,
-        frames=F,
-        duration=float(frames.key[-1] / frames.fps),
-        sim_duration=float(frames.t[-1] - frames.t[0]),
-        fps=frames.fps,
-        speed=frames.speed,
-        framing=fr,
-        cylinder_paths=cyl_paths,
-        tank_pressure=view.tank_pressure,
-        supply_pressure=view.supply_pressure,
-        tracks=len(tracks),
-    )
 
 
 def _aabb_corners(g, scale) -> np.ndarray:
