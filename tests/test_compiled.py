@@ -310,3 +310,32 @@ def test_fallback_adaptive_uses_cvodes_accurately(paper):
     _, X, _ = ce.simulate_compiled(paper, y0, duration=0.02, inputs=inp, method="RK45", rtol=1e-9,
                                    t_eval=te, raw=True, compiler="none")
     assert np.max(np.abs(X[:, :2] - tight.q)) <= 1e-6
+
+
+TRAJ_FIELDS = ("t", "q", "v", "p_cap", "p_head", "casimir_cap", "casimir_head", "x", "xdot", "u", "flow_cap",
+               "flow_head", "force", "tau", "ee_position", "ee_force", "external_force", "energy", "power_damping",
+               "power_friction", "power_external", "power_hydraulic", "states")
+
+
+@needs_cc
+@pytest.mark.parametrize("name,rep,force", [
+    ("paper_2dof", "reduced", (10.0, 0.0, -30.0)), ("paper_2dof", "casimir", None), ("excavator_3dof", "pressure", None),
+    pytest.param("ur5", "casimir", (0.0, 5.0, -20.0), marks=pytest.mark.skipif(not HAVE_ERD, reason="no erd")),
+    pytest.param("hyq", "pressure", None, marks=pytest.mark.skipif(not HAVE_ERD, reason="no erd")),
+])
+def test_compiled_derived_quantities_equal_reference_helper(name, rep, force):
+    """The vectorised derived quantities equal trajectory_from_states (the Python definition)."""
+    robot = robot_by_name(name)
+    x0 = robot.rest_state(strict=False)
+    kw = dict(duration=0.004, inputs=hp.inputs.sine(6e-4, 150.0, offset=1e-4), representation=rep, method="RK4",
+              dt=2e-5, t_eval=np.linspace(0, 0.004, 9), external_force=force)
+    y0 = initial_vector(robot, x0, rep)
+    fast = ce.simulate_compiled(robot, y0, **kw)
+    slow = ce.simulate_compiled(robot, y0, derived="reference", **kw)
+    for key in TRAJ_FIELDS:
+        a, b = getattr(fast, key), getattr(slow, key)
+        assert a.shape == b.shape, key
+        scale = max(np.max(np.abs(b)) if b.size else 0.0, 1e-300)
+        assert np.max(np.abs(a - b), initial=0.0) <= 1e-9 * scale, key
+    assert fast.representation == slow.representation and fast.joint_names == slow.joint_names
+    assert fast.robot_fingerprint == slow.robot_fingerprint

@@ -243,6 +243,40 @@ class SymbolicRobot:
 
         return ca.mtimes(R, point) + p
 
+    # ----------------------------------------------------------------- energies
+    def kinetic_energy(self, q, v):
+        """T = ½ Σ νᵢᵀ Iᵢ νᵢ [J] (νᵢ body spatial velocities in joint frames), = pin.computeKineticEnergy."""
+        ca = self._ca
+        loc = self._local_placements(q)
+        zero3 = ca.SX.zeros(3, 1)
+        vel = [(zero3, zero3)] * (len(self.joints) + 1)
+        T = 0
+        for jid, j in enumerate(self.joints, start=1):
+            R, p = loc[jid]
+            lin_p, ang_p = vel[self.parents[jid]]
+            ang = ca.mtimes(R.T, ang_p)
+            lin = ca.mtimes(R.T, lin_p - ca.cross(p, ang_p))
+            a = ca.DM(j.axis)
+            if j.kind == "R":
+                ang = ang + a * v[j.idx_v]
+            else:
+                lin = lin + a * v[j.idx_v]
+            vel[jid] = (lin, ang)
+            nu = ca.vertcat(lin, ang)
+            T = T + 0.5 * ca.dot(nu, ca.mtimes(ca.DM(self._inertias[jid]), nu))
+        return T
+
+    def potential_energy(self, q):
+        """U_g = −Σ mᵢ gᵀ cᵢ(q) [J] (cᵢ world centres of mass), = pin.computePotentialEnergy."""
+        ca = self._ca
+        oM = self.forward_kinematics(q)
+        U = 0
+        for jid in range(1, len(oM)):
+            inertia = self.model.inertias[jid]
+            c = self.point_position(oM, jid, ca.DM(np.array(inertia.lever)))
+            U = U - float(inertia.mass) * ca.dot(ca.DM(self._gravity), c)
+        return U
+
     # ----------------------------------------------------------------- dynamics
     def aba(self, q, v, tau):
         """Forward dynamics with gravity: ``a = M(q)^-1 (tau - c(q, v) - g(q))``.

@@ -133,7 +133,7 @@ def topology_key(robot, representation: str, *, with_external_force: bool) -> st
 
 
 def build_rhs_function(robot, representation: str, *, with_external_force: bool = False,
-                       name: str = "hp_rhs", outputs: str = "rhs"):
+                       name: str = "hp_rhs", outputs: str = "rhs", mechanics=None):
     """casadi Function of the full hydraulic RHS of ``robot`` in ``representation``.
 
     Parameters
@@ -148,6 +148,10 @@ def build_rhs_function(robot, representation: str, *, with_external_force: bool 
     outputs : {"rhs", "all"}
         ``"rhs"``: one dense output ``xdot``. ``"all"``: also ``l, x, G (m x nv, column-major),
         p_cap, p_head, q_cap, q_head, force, tau`` (for tests and derived quantities).
+    mechanics : object, optional
+        Replaces the generic rigid-body part (used by the closed-form benchmark floor): it must
+        provide ``world(q, joint, point) -> (3,) SX`` (a point fixed in a joint frame, in world
+        coordinates) and ``aba(q, v, tau) -> (nv,) SX``. Default: :class:`SymbolicRobot`.
 
     Returns
     -------
@@ -157,7 +161,6 @@ def build_rhs_function(robot, representation: str, *, with_external_force: bool 
     import casadi as ca
 
     model = robot.model
-    sr = SymbolicRobot(model)
     nq, nv, m = model.nq, model.nv, robot.m
     nx = nq + nv + 2 * m
     lay = ParamLayout(m, nv)
@@ -174,13 +177,22 @@ def build_rhs_function(robot, representation: str, *, with_external_force: bool 
     g0 = lay.global_offset
     ps, pt, b0, b1, reg = (P[g0 + k] for k in range(5))
     damping = P[lay.damping_offset:lay.force_offset]
-    oM = sr.forward_kinematics(q)
     par = robot.params
+    if mechanics is None:
+        sr = SymbolicRobot(model)
+        oM = sr.forward_kinematics(q)
 
-    def world(joint, point):
-        if joint == 0:  # the world itself: the point is already in world coordinates
-            return point
-        return sr.point_position(oM, joint, point)
+        def world(joint, point):
+            if joint == 0:  # the world itself: the point is already in world coordinates
+                return point
+            return sr.point_position(oM, joint, point)
+
+        aba = sr.aba
+    else:
+        def world(joint, point):
+            return mechanics.world(q, joint, point)
+
+        aba = mechanics.aba
 
     lengths = []
     for i in range(m):
@@ -241,7 +253,7 @@ def build_rhs_function(robot, representation: str, *, with_external_force: bool 
         r_e = world(jid, ca.DM(pt_ee))
         dvec = P[lay.force_offset:lay.force_offset + 3]
         tau = tau + ca.mtimes(ca.jacobian(r_e, q).T, dvec)
-    a = sr.aba(q, v, tau)
+    a = aba(q, v, tau)
 
     if representation == "pressure":
         beta_c = b0 + b1 * p_c if not constant_b else b0
@@ -256,10 +268,19 @@ def build_rhs_function(robot, representation: str, *, with_external_force: bool 
             dh1, dh2 = rc * dcp - rh * dcm, rh * dcp + rc * dcm
     dx = ca.densify(ca.vertcat(v, a, dh1, dh2))
     outs = [dx]
-    names = ["xdot"]
+    names = ["dx"]
     if outputs == "all":
-        extra = {"l": l, "x": xs, "G": ca.vec(G), "p_cap": p_c, "p_head": p_h, "q_cap": Q_c,
-                 "q_head": Q_h, "force": force, "tau": tau}
+        extra = {"l": l, "x": xs, "xdot": xdot, "G": ca.vec(G), "p_cap": p_c, "p_head": p_h, "q_cap": Q_c,
+                 "q_head": Q_h, "force": force, "tau": tau, "v_cap": V_c, "v_head": V_h,
+                 "Gt_force": ca.mtimes(G.T, force)}
+        if mechanics is None:
+            extra["kinetic"] = sr.kinetic_energy(q, v)
+            extra["potential"] = sr.potential_energy(q)
+            if robot.end_effector_id is not None:
+                jid, pt_ee = _ee_point(robot)
+                r_e = world(jid, ca.DM(pt_ee))
+                extra["ee_position"] = r_e
+                extra["ee_jacobian"] = ca.vec(ca.jacobian(r_e, q))   # (3, nv) column-major
         outs += [ca.densify(e) for e in extra.values()]
         names += list(extra)
-    return ca.Function(name, [X, U, P], outs, ["x", "u", "p"], names)
+    return ca.Function(name, [X, U, P], outs, ["x_in", "u_in", "p_in"], names)

@@ -260,7 +260,8 @@ def simulate_compiled(robot, x0, *, duration: float, inputs=None, representation
                       method: str = "RK45", rtol: float = 1e-8, atol=None, t_eval=None, dt=None,
                       external_force=None, casimir_reference: str = "mid", max_step: float = np.inf,
                       first_step: float | None = None, max_steps: int = 50_000_000,
-                      compiler: str | None = None, raw: bool = False, **unknown: Any):
+                      compiler: str | None = None, raw: bool = False, derived: str = "compiled",
+                      **unknown: Any):
     """Simulate with the compiled engine (``hp.simulate(..., engine="compiled")`` calls this).
 
     Parameters
@@ -284,8 +285,11 @@ def simulate_compiled(robot, x0, *, duration: float, inputs=None, representation
     compiler : str, optional
         C compiler path; ``"none"`` forces the casadi fallback.
     raw : bool
-        Return ``(t, X, stats)`` instead of a Trajectory (skips the derived quantities, which are
-        computed in Python by :func:`hydropin.trajectory.trajectory_from_states`).
+        Return ``(t, X, stats)`` instead of a Trajectory (skips the derived quantities).
+    derived : {"compiled", "reference"}
+        How the Trajectory's derived quantities (pressures, forces, energy, powers, end-effector
+        outputs) are computed: all samples at once from the same casadi expressions (default), or
+        per sample by :func:`hydropin.trajectory.trajectory_from_states` (Python reference RHS).
 
     Returns
     -------
@@ -293,7 +297,9 @@ def simulate_compiled(robot, x0, *, duration: float, inputs=None, representation
     """
     if unknown:
         raise SimulationError(f"unknown options {sorted(unknown)} for engine='compiled'; "
-                              "known: max_step, first_step, max_steps, compiler, raw.")
+                              "known: max_step, first_step, max_steps, compiler, raw, derived.")
+    if derived not in ("compiled", "reference"):
+        raise SimulationError(f"`derived` must be 'compiled' or 'reference', got {derived!r}.")
     kernel, d, atol_v = prepare(robot, representation=representation, method=method, rtol=rtol, atol=atol,
                                 external_force=external_force, compiler=compiler)
     P = pack_params(robot, casimir_reference=casimir_reference, external_force=d)
@@ -320,7 +326,12 @@ def simulate_compiled(robot, x0, *, duration: float, inputs=None, representation
         stats["dt"] = _fixed_grid(duration, dt)[1]
     if raw:
         return t, X, stats
-    from hydropin.trajectory import trajectory_from_states
+    if derived == "reference":
+        from hydropin.trajectory import trajectory_from_states
 
-    return trajectory_from_states(robot, t, X, representation=representation, inputs=inputs, stats=stats,
-                                  external_force=external_force, casimir_reference=casimir_reference)
+        return trajectory_from_states(robot, t, X, representation=representation, inputs=inputs, stats=stats,
+                                      external_force=external_force, casimir_reference=casimir_reference)
+    from hydropin.engines._casadi_derived import compiled_trajectory
+
+    return compiled_trajectory(robot, t, X, representation=representation, inputs=inputs, stats=stats,
+                               external_force=d, casimir_reference=casimir_reference)
