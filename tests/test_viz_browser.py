@@ -139,3 +139,26 @@ def test_colour_legend_matches_colormap(page):
     )
     first = colormap.PLASMA_STOPS[0]
     assert f"rgb({int(round(255 * first[0]))}, {int(round(255 * first[1]))}, {int(round(255 * first[2]))})" in css
+
+
+def test_live_server_page_shows_the_replay(page):
+    """A browser connecting to the live server gets the whole scene, animation included."""
+    robot = hp.load_robot("paper_2dof")
+    with hp.viz.serve(quiet=True) as live:
+        live.replay(robot, synthetic_trajectory(robot))
+        pg = page.browser.new_page(viewport={"width": 640, "height": 480})  # same browser, new tab
+        try:
+            pg.goto(live.url)
+            pg.wait_for_function("viewer.animator.actions.length > 0", timeout=30000)
+            n_actions = pg.evaluate("viewer.animator.actions.length")
+            pg.evaluate("() => { viewer.animator.pause(); viewer.animator.seek(0.5); viewer.set_dirty(); }")
+            pg.evaluate("() => new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)))")
+            colour = pg.evaluate(
+                "() => viewer.scene_tree.find(['meshcat','hydropin','cylinders','cyl1','cap','<object>'])"
+                ".object.material.color.toArray()")
+        finally:
+            pg.close()
+    # links and cylinder parts move, chambers change colour: > 20 animated nodes on paper_2dof
+    assert n_actions > 20
+    expected = colormap.rgb_from_pressure(0.25 * 7e6, 0.0, 7e6)  # cap at t = 0.5 s of 2 s
+    np.testing.assert_allclose(colour, expected, atol=0.02)

@@ -15,12 +15,27 @@ import contextlib
 import io
 import threading
 
+import logging
+
+import tornado.web
 from meshcat.servers.tree import walk
-from meshcat.servers.zmqserver import ZMQWebSocketBridge
+from meshcat.servers.zmqserver import (VIEWER_HTML, VIEWER_ROOT, StaticFileHandlerNoCache,
+                                       WebSocketHandler, ZMQWebSocketBridge)
 
 from .errors import ViewerServerError
 
 LOOPBACK = "127.0.0.1"
+
+
+class _QuietWebSocketHandler(WebSocketHandler):
+    """meshcat's websocket handler without its "opened:/closed:" prints."""
+
+    def open(self):
+        self.bridge.websocket_pool.add(self)
+        self.bridge.send_scene(self)
+
+    def on_close(self):
+        self.bridge.websocket_pool.discard(self)
 
 
 class _LoopbackBridge(ZMQWebSocketBridge):
@@ -32,7 +47,13 @@ class _LoopbackBridge(ZMQWebSocketBridge):
         super().__init__(zmq_url=None, host=LOOPBACK, port=port)
 
     def make_app(self):
-        app = super().make_app()
+        if self._quiet:
+            app = tornado.web.Application([
+                (r"/static/(.*)", StaticFileHandlerNoCache, {"path": VIEWER_ROOT, "default_filename": VIEWER_HTML}),
+                (r"/", _QuietWebSocketHandler, {"bridge": self}),
+            ])
+        else:
+            app = super().make_app()
         listen = app.listen
 
         def listen_loopback(port, **kwargs):
@@ -131,8 +152,10 @@ class LiveViewer:
         asyncio.set_event_loop(loop)
         try:
             err = io.StringIO()
+            if self._quiet:
+                logging.getLogger("tornado.access").setLevel(logging.ERROR)
             with contextlib.redirect_stderr(err) if self._quiet else contextlib.nullcontext():
-                self._bridge = _LoopbackBridge(port=self._port_request)
+                self._bridge = _LoopbackBridge(port=self._port_request, quiet=self._quiet)
         except BaseException as exc:  # noqa: BLE001 - reported to the starting thread
             self._error = exc
             self._ready.set()
