@@ -178,6 +178,7 @@ def plot_objective_map(db_or_frame, x: str, y: str, path=None, *, z: str = "scor
     if len(xs) * len(ys) <= len(ok) and len(xs) > 1 and len(ys) > 1:
         table = ok.groupby([y, x])[z].max().unstack()
         mesh = ax.pcolormesh(table.columns.values, table.index.values, table.values, shading="nearest", cmap="viridis")
+        title = title or f"best {z} over the other variables: {len(ok)} feasible of {len(df)} designs"
     else:
         mesh = ax.scatter(ok[x], ok[y], c=ok[z], cmap="viridis", s=28, edgecolors="none")
     fig.colorbar(mesh, ax=ax, label=z)

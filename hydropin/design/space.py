@@ -459,5 +459,28 @@ def planar_arm_space(robot, *, a_bounds: Sequence[float] = (0.10, 0.25), b_bound
     return DesignSpace(tuple(variables), name=name, robot=robot.name)
 
 
-def iter_variables(space: DesignSpace) -> Iterable[DesignVariable]:
-    return iter(space.variables)
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float, np.floating, np.integer)):
+        return repr(float(v)) if isinstance(v, (float, np.floating)) else str(int(v))
+    if isinstance(v, str):
+        return json.dumps(v, ensure_ascii=False)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, Mapping):
+        return "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + " }"
+    raise DesignError(f"cannot write {v!r} to TOML.")
+
+
+def space_to_toml(space: DesignSpace, **tables: Mapping[str, Any]) -> str:
+    """TOML text of a space (read back by :func:`load_space`); ``tables`` adds e.g. ``sweep={...}``."""
+    d = space.to_dict()
+    lines = ["# hydropin design space (hydropin.design.space)", f"name = {_toml_value(d['name'])}"]
+    if "robot" in d:
+        lines.append(f"robot = {_toml_value(d['robot'])}")
+    for name, table in tables.items():
+        lines += ["", f"[{name}]"] + [f"{k} = {_toml_value(v)}" for k, v in table.items()]
+    for var in d["variables"]:
+        lines += ["", "[[variables]]"] + [f"{k} = {_toml_value(v)}" for k, v in var.items()]
+    return "\n".join(lines) + "\n"

@@ -501,6 +501,10 @@ def sweep_from_file(path: str | Path, robot, *, engine: str | None = None, repre
     except TypeError as exc:
         raise DesignError(f"{path}: bad [step] table ({exc}).") from None
     weights = ob.get("case", ob.get("weights"))
+    if (engine or ob.get("engine")) == "auto":
+        from hydropin.design.paper import pick_engine
+
+        engine = pick_engine("auto")
     problem = DesignProblem(robot, space, ob.get("names", ("e1", "e2", "e3")), weights,
                             normalize=bool(ob.get("normalize", True)),
                             representation=representation or ob.get("representation", "pressure"),

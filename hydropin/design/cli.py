@@ -1,0 +1,225 @@
+"""Command-line parts of the design tools: ``hydropin optimize`` and ``hydropin sweep``.
+
+``hydropin/cli.py`` wires them in::
+
+    p = sub.add_parser("optimize", help=...); add_optimize_arguments(p); p.set_defaults(func=run_optimize)
+    p = sub.add_parser("sweep", help=...);    add_sweep_arguments(p);    p.set_defaults(func=run_sweep)
+
+Both functions return an exit code; hydropin errors propagate (the main CLI prints them as one line
+and exits 2).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from hydropin.errors import DesignError
+
+
+# --------------------------------------------------------------------------- shared
+def _space_for(robot, space_path):
+    from hydropin.design.space import load_space, planar_arm_space
+
+    if space_path:
+        return load_space(space_path)
+    if robot.name in ("paper_2dof", "arm_1dof"):
+        return planar_arm_space(robot)
+    raise DesignError(f"robot '{robot.name}' has no default design space; pass --space space.toml.")
+
+
+def _parse_weights(text: str) -> dict | list:
+    """``e1=0.4,e2=0.2,e3=0.4`` or ``0.4,0.2,0.4``."""
+    parts = [p.strip() for p in text.split(",") if p.strip()]
+    try:
+        if all("=" in p for p in parts):
+            return {k.strip(): float(v) for k, v in (p.split("=", 1) for p in parts)}
+        return [float(p) for p in parts]
+    except ValueError:
+        raise DesignError(f"--weights {text!r}: expected e1=0.4,e2=0.2,e3=0.4 or 0.4,0.2,0.4.") from None
+
+
+def _positive_int(text: str) -> int:
+    try:
+        val = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if val < 0:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {val}")
+    return val
+
+
+# --------------------------------------------------------------------------- optimize
+def add_optimize_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """Arguments of ``hydropin optimize ROBOT``."""
+    parser.add_argument("robot", help="bundled robot name or URDF path (default space: the paper's, for paper_2dof/arm_1dof)")
+    parser.add_argument("--annotations", help="sidecar annotation TOML for the URDF")
+    parser.add_argument("--space", help="design space TOML (required for robots other than paper_2dof/arm_1dof)")
+    g = parser.add_mutually_exclusive_group()
+    g.add_argument("--case", choices=["I", "II"], help="the paper's weights: I = (0.4, 0.2, 0.4), II = (0.2, 0.6, 0.2)")
+    g.add_argument("--weights", help="weights of the normalised objectives: e1=0.4,e2=0.2,e3=0.4 or 0.4,0.2,0.4")
+    parser.add_argument("--objectives", default="e1,e2,e3", help="comma-separated built-in objectives (default e1,e2,e3)")
+    parser.add_argument("--representation", default="pressure", choices=["pressure", "casimir", "reduced"])
+    parser.add_argument("--engine", default="auto", choices=["auto", "reference", "compiled"],
+                        help="simulation engine of the step responses (auto: compiled when available)")
+    parser.add_argument("--optimizer", default="pso",
+                        help="pso (the paper's), de (scipy differential_evolution) or pymoo:NAME (e.g. pymoo:GA, pymoo:DE)")
+    parser.add_argument("--iterations", type=_positive_int, default=50, help="iterations / generations (default 50)")
+    parser.add_argument("--particles", type=_positive_int, default=10, help="swarm / population size (default 10)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--workers", type=_positive_int, default=0, help="processes per batch (0: in this process)")
+    parser.add_argument("--out", default="hydropin-optimize", help="output folder (result.json, history.npz, plots)")
+    parser.add_argument("--no-plots", action="store_true", help="skip the convergence plot and arm drawing")
+    parser.add_argument("--quiet", action="store_true")
+    return parser
+
+
+def run_optimize(args) -> int:
+    """``hydropin optimize``: run one optimisation, print the optimum, write results to ``--out``."""
+    import hydropin as hp
+    from hydropin.design.optimize import pso, run_differential_evolution, run_pymoo
+    from hydropin.design.paper import pick_engine
+    from hydropin.design.problem import DesignProblem
+
+    robot = hp.load_robot(args.robot, annotations=args.annotations)
+    space = _space_for(robot, args.space)
+    weights = args.case or (_parse_weights(args.weights) if args.weights else "I")
+    objectives = [o.strip() for o in args.objectives.split(",") if o.strip()]
+    if isinstance(weights, str) and objectives != ["e1", "e2", "e3"]:
+        raise DesignError("--case needs the objectives e1,e2,e3; give --weights for other objectives.")
+    engine = pick_engine(args.engine)
+    problem = DesignProblem(robot, space, objectives, weights, representation=args.representation, engine=engine)
+    executor = None
+    if args.workers > 1:
+        from concurrent.futures import ProcessPoolExecutor
+
+        executor = ProcessPoolExecutor(max_workers=args.workers)
+    try:
+        if args.optimizer == "pso":
+            res = pso(problem, n_particles=args.particles, iterations=args.iterations, seed=args.seed,
+                      executor=executor, progress=not args.quiet)
+        elif args.optimizer == "de":
+            pop = max(1, -(-args.particles // space.dim))
+            res = run_differential_evolution(problem, maxiter=args.iterations, popsize=pop, seed=args.seed, executor=executor)
+        elif args.optimizer.startswith("pymoo:"):
+            res = run_pymoo(problem, _pymoo_algorithm(args.optimizer[6:], args.particles), n_gen=args.iterations,
+                            seed=args.seed, executor=executor)
+        else:
+            raise DesignError(f"unknown --optimizer {args.optimizer!r}; use pso, de or pymoo:NAME.")
+    finally:
+        if executor is not None:
+            executor.shutdown()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    summary = res.summary()
+    summary.update({"robot": robot.name, "weights": problem.weights, "representation": args.representation,
+                    "engine": engine, "nominal": problem.nominal_values, "space": space.to_dict()})
+    (out / "result.json").write_text(json.dumps(summary, indent=2, default=float), encoding="utf-8")
+    res.save(out / "history.npz")
+    if not args.no_plots:
+        from hydropin.design.plots import draw_arm, plot_convergence
+
+        plot_convergence(res, out / "convergence.png")
+        draw_arm([robot, space.robot_at(robot, res.x)], out / "arm.png", labels=["nominal", "optimum"])
+    v = res.result.values
+    print(f"{robot.name}: {res.method}, {args.representation} form, {engine} engine: "
+          f"{res.n_evaluations} evaluations in {res.wall_time:.2f} s")
+    print("optimum: " + ", ".join(f"{n} = {x:.5g}" for n, x in zip(space.names, res.x)))
+    print(f"score F = {res.score:.6g}; " + ", ".join(f"{n} = {v[n]:.5g}" for n in problem.names))
+    print(f"written to {out}/ (result.json, history.npz{'' if args.no_plots else ', convergence.png, arm.png'})")
+    return 0
+
+
+def _pymoo_algorithm(name: str, pop: int):
+    import importlib
+
+    table = {"GA": "pymoo.algorithms.soo.nonconvex.ga", "DE": "pymoo.algorithms.soo.nonconvex.de",
+             "PSO": "pymoo.algorithms.soo.nonconvex.pso", "NelderMead": "pymoo.algorithms.soo.nonconvex.nelder",
+             "PatternSearch": "pymoo.algorithms.soo.nonconvex.pattern", "CMAES": "pymoo.algorithms.soo.nonconvex.cmaes"}
+    if name not in table:
+        raise DesignError(f"unknown pymoo algorithm {name!r}; choose one of {sorted(table)}.")
+    cls = getattr(importlib.import_module(table[name]), name)
+    if name == "PSO":
+        return cls(pop_size=pop, w=1.0, c1=0.4, c2=0.4, adaptive=False)
+    if name in ("GA", "DE"):
+        return cls(pop_size=pop)
+    return cls()
+
+
+# --------------------------------------------------------------------------- sweep
+def add_sweep_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """Arguments of ``hydropin sweep ROBOT --space space.toml --db results.sqlite``."""
+    parser.add_argument("robot", help="bundled robot name or URDF path")
+    parser.add_argument("--annotations", help="sidecar annotation TOML for the URDF")
+    parser.add_argument("--space", required=True, help="design space TOML with optional [sweep], [objectives], [step] tables")
+    parser.add_argument("--db", default="results.sqlite", help="SQLite results file (default results.sqlite)")
+    g = parser.add_mutually_exclusive_group()
+    g.add_argument("--workers", type=_positive_int, help="processes of the local pool (default: CPU count; 0 = serial)")
+    g.add_argument("--scheduler", help="dask.distributed scheduler address tcp://host:port, or 'local' for a LocalCluster")
+    parser.add_argument("--resume", action="store_true", help="continue the sweep already in --db (computes only what is missing)")
+    parser.add_argument("--method", choices=["grid", "random", "lhs"], help="override [sweep] method")
+    parser.add_argument("--n", type=_positive_int, help="override [sweep] n (random, lhs)")
+    parser.add_argument("--points", type=_positive_int, help="override [sweep] points per variable (grid)")
+    parser.add_argument("--seed", type=int, help="override [sweep] seed")
+    parser.add_argument("--engine", choices=["auto", "reference", "compiled"], help="override [objectives] engine")
+    parser.add_argument("--representation", choices=["pressure", "casimir", "reduced"])
+    parser.add_argument("--export", action="append", default=[], help="also write the table to FILE.csv or FILE.parquet (repeatable)")
+    parser.add_argument("--plot", metavar="X,Y[,Z]", help="objective map over two variables (Z default: score) to <db>.png")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    return parser
+
+
+def run_sweep(args) -> int:
+    """``hydropin sweep``: run or resume a sweep into ``--db``."""
+    import dataclasses
+
+    import hydropin as hp
+    from hydropin.design import sweep as sw
+    from hydropin.design.paper import pick_engine
+
+    robot = hp.load_robot(args.robot, annotations=args.annotations)
+    engine = pick_engine(args.engine) if args.engine else None
+    problem, plan = sw.sweep_from_file(args.space, robot, engine=engine, representation=args.representation)
+    over = {k: getattr(args, k) for k in ("method", "n", "points", "seed") if getattr(args, k) is not None}
+    if over:
+        plan = dataclasses.replace(plan, **over)
+    progress = False if args.quiet else None
+    if args.scheduler:
+        with sw.dask_executor(None if args.scheduler == "local" else args.scheduler) as ex:
+            summary = sw.run_sweep(problem, plan, args.db, executor=ex, resume=args.resume, progress=progress)
+    else:
+        summary = sw.run_sweep(problem, plan, args.db, workers=args.workers, resume=args.resume, progress=progress)
+    print(summary)
+    if args.plot:
+        from hydropin.design.plots import plot_objective_map
+
+        parts = [p.strip() for p in args.plot.split(",")]
+        if len(parts) not in (2, 3):
+            raise DesignError(f"--plot {args.plot!r}: expected X,Y or X,Y,Z (column names).")
+        out = Path(args.db).with_suffix(".png")
+        plot_objective_map(args.db, parts[0], parts[1], out, z=parts[2] if len(parts) == 3 else "score")
+        print("plot", out)
+    for target in args.export:
+        print("exported", sw.export(args.db, target))
+    return 0
+
+
+def main(argv=None) -> int:  # pragma: no cover - for `python -m hydropin.design.cli` before wiring
+    from hydropin.errors import HydropinError
+
+    parser = argparse.ArgumentParser(prog="hydropin-design")
+    sub = parser.add_subparsers(dest="command", required=True)
+    add_optimize_arguments(sub.add_parser("optimize")).set_defaults(func=run_optimize)
+    add_sweep_arguments(sub.add_parser("sweep")).set_defaults(func=run_sweep)
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except HydropinError as exc:
+        print(f"hydropin: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
