@@ -28,10 +28,13 @@ CHROMIUM_FLAGS = [
 
 
 def chromium_path() -> str | None:
-    """Path of a Chromium binary (``HYDROPIN_CHROMIUM``, ``/usr/bin/chromium``, or on PATH)."""
-    for cand in (os.environ.get("HYDROPIN_CHROMIUM"), "/usr/bin/chromium"):
-        if cand and Path(cand).is_file():
-            return cand
+    """Path of a Chromium binary: ``HYDROPIN_CHROMIUM`` if set (None if that is not a file),
+    else ``/usr/bin/chromium``, else ``chromium`` / ``chromium-browser`` on PATH."""
+    override = os.environ.get("HYDROPIN_CHROMIUM")
+    if override:
+        return override if Path(override).is_file() else None
+    if Path("/usr/bin/chromium").is_file():
+        return "/usr/bin/chromium"
     for name in ("chromium", "chromium-browser"):
         p = shutil.which(name)
         if p:
