@@ -33,7 +33,7 @@ def _need_browser():
         missing = None if chromium_path() else "a chromium binary (/usr/bin/chromium)"
     if missing is None:
         return
-    if os.environ.get("CI"):
+    if os.environ.get("CI", "").strip().lower() not in ("", "0", "false", "no"):
         pytest.fail(f"CI is set but {missing} is missing: install it (apt-get install -y chromium; pip install playwright)")
     pytest.skip(f"{missing} not installed locally (apt-get install -y chromium); never skipped under CI")
 
