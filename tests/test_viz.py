@@ -239,9 +239,9 @@ def test_cli_errors(paper_traj, tmp_path):
     r = _cli(f)
     assert r.returncode == 2 and "nothing to do" in r.stderr
     r = _cli(f, "--html", tmp_path / "o.html", "--robot", "arm_1dof")
-    assert r.returncode == 1 and "saved for robot 'paper_2dof'" in r.stderr
+    assert r.returncode == 2 and "saved for robot 'paper_2dof'" in r.stderr
     r = _cli(tmp_path / "missing.npz", "--html", tmp_path / "o.html")
-    assert r.returncode == 1 and "does not exist" in r.stderr
+    assert r.returncode == 2 and "does not exist" in r.stderr
 
 
 def test_paper_section_writes_linked_replays(paper, paper_traj, tmp_path):

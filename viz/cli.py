@@ -61,7 +61,8 @@ def run(args: argparse.Namespace) -> int:
     """Execute ``hydropin replay``; returns the process exit code.
 
     0: done (for ``--serve`` also after Ctrl-C or SIGTERM, which stop the server cleanly);
-    1: a hydropin error (message on stderr); 2: nothing to do (neither ``--html`` nor ``--serve``).
+    2: a hydropin error (message on stderr, as ``hydropin``'s other commands) or nothing to do
+    (neither ``--html`` nor ``--serve``).
     """
     from hydropin.errors import HydropinError
 
@@ -83,7 +84,7 @@ def run(args: argparse.Namespace) -> int:
             return _serve(robot, traj, args)
     except HydropinError as exc:
         print(f"hydropin replay: error: {exc}", file=sys.stderr)
-        return 1
+        return 2
     return 0
 
 
