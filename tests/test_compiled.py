@@ -339,3 +339,15 @@ def test_compiled_derived_quantities_equal_reference_helper(name, rep, force):
         assert np.max(np.abs(a - b), initial=0.0) <= 1e-9 * scale, key
     assert fast.representation == slow.representation and fast.joint_names == slow.joint_names
     assert fast.robot_fingerprint == slow.robot_fingerprint
+
+
+def test_fallback_derived_quantities(paper):
+    """Without a compiler the derived quantities come from casadi's VM, with the same values."""
+    kw = dict(duration=0.002, inputs=hp.inputs.sine(1e-3, 300.0), representation="casimir", method="RK4", dt=1e-5,
+              t_eval=np.linspace(0, 0.002, 5), external_force=(0.0, 0.0, -10.0))
+    y0 = initial_vector(paper, paper.rest_state(), "casimir")
+    vm = ce.simulate_compiled(paper, y0, compiler="none", **kw)
+    ref = ce.simulate_compiled(paper, y0, derived="reference", **kw)
+    for key in TRAJ_FIELDS:
+        a, b = getattr(vm, key), getattr(ref, key)
+        assert np.max(np.abs(a - b), initial=0.0) <= 1e-9 * max(np.max(np.abs(b)) if b.size else 0.0, 1e-300), key

@@ -1,8 +1,9 @@
 """Derived trajectory quantities of the compiled engine, evaluated for all samples at once.
 
 Step of the data flow: *engines / compiled -> trajectory*. The same casadi expressions as the
-compiled RHS (``build_rhs_function(..., outputs="all")``) are evaluated over all output samples
-with one ``Function.map`` call in casadi's virtual machine, then assembled with numpy into the
+compiled RHS (``build_rhs_function(..., outputs="all")``) are generated as C, compiled once per
+topology and cached like the simulation kernels, and evaluated over all output samples in one
+call (casadi's virtual machine when there is no C compiler); numpy then assembles them into the
 fields of :class:`hydropin.Trajectory` exactly as :func:`hydropin.trajectory.trajectory_from_states`
 defines them (which re-evaluates the Python reference RHS per sample: about 0.3 ms each).
 """
@@ -16,20 +17,66 @@ __all__ = ["derived_arrays", "compiled_trajectory"]
 _functions: dict[str, object] = {}
 
 
-def _all_function(robot, representation: str, with_external_force: bool):
-    from hydropin.engines._casadi_rhs import build_rhs_function, topology_key
+def output_layout(robot, representation: str) -> list[tuple[str, int]]:
+    """Names and sizes of the outputs of ``build_rhs_function(..., outputs="all")``, in order."""
+    m, nv = robot.m, robot.nv
+    out = [("dx", robot.nx), ("l", m), ("x", m), ("xdot", m), ("G", m * nv), ("p_cap", m), ("p_head", m),
+           ("q_cap", m), ("q_head", m), ("force", m), ("tau", nv), ("v_cap", m), ("v_head", m),
+           ("Gt_force", nv), ("kinetic", 1), ("potential", 1)]
+    if robot.end_effector_id is not None:
+        out += [("ee_position", 3), ("ee_jacobian", 3 * nv)]
+    return out
 
-    key = topology_key(robot, representation, with_external_force=with_external_force)
-    f = _functions.get(key)
-    if f is None:
+
+def _evaluate(robot, representation: str, with_external_force: bool, X, U, P,
+              compiler: str | None = None) -> dict[str, np.ndarray]:
+    """All outputs at N samples, each (N, k): compiled evaluator if possible, else casadi's VM."""
+    from hydropin.engines._casadi_rhs import build_rhs_function, topology_key
+    from hydropin.engines._codegen import build_eval_kernel, find_compiler, kernel_key
+
+    layout = output_layout(robot, representation)
+    topo = topology_key(robot, representation, with_external_force=with_external_force)
+
+    def flat():
+        import casadi as ca
+
         f = build_rhs_function(robot, representation, with_external_force=with_external_force,
                                name="hp_all", outputs="all")
-        _functions[key] = f
-    return f
+        names = [f.name_out(i) for i in range(f.n_out())]
+        sizes = [f.size1_out(i) * f.size2_out(i) for i in range(f.n_out())]
+        if list(zip(names, sizes)) != layout:  # guards output_layout against the builder
+            raise RuntimeError(f"derived output layout mismatch: {list(zip(names, sizes))} != {layout}")
+        xs, us, ps = f.mx_in()
+        return ca.Function("hp_all_flat", [xs, us, ps], [ca.vertcat(*[ca.vec(o) for o in f(xs, us, ps)])])
+
+    nout = sum(k for _, k in layout)
+    N = X.shape[0]
+    cc = None if compiler == "none" else (compiler or find_compiler())
+    if cc is not None:
+        ev = build_eval_kernel(kernel_key("derived", topo), lambda: _expand(flat()), nx=robot.nx, nu=max(robot.m, 1),
+                               np_=P.size, nout=nout, compiler=cc)
+        out = ev(X, U, P)
+    else:
+        f = _functions.get(topo)
+        if f is None:
+            f = _functions[topo] = _expand(flat())
+        # The parameter is tiled, not broadcast: casadi's map has mis-handled broadcast inputs (performance.md).
+        out = np.array(f.map(N)(X.T, U.T, np.tile(P[:, None], (1, N)))).T
+    res, k = {}, 0
+    for name, size in layout:
+        res[name] = out[:, k:k + size]
+        k += size
+    return res
+
+
+def _expand(f):
+    """An SX version of an MX wrapper (one flat expression graph, as the code generator likes)."""
+    return f.expand()
 
 
 def derived_arrays(robot, representation: str, t: np.ndarray, X: np.ndarray, inputs, *,
-                   external_force=None, casimir_reference: str = "mid") -> dict[str, np.ndarray]:
+                   external_force=None, casimir_reference: str = "mid",
+                   compiler: str | None = None) -> dict[str, np.ndarray]:
     """All derived arrays of a trajectory (the Trajectory fields except ``t``, ``q``, ``v``, ``states``).
 
     Parameters
@@ -56,14 +103,10 @@ def derived_arrays(robot, representation: str, t: np.ndarray, X: np.ndarray, inp
     X = np.asarray(X, dtype=float)
     N, m, nv = t.size, robot.m, robot.nv
     d = None if external_force is None else np.asarray(external_force, dtype=float).reshape(3)
-    f = _all_function(robot, representation, d is not None)
     P = pack_params(robot, casimir_reference=casimir_reference, external_force=d)
     U = input_values(encode_input(inputs, m), m, t)
-    # The parameter is tiled, not broadcast: casadi's map has mis-handled broadcast inputs (performance.md).
-    outs = f.map(N)(X.T, U.T, np.tile(P[:, None], (1, N)))
-    names = [f.name_out(i) for i in range(f.n_out())]
-    o = {name: np.array(val) for name, val in zip(names, outs)}
-    col = lambda name: o[name].T  # noqa: E731  (k, N) -> (N, k)
+    o = _evaluate(robot, representation, d is not None, X, np.ascontiguousarray(U), P, compiler)
+    col = o.__getitem__
     b = robot.fluid.bulk_modulus
     vr_cap, vr_head = hydraulics.reference_volumes(robot.params)
     p_cap, p_head, v_cap, v_head = col("p_cap"), col("p_head"), col("v_cap"), col("v_head")
@@ -77,13 +120,13 @@ def derived_arrays(robot, representation: str, t: np.ndarray, X: np.ndarray, inp
         "tau": col("tau"), "external_force": ext,
     }
     fluid = np.sum(v_cap * hydraulics.oil_energy_density(p_cap, b) + v_head * hydraulics.oil_energy_density(p_head, b), axis=1)
-    out["energy"] = o["kinetic"].ravel() + o["potential"].ravel() + fluid
+    out["energy"] = o["kinetic"][:, 0] + o["potential"][:, 0] + fluid
     out["power_damping"] = -np.einsum("ij,ij->i", v, robot.joint_damping * v)
     out["power_friction"] = -np.sum(robot.params.viscous_friction * xdot ** 2, axis=1)
     out["power_hydraulic"] = np.sum(hydraulics.enthalpy_factor(p_cap, b) * q_cap
                                     - hydraulics.enthalpy_factor(p_head, b) * q_head, axis=1)
     if "ee_position" in o:
-        Je = o["ee_jacobian"].T.reshape(N, nv, 3).transpose(0, 2, 1)       # (N, 3, nv)
+        Je = o["ee_jacobian"].reshape(N, nv, 3).transpose(0, 2, 1)         # column-major (3, nv) -> (N, 3, nv)
         out["ee_position"] = col("ee_position")
         rhs = col("Gt_force")                                               # (N, nv)
         out["ee_force"] = np.einsum("nij,nj->ni", np.linalg.pinv(Je.transpose(0, 2, 1)), rhs)
@@ -96,7 +139,7 @@ def derived_arrays(robot, representation: str, t: np.ndarray, X: np.ndarray, inp
 
 
 def compiled_trajectory(robot, t, X, *, representation: str, inputs, stats: dict, external_force=None,
-                        casimir_reference: str = "mid"):
+                        casimir_reference: str = "mid", compiler: str | None = None):
     """A :class:`hydropin.Trajectory` with derived quantities from :func:`derived_arrays`."""
     from hydropin.representations import get_representation
     from hydropin.trajectory import Trajectory, robot_fingerprint
@@ -104,7 +147,7 @@ def compiled_trajectory(robot, t, X, *, representation: str, inputs, stats: dict
     t = np.asarray(t, dtype=float)
     X = np.asarray(X, dtype=float)
     arrays = derived_arrays(robot, representation, t, X, inputs, external_force=external_force,
-                            casimir_reference=casimir_reference)
+                            casimir_reference=casimir_reference, compiler=compiler)
     nq, nv = robot.nq, robot.nv
     return Trajectory(
         t=t, q=X[:, :nq].copy(), v=X[:, nq:nq + nv].copy(), states=X.copy(), robot_name=robot.name,

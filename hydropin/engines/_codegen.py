@@ -10,6 +10,7 @@ binary serves a whole sweep. Cache folder: ``$HYDROPIN_CACHE_DIR``, else
 from __future__ import annotations
 
 import ctypes
+import functools
 import hashlib
 import os
 import shutil
@@ -20,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hydropin.engines._codegen_driver import DRIVER_VERSION, render_driver
+from hydropin.engines._codegen_driver import DRIVER_VERSION, render_driver, render_eval
 from hydropin.errors import SimulationError
 
 __all__ = ["CompiledKernel", "cache_dir", "find_compiler", "build_kernel", "METHOD_CODES"]
@@ -194,6 +195,7 @@ def _generator_digest() -> str:
 _GENERATOR_DIGEST = _generator_digest()
 
 
+@functools.lru_cache(maxsize=None)
 def _casadi_version() -> str:
     import importlib.metadata as md
 
@@ -210,6 +212,27 @@ def kernel_key(*parts: str) -> str:
         h.update(part.encode())
         h.update(b"\0")
     return h.hexdigest()[:24]
+
+
+def _compile(so: Path, f, driver_source: str, compiler: str | None) -> None:
+    """Generate ``f`` as C next to the driver, compile to a shared library and move it to ``so``."""
+    cc = compiler or find_compiler()
+    if cc is None:
+        raise SimulationError("no C compiler found (tried $CC, gcc, cc, clang); install gcc or set $CC.")
+    import casadi as ca
+
+    with tempfile.TemporaryDirectory(dir=so.parent) as tmp:
+        tmp = Path(tmp)
+        cg = ca.CodeGenerator("hp_rhs_gen.c", {"with_header": False})
+        cg.add(f)
+        cg.generate(str(tmp) + os.sep)
+        (tmp / "hp_driver.c").write_text(driver_source)
+        out = tmp / "lib.so"
+        cmd = [cc, *COMPILE_FLAGS, "hp_driver.c", "-o", str(out), "-lm"]
+        res = subprocess.run(cmd, cwd=tmp, capture_output=True, text=True)
+        if res.returncode != 0:
+            raise SimulationError(f"compiling the kernel failed ({' '.join(cmd)}):\n{res.stderr[-4000:]}")
+        os.replace(out, so)  # atomic: concurrent builders never see a half-written file
 
 
 def build_kernel(key: str, make_function, *, nx: int, nu: int, np_: int, nq: int,
@@ -236,30 +259,58 @@ def build_kernel(key: str, make_function, *, nx: int, nu: int, np_: int, nq: int
     with _lock:
         if key in _loaded:
             return _loaded[key]
-    folder = cache_dir()
-    so = folder / f"hp_{key}.so"
+    so = cache_dir() / f"hp_{key}.so"
     if not so.exists():
-        cc = compiler or find_compiler()
-        if cc is None:
-            raise SimulationError("no C compiler found (tried $CC, gcc, cc, clang); install gcc or set $CC.")
-        import casadi as ca
-
         f = make_function()
-        with tempfile.TemporaryDirectory(dir=folder) as tmp:
-            tmp = Path(tmp)
-            cg = ca.CodeGenerator("hp_rhs_gen.c", {"with_header": False})
-            cg.add(f)
-            cg.generate(str(tmp) + os.sep)
-            driver = render_driver(nx=nx, nu=nu, np_=np_, nq=nq, sz_arg=f.sz_arg(), sz_res=f.sz_res(),
-                                   sz_iw=f.sz_iw(), sz_w=f.sz_w())
-            (tmp / "hp_driver.c").write_text(driver)
-            out = tmp / "lib.so"
-            cmd = [cc, *COMPILE_FLAGS, "hp_driver.c", "-o", str(out), "-lm"]
-            res = subprocess.run(cmd, cwd=tmp, capture_output=True, text=True)
-            if res.returncode != 0:
-                raise SimulationError(f"compiling the kernel failed ({' '.join(cmd)}):\n{res.stderr[-4000:]}")
-            os.replace(out, so)  # atomic: concurrent builders never see a half-written file
+        _compile(so, f, render_driver(nx=nx, nu=nu, np_=np_, nq=nq, sz_arg=f.sz_arg(), sz_res=f.sz_res(),
+                                      sz_iw=f.sz_iw(), sz_w=f.sz_w()), compiler)
     kernel = CompiledKernel(so, nx, nu, np_)
+    with _lock:
+        _loaded[key] = kernel
+    return kernel
+
+
+class EvalKernel:
+    """A loaded many-sample evaluator ``out[k] = f(X[k], U[k], P[k])`` (derived quantities)."""
+
+    def __init__(self, path: Path, nx: int, nu: int, np_: int, nout: int):
+        self.path = Path(path)
+        lib = ctypes.CDLL(str(self.path))
+        if (lib.hp_nx(), lib.hp_nu(), lib.hp_np(), lib.hp_nout()) != (nx, nu, np_, nout):
+            raise SimulationError(f"cached evaluator {self.path} has other sizes; delete it to rebuild.")
+        dp = ctypes.POINTER(ctypes.c_double)
+        lib.hp_eval_many.restype = ctypes.c_int
+        lib.hp_eval_many.argtypes = [ctypes.c_long, dp, dp, dp, ctypes.c_long, dp]
+        self._lib = lib
+        self.nx, self.nu, self.np, self.nout = nx, nu, np_, nout
+
+    def __call__(self, X: np.ndarray, U: np.ndarray, P: np.ndarray) -> np.ndarray:
+        """Evaluate at N samples: X (N, nx), U (N, nu), P (np,) shared or (N, np); returns (N, nout)."""
+        X = np.ascontiguousarray(X, dtype=float)
+        U = np.ascontiguousarray(U, dtype=float)
+        P = np.ascontiguousarray(P, dtype=float)
+        n = X.shape[0]
+        if X.shape != (n, self.nx) or U.shape != (n, self.nu) or P.shape not in ((self.np,), (n, self.np)):
+            raise SimulationError(f"evaluator expects X (N, {self.nx}), U (N, {self.nu}), P ({self.np},); "
+                                  f"got {X.shape}, {U.shape}, {P.shape}.")
+        out = np.empty((n, self.nout))
+        ptr = CompiledKernel._ptr
+        self._lib.hp_eval_many(n, ptr(X), ptr(U), ptr(P), self.np if P.ndim == 2 else 0, ptr(out))
+        return out
+
+
+def build_eval_kernel(key: str, make_function, *, nx: int, nu: int, np_: int, nout: int,
+                      compiler: str | None = None) -> EvalKernel:
+    """Like :func:`build_kernel` for a many-sample evaluator of ``make_function()`` (one dense output)."""
+    with _lock:
+        if key in _loaded:
+            return _loaded[key]
+    so = cache_dir() / f"hp_eval_{key}.so"
+    if not so.exists():
+        f = make_function()
+        _compile(so, f, render_eval(nx=nx, nu=nu, np_=np_, nout=nout, fname=f.name(), sz_arg=f.sz_arg(),
+                                    sz_res=f.sz_res(), sz_iw=f.sz_iw(), sz_w=f.sz_w()), compiler)
+    kernel = EvalKernel(so, nx, nu, np_, nout)
     with _lock:
         _loaded[key] = kernel
     return kernel

@@ -386,3 +386,44 @@ def render_driver(*, nx: int, nu: int, np_: int, nq: int, sz_arg: int, sz_res: i
     }.items():
         src = src.replace(f"@{key}@", str(val))
     return src
+
+
+EVAL_TEMPLATE = r"""
+/* hydropin compiled evaluation of many samples, driver version @VERSION@. Generated; do not edit. */
+#include <stdlib.h>
+#include "hp_rhs_gen.c"
+#define NX @NX@
+#define NU @NU@
+#define NP @NP@
+#define NO @NO@
+int hp_nx(void) { return NX; }
+int hp_nu(void) { return NU; }
+int hp_np(void) { return NP; }
+int hp_nout(void) { return NO; }
+/* out[k] = f(X[k], U[k], P[k * p_stride]) for k < n; out is (n, NO). */
+int hp_eval_many(long n, const double* X, const double* U, const double* P, long p_stride, double* out) {
+  const casadi_real* arg[@SZ_ARG@];
+  casadi_real* res[@SZ_RES@];
+  casadi_int* iw = (casadi_int*)calloc(@SZ_IW@ + 1, sizeof(casadi_int));
+  casadi_real* w = (casadi_real*)calloc(@SZ_W@ + 1, sizeof(casadi_real));
+  long k;
+  if (!iw || !w) { free(iw); free(w); return -9; }
+  for (k = 0; k < n; ++k) {
+    arg[0] = X + k * NX; arg[1] = U + k * NU; arg[2] = P + k * p_stride;
+    res[0] = out + k * NO;
+    @FNAME@(arg, res, iw, w, 0);
+  }
+  free(iw); free(w);
+  return 0;
+}
+"""
+
+
+def render_eval(*, nx: int, nu: int, np_: int, nout: int, fname: str, sz_arg: int, sz_res: int,
+                sz_iw: int, sz_w: int) -> str:
+    """C source of a many-sample evaluator of one casadi Function ``fname(x, u, p) -> (nout,)``."""
+    src = EVAL_TEMPLATE
+    for key, val in {"VERSION": DRIVER_VERSION, "NX": nx, "NU": nu, "NP": np_, "NO": nout, "FNAME": fname,
+                     "SZ_ARG": max(sz_arg, 3), "SZ_RES": max(sz_res, 1), "SZ_IW": sz_iw, "SZ_W": sz_w}.items():
+        src = src.replace(f"@{key}@", str(val))
+    return src

@@ -334,4 +334,4 @@ def simulate_compiled(robot, x0, *, duration: float, inputs=None, representation
     from hydropin.engines._casadi_derived import compiled_trajectory
 
     return compiled_trajectory(robot, t, X, representation=representation, inputs=inputs, stats=stats,
-                               external_force=d, casimir_reference=casimir_reference)
+                               external_force=d, casimir_reference=casimir_reference, compiler=compiler)
