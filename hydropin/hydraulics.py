@@ -97,12 +97,28 @@ def psi_inverse(c: np.ndarray, b0: float, b1: float) -> np.ndarray:
     return (b0 / b1) * np.expm1(b1 * c / b0)
 
 
-def oil_energy_density(p: np.ndarray, b: float) -> np.ndarray:
-    """Stored energy per unit volume e(p) = b(e^{p/b} − 1) − p [J/m³] (constant b, physics.md §5)."""
+def oil_energy_density(p: np.ndarray, b: float, b1: float = 0.0) -> np.ndarray:
+    """Stored energy per unit volume e(p) [J/m³] of a barotropic oil with β = b + b1·p.
+
+    Constant b (physics.md §5): e(p) = b(e^{p/b} − 1) − p. In general e = ρ u(ρ) with
+    dρ/ρ = dp/β, i.e. ρ/ρ0 = e^{ψ(p)/b}, and u = ∫ p/ρ² dρ, which integrates in closed form:
+    e = e^{Ψ/b} (1/b1) [b/(b1−1) (e^{(b1−1)Ψ/b} − 1) + b (e^{−Ψ/b} − 1)],  Ψ = ψ(p).
+    (Loses about eps/b1 relative accuracy for tiny non-zero b1.)
+    """
     p = np.asarray(p, dtype=float)
-    return b * np.expm1(p / b) - p
+    if b1 == 0.0:
+        return b * np.expm1(p / b) - p
+    big_psi = psi(p, b, b1)
+    first = big_psi if b1 == 1.0 else b / (b1 - 1.0) * np.expm1((b1 - 1.0) * big_psi / b)
+    return np.exp(big_psi / b) * (first + b * np.expm1(-big_psi / b)) / b1
 
 
-def enthalpy_factor(p: np.ndarray, b: float) -> np.ndarray:
-    """b(e^{p/b} − 1) [Pa]: the factor multiplying flow in the exact hydraulic power (§5)."""
-    return b * np.expm1(np.asarray(p, dtype=float) / b)
+def enthalpy_factor(p: np.ndarray, b: float, b1: float = 0.0) -> np.ndarray:
+    """e(p) + p [Pa]: the factor multiplying flow in the exact hydraulic power (§5).
+
+    For constant b this is b(e^{p/b} − 1); it is the enthalpy per unit volume of the oil.
+    """
+    p = np.asarray(p, dtype=float)
+    if b1 == 0.0:
+        return b * np.expm1(p / b)
+    return oil_energy_density(p, b, b1) + p

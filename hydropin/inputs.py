@@ -109,12 +109,13 @@ class Sampled(Input):
         super().__init__()
         t = np.asarray(t, dtype=float)
         u = np.asarray(u, dtype=float)
+        given = u.shape
         if t.ndim != 1 or t.size < 1:
             raise SimulationError(f"sampled input: `t` must be a 1-D array of times, got shape {t.shape}.")
         if u.ndim == 1:
             u = u[:, None]
         if u.ndim != 2 or u.shape[0] != t.size:
-            raise SimulationError(f"sampled input: `u` must have shape ({t.size},) or ({t.size}, m), got {u.shape}.")
+            raise SimulationError(f"sampled input: `u` must have shape ({t.size},) or ({t.size}, m), got {given}.")
         if t.size > 1 and np.any(np.diff(t) <= 0):
             raise SimulationError("sampled input: `t` must be strictly increasing.")
         self.kind = "piecewise_constant" if hold else "sampled"

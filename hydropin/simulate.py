@@ -53,6 +53,8 @@ class Progress:
 def initial_vector(robot, x0: Any, representation: str, initial_representation: str = "pressure",
                    casimir_reference: str = "mid") -> np.ndarray:
     """State vector of ``representation`` from a :class:`State` or a vector of ``initial_representation``."""
+    if initial_representation not in REPRESENTATIONS:
+        raise SimulationError(f"unknown `initial_representation` {initial_representation!r}; choose one of {sorted(REPRESENTATIONS)}.")
     if isinstance(x0, State):
         return x0.vector(robot, representation) if casimir_reference == "mid" else convert_state(
             robot, x0.vector(robot, "pressure"), "pressure", representation, reference=casimir_reference)
@@ -67,8 +69,6 @@ def initial_vector(robot, x0: Any, representation: str, initial_representation: 
         )
     if not np.all(np.isfinite(x)):
         raise StateError(f"`x0` must be finite; entries {np.flatnonzero(~np.isfinite(x)).tolist()} are not.")
-    if initial_representation not in REPRESENTATIONS:
-        raise SimulationError(f"unknown `initial_representation` {initial_representation!r}; choose one of {sorted(REPRESENTATIONS)}.")
     n = robot.nq + robot.nv
     rep = get_representation(initial_representation, robot, reference=casimir_reference)
     pc, ph = rep.pressures_from_state(robot, x[:robot.nq], x[n:n + robot.m], x[n + robot.m:])

@@ -30,8 +30,8 @@ ARRAYS = {
     "v": "joint velocities (N, nv) [rad/s or m/s]",
     "p_cap": "cap (+) chamber pressures (N, m) [Pa]",
     "p_head": "head (−) chamber pressures (N, m) [Pa]",
-    "casimir_cap": "C+ = p+ + b ln(V+/V+(0)) (N, m) [Pa]",
-    "casimir_head": "C− = p− + b ln(V−/V−(0)) (N, m) [Pa]",
+    "casimir_cap": "C+ = ψ(p+) + b ln(V+/V+(0)) (N, m) [Pa]; ψ(p) = p for constant b",
+    "casimir_head": "C− = ψ(p−) + b ln(V−/V−(0)) (N, m) [Pa]",
     "x": "piston displacement from mid-stroke (N, m) [m]",
     "xdot": "piston velocity (N, m) [m/s]",
     "u": "valve spool input (N, m) [m]",
@@ -46,7 +46,7 @@ ARRAYS = {
     "power_damping": "−vᵀ D v (N,) [W]",
     "power_friction": "−Σ c_f ẋ² (N,) [W]",
     "power_external": "vᵀ J_eᵀ d (N,) [W]",
-    "power_hydraulic": "Σ b(e^{p+/b}−1) Q+ − b(e^{p−/b}−1) Q− (N,) [W]",
+    "power_hydraulic": "Σ h(p+) Q+ − h(p−) Q−, h = e(p) + p the oil enthalpy per volume (N,) [W]",
     "states": "raw state vectors of the simulation's representation (N, nx)",
 }
 
@@ -231,7 +231,7 @@ def trajectory_from_states(robot, t: np.ndarray, states: np.ndarray, *, represen
     states = np.asarray(states, dtype=float)
     n, m, nq, nv = t.shape[0], robot.m, robot.nq, robot.nv
     rhs = ReferenceRHS(robot, representation, as_input(inputs, m), external_force, casimir_reference)
-    b = robot.fluid.bulk_modulus
+    b, b1 = robot.fluid.bulk_modulus, robot.fluid.bulk_modulus_slope
     vr_cap, vr_head = hydraulics.reference_volumes(robot.params)
     out = {k: np.empty((n, m)) for k in ("p_cap", "p_head", "casimir_cap", "casimir_head", "x", "xdot", "u",
                                          "flow_cap", "flow_head", "force")}
@@ -246,21 +246,21 @@ def trajectory_from_states(robot, t: np.ndarray, states: np.ndarray, *, represen
         kin = ev.kin
         vals = {"p_cap": ev.p_cap, "p_head": ev.p_head, "x": kin.x, "xdot": kin.xdot, "u": ev.u,
                 "flow_cap": ev.q_cap, "flow_head": ev.q_head, "force": ev.force,
-                "casimir_cap": ev.p_cap + b * np.log(ev.v_cap / vr_cap),
-                "casimir_head": ev.p_head + b * np.log(ev.v_head / vr_head)}
+                "casimir_cap": hydraulics.psi(ev.p_cap, b, b1) + b * np.log(ev.v_cap / vr_cap),
+                "casimir_head": hydraulics.psi(ev.p_head, b, b1) + b * np.log(ev.v_head / vr_head)}
         for k, val in vals.items():
             out[k][i] = val
         tau[i] = ev.tau
         ext[i] = ev.external_force
         kinetic = pin.computeKineticEnergy(model, data, q, v)
         potential = pin.computePotentialEnergy(model, data, q)
-        fluid = np.sum(ev.v_cap * hydraulics.oil_energy_density(ev.p_cap, b)
-                       + ev.v_head * hydraulics.oil_energy_density(ev.p_head, b))
+        fluid = np.sum(ev.v_cap * hydraulics.oil_energy_density(ev.p_cap, b, b1)
+                       + ev.v_head * hydraulics.oil_energy_density(ev.p_head, b, b1))
         energy[i] = kinetic + potential + fluid
         p_damp[i] = -v @ (robot.joint_damping * v)
         p_fric[i] = -np.sum(robot.params.viscous_friction * kin.xdot ** 2)
-        p_hyd[i] = np.sum(hydraulics.enthalpy_factor(ev.p_cap, b) * ev.q_cap
-                          - hydraulics.enthalpy_factor(ev.p_head, b) * ev.q_head)
+        p_hyd[i] = np.sum(hydraulics.enthalpy_factor(ev.p_cap, b, b1) * ev.q_cap
+                          - hydraulics.enthalpy_factor(ev.p_head, b, b1) * ev.q_head)
         if ne:
             from hydropin.kinematics import point_jacobian_frame
 
