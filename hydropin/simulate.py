@@ -107,6 +107,42 @@ def _check_options(robot, duration, method, rtol, atol, t_eval, dt, representati
             raise SimulationError(f"`t_eval` must be sorted and within [0, duration={duration}].")
 
 
+def _integrate(rhs, y0, duration, method, rtol, atol_v, t_eval, dt, max_step, bar):
+    """Run the reference time loop; returns (t_out, y_out, info)."""
+    try:
+        if method in FIXED_STEP_METHODS:
+            n = max(1, int(np.ceil(duration / (dt or DEFAULT_DT) - 1e-9)))
+            h = duration / n
+            tg, yg, dyg = FIXED_STEP[method](rhs, 0.0, y0, h, n, progress=lambda i, k: bar(i, k))
+            if t_eval is None:
+                t_out, y_out = tg, yg
+            else:
+                t_out = np.asarray(t_eval, dtype=float)
+                y_out = hermite(tg, yg, dyg, t_out)
+            info = {"steps": n, "dt": h}
+        else:
+            from scipy.integrate import solve_ivp
+
+            def f(t, y):
+                bar(t)
+                return rhs(t, y)
+
+            # Dense output instead of t_eval: the same interpolant scipy uses, and the step count stays known.
+            sol = solve_ivp(f, (0.0, duration), y0, method=method, rtol=rtol, atol=atol_v,
+                            dense_output=t_eval is not None, max_step=max_step)
+            if sol.status < 0:
+                raise SimulationError(f"{method} failed at t = {sol.t[-1]:.6g} s: {sol.message}")
+            if t_eval is None:
+                t_out, y_out = sol.t, sol.y.T
+            else:
+                t_out = np.asarray(t_eval, dtype=float)
+                y_out = sol.sol(t_out).T
+            info = {"steps": int(sol.t.size - 1), "njev": int(sol.njev), "nlu": int(sol.nlu)}
+    finally:
+        bar.close()
+    return t_out, y_out, info
+
+
 def simulate(robot, x0, duration: float = 1.0, inputs=None, *, representation: str = "pressure",
              method: str = "RK45", rtol: float = 1e-8, atol=None, t_eval=None, dt: float | None = None,
              engine: str = "reference", initial_representation: str = "pressure", external_force=None,
@@ -158,37 +194,9 @@ def simulate(robot, x0, duration: float = 1.0, inputs=None, *, representation: s
     atol_v = default_atol(robot, representation, rtol) if atol is None else atol
     bar = Progress(f"simulate {robot.name} [{representation}, {method}]", duration, progress)
     start = time.perf_counter()
-    try:
-        if method in FIXED_STEP_METHODS:
-            n = max(1, int(np.ceil(duration / (dt or DEFAULT_DT) - 1e-9)))
-            h = duration / n
-            tg, yg, dyg = FIXED_STEP[method](rhs, 0.0, y0, h, n, progress=lambda i, k: bar(i, k))
-            if t_eval is None:
-                t_out, y_out = tg, yg
-            else:
-                t_out = np.asarray(t_eval, dtype=float)
-                y_out = hermite(tg, yg, dyg, t_out)
-            info = {"steps": n, "dt": h}
-        else:
-            from scipy.integrate import solve_ivp
-
-            def f(t, y):
-                bar(t)
-                return rhs(t, y)
-
-            # Dense output instead of t_eval: the same interpolant scipy uses, and the step count stays known.
-            sol = solve_ivp(f, (0.0, duration), y0, method=method, rtol=rtol, atol=atol_v,
-                            dense_output=t_eval is not None, max_step=max_step)
-            if sol.status < 0:
-                raise SimulationError(f"{method} failed at t = {sol.t[-1]:.6g} s: {sol.message}")
-            if t_eval is None:
-                t_out, y_out = sol.t, sol.y.T
-            else:
-                t_out = np.asarray(t_eval, dtype=float)
-                y_out = sol.sol(t_out).T
-            info = {"steps": int(sol.t.size - 1), "njev": int(sol.njev), "nlu": int(sol.nlu)}
-    finally:
-        bar.close()
+    # Rejected trial steps may leave the stroke (log/expm1 of nonsense); the result is checked below.
+    with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+        t_out, y_out, info = _integrate(rhs, y0, duration, method, rtol, atol_v, t_eval, dt, max_step, bar)
     wall = time.perf_counter() - start
     if not np.all(np.isfinite(y_out)):
         raise SimulationError(
