@@ -445,6 +445,26 @@ def frame_camera(points: np.ndarray, radii: np.ndarray, *, fov: float = 40.0, mi
     need_v = (np.abs(rel @ up) + radii) / tan_v + depth + radii
     need_h = (np.abs(rel @ right) + radii) / tan_h + depth + radii
     dist = 1.05 * float(max(need_v.max(), need_h.max(), 1e-3))
+
+    def extents(c, dist):
+        # screen extents in units of the half field of view (|.| <= 1 is visible)
+        v = points - (c + d * dist)
+        z = np.maximum(-(v @ d) - radii, 1e-9)  # depth of each sphere's nearest point
+        xr, yr = v @ right, v @ up
+        return ((xr - radii) / (z * tan_h)).min(), ((xr + radii) / (z * tan_h)).max(), \
+            ((yr - radii) / (z * tan_v)).min(), ((yr + radii) / (z * tan_v)).max()
+
+    # Perspective makes the nearer side look bigger: recentre on the projected box and refit the
+    # distance a few times (converges in 2-3 steps; the sphere fit above is the safe start).
+    for _ in range(6):
+        x0, x1, y0, y1 = extents(center, dist)
+        center = center + right * (0.5 * (x0 + x1) * dist * tan_h) + up * (0.5 * (y0 + y1) * dist * tan_v)
+        x0, x1, y0, y1 = extents(center, dist)
+        fill = max(x1 - x0, y1 - y0) / 2.0
+        dist *= float(np.clip(fill / 0.92, 0.5, 2.0))
+    x0, x1, y0, y1 = extents(center, dist)
+    if max(-x0, x1, -y0, y1) > 1.0:  # never cut anything off: fall back towards the safe fit
+        dist *= max(-x0, x1, -y0, y1) / 0.95
     return Framing(center=center, radius=radius, direction=d, distance=dist, fov=fov)
 
 
