@@ -1,0 +1,71 @@
+"""Batch throughput: 1000 designs of paper_2dof × 1 s in one call, serial and on both cores.
+
+Designs: the paper's design vector (a1, a2, b1, b2) drawn uniformly in its bounds (physics.md §9),
+u = 0.001 sin(2π·300 t), each from its own gravity-balanced rest state. Integrators: compiled
+RK45 at rtol 1e-6 (err_q ≤ 1e-6 rad on the nominal design, see bench_speedup.py) and ABM4 with
+dt = 1e-4. Reported: total wall (design set-up in Python + integration), integration only, and
+designs per second; five designs are re-run singly and must equal their batch rows bit for bit.
+
+Usage::
+
+    python benchmarks/bench_batch.py [--designs 1000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
+
+import numpy as np
+
+from _common import machine, sine_input
+
+import hydropin as hp
+from hydropin.batch import apply_design, simulate_batch
+from hydropin.engines.compiled import simulate_compiled
+from hydropin.simulate import initial_vector
+
+
+def designs(n: int, seed: int = 0):
+    rng = np.random.default_rng(seed)
+    out = []
+    for a1, a2, b1, b2 in rng.uniform([0.10, 0.10, 0.15, 0.15], [0.25, 0.25, 0.30, 0.30], size=(n, 4)):
+        out.append({0: {"base_point": (0.0, 0.0, 0.3 - a1), "rod_point": (b1, 0.0, 0.0)},
+                    1: {"base_point": (0.5 - a2, 0.0, 0.0), "rod_point": (b2, 0.0, 0.0)}})
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--designs", type=int, default=1000)
+    args = ap.parse_args()
+    robot = hp.load_robot("paper_2dof")
+    inp = sine_input(300.0)
+    ds = designs(args.designs)
+    print(f"Machine: {machine()}\n")
+    print(f"| integrator | execution | designs | total [s] | integration [s] | designs/s | failed |")
+    print("|---|---|---:|---:|---:|---:|---:|")
+    for label, kw in (("RK45 rtol=1e-6", {"method": "RK45", "rtol": 1e-6}), ("ABM4 dt=1e-4", {"method": "ABM4", "dt": 1e-4})):
+        for mode in ("serial", "2 threads", "2 processes"):
+            kw_run = dict(duration=1.0, inputs=inp, representation="pressure", on_failure="nan", **kw)
+            start = time.perf_counter()
+            if mode == "serial":
+                res = simulate_batch(robot, ds, **kw_run)
+            else:
+                pool = ThreadPoolExecutor if mode == "2 threads" else ProcessPoolExecutor
+                with pool(max_workers=2) as ex:
+                    res = simulate_batch(robot, ds, executor=ex, chunks=2 if mode == "2 threads" else 8, **kw_run)
+            total = time.perf_counter() - start
+            print(f"| {label} | {mode} | {len(ds)} | {total:.2f} | {res.stats['wall_time']:.2f} | {len(ds) / total:.0f} | "
+                  f"{int(np.sum(~res.ok))} |", flush=True)
+        for b in (0, 1, len(ds) // 2, len(ds) - 2, len(ds) - 1):   # batched = single
+            r = apply_design(robot, ds[b])
+            y0 = initial_vector(r, r.rest_state(), "pressure")
+            _, X, _ = simulate_compiled(r, y0, t_eval=res.t, raw=True, **{k: v for k, v in kw_run.items() if k != "on_failure"})
+            assert np.array_equal(X, res.states[b]), f"design {b}: batch row differs from the single run"
+    print("\n(five designs per integrator re-run singly: identical to their batch rows)")
+
+
+if __name__ == "__main__":
+    main()
