@@ -282,3 +282,15 @@ def test_draw_designs_side_by_side(paper, tmp_path):
     assert "/meshcat/hydropin/optimised_1/cylinders/cyl1/rod" in objs
     with pytest.raises(VizError, match="empty"):
         hp.viz.draw({}, path=tmp_path / "none.html")
+
+
+def test_quaternions_match_pinocchio(rng):
+    import pinocchio as pin
+
+    Rs = np.array([pin.exp3(rng.normal(size=3) * s) for s in (0.1, 1.0, 3.0) for _ in range(30)])
+    Rs = np.concatenate([Rs, [np.diag([1.0, -1.0, -1.0]), np.diag([-1.0, 1.0, -1.0]), np.diag([-1.0, -1.0, 1.0])]])
+    q = scene._quat_xyzw(Rs)
+    for R, qk in zip(Rs, q):
+        ref = pin.Quaternion(R).coeffs()  # [x, y, z, w]
+        assert min(np.abs(qk - ref).max(), np.abs(qk + ref).max()) < 1e-12
+    assert np.all(np.einsum("ij,ij->i", q[1:], q[:-1]) >= 0)  # no sign flips between frames

@@ -379,14 +379,43 @@ def compute_poses(view: RobotView, frames: Frames) -> Poses:
 
 
 def _quat_xyzw(R: np.ndarray) -> np.ndarray:
-    """(F, 3, 3) rotations -> (F, 4) quaternions [x, y, z, w], sign-continuous over frames."""
-    from scipy.spatial.transform import Rotation
+    """(F, 3, 3) rotations -> (F, 4) quaternions [x, y, z, w], sign-continuous over frames.
 
-    qs = Rotation.from_matrix(R).as_quat()
-    for k in range(1, len(qs)):
-        if np.dot(qs[k], qs[k - 1]) < 0:
-            qs[k] = -qs[k]
-    return qs
+    Shepperd's method in numpy (scipy.spatial would add 0.3 s of import to every recording).
+    """
+    R = np.asarray(R, dtype=float)
+    m00, m11, m22 = R[:, 0, 0], R[:, 1, 1], R[:, 2, 2]
+    tr = m00 + m11 + m22
+    q = np.empty((len(R), 4))
+    # pick, per frame, the largest of w, x, y, z to divide by (numerically safe)
+    cand = np.stack([tr, m00, m11, m22], axis=1)
+    k = np.argmax(cand, axis=1)
+    for case in range(4):
+        i = k == case
+        if not np.any(i):
+            continue
+        r = R[i]
+        if case == 0:
+            s = np.sqrt(1.0 + tr[i]) * 2.0
+            q[i] = np.stack([(r[:, 2, 1] - r[:, 1, 2]) / s, (r[:, 0, 2] - r[:, 2, 0]) / s,
+                             (r[:, 1, 0] - r[:, 0, 1]) / s, 0.25 * s], axis=1)
+        elif case == 1:
+            s = np.sqrt(1.0 + m00[i] - m11[i] - m22[i]) * 2.0
+            q[i] = np.stack([0.25 * s, (r[:, 0, 1] + r[:, 1, 0]) / s, (r[:, 0, 2] + r[:, 2, 0]) / s,
+                             (r[:, 2, 1] - r[:, 1, 2]) / s], axis=1)
+        elif case == 2:
+            s = np.sqrt(1.0 + m11[i] - m00[i] - m22[i]) * 2.0
+            q[i] = np.stack([(r[:, 0, 1] + r[:, 1, 0]) / s, 0.25 * s, (r[:, 1, 2] + r[:, 2, 1]) / s,
+                             (r[:, 0, 2] - r[:, 2, 0]) / s], axis=1)
+        else:
+            s = np.sqrt(1.0 + m22[i] - m00[i] - m11[i]) * 2.0
+            q[i] = np.stack([(r[:, 0, 2] + r[:, 2, 0]) / s, (r[:, 1, 2] + r[:, 2, 1]) / s, 0.25 * s,
+                             (r[:, 1, 0] - r[:, 0, 1]) / s], axis=1)
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    for j in range(1, len(q)):
+        if np.dot(q[j], q[j - 1]) < 0:
+            q[j] = -q[j]
+    return q
 
 
 def _axis_frames(u: np.ndarray) -> np.ndarray:
