@@ -99,6 +99,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_paper)
+
+    from hydropin.viz.cli import add_arguments as replay_arguments, run as replay_run
+
+    p = sub.add_parser("replay", help="replay a saved trajectory: self-contained HTML (--html) or live (--serve)")
+    replay_arguments(p)
+    p.set_defaults(func=replay_run)
     return parser
 
 

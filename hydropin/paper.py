@@ -82,6 +82,15 @@ def _report_case(run: PaperRun, out: Path, plots: bool) -> list[str]:
 SECTIONS: list[Callable] = []
 
 
+def _replay_section(robot, runs, out, options):
+    from hydropin.viz import paper_section
+
+    return paper_section(robot, runs, out, options)
+
+
+SECTIONS.append(_replay_section)
+
+
 def run_paper(out_dir: str | Path = "hydropin-paper", *, quick: bool = False, engine: str = "reference",
               method: str = "RK45", rtol: float = 1e-7, plots: bool = True, quiet: bool = False,
               sections: bool = True) -> Path:

@@ -129,6 +129,9 @@ class Trajectory:
                 np.savez_compressed(fh, meta=np.array(json.dumps(meta)), **arrays)
                 fh.flush()
                 os.fsync(fh.fileno())
+            mask = os.umask(0)
+            os.umask(mask)
+            os.chmod(tmp, 0o666 & ~mask)  # mkstemp makes 0600; a saved result should get the usual mode
             os.replace(tmp, path)
         except BaseException:
             Path(tmp).unlink(missing_ok=True)
