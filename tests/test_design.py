@@ -368,3 +368,16 @@ def test_cli_optimize_writes_results(tmp_path, capsys):
         run_optimize(bad)
     with pytest.raises(DesignError, match="no default design space"):
         run_optimize(parser.parse_args(["excavator_3dof"]))
+
+
+def test_compiled_engine_plugs_in_without_code_changes(paper, space, rng):
+    pytest.importorskip("casadi")
+    ref = DesignProblem(paper, space, weights="I", step=StepResponse(duration=0.05, n_samples=101, rtol=1e-9))
+    fast = ref.with_options(engine="compiled")
+    X = random_designs(space, rng, 3)
+    a, b = ref.evaluate_batch(X), fast.evaluate_batch(X)   # b: one batched compiled call
+    single = [fast.evaluate(x) for x in X]                   # one compiled call per design
+    for ra, rb, rs in zip(a, b, single):
+        assert ra.values["e1"] == rb.values["e1"] and ra.values["e2"] == rb.values["e2"]
+        assert rb.values["e3"] == pytest.approx(ra.values["e3"], rel=1e-6)
+        assert rs.values == rb.values

@@ -141,6 +141,10 @@ def default_simulator(robots: Sequence[Any], *, representation: str, engine: str
 
     out: list = []
     inputs = hp.inputs.step(step.amplitude)
+    if engine == "compiled" and len(robots) > 1:
+        batched = _compiled_batch(robots, representation, step, inputs)
+        if batched is not None:
+            return batched
     options = {"raw": True} if engine == "compiled" else {}
     for robot in robots:
         try:
@@ -153,6 +157,32 @@ def default_simulator(robots: Sequence[Any], *, representation: str, engine: str
             out.append(res)
         except HydropinError as exc:
             out.append(exc)
+    return out
+
+
+def _compiled_batch(robots: Sequence[Any], representation: str, step: StepResponse, inputs) -> list | None:
+    """All step responses in one call of :func:`hydropin.batch.simulate_batch` (None if unavailable)."""
+    try:
+        from hydropin.batch import simulate_batch
+    except ImportError:
+        return None
+    try:
+        res = simulate_batch(robots[0], list(robots), duration=step.duration, inputs=inputs,
+                             representation=representation, method=step.method, rtol=step.rtol, dt=step.dt,
+                             t_eval=step.t_eval(), on_failure="nan")
+    except HydropinError:
+        return None  # e.g. a design the batch cannot take: fall back to one call per design
+    out: list = []
+    for k, robot in enumerate(robots):
+        if int(res.status[k]) != 0 or not np.all(np.isfinite(res.states[k])):
+            from hydropin.errors import SimulationError
+
+            out.append(SimulationError(f"compiled step response failed (status {int(res.status[k])})"))
+            continue
+        stats = {"engine": "compiled", "method": step.method, "representation": representation,
+                 "rhs_count": int(res.rhs_count[k]), "steps": int(res.steps[k]),
+                 "wall_time": float(res.stats.get("wall_time", np.nan)) / len(robots), "batch": len(robots)}
+        out.append(StepTrajectory(robot, res.t, res.states[k], representation, stats, inputs))
     return out
 
 

@@ -1,0 +1,79 @@
+"""Design optimisation: the paper's Case I (physics.md §9) with PSO, compiled vs reference engine.
+
+Case I on paper_2dof: 10 particles, inertia 1, c1 = c2 = 0.4, seed 0, ``--iterations`` (default 50,
+i.e. 510 designs, each with e1, e2 and a 0.2 s step response for e3, RK45 rtol 1e-7, 401 samples).
+The compiled engine runs the full optimisation in both representations; the reference engine
+runs the same swarm for ``--reference-iterations`` (default 5: its first 60 designs, identical to
+the compiled run's first 60). Reported: wall time, designs, the optimum, and the reference /
+compiled ratio on the identical shortened run plus the per-design ratio. Target (issue 4): Case I
+with the fast engine in ≤ 5 s (the paper: 101 s).
+
+Usage::
+
+    python benchmarks/bench_design.py [--iterations 50] [--reference-iterations 5]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from _common import machine
+
+import hydropin as hp
+from hydropin.design import DesignProblem, planar_arm_space, pso
+
+
+def run(engine: str, representation: str, iterations: int):
+    robot = hp.load_robot("paper_2dof")
+    problem = DesignProblem(robot, planar_arm_space(robot), ("e1", "e2", "e3"), "I",
+                            representation=representation, engine=engine)
+    start = time.perf_counter()
+    res = pso(problem, n_particles=10, iterations=iterations, seed=0)
+    return time.perf_counter() - start, res
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--iterations", type=int, default=50)
+    ap.add_argument("--reference-iterations", type=int, default=5)
+    args = ap.parse_args()
+    # warm-up: compile/load the kernels and import scipy outside the timings
+    for rep in ("pressure", "casimir"):
+        run("compiled", rep, 0)
+    run("reference", "pressure", 0)
+
+    rows = []
+    full = {}
+    for rep in ("pressure", "casimir"):
+        wall, res = run("compiled", rep, args.iterations)
+        full[rep] = res
+        rows.append(("compiled", rep, args.iterations, res.n_evaluations, wall, res))
+    short = {}
+    for engine in ("compiled", "reference"):
+        wall, res = run(engine, "pressure", args.reference_iterations)
+        short[engine] = (wall, res)
+        rows.append((engine, "pressure", args.reference_iterations, res.n_evaluations, wall, res))
+
+    print(f"Machine: {machine()}")
+    print()
+    print("| engine | form | iterations | designs | wall [s] | per design [ms] | optimum (a1, a2, b1, b2) [m] | F |")
+    print("|---|---|---|---|---|---|---|---|")
+    for engine, rep, it, n, wall, res in rows:
+        x = ", ".join(f"{v:.4f}" for v in res.x)
+        print(f"| {engine} | {rep} | {it} | {n} | {wall:.2f} | {1e3 * wall / n:.2f} | ({x}) | {res.score:.5f} |")
+    (wc, rc), (wr, rr) = short["compiled"], short["reference"]
+    same = np.array_equal(rc.x, rr.x)
+    print()
+    print(f"Case I, fast engine, {args.iterations} iterations: pressure {rows[0][4]:.2f} s, casimir {rows[1][4]:.2f} s "
+          f"(target ≤ 5 s; the paper: 101 s). Same optimum in both forms: "
+          f"{np.allclose(full['pressure'].x, full['casimir'].x, atol=1e-9)}.")
+    print(f"Reference / compiled on the identical {args.reference_iterations}-iteration run: {wr / wc:.1f}x "
+          f"({wr:.2f} s vs {wc:.2f} s; same best design: {same}). "
+          f"Extrapolated reference Case I ({rows[0][3]} designs): {wr / rr.n_evaluations * rows[0][3]:.0f} s.")
+
+
+if __name__ == "__main__":
+    main()
