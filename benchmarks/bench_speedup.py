@@ -46,9 +46,15 @@ def loop(robot, rep, method, inputs, engine, **kw):
 
 
 def call(robot, rep, method, inputs, engine, **kw):
+    """Wall of a user-level call returning a Trajectory (rest state, conversion, run, derived)."""
     start = time.perf_counter()
-    hp.simulate(robot, robot.rest_state(), duration=T, inputs=inputs, representation=rep, method=method,
-                t_eval=TE, engine=engine, **kw)
+    if engine == "compiled" and method == "ROS23":
+        # what hp.simulate(engine="compiled") does, for a method hp.simulate does not list yet
+        y0 = initial_vector(robot, robot.rest_state(), rep)
+        simulate_compiled(robot, y0, duration=T, inputs=inputs, representation=rep, method=method, t_eval=TE, **kw)
+    else:
+        hp.simulate(robot, robot.rest_state(), duration=T, inputs=inputs, representation=rep, method=method,
+                    t_eval=TE, engine=engine, **kw)
     return time.perf_counter() - start
 
 
@@ -90,6 +96,7 @@ def main() -> None:
         ("compiled RK45", "compiled", "pressure", "RK45", "rtol", [1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8]),
         ("compiled RK45", "compiled", "casimir", "RK45", "rtol", [1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8]),
         ("compiled RK23", "compiled", "pressure", "RK23", "rtol", [1e-3, 1e-4, 1e-5, 1e-6, 1e-7]),
+        ("compiled ROS23", "compiled", "pressure", "ROS23", "rtol", [1e-3, 1e-4, 1e-5, 1e-6, 1e-7]),
         ("compiled ABM4", "compiled", "pressure", "ABM4", "dt", [1e-4, 8e-5, 6e-5, 4e-5, 2e-5, 1e-5]),
         ("compiled RK4", "compiled", "pressure", "RK4", "dt", [1e-4, 8e-5, 6e-5, 4e-5, 2e-5, 1e-5]),
     ]

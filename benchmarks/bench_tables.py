@@ -105,17 +105,20 @@ def table(robot, inputs, ref_states, rows, trials, ref_trials, title):
     return out
 
 
-def work_precision(robot, inputs, ref_states, trials, plot=None):
-    print("\n### Work-precision, Table II input (compiled engine; same sweep for every form)\n")
+def work_precision(robot, inputs, ref_states, trials, label, plot=None):
+    print(f"\n### Work-precision, {label} input (compiled engine; same sweep for every form)\n")
     print("| integrator | setting | form | wall [ms] | RHS | err_q [rad] | err_p / p_s |")
     print("|---|---|---|---:|---:|---:|---:|")
     curves = {}
     for method, settings in (("RK45", [1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10, 1e-11]),
                              ("RK23", [1e-4, 1e-5, 1e-6, 1e-7, 1e-8]),
+                             ("ROS23", [1e-3, 1e-4, 1e-5, 1e-6, 1e-7]),
                              ("ABM4", [4e-5, 2e-5, 1e-5, 5e-6, 2.5e-6])):
         for rep in REPS:
             for s in settings:
                 kw = {"dt": s} if method == "ABM4" else {"rtol": s}
+                if method == "ABM4" and label.startswith("1 "):
+                    kw = {"dt": s * 10}  # the slow input tolerates ten times larger steps
                 try:
                     wall, st, X = run(robot, rep, method, inputs, engine="compiled", trials=trials, **kw)
                     eq, ep = errors(robot, TE, X, rep, ref_states)
@@ -137,7 +140,7 @@ def work_precision(robot, inputs, ref_states, trials, plot=None):
             pts = np.array(pts)
             ax.loglog(pts[:, 2], pts[:, 0], styles[rep], label=f"{method} {rep}", ms=4)
         ax.set_xlabel("err_q [rad] vs tight reference")
-        ax.set_ylabel("RHS evaluations (1 s, 300 Hz input)")
+        ax.set_ylabel(f"RHS evaluations (1 s, {label} input)")
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=7)
         fig.tight_layout()
@@ -176,6 +179,7 @@ def main() -> None:
             ("ABM4 dt=1e-5", "ABM4", "compiled", {"dt": 1e-5}),
             ("RK45 rtol=1e-8", "RK45", "compiled", {"rtol": 1e-8}),
             ("RK23 rtol=1e-6", "RK23", "compiled", {"rtol": 1e-6}),
+            ("ROS23 rtol=1e-6 (Rosenbrock, exact Jacobian)", "ROS23", "compiled", {"rtol": 1e-6}),
             ("RK45, scalar rtol=1e-3 atol=1e-6 (paper-like)", "RK45", "compiled",
              {"rtol": 1e-3, "atol": 1e-6, "_reps": REPS + ("casimir-area",)}),
         ]
@@ -190,8 +194,8 @@ def main() -> None:
                 # 2e5 Python RHS calls per run (about 25 s): one trial.
                 rows.append(("ABM4 dt=1e-5 (Python loop, 1 trial)", "ABM4", "reference", {"dt": 1e-5, "_trials": 1}))
         table(robot, inputs, ref_states, rows, args.trials, args.reference_trials if not args.quick else 1, title)
-        if freq == 300.0:
-            work_precision(robot, inputs, ref_states, max(1, args.trials // 2), plot=args.plot)
+        work_precision(robot, inputs, ref_states, max(1, args.trials // 2), f"{freq:g} Hz",
+                       plot=None if not args.plot else args.plot.replace(".png", f"_{freq:g}Hz.png"))
 
 
 if __name__ == "__main__":

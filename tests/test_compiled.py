@@ -298,7 +298,7 @@ def test_fallback_without_compiler_matches_reference(paper, method, recwarn):
     finally:
         ce._warned_fallback = monkey
     assert stats["kernel"] == "casadi-fallback"
-    assert any("no C compiler" in str(w.message) for w in recwarn.list)
+    assert any("virtual machine" in str(w.message) for w in recwarn.list)
     assert _rel_traj_err(X, ref.states) <= 1e-9
 
 
@@ -351,3 +351,53 @@ def test_fallback_derived_quantities(paper):
     for key in TRAJ_FIELDS:
         a, b = getattr(vm, key), getattr(ref, key)
         assert np.max(np.abs(a - b), initial=0.0) <= 1e-9 * max(np.max(np.abs(b)) if b.size else 0.0, 1e-300), key
+
+
+@needs_cc
+@pytest.mark.parametrize("rep", REPRESENTATIONS)
+def test_rosenbrock_large_steps_on_slow_input(paper, rep):
+    """ROS23 (exact Jacobian, L-stable) meets err_q <= 1e-6 on the 1 Hz input with few large steps,
+    where the explicit RK45 is held to small steps by the stiff oil column."""
+    T, te = 1.0, np.linspace(0.0, 1.0, 101)
+    inp = hp.inputs.sine(1e-3, 1.0)
+    tight = hp.simulate(paper, paper.rest_state(), duration=T, inputs=inp, method="RK45", rtol=1e-12,
+                        t_eval=te, engine="compiled", raw=True)[1]
+    y0 = initial_vector(paper, paper.rest_state(), rep)
+    _, X, st = ce.simulate_compiled(paper, y0, duration=T, inputs=inp, representation=rep, method="ROS23",
+                                    rtol=1e-5, t_eval=te, raw=True)
+    _, _, st45 = ce.simulate_compiled(paper, y0, duration=T, inputs=inp, representation=rep, method="RK45",
+                                      rtol=1e-5, t_eval=te, raw=True)
+    assert np.max(np.abs(X[:, :2] - tight[:, :2])) <= 1e-6
+    assert st["jacobian_count"] == st["steps"] and st["steps"] < st45["steps"] / 4
+
+
+@needs_cc
+def test_rosenbrock_jacobian_is_exact(paper, rng):
+    """The generated Jacobian equals central finite differences of the compiled RHS."""
+    from hydropin.engines._casadi_rhs import build_rhs_function
+    import casadi as ca
+
+    f = build_rhs_function(paper, "casimir")
+    xs, us, ps = f.sx_in()
+    jac = ca.Function("j", [xs, us, ps], [ca.jacobian(f(xs, us, ps), xs)])
+    x = _random_state(paper, "casimir", rng)
+    u, P = np.array([4e-4, -6e-4]), pack_params(paper)
+    J = np.array(jac(x, u, P))
+    kernel = ce.get_kernel(paper, "casimir")
+    for j in range(paper.nx):
+        h = 1e-6 * max(1.0, abs(x[j]))
+        e = np.zeros(paper.nx)
+        e[j] = h
+        fd = (kernel.impl.eval_rhs(x + e, u, P) - kernel.impl.eval_rhs(x - e, u, P)) / (2 * h)
+        assert np.allclose(J[:, j], fd, rtol=1e-5, atol=1e-6 * np.max(np.abs(J)))
+
+
+def test_fallback_rosenbrock_uses_cvodes_bdf(paper):
+    y0 = initial_vector(paper, paper.rest_state(), "pressure")
+    te = np.linspace(0, 0.5, 6)
+    inp = hp.inputs.sine(1e-3, 1.0)
+    tight = hp.simulate(paper, paper.rest_state(), duration=0.5, inputs=inp, method="DOP853", rtol=1e-11, t_eval=te)
+    _, X, st = ce.simulate_compiled(paper, y0, duration=0.5, inputs=inp, method="ROS23", rtol=1e-8,
+                                    t_eval=te, raw=True, compiler="none")
+    assert st["kernel"] == "casadi-fallback"
+    assert np.max(np.abs(X[:, :2] - tight.q)) <= 1e-6

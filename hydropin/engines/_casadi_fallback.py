@@ -7,8 +7,8 @@ warning is issued by :func:`hydropin.engines.compiled.get_kernel`). No Python ru
   (inputs are sampled on the grid beforehand in numpy); outputs by cubic Hermite interpolation
   from the stored grid states and derivatives (as the reference engine).
 - ``RK45`` / ``RK23``: replaced by casadi's CVODES (Adams, error controlled) on the state scaled
-  by ``atol/rtol``, which reproduces per-component absolute tolerances. Its steps differ from
-  scipy's, so the statistics differ from the compiled RK45.
+  by ``atol/rtol``, which reproduces per-component absolute tolerances; ``ROS23`` by CVODES BDF
+  with Newton iterations. Their steps differ, so the statistics differ from the compiled loop.
 """
 
 from __future__ import annotations
@@ -80,7 +80,7 @@ def run_fallback(f, method: str, X0: np.ndarray, P: np.ndarray, *, duration: flo
     m = f.size1_in(1)
     npar = f.size1_in(2)
     start = time.perf_counter()
-    stats = np.zeros((B, 5), dtype=np.int64)
+    stats = np.zeros((B, 6), dtype=np.int64)
     if method in ("RK4", "ABM4"):
         tg = h * np.arange(n + 1)
         x, fx = ca.SX.sym("x", nx), ca.SX.sym("fx", nx)
@@ -140,8 +140,11 @@ def run_fallback(f, method: str, X0: np.ndarray, P: np.ndarray, *, duration: flo
     z, p, t = ca.SX.sym("z", nx), ca.SX.sym("p", npar), ca.SX.sym("t")
     u = _symbolic_input(ca, input_code, m, t)
     later = t_grid[t_grid > 0.0]
-    opts = {"abstol": rtol, "reltol": rtol, "linear_multistep_method": "adams",
-            "nonlinear_solver_iteration": "functional", "max_num_steps": 10_000_000}
+    opts = {"abstol": rtol, "reltol": rtol, "max_num_steps": 10_000_000}
+    if method == "ROS23":  # stiff: BDF with Newton iterations on the exact (casadi) Jacobian
+        opts.update({"linear_multistep_method": "bdf", "nonlinear_solver_iteration": "newton"})
+    else:
+        opts.update({"linear_multistep_method": "adams", "nonlinear_solver_iteration": "functional"})
     if np.isfinite(max_step):
         opts["max_step_size"] = float(max_step)
     integrators: dict[bytes, object] = {}

@@ -26,13 +26,14 @@ from hydropin.errors import SimulationError
 
 __all__ = ["CompiledKernel", "cache_dir", "find_compiler", "build_kernel", "METHOD_CODES"]
 
-METHOD_CODES = {"RK4": 0, "ABM4": 1, "RK45": 2, "RK23": 3}
+METHOD_CODES = {"RK4": 0, "ABM4": 1, "RK45": 2, "RK23": 3, "ROS23": 4}
 STATUS_TEXT = {
     0: "ok",
     -1: "the maximum number of steps was reached",
     -2: "the step size fell below the minimum (10 ulp of t)",
     -3: "the state became non-finite",
     -4: "the output buffer was too small",
+    -5: "this kernel was built without the Jacobian (ROS23)",
     -9: "out of memory",
 }
 COMPILE_FLAGS = ("-O2", "-fPIC", "-shared", "-fno-math-errno")
@@ -141,8 +142,9 @@ class CompiledKernel:
             Recorded step times (only when ``t_eval`` is None).
         X : (B, N, nx) array
             States (NaN where not reached after a failure).
-        stats : (B, 5) int array
-            RHS evaluations, accepted steps, rejected steps, status code, number of outputs.
+        stats : (B, 6) int array
+            RHS evaluations, accepted steps, rejected steps, status code, number of outputs,
+            Jacobian evaluations.
         """
         x0 = np.ascontiguousarray(np.atleast_2d(x0), dtype=float)
         p = np.ascontiguousarray(np.atleast_2d(p), dtype=float)
@@ -168,7 +170,7 @@ class CompiledKernel:
         data = np.ascontiguousarray(input_data if np.size(input_data) else np.zeros(1), dtype=float)
         out = np.empty((B, n, self.nx))
         cl = np.int64 if ctypes.sizeof(ctypes.c_long) == 8 else np.int32
-        stats = np.zeros((B, 5), dtype=cl)
+        stats = np.zeros((B, 6), dtype=cl)
         self._lib.hp_simulate(
             METHOD_CODES[method], B, self._ptr(x0), self._ptr(p),
             float(t0), float(t1), float(dt), float(rtol), self._ptr(atol), self.nx if per_design else 0,
@@ -215,7 +217,8 @@ def kernel_key(*parts: str) -> str:
 
 
 def _compile(so: Path, f, driver_source: str, compiler: str | None) -> None:
-    """Generate ``f`` as C next to the driver, compile to a shared library and move it to ``so``."""
+    """Generate ``f`` (a casadi Function or a list of them) as C next to the driver, compile to a
+    shared library and move it to ``so``."""
     cc = compiler or find_compiler()
     if cc is None:
         raise SimulationError("no C compiler found (tried $CC, gcc, cc, clang); install gcc or set $CC.")
@@ -224,7 +227,8 @@ def _compile(so: Path, f, driver_source: str, compiler: str | None) -> None:
     with tempfile.TemporaryDirectory(dir=so.parent) as tmp:
         tmp = Path(tmp)
         cg = ca.CodeGenerator("hp_rhs_gen.c", {"with_header": False})
-        cg.add(f)
+        for fn in (f if isinstance(f, (list, tuple)) else [f]):
+            cg.add(fn)
         cg.generate(str(tmp) + os.sep)
         (tmp / "hp_driver.c").write_text(driver_source)
         out = tmp / "lib.so"
@@ -236,7 +240,7 @@ def _compile(so: Path, f, driver_source: str, compiler: str | None) -> None:
 
 
 def build_kernel(key: str, make_function, *, nx: int, nu: int, np_: int, nq: int,
-                 compiler: str | None = None) -> CompiledKernel:
+                 compiler: str | None = None, with_jacobian: bool = False) -> CompiledKernel:
     """Return the compiled kernel for ``key``, building it on a cache miss.
 
     Parameters
@@ -262,8 +266,16 @@ def build_kernel(key: str, make_function, *, nx: int, nu: int, np_: int, nq: int
     so = cache_dir() / f"hp_{key}.so"
     if not so.exists():
         f = make_function()
-        _compile(so, f, render_driver(nx=nx, nu=nu, np_=np_, nq=nq, sz_arg=f.sz_arg(), sz_res=f.sz_res(),
-                                      sz_iw=f.sz_iw(), sz_w=f.sz_w()), compiler)
+        fns = [f]
+        if with_jacobian:
+            import casadi as ca
+
+            xs, us, ps = f.sx_in()
+            dx = f(xs, us, ps)
+            fns.append(ca.Function("hp_jac", [xs, us, ps],
+                                   [ca.densify(ca.jacobian(dx, xs)), ca.densify(ca.jacobian(dx, us))]))
+        size = {k: max(getattr(fn, k)() for fn in fns) for k in ("sz_arg", "sz_res", "sz_iw", "sz_w")}
+        _compile(so, fns, render_driver(nx=nx, nu=nu, np_=np_, nq=nq, with_jacobian=with_jacobian, **size), compiler)
     kernel = CompiledKernel(so, nx, nu, np_)
     with _lock:
         _loaded[key] = kernel

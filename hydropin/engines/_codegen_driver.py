@@ -12,13 +12,15 @@ Integrators (``method`` codes):
 2. ``RK45`` Dormand–Prince 5(4), error control, step-size rule, initial step and quartic dense output
    exactly as :class:`scipy.integrate.RK45` (so it reproduces scipy's step sequence on the same RHS).
 3. ``RK23`` Bogacki–Shampine 3(2), likewise a transcription of :class:`scipy.integrate.RK23`.
+4. ``ROS23`` Shampine–Reichelt modified Rosenbrock (2,3) pair (MATLAB's ode23s): linearly implicit,
+   L-stable, with the exact Jacobian of the generated RHS (kernels built with ``with_jacobian``).
 
 Input kinds (``input_kind``), ``data`` laid out as documented in :data:`INPUT_KINDS` of
 :mod:`hydropin.engines.compiled`: 0 zero, 1 sine, 2 step, 3 sampled (linear interpolation,
 held constant outside the samples), 4 piecewise constant (zero-order hold).
 """
 
-DRIVER_VERSION = "5"
+DRIVER_VERSION = "6"
 
 DRIVER_TEMPLATE = r"""
 /* hydropin compiled time loop, driver version @VERSION@. Generated; do not edit. */
@@ -33,6 +35,7 @@ DRIVER_TEMPLATE = r"""
 #define NP @NP@
 #define NQ @NQ@
 #define NU1 (NU > 0 ? NU : 1)
+#define HP_WITH_JAC @WITH_JAC@
 
 #ifndef M_PI
 #define M_PI 3.14159265358979323846
@@ -49,6 +52,7 @@ typedef struct {
   const double* in_data;
   double u[NU1];
   long nfev;
+  long njev;
 } hp_ctx_t;
 
 static void hp_input(const hp_ctx_t* c, double t, double* u) {
@@ -311,6 +315,167 @@ static int hp_erk(hp_ctx_t* c, int m45, const double* x0, double t0, double t1, 
   return status;
 }
 
+/* ------------------------------------------------------------------------ Rosenbrock ROS23 */
+#if HP_WITH_JAC
+/* du/dt of the input (for the explicit time dependence f_t = f_u u'(t)). */
+static void hp_input_rate(const hp_ctx_t* c, double t, double* du) {
+  int i;
+  for (i = 0; i < NU; ++i) du[i] = 0.0;
+  if (c->in_kind == 1) {
+    const double* A = c->in_data; const double* f = A + NU; const double* ph = f + NU;
+    for (i = 0; i < NU; ++i) du[i] = A[i] * 2.0 * M_PI * f[i] * cos(2.0 * M_PI * f[i] * t + ph[i]);
+  } else if (c->in_kind == 3) {
+    long K = c->in_n, lo = 0, hi = K - 1;
+    const double* ts = c->in_data; const double* us = ts + K;
+    if (K < 2 || t < ts[0] || t >= ts[K - 1]) return;
+    while (hi - lo > 1) { long mid = (lo + hi) / 2; if (ts[mid] <= t) lo = mid; else hi = mid; }
+    for (i = 0; i < NU; ++i) du[i] = (us[hi * NU + i] - us[lo * NU + i]) / (ts[hi] - ts[lo]);
+  }
+}
+
+/* J (NX x NX, column-major) = df/dx and Fu (NX x NU, column-major) = df/du at (t, x). */
+static void hp_jac_eval(hp_ctx_t* c, double t, const double* x, double* J, double* Fu) {
+  hp_input(c, t, c->u);
+  c->arg[0] = x; c->arg[1] = c->u; c->arg[2] = c->p;
+  c->res[0] = J; c->res[1] = Fu;
+  hp_jac(c->arg, c->res, c->iw, c->w, 0);
+  c->njev++;
+}
+
+/* In-place LU with partial pivoting of a row-major NX x NX matrix; 0 if singular. */
+static int hp_lu(double* A, int* piv) {
+  int i, j, k;
+  for (k = 0; k < NX; ++k) {
+    int p = k; double best = fabs(A[k * NX + k]);
+    for (i = k + 1; i < NX; ++i) if (fabs(A[i * NX + k]) > best) { best = fabs(A[i * NX + k]); p = i; }
+    piv[k] = p;
+    if (best == 0.0 || !isfinite(best)) return 0;
+    if (p != k) for (j = 0; j < NX; ++j) { double tmp = A[k * NX + j]; A[k * NX + j] = A[p * NX + j]; A[p * NX + j] = tmp; }
+    for (i = k + 1; i < NX; ++i) {
+      double l = A[i * NX + k] / A[k * NX + k];
+      A[i * NX + k] = l;
+      for (j = k + 1; j < NX; ++j) A[i * NX + j] -= l * A[k * NX + j];
+    }
+  }
+  return 1;
+}
+
+static void hp_lu_solve(const double* A, const int* piv, double* b) {
+  int i, j;
+  for (i = 0; i < NX; ++i) { int p = piv[i]; if (p != i) { double tmp = b[i]; b[i] = b[p]; b[p] = tmp; } }
+  for (i = 1; i < NX; ++i) for (j = 0; j < i; ++j) b[i] -= A[i * NX + j] * b[j];
+  for (i = NX - 1; i >= 0; --i) { for (j = i + 1; j < NX; ++j) b[i] -= A[i * NX + j] * b[j]; b[i] /= A[i * NX + i]; }
+}
+
+/* Shampine & Reichelt's modified Rosenbrock (2,3) pair (MATLAB ode23s): L-stable, exact Jacobian
+   from the generated code, f_t from df/du u'(t); error norm as scipy (RMS of err / (atol + rtol max|y|)). */
+static int hp_ros23(hp_ctx_t* c, const double* x0, double t0, double t1, double rtol,
+                    const double* atol, double first_step, double max_step, long max_steps,
+                    long n_eval, const double* t_eval, double* out, double* t_rec, long* n_rec,
+                    long* nacc, long* nrej) {
+  const int record = n_eval < 0;
+  const long cap = record ? -n_eval : 0;
+  const double d = 1.0 / (2.0 + sqrt(2.0)), e32 = 6.0 + sqrt(2.0);
+  static const int dummy = 0;
+  double y[NX], ynew[NX], F0[NX], F1[NX], F2[NX], k1[NX], k2[NX], k3[NX], T[NX], tmp[NX], sc[NX], du[NU1];
+  double* J = (double*)malloc(sizeof(double) * NX * NX);
+  double* W = (double*)malloc(sizeof(double) * NX * NX);
+  double Fu[NX * NU1];
+  int piv[NX];
+  double t = t0, h_abs;
+  long je = 0, steps = 0, nrec = 0;
+  int i, j, status = 0;
+  (void)dummy;
+  if (!J || !W) { free(J); free(W); return -9; }
+  if (record) n_eval = 0;
+  memcpy(y, x0, sizeof y);
+  hp_f(c, t, y, F0);
+  if (first_step > 0) h_abs = first_step;
+  else { /* scipy's select_initial_step with error-estimator order 2 */
+    double d0, d1, d2, h0, h1, L = fabs(t1 - t0);
+    for (i = 0; i < NX; ++i) sc[i] = atol[i] + fabs(y[i]) * rtol;
+    for (i = 0; i < NX; ++i) tmp[i] = y[i] / sc[i];
+    d0 = hp_rms(tmp);
+    for (i = 0; i < NX; ++i) tmp[i] = F0[i] / sc[i];
+    d1 = hp_rms(tmp);
+    h0 = (d0 < 1e-5 || d1 < 1e-5) ? 1e-6 : 0.01 * d0 / d1;
+    if (h0 > L) h0 = L;
+    for (i = 0; i < NX; ++i) ynew[i] = y[i] + h0 * F0[i];
+    hp_f(c, t0 + h0, ynew, F1);
+    for (i = 0; i < NX; ++i) tmp[i] = (F1[i] - F0[i]) / sc[i];
+    d2 = hp_rms(tmp) / h0;
+    h1 = (d1 <= 1e-15 && d2 <= 1e-15) ? fmax(1e-6, h0 * 1e-3) : pow(0.01 / fmax(d1, d2), 1.0 / 3.0);
+    h_abs = fmin(fmin(100 * h0, h1), fmin(L, max_step));
+  }
+  if (record) { if (cap > 0) { memcpy(out, y, sizeof y); t_rec[0] = t0; } nrec = 1; }
+  while (je < n_eval && t_eval[je] <= t0) { memcpy(out + je * NX, y, sizeof y); je++; }
+  while (t < t1) {
+    double min_step = 10.0 * fabs(nextafter(t, INFINITY) - t), h = 0.0, t_new = t;
+    int accepted = 0, rejected = 0;
+    if (steps >= max_steps) { status = -1; break; }
+    if (h_abs > max_step) h_abs = max_step;
+    else if (h_abs < min_step) h_abs = min_step;
+    hp_jac_eval(c, t, y, J, Fu);
+    hp_input_rate(c, t, du);
+    for (i = 0; i < NX; ++i) { double a = 0.0; for (j = 0; j < NU; ++j) a += Fu[i + j * NX] * du[j]; T[i] = a; }
+    while (!accepted) {
+      double err;
+      if (h_abs < min_step) { status = -2; break; }
+      h = h_abs; t_new = t + h;
+      if (t_new > t1) t_new = t1;
+      h = t_new - t; h_abs = fabs(h);
+      for (i = 0; i < NX; ++i) for (j = 0; j < NX; ++j) W[i * NX + j] = (i == j ? 1.0 : 0.0) - h * d * J[i + j * NX];
+      if (!hp_lu(W, piv)) { h_abs *= 0.5; rejected = 1; (*nrej)++; continue; }
+      for (i = 0; i < NX; ++i) k1[i] = F0[i] + h * d * T[i];
+      hp_lu_solve(W, piv, k1);
+      for (i = 0; i < NX; ++i) tmp[i] = y[i] + 0.5 * h * k1[i];
+      hp_f(c, t + 0.5 * h, tmp, F1);
+      for (i = 0; i < NX; ++i) k2[i] = F1[i] - k1[i];
+      hp_lu_solve(W, piv, k2);
+      for (i = 0; i < NX; ++i) { k2[i] += k1[i]; ynew[i] = y[i] + h * k2[i]; }
+      hp_f(c, t_new, ynew, F2);
+      for (i = 0; i < NX; ++i) k3[i] = F2[i] - e32 * (k2[i] - F1[i]) - 2.0 * (k1[i] - F0[i]) + h * d * T[i];
+      hp_lu_solve(W, piv, k3);
+      for (i = 0; i < NX; ++i) {
+        double scale = atol[i] + fmax(fabs(y[i]), fabs(ynew[i])) * rtol;
+        tmp[i] = h / 6.0 * (k1[i] - 2.0 * k2[i] + k3[i]) / scale;
+      }
+      err = hp_rms(tmp);
+      if (err <= 1.0 && hp_finite(ynew)) {
+        double factor = (err == 0.0) ? 5.0 : fmin(5.0, 0.8 * pow(err, -1.0 / 3.0));
+        if (rejected) factor = fmin(1.0, factor);
+        h_abs *= factor;
+        accepted = 1;
+      } else {
+        h_abs *= (isfinite(err) ? fmax(0.2, 0.8 * pow(err, -1.0 / 3.0)) : 0.2);
+        rejected = 1;
+        (*nrej)++;
+      }
+    }
+    if (!accepted) break;
+    steps++;
+    if (record) {
+      if (nrec < cap) { memcpy(out + nrec * NX, ynew, sizeof ynew); t_rec[nrec] = t_new; }
+      nrec++;
+    }
+    while (je < n_eval && t_eval[je] <= t_new) { /* the method's own continuous extension */
+      double s_ = (t_eval[je] - t) / h, *o = out + je * NX;
+      double a1 = s_ * (1.0 - s_) / (1.0 - 2.0 * d), a2 = s_ * (s_ - 2.0 * d) / (1.0 - 2.0 * d);
+      for (i = 0; i < NX; ++i) o[i] = y[i] + h * (a1 * k1[i] + a2 * k2[i]);
+      je++;
+    }
+    t = t_new;
+    memcpy(y, ynew, sizeof y);
+    memcpy(F0, F2, sizeof F0);
+  }
+  free(J); free(W);
+  *nacc = steps;
+  for (; je < n_eval; ++je) for (i = 0; i < NX; ++i) out[je * NX + i] = NAN;
+  if (record) { *n_rec = nrec; if (nrec > cap && status == 0) status = -4; }
+  return status;
+}
+#endif
+
 /* ------------------------------------------------------------------------ entry points */
 int hp_nx(void) { return NX; }
 int hp_nu(void) { return NU; }
@@ -331,9 +496,9 @@ int hp_eval_rhs(const double* x, const double* u, const double* p, double* xdot)
    atol is (NX,) shared (atol_stride 0) or (nbatch, NX) (atol_stride NX).
    n_eval < 0 (adaptive methods only): record every accepted step instead, capacity -n_eval per
    design, times into t_rec (nbatch, -n_eval).
-   stats is (nbatch, 5): RHS evaluations, accepted steps, rejected steps, status, recorded points
-   (status 0 ok, -1 max_steps reached, -2 step size underflow, -3 non-finite state,
-   -4 record capacity exceeded, -9 out of memory). */
+   stats is (nbatch, 6): RHS evaluations, accepted steps, rejected steps, status, outputs, Jacobian
+   evaluations (status 0 ok, -1 max_steps reached, -2 step size underflow, -3 non-finite state,
+   -4 record capacity exceeded, -5 method not compiled in, -9 out of memory). */
 int hp_simulate(int method, long nbatch, const double* x0, const double* p,
                 double t0, double t1, double dt, double rtol, const double* atol, long atol_stride,
                 double first_step, double max_step, long max_steps,
@@ -350,11 +515,20 @@ int hp_simulate(int method, long nbatch, const double* x0, const double* p,
     int st;
     c->p = p + b * NP;
     c->nfev = 0;
+    c->njev = 0;
     if (method <= 1) st = hp_fixed(c, method == 1, x0 + b * NX, t0, t1, dt, nout, t_eval, out + b * nout * NX, &nacc);
+    else if (method == 4) {
+#if HP_WITH_JAC
+      st = hp_ros23(c, x0 + b * NX, t0, t1, rtol, atol + b * atol_stride, first_step, max_step, max_steps,
+                    n_eval, t_eval, out + b * nout * NX, t_rec + (n_eval < 0 ? b * nout : 0), &nrec, &nacc, &nrej);
+#else
+      st = -5;
+#endif
+    }
     else st = hp_erk(c, method == 2, x0 + b * NX, t0, t1, rtol, atol + b * atol_stride, first_step, max_step, max_steps,
                      n_eval, t_eval, out + b * nout * NX, t_rec + (n_eval < 0 ? b * nout : 0), &nrec, &nacc, &nrej);
-    stats[5 * b + 0] = c->nfev; stats[5 * b + 1] = nacc; stats[5 * b + 2] = nrej; stats[5 * b + 3] = st;
-    stats[5 * b + 4] = (n_eval < 0) ? nrec : nout;
+    stats[6 * b + 0] = c->nfev; stats[6 * b + 1] = nacc; stats[6 * b + 2] = nrej; stats[6 * b + 3] = st;
+    stats[6 * b + 4] = (n_eval < 0) ? nrec : nout; stats[6 * b + 5] = c->njev;
     if (st < worst) worst = st;
   }
   free(c);
@@ -364,7 +538,7 @@ int hp_simulate(int method, long nbatch, const double* x0, const double* p,
 
 
 def render_driver(*, nx: int, nu: int, np_: int, nq: int, sz_arg: int, sz_res: int, sz_iw: int,
-                  sz_w: int) -> str:
+                  sz_w: int, with_jacobian: bool = False) -> str:
     """Fill the driver template with the sizes of one generated RHS.
 
     Parameters
@@ -372,7 +546,9 @@ def render_driver(*, nx: int, nu: int, np_: int, nq: int, sz_arg: int, sz_res: i
     nx, nu, np_, nq : int
         State, input, parameter and configuration dimensions.
     sz_arg, sz_res, sz_iw, sz_w : int
-        Work sizes reported by the casadi Function (``f.sz_arg()`` ...).
+        Work sizes (the maximum over the generated functions: ``f.sz_arg()`` ...).
+    with_jacobian : bool
+        Compile in the Rosenbrock method (needs ``hp_jac(x, u, p) -> (df/dx, df/du)``).
 
     Returns
     -------
@@ -382,7 +558,8 @@ def render_driver(*, nx: int, nu: int, np_: int, nq: int, sz_arg: int, sz_res: i
     src = DRIVER_TEMPLATE
     for key, val in {
         "VERSION": DRIVER_VERSION, "NX": nx, "NU": nu, "NP": np_, "NQ": nq,
-        "SZ_ARG": max(sz_arg, 3), "SZ_RES": max(sz_res, 1), "SZ_IW": sz_iw, "SZ_W": sz_w,
+        "SZ_ARG": max(sz_arg, 3), "SZ_RES": max(sz_res, 2), "SZ_IW": sz_iw, "SZ_W": sz_w,
+        "WITH_JAC": int(bool(with_jacobian)),
     }.items():
         src = src.replace(f"@{key}@", str(val))
     return src

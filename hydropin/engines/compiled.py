@@ -3,8 +3,8 @@
 Step of the data flow: *engines*. For a robot topology and representation, the full hydraulic
 RHS is expressed in casadi SX (:mod:`hydropin.engines._casadi_rhs`, a symbolic Featherstone ABA
 built from the Pinocchio model), generated as C, ``#include``-d into a hand-written driver
-(:mod:`hydropin.engines._codegen_driver`: RK4, ABM4, and scipy-exact RK45 / RK23 with error
-control and dense output), compiled once with gcc and cached (:mod:`hydropin.engines._codegen`).
+(:mod:`hydropin.engines._codegen_driver`: RK4, ABM4, scipy-exact RK45 / RK23 with error control
+and dense output, and the linearly implicit Rosenbrock ROS23 with the exact Jacobian), compiled once with gcc and cached (:mod:`hydropin.engines._codegen`).
 Python calls the library once per simulation (or per batch); it never runs per step.
 
 Design parameters (attachment points, areas, stroke, dead volumes, valve coefficient, supply and
@@ -13,7 +13,8 @@ are runtime inputs: every design of a sweep reuses one binary.
 
 Without a C compiler the engine falls back to casadi's own virtual machine (a one-line warning):
 fixed-step methods run as a casadi ``mapaccum`` over all steps and the adaptive methods are
-replaced by casadi's CVODES (Adams) with the same tolerances — still no Python per step.
+replaced by casadi's CVODES (Adams for RK45/RK23, BDF with the exact Jacobian for ROS23) with the
+same tolerances — still no Python per step.
 """
 
 from __future__ import annotations
@@ -121,7 +122,7 @@ _warned_fallback = False
 
 
 def get_kernel(robot, representation: str, *, with_external_force: bool = False,
-               compiler: str | None = None) -> _Kernel:
+               compiler: str | None = None, with_jacobian: bool = False) -> _Kernel:
     """The compiled kernel for a robot topology and representation (memory -> disk cache -> gcc).
 
     Parameters
@@ -131,11 +132,14 @@ def get_kernel(robot, representation: str, *, with_external_force: bool = False,
     with_external_force : bool
     compiler : str, optional
         C compiler; default ``$CC``/gcc/cc/clang. ``"none"`` forces the casadi fallback.
+    with_jacobian : bool
+        Also compile the exact Jacobian and the Rosenbrock method (``method="ROS23"``); another
+        binary, built on first use.
     """
     global _warned_fallback
     start = time.perf_counter()
     topo = topology_key(robot, representation, with_external_force=with_external_force)
-    key = kernel_key(topo)
+    key = kernel_key(topo, "jacobian" if with_jacobian else "rhs")
     if key in _kernels and compiler != "none":
         k = _kernels[key]
         return _Kernel(k.impl, "memory", time.perf_counter() - start, k.function_factory)
@@ -148,7 +152,8 @@ def get_kernel(robot, representation: str, *, with_external_force: bool = False,
     cc = None if compiler == "none" else (compiler or find_compiler())
     if cc is None:
         if not _warned_fallback:
-            warnings.warn("hydropin: no C compiler found; the compiled engine runs in casadi's virtual machine "
+            why = "compiler='none'" if compiler == "none" else "no C compiler found"
+            warnings.warn(f"hydropin: {why}; the compiled engine runs in casadi's virtual machine "
                           "(slower; install gcc for full speed).", RuntimeWarning, stacklevel=3)
             _warned_fallback = True
         k = _Kernel(None, "casadi-fallback", 0.0, factory)
@@ -158,7 +163,8 @@ def get_kernel(robot, representation: str, *, with_external_force: bool = False,
 
     so = _codegen.cache_dir() / f"hp_{key}.so"
     on_disk = so.exists()
-    impl = build_kernel(key, factory, nx=nx, nu=max(m, 1), np_=lay.size, nq=nq, compiler=cc)
+    impl = build_kernel(key, factory, nx=nx, nu=max(m, 1), np_=lay.size, nq=nq, compiler=cc,
+                        with_jacobian=with_jacobian)
     k = _Kernel(impl, "disk" if on_disk else "built", time.perf_counter() - start, factory)
     _kernels[key] = k
     return k
@@ -182,8 +188,8 @@ def run_kernel(kernel: _Kernel, method: str, X0: np.ndarray, P: np.ndarray, *, d
         Output times (a list only for adaptive runs without ``t_eval``, where each design has its
         own steps).
     X : (B, N, nx) array, or list of (N_b, nx) arrays (same case)
-    stats : (B, 5) int array
-        RHS count, accepted steps, rejected steps, status, outputs.
+    stats : (B, 6) int array
+        RHS count, accepted steps, rejected steps, status, outputs, Jacobian evaluations.
     wall : float
         Seconds spent in the loop.
     """
@@ -242,7 +248,8 @@ def prepare(robot, *, representation: str, method: str, rtol: float, atol, exter
     if method not in COMPILED_METHODS:
         raise SimulationError(
             f"method {method!r} is not available on engine='compiled'; choose one of {list(COMPILED_METHODS)} "
-            "(RK45/RK23 reproduce scipy's step control), or use engine='reference'."
+            "(RK45/RK23 reproduce scipy's step control; ROS23 is linearly implicit with the exact Jacobian), "
+            "or use engine='reference'."
         )
     if representation == "reduced" and not robot.fluid.constant_bulk_modulus:
         raise SimulationError(
@@ -252,7 +259,8 @@ def prepare(robot, *, representation: str, method: str, rtol: float, atol, exter
     d = _external_force_vector(robot, external_force)
     atol_v = default_atol(robot, representation, rtol) if atol is None else np.broadcast_to(
         np.asarray(atol, dtype=float), (robot.nx,)).copy()
-    kernel = get_kernel(robot, representation, with_external_force=d is not None, compiler=compiler)
+    kernel = get_kernel(robot, representation, with_external_force=d is not None, compiler=compiler,
+                        with_jacobian=method == "ROS23")
     return kernel, d, atol_v
 
 
@@ -273,9 +281,11 @@ def simulate_compiled(robot, x0, *, duration: float, inputs=None, representation
     inputs : hydropin.inputs.Input or None
         sine, step, sampled, piecewise_constant or zero; callables raise SimulationError.
     representation : {"pressure", "casimir", "reduced"}
-    method : {"RK4", "ABM4", "RK45", "RK23"}
+    method : {"RK4", "ABM4", "RK45", "RK23", "ROS23"}
         Fixed-step (``dt``, default 1e-5 s, grid as the reference engine) or error-controlled
-        (``rtol``, per-component ``atol``; default ``hydropin.simulate.default_atol``).
+        (``rtol``, per-component ``atol``; default ``hydropin.simulate.default_atol``). ``ROS23``
+        is the Shampine–Reichelt Rosenbrock (2,3) pair (MATLAB's ode23s) with the exact Jacobian
+        of the generated RHS: L-stable, for large steps on slow inputs.
     t_eval : (N,) array [s], optional
         Output times (dense output / cubic Hermite between steps); default: every step.
     external_force : (3,) array [N], optional
@@ -320,7 +330,7 @@ def simulate_compiled(robot, x0, *, duration: float, inputs=None, representation
         )
     stats = {"engine": "compiled", "method": method, "representation": representation, "rtol": rtol,
              "atol": None if atol is None else np.asarray(atol).tolist(), "rhs_count": int(st[0, 0]),
-             "steps": int(st[0, 1]), "rejected_steps": int(st[0, 2]), "wall_time": wall,
+             "steps": int(st[0, 1]), "rejected_steps": int(st[0, 2]), "jacobian_count": int(st[0, 5]), "wall_time": wall,
              "duration": duration, "kernel": kernel.source, "kernel_time": kernel.build_time}
     if method in ("RK4", "ABM4"):
         stats["dt"] = _fixed_grid(duration, dt)[1]
