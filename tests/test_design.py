@@ -381,3 +381,19 @@ def test_compiled_engine_plugs_in_without_code_changes(paper, space, rng):
         assert ra.values["e1"] == rb.values["e1"] and ra.values["e2"] == rb.values["e2"]
         assert rb.values["e3"] == pytest.approx(ra.values["e3"], rel=1e-6)
         assert rs.values == rb.values
+
+
+def test_objectives_on_a_three_joint_arm(excavator):
+    # planar 3-DOF: e1 is √det(J_c J_cᵀ) over the (x, z) plane; e2 (an area over 2 joints) is refused clearly
+    from hydropin.design.objectives import cylinder_jacobian
+
+    Jc = cylinder_jacobian(excavator)[[0, 2]]
+    assert manipulability(excavator) == pytest.approx(np.sqrt(np.linalg.det(Jc @ Jc.T)), rel=1e-10)
+    with pytest.raises(DesignError, match="2-DOF arms"):
+        workspace_area(excavator)
+    space = space_from_mapping({"robot": "excavator_3dof", "variables": [
+        {"name": "boom_area", "cylinder": "boom", "field": "cap_area", "bounds": [2e-3, 4e-3]}]})
+    problem = DesignProblem(excavator, space, ("e1", "e3"), step=StepResponse(duration=0.02, n_samples=21))
+    res = problem.evaluate([3e-3])
+    assert res.feasible and res.values["e1"] == pytest.approx(problem.nominal_values["e1"])  # areas do not move the tip
+    assert res.stats["steps"] > 0

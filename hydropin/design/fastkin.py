@@ -165,9 +165,8 @@ def endpoint_forces(robot, states: np.ndarray, representation: str = "pressure",
     f = rep.force(x, xdot, vc, vh, pc, ph, h1, h2)
     tau = np.einsum("nmv,nm->nv", G, f)
     _, Je = kin.end_effector(Q, R, p)
-    if nv <= 3:
-        # min-norm solution of J_eᵀ F = τ: F = J_e (J_eᵀ J_e)⁻¹ τ
-        y = np.linalg.solve(np.einsum("nkv,nkw->nvw", Je, Je), tau[..., None])[..., 0]
-        return np.einsum("nkv,nv->nk", Je, y)
-    # least squares for a redundant arm: F = (J_e J_eᵀ)⁻¹ J_e τ
-    return np.linalg.solve(np.einsum("nkv,nwv->nkw", Je, Je), np.einsum("nkv,nv->nk", Je, tau)[..., None])[..., 0]
+    # pinv(J_eᵀ) τ, the same least-squares / min-norm solution as the Trajectory's lstsq (also for
+    # planar arms with nv = 3, where J_e has a zero row and J_eᵀ is rank deficient)
+    JeT = np.swapaxes(Je, 1, 2)
+    tol = np.finfo(float).eps * max(JeT.shape[1:])
+    return np.einsum("nkv,nv->nk", np.linalg.pinv(JeT, rtol=tol), tau)

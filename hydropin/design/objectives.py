@@ -3,15 +3,16 @@
 =====  ==========================================================  =========  ===================
 name   formula                                                     unit       needs
 =====  ==========================================================  =========  ===================
-e1     √det(J_cᵀ J_c),  J_c = J_e G⁻¹ at q_nominal                 m/m (1)    kinematics
+e1     √det(J_c J_cᵀ) in the task plane, J_c = J_e G⁻¹ at q_nom   m/m (1)    kinematics
 e2     area of {p_tip(q) : |x_i(q)| ≤ L_i/2 ∀ i}                    m²         kinematics
 e3     max_t ‖J_e^{−T} Gᵀ f(t)‖₂ over a valve step response         N          a simulation
 =====  ==========================================================  =========  ===================
 
 * J_e is the 3×nv linear Jacobian of the end-effector frame (LOCAL_WORLD_ALIGNED), G = ∂l/∂q the
-  m×nv moment-arm matrix. For a planar arm J_c has a zero row (the joint-axis direction) and
-  √det(J_cᵀ J_c) equals |det| of the planar 2×2 map — the paper's √det(J_c J_cᵀ) in the plane
-  (tip velocity per unit cylinder velocity). Needs m = nv (G square).
+  m×nv moment-arm matrix. For a planar arm J_c has a zero row (the joint-axis direction); e1 is
+  the product of J_c's singular values over the task-space rank (that of J_e), which for a
+  2-DOF planar arm is √det(J_cᵀ J_c) = |det| of the planar 2×2 map — the paper's √det(J_c J_cᵀ)
+  in the plane (tip velocity per unit cylinder velocity). Needs m = nv (G square).
 * e2 integrates the area element √det(J_eᵀ J_e) (= |det J_planar|) over the joint-space set
   within the strokes that the cylinders can drive to from q_nominal (not through a dead point of
   zero moment arm, see :func:`stroke_box`). That set is a box when every cylinder spans exactly one joint and every
@@ -81,10 +82,17 @@ def cylinder_jacobian(robot, q=None, data=None) -> np.ndarray:
 
 
 def manipulability(robot, trajectory=None, *, q=None) -> float:
-    """e1 = √det(J_cᵀ J_c) at ``q`` (default q_nominal) [dimensionless]."""
+    """e1 at ``q`` (default q_nominal) [dimensionless]: the product of the singular values of J_c
+    in the task space, i.e. √det(J_c J_cᵀ) restricted to the directions the tip can move in
+    (rank of J_e: 2 for a planar arm, whatever nv)."""
+    from hydropin.kinematics import point_jacobian_frame
+
     Jc = cylinder_jacobian(robot, q)
+    Je = point_jacobian_frame(robot, robot.data(), robot.q_nominal if q is None else q)
+    sv_e = np.linalg.svd(Je, compute_uv=False)
+    rank = int(np.sum(sv_e > 1e-10 * max(sv_e[0], 1e-300)))
     sv = np.linalg.svd(Jc, compute_uv=False)
-    return float(np.prod(sv[: min(Jc.shape)]))
+    return float(np.prod(sv[:rank]))
 
 
 # --------------------------------------------------------------------------- e2

@@ -95,6 +95,14 @@ class DesignResult:
         return self.status == "ok"
 
 
+def rest_state(robot):
+    """The start of the step response: the gravity-balanced rest state at q_nominal.
+
+    Exact when the cylinders can hold every joint (m ≥ nv); otherwise the least-squares balance.
+    """
+    return robot.rest_state(strict=robot.m >= robot.nv)
+
+
 class StepTrajectory:
     """A light step-response result built from raw states (what the compiled engine returns).
 
@@ -148,7 +156,7 @@ def default_simulator(robots: Sequence[Any], *, representation: str, engine: str
     options = {"raw": True} if engine == "compiled" else {}
     for robot in robots:
         try:
-            x0 = robot.rest_state()
+            x0 = rest_state(robot)
             res = hp.simulate(robot, x0, step.duration, inputs, representation=representation, method=step.method,
                               rtol=step.rtol, dt=step.dt, t_eval=step.t_eval(), engine=engine, **options)
             if engine == "compiled":
@@ -167,7 +175,7 @@ def _compiled_batch(robots: Sequence[Any], representation: str, step: StepRespon
     except ImportError:
         return None
     try:
-        res = simulate_batch(robots[0], list(robots), duration=step.duration, inputs=inputs,
+        res = simulate_batch(robots[0], list(robots), rest_state, duration=step.duration, inputs=inputs,
                              representation=representation, method=step.method, rtol=step.rtol, dt=step.dt,
                              t_eval=step.t_eval(), on_failure="nan")
     except HydropinError:
@@ -332,6 +340,8 @@ class DesignProblem:
                 values[o.name] = o(robot, traj if o.needs_trajectory else None)
         except InfeasibleDesignError as exc:
             return DesignResult(x, "infeasible", reason=exc.reason)
+        except HydropinError as exc:
+            return DesignResult(x, "error", reason=" ".join(f"{type(exc).__name__}: {exc}".split()))
         bad = [n for n, v in values.items() if not np.isfinite(v)]
         if bad:
             return DesignResult(x, "error", reason=f"objectives {bad} are not finite", values=values)

@@ -343,7 +343,7 @@ def check_feasible(robot) -> None:
     Checks: every piston strictly inside its stroke at ``q_nominal``; the moment-arm matrix
     G(q_nominal) has full rank ``min(m, nv)`` (smallest singular value above
     :data:`MOMENT_ARM_TOL` times the largest attachment distance); the gravity-balanced rest state
-    exists (``Robot.rest_state``).
+    exists (``Robot.rest_state``, exact when m ≥ nv, least squares otherwise).
     """
     from hydropin.kinematics import cylinder_kinematics
 
@@ -363,7 +363,7 @@ def check_feasible(robot) -> None:
             f"{sv[-1] if sv.size else 0.0:.3g} m/rad; weakest cylinder '{robot.cylinders[weakest].name}', "
             f"|G_i| = {np.linalg.norm(kin.G[weakest]):.3g} m/rad) — the cylinder line passes through its joint")
     try:
-        robot.rest_state()
+        robot.rest_state(strict=robot.m >= robot.nv)
     except (StateError, HydropinError) as exc:
         raise InfeasibleDesignError(_one_line(exc)) from None
 

@@ -10,7 +10,8 @@ keyed by its sample index:
   indices that are missing; a row is either committed or absent, so after Ctrl-C or SIGKILL
   nothing is lost and nothing is duplicated (the index is the primary key);
 * **guarded** — the file records a hash of the sweep (robot, base design, space, plan,
-  objectives, weights, step-response settings, representation, engine); a database of another
+  objective names, weights, step-response settings, representation, engine — a user objective is
+  identified by its name only, so rename it when its code changes); a database of another
   sweep, a foreign SQLite file, or an existing sweep without ``resume`` raises
   :class:`~hydropin.errors.DesignError` — never a silent overwrite.
 
