@@ -306,6 +306,21 @@ def test_pso_reproducible_bounded_and_settling(paper, space):
     np.testing.assert_allclose(a.x, space.lower, atol=2e-3)
 
 
+def _bowl(robot, traj):
+    """An interior optimum: −|rod-end x coordinates − 0.22 m|² (+1 so the nominal value is non-zero)."""
+    return 1.0 - sum((c.rod_point[0] - 0.22) ** 2 for c in robot.cylinders)
+
+
+def test_inertia_one_needs_the_shrinking_velocity_clamp(paper, space):
+    problem = DesignProblem(paper, space, (Objective("bowl", _bowl, needs_trajectory=False),), normalize=False)
+    runs = {s: pso(problem, n_particles=10, iterations=30, seed=4, clamp_schedule=s) for s in ("linear", "constant")}
+    step = {s: np.abs(r.positions[-1] - r.positions[-2]).max() for s, r in runs.items()}
+    assert step["constant"] > 10 * step["linear"]   # a constant clamp keeps the swarm moving at full speed
+    spread = {s: np.ptp(r.positions[-1], axis=0).max() for s, r in runs.items()}
+    assert spread["linear"] < 0.3 * spread["constant"]  # the shrinking clamp gathers the swarm
+    np.testing.assert_allclose(runs["linear"].x[2:], [0.22, 0.22], atol=5e-3)
+
+
 def test_pressure_and_casimir_reach_the_same_optimum(paper, space):
     runs = {}
     for rep in ("pressure", "casimir"):

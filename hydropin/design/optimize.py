@@ -11,7 +11,7 @@ Velocity clamping in :func:`pso` (why and what): with inertia w = 1 the velocity
 ``v ← v + c1 r1 (p − x) + c2 r2 (g − x)`` has no damping, so an unclamped swarm keeps its
 energy and oscillates around the best point forever (often with a growing amplitude). We clamp
 every velocity component to ``±vmax_k`` with ``vmax_k = velocity_clamp · (upper − lower) ·
-(1 − k/K)`` at iteration k of K (``clamp_schedule="linear"``; ``"constant"`` keeps
+(1 − (k − 1)/K)`` at iteration k = 1 … K (``clamp_schedule="linear"``; ``"constant"`` keeps
 ``vmax_0``): the inertia stays 1 as in the paper, but the allowed step shrinks to zero, so the
 swarm settles around the global best by the last iteration. Positions are kept in the bounds
 by clipping, and a velocity component that pushed a particle through a bound is set to zero
