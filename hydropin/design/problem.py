@@ -14,7 +14,7 @@ The simulation engine is an option (``engine="reference" | "compiled"``, passed 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from functools import partial
 from typing import Any, Callable, Mapping, Sequence
 
@@ -396,9 +396,6 @@ class DesignProblem:
             return self._evaluate_serial(X)
         kwargs = {"chunksize": chunksize} if _accepts_chunksize(executor) else {}
         return list(executor.map(partial(_evaluate_one, self), list(X), **kwargs))
-
-    def __getstate__(self):
-        return dict(self.__dict__)
 
     def __repr__(self) -> str:
         return (f"DesignProblem({self.robot.name!r}, {self.space!r}, weights={self.weights}, "

@@ -452,13 +452,13 @@ def export(db_path: str | Path, out: str | Path) -> Path:
             w.writerows(rows)
         return out
     if out.suffix in (".parquet", ".pq"):
-        try:
-            import pyarrow  # noqa: F401
-        except ImportError:
+        import importlib.util
+
+        if importlib.util.find_spec("pyarrow") is None:
             raise DesignError(
                 f"cannot write {out}: Parquet export needs pyarrow, which is not installed. "
                 "`pip install pyarrow`, or export to .csv instead."
-            ) from None
+            )
         load_dataframe(db_path).to_parquet(out)
         return out
     raise DesignError(f"unknown export format {out.suffix!r} for {out}; use .csv or .parquet.")
