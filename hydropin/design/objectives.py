@@ -49,7 +49,9 @@ class Objective:
     name : str
     func : callable f(robot, trajectory) -> float
         ``trajectory`` is the step response (see :class:`hydropin.design.problem.StepResponse`)
-        when ``needs_trajectory``, else None. Must be a module-level function to run in worker
+        when ``needs_trajectory``, else None: a :class:`~hydropin.Trajectory` on the reference
+        engine, a :class:`~hydropin.design.problem.StepTrajectory` on the compiled one (``t``,
+        ``q``, ``v``, ``states``, ``ee_force`` directly; any other Trajectory array on first use). Must be a module-level function to run in worker
         processes. It may raise :class:`~hydropin.design.space.InfeasibleDesignError`.
     needs_trajectory : bool
     unit, description : str

@@ -126,11 +126,21 @@ class StepTrajectory:
         self.ee_force = endpoint_forces(robot, self.states, representation)
 
     def full(self):
-        """The complete Trajectory (re-evaluates the reference RHS at every sample)."""
-        from hydropin.trajectory import trajectory_from_states
+        """The complete Trajectory (re-evaluates the reference RHS at every sample; cached)."""
+        if self.__dict__.get("_full") is None:
+            from hydropin.trajectory import trajectory_from_states
 
-        return trajectory_from_states(self.robot, self.t, self.states, representation=self.representation,
-                                      inputs=self.inputs, stats=self.stats)
+            self._full = trajectory_from_states(self.robot, self.t, self.states, representation=self.representation,
+                                                inputs=self.inputs, stats=self.stats)
+        return self._full
+
+    def __getattr__(self, name: str):
+        # Any other Trajectory array (p_cap, force, energy, …) comes from the full trajectory.
+        from hydropin.trajectory import ARRAYS
+
+        if name in ARRAYS:
+            return getattr(self.full(), name)
+        raise AttributeError(name)
 
     def __len__(self) -> int:
         return int(self.t.shape[0])
