@@ -412,3 +412,16 @@ def test_objectives_on_a_three_joint_arm(excavator):
     res = problem.evaluate([3e-3])
     assert res.feasible and res.values["e1"] == pytest.approx(problem.nominal_values["e1"])  # areas do not move the tip
     assert res.stats["steps"] > 0
+
+
+def test_paper_reproduction_writes_section_and_figures(tmp_path):
+    from hydropin.design.paper import run_paper_design
+
+    out = run_paper_design(tmp_path / "design", iterations=2, particles=4, cases=("I",), link_prefix="design/")
+    md = out["markdown"]
+    assert md.startswith("## Design optimisation") and "| I | pressure |" in md and "| I | casimir |" in md
+    assert "![design_arms](design/design_arms.png)" in md
+    assert all(p.is_file() and p.stat().st_size > 1000 for p in out["figures"])
+    p, c = out["results"][("I", "pressure")], out["results"][("I", "casimir")]
+    np.testing.assert_allclose(p.x, c.x, atol=1e-12)
+    assert set(out["wall_times"]) == {("I", "pressure"), ("I", "casimir")}
