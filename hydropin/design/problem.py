@@ -147,11 +147,12 @@ class StepTrajectory:
 
 
 def default_simulator(robots: Sequence[Any], *, representation: str, engine: str, step: StepResponse) -> list:
-    """Step responses of several designs, one :func:`hydropin.simulate` call each.
+    """Step responses of several designs.
 
-    ``engine="reference"`` returns full Trajectories; ``engine="compiled"`` asks the compiled
-    engine for raw states (``raw=True``) and wraps them in a :class:`StepTrajectory`, so no
-    Python runs per sample. The seam for a batched engine: ``DesignProblem(batch_simulator=f)``
+    ``engine="reference"``: one :func:`hydropin.simulate` call per design, full Trajectories.
+    ``engine="compiled"``: one :func:`hydropin.batch.simulate_batch` call for the whole batch
+    (falling back to ``hydropin.simulate(..., raw=True)`` per design), raw states wrapped in a
+    :class:`StepTrajectory`, so no Python runs per step or per sample. The seam for a batched engine: ``DesignProblem(batch_simulator=f)``
     replaces this with any ``f(robots, representation=, engine=, step=) -> list`` returning, per
     robot, an object with ``t``, ``ee_force`` and ``stats`` (or an Exception instance).
     """
