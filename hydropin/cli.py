@@ -105,6 +105,15 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("replay", help="replay a saved trajectory: self-contained HTML (--html) or live (--serve)")
     replay_arguments(p)
     p.set_defaults(func=replay_run)
+
+    from hydropin.design.cli import add_optimize_arguments, add_sweep_arguments, run_optimize, run_sweep
+
+    p = sub.add_parser("optimize", help="optimise cylinder attachments (paper §V): PSO, scipy DE or pymoo")
+    add_optimize_arguments(p)
+    p.set_defaults(func=run_optimize)
+    p = sub.add_parser("sweep", help="grid / random / LHS design sweep into a resumable SQLite file")
+    add_sweep_arguments(p)
+    p.set_defaults(func=run_sweep)
     return parser
 
 

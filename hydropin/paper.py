@@ -88,7 +88,13 @@ def _replay_section(robot, runs, out, options):
     return paper_section(robot, runs, out, options)
 
 
-SECTIONS.append(_replay_section)
+def _design_section(robot, runs, out, options):
+    from hydropin.design.paper import paper_section
+
+    return paper_section(robot, runs, out, options)
+
+
+SECTIONS.extend([_design_section, _replay_section])
 
 
 def run_paper(out_dir: str | Path = "hydropin-paper", *, quick: bool = False, engine: str = "reference",
