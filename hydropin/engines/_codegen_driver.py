@@ -376,7 +376,6 @@ static int hp_ros23(hp_ctx_t* c, const double* x0, double t0, double t1, double 
   const int record = n_eval < 0;
   const long cap = record ? -n_eval : 0;
   const double d = 1.0 / (2.0 + sqrt(2.0)), e32 = 6.0 + sqrt(2.0);
-  static const int dummy = 0;
   double y[NX], ynew[NX], F0[NX], F1[NX], F2[NX], k1[NX], k2[NX], k3[NX], T[NX], tmp[NX], sc[NX], du[NU1];
   double* J = (double*)malloc(sizeof(double) * NX * NX);
   double* W = (double*)malloc(sizeof(double) * NX * NX);
@@ -385,7 +384,6 @@ static int hp_ros23(hp_ctx_t* c, const double* x0, double t0, double t1, double 
   double t = t0, h_abs;
   long je = 0, steps = 0, nrec = 0;
   int i, j, status = 0;
-  (void)dummy;
   if (!J || !W) { free(J); free(W); return -9; }
   if (record) n_eval = 0;
   memcpy(y, x0, sizeof y);
