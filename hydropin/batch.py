@@ -232,7 +232,8 @@ def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, 
     if not designs:
         raise DesignError("`designs` is empty; give at least one design.")
     te = np.linspace(0.0, duration, DEFAULT_SAMPLES) if t_eval is None else np.asarray(t_eval, dtype=float)
-    _check_options(robot, duration, method, rtol, atol, te, dt, representation, "compiled")
+    # The generic checks of hp.simulate; the method itself is checked by the compiled engine (prepare).
+    _check_options(robot, duration, "RK45", rtol, atol, te, dt, representation, "compiled")
     robots = [apply_design(robot, d) for d in designs]
     ext = external_force is not None
     key0 = topology_key(robot, representation, with_external_force=ext)
