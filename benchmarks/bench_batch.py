@@ -44,7 +44,7 @@ def main() -> None:
     inp = sine_input(300.0)
     ds = designs(args.designs)
     print(f"Machine: {machine()}\n")
-    print(f"| integrator | execution | designs | total [s] | integration [s] | designs/s | failed |")
+    print("| integrator | execution | designs | total [s] | integration [s] | designs/s | failed |")
     print("|---|---|---:|---:|---:|---:|---:|")
     for label, kw in (("RK45 rtol=1e-6", {"method": "RK45", "rtol": 1e-6}), ("ABM4 dt=1e-4", {"method": "ABM4", "dt": 1e-4})):
         for mode in ("serial", "2 threads", "2 processes"):

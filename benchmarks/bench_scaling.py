@@ -24,10 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
-from _common import machine, median_time
+from _common import machine
 
 import hydropin as hp
-from hydropin.engines import _codegen
 from hydropin.engines import compiled as ce
 from hydropin.simulate import initial_vector
 

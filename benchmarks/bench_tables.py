@@ -51,8 +51,6 @@ def run(robot, rep, method, inputs, *, engine, trials, rtol=1e-8, atol=None, dt=
                                                  method=method, rtol=rtol, atol=atol, dt=dt, t_eval=TE, raw=True,
                                                  casimir_reference=cref)
         else:
-            from hydropin.engines.reference import ReferenceRHS  # noqa: F401  (engine = reference)
-
             traj = _reference(robot, rep, method, inputs, rtol=rtol, atol=atol, dt=dt)
             states, stats = traj
         walls.append(stats["wall_time"])
