@@ -80,7 +80,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--representation", default="pressure", choices=sorted(REPRESENTATIONS))
     p.add_argument("--input", help="sine:AMP,FREQ | step:AMP | zero | file.csv (t,u1,...)")
     p.add_argument("--duration", type=float, default=1.0, help="[s]")
-    p.add_argument("--method", default="RK45", choices=SCIPY_METHODS + FIXED_STEP_METHODS)
+    p.add_argument("--method", default="RK45", choices=SCIPY_METHODS + FIXED_STEP_METHODS + ("ROS23",))
     p.add_argument("--rtol", type=float, default=1e-7)
     p.add_argument("--dt", type=float, help="step of RK4/ABM4 [s] (default 1e-5)")
     p.add_argument("--samples", type=int, default=1001, help="output samples (0: every solver step)")

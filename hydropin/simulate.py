@@ -22,7 +22,8 @@ from hydropin.representations import REPRESENTATIONS, convert_state, get_represe
 from hydropin.robot import State
 from hydropin.trajectory import Trajectory, trajectory_from_states
 
-METHODS = SCIPY_METHODS + FIXED_STEP_METHODS
+COMPILED_ONLY_METHODS = ("ROS23",)
+METHODS = SCIPY_METHODS + FIXED_STEP_METHODS + COMPILED_ONLY_METHODS
 DEFAULT_DT = 1e-5
 
 
@@ -89,6 +90,8 @@ def _check_options(robot, duration, method, rtol, atol, t_eval, dt, representati
         raise SimulationError(f"unknown representation {representation!r}; choose one of {sorted(REPRESENTATIONS)}.")
     if method not in METHODS:
         raise SimulationError(f"unknown method {method!r}; choose one of {list(METHODS)}.")
+    if method in COMPILED_ONLY_METHODS and engine != "compiled":
+        raise SimulationError(f"method {method!r} (Rosenbrock with the exact Jacobian) needs engine='compiled'.")
     if not (np.isfinite(duration) and duration > 0):
         raise SimulationError(f"`duration` must be a positive number of seconds, got {duration!r}.")
     if not (np.isfinite(rtol) and rtol > 0):
@@ -161,7 +164,9 @@ def simulate(robot, x0, duration: float = 1.0, inputs=None, *, representation: s
         Valve spool input [m]; None closes the valves.
     representation : {"pressure", "casimir", "reduced"}
     method : str
-        A ``solve_ivp`` method or ``"RK4"`` / ``"ABM4"`` (fixed step ``dt``, default 1e-5 s).
+        A ``solve_ivp`` method, ``"RK4"`` / ``"ABM4"`` (fixed step ``dt``, default 1e-5 s), or
+        ``"ROS23"`` (Rosenbrock 2(3) with the exact Jacobian; compiled engine only). The compiled
+        engine runs RK4, ABM4, RK45, RK23 and ROS23 in generated C.
     rtol, atol : float, float or (nx,) array
         Tolerances of adaptive methods; ``atol=None`` uses :func:`default_atol`.
     t_eval : (N,) array [s], optional
@@ -185,7 +190,7 @@ def simulate(robot, x0, duration: float = 1.0, inputs=None, *, representation: s
         return simulate_compiled(robot, y0, duration=duration, inputs=inp, representation=representation,
                                  method=method, rtol=rtol, atol=atol, t_eval=t_eval, dt=dt,
                                  external_force=external_force, casimir_reference=casimir_reference,
-                                 **engine_options)
+                                 max_step=max_step, **engine_options)
     if engine_options:
         raise SimulationError(f"unknown options {sorted(engine_options)} for the reference engine.")
     from hydropin.engines.reference import ReferenceRHS
