@@ -4,8 +4,19 @@ Annotated URDF -> :func:`load_robot` -> :class:`Robot` -> :func:`simulate` -> :c
 Heavy optional parts (viewer, plots, compiled engine, design tools) are imported on use.
 """
 
-from hydropin import inputs
-from hydropin.errors import HydropinError
+import os as _os
+
+# In a source checkout (not installed), viz/ and robots/ sit beside this folder; setuptools maps
+# them to hydropin.viz and hydropin.robots on install. Let `python -m hydropin` from the checkout
+# find them the same way.
+_here = _os.path.dirname(_os.path.abspath(__file__))
+_root = _os.path.dirname(_here)
+if not _os.path.isdir(_os.path.join(_here, "viz")) and _os.path.isfile(_os.path.join(_root, "viz", "__init__.py")) \
+        and _os.path.isfile(_os.path.join(_root, "pyproject.toml")):
+    __path__.append(_root)  # noqa: F821 (package __path__)
+
+from hydropin import inputs  # noqa: E402
+from hydropin.errors import HydropinError  # noqa: E402
 from hydropin.robot import Cylinder, Fluid, Robot, State, bundled_robots, load_robot
 from hydropin.simulate import simulate
 from hydropin.trajectory import Trajectory

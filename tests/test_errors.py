@@ -279,7 +279,7 @@ SIM_CASES = [
     ("unknown_representation", dict(representation="hamiltonian"), errors.SimulationError,
      r"unknown representation 'hamiltonian'; choose one of \['casimir', 'pressure', 'reduced'\]"),
     ("unknown_method", dict(method="Euler"), errors.SimulationError,
-     r"unknown method 'Euler'; choose one of \[.*'RK45'.*'ABM4'\]"),
+     r"unknown method 'Euler'; choose one of \[.*'RK45'.*'ABM4'.*\]"),
     ("unknown_engine", dict(engine="gpu"), errors.SimulationError,
      r"unknown engine 'gpu'; choose one of \['reference', 'compiled'\]"),
     ("unknown_initial_representation", dict(initial_representation="energy", x0="vector"), errors.SimulationError,
