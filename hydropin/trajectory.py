@@ -92,6 +92,8 @@ class Trajectory:
     cylinder_names: list[str] = field(default_factory=list)
     joint_names: list[str] = field(default_factory=list)
     robot_fingerprint: str = ""
+    design_fingerprint: str = ""
+    cylinders: list[dict] = field(default_factory=list)
     stats: dict[str, Any] = field(default_factory=dict)
 
     def __len__(self) -> int:
@@ -120,7 +122,8 @@ class Trajectory:
             path = path.with_suffix(path.suffix + ".npz") if path.suffix else path.with_suffix(".npz")
         meta = {"format": FORMAT, "robot_name": self.robot_name, "representation": self.representation,
                 "cylinder_names": self.cylinder_names, "joint_names": self.joint_names,
-                "robot_fingerprint": self.robot_fingerprint, "stats": _jsonable(self.stats)}
+                "robot_fingerprint": self.robot_fingerprint, "design_fingerprint": self.design_fingerprint,
+                "cylinders": _jsonable(self.cylinders), "stats": _jsonable(self.stats)}
         arrays = {name: np.asarray(getattr(self, name)) for name in ARRAYS}
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
@@ -174,6 +177,7 @@ class Trajectory:
         return cls(**{k: contents[k] for k in ARRAYS}, robot_name=meta.get("robot_name", ""),
                    representation=meta.get("representation", ""), cylinder_names=list(meta.get("cylinder_names", [])),
                    joint_names=list(meta.get("joint_names", [])), robot_fingerprint=meta.get("robot_fingerprint", ""),
+                   design_fingerprint=meta.get("design_fingerprint", ""), cylinders=list(meta.get("cylinders", [])),
                    stats=dict(meta.get("stats", {})))
 
     # ------------------------------------------------------------------ plots
@@ -201,7 +205,7 @@ def _jsonable(obj: Any) -> Any:
 
 
 def robot_fingerprint(robot) -> str:
-    """A short hash of the robot's kinematic structure and cylinders (to match files to robots)."""
+    """A short hash of the robot's structure: name, joints and cylinder names (matches files to robots)."""
     import hashlib
 
     model = robot.model
@@ -209,10 +213,110 @@ def robot_fingerprint(robot) -> str:
     return hashlib.sha256("|".join(parts).encode()).hexdigest()[:16]
 
 
+_CYLINDER_FIELDS = ("base_point", "rod_point", "cap_area", "head_area", "stroke", "cap_dead_volume",
+                    "head_dead_volume", "flow_coefficient", "viscous_friction", "mid_length")
+
+
+def cylinder_table(robot) -> list[dict]:
+    """The design data of every cylinder (what design variants change), JSON-ready."""
+    return [{"name": c.name, **{k: _jsonable(getattr(c, k)) for k in _CYLINDER_FIELDS},
+             "mid_length_given": c.mid_length_given} for c in robot.cylinders]
+
+
+def design_fingerprint(robot) -> str:
+    """A short hash of the design: cylinder table, fluid, joint damping and nominal posture."""
+    import hashlib
+
+    doc = {"cylinders": cylinder_table(robot), "fluid": _jsonable(vars(robot.fluid)),
+           "damping": robot.joint_damping.tolist(), "q_nominal": robot.q_nominal.tolist()}
+    return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def robot_metadata(robot) -> dict[str, Any]:
+    """The Trajectory fields that describe its robot (shared by every engine)."""
+    return {"robot_name": robot.name, "cylinder_names": robot.cylinder_names,
+            "joint_names": list(robot.model.names)[1:], "robot_fingerprint": robot_fingerprint(robot),
+            "design_fingerprint": design_fingerprint(robot), "cylinders": cylinder_table(robot)}
+
+
+def robot_for_trajectory(robot, traj: "Trajectory"):
+    """The robot a trajectory was simulated with, given the robot loaded by its name.
+
+    Returns ``robot`` when the design matches, the design variant rebuilt from the cylinder table
+    saved with the trajectory when only attachments/areas/… differ.
+
+    Raises
+    ------
+    TrajectoryFileError
+        The trajectory belongs to another robot structure (name, joints or cylinders).
+    """
+    if traj.robot_fingerprint and traj.robot_fingerprint != robot_fingerprint(robot):
+        raise TrajectoryFileError(
+            f"the trajectory was simulated with robot '{traj.robot_name}' (cylinders {traj.cylinder_names}), "
+            f"not with '{robot.name}' (cylinders {robot.cylinder_names}); load the robot it was made with."
+        )
+    if not traj.design_fingerprint or traj.design_fingerprint == design_fingerprint(robot) or not traj.cylinders:
+        return robot
+    variant = robot
+    for row in traj.cylinders:
+        changes = {k: row[k] for k in _CYLINDER_FIELDS if k in row}
+        if not row.get("mid_length_given", False):
+            changes["mid_length"] = None
+        variant = variant.replace_cylinder(row["name"], **changes)
+    return variant
+
+
+def fluid_columns(robot, v, xdot, v_cap, v_head, p_cap, p_head, q_cap, q_head) -> dict[str, np.ndarray]:
+    """Casimirs, oil energy and power terms over N samples (physics.md §3, §5), vectorised.
+
+    Parameters
+    ----------
+    v : (N, nv) array; xdot, v_cap, v_head, p_cap, p_head, q_cap, q_head : (N, m) arrays (SI)
+
+    Returns
+    -------
+    dict with ``casimir_cap``, ``casimir_head`` (N, m) [Pa], ``fluid_energy``, ``power_damping``,
+    ``power_friction``, ``power_hydraulic`` (N,) [J, W].
+    """
+    b, b1 = robot.fluid.bulk_modulus, robot.fluid.bulk_modulus_slope
+    vr_cap, vr_head = hydraulics.reference_volumes(robot.params)
+    return {
+        "casimir_cap": hydraulics.psi(p_cap, b, b1) + b * np.log(v_cap / vr_cap),
+        "casimir_head": hydraulics.psi(p_head, b, b1) + b * np.log(v_head / vr_head),
+        "fluid_energy": np.sum(v_cap * hydraulics.oil_energy_density(p_cap, b, b1)
+                               + v_head * hydraulics.oil_energy_density(p_head, b, b1), axis=1),
+        "power_damping": -np.einsum("ij,ij->i", v, robot.joint_damping * v),
+        "power_friction": -np.sum(robot.params.viscous_friction * xdot ** 2, axis=1),
+        "power_hydraulic": np.sum(hydraulics.enthalpy_factor(p_cap, b, b1) * q_cap
+                                  - hydraulics.enthalpy_factor(p_head, b, b1) * q_head, axis=1),
+    }
+
+
+def assemble(robot, t, states, representation: str, columns: dict[str, np.ndarray], kinetic_potential,
+             stats: dict | None) -> Trajectory:
+    """A Trajectory from states and per-sample columns (any engine): adds fluid terms and metadata.
+
+    ``columns`` holds p_cap, p_head, v_cap, v_head, x, xdot, u, flow_cap, flow_head, force, tau,
+    ee_position, ee_force, external_force, power_external; ``kinetic_potential`` is (N,) [J].
+    """
+    nq, nv = robot.nq, robot.nv
+    v = states[:, nq:nq + nv]
+    fl = fluid_columns(robot, v, columns["xdot"], columns["v_cap"], columns["v_head"], columns["p_cap"],
+                       columns["p_head"], columns["flow_cap"], columns["flow_head"])
+    keep = {k: columns[k] for k in ARRAYS if k in columns}
+    return Trajectory(
+        t=np.asarray(t, dtype=float), q=states[:, :nq].copy(), v=v.copy(), states=states.copy(),
+        casimir_cap=fl["casimir_cap"], casimir_head=fl["casimir_head"],
+        energy=kinetic_potential + fl["fluid_energy"], power_damping=fl["power_damping"],
+        power_friction=fl["power_friction"], power_hydraulic=fl["power_hydraulic"],
+        representation=representation, stats=dict(stats or {}), **robot_metadata(robot), **keep,
+    )
+
+
 def trajectory_from_states(robot, t: np.ndarray, states: np.ndarray, *, representation: str = "pressure",
                            inputs=None, stats: dict | None = None, external_force=None,
                            casimir_reference: str = "mid") -> Trajectory:
-    """Build a :class:`Trajectory` from raw states of any representation.
+    """Build a :class:`Trajectory` from raw states of any representation (reference evaluation).
 
     Parameters
     ----------
@@ -224,60 +328,36 @@ def trajectory_from_states(robot, t: np.ndarray, states: np.ndarray, *, represen
         The valve input used (re-evaluated at the samples); None for closed valves.
     stats : dict, optional
         Integrator statistics to keep.
-    external_force : None, (3,) array or callable d(t)
+    external_force : None, (3,) array or callable d(t) [N]
     """
     from hydropin.engines.reference import ReferenceRHS
     from hydropin.inputs import as_input
-    from hydropin.kinematics import frame_position
+    from hydropin.kinematics import frame_position, point_jacobian_frame
 
     t = np.asarray(t, dtype=float)
     states = np.asarray(states, dtype=float)
     n, m, nq, nv = t.shape[0], robot.m, robot.nq, robot.nv
     rhs = ReferenceRHS(robot, representation, as_input(inputs, m), external_force, casimir_reference)
-    b, b1 = robot.fluid.bulk_modulus, robot.fluid.bulk_modulus_slope
-    vr_cap, vr_head = hydraulics.reference_volumes(robot.params)
-    out = {k: np.empty((n, m)) for k in ("p_cap", "p_head", "casimir_cap", "casimir_head", "x", "xdot", "u",
-                                         "flow_cap", "flow_head", "force")}
+    names = ("p_cap", "p_head", "v_cap", "v_head", "x", "xdot", "u", "flow_cap", "flow_head", "force")
+    cols = {k: np.empty((n, m)) for k in names}
     ne = 3 if robot.end_effector_id is not None else 0
-    tau, ee_pos, ee_force = np.empty((n, nv)), np.empty((n, ne)), np.empty((n, ne))
-    ext = np.zeros((n, 3))
-    energy, p_damp, p_fric, p_ext, p_hyd = (np.empty(n) for _ in range(5))
+    cols.update(tau=np.empty((n, nv)), ee_position=np.empty((n, ne)), ee_force=np.empty((n, ne)),
+                external_force=np.zeros((n, 3)), power_external=np.zeros(n))
+    energy = np.empty(n)
     model, data = robot.model, rhs.data
     for i in range(n):
-        ev = rhs.evaluate(t[i], states[i])
+        ev = rhs.evaluate(t[i], states[i], dynamics=False)
         q, v = states[i, :nq], states[i, nq:nq + nv]
-        kin = ev.kin
-        vals = {"p_cap": ev.p_cap, "p_head": ev.p_head, "x": kin.x, "xdot": kin.xdot, "u": ev.u,
-                "flow_cap": ev.q_cap, "flow_head": ev.q_head, "force": ev.force,
-                "casimir_cap": hydraulics.psi(ev.p_cap, b, b1) + b * np.log(ev.v_cap / vr_cap),
-                "casimir_head": hydraulics.psi(ev.p_head, b, b1) + b * np.log(ev.v_head / vr_head)}
-        for k, val in vals.items():
-            out[k][i] = val
-        tau[i] = ev.tau
-        ext[i] = ev.external_force
-        kinetic = pin.computeKineticEnergy(model, data, q, v)
-        potential = pin.computePotentialEnergy(model, data, q)
-        fluid = np.sum(ev.v_cap * hydraulics.oil_energy_density(ev.p_cap, b, b1)
-                       + ev.v_head * hydraulics.oil_energy_density(ev.p_head, b, b1))
-        energy[i] = kinetic + potential + fluid
-        p_damp[i] = -v @ (robot.joint_damping * v)
-        p_fric[i] = -np.sum(robot.params.viscous_friction * kin.xdot ** 2)
-        p_hyd[i] = np.sum(hydraulics.enthalpy_factor(ev.p_cap, b, b1) * ev.q_cap
-                          - hydraulics.enthalpy_factor(ev.p_head, b, b1) * ev.q_head)
+        for k, val in zip(names, (ev.p_cap, ev.p_head, ev.v_cap, ev.v_head, ev.kin.x, ev.kin.xdot, ev.u,
+                                  ev.q_cap, ev.q_head, ev.force)):
+            cols[k][i] = val
+        cols["tau"][i] = ev.tau
+        cols["external_force"][i] = ev.external_force
+        # computeJointJacobians inside evaluate ran forward kinematics at q: energies reuse it.
+        energy[i] = pin.computeKineticEnergy(model, data, q, v) + pin.computePotentialEnergy(model, data, q)
         if ne:
-            from hydropin.kinematics import point_jacobian_frame
-
             Je = ev.ee_jacobian if ev.ee_jacobian is not None else point_jacobian_frame(robot, data, q)
-            pin.forwardKinematics(model, data, q)
-            ee_pos[i] = frame_position(robot, data, robot.end_effector_id)
-            ee_force[i] = np.linalg.lstsq(Je.T, kin.G.T @ ev.force, rcond=None)[0]
-            p_ext[i] = v @ (Je.T @ ev.external_force)
-        else:
-            p_ext[i] = 0.0
-    return Trajectory(
-        t=t, q=states[:, :nq].copy(), v=states[:, nq:nq + nv].copy(), tau=tau, ee_position=ee_pos,
-        ee_force=ee_force, external_force=ext, energy=energy, power_damping=p_damp, power_friction=p_fric,
-        power_external=p_ext, power_hydraulic=p_hyd, states=states.copy(), robot_name=robot.name,
-        representation=rhs.rep.name, cylinder_names=robot.cylinder_names, joint_names=list(model.names)[1:],
-        robot_fingerprint=robot_fingerprint(robot), stats=dict(stats or {}), **out,
-    )
+            cols["ee_position"][i] = frame_position(robot, data, robot.end_effector_id)
+            cols["ee_force"][i] = np.linalg.lstsq(Je.T, ev.kin.G.T @ ev.force, rcond=None)[0]
+            cols["power_external"][i] = v @ (Je.T @ ev.external_force)
+    return assemble(robot, t, states, rhs.rep.name, cols, energy, stats)

@@ -135,3 +135,30 @@ def test_rederiving_from_states_reproduces_the_trajectory(run):
                                   external_force=d)
     for k in ("p_cap", "p_head", "force", "energy", "power_hydraulic", "casimir_cap"):
         np.testing.assert_allclose(getattr(viap, k), getattr(tr, k), rtol=1e-10, atol=1e-6, err_msg=k)
+
+
+def test_design_variant_is_recorded_and_rebuilt(tmp_path):
+    """A trajectory of a design variant carries its cylinder table; the variant is rebuilt from it."""
+    from hydropin.trajectory import design_fingerprint, robot_for_trajectory
+
+    base = hp.load_robot("paper_2dof")
+    variant = base.replace_cylinder("cyl1", base_point=(0.0, 0.0, 0.12), cap_area=8e-4)
+    tr = hp.simulate(variant, variant.rest_state(), 0.002, None, method="RK4", dt=1e-4)
+    tr.save(tmp_path / "v.npz")
+    back = hp.Trajectory.load(tmp_path / "v.npz")
+    assert back.design_fingerprint == design_fingerprint(variant) != design_fingerprint(base)
+    rebuilt = robot_for_trajectory(base, back)
+    assert design_fingerprint(rebuilt) == design_fingerprint(variant)
+    assert rebuilt.cylinders[0].base_point == (0.0, 0.0, 0.12)
+    assert rebuilt.cylinders[0].mid_length == pytest.approx(variant.cylinders[0].mid_length, abs=1e-15)
+    assert robot_for_trajectory(variant, back) is variant
+
+
+def test_trajectory_of_another_robot_is_refused(tmp_path):
+    from hydropin.errors import TrajectoryFileError
+    from hydropin.trajectory import robot_for_trajectory
+
+    arm = hp.load_robot("arm_1dof")
+    tr = hp.simulate(arm, arm.rest_state(), 0.001, None, method="RK4", dt=1e-4)
+    with pytest.raises(TrajectoryFileError, match=r"simulated with robot 'arm_1dof'.*load the robot it was made with"):
+        robot_for_trajectory(hp.load_robot("paper_2dof"), tr)

@@ -94,7 +94,6 @@ def derived_arrays(robot, representation: str, t: np.ndarray, X: np.ndarray, inp
     -------
     dict of arrays, time-major (see :data:`hydropin.trajectory.ARRAYS`).
     """
-    from hydropin import hydraulics
     from hydropin.engines._casadi_fallback import input_values
     from hydropin.engines._casadi_rhs import pack_params
     from hydropin.engines.compiled import encode_input
@@ -107,24 +106,11 @@ def derived_arrays(robot, representation: str, t: np.ndarray, X: np.ndarray, inp
     U = input_values(encode_input(inputs, m), m, t)
     o = _evaluate(robot, representation, d is not None, X, np.ascontiguousarray(U), P, compiler)
     col = o.__getitem__
-    b = robot.fluid.bulk_modulus
-    vr_cap, vr_head = hydraulics.reference_volumes(robot.params)
-    p_cap, p_head, v_cap, v_head = col("p_cap"), col("p_head"), col("v_cap"), col("v_head")
-    q_cap, q_head, xdot = col("q_cap"), col("q_head"), col("xdot")
     v = X[:, robot.nq:robot.nq + nv]
     ext = np.zeros((N, 3)) if d is None else np.tile(d, (N, 1))
-    out = {
-        "p_cap": p_cap, "p_head": p_head,
-        "casimir_cap": p_cap + b * np.log(v_cap / vr_cap), "casimir_head": p_head + b * np.log(v_head / vr_head),
-        "x": col("x"), "xdot": xdot, "u": U, "flow_cap": q_cap, "flow_head": q_head, "force": col("force"),
-        "tau": col("tau"), "external_force": ext,
-    }
-    fluid = np.sum(v_cap * hydraulics.oil_energy_density(p_cap, b) + v_head * hydraulics.oil_energy_density(p_head, b), axis=1)
-    out["energy"] = o["kinetic"][:, 0] + o["potential"][:, 0] + fluid
-    out["power_damping"] = -np.einsum("ij,ij->i", v, robot.joint_damping * v)
-    out["power_friction"] = -np.sum(robot.params.viscous_friction * xdot ** 2, axis=1)
-    out["power_hydraulic"] = np.sum(hydraulics.enthalpy_factor(p_cap, b) * q_cap
-                                    - hydraulics.enthalpy_factor(p_head, b) * q_head, axis=1)
+    out = {k: col(k) for k in ("p_cap", "p_head", "v_cap", "v_head", "x", "xdot", "force", "tau")}
+    out.update(u=U, flow_cap=col("q_cap"), flow_head=col("q_head"), external_force=ext,
+               kinetic_potential=o["kinetic"][:, 0] + o["potential"][:, 0])
     if "ee_position" in o:
         Je = o["ee_jacobian"].reshape(N, nv, 3).transpose(0, 2, 1)         # column-major (3, nv) -> (N, 3, nv)
         out["ee_position"] = col("ee_position")
@@ -142,16 +128,11 @@ def compiled_trajectory(robot, t, X, *, representation: str, inputs, stats: dict
                         casimir_reference: str = "mid", compiler: str | None = None):
     """A :class:`hydropin.Trajectory` with derived quantities from :func:`derived_arrays`."""
     from hydropin.representations import get_representation
-    from hydropin.trajectory import Trajectory, robot_fingerprint
+    from hydropin.trajectory import assemble
 
     t = np.asarray(t, dtype=float)
     X = np.asarray(X, dtype=float)
-    arrays = derived_arrays(robot, representation, t, X, inputs, external_force=external_force,
-                            casimir_reference=casimir_reference, compiler=compiler)
-    nq, nv = robot.nq, robot.nv
-    return Trajectory(
-        t=t, q=X[:, :nq].copy(), v=X[:, nq:nq + nv].copy(), states=X.copy(), robot_name=robot.name,
-        representation=get_representation(representation, robot).name, cylinder_names=robot.cylinder_names,
-        joint_names=list(robot.model.names)[1:], robot_fingerprint=robot_fingerprint(robot),
-        stats=dict(stats), **arrays,
-    )
+    cols = derived_arrays(robot, representation, t, X, inputs, external_force=external_force,
+                          casimir_reference=casimir_reference, compiler=compiler)
+    return assemble(robot, t, X, get_representation(representation, robot).name, cols,
+                    cols.pop("kinetic_potential"), stats)

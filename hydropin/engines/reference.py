@@ -79,7 +79,11 @@ class ReferenceRHS:
         self.count = 0
         self._nq, self._nv, self._m = robot.nq, robot.nv, robot.m
 
-    def evaluate(self, t: float, x: np.ndarray) -> Evaluation:
+    def evaluate(self, t: float, x: np.ndarray, dynamics: bool = True) -> Evaluation:
+        """All intermediate quantities at state ``x`` (nx,) and time ``t`` [s].
+
+        With ``dynamics=False`` the accelerations and rates are skipped (``dx`` is None).
+        """
         robot, p, fl = self.robot, self.robot.params, self.robot.fluid
         nq, nv, m = self._nq, self._nv, self._m
         q, v = x[:nq], x[nq:nq + nv]
@@ -98,9 +102,11 @@ class ReferenceRHS:
             d = self.external_force(t)
             Je = point_jacobian_frame(robot, self.data, q)
             tau = tau + Je.T @ d
-        a = pin.aba(robot.model, self.data, q, v, tau)
-        dh1, dh2 = self.rep.rates(kin.xdot, v_cap, v_head, p_cap, p_head, q_cap, q_head, h1, h2)
-        dx = np.concatenate([v, a, dh1, dh2])
+        dx = None
+        if dynamics:
+            a = pin.aba(robot.model, self.data, q, v, tau)
+            dh1, dh2 = self.rep.rates(kin.xdot, v_cap, v_head, p_cap, p_head, q_cap, q_head, h1, h2)
+            dx = np.concatenate([v, a, dh1, dh2])
         return Evaluation(dx, kin, v_cap, v_head, p_cap, p_head, q_cap, q_head, u, force, tau, d, Je)
 
     def __call__(self, t: float, x: np.ndarray) -> np.ndarray:
