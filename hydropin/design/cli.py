@@ -14,8 +14,8 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from pathlib import Path
 
+from hydropin.design._paths import check_output_dir, check_output_file
 from hydropin.errors import DesignError
 
 
@@ -41,14 +41,27 @@ def _parse_weights(text: str) -> dict | list:
         raise DesignError(f"--weights {text!r}: expected e1=0.4,e2=0.2,e3=0.4 or 0.4,0.2,0.4.") from None
 
 
-def _positive_int(text: str) -> int:
+def _int_at_least(text: str, low: int, what: str) -> int:
     try:
         val = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if val < 0:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {val}")
+        raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+    if val < low:
+        raise argparse.ArgumentTypeError(f"expected {what}, got {val}")
     return val
+
+
+def _positive_int(text: str) -> int:
+    """argparse type: an integer >= 1 (iterations, particles, sample counts)."""
+    return _int_at_least(text, 1, "a positive integer (>= 1)")
+
+
+def _worker_count(text: str) -> int:
+    """argparse type of ``--workers``: an integer >= 0 (0 = in this process)."""
+    return _int_at_least(text, 0, "a worker count >= 0 (0 = in this process)")
+
+
+EXPORT_SUFFIXES = (".csv", ".parquet", ".pq")
 
 
 # --------------------------------------------------------------------------- optimize
@@ -69,7 +82,7 @@ def add_optimize_arguments(parser: argparse.ArgumentParser) -> argparse.Argument
     parser.add_argument("--iterations", type=_positive_int, default=50, help="iterations / generations (default 50)")
     parser.add_argument("--particles", type=_positive_int, default=10, help="swarm / population size (default 10)")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--workers", type=_positive_int, default=0, help="processes per batch (0: in this process)")
+    parser.add_argument("--workers", type=_worker_count, default=0, help="processes per batch (0: in this process)")
     parser.add_argument("--out", default="hydropin-optimize", help="output folder (result.json, history.npz, plots)")
     parser.add_argument("--no-plots", action="store_true", help="skip the convergence plot and arm drawing")
     parser.add_argument("--quiet", action="store_true")
@@ -90,6 +103,7 @@ def run_optimize(args) -> int:
     if isinstance(weights, str) and objectives != ["e1", "e2", "e3"]:
         raise DesignError("--case needs the objectives e1,e2,e3; give --weights for other objectives.")
     engine = pick_engine(args.engine)
+    out = check_output_dir(args.out, "--out")  # before the optimisation, not after it
     problem = DesignProblem(robot, space, objectives, weights, representation=args.representation, engine=engine)
     executor = None
     if args.workers > 1:
@@ -111,18 +125,19 @@ def run_optimize(args) -> int:
     finally:
         if executor is not None:
             executor.shutdown()
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     summary = res.summary()
     summary.update({"robot": robot.name, "weights": problem.weights, "representation": args.representation,
                     "engine": engine, "nominal": problem.nominal_values, "space": space.to_dict()})
-    (out / "result.json").write_text(json.dumps(summary, indent=2, default=float), encoding="utf-8")
-    res.save(out / "history.npz")
-    if not args.no_plots:
-        from hydropin.design.plots import draw_arm, plot_convergence
+    try:
+        (out / "result.json").write_text(json.dumps(summary, indent=2, default=float), encoding="utf-8")
+        res.save(out / "history.npz")
+        if not args.no_plots:
+            from hydropin.design.plots import draw_arm, plot_convergence
 
-        plot_convergence(res, out / "convergence.png")
-        draw_arm([robot, space.robot_at(robot, res.x)], out / "arm.png", labels=["nominal", "optimum"])
+            plot_convergence(res, out / "convergence.png")
+            draw_arm([robot, space.robot_at(robot, res.x)], out / "arm.png", labels=["nominal", "optimum"])
+    except OSError as exc:  # e.g. the disk filled up or the folder vanished during the run
+        raise DesignError(f"--out {out}: cannot write the results ({exc}); fix: free space or pass another --out.") from None
     v = res.result.values
     print(f"{robot.name}: {res.method}, {args.representation} form, {engine} engine: "
           f"{res.n_evaluations} evaluations in {res.wall_time:.2f} s")
@@ -156,7 +171,7 @@ def add_sweep_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPar
     parser.add_argument("--space", required=True, help="design space TOML with optional [sweep], [objectives], [step] tables")
     parser.add_argument("--db", default="results.sqlite", help="SQLite results file (default results.sqlite)")
     g = parser.add_mutually_exclusive_group()
-    g.add_argument("--workers", type=_positive_int, help="processes of the local pool (default: CPU count; 0 = serial)")
+    g.add_argument("--workers", type=_worker_count, help="processes of the local pool (default: CPU count; 0 = serial)")
     g.add_argument("--scheduler", help="dask.distributed scheduler address tcp://host:port, or 'local' for a LocalCluster")
     parser.add_argument("--resume", action="store_true", help="continue the sweep already in --db (computes only what is missing)")
     parser.add_argument("--method", choices=["grid", "random", "lhs"], help="override [sweep] method")
@@ -179,6 +194,15 @@ def run_sweep(args) -> int:
     from hydropin.design import sweep as sw
     from hydropin.design.paper import pick_engine
 
+    # every output is checked before the sweep starts: a typo must not cost the whole run
+    db_path = check_output_file(args.db, "--db")
+    exports = [check_output_file(t, "--export", suffixes=EXPORT_SUFFIXES) for t in args.export]
+    plot_axes = None
+    if args.plot:
+        plot_axes = [p.strip() for p in args.plot.split(",")]
+        if len(plot_axes) not in (2, 3) or not all(plot_axes):
+            raise DesignError(f"--plot {args.plot!r}: expected X,Y or X,Y,Z (column names).")
+        check_output_file(db_path.with_suffix(".png"), "--plot (writes <db>.png)")
     robot = hp.load_robot(args.robot, annotations=args.annotations)
     engine = pick_engine(args.engine) if args.engine else None
     problem, plan = sw.sweep_from_file(args.space, robot, engine=engine, representation=args.representation)
@@ -188,38 +212,22 @@ def run_sweep(args) -> int:
     progress = False if args.quiet else None
     if args.scheduler:
         with sw.dask_executor(None if args.scheduler == "local" else args.scheduler) as ex:
-            summary = sw.run_sweep(problem, plan, args.db, executor=ex, resume=args.resume, progress=progress)
+            summary = sw.run_sweep(problem, plan, db_path, executor=ex, resume=args.resume, progress=progress)
     else:
-        summary = sw.run_sweep(problem, plan, args.db, workers=args.workers, resume=args.resume, progress=progress)
+        summary = sw.run_sweep(problem, plan, db_path, workers=args.workers, resume=args.resume, progress=progress)
     print(summary)
-    if args.plot:
+    if plot_axes:
         from hydropin.design.plots import plot_objective_map
 
-        parts = [p.strip() for p in args.plot.split(",")]
-        if len(parts) not in (2, 3):
-            raise DesignError(f"--plot {args.plot!r}: expected X,Y or X,Y,Z (column names).")
-        out = Path(args.db).with_suffix(".png")
-        plot_objective_map(args.db, parts[0], parts[1], out, z=parts[2] if len(parts) == 3 else "score")
+        out = db_path.with_suffix(".png")
+        plot_objective_map(db_path, plot_axes[0], plot_axes[1], out, z=plot_axes[2] if len(plot_axes) == 3 else "score")
         print("plot", out)
-    for target in args.export:
-        print("exported", sw.export(args.db, target))
+    for target in exports:
+        print("exported", sw.export(db_path, target))
     return 0
 
 
-def main(argv=None) -> int:  # pragma: no cover - for `python -m hydropin.design.cli` before wiring
-    from hydropin.errors import HydropinError
+if __name__ == "__main__":  # pragma: no cover - `python -m hydropin.design.cli optimize ...`
+    from hydropin.cli import main
 
-    parser = argparse.ArgumentParser(prog="hydropin-design")
-    sub = parser.add_subparsers(dest="command", required=True)
-    add_optimize_arguments(sub.add_parser("optimize")).set_defaults(func=run_optimize)
-    add_sweep_arguments(sub.add_parser("sweep")).set_defaults(func=run_sweep)
-    args = parser.parse_args(argv)
-    try:
-        return int(args.func(args) or 0)
-    except HydropinError as exc:
-        print(f"hydropin: error: {exc}", file=sys.stderr)
-        return 2
-
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    sys.exit(main(sys.argv[1:]))

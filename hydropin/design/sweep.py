@@ -138,17 +138,36 @@ def _row(idx: int, res: DesignResult, problem: DesignProblem) -> tuple:
     return (int(idx), *vals)
 
 
+@contextmanager
+def _sqlite_errors(path: Path, doing: str) -> Iterator[None]:
+    """Turn sqlite3 / OS errors on the sweep file into a :class:`DesignError` naming the file."""
+    try:
+        yield
+    except (sqlite3.Error, OSError) as exc:
+        raise DesignError(
+            f"sweep database {path}: cannot {doing} ({type(exc).__name__}: {exc}); "
+            "fix: pass a --db path in a writable local folder (not a network or read-only file system)."
+        ) from None
+
+
 class SweepDatabase:
     """An SQLite file holding one sweep: a ``meta`` table and a ``results`` table (one row per design)."""
 
     def __init__(self, path: str | Path):
         self.path = Path(path)
-        self.con = sqlite3.connect(str(self.path), timeout=30.0)
-        self.con.execute("PRAGMA journal_mode=WAL")
-        self.con.execute("PRAGMA synchronous=NORMAL")
+        self.con = None
+        with _sqlite_errors(self.path, "open it"):
+            self.con = sqlite3.connect(str(self.path), timeout=30.0)
+            try:
+                self.con.execute("PRAGMA journal_mode=WAL")
+                self.con.execute("PRAGMA synchronous=NORMAL")
+            except BaseException:
+                self.con.close()
+                raise
 
     def close(self) -> None:
-        self.con.close()
+        if self.con is not None:
+            self.con.close()
 
     def __enter__(self) -> "SweepDatabase":
         return self
@@ -157,15 +176,17 @@ class SweepDatabase:
         self.close()
 
     def tables(self) -> set[str]:
-        return {r[0] for r in self.con.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+        with _sqlite_errors(self.path, "read it"):
+            return {r[0] for r in self.con.execute("SELECT name FROM sqlite_master WHERE type='table'")}
 
     def meta(self) -> dict[str, str]:
         if "meta" not in self.tables():
             return {}
-        return dict(self.con.execute("SELECT key, value FROM meta").fetchall())
+        with _sqlite_errors(self.path, "read its meta table"):
+            return dict(self.con.execute("SELECT key, value FROM meta").fetchall())
 
     def create(self, sweep_id: str, spec: dict, columns: list[tuple[str, str]], n_total: int) -> None:
-        with self.con:
+        with _sqlite_errors(self.path, "create the sweep tables"), self.con:
             self.con.execute("CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL)")
             cols = ", ".join(f'"{c}" {t}' for c, t in columns)
             self.con.execute(f"CREATE TABLE results ({cols})")
@@ -175,17 +196,19 @@ class SweepDatabase:
                 ("n_total", str(n_total)), ("created", now), ("columns", json.dumps([c for c, _ in columns]))])
 
     def done(self) -> set[int]:
-        return {r[0] for r in self.con.execute("SELECT idx FROM results")}
+        with _sqlite_errors(self.path, "read its results table"):
+            return {r[0] for r in self.con.execute("SELECT idx FROM results")}
 
     def insert(self, rows: Sequence[tuple]) -> None:
         if not rows:
             return
         marks = ", ".join("?" * len(rows[0]))
-        with self.con:  # one transaction: all rows of the group or none
+        with _sqlite_errors(self.path, f"store {len(rows)} result rows"), self.con:  # one transaction: all rows of the group or none
             self.con.executemany(f"INSERT INTO results VALUES ({marks})", rows)
 
     def count(self) -> int:
-        return int(self.con.execute("SELECT COUNT(*) FROM results").fetchone()[0])
+        with _sqlite_errors(self.path, "count its rows"):
+            return int(self.con.execute("SELECT COUNT(*) FROM results").fetchone()[0])
 
 
 def open_sweep(path: str | Path, problem: DesignProblem, plan: SweepPlan, *, resume: bool) -> tuple[SweepDatabase, np.ndarray, set[int]]:
@@ -384,11 +407,13 @@ class _bar:
 
 
 @contextmanager
-def dask_executor(scheduler: str | None = None, *, n_workers: int = 2, temporary_directory: str | None = None) -> Iterator[Any]:
+def dask_executor(scheduler: str | None = None, *, n_workers: int = 2, temporary_directory: str | None = None,
+                  connect_timeout: float = 8.0) -> Iterator[Any]:
     """A ``concurrent.futures``-style executor on dask.distributed.
 
     ``scheduler=None`` starts a ``LocalCluster`` (processes, one thread each, no dashboard) and
-    stops it on exit; otherwise connects to ``tcp://host:port``.
+    stops it on exit; otherwise connects to ``tcp://host:port``, giving up after
+    ``connect_timeout`` [s] with a :class:`DesignError`.
     """
     try:
         import dask
@@ -402,7 +427,15 @@ def dask_executor(scheduler: str | None = None, *, n_workers: int = 2, temporary
             client = Client(cluster)
         else:
             cluster = None
-            client = Client(scheduler)
+            try:
+                # distributed's default connect timeout is 30 s; a typo should fail fast
+                client = Client(scheduler, timeout=connect_timeout)
+            except (OSError, TimeoutError, ValueError) as exc:
+                raise DesignError(
+                    f"--scheduler {scheduler}: cannot connect to a dask scheduler within {connect_timeout:g} s "
+                    f"({type(exc).__name__}: {exc}); fix: start one (`dask scheduler`) and pass its address "
+                    "tcp://host:port, use --scheduler local, or use --workers N."
+                ) from None
         try:
             yield client.get_executor(pure=False)
         finally:
@@ -417,7 +450,8 @@ def read_rows(db_path: str | Path) -> tuple[list[str], list[tuple]]:
     path = Path(db_path)
     if not path.is_file():
         raise DesignError(f"sweep database {path} does not exist.")
-    con = sqlite3.connect(str(path))
+    with _sqlite_errors(path, "open it for reading"):
+        con = sqlite3.connect(str(path))
     try:
         tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type='table'")}
         if "results" not in tables:
@@ -446,10 +480,13 @@ def export(db_path: str | Path, out: str | Path) -> Path:
     out = Path(out)
     if out.suffix == ".csv":
         cols, rows = read_rows(db_path)
-        with open(out, "w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow(cols)
-            w.writerows(rows)
+        try:
+            with open(out, "w", newline="") as fh:
+                w = csv.writer(fh)
+                w.writerow(cols)
+                w.writerows(rows)
+        except OSError as exc:
+            raise DesignError(f"cannot export the sweep to {out} ({exc.strerror or exc}); fix: pass a writable path.") from None
         return out
     if out.suffix in (".parquet", ".pq"):
         import importlib.util
@@ -459,7 +496,11 @@ def export(db_path: str | Path, out: str | Path) -> Path:
                 f"cannot write {out}: Parquet export needs pyarrow, which is not installed. "
                 "`pip install pyarrow`, or export to .csv instead."
             )
-        load_dataframe(db_path).to_parquet(out)
+        df = load_dataframe(db_path)
+        try:
+            df.to_parquet(out)
+        except OSError as exc:
+            raise DesignError(f"cannot export the sweep to {out} ({exc}); fix: pass a writable path.") from None
         return out
     raise DesignError(f"unknown export format {out.suffix!r} for {out}; use .csv or .parquet.")
 

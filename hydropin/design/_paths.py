@@ -1,0 +1,75 @@
+"""Output-path checks of the design tools, done before any computation starts.
+
+A sweep or optimisation can run for hours; a typo in ``--out`` / ``--db`` / ``--export`` must
+fail in the first second with a message naming the path, not with a traceback at the end.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+from hydropin.errors import DesignError
+
+
+def _probe_dir(folder: Path, what: str, option: str) -> None:
+    """Create ``folder`` (with parents) and prove a file can be created in it."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        # os.access lies for root and on special file systems (/proc): create a real file instead
+        fd, probe = tempfile.mkstemp(prefix=".hydropin-probe-", dir=folder)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise DesignError(
+            f"{option} {what}: cannot write into folder '{folder}' ({exc.strerror or exc}); "
+            f"fix: pass a writable path to {option}."
+        ) from None
+
+
+def check_output_dir(path: str | os.PathLike, option: str = "--out") -> Path:
+    """The output folder ``path``, created and proven writable; raises :class:`DesignError` otherwise."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise DesignError(f"{option} '{path}' exists and is not a folder; fix: pass a folder path to {option}.")
+    _probe_dir(path, "output folder", option)
+    return path
+
+
+def check_output_file(path: str | os.PathLike, option: str, *, suffixes: tuple[str, ...] | None = None) -> Path:
+    """Check that the file ``path`` can be written (its folder is created); returns it as a Path.
+
+    Parameters
+    ----------
+    path : str or PathLike
+    option : str
+        The command-line option or argument named in the message (e.g. ``"--db"``).
+    suffixes : tuple of str, optional
+        Accepted file name endings (e.g. ``(".csv", ".parquet")``).
+
+    Raises
+    ------
+    DesignError
+        Wrong suffix, a folder at ``path``, an existing read-only file, or a folder that cannot
+        be written.
+    """
+    path = Path(path)
+    if suffixes is not None and path.suffix not in suffixes:
+        raise DesignError(
+            f"{option} '{path}': unknown format {path.suffix or '(no suffix)'!r}; "
+            f"fix: use a file name ending in {' or '.join(suffixes)}."
+        )
+    if path.is_dir():
+        raise DesignError(f"{option} '{path}' is a folder; fix: pass a file path to {option}.")
+    _probe_dir(path.parent if str(path.parent) else Path("."), f"file '{path}'", option)
+    if path.exists():
+        try:
+            with open(path, "ab"):  # append mode: nothing is truncated or changed
+                pass
+        except OSError as exc:
+            raise DesignError(
+                f"{option} '{path}' exists but cannot be written ({exc.strerror or exc}); "
+                f"fix: make it writable or choose another {option} path."
+            ) from None
+    return path

@@ -1,0 +1,119 @@
+"""`hydropin optimize` / `hydropin sweep` error paths: one line `hydropin: error: ...`, exit 2, before any work."""
+
+from __future__ import annotations
+
+import argparse
+import inspect
+
+import pytest
+
+from hydropin import cli
+from hydropin.design import planar_arm_space, space_to_toml
+from hydropin.design.sweep import SweepDatabase, dask_executor
+from hydropin.errors import DesignError
+
+UNWRITABLE = "/proc/hydropin-test"  # /proc refuses new files even for root
+
+
+def _run(argv, capsys):
+    """hydropin's real entry point in this process; returns (exit code, stderr lines)."""
+    code = cli.main(argv)
+    err = capsys.readouterr().err.strip().splitlines()
+    return code, err
+
+
+def _one_error_line(code, err, *needles):
+    assert code == 2, err
+    assert len(err) == 1 and err[0].startswith("hydropin: error: "), err  # no traceback
+    for n in needles:
+        assert n in err[0], err
+
+
+@pytest.fixture()
+def space_file(paper, tmp_path):
+    f = tmp_path / "space.toml"
+    f.write_text(space_to_toml(planar_arm_space(paper), sweep={"method": "lhs", "n": 2, "seed": 1},
+                               objectives={"names": ["e1"], "engine": "reference"}))
+    return f
+
+
+def test_optimize_unwritable_out_fails_before_the_run(capsys, monkeypatch):
+    import hydropin.design.optimize as opt
+
+    def boom(*a, **k):  # the optimisation must not start
+        raise AssertionError("optimiser ran before --out was checked")
+
+    monkeypatch.setattr(opt, "pso", boom)
+    code, err = _run(["optimize", "paper_2dof", "--out", f"{UNWRITABLE}/zz", "--engine", "reference"], capsys)
+    _one_error_line(code, err, "--out", "/proc/hydropin-test/zz")
+
+
+def test_optimize_out_is_a_file(tmp_path, capsys):
+    f = tmp_path / "file"
+    f.write_text("x")
+    code, err = _run(["optimize", "paper_2dof", "--out", str(f), "--engine", "reference"], capsys)
+    _one_error_line(code, err, "not a folder")
+
+
+@pytest.mark.parametrize("option,value", [("--iterations", "0"), ("--particles", "0"), ("--iterations", "-3"),
+                                          ("--workers", "-1"), ("--iterations", "two")])
+def test_optimize_counts_are_validated_by_argparse(option, value, capsys):
+    with pytest.raises(SystemExit) as ex:
+        cli.main(["optimize", "paper_2dof", option, value])
+    assert ex.value.code == 2
+    assert f"argument {option}" in capsys.readouterr().err
+
+
+def test_workers_zero_is_allowed_but_iterations_zero_is_not():
+    from hydropin.design.cli import add_optimize_arguments, add_sweep_arguments
+
+    p = add_optimize_arguments(argparse.ArgumentParser())
+    assert p.parse_args(["paper_2dof", "--workers", "0"]).workers == 0
+    s = add_sweep_arguments(argparse.ArgumentParser())
+    assert s.parse_args(["r", "--space", "x", "--workers", "0"]).workers == 0
+    with pytest.raises(SystemExit):
+        s.parse_args(["r", "--space", "x", "--n", "0"])
+
+
+def test_sweep_unwritable_db(space_file, capsys):
+    code, err = _run(["sweep", "paper_2dof", "--space", str(space_file), "--db", f"{UNWRITABLE}/x.sqlite",
+                      "--workers", "0", "--quiet"], capsys)
+    _one_error_line(code, err, "--db", "/proc/hydropin-test/x.sqlite")
+
+
+def test_sweep_database_wraps_sqlite_errors(tmp_path):
+    with pytest.raises(DesignError, match=r"/proc/x\.sqlite.*unable to open"):
+        SweepDatabase("/proc/x.sqlite")
+    # a folder where the file should be: sqlite3 itself fails, the error names the file
+    with pytest.raises(DesignError, match="sweep database"):
+        SweepDatabase(tmp_path)
+
+
+def test_sweep_unknown_export_rejected_before_the_sweep(space_file, tmp_path, capsys):
+    db = tmp_path / "r.sqlite"
+    code, err = _run(["sweep", "paper_2dof", "--space", str(space_file), "--db", str(db), "--workers", "0",
+                      "--quiet", "--export", str(tmp_path / "t.xlsx")], capsys)
+    _one_error_line(code, err, "--export", "t.xlsx", ".csv")
+    assert not db.exists()  # nothing was computed or stored
+    code, err = _run(["sweep", "paper_2dof", "--space", str(space_file), "--db", str(db), "--workers", "0",
+                      "--quiet", "--export", f"{UNWRITABLE}/t.csv"], capsys)
+    _one_error_line(code, err, "--export", "/proc/hydropin-test")
+    code, err = _run(["sweep", "paper_2dof", "--space", str(space_file), "--db", str(db), "--workers", "0",
+                      "--quiet", "--plot", "a1"], capsys)
+    _one_error_line(code, err, "--plot")
+    assert not db.exists()
+
+
+def test_unreachable_scheduler_is_a_quick_design_error():
+    pytest.importorskip("distributed")
+    default = inspect.signature(dask_executor).parameters["connect_timeout"].default
+    assert 1.0 <= default <= 10.0  # not distributed's 30 s
+    with pytest.raises(DesignError, match=r"--scheduler tcp://127\.0\.0\.1:1.*cannot connect"):
+        with dask_executor("tcp://127.0.0.1:1", connect_timeout=1.0):
+            pass
+
+
+def test_design_cli_has_no_own_error_handler():
+    import hydropin.design.cli as dcli
+
+    assert not hasattr(dcli, "main")  # hydropin.cli.main is the one place that prints errors
