@@ -148,6 +148,10 @@ def spec_from_mapping(raw: dict[str, Any], source: str) -> HydraulicsSpec:
     if b <= 0:
         raise AnnotationError(f"{source}: `bulk_modulus` must be > 0 Pa, got {b:g}. Typical mineral oil: 1.5e9.")
     slope = _number(raw.get("bulk_modulus_slope", 0.0), source, "bulk_modulus_slope")
+    if slope < 0:
+        raise AnnotationError(
+            f"{source}: `bulk_modulus_slope` must be >= 0 (oil stiffens with pressure; typical 5 to 11), got {slope:g}."
+        )
     ps = _number(raw["supply_pressure"], source, "supply_pressure")
     pt = _number(raw.get("tank_pressure", 0.0), source, "tank_pressure")
     if ps <= pt:

@@ -220,20 +220,18 @@ def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, 
     from hydropin.engines._casadi_rhs import pack_params, topology_key
     from hydropin.engines.compiled import _check_status, encode_input, prepare
     from hydropin.inputs import as_input
-    from hydropin.representations import REPRESENTATIONS
     from hydropin.simulate import _check_options
 
     setup = time.perf_counter()
     if on_failure not in ("raise", "nan"):
         raise SimulationError(f"`on_failure` must be 'raise' or 'nan', got {on_failure!r}.")
-    if representation not in REPRESENTATIONS:
-        raise SimulationError(f"unknown representation {representation!r}; choose one of {sorted(REPRESENTATIONS)}.")
     designs = list(designs)
     if not designs:
         raise DesignError("`designs` is empty; give at least one design.")
     te = np.linspace(0.0, duration, DEFAULT_SAMPLES) if t_eval is None else np.asarray(t_eval, dtype=float)
     # The generic checks of hp.simulate; the method itself is checked by the compiled engine (prepare).
-    _check_options(robot, duration, "RK45", rtol, atol, te, dt, representation, "compiled")
+    _check_options(robot, duration, "RK45", rtol, atol, te, dt, representation, "compiled", max_step,
+                   casimir_reference)
     robots = [apply_design(robot, d) for d in designs]
     ext = external_force is not None
     key0 = topology_key(robot, representation, with_external_force=ext)

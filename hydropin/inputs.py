@@ -16,6 +16,19 @@ import numpy as np
 from hydropin.errors import SimulationError
 
 
+def _numbers(value, key: str, kind: str, scalar: bool = False) -> np.ndarray:
+    """A finite scalar or 1-D array of floats, else a SimulationError naming the parameter."""
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise SimulationError(f"input {kind}: `{key}` must be a number or one number per cylinder, got {value!r}.") from None
+    if arr.ndim > (0 if scalar else 1) or not np.all(np.isfinite(arr)):
+        raise SimulationError(
+            f"input {kind}: `{key}` must be a finite {'number' if scalar else 'number or 1-D array (one per cylinder)'}, got {value!r}."
+        )
+    return arr
+
+
 class Input:
     """Base class. Subclasses set ``kind`` and ``params`` and implement ``value(t)``."""
 
@@ -72,7 +85,7 @@ class Sine(Input):
     def __init__(self, amplitude, frequency, phase=0.0, offset=0.0) -> None:
         super().__init__()
         self.params = {"amplitude": amplitude, "frequency": frequency, "phase": phase, "offset": offset}
-        self._a, self._f, self._ph, self._o = (np.asarray(v, dtype=float) for v in (amplitude, frequency, phase, offset))
+        self._a, self._f, self._ph, self._o = (_numbers(v, k, "sine") for k, v in self.params.items())
 
     def value(self, t: float) -> np.ndarray:
         return np.atleast_1d(self._o + self._a * np.sin(2.0 * np.pi * self._f * t + self._ph))
@@ -86,8 +99,8 @@ class Step(Input):
     def __init__(self, amplitude, t0: float = 0.0) -> None:
         super().__init__()
         self.params = {"amplitude": amplitude, "t0": t0}
-        self._a = np.atleast_1d(np.asarray(amplitude, dtype=float))
-        self._t0 = float(t0)
+        self._a = np.atleast_1d(_numbers(amplitude, "amplitude", "step"))
+        self._t0 = float(_numbers(t0, "t0", "step", scalar=True))
 
     def value(self, t: float) -> np.ndarray:
         return self._a if t >= self._t0 else np.zeros_like(self._a)
@@ -116,6 +129,8 @@ class Sampled(Input):
             u = u[:, None]
         if u.ndim != 2 or u.shape[0] != t.size:
             raise SimulationError(f"sampled input: `u` must have shape ({t.size},) or ({t.size}, m), got {given}.")
+        if not (np.all(np.isfinite(t)) and np.all(np.isfinite(u))):
+            raise SimulationError("sampled input: `t` and `u` must be finite (no NaN or inf).")
         if t.size > 1 and np.any(np.diff(t) <= 0):
             raise SimulationError("sampled input: `t` must be strictly increasing.")
         self.kind = "piecewise_constant" if hold else "sampled"
@@ -143,6 +158,8 @@ class Callback(Input):
     def __init__(self, fn: Callable) -> None:
         super().__init__()
         self.fn = fn
+        self._m = 1
+        self._name = getattr(fn, "__name__", type(fn).__name__)
         try:
             n = len([p for p in inspect.signature(fn).parameters.values()
                      if p.default is p.empty and p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)])
@@ -151,12 +168,23 @@ class Callback(Input):
         self._with_state = n >= 2
 
     def __call__(self, t: float, x: np.ndarray | None = None) -> np.ndarray:
-        return np.atleast_1d(np.asarray(self.fn(t, x) if self._with_state else self.fn(t), dtype=float))
+        try:
+            u = np.atleast_1d(np.asarray(self.fn(t, x) if self._with_state else self.fn(t), dtype=float))
+        except (TypeError, ValueError) as exc:
+            raise SimulationError(f"input function {self._name} at t = {t:.6g} s did not return numbers: {exc}.") from None
+        # A NaN here would stall scipy's step-size control (NaN step), so it is an error at once.
+        if u.ndim != 1 or u.shape[0] not in (1, self._m) or not np.all(np.isfinite(u)):
+            raise SimulationError(
+                f"input function {self._name} returned {u!r} at t = {t:.6g} s; expected {self._m} finite "
+                "spool positions [m] (one per cylinder) or one shared value."
+            )
+        return u
 
     def value(self, t: float) -> np.ndarray:
         return self(t, None)
 
     def check(self, m: int) -> "Input":
+        self._m = m
         return self
 
 
@@ -208,7 +236,7 @@ def as_input(obj: Any, m: int) -> Input:
     if isinstance(obj, Input):
         return obj.check(m)
     if callable(obj):
-        return Callback(obj)
+        return Callback(obj).check(m)
     arr = np.asarray(obj, dtype=float) if not isinstance(obj, str) else None
     if arr is not None and arr.ndim <= 1:
         return Step(arr, 0.0).check(m)

@@ -302,11 +302,21 @@ class Robot:
 
     def with_fluid(self, **changes: Any) -> "Robot":
         """A new robot with fluid fields changed (e.g. ``supply_pressure``, ``valve_regularization``)."""
-        fluid = dataclasses.replace(self.fluid, **changes)
+        allowed = [f.name for f in dataclasses.fields(Fluid)]
+        unknown = sorted(set(changes) - set(allowed))
+        if unknown:
+            raise ModelError(f"unknown fluid field(s) {unknown}; allowed: {allowed}.")
+        for key, val in changes.items():
+            if not isinstance(val, (int, float, np.integer, np.floating)) or not np.isfinite(val):
+                raise ModelError(f"fluid `{key}` must be a finite number, got {val!r}.")
+        fluid = dataclasses.replace(self.fluid, **{k: float(v) for k, v in changes.items()})
         if fluid.supply_pressure <= fluid.tank_pressure:
             raise ModelError(f"`supply_pressure` ({fluid.supply_pressure:g} Pa) must exceed `tank_pressure` ({fluid.tank_pressure:g} Pa).")
-        if fluid.bulk_modulus <= 0 or fluid.valve_regularization < 0:
-            raise ModelError("`bulk_modulus` must be > 0 and `valve_regularization` >= 0.")
+        if fluid.bulk_modulus <= 0 or fluid.bulk_modulus_slope < 0 or fluid.valve_regularization < 0:
+            raise ModelError(
+                "`bulk_modulus` must be > 0, `bulk_modulus_slope` >= 0 and `valve_regularization` >= 0; "
+                f"got {fluid.bulk_modulus:g}, {fluid.bulk_modulus_slope:g}, {fluid.valve_regularization:g}."
+            )
         return dataclasses.replace(self, fluid=fluid)
 
     def with_nominal(self, q_nominal: Any) -> "Robot":
@@ -442,8 +452,8 @@ def _link_anchor(model, link: str, where: str) -> tuple[int, pin.SE3]:
     """Joint id and placement (in that joint's frame) of a link's body frame."""
     if link == "world" and not model.existFrame("world"):
         return 0, pin.SE3.Identity()
-    if model.existFrame(link):
-        frame = model.frames[model.getFrameId(link)]
+    if model.existFrame(link, pin.FrameType.BODY):
+        frame = model.frames[model.getFrameId(link, pin.FrameType.BODY)]
         return int(frame.parentJoint), frame.placement
     links = sorted({f.name for f in model.frames if f.type == pin.FrameType.BODY} | {"world"})
     raise AnnotationError(f"{where}: unknown link '{link}'. Links of this URDF: {links}.")

@@ -57,6 +57,7 @@ def initial_vector(robot, x0: Any, representation: str, initial_representation: 
     if initial_representation not in REPRESENTATIONS:
         raise SimulationError(f"unknown `initial_representation` {initial_representation!r}; choose one of {sorted(REPRESENTATIONS)}.")
     if isinstance(x0, State):
+        x0 = robot.state(x0.q, x0.v, x0.p_cap, x0.p_head)  # a hand-made State is checked like any other
         return x0.vector(robot, representation) if casimir_reference == "mid" else convert_state(
             robot, x0.vector(robot, "pressure"), "pressure", representation, reference=casimir_reference)
     try:
@@ -83,31 +84,46 @@ def default_atol(robot, representation: str, rtol: float) -> np.ndarray:
     return rtol * np.concatenate([np.ones(robot.nq + robot.nv), rep.scale()])
 
 
-def _check_options(robot, duration, method, rtol, atol, t_eval, dt, representation, engine):
-    if engine not in ENGINES:
-        raise SimulationError(f"unknown engine {engine!r}; choose one of {list(ENGINES)}.")
-    if representation not in REPRESENTATIONS:
-        raise SimulationError(f"unknown representation {representation!r}; choose one of {sorted(REPRESENTATIONS)}.")
-    if method not in METHODS:
-        raise SimulationError(f"unknown method {method!r}; choose one of {list(METHODS)}.")
+def _positive(value, name: str, unit: str, allow_inf: bool = False) -> float:
+    ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+    val = float(value) if ok else float("nan")
+    if not (val > 0 and (np.isfinite(val) or (allow_inf and val == np.inf))):
+        raise SimulationError(f"`{name}` must be a positive number{unit}, got {value!r}.")
+    return val
+
+
+def _check_options(robot, duration, method, rtol, atol, t_eval, dt, representation, engine, max_step,
+                   casimir_reference):
+    from hydropin.representations.casimir import REFERENCES
+
+    for name, value, allowed in (("engine", engine, ENGINES), ("representation", representation, sorted(REPRESENTATIONS)),
+                                 ("method", method, METHODS), ("casimir_reference", casimir_reference, REFERENCES)):
+        if not isinstance(value, str) or value not in allowed:
+            raise SimulationError(f"unknown {name} {value!r}; choose one of {list(allowed)}.")
     if method in COMPILED_ONLY_METHODS and engine != "compiled":
         raise SimulationError(f"method {method!r} (Rosenbrock with the exact Jacobian) needs engine='compiled'.")
-    if not (np.isfinite(duration) and duration > 0):
-        raise SimulationError(f"`duration` must be a positive number of seconds, got {duration!r}.")
-    if not (np.isfinite(rtol) and rtol > 0):
-        raise SimulationError(f"`rtol` must be > 0, got {rtol!r}.")
+    duration = _positive(duration, "duration", " of seconds")
+    _positive(rtol, "rtol", "")
+    _positive(max_step, "max_step", " of seconds", allow_inf=True)
     if atol is not None:
-        a = np.asarray(atol, dtype=float)
+        try:
+            a = np.asarray(atol, dtype=float)
+        except (TypeError, ValueError):
+            a = np.full(1, np.nan)
         if a.shape not in ((), (robot.nx,)) or not np.all(np.isfinite(a)) or np.any(a <= 0):
             raise SimulationError(f"`atol` must be a positive scalar or a ({robot.nx},) array, got {atol!r}.")
-    if dt is not None and not (np.isfinite(dt) and 0 < dt <= duration):
+    if dt is not None and not (_positive(dt, "dt", " of seconds") <= duration):
         raise SimulationError(f"`dt` must be in (0, duration], got {dt!r}.")
     if t_eval is not None:
-        te = np.asarray(t_eval, dtype=float)
+        try:
+            te = np.asarray(t_eval, dtype=float)
+        except (TypeError, ValueError):
+            raise SimulationError("`t_eval` must be a 1-dimensional array of times [s].") from None
         if te.ndim != 1 or te.size == 0:
             raise SimulationError("`t_eval` must be a non-empty 1-dimensional array of times [s].")
-        if np.any(np.diff(te) < 0) or te[0] < 0 or te[-1] > duration * (1 + 1e-12):
-            raise SimulationError(f"`t_eval` must be sorted and within [0, duration={duration}].")
+        if not np.all(np.isfinite(te)) or np.any(np.diff(te) < 0) or te[0] < 0 or te[-1] > duration * (1 + 1e-12):
+            raise SimulationError(f"`t_eval` must be finite, sorted and within [0, duration={duration}].")
+    return duration
 
 
 def _integrate(rhs, y0, duration, method, rtol, atol_v, t_eval, dt, max_step, bar):
@@ -176,12 +192,19 @@ def simulate(robot, x0, duration: float = 1.0, inputs=None, *, representation: s
         World-frame force at the end-effector frame.
     casimir_reference : {"mid", "area"}
         Reference volume of the Casimir forms (physics.md §3, errata 10).
+    max_step : float [s]
+        Largest step of adaptive methods (default: unlimited).
+    progress : bool or None
+        One-line progress on stderr; None shows it when stderr is a terminal.
+    **engine_options
+        Passed to the compiled engine (e.g. ``compiler="none"``); none for the reference engine.
 
     Returns
     -------
     Trajectory
     """
-    _check_options(robot, duration, method, rtol, atol, t_eval, dt, representation, engine)
+    duration = _check_options(robot, duration, method, rtol, atol, t_eval, dt, representation, engine, max_step,
+                              casimir_reference)
     inp = as_input(inputs, robot.m)
     y0 = initial_vector(robot, x0, representation, initial_representation, casimir_reference)
     if engine == "compiled":

@@ -285,17 +285,17 @@ SIM_CASES = [
     ("unknown_initial_representation", dict(initial_representation="energy", x0="vector"), errors.SimulationError,
      r"unknown `initial_representation` 'energy'"),
     ("unknown_casimir_reference", dict(representation="casimir", casimir_reference="tank"), errors.SimulationError,
-     r"`casimir_reference` must be one of \('mid', 'area'\), got 'tank'"),
+     r"unknown casimir_reference 'tank'; choose one of \['mid', 'area'\]"),
     ("negative_duration", dict(duration=-1.0), errors.SimulationError,
      r"`duration` must be a positive number of seconds, got -1.0"),
-    ("zero_rtol", dict(rtol=0.0), errors.SimulationError, r"`rtol` must be > 0, got 0.0"),
+    ("zero_rtol", dict(rtol=0.0), errors.SimulationError, r"`rtol` must be a positive number, got 0.0"),
     ("atol_wrong_shape", dict(atol=np.ones(3)), errors.SimulationError,
      r"`atol` must be a positive scalar or a \(8,\) array"),
     ("dt_above_duration", dict(method="RK4", dt=1.0), errors.SimulationError, r"`dt` must be in \(0, duration\], got 1.0"),
     ("t_eval_unsorted", dict(t_eval=[0.0, 2e-3, 1e-3]), errors.SimulationError,
-     r"`t_eval` must be sorted and within \[0, duration=0.005\]"),
+     r"`t_eval` must be finite, sorted and within \[0, duration=0.005\]"),
     ("t_eval_beyond_duration", dict(t_eval=[0.0, 0.01]), errors.SimulationError,
-     r"`t_eval` must be sorted and within \[0, duration=0.005\]"),
+     r"`t_eval` must be finite, sorted and within \[0, duration=0.005\]"),
     ("t_eval_2d", dict(t_eval=np.zeros((2, 2))), errors.SimulationError,
      r"`t_eval` must be a non-empty 1-dimensional array of times \[s\]"),
     ("unknown_engine_option", dict(threads=4), errors.SimulationError,
@@ -304,8 +304,17 @@ SIM_CASES = [
      r"`external_force` must be a finite \(3,\) world-frame force \[N\] or a callable d\(t\)"),
     ("input_wrong_length", dict(inputs=hp.inputs.sine([1e-3, 1e-3, 1e-3], 300.0)), errors.SimulationError,
      r"input sine: `amplitude` has 3 entries but the robot has 2 cylinders; give one value per cylinder or a single shared value"),
-    ("input_nan", dict(inputs=hp.inputs.step(float("nan"))), errors.SimulationError,
-     r"input step: `amplitude` must be finite"),
+    ("input_function_nan", dict(inputs=lambda t: float("nan")), errors.SimulationError,
+     r"input function <lambda> returned array\(\[nan\]\) at t = 0 s; expected 2 finite spool positions"),
+    ("external_force_function_nan", dict(external_force=lambda t: [float("nan"), 0.0, 0.0]), errors.SimulationError,
+     r"`external_force` returned .* at t = 0 s; expected a finite \(3,\) world-frame force"),
+    ("duration_string", dict(duration="1"), errors.SimulationError, r"`duration` must be a positive number of seconds, got '1'"),
+    ("max_step_negative", dict(max_step=-1.0), errors.SimulationError, r"`max_step` must be a positive number of seconds"),
+    ("representation_list", dict(representation=["pressure"]), errors.SimulationError,
+     r"unknown representation \['pressure'\]; choose one of"),
+    ("casimir_reference_unknown", dict(casimir_reference="x"), errors.SimulationError,
+     r"unknown casimir_reference 'x'; choose one of \['mid', 'area'\]"),
+    ("t_eval_nan", dict(t_eval=[0.0, float("nan")]), errors.SimulationError, r"`t_eval` must be finite, sorted"),
     ("input_not_understood", dict(inputs="sine"), errors.SimulationError,
      r"`inputs` must be None, a hydropin.inputs object \(sine/step/sampled\), a constant, or a callable"),
 ]
@@ -456,3 +465,27 @@ def test_trajectory_file_with_inconsistent_lengths(tmp_path, saved_bytes):
     np.savez(tmp_path / "short.npz", **arrays)
     with pytest.raises(errors.TrajectoryFileError, match=r"short.npz: arrays \['q'\] do not share the time axis of `t`"):
         hp.Trajectory.load(tmp_path / "short.npz")
+
+
+def test_input_constructors_check_their_numbers():
+    with pytest.raises(errors.SimulationError, match=r"input step: `amplitude` must be a finite number"):
+        hp.inputs.step(float("nan"))
+    with pytest.raises(errors.SimulationError, match=r"input sine: `frequency` must be a number or one number per cylinder, got 'a'"):
+        hp.inputs.sine(1e-3, "a")
+    with pytest.raises(errors.SimulationError, match=r"input sine: `amplitude` must be a finite number or 1-D array"):
+        hp.inputs.sine(np.zeros((2, 2)), 1.0)
+    with pytest.raises(errors.SimulationError, match=r"sampled input: `t` and `u` must be finite"):
+        hp.inputs.sampled([0.0, float("nan")], [0.0, 1e-3])
+
+
+def test_hand_made_state_is_checked(paper):
+    from hydropin.robot import State
+
+    good = paper.rest_state()
+    outside = State(np.array([0.6, good.q[1]]), good.v, good.p_cap, good.p_head)   # cylinder 1 beyond its stroke
+    with pytest.raises(errors.StateError, match=r"cylinder 'cyl1' is outside its stroke"):
+        hp.simulate(paper, outside, 1e-3)
+    with pytest.raises(errors.StateError, match=r"`q` must have shape \(2,\)"):
+        hp.simulate(paper, State(np.zeros(3), good.v, good.p_cap, good.p_head), 1e-3)
+    with pytest.raises(errors.StateError, match=r"`p_cap` must be finite"):
+        hp.simulate(paper, State(good.q, good.v, np.array([np.nan, 1e6]), good.p_head), 1e-3)

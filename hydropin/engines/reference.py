@@ -45,8 +45,20 @@ def external_force_function(robot, external_force) -> Callable[[float], np.ndarr
             f"robot '{robot.name}': `external_force` needs an end-effector frame; set `end_effector` in its annotations."
         )
     if callable(external_force):
-        return lambda t: np.asarray(external_force(t), dtype=float).reshape(3)
-    d = np.asarray(external_force, dtype=float)
+        def force(t: float) -> np.ndarray:
+            try:
+                d = np.asarray(external_force(t), dtype=float)
+            except (TypeError, ValueError) as exc:
+                raise SimulationError(f"`external_force` at t = {t:.6g} s did not return numbers: {exc}.") from None
+            if d.shape != (3,) or not np.all(np.isfinite(d)):
+                raise SimulationError(f"`external_force` returned {d!r} at t = {t:.6g} s; expected a finite (3,) world-frame force [N].")
+            return d
+
+        return force
+    try:
+        d = np.asarray(external_force, dtype=float)
+    except (TypeError, ValueError):
+        d = np.full(1, np.nan)
     if d.shape != (3,) or not np.all(np.isfinite(d)):
         raise SimulationError(f"`external_force` must be a finite (3,) world-frame force [N] or a callable d(t); got {external_force!r}.")
     return lambda t: d
