@@ -13,6 +13,31 @@ from typing import Sequence
 from hydropin.errors import HydropinError
 
 
+def check_writable(path: str | Path) -> Path:
+    """Fail before a long computation if ``path`` cannot be written (its folder is created)."""
+    from hydropin.errors import OutputError
+
+    path = Path(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        probe = path.parent / f".{path.name}.hydropin-probe"
+        probe.touch()
+        probe.unlink()
+    except OSError as exc:
+        raise OutputError(f"cannot write {path}: {exc.strerror or exc}; choose a writable location.") from None
+    return path
+
+
+def _non_negative_int(text: str) -> int:
+    try:
+        val = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text!r}") from None
+    if val < 0:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text!r}")
+    return val
+
+
 def _cmd_robots(args) -> int:
     import hydropin as hp
 
@@ -36,9 +61,19 @@ def _cmd_simulate(args) -> int:
     import hydropin as hp
     from hydropin.inputs import parse_spec
 
+    from hydropin.errors import StateError
+
+    for target in (args.out, args.plot):
+        if target:
+            check_writable(target)
     robot = hp.load_robot(args.robot, annotations=args.annotations)
     inp = parse_spec(args.input) if args.input else None
-    x0 = robot.rest_state(strict=False)
+    try:
+        x0 = robot.rest_state()
+    except StateError:
+        x0 = robot.rest_state(strict=False)
+        print(f"note: the {robot.m} cylinders of '{robot.name}' cannot balance gravity on all {robot.nv} joints; "
+              "starting from the least-squares balance (unactuated joints will move).", file=sys.stderr)
     t_eval = np.linspace(0.0, args.duration, args.samples) if args.samples else None
     traj = hp.simulate(robot, x0, args.duration, inp, representation=args.representation, method=args.method,
                        rtol=args.rtol, dt=args.dt, t_eval=t_eval, engine=args.engine,
@@ -58,6 +93,7 @@ def _cmd_simulate(args) -> int:
 def _cmd_paper(args) -> int:
     from hydropin.paper import run_paper
 
+    check_writable(Path(args.out) / "report.md")
     report = run_paper(args.out, quick=args.quick, engine=args.engine, method=args.method, rtol=args.rtol,
                        plots=not args.no_plots, quiet=args.quiet)
     print(f"report written to {report}")
@@ -83,7 +119,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--method", default="RK45", choices=SCIPY_METHODS + FIXED_STEP_METHODS + ("ROS23",))
     p.add_argument("--rtol", type=float, default=1e-7)
     p.add_argument("--dt", type=float, help="step of RK4/ABM4 [s] (default 1e-5)")
-    p.add_argument("--samples", type=int, default=1001, help="output samples (0: every solver step)")
+    p.add_argument("--samples", type=_non_negative_int, default=1001, help="output samples (0: every solver step)")
     p.add_argument("--engine", default="reference", choices=["reference", "compiled"])
     p.add_argument("--out", help="save the trajectory (.npz)")
     p.add_argument("--plot", help="write the q / p+ / p− figure (PNG)")

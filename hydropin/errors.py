@@ -36,3 +36,7 @@ class TrajectoryFileError(HydropinError, ValueError):
 
 class DesignError(HydropinError, ValueError):
     """A design space, design vector or sweep definition is invalid."""
+
+
+class OutputError(HydropinError, OSError):
+    """An output file or folder cannot be written."""

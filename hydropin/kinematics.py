@@ -34,22 +34,6 @@ class Kin(NamedTuple):
     r_rod: np.ndarray
 
 
-def _skew(p: np.ndarray) -> np.ndarray:
-    return np.array([[0.0, -p[2], p[1]], [p[2], 0.0, -p[0]], [-p[1], p[0], 0.0]])
-
-
-def _point(model, data, joint: int, point: np.ndarray, nv: int) -> tuple[np.ndarray, np.ndarray]:
-    """World position (3,) and linear point Jacobian (3, nv) of a point fixed in a joint frame."""
-    if joint == 0:
-        return point.copy(), np.zeros((3, nv))
-    oMi = data.oMi[joint]
-    offset = oMi.rotation @ point
-    # reshape: for nv = 1 the binding returns a (6,) vector instead of (6, 1)
-    J = np.asarray(pin.getJointJacobian(model, data, joint, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)).reshape(6, nv)
-    # v_point = v_origin + ω × (R p) = v_origin − [R p]× ω
-    return oMi.translation + offset, J[:3] - _skew(offset) @ J[3:]
-
-
 def cylinder_kinematics(robot, data, q: np.ndarray, v: np.ndarray | None = None, *,
                         params=None) -> Kin:
     """Lengths, displacements and Jacobians of all cylinders.
@@ -58,9 +42,9 @@ def cylinder_kinematics(robot, data, q: np.ndarray, v: np.ndarray | None = None,
     ----------
     robot : Robot
     data : pinocchio.Data
-        Scratch data of ``robot.model`` (overwritten).
-    q : (nq,) array
-    v : (nv,) array, optional
+        Scratch data of ``robot.model`` (overwritten: joint placements and Jacobians at q).
+    q : (nq,) array [rad or m]
+    v : (nv,) array [rad/s or m/s], optional
     params : CylinderParams, optional
         Override ``robot.params`` (design variants on a shared model).
     """
@@ -69,19 +53,31 @@ def cylinder_kinematics(robot, data, q: np.ndarray, v: np.ndarray | None = None,
     nv = model.nv
     pin.computeJointJacobians(model, data, q)
     m = p.mid_length.shape[0]
-    G = np.empty((m, nv))
-    rb = np.empty((m, 3))
-    rr = np.empty((m, 3))
-    for i in range(m):
-        rb[i], Jb = _point(model, data, int(p.base_joint[i]), p.base_point[i], nv)
-        rr[i], Jr = _point(model, data, int(p.rod_joint[i]), p.rod_point[i], nv)
-        d = rr[i] - rb[i]
-        G[i] = (d / np.sqrt(d @ d)) @ (Jr - Jb)
-    d = rr - rb
+    offsets = np.empty((2, m, 3))      # R_j p for base (0) and rod end (1), world frame
+    points = np.empty((2, m, 3))
+    for side, (joints, pts) in enumerate(((p.base_joint, p.base_point), (p.rod_joint, p.rod_point))):
+        for i in range(m):
+            j = int(joints[i])
+            if j == 0:
+                offsets[side, i] = 0.0
+                points[side, i] = pts[i]
+            else:
+                oMi = data.oMi[j]
+                offsets[side, i] = oMi.rotation @ pts[i]
+                points[side, i] = oMi.translation + offsets[side, i]
+    d = points[1] - points[0]
     l = np.sqrt(np.einsum("ij,ij->i", d, d))
     e = d / l[:, None]
+    G = np.zeros((m, nv))
+    # eᵀ J_point = eᵀ J_v + ((R p) × e)ᵀ J_ω, since v_point = v_o + ω × (R p)
+    for side, (joints, sign) in enumerate(((p.base_joint, -1.0), (p.rod_joint, 1.0))):
+        for i in range(m):
+            j = int(joints[i])
+            if j:
+                J = np.asarray(pin.getJointJacobian(model, data, j, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)).reshape(6, nv)
+                G[i] += sign * (e[i] @ J[:3] + np.cross(offsets[side, i], e[i]) @ J[3:])
     xdot = G @ v if v is not None else np.zeros(m)
-    return Kin(l, l - p.mid_length, G, xdot, e, rb, rr)
+    return Kin(l, l - p.mid_length, G, xdot, e, points[0], points[1])
 
 
 def cylinder_lengths(robot, data, q: np.ndarray, *, params=None) -> np.ndarray:
@@ -96,14 +92,32 @@ def cylinder_lengths(robot, data, q: np.ndarray, *, params=None) -> np.ndarray:
                      for i in range(p.mid_length.shape[0])])
 
 
-def point_jacobian_frame(robot, data, q: np.ndarray, frame: str | None = None) -> np.ndarray:
-    """Linear Jacobian (3, nv) of a frame origin (default: the end effector), LOCAL_WORLD_ALIGNED."""
-    fid = robot.end_effector_id if frame is None else robot.model.getFrameId(frame)
-    if fid is None:
-        from hydropin.errors import ModelError
+def frame_id(robot, frame: str | None = None) -> int:
+    """Pinocchio id of a frame by name (default: the end effector), with a clear error."""
+    from hydropin.errors import ModelError
 
-        raise ModelError(f"robot '{robot.name}' has no end_effector; set `end_effector` in its annotations.")
-    J = pin.computeFrameJacobian(robot.model, data, q, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+    if frame is None:
+        if robot.end_effector_id is None:
+            raise ModelError(f"robot '{robot.name}' has no end_effector; set `end_effector` in its annotations.")
+        return robot.end_effector_id
+    if not robot.model.existFrame(frame):
+        names = sorted({f.name for f in robot.model.frames})
+        raise ModelError(f"robot '{robot.name}' has no frame '{frame}'; frames: {names}.")
+    return robot.model.getFrameId(frame)
+
+
+def point_jacobian_frame(robot, data, q: np.ndarray, frame: str | int | None = None, *,
+                         kinematics_done: bool = False) -> np.ndarray:
+    """Linear Jacobian (3, nv) of a frame origin (default: the end effector), LOCAL_WORLD_ALIGNED.
+
+    ``kinematics_done=True`` reuses the joint Jacobians already in ``data`` for this q
+    (after :func:`cylinder_kinematics`) instead of recomputing them.
+    """
+    fid = frame if isinstance(frame, (int, np.integer)) else frame_id(robot, frame)
+    if kinematics_done:
+        J = pin.getFrameJacobian(robot.model, data, int(fid), pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+    else:
+        J = pin.computeFrameJacobian(robot.model, data, q, int(fid), pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
     return np.asarray(J).reshape(6, robot.model.nv)[:3].copy()
 
 

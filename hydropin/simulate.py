@@ -166,7 +166,7 @@ def simulate(robot, x0, duration: float = 1.0, inputs=None, *, representation: s
              method: str = "RK45", rtol: float = 1e-8, atol=None, t_eval=None, dt: float | None = None,
              engine: str = "reference", initial_representation: str = "pressure", external_force=None,
              casimir_reference: str = "mid", max_step: float = np.inf, progress: bool | None = False,
-             **engine_options) -> Trajectory:
+             external_force_frame: str | None = None, **engine_options) -> Trajectory:
     """Simulate a hydraulic robot.
 
     Parameters
@@ -189,7 +189,9 @@ def simulate(robot, x0, duration: float = 1.0, inputs=None, *, representation: s
         Output times; default: the solver's steps (adaptive) or every step (fixed).
     engine : {"reference", "compiled"}
     external_force : None, (3,) array or callable d(t) [N]
-        World-frame force at the end-effector frame.
+        World-frame force at the origin of ``external_force_frame``.
+    external_force_frame : str, optional
+        Any frame of the model (link, joint or operational frame); default the end effector.
     casimir_reference : {"mid", "area"}
         Reference volume of the Casimir forms (physics.md §3, errata 10).
     max_step : float [s]
@@ -210,6 +212,11 @@ def simulate(robot, x0, duration: float = 1.0, inputs=None, *, representation: s
     if engine == "compiled":
         from hydropin.engines.compiled import simulate_compiled
 
+        if external_force_frame not in (None, robot.end_effector):
+            raise SimulationError(
+                f"the compiled engine applies `external_force` at the end effector ('{robot.end_effector}') only; "
+                f"use engine='reference' for frame '{external_force_frame}'."
+            )
         return simulate_compiled(robot, y0, duration=duration, inputs=inp, representation=representation,
                                  method=method, rtol=rtol, atol=atol, t_eval=t_eval, dt=dt,
                                  external_force=external_force, casimir_reference=casimir_reference,
@@ -218,7 +225,7 @@ def simulate(robot, x0, duration: float = 1.0, inputs=None, *, representation: s
         raise SimulationError(f"unknown options {sorted(engine_options)} for the reference engine.")
     from hydropin.engines.reference import ReferenceRHS
 
-    rhs = ReferenceRHS(robot, representation, inp, external_force, casimir_reference)
+    rhs = ReferenceRHS(robot, representation, inp, external_force, casimir_reference, external_force_frame)
     atol_v = default_atol(robot, representation, rtol) if atol is None else atol
     bar = Progress(f"simulate {robot.name} [{representation}, {method}]", duration, progress)
     start = time.perf_counter()
@@ -235,4 +242,5 @@ def simulate(robot, x0, duration: float = 1.0, inputs=None, *, representation: s
              "atol": None if atol is None else np.asarray(atol).tolist(), "rhs_count": rhs.count,
              "wall_time": wall, "duration": duration, **info}
     return trajectory_from_states(robot, t_out, y_out, representation=representation, inputs=inp, stats=stats,
-                                  external_force=external_force, casimir_reference=casimir_reference)
+                                  external_force=external_force, casimir_reference=casimir_reference,
+                                  external_force_frame=external_force_frame)

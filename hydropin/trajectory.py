@@ -19,7 +19,7 @@ import numpy as np
 import pinocchio as pin
 
 from hydropin import hydraulics
-from hydropin.errors import TrajectoryFileError
+from hydropin.errors import OutputError, TrajectoryFileError
 
 FORMAT = "hydropin-trajectory/1"
 
@@ -125,8 +125,11 @@ class Trajectory:
                 "robot_fingerprint": self.robot_fingerprint, "design_fingerprint": self.design_fingerprint,
                 "cylinders": _jsonable(self.cylinders), "stats": _jsonable(self.stats)}
         arrays = {name: np.asarray(getattr(self, name)) for name in ARRAYS}
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+        except OSError as exc:
+            raise OutputError(f"cannot write trajectory file {path}: {exc.strerror or exc}; choose a writable folder.") from None
         try:
             with os.fdopen(fd, "wb") as fh:
                 np.savez_compressed(fh, meta=np.array(json.dumps(meta)), **arrays)
@@ -157,8 +160,9 @@ class Trajectory:
             with np.load(path, allow_pickle=False) as z:
                 contents = {k: z[k] for k in z.files}
         except Exception as exc:  # zipfile, OSError, ValueError (pickled object arrays) …
+            # Not numpy's message: it suggests allow_pickle, which would execute code from the file.
             raise TrajectoryFileError(
-                f"trajectory file {path} is not a readable hydropin .npz ({type(exc).__name__}: {exc}). "
+                f"trajectory file {path} is not a readable hydropin .npz ({type(exc).__name__}). "
                 "Re-run the simulation and save it again."
             ) from None
         try:
@@ -174,6 +178,12 @@ class Trajectory:
         bad = [k for k, a in contents.items() if k in ARRAYS and (a.ndim == 0 or a.shape[0] != n)]
         if n < 0 or bad:
             raise TrajectoryFileError(f"trajectory file {path}: arrays {bad or ['t']} do not share the time axis of `t`.")
+        t = contents["t"]
+        if n == 0 or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
+            raise TrajectoryFileError(
+                f"trajectory file {path}: `t` must hold at least one finite, strictly increasing time "
+                f"(got {n} samples); the file is damaged or was not written by hydropin."
+            )
         return cls(**{k: contents[k] for k in ARRAYS}, robot_name=meta.get("robot_name", ""),
                    representation=meta.get("representation", ""), cylinder_names=list(meta.get("cylinder_names", [])),
                    joint_names=list(meta.get("joint_names", [])), robot_fingerprint=meta.get("robot_fingerprint", ""),
@@ -315,7 +325,7 @@ def assemble(robot, t, states, representation: str, columns: dict[str, np.ndarra
 
 def trajectory_from_states(robot, t: np.ndarray, states: np.ndarray, *, representation: str = "pressure",
                            inputs=None, stats: dict | None = None, external_force=None,
-                           casimir_reference: str = "mid") -> Trajectory:
+                           casimir_reference: str = "mid", external_force_frame: str | None = None) -> Trajectory:
     """Build a :class:`Trajectory` from raw states of any representation (reference evaluation).
 
     Parameters
@@ -329,6 +339,8 @@ def trajectory_from_states(robot, t: np.ndarray, states: np.ndarray, *, represen
     stats : dict, optional
         Integrator statistics to keep.
     external_force : None, (3,) array or callable d(t) [N]
+    external_force_frame : str, optional
+        Frame of the external force (default: the end effector).
     """
     from hydropin.engines.reference import ReferenceRHS
     from hydropin.inputs import as_input
@@ -337,7 +349,8 @@ def trajectory_from_states(robot, t: np.ndarray, states: np.ndarray, *, represen
     t = np.asarray(t, dtype=float)
     states = np.asarray(states, dtype=float)
     n, m, nq, nv = t.shape[0], robot.m, robot.nq, robot.nv
-    rhs = ReferenceRHS(robot, representation, as_input(inputs, m), external_force, casimir_reference)
+    rhs = ReferenceRHS(robot, representation, as_input(inputs, m), external_force, casimir_reference,
+                       external_force_frame)
     names = ("p_cap", "p_head", "v_cap", "v_head", "x", "xdot", "u", "flow_cap", "flow_head", "force")
     cols = {k: np.empty((n, m)) for k in names}
     ne = 3 if robot.end_effector_id is not None else 0
@@ -355,9 +368,10 @@ def trajectory_from_states(robot, t: np.ndarray, states: np.ndarray, *, represen
         cols["external_force"][i] = ev.external_force
         # computeJointJacobians inside evaluate ran forward kinematics at q: energies reuse it.
         energy[i] = pin.computeKineticEnergy(model, data, q, v) + pin.computePotentialEnergy(model, data, q)
+        if ev.force_jacobian is not None:
+            cols["power_external"][i] = v @ (ev.force_jacobian.T @ ev.external_force)
         if ne:
-            Je = ev.ee_jacobian if ev.ee_jacobian is not None else point_jacobian_frame(robot, data, q)
+            Je = point_jacobian_frame(robot, data, q, robot.end_effector_id, kinematics_done=True)
             cols["ee_position"][i] = frame_position(robot, data, robot.end_effector_id)
             cols["ee_force"][i] = np.linalg.lstsq(Je.T, ev.kin.G.T @ ev.force, rcond=None)[0]
-            cols["power_external"][i] = v @ (Je.T @ ev.external_force)
     return assemble(robot, t, states, rhs.rep.name, cols, energy, stats)

@@ -334,7 +334,7 @@ def test_bad_simulate_options(paper, options, error, pattern):
 
 def test_external_force_needs_an_end_effector(tmp_path):
     robot = hp.load_robot(write(tmp_path, urdf(robot=dict(end_effector=None))))
-    with pytest.raises(errors.SimulationError, match=r"robot 'mini': `external_force` needs an end-effector frame; set `end_effector` in its annotations"):
+    with pytest.raises(errors.SimulationError, match=r"`external_force`: robot 'mini' has no end_effector; set `end_effector` in its annotations\. Pass `external_force_frame=` a frame name"):
         hp.simulate(robot, robot.rest_state(), 1e-3, external_force=[0.0, 0.0, -10.0])
 
 

@@ -368,3 +368,34 @@ def test_rest_state_with_tank_pressure(paper):
     np.testing.assert_allclose(s.p_cap + s.p_head, 7.5e6, rtol=1e-14)
     rhs = ReferenceRHS(robot, "pressure", hp.inputs.as_input(None, 2))
     assert np.abs(rhs(0.0, s.vector(robot))[2:4]).max() <= 1e-9
+
+
+def test_external_force_at_a_named_frame_does_virtual_work_there():
+    """A force at a frame other than the end effector: τ = J_fᵀ d with that frame's Jacobian, and
+    the power balance still closes (physics.md §1, §5)."""
+    import pinocchio as pin
+
+    import hydropin as hp
+    from hydropin.engines.reference import ReferenceRHS
+    from hydropin.inputs import as_input
+
+    robot = hp.load_robot("paper_2dof")
+    d = np.array([3.0, 0.0, -40.0])
+    x = robot.rest_state().vector(robot)
+    x[2:4] = [0.05, -0.02]
+    with_force = ReferenceRHS(robot, "pressure", as_input(None, 2), d, external_force_frame="link2")
+    without = ReferenceRHS(robot, "pressure", as_input(None, 2))
+    ev, ev0 = with_force.evaluate(0.0, x), without.evaluate(0.0, x)
+    model, data = robot.model, robot.model.createData()
+    fid = model.getFrameId("link2")
+    J = pin.computeFrameJacobian(model, data, x[:2], fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[:3]
+    np.testing.assert_allclose(ev.tau - ev0.tau, J.T @ d, rtol=1e-12, atol=1e-12)
+    tr = hp.simulate(robot, robot.rest_state(), 0.01, None, external_force=d, external_force_frame="link2",
+                     method="DOP853", rtol=1e-10, t_eval=np.linspace(0, 0.01, 201))
+    assert np.allclose(tr.power_external, np.einsum("ij,ij->i", tr.v, np.array(
+        [pin.computeFrameJacobian(model, data, q, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[:3].T @ d for q in tr.q])))
+    from scipy.integrate import simpson
+    work = simpson(tr.total_power, x=tr.t)
+    assert abs((tr.energy[-1] - tr.energy[0]) - work) <= 1e-6 * max(abs(work), np.abs(tr.energy - tr.energy[0]).max())
+    with pytest.raises(hp.HydropinError, match=r"has no frame 'nowhere'"):
+        hp.simulate(robot, robot.rest_state(), 0.01, None, external_force=d, external_force_frame="nowhere")

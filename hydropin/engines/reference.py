@@ -31,19 +31,15 @@ class Evaluation(NamedTuple):
     force: np.ndarray
     tau: np.ndarray
     external_force: np.ndarray
-    ee_jacobian: np.ndarray | None
+    force_jacobian: np.ndarray | None   # (3, nv) linear Jacobian of the external force's frame
 
 
 def external_force_function(robot, external_force) -> Callable[[float], np.ndarray] | None:
-    """Normalise an end-effector force (None, constant (3,), or callable d(t) -> (3,) [N])."""
+    """Normalise an external force (None, constant (3,), or callable d(t) -> (3,) [N], world frame)."""
     from hydropin.errors import SimulationError
 
     if external_force is None:
         return None
-    if robot.end_effector_id is None:
-        raise SimulationError(
-            f"robot '{robot.name}': `external_force` needs an end-effector frame; set `end_effector` in its annotations."
-        )
     if callable(external_force):
         def force(t: float) -> np.ndarray:
             try:
@@ -72,9 +68,11 @@ class ReferenceRHS:
     robot : Robot
     representation : str or Representation
     inputs : hydropin.inputs.Input
-    external_force : callable d(t) -> (3,) [N], optional
-        World-frame force at the end-effector frame.
+    external_force : (3,) array or callable d(t) -> (3,) [N], optional
+        World-frame force at the origin of ``external_force_frame``.
     casimir_reference : {"mid", "area"}
+    external_force_frame : str, optional
+        Frame the force acts at; default the robot's end effector.
 
     Attributes
     ----------
@@ -82,11 +80,21 @@ class ReferenceRHS:
         Number of RHS evaluations so far.
     """
 
-    def __init__(self, robot, representation, inputs, external_force=None, casimir_reference: str = "mid"):
+    def __init__(self, robot, representation, inputs, external_force=None, casimir_reference: str = "mid",
+                 external_force_frame: str | None = None):
+        from hydropin.errors import HydropinError, SimulationError
+        from hydropin.kinematics import frame_id
+
         self.robot = robot
         self.rep = get_representation(representation, robot, reference=casimir_reference)
         self.inputs = inputs
         self.external_force = external_force_function(robot, external_force)
+        self.force_frame = None
+        if self.external_force is not None:
+            try:
+                self.force_frame = frame_id(robot, external_force_frame)
+            except HydropinError as exc:
+                raise SimulationError(f"`external_force`: {exc} Pass `external_force_frame=` a frame name.") from None
         self.data = robot.data()
         self.count = 0
         self._nq, self._nv, self._m = robot.nq, robot.nv, robot.m
@@ -112,7 +120,7 @@ class ReferenceRHS:
         Je = None
         if self.external_force is not None:
             d = self.external_force(t)
-            Je = point_jacobian_frame(robot, self.data, q)
+            Je = point_jacobian_frame(robot, self.data, q, self.force_frame, kinematics_done=True)
             tau = tau + Je.T @ d
         dx = None
         if dynamics:
