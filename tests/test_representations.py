@@ -258,3 +258,22 @@ def test_area_reference_casimir_run_matches(paper):
     assert max(np.abs(a.p_cap - b.p_cap).max(), np.abs(a.p_head - b.p_head).max()) <= 1.0
     # the trajectory's Casimir columns use the documented V(x = 0) reference whatever the run used
     np.testing.assert_allclose(b.casimir_cap, a.casimir_cap, rtol=0, atol=1.0)
+
+
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+
+@settings(max_examples=60, deadline=None)
+@given(frac=st.floats(-0.9, 0.9), q2=st.floats(-1.3, -0.8),
+       p_cap=st.floats(-5e5, 2e7), p_head=st.floats(-5e5, 2e7),
+       source=st.sampled_from(["pressure", "casimir", "reduced"]), target=st.sampled_from(["pressure", "casimir", "reduced"]))
+def test_conversions_round_trip_property(frac, q2, p_cap, p_head, source, target):
+    """Any state in the stroke, any pressures: source -> target -> source is the identity."""
+    from hydropin.representations import convert_state
+
+    robot = hp.load_robot("paper_2dof")
+    q = np.array([frac * 0.25, q2])          # |q1| <= 0.23 rad keeps cylinder 1 inside its stroke
+    x = robot.state(q, [0.1, -0.2], [p_cap, p_cap], [p_head, p_head]).vector(robot, source)
+    back = convert_state(robot, convert_state(robot, x, source, target), target, source)
+    np.testing.assert_allclose(back, x, rtol=1e-12, atol=1e-6)

@@ -16,9 +16,17 @@ REPRESENTATIONS: dict[str, type[Representation]] = {
 
 
 def get_representation(name: str | Representation, robot, params=None, **options) -> Representation:
-    """A representation instance for ``robot``: a name in :data:`REPRESENTATIONS` or an instance.
+    """A representation instance for ``robot``.
 
-    ``options``: ``reference="mid"|"area"`` for the Casimir-based forms.
+    Parameters
+    ----------
+    name : str or Representation
+        ``"pressure"``, ``"casimir"`` or ``"reduced"`` (an instance is returned unchanged).
+    robot : Robot
+    params : CylinderParams, optional
+        Cylinder data of a design variant (default ``robot.params``).
+    **options
+        ``reference="mid"|"area"``: Casimir reference volume (ignored by ``pressure``).
     """
     if isinstance(name, Representation):
         return name
@@ -31,7 +39,22 @@ def get_representation(name: str | Representation, robot, params=None, **options
 
 
 def convert_state(robot, x, source: str, target: str, **options):
-    """Exact conversion of a state vector ``[q, v, h1, h2]`` between representations."""
+    """Exact conversion of a state vector between representations.
+
+    Parameters
+    ----------
+    robot : Robot
+    x : (nx,) array
+        ``[q (nq), v (nv), h1 (m), h2 (m)]`` in ``source``; hydraulic entries in Pa.
+    source, target : str
+        Representation names.
+    **options
+        ``reference="mid"|"area"`` for the Casimir forms.
+
+    Returns
+    -------
+    (nx,) array in ``target``.
+    """
     import numpy as np
 
     x = np.asarray(x, dtype=float)

@@ -37,10 +37,12 @@ class Representation:
         return hydraulics.volumes(self.params, l - self.params.mid_length)
 
     def state_from_pressures(self, robot, q, p_cap, p_head) -> tuple[np.ndarray, np.ndarray]:
+        """(h1, h2), each (m,) [Pa], from q (nq,) and chamber pressures p_cap, p_head (m,) [Pa]."""
         vc, vh = self._volumes_at(q)
         return self.from_pressures(vc, vh, np.asarray(p_cap, float), np.asarray(p_head, float))
 
     def pressures_from_state(self, robot, q, h1, h2) -> tuple[np.ndarray, np.ndarray]:
+        """(p_cap, p_head), each (m,) [Pa], from q (nq,) and the hydraulic state (h1, h2) (m,) [Pa]."""
         vc, vh = self._volumes_at(q)
         return self.pressures(vc, vh, np.asarray(h1, float), np.asarray(h2, float))
 

@@ -27,14 +27,21 @@ class CasimirRepresentation(Representation):
         if reference not in REFERENCES:
             raise SimulationError(f"`casimir_reference` must be one of {REFERENCES}, got {reference!r}.")
         self.reference = reference
+        self._last_logs = None
         if reference == "mid":
             self.vr_cap, self.vr_head = hydraulics.reference_volumes(self.params)
         else:
             self.vr_cap, self.vr_head = self.params.cap_area.copy(), self.params.head_area.copy()
 
     def _logs(self, v_cap, v_head):
+        # One RHS asks for these twice (pressures, then the reduced force) with the same arrays.
+        last = self._last_logs
+        if last is not None and last[0] is v_cap and last[1] is v_head:
+            return last[2]
         b0 = self.fluid.bulk_modulus
-        return b0 * np.log(v_cap / self.vr_cap), b0 * np.log(v_head / self.vr_head)
+        logs = b0 * np.log(v_cap / self.vr_cap), b0 * np.log(v_head / self.vr_head)
+        self._last_logs = (v_cap, v_head, logs)
+        return logs
 
     def from_pressures(self, v_cap, v_head, p_cap, p_head):
         b0, b1 = self.fluid.bulk_modulus, self.fluid.bulk_modulus_slope
