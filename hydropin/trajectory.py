@@ -302,6 +302,32 @@ def fluid_columns(robot, v, xdot, v_cap, v_head, p_cap, p_head, q_cap, q_head) -
     }
 
 
+def endpoint_force(jacobians: np.ndarray, joint_torque: np.ndarray) -> np.ndarray:
+    """Minimum-norm F with J_eᵀ F = τ, i.e. pinv(J_eᵀ) τ, for N samples at once.
+
+    Parameters
+    ----------
+    jacobians : (N, 3, nv) array
+        Linear end-effector Jacobians J_e.
+    joint_torque : (N, nv) array [N·m]
+        Here Gᵀ f, the joint torque of the cylinders.
+
+    Returns
+    -------
+    (N, 3) array [N], world frame. Uses the Gram matrix (fast); falls back to SVD when singular.
+    """
+    A = np.transpose(jacobians, (0, 2, 1))                       # (N, nv, 3) = J_eᵀ
+    nv = A.shape[1]
+    try:
+        if nv >= 3:                                              # full column rank: (AᵀA)⁻¹ Aᵀ τ
+            rhs = np.einsum("nji,nj->ni", A, joint_torque)
+            return np.linalg.solve(np.einsum("nji,njk->nik", A, A), rhs[..., None])[..., 0]
+        y = np.linalg.solve(np.einsum("nij,nkj->nik", A, A), joint_torque[..., None])[..., 0]
+        return np.einsum("nji,nj->ni", A, y)                     # full row rank: Aᵀ(AAᵀ)⁻¹ τ
+    except np.linalg.LinAlgError:
+        return np.einsum("nij,nj->ni", np.linalg.pinv(A), joint_torque)
+
+
 def assemble(robot, t, states, representation: str, columns: dict[str, np.ndarray], kinetic_potential,
              stats: dict | None) -> Trajectory:
     """A Trajectory from states and per-sample columns (any engine): adds fluid terms and metadata.
@@ -373,5 +399,5 @@ def trajectory_from_states(robot, t: np.ndarray, states: np.ndarray, *, represen
         if ne:
             Je = point_jacobian_frame(robot, data, q, robot.end_effector_id, kinematics_done=True)
             cols["ee_position"][i] = frame_position(robot, data, robot.end_effector_id)
-            cols["ee_force"][i] = np.linalg.lstsq(Je.T, ev.kin.G.T @ ev.force, rcond=None)[0]
+            cols["ee_force"][i] = endpoint_force(Je[None], (ev.kin.G.T @ ev.force)[None])[0]
     return assemble(robot, t, states, rhs.rep.name, cols, energy, stats)

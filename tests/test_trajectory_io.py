@@ -162,3 +162,16 @@ def test_trajectory_of_another_robot_is_refused(tmp_path):
     tr = hp.simulate(arm, arm.rest_state(), 0.001, None, method="RK4", dt=1e-4)
     with pytest.raises(TrajectoryFileError, match=r"simulated with robot 'arm_1dof'.*load the robot it was made with"):
         robot_for_trajectory(hp.load_robot("paper_2dof"), tr)
+
+
+@pytest.mark.parametrize("nv", [1, 2, 3, 6, 12])
+def test_endpoint_force_equals_pseudo_inverse(rng, nv):
+    from hydropin.trajectory import endpoint_force
+
+    J = rng.normal(size=(7, 3, nv))
+    tau = rng.normal(size=(7, nv))
+    ref = np.einsum("nij,nj->ni", np.linalg.pinv(np.transpose(J, (0, 2, 1))), tau)
+    np.testing.assert_allclose(endpoint_force(J, tau), ref, rtol=1e-9, atol=1e-12)
+    J[:, 2] = 0.0   # planar arm: no motion along one axis (rank 2), still the minimum-norm force
+    ref = np.einsum("nij,nj->ni", np.linalg.pinv(np.transpose(J, (0, 2, 1))), tau)
+    np.testing.assert_allclose(endpoint_force(J, tau), ref, rtol=1e-9, atol=1e-9)

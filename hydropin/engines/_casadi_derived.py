@@ -97,6 +97,7 @@ def derived_arrays(robot, representation: str, t: np.ndarray, X: np.ndarray, inp
     from hydropin.engines._casadi_fallback import input_values
     from hydropin.engines._casadi_rhs import pack_params
     from hydropin.engines.compiled import encode_input
+    from hydropin.trajectory import endpoint_force
 
     t = np.asarray(t, dtype=float)
     X = np.asarray(X, dtype=float)
@@ -115,7 +116,7 @@ def derived_arrays(robot, representation: str, t: np.ndarray, X: np.ndarray, inp
         Je = o["ee_jacobian"].reshape(N, nv, 3).transpose(0, 2, 1)         # column-major (3, nv) -> (N, 3, nv)
         out["ee_position"] = col("ee_position")
         rhs = col("Gt_force")                                               # (N, nv)
-        out["ee_force"] = np.einsum("nij,nj->ni", np.linalg.pinv(Je.transpose(0, 2, 1)), rhs)
+        out["ee_force"] = endpoint_force(Je, rhs)
         out["power_external"] = np.einsum("ni,nij,nj->n", ext, Je, v)
     else:
         out["ee_position"] = np.empty((N, 0))
