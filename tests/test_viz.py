@@ -261,8 +261,10 @@ def test_hydropin_cli_wires_replay(paper_traj, tmp_path):
 
     parser = cli.build_parser()
     sub = next(a for a in parser._actions if isinstance(a, __import__("argparse")._SubParsersAction))
-    if "replay" not in sub.choices:
-        pytest.skip("hydropin.cli does not wire `replay` yet (hydropin.viz.cli.add_arguments / run)")
+    assert "replay" in sub.choices  # wired with hydropin.viz.cli.add_arguments / run
+    from hydropin.viz import cli as viz_cli
+
+    assert sub.choices["replay"].get_default("func") is viz_cli.run
     f = paper_traj.save(tmp_path / "t.npz")
     r = subprocess.run([sys.executable, "-m", "hydropin", "replay", str(f), "--html", str(tmp_path / "o.html")],
                        capture_output=True, text=True, timeout=120)

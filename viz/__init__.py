@@ -52,6 +52,8 @@ def record(robot, traj, path, fps: float = 30.0, speed: float = 1.0, *, forces: 
     ----------
     robot : hydropin.Robot
         The robot the trajectory was simulated with (``traj.robot_name`` must equal ``robot.name``).
+        For a trajectory of a design variant (``robot.replace_cylinder(...)``), the nominal robot
+        is enough: the variant is rebuilt from the cylinder table saved with the trajectory.
     traj : hydropin.Trajectory
         Uses ``t`` (N,) [s], ``q`` (N, nq), ``x`` (N, m) [m], ``p_cap``, ``p_head`` (N, m) [Pa] and,
         with ``forces=True``, ``force`` (N, m) [N].
@@ -81,11 +83,14 @@ def record(robot, traj, path, fps: float = 30.0, speed: float = 1.0, *, forces: 
     Raises
     ------
     VizError
-        Trajectory of another robot, empty trajectory, wrong shapes, missing mesh, bad fps/speed.
+        Trajectory of another robot or structure, empty trajectory, wrong shapes, missing mesh,
+        bad fps/speed or more than :data:`hydropin.viz.scene.MAX_FRAMES` frames, unwritable ``path``.
     """
     _need_meshcat()
     from . import recorder, scene
 
+    recorder.check_output_path(path)  # before the (possibly long) recording
+    robot = scene.robot_for_replay(robot, traj)  # a design variant's trajectory shows the variant
     view = scene.robot_view(robot, visual_model=visual_model, package_dirs=package_dirs)
     frames = scene.sample_frames(view, traj, fps=fps, speed=speed)
     vis = recorder.recording_visualizer()

@@ -1,7 +1,9 @@
 """``hydropin replay``: record a saved trajectory to one HTML file and/or serve it live.
 
 Part of the visualisation step. ``hydropin/cli.py`` wires the subcommand with
-:func:`add_arguments` and :func:`run`; ``python -m hydropin.viz.cli`` runs it on its own.
+:func:`add_arguments` and :func:`run`; ``python -m hydropin.viz.cli ARGS`` is ``hydropin replay ARGS``.
+:func:`run` raises hydropin errors; ``hydropin``'s entry point prints them (``hydropin: error: ...``,
+exit 2) like every other command's.
 
 Examples
 --------
@@ -11,9 +13,40 @@ Examples
 from __future__ import annotations
 
 import argparse
+import math
 import signal
 import sys
 from pathlib import Path
+
+
+def _fps(text: str) -> float:
+    try:
+        val = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected frames per second (a number > 0), got {text!r}") from None
+    if not (val > 0 and math.isfinite(val)):
+        raise argparse.ArgumentTypeError(f"expected frames per second (a finite number > 0), got {text!r}")
+    return val
+
+
+def _speed(text: str) -> float:
+    try:
+        val = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a playback speed (a number > 0, 1 = real time), got {text!r}") from None
+    if not (val > 0 and math.isfinite(val)):
+        raise argparse.ArgumentTypeError(f"expected a playback speed (a finite number > 0, 1 = real time), got {text!r}")
+    return val
+
+
+def _port(text: str) -> int | None:
+    try:
+        val = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a TCP port 1..65535 (0: first free), got {text!r}") from None
+    if not 0 <= val <= 65535:
+        raise argparse.ArgumentTypeError(f"expected a TCP port 1..65535 (0: first free), got {val}")
+    return val or None
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
@@ -23,15 +56,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
                         help="write a self-contained HTML replay (no server needed to view it)")
     parser.add_argument("--serve", action="store_true",
                         help="serve the replay live with meshcat on 127.0.0.1 (Ctrl-C / SIGTERM stops it)")
-    parser.add_argument("--fps", type=float, default=30.0, help="frames per second of the replay (default 30)")
-    parser.add_argument("--speed", type=float, default=1.0,
+    parser.add_argument("--fps", type=_fps, default=30.0, help="frames per second of the replay (default 30)")
+    parser.add_argument("--speed", type=_speed, default=1.0,
                         help="playback speed, 1 = real time, 0.1 = ten times slower (default 1)")
     parser.add_argument("--robot", default=None, metavar="NAME",
                         help="bundled robot name or URDF path (default: the trajectory's robot_name)")
     parser.add_argument("--annotations", type=Path, default=None, metavar="TOML",
                         help="sidecar annotation file for --robot")
     parser.add_argument("--forces", action="store_true", help="draw cylinder force arrows")
-    parser.add_argument("--port", type=int, default=None, help="web port of --serve (default: first free from 7000)")
+    parser.add_argument("--port", type=_port, default=None,
+                        help="web port of --serve, 1..65535 (default or 0: first free from 7000)")
     parser.add_argument("--serve-seconds", type=float, default=None, metavar="S",
                         help="with --serve: stop after S seconds instead of waiting for Ctrl-C")
     return parser
@@ -58,33 +92,36 @@ def _load(args):
 
 
 def run(args: argparse.Namespace) -> int:
-    """Execute ``hydropin replay``; returns the process exit code.
+    """Execute ``hydropin replay``; returns the process exit code (0).
 
-    0: done (for ``--serve`` also after Ctrl-C or SIGTERM, which stop the server cleanly);
-    2: a hydropin error (message on stderr, as ``hydropin``'s other commands) or nothing to do
-    (neither ``--html`` nor ``--serve``).
+    For ``--serve`` the server runs until Ctrl-C or SIGTERM, which stop it cleanly (exit 0).
+
+    Raises
+    ------
+    VizError, HydropinError
+        Nothing to do (neither ``--html`` nor ``--serve``), an unwritable ``--html`` path, a
+        trajectory of another robot, ... (``hydropin``'s entry point prints them as one line, exit 2).
     """
-    from hydropin.errors import HydropinError
+    from .errors import VizError
 
     if args.html is None and not args.serve:
-        print("hydropin replay: nothing to do: pass --html OUT.html and/or --serve", file=sys.stderr)
-        return 2
-    try:
-        robot, traj = _load(args)
-        import hydropin.viz as viz
+        raise VizError("replay: nothing to do: pass --html OUT.html and/or --serve")
+    if args.html is not None:
+        from .recorder import check_output_path
 
-        if args.html is not None:
-            import time
+        check_output_path(args.html)  # before loading and recording
+    robot, traj = _load(args)
+    import hydropin.viz as viz
 
-            t0 = time.perf_counter()
-            path = viz.record(robot, traj, args.html, fps=args.fps, speed=args.speed, forces=args.forces)
-            dt = time.perf_counter() - t0
-            print(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB, {dt:.2f} s)", flush=True)
-        if args.serve:
-            return _serve(robot, traj, args)
-    except HydropinError as exc:
-        print(f"hydropin replay: error: {exc}", file=sys.stderr)
-        return 2
+    if args.html is not None:
+        import time
+
+        t0 = time.perf_counter()
+        path = viz.record(robot, traj, args.html, fps=args.fps, speed=args.speed, forces=args.forces)
+        dt = time.perf_counter() - t0
+        print(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB, {dt:.2f} s)", flush=True)
+    if args.serve:
+        return _serve(robot, traj, args)
     return 0
 
 
@@ -109,9 +146,10 @@ def _serve(robot, traj, args) -> int:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="hydropin replay", description=__doc__.split("\n")[0])
-    add_arguments(parser)
-    return run(parser.parse_args(argv))
+    """``python -m hydropin.viz.cli ARGS``: the same as ``hydropin replay ARGS`` (one error handler)."""
+    from hydropin.cli import main as hydropin_main
+
+    return hydropin_main(["replay", *(sys.argv[1:] if argv is None else argv)])
 
 
 if __name__ == "__main__":

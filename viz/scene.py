@@ -210,6 +210,9 @@ def _fingerprint(robot):
 # --------------------------------------------------------------------------------------------
 # Frames of the replay: trajectory resampled at the playback frame rate
 # --------------------------------------------------------------------------------------------
+MAX_FRAMES = 100_000  # frames of one replay (~30 min at 60 fps); beyond, HTML files and memory explode
+
+
 @dataclass
 class Frames:
     """Trajectory sampled at the replay's frames.
@@ -233,6 +236,50 @@ def _arr(traj, name):
     return None if a is None else np.asarray(a, dtype=float)
 
 
+def _check_identity(name: str, fingerprint: str | None, traj) -> None:
+    """Same robot name and (when both are known) the same structure fingerprint, else :class:`VizError`."""
+    saved = getattr(traj, "robot_name", None)
+    if saved is not None and str(saved) != name:
+        raise VizError(
+            f"trajectory was saved for robot '{saved}' but the robot to draw is '{name}'; "
+            f"fix: load the matching robot (hp.load_robot('{saved}'), CLI `--robot {saved}`)"
+        )
+    fp = getattr(traj, "robot_fingerprint", "") or ""
+    if fp and fingerprint and fp != fingerprint:
+        raise VizError(
+            f"trajectory of robot '{name}' was simulated with a different model (fingerprint {fp}, "
+            f"this robot: {fingerprint}: other joints or cylinders); fix: load the URDF/annotations "
+            "it was simulated with"
+        )
+
+
+def robot_for_replay(robot, traj):
+    """The design ``traj`` was simulated with, given the robot loaded by name.
+
+    A trajectory of a design variant (``robot.replace_cylinder(...)``, an optimised design) stores
+    its cylinder table; :func:`hydropin.trajectory.robot_for_trajectory` rebuilds that variant so the
+    replay draws the variant's attachments, not the nominal ones. Returns ``robot`` itself when the
+    designs match, for a :class:`RobotView`, or for trajectories without design data.
+
+    Raises
+    ------
+    VizError
+        The trajectory belongs to another robot (name) or another structure (joints, cylinders).
+    """
+    if isinstance(robot, RobotView) or not isinstance(getattr(robot, "model", None), pin.Model):
+        return robot  # robot_view() reports non-robots
+    if not getattr(traj, "design_fingerprint", ""):
+        return robot  # older files / duck-typed trajectories: drawn with the given design
+    _check_identity(str(getattr(robot, "name", robot.model.name)), _fingerprint(robot), traj)
+    from hydropin.errors import TrajectoryFileError
+    from hydropin.trajectory import robot_for_trajectory
+
+    try:
+        return robot_for_trajectory(robot, traj)
+    except TrajectoryFileError as exc:
+        raise VizError(f"cannot replay this trajectory on robot '{robot.name}': {exc}") from exc
+
+
 def check_trajectory(view: RobotView, traj) -> None:
     """Validate that ``traj`` can be replayed on ``view`` (non-empty, same robot, right shapes)."""
     t = _arr(traj, "t")
@@ -242,19 +289,7 @@ def check_trajectory(view: RobotView, traj) -> None:
             f"`traj` must be a hydropin.Trajectory with `t` and `q`, got {type(traj).__name__}; "
             "fix: pass hp.simulate(...) output or hp.Trajectory.load(path)"
         )
-    name = getattr(traj, "robot_name", None)
-    if name is not None and str(name) != view.name:
-        raise VizError(
-            f"trajectory was saved for robot '{name}' but the robot to draw is '{view.name}'; "
-            f"fix: load the matching robot (hp.load_robot('{name}'), CLI `--robot {name}`)"
-        )
-    fp = getattr(traj, "robot_fingerprint", "") or ""
-    if fp and view.fingerprint and fp != view.fingerprint:
-        raise VizError(
-            f"trajectory of robot '{view.name}' was simulated with a different model (fingerprint {fp}, "
-            f"this robot: {view.fingerprint}: other joints or cylinders); fix: load the URDF/annotations "
-            "it was simulated with"
-        )
+    _check_identity(view.name, view.fingerprint, traj)
     if t.ndim != 1 or t.size == 0:
         raise VizError(
             f"trajectory of robot '{view.name}' is empty (`t` has shape {t.shape}); "
@@ -293,7 +328,14 @@ def sample_frames(view: RobotView, traj, *, fps: float = 30.0, speed: float = 1.
     t = _arr(traj, "t")
     q = _arr(traj, "q")
     t0, t1 = float(t[0]), float(t[-1])
-    n = int(math.floor((t1 - t0) / speed * fps + 1e-9)) + 1
+    n_float = (t1 - t0) / speed * fps
+    if not n_float <= MAX_FRAMES:  # also catches inf / NaN; a huge fps would exhaust memory
+        raise VizError(
+            f"the replay would have {n_float:.3g} frames ({t1 - t0:.3g} s simulated at speed {speed:g} and "
+            f"{fps:g} fps), more than the limit of {MAX_FRAMES}; fix: lower `fps` (CLI --fps) or raise "
+            "`speed` (--speed)"
+        )
+    n = int(math.floor(n_float + 1e-9)) + 1
     ts = t0 + np.arange(n) * (speed / fps)
     key = np.arange(n, dtype=float)
     if t1 - ts[-1] > 1e-9 * max(1.0, abs(t1)):

@@ -97,7 +97,7 @@ class LiveViewer:
     Parameters
     ----------
     port : int, optional
-        Web port; default: the first free one from 7000 (meshcat's rule).
+        Web port in 1..65535; None or 0: the first free one from 7000 (meshcat's rule).
     quiet : bool
         Do not print meshcat's connection messages.
 
@@ -110,6 +110,10 @@ class LiveViewer:
     """
 
     def __init__(self, port: int | None = None, quiet: bool = False):
+        if port == 0:
+            port = None  # 0 = pick a free port (meshcat would otherwise report port 0 in the URL)
+        if port is not None and (isinstance(port, bool) or not isinstance(port, int) or not 1 <= port <= 65535):
+            raise ViewerServerError(f"web port must be an integer in 1..65535 (or 0/None for the first free one), got {port!r}")
         self._port_request = port
         self._quiet = quiet
         self._thread = None
@@ -199,6 +203,7 @@ class LiveViewer:
         """Show a trajectory replay (meshcat animation with time slider) in the live viewer."""
         from . import scene
 
+        robot = scene.robot_for_replay(robot, traj)  # a design variant's trajectory shows the variant
         view = scene.robot_view(robot, visual_model=visual_model, package_dirs=package_dirs)
         frames = scene.sample_frames(view, traj, fps=fps, speed=speed)
         self.visualizer[scene.ROOT].delete()

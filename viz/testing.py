@@ -57,10 +57,8 @@ def synthetic_trajectory(robot, *, duration: float = 2.0, n: int = 401, amplitud
         Number of samples.
     amplitude : float [rad or m]
     """
-    import pinocchio as pin
-
     from hydropin.kinematics import cylinder_kinematics
-    from hydropin.trajectory import Trajectory, robot_fingerprint
+    from hydropin.trajectory import Trajectory, robot_metadata
 
     model = robot.model
     t = np.linspace(0.0, duration, n)
@@ -82,10 +80,8 @@ def synthetic_trajectory(robot, *, duration: float = 2.0, n: int = 401, amplitud
         casimir_head=p_head.copy(), x=x, xdot=np.gradient(x, t, axis=0), u=z(m), flow_cap=z(m),
         flow_head=z(m), force=force, tau=z(model.nv), ee_position=z(0), ee_force=z(0), external_force=z(3),
         energy=z(), power_damping=z(), power_friction=z(), power_external=z(), power_hydraulic=z(),
-        states=np.hstack([q, np.gradient(q, t, axis=0), p_cap, p_head]), robot_name=robot.name,
-        representation="pressure", cylinder_names=list(robot.cylinder_names),
-        joint_names=[str(nm) for nm in model.names[1:]], robot_fingerprint=robot_fingerprint(robot),
-        stats={"method": "synthetic"},
+        states=np.hstack([q, np.gradient(q, t, axis=0), p_cap, p_head]), representation="pressure",
+        stats={"method": "synthetic"}, **robot_metadata(robot),  # name, fingerprints, cylinder table
     )
 
 
