@@ -7,25 +7,9 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 from typing import Sequence
 
 from hydropin.errors import HydropinError
-
-
-def check_writable(path: str | Path) -> Path:
-    """Fail before a long computation if ``path`` cannot be written (its folder is created)."""
-    from hydropin.errors import OutputError
-
-    path = Path(path)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        probe = path.parent / f".{path.name}.hydropin-probe"
-        probe.touch()
-        probe.unlink()
-    except OSError as exc:
-        raise OutputError(f"cannot write {path}: {exc.strerror or exc}; choose a writable location.") from None
-    return path
 
 
 def _non_negative_int(text: str) -> int:
@@ -63,9 +47,11 @@ def _cmd_simulate(args) -> int:
 
     from hydropin.errors import StateError
 
-    for target in (args.out, args.plot):
+    from hydropin.paths import check_output_file
+
+    for option, target in (("--out", args.out), ("--plot", args.plot)):
         if target:
-            check_writable(target)
+            check_output_file(target, option)
     robot = hp.load_robot(args.robot, annotations=args.annotations)
     inp = parse_spec(args.input) if args.input else None
     try:
@@ -93,7 +79,9 @@ def _cmd_simulate(args) -> int:
 def _cmd_paper(args) -> int:
     from hydropin.paper import run_paper
 
-    check_writable(Path(args.out) / "report.md")
+    from hydropin.paths import check_output_dir
+
+    check_output_dir(args.out, "--out")
     report = run_paper(args.out, quick=args.quick, engine=args.engine, method=args.method, rtol=args.rtol,
                        plots=not args.no_plots, quiet=args.quiet)
     print(f"report written to {report}")

@@ -110,7 +110,7 @@ def test_record_checks_the_path_before_recording(paper, monkeypatch):
         raise AssertionError("scene recorded before the output path was checked")
 
     monkeypatch.setattr(scene, "sample_frames", boom)
-    with pytest.raises(VizError, match="cannot write the replay HTML"):
+    with pytest.raises(VizError, match=r"--html \(replay HTML\) file .*cannot write into folder"):
         hp.viz.record(paper, synthetic_trajectory(paper, n=5), f"{UNWRITABLE}/x.html")
 
 

@@ -152,33 +152,14 @@ def legend_html(info) -> str:
 def check_output_path(path) -> Path:
     """Fail early (before a long recording) if the HTML file ``path`` cannot be written.
 
-    Creates the missing folders and a throw-away file next to ``path`` (``os.access`` is wrong for
-    root and on special file systems such as /proc); an existing file is left unchanged.
-
     Raises
     ------
     VizError
         ``path`` is a folder, its folder cannot be created or written, or the file is read-only.
     """
-    import os
-    import tempfile
+    from hydropin.paths import check_output_file
 
-    path = Path(path)
-    if path.is_dir():
-        raise VizError(f"cannot write the replay HTML to '{path}': it is a folder; fix: pass a file name such as out.html")
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, probe = tempfile.mkstemp(prefix=".hydropin-probe-", dir=path.parent)
-        os.close(fd)
-        os.unlink(probe)
-        if path.exists():
-            with open(path, "ab"):  # append mode: the existing file is not changed
-                pass
-    except OSError as exc:
-        raise VizError(
-            f"cannot write the replay HTML to '{path}' ({exc.strerror or exc}); fix: pass a writable path to --html"
-        ) from None
-    return path
+    return check_output_file(path, "--html (replay HTML)", error=VizError)
 
 
 def write_html(window: RecordingWindow, path, info, *, title: str | None = None) -> Path:

@@ -14,9 +14,13 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from functools import partial
 
-from hydropin.design._paths import check_output_dir, check_output_file
+from hydropin import paths
 from hydropin.errors import DesignError
+
+check_output_dir = partial(paths.check_output_dir, error=DesignError)
+check_output_file = partial(paths.check_output_file, error=DesignError)
 
 
 # --------------------------------------------------------------------------- shared

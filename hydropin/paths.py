@@ -1,7 +1,7 @@
-"""Output-path checks of the design tools, done before any computation starts.
+"""Output-path checks, done before any computation starts (CLI, design tools, viewer).
 
-A sweep or optimisation can run for hours; a typo in ``--out`` / ``--db`` / ``--export`` must
-fail in the first second with a message naming the path, not with a traceback at the end.
+A sweep, an optimisation or a recording can run for long; a typo in ``--out`` / ``--db`` /
+``--html`` must fail in the first second with a message naming the path, not at the end.
 """
 
 from __future__ import annotations
@@ -10,10 +10,10 @@ import os
 import tempfile
 from pathlib import Path
 
-from hydropin.errors import DesignError
+from hydropin.errors import HydropinError, OutputError
 
 
-def _probe_dir(folder: Path, what: str, option: str) -> None:
+def _probe_dir(folder: Path, what: str, option: str, error: type[HydropinError]) -> None:
     """Create ``folder`` (with parents) and prove a file can be created in it."""
     try:
         folder.mkdir(parents=True, exist_ok=True)
@@ -22,22 +22,24 @@ def _probe_dir(folder: Path, what: str, option: str) -> None:
         os.close(fd)
         os.unlink(probe)
     except OSError as exc:
-        raise DesignError(
+        raise error(
             f"{option} {what}: cannot write into folder '{folder}' ({exc.strerror or exc}); "
             f"fix: pass a writable path to {option}."
         ) from None
 
 
-def check_output_dir(path: str | os.PathLike, option: str = "--out") -> Path:
-    """The output folder ``path``, created and proven writable; raises :class:`DesignError` otherwise."""
+def check_output_dir(path: str | os.PathLike, option: str = "--out", *,
+                     error: type[HydropinError] = OutputError) -> Path:
+    """The output folder ``path``, created and proven writable; raises ``error`` otherwise."""
     path = Path(path)
     if path.exists() and not path.is_dir():
-        raise DesignError(f"{option} '{path}' exists and is not a folder; fix: pass a folder path to {option}.")
-    _probe_dir(path, "output folder", option)
+        raise error(f"{option} '{path}' exists and is not a folder; fix: pass a folder path to {option}.")
+    _probe_dir(path, "output folder", option, error)
     return path
 
 
-def check_output_file(path: str | os.PathLike, option: str, *, suffixes: tuple[str, ...] | None = None) -> Path:
+def check_output_file(path: str | os.PathLike, option: str, *, suffixes: tuple[str, ...] | None = None,
+                      error: type[HydropinError] = OutputError) -> Path:
     """Check that the file ``path`` can be written (its folder is created); returns it as a Path.
 
     Parameters
@@ -48,27 +50,30 @@ def check_output_file(path: str | os.PathLike, option: str, *, suffixes: tuple[s
     suffixes : tuple of str, optional
         Accepted file name endings (e.g. ``(".csv", ".parquet")``).
 
+    error : HydropinError subclass
+        Raised on failure (default :class:`OutputError`).
+
     Raises
     ------
-    DesignError
+    error
         Wrong suffix, a folder at ``path``, an existing read-only file, or a folder that cannot
         be written.
     """
     path = Path(path)
     if suffixes is not None and path.suffix not in suffixes:
-        raise DesignError(
+        raise error(
             f"{option} '{path}': unknown format {path.suffix or '(no suffix)'!r}; "
             f"fix: use a file name ending in {' or '.join(suffixes)}."
         )
     if path.is_dir():
-        raise DesignError(f"{option} '{path}' is a folder; fix: pass a file path to {option}.")
-    _probe_dir(path.parent if str(path.parent) else Path("."), f"file '{path}'", option)
+        raise error(f"{option} '{path}' is a folder; fix: pass a file path to {option}.")
+    _probe_dir(path.parent if str(path.parent) else Path("."), f"file '{path}'", option, error)
     if path.exists():
         try:
             with open(path, "ab"):  # append mode: nothing is truncated or changed
                 pass
         except OSError as exc:
-            raise DesignError(
+            raise error(
                 f"{option} '{path}' exists but cannot be written ({exc.strerror or exc}); "
                 f"fix: make it writable or choose another {option} path."
             ) from None
