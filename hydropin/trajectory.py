@@ -93,7 +93,7 @@ class Trajectory:
     joint_names: list[str] = field(default_factory=list)
     robot_fingerprint: str = ""
     design_fingerprint: str = ""
-    cylinders: list[dict] = field(default_factory=list)
+    design: dict[str, Any] = field(default_factory=dict)
     stats: dict[str, Any] = field(default_factory=dict)
 
     def __len__(self) -> int:
@@ -123,7 +123,7 @@ class Trajectory:
         meta = {"format": FORMAT, "robot_name": self.robot_name, "representation": self.representation,
                 "cylinder_names": self.cylinder_names, "joint_names": self.joint_names,
                 "robot_fingerprint": self.robot_fingerprint, "design_fingerprint": self.design_fingerprint,
-                "cylinders": _jsonable(self.cylinders), "stats": _jsonable(self.stats)}
+                "design": _jsonable(self.design), "stats": _jsonable(self.stats)}
         arrays = {name: np.asarray(getattr(self, name)) for name in ARRAYS}
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
@@ -187,7 +187,7 @@ class Trajectory:
         return cls(**{k: contents[k] for k in ARRAYS}, robot_name=meta.get("robot_name", ""),
                    representation=meta.get("representation", ""), cylinder_names=list(meta.get("cylinder_names", [])),
                    joint_names=list(meta.get("joint_names", [])), robot_fingerprint=meta.get("robot_fingerprint", ""),
-                   design_fingerprint=meta.get("design_fingerprint", ""), cylinders=list(meta.get("cylinders", [])),
+                   design_fingerprint=meta.get("design_fingerprint", ""), design=dict(meta.get("design", {})),
                    stats=dict(meta.get("stats", {})))
 
     # ------------------------------------------------------------------ plots
@@ -233,46 +233,59 @@ def cylinder_table(robot) -> list[dict]:
              "mid_length_given": c.mid_length_given} for c in robot.cylinders]
 
 
+def design_table(robot) -> dict[str, Any]:
+    """What a design variant may change: cylinder table, fluid, joint damping, nominal posture (JSON-ready)."""
+    return {"cylinders": cylinder_table(robot), "fluid": _jsonable(vars(robot.fluid)),
+            "joint_damping": robot.joint_damping.tolist(), "q_nominal": robot.q_nominal.tolist()}
+
+
 def design_fingerprint(robot) -> str:
-    """A short hash of the design: cylinder table, fluid, joint damping and nominal posture."""
+    """A short hash of :func:`design_table`."""
     import hashlib
 
-    doc = {"cylinders": cylinder_table(robot), "fluid": _jsonable(vars(robot.fluid)),
-           "damping": robot.joint_damping.tolist(), "q_nominal": robot.q_nominal.tolist()}
-    return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:16]
+    return hashlib.sha256(json.dumps(design_table(robot), sort_keys=True).encode()).hexdigest()[:16]
 
 
 def robot_metadata(robot) -> dict[str, Any]:
     """The Trajectory fields that describe its robot (shared by every engine)."""
     return {"robot_name": robot.name, "cylinder_names": robot.cylinder_names,
             "joint_names": list(robot.model.names)[1:], "robot_fingerprint": robot_fingerprint(robot),
-            "design_fingerprint": design_fingerprint(robot), "cylinders": cylinder_table(robot)}
+            "design_fingerprint": design_fingerprint(robot), "design": design_table(robot)}
 
 
 def robot_for_trajectory(robot, traj: "Trajectory"):
     """The robot a trajectory was simulated with, given the robot loaded by its name.
 
-    Returns ``robot`` when the design matches, the design variant rebuilt from the cylinder table
-    saved with the trajectory when only attachments/areas/… differ.
+    Returns ``robot`` when the design matches, else the design variant rebuilt from the design
+    table saved with the trajectory (cylinders, fluid, joint damping, nominal posture).
 
     Raises
     ------
     TrajectoryFileError
         The trajectory belongs to another robot structure (name, joints or cylinders).
     """
+    import dataclasses
+
     if traj.robot_fingerprint and traj.robot_fingerprint != robot_fingerprint(robot):
         raise TrajectoryFileError(
             f"the trajectory was simulated with robot '{traj.robot_name}' (cylinders {traj.cylinder_names}), "
             f"not with '{robot.name}' (cylinders {robot.cylinder_names}); load the robot it was made with."
         )
-    if not traj.design_fingerprint or traj.design_fingerprint == design_fingerprint(robot) or not traj.cylinders:
+    design = traj.design
+    if not traj.design_fingerprint or traj.design_fingerprint == design_fingerprint(robot) or not design:
         return robot
     variant = robot
-    for row in traj.cylinders:
+    if "q_nominal" in design:
+        variant = variant.with_nominal(design["q_nominal"])
+    for row in design.get("cylinders", []):
         changes = {k: row[k] for k in _CYLINDER_FIELDS if k in row}
         if not row.get("mid_length_given", False):
             changes["mid_length"] = None
         variant = variant.replace_cylinder(row["name"], **changes)
+    if "fluid" in design:
+        variant = variant.with_fluid(**design["fluid"])
+    if "joint_damping" in design:
+        variant = dataclasses.replace(variant, joint_damping=np.asarray(design["joint_damping"], dtype=float))
     return variant
 
 

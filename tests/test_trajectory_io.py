@@ -142,7 +142,7 @@ def test_design_variant_is_recorded_and_rebuilt(tmp_path):
     from hydropin.trajectory import design_fingerprint, robot_for_trajectory
 
     base = hp.load_robot("paper_2dof")
-    variant = base.replace_cylinder("cyl1", base_point=(0.0, 0.0, 0.12), cap_area=8e-4)
+    variant = base.replace_cylinder("cyl1", base_point=(0.0, 0.0, 0.12), cap_area=8e-4).with_fluid(supply_pressure=9e6)
     tr = hp.simulate(variant, variant.rest_state(), 0.002, None, method="RK4", dt=1e-4)
     tr.save(tmp_path / "v.npz")
     back = hp.Trajectory.load(tmp_path / "v.npz")
@@ -150,6 +150,7 @@ def test_design_variant_is_recorded_and_rebuilt(tmp_path):
     rebuilt = robot_for_trajectory(base, back)
     assert design_fingerprint(rebuilt) == design_fingerprint(variant)
     assert rebuilt.cylinders[0].base_point == (0.0, 0.0, 0.12)
+    assert rebuilt.fluid.supply_pressure == 9e6
     assert rebuilt.cylinders[0].mid_length == pytest.approx(variant.cylinders[0].mid_length, abs=1e-15)
     assert robot_for_trajectory(variant, back) is variant
 

@@ -152,7 +152,7 @@ def test_variant_trajectory_replays_with_the_variants_attachments(paper, variant
     name = paper.cylinders[0].name
     on_nominal = hp.viz.record(paper, traj, tmp_path / "nominal_robot.html")  # robot loaded by name
     on_variant = hp.viz.record(variant, traj, tmp_path / "variant_robot.html")
-    legacy = dataclasses.replace(traj, design_fingerprint="", cylinders=[])  # no design data: nominal drawing
+    legacy = dataclasses.replace(traj, design_fingerprint="", design={})  # no design data: nominal drawing
     drawn_nominal = hp.viz.record(paper, legacy, tmp_path / "legacy.html")
     a, b, c = (_cylinder_track(p, name) for p in (on_nominal, on_variant, drawn_nominal))
     assert a and a == b  # the variant was rebuilt from the saved cylinder table
