@@ -22,6 +22,16 @@ def _rk4_step(f, t, y, h, k1):
     return y + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
 
+def _grid(f: Callable, t0: float, y0: np.ndarray, h: float, n: int):
+    """Time grid, state and derivative buffers with the initial point filled in."""
+    t = t0 + h * np.arange(n + 1)
+    y = np.empty((n + 1, y0.size))
+    dy = np.empty_like(y)
+    y[0] = y0
+    dy[0] = f(t[0], y0)
+    return t, y, dy
+
+
 def rk4(f: Callable, t0: float, y0: np.ndarray, h: float, n: int, progress=None):
     """Classical Runge–Kutta, ``n`` steps of size ``h``; 4 RHS evaluations per step.
 
@@ -29,11 +39,7 @@ def rk4(f: Callable, t0: float, y0: np.ndarray, h: float, n: int, progress=None)
     -------
     t : (n+1,) array, y : (n+1, ny) array, dy : (n+1, ny) array
     """
-    t = t0 + h * np.arange(n + 1)
-    y = np.empty((n + 1, y0.size))
-    dy = np.empty_like(y)
-    y[0] = y0
-    dy[0] = f(t[0], y0)
+    t, y, dy = _grid(f, t0, y0, h, n)
     for i in range(n):
         y[i + 1] = _rk4_step(f, t[i], y[i], h, dy[i])
         dy[i + 1] = f(t[i + 1], y[i + 1])
@@ -47,11 +53,7 @@ def abm4(f: Callable, t0: float, y0: np.ndarray, h: float, n: int, progress=None
 
     Two RHS evaluations per step after the start (the paper's method).
     """
-    t = t0 + h * np.arange(n + 1)
-    y = np.empty((n + 1, y0.size))
-    dy = np.empty_like(y)
-    y[0] = y0
-    dy[0] = f(t[0], y0)
+    t, y, dy = _grid(f, t0, y0, h, n)
     for i in range(n):
         if i < 3:
             y[i + 1] = _rk4_step(f, t[i], y[i], h, dy[i])

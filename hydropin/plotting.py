@@ -5,7 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 
 
-def _pyplot():
+def pyplot():
+    """matplotlib.pyplot on the Agg backend, or a HydropinError with the install hint."""
     try:
         import matplotlib
 
@@ -27,7 +28,7 @@ def plot_trajectory(traj, path=None, *, title: str | None = None):
     path : str or Path, optional
         Where to write the figure (PNG, PDF, SVG …); the figure is returned either way.
     """
-    plt = _pyplot()
+    plt = pyplot()
     fig, axes = plt.subplots(3, 1, figsize=(7, 7.5), sharex=True)
     for j in range(traj.q.shape[1]):
         name = traj.joint_names[j] if j < len(traj.joint_names) else f"q{j + 1}"

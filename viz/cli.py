@@ -19,24 +19,22 @@ import sys
 from pathlib import Path
 
 
-def _fps(text: str) -> float:
-    try:
-        val = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected frames per second (a number > 0), got {text!r}") from None
-    if not (val > 0 and math.isfinite(val)):
-        raise argparse.ArgumentTypeError(f"expected frames per second (a finite number > 0), got {text!r}")
-    return val
+def _positive_number(what: str):
+    """An argparse type: a finite number > 0, the message naming ``what``."""
+    def parse(text: str) -> float:
+        try:
+            val = float(text)
+        except ValueError:
+            val = float("nan")
+        if not (val > 0 and math.isfinite(val)):
+            raise argparse.ArgumentTypeError(f"expected {what} (a finite number > 0), got {text!r}")
+        return val
+
+    return parse
 
 
-def _speed(text: str) -> float:
-    try:
-        val = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a playback speed (a number > 0, 1 = real time), got {text!r}") from None
-    if not (val > 0 and math.isfinite(val)):
-        raise argparse.ArgumentTypeError(f"expected a playback speed (a finite number > 0, 1 = real time), got {text!r}")
-    return val
+_fps = _positive_number("frames per second")
+_speed = _positive_number("a playback speed, 1 = real time")
 
 
 def _port(text: str) -> int | None:

@@ -14,17 +14,7 @@ from typing import Sequence
 import numpy as np
 
 from hydropin.errors import DesignError
-
-
-def _pyplot():
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg", force=False)
-        import matplotlib.pyplot as plt
-    except ImportError:
-        raise DesignError("plots need matplotlib: pip install 'hydropin[plot]'.") from None
-    return plt
+from hydropin.plotting import pyplot
 
 
 def _save(fig, path):
@@ -45,7 +35,7 @@ def plot_convergence(result, path=None, *, title: str | None = None, units: str 
     path : str or Path, optional
         Output file; the figure is returned either way.
     """
-    plt = _pyplot()
+    plt = pyplot()
     pos = np.asarray(result.positions)
     dim = pos.shape[2]
     ncol = 2 if dim > 1 else 1
@@ -100,7 +90,7 @@ def draw_arm(robots: Sequence, path=None, *, labels: Sequence[str] | None = None
 
     from hydropin.kinematics import cylinder_kinematics
 
-    plt = _pyplot()
+    plt = pyplot()
     robots = [robots] if not isinstance(robots, (list, tuple)) else list(robots)
     if ax is None:
         fig, axes = plt.subplots(1, len(robots), figsize=(4.6 * len(robots), 4.0), squeeze=False)
@@ -161,7 +151,7 @@ def plot_objective_map(db_or_frame, x: str, y: str, path=None, *, z: str = "scor
     Grids are drawn as a pcolormesh of the best value per (x, y) cell over the other variables;
     scattered samples (random, LHS) as coloured points. Infeasible designs are marked with ×.
     """
-    plt = _pyplot()
+    plt = pyplot()
     if isinstance(db_or_frame, (str, Path)):
         from hydropin.design.sweep import load_dataframe
 
