@@ -112,13 +112,13 @@ def _still(scene, robot, view, q, rest_pressures):
 
 def draw(robot, q=None, path=None, *, viewer=None, title: str | None = None, rest_pressures: bool = True,
          visual_model=None, package_dirs=None):
-    """Still drawing of a robot (or a design: pass ``robot.with_design(...)``) at configuration ``q``.
+    """Still drawing of a robot (or a design: pass ``robot.replace_cylinder(...)``) at configuration ``q``.
 
     Parameters
     ----------
     robot : hydropin.Robot, or mapping name -> Robot
         A mapping draws several robots or designs side by side, left to right in its order
-        (e.g. ``{"nominal": robot, "optimised": robot.with_design(...)}``).
+        (e.g. ``{"nominal": robot, "optimised": robot.replace_cylinder("cyl1", base_point=...)}``).
     q : (nq,) array [rad or m], or mapping name -> array, optional
         Configuration; default ``robot.q_nominal`` (mid-stroke posture).
     path : str or Path, optional

@@ -95,7 +95,22 @@ def run_paper_design(out_dir, *, iterations: int = 50, engine: str = "auto", pro
     figures.append(out / "design_arms.png")
     _close(fig)
     md = _markdown(results, walls, nominal, engine, particles, iterations, seed, representations, cases, figures, link_prefix)
+    md += _still_drawing(dict(zip(["nominal"] + [f"Case {c}" for c in cases], arms)), out / "design_arms.html", link_prefix)
     return {"markdown": md, "figures": figures, "results": results, "engine": engine, "wall_times": walls}
+
+
+def _still_drawing(arms: dict, path: Path, prefix: str) -> str:
+    """The arms side by side in the meshcat viewer (the paper's Figs. 5-6), if meshcat is installed."""
+    from hydropin.errors import HydropinError
+
+    try:
+        import hydropin.viz as viz
+
+        viz.draw(arms, path=path)
+    except (HydropinError, ImportError) as exc:
+        return f"\n3-D drawing skipped: {exc}\n"
+    return (f"\n3-D drawing of the nominal and optimised arms with their cylinders (self-contained meshcat HTML, "
+            f"chambers coloured by the rest pressures): [{path.name}]({prefix}{path.name})\n")
 
 
 def _markdown(results, walls, nominal, engine, particles, iterations, seed, reps, cases, figures, prefix) -> str:
