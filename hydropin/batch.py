@@ -79,7 +79,13 @@ class BatchResult:
     robots : list of Robot
         The design variants, in order.
     rhs_count, steps, rejected_steps, status : (B,) int arrays
-        Per-design integrator statistics; status 0 = ok (see the compiled engine's codes).
+        Per-design integrator statistics; status 0 = ok, -1 max_steps reached, -2 step size
+        underflow, -3 non-finite state, -6 a piston left its stroke.
+    t_stop : (B,) float array [s]
+        Time each design reached (``duration`` unless it failed).
+    failures : list of (str or None)
+        Per design: None if it finished, else the message a single run would raise (what
+        failed, when, which cylinder, and the fix); states after ``t_stop`` are NaN.
     stats : dict
         Batch-level: wall_time [s] (kernel calls only), setup_time [s], method, engine, chunks.
     """
@@ -92,6 +98,8 @@ class BatchResult:
     steps: np.ndarray
     rejected_steps: np.ndarray
     status: np.ndarray
+    t_stop: np.ndarray | None = None
+    failures: list = field(default_factory=list)
     stats: dict = field(default_factory=dict)
     _options: dict = field(default_factory=dict, repr=False)
 
@@ -218,7 +226,7 @@ def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, 
         ``states`` of shape ``(B, N, nx)``.
     """
     from hydropin.engines._casadi_rhs import pack_params, topology_key
-    from hydropin.engines.compiled import _check_status, encode_input, prepare
+    from hydropin.engines.compiled import _check_status, check_params, encode_input, failure_message, prepare
     from hydropin.inputs import as_input
     from hydropin.simulate import _check_options
 
@@ -232,7 +240,16 @@ def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, 
     # The generic checks of hp.simulate; the method itself is checked by the compiled engine (prepare).
     _check_options(robot, duration, "RK45", rtol, atol, te, dt, representation, "compiled", max_step,
                    casimir_reference)
-    robots = [apply_design(robot, d) for d in designs]
+    from hydropin.errors import HydropinError
+
+    robots = []
+    for b, design in enumerate(designs):
+        try:
+            robots.append(apply_design(robot, design))
+        except DesignError as exc:
+            raise DesignError(f"design {b}: {exc}") from exc
+        except (HydropinError, ValueError, TypeError) as exc:  # unknown cylinder/field, NaN, non-positive value
+            raise DesignError(f"design {b} ({design!r}) is invalid: {exc}") from exc
     ext = external_force is not None
     key0 = topology_key(robot, representation, with_external_force=ext)
     for b, r in enumerate(robots):
@@ -253,6 +270,8 @@ def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, 
         atol_v = np.stack([default_atol(r, representation, rtol) for r in robots])
     X0 = _initial_states(robots, x0, representation, initial_representation, casimir_reference)
     P = np.stack([pack_params(r, casimir_reference=casimir_reference, external_force=d) for r in robots])
+    for b, r in enumerate(robots):
+        check_params(r, P[b], f" (design {b})")
     code = encode_input(inp, robot.m)
     setup = time.perf_counter() - setup
     B = len(robots)
@@ -279,11 +298,14 @@ def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, 
     wall = time.perf_counter() - start
     if on_failure == "raise":
         _check_status(robot, method, st, labels=list(range(B)))
+    failures = [None if st[b, 3] == 0 else failure_message(robots[b], method, st[b], f" (design {b})")
+                for b in range(B)]
     stats = {"engine": "compiled", "method": method, "representation": representation, "wall_time": wall,
              "setup_time": setup, "chunks": n_chunks, "designs": B, "kernel": kernel.source,
              "kernel_time": kernel.build_time, "rtol": rtol, "duration": duration}
     return BatchResult(t=te, states=X, representation=representation, robots=robots,
                        rhs_count=st[:, 0].astype(int), steps=st[:, 1].astype(int),
-                       rejected_steps=st[:, 2].astype(int), status=st[:, 3].astype(int), stats=stats,
+                       rejected_steps=st[:, 2].astype(int), status=st[:, 3].astype(int),
+                       t_stop=st[:, 7].copy(), failures=failures, stats=stats,
                        _options={"inputs": inp, "external_force": external_force,
                                  "casimir_reference": casimir_reference})

@@ -76,7 +76,7 @@ def _expand(f):
 
 def derived_arrays(robot, representation: str, t: np.ndarray, X: np.ndarray, inputs, *,
                    external_force=None, casimir_reference: str = "mid",
-                   compiler: str | None = None) -> dict[str, np.ndarray]:
+                   compiler: str | None = None, params: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """All derived arrays of a trajectory (the Trajectory fields except ``t``, ``q``, ``v``, ``states``).
 
     Parameters
@@ -89,6 +89,8 @@ def derived_arrays(robot, representation: str, t: np.ndarray, X: np.ndarray, inp
     inputs : hydropin.inputs.Input or None
     external_force : (3,) array [N], optional
     casimir_reference : {"mid", "area"}
+    params : (np,) array, optional
+        The packed parameters of ``robot`` (the simulation's own; saves packing them again).
 
     Returns
     -------
@@ -103,7 +105,7 @@ def derived_arrays(robot, representation: str, t: np.ndarray, X: np.ndarray, inp
     X = np.asarray(X, dtype=float)
     N, m, nv = t.size, robot.m, robot.nv
     d = None if external_force is None else np.asarray(external_force, dtype=float).reshape(3)
-    P = pack_params(robot, casimir_reference=casimir_reference, external_force=d)
+    P = pack_params(robot, casimir_reference=casimir_reference, external_force=d) if params is None else params
     U = input_values(encode_input(inputs, m), m, t)
     o = _evaluate(robot, representation, d is not None, X, np.ascontiguousarray(U), P, compiler)
     col = o.__getitem__
@@ -117,7 +119,8 @@ def derived_arrays(robot, representation: str, t: np.ndarray, X: np.ndarray, inp
         out["ee_position"] = col("ee_position")
         rhs = col("Gt_force")                                               # (N, nv)
         out["ee_force"] = endpoint_force(Je, rhs)
-        out["power_external"] = np.einsum("ni,nij,nj->n", ext, Je, v)
+        # Without an external force the power is zero: skip the (N, 3, nv) contraction.
+        out["power_external"] = np.zeros(N) if d is None else np.einsum("ni,nij,nj->n", ext, Je, v)
     else:
         out["ee_position"] = np.empty((N, 0))
         out["ee_force"] = np.empty((N, 0))
@@ -126,7 +129,8 @@ def derived_arrays(robot, representation: str, t: np.ndarray, X: np.ndarray, inp
 
 
 def compiled_trajectory(robot, t, X, *, representation: str, inputs, stats: dict, external_force=None,
-                        casimir_reference: str = "mid", compiler: str | None = None):
+                        casimir_reference: str = "mid", compiler: str | None = None,
+                        params: np.ndarray | None = None):
     """A :class:`hydropin.Trajectory` with derived quantities from :func:`derived_arrays`."""
     from hydropin.representations import get_representation
     from hydropin.trajectory import assemble
@@ -134,6 +138,6 @@ def compiled_trajectory(robot, t, X, *, representation: str, inputs, stats: dict
     t = np.asarray(t, dtype=float)
     X = np.asarray(X, dtype=float)
     cols = derived_arrays(robot, representation, t, X, inputs, external_force=external_force,
-                          casimir_reference=casimir_reference, compiler=compiler)
+                          casimir_reference=casimir_reference, compiler=compiler, params=params)
     return assemble(robot, t, X, get_representation(representation, robot).name, cols,
                     cols.pop("kinetic_potential"), stats)

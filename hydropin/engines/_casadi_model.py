@@ -106,7 +106,39 @@ def joint_table(model) -> list[JointInfo]:
     return out
 
 
+_fingerprints: dict[int, tuple] = {}
+
+
+def _numeric_digest(model) -> bytes:
+    """Cheap digest of the model's numbers (placements, inertias, gravity, sizes): ~5 µs for a 2-DOF
+    arm against ~90 µs for the full fingerprint, so an in-place edit of a memoised model is seen."""
+    h = hashlib.sha256(repr((model.njoints, model.nq, model.nv, model.nframes)).encode())
+    for jid in range(1, model.njoints):
+        h.update(model.jointPlacements[jid].homogeneous.tobytes())
+        h.update(model.inertias[jid].toDynamicParameters().tobytes())
+    h.update(np.asarray(model.gravity.vector).tobytes())
+    return h.digest()
+
+
 def model_fingerprint(model) -> str:
+    """Hash of everything the symbolic dynamics bakes in as constants (memoised per model object).
+
+    The full fingerprint is computed once per ``pinocchio.Model`` object and reused while the
+    model's numbers are unchanged (checked by :func:`_numeric_digest` on every call), so
+    per-simulation calls cost microseconds.
+    """
+    digest = _numeric_digest(model)
+    hit = _fingerprints.get(id(model))
+    if hit is not None and hit[0] is model and hit[1] == digest:
+        return hit[2]
+    fp = _full_fingerprint(model)
+    if len(_fingerprints) > 256:  # keeps the models alive (ids stay unique); bound the memory
+        _fingerprints.clear()
+    _fingerprints[id(model)] = (model, digest, fp)
+    return fp
+
+
+def _full_fingerprint(model) -> str:
     """Hash of everything the symbolic dynamics bakes in as constants.
 
     Parameters

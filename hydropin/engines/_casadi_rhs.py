@@ -145,9 +145,11 @@ def build_rhs_function(robot, representation: str, *, with_external_force: bool 
     with_external_force : bool
         Add ``J_eᵀ d`` with ``d`` read from the parameter vector (needs an end effector).
     name : str
-    outputs : {"rhs", "all"}
+    outputs : {"rhs", "all", "stroke"}
         ``"rhs"``: one dense output ``xdot``. ``"all"``: also ``l, x, G (m x nv, column-major),
         p_cap, p_head, q_cap, q_head, force, tau`` (for tests and derived quantities).
+        ``"stroke"``: only ``r (m,) = x / (L/2)``, the piston positions relative to half the
+        stroke (the compiled loop's end-cap check).
     mechanics : object, optional
         Replaces the generic rigid-body part (used by the closed-form benchmark floor): it must
         provide ``world(q, joint, point) -> (3,) SX`` (a point fixed in a joint frame, in world
@@ -209,6 +211,8 @@ def build_rhs_function(robot, representation: str, *, with_external_force: bool 
     k_v, c_f, l_mid = get("flow_coefficient"), get("viscous_friction"), get("mid_length")
     vr_c, vr_h = get("vr_cap"), get("vr_head")
     xs = l - l_mid
+    if outputs == "stroke":  # piston positions relative to half the stroke: |r_i| >= 1 is past an end cap
+        return ca.Function(name, [X, U, P], [ca.densify(xs / (0.5 * L))], ["x_in", "u_in", "p_in"], ["r"])
     V_c = V0_c + A_c * (0.5 * L + xs)
     V_h = V0_h + A_h * (0.5 * L - xs)
     constant_b = robot.fluid.constant_bulk_modulus

@@ -9,6 +9,7 @@ binary serves a whole sweep. Cache folder: ``$HYDROPIN_CACHE_DIR``, else
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import functools
 import hashlib
@@ -17,12 +18,13 @@ import shutil
 import subprocess
 import tempfile
 import threading
+import warnings
 from pathlib import Path
 
 import numpy as np
 
 from hydropin.engines._codegen_driver import DRIVER_VERSION, render_driver, render_eval
-from hydropin.errors import SimulationError
+from hydropin.errors import OutputError, SimulationError
 
 __all__ = ["CompiledKernel", "cache_dir", "find_compiler", "build_kernel", "METHOD_CODES"]
 
@@ -34,6 +36,7 @@ STATUS_TEXT = {
     -3: "the state became non-finite",
     -4: "the output buffer was too small",
     -5: "this kernel was built without the Jacobian (ROS23)",
+    -6: "a piston left its stroke",
     -9: "out of memory",
 }
 COMPILE_FLAGS = ("-O2", "-fPIC", "-shared", "-fno-math-errno")
@@ -42,31 +45,167 @@ _lock = threading.Lock()
 _loaded: dict[str, "CompiledKernel"] = {}
 
 
-def cache_dir() -> Path:
-    """Folder of cached compiled kernels (created on demand)."""
+def _configured_cache_base() -> tuple[Path, str]:
     env = os.environ.get("HYDROPIN_CACHE_DIR")
     if env:
-        base = Path(env)
-    else:
-        try:
-            import platformdirs
+        return Path(env), "$HYDROPIN_CACHE_DIR"
+    try:
+        import platformdirs
 
-            base = Path(platformdirs.user_cache_dir("hydropin"))
-        except ImportError:  # platformdirs is optional
-            base = Path.home() / ".cache" / "hydropin"
+        return Path(platformdirs.user_cache_dir("hydropin")), "the user cache folder"
+    except ImportError:  # platformdirs is optional
+        return Path.home() / ".cache" / "hydropin", "the user cache folder"
+
+
+def _writable_dir(path: Path) -> bool:
+    """Create ``path`` if needed and check that files can be created in it."""
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(prefix=".probe-", dir=path)
+        os.close(fd)
+        os.unlink(probe)
+        return True
+    except OSError:
+        return False
+
+
+_checked_dirs: dict[Path, Path] = {}
+_warned_dirs: set[Path] = set()
+
+
+def cache_dir() -> Path:
+    """Folder of cached compiled kernels (created on demand).
+
+    ``$HYDROPIN_CACHE_DIR/compiled``, else the user cache folder. When that folder cannot be
+    written (read-only home, a file in the way, no permission) the kernels go to a per-user
+    folder under the system temp directory instead, with a one-time warning naming both.
+    """
+    base, what = _configured_cache_base()
     path = base / "compiled"
-    path.mkdir(parents=True, exist_ok=True)
-    return path
+    hit = _checked_dirs.get(path)
+    if hit is not None:
+        return hit
+    if _writable_dir(path):
+        _checked_dirs[path] = path
+        return path
+    uid = os.getuid() if hasattr(os, "getuid") else os.environ.get("USERNAME", "user")
+    fallback = Path(tempfile.gettempdir()) / f"hydropin-cache-{uid}" / "compiled"
+    if not _writable_dir(fallback):
+        raise OutputError(
+            f"cannot write compiled kernels to {path} ({what}) nor to {fallback}; "
+            "set $HYDROPIN_CACHE_DIR to a writable folder."
+        )
+    if path not in _warned_dirs:
+        warnings.warn(f"hydropin: kernel cache {path} ({what}) is not writable; using {fallback} instead "
+                      "(set $HYDROPIN_CACHE_DIR to a writable folder to keep kernels across reboots).",
+                      RuntimeWarning, stacklevel=2)
+        _warned_dirs.add(path)
+    _checked_dirs[path] = fallback
+    return fallback
 
 
 def find_compiler() -> str | None:
-    """Path of a C compiler (``$CC``, gcc, cc, clang) or None."""
-    for name in (os.environ.get("CC"), "gcc", "cc", "clang"):
+    """Path of a C compiler (``$CC``, gcc, cc, clang) or None (memoised per ``$CC`` and ``$PATH``)."""
+    return _find_compiler(os.environ.get("CC"), os.environ.get("PATH"))
+
+
+@functools.lru_cache(maxsize=8)
+def _find_compiler(cc_env: str | None, path_env: str | None) -> str | None:
+    for name in (cc_env, "gcc", "cc", "clang"):
         if name:
-            path = shutil.which(name)
+            path = shutil.which(name, path=path_env)
             if path:
                 return path
     return None
+
+
+#: Trailer appended to every cached library: magic + SHA-256 of the bytes before it. dlopen
+#: ignores trailing bytes; the loader checks the digest so a truncated or overwritten file is
+#: rebuilt instead of crashing the process.
+_TRAILER_MAGIC = b"HYDROPIN-SHA256:"
+_TRAILER_SIZE = len(_TRAILER_MAGIC) + 32
+
+
+def _seal(path: Path) -> None:
+    """Append the integrity trailer to a freshly linked library (before it is renamed into place)."""
+    data = path.read_bytes()
+    with open(path, "ab") as fh:
+        fh.write(_TRAILER_MAGIC + hashlib.sha256(data).digest())
+
+
+def _intact(path: Path) -> bool:
+    """True if ``path`` ends with a valid trailer matching its content."""
+    try:
+        data = path.read_bytes()
+    except OSError:
+        return False
+    if len(data) <= _TRAILER_SIZE:
+        return False
+    body, trailer = data[:-_TRAILER_SIZE], data[-_TRAILER_SIZE:]
+    return trailer[:len(_TRAILER_MAGIC)] == _TRAILER_MAGIC and hashlib.sha256(body).digest() == trailer[len(_TRAILER_MAGIC):]
+
+
+def _discard(path: Path, why: str) -> None:
+    warnings.warn(f"hydropin: cached kernel {path} is {why}; rebuilding it.", RuntimeWarning, stacklevel=3)
+    try:
+        path.unlink()
+    except FileNotFoundError:  # another process removed or replaced it first
+        pass
+    except OSError as exc:
+        raise OutputError(f"cannot remove the damaged cached kernel {path} ({exc}); delete it by hand "
+                          "or set $HYDROPIN_CACHE_DIR to another folder.") from exc
+
+
+def _load_library(path: Path):
+    """dlopen a verified library; a failure becomes a SimulationError naming the file and the fix."""
+    try:
+        return ctypes.CDLL(str(path))
+    except OSError as exc:
+        raise SimulationError(
+            f"cannot load the compiled kernel {path}: {exc}; delete the file (or the whole cache folder, "
+            "see $HYDROPIN_CACHE_DIR) to rebuild it."
+        ) from exc
+
+
+@contextlib.contextmanager
+def _build_lock(so: Path):
+    """Inter-process lock per kernel: concurrent first uses compile once, the others wait and load."""
+    try:
+        import fcntl
+    except ImportError:  # Windows: builds still end in an atomic rename, only the work is duplicated
+        yield
+        return
+    lock = so.with_name(so.name + ".lock")
+    try:
+        fh = open(lock, "a+b")
+    except OSError:
+        yield
+        return
+    try:
+        fcntl.flock(fh.fileno(), fcntl.LOCK_EX)
+        yield
+    finally:
+        try:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
+        finally:
+            fh.close()
+
+
+def _ensure_library(so: Path, build) -> None:
+    """Make sure ``so`` is a complete, verified library, calling ``build()`` (which writes it
+    atomically) when it is missing or damaged."""
+    if so.exists():
+        if _intact(so):
+            return
+        with _build_lock(so):
+            if so.exists() and not _intact(so):
+                _discard(so, "truncated or corrupt (checksum mismatch)")
+            if not so.exists():
+                build()
+        return
+    with _build_lock(so):
+        if not (so.exists() and _intact(so)):  # another process may have built it meanwhile
+            build()
 
 
 class CompiledKernel:
@@ -82,21 +221,22 @@ class CompiledKernel:
 
     def __init__(self, path: Path, nx: int, nu: int, np_: int):
         self.path = Path(path)
-        lib = ctypes.CDLL(str(self.path))
+        lib = _load_library(self.path)
         if (lib.hp_nx(), lib.hp_nu(), lib.hp_np()) != (nx, nu, np_):
             raise SimulationError(
                 f"cached kernel {self.path} has sizes (nx, nu, np) = {(lib.hp_nx(), lib.hp_nu(), lib.hp_np())}, "
                 f"expected {(nx, nu, np_)}; delete the file (or the cache folder) to rebuild it."
             )
-        dp = ctypes.POINTER(ctypes.c_double)
-        lp = ctypes.POINTER(ctypes.c_long)
+        # Raw addresses (c_void_p) rather than POINTER(c_double): ~10x cheaper per argument.
+        dp = ctypes.c_void_p
+        lp = ctypes.c_void_p
         lib.hp_simulate.restype = ctypes.c_int
         lib.hp_simulate.argtypes = [
             ctypes.c_int, ctypes.c_long, dp, dp,
             ctypes.c_double, ctypes.c_double, ctypes.c_double, ctypes.c_double, dp, ctypes.c_long,
             ctypes.c_double, ctypes.c_double, ctypes.c_long,
             ctypes.c_int, ctypes.c_long, dp,
-            ctypes.c_long, dp, dp, dp, lp,
+            ctypes.c_long, dp, dp, dp, lp, dp,
         ]
         lib.hp_eval_rhs.restype = ctypes.c_int
         lib.hp_eval_rhs.argtypes = [dp, dp, dp, dp]
@@ -104,8 +244,9 @@ class CompiledKernel:
         self.nx, self.nu, self.np = nx, nu, np_
 
     @staticmethod
-    def _ptr(a: np.ndarray):
-        return a.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
+    def _ptr(a: np.ndarray) -> int:
+        # The caller keeps `a` alive (a local) for the duration of the C call.
+        return a.__array_interface__["data"][0]
 
     def eval_rhs(self, x: np.ndarray, u: np.ndarray, p: np.ndarray) -> np.ndarray:
         """One RHS evaluation ``xdot = f(x, u, p)`` (for tests), shape ``(nx,)``."""
@@ -122,7 +263,7 @@ class CompiledKernel:
     def simulate(self, method: str, x0: np.ndarray, p: np.ndarray, *, t0: float, t1: float,
                  dt: float, rtol: float, atol: np.ndarray, first_step: float, max_step: float,
                  max_steps: int, input_kind: int, input_n: int, input_data: np.ndarray,
-                 t_eval: np.ndarray | None, capacity: int = 0):
+                 t_eval: np.ndarray | None, capacity: int = 0, t_stop: np.ndarray | None = None):
         """Run the compiled loop for a batch of designs.
 
         Parameters
@@ -135,6 +276,8 @@ class CompiledKernel:
         t_eval : (N,) increasing array [s], or None
             Output times. None (adaptive methods only): every accepted step, at most
             ``capacity`` points per design (status -4 beyond, with the count needed in stats).
+        t_stop : (B,) float array, optional
+            Filled with the time each design reached (``t1`` unless it failed).
 
         Returns
         -------
@@ -142,9 +285,9 @@ class CompiledKernel:
             Recorded step times (only when ``t_eval`` is None).
         X : (B, N, nx) array
             States (NaN where not reached after a failure).
-        stats : (B, 6) int array
+        stats : (B, 7) int array
             RHS evaluations, accepted steps, rejected steps, status code, number of outputs,
-            Jacobian evaluations.
+            Jacobian evaluations, cylinder that left its stroke (status -6; else -1).
         """
         x0 = np.ascontiguousarray(np.atleast_2d(x0), dtype=float)
         p = np.ascontiguousarray(np.atleast_2d(p), dtype=float)
@@ -170,14 +313,16 @@ class CompiledKernel:
         data = np.ascontiguousarray(input_data if np.size(input_data) else np.zeros(1), dtype=float)
         out = np.empty((B, n, self.nx))
         cl = np.int64 if ctypes.sizeof(ctypes.c_long) == 8 else np.int32
-        stats = np.zeros((B, 6), dtype=cl)
+        stats = np.zeros((B, 7), dtype=cl)
+        if t_stop is None or t_stop.shape != (B,) or t_stop.dtype != np.float64 or not t_stop.flags.c_contiguous:
+            t_stop = np.empty(B)
         self._lib.hp_simulate(
             METHOD_CODES[method], B, self._ptr(x0), self._ptr(p),
             float(t0), float(t1), float(dt), float(rtol), self._ptr(atol), self.nx if per_design else 0,
             float(first_step), float(max_step), int(max_steps),
             int(input_kind), int(input_n), self._ptr(data),
             n_eval, self._ptr(t_eval), self._ptr(out), self._ptr(t_rec),
-            stats.ctypes.data_as(ctypes.POINTER(ctypes.c_long)),
+            self._ptr(stats), self._ptr(t_stop),
         )
         return (t_rec if record else None), out, stats
 
@@ -236,11 +381,13 @@ def _compile(so: Path, f, driver_source: str, compiler: str | None) -> None:
         res = subprocess.run(cmd, cwd=tmp, capture_output=True, text=True)
         if res.returncode != 0:
             raise SimulationError(f"compiling the kernel failed ({' '.join(cmd)}):\n{res.stderr[-4000:]}")
+        _seal(out)
         os.replace(out, so)  # atomic: concurrent builders never see a half-written file
 
 
 def build_kernel(key: str, make_function, *, nx: int, nu: int, np_: int, nq: int,
-                 compiler: str | None = None, with_jacobian: bool = False) -> CompiledKernel:
+                 compiler: str | None = None, with_jacobian: bool = False,
+                 make_stroke=None) -> CompiledKernel:
     """Return the compiled kernel for ``key``, building it on a cache miss.
 
     Parameters
@@ -254,6 +401,12 @@ def build_kernel(key: str, make_function, *, nx: int, nu: int, np_: int, nq: int
         Dimensions (checked against the library).
     compiler : str, optional
         C compiler; default :func:`find_compiler`.
+    with_jacobian : bool
+        Also compile the exact Jacobian and the ROS23 method.
+    make_stroke : callable, optional
+        ``make_stroke() -> casadi.Function (x, u, p) -> r (m,)``, the piston positions relative to
+        half the stroke (``|r_i| > 1``: piston ``i`` is past an end cap). When given, the loop checks
+        every accepted step and stops with status -6 (time and cylinder reported).
 
     Raises
     ------
@@ -264,18 +417,28 @@ def build_kernel(key: str, make_function, *, nx: int, nu: int, np_: int, nq: int
         if key in _loaded:
             return _loaded[key]
     so = cache_dir() / f"hp_{key}.so"
-    if not so.exists():
+
+    def build():
+        import casadi as ca
+
         f = make_function()
         fns = [f]
         if with_jacobian:
-            import casadi as ca
-
             xs, us, ps = f.sx_in()
             dx = f(xs, us, ps)
             fns.append(ca.Function("hp_jac", [xs, us, ps],
                                    [ca.densify(ca.jacobian(dx, xs)), ca.densify(ca.jacobian(dx, us))]))
+        with_stroke = make_stroke is not None
+        if with_stroke:
+            g = make_stroke()
+            if g.name() != "hp_stroke":
+                g = ca.Function("hp_stroke", g.sx_in(), g.call(g.sx_in()))
+            fns.append(g)
         size = {k: max(getattr(fn, k)() for fn in fns) for k in ("sz_arg", "sz_res", "sz_iw", "sz_w")}
-        _compile(so, fns, render_driver(nx=nx, nu=nu, np_=np_, nq=nq, with_jacobian=with_jacobian, **size), compiler)
+        _compile(so, fns, render_driver(nx=nx, nu=nu, np_=np_, nq=nq, with_jacobian=with_jacobian,
+                                        m_stroke=fns[-1].size1_out(0) if with_stroke else 0, **size), compiler)
+
+    _ensure_library(so, build)
     kernel = CompiledKernel(so, nx, nu, np_)
     with _lock:
         _loaded[key] = kernel
@@ -287,10 +450,10 @@ class EvalKernel:
 
     def __init__(self, path: Path, nx: int, nu: int, np_: int, nout: int):
         self.path = Path(path)
-        lib = ctypes.CDLL(str(self.path))
+        lib = _load_library(self.path)
         if (lib.hp_nx(), lib.hp_nu(), lib.hp_np(), lib.hp_nout()) != (nx, nu, np_, nout):
             raise SimulationError(f"cached evaluator {self.path} has other sizes; delete it to rebuild.")
-        dp = ctypes.POINTER(ctypes.c_double)
+        dp = ctypes.c_void_p
         lib.hp_eval_many.restype = ctypes.c_int
         lib.hp_eval_many.argtypes = [ctypes.c_long, dp, dp, dp, ctypes.c_long, dp]
         self._lib = lib
@@ -318,10 +481,13 @@ def build_eval_kernel(key: str, make_function, *, nx: int, nu: int, np_: int, no
         if key in _loaded:
             return _loaded[key]
     so = cache_dir() / f"hp_eval_{key}.so"
-    if not so.exists():
+
+    def build():
         f = make_function()
         _compile(so, f, render_eval(nx=nx, nu=nu, np_=np_, nout=nout, fname=f.name(), sz_arg=f.sz_arg(),
                                     sz_res=f.sz_res(), sz_iw=f.sz_iw(), sz_w=f.sz_w()), compiler)
+
+    _ensure_library(so, build)
     kernel = EvalKernel(so, nx, nu, np_, nout)
     with _lock:
         _loaded[key] = kernel

@@ -20,7 +20,7 @@ Input kinds (``input_kind``), ``data`` laid out as documented in :data:`INPUT_KI
 held constant outside the samples), 4 piecewise constant (zero-order hold).
 """
 
-DRIVER_VERSION = "6"
+DRIVER_VERSION = "7"
 
 DRIVER_TEMPLATE = r"""
 /* hydropin compiled time loop, driver version @VERSION@. Generated; do not edit. */
@@ -36,6 +36,7 @@ DRIVER_TEMPLATE = r"""
 #define NQ @NQ@
 #define NU1 (NU > 0 ? NU : 1)
 #define HP_WITH_JAC @WITH_JAC@
+#define HP_STROKE_M @M_STROKE@ /* > 0: hp_stroke(x, u, p) -> r (m) is compiled in, |r_i| >= 1 = past an end cap */
 
 #ifndef M_PI
 #define M_PI 3.14159265358979323846
@@ -53,6 +54,8 @@ typedef struct {
   double u[NU1];
   long nfev;
   long njev;
+  double t_stop;  /* time reached (t1 on success, the failing step's end otherwise) */
+  long fail_cyl;  /* cylinder that left its stroke (status -6), else -1 */
 } hp_ctx_t;
 
 static void hp_input(const hp_ctx_t* c, double t, double* u) {
@@ -94,6 +97,22 @@ static void hp_f(hp_ctx_t* c, double t, const double* x, double* dx) {
 static int hp_finite(const double* x) {
   int i;
   for (i = 0; i < NX; ++i) if (!isfinite(x[i])) return 0;
+  return 1;
+}
+
+/* 1 if every piston is strictly inside its stroke at x, else 0 with c->fail_cyl set (checked on
+   accepted states only: rejected trial steps may leave the stroke harmlessly). */
+static int hp_in_stroke(hp_ctx_t* c, const double* x) {
+#if HP_STROKE_M > 0
+  double r[HP_STROKE_M];
+  int i;
+  c->arg[0] = x; c->arg[1] = c->u; c->arg[2] = c->p;
+  c->res[0] = r;
+  hp_stroke(c->arg, c->res, c->iw, c->w, 0);
+  for (i = 0; i < HP_STROKE_M; ++i) if (!(fabs(r[i]) < 1.0)) { c->fail_cyl = i; return 0; }
+#else
+  (void)c; (void)x;
+#endif
   return 1;
 }
 
@@ -147,6 +166,8 @@ static int hp_fixed(hp_ctx_t* c, int abm, const double* x0, double t0, double t1
   memcpy(x, x0, sizeof x);
   hp_f(c, t0, x, f);
   memcpy(hist[0], f, sizeof f);
+  c->t_stop = t0;
+  if (!hp_in_stroke(c, x)) { status = -6; n_steps = 0; }
   for (k = 0; k < n_steps; ++k) {
     double ta = t0 + k * dt;
     double tb = t0 + (k + 1) * dt;
@@ -162,7 +183,9 @@ static int hp_fixed(hp_ctx_t* c, int abm, const double* x0, double t0, double t1
         xn[i] = x[i] + h / 24.0 * (9.0 * k2[i] + 19.0 * hist[0][i] - 5.0 * hist[1][i] + hist[2][i]);
     }
     hp_f(c, tb, xn, fn);
+    c->t_stop = tb;
     if (!hp_finite(xn)) { status = -3; memcpy(x, xn, sizeof x); memcpy(f, fn, sizeof f); *nsteps_out = k + 1; break; }
+    if (!hp_in_stroke(c, xn)) { status = -6; *nsteps_out = k + 1; break; }
     hp_emit_fixed(ta, tb, x, f, xn, fn, n_eval, t_eval, &je, out, k + 1 == n_steps);
     memmove(hist[1], hist[0], sizeof(double) * 3 * NX);
     memcpy(hist[0], fn, sizeof fn);
@@ -245,8 +268,10 @@ static int hp_erk(hp_ctx_t* c, int m45, const double* x0, double t0, double t1, 
     h_abs = fmin(fmin(100 * h0, h1), fmin(L, max_step));
   }
   /* outputs requested at t0 (record mode: the initial point) */
+  c->t_stop = t0;
+  if (!hp_in_stroke(c, y)) { status = -6; t = t1; } /* skips the loop */
   if (record) { if (cap > 0) { memcpy(out, y, sizeof y); t_rec[0] = t0; } nrec = 1; }
-  while (je < n_eval && t_eval[je] <= t0) { memcpy(out + je * NX, y, sizeof y); je++; }
+  while (status == 0 && je < n_eval && t_eval[je] <= t0) { memcpy(out + je * NX, y, sizeof y); je++; }
   while (t < t1) {
     double min_step = 10.0 * fabs(nextafter(t, INFINITY) - t), h = 0.0, t_new = t;
     int accepted = 0, rejected = 0;
@@ -285,6 +310,8 @@ static int hp_erk(hp_ctx_t* c, int m45, const double* x0, double t0, double t1, 
     }
     if (!accepted) break;
     steps++;
+    c->t_stop = t_new;
+    if (!hp_in_stroke(c, ynew)) { status = -6; break; }
     if (record) {
       if (nrec < cap) { memcpy(out + nrec * NX, ynew, sizeof ynew); t_rec[nrec] = t_new; }
       nrec++;
@@ -405,8 +432,10 @@ static int hp_ros23(hp_ctx_t* c, const double* x0, double t0, double t1, double 
     h1 = (d1 <= 1e-15 && d2 <= 1e-15) ? fmax(1e-6, h0 * 1e-3) : pow(0.01 / fmax(d1, d2), 1.0 / 3.0);
     h_abs = fmin(fmin(100 * h0, h1), fmin(L, max_step));
   }
+  c->t_stop = t0;
+  if (!hp_in_stroke(c, y)) { status = -6; t = t1; } /* skips the loop */
   if (record) { if (cap > 0) { memcpy(out, y, sizeof y); t_rec[0] = t0; } nrec = 1; }
-  while (je < n_eval && t_eval[je] <= t0) { memcpy(out + je * NX, y, sizeof y); je++; }
+  while (status == 0 && je < n_eval && t_eval[je] <= t0) { memcpy(out + je * NX, y, sizeof y); je++; }
   while (t < t1) {
     double min_step = 10.0 * fabs(nextafter(t, INFINITY) - t), h = 0.0, t_new = t;
     int accepted = 0, rejected = 0;
@@ -452,6 +481,8 @@ static int hp_ros23(hp_ctx_t* c, const double* x0, double t0, double t1, double 
     }
     if (!accepted) break;
     steps++;
+    c->t_stop = t_new;
+    if (!hp_in_stroke(c, ynew)) { status = -6; break; }
     if (record) {
       if (nrec < cap) { memcpy(out + nrec * NX, ynew, sizeof ynew); t_rec[nrec] = t_new; }
       nrec++;
@@ -494,14 +525,15 @@ int hp_eval_rhs(const double* x, const double* u, const double* p, double* xdot)
    atol is (NX,) shared (atol_stride 0) or (nbatch, NX) (atol_stride NX).
    n_eval < 0 (adaptive methods only): record every accepted step instead, capacity -n_eval per
    design, times into t_rec (nbatch, -n_eval).
-   stats is (nbatch, 6): RHS evaluations, accepted steps, rejected steps, status, outputs, Jacobian
-   evaluations (status 0 ok, -1 max_steps reached, -2 step size underflow, -3 non-finite state,
-   -4 record capacity exceeded, -5 method not compiled in, -9 out of memory). */
+   stats is (nbatch, 7): RHS evaluations, accepted steps, rejected steps, status, outputs, Jacobian
+   evaluations, cylinder that left its stroke (-1: none) (status 0 ok, -1 max_steps reached, -2 step
+   size underflow, -3 non-finite state, -4 record capacity exceeded, -5 method not compiled in,
+   -6 a piston left its stroke, -9 out of memory); t_stop (nbatch,) is the time reached. */
 int hp_simulate(int method, long nbatch, const double* x0, const double* p,
                 double t0, double t1, double dt, double rtol, const double* atol, long atol_stride,
                 double first_step, double max_step, long max_steps,
                 int in_kind, long in_n, const double* in_data,
-                long n_eval, const double* t_eval, double* out, double* t_rec, long* stats) {
+                long n_eval, const double* t_eval, double* out, double* t_rec, long* stats, double* t_stop) {
   const long nout = n_eval < 0 ? -n_eval : n_eval;
   long b;
   int worst = 0;
@@ -514,6 +546,8 @@ int hp_simulate(int method, long nbatch, const double* x0, const double* p,
     c->p = p + b * NP;
     c->nfev = 0;
     c->njev = 0;
+    c->t_stop = t0;
+    c->fail_cyl = -1;
     if (method <= 1) st = hp_fixed(c, method == 1, x0 + b * NX, t0, t1, dt, nout, t_eval, out + b * nout * NX, &nacc);
     else if (method == 4) {
 #if HP_WITH_JAC
@@ -525,8 +559,9 @@ int hp_simulate(int method, long nbatch, const double* x0, const double* p,
     }
     else st = hp_erk(c, method == 2, x0 + b * NX, t0, t1, rtol, atol + b * atol_stride, first_step, max_step, max_steps,
                      n_eval, t_eval, out + b * nout * NX, t_rec + (n_eval < 0 ? b * nout : 0), &nrec, &nacc, &nrej);
-    stats[6 * b + 0] = c->nfev; stats[6 * b + 1] = nacc; stats[6 * b + 2] = nrej; stats[6 * b + 3] = st;
-    stats[6 * b + 4] = (n_eval < 0) ? nrec : nout; stats[6 * b + 5] = c->njev;
+    stats[7 * b + 0] = c->nfev; stats[7 * b + 1] = nacc; stats[7 * b + 2] = nrej; stats[7 * b + 3] = st;
+    stats[7 * b + 4] = (n_eval < 0) ? nrec : nout; stats[7 * b + 5] = c->njev; stats[7 * b + 6] = c->fail_cyl;
+    t_stop[b] = c->t_stop;
     if (st < worst) worst = st;
   }
   free(c);
@@ -536,7 +571,7 @@ int hp_simulate(int method, long nbatch, const double* x0, const double* p,
 
 
 def render_driver(*, nx: int, nu: int, np_: int, nq: int, sz_arg: int, sz_res: int, sz_iw: int,
-                  sz_w: int, with_jacobian: bool = False) -> str:
+                  sz_w: int, with_jacobian: bool = False, m_stroke: int = 0) -> str:
     """Fill the driver template with the sizes of one generated RHS.
 
     Parameters
@@ -547,6 +582,9 @@ def render_driver(*, nx: int, nu: int, np_: int, nq: int, sz_arg: int, sz_res: i
         Work sizes (the maximum over the generated functions: ``f.sz_arg()`` ...).
     with_jacobian : bool
         Compile in the Rosenbrock method (needs ``hp_jac(x, u, p) -> (df/dx, df/du)``).
+    m_stroke : int
+        > 0: check the stroke on every accepted state with ``hp_stroke(x, u, p) -> r (m_stroke,)``
+        (status -6 when some ``|r_i| >= 1``).
 
     Returns
     -------
@@ -557,7 +595,7 @@ def render_driver(*, nx: int, nu: int, np_: int, nq: int, sz_arg: int, sz_res: i
     for key, val in {
         "VERSION": DRIVER_VERSION, "NX": nx, "NU": nu, "NP": np_, "NQ": nq,
         "SZ_ARG": max(sz_arg, 3), "SZ_RES": max(sz_res, 2), "SZ_IW": sz_iw, "SZ_W": sz_w,
-        "WITH_JAC": int(bool(with_jacobian)),
+        "WITH_JAC": int(bool(with_jacobian)), "M_STROKE": int(m_stroke),
     }.items():
         src = src.replace(f"@{key}@", str(val))
     return src

@@ -104,7 +104,8 @@ def _external_force_vector(robot, external_force) -> np.ndarray | None:
 class _Kernel:
     """A compiled kernel, or its casadi fallback, with provenance (for stats)."""
 
-    def __init__(self, impl, source: str, build_time: float, function_factory):
+    def __init__(self, impl, source: str, build_time: float, function_factory, stroke_factory=None):
+        self.stroke_factory = stroke_factory
         self.impl = impl
         self.source = source              # "memory", "disk", "built" or "casadi-fallback"
         self.build_time = build_time
@@ -115,6 +116,10 @@ class _Kernel:
         if self._fn is None:
             self._fn = self.function_factory()
         return self._fn
+
+    def stroke_function(self):
+        """casadi ``hp_stroke(x, u, p) -> r (m,)`` (fallback stroke check), or None."""
+        return None if self.stroke_factory is None else self.stroke_factory()
 
 
 _kernels: dict[str, _Kernel] = {}
@@ -142,12 +147,15 @@ def get_kernel(robot, representation: str, *, with_external_force: bool = False,
     key = kernel_key(topo, "jacobian" if with_jacobian else "rhs")
     if key in _kernels and compiler != "none":
         k = _kernels[key]
-        return _Kernel(k.impl, "memory", time.perf_counter() - start, k.function_factory)
+        return _Kernel(k.impl, "memory", time.perf_counter() - start, k.function_factory, k.stroke_factory)
     nx, m, nq = robot.nx, robot.m, robot.nq
     lay = ParamLayout(m, robot.nv)
 
     def factory():
         return build_rhs_function(robot, representation, with_external_force=with_external_force)
+
+    def stroke_factory():
+        return build_rhs_function(robot, representation, name="hp_stroke", outputs="stroke")
 
     cc = None if compiler == "none" else (compiler or find_compiler())
     if cc is None:
@@ -156,16 +164,17 @@ def get_kernel(robot, representation: str, *, with_external_force: bool = False,
             warnings.warn(f"hydropin: {why}; the compiled engine runs in casadi's virtual machine "
                           "(slower; install gcc for full speed).", RuntimeWarning, stacklevel=3)
             _warned_fallback = True
-        k = _Kernel(None, "casadi-fallback", 0.0, factory)
+        k = _Kernel(None, "casadi-fallback", 0.0, factory, stroke_factory if m else None)
         k.build_time = time.perf_counter() - start
         return k
     from hydropin.engines import _codegen
 
     so = _codegen.cache_dir() / f"hp_{key}.so"
-    on_disk = so.exists()
+    on_disk = so.exists() and _codegen._intact(so)
     impl = build_kernel(key, factory, nx=nx, nu=max(m, 1), np_=lay.size, nq=nq, compiler=cc,
-                        with_jacobian=with_jacobian)
-    k = _Kernel(impl, "disk" if on_disk else "built", time.perf_counter() - start, factory)
+                        with_jacobian=with_jacobian, make_stroke=stroke_factory if m else None)
+    k = _Kernel(impl, "disk" if on_disk else "built", time.perf_counter() - start, factory,
+                stroke_factory if m else None)
     _kernels[key] = k
     return k
 
@@ -188,8 +197,9 @@ def run_kernel(kernel: _Kernel, method: str, X0: np.ndarray, P: np.ndarray, *, d
         Output times (a list only for adaptive runs without ``t_eval``, where each design has its
         own steps).
     X : (B, N, nx) array, or list of (N_b, nx) arrays (same case)
-    stats : (B, 6) int array
-        RHS count, accepted steps, rejected steps, status, outputs, Jacobian evaluations.
+    stats : (B, 8) float array
+        RHS count, accepted steps, rejected steps, status, outputs, Jacobian evaluations, the
+        cylinder that left its stroke (status -6, else -1), and the time reached [s].
     wall : float
         Seconds spent in the loop.
     """
@@ -197,6 +207,11 @@ def run_kernel(kernel: _Kernel, method: str, X0: np.ndarray, P: np.ndarray, *, d
     fixed = method in ("RK4", "ABM4")
     if fixed:
         n, h = _fixed_grid(duration, dt)
+        if n > max_steps:
+            raise SimulationError(
+                f"{method} with dt = {h:.3g} s needs {n} steps for {duration:g} s, more than max_steps = {max_steps}; "
+                "use a larger `dt` or raise `max_steps`."
+            )
         t_out = h * np.arange(n + 1) if t_eval is None else np.asarray(t_eval, dtype=float)
     else:
         n, h = 0, 0.0
@@ -204,40 +219,116 @@ def run_kernel(kernel: _Kernel, method: str, X0: np.ndarray, P: np.ndarray, *, d
     if kernel.impl is None:
         from hydropin.engines._casadi_fallback import run_fallback
 
-        return run_fallback(kernel.function(), method, X0, P, duration=duration, n=n, h=h, rtol=rtol,
-                            atol=atol, t_out=t_out, input_code=input_code, max_step=max_step)
+        t_f, X_f, st_f, wall_f = run_fallback(kernel.function(), method, X0, P, duration=duration, n=n, h=h,
+                                              rtol=rtol, atol=atol, t_out=t_out, input_code=input_code,
+                                              max_step=max_step)
+        return t_f, X_f, _fallback_stats(kernel, st_f, t_f, X_f, P, duration), wall_f
     impl: CompiledKernel = kernel.impl
     cap = RECORD_CAPACITY
+    t_stop = np.empty(X0.shape[0])
     while True:
         start = time.perf_counter()
         t_rec, X, stats = impl.simulate(
             method, X0, P, t0=0.0, t1=duration, dt=h, rtol=rtol, atol=atol,
             first_step=0.0 if first_step is None else first_step, max_step=max_step, max_steps=max_steps,
-            input_kind=kind, input_n=n_in, input_data=data, t_eval=t_out, capacity=cap)
+            input_kind=kind, input_n=n_in, input_data=data, t_eval=t_out, capacity=cap, t_stop=t_stop)
         wall = time.perf_counter() - start
         if t_rec is None or not np.any(stats[:, 3] == -4):
             break
         cap = int(stats[:, 4].max()) + 1
+    stats = np.concatenate([stats.astype(float), t_stop[:, None]], axis=1)
     if t_rec is not None:
-        counts = stats[:, 4]
+        counts = stats[:, 4].astype(int)
         return ([t_rec[b, :counts[b]] for b in range(X.shape[0])],
                 [X[b, :counts[b]] for b in range(X.shape[0])], stats, wall)
     return t_out, X, stats, wall
+
+
+def _fallback_stats(kernel: _Kernel, st: np.ndarray, t, X, P: np.ndarray, duration: float) -> np.ndarray:
+    """Widen the fallback's (B, 6) statistics to the compiled loop's (B, 8) and apply the stroke
+    check to the output samples (the casadi VM has no per-step hook)."""
+    B = st.shape[0]
+    out = np.zeros((B, 8))
+    out[:, :st.shape[1]] = st
+    out[:, 6] = -1
+    out[:, 7] = duration
+    g = kernel.stroke_function()
+    for b in range(B):
+        Xb, tb = (X[b], np.asarray(t[b])) if isinstance(X, list) else (X[b], np.asarray(t))
+        finite = np.all(np.isfinite(Xb), axis=1)
+        k_nan = int(np.argmin(finite)) if not finite.all() else Xb.shape[0]   # first non-finite sample
+        if k_nan < Xb.shape[0]:
+            out[b, 3], out[b, 7] = -3, float(tb[k_nan])
+        if g is None or k_nan == 0:
+            continue
+        r = np.array(g.map(k_nan)(Xb[:k_nan].T, 0.0, np.tile(P[b][:, None], (1, k_nan)))).T
+        outside = np.abs(r) >= 1.0
+        bad = np.flatnonzero(outside.any(axis=1))
+        if bad.size:   # a piston left its stroke (at or before the first non-finite sample)
+            k = int(bad[0])
+            out[b, 3], out[b, 6], out[b, 7] = -6, int(np.flatnonzero(outside[k])[0]), float(tb[k])
+            Xb[k:] = np.nan  # as the compiled loop: nothing after the failure
+    return out
+
+
+def failure_message(robot, method: str, row: np.ndarray, who: str = "") -> str:
+    """Why one design failed, from its row of :func:`run_kernel` statistics (with the fix)."""
+    code, t_stop = int(row[3]), float(row[7])
+    where = f"'{robot.name}'{who}"
+    if code == -6:
+        i = int(row[6])
+        name = robot.cylinders[i].name if 0 <= i < robot.m else f"#{i}"
+        return (f"the simulation of {where} stopped at t = {t_stop:.6g} s: cylinder '{name}' left its stroke "
+                f"(|x| reached L/2 = {0.5 * robot.cylinders[i].stroke:.4g} m, an end cap); reduce the input amplitude "
+                "or the duration, or change the design (stroke, mid_length, attachment points).")
+    if code == -3:
+        return (f"the simulation of {where} produced non-finite values at t = {t_stop:.6g} s (a pressure blow-up or a "
+                "piston at its stroke end); reduce `dt`/`rtol`, the input amplitude, or the duration.")
+    if code == -1:
+        return (f"{method} on engine='compiled' stopped at t = {t_stop:.6g} s for {where}: the maximum number of "
+                f"steps (max_steps) was reached after {int(row[1])} steps; raise `max_steps`, loosen `rtol`/`atol`, "
+                "or use method='ROS23' if the run is stiff.")
+    if code == -2:
+        return (f"{method} on engine='compiled' failed at t = {t_stop:.6g} s for {where}: the step size fell below "
+                "the minimum (10 ulp of t), usually a state approaching a singularity (a piston at an end cap, "
+                "a chamber volume near zero); reduce the input amplitude, or loosen `rtol`/`atol`.")
+    return (f"{method} on engine='compiled' failed at t = {t_stop:.6g} s for {where}: "
+            f"{STATUS_TEXT.get(code, code)} (status {code}).")
 
 
 def _check_status(robot, method: str, stats: np.ndarray, labels=None) -> None:
     bad = np.flatnonzero(stats[:, 3] != 0)
     if bad.size:
         b = int(bad[0])
-        code = int(stats[b, 3])
         who = "" if labels is None else f" (design {labels[b]})"
-        if code == -3:
-            raise SimulationError(
-                f"the simulation of '{robot.name}'{who} produced non-finite values (a piston at its stroke end or a "
-                "pressure blow-up); reduce `dt`/`rtol`, the input amplitude, or the duration."
-            )
-        raise SimulationError(f"{method} on engine='compiled' failed for '{robot.name}'{who}: "
-                              f"{STATUS_TEXT.get(code, code)} (status {code}); loosen `rtol`/`atol` or use a smaller `max_step`.")
+        raise SimulationError(failure_message(robot, method, stats[b], who))
+
+
+def check_params(robot, P: np.ndarray, label: str = "") -> None:
+    """Raise DesignError if a packed parameter vector holds NaN/inf (names the field)."""
+    from hydropin.engines._casadi_rhs import CYL_FIELDS, CYL_WIDTH, GLOBAL_FIELDS
+    from hydropin.errors import DesignError
+
+    bad = np.flatnonzero(~np.isfinite(P))
+    if not bad.size:
+        return
+    k = int(bad[0])
+    lay = ParamLayout(robot.m, robot.nv)
+    if k < lay.global_offset:
+        i, off = divmod(k, CYL_WIDTH)
+        for name, w in CYL_FIELDS:
+            if off < w:
+                break
+            off -= w
+        what = f"cylinder '{robot.cylinders[i].name}' `{name}`"
+    elif k < lay.damping_offset:
+        what = f"fluid `{GLOBAL_FIELDS[k - lay.global_offset]}`"
+    elif k < lay.force_offset:
+        what = f"`joint_damping[{k - lay.damping_offset}]`"
+    else:
+        what = "`external_force`"
+    raise DesignError(f"robot '{robot.name}'{label}: {what} is {P[k]!r}; design parameters must be finite. "
+                      "Fix the design (or the value it was computed from).")
 
 
 def prepare(robot, *, representation: str, method: str, rtol: float, atol, external_force,
@@ -313,6 +404,7 @@ def simulate_compiled(robot, x0, *, duration: float, inputs=None, representation
     kernel, d, atol_v = prepare(robot, representation=representation, method=method, rtol=rtol, atol=atol,
                                 external_force=external_force, compiler=compiler)
     P = pack_params(robot, casimir_reference=casimir_reference, external_force=d)
+    check_params(robot, P)
     x0 = np.asarray(x0, dtype=float).reshape(1, robot.nx)
     code = encode_input(inputs, robot.m)
     t, X, st, wall = run_kernel(kernel, method, x0, P[None, :], duration=duration, dt=dt, rtol=rtol,
@@ -344,4 +436,5 @@ def simulate_compiled(robot, x0, *, duration: float, inputs=None, representation
     from hydropin.engines._casadi_derived import compiled_trajectory
 
     return compiled_trajectory(robot, t, X, representation=representation, inputs=inputs, stats=stats,
-                               external_force=d, casimir_reference=casimir_reference, compiler=compiler)
+                               external_force=d, casimir_reference=casimir_reference, compiler=compiler,
+                               params=P)
