@@ -178,8 +178,9 @@ def _run_chunk(payload: dict):
     """Worker: one compiled call for a chunk of designs (module level, so processes can import it)."""
     from hydropin.engines.compiled import get_kernel, run_kernel
 
+    # The same kernel as the caller's prepare(): ROS23 needs the one with the Jacobian compiled in.
     kernel = get_kernel(payload["robot"], payload["representation"], with_external_force=payload["with_ext"],
-                        compiler=payload["compiler"])
+                        compiler=payload["compiler"], with_jacobian=payload["method"] == "ROS23")
     t, X, st, wall = run_kernel(kernel, payload["method"], payload["X0"], payload["P"], duration=payload["duration"],
                                 dt=payload["dt"], rtol=payload["rtol"], atol=payload["atol"], t_eval=payload["t_eval"],
                                 input_code=payload["input_code"], max_step=payload["max_step"],

@@ -122,3 +122,16 @@ def test_batch_result_helpers(paper, rng):
     np.testing.assert_allclose(traj.p_cap, pc, rtol=1e-12)
     np.testing.assert_allclose(traj.q, res.q[1])
     assert len(res) == 2
+
+
+def test_executor_runs_the_jacobian_kernel_for_ros23(paper, rng):
+    # The workers must load the kernel with the Jacobian compiled in, as the serial path does.
+    from concurrent.futures import ThreadPoolExecutor
+
+    designs = _designs(rng, 3)
+    kw = dict(duration=0.02, inputs=hp.inputs.sine(1e-3, 300.0), method="ROS23", rtol=1e-6)
+    serial = simulate_batch(paper, designs, **kw)
+    with ThreadPoolExecutor(max_workers=2) as ex:
+        par = simulate_batch(paper, designs, executor=ex, chunks=2, **kw)
+    assert par.ok.all()
+    np.testing.assert_array_equal(par.states, serial.states)

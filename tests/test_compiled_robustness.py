@@ -238,3 +238,10 @@ def test_a_warm_compiled_call_does_not_recompute_the_model_fingerprint(paper, mo
     monkeypatch.setattr(_casadi_model, "_full_fingerprint", lambda m: calls.append(1) or full(m))
     hp.simulate(paper, paper.rest_state(), 0.001, **kw)
     assert calls == []
+
+
+@pytest.mark.parametrize("option,value", [("first_step", -1e-3), ("first_step", float("nan")), ("first_step", 1.0),
+                                          ("max_steps", 0), ("max_steps", 1.5), ("max_steps", True)])
+def test_bad_step_controls_are_refused_not_ignored(paper, option, value):
+    with pytest.raises(SimulationError, match=f"`{option}` must be"):
+        hp.simulate(paper, paper.rest_state(), 0.01, engine="compiled", **{option: value})

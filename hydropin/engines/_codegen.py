@@ -191,21 +191,24 @@ def _build_lock(so: Path):
             fh.close()
 
 
-def _ensure_library(so: Path, build) -> None:
+def _ensure_library(so: Path, build) -> bool:
     """Make sure ``so`` is a complete, verified library, calling ``build()`` (which writes it
-    atomically) when it is missing or damaged."""
+    atomically) when it is missing or damaged. Returns True if this call built it."""
     if so.exists():
         if _intact(so):
-            return
+            return False
         with _build_lock(so):
             if so.exists() and not _intact(so):
                 _discard(so, "truncated or corrupt (checksum mismatch)")
             if not so.exists():
                 build()
-        return
+                return True
+        return False
     with _build_lock(so):
         if not (so.exists() and _intact(so)):  # another process may have built it meanwhile
             build()
+            return True
+    return False
 
 
 class CompiledKernel:
@@ -242,6 +245,7 @@ class CompiledKernel:
         lib.hp_eval_rhs.argtypes = [dp, dp, dp, dp]
         self._lib = lib
         self.nx, self.nu, self.np = nx, nu, np_
+        self.built = False  # set by build_kernel: compiled by this process (else loaded from disk)
 
     @staticmethod
     def _ptr(a: np.ndarray) -> int:
@@ -438,8 +442,9 @@ def build_kernel(key: str, make_function, *, nx: int, nu: int, np_: int, nq: int
         _compile(so, fns, render_driver(nx=nx, nu=nu, np_=np_, nq=nq, with_jacobian=with_jacobian,
                                         m_stroke=fns[-1].size1_out(0) if with_stroke else 0, **size), compiler)
 
-    _ensure_library(so, build)
+    built = _ensure_library(so, build)
     kernel = CompiledKernel(so, nx, nu, np_)
+    kernel.built = built
     with _lock:
         _loaded[key] = kernel
     return kernel

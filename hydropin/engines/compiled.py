@@ -167,13 +167,10 @@ def get_kernel(robot, representation: str, *, with_external_force: bool = False,
         k = _Kernel(None, "casadi-fallback", 0.0, factory, stroke_factory if m else None)
         k.build_time = time.perf_counter() - start
         return k
-    from hydropin.engines import _codegen
 
-    so = _codegen.cache_dir() / f"hp_{key}.so"
-    on_disk = so.exists() and _codegen._intact(so)
     impl = build_kernel(key, factory, nx=nx, nu=max(m, 1), np_=lay.size, nq=nq, compiler=cc,
                         with_jacobian=with_jacobian, make_stroke=stroke_factory if m else None)
-    k = _Kernel(impl, "disk" if on_disk else "built", time.perf_counter() - start, factory,
+    k = _Kernel(impl, "built" if impl.built else "disk", time.perf_counter() - start, factory,
                 stroke_factory if m else None)
     _kernels[key] = k
     return k
@@ -204,6 +201,11 @@ def run_kernel(kernel: _Kernel, method: str, X0: np.ndarray, P: np.ndarray, *, d
         Seconds spent in the loop.
     """
     kind, n_in, data = input_code
+    if isinstance(max_steps, bool) or not isinstance(max_steps, (int, np.integer)) or max_steps < 1:
+        raise SimulationError(f"`max_steps` must be a positive integer, got {max_steps!r}.")
+    if first_step is not None and not (np.isfinite(first_step) and 0.0 < first_step <= duration):
+        raise SimulationError(f"`first_step` must be None (automatic) or a number in (0, duration = {duration:g}] s, "
+                              f"got {first_step!r}.")
     fixed = method in ("RK4", "ABM4")
     if fixed:
         n, h = _fixed_grid(duration, dt)
