@@ -245,3 +245,11 @@ def test_a_warm_compiled_call_does_not_recompute_the_model_fingerprint(paper, mo
 def test_bad_step_controls_are_refused_not_ignored(paper, option, value):
     with pytest.raises(SimulationError, match=f"`{option}` must be"):
         hp.simulate(paper, paper.rest_state(), 0.01, engine="compiled", **{option: value})
+
+
+def test_every_generator_module_is_in_the_cache_key():
+    # An edit of any module that shapes a generated binary must give new cache keys (no stale .so).
+    here = Path(_codegen.__file__).parent
+    shaping = {p.name for p in here.glob("_casadi_*.py") if p.name != "_casadi_fallback.py"}
+    shaping |= {p.name for p in here.glob("_codegen*.py")}
+    assert shaping <= set(_codegen.GENERATOR_FILES)

@@ -14,7 +14,10 @@ import ctypes
 import functools
 import hashlib
 import os
+import platform
 import shutil
+import struct
+import sys
 import subprocess
 import tempfile
 import threading
@@ -331,11 +334,15 @@ class CompiledKernel:
         return (t_rec if record else None), out, stats
 
 
+#: Modules whose code ends up in (or decides) a generated binary: any edit gives new cache keys.
+GENERATOR_FILES = ("_casadi_model.py", "_casadi_rhs.py", "_casadi_derived.py", "_codegen_driver.py", "_codegen.py")
+
+
 def _generator_digest() -> str:
     """Hash of the code that writes the kernels, so an edited generator never reuses stale binaries."""
     here = Path(__file__).resolve().parent
     h = hashlib.sha256()
-    for name in ("_casadi_model.py", "_casadi_rhs.py", "_codegen_driver.py", "_codegen.py"):
+    for name in GENERATOR_FILES:
         try:
             h.update((here / name).read_bytes())
         except OSError:  # e.g. a zipped install: fall back to the version strings
@@ -344,6 +351,7 @@ def _generator_digest() -> str:
 
 
 _GENERATOR_DIGEST = _generator_digest()
+_PLATFORM = f"{sys.platform}-{platform.machine()}-{struct.calcsize('P') * 8}bit"
 
 
 @functools.lru_cache(maxsize=None)
@@ -357,9 +365,11 @@ def _casadi_version() -> str:
 
 
 def kernel_key(*parts: str) -> str:
-    """Cache key: SHA-256 over the caller's parts, the generator code, casadi's version and the flags."""
+    """Cache key: SHA-256 over the caller's parts, the generator code, casadi's version, the flags and
+    the platform (a cache folder shared between machines never hands out a foreign binary)."""
     h = hashlib.sha256()
-    for part in (*parts, DRIVER_VERSION, _GENERATOR_DIGEST, _casadi_version(), " ".join(COMPILE_FLAGS)):
+    for part in (*parts, DRIVER_VERSION, _GENERATOR_DIGEST, _casadi_version(), " ".join(COMPILE_FLAGS),
+                 _PLATFORM):
         h.update(part.encode())
         h.update(b"\0")
     return h.hexdigest()[:24]
