@@ -253,3 +253,11 @@ def test_every_generator_module_is_in_the_cache_key():
     shaping = {p.name for p in here.glob("_casadi_*.py") if p.name != "_casadi_fallback.py"}
     shaping |= {p.name for p in here.glob("_codegen*.py")}
     assert shaping <= set(_codegen.GENERATOR_FILES)
+
+
+def test_fallback_adaptive_solver_failure_is_a_simulation_error(paper, recwarn):
+    # CVODES gives up at the end cap: a SimulationError with the time, not casadi's RuntimeError.
+    y0 = initial_vector(paper, paper.rest_state(), "pressure")
+    with pytest.raises(SimulationError, match=r"(left its stroke|CVODES\) failed for 'paper_2dof'.*end cap)"):
+        ce.simulate_compiled(paper, y0, duration=0.4, inputs=BIG, method="RK45", compiler="none",
+                             t_eval=np.linspace(0, 0.4, 41), raw=True, max_steps=20_000)

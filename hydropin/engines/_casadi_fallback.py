@@ -13,6 +13,7 @@ warning is issued by :func:`hydropin.engines.compiled.get_kernel`). No Python ru
 
 from __future__ import annotations
 
+import re
 import time
 
 import numpy as np
@@ -71,8 +72,21 @@ def _hermite(tg, y, dy, t_out):
     return hermite(tg, y, dy, t_out)
 
 
+def _with_stop(stats: np.ndarray, duration: float, t_fail=None) -> np.ndarray:
+    """(B, 6) counts -> the compiled loop's (B, 8) rows: + failing cylinder (-1) and time reached."""
+    out = np.zeros((stats.shape[0], 8))
+    out[:, :6] = stats
+    out[:, 6] = -1
+    out[:, 7] = duration
+    if t_fail is not None:  # NaN: CVODES failed without saying where
+        failed = stats[:, 3] != 0
+        out[failed, 7] = t_fail[failed]
+    return out
+
+
 def run_fallback(f, method: str, X0: np.ndarray, P: np.ndarray, *, duration: float, n: int, h: float,
-                 rtol: float, atol: np.ndarray, t_out, input_code, max_step: float = np.inf):
+                 rtol: float, atol: np.ndarray, t_out, input_code, max_step: float = np.inf,
+                 max_steps: int = 500_000):
     """Run a batch of designs in casadi's VM; same return convention as ``run_kernel``."""
     import casadi as ca
 
@@ -131,7 +145,7 @@ def run_fallback(f, method: str, X0: np.ndarray, P: np.ndarray, *, duration: flo
             X = np.stack([_hermite(tg, Xs[b], Fs[b], t_out) for b in range(B)])
         stats[:, 3] = np.where(np.all(np.isfinite(X), axis=(1, 2)), 0, -3)
         stats[:, 4] = X.shape[1]
-        return (tg if t_out is None else t_out), X, stats, time.perf_counter() - start
+        return (tg if t_out is None else t_out), X, _with_stop(stats, duration), time.perf_counter() - start
 
     # adaptive: CVODES on the scaled state z = x / s, s = atol / rtol, so that CVODES' scalar
     # absolute tolerance `rtol` on z equals the per-component `atol` on x.
@@ -140,7 +154,10 @@ def run_fallback(f, method: str, X0: np.ndarray, P: np.ndarray, *, duration: flo
     z, p, t = ca.SX.sym("z", nx), ca.SX.sym("p", npar), ca.SX.sym("t")
     u = _symbolic_input(ca, input_code, m, t)
     later = t_grid[t_grid > 0.0]
-    opts = {"abstol": rtol, "reltol": rtol, "max_num_steps": 10_000_000}
+    # max_num_steps bounds CVODES between two output times (casadi has no total budget); a run that
+    # stalls at a singularity (a piston at an end cap) then fails in seconds, not minutes.
+    opts = {"abstol": rtol, "reltol": rtol, "max_num_steps": int(min(max_steps, 500_000)),
+            "show_eval_warnings": False}
     if method == "ROS23":  # stiff: BDF with Newton iterations on the exact (casadi) Jacobian
         opts.update({"linear_multistep_method": "bdf", "nonlinear_solver_iteration": "newton"})
     else:
@@ -149,6 +166,7 @@ def run_fallback(f, method: str, X0: np.ndarray, P: np.ndarray, *, duration: flo
         opts["max_step_size"] = float(max_step)
     integrators: dict[bytes, object] = {}
     X = np.empty((B, t_grid.size, nx))
+    t_fail = np.full(B, np.nan)
     for b in range(B):
         scale = (atol[b] if atol.ndim == 2 else np.broadcast_to(atol, (nx,))) / rtol
         integ = integrators.get(scale.tobytes())
@@ -156,14 +174,21 @@ def run_fallback(f, method: str, X0: np.ndarray, P: np.ndarray, *, duration: flo
             ode = f(z * scale, u, p) / scale
             integ = ca.integrator("hp_cvodes", "cvodes", {"x": z, "p": p, "t": t, "ode": ode}, 0.0, list(later), opts)
             integrators[scale.tobytes()] = integ
-        res = integ(x0=X0[b] / scale, p=P[b])
-        zs = np.array(res["xf"]).T * scale
         n0 = t_grid.size - later.size
         X[b, :n0] = X0[b]
-        X[b, n0:] = zs
+        try:
+            res = integ(x0=X0[b] / scale, p=P[b])
+        except RuntimeError as exc:  # CVODES gave up (no partial result): NaN rows, status -2
+            X[b, n0:] = np.nan
+            stats[b, 3] = -2
+            found = re.search(r"At t = ([-+0-9.eE]+)", str(exc))
+            t_fail[b] = float(found.group(1)) if found else np.nan
+            continue
+        X[b, n0:] = np.array(res["xf"]).T * scale
         st = integ.stats()
         stats[b, 0] = int(st.get("nfevals", 0) or 0)
         stats[b, 1] = int(st.get("nsteps", 0) or 0)
         stats[b, 3] = 0 if np.all(np.isfinite(X[b])) else -3
         stats[b, 4] = t_grid.size
-    return t_grid, X, stats, time.perf_counter() - start
+    stats[:, 4] = t_grid.size
+    return t_grid, X, _with_stop(stats, duration, t_fail), time.perf_counter() - start

@@ -223,7 +223,7 @@ def run_kernel(kernel: _Kernel, method: str, X0: np.ndarray, P: np.ndarray, *, d
 
         t_f, X_f, st_f, wall_f = run_fallback(kernel.function(), method, X0, P, duration=duration, n=n, h=h,
                                               rtol=rtol, atol=atol, t_out=t_out, input_code=input_code,
-                                              max_step=max_step)
+                                              max_step=max_step, max_steps=max_steps)
         return t_f, X_f, _fallback_stats(kernel, st_f, t_f, X_f, P, duration), wall_f
     impl: CompiledKernel = kernel.impl
     cap = RECORD_CAPACITY
@@ -250,16 +250,13 @@ def _fallback_stats(kernel: _Kernel, st: np.ndarray, t, X, P: np.ndarray, durati
     """Widen the fallback's (B, 6) statistics to the compiled loop's (B, 8) and apply the stroke
     check to the output samples (the casadi VM has no per-step hook)."""
     B = st.shape[0]
-    out = np.zeros((B, 8))
-    out[:, :st.shape[1]] = st
-    out[:, 6] = -1
-    out[:, 7] = duration
+    out = np.array(st, dtype=float)  # (B, 8) from run_fallback
     g = kernel.stroke_function()
     for b in range(B):
         Xb, tb = (X[b], np.asarray(t[b])) if isinstance(X, list) else (X[b], np.asarray(t))
         finite = np.all(np.isfinite(Xb), axis=1)
         k_nan = int(np.argmin(finite)) if not finite.all() else Xb.shape[0]   # first non-finite sample
-        if k_nan < Xb.shape[0]:
+        if k_nan < Xb.shape[0] and out[b, 3] == 0:
             out[b, 3], out[b, 7] = -3, float(tb[k_nan])
         if g is None or k_nan == 0:
             continue
@@ -277,6 +274,10 @@ def failure_message(robot, method: str, row: np.ndarray, who: str = "") -> str:
     """Why one design failed, from its row of :func:`run_kernel` statistics (with the fix)."""
     code, t_stop = int(row[3]), float(row[7])
     where = f"'{robot.name}'{who}"
+    if not np.isfinite(t_stop):  # the casadi fallback's CVODES does not report where it gave up
+        return (f"{method} on engine='compiled' (casadi fallback, CVODES) failed for {where}: {STATUS_TEXT.get(code, code)}"
+                " or the solver gave up, usually at a singularity (a piston at an end cap); reduce the input amplitude "
+                "or the duration, or install a C compiler for the compiled loop's diagnostics.")
     if code == -6:
         i = int(row[6])
         name = robot.cylinders[i].name if 0 <= i < robot.m else f"#{i}"
