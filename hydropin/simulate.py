@@ -17,6 +17,7 @@ import numpy as np
 from hydropin.engines import ENGINES
 from hydropin.errors import SimulationError, StateError
 from hydropin.inputs import as_input
+from hydropin.kinematics import cylinder_kinematics
 from hydropin.integrators import FIXED_STEP, FIXED_STEP_METHODS, SCIPY_METHODS, hermite
 from hydropin.representations import REPRESENTATIONS, convert_state, get_representation
 from hydropin.robot import State
@@ -150,6 +151,9 @@ def _integrate(rhs, y0, duration, method, rtol, atol_v, t_eval, dt, max_step, ba
             sol = solve_ivp(f, (0.0, duration), y0, method=method, rtol=rtol, atol=atol_v,
                             dense_output=t_eval is not None, max_step=max_step)
             if sol.status < 0:
+                x_end = cylinder_kinematics(rhs.robot, rhs.data, sol.y[:rhs.robot.nq, -1]).x
+                # Most failures are a piston running into its end cap: say so when it is the case.
+                check_stroke(rhs.robot, np.array([sol.t[-1]]), np.abs(x_end)[None, :] * (1 + 1e-6))
                 raise SimulationError(f"{method} failed at t = {sol.t[-1]:.6g} s: {sol.message}")
             if t_eval is None:
                 t_out, y_out = sol.t, sol.y.T
@@ -241,6 +245,26 @@ def simulate(robot, x0, duration: float = 1.0, inputs=None, *, representation: s
     stats = {"engine": "reference", "method": method, "representation": representation, "rtol": rtol,
              "atol": None if atol is None else np.asarray(atol).tolist(), "rhs_count": rhs.count,
              "wall_time": wall, "duration": duration, **info}
-    return trajectory_from_states(robot, t_out, y_out, representation=representation, inputs=inp, stats=stats,
+    traj = trajectory_from_states(robot, t_out, y_out, representation=representation, inputs=inp, stats=stats,
                                   external_force=external_force, casimir_reference=casimir_reference,
                                   external_force_frame=external_force_frame)
+    check_stroke(robot, traj.t, traj.x)
+    return traj
+
+
+def check_stroke(robot, t: np.ndarray, x: np.ndarray) -> None:
+    """Raise if a piston left its stroke at an output sample (the compiled engine checks every step).
+
+    Parameters
+    ----------
+    t : (N,) array [s]; x : (N, m) array [m] piston displacements.
+    """
+    half = 0.5 * robot.params.stroke
+    bad = np.abs(x) >= half
+    if bad.any():
+        k, i = np.argwhere(bad)[0]
+        raise SimulationError(
+            f"cylinder '{robot.cylinders[i].name}' left its stroke at t = {t[k]:.6g} s (x = {x[k, i]:+.4g} m, "
+            f"|x| must stay < L/2 = {half[i]:.4g} m): the piston hit its end cap, which this model does not include. "
+            "Reduce the input amplitude or the duration, or start closer to mid-stroke."
+        )

@@ -489,3 +489,10 @@ def test_hand_made_state_is_checked(paper):
         hp.simulate(paper, State(np.zeros(3), good.v, good.p_cap, good.p_head), 1e-3)
     with pytest.raises(errors.StateError, match=r"`p_cap` must be finite"):
         hp.simulate(paper, State(good.q, good.v, np.array([np.nan, 1e6]), good.p_head), 1e-3)
+
+
+@pytest.mark.parametrize("method", ["RK4"])
+def test_reference_engine_reports_a_piston_leaving_its_stroke(paper, method):
+    """Full valve opening drives cyl1 into its end cap after ~0.27 s (as in the compiled engine's test)."""
+    with pytest.raises(errors.SimulationError, match=r"cylinder 'cyl1' left its stroke at t = 0\.2\d+ s .*Reduce the input"):
+        hp.simulate(paper, paper.rest_state(), 0.4, hp.inputs.step(1.0), method=method, dt=1e-4, rtol=1e-6)
