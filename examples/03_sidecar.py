@@ -19,6 +19,17 @@ link = """<link name="{n}"><inertial><origin xyz="0.25 0 0"/><mass value="2"/>
   <joint name="j2" type="revolute"><parent link="l1"/><child link="l2"/><origin xyz="0.5 0 0"/>
     <axis xyz="0 -1 0"/><limit lower="-2" upper="2" effort="1e4" velocity="5"/></joint>
 </robot>""")
+cylinder = """[[hydraulics.cylinder]]
+name = "{name}"
+cap_area = 7.0e-4
+head_area = 5.4e-4
+stroke = 0.1
+cap_dead_volume = 2e-6
+head_dead_volume = 2e-6
+flow_coefficient = 1.6e-7
+base = {{ link = "base", xyz = {base} }}
+rod_end = {{ link = "{rod_link}", xyz = [0.2, 0.0, 0.0] }}
+"""
 (folder / "plain.hydro.toml").write_text("""[hydraulics]
 version = 1
 bulk_modulus = 1.5e9
@@ -26,27 +37,8 @@ supply_pressure = 7.0e6
 joint_damping = 50.0
 [hydraulics.nominal]
 j2 = -0.8
-[[hydraulics.cylinder]]
-name = "shoulder"
-cap_area = 7.0e-4
-head_area = 5.4e-4
-stroke = 0.1
-cap_dead_volume = 2e-6
-head_dead_volume = 2e-6
-flow_coefficient = 1.6e-7
-base = { link = "base", xyz = [0.0, 0.0, 0.15] }
-rod_end = { link = "l1", xyz = [0.2, 0.0, 0.0] }
-[[hydraulics.cylinder]]
-name = "long"
-cap_area = 7.0e-4
-head_area = 5.4e-4
-stroke = 0.1
-cap_dead_volume = 2e-6
-head_dead_volume = 2e-6
-flow_coefficient = 1.6e-7
-base = { link = "base", xyz = [-0.1, 0.0, 0.1] }
-rod_end = { link = "l2", xyz = [0.2, 0.0, 0.0] }
-""")
+""" + cylinder.format(name="shoulder", base=[0.0, 0.0, 0.15], rod_link="l1")
+    + cylinder.format(name="long", base=[-0.1, 0.0, 0.1], rod_link="l2"))
 robot = hp.load_robot(folder / "plain.urdf", annotations=folder / "plain.hydro.toml")
 from hydropin.kinematics import cylinder_kinematics
 
