@@ -229,6 +229,27 @@ static double hp_rms(const double* v) {
   return sqrt(s) / sqrt((double)NX);
 }
 
+/* scipy.integrate._ivp.common.select_initial_step; exponent = 1 / (error-estimator order + 1) */
+static double hp_initial_step(hp_ctx_t* c, double t0, double t1, const double* y, const double* f,
+                              const double* atol, double rtol, double max_step, double exponent) {
+  double sc[NX], tmp[NX], ynew[NX], f1[NX], d0, d1, d2, h0, h1, L = fabs(t1 - t0);
+  int i;
+  for (i = 0; i < NX; ++i) sc[i] = atol[i] + fabs(y[i]) * rtol;
+  for (i = 0; i < NX; ++i) tmp[i] = y[i] / sc[i];
+  d0 = hp_rms(tmp);
+  for (i = 0; i < NX; ++i) tmp[i] = f[i] / sc[i];
+  d1 = hp_rms(tmp);
+  h0 = (d0 < 1e-5 || d1 < 1e-5) ? 1e-6 : 0.01 * d0 / d1;
+  if (h0 > L) h0 = L;
+  for (i = 0; i < NX; ++i) ynew[i] = y[i] + h0 * f[i];
+  hp_f(c, t0 + h0, ynew, f1);
+  for (i = 0; i < NX; ++i) tmp[i] = (f1[i] - f[i]) / sc[i];
+  d2 = hp_rms(tmp) / h0;
+  h1 = (d1 <= 1e-15 && d2 <= 1e-15) ? fmax(1e-6, h0 * 1e-3) : pow(0.01 / fmax(d1, d2), exponent);
+  return fmin(fmin(100 * h0, h1), fmin(L, max_step));
+}
+
+
 static int hp_erk(hp_ctx_t* c, int m45, const double* x0, double t0, double t1, double rtol,
                   const double* atol, double first_step, double max_step, long max_steps,
                   long n_eval, const double* t_eval, double* out, double* t_rec, long* n_rec,
@@ -242,31 +263,15 @@ static int hp_erk(hp_ctx_t* c, int m45, const double* x0, double t0, double t1, 
   const double* B = m45 ? RK45_B : RK23_B;
   const double* E = m45 ? RK45_E : RK23_E;
   const double err_exp = m45 ? -1.0 / 5.0 : -1.0 / 3.0;
-  double y[NX], ynew[NX], f[NX], K[7][NX], tmp[NX], sc[NX];
+  double y[NX], ynew[NX], f[NX], K[7][NX], tmp[NX];
   double t = t0, h_abs;
   long je = 0, steps = 0;
   int i, s, j, status = 0;
   if (record) n_eval = 0;
   memcpy(y, x0, sizeof y);
   hp_f(c, t, y, f);
-  if (first_step > 0) h_abs = first_step;
-  else { /* scipy.integrate._ivp.common.select_initial_step */
-    double d0, d1, d2, h0, h1, L = fabs(t1 - t0);
-    for (i = 0; i < NX; ++i) sc[i] = atol[i] + fabs(y[i]) * rtol;
-    for (i = 0; i < NX; ++i) tmp[i] = y[i] / sc[i];
-    d0 = hp_rms(tmp);
-    for (i = 0; i < NX; ++i) tmp[i] = f[i] / sc[i];
-    d1 = hp_rms(tmp);
-    h0 = (d0 < 1e-5 || d1 < 1e-5) ? 1e-6 : 0.01 * d0 / d1;
-    if (h0 > L) h0 = L;
-    for (i = 0; i < NX; ++i) ynew[i] = y[i] + h0 * f[i];
-    hp_f(c, t0 + h0, ynew, K[0]);
-    for (i = 0; i < NX; ++i) tmp[i] = (K[0][i] - f[i]) / sc[i];
-    d2 = hp_rms(tmp) / h0;
-    if (d1 <= 1e-15 && d2 <= 1e-15) h1 = fmax(1e-6, h0 * 1e-3);
-    else h1 = pow(0.01 / fmax(d1, d2), 1.0 / (ORD == 4 ? 5.0 : 3.0));
-    h_abs = fmin(fmin(100 * h0, h1), fmin(L, max_step));
-  }
+  h_abs = first_step > 0 ? first_step
+        : hp_initial_step(c, t0, t1, y, f, atol, rtol, max_step, 1.0 / (ORD == 4 ? 5.0 : 3.0));
   /* outputs requested at t0 (record mode: the initial point) */
   c->t_stop = t0;
   if (!hp_in_stroke(c, y)) { status = -6; t = t1; } /* skips the loop */
@@ -403,7 +408,7 @@ static int hp_ros23(hp_ctx_t* c, const double* x0, double t0, double t1, double 
   const int record = n_eval < 0;
   const long cap = record ? -n_eval : 0;
   const double d = 1.0 / (2.0 + sqrt(2.0)), e32 = 6.0 + sqrt(2.0);
-  double y[NX], ynew[NX], F0[NX], F1[NX], F2[NX], k1[NX], k2[NX], k3[NX], T[NX], tmp[NX], sc[NX], du[NU1];
+  double y[NX], ynew[NX], F0[NX], F1[NX], F2[NX], k1[NX], k2[NX], k3[NX], T[NX], tmp[NX], du[NU1];
   double* J = (double*)malloc(sizeof(double) * NX * NX);
   double* W = (double*)malloc(sizeof(double) * NX * NX);
   double Fu[NX * NU1];
@@ -415,23 +420,8 @@ static int hp_ros23(hp_ctx_t* c, const double* x0, double t0, double t1, double 
   if (record) n_eval = 0;
   memcpy(y, x0, sizeof y);
   hp_f(c, t, y, F0);
-  if (first_step > 0) h_abs = first_step;
-  else { /* scipy's select_initial_step with error-estimator order 2 */
-    double d0, d1, d2, h0, h1, L = fabs(t1 - t0);
-    for (i = 0; i < NX; ++i) sc[i] = atol[i] + fabs(y[i]) * rtol;
-    for (i = 0; i < NX; ++i) tmp[i] = y[i] / sc[i];
-    d0 = hp_rms(tmp);
-    for (i = 0; i < NX; ++i) tmp[i] = F0[i] / sc[i];
-    d1 = hp_rms(tmp);
-    h0 = (d0 < 1e-5 || d1 < 1e-5) ? 1e-6 : 0.01 * d0 / d1;
-    if (h0 > L) h0 = L;
-    for (i = 0; i < NX; ++i) ynew[i] = y[i] + h0 * F0[i];
-    hp_f(c, t0 + h0, ynew, F1);
-    for (i = 0; i < NX; ++i) tmp[i] = (F1[i] - F0[i]) / sc[i];
-    d2 = hp_rms(tmp) / h0;
-    h1 = (d1 <= 1e-15 && d2 <= 1e-15) ? fmax(1e-6, h0 * 1e-3) : pow(0.01 / fmax(d1, d2), 1.0 / 3.0);
-    h_abs = fmin(fmin(100 * h0, h1), fmin(L, max_step));
-  }
+  /* error-estimator order 2, as scipy would choose for a (2,3) pair */
+  h_abs = first_step > 0 ? first_step : hp_initial_step(c, t0, t1, y, F0, atol, rtol, max_step, 1.0 / 3.0);
   c->t_stop = t0;
   if (!hp_in_stroke(c, y)) { status = -6; t = t1; } /* skips the loop */
   if (record) { if (cap > 0) { memcpy(out, y, sizeof y); t_rec[0] = t0; } nrec = 1; }
