@@ -25,7 +25,7 @@ What is drawn
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -839,7 +839,6 @@ def build_scenes(vis, items, *, forces: bool = False, loop: bool = True, gap: fl
     if len(drawn) > 1:
         widths = [float(np.ptp(p[:, 0]) + 2 * r.max()) for *_, p, r, _ in drawn]
         step = (1.0 + gap) * max(widths)
-    x_off = 0.0
     for k, (name, view, frames, root, tracks, pts, rad, cyl_paths) in enumerate(drawn):
         offset = np.zeros(3)
         if len(drawn) > 1:
