@@ -330,7 +330,7 @@ class Robot:
 
     # ------------------------------------------------------------------ states
     def state(self, q: Any = None, v: Any = None, p_cap: Any = None, p_head: Any = None) -> State:
-        """A checked physical state; defaults: q_nominal, v = 0, rest pressures.
+        """A checked physical state; defaults: q_nominal, v = 0, rest pressures (least-squares balance).
 
         Raises
         ------
@@ -351,7 +351,8 @@ class Robot:
                 f"x = {kin.x[i]:+.4g} m, but |x| must be < L/2 = {half[i]:.4g} m. Choose a posture closer to the nominal one."
             )
         if p_cap is None or p_head is None:
-            rest = self.rest_state(q)
+            # Least squares: a robot with joints no cylinder drives still gets a state (as the CLI does).
+            rest = self.rest_state(q, strict=False)
             p_cap = rest.p_cap if p_cap is None else p_cap
             p_head = rest.p_head if p_head is None else p_head
         return State(q, v, _vector(p_cap, self.m, "p_cap", StateError), _vector(p_head, self.m, "p_head", StateError))

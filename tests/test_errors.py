@@ -496,3 +496,16 @@ def test_reference_engine_reports_a_piston_leaving_its_stroke(paper, method):
     """Full valve opening drives cyl1 into its end cap after ~0.27 s (as in the compiled engine's test)."""
     with pytest.raises(errors.SimulationError, match=r"cylinder 'cyl1' left its stroke at t = 0\.2\d+ s .*Reduce the input"):
         hp.simulate(paper, paper.rest_state(), 0.4, hp.inputs.step(1.0), method=method, dt=1e-4, rtol=1e-6)
+
+
+def test_state_defaults_work_on_robots_with_undriven_joints():
+    """ur5 has 2 cylinders on 6 joints: rest_state() refuses an exact balance, state() uses least squares."""
+    from conftest import HAVE_ERD
+
+    if not HAVE_ERD:
+        pytest.skip("example-robot-data is not installed")
+    ur5 = hp.load_robot("ur5")
+    with pytest.raises(errors.StateError, match=r"cannot balance the static load.*strict=False"):
+        ur5.rest_state()
+    st = ur5.state()
+    np.testing.assert_allclose(st.p_cap, ur5.rest_state(strict=False).p_cap)
