@@ -23,7 +23,7 @@ from _common import machine, sine_input
 
 import hydropin as hp
 from hydropin.batch import apply_design, simulate_batch
-from hydropin.engines.compiled import simulate_compiled
+from hydropin.simulate import simulate_compiled
 from hydropin.simulate import initial_vector
 
 

@@ -28,6 +28,7 @@ from _common import machine
 
 import hydropin as hp
 from hydropin.engines import compiled as ce
+from hydropin.simulate import simulate_compiled
 from hydropin.simulate import initial_vector
 
 ROBOTS = ("arm_1dof", "paper_2dof", "excavator_3dof", "ur5", "hyq")
@@ -78,11 +79,11 @@ def main() -> None:
         te = np.linspace(0.0, 1.0, 11)
 
         def rk4():
-            return ce.simulate_compiled(robot, y0, duration=1.0, inputs=inp, representation="casimir", method="RK4",
+            return simulate_compiled(robot, y0, duration=1.0, inputs=inp, representation="casimir", method="RK4",
                                         dt=1e-5, t_eval=te, raw=True)[2]
 
         def rk45():
-            return ce.simulate_compiled(robot, y0, duration=1.0, inputs=inp, representation="casimir", method="RK45",
+            return simulate_compiled(robot, y0, duration=1.0, inputs=inp, representation="casimir", method="RK45",
                                         rtol=1e-8, t_eval=te, raw=True)[2]
 
         w4s = [rk4()["wall_time"] for _ in range(args.trials)]

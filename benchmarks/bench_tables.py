@@ -28,7 +28,7 @@ import numpy as np
 from _common import errors, fmt, machine, sine_input
 
 import hydropin as hp
-from hydropin.engines.compiled import simulate_compiled
+from hydropin.simulate import simulate_compiled
 from hydropin.simulate import initial_vector
 
 REPS = ("pressure", "casimir", "reduced")

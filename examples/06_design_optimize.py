@@ -11,7 +11,7 @@ from pathlib import Path
 
 import hydropin as hp
 from hydropin.design import DesignProblem, planar_arm_space, pso, run_differential_evolution
-from hydropin.design.paper import pick_engine
+from hydropin.engines import resolve_engine as pick_engine
 from hydropin.design.plots import draw_arm, plot_convergence
 
 quick = os.environ.get("HYDROPIN_QUICK") == "1"

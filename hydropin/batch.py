@@ -12,6 +12,8 @@ Results are stacked time-major per design: ``states`` is ``(B, N, nx)``.
 
 from __future__ import annotations
 
+import dataclasses
+import math
 import os
 import time
 from dataclasses import dataclass, field
@@ -19,7 +21,15 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from hydropin.errors import DesignError, SimulationError
+from hydropin.derived import trajectory_from_states
+from hydropin.engines._casadi_model import model_fingerprint
+from hydropin.engines import get_engine
+from hydropin.engines.base import Stats, failure_message
+from hydropin.engines.compiled import check_params
+from hydropin.errors import DesignError, HydropinError, OptionError, SimulationError
+from hydropin.robot import Robot, State
+from hydropin.schema import pack_params
+from hydropin.simulate import default_atol, initial_vector, make_representation, prepare_run
 
 __all__ = ["BatchResult", "apply_design", "simulate_batch"]
 
@@ -42,8 +52,6 @@ def apply_design(robot, design) -> Any:
     -------
     Robot
     """
-    from hydropin.robot import Robot
-
     if isinstance(design, Robot):
         return design
     if not isinstance(design, Mapping):
@@ -123,12 +131,14 @@ class BatchResult:
         """(B,) bool: designs that finished."""
         return self.status == 0
 
+    def _rep(self, i: int):
+        return make_representation(self.robots[i], self._options.get("rep", self.representation),
+                                   self._options.get("casimir_reference", "mid"))
+
     def pressures(self, i: int) -> tuple[np.ndarray, np.ndarray]:
         """(p_cap, p_head), each (N, m) [Pa], of design ``i`` (computed from its states)."""
-        from hydropin.representations import get_representation
-
         robot = self.robots[i]
-        rep = get_representation(self.representation, robot, reference=self._options.get("casimir_reference", "mid"))
+        rep = self._rep(i)
         n, m = robot.nq + robot.nv, robot.m
         X = self.states[i]
         out = [rep.pressures_from_state(robot, x[:robot.nq], x[n:n + m], x[n + m:]) for x in X]
@@ -136,56 +146,41 @@ class BatchResult:
 
     def trajectory(self, i: int):
         """The full :class:`hydropin.Trajectory` (derived quantities) of design ``i``."""
-        from hydropin.trajectory import trajectory_from_states
-
         stats = {"engine": self.stats.get("engine"), "method": self.stats.get("method"),
                  "representation": self.representation, "rhs_count": int(self.rhs_count[i]),
                  "steps": int(self.steps[i]), "batch_index": i}
-        return trajectory_from_states(self.robots[i], self.t, self.states[i], representation=self.representation,
+        return trajectory_from_states(self.robots[i], self.t, self.states[i], representation=self._rep(i),
                                       inputs=self._options.get("inputs"), stats=stats,
-                                      external_force=self._options.get("external_force"),
-                                      casimir_reference=self._options.get("casimir_reference", "mid"))
+                                      external_force=self._options.get("external_force"))
 
 
-def _initial_states(robots, x0, representation: str, initial_representation: str, casimir_reference: str):
-    from hydropin.robot import State
-    from hydropin.simulate import initial_vector
-
-    B = len(robots)
+def _initial_state(r, x0, b: int, B: int, rep, initial_representation: str, casimir_reference: str):
+    """Initial state vector of design ``b`` (robot ``r``) in ``rep``."""
     if x0 is None:
-        return np.stack([initial_vector(r, r.rest_state(), representation, "pressure", casimir_reference) for r in robots])
+        return initial_vector(r, r.rest_state(), rep, "pressure", casimir_reference)
     if callable(x0):
-        return np.stack([initial_vector(r, x0(r), representation, initial_representation, casimir_reference) for r in robots])
+        return initial_vector(r, x0(r), rep, initial_representation, casimir_reference)
     if isinstance(x0, State):
-        return np.stack([initial_vector(r, x0, representation, initial_representation, casimir_reference) for r in robots])
+        return initial_vector(r, x0, rep, initial_representation, casimir_reference)
     if isinstance(x0, Sequence) and len(x0) == B and all(isinstance(s, State) for s in x0):
-        return np.stack([initial_vector(r, s, representation, initial_representation, casimir_reference)
-                         for r, s in zip(robots, x0)])
+        return initial_vector(r, x0[b], rep, initial_representation, casimir_reference)
     arr = np.asarray(x0, dtype=float)
-    nx = robots[0].nx
+    nx = r.nx
     if arr.shape == (nx,):
         arr = np.broadcast_to(arr, (B, nx))
     if arr.shape != (B, nx):
-        raise SimulationError(
+        raise OptionError(
             f"`x0` must be None (rest states), a State, a callable robot -> State, a list of {B} States, "
             f"or an array ({nx},) / ({B}, {nx}) of {initial_representation!r} vectors; got shape {arr.shape}."
         )
-    return np.stack([initial_vector(r, arr[b], representation, initial_representation, casimir_reference)
-                     for b, r in enumerate(robots)])
+    return initial_vector(r, arr[b], rep, initial_representation, casimir_reference)
 
 
 def _run_chunk(payload: dict):
-    """Worker: one compiled call for a chunk of designs (module level, so processes can import it)."""
-    from hydropin.engines.compiled import get_kernel, run_kernel
-
-    # The same kernel as the caller's prepare(): ROS23 needs the one with the Jacobian compiled in.
-    kernel = get_kernel(payload["robot"], payload["representation"], with_external_force=payload["with_ext"],
-                        compiler=payload["compiler"], with_jacobian=payload["method"] == "ROS23")
-    t, X, st, wall = run_kernel(kernel, payload["method"], payload["X0"], payload["P"], duration=payload["duration"],
-                                dt=payload["dt"], rtol=payload["rtol"], atol=payload["atol"], t_eval=payload["t_eval"],
-                                input_code=payload["input_code"], max_step=payload["max_step"],
-                                max_steps=payload["max_steps"])
-    return X, st, wall
+    """Worker: one engine call for a chunk of designs (module level, so processes can import it)."""
+    run = get_engine(payload["engine"]).run(payload["robot"], payload["rep"], payload["X0"], payload["P"],
+                                            payload["options"])
+    return run
 
 
 def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, inputs=None,
@@ -193,7 +188,8 @@ def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, 
                    t_eval=None, dt: float | None = None, executor=None, chunks: int | None = None,
                    initial_representation: str = "pressure", casimir_reference: str = "mid",
                    external_force=None, max_step: float = np.inf, max_steps: int = 50_000_000,
-                   on_failure: str = "raise", compiler: str | None = None) -> BatchResult:
+                   on_failure: str = "raise", compiler: str | None = None, engine: str = "compiled",
+                   max_wall_time: float = math.inf) -> BatchResult:
     """Simulate many designs of one robot topology with the compiled engine.
 
     Parameters
@@ -209,15 +205,19 @@ def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, 
     duration : float [s]
     inputs : hydropin.inputs.Input or None
         One input shared by all designs (sine, step, sampled, piecewise_constant).
-    representation, method, rtol, atol, dt, max_step, max_steps :
-        As :func:`hydropin.simulate` with ``engine="compiled"``.
+    representation, method, rtol, atol, dt, max_step, max_steps, max_wall_time :
+        As :func:`hydropin.simulate`.
+    engine : {"compiled", "reference"}
+        The compiled engine runs the whole batch in one call per chunk; the reference engine
+        loops over the designs in Python (slow; the ground truth).
     t_eval : (N,) array [s], optional
         Output times shared by all designs; default 101 evenly spaced samples of [0, duration].
     executor : concurrent.futures.Executor-like, optional
         Anything with ``map(fn, iterable)``; the batch is split into ``chunks`` parts
         (default: the executor's worker count, else ``os.cpu_count()``).
     on_failure : {"raise", "nan"}
-        Raise on the first failed design, or keep NaN states and its status code.
+        Raise on the first failed design, or keep NaN states, its status code and the message
+        in ``failures`` (an invalid design gets status -8 and does not stop the others).
     compiler : str, optional
         C compiler (``"none"``: casadi fallback).
 
@@ -226,87 +226,101 @@ def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, 
     BatchResult
         ``states`` of shape ``(B, N, nx)``.
     """
-    from hydropin.engines._casadi_rhs import pack_params, topology_key
-    from hydropin.engines.compiled import _check_status, check_params, encode_input, failure_message, prepare
-    from hydropin.inputs import as_input
-    from hydropin.simulate import _check_options
-
     setup = time.perf_counter()
     if on_failure not in ("raise", "nan"):
-        raise SimulationError(f"`on_failure` must be 'raise' or 'nan', got {on_failure!r}.")
+        raise OptionError(f"`on_failure` must be 'raise' or 'nan', got {on_failure!r}.")
     designs = list(designs)
     if not designs:
         raise DesignError("`designs` is empty; give at least one design.")
-    te = np.linspace(0.0, duration, DEFAULT_SAMPLES) if t_eval is None else np.asarray(t_eval, dtype=float)
-    # The generic checks of hp.simulate; the method itself is checked by the compiled engine (prepare).
-    _check_options(robot, duration, "RK45", rtol, atol, te, dt, representation, "compiled", max_step,
-                   casimir_reference)
-    from hydropin.errors import HydropinError
-
-    robots = []
+    eng = get_engine(engine)
+    rep = make_representation(robot, representation, casimir_reference)
+    te = np.linspace(0.0, duration, DEFAULT_SAMPLES) if t_eval is None and isinstance(duration, (int, float)) \
+        and not isinstance(duration, bool) and np.isfinite(duration) and duration > 0 else t_eval
+    B = len(designs)
+    opts, d_const = prepare_run(
+        robot, eng, rep, duration=duration, method=method, rtol=rtol, atol=atol, t_eval=te, dt=dt,
+        max_step=max_step, first_step=None, max_steps=max_steps, inputs=inputs, external_force=external_force,
+        external_force_frame=None, max_wall_time=max_wall_time, designs=B,
+        engine_options={} if compiler is None else {"compiler": compiler})
+    te = opts.t_eval
+    # Each design on its own: one bad design is reported (on_failure="nan") and the rest still run.
+    robots, X0, P, atols, failures = [], [], [], [], [None] * B
     for b, design in enumerate(designs):
         try:
-            robots.append(apply_design(robot, design))
-        except DesignError as exc:
-            raise DesignError(f"design {b}: {exc}") from exc
-        except (HydropinError, ValueError, TypeError) as exc:  # unknown cylinder/field, NaN, non-positive value
-            raise DesignError(f"design {b} ({design!r}) is invalid: {exc}") from exc
-    ext = external_force is not None
-    key0 = topology_key(robot, representation, with_external_force=ext)
-    for b, r in enumerate(robots):
-        if r.model is not robot.model and topology_key(r, representation, with_external_force=ext) != key0:
-            raise DesignError(
-                f"design {b} ('{r.name}') has another topology than '{robot.name}' (model or cylinder joints differ); "
-                "a batch shares one compiled kernel: split it by topology."
-            )
-        if (r.params.base_joint != robot.params.base_joint).any() or (r.params.rod_joint != robot.params.rod_joint).any():
-            raise DesignError(f"design {b}: cylinders attach to other joints than in '{robot.name}'; split the batch.")
-    inp = as_input(inputs, robot.m)
-    kernel, d, atol_v = prepare(robot, representation=representation, method=method, rtol=rtol, atol=atol,
-                                external_force=external_force, compiler=compiler)
-    if atol is None:
-        # Each design's own default (it scales with that design's supply pressure), as a single run would use.
-        from hydropin.simulate import default_atol
-
-        atol_v = np.stack([default_atol(r, representation, rtol) for r in robots])
-    X0 = _initial_states(robots, x0, representation, initial_representation, casimir_reference)
-    P = np.stack([pack_params(r, casimir_reference=casimir_reference, external_force=d) for r in robots])
-    for b, r in enumerate(robots):
-        check_params(r, P[b], f" (design {b})")
-    code = encode_input(inp, robot.m)
+            r = _variant(robot, design, b)
+            rb = make_representation(r, rep)
+            x0_b = _initial_state(r, x0, b, B, rb, initial_representation, casimir_reference)
+            Pb = pack_params(r, external_force=d_const)
+            check_params(r, Pb, f" (design {b})")
+            X0.append(x0_b)
+            P.append(Pb)
+            atols.append(default_atol(r, rb, rtol) if atol is None else opts.atol)
+        except OptionError:
+            raise
+        except (HydropinError, ValueError, TypeError) as exc:  # unknown cylinder/field, NaN, impossible value
+            msg = str(exc) if str(exc).startswith("design ") else f"design {b} ({design!r}) is invalid: {exc}"
+            if on_failure == "raise":
+                raise DesignError(msg) from None
+            failures[b] = msg
+            r = robot
+        robots.append(r)
+    good = [b for b in range(B) if failures[b] is None]
+    nx, N = robot.nx, te.size
+    X = np.full((B, N, nx), np.nan)
+    stats_rows = [Stats(status=-8, t_stop=0.0) for _ in range(B)]
     setup = time.perf_counter() - setup
-    B = len(robots)
     start = time.perf_counter()
-    if executor is None:
-        from hydropin.engines.compiled import run_kernel
-
-        _, X, st, _ = run_kernel(kernel, method, X0, P, duration=duration, dt=dt, rtol=rtol, atol=atol_v, t_eval=te,
-                                 input_code=code, max_step=max_step, max_steps=max_steps)
-        n_chunks = 1
-    else:
-        n_chunks = chunks or getattr(executor, "_max_workers", None) or os.cpu_count() or 1
-        n_chunks = max(1, min(int(n_chunks), B))
-        bounds = np.linspace(0, B, n_chunks + 1).astype(int)
-        base = {"robot": robot, "representation": representation, "with_ext": d is not None, "compiler": compiler,
-                "method": method, "duration": duration, "dt": dt, "rtol": rtol, "atol": atol_v, "t_eval": te,
-                "input_code": code, "max_step": max_step, "max_steps": max_steps}
-        per_design = np.ndim(atol_v) == 2
-        payloads = [dict(base, X0=X0[a:b], P=P[a:b], atol=atol_v[a:b] if per_design else atol_v)
-                    for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
-        parts = list(executor.map(_run_chunk, payloads))
-        X = np.concatenate([p[0] for p in parts], axis=0)
-        st = np.concatenate([p[1] for p in parts], axis=0)
+    n_chunks, info = 0, {}
+    if good:
+        X0g, Pg = np.stack(X0), np.stack(P)
+        opts = dataclasses.replace(opts, atol=np.stack(atols))
+        if executor is None:
+            parts = [_run_chunk({"engine": eng.name, "robot": robot, "rep": rep, "X0": X0g, "P": Pg, "options": opts})]
+        else:
+            n_chunks = chunks or getattr(executor, "_max_workers", None) or os.cpu_count() or 1
+            n_chunks = max(1, min(int(n_chunks), len(good)))
+            bounds = np.linspace(0, len(good), n_chunks + 1).astype(int)
+            payloads = [{"engine": eng.name, "robot": robot, "rep": rep, "X0": X0g[a:b], "P": Pg[a:b],
+                         "options": dataclasses.replace(opts, atol=opts.atol[a:b])}
+                        for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
+            parts = list(executor.map(_run_chunk, payloads))
+        n_chunks = max(n_chunks, 1)
+        Xg = np.concatenate([np.asarray(p.X) for p in parts], axis=0)
+        st_g = [s for p in parts for s in p.stats]
+        info = parts[0].info
+        for k, b in enumerate(good):
+            X[b] = Xg[k]
+            stats_rows[b] = st_g[k]
     wall = time.perf_counter() - start
-    if on_failure == "raise":
-        _check_status(robot, method, st, labels=list(range(B)))
-    failures = [None if st[b, 3] == 0 else failure_message(robots[b], method, st[b], f" (design {b})")
-                for b in range(B)]
-    stats = {"engine": "compiled", "method": method, "representation": representation, "wall_time": wall,
-             "setup_time": setup, "chunks": n_chunks, "designs": B, "kernel": kernel.source,
-             "kernel_time": kernel.build_time, "rtol": rtol, "duration": duration}
-    return BatchResult(t=te, states=X, representation=representation, robots=robots,
-                       rhs_count=st[:, 0].astype(int), steps=st[:, 1].astype(int),
-                       rejected_steps=st[:, 2].astype(int), status=st[:, 3].astype(int),
-                       t_stop=st[:, 7].copy(), failures=failures, stats=stats,
-                       _options={"inputs": inp, "external_force": external_force,
+    for b in good:
+        st = stats_rows[b]
+        if not st.ok:
+            failures[b] = failure_message(robots[b], method, eng.name, st, f" (design {b})")
+            if on_failure == "raise":
+                raise SimulationError(failures[b])
+    stats = {"engine": eng.name, "method": method, "representation": rep.name, "wall_time": wall,
+             "setup_time": setup, "chunks": n_chunks, "designs": B, "rtol": rtol, "duration": opts.duration, **info}
+    col = lambda name: np.array([getattr(s, name) for s in stats_rows])  # noqa: E731
+    return BatchResult(t=te, states=X, representation=rep.name, robots=robots, rhs_count=col("rhs_count"),
+                       steps=col("steps"), rejected_steps=col("rejected_steps"), status=col("status"),
+                       t_stop=col("t_stop").astype(float), failures=failures, stats=stats,
+                       _options={"inputs": opts.inputs, "external_force": external_force, "rep": rep,
                                  "casimir_reference": casimir_reference})
+
+
+def _variant(robot, design, b: int):
+    """Design ``b`` as a robot variant of ``robot``'s topology (DesignError naming the design)."""
+    try:
+        r = apply_design(robot, design)
+    except DesignError as exc:
+        raise DesignError(f"design {b}: {exc}") from None
+    except (HydropinError, ValueError, TypeError) as exc:
+        raise DesignError(f"design {b} ({design!r}) is invalid: {exc}") from None
+    if r.model is not robot.model and model_fingerprint(r.model) != model_fingerprint(robot.model):
+        raise DesignError(
+            f"design {b} ('{r.name}') has another topology than '{robot.name}' (the model differs); "
+            "a batch shares one compiled kernel: split it by topology."
+        )
+    if (r.params.base_joint != robot.params.base_joint).any() or (r.params.rod_joint != robot.params.rod_joint).any():
+        raise DesignError(f"design {b}: cylinders attach to other joints than in '{robot.name}'; split the batch.")
+    return r

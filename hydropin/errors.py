@@ -30,6 +30,18 @@ class SimulationError(HydropinError, RuntimeError):
     """A simulation failed or was asked for with invalid options."""
 
 
+class OptionError(SimulationError, ValueError):
+    """An invalid argument or option of ``simulate``, ``simulate_batch`` or an engine.
+
+    A ``ValueError`` (invalid arguments raise ``ValueError`` subclasses); it also stays a
+    :class:`SimulationError`, which such errors were before 0.2, so existing handlers keep working.
+    """
+
+
+class SimulationInterrupted(SimulationError):
+    """A run stopped by Ctrl-C / SIGTERM or by its wall-clock budget (``max_wall_time``)."""
+
+
 class TrajectoryFileError(HydropinError, ValueError):
     """A saved trajectory file is missing, corrupt or of an unknown format."""
 

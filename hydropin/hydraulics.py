@@ -1,58 +1,64 @@
 """Step 3 of the data flow: chamber volumes, valve flows, bulk modulus (physics.md §2, §3, §5).
 
-Pure numpy on stacked per-cylinder arrays of shape ``(m,)``; shared by the reference engine,
-the representations and the derived trajectory quantities.
+Each equation is written once against an array namespace ``xp`` (:mod:`hydropin.xp`): numpy
+in the reference engine, casadi SX when the compiled engine generates C from the very same
+function. Per-cylinder arrays have shape ``(m,)``; ``params`` is anything with the fields of
+:class:`hydropin.robot.CylinderParams` (numbers or symbols). The stored-energy functions at the
+end are post-processing only (numpy).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from hydropin.xp import NUMPY
 
-def volumes(params, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+#: Floor of the regularisation width inside the root's linear branch: keeps ``z/√δ`` finite when
+#: δ = 0 (that branch is then never selected, but both branches of ``where`` are evaluated).
+_TINY = 1e-300
+
+
+def volumes(xp, params, x):
     """Chamber volumes V+ (cap) and V− (head).
 
     Parameters
     ----------
-    params : CylinderParams
-        Stacked cylinder data of the robot.
+    xp : array namespace
+    params : CylinderParams (or symbolic fields of the same names)
     x : (m,) array [m]
         Piston displacement from mid-stroke.
 
     Returns
     -------
-    v_cap, v_head : (m,) arrays [m³]
+    vol_cap, vol_head : (m,) arrays [m³]
     """
     half = 0.5 * params.stroke
     return (params.cap_dead_volume + params.cap_area * (half + x),
             params.head_dead_volume + params.head_area * (half - x))
 
 
-def reference_volumes(params) -> tuple[np.ndarray, np.ndarray]:
+def reference_volumes(xp, params):
     """Chamber volumes at mid-stroke, V±(x = 0) [m³], the default Casimir reference."""
-    return volumes(params, np.zeros_like(params.stroke))
+    return volumes(xp, params, 0.0 * params.stroke)
 
 
-def signed_sqrt(z: np.ndarray, regularization: float = 0.0) -> np.ndarray:
+def signed_sqrt(xp, z, regularization=0.0):
     """Sign-preserving root ``sign(z)·√|z|``; linear for ``|z| < regularization`` [Pa].
 
     The regularised branch ``z/√δ`` meets the root at ``|z| = δ`` (C⁰, with a Lipschitz RHS);
-    ``regularization = 0`` is the exact Bernoulli orifice.
+    ``regularization = 0`` is the exact Bernoulli orifice (the condition is then never true).
     """
-    z = np.asarray(z, dtype=float)
-    root = np.sign(z) * np.sqrt(np.abs(z))
-    if regularization > 0.0:
-        root = np.where(np.abs(z) < regularization, z / np.sqrt(regularization), root)
-    return root
+    root = xp.sign(z) * xp.sqrt(xp.abs(z))
+    return xp.where(xp.abs(z) < regularization, z / xp.sqrt(xp.maximum(regularization, _TINY)), root)
 
 
-def valve_flows(u: np.ndarray, p_cap: np.ndarray, p_head: np.ndarray, flow_coefficient: np.ndarray,
-                supply_pressure: float, tank_pressure: float,
-                regularization: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+def valve_flows(xp, u, p_cap, p_head, flow_coefficient, supply_pressure, tank_pressure,
+                regularization=0.0):
     """Critical-centre 4-way valve flows (physics.md §2).
 
     Parameters
     ----------
+    xp : array namespace
     u : (m,) array [m]
         Spool displacement; ``u > 0`` connects the cap chamber to supply and the head to tank.
     p_cap, p_head : (m,) arrays [Pa]
@@ -63,38 +69,39 @@ def valve_flows(u: np.ndarray, p_cap: np.ndarray, p_head: np.ndarray, flow_coeff
 
     Returns
     -------
-    q_cap : (m,) array [m³/s]
+    flow_cap : (m,) array [m³/s]
         Flow into the cap chamber.
-    q_head : (m,) array [m³/s]
+    flow_head : (m,) array [m³/s]
         Flow out of the head chamber.
     """
     mean = 0.5 * (supply_pressure + tank_pressure)
     delta = 0.5 * (supply_pressure - tank_pressure)
-    s = np.sign(u)
+    s = xp.sign(u)
     ku = flow_coefficient * u
-    return (ku * signed_sqrt(delta + s * (mean - p_cap), regularization),
-            ku * signed_sqrt(delta - s * (mean - p_head), regularization))
+    return (ku * signed_sqrt(xp, delta + s * (mean - p_cap), regularization),
+            ku * signed_sqrt(xp, delta - s * (mean - p_head), regularization))
 
 
-def bulk_modulus(p: np.ndarray, b0: float, b1: float) -> np.ndarray:
+def bulk_modulus(xp, p, b0, b1):
     """Pressure-dependent bulk modulus β(p) = b0 + b1·p [Pa]."""
-    return b0 + b1 * np.asarray(p, dtype=float)
+    return b0 + b1 * p
 
 
-def psi(p: np.ndarray, b0: float, b1: float) -> np.ndarray:
-    """ψ(p) = ∫₀ᵖ b0/β(s) ds [Pa]; ψ(p) = p for constant bulk modulus (physics.md §3)."""
-    p = np.asarray(p, dtype=float)
-    if b1 == 0.0:
+def psi(xp, p, b0, b1, constant: bool):
+    """ψ(p) = ∫₀ᵖ b0/β(s) ds [Pa]; ψ(p) = p for constant bulk modulus (physics.md §3).
+
+    ``constant`` (β independent of p) is a property of the topology, not a runtime number.
+    """
+    if constant:
         return p
-    return (b0 / b1) * np.log1p(b1 * p / b0)
+    return (b0 / b1) * xp.log1p(b1 * p / b0)
 
 
-def psi_inverse(c: np.ndarray, b0: float, b1: float) -> np.ndarray:
+def psi_inverse(xp, c, b0, b1, constant: bool):
     """Inverse of :func:`psi`: pressure [Pa] from ψ [Pa]."""
-    c = np.asarray(c, dtype=float)
-    if b1 == 0.0:
+    if constant:
         return c
-    return (b0 / b1) * np.expm1(b1 * c / b0)
+    return (b0 / b1) * xp.expm1(b1 * c / b0)
 
 
 def oil_energy_density(p: np.ndarray, b: float, b1: float = 0.0) -> np.ndarray:
@@ -108,7 +115,7 @@ def oil_energy_density(p: np.ndarray, b: float, b1: float = 0.0) -> np.ndarray:
     p = np.asarray(p, dtype=float)
     if b1 == 0.0:
         return b * np.expm1(p / b) - p
-    big_psi = psi(p, b, b1)
+    big_psi = psi(NUMPY, p, b, b1, constant=False)
     first = big_psi if b1 == 1.0 else b / (b1 - 1.0) * np.expm1((b1 - 1.0) * big_psi / b)
     return np.exp(big_psi / b) * (first + b * np.expm1(-big_psi / b)) / b1
 

@@ -11,6 +11,9 @@ from typing import NamedTuple
 import numpy as np
 import pinocchio as pin
 
+from hydropin.physics import cylinder_geometry
+from hydropin.xp import NUMPY
+
 
 class Kin(NamedTuple):
     """Cylinder kinematics at one configuration.
@@ -34,20 +37,31 @@ class Kin(NamedTuple):
     r_rod: np.ndarray
 
 
-def _skew(p: np.ndarray) -> np.ndarray:
-    return np.array([[0.0, -p[2], p[1]], [p[2], 0.0, -p[0]], [-p[1], p[0], 0.0]])
+class PinocchioPoints:
+    """Pin points and their Jacobians from Pinocchio (numbers), for :func:`hydropin.physics.cylinder_geometry`.
 
+    Runs ``pin.computeJointJacobians`` once at ``q`` (joint placements and Jacobians into ``data``).
+    """
 
-def _point(model, data, joint: int, point: np.ndarray, nv: int) -> tuple[np.ndarray, np.ndarray]:
-    """World position (3,) and linear point Jacobian (3, nv) of a point fixed in a joint frame."""
-    if joint == 0:
-        return point.copy(), np.zeros((3, nv))
-    oMi = data.oMi[joint]
-    offset = oMi.rotation @ point
-    # reshape: for nv = 1 the binding returns a (6,) vector instead of (6, 1)
-    J = np.asarray(pin.getJointJacobian(model, data, joint, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)).reshape(6, nv)
-    # v_point = v_origin + ω × (R p) = v_origin − [R p]× ω
-    return oMi.translation + offset, J[:3] - _skew(offset) @ J[3:]
+    def __init__(self, model, data, q: np.ndarray):
+        self.model, self.data, self.nv = model, data, model.nv
+        pin.computeJointJacobians(model, data, q)
+
+    def point(self, joint: int, point: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World position (3,) and linear point Jacobian (3, nv) of a point fixed in a joint frame."""
+        nv = self.nv
+        if joint == 0:
+            return np.array(point, dtype=float), np.zeros((3, nv))
+        oMi = self.data.oMi[joint]
+        offset = oMi.rotation @ point
+        # reshape: for nv = 1 the binding returns a (6,) vector instead of (6, 1)
+        J = np.asarray(pin.getJointJacobian(self.model, self.data, joint,
+                                            pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)).reshape(6, nv)
+        # v_point = v_origin + ω × (R p) = v_origin − [R p]× ω, written without a skew matrix
+        Jw = J[3:]
+        cross = np.stack([offset[1] * Jw[2] - offset[2] * Jw[1], offset[2] * Jw[0] - offset[0] * Jw[2],
+                          offset[0] * Jw[1] - offset[1] * Jw[0]])
+        return oMi.translation + offset, J[:3] - cross
 
 
 def cylinder_kinematics(robot, data, q: np.ndarray, v: np.ndarray | None = None, *,
@@ -66,21 +80,11 @@ def cylinder_kinematics(robot, data, q: np.ndarray, v: np.ndarray | None = None,
     """
     model = robot.model
     p = robot.params if params is None else params
-    nv = model.nv
-    # Measured: this per-point form (36 µs on paper_2dof) is as fast as a vectorised one.
-    pin.computeJointJacobians(model, data, q)
     m = p.mid_length.shape[0]
-    G = np.empty((m, nv))
-    rb = np.empty((m, 3))
-    rr = np.empty((m, 3))
-    for i in range(m):
-        rb[i], Jb = _point(model, data, int(p.base_joint[i]), p.base_point[i], nv)
-        rr[i], Jr = _point(model, data, int(p.rod_joint[i]), p.rod_point[i], nv)
-        d = rr[i] - rb[i]
-        G[i] = (d / np.sqrt(d @ d)) @ (Jr - Jb)
-    d = rr - rb
-    l = np.sqrt(np.einsum("ij,ij->i", d, d))
-    e = d / l[:, None]
+    l, G, rb, rr = cylinder_geometry(NUMPY, PinocchioPoints(model, data, q), p, m, model.nv)
+    rb = np.array(rb).reshape(m, 3)
+    rr = np.array(rr).reshape(m, 3)
+    e = (rr - rb) / l[:, None] if m else np.zeros((0, 3))
     xdot = G @ v if v is not None else np.zeros(m)
     return Kin(l, l - p.mid_length, G, xdot, e, rb, rr)
 

@@ -1,66 +1,64 @@
 """Step 5 of the data flow: ``simulate`` checks its arguments once, runs an engine, returns a Trajectory.
 
 Methods: every scipy ``solve_ivp`` method (RK45, RK23, DOP853, Radau, BDF, LSODA) and the
-fixed-step RK4 and ABM4 (PECE, the paper's). Default absolute tolerances are per component,
+fixed-step RK4 and ABM4 (PECE, the paper's) on the reference engine; RK4, ABM4, RK45, RK23 and
+ROS23 in generated C on the compiled engine. Default absolute tolerances are per component,
 ``rtol`` times a typical magnitude (1 rad, 1 rad/s, p_s for every hydraulic entry), so the
 pressure and Casimir forms are compared at matched tolerances (physics.md §7).
+
+Everything an engine needs is checked here, once, for every engine (:func:`prepare_run`); the
+engines (:mod:`hydropin.engines`) trust what they get. A single simulation is a batch of one.
 """
 
 from __future__ import annotations
 
-import sys
-import time
+import math
 from typing import Any
 
 import numpy as np
 
-from hydropin.engines import ENGINES
-from hydropin.errors import SimulationError, StateError
+from hydropin.engines import get_engine
+from hydropin.engines.base import DEFAULT_DT, MAX_OUTPUT_BYTES, Engine, RunOptions, failure_message, fixed_grid
+from hydropin.engines.reference import constant_force
+from hydropin.errors import HydropinError, OptionError, SimulationError, SimulationInterrupted, StateError
 from hydropin.inputs import as_input
-from hydropin.kinematics import cylinder_kinematics
-from hydropin.integrators import FIXED_STEP, FIXED_STEP_METHODS, SCIPY_METHODS, hermite
-from hydropin.representations import REPRESENTATIONS, convert_state, get_representation
+from hydropin.integrators import FIXED_STEP_METHODS, SCIPY_METHODS
+from hydropin.kinematics import frame_id
+from hydropin.progress import Progress
+from hydropin.derived import trajectory
+from hydropin.representations import REFERENCES, REPRESENTATIONS, Representation, convert_state, get_representation
 from hydropin.robot import State
-from hydropin.trajectory import Trajectory, trajectory_from_states
+from hydropin.schema import pack_params
+
+__all__ = ["simulate", "simulate_compiled", "initial_vector", "default_atol", "prepare_run", "make_representation", "METHODS",
+           "DEFAULT_DT"]
 
 COMPILED_ONLY_METHODS = ("ROS23",)
 METHODS = SCIPY_METHODS + FIXED_STEP_METHODS + COMPILED_ONLY_METHODS
-DEFAULT_DT = 1e-5
+DEFAULT_MAX_STEPS = 50_000_000
 
 
-class Progress:
-    """A one-line progress report on stderr, at most twice a second (off when not a TTY)."""
-
-    def __init__(self, label: str, total: float, enabled: bool | None = None):
-        self.label, self.total = label, total
-        self.enabled = sys.stderr.isatty() if enabled is None else enabled
-        self._last = 0.0
-
-    def __call__(self, done: float, total: float | None = None) -> None:
-        if not self.enabled:
-            return
-        now = time.perf_counter()
-        if now - self._last < 0.5:
-            return
-        self._last = now
-        frac = done / (total or self.total)
-        sys.stderr.write(f"\r{self.label}: {100 * min(frac, 1.0):5.1f} %")
-        sys.stderr.flush()
-
-    def close(self) -> None:
-        if self.enabled and self._last:
-            sys.stderr.write(f"\r{self.label}: done      \n")
+def make_representation(robot, representation, casimir_reference: str = "mid", *,
+                        what: str = "representation") -> Representation:
+    """The representation object of a run (a name, a registered class's name, or an instance)."""
+    if isinstance(representation, Representation):
+        # An instance made for another design of the topology reads that design's numbers: rebind it.
+        return representation if representation._robot is robot else representation.for_robot(robot)
+    if not isinstance(representation, str) or representation not in REPRESENTATIONS:
+        raise OptionError(f"unknown {what} {representation!r}; choose one of {sorted(REPRESENTATIONS)} "
+                          "(or register your own with hydropin.representations.register).")
+    return get_representation(representation, robot, reference=casimir_reference)
 
 
-def initial_vector(robot, x0: Any, representation: str, initial_representation: str = "pressure",
+def initial_vector(robot, x0: Any, representation, initial_representation="pressure",
                    casimir_reference: str = "mid") -> np.ndarray:
     """State vector of ``representation`` from a :class:`State` or a vector of ``initial_representation``."""
-    if initial_representation not in REPRESENTATIONS:
-        raise SimulationError(f"unknown `initial_representation` {initial_representation!r}; choose one of {sorted(REPRESENTATIONS)}.")
+    rep = make_representation(robot, representation, casimir_reference)
     if isinstance(x0, State):
         x0 = robot.state(x0.q, x0.v, x0.p_cap, x0.p_head)  # a hand-made State is checked like any other
-        return x0.vector(robot, representation) if casimir_reference == "mid" else convert_state(
-            robot, x0.vector(robot, "pressure"), "pressure", representation, reference=casimir_reference)
+        h1, h2 = rep.state_from_pressures(robot, x0.q, x0.p_cap, x0.p_head)
+        return np.concatenate([x0.q, x0.v, h1, h2])
+    src = make_representation(robot, initial_representation, casimir_reference, what="`initial_representation`")
     try:
         x = np.asarray(x0, dtype=float)
     except (TypeError, ValueError):
@@ -71,17 +69,19 @@ def initial_vector(robot, x0: Any, representation: str, initial_representation: 
             f"for robot '{robot.name}', got shape {x.shape}."
         )
     if not np.all(np.isfinite(x)):
-        raise StateError(f"`x0` must be finite; entries {np.flatnonzero(~np.isfinite(x)).tolist()} are not.")
+        raise StateError(f"`x0` must be finite; entries {np.flatnonzero(~np.isfinite(x)).tolist()} are not "
+                         "(a NaN initial state, not a step-size problem).")
     n = robot.nq + robot.nv
-    rep = get_representation(initial_representation, robot, reference=casimir_reference)
-    pc, ph = rep.pressures_from_state(robot, x[:robot.nq], x[n:n + robot.m], x[n + robot.m:])
-    robot.state(x[:robot.nq], x[robot.nq:n], pc, ph)  # checks the stroke at q0
-    return convert_state(robot, x, initial_representation, representation, reference=casimir_reference)
+    pc, ph = src.pressures_from_state(robot, x[:robot.nq], x[n:n + robot.m], x[n + robot.m:])
+    robot.state(x[:robot.nq], x[robot.nq:n], pc, ph)  # checks the stroke and the pressures at q0
+    if type(src) is type(rep) and src.options == rep.options:
+        return x.copy()   # already in the run's representation: no round trip through pressures
+    return convert_state(robot, x, src, rep)
 
 
-def default_atol(robot, representation: str, rtol: float) -> np.ndarray:
+def default_atol(robot, representation, rtol: float) -> np.ndarray:
     """Per-component absolute tolerance: rtol × (1 for q and v, p_s for hydraulic entries)."""
-    rep = get_representation(representation, robot)
+    rep = make_representation(robot, representation)
     return rtol * np.concatenate([np.ones(robot.nq + robot.nv), rep.scale()])
 
 
@@ -89,88 +89,124 @@ def _positive(value, name: str, unit: str, allow_inf: bool = False) -> float:
     ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
     val = float(value) if ok else float("nan")
     if not (val > 0 and (np.isfinite(val) or (allow_inf and val == np.inf))):
-        raise SimulationError(f"`{name}` must be a positive number{unit}, got {value!r}.")
+        raise OptionError(f"`{name}` must be a positive number{unit}, got {value!r}.")
     return val
 
 
-def _check_options(robot, duration, method, rtol, atol, t_eval, dt, representation, engine, max_step,
-                   casimir_reference):
-    from hydropin.representations.casimir import REFERENCES
+def _check_choice(name: str, value, allowed) -> None:
+    if not isinstance(value, str) or value not in allowed:
+        raise OptionError(f"unknown {name} {value!r}; choose one of {list(allowed)}.")
 
-    for name, value, allowed in (("engine", engine, ENGINES), ("representation", representation, sorted(REPRESENTATIONS)),
-                                 ("method", method, METHODS), ("casimir_reference", casimir_reference, REFERENCES)):
-        if not isinstance(value, str) or value not in allowed:
-            raise SimulationError(f"unknown {name} {value!r}; choose one of {list(allowed)}.")
-    if method in COMPILED_ONLY_METHODS and engine != "compiled":
-        raise SimulationError(f"method {method!r} (Rosenbrock with the exact Jacobian) needs engine='compiled'.")
+
+def _output_bytes(robot, n_samples: int) -> int:
+    """Bytes a run's outputs take: states plus the derived arrays of a Trajectory."""
+    per_sample = robot.nx + 14 * robot.m + 3 * robot.nv + 20
+    return 8 * n_samples * per_sample
+
+
+def prepare_run(robot, engine: Engine, rep: Representation, *, duration, method, rtol, atol, t_eval, dt,
+                max_step, first_step, max_steps, inputs, external_force, external_force_frame,
+                max_wall_time, progress=None, engine_options=None, designs=1):
+    """Check every option once for any engine; returns ``(RunOptions, constant force or None)``.
+
+    Raises
+    ------
+    OptionError
+        Naming the argument, what was expected and what to use instead.
+    """
+    engine_options = dict(engine_options or {})
+    _check_choice("method", method, METHODS)
+    if method not in engine.methods:
+        other = "compiled" if engine.name == "reference" else "reference"
+        raise OptionError(f"method {method!r} is not available on engine='{engine.name}' "
+                          f"(it has {list(engine.methods)}); use engine='{other}'.")
+    unknown = sorted(set(engine_options) - set(engine.option_names))
+    if unknown:
+        raise OptionError(f"unknown options {unknown} for the {engine.name} engine; known: {list(engine.option_names)}.")
     duration = _positive(duration, "duration", " of seconds")
     _positive(rtol, "rtol", "")
-    _positive(max_step, "max_step", " of seconds", allow_inf=True)
-    if atol is not None:
+    max_step = _positive(max_step, "max_step", " of seconds", allow_inf=True)
+    max_wall_time = _positive(max_wall_time, "max_wall_time", " of seconds", allow_inf=True)
+    if max_steps is None:
+        max_steps = DEFAULT_MAX_STEPS
+    if isinstance(max_steps, bool) or not isinstance(max_steps, (int, np.integer)) or max_steps < 1:
+        raise OptionError(f"`max_steps` must be a positive integer, got {max_steps!r}.")
+    if first_step is not None and not (_positive(first_step, "first_step", " of seconds") <= duration):
+        raise OptionError(f"`first_step` must be None (automatic) or a number in (0, duration = {duration:g}] s, "
+                          f"got {first_step!r}.")
+    if atol is None:
+        atol_v = default_atol(robot, rep, rtol)
+    else:
         try:
             a = np.asarray(atol, dtype=float)
         except (TypeError, ValueError):
             a = np.full(1, np.nan)
         if a.shape not in ((), (robot.nx,)) or not np.all(np.isfinite(a)) or np.any(a <= 0):
-            raise SimulationError(f"`atol` must be a positive scalar or a ({robot.nx},) array, got {atol!r}.")
+            raise OptionError(f"`atol` must be a positive scalar or a ({robot.nx},) array, got {atol!r}.")
+        atol_v = np.broadcast_to(a, (robot.nx,)).copy()
     if dt is not None and not (_positive(dt, "dt", " of seconds") <= duration):
-        raise SimulationError(f"`dt` must be in (0, duration], got {dt!r}.")
+        raise OptionError(f"`dt` must be in (0, duration], got {dt!r}.")
+    te = None
     if t_eval is not None:
         try:
             te = np.asarray(t_eval, dtype=float)
         except (TypeError, ValueError):
-            raise SimulationError("`t_eval` must be a 1-dimensional array of times [s].") from None
+            raise OptionError("`t_eval` must be a 1-dimensional array of times [s].") from None
         if te.ndim != 1 or te.size == 0:
-            raise SimulationError("`t_eval` must be a non-empty 1-dimensional array of times [s].")
+            raise OptionError("`t_eval` must be a non-empty 1-dimensional array of times [s].")
         if not np.all(np.isfinite(te)) or np.any(np.diff(te) < 0) or te[0] < 0 or te[-1] > duration * (1 + 1e-12):
-            raise SimulationError(f"`t_eval` must be finite, sorted and within [0, duration={duration}].")
-    return duration
-
-
-def _integrate(rhs, y0, duration, method, rtol, atol_v, t_eval, dt, max_step, bar):
-    """Run the reference time loop; returns (t_out, y_out, info)."""
-    try:
-        if method in FIXED_STEP_METHODS:
-            n = max(1, int(np.ceil(duration / (dt or DEFAULT_DT) - 1e-9)))
-            h = duration / n
-            tg, yg, dyg = FIXED_STEP[method](rhs, 0.0, y0, h, n, progress=lambda i, k: bar(i, k))
-            if t_eval is None:
-                t_out, y_out = tg, yg
-            else:
-                t_out = np.asarray(t_eval, dtype=float)
-                y_out = hermite(tg, yg, dyg, t_out)
-            info = {"steps": n, "dt": h}
+            raise OptionError(f"`t_eval` must be finite, sorted and within [0, duration={duration}].")
+    # Budgets: steps and output memory, known before anything is allocated.
+    if method in FIXED_STEP_METHODS:
+        n, h = fixed_grid(duration, dt)
+        if n > max_steps:
+            raise OptionError(f"{method} with dt = {h:.3g} s needs {n} steps for {duration:g} s, more than max_steps = "
+                              f"{max_steps}; use a larger `dt`, a shorter `duration`, or raise `max_steps`.")
+        n_out = n + 1 if te is None else te.size
+    else:
+        if np.isfinite(max_step) and duration / max_step > max_steps:
+            raise OptionError(f"`max_step` = {max_step:.3g} s needs at least {duration / max_step:.3g} steps for "
+                              f"{duration:g} s, more than max_steps = {max_steps}; use a larger `max_step`.")
+        n_out = te.size if te is not None else 0
+    need = designs * _output_bytes(robot, n_out)
+    if need > MAX_OUTPUT_BYTES:
+        raise OptionError(f"the requested output ({designs} x {n_out} samples) would take {need / 1e9:.3g} GB, more "
+                          f"than the {MAX_OUTPUT_BYTES / 1e9:.3g} GB budget; pass fewer `t_eval` samples, a larger `dt`, "
+                          "or a shorter `duration`.")
+    inp = as_input(inputs, robot.m)
+    if inp.kind == "callable" and not engine.callable_inputs:
+        raise OptionError(f"engine='{engine.name}' cannot evaluate a Python callable input (it would run per step); "
+                          "use hp.inputs.sine/step/sampled/piecewise_constant, or engine='reference'.")
+    force_fn, d_const, frame = None, None, None
+    if external_force is not None:
+        if callable(external_force):
+            if not engine.callable_force:
+                raise OptionError(f"engine='{engine.name}' takes a constant `external_force` (3,) [N]; a callable "
+                                  "d(t) needs engine='reference'.")
+            force_fn = external_force
         else:
-            from scipy.integrate import solve_ivp
-
-            def f(t, y):
-                bar(t)
-                return rhs(t, y)
-
-            # Dense output instead of t_eval: the same interpolant scipy uses, and the step count stays known.
-            sol = solve_ivp(f, (0.0, duration), y0, method=method, rtol=rtol, atol=atol_v,
-                            dense_output=t_eval is not None, max_step=max_step)
-            if sol.status < 0:
-                x_end = cylinder_kinematics(rhs.robot, rhs.data, sol.y[:rhs.robot.nq, -1]).x
-                # Most failures are a piston running into its end cap: say so when it is the case.
-                check_stroke(rhs.robot, np.array([sol.t[-1]]), np.abs(x_end)[None, :] * (1 + 1e-6))
-                raise SimulationError(f"{method} failed at t = {sol.t[-1]:.6g} s: {sol.message}")
-            if t_eval is None:
-                t_out, y_out = sol.t, sol.y.T
-            else:
-                t_out = np.asarray(t_eval, dtype=float)
-                y_out = sol.sol(t_out).T
-            info = {"steps": int(sol.t.size - 1), "njev": int(sol.njev), "nlu": int(sol.nlu)}
-    finally:
-        bar.close()
-    return t_out, y_out, info
+            d_const = constant_force(external_force)
+        if external_force_frame is not None and external_force_frame != robot.end_effector and not engine.any_force_frame:
+            raise OptionError(f"engine='{engine.name}' applies `external_force` at the end effector "
+                              f"('{robot.end_effector}') only; use engine='reference' for frame '{external_force_frame}'.")
+        try:
+            frame = frame_id(robot, external_force_frame)
+        except HydropinError as exc:
+            raise OptionError(f"`external_force`: {exc} Pass `external_force_frame=` a frame name.") from None
+    opts = RunOptions(method=method, duration=duration, rtol=float(rtol), atol=atol_v, t_eval=te, dt=dt,
+                      max_step=max_step, first_step=first_step, max_steps=int(max_steps), inputs=inp,
+                      external_force=force_fn, external_force_frame=frame, progress=progress,
+                      max_wall_time=max_wall_time, engine_options=engine_options)
+    return opts, d_const
 
 
-def simulate(robot, x0, duration: float = 1.0, inputs=None, *, representation: str = "pressure",
+def simulate(robot, x0, duration: float = 1.0, inputs=None, *, representation="pressure",
              method: str = "RK45", rtol: float = 1e-8, atol=None, t_eval=None, dt: float | None = None,
-             engine: str = "reference", initial_representation: str = "pressure", external_force=None,
+             engine: str = "reference", initial_representation="pressure", external_force=None,
              casimir_reference: str = "mid", max_step: float = np.inf, progress: bool | None = False,
-             external_force_frame: str | None = None, **engine_options) -> Trajectory:
+             external_force_frame: str | None = None, first_step: float | None = None,
+             max_steps: int | None = None, max_wall_time: float = math.inf, raw: bool = False,
+             **engine_options):
     """Simulate a hydraulic robot.
 
     Parameters
@@ -182,7 +218,8 @@ def simulate(robot, x0, duration: float = 1.0, inputs=None, *, representation: s
     duration : float [s]
     inputs : Input, callable u(t[, x]), constant, or None
         Valve spool input [m]; None closes the valves.
-    representation : {"pressure", "casimir", "reduced"}
+    representation : str or Representation
+        ``"pressure"``, ``"casimir"``, ``"reduced"``, a registered user form, or an instance.
     method : str
         A ``solve_ivp`` method, ``"RK4"`` / ``"ABM4"`` (fixed step ``dt``, default 1e-5 s), or
         ``"ROS23"`` (Rosenbrock 2(3) with the exact Jacobian; compiled engine only). The compiled
@@ -198,73 +235,76 @@ def simulate(robot, x0, duration: float = 1.0, inputs=None, *, representation: s
         Any frame of the model (link, joint or operational frame); default the end effector.
     casimir_reference : {"mid", "area"}
         Reference volume of the Casimir forms (physics.md §3, errata 10).
-    max_step : float [s]
-        Largest step of adaptive methods (default: unlimited).
+    max_step, first_step : float [s]
+        Largest and first step of adaptive methods (default: unlimited, automatic).
+    max_steps : int, optional
+        Step budget (default 5e7); the run stops with a message beyond it.
+    max_wall_time : float [s]
+        Wall-clock budget (default: none); Ctrl-C stops any engine within milliseconds.
     progress : bool or None
         One-line progress on stderr; None shows it when stderr is a terminal.
+    raw : bool
+        Return ``(t (N,), X (N, nx), stats dict)`` instead of a Trajectory.
     **engine_options
-        Passed to the compiled engine (e.g. ``compiler="none"``); none for the reference engine.
+        Compiled engine: ``compiler`` (``"none"`` forces casadi's VM) and ``derived``
+        (``"compiled"`` or ``"reference"``: how the derived quantities are computed).
 
     Returns
     -------
-    Trajectory
+    Trajectory, or ``(t, X, stats)`` with ``raw=True``.
+
+    Raises
+    ------
+    OptionError
+        An invalid argument (a ValueError).
+    SimulationError
+        The run failed (a piston left its stroke, non-finite values, a budget ran out), naming
+        when, which cylinder and the fix.
     """
-    duration = _check_options(robot, duration, method, rtol, atol, t_eval, dt, representation, engine, max_step,
-                              casimir_reference)
-    inp = as_input(inputs, robot.m)
-    y0 = initial_vector(robot, x0, representation, initial_representation, casimir_reference)
-    if engine == "compiled":
-        from hydropin.engines.compiled import simulate_compiled
-
-        if external_force_frame not in (None, robot.end_effector):
-            raise SimulationError(
-                f"the compiled engine applies `external_force` at the end effector ('{robot.end_effector}') only; "
-                f"use engine='reference' for frame '{external_force_frame}'."
-            )
-        return simulate_compiled(robot, y0, duration=duration, inputs=inp, representation=representation,
-                                 method=method, rtol=rtol, atol=atol, t_eval=t_eval, dt=dt,
-                                 external_force=external_force, casimir_reference=casimir_reference,
-                                 max_step=max_step, **engine_options)
-    if engine_options:
-        raise SimulationError(f"unknown options {sorted(engine_options)} for the reference engine.")
-    from hydropin.engines.reference import ReferenceRHS
-
-    rhs = ReferenceRHS(robot, representation, inp, external_force, casimir_reference, external_force_frame)
-    atol_v = default_atol(robot, representation, rtol) if atol is None else atol
-    bar = Progress(f"simulate {robot.name} [{representation}, {method}]", duration, progress)
-    start = time.perf_counter()
-    # Rejected trial steps may leave the stroke (log/expm1 of nonsense); the result is checked below.
-    with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
-        t_out, y_out, info = _integrate(rhs, y0, duration, method, rtol, atol_v, t_eval, dt, max_step, bar)
-    wall = time.perf_counter() - start
-    if not np.all(np.isfinite(y_out)):
-        raise SimulationError(
-            f"the simulation of '{robot.name}' produced non-finite values (a piston at its stroke end or a "
-            "pressure blow-up); reduce `dt`/`rtol`, the input amplitude, or the duration."
-        )
-    stats = {"engine": "reference", "method": method, "representation": representation, "rtol": rtol,
-             "atol": None if atol is None else np.asarray(atol).tolist(), "rhs_count": rhs.count,
-             "wall_time": wall, "duration": duration, **info}
-    traj = trajectory_from_states(robot, t_out, y_out, representation=representation, inputs=inp, stats=stats,
-                                  external_force=external_force, casimir_reference=casimir_reference,
-                                  external_force_frame=external_force_frame)
-    check_stroke(robot, traj.t, traj.x)
-    return traj
+    eng = get_engine(engine)
+    _check_choice("casimir_reference", casimir_reference, REFERENCES)
+    rep = make_representation(robot, representation, casimir_reference)
+    if not isinstance(initial_representation, Representation):
+        _check_choice("`initial_representation`", initial_representation, sorted(REPRESENTATIONS))
+    derived = engine_options.pop("derived", "compiled")
+    if derived not in ("compiled", "reference"):
+        raise OptionError(f"`derived` must be 'compiled' or 'reference', got {derived!r}.")
+    bar = Progress(f"simulate {robot.name} [{rep.name}, {method}]", duration if isinstance(duration, float) else 1.0,
+                   progress)
+    opts, d_const = prepare_run(
+        robot, eng, rep, duration=duration, method=method, rtol=rtol, atol=atol, t_eval=t_eval, dt=dt,
+        max_step=max_step, first_step=first_step, max_steps=max_steps, inputs=inputs, external_force=external_force,
+        external_force_frame=external_force_frame, max_wall_time=max_wall_time,
+        progress=bar if bar.enabled else None, engine_options=engine_options)
+    y0 = initial_vector(robot, x0, rep, initial_representation, casimir_reference)
+    P = pack_params(robot, external_force=d_const)
+    try:
+        run = eng.run(robot, rep, y0[None, :], P[None, :], opts)
+    finally:
+        bar.close()
+    st = run.stats[0]
+    if not st.ok:
+        cls = SimulationInterrupted if st.status == -7 else SimulationError
+        raise cls(failure_message(robot, method, eng.name, st))
+    t = run.t[0] if isinstance(run.t, list) else run.t
+    X = run.X[0]
+    stats = {"engine": eng.name, "method": method, "representation": rep.name, "rtol": rtol,
+             "atol": None if atol is None else np.asarray(atol).tolist(), "rhs_count": st.rhs_count,
+             "steps": st.steps, "rejected_steps": st.rejected_steps, "jacobian_count": st.jacobian_count,
+             "wall_time": run.wall_time, "duration": opts.duration, **run.info}
+    if method in FIXED_STEP_METHODS:
+        stats["dt"] = fixed_grid(opts.duration, dt)[1]
+    if raw:
+        return t, X, stats
+    return trajectory(robot, rep, t, X, P, opts, stats, engine=eng.name, derived=derived,
+                      external_force=external_force)
 
 
-def check_stroke(robot, t: np.ndarray, x: np.ndarray) -> None:
-    """Raise if a piston left its stroke at an output sample (the compiled engine checks every step).
+def simulate_compiled(robot, x0, *, duration: float, inputs=None, representation: str = "pressure", **options: Any):
+    """``hp.simulate(..., engine="compiled")`` with ``x0`` a state vector of ``representation``.
 
-    Parameters
-    ----------
-    t : (N,) array [s]; x : (N, m) array [m] piston displacements.
+    Kept for scripts written before the engine interface; every keyword of :func:`hydropin.simulate`
+    is accepted (``raw=True`` returns ``(t, X, stats)``).
     """
-    half = 0.5 * robot.params.stroke
-    bad = np.abs(x) >= half
-    if bad.any():
-        k, i = np.argwhere(bad)[0]
-        raise SimulationError(
-            f"cylinder '{robot.cylinders[i].name}' left its stroke at t = {t[k]:.6g} s (x = {x[k, i]:+.4g} m, "
-            f"|x| must stay < L/2 = {half[i]:.4g} m): the piston hit its end cap, which this model does not include. "
-            "Reduce the input amplitude or the duration, or start closer to mid-stroke."
-        )
+    options.setdefault("initial_representation", representation)
+    return simulate(robot, x0, duration, inputs, representation=representation, engine="compiled", **options)

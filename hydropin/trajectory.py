@@ -1,9 +1,9 @@
 """The result of a simulation: time-major arrays, derived quantities, portable save/load.
 
-:func:`trajectory_from_states` turns raw states of any representation (from any engine) into a
-:class:`Trajectory` by re-evaluating the reference RHS at every sample, so every engine reports
-the same derived quantities. Files are ``.npz`` without pickle: numeric arrays plus one JSON
-string of metadata; writes go to a temporary file that replaces the target atomically.
+:func:`assemble` makes a :class:`Trajectory` from states and per-sample columns computed by an
+engine (:mod:`hydropin.derived` chooses how), adding the fluid terms and the robot's metadata.
+Files are ``.npz`` without pickle: numeric arrays plus one JSON string of metadata; writes go to
+a temporary file that replaces the target atomically.
 """
 
 from __future__ import annotations
@@ -16,10 +16,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pinocchio as pin
 
 from hydropin import hydraulics
 from hydropin.errors import OutputError, TrajectoryFileError
+from hydropin.representations import CasimirRepresentation
+from hydropin.xp import NUMPY
 
 FORMAT = "hydropin-trajectory/1"
 
@@ -302,10 +303,12 @@ def fluid_columns(robot, v, xdot, v_cap, v_head, p_cap, p_head, q_cap, q_head) -
     ``power_friction``, ``power_hydraulic`` (N,) [J, W].
     """
     b, b1 = robot.fluid.bulk_modulus, robot.fluid.bulk_modulus_slope
-    vr_cap, vr_head = hydraulics.reference_volumes(robot.params)
+    # The Casimirs are the casimir form's own states (reference volume at mid-stroke).
+    casimir_cap, casimir_head = CasimirRepresentation(robot, reference="mid").from_pressures(
+        NUMPY, v_cap, v_head, p_cap, p_head)
     return {
-        "casimir_cap": hydraulics.psi(p_cap, b, b1) + b * np.log(v_cap / vr_cap),
-        "casimir_head": hydraulics.psi(p_head, b, b1) + b * np.log(v_head / vr_head),
+        "casimir_cap": casimir_cap,
+        "casimir_head": casimir_head,
         "fluid_energy": np.sum(v_cap * hydraulics.oil_energy_density(p_cap, b, b1)
                                + v_head * hydraulics.oil_energy_density(p_head, b, b1), axis=1),
         "power_damping": -np.einsum("ij,ij->i", v, robot.joint_damping * v),
@@ -360,57 +363,3 @@ def assemble(robot, t, states, representation: str, columns: dict[str, np.ndarra
         power_friction=fl["power_friction"], power_hydraulic=fl["power_hydraulic"],
         representation=representation, stats=dict(stats or {}), **robot_metadata(robot), **keep,
     )
-
-
-def trajectory_from_states(robot, t: np.ndarray, states: np.ndarray, *, representation: str = "pressure",
-                           inputs=None, stats: dict | None = None, external_force=None,
-                           casimir_reference: str = "mid", external_force_frame: str | None = None) -> Trajectory:
-    """Build a :class:`Trajectory` from raw states of any representation (reference evaluation).
-
-    Parameters
-    ----------
-    robot : Robot
-    t : (N,) array [s]
-    states : (N, nx) array
-        State vectors ``[q, v, h1, h2]`` of ``representation``.
-    inputs : Input, optional
-        The valve input used (re-evaluated at the samples); None for closed valves.
-    stats : dict, optional
-        Integrator statistics to keep.
-    external_force : None, (3,) array or callable d(t) [N]
-    external_force_frame : str, optional
-        Frame of the external force (default: the end effector).
-    """
-    from hydropin.engines.reference import ReferenceRHS
-    from hydropin.inputs import as_input
-    from hydropin.kinematics import frame_position, point_jacobian_frame
-
-    t = np.asarray(t, dtype=float)
-    states = np.asarray(states, dtype=float)
-    n, m, nq, nv = t.shape[0], robot.m, robot.nq, robot.nv
-    rhs = ReferenceRHS(robot, representation, as_input(inputs, m), external_force, casimir_reference,
-                       external_force_frame)
-    names = ("p_cap", "p_head", "v_cap", "v_head", "x", "xdot", "u", "flow_cap", "flow_head", "force")
-    cols = {k: np.empty((n, m)) for k in names}
-    ne = 3 if robot.end_effector_id is not None else 0
-    cols.update(tau=np.empty((n, nv)), ee_position=np.empty((n, ne)), ee_force=np.empty((n, ne)),
-                external_force=np.zeros((n, 3)), power_external=np.zeros(n))
-    energy = np.empty(n)
-    model, data = robot.model, rhs.data
-    for i in range(n):
-        ev = rhs.evaluate(t[i], states[i], dynamics=False)
-        q, v = states[i, :nq], states[i, nq:nq + nv]
-        for k, val in zip(names, (ev.p_cap, ev.p_head, ev.v_cap, ev.v_head, ev.kin.x, ev.kin.xdot, ev.u,
-                                  ev.q_cap, ev.q_head, ev.force)):
-            cols[k][i] = val
-        cols["tau"][i] = ev.tau
-        cols["external_force"][i] = ev.external_force
-        # computeJointJacobians inside evaluate ran forward kinematics at q: energies reuse it.
-        energy[i] = pin.computeKineticEnergy(model, data, q, v) + pin.computePotentialEnergy(model, data, q)
-        if ev.force_jacobian is not None:
-            cols["power_external"][i] = v @ (ev.force_jacobian.T @ ev.external_force)
-        if ne:
-            Je = point_jacobian_frame(robot, data, q, robot.end_effector_id, kinematics_done=True)
-            cols["ee_position"][i] = frame_position(robot, data, robot.end_effector_id)
-            cols["ee_force"][i] = endpoint_force(Je[None], (ev.kin.G.T @ ev.force)[None])[0]
-    return assemble(robot, t, states, rhs.rep.name, cols, energy, stats)

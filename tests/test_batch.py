@@ -12,7 +12,7 @@ pytest.importorskip("casadi")
 import hydropin as hp  # noqa: E402
 from hydropin.batch import apply_design, simulate_batch  # noqa: E402
 from hydropin.engines._codegen import find_compiler  # noqa: E402
-from hydropin.engines.compiled import simulate_compiled  # noqa: E402
+from hydropin.simulate import simulate_compiled  # noqa: E402
 from hydropin.errors import DesignError, SimulationError  # noqa: E402
 from hydropin.simulate import initial_vector  # noqa: E402
 

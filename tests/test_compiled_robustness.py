@@ -27,6 +27,7 @@ pytest.importorskip("casadi")
 import hydropin as hp  # noqa: E402
 from hydropin.engines import _casadi_model, _codegen  # noqa: E402
 from hydropin.engines import compiled as ce  # noqa: E402
+from hydropin.simulate import simulate_compiled  # noqa: E402
 from hydropin.engines._casadi_rhs import topology_key  # noqa: E402
 from hydropin.errors import DesignError, SimulationError  # noqa: E402
 from hydropin.simulate import initial_vector  # noqa: E402
@@ -157,7 +158,7 @@ def test_piston_leaving_its_stroke_is_an_error_naming_time_and_cylinder(paper, m
 def test_piston_leaving_its_stroke_in_the_casadi_fallback(paper, recwarn):
     y0 = initial_vector(paper, paper.rest_state(), "pressure")
     with pytest.raises(SimulationError, match=r"stopped at t = 0\.2\d+ s: cylinder 'cyl1' left its stroke"):
-        ce.simulate_compiled(paper, y0, duration=0.5, inputs=BIG, method="RK4", dt=1e-4, compiler="none",
+        simulate_compiled(paper, y0, duration=0.5, inputs=BIG, method="RK4", dt=1e-4, compiler="none",
                              t_eval=np.linspace(0, 0.5, 51), raw=True)
 
 
@@ -204,7 +205,7 @@ def test_non_finite_parameters_that_bypass_the_robot_checks_are_refused(paper):
     broken = dataclasses.replace(paper, joint_damping=np.array([np.nan, 1.0]))
     y0 = initial_vector(paper, paper.rest_state(), "pressure")
     with pytest.raises(DesignError, match=r"joint_damping\[0\].*finite"):
-        ce.simulate_compiled(broken, y0, duration=0.01, method="RK4", dt=1e-4, raw=True)
+        simulate_compiled(broken, y0, duration=0.01, method="RK4", dt=1e-4, raw=True)
     with pytest.raises(DesignError, match=r"design 1.*joint_damping\[0\]"):
         hp.simulate_batch(paper, [paper, broken], duration=0.01)
 
@@ -249,15 +250,20 @@ def test_bad_step_controls_are_refused_not_ignored(paper, option, value):
 
 def test_every_generator_module_is_in_the_cache_key():
     # An edit of any module that shapes a generated binary must give new cache keys (no stale .so).
+    # Since the physics is written once, the single-source modules the generator calls shape it too.
     here = Path(_codegen.__file__).parent
-    shaping = {p.name for p in here.glob("_casadi_*.py") if p.name != "_casadi_fallback.py"}
-    shaping |= {p.name for p in here.glob("_codegen*.py")}
+    shaping = {f"engines/{p.name}" for p in here.glob("_casadi_*.py") if p.name != "_casadi_fallback.py"}
+    shaping |= {f"engines/{p.name}" for p in here.glob("_codegen*.py")}
+    shaping |= {"physics.py", "hydraulics.py", "schema.py", "xp.py"}
+    shaping |= {f"representations/{p.name}" for p in (here.parent / "representations").glob("*.py")
+                if p.name != "__init__.py"}
     assert shaping <= set(_codegen.GENERATOR_FILES)
+    assert all((here.parent / name).is_file() for name in _codegen.GENERATOR_FILES)
 
 
 def test_fallback_adaptive_solver_failure_is_a_simulation_error(paper, recwarn):
     # CVODES gives up at the end cap: a SimulationError with the time, not casadi's RuntimeError.
     y0 = initial_vector(paper, paper.rest_state(), "pressure")
     with pytest.raises(SimulationError, match=r"(left its stroke|CVODES\) failed for 'paper_2dof'.*end cap)"):
-        ce.simulate_compiled(paper, y0, duration=0.4, inputs=BIG, method="RK45", compiler="none",
+        simulate_compiled(paper, y0, duration=0.4, inputs=BIG, method="RK45", compiler="none",
                              t_eval=np.linspace(0, 0.4, 41), raw=True, max_steps=20_000)

@@ -21,7 +21,7 @@ import hydropin as hp
 from conftest import REPRESENTATIONS, random_posture
 from hydropin.engines.reference import ReferenceRHS
 from hydropin.representations import convert_state, get_representation
-from hydropin.trajectory import trajectory_from_states
+from hydropin.derived import trajectory_from_states
 
 
 def with_friction(robot, c_f):
@@ -291,7 +291,7 @@ def test_reduced_force_is_the_gradient_of_the_oil_potential(name_fixture, reques
             return b * (Vp * (np.log(Vp / Vp0) - 1) + Vm * (np.log(Vm / Vm0) - 1))
 
         np.testing.assert_allclose((Phi(ev.kin.x + h) - Phi(ev.kin.x - h)) / (2 * h), dphi, rtol=1e-5, atol=1e-2)
-        np.testing.assert_allclose(F0, rep.oil_stiffness(robot.params, ev.v_cap, ev.v_head, b), rtol=1e-13)
+        np.testing.assert_allclose(F0, rep.oil_stiffness(robot.params, ev.vol_cap, ev.vol_head, b), rtol=1e-13)
         # stiffness in joint space at fixed C̄: −∂(Gᵀf)/∂q = Gᵀ diag(F0) G − Σ f_i ∇²l_i
         data = robot.data()
 

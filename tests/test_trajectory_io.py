@@ -11,7 +11,8 @@ import pytest
 
 import hydropin as hp
 from hydropin.kinematics import cylinder_kinematics, point_jacobian_frame
-from hydropin.trajectory import ARRAYS, trajectory_from_states
+from hydropin.derived import trajectory_from_states
+from hydropin.trajectory import ARRAYS
 
 
 @pytest.fixture(scope="module")

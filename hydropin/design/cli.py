@@ -97,7 +97,7 @@ def run_optimize(args) -> int:
     """``hydropin optimize``: run one optimisation, print the optimum, write results to ``--out``."""
     import hydropin as hp
     from hydropin.design.optimize import pso, run_differential_evolution, run_pymoo
-    from hydropin.design.paper import pick_engine
+    from hydropin.engines import resolve_engine as pick_engine
     from hydropin.design.problem import DesignProblem
 
     robot = hp.load_robot(args.robot, annotations=args.annotations)
@@ -196,7 +196,7 @@ def run_sweep(args) -> int:
 
     import hydropin as hp
     from hydropin.design import sweep as sw
-    from hydropin.design.paper import pick_engine
+    from hydropin.engines import resolve_engine as pick_engine
 
     # every output is checked before the sweep starts: a typo must not cost the whole run
     db_path = check_output_file(args.db, "--db")

@@ -16,6 +16,9 @@ from __future__ import annotations
 import numpy as np
 
 from hydropin.errors import DesignError
+from hydropin import hydraulics
+from hydropin.representations import get_representation
+from hydropin.xp import NUMPY
 
 _AXES = {"X": np.array([1.0, 0.0, 0.0]), "Y": np.array([0.0, 1.0, 0.0]), "Z": np.array([0.0, 0.0, 1.0])}
 
@@ -139,9 +142,6 @@ def endpoint_forces(robot, states: np.ndarray, representation: str = "pressure",
     states : (N, nx) array
         ``[q, v, h1, h2]`` of ``representation``.
     """
-    from hydropin import hydraulics
-    from hydropin.representations import get_representation
-
     X = np.atleast_2d(np.asarray(states, dtype=float))
     nq, nv, m = robot.nq, robot.nv, robot.m
     kin = kin or BatchKinematics(robot)
@@ -159,10 +159,11 @@ def endpoint_forces(robot, states: np.ndarray, representation: str = "pressure",
         G[:, i] = np.einsum("nk,nkv->nv", d / L[:, i:i + 1], Jr - Jb)
     x = L - params.mid_length
     xdot = np.einsum("nmv,nv->nm", G, V)
-    vc, vh = hydraulics.volumes(params, x)
+    # The single-source hydraulics, on (N, m) arrays (they broadcast against the (m,) parameters).
+    vc, vh = hydraulics.volumes(NUMPY, params, x)
     rep = get_representation(representation, robot, reference=casimir_reference)
-    pc, ph = rep.pressures(vc, vh, h1, h2)
-    f = rep.force(x, xdot, vc, vh, pc, ph, h1, h2)
+    pc, ph = rep.pressures(NUMPY, vc, vh, h1, h2)
+    f = rep.force(NUMPY, x, xdot, vc, vh, pc, ph, h1, h2)
     tau = np.einsum("nmv,nm->nv", G, f)
     _, Je = kin.end_effector(Q, R, p)
     # pinv(J_eᵀ) τ, the same least-squares / min-norm solution as the Trajectory's lstsq (also for

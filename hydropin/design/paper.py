@@ -16,21 +16,13 @@ from typing import Callable
 
 import numpy as np
 
+from hydropin.engines import resolve_engine
+
 CASE_TEXT = {"I": "w = (0.4, 0.2, 0.4)", "II": "w = (0.2, 0.6, 0.2)"}
 
 
-def pick_engine(engine: str = "auto") -> str:
-    """``"auto"``: the compiled engine when it runs here (C compiler + casadi), else the reference one."""
-    if engine != "auto":
-        return engine
-    try:
-        import hydropin as hp
-
-        robot = hp.load_robot("arm_1dof")
-        hp.simulate(robot, robot.rest_state(), 1e-3, None, engine="compiled", method="RK45", raw=True)
-        return "compiled"
-    except Exception:  # noqa: BLE001 - any failure of the optional engine means: use the reference one
-        return "reference"
+#: Kept for scripts written before the resolver moved to :mod:`hydropin.engines`.
+pick_engine = resolve_engine
 
 
 def run_paper_design(out_dir, *, iterations: int = 50, engine: str = "auto", progress: Callable | bool | None = None,

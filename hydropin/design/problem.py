@@ -128,7 +128,7 @@ class StepTrajectory:
     def full(self):
         """The complete Trajectory (re-evaluates the reference RHS at every sample; cached)."""
         if self.__dict__.get("_full") is None:
-            from hydropin.trajectory import trajectory_from_states
+            from hydropin.derived import trajectory_from_states
 
             self._full = trajectory_from_states(self.robot, self.t, self.states, representation=self.representation,
                                                 inputs=self.inputs, stats=self.stats)

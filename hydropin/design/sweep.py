@@ -544,7 +544,7 @@ def sweep_from_file(path: str | Path, robot, *, engine: str | None = None, repre
         raise DesignError(f"{path}: bad [step] table ({exc}).") from None
     weights = ob.get("case", ob.get("weights"))
     if (engine or ob.get("engine")) == "auto":
-        from hydropin.design.paper import pick_engine
+        from hydropin.engines import resolve_engine as pick_engine
 
         engine = pick_engine("auto")
     problem = DesignProblem(robot, space, ob.get("names", ("e1", "e2", "e3")), weights,

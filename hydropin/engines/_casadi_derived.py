@@ -12,6 +12,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from hydropin.engines._casadi_fallback import input_values
+from hydropin.engines._casadi_rhs import build_rhs_function, topology_key
+from hydropin.engines._codegen import build_eval_kernel, find_compiler, kernel_key
+from hydropin.engines.compiled import encode_input
+from hydropin.representations import get_representation
+from hydropin.schema import pack_params
+from hydropin.trajectory import assemble, endpoint_force
+
 __all__ = ["derived_arrays", "compiled_trajectory"]
 
 _functions: dict[str, object] = {}
@@ -21,7 +29,7 @@ def output_layout(robot, representation: str) -> list[tuple[str, int]]:
     """Names and sizes of the outputs of ``build_rhs_function(..., outputs="all")``, in order."""
     m, nv = robot.m, robot.nv
     out = [("dx", robot.nx), ("l", m), ("x", m), ("xdot", m), ("G", m * nv), ("p_cap", m), ("p_head", m),
-           ("q_cap", m), ("q_head", m), ("force", m), ("tau", nv), ("v_cap", m), ("v_head", m),
+           ("flow_cap", m), ("flow_head", m), ("force", m), ("tau", nv), ("vol_cap", m), ("vol_head", m),
            ("Gt_force", nv), ("kinetic", 1), ("potential", 1)]
     if robot.end_effector_id is not None:
         out += [("ee_position", 3), ("ee_jacobian", 3 * nv)]
@@ -31,9 +39,6 @@ def output_layout(robot, representation: str) -> list[tuple[str, int]]:
 def _evaluate(robot, representation: str, with_external_force: bool, X, U, P,
               compiler: str | None = None) -> dict[str, np.ndarray]:
     """All outputs at N samples, each (N, k): compiled evaluator if possible, else casadi's VM."""
-    from hydropin.engines._casadi_rhs import build_rhs_function, topology_key
-    from hydropin.engines._codegen import build_eval_kernel, find_compiler, kernel_key
-
     layout = output_layout(robot, representation)
     topo = topology_key(robot, representation, with_external_force=with_external_force)
 
@@ -96,11 +101,6 @@ def derived_arrays(robot, representation: str, t: np.ndarray, X: np.ndarray, inp
     -------
     dict of arrays, time-major (see :data:`hydropin.trajectory.ARRAYS`).
     """
-    from hydropin.engines._casadi_fallback import input_values
-    from hydropin.engines._casadi_rhs import pack_params
-    from hydropin.engines.compiled import encode_input
-    from hydropin.trajectory import endpoint_force
-
     t = np.asarray(t, dtype=float)
     X = np.asarray(X, dtype=float)
     N, m, nv = t.size, robot.m, robot.nv
@@ -111,8 +111,8 @@ def derived_arrays(robot, representation: str, t: np.ndarray, X: np.ndarray, inp
     col = o.__getitem__
     v = X[:, robot.nq:robot.nq + nv]
     ext = np.zeros((N, 3)) if d is None else np.tile(d, (N, 1))
-    out = {k: col(k) for k in ("p_cap", "p_head", "v_cap", "v_head", "x", "xdot", "force", "tau")}
-    out.update(u=U, flow_cap=col("q_cap"), flow_head=col("q_head"), external_force=ext,
+    out = {k: col(k) for k in ("p_cap", "p_head", "x", "xdot", "force", "tau", "flow_cap", "flow_head")}
+    out.update(u=U, v_cap=col("vol_cap"), v_head=col("vol_head"), external_force=ext,
                kinetic_potential=o["kinetic"][:, 0] + o["potential"][:, 0])
     if "ee_position" in o:
         Je = o["ee_jacobian"].reshape(N, nv, 3).transpose(0, 2, 1)         # column-major (3, nv) -> (N, 3, nv)
@@ -132,9 +132,6 @@ def compiled_trajectory(robot, t, X, *, representation: str, inputs, stats: dict
                         casimir_reference: str = "mid", compiler: str | None = None,
                         params: np.ndarray | None = None):
     """A :class:`hydropin.Trajectory` with derived quantities from :func:`derived_arrays`."""
-    from hydropin.representations import get_representation
-    from hydropin.trajectory import assemble
-
     t = np.asarray(t, dtype=float)
     X = np.asarray(X, dtype=float)
     cols = derived_arrays(robot, representation, t, X, inputs, external_force=external_force,

@@ -242,7 +242,7 @@ class CompiledKernel:
             ctypes.c_double, ctypes.c_double, ctypes.c_double, ctypes.c_double, dp, ctypes.c_long,
             ctypes.c_double, ctypes.c_double, ctypes.c_long,
             ctypes.c_int, ctypes.c_long, dp,
-            ctypes.c_long, dp, dp, dp, lp, dp,
+            ctypes.c_long, dp, dp, dp, lp, dp, ctypes.c_int, ctypes.c_double,
         ]
         lib.hp_eval_rhs.restype = ctypes.c_int
         lib.hp_eval_rhs.argtypes = [dp, dp, dp, dp]
@@ -270,7 +270,8 @@ class CompiledKernel:
     def simulate(self, method: str, x0: np.ndarray, p: np.ndarray, *, t0: float, t1: float,
                  dt: float, rtol: float, atol: np.ndarray, first_step: float, max_step: float,
                  max_steps: int, input_kind: int, input_n: int, input_data: np.ndarray,
-                 t_eval: np.ndarray | None, capacity: int = 0, t_stop: np.ndarray | None = None):
+                 t_eval: np.ndarray | None, capacity: int = 0, t_stop: np.ndarray | None = None,
+                 irq_fd: int = -1, wall_budget: float = float("inf")):
         """Run the compiled loop for a batch of designs.
 
         Parameters
@@ -285,6 +286,11 @@ class CompiledKernel:
             ``capacity`` points per design (status -4 beyond, with the count needed in stats).
         t_stop : (B,) float array, optional
             Filled with the time each design reached (``t1`` unless it failed).
+        irq_fd : int
+            Read end of a non-blocking pipe that Python's signal handler writes to
+            (``signal.set_wakeup_fd``), or -1; the loop stops (status -7) when it becomes readable.
+        wall_budget : float [s]
+            Wall-clock budget of the call (status -7 beyond it).
 
         Returns
         -------
@@ -329,18 +335,22 @@ class CompiledKernel:
             float(first_step), float(max_step), int(max_steps),
             int(input_kind), int(input_n), self._ptr(data),
             n_eval, self._ptr(t_eval), self._ptr(out), self._ptr(t_rec),
-            self._ptr(stats), self._ptr(t_stop),
+            self._ptr(stats), self._ptr(t_stop), int(irq_fd), float(wall_budget),
         )
         return (t_rec if record else None), out, stats
 
 
 #: Modules whose code ends up in (or decides) a generated binary: any edit gives new cache keys.
-GENERATOR_FILES = ("_casadi_model.py", "_casadi_rhs.py", "_casadi_derived.py", "_codegen_driver.py", "_codegen.py")
+#: Paths relative to the hydropin package: the generator and the single-source physics it calls.
+GENERATOR_FILES = ("engines/_casadi_model.py", "engines/_casadi_rhs.py", "engines/_casadi_derived.py",
+                   "engines/_codegen_driver.py", "engines/_codegen.py", "physics.py", "hydraulics.py",
+                   "schema.py", "xp.py", "inputs.py", "representations/base.py", "representations/pressure.py",
+                   "representations/casimir.py", "representations/reduced.py")
 
 
 def _generator_digest() -> str:
     """Hash of the code that writes the kernels, so an edited generator never reuses stale binaries."""
-    here = Path(__file__).resolve().parent
+    here = Path(__file__).resolve().parent.parent
     h = hashlib.sha256()
     for name in GENERATOR_FILES:
         try:

@@ -20,13 +20,16 @@ Input kinds (``input_kind``), ``data`` laid out as documented in :data:`INPUT_KI
 held constant outside the samples), 4 piecewise constant (zero-order hold).
 """
 
-DRIVER_VERSION = "7"
+DRIVER_VERSION = "8"
 
 DRIVER_TEMPLATE = r"""
 /* hydropin compiled time loop, driver version @VERSION@. Generated; do not edit. */
+#define _POSIX_C_SOURCE 200809L
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
+#include <unistd.h>
 
 #include "hp_rhs_gen.c"
 
@@ -56,7 +59,29 @@ typedef struct {
   long njev;
   double t_stop;  /* time reached (t1 on success, the failing step's end otherwise) */
   long fail_cyl;  /* cylinder that left its stroke (status -6), else -1 */
+  int irq_fd;     /* non-blocking read end of Python's signal wakeup pipe, or -1 */
+  double deadline;/* CLOCK_MONOTONIC seconds after which the run stops (status -7) */
+  long tick;      /* RHS evaluations since the last stop check */
+  int stop;       /* set when a signal arrived or the deadline passed */
 } hp_ctx_t;
+
+static double hp_now(void) {
+  struct timespec ts;
+  clock_gettime(CLOCK_MONOTONIC, &ts);
+  return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+/* Every 256 RHS evaluations (microseconds apart at most milliseconds): has Python's signal handler
+   written to the wakeup pipe (Ctrl-C, SIGTERM), or has the wall-clock budget run out? The byte
+   read is not given back: Python's own handler has already recorded the signal and runs once the
+   call returns. */
+static void hp_check_stop(hp_ctx_t* c) {
+  char buf[16];
+  if (++c->tick < 256) return;
+  c->tick = 0;
+  if (c->irq_fd >= 0 && read(c->irq_fd, buf, sizeof buf) > 0) c->stop = 1;
+  if (hp_now() > c->deadline) c->stop = 1;
+}
 
 static void hp_input(const hp_ctx_t* c, double t, double* u) {
   int i;
@@ -92,6 +117,7 @@ static void hp_f(hp_ctx_t* c, double t, const double* x, double* dx) {
   c->res[0] = dx;
   hp_rhs(c->arg, c->res, c->iw, c->w, 0);
   c->nfev++;
+  hp_check_stop(c);
 }
 
 static int hp_finite(const double* x) {
@@ -168,7 +194,9 @@ static int hp_fixed(hp_ctx_t* c, int abm, const double* x0, double t0, double t1
   memcpy(hist[0], f, sizeof f);
   c->t_stop = t0;
   if (!hp_in_stroke(c, x)) { status = -6; n_steps = 0; }
+  else if (!hp_finite(f)) { status = -3; n_steps = 0; } /* the model or x0, not the step size */
   for (k = 0; k < n_steps; ++k) {
+    if (c->stop) { status = -7; break; }
     double ta = t0 + k * dt;
     double tb = t0 + (k + 1) * dt;
     double h = tb - ta;
@@ -270,17 +298,20 @@ static int hp_erk(hp_ctx_t* c, int m45, const double* x0, double t0, double t1, 
   if (record) n_eval = 0;
   memcpy(y, x0, sizeof y);
   hp_f(c, t, y, f);
-  h_abs = first_step > 0 ? first_step
+  /* A non-finite first derivative would make the first step NaN and the loop spin at t = NaN. */
+  h_abs = !hp_finite(f) ? 0.0 : first_step > 0 ? first_step
         : hp_initial_step(c, t0, t1, y, f, atol, rtol, max_step, 1.0 / (ORD == 4 ? 5.0 : 3.0));
   /* outputs requested at t0 (record mode: the initial point) */
   c->t_stop = t0;
   if (!hp_in_stroke(c, y)) { status = -6; t = t1; } /* skips the loop */
+  else if (!hp_finite(f)) { status = -3; t = t1; }
   if (record) { if (cap > 0) { memcpy(out, y, sizeof y); t_rec[0] = t0; } nrec = 1; }
   while (status == 0 && je < n_eval && t_eval[je] <= t0) { memcpy(out + je * NX, y, sizeof y); je++; }
   while (t < t1) {
     double min_step = 10.0 * fabs(nextafter(t, INFINITY) - t), h = 0.0, t_new = t;
     int accepted = 0, rejected = 0;
     if (steps >= max_steps) { status = -1; break; }
+    if (c->stop) { status = -7; break; }
     if (h_abs > max_step) h_abs = max_step;
     else if (h_abs < min_step) h_abs = min_step;
     while (!accepted) {
@@ -421,15 +452,18 @@ static int hp_ros23(hp_ctx_t* c, const double* x0, double t0, double t1, double 
   memcpy(y, x0, sizeof y);
   hp_f(c, t, y, F0);
   /* error-estimator order 2, as scipy would choose for a (2,3) pair */
-  h_abs = first_step > 0 ? first_step : hp_initial_step(c, t0, t1, y, F0, atol, rtol, max_step, 1.0 / 3.0);
+  h_abs = !hp_finite(F0) ? 0.0 : first_step > 0 ? first_step
+        : hp_initial_step(c, t0, t1, y, F0, atol, rtol, max_step, 1.0 / 3.0);
   c->t_stop = t0;
   if (!hp_in_stroke(c, y)) { status = -6; t = t1; } /* skips the loop */
+  else if (!hp_finite(F0)) { status = -3; t = t1; }
   if (record) { if (cap > 0) { memcpy(out, y, sizeof y); t_rec[0] = t0; } nrec = 1; }
   while (status == 0 && je < n_eval && t_eval[je] <= t0) { memcpy(out + je * NX, y, sizeof y); je++; }
   while (t < t1) {
     double min_step = 10.0 * fabs(nextafter(t, INFINITY) - t), h = 0.0, t_new = t;
     int accepted = 0, rejected = 0;
     if (steps >= max_steps) { status = -1; break; }
+    if (c->stop) { status = -7; break; }
     if (h_abs > max_step) h_abs = max_step;
     else if (h_abs < min_step) h_abs = min_step;
     hp_jac_eval(c, t, y, J, Fu);
@@ -518,18 +552,24 @@ int hp_eval_rhs(const double* x, const double* u, const double* p, double* xdot)
    stats is (nbatch, 7): RHS evaluations, accepted steps, rejected steps, status, outputs, Jacobian
    evaluations, cylinder that left its stroke (-1: none) (status 0 ok, -1 max_steps reached, -2 step
    size underflow, -3 non-finite state, -4 record capacity exceeded, -5 method not compiled in,
-   -6 a piston left its stroke, -9 out of memory); t_stop (nbatch,) is the time reached. */
+   -6 a piston left its stroke, -7 interrupted, -9 out of memory); t_stop (nbatch,) is the time reached.
+   irq_fd: a non-blocking fd that becomes readable on Ctrl-C/SIGTERM (Python's signal wakeup pipe), or -1;
+   wall_budget: seconds of wall clock for the whole call (inf: none). Both stop the run within a
+   few milliseconds with status -7. */
 int hp_simulate(int method, long nbatch, const double* x0, const double* p,
                 double t0, double t1, double dt, double rtol, const double* atol, long atol_stride,
                 double first_step, double max_step, long max_steps,
                 int in_kind, long in_n, const double* in_data,
-                long n_eval, const double* t_eval, double* out, double* t_rec, long* stats, double* t_stop) {
+                long n_eval, const double* t_eval, double* out, double* t_rec, long* stats, double* t_stop,
+                int irq_fd, double wall_budget) {
   const long nout = n_eval < 0 ? -n_eval : n_eval;
   long b;
   int worst = 0;
   hp_ctx_t* c = (hp_ctx_t*)calloc(1, sizeof(hp_ctx_t));
   if (!c) return -9;
   c->in_kind = in_kind; c->in_n = in_n; c->in_data = in_data;
+  c->irq_fd = irq_fd;
+  c->deadline = hp_now() + wall_budget;
   for (b = 0; b < nbatch; ++b) {
     long nacc = 0, nrej = 0, nrec = 0;
     int st;
@@ -538,6 +578,14 @@ int hp_simulate(int method, long nbatch, const double* x0, const double* p,
     c->njev = 0;
     c->t_stop = t0;
     c->fail_cyl = -1;
+    if (c->stop) { /* interrupted before this design started: nothing of it is computed */
+      long k;
+      for (k = 0; k < nout * NX; ++k) out[b * nout * NX + k] = NAN;
+      stats[7 * b + 0] = 0; stats[7 * b + 1] = 0; stats[7 * b + 2] = 0; stats[7 * b + 3] = -7;
+      stats[7 * b + 4] = (n_eval < 0) ? 0 : nout; stats[7 * b + 5] = 0; stats[7 * b + 6] = -1;
+      t_stop[b] = t0; worst = -7;
+      continue;
+    }
     if (method <= 1) st = hp_fixed(c, method == 1, x0 + b * NX, t0, t1, dt, nout, t_eval, out + b * nout * NX, &nacc);
     else if (method == 4) {
 #if HP_WITH_JAC

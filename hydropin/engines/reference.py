@@ -1,32 +1,45 @@
-"""Reference engine: the full hydraulic RHS in numpy + ``pinocchio.aba`` (physics.md §1–§4).
+"""Reference engine: the single-source physics evaluated with numpy + ``pinocchio.aba``.
 
 Readable on purpose: it is the ground truth the compiled engine is tested against, state by
-state. Validation happens at the door (``simulate``, ``Robot.state``), never here.
+state. The equations are :mod:`hydropin.physics` (written once, also used to generate the
+compiled engine's C); this module adds Pinocchio's rigid-body part and a Python time loop
+(scipy's ``solve_ivp`` or the fixed-step RK4/ABM4) with the budgets every engine has: steps,
+wall clock / Ctrl-C, and the exact time a piston leaves its stroke (an event, not the next
+output sample). Validation happens at the door (``simulate``), never here.
 """
 
 from __future__ import annotations
 
+import time
 from typing import Callable, NamedTuple
 
 import numpy as np
 import pinocchio as pin
 
-from hydropin import hydraulics
-from hydropin.kinematics import cylinder_kinematics, point_jacobian_frame
-from hydropin.representations import get_representation
+from hydropin.engines.base import Engine, RawRun, RunOptions, Stats, fixed_grid
+from hydropin.errors import HydropinError, OptionError, SimulationError
+from hydropin.inputs import as_input
+from hydropin.integrators import FIXED_STEP, FIXED_STEP_METHODS, SCIPY_METHODS, hermite
+from hydropin.kinematics import Kin, PinocchioPoints, cylinder_lengths, frame_id, point_jacobian_frame
+from hydropin.physics import cylinder_geometry, hydraulic_terms, joint_torque, split_state
+from hydropin.representations import Representation, get_representation
+from hydropin.schema import pack_params, unpack_params
+from hydropin.xp import NUMPY
+
+__all__ = ["Evaluation", "ReferenceRHS", "ReferenceEngine", "external_force_function"]
 
 
 class Evaluation(NamedTuple):
     """Everything the RHS computes at one state (used for derived trajectory quantities)."""
 
-    dx: np.ndarray
-    kin: object
-    v_cap: np.ndarray
-    v_head: np.ndarray
+    dx: np.ndarray | None
+    kin: Kin
+    vol_cap: np.ndarray
+    vol_head: np.ndarray
     p_cap: np.ndarray
     p_head: np.ndarray
-    q_cap: np.ndarray
-    q_head: np.ndarray
+    flow_cap: np.ndarray
+    flow_head: np.ndarray
     u: np.ndarray
     force: np.ndarray
     tau: np.ndarray
@@ -34,10 +47,8 @@ class Evaluation(NamedTuple):
     force_jacobian: np.ndarray | None   # (3, nv) linear Jacobian of the external force's frame
 
 
-def external_force_function(robot, external_force) -> Callable[[float], np.ndarray] | None:
+def external_force_function(external_force) -> Callable[[float], np.ndarray] | None:
     """Normalise an external force (None, constant (3,), or callable d(t) -> (3,) [N], world frame)."""
-    from hydropin.errors import SimulationError
-
     if external_force is None:
         return None
     if callable(external_force):
@@ -51,28 +62,37 @@ def external_force_function(robot, external_force) -> Callable[[float], np.ndarr
             return d
 
         return force
+    d = constant_force(external_force)
+    return lambda t: d
+
+
+def constant_force(external_force) -> np.ndarray:
+    """A constant external force as a checked (3,) array [N]."""
     try:
         d = np.asarray(external_force, dtype=float)
     except (TypeError, ValueError):
         d = np.full(1, np.nan)
     if d.shape != (3,) or not np.all(np.isfinite(d)):
-        raise SimulationError(f"`external_force` must be a finite (3,) world-frame force [N] or a callable d(t); got {external_force!r}.")
-    return lambda t: d
+        raise OptionError(f"`external_force` must be a finite (3,) world-frame force [N] or a callable d(t); got {external_force!r}.")
+    return d
 
 
 class ReferenceRHS:
-    """Callable ``f(t, x) -> ẋ`` for one robot, representation, input and external force.
+    """Callable ``f(t, x) -> ẋ`` for one robot design, representation, input and external force.
 
     Parameters
     ----------
     robot : Robot
     representation : str or Representation
-    inputs : hydropin.inputs.Input
+    inputs : hydropin.inputs.Input or callable u(t, x)
     external_force : (3,) array or callable d(t) -> (3,) [N], optional
         World-frame force at the origin of ``external_force_frame``.
     casimir_reference : {"mid", "area"}
-    external_force_frame : str, optional
-        Frame the force acts at; default the robot's end effector.
+    external_force_frame : str or int, optional
+        Frame the force acts at (name or Pinocchio id); default the robot's end effector.
+    params : (np,) array, optional
+        The design's runtime parameters (:mod:`hydropin.schema`); default ``robot``'s own. A
+        constant external force is read from it unless ``external_force`` is given.
 
     Attributes
     ----------
@@ -81,55 +101,248 @@ class ReferenceRHS:
     """
 
     def __init__(self, robot, representation, inputs, external_force=None, casimir_reference: str = "mid",
-                 external_force_frame: str | None = None):
-        from hydropin.errors import HydropinError, SimulationError
-        from hydropin.kinematics import frame_id
-
+                 external_force_frame=None, *, params: np.ndarray | None = None):
         self.robot = robot
-        self.rep = get_representation(representation, robot, reference=casimir_reference)
-        self.inputs = inputs
-        self.external_force = external_force_function(robot, external_force)
+        rep = get_representation(representation, robot, reference=casimir_reference)
+        if params is None:
+            params = pack_params(robot, external_force=None if external_force is None or callable(external_force)
+                                 else constant_force(external_force))
+        self.params, fluid, self.damping, d_const = unpack_params(robot, params)
+        self.rep = rep.with_params(self.params, fluid)
+        self.inputs = as_input(inputs, robot.m)
+        self.force_fn = None
         self.force_frame = None
-        if self.external_force is not None:
-            try:
-                self.force_frame = frame_id(robot, external_force_frame)
-            except HydropinError as exc:
-                raise SimulationError(f"`external_force`: {exc} Pass `external_force_frame=` a frame name.") from None
+        if external_force is not None or (external_force_frame is not None and np.any(d_const)):
+            self.force_fn = (external_force_function(external_force) if callable(external_force)
+                             else (lambda t: d_const))
+            if isinstance(external_force_frame, (int, np.integer)):
+                self.force_frame = int(external_force_frame)
+            else:
+                try:
+                    self.force_frame = frame_id(robot, external_force_frame)
+                except HydropinError as exc:
+                    raise OptionError(f"`external_force`: {exc} Pass `external_force_frame=` a frame name.") from None
         self.data = robot.data()
         self.count = 0
+        #: Fixed-step loops stop at the first stage state outside a stroke (adaptive ones use an event,
+        #: since their rejected trial steps may leave the stroke harmlessly).
+        self.strict_stroke = False
         self._nq, self._nv, self._m = robot.nq, robot.nv, robot.m
+        self._half_stroke = 0.5 * self.params.stroke
 
     def evaluate(self, t: float, x: np.ndarray, dynamics: bool = True) -> Evaluation:
         """All intermediate quantities at state ``x`` (nx,) and time ``t`` [s].
 
         With ``dynamics=False`` the accelerations and rates are skipped (``dx`` is None).
         """
-        robot, p, fl = self.robot, self.robot.params, self.robot.fluid
+        robot, p = self.robot, self.params
         nq, nv, m = self._nq, self._nv, self._m
-        q, v = x[:nq], x[nq:nq + nv]
-        h1, h2 = x[nq + nv:nq + nv + m], x[nq + nv + m:]
-        kin = cylinder_kinematics(robot, self.data, q, v)
-        v_cap, v_head = hydraulics.volumes(p, kin.x)
-        p_cap, p_head = self.rep.pressures(v_cap, v_head, h1, h2)
+        q, v, h1, h2 = split_state(x, nq, nv, m)
+        l, G, rb, rr = cylinder_geometry(NUMPY, PinocchioPoints(robot.model, self.data, q), p, m, nv)
+        xdot = G @ v
         u = np.broadcast_to(self.inputs(t, x), (m,)).astype(float)
-        q_cap, q_head = hydraulics.valve_flows(u, p_cap, p_head, p.flow_coefficient, fl.supply_pressure,
-                                               fl.tank_pressure, fl.valve_regularization)
-        force = self.rep.force(kin.x, kin.xdot, v_cap, v_head, p_cap, p_head, h1, h2)
-        tau = kin.G.T @ force - robot.joint_damping * v
+        ht = hydraulic_terms(NUMPY, self.rep, l, xdot, h1, h2, u, rates=dynamics)
+        tau = joint_torque(NUMPY, G, ht.force, self.damping, v)
         d = np.zeros(3)
         Je = None
-        if self.external_force is not None:
-            d = self.external_force(t)
+        if self.force_fn is not None:
+            d = self.force_fn(t)
             Je = point_jacobian_frame(robot, self.data, q, self.force_frame, kinematics_done=True)
             tau = tau + Je.T @ d
         dx = None
         if dynamics:
             a = pin.aba(robot.model, self.data, q, v, tau)
-            dh1, dh2 = self.rep.rates(kin.xdot, v_cap, v_head, p_cap, p_head, q_cap, q_head, h1, h2)
-            dx = np.concatenate([v, a, dh1, dh2])
-        return Evaluation(dx, kin, v_cap, v_head, p_cap, p_head, q_cap, q_head, u, force, tau, d, Je)
+            dx = np.concatenate([v, a, ht.dh1, ht.dh2])
+        r_base, r_rod = np.array(rb).reshape(m, 3), np.array(rr).reshape(m, 3)
+        kin = Kin(l, ht.x, G, xdot, (r_rod - r_base) / l[:, None] if m else np.zeros((0, 3)), r_base, r_rod)
+        return Evaluation(dx, kin, ht.vol_cap, ht.vol_head, ht.p_cap, ht.p_head, ht.flow_cap, ht.flow_head,
+                          u, ht.force, tau, d, Je)
 
     def __call__(self, t: float, x: np.ndarray) -> np.ndarray:
         self.count += 1
+        ev = self.evaluate(t, x)
+        if self.strict_stroke and self._m:
+            outside = ~(np.abs(ev.kin.x) < self._half_stroke)
+            if outside.any():
+                raise _Stop(-6, t, int(np.argmax(outside)))
         # A fresh array every call: scipy's RK keeps references to returned arrays (style.md).
-        return self.evaluate(t, x).dx
+        return ev.dx
+
+    def stroke_ratio(self, x: np.ndarray) -> np.ndarray:
+        """Piston positions relative to half the stroke, (m,): |r_i| >= 1 is past an end cap."""
+        l = cylinder_lengths(self.robot, self.data, x[:self._nq], params=self.params)
+        return (l - self.params.mid_length) / self._half_stroke
+
+
+class _Stop(Exception):
+    """Raised inside the time loop to end it early (budget, interruption)."""
+
+    def __init__(self, status: int, t: float, cylinder: int = -1):
+        super().__init__(status, t)
+        self.status, self.t, self.cylinder = status, t, cylinder
+
+
+class _Watch:
+    """Step budget, wall-clock budget and progress, checked at every RHS call (cheap)."""
+
+    def __init__(self, options: RunOptions):
+        self.deadline = time.monotonic() + options.max_wall_time
+        self.progress = options.progress
+        self.calls = 0
+
+    def __call__(self, t: float) -> None:
+        self.calls += 1
+        if self.calls & 63 == 0 and time.monotonic() > self.deadline:
+            raise _Stop(-7, t)
+        if self.progress is not None:
+            self.progress(t)
+
+
+def _run_one(rhs: ReferenceRHS, y0: np.ndarray, options: RunOptions) -> tuple[np.ndarray, np.ndarray, Stats]:
+    """Integrate one design; returns output times, states (NaN after a failure) and its Stats."""
+    method, T = options.method, options.duration
+    watch = _Watch(options)
+    m = rhs.robot.m
+    st = Stats(t_stop=T)
+    if m:
+        r = rhs.stroke_ratio(y0)
+        if not np.all(np.abs(r) < 1.0):
+            st.status, st.fail_cylinder, st.t_stop = -6, int(np.argmax(~(np.abs(r) < 1.0))), 0.0
+            return _failed_output(options, y0, st)
+    # A non-finite first derivative would make scipy's first step NaN and loop forever at t = nan.
+    dx0 = rhs.evaluate(0.0, y0).dx   # not counted: the integrator evaluates it again
+    if not np.all(np.isfinite(dx0)):
+        st.status, st.t_stop = -3, 0.0
+        st.detail = non_finite_detail(rhs.robot, dx0)
+        return _failed_output(options, y0, st)
+
+    def f(t, y):
+        watch(t)
+        return rhs(t, y)
+
+    if method in FIXED_STEP_METHODS:
+        n, h = fixed_grid(T, options.dt)
+        steps_done = [0]
+
+        def on_step(i, k):
+            steps_done[0] = i
+
+        rhs.strict_stroke = True
+        try:
+            tg, yg, dyg = FIXED_STEP[method](f, 0.0, y0, h, n, progress=on_step)
+        except _Stop as stop:
+            st.status, st.t_stop, st.steps, st.rhs_count = stop.status, stop.t, steps_done[0], rhs.count
+            st.fail_cylinder = stop.cylinder
+            return _failed_output(options, y0, st)
+        st.steps, st.rhs_count = n, rhs.count
+        finite = np.all(np.isfinite(yg), axis=1)
+        if not finite.all():
+            k = int(np.argmin(finite))
+            st.status, st.t_stop = -3, float(tg[k])
+        t_out = tg if options.t_eval is None else options.t_eval
+        y_out = yg if options.t_eval is None else hermite(tg, yg, dyg, t_out)
+        if st.status:
+            y_out = y_out.copy()
+            y_out[t_out >= st.t_stop] = np.nan
+        return t_out, y_out, st
+
+    from scipy.integrate import solve_ivp
+
+    events = []
+    if m:
+        def leaves_stroke(t, y):
+            # Crosses zero when the first piston reaches an end cap: the exact exit time.
+            return 1.0 - float(np.max(np.abs(rhs.stroke_ratio(y))))
+
+        leaves_stroke.terminal = True
+        leaves_stroke.direction = -1
+        events.append(leaves_stroke)
+    try:
+        sol = solve_ivp(f, (0.0, T), y0, method=method, rtol=options.rtol, atol=options.atol,
+                        dense_output=options.t_eval is not None, max_step=options.max_step,
+                        first_step=options.first_step, events=events or None)
+    except _Stop as stop:
+        st.status, st.t_stop, st.rhs_count = stop.status, stop.t, rhs.count
+        return _failed_output(options, y0, st)
+    st.steps, st.rhs_count = int(sol.t.size - 1), rhs.count
+    st.jacobian_count = int(sol.njev)
+    if sol.status == 1 and m:   # the stroke event fired
+        r = rhs.stroke_ratio(sol.y_events[0][0])
+        st.status, st.fail_cylinder, st.t_stop = -6, int(np.argmax(np.abs(r))), float(sol.t_events[0][0])
+    elif sol.status < 0:
+        st.status, st.t_stop = (-3 if not np.all(np.isfinite(sol.y[:, -1])) else -2), float(sol.t[-1])
+    elif not np.all(np.isfinite(sol.y)):
+        st.status = -3
+        st.t_stop = float(sol.t[int(np.argmin(np.all(np.isfinite(sol.y), axis=0)))])
+    if options.t_eval is None:
+        return sol.t, sol.y.T, st
+    t_out = options.t_eval
+    y_out = sol.sol(t_out).T
+    if st.status:
+        y_out[t_out > st.t_stop] = np.nan
+    return t_out, y_out, st
+
+
+def non_finite_detail(robot, dx: np.ndarray) -> str:
+    """Which part of a non-finite state derivative is bad, and the usual cause."""
+    nq, nv, m = robot.nq, robot.nv, robot.m
+    bad = ~np.isfinite(dx)
+    acc = np.flatnonzero(bad[nq:nq + nv])
+    hyd = np.flatnonzero(bad[nq + nv:])
+    parts = []
+    names = list(robot.model.names)[1:]
+    if acc.size:
+        parts.append(f"the accelerations of joints {[names[i] for i in acc]} (a moving link without mass or "
+                     "inertia, a singular mass matrix, or a non-finite cylinder force)")
+    if hyd.size:
+        cyl = sorted({robot.cylinders[i % m].name for i in hyd})
+        parts.append(f"the hydraulic rates of cylinders {cyl} (a chamber volume at or below zero, or a "
+                     "non-finite pressure or attachment point)")
+    return "not finite at t = 0: " + "; ".join(parts)
+
+
+def _failed_output(options: RunOptions, y0: np.ndarray, st: Stats):
+    t = options.t_eval if options.t_eval is not None else np.array([0.0])
+    y = np.full((t.size, y0.size), np.nan)
+    y[t <= 0.0] = y0
+    return t, y, st
+
+
+class ReferenceEngine(Engine):
+    """numpy + ``pinocchio.aba``, a Python time loop: every scipy method and RK4/ABM4."""
+
+    name = "reference"
+    methods = SCIPY_METHODS + FIXED_STEP_METHODS
+    callable_inputs = True
+    callable_force = True
+    any_force_frame = True
+
+    def run(self, robot, representation: Representation, X0, params, options: RunOptions) -> RawRun:
+        X0 = np.atleast_2d(np.asarray(X0, dtype=float))
+        params = np.atleast_2d(np.asarray(params, dtype=float))
+        atol = np.asarray(options.atol, dtype=float)
+        ts, Xs, stats = [], [], []
+        start = time.perf_counter()
+        # Rejected trial steps may leave the stroke (log/expm1 of nonsense); results are checked.
+        with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+            for b in range(X0.shape[0]):
+                rhs = ReferenceRHS(robot, representation, options.inputs,
+                                   external_force=options.external_force,
+                                   external_force_frame=options.external_force_frame, params=params[b])
+                opts = options if atol.ndim < 2 else _replace(options, atol=atol[b])
+                t, X, st = _run_one(rhs, X0[b], opts)
+                ts.append(t)
+                Xs.append(X)
+                stats.append(st)
+        wall = time.perf_counter() - start
+        same_t = options.t_eval is not None or (len(ts) == 1)
+        if same_t:
+            return RawRun(ts[0], np.stack(Xs), stats, wall)
+        return RawRun(ts, Xs, stats, wall)
+
+
+def _replace(options: RunOptions, **changes) -> RunOptions:
+    import dataclasses
+
+    return dataclasses.replace(options, **changes)
+

@@ -1,65 +1,128 @@
 """The representation contract: how the hydraulic half of a state vector maps to pressures.
 
 Every state vector is ``[q (nq), v (nv), h1 (m), h2 (m)]``; a representation fixes what (h1, h2)
-mean and how they evolve. Subclasses implement, for the *same* physics (physics.md §2–§4):
+mean and how they evolve. A subclass sets ``name`` and implements, for the *same* physics
+(physics.md §2–§4), with the array namespace ``xp`` first (numpy numbers in the reference engine,
+casadi symbols when the compiled engine generates C from the very same methods):
 
-1. ``state_from_pressures(q, p_cap, p_head) -> (h1, h2)`` and its exact inverse
-   ``pressures_from_state(q, h1, h2) -> (p_cap, p_head)``;
-2. ``pressures(v_cap, v_head, h1, h2)``: the same inverse given chamber volumes (hot path);
-3. ``force(x, xdot, v_cap, v_head, p_cap, p_head, h1, h2)``: the cylinder force f [N], (m,);
-4. ``rates(xdot, v_cap, v_head, p_cap, p_head, q_cap, q_head, h1, h2) -> (ḣ1, ḣ2)``,
-   written in the representation's own equations (not by the chain rule through pressures).
+1. ``from_pressures(xp, vol_cap, vol_head, p_cap, p_head) -> (h1, h2)`` and its exact inverse
+   ``pressures(xp, vol_cap, vol_head, h1, h2) -> (p_cap, p_head)``;
+2. ``rates(xp, xdot, vol_cap, vol_head, p_cap, p_head, flow_cap, flow_head, h1, h2) -> (ḣ1, ḣ2)``,
+   written in the representation's own equations (not by the chain rule through pressures);
+3. optionally ``force(xp, x, xdot, vol_cap, vol_head, p_cap, p_head, h1, h2)``: the cylinder
+   force f [N] (default ``A+ p+ − A− p− − c_f ẋ``).
 
-All arrays have shape ``(m,)``; units: pressures and Casimirs in Pa.
+Parameters are read from ``self.params`` (cylinder fields, see :class:`hydropin.robot.CylinderParams`)
+and ``self.fluid`` (``bulk_modulus``, ``bulk_modulus_slope``, ``supply_pressure``, …): numbers or
+symbols, the code must not care. Structure that the generated code may bake in (options such as
+the Casimir reference, whether β is constant) is fixed in ``__init__`` and listed by :meth:`key`.
+Rules: use only ``xp`` functions and arithmetic on the arrays (no ``np.`` calls, no ``if`` on
+values, no in-place writes); return fresh arrays.
+
+All per-cylinder arrays have shape ``(m,)``; units: pressures and Casimirs in Pa, volumes in m³,
+flows in m³/s (``flow_cap`` into the cap chamber, ``flow_head`` out of the head chamber).
 """
 
 from __future__ import annotations
+
+import hashlib
+import inspect
 
 import numpy as np
 
 from hydropin import hydraulics
 from hydropin.kinematics import cylinder_lengths
+from hydropin.xp import NUMPY
 
 
 class Representation:
-    """Base class; see the module docstring for the subclass contract."""
+    """Base class; see the module docstring for the subclass contract.
+
+    Parameters
+    ----------
+    robot : Robot
+        Gives the topology (and, by default, the parameters).
+    params : CylinderParams or symbolic equivalent, optional
+        Cylinder parameters (default ``robot.params``).
+    fluid : Fluid or symbolic equivalent, optional
+        Fluid parameters (default ``robot.fluid``).
+    """
 
     name: str = ""
+    #: Names of constructor keyword options (part of :meth:`key`).
+    option_names: tuple[str, ...] = ()
 
-    def __init__(self, robot, params=None):
+    def __init__(self, robot, params=None, *, fluid=None, **options):
+        unknown = sorted(set(options) - set(self.option_names))
+        if unknown:
+            from hydropin.errors import OptionError
+
+            raise OptionError(f"representation {self.name!r} has no option(s) {unknown}; "
+                              f"its options are {list(self.option_names)}.")
         self.params = robot.params if params is None else params
-        self.fluid = robot.fluid
+        self.fluid = robot.fluid if fluid is None else fluid
+        #: β independent of p: structure, so known even when the numbers are symbols.
+        self.constant_bulk_modulus = bool(robot.fluid.constant_bulk_modulus)
+        self.options = dict(options)
         self._robot = robot
 
-    # -- conversions at a configuration q
+    def with_params(self, params, fluid) -> "Representation":
+        """The same representation (same options) reading other parameters, e.g. symbols."""
+        return type(self)(self._robot, params, fluid=fluid, **self.options)
+
+    def for_robot(self, robot) -> "Representation":
+        """The same representation (same options) for another design of the topology."""
+        return type(self)(robot, **self.options)
+
+    def key(self) -> str:
+        """What generated code bakes in: class, its source, options and whether β is constant."""
+        cls = type(self)
+        parts = [f"{cls.__module__}.{cls.__qualname__}", repr(sorted(self.options.items())),
+                 f"constant_b={self.constant_bulk_modulus}"]
+        for klass in cls.__mro__:
+            if klass is Representation or klass is object:
+                break
+            parts.append(_source_digest(klass))
+        return "|".join(parts)
+
+    # -- conversions at a configuration q (numbers)
     def _volumes_at(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         l = cylinder_lengths(self._robot, self._robot.data(), np.asarray(q, dtype=float), params=self.params)
-        return hydraulics.volumes(self.params, l - self.params.mid_length)
+        return hydraulics.volumes(NUMPY, self.params, l - self.params.mid_length)
 
     def state_from_pressures(self, robot, q, p_cap, p_head) -> tuple[np.ndarray, np.ndarray]:
         """(h1, h2), each (m,) [Pa], from q (nq,) and chamber pressures p_cap, p_head (m,) [Pa]."""
         vc, vh = self._volumes_at(q)
-        return self.from_pressures(vc, vh, np.asarray(p_cap, float), np.asarray(p_head, float))
+        return self.from_pressures(NUMPY, vc, vh, np.asarray(p_cap, float), np.asarray(p_head, float))
 
     def pressures_from_state(self, robot, q, h1, h2) -> tuple[np.ndarray, np.ndarray]:
         """(p_cap, p_head), each (m,) [Pa], from q (nq,) and the hydraulic state (h1, h2) (m,) [Pa]."""
         vc, vh = self._volumes_at(q)
-        return self.pressures(vc, vh, np.asarray(h1, float), np.asarray(h2, float))
+        return self.pressures(NUMPY, vc, vh, np.asarray(h1, float), np.asarray(h2, float))
 
     # -- to implement
-    def from_pressures(self, v_cap, v_head, p_cap, p_head):
-        raise NotImplementedError
+    def from_pressures(self, xp, vol_cap, vol_head, p_cap, p_head):
+        raise NotImplementedError(f"representation {self.name!r} must implement from_pressures")
 
-    def pressures(self, v_cap, v_head, h1, h2):
-        raise NotImplementedError
+    def pressures(self, xp, vol_cap, vol_head, h1, h2):
+        raise NotImplementedError(f"representation {self.name!r} must implement pressures")
 
-    def force(self, x, xdot, v_cap, v_head, p_cap, p_head, h1, h2):
+    def force(self, xp, x, xdot, vol_cap, vol_head, p_cap, p_head, h1, h2):
         p = self.params
         return p.cap_area * p_cap - p.head_area * p_head - p.viscous_friction * xdot
 
-    def rates(self, xdot, v_cap, v_head, p_cap, p_head, q_cap, q_head, h1, h2):
-        raise NotImplementedError
+    def rates(self, xp, xdot, vol_cap, vol_head, p_cap, p_head, flow_cap, flow_head, h1, h2):
+        raise NotImplementedError(f"representation {self.name!r} must implement rates")
 
     # -- tolerance scale of (h1, h2): Pa for every form, so tolerances match per component (§7)
     def scale(self) -> np.ndarray:
-        return np.full(2 * self.params.stroke.shape[0], self.fluid.supply_pressure)
+        return np.full(2 * np.shape(self.params.stroke)[0], float(self.fluid.supply_pressure))
+
+
+def _source_digest(klass) -> str:
+    """Digest of a class's source (user classes change between runs; the kernel cache must see it)."""
+    try:
+        text = inspect.getsource(klass)
+    except (OSError, TypeError):  # defined interactively: no source, so never reuse a cached kernel
+        text = f"{klass.__qualname__}@{id(klass)}"
+    return hashlib.sha256(text.encode()).hexdigest()[:16]

@@ -3,15 +3,13 @@
 C± = ψ(p±) + b0 ln(V±/Vr±) is the log of each chamber's oil mass in pressure units; with the
 valve closed it is constant. ``reference="mid"`` (default) takes Vr = V(x = 0), so C ≈ p;
 ``reference="area"`` reproduces the paper's log(V/A) offset (Vr± numerically equal to A±),
-which loses about three digits when p is recovered (errata 10).
+which loses about three digits when p is recovered (errata 10). The reference volumes belong
+to the representation object (attributes ``vr_cap``, ``vr_head``).
 """
 
 from __future__ import annotations
 
-import numpy as np
-
 from hydropin import hydraulics
-from hydropin.errors import SimulationError
 from hydropin.representations.base import Representation
 
 REFERENCES = ("mid", "area")
@@ -21,38 +19,44 @@ class CasimirRepresentation(Representation):
     """Ċ+ = b0 Q+ / V+,  Ċ− = −b0 Q− / V−  (no ẋ term)."""
 
     name = "casimir"
+    option_names = ("reference",)
 
-    def __init__(self, robot, params=None, reference: str = "mid"):
-        super().__init__(robot, params)
+    def __init__(self, robot, params=None, *, fluid=None, reference: str = "mid"):
         if reference not in REFERENCES:
-            raise SimulationError(f"`casimir_reference` must be one of {REFERENCES}, got {reference!r}.")
+            from hydropin.errors import OptionError
+
+            raise OptionError(f"`casimir_reference` must be one of {REFERENCES}, got {reference!r}.")
+        super().__init__(robot, params, fluid=fluid, reference=reference)
         self.reference = reference
         self._last_logs = None
+        p = self.params
         if reference == "mid":
-            self.vr_cap, self.vr_head = hydraulics.reference_volumes(self.params)
+            self.vr_cap, self.vr_head = hydraulics.reference_volumes(None, p)
         else:
-            self.vr_cap, self.vr_head = self.params.cap_area.copy(), self.params.head_area.copy()
+            self.vr_cap, self.vr_head = 1.0 * p.cap_area, 1.0 * p.head_area
 
-    def _logs(self, v_cap, v_head):
+    def _logs(self, xp, vol_cap, vol_head):
         # One RHS asks for these twice (pressures, then the reduced force) with the same arrays.
         last = self._last_logs
-        if last is not None and last[0] is v_cap and last[1] is v_head:
-            return last[2]
+        if last is not None and last[0] is vol_cap and last[1] is vol_head and last[2] is xp:
+            return last[3]
         b0 = self.fluid.bulk_modulus
-        logs = b0 * np.log(v_cap / self.vr_cap), b0 * np.log(v_head / self.vr_head)
-        self._last_logs = (v_cap, v_head, logs)
+        logs = b0 * xp.log(vol_cap / self.vr_cap), b0 * xp.log(vol_head / self.vr_head)
+        self._last_logs = (vol_cap, vol_head, xp, logs)
         return logs
 
-    def from_pressures(self, v_cap, v_head, p_cap, p_head):
-        b0, b1 = self.fluid.bulk_modulus, self.fluid.bulk_modulus_slope
-        lc, lh = self._logs(v_cap, v_head)
-        return hydraulics.psi(p_cap, b0, b1) + lc, hydraulics.psi(p_head, b0, b1) + lh
+    def from_pressures(self, xp, vol_cap, vol_head, p_cap, p_head):
+        fl, const = self.fluid, self.constant_bulk_modulus
+        lc, lh = self._logs(xp, vol_cap, vol_head)
+        return (hydraulics.psi(xp, p_cap, fl.bulk_modulus, fl.bulk_modulus_slope, const) + lc,
+                hydraulics.psi(xp, p_head, fl.bulk_modulus, fl.bulk_modulus_slope, const) + lh)
 
-    def pressures(self, v_cap, v_head, h1, h2):
-        b0, b1 = self.fluid.bulk_modulus, self.fluid.bulk_modulus_slope
-        lc, lh = self._logs(v_cap, v_head)
-        return hydraulics.psi_inverse(h1 - lc, b0, b1), hydraulics.psi_inverse(h2 - lh, b0, b1)
+    def pressures(self, xp, vol_cap, vol_head, h1, h2):
+        fl, const = self.fluid, self.constant_bulk_modulus
+        lc, lh = self._logs(xp, vol_cap, vol_head)
+        return (hydraulics.psi_inverse(xp, h1 - lc, fl.bulk_modulus, fl.bulk_modulus_slope, const),
+                hydraulics.psi_inverse(xp, h2 - lh, fl.bulk_modulus, fl.bulk_modulus_slope, const))
 
-    def rates(self, xdot, v_cap, v_head, p_cap, p_head, q_cap, q_head, h1, h2):
+    def rates(self, xp, xdot, vol_cap, vol_head, p_cap, p_head, flow_cap, flow_head, h1, h2):
         b0 = self.fluid.bulk_modulus
-        return b0 * q_cap / v_cap, -b0 * q_head / v_head
+        return b0 * flow_cap / vol_cap, -b0 * flow_head / vol_head

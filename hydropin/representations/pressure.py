@@ -11,13 +11,18 @@ class PressureRepresentation(Representation):
 
     name = "pressure"
 
-    def from_pressures(self, v_cap, v_head, p_cap, p_head):
-        return p_cap.copy(), p_head.copy()
+    def from_pressures(self, xp, vol_cap, vol_head, p_cap, p_head):
+        return 1.0 * p_cap, 1.0 * p_head   # fresh arrays (style.md: the solver may keep references)
 
-    def pressures(self, v_cap, v_head, h1, h2):
+    def pressures(self, xp, vol_cap, vol_head, h1, h2):
         return h1, h2
 
-    def rates(self, xdot, v_cap, v_head, p_cap, p_head, q_cap, q_head, h1, h2):
-        p, b0, b1 = self.params, self.fluid.bulk_modulus, self.fluid.bulk_modulus_slope
-        return (hydraulics.bulk_modulus(p_cap, b0, b1) / v_cap * (q_cap - p.cap_area * xdot),
-                hydraulics.bulk_modulus(p_head, b0, b1) / v_head * (-q_head + p.head_area * xdot))
+    def rates(self, xp, xdot, vol_cap, vol_head, p_cap, p_head, flow_cap, flow_head, h1, h2):
+        p, fl = self.params, self.fluid
+        if self.constant_bulk_modulus:
+            beta_cap = beta_head = fl.bulk_modulus
+        else:
+            beta_cap = hydraulics.bulk_modulus(xp, p_cap, fl.bulk_modulus, fl.bulk_modulus_slope)
+            beta_head = hydraulics.bulk_modulus(xp, p_head, fl.bulk_modulus, fl.bulk_modulus_slope)
+        return (beta_cap / vol_cap * (flow_cap - p.cap_area * xdot),
+                beta_head / vol_head * (-flow_head + p.head_area * xdot))

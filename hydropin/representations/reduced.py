@@ -7,9 +7,6 @@ Constant bulk modulus only: with β(p) the closed form is lost.
 
 from __future__ import annotations
 
-import numpy as np
-
-from hydropin.errors import SimulationError
 from hydropin.representations.casimir import CasimirRepresentation
 
 
@@ -18,42 +15,44 @@ class ReducedRepresentation(CasimirRepresentation):
 
     name = "reduced"
 
-    def __init__(self, robot, params=None, reference: str = "mid"):
+    def __init__(self, robot, params=None, *, fluid=None, reference: str = "mid"):
         if not robot.fluid.constant_bulk_modulus:
-            raise SimulationError(
+            from hydropin.errors import OptionError
+
+            raise OptionError(
                 f"robot '{robot.name}': the reduced representation needs a constant bulk modulus "
                 f"(bulk_modulus_slope = {robot.fluid.bulk_modulus_slope:g}); use representation='casimir'."
             )
-        super().__init__(robot, params, reference)
+        super().__init__(robot, params, fluid=fluid, reference=reference)
         a, c = self.params.cap_area, self.params.head_area
-        self.norm = np.hypot(a, c)
+        self.norm = (a * a + c * c) ** 0.5
         self.rc, self.rh = a / self.norm, c / self.norm      # R = [[rc, −rh], [rh, rc]]
 
-    def from_pressures(self, v_cap, v_head, p_cap, p_head):
-        cp, cm = super().from_pressures(v_cap, v_head, p_cap, p_head)
+    def from_pressures(self, xp, vol_cap, vol_head, p_cap, p_head):
+        cp, cm = super().from_pressures(xp, vol_cap, vol_head, p_cap, p_head)
         return self.rc * cp - self.rh * cm, self.rh * cp + self.rc * cm
 
     def casimirs(self, h1, h2):
         """(C+, C−) from (C̄+, C̄−): the transpose rotation."""
         return self.rc * h1 + self.rh * h2, -self.rh * h1 + self.rc * h2
 
-    def pressures(self, v_cap, v_head, h1, h2):
-        return super().pressures(v_cap, v_head, *self.casimirs(h1, h2))
+    def pressures(self, xp, vol_cap, vol_head, h1, h2):
+        return super().pressures(xp, vol_cap, vol_head, *self.casimirs(h1, h2))
 
-    def back_fmf(self, v_cap, v_head):
+    def back_fmf(self, xp, vol_cap, vol_head):
         """Φ'(x) [N]: the oil-column force that the Casimir part does not carry."""
         p = self.params
-        lc, lh = self._logs(v_cap, v_head)
+        lc, lh = self._logs(xp, vol_cap, vol_head)
         return p.cap_area * lc - p.head_area * lh
 
-    def force(self, x, xdot, v_cap, v_head, p_cap, p_head, h1, h2):
-        return self.norm * h1 - self.back_fmf(v_cap, v_head) - self.params.viscous_friction * xdot
+    def force(self, xp, x, xdot, vol_cap, vol_head, p_cap, p_head, h1, h2):
+        return self.norm * h1 - self.back_fmf(xp, vol_cap, vol_head) - self.params.viscous_friction * xdot
 
-    def rates(self, xdot, v_cap, v_head, p_cap, p_head, q_cap, q_head, h1, h2):
-        dcp, dcm = super().rates(xdot, v_cap, v_head, p_cap, p_head, q_cap, q_head, h1, h2)
+    def rates(self, xp, xdot, vol_cap, vol_head, p_cap, p_head, flow_cap, flow_head, h1, h2):
+        dcp, dcm = super().rates(xp, xdot, vol_cap, vol_head, p_cap, p_head, flow_cap, flow_head, h1, h2)
         return self.rc * dcp - self.rh * dcm, self.rh * dcp + self.rc * dcm
 
     @staticmethod
-    def oil_stiffness(params, v_cap, v_head, b: float) -> np.ndarray:
+    def oil_stiffness(params, vol_cap, vol_head, b: float):
         """F0(x) = b (A+²/V+ + A−²/V−) [N/m], the oil-column stiffness Φ''(x)."""
-        return b * (params.cap_area ** 2 / v_cap + params.head_area ** 2 / v_head)
+        return b * (params.cap_area ** 2 / vol_cap + params.head_area ** 2 / vol_head)

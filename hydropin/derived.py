@@ -1,0 +1,85 @@
+"""Derived trajectory quantities: which engine computes them, and the reference definition.
+
+Step of the data flow: *engines -> trajectory*. :func:`trajectory_from_states` is the definition:
+it re-evaluates the reference RHS (:class:`hydropin.engines.reference.ReferenceRHS`) at every
+sample, so any engine's raw states give the same outputs. The compiled engine evaluates the same
+single-source expressions for all samples at once in generated code
+(:func:`hydropin.engines._casadi_derived.compiled_trajectory`); :func:`trajectory` picks one.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from hydropin.engines._casadi_derived import compiled_trajectory
+from hydropin.engines.base import RunOptions
+from hydropin.engines.reference import ReferenceRHS
+from hydropin.inputs import as_input
+from hydropin.kinematics import frame_position, point_jacobian_frame
+from hydropin.trajectory import Trajectory, assemble, endpoint_force
+
+__all__ = ["trajectory", "trajectory_from_states"]
+
+
+def trajectory(robot, rep, t, X, P, options: RunOptions, stats: dict, *, engine: str, derived: str = "compiled",
+               external_force=None) -> Trajectory:
+    """The Trajectory of one run: derived quantities in generated code (compiled engine) or by the
+    reference definition (:func:`trajectory_from_states`)."""
+    if engine == "compiled" and derived == "compiled":
+        d = None if options.external_force_frame is None else P[-3:]
+        return compiled_trajectory(robot, t, X, representation=rep, inputs=options.inputs, stats=stats,
+                                   external_force=d, compiler=options.engine_options.get("compiler"), params=P)
+    frame = options.external_force_frame if external_force is not None else None
+    return trajectory_from_states(robot, t, X, representation=rep, inputs=options.inputs, stats=stats,
+                                  external_force=external_force, external_force_frame=frame)
+
+
+def trajectory_from_states(robot, t: np.ndarray, states: np.ndarray, *, representation: str = "pressure",
+                           inputs=None, stats: dict | None = None, external_force=None,
+                           casimir_reference: str = "mid", external_force_frame: str | None = None) -> Trajectory:
+    """Build a :class:`Trajectory` from raw states of any representation (reference evaluation).
+
+    Parameters
+    ----------
+    robot : Robot
+    t : (N,) array [s]
+    states : (N, nx) array
+        State vectors ``[q, v, h1, h2]`` of ``representation``.
+    inputs : Input, optional
+        The valve input used (re-evaluated at the samples); None for closed valves.
+    stats : dict, optional
+        Integrator statistics to keep.
+    external_force : None, (3,) array or callable d(t) [N]
+    external_force_frame : str or int, optional
+        Frame of the external force (default: the end effector).
+    """
+    t = np.asarray(t, dtype=float)
+    states = np.asarray(states, dtype=float)
+    n, m, nq, nv = t.shape[0], robot.m, robot.nq, robot.nv
+    rhs = ReferenceRHS(robot, representation, as_input(inputs, m), external_force, casimir_reference,
+                       external_force_frame)
+    names = ("p_cap", "p_head", "v_cap", "v_head", "x", "xdot", "u", "flow_cap", "flow_head", "force")
+    cols = {k: np.empty((n, m)) for k in names}
+    ne = 3 if robot.end_effector_id is not None else 0
+    cols.update(tau=np.empty((n, nv)), ee_position=np.empty((n, ne)), ee_force=np.empty((n, ne)),
+                external_force=np.zeros((n, 3)), power_external=np.zeros(n))
+    energy = np.empty(n)
+    model, data = robot.model, rhs.data
+    for i in range(n):
+        ev = rhs.evaluate(t[i], states[i], dynamics=False)
+        q, v = states[i, :nq], states[i, nq:nq + nv]
+        for k, val in zip(names, (ev.p_cap, ev.p_head, ev.vol_cap, ev.vol_head, ev.kin.x, ev.kin.xdot, ev.u,
+                                  ev.flow_cap, ev.flow_head, ev.force)):
+            cols[k][i] = val
+        cols["tau"][i] = ev.tau
+        cols["external_force"][i] = ev.external_force
+        # computeJointJacobians inside evaluate ran forward kinematics at q: energies reuse it.
+        energy[i] = pin.computeKineticEnergy(model, data, q, v) + pin.computePotentialEnergy(model, data, q)
+        if ev.force_jacobian is not None:
+            cols["power_external"][i] = v @ (ev.force_jacobian.T @ ev.external_force)
+        if ne:
+            Je = point_jacobian_frame(robot, data, q, robot.end_effector_id, kinematics_done=True)
+            cols["ee_position"][i] = frame_position(robot, data, robot.end_effector_id)
+            cols["ee_force"][i] = endpoint_force(Je[None], (ev.kin.G.T @ ev.force)[None])[0]
+    return assemble(robot, t, states, rhs.rep.name, cols, energy, stats)

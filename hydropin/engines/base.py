@@ -1,0 +1,223 @@
+"""The engine interface: what every engine takes and returns.
+
+Step of the data flow: *simulate -> engines*. ``simulate`` and ``simulate_batch`` validate their
+arguments once, then call :meth:`Engine.run` with
+
+- ``robot``: the topology (Pinocchio model, attachment joints, end effector);
+- ``representation``: a :class:`hydropin.representations.Representation` instance;
+- ``X0``: ``(B, nx)`` initial states of that representation;
+- ``params``: ``(B, np)`` runtime design parameters (:mod:`hydropin.schema`);
+- ``options``: a :class:`RunOptions`.
+
+and get a :class:`RawRun` back: output times, states and one :class:`Stats` per design. A single
+simulation is a batch of one. Budgets (steps, output memory, wall clock / Ctrl-C) and the failure
+messages are defined here once for every engine.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+
+__all__ = ["Engine", "RawRun", "RunOptions", "Stats", "STATUS_TEXT", "failure_message", "DEFAULT_DT", "fixed_grid",
+           "MAX_OUTPUT_BYTES"]
+
+#: Default step of the fixed-step methods [s].
+DEFAULT_DT = 1e-5
+#: Largest output an engine is asked to hold (states and derived arrays), bytes.
+MAX_OUTPUT_BYTES = 2 * 1024 ** 3
+
+#: Status codes of a run (shared by every engine).
+STATUS_TEXT = {
+    0: "finished",
+    -1: "the maximum number of steps (max_steps) was reached",
+    -2: "the step size fell below the minimum",
+    -3: "the state became non-finite",
+    -4: "the output buffer was too small",
+    -6: "a piston left its stroke",
+    -7: "interrupted (Ctrl-C, SIGTERM or the wall-clock budget)",
+    -8: "the design is invalid (not run)",
+    -9: "out of memory",
+}
+
+
+@dataclass
+class Stats:
+    """Statistics of one design's run.
+
+    Attributes
+    ----------
+    rhs_count, steps, rejected_steps, jacobian_count : int
+    status : int
+        0 finished; see :data:`STATUS_TEXT`.
+    outputs : int
+        Output samples written.
+    fail_cylinder : int
+        Cylinder that left its stroke (status -6), else -1.
+    t_stop : float [s]
+        Time reached (the duration unless the run failed; NaN when the solver did not say).
+    """
+
+    rhs_count: int = 0
+    steps: int = 0
+    rejected_steps: int = 0
+    status: int = 0
+    outputs: int = 0
+    jacobian_count: int = 0
+    fail_cylinder: int = -1
+    t_stop: float = math.nan
+    #: What exactly was not finite, when the engine knows.
+    detail: str = ""
+
+    #: Columns of the compiled loop's statistics rows, in order.
+    ROW = ("rhs_count", "steps", "rejected_steps", "status", "outputs", "jacobian_count", "fail_cylinder", "t_stop")
+
+    @classmethod
+    def from_row(cls, row) -> "Stats":
+        """From one row of the compiled loop's statistics (columns :data:`ROW`)."""
+        return cls(*[int(row[i]) for i in range(7)], float(row[7]))
+
+    @property
+    def ok(self) -> bool:
+        return self.status == 0
+
+
+@dataclass
+class RawRun:
+    """What an engine returns.
+
+    Attributes
+    ----------
+    t : (N,) array, or list of B (N_b,) arrays
+        Output times [s] (a list when each design kept its own steps).
+    X : (B, N, nx) array, or list of B (N_b, nx) arrays
+        States of the run's representation; NaN after a failure.
+    stats : list of Stats
+        One per design.
+    wall_time : float [s]
+        Time spent in the time loop.
+    info : dict
+        Engine-level facts (kernel source and build time, fixed step, …).
+    """
+
+    t: Any
+    X: Any
+    stats: list
+    wall_time: float = 0.0
+    info: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """Options of one run, checked by ``simulate`` before an engine sees them.
+
+    Attributes
+    ----------
+    method : str
+    duration : float [s]
+    rtol : float
+    atol : (nx,) or (B, nx) array
+        Absolute tolerances (already defaulted).
+    t_eval : (N,) array [s] or None
+    dt : float [s] or None
+        Fixed step (default :data:`DEFAULT_DT`).
+    max_step, first_step : float [s] (first_step None = automatic)
+    max_steps : int
+        Step budget per design.
+    inputs : hydropin.inputs.Input
+    external_force : callable d(t) -> (3,) [N], or None
+        A time-varying force (a constant one is part of the parameters).
+    external_force_frame : int or None
+        Pinocchio frame id of the external force (None: no external force).
+    progress : callable(done, total) or None
+    max_wall_time : float [s]
+        Wall-clock budget (inf: none); Ctrl-C always stops a run.
+    engine_options : dict
+        Engine-specific (``compiler`` for the compiled engine).
+    """
+
+    method: str
+    duration: float
+    rtol: float
+    atol: np.ndarray
+    t_eval: np.ndarray | None = None
+    dt: float | None = None
+    max_step: float = math.inf
+    first_step: float | None = None
+    max_steps: int = 50_000_000
+    inputs: Any = None
+    external_force: Callable | None = None
+    external_force_frame: int | None = None
+    progress: Callable | None = None
+    max_wall_time: float = math.inf
+    engine_options: dict = field(default_factory=dict)
+
+
+def fixed_grid(duration: float, dt: float | None) -> tuple[int, float]:
+    """Step count and size of the fixed-step methods: n = ceil(T/dt − 1e-9), h = T/n."""
+    n = max(1, int(np.ceil(duration / (dt or DEFAULT_DT) - 1e-9)))
+    return n, duration / n
+
+
+class Engine:
+    """Base class of engines.
+
+    Subclasses set ``name`` and ``methods`` and implement :meth:`run`; the capability flags say
+    what ``simulate`` may hand them (it refuses the rest with a message naming the engine to use).
+    """
+
+    name = ""
+    methods: tuple[str, ...] = ()
+    #: A Python callable u(t, x) as input.
+    callable_inputs = False
+    #: A callable external force d(t), and a force at any frame (else: the end effector only).
+    callable_force = False
+    any_force_frame = False
+    #: Keyword options it accepts through ``simulate(**engine_options)``.
+    option_names: tuple[str, ...] = ()
+
+    def run(self, robot, representation, X0: np.ndarray, params: np.ndarray, options: RunOptions) -> RawRun:
+        raise NotImplementedError
+
+
+def failure_message(robot, method: str, engine: str, st: Stats, who: str = "") -> str:
+    """Why one design failed, from its :class:`Stats` (with the fix)."""
+    code, t_stop = st.status, st.t_stop
+    where = f"'{robot.name}'{who}"
+    on = f"engine='{engine}'"
+    if not np.isfinite(t_stop):  # the casadi fallback's CVODES does not report where it gave up
+        return (f"{method} on {on} (casadi fallback, CVODES) failed for {where}: {STATUS_TEXT.get(code, code)}"
+                " or the solver gave up, usually at a singularity (a piston at an end cap); reduce the input amplitude "
+                "or the duration, or install a C compiler for the compiled loop's diagnostics.")
+    if code == -6:
+        i = st.fail_cylinder
+        name = robot.cylinders[i].name if 0 <= i < robot.m else f"#{i}"
+        return (f"the simulation of {where} stopped at t = {t_stop:.6g} s: cylinder '{name}' left its stroke "
+                f"at t = {t_stop:.6g} s (|x| reached L/2 = {0.5 * robot.cylinders[i].stroke:.4g} m: the piston hit "
+                "its end cap, which this model does not include). Reduce the input amplitude or the duration, start "
+                "closer to mid-stroke, or change the design (stroke, mid_length, attachment points).")
+    if code == -3 and st.detail:
+        return (f"the state derivative of {where} is {st.detail}; this is the model or the initial state, not the "
+                "step size: fix the named links, cylinders or values.")
+    if code == -3 and t_stop == 0.0:
+        return (f"the state derivative of {where} is not finite at t = 0 (a moving link without mass or inertia, a "
+                "chamber volume at or below zero, or a non-finite design number); this is the model or the initial "
+                "state, not the step size.")
+    if code == -3:
+        return (f"the simulation of {where} produced non-finite values at t = {t_stop:.6g} s (a pressure blow-up or a "
+                "piston at its stroke end); reduce `dt`/`rtol`, the input amplitude, or the duration.")
+    if code == -1:
+        return (f"{method} on {on} stopped at t = {t_stop:.6g} s for {where}: the maximum number of steps "
+                f"(max_steps) was reached after {st.steps} steps; raise `max_steps`, loosen `rtol`/`atol`, "
+                "or use method='ROS23' (engine='compiled') if the run is stiff.")
+    if code == -2:
+        return (f"{method} on {on} failed at t = {t_stop:.6g} s for {where}: the step size fell below "
+                "the minimum (10 ulp of t), usually a state approaching a singularity (a piston at an end cap, "
+                "a chamber volume near zero); reduce the input amplitude, or loosen `rtol`/`atol`.")
+    if code == -7:
+        return (f"the simulation of {where} was interrupted at t = {t_stop:.6g} s (Ctrl-C, SIGTERM or the "
+                "`max_wall_time` budget); raise `max_wall_time` or shorten the run.")
+    return f"{method} on {on} failed at t = {t_stop:.6g} s for {where}: {STATUS_TEXT.get(code, code)} (status {code})."

@@ -1,0 +1,72 @@
+"""One progress helper for every long job (simulations, optimisations, sweeps).
+
+A tqdm bar on stderr when tqdm is installed, else a one-line report at most twice a second; off
+when stderr is not a terminal (unless asked for) or with ``enabled=False``.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+__all__ = ["Progress"]
+
+
+class Progress:
+    """Progress of ``total`` units of work (seconds simulated, designs, iterations).
+
+    Parameters
+    ----------
+    label : str
+    total : float
+    enabled : bool or None
+        None: on when stderr is a terminal.
+    initial : float
+        Work already done (a resumed sweep).
+    unit : str
+    """
+
+    def __init__(self, label: str, total: float, enabled: bool | None = None, *, initial: float = 0.0,
+                 unit: str = ""):
+        self.label, self.total, self.unit = label, total, unit
+        self.enabled = sys.stderr.isatty() if enabled is None else bool(enabled)
+        self._last = 0.0
+        self._done = initial
+        self._bar = None
+        if self.enabled:
+            try:
+                from tqdm import tqdm   # optional (the design extra); imported only when a bar is shown
+            except ImportError:
+                tqdm = None
+            if tqdm is not None:
+                self._bar = tqdm(total=total, initial=initial, desc=label, unit=unit or "it", file=sys.stderr,
+                                 leave=False)
+
+    def __call__(self, done: float, total: float | None = None) -> None:
+        """Report ``done`` units (absolute, not an increment)."""
+        if not self.enabled:
+            return
+        if self._bar is not None:
+            self._bar.update(max(done - self._done, 0.0))
+            self._done = max(done, self._done)
+            return
+        now = time.perf_counter()
+        if now - self._last < 0.5:
+            return
+        self._last = now
+        frac = done / (total or self.total)
+        sys.stderr.write(f"\r{self.label}: {100 * min(frac, 1.0):5.1f} %")
+        sys.stderr.flush()
+
+    def advance(self, n: float = 1.0) -> None:
+        """Report ``n`` more units."""
+        self(self._done + n)
+        if self._bar is None:
+            self._done += n
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+            self._bar = None
+        elif self.enabled and self._last:
+            sys.stderr.write(f"\r{self.label}: done      \n")

@@ -1,0 +1,197 @@
+"""The design schema: every runtime design number, its unit and sign rule, in one table.
+
+Step of the data flow: *robot -> engines*. A design (one robot variant) is a flat parameter
+vector ``P`` laid out by :class:`ParamLayout` from :data:`CYLINDER_FIELDS` and
+:data:`FLUID_FIELDS`; both engines read exactly this vector (the reference engine unpacks it into
+numbers with :func:`unpack_params`, the compiled engine into symbols with
+:func:`symbolic_params`), so one compiled binary per topology serves a whole sweep and the two
+engines cannot disagree about what a design is. The trajectory's design table and the messages
+about bad parameters are derived from the same table.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from types import SimpleNamespace
+
+import numpy as np
+
+__all__ = ["Field", "CYLINDER_FIELDS", "FLUID_FIELDS", "ParamLayout", "pack_params", "unpack_params",
+           "symbolic_params", "describe_index"]
+
+
+@dataclass(frozen=True)
+class Field:
+    """One design number.
+
+    Attributes
+    ----------
+    name : str
+        Attribute name (``CylinderParams``, ``Fluid``, annotations, design tables).
+    width : int
+        Numbers it takes in the parameter vector (3 for points).
+    unit : str
+        SI unit.
+    rule : {"positive", "nonnegative", "finite"}
+        Sign rule checked at the door.
+    doc : str
+    """
+
+    name: str
+    width: int
+    unit: str
+    rule: str
+    doc: str
+
+
+#: Per-cylinder runtime parameters, in the order of the parameter vector.
+CYLINDER_FIELDS = (
+    Field("base_point", 3, "m", "finite", "base pin point, in the base joint's frame"),
+    Field("rod_point", 3, "m", "finite", "rod-end pin point, in the rod joint's frame"),
+    Field("cap_area", 1, "m²", "positive", "piston area on the cap side A+"),
+    Field("head_area", 1, "m²", "positive", "annulus area on the rod side A−"),
+    Field("stroke", 1, "m", "positive", "stroke L"),
+    Field("cap_dead_volume", 1, "m³", "nonnegative", "dead volume of the cap chamber"),
+    Field("head_dead_volume", 1, "m³", "nonnegative", "dead volume of the head chamber"),
+    Field("flow_coefficient", 1, "m²/(s·√Pa)", "nonnegative", "valve flow coefficient k"),
+    Field("viscous_friction", 1, "N·s/m", "nonnegative", "viscous friction c_f"),
+    Field("mid_length", 1, "m", "positive", "pin-to-pin length at mid-stroke"),
+)
+#: Robot-level fluid parameters after the cylinder blocks; joint damping (nv) and the external
+#: end-effector force (3) follow them.
+FLUID_FIELDS = (
+    Field("supply_pressure", 1, "Pa", "positive", "supply pressure p_s"),
+    Field("tank_pressure", 1, "Pa", "finite", "tank pressure p_t"),
+    Field("bulk_modulus", 1, "Pa", "positive", "bulk modulus b0 (β at p = 0)"),
+    Field("bulk_modulus_slope", 1, "-", "finite", "slope b1 of β(p) = b0 + b1 p"),
+    Field("valve_regularization", 1, "Pa", "nonnegative", "width of the valve root's linear zone"),
+)
+CYL_WIDTH = sum(f.width for f in CYLINDER_FIELDS)
+
+
+@dataclass(frozen=True)
+class ParamLayout:
+    """Where each design parameter sits in the flat parameter vector ``P``.
+
+    Layout: ``m`` blocks of :data:`CYLINDER_FIELDS` (``CYL_WIDTH`` numbers each), then
+    :data:`FLUID_FIELDS`, then joint damping ``(nv,)`` [N·m·s/rad], then the external end-effector
+    force ``(3,)`` [N] (world frame; zeros when unused).
+    """
+
+    m: int
+    nv: int
+
+    @property
+    def size(self) -> int:
+        return self.m * CYL_WIDTH + len(FLUID_FIELDS) + self.nv + 3
+
+    def cylinder_offset(self, i: int, field: str) -> int:
+        off = i * CYL_WIDTH
+        for f in CYLINDER_FIELDS:
+            if f.name == field:
+                return off
+            off += f.width
+        raise KeyError(field)
+
+    def fluid_offset(self, field: str) -> int:
+        return self.global_offset + [f.name for f in FLUID_FIELDS].index(field)
+
+    @property
+    def global_offset(self) -> int:
+        return self.m * CYL_WIDTH
+
+    @property
+    def damping_offset(self) -> int:
+        return self.global_offset + len(FLUID_FIELDS)
+
+    @property
+    def force_offset(self) -> int:
+        return self.damping_offset + self.nv
+
+
+def pack_params(robot, *, external_force=None, **_ignored) -> np.ndarray:
+    """Flat runtime parameter vector of one robot design, shape ``(ParamLayout.size,)``.
+
+    Parameters
+    ----------
+    robot : Robot
+    external_force : (3,) array [N], optional
+        Constant world-frame force at the end-effector frame.
+    """
+    p, m, nv = robot.params, robot.m, robot.nv
+    lay = ParamLayout(m, nv)
+    out = np.zeros(lay.size)
+    if m:
+        block = np.concatenate([np.reshape(getattr(p, f.name), (m, f.width)) for f in CYLINDER_FIELDS], axis=1)
+        out[: m * CYL_WIDTH] = block.ravel()
+    out[lay.global_offset: lay.damping_offset] = [getattr(robot.fluid, f.name) for f in FLUID_FIELDS]
+    out[lay.damping_offset: lay.force_offset] = np.broadcast_to(np.asarray(robot.joint_damping, float), (nv,))
+    if external_force is not None:
+        out[lay.force_offset:] = np.asarray(external_force, dtype=float).reshape(3)
+    return out
+
+
+def unpack_params(robot, P: np.ndarray):
+    """Numbers of one design from its parameter vector.
+
+    Returns
+    -------
+    params : CylinderParams
+        ``robot.params`` with the runtime fields of ``P`` (attachment joints from ``robot``).
+    fluid : Fluid
+    damping : (nv,) array [N·m·s/rad]
+    external_force : (3,) array [N]
+    """
+    m, nv = robot.m, robot.nv
+    lay = ParamLayout(m, nv)
+    P = np.asarray(P, dtype=float)
+    block = P[: m * CYL_WIDTH].reshape(m, CYL_WIDTH)
+    cols, k = {}, 0
+    for f in CYLINDER_FIELDS:
+        cols[f.name] = block[:, k:k + f.width].copy() if f.width > 1 else block[:, k].copy()
+        k += f.width
+    params = dataclasses.replace(robot.params, **cols)
+    fluid = dataclasses.replace(robot.fluid, **{f.name: float(P[lay.fluid_offset(f.name)]) for f in FLUID_FIELDS})
+    return params, fluid, P[lay.damping_offset:lay.force_offset].copy(), P[lay.force_offset:].copy()
+
+
+def symbolic_params(robot, P):
+    """Symbols of one design from a casadi SX parameter vector ``P`` (np, 1).
+
+    Returns the same four items as :func:`unpack_params`, with fields as SX column vectors
+    ``(m, 1)`` and the pin points as lists of ``(3, 1)`` SX (one per cylinder); the attachment
+    joints (topology) stay numbers.
+    """
+    import casadi as ca
+
+    m, nv = robot.m, robot.nv
+    lay = ParamLayout(m, nv)
+    fields = {}
+    for f in CYLINDER_FIELDS:
+        offs = [lay.cylinder_offset(i, f.name) for i in range(m)]
+        if f.width > 1:
+            fields[f.name] = [P[o:o + f.width] for o in offs]
+        else:
+            fields[f.name] = ca.vertcat(*[P[o] for o in offs]) if m else ca.SX(0, 1)
+    params = SimpleNamespace(base_joint=robot.params.base_joint, rod_joint=robot.params.rod_joint, **fields)
+    fluid = SimpleNamespace(constant_bulk_modulus=robot.fluid.constant_bulk_modulus,
+                            **{f.name: P[lay.fluid_offset(f.name)] for f in FLUID_FIELDS})
+    return params, fluid, P[lay.damping_offset:lay.force_offset], P[lay.force_offset:lay.force_offset + 3]
+
+
+def describe_index(robot, k: int) -> str:
+    """Which design number sits at index ``k`` of the parameter vector (for error messages)."""
+    lay = ParamLayout(robot.m, robot.nv)
+    if k < lay.global_offset:
+        i, off = divmod(k, CYL_WIDTH)
+        for f in CYLINDER_FIELDS:
+            if off < f.width:
+                return f"cylinder '{robot.cylinders[i].name}' `{f.name}` [{f.unit}]"
+            off -= f.width
+    if k < lay.damping_offset:
+        f = FLUID_FIELDS[k - lay.global_offset]
+        return f"fluid `{f.name}` [{f.unit}]"
+    if k < lay.force_offset:
+        return f"`joint_damping[{k - lay.damping_offset}]`"
+    return "`external_force` [N]"
