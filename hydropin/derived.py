@@ -59,7 +59,7 @@ def trajectory_from_states(robot, t: np.ndarray, states: np.ndarray, *, represen
     n, m, nq, nv = t.shape[0], robot.m, robot.nq, robot.nv
     rhs = ReferenceRHS(robot, representation, as_input(inputs, m), external_force, casimir_reference,
                        external_force_frame)
-    names = ("p_cap", "p_head", "v_cap", "v_head", "x", "xdot", "u", "flow_cap", "flow_head", "force")
+    names = ("p_cap", "p_head", "vol_cap", "vol_head", "x", "xdot", "u", "flow_cap", "flow_head", "force")
     cols = {k: np.empty((n, m)) for k in names}
     ne = 3 if robot.end_effector_id is not None else 0
     cols.update(tau=np.empty((n, nv)), ee_position=np.empty((n, ne)), ee_force=np.empty((n, ne)),

@@ -1,7 +1,11 @@
 """Valve inputs u(t) [m of spool travel], one value per cylinder.
 
-Every input is an :class:`Input` with a ``kind`` and plain-number ``params`` (so the compiled
-engine can evaluate it in generated code) and ``__call__(t, x) -> (m,)`` for the reference engine.
+Every input is an :class:`Input` with a ``kind`` and plain-number ``params``. Its law is written
+once, in :meth:`Input.evaluate` against an array namespace ``xp``: the reference engine calls it
+with a time (``__call__(t, x) -> (m,)``), derived quantities with all output times at once
+(:meth:`Input.values`), and the compiled engine's casadi fallback with a symbol
+(:meth:`Input.expression`). The compiled C loop evaluates the same laws in ``hp_input`` of
+``engines/c/hp_driver.c`` from :meth:`Input.encode`'s numbers (tested against :meth:`values`).
 ``None`` means valves closed. Any callable ``u(t)`` or ``u(t, x)`` (``x`` the state vector of
 the simulation's representation) is accepted by the reference engine.
 """
@@ -13,7 +17,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-from hydropin.errors import SimulationError
+from hydropin.errors import OptionError, SimulationError
+from hydropin.xp import NUMPY, casadi_namespace
 
 
 def _numbers(value, key: str, kind: str, scalar: bool = False) -> np.ndarray:
@@ -30,18 +35,53 @@ def _numbers(value, key: str, kind: str, scalar: bool = False) -> np.ndarray:
 
 
 class Input:
-    """Base class. Subclasses set ``kind`` and ``params`` and implement ``value(t)``."""
+    """Base class. Subclasses set ``kind``, ``code`` and ``params`` and implement :meth:`evaluate`
+    and :meth:`encode` (or, for Python-only inputs, ``__call__``)."""
 
     kind = "custom"
+    #: Input kind of the compiled driver's ``hp_input`` (None: the compiled engine cannot run it).
+    code: int | None = None
 
     def __init__(self) -> None:
         self.params: dict[str, Any] = {}
+        self._m = 1
+
+    @property
+    def m(self) -> int:
+        """Number of cylinders the input was checked for (1 before :meth:`check`)."""
+        return self._m
+
+    def evaluate(self, xp, t):
+        """u at time ``t`` [s]: a number -> (m,), a column (N, 1) -> (N, m), or a casadi symbol -> SX (m, 1)."""
+        raise NotImplementedError
+
+    def encode(self, m: int) -> tuple[int, int, np.ndarray]:
+        """``(code, n, data)`` for the compiled driver (layout: ``INPUT_KINDS`` of the compiled engine)."""
+        raise OptionError(
+            f"engine='compiled' cannot evaluate a {self.kind!r} input (a Python callable u(t) would run per step); "
+            "use hp.inputs.sine/step/sampled/piecewise_constant, or engine='reference' for arbitrary callables."
+        )
 
     def value(self, t: float) -> np.ndarray:
-        raise NotImplementedError
+        return np.asarray(self.evaluate(NUMPY, float(t)), dtype=float)
+
+    def values(self, t) -> np.ndarray:
+        """u at all times ``t`` (N,) at once, shape (N, m) [m]."""
+        t = np.asarray(t, dtype=float).reshape(-1, 1)
+        out = np.asarray(self.evaluate(NUMPY, t), dtype=float)
+        return np.broadcast_to(out, (t.shape[0], max(self._m, out.shape[-1] if out.ndim else 1))).copy()
+
+    def expression(self, t):
+        """u as a casadi SX (m, 1) expression of the time symbol ``t``."""
+        return self.evaluate(casadi_namespace(), t)
 
     def __call__(self, t: float, x: np.ndarray | None = None) -> np.ndarray:
         return self.value(t)
+
+    def _per_cylinder(self, value) -> np.ndarray:
+        arr = np.atleast_1d(np.asarray(value, dtype=float))
+        # Before check(m) the cylinder count is unknown: keep per-cylinder values as given.
+        return np.broadcast_to(arr, (self._m,)).copy() if arr.size in (1, self._m) else arr.copy()
 
     def check(self, m: int) -> "Input":
         """Validate against ``m`` cylinders; returns self. Raises SimulationError."""
@@ -54,6 +94,7 @@ class Input:
                     f"input {self.kind}: `{key}` has {arr.shape[0]} entries but the robot has {m} cylinders; "
                     "give one value per cylinder or a single shared value."
                 )
+        self._m = m
         return self
 
     def __repr__(self) -> str:
@@ -64,6 +105,7 @@ class Zero(Input):
     """Valves closed, u = 0."""
 
     kind = "zero"
+    code = 0
 
     def __init__(self, m: int = 1) -> None:
         super().__init__()
@@ -73,37 +115,57 @@ class Zero(Input):
         self._m = m
         return self
 
-    def value(self, t: float) -> np.ndarray:
-        return np.zeros(self._m)
+    def evaluate(self, xp, t):
+        return 0.0 * t + xp.const(np.zeros(self._m))
+
+    def encode(self, m: int):
+        return 0, 0, np.zeros(1)
 
 
 class Sine(Input):
     """u(t) = offset + amplitude · sin(2π frequency t + phase); each may be per cylinder."""
 
     kind = "sine"
+    code = 1
 
     def __init__(self, amplitude, frequency, phase=0.0, offset=0.0) -> None:
         super().__init__()
         self.params = {"amplitude": amplitude, "frequency": frequency, "phase": phase, "offset": offset}
-        self._a, self._f, self._ph, self._o = (_numbers(v, k, "sine") for k, v in self.params.items())
+        for k, v in self.params.items():
+            _numbers(v, k, "sine")
 
-    def value(self, t: float) -> np.ndarray:
-        return np.atleast_1d(self._o + self._a * np.sin(2.0 * np.pi * self._f * t + self._ph))
+    def evaluate(self, xp, t):
+        a, f, ph, off = (xp.const(self._per_cylinder(self.params[k]))
+                         for k in ("amplitude", "frequency", "phase", "offset"))
+        return off + a * xp.sin(2.0 * xp.pi * f * t + ph)
+
+    def encode(self, m: int):
+        self._m = m
+        return self.code, 0, np.concatenate([self._per_cylinder(self.params[k])
+                                             for k in ("amplitude", "frequency", "phase", "offset")])
 
 
 class Step(Input):
     """u(t) = amplitude for t ≥ t0, else 0."""
 
     kind = "step"
+    code = 2
 
     def __init__(self, amplitude, t0: float = 0.0) -> None:
         super().__init__()
         self.params = {"amplitude": amplitude, "t0": t0}
-        self._a = np.atleast_1d(_numbers(amplitude, "amplitude", "step"))
-        self._t0 = float(_numbers(t0, "t0", "step", scalar=True))
+        _numbers(amplitude, "amplitude", "step")
+        _numbers(t0, "t0", "step", scalar=True)
 
-    def value(self, t: float) -> np.ndarray:
-        return self._a if t >= self._t0 else np.zeros_like(self._a)
+    def evaluate(self, xp, t):
+        a = xp.const(self._per_cylinder(self.params["amplitude"]))
+        t0 = xp.const(self._per_cylinder(self.params["t0"]))
+        return xp.where(t >= t0, a, 0.0 * a)
+
+    def encode(self, m: int):
+        self._m = m
+        return self.code, 0, np.concatenate([self._per_cylinder(self.params["amplitude"]),
+                                             self._per_cylinder(self.params["t0"])])
 
 
 class Sampled(Input):
@@ -134,6 +196,7 @@ class Sampled(Input):
         if t.size > 1 and np.any(np.diff(t) <= 0):
             raise SimulationError("sampled input: `t` must be strictly increasing.")
         self.kind = "piecewise_constant" if hold else "sampled"
+        self.code = 4 if hold else 3
         self.t, self.u, self.hold = t, u, hold
         self.params = {"t": t, "u": u}
 
@@ -143,11 +206,35 @@ class Sampled(Input):
             raise SimulationError(f"sampled input: `u` has {self.u.shape[1]} columns, the robot has {m} cylinders.")
         return self
 
-    def value(self, t: float) -> np.ndarray:
-        if self.hold:
-            k = int(np.clip(np.searchsorted(self.t, t, side="right") - 1, 0, self.t.size - 1))
-            return self.u[k].copy()
-        return np.array([np.interp(t, self.t, col) for col in self.u.T])
+    def evaluate(self, xp, t):
+        ts = self.t
+        us = np.broadcast_to(self.u, (ts.size, self._m)) if self.u.shape[1] == 1 else self.u
+        m = us.shape[1]
+        if not xp.symbolic:
+            t = np.asarray(t, dtype=float)
+            if self.hold:
+                k = np.clip(np.searchsorted(ts, t[..., 0] if t.ndim else t, side="right") - 1, 0, ts.size - 1)
+                return us[k].copy()
+            tt = t[..., 0] if t.ndim else t
+            return np.stack([np.interp(tt, ts, col) for col in us.T], axis=-1)
+        # A symbol: the same law as a chain of selections over the samples (end values held).
+        out = []
+        for j in range(m):
+            expr = 0.0 * t + us[0, j]
+            for k in range(1, ts.size):
+                if self.hold:
+                    expr = xp.where(t >= ts[k], us[k, j], expr)
+                else:
+                    s = (t - ts[k - 1]) / (ts[k] - ts[k - 1])
+                    lin = us[k - 1, j] + s * (us[k, j] - us[k - 1, j])
+                    expr = xp.where(t >= ts[k - 1], xp.where(t < ts[k], lin, us[k, j]), expr)
+            out.append(expr)
+        return xp.stack(out)
+
+    def encode(self, m: int):
+        self._m = m
+        u = np.broadcast_to(self.u, (self.t.size, m))
+        return self.code, self.t.size, np.concatenate([self.t, np.ascontiguousarray(u).ravel()])
 
 
 class Callback(Input):
@@ -182,6 +269,9 @@ class Callback(Input):
 
     def value(self, t: float) -> np.ndarray:
         return self(t, None)
+
+    def values(self, t) -> np.ndarray:
+        return np.array([np.broadcast_to(self(float(tk), None), (self._m,)) for tk in np.asarray(t, dtype=float)])
 
     def check(self, m: int) -> "Input":
         self._m = m

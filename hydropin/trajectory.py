@@ -290,12 +290,12 @@ def robot_for_trajectory(robot, traj: "Trajectory"):
     return variant
 
 
-def fluid_columns(robot, v, xdot, v_cap, v_head, p_cap, p_head, q_cap, q_head) -> dict[str, np.ndarray]:
+def fluid_columns(robot, v, xdot, vol_cap, vol_head, p_cap, p_head, flow_cap, flow_head) -> dict[str, np.ndarray]:
     """Casimirs, oil energy and power terms over N samples (physics.md §3, §5), vectorised.
 
     Parameters
     ----------
-    v : (N, nv) array; xdot, v_cap, v_head, p_cap, p_head, q_cap, q_head : (N, m) arrays (SI)
+    v : (N, nv) array; xdot, vol_cap, vol_head, p_cap, p_head, flow_cap, flow_head : (N, m) arrays (SI)
 
     Returns
     -------
@@ -305,16 +305,16 @@ def fluid_columns(robot, v, xdot, v_cap, v_head, p_cap, p_head, q_cap, q_head) -
     b, b1 = robot.fluid.bulk_modulus, robot.fluid.bulk_modulus_slope
     # The Casimirs are the casimir form's own states (reference volume at mid-stroke).
     casimir_cap, casimir_head = CasimirRepresentation(robot, reference="mid").from_pressures(
-        NUMPY, v_cap, v_head, p_cap, p_head)
+        NUMPY, vol_cap, vol_head, p_cap, p_head)
     return {
         "casimir_cap": casimir_cap,
         "casimir_head": casimir_head,
-        "fluid_energy": np.sum(v_cap * hydraulics.oil_energy_density(p_cap, b, b1)
-                               + v_head * hydraulics.oil_energy_density(p_head, b, b1), axis=1),
+        "fluid_energy": np.sum(vol_cap * hydraulics.oil_energy_density(p_cap, b, b1)
+                               + vol_head * hydraulics.oil_energy_density(p_head, b, b1), axis=1),
         "power_damping": -np.einsum("ij,ij->i", v, robot.joint_damping * v),
         "power_friction": -np.sum(robot.params.viscous_friction * xdot ** 2, axis=1),
-        "power_hydraulic": np.sum(hydraulics.enthalpy_factor(p_cap, b, b1) * q_cap
-                                  - hydraulics.enthalpy_factor(p_head, b, b1) * q_head, axis=1),
+        "power_hydraulic": np.sum(hydraulics.enthalpy_factor(p_cap, b, b1) * flow_cap
+                                  - hydraulics.enthalpy_factor(p_head, b, b1) * flow_head, axis=1),
     }
 
 
@@ -348,12 +348,12 @@ def assemble(robot, t, states, representation: str, columns: dict[str, np.ndarra
              stats: dict | None) -> Trajectory:
     """A Trajectory from states and per-sample columns (any engine): adds fluid terms and metadata.
 
-    ``columns`` holds p_cap, p_head, v_cap, v_head, x, xdot, u, flow_cap, flow_head, force, tau,
+    ``columns`` holds p_cap, p_head, vol_cap, vol_head, x, xdot, u, flow_cap, flow_head, force, tau,
     ee_position, ee_force, external_force, power_external; ``kinetic_potential`` is (N,) [J].
     """
     nq, nv = robot.nq, robot.nv
     v = states[:, nq:nq + nv]
-    fl = fluid_columns(robot, v, columns["xdot"], columns["v_cap"], columns["v_head"], columns["p_cap"],
+    fl = fluid_columns(robot, v, columns["xdot"], columns["vol_cap"], columns["vol_head"], columns["p_cap"],
                        columns["p_head"], columns["flow_cap"], columns["flow_head"])
     keep = {k: columns[k] for k in ARRAYS if k in columns}
     return Trajectory(

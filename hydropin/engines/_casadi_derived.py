@@ -12,10 +12,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from hydropin.engines._casadi_fallback import input_values
 from hydropin.engines._casadi_rhs import build_rhs_function, topology_key
 from hydropin.engines._codegen import build_eval_kernel, find_compiler, kernel_key
-from hydropin.engines.compiled import encode_input
+from hydropin.inputs import as_input
 from hydropin.representations import get_representation
 from hydropin.schema import pack_params
 from hydropin.trajectory import assemble, endpoint_force
@@ -106,13 +105,14 @@ def derived_arrays(robot, representation: str, t: np.ndarray, X: np.ndarray, inp
     N, m, nv = t.size, robot.m, robot.nv
     d = None if external_force is None else np.asarray(external_force, dtype=float).reshape(3)
     P = pack_params(robot, casimir_reference=casimir_reference, external_force=d) if params is None else params
-    U = input_values(encode_input(inputs, m), m, t)
+    U = as_input(inputs, m).values(t)
     o = _evaluate(robot, representation, d is not None, X, np.ascontiguousarray(U), P, compiler)
     col = o.__getitem__
     v = X[:, robot.nq:robot.nq + nv]
     ext = np.zeros((N, 3)) if d is None else np.tile(d, (N, 1))
-    out = {k: col(k) for k in ("p_cap", "p_head", "x", "xdot", "force", "tau", "flow_cap", "flow_head")}
-    out.update(u=U, v_cap=col("vol_cap"), v_head=col("vol_head"), external_force=ext,
+    out = {k: col(k) for k in ("p_cap", "p_head", "x", "xdot", "force", "tau", "flow_cap", "flow_head", "vol_cap",
+                               "vol_head")}
+    out.update(u=U, external_force=ext,
                kinetic_potential=o["kinetic"][:, 0] + o["potential"][:, 0])
     if "ee_position" in o:
         Je = o["ee_jacobian"].reshape(N, nv, 3).transpose(0, 2, 1)         # column-major (3, nv) -> (N, 3, nv)

@@ -18,52 +18,7 @@ import time
 
 import numpy as np
 
-__all__ = ["run_fallback", "input_values"]
-
-
-def input_values(input_code, m: int, t: np.ndarray) -> np.ndarray:
-    """Evaluate a driver-encoded input at times ``t`` (N,), returns ``(N, m)`` [m]."""
-    kind, n, data = input_code
-    t = np.asarray(t, dtype=float)
-    if kind == 0:
-        return np.zeros((t.size, m))
-    if kind == 1:
-        a, f, ph, off = (data[i * m:(i + 1) * m] for i in range(4))
-        return off + a * np.sin(2.0 * np.pi * f * t[:, None] + ph)
-    if kind == 2:
-        a, t0 = data[:m], data[m:2 * m]
-        return np.where(t[:, None] >= t0, a, 0.0)
-    ts, us = data[:n], data[n:n + n * m].reshape(n, m)
-    if kind == 4:
-        k = np.clip(np.searchsorted(ts, t, side="right") - 1, 0, n - 1)
-        return us[k]
-    return np.stack([np.interp(t, ts, us[:, j]) for j in range(m)], axis=1)
-
-
-def _symbolic_input(ca, input_code, m: int, t):
-    """The same input as an SX expression of time (for CVODES)."""
-    kind, n, data = input_code
-    if kind == 0:
-        return ca.SX.zeros(m)
-    if kind == 1:
-        a, f, ph, off = (data[i * m:(i + 1) * m] for i in range(4))
-        return ca.vertcat(*[off[j] + a[j] * ca.sin(2.0 * np.pi * f[j] * t + ph[j]) for j in range(m)])
-    if kind == 2:
-        a, t0 = data[:m], data[m:2 * m]
-        return ca.vertcat(*[ca.if_else(t >= t0[j], a[j], 0.0) for j in range(m)])
-    ts, us = data[:n], data[n:n + n * m].reshape(n, m)
-    out = []
-    for j in range(m):
-        expr = ca.SX(us[0, j])
-        for k in range(1, n):
-            if kind == 4:
-                expr = ca.if_else(t >= ts[k], us[k, j], expr)
-            else:
-                s = (t - ts[k - 1]) / (ts[k] - ts[k - 1])
-                lin = us[k - 1, j] + s * (us[k, j] - us[k - 1, j])
-                expr = ca.if_else(t >= ts[k - 1], ca.if_else(t < ts[k], lin, us[k, j]), expr)
-        out.append(expr)
-    return ca.vertcat(*out)
+__all__ = ["run_fallback"]
 
 
 def _hermite(tg, y, dy, t_out):
@@ -85,9 +40,13 @@ def _with_stop(stats: np.ndarray, duration: float, t_fail=None) -> np.ndarray:
 
 
 def run_fallback(f, method: str, X0: np.ndarray, P: np.ndarray, *, duration: float, n: int, h: float,
-                 rtol: float, atol: np.ndarray, t_out, input_code, max_step: float = np.inf,
+                 rtol: float, atol: np.ndarray, t_out, inputs, max_step: float = np.inf,
                  max_steps: int = 500_000):
-    """Run a batch of designs in casadi's VM; same return convention as ``run_kernel``."""
+    """Run a batch of designs in casadi's VM; same return convention as ``run_kernel``.
+
+    ``inputs`` is the checked :class:`hydropin.inputs.Input` (evaluated on the grid in numpy, or as
+    a casadi expression of time for CVODES: the same law either way).
+    """
     import casadi as ca
 
     B, nx = X0.shape
@@ -104,8 +63,8 @@ def run_fallback(f, method: str, X0: np.ndarray, P: np.ndarray, *, duration: flo
         k4 = f(x + h * k3, ue, p)
         xn = x + (h / 6.0) * (fx + 2.0 * k2 + 2.0 * k3 + k4)
         rk = ca.Function("rk4", [ca.vertcat(x, fx), um, ue, p], [ca.vertcat(xn, f(xn, ue, p))])
-        u_grid = input_values(input_code, m, tg).T                     # (m, n+1)
-        u_mid = input_values(input_code, m, tg[:-1] + 0.5 * h).T        # (m, n)
+        u_grid = inputs.values(tg).T                     # (m, n+1)
+        u_mid = inputs.values(tg[:-1] + 0.5 * h).T        # (m, n)
         Xs, Fs = np.empty((B, n + 1, nx)), np.empty((B, n + 1, nx))
         for b in range(B):
             x0 = X0[b]
@@ -152,7 +111,7 @@ def run_fallback(f, method: str, X0: np.ndarray, P: np.ndarray, *, duration: flo
     t_grid = np.linspace(0.0, duration, 1001) if t_out is None else np.asarray(t_out, dtype=float)
     atol = np.asarray(atol, dtype=float)
     z, p, t = ca.SX.sym("z", nx), ca.SX.sym("p", npar), ca.SX.sym("t")
-    u = _symbolic_input(ca, input_code, m, t)
+    u = inputs.expression(t)
     later = t_grid[t_grid > 0.0]
     # max_num_steps bounds CVODES between two output times (casadi has no total budget); a run that
     # stalls at a singularity (a piston at an end cap) then fails in seconds, not minutes.

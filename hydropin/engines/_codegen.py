@@ -343,7 +343,8 @@ class CompiledKernel:
 #: Modules whose code ends up in (or decides) a generated binary: any edit gives new cache keys.
 #: Paths relative to the hydropin package: the generator and the single-source physics it calls.
 GENERATOR_FILES = ("engines/_casadi_model.py", "engines/_casadi_rhs.py", "engines/_casadi_derived.py",
-                   "engines/_codegen_driver.py", "engines/_codegen.py", "physics.py", "hydraulics.py",
+                   "engines/_codegen_driver.py", "engines/_codegen.py", "engines/c/hp_driver.c",
+                   "engines/c/hp_eval.c", "physics.py", "hydraulics.py",
                    "schema.py", "xp.py", "inputs.py", "representations/base.py", "representations/pressure.py",
                    "representations/casimir.py", "representations/reduced.py")
 
@@ -385,9 +386,9 @@ def kernel_key(*parts: str) -> str:
     return h.hexdigest()[:24]
 
 
-def _compile(so: Path, f, driver_source: str, compiler: str | None) -> None:
-    """Generate ``f`` (a casadi Function or a list of them) as C next to the driver, compile to a
-    shared library and move it to ``so``."""
+def _compile(so: Path, f, driver_files: dict[str, str], compiler: str | None) -> None:
+    """Generate ``f`` (a casadi Function or a list of them) as C next to the driver files
+    (name -> text, the main one ``hp_driver.c``), compile to a shared library and move it to ``so``."""
     cc = compiler or find_compiler()
     if cc is None:
         raise SimulationError("no C compiler found (tried $CC, gcc, cc, clang); install gcc or set $CC.")
@@ -399,7 +400,8 @@ def _compile(so: Path, f, driver_source: str, compiler: str | None) -> None:
         for fn in (f if isinstance(f, (list, tuple)) else [f]):
             cg.add(fn)
         cg.generate(str(tmp) + os.sep)
-        (tmp / "hp_driver.c").write_text(driver_source)
+        for name, text in driver_files.items():
+            (tmp / name).write_text(text)
         out = tmp / "lib.so"
         cmd = [cc, *COMPILE_FLAGS, "hp_driver.c", "-o", str(out), "-lm"]
         res = subprocess.run(cmd, cwd=tmp, capture_output=True, text=True)

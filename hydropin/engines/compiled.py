@@ -51,42 +51,16 @@ RECORD_CAPACITY = 4096
 
 
 def encode_input(inputs, m: int) -> tuple[int, int, np.ndarray]:
-    """Translate a :mod:`hydropin.inputs` object into the driver's ``(kind, n, data)``.
-
-    Parameters
-    ----------
-    inputs : hydropin.inputs.Input or None
-    m : int
-        Number of cylinders (per-cylinder values are broadcast to ``(m,)``).
+    """The driver's ``(kind, n, data)`` of a :mod:`hydropin.inputs` object (None: valves closed).
 
     Raises
     ------
-    SimulationError
-        For a callable input (reference engine only) or an unknown kind.
+    OptionError
+        For a Python callable input (reference engine only).
     """
     if inputs is None:
         return 0, 0, np.zeros(1)
-    kind = getattr(inputs, "kind", "callable")
-    if kind not in INPUT_KINDS:
-        raise OptionError(
-            f"engine='compiled' cannot evaluate a {kind!r} input (a Python callable u(t) would run per step); "
-            "use hp.inputs.sine/step/sampled/piecewise_constant, or engine='reference' for arbitrary callables."
-        )
-    code = INPUT_KINDS[kind][0]
-    par = inputs.params
-    if kind == "zero":
-        return 0, 0, np.zeros(1)
-    if kind == "sine":
-        cols = [np.broadcast_to(np.asarray(par[k], float), (m,)) for k in ("amplitude", "frequency", "phase", "offset")]
-        return code, 0, np.concatenate(cols)
-    if kind == "step":
-        a = np.broadcast_to(np.asarray(par["amplitude"], float), (m,))
-        t0 = np.broadcast_to(np.asarray(par["t0"], float), (m,))
-        return code, 0, np.concatenate([a, t0])
-    t = np.asarray(par["t"], dtype=float).ravel()
-    u = np.asarray(par["u"], dtype=float).reshape(t.size, -1)
-    u = np.broadcast_to(u, (t.size, m))
-    return code, t.size, np.concatenate([t, np.ascontiguousarray(u).ravel()])
+    return inputs.encode(m)
 
 
 class _Kernel:
@@ -196,7 +170,7 @@ def interrupt_fd():
 
 def run_kernel(kernel: _Kernel, method: str, X0: np.ndarray, P: np.ndarray, *, duration: float,
                dt: float | None, rtol: float, atol: np.ndarray, t_eval: np.ndarray | None,
-               input_code: tuple[int, int, np.ndarray], max_step: float = np.inf,
+               inputs, max_step: float = np.inf,
                first_step: float | None = None, max_steps: int = 50_000_000, max_wall_time: float = np.inf):
     """Run a batch through a kernel (compiled or fallback); arguments are checked by the caller.
 
@@ -211,7 +185,7 @@ def run_kernel(kernel: _Kernel, method: str, X0: np.ndarray, P: np.ndarray, *, d
     wall : float
         Seconds spent in the loop.
     """
-    kind, n_in, data = input_code
+    kind, n_in, data = encode_input(inputs, inputs.m)
     if method in ("RK4", "ABM4"):
         n, h = fixed_grid(duration, dt)
         t_out = h * np.arange(n + 1) if t_eval is None else np.asarray(t_eval, dtype=float)
@@ -222,7 +196,7 @@ def run_kernel(kernel: _Kernel, method: str, X0: np.ndarray, P: np.ndarray, *, d
         from hydropin.engines._casadi_fallback import run_fallback
 
         t_f, X_f, st_f, wall_f = run_fallback(kernel.function(), method, X0, P, duration=duration, n=n, h=h,
-                                              rtol=rtol, atol=atol, t_out=t_out, input_code=input_code,
+                                              rtol=rtol, atol=atol, t_out=t_out, inputs=inputs,
                                               max_step=max_step, max_steps=max_steps)
         return t_f, X_f, _fallback_stats(kernel, st_f, t_f, X_f, P, duration), wall_f
     impl: CompiledKernel = kernel.impl
@@ -300,7 +274,7 @@ class CompiledEngine(Engine):
             check_params(robot, P[b], f" (design {b})" if P.shape[0] > 1 else "")
         t, X, st, wall = run_kernel(kernel, options.method, np.atleast_2d(X0), P, duration=options.duration,
                                     dt=options.dt, rtol=options.rtol, atol=options.atol, t_eval=options.t_eval,
-                                    input_code=encode_input(options.inputs, robot.m), max_step=options.max_step,
+                                    inputs=options.inputs, max_step=options.max_step,
                                     first_step=options.first_step, max_steps=options.max_steps,
                                     max_wall_time=options.max_wall_time)
         info = {"kernel": kernel.source, "kernel_time": kernel.build_time}

@@ -1,0 +1,589 @@
+/* hydropin compiled time loop (integrators, inputs, output sampling, budgets).
+
+   Compiled by hydropin/engines/_codegen.py together with a casadi-generated right-hand side:
+   the build writes hp_config.h (sizes of the generated functions, HP_DRIVER_VERSION) and
+   hp_rhs_gen.c next to this file, so gcc sees one translation unit and can inline the RHS into
+   the stepping loops. Python calls hp_simulate() once per simulation or batch; no Python runs per
+   step. Integrators and input kinds: see hydropin/engines/_codegen_driver.py. */
+#define _POSIX_C_SOURCE 200809L
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+#include <unistd.h>
+
+#include "hp_config.h"   /* NX, NU, NP, NQ, HP_WITH_JAC, HP_STROKE_M, HP_SZ_*, HP_DRIVER_VERSION */
+/* casadi's generated functions take work arrays they do not always use. */
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wunused-parameter"
+#include "hp_rhs_gen.c"
+#pragma GCC diagnostic pop
+
+#define NU1 (NU > 0 ? NU : 1)
+/* HP_WITH_JAC: hp_jac(x, u, p) -> (df/dx, df/du) is compiled in (method ROS23).
+   HP_STROKE_M > 0: hp_stroke(x, u, p) -> r (m) is compiled in, |r_i| >= 1 = past an end cap. */
+
+#ifndef M_PI
+#define M_PI 3.14159265358979323846
+#endif
+
+typedef struct {
+  const casadi_real* arg[HP_SZ_ARG];
+  casadi_real* res[HP_SZ_RES];
+  casadi_int iw[HP_SZ_IW + 1];
+  casadi_real w[HP_SZ_W + 1];
+  const double* p;
+  int in_kind;
+  long in_n;
+  const double* in_data;
+  double u[NU1];
+  long nfev;
+  long njev;
+  double t_stop;  /* time reached (t1 on success, the failing step's end otherwise) */
+  long fail_cyl;  /* cylinder that left its stroke (status -6), else -1 */
+  int irq_fd;     /* non-blocking read end of Python's signal wakeup pipe, or -1 */
+  double deadline;/* CLOCK_MONOTONIC seconds after which the run stops (status -7) */
+  long tick;      /* RHS evaluations since the last stop check */
+  int stop;       /* set when a signal arrived or the deadline passed */
+} hp_ctx_t;
+
+static double hp_now(void) {
+  struct timespec ts;
+  clock_gettime(CLOCK_MONOTONIC, &ts);
+  return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+/* Every 256 RHS evaluations (microseconds apart at most milliseconds): has Python's signal handler
+   written to the wakeup pipe (Ctrl-C, SIGTERM), or has the wall-clock budget run out? The byte
+   read is not given back: Python's own handler has already recorded the signal and runs once the
+   call returns. */
+static void hp_check_stop(hp_ctx_t* c) {
+  char buf[16];
+  if (++c->tick < 256) return;
+  c->tick = 0;
+  if (c->irq_fd >= 0 && read(c->irq_fd, buf, sizeof buf) > 0) c->stop = 1;
+  if (hp_now() > c->deadline) c->stop = 1;
+}
+
+static void hp_input(const hp_ctx_t* c, double t, double* u) {
+  int i;
+  switch (c->in_kind) {
+    case 1: { /* sine: A (NU), f (NU), phase (NU), offset (NU) */
+      const double* A = c->in_data; const double* f = A + NU; const double* ph = f + NU; const double* off = ph + NU;
+      for (i = 0; i < NU; ++i) u[i] = off[i] + A[i] * sin(2.0 * M_PI * f[i] * t + ph[i]);
+      return; }
+    case 2: { /* step: A (NU), t0 (NU) */
+      const double* A = c->in_data; const double* t0 = A + NU;
+      for (i = 0; i < NU; ++i) u[i] = (t >= t0[i]) ? A[i] : 0.0;
+      return; }
+    case 3: case 4: { /* sampled / piecewise constant: ts (K), us (K x NU, row-major) */
+      long K = c->in_n, lo = 0, hi;
+      const double* ts = c->in_data; const double* us = ts + K;
+      if (K <= 0) { for (i = 0; i < NU; ++i) u[i] = 0.0; return; }
+      if (t <= ts[0] || K == 1) { for (i = 0; i < NU; ++i) u[i] = us[i]; return; }
+      if (t >= ts[K - 1]) { for (i = 0; i < NU; ++i) u[i] = us[(K - 1) * NU + i]; return; }
+      hi = K - 1; /* invariant ts[lo] <= t < ts[hi] */
+      while (hi - lo > 1) { long mid = (lo + hi) / 2; if (ts[mid] <= t) lo = mid; else hi = mid; }
+      if (c->in_kind == 4) { for (i = 0; i < NU; ++i) u[i] = us[lo * NU + i]; return; }
+      { double s = (t - ts[lo]) / (ts[hi] - ts[lo]);
+        for (i = 0; i < NU; ++i) u[i] = us[lo * NU + i] + s * (us[hi * NU + i] - us[lo * NU + i]); }
+      return; }
+    default:
+      for (i = 0; i < NU; ++i) u[i] = 0.0;
+  }
+}
+
+static void hp_f(hp_ctx_t* c, double t, const double* x, double* dx) {
+  hp_input(c, t, c->u);
+  c->arg[0] = x; c->arg[1] = c->u; c->arg[2] = c->p;
+  c->res[0] = dx;
+  hp_rhs(c->arg, c->res, c->iw, c->w, 0);
+  c->nfev++;
+  hp_check_stop(c);
+}
+
+static int hp_finite(const double* x) {
+  int i;
+  for (i = 0; i < NX; ++i) if (!isfinite(x[i])) return 0;
+  return 1;
+}
+
+/* 1 if every piston is strictly inside its stroke at x, else 0 with c->fail_cyl set (checked on
+   accepted states only: rejected trial steps may leave the stroke harmlessly). */
+static int hp_in_stroke(hp_ctx_t* c, const double* x) {
+#if HP_STROKE_M > 0
+  double r[HP_STROKE_M];
+  int i;
+  c->arg[0] = x; c->arg[1] = c->u; c->arg[2] = c->p;
+  c->res[0] = r;
+  hp_stroke(c->arg, c->res, c->iw, c->w, 0);
+  for (i = 0; i < HP_STROKE_M; ++i) if (!(fabs(r[i]) < 1.0)) { c->fail_cyl = i; return 0; }
+#else
+  (void)c; (void)x;
+#endif
+  return 1;
+}
+
+/* Cubic Hermite interpolation on [ta, tb] from values and slopes at both ends. */
+static void hp_hermite(double ta, double tb, const double* xa, const double* fa,
+                       const double* xb, const double* fb, double t, double* out) {
+  double h = tb - ta, s = (t - ta) / h, s2 = s * s, s3 = s2 * s;
+  double h00 = 2 * s3 - 3 * s2 + 1, h10 = s3 - 2 * s2 + s, h01 = -2 * s3 + 3 * s2, h11 = s3 - s2;
+  int i;
+  for (i = 0; i < NX; ++i) out[i] = h00 * xa[i] + h10 * h * fa[i] + h01 * xb[i] + h11 * h * fb[i];
+}
+
+/* Emit outputs for t_eval in (ta, tb] (all of them up to tb, plus those at ta on the first call).
+   Points within 1e-9 of a step of a grid point take the grid value exactly. */
+static void hp_emit_fixed(double ta, double tb, const double* xa, const double* fa,
+                          const double* xb, const double* fb, long n_eval, const double* t_eval,
+                          long* je, double* out, int last) {
+  double tol = 1e-9 * (tb - ta);
+  while (*je < n_eval && (t_eval[*je] <= tb + tol || last)) {
+    double te = t_eval[*je];
+    double* o = out + (*je) * NX;
+    if (fabs(te - ta) <= tol) memcpy(o, xa, sizeof(double) * NX);
+    else if (fabs(te - tb) <= tol) memcpy(o, xb, sizeof(double) * NX);
+    else hp_hermite(ta, tb, xa, fa, xb, fb, te, o);
+    (*je)++;
+  }
+}
+
+/* ------------------------------------------------------------------------ fixed step */
+static void hp_rk4_step(hp_ctx_t* c, double t, double h, const double* x, const double* k1,
+                        double* xn, double* k2, double* k3, double* k4, double* tmp) {
+  int i;
+  for (i = 0; i < NX; ++i) tmp[i] = x[i] + 0.5 * h * k1[i];
+  hp_f(c, t + 0.5 * h, tmp, k2);
+  for (i = 0; i < NX; ++i) tmp[i] = x[i] + 0.5 * h * k2[i];
+  hp_f(c, t + 0.5 * h, tmp, k3);
+  for (i = 0; i < NX; ++i) tmp[i] = x[i] + h * k3[i];
+  hp_f(c, t + h, tmp, k4);
+  for (i = 0; i < NX; ++i) xn[i] = x[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+}
+
+/* Uniform grid t_k = t0 + k*dt, n_steps = ceil((t1 - t0)/dt - 1e-9) (the caller passes
+   dt = duration/n, as the reference engine's grid). */
+static int hp_fixed(hp_ctx_t* c, int abm, const double* x0, double t0, double t1, double dt,
+                    long n_eval, const double* t_eval, double* out, long* nsteps_out) {
+  double x[NX], xn[NX], f[NX], fn[NX], k2[NX], k3[NX], k4[NX], tmp[NX];
+  double hist[4][NX]; /* f_n, f_{n-1}, f_{n-2}, f_{n-3} */
+  long n_steps = (long)ceil((t1 - t0) / dt - 1e-9), k, je = 0;
+  int i, status = 0;
+  if (n_steps < 1) n_steps = 1;
+  memcpy(x, x0, sizeof x);
+  hp_f(c, t0, x, f);
+  memcpy(hist[0], f, sizeof f);
+  c->t_stop = t0;
+  if (!hp_in_stroke(c, x)) { status = -6; n_steps = 0; }
+  else if (!hp_finite(f)) { status = -3; n_steps = 0; } /* the model or x0, not the step size */
+  for (k = 0; k < n_steps; ++k) {
+    if (c->stop) { status = -7; break; }
+    double ta = t0 + k * dt;
+    double tb = t0 + (k + 1) * dt;
+    double h = tb - ta;
+    if (!abm || k < 3) {
+      hp_rk4_step(c, ta, h, x, f, xn, k2, k3, k4, tmp);
+    } else {
+      /* PECE: AB4 predictor, AM4 corrector, final evaluation (done below as fn) */
+      for (i = 0; i < NX; ++i)
+        tmp[i] = x[i] + h / 24.0 * (55.0 * hist[0][i] - 59.0 * hist[1][i] + 37.0 * hist[2][i] - 9.0 * hist[3][i]);
+      hp_f(c, tb, tmp, k2);
+      for (i = 0; i < NX; ++i)
+        xn[i] = x[i] + h / 24.0 * (9.0 * k2[i] + 19.0 * hist[0][i] - 5.0 * hist[1][i] + hist[2][i]);
+    }
+    hp_f(c, tb, xn, fn);
+    c->t_stop = tb;
+    if (!hp_finite(xn)) { status = -3; memcpy(x, xn, sizeof x); memcpy(f, fn, sizeof f); *nsteps_out = k + 1; break; }
+    if (!hp_in_stroke(c, xn)) { status = -6; *nsteps_out = k + 1; break; }
+    hp_emit_fixed(ta, tb, x, f, xn, fn, n_eval, t_eval, &je, out, k + 1 == n_steps);
+    memmove(hist[1], hist[0], sizeof(double) * 3 * NX);
+    memcpy(hist[0], fn, sizeof fn);
+    memcpy(x, xn, sizeof x);
+    memcpy(f, fn, sizeof f);
+    *nsteps_out = k + 1;
+  }
+  for (; je < n_eval; ++je) for (i = 0; i < NX; ++i) out[je * NX + i] = NAN;
+  return status;
+}
+
+/* ------------------------------------------------------------------------ adaptive ERK */
+/* Tableaux as in scipy.integrate._ivp.rk (same digits, same order of operations where it matters). */
+static const double RK45_C[6] = {0.0, 1.0 / 5, 3.0 / 10, 4.0 / 5, 8.0 / 9, 1.0};
+static const double RK45_A[6][5] = {
+  {0, 0, 0, 0, 0},
+  {1.0 / 5, 0, 0, 0, 0},
+  {3.0 / 40, 9.0 / 40, 0, 0, 0},
+  {44.0 / 45, -56.0 / 15, 32.0 / 9, 0, 0},
+  {19372.0 / 6561, -25360.0 / 2187, 64448.0 / 6561, -212.0 / 729, 0},
+  {9017.0 / 3168, -355.0 / 33, 46732.0 / 5247, 49.0 / 176, -5103.0 / 18656}};
+static const double RK45_B[6] = {35.0 / 384, 0, 500.0 / 1113, 125.0 / 192, -2187.0 / 6784, 11.0 / 84};
+static const double RK45_E[7] = {-71.0 / 57600, 0, 71.0 / 16695, -71.0 / 1920, 17253.0 / 339200, -22.0 / 525, 1.0 / 40};
+static const double RK45_P[7][4] = {
+  {1, -8048581381.0 / 2820520608, 8663915743.0 / 2820520608, -12715105075.0 / 11282082432},
+  {0, 0, 0, 0},
+  {0, 131558114200.0 / 32700410799, -68118460800.0 / 10900136933, 87487479700.0 / 32700410799},
+  {0, -1754552775.0 / 470086768, 14199869525.0 / 1410260304, -10690763975.0 / 1880347072},
+  {0, 127303824393.0 / 49829197408, -318862633887.0 / 49829197408, 701980252875.0 / 199316789632},
+  {0, -282668133.0 / 205662961, 2019193451.0 / 616988883, -1453857185.0 / 822651844},
+  {0, 40617522.0 / 29380423, -110615467.0 / 29380423, 69997945.0 / 29380423}};
+static const double RK23_C[3] = {0.0, 1.0 / 2, 3.0 / 4};
+static const double RK23_A[3][5] = {{0, 0, 0, 0, 0}, {1.0 / 2, 0, 0, 0, 0}, {0, 3.0 / 4, 0, 0, 0}};
+static const double RK23_B[3] = {2.0 / 9, 1.0 / 3, 4.0 / 9};
+static const double RK23_E[4] = {5.0 / 72, -1.0 / 12, -1.0 / 9, 1.0 / 8};
+static const double RK23_P[4][4] = {{1, -4.0 / 3, 5.0 / 9, 0}, {0, 1, -2.0 / 3, 0}, {0, 4.0 / 3, -8.0 / 9, 0}, {0, -1, 1, 0}};
+
+static double hp_rms(const double* v) {
+  double s = 0.0; int i;
+  for (i = 0; i < NX; ++i) s += v[i] * v[i];
+  return sqrt(s) / sqrt((double)NX);
+}
+
+/* scipy.integrate._ivp.common.select_initial_step; exponent = 1 / (error-estimator order + 1) */
+static double hp_initial_step(hp_ctx_t* c, double t0, double t1, const double* y, const double* f,
+                              const double* atol, double rtol, double max_step, double exponent) {
+  double sc[NX], tmp[NX], ynew[NX], f1[NX], d0, d1, d2, h0, h1, L = fabs(t1 - t0);
+  int i;
+  for (i = 0; i < NX; ++i) sc[i] = atol[i] + fabs(y[i]) * rtol;
+  for (i = 0; i < NX; ++i) tmp[i] = y[i] / sc[i];
+  d0 = hp_rms(tmp);
+  for (i = 0; i < NX; ++i) tmp[i] = f[i] / sc[i];
+  d1 = hp_rms(tmp);
+  h0 = (d0 < 1e-5 || d1 < 1e-5) ? 1e-6 : 0.01 * d0 / d1;
+  if (h0 > L) h0 = L;
+  for (i = 0; i < NX; ++i) ynew[i] = y[i] + h0 * f[i];
+  hp_f(c, t0 + h0, ynew, f1);
+  for (i = 0; i < NX; ++i) tmp[i] = (f1[i] - f[i]) / sc[i];
+  d2 = hp_rms(tmp) / h0;
+  h1 = (d1 <= 1e-15 && d2 <= 1e-15) ? fmax(1e-6, h0 * 1e-3) : pow(0.01 / fmax(d1, d2), exponent);
+  return fmin(fmin(100 * h0, h1), fmin(L, max_step));
+}
+
+
+static int hp_erk(hp_ctx_t* c, int m45, const double* x0, double t0, double t1, double rtol,
+                  const double* atol, double first_step, double max_step, long max_steps,
+                  long n_eval, const double* t_eval, double* out, double* t_rec, long* n_rec,
+                  long* nacc, long* nrej) {
+  const int record = n_eval < 0;
+  const long cap = record ? -n_eval : 0;
+  long nrec = 0;
+  const int S = m45 ? 6 : 3, ORD = m45 ? 4 : 3; /* stages; dense-output polynomial degree */
+  const double (*A)[5] = m45 ? RK45_A : RK23_A;
+  const double* Cc = m45 ? RK45_C : RK23_C;
+  const double* B = m45 ? RK45_B : RK23_B;
+  const double* E = m45 ? RK45_E : RK23_E;
+  const double err_exp = m45 ? -1.0 / 5.0 : -1.0 / 3.0;
+  double y[NX], ynew[NX], f[NX], K[7][NX], tmp[NX];
+  double t = t0, h_abs;
+  long je = 0, steps = 0;
+  int i, s, j, status = 0;
+  if (record) n_eval = 0;
+  memcpy(y, x0, sizeof y);
+  hp_f(c, t, y, f);
+  /* A non-finite first derivative would make the first step NaN and the loop spin at t = NaN. */
+  h_abs = !hp_finite(f) ? 0.0 : first_step > 0 ? first_step
+        : hp_initial_step(c, t0, t1, y, f, atol, rtol, max_step, 1.0 / (ORD == 4 ? 5.0 : 3.0));
+  /* outputs requested at t0 (record mode: the initial point) */
+  c->t_stop = t0;
+  if (!hp_in_stroke(c, y)) { status = -6; t = t1; } /* skips the loop */
+  else if (!hp_finite(f)) { status = -3; t = t1; }
+  if (record) { if (cap > 0) { memcpy(out, y, sizeof y); t_rec[0] = t0; } nrec = 1; }
+  while (status == 0 && je < n_eval && t_eval[je] <= t0) { memcpy(out + je * NX, y, sizeof y); je++; }
+  while (t < t1) {
+    double min_step = 10.0 * fabs(nextafter(t, INFINITY) - t), h = 0.0, t_new = t;
+    int accepted = 0, rejected = 0;
+    if (steps >= max_steps) { status = -1; break; }
+    if (c->stop) { status = -7; break; }
+    if (h_abs > max_step) h_abs = max_step;
+    else if (h_abs < min_step) h_abs = min_step;
+    while (!accepted) {
+      double err;
+      if (h_abs < min_step) { status = -2; break; }
+      h = h_abs; t_new = t + h;
+      if (t_new > t1) t_new = t1;
+      h = t_new - t; h_abs = fabs(h);
+      memcpy(K[0], f, sizeof f);
+      for (s = 1; s < S; ++s) {
+        for (i = 0; i < NX; ++i) { double a = 0.0; for (j = 0; j < s; ++j) a += K[j][i] * A[s][j]; tmp[i] = y[i] + a * h; }
+        hp_f(c, t + Cc[s] * h, tmp, K[s]);
+      }
+      for (i = 0; i < NX; ++i) { double a = 0.0; for (j = 0; j < S; ++j) a += K[j][i] * B[j]; ynew[i] = y[i] + h * a; }
+      hp_f(c, t + h, ynew, K[S]);
+      for (i = 0; i < NX; ++i) {
+        double e = 0.0, scale = atol[i] + fmax(fabs(y[i]), fabs(ynew[i])) * rtol;
+        for (j = 0; j <= S; ++j) e += K[j][i] * E[j];
+        tmp[i] = e * h / scale;
+      }
+      err = hp_rms(tmp);
+      if (err < 1.0) {
+        double factor = (err == 0.0) ? 10.0 : fmin(10.0, 0.9 * pow(err, err_exp));
+        if (rejected) factor = fmin(1.0, factor);
+        h_abs *= factor;
+        accepted = 1;
+      } else {
+        h_abs *= fmax(0.2, 0.9 * pow(err, err_exp));
+        rejected = 1;
+        (*nrej)++;
+      }
+    }
+    if (!accepted) break;
+    steps++;
+    c->t_stop = t_new;
+    if (!hp_in_stroke(c, ynew)) { status = -6; break; }
+    if (record) {
+      if (nrec < cap) { memcpy(out + nrec * NX, ynew, sizeof ynew); t_rec[nrec] = t_new; }
+      nrec++;
+    }
+    /* dense output on (t, t_new] */
+    while (je < n_eval && t_eval[je] <= t_new) {
+      double xx = (t_eval[je] - t) / h, pw[4], *o = out + je * NX;
+      int r;
+      pw[0] = xx; for (r = 1; r < ORD; ++r) pw[r] = pw[r - 1] * xx;
+      for (i = 0; i < NX; ++i) {
+        double acc = 0.0;
+        for (r = 0; r < ORD; ++r) {
+          double q = 0.0;
+          for (j = 0; j <= S; ++j) q += K[j][i] * (m45 ? RK45_P[j][r] : RK23_P[j][r]);
+          acc += q * pw[r];
+        }
+        o[i] = h * acc + y[i];
+      }
+      je++;
+    }
+    t = t_new;
+    memcpy(y, ynew, sizeof y);
+    memcpy(f, K[S], sizeof f);
+  }
+  *nacc = steps;
+  for (; je < n_eval; ++je) for (i = 0; i < NX; ++i) out[je * NX + i] = NAN;
+  if (record) { *n_rec = nrec; if (nrec > cap && status == 0) status = -4; }
+  return status;
+}
+
+/* ------------------------------------------------------------------------ Rosenbrock ROS23 */
+#if HP_WITH_JAC
+/* du/dt of the input (for the explicit time dependence f_t = f_u u'(t)). */
+static void hp_input_rate(const hp_ctx_t* c, double t, double* du) {
+  int i;
+  for (i = 0; i < NU; ++i) du[i] = 0.0;
+  if (c->in_kind == 1) {
+    const double* A = c->in_data; const double* f = A + NU; const double* ph = f + NU;
+    for (i = 0; i < NU; ++i) du[i] = A[i] * 2.0 * M_PI * f[i] * cos(2.0 * M_PI * f[i] * t + ph[i]);
+  } else if (c->in_kind == 3) {
+    long K = c->in_n, lo = 0, hi = K - 1;
+    const double* ts = c->in_data; const double* us = ts + K;
+    if (K < 2 || t < ts[0] || t >= ts[K - 1]) return;
+    while (hi - lo > 1) { long mid = (lo + hi) / 2; if (ts[mid] <= t) lo = mid; else hi = mid; }
+    for (i = 0; i < NU; ++i) du[i] = (us[hi * NU + i] - us[lo * NU + i]) / (ts[hi] - ts[lo]);
+  }
+}
+
+/* J (NX x NX, column-major) = df/dx and Fu (NX x NU, column-major) = df/du at (t, x). */
+static void hp_jac_eval(hp_ctx_t* c, double t, const double* x, double* J, double* Fu) {
+  hp_input(c, t, c->u);
+  c->arg[0] = x; c->arg[1] = c->u; c->arg[2] = c->p;
+  c->res[0] = J; c->res[1] = Fu;
+  hp_jac(c->arg, c->res, c->iw, c->w, 0);
+  c->njev++;
+}
+
+/* In-place LU with partial pivoting of a row-major NX x NX matrix; 0 if singular. */
+static int hp_lu(double* A, int* piv) {
+  int i, j, k;
+  for (k = 0; k < NX; ++k) {
+    int p = k; double best = fabs(A[k * NX + k]);
+    for (i = k + 1; i < NX; ++i) if (fabs(A[i * NX + k]) > best) { best = fabs(A[i * NX + k]); p = i; }
+    piv[k] = p;
+    if (best == 0.0 || !isfinite(best)) return 0;
+    if (p != k) for (j = 0; j < NX; ++j) { double tmp = A[k * NX + j]; A[k * NX + j] = A[p * NX + j]; A[p * NX + j] = tmp; }
+    for (i = k + 1; i < NX; ++i) {
+      double l = A[i * NX + k] / A[k * NX + k];
+      A[i * NX + k] = l;
+      for (j = k + 1; j < NX; ++j) A[i * NX + j] -= l * A[k * NX + j];
+    }
+  }
+  return 1;
+}
+
+static void hp_lu_solve(const double* A, const int* piv, double* b) {
+  int i, j;
+  for (i = 0; i < NX; ++i) { int p = piv[i]; if (p != i) { double tmp = b[i]; b[i] = b[p]; b[p] = tmp; } }
+  for (i = 1; i < NX; ++i) for (j = 0; j < i; ++j) b[i] -= A[i * NX + j] * b[j];
+  for (i = NX - 1; i >= 0; --i) { for (j = i + 1; j < NX; ++j) b[i] -= A[i * NX + j] * b[j]; b[i] /= A[i * NX + i]; }
+}
+
+/* Shampine & Reichelt's modified Rosenbrock (2,3) pair (MATLAB ode23s): L-stable, exact Jacobian
+   from the generated code, f_t from df/du u'(t); error norm as scipy (RMS of err / (atol + rtol max|y|)). */
+static int hp_ros23(hp_ctx_t* c, const double* x0, double t0, double t1, double rtol,
+                    const double* atol, double first_step, double max_step, long max_steps,
+                    long n_eval, const double* t_eval, double* out, double* t_rec, long* n_rec,
+                    long* nacc, long* nrej) {
+  const int record = n_eval < 0;
+  const long cap = record ? -n_eval : 0;
+  const double d = 1.0 / (2.0 + sqrt(2.0)), e32 = 6.0 + sqrt(2.0);
+  double y[NX], ynew[NX], F0[NX], F1[NX], F2[NX], k1[NX], k2[NX], k3[NX], T[NX], tmp[NX], du[NU1];
+  double* J = (double*)malloc(sizeof(double) * NX * NX);
+  double* W = (double*)malloc(sizeof(double) * NX * NX);
+  double Fu[NX * NU1];
+  int piv[NX];
+  double t = t0, h_abs;
+  long je = 0, steps = 0, nrec = 0;
+  int i, j, status = 0;
+  if (!J || !W) { free(J); free(W); return -9; }
+  if (record) n_eval = 0;
+  memcpy(y, x0, sizeof y);
+  hp_f(c, t, y, F0);
+  /* error-estimator order 2, as scipy would choose for a (2,3) pair */
+  h_abs = !hp_finite(F0) ? 0.0 : first_step > 0 ? first_step
+        : hp_initial_step(c, t0, t1, y, F0, atol, rtol, max_step, 1.0 / 3.0);
+  c->t_stop = t0;
+  if (!hp_in_stroke(c, y)) { status = -6; t = t1; } /* skips the loop */
+  else if (!hp_finite(F0)) { status = -3; t = t1; }
+  if (record) { if (cap > 0) { memcpy(out, y, sizeof y); t_rec[0] = t0; } nrec = 1; }
+  while (status == 0 && je < n_eval && t_eval[je] <= t0) { memcpy(out + je * NX, y, sizeof y); je++; }
+  while (t < t1) {
+    double min_step = 10.0 * fabs(nextafter(t, INFINITY) - t), h = 0.0, t_new = t;
+    int accepted = 0, rejected = 0;
+    if (steps >= max_steps) { status = -1; break; }
+    if (c->stop) { status = -7; break; }
+    if (h_abs > max_step) h_abs = max_step;
+    else if (h_abs < min_step) h_abs = min_step;
+    hp_jac_eval(c, t, y, J, Fu);
+    hp_input_rate(c, t, du);
+    for (i = 0; i < NX; ++i) { double a = 0.0; for (j = 0; j < NU; ++j) a += Fu[i + j * NX] * du[j]; T[i] = a; }
+    while (!accepted) {
+      double err;
+      if (h_abs < min_step) { status = -2; break; }
+      h = h_abs; t_new = t + h;
+      if (t_new > t1) t_new = t1;
+      h = t_new - t; h_abs = fabs(h);
+      for (i = 0; i < NX; ++i) for (j = 0; j < NX; ++j) W[i * NX + j] = (i == j ? 1.0 : 0.0) - h * d * J[i + j * NX];
+      if (!hp_lu(W, piv)) { h_abs *= 0.5; rejected = 1; (*nrej)++; continue; }
+      for (i = 0; i < NX; ++i) k1[i] = F0[i] + h * d * T[i];
+      hp_lu_solve(W, piv, k1);
+      for (i = 0; i < NX; ++i) tmp[i] = y[i] + 0.5 * h * k1[i];
+      hp_f(c, t + 0.5 * h, tmp, F1);
+      for (i = 0; i < NX; ++i) k2[i] = F1[i] - k1[i];
+      hp_lu_solve(W, piv, k2);
+      for (i = 0; i < NX; ++i) { k2[i] += k1[i]; ynew[i] = y[i] + h * k2[i]; }
+      hp_f(c, t_new, ynew, F2);
+      for (i = 0; i < NX; ++i) k3[i] = F2[i] - e32 * (k2[i] - F1[i]) - 2.0 * (k1[i] - F0[i]) + h * d * T[i];
+      hp_lu_solve(W, piv, k3);
+      for (i = 0; i < NX; ++i) {
+        double scale = atol[i] + fmax(fabs(y[i]), fabs(ynew[i])) * rtol;
+        tmp[i] = h / 6.0 * (k1[i] - 2.0 * k2[i] + k3[i]) / scale;
+      }
+      err = hp_rms(tmp);
+      if (err <= 1.0 && hp_finite(ynew)) {
+        double factor = (err == 0.0) ? 5.0 : fmin(5.0, 0.8 * pow(err, -1.0 / 3.0));
+        if (rejected) factor = fmin(1.0, factor);
+        h_abs *= factor;
+        accepted = 1;
+      } else {
+        h_abs *= (isfinite(err) ? fmax(0.2, 0.8 * pow(err, -1.0 / 3.0)) : 0.2);
+        rejected = 1;
+        (*nrej)++;
+      }
+    }
+    if (!accepted) break;
+    steps++;
+    c->t_stop = t_new;
+    if (!hp_in_stroke(c, ynew)) { status = -6; break; }
+    if (record) {
+      if (nrec < cap) { memcpy(out + nrec * NX, ynew, sizeof ynew); t_rec[nrec] = t_new; }
+      nrec++;
+    }
+    while (je < n_eval && t_eval[je] <= t_new) { /* the method's own continuous extension */
+      double s_ = (t_eval[je] - t) / h, *o = out + je * NX;
+      double a1 = s_ * (1.0 - s_) / (1.0 - 2.0 * d), a2 = s_ * (s_ - 2.0 * d) / (1.0 - 2.0 * d);
+      for (i = 0; i < NX; ++i) o[i] = y[i] + h * (a1 * k1[i] + a2 * k2[i]);
+      je++;
+    }
+    t = t_new;
+    memcpy(y, ynew, sizeof y);
+    memcpy(F0, F2, sizeof F0);
+  }
+  free(J); free(W);
+  *nacc = steps;
+  for (; je < n_eval; ++je) for (i = 0; i < NX; ++i) out[je * NX + i] = NAN;
+  if (record) { *n_rec = nrec; if (nrec > cap && status == 0) status = -4; }
+  return status;
+}
+#endif
+
+/* ------------------------------------------------------------------------ entry points */
+int hp_nx(void) { return NX; }
+int hp_nu(void) { return NU; }
+int hp_np(void) { return NP; }
+int hp_driver_version(void) { return HP_DRIVER_VERSION; }
+
+/* One RHS evaluation (tests): xdot = f(x, u, p) with u given. */
+int hp_eval_rhs(const double* x, const double* u, const double* p, double* xdot) {
+  hp_ctx_t* c = (hp_ctx_t*)calloc(1, sizeof(hp_ctx_t));
+  if (!c) return -9;
+  c->arg[0] = x; c->arg[1] = u; c->arg[2] = p; c->res[0] = xdot;
+  hp_rhs(c->arg, c->res, c->iw, c->w, 0);
+  free(c);
+  return 0;
+}
+
+/* Simulate nbatch designs (rows of x0 and p) with one shared input; out is (nbatch, |n_eval|, NX).
+   atol is (NX,) shared (atol_stride 0) or (nbatch, NX) (atol_stride NX).
+   n_eval < 0 (adaptive methods only): record every accepted step instead, capacity -n_eval per
+   design, times into t_rec (nbatch, -n_eval).
+   stats is (nbatch, 7): RHS evaluations, accepted steps, rejected steps, status, outputs, Jacobian
+   evaluations, cylinder that left its stroke (-1: none) (status 0 ok, -1 max_steps reached, -2 step
+   size underflow, -3 non-finite state, -4 record capacity exceeded, -5 method not compiled in,
+   -6 a piston left its stroke, -7 interrupted, -9 out of memory); t_stop (nbatch,) is the time reached.
+   irq_fd: a non-blocking fd that becomes readable on Ctrl-C/SIGTERM (Python's signal wakeup pipe), or -1;
+   wall_budget: seconds of wall clock for the whole call (inf: none). Both stop the run within a
+   few milliseconds with status -7. */
+int hp_simulate(int method, long nbatch, const double* x0, const double* p,
+                double t0, double t1, double dt, double rtol, const double* atol, long atol_stride,
+                double first_step, double max_step, long max_steps,
+                int in_kind, long in_n, const double* in_data,
+                long n_eval, const double* t_eval, double* out, double* t_rec, long* stats, double* t_stop,
+                int irq_fd, double wall_budget) {
+  const long nout = n_eval < 0 ? -n_eval : n_eval;
+  long b;
+  int worst = 0;
+  hp_ctx_t* c = (hp_ctx_t*)calloc(1, sizeof(hp_ctx_t));
+  if (!c) return -9;
+  c->in_kind = in_kind; c->in_n = in_n; c->in_data = in_data;
+  c->irq_fd = irq_fd;
+  c->deadline = hp_now() + wall_budget;
+  for (b = 0; b < nbatch; ++b) {
+    long nacc = 0, nrej = 0, nrec = 0;
+    int st;
+    c->p = p + b * NP;
+    c->nfev = 0;
+    c->njev = 0;
+    c->t_stop = t0;
+    c->fail_cyl = -1;
+    if (c->stop) { /* interrupted before this design started: nothing of it is computed */
+      long k;
+      for (k = 0; k < nout * NX; ++k) out[b * nout * NX + k] = NAN;
+      stats[7 * b + 0] = 0; stats[7 * b + 1] = 0; stats[7 * b + 2] = 0; stats[7 * b + 3] = -7;
+      stats[7 * b + 4] = (n_eval < 0) ? 0 : nout; stats[7 * b + 5] = 0; stats[7 * b + 6] = -1;
+      t_stop[b] = t0; worst = -7;
+      continue;
+    }
+    if (method <= 1) st = hp_fixed(c, method == 1, x0 + b * NX, t0, t1, dt, nout, t_eval, out + b * nout * NX, &nacc);
+    else if (method == 4) {
+#if HP_WITH_JAC
+      st = hp_ros23(c, x0 + b * NX, t0, t1, rtol, atol + b * atol_stride, first_step, max_step, max_steps,
+                    n_eval, t_eval, out + b * nout * NX, t_rec + (n_eval < 0 ? b * nout : 0), &nrec, &nacc, &nrej);
+#else
+      st = -5;
+#endif
+    }
+    else st = hp_erk(c, method == 2, x0 + b * NX, t0, t1, rtol, atol + b * atol_stride, first_step, max_step, max_steps,
+                     n_eval, t_eval, out + b * nout * NX, t_rec + (n_eval < 0 ? b * nout : 0), &nrec, &nacc, &nrej);
+    stats[7 * b + 0] = c->nfev; stats[7 * b + 1] = nacc; stats[7 * b + 2] = nrej; stats[7 * b + 3] = st;
+    stats[7 * b + 4] = (n_eval < 0) ? nrec : nout; stats[7 * b + 5] = c->njev; stats[7 * b + 6] = c->fail_cyl;
+    t_stop[b] = c->t_stop;
+    if (st < worst) worst = st;
+  }
+  free(c);
+  return worst;
+}
