@@ -163,12 +163,15 @@ def prepare_run(robot, engine: Engine, rep: Representation, *, duration, method,
             raise OptionError(f"{method} with dt = {h:.3g} s needs {n} steps for {duration:g} s, more than max_steps = "
                               f"{max_steps}; use a larger `dt`, a shorter `duration`, or raise `max_steps`.")
         n_out = n + 1 if te is None else te.size
+        # A Python loop keeps every grid state and derivative, 2 x (n + 1, nx) numbers.
+        grid = 16 * (n + 1) * robot.nx if engine.stores_grid else 0
     else:
         if np.isfinite(max_step) and duration / max_step > max_steps:
             raise OptionError(f"`max_step` = {max_step:.3g} s needs at least {duration / max_step:.3g} steps for "
                               f"{duration:g} s, more than max_steps = {max_steps}; use a larger `max_step`.")
         n_out = te.size if te is not None else 0
-    need = designs * _output_bytes(robot, n_out)
+        grid = 0
+    need = designs * (_output_bytes(robot, n_out) + grid)
     if need > MAX_OUTPUT_BYTES:
         raise OptionError(f"the requested output ({designs} x {n_out} samples) would take {need / 1e9:.3g} GB, more "
                           f"than the {MAX_OUTPUT_BYTES / 1e9:.3g} GB budget; pass fewer `t_eval` samples, a larger `dt`, "

@@ -178,6 +178,8 @@ class Engine:
     any_force_frame = False
     #: Keyword options it accepts through ``simulate(**engine_options)``.
     option_names: tuple[str, ...] = ()
+    #: Fixed-step loops keep every grid state and derivative in memory (counted in the budget).
+    stores_grid = False
 
     def run(self, robot, representation, X0: np.ndarray, params: np.ndarray, options: RunOptions) -> RawRun:
         raise NotImplementedError

@@ -316,6 +316,7 @@ class ReferenceEngine(Engine):
     callable_inputs = True
     callable_force = True
     any_force_frame = True
+    stores_grid = True
 
     def run(self, robot, representation: Representation, X0, params, options: RunOptions) -> RawRun:
         X0 = np.atleast_2d(np.asarray(X0, dtype=float))
