@@ -17,14 +17,15 @@ if not _os.path.isdir(_os.path.join(_here, "viz")) and _os.path.isfile(_os.path.
 
 from hydropin import inputs  # noqa: E402
 from hydropin.errors import HydropinError  # noqa: E402
-from hydropin.robot import Cylinder, Fluid, Robot, State, bundled_robots, load_robot
+from hydropin.kinematics import CylinderKinematics  # noqa: E402
+from hydropin.robot import Cylinder, Fluid, Robot, State, bundled_robots, cylinder_kinematics, load_robot  # noqa: E402
 from hydropin.simulate import simulate
 from hydropin.trajectory import Trajectory
 
 __version__ = "0.1.0"
 
-__all__ = ["HydropinError", "Cylinder", "Fluid", "Robot", "State", "Trajectory", "bundled_robots",
-           "inputs", "load_robot", "simulate", "viz", "simulate_batch"]
+__all__ = ["HydropinError", "Cylinder", "CylinderKinematics", "Fluid", "Robot", "State", "Trajectory",
+           "bundled_robots", "cylinder_kinematics", "inputs", "load_robot", "simulate", "viz", "simulate_batch"]
 
 
 def __getattr__(name):

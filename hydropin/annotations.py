@@ -40,6 +40,16 @@ _CYLINDER_NUMBERS = {
 }
 _CYLINDER_KEYS = set(_CYLINDER_NUMBERS) | {"name", "base", "rod_end"}
 
+#: One naming scheme for the two ends of a cylinder, in files and in Python: ``base_link`` /
+#: ``base_point`` and ``rod_link`` / ``rod_point`` (the names of :class:`hydropin.Cylinder`, of
+#: ``Robot.replace_cylinder`` and of design spaces). The nested version-1 spelling
+#: ``base = {link, xyz}`` / ``rod_end = {link, xyz}`` (URDF: ``<hydro:base link xyz/>``,
+#: ``<hydro:rod_end .../>``) stays accepted; so are ``rod_end_link`` / ``rod_end_point``.
+END_KEYS = {"base": ("base_link", "base_point"), "rod_end": ("rod_link", "rod_point")}
+END_ALIASES = {"rod_end_link": "rod_link", "rod_end_point": "rod_point", "base_xyz": "base_point",
+               "rod_xyz": "rod_point", "rod_end_xyz": "rod_point"}
+_FLAT_END_KEYS = {k for pair in END_KEYS.values() for k in pair} | set(END_ALIASES)
+
 
 @dataclass(frozen=True)
 class AttachmentSpec:
@@ -75,7 +85,7 @@ class HydraulicsSpec:
     supply_pressure: float
     tank_pressure: float = 0.0
     bulk_modulus_slope: float = 0.0
-    joint_damping: float = 0.0
+    joint_damping: float | None = None   # None: the URDF's <dynamics damping> per joint
     end_effector: str | None = None
     nominal: dict[str, float] = field(default_factory=dict)
     damping: dict[str, float] = field(default_factory=dict)
@@ -158,8 +168,8 @@ def spec_from_mapping(raw: dict[str, Any], source: str) -> HydraulicsSpec:
         raise AnnotationError(
             f"{source}: `supply_pressure` ({ps:g} Pa) must exceed `tank_pressure` ({pt:g} Pa)."
         )
-    damping = _number(raw.get("joint_damping", 0.0), source, "joint_damping")
-    if damping < 0:
+    damping = None if raw.get("joint_damping") is None else _number(raw["joint_damping"], source, "joint_damping")
+    if damping is not None and damping < 0:
         raise AnnotationError(f"{source}: `joint_damping` must be >= 0, got {damping:g}.")
     ee = raw.get("end_effector")
     if ee is not None and (not isinstance(ee, str) or not ee):
@@ -205,12 +215,16 @@ def _cylinder(raw: Any, source: str, index: int) -> CylinderSpec:
     if not isinstance(name, str) or not name:
         raise AnnotationError(f"{source}: cylinder #{index} has no `name`; give every cylinder a unique name.")
     where = f"{source}: cylinder '{name}'"
+    raw = _nest_ends(raw, where)
     unknown = set(raw) - _CYLINDER_KEYS
     if unknown:
-        raise AnnotationError(f"{where}: unknown field(s) {sorted(unknown)}; allowed: {sorted(_CYLINDER_KEYS)}.")
+        allowed = sorted((_CYLINDER_KEYS - {"base", "rod_end"}) | {"base_link", "base_point", "rod_link", "rod_point"})
+        raise AnnotationError(f"{where}: unknown field(s) {sorted(unknown)}; allowed: {allowed} "
+                              "(or the nested base = {{link, xyz}}, rod_end = {{link, xyz}}).")
     for key in ("base", "rod_end"):
         if key not in raw:
-            raise AnnotationError(f"{where}: missing `{key}` (a link name and a point xyz in metres).")
+            link, point = END_KEYS[key]
+            raise AnnotationError(f"{where}: missing `{link}` and `{point}` (a link name and a point xyz in metres).")
     values: dict[str, float] = {}
     for key, (required, positive) in _CYLINDER_NUMBERS.items():
         if key not in raw:
@@ -232,6 +246,26 @@ def _cylinder(raw: Any, source: str, index: int) -> CylinderSpec:
         name=name, base=_attachment(raw["base"], f"{where} `base`"),
         rod_end=_attachment(raw["rod_end"], f"{where} `rod_end`"), **values,
     )
+
+
+def _nest_ends(raw: dict[str, Any], where: str) -> dict[str, Any]:
+    """Map the flat end names (``base_link``, ``base_point``, ``rod_link``, ``rod_point`` and their
+    aliases) onto the nested ``base`` / ``rod_end`` tables; an end given both ways is an error."""
+    if not _FLAT_END_KEYS & set(raw):
+        return raw
+    out = {k: v for k, v in raw.items() if k not in _FLAT_END_KEYS}
+    flat = {END_ALIASES.get(k, k): (k, v) for k, v in raw.items() if k in _FLAT_END_KEYS}
+    for end, (link_key, point_key) in END_KEYS.items():
+        given = [k for k in (link_key, point_key) if k in flat]
+        if not given:
+            continue
+        if end in raw:
+            raise AnnotationError(f"{where}: the {end} end is given twice (`{end}` and `{flat[given[0]][0]}`); keep one.")
+        missing = [k for k in (link_key, point_key) if k not in flat]
+        if missing:
+            raise AnnotationError(f"{where}: `{flat[given[0]][0]}` needs `{missing[0]}` as well (a link name and a point xyz in metres).")
+        out[end] = {"link": flat[link_key][1], "xyz": flat[point_key][1]}
+    return out
 
 
 def read_sidecar(path: str | Path) -> HydraulicsSpec:

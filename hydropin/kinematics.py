@@ -12,17 +12,31 @@ import numpy as np
 import pinocchio as pin
 
 
-class Kin(NamedTuple):
-    """Cylinder kinematics at one configuration.
+class CylinderKinematics(NamedTuple):
+    """Cylinder kinematics at one configuration (the result of :func:`hydropin.cylinder_kinematics`).
+
+    ``m`` is the number of cylinders, in ``robot.cylinder_names`` order; ``nv`` Pinocchio's.
 
     Attributes
     ----------
-    l : (m,) array [m]       pin-to-pin lengths
-    x : (m,) array [m]       piston displacement from mid-stroke, l − l_mid
-    G : (m, nv) array        ∂l/∂q [m/rad or m/m]
-    xdot : (m,) array [m/s]  G v (zeros when v is not given)
-    e : (m, 3) array         unit vectors from base point to rod-end point (world)
-    r_base, r_rod : (m, 3) arrays [m]  world positions of the pin points
+    l : (m,) array [m]
+        Pin-to-pin lengths.
+    x : (m,) array [m]
+        Piston displacement from mid-stroke, ``l − l_mid``; the piston must stay in ``|x| < L/2``.
+    G : (m, nv) array [m/rad for revolute joints, m/m for prismatic ones]
+        ``∂l/∂q``. For a revolute joint ``G[i, j]`` is the **moment arm** of cylinder ``i`` about
+        joint ``j`` (joint torque = ``G[i, j] · f_i``); 0 for joints the cylinder does not span.
+    xdot : (m,) array [m/s]
+        Piston velocities ``G v`` (zeros when ``v`` is not given).
+    e : (m, 3) array
+        Unit vectors from the base pin to the rod-end pin, world frame.
+    r_base, r_rod : (m, 3) arrays [m]
+        World positions of the base and rod-end pins.
+    stroke : (m,) array [m] or None
+        The strokes L (filled by :func:`hydropin.cylinder_kinematics`; None from the low-level
+        :func:`cylinder_kinematics` below, which does not read them).
+
+    Properties ``moment_arms`` (= ``G``) and ``margin`` (``L/2 − |x|`` [m], > 0 inside the stroke).
     """
 
     l: np.ndarray
@@ -32,6 +46,23 @@ class Kin(NamedTuple):
     e: np.ndarray
     r_base: np.ndarray
     r_rod: np.ndarray
+    stroke: np.ndarray | None = None
+
+    @property
+    def moment_arms(self) -> np.ndarray:
+        """``G``, (m, nv) [m per rad, or m/m for prismatic joints]."""
+        return self.G
+
+    @property
+    def margin(self) -> np.ndarray:
+        """Distance of each piston from its nearer end cap, ``L/2 − |x|``, (m,) [m]; needs ``stroke``."""
+        if self.stroke is None:
+            raise ValueError("`margin` needs the strokes: use hydropin.cylinder_kinematics(robot, q).")
+        return 0.5 * self.stroke - np.abs(self.x)
+
+
+#: Former name of :class:`CylinderKinematics` (kept: it was importable).
+Kin = CylinderKinematics
 
 
 def _skew(p: np.ndarray) -> np.ndarray:
@@ -51,8 +82,11 @@ def _point(model, data, joint: int, point: np.ndarray, nv: int) -> tuple[np.ndar
 
 
 def cylinder_kinematics(robot, data, q: np.ndarray, v: np.ndarray | None = None, *,
-                        params=None) -> Kin:
-    """Lengths, displacements and Jacobians of all cylinders.
+                        params=None) -> CylinderKinematics:
+    """Lengths, displacements and Jacobians of all cylinders (low level: your data, unchecked q).
+
+    The public, checked form is :func:`hydropin.cylinder_kinematics` ``(robot, q, v)``, which also
+    fills ``stroke``. This one is for loops: it reuses ``data`` and does not validate ``q``.
 
     Parameters
     ----------
@@ -63,6 +97,11 @@ def cylinder_kinematics(robot, data, q: np.ndarray, v: np.ndarray | None = None,
     v : (nv,) array [rad/s or m/s], optional
     params : CylinderParams, optional
         Override ``robot.params`` (design variants on a shared model).
+
+    Returns
+    -------
+    CylinderKinematics
+        With ``stroke = None``.
     """
     model = robot.model
     p = robot.params if params is None else params
@@ -82,7 +121,7 @@ def cylinder_kinematics(robot, data, q: np.ndarray, v: np.ndarray | None = None,
     l = np.sqrt(np.einsum("ij,ij->i", d, d))
     e = d / l[:, None]
     xdot = G @ v if v is not None else np.zeros(m)
-    return Kin(l, l - p.mid_length, G, xdot, e, rb, rr)
+    return CylinderKinematics(l, l - p.mid_length, G, xdot, e, rb, rr)
 
 
 def cylinder_lengths(robot, data, q: np.ndarray, *, params=None) -> np.ndarray:

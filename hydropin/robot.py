@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib.metadata as md
+import logging
 import os
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -77,13 +78,67 @@ def example_robot_data_share() -> Path:
     return Path(dist.locate_file(hit)).resolve().parent.parent
 
 
+#: example-robot-data robot names (as its loaders spell them) -> URDF under ``<share>/example-robot-data/robots``.
+#: Other names ``X`` are tried as ``X_description/{urdf,robots}/X.urdf``.
+ERD_NAMES = {
+    "panda": "panda_description/urdf/panda.urdf",
+    "ur3": "ur_description/urdf/ur3_robot.urdf",
+    "ur5": "ur_description/urdf/ur5_robot.urdf",
+    "ur10": "ur_description/urdf/ur10_robot.urdf",
+    "ur3_limited": "ur_description/urdf/ur3_joint_limited_robot.urdf",
+    "ur5_limited": "ur_description/urdf/ur5_joint_limited_robot.urdf",
+    "ur10_limited": "ur_description/urdf/ur10_joint_limited_robot.urdf",
+    "hyq": "hyq_description/robots/hyq_no_sensors.urdf",
+    "double_pendulum": "double_pendulum_description/urdf/double_pendulum.urdf",
+    "double_pendulum_simple": "double_pendulum_description/urdf/double_pendulum_simple.urdf",
+    "solo12": "solo_description/robots/solo12.urdf",
+    "anymal": "anymal_b_simple_description/robots/anymal.urdf",
+    "anymal_c": "anymal_c_simple_description/urdf/anymal.urdf",
+    "xarm7": "xarm_description/urdf/xarm7.urdf",
+    "so100": "so_arm_description/urdf/so100.urdf",
+    "so101": "so_arm_description/urdf/so101.urdf",
+    "talos": "talos_data/robots/talos_reduced.urdf",
+    "tiago": "tiago_description/robots/tiago.urdf",
+    "romeo": "romeo_description/urdf/romeo.urdf",
+    "icub": "icub_description/robots/icub_reduced.urdf",
+}
+
+
+def _erd_relative(ref: str) -> str | None:
+    """``<path>`` under example-robot-data's ``robots/`` for a robot name or a path, or None if unknown.
+
+    ``ref`` is a name (``"panda"``, ``"ur5"``), a path (``"panda_description/urdf/panda.urdf"``),
+    either with or without the ``example-robot-data:`` prefix. Needs example-robot-data installed.
+    """
+    key = ref[len(ERD_PREFIX):] if ref.startswith(ERD_PREFIX) else ref
+    robots = example_robot_data_share() / "example-robot-data" / "robots"
+    candidates = [key] if key.endswith(".urdf") else [
+        *([ERD_NAMES[key]] if key in ERD_NAMES else []),
+        f"{key}_description/urdf/{key}.urdf", f"{key}_description/robots/{key}.urdf"]
+    return next((c for c in candidates if "/" in c and (robots / c).is_file()), None)
+
+
+def example_robot_data_urdf(ref: str) -> Path:
+    """The URDF file of an example-robot-data robot name or path (see :data:`ERD_NAMES`).
+
+    Raises
+    ------
+    RobotNotFoundError
+        example-robot-data is not installed, or has no such robot.
+    """
+    rel = _erd_relative(ref)
+    if rel is None:
+        robots = example_robot_data_share() / "example-robot-data" / "robots"
+        raise RobotNotFoundError(
+            f"{ref}: no such robot or file in example-robot-data ({robots}); names: {sorted(ERD_NAMES)}, "
+            f"or a path such as {ERD_PREFIX}panda_description/urdf/panda.urdf."
+        )
+    return example_robot_data_share() / "example-robot-data" / "robots" / rel
+
+
 def _resolve_urdf_reference(ref: str, relative_to: Path) -> tuple[Path, list[str]]:
     if ref.startswith(ERD_PREFIX):
-        share = example_robot_data_share()
-        path = share / "example-robot-data" / "robots" / ref[len(ERD_PREFIX):]
-        if not path.is_file():
-            raise RobotNotFoundError(f"{ref}: no such file in example-robot-data ({path}).")
-        return path, [str(share)]
+        return example_robot_data_urdf(ref), [str(example_robot_data_share())]
     path = (relative_to / ref).resolve()
     return path, [str(path.parent)]
 
@@ -216,6 +271,10 @@ class Robot:
     urdf_path : Path or None
     package_dirs : list of str
         Where ``package://`` meshes resolve (viewer).
+    origin : dict
+        How :func:`load_robot` found it: ``{"robot": bundled name, absolute path or
+        "example-robot-data:<path>", "annotations": absolute sidecar path or None}`` (empty for a
+        robot built by hand). Saved with trajectories; ``hydropin replay`` uses it.
     """
 
     name: str
@@ -229,6 +288,7 @@ class Robot:
     urdf_text: str | None = field(default=None, repr=False)
     package_dirs: tuple[str, ...] = ()
     source: str = ""
+    origin: dict = field(default_factory=dict, compare=False)
 
     # ------------------------------------------------------------------ derived, cached
     @property
@@ -279,11 +339,15 @@ class Robot:
     def replace_cylinder(self, which: str | int, **changes: Any) -> "Robot":
         """A new robot with one cylinder's fields changed (mid-stroke rule re-applied).
 
-        Accepted fields: ``base_point``, ``rod_point`` (in the links' frames [m]), ``cap_area``,
+        Accepted fields: ``base_point``, ``rod_point`` (in the links' frames [m]; aliases
+        ``rod_end_point``, ``base_xyz``, ``rod_end_xyz``), ``cap_area``,
         ``head_area``, ``stroke``, ``cap_dead_volume``, ``head_dead_volume``, ``flow_coefficient``,
         ``viscous_friction``, ``mid_length`` (None restores the nominal-posture rule).
         """
+        from hydropin.annotations import END_ALIASES
+
         i = self.cylinder_index(which)
+        changes = {END_ALIASES.get(k, k): v for k, v in changes.items()}  # rod_end_point -> rod_point, ...
         specs = [_spec_of(c) for c in self.cylinders]
         allowed = {f.name for f in dataclasses.fields(CylinderSpec)} - {"name", "base", "rod_end"}
         spec = specs[i]
@@ -327,6 +391,15 @@ class Robot:
     def _with_specs(self, specs: Sequence[CylinderSpec]) -> "Robot":
         cylinders = tuple(_resolve_cylinder(self.model, s, self.q_nominal, self.source) for s in specs)
         return dataclasses.replace(self, cylinders=cylinders)
+
+    # ------------------------------------------------------------------ kinematics
+    def cylinder_state(self, q: Any = None, v: Any = None):
+        """Cylinder kinematics at ``q`` (default ``q_nominal``): lengths, piston positions, moment arms.
+
+        The same as :func:`hydropin.cylinder_kinematics` ``(self, q, v)``; see
+        :class:`hydropin.kinematics.CylinderKinematics` for the fields, shapes and units.
+        """
+        return cylinder_kinematics(self, q, v)
 
     # ------------------------------------------------------------------ states
     def state(self, q: Any = None, v: Any = None, p_cap: Any = None, p_head: Any = None) -> State:
@@ -404,6 +477,36 @@ class Robot:
 
     def __repr__(self) -> str:
         return f"Robot({self.name!r}, nq={self.nq}, nv={self.nv}, cylinders={self.cylinder_names})"
+
+
+# --------------------------------------------------------------------------- public kinematics
+def cylinder_kinematics(robot: Robot, q: Any = None, v: Any = None):
+    """Cylinder lengths, piston positions, moment arms and strokes of ``robot`` at ``q`` (checked inputs).
+
+    Parameters
+    ----------
+    robot : Robot
+    q : (nq,) array [rad or m], optional
+        Configuration; default ``robot.q_nominal``.
+    v : (nv,) array [rad/s or m/s], optional
+        Joint velocities; give them for the piston velocities ``xdot`` (else zeros).
+
+    Returns
+    -------
+    hydropin.kinematics.CylinderKinematics
+        ``l``, ``x``, ``G`` (= ``moment_arms``), ``xdot``, ``e``, ``r_base``, ``r_rod`` and ``stroke``,
+        ``margin``; shapes ``(m,)``, ``(m, nv)``, ``(m, 3)``, SI units (see its docstring).
+
+    Notes
+    -----
+    Allocates a ``pinocchio.Data`` per call (about 0.1 ms); in a loop, use the low-level
+    ``hydropin.kinematics.cylinder_kinematics(robot, data, q, v)`` with one data of your own.
+    """
+    from hydropin.kinematics import cylinder_kinematics as _kin
+
+    q = robot.q_nominal.copy() if q is None else _vector(q, robot.nq, "q", StateError)
+    v = None if v is None else _vector(v, robot.nv, "v", StateError)
+    return _kin(robot, robot.data(), q, v)._replace(stroke=robot.params.stroke.copy())
 
 
 # --------------------------------------------------------------------------- helpers
@@ -505,6 +608,23 @@ def _check_model(model, source: str) -> None:
             )
 
 
+def default_nominal(model) -> np.ndarray:
+    """The nominal posture of joints that ``[nominal]`` leaves out, shape (nq,) [rad or m].
+
+    0 (Pinocchio's neutral configuration) when 0 lies within the joint's limits, else the midpoint of
+    the limits: a posture the URDF forbids would put every mid-stroke length in the wrong place.
+    Limits with lower >= upper (e.g. 0/0) or infinite ones count as "no limits".
+    """
+    q = pin.neutral(model).copy()
+    lo = np.asarray(model.lowerPositionLimit, dtype=float)
+    hi = np.asarray(model.upperPositionLimit, dtype=float)
+    for k in range(model.nq):
+        limited = np.isfinite(lo[k]) and np.isfinite(hi[k]) and lo[k] < hi[k]
+        if limited and not lo[k] <= q[k] <= hi[k]:
+            q[k] = 0.5 * (lo[k] + hi[k])
+    return q
+
+
 def _build(urdf_path: Path, package_dirs: Sequence[str], spec: HydraulicsSpec, name: str | None) -> Robot:
     source = spec.source
     text = urdf_path.read_text(encoding="utf-8")
@@ -513,13 +633,27 @@ def _build(urdf_path: Path, package_dirs: Sequence[str], spec: HydraulicsSpec, n
     except (RuntimeError, ValueError) as exc:
         raise ModelError(f"{urdf_path}: Pinocchio could not build the model: {exc}") from None
     _check_model(model, str(urdf_path))
-    q_nom = pin.neutral(model)
+    q_nom = default_nominal(model)
     for joint, value in spec.nominal.items():
         if not model.existJointName(joint):
             raise AnnotationError(f"{source}: nominal posture names unknown joint '{joint}'; joints: {list(model.names)[1:]}.")
         jid = model.getJointId(joint)
         q_nom[model.idx_qs[jid]] = value
-    damping = np.full(model.nv, spec.joint_damping)
+    # A Pinocchio user expects the URDF's <dynamics damping> (model.damping) to be the joint damping;
+    # an explicit `joint_damping` replaces it on every joint, per-joint [damping] entries win over both.
+    if spec.joint_damping is None:
+        damping = np.asarray(model.damping, dtype=float).copy()
+    else:
+        damping = np.full(model.nv, spec.joint_damping)
+        urdf_d = np.asarray(model.damping, dtype=float)
+        replaced = [model.names[j] for j in range(1, model.njoints) if model.joints[j].nv
+                    and urdf_d[model.idx_vs[j]] not in (0.0, spec.joint_damping)
+                    and model.names[j] not in spec.damping]
+        if replaced:  # documented (docs/annotations.md), so a log line (`hydropin -v`), not a warning
+            logging.getLogger("hydropin").info(
+                "%s: `joint_damping` = %g replaces the URDF's <dynamics damping> of %d joint(s) (%s); remove "
+                "`joint_damping` to keep the URDF's values, or give per-joint [damping] entries.",
+                source, spec.joint_damping, len(replaced), ", ".join(replaced[:4]) + (", ..." if len(replaced) > 4 else ""))
     for joint, value in spec.damping.items():
         if not model.existJointName(joint):
             raise AnnotationError(f"{source}: damping names unknown joint '{joint}'; joints: {list(model.names)[1:]}.")
@@ -537,6 +671,34 @@ def _build(urdf_path: Path, package_dirs: Sequence[str], spec: HydraulicsSpec, n
     )
 
 
+def _erd_name_available(key: str) -> bool:
+    """True if ``key`` names an example-robot-data robot (False when it is not installed)."""
+    try:
+        return _erd_relative(key) is not None
+    except RobotNotFoundError:
+        return False
+
+
+def _no_annotations(urdf_path: Path, shown: str, text: str) -> AnnotationError:
+    """The error for a URDF without cylinders: what to write, with the joint and link names it needs."""
+    try:
+        model = pin.buildModelFromXML(text)
+        joints = [f"{model.names[j]} ({model.joints[j].shortname().replace('JointModel', '')})"
+                  for j in range(1, model.njoints)]
+        links = sorted({f.name for f in model.frames if f.type == pin.FrameType.BODY})
+        names = f" Joints: {', '.join(joints)}. Links: {', '.join(links)}."
+    except (RuntimeError, ValueError):
+        names = ""
+    stem = Path(shown).stem if not shown.startswith(ERD_PREFIX) else shown[len(ERD_PREFIX):].split("/")[0]
+    stem = stem.replace("_description", "")
+    return AnnotationError(
+        f"{shown}: no hydraulic annotations. Add a <hydro:hydraulics> element with at least one cylinder "
+        f"(docs/annotations.md), or write a sidecar {stem}.hydro.toml (docs/tutorial.md) and pass it: "
+        f"`hydropin simulate {shown} --annotations {stem}.hydro.toml` (Python: "
+        f"`load_robot({shown!r}, annotations='{stem}.hydro.toml')`).{names}"
+    )
+
+
 def load_robot(robot: str | os.PathLike, annotations: str | os.PathLike | None = None, *,
                package_dirs: Sequence[str] = ()) -> Robot:
     """Load a hydraulic robot.
@@ -544,8 +706,16 @@ def load_robot(robot: str | os.PathLike, annotations: str | os.PathLike | None =
     Parameters
     ----------
     robot : str or path
-        A bundled robot name (see ``hydropin robots``), a URDF file with ``<hydro:hydraulics>``
-        annotations, or a sidecar ``*.hydro.toml`` that names its URDF.
+        One of, in this order of lookup:
+
+        - a URDF file with ``<hydro:hydraulics>`` annotations, or a sidecar ``*.hydro.toml`` that
+          names its URDF (``urdf = "..."``);
+        - a bundled robot name (see ``hydropin robots``: ``paper_2dof``, ``ur5``, ``hyq`` …);
+        - ``"example-robot-data:<path>"`` (a file under example-robot-data's ``robots/`` folder,
+          e.g. ``"example-robot-data:panda_description/urdf/panda.urdf"``) or
+          ``"example-robot-data:<name>"``, or a bare example-robot-data name (``"panda"``,
+          ``"ur10"``, ``"z1"`` …; see :data:`ERD_NAMES`) that is not a bundled name. These URDFs
+          carry no cylinders: give ``annotations``.
     annotations : str or path, optional
         A sidecar TOML for a URDF that carries no (or other) annotations; it wins over the URDF's.
     package_dirs : sequence of str
@@ -554,26 +724,47 @@ def load_robot(robot: str | os.PathLike, annotations: str | os.PathLike | None =
     Returns
     -------
     Robot
+        Its ``origin`` records how it was found (saved with every trajectory, so that
+        ``hydropin replay`` finds the robot again).
 
     Raises
     ------
     RobotNotFoundError, AnnotationError, ModelError
     """
+    key = str(robot)
     path = Path(robot)
     name: str | None = None
-    if not path.exists():
+    erd_dirs: list[str] = []
+    if key.startswith(ERD_PREFIX):
+        path = example_robot_data_urdf(key)
+        erd_dirs = [str(example_robot_data_share())]
+        origin_robot = ERD_PREFIX + _erd_relative(key)
+        shown = key
+    elif path.exists():
+        origin_robot, shown = str(path.resolve()), key
+    else:
         bundled = bundled_robots()
-        key = str(robot)
-        if key not in bundled:
+        if key in bundled:
+            path, name = bundled[key], key
+            origin_robot, shown = key, key
+        elif _erd_name_available(key):
+            path = example_robot_data_urdf(key)
+            erd_dirs = [str(example_robot_data_share())]
+            origin_robot = ERD_PREFIX + _erd_relative(key)
+            shown = key
+        else:
             raise RobotNotFoundError(
-                f"no robot '{robot}': not a file, and not a bundled robot ({sorted(bundled)}). "
-                "Pass a URDF path or one of the bundled names."
+                f"no robot '{robot}': not a file, and not a bundled robot ({sorted(bundled)}). Pass a URDF path, "
+                "a sidecar .hydro.toml, one of the bundled names, or an example-robot-data name (panda, ur10, "
+                "z1, ...; needs `pip install 'hydropin[robots]'`)."
             )
-        path, name = bundled[key], key
     sidecar: HydraulicsSpec | None = read_sidecar(annotations) if annotations is not None else None
     if path.name.endswith(".toml"):
         if sidecar is not None:
-            raise AnnotationError(f"{path} is already an annotation file; pass it alone, or a URDF with annotations=.")
+            raise AnnotationError(
+                f"{path} is already an annotation file; pass it alone (`hydropin simulate {path}`), or a URDF "
+                "with `--annotations` (Python: `annotations=`)."
+            )
         sidecar = read_sidecar(path)
         if sidecar.urdf is None:
             raise AnnotationError(f"{path}: a sidecar loaded on its own needs `urdf = \"...\"` naming the URDF it annotates.")
@@ -581,7 +772,7 @@ def load_robot(robot: str | os.PathLike, annotations: str | os.PathLike | None =
         if name is None and path.name.endswith(".hydro.toml"):
             name = path.name[: -len(".hydro.toml")]
     else:
-        urdf_path, dirs = path.resolve(), [str(path.resolve().parent)]
+        urdf_path, dirs = path.resolve(), [str(path.resolve().parent), *erd_dirs]
     if not urdf_path.is_file():
         raise RobotNotFoundError(f"URDF {urdf_path} does not exist.")
     try:
@@ -591,8 +782,8 @@ def load_robot(robot: str | os.PathLike, annotations: str | os.PathLike | None =
     inline = read_urdf_annotations(text, str(urdf_path))
     spec = sidecar if sidecar is not None else inline
     if spec is None:
-        raise AnnotationError(
-            f"{urdf_path}: no hydraulic annotations. Add a <hydro:hydraulics> element (docs/annotations.md) "
-            "or pass annotations='robot.hydro.toml'."
-        )
-    return _build(urdf_path, list(dirs) + list(package_dirs), spec, name)
+        raise _no_annotations(urdf_path, shown, text)
+    origin = {"robot": origin_robot,
+              "annotations": None if annotations is None else str(Path(annotations).resolve())}
+    built = _build(urdf_path, list(dirs) + list(package_dirs), spec, name)
+    return dataclasses.replace(built, origin=origin)
