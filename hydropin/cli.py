@@ -1,15 +1,38 @@
 """The command line: ``hydropin robots | simulate | paper | replay | optimize | sweep``.
 
-Every hydropin error is printed as one line (no traceback) with exit code 2.
+Exit codes: 0 success, 1 the command ran and failed (a robot file that does not load, a simulation
+that fails, an output that cannot be written …), 2 a usage error (a malformed command line: unknown
+option, bad value, nothing to do), 130 interrupted. Every error is printed as one line
+``hydropin: error: ...`` (no traceback; ``-v`` adds it). Defaults are the Python API's
+(``hydropin.simulate``) and every ``--help`` shows them.
 """
 
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
+import time
 from typing import Sequence
 
 from hydropin.errors import HydropinError
+
+
+class UsageError(HydropinError, ValueError):
+    """A command line that cannot be run as given (exit code 2)."""
+
+
+class _HelpFormatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
+    """Shows ``(default: X)`` after every option that has a default and does not already say it."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if "default" in text.lower() or action.default is None or action.default is False \
+                or action.default is argparse.SUPPRESS or not (action.option_strings or action.nargs in (argparse.OPTIONAL, argparse.ZERO_OR_MORE)):
+            return text
+        if isinstance(action.default, list) and not action.default:
+            return text
+        return f"{text} (default: %(default)s)" if text else "default: %(default)s"
 
 
 def _non_negative_int(text: str) -> int:
@@ -22,6 +45,77 @@ def _non_negative_int(text: str) -> int:
     return val
 
 
+def _seconds(t: float) -> str:
+    """``0.42 ms`` / ``1.23 s``: a duration with 3 significant digits."""
+    return f"{t * 1e3:.3g} ms" if t < 1.0 else f"{t:.3g} s"
+
+
+def _quiet(args) -> bool:
+    return bool(getattr(args, "quiet", False))
+
+
+def _note(args, text: str) -> None:
+    """An informational line on stderr (hidden by ``-q``)."""
+    if not _quiet(args):
+        print(text, file=sys.stderr, flush=True)
+
+
+# --------------------------------------------------------------------------- inputs
+INPUT_HELP = """\
+valve input u(t) [m of spool travel]:
+  sine:AMP,FREQ[,PHASE]   u = AMP sin(2 pi FREQ t + PHASE) [m, Hz, rad]
+  step:AMP[,T0]           u = AMP from T0 [s] on
+  zero                    valves closed (the default)
+  FILE.csv                rows t,u1,...,um (linear interpolation)
+Any number may be given per cylinder, separated by '/', in the robot's cylinder order:
+  sine:1e-3/2e-3,300      cylinder 1 at 1 mm, cylinder 2 at 2 mm, both at 300 Hz
+  step:1e-3/-1e-3         cylinder 1 opens, cylinder 2 closes
+"""
+
+
+def parse_input(spec: str):
+    """The ``--input`` syntax (see :data:`INPUT_HELP`) -> a :class:`hydropin.inputs.Input`.
+
+    Raises
+    ------
+    UsageError
+        The text is not one of the forms above.
+    """
+    import numpy as np
+
+    from hydropin import inputs
+    from hydropin.errors import SimulationError
+
+    kind, _, rest = spec.partition(":")
+    hint = "use sine:AMP,FREQ[,PHASE], step:AMP[,T0], zero or FILE.csv; AMP/FREQ/PHASE may be per cylinder (sine:1e-3/2e-3,300)"
+    if kind in ("sine", "step") and rest:
+        try:
+            fields = [[float(v) for v in part.split("/")] for part in rest.split(",")]
+        except ValueError:
+            raise UsageError(f"--input {spec!r}: numbers expected after ':', e.g. sine:0.001,300 ({hint}).") from None
+        arrays = [f[0] if len(f) == 1 else np.array(f) for f in fields]
+        if kind == "sine" and len(arrays) in (2, 3):
+            try:
+                return inputs.sine(*arrays)
+            except SimulationError as exc:
+                raise UsageError(f"--input {spec!r}: {exc}") from None
+        if kind == "step" and len(arrays) in (1, 2):
+            if np.ndim(arrays[-1]) and len(arrays) == 2:
+                raise UsageError(f"--input {spec!r}: the step time T0 is one number for all cylinders.")
+            try:
+                return inputs.step(*arrays)
+            except SimulationError as exc:
+                raise UsageError(f"--input {spec!r}: {exc}") from None
+    try:
+        return inputs.parse_spec(spec)
+    except SimulationError as exc:
+        msg = str(exc)
+        if "not understood" in msg or "numbers expected" in msg:
+            raise UsageError(f"input {spec!r} not understood; {hint}.") from None
+        raise
+
+
+# --------------------------------------------------------------------------- commands
 def _cmd_robots(args) -> int:
     import hydropin as hp
 
@@ -36,119 +130,230 @@ def _cmd_robots(args) -> int:
     widths = [max(len(r[i]) for r in rows + [head]) for i in range(5)]
     for row in [head] + rows:
         print("  ".join(c.ljust(w) for c, w in zip(row, widths)).rstrip())
+    if not _quiet(args):
+        print("\nAlso: any URDF or sidecar .hydro.toml path, and example-robot-data robots with a sidecar "
+              "(hydropin simulate panda --annotations panda.hydro.toml; see docs/tutorial.md).")
     return 0
+
+
+def _joint_units(robot) -> list[str]:
+    """'rad' or 'm' per configuration entry (revolute / prismatic)."""
+    from hydropin.plotting import joint_kinds
+
+    return ["m" if k == "prismatic" else "rad" for k in joint_kinds(robot.model)]
+
+
+def _compiled_kernels_cached(robot, representation: str, method: str) -> bool | None:
+    """Whether the compiled engine's libraries for this run are already in the disk cache (None: unknown).
+
+    Reads the engine's cache layout (``hp_<key>.so`` and ``hp_eval_<key>.so`` in ``cache_dir()``)
+    without building anything, so the CLI can say "compiling" before a first run takes seconds.
+    """
+    try:
+        from hydropin.engines import _codegen
+        from hydropin.engines._casadi_rhs import topology_key
+
+        if _codegen.find_compiler() is None:
+            return True  # casadi fallback: nothing to compile (the engine warns itself)
+        topo = topology_key(robot, representation, with_external_force=False)
+        key = _codegen.kernel_key(topo, "jacobian" if method == "ROS23" else "rhs")
+        folder = _codegen.cache_dir()
+        return (folder / f"hp_{key}.so").exists() and (folder / f"hp_eval_{_codegen.kernel_key('derived', topo)}.so").exists()
+    except Exception:  # the engine's private layout changed: just say nothing precise
+        return None
 
 
 def _cmd_simulate(args) -> int:
     import numpy as np
 
     import hydropin as hp
-    from hydropin.inputs import parse_spec
-
     from hydropin.errors import StateError
-
     from hydropin.paths import check_output_file
 
+    inp = parse_input(args.input) if args.input else None   # syntax first: a typo fails in no time
     for option, target in (("--out", args.out), ("--plot", args.plot)):
         if target:
             check_output_file(target, option)
     robot = hp.load_robot(args.robot, annotations=args.annotations)
-    inp = parse_spec(args.input) if args.input else None
+    if inp is not None:
+        from hydropin.errors import SimulationError
+
+        try:
+            inp.check(robot.m)
+        except SimulationError as exc:
+            raise UsageError(f"--input {args.input!r}: {exc} Cylinders of '{robot.name}': {robot.cylinder_names}.") from None
     try:
         x0 = robot.rest_state()
     except StateError:
         x0 = robot.rest_state(strict=False)
-        print(f"note: the {robot.m} cylinders of '{robot.name}' cannot balance gravity on all {robot.nv} joints; "
-              "starting from the least-squares balance (unactuated joints will move).", file=sys.stderr)
+        _note(args, f"note: the {robot.m} cylinders of '{robot.name}' cannot balance gravity on all {robot.nv} joints; "
+                    "starting from the least-squares balance (unactuated joints will move).")
     t_eval = np.linspace(0.0, args.duration, args.samples) if args.samples else None
+    if args.engine == "compiled" and not _compiled_kernels_cached(robot, args.representation, args.method):
+        from hydropin.engines._codegen import cache_dir
+
+        _note(args, f"compiling the C kernels for '{robot.name}' ({args.representation}, {args.method}; once per "
+                    f"robot topology, then cached in {cache_dir()}) ...")
+    start = time.perf_counter()
     traj = hp.simulate(robot, x0, args.duration, inp, representation=args.representation, method=args.method,
                        rtol=args.rtol, dt=args.dt, t_eval=t_eval, engine=args.engine,
-                       progress=None if not args.quiet else False)
+                       progress=False if _quiet(args) else None)
+    total = time.perf_counter() - start
     s = traj.stats
-    print(f"{robot.name}: {args.duration:g} s, {args.representation}, {args.method}: {len(traj)} samples, "
-          f"{s.get('rhs_count')} RHS evaluations, {s.get('wall_time', 0):.3f} s wall")
-    print("final q [rad]:", np.array2string(traj.q[-1], precision=6))
+    if _quiet(args):
+        pass
+    else:
+        extra = ""
+        if s.get("engine") == "compiled":
+            extra = {"built": f" (kernel compiled in {_seconds(s.get('kernel_time', 0))})",
+                     "disk": " (kernel from the cache)", "memory": "",
+                     "casadi-fallback": " (casadi virtual machine: no C compiler)"}.get(s.get("kernel"), "")
+        print(f"{robot.name}: {args.duration:g} s, {args.representation}, {args.method}, {args.engine}: "
+              f"{len(traj)} samples, {s.get('rhs_count')} RHS evaluations, "
+              f"{_seconds(s.get('wall_time', 0))} time loop, {_seconds(total)} in all{extra}")
+        units = _joint_units(robot)
+        if len(set(units)) == 1:
+            print(f"final q [{units[0]}]:", np.array2string(traj.q[-1], precision=6))
+        else:
+            print("final q:", ", ".join(f"{n} {v:+.6f} {u}" for n, v, u in zip(traj.joint_names, traj.q[-1], units)))
+        print("final x [mm]:", np.array2string(1e3 * traj.x[-1], precision=3),
+              f"(strokes ±{np.array2string(500 * robot.params.stroke, precision=1)} mm)")
+        if args.verbose:
+            for key in sorted(s):
+                print(f"  {key}: {s[key]}")
     if args.out:
-        print("saved", traj.save(args.out))
+        path = traj.save(args.out)
+        if not _quiet(args):
+            print("saved", path)
     if args.plot:
-        traj.plot(args.plot)
-        print("plot", args.plot)
+        traj.plot(args.plot, robot=robot)
+        if not _quiet(args):
+            print("plot", args.plot)
     return 0
 
 
 def _cmd_paper(args) -> int:
     from hydropin.paper import run_paper
-
     from hydropin.paths import check_output_dir
 
     check_output_dir(args.out, "--out")
     report = run_paper(args.out, quick=args.quick, engine=args.engine, method=args.method, rtol=args.rtol,
-                       plots=not args.no_plots, quiet=args.quiet)
+                       plots=not args.no_plots, quiet=_quiet(args))
     print(f"report written to {report}")
     return 0
 
 
+def _cmd_replay(args) -> int:
+    from hydropin.viz.cli import run
+
+    if args.html is None and not args.serve:
+        raise UsageError("replay: nothing to do: pass --html OUT.html and/or --serve")
+    return run(args)
+
+
+# --------------------------------------------------------------------------- parser
+def _verbosity(common: bool) -> argparse.ArgumentParser:
+    """``-q`` / ``-v``, accepted before and after the command (``hydropin -q simulate`` = ``hydropin simulate -q``)."""
+    p = argparse.ArgumentParser(add_help=False)
+    kw = {"default": argparse.SUPPRESS} if not common else {}
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("-q", "--quiet", action="store_true", help="only errors and the requested output (no progress, notes or summaries)", **kw)
+    g.add_argument("-v", "--verbose", action="count", help="more detail (statistics, log lines, tracebacks of errors)",
+                   **(kw or {"default": 0}))
+    return p
+
+
 def build_parser() -> argparse.ArgumentParser:
+    from hydropin import __version__
     from hydropin.integrators import FIXED_STEP_METHODS, SCIPY_METHODS
     from hydropin.representations import REPRESENTATIONS
 
-    parser = argparse.ArgumentParser(prog="hydropin", description="Hydraulic robots on Pinocchio.")
-    sub = parser.add_subparsers(dest="command", required=True)
+    parser = argparse.ArgumentParser(
+        prog="hydropin", formatter_class=_HelpFormatter, parents=[_verbosity(True)],
+        description="Hydraulic robots on Pinocchio.",
+        epilog="Exit codes: 0 success, 1 the command failed, 2 usage error. `hydropin COMMAND --help` for each command.")
+    parser.add_argument("--version", action="version", version=f"hydropin {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    p = sub.add_parser("robots", help="list the bundled robots")
+    def opts():  # a fresh parent per command: "resolve" edits the shared actions of a parent in place
+        return {"formatter_class": _HelpFormatter, "parents": [_verbosity(False)], "conflict_handler": "resolve"}
+
+    p = sub.add_parser("robots", help="list the bundled robots", **opts())
     p.set_defaults(func=_cmd_robots)
 
-    p = sub.add_parser("simulate", help="simulate a robot from its gravity-balanced rest state")
-    p.add_argument("robot", help="bundled robot name, URDF or sidecar .hydro.toml")
-    p.add_argument("--annotations", help="sidecar TOML for a URDF without annotations")
-    p.add_argument("--representation", default="pressure", choices=sorted(REPRESENTATIONS))
-    p.add_argument("--input", help="sine:AMP,FREQ | step:AMP | zero | file.csv (t,u1,...)")
-    p.add_argument("--duration", type=float, default=1.0, help="[s]")
-    p.add_argument("--method", default="RK45", choices=SCIPY_METHODS + FIXED_STEP_METHODS + ("ROS23",))
-    p.add_argument("--rtol", type=float, default=1e-7)
+    p = sub.add_parser(
+        "simulate", help="simulate a robot from its gravity-balanced rest state",
+        description="Simulate a robot from its gravity-balanced rest state at the nominal posture.\n\n" + INPUT_HELP,
+        epilog="examples:\n  hydropin simulate paper_2dof --input sine:1e-3,300 --out run.npz --plot run.png\n"
+               "  hydropin simulate panda --annotations panda.hydro.toml --engine compiled", **opts())
+    p.add_argument("robot", help="bundled robot name, URDF, sidecar .hydro.toml, or example-robot-data name")
+    p.add_argument("--annotations", metavar="TOML", help="sidecar .hydro.toml for a URDF without annotations")
+    p.add_argument("--representation", default="pressure", choices=sorted(REPRESENTATIONS), help="state form")
+    p.add_argument("--input", metavar="SPEC", help="valve input; see above (default: zero, valves closed)")
+    p.add_argument("--duration", type=float, default=1.0, help="simulated time [s]")
+    p.add_argument("--method", default="RK45", choices=SCIPY_METHODS + FIXED_STEP_METHODS + ("ROS23",),
+                   help="integrator (ROS23: compiled engine only)")
+    p.add_argument("--rtol", type=float, default=1e-8, help="relative tolerance of adaptive methods")
     p.add_argument("--dt", type=float, help="step of RK4/ABM4 [s] (default 1e-5)")
     p.add_argument("--samples", type=_non_negative_int, default=1001, help="output samples (0: every solver step)")
-    p.add_argument("--engine", default="reference", choices=["reference", "compiled"])
-    p.add_argument("--out", help="save the trajectory (.npz)")
-    p.add_argument("--plot", help="write the q / p+ / p− figure (PNG)")
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--engine", default="reference", choices=["reference", "compiled"],
+                   help="reference (numpy) or compiled (generated C; compiles once per robot topology)")
+    p.add_argument("--out", metavar="NPZ", help="save the trajectory (.npz; `hydropin replay` reads it)")
+    p.add_argument("--plot", metavar="PNG", help="write the figure: q, u, piston x in its stroke, force, pressures")
     p.set_defaults(func=_cmd_simulate)
 
-    p = sub.add_parser("paper", help="the paper's experiments on paper_2dof, with a report")
+    p = sub.add_parser("paper", help="the paper's experiments on paper_2dof, with a report", **opts())
     p.add_argument("--out", default="hydropin-paper", help="output folder")
     p.add_argument("--quick", action="store_true", help="short runs (smoke test)")
-    p.add_argument("--engine", default="reference", choices=["reference", "compiled"])
-    p.add_argument("--method", default="RK45")
-    p.add_argument("--rtol", type=float, default=1e-7)
-    p.add_argument("--no-plots", action="store_true")
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--engine", default="reference", choices=["reference", "compiled"], help="simulation engine")
+    p.add_argument("--method", default="RK45", help="integrator")
+    p.add_argument("--rtol", type=float, default=1e-7, help="relative tolerance (the report's setting)")
+    p.add_argument("--no-plots", action="store_true", help="skip the figures")
     p.set_defaults(func=_cmd_paper)
 
-    from hydropin.viz.cli import add_arguments as replay_arguments, run as replay_run
+    from hydropin.viz.cli import add_arguments as replay_arguments
 
-    p = sub.add_parser("replay", help="replay a saved trajectory: self-contained HTML (--html) or live (--serve)")
+    p = sub.add_parser("replay", help="replay a saved trajectory: self-contained HTML (--html) or live (--serve)",
+                       description="Replay a saved trajectory. The robot is found from the file (it records "
+                                   "the robot's name or paths); pass --robot if its files moved.", **opts())
     replay_arguments(p)
-    p.set_defaults(func=replay_run)
+    p.set_defaults(func=_cmd_replay)
 
     from hydropin.design.cli import add_optimize_arguments, add_sweep_arguments, run_optimize, run_sweep
 
-    p = sub.add_parser("optimize", help="optimise cylinder attachments (paper §V): PSO, scipy DE or pymoo")
+    p = sub.add_parser("optimize", help="optimise cylinder attachments (paper §V): PSO, scipy DE or pymoo", **opts())
     add_optimize_arguments(p)
     p.set_defaults(func=run_optimize)
-    p = sub.add_parser("sweep", help="grid / random / LHS design sweep into a resumable SQLite file")
+    p = sub.add_parser("sweep", help="grid / random / LHS design sweep into a resumable SQLite file", **opts())
     add_sweep_arguments(p)
     p.set_defaults(func=run_sweep)
+    for command in sub.choices.values():   # options added without help text still show their default
+        for action in command._actions:
+            if action.help is None and action.default is not None and action.default is not False \
+                    and action.option_strings and action.default != []:
+                action.help = "default: %(default)s"
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    args.quiet = bool(getattr(args, "quiet", False))
+    args.verbose = int(getattr(args, "verbose", 0) or 0)
+    logging.basicConfig(format="hydropin: %(message)s",
+                        level=logging.INFO if args.verbose else logging.WARNING, force=False)
     try:
         return int(args.func(args) or 0)
-    except HydropinError as exc:
+    except UsageError as exc:
         print(f"hydropin: error: {exc}", file=sys.stderr)
         return 2
+    except HydropinError as exc:
+        if args.verbose:
+            import traceback
+
+            traceback.print_exc()
+        print(f"hydropin: error: {exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("hydropin: interrupted", file=sys.stderr)
         return 130

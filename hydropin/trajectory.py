@@ -62,6 +62,11 @@ class Trajectory:
     cylinder_names, joint_names : list of str
     stats : dict
         ``rhs_count``, ``steps``, ``wall_time`` [s], ``method``, ``engine``, ``rtol``, ``atol``, …
+    robot_source : dict
+        Where the robot came from (:attr:`hydropin.Robot.origin`): ``robot`` (bundled name, absolute
+        path, or ``"example-robot-data:<path>"``) and ``annotations`` (absolute sidecar path or None);
+        a saved file adds ``robot_relative`` / ``annotations_relative``, the paths relative to the
+        file's folder. ``hydropin replay`` loads the robot from it.
     """
 
     t: np.ndarray
@@ -95,6 +100,7 @@ class Trajectory:
     design_fingerprint: str = ""
     design: dict[str, Any] = field(default_factory=dict)
     stats: dict[str, Any] = field(default_factory=dict)
+    robot_source: dict[str, Any] = field(default_factory=dict)
 
     def __len__(self) -> int:
         return int(self.t.shape[0])
@@ -123,7 +129,8 @@ class Trajectory:
         meta = {"format": FORMAT, "robot_name": self.robot_name, "representation": self.representation,
                 "cylinder_names": self.cylinder_names, "joint_names": self.joint_names,
                 "robot_fingerprint": self.robot_fingerprint, "design_fingerprint": self.design_fingerprint,
-                "design": _jsonable(self.design), "stats": _jsonable(self.stats)}
+                "design": _jsonable(self.design), "stats": _jsonable(self.stats),
+                "robot_source": _source_for_file(self.robot_source, path)}
         arrays = {name: np.asarray(getattr(self, name)) for name in ARRAYS}
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
@@ -188,14 +195,36 @@ class Trajectory:
                    representation=meta.get("representation", ""), cylinder_names=list(meta.get("cylinder_names", [])),
                    joint_names=list(meta.get("joint_names", [])), robot_fingerprint=meta.get("robot_fingerprint", ""),
                    design_fingerprint=meta.get("design_fingerprint", ""), design=dict(meta.get("design", {})),
-                   stats=dict(meta.get("stats", {})))
+                   stats=dict(meta.get("stats", {})), robot_source=_source_from_meta(meta.get("robot_source")))
 
     # ------------------------------------------------------------------ plots
-    def plot(self, path: str | os.PathLike | None = None, *, title: str | None = None):
-        """The paper's Fig. 3 panels: q, p+ and p− over time. Returns the matplotlib figure."""
+    def plot(self, path: str | os.PathLike | None = None, *, title: str | None = None, robot=None):
+        """q (units per joint type), u, piston x in its stroke band, force, p+ and p− over time.
+
+        See :func:`hydropin.plotting.plot_trajectory`; ``robot`` defaults to the recorded source.
+        Returns the matplotlib figure.
+        """
         from hydropin.plotting import plot_trajectory
 
-        return plot_trajectory(self, path, title=title)
+        return plot_trajectory(self, path, title=title, robot=robot)
+
+
+def _source_for_file(source: dict, path: Path) -> dict:
+    """``robot_source`` as saved in ``path``: file paths also relative to its folder (a moved project
+    folder keeps working), JSON-ready."""
+    out = {k: v for k, v in (source or {}).items() if isinstance(v, (str, type(None)))}
+    for key in ("robot", "annotations"):
+        val = out.get(key)
+        if isinstance(val, str) and os.path.isabs(val):
+            try:
+                out[f"{key}_relative"] = os.path.relpath(val, Path(path).resolve().parent)
+            except ValueError:  # another drive (Windows)
+                pass
+    return out
+
+
+def _source_from_meta(raw: Any) -> dict:
+    return {str(k): v for k, v in raw.items() if isinstance(v, (str, type(None)))} if isinstance(raw, dict) else {}
 
 
 def _jsonable(obj: Any) -> Any:
@@ -250,7 +279,8 @@ def robot_metadata(robot) -> dict[str, Any]:
     """The Trajectory fields that describe its robot (shared by every engine)."""
     return {"robot_name": robot.name, "cylinder_names": robot.cylinder_names,
             "joint_names": list(robot.model.names)[1:], "robot_fingerprint": robot_fingerprint(robot),
-            "design_fingerprint": design_fingerprint(robot), "design": design_table(robot)}
+            "design_fingerprint": design_fingerprint(robot), "design": design_table(robot),
+            "robot_source": dict(getattr(robot, "origin", None) or {})}
 
 
 def robot_for_trajectory(robot, traj: "Trajectory"):

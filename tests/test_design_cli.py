@@ -1,4 +1,6 @@
-"""`hydropin optimize` / `hydropin sweep` error paths: one line `hydropin: error: ...`, exit 2, before any work."""
+"""`hydropin optimize` / `hydropin sweep` error paths: one line `hydropin: error: ...`, exit 1, before any work.
+
+(Exit 2 is for usage errors that argparse sees; these are run failures, exit 1, since the CLI split them.)"""
 
 from __future__ import annotations
 
@@ -23,7 +25,7 @@ def _run(argv, capsys):
 
 
 def _one_error_line(code, err, *needles):
-    assert code == 2, err
+    assert code == 1, err
     assert len(err) == 1 and err[0].startswith("hydropin: error: "), err  # no traceback
     for n in needles:
         assert n in err[0], err

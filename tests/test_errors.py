@@ -433,9 +433,9 @@ def test_every_error_class_is_a_hydropin_error_and_a_builtin():
         assert issubclass(cls, hp.HydropinError) and issubclass(cls, builtin)
 
 
-# ---------------------------------------------------------------- the CLI: one line, no traceback, exit 2
-@pytest.mark.parametrize("case", ["unknown_robot", "bad_annotation", "bad_input_spec"])
-def test_cli_prints_the_error_without_traceback(tmp_path, case):
+# ------------------------------------- the CLI: one line, no traceback, exit 1 (run failure) or 2 (usage)
+@pytest.mark.parametrize("case,code", [("unknown_robot", 1), ("bad_annotation", 1), ("bad_input_spec", 2)])
+def test_cli_prints_the_error_without_traceback(tmp_path, case, code):
     import subprocess
     import sys
 
@@ -447,7 +447,7 @@ def test_cli_prints_the_error_without_traceback(tmp_path, case):
     else:
         argv, pattern = ["simulate", "arm_1dof", "--input", "square:1,2", "--duration", "1e-3"], r"input 'square:1,2' not understood"
     proc = subprocess.run([sys.executable, "-m", "hydropin", *argv], capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 2, proc.stderr
+    assert proc.returncode == code, proc.stderr
     assert "Traceback" not in proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("hydropin: error: "), proc.stderr

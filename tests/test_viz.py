@@ -238,10 +238,10 @@ def test_cli_errors(paper_traj, tmp_path):
     f = paper_traj.save(tmp_path / "t.npz")
     r = _cli(f)
     assert r.returncode == 2 and "nothing to do" in r.stderr
-    r = _cli(f, "--html", tmp_path / "o.html", "--robot", "arm_1dof")
-    assert r.returncode == 2 and "saved for robot 'paper_2dof'" in r.stderr
+    r = _cli(f, "--html", tmp_path / "o.html", "--robot", "arm_1dof")   # run failures: exit 1
+    assert r.returncode == 1 and "saved for robot 'paper_2dof'" in r.stderr
     r = _cli(tmp_path / "missing.npz", "--html", tmp_path / "o.html")
-    assert r.returncode == 2 and "does not exist" in r.stderr
+    assert r.returncode == 1 and "does not exist" in r.stderr
 
 
 def test_paper_section_writes_linked_replays(paper, paper_traj, tmp_path):
@@ -264,7 +264,8 @@ def test_hydropin_cli_wires_replay(paper_traj, tmp_path):
     assert "replay" in sub.choices  # wired with hydropin.viz.cli.add_arguments / run
     from hydropin.viz import cli as viz_cli
 
-    assert sub.choices["replay"].get_default("func") is viz_cli.run
+    # hydropin's wrapper checks the usage (exit 2), then calls viz_cli.run
+    assert sub.choices["replay"].get_default("func") is cli._cmd_replay and callable(viz_cli.run)
     f = paper_traj.save(tmp_path / "t.npz")
     r = subprocess.run([sys.executable, "-m", "hydropin", "replay", str(f), "--html", str(tmp_path / "o.html")],
                        capture_output=True, text=True, timeout=120)

@@ -40,8 +40,8 @@ def _run(argv, capsys):
     return code, capsys.readouterr().err.strip().splitlines()
 
 
-def _one_error_line(code, err, *needles):
-    assert code == 2, err
+def _one_error_line(code, err, *needles, expected=1):
+    assert code == expected, err       # 1: the command failed, 2: usage error
     assert len(err) == 1 and err[0].startswith("hydropin: error: "), err  # same prefix as every command
     for n in needles:
         assert n in err[0], err
@@ -49,7 +49,7 @@ def _one_error_line(code, err, *needles):
 
 # ------------------------------------------------------------------------------- CLI errors
 def test_replay_errors_use_hydropin_prefix(traj_file, capsys):
-    _one_error_line(*_run(["replay", str(traj_file)], capsys), "nothing to do")
+    _one_error_line(*_run(["replay", str(traj_file)], capsys), "nothing to do", expected=2)
     _one_error_line(*_run(["replay", str(traj_file), "--html", "o.html", "--robot", "arm_1dof"], capsys),
                     "saved for robot 'paper_2dof'")
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import signal
 import sys
 from pathlib import Path
@@ -58,7 +59,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     parser.add_argument("--speed", type=_speed, default=1.0,
                         help="playback speed, 1 = real time, 0.1 = ten times slower (default 1)")
     parser.add_argument("--robot", default=None, metavar="NAME",
-                        help="bundled robot name or URDF path (default: the trajectory's robot_name)")
+                        help="bundled robot name, URDF or sidecar path (default: where the trajectory says its robot came "
+                             "from; needed only when the robot files moved)")
     parser.add_argument("--annotations", type=Path, default=None, metavar="TOML",
                         help="sidecar annotation file for --robot")
     parser.add_argument("--forces", action="store_true", help="draw cylinder force arrows")
@@ -74,19 +76,69 @@ class _Terminated(Exception):
 
 
 def _load(args):
+    """The trajectory and its robot: ``--robot`` if given, else the robot source saved in the file."""
     import hydropin as hp
 
     traj = hp.Trajectory.load(args.trajectory)
-    name = args.robot or traj.robot_name
-    if not name:
-        from .errors import VizError
+    if args.robot:
+        kwargs = {"annotations": args.annotations} if args.annotations is not None else {}
+        return hp.load_robot(args.robot, **kwargs), traj
+    return _robot_from_source(traj, Path(args.trajectory), args.annotations), traj
 
-        raise VizError(
-            f"trajectory {args.trajectory} does not name its robot; pass `--robot NAME_OR_URDF`"
-        )
-    kwargs = {"annotations": args.annotations} if args.annotations is not None else {}
-    robot = hp.load_robot(name, **kwargs)
-    return robot, traj
+
+def _robot_from_source(traj, traj_path: Path, annotations=None):
+    """Load the robot recorded in ``traj.robot_source`` (absolute paths first, then the paths relative
+    to the trajectory file, for a project folder that moved), else by ``traj.robot_name``."""
+    import hydropin as hp
+    from hydropin.errors import AnnotationError, RobotNotFoundError
+
+    from .errors import VizError
+
+    src = traj.robot_source or {}
+    if not src.get("robot"):
+        if not traj.robot_name:
+            raise VizError(f"trajectory {traj_path} does not name its robot; pass `--robot NAME_OR_URDF`"
+                           " (and `--annotations TOML` for a URDF without annotations)")
+        try:
+            return hp.load_robot(traj.robot_name, **({"annotations": annotations} if annotations else {}))
+        except RobotNotFoundError:
+            raise VizError(
+                f"trajectory {traj_path} was made with robot '{traj.robot_name}' by an older hydropin that did not "
+                f"record where the robot came from, and '{traj.robot_name}' is not a bundled robot; pass "
+                "`--robot PATH_OR_NAME` (and `--annotations TOML` for a URDF without annotations)."
+            ) from None
+    folder = traj_path.resolve().parent
+
+    def candidates(key):
+        val = src.get(key)
+        if val is None:
+            return [None]
+        out = [val]
+        rel = src.get(f"{key}_relative")
+        if rel and os.path.isabs(val):
+            out.append(str((folder / rel).resolve()))
+        return out
+
+    sidecars = [annotations] if annotations is not None else candidates("annotations")
+    tried = []
+    for robot in candidates("robot"):
+        for side in sidecars:
+            if (os.path.isabs(robot) and not os.path.exists(robot)) or (side is not None and not os.path.exists(side)):
+                tried.append((robot, side))
+                continue
+            try:
+                return hp.load_robot(robot, annotations=side)
+            except (RobotNotFoundError, AnnotationError) as exc:
+                if "does not exist" not in str(exc) and "no robot" not in str(exc):
+                    raise
+                tried.append((robot, side))
+    first = tried[0] if tried else (src.get("robot"), src.get("annotations"))
+    where = f"robot '{first[0]}'" + (f" with annotations '{first[1]}'" if first[1] else "")
+    raise VizError(
+        f"trajectory {traj_path} was simulated with {where}, which is no longer there (nor beside the "
+        "trajectory file); pass `--robot PATH_OR_NAME` (and `--annotations TOML` for a URDF without "
+        "annotations) to say where it is now."
+    )
 
 
 def run(args: argparse.Namespace) -> int:
