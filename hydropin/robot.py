@@ -679,12 +679,21 @@ def _erd_name_available(key: str) -> bool:
         return False
 
 
+def _joint_kind(shortname: str) -> str:
+    """``revolute`` / ``prismatic`` / Pinocchio's own name (``JointModelFreeFlyer`` …) for other joints."""
+    short = shortname.replace("JointModel", "")
+    if short.startswith("Prismatic") or short in ("PX", "PY", "PZ"):
+        return "prismatic"
+    if short.startswith("Revolute") and "Unbounded" not in short or short in ("RX", "RY", "RZ"):
+        return "revolute"
+    return short
+
+
 def _no_annotations(urdf_path: Path, shown: str, text: str) -> AnnotationError:
     """The error for a URDF without cylinders: what to write, with the joint and link names it needs."""
     try:
         model = pin.buildModelFromXML(text)
-        joints = [f"{model.names[j]} ({model.joints[j].shortname().replace('JointModel', '')})"
-                  for j in range(1, model.njoints)]
+        joints = [f"{model.names[j]} ({_joint_kind(model.joints[j].shortname())})" for j in range(1, model.njoints)]
         links = sorted({f.name for f in model.frames if f.type == pin.FrameType.BODY})
         names = f" Joints: {', '.join(joints)}. Links: {', '.join(links)}."
     except (RuntimeError, ValueError):
