@@ -263,6 +263,21 @@ def _verbosity(common: bool) -> argparse.ArgumentParser:
     return p
 
 
+def _add_verbosity_to(p: argparse.ArgumentParser) -> None:
+    """``-q`` onto a command's own ``--quiet`` (the design commands define one), and ``-v``."""
+    quiet = next((a for a in p._actions if a.dest == "quiet"), None)
+    if quiet is None:
+        p.add_argument("-q", "--quiet", action="store_true", default=argparse.SUPPRESS,
+                       help="only errors and the requested output")
+    elif "-q" not in quiet.option_strings:
+        quiet.option_strings.insert(0, "-q")
+        p._option_string_actions["-q"] = quiet
+        quiet.default = argparse.SUPPRESS      # so that `hydropin -q sweep` counts too
+        quiet.help = (quiet.help + "; " if quiet.help else "") + "only errors and the requested output"
+    p.add_argument("-v", "--verbose", action="count", default=argparse.SUPPRESS,
+                   help="more detail (log lines, tracebacks of errors)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from hydropin import __version__
     from hydropin.integrators import FIXED_STEP_METHODS, SCIPY_METHODS
@@ -321,11 +336,15 @@ def build_parser() -> argparse.ArgumentParser:
 
     from hydropin.design.cli import add_optimize_arguments, add_sweep_arguments, run_optimize, run_sweep
 
-    p = sub.add_parser("optimize", help="optimise cylinder attachments (paper §V): PSO, scipy DE or pymoo", **opts())
+    p = sub.add_parser("optimize", help="optimise cylinder attachments (paper §V): PSO, scipy DE or pymoo",
+                       formatter_class=_HelpFormatter)
     add_optimize_arguments(p)
+    _add_verbosity_to(p)
     p.set_defaults(func=run_optimize)
-    p = sub.add_parser("sweep", help="grid / random / LHS design sweep into a resumable SQLite file", **opts())
+    p = sub.add_parser("sweep", help="grid / random / LHS design sweep into a resumable SQLite file",
+                       formatter_class=_HelpFormatter)
     add_sweep_arguments(p)
+    _add_verbosity_to(p)
     p.set_defaults(func=run_sweep)
     for command in sub.choices.values():   # options added without help text still show their default
         for action in command._actions:
