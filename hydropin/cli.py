@@ -171,6 +171,14 @@ def _cmd_simulate(args) -> int:
     from hydropin.paths import check_output_file
 
     inp = parse_input(args.input) if args.input else None   # syntax first: a typo fails in no time
+    if args.engine == "compiled":
+        from hydropin.engines.compiled import COMPILED_METHODS
+
+        if args.method not in COMPILED_METHODS:
+            raise UsageError(f"--method {args.method} is not available with --engine compiled; choose one of "
+                             f"{', '.join(COMPILED_METHODS)}, or use --engine reference.")
+    elif args.method == "ROS23":
+        raise UsageError("--method ROS23 (Rosenbrock with the exact Jacobian) needs --engine compiled.")
     for option, target in (("--out", args.out), ("--plot", args.plot)):
         if target:
             check_output_file(target, option)

@@ -269,6 +269,13 @@ def test_exit_codes_usage_2_failure_1(tmp_path):
     assert "left its stroke" in one_error_line(err, code, 1)
 
 
+def test_engine_and_method_mismatch_is_a_usage_error_in_cli_words():
+    code, out, err = cli("simulate", "arm_1dof", "--method", "ROS23")
+    assert "--method ROS23" in (line := one_error_line(err, code, 2)) and "--engine compiled" in line
+    code, out, err = cli("simulate", "arm_1dof", "--method", "DOP853", "--engine", "compiled")
+    assert "--engine reference" in (line := one_error_line(err, code, 2)) and "engine='" not in line
+
+
 def test_messages_use_cli_syntax(tmp_path):
     plain = write(tmp_path, chain_urdf(annotate=False))
     code, out, err = cli("simulate", plain)
