@@ -18,6 +18,8 @@ from pathlib import Path
 
 import pytest
 
+from conftest import HAVE_ERD
+
 TUTORIAL = Path(__file__).resolve().parent.parent / "docs" / "tutorial.md"
 FENCE = re.compile(r"^```([^\n`]*)\n(.*?)^```\s*$", re.S | re.M)
 
@@ -76,6 +78,8 @@ def test_tutorial_runs_as_written(tmp_path):
     work = tmp_path / "work"
     work.mkdir()
     for k, step in enumerate(steps(TUTORIAL.read_text(encoding="utf-8"))):
+        if not HAVE_ERD and "panda" in step["body"]:
+            continue  # the example-robot-data section needs the `robots` extra
         if "file" in step:
             (work / step["file"]).write_text(step["body"], encoding="utf-8")
             continue
