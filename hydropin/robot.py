@@ -264,8 +264,11 @@ class Robot:
     cylinders : tuple of Cylinder
     fluid : Fluid
     joint_damping : (nv,) array [N·m·s/rad or N·s/m]
+        Per joint: the annotation's ``[damping]`` entry, else ``joint_damping``, else the URDF's
+        ``<dynamics damping>`` (docs/annotations.md).
     q_nominal : (nq,) array
-        The nominal posture (mid-stroke for cylinders without an explicit ``mid_length``).
+        The nominal posture (mid-stroke for cylinders without an explicit ``mid_length``); joints
+        the annotation leaves out sit at 0, or at the midpoint of their limits when 0 is outside.
     end_effector : str or None
         Frame of external forces and end-effector outputs.
     urdf_path : Path or None
