@@ -28,6 +28,7 @@ class _HelpFormatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefa
     def _get_help_string(self, action):
         text = action.help or ""
         if "default" in text.lower() or action.default is None or action.default is False \
+                or isinstance(action, argparse._CountAction) \
                 or action.default is argparse.SUPPRESS or not (action.option_strings or action.nargs in (argparse.OPTIONAL, argparse.ZERO_OR_MORE)):
             return text
         if isinstance(action.default, list) and not action.default:
