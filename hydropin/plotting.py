@@ -84,8 +84,9 @@ def plot_trajectory(traj, path=None, *, title: str | None = None, robot=None):
         Where to write the figure (PNG, PDF, SVG …); the figure is returned either way.
     title : str, optional
     robot : Robot, optional
-        Gives the joint types and strokes. Without it, joint types come from the design table saved
-        with the trajectory when possible (else all revolute), and strokes from the same table.
+        Gives the joint types; default: the robot reloaded from ``traj.robot_source`` (else all
+        joints are drawn as revolute). The strokes come from the design table saved with the
+        trajectory (else from ``robot``).
     """
     plt = pyplot()
     nq, m = traj.q.shape[1], traj.x.shape[1]
@@ -94,10 +95,10 @@ def plot_trajectory(traj, path=None, *, title: str | None = None, robot=None):
     kinds = joint_kinds(robot.model) if robot is not None else list(traj.stats.get("joint_kinds") or [])
     if len(kinds) != nq:
         kinds = ["revolute"] * nq
-    if robot is not None:
+    # the strokes the trajectory was simulated with (a design variant may differ from the loaded robot)
+    strokes = np.array([c.get("stroke", np.nan) for c in traj.design.get("cylinders", [])], dtype=float)
+    if strokes.shape != (m,) and robot is not None:
         strokes = np.asarray(robot.params.stroke, dtype=float)
-    else:
-        strokes = np.array([c.get("stroke", np.nan) for c in traj.design.get("cylinders", [])], dtype=float)
     if strokes.shape != (m,):
         strokes = np.full(m, np.nan)
     groups = [k for k in ("revolute", "prismatic") if k in kinds]
