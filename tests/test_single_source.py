@@ -266,3 +266,16 @@ def test_c_sources_compile_clean_with_all_warnings(paper, tmp_path):
         res = subprocess.run([cc, "-O2", "-fPIC", "-shared", "-Wall", "-Wextra", "-Werror", "hp_driver.c", "-o",
                               "lib.so", "-lm"], cwd=d, capture_output=True, text=True)
         assert res.returncode == 0, f"{label}:\n{res.stderr[-3000:]}"
+
+
+def test_the_representation_guide_example_runs(capsys):
+    """docs/representations.md's worked example runs as printed (and registers its own form)."""
+    import re
+
+    text = (ROOT / "docs" / "representations.md").read_text(encoding="utf-8")
+    block = re.findall(r"```python\n(.*?)```", text, re.S)[0]
+    try:
+        exec(compile(block, "docs/representations.md", "exec"), {})
+    finally:
+        REPRESENTATIONS.pop("asinh", None)
+    assert capsys.readouterr().out.split() == ["True", "True"]
