@@ -33,6 +33,16 @@ def _positive_number(what: str):
     return parse
 
 
+def _seconds(text: str) -> float:
+    try:
+        val = float(text)
+    except ValueError:
+        val = float("nan")
+    if not (val >= 0 and math.isfinite(val)):
+        raise argparse.ArgumentTypeError(f"expected a number of seconds (finite, >= 0), got {text!r}")
+    return val
+
+
 _fps = _positive_number("frames per second")
 _speed = _positive_number("a playback speed, 1 = real time")
 
@@ -64,7 +74,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     parser.add_argument("--forces", action="store_true", help="draw cylinder force arrows")
     parser.add_argument("--port", type=_port, default=None,
                         help="web port of --serve, 1..65535 (default or 0: first free from 7000)")
-    parser.add_argument("--serve-seconds", type=float, default=None, metavar="S",
+    parser.add_argument("--serve-seconds", type=_seconds, default=None, metavar="S",
                         help="with --serve: stop after S seconds instead of waiting for Ctrl-C")
     return parser
 
@@ -75,15 +85,37 @@ class _Terminated(Exception):
 
 def _load(args):
     import hydropin as hp
+    from hydropin.errors import HydropinError
 
-    traj = hp.Trajectory.load(args.trajectory)
-    name = args.robot or traj.robot_name
-    if not name:
-        from .errors import VizError
+    from .errors import VizError
 
+    try:
+        traj = hp.Trajectory.load(args.trajectory)
+    except HydropinError:
+        raise
+    except (TypeError, ValueError, KeyError, AttributeError, IndexError) as exc:
+        # e.g. a `design` or `stats` entry that is not a table: one line, not a traceback
         raise VizError(
-            f"trajectory {args.trajectory} does not name its robot; pass `--robot NAME_OR_URDF`"
-        )
+            f"trajectory file {args.trajectory} has malformed metadata ({type(exc).__name__}: {exc}); "
+            "it is damaged or was edited. Fix: re-run the simulation and save it again"
+        ) from None
+    name = args.robot
+    if name is None:
+        name = traj.robot_name
+        if not isinstance(name, str) or not name:
+            raise VizError(
+                f"trajectory {args.trajectory} does not name its robot; pass `--robot NAME_OR_URDF`"
+            )
+        bundled = hp.bundled_robots()
+        if name not in bundled:
+            # The name comes from the file: never let it pick a file on disk to load (a path such
+            # as "../x.urdf"); only the user names files, with --robot.
+            shown = name if len(name) <= 80 else name[:77] + "..."
+            raise VizError(
+                f"trajectory {args.trajectory} was simulated with robot {shown!r}, which is not a bundled "
+                f"robot ({sorted(bundled)}); fix: pass `--robot URDF_OR_TOML` (and `--annotations TOML` "
+                "if it has a sidecar) naming the robot it was simulated with"
+            )
     kwargs = {"annotations": args.annotations} if args.annotations is not None else {}
     robot = hp.load_robot(name, **kwargs)
     return robot, traj
@@ -115,7 +147,10 @@ def run(args: argparse.Namespace) -> int:
         import time
 
         t0 = time.perf_counter()
-        path = viz.record(robot, traj, args.html, fps=args.fps, speed=args.speed, forces=args.forces)
+        try:
+            path = viz.record(robot, traj, args.html, fps=args.fps, speed=args.speed, forces=args.forces)
+        except VizError as exc:
+            raise VizError(f"replay of {args.trajectory}: {exc}") from exc
         dt = time.perf_counter() - t0
         print(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB, {dt:.2f} s)", flush=True)
     if args.serve:

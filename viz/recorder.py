@@ -14,6 +14,7 @@ from __future__ import annotations
 import base64
 import html as _html
 import json
+import re
 from pathlib import Path
 
 import umsgpack
@@ -32,6 +33,30 @@ def _viewer_js() -> str:
     if not p.is_file():
         raise VizError(f"meshcat's viewer script is missing at {p}; fix: `pip install --force-reinstall meshcat=={SUPPORTED_MESHCAT}`")
     return p.read_text(encoding="utf-8")
+
+
+#: Characters that must not appear literally in JSON embedded in a ``<script>`` block: ``<`` and
+#: ``>`` (``</script>``, ``<!--`` and ``-->`` change how the HTML parser ends the script), ``&``,
+#: and U+2028/U+2029 (line terminators inside string literals for pre-ES2019 engines).
+_SCRIPT_UNSAFE = {"<": "\\u003c", ">": "\\u003e", "&": "\\u0026", "\u2028": "\\u2028", "\u2029": "\\u2029"}
+_SCRIPT_UNSAFE_RE = re.compile("[<>&\u2028\u2029]")
+
+
+def script_json(obj) -> str:
+    """JSON text of ``obj`` that is safe inside an HTML ``<script>`` element.
+
+    ``json.dumps`` alone is not: a robot or cylinder named ``x</script><script>...`` would close
+    the script and run its own. The escapes are JSON string escapes, so ``JSON.parse`` and the JS
+    engine read back exactly ``obj`` (they can only occur inside strings: JSON syntax has none of
+    these characters outside them).
+    """
+    text = json.dumps(obj)  # ensure_ascii: also escapes lone surrogates from odd file names
+    return _SCRIPT_UNSAFE_RE.sub(lambda m: _SCRIPT_UNSAFE[m.group(0)], text)
+
+
+def html_text(text) -> str:
+    """``text`` escaped for HTML element content and quoted attribute values."""
+    return _html.escape(str(text), quote=True)
 
 
 class RecordingWindow:
@@ -136,7 +161,7 @@ window.hydropin_info = {info};
 
 def legend_html(info) -> str:
     """Legend text: robot, duration, speed and the pressure colour scale."""
-    lines = [f"<b>{_html.escape(info.robot)}</b>"]
+    lines = [f"<b>{html_text(info.robot)}</b>"]
     if info.frames > 1:
         lines[0] += f" &middot; {info.sim_duration:.3g} s at {info.speed:g}x (Open Controls &rarr; Animations)"
     if info.cylinder_paths and info.pressures:
@@ -174,17 +199,20 @@ def write_html(window: RecordingWindow, path, info, *, title: str | None = None)
         "camera": {"center": [float(v) for v in info.framing.center], "radius": info.framing.radius,
                    "distance": info.framing.distance},
     }
+    # Every user-named string (robot, cylinder, link names, titles, paths) reaches the page only
+    # through html_text (element text) or script_json (inside <script>); the commands are base64.
     text = _TEMPLATE.format(
-        title=_html.escape(title or f"hydropin replay: {info.robot}"),
+        title=html_text(title or f"hydropin replay: {info.robot}"),
         gradient=css_gradient(),
         legend=legend_html(info),
-        viewer_js=_viewer_js().replace("</script", "<\\/script"),
-        commands=json.dumps(cmds),
-        info=json.dumps(meta),
+        viewer_js=re.sub(r"</(script)", r"<\\/\1", _viewer_js(), flags=re.IGNORECASE),
+        commands=script_json(cmds),
+        info=script_json(meta),
     )
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(text, encoding="utf-8")
+        # a lone surrogate (from a file name) in a title cannot be encoded: show it as \udcxx
+        path.write_text(text, encoding="utf-8", errors="backslashreplace")
     except OSError as exc:
         raise VizError(f"cannot write the replay HTML to '{path}': {exc}") from exc
     return path

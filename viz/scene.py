@@ -108,19 +108,96 @@ def _urdf_of(robot):
     return None, None
 
 
-def load_visual_model(model: pin.Model, urdf_path=None, urdf_xml=None, package_dirs=None) -> pin.GeometryModel:
-    """Visual ``GeometryModel`` of ``model`` from its URDF, with meshes checked to exist.
+#: File endings of DAE textures that may be embedded (Pinocchio embeds them as base64 images).
+_TEXTURE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".gif", ".tga", ".tif", ".tiff", ".webp"}
+
+
+def _inside(path: Path, roots) -> bool:
+    return any(path == r or r in path.parents for r in roots)
+
+
+def _confined(path, roots, what: str, where: str) -> Path:
+    """``path`` resolved (symlinks followed), or :class:`VizError` if it lies outside every root.
+
+    A replay HTML is shareable: anything it embeds leaves the machine. A URDF (or a mesh) from
+    elsewhere must therefore not pull files from arbitrary places (``package://../../``,
+    absolute paths, a symlink out of the package) into it.
+    """
+    real = Path(path).resolve()
+    if not _inside(real, roots):
+        raise VizError(
+            f"{what} in {where} resolves to '{real}', outside the URDF's folder and package folders "
+            f"{[str(r) for r in roots]}; refusing to embed it in the replay. Fix: keep meshes inside the "
+            "robot's package, or add their folder to `package_dirs` / HYDROPIN_PACKAGE_DIRS if you trust it"
+        )
+    return real
+
+
+def _dae_textures(dae: Path) -> list[str]:
+    """Texture file references (``library_images/.../init_from``) of a Collada file, as written."""
+    import xml.etree.ElementTree as Et
+
+    try:
+        root = Et.parse(dae).getroot()
+    except (Et.ParseError, OSError, UnicodeDecodeError) as exc:
+        raise VizError(f"mesh '{dae}' is not a readable Collada (.dae) file: {exc}; fix: re-export the mesh") from None
+    lib = root.find("{http://www.collada.org/2005/11/COLLADASchema}library_images")
+    if lib is None:
+        return []
+    return [e.text or "" for e in lib.iter() if "init_from" in str(e.tag)]
+
+
+def check_mesh_files(gm: pin.GeometryModel, roots, where: str = "the robot's URDF") -> None:
+    """Every mesh (and every texture of a ``.dae`` mesh) of ``gm`` exists and lies inside ``roots``.
 
     Raises
     ------
     VizError
-        A mesh file cannot be found (names the mesh, the URDF and the search folders).
+        Names the visual, the mesh or texture, where it resolves and the allowed folders.
+    """
+    roots = [Path(r).resolve() for r in roots]
+    for g in gm.geometryObjects:
+        mp = g.meshPath
+        if not mp or not Path(mp).suffix:
+            continue  # Pinocchio stores a placeholder path without extension for primitives
+        if not Path(mp).is_file():
+            raise VizError(
+                f"mesh of visual '{g.name}' in {where} not found: '{mp}'. Searched package folders: "
+                f"{[str(r) for r in roots]}. Fix: install the meshes or set HYDROPIN_PACKAGE_DIRS"
+            )
+        real = _confined(mp, roots, f"mesh '{mp}' of visual '{g.name}'", where)
+        if real.suffix.lower() != ".dae":
+            continue
+        for ref in _dae_textures(real):
+            tex = Path(ref[len("file://"):] if ref.startswith("file://") else ref)
+            tex = tex if tex.is_absolute() else Path(mp).parent / tex
+            what = f"texture '{ref}' of mesh '{mp}' (visual '{g.name}')"
+            tex_real = _confined(tex, roots, what, where)
+            if tex_real.suffix.lower() not in _TEXTURE_SUFFIXES:
+                raise VizError(
+                    f"{what} in {where} is not an image file (expected one of {sorted(_TEXTURE_SUFFIXES)}); "
+                    "refusing to embed it in the replay. Fix: reference an image texture"
+                )
+            if not tex_real.is_file():
+                raise VizError(f"{what} in {where} not found at '{tex_real}'; fix: install the textures or re-export the mesh")
+
+
+def load_visual_model(model: pin.Model, urdf_path=None, urdf_xml=None, package_dirs=None) -> pin.GeometryModel:
+    """Visual ``GeometryModel`` of ``model`` from its URDF, with meshes checked to exist and to lie
+    inside the URDF's folder or a package folder (``package_dirs``, ``HYDROPIN_PACKAGE_DIRS``,
+    example-robot-data's share folder).
+
+    Raises
+    ------
+    VizError
+        A mesh file cannot be found, or a mesh or texture lies outside those folders (names the
+        mesh, the URDF and the folders).
     """
     dirs = list(package_dirs) if package_dirs is not None else []
     if urdf_path is not None:
         dirs.append(str(Path(urdf_path).resolve().parent))
     dirs += share_dirs()
-    dirs = list(dict.fromkeys(dirs))  # keep order, drop repeats
+    dirs = [d for d in dict.fromkeys(dirs) if d]  # keep order, drop repeats and empties
     where = f"URDF {urdf_path}" if urdf_path is not None else "the robot's URDF text"
     try:
         if urdf_path is not None:
@@ -133,14 +210,7 @@ def load_visual_model(model: pin.Model, urdf_path=None, urdf_xml=None, package_d
             "Fix: install the package that holds the meshes (e.g. `pip install example-robot-data`) "
             "or set HYDROPIN_PACKAGE_DIRS to the folder that contains it"
         ) from exc
-    for g in gm.geometryObjects:
-        if g.meshPath and not Path(g.meshPath).is_file() and Path(g.meshPath).suffix:
-            # Pinocchio may store a resolved path for a primitive's placeholder: only a real
-            # mesh file (with an extension) must exist.
-            raise VizError(
-                f"mesh of visual '{g.name}' in {where} not found: '{g.meshPath}'. "
-                f"Searched package folders: {dirs}. Fix: install the meshes or set HYDROPIN_PACKAGE_DIRS"
-            )
+    check_mesh_files(gm, dirs, where)
     return gm
 
 
@@ -233,7 +303,101 @@ class Frames:
 
 def _arr(traj, name):
     a = getattr(traj, name, None)
-    return None if a is None else np.asarray(a, dtype=float)
+    if a is None:
+        return None
+    a = np.asarray(a)
+    if a.dtype.kind not in "iuf":  # str, complex, bool, object: not a replayable number array
+        raise VizError(
+            f"trajectory `{name}` must hold real numbers, got an array of dtype {a.dtype}; "
+            "the file is damaged or was not written by hydropin. Fix: re-run the simulation and save it again"
+        )
+    return a.astype(float)
+
+
+#: Trajectory columns drawn per cylinder, with their units (for messages).
+_CYLINDER_COLUMNS = {"x": "m", "p_cap": "Pa", "p_head": "Pa", "force": "N"}
+
+
+def _check_finite(view: "RobotView", key: str, a: np.ndarray, t: np.ndarray) -> None:
+    """:class:`VizError` naming the first cylinder and time at which column ``key`` is NaN or inf."""
+    bad = ~np.isfinite(a)
+    if not bad.any():
+        return
+    rows = np.nonzero(bad.any(axis=1))[0]
+    col = int(np.argmax(bad[rows[0]]))
+    name = view.cylinders[col].name if col < view.m else str(col)
+    raise VizError(
+        f"trajectory `{key}` of robot '{view.name}' is NaN or inf for cylinder '{name}' from "
+        f"t = {t[rows[0]]:.6g} s ({rows.size} of {t.size} samples); expected finite values "
+        f"[{_CYLINDER_COLUMNS[key]}]. The simulation diverged or the file is damaged; fix: re-run the "
+        "simulation (e.g. a smaller `max_step` or another method) and save it again"
+    )
+
+
+def _design_error(what: str, expected: str, got) -> VizError:
+    text = repr(got)
+    if len(text) > 60:
+        text = text[:57] + "..."
+    return VizError(
+        f"the trajectory's design table is malformed: `{what}` must be {expected}, got {text}. "
+        "The file is damaged or was edited; fix: re-run the simulation and save it again"
+    )
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _check_numbers(what: str, v, n: int | None) -> None:
+    """``v`` is a finite number (``n`` None) or a list of ``n`` finite numbers, else VizError."""
+    if n is None:
+        if not _is_number(v):
+            raise _design_error(what, "a finite number", v)
+        return
+    if not (isinstance(v, (list, tuple)) and len(v) == n and all(_is_number(x) for x in v)):
+        raise _design_error(what, f"a list of {n} finite numbers", v)
+
+
+def check_design_table(robot, design) -> None:
+    """Types and sizes of a trajectory's design table (``Trajectory.design``), before it is applied.
+
+    The table comes from a file: a hand-edited or damaged one must give one clear message, not
+    a ``KeyError`` or ``TypeError`` from deep inside :func:`hydropin.trajectory.robot_for_trajectory`.
+    Values (positive areas, ...) are checked by the robot itself when the variant is built.
+    """
+    from collections.abc import Mapping
+
+    if not isinstance(design, Mapping):
+        raise _design_error("design", "a table (mapping)", design)
+    names = list(getattr(robot, "cylinder_names", [c.name for c in getattr(robot, "cylinders", ())]))
+    rows = design.get("cylinders", [])
+    if not isinstance(rows, (list, tuple)):
+        raise _design_error("cylinders", "a list of cylinder tables", rows)
+    for i, row in enumerate(rows):
+        if not isinstance(row, Mapping):
+            raise _design_error(f"cylinders[{i}]", "a cylinder table", row)
+        name = row.get("name")
+        if not isinstance(name, str) or name not in names:
+            raise _design_error(f"cylinders[{i}].name", f"one of the robot's cylinders {names}", name)
+        for k, v in row.items():  # every other field is a number, the two pins are 3-vectors [m]
+            if k == "name":
+                continue
+            if k == "mid_length_given":
+                if not isinstance(v, bool):
+                    raise _design_error(f"cylinders[{i}].mid_length_given", "true or false", v)
+                continue
+            _check_numbers(f"cylinders[{i}].{k} (cylinder '{name}')", v,
+                           3 if k in ("base_point", "rod_point") else None)
+    fluid = design.get("fluid", {})
+    if not isinstance(fluid, Mapping):
+        raise _design_error("fluid", "a table of fluid settings", fluid)
+    for k, v in fluid.items():
+        _check_numbers(f"fluid.{k}", v, None)
+    model = robot.model
+    if "joint_damping" in design:
+        _check_numbers("joint_damping", design["joint_damping"], model.nv)
+    if "q_nominal" in design:
+        _check_numbers("q_nominal", design["q_nominal"], model.nq)
 
 
 def _check_identity(name: str, fingerprint: str | None, traj) -> None:
@@ -271,13 +435,20 @@ def robot_for_replay(robot, traj):
     if not getattr(traj, "design_fingerprint", ""):
         return robot  # older files / duck-typed trajectories: drawn with the given design
     _check_identity(str(getattr(robot, "name", robot.model.name)), _fingerprint(robot), traj)
-    from hydropin.errors import TrajectoryFileError
+    from hydropin.errors import HydropinError
     from hydropin.trajectory import robot_for_trajectory
 
+    check_design_table(robot, getattr(traj, "design", {}))
     try:
         return robot_for_trajectory(robot, traj)
-    except TrajectoryFileError as exc:
+    except HydropinError as exc:
         raise VizError(f"cannot replay this trajectory on robot '{robot.name}': {exc}") from exc
+    except (TypeError, ValueError, KeyError, AttributeError, IndexError) as exc:
+        # what check_design_table does not foresee still gets one line, not a traceback
+        raise VizError(
+            f"cannot replay this trajectory on robot '{robot.name}': its design table is malformed "
+            f"({type(exc).__name__}: {exc}); fix: re-run the simulation and save it again"
+        ) from exc
 
 
 def check_trajectory(view: RobotView, traj) -> None:
@@ -301,17 +472,26 @@ def check_trajectory(view: RobotView, traj) -> None:
             f"trajectory `q` has shape {q.shape}, expected ({t.size}, {nq}) for robot '{view.name}' "
             f"(nq = {nq}); fix: replay it on the robot it was simulated with"
         )
+    if not np.all(np.isfinite(t)):
+        raise VizError(f"trajectory `t` of robot '{view.name}' contains NaN or inf; the file is damaged")
     if not np.all(np.isfinite(q)):
-        raise VizError(f"trajectory `q` of robot '{view.name}' contains NaN or inf; the simulation diverged")
+        rows = np.nonzero(~np.isfinite(q).all(axis=1))[0]
+        raise VizError(
+            f"trajectory `q` of robot '{view.name}' contains NaN or inf from t = {t[rows[0]]:.6g} s "
+            f"({rows.size} of {t.size} samples); the simulation diverged. Fix: re-run it (e.g. a smaller "
+            "`max_step` or another method) and save it again"
+        )
     if t.size > 1 and np.any(np.diff(t) < 0):
         raise VizError("trajectory `t` must be non-decreasing")
-    for key in ("x", "p_cap", "p_head", "force"):
+    for key in _CYLINDER_COLUMNS:
         a = _arr(traj, key)
         if a is not None and a.size and a.shape != (t.size, view.m):
             raise VizError(
                 f"trajectory `{key}` has shape {a.shape}, expected ({t.size}, {view.m}) for the "
                 f"{view.m} cylinder(s) of robot '{view.name}'; fix: replay it on the robot it was simulated with"
             )
+        if a is not None and a.size:
+            _check_finite(view, key, a, t)
 
 
 def sample_frames(view: RobotView, traj, *, fps: float = 30.0, speed: float = 1.0) -> Frames:
@@ -599,7 +779,13 @@ def _load_geometry_object(vis_node, g: pin.GeometryObject):
         if not Path(g.meshPath).is_file():
             raise VizError(f"mesh of visual '{g.name}' not found: '{g.meshPath}'")
         if ext == ".dae":
-            obj = pmv.DaeMeshGeometry(g.meshPath)
+            try:
+                obj = pmv.DaeMeshGeometry(g.meshPath)
+            except Exception as exc:  # noqa: BLE001 - Pinocchio raises UserWarning, ParseError, OSError
+                raise VizError(
+                    f"mesh '{g.meshPath}' of visual '{g.name}' cannot be read as Collada (.dae): "
+                    f"{type(exc).__name__}: {exc}; fix: re-export the mesh or install its textures"
+                ) from None
         elif ext == ".obj":
             obj = mg.ObjMeshGeometry.from_file(g.meshPath)
         else:
@@ -631,6 +817,25 @@ def _load_geometry_object(vis_node, g: pin.GeometryObject):
         vis_node.set_object(obj, material)
 
 
+def path_segment(name: str, taken=None) -> str:
+    """A user name (link, cylinder) as one meshcat scene-path segment.
+
+    ``/`` would split it into several nodes and ``<object>`` is meshcat's own node name; both are
+    replaced. With ``taken`` (a set), a name already used gets a ``~2``, ``~3``... suffix (then
+    added to ``taken``). The viewer shows segments as text (dat.GUI text nodes), so no HTML
+    escaping is done here: that happens where text enters the page (:mod:`.recorder`).
+    """
+    seg = str(name).replace("/", "_") or "_"
+    if seg == "<object>":
+        seg = "_object_"
+    if taken is not None:
+        base, k = seg, 2
+        while seg in taken:
+            seg, k = f"{base}~{k}", k + 1
+        taken.add(seg)
+    return seg
+
+
 def node_path(node) -> str:
     """Scene path (``/meshcat/...``) of a visualizer node."""
     return node.path.lower()
@@ -650,8 +855,9 @@ def _draw_robot(root, view: RobotView, frames: Frames, *, forces: bool):
     sphere_pts, sphere_r = [poses.joints.reshape(-1, 3)], [np.full(F * view.model.njoints, 0.0)]
     gm = view.visual_model
     if gm is not None:
+        links: set = set()
         for j, g in enumerate(gm.geometryObjects):
-            path = f"robot/{g.name.replace('/', '_')}"
+            path = f"robot/{path_segment(g.name, links)}"
             _load_geometry_object(root[path], g)
             scale = np.asarray(g.meshScale, dtype=float).reshape(3)
             T0 = poses.geom[0, j] @ np.diag(np.append(scale, 1.0))
@@ -666,6 +872,7 @@ def _draw_robot(root, view: RobotView, frames: Frames, *, forces: bool):
 
     # ---- cylinders ----------------------------------------------------------------------------
     cyl_paths = {}
+    cyl_segments: set = set()
     span = None
     if view.m:
         allp = np.concatenate([poses.base.reshape(-1, 3), poses.rod.reshape(-1, 3), poses.joints.reshape(-1, 3)])
@@ -694,7 +901,7 @@ def _draw_robot(root, view: RobotView, frames: Frames, *, forces: bool):
         s_p = d0 + k * (x + L / 2)  # piston position along the axis from the base pin
         s_e = d0 + Lv  # gland (head end of the barrel)
         t_p = max(0.06 * Lv, 0.3 * r_b)  # piston thickness (drawn, not physical)
-        base = f"cylinders/{c.name}"
+        base = f"cylinders/{path_segment(c.name, cyl_segments)}"
         cyl_paths[c.name] = node_path(root[base])
         node = root[base]
         rgb = {}

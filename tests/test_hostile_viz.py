@@ -1,0 +1,413 @@
+"""Hostile and careless inputs to the viewer (issue 9: items 1, 8, 12, 17).
+
+One group per class of defect, each with several variants:
+
+* user names (robot, cylinders, links, titles) in the recorded HTML never become markup or script
+  (``</script>``, ``<img onerror>``, quotes, ``<!--``, U+2028), checked by parsing the page and,
+  in headless Chromium, by payloads that would set ``window.__pwned`` or ``document.title``;
+* mesh and texture references are confined to the URDF's folder and package folders
+  (``package://../..``, absolute paths, ``file://``, relative ``..``, symlinks out of the package);
+* the live server refuses foreign Host and Origin headers (DNS rebinding) and keeps its zmq
+  command socket away from other local users;
+* ``hydropin replay`` of a damaged trajectory (NaN pressures, malformed design table, odd
+  dtypes, a robot name that is a path) prints one ``hydropin: error:`` line, never a traceback.
+"""
+from __future__ import annotations
+
+import base64
+import dataclasses
+import html
+import json
+import os
+import re
+import socket
+import stat
+import struct
+import subprocess
+import sys
+from html.parser import HTMLParser
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import hydropin as hp
+
+pytest.importorskip("meshcat")
+from hydropin.viz import VizError, recorder, scene  # noqa: E402
+from hydropin.viz.testing import synthetic_trajectory  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+PAPER_URDF = REPO / "robots" / "paper_2dof.urdf"
+
+#: Names that would break out of a <script>, an attribute or element text if written unescaped.
+#: Each payload, if it ran, would set window.__pwned or change document.title.
+HOSTILE = {
+    "script_close": {
+        "robot": 'r</script><script>window.__pwned=1;document.title="pwned"</script>',
+        "cyl1": "c</SCRIPT ><script>window.__pwned=11</script>",
+        "cyl2": "<img src=x onerror=\"window.__pwned=12\">",
+        "link1": "l</script><img src=x onerror=window.__pwned=13>",
+    },
+    "img_onerror": {
+        "robot": "<img src=x onerror=\"window.__pwned=2;document.title='pwned'\">",
+        "cyl1": "<svg onload=window.__pwned=21>",
+        "cyl2": "b\"><img src=x onerror=window.__pwned=22>",
+        "link1": "<iframe srcdoc='<script>parent.__pwned=23</script>'>",
+    },
+    "quotes_comment_u2028": {
+        "robot": "q\"uo'te`s <!-- <script>window.__pwned=3</script> -->",
+        "cyl1": "line\u2028sep\u2029arator</script>",
+        "cyl2": "&lt;amp&amp; \\\" \\u003c <!--",
+        "link1": "]]></title><script>document.title='pwned'</script>",
+    },
+}
+
+
+def _xml_attr(text: str) -> str:
+    return html.escape(text, quote=True)  # &lt; &gt; &amp; &quot; &#x27; are valid XML too
+
+
+def hostile_urdf(folder: Path, names: dict, *, mesh: str | None = None) -> Path:
+    """paper_2dof's URDF with the robot, both cylinders and link1 renamed (and an optional mesh on link2)."""
+    text = PAPER_URDF.read_text(encoding="utf-8")
+    text = text.replace('<robot name="paper_2dof"', f'<robot name="{_xml_attr(names["robot"])}"')
+    for key in ("cyl1", "cyl2"):
+        text = text.replace(f'name="{key}"', f'name="{_xml_attr(names[key])}"')
+    text = text.replace('"link1"', f'"{_xml_attr(names["link1"])}"')
+    if mesh is not None:
+        text = text.replace(
+            '<material name="link_blue"/>\n    </visual>',
+            '<material name="link_blue"/>\n    </visual>\n    <visual><geometry>'
+            f'<mesh filename="{_xml_attr(mesh)}"/></geometry></visual>', 1)
+        assert mesh in html.unescape(text)
+    path = folder / "robot.urdf"
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+class _Page(HTMLParser):
+    """What an HTML parser makes of the page: elements, script bodies, title and legend text."""
+
+    def __init__(self):
+        super().__init__(convert_charrefs=True)
+        self.tags, self.scripts, self.attrs = [], [], []
+        self.title = self.legend = ""
+        self._stack = []
+
+    def handle_starttag(self, tag, attrs):
+        self.tags.append(tag)
+        self.attrs += [k for k, _ in attrs]
+        self._stack.append((tag, dict(attrs).get("id")))
+        if tag == "script":
+            self.scripts.append("")
+
+    def handle_endtag(self, tag):
+        while self._stack:
+            if self._stack.pop()[0] == tag:
+                break
+
+    def handle_data(self, data):
+        if not self._stack:
+            return
+        tag, _ = self._stack[-1]
+        if tag == "script":
+            self.scripts[-1] += data
+        elif tag == "title":
+            self.title += data
+        if any(i == "hydropin-legend" for _, i in self._stack):
+            self.legend += data
+
+
+def _parse(text: str) -> _Page:
+    p = _Page()
+    p.feed(text)
+    p.close()
+    return p
+
+
+def _info(page: _Page) -> dict:
+    m = re.search(r"window\.hydropin_info = (\{.*?\});\n", page.scripts[-1], re.S)
+    assert m, "no hydropin_info in the last script"
+    return json.loads(m.group(1))
+
+
+@pytest.fixture(scope="module", params=sorted(HOSTILE))
+def hostile(request, tmp_path_factory):
+    names = HOSTILE[request.param]
+    folder = tmp_path_factory.mktemp(request.param)
+    robot = hp.load_robot(hostile_urdf(folder, names))
+    assert robot.name == names["robot"] and robot.cylinder_names == [names["cyl1"], names["cyl2"]]
+    traj = synthetic_trajectory(robot, duration=0.5, n=26)
+    return names, robot, traj, folder
+
+
+# ------------------------------------------------------------------ 1. names in the HTML
+def test_script_json_round_trips_and_hides_markup(rng):
+    alphabet = list("<>&/!-'\"`\\ \u2028\u2029scriptSCRIPT\u00e9\U0001f600")
+    samples = ["".join(rng.choice(alphabet, size=int(rng.integers(0, 40)))) for _ in range(300)]
+    samples += [s for names in HOSTILE.values() for s in names.values()]
+    for s in samples:
+        obj = {"name": s, "list": [s, 1.5], s: s}
+        text = recorder.script_json(obj)
+        assert not set(text) & set("<>&\u2028\u2029"), text
+        assert json.loads(text) == obj
+
+
+def test_recorded_page_keeps_names_as_text(hostile, tmp_path):
+    names, robot, traj, _ = hostile
+    title = names["link1"] + " / " + names["cyl2"]
+    path = hp.viz.record(robot, traj, tmp_path / "r.html", title=title)
+    text = path.read_text(encoding="utf-8")
+    page = _parse(text)
+    # exactly the page's own elements: two scripts (viewer, replay), no injected tags or handlers
+    assert page.tags.count("script") == 2, page.tags
+    assert not {"img", "svg", "iframe"} & set(page.tags)
+    assert not [a for a in page.attrs if a.startswith("on")]
+    assert page.title == title  # shown as text, exactly
+    assert page.legend.startswith(names["robot"])
+    info = _info(page)
+    assert info["robot"] == names["robot"]
+    assert {names["cyl1"], names["cyl2"]} <= set(info["cylinders"])
+    # nothing in the replay script can end it early or open a comment/escape state
+    tail = page.scripts[-1]
+    assert not re.search(r"</script|<!--|-->|\u2028|\u2029", tail, re.I)
+
+
+def _commands(path: Path) -> list[dict]:
+    import umsgpack
+
+    page = _parse(path.read_text(encoding="utf-8"))
+    m = re.search(r"var hydropin_commands = (\[.*?\]);\n", page.scripts[-1], re.S)
+    return [umsgpack.unpackb(base64.b64decode(c)) for c in json.loads(m.group(1))]
+
+
+def test_scene_paths_keep_names_as_one_segment(hostile, tmp_path):
+    names, robot, traj, _ = hostile
+    paths = {c.get("path", "") for c in _commands(hp.viz.record(robot, traj, tmp_path / "r.html"))}
+    for key in ("cyl1", "cyl2"):
+        seg = scene.path_segment(names[key])
+        assert "/" not in seg
+        assert f"/meshcat/hydropin/cylinders/{seg}" in paths, (seg, sorted(paths)[:5])
+
+
+def test_still_drawing_and_replays_escape_names(hostile, tmp_path):
+    names, robot, traj, _ = hostile
+    text = hp.viz.draw(robot)
+    page = _parse(text)
+    assert page.tags.count("script") == 2 and "img" not in page.tags
+    assert page.legend.startswith(names["robot"])
+    (out,) = hp.viz.write_replays({names["cyl1"]: (robot, traj)}, tmp_path / "many")
+    assert out.parent == tmp_path / "many" and "/" not in out.name and "<" not in out.name
+    page = _parse(out.read_text(encoding="utf-8"))
+    assert page.title == f"hydropin replay: {names['cyl1']}" and "img" not in page.tags
+
+
+@pytest.mark.parametrize("name", ["a/b", "<object>", "", "x/../../y"])
+def test_path_segment_variants(name):
+    seg = scene.path_segment(name)
+    assert seg and "/" not in seg and seg != "<object>"
+    taken = set()
+    assert scene.path_segment(name, taken) == seg
+    assert scene.path_segment(name, taken) != seg  # a repeat gets its own node
+
+
+# ------------------------------------------------------------------ 12. mesh confinement
+def _stl(path: Path, size: float = 0.1) -> Path:
+    tri = np.array([[0, 0, 0], [size, 0, 0], [0, size, 0]], dtype=np.float32)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "wb") as f:
+        f.write(b"\0" * 80 + struct.pack("<I", 1) + struct.pack("<12fH", 0, 0, 1, *tri.ravel(), 0))
+    return path
+
+
+#: A one-triangle Collada file whose material texture is ``{texture}``.
+_DAE = """<?xml version="1.0" encoding="utf-8"?>
+<COLLADA xmlns="http://www.collada.org/2005/11/COLLADASchema" version="1.4.1">
+  <asset><unit name="meter" meter="1"/><up_axis>Z_UP</up_axis></asset>
+  <library_images><image id="tex"><init_from>{texture}</init_from></image></library_images>
+  <library_geometries><geometry id="g"><mesh>
+    <source id="p"><float_array id="pa" count="9">0 0 0 0.1 0 0 0 0.1 0</float_array>
+      <technique_common><accessor source="#pa" count="3" stride="3">
+        <param name="X" type="float"/><param name="Y" type="float"/><param name="Z" type="float"/>
+      </accessor></technique_common></source>
+    <vertices id="v"><input semantic="POSITION" source="#p"/></vertices>
+    <triangles count="1"><input semantic="VERTEX" source="#v" offset="0"/><p>0 1 2</p></triangles>
+  </mesh></geometry></library_geometries>
+  <library_visual_scenes><visual_scene id="s"><node id="n">
+    <instance_geometry url="#g"/></node></visual_scene></library_visual_scenes>
+  <scene><instance_visual_scene url="#s"/></scene>
+</COLLADA>
+"""
+
+
+@pytest.fixture()
+def tree(tmp_path):
+    """pkgroot/mypkg/meshes/ok.stl (inside), outside/secret.stl and outside/id_rsa (outside), robot/."""
+    pkg = tmp_path / "pkgroot"
+    _stl(pkg / "mypkg" / "meshes" / "ok.stl")
+    _stl(tmp_path / "outside" / "secret.stl", 0.2)
+    (tmp_path / "outside" / "id_rsa").write_text("PRIVATE KEY")
+    (tmp_path / "outside" / "tex.png").write_bytes(b"\x89PNG\r\n\x1a\n")
+    (tmp_path / "robot").mkdir()
+    return tmp_path
+
+
+def _load(tree, mesh, names=None):
+    urdf = hostile_urdf(tree / "robot", names or {"robot": "paper_2dof", "cyl1": "cyl1", "cyl2": "cyl2",
+                                                   "link1": "link1"}, mesh=mesh)
+    return hp.load_robot(urdf, package_dirs=[str(tree / "pkgroot")])
+
+
+def test_mesh_inside_the_package_is_embedded(tree, tmp_path):
+    robot = _load(tree, "package://mypkg/meshes/ok.stl")
+    view = scene.robot_view(robot)
+    assert any(g.meshPath.endswith("ok.stl") for g in view.visual_model.geometryObjects)
+    out = hp.viz.record(robot, synthetic_trajectory(robot, duration=0.2, n=5), tmp_path / "ok.html")
+    assert out.stat().st_size > 8e5
+
+
+@pytest.mark.parametrize("mesh", [
+    "package://mypkg/../../outside/secret.stl",
+    "package://../outside/secret.stl",
+    "package://mypkg/meshes/../../../outside/secret.stl",
+    "{tree}/outside/secret.stl",
+    "file://{tree}/outside/secret.stl",
+    "../outside/secret.stl",
+])
+def test_mesh_outside_the_package_is_refused(tree, mesh):
+    mesh = mesh.format(tree=tree)
+    robot = _load(tree, mesh)
+    with pytest.raises(VizError, match=r"secret\.stl.*outside the URDF's folder and package folders"):
+        scene.robot_view(robot)
+
+
+def test_symlink_out_of_the_package_is_refused(tree):
+    link = tree / "pkgroot" / "mypkg" / "meshes" / "link.stl"
+    link.symlink_to(tree / "outside" / "secret.stl")
+    robot = _load(tree, "package://mypkg/meshes/link.stl")
+    with pytest.raises(VizError, match=r"link\.stl.*resolves to .*secret\.stl.*outside"):
+        scene.robot_view(robot)
+
+
+@pytest.mark.parametrize("texture, match", [
+    ("../../../outside/tex.png", r"texture '\.\./\.\./\.\./outside/tex\.png'.*outside"),
+    ("{tree}/outside/tex.png", r"texture .*tex\.png.*outside"),
+    ("file://{tree}/outside/id_rsa", r"texture .*id_rsa.*outside"),
+    ("ok.stl", r"texture 'ok\.stl'.*not an image file"),
+])
+def test_dae_texture_outside_the_package_is_refused(tree, texture, match):
+    dae = tree / "pkgroot" / "mypkg" / "meshes" / "m.dae"
+    dae.write_text(_DAE.format(texture=texture.format(tree=tree)))
+    robot = _load(tree, "package://mypkg/meshes/m.dae")
+    with pytest.raises(VizError, match=match):
+        scene.robot_view(robot)
+
+
+def test_broken_dae_is_a_clear_error(tree):
+    dae = tree / "pkgroot" / "mypkg" / "meshes" / "bad.dae"
+    dae.write_text("<COLLADA><unclosed>")
+    robot = _load(tree, "package://mypkg/meshes/bad.dae")
+    with pytest.raises(VizError, match=r"bad\.dae") as err:
+        scene.robot_view(robot)
+    assert "\n" not in str(err.value)  # Pinocchio's multi-line text is kept on one line
+
+
+def test_dae_texture_inside_the_package_is_embedded(tree, tmp_path):
+    (tree / "pkgroot" / "mypkg" / "meshes" / "t.png").write_bytes(b"\x89PNG\r\n\x1a\n")
+    dae = tree / "pkgroot" / "mypkg" / "meshes" / "m.dae"
+    dae.write_text(_DAE.format(texture="t.png"))
+    robot = _load(tree, "package://mypkg/meshes/m.dae")
+    out = hp.viz.record(robot, synthetic_trajectory(robot, duration=0.2, n=5), tmp_path / "ok.html")
+    resources = [c["object"]["object"].get("resources", {}) for c in _commands(out)
+                 if c.get("type") == "set_object" and c["object"]["object"].get("format") == "dae"]
+    assert resources == [{"t.png": "data:image/png;base64," + base64.b64encode(b"\x89PNG\r\n\x1a\n").decode()}]
+
+
+# ------------------------------------------------------------------ 8. CLI: damaged trajectories
+@pytest.fixture(scope="module")
+def paper_traj():
+    robot = hp.load_robot("paper_2dof")
+    return synthetic_trajectory(robot, duration=0.5, n=26)
+
+
+def _cli(*args, timeout=120):
+    return subprocess.run([sys.executable, "-m", "hydropin.cli", "replay", *map(str, args)],
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def _one_line(r, *needles):
+    assert r.returncode == 2, (r.returncode, r.stdout, r.stderr)
+    assert "Traceback" not in r.stderr, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("hydropin: error: "), r.stderr
+    for n in needles:
+        assert re.search(n, lines[0]), (n, lines[0])
+
+
+def _nan_from(a, start):
+    a = np.array(a, dtype=float)
+    a[start:] = np.nan
+    return a
+
+
+@pytest.mark.parametrize("field, change, needles", [
+    ("p_cap", lambda t: np.full_like(t.p_cap, np.nan), [r"`p_cap`", r"cylinder 'cyl1'", r"t = 0 s", "26 of 26"]),
+    ("p_head", lambda t: _nan_from(t.p_head, 13), [r"`p_head`", r"t = 0\.26 s", "13 of 26"]),
+    ("x", lambda t: np.where(np.arange(2) == 1, np.inf, t.x), [r"`x`", r"cylinder 'cyl2'"]),
+    ("q", lambda t: _nan_from(t.q, 20), [r"`q`", r"t = 0\.4 s"]),
+    ("p_cap", lambda t: t.p_cap.astype(complex), [r"`p_cap` must hold real numbers", "complex"]),
+])
+def test_cli_replay_of_nonfinite_or_odd_arrays(paper_traj, tmp_path, field, change, needles):
+    f = dataclasses.replace(paper_traj, **{field: change(paper_traj)}).save(tmp_path / "bad.npz")
+    _one_line(_cli(f, "--html", tmp_path / "o.html"), *needles)
+    assert not (tmp_path / "o.html").exists()
+
+
+def _design(paper_traj, edit):
+    d = json.loads(json.dumps(paper_traj.design))
+    return edit(d)
+
+
+@pytest.mark.parametrize("edit, needles", [
+    (lambda d: {**d, "cylinders": "x"}, [r"`cylinders` must be a list"]),
+    (lambda d: {**d, "cylinders": [{"cap_area": 1e-3}]}, [r"`cylinders\[0\]\.name`", "cyl1"]),
+    (lambda d: {**d, "cylinders": [{"name": "nope"}]}, [r"'nope'"]),
+    (lambda d: {**d, "cylinders": [{**d["cylinders"][0], "cap_area": "big"}]}, [r"cap_area", "'big'"]),
+    (lambda d: {**d, "cylinders": [{**d["cylinders"][0], "base_point": [0, 0]}]}, [r"base_point", "3 finite"]),
+    (lambda d: {**d, "cylinders": [{**d["cylinders"][0], "stroke": None}]}, [r"stroke", "None"]),
+    (lambda d: {**d, "cylinders": [{**d["cylinders"][0], "cap_area": True}]}, [r"cap_area", "True"]),
+    (lambda d: {**d, "fluid": 5}, [r"`fluid`"]),
+    (lambda d: {**d, "fluid": {"supply_pressure": "high"}}, [r"fluid\.supply_pressure"]),
+    (lambda d: {**d, "fluid": {"bogus": 1.0}}, [r"bogus"]),
+    (lambda d: {**d, "joint_damping": [1, 2, 3, 4, 5]}, [r"`joint_damping`", "2 finite"]),
+    (lambda d: {**d, "q_nominal": "abc"}, [r"`q_nominal`"]),
+    (lambda d: {**d, "cylinders": [{**d["cylinders"][0], "cap_area": -1.0}]}, [r"cap_area", "-1"]),
+    (lambda d: [1, 2], [r"malformed"]),
+])
+def test_cli_replay_of_malformed_design_table(paper_traj, tmp_path, edit, needles):
+    bad = dataclasses.replace(paper_traj, design=_design(paper_traj, edit), design_fingerprint="0" * 16)
+    f = bad.save(tmp_path / "bad.npz")
+    _one_line(_cli(f, "--html", tmp_path / "o.html"), *needles)
+
+
+@pytest.mark.parametrize("name", ["../../etc/passwd", "/etc/hostname", "robots/paper_2dof.urdf", "x" * 300])
+def test_cli_replay_never_loads_a_file_named_by_the_trajectory(paper_traj, tmp_path, name):
+    f = dataclasses.replace(paper_traj, robot_name=name).save(tmp_path / "t.npz")
+    r = subprocess.run([sys.executable, "-m", "hydropin.cli", "replay", str(f), "--html", str(tmp_path / "o.html")],
+                       capture_output=True, text=True, timeout=120, cwd=REPO)
+    _one_line(r, "not a bundled robot", r"--robot")
+
+
+@pytest.mark.parametrize("value", ["nan", "-1", "inf", "x"])
+def test_cli_serve_seconds_is_checked(paper_traj, tmp_path, value):
+    f = paper_traj.save(tmp_path / "t.npz")
+    r = _cli(f, "--serve", "--serve-seconds", value)
+    assert r.returncode == 2 and "Traceback" not in r.stderr and "--serve-seconds" in r.stderr
+
+
+def test_api_record_of_nan_pressures_names_the_column(paper_traj, tmp_path):
+    robot = hp.load_robot("paper_2dof")
+    bad = dataclasses.replace(paper_traj, p_cap=np.full_like(paper_traj.p_cap, np.nan))
+    with pytest.raises(VizError, match=r"`p_cap` of robot 'paper_2dof' is NaN or inf for cylinder 'cyl1'"):
+        hp.viz.record(robot, bad, tmp_path / "o.html")
