@@ -411,3 +411,105 @@ def test_api_record_of_nan_pressures_names_the_column(paper_traj, tmp_path):
     bad = dataclasses.replace(paper_traj, p_cap=np.full_like(paper_traj.p_cap, np.nan))
     with pytest.raises(VizError, match=r"`p_cap` of robot 'paper_2dof' is NaN or inf for cylinder 'cyl1'"):
         hp.viz.record(robot, bad, tmp_path / "o.html")
+
+
+# ------------------------------------------------------------------ 17. live server
+@pytest.fixture(scope="module")
+def live():
+    robot = hp.load_robot("paper_2dof")
+    with hp.viz.serve(quiet=True) as lv:
+        lv.replay(robot, synthetic_trajectory(robot, duration=0.5, n=26))
+        yield lv
+
+
+def _request(port, path="/static/", *, host="", origin=None, websocket=False, http10=False):
+    import http.client
+
+    conn = http.client.HTTPConnection("127.0.0.1", port, timeout=10)
+    if http10:
+        conn._http_vsn, conn._http_vsn_str = 10, "HTTP/1.0"
+    try:
+        conn.putrequest("GET", path, skip_host=True, skip_accept_encoding=True)
+        if host is not None:
+            conn.putheader("Host", host or f"127.0.0.1:{port}")
+        if origin is not None:
+            conn.putheader("Origin", origin)
+        if websocket:
+            conn.putheader("Upgrade", "websocket")
+            conn.putheader("Connection", "Upgrade")
+            conn.putheader("Sec-WebSocket-Key", base64.b64encode(os.urandom(16)).decode())
+            conn.putheader("Sec-WebSocket-Version", "13")
+        conn.endheaders()
+        return conn.getresponse().status
+    finally:
+        conn.close()
+
+
+def test_server_accepts_its_own_names(live):
+    port = live.port
+    for host in (f"127.0.0.1:{port}", f"localhost:{port}", f"LOCALHOST:{port}"):
+        assert _request(port, host=host) == 200, host
+        assert _request(port, "/", host=host, websocket=True) == 101, host
+    assert _request(port, "/", websocket=True, origin=f"http://127.0.0.1:{port}") == 101
+    assert _request(port, "/", websocket=True, origin=f"http://localhost:{port}") == 101
+
+
+@pytest.mark.parametrize("host", ["evil.com", "evil.com:{port}", "127.0.0.1.evil.com:{port}", "localhost.evil.com:{port}",
+                                  "127.0.0.1:{other}", "127.0.0.1", "[::1]:{port}", "0.0.0.0:{port}"])
+@pytest.mark.parametrize("path, websocket", [("/static/", False), ("/static/main.min.js", False), ("/", True)])
+def test_server_refuses_foreign_host(live, host, path, websocket):
+    host = host.format(port=live.port, other=live.port + 1)
+    assert _request(live.port, path, host=host, websocket=websocket) == 403
+
+
+@pytest.mark.parametrize("http10", [False, True])
+def test_server_refuses_missing_host(live, http10):
+    assert _request(live.port, "/static/", host=None, http10=http10) in (400, 403)
+
+
+@pytest.mark.parametrize("origin", ["http://evil.com", "http://127.0.0.1.evil.com:{port}", "null",
+                                    "https://127.0.0.1:{port}", "http://127.0.0.1:{other}", "file://"])
+@pytest.mark.parametrize("path, websocket", [("/static/", False), ("/", True)])
+def test_server_refuses_foreign_origin(live, origin, path, websocket):
+    origin = origin.format(port=live.port, other=live.port + 1)
+    assert _request(live.port, path, origin=origin, websocket=websocket) == 403
+
+
+def test_zmq_socket_is_private(live):
+    assert live.zmq_url.startswith("ipc://")
+    sock = Path(live.zmq_url[len("ipc://"):])
+    folder = sock.parent
+    st = folder.stat()
+    assert st.st_uid == os.getuid() and stat.S_IMODE(st.st_mode) == 0o700, oct(st.st_mode)
+    assert stat.S_ISSOCK(sock.stat().st_mode) and stat.S_IMODE(sock.stat().st_mode) & 0o077 == 0
+    # this user can connect ...
+    with socket.socket(socket.AF_UNIX) as s:
+        s.connect(str(sock))
+    if os.geteuid() != 0:
+        return  # cannot become another user; the modes above are what keeps them out
+    # ... another local user cannot (forked child that drops to nobody; only socket calls, then _exit)
+    pid = os.fork()
+    if pid == 0:
+        try:
+            os.setgroups([])
+            os.setgid(65534)
+            os.setuid(65534)
+            with socket.socket(socket.AF_UNIX) as s:
+                s.connect(str(sock))
+            os._exit(0)  # connected: the socket is open to other users
+        except PermissionError:
+            os._exit(13)
+        except BaseException:  # noqa: BLE001
+            os._exit(1)
+    _, status = os.waitpid(pid, 0)
+    assert os.waitstatus_to_exitcode(status) == 13, "another local user could reach the zmq socket"
+
+
+def test_websocket_messages_do_not_reach_zmq(live, monkeypatch):
+    """meshcat forwards a websocket message to the zmq socket as a captured image; ours drops it."""
+    from hydropin.viz import server
+
+    sent = []
+    monkeypatch.setattr(server._LoopbackBridge, "send_image", lambda self, data: sent.append(data))
+    server._WebSocketHandler.on_message(type("H", (), {"bridge": live._bridge})(), '{"data": "x,AAAA"}')
+    assert sent == []

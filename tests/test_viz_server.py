@@ -85,19 +85,21 @@ def test_live_server_accepts_loopback_only():
     with hp.viz.serve(quiet=True) as live:
         live.replay(robot, synthetic_trajectory(robot))
         port = live.port
-        zmq_port = int(live.zmq_url.rsplit(":", 1)[1])
         assert live.url.startswith("http://127.0.0.1:")
         with urllib.request.urlopen(live.url, timeout=5) as r:
             assert r.status == 200
-        for p in (port, zmq_port):
-            addrs = _listening(p)
-            assert addrs, f"nothing listens on port {p}"
-            # 0100007F = 127.0.0.1; 00000000 (0.0.0.0) or :: would accept other machines
-            assert set(addrs) == {"0100007F"}, f"port {p} listens on {addrs}"
+        addrs = _listening(port)
+        assert addrs, f"nothing listens on port {port}"
+        # 0100007F = 127.0.0.1; 00000000 (0.0.0.0) or :: would accept other machines
+        assert set(addrs) == {"0100007F"}, f"port {port} listens on {addrs}"
         for host in _ipv4_addresses():
             assert _refused(host, port), f"the live server accepted a connection on {host}:{port}"
-            assert _refused(host, zmq_port)
+        # the zmq command socket is no TCP port at all (tests/test_hostile_viz.py checks its folder)
+        assert live.zmq_url.startswith("ipc://"), live.zmq_url
+        ipc = Path(live.zmq_url[len("ipc://"):])
+        assert ipc.exists()
     assert _refused("127.0.0.1", port) and not _listening(port)
+    assert not ipc.parent.exists(), "the zmq socket folder must be removed on close"
 
 
 def _start_cli(traj_file, *extra):

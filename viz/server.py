@@ -4,18 +4,29 @@ Part of the visualisation step. meshcat 0.3.2's own ``meshcat.Visualizer()`` sta
 ``python -m meshcat.servers.zmqserver`` in a new session whose web port listens on all interfaces
 (0.0.0.0 and ::) and which is cleaned up only by ``atexit`` (a killed parent leaves an orphan). Here
 the same bridge class (tornado web/websocket server + zmq REP socket) runs in a daemon thread of the
-calling process instead, with its web port bound to ``127.0.0.1`` and its zmq socket on
-``tcp://127.0.0.1``. It therefore cannot outlive the process, whatever ends it (return, Ctrl-C,
-SIGTERM, SIGKILL), and it never accepts connections from other machines.
+calling process instead. It therefore cannot outlive the process, whatever ends it (return, Ctrl-C,
+SIGTERM, SIGKILL). What it accepts:
+
+* **web port** (viewer page and websocket): bound to ``127.0.0.1`` only, so never reachable from
+  other machines. Every request must name this server in its ``Host`` header
+  (``127.0.0.1:<port>`` or ``localhost:<port>``), and an ``Origin`` header, when sent, must be
+  ``http://127.0.0.1:<port>`` or ``http://localhost:<port>``: a page from another site that
+  re-points its own DNS name at 127.0.0.1 (DNS rebinding) gets 403. The websocket only sends the
+  scene; messages from the browser are ignored (hydropin never asks it for images).
+* **zmq command socket** (which draws and deletes objects): a Unix socket
+  (``ipc://``) in a fresh folder of mode 0700 made by :func:`tempfile.mkdtemp`, so other local
+  users cannot connect to it, unlike a TCP port on 127.0.0.1. The folder is removed on close.
 """
 from __future__ import annotations
 
 import asyncio
 import contextlib
 import io
-import threading
-
 import logging
+import os
+import shutil
+import tempfile
+import threading
 
 import tornado.web
 from meshcat.servers.tree import walk
@@ -27,33 +38,96 @@ from .errors import ViewerServerError
 LOOPBACK = "127.0.0.1"
 
 
-class _QuietWebSocketHandler(WebSocketHandler):
-    """meshcat's websocket handler without its "opened:/closed:" prints."""
+#: Host names a browser may use for this server (DNS rebinding sends the attacker's name instead).
+LOOPBACK_NAMES = ("127.0.0.1", "localhost")
+
+
+def allowed_host(host: str | None, port: int) -> bool:
+    """``host`` (a ``Host`` header) names this server: ``127.0.0.1:<port>`` or ``localhost:<port>``."""
+    if not host:
+        return False
+    return host.strip().lower() in {f"{name}:{port}" for name in LOOPBACK_NAMES}
+
+
+def allowed_origin(origin: str | None, port: int) -> bool:
+    """``origin`` (an ``Origin`` header) is this server's own page, ``http://127.0.0.1:<port>`` or
+    ``http://localhost:<port>`` (``null``, other schemes, names and ports are refused)."""
+    if not origin:
+        return False
+    return origin.strip().lower() in {f"http://{name}:{port}" for name in LOOPBACK_NAMES}
+
+
+class _LoopbackGuard:
+    """Request check shared by the page and the websocket handlers (see the module docstring)."""
+
+    def prepare(self):
+        port = self.bridge.fileserver_port
+        headers = self.request.headers
+        # tornado substitutes "127.0.0.1" for a missing Host: read the raw header instead
+        if not allowed_host(headers.get("Host"), port):
+            raise tornado.web.HTTPError(403, reason="Host header must be 127.0.0.1 or localhost")
+        origin = headers.get("Origin")
+        if origin is not None and not allowed_origin(origin, port):
+            raise tornado.web.HTTPError(403, reason="Origin must be this server")
+
+
+class _StaticHandler(_LoopbackGuard, StaticFileHandlerNoCache):
+    def initialize(self, bridge=None, **kwargs):
+        self.bridge = bridge
+        super().initialize(**kwargs)
+
+
+class _WebSocketHandler(_LoopbackGuard, WebSocketHandler):
+    """meshcat's websocket handler behind the Host/Origin check, without its prints, read-only."""
+
+    def check_origin(self, origin):
+        return allowed_origin(origin, self.bridge.fileserver_port)
 
     def open(self):
         self.bridge.websocket_pool.add(self)
+        if not self.bridge.quiet:
+            print("viewer connected", flush=True)
         self.bridge.send_scene(self)
+
+    def on_message(self, message):
+        # meshcat forwards these (captured images) to the zmq socket; nothing here asks for one,
+        # and a page must not be able to write into the command channel
+        return
 
     def on_close(self):
         self.bridge.websocket_pool.discard(self)
 
 
+def _ipc_folder() -> str:
+    """A fresh 0700 folder for the zmq Unix socket (short enough for the 107-byte socket path limit)."""
+    base = tempfile.gettempdir()
+    if len(base) > 60:
+        base = "/tmp"
+    return tempfile.mkdtemp(prefix="hydropin-meshcat-", dir=base)
+
+
 class _LoopbackBridge(ZMQWebSocketBridge):
-    """meshcat's bridge with every listening socket on the loopback interface."""
+    """meshcat's bridge: web port on loopback with Host/Origin checks, zmq on a private Unix socket."""
 
     def __init__(self, *, port=None, quiet=True):
         self._servers = []
-        self._quiet = quiet
-        super().__init__(zmq_url=None, host=LOOPBACK, port=port)
+        self.quiet = quiet
+        self.fileserver_port = None  # set by the base class once listening; requests come later
+        self.ipc_dir = _ipc_folder()
+        try:
+            super().__init__(zmq_url=f"ipc://{os.path.join(self.ipc_dir, 'zmq')}", host=LOOPBACK, port=port)
+        except BaseException:
+            with contextlib.suppress(Exception):
+                self.zmq_socket.close(linger=0)  # bound before the web port failed
+            shutil.rmtree(self.ipc_dir, ignore_errors=True)
+            raise
+        os.chmod(os.path.join(self.ipc_dir, "zmq"), 0o600)
 
     def make_app(self):
-        if self._quiet:
-            app = tornado.web.Application([
-                (r"/static/(.*)", StaticFileHandlerNoCache, {"path": VIEWER_ROOT, "default_filename": VIEWER_HTML}),
-                (r"/", _QuietWebSocketHandler, {"bridge": self}),
-            ])
-        else:
-            app = super().make_app()
+        app = tornado.web.Application([
+            (r"/static/(.*)", _StaticHandler, {"bridge": self, "path": VIEWER_ROOT, "default_filename": VIEWER_HTML}),
+            (r"/", _WebSocketHandler, {"bridge": self}),
+        ])
         listen = app.listen
 
         def listen_loopback(port, **kwargs):
@@ -89,6 +163,7 @@ class _LoopbackBridge(ZMQWebSocketBridge):
             self.zmq_stream.close()
         with contextlib.suppress(Exception):
             self.zmq_socket.close(linger=0)
+        shutil.rmtree(self.ipc_dir, ignore_errors=True)
 
 
 class LiveViewer:
