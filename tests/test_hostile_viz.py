@@ -513,3 +513,112 @@ def test_websocket_messages_do_not_reach_zmq(live, monkeypatch):
     monkeypatch.setattr(server._LoopbackBridge, "send_image", lambda self, data: sent.append(data))
     server._WebSocketHandler.on_message(type("H", (), {"bridge": live._bridge})(), '{"data": "x,AAAA"}')
     assert sent == []
+
+
+# ------------------------------------------------------------------ 1. in a real browser
+def _need_browser():
+    from hydropin.viz.testing import chromium_path
+
+    try:
+        import playwright  # noqa: F401
+    except ImportError:
+        missing = "the playwright package"
+    else:
+        missing = None if chromium_path() else "a chromium binary (/usr/bin/chromium)"
+    if missing is None:
+        return
+    if os.environ.get("CI", "").strip().lower() not in ("", "0", "false", "no"):
+        pytest.fail(f"CI is set but {missing} is missing")
+    pytest.skip(f"{missing} not installed locally (apt-get install -y chromium)")
+
+
+_PAGE_STATE = """() => {
+  const titles = [...document.querySelectorAll('.dg li.title')].map(e => e.textContent);
+  return {pwned: window.__pwned === undefined ? null : String(window.__pwned), title: document.title,
+          legend: (document.getElementById('hydropin-legend') || {}).textContent || null,
+          handlers: document.querySelectorAll('[onerror],[onload],iframe,svg image').length,
+          scripts: document.scripts.length, folders: titles};
+}"""
+
+
+def _check_page_state(state, names, *, title=None, scripts=None):
+    assert state["pwned"] is None, f"an injected script ran (window.__pwned = {state['pwned']})"
+    assert state["title"] != "pwned", "an injected script changed document.title"
+    assert state["ready"], f"the viewer did not finish loading: {state['errors']}"
+    assert state["handlers"] == 0, "an injected element with an event handler is in the page"
+    if scripts is not None:
+        assert state["scripts"] == scripts
+    if title is not None:
+        assert state["title"] == title
+    # the scene panel shows every cylinder and link name as plain text (dat.GUI text nodes)
+    for key in ("cyl1", "cyl2"):
+        assert scene.path_segment(names[key]) in state["folders"], (names[key], state["folders"])
+    assert any(f.startswith(scene.path_segment(names["link1"])) for f in state["folders"]), state["folders"]
+
+
+class _Browser:
+    """Headless Chromium (same flags as :mod:`hydropin.viz.testing`); ``state(url, ready)`` loads a
+    page, waits until ``ready`` holds *or an injected script ran*, and returns :data:`_PAGE_STATE`."""
+
+    def __enter__(self):
+        from playwright.sync_api import sync_playwright
+
+        from hydropin.viz.testing import CHROMIUM_FLAGS, chromium_path
+
+        self._pw = sync_playwright().start()
+        self.browser = self._pw.chromium.launch(executable_path=chromium_path(), headless=True,
+                                                args=CHROMIUM_FLAGS[1:])
+        return self
+
+    def state(self, url, ready):
+        page = self.browser.new_page(viewport={"width": 640, "height": 480})
+        errors = []
+        page.on("pageerror", lambda exc: errors.append(str(exc)))
+        try:
+            from playwright.sync_api import TimeoutError as PlaywrightTimeout
+
+            page.goto(url)
+            try:
+                page.wait_for_function(f"({ready}) || window.__pwned !== undefined || document.title === 'pwned'",
+                                       timeout=20000)
+            except PlaywrightTimeout:
+                pass  # a broken page: reported below as not ready
+            page.wait_for_timeout(300)  # let <img onerror> / <svg onload> fire, were they elements
+            return {**page.evaluate(_PAGE_STATE), "errors": errors, "ready": page.evaluate(f"() => !!({ready})"),
+                    "info": page.evaluate("() => window.hydropin_info || null")}
+        finally:
+            page.close()
+
+    def __exit__(self, *exc):
+        try:
+            self.browser.close()
+        finally:
+            self._pw.stop()
+
+
+@pytest.mark.browser
+@pytest.mark.parametrize("key", sorted(HOSTILE))
+def test_recorded_replay_runs_no_injected_script(key, tmp_path):
+    _need_browser()
+    names = HOSTILE[key]
+    robot = hp.load_robot(hostile_urdf(tmp_path, names))
+    title = names["cyl2"] + " | " + names["robot"]
+    path = hp.viz.record(robot, synthetic_trajectory(robot, duration=0.5, n=26), tmp_path / "r.html", title=title)
+    with _Browser() as b:
+        state = b.state(path.as_uri(), "window.hydropin_ready === true")
+    _check_page_state(state, names, title=title, scripts=2)
+    assert state["legend"].startswith(names["robot"])  # the legend shows the name as text
+    info = state["info"]
+    assert info["robot"] == names["robot"] and {names["cyl1"], names["cyl2"]} <= set(info["cylinders"])
+    assert not state["errors"], state["errors"]
+
+
+@pytest.mark.browser
+def test_live_replay_runs_no_injected_script(tmp_path):
+    _need_browser()
+    names = HOSTILE["script_close"]
+    robot = hp.load_robot(hostile_urdf(tmp_path, names))
+    with hp.viz.serve(quiet=True) as lv, _Browser() as b:
+        lv.replay(robot, synthetic_trajectory(robot, duration=0.5, n=26))
+        state = b.state(lv.url, "viewer.animator.actions.length > 0")
+    _check_page_state(state, names)
