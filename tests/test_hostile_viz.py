@@ -399,6 +399,23 @@ def test_cli_replay_never_loads_a_file_named_by_the_trajectory(paper_traj, tmp_p
     _one_line(r, "not a bundled robot", r"--robot")
 
 
+@pytest.mark.parametrize("which", ["trajectory", "--robot", "--annotations"])
+def test_cli_replay_names_a_folder_as_a_folder(paper_traj, tmp_path, which):
+    f = paper_traj.save(tmp_path / "t.npz")
+    args = {"trajectory": [tmp_path], "--robot": [f, "--robot", tmp_path],
+            "--annotations": [f, "--annotations", tmp_path]}[which]
+    _one_line(_cli(*args, "--html", tmp_path / "o.html"), f"{which} '{re.escape(str(tmp_path))}' is a folder; expected")
+
+
+def test_paper_section_link_text_is_escaped(paper_traj, tmp_path):
+    robot = hp.load_robot("paper_2dof")
+    run = type("Run", (), {"key": "k", "title": "<img src=x onerror=alert(1)> [x](javascript:alert(1))",
+                           "trajectories": {"pressure": paper_traj}})()
+    lines = hp.viz.paper_section(robot, [run], tmp_path, {"quiet": True})
+    (link,) = [ln for ln in lines if ln.startswith("- [")]
+    assert "<img" not in link and "](javascript" not in link and "(replay_k.html)" in link
+
+
 @pytest.mark.parametrize("value", ["nan", "-1", "inf", "x"])
 def test_cli_serve_seconds_is_checked(paper_traj, tmp_path, value):
     f = paper_traj.save(tmp_path / "t.npz")

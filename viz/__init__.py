@@ -239,6 +239,8 @@ def paper_section(robot, runs, out_dir, options=None, *, playback: float = 10.0,
         _need_meshcat()
     except VizError as exc:
         return lines + [f"Replays skipped: {exc}.", ""]
+    from . import recorder
+
     out = Path(out_dir)
     lines += ["Self-contained HTML files (open in any browser; slider and play under *Animations*); "
               "chambers coloured by pressure from tank (dark blue) to supply (yellow), green force arrows.", ""]
@@ -251,5 +253,7 @@ def paper_section(robot, runs, out_dir, options=None, *, playback: float = 10.0,
             print(f"[paper] replay {run.key} ({speed:g}x)", file=sys.stderr, flush=True)
         path = record(robot, traj, out / f"replay_{run.key}.html", fps=fps, speed=speed, forces=True,
                       title=f"hydropin paper: {run.title}")
-        lines.append(f"- [{run.title}]({path.name}) ({path.stat().st_size / 1e6:.1f} MB, played at {speed:g}x)")
+        # the report may be rendered as HTML: a title is text there too (markdown keeps entities)
+        link_text = recorder.html_text(run.title).replace("[", "&#91;").replace("]", "&#93;")
+        lines.append(f"- [{link_text}]({path.name}) ({path.stat().st_size / 1e6:.1f} MB, played at {speed:g}x)")
     return lines + [""]

@@ -89,6 +89,12 @@ def _load(args):
 
     from .errors import VizError
 
+    # a folder is not "missing" (what Trajectory.load and load_robot would say): name it as such
+    for option, value, expected in (("trajectory", args.trajectory, "a .npz file written by Trajectory.save"),
+                                    ("--robot", args.robot, "a bundled robot name, a URDF file or a *.hydro.toml"),
+                                    ("--annotations", args.annotations, "a *.hydro.toml annotation file")):
+        if value is not None and Path(value).is_dir():
+            raise VizError(f"{option} '{value}' is a folder; expected {expected}")
     try:
         traj = hp.Trajectory.load(args.trajectory)
     except HydropinError:
