@@ -384,11 +384,50 @@ def _design(paper_traj, edit):
     (lambda d: {**d, "q_nominal": "abc"}, [r"`q_nominal`"]),
     (lambda d: {**d, "cylinders": [{**d["cylinders"][0], "cap_area": -1.0}]}, [r"cap_area", "-1"]),
     (lambda d: [1, 2], [r"malformed"]),
+    (lambda d: {**d, "cylinders": [{**d["cylinders"][0], "stroke": 1e308}]}, [r"cylinders/cyl1", "single precision"]),
 ])
 def test_cli_replay_of_malformed_design_table(paper_traj, tmp_path, edit, needles):
     bad = dataclasses.replace(paper_traj, design=_design(paper_traj, edit), design_fingerprint="0" * 16)
     f = bad.save(tmp_path / "bad.npz")
     _one_line(_cli(f, "--html", tmp_path / "o.html"), *needles)
+
+
+_ODD = [None, 5, "x", [1], {"a": 1}, True, 1e308, -1.0, [], {}, "../../etc/passwd"]
+
+
+def test_replay_of_mutated_files_never_raises_a_non_hydropin_error(paper_traj, tmp_path, capsys):
+    """Every metadata field, design field and array replaced by odd values: a result or one
+    ``hydropin: error:`` line (in-process: any other exception fails the test with its traceback)."""
+    from hydropin import cli
+    from hydropin.trajectory import ARRAYS
+
+    src = paper_traj.save(tmp_path / "src.npz")
+    with np.load(src, allow_pickle=False) as z:
+        base = {k: z[k] for k in z.files}
+    meta = json.loads(str(base["meta"]))
+    cases = []
+    for k in meta:
+        cases += [({**meta, k: v}, {}) for v in _ODD]
+    for k in ("cylinders", "fluid", "joint_damping", "q_nominal"):
+        cases += [({**meta, "design_fingerprint": "f" * 16, "design": {**meta["design"], k: v}}, {}) for v in _ODD]
+    for k in meta["design"]["cylinders"][0]:
+        for v in _ODD:
+            row = {**meta["design"]["cylinders"][0], k: v}
+            cases.append(({**meta, "design_fingerprint": "f" * 16, "design": {**meta["design"], "cylinders": [row]}}, {}))
+    n = base["t"].shape[0]
+    for k in ARRAYS:
+        a = base[k]
+        for b in (a.astype(str), a.astype(complex), np.full(a.shape, np.nan), np.full(a.shape, 1e300), np.zeros((n, 7))):
+            cases.append((meta, {k: b}))
+    f, out = tmp_path / "f.npz", tmp_path / "f.html"
+    for m, arrays in cases:
+        np.savez(f, **{**base, **arrays, "meta": np.array(json.dumps(m))})
+        code = cli.main(["replay", str(f), "--html", str(out)])
+        err = capsys.readouterr().err.strip().splitlines()
+        assert code in (0, 2), (m, arrays.keys())
+        if code == 2:
+            assert len(err) == 1 and err[0].startswith("hydropin: error: "), err
+    assert len(cases) > 200
 
 
 @pytest.mark.parametrize("name", ["../../etc/passwd", "/etc/hostname", "robots/paper_2dof.urdf", "x" * 300])

@@ -77,7 +77,14 @@ class RecordingWindow:
         data = command.lower()
         kind = data["type"]
         # single precision (as three.js stores them anyway) halves the size of long animations
-        blob = umsgpack.packb(data, force_float_precision="single")
+        try:
+            blob = umsgpack.packb(data, force_float_precision="single")
+        except OverflowError:
+            raise VizError(
+                f"cannot record '{data.get('path', '')}' ({kind}): a size or position exceeds single "
+                "precision (|value| > 3.4e38); the robot or trajectory holds absurd numbers (e.g. a "
+                "cylinder area or stroke of 1e308). Fix: check the robot's annotations and the trajectory"
+            ) from None
         path = [p for p in data.get("path", "").split("/") if p]
         if kind == "set_animation":
             self.animations = [blob]
