@@ -678,3 +678,29 @@ def test_live_replay_runs_no_injected_script(tmp_path):
         lv.replay(robot, synthetic_trajectory(robot, duration=0.5, n=26))
         state = b.state(lv.url, "viewer.animator.actions.length > 0")
     _check_page_state(state, names)
+
+
+def test_socket_folder_of_a_killed_server_is_removed_later(tmp_path):
+    """SIGKILL leaves the 0700 folder behind; the next server removes it once it is stale."""
+    import tempfile
+
+    from hydropin.viz import server
+
+    base = tempfile.gettempdir() if len(tempfile.gettempdir()) <= 60 else "/tmp"
+    stale = Path(tempfile.mkdtemp(prefix=server._IPC_PREFIX, dir=base))
+    with socket.socket(socket.AF_UNIX) as s:  # a socket file nobody listens on any more
+        s.bind(str(stale / "zmq"))
+    fresh = Path(tempfile.mkdtemp(prefix=server._IPC_PREFIX, dir=base))  # a server starting right now
+    old = os.stat(stale).st_mtime - 120
+    os.utime(stale, (old, old))
+    try:
+        with hp.viz.serve(quiet=True) as lv:
+            mine = Path(lv.zmq_url[len("ipc://"):]).parent
+            assert not stale.exists() and fresh.exists() and mine.exists()
+        assert not mine.exists()
+    finally:
+        for d in (stale, fresh):
+            if d.exists():
+                import shutil
+
+                shutil.rmtree(d)

@@ -98,12 +98,39 @@ class _WebSocketHandler(_LoopbackGuard, WebSocketHandler):
         self.bridge.websocket_pool.discard(self)
 
 
+_IPC_PREFIX = "hydropin-meshcat-"
+
+
+def _remove_stale_ipc_folders(base: str) -> None:
+    """Remove this user's socket folders left by killed servers (SIGKILL skips every cleanup).
+
+    A folder counts as stale when it is ours, older than a minute (a starting server binds within
+    milliseconds of creating it) and nothing accepts connections on its socket.
+    """
+    import glob
+    import socket
+    import time
+
+    for d in glob.glob(os.path.join(base, _IPC_PREFIX + "*")):
+        try:
+            st = os.lstat(d)
+            if st.st_uid != os.getuid() or time.time() - st.st_mtime < 60:
+                continue
+            with socket.socket(socket.AF_UNIX) as s:
+                s.connect(os.path.join(d, "zmq"))
+        except (ConnectionRefusedError, FileNotFoundError):
+            shutil.rmtree(d, ignore_errors=True)
+        except OSError:
+            continue
+
+
 def _ipc_folder() -> str:
     """A fresh 0700 folder for the zmq Unix socket (short enough for the 107-byte socket path limit)."""
     base = tempfile.gettempdir()
     if len(base) > 60:
         base = "/tmp"
-    return tempfile.mkdtemp(prefix="hydropin-meshcat-", dir=base)
+    _remove_stale_ipc_folders(base)
+    return tempfile.mkdtemp(prefix=_IPC_PREFIX, dir=base)
 
 
 class _LoopbackBridge(ZMQWebSocketBridge):
