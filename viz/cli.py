@@ -34,6 +34,16 @@ def _positive_number(what: str):
     return parse
 
 
+def _seconds(text: str) -> float:
+    try:
+        val = float(text)
+    except ValueError:
+        val = float("nan")
+    if not (val >= 0 and math.isfinite(val)):
+        raise argparse.ArgumentTypeError(f"expected a number of seconds (finite, >= 0), got {text!r}")
+    return val
+
+
 _fps = _positive_number("frames per second")
 _speed = _positive_number("a playback speed, 1 = real time")
 
@@ -66,7 +76,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     parser.add_argument("--forces", action="store_true", help="draw cylinder force arrows")
     parser.add_argument("--port", type=_port, default=None,
                         help="web port of --serve, 1..65535 (default or 0: first free from 7000)")
-    parser.add_argument("--serve-seconds", type=float, default=None, metavar="S",
+    parser.add_argument("--serve-seconds", type=_seconds, default=None, metavar="S",
                         help="with --serve: stop after S seconds instead of waiting for Ctrl-C")
     return parser
 
@@ -78,44 +88,76 @@ class _Terminated(Exception):
 def _load(args):
     """The trajectory and its robot: ``--robot`` if given, else the robot source saved in the file."""
     import hydropin as hp
+    from hydropin.errors import HydropinError
 
-    traj = hp.Trajectory.load(args.trajectory)
+    from .errors import VizError
+
+    # a folder is not "missing" (what Trajectory.load and load_robot would say): name it as such
+    for option, value, expected in (("trajectory", args.trajectory, "a .npz file written by Trajectory.save"),
+                                    ("--robot", args.robot, "a bundled robot name, a URDF file or a *.hydro.toml"),
+                                    ("--annotations", args.annotations, "a *.hydro.toml annotation file")):
+        if value is not None and Path(value).is_dir():
+            raise VizError(f"{option} '{value}' is a folder; expected {expected}")
+    try:
+        traj = hp.Trajectory.load(args.trajectory)
+    except HydropinError:
+        raise
+    except (TypeError, ValueError, KeyError, AttributeError, IndexError) as exc:
+        # e.g. a `design` or `stats` entry that is not a table: one line, not a traceback
+        raise VizError(
+            f"trajectory file {args.trajectory} has malformed metadata ({type(exc).__name__}: {exc}); "
+            "it is damaged or was edited. Fix: re-run the simulation and save it again"
+        ) from None
     if args.robot:
         kwargs = {"annotations": args.annotations} if args.annotations is not None else {}
         return hp.load_robot(args.robot, **kwargs), traj
     return _robot_from_source(traj, Path(args.trajectory), args.annotations), traj
 
 
+#: What a path recorded in a trajectory file may name (never any file on disk: a URDF or a sidecar).
+_ROBOT_SUFFIXES = (".urdf", ".hydro.toml", ".toml", ".xml")
+
+
 def _robot_from_source(traj, traj_path: Path, annotations=None):
     """Load the robot recorded in ``traj.robot_source`` (absolute paths first, then the paths relative
-    to the trajectory file, for a project folder that moved), else by ``traj.robot_name``."""
+    to the trajectory file, for a project folder that moved), else by ``traj.robot_name``, which must
+    then be a bundled robot (a name read from a file never picks a file to load)."""
     import hydropin as hp
     from hydropin.errors import AnnotationError, RobotNotFoundError
 
     from .errors import VizError
 
-    src = traj.robot_source or {}
+    src = traj.robot_source if isinstance(traj.robot_source, dict) else {}
     if not src.get("robot"):
-        if not traj.robot_name:
+        name = traj.robot_name
+        if not isinstance(name, str) or not name:
             raise VizError(f"trajectory {traj_path} does not name its robot; pass `--robot NAME_OR_URDF`"
                            " (and `--annotations TOML` for a URDF without annotations)")
-        try:
-            return hp.load_robot(traj.robot_name, **({"annotations": annotations} if annotations else {}))
-        except RobotNotFoundError:
+        bundled = hp.bundled_robots()
+        if name not in bundled:
+            shown = name if len(name) <= 80 else name[:77] + "..."
             raise VizError(
-                f"trajectory {traj_path} was made with robot '{traj.robot_name}' by an older hydropin that did not "
-                f"record where the robot came from, and '{traj.robot_name}' is not a bundled robot; pass "
+                f"trajectory {traj_path} was made with robot {shown!r} by an older hydropin that did not record "
+                f"where the robot came from, and it is not a bundled robot ({sorted(bundled)}); pass "
                 "`--robot PATH_OR_NAME` (and `--annotations TOML` for a URDF without annotations)."
-            ) from None
+            )
+        return hp.load_robot(name, **({"annotations": annotations} if annotations else {}))
     folder = traj_path.resolve().parent
+
+    def allowed(val) -> bool:
+        # A recorded source is a bundled or example-robot-data name, or a URDF / sidecar path.
+        return isinstance(val, str) and (val.lower().endswith(_ROBOT_SUFFIXES) or os.sep not in val)
 
     def candidates(key):
         val = src.get(key)
         if val is None:
             return [None]
+        if not allowed(val):
+            raise VizError(f"trajectory {traj_path} records its {key} as {str(val)[:80]!r}, which is not a robot "
+                           "name, URDF or *.hydro.toml; pass `--robot PATH_OR_NAME` instead.")
         out = [val]
         rel = src.get(f"{key}_relative")
-        if rel and os.path.isabs(val):
+        if allowed(rel) and os.path.isabs(val):
             out.append(str((folder / rel).resolve()))
         return out
 
@@ -167,7 +209,10 @@ def run(args: argparse.Namespace) -> int:
         import time
 
         t0 = time.perf_counter()
-        path = viz.record(robot, traj, args.html, fps=args.fps, speed=args.speed, forces=args.forces)
+        try:
+            path = viz.record(robot, traj, args.html, fps=args.fps, speed=args.speed, forces=args.forces)
+        except VizError as exc:
+            raise VizError(f"replay of {args.trajectory}: {exc}") from exc
         dt = time.perf_counter() - t0
         print(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB, {dt:.2f} s)", flush=True)
     if args.serve:
