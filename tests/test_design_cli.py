@@ -116,6 +116,17 @@ def test_unreachable_scheduler_is_a_quick_design_error():
 
 
 def test_design_cli_has_no_own_error_handler():
+    """hydropin.cli_support.run_main is the one place that turns errors into lines and exit codes."""
+    import inspect
+    import subprocess
+    import sys
+
+    import hydropin.cli as cli
     import hydropin.design.cli as dcli
 
-    assert not hasattr(dcli, "main")  # hydropin.cli.main is the one place that prints errors
+    for module in (dcli, cli):
+        src = inspect.getsource(module)
+        assert "hydropin: error:" not in src and "run_main(" in src
+    res = subprocess.run([sys.executable, "-m", "hydropin.design.cli", "sweep", "paper_2dof", "--n", "-3"],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2 and "Traceback" not in res.stderr and "--n" in res.stderr, res.stderr

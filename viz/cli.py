@@ -241,10 +241,20 @@ def _serve(robot, traj, args) -> int:
 
 
 def main(argv=None) -> int:
-    """``python -m hydropin.viz.cli ARGS``: the same as ``hydropin replay ARGS`` (one error handler)."""
-    from hydropin.cli import main as hydropin_main
+    """``python -m hydropin.viz.cli ARGS``: the same as ``hydropin replay ARGS`` (the shared error handler)."""
+    from hydropin.cli_support import HelpFormatter, UsageError, run_main, verbosity
 
-    return hydropin_main(["replay", *(sys.argv[1:] if argv is None else argv)])
+    parser = argparse.ArgumentParser(prog="hydropin replay", formatter_class=HelpFormatter, parents=[verbosity(True)],
+                                     description="Replay a saved trajectory: self-contained HTML (--html) or live (--serve).")
+    add_arguments(parser)
+
+    def replay(args):
+        if args.html is None and not args.serve:
+            raise UsageError("replay: nothing to do: pass --html OUT.html and/or --serve")
+        return run(args)
+
+    parser.set_defaults(func=replay)
+    return run_main(parser, sys.argv[1:] if argv is None else argv)
 
 
 if __name__ == "__main__":

@@ -231,7 +231,19 @@ def run_sweep(args) -> int:
     return 0
 
 
-if __name__ == "__main__":  # pragma: no cover - `python -m hydropin.design.cli optimize ...`
-    from hydropin.cli import main
+def main(argv=None) -> int:
+    """``python -m hydropin.design.cli optimize|sweep ARGS``: as ``hydropin optimize|sweep ARGS``."""
+    from hydropin.cli_support import HelpFormatter, add_verbosity_to, run_main
 
-    sys.exit(main(sys.argv[1:]))
+    parser = argparse.ArgumentParser(prog="hydropin", formatter_class=HelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name, add, run in (("optimize", add_optimize_arguments, run_optimize), ("sweep", add_sweep_arguments, run_sweep)):
+        p = sub.add_parser(name, formatter_class=HelpFormatter)
+        add(p)
+        add_verbosity_to(p)
+        p.set_defaults(func=run)
+    return run_main(parser, sys.argv[1:] if argv is None else argv)
+
+
+if __name__ == "__main__":  # pragma: no cover - `python -m hydropin.design.cli optimize ...`
+    sys.exit(main())
