@@ -13,9 +13,11 @@ import contextlib
 import ctypes
 import functools
 import hashlib
+import hmac
 import os
 import platform
 import shutil
+import stat
 import struct
 import sys
 import subprocess
@@ -29,7 +31,7 @@ import numpy as np
 from hydropin.engines._codegen_driver import DRIVER_VERSION, render_driver, render_eval
 from hydropin.errors import OutputError, SimulationError
 
-__all__ = ["CompiledKernel", "cache_dir", "find_compiler", "build_kernel", "METHOD_CODES"]
+__all__ = ["CompiledKernel", "KernelLoadError", "cache_dir", "signing_key", "find_compiler", "build_kernel", "METHOD_CODES"]
 
 METHOD_CODES = {"RK4": 0, "ABM4": 1, "RK45": 2, "RK23": 3, "ROS23": 4}
 STATUS_TEXT = {
@@ -60,27 +62,105 @@ def _configured_cache_base() -> tuple[Path, str]:
         return Path.home() / ".cache" / "hydropin", "the user cache folder"
 
 
-def _writable_dir(path: Path) -> bool:
-    """Create ``path`` if needed and check that files can be created in it."""
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-        fd, probe = tempfile.mkstemp(prefix=".probe-", dir=path)
-        os.close(fd)
-        os.unlink(probe)
-        return True
-    except OSError:
-        return False
+def _uid() -> int | None:
+    """The user id whose folders and files are trusted (None where the OS has no uids)."""
+    return os.getuid() if hasattr(os, "getuid") else None
+
+
+class _Untrusted(Exception):
+    """A cache folder or key that must not be used (the message says why)."""
+
+
+def _check_trusted(path: Path) -> None:
+    """Raise :class:`_Untrusted` unless ``path`` is a folder owned by this user and not writable by
+    others. A folder of ours that others may write to is tightened (``chmod go-w``) with a warning:
+    whatever was planted in it meanwhile is caught by the signature check of every library."""
+    uid = _uid()
+    if uid is None:
+        return
+    st = os.stat(path)
+    if not stat.S_ISDIR(st.st_mode):
+        raise _Untrusted(f"{path} is not a folder")
+    if st.st_uid != uid:
+        raise _Untrusted(f"{path} is owned by uid {st.st_uid}, not by this user (uid {uid})")
+    if st.st_mode & 0o022:
+        try:
+            os.chmod(path, stat.S_IMODE(st.st_mode) & ~0o022)
+        except OSError as exc:
+            raise _Untrusted(f"{path} is writable by other users (mode {stat.S_IMODE(st.st_mode):04o}) "
+                             f"and cannot be tightened ({exc.strerror or exc})") from None
+        warnings.warn(f"hydropin: kernel cache folder {path} was writable by other users "
+                      f"(mode {stat.S_IMODE(st.st_mode):04o}); removed their write permission.",
+                      RuntimeWarning, stacklevel=4)
+
+
+def _make_private_dirs(path: Path) -> None:
+    """Create ``path`` and its missing parents with mode 0700 (every component created here)."""
+    missing = []
+    p = path
+    while not p.exists():
+        missing.append(p)
+        if p.parent == p:
+            break
+        p = p.parent
+    for p in reversed(missing):
+        try:
+            os.mkdir(p, 0o700)
+        except FileExistsError:  # a concurrent process created it: checked below like any folder
+            pass
+
+
+def _usable_dir(path: Path, base: Path | None = None) -> None:
+    """Create ``path`` (0700 components), check it (and ``base``) is trusted and writable.
+
+    Raises
+    ------
+    OSError
+        The folder cannot be created or written.
+    _Untrusted
+        It belongs to another user, or others may write to it.
+    """
+    _make_private_dirs(path)
+    for folder in ([base] if base is not None else []) + [path]:
+        _check_trusted(Path(os.path.realpath(folder)))
+    fd, probe = tempfile.mkstemp(prefix=".probe-", dir=path)
+    os.close(fd)
+    os.unlink(probe)
 
 
 _checked_dirs: dict[Path, Path] = {}
 _warned_dirs: set[Path] = set()
 
 
-def cache_dir() -> Path:
-    """Folder of cached compiled kernels (created on demand).
+def _temp_cache_dir() -> Path:
+    """``$TMPDIR/hydropin-cache-<uid>/compiled``; when that name is taken by another user (or cannot
+    be made private), a fresh private ``mkdtemp`` folder instead, with a warning."""
+    uid = _uid() if _uid() is not None else os.environ.get("USERNAME", "user")
+    root = Path(tempfile.gettempdir()) / f"hydropin-cache-{uid}"
+    try:
+        _usable_dir(root / "compiled", root)
+        return root / "compiled"
+    except _Untrusted as exc:
+        why = str(exc)
+    except OSError as exc:
+        why = f"{root}: {exc.strerror or exc}"
+    try:
+        fresh = Path(tempfile.mkdtemp(prefix=f"hydropin-cache-{uid}-"))  # 0700, unpredictable name
+        _usable_dir(fresh / "compiled", fresh)
+    except (OSError, _Untrusted) as exc:
+        raise OutputError(f"no private folder for compiled kernels: {why}; and {exc}. "
+                          "Set $HYDROPIN_CACHE_DIR to a folder of yours.") from None
+    warnings.warn(f"hydropin: refusing the temp kernel cache ({why}); using {fresh} for this process.",
+                  RuntimeWarning, stacklevel=3)
+    return fresh / "compiled"
 
-    ``$HYDROPIN_CACHE_DIR/compiled``, else the user cache folder. When that folder cannot be
-    written (read-only home, a file in the way, no permission) the kernels go to a per-user
+
+def cache_dir() -> Path:
+    """Folder of cached compiled kernels (created on demand, mode 0700).
+
+    ``$HYDROPIN_CACHE_DIR/compiled``, else the user cache folder. It is used only when it belongs
+    to this user and others cannot write to it. When it cannot be written (read-only home, a file
+    in the way, no permission) or belongs to another user, the kernels go to a private per-user
     folder under the system temp directory instead, with a one-time warning naming both.
     """
     base, what = _configured_cache_base()
@@ -88,23 +168,109 @@ def cache_dir() -> Path:
     hit = _checked_dirs.get(path)
     if hit is not None:
         return hit
-    if _writable_dir(path):
+    try:
+        _usable_dir(path, base)
         _checked_dirs[path] = path
         return path
-    uid = os.getuid() if hasattr(os, "getuid") else os.environ.get("USERNAME", "user")
-    fallback = Path(tempfile.gettempdir()) / f"hydropin-cache-{uid}" / "compiled"
-    if not _writable_dir(fallback):
-        raise OutputError(
-            f"cannot write compiled kernels to {path} ({what}) nor to {fallback}; "
-            "set $HYDROPIN_CACHE_DIR to a writable folder."
-        )
+    except _Untrusted as exc:
+        reason, detail = "is not private", str(exc)
+    except OSError as exc:
+        reason, detail = "is not writable", str(exc.strerror or exc)
+    fallback = _temp_cache_dir()
     if path not in _warned_dirs:
-        warnings.warn(f"hydropin: kernel cache {path} ({what}) is not writable; using {fallback} instead "
-                      "(set $HYDROPIN_CACHE_DIR to a writable folder to keep kernels across reboots).",
+        warnings.warn(f"hydropin: kernel cache {path} ({what}) {reason}; using {fallback} instead ({detail}; "
+                      "set $HYDROPIN_CACHE_DIR to a writable folder of yours to keep kernels across reboots).",
                       RuntimeWarning, stacklevel=2)
         _warned_dirs.add(path)
     _checked_dirs[path] = fallback
     return fallback
+
+
+# --------------------------------------------------------------------------- the user's signing key
+#: Every library this user builds is signed with an HMAC under a per-user secret key (32 random
+#: bytes, a 0600 file in the user's config folder, else in the cache folder in use). A library
+#: is dlopen-ed only when its signature verifies: the cache folder may be shared or tampered with,
+#: a file this user did not build is never loaded (it is rebuilt instead).
+KEY_FILE = "kernel-signing.key"
+_key_cache: dict[str, bytes] = {}
+
+
+def _config_dir() -> Path:
+    env = os.environ.get("HYDROPIN_CONFIG_DIR")
+    if env:
+        return Path(env)
+    try:
+        import platformdirs
+
+        return Path(platformdirs.user_config_dir("hydropin"))
+    except ImportError:
+        return Path.home() / ".config" / "hydropin"
+
+
+def _read_key(path: Path) -> bytes | None:
+    """The key in ``path`` if it is a private regular file of this user, else None (absent) or raise."""
+    flags = os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0)
+    try:
+        fd = os.open(path, flags)
+    except FileNotFoundError:
+        return None
+    try:
+        st = os.fstat(fd)
+        uid = _uid()
+        if not stat.S_ISREG(st.st_mode) or (uid is not None and (st.st_uid != uid or st.st_mode & 0o077)):
+            raise _Untrusted(f"signing key {path} is not a private file of this user "
+                             f"(owner uid {st.st_uid}, mode {stat.S_IMODE(st.st_mode):04o})")
+        data = os.read(fd, 4096)
+    finally:
+        os.close(fd)
+    if len(data) != 32:
+        raise _Untrusted(f"signing key {path} is damaged ({len(data)} bytes, expected 32)")
+    return data
+
+
+def _key_in(folder: Path) -> bytes:
+    """Read or create (atomically, 0600) the signing key in ``folder``."""
+    _make_private_dirs(folder)
+    _check_trusted(Path(os.path.realpath(folder)))
+    path = folder / KEY_FILE
+    key = _read_key(path)
+    if key is not None:
+        return key
+    fd, tmp = tempfile.mkstemp(prefix=".key-", dir=folder)  # mode 0600
+    try:
+        os.write(fd, os.urandom(32))
+        os.close(fd)
+        try:
+            os.link(tmp, path)  # never replaces a key another process created meanwhile
+        except FileExistsError:
+            pass
+    finally:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+    key = _read_key(path)
+    if key is None:
+        raise _Untrusted(f"signing key {path} vanished while it was created")
+    return key
+
+
+def signing_key() -> bytes:
+    """This user's kernel-signing key (see :data:`KEY_FILE`), created on first use: in the user's
+    config folder (``$HYDROPIN_CONFIG_DIR``, else the platform's), else in the kernel cache folder."""
+    tried = []
+    for folder in (_config_dir(), None):
+        folder = cache_dir() if folder is None else folder
+        hit = _key_cache.get(str(folder))
+        if hit is not None:
+            return hit
+        try:
+            key = _key_in(folder)
+        except (OSError, _Untrusted) as exc:
+            tried.append(f"{folder}: {exc}")
+            continue
+        _key_cache[str(folder)] = key
+        return key
+    raise OutputError("cannot keep a private key to sign compiled kernels (" + "; ".join(tried) + "); "
+                      "set $HYDROPIN_CONFIG_DIR (or $HYDROPIN_CACHE_DIR) to a private folder of yours.")
 
 
 def find_compiler() -> str | None:
@@ -122,30 +288,78 @@ def _find_compiler(cc_env: str | None, path_env: str | None) -> str | None:
     return None
 
 
-#: Trailer appended to every cached library: magic + SHA-256 of the bytes before it. dlopen
-#: ignores trailing bytes; the loader checks the digest so a truncated or overwritten file is
-#: rebuilt instead of crashing the process.
-_TRAILER_MAGIC = b"HYDROPIN-SHA256:"
+#: Trailer appended to every cached library: magic + HMAC-SHA256 of the bytes before it under
+#: this user's :func:`signing_key`. dlopen ignores trailing bytes; the loader checks the MAC, so a
+#: truncated or overwritten file is rebuilt instead of crashing the process, and a file someone
+#: else put in the cache (even with a correct plain checksum) is never loaded.
+_TRAILER_MAGIC = b"HYDROPIN-HMAC-SHA256:"
 _TRAILER_SIZE = len(_TRAILER_MAGIC) + 32
+_OLD_TRAILER_MAGIC = b"HYDROPIN-SHA256:"  # unkeyed: proves nothing about who built the file
+
+
+def _mac(body: bytes) -> bytes:
+    return hmac.new(signing_key(), body, hashlib.sha256).digest()
 
 
 def _seal(path: Path) -> None:
-    """Append the integrity trailer to a freshly linked library (before it is renamed into place)."""
+    """Append the signed trailer to a freshly linked library (before it is renamed into place)."""
     data = path.read_bytes()
     with open(path, "ab") as fh:
-        fh.write(_TRAILER_MAGIC + hashlib.sha256(data).digest())
+        fh.write(_TRAILER_MAGIC + _mac(data))
+    os.chmod(path, 0o700)  # whatever the umask: never writable by others
+
+
+def _verdict(data: bytes) -> str | None:
+    """None if ``data`` carries this user's valid signature, else why not."""
+    if len(data) > _TRAILER_SIZE and data[-_TRAILER_SIZE:].startswith(_TRAILER_MAGIC):
+        if hmac.compare_digest(_mac(data[:-_TRAILER_SIZE]), data[-_TRAILER_SIZE + len(_TRAILER_MAGIC):]):
+            return None
+        return "not signed by this user (signature mismatch: damaged, or built by someone else)"
+    if _OLD_TRAILER_MAGIC in data[-64:]:
+        return "not signed by this user (an unkeyed checksum only: an older hydropin or someone else built it)"
+    return "truncated or corrupt (no signature)"
+
+
+def _open_private(path: Path) -> tuple[int, os.stat_result]:
+    """An fd on ``path`` (no symlink followed) and its stat; raise _Untrusted for a file that is not a
+    regular file of this user or that others may write to."""
+    fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0))
+    st = os.fstat(fd)
+    uid = _uid()
+    why = None
+    if not stat.S_ISREG(st.st_mode):
+        why = "not a regular file"
+    elif uid is not None and st.st_uid != uid:
+        why = f"owned by uid {st.st_uid}, not by this user (uid {uid})"
+    elif st.st_mode & 0o022:
+        why = f"writable by other users (mode {stat.S_IMODE(st.st_mode):04o})"
+    if why:
+        os.close(fd)
+        raise _Untrusted(why)
+    return fd, st
+
+
+def _problem(path: Path) -> str | None:
+    """None if ``path`` is a library this user built and signed, else why it must not be loaded."""
+    try:
+        fd, _ = _open_private(path)
+    except FileNotFoundError:
+        return "missing"
+    except _Untrusted as exc:
+        return str(exc)
+    except OSError as exc:
+        return f"unreadable ({exc.strerror or exc})"
+    try:
+        with os.fdopen(fd, "rb", closefd=False) as fh:
+            data = fh.read()
+    finally:
+        os.close(fd)
+    return _verdict(data)
 
 
 def _intact(path: Path) -> bool:
-    """True if ``path`` ends with a valid trailer matching its content."""
-    try:
-        data = path.read_bytes()
-    except OSError:
-        return False
-    if len(data) <= _TRAILER_SIZE:
-        return False
-    body, trailer = data[:-_TRAILER_SIZE], data[-_TRAILER_SIZE:]
-    return trailer[:len(_TRAILER_MAGIC)] == _TRAILER_MAGIC and hashlib.sha256(body).digest() == trailer[len(_TRAILER_MAGIC):]
+    """True if ``path`` is a regular file of this user carrying this user's valid signature."""
+    return _problem(path) is None
 
 
 def _discard(path: Path, why: str) -> None:
@@ -159,15 +373,52 @@ def _discard(path: Path, why: str) -> None:
                           "or set $HYDROPIN_CACHE_DIR to another folder.") from exc
 
 
+_n_loads = 0
+
+
+class KernelLoadError(SimulationError):
+    """A cached library that cannot be used (unsigned, unloadable, missing symbols, other sizes)."""
+
+
 def _load_library(path: Path):
-    """dlopen a verified library; a failure becomes a SimulationError naming the file and the fix."""
+    """dlopen ``path`` only after verifying, on the very bytes that get mapped, that this user built
+    it: the file is opened once, its signature checked through that descriptor, and the descriptor
+    (``/proc/self/fd/N`` on Linux) is what dlopen maps, so the file cannot be swapped in between."""
+    fix = "delete the file (or the whole cache folder, see $HYDROPIN_CACHE_DIR) to rebuild it."
     try:
-        return ctypes.CDLL(str(path))
+        fd, _ = _open_private(path)
+    except _Untrusted as exc:
+        raise KernelLoadError(f"refusing to load the compiled kernel {path}: {exc}; {fix}") from None
     except OSError as exc:
-        raise SimulationError(
-            f"cannot load the compiled kernel {path}: {exc}; delete the file (or the whole cache folder, "
-            "see $HYDROPIN_CACHE_DIR) to rebuild it."
-        ) from exc
+        raise KernelLoadError(f"cannot load the compiled kernel {path}: {exc.strerror or exc}; {fix}") from None
+    try:
+        with os.fdopen(fd, "rb", closefd=False) as fh:
+            data = fh.read()
+        why = _verdict(data)
+        if why is not None:
+            raise KernelLoadError(f"refusing to load the compiled kernel {path}: it is {why}; {fix}")
+        target = str(path)
+        if sys.platform.startswith("linux") and os.path.exists(f"/proc/self/fd/{fd}"):
+            # glibc reuses an already loaded library whose *name* matches, and fd numbers are
+            # reused: a "./" per load makes every name unique (same file, another string).
+            global _n_loads
+            _n_loads += 1
+            target = "/proc/self/" + "./" * _n_loads + f"fd/{fd}"
+        try:
+            return ctypes.CDLL(target)
+        except OSError as exc:
+            raise KernelLoadError(f"cannot load the compiled kernel {path}: {exc}; {fix}") from None
+    finally:
+        os.close(fd)
+
+
+def _symbols(lib, path: Path, names: tuple[str, ...]):
+    """The functions ``names`` of ``lib``; a missing one is a KernelLoadError, never an AttributeError."""
+    try:
+        return [getattr(lib, n) for n in names]
+    except AttributeError as exc:
+        raise KernelLoadError(f"cached kernel {path} lacks the function {str(exc).split(':')[-1].strip()} "
+                              f"(expected {', '.join(names)}); delete the file to rebuild it.") from None
 
 
 @contextlib.contextmanager
@@ -195,23 +446,42 @@ def _build_lock(so: Path):
 
 
 def _ensure_library(so: Path, build) -> bool:
-    """Make sure ``so`` is a complete, verified library, calling ``build()`` (which writes it
-    atomically) when it is missing or damaged. Returns True if this call built it."""
-    if so.exists():
+    """Make sure ``so`` is a complete library signed by this user, calling ``build()`` (which writes
+    it atomically) when it is missing, damaged or foreign. Returns True if this call built it."""
+    if so.exists() or so.is_symlink():
         if _intact(so):
             return False
         with _build_lock(so):
-            if so.exists() and not _intact(so):
-                _discard(so, "truncated or corrupt (checksum mismatch)")
+            if so.exists() or so.is_symlink():
+                why = _problem(so)
+                if why is not None:
+                    _discard(so, why)
             if not so.exists():
                 build()
                 return True
         return False
     with _build_lock(so):
-        if not (so.exists() and _intact(so)):  # another process may have built it meanwhile
+        if not _intact(so):  # another process may have built it meanwhile
+            if so.is_symlink() or so.exists():
+                _discard(so, _problem(so) or "damaged")
             build()
             return True
     return False
+
+
+def _load_kernel(so: Path, build, load):
+    """``load()`` the library at ``so`` (built on demand); one rebuild when a cached file turns out to
+    be unusable (unsigned, other sizes, missing functions). Returns (kernel, built)."""
+    built = _ensure_library(so, build)
+    try:
+        return load(), built
+    except KernelLoadError as exc:
+        if built:
+            raise
+        with _build_lock(so):
+            _discard(so, f"unusable ({' '.join(str(exc).split())[:200]})")
+            build()
+        return load(), True
 
 
 class CompiledKernel:
@@ -228,9 +498,11 @@ class CompiledKernel:
     def __init__(self, path: Path, nx: int, nu: int, np_: int):
         self.path = Path(path)
         lib = _load_library(self.path)
-        if (lib.hp_nx(), lib.hp_nu(), lib.hp_np()) != (nx, nu, np_):
-            raise SimulationError(
-                f"cached kernel {self.path} has sizes (nx, nu, np) = {(lib.hp_nx(), lib.hp_nu(), lib.hp_np())}, "
+        f_nx, f_nu, f_np, _, _ = _symbols(lib, self.path, ("hp_nx", "hp_nu", "hp_np", "hp_simulate", "hp_eval_rhs"))
+        sizes = (f_nx(), f_nu(), f_np())
+        if sizes != (nx, nu, np_):
+            raise KernelLoadError(
+                f"cached kernel {self.path} has sizes (nx, nu, np) = {sizes}, "
                 f"expected {(nx, nu, np_)}; delete the file (or the cache folder) to rebuild it."
             )
         # Raw addresses (c_void_p) rather than POINTER(c_double): ~10x cheaper per argument.
@@ -452,8 +724,7 @@ def build_kernel(key: str, make_function, *, nx: int, nu: int, np_: int, nq: int
         _compile(so, fns, render_driver(nx=nx, nu=nu, np_=np_, nq=nq, with_jacobian=with_jacobian,
                                         m_stroke=fns[-1].size1_out(0) if with_stroke else 0, **size), compiler)
 
-    built = _ensure_library(so, build)
-    kernel = CompiledKernel(so, nx, nu, np_)
+    kernel, built = _load_kernel(so, build, lambda: CompiledKernel(so, nx, nu, np_))
     kernel.built = built
     with _lock:
         _loaded[key] = kernel
@@ -466,8 +737,11 @@ class EvalKernel:
     def __init__(self, path: Path, nx: int, nu: int, np_: int, nout: int):
         self.path = Path(path)
         lib = _load_library(self.path)
-        if (lib.hp_nx(), lib.hp_nu(), lib.hp_np(), lib.hp_nout()) != (nx, nu, np_, nout):
-            raise SimulationError(f"cached evaluator {self.path} has other sizes; delete it to rebuild.")
+        fns = _symbols(lib, self.path, ("hp_nx", "hp_nu", "hp_np", "hp_nout", "hp_eval_many"))
+        sizes = tuple(f() for f in fns[:4])
+        if sizes != (nx, nu, np_, nout):
+            raise KernelLoadError(f"cached evaluator {self.path} has sizes (nx, nu, np, nout) = {sizes}, expected "
+                                  f"{(nx, nu, np_, nout)}; delete it to rebuild.")
         dp = ctypes.c_void_p
         lib.hp_eval_many.restype = ctypes.c_int
         lib.hp_eval_many.argtypes = [ctypes.c_long, dp, dp, dp, ctypes.c_long, dp]
@@ -502,8 +776,7 @@ def build_eval_kernel(key: str, make_function, *, nx: int, nu: int, np_: int, no
         _compile(so, f, render_eval(nx=nx, nu=nu, np_=np_, nout=nout, fname=f.name(), sz_arg=f.sz_arg(),
                                     sz_res=f.sz_res(), sz_iw=f.sz_iw(), sz_w=f.sz_w()), compiler)
 
-    _ensure_library(so, build)
-    kernel = EvalKernel(so, nx, nu, np_, nout)
+    kernel, _ = _load_kernel(so, build, lambda: EvalKernel(so, nx, nu, np_, nout))
     with _lock:
         _loaded[key] = kernel
     return kernel
