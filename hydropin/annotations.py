@@ -84,15 +84,112 @@ class HydraulicsSpec:
     valve_regularization: float = 0.0
 
 
-def _number(value: Any, where: str, key: str) -> float:
+#: Plausible range of every number, checked wherever a number enters (annotation files, design
+#: variants, design spaces): key -> (low, high, unit, typical value). Values outside are refused
+#: with the unit in the message: they are typing errors (1.5e9 in the wrong field, 1e300), and
+#: they make the integrators hang or overflow. Signs are checked first (the ``_CYLINDER_NUMBERS``
+#: and robot-level rules), so these bounds only catch magnitudes.
+LIMITS: dict[str, tuple[float, float, str, str]] = {
+    "bulk_modulus": (1e6, 1e11, "Pa", "mineral oil: 1.5e9"),
+    "bulk_modulus_slope": (0.0, 100.0, "(dimensionless dβ/dp)", "5 to 11"),
+    "supply_pressure": (1e3, 5e8, "Pa", "7e6 to 35e6"),
+    "tank_pressure": (-1.01325e5, 5e8, "Pa (gauge; -1.01325e5 is vacuum)", "0"),
+    "joint_damping": (0.0, 1e7, "N·m·s/rad", "10 to 5000"),
+    "valve_regularization": (0.0, 5e8, "Pa", "0, or about 1e4"),
+    "cap_area": (1e-9, 10.0, "m²", "1e-4 to 1e-2"),
+    "head_area": (1e-9, 10.0, "m²", "1e-4 to 1e-2"),
+    "stroke": (1e-5, 100.0, "m", "0.05 to 2"),
+    "cap_dead_volume": (1e-12, 10.0, "m³", "1e-6 to 1e-4"),
+    "head_dead_volume": (1e-12, 10.0, "m³", "1e-6 to 1e-4"),
+    "flow_coefficient": (0.0, 0.1, "m²/(s·√Pa)", "1e-7 to 1e-4"),
+    "viscous_friction": (0.0, 1e8, "N·s/m", "0 to 1e4"),
+    "mid_length": (1e-4, 1e3, "m", "0.1 to 3"),
+    "xyz": (-1e3, 1e3, "m", "within a few metres of the link frame"),
+    "nominal": (-1e3, 1e3, "rad or m", "within the joint limits"),
+    "damping": (0.0, 1e7, "N·m·s/rad", "10 to 5000"),
+}
+
+
+def _number(value: Any, where: str, key: str, *, error: type = AnnotationError) -> float:
+    """``value`` as a finite float inside ``LIMITS[limit or key]`` (when listed); bools are refused."""
+    if isinstance(value, bool):  # TOML `true` is not 1 m²
+        raise error(f"{where}: `{key}` must be a number, got the boolean {str(value).lower()}. "
+                    "Write it as a plain decimal, e.g. 7.0e-4.")
     try:
         out = float(value)
-    except (TypeError, ValueError):
-        raise AnnotationError(
+    except (TypeError, ValueError, OverflowError):
+        raise error(
             f"{where}: `{key}` must be a number, got {value!r}. Write it as a plain decimal, e.g. 7.0e-4."
         ) from None
     if not math.isfinite(out):
-        raise AnnotationError(f"{where}: `{key}` must be finite, got {value!r}. Replace it with a real value.")
+        raise error(f"{where}: `{key}` must be finite, got {value!r}. Replace it with a real value.")
+    return out
+
+
+def check_range(value: float, where: str, key: str, *, error: type = AnnotationError, limit: str | None = None) -> float:
+    """Raise ``error`` unless ``value`` lies in the plausible range ``LIMITS[limit or key]`` (unit named)."""
+    lo, hi, unit, typical = LIMITS[limit or key]
+    if not lo <= value <= hi:
+        raise error(f"{where}: `{key}` = {value:g} {unit} is outside the plausible range [{lo:g}, {hi:g}] {unit} "
+                    f"(typical: {typical}); check the value and its unit.")
+    return value
+
+
+def check_fluid_numbers(b: float, slope: float, ps: float, pt: float, reg: float, where: str, *,
+                        error: type = AnnotationError) -> None:
+    """The robot-level fluid rules, shared by annotation files and :meth:`Robot.with_fluid`.
+
+    Signs first (the messages the docs list), then the plausible ranges of :data:`LIMITS`, then the
+    pairs: tank below supply, β(p) = b + slope·p > 0 over [tank, supply], regularisation below the
+    supply span.
+    """
+    vals = {"bulk_modulus": b, "bulk_modulus_slope": slope, "supply_pressure": ps, "tank_pressure": pt,
+            "valve_regularization": reg}
+    for key, val in vals.items():
+        if isinstance(val, bool) or not isinstance(val, (int, float)) or not math.isfinite(val):
+            raise error(f"{where}: `{key}` must be a finite number, got {val!r}.")
+    if b <= 0:
+        raise error(f"{where}: `bulk_modulus` must be > 0 Pa, got {b:g}. Typical mineral oil: 1.5e9.")
+    if slope < 0:
+        raise error(
+            f"{where}: `bulk_modulus_slope` must be >= 0 (oil stiffens with pressure; typical 5 to 11), got {slope:g}."
+        )
+    if reg < 0:
+        raise error(f"{where}: `valve_regularization` must be >= 0 Pa, got {reg:g}.")
+    if ps <= pt:
+        raise error(f"{where}: `supply_pressure` ({ps:g} Pa) must exceed `tank_pressure` ({pt:g} Pa).")
+    for key, val in vals.items():
+        check_range(val, where, key, error=error)
+    beta = min(b + slope * pt, b + slope * ps)
+    if beta <= 0:
+        raise error(f"{where}: the bulk modulus β(p) = {b:g} + {slope:g}·p Pa is {beta:g} Pa (not > 0) within "
+                    f"[tank, supply] = [{pt:g}, {ps:g}] Pa; raise `bulk_modulus` or the tank pressure.")
+    if reg > ps - pt:
+        raise error(f"{where}: `valve_regularization` ({reg:g} Pa) must not exceed the supply span "
+                    f"supply - tank = {ps - pt:g} Pa; typical 0 or about 1e4 Pa.")
+
+
+def check_cylinder_numbers(values: dict[str, Any], where: str, *, error: type = AnnotationError) -> dict[str, float]:
+    """The cylinder number rules (type, sign, plausible range, head below cap), shared by annotation
+    files and design variants; returns the numbers as floats (absent optional ones left out)."""
+    out: dict[str, float] = {}
+    for key, (required, positive) in _CYLINDER_NUMBERS.items():
+        val = values.get(key)
+        if val is None:
+            if required:
+                raise error(f"{where}: missing required field `{key}` (see docs/annotations.md).")
+            continue
+        val = _number(val, where, key, error=error)
+        if positive and val <= 0:
+            raise error(f"{where}: `{key}` must be > 0, got {val:g}.")
+        if not positive and val < 0:
+            raise error(f"{where}: `{key}` must be >= 0, got {val:g}.")
+        out[key] = check_range(val, where, key, error=error)
+    if out["head_area"] >= out["cap_area"]:
+        raise error(
+            f"{where}: `head_area` ({out['head_area']:g} m²) must be smaller than `cap_area` "
+            f"({out['cap_area']:g} m²): the rod takes up part of the piston on the head side."
+        )
     return out
 
 
@@ -105,7 +202,7 @@ def _xyz(value: Any, where: str) -> tuple[float, float, float]:
         parts = []
     if len(parts) != 3:
         raise AnnotationError(f"{where}: `xyz` must have 3 numbers (x y z in metres), got {value!r}.")
-    return tuple(_number(p, where, "xyz") for p in parts)  # type: ignore[return-value]
+    return tuple(check_range(_number(p, where, "xyz"), where, "xyz") for p in parts)  # type: ignore[return-value]
 
 
 def _attachment(raw: Any, where: str) -> AttachmentSpec:
@@ -145,22 +242,15 @@ def spec_from_mapping(raw: dict[str, Any], source: str) -> HydraulicsSpec:
         if key not in raw:
             raise AnnotationError(f"{source}: missing required hydraulics field `{key}` (Pa).")
     b = _number(raw["bulk_modulus"], source, "bulk_modulus")
-    if b <= 0:
-        raise AnnotationError(f"{source}: `bulk_modulus` must be > 0 Pa, got {b:g}. Typical mineral oil: 1.5e9.")
     slope = _number(raw.get("bulk_modulus_slope", 0.0), source, "bulk_modulus_slope")
-    if slope < 0:
-        raise AnnotationError(
-            f"{source}: `bulk_modulus_slope` must be >= 0 (oil stiffens with pressure; typical 5 to 11), got {slope:g}."
-        )
     ps = _number(raw["supply_pressure"], source, "supply_pressure")
     pt = _number(raw.get("tank_pressure", 0.0), source, "tank_pressure")
-    if ps <= pt:
-        raise AnnotationError(
-            f"{source}: `supply_pressure` ({ps:g} Pa) must exceed `tank_pressure` ({pt:g} Pa)."
-        )
+    reg = _number(raw.get("valve_regularization", 0.0), source, "valve_regularization")
+    check_fluid_numbers(b, slope, ps, pt, reg, source)
     damping = _number(raw.get("joint_damping", 0.0), source, "joint_damping")
     if damping < 0:
         raise AnnotationError(f"{source}: `joint_damping` must be >= 0, got {damping:g}.")
+    check_range(damping, source, "joint_damping")
     ee = raw.get("end_effector")
     if ee is not None and (not isinstance(ee, str) or not ee):
         raise AnnotationError(f"{source}: `end_effector` must be a frame name, got {ee!r}.")
@@ -172,10 +262,13 @@ def spec_from_mapping(raw: dict[str, Any], source: str) -> HydraulicsSpec:
         return {str(k): _number(v, f"{source} [{key}]", str(k)) for k, v in val.items()}
 
     nominal = table("nominal")
+    for name, val in nominal.items():
+        check_range(val, f"{source} [nominal]", name, limit="nominal")
     per_joint = table("damping")
     for name, val in per_joint.items():
         if val < 0:
             raise AnnotationError(f"{source}: damping of joint '{name}' must be >= 0, got {val:g}.")
+        check_range(val, f"{source} [damping]", name, limit="damping")
 
     raw_cyls = raw.get("cylinder", [])
     if not isinstance(raw_cyls, list) or not raw_cyls:
@@ -185,9 +278,6 @@ def spec_from_mapping(raw: dict[str, Any], source: str) -> HydraulicsSpec:
     dupes = sorted({n for n in names if names.count(n) > 1})
     if dupes:
         raise AnnotationError(f"{source}: cylinder names must be unique; repeated: {dupes}.")
-    reg = _number(raw.get("valve_regularization", 0.0), source, "valve_regularization")
-    if reg < 0:
-        raise AnnotationError(f"{source}: `valve_regularization` must be >= 0 Pa, got {reg:g}.")
     urdf = raw.get("urdf")
     if urdf is not None and not isinstance(urdf, str):
         raise AnnotationError(f"{source}: `urdf` must be a path string, got {urdf!r}.")
@@ -211,23 +301,7 @@ def _cylinder(raw: Any, source: str, index: int) -> CylinderSpec:
     for key in ("base", "rod_end"):
         if key not in raw:
             raise AnnotationError(f"{where}: missing `{key}` (a link name and a point xyz in metres).")
-    values: dict[str, float] = {}
-    for key, (required, positive) in _CYLINDER_NUMBERS.items():
-        if key not in raw:
-            if required:
-                raise AnnotationError(f"{where}: missing required field `{key}` (see docs/annotations.md).")
-            continue
-        val = _number(raw[key], where, key)
-        if positive and val <= 0:
-            raise AnnotationError(f"{where}: `{key}` must be > 0, got {val:g}.")
-        if not positive and val < 0:
-            raise AnnotationError(f"{where}: `{key}` must be >= 0, got {val:g}.")
-        values[key] = val
-    if values["head_area"] >= values["cap_area"]:
-        raise AnnotationError(
-            f"{where}: `head_area` ({values['head_area']:g} m²) must be smaller than `cap_area` "
-            f"({values['cap_area']:g} m²): the rod takes up part of the piston on the head side."
-        )
+    values = check_cylinder_numbers(raw, where)
     return CylinderSpec(
         name=name, base=_attachment(raw["base"], f"{where} `base`"),
         rod_end=_attachment(raw["rod_end"], f"{where} `rod_end`"), **values,

@@ -19,8 +19,8 @@ from typing import Any, Sequence
 import numpy as np
 import pinocchio as pin
 
-from hydropin.annotations import (AttachmentSpec, CylinderSpec, HydraulicsSpec, read_sidecar,
-                                  read_urdf_annotations)
+from hydropin.annotations import (AttachmentSpec, CylinderSpec, HydraulicsSpec, _number, check_cylinder_numbers,
+                                  check_fluid_numbers, check_range, read_sidecar, read_urdf_annotations)
 from hydropin.errors import AnnotationError, ModelError, RobotNotFoundError, StateError
 
 ERD_PREFIX = "example-robot-data:"
@@ -230,6 +230,11 @@ class Robot:
     package_dirs: tuple[str, ...] = ()
     source: str = ""
 
+    def __post_init__(self) -> None:
+        # Every robot -- loaded, a design variant, or made by dataclasses.replace -- passes the same
+        # checks (numbers only, no kinematics: cheap enough for every design of a sweep).
+        validate_robot(self)
+
     # ------------------------------------------------------------------ derived, cached
     @property
     def m(self) -> int:
@@ -293,7 +298,8 @@ class Robot:
             elif key == "rod_point":
                 spec = dataclasses.replace(spec, rod_end=AttachmentSpec(spec.rod_end.link, _point3(val, key)))
             elif key in allowed:
-                spec = dataclasses.replace(spec, **{key: None if val is None else float(val)})
+                num = None if val is None else _as_float(val, f"robot '{self.name}': cylinder '{spec.name}'", key)
+                spec = dataclasses.replace(spec, **{key: num})
             else:
                 raise ModelError(f"cannot change cylinder field `{key}`; allowed: {sorted(allowed | {'base_point', 'rod_point'})}.")
         _validate_cylinder_numbers(spec, f"robot '{self.name}'")
@@ -306,18 +312,16 @@ class Robot:
         unknown = sorted(set(changes) - set(allowed))
         if unknown:
             raise ModelError(f"unknown fluid field(s) {unknown}; allowed: {allowed}.")
-        for key, val in changes.items():
-            if not isinstance(val, (int, float, np.integer, np.floating)) or not np.isfinite(val):
-                raise ModelError(f"fluid `{key}` must be a finite number, got {val!r}.")
-        fluid = dataclasses.replace(self.fluid, **{k: float(v) for k, v in changes.items()})
-        if fluid.supply_pressure <= fluid.tank_pressure:
-            raise ModelError(f"`supply_pressure` ({fluid.supply_pressure:g} Pa) must exceed `tank_pressure` ({fluid.tank_pressure:g} Pa).")
-        if fluid.bulk_modulus <= 0 or fluid.bulk_modulus_slope < 0 or fluid.valve_regularization < 0:
-            raise ModelError(
-                "`bulk_modulus` must be > 0, `bulk_modulus_slope` >= 0 and `valve_regularization` >= 0; "
-                f"got {fluid.bulk_modulus:g}, {fluid.bulk_modulus_slope:g}, {fluid.valve_regularization:g}."
-            )
-        return dataclasses.replace(self, fluid=fluid)
+        values = {k: _number(v, f"robot '{self.name}': fluid", k, error=ModelError) for k, v in changes.items()}
+        fluid = dataclasses.replace(self.fluid, **values)
+        return dataclasses.replace(self, fluid=fluid)  # checked by validate_robot
+
+    def with_joint_damping(self, joint_damping: Any) -> "Robot":
+        """A new robot with another joint damping: a number (every joint) or one per joint, shape ``(nv,)``."""
+        d = np.asarray(joint_damping, dtype=float) if not isinstance(joint_damping, bool) else joint_damping
+        if np.ndim(d) == 0 and not isinstance(d, bool):
+            d = np.full(self.nv, float(d))
+        return dataclasses.replace(self, joint_damping=_vector(d, self.nv, "joint_damping"))
 
     def with_nominal(self, q_nominal: Any) -> "Robot":
         """A new robot with another nominal posture (mid-stroke lengths recomputed)."""
@@ -325,6 +329,8 @@ class Robot:
         return dataclasses.replace(self, q_nominal=q)._with_specs([_spec_of(c) for c in self.cylinders])
 
     def _with_specs(self, specs: Sequence[CylinderSpec]) -> "Robot":
+        for spec in specs:
+            _validate_cylinder_numbers(spec, f"robot '{self.name}'")
         cylinders = tuple(_resolve_cylinder(self.model, s, self.q_nominal, self.source) for s in specs)
         return dataclasses.replace(self, cylinders=cylinders)
 
@@ -355,7 +361,9 @@ class Robot:
             rest = self.rest_state(q, strict=False)
             p_cap = rest.p_cap if p_cap is None else p_cap
             p_head = rest.p_head if p_head is None else p_head
-        return State(q, v, _vector(p_cap, self.m, "p_cap", StateError), _vector(p_head, self.m, "p_head", StateError))
+        p_cap, p_head = _vector(p_cap, self.m, "p_cap", StateError), _vector(p_head, self.m, "p_head", StateError)
+        check_pressures(self, p_cap, p_head)
+        return State(q, v, p_cap, p_head)
 
     def rest_state(self, q: Any = None, *, balance: bool = True, external_force: Any = None,
                    strict: bool = True) -> State:
@@ -419,6 +427,13 @@ def _vector(value: Any, n: int, name: str, error: type = ModelError) -> np.ndarr
     return arr
 
 
+def _as_float(value: Any, where: str, key: str) -> float:
+    """A float (NaN and inf included: the range checks name them); bools and text are refused."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise AnnotationError(f"{where}: `{key}` must be a number, got {value!r} ({type(value).__name__}).")
+    return float(value)
+
+
 def _point3(value: Any, name: str) -> tuple[float, float, float]:
     return tuple(_vector(value, 3, name))  # type: ignore[return-value]
 
@@ -432,21 +447,104 @@ def _spec_of(c: Cylinder) -> CylinderSpec:
     )
 
 
-def _validate_cylinder_numbers(s: CylinderSpec, where: str) -> None:
+def _validate_cylinder_numbers(s: CylinderSpec | Cylinder, where: str) -> None:
+    """Type, sign, plausible range (unit in the message) of every number of a cylinder, head area below
+    cap area, attachment points within reach; the rules of annotation files (:mod:`annotations`)."""
     for key in ("cap_area", "head_area", "stroke", "cap_dead_volume", "head_dead_volume"):
         val = getattr(s, key)
-        if not np.isfinite(val) or val <= 0:
+        if isinstance(val, bool) or not np.isfinite(val) or val <= 0:
             raise AnnotationError(f"{where}: cylinder '{s.name}': `{key}` must be > 0 and finite, got {val:g}.")
     for key in ("flow_coefficient", "viscous_friction"):
         val = getattr(s, key)
-        if not np.isfinite(val) or val < 0:
+        if isinstance(val, bool) or not np.isfinite(val) or val < 0:
             raise AnnotationError(f"{where}: cylinder '{s.name}': `{key}` must be >= 0 and finite, got {val:g}.")
-    if s.head_area >= s.cap_area:
-        raise AnnotationError(
-            f"{where}: cylinder '{s.name}': `head_area` ({s.head_area:g} m²) must be smaller than `cap_area` ({s.cap_area:g} m²)."
-        )
     if s.mid_length is not None and (not np.isfinite(s.mid_length) or s.mid_length <= 0):
-        raise AnnotationError(f"{where}: cylinder '{s.name}': `mid_length` must be > 0, got {s.mid_length:g}.")
+        raise AnnotationError(f"{where}: cylinder '{s.name}': `mid_length` must be > 0 and finite (m), got {s.mid_length:g}.")
+    cw = f"{where}: cylinder '{s.name}'"
+    check_cylinder_numbers({k: getattr(s, k) for k in (
+        "cap_area", "head_area", "stroke", "cap_dead_volume", "head_dead_volume", "flow_coefficient",
+        "viscous_friction", "mid_length")}, cw)
+    points = ((s.base.xyz, s.rod_end.xyz) if isinstance(s, CylinderSpec) else (s.base_point, s.rod_point))
+    for name, xyz in zip(("base", "rod_end"), points):
+        for c in xyz:
+            check_range(float(c), f"{cw} `{name}`", "xyz")
+
+
+#: Pressures of a state may leave [tank, supply] (a load can push a chamber above supply, suction
+#: below tank) by at most this many supply spans (supply − tank) on either side.
+PRESSURE_MARGIN = 1.0
+
+
+def check_pressures(robot: "Robot", p_cap: np.ndarray, p_head: np.ndarray) -> None:
+    """Raise :class:`StateError` for chamber pressures far outside [tank, supply] (more than
+    :data:`PRESSURE_MARGIN` supply spans beyond either end) or where β(p) ≤ 0."""
+    fl = robot.fluid
+    span = fl.supply_pressure - fl.tank_pressure
+    lo, hi = fl.tank_pressure - PRESSURE_MARGIN * span, fl.supply_pressure + PRESSURE_MARGIN * span
+    for side, p in (("p_cap", p_cap), ("p_head", p_head)):
+        bad = np.flatnonzero((p < lo) | (p > hi))
+        if bad.size:
+            i = int(bad[0])
+            raise StateError(
+                f"robot '{robot.name}': cylinder '{robot.cylinders[i].name}': `{side}` = {p[i]:.4g} Pa is far outside "
+                f"[tank, supply] = [{fl.tank_pressure:.4g}, {fl.supply_pressure:.4g}] Pa (allowed: one supply span "
+                f"beyond either end, [{lo:.4g}, {hi:.4g}] Pa). Give pressures in Pa; if this is the balanced rest "
+                "state, the load needs more supply pressure or bigger cylinders."
+            )
+        beta = fl.bulk_modulus + fl.bulk_modulus_slope * p
+        if np.any(beta <= 0):
+            i = int(np.flatnonzero(beta <= 0)[0])
+            raise StateError(f"robot '{robot.name}': cylinder '{robot.cylinders[i].name}': β({side} = {p[i]:.4g} Pa) = "
+                             f"{beta[i]:.4g} Pa is not > 0; raise the pressure or `bulk_modulus`.")
+
+
+def _unlimited(lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """Joints without usable limits: lower = upper = 0 (URDF without <limit>), non-finite, or huge."""
+    return ((lower == 0) & (upper == 0)) | ~np.isfinite(lower) | ~np.isfinite(upper) | (np.abs(lower) > 1e300)
+
+
+#: How far [rad or m] the nominal posture may lie outside the URDF joint limits (rounding only).
+LIMIT_TOLERANCE = 1e-6
+
+
+def validate_robot(robot: "Robot") -> None:
+    """The checks every :class:`Robot` passes on construction (loaded, variant, or replaced).
+
+    Fluid (:func:`~hydropin.annotations.check_fluid_numbers`), every cylinder's numbers, the joint
+    damping (shape ``(nv,)``, finite, >= 0, plausible), the nominal posture (shape ``(nq,)``,
+    finite, inside the URDF joint limits up to :data:`LIMIT_TOLERANCE`; a joint with
+    lower = upper = 0 counts as unlimited).
+    """
+    where = f"robot '{robot.name}'"
+    fl = robot.fluid
+    check_fluid_numbers(fl.bulk_modulus, fl.bulk_modulus_slope, fl.supply_pressure, fl.tank_pressure,
+                        fl.valve_regularization, f"{where}: fluid", error=ModelError)
+    for c in robot.cylinders:
+        _validate_cylinder_numbers(c, where)
+    model = robot.model
+    d = robot.joint_damping
+    if not isinstance(d, np.ndarray) or d.shape != (model.nv,) or not np.issubdtype(d.dtype, np.number) \
+            or np.iscomplexobj(d) or d.dtype == bool:
+        raise ModelError(f"{where}: `joint_damping` must be {model.nv} real numbers (one per joint velocity), "
+                         f"got {np.asarray(d).dtype} of shape {np.shape(d)}.")
+    if not np.all(np.isfinite(d)) or np.any(d < 0):
+        raise ModelError(f"{where}: `joint_damping` must be finite and >= 0 N·m·s/rad, got {d.tolist()}.")
+    for k, val in enumerate(d):
+        check_range(float(val), where, f"joint_damping[{k}]", error=ModelError, limit="damping")
+    q = robot.q_nominal
+    if not isinstance(q, np.ndarray) or q.shape != (model.nq,) or not np.all(np.isfinite(q)):
+        raise ModelError(f"{where}: `q_nominal` must be {model.nq} finite numbers, got {np.asarray(q).tolist()}.")
+    lower, upper = np.asarray(model.lowerPositionLimit), np.asarray(model.upperPositionLimit)
+    free = _unlimited(lower, upper)
+    tol = LIMIT_TOLERANCE * np.maximum(1.0, np.where(free, 0.0, np.abs(upper - lower)))
+    out = np.flatnonzero(~free & ((q < lower - tol) | (q > upper + tol)))
+    if out.size:
+        i = int(out[0])
+        joint = next((model.names[j] for j in range(1, model.njoints) if model.idx_qs[j] <= i < model.idx_qs[j] + model.nqs[j]), str(i))
+        raise AnnotationError(
+            f"{robot.source or where}: the nominal posture of joint '{joint}' ({q[i]:.6g} rad or m) is outside its "
+            f"URDF limits [{lower[i]:.6g}, {upper[i]:.6g}] (tolerance {tol[i]:.1g}); fix the nominal posture or the limits."
+        )
 
 
 def _link_anchor(model, link: str, where: str) -> tuple[int, pin.SE3]:
@@ -494,7 +592,30 @@ def _resolve_cylinder(model, s: CylinderSpec, q_nominal: np.ndarray, source: str
     )
 
 
+def _links_of(model, j: int) -> list[str]:
+    return [f.name for f in model.frames if f.type == pin.FrameType.BODY and f.parentJoint == j] or [model.names[j]]
+
+
 def _check_model(model, source: str) -> None:
+    """Joint types, finite and plausible placements, physical inertias (mass >= 0, a positive
+    semi-definite rotational inertia)."""
+    for j in range(model.njoints):
+        links = _links_of(model, j)
+        t = np.asarray(model.jointPlacements[j].translation)
+        if not np.all(np.isfinite(t)) or np.any(np.abs(t) > 1e4):
+            raise ModelError(f"{source}: joint '{model.names[j]}' is placed at {t.tolist()} m; every <origin> must be "
+                             "finite and within 1e4 m.")
+        inertia = model.inertias[j]
+        mass, rot = float(inertia.mass), np.asarray(inertia.inertia)
+        if not np.isfinite(mass) or mass < 0 or mass > 1e7:
+            raise ModelError(f"{source}: link {links} has mass {mass:g} kg; a <mass> must be >= 0 and at most 1e7 kg. "
+                             "Fix the <inertial> element.")
+        if not np.all(np.isfinite(rot)) or not np.all(np.isfinite(np.asarray(inertia.lever))):
+            raise ModelError(f"{source}: link {links} has a non-finite <inertia> or <origin>; fix the <inertial> element.")
+        eig = np.linalg.eigvalsh(0.5 * (rot + rot.T))
+        if eig.size and eig[0] < -1e-9 * max(1e-12, float(np.max(np.abs(eig)))):
+            raise ModelError(f"{source}: link {links} has a rotational inertia that is not positive semi-definite "
+                             f"(eigenvalues {np.round(eig, 12).tolist()} kg·m²); fix ixx..izz in its <inertia>.")
     for j in range(1, model.njoints):
         joint = model.joints[j]
         if joint.nq != joint.nv:
@@ -503,6 +624,28 @@ def _check_model(model, source: str) -> None:
                 "hydropin integrates q̇ = v and supports revolute and prismatic joints only. "
                 "Give the joint limits (type=\"revolute\") or fix it in the URDF."
             )
+
+
+def _check_mass_matrix(model, q: np.ndarray, source: str) -> None:
+    """Refuse a model whose joint-space mass matrix M(q_nominal) is singular: a joint that moves no
+    mass or inertia (a massless moving link) makes the dynamics undefined (NaN accelerations)."""
+    if model.nv == 0:
+        return
+    data = model.createData()
+    M = np.array(pin.crba(model, data, q))
+    M = np.triu(M) + np.triu(M, 1).T
+    if not np.all(np.isfinite(M)):
+        raise ModelError(f"{source}: the mass matrix at the nominal posture is not finite; check the <inertial> elements.")
+    eig = np.linalg.eigvalsh(M)
+    if eig[0] <= 1e-12 * max(1.0, float(eig[-1])):
+        v = model.idx_vs
+        weakest = int(np.argmin(np.diag(M)))
+        joint = next((model.names[j] for j in range(1, model.njoints) if v[j] <= weakest < v[j] + model.nvs[j]), "?")
+        raise ModelError(
+            f"{source}: the joint-space mass matrix is singular at the nominal posture (smallest eigenvalue "
+            f"{eig[0]:.3g}): joint '{joint}' moves no mass or inertia (a massless moving link). Give the links "
+            "it moves a <mass> and an <inertia>, or make the joint fixed."
+        )
 
 
 def _build(urdf_path: Path, package_dirs: Sequence[str], spec: HydraulicsSpec, name: str | None) -> Robot:
@@ -527,6 +670,9 @@ def _build(urdf_path: Path, package_dirs: Sequence[str], spec: HydraulicsSpec, n
     if spec.end_effector is not None and not model.existFrame(spec.end_effector):
         frames = sorted({f.name for f in model.frames})
         raise AnnotationError(f"{source}: unknown end_effector frame '{spec.end_effector}'; frames: {frames}.")
+    _check_mass_matrix(model, q_nom, str(urdf_path))
+    for c in spec.cylinders:
+        _validate_cylinder_numbers(c, source)
     cylinders = tuple(_resolve_cylinder(model, c, q_nom, source) for c in spec.cylinders)
     fluid = Fluid(spec.bulk_modulus, spec.supply_pressure, spec.tank_pressure, spec.bulk_modulus_slope,
                   spec.valve_regularization)
