@@ -19,7 +19,7 @@ import numpy as np
 import pinocchio as pin
 
 from hydropin import hydraulics
-from hydropin.errors import OutputError, TrajectoryFileError
+from hydropin.errors import HydropinError, OutputError, TrajectoryFileError
 
 FORMAT = "hydropin-trajectory/1"
 
@@ -145,45 +145,33 @@ class Trajectory:
         return path
 
     @classmethod
-    def load(cls, path: str | os.PathLike) -> "Trajectory":
+    def load(cls, path: str | os.PathLike, *, max_bytes: int | None = None) -> "Trajectory":
         """Read a file written by :meth:`save`.
+
+        Every array's shape and dtype is read from its ``.npy`` header and checked (float arrays
+        only, shapes consistent with each other and with the metadata, total size within
+        ``max_bytes``, default :data:`MAX_LOAD_BYTES`) before anything is decompressed, so a small
+        file that inflates to gigabytes is refused, not loaded.
 
         Raises
         ------
         TrajectoryFileError
-            Missing, corrupt, of another format, or with inconsistent array shapes.
+            Missing, corrupt, of another format, too large, or with inconsistent shapes or dtypes.
         """
         path = Path(path)
+        if path.is_dir():
+            raise TrajectoryFileError(f"trajectory file {path} is a folder; pass the .npz file written by `--out`.")
         if not path.is_file():
             raise TrajectoryFileError(f"trajectory file {path} does not exist.")
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                contents = {k: z[k] for k in z.files}
-        except Exception as exc:  # zipfile, OSError, ValueError (pickled object arrays) …
-            # Not numpy's message: it suggests allow_pickle, which would execute code from the file.
-            raise TrajectoryFileError(
-                f"trajectory file {path} is not a readable hydropin .npz ({type(exc).__name__}). "
-                "Re-run the simulation and save it again."
-            ) from None
-        try:
-            meta = json.loads(str(contents.pop("meta")))
-        except (KeyError, ValueError):
-            raise TrajectoryFileError(f"trajectory file {path} has no valid `meta` entry; it was not written by hydropin.") from None
-        if not isinstance(meta, dict) or meta.get("format") != FORMAT:
-            raise TrajectoryFileError(f"trajectory file {path}: format {meta.get('format') if isinstance(meta, dict) else meta!r} is not {FORMAT!r}.")
-        missing = sorted(set(ARRAYS) - set(contents))
-        if missing:
-            raise TrajectoryFileError(f"trajectory file {path} lacks arrays {missing}; it is truncated or from another tool.")
-        n = contents["t"].shape[0] if contents["t"].ndim == 1 else -1
-        bad = [k for k, a in contents.items() if k in ARRAYS and (a.ndim == 0 or a.shape[0] != n)]
-        if n < 0 or bad:
-            raise TrajectoryFileError(f"trajectory file {path}: arrays {bad or ['t']} do not share the time axis of `t`.")
+        max_bytes = MAX_LOAD_BYTES if max_bytes is None else int(max_bytes)
+        contents, meta = _read_checked(path, max_bytes)
         t = contents["t"]
-        if n == 0 or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
+        if t.shape[0] == 0 or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
             raise TrajectoryFileError(
                 f"trajectory file {path}: `t` must hold at least one finite, strictly increasing time "
-                f"(got {n} samples); the file is damaged or was not written by hydropin."
+                f"(got {t.shape[0]} samples); the file is damaged or was not written by hydropin."
             )
+        contents = {k: np.asarray(a, dtype=float) for k, a in contents.items()}
         return cls(**{k: contents[k] for k in ARRAYS}, robot_name=meta.get("robot_name", ""),
                    representation=meta.get("representation", ""), cylinder_names=list(meta.get("cylinder_names", [])),
                    joint_names=list(meta.get("joint_names", [])), robot_fingerprint=meta.get("robot_fingerprint", ""),
@@ -196,6 +184,191 @@ class Trajectory:
         from hydropin.plotting import plot_trajectory
 
         return plot_trajectory(self, path, title=title)
+
+
+#: Largest total decompressed size [bytes] :meth:`Trajectory.load` accepts (override with
+#: ``max_bytes=``): 2 GiB, e.g. 5e6 samples of a 3-cylinder arm.
+MAX_LOAD_BYTES = 2 << 30
+_MAX_META_BYTES = 64 << 20
+
+
+def _not_readable(path: Path, why: str) -> TrajectoryFileError:
+    return TrajectoryFileError(f"trajectory file {path} is not a readable hydropin .npz ({why}). "
+                               "Re-run the simulation and save it again.")
+
+
+def _headers(zf, path: Path) -> dict[str, tuple[tuple[int, ...], np.dtype, bool, Any]]:
+    """name -> (shape, dtype, fortran order, ZipInfo) of every ``.npy`` member, from its header only."""
+    from numpy.lib import format as npy
+
+    out = {}
+    names = [i.filename for i in zf.infolist()]
+    if len(names) != len(set(names)):
+        raise _not_readable(path, "duplicate archive members")
+    for info in zf.infolist():
+        if not info.filename.endswith(".npy"):
+            continue
+        with zf.open(info) as fh:
+            version = npy.read_magic(fh)
+            if version == (1, 0):
+                shape, fortran, dtype = npy.read_array_header_1_0(fh, max_header_size=10000)
+            elif version in ((2, 0), (3, 0)):
+                shape, fortran, dtype = npy.read_array_header_2_0(fh, max_header_size=10000)
+            else:
+                raise ValueError(f"npy version {version}")
+        out[info.filename[:-4]] = (tuple(int(d) for d in shape), dtype, fortran, info)
+    return out
+
+
+def _read_checked(path: Path, max_bytes: int) -> tuple[dict[str, np.ndarray], dict]:
+    """The arrays and metadata of a trajectory file, every size and dtype checked before reading."""
+    import zipfile
+
+    try:
+        zf = zipfile.ZipFile(path)
+    except (zipfile.BadZipFile, OSError, ValueError) as exc:
+        raise _not_readable(path, type(exc).__name__) from None
+    with zf:
+        try:
+            heads = _headers(zf, path)
+        except TrajectoryFileError:
+            raise
+        except Exception as exc:  # zipfile, zlib, a malformed header (ValueError, SyntaxError) …
+            raise _not_readable(path, f"{type(exc).__name__} in an array header") from None
+        if "meta" not in heads:
+            raise TrajectoryFileError(f"trajectory file {path} has no valid `meta` entry; it was not written by hydropin.")
+        shape, dtype, _, info = heads["meta"]
+        if shape != () or dtype.kind != "U" or info.file_size > _MAX_META_BYTES:
+            raise TrajectoryFileError(f"trajectory file {path} has no valid `meta` entry (a text scalar of at most "
+                                      f"{_MAX_META_BYTES >> 20} MB; got dtype {dtype}, shape {shape}); it was not written by hydropin.")
+        try:
+            meta = json.loads(str(_read_member(zf, "meta")))
+        except TrajectoryFileError:
+            raise
+        except Exception:
+            raise TrajectoryFileError(f"trajectory file {path} has no valid `meta` entry; it was not written by hydropin.") from None
+        if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+            raise TrajectoryFileError(f"trajectory file {path}: format {meta.get('format') if isinstance(meta, dict) else meta!r} is not {FORMAT!r}.")
+        missing = sorted(set(ARRAYS) - set(heads))
+        if missing:
+            raise TrajectoryFileError(f"trajectory file {path} lacks arrays {missing}; it is truncated or from another tool.")
+        _check_meta(path, meta)
+        _check_shapes(path, {k: heads[k] for k in ARRAYS}, meta, max_bytes)
+        contents = {}
+        for name in ARRAYS:
+            try:
+                contents[name] = _read_member(zf, name)
+            except Exception as exc:
+                raise _not_readable(path, f"{type(exc).__name__} in `{name}`") from None
+    return contents, meta
+
+
+_META_TYPES = {"robot_name": str, "representation": str, "cylinder_names": list, "joint_names": list,
+               "robot_fingerprint": str, "design_fingerprint": str, "design": dict, "stats": dict}
+
+
+def _check_meta(path: Path, meta: dict) -> None:
+    """Types of the metadata fields and the structure of the design table."""
+    for key, kind in _META_TYPES.items():
+        if key in meta and not isinstance(meta[key], kind):
+            raise TrajectoryFileError(f"trajectory file {path}: meta `{key}` must be a {kind.__name__}, "
+                                      f"got {type(meta[key]).__name__}; the file is damaged or not from hydropin.")
+    for key in ("cylinder_names", "joint_names"):
+        if not all(isinstance(n, str) for n in meta.get(key, [])):
+            raise TrajectoryFileError(f"trajectory file {path}: meta `{key}` must be a list of names.")
+    try:
+        check_design_table(meta.get("design", {}), len(meta.get("joint_names", [])), meta.get("cylinder_names", []))
+    except TrajectoryFileError as exc:
+        raise TrajectoryFileError(f"trajectory file {path}: {exc}") from None
+
+
+def check_design_table(design: Any, n_joints: int, cylinder_names: list) -> None:
+    """Raise :class:`TrajectoryFileError` unless ``design`` has the structure :func:`design_table`
+    writes: ``cylinders`` (rows naming known cylinders), ``fluid`` (known fields), ``joint_damping`` and
+    ``q_nominal`` (one real number per joint). Values are checked by the robot when it is rebuilt."""
+    def numbers(val, n, key):
+        if (not isinstance(val, list) or len(val) != n
+                or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in val)):
+            got = f"{len(val)} entries" if isinstance(val, list) else type(val).__name__
+            raise TrajectoryFileError(f"design table `{key}` must be a list of {n} numbers (one per joint), got {got}.")
+
+    if not isinstance(design, dict):
+        raise TrajectoryFileError(f"the design table must be a mapping, got {type(design).__name__}.")
+    unknown = sorted(set(design) - {"cylinders", "fluid", "joint_damping", "q_nominal"})
+    if unknown:
+        raise TrajectoryFileError(f"design table: unknown entries {unknown}.")
+    for key in ("joint_damping", "q_nominal"):
+        if key in design:
+            numbers(design[key], n_joints, key)
+    if "fluid" in design:
+        fluid = design["fluid"]
+        from hydropin.robot import Fluid
+        import dataclasses
+
+        allowed = {f.name for f in dataclasses.fields(Fluid)}
+        if not isinstance(fluid, dict) or set(fluid) - allowed or not all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) for v in fluid.values()):
+            raise TrajectoryFileError(f"design table `fluid` must map {sorted(allowed)} to numbers, got {fluid!r:.200}.")
+    rows = design.get("cylinders", [])
+    if not isinstance(rows, list) or not all(isinstance(r, dict) and r.get("name") in cylinder_names for r in rows):
+        raise TrajectoryFileError(f"design table `cylinders` must be rows naming the cylinders {cylinder_names}.")
+    for r in rows:
+        unknown = sorted(set(r) - set(_CYLINDER_FIELDS) - {"name", "mid_length_given"})
+        if unknown:
+            raise TrajectoryFileError(f"design table, cylinder '{r['name']}': unknown fields {unknown}.")
+
+
+def _read_member(zf, name: str) -> np.ndarray:
+    from numpy.lib import format as npy
+
+    with zf.open(name + ".npy") as fh:
+        return npy.read_array(fh, allow_pickle=False)
+
+
+def _check_shapes(path: Path, heads: dict, meta: dict, max_bytes: int) -> None:
+    """Dtypes (real floats), shapes (a common time axis; widths matching each other and the metadata)
+    and the total size, all from the headers."""
+    for name, (shape, dtype, _, _) in heads.items():
+        if dtype.kind != "f" or dtype.itemsize not in (4, 8) or dtype.hasobject:
+            what = "pickled objects are never loaded" if dtype.hasobject else "expected float64"
+            raise _not_readable(path, f"array `{name}` has dtype {dtype}; {what}")
+    t_shape = heads["t"][0]
+    if len(t_shape) != 1:
+        raise TrajectoryFileError(f"trajectory file {path}: arrays ['t'] do not share the time axis of `t` "
+                                  f"(`t` has shape {t_shape}, expected (N,)).")
+    n = t_shape[0]
+    bad = [k for k, h in heads.items() if len(h[0]) == 0 or h[0][0] != n]
+    if bad:
+        raise TrajectoryFileError(f"trajectory file {path}: arrays {bad} do not share the time axis of `t`.")
+    one_d = {"t", "energy", "power_damping", "power_friction", "power_external", "power_hydraulic"}
+    width = {k: h[0][1:] for k, h in heads.items()}
+    cyl_names, joint_names = meta.get("cylinder_names", []), meta.get("joint_names", [])
+    if not isinstance(cyl_names, list) or not isinstance(joint_names, list):
+        raise TrajectoryFileError(f"trajectory file {path}: `cylinder_names` and `joint_names` in meta must be lists.")
+    m = len(cyl_names)
+    nj = width["q"][0] if len(width["q"]) == 1 else -1
+    expected = {k: () for k in one_d}
+    expected.update({k: (m,) for k in ("p_cap", "p_head", "casimir_cap", "casimir_head", "x", "xdot", "u",
+                                       "flow_cap", "flow_head", "force")})
+    expected.update(q=(nj,), v=(nj,), tau=(nj,), external_force=(3,), states=(2 * nj + 2 * m,))
+    ne = width["ee_position"][0] if len(width["ee_position"]) == 1 and width["ee_position"][0] in (0, 3) else 3
+    expected.update(ee_position=(ne,), ee_force=(ne,))
+    wrong = {k: width[k] for k in ARRAYS if width[k] != expected[k]}
+    if nj < 0 or (joint_names and nj != len(joint_names)):
+        wrong["q"] = width["q"]
+    if wrong:
+        raise TrajectoryFileError(
+            f"trajectory file {path}: array widths {wrong} do not fit {m} cylinders and {len(joint_names)} joints "
+            f"(meta); expected e.g. q (N, {len(joint_names)}), p_cap (N, {m}). The file is damaged or not from hydropin."
+        )
+    total = sum(int(np.prod(h[0], dtype=np.int64)) * h[1].itemsize for h in heads.values())
+    claimed = sum(h[3].file_size for h in heads.values())
+    if max(total, claimed) > max_bytes:
+        raise TrajectoryFileError(
+            f"trajectory file {path}: its arrays would take {max(total, claimed) / 1e9:.3g} GB in memory ({n} samples), "
+            f"above the limit of {max_bytes / 1e9:.3g} GB; pass a larger `max_bytes` to Trajectory.load if the file "
+            "is yours and trusted."
+        )
 
 
 def _jsonable(obj: Any) -> Any:
@@ -264,8 +437,6 @@ def robot_for_trajectory(robot, traj: "Trajectory"):
     TrajectoryFileError
         The trajectory belongs to another robot structure (name, joints or cylinders).
     """
-    import dataclasses
-
     if traj.robot_fingerprint and traj.robot_fingerprint != robot_fingerprint(robot):
         raise TrajectoryFileError(
             f"the trajectory was simulated with robot '{traj.robot_name}' (cylinders {traj.cylinder_names}), "
@@ -274,6 +445,15 @@ def robot_for_trajectory(robot, traj: "Trajectory"):
     design = traj.design
     if not traj.design_fingerprint or traj.design_fingerprint == design_fingerprint(robot) or not design:
         return robot
+    check_design_table(design, robot.nv, robot.cylinder_names)
+    try:
+        return _rebuild_variant(robot, design)
+    except HydropinError as exc:
+        raise TrajectoryFileError(f"the design table saved with the trajectory of '{traj.robot_name}' describes "
+                                  f"an impossible robot: {exc}") from None
+
+
+def _rebuild_variant(robot, design: dict):
     variant = robot
     if "q_nominal" in design:
         variant = variant.with_nominal(design["q_nominal"])
@@ -285,7 +465,7 @@ def robot_for_trajectory(robot, traj: "Trajectory"):
     if "fluid" in design:
         variant = variant.with_fluid(**design["fluid"])
     if "joint_damping" in design:
-        variant = dataclasses.replace(variant, joint_damping=np.asarray(design["joint_damping"], dtype=float))
+        variant = variant.with_joint_damping(design["joint_damping"])
     return variant
 
 
