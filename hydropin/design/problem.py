@@ -24,6 +24,9 @@ from hydropin.design.objectives import Objective, get_objective
 from hydropin.design.space import DesignSpace, InfeasibleDesignError, check_feasible
 from hydropin.errors import DesignError, HydropinError
 
+#: Most output samples of one design's step response (and 100x that many fixed steps).
+MAX_STEP_SAMPLES = 1_000_000
+
 CASES = {"I": {"e1": 0.4, "e2": 0.2, "e3": 0.4}, "II": {"e1": 0.2, "e2": 0.6, "e3": 0.2}}
 
 
@@ -50,6 +53,34 @@ class StepResponse:
     method: str = "RK45"
     rtol: float = 1e-7
     dt: float | None = None
+
+    def __post_init__(self) -> None:
+        def real(key, lo, hi, unit):
+            val = getattr(self, key)
+            if isinstance(val, bool) or not isinstance(val, (int, float, np.integer, np.floating)) \
+                    or not np.isfinite(val) or not lo < float(val) <= hi:
+                raise DesignError(f"[step] `{key}` must be a number in ({lo:g}, {hi:g}] {unit}, got {val!r}.")
+            object.__setattr__(self, key, float(val))
+
+        amp = self.amplitude
+        if isinstance(amp, bool) or not isinstance(amp, (int, float, np.integer, np.floating)) \
+                or not np.isfinite(amp) or not abs(float(amp)) <= 1.0:
+            raise DesignError(f"[step] `amplitude` must be a spool step with |amplitude| <= 1 m, got {amp!r} "
+                              "(the paper's: 1e-3 m).")
+        object.__setattr__(self, "amplitude", float(amp))
+        real("duration", 0.0, 1e4, "s")
+        real("rtol", 0.0, 0.5, "(relative)")
+        n = self.n_samples
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or not 2 <= n <= MAX_STEP_SAMPLES:
+            raise DesignError(f"[step] `n_samples` must be a whole number in [2, {MAX_STEP_SAMPLES}], got {n!r}.")
+        object.__setattr__(self, "n_samples", int(n))
+        if not isinstance(self.method, str):
+            raise DesignError(f"[step] `method` must be a method name such as \"RK45\", got {self.method!r}.")
+        if self.dt is not None:
+            real("dt", 0.0, self.duration, "s (at most `duration`)")
+            if self.duration / self.dt > MAX_STEP_SAMPLES * 100:
+                raise DesignError(f"[step] `dt` = {self.dt:g} s needs {self.duration / self.dt:.3g} steps over "
+                                  f"{self.duration:g} s, above {MAX_STEP_SAMPLES * 100:.3g}; use a larger `dt`.")
 
     def t_eval(self) -> np.ndarray:
         return np.linspace(0.0, self.duration, self.n_samples)

@@ -25,6 +25,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from hydropin.annotations import LIMITS
 from hydropin.errors import AnnotationError, DesignError, HydropinError, ModelError, StateError
 
 if sys.version_info >= (3, 11):
@@ -42,6 +43,9 @@ _UNITS = {"base_point": "m", "rod_point": "m", "cap_area": "m²", "head_area": "
           "cap_dead_volume": "m³", "head_dead_volume": "m³", "flow_coefficient": "m²/(s·√Pa)",
           "viscous_friction": "N·s/m", "mid_length": "m", "supply_pressure": "Pa", "tank_pressure": "Pa",
           "bulk_modulus": "Pa"}
+
+#: Top-level keys of a design space file: the space itself, and the tables read by the sweep tools.
+TOP_LEVEL_KEYS = frozenset({"name", "robot", "variables", "variable", "sweep", "objectives", "step"})
 
 #: relative threshold on the smallest singular value of G (scaled by the attachment size) below
 #: which a design is reported as having a zero moment arm
@@ -93,9 +97,17 @@ class DesignVariable:
             raise DesignError(f"design variable name {self.name!r} must be an identifier (letters, digits, '_').")
         for key in ("lower", "upper", "offset", "scale"):
             val = getattr(self, key)
-            if not isinstance(val, (int, float, np.floating, np.integer)) or not math.isfinite(float(val)):
+            if isinstance(val, bool) or not isinstance(val, (int, float, np.floating, np.integer)) \
+                    or not math.isfinite(float(val)):
                 raise DesignError(f"{where}: `{key}` must be a finite number, got {val!r}.")
             object.__setattr__(self, key, float(val))
+        for key in ("field", "description"):
+            if not isinstance(getattr(self, key), str):
+                raise DesignError(f"{where}: `{key}` must be text, got {getattr(self, key)!r}.")
+        if self.cylinder is not None and not isinstance(self.cylinder, str):
+            raise DesignError(f"{where}: `cylinder` must be a cylinder name, got {self.cylinder!r}.")
+        if isinstance(self.component, bool) or not isinstance(self.component, (str, int, type(None))):
+            raise DesignError(f"{where}: `component` must be x, y or z (0, 1, 2), got {self.component!r}.")
         if not self.lower < self.upper:
             kind = "empty" if self.lower == self.upper else "inverted"
             raise DesignError(
@@ -117,6 +129,16 @@ class DesignVariable:
                 raise DesignError(f"{where}: `{self.field}` is a fluid field; remove `cylinder` ({self.cylinder!r}).")
         elif not self.cylinder:
             raise DesignError(f"{where}: field `{self.field}` needs `cylinder` (a cylinder name).")
+        # the robot numbers at both bounds must be plausible (the ranges of annotation files)
+        key = "xyz" if self.field in POINT_FIELDS else self.field
+        lo, hi, unit, _ = LIMITS[key]
+        for bound in (self.lower, self.upper):
+            fv = self.field_value(bound)
+            if not (math.isfinite(fv) and lo <= fv <= hi):
+                raise DesignError(
+                    f"{where}: at the bound {bound:g} the variable sets `{self.field}` = {fv:g} {unit}, outside the "
+                    f"plausible range [{lo:g}, {hi:g}] {unit}; check `bounds`, `offset` and `scale`."
+                )
 
     @property
     def unit(self) -> str:
@@ -389,6 +411,18 @@ def space_from_mapping(raw: Mapping[str, Any], source: str = "<mapping>") -> Des
     """
     if not isinstance(raw, Mapping):
         raise DesignError(f"{source}: a design space must be a table, got {type(raw).__name__}.")
+    unknown = sorted(set(raw) - TOP_LEVEL_KEYS)
+    if unknown:
+        raise DesignError(f"{source}: unknown top-level table(s) or key(s) {unknown}; a design space holds "
+                          f"{sorted(TOP_LEVEL_KEYS)}. Check the spelling.")
+    for key in ("sweep", "objectives", "step"):
+        if key in raw and not isinstance(raw[key], Mapping):
+            raise DesignError(f"{source}: `{key}` must be a table ([{key}]), got {raw[key]!r}.")
+    for key in ("name", "robot"):
+        if key in raw and not isinstance(raw[key], str):
+            raise DesignError(f"{source}: `{key}` must be text, got {raw[key]!r}.")
+    if "variables" in raw and "variable" in raw:
+        raise DesignError(f"{source}: give the variables once, as [[variables]] (not also [[variable]]).")
     entries = raw.get("variables", raw.get("variable"))
     if not isinstance(entries, list) or not entries:
         raise DesignError(f"{source}: no [[variables]] entries; give at least one design variable.")

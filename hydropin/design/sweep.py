@@ -27,6 +27,7 @@ import datetime as _dt
 import hashlib
 import itertools
 import json
+import math
 import os
 import sqlite3
 import sys
@@ -43,6 +44,9 @@ from hydropin.design.space import DesignSpace
 from hydropin.errors import DesignError
 
 FORMAT = "hydropin-sweep/1"
+#: Most designs one sweep may hold (grid points multiplied out, or n): the sample matrix and the
+#: database stay in the hundreds of megabytes.
+MAX_DESIGNS = 1_000_000
 METHODS = ("grid", "random", "lhs")
 STAT_COLUMNS = ("rhs_count", "steps", "sim_wall_time")
 
@@ -69,10 +73,23 @@ class SweepPlan:
     points: Any = 5
 
     def __post_init__(self) -> None:
-        if self.method not in METHODS:
+        if not isinstance(self.method, str) or self.method not in METHODS:
             raise DesignError(f"unknown sampling method {self.method!r}; choose one of {list(METHODS)}.")
-        if self.method != "grid" and (not isinstance(self.n, (int, np.integer)) or self.n < 1):
-            raise DesignError(f"sweep `n` must be a positive integer, got {self.n!r}.")
+        if isinstance(self.n, bool) or not isinstance(self.n, (int, np.integer)) or self.n < 1:
+            raise DesignError(f"sweep `n` must be a positive whole number, got {self.n!r}.")
+        if self.method != "grid" and self.n > MAX_DESIGNS:
+            raise DesignError(f"sweep `n` = {self.n} designs is above the limit of {MAX_DESIGNS}; "
+                              "split the sweep or sample fewer designs.")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or not 0 <= self.seed < 2 ** 63:
+            raise DesignError(f"sweep `seed` must be a whole number in [0, 2^63), got {self.seed!r}.")
+        pts = self.points if isinstance(self.points, (list, tuple)) else [self.points]
+        if not pts or not all(isinstance(p, (int, np.integer)) and not isinstance(p, bool) and p >= 1 for p in pts):
+            raise DesignError(f"grid `points` must be a positive whole number or a list of them, got {self.points!r}.")
+        if self.method == "grid":
+            total = math.prod(int(p) for p in pts)
+            if total > MAX_DESIGNS:  # the dimension is unknown here: a scalar is checked again in sample()
+                raise DesignError(f"grid `points` {self.points!r} make {total:.4g} designs, above the limit of "
+                                  f"{MAX_DESIGNS}; use fewer points per variable, or method = \"lhs\".")
 
     def to_dict(self) -> dict:
         pts = list(self.points) if isinstance(self.points, (list, tuple)) else self.points
@@ -94,10 +111,20 @@ def sample(space: DesignSpace, method: str = "lhs", *, n: int = 100, seed: int =
     lo, hi = space.lower, space.upper
     if method == "grid":
         pts = [points] * space.dim if np.isscalar(points) else list(points)
-        if len(pts) != space.dim or any(int(p) < 1 for p in pts):
+        if len(pts) != space.dim or any(isinstance(p, bool) or int(p) < 1 for p in pts):
             raise DesignError(f"grid `points` must be a positive integer or {space.dim} of them for {space.names}, got {points!r}.")
+        total = math.prod(int(p) for p in pts)
+        if total > MAX_DESIGNS:
+            raise DesignError(
+                f"a grid of {' x '.join(str(int(p)) for p in pts)} points over {space.names} makes {total:.4g} designs, "
+                f"above the limit of {MAX_DESIGNS}; use fewer points per variable, or method = \"lhs\" with n <= {MAX_DESIGNS}."
+            )
         axes = [np.linspace(l, h, int(p)) if int(p) > 1 else np.array([0.5 * (l + h)]) for l, h, p in zip(lo, hi, pts)]
         return np.array(list(itertools.product(*axes)), dtype=float).reshape(-1, space.dim)
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or not 1 <= n <= MAX_DESIGNS:
+        raise DesignError(f"sweep `n` must be a whole number in [1, {MAX_DESIGNS}], got {n!r}.")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise DesignError(f"sweep `seed` must be a whole number >= 0, got {seed!r}.")
     rng = np.random.default_rng(seed)
     if method == "random":
         return lo + rng.random((n, space.dim)) * (hi - lo)
@@ -532,16 +559,33 @@ def sweep_from_file(path: str | Path, robot, *, engine: str | None = None, repre
     unknown = sorted(set(sw) - {"method", "n", "seed", "points"})
     if unknown:
         raise DesignError(f"{path}: unknown keys {unknown} in [sweep]; allowed: method, n, seed, points.")
-    plan = SweepPlan(**sw)
+    try:
+        plan = SweepPlan(**sw)
+    except DesignError as exc:
+        raise DesignError(f"{path}: [sweep]: {exc}") from None
     ob = dict(extra.get("objectives", {}))
-    unknown = sorted(set(ob) - {"names", "weights", "case", "representation", "engine", "normalize"})
+    allowed = {"names", "weights", "case", "representation", "engine", "normalize"}
+    unknown = sorted(set(ob) - allowed)
     if unknown:
-        raise DesignError(f"{path}: unknown keys {unknown} in [objectives].")
+        raise DesignError(f"{path}: unknown keys {unknown} in [objectives]; allowed: {sorted(allowed)}.")
+    for key, kinds, what in (("representation", str, "a representation name"), ("engine", str, "an engine name"),
+                             ("normalize", bool, "true or false"), ("case", str, '"I" or "II"')):
+        if key in ob and not isinstance(ob[key], kinds):
+            raise DesignError(f"{path}: [objectives] `{key}` must be {what}, got {ob[key]!r}.")
+    if "names" in ob and (not isinstance(ob["names"], list) or not all(isinstance(n, str) for n in ob["names"])):
+        raise DesignError(f"{path}: [objectives] `names` must be a list of objective names, got {ob['names']!r}.")
+    if "weights" in ob:
+        w = ob["weights"]
+        vals = list(w.values()) if isinstance(w, dict) else w if isinstance(w, list) else None
+        if vals is None or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in vals):
+            raise DesignError(f"{path}: [objectives] `weights` must be a table name = number or a list of numbers, got {w!r}.")
     st = dict(extra.get("step", {}))
     try:
         step = StepResponse(**st)
     except TypeError as exc:
         raise DesignError(f"{path}: bad [step] table ({exc}).") from None
+    except DesignError as exc:
+        raise DesignError(f"{path}: {exc}") from None
     weights = ob.get("case", ob.get("weights"))
     if (engine or ob.get("engine")) == "auto":
         from hydropin.design.paper import pick_engine
