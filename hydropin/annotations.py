@@ -317,6 +317,8 @@ def read_sidecar(path: str | Path) -> HydraulicsSpec:
         The ``*.hydro.toml`` file.
     """
     path = Path(path)
+    if path.is_dir():
+        raise AnnotationError(f"annotation file {path} is a folder; pass the .hydro.toml file.")
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:

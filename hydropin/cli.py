@@ -39,6 +39,42 @@ def _cmd_robots(args) -> int:
     return 0
 
 
+#: Most memory [bytes] `hydropin simulate` may ask for up front: the trajectory it returns, and the
+#: state history of the reference engine's fixed-step methods (checked before anything runs).
+MEMORY_BUDGET_BYTES = 2 << 30
+
+
+def _check_memory_budget(robot, args) -> None:
+    """Refuse, at the door, a run whose requested output (or fixed-step grid) cannot fit the budget."""
+    import math
+
+    from hydropin.errors import SimulationError
+
+    budget = MEMORY_BUDGET_BYTES
+    # a trajectory row: the state plus its derived columns (q, v, tau, 10 per cylinder, 3-vectors, powers)
+    width = robot.nx + 3 * robot.nv + 10 * robot.m + 9 + 6
+    if args.samples:
+        need = args.samples * width * 8
+        if need > budget:
+            raise SimulationError(
+                f"--samples {args.samples}: the trajectory would hold {args.samples:.4g} samples x {width} values x 8 bytes "
+                f"= {need / 1e9:.4g} GB, above the budget of {budget / 1e9:.3g} GB; fix: ask for at most "
+                f"{budget // (width * 8)} --samples."
+            )
+    if args.method in ("RK4", "ABM4") and args.engine == "reference" and math.isfinite(args.duration) \
+            and args.duration > 0 and (args.dt is None or (math.isfinite(args.dt) and args.dt > 0)):
+        dt = args.dt if args.dt is not None else 1e-5
+        steps = args.duration / dt
+        need = 2 * (steps + 1) * robot.nx * 8  # states and their derivatives at every step
+        if need > budget:
+            raise SimulationError(
+                f"--method {args.method} --duration {args.duration:g} with a step of {dt:g} s takes {steps:.4g} steps; the "
+                f"reference engine keeps 2 x {steps + 1:.4g} x {robot.nx} states x 8 bytes = {need / 1e9:.4g} GB, above the "
+                f"budget of {budget / 1e9:.3g} GB; fix: shorten --duration, raise --dt, or use an adaptive --method "
+                "(RK45) or --engine compiled."
+            )
+
+
 def _cmd_simulate(args) -> int:
     import numpy as np
 
@@ -53,6 +89,7 @@ def _cmd_simulate(args) -> int:
         if target:
             check_output_file(target, option)
     robot = hp.load_robot(args.robot, annotations=args.annotations)
+    _check_memory_budget(robot, args)
     inp = parse_spec(args.input) if args.input else None
     try:
         x0 = robot.rest_state()

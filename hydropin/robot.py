@@ -707,6 +707,9 @@ def load_robot(robot: str | os.PathLike, annotations: str | os.PathLike | None =
     """
     path = Path(robot)
     name: str | None = None
+    if path.is_dir():
+        raise RobotNotFoundError(f"{path} is a folder, not a robot file; pass a URDF, a sidecar .hydro.toml, or a "
+                                 f"bundled robot name ({sorted(bundled_robots())}).")
     if not path.exists():
         bundled = bundled_robots()
         key = str(robot)
@@ -729,6 +732,8 @@ def load_robot(robot: str | os.PathLike, annotations: str | os.PathLike | None =
     else:
         urdf_path, dirs = path.resolve(), [str(path.resolve().parent)]
     if not urdf_path.is_file():
+        if urdf_path.is_dir():
+            raise RobotNotFoundError(f"URDF {urdf_path} is a folder, not a URDF file; name the .urdf file itself.")
         raise RobotNotFoundError(f"URDF {urdf_path} does not exist.")
     try:
         text = urdf_path.read_text(encoding="utf-8")

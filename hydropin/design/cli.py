@@ -111,9 +111,9 @@ def run_optimize(args) -> int:
     problem = DesignProblem(robot, space, objectives, weights, representation=args.representation, engine=engine)
     executor = None
     if args.workers > 1:
-        from concurrent.futures import ProcessPoolExecutor
+        from hydropin.design.pool import worker_pool
 
-        executor = ProcessPoolExecutor(max_workers=args.workers)
+        executor = worker_pool(args.workers)  # workers die with this process (SIGKILL, SIGTERM)
     try:
         if args.optimizer == "pso":
             res = pso(problem, n_particles=args.particles, iterations=args.iterations, seed=args.seed,
@@ -126,6 +126,13 @@ def run_optimize(args) -> int:
                             seed=args.seed, executor=executor)
         else:
             raise DesignError(f"unknown --optimizer {args.optimizer!r}; use pso, de or pymoo:NAME.")
+    except BaseException:
+        if executor is not None:
+            from hydropin.design.pool import stop_pool
+
+            stop_pool(executor)
+            executor = None
+        raise
     finally:
         if executor is not None:
             executor.shutdown()
@@ -213,6 +220,11 @@ def run_sweep(args) -> int:
     over = {k: getattr(args, k) for k in ("method", "n", "points", "seed") if getattr(args, k) is not None}
     if over:
         plan = dataclasses.replace(plan, **over)
+    if plot_axes:  # the columns exist once the sweep is defined: check them now, not after the run
+        columns = [c for c, _ in sw._columns(problem)]
+        unknown = [a for a in plot_axes if a not in columns]
+        if unknown:
+            raise DesignError(f"--plot {args.plot!r}: unknown column(s) {unknown}; this sweep's columns are {columns}.")
     progress = False if args.quiet else None
     if args.scheduler:
         with sw.dask_executor(None if args.scheduler == "local" else args.scheduler) as ex:

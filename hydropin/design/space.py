@@ -455,10 +455,14 @@ def space_from_mapping(raw: Mapping[str, Any], source: str = "<mapping>") -> Des
 def load_space(path: str | Path) -> DesignSpace:
     """Read a design space TOML file (see :func:`space_from_mapping`)."""
     path = Path(path)
+    if path.is_dir():
+        raise DesignError(f"design space file {path} is a folder; pass the space .toml file.")
     if not path.is_file():
         raise DesignError(f"design space file {path} does not exist.")
     try:
         raw = tomllib.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise DesignError(f"design space file {path} cannot be read ({exc.strerror or exc}).") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise DesignError(f"{path}: not valid TOML ({exc}).") from None
     return space_from_mapping(raw, str(path))

@@ -32,13 +32,14 @@ import os
 import sqlite3
 import sys
 import time
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterator, Sequence
 
 import numpy as np
 
+from hydropin.design.pool import stop_pool, terminate_on_sigterm, worker_pool
 from hydropin.design.problem import DesignProblem, DesignResult
 from hydropin.design.space import DesignSpace
 from hydropin.errors import DesignError
@@ -165,6 +166,22 @@ def _row(idx: int, res: DesignResult, problem: DesignProblem) -> tuple:
     return (int(idx), *vals)
 
 
+def _sqlite_fix(exc: BaseException) -> str:
+    """What to do about a sqlite3 / OS error on the sweep file (the cause decides the advice)."""
+    text = str(exc).lower()
+    if isinstance(exc, sqlite3.IntegrityError):
+        return ("another process wrote the same designs into it at the same time; let one sweep finish, then "
+                "rerun with --resume")
+    if "locked" in text or "busy" in text:
+        return "another process holds it (a running sweep or an open viewer); wait for it to finish, or pass another --db"
+    if "not a database" in text or "malformed" in text or "corrupt" in text:
+        return ("the file is damaged; move it away (finished rows may be recovered with `sqlite3 FILE .recover`) "
+                "and rerun, or pass another --db")
+    if isinstance(exc, OSError) and getattr(exc, "errno", None) == 28 or "full" in text:
+        return "the disk is full; free space and rerun with --resume"
+    return "pass a --db path in a writable local folder (not a network or read-only file system)"
+
+
 @contextmanager
 def _sqlite_errors(path: Path, doing: str) -> Iterator[None]:
     """Turn sqlite3 / OS errors on the sweep file into a :class:`DesignError` naming the file."""
@@ -172,9 +189,67 @@ def _sqlite_errors(path: Path, doing: str) -> Iterator[None]:
         yield
     except (sqlite3.Error, OSError) as exc:
         raise DesignError(
-            f"sweep database {path}: cannot {doing} ({type(exc).__name__}: {exc}); "
-            "fix: pass a --db path in a writable local folder (not a network or read-only file system)."
+            f"sweep database {path}: cannot {doing} ({type(exc).__name__}: {exc}); fix: {_sqlite_fix(exc)}."
         ) from None
+
+
+#: Descriptors of held sweep locks. A forked child (a pool worker) gets copies of them, and a flock
+#: lives as long as any copy: every forked child closes its copies at once, so a lock ends with the
+#: process that took it, never with a worker left over.
+_held_locks: set[int] = set()
+
+
+def _close_held_locks_in_child() -> None:
+    for fd in list(_held_locks):
+        with suppress(OSError):
+            os.close(fd)
+    _held_locks.clear()
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_close_held_locks_in_child)
+
+
+class _SweepLock:
+    """An exclusive ``flock`` on the database file itself for the whole run (SQLite's own locks are
+    POSIX record locks, independent of flock on Linux; the descriptor stays open until the
+    connection is closed, so SQLite's locks are never dropped by closing it early). A raw
+    descriptor, not a file object: nothing closes it behind our back in a forked child."""
+
+    def __init__(self, path: Path):
+        self.fd = None
+        self.path = path
+        try:
+            import fcntl
+        except ImportError:  # Windows: SQLite's own locking only
+            return
+        self.created = not path.exists()
+        try:
+            fd = os.open(path, os.O_RDWR | os.O_CREAT | getattr(os, "O_CLOEXEC", 0), 0o666)  # empty: a new sweep
+        except OSError as exc:
+            raise DesignError(f"sweep database {path}: cannot open it ({exc.strerror or exc}); "
+                              f"fix: {_sqlite_fix(exc)}.") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            raise DesignError(
+                f"sweep database {path} is in use by another running hydropin sweep; wait for it to finish "
+                "(then --resume completes what is missing), or pass another --db."
+            ) from None
+        self.fd = fd
+        _held_locks.add(fd)
+
+    def release(self) -> None:
+        if self.fd is not None:
+            try:
+                if self.created and os.fstat(self.fd).st_size == 0:
+                    self.path.unlink()  # the run failed before writing anything: leave no empty file
+            except OSError:
+                pass
+            _held_locks.discard(self.fd)
+            os.close(self.fd)
+            self.fd = None
 
 
 class SweepDatabase:
@@ -339,10 +414,20 @@ def run_sweep(problem: DesignProblem, plan: SweepPlan, db_path: str | Path, *, e
     commit_interval : float [s]
         Results are committed at least this often (and at the end, and on interruption).
     """
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-
     start = time.perf_counter()
     _ = problem.nominal_values  # once, here, before shipping the problem to workers
+    lock = _SweepLock(Path(db_path))  # one process per database: a concurrent resume is refused here
+    try:
+        with terminate_on_sigterm():
+            return _run_locked(problem, plan, db_path, executor, workers, resume, chunk, progress,
+                               commit_interval, start)
+    finally:
+        lock.release()
+
+
+def _run_locked(problem, plan, db_path, executor, workers, resume, chunk, progress, commit_interval, start):
+    from concurrent.futures import FIRST_COMPLETED, wait
+
     db, X, done = open_sweep(db_path, problem, plan, resume=resume)
     sweep_id = db.meta()["sweep_id"]
     todo = [i for i in range(len(X)) if i not in done]
@@ -350,7 +435,7 @@ def run_sweep(problem: DesignProblem, plan: SweepPlan, db_path: str | Path, *, e
     own_pool = None
     serial = executor is None and (workers is not None and workers <= 1)
     if executor is None and not serial and todo:
-        own_pool = executor = ProcessPoolExecutor(max_workers=workers or default_workers())
+        own_pool = executor = worker_pool(workers or default_workers())
     n_workers = getattr(executor, "_max_workers", None) or workers or default_workers()
     if chunk is None:
         chunk = max(1, min(32, len(todo) // (4 * max(1, n_workers)) or 1))
@@ -398,7 +483,7 @@ def run_sweep(problem: DesignProblem, plan: SweepPlan, db_path: str | Path, *, e
         finally:
             bar.close()
             if own_pool is not None:
-                own_pool.shutdown(wait=False, cancel_futures=True)
+                stop_pool(own_pool)  # the workers end now, not after their current chunk
             db.close()
         raise
     bar.close()
