@@ -93,7 +93,7 @@ LIMITS: dict[str, tuple[float, float, str, str]] = {
     "bulk_modulus": (1e6, 1e11, "Pa", "mineral oil: 1.5e9"),
     "bulk_modulus_slope": (0.0, 100.0, "(dimensionless dβ/dp)", "5 to 11"),
     "supply_pressure": (1e3, 5e8, "Pa", "7e6 to 35e6"),
-    "tank_pressure": (-1.01325e5, 5e8, "Pa (gauge; -1.01325e5 is vacuum)", "0"),
+    "tank_pressure": (-1.01325e5, 5e8, "Pa", "0; a gauge pressure, vacuum is -1.01325e5 Pa"),
     "joint_damping": (0.0, 1e7, "N·m·s/rad", "10 to 5000"),
     "valve_regularization": (0.0, 5e8, "Pa", "0, or about 1e4"),
     "cap_area": (1e-9, 10.0, "m²", "1e-4 to 1e-2"),

@@ -608,14 +608,16 @@ def _check_model(model, source: str) -> None:
         inertia = model.inertias[j]
         mass, rot = float(inertia.mass), np.asarray(inertia.inertia)
         if not np.isfinite(mass) or mass < 0 or mass > 1e7:
-            raise ModelError(f"{source}: link {links} has mass {mass:g} kg; a <mass> must be >= 0 and at most 1e7 kg. "
-                             "Fix the <inertial> element.")
+            raise ModelError(f"{source}: the links {links} moved by joint '{model.names[j]}' have a mass of {mass:g} kg; "
+                             "a <mass> must be >= 0 and at most 1e7 kg. Fix their <inertial> elements.")
         if not np.all(np.isfinite(rot)) or not np.all(np.isfinite(np.asarray(inertia.lever))):
-            raise ModelError(f"{source}: link {links} has a non-finite <inertia> or <origin>; fix the <inertial> element.")
+            raise ModelError(f"{source}: the links {links} moved by joint '{model.names[j]}' have a non-finite <inertia> "
+                             "or <origin>; fix their <inertial> elements.")
         eig = np.linalg.eigvalsh(0.5 * (rot + rot.T))
         if eig.size and eig[0] < -1e-9 * max(1e-12, float(np.max(np.abs(eig)))):
-            raise ModelError(f"{source}: link {links} has a rotational inertia that is not positive semi-definite "
-                             f"(eigenvalues {np.round(eig, 12).tolist()} kg·m²); fix ixx..izz in its <inertia>.")
+            raise ModelError(f"{source}: the links {links} moved by joint '{model.names[j]}' have a rotational inertia that "
+                             f"is not positive semi-definite (eigenvalues {np.round(eig, 12).tolist()} kg·m²); fix ixx..izz "
+                             "in their <inertia> elements.")
     for j in range(1, model.njoints):
         joint = model.joints[j]
         if joint.nq != joint.nv:

@@ -86,6 +86,7 @@ def terminate_on_sigterm() -> Iterator[None]:
         return
 
     def handler(signum, frame):
+        print("hydropin: terminated (SIGTERM); stopping the workers", file=sys.stderr)
         raise SystemExit(128 + signum)
 
     previous = signal.signal(signal.SIGTERM, handler)
