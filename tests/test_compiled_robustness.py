@@ -201,7 +201,12 @@ def test_invalid_designs_are_design_errors_naming_the_design(paper, design, matc
 
 
 def test_non_finite_parameters_that_bypass_the_robot_checks_are_refused(paper):
-    broken = dataclasses.replace(paper, joint_damping=np.array([np.nan, 1.0]))
+    from hydropin.errors import ModelError
+
+    with pytest.raises(ModelError, match=r"`joint_damping` must be finite"):   # every Robot is checked now
+        dataclasses.replace(paper, joint_damping=np.array([np.nan, 1.0]))
+    broken = dataclasses.replace(paper)
+    object.__setattr__(broken, "joint_damping", np.array([np.nan, 1.0]))    # bypassing even that
     y0 = initial_vector(paper, paper.rest_state(), "pressure")
     with pytest.raises(DesignError, match=r"joint_damping\[0\].*finite"):
         ce.simulate_compiled(broken, y0, duration=0.01, method="RK4", dt=1e-4, raw=True)
