@@ -470,9 +470,10 @@ def _validate_cylinder_numbers(s: CylinderSpec | Cylinder, where: str) -> None:
             check_range(float(c), f"{cw} `{name}`", "xyz")
 
 
-#: Pressures of a state may leave [tank, supply] (a load can push a chamber above supply, suction
-#: below tank) by at most this many supply spans (supply − tank) on either side.
-PRESSURE_MARGIN = 1.0
+#: Pressures of a state may leave [tank, supply] (a load or a closing valve can push a chamber
+#: above supply, suction pulls below tank; the linear oil model allows both) by at most this many
+#: supply spans (supply − tank) on either side; further out they are typing or unit errors.
+PRESSURE_MARGIN = 3.0
 
 
 def check_pressures(robot: "Robot", p_cap: np.ndarray, p_head: np.ndarray) -> None:
@@ -487,8 +488,8 @@ def check_pressures(robot: "Robot", p_cap: np.ndarray, p_head: np.ndarray) -> No
             i = int(bad[0])
             raise StateError(
                 f"robot '{robot.name}': cylinder '{robot.cylinders[i].name}': `{side}` = {p[i]:.4g} Pa is far outside "
-                f"[tank, supply] = [{fl.tank_pressure:.4g}, {fl.supply_pressure:.4g}] Pa (allowed: one supply span "
-                f"beyond either end, [{lo:.4g}, {hi:.4g}] Pa). Give pressures in Pa; if this is the balanced rest "
+                f"[tank, supply] = [{fl.tank_pressure:.4g}, {fl.supply_pressure:.4g}] Pa (allowed: {PRESSURE_MARGIN:g} supply "
+                f"spans beyond either end, [{lo:.4g}, {hi:.4g}] Pa). Give pressures in Pa; if this is the balanced rest "
                 "state, the load needs more supply pressure or bigger cylinders."
             )
         beta = fl.bulk_modulus + fl.bulk_modulus_slope * p

@@ -483,15 +483,15 @@ def test_every_robot_construction_is_validated(paper):
 
 
 @pytest.mark.parametrize("which,value,pattern", [
-    ("p_cap", [7e8, 3.5e6], r"cylinder 'cyl1': `p_cap` = 7e\+08 Pa is far outside \[tank, supply\] = \[0, 7e\+06\] Pa \(allowed: one supply span"),
-    ("p_head", [3.5e6, -2e7], r"cylinder 'cyl2': `p_head` = -2e\+07 Pa is far outside"),
+    ("p_cap", [7e8, 3.5e6], r"cylinder 'cyl1': `p_cap` = 7e\+08 Pa is far outside \[tank, supply\] = \[0, 7e\+06\] Pa \(allowed: 3 supply spans beyond either end, \[-2\.1e\+07, 2\.8e\+07\] Pa\)"),
+    ("p_head", [3.5e6, -5e7], r"cylinder 'cyl2': `p_head` = -5e\+07 Pa is far outside"),
     ("p_cap", [3.5e6, 1.5e9], r"`p_cap` = 1\.5e\+09 Pa is far outside"),
 ])
 def test_state_pressures_far_outside_the_supply_range_are_refused(paper, which, value, pattern):
     with pytest.raises(errors.StateError, match=pattern):
         paper.state(**{which: value})
-    ok = paper.state(p_cap=[7e6 + 1e6, -1e6])            # within one supply span: a load may do this
-    assert ok.p_cap[0] == 8e6
+    ok = paper.state(p_cap=[2.7e7, -2e7])                # within the margin: a load or a valve may do this
+    assert ok.p_cap[0] == 2.7e7
 
 
 def test_cli_tank_pressure_far_below_vacuum_with_the_casimir_form(tmp_path):
