@@ -172,6 +172,13 @@ class Trajectory:
                 f"(got {t.shape[0]} samples); the file is damaged or was not written by hydropin."
             )
         contents = {k: np.asarray(a, dtype=float) for k, a in contents.items()}
+        for name in _FINITE_ARRAYS:  # hydropin never saves a non-finite state (simulate raises instead)
+            bad = np.flatnonzero(~np.all(np.isfinite(contents[name].reshape(t.shape[0], -1)), axis=1))
+            if bad.size:
+                raise TrajectoryFileError(
+                    f"trajectory file {path}: `{name}` is not finite at {bad.size} of {t.shape[0]} samples (first at "
+                    f"t = {t[bad[0]]:.6g} s); the file is damaged or was edited. Re-run the simulation and save it again."
+                )
         return cls(**{k: contents[k] for k in ARRAYS}, robot_name=meta.get("robot_name", ""),
                    representation=meta.get("representation", ""), cylinder_names=list(meta.get("cylinder_names", [])),
                    joint_names=list(meta.get("joint_names", [])), robot_fingerprint=meta.get("robot_fingerprint", ""),
@@ -185,6 +192,9 @@ class Trajectory:
 
         return plot_trajectory(self, path, title=title)
 
+
+#: Arrays that must be finite in a file: the states (every other column is derived from them).
+_FINITE_ARRAYS = ("q", "v", "p_cap", "p_head", "states")
 
 #: Largest total decompressed size [bytes] :meth:`Trajectory.load` accepts (override with
 #: ``max_bytes=``): 2 GiB, e.g. 5e6 samples of a 3-cylinder arm.

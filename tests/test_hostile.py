@@ -595,6 +595,23 @@ def test_a_malformed_design_table_is_refused_at_load(saved, tmp_path, edit, patt
         hp.Trajectory.load(tmp_path / "design.npz")
 
 
+@pytest.mark.parametrize("name,where", [("p_cap", "all"), ("states", "one"), ("q", "one")])
+def test_non_finite_states_in_a_file_are_refused(saved, tmp_path, name, where):
+    _, arrays = saved
+    arrays = dict(arrays)
+    a = arrays[name].copy()
+    if where == "all":
+        a[:] = np.nan
+    else:
+        a[-1, 0] = np.inf
+    arrays[name] = a
+    np.savez(tmp_path / "nan.npz", **arrays)
+    with pytest.raises(errors.TrajectoryFileError, match=rf"nan\.npz: `{name}` is not finite at \d+ of \d+ samples"):
+        hp.Trajectory.load(tmp_path / "nan.npz")
+    if name == "p_cap":  # the replay CLI says so in one line
+        cli(tmp_path, "replay", tmp_path / "nan.npz", "--html", tmp_path / "r.html", pattern=r"`p_cap` is not finite")
+
+
 def test_an_impossible_design_table_is_a_trajectory_error_when_rebuilt(saved):
     from hydropin.trajectory import robot_for_trajectory
 
