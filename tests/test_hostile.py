@@ -252,21 +252,28 @@ def test_a_valid_library_owned_by_someone_else_is_not_loaded(kernels, tmp_path):
 
 
 @needs_cc
-def test_a_world_writable_cache_folder_is_tightened_and_its_plants_ignored(kernels, tmp_path):
+@pytest.mark.parametrize("base_mode", [0o755, 0o1777, 0o777], ids=["private", "sticky", "world-writable"])
+def test_a_world_writable_cache_folder_is_tightened_or_refused_and_its_plants_ignored(kernels, tmp_path, base_mode):
     config, names, reference, _ = kernels
     marker = tmp_path / "MARKER"
     shared = tmp_path / "shared"
     (shared / "compiled").mkdir(parents=True)
-    os.chmod(shared, 0o777)
-    os.chmod(shared / "compiled", 0o777)
+    os.chmod(shared, base_mode)                            # the folder $HYDROPIN_CACHE_DIR names: never changed
+    os.chmod(shared / "compiled", 0o777)                   # hydropin's own subfolder: tightened
     for name in names:
         (shared / "compiled" / name).write_bytes(_planted(tmp_path, marker, "sha256"))
-    res = _child(shared, config)
+    tmpdir = tmp_path / "tmpdir"
+    tmpdir.mkdir()
+    res = _child(shared, config, TMPDIR=tmpdir)
     assert not marker.exists()
     assert _sum(res) == reference
-    assert "writable by other users" in res.stderr, res.stderr
-    for folder in (shared, shared / "compiled"):
-        assert not stat.S_IMODE(folder.stat().st_mode) & 0o022
+    assert stat.S_IMODE(shared.stat().st_mode) == base_mode
+    if base_mode == 0o777:                                 # others could swap `compiled` itself: not used
+        assert re.search(r"shared/compiled \(\$HYDROPIN_CACHE_DIR\) is not private; using .*tmpdir", res.stderr), res.stderr
+        assert sorted(p.name for p in tmpdir.glob("hydropin-cache-*/compiled/hp_*.so")) == names
+    else:
+        assert "was writable by other users (mode 0777); removed their write permission" in res.stderr, res.stderr
+        assert not stat.S_IMODE((shared / "compiled").stat().st_mode) & 0o022
 
 
 @needs_cc
@@ -292,7 +299,7 @@ def test_a_cache_folder_of_another_user_is_refused(kernels, tmp_path):
 
 @needs_cc
 @pytest.mark.parametrize("owner", ["someone else", "me, mode 0777"])
-def test_a_hijacked_temp_fallback_is_replaced_or_tightened(kernels, tmp_path, owner):
+def test_a_hijacked_temp_fallback_is_replaced(kernels, tmp_path, owner):
     if owner == "someone else" and not IS_ROOT:
         pytest.skip("needs root to create a folder of another user")
     config, names, reference, _ = kernels
@@ -312,14 +319,12 @@ def test_a_hijacked_temp_fallback_is_replaced_or_tightened(kernels, tmp_path, ow
     res = _child(blocker / "sub", config, TMPDIR=tmpdir)
     assert not marker.exists()
     assert _sum(res) == reference
-    if owner == "someone else":
-        assert "refusing the temp kernel cache" in res.stderr, res.stderr
-        fresh = [p for p in tmpdir.iterdir() if p.name.startswith(f"hydropin-cache-{uid}-")]
-        assert len(fresh) == 1 and stat.S_IMODE(fresh[0].stat().st_mode) == 0o700
-        assert (squat / "compiled" / names[0]).read_bytes().startswith(b"\x7fELF")  # left alone, never loaded
-    else:
-        assert not stat.S_IMODE(squat.stat().st_mode) & 0o022
-        assert "writable by other users" in res.stderr
+    assert "refusing the temp kernel cache" in res.stderr, res.stderr
+    assert ("owned by uid 65534" if owner == "someone else" else "writable by other users (mode 0777)") in res.stderr
+    fresh = [p for p in tmpdir.iterdir() if p.name.startswith(f"hydropin-cache-{uid}-")]
+    assert len(fresh) == 1 and stat.S_IMODE(fresh[0].stat().st_mode) == 0o700
+    assert sorted(p.name for p in (fresh[0] / "compiled").glob("hp_*.so")) == names
+    assert (squat / "compiled" / names[0]).read_bytes().startswith(b"\x7fELF")  # left alone, never loaded
 
 
 @needs_cc

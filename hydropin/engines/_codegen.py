@@ -71,27 +71,42 @@ class _Untrusted(Exception):
     """A cache folder or key that must not be used (the message says why)."""
 
 
-def _check_trusted(path: Path) -> None:
-    """Raise :class:`_Untrusted` unless ``path`` is a folder owned by this user and not writable by
-    others. A folder of ours that others may write to is tightened (``chmod go-w``) with a warning:
-    whatever was planted in it meanwhile is caught by the signature check of every library."""
+def _check_trusted(path: Path, *, own: bool, strict: bool = False) -> None:
+    """Raise :class:`_Untrusted` unless ``path`` is a folder others cannot plant files in.
+
+    ``own=True`` (a folder hydropin names itself: ``compiled``, the default cache and config
+    folders): it must belong to this user; if others may write to it, their write permission is
+    removed (``chmod go-w``) with a warning -- whatever was planted meanwhile is caught by the
+    signature check of every library. ``own=False`` (a folder the user configured, e.g.
+    ``$HYDROPIN_CACHE_DIR``): never changed; it must belong to this user or to root, and not be
+    writable by others unless it has the sticky bit (like /tmp: others cannot rename what we put in it).
+    ``strict=True`` (the shared temp folder's ``hydropin-cache-<uid>``): this user's, not writable by
+    others, no exceptions -- the caller replaces it otherwise.
+    """
     uid = _uid()
     if uid is None:
         return
     st = os.stat(path)
+    mode = stat.S_IMODE(st.st_mode)
     if not stat.S_ISDIR(st.st_mode):
         raise _Untrusted(f"{path} is not a folder")
-    if st.st_uid != uid:
+    if st.st_uid != uid and (own or strict or st.st_uid != 0):
         raise _Untrusted(f"{path} is owned by uid {st.st_uid}, not by this user (uid {uid})")
-    if st.st_mode & 0o022:
-        try:
-            os.chmod(path, stat.S_IMODE(st.st_mode) & ~0o022)
-        except OSError as exc:
-            raise _Untrusted(f"{path} is writable by other users (mode {stat.S_IMODE(st.st_mode):04o}) "
-                             f"and cannot be tightened ({exc.strerror or exc})") from None
-        warnings.warn(f"hydropin: kernel cache folder {path} was writable by other users "
-                      f"(mode {stat.S_IMODE(st.st_mode):04o}); removed their write permission.",
-                      RuntimeWarning, stacklevel=4)
+    if not mode & 0o022:
+        return
+    if strict:
+        raise _Untrusted(f"{path} is writable by other users (mode {mode:04o})")
+    if not own:
+        if mode & stat.S_ISVTX:
+            return
+        raise _Untrusted(f"{path} is writable by other users (mode {mode:04o}); `chmod go-w` it to use it")
+    try:
+        os.chmod(path, mode & ~0o022)
+    except OSError as exc:
+        raise _Untrusted(f"{path} is writable by other users (mode {mode:04o}) and cannot be tightened "
+                         f"({exc.strerror or exc})") from None
+    warnings.warn(f"hydropin: kernel cache folder {path} was writable by other users (mode {mode:04o}); "
+                  "removed their write permission.", RuntimeWarning, stacklevel=4)
 
 
 def _make_private_dirs(path: Path) -> None:
@@ -110,8 +125,8 @@ def _make_private_dirs(path: Path) -> None:
             pass
 
 
-def _usable_dir(path: Path, base: Path | None = None) -> None:
-    """Create ``path`` (0700 components), check it (and ``base``) is trusted and writable.
+def _usable_dir(path: Path, base: Path | None = None, *, own_base: bool = False, strict_base: bool = False) -> None:
+    """Create ``path`` (0700 components), check it (hydropin's own) and ``base`` are trusted and writable.
 
     Raises
     ------
@@ -121,8 +136,9 @@ def _usable_dir(path: Path, base: Path | None = None) -> None:
         It belongs to another user, or others may write to it.
     """
     _make_private_dirs(path)
-    for folder in ([base] if base is not None else []) + [path]:
-        _check_trusted(Path(os.path.realpath(folder)))
+    if base is not None:
+        _check_trusted(Path(os.path.realpath(base)), own=own_base, strict=strict_base)
+    _check_trusted(Path(os.path.realpath(path)), own=True)
     fd, probe = tempfile.mkstemp(prefix=".probe-", dir=path)
     os.close(fd)
     os.unlink(probe)
@@ -138,7 +154,7 @@ def _temp_cache_dir() -> Path:
     uid = _uid() if _uid() is not None else os.environ.get("USERNAME", "user")
     root = Path(tempfile.gettempdir()) / f"hydropin-cache-{uid}"
     try:
-        _usable_dir(root / "compiled", root)
+        _usable_dir(root / "compiled", root, strict_base=True)
         return root / "compiled"
     except _Untrusted as exc:
         why = str(exc)
@@ -146,7 +162,7 @@ def _temp_cache_dir() -> Path:
         why = f"{root}: {exc.strerror or exc}"
     try:
         fresh = Path(tempfile.mkdtemp(prefix=f"hydropin-cache-{uid}-"))  # 0700, unpredictable name
-        _usable_dir(fresh / "compiled", fresh)
+        _usable_dir(fresh / "compiled", fresh, strict_base=True)
     except (OSError, _Untrusted) as exc:
         raise OutputError(f"no private folder for compiled kernels: {why}; and {exc}. "
                           "Set $HYDROPIN_CACHE_DIR to a folder of yours.") from None
@@ -169,7 +185,7 @@ def cache_dir() -> Path:
     if hit is not None:
         return hit
     try:
-        _usable_dir(path, base)
+        _usable_dir(path, base, own_base=what != "$HYDROPIN_CACHE_DIR")
         _checked_dirs[path] = path
         return path
     except _Untrusted as exc:
@@ -228,10 +244,10 @@ def _read_key(path: Path) -> bytes | None:
     return data
 
 
-def _key_in(folder: Path) -> bytes:
+def _key_in(folder: Path, own: bool) -> bytes:
     """Read or create (atomically, 0600) the signing key in ``folder``."""
     _make_private_dirs(folder)
-    _check_trusted(Path(os.path.realpath(folder)))
+    _check_trusted(Path(os.path.realpath(folder)), own=own)
     path = folder / KEY_FILE
     key = _read_key(path)
     if key is not None:
@@ -257,13 +273,13 @@ def signing_key() -> bytes:
     """This user's kernel-signing key (see :data:`KEY_FILE`), created on first use: in the user's
     config folder (``$HYDROPIN_CONFIG_DIR``, else the platform's), else in the kernel cache folder."""
     tried = []
-    for folder in (_config_dir(), None):
+    for folder, own in ((_config_dir(), "HYDROPIN_CONFIG_DIR" not in os.environ), (None, True)):
         folder = cache_dir() if folder is None else folder
         hit = _key_cache.get(str(folder))
         if hit is not None:
             return hit
         try:
-            key = _key_in(folder)
+            key = _key_in(folder, own)
         except (OSError, _Untrusted) as exc:
             tried.append(f"{folder}: {exc}")
             continue
