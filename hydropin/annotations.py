@@ -112,17 +112,18 @@ LIMITS: dict[str, tuple[float, float, str, str]] = {
 
 def _number(value: Any, where: str, key: str, *, error: type = AnnotationError) -> float:
     """``value`` as a finite float inside ``LIMITS[limit or key]`` (when listed); bools are refused."""
+    unit = f" in {LIMITS[key][2]}" if key in LIMITS else ""
     if isinstance(value, bool):  # TOML `true` is not 1 m²
         raise error(f"{where}: `{key}` must be a number, got the boolean {str(value).lower()}. "
-                    "Write it as a plain decimal, e.g. 7.0e-4.")
+                    f"Write it as a plain decimal{unit}, e.g. 7.0e-4.")
     try:
         out = float(value)
     except (TypeError, ValueError, OverflowError):
         raise error(
-            f"{where}: `{key}` must be a number, got {value!r}. Write it as a plain decimal, e.g. 7.0e-4."
+            f"{where}: `{key}` must be a number, got {value!r:.80}. Write it as a plain decimal{unit}, e.g. 7.0e-4."
         ) from None
     if not math.isfinite(out):
-        raise error(f"{where}: `{key}` must be finite, got {value!r}. Replace it with a real value.")
+        raise error(f"{where}: `{key}` must be finite, got {value!r}. Replace it with a real value{unit}.")
     return out
 
 

@@ -318,10 +318,11 @@ class Robot:
 
     def with_joint_damping(self, joint_damping: Any) -> "Robot":
         """A new robot with another joint damping: a number (every joint) or one per joint, shape ``(nv,)``."""
-        d = np.asarray(joint_damping, dtype=float) if not isinstance(joint_damping, bool) else joint_damping
-        if np.ndim(d) == 0 and not isinstance(d, bool):
-            d = np.full(self.nv, float(d))
-        return dataclasses.replace(self, joint_damping=_vector(d, self.nv, "joint_damping"))
+        if isinstance(joint_damping, bool) or (isinstance(joint_damping, (list, tuple))
+                                               and any(isinstance(x, bool) for x in joint_damping)):
+            raise ModelError(f"robot '{self.name}': `joint_damping` must be numbers (N·m·s/rad), got {joint_damping!r}.")
+        d = np.full(self.nv, joint_damping) if np.ndim(joint_damping) == 0 else joint_damping
+        return dataclasses.replace(self, joint_damping=_vector(d, self.nv, "joint_damping"))  # checked by validate_robot
 
     def with_nominal(self, q_nominal: Any) -> "Robot":
         """A new robot with another nominal posture (mid-stroke lengths recomputed)."""

@@ -379,7 +379,7 @@ def test_the_signing_key_is_private_and_a_shared_key_is_refused(tmp_path, monkey
 # =========================================================================== 2. numbers at the door
 # (id, sidecar field overrides, pattern): bools, magnitudes in the wrong field, non-finite values
 SIDECAR_CASES = [
-    ("bool_cap_area", dict(cap_area="true"), r"cylinder 'cyl1': `cap_area` must be a number, got the boolean true"),
+    ("bool_cap_area", dict(cap_area="true"), r"cylinder 'cyl1': `cap_area` must be a number, got the boolean true\. Write it as a plain decimal in m²"),
     ("bool_supply", dict(supply_pressure="false"), r"`supply_pressure` must be a number, got the boolean false"),
     ("bool_in_xyz", dict(base="[0.0, true, 0.15]"), r"`base`: `xyz` must be a number, got the boolean true"),
     ("bool_damping_table", dict(more="[hydraulics.damping]\njoint1 = true"), r"\[damping\]: `joint1` must be a number, got the boolean"),
@@ -392,7 +392,7 @@ SIDECAR_CASES = [
     ("flow_coefficient_1e300", dict(flow_coefficient="1e300"), r"`flow_coefficient` = 1e\+300 m²/\(s·√Pa\) is outside"),
     ("friction_given_a_bulk_modulus", dict(viscous_friction="1.5e9"), r"`viscous_friction` = 1\.5e\+09 N·s/m is outside"),
     ("point_at_1e300", dict(base="[0.0, 0.0, 1e300]"), r"`base`: `xyz` = 1e\+300 m is outside the plausible range"),
-    ("inf_mid_length", dict(more='mid_length = inf'), r"cylinder 'cyl1': `mid_length` must be finite, got inf"),
+    ("inf_mid_length", dict(more='mid_length = inf'), r"cylinder 'cyl1': `mid_length` must be finite, got inf\. Replace it with a real value in m\."),
     ("nan_stroke", dict(stroke="nan"), r"`stroke` must be finite, got nan"),
     ("tank_far_below_vacuum", dict(tank_pressure="-5e8"), r"`tank_pressure` = -5e\+08 Pa is outside the plausible range \[-101325, 5e\+08\] Pa \(typical: 0; a gauge pressure, vacuum"),
     ("beta_negative_in_range", dict(bulk_modulus="1e6", bulk_modulus_slope="50.0", tank_pressure="-1e5"),
@@ -411,7 +411,8 @@ def test_sidecar_numbers_are_typed_finite_and_plausible(tmp_path, fields, patter
 
 URDF_CASES = [
     ("text_true", dict(cyl=dict(cap_area="true")), errors.AnnotationError, r"`cap_area` must be a number, got 'true'"),
-    ("inf_mid_length", dict(cyl=dict(mid_length="inf")), errors.AnnotationError, r"`mid_length` must be finite, got 'inf'"),
+    ("inf_mid_length", dict(cyl=dict(mid_length="inf")), errors.AnnotationError, r"`mid_length` must be finite, got 'inf'\. Replace it with a real value in m\."),
+    ("neg_inf_stroke", dict(cyl=dict(stroke="-inf")), errors.AnnotationError, r"`stroke` must be finite, got '-inf'\. Replace it with a real value in m\."),
     ("bulk_1e300", dict(robot=dict(bulk_modulus="1e300")), errors.AnnotationError, r"`bulk_modulus` = 1e\+300 Pa is outside"),
     ("supply_1.5e9", dict(robot=dict(supply_pressure="1.5e9")), errors.AnnotationError, r"`supply_pressure` = 1\.5e\+09 Pa"),
     ("flow_1.5e9", dict(cyl=dict(flow_coefficient="1.5e9")), errors.AnnotationError, r"`flow_coefficient` = 1\.5e\+09"),
