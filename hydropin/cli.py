@@ -61,12 +61,18 @@ def _check_memory_budget(robot, args) -> None:
                 f"= {need / 1e9:.4g} GB, above the budget of {budget / 1e9:.3g} GB; fix: ask for at most "
                 f"{budget // (width * 8)} --samples."
             )
-    if args.method in ("RK4", "ABM4") and args.engine == "reference" and math.isfinite(args.duration) \
-            and args.duration > 0 and (args.dt is None or (math.isfinite(args.dt) and args.dt > 0)):
+    if args.method in ("RK4", "ABM4") and math.isfinite(args.duration) and args.duration > 0 \
+            and (args.dt is None or (math.isfinite(args.dt) and args.dt > 0)):
         dt = args.dt if args.dt is not None else 1e-5
         steps = args.duration / dt
-        need = 2 * (steps + 1) * robot.nx * 8  # states and their derivatives at every step
-        if need > budget:
+        if not args.samples and (steps + 1) * width * 8 > budget:  # --samples 0: every step is an output
+            raise SimulationError(
+                f"--samples 0 with --method {args.method} --duration {args.duration:g} and a step of {dt:g} s records "
+                f"{steps + 1:.4g} samples x {width} values x 8 bytes = {(steps + 1) * width * 8 / 1e9:.4g} GB, above the "
+                f"budget of {budget / 1e9:.3g} GB; fix: pass --samples N (at most {budget // (width * 8)}) or raise --dt."
+            )
+        need = 2 * (steps + 1) * robot.nx * 8  # the reference engine keeps states and derivatives at every step
+        if args.engine == "reference" and need > budget:
             raise SimulationError(
                 f"--method {args.method} --duration {args.duration:g} with a step of {dt:g} s takes {steps:.4g} steps; the "
                 f"reference engine keeps 2 x {steps + 1:.4g} x {robot.nx} states x 8 bytes = {need / 1e9:.4g} GB, above the "

@@ -673,6 +673,7 @@ def test_a_misspelt_table_is_named_with_the_known_ones(tmp_path, top, pattern):
 @pytest.mark.parametrize("sweep,pattern", [
     ('method = "lhs"\nn = 1000000000000', rf"`n` = 1000000000000 designs is above the limit of {MAX_DESIGNS}"),
     ('method = "random"\nn = 2000001', r"`n` = 2000001 designs is above the limit"),
+    ('n = 1e12', r"sweep `n` must be a positive whole number, got 1000000000000\.0"),
     ('seed = "x"', r"\[sweep\]: sweep `seed` must be a whole number in \[0, 2\^63\), got 'x'"),
     ('seed = true', r"sweep `seed` must be a whole number.*got True"),
     ('seed = -4', r"sweep `seed` must be a whole number.*got -4"),
@@ -783,6 +784,8 @@ def test_cli_messages_name_the_real_cause(tmp_path):
     (["paper_2dof", "--samples", "50000000"], r"--samples 50000000: .* fix: ask for at most \d+ --samples"),
     (["arm_1dof", "--method", "RK4", "--duration", "1e7"], r"--method RK4 --duration 1e\+07 with a step of 1e-05 s takes 1e\+12 steps"),
     (["paper_2dof", "--method", "ABM4", "--duration", "10", "--dt", "1e-9"], r"--method ABM4 --duration 10 with a step of 1e-09 s takes 1e\+10 steps"),
+    (["paper_2dof", "--method", "RK4", "--duration", "1e4", "--samples", "0", "--engine", "compiled"],
+     r"--samples 0 with --method RK4 --duration 1e\+04 and a step of 1e-05 s records 1e\+09 samples"),
 ])
 def test_cli_simulate_checks_the_requested_memory_at_the_door(tmp_path, argv, pattern):
     start = time.perf_counter()
