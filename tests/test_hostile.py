@@ -785,7 +785,7 @@ def test_cli_messages_name_the_real_cause(tmp_path):
     (["arm_1dof", "--method", "RK4", "--duration", "1e7"], r"--method RK4 --duration 1e\+07 with a step of 1e-05 s takes 1e\+12 steps"),
     (["paper_2dof", "--method", "ABM4", "--duration", "10", "--dt", "1e-9"], r"--method ABM4 --duration 10 with a step of 1e-09 s takes 1e\+10 steps"),
     (["paper_2dof", "--method", "RK4", "--duration", "1e4", "--samples", "0", "--engine", "compiled"],
-     r"--samples 0 with --method RK4 --duration 1e\+04 and a step of 1e-05 s records 1e\+09 samples"),
+     r"--samples 0 with --method RK4 --duration 10000 and a step of 1e-05 s records 1e\+09 samples"),
 ])
 def test_cli_simulate_checks_the_requested_memory_at_the_door(tmp_path, argv, pattern):
     start = time.perf_counter()
