@@ -129,32 +129,13 @@ def _joint_units(robot) -> list[str]:
     return ["m" if k == "prismatic" else "rad" for k in joint_kinds(robot.model)]
 
 
-def _compiled_kernels_cached(robot, representation: str, method: str) -> bool | None:
-    """Whether the compiled engine's libraries for this run are already in the disk cache (None: unknown).
-
-    Reads the engine's cache layout (``hp_<key>.so`` and ``hp_eval_<key>.so`` in ``cache_dir()``)
-    without building anything, so the CLI can say "compiling" before a first run takes seconds.
-    """
-    try:
-        from hydropin.engines import _codegen
-        from hydropin.engines._casadi_rhs import topology_key
-
-        if _codegen.find_compiler() is None:
-            return True  # casadi fallback: nothing to compile (the engine warns itself)
-        topo = topology_key(robot, representation, with_external_force=False)
-        key = _codegen.kernel_key(topo, "jacobian" if method == "ROS23" else "rhs")
-        folder = _codegen.cache_dir()
-        return (folder / f"hp_{key}.so").exists() and (folder / f"hp_eval_{_codegen.kernel_key('derived', topo)}.so").exists()
-    except Exception:  # the engine's private layout changed: just say nothing precise
-        return None
-
-
 def _cmd_simulate(args) -> int:
     import numpy as np
 
     import hydropin as hp
     from hydropin.errors import StateError
     from hydropin.paths import check_output_file
+    from hydropin.simulate import check_output_budget
 
     inp = parse_input(args.input) if args.input else None   # syntax first: a typo fails in no time
     if args.engine == "compiled":
@@ -169,6 +150,8 @@ def _cmd_simulate(args) -> int:
         if target:
             check_output_file(target, option)
     robot = hp.load_robot(args.robot, annotations=args.annotations)
+    # --samples allocates its times here, before hp.simulate: the same output budget, in CLI terms.
+    check_output_budget(robot, args.samples, what=f"--samples {args.samples}", fix="ask for fewer --samples")
     if inp is not None:
         from hydropin.errors import SimulationError
 
@@ -179,15 +162,16 @@ def _cmd_simulate(args) -> int:
     try:
         x0 = robot.rest_state()
     except StateError:
-        x0 = robot.rest_state(strict=False)
-        _note(args, f"note: the {robot.m} cylinders of '{robot.name}' cannot balance gravity on all {robot.nv} joints; "
-                    "starting from the least-squares balance (unactuated joints will move).")
+        try:
+            x0 = robot.rest_state(strict=False)
+            _note(args, f"note: the {robot.m} cylinders of '{robot.name}' cannot balance gravity on all {robot.nv} "
+                        "joints; starting from the least-squares balance (unactuated joints will move).")
+        except StateError as exc:   # the least-squares forces need impossible pressures
+            x0 = robot.rest_state(balance=False)
+            _note(args, f"note: the {robot.m} cylinders of '{robot.name}' cannot balance gravity on all {robot.nv} "
+                        f"joints ({exc}); starting with zero cylinder force (the least-squares balance would need "
+                        "impossible pressures), so the arm falls under gravity.")
     t_eval = np.linspace(0.0, args.duration, args.samples) if args.samples else None
-    if args.engine == "compiled" and not _compiled_kernels_cached(robot, args.representation, args.method):
-        from hydropin.engines._codegen import cache_dir
-
-        _note(args, f"compiling the C kernels for '{robot.name}' ({args.representation}, {args.method}; once per "
-                    f"robot topology, then cached in {cache_dir()}) ...")
     start = time.perf_counter()
     traj = hp.simulate(robot, x0, args.duration, inp, representation=args.representation, method=args.method,
                        rtol=args.rtol, dt=args.dt, t_eval=t_eval, engine=args.engine,

@@ -12,6 +12,7 @@ import sys
 from typing import Sequence
 
 from hydropin.errors import HydropinError
+from hydropin.progress import set_announce
 
 __all__ = ["UsageError", "HelpFormatter", "verbosity", "add_verbosity_to", "run_main"]
 
@@ -71,6 +72,8 @@ def run_main(parser: argparse.ArgumentParser, argv: Sequence[str] | None = None)
     args.verbose = int(getattr(args, "verbose", 0) or 0)
     logging.basicConfig(format="hydropin: %(message)s",
                         level=logging.INFO if args.verbose else logging.WARNING, force=False)
+    # Notes about slow work (compiling a kernel): printed unless -q; with -v the INFO log shows them.
+    set_announce(not args.quiet and not args.verbose)
     try:
         return int(args.func(args) or 0)
     except UsageError as exc:

@@ -6,10 +6,33 @@ when stderr is not a terminal (unless asked for) or with ``enabled=False``.
 
 from __future__ import annotations
 
+import logging
 import sys
 import time
 
-__all__ = ["Progress"]
+__all__ = ["Progress", "announce", "set_announce"]
+
+_log = logging.getLogger("hydropin")
+#: None: announce when stderr is a terminal; True/False: always / never (the CLI sets it from -q).
+_announce: bool | None = None
+
+
+def set_announce(enabled: bool | None) -> None:
+    """Whether :func:`announce` prints (None: when stderr is a terminal)."""
+    global _announce
+    _announce = enabled
+
+
+def announce(message: str) -> None:
+    """A one-line note on stderr about slow work that is about to start (e.g. compiling a kernel).
+
+    Always logged at INFO on the ``hydropin`` logger; printed as ``hydropin: message`` when enabled.
+    """
+    _log.info(message)
+    enabled = sys.stderr.isatty() if _announce is None else _announce
+    if enabled:
+        sys.stderr.write(f"hydropin: {message}\n")
+        sys.stderr.flush()
 
 
 class Progress:

@@ -104,6 +104,23 @@ def _output_bytes(robot, n_samples: int) -> int:
     return 8 * n_samples * per_sample
 
 
+def check_output_budget(robot, n_samples: int, *, grid_bytes: int = 0, designs: int = 1,
+                        what: str | None = None, fix: str | None = None) -> None:
+    """Refuse a run whose outputs (and a Python loop's grid) would exceed :data:`MAX_OUTPUT_BYTES`.
+
+    Raises
+    ------
+    OptionError
+        With the sizes, the budget and ``fix`` (default: the Python API's options).
+    """
+    need = designs * (_output_bytes(robot, int(n_samples)) + grid_bytes)
+    if need > MAX_OUTPUT_BYTES:
+        what = what or f"the requested output ({designs} x {int(n_samples)} samples)"
+        fix = fix or "pass fewer `t_eval` samples, a larger `dt`, or a shorter `duration`"
+        raise OptionError(f"{what} would take {need / 1e9:.3g} GB, more than the {MAX_OUTPUT_BYTES / 1e9:.3g} GB "
+                          f"budget; {fix}.")
+
+
 def prepare_run(robot, engine: Engine, rep: Representation, *, duration, method, rtol, atol, t_eval, dt,
                 max_step, first_step, max_steps, inputs, external_force, external_force_frame,
                 max_wall_time, progress=None, engine_options=None, designs=1):
@@ -171,11 +188,7 @@ def prepare_run(robot, engine: Engine, rep: Representation, *, duration, method,
                               f"{duration:g} s, more than max_steps = {max_steps}; use a larger `max_step`.")
         n_out = te.size if te is not None else 0
         grid = 0
-    need = designs * (_output_bytes(robot, n_out) + grid)
-    if need > MAX_OUTPUT_BYTES:
-        raise OptionError(f"the requested output ({designs} x {n_out} samples) would take {need / 1e9:.3g} GB, more "
-                          f"than the {MAX_OUTPUT_BYTES / 1e9:.3g} GB budget; pass fewer `t_eval` samples, a larger `dt`, "
-                          "or a shorter `duration`.")
+    check_output_budget(robot, n_out, grid_bytes=grid, designs=designs)
     inp = as_input(inputs, robot.m)
     if inp.kind == "callable" and not engine.callable_inputs:
         raise OptionError(f"engine='{engine.name}' cannot evaluate a Python callable input (it would run per step); "

@@ -126,7 +126,7 @@ def test_design_cli_has_no_own_error_handler():
 
     for module in (dcli, cli):
         src = inspect.getsource(module)
-        assert "hydropin: error:" not in src and "run_main(" in src
+        assert 'print(f"hydropin: error' not in src and "run_main(" in src
     res = subprocess.run([sys.executable, "-m", "hydropin.design.cli", "sweep", "paper_2dof", "--n", "-3"],
                          capture_output=True, text=True, timeout=120)
     assert res.returncode == 2 and "Traceback" not in res.stderr and "--n" in res.stderr, res.stderr

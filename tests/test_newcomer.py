@@ -210,7 +210,9 @@ def test_cli_simulates_panda_with_a_sidecar(tmp_path):
     code, out, err = cli("simulate", "panda", "--annotations", "panda.hydro.toml", "--duration", "0.002",
                          "--samples", "5", cwd=tmp_path)
     assert code == 0, err
-    assert "least-squares balance" in err                        # 1 cylinder on 9 joints
+    # 1 cylinder on 9 joints: its least-squares balance needs impossible pressures, so the run starts
+    # with zero cylinder force, and says so.
+    assert "least-squares balance" in err and "zero cylinder force" in err
 
 
 # ============================================================== 3. the CLI
@@ -301,7 +303,7 @@ def test_compiled_engine_says_it_compiles_once(tmp_path):
     args = ("simulate", "arm_1dof", "--engine", "compiled", "--duration", "0.01")
     code, out, err = cli(*args, env=env)
     assert code == 0, err
-    assert "compiling the C kernels for 'arm_1dof'" in err
+    assert "compiling the C kernel for 'arm_1dof'" in err
     assert "kernel compiled in" in out and "in all" in out
     code, out, err = cli(*args, env=env)
     assert code == 0 and "compiling" not in err and "kernel from the cache" in out

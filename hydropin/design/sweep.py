@@ -27,22 +27,27 @@ import datetime as _dt
 import hashlib
 import itertools
 import json
+import math
 import os
 import sqlite3
 import sys
 import time
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterator, Sequence
 
 import numpy as np
 
+from hydropin.design.pool import stop_pool, terminate_on_sigterm, worker_pool
 from hydropin.design.problem import DesignProblem, DesignResult
 from hydropin.design.space import DesignSpace
 from hydropin.errors import DesignError
 
 FORMAT = "hydropin-sweep/1"
+#: Most designs one sweep may hold (grid points multiplied out, or n): the sample matrix and the
+#: database stay in the hundreds of megabytes.
+MAX_DESIGNS = 1_000_000
 METHODS = ("grid", "random", "lhs")
 STAT_COLUMNS = ("rhs_count", "steps", "sim_wall_time")
 
@@ -69,10 +74,23 @@ class SweepPlan:
     points: Any = 5
 
     def __post_init__(self) -> None:
-        if self.method not in METHODS:
+        if not isinstance(self.method, str) or self.method not in METHODS:
             raise DesignError(f"unknown sampling method {self.method!r}; choose one of {list(METHODS)}.")
-        if self.method != "grid" and (not isinstance(self.n, (int, np.integer)) or self.n < 1):
-            raise DesignError(f"sweep `n` must be a positive integer, got {self.n!r}.")
+        if isinstance(self.n, bool) or not isinstance(self.n, (int, np.integer)) or self.n < 1:
+            raise DesignError(f"sweep `n` must be a positive whole number, got {self.n!r}.")
+        if self.method != "grid" and self.n > MAX_DESIGNS:
+            raise DesignError(f"sweep `n` = {self.n} designs is above the limit of {MAX_DESIGNS}; "
+                              "split the sweep or sample fewer designs.")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or not 0 <= self.seed < 2 ** 63:
+            raise DesignError(f"sweep `seed` must be a whole number in [0, 2^63), got {self.seed!r}.")
+        pts = self.points if isinstance(self.points, (list, tuple)) else [self.points]
+        if not pts or not all(isinstance(p, (int, np.integer)) and not isinstance(p, bool) and p >= 1 for p in pts):
+            raise DesignError(f"grid `points` must be a positive whole number or a list of them, got {self.points!r}.")
+        if self.method == "grid":
+            total = math.prod(int(p) for p in pts)
+            if total > MAX_DESIGNS:  # the dimension is unknown here: a scalar is checked again in sample()
+                raise DesignError(f"grid `points` {self.points!r} make {total:.4g} designs, above the limit of "
+                                  f"{MAX_DESIGNS}; use fewer points per variable, or method = \"lhs\".")
 
     def to_dict(self) -> dict:
         pts = list(self.points) if isinstance(self.points, (list, tuple)) else self.points
@@ -94,10 +112,20 @@ def sample(space: DesignSpace, method: str = "lhs", *, n: int = 100, seed: int =
     lo, hi = space.lower, space.upper
     if method == "grid":
         pts = [points] * space.dim if np.isscalar(points) else list(points)
-        if len(pts) != space.dim or any(int(p) < 1 for p in pts):
+        if len(pts) != space.dim or any(isinstance(p, bool) or int(p) < 1 for p in pts):
             raise DesignError(f"grid `points` must be a positive integer or {space.dim} of them for {space.names}, got {points!r}.")
+        total = math.prod(int(p) for p in pts)
+        if total > MAX_DESIGNS:
+            raise DesignError(
+                f"a grid of {' x '.join(str(int(p)) for p in pts)} points over {space.names} makes {total:.4g} designs, "
+                f"above the limit of {MAX_DESIGNS}; use fewer points per variable, or method = \"lhs\" with n <= {MAX_DESIGNS}."
+            )
         axes = [np.linspace(l, h, int(p)) if int(p) > 1 else np.array([0.5 * (l + h)]) for l, h, p in zip(lo, hi, pts)]
         return np.array(list(itertools.product(*axes)), dtype=float).reshape(-1, space.dim)
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or not 1 <= n <= MAX_DESIGNS:
+        raise DesignError(f"sweep `n` must be a whole number in [1, {MAX_DESIGNS}], got {n!r}.")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise DesignError(f"sweep `seed` must be a whole number >= 0, got {seed!r}.")
     rng = np.random.default_rng(seed)
     if method == "random":
         return lo + rng.random((n, space.dim)) * (hi - lo)
@@ -138,6 +166,22 @@ def _row(idx: int, res: DesignResult, problem: DesignProblem) -> tuple:
     return (int(idx), *vals)
 
 
+def _sqlite_fix(exc: BaseException) -> str:
+    """What to do about a sqlite3 / OS error on the sweep file (the cause decides the advice)."""
+    text = str(exc).lower()
+    if isinstance(exc, sqlite3.IntegrityError):
+        return ("another process wrote the same designs into it at the same time; let one sweep finish, then "
+                "rerun with --resume")
+    if "locked" in text or "busy" in text:
+        return "another process holds it (a running sweep or an open viewer); wait for it to finish, or pass another --db"
+    if "not a database" in text or "malformed" in text or "corrupt" in text:
+        return ("the file is damaged; move it away (finished rows may be recovered with `sqlite3 FILE .recover`) "
+                "and rerun, or pass another --db")
+    if isinstance(exc, OSError) and getattr(exc, "errno", None) == 28 or "full" in text:
+        return "the disk is full; free space and rerun with --resume"
+    return "pass a --db path in a writable local folder (not a network or read-only file system)"
+
+
 @contextmanager
 def _sqlite_errors(path: Path, doing: str) -> Iterator[None]:
     """Turn sqlite3 / OS errors on the sweep file into a :class:`DesignError` naming the file."""
@@ -145,9 +189,67 @@ def _sqlite_errors(path: Path, doing: str) -> Iterator[None]:
         yield
     except (sqlite3.Error, OSError) as exc:
         raise DesignError(
-            f"sweep database {path}: cannot {doing} ({type(exc).__name__}: {exc}); "
-            "fix: pass a --db path in a writable local folder (not a network or read-only file system)."
+            f"sweep database {path}: cannot {doing} ({type(exc).__name__}: {exc}); fix: {_sqlite_fix(exc)}."
         ) from None
+
+
+#: Descriptors of held sweep locks. A forked child (a pool worker) gets copies of them, and a flock
+#: lives as long as any copy: every forked child closes its copies at once, so a lock ends with the
+#: process that took it, never with a worker left over.
+_held_locks: set[int] = set()
+
+
+def _close_held_locks_in_child() -> None:
+    for fd in list(_held_locks):
+        with suppress(OSError):
+            os.close(fd)
+    _held_locks.clear()
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_close_held_locks_in_child)
+
+
+class _SweepLock:
+    """An exclusive ``flock`` on the database file itself for the whole run (SQLite's own locks are
+    POSIX record locks, independent of flock on Linux; the descriptor stays open until the
+    connection is closed, so SQLite's locks are never dropped by closing it early). A raw
+    descriptor, not a file object: nothing closes it behind our back in a forked child."""
+
+    def __init__(self, path: Path):
+        self.fd = None
+        self.path = path
+        try:
+            import fcntl
+        except ImportError:  # Windows: SQLite's own locking only
+            return
+        self.created = not path.exists()
+        try:
+            fd = os.open(path, os.O_RDWR | os.O_CREAT | getattr(os, "O_CLOEXEC", 0), 0o666)  # empty: a new sweep
+        except OSError as exc:
+            raise DesignError(f"sweep database {path}: cannot open it ({exc.strerror or exc}); "
+                              f"fix: {_sqlite_fix(exc)}.") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            raise DesignError(
+                f"sweep database {path} is in use by another running hydropin sweep; wait for it to finish "
+                "(then --resume completes what is missing), or pass another --db."
+            ) from None
+        self.fd = fd
+        _held_locks.add(fd)
+
+    def release(self) -> None:
+        if self.fd is not None:
+            try:
+                if self.created and os.fstat(self.fd).st_size == 0:
+                    self.path.unlink()  # the run failed before writing anything: leave no empty file
+            except OSError:
+                pass
+            _held_locks.discard(self.fd)
+            os.close(self.fd)
+            self.fd = None
 
 
 class SweepDatabase:
@@ -312,10 +414,20 @@ def run_sweep(problem: DesignProblem, plan: SweepPlan, db_path: str | Path, *, e
     commit_interval : float [s]
         Results are committed at least this often (and at the end, and on interruption).
     """
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-
     start = time.perf_counter()
     _ = problem.nominal_values  # once, here, before shipping the problem to workers
+    lock = _SweepLock(Path(db_path))  # one process per database: a concurrent resume is refused here
+    try:
+        with terminate_on_sigterm():
+            return _run_locked(problem, plan, db_path, executor, workers, resume, chunk, progress,
+                               commit_interval, start)
+    finally:
+        lock.release()
+
+
+def _run_locked(problem, plan, db_path, executor, workers, resume, chunk, progress, commit_interval, start):
+    from concurrent.futures import FIRST_COMPLETED, wait
+
     db, X, done = open_sweep(db_path, problem, plan, resume=resume)
     sweep_id = db.meta()["sweep_id"]
     todo = [i for i in range(len(X)) if i not in done]
@@ -323,7 +435,7 @@ def run_sweep(problem: DesignProblem, plan: SweepPlan, db_path: str | Path, *, e
     own_pool = None
     serial = executor is None and (workers is not None and workers <= 1)
     if executor is None and not serial and todo:
-        own_pool = executor = ProcessPoolExecutor(max_workers=workers or default_workers())
+        own_pool = executor = worker_pool(workers or default_workers())
     n_workers = getattr(executor, "_max_workers", None) or workers or default_workers()
     if chunk is None:
         chunk = max(1, min(32, len(todo) // (4 * max(1, n_workers)) or 1))
@@ -371,7 +483,7 @@ def run_sweep(problem: DesignProblem, plan: SweepPlan, db_path: str | Path, *, e
         finally:
             bar.close()
             if own_pool is not None:
-                own_pool.shutdown(wait=False, cancel_futures=True)
+                stop_pool(own_pool)  # the workers end now, not after their current chunk
             db.close()
         raise
     bar.close()
@@ -532,16 +644,33 @@ def sweep_from_file(path: str | Path, robot, *, engine: str | None = None, repre
     unknown = sorted(set(sw) - {"method", "n", "seed", "points"})
     if unknown:
         raise DesignError(f"{path}: unknown keys {unknown} in [sweep]; allowed: method, n, seed, points.")
-    plan = SweepPlan(**sw)
+    try:
+        plan = SweepPlan(**sw)
+    except DesignError as exc:
+        raise DesignError(f"{path}: [sweep]: {exc}") from None
     ob = dict(extra.get("objectives", {}))
-    unknown = sorted(set(ob) - {"names", "weights", "case", "representation", "engine", "normalize"})
+    allowed = {"names", "weights", "case", "representation", "engine", "normalize"}
+    unknown = sorted(set(ob) - allowed)
     if unknown:
-        raise DesignError(f"{path}: unknown keys {unknown} in [objectives].")
+        raise DesignError(f"{path}: unknown keys {unknown} in [objectives]; allowed: {sorted(allowed)}.")
+    for key, kinds, what in (("representation", str, "a representation name"), ("engine", str, "an engine name"),
+                             ("normalize", bool, "true or false"), ("case", str, '"I" or "II"')):
+        if key in ob and not isinstance(ob[key], kinds):
+            raise DesignError(f"{path}: [objectives] `{key}` must be {what}, got {ob[key]!r}.")
+    if "names" in ob and (not isinstance(ob["names"], list) or not all(isinstance(n, str) for n in ob["names"])):
+        raise DesignError(f"{path}: [objectives] `names` must be a list of objective names, got {ob['names']!r}.")
+    if "weights" in ob:
+        w = ob["weights"]
+        vals = list(w.values()) if isinstance(w, dict) else w if isinstance(w, list) else None
+        if vals is None or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in vals):
+            raise DesignError(f"{path}: [objectives] `weights` must be a table name = number or a list of numbers, got {w!r}.")
     st = dict(extra.get("step", {}))
     try:
         step = StepResponse(**st)
     except TypeError as exc:
         raise DesignError(f"{path}: bad [step] table ({exc}).") from None
+    except DesignError as exc:
+        raise DesignError(f"{path}: {exc}") from None
     weights = ob.get("case", ob.get("weights"))
     if (engine or ob.get("engine")) == "auto":
         from hydropin.engines import resolve_engine as pick_engine

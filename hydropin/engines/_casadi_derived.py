@@ -58,7 +58,7 @@ def _evaluate(robot, representation: str, with_external_force: bool, X, U, P,
     cc = None if compiler == "none" else (compiler or find_compiler())
     if cc is not None:
         ev = build_eval_kernel(kernel_key("derived", topo), lambda: _expand(flat()), nx=robot.nx, nu=max(robot.m, 1),
-                               np_=P.size, nout=nout, compiler=cc)
+                               np_=P.size, nout=nout, compiler=cc, label=f"'{robot.name}'")
         out = ev(X, U, P)
     else:
         f = _functions.get(topo)

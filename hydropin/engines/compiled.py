@@ -130,8 +130,10 @@ def get_kernel(robot, representation: str, *, with_external_force: bool = False,
         k.build_time = time.perf_counter() - start
         return k
 
+    rep_name = getattr(representation, "name", representation)
     impl = build_kernel(key, factory, nx=nx, nu=max(m, 1), np_=lay.size, nq=nq, compiler=cc,
-                        with_jacobian=with_jacobian, make_stroke=stroke_factory if m else None)
+                        with_jacobian=with_jacobian, make_stroke=stroke_factory if m else None,
+                        label=f"'{robot.name}' ({rep_name}{', with the Jacobian for ROS23' if with_jacobian else ''})")
     k = _Kernel(impl, "built" if impl.built else "disk", time.perf_counter() - start, factory,
                 stroke_factory if m else None)
     _kernels[key] = k
