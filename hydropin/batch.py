@@ -58,18 +58,18 @@ def apply_design(robot, design) -> Any:
         raise DesignError(
             f"a design must be a Robot or a mapping {{cylinder: {{field: value}}, 'fluid': {{...}}}}; got {type(design).__name__}."
         )
-    out = robot
+    # The batch mapping is a shorthand for a design table (Robot.with_design builds every variant).
+    table: dict[str, Any] = {"cylinders": []}
     for key, changes in design.items():
         if not isinstance(changes, Mapping):
             raise DesignError(f"design entry {key!r} must map field names to values, got {changes!r}.")
         if key == "fluid":
-            out = out.with_fluid(**changes)
+            table["fluid"] = dict(changes)
         elif key == "all":
-            for i in range(out.m):
-                out = out.replace_cylinder(i, **changes)
+            table["cylinders"] += [{"name": name, **changes} for name in robot.cylinder_names]
         else:
-            out = out.replace_cylinder(key, **changes)
-    return out
+            table["cylinders"].append({"name": robot.cylinders[robot.cylinder_index(key)].name, **changes})
+    return robot.with_design(table)
 
 
 @dataclass

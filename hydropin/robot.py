@@ -9,139 +9,26 @@ the mid-stroke rule. A :class:`Robot` never changes; design variants are new rob
 from __future__ import annotations
 
 import dataclasses
-import importlib.metadata as md
 import logging
 import os
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 import pinocchio as pin
 
-from hydropin.annotations import (AttachmentSpec, CylinderSpec, HydraulicsSpec, _number, check_cylinder_numbers,
-                                  check_fluid_numbers, check_range, read_sidecar, read_urdf_annotations)
+from hydropin.annotations import (AttachmentSpec, CylinderSpec, HydraulicsSpec, _number, read_sidecar,
+                                  read_urdf_annotations)
 from hydropin.errors import AnnotationError, ModelError, RobotNotFoundError, StateError
-
-ERD_PREFIX = "example-robot-data:"
-ERD_ENV = "HYDROPIN_EXAMPLE_ROBOT_DATA"
-
-
-# --------------------------------------------------------------------------- locating files
-def robots_dir() -> Path:
-    """Folder of the bundled robots (package data ``hydropin.robots``)."""
-    try:
-        from importlib.resources import files
-
-        path = Path(str(files("hydropin.robots")))
-        if path.is_dir():
-            return path
-    except (ModuleNotFoundError, TypeError):
-        pass
-    # Running from a source checkout without installation: robots/ sits next to hydropin/.
-    return Path(__file__).resolve().parent.parent / "robots"
-
-
-def bundled_robots() -> dict[str, Path]:
-    """Bundled robot names mapped to their URDF or sidecar file."""
-    out: dict[str, Path] = {}
-    folder = robots_dir()
-    for path in sorted(folder.glob("*.urdf")) + sorted(folder.glob("*.hydro.toml")):
-        name = path.name[: -len(".hydro.toml")] if path.name.endswith(".hydro.toml") else path.stem
-        out.setdefault(name, path)
-    return out
-
-
-def example_robot_data_share() -> Path:
-    """``.../share`` folder of the installed example-robot-data wheel (ecosystem.md)."""
-    env = os.environ.get(ERD_ENV)
-    if env:
-        path = Path(env)
-        if not (path / "example-robot-data").is_dir():
-            raise RobotNotFoundError(f"${ERD_ENV}={env} does not contain example-robot-data/; point it at the share folder.")
-        return path
-    try:
-        dist = md.distribution("example-robot-data")
-    except md.PackageNotFoundError:
-        raise RobotNotFoundError(
-            "this robot uses example-robot-data, which is not installed; "
-            "run `pip install 'hydropin[robots]'` (or set $" + ERD_ENV + " to its share folder)."
-        ) from None
-    marker = "share/example-robot-data/package.xml"
-    hit = next((f for f in (dist.files or []) if f.as_posix().endswith(marker)), None)
-    if hit is None:
-        raise RobotNotFoundError(
-            "example-robot-data is installed but its share/example-robot-data/package.xml was not found; "
-            "reinstall it or set $" + ERD_ENV + "."
-        )
-    return Path(dist.locate_file(hit)).resolve().parent.parent
-
-
-#: example-robot-data robot names (as its loaders spell them) -> URDF under ``<share>/example-robot-data/robots``.
-#: Other names ``X`` are tried as ``X_description/{urdf,robots}/X.urdf``.
-ERD_NAMES = {
-    "panda": "panda_description/urdf/panda.urdf",
-    "ur3": "ur_description/urdf/ur3_robot.urdf",
-    "ur5": "ur_description/urdf/ur5_robot.urdf",
-    "ur10": "ur_description/urdf/ur10_robot.urdf",
-    "ur3_limited": "ur_description/urdf/ur3_joint_limited_robot.urdf",
-    "ur5_limited": "ur_description/urdf/ur5_joint_limited_robot.urdf",
-    "ur10_limited": "ur_description/urdf/ur10_joint_limited_robot.urdf",
-    "hyq": "hyq_description/robots/hyq_no_sensors.urdf",
-    "double_pendulum": "double_pendulum_description/urdf/double_pendulum.urdf",
-    "double_pendulum_simple": "double_pendulum_description/urdf/double_pendulum_simple.urdf",
-    "solo12": "solo_description/robots/solo12.urdf",
-    "anymal": "anymal_b_simple_description/robots/anymal.urdf",
-    "anymal_c": "anymal_c_simple_description/urdf/anymal.urdf",
-    "xarm7": "xarm_description/urdf/xarm7.urdf",
-    "so100": "so_arm_description/urdf/so100.urdf",
-    "so101": "so_arm_description/urdf/so101.urdf",
-    "talos": "talos_data/robots/talos_reduced.urdf",
-    "tiago": "tiago_description/robots/tiago.urdf",
-    "romeo": "romeo_description/urdf/romeo.urdf",
-    "icub": "icub_description/robots/icub_reduced.urdf",
-}
-
-
-def _erd_relative(ref: str) -> str | None:
-    """``<path>`` under example-robot-data's ``robots/`` for a robot name or a path, or None if unknown.
-
-    ``ref`` is a name (``"panda"``, ``"ur5"``), a path (``"panda_description/urdf/panda.urdf"``),
-    either with or without the ``example-robot-data:`` prefix. Needs example-robot-data installed.
-    """
-    key = ref[len(ERD_PREFIX):] if ref.startswith(ERD_PREFIX) else ref
-    robots = example_robot_data_share() / "example-robot-data" / "robots"
-    candidates = [key] if key.endswith(".urdf") else [
-        *([ERD_NAMES[key]] if key in ERD_NAMES else []),
-        f"{key}_description/urdf/{key}.urdf", f"{key}_description/robots/{key}.urdf"]
-    return next((c for c in candidates if "/" in c and (robots / c).is_file()), None)
-
-
-def example_robot_data_urdf(ref: str) -> Path:
-    """The URDF file of an example-robot-data robot name or path (see :data:`ERD_NAMES`).
-
-    Raises
-    ------
-    RobotNotFoundError
-        example-robot-data is not installed, or has no such robot.
-    """
-    rel = _erd_relative(ref)
-    if rel is None:
-        robots = example_robot_data_share() / "example-robot-data" / "robots"
-        raise RobotNotFoundError(
-            f"{ref}: no such robot or file in example-robot-data ({robots}); names: {sorted(ERD_NAMES)}, "
-            f"or a path such as {ERD_PREFIX}panda_description/urdf/panda.urdf."
-        )
-    return example_robot_data_share() / "example-robot-data" / "robots" / rel
-
-
-def _resolve_urdf_reference(ref: str, relative_to: Path) -> tuple[Path, list[str]]:
-    if ref.startswith(ERD_PREFIX):
-        return example_robot_data_urdf(ref), [str(example_robot_data_share())]
-    path = (relative_to / ref).resolve()
-    return path, [str(path.parent)]
-
+from hydropin.locate import (ERD_ENV, ERD_PREFIX, _erd_name_available, _erd_relative,  # noqa: F401 (re-exported)
+                             _resolve_urdf_reference, bundled_robots, example_robot_data_share,
+                             example_robot_data_urdf, robots_dir)
+from hydropin.schema import CYLINDER_FIELDS, FLUID_FIELDS
+from hydropin.validation import (LIMIT_TOLERANCE, PRESSURE_MARGIN, _check_mass_matrix,  # noqa: F401 (re-exported)
+                                 _check_model, _validate_cylinder_numbers, check_pressures, links_of,
+                                 validate_robot)
 
 # --------------------------------------------------------------------------- data classes
 @dataclass(frozen=True)
@@ -396,6 +283,69 @@ class Robot:
         q = _vector(q_nominal, self.nq, "q_nominal")
         return dataclasses.replace(self, q_nominal=q)._with_specs([_spec_of(c) for c in self.cylinders])
 
+    # ------------------------------------------------------------------ the design table
+    def design_table(self) -> dict[str, Any]:
+        """Every number a design variant may change, JSON-ready (the schema of :mod:`hydropin.schema`).
+
+        Returns
+        -------
+        dict
+            ``cylinders``: one row per cylinder, ``name`` plus the fields of
+            :data:`~hydropin.schema.CYLINDER_FIELDS` (pin points in the links' frames [m]) and
+            ``mid_length_given``; ``fluid``: :data:`~hydropin.schema.FLUID_FIELDS` [Pa, -];
+            ``joint_damping`` (nv,) [N·m·s/rad]; ``q_nominal`` (nq,) [rad or m].
+        """
+        return {
+            "cylinders": [{"name": c.name, **{f.name: _plain(getattr(c, f.name)) for f in CYLINDER_FIELDS},
+                           "mid_length_given": c.mid_length_given} for c in self.cylinders],
+            "fluid": {f.name: float(getattr(self.fluid, f.name)) for f in FLUID_FIELDS},
+            "joint_damping": [float(d) for d in self.joint_damping],
+            "q_nominal": [float(q) for q in self.q_nominal],
+        }
+
+    def with_design(self, table: Mapping[str, Any]) -> "Robot":
+        """The design variant a (partial) design table describes: the one way variants are built.
+
+        Parameters
+        ----------
+        table : mapping
+            Any part of :meth:`design_table`'s result: ``cylinders`` rows (by ``name``; only the
+            fields given change; a row with ``mid_length_given`` false, or ``mid_length`` None,
+            follows the nominal-posture rule), ``fluid``, ``joint_damping``, ``q_nominal``.
+            The nominal posture applies first, so mid-stroke lengths follow it.
+
+        Raises
+        ------
+        ModelError, AnnotationError
+            Unknown keys, cylinders or fields, or numbers outside their plausible ranges.
+        """
+        if not isinstance(table, Mapping):
+            raise ModelError(f"robot '{self.name}': a design table is a mapping with keys {sorted(DESIGN_KEYS)}, "
+                             f"got {type(table).__name__}.")
+        unknown = sorted(set(table) - DESIGN_KEYS)
+        if unknown:
+            raise ModelError(f"robot '{self.name}': unknown design table key(s) {unknown}; known: {sorted(DESIGN_KEYS)}.")
+        variant = self
+        if table.get("q_nominal") is not None:
+            variant = variant.with_nominal(table["q_nominal"])
+        rows = table.get("cylinders") or []
+        if not isinstance(rows, (list, tuple)) or not all(isinstance(r, Mapping) and "name" in r for r in rows):
+            raise ModelError(f"robot '{self.name}': design table `cylinders` must be rows with a `name` "
+                             f"(one of {self.cylinder_names}).")
+        for row in rows:
+            changes = {k: v for k, v in row.items() if k not in ("name", "mid_length_given")}
+            if row.get("mid_length_given") is False:
+                changes["mid_length"] = None
+            variant = variant.replace_cylinder(row["name"], **changes)
+        if table.get("fluid"):
+            fluid = table["fluid"]
+            if not isinstance(fluid, Mapping):
+                raise ModelError(f"robot '{self.name}': design table `fluid` must map field names to numbers.")
+            variant = variant.with_fluid(**fluid)
+        if table.get("joint_damping") is not None:
+            variant = variant.with_joint_damping(table["joint_damping"])
+        return variant
+
     def _with_specs(self, specs: Sequence[CylinderSpec]) -> "Robot":
         for spec in specs:
             _validate_cylinder_numbers(spec, f"robot '{self.name}'")
@@ -522,6 +472,15 @@ def cylinder_kinematics(robot: Robot, q: Any = None, v: Any = None):
 
 
 # --------------------------------------------------------------------------- helpers
+#: The top-level keys of a design table (:meth:`Robot.design_table`).
+DESIGN_KEYS = frozenset({"cylinders", "fluid", "joint_damping", "q_nominal"})
+
+
+def _plain(value: Any) -> Any:
+    """A JSON-ready number or list of numbers."""
+    return [float(v) for v in value] if isinstance(value, (tuple, list, np.ndarray)) else float(value)
+
+
 def _vector(value: Any, n: int, name: str, error: type = ModelError) -> np.ndarray:
     try:
         arr = np.asarray(value, dtype=float).reshape(-1)
@@ -552,107 +511,6 @@ def _spec_of(c: Cylinder) -> CylinderSpec:
         head_dead_volume=c.head_dead_volume, flow_coefficient=c.flow_coefficient,
         viscous_friction=c.viscous_friction, mid_length=c.mid_length if c.mid_length_given else None,
     )
-
-
-def _validate_cylinder_numbers(s: CylinderSpec | Cylinder, where: str) -> None:
-    """Type, sign, plausible range (unit in the message) of every number of a cylinder, head area below
-    cap area, attachment points within reach; the rules of annotation files (:mod:`annotations`)."""
-    for key in ("cap_area", "head_area", "stroke", "cap_dead_volume", "head_dead_volume"):
-        val = getattr(s, key)
-        if isinstance(val, bool) or not np.isfinite(val) or val <= 0:
-            raise AnnotationError(f"{where}: cylinder '{s.name}': `{key}` must be > 0 and finite, got {val:g}.")
-    for key in ("flow_coefficient", "viscous_friction"):
-        val = getattr(s, key)
-        if isinstance(val, bool) or not np.isfinite(val) or val < 0:
-            raise AnnotationError(f"{where}: cylinder '{s.name}': `{key}` must be >= 0 and finite, got {val:g}.")
-    if s.mid_length is not None and (not np.isfinite(s.mid_length) or s.mid_length <= 0):
-        raise AnnotationError(f"{where}: cylinder '{s.name}': `mid_length` must be > 0 and finite (m), got {s.mid_length:g}.")
-    cw = f"{where}: cylinder '{s.name}'"
-    check_cylinder_numbers({k: getattr(s, k) for k in (
-        "cap_area", "head_area", "stroke", "cap_dead_volume", "head_dead_volume", "flow_coefficient",
-        "viscous_friction", "mid_length")}, cw)
-    points = ((s.base.xyz, s.rod_end.xyz) if isinstance(s, CylinderSpec) else (s.base_point, s.rod_point))
-    for name, xyz in zip(("base", "rod_end"), points):
-        for c in xyz:
-            check_range(float(c), f"{cw} `{name}`", "xyz")
-
-
-#: Pressures of a state may leave [tank, supply] (a load or a closing valve can push a chamber
-#: above supply, suction pulls below tank; the linear oil model allows both) by at most this many
-#: supply spans (supply − tank) on either side; further out they are typing or unit errors.
-PRESSURE_MARGIN = 3.0
-
-
-def check_pressures(robot: "Robot", p_cap: np.ndarray, p_head: np.ndarray) -> None:
-    """Raise :class:`StateError` for chamber pressures far outside [tank, supply] (more than
-    :data:`PRESSURE_MARGIN` supply spans beyond either end) or where β(p) ≤ 0."""
-    fl = robot.fluid
-    span = fl.supply_pressure - fl.tank_pressure
-    lo, hi = fl.tank_pressure - PRESSURE_MARGIN * span, fl.supply_pressure + PRESSURE_MARGIN * span
-    for side, p in (("p_cap", p_cap), ("p_head", p_head)):
-        bad = np.flatnonzero((p < lo) | (p > hi))
-        if bad.size:
-            i = int(bad[0])
-            raise StateError(
-                f"robot '{robot.name}': cylinder '{robot.cylinders[i].name}': `{side}` = {p[i]:.4g} Pa is far outside "
-                f"[tank, supply] = [{fl.tank_pressure:.4g}, {fl.supply_pressure:.4g}] Pa (allowed: {PRESSURE_MARGIN:g} supply "
-                f"spans beyond either end, [{lo:.4g}, {hi:.4g}] Pa). Give pressures in Pa; if this is the balanced rest "
-                "state, the load needs more supply pressure or bigger cylinders."
-            )
-        beta = fl.bulk_modulus + fl.bulk_modulus_slope * p
-        if np.any(beta <= 0):
-            i = int(np.flatnonzero(beta <= 0)[0])
-            raise StateError(f"robot '{robot.name}': cylinder '{robot.cylinders[i].name}': β({side} = {p[i]:.4g} Pa) = "
-                             f"{beta[i]:.4g} Pa is not > 0; raise the pressure or `bulk_modulus`.")
-
-
-def _unlimited(lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
-    """Joints without usable limits: lower = upper = 0 (URDF without <limit>), non-finite, or huge."""
-    return ((lower == 0) & (upper == 0)) | ~np.isfinite(lower) | ~np.isfinite(upper) | (np.abs(lower) > 1e300)
-
-
-#: How far [rad or m] the nominal posture may lie outside the URDF joint limits (rounding only).
-LIMIT_TOLERANCE = 1e-6
-
-
-def validate_robot(robot: "Robot") -> None:
-    """The checks every :class:`Robot` passes on construction (loaded, variant, or replaced).
-
-    Fluid (:func:`~hydropin.annotations.check_fluid_numbers`), every cylinder's numbers, the joint
-    damping (shape ``(nv,)``, finite, >= 0, plausible), the nominal posture (shape ``(nq,)``,
-    finite, inside the URDF joint limits up to :data:`LIMIT_TOLERANCE`; a joint with
-    lower = upper = 0 counts as unlimited).
-    """
-    where = f"robot '{robot.name}'"
-    fl = robot.fluid
-    check_fluid_numbers(fl.bulk_modulus, fl.bulk_modulus_slope, fl.supply_pressure, fl.tank_pressure,
-                        fl.valve_regularization, f"{where}: fluid", error=ModelError)
-    for c in robot.cylinders:
-        _validate_cylinder_numbers(c, where)
-    model = robot.model
-    d = robot.joint_damping
-    if not isinstance(d, np.ndarray) or d.shape != (model.nv,) or not np.issubdtype(d.dtype, np.number) \
-            or np.iscomplexobj(d) or d.dtype == bool:
-        raise ModelError(f"{where}: `joint_damping` must be {model.nv} real numbers (one per joint velocity), "
-                         f"got {np.asarray(d).dtype} of shape {np.shape(d)}.")
-    if not np.all(np.isfinite(d)) or np.any(d < 0):
-        raise ModelError(f"{where}: `joint_damping` must be finite and >= 0 N·m·s/rad, got {d.tolist()}.")
-    for k, val in enumerate(d):
-        check_range(float(val), where, f"joint_damping[{k}]", error=ModelError, limit="damping")
-    q = robot.q_nominal
-    if not isinstance(q, np.ndarray) or q.shape != (model.nq,) or not np.all(np.isfinite(q)):
-        raise ModelError(f"{where}: `q_nominal` must be {model.nq} finite numbers, got {np.asarray(q).tolist()}.")
-    lower, upper = np.asarray(model.lowerPositionLimit), np.asarray(model.upperPositionLimit)
-    free = _unlimited(lower, upper)
-    tol = LIMIT_TOLERANCE * np.maximum(1.0, np.where(free, 0.0, np.abs(upper - lower)))
-    out = np.flatnonzero(~free & ((q < lower - tol) | (q > upper + tol)))
-    if out.size:
-        i = int(out[0])
-        joint = next((model.names[j] for j in range(1, model.njoints) if model.idx_qs[j] <= i < model.idx_qs[j] + model.nqs[j]), str(i))
-        raise AnnotationError(
-            f"{robot.source or where}: the nominal posture of joint '{joint}' ({q[i]:.6g} rad or m) is outside its "
-            f"URDF limits [{lower[i]:.6g}, {upper[i]:.6g}] (tolerance {tol[i]:.1g}); fix the nominal posture or the limits."
-        )
 
 
 def _link_anchor(model, link: str, where: str) -> tuple[int, pin.SE3]:
@@ -700,42 +558,6 @@ def _resolve_cylinder(model, s: CylinderSpec, q_nominal: np.ndarray, source: str
     )
 
 
-def _links_of(model, j: int) -> list[str]:
-    return [f.name for f in model.frames if f.type == pin.FrameType.BODY and f.parentJoint == j] or [model.names[j]]
-
-
-def _check_model(model, source: str) -> None:
-    """Joint types, finite and plausible placements, physical inertias (mass >= 0, a positive
-    semi-definite rotational inertia)."""
-    for j in range(model.njoints):
-        links = _links_of(model, j)
-        t = np.asarray(model.jointPlacements[j].translation)
-        if not np.all(np.isfinite(t)) or np.any(np.abs(t) > 1e4):
-            raise ModelError(f"{source}: joint '{model.names[j]}' is placed at {t.tolist()} m; every <origin> must be "
-                             "finite and within 1e4 m.")
-        inertia = model.inertias[j]
-        mass, rot = float(inertia.mass), np.asarray(inertia.inertia)
-        if not np.isfinite(mass) or mass < 0 or mass > 1e7:
-            raise ModelError(f"{source}: the links {links} moved by joint '{model.names[j]}' have a mass of {mass:g} kg; "
-                             "a <mass> must be >= 0 and at most 1e7 kg. Fix their <inertial> elements.")
-        if not np.all(np.isfinite(rot)) or not np.all(np.isfinite(np.asarray(inertia.lever))):
-            raise ModelError(f"{source}: the links {links} moved by joint '{model.names[j]}' have a non-finite <inertia> "
-                             "or <origin>; fix their <inertial> elements.")
-        eig = np.linalg.eigvalsh(0.5 * (rot + rot.T))
-        if eig.size and eig[0] < -1e-9 * max(1e-12, float(np.max(np.abs(eig)))):
-            raise ModelError(f"{source}: the links {links} moved by joint '{model.names[j]}' have a rotational inertia that "
-                             f"is not positive semi-definite (eigenvalues {np.round(eig, 12).tolist()} kg·m²); fix ixx..izz "
-                             "in their <inertia> elements.")
-    for j in range(1, model.njoints):
-        joint = model.joints[j]
-        if joint.nq != joint.nv:
-            raise ModelError(
-                f"{source}: joint '{model.names[j]}' ({joint.shortname()}) has nq={joint.nq} != nv={joint.nv}; "
-                "hydropin integrates q̇ = v and supports revolute and prismatic joints only. "
-                "Give the joint limits (type=\"revolute\") or fix it in the URDF."
-            )
-
-
 def default_nominal(model) -> np.ndarray:
     """The nominal posture of joints that ``[nominal]`` leaves out, shape (nq,) [rad or m].
 
@@ -751,28 +573,6 @@ def default_nominal(model) -> np.ndarray:
         if limited and not lo[k] <= q[k] <= hi[k]:
             q[k] = 0.5 * (lo[k] + hi[k])
     return q
-
-
-def _check_mass_matrix(model, q: np.ndarray, source: str) -> None:
-    """Refuse a model whose joint-space mass matrix M(q_nominal) is singular: a joint that moves no
-    mass or inertia (a massless moving link) makes the dynamics undefined (NaN accelerations)."""
-    if model.nv == 0:
-        return
-    data = model.createData()
-    M = np.array(pin.crba(model, data, q))
-    M = np.triu(M) + np.triu(M, 1).T
-    if not np.all(np.isfinite(M)):
-        raise ModelError(f"{source}: the mass matrix at the nominal posture is not finite; check the <inertial> elements.")
-    eig = np.linalg.eigvalsh(M)
-    if eig[0] <= 1e-12 * max(1.0, float(eig[-1])):
-        v = model.idx_vs
-        weakest = int(np.argmin(np.diag(M)))
-        joint = next((model.names[j] for j in range(1, model.njoints) if v[j] <= weakest < v[j] + model.nvs[j]), "?")
-        raise ModelError(
-            f"{source}: the joint-space mass matrix is singular at the nominal posture (smallest eigenvalue "
-            f"{eig[0]:.3g}): joint '{joint}' moves no mass or inertia (a massless moving link). Give the links "
-            "it moves a <mass> and an <inertia>, or make the joint fixed."
-        )
 
 
 def _build(urdf_path: Path, package_dirs: Sequence[str], spec: HydraulicsSpec, name: str | None) -> Robot:
@@ -822,14 +622,6 @@ def _build(urdf_path: Path, package_dirs: Sequence[str], spec: HydraulicsSpec, n
         joint_damping=damping, q_nominal=q_nom, end_effector=spec.end_effector, urdf_path=urdf_path,
         urdf_text=text, package_dirs=tuple(package_dirs), source=source,
     )
-
-
-def _erd_name_available(key: str) -> bool:
-    """True if ``key`` names an example-robot-data robot (False when it is not installed)."""
-    try:
-        return _erd_relative(key) is not None
-    except RobotNotFoundError:
-        return False
 
 
 def _joint_kind(shortname: str) -> str:

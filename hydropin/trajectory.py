@@ -20,6 +20,7 @@ import numpy as np
 from hydropin import hydraulics
 from hydropin.errors import HydropinError, OutputError, TrajectoryFileError
 from hydropin.representations import CasimirRepresentation
+from hydropin.schema import CYLINDER_FIELDS
 from hydropin.xp import NUMPY
 
 FORMAT = "hydropin-trajectory/1"
@@ -436,20 +437,12 @@ def robot_fingerprint(robot) -> str:
     return hashlib.sha256("|".join(parts).encode()).hexdigest()[:16]
 
 
-_CYLINDER_FIELDS = ("base_point", "rod_point", "cap_area", "head_area", "stroke", "cap_dead_volume",
-                    "head_dead_volume", "flow_coefficient", "viscous_friction", "mid_length")
-
-
-def cylinder_table(robot) -> list[dict]:
-    """The design data of every cylinder (what design variants change), JSON-ready."""
-    return [{"name": c.name, **{k: _jsonable(getattr(c, k)) for k in _CYLINDER_FIELDS},
-             "mid_length_given": c.mid_length_given} for c in robot.cylinders]
+_CYLINDER_FIELDS = tuple(f.name for f in CYLINDER_FIELDS)
 
 
 def design_table(robot) -> dict[str, Any]:
-    """What a design variant may change: cylinder table, fluid, joint damping, nominal posture (JSON-ready)."""
-    return {"cylinders": cylinder_table(robot), "fluid": _jsonable(vars(robot.fluid)),
-            "joint_damping": robot.joint_damping.tolist(), "q_nominal": robot.q_nominal.tolist()}
+    """:meth:`hydropin.Robot.design_table` (kept: it was public here)."""
+    return robot.design_table()
 
 
 def design_fingerprint(robot) -> str:
@@ -495,19 +488,10 @@ def robot_for_trajectory(robot, traj: "Trajectory"):
 
 
 def _rebuild_variant(robot, design: dict):
-    variant = robot
-    if "q_nominal" in design:
-        variant = variant.with_nominal(design["q_nominal"])
-    for row in design.get("cylinders", []):
-        changes = {k: row[k] for k in _CYLINDER_FIELDS if k in row}
-        if not row.get("mid_length_given", False):
-            changes["mid_length"] = None
-        variant = variant.replace_cylinder(row["name"], **changes)
-    if "fluid" in design:
-        variant = variant.with_fluid(**design["fluid"])
-    if "joint_damping" in design:
-        variant = variant.with_joint_damping(design["joint_damping"])
-    return variant
+    # Older files lack `mid_length_given`: their rows then follow the nominal-posture rule, as they did.
+    rows = [{**row, "mid_length_given": bool(row.get("mid_length_given", False))}
+            for row in design.get("cylinders", [])]
+    return robot.with_design({**design, "cylinders": rows})
 
 
 def fluid_columns(robot, v, xdot, vol_cap, vol_head, p_cap, p_head, flow_cap, flow_head) -> dict[str, np.ndarray]:

@@ -1,0 +1,190 @@
+"""The checks every robot passes, however it was built (step 2 of the data flow, at the door).
+
+Numbers of cylinders and fluid (type, sign, plausible range with the unit in the message), the
+joint damping and nominal posture against the model, the Pinocchio model's joints and mass
+matrix, and the pressures of a state. :class:`hydropin.robot.Robot` runs :func:`validate_robot` on
+construction, so a loaded robot, a design variant and a ``dataclasses.replace`` copy are checked
+alike; nothing here runs inside an engine's time loop.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+import pinocchio as pin
+
+from hydropin.annotations import CylinderSpec, check_cylinder_numbers, check_fluid_numbers, check_range
+from hydropin.errors import AnnotationError, ModelError, StateError
+
+if TYPE_CHECKING:   # annotations only: robot.py imports this module
+    from hydropin.robot import Cylinder, Robot
+
+__all__ = ["PRESSURE_MARGIN", "LIMIT_TOLERANCE", "check_pressures", "validate_robot", "check_model",
+           "check_mass_matrix", "validate_cylinder_numbers"]
+
+
+def _validate_cylinder_numbers(s: CylinderSpec | Cylinder, where: str) -> None:
+    """Type, sign, plausible range (unit in the message) of every number of a cylinder, head area below
+    cap area, attachment points within reach; the rules of annotation files (:mod:`annotations`)."""
+    for key in ("cap_area", "head_area", "stroke", "cap_dead_volume", "head_dead_volume"):
+        val = getattr(s, key)
+        if isinstance(val, bool) or not np.isfinite(val) or val <= 0:
+            raise AnnotationError(f"{where}: cylinder '{s.name}': `{key}` must be > 0 and finite, got {val:g}.")
+    for key in ("flow_coefficient", "viscous_friction"):
+        val = getattr(s, key)
+        if isinstance(val, bool) or not np.isfinite(val) or val < 0:
+            raise AnnotationError(f"{where}: cylinder '{s.name}': `{key}` must be >= 0 and finite, got {val:g}.")
+    if s.mid_length is not None and (not np.isfinite(s.mid_length) or s.mid_length <= 0):
+        raise AnnotationError(f"{where}: cylinder '{s.name}': `mid_length` must be > 0 and finite (m), got {s.mid_length:g}.")
+    cw = f"{where}: cylinder '{s.name}'"
+    check_cylinder_numbers({k: getattr(s, k) for k in (
+        "cap_area", "head_area", "stroke", "cap_dead_volume", "head_dead_volume", "flow_coefficient",
+        "viscous_friction", "mid_length")}, cw)
+    points = ((s.base.xyz, s.rod_end.xyz) if isinstance(s, CylinderSpec) else (s.base_point, s.rod_point))
+    for name, xyz in zip(("base", "rod_end"), points):
+        for c in xyz:
+            check_range(float(c), f"{cw} `{name}`", "xyz")
+
+
+#: Pressures of a state may leave [tank, supply] (a load or a closing valve can push a chamber
+#: above supply, suction pulls below tank; the linear oil model allows both) by at most this many
+#: supply spans (supply − tank) on either side; further out they are typing or unit errors.
+PRESSURE_MARGIN = 3.0
+
+
+def check_pressures(robot: "Robot", p_cap: np.ndarray, p_head: np.ndarray) -> None:
+    """Raise :class:`StateError` for chamber pressures far outside [tank, supply] (more than
+    :data:`PRESSURE_MARGIN` supply spans beyond either end) or where β(p) ≤ 0."""
+    fl = robot.fluid
+    span = fl.supply_pressure - fl.tank_pressure
+    lo, hi = fl.tank_pressure - PRESSURE_MARGIN * span, fl.supply_pressure + PRESSURE_MARGIN * span
+    for side, p in (("p_cap", p_cap), ("p_head", p_head)):
+        bad = np.flatnonzero((p < lo) | (p > hi))
+        if bad.size:
+            i = int(bad[0])
+            raise StateError(
+                f"robot '{robot.name}': cylinder '{robot.cylinders[i].name}': `{side}` = {p[i]:.4g} Pa is far outside "
+                f"[tank, supply] = [{fl.tank_pressure:.4g}, {fl.supply_pressure:.4g}] Pa (allowed: {PRESSURE_MARGIN:g} supply "
+                f"spans beyond either end, [{lo:.4g}, {hi:.4g}] Pa). Give pressures in Pa; if this is the balanced rest "
+                "state, the load needs more supply pressure or bigger cylinders."
+            )
+        beta = fl.bulk_modulus + fl.bulk_modulus_slope * p
+        if np.any(beta <= 0):
+            i = int(np.flatnonzero(beta <= 0)[0])
+            raise StateError(f"robot '{robot.name}': cylinder '{robot.cylinders[i].name}': β({side} = {p[i]:.4g} Pa) = "
+                             f"{beta[i]:.4g} Pa is not > 0; raise the pressure or `bulk_modulus`.")
+
+
+def _unlimited(lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """Joints without usable limits: lower = upper = 0 (URDF without <limit>), non-finite, or huge."""
+    return ((lower == 0) & (upper == 0)) | ~np.isfinite(lower) | ~np.isfinite(upper) | (np.abs(lower) > 1e300)
+
+
+#: How far [rad or m] the nominal posture may lie outside the URDF joint limits (rounding only).
+LIMIT_TOLERANCE = 1e-6
+
+
+def validate_robot(robot: "Robot") -> None:
+    """The checks every :class:`Robot` passes on construction (loaded, variant, or replaced).
+
+    Fluid (:func:`~hydropin.annotations.check_fluid_numbers`), every cylinder's numbers, the joint
+    damping (shape ``(nv,)``, finite, >= 0, plausible), the nominal posture (shape ``(nq,)``,
+    finite, inside the URDF joint limits up to :data:`LIMIT_TOLERANCE`; a joint with
+    lower = upper = 0 counts as unlimited).
+    """
+    where = f"robot '{robot.name}'"
+    fl = robot.fluid
+    check_fluid_numbers(fl.bulk_modulus, fl.bulk_modulus_slope, fl.supply_pressure, fl.tank_pressure,
+                        fl.valve_regularization, f"{where}: fluid", error=ModelError)
+    for c in robot.cylinders:
+        _validate_cylinder_numbers(c, where)
+    model = robot.model
+    d = robot.joint_damping
+    if not isinstance(d, np.ndarray) or d.shape != (model.nv,) or not np.issubdtype(d.dtype, np.number) \
+            or np.iscomplexobj(d) or d.dtype == bool:
+        raise ModelError(f"{where}: `joint_damping` must be {model.nv} real numbers (one per joint velocity), "
+                         f"got {np.asarray(d).dtype} of shape {np.shape(d)}.")
+    if not np.all(np.isfinite(d)) or np.any(d < 0):
+        raise ModelError(f"{where}: `joint_damping` must be finite and >= 0 N·m·s/rad, got {d.tolist()}.")
+    for k, val in enumerate(d):
+        check_range(float(val), where, f"joint_damping[{k}]", error=ModelError, limit="damping")
+    q = robot.q_nominal
+    if not isinstance(q, np.ndarray) or q.shape != (model.nq,) or not np.all(np.isfinite(q)):
+        raise ModelError(f"{where}: `q_nominal` must be {model.nq} finite numbers, got {np.asarray(q).tolist()}.")
+    lower, upper = np.asarray(model.lowerPositionLimit), np.asarray(model.upperPositionLimit)
+    free = _unlimited(lower, upper)
+    tol = LIMIT_TOLERANCE * np.maximum(1.0, np.where(free, 0.0, np.abs(upper - lower)))
+    out = np.flatnonzero(~free & ((q < lower - tol) | (q > upper + tol)))
+    if out.size:
+        i = int(out[0])
+        joint = next((model.names[j] for j in range(1, model.njoints) if model.idx_qs[j] <= i < model.idx_qs[j] + model.nqs[j]), str(i))
+        raise AnnotationError(
+            f"{robot.source or where}: the nominal posture of joint '{joint}' ({q[i]:.6g} rad or m) is outside its "
+            f"URDF limits [{lower[i]:.6g}, {upper[i]:.6g}] (tolerance {tol[i]:.1g}); fix the nominal posture or the limits."
+        )
+
+
+def links_of(model, j: int) -> list[str]:
+    """Names of the links (body frames) moved by joint ``j`` (its own name when there are none)."""
+    return [f.name for f in model.frames if f.type == pin.FrameType.BODY and f.parentJoint == j] or [model.names[j]]
+
+
+def _check_model(model, source: str) -> None:
+    """Joint types, finite and plausible placements, physical inertias (mass >= 0, a positive
+    semi-definite rotational inertia)."""
+    for j in range(model.njoints):
+        links = links_of(model, j)
+        t = np.asarray(model.jointPlacements[j].translation)
+        if not np.all(np.isfinite(t)) or np.any(np.abs(t) > 1e4):
+            raise ModelError(f"{source}: joint '{model.names[j]}' is placed at {t.tolist()} m; every <origin> must be "
+                             "finite and within 1e4 m.")
+        inertia = model.inertias[j]
+        mass, rot = float(inertia.mass), np.asarray(inertia.inertia)
+        if not np.isfinite(mass) or mass < 0 or mass > 1e7:
+            raise ModelError(f"{source}: the links {links} moved by joint '{model.names[j]}' have a mass of {mass:g} kg; "
+                             "a <mass> must be >= 0 and at most 1e7 kg. Fix their <inertial> elements.")
+        if not np.all(np.isfinite(rot)) or not np.all(np.isfinite(np.asarray(inertia.lever))):
+            raise ModelError(f"{source}: the links {links} moved by joint '{model.names[j]}' have a non-finite <inertia> "
+                             "or <origin>; fix their <inertial> elements.")
+        eig = np.linalg.eigvalsh(0.5 * (rot + rot.T))
+        if eig.size and eig[0] < -1e-9 * max(1e-12, float(np.max(np.abs(eig)))):
+            raise ModelError(f"{source}: the links {links} moved by joint '{model.names[j]}' have a rotational inertia that "
+                             f"is not positive semi-definite (eigenvalues {np.round(eig, 12).tolist()} kg·m²); fix ixx..izz "
+                             "in their <inertia> elements.")
+    for j in range(1, model.njoints):
+        joint = model.joints[j]
+        if joint.nq != joint.nv:
+            raise ModelError(
+                f"{source}: joint '{model.names[j]}' ({joint.shortname()}) has nq={joint.nq} != nv={joint.nv}; "
+                "hydropin integrates q̇ = v and supports revolute and prismatic joints only. "
+                "Give the joint limits (type=\"revolute\") or fix it in the URDF."
+            )
+
+
+def _check_mass_matrix(model, q: np.ndarray, source: str) -> None:
+    """Refuse a model whose joint-space mass matrix M(q_nominal) is singular: a joint that moves no
+    mass or inertia (a massless moving link) makes the dynamics undefined (NaN accelerations)."""
+    if model.nv == 0:
+        return
+    data = model.createData()
+    M = np.array(pin.crba(model, data, q))
+    M = np.triu(M) + np.triu(M, 1).T
+    if not np.all(np.isfinite(M)):
+        raise ModelError(f"{source}: the mass matrix at the nominal posture is not finite; check the <inertial> elements.")
+    eig = np.linalg.eigvalsh(M)
+    if eig[0] <= 1e-12 * max(1.0, float(eig[-1])):
+        v = model.idx_vs
+        weakest = int(np.argmin(np.diag(M)))
+        joint = next((model.names[j] for j in range(1, model.njoints) if v[j] <= weakest < v[j] + model.nvs[j]), "?")
+        raise ModelError(
+            f"{source}: the joint-space mass matrix is singular at the nominal posture (smallest eigenvalue "
+            f"{eig[0]:.3g}): joint '{joint}' moves no mass or inertia (a massless moving link). Give the links "
+            "it moves a <mass> and an <inertia>, or make the joint fixed."
+        )
+
+
+#: Public names of the checks (the underscore names are kept for the callers in robot.py).
+validate_cylinder_numbers = _validate_cylinder_numbers
+check_model = _check_model
+check_mass_matrix = _check_mass_matrix
