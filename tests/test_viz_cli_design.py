@@ -13,7 +13,7 @@ import hydropin as hp
 from hydropin import cli
 
 pytest.importorskip("meshcat")
-from hydropin.viz import VizError, scene  # noqa: E402
+from hydropin.viz import VizError, sampling, scene  # noqa: E402
 from hydropin.viz.testing import synthetic_trajectory  # noqa: E402
 
 UNWRITABLE = "/proc/hydropin-test"  # /proc refuses new files even for root
@@ -109,7 +109,7 @@ def test_record_checks_the_path_before_recording(paper, monkeypatch):
     def boom(*a, **k):
         raise AssertionError("scene recorded before the output path was checked")
 
-    monkeypatch.setattr(scene, "sample_frames", boom)
+    monkeypatch.setattr(sampling, "sample_frames", boom)  # where hp.viz.record looks it up
     with pytest.raises(VizError, match=r"--html \(replay HTML\) file .*cannot write into folder"):
         hp.viz.record(paper, synthetic_trajectory(paper, n=5), f"{UNWRITABLE}/x.html")
 

@@ -8,19 +8,32 @@ function here is called, never when ``hydropin.viz`` is imported.
 * :func:`draw` -- a still drawing of a robot (or an optimised design) at a configuration.
 * :func:`serve` -- a live meshcat server bound to 127.0.0.1 (context manager, stops on exit).
 
-Drawing conventions (see :mod:`hydropin.viz.scene`): links from the URDF's visual geometry;
-every cylinder as a barrel (base end cap, cap chamber, piston, head chamber, gland) and a rod between
-its two pins, the piston following ``x(t)``; chambers coloured by pressure with the *plasma* map from
-tank (dark blue) to supply pressure (yellow), :mod:`hydropin.viz.colormap`.
+Drawing conventions (see :mod:`hydropin.viz.links` and :mod:`hydropin.viz.cylinders`): links from
+the URDF's visual geometry; every cylinder as a barrel (base end cap, cap chamber, piston, head
+chamber, gland) and a rod between its two pins, the piston following ``x(t)``; chambers coloured by
+pressure with the *plasma* map from tank (dark blue) to supply pressure (yellow),
+:mod:`hydropin.viz.colormap`.
+
+The data flow of a replay, one module per step: :mod:`.replay_robot` (the design the trajectory was
+simulated with) -> :mod:`.adapter` (robot -> :class:`~hydropin.viz.adapter.RobotView`, meshes from
+:mod:`.meshes`) -> :mod:`.sampling` (trajectory, checked by :mod:`.checks`, -> frames) -> :mod:`.compose`
+(:mod:`.poses`, :mod:`.links`, :mod:`.cylinders`, :mod:`.camera`, :mod:`.animation` -> meshcat commands)
+-> :mod:`.recorder` (one HTML file) or :mod:`.server` (live). :mod:`.scene` re-exports the older names.
 """
 from __future__ import annotations
 
+import sys
+import tempfile
+from collections.abc import Mapping
 from pathlib import Path
 
+from . import adapter, replay_robot, sampling
 from .colormap import rgb_from_pressure
 from .errors import ViewerServerError, VizError
+from .scene_paths import ROOT
 
-__all__ = ["record", "draw", "serve", "write_replays", "paper_section", "rgb_from_pressure", "VizError", "ViewerServerError"]
+__all__ = ["record", "draw", "serve", "write_replays", "paper_section", "rgb_from_pressure", "VizError",
+           "ViewerServerError"]
 
 
 def _need_meshcat():
@@ -84,21 +97,21 @@ def record(robot, traj, path, fps: float = 30.0, speed: float = 1.0, *, forces: 
     ------
     VizError
         Trajectory of another robot or structure, empty trajectory, wrong shapes, missing mesh,
-        bad fps/speed or more than :data:`hydropin.viz.scene.MAX_FRAMES` frames, unwritable ``path``.
+        bad fps/speed or more than :data:`hydropin.viz.sampling.MAX_FRAMES` frames, unwritable ``path``.
     """
     _need_meshcat()
-    from . import recorder, scene
+    from . import compose, recorder  # they import meshcat: only after the version check
 
     recorder.check_output_path(path)  # before the (possibly long) recording
-    robot = scene.robot_for_replay(robot, traj)  # a design variant's trajectory shows the variant
-    view = scene.robot_view(robot, visual_model=visual_model, package_dirs=package_dirs)
-    frames = scene.sample_frames(view, traj, fps=fps, speed=speed)
+    robot = replay_robot.robot_for_replay(robot, traj)  # a design variant's trajectory shows the variant
+    view = adapter.robot_view(robot, visual_model=visual_model, package_dirs=package_dirs)
+    frames = sampling.sample_frames(view, traj, fps=fps, speed=speed)
     vis = recorder.recording_visualizer()
-    info = scene.build_scene(vis, view, frames, forces=forces, loop=loop)
+    info = compose.build_scene(vis, view, frames, forces=forces, loop=loop)
     return recorder.write_html(vis.window, path, info, title=title)
 
 
-def _still(scene, robot, view, q, rest_pressures):
+def _still(robot, view, q, rest_pressures):
     """Still frame; chambers coloured by the gravity-balanced rest pressures when available."""
     pc = ph = None
     if rest_pressures and view.m and hasattr(robot, "rest_state"):
@@ -107,7 +120,7 @@ def _still(scene, robot, view, q, rest_pressures):
             pc, ph = st.p_cap, st.p_head
         except Exception:  # noqa: BLE001 - a posture the cylinders cannot hold is still drawable
             pc = ph = None
-    return scene.still_frames(view, q, p_cap=pc, p_head=ph)
+    return sampling.still_frames(view, q, p_cap=pc, p_head=ph)
 
 
 def draw(robot, q=None, path=None, *, viewer=None, title: str | None = None, rest_pressures: bool = True,
@@ -136,32 +149,28 @@ def draw(robot, q=None, path=None, *, viewer=None, title: str | None = None, res
         ``viewer``, the scene info.
     """
     _need_meshcat()
-    from collections.abc import Mapping
-
-    from . import recorder, scene
+    from . import compose, recorder  # they import meshcat: only after the version check
 
     if isinstance(robot, Mapping):  # several designs, side by side, left to right
         items = []
         for name, r in robot.items():
-            view = scene.robot_view(r, visual_model=visual_model, package_dirs=package_dirs)
+            view = adapter.robot_view(r, visual_model=visual_model, package_dirs=package_dirs)
             qi = q.get(name) if isinstance(q, Mapping) else q
             safe = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in str(name)) or "design"
-            items.append((safe, view, _still(scene, r, view, qi, rest_pressures)))
+            items.append((safe, view, _still(r, view, qi, rest_pressures)))
         if not items:
             raise VizError("`robot` is an empty mapping: nothing to draw")
     else:
-        view = scene.robot_view(robot, visual_model=visual_model, package_dirs=package_dirs)
-        items = [("", view, _still(scene, robot, view, q, rest_pressures))]
+        view = adapter.robot_view(robot, visual_model=visual_model, package_dirs=package_dirs)
+        items = [("", view, _still(robot, view, q, rest_pressures))]
     if viewer is not None:
         vis = getattr(viewer, "visualizer", viewer)
-        vis[scene.ROOT].delete()
-        return scene.build_scenes(vis, items)
+        vis[ROOT].delete()
+        return compose.build_scenes(vis, items)
     vis = recorder.recording_visualizer()
-    info = scene.build_scenes(vis, items)
+    info = compose.build_scenes(vis, items)
     if path is not None:
         return recorder.write_html(vis.window, path, info, title=title)
-    import tempfile
-
     with tempfile.TemporaryDirectory() as d:
         p = recorder.write_html(vis.window, Path(d) / "still.html", info, title=title)
         return p.read_text(encoding="utf-8")
@@ -180,7 +189,7 @@ def serve(*, port: int | None = None, quiet: bool = False):
     port bound to loopback), so it cannot outlive the process; leaving the ``with`` block stops it.
     """
     _need_meshcat()
-    from .server import LiveViewer
+    from .server import LiveViewer  # imports meshcat: only after the version check
 
     return LiveViewer(port=port, quiet=quiet)
 
@@ -231,15 +240,13 @@ def paper_section(robot, runs, out_dir, options=None, *, playback: float = 10.0,
     list of str
         Markdown lines.
     """
-    import sys
-
     quiet = bool((options or {}).get("quiet", False))
     lines = ["## Replays", ""]
     try:
         _need_meshcat()
     except VizError as exc:
         return lines + [f"Replays skipped: {exc}.", ""]
-    from . import recorder
+    from . import recorder  # imports meshcat: only once it is known to be there
 
     out = Path(out_dir)
     lines += ["Self-contained HTML files (open in any browser; slider and play under *Animations*); "

@@ -69,8 +69,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     parser.add_argument("--speed", type=_speed, default=1.0,
                         help="playback speed, 1 = real time, 0.1 = ten times slower (default 1)")
     parser.add_argument("--robot", default=None, metavar="NAME",
-                        help="bundled robot name, URDF or sidecar path (default: where the trajectory says its robot came "
-                             "from; needed only when the robot files moved)")
+                        help="bundled robot name, URDF or sidecar path (default: where the trajectory says its "
+                             "robot came from; needed only when the robot files moved)")
     parser.add_argument("--annotations", type=Path, default=None, metavar="TOML",
                         help="sidecar annotation file for --robot")
     parser.add_argument("--forces", action="store_true", help="draw cylinder force arrows")

@@ -90,8 +90,9 @@ def rgb_from_pressure(p, tank_pressure: float, supply_pressure: float) -> np.nda
 
 def css_gradient() -> str:
     """CSS ``linear-gradient`` of the colour map (left = tank, right = supply), for legends."""
+    last = len(PLASMA_STOPS) - 1
     stops = ", ".join(
-        f"rgb({int(round(255 * r))},{int(round(255 * g))},{int(round(255 * b))}) {100 * k / (len(PLASMA_STOPS) - 1):.1f}%"
+        f"rgb({int(round(255 * r))},{int(round(255 * g))},{int(round(255 * b))}) {100 * k / last:.1f}%"
         for k, (r, g, b) in enumerate(PLASMA_STOPS)
     )
     return f"linear-gradient(to right, {stops})"

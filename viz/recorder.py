@@ -31,7 +31,10 @@ def _viewer_js() -> str:
 
     p = Path(meshcat.__file__).resolve().parent / "viewer" / "dist" / "main.min.js"
     if not p.is_file():
-        raise VizError(f"meshcat's viewer script is missing at {p}; fix: `pip install --force-reinstall meshcat=={SUPPORTED_MESHCAT}`")
+        raise VizError(
+            f"meshcat's viewer script is missing at {p}; "
+            f"fix: `pip install --force-reinstall meshcat=={SUPPORTED_MESHCAT}`"
+        )
     return p.read_text(encoding="utf-8")
 
 

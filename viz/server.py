@@ -30,10 +30,20 @@ import threading
 
 import tornado.web
 from meshcat.servers.tree import walk
-from meshcat.servers.zmqserver import (VIEWER_HTML, VIEWER_ROOT, StaticFileHandlerNoCache,
-                                       WebSocketHandler, ZMQWebSocketBridge)
+from meshcat.servers.zmqserver import (
+    VIEWER_HTML,
+    VIEWER_ROOT,
+    StaticFileHandlerNoCache,
+    WebSocketHandler,
+    ZMQWebSocketBridge,
+)
 
+from .adapter import robot_view
+from .compose import build_scene
 from .errors import ViewerServerError
+from .replay_robot import robot_for_replay
+from .sampling import sample_frames, still_frames
+from .scene_paths import ROOT
 
 LOOPBACK = "127.0.0.1"
 
@@ -215,7 +225,9 @@ class LiveViewer:
         if port == 0:
             port = None  # 0 = pick a free port (meshcat would otherwise report port 0 in the URL)
         if port is not None and (isinstance(port, bool) or not isinstance(port, int) or not 1 <= port <= 65535):
-            raise ViewerServerError(f"web port must be an integer in 1..65535 (or 0/None for the first free one), got {port!r}")
+            raise ViewerServerError(
+                f"web port must be an integer in 1..65535 (or 0/None for the first free one), got {port!r}"
+            )
         self._port_request = port
         self._quiet = quiet
         self._thread = None
@@ -303,18 +315,14 @@ class LiveViewer:
     def replay(self, robot, traj, *, fps: float = 30.0, speed: float = 1.0, forces: bool = False,
                loop: bool = True, visual_model=None, package_dirs=None):
         """Show a trajectory replay (meshcat animation with time slider) in the live viewer."""
-        from . import scene
-
-        robot = scene.robot_for_replay(robot, traj)  # a design variant's trajectory shows the variant
-        view = scene.robot_view(robot, visual_model=visual_model, package_dirs=package_dirs)
-        frames = scene.sample_frames(view, traj, fps=fps, speed=speed)
-        self.visualizer[scene.ROOT].delete()
-        return scene.build_scene(self.visualizer, view, frames, forces=forces, loop=loop)
+        robot = robot_for_replay(robot, traj)  # a design variant's trajectory shows the variant
+        view = robot_view(robot, visual_model=visual_model, package_dirs=package_dirs)
+        frames = sample_frames(view, traj, fps=fps, speed=speed)
+        self.visualizer[ROOT].delete()
+        return build_scene(self.visualizer, view, frames, forces=forces, loop=loop)
 
     def draw(self, robot, q=None, *, visual_model=None, package_dirs=None):
         """Show a still drawing of ``robot`` at ``q`` in the live viewer."""
-        from . import scene
-
-        view = scene.robot_view(robot, visual_model=visual_model, package_dirs=package_dirs)
-        self.visualizer[scene.ROOT].delete()
-        return scene.build_scene(self.visualizer, view, scene.still_frames(view, q))
+        view = robot_view(robot, visual_model=visual_model, package_dirs=package_dirs)
+        self.visualizer[ROOT].delete()
+        return build_scene(self.visualizer, view, still_frames(view, q))
