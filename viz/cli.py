@@ -17,7 +17,15 @@ import math
 import os
 import signal
 import sys
+import time
 from pathlib import Path
+
+import hydropin as hp
+from hydropin import viz
+from hydropin.cli_support import HelpFormatter, UsageError, run_main, verbosity
+from hydropin.errors import AnnotationError, HydropinError, RobotNotFoundError
+
+from .errors import VizError
 
 
 def _positive_number(what: str):
@@ -87,11 +95,6 @@ class _Terminated(Exception):
 
 def _load(args):
     """The trajectory and its robot: ``--robot`` if given, else the robot source saved in the file."""
-    import hydropin as hp
-    from hydropin.errors import HydropinError
-
-    from .errors import VizError
-
     # a folder is not "missing" (what Trajectory.load and load_robot would say): name it as such
     for option, value, expected in (("trajectory", args.trajectory, "a .npz file written by Trajectory.save"),
                                     ("--robot", args.robot, "a bundled robot name, a URDF file or a *.hydro.toml"),
@@ -122,11 +125,6 @@ def _robot_from_source(traj, traj_path: Path, annotations=None):
     """Load the robot recorded in ``traj.robot_source`` (absolute paths first, then the paths relative
     to the trajectory file, for a project folder that moved), else by ``traj.robot_name``, which must
     then be a bundled robot (a name read from a file never picks a file to load)."""
-    import hydropin as hp
-    from hydropin.errors import AnnotationError, RobotNotFoundError
-
-    from .errors import VizError
-
     src = traj.robot_source if isinstance(traj.robot_source, dict) else {}
     if not src.get("robot"):
         name = traj.robot_name
@@ -194,20 +192,14 @@ def run(args: argparse.Namespace) -> int:
         Nothing to do (neither ``--html`` nor ``--serve``), an unwritable ``--html`` path, a
         trajectory of another robot, ... (``hydropin``'s entry point prints them as one line, exit 2).
     """
-    from .errors import VizError
-
     if args.html is None and not args.serve:
         raise VizError("replay: nothing to do: pass --html OUT.html and/or --serve")
     if args.html is not None:
-        from .recorder import check_output_path
+        from .recorder import check_output_path  # imports meshcat: only when an HTML file is asked for
 
         check_output_path(args.html)  # before loading and recording
     robot, traj = _load(args)
-    import hydropin.viz as viz
-
     if args.html is not None:
-        import time
-
         t0 = time.perf_counter()
         try:
             path = viz.record(robot, traj, args.html, fps=args.fps, speed=args.speed, forces=args.forces)
@@ -221,8 +213,6 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _serve(robot, traj, args) -> int:
-    import hydropin.viz as viz
-
     def on_term(signum, frame):
         raise _Terminated()
 
@@ -242,10 +232,10 @@ def _serve(robot, traj, args) -> int:
 
 def main(argv=None) -> int:
     """``python -m hydropin.viz.cli ARGS``: the same as ``hydropin replay ARGS`` (the shared error handler)."""
-    from hydropin.cli_support import HelpFormatter, UsageError, run_main, verbosity
-
-    parser = argparse.ArgumentParser(prog="hydropin replay", formatter_class=HelpFormatter, parents=[verbosity(True)],
-                                     description="Replay a saved trajectory: self-contained HTML (--html) or live (--serve).")
+    parser = argparse.ArgumentParser(
+        prog="hydropin replay", formatter_class=HelpFormatter, parents=[verbosity(True)],
+        description="Replay a saved trajectory: self-contained HTML (--html) or live (--serve).",
+    )
     add_arguments(parser)
 
     def replay(args):

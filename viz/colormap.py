@@ -23,6 +23,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .errors import VizError
+
 #: Nine stops of matplotlib's ``plasma`` colour map at 0, 1/8, ..., 1 (RGB in 0..1); the values
 #: were read from ``matplotlib.colormaps["plasma"](np.linspace(0, 1, 9))`` (matplotlib 3.11).
 PLASMA_STOPS = np.array(
@@ -57,8 +59,6 @@ def pressure_fraction(p, tank_pressure: float, supply_pressure: float) -> np.nda
     """
     span = float(supply_pressure) - float(tank_pressure)
     if not span > 0.0:
-        from .errors import VizError
-
         raise VizError(
             f"pressure colour map: `supply_pressure` ({supply_pressure:g} Pa) must exceed "
             f"`tank_pressure` ({tank_pressure:g} Pa); check the robot's fluid settings"

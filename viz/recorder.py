@@ -17,8 +17,11 @@ import json
 import re
 from pathlib import Path
 
+import meshcat
 import umsgpack
 from meshcat.servers.tree import SceneTree, find_node, walk
+
+from hydropin.paths import check_output_file
 
 from .colormap import css_gradient
 from .errors import VizError
@@ -27,8 +30,6 @@ SUPPORTED_MESHCAT = "0.3.2"
 
 
 def _viewer_js() -> str:
-    import meshcat
-
     p = Path(meshcat.__file__).resolve().parent / "viewer" / "dist" / "main.min.js"
     if not p.is_file():
         raise VizError(
@@ -123,8 +124,6 @@ class RecordingWindow:
 
 def recording_visualizer():
     """A ``meshcat.Visualizer`` that records into a :class:`RecordingWindow` (``vis.window``)."""
-    import meshcat
-
     return meshcat.Visualizer(window=RecordingWindow())
 
 
@@ -192,8 +191,6 @@ def check_output_path(path) -> Path:
     VizError
         ``path`` is a folder, its folder cannot be created or written, or the file is read-only.
     """
-    from hydropin.paths import check_output_file
-
     return check_output_file(path, "--html (replay HTML)", error=VizError)
 
 

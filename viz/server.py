@@ -21,13 +21,17 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import glob
 import io
 import logging
 import os
 import shutil
+import socket
 import tempfile
 import threading
+import time
 
+import meshcat
 import tornado.web
 from meshcat.servers.tree import walk
 from meshcat.servers.zmqserver import (
@@ -117,10 +121,6 @@ def _remove_stale_ipc_folders(base: str) -> None:
     A folder counts as stale when it is ours, older than a minute (a starting server binds within
     milliseconds of creating it) and nothing accepts connections on its socket.
     """
-    import glob
-    import socket
-    import time
-
     for d in glob.glob(os.path.join(base, _IPC_PREFIX + "*")):
         try:
             st = os.lstat(d)
@@ -258,8 +258,6 @@ class LiveViewer:
         self.zmq_url = self._bridge.zmq_url
         self.port = self._bridge.fileserver_port
         self.url = self._bridge.web_url
-        import meshcat
-
         sink = io.StringIO()
         with contextlib.redirect_stdout(sink):  # meshcat prints the URL itself
             self.visualizer = meshcat.Visualizer(zmq_url=self.zmq_url)

@@ -5,12 +5,16 @@ Not imported by :mod:`hydropin.viz`; used by ``tests/test_viz*.py`` and ``benchm
 """
 from __future__ import annotations
 
+import io
 import os
 import shutil
 import tempfile
 from pathlib import Path
 
 import numpy as np
+
+from hydropin.kinematics import cylinder_kinematics
+from hydropin.trajectory import Trajectory, robot_metadata
 
 #: Chromium flags that give WebGL through SwiftShader in a headless container (ecosystem.md).
 #: ``--use-gl=swiftshader`` gives a blank page: do not add it.
@@ -57,9 +61,6 @@ def synthetic_trajectory(robot, *, duration: float = 2.0, n: int = 401, amplitud
         Number of samples.
     amplitude : float [rad or m]
     """
-    from hydropin.kinematics import cylinder_kinematics
-    from hydropin.trajectory import Trajectory, robot_metadata
-
     model = robot.model
     t = np.linspace(0.0, duration, n)
     q_nom = np.asarray(robot.q_nominal, dtype=float)
@@ -98,7 +99,7 @@ class ReplayPage:
         self._tmp = None
 
     def __enter__(self):
-        from playwright.sync_api import sync_playwright
+        from playwright.sync_api import sync_playwright  # optional test dependency: only to open a page
 
         if self.executable is None:
             raise RuntimeError("no chromium binary found (install Debian's chromium: apt-get install -y chromium)")
@@ -169,9 +170,7 @@ class ReplayPage:
 
     def screenshot(self) -> np.ndarray:
         """(height, width, 3) uint8 RGB of the page."""
-        import io
-
-        from PIL import Image
+        from PIL import Image  # optional test dependency (Playwright's screenshots are PNG)
 
         png = self.page.screenshot()
         return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"))
