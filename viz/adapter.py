@@ -48,6 +48,7 @@ class RobotView:
 
     @property
     def m(self) -> int:
+        """Number of cylinders."""
         return len(self.cylinders)
 
 
@@ -80,6 +81,17 @@ def robot_view(robot, *, visual_model=None, package_dirs=None) -> RobotView:
         Use this visual geometry instead of re-reading the robot's URDF.
     package_dirs : list of str, optional
         Extra folders to resolve ``package://`` mesh URIs.
+
+    Returns
+    -------
+    RobotView
+        ``robot`` itself when it is one already.
+
+    Raises
+    ------
+    VizError
+        ``robot`` has no Pinocchio model, or its meshes cannot be found or lie outside the
+        allowed folders (:func:`hydropin.viz.meshes.load_visual_model`).
     """
     if isinstance(robot, RobotView):
         return robot

@@ -31,6 +31,10 @@ def frame_camera(points: np.ndarray, radii: np.ndarray, *, fov: float = 40.0, mi
 
     ``fov`` is the vertical field of view [deg]; the fit holds for windows at least ``min_aspect``
     times wider than high (the 4:3 and 16:9 of usual browser windows).
+
+    Returns
+    -------
+    Framing
     """
     lo = (points - radii[:, None]).min(axis=0)
     hi = (points + radii[:, None]).max(axis=0)

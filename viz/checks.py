@@ -63,7 +63,20 @@ def _check_finite(view: RobotView, key: str, a: np.ndarray, t: np.ndarray) -> No
 
 
 def check_trajectory(view: RobotView, traj) -> None:
-    """Validate that ``traj`` can be replayed on ``view`` (non-empty, same robot, right shapes)."""
+    """Validate that ``traj`` can be replayed on ``view`` (non-empty, same robot, right shapes).
+
+    Parameters
+    ----------
+    view : RobotView
+    traj : hydropin.Trajectory
+        ``t`` (N,) [s] non-decreasing and finite, ``q`` (N, nq) finite, each of ``x`` [m],
+        ``p_cap``, ``p_head`` [Pa], ``force`` [N] absent, empty or (N, m) and finite.
+
+    Raises
+    ------
+    VizError
+        Names the column, the cylinder and the first time at which the check fails.
+    """
     t = column(traj, "t")
     q = column(traj, "q")
     if t is None or q is None:

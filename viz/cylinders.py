@@ -238,6 +238,7 @@ def draw_cylinders(root, view: RobotView, frames: Frames, poses: Poses, *, force
             rgb[name] = None if p is None else rgb_from_pressure(p[:, i], view.tank_pressure, view.supply_pressure)
         force_length = None if fmax is None else frames.force[:, i] / fmax * (0.18 * span)
         tracks += draw_cylinder(root[path], path, lay, rgb, force_length)
+        eye = np.full(lay.length.shape[0], 1.2 * lay.barrel_radius)  # both eyes, a little wider than the barrel
         points += [lay.base_pin, lay.rod_pin]
-        radii += [np.full(lay.length.shape[0], 1.2 * lay.barrel_radius)] * 2
+        radii += [eye, eye]
     return tracks, points, radii, paths

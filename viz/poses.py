@@ -18,6 +18,8 @@ from .sampling import Frames
 
 @dataclass
 class Poses:
+    """World positions of everything drawn, at every frame (F frames, [m])."""
+
     geom: np.ndarray  # (F, ng, 4, 4) placements oMg (without mesh scale)
     base: np.ndarray  # (F, m, 3) base pin positions [m]
     rod: np.ndarray  # (F, m, 3) rod pin positions [m]
@@ -25,7 +27,19 @@ class Poses:
 
 
 def compute_poses(view: RobotView, frames: Frames) -> Poses:
-    """World placements of the visuals, the cylinder pins and the joints at every frame (``frames.q``)."""
+    """World placements of the visuals, the cylinder pins and the joints at every frame.
+
+    Parameters
+    ----------
+    view : RobotView
+    frames : Frames
+        ``q`` (F, nq) [rad or m].
+
+    Returns
+    -------
+    Poses
+        ``geom`` (F, ng, 4, 4), ``base``, ``rod`` (F, m, 3) [m], ``joints`` (F, njoints, 3) [m].
+    """
     model = view.model
     data = model.createData()
     gm = view.visual_model

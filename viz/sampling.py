@@ -41,7 +41,30 @@ def sample_frames(view: RobotView, traj, *, fps: float = 30.0, speed: float = 1.
     """Resample ``traj`` at ``fps`` playback frames per second, playing ``speed`` x real time.
 
     Frame ``k`` shows simulated time ``t0 + k * speed / fps``; the last sample is always shown.
-    Configurations are interpolated on the manifold (``pin.interpolate``) when ``nq != nv``.
+    Configurations are interpolated on the manifold (``pin.interpolate``) when ``nq != nv``, the
+    cylinder columns linearly.
+
+    Parameters
+    ----------
+    view : RobotView
+    traj : hydropin.Trajectory
+        ``t`` (N,) [s], ``q`` (N, nq) and, when present, ``x`` (N, m) [m], ``p_cap``, ``p_head``
+        (N, m) [Pa], ``force`` (N, m) [N]; checked by :func:`hydropin.viz.checks.check_trajectory`.
+    fps : float [1/s]
+        Frames per second of playback.
+    speed : float
+        Playback speed (1 = real time).
+
+    Returns
+    -------
+    Frames
+        F = floor((t[-1] - t[0]) / speed * fps) + 1 frames, plus one for the last sample if needed.
+
+    Raises
+    ------
+    VizError
+        Bad ``fps`` or ``speed``, a trajectory that cannot be replayed on ``view``, or more than
+        :data:`MAX_FRAMES` frames.
     """
     if not (fps > 0 and math.isfinite(fps)):
         raise VizError(f"`fps` must be a positive number of frames per second, got {fps!r}")
@@ -92,7 +115,12 @@ def sample_frames(view: RobotView, traj, *, fps: float = 30.0, speed: float = 1.
 def still_frames(view: RobotView, q=None, *, p_cap=None, p_head=None) -> Frames:
     """A single frame at configuration ``q`` (default: the robot's nominal posture, else neutral).
 
-    ``p_cap``, ``p_head`` (m,) [Pa] colour the chambers; without them they are drawn grey.
+    Parameters
+    ----------
+    view : RobotView
+    q : (nq,) array [rad or m], optional
+    p_cap, p_head : (m,) array [Pa], optional
+        Colour the chambers; without them they are drawn grey.
     """
     if q is None:
         q = view.q_nominal if view.q_nominal is not None else pin.neutral(view.model)

@@ -1,7 +1,7 @@
 """meshcat building blocks of the drawing: colours, materials, unit cylinders and spheres.
 
-Used by :mod:`.links` and :mod:`.cylinders`. meshcat is imported at module level: this module is
-only imported once :func:`hydropin.viz._need_meshcat` has checked the pinned meshcat version.
+Used by :mod:`.links` and :mod:`.cylinders`. meshcat is imported at module level: :mod:`hydropin.viz`
+imports the drawing modules only after it has checked the pinned meshcat version.
 """
 from __future__ import annotations
 
