@@ -21,19 +21,33 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import glob
 import io
 import logging
 import os
 import shutil
+import socket
 import tempfile
 import threading
+import time
 
+import meshcat
 import tornado.web
 from meshcat.servers.tree import walk
-from meshcat.servers.zmqserver import (VIEWER_HTML, VIEWER_ROOT, StaticFileHandlerNoCache,
-                                       WebSocketHandler, ZMQWebSocketBridge)
+from meshcat.servers.zmqserver import (
+    VIEWER_HTML,
+    VIEWER_ROOT,
+    StaticFileHandlerNoCache,
+    WebSocketHandler,
+    ZMQWebSocketBridge,
+)
 
+from .adapter import robot_view
+from .compose import build_scene
 from .errors import ViewerServerError
+from .replay_robot import robot_for_replay
+from .sampling import sample_frames, still_frames
+from .scene_paths import ROOT
 
 LOOPBACK = "127.0.0.1"
 
@@ -107,10 +121,6 @@ def _remove_stale_ipc_folders(base: str) -> None:
     A folder counts as stale when it is ours, older than a minute (a starting server binds within
     milliseconds of creating it) and nothing accepts connections on its socket.
     """
-    import glob
-    import socket
-    import time
-
     for d in glob.glob(os.path.join(base, _IPC_PREFIX + "*")):
         try:
             st = os.lstat(d)
@@ -215,7 +225,9 @@ class LiveViewer:
         if port == 0:
             port = None  # 0 = pick a free port (meshcat would otherwise report port 0 in the URL)
         if port is not None and (isinstance(port, bool) or not isinstance(port, int) or not 1 <= port <= 65535):
-            raise ViewerServerError(f"web port must be an integer in 1..65535 (or 0/None for the first free one), got {port!r}")
+            raise ViewerServerError(
+                f"web port must be an integer in 1..65535 (or 0/None for the first free one), got {port!r}"
+            )
         self._port_request = port
         self._quiet = quiet
         self._thread = None
@@ -246,8 +258,6 @@ class LiveViewer:
         self.zmq_url = self._bridge.zmq_url
         self.port = self._bridge.fileserver_port
         self.url = self._bridge.web_url
-        import meshcat
-
         sink = io.StringIO()
         with contextlib.redirect_stdout(sink):  # meshcat prints the URL itself
             self.visualizer = meshcat.Visualizer(zmq_url=self.zmq_url)
@@ -303,18 +313,14 @@ class LiveViewer:
     def replay(self, robot, traj, *, fps: float = 30.0, speed: float = 1.0, forces: bool = False,
                loop: bool = True, visual_model=None, package_dirs=None):
         """Show a trajectory replay (meshcat animation with time slider) in the live viewer."""
-        from . import scene
-
-        robot = scene.robot_for_replay(robot, traj)  # a design variant's trajectory shows the variant
-        view = scene.robot_view(robot, visual_model=visual_model, package_dirs=package_dirs)
-        frames = scene.sample_frames(view, traj, fps=fps, speed=speed)
-        self.visualizer[scene.ROOT].delete()
-        return scene.build_scene(self.visualizer, view, frames, forces=forces, loop=loop)
+        robot = robot_for_replay(robot, traj)  # a design variant's trajectory shows the variant
+        view = robot_view(robot, visual_model=visual_model, package_dirs=package_dirs)
+        frames = sample_frames(view, traj, fps=fps, speed=speed)
+        self.visualizer[ROOT].delete()
+        return build_scene(self.visualizer, view, frames, forces=forces, loop=loop)
 
     def draw(self, robot, q=None, *, visual_model=None, package_dirs=None):
         """Show a still drawing of ``robot`` at ``q`` in the live viewer."""
-        from . import scene
-
-        view = scene.robot_view(robot, visual_model=visual_model, package_dirs=package_dirs)
-        self.visualizer[scene.ROOT].delete()
-        return scene.build_scene(self.visualizer, view, scene.still_frames(view, q))
+        view = robot_view(robot, visual_model=visual_model, package_dirs=package_dirs)
+        self.visualizer[ROOT].delete()
+        return build_scene(self.visualizer, view, still_frames(view, q))
