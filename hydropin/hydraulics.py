@@ -49,6 +49,8 @@ def signed_sqrt(xp, z, regularization=0.0):
     ``regularization = 0`` is the exact Bernoulli orifice (the condition is then never true).
     """
     root = xp.sign(z) * xp.sqrt(xp.abs(z))
+    if isinstance(regularization, (int, float)) and regularization == 0.0:
+        return root   # a number (not a symbol) and the exact orifice: nothing to select
     return xp.where(xp.abs(z) < regularization, z / xp.sqrt(xp.maximum(regularization, _TINY)), root)
 
 

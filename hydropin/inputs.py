@@ -83,6 +83,14 @@ class Input:
         # Before check(m) the cylinder count is unknown: keep per-cylinder values as given.
         return np.broadcast_to(arr, (self._m,)).copy() if arr.size in (1, self._m) else arr.copy()
 
+    def _columns(self, *keys: str) -> tuple[np.ndarray, ...]:
+        """``params[k]`` per cylinder, for ``keys``; cached (the reference engine asks at every RHS)."""
+        cache = self.__dict__.setdefault("_column_cache", {})
+        hit = cache.get((self._m, keys))
+        if hit is None:
+            hit = cache[(self._m, keys)] = tuple(self._per_cylinder(self.params[k]) for k in keys)
+        return hit
+
     def check(self, m: int) -> "Input":
         """Validate against ``m`` cylinders; returns self. Raises SimulationError."""
         for key, val in self.params.items():
@@ -135,8 +143,7 @@ class Sine(Input):
             _numbers(v, k, "sine")
 
     def evaluate(self, xp, t):
-        a, f, ph, off = (xp.const(self._per_cylinder(self.params[k]))
-                         for k in ("amplitude", "frequency", "phase", "offset"))
+        a, f, ph, off = (xp.const(c) for c in self._columns("amplitude", "frequency", "phase", "offset"))
         return off + a * xp.sin(2.0 * xp.pi * f * t + ph)
 
     def encode(self, m: int):
@@ -158,8 +165,7 @@ class Step(Input):
         _numbers(t0, "t0", "step", scalar=True)
 
     def evaluate(self, xp, t):
-        a = xp.const(self._per_cylinder(self.params["amplitude"]))
-        t0 = xp.const(self._per_cylinder(self.params["t0"]))
+        a, t0 = (xp.const(c) for c in self._columns("amplitude", "t0"))
         return xp.where(t >= t0, a, 0.0 * a)
 
     def encode(self, m: int):

@@ -132,6 +132,9 @@ def prepare_run(robot, engine: Engine, rep: Representation, *, duration, method,
         Naming the argument, what was expected and what to use instead.
     """
     engine_options = dict(engine_options or {})
+    if robot.m == 0 and not engine.runs_without_cylinders:
+        raise OptionError(f"robot '{robot.name}' has no cylinders; engine='{engine.name}' needs at least one "
+                          "(use engine='reference' for the bare rigid-body model).")
     _check_choice("method", method, METHODS)
     if method not in engine.methods:
         other = "compiled" if engine.name == "reference" else "reference"

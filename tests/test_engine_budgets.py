@@ -140,3 +140,13 @@ def test_an_invalid_design_is_reported_per_design(paper, engine):
     np.testing.assert_allclose(res.q[0], single.q, atol=1e-9)
     with pytest.raises(DesignError, match=r"design 1 .*head_area"):
         hp.simulate_batch(paper, designs, **kw)
+
+
+def test_compiled_engine_refuses_a_robot_without_cylinders_clearly(paper):
+    import dataclasses
+
+    bare = dataclasses.replace(paper, cylinders=())
+    with pytest.raises(OptionError, match=r"no cylinders; engine='compiled' needs at least one"):
+        hp.simulate(bare, np.zeros(bare.nx), 0.01, None, engine="compiled")
+    tr = hp.simulate(bare, np.zeros(bare.nx), 0.01, None, engine="reference")   # falls under gravity
+    assert np.all(np.isfinite(tr.q)) and np.abs(tr.q[-1] - tr.q[0]).max() > 0

@@ -180,6 +180,8 @@ class Engine:
     option_names: tuple[str, ...] = ()
     #: Fixed-step loops keep every grid state and derivative in memory (counted in the budget).
     stores_grid = False
+    #: Robots without cylinders (m = 0) can run.
+    runs_without_cylinders = True
 
     def run(self, robot, representation, X0: np.ndarray, params: np.ndarray, options: RunOptions) -> RawRun:
         raise NotImplementedError

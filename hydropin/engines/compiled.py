@@ -264,6 +264,7 @@ class CompiledEngine(Engine):
     name = "compiled"
     methods = COMPILED_METHODS
     option_names = ("compiler", "derived")
+    runs_without_cylinders = False   # the generated code's inputs are (m,) vectors
 
     def kernel(self, robot, representation, options: RunOptions) -> "_Kernel":
         return get_kernel(robot, representation, with_external_force=options.external_force_frame is not None,

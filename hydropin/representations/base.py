@@ -25,6 +25,7 @@ flows in m³/s (``flow_cap`` into the cap chamber, ``flow_head`` out of the head
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import inspect
 
@@ -119,8 +120,13 @@ class Representation:
         return np.full(2 * np.shape(self.params.stroke)[0], float(self.fluid.supply_pressure))
 
 
+@functools.lru_cache(maxsize=None)
 def _source_digest(klass) -> str:
-    """Digest of a class's source (user classes change between runs; the kernel cache must see it)."""
+    """Digest of a class's source (user classes change between runs; the kernel cache must see it).
+
+    Cached per class object: reading the source costs milliseconds, and a class edited and run
+    again is a new class object.
+    """
     try:
         text = inspect.getsource(klass)
     except (OSError, TypeError):  # defined interactively: no source, so never reuse a cached kernel
