@@ -347,8 +347,8 @@ class Robot:
         return variant
 
     def _with_specs(self, specs: Sequence[CylinderSpec]) -> "Robot":
-        for spec in specs:
-            _validate_cylinder_numbers(spec, f"robot '{self.name}'")
+        # Changed specs were checked by their caller (replace_cylinder); the new Robot's
+        # __post_init__ checks every cylinder once more (validate_robot), so no third pass here.
         cylinders = tuple(_resolve_cylinder(self.model, s, self.q_nominal, self.source) for s in specs)
         return dataclasses.replace(self, cylinders=cylinders)
 
