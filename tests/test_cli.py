@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 import hydropin as hp
+from _content import assert_figure
 
 EXE = shutil.which("hydropin")
 
@@ -31,7 +32,7 @@ def test_simulate_writes_a_loadable_trajectory_and_plot(tmp_path):
     traj = hp.Trajectory.load(tmp_path / "run.npz")
     assert traj.representation == "casimir" and traj.t[-1] == pytest.approx(0.02)
     assert np.ptp(traj.u[:, 0]) == pytest.approx(2e-3, rel=1e-2)   # the sine reached ±1 mm
-    assert (tmp_path / "run.png").stat().st_size > 10_000
+    assert_figure(tmp_path / "run.png")
 
 
 def test_simulate_reads_a_csv_input(tmp_path):

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 import hydropin as hp
+from _content import assert_figure
 from hydropin.design import (DesignProblem, DesignSpace, DesignVariable, InfeasibleDesignError, Objective,
                              StepResponse, load_space, planar_arm_space, pso, run_differential_evolution,
                              run_pymoo, space_from_mapping, space_to_toml)
@@ -375,8 +376,8 @@ def test_cli_optimize_writes_results(tmp_path, capsys):
     assert run_optimize(args) == 0
     out = json.loads((tmp_path / "opt" / "result.json").read_text())
     assert out["weights"] == {"e1": 0.5, "e2": 0.5} and set(out["x"]) == {"a1", "a2", "b1", "b2"}
-    assert (tmp_path / "opt" / "convergence.png").stat().st_size > 1000
-    assert (tmp_path / "opt" / "arm.png").stat().st_size > 1000
+    assert_figure(tmp_path / "opt" / "convergence.png")
+    assert_figure(tmp_path / "opt" / "arm.png")
     assert "optimum: a1 =" in capsys.readouterr().out
     bad = parser.parse_args(["paper_2dof", "--weights", "e1=x"])
     with pytest.raises(DesignError, match="--weights"):
@@ -421,7 +422,8 @@ def test_paper_reproduction_writes_section_and_figures(tmp_path):
     md = out["markdown"]
     assert md.startswith("## Design optimisation") and "| I | pressure |" in md and "| I | casimir |" in md
     assert "![design_arms](design/design_arms.png)" in md
-    assert all(p.is_file() and p.stat().st_size > 1000 for p in out["figures"])
+    for p in out["figures"]:
+        assert_figure(p)
     p, c = out["results"][("I", "pressure")], out["results"][("I", "casimir")]
     np.testing.assert_allclose(p.x, c.x, atol=1e-12)
     assert set(out["wall_times"]) == {("I", "pressure"), ("I", "casimir")}

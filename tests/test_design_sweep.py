@@ -17,6 +17,7 @@ import time
 
 import numpy as np
 import pytest
+from _content import assert_figure
 
 from hydropin.design import DesignProblem, StepResponse, SweepPlan, planar_arm_space, sample, space_to_toml
 from hydropin.design.sweep import dask_executor, export, load_dataframe, read_rows, run_sweep
@@ -204,7 +205,7 @@ def test_export_and_objective_map(problem, tmp_path):
     with pytest.raises(DesignError, match="unknown export format"):
         export(db, tmp_path / "g.xlsx")
     fig = plot_objective_map(db, "a1", "b1", tmp_path / "map.png", z="e2")
-    assert (tmp_path / "map.png").stat().st_size > 1000
+    assert_figure(tmp_path / "map.png")
     fig.clf()
 
 

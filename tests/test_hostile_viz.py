@@ -32,6 +32,7 @@ import numpy as np
 import pytest
 
 import hydropin as hp
+from _content import assert_replay
 
 pytest.importorskip("meshcat")
 from hydropin.viz import VizError, recorder, scene  # noqa: E402
@@ -264,7 +265,7 @@ def test_mesh_inside_the_package_is_embedded(tree, tmp_path):
     view = scene.robot_view(robot)
     assert any(g.meshPath.endswith("ok.stl") for g in view.visual_model.geometryObjects)
     out = hp.viz.record(robot, synthetic_trajectory(robot, duration=0.2, n=5), tmp_path / "ok.html")
-    assert out.stat().st_size > 8e5
+    assert_replay(out)
 
 
 @pytest.mark.parametrize("mesh", [

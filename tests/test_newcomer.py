@@ -27,6 +27,7 @@ import numpy as np
 import pytest
 
 import hydropin as hp
+from _content import assert_figure, assert_replay
 from hydropin import errors
 
 from conftest import HAVE_ERD
@@ -154,7 +155,7 @@ def test_replay_finds_a_non_bundled_robot_and_its_moved_folder(path_robot_run, t
     proj, _ = path_robot_run
     code, out, err = cli("replay", proj / "run.npz", "--html", tmp_path / "a.html")
     assert code == 0, err
-    assert (tmp_path / "a.html").stat().st_size > 100_000
+    assert_replay(tmp_path / "a.html")
     moved = shutil.move(str(proj), str(tmp_path / "moved"))       # the whole project folder moved
     code, out, err = cli("replay", Path(moved) / "run.npz", "--html", tmp_path / "b.html")
     assert code == 0, err
@@ -346,13 +347,13 @@ def test_many_joints_put_the_legend_beside_the_axes(tmp_path):
     fig.canvas.draw()
     leg = ax.get_legend().get_window_extent()
     assert leg.x0 >= ax.get_window_extent().x1 - 1                 # right of the axes: hides no curve
-    assert (tmp_path / "many.png").stat().st_size > 10_000
+    assert_figure(tmp_path / "many.png")
 
 
 def test_cli_plot(tmp_path):
     code, out, err = cli("simulate", "paper_2dof", "--duration", "0.01", "--plot", "r.png", cwd=tmp_path)
     assert code == 0, err
-    assert (tmp_path / "r.png").stat().st_size > 20_000
+    assert_figure(tmp_path / "r.png")
 
 
 # ============================================================== 6. support, damping, nominal posture

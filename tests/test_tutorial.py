@@ -18,6 +18,7 @@ from pathlib import Path
 
 import pytest
 
+from _content import assert_figure, assert_replay
 from conftest import HAVE_ERD
 
 TUTORIAL = Path(__file__).resolve().parent.parent / "docs" / "tutorial.md"
@@ -96,8 +97,8 @@ def test_tutorial_runs_as_written(tmp_path):
         assert "Traceback" not in res.stdout, where
         if step["expect"] is not None:
             assert matches(step["expect"], res.stdout), f"{where}--- expected:\n{step['expect']}"
-    assert (work / "run.png").stat().st_size > 20_000
-    assert (work / "run.html").stat().st_size > 100_000
+    assert_figure(work / "run.png")
+    assert_replay(work / "run.html", "arm3")
     assert (work / "sweep.csv").is_file()
 
 

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 import hydropin as hp
+from _content import assert_replay
 
 pytest.importorskip("meshcat")
 
@@ -158,7 +159,7 @@ def test_record_real_simulation(paper, tmp_path):
     traj = hp.simulate(paper, paper.rest_state(), duration=0.05, inputs=hp.inputs.sine(1e-3, 20.0))
     saved = hp.Trajectory.load(traj.save(tmp_path / "t.npz"))
     path = hp.viz.record(paper, saved, tmp_path / "sim.html", fps=60, speed=0.1)
-    assert path.stat().st_size > 8e5
+    assert_replay(path)
 
 
 def test_still_drawing_of_a_design(paper, tmp_path):
@@ -230,7 +231,7 @@ def test_cli_html(paper_traj, tmp_path):
     f = paper_traj.save(tmp_path / "t.npz")
     r = _cli(f, "--html", tmp_path / "out.html", "--fps", 20, "--speed", 0.5, "--forces")
     assert r.returncode == 0, r.stderr
-    assert (tmp_path / "out.html").stat().st_size > 8e5
+    assert_replay(tmp_path / "out.html")
     assert "wrote" in r.stdout
 
 
@@ -252,7 +253,7 @@ def test_paper_section_writes_linked_replays(paper, paper_traj, tmp_path):
     lines = hp.viz.paper_section(paper, runs, tmp_path, {"quiet": True}, playback=4.0)
     assert lines[0] == "## Replays"
     for key in ("fig3", "table2"):
-        assert (tmp_path / f"replay_{key}.html").stat().st_size > 8e5
+        assert_replay(tmp_path / f"replay_{key}.html")
         assert any(f"(replay_{key}.html)" in ln and "0.5x" in ln for ln in lines)
 
 
@@ -270,7 +271,7 @@ def test_hydropin_cli_wires_replay(paper_traj, tmp_path):
     r = subprocess.run([sys.executable, "-m", "hydropin", "replay", str(f), "--html", str(tmp_path / "o.html")],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
-    assert (tmp_path / "o.html").stat().st_size > 8e5
+    assert_replay(tmp_path / "o.html")
 
 
 def test_draw_designs_side_by_side(paper, tmp_path):
