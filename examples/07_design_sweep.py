@@ -11,10 +11,9 @@ import sys
 from pathlib import Path
 
 import hydropin as hp
-from hydropin.design import DesignProblem, SweepPlan, load_dataframe, planar_arm_space, run_sweep, space_to_toml
-from hydropin.design.paper import pick_engine
+from hydropin.design import DesignProblem, SweepPlan, export, load_dataframe, planar_arm_space, run_sweep, space_to_toml
 from hydropin.design.plots import plot_objective_map
-from hydropin.design.sweep import export
+from hydropin.engines import resolve_engine
 
 if __name__ == "__main__":      # process pools re-import the main module on some platforms
     quick = os.environ.get("HYDROPIN_QUICK") == "1"
@@ -28,7 +27,7 @@ if __name__ == "__main__":      # process pools re-import the main module on som
     # the same space as a TOML file, for `hydropin sweep paper_2dof --space ... --db ...`
     (out / "07_space.toml").write_text(space_to_toml(space, sweep={"method": "lhs", "n": n, "seed": 0},
                                                      objectives={"case": "I"}))
-    problem = DesignProblem(robot, space, weights="I", engine=pick_engine("auto"))
+    problem = DesignProblem(robot, space, weights="I", engine=resolve_engine("auto"))
     summary = run_sweep(problem, SweepPlan("lhs", n=n, seed=0), out / "07_sweep.sqlite", workers=workers, resume=True)
     print(summary)
 

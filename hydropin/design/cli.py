@@ -5,18 +5,33 @@
     p = sub.add_parser("optimize", help=...); add_optimize_arguments(p); p.set_defaults(func=run_optimize)
     p = sub.add_parser("sweep", help=...);    add_sweep_arguments(p);    p.set_defaults(func=run_sweep)
 
-Both functions return an exit code; hydropin errors propagate (the main CLI prints them as one line
-and exits 2).
+Both functions return an exit code; hydropin errors propagate to the caller,
+:func:`hydropin.cli_support.run_main`, which prints them as one line and exits 1 (the command ran
+and failed); usage errors (a bad option value that argparse sees) exit 2.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import importlib
 import json
 import sys
 from functools import partial
 
+import hydropin as hp
 from hydropin import paths
+from hydropin.cli_support import HelpFormatter, add_verbosity_to, run_main
+from hydropin.design import optimize  # called as optimize.X: tests replace an optimiser there
+from hydropin.design.plots import draw_arm, plot_convergence, plot_objective_map
+from hydropin.design.pool import dask_executor, stop_pool, worker_pool
+from hydropin.design.problem import DesignProblem
+from hydropin.design.results import export
+from hydropin.design.space import load_space, planar_arm_space
+from hydropin.design.store import result_columns
+from hydropin.design.sweep import run_sweep as run_design_sweep
+from hydropin.design.sweep_file import sweep_from_file
+from hydropin.engines import resolve_engine
 from hydropin.errors import DesignError
 
 check_output_dir = partial(paths.check_output_dir, error=DesignError)
@@ -25,8 +40,6 @@ check_output_file = partial(paths.check_output_file, error=DesignError)
 
 # --------------------------------------------------------------------------- shared
 def _space_for(robot, space_path):
-    from hydropin.design.space import load_space, planar_arm_space
-
     if space_path:
         return load_space(space_path)
     if robot.name in ("paper_2dof", "arm_1dof"):
@@ -71,18 +84,21 @@ EXPORT_SUFFIXES = (".csv", ".parquet", ".pq")
 # --------------------------------------------------------------------------- optimize
 def add_optimize_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     """Arguments of ``hydropin optimize ROBOT``."""
-    parser.add_argument("robot", help="bundled robot name or URDF path (default space: the paper's, for paper_2dof/arm_1dof)")
+    parser.add_argument("robot",
+                        help="bundled robot name or URDF path (default space: the paper's, for paper_2dof/arm_1dof)")
     parser.add_argument("--annotations", help="sidecar annotation TOML for the URDF")
     parser.add_argument("--space", help="design space TOML (required for robots other than paper_2dof/arm_1dof)")
     g = parser.add_mutually_exclusive_group()
     g.add_argument("--case", choices=["I", "II"], help="the paper's weights: I = (0.4, 0.2, 0.4), II = (0.2, 0.6, 0.2)")
     g.add_argument("--weights", help="weights of the normalised objectives: e1=0.4,e2=0.2,e3=0.4 or 0.4,0.2,0.4")
-    parser.add_argument("--objectives", default="e1,e2,e3", help="comma-separated built-in objectives (default e1,e2,e3)")
+    parser.add_argument("--objectives", default="e1,e2,e3",
+                        help="comma-separated built-in objectives (default e1,e2,e3)")
     parser.add_argument("--representation", default="pressure", choices=["pressure", "casimir", "reduced"])
     parser.add_argument("--engine", default="auto", choices=["auto", "reference", "compiled"],
                         help="simulation engine of the step responses (auto: compiled when available)")
     parser.add_argument("--optimizer", default="pso",
-                        help="pso (the paper's), de (scipy differential_evolution) or pymoo:NAME (e.g. pymoo:GA, pymoo:DE)")
+                        help="pso (the paper's), de (scipy differential_evolution) or pymoo:NAME "
+                             "(e.g. pymoo:GA, pymoo:DE)")
     parser.add_argument("--iterations", type=_positive_int, default=50, help="iterations / generations (default 50)")
     parser.add_argument("--particles", type=_positive_int, default=10, help="swarm / population size (default 10)")
     parser.add_argument("--seed", type=int, default=0)
@@ -95,41 +111,33 @@ def add_optimize_arguments(parser: argparse.ArgumentParser) -> argparse.Argument
 
 def run_optimize(args) -> int:
     """``hydropin optimize``: run one optimisation, print the optimum, write results to ``--out``."""
-    import hydropin as hp
-    from hydropin.design.optimize import pso, run_differential_evolution, run_pymoo
-    from hydropin.engines import resolve_engine as pick_engine
-    from hydropin.design.problem import DesignProblem
-
     robot = hp.load_robot(args.robot, annotations=args.annotations)
     space = _space_for(robot, args.space)
     weights = args.case or (_parse_weights(args.weights) if args.weights else "I")
     objectives = [o.strip() for o in args.objectives.split(",") if o.strip()]
     if isinstance(weights, str) and objectives != ["e1", "e2", "e3"]:
         raise DesignError("--case needs the objectives e1,e2,e3; give --weights for other objectives.")
-    engine = pick_engine(args.engine)
+    engine = resolve_engine(args.engine)
     out = check_output_dir(args.out, "--out")  # before the optimisation, not after it
     problem = DesignProblem(robot, space, objectives, weights, representation=args.representation, engine=engine)
     executor = None
     if args.workers > 1:
-        from hydropin.design.pool import worker_pool
-
         executor = worker_pool(args.workers)  # workers die with this process (SIGKILL, SIGTERM)
     try:
         if args.optimizer == "pso":
-            res = pso(problem, n_particles=args.particles, iterations=args.iterations, seed=args.seed,
+            res = optimize.pso(problem, n_particles=args.particles, iterations=args.iterations, seed=args.seed,
                       executor=executor, progress=not args.quiet)
         elif args.optimizer == "de":
             pop = max(1, -(-args.particles // space.dim))
-            res = run_differential_evolution(problem, maxiter=args.iterations, popsize=pop, seed=args.seed, executor=executor)
+            res = optimize.run_differential_evolution(problem, maxiter=args.iterations, popsize=pop, seed=args.seed,
+                                                      executor=executor)
         elif args.optimizer.startswith("pymoo:"):
-            res = run_pymoo(problem, _pymoo_algorithm(args.optimizer[6:], args.particles), n_gen=args.iterations,
-                            seed=args.seed, executor=executor)
+            res = optimize.run_pymoo(problem, _pymoo_algorithm(args.optimizer[6:], args.particles),
+                                     n_gen=args.iterations, seed=args.seed, executor=executor)
         else:
             raise DesignError(f"unknown --optimizer {args.optimizer!r}; use pso, de or pymoo:NAME.")
     except BaseException:
         if executor is not None:
-            from hydropin.design.pool import stop_pool
-
             stop_pool(executor)
             executor = None
         raise
@@ -143,12 +151,11 @@ def run_optimize(args) -> int:
         (out / "result.json").write_text(json.dumps(summary, indent=2, default=float), encoding="utf-8")
         res.save(out / "history.npz")
         if not args.no_plots:
-            from hydropin.design.plots import draw_arm, plot_convergence
-
             plot_convergence(res, out / "convergence.png")
             draw_arm([robot, space.robot_at(robot, res.x)], out / "arm.png", labels=["nominal", "optimum"])
     except OSError as exc:  # e.g. the disk filled up or the folder vanished during the run
-        raise DesignError(f"--out {out}: cannot write the results ({exc}); fix: free space or pass another --out.") from None
+        raise DesignError(f"--out {out}: cannot write the results ({exc}); "
+                          "fix: free space or pass another --out.") from None
     v = res.result.values
     print(f"{robot.name}: {res.method}, {args.representation} form, {engine} engine: "
           f"{res.n_evaluations} evaluations in {res.wall_time:.2f} s")
@@ -159,8 +166,7 @@ def run_optimize(args) -> int:
 
 
 def _pymoo_algorithm(name: str, pop: int):
-    import importlib
-
+    # pymoo is imported by name, only when asked for: an optional dependency, slow to import
     table = {"GA": "pymoo.algorithms.soo.nonconvex.ga", "DE": "pymoo.algorithms.soo.nonconvex.de",
              "PSO": "pymoo.algorithms.soo.nonconvex.pso", "NelderMead": "pymoo.algorithms.soo.nonconvex.nelder",
              "PatternSearch": "pymoo.algorithms.soo.nonconvex.pattern", "CMAES": "pymoo.algorithms.soo.nonconvex.cmaes"}
@@ -179,32 +185,31 @@ def add_sweep_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPar
     """Arguments of ``hydropin sweep ROBOT --space space.toml --db results.sqlite``."""
     parser.add_argument("robot", help="bundled robot name or URDF path")
     parser.add_argument("--annotations", help="sidecar annotation TOML for the URDF")
-    parser.add_argument("--space", required=True, help="design space TOML with optional [sweep], [objectives], [step] tables")
+    parser.add_argument("--space", required=True,
+                        help="design space TOML with optional [sweep], [objectives], [step] tables")
     parser.add_argument("--db", default="results.sqlite", help="SQLite results file (default results.sqlite)")
     g = parser.add_mutually_exclusive_group()
     g.add_argument("--workers", type=_worker_count, help="processes of the local pool (default: CPU count; 0 = serial)")
-    g.add_argument("--scheduler", help="dask.distributed scheduler address tcp://host:port, or 'local' for a LocalCluster")
-    parser.add_argument("--resume", action="store_true", help="continue the sweep already in --db (computes only what is missing)")
+    g.add_argument("--scheduler",
+                   help="dask.distributed scheduler address tcp://host:port, or 'local' for a LocalCluster")
+    parser.add_argument("--resume", action="store_true",
+                        help="continue the sweep already in --db (computes only what is missing)")
     parser.add_argument("--method", choices=["grid", "random", "lhs"], help="override [sweep] method")
     parser.add_argument("--n", type=_positive_int, help="override [sweep] n (random, lhs)")
     parser.add_argument("--points", type=_positive_int, help="override [sweep] points per variable (grid)")
     parser.add_argument("--seed", type=int, help="override [sweep] seed")
     parser.add_argument("--engine", choices=["auto", "reference", "compiled"], help="override [objectives] engine")
     parser.add_argument("--representation", choices=["pressure", "casimir", "reduced"])
-    parser.add_argument("--export", action="append", default=[], help="also write the table to FILE.csv or FILE.parquet (repeatable)")
-    parser.add_argument("--plot", metavar="X,Y[,Z]", help="objective map over two variables (Z default: score) to <db>.png")
+    parser.add_argument("--export", action="append", default=[],
+                        help="also write the table to FILE.csv or FILE.parquet (repeatable)")
+    parser.add_argument("--plot", metavar="X,Y[,Z]",
+                        help="objective map over two variables (Z default: score) to <db>.png")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     return parser
 
 
 def run_sweep(args) -> int:
     """``hydropin sweep``: run or resume a sweep into ``--db``."""
-    import dataclasses
-
-    import hydropin as hp
-    from hydropin.design import sweep as sw
-    from hydropin.engines import resolve_engine as pick_engine
-
     # every output is checked before the sweep starts: a typo must not cost the whole run
     db_path = check_output_file(args.db, "--db")
     exports = [check_output_file(t, "--export", suffixes=EXPORT_SUFFIXES) for t in args.export]
@@ -215,41 +220,39 @@ def run_sweep(args) -> int:
             raise DesignError(f"--plot {args.plot!r}: expected X,Y or X,Y,Z (column names).")
         check_output_file(db_path.with_suffix(".png"), "--plot (writes <db>.png)")
     robot = hp.load_robot(args.robot, annotations=args.annotations)
-    engine = pick_engine(args.engine) if args.engine else None
-    problem, plan = sw.sweep_from_file(args.space, robot, engine=engine, representation=args.representation)
+    engine = resolve_engine(args.engine) if args.engine else None
+    problem, plan = sweep_from_file(args.space, robot, engine=engine, representation=args.representation)
     over = {k: getattr(args, k) for k in ("method", "n", "points", "seed") if getattr(args, k) is not None}
     if over:
         plan = dataclasses.replace(plan, **over)
     if plot_axes:  # the columns exist once the sweep is defined: check them now, not after the run
-        columns = [c for c, _ in sw._columns(problem)]
+        columns = [c for c, _ in result_columns(problem)]
         unknown = [a for a in plot_axes if a not in columns]
         if unknown:
             raise DesignError(f"--plot {args.plot!r}: unknown column(s) {unknown}; this sweep's columns are {columns}.")
     progress = False if args.quiet else None
     if args.scheduler:
-        with sw.dask_executor(None if args.scheduler == "local" else args.scheduler) as ex:
-            summary = sw.run_sweep(problem, plan, db_path, executor=ex, resume=args.resume, progress=progress)
+        with dask_executor(None if args.scheduler == "local" else args.scheduler) as ex:
+            summary = run_design_sweep(problem, plan, db_path, executor=ex, resume=args.resume, progress=progress)
     else:
-        summary = sw.run_sweep(problem, plan, db_path, workers=args.workers, resume=args.resume, progress=progress)
+        summary = run_design_sweep(problem, plan, db_path, workers=args.workers, resume=args.resume,
+                                   progress=progress)
     print(summary)
     if plot_axes:
-        from hydropin.design.plots import plot_objective_map
-
         out = db_path.with_suffix(".png")
         plot_objective_map(db_path, plot_axes[0], plot_axes[1], out, z=plot_axes[2] if len(plot_axes) == 3 else "score")
         print("plot", out)
     for target in exports:
-        print("exported", sw.export(db_path, target))
+        print("exported", export(db_path, target))
     return 0
 
 
 def main(argv=None) -> int:
     """``python -m hydropin.design.cli optimize|sweep ARGS``: as ``hydropin optimize|sweep ARGS``."""
-    from hydropin.cli_support import HelpFormatter, add_verbosity_to, run_main
-
     parser = argparse.ArgumentParser(prog="hydropin", formatter_class=HelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for name, add, run in (("optimize", add_optimize_arguments, run_optimize), ("sweep", add_sweep_arguments, run_sweep)):
+    commands = (("optimize", add_optimize_arguments, run_optimize), ("sweep", add_sweep_arguments, run_sweep))
+    for name, add, run in commands:
         p = sub.add_parser(name, formatter_class=HelpFormatter)
         add(p)
         add_verbosity_to(p)

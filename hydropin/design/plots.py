@@ -12,8 +12,11 @@ from pathlib import Path
 from typing import Sequence
 
 import numpy as np
+import pinocchio as pin
 
+from hydropin.design.results import load_dataframe
 from hydropin.errors import DesignError
+from hydropin.kinematics import cylinder_kinematics, point_jacobian_frame
 from hydropin.plotting import pyplot
 
 
@@ -65,8 +68,6 @@ def plot_convergence(result, path=None, *, title: str | None = None, units: str 
 
 def _planar_axes(robot) -> tuple[int, int]:
     """World axes (i, j) of the plane the arm moves in (largest spread of the end-effector Jacobian)."""
-    from hydropin.kinematics import point_jacobian_frame
-
     if robot.end_effector_id is None:
         return 0, 2
     J = point_jacobian_frame(robot, robot.data(), robot.q_nominal)
@@ -86,10 +87,6 @@ def draw_arm(robots: Sequence, path=None, *, labels: Sequence[str] | None = None
     q : (nq,) array, optional
         Posture (default: each robot's ``q_nominal``).
     """
-    import pinocchio as pin
-
-    from hydropin.kinematics import cylinder_kinematics
-
     plt = pyplot()
     robots = [robots] if not isinstance(robots, (list, tuple)) else list(robots)
     if ax is None:
@@ -153,8 +150,6 @@ def plot_objective_map(db_or_frame, x: str, y: str, path=None, *, z: str = "scor
     """
     plt = pyplot()
     if isinstance(db_or_frame, (str, Path)):
-        from hydropin.design.sweep import load_dataframe
-
         df = load_dataframe(db_or_frame)
     else:
         df = db_or_frame

@@ -1,4 +1,5 @@
-"""Process pools whose workers die with their parent (sweeps and optimisations).
+"""Where designs are scored (sweeps and optimisations): process pools whose workers die with their
+parent, and dask executors.
 
 A ``ProcessPoolExecutor`` worker outlives a parent killed by SIGKILL (or SIGTERM without a
 handler): it is re-parented to PID 1 and keeps computing. :func:`worker_pool` gives every worker
@@ -10,6 +11,7 @@ two guards, installed by its initializer:
 
 :func:`terminate_on_sigterm` turns SIGTERM in the parent into ``SystemExit(143)`` so the callers'
 cleanup (keep finished rows, stop the pool) runs; :func:`stop_pool` ends the workers at once.
+:func:`dask_executor` gives the same ``submit`` / ``map`` interface on dask.distributed.
 """
 
 from __future__ import annotations
@@ -19,7 +21,11 @@ import os
 import signal
 import sys
 import threading
-from typing import Iterator
+import time
+from concurrent.futures import ProcessPoolExecutor
+from typing import Any, Iterator
+
+from hydropin.errors import DesignError
 
 #: Seconds between two parent checks of the watchdog thread in each worker.
 WATCH_INTERVAL = 0.5
@@ -40,8 +46,6 @@ def _die_with_parent(parent: int) -> None:
         os._exit(1)
 
     def watch() -> None:
-        import time
-
         while True:
             time.sleep(WATCH_INTERVAL)
             if os.getppid() != parent:
@@ -59,8 +63,6 @@ def _init(parent: int) -> None:
 
 def worker_pool(workers: int):
     """A ``ProcessPoolExecutor(workers)`` whose workers die with this process."""
-    from concurrent.futures import ProcessPoolExecutor
-
     return ProcessPoolExecutor(max_workers=workers, initializer=_init, initargs=(os.getpid(),))
 
 
@@ -94,3 +96,43 @@ def terminate_on_sigterm() -> Iterator[None]:
         yield
     finally:
         signal.signal(signal.SIGTERM, previous)
+
+
+@contextlib.contextmanager
+def dask_executor(scheduler: str | None = None, *, n_workers: int = 2, temporary_directory: str | None = None,
+                  connect_timeout: float = 8.0) -> Iterator[Any]:
+    """A ``concurrent.futures``-style executor on dask.distributed.
+
+    ``scheduler=None`` starts a ``LocalCluster`` (processes, one thread each, no dashboard) and
+    stops it on exit; otherwise connects to ``tcp://host:port``, giving up after
+    ``connect_timeout`` [s] with a :class:`DesignError`.
+    """
+    try:
+        import dask  # lazy: an optional dependency (the dask extra), slow to import
+        from distributed import Client, LocalCluster
+    except ImportError:
+        raise DesignError("dask.distributed is not installed; `pip install 'hydropin[dask]'` "
+                          "(or use --workers).") from None
+    cfg = {"temporary-directory": temporary_directory} if temporary_directory else {}
+    with dask.config.set(cfg):
+        if scheduler is None:
+            cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
+                                   dashboard_address=None)
+            client = Client(cluster)
+        else:
+            cluster = None
+            try:
+                # distributed's default connect timeout is 30 s; a typo should fail fast
+                client = Client(scheduler, timeout=connect_timeout)
+            except (OSError, TimeoutError, ValueError) as exc:
+                raise DesignError(
+                    f"--scheduler {scheduler}: cannot connect to a dask scheduler within {connect_timeout:g} s "
+                    f"({type(exc).__name__}: {exc}); fix: start one (`dask scheduler`) and pass its address "
+                    "tcp://host:port, use --scheduler local, or use --workers N."
+                ) from None
+        try:
+            yield client.get_executor(pure=False)
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()

@@ -1,0 +1,82 @@
+"""Sweep files (the start of ``hydropin sweep``): one TOML -> a design problem and a sweep plan.
+
+a space TOML (:func:`hydropin.design.space.load_space`) with optional ``[sweep]``,
+``[objectives]`` and ``[step]`` tables + the base robot -> (:class:`DesignProblem`,
+:class:`SweepPlan`) -> :func:`hydropin.design.sweep.run_sweep`. Every table is checked here, at
+the door, with errors naming the file, the table and the key.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from hydropin.design.plan import SweepPlan
+from hydropin.design.problem import DesignProblem, StepResponse
+from hydropin.design.space import load_space
+from hydropin.engines import resolve_engine
+from hydropin.errors import DesignError
+
+__all__ = ["sweep_from_file"]
+
+
+def sweep_from_file(path: str | Path, robot, *, engine: str | None = None,
+                    representation: str | None = None) -> tuple[DesignProblem, SweepPlan]:
+    """A (problem, plan) pair from a space TOML with optional ``[sweep]``, ``[objectives]``, ``[step]`` tables::
+
+        [sweep]
+        method = "lhs"      # grid | random | lhs
+        n = 200
+        seed = 0
+        points = 5          # grid: per variable, or a list
+        [objectives]
+        names = ["e1", "e2", "e3"]
+        weights = { e1 = 0.4, e2 = 0.2, e3 = 0.4 }   # or case = "I"
+        representation = "pressure"
+        engine = "reference"
+        [step]
+        amplitude = 1e-3
+        duration = 0.2
+    """
+    space = load_space(path)
+    extra = space.extra
+    sw = dict(extra.get("sweep", {}))
+    unknown = sorted(set(sw) - {"method", "n", "seed", "points"})
+    if unknown:
+        raise DesignError(f"{path}: unknown keys {unknown} in [sweep]; allowed: method, n, seed, points.")
+    try:
+        plan = SweepPlan(**sw)
+    except DesignError as exc:
+        raise DesignError(f"{path}: [sweep]: {exc}") from None
+    ob = dict(extra.get("objectives", {}))
+    allowed = {"names", "weights", "case", "representation", "engine", "normalize"}
+    unknown = sorted(set(ob) - allowed)
+    if unknown:
+        raise DesignError(f"{path}: unknown keys {unknown} in [objectives]; allowed: {sorted(allowed)}.")
+    for key, kinds, what in (("representation", str, "a representation name"), ("engine", str, "an engine name"),
+                             ("normalize", bool, "true or false"), ("case", str, '"I" or "II"')):
+        if key in ob and not isinstance(ob[key], kinds):
+            raise DesignError(f"{path}: [objectives] `{key}` must be {what}, got {ob[key]!r}.")
+    if "names" in ob and (not isinstance(ob["names"], list) or not all(isinstance(n, str) for n in ob["names"])):
+        raise DesignError(f"{path}: [objectives] `names` must be a list of objective names, "
+                          f"got {ob['names']!r}.")
+    if "weights" in ob:
+        w = ob["weights"]
+        vals = list(w.values()) if isinstance(w, dict) else w if isinstance(w, list) else None
+        if vals is None or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in vals):
+            raise DesignError(f"{path}: [objectives] `weights` must be a table name = number or a list of numbers, "
+                              f"got {w!r}.")
+    st = dict(extra.get("step", {}))
+    try:
+        step = StepResponse(**st)
+    except TypeError as exc:
+        raise DesignError(f"{path}: bad [step] table ({exc}).") from None
+    except DesignError as exc:
+        raise DesignError(f"{path}: {exc}") from None
+    weights = ob.get("case", ob.get("weights"))
+    if (engine or ob.get("engine")) == "auto":
+        engine = resolve_engine("auto")
+    problem = DesignProblem(robot, space, ob.get("names", ("e1", "e2", "e3")), weights,
+                            normalize=bool(ob.get("normalize", True)),
+                            representation=representation or ob.get("representation", "pressure"),
+                            engine=engine or ob.get("engine", "reference"), step=step)
+    return problem, plan
