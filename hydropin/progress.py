@@ -58,18 +58,23 @@ class Progress:
         self._bar = None
         if self.enabled:
             try:
-                from tqdm import tqdm   # optional (the design extra); imported only when a bar is shown
+                from tqdm import tqdm  # optional (the design extra); imported only when a bar is shown
             except ImportError:
                 tqdm = None
             if tqdm is not None:
                 self._bar = tqdm(total=total, initial=initial, desc=label, unit=unit or "it", file=sys.stderr,
                                  leave=False)
 
-    def __call__(self, done: float, total: float | None = None) -> None:
-        """Report ``done`` units (absolute, not an increment)."""
+    def __call__(self, done: float, total: float | None = None, *, note: str | None = None) -> None:
+        """Report ``done`` units (absolute, not an increment).
+
+        ``note`` is a short text shown after the count (e.g. ``"best=0.9312"``), kept until replaced.
+        """
         if not self.enabled:
             return
         if self._bar is not None:
+            if note is not None:
+                self._bar.set_postfix_str(note, refresh=False)  # drawn by the update below
             self._bar.update(max(done - self._done, 0.0))
             self._done = max(done, self._done)
             return
@@ -77,13 +82,15 @@ class Progress:
         if now - self._last < 0.5:
             return
         self._last = now
-        frac = done / (total or self.total)
-        sys.stderr.write(f"\r{self.label}: {100 * min(frac, 1.0):5.1f} %")
+        total = total or self.total
+        frac = done / total if total else 1.0
+        tail = f" {note}" if note else ""
+        sys.stderr.write(f"\r{self.label}: {100 * min(frac, 1.0):5.1f} %{tail}")
         sys.stderr.flush()
 
-    def advance(self, n: float = 1.0) -> None:
+    def advance(self, n: float = 1.0, *, note: str | None = None) -> None:
         """Report ``n`` more units."""
-        self(self._done + n)
+        self(self._done + n, note=note)
         if self._bar is None:
             self._done += n
 

@@ -29,6 +29,7 @@ from typing import Any, Callable
 import numpy as np
 
 from hydropin.errors import DesignError
+from hydropin.progress import Progress
 
 PAPER_PSO = {"n_particles": 10, "inertia": 1.0, "c1": 0.4, "c2": 0.4}
 
@@ -110,7 +111,8 @@ def pso(problem, *, n_particles: int = 10, iterations: int = 50, inertia: float 
     executor : concurrent.futures.Executor-like, optional
         Evaluates each iteration's batch in parallel.
     progress : callable(k, K, best) or bool, optional
-        True shows a tqdm bar on stderr.
+        Called after every iteration k = 0 … K with the best score so far; True shows a
+        :class:`hydropin.progress.Progress` bar on stderr when it is a terminal.
     initial : (P, dim) array, optional
         Initial positions instead of random ones.
     """
@@ -130,7 +132,14 @@ def pso(problem, *, n_particles: int = 10, iterations: int = 50, inertia: float 
         raise DesignError(f"`initial` must have shape ({n_particles}, {space.dim}), got {x.shape}.")
     x = np.clip(x, lo, hi)
     v = np.zeros_like(x)
-    bar = _progress(progress, iterations, "pso")
+    callback = progress if callable(progress) else None
+    bar = Progress("pso", iterations, None if progress and callback is None else False, unit="iteration")
+
+    def report(k: int, best: float) -> None:
+        if callback is not None:
+            callback(k, iterations, best)
+        bar(k, note=f"best={best:.4f}")
+
     f, results = _batch_scores(problem, x, executor)
     pbest_x, pbest_f = x.copy(), f.copy()
     pbest_res = list(results)
@@ -138,7 +147,7 @@ def pso(problem, *, n_particles: int = 10, iterations: int = 50, inertia: float 
     positions, scores = [x.copy()], [f.copy()]
     best_x, best_score = [pbest_x[g].copy()], [pbest_f[g]]
     n_eval = n_particles
-    bar(0, pbest_f[g])
+    report(0, pbest_f[g])
     for k in range(1, iterations + 1):
         r1 = rng.random(x.shape)
         r2 = rng.random(x.shape)
@@ -161,61 +170,16 @@ def pso(problem, *, n_particles: int = 10, iterations: int = 50, inertia: float 
         scores.append(f.copy())
         best_x.append(pbest_x[g].copy())
         best_score.append(pbest_f[g])
-        bar(k, pbest_f[g])
+        report(k, pbest_f[g])
     bar.close()
     if not np.isfinite(pbest_f[g]):
-        raise DesignError("every design the swarm visited was infeasible; check the space bounds (see DesignResult.reason).")
+        raise DesignError("every design the swarm visited was infeasible; check the space bounds "
+                          "(see DesignResult.reason).")
     settings = {"n_particles": n_particles, "iterations": iterations, "inertia": inertia, "c1": c1, "c2": c2,
                 "seed": seed, "velocity_clamp": velocity_clamp, "clamp_schedule": clamp_schedule}
     return OptimizationResult(pbest_x[g].copy(), float(pbest_f[g]), pbest_res[g], space.names, np.array(positions),
                               np.array(scores), np.array(best_x), np.array(best_score), n_eval,
                               time.perf_counter() - start, "pso", settings)
-
-
-# --------------------------------------------------------------------------- progress
-class _NoBar:
-    def __call__(self, k, best):
-        pass
-
-    def close(self):
-        pass
-
-
-class _CallbackBar(_NoBar):
-    def __init__(self, fn, total):
-        self.fn, self.total = fn, total
-
-    def __call__(self, k, best):
-        self.fn(k, self.total, best)
-
-
-class _TqdmBar(_NoBar):
-    def __init__(self, total, label):
-        try:
-            from tqdm import tqdm
-        except ImportError:  # pragma: no cover
-            self.bar = None
-            return
-        import sys
-
-        self.bar = tqdm(total=total, desc=label, file=sys.stderr, leave=False, disable=not sys.stderr.isatty())
-
-    def __call__(self, k, best):
-        if self.bar is not None and k > 0:
-            self.bar.update(1)
-            self.bar.set_postfix(best=f"{best:.4f}")
-
-    def close(self):
-        if self.bar is not None:
-            self.bar.close()
-
-
-def _progress(progress, total, label):
-    if callable(progress):
-        return _CallbackBar(progress, total)
-    if progress:
-        return _TqdmBar(total, label)
-    return _NoBar()
 
 
 # --------------------------------------------------------------------------- pymoo
@@ -226,7 +190,7 @@ def pymoo_problem(problem, *, executor=None, multi: bool = False, recorder: list
     constraint handling ranks them behind every feasible design. ``recorder`` (a list) receives
     ``(X, scores, results)`` for every batch.
     """
-    from pymoo.core.problem import Problem
+    from pymoo.core.problem import Problem  # lazy: an optional dependency (the design extra), slow to import
 
     space = problem.space
     n_obj = len(problem.names) if multi else 1
@@ -258,7 +222,7 @@ def run_pymoo(problem, algorithm=None, *, n_gen: int = 20, seed: int = 0, execut
     For ``multi=True`` (e.g. ``NSGA2``), ``result.x`` is the Pareto member of best weighted score
     and ``settings["pareto_x"]`` holds the front.
     """
-    from pymoo.optimize import minimize
+    from pymoo.optimize import minimize  # lazy: an optional dependency (the design extra), slow to import
 
     if algorithm is None:
         from pymoo.algorithms.soo.nonconvex.pso import PSO
@@ -283,7 +247,7 @@ def run_differential_evolution(problem, *, maxiter: int = 20, popsize: int = 10,
     ``popsize`` is scipy's multiplier (population = popsize × dim). Infeasible designs cost
     ``+1e6``. Extra ``options`` go to scipy (``tol``, ``mutation``, ``recombination`` …).
     """
-    from scipy.optimize import differential_evolution
+    from scipy.optimize import differential_evolution  # lazy: scipy.optimize takes a while to import
 
     rec: list = []
 
