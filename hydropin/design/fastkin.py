@@ -15,8 +15,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from hydropin.errors import DesignError
 from hydropin import hydraulics
+from hydropin.errors import DesignError
 from hydropin.representations import get_representation
 from hydropin.xp import NUMPY
 

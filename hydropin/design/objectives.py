@@ -35,7 +35,9 @@ from typing import Callable
 
 import numpy as np
 
+from hydropin.design.fastkin import BatchKinematics
 from hydropin.errors import DesignError
+from hydropin.kinematics import cylinder_kinematics, point_jacobian_frame
 
 GAUSS_ORDER = 16
 
@@ -51,8 +53,9 @@ class Objective:
         ``trajectory`` is the step response (see :class:`hydropin.design.problem.StepResponse`)
         when ``needs_trajectory``, else None: a :class:`~hydropin.Trajectory` on the reference
         engine, a :class:`~hydropin.design.problem.StepTrajectory` on the compiled one (``t``,
-        ``q``, ``v``, ``states``, ``ee_force`` directly; any other Trajectory array on first use). Must be a module-level function to run in worker
-        processes. It may raise :class:`~hydropin.design.space.InfeasibleDesignError`.
+        ``q``, ``v``, ``states``, ``ee_force`` directly; any other Trajectory array on first use).
+        Must be a module-level function to run in worker processes. It may raise
+        :class:`~hydropin.design.space.InfeasibleDesignError`.
     needs_trajectory : bool
     unit, description : str
     """
@@ -70,12 +73,12 @@ class Objective:
 # --------------------------------------------------------------------------- e1
 def cylinder_jacobian(robot, q=None, data=None) -> np.ndarray:
     """J_c = J_e G⁻¹, shape (3, m): tip velocity [m/s] per cylinder velocity [m/s]."""
-    from hydropin.kinematics import cylinder_kinematics, point_jacobian_frame
-
     if robot.m != robot.nv:
-        raise DesignError(f"e1 needs as many cylinders as joints (G square); robot '{robot.name}' has m = {robot.m}, nv = {robot.nv}.")
+        raise DesignError(f"e1 needs as many cylinders as joints (G square); robot '{robot.name}' has "
+                          f"m = {robot.m}, nv = {robot.nv}.")
     if robot.end_effector_id is None:
-        raise DesignError(f"e1/e2/e3 need an end effector; robot '{robot.name}' has none (set `end_effector` in its annotations).")
+        raise DesignError(f"e1/e2/e3 need an end effector; robot '{robot.name}' has none "
+                          "(set `end_effector` in its annotations).")
     data = robot.data() if data is None else data
     q = robot.q_nominal if q is None else q
     G = cylinder_kinematics(robot, data, q).G
@@ -87,8 +90,6 @@ def manipulability(robot, trajectory=None, *, q=None) -> float:
     """e1 at ``q`` (default q_nominal) [dimensionless]: the product of the singular values of J_c
     in the task space, i.e. √det(J_c J_cᵀ) restricted to the directions the tip can move in
     (rank of J_e: 2 for a planar arm, whatever nv)."""
-    from hydropin.kinematics import point_jacobian_frame
-
     Jc = cylinder_jacobian(robot, q)
     Je = point_jacobian_frame(robot, robot.data(), robot.q_nominal if q is None else q)
     sv_e = np.linalg.svd(Je, compute_uv=False)
@@ -124,8 +125,6 @@ def stroke_box(robot) -> np.ndarray:
     joint), so three evaluations give A, B, C and the stroke ends ``l = l_mid ± L/2`` are solved
     in closed form.
     """
-    from hydropin.design.fastkin import BatchKinematics
-
     model = robot.model
     spans = cylinder_joints(robot)
     joints = [next(iter(s)) for s in spans if len(s) == 1]
@@ -180,15 +179,14 @@ def stroke_box(robot) -> np.ndarray:
         lo_edge = max(max(neg) if neg else -np.inf, lo_lim)
         hi_edge = min(min(pos) if pos else np.inf, hi_lim)
         if not (np.isfinite(lo_edge) and np.isfinite(hi_edge)):
-            raise DesignError(f"e2: joint '{model.names[j]}' has no stroke end and no position limit; its range is unbounded.")
+            raise DesignError(f"e2: joint '{model.names[j]}' has no stroke end and no position limit; "
+                              "its range is unbounded.")
         box[i] = q0[k] + lo_edge, q0[k] + hi_edge
     return box
 
 
 def workspace_area(robot, trajectory=None, *, order: int = GAUSS_ORDER) -> float:
     """e2: area [m²] of the tip positions reachable with every piston within its stroke."""
-    from hydropin.design.fastkin import BatchKinematics
-
     if robot.nv != 2:
         raise DesignError(f"e2 (workspace area) is defined for 2-DOF arms; robot '{robot.name}' has nv = {robot.nv}.")
     if robot.end_effector_id is None:
@@ -245,9 +243,11 @@ def get_objective(obj) -> Objective:
         return obj
     if isinstance(obj, str):
         if obj not in BUILTIN:
-            raise DesignError(f"unknown objective {obj!r}; built-ins are {sorted(BUILTIN)}, or pass an Objective(name, f(robot, traj)).")
+            raise DesignError(f"unknown objective {obj!r}; built-ins are {sorted(BUILTIN)}, "
+                              "or pass an Objective(name, f(robot, traj)).")
         return BUILTIN[obj]
     if callable(obj):
         name = getattr(obj, "__name__", "user")
         return Objective(name, obj)
-    raise DesignError(f"an objective must be a name {sorted(BUILTIN)}, an Objective or a callable f(robot, traj); got {obj!r}.")
+    raise DesignError(f"an objective must be a name {sorted(BUILTIN)}, an Objective or a callable "
+                      f"f(robot, traj); got {obj!r}.")

@@ -10,13 +10,21 @@ through :func:`paper_section`.
 from __future__ import annotations
 
 import os
+import sys
 import time
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
+import hydropin as hp
+from hydropin.design.optimize import pso
+from hydropin.design.plots import draw_arm, plot_convergence
+from hydropin.design.problem import DesignProblem
+from hydropin.design.space import planar_arm_space
 from hydropin.engines import resolve_engine
+from hydropin.errors import HydropinError
+from hydropin.plotting import pyplot
 
 CASE_TEXT = {"I": "w = (0.4, 0.2, 0.4)", "II": "w = (0.2, 0.6, 0.2)"}
 
@@ -50,12 +58,6 @@ def run_paper_design(out_dir, *, iterations: int = 50, engine: str = "auto", pro
         ``markdown`` (str), ``figures`` (list of Path), ``results`` {(case, representation):
         OptimizationResult}, ``engine``, ``wall_times`` {(case, representation): s}.
     """
-    import hydropin as hp
-    from hydropin.design.optimize import pso
-    from hydropin.design.plots import draw_arm, plot_convergence
-    from hydropin.design.problem import DesignProblem
-    from hydropin.design.space import planar_arm_space
-
     say = _sayer(progress)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -83,20 +85,21 @@ def run_paper_design(out_dir, *, iterations: int = 50, engine: str = "auto", pro
     labels = ["nominal a=(0.15, 0.15), b=(0.20, 0.20)"] + [
         f"Case {c}: a=({results[(c, representations[0])].x[0]:.3f}, {results[(c, representations[0])].x[1]:.3f}), "
         f"b=({results[(c, representations[0])].x[2]:.3f}, {results[(c, representations[0])].x[3]:.3f})" for c in cases]
-    fig = draw_arm(arms, out / "design_arms.png", labels=labels, title="paper_2dof at q_nominal: nominal and optimised attachments")
+    fig = draw_arm(arms, out / "design_arms.png", labels=labels,
+                   title="paper_2dof at q_nominal: nominal and optimised attachments")
     figures.append(out / "design_arms.png")
     _close(fig)
-    md = _markdown(results, walls, nominal, engine, particles, iterations, seed, representations, cases, figures, link_prefix)
-    md += _still_drawing(dict(zip(["nominal"] + [f"Case {c}" for c in cases], arms)), out / "design_arms.html", link_prefix)
+    md = _markdown(results, walls, nominal, engine, particles, iterations, seed, representations, cases, figures,
+                   link_prefix)
+    md += _still_drawing(dict(zip(["nominal"] + [f"Case {c}" for c in cases], arms)), out / "design_arms.html",
+                         link_prefix)
     return {"markdown": md, "figures": figures, "results": results, "engine": engine, "wall_times": walls}
 
 
 def _still_drawing(arms: dict, path: Path, prefix: str) -> str:
     """The arms side by side in the meshcat viewer (the paper's Figs. 5-6), if meshcat is installed."""
-    from hydropin.errors import HydropinError
-
     try:
-        import hydropin.viz as viz
+        import hydropin.viz as viz  # lazy: the viewer is optional, and viz imports hydropin, never the reverse
 
         viz.draw(arms, path=path)
     except (HydropinError, ImportError) as exc:
@@ -123,7 +126,8 @@ def _markdown(results, walls, nominal, engine, particles, iterations, seed, reps
             res = results[(c, r)]
             v = res.result.values
             lines.append(f"| {c} | {r} | " + " | ".join(f"{x:.4f}" for x in res.x) +
-                         f" | {res.score:.5f} | {v['e1']:.4g} | {v['e2']:.4g} | {v['e3']:.4g} | {res.n_evaluations} | {walls[(c, r)]:.2f} |")
+                         f" | {res.score:.5f} | {v['e1']:.4g} | {v['e2']:.4g} | {v['e3']:.4g}"
+                         f" | {res.n_evaluations} | {walls[(c, r)]:.2f} |")
     lines.append("")
     for c in cases:
         xs = [results[(c, r)].x for r in reps]
@@ -141,7 +145,8 @@ def _markdown(results, walls, nominal, engine, particles, iterations, seed, reps
     if same:
         lines += ["",
                   "Unlike the paper, Case I and Case II end at the same design here: the lower corner of the box "
-                  "(short moment arms). With the objectives defined exactly as above, e1 = ℓ1ℓ2 l1 l2 / (a1 b1 a2 b2 cos q1) grows and e2 "
+                  "(short moment arms). With the objectives defined exactly as above, "
+                  "e1 = ℓ1ℓ2 l1 l2 / (a1 b1 a2 b2 cos q1) grows and e2 "
                   "grows (a given stroke sweeps a larger angle) as a and b shrink, while e3 barely changes "
                   "(the endpoint force is mostly gravity, J_e^{−T} g, independent of the attachments; its dynamic "
                   "peak varies by a few %). So any weights with w1, w2 > 0 push to that corner; the paper's "
@@ -169,8 +174,6 @@ def paper_section(robot, runs, out_dir, options) -> list[str]:
 
 
 def _sayer(progress):
-    import sys
-
     if callable(progress):
         return progress
     if progress:
@@ -179,6 +182,4 @@ def _sayer(progress):
 
 
 def _close(fig) -> None:
-    import matplotlib.pyplot as plt
-
-    plt.close(fig)
+    pyplot().close(fig)

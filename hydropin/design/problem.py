@@ -14,15 +14,23 @@ The simulation engine is an option (``engine="reference" | "compiled"``, passed 
 from __future__ import annotations
 
 import time
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from functools import partial
 from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
+import hydropin as hp
+from hydropin.batch import simulate_batch
+from hydropin.derived import trajectory_from_states
+from hydropin.design.fastkin import endpoint_forces
 from hydropin.design.objectives import Objective, get_objective
 from hydropin.design.space import DesignSpace, InfeasibleDesignError, check_feasible
-from hydropin.errors import DesignError, HydropinError
+from hydropin.engines import ENGINES
+from hydropin.errors import DesignError, HydropinError, SimulationError
+from hydropin.representations import REPRESENTATIONS
+from hydropin.trajectory import ARRAYS, robot_fingerprint
 
 #: Most output samples of one design's step response (and 100x that many fixed steps).
 MAX_STEP_SAMPLES = 1_000_000
@@ -144,8 +152,6 @@ class StepTrajectory:
     """
 
     def __init__(self, robot, t, states, representation: str, stats: dict, inputs=None):
-        from hydropin.design.fastkin import endpoint_forces
-
         self.robot = robot
         self.t = np.asarray(t, dtype=float)
         self.states = np.asarray(states, dtype=float)
@@ -159,16 +165,12 @@ class StepTrajectory:
     def full(self):
         """The complete Trajectory (re-evaluates the reference RHS at every sample; cached)."""
         if self.__dict__.get("_full") is None:
-            from hydropin.derived import trajectory_from_states
-
             self._full = trajectory_from_states(self.robot, self.t, self.states, representation=self.representation,
                                                 inputs=self.inputs, stats=self.stats)
         return self._full
 
     def __getattr__(self, name: str):
         # Any other Trajectory array (p_cap, force, energy, …) comes from the full trajectory.
-        from hydropin.trajectory import ARRAYS
-
         if name in ARRAYS:
             return getattr(self.full(), name)
         raise AttributeError(name)
@@ -183,12 +185,11 @@ def default_simulator(robots: Sequence[Any], *, representation: str, engine: str
     ``engine="reference"``: one :func:`hydropin.simulate` call per design, full Trajectories.
     ``engine="compiled"``: one :func:`hydropin.batch.simulate_batch` call for the whole batch
     (falling back to ``hydropin.simulate(..., raw=True)`` per design), raw states wrapped in a
-    :class:`StepTrajectory`, so no Python runs per step or per sample. The seam for a batched engine: ``DesignProblem(batch_simulator=f)``
-    replaces this with any ``f(robots, representation=, engine=, step=) -> list`` returning, per
-    robot, an object with ``t``, ``ee_force`` and ``stats`` (or an Exception instance).
+    :class:`StepTrajectory`, so no Python runs per step or per sample. The seam for a batched
+    engine: ``DesignProblem(batch_simulator=f)`` replaces this with any
+    ``f(robots, representation=, engine=, step=) -> list`` returning, per robot, an object with
+    ``t``, ``ee_force`` and ``stats`` (or an Exception instance).
     """
-    import hydropin as hp
-
     out: list = []
     inputs = hp.inputs.step(step.amplitude)
     if engine == "compiled" and len(robots) > 1:
@@ -211,11 +212,7 @@ def default_simulator(robots: Sequence[Any], *, representation: str, engine: str
 
 
 def _compiled_batch(robots: Sequence[Any], representation: str, step: StepResponse, inputs) -> list | None:
-    """All step responses in one call of :func:`hydropin.batch.simulate_batch` (None if unavailable)."""
-    try:
-        from hydropin.batch import simulate_batch
-    except ImportError:
-        return None
+    """All step responses in one call of :func:`hydropin.batch.simulate_batch` (None if it cannot run them)."""
     try:
         res = simulate_batch(robots[0], list(robots), rest_state, duration=step.duration, inputs=inputs,
                              representation=representation, method=step.method, rtol=step.rtol, dt=step.dt,
@@ -225,8 +222,6 @@ def _compiled_batch(robots: Sequence[Any], representation: str, step: StepRespon
     out: list = []
     for k, robot in enumerate(robots):
         if int(res.status[k]) != 0 or not np.all(np.isfinite(res.states[k])):
-            from hydropin.errors import SimulationError
-
             out.append(SimulationError(f"compiled step response failed (status {int(res.status[k])})"))
             continue
         stats = {"engine": "compiled", "method": step.method, "representation": representation,
@@ -262,9 +257,6 @@ class DesignProblem:
     def __init__(self, robot, space: DesignSpace, objectives: Sequence = ("e1", "e2", "e3"), weights=None, *,
                  normalize: bool = True, representation: str = "pressure", engine: str = "reference",
                  step: StepResponse | None = None, batch_simulator: Callable | None = None):
-        from hydropin.engines import ENGINES
-        from hydropin.representations import REPRESENTATIONS
-
         space.check_robot(robot)
         self.robot = robot
         self.space = space
@@ -326,8 +318,6 @@ class DesignProblem:
 
     def describe(self) -> dict:
         """Plain data identifying the problem (sweep databases store and compare it)."""
-        from hydropin.trajectory import robot_fingerprint
-
         base = {c.name: [list(c.base_point), list(c.rod_point), c.cap_area, c.head_area, c.stroke,
                          c.cap_dead_volume, c.head_dead_volume, c.flow_coefficient, c.viscous_friction]
                 for c in self.robot.cylinders}
@@ -344,7 +334,8 @@ class DesignProblem:
             try:
                 check_feasible(self.robot)
             except InfeasibleDesignError as exc:
-                raise DesignError(f"the nominal design of '{self.robot.name}' is infeasible ({exc.reason}); it cannot normalise objectives.") from None
+                raise DesignError(f"the nominal design of '{self.robot.name}' is infeasible ({exc.reason}); "
+                                  "it cannot normalise objectives.") from None
             res = self._score(self.robot, self._trajectories([self.robot])[0] if self.needs_trajectory else None,
                               np.full(self.space.dim, np.nan), nominal={n: 1.0 for n in self.names})
             if not res.feasible:
@@ -432,7 +423,8 @@ class DesignProblem:
         """
         X = np.asarray(X, dtype=float)
         if X.ndim != 2 or X.shape[1] != self.space.dim:
-            raise DesignError(f"a population must have shape (n, {self.space.dim}) for {self.space.names}, got {X.shape}.")
+            raise DesignError(f"a population must have shape (n, {self.space.dim}) for {self.space.names}, "
+                              f"got {X.shape}.")
         _ = self.nominal_values  # computed here once, shipped to the workers with the problem
         if executor is None or len(X) <= 1:
             return self._evaluate_serial(X)
@@ -445,8 +437,6 @@ class DesignProblem:
 
 
 def _accepts_chunksize(executor) -> bool:
-    from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
-
     return isinstance(executor, (ProcessPoolExecutor, ThreadPoolExecutor))
 
 

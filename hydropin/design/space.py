@@ -27,6 +27,7 @@ import numpy as np
 
 from hydropin.annotations import LIMITS
 from hydropin.errors import AnnotationError, DesignError, HydropinError, ModelError, StateError
+from hydropin.kinematics import cylinder_kinematics
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -120,7 +121,8 @@ class DesignVariable:
             raise DesignError(f"{where}: unknown field {self.field!r}; choose one of {list(FIELDS)}.")
         if self.field in POINT_FIELDS:
             if self.component not in _COMPONENTS:
-                raise DesignError(f"{where}: field `{self.field}` needs `component` = x, y or z (0, 1, 2), got {self.component!r}.")
+                raise DesignError(f"{where}: field `{self.field}` needs `component` = x, y or z (0, 1, 2), "
+                                  f"got {self.component!r}.")
             object.__setattr__(self, "component", _COMPONENTS[self.component])
         elif self.component is not None:
             raise DesignError(f"{where}: field `{self.field}` is a scalar; remove `component` ({self.component!r}).")
@@ -241,16 +243,19 @@ class DesignSpace:
         try:
             arr = np.asarray(x, dtype=float).reshape(-1)
         except (TypeError, ValueError):
-            raise DesignError(f"a design vector for space '{self.name}' must be {self.dim} numbers {self.names}, got {x!r}.") from None
+            raise DesignError(f"a design vector for space '{self.name}' must be {self.dim} numbers {self.names}, "
+                              f"got {x!r}.") from None
         if arr.shape != (self.dim,):
-            raise DesignError(f"a design vector for space '{self.name}' must have shape ({self.dim},) for {self.names}, got shape {np.shape(x)}.")
+            raise DesignError(f"a design vector for space '{self.name}' must have shape ({self.dim},) for "
+                              f"{self.names}, got shape {np.shape(x)}.")
         if not np.all(np.isfinite(arr)):
             raise DesignError(f"design vector {arr.tolist()} has non-finite entries.")
         span = self.upper - self.lower
         bad = np.flatnonzero((arr < self.lower - tol * span) | (arr > self.upper + tol * span))
         if bad.size:
             v = self.variables[int(bad[0])]
-            raise DesignError(f"design variable '{v.name}' = {arr[bad[0]]:g} is outside its bounds [{v.lower:g}, {v.upper:g}].")
+            raise DesignError(f"design variable '{v.name}' = {arr[bad[0]]:g} is outside its bounds "
+                              f"[{v.lower:g}, {v.upper:g}].")
         return arr
 
     def as_dict(self, x: Any) -> dict[str, float]:
@@ -367,15 +372,14 @@ def check_feasible(robot) -> None:
     :data:`MOMENT_ARM_TOL` times the largest attachment distance); the gravity-balanced rest state
     exists (``Robot.rest_state``, exact when m ≥ nv, least squares otherwise).
     """
-    from hydropin.kinematics import cylinder_kinematics
-
     data = robot.data()
     kin = cylinder_kinematics(robot, data, robot.q_nominal)
     half = 0.5 * robot.params.stroke
     for i, c in enumerate(robot.cylinders):
         if abs(kin.x[i]) >= half[i]:
             raise InfeasibleDesignError(
-                f"cylinder '{c.name}' is outside its stroke at the nominal posture (x = {kin.x[i]:+.4g} m, L/2 = {half[i]:.4g} m)")
+                f"cylinder '{c.name}' is outside its stroke at the nominal posture "
+                f"(x = {kin.x[i]:+.4g} m, L/2 = {half[i]:.4g} m)")
     sv = np.linalg.svd(kin.G, compute_uv=False)
     scale = max(1e-3, float(np.max(np.abs(robot.params.rod_point))), float(np.max(np.abs(robot.params.base_point))))
     if sv.size == 0 or sv[-1] < MOMENT_ARM_TOL * scale:
@@ -489,7 +493,8 @@ def planar_arm_space(robot, *, a_bounds: Sequence[float] = (0.10, 0.25), b_bound
             # base on the previous link, a before the joint: base x = l_{i-1} - a
             off, comp = float(placement[0]), 0
         variables.append(DesignVariable(f"a{i}", *a_bounds, field="base_point", cylinder=cyl.name, component=comp,
-                                        offset=off, scale=-1.0, description=f"base of {cyl.name}: distance before joint {i} [m]"))
+                                        offset=off, scale=-1.0,
+                                        description=f"base of {cyl.name}: distance before joint {i} [m]"))
     for i, cyl in enumerate(robot.cylinders, start=1):
         variables.append(DesignVariable(f"b{i}", *b_bounds, field="rod_point", cylinder=cyl.name, component=0,
                                         description=f"rod end of {cyl.name}: distance along link {i} [m]"))
