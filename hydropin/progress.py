@@ -49,7 +49,7 @@ class Progress:
     unit : str
     """
 
-    def __init__(self, label: str, total: float, enabled: bool | None = None, *, initial: float = 0.0,
+    def __init__(self, label: str, total: float, enabled: bool | None = None, *, initial: float = 0,
                  unit: str = ""):
         self.label, self.total, self.unit = label, total, unit
         self.enabled = sys.stderr.isatty() if enabled is None else bool(enabled)
