@@ -227,3 +227,33 @@ def test_cli_sweep_with_space_file(paper, tmp_path, capsys):
     assert cli_sweep(parser.parse_args(argv + ["--resume"])) == 0
     with pytest.raises(DesignError, match="different sweep"):
         cli_sweep(parser.parse_args(argv + ["--resume", "--n", "5"]))
+
+
+def test_resume_refuses_an_lhs_sweep_whose_samples_or_sampler_differ(problem, tmp_path):
+    """LHS samples come from scipy.stats.qmc: a database drawn with other samples is never completed
+    with new ones (another numpy/scipy, or the hand-written sampler of older versions)."""
+    import json
+    import sqlite3
+
+    from hydropin.design import SweepPlan, run_sweep
+    from hydropin.errors import DesignError
+
+    plan = SweepPlan("lhs", n=3, seed=4)
+    db = tmp_path / "lhs.sqlite"
+    run_sweep(problem, plan, db, workers=0, progress=False)
+    con = sqlite3.connect(db)
+    with con:
+        con.execute("UPDATE meta SET value = ? WHERE key = 'samples_sha256'", ("0" * 64,))
+        con.execute("DELETE FROM results WHERE idx = 2")
+    con.close()
+    with pytest.raises(DesignError, match=r"designs were drawn differently"):
+        run_sweep(problem, plan, db, workers=0, resume=True, progress=False)
+    con = sqlite3.connect(db)
+    spec = json.loads(con.execute("SELECT value FROM meta WHERE key = 'spec'").fetchone()[0])
+    spec.pop("sampler", None)                          # as a database of the hand-written sampler
+    with con:
+        con.execute("UPDATE meta SET value = ? WHERE key = 'spec'", (json.dumps(spec),))
+        con.execute("UPDATE meta SET value = 'old' WHERE key = 'sweep_id'")
+    con.close()
+    with pytest.raises(DesignError, match=r"holds a different sweep .*differences in: \['sampler'\]"):
+        run_sweep(problem, plan, db, workers=0, resume=True, progress=False)
