@@ -9,7 +9,7 @@ alike; nothing here runs inside an engine's time loop.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -17,14 +17,11 @@ import pinocchio as pin
 from hydropin.annotations import CylinderSpec, check_cylinder_numbers, check_fluid_numbers, check_range
 from hydropin.errors import AnnotationError, ModelError, StateError
 
-if TYPE_CHECKING:   # annotations only: robot.py imports this module
-    from hydropin.robot import Cylinder, Robot
-
 __all__ = ["PRESSURE_MARGIN", "LIMIT_TOLERANCE", "check_pressures", "validate_robot", "check_model",
            "check_mass_matrix", "validate_cylinder_numbers"]
 
 
-def _validate_cylinder_numbers(s: CylinderSpec | Cylinder, where: str) -> None:
+def _validate_cylinder_numbers(s: CylinderSpec | Any, where: str) -> None:
     """Type, sign, plausible range (unit in the message) of every number of a cylinder, head area below
     cap area, attachment points within reach; the rules of annotation files (:mod:`annotations`)."""
     for key in ("cap_area", "head_area", "stroke", "cap_dead_volume", "head_dead_volume"):
@@ -53,7 +50,7 @@ def _validate_cylinder_numbers(s: CylinderSpec | Cylinder, where: str) -> None:
 PRESSURE_MARGIN = 3.0
 
 
-def check_pressures(robot: "Robot", p_cap: np.ndarray, p_head: np.ndarray) -> None:
+def check_pressures(robot, p_cap: np.ndarray, p_head: np.ndarray) -> None:
     """Raise :class:`StateError` for chamber pressures far outside [tank, supply] (more than
     :data:`PRESSURE_MARGIN` supply spans beyond either end) or where β(p) ≤ 0."""
     fl = robot.fluid
@@ -85,7 +82,7 @@ def _unlimited(lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
 LIMIT_TOLERANCE = 1e-6
 
 
-def validate_robot(robot: "Robot") -> None:
+def validate_robot(robot) -> None:
     """The checks every :class:`Robot` passes on construction (loaded, variant, or replaced).
 
     Fluid (:func:`~hydropin.annotations.check_fluid_numbers`), every cylinder's numbers, the joint

@@ -32,6 +32,7 @@ import numpy as np
 import pytest
 
 import hydropin as hp
+import hydropin.paper.replays
 from _content import assert_replay
 
 pytest.importorskip("meshcat")
@@ -453,7 +454,7 @@ def test_paper_section_link_text_is_escaped(paper_traj, tmp_path):
     robot = hp.load_robot("paper_2dof")
     run = type("Run", (), {"key": "k", "title": "<img src=x onerror=alert(1)> [x](javascript:alert(1))",
                            "trajectories": {"pressure": paper_traj}})()
-    lines = hp.viz.paper_section(robot, [run], tmp_path, {"quiet": True})
+    lines = hydropin.paper.replays.paper_section(robot, [run], tmp_path, {"quiet": True})
     (link,) = [ln for ln in lines if ln.startswith("- [")]
     assert "<img" not in link and "](javascript" not in link and "(replay_k.html)" in link
 

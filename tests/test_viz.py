@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 import hydropin as hp
+import hydropin.paper.replays
 from _content import assert_replay
 
 pytest.importorskip("meshcat")
@@ -250,7 +251,7 @@ def test_paper_section_writes_linked_replays(paper, paper_traj, tmp_path):
 
     runs = [SimpleNamespace(key="fig3", title="Fig. 3", trajectories={"casimir": paper_traj, "pressure": paper_traj}),
             SimpleNamespace(key="table2", title="Table II", trajectories={"pressure": paper_traj})]
-    lines = hp.viz.paper_section(paper, runs, tmp_path, {"quiet": True}, playback=4.0)
+    lines = hydropin.paper.replays.paper_section(paper, runs, tmp_path, {"quiet": True}, playback=4.0)
     assert lines[0] == "## Replays"
     for key in ("fig3", "table2"):
         assert_replay(tmp_path / f"replay_{key}.html")

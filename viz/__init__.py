@@ -32,7 +32,7 @@ from .colormap import rgb_from_pressure
 from .errors import ViewerServerError, VizError
 from .scene_paths import ROOT
 
-__all__ = ["record", "draw", "serve", "write_replays", "paper_section", "rgb_from_pressure", "VizError",
+__all__ = ["record", "draw", "serve", "write_replays", "require_meshcat", "rgb_from_pressure", "VizError",
            "ViewerServerError"]
 
 
@@ -56,6 +56,11 @@ def _need_meshcat():
             "fix: `pip install meshcat==0.3.2`"
         )
 
+
+
+#: Raises VizError (with the install command) when meshcat is missing: for callers that want to
+#: know before they start (the `hydropin paper` report skips its replays).
+require_meshcat = _need_meshcat
 
 def record(robot, traj, path, fps: float = 30.0, speed: float = 1.0, *, forces: bool = False,
            loop: bool = True, title: str | None = None, visual_model=None, package_dirs=None) -> Path:
@@ -214,53 +219,3 @@ def write_replays(runs, out_dir, *, fps: float = 30.0, speed: float = 1.0, force
         paths.append(record(robot, traj, out / f"{safe}.html", fps=fps, speed=speed, forces=forces,
                             title=f"hydropin replay: {name}"))
     return paths
-
-
-def paper_section(robot, runs, out_dir, options=None, *, playback: float = 10.0, fps: float = 30.0) -> list[str]:
-    """``hydropin paper`` report section: one replay HTML per main run, linked from the report.
-
-    Matches :data:`hydropin.paper.SECTIONS` (callables ``(robot, runs, out_dir, options) -> lines``).
-    Each run's pressure-representation trajectory (else its first one) is replayed in slow motion
-    lasting ``playback`` seconds, with force arrows, as ``<out_dir>/replay_<key>.html``. Without
-    meshcat the section says so instead of failing the whole report.
-
-    Parameters
-    ----------
-    robot : hydropin.Robot
-    runs : list of hydropin.paper.PaperRun
-        ``key``, ``title``, ``trajectories`` (dict representation -> Trajectory).
-    out_dir : str or Path
-    options : dict, optional
-        ``quiet`` suppresses progress messages.
-    playback : float [s]
-        Length of each replay; speed = simulated duration / playback.
-
-    Returns
-    -------
-    list of str
-        Markdown lines.
-    """
-    quiet = bool((options or {}).get("quiet", False))
-    lines = ["## Replays", ""]
-    try:
-        _need_meshcat()
-    except VizError as exc:
-        return lines + [f"Replays skipped: {exc}.", ""]
-    from . import recorder  # imports meshcat: only once it is known to be there
-
-    out = Path(out_dir)
-    lines += ["Self-contained HTML files (open in any browser; slider and play under *Animations*); "
-              "chambers coloured by pressure from tank (dark blue) to supply (yellow), green force arrows.", ""]
-    for run in runs:
-        trajs = run.trajectories
-        traj = trajs.get("pressure") or next(iter(trajs.values()))
-        span = float(traj.t[-1] - traj.t[0]) if len(traj.t) else 0.0
-        speed = span / playback if span > 0 else 1.0
-        if not quiet:
-            print(f"[paper] replay {run.key} ({speed:g}x)", file=sys.stderr, flush=True)
-        path = record(robot, traj, out / f"replay_{run.key}.html", fps=fps, speed=speed, forces=True,
-                      title=f"hydropin paper: {run.title}")
-        # the report may be rendered as HTML: a title is text there too (markdown keeps entities)
-        link_text = recorder.html_text(run.title).replace("[", "&#91;").replace("]", "&#93;")
-        lines.append(f"- [{link_text}]({path.name}) ({path.stat().st_size / 1e6:.1f} MB, played at {speed:g}x)")
-    return lines + [""]

@@ -1,9 +1,10 @@
 """`hydropin paper`: the paper's experiments on paper_2dof, written to a folder with plots and a report.
 
-Sections: Fig. 3 (gravity response from zero net cylinder force, u = 0) and the Table II / III
-inputs (u = 0.001 sin(2π·300 t), u = 0.001 sin(2π t)), each in the three representations, with
-their agreement and integrator statistics. Later sections (design optimisation, replays) are
-added by their modules through :data:`SECTIONS`.
+The whole application lives in this package: the simulation cases here (Fig. 3, the gravity
+response from zero net cylinder force, u = 0; the Table II / III inputs u = 0.001 sin(2π·300 t)
+and u = 0.001 sin(2π t), each in the three representations, with their agreement and integrator
+statistics), the design optimisation of §V in :mod:`hydropin.paper.design`, and the replays in
+:mod:`hydropin.paper.replays`; :data:`SECTIONS` lists the report's extra sections in order.
 """
 
 from __future__ import annotations
@@ -83,15 +84,15 @@ SECTIONS: list[Callable] = []
 
 
 def _replay_section(robot, runs, out, options):
-    from hydropin.viz import paper_section
+    from hydropin.paper import replays   # the viewer's meshcat is optional: imported when the section runs
 
-    return paper_section(robot, runs, out, options)
+    return replays.paper_section(robot, runs, out, options)
 
 
 def _design_section(robot, runs, out, options):
-    from hydropin.design.paper import paper_section
+    from hydropin.paper import design   # the design tools (scipy.optimize, plots) only when this section runs
 
-    return paper_section(robot, runs, out, options)
+    return design.paper_section(robot, runs, out, options)
 
 
 SECTIONS.extend([_design_section, _replay_section])
