@@ -22,13 +22,11 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from hydropin.derived import trajectory_from_states
-from hydropin.engines._casadi_model import model_fingerprint
-from hydropin.engines import get_engine
+from hydropin.engines import get_engine, model_fingerprint
 from hydropin.engines.base import Stats, failure_message
-from hydropin.engines.compiled import check_params
 from hydropin.errors import DesignError, HydropinError, OptionError, SimulationError
 from hydropin.robot import Robot, State
-from hydropin.schema import pack_params
+from hydropin.schema import check_params, pack_params
 from hydropin.simulate import default_atol, initial_vector, make_representation, prepare_run
 
 __all__ = ["BatchResult", "apply_design", "simulate_batch"]

@@ -17,8 +17,10 @@ from types import SimpleNamespace
 
 import numpy as np
 
+from hydropin.errors import DesignError
+
 __all__ = ["Field", "CYLINDER_FIELDS", "FLUID_FIELDS", "ParamLayout", "pack_params", "unpack_params",
-           "symbolic_params", "describe_index"]
+           "symbolic_params", "describe_index", "check_params"]
 
 
 @dataclass(frozen=True)
@@ -178,6 +180,15 @@ def symbolic_params(robot, P):
     fluid = SimpleNamespace(constant_bulk_modulus=robot.fluid.constant_bulk_modulus,
                             **{f.name: P[lay.fluid_offset(f.name)] for f in FLUID_FIELDS})
     return params, fluid, P[lay.damping_offset:lay.force_offset], P[lay.force_offset:lay.force_offset + 3]
+
+
+def check_params(robot, P: np.ndarray, label: str = "") -> None:
+    """Raise DesignError if a parameter vector holds NaN or inf, naming the field and its unit."""
+    bad = np.flatnonzero(~np.isfinite(P))
+    if bad.size:
+        k = int(bad[0])
+        raise DesignError(f"robot '{robot.name}'{label}: {describe_index(robot, k)} is {P[k]!r}; design parameters "
+                          "must be finite. Fix the design (or the value it was computed from).")
 
 
 def describe_index(robot, k: int) -> str:

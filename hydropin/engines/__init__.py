@@ -10,12 +10,13 @@ from __future__ import annotations
 
 import importlib.util
 
+from hydropin.engines._casadi_model import model_fingerprint
 from hydropin.engines.base import Engine
 from hydropin.engines.compiled import CompiledEngine
 from hydropin.engines.reference import ReferenceEngine
 from hydropin.errors import OptionError
 
-__all__ = ["ENGINES", "Engine", "get_engine", "resolve_engine"]
+__all__ = ["ENGINES", "Engine", "get_engine", "resolve_engine", "model_fingerprint"]
 
 ENGINES: dict[str, Engine] = {"reference": ReferenceEngine(), "compiled": CompiledEngine()}
 

@@ -32,8 +32,8 @@ import numpy as np
 from hydropin.engines._casadi_rhs import build_rhs_function, topology_key
 from hydropin.engines._codegen import METHOD_CODES, CompiledKernel, build_kernel, find_compiler, kernel_key
 from hydropin.engines.base import Engine, RawRun, RunOptions, Stats, fixed_grid
-from hydropin.errors import DesignError, OptionError, SimulationError
-from hydropin.schema import ParamLayout, describe_index
+from hydropin.errors import OptionError, SimulationError
+from hydropin.schema import ParamLayout, check_params
 
 __all__ = ["simulate_compiled", "get_kernel", "encode_input", "COMPILED_METHODS", "INPUT_KINDS", "run_kernel",
            "CompiledEngine"]
@@ -247,15 +247,6 @@ def _fallback_stats(kernel: _Kernel, st: np.ndarray, t, X, P: np.ndarray, durati
             out[b, 3], out[b, 6], out[b, 7] = -6, int(np.flatnonzero(outside[k])[0]), float(tb[k])
             Xb[k:] = np.nan  # as the compiled loop: nothing after the failure
     return out
-
-
-def check_params(robot, P: np.ndarray, label: str = "") -> None:
-    """Raise DesignError if a packed parameter vector holds NaN/inf (names the field)."""
-    bad = np.flatnonzero(~np.isfinite(P))
-    if bad.size:
-        k = int(bad[0])
-        raise DesignError(f"robot '{robot.name}'{label}: {describe_index(robot, k)} is {P[k]!r}; design parameters "
-                          "must be finite. Fix the design (or the value it was computed from).")
 
 
 class CompiledEngine(Engine):
