@@ -18,7 +18,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # run from a checkout without install
 
-import hydropin as hp  # noqa: E402
+import hydropin as hp
 
 
 def machine() -> str:

@@ -18,13 +18,11 @@ import time
 from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 
 import numpy as np
-
 from _common import machine, sine_input
 
 import hydropin as hp
 from hydropin.batch import apply_design, simulate_batch
-from hydropin.simulate import simulate_compiled
-from hydropin.simulate import initial_vector
+from hydropin.simulate import initial_vector, simulate_compiled
 
 
 def designs(n: int, seed: int = 0):

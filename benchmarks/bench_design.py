@@ -19,7 +19,6 @@ import argparse
 import time
 
 import numpy as np
-
 from _common import machine
 
 import hydropin as hp

@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
-
 from _common import machine, median_time, sine_input
 from floor_2link import ClosedForm2Link
 
@@ -45,7 +44,7 @@ def main() -> None:
         f_floor = build_rhs_function(robot, rep, mechanics=mech)
         f_gen = build_rhs_function(robot, rep)
         floor = build_kernel(kernel_key("floor-2link", topology_key(robot, rep, with_external_force=False)),
-                             lambda: f_floor, nx=robot.nx, nu=robot.m, np_=lay.size, nq=robot.nq)
+                             lambda f_floor=f_floor: f_floor, nx=robot.nx, nu=robot.m, np_=lay.size, nq=robot.nq)
         gen = get_kernel(robot, rep).impl
         P = pack_params(robot)
         worst = 0.0
@@ -62,12 +61,12 @@ def main() -> None:
         te = np.array([0.0, 1.0])
         res = {}
         for name, k in (("gen", gen), ("floor", floor)):
-            def rk4():
+            def rk4(k=k, y0=y0, P=P, atol=atol, te=te):
                 return k.simulate("RK4", y0, P, t0=0.0, t1=1.0, dt=1e-5, rtol=0.0, atol=atol, first_step=0.0,
                                   max_step=np.inf, max_steps=10**9, input_kind=code[0], input_n=code[1],
                                   input_data=code[2], t_eval=te)
 
-            def rk45():
+            def rk45(k=k, y0=y0, P=P, atol=atol, te=te):
                 return k.simulate("RK45", y0, P, t0=0.0, t1=1.0, dt=0.0, rtol=1e-8, atol=atol, first_step=0.0,
                                   max_step=np.inf, max_steps=10**9, input_kind=code[0], input_n=code[1],
                                   input_data=code[2], t_eval=te)

@@ -23,13 +23,11 @@ import time
 from pathlib import Path
 
 import numpy as np
-
 from _common import machine
 
 import hydropin as hp
 from hydropin.engines import compiled as ce
-from hydropin.simulate import simulate_compiled
-from hydropin.simulate import initial_vector
+from hydropin.simulate import initial_vector, simulate_compiled
 
 ROBOTS = ("arm_1dof", "paper_2dof", "excavator_3dof", "ur5", "hyq")
 AMPLITUDE = {"arm_1dof": 1e-3, "paper_2dof": 1e-3, "excavator_3dof": 5e-4, "ur5": 1e-4, "hyq": 1e-4}
@@ -78,11 +76,11 @@ def main() -> None:
         inp = hp.inputs.sine(AMPLITUDE[name], 5.0)
         te = np.linspace(0.0, 1.0, 11)
 
-        def rk4():
+        def rk4(robot=robot, y0=y0, inp=inp, te=te):
             return simulate_compiled(robot, y0, duration=1.0, inputs=inp, representation="casimir", method="RK4",
                                         dt=1e-5, t_eval=te, raw=True)[2]
 
-        def rk45():
+        def rk45(robot=robot, y0=y0, inp=inp, te=te):
             return simulate_compiled(robot, y0, duration=1.0, inputs=inp, representation="casimir", method="RK45",
                                         rtol=1e-8, t_eval=te, raw=True)[2]
 

@@ -21,12 +21,10 @@ import argparse
 import time
 
 import numpy as np
-
 from _common import errors, fmt, machine, sine_input
 
 import hydropin as hp
-from hydropin.simulate import simulate_compiled
-from hydropin.simulate import initial_vector
+from hydropin.simulate import initial_vector, simulate_compiled
 
 T = 1.0
 TE = np.linspace(0.0, T, 1001)
@@ -104,8 +102,11 @@ def main() -> None:
     for label, engine, rep, method, key, values in contenders:
         val, eq, ep, st = loosest(robot, rep, method, inputs, engine, key, values, ref)
         n = args.trials if engine == "reference" else args.compiled_trials
-        wall_loop = timed(lambda: loop(robot, rep, method, inputs, engine, **{key: val})[1]["wall_time"], n)
-        wall_call = timed(lambda: call(robot, rep, method, inputs, engine, **{key: val}), max(3, n // 4))
+        setting = {key: val}
+        wall_loop = timed(lambda rep=rep, method=method, engine=engine, setting=setting:
+                          loop(robot, rep, method, inputs, engine, **setting)[1]["wall_time"], n)
+        wall_call = timed(lambda rep=rep, method=method, engine=engine, setting=setting:
+                          call(robot, rep, method, inputs, engine, **setting), max(3, n // 4))
         rows.append((label, rep, f"{key}={val:g}", eq, st["rhs_count"], wall_loop, wall_call))
 
     base_loop, base_call = rows[0][5], rows[0][6]

@@ -24,12 +24,10 @@ import argparse
 import time
 
 import numpy as np
-
 from _common import errors, fmt, machine, sine_input
 
 import hydropin as hp
-from hydropin.simulate import simulate_compiled
-from hydropin.simulate import initial_vector
+from hydropin.simulate import initial_vector, simulate_compiled
 
 REPS = ("pressure", "casimir", "reduced")
 T = 1.0

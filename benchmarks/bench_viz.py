@@ -20,8 +20,9 @@ import tempfile
 import time
 from pathlib import Path
 
-import hydropin as hp
 from hydropin.viz.testing import synthetic_trajectory
+
+import hydropin as hp
 
 LIMIT_BYTES = 1.5e6
 LIMIT_SECONDS = 1.0

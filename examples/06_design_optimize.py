@@ -11,8 +11,8 @@ from pathlib import Path
 
 import hydropin as hp
 from hydropin.design import DesignProblem, planar_arm_space, pso, run_differential_evolution
-from hydropin.engines import resolve_engine as pick_engine
 from hydropin.design.plots import draw_arm, plot_convergence
+from hydropin.engines import resolve_engine as pick_engine
 
 quick = os.environ.get("HYDROPIN_QUICK") == "1"
 iterations = int(sys.argv[1]) if len(sys.argv) > 1 else (3 if quick else 50)

@@ -15,12 +15,13 @@ if not _os.path.isdir(_os.path.join(_here, "viz")) and _os.path.isfile(_os.path.
         and _os.path.isfile(_os.path.join(_root, "pyproject.toml")):
     __path__.append(_root)  # noqa: F821 (package __path__)
 
+# E402: the package's own imports follow the __path__ set-up above on purpose.
 from hydropin import inputs  # noqa: E402
 from hydropin.errors import HydropinError  # noqa: E402
 from hydropin.kinematics import CylinderKinematics  # noqa: E402
 from hydropin.robot import Cylinder, Fluid, Robot, State, bundled_robots, cylinder_kinematics, load_robot  # noqa: E402
-from hydropin.simulate import simulate
-from hydropin.trajectory import Trajectory
+from hydropin.simulate import simulate  # noqa: E402
+from hydropin.trajectory import Trajectory  # noqa: E402
 
 __version__ = "0.1.0"
 
@@ -29,7 +30,9 @@ __all__ = ["HydropinError", "Cylinder", "CylinderKinematics", "Fluid", "Robot", 
 
 
 def __getattr__(name):
-    # Lazy: `hp.viz` imports meshcat only when used; `simulate_batch` pulls in the compiled engine.
+    # Lazy to keep `import hydropin` to the core (no cycle): `hp.viz` adds the viewer package (xml.etree;
+    # meshcat itself waits for the first viewer), `simulate_batch` adds hydropin.batch only (casadi waits
+    # for the first compiled kernel).
     if name == "viz":
         import importlib
 

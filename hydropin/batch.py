@@ -22,8 +22,8 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from hydropin.derived import trajectory_from_states
-from hydropin.engines._casadi_model import model_fingerprint
 from hydropin.engines import get_engine
+from hydropin.engines._casadi_model import model_fingerprint
 from hydropin.engines.base import Stats, failure_message
 from hydropin.engines.compiled import check_params
 from hydropin.errors import DesignError, HydropinError, OptionError, SimulationError

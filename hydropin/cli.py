@@ -10,15 +10,29 @@ option, bad value, nothing to do), 130 interrupted. Every error is printed as on
 from __future__ import annotations
 
 import argparse
-import logging
 import sys
 import time
 from typing import Sequence
 
+import numpy as np
+
+import hydropin as hp
+from hydropin import __version__, inputs
 from hydropin.cli_support import HelpFormatter as _HelpFormatter
 from hydropin.cli_support import UsageError, run_main
 from hydropin.cli_support import add_verbosity_to as _add_verbosity_to
 from hydropin.cli_support import verbosity as _verbosity
+from hydropin.design.cli import add_optimize_arguments, add_sweep_arguments, run_optimize, run_sweep
+from hydropin.engines.compiled import COMPILED_METHODS
+from hydropin.errors import HydropinError, SimulationError, StateError
+from hydropin.integrators import FIXED_STEP_METHODS, SCIPY_METHODS
+from hydropin.paper import run_paper
+from hydropin.paths import check_output_dir, check_output_file
+from hydropin.plotting import joint_kinds
+from hydropin.representations import REPRESENTATIONS
+from hydropin.simulate import check_output_budget
+from hydropin.viz.cli import add_arguments as replay_arguments
+from hydropin.viz.cli import run as run_replay
 
 
 def _non_negative_int(text: str) -> int:
@@ -67,11 +81,6 @@ def parse_input(spec: str):
     UsageError
         The text is not one of the forms above.
     """
-    import numpy as np
-
-    from hydropin import inputs
-    from hydropin.errors import SimulationError
-
     kind, _, rest = spec.partition(":")
     hint = "use sine:AMP,FREQ[,PHASE], step:AMP[,T0], zero or FILE.csv; AMP/FREQ/PHASE may be per cylinder (sine:1e-3/2e-3,300)"
     if kind in ("sine", "step") and rest:
@@ -103,8 +112,6 @@ def parse_input(spec: str):
 
 # --------------------------------------------------------------------------- commands
 def _cmd_robots(args) -> int:
-    import hydropin as hp
-
     rows = []
     for name, path in hp.bundled_robots().items():
         try:
@@ -124,23 +131,12 @@ def _cmd_robots(args) -> int:
 
 def _joint_units(robot) -> list[str]:
     """'rad' or 'm' per configuration entry (revolute / prismatic)."""
-    from hydropin.plotting import joint_kinds
-
     return ["m" if k == "prismatic" else "rad" for k in joint_kinds(robot.model)]
 
 
 def _cmd_simulate(args) -> int:
-    import numpy as np
-
-    import hydropin as hp
-    from hydropin.errors import StateError
-    from hydropin.paths import check_output_file
-    from hydropin.simulate import check_output_budget
-
     inp = parse_input(args.input) if args.input else None   # syntax first: a typo fails in no time
     if args.engine == "compiled":
-        from hydropin.engines.compiled import COMPILED_METHODS
-
         if args.method not in COMPILED_METHODS:
             raise UsageError(f"--method {args.method} is not available with --engine compiled; choose one of "
                              f"{', '.join(COMPILED_METHODS)}, or use --engine reference.")
@@ -153,8 +149,6 @@ def _cmd_simulate(args) -> int:
     # --samples allocates its times here, before hp.simulate: the same output budget, in CLI terms.
     check_output_budget(robot, args.samples, what=f"--samples {args.samples}", fix="ask for fewer --samples")
     if inp is not None:
-        from hydropin.errors import SimulationError
-
         try:
             inp.check(robot.m)
         except SimulationError as exc:
@@ -211,9 +205,6 @@ def _cmd_simulate(args) -> int:
 
 
 def _cmd_paper(args) -> int:
-    from hydropin.paper import run_paper
-    from hydropin.paths import check_output_dir
-
     check_output_dir(args.out, "--out")
     report = run_paper(args.out, quick=args.quick, engine=args.engine, method=args.method, rtol=args.rtol,
                        plots=not args.no_plots, quiet=_quiet(args))
@@ -222,19 +213,13 @@ def _cmd_paper(args) -> int:
 
 
 def _cmd_replay(args) -> int:
-    from hydropin.viz.cli import run
-
     if args.html is None and not args.serve:
         raise UsageError("replay: nothing to do: pass --html OUT.html and/or --serve")
-    return run(args)
+    return run_replay(args)
 
 
 # --------------------------------------------------------------------------- parser
 def build_parser() -> argparse.ArgumentParser:
-    from hydropin import __version__
-    from hydropin.integrators import FIXED_STEP_METHODS, SCIPY_METHODS
-    from hydropin.representations import REPRESENTATIONS
-
     parser = argparse.ArgumentParser(
         prog="hydropin", formatter_class=_HelpFormatter, parents=[_verbosity(True)],
         description="Hydraulic robots on Pinocchio.",
@@ -278,15 +263,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
     p.set_defaults(func=_cmd_paper)
 
-    from hydropin.viz.cli import add_arguments as replay_arguments
-
     p = sub.add_parser("replay", help="replay a saved trajectory: self-contained HTML (--html) or live (--serve)",
                        description="Replay a saved trajectory. The robot is found from the file (it records "
                                    "the robot's name or paths); pass --robot if its files moved.", **opts())
     replay_arguments(p)
     p.set_defaults(func=_cmd_replay)
-
-    from hydropin.design.cli import add_optimize_arguments, add_sweep_arguments, run_optimize, run_sweep
 
     p = sub.add_parser("optimize", help="optimise cylinder attachments (paper §V): PSO, scipy DE or pymoo",
                        formatter_class=_HelpFormatter)

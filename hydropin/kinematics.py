@@ -11,6 +11,7 @@ from typing import NamedTuple
 import numpy as np
 import pinocchio as pin
 
+from hydropin.errors import ModelError
 from hydropin.physics import cylinder_geometry
 from hydropin.xp import NUMPY
 
@@ -142,8 +143,6 @@ def cylinder_lengths(robot, data, q: np.ndarray, *, params=None) -> np.ndarray:
 
 def frame_id(robot, frame: str | None = None) -> int:
     """Pinocchio id of a frame by name (default: the end effector), with a clear error."""
-    from hydropin.errors import ModelError
-
     if frame is None:
         if robot.end_effector_id is None:
             raise ModelError(f"robot '{robot.name}' has no end_effector; set `end_effector` in its annotations.")

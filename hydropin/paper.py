@@ -16,6 +16,10 @@ from typing import Callable
 
 import numpy as np
 
+import hydropin as hp
+from hydropin.design.paper import paper_section as design_paper_section
+from hydropin.viz import paper_section as replay_paper_section
+
 REPRESENTATION_ORDER = ("pressure", "casimir", "reduced")
 
 
@@ -37,8 +41,6 @@ def _say(msg: str, quiet: bool) -> None:
 def run_cases(robot, *, duration: float, method: str, rtol: float, engine: str, quiet: bool,
               out: Path) -> list[PaperRun]:
     """Simulate the paper's three cases in every representation and save each trajectory."""
-    import hydropin as hp
-
     cases = [
         ("fig3", "Fig. 3: gravity response, u = 0, start with zero net cylinder force", None,
          robot.rest_state(balance=False)),
@@ -83,15 +85,11 @@ SECTIONS: list[Callable] = []
 
 
 def _replay_section(robot, runs, out, options):
-    from hydropin.viz import paper_section
-
-    return paper_section(robot, runs, out, options)
+    return replay_paper_section(robot, runs, out, options)
 
 
 def _design_section(robot, runs, out, options):
-    from hydropin.design.paper import paper_section
-
-    return paper_section(robot, runs, out, options)
+    return design_paper_section(robot, runs, out, options)
 
 
 SECTIONS.extend([_design_section, _replay_section])
@@ -113,8 +111,6 @@ def run_paper(out_dir: str | Path = "hydropin-paper", *, quick: bool = False, en
     -------
     Path of the report.
     """
-    import hydropin as hp
-
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     robot = hp.load_robot("paper_2dof")

@@ -1,10 +1,13 @@
-"""Matplotlib figures of trajectories (imported lazily; needs the `plot` extra)."""
+"""Matplotlib figures of trajectories (matplotlib is imported on first use; needs the `plot` extra)."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 import numpy as np
+
+from hydropin.errors import HydropinError
+from hydropin.robot import load_robot
 
 #: Above this many curves a panel's legend moves out of the axes (to their right), in small type.
 LEGEND_INSIDE_MAX = 6
@@ -18,8 +21,6 @@ def pyplot():
         matplotlib.use("Agg", force=False)
         import matplotlib.pyplot as plt
     except ImportError:
-        from hydropin.errors import HydropinError
-
         raise HydropinError("plotting needs matplotlib: pip install 'hydropin[plot]'.") from None
     return plt
 
@@ -40,8 +41,6 @@ def _robot_of(traj):
     if not src.get("robot"):
         return None
     try:
-        from hydropin.robot import load_robot
-
         robot = load_robot(src["robot"], annotations=src.get("annotations"))
     except Exception:  # moved files, missing extras: fall back to the saved design table
         return None

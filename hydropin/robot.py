@@ -19,16 +19,42 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import pinocchio as pin
 
-from hydropin.annotations import (AttachmentSpec, CylinderSpec, HydraulicsSpec, _number, read_sidecar,
-                                  read_urdf_annotations)
+from hydropin.annotations import (
+    END_ALIASES,
+    AttachmentSpec,
+    CylinderSpec,
+    HydraulicsSpec,
+    _number,
+    read_sidecar,
+    read_urdf_annotations,
+)
 from hydropin.errors import AnnotationError, ModelError, RobotNotFoundError, StateError
-from hydropin.locate import (ERD_ENV, ERD_PREFIX, _erd_name_available, _erd_relative,  # noqa: F401 (re-exported)
-                             _resolve_urdf_reference, bundled_robots, example_robot_data_share,
-                             example_robot_data_urdf, robots_dir)
+from hydropin.kinematics import cylinder_kinematics as _cylinder_kinematics  # this module's own is the public one
+from hydropin.kinematics import point_jacobian_frame
+from hydropin.locate import (  # noqa: F401 (re-exported)
+    ERD_ENV,
+    ERD_PREFIX,
+    _erd_name_available,
+    _erd_relative,
+    _resolve_urdf_reference,
+    bundled_robots,
+    example_robot_data_share,
+    example_robot_data_urdf,
+    robots_dir,
+)
+from hydropin.representations import get_representation
 from hydropin.schema import CYLINDER_FIELDS, FLUID_FIELDS
-from hydropin.validation import (LIMIT_TOLERANCE, PRESSURE_MARGIN, _check_mass_matrix,  # noqa: F401 (re-exported)
-                                 _check_model, _validate_cylinder_numbers, check_pressures, links_of,
-                                 validate_robot)
+from hydropin.validation import (  # noqa: F401 (re-exported)
+    LIMIT_TOLERANCE,
+    PRESSURE_MARGIN,
+    _check_mass_matrix,
+    _check_model,
+    _validate_cylinder_numbers,
+    check_pressures,
+    links_of,
+    validate_robot,
+)
+
 
 # --------------------------------------------------------------------------- data classes
 @dataclass(frozen=True)
@@ -132,8 +158,6 @@ class State:
 
     def vector(self, robot: "Robot", representation: str = "pressure") -> np.ndarray:
         """State vector ``[q, v, h1, h2]`` of the given representation, shape ``(nq + nv + 2m,)``."""
-        from hydropin.representations import get_representation
-
         rep = get_representation(representation, robot)
         h1, h2 = rep.state_from_pressures(robot, self.q, self.p_cap, self.p_head)
         return np.concatenate([self.q, self.v, h1, h2])
@@ -239,8 +263,6 @@ class Robot:
         ``head_area``, ``stroke``, ``cap_dead_volume``, ``head_dead_volume``, ``flow_coefficient``,
         ``viscous_friction``, ``mid_length`` (None restores the nominal-posture rule).
         """
-        from hydropin.annotations import END_ALIASES
-
         i = self.cylinder_index(which)
         changes = {END_ALIASES.get(k, k): v for k, v in changes.items()}  # rod_end_point -> rod_point, ...
         specs = [_spec_of(c) for c in self.cylinders]
@@ -370,11 +392,9 @@ class Robot:
         StateError
             Wrong shapes, non-finite values, or a piston outside its stroke at q.
         """
-        from hydropin.kinematics import cylinder_kinematics
-
         q = self.q_nominal.copy() if q is None else _vector(q, self.nq, "q", StateError)
         v = np.zeros(self.nv) if v is None else _vector(v, self.nv, "v", StateError)
-        kin = cylinder_kinematics(self, self.data(), q)
+        kin = _cylinder_kinematics(self, self.data(), q)
         half = 0.5 * self.params.stroke
         bad = np.flatnonzero(np.abs(kin.x) >= half)
         if bad.size:
@@ -412,11 +432,9 @@ class Robot:
             Raise if the cylinders cannot balance the load exactly (fewer cylinders than loaded
             joints); with ``False`` the least-squares forces are used.
         """
-        from hydropin.kinematics import cylinder_kinematics, point_jacobian_frame
-
         q = self.q_nominal.copy() if q is None else _vector(q, self.nq, "q", StateError)
         data = self.data()
-        kin = cylinder_kinematics(self, data, q)
+        kin = _cylinder_kinematics(self, data, q)
         if balance:
             load = pin.computeGeneralizedGravity(self.model, data, q).copy()
             if external_force is not None:
@@ -464,11 +482,9 @@ def cylinder_kinematics(robot: Robot, q: Any = None, v: Any = None):
     Allocates a ``pinocchio.Data`` per call (about 0.1 ms); in a loop, use the low-level
     ``hydropin.kinematics.cylinder_kinematics(robot, data, q, v)`` with one data of your own.
     """
-    from hydropin.kinematics import cylinder_kinematics as _kin
-
     q = robot.q_nominal.copy() if q is None else _vector(q, robot.nq, "q", StateError)
     v = None if v is None else _vector(v, robot.nv, "v", StateError)
-    return _kin(robot, robot.data(), q, v)._replace(stroke=robot.params.stroke.copy())
+    return _cylinder_kinematics(robot, robot.data(), q, v)._replace(stroke=robot.params.stroke.copy())
 
 
 # --------------------------------------------------------------------------- helpers

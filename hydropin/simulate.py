@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from hydropin.derived import trajectory
 from hydropin.engines import get_engine
 from hydropin.engines.base import DEFAULT_DT, MAX_OUTPUT_BYTES, Engine, RunOptions, failure_message, fixed_grid
 from hydropin.engines.reference import constant_force
@@ -25,7 +26,6 @@ from hydropin.inputs import as_input
 from hydropin.integrators import FIXED_STEP_METHODS, SCIPY_METHODS
 from hydropin.kinematics import frame_id
 from hydropin.progress import Progress
-from hydropin.derived import trajectory
 from hydropin.representations import REFERENCES, REPRESENTATIONS, Representation, convert_state, get_representation
 from hydropin.robot import State
 from hydropin.schema import pack_params

@@ -8,6 +8,7 @@ a temporary file that replaces the target atomically.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import tempfile
@@ -19,7 +20,9 @@ import numpy as np
 
 from hydropin import hydraulics
 from hydropin.errors import HydropinError, OutputError, TrajectoryFileError
+from hydropin.plotting import plot_trajectory
 from hydropin.representations import CasimirRepresentation
+from hydropin.robot import Fluid
 from hydropin.schema import CYLINDER_FIELDS
 from hydropin.xp import NUMPY
 
@@ -201,8 +204,6 @@ class Trajectory:
         See :func:`hydropin.plotting.plot_trajectory`; ``robot`` defaults to the recorded source.
         Returns the matplotlib figure.
         """
-        from hydropin.plotting import plot_trajectory
-
         return plot_trajectory(self, path, title=title, robot=robot)
 
 
@@ -343,9 +344,6 @@ def check_design_table(design: Any, n_joints: int, cylinder_names: list) -> None
             numbers(design[key], n_joints, key)
     if "fluid" in design:
         fluid = design["fluid"]
-        from hydropin.robot import Fluid
-        import dataclasses
-
         allowed = {f.name for f in dataclasses.fields(Fluid)}
         if not isinstance(fluid, dict) or set(fluid) - allowed or not all(
                 isinstance(v, (int, float)) and not isinstance(v, bool) for v in fluid.values()):
@@ -369,7 +367,7 @@ def _read_member(zf, name: str) -> np.ndarray:
 def _check_shapes(path: Path, heads: dict, meta: dict, max_bytes: int) -> None:
     """Dtypes (real floats), shapes (a common time axis; widths matching each other and the metadata)
     and the total size, all from the headers."""
-    for name, (shape, dtype, _, _) in heads.items():
+    for name, (_shape, dtype, _, _) in heads.items():
         if dtype.kind != "f" or dtype.itemsize not in (4, 8) or dtype.hasobject:
             what = "pickled objects are never loaded" if dtype.hasobject else "expected float64"
             raise _not_readable(path, f"array `{name}` has dtype {dtype}; {what}")

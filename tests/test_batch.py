@@ -9,12 +9,11 @@ import pytest
 
 pytest.importorskip("casadi")
 
-import hydropin as hp  # noqa: E402
-from hydropin.batch import apply_design, simulate_batch  # noqa: E402
-from hydropin.engines._codegen import find_compiler  # noqa: E402
-from hydropin.simulate import simulate_compiled  # noqa: E402
-from hydropin.errors import DesignError, SimulationError  # noqa: E402
-from hydropin.simulate import initial_vector  # noqa: E402
+import hydropin as hp
+from hydropin.batch import apply_design, simulate_batch
+from hydropin.engines._codegen import find_compiler
+from hydropin.errors import DesignError, SimulationError
+from hydropin.simulate import initial_vector, simulate_compiled
 
 pytestmark = pytest.mark.skipif(find_compiler() is None, reason="no C compiler")
 

@@ -14,15 +14,15 @@ import pytest
 
 pytest.importorskip("casadi")
 
-import hydropin as hp  # noqa: E402
-from conftest import ALL_ROBOTS, HAVE_ERD, REPRESENTATIONS, random_posture, robot_by_name  # noqa: E402
-from hydropin.engines import compiled as ce  # noqa: E402
-from hydropin.simulate import simulate_compiled  # noqa: E402
-from hydropin.engines._casadi_rhs import pack_params  # noqa: E402
-from hydropin.engines._codegen import find_compiler  # noqa: E402
-from hydropin.engines.reference import ReferenceRHS  # noqa: E402
-from hydropin.errors import SimulationError  # noqa: E402
-from hydropin.simulate import default_atol, initial_vector  # noqa: E402
+from conftest import ALL_ROBOTS, HAVE_ERD, REPRESENTATIONS, random_posture, robot_by_name
+
+import hydropin as hp
+from hydropin.engines import compiled as ce
+from hydropin.engines._casadi_rhs import pack_params
+from hydropin.engines._codegen import find_compiler
+from hydropin.engines.reference import ReferenceRHS
+from hydropin.errors import SimulationError
+from hydropin.simulate import default_atol, initial_vector, simulate_compiled
 
 needs_cc = pytest.mark.skipif(find_compiler() is None, reason="no C compiler")
 
@@ -111,7 +111,7 @@ def test_compiled_rhs_matches_reference(name, rep, rng, panda):
     for _ in range(5):
         x = _random_state(robot, rep, rng)
         u = 1e-3 * rng.uniform(-1.0, 1.0, robot.m)
-        d_ref = ReferenceRHS(robot, rep, lambda t, _x: u)(0.0, x)
+        d_ref = ReferenceRHS(robot, rep, lambda t, _x, u=u: u)(0.0, x)
         d = kernel.impl.eval_rhs(x, u, P)
         assert _block_rel_err(robot, d, d_ref) <= 1e-10
 
@@ -141,7 +141,7 @@ def test_pressure_dependent_bulk_modulus_and_regularised_valve(paper, rep, rng):
     for _ in range(3):
         x = _random_state(robot, rep, rng)
         u = 1e-3 * rng.uniform(-1.0, 1.0, robot.m)
-        d_ref = ReferenceRHS(robot, rep, lambda t, _x: u)(0.0, x)
+        d_ref = ReferenceRHS(robot, rep, lambda t, _x, u=u: u)(0.0, x)
         assert _block_rel_err(robot, kernel.impl.eval_rhs(x, u, pack_params(robot)), d_ref) <= 1e-10
 
 
@@ -376,8 +376,9 @@ def test_rosenbrock_large_steps_on_slow_input(paper, rep):
 @needs_cc
 def test_rosenbrock_jacobian_is_exact(paper, rng):
     """The generated Jacobian equals central finite differences of the compiled RHS."""
-    from hydropin.engines._casadi_rhs import build_rhs_function
     import casadi as ca
+
+    from hydropin.engines._casadi_rhs import build_rhs_function
 
     f = build_rhs_function(paper, "casimir")
     xs, us, ps = f.sx_in()

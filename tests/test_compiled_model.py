@@ -11,8 +11,8 @@ import pytest
 ca = pytest.importorskip("casadi")
 pin = pytest.importorskip("pinocchio")
 
-from hydropin.engines._casadi_model import SymbolicRobot, joint_table, model_fingerprint  # noqa: E402
-from hydropin.errors import ModelError  # noqa: E402
+from hydropin.engines._casadi_model import SymbolicRobot, joint_table, model_fingerprint
+from hydropin.errors import ModelError
 
 TWO_LINK = """<?xml version="1.0"?>
 <robot name="two_link">

@@ -24,13 +24,12 @@ import pytest
 
 pytest.importorskip("casadi")
 
-import hydropin as hp  # noqa: E402
-from hydropin.engines import _casadi_model, _codegen  # noqa: E402
-from hydropin.engines import compiled as ce  # noqa: E402
-from hydropin.simulate import simulate_compiled  # noqa: E402
-from hydropin.engines._casadi_rhs import topology_key  # noqa: E402
-from hydropin.errors import DesignError, SimulationError  # noqa: E402
-from hydropin.simulate import initial_vector  # noqa: E402
+import hydropin as hp
+from hydropin.engines import _casadi_model, _codegen
+from hydropin.engines import compiled as ce
+from hydropin.engines._casadi_rhs import topology_key
+from hydropin.errors import DesignError, SimulationError
+from hydropin.simulate import initial_vector, simulate_compiled
 
 needs_cc = pytest.mark.skipif(_codegen.find_compiler() is None, reason="no C compiler")
 REPO = Path(__file__).resolve().parents[1]
@@ -106,7 +105,7 @@ def test_two_processes_building_one_kernel_on_a_cold_cache(tmp_path):
     procs = [subprocess.Popen([sys.executable, "-c", CHILD], env=env, stdout=subprocess.PIPE,
                               stderr=subprocess.PIPE, text=True) for _ in range(2)]
     outs = [p.communicate(timeout=300) for p in procs]
-    for p, (out, err) in zip(procs, outs):
+    for p, (_out, err) in zip(procs, outs):
         assert p.returncode == 0, err
     sums = [out.split("SUM")[1] for out, _ in outs]
     assert sums[0] == sums[1]

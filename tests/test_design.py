@@ -14,9 +14,21 @@ import numpy as np
 import pytest
 
 import hydropin as hp
-from hydropin.design import (DesignProblem, DesignSpace, DesignVariable, InfeasibleDesignError, Objective,
-                             StepResponse, load_space, planar_arm_space, pso, run_differential_evolution,
-                             run_pymoo, space_from_mapping, space_to_toml)
+from hydropin.design import (
+    DesignProblem,
+    DesignSpace,
+    DesignVariable,
+    InfeasibleDesignError,
+    Objective,
+    StepResponse,
+    load_space,
+    planar_arm_space,
+    pso,
+    run_differential_evolution,
+    run_pymoo,
+    space_from_mapping,
+    space_to_toml,
+)
 from hydropin.design.fastkin import BatchKinematics, endpoint_forces
 from hydropin.design.objectives import manipulability, stroke_box, workspace_area
 from hydropin.errors import DesignError
@@ -197,7 +209,7 @@ def _hand_box(a1, a2, b1, b2):
                 ends.append(side)
             else:
                 s = 1.0 if f(grid[k[0]], 1.0) >= 0 else -1.0
-                ends.append(brentq(lambda q: f(q, s), grid[k[0] - 1], grid[k[0]], xtol=1e-14))
+                ends.append(brentq(lambda q, f=f, s=s: f(q, s), grid[k[0] - 1], grid[k[0]], xtol=1e-14))
         edges.append(sorted(ends))
     return np.array(edges)
 

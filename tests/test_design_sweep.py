@@ -209,7 +209,8 @@ def test_export_and_objective_map(problem, tmp_path):
 
 
 def test_cli_sweep_with_space_file(paper, tmp_path, capsys):
-    from hydropin.design.cli import add_sweep_arguments, run_sweep as cli_sweep
+    from hydropin.design.cli import add_sweep_arguments
+    from hydropin.design.cli import run_sweep as cli_sweep
 
     space_file = tmp_path / "space.toml"
     space_file.write_text(space_to_toml(planar_arm_space(paper), sweep={"method": "lhs", "n": 4, "seed": 1},

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
-import io
 import json
 import math
 import os
@@ -41,7 +40,7 @@ import pytest
 import hydropin as hp
 from hydropin import errors
 from hydropin.design.space import load_space
-from hydropin.design.sweep import MAX_DESIGNS, SweepPlan, sample, sweep_from_file
+from hydropin.design.sweep import MAX_DESIGNS, sample, sweep_from_file
 
 REPO = Path(__file__).resolve().parents[1]
 IS_ROOT = hasattr(os, "getuid") and os.getuid() == 0
@@ -856,8 +855,8 @@ def test_pool_workers_die_with_the_sweep(tmp_path, sig):
 
 # =========================================================================== 6. fuzzing
 hypothesis = pytest.importorskip("hypothesis")
-from hypothesis import HealthCheck, given, settings  # noqa: E402
-from hypothesis import strategies as st  # noqa: E402
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 FUZZ = settings(max_examples=50, deadline=10_000, derandomize=True, database=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture,

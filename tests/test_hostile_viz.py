@@ -34,8 +34,8 @@ import pytest
 import hydropin as hp
 
 pytest.importorskip("meshcat")
-from hydropin.viz import VizError, recorder, scene  # noqa: E402
-from hydropin.viz.testing import synthetic_trajectory  # noqa: E402
+from hydropin.viz import VizError, recorder, scene
+from hydropin.viz.testing import synthetic_trajectory
 
 REPO = Path(__file__).resolve().parents[1]
 PAPER_URDF = REPO / "robots" / "paper_2dof.urdf"
@@ -619,9 +619,8 @@ class _Browser:
     page, waits until ``ready`` holds *or an injected script ran*, and returns :data:`_PAGE_STATE`."""
 
     def __enter__(self):
-        from playwright.sync_api import sync_playwright
-
         from hydropin.viz.testing import CHROMIUM_FLAGS, chromium_path
+        from playwright.sync_api import sync_playwright
 
         self._pw = sync_playwright().start()
         self.browser = self._pw.chromium.launch(executable_path=chromium_path(), headless=True,

@@ -25,11 +25,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import HAVE_ERD
 
 import hydropin as hp
 from hydropin import errors
-
-from conftest import HAVE_ERD
 
 ROOT = Path(__file__).resolve().parent.parent
 NS = 'xmlns:hydro="https://hydropin.org/schema/1"'

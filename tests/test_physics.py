@@ -15,13 +15,13 @@ import dataclasses
 import numpy as np
 import pinocchio as pin
 import pytest
+from conftest import REPRESENTATIONS, random_posture
 from scipy.integrate import simpson
 
 import hydropin as hp
-from conftest import REPRESENTATIONS, random_posture
+from hydropin.derived import trajectory_from_states
 from hydropin.engines.reference import ReferenceRHS
 from hydropin.representations import convert_state, get_representation
-from hydropin.derived import trajectory_from_states
 
 
 def with_friction(robot, c_f):
@@ -284,7 +284,7 @@ def test_reduced_force_is_the_gradient_of_the_oil_potential(name_fixture, reques
         h = 1e-7
         b = robot.fluid.bulk_modulus
 
-        def Phi(xx):
+        def Phi(xx, b=b):
             p = robot.params
             Vp, Vm = p.cap_dead_volume + p.cap_area * (p.stroke / 2 + xx), p.head_dead_volume + p.head_area * (p.stroke / 2 - xx)
             Vp0, Vm0 = p.cap_dead_volume + p.cap_area * p.stroke / 2, p.head_dead_volume + p.head_area * p.stroke / 2
@@ -295,13 +295,13 @@ def test_reduced_force_is_the_gradient_of_the_oil_potential(name_fixture, reques
         # stiffness in joint space at fixed C̄: −∂(Gᵀf)/∂q = Gᵀ diag(F0) G − Σ f_i ∇²l_i
         data = robot.data()
 
-        def tau_h(qq):
+        def tau_h(qq, x=x):
             e = rhs.evaluate(0.0, np.concatenate([qq, np.zeros(robot.nv), x[n:]]))
             return e.kin.G.T @ e.force
 
         hq = 1e-6
         K_fd = -numerical_jacobian(tau_h, q, np.full(robot.nq, hq))
-        hess = [numerical_jacobian(lambda qq, i=i: cylinder_kinematics(robot, data, qq).G[i], q, np.full(robot.nq, hq))
+        hess = [numerical_jacobian(lambda qq, i=i, data=data: cylinder_kinematics(robot, data, qq).G[i], q, np.full(robot.nq, hq))
                 for i in range(robot.m)]
         G = ev.kin.G
         K = G.T @ (F0[:, None] * G) - sum(ev.force[i] * hess[i] for i in range(robot.m))

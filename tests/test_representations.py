@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import REPRESENTATIONS, random_posture, robot_by_name
 
 import hydropin as hp
-from conftest import REPRESENTATIONS, random_posture, robot_by_name
 from hydropin.engines.reference import ReferenceRHS
 from hydropin.errors import SimulationError
 from hydropin.kinematics import cylinder_lengths

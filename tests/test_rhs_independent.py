@@ -15,9 +15,9 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pinocchio as pin
 import pytest
+from conftest import HAVE_ERD
 
 import hydropin as hp
-from conftest import HAVE_ERD
 from hydropin.engines.reference import ReferenceRHS
 
 # ---------------------------------------------------------------- Table I / §8 numbers

@@ -10,8 +10,8 @@ import pinocchio as pin
 import pytest
 
 import hydropin as hp
-from hydropin.kinematics import cylinder_kinematics, point_jacobian_frame
 from hydropin.derived import trajectory_from_states
+from hydropin.kinematics import cylinder_kinematics, point_jacobian_frame
 from hydropin.trajectory import ARRAYS
 
 

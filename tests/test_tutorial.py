@@ -17,7 +17,6 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from conftest import HAVE_ERD
 
 TUTORIAL = Path(__file__).resolve().parent.parent / "docs" / "tutorial.md"

@@ -15,8 +15,8 @@ import hydropin as hp
 
 pytest.importorskip("meshcat")
 
-from hydropin.viz import VizError, colormap, scene  # noqa: E402
-from hydropin.viz.testing import synthetic_trajectory  # noqa: E402
+from hydropin.viz import VizError, colormap, scene
+from hydropin.viz.testing import synthetic_trajectory
 
 
 @pytest.fixture(scope="module")

@@ -15,8 +15,8 @@ import pytest
 import hydropin as hp
 
 pytest.importorskip("meshcat")
-from hydropin.viz import colormap  # noqa: E402
-from hydropin.viz.testing import ReplayPage, chromium_path, synthetic_trajectory  # noqa: E402
+from hydropin.viz import colormap
+from hydropin.viz.testing import ReplayPage, chromium_path, synthetic_trajectory
 
 pytestmark = pytest.mark.browser
 

@@ -13,8 +13,8 @@ import hydropin as hp
 from hydropin import cli
 
 pytest.importorskip("meshcat")
-from hydropin.viz import VizError, sampling, scene  # noqa: E402
-from hydropin.viz.testing import synthetic_trajectory  # noqa: E402
+from hydropin.viz import VizError, sampling, scene
+from hydropin.viz.testing import synthetic_trajectory
 
 UNWRITABLE = "/proc/hydropin-test"  # /proc refuses new files even for root
 

@@ -19,7 +19,7 @@ import pytest
 import hydropin as hp
 
 pytest.importorskip("meshcat")
-from hydropin.viz.testing import synthetic_trajectory  # noqa: E402
+from hydropin.viz.testing import synthetic_trajectory
 
 
 def _listening(port: int) -> list[str]:

@@ -18,12 +18,12 @@ import time
 
 import numpy as np
 
+from hydropin.integrators import hermite
+
 __all__ = ["run_fallback"]
 
 
 def _hermite(tg, y, dy, t_out):
-    from hydropin.integrators import hermite
-
     return hermite(tg, y, dy, t_out)
 
 

@@ -19,8 +19,8 @@ import platform
 import shutil
 import stat
 import struct
-import sys
 import subprocess
+import sys
 import tempfile
 import threading
 import warnings

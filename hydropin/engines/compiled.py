@@ -25,17 +25,17 @@ import signal
 import threading
 import time
 import warnings
-from typing import Any
 
 import numpy as np
 
+from hydropin.engines._casadi_fallback import run_fallback
 from hydropin.engines._casadi_rhs import build_rhs_function, topology_key
 from hydropin.engines._codegen import METHOD_CODES, CompiledKernel, build_kernel, find_compiler, kernel_key
 from hydropin.engines.base import Engine, RawRun, RunOptions, Stats, fixed_grid
-from hydropin.errors import DesignError, OptionError, SimulationError
+from hydropin.errors import DesignError
 from hydropin.schema import ParamLayout, describe_index
 
-__all__ = ["simulate_compiled", "get_kernel", "encode_input", "COMPILED_METHODS", "INPUT_KINDS", "run_kernel",
+__all__ = ["get_kernel", "encode_input", "COMPILED_METHODS", "INPUT_KINDS", "run_kernel",
            "CompiledEngine"]
 
 COMPILED_METHODS = tuple(METHOD_CODES)
@@ -195,8 +195,6 @@ def run_kernel(kernel: _Kernel, method: str, X0: np.ndarray, P: np.ndarray, *, d
         n, h = 0, 0.0
         t_out = None if t_eval is None else np.asarray(t_eval, dtype=float)
     if kernel.impl is None:
-        from hydropin.engines._casadi_fallback import run_fallback
-
         t_f, X_f, st_f, wall_f = run_fallback(kernel.function(), method, X0, P, duration=duration, n=n, h=h,
                                               rtol=rtol, atol=atol, t_out=t_out, inputs=inputs,
                                               max_step=max_step, max_steps=max_steps)

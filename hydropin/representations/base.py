@@ -31,6 +31,7 @@ import inspect
 import numpy as np
 
 from hydropin import hydraulics
+from hydropin.errors import OptionError
 from hydropin.kinematics import cylinder_lengths
 from hydropin.xp import NUMPY
 
@@ -55,8 +56,6 @@ class Representation:
     def __init__(self, robot, params=None, *, fluid=None, **options):
         unknown = sorted(set(options) - set(self.option_names))
         if unknown:
-            from hydropin.errors import OptionError
-
             raise OptionError(f"representation {self.name!r} has no option(s) {unknown}; "
                               f"its options are {list(self.option_names)}.")
         self.params = robot.params if params is None else params

@@ -10,6 +10,7 @@ to the representation object (attributes ``vr_cap``, ``vr_head``).
 from __future__ import annotations
 
 from hydropin import hydraulics
+from hydropin.errors import OptionError
 from hydropin.representations.base import Representation
 
 REFERENCES = ("mid", "area")
@@ -23,8 +24,6 @@ class CasimirRepresentation(Representation):
 
     def __init__(self, robot, params=None, *, fluid=None, reference: str = "mid"):
         if reference not in REFERENCES:
-            from hydropin.errors import OptionError
-
             raise OptionError(f"`casimir_reference` must be one of {REFERENCES}, got {reference!r}.")
         super().__init__(robot, params, fluid=fluid, reference=reference)
         self.reference = reference

@@ -7,6 +7,7 @@ Constant bulk modulus only: with β(p) the closed form is lost.
 
 from __future__ import annotations
 
+from hydropin.errors import OptionError
 from hydropin.representations.casimir import CasimirRepresentation
 
 
@@ -17,8 +18,6 @@ class ReducedRepresentation(CasimirRepresentation):
 
     def __init__(self, robot, params=None, *, fluid=None, reference: str = "mid"):
         if not robot.fluid.constant_bulk_modulus:
-            from hydropin.errors import OptionError
-
             raise OptionError(
                 f"robot '{robot.name}': the reduced representation needs a constant bulk modulus "
                 f"(bulk_modulus_slope = {robot.fluid.bulk_modulus_slope:g}); use representation='casimir'."
