@@ -24,6 +24,16 @@ def test_robots_lists_every_bundled_robot(tmp_path):
         assert name in res.stdout
 
 
+def test_robots_lists_a_robot_that_does_not_load_as_unavailable(tmp_path, monkeypatch, capsys):
+    """An example-robot-data robot whose data is missing is listed as unavailable (was a NameError)."""
+    from hydropin.cli import main
+    from hydropin.locate import ERD_ENV
+
+    monkeypatch.setenv(ERD_ENV, str(tmp_path))   # no example-robot-data/ in there
+    assert main(["robots"]) == 0
+    assert "unavailable: $" + ERD_ENV in capsys.readouterr().out
+
+
 def test_simulate_writes_a_loadable_trajectory_and_plot(tmp_path):
     res = run("simulate", "paper_2dof", "--input", "sine:0.001,300", "--duration", "0.02", "--representation",
               "casimir", "--out", "run.npz", "--plot", "run.png", "--quiet", cwd=tmp_path)
