@@ -44,7 +44,8 @@ def main() -> None:
     print(f"Machine: {machine()}\n")
     print("| integrator | execution | designs | total [s] | integration [s] | designs/s | failed |")
     print("|---|---|---:|---:|---:|---:|---:|")
-    for label, kw in (("RK45 rtol=1e-6", {"method": "RK45", "rtol": 1e-6}), ("ABM4 dt=1e-4", {"method": "ABM4", "dt": 1e-4})):
+    for label, kw in (("RK45 rtol=1e-6", {"method": "RK45", "rtol": 1e-6}),
+                      ("ABM4 dt=1e-4", {"method": "ABM4", "dt": 1e-4})):
         for mode in ("serial", "2 threads", "2 processes"):
             kw_run = dict(duration=1.0, inputs=inp, representation="pressure", on_failure="nan", **kw)
             start = time.perf_counter()
@@ -55,12 +56,14 @@ def main() -> None:
                 with pool(max_workers=2) as ex:
                     res = simulate_batch(robot, ds, executor=ex, chunks=2 if mode == "2 threads" else 8, **kw_run)
             total = time.perf_counter() - start
-            print(f"| {label} | {mode} | {len(ds)} | {total:.2f} | {res.stats['wall_time']:.2f} | {len(ds) / total:.0f} | "
+            print(f"| {label} | {mode} | {len(ds)} | {total:.2f} | {res.stats['wall_time']:.2f} | "
+                  f"{len(ds) / total:.0f} | "
                   f"{int(np.sum(~res.ok))} |", flush=True)
         for b in (0, 1, len(ds) // 2, len(ds) - 2, len(ds) - 1):   # batched = single
             r = apply_design(robot, ds[b])
             y0 = initial_vector(r, r.rest_state(), "pressure")
-            _, X, _ = simulate_compiled(r, y0, t_eval=res.t, raw=True, **{k: v for k, v in kw_run.items() if k != "on_failure"})
+            _, X, _ = simulate_compiled(r, y0, t_eval=res.t, raw=True,
+                                        **{k: v for k, v in kw_run.items() if k != "on_failure"})
             assert np.array_equal(X, res.states[b]), f"design {b}: batch row differs from the single run"
     print("\n(five designs per integrator re-run singly: identical to their batch rows)")
 

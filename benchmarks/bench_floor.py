@@ -75,7 +75,8 @@ def main() -> None:
         g4, f4 = res["gen"][0], res["floor"][0]
         g45, f45 = res["gen"][1], res["floor"][1]
         print(f"| {rep} | {f_gen.n_instructions()} / {f_floor.n_instructions()} | {g4 * 1e3:.3g} | {f4 * 1e3:.3g} | "
-              f"{g4 / f4:.2f}x | {g4 / 1e5 * 1e9:.0f} / {f4 / 1e5 * 1e9:.0f} | {g45 * 1e3:.3g} | {f45 * 1e3:.3g} | {g45 / f45:.2f}x |",
+              f"{g4 / f4:.2f}x | {g4 / 1e5 * 1e9:.0f} / {f4 / 1e5 * 1e9:.0f} | {g45 * 1e3:.3g} | {f45 * 1e3:.3g} | "
+              f"{g45 / f45:.2f}x |",
               flush=True)
     print(f"\n(closed form checked against the generic RHS at 20 random states per form; trials {args.trials})")
 

@@ -88,10 +88,12 @@ def main() -> None:
         st45 = [rk45() for _ in range(args.trials)]
         w4 = float(np.median(w4s))
         w45 = float(np.median([s["wall_time"] for s in st45]))
-        print(f"| {name} | {robot.nq} | {robot.m} | {robot.nx} | {n_instr} | {compile_s:.2f} | {1e3 * np.median(hits):.1f} | "
+        print(f"| {name} | {robot.nq} | {robot.m} | {robot.nx} | {n_instr} | {compile_s:.2f} | "
+              f"{1e3 * np.median(hits):.1f} | "
               f"{w4 * 1e3:.3g} | {w4 / 1e5 * 1e6:.3g} | {w4 / 4e5 * 1e6:.3g} | {w45 * 1e3:.3g} | {st45[-1]['steps']} | "
               f"{st45[-1]['rhs_count']} |", flush=True)
-    print(f"\n(cold cache {cold}; cache hit = get_kernel in a fresh process, median of 3; walls = median of {args.trials}, "
+    print(f"\n(cold cache {cold}; cache hit = get_kernel in a fresh process, median of 3; "
+          f"walls = median of {args.trials}, "
           "integration loop only)")
 
 

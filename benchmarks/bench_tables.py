@@ -119,7 +119,8 @@ def work_precision(robot, inputs, ref_states, trials, label, plot=None):
                     wall, st, X = run(robot, rep, method, inputs, engine="compiled", trials=trials, **kw)
                     eq, ep = errors(robot, TE, X, rep, ref_states)
                 except hp.HydropinError as exc:  # an unstable fixed step
-                    print(f"| {method} | {'dt' if method == 'ABM4' else 'rtol'}={s:g} | {rep} | failed: {str(exc)[:40]} | | | |")
+                    print(f"| {method} | {'dt' if method == 'ABM4' else 'rtol'}={s:g} | {rep} | failed: "
+                          f"{str(exc)[:40]} | | | |")
                     continue
                 print(f"| {method} | {'dt' if method == 'ABM4' else 'rtol'}={s:g} | {rep} | {wall * 1e3:.3g} | "
                       f"{st['rhs_count']} | {fmt(eq)} | {fmt(ep)} |", flush=True)
@@ -157,7 +158,8 @@ def main() -> None:
     print(f"Machine: {machine()}")
     print(f"Trials: {args.trials} (compiled), {args.reference_trials} (reference); wall = median of the "
           "integration loop; err against compiled RK45 rtol 1e-12 (pressure form).")
-    for freq, title in ((300.0, "Table II: u = 0.001 sin(2π·300 t), 1 s"), (1.0, "Table III: u = 0.001 sin(2π t), 1 s")):
+    for freq, title in ((300.0, "Table II: u = 0.001 sin(2π·300 t), 1 s"),
+                        (1.0, "Table III: u = 0.001 sin(2π t), 1 s")):
         inputs = sine_input(freq)
         y0 = initial_vector(robot, robot.rest_state(), "pressure")
         _, ref_states, _ = simulate_compiled(robot, y0, duration=T, inputs=inputs, representation="pressure",
@@ -166,7 +168,8 @@ def main() -> None:
         _, alt, _ = simulate_compiled(robot, y0c, duration=T, inputs=inputs, representation="casimir",
                                       method="RK45", rtol=1e-12, t_eval=TE, raw=True)
         eq, ep = errors(robot, TE, alt, "casimir", ref_states)
-        print(f"\n(tight reference check, {freq:g} Hz: casimir vs pressure at rtol 1e-12: err_q {fmt(eq)} rad, err_p {fmt(ep)} p_s)")
+        print(f"\n(tight reference check, {freq:g} Hz: casimir vs pressure at rtol 1e-12: err_q {fmt(eq)} rad, "
+              f"err_p {fmt(ep)} p_s)")
         if freq == 1.0 and not args.quick:
             X, _ = _reference(robot, "pressure", "DOP853", inputs, rtol=1e-11, atol=None, dt=None)
             eq, ep = errors(robot, TE, X, "pressure", ref_states)

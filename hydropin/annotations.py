@@ -137,7 +137,8 @@ def _number(value: Any, where: str, key: str, *, error: type = AnnotationError) 
     return out
 
 
-def check_range(value: float, where: str, key: str, *, error: type = AnnotationError, limit: str | None = None) -> float:
+def check_range(value: float, where: str, key: str, *, error: type = AnnotationError,
+                limit: str | None = None) -> float:
     """Raise ``error`` unless ``value`` lies in the plausible range ``LIMITS[limit or key]`` (unit named)."""
     lo, hi, unit, typical = LIMITS[limit or key]
     if not lo <= value <= hi:
@@ -247,7 +248,8 @@ def spec_from_mapping(raw: dict[str, Any], source: str) -> HydraulicsSpec:
         raise AnnotationError(f"{source}: missing `version`; add version = {FORMAT_VERSION}.")
     if str(version).strip() != str(FORMAT_VERSION):
         raise AnnotationError(
-            f"{source}: annotation format version {version!r} is not supported; this hydropin reads version {FORMAT_VERSION}."
+            f"{source}: annotation format version {version!r} is not supported; this hydropin reads version "
+            f"{FORMAT_VERSION}."
         )
     for key in ("bulk_modulus", "supply_pressure"):
         if key not in raw:
@@ -337,10 +339,12 @@ def _nest_ends(raw: dict[str, Any], where: str) -> dict[str, Any]:
         if not given:
             continue
         if end in raw:
-            raise AnnotationError(f"{where}: the {end} end is given twice (`{end}` and `{flat[given[0]][0]}`); keep one.")
+            raise AnnotationError(f"{where}: the {end} end is given twice (`{end}` and `{flat[given[0]][0]}`); "
+                                  "keep one.")
         missing = [k for k in (link_key, point_key) if k not in flat]
         if missing:
-            raise AnnotationError(f"{where}: `{flat[given[0]][0]}` needs `{missing[0]}` as well (a link name and a point xyz in metres).")
+            raise AnnotationError(f"{where}: `{flat[given[0]][0]}` needs `{missing[0]}` as well (a link name and a "
+                                  "point xyz in metres).")
         out[end] = {"link": flat[link_key][1], "xyz": flat[point_key][1]}
     return out
 
@@ -443,7 +447,8 @@ def read_urdf_annotations(xml_text: str, source: str) -> HydraulicsSpec | None:
             raw["cylinder"].append(cyl)
         else:
             raise AnnotationError(
-                f"{where}: unknown element; <hydro:hydraulics> holds <hydro:cylinder>, <hydro:nominal> and <hydro:damping>."
+                f"{where}: unknown element; <hydro:hydraulics> holds <hydro:cylinder>, <hydro:nominal> and "
+                "<hydro:damping>."
             )
     return spec_from_mapping(raw, source)
 

@@ -56,7 +56,8 @@ def apply_design(robot, design) -> Any:
         return design
     if not isinstance(design, Mapping):
         raise DesignError(
-            f"a design must be a Robot or a mapping {{cylinder: {{field: value}}, 'fluid': {{...}}}}; got {type(design).__name__}."
+            "a design must be a Robot or a mapping {cylinder: {field: value}, 'fluid': {...}}; "
+            f"got {type(design).__name__}."
         )
     # The batch mapping is a shorthand for a design table (Robot.with_design builds every variant).
     table: dict[str, Any] = {"cylinders": []}

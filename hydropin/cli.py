@@ -82,7 +82,8 @@ def parse_input(spec: str):
         The text is not one of the forms above.
     """
     kind, _, rest = spec.partition(":")
-    hint = "use sine:AMP,FREQ[,PHASE], step:AMP[,T0], zero or FILE.csv; AMP/FREQ/PHASE may be per cylinder (sine:1e-3/2e-3,300)"
+    hint = ("use sine:AMP,FREQ[,PHASE], step:AMP[,T0], zero or FILE.csv; AMP/FREQ/PHASE may be per cylinder "
+            "(sine:1e-3/2e-3,300)")
     if kind in ("sine", "step") and rest:
         try:
             fields = [[float(v) for v in part.split("/")] for part in rest.split(",")]
@@ -152,7 +153,8 @@ def _cmd_simulate(args) -> int:
         try:
             inp.check(robot.m)
         except SimulationError as exc:
-            raise UsageError(f"--input {args.input!r}: {exc} Cylinders of '{robot.name}': {robot.cylinder_names}.") from None
+            raise UsageError(f"--input {args.input!r}: {exc} "
+                             f"Cylinders of '{robot.name}': {robot.cylinder_names}.") from None
     try:
         x0 = robot.rest_state()
     except StateError:
@@ -223,7 +225,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="hydropin", formatter_class=_HelpFormatter, parents=[_verbosity(True)],
         description="Hydraulic robots on Pinocchio.",
-        epilog="Exit codes: 0 success, 1 the command failed, 2 usage error. `hydropin COMMAND --help` for each command.")
+        epilog="Exit codes: 0 success, 1 the command failed, 2 usage error. "
+               "`hydropin COMMAND --help` for each command.")
     parser.add_argument("--version", action="version", version=f"hydropin {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 

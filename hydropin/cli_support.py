@@ -28,7 +28,8 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefau
         text = action.help or ""
         if "default" in text.lower() or action.default is None or action.default is False \
                 or isinstance(action, argparse._CountAction) \
-                or action.default is argparse.SUPPRESS or not (action.option_strings or action.nargs in (argparse.OPTIONAL, argparse.ZERO_OR_MORE)):
+                or action.default is argparse.SUPPRESS \
+                or not (action.option_strings or action.nargs in (argparse.OPTIONAL, argparse.ZERO_OR_MORE)):
             return text
         if isinstance(action.default, list) and not action.default:
             return text
@@ -40,7 +41,8 @@ def verbosity(common: bool) -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(add_help=False)
     kw = {"default": argparse.SUPPRESS} if not common else {}
     g = p.add_mutually_exclusive_group()
-    g.add_argument("-q", "--quiet", action="store_true", help="only errors and the requested output (no progress, notes or summaries)", **kw)
+    g.add_argument("-q", "--quiet", action="store_true",
+                   help="only errors and the requested output (no progress, notes or summaries)", **kw)
     g.add_argument("-v", "--verbose", action="count", help="more detail (statistics, log lines, tracebacks of errors)",
                    **(kw or {"default": 0}))
     return p

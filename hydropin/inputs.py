@@ -26,10 +26,12 @@ def _numbers(value, key: str, kind: str, scalar: bool = False) -> np.ndarray:
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
-        raise SimulationError(f"input {kind}: `{key}` must be a number or one number per cylinder, got {value!r}.") from None
+        raise SimulationError(f"input {kind}: `{key}` must be a number or one number per cylinder, "
+                              f"got {value!r}.") from None
     if arr.ndim > (0 if scalar else 1) or not np.all(np.isfinite(arr)):
         raise SimulationError(
-            f"input {kind}: `{key}` must be a finite {'number' if scalar else 'number or 1-D array (one per cylinder)'}, got {value!r}."
+            f"input {kind}: `{key}` must be a finite "
+            f"{'number' if scalar else 'number or 1-D array (one per cylinder)'}, got {value!r}."
         )
     return arr
 
@@ -258,7 +260,8 @@ class Callback(Input):
         try:
             u = np.atleast_1d(np.asarray(self.fn(t, x) if self._with_state else self.fn(t), dtype=float))
         except (TypeError, ValueError) as exc:
-            raise SimulationError(f"input function {self._name} at t = {t:.6g} s did not return numbers: {exc}.") from None
+            raise SimulationError(f"input function {self._name} at t = {t:.6g} s "
+                                  f"did not return numbers: {exc}.") from None
         # A NaN here would stall scipy's step-size control (NaN step), so it is an error at once.
         if u.ndim != 1 or u.shape[0] not in (1, self._m) or not np.all(np.isfinite(u)):
             raise SimulationError(
@@ -308,7 +311,8 @@ def from_csv(path) -> Sampled:
     except OSError as exc:
         raise SimulationError(f"input file {path}: cannot be read ({exc}).") from None
     rows = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
-    if rows and not rows[0].replace(",", "").replace(".", "").replace("-", "").replace("e", "").replace("+", "").replace(" ", "").isdigit():
+    if rows and not (rows[0].replace(",", "").replace(".", "").replace("-", "").replace("e", "").replace("+", "")
+                     .replace(" ", "").isdigit()):
         rows = rows[1:]
     try:
         data = np.array([[float(v) for v in ln.split(",")] for ln in rows])
@@ -331,7 +335,8 @@ def as_input(obj: Any, m: int) -> Input:
     if arr is not None and arr.ndim <= 1:
         return Step(arr, 0.0).check(m)
     raise SimulationError(
-        f"`inputs` must be None, a hydropin.inputs object (sine/step/sampled), a constant, or a callable u(t[, x]); got {obj!r}."
+        "`inputs` must be None, a hydropin.inputs object (sine/step/sampled), a constant, or a callable u(t[, x]); "
+        f"got {obj!r}."
     )
 
 
@@ -352,4 +357,5 @@ def parse_spec(spec: str) -> Input:
         return Zero()
     if Path(spec).suffix == ".csv":
         return from_csv(spec)
-    raise SimulationError(f"input {spec!r} not understood; use sine:AMP,FREQ[,PHASE], step:AMP[,T0], zero, or a .csv file.")
+    raise SimulationError(f"input {spec!r} not understood; use sine:AMP,FREQ[,PHASE], step:AMP[,T0], zero, "
+                          "or a .csv file.")

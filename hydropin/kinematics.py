@@ -137,7 +137,8 @@ def cylinder_lengths(robot, data, q: np.ndarray, *, params=None) -> np.ndarray:
     def world(j: int, pt: np.ndarray) -> np.ndarray:
         return pt if j == 0 else data.oMi[j].act(pt)
 
-    return np.array([np.linalg.norm(world(int(p.rod_joint[i]), p.rod_point[i]) - world(int(p.base_joint[i]), p.base_point[i]))
+    return np.array([np.linalg.norm(world(int(p.rod_joint[i]), p.rod_point[i])
+                                    - world(int(p.base_joint[i]), p.base_point[i]))
                      for i in range(p.mid_length.shape[0])])
 
 

@@ -50,7 +50,8 @@ def example_robot_data_share() -> Path:
     if env:
         path = Path(env)
         if not (path / "example-robot-data").is_dir():
-            raise RobotNotFoundError(f"${ERD_ENV}={env} does not contain example-robot-data/; point it at the share folder.")
+            raise RobotNotFoundError(f"${ERD_ENV}={env} does not contain example-robot-data/; "
+                                     "point it at the share folder.")
         return path
     try:
         dist = md.distribution("example-robot-data")

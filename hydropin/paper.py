@@ -64,7 +64,8 @@ def run_cases(robot, *, duration: float, method: str, rtol: float, engine: str, 
 def _report_case(run: PaperRun, out: Path, plots: bool) -> list[str]:
     ref = run.trajectories["pressure"]
     lines = [f"### {run.title}", "",
-             "| representation | wall time [s] | RHS evaluations | steps | max abs dq vs pressure [rad] | max abs dp vs pressure [Pa] |",
+             "| representation | wall time [s] | RHS evaluations | steps | max abs dq vs pressure [rad] "
+             "| max abs dp vs pressure [Pa] |",
              "|---|---:|---:|---:|---:|---:|"]
     for rep, tr in run.trajectories.items():
         dq = float(np.max(np.abs(tr.q - ref.q)))

@@ -102,8 +102,8 @@ def plot_trajectory(traj, path=None, *, title: str | None = None, robot=None):
         strokes = np.full(m, np.nan)
     groups = [k for k in ("revolute", "prismatic") if k in kinds]
     panels = [("q", k) for k in groups] + ([("u", None), ("x", None), ("force", None), ("p", None)] if m else [])
-    fig, axes = plt.subplots(len(panels), 1, figsize=(8.5 if max(nq, m) > LEGEND_INSIDE_MAX else 7, 1.9 * len(panels) + 1.2),
-                             sharex=True, squeeze=False)
+    width = 8.5 if max(nq, m) > LEGEND_INSIDE_MAX else 7
+    fig, axes = plt.subplots(len(panels), 1, figsize=(width, 1.9 * len(panels) + 1.2), sharex=True, squeeze=False)
     axes = axes[:, 0]
     jnames = [traj.joint_names[j] if j < len(traj.joint_names) else f"q{j + 1}" for j in range(nq)]
     cnames = [traj.cylinder_names[i] if i < len(traj.cylinder_names) else f"cyl{i + 1}" for i in range(m)]

@@ -277,7 +277,8 @@ class Robot:
                 num = None if val is None else _as_float(val, f"robot '{self.name}': cylinder '{spec.name}'", key)
                 spec = dataclasses.replace(spec, **{key: num})
             else:
-                raise ModelError(f"cannot change cylinder field `{key}`; allowed: {sorted(allowed | {'base_point', 'rod_point'})}.")
+                raise ModelError(f"cannot change cylinder field `{key}`; allowed: "
+                                 f"{sorted(allowed | {'base_point', 'rod_point'})}.")
         _validate_cylinder_numbers(spec, f"robot '{self.name}'")
         specs[i] = spec
         return self._with_specs(specs)
@@ -296,9 +297,11 @@ class Robot:
         """A new robot with another joint damping: a number (every joint) or one per joint, shape ``(nv,)``."""
         if isinstance(joint_damping, bool) or (isinstance(joint_damping, (list, tuple))
                                                and any(isinstance(x, bool) for x in joint_damping)):
-            raise ModelError(f"robot '{self.name}': `joint_damping` must be numbers (N·m·s/rad), got {joint_damping!r}.")
+            raise ModelError(f"robot '{self.name}': `joint_damping` must be numbers (N·m·s/rad), "
+                             f"got {joint_damping!r}.")
         d = np.full(self.nv, joint_damping) if np.ndim(joint_damping) == 0 else joint_damping
-        return dataclasses.replace(self, joint_damping=_vector(d, self.nv, "joint_damping"))  # checked by validate_robot
+        # checked by validate_robot
+        return dataclasses.replace(self, joint_damping=_vector(d, self.nv, "joint_damping"))
 
     def with_nominal(self, q_nominal: Any) -> "Robot":
         """A new robot with another nominal posture (mid-stroke lengths recomputed)."""
@@ -346,7 +349,8 @@ class Robot:
                              f"got {type(table).__name__}.")
         unknown = sorted(set(table) - DESIGN_KEYS)
         if unknown:
-            raise ModelError(f"robot '{self.name}': unknown design table key(s) {unknown}; known: {sorted(DESIGN_KEYS)}.")
+            raise ModelError(f"robot '{self.name}': unknown design table key(s) {unknown}; known: "
+                             f"{sorted(DESIGN_KEYS)}.")
         variant = self
         if table.get("q_nominal") is not None:
             variant = variant.with_nominal(table["q_nominal"])
@@ -401,7 +405,8 @@ class Robot:
             i = int(bad[0])
             raise StateError(
                 f"cylinder '{self.cylinders[i].name}' is outside its stroke at q = {np.round(q, 6).tolist()}: "
-                f"x = {kin.x[i]:+.4g} m, but |x| must be < L/2 = {half[i]:.4g} m. Choose a posture closer to the nominal one."
+                f"x = {kin.x[i]:+.4g} m, but |x| must be < L/2 = {half[i]:.4g} m. Choose a posture closer to the "
+                "nominal one."
             )
         if p_cap is None or p_head is None:
             # Least squares: a robot with joints no cylinder drives still gets a state (as the CLI does).
@@ -444,8 +449,9 @@ class Robot:
             resid = np.linalg.norm(kin.G.T @ f - load)
             if strict and resid > 1e-9 * max(1.0, np.linalg.norm(load)):
                 raise StateError(
-                    f"robot '{self.name}': the cylinders cannot balance the static load at q = {np.round(q, 6).tolist()} "
-                    f"(residual torque {resid:.3g} N·m on joints without a cylinder, or a zero moment arm). "
+                    f"robot '{self.name}': the cylinders cannot balance the static load at q = "
+                    f"{np.round(q, 6).tolist()} (residual torque {resid:.3g} N·m on joints without a cylinder, "
+                    "or a zero moment arm). "
                     "Use rest_state(..., strict=False) for the least-squares balance, or give pressures with state()."
                 )
         else:
@@ -602,7 +608,8 @@ def _build(urdf_path: Path, package_dirs: Sequence[str], spec: HydraulicsSpec, n
     q_nom = default_nominal(model)
     for joint, value in spec.nominal.items():
         if not model.existJointName(joint):
-            raise AnnotationError(f"{source}: nominal posture names unknown joint '{joint}'; joints: {list(model.names)[1:]}.")
+            raise AnnotationError(f"{source}: nominal posture names unknown joint '{joint}'; joints: "
+                                  f"{list(model.names)[1:]}.")
         jid = model.getJointId(joint)
         q_nom[model.idx_qs[jid]] = value
     # A Pinocchio user expects the URDF's <dynamics damping> (model.damping) to be the joint damping;
@@ -619,7 +626,8 @@ def _build(urdf_path: Path, package_dirs: Sequence[str], spec: HydraulicsSpec, n
             logging.getLogger("hydropin").info(
                 "%s: `joint_damping` = %g replaces the URDF's <dynamics damping> of %d joint(s) (%s); remove "
                 "`joint_damping` to keep the URDF's values, or give per-joint [damping] entries.",
-                source, spec.joint_damping, len(replaced), ", ".join(replaced[:4]) + (", ..." if len(replaced) > 4 else ""))
+                source, spec.joint_damping, len(replaced),
+                ", ".join(replaced[:4]) + (", ..." if len(replaced) > 4 else ""))
     for joint, value in spec.damping.items():
         if not model.existJointName(joint):
             raise AnnotationError(f"{source}: damping names unknown joint '{joint}'; joints: {list(model.names)[1:]}.")
@@ -740,7 +748,8 @@ def load_robot(robot: str | os.PathLike, annotations: str | os.PathLike | None =
             )
         sidecar = read_sidecar(path)
         if sidecar.urdf is None:
-            raise AnnotationError(f"{path}: a sidecar loaded on its own needs `urdf = \"...\"` naming the URDF it annotates.")
+            raise AnnotationError(f"{path}: a sidecar loaded on its own needs `urdf = \"...\"` naming the URDF it "
+                                  "annotates.")
         urdf_path, dirs = _resolve_urdf_reference(sidecar.urdf, path.parent)
         if name is None and path.name.endswith(".hydro.toml"):
             name = path.name[: -len(".hydro.toml")]

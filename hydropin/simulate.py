@@ -30,8 +30,8 @@ from hydropin.representations import REFERENCES, REPRESENTATIONS, Representation
 from hydropin.robot import State
 from hydropin.schema import pack_params
 
-__all__ = ["simulate", "simulate_compiled", "initial_vector", "default_atol", "prepare_run", "make_representation", "METHODS",
-           "DEFAULT_DT"]
+__all__ = ["simulate", "simulate_compiled", "initial_vector", "default_atol", "prepare_run", "make_representation",
+           "METHODS", "DEFAULT_DT"]
 
 COMPILED_ONLY_METHODS = ("ROS23",)
 METHODS = SCIPY_METHODS + FIXED_STEP_METHODS + COMPILED_ONLY_METHODS
@@ -62,7 +62,8 @@ def initial_vector(robot, x0: Any, representation, initial_representation="press
     try:
         x = np.asarray(x0, dtype=float)
     except (TypeError, ValueError):
-        raise StateError(f"`x0` must be a hydropin State or a vector of {robot.nx} numbers, got {type(x0).__name__}.") from None
+        raise StateError(f"`x0` must be a hydropin State or a vector of {robot.nx} numbers, "
+                         f"got {type(x0).__name__}.") from None
     if x.shape != (robot.nx,):
         raise StateError(
             f"`x0` must have shape ({robot.nx},) = [q ({robot.nq}), v ({robot.nv}), 2 x {robot.m} hydraulic entries] "
@@ -139,7 +140,8 @@ def prepare_run(robot, engine: Engine, rep: Representation, *, duration, method,
                           f"(it has {list(engine.methods)}); use engine='{other}'.")
     unknown = sorted(set(engine_options) - set(engine.option_names))
     if unknown:
-        raise OptionError(f"unknown options {unknown} for the {engine.name} engine; known: {list(engine.option_names)}.")
+        raise OptionError(f"unknown options {unknown} for the {engine.name} engine; "
+                          f"known: {list(engine.option_names)}.")
     duration = _positive(duration, "duration", " of seconds")
     _positive(rtol, "rtol", "")
     max_step = _positive(max_step, "max_step", " of seconds", allow_inf=True)
@@ -202,9 +204,11 @@ def prepare_run(robot, engine: Engine, rep: Representation, *, duration, method,
             force_fn = external_force
         else:
             d_const = constant_force(external_force)
-        if external_force_frame is not None and external_force_frame != robot.end_effector and not engine.any_force_frame:
+        if (external_force_frame is not None and external_force_frame != robot.end_effector
+                and not engine.any_force_frame):
             raise OptionError(f"engine='{engine.name}' applies `external_force` at the end effector "
-                              f"('{robot.end_effector}') only; use engine='reference' for frame '{external_force_frame}'.")
+                              f"('{robot.end_effector}') only; use engine='reference' for frame "
+                              f"'{external_force_frame}'.")
         try:
             frame = frame_id(robot, external_force_frame)
         except HydropinError as exc:

@@ -141,7 +141,8 @@ class Trajectory:
             path.parent.mkdir(parents=True, exist_ok=True)
             fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
         except OSError as exc:
-            raise OutputError(f"cannot write trajectory file {path}: {exc.strerror or exc}; choose a writable folder.") from None
+            raise OutputError(f"cannot write trajectory file {path}: {exc.strerror or exc}; "
+                              "choose a writable folder.") from None
         try:
             with os.fdopen(fd, "wb") as fh:
                 np.savez_compressed(fh, meta=np.array(json.dumps(meta)), **arrays)
@@ -189,7 +190,8 @@ class Trajectory:
             if bad.size:
                 raise TrajectoryFileError(
                     f"trajectory file {path}: `{name}` is not finite at {bad.size} of {t.shape[0]} samples (first at "
-                    f"t = {t[bad[0]]:.6g} s); the file is damaged or was edited. Re-run the simulation and save it again."
+                    f"t = {t[bad[0]]:.6g} s); the file is damaged or was edited. Re-run the simulation and save it "
+                    "again."
                 )
         return cls(**{k: contents[k] for k in ARRAYS}, robot_name=meta.get("robot_name", ""),
                    representation=meta.get("representation", ""), cylinder_names=list(meta.get("cylinder_names", [])),
@@ -278,22 +280,27 @@ def _read_checked(path: Path, max_bytes: int) -> tuple[dict[str, np.ndarray], di
         except Exception as exc:  # zipfile, zlib, a malformed header (ValueError, SyntaxError) …
             raise _not_readable(path, f"{type(exc).__name__} in an array header") from None
         if "meta" not in heads:
-            raise TrajectoryFileError(f"trajectory file {path} has no valid `meta` entry; it was not written by hydropin.")
+            raise TrajectoryFileError(f"trajectory file {path} has no valid `meta` entry; "
+                                      "it was not written by hydropin.")
         shape, dtype, _, info = heads["meta"]
         if shape != () or dtype.kind != "U" or info.file_size > _MAX_META_BYTES:
             raise TrajectoryFileError(f"trajectory file {path} has no valid `meta` entry (a text scalar of at most "
-                                      f"{_MAX_META_BYTES >> 20} MB; got dtype {dtype}, shape {shape}); it was not written by hydropin.")
+                                      f"{_MAX_META_BYTES >> 20} MB; got dtype {dtype}, shape {shape}); "
+                                      "it was not written by hydropin.")
         try:
             meta = json.loads(str(_read_member(zf, "meta")))
         except TrajectoryFileError:
             raise
         except Exception:
-            raise TrajectoryFileError(f"trajectory file {path} has no valid `meta` entry; it was not written by hydropin.") from None
+            raise TrajectoryFileError(f"trajectory file {path} has no valid `meta` entry; "
+                                      "it was not written by hydropin.") from None
         if not isinstance(meta, dict) or meta.get("format") != FORMAT:
-            raise TrajectoryFileError(f"trajectory file {path}: format {meta.get('format') if isinstance(meta, dict) else meta!r} is not {FORMAT!r}.")
+            raise TrajectoryFileError(f"trajectory file {path}: format "
+                                      f"{meta.get('format') if isinstance(meta, dict) else meta!r} is not {FORMAT!r}.")
         missing = sorted(set(ARRAYS) - set(heads))
         if missing:
-            raise TrajectoryFileError(f"trajectory file {path} lacks arrays {missing}; it is truncated or from another tool.")
+            raise TrajectoryFileError(f"trajectory file {path} lacks arrays {missing}; it is truncated or from another "
+                                      "tool.")
         _check_meta(path, meta)
         _check_shapes(path, {k: heads[k] for k in ARRAYS}, meta, max_bytes)
         contents = {}
@@ -347,7 +354,8 @@ def check_design_table(design: Any, n_joints: int, cylinder_names: list) -> None
         allowed = {f.name for f in dataclasses.fields(Fluid)}
         if not isinstance(fluid, dict) or set(fluid) - allowed or not all(
                 isinstance(v, (int, float)) and not isinstance(v, bool) for v in fluid.values()):
-            raise TrajectoryFileError(f"design table `fluid` must map {sorted(allowed)} to numbers, got {fluid!r:.200}.")
+            raise TrajectoryFileError(f"design table `fluid` must map {sorted(allowed)} to numbers, "
+                                      f"got {fluid!r:.200}.")
     rows = design.get("cylinders", [])
     if not isinstance(rows, list) or not all(isinstance(r, dict) and r.get("name") in cylinder_names for r in rows):
         raise TrajectoryFileError(f"design table `cylinders` must be rows naming the cylinders {cylinder_names}.")
@@ -398,15 +406,16 @@ def _check_shapes(path: Path, heads: dict, meta: dict, max_bytes: int) -> None:
     if wrong:
         raise TrajectoryFileError(
             f"trajectory file {path}: array widths {wrong} do not fit {m} cylinders and {len(joint_names)} joints "
-            f"(meta); expected e.g. q (N, {len(joint_names)}), p_cap (N, {m}). The file is damaged or not from hydropin."
+            f"(meta); expected e.g. q (N, {len(joint_names)}), p_cap (N, {m}). The file is damaged or not from "
+            "hydropin."
         )
     total = sum(int(np.prod(h[0], dtype=np.int64)) * h[1].itemsize for h in heads.values())
     claimed = sum(h[3].file_size for h in heads.values())
     if max(total, claimed) > max_bytes:
         raise TrajectoryFileError(
-            f"trajectory file {path}: its arrays would take {max(total, claimed) / 1e9:.3g} GB in memory ({n} samples), "
-            f"above the limit of {max_bytes / 1e9:.3g} GB; pass a larger `max_bytes` to Trajectory.load if the file "
-            "is yours and trusted."
+            f"trajectory file {path}: its arrays would take {max(total, claimed) / 1e9:.3g} GB in memory "
+            f"({n} samples), above the limit of {max_bytes / 1e9:.3g} GB; "
+            "pass a larger `max_bytes` to Trajectory.load if the file is yours and trusted."
         )
 
 

@@ -36,7 +36,8 @@ def _validate_cylinder_numbers(s: CylinderSpec | Cylinder, where: str) -> None:
         if isinstance(val, bool) or not np.isfinite(val) or val < 0:
             raise AnnotationError(f"{where}: cylinder '{s.name}': `{key}` must be >= 0 and finite, got {val:g}.")
     if s.mid_length is not None and (not np.isfinite(s.mid_length) or s.mid_length <= 0):
-        raise AnnotationError(f"{where}: cylinder '{s.name}': `mid_length` must be > 0 and finite (m), got {s.mid_length:g}.")
+        raise AnnotationError(f"{where}: cylinder '{s.name}': `mid_length` must be > 0 and finite (m), "
+                              f"got {s.mid_length:g}.")
     cw = f"{where}: cylinder '{s.name}'"
     check_cylinder_numbers({k: getattr(s, k) for k in (
         "cap_area", "head_area", "stroke", "cap_dead_volume", "head_dead_volume", "flow_coefficient",
@@ -65,9 +66,10 @@ def check_pressures(robot: "Robot", p_cap: np.ndarray, p_head: np.ndarray) -> No
             i = int(bad[0])
             raise StateError(
                 f"robot '{robot.name}': cylinder '{robot.cylinders[i].name}': `{side}` = {p[i]:.4g} Pa is far outside "
-                f"[tank, supply] = [{fl.tank_pressure:.4g}, {fl.supply_pressure:.4g}] Pa (allowed: {PRESSURE_MARGIN:g} supply "
-                f"spans beyond either end, [{lo:.4g}, {hi:.4g}] Pa). Give pressures in Pa; if this is the balanced rest "
-                "state, the load needs more supply pressure or bigger cylinders."
+                f"[tank, supply] = [{fl.tank_pressure:.4g}, {fl.supply_pressure:.4g}] Pa "
+                f"(allowed: {PRESSURE_MARGIN:g} supply spans beyond either end, [{lo:.4g}, {hi:.4g}] Pa). "
+                "Give pressures in Pa; if this is the balanced rest state, the load needs more supply pressure "
+                "or bigger cylinders."
             )
         beta = fl.bulk_modulus + fl.bulk_modulus_slope * p
         if np.any(beta <= 0):
@@ -118,10 +120,12 @@ def validate_robot(robot: "Robot") -> None:
     out = np.flatnonzero(~free & ((q < lower - tol) | (q > upper + tol)))
     if out.size:
         i = int(out[0])
-        joint = next((model.names[j] for j in range(1, model.njoints) if model.idx_qs[j] <= i < model.idx_qs[j] + model.nqs[j]), str(i))
+        joint = next((model.names[j] for j in range(1, model.njoints)
+                      if model.idx_qs[j] <= i < model.idx_qs[j] + model.nqs[j]), str(i))
         raise AnnotationError(
             f"{robot.source or where}: the nominal posture of joint '{joint}' ({q[i]:.6g} rad or m) is outside its "
-            f"URDF limits [{lower[i]:.6g}, {upper[i]:.6g}] (tolerance {tol[i]:.1g}); fix the nominal posture or the limits."
+            f"URDF limits [{lower[i]:.6g}, {upper[i]:.6g}] (tolerance {tol[i]:.1g}); fix the nominal posture or the "
+            "limits."
         )
 
 
@@ -142,16 +146,16 @@ def _check_model(model, source: str) -> None:
         inertia = model.inertias[j]
         mass, rot = float(inertia.mass), np.asarray(inertia.inertia)
         if not np.isfinite(mass) or mass < 0 or mass > 1e7:
-            raise ModelError(f"{source}: the links {links} moved by joint '{model.names[j]}' have a mass of {mass:g} kg; "
-                             "a <mass> must be >= 0 and at most 1e7 kg. Fix their <inertial> elements.")
+            raise ModelError(f"{source}: the links {links} moved by joint '{model.names[j]}' have a mass of "
+                             f"{mass:g} kg; a <mass> must be >= 0 and at most 1e7 kg. Fix their <inertial> elements.")
         if not np.all(np.isfinite(rot)) or not np.all(np.isfinite(np.asarray(inertia.lever))):
-            raise ModelError(f"{source}: the links {links} moved by joint '{model.names[j]}' have a non-finite <inertia> "
-                             "or <origin>; fix their <inertial> elements.")
+            raise ModelError(f"{source}: the links {links} moved by joint '{model.names[j]}' have a non-finite "
+                             "<inertia> or <origin>; fix their <inertial> elements.")
         eig = np.linalg.eigvalsh(0.5 * (rot + rot.T))
         if eig.size and eig[0] < -1e-9 * max(1e-12, float(np.max(np.abs(eig)))):
-            raise ModelError(f"{source}: the links {links} moved by joint '{model.names[j]}' have a rotational inertia that "
-                             f"is not positive semi-definite (eigenvalues {np.round(eig, 12).tolist()} kg·m²); fix ixx..izz "
-                             "in their <inertia> elements.")
+            raise ModelError(f"{source}: the links {links} moved by joint '{model.names[j]}' have a rotational inertia "
+                             f"that is not positive semi-definite (eigenvalues {np.round(eig, 12).tolist()} kg·m²); "
+                             "fix ixx..izz in their <inertia> elements.")
     for j in range(1, model.njoints):
         joint = model.joints[j]
         if joint.nq != joint.nv:
@@ -171,7 +175,8 @@ def _check_mass_matrix(model, q: np.ndarray, source: str) -> None:
     M = np.array(pin.crba(model, data, q))
     M = np.triu(M) + np.triu(M, 1).T
     if not np.all(np.isfinite(M)):
-        raise ModelError(f"{source}: the mass matrix at the nominal posture is not finite; check the <inertial> elements.")
+        raise ModelError(f"{source}: the mass matrix at the nominal posture is not finite; "
+                         "check the <inertial> elements.")
     eig = np.linalg.eigvalsh(M)
     if eig[0] <= 1e-12 * max(1.0, float(eig[-1])):
         v = model.idx_vs

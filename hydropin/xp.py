@@ -31,7 +31,8 @@ NUMPY = SimpleNamespace(
     name="numpy",
     symbolic=False,
     sqrt=np.sqrt, log=np.log, exp=np.exp, expm1=np.expm1, log1p=np.log1p,
-    sin=np.sin, cos=np.cos, sinh=np.sinh, cosh=np.cosh, tanh=np.tanh, arcsinh=np.arcsinh, sign=np.sign, abs=np.abs, maximum=np.maximum, minimum=np.minimum,
+    sin=np.sin, cos=np.cos, sinh=np.sinh, cosh=np.cosh, tanh=np.tanh, arcsinh=np.arcsinh,
+    sign=np.sign, abs=np.abs, maximum=np.maximum, minimum=np.minimum,
     where=np.where,
     clip=np.clip,
     #: ``A b``: an (m, n) matrix times an (n,) vector -> (m,).
@@ -68,7 +69,8 @@ def casadi_namespace():
         name="casadi",
         symbolic=True,
         sqrt=ca.sqrt, log=ca.log, exp=ca.exp, expm1=ca.expm1, log1p=ca.log1p,
-        sin=ca.sin, cos=ca.cos, sinh=ca.sinh, cosh=ca.cosh, tanh=ca.tanh, arcsinh=ca.asinh, sign=ca.sign, abs=ca.fabs, maximum=ca.fmax, minimum=ca.fmin,
+        sin=ca.sin, cos=ca.cos, sinh=ca.sinh, cosh=ca.cosh, tanh=ca.tanh, arcsinh=ca.asinh,
+        sign=ca.sign, abs=ca.fabs, maximum=ca.fmax, minimum=ca.fmin,
         # Both branches are evaluated; the generated C selects without propagating the other's NaN.
         where=lambda c, a, b: ca.if_else(c, a, b),
         clip=lambda z, lo, hi: ca.fmin(ca.fmax(z, lo), hi),

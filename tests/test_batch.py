@@ -40,8 +40,8 @@ def test_paper_design_points_are_where_physics_says(paper):
     assert c2.base_link == "link1" and np.allclose(c2.base_point, (0.35, 0.0, 0.0))
 
 
-@pytest.mark.parametrize("method,rep", [("RK45", "casimir"), ("RK4", "pressure"), ("ABM4", "reduced"), ("RK23", "pressure"),
-                                        ("ROS23", "casimir")])
+@pytest.mark.parametrize("method,rep", [("RK45", "casimir"), ("RK4", "pressure"), ("ABM4", "reduced"),
+                                        ("RK23", "pressure"), ("ROS23", "casimir")])
 def test_batched_equals_single_runs(paper, rng, method, rep):
     designs = _designs(rng, 5)
     te = np.linspace(0.0, 0.02, 11)

@@ -13,7 +13,8 @@ EXE = shutil.which("hydropin")
 
 
 def run(*args, cwd):
-    cmd = [EXE, *args] if EXE else [sys.executable, "-c", "import sys; from hydropin.cli import main; sys.exit(main())", *args]
+    cmd = [EXE, *args] if EXE else [sys.executable, "-c", "import sys; from hydropin.cli import main; sys.exit(main())",
+                                    *args]
     return subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=900)
 
 
@@ -46,7 +47,8 @@ def test_simulate_writes_a_loadable_trajectory_and_plot(tmp_path):
 
 def test_simulate_reads_a_csv_input(tmp_path):
     (tmp_path / "u.csv").write_text("t,u1,u2\n0,0,0\n0.01,0.001,-0.001\n0.02,0.001,-0.001\n")
-    res = run("simulate", "paper_2dof", "--input", "u.csv", "--duration", "0.02", "--out", "r.npz", "--quiet", cwd=tmp_path)
+    res = run("simulate", "paper_2dof", "--input", "u.csv", "--duration", "0.02", "--out", "r.npz", "--quiet",
+              cwd=tmp_path)
     assert res.returncode == 0, res.stderr
     traj = hp.Trajectory.load(tmp_path / "r.npz")
     assert traj.u[-1] == pytest.approx([1e-3, -1e-3])

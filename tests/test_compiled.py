@@ -175,7 +175,9 @@ def test_fixed_step_trajectory_matches_reference(paper, rep, method):
 
 
 @needs_cc
-@pytest.mark.parametrize("name", ["excavator_3dof", pytest.param("hyq", marks=pytest.mark.skipif(not HAVE_ERD, reason="no erd"))])
+@pytest.mark.parametrize("name",
+                         ["excavator_3dof",
+                          pytest.param("hyq", marks=pytest.mark.skipif(not HAVE_ERD, reason="no erd"))])
 def test_fixed_step_trajectory_larger_robots(name):
     robot = robot_by_name(name)
     kw = dict(duration=0.005, inputs=hp.inputs.sine(5e-4, 20.0), representation="casimir", method="RK4", dt=1e-5)
@@ -321,7 +323,8 @@ TRAJ_FIELDS = ("t", "q", "v", "p_cap", "p_head", "casimir_cap", "casimir_head", 
 
 @needs_cc
 @pytest.mark.parametrize("name,rep,force", [
-    ("paper_2dof", "reduced", (10.0, 0.0, -30.0)), ("paper_2dof", "casimir", None), ("excavator_3dof", "pressure", None),
+    ("paper_2dof", "reduced", (10.0, 0.0, -30.0)), ("paper_2dof", "casimir", None),
+    ("excavator_3dof", "pressure", None),
     pytest.param("ur5", "casimir", (0.0, 5.0, -20.0), marks=pytest.mark.skipif(not HAVE_ERD, reason="no erd")),
     pytest.param("hyq", "pressure", None, marks=pytest.mark.skipif(not HAVE_ERD, reason="no erd")),
 ])

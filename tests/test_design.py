@@ -246,7 +246,8 @@ def test_e2_matches_closed_form_and_monte_carlo(paper, space, rng):
 
 def test_e3_static_equals_hand_gravity_force(paper, space):
     # u = 0: the rest state is an equilibrium, so F_e = J_e^{-T} g(q_nom) throughout
-    problem = DesignProblem(paper, space, ("e3",), normalize=False, step=StepResponse(amplitude=0.0, duration=0.02, n_samples=21, rtol=1e-10))
+    problem = DesignProblem(paper, space, ("e3",), normalize=False,
+                            step=StepResponse(amplitude=0.0, duration=0.02, n_samples=21, rtol=1e-10))
     for x in (space.nominal(paper), np.array([0.12, 0.2, 0.27, 0.16])):
         res = problem.evaluate(x)
         expected = np.linalg.norm(np.linalg.solve(hand_jacobian(Q_NOM).T, hand_gravity(Q_NOM)))
@@ -336,7 +337,8 @@ def test_inertia_one_needs_the_shrinking_velocity_clamp(paper, space):
 def test_pressure_and_casimir_reach_the_same_optimum(paper, space):
     runs = {}
     for rep in ("pressure", "casimir"):
-        problem = DesignProblem(paper, space, weights="I", representation=rep, step=StepResponse(duration=0.05, n_samples=101))
+        problem = DesignProblem(paper, space, weights="I", representation=rep,
+                                step=StepResponse(duration=0.05, n_samples=101))
         runs[rep] = pso(problem, n_particles=4, iterations=3, seed=3)
     p, c = runs["pressure"], runs["casimir"]
     np.testing.assert_allclose(c.x, p.x, atol=1e-12)

@@ -120,7 +120,8 @@ def test_sigkill_mid_sweep_then_resume_gives_exactly_the_uninterrupted_rows(prob
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
     done_at_kill = _count(db)
-    assert 3 <= done_at_kill < n, f"kill did not land mid-run ({done_at_kill} rows); stderr: {proc.stderr.read()[-500:]}"
+    assert 3 <= done_at_kill < n, (f"kill did not land mid-run ({done_at_kill} rows); "
+                                   f"stderr: {proc.stderr.read()[-500:]}")
     plan = SweepPlan("lhs", n=n, seed=5)
     s = run_sweep(problem, plan, db, workers=0, resume=True, progress=False)
     assert s.n_done_before == done_at_kill and s.n_computed == n - done_at_kill

@@ -133,9 +133,11 @@ URDF_CASES = [
     ("zero_length_cylinder", dict(base=dict(xyz="0 0 0.3"), rod=dict(xyz="0 0 0")), errors.AnnotationError,
      r"cylinder 'cyl1': zero pin-to-pin length at the nominal posture.*move an attachment point"),
     ("same_rigid_body", dict(base=dict(link="link1", xyz="0.1 0 0")), errors.AnnotationError,
-     r"cylinder 'cyl1': base \('link1'\) and rod end \('link1'\) are on the same rigid body.*separated by at least one joint"),
+     r"cylinder 'cyl1': base \('link1'\) and rod end \('link1'\) are on the same rigid body.*separated by at least one "
+     r"joint"),
     ("start_outside_stroke", dict(cyl=dict(mid_length="0.30")), errors.AnnotationError,
-     r"cylinder 'cyl1': at the nominal posture the piston is outside its stroke \(x = -0.05 m.*Adjust `mid_length` or `stroke`"),
+     r"cylinder 'cyl1': at the nominal posture the piston is outside its stroke \(x = -0.05 m.*Adjust `mid_length` or "
+     r"`stroke`"),
     ("missing_version", dict(robot=dict(version=None)), errors.AnnotationError,
      r"missing `version`; add version = 1"),
     ("wrong_version", dict(robot=dict(version="2")), errors.AnnotationError,
@@ -171,7 +173,8 @@ def test_bad_urdf_annotation(tmp_path, kwargs, error, pattern):
 
 
 def test_duplicate_cylinder_names(tmp_path):
-    second = f'<hydro:cylinder {attrs(CYL)}><hydro:base {attrs(BASE)}/><hydro:rod_end link="link1" xyz="0.3 0 0"/></hydro:cylinder>'
+    second = (f'<hydro:cylinder {attrs(CYL)}><hydro:base {attrs(BASE)}/>'
+              '<hydro:rod_end link="link1" xyz="0.3 0 0"/></hydro:cylinder>')
     with pytest.raises(errors.AnnotationError, match=r"cylinder names must be unique; repeated: \['cyl1'\]"):
         hp.load_robot(write(tmp_path, urdf(extra=second)))
 
@@ -182,12 +185,14 @@ def test_not_well_formed_xml(tmp_path):
 
 
 def test_urdf_without_annotations(tmp_path):
-    with pytest.raises(errors.AnnotationError, match=r"no hydraulic annotations\. Add a <hydro:hydraulics> element.*annotations="):
+    with pytest.raises(errors.AnnotationError, match=r"no hydraulic annotations\. Add a <hydro:hydraulics> "
+                                                     r"element.*annotations="):
         hp.load_robot(write(tmp_path, PLAIN_URDF))
 
 
 def test_unknown_robot_name():
-    with pytest.raises(errors.RobotNotFoundError, match=r"no robot 'paper_3dof': not a file, and not a bundled robot \(\[.*'paper_2dof'.*\]\)\. Pass a URDF path"):
+    with pytest.raises(errors.RobotNotFoundError, match=r"no robot 'paper_3dof': not a file, and not a bundled robot "
+                                                        r"\(\[.*'paper_2dof'.*\]\)\. Pass a URDF path"):
         hp.load_robot("paper_3dof")
     with pytest.raises(FileNotFoundError):  # the builtin also catches it
         hp.load_robot("paper_3dof")
@@ -195,7 +200,8 @@ def test_unknown_robot_name():
 
 def test_sidecar_without_urdf(tmp_path):
     side = write(tmp_path, SIDECAR.format(urdf_line=""), "mini.hydro.toml")
-    with pytest.raises(errors.AnnotationError, match=r"mini.hydro.toml: a sidecar loaded on its own needs `urdf = \"\.\.\.\"` naming the URDF"):
+    with pytest.raises(errors.AnnotationError, match=r"mini.hydro.toml: a sidecar loaded on its own needs `urdf = "
+                                                     r"\"\.\.\.\"` naming the URDF"):
         hp.load_robot(side)
 
 
@@ -210,7 +216,8 @@ def test_sidecar_not_toml(tmp_path):
     side = write(tmp_path, "[hydraulics\nversion = 1\n", "bad.hydro.toml")
     with pytest.raises(errors.AnnotationError, match=r"bad.hydro.toml is not valid TOML"):
         hp.load_robot(tmp_path / "plain.urdf", annotations=side)
-    with pytest.raises(errors.AnnotationError, match=r"annotation file .*absent.hydro.toml does not exist; check the path"):
+    with pytest.raises(errors.AnnotationError, match=r"annotation file .*absent.hydro.toml does not exist; "
+                                                     r"check the path"):
         hp.load_robot(tmp_path / "plain.urdf", annotations=tmp_path / "absent.hydro.toml")
 
 
@@ -218,7 +225,8 @@ def test_sidecar_unknown_link(tmp_path):
     write(tmp_path, PLAIN_URDF, "plain.urdf")
     side = write(tmp_path, SIDECAR.format(urdf_line='urdf = "plain.urdf"').replace('"pedestal"', '"base_link"'),
                  "mini.hydro.toml")
-    with pytest.raises(errors.AnnotationError, match=r"mini.hydro.toml: cylinder 'cyl1' `base`: unknown link 'base_link'\. Links of this URDF"):
+    with pytest.raises(errors.AnnotationError, match=r"mini.hydro.toml: cylinder 'cyl1' `base`: unknown link "
+                                                     r"'base_link'\. Links of this URDF"):
         hp.load_robot(side)
 
 
@@ -226,22 +234,26 @@ def test_sidecar_unknown_link(tmp_path):
 def test_replace_cylinder_errors(paper):
     with pytest.raises(errors.ModelError, match=r"cannot change cylinder field `bore`; allowed: \[.*'cap_area'.*\]"):
         paper.replace_cylinder(0, bore=0.05)
-    with pytest.raises(errors.ModelError, match=r"robot 'paper_2dof' has no cylinder 'cyl9'; cylinders: \['cyl1', 'cyl2'\]"):
+    with pytest.raises(errors.ModelError, match=r"robot 'paper_2dof' has no cylinder 'cyl9'; cylinders: \['cyl1', "
+                                                r"'cyl2'\]"):
         paper.replace_cylinder("cyl9", stroke=0.1)
     with pytest.raises(errors.ModelError, match=r"cylinder index 5 out of range 0..1"):
         paper.replace_cylinder(5, stroke=0.1)
-    with pytest.raises(errors.AnnotationError, match=r"cylinder 'cyl2': `head_area` \(0.0008 m²\) must be smaller than `cap_area`"):
+    with pytest.raises(errors.AnnotationError, match=r"cylinder 'cyl2': `head_area` \(0.0008 m²\) must be smaller than "
+                                                     r"`cap_area`"):
         paper.replace_cylinder("cyl2", head_area=8e-4)
     with pytest.raises(errors.AnnotationError, match=r"cylinder 'cyl1': `stroke` must be > 0 and finite, got nan"):
         paper.replace_cylinder("cyl1", stroke=float("nan"))
-    with pytest.raises(errors.AnnotationError, match=r"cylinder 'cyl1': at the nominal posture the piston is outside its stroke"):
+    with pytest.raises(errors.AnnotationError, match=r"cylinder 'cyl1': at the nominal posture the piston is outside "
+                                                     r"its stroke"):
         paper.replace_cylinder("cyl1", mid_length=0.4)
     with pytest.raises(errors.ModelError, match=r"`base_point` must have shape \(3,\)"):
         paper.replace_cylinder("cyl1", base_point=(0.0, 0.15))
 
 
 def test_with_fluid_errors(paper):
-    with pytest.raises(errors.ModelError, match=r"`supply_pressure` \(1e\+06 Pa\) must exceed `tank_pressure` \(2e\+06 Pa\)"):
+    with pytest.raises(errors.ModelError, match=r"`supply_pressure` \(1e\+06 Pa\) must exceed `tank_pressure` \(2e\+06 "
+                                                r"Pa\)"):
         paper.with_fluid(supply_pressure=1e6, tank_pressure=2e6)
     with pytest.raises(errors.ModelError, match=r"`bulk_modulus` must be > 0"):
         paper.with_fluid(bulk_modulus=-1.0)
@@ -253,7 +265,8 @@ def test_state_errors(paper):
         paper.state(q=[0.0, 0.0, 0.0])
     with pytest.raises(errors.StateError, match=r"`v` must be finite"):
         paper.state(v=[0.0, np.nan])
-    with pytest.raises(errors.StateError, match=r"cylinder 'cyl1' is outside its stroke at q = \[0.5, -1.047198\].*Choose a posture closer to the nominal one"):
+    with pytest.raises(errors.StateError, match=r"cylinder 'cyl1' is outside its stroke at q = \[0.5, "
+                                                r"-1.047198\].*Choose a posture closer to the nominal one"):
         paper.state(q=[0.5, -np.pi / 3])
     with pytest.raises(errors.StateError, match=r"`p_cap` must have shape \(2,\)"):
         paper.state(p_cap=[1e6])
@@ -262,7 +275,8 @@ def test_state_errors(paper):
 
 
 def test_wrong_state_shape_in_simulate(paper):
-    with pytest.raises(errors.StateError, match=r"`x0` must have shape \(8,\) = \[q \(2\), v \(2\), 2 x 2 hydraulic entries\] for robot 'paper_2dof', got shape \(6,\)"):
+    with pytest.raises(errors.StateError, match=r"`x0` must have shape \(8,\) = \[q \(2\), v \(2\), 2 x 2 hydraulic "
+                                                r"entries\] for robot 'paper_2dof', got shape \(6,\)"):
         hp.simulate(paper, np.zeros(6), 1e-3)
     x = paper.rest_state().vector(paper)
     x[5] = np.inf
@@ -291,7 +305,8 @@ SIM_CASES = [
     ("zero_rtol", dict(rtol=0.0), errors.SimulationError, r"`rtol` must be a positive number, got 0.0"),
     ("atol_wrong_shape", dict(atol=np.ones(3)), errors.SimulationError,
      r"`atol` must be a positive scalar or a \(8,\) array"),
-    ("dt_above_duration", dict(method="RK4", dt=1.0), errors.SimulationError, r"`dt` must be in \(0, duration\], got 1.0"),
+    ("dt_above_duration", dict(method="RK4", dt=1.0), errors.SimulationError,
+     r"`dt` must be in \(0, duration\], got 1.0"),
     ("t_eval_unsorted", dict(t_eval=[0.0, 2e-3, 1e-3]), errors.SimulationError,
      r"`t_eval` must be finite, sorted and within \[0, duration=0.005\]"),
     ("t_eval_beyond_duration", dict(t_eval=[0.0, 0.01]), errors.SimulationError,
@@ -303,13 +318,16 @@ SIM_CASES = [
     ("external_force_bad_shape", dict(external_force=[1.0, 2.0]), errors.SimulationError,
      r"`external_force` must be a finite \(3,\) world-frame force \[N\] or a callable d\(t\)"),
     ("input_wrong_length", dict(inputs=hp.inputs.sine([1e-3, 1e-3, 1e-3], 300.0)), errors.SimulationError,
-     r"input sine: `amplitude` has 3 entries but the robot has 2 cylinders; give one value per cylinder or a single shared value"),
+     r"input sine: `amplitude` has 3 entries but the robot has 2 cylinders; give one value per cylinder or a single "
+     r"shared value"),
     ("input_function_nan", dict(inputs=lambda t: float("nan")), errors.SimulationError,
      r"input function <lambda> returned array\(\[nan\]\) at t = 0 s; expected 2 finite spool positions"),
     ("external_force_function_nan", dict(external_force=lambda t: [float("nan"), 0.0, 0.0]), errors.SimulationError,
      r"`external_force` returned .* at t = 0 s; expected a finite \(3,\) world-frame force"),
-    ("duration_string", dict(duration="1"), errors.SimulationError, r"`duration` must be a positive number of seconds, got '1'"),
-    ("max_step_negative", dict(max_step=-1.0), errors.SimulationError, r"`max_step` must be a positive number of seconds"),
+    ("duration_string", dict(duration="1"), errors.SimulationError,
+     r"`duration` must be a positive number of seconds, got '1'"),
+    ("max_step_negative", dict(max_step=-1.0), errors.SimulationError,
+     r"`max_step` must be a positive number of seconds"),
     ("representation_list", dict(representation=["pressure"]), errors.SimulationError,
      r"unknown representation \['pressure'\]; choose one of"),
     ("casimir_reference_unknown", dict(casimir_reference="x"), errors.SimulationError,
@@ -334,7 +352,9 @@ def test_bad_simulate_options(paper, options, error, pattern):
 
 def test_external_force_needs_an_end_effector(tmp_path):
     robot = hp.load_robot(write(tmp_path, urdf(robot=dict(end_effector=None))))
-    with pytest.raises(errors.SimulationError, match=r"`external_force`: robot 'mini' has no end_effector; set `end_effector` in its annotations\. Pass `external_force_frame=` a frame name"):
+    with pytest.raises(errors.SimulationError, match=r"`external_force`: robot 'mini' has no end_effector; set "
+                                                     r"`end_effector` in its annotations\. Pass "
+                                                     r"`external_force_frame=` a frame name"):
         hp.simulate(robot, robot.rest_state(), 1e-3, external_force=[0.0, 0.0, -10.0])
 
 
@@ -342,7 +362,8 @@ def test_rest_state_that_cannot_balance(tmp_path, paper):
     """paper_2dof with one cylinder only: joint 2 carries gravity no cylinder can take."""
     text = (paper.urdf_text.split("<hydro:cylinder name=\"cyl2\"")[0] + "</hydro:hydraulics>\n</robot>\n")
     robot = hp.load_robot(write(tmp_path, text, "one_cyl.urdf"))
-    with pytest.raises(errors.StateError, match=r"the cylinders cannot balance the static load.*rest_state\(\.\.\., strict=False\)"):
+    with pytest.raises(errors.StateError, match=r"the cylinders cannot balance the static load.*rest_state\(\.\.\., "
+                                                r"strict=False\)"):
         robot.rest_state()
     robot.rest_state(strict=False)
 
@@ -350,7 +371,8 @@ def test_rest_state_that_cannot_balance(tmp_path, paper):
 # ---------------------------------------------------------------- inputs
 @pytest.mark.parametrize("spec,pattern", [
     ("sine:abc,300", r"input 'sine:abc,300': numbers expected after ':', e.g. sine:0.001,300"),
-    ("square:1,2", r"input 'square:1,2' not understood; use sine:AMP,FREQ\[,PHASE\], step:AMP\[,T0\], zero, or a .csv file"),
+    ("square:1,2", r"input 'square:1,2' not understood; use sine:AMP,FREQ\[,PHASE\], step:AMP\[,T0\], zero, "
+                   r"or a .csv file"),
     ("sine:0.001", r"input 'sine:0.001' not understood; use sine:AMP,FREQ"),
 ])
 def test_bad_input_spec(spec, pattern):
@@ -361,7 +383,8 @@ def test_bad_input_spec(spec, pattern):
 def test_bad_sampled_input(tmp_path):
     with pytest.raises(errors.SimulationError, match=r"sampled input: `t` must be strictly increasing"):
         hp.inputs.sampled([0.0, 0.2, 0.1], [0.0, 1e-3, 0.0])
-    with pytest.raises(errors.SimulationError, match=r"sampled input: `u` must have shape \(3,\) or \(3, m\), got \(2,\)"):
+    with pytest.raises(errors.SimulationError, match=r"sampled input: `u` must have shape \(3,\) or \(3, m\), "
+                                                     r"got \(2,\)"):
         hp.inputs.sampled([0.0, 0.1, 0.2], [0.0, 1e-3])
     bad = write(tmp_path, "t,u\n0.0,0.0\n0.1,abc\n", "u.csv")
     with pytest.raises(errors.SimulationError, match=r"input file .*u.csv: expected numeric CSV rows t,u1,...,um"):
@@ -381,7 +404,8 @@ def saved_bytes(tmp_path_factory):
 
 def test_corrupt_trajectory_file(tmp_path, saved_bytes):
     path = write(tmp_path, "this is not a zip archive", "run.npz")
-    with pytest.raises(errors.TrajectoryFileError, match=r"run.npz is not a readable hydropin .npz.*Re-run the simulation and save it again"):
+    with pytest.raises(errors.TrajectoryFileError, match=r"run.npz is not a readable hydropin .npz.*Re-run the "
+                                                         r"simulation and save it again"):
         hp.Trajectory.load(path)
     flipped = bytearray(saved_bytes)
     mid = len(flipped) // 2
@@ -405,13 +429,15 @@ def test_missing_trajectory_file(tmp_path):
 
 def test_foreign_npz(tmp_path):
     np.savez(tmp_path / "foreign.npz", t=np.arange(3.0))
-    with pytest.raises(errors.TrajectoryFileError, match=r"foreign.npz has no valid `meta` entry; it was not written by hydropin"):
+    with pytest.raises(errors.TrajectoryFileError, match=r"foreign.npz has no valid `meta` entry; "
+                                                         r"it was not written by hydropin"):
         hp.Trajectory.load(tmp_path / "foreign.npz")
     np.savez(tmp_path / "other.npz", meta=np.array('{"format": "other/9"}'), t=np.arange(3.0))
     with pytest.raises(errors.TrajectoryFileError, match=r"other.npz: format 'other/9' is not 'hydropin-trajectory/1'"):
         hp.Trajectory.load(tmp_path / "other.npz")
     np.savez(tmp_path / "few.npz", meta=np.array('{"format": "hydropin-trajectory/1"}'), t=np.arange(3.0))
-    with pytest.raises(errors.TrajectoryFileError, match=r"few.npz lacks arrays \[.*'q'.*\]; it is truncated or from another tool"):
+    with pytest.raises(errors.TrajectoryFileError, match=r"few.npz lacks arrays \[.*'q'.*\]; "
+                                                         r"it is truncated or from another tool"):
         hp.Trajectory.load(tmp_path / "few.npz")
 
 
@@ -445,7 +471,8 @@ def test_cli_prints_the_error_without_traceback(tmp_path, case, code):
         path = write(tmp_path, urdf(cyl=dict(head_area="9e-4")))
         argv, pattern = ["simulate", str(path)], r"`head_area` \(0.0009 m²\) must be smaller than `cap_area`"
     else:
-        argv, pattern = ["simulate", "arm_1dof", "--input", "square:1,2", "--duration", "1e-3"], r"input 'square:1,2' not understood"
+        argv = ["simulate", "arm_1dof", "--input", "square:1,2", "--duration", "1e-3"]
+        pattern = r"input 'square:1,2' not understood"
     proc = subprocess.run([sys.executable, "-m", "hydropin", *argv], capture_output=True, text=True, timeout=120)
     assert proc.returncode == code, proc.stderr
     assert "Traceback" not in proc.stderr
@@ -463,14 +490,16 @@ def test_trajectory_file_with_inconsistent_lengths(tmp_path, saved_bytes):
         arrays = {k: z[k] for k in z.files}
     arrays["q"] = arrays["q"][:-1]
     np.savez(tmp_path / "short.npz", **arrays)
-    with pytest.raises(errors.TrajectoryFileError, match=r"short.npz: arrays \['q'\] do not share the time axis of `t`"):
+    with pytest.raises(errors.TrajectoryFileError,
+                       match=r"short.npz: arrays \['q'\] do not share the time axis of `t`"):
         hp.Trajectory.load(tmp_path / "short.npz")
 
 
 def test_input_constructors_check_their_numbers():
     with pytest.raises(errors.SimulationError, match=r"input step: `amplitude` must be a finite number"):
         hp.inputs.step(float("nan"))
-    with pytest.raises(errors.SimulationError, match=r"input sine: `frequency` must be a number or one number per cylinder, got 'a'"):
+    with pytest.raises(errors.SimulationError, match=r"input sine: `frequency` must be a number or one number per "
+                                                     r"cylinder, got 'a'"):
         hp.inputs.sine(1e-3, "a")
     with pytest.raises(errors.SimulationError, match=r"input sine: `amplitude` must be a finite number or 1-D array"):
         hp.inputs.sine(np.zeros((2, 2)), 1.0)
@@ -494,7 +523,8 @@ def test_hand_made_state_is_checked(paper):
 @pytest.mark.parametrize("method", ["RK4"])
 def test_reference_engine_reports_a_piston_leaving_its_stroke(paper, method):
     """Full valve opening drives cyl1 into its end cap after ~0.27 s (as in the compiled engine's test)."""
-    with pytest.raises(errors.SimulationError, match=r"cylinder 'cyl1' left its stroke at t = 0\.2\d+ s .*Reduce the input"):
+    with pytest.raises(errors.SimulationError, match=r"cylinder 'cyl1' left its stroke at t = 0\.2\d+ s .*Reduce the "
+                                                     r"input"):
         hp.simulate(paper, paper.rest_state(), 0.4, hp.inputs.step(1.0), method=method, dt=1e-4, rtol=1e-6)
 
 

@@ -76,7 +76,8 @@ MINI_URDF = """<?xml version="1.0"?>
       <inertia ixx="{ixx}" ixy="0" ixz="0" iyy="{iyy}" iyz="0" izz="{izz}"/></inertial>
   </link>
   <joint name="joint1" type="revolute"><parent link="pedestal"/><child link="link1"/>
-    <origin xyz="0 0 0.3"/><axis xyz="0 -1 0"/><limit lower="{lower}" upper="{upper}" effort="1e4" velocity="10"/></joint>
+    <origin xyz="0 0 0.3"/><axis xyz="0 -1 0"/>\
+<limit lower="{lower}" upper="{upper}" effort="1e4" velocity="10"/></joint>
   <link name="tip"/>
   <joint name="tip_joint" type="fixed"><parent link="link1"/><child link="tip"/><origin xyz="0.5 0 0"/></joint>
   {hydraulics}
@@ -268,7 +269,8 @@ def test_a_world_writable_cache_folder_is_tightened_or_refused_and_its_plants_ig
     assert _sum(res) == reference
     assert stat.S_IMODE(shared.stat().st_mode) == base_mode
     if base_mode == 0o777:                                 # others could swap `compiled` itself: not used
-        assert re.search(r"shared/compiled \(\$HYDROPIN_CACHE_DIR\) is not private; using .*tmpdir", res.stderr), res.stderr
+        assert re.search(r"shared/compiled \(\$HYDROPIN_CACHE_DIR\) is not private; using .*tmpdir",
+                         res.stderr), res.stderr
         assert sorted(p.name for p in tmpdir.glob("hydropin-cache-*/compiled/hp_*.so")) == names
     else:
         assert "was writable by other users (mode 0777); removed their write permission" in res.stderr, res.stderr
@@ -378,22 +380,33 @@ def test_the_signing_key_is_private_and_a_shared_key_is_refused(tmp_path, monkey
 # =========================================================================== 2. numbers at the door
 # (id, sidecar field overrides, pattern): bools, magnitudes in the wrong field, non-finite values
 SIDECAR_CASES = [
-    ("bool_cap_area", dict(cap_area="true"), r"cylinder 'cyl1': `cap_area` must be a number, got the boolean true\. Write it as a plain decimal in m²"),
+    ("bool_cap_area", dict(cap_area="true"), r"cylinder 'cyl1': `cap_area` must be a number, got the boolean true\. "
+                                             r"Write it as a plain decimal in m²"),
     ("bool_supply", dict(supply_pressure="false"), r"`supply_pressure` must be a number, got the boolean false"),
     ("bool_in_xyz", dict(base="[0.0, true, 0.15]"), r"`base`: `xyz` must be a number, got the boolean true"),
-    ("bool_damping_table", dict(more="[hydraulics.damping]\njoint1 = true"), r"\[damping\]: `joint1` must be a number, got the boolean"),
-    ("bool_nominal", dict(more="[hydraulics.nominal]\njoint1 = false"), r"\[nominal\]: `joint1` must be a number, got the boolean"),
-    ("huge_bulk_modulus", dict(bulk_modulus="1e300"), r"`bulk_modulus` = 1e\+300 Pa is outside the plausible range \[1e\+06, 1e\+11\] Pa"),
-    ("slope_given_a_bulk_modulus", dict(bulk_modulus_slope="1.5e9"), r"`bulk_modulus_slope` = 1\.5e\+09 \(dimensionless"),
-    ("supply_given_a_bulk_modulus", dict(supply_pressure="1.5e9"), r"`supply_pressure` = 1\.5e\+09 Pa is outside the plausible range"),
+    ("bool_damping_table", dict(more="[hydraulics.damping]\njoint1 = true"),
+     r"\[damping\]: `joint1` must be a number, got the boolean"),
+    ("bool_nominal", dict(more="[hydraulics.nominal]\njoint1 = false"),
+     r"\[nominal\]: `joint1` must be a number, got the boolean"),
+    ("huge_bulk_modulus", dict(bulk_modulus="1e300"), r"`bulk_modulus` = 1e\+300 Pa is outside the plausible range "
+                                                      r"\[1e\+06, 1e\+11\] Pa"),
+    ("slope_given_a_bulk_modulus", dict(bulk_modulus_slope="1.5e9"),
+     r"`bulk_modulus_slope` = 1\.5e\+09 \(dimensionless"),
+    ("supply_given_a_bulk_modulus", dict(supply_pressure="1.5e9"),
+     r"`supply_pressure` = 1\.5e\+09 Pa is outside the plausible range"),
     ("damping_given_a_bulk_modulus", dict(joint_damping="1.5e9"), r"`joint_damping` = 1\.5e\+09 N·m·s/rad is outside"),
-    ("cap_area_in_mm2", dict(cap_area="700.0", head_area="540.0"), r"`cap_area` = 700 m² is outside the plausible range"),
+    ("cap_area_in_mm2", dict(cap_area="700.0", head_area="540.0"),
+     r"`cap_area` = 700 m² is outside the plausible range"),
     ("flow_coefficient_1e300", dict(flow_coefficient="1e300"), r"`flow_coefficient` = 1e\+300 m²/\(s·√Pa\) is outside"),
-    ("friction_given_a_bulk_modulus", dict(viscous_friction="1.5e9"), r"`viscous_friction` = 1\.5e\+09 N·s/m is outside"),
+    ("friction_given_a_bulk_modulus", dict(viscous_friction="1.5e9"),
+     r"`viscous_friction` = 1\.5e\+09 N·s/m is outside"),
     ("point_at_1e300", dict(base="[0.0, 0.0, 1e300]"), r"`base`: `xyz` = 1e\+300 m is outside the plausible range"),
-    ("inf_mid_length", dict(more='mid_length = inf'), r"cylinder 'cyl1': `mid_length` must be finite, got inf\. Replace it with a real value in m\."),
+    ("inf_mid_length", dict(more='mid_length = inf'), r"cylinder 'cyl1': `mid_length` must be finite, got inf\. "
+                                                      r"Replace it with a real value in m\."),
     ("nan_stroke", dict(stroke="nan"), r"`stroke` must be finite, got nan"),
-    ("tank_far_below_vacuum", dict(tank_pressure="-5e8"), r"`tank_pressure` = -5e\+08 Pa is outside the plausible range \[-101325, 5e\+08\] Pa \(typical: 0; a gauge pressure, vacuum"),
+    ("tank_far_below_vacuum", dict(tank_pressure="-5e8"), r"`tank_pressure` = -5e\+08 Pa is outside the plausible "
+                                                          r"range \[-101325, 5e\+08\] Pa \(typical: 0; "
+                                                          r"a gauge pressure, vacuum"),
     ("beta_negative_in_range", dict(bulk_modulus="1e6", bulk_modulus_slope="50.0", tank_pressure="-1e5"),
      r"β\(p\) = 1e\+06 \+ 50·p Pa is -4e\+06 Pa \(not > 0\) within \[tank, supply\]"),
     ("huge_integer", dict(stroke="1" + "0" * 400), r"`stroke` must be a number, got 1000"),
@@ -410,21 +423,28 @@ def test_sidecar_numbers_are_typed_finite_and_plausible(tmp_path, fields, patter
 
 URDF_CASES = [
     ("text_true", dict(cyl=dict(cap_area="true")), errors.AnnotationError, r"`cap_area` must be a number, got 'true'"),
-    ("inf_mid_length", dict(cyl=dict(mid_length="inf")), errors.AnnotationError, r"`mid_length` must be finite, got 'inf'\. Replace it with a real value in m\."),
-    ("neg_inf_stroke", dict(cyl=dict(stroke="-inf")), errors.AnnotationError, r"`stroke` must be finite, got '-inf'\. Replace it with a real value in m\."),
-    ("bulk_1e300", dict(robot=dict(bulk_modulus="1e300")), errors.AnnotationError, r"`bulk_modulus` = 1e\+300 Pa is outside"),
-    ("supply_1.5e9", dict(robot=dict(supply_pressure="1.5e9")), errors.AnnotationError, r"`supply_pressure` = 1\.5e\+09 Pa"),
+    ("inf_mid_length", dict(cyl=dict(mid_length="inf")), errors.AnnotationError,
+     r"`mid_length` must be finite, got 'inf'\. Replace it with a real value in m\."),
+    ("neg_inf_stroke", dict(cyl=dict(stroke="-inf")), errors.AnnotationError,
+     r"`stroke` must be finite, got '-inf'\. Replace it with a real value in m\."),
+    ("bulk_1e300", dict(robot=dict(bulk_modulus="1e300")), errors.AnnotationError,
+     r"`bulk_modulus` = 1e\+300 Pa is outside"),
+    ("supply_1.5e9", dict(robot=dict(supply_pressure="1.5e9")), errors.AnnotationError,
+     r"`supply_pressure` = 1\.5e\+09 Pa"),
     ("flow_1.5e9", dict(cyl=dict(flow_coefficient="1.5e9")), errors.AnnotationError, r"`flow_coefficient` = 1\.5e\+09"),
     ("tank_-5e8", dict(robot=dict(tank_pressure="-5e8")), errors.AnnotationError, r"`tank_pressure` = -5e\+08 Pa"),
     ("regularization_above_span", dict(robot=dict(valve_regularization="8e6")), errors.AnnotationError,
      r"`valve_regularization` \(8e\+06 Pa\) must not exceed the supply span"),
-    ("negative_mass", dict(mass="-4"), errors.ModelError, r"the links \['link1', 'tip'\] moved by joint 'joint1' have a mass of -4 kg; a <mass> must be >= 0"),
-    ("indefinite_inertia", dict(ixx="-0.5"), errors.ModelError, r"links \['link1', 'tip'\] moved by joint 'joint1' have a rotational inertia that is not positive semi-definite"),
+    ("negative_mass", dict(mass="-4"), errors.ModelError, r"the links \['link1', 'tip'\] moved by joint 'joint1' have "
+                                                          r"a mass of -4 kg; a <mass> must be >= 0"),
+    ("indefinite_inertia", dict(ixx="-0.5"), errors.ModelError,
+     r"links \['link1', 'tip'\] moved by joint 'joint1' have a rotational inertia that is not positive semi-definite"),
     ("massless_moving_link", dict(mass="0", ixx="0", iyy="0", izz="0"), errors.ModelError,
      r"mass matrix is singular at the nominal posture.*joint 'joint1' moves no mass"),
     ("nominal_far_outside_limits", dict(extra='<hydro:nominal joint="joint1" position="20"/>', lower="-1", upper="1"),
      errors.AnnotationError, r"nominal posture of joint 'joint1' \(20 rad or m\) is outside its URDF limits \[-1, 1\]"),
-    ("nominal_just_outside_limits", dict(extra='<hydro:nominal joint="joint1" position="1.01"/>', lower="-1", upper="1"),
+    ("nominal_just_outside_limits",
+     dict(extra='<hydro:nominal joint="joint1" position="1.01"/>', lower="-1", upper="1"),
      errors.AnnotationError, r"joint 'joint1' \(1\.01 rad or m\) is outside its URDF limits"),
 ]
 
@@ -488,7 +508,8 @@ def test_every_robot_construction_is_validated(paper):
 
 
 @pytest.mark.parametrize("which,value,pattern", [
-    ("p_cap", [7e8, 3.5e6], r"cylinder 'cyl1': `p_cap` = 7e\+08 Pa is far outside \[tank, supply\] = \[0, 7e\+06\] Pa \(allowed: 3 supply spans beyond either end, \[-2\.1e\+07, 2\.8e\+07\] Pa\)"),
+    ("p_cap", [7e8, 3.5e6], r"cylinder 'cyl1': `p_cap` = 7e\+08 Pa is far outside \[tank, supply\] = \[0, 7e\+06\] Pa "
+                            r"\(allowed: 3 supply spans beyond either end, \[-2\.1e\+07, 2\.8e\+07\] Pa\)"),
     ("p_head", [3.5e6, -5e7], r"cylinder 'cyl2': `p_head` = -5e\+07 Pa is far outside"),
     ("p_cap", [3.5e6, 1.5e9], r"`p_cap` = 1\.5e\+09 Pa is far outside"),
 ])
@@ -543,7 +564,8 @@ def test_a_decompression_bomb_is_refused_from_its_headers(saved, tmp_path, n):
     _header_only_npz(bomb, shapes, meta)
     assert bomb.stat().st_size < 100_000
     start = time.perf_counter()
-    with pytest.raises(errors.TrajectoryFileError, match=rf"bomb\.npz: its arrays would take [\d.e+]+ GB in memory \({n} samples\), above the limit"):
+    with pytest.raises(errors.TrajectoryFileError, match=r"bomb\.npz: its arrays would take [\d.e+]+ GB in memory "
+                                                         rf"\({n} samples\), above the limit"):
         hp.Trajectory.load(bomb)
     assert time.perf_counter() - start < 2.0
 
@@ -567,7 +589,8 @@ def test_arrays_of_other_dtypes_are_refused(saved, tmp_path, name, array):
     arrays = dict(arrays)
     arrays[name] = array(arrays[name])
     np.savez(tmp_path / "typed.npz", **arrays)
-    with pytest.raises(errors.TrajectoryFileError, match=rf"typed\.npz is not a readable hydropin \.npz \(array `{name}` has dtype"):
+    with pytest.raises(errors.TrajectoryFileError, match=r"typed\.npz is not a readable hydropin \.npz \(array "
+                                                         rf"`{name}` has dtype"):
         hp.Trajectory.load(tmp_path / "typed.npz")
 
 
@@ -577,12 +600,14 @@ def test_arrays_whose_widths_disagree_with_the_metadata_are_refused(saved, tmp_p
     arrays = dict(arrays)
     arrays[name] = np.zeros((arrays["t"].size, width))
     np.savez(tmp_path / "wide.npz", **arrays)
-    with pytest.raises(errors.TrajectoryFileError, match=rf"wide\.npz: array widths \{{.*'{name}'.*do not fit 1 cylinders and 1 joints"):
+    with pytest.raises(errors.TrajectoryFileError, match=r"wide\.npz: array widths "
+                                                         rf"\{{.*'{name}'.*do not fit 1 cylinders and 1 joints"):
         hp.Trajectory.load(tmp_path / "wide.npz")
 
 
 @pytest.mark.parametrize("edit,pattern", [
-    (lambda d: d.update(joint_damping=[363.0, 1.0, 2.0]), r"design table `joint_damping` must be a list of 1 numbers \(one per joint\), got 3 entries"),
+    (lambda d: d.update(joint_damping=[363.0, 1.0, 2.0]), r"design table `joint_damping` must be a list of 1 numbers "
+                                                          r"\(one per joint\), got 3 entries"),
     (lambda d: d.update(joint_damping="363"), r"`joint_damping` must be a list of 1 numbers.*got str"),
     (lambda d: d.update(q_nominal=[True]), r"`q_nominal` must be a list of 1 numbers"),
     (lambda d: d["cylinders"].append({"name": "ghost"}), r"`cylinders` must be rows naming the cylinders \['cyl1'\]"),
@@ -625,7 +650,8 @@ def test_an_impossible_design_table_is_a_trajectory_error_when_rebuilt(saved):
     robot = hp.load_robot("arm_1dof")
     tr.design = dict(tr.design, fluid=dict(tr.design["fluid"], supply_pressure=1.5e9))
     tr.design_fingerprint = "changed"
-    with pytest.raises(errors.TrajectoryFileError, match=r"describes an impossible robot: .*`supply_pressure` = 1\.5e\+09 Pa"):
+    with pytest.raises(errors.TrajectoryFileError, match=r"describes an impossible robot: "
+                                                         r".*`supply_pressure` = 1\.5e\+09 Pa"):
         robot_for_trajectory(robot, tr)
     tr.design = dict(tr.design, joint_damping=[1.0, 2.0])
     with pytest.raises(errors.TrajectoryFileError, match=r"`joint_damping` must be a list of 1 numbers"):
@@ -646,7 +672,8 @@ bounds = {bounds}
 """
 
 
-def space_file(tmp_path: Path, top: str = "", bounds: str = "[0.15, 0.30]", variables: str = "", name="space.toml") -> Path:
+def space_file(tmp_path: Path, top: str = "", bounds: str = "[0.15, 0.30]", variables: str = "",
+               name="space.toml") -> Path:
     path = tmp_path / name
     path.write_text(SPACE.format(top=top, bounds=bounds, variables=variables), encoding="utf-8")
     return path
@@ -654,7 +681,8 @@ def space_file(tmp_path: Path, top: str = "", bounds: str = "[0.15, 0.30]", vari
 
 FOUR_VARIABLES = "\n".join(
     f'[[variables]]\nname = "{n}"\ncylinder = "{c}"\nfield = "{f}"\ncomponent = "{k}"\nbounds = [{lo}, {hi}]'
-    for n, c, f, k, lo, hi in [("b2", "cyl2", "rod_point", "x", 0.15, 0.3), ("a1", "cyl1", "base_point", "z", 0.05, 0.2),
+    for n, c, f, k, lo, hi in [("b2", "cyl2", "rod_point", "x", 0.15, 0.3),
+                               ("a1", "cyl1", "base_point", "z", 0.05, 0.2),
                                ("a2", "cyl2", "base_point", "x", 0.2, 0.35)])
 
 
@@ -678,7 +706,8 @@ def test_a_misspelt_table_is_named_with_the_known_ones(tmp_path, top, pattern):
     ('seed = -4', r"sweep `seed` must be a whole number.*got -4"),
     ('n = 2.5', r"sweep `n` must be a positive whole number, got 2\.5"),
     ('n = true', r"sweep `n` must be a positive whole number, got True"),
-    ('method = "grid"\npoints = [100000, 100000]', r"grid `points` \[100000, 100000\] make 1e\+10 designs, above the limit"),
+    ('method = "grid"\npoints = [100000, 100000]', r"grid `points` \[100000, 100000\] make 1e\+10 designs, "
+                                                   r"above the limit"),
     ('method = "grid"\npoints = true', r"grid `points` must be a positive whole number"),
     ('method = 3', r"unknown sampling method 3"),
 ])
@@ -694,7 +723,8 @@ def test_a_grid_too_large_to_build_is_refused_with_its_count(paper, tmp_path, po
     path = space_file(tmp_path, top=f'[sweep]\nmethod = "grid"\npoints = {points}', variables=FOUR_VARIABLES)
     problem, plan = sweep_from_file(path, paper)
     start = time.perf_counter()
-    with pytest.raises(errors.DesignError, match=rf"makes {re.escape(count)} designs, above the limit of {MAX_DESIGNS}"):
+    with pytest.raises(errors.DesignError,
+                       match=rf"makes {re.escape(count)} designs, above the limit of {MAX_DESIGNS}"):
         plan.samples(problem.space)
     assert time.perf_counter() - start < 1.0
     with pytest.raises(errors.DesignError, match=r"above the limit"):
@@ -702,14 +732,18 @@ def test_a_grid_too_large_to_build_is_refused_with_its_count(paper, tmp_path, po
 
 
 @pytest.mark.parametrize("variables,pattern", [
-    ('[[variables]]\nname = "s"\ncylinder = "cyl1"\nfield = "stroke"\nbounds = [true, 0.2]', r"`lower` must be a finite number, got True"),
+    ('[[variables]]\nname = "s"\ncylinder = "cyl1"\nfield = "stroke"\nbounds = [true, 0.2]',
+     r"`lower` must be a finite number, got True"),
     ('[[variables]]\nname = "s"\ncylinder = "cyl1"\nfield = "cap_area"\nbounds = [1.0, 100.0]',
      r"at the bound 100 the variable sets `cap_area` = 100 m², outside the plausible range \[1e-09, 10\] m²"),
-    ('[[variables]]\nname = "p"\nfield = "supply_pressure"\nbounds = [1e6, 1.5e9]', r"`supply_pressure` = 1\.5e\+09 Pa, outside"),
-    ('[[variables]]\nname = "s"\ncylinder = "cyl1"\nfield = "stroke"\nscale = 1e300\nbounds = [0.1, 0.2]', r"`stroke` = 1e\+299 m, outside"),
+    ('[[variables]]\nname = "p"\nfield = "supply_pressure"\nbounds = [1e6, 1.5e9]',
+     r"`supply_pressure` = 1\.5e\+09 Pa, outside"),
+    ('[[variables]]\nname = "s"\ncylinder = "cyl1"\nfield = "stroke"\nscale = 1e300\nbounds = [0.1, 0.2]',
+     r"`stroke` = 1e\+299 m, outside"),
     ('[[variables]]\nname = "c"\ncylinder = "cyl2"\nfield = "rod_point"\ncomponent = true\nbounds = [0.1, 0.2]',
      r"`component` must be x, y or z \(0, 1, 2\), got True"),
-    ('[[variables]]\nname = "c"\ncylinder = ["cyl2"]\nfield = "stroke"\nbounds = [0.1, 0.2]', r"`cylinder` must be a cylinder name"),
+    ('[[variables]]\nname = "c"\ncylinder = ["cyl2"]\nfield = "stroke"\nbounds = [0.1, 0.2]',
+     r"`cylinder` must be a cylinder name"),
 ])
 def test_design_variables_are_typed_and_plausible(tmp_path, variables, pattern):
     with pytest.raises(errors.DesignError, match=pattern):
@@ -732,7 +766,8 @@ def test_objective_and_step_tables_are_typed(paper, tmp_path, table, pattern):
 
 # --------------------------------------------------------------------------- the sweep CLI
 @pytest.mark.parametrize("top,pattern", [
-    ('[sweep]\nmethod = "lhs"\nn = 1000000000000', r"space\.toml: \[sweep\]: sweep `n` = 1000000000000 designs is above the limit"),
+    ('[sweep]\nmethod = "lhs"\nn = 1000000000000', r"space\.toml: \[sweep\]: sweep `n` = 1000000000000 designs is "
+                                                   r"above the limit"),
     ('[sweep]\nseed = "x"', r"sweep `seed` must be a whole number in \[0, 2\^63\), got 'x'"),
     ('[sweeep]\nn = 4', r"unknown top-level table\(s\) or key\(s\) \['sweeep'\]"),
     ('[sweep]\nmethod = "grid"\npoints = 100000', r"makes 1e\+20 designs, above the limit"),
@@ -747,7 +782,8 @@ def test_cli_sweep_with_a_hostile_space_file(tmp_path, top, pattern):
 def test_cli_plot_columns_are_checked_before_the_sweep(tmp_path):
     path = space_file(tmp_path, top='[sweep]\nmethod = "lhs"\nn = 400\n[step]\nduration = 0.2')
     start = time.perf_counter()
-    for bad, pattern in (("b1,e9", r"--plot 'b1,e9': unknown column\(s\) \['e9'\]; this sweep's columns are \[.*'b1'.*'score'"),
+    for bad, pattern in (("b1,e9", r"--plot 'b1,e9': unknown column\(s\) \['e9'\]; this sweep's columns are "
+                                   r"\[.*'b1'.*'score'"),
                          ("x,y,z", r"unknown column\(s\) \['x', 'y', 'z'\]")):
         cli(tmp_path, "sweep", "paper_2dof", "--space", path, "--db", tmp_path / "p.sqlite", "--workers", "0",
             "--plot", bad, "--quiet", pattern=pattern)
@@ -779,10 +815,12 @@ def test_cli_messages_name_the_real_cause(tmp_path):
 
 # --------------------------------------------------------------------------- the simulate CLI
 @pytest.mark.parametrize("argv,pattern", [
-    (["arm_1dof", "--samples", "1000000000000"], r"--samples 1000000000000 would take [\d.e+]+ GB, more than the .* budget"),
+    (["arm_1dof", "--samples", "1000000000000"], r"--samples 1000000000000 would take [\d.e+]+ GB, "
+                                                 r"more than the .* budget"),
     (["paper_2dof", "--samples", "50000000"], r"--samples 50000000 would take .* ask for fewer --samples"),
     (["arm_1dof", "--method", "RK4", "--duration", "1e7"], r"RK4 with dt = 1e-05 s needs 1000000000000 steps"),
-    (["paper_2dof", "--method", "ABM4", "--duration", "10", "--dt", "1e-9"], r"ABM4 with dt = 1e-09 s needs 10000000000 steps"),
+    (["paper_2dof", "--method", "ABM4", "--duration", "10", "--dt", "1e-9"],
+     r"ABM4 with dt = 1e-09 s needs 10000000000 steps"),
     (["paper_2dof", "--method", "RK4", "--duration", "1e4", "--samples", "0", "--engine", "compiled"],
      r"RK4 with dt = 1e-05 s needs 1000000000 steps"),
 ])
@@ -890,7 +928,8 @@ def _value(field: str, draw_hostile, use_valid: bool):
 
 GOOD_VALUES = {"bulk_modulus": [1.5e9, 1e9], "bulk_modulus_slope": [0.0, 8.0], "supply_pressure": [7e6, 2e7],
                "tank_pressure": [0.0, 1e5], "joint_damping": [0.0, 363.0], "valve_regularization": [0.0, 1e4],
-               "cap_area": [7e-4, 1e-3], "head_area": [5.4e-4, 3e-4], "stroke": [0.075, 0.2], "mid_length": [0.25, 0.26],
+               "cap_area": [7e-4, 1e-3], "head_area": [5.4e-4, 3e-4], "stroke": [0.075, 0.2],
+               "mid_length": [0.25, 0.26],
                "flow_coefficient": [1.63e-7, 0.0], "viscous_friction": [0.0, 100.0]}
 
 
@@ -910,7 +949,8 @@ def annotation(draw):
             target[key] = draw(st.sampled_from(GOOD_VALUES[key]))
         else:
             target[key] = draw(hostile)
-    xyz = draw(st.one_of(st.just([0.0, 0.0, 0.15]), st.just([0.0, 0.0, 0.15]), st.lists(hostile, min_size=0, max_size=4)))
+    xyz = draw(st.one_of(st.just([0.0, 0.0, 0.15]), st.just([0.0, 0.0, 0.15]),
+                         st.lists(hostile, min_size=0, max_size=4)))
     nominal = draw(st.one_of(st.just({}), st.dictionaries(st.sampled_from(["joint1", "elbow"]),
                                                           st.one_of(hostile, st.floats(-0.2, 0.2)), max_size=2)))
     return robot, cyl, xyz, nominal
@@ -958,7 +998,8 @@ def test_fuzz_sidecar_annotations(tmp_path, case):
     if nominal:
         lines += ["[hydraulics.nominal]"] + [f"{k} = {_toml(v)}" for k, v in nominal.items()]
     lines += ["[[hydraulics.cylinder]]"] + [f"{k} = {_toml(v)}" for k, v in cyl.items()]
-    lines += [f'base = {{ link = "pedestal", xyz = {_toml(xyz)} }}', 'rod_end = { link = "link1", xyz = [0.2, 0.0, 0.0] }']
+    lines += [f'base = {{ link = "pedestal", xyz = {_toml(xyz)} }}',
+              'rod_end = { link = "link1", xyz = [0.2, 0.0, 0.0] }']
     path = tmp_path / "fuzz.hydro.toml"
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
     _outcome(lambda: _load_and_step(path))
@@ -1004,7 +1045,8 @@ GOOD_TABLE_VALUES = {
 @st.composite
 def design_space(draw):
     """A valid space and plan with a few fields replaced by hostile values, unknown keys or tables."""
-    variables = [dict(v) for v in draw(st.lists(st.sampled_from(GOOD_VARIABLES), min_size=1, max_size=3, unique_by=lambda v: v["name"]))]
+    variables = [dict(v) for v in draw(st.lists(st.sampled_from(GOOD_VARIABLES), min_size=1, max_size=3,
+                                                unique_by=lambda v: v["name"]))]
     tables = {"sweep": {"method": "lhs", "n": 3, "seed": 0},
               "objectives": {"names": ["e1", "e2"], "engine": "reference"},
               "step": {"duration": 0.01, "n_samples": 11}}
@@ -1021,8 +1063,10 @@ def design_space(draw):
             tables[draw(st.sampled_from(["sweeep", "objective", "variables_", "steps"]))] = {"n": 3}
         else:
             key = draw(st.sampled_from(sorted({"sweep": ("method", "n", "seed", "points"),
-                                               "objectives": ("names", "weights", "case", "normalize", "engine", "representation"),
-                                               "step": ("amplitude", "duration", "n_samples", "rtol", "dt", "method")}[where])))
+                                               "objectives": ("names", "weights", "case", "normalize", "engine",
+                                                              "representation"),
+                                               "step": ("amplitude", "duration", "n_samples", "rtol", "dt",
+                                                        "method")}[where])))
             good = GOOD_TABLE_VALUES.get(key, st.just("RK45"))
             tables[where][key] = draw(st.one_of(hostile, good, st.sampled_from([10 ** 7, 10 ** 12, -1, "x", True])))
     return variables, tables

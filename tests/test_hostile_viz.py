@@ -414,11 +414,13 @@ def test_replay_of_mutated_files_never_raises_a_non_hydropin_error(paper_traj, t
     for k in meta["design"]["cylinders"][0]:
         for v in _ODD:
             row = {**meta["design"]["cylinders"][0], k: v}
-            cases.append(({**meta, "design_fingerprint": "f" * 16, "design": {**meta["design"], "cylinders": [row]}}, {}))
+            cases.append(({**meta, "design_fingerprint": "f" * 16, "design": {**meta["design"], "cylinders": [row]}},
+                          {}))
     n = base["t"].shape[0]
     for k in ARRAYS:
         a = base[k]
-        for b in (a.astype(str), a.astype(complex), np.full(a.shape, np.nan), np.full(a.shape, 1e300), np.zeros((n, 7))):
+        for b in (a.astype(str), a.astype(complex), np.full(a.shape, np.nan), np.full(a.shape, 1e300),
+                  np.zeros((n, 7))):
             cases.append((meta, {k: b}))
     f, out = tmp_path / "f.npz", tmp_path / "f.html"
     for m, arrays in cases:
@@ -512,7 +514,8 @@ def test_server_accepts_its_own_names(live):
     assert _request(port, "/", websocket=True, origin=f"http://localhost:{port}") == 101
 
 
-@pytest.mark.parametrize("host", ["evil.com", "evil.com:{port}", "127.0.0.1.evil.com:{port}", "localhost.evil.com:{port}",
+@pytest.mark.parametrize("host", ["evil.com", "evil.com:{port}", "127.0.0.1.evil.com:{port}",
+                                  "localhost.evil.com:{port}",
                                   "127.0.0.1:{other}", "127.0.0.1", "[::1]:{port}", "0.0.0.0:{port}"])
 @pytest.mark.parametrize("path, websocket", [("/static/", False), ("/static/main.min.js", False), ("/", True)])
 def test_server_refuses_foreign_host(live, host, path, websocket):

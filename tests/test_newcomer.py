@@ -165,7 +165,8 @@ def test_replay_of_a_robot_that_is_gone_says_to_pass_robot(path_robot_run, tmp_p
     code, out, err = cli("replay", proj / "run.npz", "--html", tmp_path / "c.html")
     line = one_error_line(err, code, 1)
     assert "myarm.urdf" in line and "no longer there" in line and "--robot" in line
-    code, out, err = cli("replay", proj / "run.npz", "--html", tmp_path / "c.html", "--robot", tmp_path / "elsewhere.urdf")
+    code, out, err = cli("replay", proj / "run.npz", "--html", tmp_path / "c.html", "--robot",
+                         tmp_path / "elsewhere.urdf")
     assert code == 0, err
 
 
@@ -189,10 +190,12 @@ def test_example_robot_data_prefix_path_and_name(tmp_path):
 
 @needs_erd
 def test_bare_example_robot_data_urdf_asks_for_a_sidecar():
-    with pytest.raises(errors.AnnotationError, match=r"panda: no hydraulic annotations.*--annotations panda\.hydro\.toml"
+    with pytest.raises(errors.AnnotationError, match=r"panda: no hydraulic annotations.*--annotations "
+                                                     r"panda\.hydro\.toml"
                                                      r".*Joints: panda_joint1 \(revolute\)"):
         hp.load_robot("panda")
-    with pytest.raises(errors.RobotNotFoundError, match=r"no such robot or file in example-robot-data.*names: .*'panda'"):
+    with pytest.raises(errors.RobotNotFoundError,
+                       match=r"no such robot or file in example-robot-data.*names: .*'panda'"):
         hp.load_robot("example-robot-data:no_such_robot")
 
 
@@ -420,7 +423,8 @@ def test_one_naming_scheme_with_aliases(tmp_path, ends):
 
 def test_urdf_accepts_both_spellings_and_refuses_an_end_given_twice(tmp_path):
     nested = '><hydro:base link="base" xyz="0.12 0 0.12"/><hydro:rod_end link="l1" xyz="0.2 0 -0.03"/></hydro:cylinder'
-    text = chain_urdf(1, prismatic=False, cyl_ends="").replace('flow_coefficient="1e-4" />', 'flow_coefficient="1e-4"' + nested + ">")
+    text = chain_urdf(1, prismatic=False, cyl_ends="").replace('flow_coefficient="1e-4" />',
+                                                               'flow_coefficient="1e-4"' + nested + ">")
     a = hp.load_robot(write(tmp_path, text, "nested.urdf"))
     b = hp.load_robot(write(tmp_path, chain_urdf(1, prismatic=False), "flat.urdf"))
     assert a.cylinders[0].rod_point == b.cylinders[0].rod_point == (0.2, 0.0, -0.03)

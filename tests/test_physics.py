@@ -63,7 +63,8 @@ def test_casimirs_constant_with_valves_closed(paper, representation, c_f):
     # the Casimirs of the trajectory, C = p + b ln(V/V(0)), from the pressures
     for C in (tr.casimir_cap, tr.casimir_head):
         drift = np.abs(C - C[0]).max()
-        assert drift <= 1e-3, f"{representation}: Casimir drift {drift:.3g} Pa (pressure swing {np.ptp(tr.p_cap):.3g} Pa)"
+        assert drift <= 1e-3, (f"{representation}: Casimir drift {drift:.3g} Pa "
+                               f"(pressure swing {np.ptp(tr.p_cap):.3g} Pa)")
 
 
 def test_casimirs_constant_on_the_spanning_excavator(excavator):
@@ -254,7 +255,8 @@ def _phi_prime_and_F0(robot, x):
     b = robot.fluid.bulk_modulus
     out = []
     for c, xi in zip(robot.cylinders, x):
-        Vp, Vm = c.cap_dead_volume + c.cap_area * (c.stroke / 2 + xi), c.head_dead_volume + c.head_area * (c.stroke / 2 - xi)
+        Vp = c.cap_dead_volume + c.cap_area * (c.stroke / 2 + xi)
+        Vm = c.head_dead_volume + c.head_area * (c.stroke / 2 - xi)
         Vp0, Vm0 = c.cap_dead_volume + c.cap_area * c.stroke / 2, c.head_dead_volume + c.head_area * c.stroke / 2
         out.append((b * (c.cap_area * np.log(Vp / Vp0) - c.head_area * np.log(Vm / Vm0)),
                     b * (c.cap_area ** 2 / Vp + c.head_area ** 2 / Vm)))
@@ -286,7 +288,8 @@ def test_reduced_force_is_the_gradient_of_the_oil_potential(name_fixture, reques
 
         def Phi(xx, b=b):
             p = robot.params
-            Vp, Vm = p.cap_dead_volume + p.cap_area * (p.stroke / 2 + xx), p.head_dead_volume + p.head_area * (p.stroke / 2 - xx)
+            Vp = p.cap_dead_volume + p.cap_area * (p.stroke / 2 + xx)
+            Vm = p.head_dead_volume + p.head_area * (p.stroke / 2 - xx)
             Vp0, Vm0 = p.cap_dead_volume + p.cap_area * p.stroke / 2, p.head_dead_volume + p.head_area * p.stroke / 2
             return b * (Vp * (np.log(Vp / Vp0) - 1) + Vm * (np.log(Vm / Vm0) - 1))
 
@@ -301,7 +304,8 @@ def test_reduced_force_is_the_gradient_of_the_oil_potential(name_fixture, reques
 
         hq = 1e-6
         K_fd = -numerical_jacobian(tau_h, q, np.full(robot.nq, hq))
-        hess = [numerical_jacobian(lambda qq, i=i, data=data: cylinder_kinematics(robot, data, qq).G[i], q, np.full(robot.nq, hq))
+        hess = [numerical_jacobian(lambda qq, i=i, data=data: cylinder_kinematics(robot, data, qq).G[i], q,
+                                   np.full(robot.nq, hq))
                 for i in range(robot.m)]
         G = ev.kin.G
         K = G.T @ (F0[:, None] * G) - sum(ev.force[i] * hess[i] for i in range(robot.m))
@@ -393,7 +397,8 @@ def test_external_force_at_a_named_frame_does_virtual_work_there():
     tr = hp.simulate(robot, robot.rest_state(), 0.01, None, external_force=d, external_force_frame="link2",
                      method="DOP853", rtol=1e-10, t_eval=np.linspace(0, 0.01, 201))
     assert np.allclose(tr.power_external, np.einsum("ij,ij->i", tr.v, np.array(
-        [pin.computeFrameJacobian(model, data, q, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[:3].T @ d for q in tr.q])))
+        [pin.computeFrameJacobian(model, data, q, fid,
+                                  pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[:3].T @ d for q in tr.q])))
     from scipy.integrate import simpson
     work = simpson(tr.total_power, x=tr.t)
     assert abs((tr.energy[-1] - tr.energy[0]) - work) <= 1e-6 * max(abs(work), np.abs(tr.energy - tr.energy[0]).max())

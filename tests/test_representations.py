@@ -123,7 +123,8 @@ def test_reduced_refuses_pressure_dependent_bulk_modulus(paper):
     robot = paper.with_fluid(bulk_modulus_slope=8.0)
     with pytest.raises(SimulationError, match=r"reduced representation needs a constant bulk modulus.*casimir"):
         get_representation("reduced", robot)
-    with pytest.raises(SimulationError, match=r"constant bulk modulus.*bulk_modulus_slope = 8.*representation='casimir'"):
+    with pytest.raises(SimulationError,
+                       match=r"constant bulk modulus.*bulk_modulus_slope = 8.*representation='casimir'"):
         hp.simulate(robot, robot.rest_state(), 1e-3, representation="reduced")
     # slope exactly 0 is fine
     get_representation("reduced", paper.with_fluid(bulk_modulus_slope=0.0))
@@ -267,7 +268,8 @@ from hypothesis import strategies as st
 @settings(max_examples=60, deadline=None)
 @given(frac=st.floats(-0.9, 0.9), q2=st.floats(-1.3, -0.8),
        p_cap=st.floats(-5e5, 2e7), p_head=st.floats(-5e5, 2e7),
-       source=st.sampled_from(["pressure", "casimir", "reduced"]), target=st.sampled_from(["pressure", "casimir", "reduced"]))
+       source=st.sampled_from(["pressure", "casimir", "reduced"]),
+       target=st.sampled_from(["pressure", "casimir", "reduced"]))
 def test_conversions_round_trip_property(frac, q2, p_cap, p_head, source, target):
     """Any state in the stroke, any pressures: source -> target -> source is the identity."""
     from hydropin.representations import convert_state

@@ -262,7 +262,8 @@ def urdf_axes(text):
     out = {}
     for j in ET.fromstring(text).findall("joint"):  # direct children: <transmission> also holds <joint>
         ax = j.find("axis")
-        out[j.get("name")] = np.array([float(s) for s in ax.get("xyz").split()]) if ax is not None else np.array([1.0, 0, 0])
+        out[j.get("name")] = (np.array([float(s) for s in ax.get("xyz").split()]) if ax is not None
+                              else np.array([1.0, 0, 0]))
     return out
 
 
@@ -324,7 +325,8 @@ def pin_setup(robot):
     return kin, dyn_sym, hyd
 
 
-PIN_ROBOTS = ["excavator_3dof", pytest.param("hyq", marks=pytest.mark.skipif(not HAVE_ERD, reason="no example-robot-data"))]
+PIN_ROBOTS = ["excavator_3dof",
+              pytest.param("hyq", marks=pytest.mark.skipif(not HAVE_ERD, reason="no example-robot-data"))]
 
 
 @pytest.mark.parametrize("representation", ["pressure", "casimir"])

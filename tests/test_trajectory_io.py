@@ -62,7 +62,8 @@ def test_derived_quantities_by_hand(run):
         np.testing.assert_allclose(tr.tau[i], kin.G.T @ f - 363.0 * v + Je.T @ d, rtol=1e-9, atol=1e-6)
         np.testing.assert_allclose(tr.u[i], 1e-3 * np.sin(2 * np.pi * 300 * tr.t[i]), atol=1e-18)
         np.testing.assert_allclose(tr.casimir_cap[i], tr.p_cap[i] + b * np.log((V0p + 7e-4 * kin.x) / V0p), atol=1e-6)
-        np.testing.assert_allclose(tr.casimir_head[i], tr.p_head[i] + b * np.log((V0m - 5.4e-4 * kin.x) / V0m), atol=1e-6)
+        np.testing.assert_allclose(tr.casimir_head[i], tr.p_head[i] + b * np.log((V0m - 5.4e-4 * kin.x) / V0m),
+                                   atol=1e-6)
         # casimir run: the raw states hold the Casimirs (reference "mid")
         np.testing.assert_allclose(tr.states[i, 4:6], tr.casimir_cap[i], atol=1e-6)
         pin.forwardKinematics(robot.model, data, q)

@@ -34,7 +34,8 @@ def _need_browser():
     if missing is None:
         return
     if os.environ.get("CI", "").strip().lower() not in ("", "0", "false", "no"):
-        pytest.fail(f"CI is set but {missing} is missing: install it (apt-get install -y chromium; pip install playwright)")
+        pytest.fail(f"CI is set but {missing} is missing: install it (apt-get install -y chromium; "
+                    "pip install playwright)")
     pytest.skip(f"{missing} not installed locally (apt-get install -y chromium); never skipped under CI")
 
 

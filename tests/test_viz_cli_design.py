@@ -131,7 +131,8 @@ def _cylinder_track(html_path, name="cyl1"):
     import umsgpack
 
     text = html_path.read_text()
-    cmds = [umsgpack.unpackb(base64.b64decode(c)) for c in json.loads(re.search(r"var hydropin_commands = (\[.*?\]);", text).group(1))]
+    cmds = [umsgpack.unpackb(base64.b64decode(c))
+            for c in json.loads(re.search(r"var hydropin_commands = (\[.*?\]);", text).group(1))]
     return [_no_uuid(c) for c in cmds if f"cylinders/{name}" in repr(c)]
 
 
@@ -146,7 +147,8 @@ def _no_uuid(obj):
 
 
 def test_variant_trajectory_replays_with_the_variants_attachments(paper, variant, tmp_path):
-    assert scene.robot_view(variant).cylinders[0].base_point.tolist() != scene.robot_view(paper).cylinders[0].base_point.tolist()
+    assert (scene.robot_view(variant).cylinders[0].base_point.tolist()
+            != scene.robot_view(paper).cylinders[0].base_point.tolist())
     traj = synthetic_trajectory(variant, duration=0.5, n=26)
     assert traj.design_fingerprint and traj.robot_fingerprint == synthetic_trajectory(paper, n=2).robot_fingerprint
     name = paper.cylinders[0].name

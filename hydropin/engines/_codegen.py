@@ -32,7 +32,8 @@ from hydropin.engines._codegen_driver import DRIVER_VERSION, render_driver, rend
 from hydropin.errors import OutputError, SimulationError
 from hydropin.progress import announce
 
-__all__ = ["CompiledKernel", "KernelLoadError", "cache_dir", "signing_key", "find_compiler", "build_kernel", "METHOD_CODES"]
+__all__ = ["CompiledKernel", "KernelLoadError", "cache_dir", "signing_key", "find_compiler", "build_kernel",
+           "METHOD_CODES"]
 
 METHOD_CODES = {"RK4": 0, "ABM4": 1, "RK45": 2, "RK23": 3, "ROS23": 4}
 STATUS_TEXT = {
@@ -595,7 +596,8 @@ class CompiledKernel:
         p = np.ascontiguousarray(np.atleast_2d(p), dtype=float)
         B = x0.shape[0]
         if p.shape != (B, self.np) or x0.shape != (B, self.nx):
-            raise SimulationError(f"kernel expects x0 ({B}, {self.nx}) and p ({B}, {self.np}); got {x0.shape} and {p.shape}.")
+            raise SimulationError(f"kernel expects x0 ({B}, {self.nx}) and p ({B}, {self.np}); "
+                                  f"got {x0.shape} and {p.shape}.")
         record = t_eval is None
         if record:
             n = int(capacity)

@@ -4,7 +4,8 @@ Step of the data flow: *engines*. For a robot topology and representation, the f
 RHS is expressed in casadi SX (:mod:`hydropin.engines._casadi_rhs`, a symbolic Featherstone ABA
 built from the Pinocchio model), generated as C, ``#include``-d into a hand-written driver
 (:mod:`hydropin.engines._codegen_driver`: RK4, ABM4, scipy-exact RK45 / RK23 with error control
-and dense output, and the linearly implicit Rosenbrock ROS23 with the exact Jacobian), compiled once with gcc and cached (:mod:`hydropin.engines._codegen`).
+and dense output, and the linearly implicit Rosenbrock ROS23 with the exact Jacobian), compiled once with gcc
+and cached (:mod:`hydropin.engines._codegen`).
 Python calls the library once per simulation (or per batch); it never runs per step.
 
 Design parameters (attachment points, areas, stroke, dead volumes, valve coefficient, supply and

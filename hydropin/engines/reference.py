@@ -58,7 +58,8 @@ def external_force_function(external_force) -> Callable[[float], np.ndarray] | N
             except (TypeError, ValueError) as exc:
                 raise SimulationError(f"`external_force` at t = {t:.6g} s did not return numbers: {exc}.") from None
             if d.shape != (3,) or not np.all(np.isfinite(d)):
-                raise SimulationError(f"`external_force` returned {d!r} at t = {t:.6g} s; expected a finite (3,) world-frame force [N].")
+                raise SimulationError(f"`external_force` returned {d!r} at t = {t:.6g} s; "
+                                      "expected a finite (3,) world-frame force [N].")
             return d
 
         return force
@@ -73,7 +74,8 @@ def constant_force(external_force) -> np.ndarray:
     except (TypeError, ValueError):
         d = np.full(1, np.nan)
     if d.shape != (3,) or not np.all(np.isfinite(d)):
-        raise OptionError(f"`external_force` must be a finite (3,) world-frame force [N] or a callable d(t); got {external_force!r}.")
+        raise OptionError("`external_force` must be a finite (3,) world-frame force [N] or a callable d(t); "
+                          f"got {external_force!r}.")
     return d
 
 

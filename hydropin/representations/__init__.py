@@ -44,7 +44,8 @@ def register(cls: type[Representation]) -> type[Representation]:
         raise OptionError(f"register() takes a subclass of hydropin.representations.Representation, got {cls!r}.")
     name = getattr(cls, "name", "")
     if not isinstance(name, str) or not name.isidentifier():
-        raise OptionError(f"representation class {cls.__qualname__} needs a `name` (an identifier string), got {name!r}.")
+        raise OptionError(f"representation class {cls.__qualname__} needs a `name` (an identifier string), "
+                          f"got {name!r}.")
     if name in BUILTIN and REPRESENTATIONS[name] is not cls:
         raise OptionError(f"representation name {name!r} is built in; give {cls.__qualname__} another `name`.")
     REPRESENTATIONS[name] = cls
