@@ -11,6 +11,7 @@ from typing import NamedTuple
 import numpy as np
 import pinocchio as pin
 
+from hydropin.errors import ModelError
 from hydropin.physics import cylinder_geometry
 from hydropin.xp import NUMPY
 
@@ -136,14 +137,13 @@ def cylinder_lengths(robot, data, q: np.ndarray, *, params=None) -> np.ndarray:
     def world(j: int, pt: np.ndarray) -> np.ndarray:
         return pt if j == 0 else data.oMi[j].act(pt)
 
-    return np.array([np.linalg.norm(world(int(p.rod_joint[i]), p.rod_point[i]) - world(int(p.base_joint[i]), p.base_point[i]))
+    return np.array([np.linalg.norm(world(int(p.rod_joint[i]), p.rod_point[i])
+                                    - world(int(p.base_joint[i]), p.base_point[i]))
                      for i in range(p.mid_length.shape[0])])
 
 
 def frame_id(robot, frame: str | None = None) -> int:
     """Pinocchio id of a frame by name (default: the end effector), with a clear error."""
-    from hydropin.errors import ModelError
-
     if frame is None:
         if robot.end_effector_id is None:
             raise ModelError(f"robot '{robot.name}' has no end_effector; set `end_effector` in its annotations.")

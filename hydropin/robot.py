@@ -19,16 +19,42 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import pinocchio as pin
 
-from hydropin.annotations import (AttachmentSpec, CylinderSpec, HydraulicsSpec, _number, read_sidecar,
-                                  read_urdf_annotations)
+from hydropin.annotations import (
+    END_ALIASES,
+    AttachmentSpec,
+    CylinderSpec,
+    HydraulicsSpec,
+    _number,
+    read_sidecar,
+    read_urdf_annotations,
+)
 from hydropin.errors import AnnotationError, ModelError, RobotNotFoundError, StateError
-from hydropin.locate import (ERD_ENV, ERD_PREFIX, _erd_name_available, _erd_relative,  # noqa: F401 (re-exported)
-                             _resolve_urdf_reference, bundled_robots, example_robot_data_share,
-                             example_robot_data_urdf, robots_dir)
+from hydropin.kinematics import cylinder_kinematics as _cylinder_kinematics  # this module's own is the public one
+from hydropin.kinematics import point_jacobian_frame
+from hydropin.locate import (  # noqa: F401 (re-exported)
+    ERD_ENV,
+    ERD_PREFIX,
+    _erd_name_available,
+    _erd_relative,
+    _resolve_urdf_reference,
+    bundled_robots,
+    example_robot_data_share,
+    example_robot_data_urdf,
+    robots_dir,
+)
+from hydropin.representations import get_representation
 from hydropin.schema import CYLINDER_FIELDS, FLUID_FIELDS
-from hydropin.validation import (LIMIT_TOLERANCE, PRESSURE_MARGIN, _check_mass_matrix,  # noqa: F401 (re-exported)
-                                 _check_model, _validate_cylinder_numbers, check_pressures, links_of,
-                                 validate_robot)
+from hydropin.validation import (  # noqa: F401 (re-exported)
+    LIMIT_TOLERANCE,
+    PRESSURE_MARGIN,
+    _check_mass_matrix,
+    _check_model,
+    _validate_cylinder_numbers,
+    check_pressures,
+    links_of,
+    validate_robot,
+)
+
 
 # --------------------------------------------------------------------------- data classes
 @dataclass(frozen=True)
@@ -132,8 +158,6 @@ class State:
 
     def vector(self, robot: "Robot", representation: str = "pressure") -> np.ndarray:
         """State vector ``[q, v, h1, h2]`` of the given representation, shape ``(nq + nv + 2m,)``."""
-        from hydropin.representations import get_representation
-
         rep = get_representation(representation, robot)
         h1, h2 = rep.state_from_pressures(robot, self.q, self.p_cap, self.p_head)
         return np.concatenate([self.q, self.v, h1, h2])
@@ -239,8 +263,6 @@ class Robot:
         ``head_area``, ``stroke``, ``cap_dead_volume``, ``head_dead_volume``, ``flow_coefficient``,
         ``viscous_friction``, ``mid_length`` (None restores the nominal-posture rule).
         """
-        from hydropin.annotations import END_ALIASES
-
         i = self.cylinder_index(which)
         changes = {END_ALIASES.get(k, k): v for k, v in changes.items()}  # rod_end_point -> rod_point, ...
         specs = [_spec_of(c) for c in self.cylinders]
@@ -255,7 +277,8 @@ class Robot:
                 num = None if val is None else _as_float(val, f"robot '{self.name}': cylinder '{spec.name}'", key)
                 spec = dataclasses.replace(spec, **{key: num})
             else:
-                raise ModelError(f"cannot change cylinder field `{key}`; allowed: {sorted(allowed | {'base_point', 'rod_point'})}.")
+                raise ModelError(f"cannot change cylinder field `{key}`; allowed: "
+                                 f"{sorted(allowed | {'base_point', 'rod_point'})}.")
         _validate_cylinder_numbers(spec, f"robot '{self.name}'")
         specs[i] = spec
         return self._with_specs(specs)
@@ -274,9 +297,11 @@ class Robot:
         """A new robot with another joint damping: a number (every joint) or one per joint, shape ``(nv,)``."""
         if isinstance(joint_damping, bool) or (isinstance(joint_damping, (list, tuple))
                                                and any(isinstance(x, bool) for x in joint_damping)):
-            raise ModelError(f"robot '{self.name}': `joint_damping` must be numbers (N·m·s/rad), got {joint_damping!r}.")
+            raise ModelError(f"robot '{self.name}': `joint_damping` must be numbers (N·m·s/rad), "
+                             f"got {joint_damping!r}.")
         d = np.full(self.nv, joint_damping) if np.ndim(joint_damping) == 0 else joint_damping
-        return dataclasses.replace(self, joint_damping=_vector(d, self.nv, "joint_damping"))  # checked by validate_robot
+        # checked by validate_robot
+        return dataclasses.replace(self, joint_damping=_vector(d, self.nv, "joint_damping"))
 
     def with_nominal(self, q_nominal: Any) -> "Robot":
         """A new robot with another nominal posture (mid-stroke lengths recomputed)."""
@@ -324,7 +349,8 @@ class Robot:
                              f"got {type(table).__name__}.")
         unknown = sorted(set(table) - DESIGN_KEYS)
         if unknown:
-            raise ModelError(f"robot '{self.name}': unknown design table key(s) {unknown}; known: {sorted(DESIGN_KEYS)}.")
+            raise ModelError(f"robot '{self.name}': unknown design table key(s) {unknown}; known: "
+                             f"{sorted(DESIGN_KEYS)}.")
         variant = self
         if table.get("q_nominal") is not None:
             variant = variant.with_nominal(table["q_nominal"])
@@ -370,18 +396,17 @@ class Robot:
         StateError
             Wrong shapes, non-finite values, or a piston outside its stroke at q.
         """
-        from hydropin.kinematics import cylinder_kinematics
-
         q = self.q_nominal.copy() if q is None else _vector(q, self.nq, "q", StateError)
         v = np.zeros(self.nv) if v is None else _vector(v, self.nv, "v", StateError)
-        kin = cylinder_kinematics(self, self.data(), q)
+        kin = _cylinder_kinematics(self, self.data(), q)
         half = 0.5 * self.params.stroke
         bad = np.flatnonzero(np.abs(kin.x) >= half)
         if bad.size:
             i = int(bad[0])
             raise StateError(
                 f"cylinder '{self.cylinders[i].name}' is outside its stroke at q = {np.round(q, 6).tolist()}: "
-                f"x = {kin.x[i]:+.4g} m, but |x| must be < L/2 = {half[i]:.4g} m. Choose a posture closer to the nominal one."
+                f"x = {kin.x[i]:+.4g} m, but |x| must be < L/2 = {half[i]:.4g} m. Choose a posture closer to the "
+                "nominal one."
             )
         if p_cap is None or p_head is None:
             # Least squares: a robot with joints no cylinder drives still gets a state (as the CLI does).
@@ -412,11 +437,9 @@ class Robot:
             Raise if the cylinders cannot balance the load exactly (fewer cylinders than loaded
             joints); with ``False`` the least-squares forces are used.
         """
-        from hydropin.kinematics import cylinder_kinematics, point_jacobian_frame
-
         q = self.q_nominal.copy() if q is None else _vector(q, self.nq, "q", StateError)
         data = self.data()
-        kin = cylinder_kinematics(self, data, q)
+        kin = _cylinder_kinematics(self, data, q)
         if balance:
             load = pin.computeGeneralizedGravity(self.model, data, q).copy()
             if external_force is not None:
@@ -426,8 +449,9 @@ class Robot:
             resid = np.linalg.norm(kin.G.T @ f - load)
             if strict and resid > 1e-9 * max(1.0, np.linalg.norm(load)):
                 raise StateError(
-                    f"robot '{self.name}': the cylinders cannot balance the static load at q = {np.round(q, 6).tolist()} "
-                    f"(residual torque {resid:.3g} N·m on joints without a cylinder, or a zero moment arm). "
+                    f"robot '{self.name}': the cylinders cannot balance the static load at q = "
+                    f"{np.round(q, 6).tolist()} (residual torque {resid:.3g} N·m on joints without a cylinder, "
+                    "or a zero moment arm). "
                     "Use rest_state(..., strict=False) for the least-squares balance, or give pressures with state()."
                 )
         else:
@@ -464,11 +488,9 @@ def cylinder_kinematics(robot: Robot, q: Any = None, v: Any = None):
     Allocates a ``pinocchio.Data`` per call (about 0.1 ms); in a loop, use the low-level
     ``hydropin.kinematics.cylinder_kinematics(robot, data, q, v)`` with one data of your own.
     """
-    from hydropin.kinematics import cylinder_kinematics as _kin
-
     q = robot.q_nominal.copy() if q is None else _vector(q, robot.nq, "q", StateError)
     v = None if v is None else _vector(v, robot.nv, "v", StateError)
-    return _kin(robot, robot.data(), q, v)._replace(stroke=robot.params.stroke.copy())
+    return _cylinder_kinematics(robot, robot.data(), q, v)._replace(stroke=robot.params.stroke.copy())
 
 
 # --------------------------------------------------------------------------- helpers
@@ -586,7 +608,8 @@ def _build(urdf_path: Path, package_dirs: Sequence[str], spec: HydraulicsSpec, n
     q_nom = default_nominal(model)
     for joint, value in spec.nominal.items():
         if not model.existJointName(joint):
-            raise AnnotationError(f"{source}: nominal posture names unknown joint '{joint}'; joints: {list(model.names)[1:]}.")
+            raise AnnotationError(f"{source}: nominal posture names unknown joint '{joint}'; joints: "
+                                  f"{list(model.names)[1:]}.")
         jid = model.getJointId(joint)
         q_nom[model.idx_qs[jid]] = value
     # A Pinocchio user expects the URDF's <dynamics damping> (model.damping) to be the joint damping;
@@ -603,7 +626,8 @@ def _build(urdf_path: Path, package_dirs: Sequence[str], spec: HydraulicsSpec, n
             logging.getLogger("hydropin").info(
                 "%s: `joint_damping` = %g replaces the URDF's <dynamics damping> of %d joint(s) (%s); remove "
                 "`joint_damping` to keep the URDF's values, or give per-joint [damping] entries.",
-                source, spec.joint_damping, len(replaced), ", ".join(replaced[:4]) + (", ..." if len(replaced) > 4 else ""))
+                source, spec.joint_damping, len(replaced),
+                ", ".join(replaced[:4]) + (", ..." if len(replaced) > 4 else ""))
     for joint, value in spec.damping.items():
         if not model.existJointName(joint):
             raise AnnotationError(f"{source}: damping names unknown joint '{joint}'; joints: {list(model.names)[1:]}.")
@@ -724,7 +748,8 @@ def load_robot(robot: str | os.PathLike, annotations: str | os.PathLike | None =
             )
         sidecar = read_sidecar(path)
         if sidecar.urdf is None:
-            raise AnnotationError(f"{path}: a sidecar loaded on its own needs `urdf = \"...\"` naming the URDF it annotates.")
+            raise AnnotationError(f"{path}: a sidecar loaded on its own needs `urdf = \"...\"` naming the URDF it "
+                                  "annotates.")
         urdf_path, dirs = _resolve_urdf_reference(sidecar.urdf, path.parent)
         if name is None and path.name.endswith(".hydro.toml"):
             name = path.name[: -len(".hydro.toml")]

@@ -10,7 +10,7 @@ import numpy as np
 def assert_figure(path, *, min_width: int = 300, min_height: int = 200, min_colours: int = 8) -> np.ndarray:
     """A PNG that shows a figure: readable, at least ``min_width`` x ``min_height`` pixels, with ink
     (some pixels far from the background) and several colours (curves, text). Returns the pixels."""
-    from matplotlib import image   # the plot extra; tests that make figures have it
+    from matplotlib import image  # the plot extra; tests that make figures have it
 
     img = image.imread(str(path))
     assert img.ndim == 3 and img.shape[0] >= min_height and img.shape[1] >= min_width, img.shape

@@ -9,12 +9,11 @@ import pytest
 
 pytest.importorskip("casadi")
 
-import hydropin as hp  # noqa: E402
-from hydropin.batch import apply_design, simulate_batch  # noqa: E402
-from hydropin.engines._codegen import find_compiler  # noqa: E402
-from hydropin.simulate import simulate_compiled  # noqa: E402
-from hydropin.errors import DesignError, SimulationError  # noqa: E402
-from hydropin.simulate import initial_vector  # noqa: E402
+import hydropin as hp
+from hydropin.batch import apply_design, simulate_batch
+from hydropin.engines._codegen import find_compiler
+from hydropin.errors import DesignError, SimulationError
+from hydropin.simulate import initial_vector, simulate_compiled
 
 pytestmark = pytest.mark.skipif(find_compiler() is None, reason="no C compiler")
 
@@ -41,8 +40,8 @@ def test_paper_design_points_are_where_physics_says(paper):
     assert c2.base_link == "link1" and np.allclose(c2.base_point, (0.35, 0.0, 0.0))
 
 
-@pytest.mark.parametrize("method,rep", [("RK45", "casimir"), ("RK4", "pressure"), ("ABM4", "reduced"), ("RK23", "pressure"),
-                                        ("ROS23", "casimir")])
+@pytest.mark.parametrize("method,rep", [("RK45", "casimir"), ("RK4", "pressure"), ("ABM4", "reduced"),
+                                        ("RK23", "pressure"), ("ROS23", "casimir")])
 def test_batched_equals_single_runs(paper, rng, method, rep):
     designs = _designs(rng, 5)
     te = np.linspace(0.0, 0.02, 11)

@@ -6,15 +6,16 @@ import sys
 
 import numpy as np
 import pytest
+from _content import assert_figure
 
 import hydropin as hp
-from _content import assert_figure
 
 EXE = shutil.which("hydropin")
 
 
 def run(*args, cwd):
-    cmd = [EXE, *args] if EXE else [sys.executable, "-c", "import sys; from hydropin.cli import main; sys.exit(main())", *args]
+    cmd = [EXE, *args] if EXE else [sys.executable, "-c", "import sys; from hydropin.cli import main; sys.exit(main())",
+                                    *args]
     return subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=900)
 
 
@@ -23,6 +24,16 @@ def test_robots_lists_every_bundled_robot(tmp_path):
     assert res.returncode == 0, res.stderr
     for name in hp.bundled_robots():
         assert name in res.stdout
+
+
+def test_robots_lists_a_robot_that_does_not_load_as_unavailable(tmp_path, monkeypatch, capsys):
+    """An example-robot-data robot whose data is missing is listed as unavailable (was a NameError)."""
+    from hydropin.cli import main
+    from hydropin.locate import ERD_ENV
+
+    monkeypatch.setenv(ERD_ENV, str(tmp_path))   # no example-robot-data/ in there
+    assert main(["robots"]) == 0
+    assert "unavailable: $" + ERD_ENV in capsys.readouterr().out
 
 
 def test_simulate_writes_a_loadable_trajectory_and_plot(tmp_path):
@@ -37,7 +48,8 @@ def test_simulate_writes_a_loadable_trajectory_and_plot(tmp_path):
 
 def test_simulate_reads_a_csv_input(tmp_path):
     (tmp_path / "u.csv").write_text("t,u1,u2\n0,0,0\n0.01,0.001,-0.001\n0.02,0.001,-0.001\n")
-    res = run("simulate", "paper_2dof", "--input", "u.csv", "--duration", "0.02", "--out", "r.npz", "--quiet", cwd=tmp_path)
+    res = run("simulate", "paper_2dof", "--input", "u.csv", "--duration", "0.02", "--out", "r.npz", "--quiet",
+              cwd=tmp_path)
     assert res.returncode == 0, res.stderr
     traj = hp.Trajectory.load(tmp_path / "r.npz")
     assert traj.u[-1] == pytest.approx([1e-3, -1e-3])

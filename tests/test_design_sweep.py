@@ -121,7 +121,8 @@ def test_sigkill_mid_sweep_then_resume_gives_exactly_the_uninterrupted_rows(prob
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
     done_at_kill = _count(db)
-    assert 3 <= done_at_kill < n, f"kill did not land mid-run ({done_at_kill} rows); stderr: {proc.stderr.read()[-500:]}"
+    assert 3 <= done_at_kill < n, (f"kill did not land mid-run ({done_at_kill} rows); "
+                                   f"stderr: {proc.stderr.read()[-500:]}")
     plan = SweepPlan("lhs", n=n, seed=5)
     s = run_sweep(problem, plan, db, workers=0, resume=True, progress=False)
     assert s.n_done_before == done_at_kill and s.n_computed == n - done_at_kill
@@ -210,7 +211,8 @@ def test_export_and_objective_map(problem, tmp_path):
 
 
 def test_cli_sweep_with_space_file(paper, tmp_path, capsys):
-    from hydropin.design.cli import add_sweep_arguments, run_sweep as cli_sweep
+    from hydropin.design.cli import add_sweep_arguments
+    from hydropin.design.cli import run_sweep as cli_sweep
 
     space_file = tmp_path / "space.toml"
     space_file.write_text(space_to_toml(planar_arm_space(paper), sweep={"method": "lhs", "n": 4, "seed": 1},

@@ -30,14 +30,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _content import assert_replay
 
 import hydropin as hp
 import hydropin.paper.replays
-from _content import assert_replay
 
 pytest.importorskip("meshcat")
-from hydropin.viz import VizError, recorder, scene  # noqa: E402
-from hydropin.viz.testing import synthetic_trajectory  # noqa: E402
+from hydropin.viz import VizError, recorder, scene
+from hydropin.viz.testing import synthetic_trajectory
 
 REPO = Path(__file__).resolve().parents[1]
 PAPER_URDF = REPO / "robots" / "paper_2dof.urdf"
@@ -416,11 +416,13 @@ def test_replay_of_mutated_files_never_raises_a_non_hydropin_error(paper_traj, t
     for k in meta["design"]["cylinders"][0]:
         for v in _ODD:
             row = {**meta["design"]["cylinders"][0], k: v}
-            cases.append(({**meta, "design_fingerprint": "f" * 16, "design": {**meta["design"], "cylinders": [row]}}, {}))
+            cases.append(({**meta, "design_fingerprint": "f" * 16, "design": {**meta["design"], "cylinders": [row]}},
+                          {}))
     n = base["t"].shape[0]
     for k in ARRAYS:
         a = base[k]
-        for b in (a.astype(str), a.astype(complex), np.full(a.shape, np.nan), np.full(a.shape, 1e300), np.zeros((n, 7))):
+        for b in (a.astype(str), a.astype(complex), np.full(a.shape, np.nan), np.full(a.shape, 1e300),
+                  np.zeros((n, 7))):
             cases.append((meta, {k: b}))
     f, out = tmp_path / "f.npz", tmp_path / "f.html"
     for m, arrays in cases:
@@ -514,7 +516,8 @@ def test_server_accepts_its_own_names(live):
     assert _request(port, "/", websocket=True, origin=f"http://localhost:{port}") == 101
 
 
-@pytest.mark.parametrize("host", ["evil.com", "evil.com:{port}", "127.0.0.1.evil.com:{port}", "localhost.evil.com:{port}",
+@pytest.mark.parametrize("host", ["evil.com", "evil.com:{port}", "127.0.0.1.evil.com:{port}",
+                                  "localhost.evil.com:{port}",
                                   "127.0.0.1:{other}", "127.0.0.1", "[::1]:{port}", "0.0.0.0:{port}"])
 @pytest.mark.parametrize("path, websocket", [("/static/", False), ("/static/main.min.js", False), ("/", True)])
 def test_server_refuses_foreign_host(live, host, path, websocket):
@@ -621,9 +624,8 @@ class _Browser:
     page, waits until ``ready`` holds *or an injected script ran*, and returns :data:`_PAGE_STATE`."""
 
     def __enter__(self):
-        from playwright.sync_api import sync_playwright
-
         from hydropin.viz.testing import CHROMIUM_FLAGS, chromium_path
+        from playwright.sync_api import sync_playwright
 
         self._pw = sync_playwright().start()
         self.browser = self._pw.chromium.launch(executable_path=chromium_path(), headless=True,

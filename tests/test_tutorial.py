@@ -17,7 +17,6 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from _content import assert_figure, assert_replay
 from conftest import HAVE_ERD
 

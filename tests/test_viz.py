@@ -10,15 +10,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _content import assert_replay
 
 import hydropin as hp
 import hydropin.paper.replays
-from _content import assert_replay
 
 pytest.importorskip("meshcat")
 
-from hydropin.viz import VizError, colormap, scene  # noqa: E402
-from hydropin.viz.testing import synthetic_trajectory  # noqa: E402
+from hydropin.viz import VizError, colormap, scene
+from hydropin.viz.testing import synthetic_trajectory
 
 
 @pytest.fixture(scope="module")

@@ -15,8 +15,8 @@ import pytest
 import hydropin as hp
 
 pytest.importorskip("meshcat")
-from hydropin.viz import colormap  # noqa: E402
-from hydropin.viz.testing import ReplayPage, chromium_path, synthetic_trajectory  # noqa: E402
+from hydropin.viz import colormap
+from hydropin.viz.testing import ReplayPage, chromium_path, synthetic_trajectory
 
 pytestmark = pytest.mark.browser
 
@@ -34,7 +34,8 @@ def _need_browser():
     if missing is None:
         return
     if os.environ.get("CI", "").strip().lower() not in ("", "0", "false", "no"):
-        pytest.fail(f"CI is set but {missing} is missing: install it (apt-get install -y chromium; pip install playwright)")
+        pytest.fail(f"CI is set but {missing} is missing: install it (apt-get install -y chromium; "
+                    "pip install playwright)")
     pytest.skip(f"{missing} not installed locally (apt-get install -y chromium); never skipped under CI")
 
 

@@ -22,7 +22,6 @@ simulated with) -> :mod:`.adapter` (robot -> :class:`~hydropin.viz.adapter.Robot
 """
 from __future__ import annotations
 
-import sys
 import tempfile
 from collections.abc import Mapping
 from pathlib import Path

@@ -4,7 +4,8 @@ Step of the data flow: *engines*. For a robot topology and representation, the f
 RHS is expressed in casadi SX (:mod:`hydropin.engines._casadi_rhs`, a symbolic Featherstone ABA
 built from the Pinocchio model), generated as C, ``#include``-d into a hand-written driver
 (:mod:`hydropin.engines._codegen_driver`: RK4, ABM4, scipy-exact RK45 / RK23 with error control
-and dense output, and the linearly implicit Rosenbrock ROS23 with the exact Jacobian), compiled once with gcc and cached (:mod:`hydropin.engines._codegen`).
+and dense output, and the linearly implicit Rosenbrock ROS23 with the exact Jacobian), compiled once with gcc
+and cached (:mod:`hydropin.engines._codegen`).
 Python calls the library once per simulation (or per batch); it never runs per step.
 
 Design parameters (attachment points, areas, stroke, dead volumes, valve coefficient, supply and
@@ -25,17 +26,16 @@ import signal
 import threading
 import time
 import warnings
-from typing import Any
 
 import numpy as np
 
+from hydropin.engines._casadi_fallback import run_fallback
 from hydropin.engines._casadi_rhs import build_rhs_function, topology_key
 from hydropin.engines._codegen import METHOD_CODES, CompiledKernel, build_kernel, find_compiler, kernel_key
 from hydropin.engines.base import Engine, RawRun, RunOptions, Stats, fixed_grid
-from hydropin.errors import OptionError, SimulationError
 from hydropin.schema import ParamLayout, check_params
 
-__all__ = ["simulate_compiled", "get_kernel", "encode_input", "COMPILED_METHODS", "INPUT_KINDS", "run_kernel",
+__all__ = ["get_kernel", "encode_input", "COMPILED_METHODS", "INPUT_KINDS", "run_kernel",
            "CompiledEngine"]
 
 COMPILED_METHODS = tuple(METHOD_CODES)
@@ -195,8 +195,6 @@ def run_kernel(kernel: _Kernel, method: str, X0: np.ndarray, P: np.ndarray, *, d
         n, h = 0, 0.0
         t_out = None if t_eval is None else np.asarray(t_eval, dtype=float)
     if kernel.impl is None:
-        from hydropin.engines._casadi_fallback import run_fallback
-
         t_f, X_f, st_f, wall_f = run_fallback(kernel.function(), method, X0, P, duration=duration, n=n, h=h,
                                               rtol=rtol, atol=atol, t_out=t_out, inputs=inputs,
                                               max_step=max_step, max_steps=max_steps)

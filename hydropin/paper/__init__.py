@@ -17,6 +17,10 @@ from typing import Callable
 
 import numpy as np
 
+import hydropin as hp
+from hydropin.paper.design import paper_section as design_paper_section
+from hydropin.paper.replays import paper_section as replay_paper_section
+
 REPRESENTATION_ORDER = ("pressure", "casimir", "reduced")
 
 
@@ -38,8 +42,6 @@ def _say(msg: str, quiet: bool) -> None:
 def run_cases(robot, *, duration: float, method: str, rtol: float, engine: str, quiet: bool,
               out: Path) -> list[PaperRun]:
     """Simulate the paper's three cases in every representation and save each trajectory."""
-    import hydropin as hp
-
     cases = [
         ("fig3", "Fig. 3: gravity response, u = 0, start with zero net cylinder force", None,
          robot.rest_state(balance=False)),
@@ -63,7 +65,8 @@ def run_cases(robot, *, duration: float, method: str, rtol: float, engine: str, 
 def _report_case(run: PaperRun, out: Path, plots: bool) -> list[str]:
     ref = run.trajectories["pressure"]
     lines = [f"### {run.title}", "",
-             "| representation | wall time [s] | RHS evaluations | steps | max abs dq vs pressure [rad] | max abs dp vs pressure [Pa] |",
+             "| representation | wall time [s] | RHS evaluations | steps | max abs dq vs pressure [rad] "
+             "| max abs dp vs pressure [Pa] |",
              "|---|---:|---:|---:|---:|---:|"]
     for rep, tr in run.trajectories.items():
         dq = float(np.max(np.abs(tr.q - ref.q)))
@@ -84,15 +87,11 @@ SECTIONS: list[Callable] = []
 
 
 def _replay_section(robot, runs, out, options):
-    from hydropin.paper import replays   # the viewer's meshcat is optional: imported when the section runs
-
-    return replays.paper_section(robot, runs, out, options)
+    return replay_paper_section(robot, runs, out, options)
 
 
 def _design_section(robot, runs, out, options):
-    from hydropin.paper import design   # the design tools (scipy.optimize, plots) only when this section runs
-
-    return design.paper_section(robot, runs, out, options)
+    return design_paper_section(robot, runs, out, options)
 
 
 SECTIONS.extend([_design_section, _replay_section])
@@ -114,8 +113,6 @@ def run_paper(out_dir: str | Path = "hydropin-paper", *, quick: bool = False, en
     -------
     Path of the report.
     """
-    import hydropin as hp
-
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     robot = hp.load_robot("paper_2dof")

@@ -37,10 +37,10 @@ def paper_section(robot, runs, out_dir, options=None, *, playback: float = 10.0,
     quiet = bool((options or {}).get("quiet", False))
     lines = ["## Replays", ""]
     try:
-        import hydropin.viz as viz   # the viewer (meshcat) is optional; viz imports hydropin, never the reverse
+        import hydropin.viz as viz  # the viewer (meshcat) is optional; viz imports hydropin, never the reverse
 
         viz.require_meshcat()
-        from hydropin.viz.recorder import html_text   # imports meshcat: only once it is known to be there
+        from hydropin.viz.recorder import html_text  # imports meshcat: only once it is known to be there
     except (ImportError, HydropinError) as exc:
         return lines + [f"Replays skipped: {exc}.", ""]
 
