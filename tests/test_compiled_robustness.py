@@ -25,7 +25,7 @@ import pytest
 pytest.importorskip("casadi")
 
 import hydropin as hp
-from hydropin.engines import _casadi_model, _codegen
+from hydropin.engines import _casadi_model, _codegen, _kernel_cache
 from hydropin.engines import compiled as ce
 from hydropin.engines._casadi_rhs import topology_key
 from hydropin.errors import DesignError, SimulationError
@@ -68,8 +68,8 @@ def fresh_caches(monkeypatch):
     """Empty the in-process kernel caches (restored afterwards by monkeypatch)."""
     monkeypatch.setattr(ce, "_kernels", {})
     monkeypatch.setattr(_codegen, "_loaded", {})
-    monkeypatch.setattr(_codegen, "_checked_dirs", {})
-    monkeypatch.setattr(_codegen, "_warned_dirs", set())
+    monkeypatch.setattr(_kernel_cache, "_checked_dirs", {})
+    monkeypatch.setattr(_kernel_cache, "_warned_dirs", set())
 
 
 # --------------------------------------------------------------------------- the binary cache
@@ -81,7 +81,7 @@ def test_damaged_cached_kernels_are_detected_and_rebuilt(paper, tmp_path):
     cache = tmp_path / "cache"
     (cache / "compiled").mkdir(parents=True)
     for name in (rhs_name, eval_name):
-        shutil.copy(_codegen.cache_dir() / name, cache / "compiled" / name)
+        shutil.copy(_kernel_cache.cache_dir() / name, cache / "compiled" / name)
     reference = _run_child(cache)
     assert reference.returncode == 0, reference.stderr
     assert "KERNEL disk" in reference.stdout                     # the copies are valid cache hits
@@ -95,7 +95,7 @@ def test_damaged_cached_kernels_are_detected_and_rebuilt(paper, tmp_path):
     assert res.stderr.count("rebuilding it") == 2, res.stderr
     assert rhs_name in res.stderr and eval_name in res.stderr
     assert res.stdout.split("SUM")[1] == reference.stdout.split("SUM")[1]
-    assert _codegen._intact(rhs) and _codegen._intact(ev)
+    assert _kernel_cache._intact(rhs) and _kernel_cache._intact(ev)
 
 
 @needs_cc
@@ -110,7 +110,7 @@ def test_two_processes_building_one_kernel_on_a_cold_cache(tmp_path):
     sums = [out.split("SUM")[1] for out, _ in outs]
     assert sums[0] == sums[1]
     libs = sorted((cache / "compiled").glob("hp_*.so"))
-    assert len(libs) == 2 and all(_codegen._intact(so) for so in libs)   # one kernel + one evaluator
+    assert len(libs) == 2 and all(_kernel_cache._intact(so) for so in libs)   # one kernel + one evaluator
     # no half-written temporaries left behind
     assert not [p for p in (cache / "compiled").iterdir() if p.is_dir()]
 
@@ -120,7 +120,7 @@ def test_unwritable_cache_dir_falls_back_to_temp_with_a_warning(paper, tmp_path,
     blocker = tmp_path / "a_file"
     blocker.write_text("in the way")
     monkeypatch.setenv("HYDROPIN_CACHE_DIR", str(blocker / "sub"))   # cannot be created, even by root
-    monkeypatch.setattr(_codegen.tempfile, "gettempdir", lambda: str(tmp_path / "tmp"))
+    monkeypatch.setattr(_kernel_cache.tempfile, "gettempdir", lambda: str(tmp_path / "tmp"))
     with pytest.warns(RuntimeWarning, match=r"not writable; using .*hydropin-cache"):
         tr = hp.simulate(paper, paper.rest_state(), 0.001, engine="compiled", method="RK4", dt=1e-4)
     assert np.all(np.isfinite(tr.q))

@@ -330,16 +330,16 @@ def test_a_hijacked_temp_fallback_is_replaced(kernels, tmp_path, owner):
 
 @needs_cc
 def test_a_signed_library_without_its_functions_is_rebuilt_not_an_attribute_error(kernels, tmp_path, monkeypatch):
-    from hydropin.engines import _codegen
+    from hydropin.engines import _codegen, _kernel_cache
 
     config, names, reference, built = kernels
     monkeypatch.setenv("HYDROPIN_CONFIG_DIR", str(config))
-    monkeypatch.setattr(_codegen, "_key_cache", {})
+    monkeypatch.setattr(_kernel_cache, "_key_cache", {})
     src = tmp_path / "empty.c"
     src.write_text("int unrelated(void) { return 1; }\n")
     lib = tmp_path / "lib.so"
     subprocess.run(["gcc", "-shared", "-fPIC", str(src), "-o", str(lib)], check=True)
-    _codegen._seal(lib)                                        # signed with this user's key: trusted bytes
+    _kernel_cache._seal(lib)                                        # signed with this user's key: trusted bytes
     with pytest.raises(errors.SimulationError, match=r"lib\.so lacks the function hp_nx.*delete the file"):
         _codegen.CompiledKernel(lib, 8, 2, 40)
     with pytest.raises(errors.SimulationError, match=r"lib\.so lacks the function hp_n"):
@@ -355,26 +355,26 @@ def test_a_signed_library_without_its_functions_is_rebuilt_not_an_attribute_erro
 
 
 def test_the_signing_key_is_private_and_a_shared_key_is_refused(tmp_path, monkeypatch):
-    from hydropin.engines import _codegen
+    from hydropin.engines import _kernel_cache
 
     conf = tmp_path / "conf"
     monkeypatch.setenv("HYDROPIN_CONFIG_DIR", str(conf))
     monkeypatch.setenv("HYDROPIN_CACHE_DIR", str(tmp_path / "cache"))
-    monkeypatch.setattr(_codegen, "_key_cache", {})
-    monkeypatch.setattr(_codegen, "_checked_dirs", {})
-    key = _codegen.signing_key()
-    path = conf / _codegen.KEY_FILE
+    monkeypatch.setattr(_kernel_cache, "_key_cache", {})
+    monkeypatch.setattr(_kernel_cache, "_checked_dirs", {})
+    key = _kernel_cache.signing_key()
+    path = conf / _kernel_cache.KEY_FILE
     assert len(key) == 32 and stat.S_IMODE(path.stat().st_mode) == 0o600
     assert stat.S_IMODE(conf.stat().st_mode) == 0o700
-    monkeypatch.setattr(_codegen, "_key_cache", {})
-    assert _codegen.signing_key() == key                                   # stable across processes
+    monkeypatch.setattr(_kernel_cache, "_key_cache", {})
+    assert _kernel_cache.signing_key() == key                                   # stable across processes
     os.chmod(path, 0o644)                                                  # readable by others: not a secret
-    monkeypatch.setattr(_codegen, "_key_cache", {})
-    assert _codegen.signing_key() != key                                   # the cache folder's own key instead
+    monkeypatch.setattr(_kernel_cache, "_key_cache", {})
+    assert _kernel_cache.signing_key() != key                                   # the cache folder's own key instead
     path.write_bytes(b"short")
     os.chmod(path, 0o600)
-    with pytest.raises(_codegen._Untrusted, match="damaged"):
-        _codegen._read_key(path)
+    with pytest.raises(_kernel_cache._Untrusted, match="damaged"):
+        _kernel_cache._read_key(path)
 
 
 # =========================================================================== 2. numbers at the door
