@@ -56,14 +56,17 @@ def topology_key(robot, representation, *, with_external_force: bool) -> str:
 
 
 class _SymbolicPoints:
-    """Pin points and Jacobians from a symbolic world map (for :func:`hydropin.physics.cylinder_geometry`)."""
+    """Pin points from a symbolic world map, for :func:`hydropin.physics.cylinder_geometry`: the
+    length Jacobian G is the exact derivative of the generated lengths (casadi differentiation)."""
 
     def __init__(self, ca, world, q):
         self._ca, self._world, self._q = ca, world, q
 
     def point(self, joint: int, point):
-        r = self._world(joint, point)
-        return r, self._ca.jacobian(r, self._q)
+        return self._world(joint, point), None
+
+    def derivative(self, l):
+        return self._ca.jacobian(l, self._q)
 
 
 def build_rhs_function(robot, representation, *, with_external_force: bool = False,

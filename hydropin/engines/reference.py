@@ -161,14 +161,22 @@ class ReferenceRHS:
                           u, ht.force, tau, d, Je)
 
     def __call__(self, t: float, x: np.ndarray) -> np.ndarray:
+        """ẋ (nx,): the same equations as :meth:`evaluate`, without collecting the intermediate values."""
         self.count += 1
-        ev = self.evaluate(t, x)
-        if self.strict_stroke and self._m:
-            outside = ~(np.abs(ev.kin.x) < self._half_stroke)
+        robot, nq, nv, m = self.robot, self._nq, self._nv, self._m
+        q, v, h1, h2 = split_state(x, nq, nv, m)
+        l, G, _, _ = cylinder_geometry(NUMPY, PinocchioPoints(robot.model, self.data, q), self.params, m, nv)
+        ht = hydraulic_terms(NUMPY, self.rep, l, G @ v, h1, h2, np.broadcast_to(self.inputs(t, x), (m,)))
+        if self.strict_stroke and m:
+            outside = ~(np.abs(ht.x) < self._half_stroke)
             if outside.any():
                 raise _Stop(-6, t, int(np.argmax(outside)))
+        tau = joint_torque(NUMPY, G, ht.force, self.damping, v)
+        if self.force_fn is not None:
+            Je = point_jacobian_frame(robot, self.data, q, self.force_frame, kinematics_done=True)
+            tau = tau + Je.T @ self.force_fn(t)
         # A fresh array every call: scipy's RK keeps references to returned arrays (style.md).
-        return ev.dx
+        return np.concatenate([v, pin.aba(robot.model, self.data, q, v, tau), ht.dh1, ht.dh2])
 
     def stroke_ratio(self, x: np.ndarray) -> np.ndarray:
         """Piston positions relative to half the stroke, (m,): |r_i| >= 1 is past an end cap."""

@@ -53,16 +53,17 @@ static double hp_now(void) {
   return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
 }
 
-/* Every 256 RHS evaluations (microseconds apart at most milliseconds): has Python's signal handler
-   written to the wakeup pipe (Ctrl-C, SIGTERM), or has the wall-clock budget run out? The byte
-   read is not given back: Python's own handler has already recorded the signal and runs once the
-   call returns. */
-static void hp_check_stop(hp_ctx_t* c) {
+/* Once per step, and every 256 steps (at most milliseconds apart) for real: has Python's signal
+   handler written to the wakeup pipe (Ctrl-C, SIGTERM), or has the wall-clock budget run out?
+   The byte read is not given back: Python's own handler has already recorded the signal and runs
+   once the call returns. Kept out of the RHS call, where it cost about 5 % of an RK4 step. */
+static int hp_should_stop(hp_ctx_t* c) {
   char buf[16];
-  if (++c->tick < 256) return;
+  if (++c->tick < 256) return c->stop;
   c->tick = 0;
   if (c->irq_fd >= 0 && read(c->irq_fd, buf, sizeof buf) > 0) c->stop = 1;
   if (hp_now() > c->deadline) c->stop = 1;
+  return c->stop;
 }
 
 static void hp_input(const hp_ctx_t* c, double t, double* u) {
@@ -99,7 +100,6 @@ static void hp_f(hp_ctx_t* c, double t, const double* x, double* dx) {
   c->res[0] = dx;
   hp_rhs(c->arg, c->res, c->iw, c->w, 0);
   c->nfev++;
-  hp_check_stop(c);
 }
 
 static int hp_finite(const double* x) {
@@ -178,7 +178,7 @@ static int hp_fixed(hp_ctx_t* c, int abm, const double* x0, double t0, double t1
   if (!hp_in_stroke(c, x)) { status = -6; n_steps = 0; }
   else if (!hp_finite(f)) { status = -3; n_steps = 0; } /* the model or x0, not the step size */
   for (k = 0; k < n_steps; ++k) {
-    if (c->stop) { status = -7; break; }
+    if (hp_should_stop(c)) { status = -7; break; }
     double ta = t0 + k * dt;
     double tb = t0 + (k + 1) * dt;
     double h = tb - ta;
@@ -293,7 +293,7 @@ static int hp_erk(hp_ctx_t* c, int m45, const double* x0, double t0, double t1, 
     double min_step = 10.0 * fabs(nextafter(t, INFINITY) - t), h = 0.0, t_new = t;
     int accepted = 0, rejected = 0;
     if (steps >= max_steps) { status = -1; break; }
-    if (c->stop) { status = -7; break; }
+    if (hp_should_stop(c)) { status = -7; break; }
     if (h_abs > max_step) h_abs = max_step;
     else if (h_abs < min_step) h_abs = min_step;
     while (!accepted) {
@@ -445,7 +445,7 @@ static int hp_ros23(hp_ctx_t* c, const double* x0, double t0, double t1, double 
     double min_step = 10.0 * fabs(nextafter(t, INFINITY) - t), h = 0.0, t_new = t;
     int accepted = 0, rejected = 0;
     if (steps >= max_steps) { status = -1; break; }
-    if (c->stop) { status = -7; break; }
+    if (hp_should_stop(c)) { status = -7; break; }
     if (h_abs > max_step) h_abs = max_step;
     else if (h_abs < min_step) h_abs = min_step;
     hp_jac_eval(c, t, y, J, Fu);
