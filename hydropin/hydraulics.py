@@ -51,7 +51,9 @@ def signed_sqrt(xp, z, regularization=0.0):
     root = xp.sign(z) * xp.sqrt(xp.abs(z))
     if isinstance(regularization, (int, float)) and regularization == 0.0:
         return root   # a number (not a symbol) and the exact orifice: nothing to select
-    return xp.where(xp.abs(z) < regularization, z / xp.sqrt(xp.maximum(regularization, _TINY)), root)
+    # + _TINY rather than max(): equal for any real width (δ + 1e-300 == δ), and no libm fmax call per
+    # evaluation in generated code (measured: 2 fmax calls cost about 4 % of a compiled RK45 run).
+    return xp.where(xp.abs(z) < regularization, z / xp.sqrt(regularization + _TINY), root)
 
 
 def valve_flows(xp, u, p_cap, p_head, flow_coefficient, supply_pressure, tank_pressure,

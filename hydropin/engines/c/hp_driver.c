@@ -5,7 +5,9 @@
    hp_rhs_gen.c next to this file, so gcc sees one translation unit and can inline the RHS into
    the stepping loops. Python calls hp_simulate() once per simulation or batch; no Python runs per
    step. Integrators and input kinds: see hydropin/engines/_codegen_driver.py. */
-#define _POSIX_C_SOURCE 200809L
+#ifndef _GNU_SOURCE
+#define _GNU_SOURCE 1   /* clock_gettime, read; the glibc default set (gnu17), not strict POSIX */
+#endif
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
@@ -43,7 +45,7 @@ typedef struct {
   long fail_cyl;  /* cylinder that left its stroke (status -6), else -1 */
   int irq_fd;     /* non-blocking read end of Python's signal wakeup pipe, or -1 */
   double deadline;/* CLOCK_MONOTONIC seconds after which the run stops (status -7) */
-  long tick;      /* RHS evaluations since the last stop check */
+  long tick;      /* steps since the last stop check */
   int stop;       /* set when a signal arrived or the deadline passed */
 } hp_ctx_t;
 
@@ -57,14 +59,16 @@ static double hp_now(void) {
    handler written to the wakeup pipe (Ctrl-C, SIGTERM), or has the wall-clock budget run out?
    The byte read is not given back: Python's own handler has already recorded the signal and runs
    once the call returns. Kept out of the RHS call, where it cost about 5 % of an RK4 step. */
-static int hp_should_stop(hp_ctx_t* c) {
+static int hp_poll_stop(hp_ctx_t* c) {
   char buf[16];
-  if (++c->tick < 256) return c->stop;
   c->tick = 0;
   if (c->irq_fd >= 0 && read(c->irq_fd, buf, sizeof buf) > 0) c->stop = 1;
   if (hp_now() > c->deadline) c->stop = 1;
   return c->stop;
 }
+
+/* The per-step test stays a counter increment; the syscalls run once in 256 steps. */
+static inline int hp_should_stop(hp_ctx_t* c) { return (++c->tick >= 256) ? hp_poll_stop(c) : 0; }
 
 static void hp_input(const hp_ctx_t* c, double t, double* u) {
   int i;
@@ -260,6 +264,55 @@ static double hp_initial_step(hp_ctx_t* c, double t0, double t1, const double* y
 }
 
 
+/* Shared by the adaptive loops (RK pairs and ROS23): the start, the checks at the head of every step,
+   the bookkeeping of an accepted step and the end, written once. */
+
+/* Status before the first step: -6 outside the stroke, -3 a non-finite first derivative (the model or
+   x0, not the step size), else 0; writes the outputs requested at t0 (record mode: the first point). */
+static int hp_adaptive_start(hp_ctx_t* c, const double* y, const double* f, double t0, int record, long cap,
+                             long n_eval, const double* t_eval, double* out, double* t_rec, long* nrec, long* je) {
+  int status = 0;
+  c->t_stop = t0;
+  if (!hp_in_stroke(c, y)) status = -6;
+  else if (!hp_finite(f)) status = -3;
+  if (record) { if (cap > 0) { memcpy(out, y, sizeof(double) * NX); t_rec[0] = t0; } *nrec = 1; }
+  while (status == 0 && *je < n_eval && t_eval[*je] <= t0) { memcpy(out + *je * NX, y, sizeof(double) * NX); (*je)++; }
+  return status;
+}
+
+/* Head of every step: the step budget, signals / wall clock, and h clipped to [10 ulp of t, max_step].
+   Returns 0 to go on, else the status to stop with; *min_step is the smallest step allowed at t. */
+static int hp_step_head(hp_ctx_t* c, long steps, long max_steps, double t, double max_step, double* h_abs,
+                        double* min_step) {
+  *min_step = 10.0 * fabs(nextafter(t, INFINITY) - t);
+  if (steps >= max_steps) return -1;
+  if (hp_should_stop(c)) return -7;
+  if (*h_abs > max_step) *h_abs = max_step;
+  else if (*h_abs < *min_step) *h_abs = *min_step;
+  return 0;
+}
+
+/* An accepted step to t_new: the time reached, the stroke check (-6), and the record of the state. */
+static int hp_step_accepted(hp_ctx_t* c, const double* ynew, double t_new, int record, long cap, double* out,
+                            double* t_rec, long* nrec) {
+  c->t_stop = t_new;
+  if (!hp_in_stroke(c, ynew)) return -6;
+  if (record) {
+    if (*nrec < cap) { memcpy(out + *nrec * NX, ynew, sizeof(double) * NX); t_rec[*nrec] = t_new; }
+    (*nrec)++;
+  }
+  return 0;
+}
+
+/* After the loop: unreached outputs are NaN; record mode reports -4 when the buffer was too small. */
+static int hp_adaptive_end(int status, int record, long cap, long nrec, long* n_rec, long je, long n_eval,
+                           double* out) {
+  long k;
+  for (; je < n_eval; ++je) for (k = 0; k < NX; ++k) out[je * NX + k] = NAN;
+  if (record) { *n_rec = nrec; if (nrec > cap && status == 0) status = -4; }
+  return status;
+}
+
 static int hp_erk(hp_ctx_t* c, int m45, const double* x0, double t0, double t1, double rtol,
                   const double* atol, double first_step, double max_step, long max_steps,
                   long n_eval, const double* t_eval, double* out, double* t_rec, long* n_rec,
@@ -283,19 +336,12 @@ static int hp_erk(hp_ctx_t* c, int m45, const double* x0, double t0, double t1, 
   /* A non-finite first derivative would make the first step NaN and the loop spin at t = NaN. */
   h_abs = !hp_finite(f) ? 0.0 : first_step > 0 ? first_step
         : hp_initial_step(c, t0, t1, y, f, atol, rtol, max_step, 1.0 / (ORD == 4 ? 5.0 : 3.0));
-  /* outputs requested at t0 (record mode: the initial point) */
-  c->t_stop = t0;
-  if (!hp_in_stroke(c, y)) { status = -6; t = t1; } /* skips the loop */
-  else if (!hp_finite(f)) { status = -3; t = t1; }
-  if (record) { if (cap > 0) { memcpy(out, y, sizeof y); t_rec[0] = t0; } nrec = 1; }
-  while (status == 0 && je < n_eval && t_eval[je] <= t0) { memcpy(out + je * NX, y, sizeof y); je++; }
+  status = hp_adaptive_start(c, y, f, t0, record, cap, n_eval, t_eval, out, t_rec, &nrec, &je);
+  if (status) t = t1; /* skips the loop */
   while (t < t1) {
-    double min_step = 10.0 * fabs(nextafter(t, INFINITY) - t), h = 0.0, t_new = t;
+    double min_step, h = 0.0, t_new = t;
     int accepted = 0, rejected = 0;
-    if (steps >= max_steps) { status = -1; break; }
-    if (hp_should_stop(c)) { status = -7; break; }
-    if (h_abs > max_step) h_abs = max_step;
-    else if (h_abs < min_step) h_abs = min_step;
+    if ((status = hp_step_head(c, steps, max_steps, t, max_step, &h_abs, &min_step)) != 0) break;
     while (!accepted) {
       double err;
       if (h_abs < min_step) { status = -2; break; }
@@ -328,12 +374,7 @@ static int hp_erk(hp_ctx_t* c, int m45, const double* x0, double t0, double t1, 
     }
     if (!accepted) break;
     steps++;
-    c->t_stop = t_new;
-    if (!hp_in_stroke(c, ynew)) { status = -6; break; }
-    if (record) {
-      if (nrec < cap) { memcpy(out + nrec * NX, ynew, sizeof ynew); t_rec[nrec] = t_new; }
-      nrec++;
-    }
+    if ((status = hp_step_accepted(c, ynew, t_new, record, cap, out, t_rec, &nrec)) != 0) break;
     /* dense output on (t, t_new] */
     while (je < n_eval && t_eval[je] <= t_new) {
       double xx = (t_eval[je] - t) / h, pw[4], *o = out + je * NX;
@@ -355,9 +396,7 @@ static int hp_erk(hp_ctx_t* c, int m45, const double* x0, double t0, double t1, 
     memcpy(f, K[S], sizeof f);
   }
   *nacc = steps;
-  for (; je < n_eval; ++je) for (i = 0; i < NX; ++i) out[je * NX + i] = NAN;
-  if (record) { *n_rec = nrec; if (nrec > cap && status == 0) status = -4; }
-  return status;
+  return hp_adaptive_end(status, record, cap, nrec, n_rec, je, n_eval, out);
 }
 
 /* ------------------------------------------------------------------------ Rosenbrock ROS23 */
@@ -436,18 +475,12 @@ static int hp_ros23(hp_ctx_t* c, const double* x0, double t0, double t1, double 
   /* error-estimator order 2, as scipy would choose for a (2,3) pair */
   h_abs = !hp_finite(F0) ? 0.0 : first_step > 0 ? first_step
         : hp_initial_step(c, t0, t1, y, F0, atol, rtol, max_step, 1.0 / 3.0);
-  c->t_stop = t0;
-  if (!hp_in_stroke(c, y)) { status = -6; t = t1; } /* skips the loop */
-  else if (!hp_finite(F0)) { status = -3; t = t1; }
-  if (record) { if (cap > 0) { memcpy(out, y, sizeof y); t_rec[0] = t0; } nrec = 1; }
-  while (status == 0 && je < n_eval && t_eval[je] <= t0) { memcpy(out + je * NX, y, sizeof y); je++; }
+  status = hp_adaptive_start(c, y, F0, t0, record, cap, n_eval, t_eval, out, t_rec, &nrec, &je);
+  if (status) t = t1; /* skips the loop */
   while (t < t1) {
-    double min_step = 10.0 * fabs(nextafter(t, INFINITY) - t), h = 0.0, t_new = t;
+    double min_step, h = 0.0, t_new = t;
     int accepted = 0, rejected = 0;
-    if (steps >= max_steps) { status = -1; break; }
-    if (hp_should_stop(c)) { status = -7; break; }
-    if (h_abs > max_step) h_abs = max_step;
-    else if (h_abs < min_step) h_abs = min_step;
+    if ((status = hp_step_head(c, steps, max_steps, t, max_step, &h_abs, &min_step)) != 0) break;
     hp_jac_eval(c, t, y, J, Fu);
     hp_input_rate(c, t, du);
     for (i = 0; i < NX; ++i) { double a = 0.0; for (j = 0; j < NU; ++j) a += Fu[i + j * NX] * du[j]; T[i] = a; }
@@ -487,12 +520,7 @@ static int hp_ros23(hp_ctx_t* c, const double* x0, double t0, double t1, double 
     }
     if (!accepted) break;
     steps++;
-    c->t_stop = t_new;
-    if (!hp_in_stroke(c, ynew)) { status = -6; break; }
-    if (record) {
-      if (nrec < cap) { memcpy(out + nrec * NX, ynew, sizeof ynew); t_rec[nrec] = t_new; }
-      nrec++;
-    }
+    if ((status = hp_step_accepted(c, ynew, t_new, record, cap, out, t_rec, &nrec)) != 0) break;
     while (je < n_eval && t_eval[je] <= t_new) { /* the method's own continuous extension */
       double s_ = (t_eval[je] - t) / h, *o = out + je * NX;
       double a1 = s_ * (1.0 - s_) / (1.0 - 2.0 * d), a2 = s_ * (s_ - 2.0 * d) / (1.0 - 2.0 * d);
@@ -505,9 +533,7 @@ static int hp_ros23(hp_ctx_t* c, const double* x0, double t0, double t1, double 
   }
   free(J); free(W);
   *nacc = steps;
-  for (; je < n_eval; ++je) for (i = 0; i < NX; ++i) out[je * NX + i] = NAN;
-  if (record) { *n_rec = nrec; if (nrec > cap && status == 0) status = -4; }
-  return status;
+  return hp_adaptive_end(status, record, cap, nrec, n_rec, je, n_eval, out);
 }
 #endif
 
