@@ -285,3 +285,12 @@ def test_the_representation_guide_example_runs(capsys):
     finally:
         REPRESENTATIONS.pop("asinh", None)
     assert capsys.readouterr().out.split() == ["True", "True"]
+
+
+def test_the_plausible_ranges_are_documented():
+    """docs/annotations.md lists every range the door checks, with the numbers the code uses."""
+    from hydropin.annotations import LIMITS
+
+    doc = (ROOT / "docs" / "annotations.md").read_text(encoding="utf-8")
+    for key, (lo, hi, unit, _) in LIMITS.items():
+        assert f"| `{key}` | {lo:g} … {hi:g} | {unit} |" in doc, key
