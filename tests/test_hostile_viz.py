@@ -37,7 +37,7 @@ import hydropin.paper.replays
 
 pytest.importorskip("meshcat")
 from hydropin.viz import VizError, recorder, scene
-from hydropin.viz.testing import synthetic_trajectory
+from hydropin.viz.testing import require_browser, synthetic_trajectory
 
 REPO = Path(__file__).resolve().parents[1]
 PAPER_URDF = REPO / "robots" / "paper_2dof.urdf"
@@ -579,22 +579,6 @@ def test_websocket_messages_do_not_reach_zmq(live, monkeypatch):
 
 
 # ------------------------------------------------------------------ 1. in a real browser
-def _need_browser():
-    from hydropin.viz.testing import chromium_path
-
-    try:
-        import playwright  # noqa: F401
-    except ImportError:
-        missing = "the playwright package"
-    else:
-        missing = None if chromium_path() else "a chromium binary (/usr/bin/chromium)"
-    if missing is None:
-        return
-    if os.environ.get("CI", "").strip().lower() not in ("", "0", "false", "no"):
-        pytest.fail(f"CI is set but {missing} is missing")
-    pytest.skip(f"{missing} not installed locally (apt-get install -y chromium)")
-
-
 _PAGE_STATE = """() => {
   const titles = [...document.querySelectorAll('.dg li.title')].map(e => e.textContent);
   return {pwned: window.__pwned === undefined ? null : String(window.__pwned), title: document.title,
@@ -661,7 +645,7 @@ class _Browser:
 @pytest.mark.browser
 @pytest.mark.parametrize("key", sorted(HOSTILE))
 def test_recorded_replay_runs_no_injected_script(key, tmp_path):
-    _need_browser()
+    require_browser()
     names = HOSTILE[key]
     robot = hp.load_robot(hostile_urdf(tmp_path, names))
     title = names["cyl2"] + " | " + names["robot"]
@@ -677,7 +661,7 @@ def test_recorded_replay_runs_no_injected_script(key, tmp_path):
 
 @pytest.mark.browser
 def test_live_replay_runs_no_injected_script(tmp_path):
-    _need_browser()
+    require_browser()
     names = HOSTILE["script_close"]
     robot = hp.load_robot(hostile_urdf(tmp_path, names))
     with hp.viz.serve(quiet=True) as lv, _Browser() as b:

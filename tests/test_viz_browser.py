@@ -7,8 +7,6 @@ a missing browser is a failure (``.ci/run`` installs Debian's chromium).
 """
 from __future__ import annotations
 
-import os
-
 import numpy as np
 import pytest
 
@@ -16,7 +14,7 @@ import hydropin as hp
 
 pytest.importorskip("meshcat")
 from hydropin.viz import colormap
-from hydropin.viz.testing import ReplayPage, chromium_path, synthetic_trajectory
+from hydropin.viz.testing import ReplayPage, require_browser, synthetic_trajectory
 
 pytestmark = pytest.mark.browser
 
@@ -24,24 +22,9 @@ ROOT = ["meshcat", "hydropin"]
 T_LOW, T_HIGH = 0.2, 1.8  # [s] cap pressure at 10 % and 90 % of tank -> supply; joints at +-0.59 amplitude
 
 
-def _need_browser():
-    try:
-        import playwright  # noqa: F401
-    except ImportError:
-        missing = "the playwright package"
-    else:
-        missing = None if chromium_path() else "a chromium binary (/usr/bin/chromium)"
-    if missing is None:
-        return
-    if os.environ.get("CI", "").strip().lower() not in ("", "0", "false", "no"):
-        pytest.fail(f"CI is set but {missing} is missing: install it (apt-get install -y chromium; "
-                    "pip install playwright)")
-    pytest.skip(f"{missing} not installed locally (apt-get install -y chromium); never skipped under CI")
-
-
 @pytest.fixture(scope="module")
 def page(tmp_path_factory):
-    _need_browser()
+    require_browser()
     robot = hp.load_robot("paper_2dof")
     traj = synthetic_trajectory(robot, duration=2.0)
     path = hp.viz.record(robot, traj, tmp_path_factory.mktemp("viz") / "paper.html", fps=30)

@@ -46,6 +46,28 @@ def chromium_path() -> str | None:
     return None
 
 
+def require_browser() -> None:
+    """Skip the calling test when playwright or chromium is missing locally; fail under CI.
+
+    CI (``$CI`` set and not "0"/"false"/"no") installs both, so a missing one there is an error,
+    never a silent skip.
+    """
+    import pytest  # only test code calls this
+
+    try:
+        import playwright  # noqa: F401
+    except ImportError:
+        missing = "the playwright package"
+    else:
+        missing = None if chromium_path() else "a chromium binary (/usr/bin/chromium)"
+    if missing is None:
+        return
+    if os.environ.get("CI", "").strip().lower() not in ("", "0", "false", "no"):
+        pytest.fail(f"CI is set but {missing} is missing: install it (apt-get install -y chromium; "
+                    "pip install playwright)")
+    pytest.skip(f"{missing} not installed locally (apt-get install -y chromium); never skipped under CI")
+
+
 def synthetic_trajectory(robot, *, duration: float = 2.0, n: int = 401, amplitude: float = 0.25):
     """A :class:`hydropin.Trajectory` with large, smooth, kinematically consistent motion.
 
