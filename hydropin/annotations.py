@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from hydropin.errors import AnnotationError
+from hydropin.schema import CYLINDER_FIELDS, FLUID_FIELDS, JOINT_FIELDS
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -100,20 +101,10 @@ class HydraulicsSpec:
 #: they make the integrators hang or overflow. Signs are checked first (the ``_CYLINDER_NUMBERS``
 #: and robot-level rules), so these bounds only catch magnitudes.
 LIMITS: dict[str, tuple[float, float, str, str]] = {
-    "bulk_modulus": (1e6, 1e11, "Pa", "mineral oil: 1.5e9"),
-    "bulk_modulus_slope": (0.0, 100.0, "(dimensionless dβ/dp)", "5 to 11"),
-    "supply_pressure": (1e3, 5e8, "Pa", "7e6 to 35e6"),
-    "tank_pressure": (-1.01325e5, 5e8, "Pa", "0; a gauge pressure, vacuum is -1.01325e5 Pa"),
-    "joint_damping": (0.0, 1e7, "N·m·s/rad", "10 to 5000"),
-    "valve_regularization": (0.0, 5e8, "Pa", "0, or about 1e4"),
-    "cap_area": (1e-9, 10.0, "m²", "1e-4 to 1e-2"),
-    "head_area": (1e-9, 10.0, "m²", "1e-4 to 1e-2"),
-    "stroke": (1e-5, 100.0, "m", "0.05 to 2"),
-    "cap_dead_volume": (1e-12, 10.0, "m³", "1e-6 to 1e-4"),
-    "head_dead_volume": (1e-12, 10.0, "m³", "1e-6 to 1e-4"),
-    "flow_coefficient": (0.0, 0.1, "m²/(s·√Pa)", "1e-7 to 1e-4"),
-    "viscous_friction": (0.0, 1e8, "N·s/m", "0 to 1e4"),
-    "mid_length": (1e-4, 1e3, "m", "0.1 to 3"),
+    # the design numbers, from the one schema table (hydropin.schema)
+    **{f.name: (f.lower, f.upper, f.unit, f.typical) for f in FLUID_FIELDS + JOINT_FIELDS + CYLINDER_FIELDS
+       if f.width == 1},
+    # per component of an attachment point, a nominal posture, a per-joint damping
     "xyz": (-1e3, 1e3, "m", "within a few metres of the link frame"),
     "nominal": (-1e3, 1e3, "rad or m", "within the joint limits"),
     "damping": (0.0, 1e7, "N·m·s/rad", "10 to 5000"),

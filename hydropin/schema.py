@@ -30,7 +30,7 @@ class Field:
     Attributes
     ----------
     name : str
-        Attribute name (``CylinderParams``, ``Fluid``, annotations, design tables).
+        Attribute name (``CylinderParams``, ``Fluid``, annotations, design tables, design spaces).
     width : int
         Numbers it takes in the parameter vector (3 for points).
     unit : str
@@ -38,6 +38,11 @@ class Field:
     rule : {"positive", "nonnegative", "finite"}
         Sign rule checked at the door.
     doc : str
+    lower, upper : float
+        Plausible range (per component for points), checked at the door: outside it a value is a
+        typing or unit error (1.5e9 in the wrong field, 1e300) that would make an integrator hang.
+    typical : str
+        A typical value, named in the message.
     """
 
     name: str
@@ -45,29 +50,43 @@ class Field:
     unit: str
     rule: str
     doc: str
+    lower: float
+    upper: float
+    typical: str
 
 
 #: Per-cylinder runtime parameters, in the order of the parameter vector.
 CYLINDER_FIELDS = (
-    Field("base_point", 3, "m", "finite", "base pin point, in the base joint's frame"),
-    Field("rod_point", 3, "m", "finite", "rod-end pin point, in the rod joint's frame"),
-    Field("cap_area", 1, "m²", "positive", "piston area on the cap side A+"),
-    Field("head_area", 1, "m²", "positive", "annulus area on the rod side A−"),
-    Field("stroke", 1, "m", "positive", "stroke L"),
-    Field("cap_dead_volume", 1, "m³", "nonnegative", "dead volume of the cap chamber"),
-    Field("head_dead_volume", 1, "m³", "nonnegative", "dead volume of the head chamber"),
-    Field("flow_coefficient", 1, "m²/(s·√Pa)", "nonnegative", "valve flow coefficient k"),
-    Field("viscous_friction", 1, "N·s/m", "nonnegative", "viscous friction c_f"),
-    Field("mid_length", 1, "m", "positive", "pin-to-pin length at mid-stroke"),
+    Field("base_point", 3, "m", "finite", "base pin point, in the base joint's frame", -1e3, 1e3,
+          "within a few metres of the link frame"),
+    Field("rod_point", 3, "m", "finite", "rod-end pin point, in the rod joint's frame", -1e3, 1e3,
+          "within a few metres of the link frame"),
+    Field("cap_area", 1, "m²", "positive", "piston area on the cap side A+", 1e-9, 10.0, "1e-4 to 1e-2"),
+    Field("head_area", 1, "m²", "positive", "annulus area on the rod side A−", 1e-9, 10.0, "1e-4 to 1e-2"),
+    Field("stroke", 1, "m", "positive", "stroke L", 1e-5, 100.0, "0.05 to 2"),
+    Field("cap_dead_volume", 1, "m³", "nonnegative", "dead volume of the cap chamber", 1e-12, 10.0, "1e-6 to 1e-4"),
+    Field("head_dead_volume", 1, "m³", "nonnegative", "dead volume of the head chamber", 1e-12, 10.0,
+          "1e-6 to 1e-4"),
+    Field("flow_coefficient", 1, "m²/(s·√Pa)", "nonnegative", "valve flow coefficient k", 0.0, 0.1, "1e-7 to 1e-4"),
+    Field("viscous_friction", 1, "N·s/m", "nonnegative", "viscous friction c_f", 0.0, 1e8, "0 to 1e4"),
+    Field("mid_length", 1, "m", "positive", "pin-to-pin length at mid-stroke", 1e-4, 1e3, "0.1 to 3"),
 )
 #: Robot-level fluid parameters after the cylinder blocks; joint damping (nv) and the external
 #: end-effector force (3) follow them.
 FLUID_FIELDS = (
-    Field("supply_pressure", 1, "Pa", "positive", "supply pressure p_s"),
-    Field("tank_pressure", 1, "Pa", "finite", "tank pressure p_t"),
-    Field("bulk_modulus", 1, "Pa", "positive", "bulk modulus b0 (β at p = 0)"),
-    Field("bulk_modulus_slope", 1, "-", "finite", "slope b1 of β(p) = b0 + b1 p"),
-    Field("valve_regularization", 1, "Pa", "nonnegative", "width of the valve root's linear zone"),
+    Field("supply_pressure", 1, "Pa", "positive", "supply pressure p_s", 1e3, 5e8, "7e6 to 35e6"),
+    Field("tank_pressure", 1, "Pa", "finite", "tank pressure p_t", -1.01325e5, 5e8,
+          "0; a gauge pressure, vacuum is -1.01325e5 Pa"),
+    Field("bulk_modulus", 1, "Pa", "positive", "bulk modulus b0 (β at p = 0)", 1e6, 1e11, "mineral oil: 1.5e9"),
+    Field("bulk_modulus_slope", 1, "(dimensionless dβ/dp)", "finite", "slope b1 of β(p) = b0 + b1 p", 0.0, 100.0,
+          "5 to 11"),
+    Field("valve_regularization", 1, "Pa", "nonnegative", "width of the valve root's linear zone", 0.0, 5e8,
+          "0, or about 1e4"),
+)
+#: The joint-space numbers that are not in the per-design vector's cylinder/fluid blocks.
+JOINT_FIELDS = (
+    Field("joint_damping", 1, "N·m·s/rad", "nonnegative", "viscous joint damping D (one per joint)", 0.0, 1e7,
+          "10 to 5000"),
 )
 CYL_WIDTH = sum(f.width for f in CYLINDER_FIELDS)
 

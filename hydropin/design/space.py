@@ -25,6 +25,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from hydropin import schema
 from hydropin.annotations import LIMITS
 from hydropin.errors import AnnotationError, DesignError, HydropinError, ModelError, StateError
 from hydropin.kinematics import cylinder_kinematics
@@ -34,16 +35,14 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-POINT_FIELDS = ("base_point", "rod_point")
-SCALAR_FIELDS = ("cap_area", "head_area", "stroke", "cap_dead_volume", "head_dead_volume",
-                 "flow_coefficient", "viscous_friction", "mid_length")
+# The design variables are the schema's runtime design numbers (hydropin.schema), one place for
+# names and units; the fluid ones a design space may vary are the pressures and the bulk modulus.
+POINT_FIELDS = tuple(f.name for f in schema.CYLINDER_FIELDS if f.width == 3)
+SCALAR_FIELDS = tuple(f.name for f in schema.CYLINDER_FIELDS if f.width == 1)
 FLUID_FIELDS = ("supply_pressure", "tank_pressure", "bulk_modulus")
 FIELDS = POINT_FIELDS + SCALAR_FIELDS + FLUID_FIELDS
 _COMPONENTS = {"x": 0, "y": 1, "z": 2, 0: 0, 1: 1, 2: 2}
-_UNITS = {"base_point": "m", "rod_point": "m", "cap_area": "m²", "head_area": "m²", "stroke": "m",
-          "cap_dead_volume": "m³", "head_dead_volume": "m³", "flow_coefficient": "m²/(s·√Pa)",
-          "viscous_friction": "N·s/m", "mid_length": "m", "supply_pressure": "Pa", "tank_pressure": "Pa",
-          "bulk_modulus": "Pa"}
+_UNITS = {f.name: f.unit for f in schema.CYLINDER_FIELDS + schema.FLUID_FIELDS if f.name in FIELDS}
 
 #: Top-level keys of a design space file: the space itself, and the tables read by the sweep tools.
 TOP_LEVEL_KEYS = frozenset({"name", "robot", "variables", "variable", "sweep", "objectives", "step"})
