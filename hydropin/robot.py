@@ -43,7 +43,7 @@ from hydropin.locate import (  # noqa: F401 (re-exported)
     robots_dir,
 )
 from hydropin.representations import get_representation
-from hydropin.schema import CYLINDER_FIELDS, FLUID_FIELDS
+from hydropin.schema import CYLINDER_FIELDS, FLUID_FIELDS, digest
 from hydropin.validation import (  # noqa: F401 (re-exported)
     LIMIT_TOLERANCE,
     PRESSURE_MARGIN,
@@ -327,6 +327,16 @@ class Robot:
             "joint_damping": [float(d) for d in self.joint_damping],
             "q_nominal": [float(q) for q in self.q_nominal],
         }
+
+    def fingerprint(self) -> str:
+        """Hash of the structure a trajectory belongs to: name, joints, cylinder names (16 hex digits)."""
+        model = self.model
+        return digest("|".join([self.name, str(model.nq), str(model.nv), ",".join(model.names),
+                                ",".join(self.cylinder_names)]))
+
+    def design_fingerprint(self) -> str:
+        """Hash of :meth:`design_table` (16 hex digits): equal designs, equal fingerprints."""
+        return digest(self.design_table())
 
     def with_design(self, table: Mapping[str, Any]) -> "Robot":
         """The design variant a (partial) design table describes: the one way variants are built.

@@ -12,6 +12,8 @@ about bad parameters are derived from the same table.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import json
 from dataclasses import dataclass
 from types import SimpleNamespace
 
@@ -20,7 +22,7 @@ import numpy as np
 from hydropin.errors import DesignError
 
 __all__ = ["Field", "CYLINDER_FIELDS", "FLUID_FIELDS", "ParamLayout", "pack_params", "unpack_params",
-           "symbolic_params", "describe_index", "check_params"]
+           "symbolic_params", "describe_index", "check_params", "digest"]
 
 
 @dataclass(frozen=True)
@@ -208,6 +210,14 @@ def check_params(robot, P: np.ndarray, label: str = "") -> None:
         k = int(bad[0])
         raise DesignError(f"robot '{robot.name}'{label}: {describe_index(robot, k)} is {P[k]!r}; design parameters "
                           "must be finite. Fix the design (or the value it was computed from).")
+
+
+def digest(content, size: int = 16) -> str:
+    """The one fingerprint: SHA-256 of ``content`` (a string, or a JSON-ready value hashed as JSON
+    with sorted keys), as ``size`` hex digits. Files and sweep databases store these, so the
+    recipe never changes."""
+    text = content if isinstance(content, str) else json.dumps(content, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:size]
 
 
 def describe_index(robot, k: int) -> str:

@@ -436,12 +436,8 @@ def _jsonable(obj: Any) -> Any:
 
 
 def robot_fingerprint(robot) -> str:
-    """A short hash of the robot's structure: name, joints and cylinder names (matches files to robots)."""
-    import hashlib
-
-    model = robot.model
-    parts = [robot.name, str(model.nq), str(model.nv), ",".join(model.names), ",".join(robot.cylinder_names)]
-    return hashlib.sha256("|".join(parts).encode()).hexdigest()[:16]
+    """:meth:`hydropin.Robot.fingerprint` (matches files to robots; kept: it was public here)."""
+    return robot.fingerprint()
 
 
 _CYLINDER_FIELDS = tuple(f.name for f in CYLINDER_FIELDS)
@@ -453,10 +449,8 @@ def design_table(robot) -> dict[str, Any]:
 
 
 def design_fingerprint(robot) -> str:
-    """A short hash of :func:`design_table`."""
-    import hashlib
-
-    return hashlib.sha256(json.dumps(design_table(robot), sort_keys=True).encode()).hexdigest()[:16]
+    """:meth:`hydropin.Robot.design_fingerprint` (kept: it was public here)."""
+    return robot.design_fingerprint()
 
 
 def robot_metadata(robot) -> dict[str, Any]:

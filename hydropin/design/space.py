@@ -15,7 +15,6 @@ Spaces are written in Python or in TOML (``[[variables]]`` tables, see :func:`sp
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import sys
@@ -229,7 +228,7 @@ class DesignSpace:
 
     def fingerprint(self) -> str:
         """Hash of the space definition (used to tie a sweep database to its space)."""
-        return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()[:16]
+        return schema.digest(self.to_dict())
 
     # ------------------------------------------------------------------ vectors
     def check_vector(self, x: Any, *, tol: float = 1e-12) -> np.ndarray:

@@ -31,6 +31,7 @@ import numpy as np
 from hydropin.design.plan import LHS_SAMPLER, SweepPlan
 from hydropin.design.problem import DesignProblem, DesignResult
 from hydropin.errors import DesignError
+from hydropin.schema import digest
 
 __all__ = ["FORMAT", "STAT_COLUMNS", "SweepDatabase", "SweepLock", "open_sweep", "result_columns", "result_row",
            "samples_digest", "sqlite_errors", "sweep_identity"]
@@ -46,8 +47,7 @@ def sweep_identity(problem: DesignProblem, plan: SweepPlan) -> tuple[str, dict]:
     if plan.method == "lhs":
         # LHS samples come from scipy since this key exists: older LHS databases hold other designs.
         spec["sampler"] = LHS_SAMPLER
-    text = json.dumps(spec, sort_keys=True, default=float)
-    return hashlib.sha256(text.encode()).hexdigest()[:20], spec
+    return digest(json.dumps(spec, sort_keys=True, default=float), size=20), spec
 
 
 def samples_digest(X: np.ndarray) -> str:
