@@ -12,7 +12,9 @@ engines (:mod:`hydropin.engines`) trust what they get. A single simulation is a 
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import time
 from typing import Any
 
 import numpy as np
@@ -284,6 +286,7 @@ def simulate(robot, x0, duration: float = 1.0, inputs=None, *, representation="p
         The run failed (a piston left its stroke, non-finite values, a budget ran out), naming
         when, which cylinder and the fix.
     """
+    start = time.perf_counter()
     eng = get_engine(engine)
     _check_choice("casimir_reference", casimir_reference, REFERENCES)
     rep = make_representation(robot, representation, casimir_reference)
@@ -292,13 +295,13 @@ def simulate(robot, x0, duration: float = 1.0, inputs=None, *, representation="p
     derived = engine_options.pop("derived", "compiled")
     if derived not in ("compiled", "reference"):
         raise OptionError(f"`derived` must be 'compiled' or 'reference', got {derived!r}.")
-    bar = Progress(f"simulate {robot.name} [{rep.name}, {method}]", duration if isinstance(duration, float) else 1.0,
-                   progress)
     opts, d_const = prepare_run(
         robot, eng, rep, duration=duration, method=method, rtol=rtol, atol=atol, t_eval=t_eval, dt=dt,
         max_step=max_step, first_step=first_step, max_steps=max_steps, inputs=inputs, external_force=external_force,
-        external_force_frame=external_force_frame, max_wall_time=max_wall_time,
-        progress=bar if bar.enabled else None, engine_options=engine_options)
+        external_force_frame=external_force_frame, max_wall_time=max_wall_time, engine_options=engine_options)
+    bar = Progress(f"simulate {robot.name} [{rep.name}, {method}]", opts.duration, progress, unit="s")
+    if bar.enabled:
+        opts = dataclasses.replace(opts, progress=bar)
     y0 = initial_vector(robot, x0, rep, initial_representation, casimir_reference)
     P = pack_params(robot, external_force=d_const)
     try:
@@ -318,9 +321,13 @@ def simulate(robot, x0, duration: float = 1.0, inputs=None, *, representation="p
     if method in FIXED_STEP_METHODS:
         stats["dt"] = fixed_grid(opts.duration, dt)[1]
     if raw:
+        stats["call_time"] = time.perf_counter() - start
         return t, X, stats
-    return trajectory(robot, rep, t, X, P, opts, stats, engine=eng.name, derived=derived,
+    traj = trajectory(robot, rep, t, X, P, opts, stats, engine=eng.name, derived=derived,
                       external_force=external_force)
+    # wall_time is the time loop alone; call_time the whole call (checks, derived quantities) [s].
+    traj.stats["call_time"] = time.perf_counter() - start
+    return traj
 
 
 def simulate_compiled(robot, x0, *, duration: float, inputs=None, representation: str = "pressure", **options: Any):

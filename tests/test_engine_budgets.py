@@ -150,3 +150,11 @@ def test_compiled_engine_refuses_a_robot_without_cylinders_clearly(paper):
         hp.simulate(bare, np.zeros(bare.nx), 0.01, None, engine="compiled")
     tr = hp.simulate(bare, np.zeros(bare.nx), 0.01, None, engine="reference")   # falls under gravity
     assert np.all(np.isfinite(tr.q)) and np.abs(tr.q[-1] - tr.q[0]).max() > 0
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_stats_separate_the_time_loop_from_the_whole_call(paper, engine):
+    tr = hp.simulate(paper, paper.rest_state(), 0.01, hp.inputs.sine(1e-3, 30.0), engine=engine)
+    _, _, raw = hp.simulate(paper, paper.rest_state(), 0.01, None, engine=engine, raw=True)
+    for st in (tr.stats, raw):
+        assert 0.0 < st["wall_time"] < st["call_time"], st
