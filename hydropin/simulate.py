@@ -292,13 +292,14 @@ def simulate(robot, x0, duration: float = 1.0, inputs=None, *, representation="p
     rep = make_representation(robot, representation, casimir_reference)
     if not isinstance(initial_representation, Representation):
         _check_choice("`initial_representation`", initial_representation, sorted(REPRESENTATIONS))
-    derived = engine_options.pop("derived", "compiled")
-    if derived not in ("compiled", "reference"):
-        raise OptionError(f"`derived` must be 'compiled' or 'reference', got {derived!r}.")
     opts, d_const = prepare_run(
         robot, eng, rep, duration=duration, method=method, rtol=rtol, atol=atol, t_eval=t_eval, dt=dt,
         max_step=max_step, first_step=first_step, max_steps=max_steps, inputs=inputs, external_force=external_force,
         external_force_frame=external_force_frame, max_wall_time=max_wall_time, engine_options=engine_options)
+    # An engine option (the reference engine refuses it in prepare_run): how derived quantities are computed.
+    derived = opts.engine_options.get("derived", "compiled")
+    if derived not in ("compiled", "reference"):
+        raise OptionError(f"`derived` must be 'compiled' or 'reference', got {derived!r}.")
     bar = Progress(f"simulate {robot.name} [{rep.name}, {method}]", opts.duration, progress, unit="s")
     if bar.enabled:
         opts = dataclasses.replace(opts, progress=bar)

@@ -19,7 +19,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-__all__ = ["NUMPY", "casadi_namespace", "is_symbolic"]
+__all__ = ["NUMPY", "casadi_namespace"]
 
 
 def _np_rows(rows):
@@ -34,7 +34,6 @@ NUMPY = SimpleNamespace(
     sin=np.sin, cos=np.cos, sinh=np.sinh, cosh=np.cosh, tanh=np.tanh, arcsinh=np.arcsinh,
     sign=np.sign, abs=np.abs, maximum=np.maximum, minimum=np.minimum,
     where=np.where,
-    clip=np.clip,
     #: ``A b``: an (m, n) matrix times an (n,) vector -> (m,).
     matvec=np.matmul,
     #: ``eᵀ J``: a (k,) vector times a (k, n) matrix -> (n,) row.
@@ -44,7 +43,6 @@ NUMPY = SimpleNamespace(
     stack=np.array,
     #: Stack (n,) rows into an (m, n) matrix.
     stack_rows=_np_rows,
-    concatenate=np.concatenate,
     dot=np.dot,
     zeros=lambda *shape: np.zeros(shape),
     #: A constant array of numbers in this namespace.
@@ -73,21 +71,14 @@ def casadi_namespace():
         sign=ca.sign, abs=ca.fabs, maximum=ca.fmax, minimum=ca.fmin,
         # Both branches are evaluated; the generated C selects without propagating the other's NaN.
         where=lambda c, a, b: ca.if_else(c, a, b),
-        clip=lambda z, lo, hi: ca.fmin(ca.fmax(z, lo), hi),
         matvec=ca.mtimes,
         vecmat=lambda e, J: ca.mtimes(e.T, J),
         transpose=lambda a: a.T,
         stack=lambda items: ca.vertcat(*items),
         stack_rows=rows,
-        concatenate=lambda items: ca.vertcat(*items),
         dot=ca.dot,
         zeros=lambda *shape: ca.SX.zeros(*shape),
         const=lambda a: ca.DM(np.asarray(a, dtype=float)),
         pi=np.pi,
     )
     return _casadi
-
-
-def is_symbolic(xp) -> bool:
-    """True for a namespace of symbols (code generation), False for numbers."""
-    return bool(getattr(xp, "symbolic", False))

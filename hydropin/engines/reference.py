@@ -132,51 +132,47 @@ class ReferenceRHS:
         self._nq, self._nv, self._m = robot.nq, robot.nv, robot.m
         self._half_stroke = 0.5 * self.params.stroke
 
+    def _terms(self, t: float, x: np.ndarray, rates: bool = True):
+        """The one pass of the equations: kinematics, hydraulics, joint torque (all engines' physics)."""
+        robot, nq, nv, m = self.robot, self._nq, self._nv, self._m
+        q, v, h1, h2 = split_state(x, nq, nv, m)
+        l, G, rb, rr = cylinder_geometry(NUMPY, PinocchioPoints(robot.model, self.data, q), self.params, m, nv)
+        xdot = G @ v
+        u = np.broadcast_to(self.inputs(t, x), (m,))
+        ht = hydraulic_terms(NUMPY, self.rep, l, xdot, h1, h2, u, rates=rates)
+        tau = joint_torque(NUMPY, G, ht.force, self.damping, v)
+        d = Je = None
+        if self.force_fn is not None:
+            d = self.force_fn(t)
+            Je = point_jacobian_frame(robot, self.data, q, self.force_frame, kinematics_done=True)
+            tau = tau + Je.T @ d
+        return q, v, l, G, rb, rr, xdot, u, ht, tau, d, Je
+
     def evaluate(self, t: float, x: np.ndarray, dynamics: bool = True) -> Evaluation:
         """All intermediate quantities at state ``x`` (nx,) and time ``t`` [s].
 
         With ``dynamics=False`` the accelerations and rates are skipped (``dx`` is None).
         """
-        robot, p = self.robot, self.params
-        nq, nv, m = self._nq, self._nv, self._m
-        q, v, h1, h2 = split_state(x, nq, nv, m)
-        l, G, rb, rr = cylinder_geometry(NUMPY, PinocchioPoints(robot.model, self.data, q), p, m, nv)
-        xdot = G @ v
-        u = np.broadcast_to(self.inputs(t, x), (m,)).astype(float)
-        ht = hydraulic_terms(NUMPY, self.rep, l, xdot, h1, h2, u, rates=dynamics)
-        tau = joint_torque(NUMPY, G, ht.force, self.damping, v)
-        d = np.zeros(3)
-        Je = None
-        if self.force_fn is not None:
-            d = self.force_fn(t)
-            Je = point_jacobian_frame(robot, self.data, q, self.force_frame, kinematics_done=True)
-            tau = tau + Je.T @ d
+        q, v, l, G, rb, rr, xdot, u, ht, tau, d, Je = self._terms(t, x, rates=dynamics)
         dx = None
         if dynamics:
-            a = pin.aba(robot.model, self.data, q, v, tau)
-            dx = np.concatenate([v, a, ht.dh1, ht.dh2])
+            dx = np.concatenate([v, pin.aba(self.robot.model, self.data, q, v, tau), ht.dh1, ht.dh2])
+        m = self._m
         r_base, r_rod = np.array(rb).reshape(m, 3), np.array(rr).reshape(m, 3)
         kin = Kin(l, ht.x, G, xdot, (r_rod - r_base) / l[:, None] if m else np.zeros((0, 3)), r_base, r_rod)
         return Evaluation(dx, kin, ht.vol_cap, ht.vol_head, ht.p_cap, ht.p_head, ht.flow_cap, ht.flow_head,
-                          u, ht.force, tau, d, Je)
+                          np.array(u, dtype=float), ht.force, tau, np.zeros(3) if d is None else d, Je)
 
     def __call__(self, t: float, x: np.ndarray) -> np.ndarray:
-        """ẋ (nx,): the same equations as :meth:`evaluate`, without collecting the intermediate values."""
+        """ẋ (nx,): :meth:`evaluate`'s pass without collecting the intermediate values (the hot path)."""
         self.count += 1
-        robot, nq, nv, m = self.robot, self._nq, self._nv, self._m
-        q, v, h1, h2 = split_state(x, nq, nv, m)
-        l, G, _, _ = cylinder_geometry(NUMPY, PinocchioPoints(robot.model, self.data, q), self.params, m, nv)
-        ht = hydraulic_terms(NUMPY, self.rep, l, G @ v, h1, h2, np.broadcast_to(self.inputs(t, x), (m,)))
-        if self.strict_stroke and m:
+        q, v, _, _, _, _, _, _, ht, tau, _, _ = self._terms(t, x)
+        if self.strict_stroke and self._m:
             outside = ~(np.abs(ht.x) < self._half_stroke)
             if outside.any():
                 raise _Stop(-6, t, int(np.argmax(outside)))
-        tau = joint_torque(NUMPY, G, ht.force, self.damping, v)
-        if self.force_fn is not None:
-            Je = point_jacobian_frame(robot, self.data, q, self.force_frame, kinematics_done=True)
-            tau = tau + Je.T @ self.force_fn(t)
         # A fresh array every call: scipy's RK keeps references to returned arrays (style.md).
-        return np.concatenate([v, pin.aba(robot.model, self.data, q, v, tau), ht.dh1, ht.dh2])
+        return np.concatenate([v, pin.aba(self.robot.model, self.data, q, v, tau), ht.dh1, ht.dh2])
 
     def stroke_ratio(self, x: np.ndarray) -> np.ndarray:
         """Piston positions relative to half the stroke, (m,): |r_i| >= 1 is past an end cap."""

@@ -52,11 +52,6 @@ def register(cls: type[Representation]) -> type[Representation]:
     return cls
 
 
-def options_for(cls: type[Representation], casimir_reference: str = "mid") -> dict:
-    """The constructor options of ``cls`` that ``simulate``'s keyword arguments supply."""
-    return {"reference": casimir_reference} if "reference" in cls.option_names else {}
-
-
 def get_representation(name, robot, params=None, **options) -> Representation:
     """A representation instance for ``robot``.
 
@@ -109,5 +104,5 @@ def convert_state(robot, x, source, target, **options):
 
 
 __all__ = ["REPRESENTATIONS", "REFERENCES", "Representation", "register", "get_representation",
-           "convert_state", "options_for", "PressureRepresentation", "CasimirRepresentation",
+           "convert_state", "PressureRepresentation", "CasimirRepresentation",
            "ReducedRepresentation"]

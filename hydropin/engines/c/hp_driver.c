@@ -267,11 +267,17 @@ static double hp_initial_step(hp_ctx_t* c, double t0, double t1, const double* y
 /* Shared by the adaptive loops (RK pairs and ROS23): the start, the checks at the head of every step,
    the bookkeeping of an accepted step and the end, written once. */
 
-/* Status before the first step: -6 outside the stroke, -3 a non-finite first derivative (the model or
-   x0, not the step size), else 0; writes the outputs requested at t0 (record mode: the first point). */
-static int hp_adaptive_start(hp_ctx_t* c, const double* y, const double* f, double t0, int record, long cap,
-                             long n_eval, const double* t_eval, double* out, double* t_rec, long* nrec, long* je) {
+/* The first step size (given, or scipy's choice with the error exponent), then the status before the
+   first step: -6 outside the stroke, -3 a non-finite first derivative (the model or x0, not the step
+   size), else 0; writes the outputs requested at t0 (record mode: the first point). */
+static int hp_adaptive_start(hp_ctx_t* c, const double* y, const double* f, double t0, double t1,
+                             double first_step, const double* atol, double rtol, double max_step, double exponent,
+                             double* h_abs, int record, long cap, long n_eval, const double* t_eval, double* out,
+                             double* t_rec, long* nrec, long* je) {
   int status = 0;
+  /* A non-finite first derivative would make the first step NaN and the loop spin at t = NaN. */
+  *h_abs = !hp_finite(f) ? 0.0 : first_step > 0 ? first_step
+         : hp_initial_step(c, t0, t1, y, f, atol, rtol, max_step, exponent);
   c->t_stop = t0;
   if (!hp_in_stroke(c, y)) status = -6;
   else if (!hp_finite(f)) status = -3;
@@ -333,10 +339,8 @@ static int hp_erk(hp_ctx_t* c, int m45, const double* x0, double t0, double t1, 
   if (record) n_eval = 0;
   memcpy(y, x0, sizeof y);
   hp_f(c, t, y, f);
-  /* A non-finite first derivative would make the first step NaN and the loop spin at t = NaN. */
-  h_abs = !hp_finite(f) ? 0.0 : first_step > 0 ? first_step
-        : hp_initial_step(c, t0, t1, y, f, atol, rtol, max_step, 1.0 / (ORD == 4 ? 5.0 : 3.0));
-  status = hp_adaptive_start(c, y, f, t0, record, cap, n_eval, t_eval, out, t_rec, &nrec, &je);
+  status = hp_adaptive_start(c, y, f, t0, t1, first_step, atol, rtol, max_step, 1.0 / (ORD == 4 ? 5.0 : 3.0),
+                             &h_abs, record, cap, n_eval, t_eval, out, t_rec, &nrec, &je);
   if (status) t = t1; /* skips the loop */
   while (t < t1) {
     double min_step, h = 0.0, t_new = t;
@@ -473,9 +477,8 @@ static int hp_ros23(hp_ctx_t* c, const double* x0, double t0, double t1, double 
   memcpy(y, x0, sizeof y);
   hp_f(c, t, y, F0);
   /* error-estimator order 2, as scipy would choose for a (2,3) pair */
-  h_abs = !hp_finite(F0) ? 0.0 : first_step > 0 ? first_step
-        : hp_initial_step(c, t0, t1, y, F0, atol, rtol, max_step, 1.0 / 3.0);
-  status = hp_adaptive_start(c, y, F0, t0, record, cap, n_eval, t_eval, out, t_rec, &nrec, &je);
+  status = hp_adaptive_start(c, y, F0, t0, t1, first_step, atol, rtol, max_step, 1.0 / 3.0, &h_abs, record, cap,
+                             n_eval, t_eval, out, t_rec, &nrec, &je);
   if (status) t = t1; /* skips the loop */
   while (t < t1) {
     double min_step, h = 0.0, t_new = t;
