@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from hydropin.errors import AnnotationError
-from hydropin.schema import CYLINDER_FIELDS, FLUID_FIELDS, JOINT_FIELDS
+from hydropin.schema import CIRCUIT_CYLINDER_FIELDS, CIRCUIT_FLUID_FIELDS, CYLINDER_FIELDS, FLUID_FIELDS, JOINT_FIELDS
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -27,6 +27,7 @@ FORMAT_VERSION = 1
 _ROBOT_KEYS = {
     "version", "urdf", "bulk_modulus", "bulk_modulus_slope", "supply_pressure", "tank_pressure",
     "joint_damping", "end_effector", "nominal", "damping", "cylinder", "valve_regularization",
+    *(f.name for f in CIRCUIT_FLUID_FIELDS),
 }
 _CYLINDER_NUMBERS = {
     # name: (required, strictly positive, allow zero)
@@ -38,8 +39,11 @@ _CYLINDER_NUMBERS = {
     "flow_coefficient": (True, False),
     "viscous_friction": (False, False),
     "mid_length": (False, True),
+    **{f.name: (False, f.rule == "positive") for f in CIRCUIT_CYLINDER_FIELDS},
 }
-_CYLINDER_KEYS = set(_CYLINDER_NUMBERS) | {"name", "base", "rod_end"}
+#: Valve sizing from a datasheet, an alternative to ``flow_coefficient`` (all three together).
+RATING_KEYS = ("rated_flow", "rated_pressure_drop", "rated_opening")
+_CYLINDER_KEYS = set(_CYLINDER_NUMBERS) | {"name", "base", "rod_end"} | set(RATING_KEYS)
 
 #: One naming scheme for the two ends of a cylinder, in files and in Python: ``base_link`` /
 #: ``base_point`` and ``rod_link`` / ``rod_point`` (the names of :class:`hydropin.Cylinder`, of
@@ -75,6 +79,20 @@ class CylinderSpec:
     flow_coefficient: float
     viscous_friction: float = 0.0
     mid_length: float | None = None
+    internal_leakage: float = 0.0
+    external_leakage: float = 0.0
+    spool_time_constant: float = 0.0
+    spool_frequency: float = 0.0
+    spool_damping: float = 0.7
+    spool_limit: float = math.inf
+    underlap: float = 0.0
+    end_stop_stiffness: float = 1e8
+    end_stop_damping: float = 1e4
+    end_stop_transition: float = 1e-4
+    coulomb_friction: float = 0.0
+    static_friction: float = 0.0
+    stribeck_velocity: float = 0.01
+    friction_velocity: float = 1e-3
 
 
 @dataclass(frozen=True)
@@ -93,6 +111,8 @@ class HydraulicsSpec:
     cylinders: tuple[CylinderSpec, ...] = ()
     urdf: str | None = None
     valve_regularization: float = 0.0
+    #: The circuit's fluid and supply fields given (names of ``CIRCUIT_FLUID_FIELDS``); the rest default.
+    circuit: dict[str, float | None] = field(default_factory=dict)
 
 
 #: Plausible range of every number, checked wherever a number enters (annotation files, design
@@ -123,7 +143,7 @@ def _number(value: Any, where: str, key: str, *, error: type = AnnotationError) 
         raise error(
             f"{where}: `{key}` must be a number, got {value!r:.80}. Write it as a plain decimal{unit}, e.g. 7.0e-4."
         ) from None
-    if not math.isfinite(out):
+    if not math.isfinite(out) and not (key == "spool_limit" and out == math.inf):  # inf: no spool limit
         raise error(f"{where}: `{key}` must be finite, got {value!r}. Replace it with a real value{unit}.")
     return out
 
@@ -172,10 +192,52 @@ def check_fluid_numbers(b: float, slope: float, ps: float, pt: float, reg: float
                     f"supply - tank = {ps - pt:g} Pa; typical 0 or about 1e4 Pa.")
 
 
+def check_circuit_numbers(values: dict[str, Any], ps: float, pt: float, where: str, *,
+                          error: type = AnnotationError) -> None:
+    """The rules of the fluid and supply effects (docs/circuits.md): signs, plausible ranges, and the pairs
+    (relief above supply, accumulator precharge below relief, vapour pressure below tank)."""
+    for f in CIRCUIT_FLUID_FIELDS:
+        val = values.get(f.name, f.default)
+        if val is None:
+            continue
+        if isinstance(val, bool) or not isinstance(val, (int, float)) or not math.isfinite(val):
+            raise error(f"{where}: `{f.name}` must be a finite number ({f.unit}), got {val!r}.")
+        if (f.rule == "positive" and val <= 0) or (f.rule == "nonnegative" and val < 0):
+            raise error(f"{where}: `{f.name}` must be {'> 0' if f.rule == 'positive' else '>= 0'} {f.unit}, "
+                        f"got {val:g}.")
+        check_range(val, where, f.name, error=error)
+    vp, relief = values.get("vapour_pressure"), values.get("relief_pressure")
+    pa = values.get("atmospheric_pressure", 101325.0)
+    if vp is not None and not -pa < vp < pt:
+        raise error(f"{where}: `vapour_pressure` ({vp:g} Pa gauge) must lie between absolute zero (-{pa:g} Pa gauge) "
+                    f"and the tank pressure ({pt:g} Pa); oil cavitates near -1e5 Pa gauge.")
+    if relief is not None and relief <= pt:
+        raise error(f"{where}: `relief_pressure` ({relief:g} Pa) must exceed the tank pressure ({pt:g} Pa); "
+                    f"typically 1.1 to 1.2 times the supply pressure ({ps:g} Pa).")
+    if values.get("accumulator_volume", 0.0) > 0:
+        pre = values.get("accumulator_precharge", 0.0)
+        if not pre > pt:
+            raise error(f"{where}: an accumulator needs `accumulator_precharge` (gauge Pa) above the tank pressure "
+                        f"({pt:g} Pa), got {pre:g}; typically 0.6 to 0.9 times the supply pressure.")
+    if values.get("pump_flow") is None and any(k in values for k in (
+            "relief_pressure", "accumulator_volume", "supply_volume")) and (
+            relief is not None or values.get("accumulator_volume", 0.0) > 0):
+        raise error(f"{where}: a relief valve or an accumulator needs a pump supply: set `pump_flow` (m³/s); "
+                    "without it the supply is the ideal constant-pressure source.")
+
+
 def check_cylinder_numbers(values: dict[str, Any], where: str, *, error: type = AnnotationError) -> dict[str, float]:
     """The cylinder number rules (type, sign, plausible range, head below cap), shared by annotation
     files and design variants; returns the numbers as floats (absent optional ones left out)."""
     out: dict[str, float] = {}
+    rating = [k for k in RATING_KEYS if values.get(k) is not None]
+    if rating:
+        if len(rating) < 3 or values.get("flow_coefficient") is not None:
+            raise error(f"{where}: size the valve either by `flow_coefficient` or by all of {list(RATING_KEYS)} "
+                        f"(a datasheet's rated flow at a rated pressure drop per metering edge and a rated spool "
+                        f"opening); got {sorted(rating + (['flow_coefficient'] if 'flow_coefficient' in values else []))}.")
+        values = {**values, "flow_coefficient": flow_coefficient_from_rating(
+            *(_number(values[k], where, k, error=error) for k in RATING_KEYS), where, error=error)}
     for key, (required, positive) in _CYLINDER_NUMBERS.items():
         val = values.get(key)
         if val is None:
@@ -188,12 +250,38 @@ def check_cylinder_numbers(values: dict[str, Any], where: str, *, error: type = 
         if not positive and val < 0:
             raise error(f"{where}: `{key}` must be >= 0, got {val:g}.")
         out[key] = check_range(val, where, key, error=error)
+    if out.get("spool_time_constant", 0.0) > 0 and out.get("spool_frequency", 0.0) > 0:
+        raise error(f"{where}: give the spool either a first-order `spool_time_constant` or a second-order "
+                    "`spool_frequency` (with `spool_damping`), not both.")
+    if out.get("static_friction", 0.0) < out.get("coulomb_friction", 0.0):
+        raise error(f"{where}: `static_friction` ({out.get('static_friction', 0.0):g} N) must be >= "
+                    f"`coulomb_friction` ({out['coulomb_friction']:g} N): the breakaway force is at least the sliding "
+                    "force (equal: no Stribeck peak).")
     if out["head_area"] >= out["cap_area"]:
         raise error(
             f"{where}: `head_area` ({out['head_area']:g} m²) must be smaller than `cap_area` "
             f"({out['cap_area']:g} m²): the rod takes up part of the piston on the head side."
         )
     return out
+
+
+def flow_coefficient_from_rating(rated_flow: float, rated_pressure_drop: float, rated_opening: float,
+                                 where: str = "", *, error: type = AnnotationError) -> float:
+    """Valve flow coefficient k [m²/(s·√Pa)] from a datasheet: ``Q_rated = k · u_rated · √Δp_rated``.
+
+    Parameters
+    ----------
+    rated_flow : float [m³/s]
+        Flow through one metering edge at the rated opening (e.g. 40 L/min = 6.67e-4 m³/s).
+    rated_pressure_drop : float [Pa]
+        Pressure drop across that edge (a servo valve rated at 70 bar valve drop: 35e5 Pa per edge).
+    rated_opening : float [m]
+        Spool opening at which the rating holds (usually the full stroke).
+    """
+    for key, val in zip(RATING_KEYS, (rated_flow, rated_pressure_drop, rated_opening)):
+        if not (isinstance(val, (int, float)) and math.isfinite(val) and val > 0):
+            raise error(f"{where}: `{key}` must be > 0 and finite (m³/s, Pa, m), got {val!r}.")
+    return rated_flow / (rated_opening * math.sqrt(rated_pressure_drop))
 
 
 def _xyz(value: Any, where: str) -> tuple[float, float, float]:
@@ -251,6 +339,9 @@ def spec_from_mapping(raw: dict[str, Any], source: str) -> HydraulicsSpec:
     pt = _number(raw.get("tank_pressure", 0.0), source, "tank_pressure")
     reg = _number(raw.get("valve_regularization", 0.0), source, "valve_regularization")
     check_fluid_numbers(b, slope, ps, pt, reg, source)
+    circuit = {f.name: (None if f.optional and raw[f.name] in (None, "none", "None") else
+                        _number(raw[f.name], source, f.name)) for f in CIRCUIT_FLUID_FIELDS if f.name in raw}
+    check_circuit_numbers(circuit, ps, pt, source)
     # None: the URDF's <dynamics damping> per joint (documented in docs/annotations.md).
     damping = None if raw.get("joint_damping") is None else _number(raw["joint_damping"], source, "joint_damping")
     if damping is not None and damping < 0:
@@ -290,7 +381,7 @@ def spec_from_mapping(raw: dict[str, Any], source: str) -> HydraulicsSpec:
     return HydraulicsSpec(
         source=source, bulk_modulus=b, supply_pressure=ps, tank_pressure=pt, bulk_modulus_slope=slope,
         joint_damping=damping, end_effector=ee, nominal=nominal, damping=per_joint,
-        cylinders=cylinders, urdf=urdf, valve_regularization=reg,
+        cylinders=cylinders, urdf=urdf, valve_regularization=reg, circuit=circuit,
     )
 
 

@@ -60,7 +60,9 @@ def trajectory_from_states(robot, t: np.ndarray, states: np.ndarray, *, represen
     rhs = ReferenceRHS(robot, representation, as_input(inputs, m), external_force, casimir_reference,
                        external_force_frame)
     names = ("p_cap", "p_head", "vol_cap", "vol_head", "x", "xdot", "u", "flow_cap", "flow_head", "force")
-    cols = {k: np.empty((n, m)) for k in names}
+    circuit = ("spool", "flow_supply", "leak_internal", "leak_cap", "leak_head", "friction_force", "end_stop_force")
+    cols = {k: np.zeros((n, m)) for k in names + circuit}
+    cols.update(p_supply=np.empty(n), relief_flow=np.zeros(n))
     ne = 3 if robot.end_effector_id is not None else 0
     cols.update(tau=np.empty((n, nv)), ee_position=np.empty((n, ne)), ee_force=np.empty((n, ne)),
                 external_force=np.zeros((n, 3)), power_external=np.zeros(n))
@@ -73,6 +75,14 @@ def trajectory_from_states(robot, t: np.ndarray, states: np.ndarray, *, represen
                                   ev.flow_cap, ev.flow_head, ev.force)):
             cols[k][i] = val
         cols["tau"][i] = ev.tau
+        ht = ev.terms
+        for k, val in zip(circuit, (ht.spool, ht.flow_supply, ht.leak_internal, ht.leak_cap, ht.leak_head,
+                                    ht.friction, ht.end_stop)):
+            if val is not None:
+                cols[k][i] = val
+        cols["p_supply"][i] = ht.p_supply
+        if ht.relief is not None:
+            cols["relief_flow"][i] = ht.relief
         cols["external_force"][i] = ev.external_force
         # computeJointJacobians inside evaluate ran forward kinematics at q: energies reuse it.
         energy[i] = pin.computeKineticEnergy(model, data, q, v) + pin.computePotentialEnergy(model, data, q)

@@ -133,3 +133,181 @@ def enthalpy_factor(p: np.ndarray, b: float, b1: float = 0.0) -> np.ndarray:
     if b1 == 0.0:
         return b * np.expm1(p / b)
     return oil_energy_density(p, b, b1) + p
+
+
+# --------------------------------------------------------------------------- the real circuit
+# (docs/circuits.md; issue "Real hydraulic circuits"). Each effect is one function against ``xp``,
+# called by :func:`hydropin.physics.hydraulic_terms` in both engines.
+
+def clip_spool(xp, u, limit):
+    """sat(u) = clip(u, −limit, limit) [m] (``limit`` (m,) [m])."""
+    return xp.minimum(xp.maximum(u, -limit), limit)
+
+
+def four_edge_flows(xp, s, p_cap, p_head, flow_coefficient, underlap, supply_pressure, tank_pressure,
+                    regularization=0.0):
+    """Four-edge spool valve with underlap u0 (negative: overlap; 0: critical centre).
+
+    ``Q+ = k [max(u0 + s, 0)·ssqrt(ps − p+) − max(u0 − s, 0)·ssqrt(p+ − pt)]``,
+    ``Q− = k [max(u0 + s, 0)·ssqrt(p− − pt) − max(u0 − s, 0)·ssqrt(ps − p−)]``.
+
+    Returns
+    -------
+    flow_cap, flow_head : (m,) [m³/s]
+        Into the cap chamber, out of the head chamber.
+    flow_supply : (m,) [m³/s]
+        Drawn from the supply line (both edges that touch it).
+    """
+    k = flow_coefficient
+    open_p = k * xp.maximum(underlap + s, 0.0)
+    open_m = k * xp.maximum(underlap - s, 0.0)
+    from_supply_cap = open_p * signed_sqrt(xp, supply_pressure - p_cap, regularization)
+    from_supply_head = open_m * signed_sqrt(xp, supply_pressure - p_head, regularization)
+    flow_cap = from_supply_cap - open_m * signed_sqrt(xp, p_cap - tank_pressure, regularization)
+    flow_head = open_p * signed_sqrt(xp, p_head - tank_pressure, regularization) - from_supply_head
+    return flow_cap, flow_head, from_supply_cap + from_supply_head
+
+
+def critical_supply_flow(xp, s, flow_cap, flow_head):
+    """Flow drawn from supply by a critical-centre valve [m³/s]: the cap edge for s > 0, the head edge
+    for s < 0 (``flow_head`` leaves the head chamber, so the head's supply flow is −Q−)."""
+    return xp.where(s > 0, flow_cap, -flow_head)
+
+
+def leakage_flows(xp, params, p_cap, p_head, tank_pressure):
+    """Laminar leakage [m³/s]: ``Q_int = c_i (p+ − p−)`` cap → head, ``Q_ext± = c_e (p± − pt)`` to tank."""
+    ci, ce = params.internal_leakage, params.external_leakage
+    return ci * (p_cap - p_head), ce * (p_cap - tank_pressure), ce * (p_head - tank_pressure)
+
+
+def friction_force(xp, params, xdot):
+    """Coulomb + Stribeck friction on the piston [N] (the viscous term is the representation's):
+    ``(F_c + (F_s − F_c) exp(−(ẋ/v_s)²)) tanh(ẋ/v_f)``, opposing the motion."""
+    fc, fs = params.coulomb_friction, params.static_friction
+    ratio = xdot / params.stribeck_velocity
+    return (fc + (fs - fc) * xp.exp(-ratio * ratio)) * xp.tanh(xdot / params.friction_velocity)
+
+
+def end_stop_force(xp, params, x, xdot):
+    """Force of the mechanical end stops on the piston [N] (positive pushes the rod out).
+
+    Past an end (penetration δ = |x| − L/2 > 0) a spring k·δ plus a damper c·ẋ_in whose strength
+    ramps in over ``end_stop_transition`` (no force step at contact); the stop only pushes, never
+    pulls. Zero inside the stroke, so the ideal model's results are unchanged there.
+    """
+    half = 0.5 * params.stroke
+    k, c, ramp = params.end_stop_stiffness, params.end_stop_damping, params.end_stop_transition
+    out = xp.maximum(x - half, 0.0)            # extension past +L/2
+    inward = xp.maximum(-half - x, 0.0)        # retraction past −L/2
+    push_in = xp.maximum(k * out + c * xdot * xp.minimum(out / ramp, 1.0), 0.0)
+    push_out = xp.maximum(k * inward - c * xdot * xp.minimum(inward / ramp, 1.0), 0.0)
+    return push_out - push_in
+
+
+def stroke_limits(xp, params):
+    """How far the piston may go before the run fails [m], (m,) each way: ±L/2 without an end stop,
+    else the point where a chamber's volume reaches zero (the stop was too soft for the load)."""
+    half = 0.5 * params.stroke
+    has_stop = params.end_stop_stiffness > 0
+    out = half + xp.where(has_stop, params.head_dead_volume / params.head_area, 0.0)
+    inward = half + xp.where(has_stop, params.cap_dead_volume / params.cap_area, 0.0)
+    return out, inward
+
+
+def relief_flow(xp, fluid, p_supply):
+    """Relief valve flow to tank [m³/s]: ``g_r · max(p_s − p_relief, 0)``."""
+    return fluid.relief_gradient * xp.maximum(p_supply - fluid.relief_pressure, 0.0)
+
+
+def accumulator_oil(xp, fluid, p):
+    """Oil volume in the gas accumulator and its pressure derivative, at gauge pressure ``p``.
+
+    Polytropic gas ``p_abs V_gas^n = const`` precharged to ``p0`` (gauge) at the full volume
+    ``V_a``: below the precharge the accumulator holds no oil.
+
+    Returns
+    -------
+    volume : [m³]
+    compliance : dV/dp [m³/Pa]
+    """
+    pa, va, n = fluid.atmospheric_pressure, fluid.accumulator_volume, fluid.accumulator_index
+    gas = va * xp.exp(xp.log((fluid.accumulator_precharge + pa) / xp.maximum(p + pa, 1.0)) / n)
+    charged = p > fluid.accumulator_precharge
+    return xp.where(charged, va - gas, 0.0), xp.where(charged, gas / (n * (p + pa)), 0.0)
+
+
+# -- fluid models: ψ(p) = b0 ln(ρ(p)/ρ(0)) and β(p) = ρ dp/dρ for liquid, entrained air, cavitation.
+# The Casimir C = ψ(p) + b0 ln(V/Vr) is b0 times the log of the chamber's oil mass for any of them.
+
+def _liquid_r(xp, p, b0, b1, constant):
+    """ln(ρ/ρ0) of the pure liquid, β = b0 + b1 p."""
+    return p / b0 if constant else xp.log1p(b1 * p / b0) / b1
+
+
+def _air_terms(xp, p, fluid, constant):
+    """e^{−r(p)} of the air–liquid mixture (volume per mass relative to p = 0) and dr/dp = 1/β."""
+    b0, b1, a, n, pa = (fluid.bulk_modulus, fluid.bulk_modulus_slope, fluid.air_fraction, fluid.polytropic_index,
+                        fluid.atmospheric_pressure)
+    liquid = (1.0 - a) * xp.exp(-_liquid_r(xp, p, b0, b1, constant))
+    gas = a * xp.exp(-xp.log1p(p / pa) / n)
+    beta_l = b0 if constant else b0 + b1 * p
+    volume = liquid + gas
+    return volume, (liquid / beta_l + gas / (n * (pa + p))) / volume
+
+
+def _base_r(xp, p, fluid):
+    if fluid.air:
+        return -xp.log(_air_terms(xp, p, fluid, fluid.constant_bulk_modulus)[0])
+    return _liquid_r(xp, p, fluid.bulk_modulus, fluid.bulk_modulus_slope, fluid.constant_bulk_modulus)
+
+
+def _base_beta(xp, p, fluid):
+    if fluid.air:
+        return 1.0 / _air_terms(xp, p, fluid, fluid.constant_bulk_modulus)[1]
+    return bulk_modulus(xp, p, fluid.bulk_modulus, fluid.bulk_modulus_slope)
+
+
+def _softplus(xp, y):
+    return xp.maximum(y, 0.0) + xp.log1p(xp.exp(-xp.abs(y)))
+
+
+def _unfloored(xp, p, fluid):
+    """Cavitation: the base fluid's pressure p̃ behind p = p_v + w·softplus((p̃ − p_v)/w), and g'(p̃)."""
+    w, pv = fluid.cavitation_width, fluid.vapour_pressure
+    z = xp.maximum((p - pv) / w, 1e-300)        # p ≤ p_v only in a rejected trial step
+    ez = xp.exp(-z)
+    return pv + w * (z + xp.log(-xp.expm1(-z))), 1.0 - ez
+
+
+def fluid_bulk_modulus(xp, p, fluid):
+    """Effective bulk modulus β(p) [Pa] of the fluid model (liquid, + air, + cavitation)."""
+    if fluid.cavitation:
+        base, slope = _unfloored(xp, p, fluid)
+        if fluid.air:   # the mixture formula needs p̃ above absolute zero
+            base = xp.maximum(base, 1e-9 * fluid.atmospheric_pressure - fluid.atmospheric_pressure)
+        return _base_beta(xp, base, fluid) * slope
+    if fluid.air:
+        return _base_beta(xp, p, fluid)
+    return fluid.bulk_modulus if fluid.constant_bulk_modulus else \
+        bulk_modulus(xp, p, fluid.bulk_modulus, fluid.bulk_modulus_slope)
+
+
+def fluid_psi(xp, p, fluid):
+    """ψ(p) = b0 ln(ρ(p)/ρ(0)) [Pa] of the fluid model (= :func:`psi` for the plain liquid)."""
+    if fluid.cavitation:
+        p = _unfloored(xp, p, fluid)[0]
+    if fluid.air:
+        return fluid.bulk_modulus * _base_r(xp, p, fluid)
+    return psi(xp, p, fluid.bulk_modulus, fluid.bulk_modulus_slope, fluid.constant_bulk_modulus)
+
+
+def fluid_psi_inverse(xp, c, fluid):
+    """Pressure [Pa] from ψ [Pa]; closed form for the liquid with or without cavitation (entrained
+    air has none: the representations that need it refuse air)."""
+    if fluid.air:
+        raise ValueError("ψ⁻¹ has no closed form with entrained air")
+    p = psi_inverse(xp, c, fluid.bulk_modulus, fluid.bulk_modulus_slope, fluid.constant_bulk_modulus)
+    if fluid.cavitation:
+        w, pv = fluid.cavitation_width, fluid.vapour_pressure
+        p = pv + w * _softplus(xp, (p - pv) / w)
+    return p

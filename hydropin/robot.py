@@ -42,8 +42,10 @@ from hydropin.locate import (  # noqa: F401 (re-exported)
     example_robot_data_urdf,
     robots_dir,
 )
+from hydropin.circuit import Circuit, circuit_of
 from hydropin.representations import get_representation
-from hydropin.schema import CYLINDER_FIELDS, FLUID_FIELDS, digest
+from hydropin.xp import NUMPY
+from hydropin.schema import CIRCUIT_CYLINDER_FIELDS, CIRCUIT_FLUID_FIELDS, CYLINDER_FIELDS, FLUID_FIELDS, digest
 from hydropin.validation import (  # noqa: F401 (re-exported)
     LIMIT_TOLERANCE,
     PRESSURE_MARGIN,
@@ -69,10 +71,38 @@ class Fluid:
     tank_pressure: float = 0.0
     bulk_modulus_slope: float = 0.0
     valve_regularization: float = 0.0
+    # -- the real circuit (docs/circuits.md; defaults: the paper's ideal fluid and supply)
+    air_fraction: float = 0.0
+    polytropic_index: float = 1.0
+    atmospheric_pressure: float = 101325.0
+    vapour_pressure: float | None = None
+    cavitation_width: float = 1e4
+    pump_flow: float | None = None
+    supply_volume: float = 1e-3
+    relief_pressure: float | None = None
+    relief_gradient: float = 1e-9
+    accumulator_volume: float = 0.0
+    accumulator_precharge: float = 0.0
+    accumulator_index: float = 1.4
 
     @property
     def constant_bulk_modulus(self) -> bool:
         return self.bulk_modulus_slope == 0.0
+
+    @property
+    def air(self) -> bool:
+        """Entrained air in the effective bulk modulus (structure: changes the generated code)."""
+        return self.air_fraction > 0.0
+
+    @property
+    def cavitation(self) -> bool:
+        """Pressures floored smoothly above the vapour pressure (structure)."""
+        return self.vapour_pressure is not None
+
+    @property
+    def pump(self) -> bool:
+        """A pump into a supply volume instead of the ideal source: the supply pressure is a state."""
+        return self.pump_flow is not None
 
 
 @dataclass(frozen=True)
@@ -104,6 +134,31 @@ class Cylinder:
     base_point_joint: tuple[float, float, float]
     rod_joint: int
     rod_point_joint: tuple[float, float, float]
+    # -- the real circuit (docs/circuits.md; defaults: the paper's ideal cylinder and valve)
+    internal_leakage: float = 0.0
+    external_leakage: float = 0.0
+    spool_time_constant: float = 0.0
+    spool_frequency: float = 0.0
+    spool_damping: float = 0.7
+    spool_limit: float = float("inf")
+    underlap: float = 0.0
+    end_stop_stiffness: float = 1e8
+    end_stop_damping: float = 1e4
+    end_stop_transition: float = 1e-4
+    coulomb_friction: float = 0.0
+    static_friction: float = 0.0
+    stribeck_velocity: float = 0.01
+    friction_velocity: float = 1e-3
+
+    @property
+    def spool_order(self) -> int:
+        """0: the spool follows the input; 1: first-order lag; 2: second-order (structure)."""
+        return 2 if self.spool_frequency > 0 else (1 if self.spool_time_constant > 0 else 0)
+
+
+#: The circuit fields of a cylinder (same names on Cylinder, CylinderSpec and CylinderParams).
+CIRCUIT_CYLINDER_NAMES = tuple(f.name for f in CIRCUIT_CYLINDER_FIELDS)
+CIRCUIT_FLUID_NAMES = tuple(f.name for f in CIRCUIT_FLUID_FIELDS)
 
 
 @dataclass(frozen=True)
@@ -122,6 +177,20 @@ class CylinderParams:
     base_point: np.ndarray          # (m, 3) in the base joint's frame
     rod_joint: np.ndarray           # (m,) int
     rod_point: np.ndarray           # (m, 3) in the rod joint's frame
+    internal_leakage: np.ndarray | None = None     # the circuit fields, (m,) each (docs/circuits.md)
+    external_leakage: np.ndarray | None = None
+    spool_time_constant: np.ndarray | None = None
+    spool_frequency: np.ndarray | None = None
+    spool_damping: np.ndarray | None = None
+    spool_limit: np.ndarray | None = None
+    underlap: np.ndarray | None = None
+    end_stop_stiffness: np.ndarray | None = None
+    end_stop_damping: np.ndarray | None = None
+    end_stop_transition: np.ndarray | None = None
+    coulomb_friction: np.ndarray | None = None
+    static_friction: np.ndarray | None = None
+    stribeck_velocity: np.ndarray | None = None
+    friction_velocity: np.ndarray | None = None
 
     @classmethod
     def from_cylinders(cls, cylinders: Sequence[Cylinder]) -> "CylinderParams":
@@ -137,6 +206,7 @@ class CylinderParams:
             base_point=np.array([c.base_point_joint for c in cylinders], dtype=float).reshape(-1, 3),
             rod_joint=np.array([c.rod_joint for c in cylinders], dtype=int),
             rod_point=np.array([c.rod_point_joint for c in cylinders], dtype=float).reshape(-1, 3),
+            **{name: col(name) for name in CIRCUIT_CYLINDER_NAMES},
         )
 
 
@@ -155,12 +225,26 @@ class State:
     v: np.ndarray
     p_cap: np.ndarray
     p_head: np.ndarray
+    spool: np.ndarray | None = None       # (m,) spool positions [m]; None: centred (0)
+    spool_rate: np.ndarray | None = None  # (m,) spool velocities [m/s]; None: 0
+    p_supply: float | None = None         # supply pressure [Pa] (pump supply); None: the nominal supply_pressure
 
     def vector(self, robot: "Robot", representation: str = "pressure") -> np.ndarray:
-        """State vector ``[q, v, h1, h2]`` of the given representation, shape ``(nq + nv + 2m,)``."""
-        rep = get_representation(representation, robot)
+        """State vector ``[q, v, h1, h2, circuit states]`` of the given representation, shape ``(robot.nx,)``."""
+        rep = get_representation(representation, robot) if isinstance(representation, str) else representation
         h1, h2 = rep.state_from_pressures(robot, self.q, self.p_cap, self.p_head)
-        return np.concatenate([self.q, self.v, h1, h2])
+        return np.concatenate([self.q, self.v, h1, h2, self.circuit_vector(robot, rep)])
+
+    def circuit_vector(self, robot: "Robot", rep) -> np.ndarray:
+        """The circuit's extra states (:mod:`hydropin.circuit`) of this state in representation ``rep``."""
+        c = robot.circuit
+        spool = np.zeros(robot.m) if self.spool is None else np.asarray(self.spool, float)
+        rate = np.zeros(robot.m) if self.spool_rate is None else np.asarray(self.spool_rate, float)
+        parts = [spool[list(c.spool_cylinders)], rate[list(c.second_order_cylinders)]]
+        if c.pump:
+            ps = robot.fluid.supply_pressure if self.p_supply is None else float(self.p_supply)
+            parts.append([float(rep.supply_from_pressure(NUMPY, ps))])
+        return np.concatenate(parts) if parts else np.zeros(0)
 
 
 @dataclass(frozen=True, eq=False)
@@ -203,6 +287,8 @@ class Robot:
     package_dirs: tuple[str, ...] = ()
     source: str = ""
     origin: dict = field(default_factory=dict, compare=False)
+    #: Optional circuit terms switched on although their coefficients are zero (:meth:`with_effects`).
+    effects: Any = None
 
     def __post_init__(self) -> None:
         # Every robot -- loaded, a design variant, or made by dataclasses.replace -- passes the same
@@ -225,8 +311,27 @@ class Robot:
 
     @property
     def nx(self) -> int:
-        """Length of a state vector ``[q, v, h1, h2]``."""
-        return self.model.nq + self.model.nv + 2 * self.m
+        """Length of a state vector ``[q, v, h1, h2, circuit states]`` (:mod:`hydropin.circuit`)."""
+        return self.model.nq + self.model.nv + 2 * self.m + self.circuit.n_extra
+
+    @cached_property
+    def circuit(self):
+        """The circuit's structure: spool orders, supply state, optional terms (:class:`hydropin.circuit.Circuit`)."""
+        return circuit_of(self, self.effects)
+
+    def with_effects(self, *names: str) -> "Robot":
+        """The same robot with optional circuit terms compiled in although their coefficients are zero.
+
+        A design sweep that starts at zero friction or leakage shares one kernel with the designs
+        that have them (zero coefficients give exactly the ideal terms). Names: ``"leakage"``,
+        ``"friction"``, ``"four_edge"``, ``"saturated"``.
+        """
+        allowed = ("leakage", "friction", "four_edge", "saturated")
+        bad = sorted(set(names) - set(allowed))
+        if bad:
+            raise ModelError(f"robot '{self.name}': unknown effect(s) {bad}; optional terms are {list(allowed)}.")
+        forced = dataclasses.replace(self.effects or Circuit(), **{n: True for n in names})
+        return dataclasses.replace(self, effects=forced)
 
     @cached_property
     def params(self) -> CylinderParams:
@@ -289,7 +394,10 @@ class Robot:
         unknown = sorted(set(changes) - set(allowed))
         if unknown:
             raise ModelError(f"unknown fluid field(s) {unknown}; allowed: {allowed}.")
-        values = {k: _number(v, f"robot '{self.name}': fluid", k, error=ModelError) for k, v in changes.items()}
+        optional = {f.name for f in FLUID_FIELDS if f.optional}
+        values = {k: None if (v is None and k in optional) else _number(v, f"robot '{self.name}': fluid", k,
+                                                                         error=ModelError)
+                  for k, v in changes.items()}
         fluid = dataclasses.replace(self.fluid, **values)
         return dataclasses.replace(self, fluid=fluid)  # checked by validate_robot
 
@@ -320,10 +428,14 @@ class Robot:
             ``mid_length_given``; ``fluid``: :data:`~hydropin.schema.FLUID_FIELDS` [Pa, -];
             ``joint_damping`` (nv,) [N·m·s/rad]; ``q_nominal`` (nq,) [rad or m].
         """
+        # Circuit fields appear only where they differ from their defaults: the table (and its digest) of a
+        # design without them is the one saved files and sweep databases already hold.
         return {
-            "cylinders": [{"name": c.name, **{f.name: _plain(getattr(c, f.name)) for f in CYLINDER_FIELDS},
+            "cylinders": [{"name": c.name, **{f.name: _plain(getattr(c, f.name)) for f in CYLINDER_FIELDS
+                                              if f.default is None or getattr(c, f.name) != f.default},
                            "mid_length_given": c.mid_length_given} for c in self.cylinders],
-            "fluid": {f.name: float(getattr(self.fluid, f.name)) for f in FLUID_FIELDS},
+            "fluid": {f.name: _plain_or_none(getattr(self.fluid, f.name)) for f in FLUID_FIELDS
+                      if f.name not in CIRCUIT_FLUID_NAMES or getattr(self.fluid, f.name) != f.default},
             "joint_damping": [float(d) for d in self.joint_damping],
             "q_nominal": [float(q) for q in self.q_nominal],
         }
@@ -398,8 +510,10 @@ class Robot:
         return cylinder_kinematics(self, q, v)
 
     # ------------------------------------------------------------------ states
-    def state(self, q: Any = None, v: Any = None, p_cap: Any = None, p_head: Any = None) -> State:
-        """A checked physical state; defaults: q_nominal, v = 0, rest pressures (least-squares balance).
+    def state(self, q: Any = None, v: Any = None, p_cap: Any = None, p_head: Any = None, *, spool: Any = None,
+              spool_rate: Any = None, p_supply: Any = None) -> State:
+        """A checked physical state; defaults: q_nominal, v = 0, rest pressures (least-squares balance),
+        centred spools at rest, the nominal supply pressure.
 
         Raises
         ------
@@ -425,7 +539,12 @@ class Robot:
             p_head = rest.p_head if p_head is None else p_head
         p_cap, p_head = _vector(p_cap, self.m, "p_cap", StateError), _vector(p_head, self.m, "p_head", StateError)
         check_pressures(self, p_cap, p_head)
-        return State(q, v, p_cap, p_head)
+        spool = None if spool is None else _vector(spool, self.m, "spool", StateError)
+        spool_rate = None if spool_rate is None else _vector(spool_rate, self.m, "spool_rate", StateError)
+        if p_supply is not None:
+            p_supply = float(_vector([p_supply], 1, "p_supply", StateError)[0])
+            check_pressures(self, np.array([p_supply]), np.array([self.fluid.supply_pressure]))
+        return State(q, v, p_cap, p_head, spool, spool_rate, p_supply)
 
     def rest_state(self, q: Any = None, *, balance: bool = True, external_force: Any = None,
                    strict: bool = True) -> State:
@@ -508,6 +627,10 @@ def cylinder_kinematics(robot: Robot, q: Any = None, v: Any = None):
 DESIGN_KEYS = frozenset({"cylinders", "fluid", "joint_damping", "q_nominal"})
 
 
+def _plain_or_none(value: Any) -> Any:
+    return None if value is None else _plain(value)
+
+
 def _plain(value: Any) -> Any:
     """A JSON-ready number or list of numbers."""
     return [float(v) for v in value] if isinstance(value, (tuple, list, np.ndarray)) else float(value)
@@ -542,6 +665,7 @@ def _spec_of(c: Cylinder) -> CylinderSpec:
         cap_area=c.cap_area, head_area=c.head_area, stroke=c.stroke, cap_dead_volume=c.cap_dead_volume,
         head_dead_volume=c.head_dead_volume, flow_coefficient=c.flow_coefficient,
         viscous_friction=c.viscous_friction, mid_length=c.mid_length if c.mid_length_given else None,
+        **{name: getattr(c, name) for name in CIRCUIT_CYLINDER_NAMES},
     )
 
 
@@ -587,6 +711,7 @@ def _resolve_cylinder(model, s: CylinderSpec, q_nominal: np.ndarray, source: str
         flow_coefficient=s.flow_coefficient, viscous_friction=s.viscous_friction, mid_length=float(mid),
         mid_length_given=s.mid_length is not None, base_joint=jb, base_point_joint=tuple(map(float, pb)),
         rod_joint=jr, rod_point_joint=tuple(map(float, pr)),
+        **{name: getattr(s, name) for name in CIRCUIT_CYLINDER_NAMES},
     )
 
 
@@ -650,7 +775,7 @@ def _build(urdf_path: Path, package_dirs: Sequence[str], spec: HydraulicsSpec, n
         _validate_cylinder_numbers(c, source)
     cylinders = tuple(_resolve_cylinder(model, c, q_nom, source) for c in spec.cylinders)
     fluid = Fluid(spec.bulk_modulus, spec.supply_pressure, spec.tank_pressure, spec.bulk_modulus_slope,
-                  spec.valve_regularization)
+                  spec.valve_regularization, **spec.circuit)
     return Robot(
         name=name or model.name or urdf_path.stem, model=model, cylinders=cylinders, fluid=fluid,
         joint_damping=damping, q_nominal=q_nom, end_effector=spec.end_effector, urdf_path=urdf_path,

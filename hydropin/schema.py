@@ -22,7 +22,8 @@ import numpy as np
 from hydropin.errors import DesignError
 
 __all__ = ["Field", "CYLINDER_FIELDS", "FLUID_FIELDS", "ParamLayout", "pack_params", "unpack_params",
-           "symbolic_params", "describe_index", "check_params", "digest"]
+           "symbolic_params", "describe_index", "check_params", "digest", "CIRCUIT_CYLINDER_FIELDS",
+           "CIRCUIT_FLUID_FIELDS"]
 
 
 @dataclass(frozen=True)
@@ -55,8 +56,71 @@ class Field:
     lower: float
     upper: float
     typical: str
+    #: Value when a file or a call leaves the field out (None: required, or "off" for ``optional``).
+    default: float | None = None
+    #: None is a value ("this effect is off"); it is packed as 0 and the structure flag says "off".
+    optional: bool = False
 
 
+#: Per-cylinder circuit effects (docs/circuits.md); defaults give the paper's ideal circuit, except the
+#: end stops, which are on (they only act past the stroke ends, where the ideal model fails).
+CIRCUIT_CYLINDER_FIELDS = (
+    Field("internal_leakage", 1, "m³/(s·Pa)", "nonnegative", "leakage coefficient c_i from cap to head",
+          0.0, 1e-6, "1e-13 to 1e-11", default=0.0),
+    Field("external_leakage", 1, "m³/(s·Pa)", "nonnegative", "leakage coefficient c_e from each chamber to tank",
+          0.0, 1e-6, "1e-14 to 1e-12", default=0.0),
+    Field("spool_time_constant", 1, "s", "nonnegative", "first-order spool time constant τ (0: the spool is the input)",
+          0.0, 10.0, "0, or 1e-3 to 2e-2", default=0.0),
+    Field("spool_frequency", 1, "Hz", "nonnegative", "second-order spool natural frequency (0: not second order)",
+          0.0, 1e5, "0, or 20 to 300", default=0.0),
+    Field("spool_damping", 1, "-", "nonnegative", "second-order spool damping ratio", 0.0, 100.0, "0.5 to 1",
+          default=0.7),
+    Field("spool_limit", 1, "m", "positive", "spool travel limit (the command is clipped to ±limit; inf: none)",
+          1e-8, float("inf"), "1e-4 to 1e-2, or inf", default=float("inf")),
+    Field("underlap", 1, "m", "finite", "valve underlap u0 (negative: overlap; 0: critical centre)", -0.1, 0.1,
+          "0, or ±1e-6 to 1e-4", default=0.0),
+    Field("end_stop_stiffness", 1, "N/m", "nonnegative", "end-stop contact stiffness (0: no stop, leaving the stroke "
+          "is an error)", 0.0, 1e13, "1e8 to 1e10", default=1e8),
+    Field("end_stop_damping", 1, "N·s/m", "nonnegative", "end-stop contact damping (full past the transition depth)",
+          0.0, 1e10, "1e3 to 1e6", default=1e4),
+    Field("end_stop_transition", 1, "m", "positive", "penetration over which the stop damping ramps in",
+          1e-9, 0.1, "1e-5 to 1e-3", default=1e-4),
+    Field("coulomb_friction", 1, "N", "nonnegative", "Coulomb (sliding) friction force F_c", 0.0, 1e7,
+          "0, or 1 to 5 % of the stall force", default=0.0),
+    Field("static_friction", 1, "N", "nonnegative", "static (breakaway) friction force F_s >= F_c", 0.0, 1e7,
+          "1 to 1.5 F_c", default=0.0),
+    Field("stribeck_velocity", 1, "m/s", "positive", "Stribeck velocity v_s", 1e-7, 10.0, "1e-3 to 0.1",
+          default=0.01),
+    Field("friction_velocity", 1, "m/s", "positive", "velocity scale v_f of the smooth sign tanh(ẋ/v_f)", 1e-9, 1.0,
+          "1e-4 to 1e-2", default=1e-3),
+)
+#: Robot-level fluid and supply effects (docs/circuits.md); defaults give the paper's ideal circuit.
+CIRCUIT_FLUID_FIELDS = (
+    Field("air_fraction", 1, "-", "nonnegative", "entrained-air volume fraction at atmospheric pressure", 0.0, 0.5,
+          "0, or 0.001 to 0.02", default=0.0),
+    Field("polytropic_index", 1, "-", "positive", "polytropic index of entrained air", 0.5, 2.0,
+          "1 (isothermal) to 1.4 (adiabatic)", default=1.0),
+    Field("atmospheric_pressure", 1, "Pa", "positive", "absolute pressure at gauge 0", 1e4, 2e5, "101325",
+          default=101325.0),
+    Field("vapour_pressure", 1, "Pa", "finite", "cavitation pressure, gauge (None: no cavitation model)",
+          -1.01325e5, 1e6, "-1e5 (about 1 kPa absolute)", default=None, optional=True),
+    Field("cavitation_width", 1, "Pa", "positive", "pressure width over which the fluid softens above the vapour "
+          "pressure", 1.0, 1e6, "1e3 to 2e4", default=1e4),
+    Field("pump_flow", 1, "m³/s", "nonnegative", "pump flow into the supply volume (None: ideal constant-pressure "
+          "supply)", 0.0, 10.0, "1e-4 to 1e-2", default=None, optional=True),
+    Field("supply_volume", 1, "m³", "positive", "oil volume of the supply line (pump supply)", 1e-9, 10.0,
+          "1e-4 to 1e-2", default=1e-3),
+    Field("relief_pressure", 1, "Pa", "positive", "relief valve cracking pressure (None: no relief valve)", 1e3, 5e8,
+          "1.1 to 1.2 times the supply pressure", default=None, optional=True),
+    Field("relief_gradient", 1, "m³/(s·Pa)", "positive", "relief flow per pressure above cracking", 1e-15, 1.0,
+          "1e-10 to 1e-8", default=1e-9),
+    Field("accumulator_volume", 1, "m³", "nonnegative", "gas accumulator volume (0: none)", 0.0, 10.0,
+          "0, or 1e-4 to 1e-2", default=0.0),
+    Field("accumulator_precharge", 1, "Pa", "nonnegative", "accumulator gas precharge, gauge", 0.0, 5e8,
+          "0.6 to 0.9 times the supply pressure", default=0.0),
+    Field("accumulator_index", 1, "-", "positive", "polytropic index of the accumulator gas", 1.0, 2.0,
+          "1 to 1.4", default=1.4),
+)
 #: Per-cylinder runtime parameters, in the order of the parameter vector.
 CYLINDER_FIELDS = (
     Field("base_point", 3, "m", "finite", "base pin point, in the base joint's frame", -1e3, 1e3,
@@ -72,6 +136,8 @@ CYLINDER_FIELDS = (
     Field("flow_coefficient", 1, "m²/(s·√Pa)", "nonnegative", "valve flow coefficient k", 0.0, 0.1, "1e-7 to 1e-4"),
     Field("viscous_friction", 1, "N·s/m", "nonnegative", "viscous friction c_f", 0.0, 1e8, "0 to 1e4"),
     Field("mid_length", 1, "m", "positive", "pin-to-pin length at mid-stroke", 1e-4, 1e3, "0.1 to 3"),
+    # -- the real circuit (issue 11); every default reproduces the ideal circuit of the paper
+    *CIRCUIT_CYLINDER_FIELDS,
 )
 #: Robot-level fluid parameters after the cylinder blocks; joint damping (nv) and the external
 #: end-effector force (3) follow them.
@@ -84,6 +150,7 @@ FLUID_FIELDS = (
           "5 to 11"),
     Field("valve_regularization", 1, "Pa", "nonnegative", "width of the valve root's linear zone", 0.0, 5e8,
           "0, or about 1e4"),
+    *CIRCUIT_FLUID_FIELDS,
 )
 #: The joint-space numbers that are not in the per-design vector's cylinder/fluid blocks.
 JOINT_FIELDS = (
@@ -146,13 +213,24 @@ def pack_params(robot, *, external_force=None, **_ignored) -> np.ndarray:
     lay = ParamLayout(m, nv)
     out = np.zeros(lay.size)
     if m:
-        block = np.concatenate([np.reshape(getattr(p, f.name), (m, f.width)) for f in CYLINDER_FIELDS], axis=1)
+        block = np.concatenate([np.reshape(_packed(getattr(p, f.name)), (m, f.width)) for f in CYLINDER_FIELDS],
+                               axis=1)
         out[: m * CYL_WIDTH] = block.ravel()
-    out[lay.global_offset: lay.damping_offset] = [getattr(robot.fluid, f.name) for f in FLUID_FIELDS]
+    out[lay.global_offset: lay.damping_offset] = [_packed(getattr(robot.fluid, f.name)) for f in FLUID_FIELDS]
     out[lay.damping_offset: lay.force_offset] = np.broadcast_to(np.asarray(robot.joint_damping, float), (nv,))
     if external_force is not None:
         out[lay.force_offset:] = np.asarray(external_force, dtype=float).reshape(3)
     return out
+
+
+def _packed(value):
+    """A field's number in the parameter vector: "off" (None) and "no limit" (inf) become finite
+    placeholders; the structure (:mod:`hydropin.circuit`) says the effect is off or unlimited."""
+    if value is None:
+        return 0.0
+    arr = np.asarray(value, dtype=float)
+    return np.where(np.isinf(arr), np.sign(arr) * 1e300, arr) if np.ndim(arr) else \
+        (float(np.sign(arr)) * 1e300 if np.isinf(arr) else float(arr))
 
 
 def unpack_params(robot, P: np.ndarray):
@@ -175,7 +253,9 @@ def unpack_params(robot, P: np.ndarray):
         cols[f.name] = block[:, k:k + f.width].copy() if f.width > 1 else block[:, k].copy()
         k += f.width
     params = dataclasses.replace(robot.params, **cols)
-    fluid = dataclasses.replace(robot.fluid, **{f.name: float(P[lay.fluid_offset(f.name)]) for f in FLUID_FIELDS})
+    # An optional field that is off (None) stays None: its packed 0 is a placeholder.
+    fluid = dataclasses.replace(robot.fluid, **{f.name: float(P[lay.fluid_offset(f.name)]) for f in FLUID_FIELDS
+                                                if not (f.optional and getattr(robot.fluid, f.name) is None)})
     return params, fluid, P[lay.damping_offset:lay.force_offset].copy(), P[lay.force_offset:].copy()
 
 
@@ -198,8 +278,12 @@ def symbolic_params(robot, P):
         else:
             fields[f.name] = ca.vertcat(*[P[o] for o in offs]) if m else ca.SX(0, 1)
     params = SimpleNamespace(base_joint=robot.params.base_joint, rod_joint=robot.params.rod_joint, **fields)
-    fluid = SimpleNamespace(constant_bulk_modulus=robot.fluid.constant_bulk_modulus,
-                            **{f.name: P[lay.fluid_offset(f.name)] for f in FLUID_FIELDS})
+    fl = robot.fluid
+    fluid = SimpleNamespace(constant_bulk_modulus=fl.constant_bulk_modulus, air=fl.air, cavitation=fl.cavitation,
+                            pump=fl.pump, **{f.name: P[lay.fluid_offset(f.name)] for f in FLUID_FIELDS})
+    for f in FLUID_FIELDS:   # "off" is structure, known without numbers
+        if f.optional and getattr(robot.fluid, f.name) is None:
+            setattr(fluid, f.name, None)
     return params, fluid, P[lay.damping_offset:lay.force_offset], P[lay.force_offset:lay.force_offset + 3]
 
 

@@ -57,9 +57,9 @@ def initial_vector(robot, x0: Any, representation, initial_representation="press
     """State vector of ``representation`` from a :class:`State` or a vector of ``initial_representation``."""
     rep = make_representation(robot, representation, casimir_reference)
     if isinstance(x0, State):
-        x0 = robot.state(x0.q, x0.v, x0.p_cap, x0.p_head)  # a hand-made State is checked like any other
-        h1, h2 = rep.state_from_pressures(robot, x0.q, x0.p_cap, x0.p_head)
-        return np.concatenate([x0.q, x0.v, h1, h2])
+        x0 = robot.state(x0.q, x0.v, x0.p_cap, x0.p_head, spool=x0.spool, spool_rate=x0.spool_rate,
+                         p_supply=x0.p_supply)  # a hand-made State is checked like any other
+        return x0.vector(robot, rep)
     src = make_representation(robot, initial_representation, casimir_reference, what="`initial_representation`")
     try:
         x = np.asarray(x0, dtype=float)
@@ -67,15 +67,17 @@ def initial_vector(robot, x0: Any, representation, initial_representation="press
         raise StateError(f"`x0` must be a hydropin State or a vector of {robot.nx} numbers, "
                          f"got {type(x0).__name__}.") from None
     if x.shape != (robot.nx,):
+        extra = robot.circuit.n_extra
         raise StateError(
-            f"`x0` must have shape ({robot.nx},) = [q ({robot.nq}), v ({robot.nv}), 2 x {robot.m} hydraulic entries] "
-            f"for robot '{robot.name}', got shape {x.shape}."
+            f"`x0` must have shape ({robot.nx},) = [q ({robot.nq}), v ({robot.nv}), 2 x {robot.m} hydraulic entries"
+            + (f", {extra} circuit states ({', '.join(robot.circuit.state_names(robot.cylinder_names))})" if extra
+               else "") + f"] for robot '{robot.name}', got shape {x.shape}."
         )
     if not np.all(np.isfinite(x)):
         raise StateError(f"`x0` must be finite; entries {np.flatnonzero(~np.isfinite(x)).tolist()} are not "
                          "(a NaN initial state, not a step-size problem).")
     n = robot.nq + robot.nv
-    pc, ph = src.pressures_from_state(robot, x[:robot.nq], x[n:n + robot.m], x[n + robot.m:])
+    pc, ph = src.pressures_from_state(robot, x[:robot.nq], x[n:n + robot.m], x[n + robot.m:n + 2 * robot.m])
     robot.state(x[:robot.nq], x[robot.nq:n], pc, ph)  # checks the stroke and the pressures at q0
     if type(src) is type(rep) and src.options == rep.options:
         return x.copy()   # already in the run's representation: no round trip through pressures

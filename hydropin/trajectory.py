@@ -54,6 +54,19 @@ ARRAYS = {
     "power_hydraulic": "Σ h(p+) Q+ − h(p−) Q−, h = e(p) + p the oil enthalpy per volume (N,) [W]",
     "states": "raw state vectors of the simulation's representation (N, nx)",
 }
+#: The real circuit's outputs (docs/circuits.md); files written before them load with zeros / the
+#: nominal supply pressure, which is what those runs had.
+CIRCUIT_ARRAYS = {
+    "spool": "spool positions (N, m) [m] (the clipped input when the spool has no dynamics)",
+    "p_supply": "supply pressure (N,) [Pa] (constant for the ideal supply)",
+    "flow_supply": "flow each valve draws from the supply (N, m) [m³/s]",
+    "leak_internal": "leakage from cap to head chamber (N, m) [m³/s]",
+    "leak_cap": "leakage from the cap chamber to tank (N, m) [m³/s]",
+    "leak_head": "leakage from the head chamber to tank (N, m) [m³/s]",
+    "friction_force": "Coulomb/Stribeck friction force, opposing ẋ (N, m) [N] (viscous friction not included)",
+    "end_stop_force": "end-stop force on the rod, rod pushed out positive (N, m) [N]",
+    "relief_flow": "relief valve flow to tank (N,) [m³/s]",
+}
 
 
 @dataclass
@@ -97,6 +110,15 @@ class Trajectory:
     power_external: np.ndarray
     power_hydraulic: np.ndarray
     states: np.ndarray
+    spool: np.ndarray | None = None
+    p_supply: np.ndarray | None = None
+    flow_supply: np.ndarray | None = None
+    leak_internal: np.ndarray | None = None
+    leak_cap: np.ndarray | None = None
+    leak_head: np.ndarray | None = None
+    friction_force: np.ndarray | None = None
+    end_stop_force: np.ndarray | None = None
+    relief_flow: np.ndarray | None = None
     robot_name: str = ""
     representation: str = "pressure"
     cylinder_names: list[str] = field(default_factory=list)
@@ -509,8 +531,7 @@ def fluid_columns(robot, v, xdot, vol_cap, vol_head, p_cap, p_head, flow_cap, fl
     """
     b, b1 = robot.fluid.bulk_modulus, robot.fluid.bulk_modulus_slope
     # The Casimirs are the casimir form's own states (reference volume at mid-stroke).
-    casimir_cap, casimir_head = CasimirRepresentation(robot, reference="mid").from_pressures(
-        NUMPY, vol_cap, vol_head, p_cap, p_head)
+    casimir_cap, casimir_head = CasimirRepresentation.casimirs_of(robot, vol_cap, vol_head, p_cap, p_head)
     return {
         "casimir_cap": casimir_cap,
         "casimir_head": casimir_head,
@@ -560,7 +581,7 @@ def assemble(robot, t, states, representation: str, columns: dict[str, np.ndarra
     v = states[:, nq:nq + nv]
     fl = fluid_columns(robot, v, columns["xdot"], columns["vol_cap"], columns["vol_head"], columns["p_cap"],
                        columns["p_head"], columns["flow_cap"], columns["flow_head"])
-    keep = {k: columns[k] for k in ARRAYS if k in columns}
+    keep = {k: columns[k] for k in (*ARRAYS, *CIRCUIT_ARRAYS) if k in columns}
     return Trajectory(
         t=np.asarray(t, dtype=float), q=states[:, :nq].copy(), v=v.copy(), states=states.copy(),
         casimir_cap=fl["casimir_cap"], casimir_head=fl["casimir_head"],

@@ -14,8 +14,18 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from hydropin.annotations import CylinderSpec, check_cylinder_numbers, check_fluid_numbers, check_range
+from hydropin.annotations import (
+    CylinderSpec,
+    check_circuit_numbers,
+    check_cylinder_numbers,
+    check_fluid_numbers,
+    check_range,
+)
+from hydropin.schema import CIRCUIT_CYLINDER_FIELDS, CIRCUIT_FLUID_FIELDS
 from hydropin.errors import AnnotationError, ModelError, StateError
+
+CIRCUIT_CYLINDER_NAMES = tuple(f.name for f in CIRCUIT_CYLINDER_FIELDS)
+CIRCUIT_FLUID_NAMES = tuple(f.name for f in CIRCUIT_FLUID_FIELDS)
 
 __all__ = ["PRESSURE_MARGIN", "LIMIT_TOLERANCE", "check_pressures", "validate_robot", "check_model",
            "check_mass_matrix", "validate_cylinder_numbers"]
@@ -38,7 +48,7 @@ def _validate_cylinder_numbers(s: CylinderSpec | Any, where: str) -> None:
     cw = f"{where}: cylinder '{s.name}'"
     check_cylinder_numbers({k: getattr(s, k) for k in (
         "cap_area", "head_area", "stroke", "cap_dead_volume", "head_dead_volume", "flow_coefficient",
-        "viscous_friction", "mid_length")}, cw)
+        "viscous_friction", "mid_length", *CIRCUIT_CYLINDER_NAMES)}, cw)
     points = ((s.base.xyz, s.rod_end.xyz) if isinstance(s, CylinderSpec) else (s.base_point, s.rod_point))
     for name, xyz in zip(("base", "rod_end"), points):
         for c in xyz:
@@ -96,6 +106,9 @@ def validate_robot(robot) -> None:
     fl = robot.fluid
     check_fluid_numbers(fl.bulk_modulus, fl.bulk_modulus_slope, fl.supply_pressure, fl.tank_pressure,
                         fl.valve_regularization, f"{where}: fluid", error=ModelError)
+    check_circuit_numbers({name: getattr(fl, name) for name in CIRCUIT_FLUID_NAMES}, fl.supply_pressure,
+                          fl.tank_pressure, f"{where}: fluid", error=ModelError)
+
     for c in robot.cylinders:
         _validate_cylinder_numbers(c, where)
     model = robot.model

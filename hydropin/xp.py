@@ -41,9 +41,13 @@ NUMPY = SimpleNamespace(
     transpose=np.transpose,
     #: Stack per-cylinder scalars into an (m,) vector.
     stack=np.array,
+    #: Join vectors end to end.
+    concat=lambda parts: np.concatenate([np.atleast_1d(a) for a in parts]) if parts else np.zeros(0),
     #: Stack (n,) rows into an (m, n) matrix.
     stack_rows=_np_rows,
     dot=np.dot,
+    #: Sum of a vector's entries.
+    total=np.sum,
     zeros=lambda *shape: np.zeros(shape),
     #: A constant array of numbers in this namespace.
     const=np.asarray,
@@ -75,8 +79,10 @@ def casadi_namespace():
         vecmat=lambda e, J: ca.mtimes(e.T, J),
         transpose=lambda a: a.T,
         stack=lambda items: ca.vertcat(*items),
+        concat=lambda parts: ca.vertcat(*parts) if parts else ca.SX(0, 1),
         stack_rows=rows,
         dot=ca.dot,
+        total=ca.sum1,
         zeros=lambda *shape: ca.SX.zeros(*shape),
         const=lambda a: ca.DM(np.asarray(a, dtype=float)),
         pi=np.pi,

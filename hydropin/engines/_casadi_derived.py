@@ -29,7 +29,9 @@ def output_layout(robot, representation: str) -> list[tuple[str, int]]:
     m, nv = robot.m, robot.nv
     out = [("dx", robot.nx), ("l", m), ("x", m), ("xdot", m), ("G", m * nv), ("p_cap", m), ("p_head", m),
            ("flow_cap", m), ("flow_head", m), ("force", m), ("tau", nv), ("vol_cap", m), ("vol_head", m),
-           ("Gt_force", nv), ("kinetic", 1), ("potential", 1)]
+           ("Gt_force", nv), ("spool", m), ("p_supply", 1), ("flow_supply", m), ("leak_internal", m),
+           ("leak_cap", m), ("leak_head", m), ("friction", m), ("end_stop", m), ("relief", 1),
+           ("kinetic", 1), ("potential", 1)]
     if robot.end_effector_id is not None:
         out += [("ee_position", 3), ("ee_jacobian", 3 * nv)]
     return out
@@ -111,7 +113,9 @@ def derived_arrays(robot, representation: str, t: np.ndarray, X: np.ndarray, inp
     v = X[:, robot.nq:robot.nq + nv]
     ext = np.zeros((N, 3)) if d is None else np.tile(d, (N, 1))
     out = {k: col(k) for k in ("p_cap", "p_head", "x", "xdot", "force", "tau", "flow_cap", "flow_head", "vol_cap",
-                               "vol_head")}
+                               "vol_head", "spool", "flow_supply", "leak_internal", "leak_cap", "leak_head")}
+    out.update(friction_force=col("friction"), end_stop_force=col("end_stop"), p_supply=col("p_supply")[:, 0],
+               relief_flow=col("relief")[:, 0])
     out.update(u=U, external_force=ext,
                kinetic_potential=o["kinetic"][:, 0] + o["potential"][:, 0])
     if "ee_position" in o:

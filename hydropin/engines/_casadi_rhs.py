@@ -20,7 +20,7 @@ import hashlib
 import numpy as np
 
 from hydropin.engines._casadi_model import SymbolicRobot, model_fingerprint
-from hydropin.physics import cylinder_geometry, hydraulic_terms, joint_torque, split_state
+from hydropin.physics import cylinder_geometry, extra_state, hydraulic_terms, joint_torque, split_state, stroke_ratio
 from hydropin.representations import get_representation
 from hydropin.schema import CYL_WIDTH, CYLINDER_FIELDS, FLUID_FIELDS, ParamLayout, pack_params, symbolic_params
 from hydropin.xp import casadi_namespace
@@ -44,7 +44,7 @@ def topology_key(robot, representation, *, with_external_force: bool) -> str:
     p = robot.params
     rep = get_representation(representation, robot)
     parts = [
-        model_fingerprint(robot.model), rep.key(), f"m={robot.m}",
+        model_fingerprint(robot.model), rep.key(), robot.circuit.key(), f"m={robot.m}",
         "base=" + ",".join(str(int(j)) for j in p.base_joint),
         "rod=" + ",".join(str(int(j)) for j in p.rod_joint),
         f"ext={with_external_force}",
@@ -67,6 +67,10 @@ class _SymbolicPoints:
 
     def derivative(self, l):
         return self._ca.jacobian(l, self._q)
+
+
+def _or(value, default):
+    return default if value is None else value
 
 
 def build_rhs_function(robot, representation, *, with_external_force: bool = False,
@@ -103,12 +107,14 @@ def build_rhs_function(robot, representation, *, with_external_force: bool = Fal
     xp = casadi_namespace()
     model = robot.model
     nq, nv, m = model.nq, model.nv, robot.m
-    nx = nq + nv + 2 * m
+    n_extra = robot.circuit.n_extra
+    nx = nq + nv + 2 * m + n_extra
     lay = ParamLayout(m, nv)
     X = ca.SX.sym("x", nx)
     U = ca.SX.sym("u", max(m, 1))
     P = ca.SX.sym("p", lay.size)
     q, v, h1, h2 = split_state(X, nq, nv, m)
+    z = extra_state(X, nq, nv, m, n_extra)
     params, fluid, damping, dvec = symbolic_params(robot, P)
     rep = get_representation(representation, robot).with_params(params, fluid)
     if mechanics is None:
@@ -128,24 +134,29 @@ def build_rhs_function(robot, representation, *, with_external_force: bool = Fal
         aba = mechanics.aba
 
     l, G, _, _ = cylinder_geometry(xp, _SymbolicPoints(ca, world, q), params, m, nv)
-    if outputs == "stroke":  # piston positions relative to half the stroke: |r_i| >= 1 is past an end cap
-        r = (l - params.mid_length) / (0.5 * params.stroke)
+    if outputs == "stroke":  # r_i >= 1: past an end cap (no end stop) or a crushed chamber
+        r = stroke_ratio(xp, params, l - params.mid_length)
         return ca.Function(name, [X, U, P], [ca.densify(r)], ["x_in", "u_in", "p_in"], ["r"])
     xdot = ca.mtimes(G, v)
-    ht = hydraulic_terms(xp, rep, l, xdot, h1, h2, U[:m])
+    ht = hydraulic_terms(xp, rep, l, xdot, h1, h2, U[:m], z)
     tau = joint_torque(xp, G, ht.force, damping, v)
     if with_external_force:
         jid, pt_ee = _ee_point(robot)
         r_e = world(jid, ca.DM(pt_ee))
         tau = tau + ca.mtimes(ca.jacobian(r_e, q).T, dvec)
     a = aba(q, v, tau)
-    dx = ca.densify(ca.vertcat(v, a, ht.dh1, ht.dh2))
+    dx = ca.densify(ca.vertcat(v, a, ht.dh1, ht.dh2, *([] if ht.dz is None else [ht.dz])))
     outs = [dx]
     names = ["dx"]
     if outputs == "all":
         extra = {"l": l, "x": ht.x, "xdot": xdot, "G": ca.vec(G), "p_cap": ht.p_cap, "p_head": ht.p_head,
                  "flow_cap": ht.flow_cap, "flow_head": ht.flow_head, "force": ht.force, "tau": tau,
                  "vol_cap": ht.vol_cap, "vol_head": ht.vol_head, "Gt_force": ca.mtimes(G.T, ht.force)}
+        zero = ca.SX.zeros(m, 1)
+        extra.update(spool=ht.spool, p_supply=ht.p_supply + 0 * ca.SX.zeros(1, 1), flow_supply=_or(ht.flow_supply, zero),
+                     leak_internal=_or(ht.leak_internal, zero), leak_cap=_or(ht.leak_cap, zero),
+                     leak_head=_or(ht.leak_head, zero), friction=_or(ht.friction, zero), end_stop=ht.end_stop,
+                     relief=_or(ht.relief, ca.SX.zeros(1, 1)))
         if mechanics is None:
             extra["kinetic"] = sr.kinetic_energy(q, v)
             extra["potential"] = sr.potential_energy(q)

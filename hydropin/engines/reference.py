@@ -21,7 +21,7 @@ from hydropin.errors import HydropinError, OptionError, SimulationError
 from hydropin.inputs import as_input
 from hydropin.integrators import FIXED_STEP, FIXED_STEP_METHODS, SCIPY_METHODS, hermite
 from hydropin.kinematics import Kin, PinocchioPoints, cylinder_lengths, frame_id, point_jacobian_frame
-from hydropin.physics import cylinder_geometry, hydraulic_terms, joint_torque, split_state
+from hydropin.physics import cylinder_geometry, extra_state, hydraulic_terms, joint_torque, split_state, stroke_ratio
 from hydropin.representations import Representation, get_representation
 from hydropin.schema import pack_params, unpack_params
 from hydropin.xp import NUMPY
@@ -45,6 +45,7 @@ class Evaluation(NamedTuple):
     tau: np.ndarray
     external_force: np.ndarray
     force_jacobian: np.ndarray | None   # (3, nv) linear Jacobian of the external force's frame
+    terms: object = None                # the full HydraulicTerms (circuit quantities)
 
 
 def external_force_function(external_force) -> Callable[[float], np.ndarray] | None:
@@ -130,16 +131,17 @@ class ReferenceRHS:
         #: since their rejected trial steps may leave the stroke harmlessly).
         self.strict_stroke = False
         self._nq, self._nv, self._m = robot.nq, robot.nv, robot.m
-        self._half_stroke = 0.5 * self.params.stroke
+        self._n_extra = robot.circuit.n_extra
 
     def _terms(self, t: float, x: np.ndarray, rates: bool = True):
         """The one pass of the equations: kinematics, hydraulics, joint torque (all engines' physics)."""
         robot, nq, nv, m = self.robot, self._nq, self._nv, self._m
         q, v, h1, h2 = split_state(x, nq, nv, m)
+        z = extra_state(x, nq, nv, m, self._n_extra)
         l, G, rb, rr = cylinder_geometry(NUMPY, PinocchioPoints(robot.model, self.data, q), self.params, m, nv)
         xdot = G @ v
         u = np.broadcast_to(self.inputs(t, x), (m,))
-        ht = hydraulic_terms(NUMPY, self.rep, l, xdot, h1, h2, u, rates=rates)
+        ht = hydraulic_terms(NUMPY, self.rep, l, xdot, h1, h2, u, z, rates=rates)
         tau = joint_torque(NUMPY, G, ht.force, self.damping, v)
         d = Je = None
         if self.force_fn is not None:
@@ -156,28 +158,35 @@ class ReferenceRHS:
         q, v, l, G, rb, rr, xdot, u, ht, tau, d, Je = self._terms(t, x, rates=dynamics)
         dx = None
         if dynamics:
-            dx = np.concatenate([v, pin.aba(self.robot.model, self.data, q, v, tau), ht.dh1, ht.dh2])
+            dx = self._derivative(q, v, tau, ht)
         m = self._m
         r_base, r_rod = np.array(rb).reshape(m, 3), np.array(rr).reshape(m, 3)
         kin = Kin(l, ht.x, G, xdot, (r_rod - r_base) / l[:, None] if m else np.zeros((0, 3)), r_base, r_rod)
         return Evaluation(dx, kin, ht.vol_cap, ht.vol_head, ht.p_cap, ht.p_head, ht.flow_cap, ht.flow_head,
-                          np.array(u, dtype=float), ht.force, tau, np.zeros(3) if d is None else d, Je)
+                          np.array(u, dtype=float), ht.force, tau, np.zeros(3) if d is None else d, Je, ht)
 
     def __call__(self, t: float, x: np.ndarray) -> np.ndarray:
         """ẋ (nx,): :meth:`evaluate`'s pass without collecting the intermediate values (the hot path)."""
         self.count += 1
         q, v, _, _, _, _, _, _, ht, tau, _, _ = self._terms(t, x)
         if self.strict_stroke and self._m:
-            outside = ~(np.abs(ht.x) < self._half_stroke)
+            outside = ~(stroke_ratio(NUMPY, self.params, ht.x) < 1.0)
             if outside.any():
                 raise _Stop(-6, t, int(np.argmax(outside)))
+        return self._derivative(q, v, tau, ht)
+
+    def _derivative(self, q, v, tau, ht) -> np.ndarray:
         # A fresh array every call: scipy's RK keeps references to returned arrays (style.md).
-        return np.concatenate([v, pin.aba(self.robot.model, self.data, q, v, tau), ht.dh1, ht.dh2])
+        a = pin.aba(self.robot.model, self.data, q, v, tau)
+        if ht.dz is None:
+            return np.concatenate([v, a, ht.dh1, ht.dh2])
+        return np.concatenate([v, a, ht.dh1, ht.dh2, ht.dz])
 
     def stroke_ratio(self, x: np.ndarray) -> np.ndarray:
-        """Piston positions relative to half the stroke, (m,): |r_i| >= 1 is past an end cap."""
+        """Piston positions relative to where the run stops, (m,): ``>= 1`` is past an end cap (no end
+        stop) or a crushed chamber (:func:`hydropin.physics.stroke_ratio`)."""
         l = cylinder_lengths(self.robot, self.data, x[:self._nq], params=self.params)
-        return (l - self.params.mid_length) / self._half_stroke
+        return stroke_ratio(NUMPY, self.params, l - self.params.mid_length)
 
 
 class _Stop(Exception):

@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from hydropin.xp import NUMPY
+
 from hydropin.errors import OptionError
 from hydropin.representations.base import Representation
 from hydropin.representations.casimir import REFERENCES, CasimirRepresentation
@@ -97,10 +99,13 @@ def convert_state(robot, x, source, target, **options):
     n = robot.nq + robot.nv
     src = get_representation(source, robot, **dict(options))
     dst = get_representation(target, robot, **dict(options))
-    q = x[: robot.nq]
-    pc, ph = src.pressures_from_state(robot, q, x[n: n + robot.m], x[n + robot.m:])
+    q, m = x[: robot.nq], robot.m
+    pc, ph = src.pressures_from_state(robot, q, x[n: n + m], x[n + m:n + 2 * m])
     h1, h2 = dst.state_from_pressures(robot, q, pc, ph)
-    return np.concatenate([x[:n], h1, h2])
+    extra = x[n + 2 * m:].copy()
+    if robot.circuit.pump:   # the supply state (last): through the supply pressure
+        extra[-1] = dst.supply_from_pressure(NUMPY, src.supply_pressure(NUMPY, extra[-1]))
+    return np.concatenate([x[:n], h1, h2, extra])
 
 
 __all__ = ["REPRESENTATIONS", "REFERENCES", "Representation", "register", "get_representation",

@@ -53,6 +53,11 @@ class Representation:
     name: str = ""
     #: Names of constructor keyword options (part of :meth:`key`).
     option_names: tuple[str, ...] = ()
+    #: Fluid models the representation's equations are exact for ("liquid", "air", "cavitation"); a
+    #: robot with another one is refused with a clear error instead of a silently wrong result.
+    fluid_models: tuple[str, ...] = ("liquid",)
+    #: Whether the supply state (pump supply) may have a gas accumulator in this form.
+    supports_accumulator: bool = True
 
     def __init__(self, robot, params=None, *, fluid=None, **options):
         unknown = sorted(set(options) - set(self.option_names))
@@ -63,6 +68,20 @@ class Representation:
         self.fluid = robot.fluid if fluid is None else fluid
         #: β independent of p: structure, so known even when the numbers are symbols.
         self.constant_bulk_modulus = bool(robot.fluid.constant_bulk_modulus)
+        #: The circuit's structure (extra states, optional terms), docs/circuits.md.
+        self.circuit = robot.circuit
+        fl = robot.fluid
+        for model, on in (("air", fl.air), ("cavitation", fl.cavitation)):
+            if on and model not in self.fluid_models:
+                hint = ("entrained air has no closed-form ψ⁻¹" if model == "air" else "the closed form needs the plain "
+                        "liquid")
+                raise OptionError(f"robot '{robot.name}': representation {self.name!r} is not exact with {model} "
+                                  f"({hint}); use representation='pressure'"
+                                  + (" or 'casimir'" if model == "cavitation" else "") + ".")
+        if self.circuit.accumulator and not self.supports_accumulator:
+            raise OptionError(f"robot '{robot.name}': representation {self.name!r} has no closed-form supply "
+                              "pressure with a gas accumulator (its oil volume depends on the pressure); use "
+                              "representation='pressure'.")
         self.options = dict(options)
         self._robot = robot
 
@@ -78,7 +97,7 @@ class Representation:
         """What generated code bakes in: class, its source, options and whether β is constant."""
         cls = type(self)
         parts = [f"{cls.__module__}.{cls.__qualname__}", repr(sorted(self.options.items())),
-                 f"constant_b={self.constant_bulk_modulus}"]
+                 f"constant_b={self.constant_bulk_modulus}", self.circuit.key()]
         for klass in cls.__mro__:
             if klass is Representation or klass is object:
                 break
@@ -114,9 +133,40 @@ class Representation:
     def rates(self, xp, xdot, vol_cap, vol_head, p_cap, p_head, flow_cap, flow_head, h1, h2):
         raise NotImplementedError(f"representation {self.name!r} must implement rates")
 
+    # -- the supply line's state (pump supply only); default: the pressure p_s itself [Pa]
+    def supply_from_pressure(self, xp, p_supply):
+        """The supply state from the supply pressure [Pa]."""
+        return 1.0 * p_supply
+
+    def supply_pressure(self, xp, h):
+        """The supply pressure [Pa] from the supply state."""
+        return h
+
+    def supply_rate(self, xp, p_supply, net_flow, h):
+        """Rate of the supply state: oil mass balance of the supply line (and accumulator).
+
+        ``ṗ_s = Q / ((V_s + V_acc)/β(p_s) + dV_acc/dp)``, Q the pump flow minus relief and valve
+        flows [m³/s], V_acc the accumulator's oil volume.
+        """
+        fl = self.fluid
+        beta = hydraulics.fluid_bulk_modulus(xp, p_supply, fl)
+        if not self.circuit.accumulator:
+            return beta * net_flow / fl.supply_volume
+        oil, compliance = hydraulics.accumulator_oil(xp, fl, p_supply)
+        return net_flow / ((fl.supply_volume + oil) / beta + compliance)
+
     # -- tolerance scale of (h1, h2): Pa for every form, so tolerances match per component (§7)
     def scale(self) -> np.ndarray:
-        return np.full(2 * np.shape(self.params.stroke)[0], float(self.fluid.supply_pressure))
+        """Tolerance scale of ``(h1, h2)`` and the circuit's extra states: Pa for pressures and Casimirs,
+        the spool limit (else 1 mm) for spool positions, that per τ or ω for spool velocities."""
+        ps = float(self.fluid.supply_pressure)
+        m = np.shape(self.params.stroke)[0]
+        c = self.circuit
+        p = self.params
+        lim = np.where(np.isfinite(p.spool_limit), p.spool_limit, 1e-3)
+        pos = [lim[i] for i in c.spool_cylinders]
+        vel = [lim[i] * 2 * np.pi * p.spool_frequency[i] for i in c.second_order_cylinders]
+        return np.concatenate([np.full(2 * m, ps), pos, vel, [ps] * c.n_supply])
 
 
 @functools.lru_cache(maxsize=None)

@@ -21,6 +21,8 @@ class CasimirRepresentation(Representation):
 
     name = "casimir"
     option_names = ("reference",)
+    #: ψ⁻¹ must exist in closed form: entrained air has none (its ψ is exact, its inverse is not).
+    fluid_models = ("liquid", "cavitation")
 
     def __init__(self, robot, params=None, *, fluid=None, reference: str = "mid"):
         if reference not in REFERENCES:
@@ -45,17 +47,39 @@ class CasimirRepresentation(Representation):
         return logs
 
     def from_pressures(self, xp, vol_cap, vol_head, p_cap, p_head):
-        fl, const = self.fluid, self.constant_bulk_modulus
+        fl = self.fluid
         lc, lh = self._logs(xp, vol_cap, vol_head)
-        return (hydraulics.psi(xp, p_cap, fl.bulk_modulus, fl.bulk_modulus_slope, const) + lc,
-                hydraulics.psi(xp, p_head, fl.bulk_modulus, fl.bulk_modulus_slope, const) + lh)
+        return hydraulics.fluid_psi(xp, p_cap, fl) + lc, hydraulics.fluid_psi(xp, p_head, fl) + lh
+
+    @staticmethod
+    def casimirs_of(robot, vol_cap, vol_head, p_cap, p_head):
+        """(C+, C−) [Pa] with the mid-stroke reference from volumes and pressures (numbers), for any
+        fluid model: the forward map ψ exists even where this form refuses to integrate (entrained air)."""
+        from hydropin.xp import NUMPY
+
+        fl, p = robot.fluid, robot.params
+        vr_cap, vr_head = hydraulics.reference_volumes(None, p)
+        b0 = fl.bulk_modulus
+        return (hydraulics.fluid_psi(NUMPY, p_cap, fl) + b0 * NUMPY.log(vol_cap / vr_cap),
+                hydraulics.fluid_psi(NUMPY, p_head, fl) + b0 * NUMPY.log(vol_head / vr_head))
 
     def pressures(self, xp, vol_cap, vol_head, h1, h2):
-        fl, const = self.fluid, self.constant_bulk_modulus
+        fl = self.fluid
         lc, lh = self._logs(xp, vol_cap, vol_head)
-        return (hydraulics.psi_inverse(xp, h1 - lc, fl.bulk_modulus, fl.bulk_modulus_slope, const),
-                hydraulics.psi_inverse(xp, h2 - lh, fl.bulk_modulus, fl.bulk_modulus_slope, const))
+        return hydraulics.fluid_psi_inverse(xp, h1 - lc, fl), hydraulics.fluid_psi_inverse(xp, h2 - lh, fl)
 
     def rates(self, xp, xdot, vol_cap, vol_head, p_cap, p_head, flow_cap, flow_head, h1, h2):
         b0 = self.fluid.bulk_modulus
         return b0 * flow_cap / vol_cap, -b0 * flow_head / vol_head
+
+    # -- the supply line's Casimir (pump supply): its volume is fixed, so C_s = ψ(p_s) and Ċ_s = b0 Q/V_s
+    supports_accumulator = False
+
+    def supply_from_pressure(self, xp, p_supply):
+        return hydraulics.fluid_psi(xp, p_supply, self.fluid)
+
+    def supply_pressure(self, xp, h):
+        return hydraulics.fluid_psi_inverse(xp, h, self.fluid)
+
+    def supply_rate(self, xp, p_supply, net_flow, h):
+        return self.fluid.bulk_modulus * net_flow / self.fluid.supply_volume

@@ -15,6 +15,8 @@ class ReducedRepresentation(CasimirRepresentation):
     """ḣ = R (Ċ+, Ċ−) with the Casimir rates; force in closed form."""
 
     name = "reduced"
+    #: The closed-form force Φ'(x) holds for the plain liquid with constant β only.
+    fluid_models = ("liquid",)
 
     def __init__(self, robot, params=None, *, fluid=None, reference: str = "mid"):
         if not robot.fluid.constant_bulk_modulus:
