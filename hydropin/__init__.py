@@ -17,7 +17,7 @@ if not _os.path.isdir(_os.path.join(_here, "viz")) and _os.path.isfile(_os.path.
 
 # E402: the package's own imports follow the __path__ set-up above on purpose.
 from hydropin import inputs  # noqa: E402
-from hydropin.errors import HydropinError  # noqa: E402
+from hydropin.errors import HydropinError, HydropinWarning  # noqa: E402
 from hydropin.kinematics import CylinderKinematics  # noqa: E402
 from hydropin.robot import Cylinder, Fluid, Robot, State, bundled_robots, cylinder_kinematics, load_robot  # noqa: E402
 from hydropin.simulate import simulate  # noqa: E402
@@ -25,8 +25,9 @@ from hydropin.trajectory import Trajectory  # noqa: E402
 
 __version__ = "0.1.0"
 
-__all__ = ["HydropinError", "Cylinder", "CylinderKinematics", "Fluid", "Robot", "State", "Trajectory",
-           "bundled_robots", "cylinder_kinematics", "inputs", "load_robot", "simulate", "viz", "simulate_batch"]
+__all__ = ["HydropinError", "HydropinWarning", "Cylinder", "CylinderKinematics", "Fluid", "Robot", "State",
+           "Trajectory", "bundled_robots", "cylinder_kinematics", "inputs", "load_robot", "simulate", "viz",
+           "simulate_batch"]
 
 
 def __getattr__(name):

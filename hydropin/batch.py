@@ -28,6 +28,7 @@ from hydropin.errors import DesignError, HydropinError, OptionError, SimulationE
 from hydropin.robot import Robot, State
 from hydropin.schema import check_params, pack_params
 from hydropin.simulate import default_atol, initial_vector, make_representation, prepare_run
+from hydropin.validity import check_batch
 
 __all__ = ["BatchResult", "apply_design", "simulate_batch"]
 
@@ -188,7 +189,7 @@ def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, 
                    initial_representation: str = "pressure", casimir_reference: str = "mid",
                    external_force=None, max_step: float = np.inf, max_steps: int = 50_000_000,
                    on_failure: str = "raise", compiler: str | None = None, engine: str = "compiled",
-                   max_wall_time: float = math.inf) -> BatchResult:
+                   max_wall_time: float = math.inf, warn: bool = True) -> BatchResult:
     """Simulate many designs of one robot topology with the compiled engine.
 
     Parameters
@@ -219,6 +220,11 @@ def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, 
         in ``failures`` (an invalid design gets status -8 and does not stop the others).
     compiler : str, optional
         C compiler (``"none"``: casadi fallback).
+    warn : bool
+        Check every finished design's output samples and issue one
+        :class:`~hydropin.errors.HydropinWarning` per cause for the whole batch, naming how many
+        designs show it and the first one (:func:`hydropin.validity.check_batch`); failed designs
+        are not checked. False skips the check.
 
     Returns
     -------
@@ -300,11 +306,14 @@ def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, 
     stats = {"engine": eng.name, "method": method, "representation": rep.name, "wall_time": wall,
              "setup_time": setup, "chunks": n_chunks, "designs": B, "rtol": rtol, "duration": opts.duration, **info}
     col = lambda name: np.array([getattr(s, name) for s in stats_rows])  # noqa: E731
-    return BatchResult(t=te, states=X, representation=rep.name, robots=robots, rhs_count=col("rhs_count"),
-                       steps=col("steps"), rejected_steps=col("rejected_steps"), status=col("status"),
-                       t_stop=col("t_stop").astype(float), failures=failures, stats=stats,
-                       _options={"inputs": opts.inputs, "external_force": external_force, "rep": rep,
-                                 "casimir_reference": casimir_reference})
+    result = BatchResult(t=te, states=X, representation=rep.name, robots=robots, rhs_count=col("rhs_count"),
+                         steps=col("steps"), rejected_steps=col("rejected_steps"), status=col("status"),
+                         t_stop=col("t_stop").astype(float), failures=failures, stats=stats,
+                         _options={"inputs": opts.inputs, "external_force": external_force, "rep": rep,
+                                   "casimir_reference": casimir_reference})
+    if warn:
+        check_batch(result)
+    return result
 
 
 def _variant(robot, design, b: int):

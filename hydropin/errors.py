@@ -2,8 +2,14 @@
 
 Each class also subclasses the matching builtin so ``except ValueError`` keeps working.
 Messages name the culprit (file, element, cylinder, argument), what was expected, what
-arrived, and how to fix it.
+arrived, and how to fix it. Warnings (:class:`HydropinWarning`) go through :func:`warn`, which
+points them at the user's line.
 """
+
+import dataclasses
+import os
+import sys
+import warnings
 
 
 class HydropinError(Exception):
@@ -52,3 +58,39 @@ class DesignError(HydropinError, ValueError):
 
 class OutputError(HydropinError, OSError):
     """An output file or folder cannot be written."""
+
+
+class HydropinWarning(UserWarning):
+    """A result or an input that is allowed but probably not what was meant.
+
+    Issued with :func:`warnings.warn`: a run that left the model's range of validity (a cavitating or
+    over-pressured chamber, a piston on its end stop, a cylinder through a dead point, a joint past its
+    URDF limits; :mod:`hydropin.validity`), or a robot with suspicious numbers (a supply pressure in bar
+    or MPa instead of Pa). Turn them into errors with ``-W error::hydropin.HydropinWarning`` or
+    ``warnings.simplefilter("error", hydropin.HydropinWarning)``.
+    """
+
+
+def _outside_hydropin() -> int:
+    """The ``stacklevel`` of a :func:`warnings.warn` in the caller of this function that points at
+    the first frame outside hydropin. Warnings are issued at varying depths (``simulate`` or
+    ``simulate_compiled``; a robot built by ``load_robot``, ``with_fluid`` or a user's
+    ``dataclasses.replace``, always through a dataclass ``__init__``: generated code, file
+    ``<string>``, skipped like :mod:`dataclasses` itself)."""
+    package = os.path.dirname(os.path.abspath(__file__)) + os.sep
+    stdlib = os.path.abspath(dataclasses.__file__)
+
+    def ours(code) -> bool:
+        path = code.co_filename
+        return (path == "<string>" and code.co_name == "__init__") or os.path.abspath(path) == stdlib \
+            or os.path.abspath(path).startswith(package)
+
+    frame, level = sys._getframe(2), 2   # 1: this function's caller (warn)
+    while frame is not None and ours(frame.f_code):
+        frame, level = frame.f_back, level + 1
+    return level
+
+
+def warn(message: str) -> None:
+    """Issue ``message`` as a :class:`HydropinWarning` attributed to the first line outside hydropin."""
+    warnings.warn(message, HydropinWarning, stacklevel=_outside_hydropin())

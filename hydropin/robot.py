@@ -445,7 +445,17 @@ class Robot:
             World-frame force at the end-effector frame to balance as well.
         strict : bool
             Raise if the cylinders cannot balance the load exactly (fewer cylinders than loaded
-            joints); with ``False`` the least-squares forces are used.
+            joints), or only with a chamber pressure outside [tank, supply] (a load the cylinders
+            cannot hold at this supply). With ``False`` the least-squares forces are used and such
+            pressures are returned as they are (within :func:`~hydropin.validation.check_pressures`'
+            wider margin): :meth:`state` starts from them, and a simulation from them shows the
+            load sinking or the cylinders pushing at the supply's limit.
+
+        Raises
+        ------
+        StateError
+            ``strict=True`` and the load cannot be balanced, or needs a chamber pressure outside
+            [tank, supply], naming the cylinder, the pressure, the interval and the fix.
         """
         q = self.q_nominal.copy() if q is None else _vector(q, self.nq, "q", StateError)
         data = self.data()
@@ -467,8 +477,21 @@ class Robot:
         else:
             f = np.zeros(self.m)
         p = self.params
-        total = self.fluid.supply_pressure + self.fluid.tank_pressure
+        fl = self.fluid
+        total = fl.supply_pressure + fl.tank_pressure
         p_cap = (f + p.head_area * total) / (p.cap_area + p.head_area)
+        # p_cap + p_head = ps + pt: one chamber leaves [pt, ps] exactly when the other does.
+        out = np.flatnonzero((p_cap < fl.tank_pressure) | (p_cap > fl.supply_pressure))
+        if strict and balance and out.size:
+            i = int(out[0])
+            side, val = ("p_cap", p_cap[i]) if p_cap[i] < fl.tank_pressure else ("p_head", total - p_cap[i])
+            raise StateError(
+                f"robot '{self.name}': cylinder '{self.cylinders[i].name}' cannot hold the static load at q = "
+                f"{np.round(q, 6).tolist()}: it needs a force of {f[i]:.4g} N, so `{side}` = {val:.4g} Pa, outside "
+                f"[tank, supply] = [{fl.tank_pressure:.4g}, {fl.supply_pressure:.4g}] Pa. Raise the supply pressure "
+                "(with_fluid(supply_pressure=...)), use a bigger cylinder (cap_area, head_area) or a longer moment "
+                "arm, or lighten the load; rest_state(..., strict=False) returns these pressures anyway."
+            )
         return self.state(q, None, p_cap, total - p_cap)
 
     def __repr__(self) -> str:

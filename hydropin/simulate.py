@@ -31,6 +31,7 @@ from hydropin.progress import Progress
 from hydropin.representations import REFERENCES, REPRESENTATIONS, Representation, convert_state, get_representation
 from hydropin.robot import State
 from hydropin.schema import pack_params
+from hydropin.validity import check_states, check_trajectory
 
 __all__ = ["simulate", "simulate_compiled", "initial_vector", "default_atol", "prepare_run", "make_representation",
            "METHODS", "DEFAULT_DT"]
@@ -231,7 +232,7 @@ def simulate(robot, x0, duration: float = 1.0, inputs=None, *, representation="p
              casimir_reference: str = "mid", max_step: float = np.inf, progress: bool | None = False,
              external_force_frame: str | None = None, first_step: float | None = None,
              max_steps: int | None = None, max_wall_time: float = math.inf, raw: bool = False,
-             **engine_options):
+             warn: bool = True, **engine_options):
     """Simulate a hydraulic robot.
 
     Parameters
@@ -270,6 +271,11 @@ def simulate(robot, x0, duration: float = 1.0, inputs=None, *, representation="p
         One-line progress on stderr; None shows it when stderr is a terminal.
     raw : bool
         Return ``(t (N,), X (N, nx), stats dict)`` instead of a Trajectory.
+    warn : bool
+        Check the finished run's output samples and issue one :class:`~hydropin.errors.HydropinWarning`
+        per cause (a cavitating or over-pressured chamber, a piston on its end stop, a cylinder
+        through a dead point, a joint past its URDF limits; :mod:`hydropin.validity`). False skips
+        the check (about 0.1 ms per 1000 samples).
     **engine_options
         Compiled engine: ``compiler`` (``"none"`` forces casadi's VM) and ``derived``
         (``"compiled"`` or ``"reference"``: how the derived quantities are computed).
@@ -322,10 +328,14 @@ def simulate(robot, x0, duration: float = 1.0, inputs=None, *, representation="p
     if method in FIXED_STEP_METHODS:
         stats["dt"] = fixed_grid(opts.duration, dt)[1]
     if raw:
+        if warn:
+            check_states(robot, rep, t, X)
         stats["call_time"] = time.perf_counter() - start
         return t, X, stats
     traj = trajectory(robot, rep, t, X, P, opts, stats, engine=eng.name, derived=derived,
                       external_force=external_force)
+    if warn:
+        check_trajectory(robot, traj)
     # wall_time is the time loop alone; call_time the whole call (checks, derived quantities) [s].
     traj.stats["call_time"] = time.perf_counter() - start
     return traj

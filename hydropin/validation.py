@@ -15,10 +15,10 @@ import numpy as np
 import pinocchio as pin
 
 from hydropin.annotations import CylinderSpec, check_cylinder_numbers, check_fluid_numbers, check_range
-from hydropin.errors import AnnotationError, ModelError, StateError
+from hydropin.errors import AnnotationError, ModelError, StateError, warn
 
-__all__ = ["PRESSURE_MARGIN", "LIMIT_TOLERANCE", "check_pressures", "validate_robot", "check_model",
-           "check_mass_matrix", "validate_cylinder_numbers"]
+__all__ = ["PRESSURE_MARGIN", "LIMIT_TOLERANCE", "SUPPLY_WARN_RANGE", "check_pressures", "validate_robot",
+           "warn_suspicious", "check_model", "check_mass_matrix", "validate_cylinder_numbers"]
 
 
 def _validate_cylinder_numbers(s: CylinderSpec | Any, where: str) -> None:
@@ -90,7 +90,8 @@ def validate_robot(robot) -> None:
     Fluid (:func:`~hydropin.annotations.check_fluid_numbers`), every cylinder's numbers, the joint
     damping (shape ``(nv,)``, finite, >= 0, plausible), the nominal posture (shape ``(nq,)``,
     finite, inside the URDF joint limits up to :data:`LIMIT_TOLERANCE`; a joint with
-    lower = upper = 0 counts as unlimited).
+    lower = upper = 0 counts as unlimited). Then :func:`warn_suspicious`: warnings, not errors, for
+    a supply pressure in the wrong unit and a cylinder shorter than its stroke.
     """
     where = f"robot '{robot.name}'"
     fl = robot.fluid
@@ -124,6 +125,35 @@ def validate_robot(robot) -> None:
             f"URDF limits [{lower[i]:.6g}, {upper[i]:.6g}] (tolerance {tol[i]:.1g}); fix the nominal posture or the "
             "limits."
         )
+    warn_suspicious(robot)
+
+
+#: Supply pressures [Pa] outside this interval are allowed (the hard limits are wider, see
+#: :mod:`hydropin.schema`) but warned about: mobile and industrial hydraulics run at about 1 to
+#: 40 MPa, so 70 or 21 here is most likely bar or MPa (errors), and 7000 kPa (a warning).
+SUPPLY_WARN_RANGE = (2.0e5, 1.0e8)
+
+
+def warn_suspicious(robot) -> None:
+    """Warn (:class:`HydropinWarning`) about numbers that are allowed but probably not meant.
+
+    A supply pressure outside :data:`SUPPLY_WARN_RANGE` (a unit mistake), and a cylinder whose
+    mid-stroke pin-to-pin length is shorter than its stroke (no real cylinder is: its body holds
+    the whole stroke, so the fully retracted length ``mid_length − L/2`` exceeds ``L/2``).
+    """
+    where = f"robot '{robot.name}'"
+    ps = robot.fluid.supply_pressure
+    lo, hi = SUPPLY_WARN_RANGE
+    if not lo <= ps <= hi:
+        warn(f"{where}: `supply_pressure` = {ps:.4g} Pa is {'below' if ps < lo else 'above'} "
+             f"{lo if ps < lo else hi:.4g} Pa; hydraulic supplies run at about 1e6 to 4e7 Pa. Did you give "
+             "bar, kPa or MPa instead of Pa? (70 bar = 7e6 Pa, 21 MPa = 2.1e7 Pa.)")
+    for c in robot.cylinders:
+        if c.mid_length < c.stroke:
+            warn(f"{where}: cylinder '{c.name}': the mid-stroke length `mid_length` = {c.mid_length:.4g} m is "
+                 f"shorter than the stroke L = {c.stroke:.4g} m, but a cylinder's body holds its whole stroke, "
+                 "so its pin-to-pin length is always longer than L. Check the attachment points (`mid_length` "
+                 "follows them when it is not given), `mid_length` and `stroke`, and their units (m).")
 
 
 def links_of(model, j: int) -> list[str]:

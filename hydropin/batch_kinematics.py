@@ -1,0 +1,170 @@
+"""Kinematics of *many* configurations at once: step 3 of the data flow, vectorised (numpy, no Python per sample).
+
+:func:`hydropin.kinematics.cylinder_kinematics` costs tens of µs per configuration in Pinocchio
+calls; :class:`BatchKinematics` does the same forward kinematics and point Jacobians for a stack
+``Q (N, nq)`` in vectorised numpy: the design objectives (hundreds of configurations per design)
+and the validity checks after a run (:mod:`hydropin.validity`, every output sample) use it.
+Revolute and prismatic joints (axis-aligned or unaligned) are supported — the joints hydropin
+allows. Tested against :func:`~hydropin.kinematics.cylinder_kinematics` (``tests/test_design.py``).
+It lives in the core (not in :mod:`hydropin.design`, which re-exports it) so that ``simulate``
+can use it without importing the design tools.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from hydropin.errors import DesignError
+
+__all__ = ["BatchKinematics"]
+
+_AXES = {"X": np.array([1.0, 0.0, 0.0]), "Y": np.array([0.0, 1.0, 0.0]), "Z": np.array([0.0, 0.0, 1.0])}
+
+
+def _joint_axis(joint) -> tuple[str, np.ndarray]:
+    name = joint.shortname()
+    for kind, prefix in (("R", "JointModelR"), ("P", "JointModelP")):
+        if name in (prefix + "X", prefix + "Y", prefix + "Z"):
+            return kind, _AXES[name[-1]]
+    if name == "JointModelRevoluteUnaligned":
+        return "R", np.asarray(joint.extract().axis, dtype=float).copy()
+    if name == "JointModelPrismaticUnaligned":
+        return "P", np.asarray(joint.extract().axis, dtype=float).copy()
+    raise DesignError(f"batched kinematics supports revolute and prismatic joints only, got {name}.")
+
+
+def _times(R: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """``R @ B`` for a stack R (N, 3, 3) and one constant B (3, 3) or (3,), as a single BLAS product."""
+    n = R.shape[0]
+    out = np.reshape(R, (3 * n, 3)) @ B
+    return out.reshape((n, 3, 3) if B.ndim == 2 else (n, 3))
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross product of two (N, 3) stacks (np.cross's axis handling cost more than the
+    product itself at N ~ 100-1000)."""
+    a0, a1, a2 = a[:, 0], a[:, 1], a[:, 2]
+    b0, b1, b2 = b[:, 0], b[:, 1], b[:, 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=1)
+
+
+class BatchKinematics:
+    """Vectorised forward kinematics and point Jacobians of one robot topology.
+
+    Parameters
+    ----------
+    robot : Robot
+        Only the Pinocchio model's topology and the cylinders' joints are used; attachment
+        points come from ``params`` at call time (design variants share one instance).
+    """
+
+    def __init__(self, robot):
+        model = robot.model
+        self.nq, self.nv, self.njoints = model.nq, model.nv, model.njoints
+        self.parents = [int(p) for p in model.parents]
+        self.kinds, self.axes, self.iq, self.iv = [None], [None], [-1], [-1]
+        self.place_R = [np.eye(3)]
+        self.place_p = [np.zeros(3)]
+        for j in range(1, model.njoints):
+            kind, axis = _joint_axis(model.joints[j])
+            self.kinds.append(kind)
+            self.axes.append(axis)
+            self.iq.append(int(model.idx_qs[j]))
+            self.iv.append(int(model.idx_vs[j]))
+            M = model.jointPlacements[j]
+            self.place_R.append(np.array(M.rotation))
+            self.place_p.append(np.array(M.translation))
+        self.support = []
+        for j in range(model.njoints):
+            s, k = [], j
+            while k > 0:
+                s.append(k)
+                k = self.parents[k]
+            self.support.append(s)
+        self.ee = None
+        if robot.end_effector_id is not None:
+            frame = model.frames[robot.end_effector_id]
+            self.ee = (int(frame.parentJoint), np.array(frame.placement.translation))
+
+    def placements(self, Q: np.ndarray) -> tuple[list, list]:
+        """World rotations (N, 3, 3) and origins (N, 3) of every joint frame (index 0 = world)."""
+        Q = np.atleast_2d(np.asarray(Q, dtype=float))
+        n = Q.shape[0]
+        R = [np.broadcast_to(np.eye(3), (n, 3, 3))]
+        p = [np.zeros((n, 3))]
+        # Products with a constant 3x3 matrix or 3-vector go through one (3N, 3) BLAS product
+        # (_times); numpy's stacked matmul loops over the N small matrices and made placements
+        # 3-4x slower (paper_2dof, 1001 samples: 0.7 ms -> 0.2 ms).
+        for j in range(1, self.njoints):
+            par = self.parents[j]
+            q = Q[:, self.iq[j]]
+            a = self.axes[j]
+            if par == 0:   # a joint on the world: its parent placement is constant, no stacked products
+                Rp, pj = self.place_R[j], np.broadcast_to(self.place_p[j], (n, 3))
+            else:
+                Rp, pj = _times(R[par], self.place_R[j]), p[par] + _times(R[par], self.place_p[j])
+            if self.kinds[j] == "R":
+                # Rp @ (I + sin q K + (1 - cos q) K²) (Rodrigues), without an (N, 3, 3) @ (N, 3, 3) product.
+                K = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+                if par == 0:   # constant Rp, RpK, RpK²: the rotations are one (N, 3) @ (3, 9) product
+                    W = np.stack([np.ones(n), np.sin(q), 1.0 - np.cos(q)], axis=1)
+                    R.append((W @ np.stack([Rp, Rp @ K, Rp @ K @ K]).reshape(3, 9)).reshape(n, 3, 3))
+                else:
+                    RK = _times(Rp, K)
+                    R.append(Rp + np.sin(q)[:, None, None] * RK + (1.0 - np.cos(q))[:, None, None] * _times(RK, K))
+                p.append(pj)
+            else:
+                R.append(np.broadcast_to(Rp, (n, 3, 3)))
+                p.append(pj + (Rp @ a if par == 0 else _times(Rp, a)) * q[:, None])
+        return R, p
+
+    def point(self, R: list, p: list, joint: int, point: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World position (N, 3) and linear Jacobian (N, 3, nv) of a point fixed in a joint frame."""
+        n = p[0].shape[0]
+        J = np.zeros((n, 3, self.nv))
+        if joint == 0:
+            return np.broadcast_to(np.asarray(point, float), (n, 3)).copy(), J
+        r = p[joint] + _times(R[joint], np.asarray(point, dtype=float))
+        for k in self.support[joint]:
+            w = _times(R[k], self.axes[k])
+            J[:, :, self.iv[k]] = _cross(w, r - p[k]) if self.kinds[k] == "R" else w
+        return r, J
+
+    def cylinders(self, Q: np.ndarray, params) -> tuple[np.ndarray, np.ndarray]:
+        """Lengths l (N, m) [m] and moment arms G = ∂l/∂q (N, m, nv) [m/rad or m/m].
+
+        Only the joints that move one pin and not the other enter a row of G: a joint moving both
+        pins moves the cylinder rigidly, so its entry is exactly 0 here (Pinocchio's is ~1e-17).
+        That also skips their point Jacobians (about half the cross products on paper_2dof).
+        """
+        R, org = self.placements(Q)
+        n, m = org[0].shape[0], params.mid_length.shape[0]
+        L, G = np.empty((n, m)), np.zeros((n, m, self.nv))
+        for i in range(m):
+            jb, jr = int(params.base_joint[i]), int(params.rod_joint[i])
+            rb = self._position(R, org, jb, params.base_point[i])
+            rr = self._position(R, org, jr, params.rod_point[i])
+            d = rr - rb
+            L[:, i] = np.sqrt(np.einsum("nk,nk->n", d, d))
+            e = d / L[:, i:i + 1]
+            sb, sr = set(self.support[jb]), set(self.support[jr])
+            for k, r, sign in [(k, rr, 1.0) for k in sr - sb] + [(k, rb, -1.0) for k in sb - sr]:
+                w = _times(R[k], self.axes[k])
+                # ∂l/∂q_k = ±e · (w × (r − p_k)) for a revolute joint, ±e · w for a prismatic one.
+                rate = _cross(w, r - org[k]) if self.kinds[k] == "R" else w
+                G[:, i, self.iv[k]] = sign * np.einsum("nk,nk->n", e, rate)
+        return L, G
+
+    @staticmethod
+    def _position(R: list, org: list, joint: int, point: np.ndarray) -> np.ndarray:
+        """World position (N, 3) of a point fixed in a joint frame (0 = world)."""
+        point = np.asarray(point, dtype=float)
+        return org[joint] + _times(R[joint], point) if joint else np.broadcast_to(point, org[0].shape)
+
+    def end_effector(self, Q: np.ndarray, R=None, p=None) -> tuple[np.ndarray, np.ndarray]:
+        """End-effector position (N, 3) and linear Jacobian (N, 3, nv)."""
+        if self.ee is None:
+            raise DesignError("the robot has no end effector (set `end_effector` in its annotations).")
+        if R is None:
+            R, p = self.placements(Q)
+        return self.point(R, p, *self.ee)

@@ -1,0 +1,333 @@
+"""Validity warnings: a finished run checked against what the model is good for (after step 5, simulate).
+
+A run can succeed numerically and still leave the range where its physics holds. After every
+successful :func:`hydropin.simulate` and :func:`hydropin.simulate_batch` these checks look at the
+output samples and issue one :class:`~hydropin.errors.HydropinWarning` per cause:
+
+``cavitation``
+    A chamber pressure below the vapour pressure (``fluid.vapour_pressure`` if the fluid has one,
+    else :data:`VAPOUR_PRESSURE`; physics.md errata 13): the linear oil model lets pressures go
+    negative, real oil cavitates.
+``overpressure``
+    A chamber pressure above :data:`OVERPRESSURE_FACTOR` × the relief pressure (if the fluid has
+    one) or the supply pressure (the largest ``traj.p_supply`` if the trajectory records it).
+``end_stop``
+    A piston at or past an end of its stroke, ``|x| >= L/2``.
+``dead_point``
+    A cylinder's moment arm through zero: its dominant entry of G = ∂l/∂q (the joint with the
+    largest ``|G[i, j]|`` at the first sample) changes sign.
+``joint_limit``
+    A joint outside its URDF position limits (unlimited joints are skipped, as in
+    :mod:`hydropin.validation`).
+
+Only output samples are checked (a crossing between two samples is missed); nothing here runs
+inside an engine's time loop. The kinematics of all samples come from the vectorised
+:class:`hydropin.batch_kinematics.BatchKinematics`: about 0.1 ms for 1001 samples of paper_2dof, next
+to about 2 ms for the simulation itself (``tests/test_validity.py::test_check_is_cheap``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from hydropin import hydraulics
+from hydropin.batch_kinematics import BatchKinematics
+from hydropin.errors import warn as _warn
+from hydropin.validation import LIMIT_TOLERANCE, _unlimited
+from hydropin.xp import NUMPY
+
+__all__ = ["CAUSES", "VAPOUR_PRESSURE", "OVERPRESSURE_FACTOR", "Finding", "check_trajectory", "check_batch",
+           "check_states", "find_problems", "states_problems"]
+
+#: Gauge pressure [Pa] at which oil cavitates when the fluid gives no ``vapour_pressure``
+#: (physics.md errata 13: "real systems cavitate near −0.1 MPa gauge").
+VAPOUR_PRESSURE = -1.0e5
+
+#: A chamber pressure above this many times the relief (or supply) pressure is reported: a load
+#: or a closing valve can push a chamber above supply, but not this far in a real circuit.
+OVERPRESSURE_FACTOR = 1.5
+
+#: The causes, in the order their warnings are issued.
+CAUSES = ("cavitation", "overpressure", "end_stop", "dead_point", "joint_limit")
+
+
+@dataclass(frozen=True)
+class Finding:
+    """The first violation of one cause in one run.
+
+    Attributes
+    ----------
+    cause : str
+        One of :data:`CAUSES`.
+    time : float [s]
+        First output time at which it happens.
+    where : str
+        The cylinder or joint, e.g. ``"cylinder 'cyl1'"``.
+    message : str
+        The whole warning text: what, when, the value, what it means and what to do.
+    """
+
+    cause: str
+    time: float
+    where: str
+    message: str
+
+
+def _joint_name(model, index: int) -> str:
+    """Name of the joint owning q (or v) entry ``index`` (hydropin's joints have nq = nv)."""
+    return next((model.names[j] for j in range(1, model.njoints)
+                 if model.idx_qs[j] <= index < model.idx_qs[j] + model.nqs[j]), str(index))
+
+
+def _first(mask: np.ndarray) -> tuple[int, int] | None:
+    """(sample, column) of the earliest True of an (N, k) mask (lowest column on ties), or None."""
+    hit = mask.any(axis=0)
+    if not hit.any():
+        return None
+    rows = np.where(hit, mask.argmax(axis=0), mask.shape[0])
+    col = int(np.argmin(rows))
+    return int(rows[col]), col
+
+
+def _others(names: list[str], mask: np.ndarray, col: int) -> str:
+    """'' or ' (also [...])': the names of the other columns of an (N, k) mask with a True."""
+    more = [names[k] for k in np.flatnonzero(mask.any(axis=0)) if k != col]
+    return f" (also {more})" if more else ""
+
+
+def _pressure_findings(robot, t, p_cap, p_head, p_supply) -> list[Finding]:
+    fl = robot.fluid
+    vapour = getattr(fl, "vapour_pressure", None)
+    vapour = VAPOUR_PRESSURE if vapour is None else float(vapour)
+    relief = getattr(fl, "relief_pressure", None)
+    if relief is not None:
+        limit, of = OVERPRESSURE_FACTOR * float(relief), f"{OVERPRESSURE_FACTOR:g} x the relief pressure"
+    else:
+        supply = fl.supply_pressure if p_supply is None else float(np.max(p_supply))
+        limit, of = OVERPRESSURE_FACTOR * supply, f"{OVERPRESSURE_FACTOR:g} x the supply pressure"
+    out = []
+    lo, hi = min(p_cap.min(), p_head.min()), max(p_cap.max(), p_head.max())
+    for cause, bad, text in (
+        ("cavitation", (lambda p: p < vapour) if lo < vapour else None,
+         f"is below the vapour pressure {vapour:.4g} Pa: real oil cavitates there, but the model's oil "
+         "keeps pulling (negative pressures), so the motion after this time is not physical. Slow the "
+         "motion (smaller valve input), raise the tank pressure or make the load lighter."),
+        ("overpressure", (lambda p: p > limit) if hi > limit else None,
+         f"is above {of} ({limit:.4g} Pa): a real circuit's relief valve or hoses would not hold it. "
+         "Reduce the load or the speed that drives it (an inertial load braked by a closing valve), or "
+         "use larger cylinders."),
+    ):
+        if bad is None:   # the common case: one min and max above decide it
+            continue
+        cap, head = bad(p_cap), bad(p_head)
+        mask = cap | head
+        k, i = _first(mask)
+        side, val = ("p_cap", p_cap[k, i]) if cap[k, i] else ("p_head", p_head[k, i])
+        where = f"cylinder '{robot.cylinder_names[i]}'"
+        out.append(Finding(cause, float(t[k]), where,
+                           f"{where}: `{side}` = {val:.4g} Pa at t = {t[k]:.6g} s "
+                           f"{text}{_others(robot.cylinder_names, mask, i)}"))
+    return out
+
+
+def _end_stop_finding(robot, t, x) -> Finding | None:
+    half = 0.5 * robot.params.stroke
+    mask = np.abs(x) >= half
+    hit = _first(mask)
+    if hit is None:
+        return None
+    k, i = hit
+    where = f"cylinder '{robot.cylinder_names[i]}'"
+    worst = float(np.max(np.abs(x[:, i])))
+    return Finding("end_stop", float(t[k]), where,
+                   f"{where}: the piston reaches its end stop at t = {t[k]:.6g} s: x = {x[k, i]:+.4g} m, "
+                   f"|x| >= L/2 = {half[i]:.4g} m (farthest |x| = {worst:.4g} m). From then on the motion is "
+                   "set by the end-stop model, not the valve. Reduce the input amplitude or duration, start "
+                   "nearer mid-stroke, or give the cylinder a longer stroke."
+                   f"{_others(robot.cylinder_names, mask, i)}")
+
+
+def _dead_point_finding(robot, t, G) -> Finding | None:
+    """A sign change of each cylinder's dominant moment arm G[:, i, j_i] (j_i fixed at the first sample)."""
+    m = robot.m
+    if m == 0 or G.shape[0] < 2 or G.shape[2] == 0:
+        return None
+    dom = np.argmax(np.abs(G[0]), axis=1)                        # (m,) dominant joint per cylinder
+    g = G[:, np.arange(m), dom]                                  # (N, m) dominant moment arms
+    s = np.sign(g)
+    # Reference sign: the first nonzero sample's (a run starting exactly at a dead point still counts
+    # a later change of side).
+    ref = s[np.argmax(s != 0, axis=0), np.arange(m)]
+    mask = (s * ref < 0) & (ref != 0)
+    hit = _first(mask)
+    if hit is None:
+        return None
+    k, i = hit
+    j = int(dom[i])
+    model = robot.model
+    joint = _joint_name(model, j)
+    unit = "m/m" if any(model.joints[jj].shortname().startswith("JointModelP") for jj in range(1, model.njoints)
+                        if model.idx_vs[jj] == j) else "m/rad"
+    where = f"cylinder '{robot.cylinder_names[i]}'"
+    return Finding("dead_point", float(t[k]), where,
+                   f"{where}: passes a dead point at t = {t[k]:.6g} s: its moment arm about joint '{joint}' "
+                   f"changes sign ({g[k - 1, i]:+.4g} -> {g[k, i]:+.4g} {unit}). At the dead point the cylinder "
+                   "cannot move the joint and the pressures needed to hold it grow without bound; past it the "
+                   "cylinder pushes the other way. Move the attachment points or keep the motion away from "
+                   f"this posture.{_others(robot.cylinder_names, mask, i)}")
+
+
+def _joint_limit_finding(robot, t, q) -> Finding | None:
+    model = robot.model
+    lower, upper = np.asarray(model.lowerPositionLimit), np.asarray(model.upperPositionLimit)
+    free = _unlimited(lower, upper)
+    tol = LIMIT_TOLERANCE * np.maximum(1.0, np.where(free, 0.0, np.abs(upper - lower)))
+    mask = ~free & ((q < lower - tol) | (q > upper + tol))
+    hit = _first(mask)
+    if hit is None:
+        return None
+    k, i = hit
+    names = [_joint_name(model, c) for c in range(model.nq)]
+    where = f"joint '{names[i]}'"
+    return Finding("joint_limit", float(t[k]), where,
+                   f"{where}: q = {q[k, i]:.6g} rad or m at t = {t[k]:.6g} s is outside its URDF limits "
+                   f"[{lower[i]:.6g}, {upper[i]:.6g}]; nothing in the model stops it there (only the "
+                   "cylinders' strokes do), so the real robot would hit its joint stop. Reduce the motion "
+                   f"or fix the limits in the URDF.{_others(names, mask, i)}")
+
+
+def find_problems(robot, t, q, x, p_cap, p_head, *, G=None, p_supply=None) -> list[Finding]:
+    """The first violation of each cause in a run's samples (no warning issued).
+
+    Parameters
+    ----------
+    robot : Robot
+    t : (N,) array [s]
+    q : (N, nq) array [rad or m]
+    x : (N, m) array [m]
+        Piston displacements from mid-stroke.
+    p_cap, p_head : (N, m) arrays [Pa]
+    G : (N, m, nv) array [m/rad or m/m], optional
+        Moment arms ∂l/∂q at the samples; computed from ``q`` when not given.
+    p_supply : (N,) array [Pa], optional
+        Supply pressure at the samples (the overpressure threshold uses its maximum).
+
+    Returns
+    -------
+    list of Finding
+        At most one per cause, in :data:`CAUSES` order.
+    """
+    t = np.asarray(t, dtype=float)
+    q, x = np.asarray(q, dtype=float), np.asarray(x, dtype=float)
+    if t.size == 0:
+        return []
+    if G is None:
+        G = BatchKinematics(robot).cylinders(q, robot.params)[1]
+    found = _pressure_findings(robot, t, np.asarray(p_cap, float), np.asarray(p_head, float), p_supply)
+    found += [f for f in (_end_stop_finding(robot, t, x), _dead_point_finding(robot, t, np.asarray(G, float)),
+                          _joint_limit_finding(robot, t, q)) if f is not None]
+    return found
+
+
+def _issue(messages: list[str], warn: bool) -> list[str]:
+    if warn:
+        for msg in messages:
+            _warn(msg)
+    return messages
+
+
+def check_trajectory(robot, traj, *, warn: bool = True) -> list[str]:
+    """Check a finished run and issue one :class:`~hydropin.errors.HydropinWarning` per cause.
+
+    Parameters
+    ----------
+    robot : Robot
+        The robot (design) that produced ``traj``.
+    traj : Trajectory
+        Uses ``t``, ``q``, ``x``, ``p_cap``, ``p_head`` (and ``p_supply`` if it has one).
+    warn : bool
+        Issue the warnings (attributed to the first line outside hydropin); with False only
+        return their texts.
+
+    Returns
+    -------
+    list of str
+        The warning texts, one per cause found (empty for a run inside the model's range).
+    """
+    found = find_problems(robot, traj.t, traj.q, traj.x, traj.p_cap, traj.p_head,
+                          p_supply=getattr(traj, "p_supply", None))
+    return _issue([f"robot '{robot.name}': {f.message}" for f in found], warn)
+
+
+def states_problems(robot, rep, t, X, *, kin=None, p_supply=None) -> list[Finding]:
+    """:func:`find_problems` from raw states of a representation (no Trajectory needed).
+
+    Parameters
+    ----------
+    robot : Robot
+    rep : Representation
+        The states' representation, bound to ``robot``.
+    t : (N,) array [s]
+    X : (N, nx) array
+        ``[q, v, h1, h2]`` of ``rep``.
+    kin : BatchKinematics, optional
+        Reused across the designs of one topology.
+    p_supply : (N,) array [Pa], optional
+    """
+    kin = BatchKinematics(robot) if kin is None else kin
+    nq, nv, m = robot.nq, robot.nv, robot.m
+    X = np.asarray(X, dtype=float)
+    Q = X[:, :nq]
+    params = robot.params
+    L, G = kin.cylinders(Q, params)
+    x = L - params.mid_length
+    # The single-source hydraulics on (N, m) arrays, as hydropin.design.fastkin.endpoint_forces.
+    vc, vh = hydraulics.volumes(NUMPY, params, x)
+    pc, ph = rep.pressures(NUMPY, vc, vh, X[:, nq + nv:nq + nv + m], X[:, nq + nv + m:])
+    return find_problems(robot, t, Q, x, np.asarray(pc, float), np.asarray(ph, float), G=G, p_supply=p_supply)
+
+
+def check_states(robot, rep, t, X, *, warn: bool = True) -> list[str]:
+    """:func:`check_trajectory` for raw states ``X (N, nx)`` of ``rep`` at times ``t (N,)`` [s]."""
+    return _issue([f"robot '{robot.name}': {f.message}" for f in states_problems(robot, rep, t, X)], warn)
+
+
+def check_batch(result, *, warn: bool = True) -> list[str]:
+    """Check every finished design of a batch; one :class:`~hydropin.errors.HydropinWarning` per cause.
+
+    Each warning says how many designs show the cause and gives the first such design's index and
+    its single-run text. Failed designs (status != 0) are not checked.
+
+    Parameters
+    ----------
+    result : BatchResult
+    warn : bool
+        As :func:`check_trajectory`.
+
+    Returns
+    -------
+    list of str
+        The warning texts, one per cause found.
+    """
+    if not len(result):
+        return []
+    kin = BatchKinematics(result.robots[0])   # one topology for the batch; params vary per design
+    p_supply = getattr(result, "p_supply", None)
+    first: dict[str, tuple[int, Finding]] = {}
+    count = dict.fromkeys(CAUSES, 0)
+    checked = 0
+    for b in map(int, np.flatnonzero(result.ok)):
+        if result.failures and result.failures[b] is not None:
+            continue
+        checked += 1
+        ps = None if p_supply is None else np.asarray(p_supply)
+        ps = ps[b] if ps is not None and ps.ndim == 2 else ps     # (B, N) per design or (N,) shared
+        for f in states_problems(result.robots[b], result._rep(b), result.t, result.states[b], kin=kin, p_supply=ps):
+            count[f.cause] += 1
+            first.setdefault(f.cause, (b, f))
+    messages = [f"batch of {len(result)} designs ({checked} finished): {count[c]} of them show '{c}'; first "
+                f"design {first[c][0]} ('{result.robots[first[c][0]].name}'): {first[c][1].message}"
+                for c in CAUSES if c in first]
+    return _issue(messages, warn)
