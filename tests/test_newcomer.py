@@ -75,8 +75,10 @@ def chain_urdf(n_revolute: int = 2, *, prismatic: bool = True, damping: str = ""
         cyl2 = (f'<hydro:cylinder name="slide_cyl" cap_area="4.9e-4" head_area="2.9e-4" stroke="0.1" '
                 f'cap_dead_volume="1e-6" head_dead_volume="1e-6" flow_coefficient="5e-5" '
                 f'base_link="{parent}" base_point="0.05 0 0.03" rod_link="slider" rod_point="0 0 0.03"/>')
+    # base_point z = 0.05 (was 0.12): the mid-stroke length is 0.234 m, longer than the 0.2 m stroke
+    # (a shorter one is warned about at load, see tests/test_validity.py).
     ends = cyl_ends if cyl_ends is not None else \
-        'base_link="base" base_point="0.12 0 0.12" rod_link="l1" rod_point="0.2 0 -0.03"'
+        'base_link="base" base_point="0.12 0 0.05" rod_link="l1" rod_point="0.2 0 -0.03"'
     jd = f'joint_damping="{joint_damping}"' if joint_damping is not None else ""
     hyd = f"""<hydro:hydraulics version="1" bulk_modulus="1.5e9" supply_pressure="16e6" {jd}>
     {nominal}
@@ -411,19 +413,19 @@ flow_coefficient = 1e-4
 
 
 @pytest.mark.parametrize("ends", [
-    'base_link = "base"\nbase_point = [0.12, 0, 0.12]\nrod_link = "l1"\nrod_point = [0.2, 0, -0.03]',
-    'base = { link = "base", xyz = [0.12, 0, 0.12] }\nrod_end = { link = "l1", xyz = [0.2, 0, -0.03] }',
-    'base_link = "base"\nbase_point = [0.12, 0, 0.12]\nrod_end_link = "l1"\nrod_end_point = [0.2, 0, -0.03]',
+    'base_link = "base"\nbase_point = [0.12, 0, 0.05]\nrod_link = "l1"\nrod_point = [0.2, 0, -0.03]',
+    'base = { link = "base", xyz = [0.12, 0, 0.05] }\nrod_end = { link = "l1", xyz = [0.2, 0, -0.03] }',
+    'base_link = "base"\nbase_point = [0.12, 0, 0.05]\nrod_end_link = "l1"\nrod_end_point = [0.2, 0, -0.03]',
 ])
 def test_one_naming_scheme_with_aliases(tmp_path, ends):
     write(tmp_path, chain_urdf(1, prismatic=False, annotate=False))
     robot = hp.load_robot(write(tmp_path, SIDECAR_FLAT.format(ends=ends), "chain.hydro.toml"))
     c = robot.cylinders[0]
-    assert (c.base_link, c.base_point, c.rod_link, c.rod_point) == ("base", (0.12, 0.0, 0.12), "l1", (0.2, 0.0, -0.03))
+    assert (c.base_link, c.base_point, c.rod_link, c.rod_point) == ("base", (0.12, 0.0, 0.05), "l1", (0.2, 0.0, -0.03))
 
 
 def test_urdf_accepts_both_spellings_and_refuses_an_end_given_twice(tmp_path):
-    nested = '><hydro:base link="base" xyz="0.12 0 0.12"/><hydro:rod_end link="l1" xyz="0.2 0 -0.03"/></hydro:cylinder'
+    nested = '><hydro:base link="base" xyz="0.12 0 0.05"/><hydro:rod_end link="l1" xyz="0.2 0 -0.03"/></hydro:cylinder'
     text = chain_urdf(1, prismatic=False, cyl_ends="").replace('flow_coefficient="1e-4" />',
                                                                'flow_coefficient="1e-4"' + nested + ">")
     a = hp.load_robot(write(tmp_path, text, "nested.urdf"))
