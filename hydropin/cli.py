@@ -157,11 +157,15 @@ def _cmd_simulate(args) -> int:
                              f"Cylinders of '{robot.name}': {robot.cylinder_names}.") from None
     try:
         x0 = robot.rest_state()
-    except StateError:
+    except StateError as refused:
         try:
             x0 = robot.rest_state(strict=False)
-            _note(args, f"note: the {robot.m} cylinders of '{robot.name}' cannot balance gravity on all {robot.nv} "
-                        "joints; starting from the least-squares balance (unactuated joints will move).")
+            if "cannot hold the static load" in str(refused):   # enough cylinders, too little supply
+                _note(args, f"note: {refused} Starting from these pressures (the load will sink).")
+            else:
+                _note(args, f"note: the {robot.m} cylinders of '{robot.name}' cannot balance gravity on all "
+                            f"{robot.nv} joints; starting from the least-squares balance (unactuated joints will "
+                            "move).")
         except StateError as exc:   # the least-squares forces need impossible pressures
             x0 = robot.rest_state(balance=False)
             _note(args, f"note: the {robot.m} cylinders of '{robot.name}' cannot balance gravity on all {robot.nv} "

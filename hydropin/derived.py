@@ -23,16 +23,24 @@ __all__ = ["trajectory", "trajectory_from_states"]
 
 
 def trajectory(robot, rep, t, X, P, options: RunOptions, stats: dict, *, engine: str, derived: str = "compiled",
-               external_force=None) -> Trajectory:
+               external_force=None) -> tuple[Trajectory, np.ndarray | None]:
     """The Trajectory of one run: derived quantities in generated code (compiled engine) or by the
-    reference definition (:func:`trajectory_from_states`)."""
+    reference definition (:func:`trajectory_from_states`).
+
+    Returns
+    -------
+    (Trajectory, G)
+        ``G`` (N, m, nv) [m/rad or m/m] the moment arms at the samples when generated code computed
+        them on the way (for the validity checks), else None.
+    """
     if engine == "compiled" and derived == "compiled":
         d = None if options.external_force_frame is None else P[-3:]
         return compiled_trajectory(robot, t, X, representation=rep, inputs=options.inputs, stats=stats,
-                                   external_force=d, compiler=options.engine_options.get("compiler"), params=P)
+                                   external_force=d, compiler=options.engine_options.get("compiler"), params=P,
+                                   moment_arms=True)
     frame = options.external_force_frame if external_force is not None else None
     return trajectory_from_states(robot, t, X, representation=rep, inputs=options.inputs, stats=stats,
-                                  external_force=external_force, external_force_frame=frame)
+                                  external_force=external_force, external_force_frame=frame), None
 
 
 def trajectory_from_states(robot, t: np.ndarray, states: np.ndarray, *, representation: str = "pressure",

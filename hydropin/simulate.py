@@ -332,10 +332,10 @@ def simulate(robot, x0, duration: float = 1.0, inputs=None, *, representation="p
             check_states(robot, rep, t, X)
         stats["call_time"] = time.perf_counter() - start
         return t, X, stats
-    traj = trajectory(robot, rep, t, X, P, opts, stats, engine=eng.name, derived=derived,
-                      external_force=external_force)
+    traj, G = trajectory(robot, rep, t, X, P, opts, stats, engine=eng.name, derived=derived,
+                         external_force=external_force)
     if warn:
-        check_trajectory(robot, traj)
+        check_trajectory(robot, traj, G=G)
     # wall_time is the time loop alone; call_time the whole call (checks, derived quantities) [s].
     traj.stats["call_time"] = time.perf_counter() - start
     return traj

@@ -21,9 +21,11 @@ output samples and issue one :class:`~hydropin.errors.HydropinWarning` per cause
     :mod:`hydropin.validation`).
 
 Only output samples are checked (a crossing between two samples is missed); nothing here runs
-inside an engine's time loop. The kinematics of all samples come from the vectorised
-:class:`hydropin.batch_kinematics.BatchKinematics`: about 0.1 ms for 1001 samples of paper_2dof, next
-to about 2 ms for the simulation itself (``tests/test_validity.py::test_check_is_cheap``).
+inside an engine's time loop. The moment arms come with the compiled engine's derived quantities;
+otherwise the vectorised :class:`~hydropin.batch_kinematics.BatchKinematics` computes them. Measured
+after a compiled 1 s paper_2dof run (about 2 ms, u = 1 mm sin 2πt, a loaded 2-core machine): the
+check takes 0.07 ms at 101 samples and 0.14 ms at 1001 (3-4 %); recomputing G adds 0.2-0.5 ms
+(the reference engine's case, whose run takes 0.5 s).
 """
 
 from __future__ import annotations
@@ -198,6 +200,26 @@ def _joint_limit_finding(robot, t, q) -> Finding | None:
                    f"or fix the limits in the URDF.{_others(names, mask, i)}")
 
 
+_KINEMATICS: dict[int, tuple[object, BatchKinematics]] = {}
+
+
+def batch_kinematics(robot) -> BatchKinematics:
+    """The :class:`BatchKinematics` of ``robot``'s Pinocchio model, built once per model.
+
+    Building one reads the model through Pinocchio's bindings (about 50 µs, a quarter of a check
+    at 101 samples); design variants share their model. At most 16 models are kept, each with a
+    reference so its ``id`` cannot be reused.
+    """
+    hit = _KINEMATICS.get(id(robot.model))
+    if hit is not None and hit[0] is robot.model:
+        return hit[1]
+    if len(_KINEMATICS) >= 16:
+        _KINEMATICS.clear()
+    kin = BatchKinematics(robot)
+    _KINEMATICS[id(robot.model)] = (robot.model, kin)
+    return kin
+
+
 def find_problems(robot, t, q, x, p_cap, p_head, *, G=None, p_supply=None) -> list[Finding]:
     """The first violation of each cause in a run's samples (no warning issued).
 
@@ -224,7 +246,7 @@ def find_problems(robot, t, q, x, p_cap, p_head, *, G=None, p_supply=None) -> li
     if t.size == 0:
         return []
     if G is None:
-        G = BatchKinematics(robot).cylinders(q, robot.params)[1]
+        G = batch_kinematics(robot).cylinders(q, robot.params)[1]
     found = _pressure_findings(robot, t, np.asarray(p_cap, float), np.asarray(p_head, float), p_supply)
     found += [f for f in (_end_stop_finding(robot, t, x), _dead_point_finding(robot, t, np.asarray(G, float)),
                           _joint_limit_finding(robot, t, q)) if f is not None]
@@ -238,7 +260,7 @@ def _issue(messages: list[str], warn: bool) -> list[str]:
     return messages
 
 
-def check_trajectory(robot, traj, *, warn: bool = True) -> list[str]:
+def check_trajectory(robot, traj, *, warn: bool = True, G=None) -> list[str]:
     """Check a finished run and issue one :class:`~hydropin.errors.HydropinWarning` per cause.
 
     Parameters
@@ -250,13 +272,16 @@ def check_trajectory(robot, traj, *, warn: bool = True) -> list[str]:
     warn : bool
         Issue the warnings (attributed to the first line outside hydropin); with False only
         return their texts.
+    G : (N, m, nv) array [m/rad or m/m], optional
+        The moment arms at the samples if already known (the compiled engine's derived
+        quantities include them); else computed from ``traj.q``.
 
     Returns
     -------
     list of str
         The warning texts, one per cause found (empty for a run inside the model's range).
     """
-    found = find_problems(robot, traj.t, traj.q, traj.x, traj.p_cap, traj.p_head,
+    found = find_problems(robot, traj.t, traj.q, traj.x, traj.p_cap, traj.p_head, G=G,
                           p_supply=getattr(traj, "p_supply", None))
     return _issue([f"robot '{robot.name}': {f.message}" for f in found], warn)
 
@@ -276,7 +301,7 @@ def states_problems(robot, rep, t, X, *, kin=None, p_supply=None) -> list[Findin
         Reused across the designs of one topology.
     p_supply : (N,) array [Pa], optional
     """
-    kin = BatchKinematics(robot) if kin is None else kin
+    kin = batch_kinematics(robot) if kin is None else kin
     nq, nv, m = robot.nq, robot.nv, robot.m
     X = np.asarray(X, dtype=float)
     Q = X[:, :nq]
@@ -313,7 +338,7 @@ def check_batch(result, *, warn: bool = True) -> list[str]:
     """
     if not len(result):
         return []
-    kin = BatchKinematics(result.robots[0])   # one topology for the batch; params vary per design
+    kin = batch_kinematics(result.robots[0])   # one topology for the batch; params vary per design
     p_supply = getattr(result, "p_supply", None)
     first: dict[str, tuple[int, Finding]] = {}
     count = dict.fromkeys(CAUSES, 0)

@@ -118,6 +118,25 @@ def test_supply_pressure_series_sets_the_overpressure_threshold(swung, paper):
     assert [m for m in check_trajectory(paper, varied, warn=False) if "above" in m] == []
 
 
+def test_compiled_engine_warns_the_same(swung, paper):
+    # The compiled run hands its own moment arms (derived quantities) to the check.
+    start, (_, ref) = swung
+    traj, caught = recorded(hp.simulate, paper, start, 0.05, engine="compiled")
+    culprit = lambda msg: msg.split(" = ")[0]     # noqa: E731  "robot '…': cylinder 'cyl1': `p_cap`"
+    assert len(caught) == 2 and [culprit(m) for m in texts(caught)] == [culprit(m) for m in texts(ref)]
+
+
+def test_engine_moment_arms_equal_the_vectorised_kinematics(paper, excavator):
+    from hydropin.engines._casadi_derived import derived_arrays
+    from hydropin.validity import batch_kinematics
+
+    for robot in (paper, excavator):
+        u = hp.inputs.sine(0.002, 3.0)
+        traj = hp.simulate(robot, robot.rest_state(), 0.2, u, engine="compiled", t_eval=np.linspace(0, 0.2, 21))
+        G = derived_arrays(robot, "pressure", traj.t, traj.states, u)["G"]
+        np.testing.assert_allclose(G, batch_kinematics(robot).cylinders(traj.q, robot.params)[1], atol=1e-14)
+
+
 def test_warn_false_and_raw_runs(swung, paper):
     start, _ = swung
     _, caught = recorded(hp.simulate, paper, start, 0.05, warn=False)

@@ -98,7 +98,8 @@ def derived_arrays(robot, representation: str, t: np.ndarray, X: np.ndarray, inp
 
     Returns
     -------
-    dict of arrays, time-major (see :data:`hydropin.trajectory.ARRAYS`).
+    dict of arrays, time-major (see :data:`hydropin.trajectory.ARRAYS`), plus ``G`` (N, m, nv), the
+    moment arms ∂l/∂q [m/rad or m/m], and ``kinetic_potential`` (N,) [J].
     """
     t = np.asarray(t, dtype=float)
     X = np.asarray(X, dtype=float)
@@ -112,7 +113,9 @@ def derived_arrays(robot, representation: str, t: np.ndarray, X: np.ndarray, inp
     ext = np.zeros((N, 3)) if d is None else np.tile(d, (N, 1))
     out = {k: col(k) for k in ("p_cap", "p_head", "x", "xdot", "force", "tau", "flow_cap", "flow_head", "vol_cap",
                                "vol_head")}
-    out.update(u=U, external_force=ext,
+    # The moment arms, column-major (m, nv) per sample -> (N, m, nv): not a Trajectory field, but the
+    # validity checks after a run read them here instead of recomputing the kinematics.
+    out.update(u=U, external_force=ext, G=o["G"].reshape(N, nv, m).transpose(0, 2, 1),
                kinetic_potential=o["kinetic"][:, 0] + o["potential"][:, 0])
     if "ee_position" in o:
         Je = o["ee_jacobian"].reshape(N, nv, 3).transpose(0, 2, 1)         # column-major (3, nv) -> (N, 3, nv)
@@ -130,11 +133,16 @@ def derived_arrays(robot, representation: str, t: np.ndarray, X: np.ndarray, inp
 
 def compiled_trajectory(robot, t, X, *, representation: str, inputs, stats: dict, external_force=None,
                         casimir_reference: str = "mid", compiler: str | None = None,
-                        params: np.ndarray | None = None):
-    """A :class:`hydropin.Trajectory` with derived quantities from :func:`derived_arrays`."""
+                        params: np.ndarray | None = None, moment_arms: bool = False):
+    """A :class:`hydropin.Trajectory` with derived quantities from :func:`derived_arrays`.
+
+    With ``moment_arms=True``: ``(Trajectory, G (N, m, nv))``, the moment arms at the samples too.
+    """
     t = np.asarray(t, dtype=float)
     X = np.asarray(X, dtype=float)
     cols = derived_arrays(robot, representation, t, X, inputs, external_force=external_force,
                           casimir_reference=casimir_reference, compiler=compiler, params=params)
-    return assemble(robot, t, X, get_representation(representation, robot).name, cols,
+    G = cols.pop("G")
+    traj = assemble(robot, t, X, get_representation(representation, robot).name, cols,
                     cols.pop("kinetic_potential"), stats)
+    return (traj, G) if moment_arms else traj
