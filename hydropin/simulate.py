@@ -275,7 +275,8 @@ def simulate(robot, x0, duration: float = 1.0, inputs=None, *, representation="p
         Check the finished run's output samples and issue one :class:`~hydropin.errors.HydropinWarning`
         per cause (a cavitating or over-pressured chamber, a piston on its end stop, a cylinder
         through a dead point, a joint past its URDF limits; :mod:`hydropin.validity`). False skips
-        the check (about 0.1 ms per 1000 samples).
+        the check (0.07-0.14 ms for 101-1001 samples after a compiled run; 0.3-0.7 ms on the
+        reference engine, which recomputes the moment arms). ``raw=True`` runs are checked too.
     **engine_options
         Compiled engine: ``compiler`` (``"none"`` forces casadi's VM) and ``derived``
         (``"compiled"`` or ``"reference"``: how the derived quantities are computed).
