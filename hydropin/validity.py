@@ -110,6 +110,8 @@ def _pressure_findings(robot, t, p_cap, p_head, p_supply) -> list[Finding]:
         supply = fl.supply_pressure if p_supply is None else float(np.max(p_supply))
         limit, of = OVERPRESSURE_FACTOR * supply, f"{OVERPRESSURE_FACTOR:g} x the supply pressure"
     out = []
+    if p_cap.size == 0:   # no cylinders (a bare rigid-body model on the reference engine)
+        return out
     lo, hi = min(p_cap.min(), p_head.min()), max(p_cap.max(), p_head.max())
     for cause, bad, text in (
         ("cavitation", (lambda p: p < vapour) if lo < vapour else None,

@@ -217,6 +217,14 @@ def test_end_stop_warns_once(paper, normal):
     assert f"t = {normal.t[k]:.6g} s" in msgs[0] and f"x = {x[k, 1]:+.4g} m" in msgs[0]
 
 
+def test_a_robot_without_cylinders_is_checked_for_its_joints_only(paper):
+    bare = dataclasses.replace(paper, cylinders=(), joint_damping=np.zeros(2))
+    # Joint2 turning at 2 rad/s from 3.1 rad passes its upper limit (π) after about 20 ms.
+    traj, caught = recorded(hp.simulate, bare, np.array([0.0, 3.1, 0.0, 2.0]), 0.1, None)
+    assert traj.q[:, 1].max() > np.pi
+    assert [("URDF limits" in m, "joint 'joint2'" in m) for m in texts(caught)] == [(True, True)], texts(caught)
+
+
 def test_causes_are_the_documented_ones():
     assert CAUSES == ("cavitation", "overpressure", "end_stop", "dead_point", "joint_limit")
 
