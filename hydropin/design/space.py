@@ -18,6 +18,7 @@ from __future__ import annotations
 import json
 import math
 import sys
+import warnings
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Mapping, Sequence
@@ -26,7 +27,7 @@ import numpy as np
 
 from hydropin import schema
 from hydropin.annotations import LIMITS
-from hydropin.errors import AnnotationError, DesignError, HydropinError, ModelError, StateError
+from hydropin.errors import AnnotationError, DesignError, HydropinError, HydropinWarning, ModelError, StateError
 from hydropin.kinematics import cylinder_kinematics
 
 if sys.version_info >= (3, 11):
@@ -348,10 +349,16 @@ class DesignSpace:
                 ch[v.field] = fv
         out = robot
         try:
-            if fluid:
-                out = out.with_fluid(**fluid)
-            for name, ch in changes.items():
-                out = out.replace_cylinder(name, **ch)
+            # No load-time HydropinWarnings from here: the intermediate robots (one change at a time)
+            # may trip them spuriously, and a sweep builds hundreds of variants whose warnings would
+            # flood stderr without naming the design; feasibility (check_feasible) is the design
+            # tools' verdict.
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", HydropinWarning)
+                if fluid:
+                    out = out.with_fluid(**fluid)
+                for name, ch in changes.items():
+                    out = out.replace_cylinder(name, **ch)
         except (AnnotationError, ModelError, StateError) as exc:
             raise InfeasibleDesignError(_one_line(exc)) from None
         check_feasible(out)
