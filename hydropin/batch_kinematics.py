@@ -130,14 +130,16 @@ class BatchKinematics:
             J[:, :, self.iv[k]] = _cross(w, r - p[k]) if self.kinds[k] == "R" else w
         return r, J
 
-    def cylinders(self, Q: np.ndarray, params) -> tuple[np.ndarray, np.ndarray]:
+    def cylinders(self, Q: np.ndarray, params, *, frames: tuple[list, list] | None = None
+                  ) -> tuple[np.ndarray, np.ndarray]:
         """Lengths l (N, m) [m] and moment arms G = ∂l/∂q (N, m, nv) [m/rad or m/m].
 
         Only the joints that move one pin and not the other enter a row of G: a joint moving both
         pins moves the cylinder rigidly, so its entry is exactly 0 here (Pinocchio's is ~1e-17).
         That also skips their point Jacobians (about half the cross products on paper_2dof).
+        ``frames`` reuses ``placements(Q)`` (e.g. slices of one call for several designs).
         """
-        R, org = self.placements(Q)
+        R, org = self.placements(Q) if frames is None else frames
         n, m = org[0].shape[0], params.mid_length.shape[0]
         L, G = np.empty((n, m)), np.zeros((n, m, self.nv))
         for i in range(m):

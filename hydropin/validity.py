@@ -288,7 +288,7 @@ def check_trajectory(robot, traj, *, warn: bool = True, G=None) -> list[str]:
     return _issue([f"robot '{robot.name}': {f.message}" for f in found], warn)
 
 
-def states_problems(robot, rep, t, X, *, kin=None, p_supply=None) -> list[Finding]:
+def states_problems(robot, rep, t, X, *, kin=None, frames=None, p_supply=None) -> list[Finding]:
     """:func:`find_problems` from raw states of a representation (no Trajectory needed).
 
     Parameters
@@ -301,6 +301,8 @@ def states_problems(robot, rep, t, X, *, kin=None, p_supply=None) -> list[Findin
         ``[q, v, h1, h2]`` of ``rep``.
     kin : BatchKinematics, optional
         Reused across the designs of one topology.
+    frames : (list, list), optional
+        ``kin.placements(X[:, :nq])`` if already computed.
     p_supply : (N,) array [Pa], optional
     """
     kin = batch_kinematics(robot) if kin is None else kin
@@ -308,7 +310,7 @@ def states_problems(robot, rep, t, X, *, kin=None, p_supply=None) -> list[Findin
     X = np.asarray(X, dtype=float)
     Q = X[:, :nq]
     params = robot.params
-    L, G = kin.cylinders(Q, params)
+    L, G = kin.cylinders(Q, params, frames=frames)
     x = L - params.mid_length
     # The single-source hydraulics on (N, m) arrays, as hydropin.design.fastkin.endpoint_forces.
     vc, vh = hydraulics.volumes(NUMPY, params, x)
@@ -345,13 +347,18 @@ def check_batch(result, *, warn: bool = True) -> list[str]:
     first: dict[str, tuple[int, Finding]] = {}
     count = dict.fromkeys(CAUSES, 0)
     checked = 0
-    for b in map(int, np.flatnonzero(result.ok)):
-        if result.failures and result.failures[b] is not None:
-            continue
+    good = [int(b) for b in np.flatnonzero(result.ok) if not (result.failures and result.failures[b] is not None)]
+    n, nq = result.t.shape[0], result.robots[0].nq
+    # The joint frames of all designs in one call (they share the model; only the pin points differ):
+    # a third of the check's time when done per design.
+    R, org = kin.placements(result.states[good, :, :nq].reshape(-1, nq)) if good else ([], [])
+    for k, b in enumerate(good):
         checked += 1
+        frames = ([r[k * n:(k + 1) * n] for r in R], [o[k * n:(k + 1) * n] for o in org])
         ps = None if p_supply is None else np.asarray(p_supply)
         ps = ps[b] if ps is not None and ps.ndim == 2 else ps     # (B, N) per design or (N,) shared
-        for f in states_problems(result.robots[b], result._rep(b), result.t, result.states[b], kin=kin, p_supply=ps):
+        for f in states_problems(result.robots[b], result._rep(b), result.t, result.states[b], kin=kin,
+                                 frames=frames, p_supply=ps):
             count[f.cause] += 1
             first.setdefault(f.cause, (b, f))
     messages = [f"batch of {len(result)} designs ({checked} finished): {count[c]} of them show '{c}'; first "
