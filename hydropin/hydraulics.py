@@ -311,3 +311,105 @@ def fluid_psi_inverse(xp, c, fluid):
         w, pv = fluid.cavitation_width, fluid.vapour_pressure
         p = pv + w * _softplus(xp, (p - pv) / w)
     return p
+
+
+# -- stored energy of every fluid model (post-processing only, numpy; docs/circuits.md §7).
+# With v(p) = ρ(0)/ρ(p) = e^{−ψ(p)/b0} the volume per mass, the enthalpy per unit volume is
+# φ(p) = (1/v(p)) ∫₀ᵖ v(s) ds and the stored energy per unit volume e(p) = φ(p) − p.
+
+#: Gauss–Legendre rule of the cavitation quadrature: ``_GL_PANELS`` panels of ``_GL_NODES`` nodes.
+_GL_NODES, _GL_PANELS = 10, 16
+#: Depth of the log-variable below the vapour-pressure end that the quadrature skips: the skipped
+#: part of ∫ v ds is below e^{−40} ≈ 4e-18 of the cavitation width w times v.
+_GL_DEPTH = 40.0
+
+
+def _liquid_volume_integral(p, fluid):
+    """∫₀ᵖ v_l(s) ds [Pa] of the pure liquid, v_l = e^{−ψ_l/b0}: closed form."""
+    b0, b1 = fluid.bulk_modulus, fluid.bulk_modulus_slope
+    if fluid.constant_bulk_modulus:
+        return -b0 * np.expm1(-p / b0)
+    # v_l = (1 + b1 p/b0)^{−1/b1}; ∫ = b0/(b1 − 1) [(1 + b1 p/b0)^{1 − 1/b1} − 1], b0 ln(1 + p/b0) for b1 = 1
+    lg = np.log1p(b1 * p / b0)
+    if b1 == 1.0:
+        return b0 * lg
+    return b0 / (b1 - 1.0) * np.expm1((1.0 - 1.0 / b1) * lg)
+
+
+def _air_volume_integral(p, fluid):
+    """∫₀ᵖ (p_a/(p_a + s))^{1/n} ds [Pa]: p_a ln(1 + p/p_a) for n = 1, else
+    p_a n/(n − 1) [(1 + p/p_a)^{(n−1)/n} − 1]."""
+    n, pa = fluid.polytropic_index, fluid.atmospheric_pressure
+    lg = np.log1p(p / pa)
+    if n == 1.0:
+        return pa * lg
+    return pa * n / (n - 1.0) * np.expm1((n - 1.0) / n * lg)
+
+
+def _enthalpy_quadrature(p, fluid):
+    """φ(p) = ∫₀ᵖ e^{(ψ(p) − ψ(s))/b0} ds by fixed Gauss–Legendre panels, vectorised (cavitation).
+
+    Near the vapour pressure the integrand has structure of width w (``cavitation_width``) and a
+    weak log singularity at p_v, so the integral runs in u = ln((s − p_v)/w), where it is smooth and
+    ``_GL_PANELS`` uniform panels per sample give ~1e-14 relative accuracy; the part within
+    w·e^{u(0) − 40} of p_v is left out (below 1e-17 relative).
+    """
+    pv, w, b0 = fluid.vapour_pressure, fluid.cavitation_width, fluid.bulk_modulus
+    if not pv < 0.0:
+        raise ValueError(f"the stored energy with cavitation needs `vapour_pressure` below 0 Pa gauge (the "
+                         f"energy's reference pressure), got {pv:g} Pa")
+    x, wts = np.polynomial.legendre.leggauss(_GL_NODES)
+    u0 = np.log((0.0 - pv) / w)
+    up = np.log(np.maximum(p - pv, 1e-300) / w)
+    up = np.maximum(up, u0 - _GL_DEPTH)
+    flat = up.reshape(-1, 1, 1)
+    h = (flat - u0) / _GL_PANELS                                   # signed panel width in u
+    k = np.arange(_GL_PANELS).reshape(1, -1, 1)
+    u = u0 + h * (k + 0.5 * (x.reshape(1, 1, -1) + 1.0))           # (n, panels, nodes)
+    s = pv + w * np.exp(u)
+    psi_p = fluid_psi(NUMPY, p.reshape(-1), fluid).reshape(-1, 1, 1)
+    f = np.exp((psi_p - fluid_psi(NUMPY, s, fluid)) / b0) * (s - pv)   # ds = (s − p_v) du
+    return (0.5 * h[:, 0, 0] * np.einsum("npk,k->n", f, wts)).reshape(p.shape)
+
+
+def fluid_enthalpy_factor(p, fluid) -> np.ndarray:
+    """φ(p) = ρ(p) ∫₀ᵖ ds/ρ(s) [Pa], the enthalpy per unit volume of the fluid model at gauge ``p``.
+
+    It multiplies every volume flow in the exact power balance (docs/circuits.md §7). Closed forms
+    for the liquid (= :func:`enthalpy_factor`) and entrained air; Gauss–Legendre quadrature with
+    cavitation.
+    """
+    p = np.asarray(p, dtype=float)
+    if fluid.cavitation:
+        return _enthalpy_quadrature(p, fluid)
+    if not fluid.air:
+        return enthalpy_factor(p, fluid.bulk_modulus, fluid.bulk_modulus_slope)
+    a = fluid.air_fraction
+    integral = (1.0 - a) * _liquid_volume_integral(p, fluid) + a * _air_volume_integral(p, fluid)
+    return integral * np.exp(fluid_psi(NUMPY, p, fluid) / fluid.bulk_modulus)
+
+
+def fluid_energy_density(p, fluid) -> np.ndarray:
+    """Stored energy per unit volume e(p) = φ(p) − p [J/m³] of the fluid model at gauge ``p``
+    (= :func:`oil_energy_density` for the plain liquid)."""
+    p = np.asarray(p, dtype=float)
+    if not (fluid.air or fluid.cavitation):
+        return oil_energy_density(p, fluid.bulk_modulus, fluid.bulk_modulus_slope)
+    return fluid_enthalpy_factor(p, fluid) - p
+
+
+def accumulator_gas_energy(p, fluid) -> np.ndarray:
+    """Energy stored in the accumulator's gas [J], gauge terms: ∫ p dV_acc from the precharge to ``p``.
+
+    With P = p + p_a, P0 = p0 + p_a (absolute) and V_acc = V_a (1 − (P0/P)^{1/n}):
+    ∫_{p0}^{p} (s + p_a) dV_acc = V_a P0/(n − 1) [(P/P0)^{(n−1)/n} − 1] (V_a P0 ln(P/P0) for n = 1),
+    minus p_a V_acc(p). Zero at or below the precharge (no oil in the accumulator).
+    """
+    p = np.asarray(p, dtype=float)
+    pa, va, n, p0 = (fluid.atmospheric_pressure, fluid.accumulator_volume, fluid.accumulator_index,
+                     fluid.accumulator_precharge)
+    big_p0 = p0 + pa
+    lg = np.log(np.maximum(p + pa, big_p0) / big_p0)
+    absolute = va * big_p0 * (lg if n == 1.0 else np.expm1((n - 1.0) / n * lg) / (n - 1.0))
+    oil = accumulator_oil(NUMPY, fluid, p)[0]
+    return np.where(p > p0, absolute - pa * oil, 0.0)
