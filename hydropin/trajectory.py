@@ -47,11 +47,13 @@ ARRAYS = {
     "ee_position": "end-effector position, world (N, 3) [m]; (N, 0) without end effector",
     "ee_force": "endpoint force of the cylinders pinv(J_eᵀ) Gᵀ f, world (N, 3) [N]; (N, 0) without end effector",
     "external_force": "applied world force at the end effector (N, 3) [N]",
-    "energy": "total energy H = T + U_g + Σ V e(p) (N,) [J]",
+    "energy": "total energy H = T + U_g + Σ V± e(p±), plus with a pump supply (V_s + V_acc) e(p_s) + E_gas "
+              "(N,) [J]; e(p) = φ(p) − p the fluid model's stored energy per volume (docs/circuits.md §7)",
     "power_damping": "−vᵀ D v (N,) [W]",
-    "power_friction": "−Σ c_f ẋ² (N,) [W]",
+    "power_friction": "−Σ c_f ẋ² − Σ F_fr ẋ, viscous plus Coulomb/Stribeck (N,) [W]",
     "power_external": "vᵀ J_eᵀ d (N,) [W]",
-    "power_hydraulic": "Σ h(p+) Q+ − h(p−) Q−, h = e(p) + p the oil enthalpy per volume (N,) [W]",
+    "power_hydraulic": "valves: Σ φ(p+) Q+ − φ(p−) Q−, minus with a pump supply φ(p_s) Σ Q_supply (their draw on "
+                       "the supply line); φ(p) = e(p) + p the enthalpy per volume (N,) [W]",
     "states": "raw state vectors of the simulation's representation (N, nx)",
 }
 #: The real circuit's outputs (docs/circuits.md); files written before them load with zeros / the
@@ -66,7 +68,15 @@ CIRCUIT_ARRAYS = {
     "friction_force": "Coulomb/Stribeck friction force, opposing ẋ (N, m) [N] (viscous friction not included)",
     "end_stop_force": "end-stop force on the rod, rod pushed out positive (N, m) [N]",
     "relief_flow": "relief valve flow to tank (N,) [m³/s]",
+    "power_leakage": "−Σ φ(p+)(Q_int + Q_ext+) − φ(p−)(Q_int − Q_ext−), the leak flows' enthalpy (N,) [W]",
+    "power_end_stop": "Σ F_stop ẋ, the end stops' work on the pistons (N,) [W]",
+    "power_pump": "φ(p_s) Q_p, the pump's enthalpy into the supply line; 0 for the ideal supply (N,) [W]",
+    "power_relief": "−φ(p_s) Q_relief, the enthalpy the relief valve takes from the supply line (N,) [W]",
 }
+#: The power terms: name in :attr:`Trajectory.power` -> array. Their sum is dH/dt exactly (§7).
+POWER_TERMS = {"damping": "power_damping", "friction": "power_friction", "external": "power_external",
+               "hydraulic": "power_hydraulic", "leakage": "power_leakage", "end_stop": "power_end_stop",
+               "pump": "power_pump", "relief": "power_relief"}
 
 
 @dataclass
@@ -119,6 +129,10 @@ class Trajectory:
     friction_force: np.ndarray | None = None
     end_stop_force: np.ndarray | None = None
     relief_flow: np.ndarray | None = None
+    power_leakage: np.ndarray | None = None
+    power_end_stop: np.ndarray | None = None
+    power_pump: np.ndarray | None = None
+    power_relief: np.ndarray | None = None
     robot_name: str = ""
     representation: str = "pressure"
     cylinder_names: list[str] = field(default_factory=list)
@@ -134,14 +148,16 @@ class Trajectory:
 
     @property
     def power(self) -> dict[str, np.ndarray]:
-        """The power terms of dH/dt (physics.md §5) [W]."""
-        return {"damping": self.power_damping, "friction": self.power_friction,
-                "external": self.power_external, "hydraulic": self.power_hydraulic}
+        """The power terms of dH/dt (physics.md §5, docs/circuits.md §7), each (N,) [W]: ``damping``,
+        ``friction``, ``external``, ``hydraulic``, ``leakage``, ``end_stop``, ``pump``, ``relief``
+        (a term a trajectory lacks is zero)."""
+        zero = np.zeros_like(self.t, dtype=float)
+        return {key: zero if getattr(self, name) is None else getattr(self, name) for key, name in POWER_TERMS.items()}
 
     @property
     def total_power(self) -> np.ndarray:
         """Sum of the power terms, equal to dH/dt (N,) [W]."""
-        return self.power_damping + self.power_friction + self.power_external + self.power_hydraulic
+        return sum(self.power.values())
 
     def __repr__(self) -> str:
         span = f"{self.t[0]:.4g}..{self.t[-1]:.4g} s" if len(self) else "empty"
@@ -517,31 +533,63 @@ def _rebuild_variant(robot, design: dict):
     return robot.with_design({**design, "cylinders": rows})
 
 
-def fluid_columns(robot, v, xdot, vol_cap, vol_head, p_cap, p_head, flow_cap, flow_head) -> dict[str, np.ndarray]:
-    """Casimirs, oil energy and power terms over N samples (physics.md §3, §5), vectorised.
+def fluid_columns(robot, v, columns: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Casimirs, stored fluid energy and power terms over N samples (physics.md §3, §5; docs/circuits.md §7).
 
     Parameters
     ----------
-    v : (N, nv) array; xdot, vol_cap, vol_head, p_cap, p_head, flow_cap, flow_head : (N, m) arrays (SI)
+    robot : Robot
+    v : (N, nv) array [rad/s or m/s]
+    columns : dict
+        ``xdot``, ``vol_cap``, ``vol_head``, ``p_cap``, ``p_head``, ``flow_cap``, ``flow_head`` (N, m)
+        (SI), and the circuit's columns of :data:`CIRCUIT_ARRAYS` (absent ones count as zero, the
+        supply pressure as the nominal one).
 
     Returns
     -------
-    dict with ``casimir_cap``, ``casimir_head`` (N, m) [Pa], ``fluid_energy``, ``power_damping``,
-    ``power_friction``, ``power_hydraulic`` (N,) [J, W].
+    dict with ``casimir_cap``, ``casimir_head`` (N, m) [Pa], ``fluid_energy`` (N,) [J] and the
+    power arrays of :data:`POWER_TERMS` except ``power_external`` (N,) [W].
     """
-    b, b1 = robot.fluid.bulk_modulus, robot.fluid.bulk_modulus_slope
+    fl, circuit = robot.fluid, robot.circuit
+    xdot, vol_cap, vol_head = columns["xdot"], columns["vol_cap"], columns["vol_head"]
+    p_cap, p_head, flow_cap, flow_head = columns["p_cap"], columns["p_head"], columns["flow_cap"], columns["flow_head"]
+    n = xdot.shape[0]
+
+    def col(name, shape=xdot.shape):
+        got = columns.get(name)
+        return np.zeros(shape) if got is None else got
+
     # The Casimirs are the casimir form's own states (reference volume at mid-stroke).
     casimir_cap, casimir_head = CasimirRepresentation.casimirs_of(robot, vol_cap, vol_head, p_cap, p_head)
-    return {
+    phi_cap, phi_head = hydraulics.fluid_enthalpy_factor(p_cap, fl), hydraulics.fluid_enthalpy_factor(p_head, fl)
+    if fl.air or fl.cavitation:   # e = φ − p: the quadrature runs once
+        e_cap, e_head = phi_cap - p_cap, phi_head - p_head
+    else:                         # the liquid's closed form, bit for bit as before the real circuit
+        e_cap, e_head = hydraulics.fluid_energy_density(p_cap, fl), hydraulics.fluid_energy_density(p_head, fl)
+    fluid_energy = np.sum(vol_cap * e_cap + vol_head * e_head, axis=1)
+    hydraulic = np.sum(phi_cap * flow_cap - phi_head * flow_head, axis=1)
+    q_int = col("leak_internal")
+    out = {
         "casimir_cap": casimir_cap,
         "casimir_head": casimir_head,
-        "fluid_energy": np.sum(vol_cap * hydraulics.oil_energy_density(p_cap, b, b1)
-                               + vol_head * hydraulics.oil_energy_density(p_head, b, b1), axis=1),
         "power_damping": -np.einsum("ij,ij->i", v, robot.joint_damping * v),
-        "power_friction": -np.sum(robot.params.viscous_friction * xdot ** 2, axis=1),
-        "power_hydraulic": np.sum(hydraulics.enthalpy_factor(p_cap, b, b1) * flow_cap
-                                  - hydraulics.enthalpy_factor(p_head, b, b1) * flow_head, axis=1),
+        "power_friction": -np.sum(robot.params.viscous_friction * xdot ** 2 + col("friction_force") * xdot, axis=1),
+        "power_leakage": -np.sum(phi_cap * (q_int + col("leak_cap")) - phi_head * (q_int - col("leak_head")), axis=1),
+        "power_end_stop": np.sum(col("end_stop_force") * xdot, axis=1),
+        "power_pump": np.zeros(n),
+        "power_relief": np.zeros(n),
     }
+    if circuit.pump:   # the supply line stores oil (and gas); the pump, the relief and the valves move enthalpy
+        p_s = col("p_supply", (n,))
+        phi_s = hydraulics.fluid_enthalpy_factor(p_s, fl)
+        e_s = phi_s - p_s if (fl.air or fl.cavitation) else hydraulics.fluid_energy_density(p_s, fl)
+        oil = fl.supply_volume + hydraulics.accumulator_oil(NUMPY, fl, p_s)[0]
+        fluid_energy = fluid_energy + oil * e_s + hydraulics.accumulator_gas_energy(p_s, fl)
+        hydraulic = hydraulic - phi_s * np.sum(col("flow_supply"), axis=1)
+        out["power_pump"] = phi_s * fl.pump_flow
+        out["power_relief"] = -phi_s * col("relief_flow", (n,))
+    out.update(fluid_energy=fluid_energy, power_hydraulic=hydraulic)
+    return out
 
 
 def endpoint_force(jacobians: np.ndarray, joint_torque: np.ndarray) -> np.ndarray:
@@ -579,13 +627,12 @@ def assemble(robot, t, states, representation: str, columns: dict[str, np.ndarra
     """
     nq, nv = robot.nq, robot.nv
     v = states[:, nq:nq + nv]
-    fl = fluid_columns(robot, v, columns["xdot"], columns["vol_cap"], columns["vol_head"], columns["p_cap"],
-                       columns["p_head"], columns["flow_cap"], columns["flow_head"])
+    fl = fluid_columns(robot, v, columns)
     keep = {k: columns[k] for k in (*ARRAYS, *CIRCUIT_ARRAYS) if k in columns}
+    keep.update({k: fl[k] for k in POWER_TERMS.values() if k in fl})
     return Trajectory(
         t=np.asarray(t, dtype=float), q=states[:, :nq].copy(), v=v.copy(), states=states.copy(),
         casimir_cap=fl["casimir_cap"], casimir_head=fl["casimir_head"],
-        energy=kinetic_potential + fl["fluid_energy"], power_damping=fl["power_damping"],
-        power_friction=fl["power_friction"], power_hydraulic=fl["power_hydraulic"],
-        representation=representation, stats=dict(stats or {}), **robot_metadata(robot), **keep,
+        energy=kinetic_potential + fl["fluid_energy"], representation=representation, stats=dict(stats or {}),
+        **robot_metadata(robot), **keep,
     )
