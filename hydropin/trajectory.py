@@ -175,6 +175,8 @@ class Trajectory:
                 "design": _jsonable(self.design), "stats": _jsonable(self.stats),
                 "robot_source": _source_for_file(self.robot_source, path)}
         arrays = {name: np.asarray(getattr(self, name)) for name in ARRAYS}
+        arrays.update({name: np.asarray(getattr(self, name)) for name in CIRCUIT_ARRAYS
+                       if getattr(self, name) is not None})
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
             fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
@@ -231,7 +233,8 @@ class Trajectory:
                     f"t = {t[bad[0]]:.6g} s); the file is damaged or was edited. Re-run the simulation and save it "
                     "again."
                 )
-        return cls(**{k: contents[k] for k in ARRAYS}, robot_name=meta.get("robot_name", ""),
+        contents.update(_circuit_defaults(contents, meta))
+        return cls(**{k: contents[k] for k in (*ARRAYS, *CIRCUIT_ARRAYS)}, robot_name=meta.get("robot_name", ""),
                    representation=meta.get("representation", ""), cylinder_names=list(meta.get("cylinder_names", [])),
                    joint_names=list(meta.get("joint_names", [])), robot_fingerprint=meta.get("robot_fingerprint", ""),
                    design_fingerprint=meta.get("design_fingerprint", ""), design=dict(meta.get("design", {})),
@@ -340,9 +343,10 @@ def _read_checked(path: Path, max_bytes: int) -> tuple[dict[str, np.ndarray], di
             raise TrajectoryFileError(f"trajectory file {path} lacks arrays {missing}; it is truncated or from another "
                                       "tool.")
         _check_meta(path, meta)
-        _check_shapes(path, {k: heads[k] for k in ARRAYS}, meta, max_bytes)
+        present = [k for k in (*ARRAYS, *CIRCUIT_ARRAYS) if k in heads]
+        _check_shapes(path, {k: heads[k] for k in present}, meta, max_bytes)
         contents = {}
-        for name in ARRAYS:
+        for name in present:
             try:
                 contents[name] = _read_member(zf, name)
             except Exception as exc:
@@ -425,7 +429,7 @@ def _check_shapes(path: Path, heads: dict, meta: dict, max_bytes: int) -> None:
     bad = [k for k, h in heads.items() if len(h[0]) == 0 or h[0][0] != n]
     if bad:
         raise TrajectoryFileError(f"trajectory file {path}: arrays {bad} do not share the time axis of `t`.")
-    one_d = {"t", "energy", "power_damping", "power_friction", "power_external", "power_hydraulic"}
+    one_d = {"t", "energy", "p_supply", "relief_flow", *POWER_TERMS.values()}
     width = {k: h[0][1:] for k, h in heads.items()}
     cyl_names, joint_names = meta.get("cylinder_names", []), meta.get("joint_names", [])
     if not isinstance(cyl_names, list) or not isinstance(joint_names, list):
@@ -434,11 +438,13 @@ def _check_shapes(path: Path, heads: dict, meta: dict, max_bytes: int) -> None:
     nj = width["q"][0] if len(width["q"]) == 1 else -1
     expected = {k: () for k in one_d}
     expected.update({k: (m,) for k in ("p_cap", "p_head", "casimir_cap", "casimir_head", "x", "xdot", "u",
-                                       "flow_cap", "flow_head", "force")})
-    expected.update(q=(nj,), v=(nj,), tau=(nj,), external_force=(3,), states=(2 * nj + 2 * m,))
+                                       "flow_cap", "flow_head", "force", "spool", "flow_supply", "leak_internal",
+                                       "leak_cap", "leak_head", "friction_force", "end_stop_force")})
+    expected.update(q=(nj,), v=(nj,), tau=(nj,), external_force=(3,),
+                    states=(2 * nj + 2 * m + _extra_states(meta.get("design")),))
     ne = width["ee_position"][0] if len(width["ee_position"]) == 1 and width["ee_position"][0] in (0, 3) else 3
     expected.update(ee_position=(ne,), ee_force=(ne,))
-    wrong = {k: width[k] for k in ARRAYS if width[k] != expected[k]}
+    wrong = {k: width[k] for k in heads if width[k] != expected[k]}
     if nj < 0 or (joint_names and nj != len(joint_names)):
         wrong["q"] = width["q"]
     if wrong:
@@ -455,6 +461,41 @@ def _check_shapes(path: Path, heads: dict, meta: dict, max_bytes: int) -> None:
             f"({n} samples), above the limit of {max_bytes / 1e9:.3g} GB; "
             "pass a larger `max_bytes` to Trajectory.load if the file is yours and trusted."
         )
+
+
+def _extra_states(design: Any) -> int:
+    """Number of circuit states after ``h2`` (robot.circuit.n_extra) from a saved design table: a spool
+    state per cylinder with a spool time constant or frequency (two with a frequency), one for a pump
+    supply. Files written before the real circuit have none of these entries: 0."""
+    if not isinstance(design, dict):
+        return 0
+    n = 0
+    for row in design.get("cylinders", []) if isinstance(design.get("cylinders"), list) else []:
+        if isinstance(row, dict):
+            second = (row.get("spool_frequency") or 0) > 0
+            n += 2 if second else int((row.get("spool_time_constant") or 0) > 0)
+    fluid = design.get("fluid")
+    return n + int(isinstance(fluid, dict) and fluid.get("pump_flow") is not None)
+
+
+def _circuit_defaults(contents: dict, meta: dict) -> dict[str, np.ndarray]:
+    """The circuit arrays a file lacks (written before them), as those runs had them: zero flows, forces
+    and power terms, the clipped input as the spool position, the design's supply pressure."""
+    n, m = contents["t"].shape[0], contents["p_cap"].shape[1]
+    out = {}
+    for name in CIRCUIT_ARRAYS:
+        if name in contents:
+            continue
+        if name == "spool":
+            out[name] = contents["u"].copy()
+        elif name == "p_supply":
+            fluid = (meta.get("design") or {}).get("fluid") or {}
+            out[name] = np.full(n, float(fluid.get("supply_pressure", np.nan)))
+        elif name in ("relief_flow", *POWER_TERMS.values()):
+            out[name] = np.zeros(n)
+        else:
+            out[name] = np.zeros((n, m))
+    return out
 
 
 def _jsonable(obj: Any) -> Any:

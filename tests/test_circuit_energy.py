@@ -184,3 +184,64 @@ def test_power_balance_pointwise_every_effect(rng):
         assert abs((H[0] - H[1]) / (2 * eps) - tr.total_power[0]) <= 1e-6 * scale
         if k == 0:
             assert tr.end_stop_force[0, 0] < 0 and tr.power_end_stop[0] != 0
+
+
+# ---------------------------------------------------------------- files
+def _short_circuit_trajectory():
+    robot = _every_effect(air=False)
+    x = _slam_start(robot, gap=1e-3).vector(robot)
+    states = np.array([x, x * (1 + 1e-6), x * (1 - 1e-6)])
+    return robot, trajectory_from_states(robot, np.array([0.0, 1e-3, 2e-3]), states,
+                                         inputs=hp.inputs.step([8e-4, -6e-4]))
+
+
+def test_circuit_arrays_and_power_terms_round_trip(tmp_path):
+    from hydropin.trajectory import CIRCUIT_ARRAYS
+    robot, tr = _short_circuit_trajectory()
+    assert tr.states.shape[1] == 2 * robot.nq + 2 * robot.m + robot.circuit.n_extra
+    back = hp.Trajectory.load(tr.save(tmp_path / "c.npz"))
+    for k in CIRCUIT_ARRAYS:
+        np.testing.assert_array_equal(getattr(back, k), getattr(tr, k), err_msg=k)
+    assert set(back.power) == set(tr.power)
+    np.testing.assert_array_equal(back.total_power, tr.total_power)
+    assert np.all(back.power_pump > 0) and np.all(back.power_relief < 0) and np.all(back.power_leakage != 0)
+
+
+def _rewrite(path, out, drop=(), replace=None):
+    """Copy an .npz trajectory file leaving out members ``drop`` and replacing members ``replace``."""
+    with np.load(path, allow_pickle=False) as z:
+        members = {k: z[k] for k in z.files if k not in drop}
+    members.update(replace or {})
+    np.savez_compressed(out, **members)
+    return out
+
+
+def test_files_without_circuit_arrays_load_as_the_ideal_circuit(tmp_path):
+    """A file written before the circuit arrays (paper_2dof, ideal circuit) loads with zero circuit flows,
+    forces and power terms, the input as spool position and the design's supply pressure."""
+    from hydropin.trajectory import CIRCUIT_ARRAYS
+    robot = hp.load_robot("paper_2dof")
+    tr = hp.simulate(robot, robot.rest_state(), 1e-3, hp.inputs.step([5e-4, 0.0]), method="RK4", dt=1e-4)
+    old = _rewrite(tr.save(tmp_path / "new.npz"), tmp_path / "old.npz", drop=CIRCUIT_ARRAYS)
+    back = hp.Trajectory.load(old)
+    np.testing.assert_array_equal(back.p_supply, np.full(len(tr), 7.0e6))
+    np.testing.assert_array_equal(back.spool, tr.u)
+    for k in ("flow_supply", "leak_internal", "friction_force", "end_stop_force", "relief_flow", "power_leakage",
+              "power_end_stop", "power_pump", "power_relief"):
+        assert getattr(back, k).shape == getattr(tr, k).shape and not np.any(getattr(back, k)), k
+    np.testing.assert_array_equal(back.total_power, tr.total_power)
+
+
+def test_loader_checks_the_shapes_of_circuit_arrays(tmp_path):
+    robot, tr = _short_circuit_trajectory()
+    path = tr.save(tmp_path / "c.npz")
+    bad = _rewrite(path, tmp_path / "bad.npz", replace={"leak_cap": np.zeros((3, 3))})
+    with pytest.raises(hp.errors.TrajectoryFileError, match="leak_cap"):
+        hp.Trajectory.load(bad)
+    bad = _rewrite(path, tmp_path / "bad2.npz", replace={"power_pump": np.zeros((3, 2))})
+    with pytest.raises(hp.errors.TrajectoryFileError, match="power_pump"):
+        hp.Trajectory.load(bad)
+    # the states carry the circuit's extra states: 2 spools + supply here
+    bad = _rewrite(path, tmp_path / "bad3.npz", replace={"states": tr.states[:, :-1]})
+    with pytest.raises(hp.errors.TrajectoryFileError, match="states"):
+        hp.Trajectory.load(bad)

@@ -12,7 +12,7 @@ import pytest
 import hydropin as hp
 from hydropin.derived import trajectory_from_states
 from hydropin.kinematics import cylinder_kinematics, point_jacobian_frame
-from hydropin.trajectory import ARRAYS
+from hydropin.trajectory import ARRAYS, CIRCUIT_ARRAYS
 
 
 @pytest.fixture(scope="module")
@@ -41,7 +41,7 @@ def test_shapes_are_time_major(run):
     for key in ("rhs_count", "steps", "wall_time", "method", "representation", "engine"):
         assert key in tr.stats, key
     assert tr.stats["rhs_count"] > tr.stats["steps"] > 0
-    assert set(tr.power) == {"damping", "friction", "external", "hydraulic"}
+    assert set(tr.power) == {"damping", "friction", "external", "hydraulic", "leakage", "end_stop", "pump", "relief"}
     np.testing.assert_allclose(tr.total_power, sum(tr.power.values()), rtol=1e-15)
     assert "paper_2dof" in repr(tr) and "casimir" in repr(tr)
 
@@ -81,7 +81,7 @@ def test_save_load_round_trip(run, tmp_path):
     assert path == tmp_path / "sub" / "run.npz" and path.is_file()
     assert [p.name for p in path.parent.iterdir()] == ["run.npz"], "no temporary files left behind"
     back = hp.Trajectory.load(path)
-    for k in ARRAYS:
+    for k in (*ARRAYS, *CIRCUIT_ARRAYS):
         np.testing.assert_array_equal(getattr(back, k), getattr(tr, k), err_msg=k)
         assert getattr(back, k).dtype == getattr(tr, k).dtype, k
     for k in ("robot_name", "representation", "cylinder_names", "joint_names", "robot_fingerprint"):
@@ -102,7 +102,7 @@ def test_save_adds_the_suffix_and_overwrites(run, tmp_path):
     assert p2.name == "run.data.npz"
     short = hp.Trajectory.load(p)
     short.t = short.t[:3]
-    for k in ARRAYS:
+    for k in (*ARRAYS, *CIRCUIT_ARRAYS):
         if k != "t":
             setattr(short, k, getattr(short, k)[:3])
     short.save(p)  # replaces the old file atomically
