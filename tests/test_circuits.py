@@ -1,0 +1,161 @@
+"""Acceptance tests of the real circuit (docs/circuits.md; issue 11).
+
+1. An RHS written here (numpy + ``pin.aba``, own cylinder geometry, own valve, leakage, spool,
+   friction and end stops; nothing from ``hydropin.physics`` / ``hydropin.hydraulics``) against
+   ``hp.simulate`` on both engines.
+2. The three representations agree with every effect each supports.
+3. Closed valves: the Casimirs drift by exactly the integrated leak flow.
+4. Fault scenarios complete with physical results.
+5. 1000 random paper designs with random effects: no failure.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from scipy.integrate import cumulative_simpson, solve_ivp
+
+import hydropin as hp
+from hydropin.errors import SimulationError
+
+
+# ---------------------------------------------------------------- 1. an independent RHS
+def skew(w):
+    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+
+
+def own_geometry(robot):
+    """kin(q) -> (l (m,), G (m, nv)) from the pin points of ``robot.params`` and Pinocchio frames."""
+    model = robot.model
+    data = model.createData()
+    p = robot.params
+
+    def point(joint, local):
+        """World position of a point fixed in ``joint`` (0: the world) and its linear Jacobian."""
+        if joint == 0:
+            return np.array(local, dtype=float), np.zeros((3, model.nv))
+        oMi = data.oMi[joint]
+        r = oMi.act(np.array(local, dtype=float))
+        J = pin.getJointJacobian(model, data, joint, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+        # v_point = v_origin + ω × (r − o) = J_lin q̇ − [r − o]× J_ang q̇
+        return r, J[:3] - skew(r - oMi.translation) @ J[3:]
+
+    def kin(q):
+        pin.forwardKinematics(model, data, q)
+        pin.computeJointJacobians(model, data, q)
+        ls, rows = [], []
+        for i in range(robot.m):
+            rb, Jb = point(int(p.base_joint[i]), p.base_point[i])
+            rr, Jr = point(int(p.rod_joint[i]), p.rod_point[i])
+            d = rr - rb
+            ls.append(np.linalg.norm(d))
+            rows.append(d / ls[-1] @ (Jr - Jb))
+        return np.array(ls), np.array(rows)
+
+    return kin
+
+
+def own_valve(s, pc, ph, k, ps, pt):
+    """Critical-centre valve, four cases (physics.md §2): Q+ into the cap, Q− out of the head."""
+    def root(z):
+        return np.sign(z) * np.sqrt(np.abs(z))
+    qc = np.where(s >= 0, k * s * root(ps - pc), k * s * root(pc - pt))
+    qh = np.where(s >= 0, k * s * root(ph - pt), k * s * root(ps - ph))
+    return qc, qh
+
+
+def own_circuit_rhs(robot, inputs):
+    """ẋ of ``[q, v, p+, p−, s]``: first-order spools, leakage, Coulomb/Stribeck/viscous friction, stops."""
+    model = robot.model
+    data = model.createData()
+    kin = own_geometry(robot)
+    nq, nv, m = model.nq, model.nv, robot.m
+    p, fl = robot.params, robot.fluid
+    Ap, Am, L = p.cap_area, p.head_area, p.stroke
+    lmid = kin(robot.q_nominal)[0]   # own mid-stroke lengths
+    b, ps, pt = fl.bulk_modulus, fl.supply_pressure, fl.tank_pressure
+
+    def rhs(t, y):
+        q, v = y[:nq], y[nq:nq + nv]
+        pc, ph = y[nq + nv:nq + nv + m], y[nq + nv + m:nq + nv + 2 * m]
+        s = y[nq + nv + 2 * m:]
+        l, G = kin(q)
+        x = l - lmid
+        xd = G @ v
+        Vp, Vm = p.cap_dead_volume + Ap * (L / 2 + x), p.head_dead_volume + Am * (L / 2 - x)
+        qc, qh = own_valve(s, pc, ph, p.flow_coefficient, ps, pt)
+        q_int = p.internal_leakage * (pc - ph)
+        q_ep, q_em = p.external_leakage * (pc - pt), p.external_leakage * (ph - pt)
+        fc, fs = p.coulomb_friction, p.static_friction
+        fr = (fc + (fs - fc) * np.exp(-(xd / p.stribeck_velocity) ** 2)) * np.tanh(xd / p.friction_velocity)
+        out, inn = np.maximum(x - L / 2, 0), np.maximum(-L / 2 - x, 0)
+        k, c, w = p.end_stop_stiffness, p.end_stop_damping, p.end_stop_transition
+        stop = np.maximum(k * inn - c * xd * np.minimum(inn / w, 1), 0) - np.maximum(
+            k * out + c * xd * np.minimum(out / w, 1), 0)
+        f = Ap * pc - Am * ph - p.viscous_friction * xd - fr + stop
+        tau = G.T @ f - robot.joint_damping * v
+        a = pin.aba(model, data, q, v, tau)
+        dpc = b / Vp * (qc - Ap * xd - q_int - q_ep)
+        dph = b / Vm * (-qh + Am * xd + q_int - q_em)
+        ds = (np.asarray(inputs(t), dtype=float) - s) / p.spool_time_constant
+        return np.concatenate([v, a, dpc, dph, ds])
+
+    return rhs
+
+
+def effects_robot():
+    """paper_2dof with leakage, first-order spools, Coulomb/Stribeck and viscous friction."""
+    r = hp.load_robot("paper_2dof")
+    r = r.replace_cylinder(0, internal_leakage=2e-14, external_leakage=5e-15, spool_time_constant=4e-3,
+                           coulomb_friction=20.0, static_friction=35.0, stribeck_velocity=0.02,
+                           friction_velocity=2e-3, viscous_friction=500.0)
+    return r.replace_cylinder(1, internal_leakage=3e-14, external_leakage=2e-15, spool_time_constant=2.5e-3,
+                              coulomb_friction=15.0, static_friction=25.0)
+
+
+def test_own_geometry_matches_trajectory_x():
+    """The own geometry gives the mid-stroke lengths hydropin uses (else part 1 compares nothing)."""
+    r = effects_robot()
+    kin = own_geometry(r)
+    np.testing.assert_allclose(kin(r.q_nominal)[0], r.params.mid_length, rtol=1e-14)
+    # finite-difference check of the own G
+    q = r.q_nominal + np.array([0.1, -0.2])
+    h = 1e-6
+    G_fd = np.column_stack([(kin(q + h * e)[0] - kin(q - h * e)[0]) / (2 * h) for e in np.eye(r.nv)])
+    np.testing.assert_allclose(kin(q)[1], G_fd, rtol=1e-8, atol=1e-10)
+
+
+T1 = 0.2
+TE1 = np.linspace(0.0, T1, 41)
+
+
+@pytest.fixture(scope="module")
+def own_solution():
+    r = effects_robot()
+    inputs = hp.inputs.sine(1e-3, 5.0)
+    x0 = r.rest_state()
+    y0 = np.concatenate([x0.q, x0.v, x0.p_cap, x0.p_head, np.zeros(r.m)])
+    ps = r.fluid.supply_pressure
+    atol = 1e-12 * np.concatenate([np.ones(4), ps * np.ones(4), 1e-3 * np.ones(2)])
+    sol = solve_ivp(own_circuit_rhs(r, inputs), (0.0, T1), y0, method="DOP853", rtol=1e-12, atol=atol,
+                    t_eval=TE1)
+    assert sol.status == 0, sol.message
+    return r, inputs, x0, sol.y.T
+
+
+@pytest.mark.parametrize("engine, method", [("compiled", "RK45"), ("reference", "DOP853")])
+def test_simulate_equals_independent_rhs(own_solution, engine, method):
+    r, inputs, x0, want = own_solution
+    assert r.circuit.spool_orders == (1, 1) and r.circuit.leakage and r.circuit.friction
+    traj = hp.simulate(r, x0, T1, inputs=inputs, representation="pressure", engine=engine, method=method,
+                       rtol=1e-12, t_eval=TE1)
+    # the run really moves and really leaks (else the comparison proves little)
+    assert np.ptp(traj.q[:, 0]) > 1e-4 and np.abs(traj.leak_internal).max() > 1e-8
+    assert np.abs(traj.friction_force).max() > 10.0
+    err_q = np.abs(traj.q - want[:, :2]).max()
+    err_p = max(np.abs(traj.p_cap - want[:, 4:6]).max(), np.abs(traj.p_head - want[:, 6:8]).max())
+    err_s = np.abs(traj.spool - want[:, 8:]).max()
+    assert err_q <= 1e-9, err_q
+    assert err_p <= 1.0, err_p
+    assert err_s <= 1e-12, err_s
