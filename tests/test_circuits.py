@@ -159,3 +159,69 @@ def test_simulate_equals_independent_rhs(own_solution, engine, method):
     assert err_q <= 1e-9, err_q
     assert err_p <= 1.0, err_p
     assert err_s <= 1e-12, err_s
+
+
+# ---------------------------------------------------------------- 2. the representations agree
+def circuit_robot():
+    """Every effect the reduced form supports: leakage, clipped first- and second-order spools,
+    an underlapped four-edge valve, friction, a pump with relief valve (end stops are always on)."""
+    r = hp.load_robot("paper_2dof")
+    r = r.replace_cylinder(0, internal_leakage=2e-14, external_leakage=5e-15, spool_time_constant=4e-3,
+                           spool_limit=8e-4, underlap=2e-5, coulomb_friction=20.0, static_friction=35.0,
+                           viscous_friction=300.0)
+    r = r.replace_cylinder(1, internal_leakage=3e-14, external_leakage=2e-15, spool_frequency=80.0,
+                           spool_damping=0.6, underlap=1e-5, coulomb_friction=15.0, static_friction=25.0)
+    return r.with_fluid(pump_flow=4e-7, supply_volume=1e-4, relief_pressure=7.2e6)
+
+
+CASES = {
+    # name: (robot, representations compared with the pressure form)
+    "all_effects": (circuit_robot, ("casimir", "reduced")),
+    # β(p) and cavitation: the Casimir form only (docs/circuits.md, last table)
+    "slope_cavitation": (lambda: circuit_robot().with_fluid(bulk_modulus_slope=6.0, vapour_pressure=-0.09e6),
+                         ("casimir",)),
+}
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_representations_agree(case):
+    make, others = CASES[case]
+    r = make()
+    te = np.linspace(0.0, 0.3, 61)
+    x0 = r.rest_state()
+    run = lambda rep: hp.simulate(r, x0, 0.3, inputs=hp.inputs.sine(1e-3, 5.0), representation=rep,  # noqa: E731
+                                  engine="compiled", rtol=1e-11, t_eval=te)
+    want = run("pressure")
+    assert np.ptp(want.p_supply) > 1e4 and np.ptp(want.spool) > 1e-4   # the circuit states really move
+    for rep in others:
+        got = run(rep)
+        assert np.abs(got.q - want.q).max() <= 1e-9, rep
+        for name in ("p_cap", "p_head", "p_supply"):
+            assert np.abs(getattr(got, name) - getattr(want, name)).max() <= 1.0, (rep, name)
+        assert np.abs(got.spool - want.spool).max() <= 1e-10, rep
+
+
+# ---------------------------------------------------------------- 3. Casimir drift by the leak flow
+@pytest.mark.parametrize("representation", ["pressure", "casimir", "reduced"])
+@pytest.mark.parametrize("fluid", ["liquid", "slope"])
+def test_casimirs_drift_by_the_leak_flow(representation, fluid):
+    """u = 0, critical centre: Ċ+ = −b0 (Q_int + Q_ext+)/V+, Ċ− = b0 (Q_int − Q_ext−)/V−."""
+    if representation == "reduced" and fluid == "slope":
+        pytest.skip("the reduced form refuses β(p)")
+    r = effects_robot()
+    if fluid == "slope":
+        r = r.with_fluid(bulk_modulus_slope=6.0)
+    te = np.linspace(0.0, 0.2, 4001)
+    tr = hp.simulate(r, r.rest_state(), 0.2, inputs=hp.inputs.step(np.zeros(r.m)), representation=representation,
+                     engine="compiled", rtol=1e-12, t_eval=te)
+    p, b0 = r.params, r.fluid.bulk_modulus
+    assert np.all(tr.flow_cap == 0.0) and np.all(tr.flow_head == 0.0)
+    vp = p.cap_dead_volume + p.cap_area * (p.stroke / 2 + tr.x)
+    vm = p.head_dead_volume + p.head_area * (p.stroke / 2 - tr.x)
+    drift_cap = cumulative_simpson(-b0 * (tr.leak_internal + tr.leak_cap) / vp, x=tr.t, axis=0, initial=0.0)
+    drift_head = cumulative_simpson(b0 * (tr.leak_internal - tr.leak_head) / vm, x=tr.t, axis=0, initial=0.0)
+    assert np.abs(drift_cap[-1]).min() > 1e4   # a real drift, resolved to 1e-9 of itself below (measured ≤ 6e-11)
+    np.testing.assert_allclose(tr.casimir_cap - tr.casimir_cap[0], drift_cap, rtol=0,
+                               atol=1e-9 * np.abs(drift_cap).max())
+    np.testing.assert_allclose(tr.casimir_head - tr.casimir_head[0], drift_head, rtol=0,
+                               atol=1e-9 * np.abs(drift_head).max())
