@@ -225,3 +225,125 @@ def test_casimirs_drift_by_the_leak_flow(representation, fluid):
                                atol=1e-9 * np.abs(drift_cap).max())
     np.testing.assert_allclose(tr.casimir_head - tr.casimir_head[0], drift_head, rtol=0,
                                atol=1e-9 * np.abs(drift_head).max())
+
+
+# ---------------------------------------------------------------- 4. fault scenarios
+P_VAPOUR = -0.09e6   # gauge [Pa], ~11 kPa absolute
+
+
+def big_valve_robot(k=1e-4, **fluid):
+    """paper_2dof with a valve ~600x the paper's, spools clipped at ±1 mm (full opening).
+
+    The exact square-root orifice is infinitely stiff at zero pressure drop; against an end stop
+    with the valve open that drop goes to zero, so the runs regularise it (1 bar): unregularised,
+    a 0.5 s slam took 4.5 million RK45 steps."""
+    r = hp.load_robot("paper_2dof").with_fluid(valve_regularization=1e5, **fluid)
+    for i in range(r.m):
+        r = r.replace_cylinder(i, flow_coefficient=k, spool_limit=1e-3)
+    return r
+
+
+def assert_physical(r, tr, vapour=None):
+    """Status ok (simulate raised otherwise), finite, positive volumes, pistons within their stops."""
+    p = r.params
+    assert np.all(np.isfinite(tr.states))
+    for name in ("p_cap", "p_head", "q", "v", "x", "end_stop_force"):
+        assert np.all(np.isfinite(getattr(tr, name))), name
+    vp = p.cap_dead_volume + p.cap_area * (p.stroke / 2 + tr.x)
+    vm = p.head_dead_volume + p.head_area * (p.stroke / 2 - tr.x)
+    assert vp.min() > 0.5 * p.cap_dead_volume.min() and vm.min() > 0.5 * p.head_dead_volume.min()
+    # penetration into a stop of k = 1e8 N/m under the ~5 kN a cylinder can push: well under 1 mm
+    assert np.all(np.abs(tr.x) - p.stroke / 2 < 1e-3)
+    if vapour is not None:
+        assert min(tr.p_cap.min(), tr.p_head.min()) >= vapour - 1e-2
+
+
+@pytest.mark.parametrize("direction", [1, -1])
+def test_slam_into_each_end_stop(direction):
+    r = big_valve_robot()
+    tr = hp.simulate(r, r.rest_state(), 1.0, inputs=hp.inputs.step(direction * 2e-3 * np.ones(r.m)),
+                     engine="compiled", t_eval=np.linspace(0.0, 1.0, 2001))
+    assert_physical(r, tr)
+    half = r.params.stroke / 2
+    assert np.all(direction * tr.x[-1] > half)              # every piston rests on its stop ...
+    assert np.all(-direction * tr.end_stop_force[-1] > 100.0)   # ... which pushes it back
+    assert np.abs(tr.v[-1]).max() < 1e-6
+    assert np.abs(tr.spool).max() <= 1e-3                    # the command 2 mm is clipped to the limit
+
+
+def test_valve_reversal_at_full_flow():
+    r = big_valve_robot()
+    inp = hp.inputs.piecewise_constant([0.0, 0.12], [[2e-3, 2e-3], [-2e-3, -2e-3]])
+    tr = hp.simulate(r, r.rest_state(), 0.3, inputs=inp, engine="compiled", t_eval=np.linspace(0.0, 0.3, 3001))
+    assert_physical(r, tr)
+    before, after = tr.t < 0.12, tr.t > 0.2
+    assert np.all(tr.xdot[before][-1] > 0.05) and np.all(tr.xdot[after][-1] < -0.05)   # full flow both ways
+    assert max(tr.p_cap.max(), tr.p_head.max()) < 3 * r.fluid.supply_pressure
+
+
+@pytest.mark.parametrize("representation", ["pressure", "casimir"])
+def test_cavitation_on_fast_retraction(representation):
+    plain = big_valve_robot()
+    r = big_valve_robot(vapour_pressure=P_VAPOUR)
+    run = lambda rr: hp.simulate(rr, rr.rest_state(), 0.3, inputs=hp.inputs.step(-2e-3 * np.ones(rr.m)),  # noqa: E731
+                                 representation=representation, engine="compiled", rtol=1e-10,
+                                 t_eval=np.linspace(0.0, 0.3, 3001))
+    if representation == "pressure":   # without the model the liquid goes below the vapour pressure
+        assert run(plain).p_cap.min() < P_VAPOUR - 1e4
+    tr = run(r)
+    # the pressure form integrates p itself: the floor holds to the integrator's tolerance
+    # (measured −7e-4 Pa at rtol 1e-10, −0.085 Pa at rtol 1e-8); the Casimir form holds it exactly
+    assert_physical(r, tr)
+    assert min(tr.p_cap.min(), tr.p_head.min()) >= (P_VAPOUR - 1e-2 if representation == "pressure" else P_VAPOUR)
+    assert tr.p_cap.min() < P_VAPOUR + 1e3                   # it did cavitate
+
+
+def overload(r, representation):
+    # 5 kN down at the tip: far more than cyl1 (A+ p_s = 4.9 kN at ~0.1 m from joint 1) can hold
+    return hp.simulate(r, r.rest_state(), 1.0, inputs=hp.inputs.step(1e-3 * np.ones(r.m)), engine="compiled",
+                       representation=representation, rtol=1e-10, external_force=np.array([0.0, 0.0, -5000.0]),
+                       t_eval=np.linspace(0.0, 1.0, 1001))
+
+
+def test_load_beyond_capacity_sinks_to_the_stop_and_rests():
+    r = big_valve_robot(vapour_pressure=P_VAPOUR)
+    tr = overload(r, "pressure")
+    assert_physical(r, tr, vapour=P_VAPOUR)
+    half = r.params.stroke[0] / 2
+    assert tr.x[-1, 0] < -half and tr.end_stop_force[-1, 0] > 1e3   # resting on the retraction stop
+    assert abs(tr.v[-1, 0]) < 1e-5 and np.ptp(tr.x[-100:, 0]) < 1e-5   # and stays there (the last 0.1 s)
+
+
+@pytest.mark.parametrize("representation", [
+    pytest.param("pressure", marks=pytest.mark.xfail(strict=True, reason=(
+        "bug: in the pressure form a chamber at p = p_v has beta = 0 exactly and never refills"))),
+    "casimir"])
+def test_cavitated_chamber_refills_from_tank(representation):
+    """After the overload, both head chambers cavitated (p = p_v) while open to tank (u > 0): oil
+    flows in from tank, so at rest on the stop they refill to about the tank pressure."""
+    r = big_valve_robot(vapour_pressure=P_VAPOUR)
+    tr = overload(r, representation)
+    assert np.all(tr.p_head[1:200].min(axis=0) < P_VAPOUR + 1.0)                  # cavitated
+    assert np.all(np.abs(tr.p_head[-1] - r.fluid.tank_pressure) < 1e3), tr.p_head[-1]   # refilled
+
+
+def test_pump_smaller_than_the_valves_demand():
+    r = big_valve_robot().with_fluid(pump_flow=2e-5, supply_volume=1e-4, relief_pressure=7.5e6)
+    inp = hp.inputs.piecewise_constant([0.0, 0.1], [[1e-3, 1e-3], [0.0, 0.0]])
+    tr = hp.simulate(r, r.rest_state(), 0.4, inputs=inp, engine="compiled", t_eval=np.linspace(0.0, 0.4, 401))
+    assert_physical(r, tr)
+    ps0 = r.fluid.supply_pressure
+    open_, closed = tr.t <= 0.1, tr.t >= 0.3
+    assert tr.flow_supply[open_].sum(axis=1).max() > 5 * r.fluid.pump_flow     # the valves want more ...
+    assert tr.p_supply[open_].min() < 0.5 * ps0                                # ... so the supply sags
+    # and recovers once they close, up to the relief valve's cracking pressure (+ Q_p / g_r)
+    np.testing.assert_allclose(tr.p_supply[closed], 7.5e6 + 2e-5 / r.fluid.relief_gradient, rtol=1e-4)
+    np.testing.assert_allclose(tr.relief_flow[closed], 2e-5, rtol=1e-3)
+
+
+def test_no_end_stop_still_fails_leaving_the_stroke():
+    r = big_valve_robot()
+    for i in range(r.m):
+        r = r.replace_cylinder(i, end_stop_stiffness=0.0)
+    with pytest.raises(SimulationError, match="left its stroke"):
+        hp.simulate(r, r.rest_state(), 1.0, inputs=hp.inputs.step(2e-3 * np.ones(r.m)), engine="compiled")
