@@ -347,3 +347,57 @@ def test_no_end_stop_still_fails_leaving_the_stroke():
         r = r.replace_cylinder(i, end_stop_stiffness=0.0)
     with pytest.raises(SimulationError, match="left its stroke"):
         hp.simulate(r, r.rest_state(), 1.0, inputs=hp.inputs.step(2e-3 * np.ones(r.m)), engine="compiled")
+
+
+# ---------------------------------------------------------------- 5. 1000 random designs, no failure
+def random_designs(robot, rng, n, spool_order):
+    """Paper designs (physics.md §9: a_i in [0.10, 0.25], b_i in [0.15, 0.30]) with random effects.
+
+    The spool order is fixed per batch (it changes the state vector); everything else is drawn
+    per cylinder: leakage, friction, underlap, valve size, end-stop stiffness and spool constants.
+    """
+    from hydropin.design import planar_arm_space
+
+    space = planar_arm_space(robot)
+    designs = []
+    for x in rng.uniform(space.lower, space.upper, (n, space.dim)):
+        d = {name: {} for name in robot.cylinder_names}
+        for var, val in zip(space.variables, x):
+            cyl = robot.cylinders[robot.cylinder_index(var.cylinder)]
+            point = list(d[var.cylinder].get(var.field, getattr(cyl, var.field)))
+            point[var.component] = var.field_value(val)
+            d[var.cylinder][var.field] = tuple(point)
+        for ch in d.values():
+            fc = rng.uniform(0.0, 50.0)
+            ch.update(internal_leakage=rng.uniform(0.0, 5e-14), external_leakage=rng.uniform(0.0, 1e-14),
+                      coulomb_friction=fc, static_friction=fc + rng.uniform(0.0, 50.0),
+                      underlap=rng.choice([0.0, rng.uniform(0.0, 2e-5)]),
+                      flow_coefficient=1.63e-7 * 10 ** rng.uniform(0.0, 3.0),
+                      end_stop_stiffness=10 ** rng.uniform(7.0, 9.0))
+            if spool_order == 1:
+                ch["spool_time_constant"] = 10 ** rng.uniform(-3.0, -1.5)
+            else:
+                ch.update(spool_frequency=rng.uniform(30.0, 200.0), spool_damping=rng.uniform(0.4, 1.0))
+        designs.append(d)
+    return designs
+
+
+@pytest.mark.parametrize("spool_order", [1, 2])
+def test_random_designs_never_fail(paper, rng, spool_order):
+    # the base robot carries the batch's state layout (a spool order is structure, not a number)
+    spool = dict(spool_time_constant=5e-3) if spool_order == 1 else dict(spool_frequency=100.0)
+    # a 0.5 bar linear zone of the orifice: against a stop with the valve open the exact root is
+    # infinitely stiff (measured unregularised: 35 s and up to 4.5 million steps for one design)
+    base = paper.with_fluid(valve_regularization=5e4)
+    for i in range(paper.m):
+        base = base.replace_cylinder(i, **spool)
+    designs = random_designs(base, rng, 500, spool_order)
+    res = hp.simulate_batch(base, designs, duration=0.2, inputs=hp.inputs.sine(3e-3, 2.5, offset=1e-3),
+                            engine="compiled", on_failure="nan", t_eval=np.linspace(0.0, 0.2, 201))
+    assert len(res) == 500 and res.robots[0].circuit.spool_orders == (spool_order,) * 2
+    bad = [(i, res.failures[i]) for i in np.flatnonzero(res.status != 0)]
+    assert not bad, bad[:3]
+    assert np.all(np.isfinite(res.states))
+    assert np.ptp(res.q[:, :, 0], axis=1).min() > 0.0    # every design moved
+    # and the fast ones reached their end stops (8 of every 100 with this seed)
+    assert sum(np.abs(res.trajectory(i).end_stop_force).max() > 0 for i in range(0, 500, 5)) >= 3
