@@ -235,7 +235,8 @@ def check_cylinder_numbers(values: dict[str, Any], where: str, *, error: type = 
         if len(rating) < 3 or values.get("flow_coefficient") is not None:
             raise error(f"{where}: size the valve either by `flow_coefficient` or by all of {list(RATING_KEYS)} "
                         f"(a datasheet's rated flow at a rated pressure drop per metering edge and a rated spool "
-                        f"opening); got {sorted(rating + (['flow_coefficient'] if 'flow_coefficient' in values else []))}.")
+                        f"opening); got "
+                        f"{sorted(rating + (['flow_coefficient'] if 'flow_coefficient' in values else []))}.")
         values = {**values, "flow_coefficient": flow_coefficient_from_rating(
             *(_number(values[k], where, k, error=error) for k in RATING_KEYS), where, error=error)}
     for key, (required, positive) in _CYLINDER_NUMBERS.items():

@@ -28,6 +28,7 @@ from hydropin.annotations import (
     read_sidecar,
     read_urdf_annotations,
 )
+from hydropin.circuit import Circuit, circuit_of
 from hydropin.errors import AnnotationError, ModelError, RobotNotFoundError, StateError
 from hydropin.kinematics import cylinder_kinematics as _cylinder_kinematics  # this module's own is the public one
 from hydropin.kinematics import point_jacobian_frame
@@ -42,9 +43,7 @@ from hydropin.locate import (  # noqa: F401 (re-exported)
     example_robot_data_urdf,
     robots_dir,
 )
-from hydropin.circuit import Circuit, circuit_of
 from hydropin.representations import get_representation
-from hydropin.xp import NUMPY
 from hydropin.schema import CIRCUIT_CYLINDER_FIELDS, CIRCUIT_FLUID_FIELDS, CYLINDER_FIELDS, FLUID_FIELDS, digest
 from hydropin.validation import (  # noqa: F401 (re-exported)
     LIMIT_TOLERANCE,
@@ -56,6 +55,7 @@ from hydropin.validation import (  # noqa: F401 (re-exported)
     links_of,
     validate_robot,
 )
+from hydropin.xp import NUMPY
 
 
 # --------------------------------------------------------------------------- data classes

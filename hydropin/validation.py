@@ -21,8 +21,8 @@ from hydropin.annotations import (
     check_fluid_numbers,
     check_range,
 )
-from hydropin.schema import CIRCUIT_CYLINDER_FIELDS, CIRCUIT_FLUID_FIELDS
 from hydropin.errors import AnnotationError, ModelError, StateError
+from hydropin.schema import CIRCUIT_CYLINDER_FIELDS, CIRCUIT_FLUID_FIELDS
 
 CIRCUIT_CYLINDER_NAMES = tuple(f.name for f in CIRCUIT_CYLINDER_FIELDS)
 CIRCUIT_FLUID_NAMES = tuple(f.name for f in CIRCUIT_FLUID_FIELDS)

@@ -153,7 +153,8 @@ def build_rhs_function(robot, representation, *, with_external_force: bool = Fal
                  "flow_cap": ht.flow_cap, "flow_head": ht.flow_head, "force": ht.force, "tau": tau,
                  "vol_cap": ht.vol_cap, "vol_head": ht.vol_head, "Gt_force": ca.mtimes(G.T, ht.force)}
         zero = ca.SX.zeros(m, 1)
-        extra.update(spool=ht.spool, p_supply=ht.p_supply + 0 * ca.SX.zeros(1, 1), flow_supply=_or(ht.flow_supply, zero),
+        extra.update(spool=ht.spool, p_supply=ht.p_supply + 0 * ca.SX.zeros(1, 1),
+                     flow_supply=_or(ht.flow_supply, zero),
                      leak_internal=_or(ht.leak_internal, zero), leak_cap=_or(ht.leak_cap, zero),
                      leak_head=_or(ht.leak_head, zero), friction=_or(ht.friction, zero), end_stop=ht.end_stop,
                      relief=_or(ht.relief, ca.SX.zeros(1, 1)))

@@ -14,13 +14,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from hydropin.xp import NUMPY
-
 from hydropin.errors import OptionError
 from hydropin.representations.base import Representation
 from hydropin.representations.casimir import REFERENCES, CasimirRepresentation
 from hydropin.representations.pressure import PressureRepresentation
 from hydropin.representations.reduced import ReducedRepresentation
+from hydropin.xp import NUMPY
 
 BUILTIN = ("pressure", "casimir", "reduced")
 
