@@ -65,8 +65,10 @@ def own_valve(s, pc, ph, k, ps, pt):
     return qc, qh
 
 
-def own_circuit_rhs(robot, inputs):
-    """ẋ of ``[q, v, p+, p−, s]``: first-order spools, leakage, Coulomb/Stribeck/viscous friction, stops."""
+def own_circuit_rhs(robot, inputs, gap=None):
+    """ẋ of ``[q, v, p+, p−, s]``: first-order spools, leakage, Coulomb/Stribeck/viscous friction, stops.
+
+    ``gap`` (m,) [m]: the nominal posture is at x = L/2 − gap instead of mid-stroke."""
     model = robot.model
     data = model.createData()
     kin = own_geometry(robot)
@@ -74,6 +76,8 @@ def own_circuit_rhs(robot, inputs):
     p, fl = robot.params, robot.fluid
     Ap, Am, L = p.cap_area, p.head_area, p.stroke
     lmid = kin(robot.q_nominal)[0]   # own mid-stroke lengths
+    if gap is not None:
+        lmid = lmid - (L / 2 - gap)
     b, ps, pt = fl.bulk_modulus, fl.supply_pressure, fl.tank_pressure
 
     def rhs(t, y):
@@ -128,31 +132,40 @@ def test_own_geometry_matches_trajectory_x():
 
 T1 = 0.2
 TE1 = np.linspace(0.0, T1, 41)
+#: the "stops" variant starts 20 µm from the extension stops, which the 5 Hz input then hits
+GAP = 2e-5
 
 
-@pytest.fixture(scope="module")
-def own_solution():
+@pytest.fixture(scope="module", params=["inside", "stops"])
+def own_solution(request):
     r = effects_robot()
+    gap = None
+    if request.param == "stops":
+        gap = GAP * np.ones(r.m)
+        for i in range(r.m):
+            r = r.replace_cylinder(i, mid_length=float(r.params.mid_length[i] - (r.params.stroke[i] / 2 - GAP)))
     inputs = hp.inputs.sine(1e-3, 5.0)
     x0 = r.rest_state()
     y0 = np.concatenate([x0.q, x0.v, x0.p_cap, x0.p_head, np.zeros(r.m)])
     ps = r.fluid.supply_pressure
     atol = 1e-12 * np.concatenate([np.ones(4), ps * np.ones(4), 1e-3 * np.ones(2)])
-    sol = solve_ivp(own_circuit_rhs(r, inputs), (0.0, T1), y0, method="DOP853", rtol=1e-12, atol=atol,
+    sol = solve_ivp(own_circuit_rhs(r, inputs, gap), (0.0, T1), y0, method="DOP853", rtol=1e-12, atol=atol,
                     t_eval=TE1)
     assert sol.status == 0, sol.message
-    return r, inputs, x0, sol.y.T
+    return r, inputs, x0, sol.y.T, request.param
 
 
 @pytest.mark.parametrize("engine, method", [("compiled", "RK45"), ("reference", "DOP853")])
 def test_simulate_equals_independent_rhs(own_solution, engine, method):
-    r, inputs, x0, want = own_solution
+    r, inputs, x0, want, variant = own_solution
     assert r.circuit.spool_orders == (1, 1) and r.circuit.leakage and r.circuit.friction
     traj = hp.simulate(r, x0, T1, inputs=inputs, representation="pressure", engine=engine, method=method,
                        rtol=1e-12, t_eval=TE1)
     # the run really moves and really leaks (else the comparison proves little)
     assert np.ptp(traj.q[:, 0]) > 1e-4 and np.abs(traj.leak_internal).max() > 1e-8
     assert np.abs(traj.friction_force).max() > 10.0
+    if variant == "stops":   # both pistons pressed into their stops for a while
+        assert np.all(np.abs(traj.end_stop_force).max(axis=0) > 100.0)
     err_q = np.abs(traj.q - want[:, :2]).max()
     err_p = max(np.abs(traj.p_cap - want[:, 4:6]).max(), np.abs(traj.p_head - want[:, 6:8]).max())
     err_s = np.abs(traj.spool - want[:, 8:]).max()
