@@ -41,6 +41,8 @@ _CYLINDER_NUMBERS = {
     "mid_length": (False, True),
     **{f.name: (False, f.rule == "positive") for f in CIRCUIT_CYLINDER_FIELDS},
 }
+#: Numbers of any sign (the underlap: negative is an overlapped valve).
+_SIGNED = {f.name for f in CIRCUIT_CYLINDER_FIELDS if f.rule == "finite"}
 #: Valve sizing from a datasheet, an alternative to ``flow_coefficient`` (all three together).
 RATING_KEYS = ("rated_flow", "rated_pressure_drop", "rated_opening")
 _CYLINDER_KEYS = set(_CYLINDER_NUMBERS) | {"name", "base", "rod_end"} | set(RATING_KEYS)
@@ -248,7 +250,7 @@ def check_cylinder_numbers(values: dict[str, Any], where: str, *, error: type = 
         val = _number(val, where, key, error=error)
         if positive and val <= 0:
             raise error(f"{where}: `{key}` must be > 0, got {val:g}.")
-        if not positive and val < 0:
+        if not positive and val < 0 and key not in _SIGNED:
             raise error(f"{where}: `{key}` must be >= 0, got {val:g}.")
         out[key] = check_range(val, where, key, error=error)
     if out.get("spool_time_constant", 0.0) > 0 and out.get("spool_frequency", 0.0) > 0:

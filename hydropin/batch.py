@@ -21,6 +21,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from hydropin.circuit import Circuit
 from hydropin.derived import trajectory_from_states
 from hydropin.engines import get_engine, model_fingerprint
 from hydropin.engines.base import Stats, failure_message
@@ -141,7 +142,7 @@ class BatchResult:
         rep = self._rep(i)
         n, m = robot.nq + robot.nv, robot.m
         X = self.states[i]
-        out = [rep.pressures_from_state(robot, x[:robot.nq], x[n:n + m], x[n + m:]) for x in X]
+        out = [rep.pressures_from_state(robot, x[:robot.nq], x[n:n + m], x[n + m:n + 2 * m]) for x in X]
         return np.array([o[0] for o in out]), np.array([o[1] for o in out])
 
     def trajectory(self, i: int):
@@ -250,9 +251,30 @@ def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, 
     te = opts.t_eval
     # Each design on its own: one bad design is reported (on_failure="nan") and the rest still run.
     robots, X0, P, atols, failures = [], [], [], [], [None] * B
+    variants: list = []
     for b, design in enumerate(designs):
         try:
-            r = _variant(robot, design, b)
+            variants.append(_variant(robot, design, b))
+        except OptionError:
+            raise
+        except (HydropinError, ValueError, TypeError) as exc:
+            variants.append(exc)
+    # One kernel for the batch: the optional circuit terms of every design are compiled in (a term with
+    # zero coefficients is exact), so no design's friction or leakage is silently left out.
+    union = robot.circuit
+    for r in variants:
+        if isinstance(r, Robot):
+            union = union.union(r.circuit)
+    if union != robot.circuit:
+        forced = Circuit(**{f: getattr(union, f) for f in Circuit.OPTIONAL})
+        robot = dataclasses.replace(robot, effects=forced)
+        rep = make_representation(robot, representation, casimir_reference)
+        variants = [dataclasses.replace(r, effects=forced) if isinstance(r, Robot) else r for r in variants]
+    for b, design in enumerate(designs):
+        try:
+            r = variants[b]
+            if not isinstance(r, Robot):
+                raise r
             rb = make_representation(r, rep)
             x0_b = _initial_state(r, x0, b, B, rb, initial_representation, casimir_reference)
             Pb = pack_params(r, external_force=d_const)
@@ -331,4 +353,10 @@ def _variant(robot, design, b: int):
         )
     if (r.params.base_joint != robot.params.base_joint).any() or (r.params.rod_joint != robot.params.rod_joint).any():
         raise DesignError(f"design {b}: cylinders attach to other joints than in '{robot.name}'; split the batch.")
+    mine, base = r.circuit, robot.circuit
+    if not mine.same_layout(base):
+        raise DesignError(f"design {b}: its circuit has other states or another fluid model than '{robot.name}' "
+                          f"({mine.key()} vs {base.key()}: spool orders, pump supply, relief, accumulator, air, "
+                          "cavitation and β(p) change the state vector or the equations); a batch shares one "
+                          "kernel: give the base robot the same spool dynamics and supply, or split the batch.")
     return r

@@ -90,20 +90,25 @@ class Circuit:
         on = [f for f in flags if getattr(self, f)]
         return "spool=" + "".join(map(str, self.spool_orders)) + ";" + ",".join(on)
 
+    #: What must be equal for two designs to share generated code (states and equations).
+    LAYOUT = ("spool_orders", "air", "cavitation", "constant_bulk_modulus", "pump", "relief", "accumulator")
+    #: Terms that code may carry with zero coefficients (exact), so a batch compiles in their union.
+    OPTIONAL = ("saturated", "leakage", "friction", "four_edge")
+
+    def same_layout(self, other: "Circuit") -> bool:
+        """The same states and fluid equations (optional terms aside)."""
+        return all(getattr(self, f) == getattr(other, f) for f in self.LAYOUT)
+
     def covers(self, other: "Circuit") -> bool:
-        """Whether code built for ``self`` computes ``other`` exactly: the same states and fluid, and
-        every optional term of ``other`` present (a term with zero coefficients is exact)."""
-        same = ("spool_orders", "air", "cavitation", "constant_bulk_modulus", "pump", "relief", "accumulator")
-        if any(getattr(self, f) != getattr(other, f) for f in same):
-            return False
-        return all(getattr(self, f) or not getattr(other, f) for f in ("saturated", "leakage", "friction", "four_edge"))
+        """Whether code built for ``self`` computes ``other`` exactly: the same layout, and every
+        optional term of ``other`` present (a term with zero coefficients is exact)."""
+        return self.same_layout(other) and all(getattr(self, f) or not getattr(other, f) for f in self.OPTIONAL)
 
     def union(self, other: "Circuit") -> "Circuit":
         """This structure with the optional terms of ``other`` switched on as well."""
         import dataclasses
 
-        return dataclasses.replace(self, **{f: getattr(self, f) or getattr(other, f)
-                                            for f in ("saturated", "leakage", "friction", "four_edge")})
+        return dataclasses.replace(self, **{f: getattr(self, f) or getattr(other, f) for f in self.OPTIONAL})
 
     def state_names(self, cylinder_names) -> list[str]:
         """Names of the extra states, e.g. ``["spool[cyl1]", "spool_rate[cyl1]", "p_supply"]``."""

@@ -274,9 +274,11 @@ def _softplus(xp, y):
 def _unfloored(xp, p, fluid):
     """Cavitation: the base fluid's pressure p̃ behind p = p_v + w·softplus((p̃ − p_v)/w), and g'(p̃)."""
     w, pv = fluid.cavitation_width, fluid.vapour_pressure
-    z = xp.maximum((p - pv) / w, 1e-300)        # p ≤ p_v only in a rejected trial step
-    ez = xp.exp(-z)
-    return pv + w * (z + xp.log(-xp.expm1(-z))), 1.0 - ez
+    # p ≤ p_v happens only through integration error, but then β = 0 would freeze the chamber for
+    # good (oil flowing in, pressure not changing). Flooring z at 1e-9 keeps β ≥ 1e-9 β̃ there, so a
+    # chamber at the floor refills (within about 20 floor time constants w V/(β̃ Q)).
+    z = xp.maximum((p - pv) / w, 1e-9)
+    return pv + w * (z + xp.log(-xp.expm1(-z))), -xp.expm1(-z)
 
 
 def fluid_bulk_modulus(xp, p, fluid):

@@ -14,8 +14,8 @@ from typing import Any, NamedTuple
 
 from hydropin import hydraulics
 
-__all__ = ["HydraulicTerms", "cylinder_geometry", "hydraulic_terms", "joint_torque", "split_state", "extra_state",
-           "spool_terms", "stroke_ratio"]
+__all__ = ["HydraulicTerms", "cylinder_geometry", "cylinder_force", "hydraulic_terms", "joint_torque", "split_state",
+           "extra_state", "spool_terms", "stroke_ratio"]
 
 
 def split_state(x, nq: int, nv: int, m: int):
@@ -121,6 +121,25 @@ def spool_terms(xp, circuit, params, u, z):
     return xp.stack(items), pos_rates + vel_rates
 
 
+def cylinder_force(xp, rep, x, xdot, vol_cap, vol_head, p_cap, p_head, h1, h2):
+    """Force on the rod [N], pushed out positive: the representation's (pressures and viscous
+    friction) minus Coulomb/Stribeck friction plus the end stops (docs/circuits.md §3–4).
+
+    Returns
+    -------
+    force, friction, end_stop : (m,) [N]
+        ``friction`` is None when the circuit has none.
+    """
+    p = rep.params
+    force = rep.force(xp, x, xdot, vol_cap, vol_head, p_cap, p_head, h1, h2)
+    friction = None
+    if rep.circuit.friction:
+        friction = hydraulics.friction_force(xp, p, xdot)
+        force = force - friction
+    end_stop = hydraulics.end_stop_force(xp, p, x, xdot)   # zero inside the stroke: exact ideal results there
+    return force + end_stop, friction, end_stop
+
+
 def stroke_ratio(xp, params, x):
     """Piston position relative to where the run must stop, (m,): ``>= 1`` means past the end cap
     (no end stop) or a chamber crushed to zero volume (through a too-soft end stop)."""
@@ -167,13 +186,7 @@ def hydraulic_terms(xp, rep, l, xdot, h1, h2, u, z=None, *, rates: bool = True) 
         leaks = hydraulics.leakage_flows(xp, p, p_cap, p_head, fl.tank_pressure)
         net_cap = flow_cap - leaks[0] - leaks[1]
         net_head = flow_head - leaks[0] + leaks[2]
-    force = rep.force(xp, x, xdot, vol_cap, vol_head, p_cap, p_head, h1, h2)
-    friction = None
-    if c.friction:
-        friction = hydraulics.friction_force(xp, p, xdot)
-        force = force - friction
-    end_stop = hydraulics.end_stop_force(xp, p, x, xdot)   # zero inside the stroke: exact ideal results there
-    force = force + end_stop
+    force, friction, end_stop = cylinder_force(xp, rep, x, xdot, vol_cap, vol_head, p_cap, p_head, h1, h2)
     dh1 = dh2 = dz = relief = None
     if c.relief:
         relief = hydraulics.relief_flow(xp, fl, p_s)

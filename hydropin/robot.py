@@ -21,10 +21,12 @@ import pinocchio as pin
 
 from hydropin.annotations import (
     END_ALIASES,
+    RATING_KEYS,
     AttachmentSpec,
     CylinderSpec,
     HydraulicsSpec,
     _number,
+    flow_coefficient_from_rating,
     read_sidecar,
     read_urdf_annotations,
 )
@@ -326,7 +328,7 @@ class Robot:
         that have them (zero coefficients give exactly the ideal terms). Names: ``"leakage"``,
         ``"friction"``, ``"four_edge"``, ``"saturated"``.
         """
-        allowed = ("leakage", "friction", "four_edge", "saturated")
+        allowed = Circuit.OPTIONAL
         bad = sorted(set(names) - set(allowed))
         if bad:
             raise ModelError(f"robot '{self.name}': unknown effect(s) {bad}; optional terms are {list(allowed)}.")
@@ -366,10 +368,21 @@ class Robot:
         Accepted fields: ``base_point``, ``rod_point`` (in the links' frames [m]; aliases
         ``rod_end_point``, ``base_xyz``, ``rod_end_xyz``), ``cap_area``,
         ``head_area``, ``stroke``, ``cap_dead_volume``, ``head_dead_volume``, ``flow_coefficient``,
-        ``viscous_friction``, ``mid_length`` (None restores the nominal-posture rule).
+        ``viscous_friction``, ``mid_length`` (None restores the nominal-posture rule), the circuit
+        fields of docs/circuits.md (leakage, spool dynamics, underlap, end stops, friction), and
+        ``rated_flow`` + ``rated_pressure_drop`` + ``rated_opening`` (together, instead of
+        ``flow_coefficient``: datasheet sizing).
         """
         i = self.cylinder_index(which)
         changes = {END_ALIASES.get(k, k): v for k, v in changes.items()}  # rod_end_point -> rod_point, ...
+        rating = {k: changes.pop(k) for k in RATING_KEYS if k in changes}
+        if rating:
+            where = f"robot '{self.name}': cylinder '{self.cylinders[i].name}'"
+            if len(rating) < 3 or "flow_coefficient" in changes:
+                raise ModelError(f"{where}: give all of {list(RATING_KEYS)} (datasheet sizing) or `flow_coefficient`, "
+                                 f"not a mix; got {sorted(rating) + sorted({'flow_coefficient'} & set(changes))}.")
+            changes["flow_coefficient"] = flow_coefficient_from_rating(
+                *(_as_float(rating[k], where, k) for k in RATING_KEYS), where, error=ModelError)
         specs = [_spec_of(c) for c in self.cylinders]
         allowed = {f.name for f in dataclasses.fields(CylinderSpec)} - {"name", "base", "rod_end"}
         spec = specs[i]

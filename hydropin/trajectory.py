@@ -24,6 +24,7 @@ from hydropin.plotting import plot_trajectory
 from hydropin.representations import CasimirRepresentation
 from hydropin.robot import Fluid
 from hydropin.schema import CYLINDER_FIELDS
+from hydropin.xp import NUMPY
 
 FORMAT = "hydropin-trajectory/1"
 

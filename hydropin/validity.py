@@ -5,14 +5,18 @@ successful :func:`hydropin.simulate` and :func:`hydropin.simulate_batch` these c
 output samples and issue one :class:`~hydropin.errors.HydropinWarning` per cause:
 
 ``cavitation``
-    A chamber pressure below the vapour pressure (``fluid.vapour_pressure`` if the fluid has one,
-    else :data:`VAPOUR_PRESSURE`; physics.md errata 13): the linear oil model lets pressures go
-    negative, real oil cavitates.
+    A chamber pressure below the vapour pressure :data:`VAPOUR_PRESSURE` (physics.md errata 13) when
+    the fluid has no cavitation model (the linear oil model lets pressures go negative, real oil
+    cavitates); with the model (``fluid.vapour_pressure``), a chamber within three transition
+    widths of it (cavitating).
 ``overpressure``
     A chamber pressure above :data:`OVERPRESSURE_FACTOR` × the relief pressure (if the fluid has
     one) or the supply pressure (the largest ``traj.p_supply`` if the trajectory records it).
+``supply_sag``
+    With a pump supply, the supply pressure below :data:`SUPPLY_SAG_FACTOR` × its nominal value
+    (the valves draw more than the pump delivers).
 ``end_stop``
-    A piston at or past an end of its stroke, ``|x| >= L/2``.
+    A piston at or past an end of its stroke, ``|x| >= L/2`` (on the end stop).
 ``dead_point``
     A cylinder's moment arm through zero: its dominant entry of G = ∂l/∂q (the joint with the
     largest ``|G[i, j]|`` at the first sample) changes sign.
@@ -52,7 +56,10 @@ VAPOUR_PRESSURE = -1.0e5
 OVERPRESSURE_FACTOR = 1.5
 
 #: The causes, in the order their warnings are issued.
-CAUSES = ("cavitation", "overpressure", "end_stop", "dead_point", "joint_limit")
+CAUSES = ("cavitation", "overpressure", "supply_sag", "end_stop", "dead_point", "joint_limit")
+
+#: With a pump supply, a supply pressure below this fraction of its nominal value is reported.
+SUPPLY_SAG_FACTOR = 0.5
 
 
 @dataclass(frozen=True)
@@ -102,7 +109,10 @@ def _others(names: list[str], mask: np.ndarray, col: int) -> str:
 def _pressure_findings(robot, t, p_cap, p_head, p_supply) -> list[Finding]:
     fl = robot.fluid
     vapour = getattr(fl, "vapour_pressure", None)
-    vapour = VAPOUR_PRESSURE if vapour is None else float(vapour)
+    modelled = vapour is not None
+    # With the cavitation model the pressure never passes p_v: a chamber within a few transition
+    # widths of it is cavitating.
+    vapour = VAPOUR_PRESSURE if vapour is None else float(vapour) + 3.0 * float(fl.cavitation_width)
     relief = getattr(fl, "relief_pressure", None)
     if relief is not None:
         limit, of = OVERPRESSURE_FACTOR * float(relief), f"{OVERPRESSURE_FACTOR:g} x the relief pressure"
@@ -115,9 +125,16 @@ def _pressure_findings(robot, t, p_cap, p_head, p_supply) -> list[Finding]:
     lo, hi = min(p_cap.min(), p_head.min()), max(p_cap.max(), p_head.max())
     for cause, bad, text in (
         ("cavitation", (lambda p: p < vapour) if lo < vapour else None,
-         f"is below the vapour pressure {vapour:.4g} Pa: real oil cavitates there, but the model's oil "
-         "keeps pulling (negative pressures), so the motion after this time is not physical. Slow the "
-         "motion (smaller valve input), raise the tank pressure or make the load lighter."),
+         (f"has reached the vapour pressure: it is below p_v + 3 w = {vapour:.4g} Pa (`vapour_pressure` "
+          f"{fl.vapour_pressure:.4g} Pa, `cavitation_width` {fl.cavitation_width:.4g} Pa), where the model "
+          "softens the oil: the chamber cavitates. The model "
+          "keeps the oil mass exact and holds the pressure there, but a real circuit would see vapour and "
+          "air release, noise and wear, and a delayed pressure build-up. Slow the motion (smaller valve input), "
+          "raise the tank pressure or make the load lighter.") if modelled else
+         (f"is below the vapour pressure {vapour:.4g} Pa: real oil cavitates there, but the model's oil "
+          "keeps pulling (negative pressures), so the motion after this time is not physical. Set the "
+          "fluid's `vapour_pressure` to model cavitation, or slow the motion (smaller valve input), raise "
+          "the tank pressure or make the load lighter.")),
         ("overpressure", (lambda p: p > limit) if hi > limit else None,
          f"is above {of} ({limit:.4g} Pa): a real circuit's relief valve or hoses would not hold it. "
          "Reduce the load or the speed that drives it (an inertial load braked by a closing valve), or "
@@ -136,6 +153,24 @@ def _pressure_findings(robot, t, p_cap, p_head, p_supply) -> list[Finding]:
     return out
 
 
+def _supply_finding(robot, t, p_supply) -> Finding | None:
+    """A pump supply sagging below :data:`SUPPLY_SAG_FACTOR` of its nominal pressure."""
+    fl = robot.fluid
+    if p_supply is None or not getattr(fl, "pump", False):
+        return None
+    p_supply = np.asarray(p_supply, dtype=float)
+    low = SUPPLY_SAG_FACTOR * fl.supply_pressure
+    bad = np.flatnonzero(p_supply < low)
+    if not bad.size:
+        return None
+    k = int(bad[0])
+    return Finding("supply_sag", float(t[k]), "the supply",
+                   f"the supply pressure falls to {p_supply[k]:.4g} Pa at t = {t[k]:.6g} s, below "
+                   f"{SUPPLY_SAG_FACTOR:g} x its nominal {fl.supply_pressure:.4g} Pa (lowest {p_supply.min():.4g} Pa): "
+                   f"the valves draw more than the pump's {fl.pump_flow:.4g} m³/s. Use a larger pump "
+                   "(`pump_flow`), an accumulator (`accumulator_volume`), or slower motions.")
+
+
 def _end_stop_finding(robot, t, x) -> Finding | None:
     half = 0.5 * robot.params.stroke
     mask = np.abs(x) >= half
@@ -145,11 +180,15 @@ def _end_stop_finding(robot, t, x) -> Finding | None:
     k, i = hit
     where = f"cylinder '{robot.cylinder_names[i]}'"
     worst = float(np.max(np.abs(x[:, i])))
+    over = np.maximum(np.abs(x[:, i]) - half[i], 0.0)
+    peak = float(robot.params.end_stop_stiffness[i] * over.max())   # its spring part
     return Finding("end_stop", float(t[k]), where,
                    f"{where}: the piston reaches its end stop at t = {t[k]:.6g} s: x = {x[k, i]:+.4g} m, "
-                   f"|x| >= L/2 = {half[i]:.4g} m (farthest |x| = {worst:.4g} m). From then on the motion is "
-                   "set by the end-stop model, not the valve. Reduce the input amplitude or duration, start "
-                   "nearer mid-stroke, or give the cylinder a longer stroke."
+                   f"|x| >= L/2 = {half[i]:.4g} m (farthest |x| = {worst:.4g} m, peak stop force "
+                   f"{peak:.4g} N). From then on the motion is set by the end stop (`end_stop_stiffness`, "
+                   "`end_stop_damping`), not the valve; a real cylinder without end cushioning takes the "
+                   "impact in its end cap. Reduce the input amplitude or duration, start nearer mid-stroke, "
+                   "or give the cylinder a longer stroke."
                    f"{_others(robot.cylinder_names, mask, i)}")
 
 
@@ -250,8 +289,9 @@ def find_problems(robot, t, q, x, p_cap, p_head, *, G=None, p_supply=None) -> li
     if G is None:
         G = batch_kinematics(robot).cylinders(q, robot.params)[1]
     found = _pressure_findings(robot, t, np.asarray(p_cap, float), np.asarray(p_head, float), p_supply)
-    found += [f for f in (_end_stop_finding(robot, t, x), _dead_point_finding(robot, t, np.asarray(G, float)),
-                          _joint_limit_finding(robot, t, q)) if f is not None]
+    found += [f for f in (_supply_finding(robot, t, p_supply), _end_stop_finding(robot, t, x),
+                          _dead_point_finding(robot, t, np.asarray(G, float)), _joint_limit_finding(robot, t, q))
+              if f is not None]
     return found
 
 
@@ -314,7 +354,9 @@ def states_problems(robot, rep, t, X, *, kin=None, frames=None, p_supply=None) -
     x = L - params.mid_length
     # The single-source hydraulics on (N, m) arrays, as hydropin.design.fastkin.endpoint_forces.
     vc, vh = hydraulics.volumes(NUMPY, params, x)
-    pc, ph = rep.pressures(NUMPY, vc, vh, X[:, nq + nv:nq + nv + m], X[:, nq + nv + m:])
+    pc, ph = rep.pressures(NUMPY, vc, vh, X[:, nq + nv:nq + nv + m], X[:, nq + nv + m:nq + nv + 2 * m])
+    if p_supply is None and robot.circuit.pump:   # the supply state is the last one
+        p_supply = np.asarray(rep.supply_pressure(NUMPY, X[:, -1]), dtype=float)
     return find_problems(robot, t, Q, x, np.asarray(pc, float), np.asarray(ph, float), G=G, p_supply=p_supply)
 
 

@@ -70,6 +70,15 @@ def paper() -> hp.Robot:
 
 
 @pytest.fixture(scope="session")
+def paper_no_stops(paper) -> hp.Robot:
+    """paper_2dof with its end stops switched off: leaving the stroke ends the run (status -6)."""
+    r = paper
+    for name in r.cylinder_names:
+        r = r.replace_cylinder(name, end_stop_stiffness=0.0)
+    return r
+
+
+@pytest.fixture(scope="session")
 def excavator() -> hp.Robot:
     return robot_by_name("excavator_3dof")
 

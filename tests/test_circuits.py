@@ -11,6 +11,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -215,12 +217,11 @@ def test_representations_agree(case):
 
 
 # ---------------------------------------------------------------- 3. Casimir drift by the leak flow
-@pytest.mark.parametrize("representation", ["pressure", "casimir", "reduced"])
-@pytest.mark.parametrize("fluid", ["liquid", "slope"])
+@pytest.mark.parametrize("representation, fluid", [
+    ("pressure", "liquid"), ("casimir", "liquid"), ("reduced", "liquid"), ("pressure", "slope"),
+    ("casimir", "slope")])   # the reduced form refuses β(p) (tested in test_representations.py)
 def test_casimirs_drift_by_the_leak_flow(representation, fluid):
     """u = 0, critical centre: Ċ+ = −b0 (Q_int + Q_ext+)/V+, Ċ− = b0 (Q_int − Q_ext−)/V−."""
-    if representation == "reduced" and fluid == "slope":
-        pytest.skip("the reduced form refuses β(p)")
     r = effects_robot()
     if fluid == "slope":
         r = r.with_fluid(bulk_modulus_slope=6.0)
@@ -256,6 +257,23 @@ def big_valve_robot(k=1e-4, **fluid):
     return r
 
 
+def simulate_warned(*args, **kwargs):
+    """hp.simulate, and the texts of the HydropinWarnings it issued."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        tr = hp.simulate(*args, **kwargs)
+    return tr, [str(w.message) for w in caught if issubclass(w.category, hp.HydropinWarning)]
+
+
+def assert_warned(texts, phrase, cylinder=None):
+    """Exactly one warning contains ``phrase``; it names the time (and the cylinder)."""
+    hits = [t for t in texts if phrase in t]
+    assert len(hits) == 1, (phrase, texts)
+    assert "at t = " in hits[0]
+    if cylinder is not None:
+        assert f"cylinder '{cylinder}'" in hits[0], hits[0]
+
+
 def assert_physical(r, tr, vapour=None):
     """Status ok (simulate raised otherwise), finite, positive volumes, pistons within their stops."""
     p = r.params
@@ -268,15 +286,18 @@ def assert_physical(r, tr, vapour=None):
     # penetration into a stop of k = 1e8 N/m under the ~5 kN a cylinder can push: well under 1 mm
     assert np.all(np.abs(tr.x) - p.stroke / 2 < 1e-3)
     if vapour is not None:
-        assert min(tr.p_cap.min(), tr.p_head.min()) >= vapour - 1e-2
+        # the pressure form integrates p: integration error may dip below p_v, where β is floored at
+        # 1e-9 β̃ so that a chamber there can refill (measured: at most 0.9 Pa below, at rtol 1e-10)
+        assert min(tr.p_cap.min(), tr.p_head.min()) >= vapour - 1.0
 
 
 @pytest.mark.parametrize("direction", [1, -1])
 def test_slam_into_each_end_stop(direction):
     r = big_valve_robot()
-    tr = hp.simulate(r, r.rest_state(), 1.0, inputs=hp.inputs.step(direction * 2e-3 * np.ones(r.m)),
-                     engine="compiled", t_eval=np.linspace(0.0, 1.0, 2001))
+    tr, texts = simulate_warned(r, r.rest_state(), 1.0, inputs=hp.inputs.step(direction * 2e-3 * np.ones(r.m)),
+                                engine="compiled", t_eval=np.linspace(0.0, 1.0, 2001))
     assert_physical(r, tr)
+    assert_warned(texts, "reaches its end stop")
     half = r.params.stroke / 2
     assert np.all(direction * tr.x[-1] > half)              # every piston rests on its stop ...
     assert np.all(-direction * tr.end_stop_force[-1] > 100.0)   # ... which pushes it back
@@ -303,11 +324,14 @@ def test_cavitation_on_fast_retraction(representation):
                                  t_eval=np.linspace(0.0, 0.3, 3001))
     if representation == "pressure":   # without the model the liquid goes below the vapour pressure
         assert run(plain).p_cap.min() < P_VAPOUR - 1e4
-    tr = run(r)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        tr = run(r)
+    assert_warned([str(w.message) for w in caught], "has reached the vapour pressure")
     # the pressure form integrates p itself: the floor holds to the integrator's tolerance
-    # (measured −7e-4 Pa at rtol 1e-10, −0.085 Pa at rtol 1e-8); the Casimir form holds it exactly
+    # (measured −0.017 Pa at rtol 1e-10); the Casimir form holds it exactly
     assert_physical(r, tr)
-    assert min(tr.p_cap.min(), tr.p_head.min()) >= (P_VAPOUR - 1e-2 if representation == "pressure" else P_VAPOUR)
+    assert min(tr.p_cap.min(), tr.p_head.min()) >= (P_VAPOUR - 1.0 if representation == "pressure" else P_VAPOUR)
     assert tr.p_cap.min() < P_VAPOUR + 1e3                   # it did cavitate
 
 
@@ -320,17 +344,17 @@ def overload(r, representation):
 
 def test_load_beyond_capacity_sinks_to_the_stop_and_rests():
     r = big_valve_robot(vapour_pressure=P_VAPOUR)
-    tr = overload(r, "pressure")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        tr = overload(r, "pressure")
     assert_physical(r, tr, vapour=P_VAPOUR)
+    assert_warned([str(w.message) for w in caught], "reaches its end stop", r.cylinder_names[0])
     half = r.params.stroke[0] / 2
     assert tr.x[-1, 0] < -half and tr.end_stop_force[-1, 0] > 1e3   # resting on the retraction stop
     assert abs(tr.v[-1, 0]) < 1e-5 and np.ptp(tr.x[-100:, 0]) < 1e-5   # and stays there (the last 0.1 s)
 
 
-@pytest.mark.parametrize("representation", [
-    pytest.param("pressure", marks=pytest.mark.xfail(strict=True, reason=(
-        "bug: in the pressure form a chamber at p = p_v has beta = 0 exactly and never refills"))),
-    "casimir"])
+@pytest.mark.parametrize("representation", ["pressure", "casimir"])
 def test_cavitated_chamber_refills_from_tank(representation):
     """After the overload, both head chambers cavitated (p = p_v) while open to tank (u > 0): oil
     flows in from tank, so at rest on the stop they refill to about the tank pressure."""
@@ -343,8 +367,10 @@ def test_cavitated_chamber_refills_from_tank(representation):
 def test_pump_smaller_than_the_valves_demand():
     r = big_valve_robot().with_fluid(pump_flow=2e-5, supply_volume=1e-4, relief_pressure=7.5e6)
     inp = hp.inputs.piecewise_constant([0.0, 0.1], [[1e-3, 1e-3], [0.0, 0.0]])
-    tr = hp.simulate(r, r.rest_state(), 0.4, inputs=inp, engine="compiled", t_eval=np.linspace(0.0, 0.4, 401))
+    tr, texts = simulate_warned(r, r.rest_state(), 0.4, inputs=inp, engine="compiled",
+                                t_eval=np.linspace(0.0, 0.4, 401))
     assert_physical(r, tr)
+    assert_warned(texts, "the supply pressure falls")
     ps0 = r.fluid.supply_pressure
     open_, closed = tr.t <= 0.1, tr.t >= 0.3
     assert tr.flow_supply[open_].sum(axis=1).max() > 5 * r.fluid.pump_flow     # the valves want more ...

@@ -141,7 +141,8 @@ BIG = hp.inputs.step(1.0)   # full valve opening: cyl1 reaches its end cap after
 @needs_cc
 @pytest.mark.parametrize("method,representation", [("RK4", "pressure"), ("ABM4", "pressure"), ("RK45", "pressure"),
                                                    ("RK23", "pressure"), ("ROS23", "pressure"), ("RK45", "casimir")])
-def test_piston_leaving_its_stroke_is_an_error_naming_time_and_cylinder(paper, method, representation):
+def test_piston_leaving_its_stroke_is_an_error_naming_time_and_cylinder(paper_no_stops, method, representation):
+    paper = paper_no_stops   # leaving the stroke is an error only without end stops
     kw = dict(duration=1.0, inputs=BIG, engine="compiled", method=method, representation=representation,
               dt=1e-5, rtol=1e-6)
     with pytest.raises(SimulationError, match=r"stopped at t = 0\.2\d+ s: cylinder 'cyl1' left its stroke") as info:
@@ -154,7 +155,8 @@ def test_piston_leaving_its_stroke_is_an_error_naming_time_and_cylinder(paper, m
     assert 0.9 * half < np.max(np.abs(tr.x[:, 0])) < half
 
 
-def test_piston_leaving_its_stroke_in_the_casadi_fallback(paper, recwarn):
+def test_piston_leaving_its_stroke_in_the_casadi_fallback(paper_no_stops, recwarn):
+    paper = paper_no_stops   # leaving the stroke is an error only without end stops
     y0 = initial_vector(paper, paper.rest_state(), "pressure")
     with pytest.raises(SimulationError, match=r"stopped at t = 0\.2\d+ s: cylinder 'cyl1' left its stroke"):
         simulate_compiled(paper, y0, duration=0.5, inputs=BIG, method="RK4", dt=1e-4, compiler="none",
@@ -162,7 +164,8 @@ def test_piston_leaving_its_stroke_in_the_casadi_fallback(paper, recwarn):
 
 
 @needs_cc
-def test_batch_on_failure_nan_says_why_per_row(paper):
+def test_batch_on_failure_nan_says_why_per_row(paper_no_stops):
+    paper = paper_no_stops   # leaving the stroke is an error only without end stops
     slow = {"all": {"flow_coefficient": 0.1 * paper.cylinders[0].flow_coefficient}}
     res = hp.simulate_batch(paper, [{}, slow], inputs=BIG, duration=0.5, on_failure="nan")
     assert res.status.tolist() == [-6, 0]
@@ -265,7 +268,8 @@ def test_every_generator_module_is_in_the_cache_key():
     assert all((here.parent / name).is_file() for name in _codegen.GENERATOR_FILES)
 
 
-def test_fallback_adaptive_solver_failure_is_a_simulation_error(paper, recwarn):
+def test_fallback_adaptive_solver_failure_is_a_simulation_error(paper_no_stops, recwarn):
+    paper = paper_no_stops   # leaving the stroke is an error only without end stops
     # CVODES gives up at the end cap: a SimulationError with the time, not casadi's RuntimeError.
     y0 = initial_vector(paper, paper.rest_state(), "pressure")
     with pytest.raises(SimulationError, match=r"(left its stroke|CVODES\) failed for 'paper_2dof'.*end cap)"):

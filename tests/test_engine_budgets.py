@@ -108,8 +108,9 @@ def test_a_signal_stops_the_compiled_loop_within_half_a_second(tmp_path, sig):
     assert took < 1.5, f"the loop took {took:.2f} s to stop"   # 0.5 s to act, plus interpreter exit
 
 
-def test_reference_engine_reports_the_real_stroke_exit_time(paper):
+def test_reference_engine_reports_the_real_stroke_exit_time(paper_no_stops):
     """An event gives the exit time, not the next output sample (the compiled loop checks every step)."""
+    paper = paper_no_stops   # leaving the stroke is an error only without end stops
     x0 = paper.rest_state()
     with pytest.raises(SimulationError, match=r"left its stroke at t = ([0-9.]+) s") as ref:
         hp.simulate(paper, x0, 0.5, BIG, method="RK45", rtol=1e-8, t_eval=[0.0, 0.25, 0.5])

@@ -521,8 +521,9 @@ def test_hand_made_state_is_checked(paper):
 
 
 @pytest.mark.parametrize("method", ["RK4"])
-def test_reference_engine_reports_a_piston_leaving_its_stroke(paper, method):
+def test_reference_engine_reports_a_piston_leaving_its_stroke(paper_no_stops, method):
     """Full valve opening drives cyl1 into its end cap after ~0.27 s (as in the compiled engine's test)."""
+    paper = paper_no_stops   # leaving the stroke is an error only without end stops
     with pytest.raises(errors.SimulationError, match=r"cylinder 'cyl1' left its stroke at t = 0\.2\d+ s .*Reduce the "
                                                      r"input"):
         hp.simulate(paper, paper.rest_state(), 0.4, hp.inputs.step(1.0), method=method, dt=1e-4, rtol=1e-6)

@@ -271,9 +271,9 @@ def test_exit_codes_usage_2_failure_1(tmp_path):
     assert "nothing to do" in one_error_line(err, code, 2)
     code, out, err = cli("simulate", "no_such_robot")
     assert "no robot 'no_such_robot'" in one_error_line(err, code, 1)
-    code, out, err = cli("simulate", "paper_2dof", "--input", "step:1.0", "--duration", "0.5", "--method", "RK4",
-                         "--dt", "1e-4")   # a piston runs into its end cap: the run fails
-    assert "left its stroke" in one_error_line(err, code, 1)
+    code, out, err = cli("simulate", "paper_2dof", "--duration", "0.5", "--method", "RK4",
+                         "--dt", "1e-2")   # a fixed step far beyond the oil column's stability limit: the run fails
+    assert "crushed a chamber through its end stop" in one_error_line(err, code, 1)
 
 
 def test_engine_and_method_mismatch_is_a_usage_error_in_cli_words():

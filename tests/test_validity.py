@@ -92,22 +92,17 @@ def test_cavitation_and_overpressure_warn_once_each(swung, paper):
     assert all(w.filename.endswith("test_validity.py") for w in caught)
 
 
-@dataclasses.dataclass(frozen=True)
-class FluidWithLimits(hp.Fluid):
-    """The fields being added to Fluid in parallel (read with getattr; None = the defaults)."""
-
-    vapour_pressure: float | None = None
-    relief_pressure: float | None = None
-
-
 def test_vapour_and_relief_pressure_of_the_fluid_are_used(swung, paper):
     _, (traj, _) = swung
-    fluid = FluidWithLimits(**dataclasses.asdict(paper.fluid), vapour_pressure=-1e7, relief_pressure=1e8)
-    assert check_trajectory(dataclasses.replace(paper, fluid=fluid), traj, warn=False) == []
-    fluid = dataclasses.replace(fluid, vapour_pressure=None, relief_pressure=None)
-    assert len(check_trajectory(dataclasses.replace(paper, fluid=fluid), traj, warn=False)) == 2
-    fluid = dataclasses.replace(fluid, vapour_pressure=None, relief_pressure=7e6)   # 1.5 x relief = 1.5 x supply
-    assert len(check_trajectory(dataclasses.replace(paper, fluid=fluid), traj, warn=False)) == 2
+    pmin = min(traj.p_cap.min(), traj.p_head.min())
+    # a relief valve far above: no overpressure; the cavitation model's vapour pressure decides cavitation
+    limits = paper.with_fluid(pump_flow=1e-3, relief_pressure=1e8, vapour_pressure=-1.01e5, cavitation_width=1.0)
+    msgs = check_trajectory(limits, traj, warn=False)
+    assert not [m for m in msgs if "above" in m]
+    assert any("has reached the vapour pressure" in m for m in msgs) == bool(pmin < -1.01e5 + 3.0)
+    assert len(check_trajectory(paper, traj, warn=False)) == 2      # the defaults: -1e5 Pa, 1.5 x supply
+    relief = paper.with_fluid(pump_flow=1e-3, relief_pressure=7e6)  # 1.5 x relief = 1.5 x supply
+    assert len(check_trajectory(relief, traj, warn=False)) == 2
 
 
 def test_supply_pressure_series_sets_the_overpressure_threshold(swung, paper):
@@ -226,7 +221,7 @@ def test_a_robot_without_cylinders_is_checked_for_its_joints_only(paper):
 
 
 def test_causes_are_the_documented_ones():
-    assert CAUSES == ("cavitation", "overpressure", "end_stop", "dead_point", "joint_limit")
+    assert CAUSES == ("cavitation", "overpressure", "supply_sag", "end_stop", "dead_point", "joint_limit")
 
 
 # --------------------------------------------------------------------------- at load

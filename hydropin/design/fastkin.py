@@ -15,6 +15,7 @@ import numpy as np
 
 from hydropin import hydraulics
 from hydropin.batch_kinematics import BatchKinematics
+from hydropin.physics import cylinder_force
 from hydropin.representations import get_representation
 from hydropin.xp import NUMPY
 
@@ -34,7 +35,7 @@ def endpoint_forces(robot, states: np.ndarray, representation: str = "pressure",
     nq, nv, m = robot.nq, robot.nv, robot.m
     kin = kin or BatchKinematics(robot)
     Q, V = X[:, :nq], X[:, nq:nq + nv]
-    h1, h2 = X[:, nq + nv:nq + nv + m], X[:, nq + nv + m:]
+    h1, h2 = X[:, nq + nv:nq + nv + m], X[:, nq + nv + m:nq + nv + 2 * m]
     params = robot.params
     R, p = kin.placements(Q)
     L = np.empty((X.shape[0], m))
@@ -51,7 +52,7 @@ def endpoint_forces(robot, states: np.ndarray, representation: str = "pressure",
     vc, vh = hydraulics.volumes(NUMPY, params, x)
     rep = get_representation(representation, robot, reference=casimir_reference)
     pc, ph = rep.pressures(NUMPY, vc, vh, h1, h2)
-    f = rep.force(NUMPY, x, xdot, vc, vh, pc, ph, h1, h2)
+    f = cylinder_force(NUMPY, rep, x, xdot, vc, vh, pc, ph, h1, h2)[0]
     tau = np.einsum("nmv,nm->nv", G, f)
     _, Je = kin.end_effector(Q, R, p)
     # pinv(J_eᵀ) τ, the same least-squares / min-norm solution as the Trajectory's lstsq (also for

@@ -199,10 +199,19 @@ def failure_message(robot, method: str, engine: str, st: Stats, who: str = "") -
     if code == -6:
         i = st.fail_cylinder
         name = robot.cylinders[i].name if 0 <= i < robot.m else f"#{i}"
+        cyl = robot.cylinders[i] if 0 <= i < robot.m else None
+        if cyl is not None and cyl.end_stop_stiffness > 0:
+            return (f"the simulation of {where} stopped at t = {t_stop:.6g} s: cylinder '{name}' crushed a chamber "
+                    f"through its end stop at t = {t_stop:.6g} s (the piston passed L/2 + V0/A, where a chamber's "
+                    f"volume is zero; end_stop_stiffness = {cyl.end_stop_stiffness:.4g} N/m). Either the stop is "
+                    "too soft for the load (raise `end_stop_stiffness`), or the integration went unstable (a "
+                    "fixed step too large for the stiff contact: reduce `dt`, or use an adaptive or implicit "
+                    "method such as ROS23 with `valve_regularization` of about 1e4 Pa).")
         return (f"the simulation of {where} stopped at t = {t_stop:.6g} s: cylinder '{name}' left its stroke "
                 f"at t = {t_stop:.6g} s (|x| reached L/2 = {0.5 * robot.cylinders[i].stroke:.4g} m: the piston hit "
-                "its end cap, which this model does not include). Reduce the input amplitude or the duration, start "
-                "closer to mid-stroke, or change the design (stroke, mid_length, attachment points).")
+                "its end cap, and its end stop is switched off, end_stop_stiffness = 0). Reduce the input amplitude "
+                "or the duration, start closer to mid-stroke, or change the design (stroke, mid_length, attachment "
+                "points).")
     if code == -3 and st.detail:
         return (f"the state derivative of {where} is {st.detail}; this is the model or the initial state, not the "
                 "step size: fix the named links, cylinders or values.")
