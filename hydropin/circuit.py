@@ -31,8 +31,9 @@ class Circuit:
         0: the spool position is the (clipped) input; 1: first-order lag; 2: second order.
     saturated : bool
         Some spool has a finite ``spool_limit`` (the command is clipped).
-    leakage, friction, four_edge : bool
-        Leakage flows, Coulomb/Stribeck friction, the four-edge valve with under/overlap are present.
+    leakage, friction, four_edge, end_stops : bool
+        Leakage flows, Coulomb/Stribeck friction, the four-edge valve with under/overlap, end stops
+        (on by default) are present.
     air, cavitation, constant_bulk_modulus : bool
         The fluid model (entrained air; smooth floor above the vapour pressure; β independent of p).
     pump, relief, accumulator : bool
@@ -45,6 +46,7 @@ class Circuit:
     leakage: bool = False
     friction: bool = False
     four_edge: bool = False
+    end_stops: bool = False
     air: bool = False
     cavitation: bool = False
     constant_bulk_modulus: bool = True
@@ -80,20 +82,22 @@ class Circuit:
 
     @property
     def ideal(self) -> bool:
-        """The paper's circuit (no extra state, no optional term; end stops are always present)."""
-        return self == Circuit(spool_orders=self.spool_orders, constant_bulk_modulus=self.constant_bulk_modulus) \
-            and not any(self.spool_orders)
+        """The paper's circuit: no extra state and no optional term (end stops aside, which act only past
+        the stroke ends)."""
+        return self == Circuit(spool_orders=self.spool_orders, constant_bulk_modulus=self.constant_bulk_modulus,
+                               end_stops=self.end_stops) and not any(self.spool_orders)
 
     def key(self) -> str:
         """What the generated code bakes in (part of the kernel's topology key)."""
-        flags = ("saturated", "leakage", "friction", "four_edge", "air", "cavitation", "pump", "relief", "accumulator")
+        flags = ("saturated", "leakage", "friction", "four_edge", "end_stops", "air", "cavitation", "pump", "relief",
+                 "accumulator")
         on = [f for f in flags if getattr(self, f)]
         return "spool=" + "".join(map(str, self.spool_orders)) + ";" + ",".join(on)
 
     #: What must be equal for two designs to share generated code (states and equations).
     LAYOUT = ("spool_orders", "air", "cavitation", "constant_bulk_modulus", "pump", "relief", "accumulator")
     #: Terms that code may carry with zero coefficients (exact), so a batch compiles in their union.
-    OPTIONAL = ("saturated", "leakage", "friction", "four_edge")
+    OPTIONAL = ("saturated", "leakage", "friction", "four_edge", "end_stops")
 
     def same_layout(self, other: "Circuit") -> bool:
         """The same states and fluid equations (optional terms aside)."""
@@ -128,6 +132,7 @@ def circuit_of(robot, forced: Circuit | None = None) -> Circuit:
         leakage=bool(m and (np.any(p.internal_leakage > 0) or np.any(p.external_leakage > 0))),
         friction=bool(m and (np.any(p.coulomb_friction > 0) or np.any(p.static_friction > 0))),
         four_edge=bool(m and np.any(p.underlap != 0)),
+        end_stops=bool(m and (np.any(p.end_stop_stiffness > 0) or np.any(p.end_stop_damping > 0))),
         air=bool(fl.air), cavitation=bool(fl.cavitation), constant_bulk_modulus=bool(fl.constant_bulk_modulus),
         pump=bool(fl.pump), relief=bool(fl.pump and fl.relief_pressure is not None),
         accumulator=bool(fl.pump and fl.accumulator_volume > 0),

@@ -128,7 +128,7 @@ def cylinder_force(xp, rep, x, xdot, vol_cap, vol_head, p_cap, p_head, h1, h2):
     Returns
     -------
     force, friction, end_stop : (m,) [N]
-        ``friction`` is None when the circuit has none.
+        ``friction`` and ``end_stop`` are None when the circuit has none.
     """
     p = rep.params
     force = rep.force(xp, x, xdot, vol_cap, vol_head, p_cap, p_head, h1, h2)
@@ -136,8 +136,11 @@ def cylinder_force(xp, rep, x, xdot, vol_cap, vol_head, p_cap, p_head, h1, h2):
     if rep.circuit.friction:
         friction = hydraulics.friction_force(xp, p, xdot)
         force = force - friction
-    end_stop = hydraulics.end_stop_force(xp, p, x, xdot)   # zero inside the stroke: exact ideal results there
-    return force + end_stop, friction, end_stop
+    end_stop = None
+    if rep.circuit.end_stops:   # zero inside the stroke: exact ideal results there
+        end_stop = hydraulics.end_stop_force(xp, p, x, xdot)
+        force = force + end_stop
+    return force, friction, end_stop
 
 
 def stroke_ratio(xp, params, x):

@@ -326,7 +326,7 @@ class Robot:
 
         A design sweep that starts at zero friction or leakage shares one kernel with the designs
         that have them (zero coefficients give exactly the ideal terms). Names: ``"leakage"``,
-        ``"friction"``, ``"four_edge"``, ``"saturated"``.
+        ``"friction"``, ``"four_edge"``, ``"saturated"``, ``"end_stops"``.
         """
         allowed = Circuit.OPTIONAL
         bad = sorted(set(names) - set(allowed))
@@ -461,6 +461,11 @@ class Robot:
 
     def design_fingerprint(self) -> str:
         """Hash of :meth:`design_table` (16 hex digits): equal designs, equal fingerprints."""
+        return self._design_digest
+
+    @cached_property
+    def _design_digest(self) -> str:
+        # A Robot never changes, so its table's digest is computed once (it is in every Trajectory).
         return digest(self.design_table())
 
     def with_design(self, table: Mapping[str, Any]) -> "Robot":

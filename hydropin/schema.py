@@ -203,6 +203,9 @@ class ParamLayout:
 def pack_params(robot, *, external_force=None, **_ignored) -> np.ndarray:
     """Flat runtime parameter vector of one robot design, shape ``(ParamLayout.size,)``.
 
+    "Off" (None) and "no limit" (inf) become finite placeholders (0, ±1e300); the structure
+    (:mod:`hydropin.circuit`) says the effect is off or unlimited.
+
     Parameters
     ----------
     robot : Robot
@@ -211,26 +214,23 @@ def pack_params(robot, *, external_force=None, **_ignored) -> np.ndarray:
     """
     p, m, nv = robot.params, robot.m, robot.nv
     lay = ParamLayout(m, nv)
-    out = np.zeros(lay.size)
+    out = np.empty(lay.size)
     if m:
-        block = np.concatenate([np.reshape(_packed(getattr(p, f.name)), (m, f.width)) for f in CYLINDER_FIELDS],
-                               axis=1)
-        out[: m * CYL_WIDTH] = block.ravel()
-    out[lay.global_offset: lay.damping_offset] = [_packed(getattr(robot.fluid, f.name)) for f in FLUID_FIELDS]
+        # One (m, CYL_WIDTH) block filled column by column (called once per design of a sweep).
+        block = out[: m * CYL_WIDTH].reshape(m, CYL_WIDTH)
+        k = 0
+        for f in CYLINDER_FIELDS:
+            block[:, k:k + f.width] = np.reshape(getattr(p, f.name), (m, f.width))
+            k += f.width
+    fl = robot.fluid
+    out[lay.global_offset: lay.damping_offset] = [0.0 if (v := getattr(fl, f.name)) is None else v
+                                                  for f in FLUID_FIELDS]
     out[lay.damping_offset: lay.force_offset] = np.broadcast_to(np.asarray(robot.joint_damping, float), (nv,))
-    if external_force is not None:
-        out[lay.force_offset:] = np.asarray(external_force, dtype=float).reshape(3)
+    out[lay.force_offset:] = 0.0 if external_force is None else np.asarray(external_force, dtype=float).reshape(3)
+    inf = np.isinf(out)
+    if inf.any():
+        out[inf] = np.copysign(1e300, out[inf])
     return out
-
-
-def _packed(value):
-    """A field's number in the parameter vector: "off" (None) and "no limit" (inf) become finite
-    placeholders; the structure (:mod:`hydropin.circuit`) says the effect is off or unlimited."""
-    if value is None:
-        return 0.0
-    arr = np.asarray(value, dtype=float)
-    return np.where(np.isinf(arr), np.sign(arr) * 1e300, arr) if np.ndim(arr) else \
-        (float(np.sign(arr)) * 1e300 if np.isinf(arr) else float(arr))
 
 
 def unpack_params(robot, P: np.ndarray):
