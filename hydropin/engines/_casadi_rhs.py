@@ -156,8 +156,8 @@ def build_rhs_function(robot, representation, *, with_external_force: bool = Fal
         extra.update(spool=ht.spool, p_supply=ht.p_supply + 0 * ca.SX.zeros(1, 1),
                      flow_supply=_or(ht.flow_supply, zero),
                      leak_internal=_or(ht.leak_internal, zero), leak_cap=_or(ht.leak_cap, zero),
-                     leak_head=_or(ht.leak_head, zero), friction=_or(ht.friction, zero), end_stop=_or(ht.end_stop, zero),
-                     relief=_or(ht.relief, ca.SX.zeros(1, 1)))
+                     leak_head=_or(ht.leak_head, zero), friction=_or(ht.friction, zero),
+                     end_stop=_or(ht.end_stop, zero), relief=_or(ht.relief, ca.SX.zeros(1, 1)))
         if mechanics is None:
             extra["kinetic"] = sr.kinetic_energy(q, v)
             extra["potential"] = sr.potential_energy(q)
