@@ -14,7 +14,14 @@ from pathlib import Path
 from typing import Any
 
 from hydropin.errors import AnnotationError
-from hydropin.schema import CIRCUIT_CYLINDER_FIELDS, CIRCUIT_FLUID_FIELDS, CYLINDER_FIELDS, FLUID_FIELDS, JOINT_FIELDS
+from hydropin.schema import (
+    CIRCUIT_CYLINDER_FIELDS,
+    CIRCUIT_FLUID_FIELDS,
+    CYLINDER_FIELDS,
+    FLUID_FIELDS,
+    JOINT_FIELDS,
+    CylinderCircuit,
+)
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -67,8 +74,9 @@ class AttachmentSpec:
 
 
 @dataclass(frozen=True)
-class CylinderSpec:
-    """One cylinder as written in the annotation, units SI (see ``docs/annotations.md``)."""
+class CylinderSpec(CylinderCircuit):
+    """One cylinder as written in the annotation, units SI (see ``docs/annotations.md``); the circuit
+    fields (docs/circuits.md) are inherited, keyword-only, with their defaults."""
 
     name: str
     base: AttachmentSpec
@@ -81,20 +89,6 @@ class CylinderSpec:
     flow_coefficient: float
     viscous_friction: float = 0.0
     mid_length: float | None = None
-    internal_leakage: float = 0.0
-    external_leakage: float = 0.0
-    spool_time_constant: float = 0.0
-    spool_frequency: float = 0.0
-    spool_damping: float = 0.7
-    spool_limit: float = math.inf
-    underlap: float = 0.0
-    end_stop_stiffness: float = 1e8
-    end_stop_damping: float = 1e4
-    end_stop_transition: float = 1e-4
-    coulomb_friction: float = 0.0
-    static_friction: float = 0.0
-    stribeck_velocity: float = 0.01
-    friction_velocity: float = 1e-3
 
 
 @dataclass(frozen=True)

@@ -46,7 +46,15 @@ from hydropin.locate import (  # noqa: F401 (re-exported)
     robots_dir,
 )
 from hydropin.representations import get_representation
-from hydropin.schema import CIRCUIT_CYLINDER_FIELDS, CIRCUIT_FLUID_FIELDS, CYLINDER_FIELDS, FLUID_FIELDS, digest
+from hydropin.schema import (
+    CIRCUIT_CYLINDER_FIELDS,
+    CIRCUIT_FLUID_FIELDS,
+    CYLINDER_FIELDS,
+    FLUID_FIELDS,
+    CylinderCircuit,
+    FluidCircuit,
+    digest,
+)
 from hydropin.validation import (  # noqa: F401 (re-exported)
     LIMIT_TOLERANCE,
     PRESSURE_MARGIN,
@@ -62,10 +70,11 @@ from hydropin.xp import NUMPY
 
 # --------------------------------------------------------------------------- data classes
 @dataclass(frozen=True)
-class Fluid:
+class Fluid(FluidCircuit):
     """Oil and supply: β(p) = bulk_modulus + bulk_modulus_slope·p [Pa]; pressures [Pa].
 
-    ``valve_regularization`` [Pa] is the linear zone of the valve's square root (0 = exact).
+    ``valve_regularization`` [Pa] is the linear zone of the valve's square root (0 = exact). The
+    circuit fields of :class:`hydropin.schema.FluidCircuit` (docs/circuits.md) are keyword-only.
     """
 
     bulk_modulus: float
@@ -73,19 +82,7 @@ class Fluid:
     tank_pressure: float = 0.0
     bulk_modulus_slope: float = 0.0
     valve_regularization: float = 0.0
-    # -- the real circuit (docs/circuits.md; defaults: the paper's ideal fluid and supply)
-    air_fraction: float = 0.0
-    polytropic_index: float = 1.0
-    atmospheric_pressure: float = 101325.0
-    vapour_pressure: float | None = None
-    cavitation_width: float = 1e4
-    pump_flow: float | None = None
-    supply_volume: float = 1e-3
-    relief_pressure: float | None = None
-    relief_gradient: float = 1e-9
-    accumulator_volume: float = 0.0
-    accumulator_precharge: float = 0.0
-    accumulator_index: float = 1.4
+    # the circuit's fluid and supply fields (air, cavitation, pump, ...) are inherited from FluidCircuit
 
     @property
     def constant_bulk_modulus(self) -> bool:
@@ -108,7 +105,7 @@ class Fluid:
 
 
 @dataclass(frozen=True)
-class Cylinder:
+class Cylinder(CylinderCircuit):
     """A double-acting cylinder resolved against the Pinocchio model. SI units.
 
     ``base_joint``/``rod_joint`` are Pinocchio joint ids (0 = world) and
@@ -136,21 +133,7 @@ class Cylinder:
     base_point_joint: tuple[float, float, float]
     rod_joint: int
     rod_point_joint: tuple[float, float, float]
-    # -- the real circuit (docs/circuits.md; defaults: the paper's ideal cylinder and valve)
-    internal_leakage: float = 0.0
-    external_leakage: float = 0.0
-    spool_time_constant: float = 0.0
-    spool_frequency: float = 0.0
-    spool_damping: float = 0.7
-    spool_limit: float = float("inf")
-    underlap: float = 0.0
-    end_stop_stiffness: float = 1e8
-    end_stop_damping: float = 1e4
-    end_stop_transition: float = 1e-4
-    coulomb_friction: float = 0.0
-    static_friction: float = 0.0
-    stribeck_velocity: float = 0.01
-    friction_velocity: float = 1e-3
+    # the circuit fields (leakage, spool, end stops, friction, ...) are inherited from CylinderCircuit
 
     @property
     def spool_order(self) -> int:

@@ -23,7 +23,7 @@ from hydropin.errors import DesignError
 
 __all__ = ["Field", "CYLINDER_FIELDS", "FLUID_FIELDS", "ParamLayout", "pack_params", "unpack_params",
            "symbolic_params", "describe_index", "check_params", "digest", "CIRCUIT_CYLINDER_FIELDS",
-           "CIRCUIT_FLUID_FIELDS"]
+           "CIRCUIT_FLUID_FIELDS", "CylinderCircuit", "FluidCircuit"]
 
 
 @dataclass(frozen=True)
@@ -121,6 +121,18 @@ CIRCUIT_FLUID_FIELDS = (
     Field("accumulator_index", 1, "-", "positive", "polytropic index of the accumulator gas", 1.0, 2.0,
           "1 to 1.4", default=1.4),
 )
+def _circuit_mixin(name: str, fields, doc: str):
+    """A frozen, keyword-only dataclass of circuit fields with the table's defaults: the one place the
+    defaults live (annotation specs, cylinders and fluids inherit it; keyword-only, so their own
+    required fields keep their positions)."""
+    cls = dataclasses.make_dataclass(
+        name, [(f.name, "float | None" if f.optional else "float", dataclasses.field(default=f.default))
+               for f in fields], frozen=True, kw_only=True)
+    cls.__doc__ = doc
+    cls.__module__ = __name__
+    return cls
+
+
 #: Per-cylinder runtime parameters, in the order of the parameter vector.
 CYLINDER_FIELDS = (
     Field("base_point", 3, "m", "finite", "base pin point, in the base joint's frame", -1e3, 1e3,
@@ -152,6 +164,11 @@ FLUID_FIELDS = (
           "0, or about 1e4"),
     *CIRCUIT_FLUID_FIELDS,
 )
+#: The circuit fields of a cylinder and of the fluid, with their defaults (docs/circuits.md).
+CylinderCircuit = _circuit_mixin("CylinderCircuit", CIRCUIT_CYLINDER_FIELDS,
+                                 "A cylinder's circuit fields (leakage, spool, valve edges, end stops, friction), SI.")
+FluidCircuit = _circuit_mixin("FluidCircuit", CIRCUIT_FLUID_FIELDS,
+                              "The fluid and supply circuit fields (air, cavitation, pump, relief, accumulator), SI.")
 #: The joint-space numbers that are not in the per-design vector's cylinder/fluid blocks.
 JOINT_FIELDS = (
     Field("joint_damping", 1, "N·m·s/rad", "nonnegative", "viscous joint damping D (one per joint)", 0.0, 1e7,
