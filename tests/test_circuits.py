@@ -308,8 +308,12 @@ def test_slam_into_each_end_stop(direction):
 def test_valve_reversal_at_full_flow():
     r = big_valve_robot()
     inp = hp.inputs.piecewise_constant([0.0, 0.12], [[2e-3, 2e-3], [-2e-3, -2e-3]])
-    tr = hp.simulate(r, r.rest_state(), 0.3, inputs=inp, engine="compiled", t_eval=np.linspace(0.0, 0.3, 3001))
+    tr, texts = simulate_warned(r, r.rest_state(), 0.3, inputs=inp, engine="compiled",
+                                t_eval=np.linspace(0.0, 0.3, 3001))
     assert_physical(r, tr)
+    # reversing a full-flow piston pulls the chamber that now drains far below the vapour pressure (the
+    # liquid model has no cavitation here): the warning says the motion after that is not physical
+    assert_warned(texts, "below the vapour pressure")
     before, after = tr.t < 0.12, tr.t > 0.2
     assert np.all(tr.xdot[before][-1] > 0.05) and np.all(tr.xdot[after][-1] < -0.05)   # full flow both ways
     assert max(tr.p_cap.max(), tr.p_head.max()) < 3 * r.fluid.supply_pressure
