@@ -210,16 +210,14 @@ def check_circuit_numbers(values: dict[str, Any], ps: float, pt: float, where: s
     if relief is not None and relief <= pt:
         raise error(f"{where}: `relief_pressure` ({relief:g} Pa) must exceed the tank pressure ({pt:g} Pa); "
                     f"typically 1.1 to 1.2 times the supply pressure ({ps:g} Pa).")
+    if values.get("pump_flow") is None and (relief is not None or values.get("accumulator_volume", 0.0) > 0):
+        raise error(f"{where}: a relief valve or an accumulator needs a pump supply: set `pump_flow` (m³/s); "
+                    "without it the supply is the ideal constant-pressure source.")
     if values.get("accumulator_volume", 0.0) > 0:
         pre = values.get("accumulator_precharge", 0.0)
         if not pre > pt:
             raise error(f"{where}: an accumulator needs `accumulator_precharge` (gauge Pa) above the tank pressure "
                         f"({pt:g} Pa), got {pre:g}; typically 0.6 to 0.9 times the supply pressure.")
-    if values.get("pump_flow") is None and any(k in values for k in (
-            "relief_pressure", "accumulator_volume", "supply_volume")) and (
-            relief is not None or values.get("accumulator_volume", 0.0) > 0):
-        raise error(f"{where}: a relief valve or an accumulator needs a pump supply: set `pump_flow` (m³/s); "
-                    "without it the supply is the ideal constant-pressure source.")
 
 
 def check_cylinder_numbers(values: dict[str, Any], where: str, *, error: type = AnnotationError) -> dict[str, float]:

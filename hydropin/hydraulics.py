@@ -299,6 +299,8 @@ def fluid_psi(xp, p, fluid):
     """ψ(p) = b0 ln(ρ(p)/ρ(0)) [Pa] of the fluid model (= :func:`psi` for the plain liquid)."""
     if fluid.cavitation:
         p = _unfloored(xp, p, fluid)[0]
+        if fluid.air:   # as in fluid_bulk_modulus: the mixture formula needs p̃ above absolute zero
+            p = xp.maximum(p, 1e-9 * fluid.atmospheric_pressure - fluid.atmospheric_pressure)
     if fluid.air:
         return fluid.bulk_modulus * _base_r(xp, p, fluid)
     return psi(xp, p, fluid.bulk_modulus, fluid.bulk_modulus_slope, fluid.constant_bulk_modulus)

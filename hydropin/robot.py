@@ -543,6 +543,10 @@ class Robot:
         spool = None if spool is None else _vector(spool, self.m, "spool", StateError)
         spool_rate = None if spool_rate is None else _vector(spool_rate, self.m, "spool_rate", StateError)
         if p_supply is not None:
+            if not self.circuit.pump:
+                raise StateError(f"robot '{self.name}': `p_supply` is a state only with a pump supply; this robot has "
+                                 "the ideal constant-pressure source (`supply_pressure`). Set the fluid's `pump_flow` "
+                                 "(m³/s), or leave `p_supply` out.")
             p_supply = float(_vector([p_supply], 1, "p_supply", StateError)[0])
             check_pressures(self, np.array([p_supply]), np.array([self.fluid.supply_pressure]))
         return State(q, v, p_cap, p_head, spool, spool_rate, p_supply)
