@@ -16,7 +16,7 @@ import pytest
 
 import hydropin as hp
 from hydropin.batch import apply_design
-from hydropin.errors import AnnotationError, DesignError, ModelError, OptionError
+from hydropin.errors import AnnotationError, DesignError, ModelError, OptionError, StateError
 from hydropin.locate import robots_dir
 
 EFFECTS = dict(internal_leakage=1e-12, external_leakage=2e-13, spool_time_constant=4e-3, spool_limit=2e-3,
@@ -199,3 +199,25 @@ def test_with_effects_compiles_a_term_with_zero_coefficients():
     np.testing.assert_allclose(b.states, a.states, rtol=0, atol=1e-9 * np.abs(a.states).max())
     with pytest.raises(ModelError, match="unknown effect"):
         paper.with_effects("frictoin")
+
+
+def test_supply_state_only_with_a_pump_and_pump_named_first():
+    paper = hp.load_robot("paper_2dof")
+    with pytest.raises(StateError, match="pump_flow"):
+        paper.state(p_supply=1e6)
+    with pytest.raises(ModelError, match="needs a pump supply"):
+        paper.with_fluid(accumulator_volume=1e-3)
+    pumped = paper.with_fluid(pump_flow=1e-4)
+    x = pumped.state(p_supply=6e6).vector(pumped)
+    assert x.shape == (pumped.nx,) and x[-1] == 6e6
+
+
+def test_air_with_cavitation_stays_finite_at_the_floor():
+    """ψ and β both clamp the base pressure above absolute zero: a chamber started at the vapour
+    pressure has finite Casimirs and energy (no NaN)."""
+    r = hp.load_robot("arm_1dof").with_fluid(air_fraction=0.005, vapour_pressure=-0.09e6, cavitation_width=2e4)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", hp.HydropinWarning)   # it does cavitate: that is the point
+        tr = hp.simulate(r, r.state(p_cap=[1e6], p_head=[-8.99e4]), 0.01, t_eval=np.linspace(0.0, 0.01, 3))
+    for name in ("casimir_cap", "casimir_head", "energy", "p_head"):
+        assert np.all(np.isfinite(getattr(tr, name))), name
