@@ -28,7 +28,9 @@ err_q = max_t |q − q_tight| ≤ 1e-6 rad is timed, q_tight being the code's ow
 compiled RK45 rtol 1e-12; Exudyn: RK44 at h = 1e-5 s); the error against the other code's tight
 run is printed as a cross-check. Wall times are whole calls: ``hp.simulate(...)`` returning a
 Trajectory, and Exudyn's ``SolveDynamic`` + reading the sensors (per-step Python input included).
-Building the Exudyn model (Python, once per design) is reported separately.
+Building the Exudyn model (Python, once per design) is reported separately, and so is the same
+solve with the valve fixed (no Python per step). Exudyn runs its build without range checks
+(``sys.exudynFast = True``), the faster of its two builds.
 
 Usage::
 
@@ -48,6 +50,8 @@ from _common import fmt, machine
 
 import hydropin as hp
 
+# Exudyn's build without range checks, its fastest (2.4x faster than the default build here)
+sys.exudynFast = True
 try:
     import exudyn as exu
     from exudyn.itemInterface import (
@@ -298,7 +302,8 @@ def main() -> None:
             ("hydropin", "compiled ROS23", "rtol", [1e-3, 1e-4, 1e-5, 1e-6, 1e-7], hp_refs, hp_run("ROS23", "rtol")),
             ("hydropin", "compiled RK4", "dt", [1e-3, 5e-4, 2.5e-4, 2e-4, 1e-4, 5e-5], hp_refs, hp_run("RK4", "dt")),
             ("Exudyn", "RK44", "dt", [1e-3, 5e-4, 2.5e-4, 2e-4, 1e-4, 5e-5, 2.5e-5], exu_refs, exu_run("RK44", "dt")),
-            ("Exudyn", "DOPRI5", "tol", [1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9], exu_refs, exu_run("DOPRI5", "tol")),
+            ("Exudyn", "DOPRI5", "tol", [1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10], exu_refs,
+             exu_run("DOPRI5", "tol")),
         ]
         for code, method, key, values, refs, run in contenders:
             def t_q(v, run=run, code=code):
