@@ -152,13 +152,16 @@ def build_exudyn(robot, u=None, *, solver="RK44", dt=1e-4, tol=1e-8, period=None
     q_sensor = mbs.AddSensor(SensorNode(nodeNumber=node_q, storeInternal=True,
                                         outputVariableType=exu.OutputVariableType.Coordinates))
     if callable(u):
-        last = [0.0]  # end time of the previous step = start time of the coming one
+        times = [0.0, 0.0]  # [start of the coming step, end time of the previous call]
 
         def pre_step(mbs, t):
             # Exudyn passes the end time t of the coming step; the midpoint of the step makes the
-            # held opening a second-order approximation of u over the step
-            a = u(0.5 * (last[0] + t)) / U_REF
-            last[0] = t
+            # held opening a second-order approximation of u over the step. An adaptive solver
+            # that rejects a step calls again with a smaller t from the same start.
+            if t > times[1]:  # the previous attempt was accepted: this step starts where it ended
+                times[0] = times[1]
+            times[1] = t
+            a = u(0.5 * (times[0] + t)) / U_REF
             for obj in actuators:
                 mbs.SetObjectParameter(obj, "valveOpening0", a)
                 mbs.SetObjectParameter(obj, "valveOpening1", -a)
