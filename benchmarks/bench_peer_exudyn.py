@@ -324,7 +324,7 @@ def main() -> None:
                 walls.append(out[-1])
                 if code == "Exudyn":
                     builds.append(out[-2])
-                    # the same solve with the valve fixed (no Python per step): the input's share
+                if method == "RK44":  # fixed steps: the same solve with the valve fixed, no Python per step
                     fixed.append(run_exudyn(robot, 1e-3, solver=method, **{key: val})[-1])
             med = [float(np.median(x)) if x else np.nan for x in (walls, builds, fixed)]
             rows.append((freq, code, method, f"{key} {val:g}", e_own, e_other, *med))
@@ -347,8 +347,9 @@ def main() -> None:
     print(f"\nwall = median whole call (hydropin: hp.simulate returning a Trajectory, {args.hydropin_trials} "
           f"trials; Exudyn: SolveDynamic with the per-step Python valve input + reading the sensors, "
           f"{args.trials} trials); ratio = wall / fastest hydropin row of the same input; Exudyn build "
-          "(model assembly in Python) is not in wall; 'valve fixed' = the same Exudyn solve with a constant "
-          "opening and no preStepUserFunction (the cost of the solver alone).")
+          "(model assembly in Python) is not in wall; 'valve fixed' = the same fixed-step Exudyn solve with a "
+          "constant opening and no preStepUserFunction (the solver alone; not given for DOPRI5, whose steps "
+          "would differ).")
 
 
 if __name__ == "__main__":
