@@ -204,9 +204,12 @@ def check_circuit_numbers(values: dict[str, Any], ps: float, pt: float, where: s
         check_range(val, where, f.name, error=error)
     vp, relief = values.get("vapour_pressure"), values.get("relief_pressure")
     pa = values.get("atmospheric_pressure", 101325.0)
-    if vp is not None and not -pa < vp < pt:
+    if vp is not None and not -pa < vp < min(pt, 0.0):
+        # below 0 gauge: hydraulic oils boil far below atmospheric pressure, and the stored energy's
+        # reference pressure (0 gauge) must lie in the fluid's range
         raise error(f"{where}: `vapour_pressure` ({vp:g} Pa gauge) must lie between absolute zero (-{pa:g} Pa gauge) "
-                    f"and the tank pressure ({pt:g} Pa); oil cavitates near -1e5 Pa gauge.")
+                    f"and the lower of 0 Pa gauge and the tank pressure ({pt:g} Pa); oil cavitates near -1e5 Pa "
+                    "gauge (a few kPa absolute).")
     if relief is not None and relief <= pt:
         raise error(f"{where}: `relief_pressure` ({relief:g} Pa) must exceed the tank pressure ({pt:g} Pa); "
                     f"typically 1.1 to 1.2 times the supply pressure ({ps:g} Pa).")

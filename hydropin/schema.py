@@ -103,7 +103,7 @@ CIRCUIT_FLUID_FIELDS = (
     Field("atmospheric_pressure", 1, "Pa", "positive", "absolute pressure at gauge 0", 1e4, 2e5, "101325",
           default=101325.0),
     Field("vapour_pressure", 1, "Pa", "finite", "cavitation pressure, gauge (None: no cavitation model)",
-          -1.01325e5, 1e6, "-1e5 (about 1 kPa absolute)", default=None, optional=True),
+          -1.01325e5, 0.0, "-1e5 (about 1 kPa absolute)", default=None, optional=True),
     Field("cavitation_width", 1, "Pa", "positive", "pressure width over which the fluid softens above the vapour "
           "pressure", 1.0, 1e6, "1e3 to 2e4", default=1e4),
     Field("pump_flow", 1, "m³/s", "nonnegative", "pump flow into the supply volume (None: ideal constant-pressure "
