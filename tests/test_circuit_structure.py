@@ -131,7 +131,8 @@ def test_impossible_cylinder_effects_are_refused_naming_the_field(fields, match)
     ({"relief_pressure": 8e6}, "pump supply"),
     ({"vapour_pressure": -2e5}, "vapour_pressure"),
     ({"vapour_pressure": -1e5, "atmospheric_pressure": 9e4}, "absolute zero"),
-    ({"tank_pressure": 5e5, "vapour_pressure": 1e5}, "0 Pa gauge"),
+    ({"tank_pressure": 5e5, "vapour_pressure": 1e5}, "plausible range"),
+    ({"tank_pressure": -5e3, "vapour_pressure": -1e3}, "the tank pressure"),
     ({"pump_flow": 1e-4, "accumulator_volume": 1e-4}, "accumulator_precharge"),
     ({"air_fraction": 0.9}, "plausible range"),
 ])
