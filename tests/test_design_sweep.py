@@ -90,8 +90,15 @@ from hydropin.design import DesignProblem, StepResponse, SweepPlan, planar_arm_s
 robot = hp.load_robot("paper_2dof")
 problem = DesignProblem(robot, planar_arm_space(robot), weights="I",
                         step=StepResponse(duration=0.03, n_samples=61))
-run_sweep(problem, SweepPlan("lhs", n=int(sys.argv[2]), seed=5), sys.argv[1], workers=int(sys.argv[3]),
-          progress=False, commit_interval=0.0, chunk=1, resume=len(sys.argv) > 4)
+plan = SweepPlan("lhs", n=int(sys.argv[2]), seed=5)
+if __name__ == "__main__":  # dask's LocalCluster spawns its workers: they import this file
+    if sys.argv[3] == "dask":
+        from hydropin.design.pool import dask_executor
+        with dask_executor(n_workers=2, temporary_directory=sys.argv[4]) as ex:
+            run_sweep(problem, plan, sys.argv[1], executor=ex, progress=False, commit_interval=0.0, chunk=1)
+    else:
+        run_sweep(problem, plan, sys.argv[1], workers=int(sys.argv[3]), progress=False, commit_interval=0.0,
+                  chunk=1)
 """
 
 
@@ -106,20 +113,43 @@ def _count(path) -> int:
         return 0
 
 
-@pytest.mark.parametrize("workers", [0, 2], ids=["serial", "pool"])
+def _group_alive(pgid: int) -> bool:
+    try:
+        os.killpg(pgid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
+@pytest.mark.parametrize("workers", [0, 2, "dask"], ids=["serial", "pool", "dask"])
 def test_sigkill_mid_sweep_then_resume_gives_exactly_the_uninterrupted_rows(problem, tmp_path, workers):
+    if workers == "dask":
+        pytest.importorskip("distributed")
     n = 24
     script = tmp_path / "sweep_script.py"
     script.write_text(textwrap.dedent(SCRIPT))
     db = tmp_path / "killed.sqlite"
-    proc = subprocess.Popen([sys.executable, str(script), str(db), str(n), str(workers)],
+    proc = subprocess.Popen([sys.executable, str(script), str(db), str(n), str(workers), str(tmp_path / "dask")],
                             start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    deadline = time.time() + 120
-    while _count(db) < 3 and time.time() < deadline and proc.poll() is None:
-        time.sleep(0.05)
-    # SIGKILL the whole process group (the sweep and its pool workers): no cleanup runs
-    os.killpg(proc.pid, signal.SIGKILL)
-    proc.wait()
+    try:
+        deadline = time.time() + 120
+        while _count(db) < 3 and time.time() < deadline and proc.poll() is None:
+            time.sleep(0.05)
+        if workers == "dask":
+            # SIGKILL the sweep process alone (no cleanup runs): its LocalCluster workers must end by themselves
+            os.kill(proc.pid, signal.SIGKILL)
+            proc.wait()
+            deadline = time.time() + 20
+            while _group_alive(proc.pid) and time.time() < deadline:
+                time.sleep(0.1)
+            assert not _group_alive(proc.pid), "dask workers outlived the SIGKILLed sweep"
+        else:
+            # SIGKILL the whole process group (the sweep and its pool workers): no cleanup runs
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    finally:
+        if _group_alive(proc.pid):
+            os.killpg(proc.pid, signal.SIGKILL)
     done_at_kill = _count(db)
     assert 3 <= done_at_kill < n, (f"kill did not land mid-run ({done_at_kill} rows); "
                                    f"stderr: {proc.stderr.read()[-500:]}")

@@ -16,6 +16,7 @@ import argparse
 import dataclasses
 import importlib
 import json
+import os
 import sys
 from functools import partial
 
@@ -79,6 +80,8 @@ def _worker_count(text: str) -> int:
 
 
 EXPORT_SUFFIXES = (".csv", ".parquet", ".pq")
+#: Environment variable naming the dask scheduler of ``hydropin sweep`` when ``--scheduler`` is not given.
+SCHEDULER_ENV = "HYDROPIN_SCHEDULER"
 
 
 # --------------------------------------------------------------------------- optimize
@@ -188,10 +191,13 @@ def add_sweep_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPar
     parser.add_argument("--space", required=True,
                         help="design space TOML with optional [sweep], [objectives], [step] tables")
     parser.add_argument("--db", default="results.sqlite", help="SQLite results file (default results.sqlite)")
-    g = parser.add_mutually_exclusive_group()
-    g.add_argument("--workers", type=_worker_count, help="processes of the local pool (default: CPU count; 0 = serial)")
-    g.add_argument("--scheduler",
-                   help="dask.distributed scheduler address tcp://host:port, or 'local' for a LocalCluster")
+    parser.add_argument("--workers", type=_worker_count,
+                        help="processes of the local pool, or of the LocalCluster with --scheduler local "
+                             "(default: CPU count; 0 = serial)")
+    parser.add_argument("--scheduler", default=os.environ.get(SCHEDULER_ENV) or None,
+                        help="run on dask.distributed: 'local' starts a LocalCluster on this machine, "
+                             f"tcp://host:port attaches to a running cluster (default: ${SCHEDULER_ENV}; "
+                             "see docs/sweeps.md)")
     parser.add_argument("--resume", action="store_true",
                         help="continue the sweep already in --db (computes only what is missing)")
     parser.add_argument("--method", choices=["grid", "random", "lhs"], help="override [sweep] method")
@@ -231,8 +237,16 @@ def run_sweep(args) -> int:
         if unknown:
             raise DesignError(f"--plot {args.plot!r}: unknown column(s) {unknown}; this sweep's columns are {columns}.")
     progress = False if args.quiet else None
+    if args.scheduler and args.scheduler != "local" and args.workers is not None:
+        raise DesignError(f"--workers {args.workers} with --scheduler {args.scheduler}: a running cluster's size is "
+                          "set where it was started (dask-jobqueue `cluster.scale`, `dask worker --nworkers`); "
+                          "drop --workers, or use --scheduler local.")
     if args.scheduler:
-        with dask_executor(None if args.scheduler == "local" else args.scheduler) as ex:
+        local = args.scheduler == "local"
+        if local and args.workers == 0:
+            raise DesignError("--workers 0 with --scheduler local: a LocalCluster needs at least one worker; "
+                              "drop --scheduler to evaluate in this process.")
+        with dask_executor(None if local else args.scheduler, n_workers=args.workers if local else None) as ex:
             summary = run_design_sweep(problem, plan, db_path, executor=ex, resume=args.resume, progress=progress)
     else:
         summary = run_design_sweep(problem, plan, db_path, workers=args.workers, resume=args.resume,

@@ -98,13 +98,30 @@ def terminate_on_sigterm() -> Iterator[None]:
         signal.signal(signal.SIGTERM, previous)
 
 
+def executor_width(executor) -> int | None:
+    """How many tasks ``executor`` runs at once: a process pool's workers, the threads of the dask
+    workers connected now (a cluster may grow while a sweep runs); None when it cannot tell."""
+    n = getattr(executor, "_max_workers", None)
+    if n:
+        return int(n)
+    client = getattr(executor, "_client", None)  # distributed's ClientExecutor
+    if client is not None:
+        with contextlib.suppress(Exception):
+            return int(sum(client.nthreads().values())) or None
+    return None
+
+
 @contextlib.contextmanager
-def dask_executor(scheduler: str | None = None, *, n_workers: int = 2, temporary_directory: str | None = None,
-                  connect_timeout: float = 8.0) -> Iterator[Any]:
+def dask_executor(scheduler: str | None = None, *, n_workers: int | None = None,
+                  temporary_directory: str | None = None, connect_timeout: float = 8.0) -> Iterator[Any]:
     """A ``concurrent.futures``-style executor on dask.distributed.
 
-    ``scheduler=None`` starts a ``LocalCluster`` (processes, one thread each, no dashboard) and
-    stops it on exit; otherwise connects to ``tcp://host:port``, giving up after
+    ``scheduler=None`` starts a ``LocalCluster`` of ``n_workers`` processes (default: one per
+    CPU), one thread each, the scheduler and its HTTP routes bound to 127.0.0.1, no dashboard, and
+    stops it on exit. Its workers die with this process, also after SIGKILL: each one exits when
+    the pipe from its parent closes (``distributed.process.AsyncProcess``; checked by
+    ``tests/test_design_sweep.py``). Otherwise connects to ``tcp://host:port`` (a cluster started
+    elsewhere: ``dask scheduler``, dask-jobqueue, Kubernetes; see docs/sweeps.md), giving up after
     ``connect_timeout`` [s] with a :class:`DesignError`.
     """
     try:
@@ -116,8 +133,10 @@ def dask_executor(scheduler: str | None = None, *, n_workers: int = 2, temporary
     cfg = {"temporary-directory": temporary_directory} if temporary_directory else {}
     with dask.config.set(cfg):
         if scheduler is None:
-            cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
-                                   dashboard_address=None)
+            # host: the scheduler, the workers and the scheduler's HTTP routes (dashboard_address=None:
+            # no bokeh dashboard, the routes on the scheduler's host) listen on loopback only
+            cluster = LocalCluster(n_workers=n_workers or os.cpu_count() or 1, threads_per_worker=1,
+                                   processes=True, host="127.0.0.1", dashboard_address=None)
             client = Client(cluster)
         else:
             cluster = None

@@ -35,7 +35,7 @@ from typing import Sequence
 import numpy as np
 
 from hydropin.design.plan import MAX_DESIGNS, METHODS, SweepPlan, sample
-from hydropin.design.pool import dask_executor, stop_pool, terminate_on_sigterm, worker_pool
+from hydropin.design.pool import dask_executor, executor_width, stop_pool, terminate_on_sigterm, worker_pool
 from hydropin.design.problem import DesignProblem
 from hydropin.design.results import export, load_dataframe, read_rows
 from hydropin.design.store import FORMAT, STAT_COLUMNS, SweepDatabase, SweepLock, open_sweep, result_row
@@ -46,6 +46,10 @@ from hydropin.progress import Progress
 __all__ = ["FORMAT", "MAX_DESIGNS", "METHODS", "STAT_COLUMNS", "SweepDatabase", "SweepPlan", "SweepSummary",
            "dask_executor", "default_workers", "export", "load_dataframe", "open_sweep", "read_rows", "run_sweep",
            "sample", "sweep_from_file"]
+
+
+#: Seconds between two looks at how many workers the executor has (see :func:`run_sweep`).
+WIDTH_RECHECK = 5.0
 
 
 def _sweep_task(problem: DesignProblem, indices: Sequence[int], X: np.ndarray) -> list[tuple]:
@@ -120,7 +124,7 @@ def _run_locked(problem, plan, db_path, executor, workers, resume, chunk, progre
     serial = executor is None and (workers is not None and workers <= 1)
     if executor is None and not serial and todo:
         own_pool = executor = worker_pool(workers or default_workers())
-    n_workers = getattr(executor, "_max_workers", None) or workers or default_workers()
+    n_workers = (executor_width(executor) if executor is not None else None) or workers or default_workers()
     if chunk is None:
         chunk = max(1, min(32, len(todo) // (4 * max(1, n_workers)) or 1))
     chunks = [todo[k:k + chunk] for k in range(0, len(todo), chunk)]
@@ -148,17 +152,25 @@ def _run_locked(problem, plan, db_path, executor, workers, resume, chunk, progre
             for c in chunks:
                 take(_sweep_task(problem, c, X[c]))
         elif chunks:
-            window = 2 * max(1, n_workers)
+            # At most 2 tasks per worker in flight: memory stays bounded whatever the sweep's size (only
+            # these tasks' designs and rows are held, every result is stored and dropped as it arrives),
+            # and each worker has its next task queued. The width is asked again every WIDTH_RECHECK
+            # seconds: a dask cluster may grow (or shrink) during the run.
             it = iter(chunks)
-            running = set()
-            for c in itertools.islice(it, window):
-                running.add(executor.submit(_sweep_task, problem, c, X[c]))
-            while running:
+            running: set = set()
+            window, checked = 2 * max(1, n_workers), time.perf_counter()
+            while True:
+                for c in itertools.islice(it, max(0, window - len(running))):
+                    running.add(executor.submit(_sweep_task, problem, c, X[c]))
+                if not running:
+                    break
                 finished, running = wait(running, return_when=FIRST_COMPLETED)
                 for fut in finished:
                     take(fut.result())
-                for c in itertools.islice(it, len(finished)):
-                    running.add(executor.submit(_sweep_task, problem, c, X[c]))
+                finished = fut = None  # drop the futures: dask releases a result once nobody holds its future
+                if time.perf_counter() - checked > WIDTH_RECHECK:
+                    window = 2 * max(1, executor_width(executor) or n_workers)
+                    checked = time.perf_counter()
         flush(force=True)
     except BaseException:
         # Ctrl-C or a worker failure: keep every finished row, then re-raise.
