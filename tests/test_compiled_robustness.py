@@ -116,6 +116,21 @@ def test_two_processes_building_one_kernel_on_a_cold_cache(tmp_path):
 
 
 @needs_cc
+def test_a_file_system_without_flock_builds_unlocked(tmp_path, monkeypatch):
+    """Cluster file systems without flock (Lustre without -o flock: ENOLCK) must not stop a build."""
+    import errno
+    import fcntl
+
+    def no_flock(fd, op):
+        raise OSError(errno.ENOLCK, "No locks available")
+
+    monkeypatch.setattr(fcntl, "flock", no_flock)
+    entered = []
+    with _kernel_cache._build_lock(tmp_path / "hp_x.so"):
+        entered.append(True)
+    assert entered == [True]
+
+
 def test_unwritable_cache_dir_falls_back_to_temp_with_a_warning(paper, tmp_path, monkeypatch, fresh_caches):
     blocker = tmp_path / "a_file"
     blocker.write_text("in the way")

@@ -411,13 +411,19 @@ def _build_lock(so: Path):
         yield
         return
     try:
-        fcntl.flock(fh.fileno(), fcntl.LOCK_EX)
-        yield
-    finally:
         try:
-            fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
+            fcntl.flock(fh.fileno(), fcntl.LOCK_EX)
+        except OSError:
+            # a file system without flock (Lustre without -o flock, some NFS set-ups: ENOLCK, ENOSYS):
+            # build unlocked -- the atomic rename still hands out whole files, nodes may compile twice
+            yield
+            return
+        try:
+            yield
         finally:
-            fh.close()
+            fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
+    finally:
+        fh.close()
 
 
 def _ensure_library(so: Path, build) -> bool:
