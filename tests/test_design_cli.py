@@ -115,6 +115,19 @@ def test_unreachable_scheduler_is_a_quick_design_error():
             pass
 
 
+def test_sweep_scheduler_and_workers_are_checked_before_the_sweep(space_file, tmp_path, capsys, monkeypatch):
+    db = tmp_path / "r.sqlite"
+    base = ["sweep", "paper_2dof", "--space", str(space_file), "--db", str(db), "--quiet"]
+    code, err = _run(base + ["--scheduler", "tcp://127.0.0.1:1", "--workers", "2"], capsys)
+    _one_error_line(code, err, "--workers 2 with --scheduler = tcp://127.0.0.1:1", "drop --workers")
+    code, err = _run(base + ["--scheduler", "local", "--workers", "0"], capsys)
+    _one_error_line(code, err, "--workers 0 with --scheduler = local", "at least one worker")
+    monkeypatch.setenv("HYDROPIN_SCHEDULER", "tcp://127.0.0.1:1")  # used when --scheduler is not given
+    code, err = _run(base + ["--workers", "2"], capsys)
+    _one_error_line(code, err, "$HYDROPIN_SCHEDULER = tcp://127.0.0.1:1", "unset $HYDROPIN_SCHEDULER")
+    assert not db.exists()
+
+
 def test_design_cli_has_no_own_error_handler():
     """hydropin.cli_support.run_main is the one place that turns errors into lines and exit codes."""
     import inspect

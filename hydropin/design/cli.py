@@ -194,7 +194,7 @@ def add_sweep_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPar
     parser.add_argument("--workers", type=_worker_count,
                         help="processes of the local pool, or of the LocalCluster with --scheduler local "
                              "(default: CPU count; 0 = serial)")
-    parser.add_argument("--scheduler", default=os.environ.get(SCHEDULER_ENV) or None,
+    parser.add_argument("--scheduler",
                         help="run on dask.distributed: 'local' starts a LocalCluster on this machine, "
                              f"tcp://host:port attaches to a running cluster (default: ${SCHEDULER_ENV}; "
                              "see docs/sweeps.md)")
@@ -237,16 +237,20 @@ def run_sweep(args) -> int:
         if unknown:
             raise DesignError(f"--plot {args.plot!r}: unknown column(s) {unknown}; this sweep's columns are {columns}.")
     progress = False if args.quiet else None
-    if args.scheduler and args.scheduler != "local" and args.workers is not None:
-        raise DesignError(f"--workers {args.workers} with --scheduler {args.scheduler}: a running cluster's size is "
-                          "set where it was started (dask-jobqueue `cluster.scale`, `dask worker --nworkers`); "
-                          "drop --workers, or use --scheduler local.")
-    if args.scheduler:
-        local = args.scheduler == "local"
+    scheduler, named = args.scheduler, "--scheduler"
+    if not scheduler and os.environ.get(SCHEDULER_ENV):
+        scheduler, named = os.environ[SCHEDULER_ENV], f"${SCHEDULER_ENV}"
+    if scheduler and scheduler != "local" and args.workers is not None:
+        raise DesignError(f"--workers {args.workers} with {named} = {scheduler}: a running cluster's size is set "
+                          "where it was started (dask-jobqueue `cluster.scale`, `dask worker --nworkers`); drop "
+                          "--workers" + (f", or unset ${SCHEDULER_ENV} to use the local pool." if named != "--scheduler"
+                                         else ", or use --scheduler local."))
+    if scheduler:
+        local = scheduler == "local"
         if local and args.workers == 0:
-            raise DesignError("--workers 0 with --scheduler local: a LocalCluster needs at least one worker; "
-                              "drop --scheduler to evaluate in this process.")
-        with dask_executor(None if local else args.scheduler, n_workers=args.workers if local else None) as ex:
+            raise DesignError(f"--workers 0 with {named} = local: a LocalCluster needs at least one worker; "
+                              "drop the scheduler to evaluate in this process.")
+        with dask_executor(None if local else scheduler, n_workers=args.workers if local else None) as ex:
             summary = run_design_sweep(problem, plan, db_path, executor=ex, resume=args.resume, progress=progress)
     else:
         summary = run_design_sweep(problem, plan, db_path, workers=args.workers, resume=args.resume,
