@@ -289,3 +289,20 @@ def test_resume_refuses_an_lhs_sweep_whose_samples_or_sampler_differ(problem, tm
     con.close()
     with pytest.raises(DesignError, match=r"holds a different sweep .*differences in: \['sampler'\]"):
         run_sweep(problem, plan, db, workers=0, resume=True, progress=False)
+
+
+def test_cli_sweep_on_a_local_dask_cluster_gives_the_serial_rows(paper, tmp_path, capsys):
+    pytest.importorskip("distributed")
+    from hydropin.design.cli import add_sweep_arguments
+    from hydropin.design.cli import run_sweep as cli_sweep
+
+    space_file = tmp_path / "space.toml"
+    space_file.write_text(space_to_toml(planar_arm_space(paper), sweep={"method": "lhs", "n": 6, "seed": 3},
+                                        objectives={"names": ["e1", "e2"], "engine": "reference"}))
+    parser = add_sweep_arguments(argparse.ArgumentParser())
+    base = ["paper_2dof", "--space", str(space_file), "--quiet"]
+    assert cli_sweep(parser.parse_args(base + ["--db", str(tmp_path / "serial.sqlite"), "--workers", "0"])) == 0
+    assert cli_sweep(parser.parse_args(base + ["--db", str(tmp_path / "dask.sqlite"), "--scheduler", "local",
+                                               "--workers", "2"])) == 0
+    assert "6/6 designs" in capsys.readouterr().out
+    assert rows_without_timing(tmp_path / "dask.sqlite") == rows_without_timing(tmp_path / "serial.sqlite")

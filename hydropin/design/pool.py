@@ -98,6 +98,23 @@ def terminate_on_sigterm() -> Iterator[None]:
         signal.signal(signal.SIGTERM, previous)
 
 
+#: Messages each dask.distributed stream keeps for debugging (``distributed.admin.low-level-log-length``,
+#: default 1000), in this process and the LocalCluster's workers. The log holds whole payloads: with the
+#: default, the last 1000 task messages of every stream (each with its deserialised design problem) stayed
+#: alive, and a 10^5-design sweep's process tree grew from 0.52 GB (10^3 designs) to 0.76 GB before it
+#: levelled off (benchmarks/results/sweep_scale.md).
+DASK_LOG_LENGTH = 16
+
+
+def share(executor, obj):
+    """``obj`` as the argument of many tasks: on dask, scattered once to every worker (each task then
+    carries a reference, not another pickled copy); on other executors ``obj`` itself."""
+    client = getattr(executor, "_client", None)  # distributed's ClientExecutor
+    if client is None:
+        return obj
+    return client.scatter(obj, broadcast=True, hash=False)
+
+
 def executor_width(executor) -> int | None:
     """How many tasks ``executor`` runs at once: a process pool's workers, the threads of the dask
     workers connected now (a cluster may grow while a sweep runs); None when it cannot tell."""
@@ -130,7 +147,9 @@ def dask_executor(scheduler: str | None = None, *, n_workers: int | None = None,
     except ImportError:
         raise DesignError("dask.distributed is not installed; `pip install 'hydropin[dask]'` "
                           "(or use --workers).") from None
-    cfg = {"temporary-directory": temporary_directory} if temporary_directory else {}
+    cfg = {"distributed.admin.low-level-log-length": DASK_LOG_LENGTH}
+    if temporary_directory:
+        cfg["temporary-directory"] = temporary_directory
     with dask.config.set(cfg):
         if scheduler is None:
             # host: the scheduler, the workers and the scheduler's HTTP routes (dashboard_address=None:

@@ -10,16 +10,22 @@ from __future__ import annotations
 import csv
 import importlib.util
 import sqlite3
+from contextlib import contextmanager
 from pathlib import Path
+from typing import Iterator
 
 from hydropin.design.store import sqlite_errors
 from hydropin.errors import DesignError
 
 __all__ = ["export", "load_dataframe", "read_rows"]
 
+#: Rows per batch of a CSV export.
+EXPORT_BATCH = 10_000
 
-def read_rows(db_path: str | Path) -> tuple[list[str], list[tuple]]:
-    """Column names and all rows ordered by sample index (no pandas needed)."""
+
+@contextmanager
+def _results_cursor(db_path: str | Path) -> Iterator[sqlite3.Cursor]:
+    """A cursor over all rows of the ``results`` table, ordered by sample index."""
     path = Path(db_path)
     if not path.is_file():
         raise DesignError(f"sweep database {path} does not exist.")
@@ -29,11 +35,15 @@ def read_rows(db_path: str | Path) -> tuple[list[str], list[tuple]]:
         tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type='table'")}
         if "results" not in tables:
             raise DesignError(f"{path} is not a hydropin sweep database (no `results` table).")
-        cur = con.execute("SELECT * FROM results ORDER BY idx")
-        cols = [d[0] for d in cur.description]
-        return cols, cur.fetchall()
+        yield con.execute("SELECT * FROM results ORDER BY idx")
     finally:
         con.close()
+
+
+def read_rows(db_path: str | Path) -> tuple[list[str], list[tuple]]:
+    """Column names and all rows ordered by sample index (no pandas needed)."""
+    with _results_cursor(db_path) as cur:
+        return [d[0] for d in cur.description], cur.fetchall()
 
 
 def load_dataframe(db_path: str | Path):
@@ -51,12 +61,13 @@ def export(db_path: str | Path, out: str | Path) -> Path:
     """Write the sweep to ``.csv`` (standard library) or ``.parquet`` (needs pyarrow)."""
     out = Path(out)
     if out.suffix == ".csv":
-        cols, rows = read_rows(db_path)
         try:
-            with open(out, "w", newline="") as fh:
+            # streamed in batches of EXPORT_BATCH rows: memory stays flat whatever the sweep's size
+            with _results_cursor(db_path) as cur, open(out, "w", newline="") as fh:
                 w = csv.writer(fh)
-                w.writerow(cols)
-                w.writerows(rows)
+                w.writerow([d[0] for d in cur.description])
+                for batch in iter(lambda: cur.fetchmany(EXPORT_BATCH), []):
+                    w.writerows(batch)
         except OSError as exc:
             raise DesignError(f"cannot export the sweep to {out} ({exc.strerror or exc}); "
                               "fix: pass a writable path.") from None

@@ -35,7 +35,7 @@ from typing import Sequence
 import numpy as np
 
 from hydropin.design.plan import MAX_DESIGNS, METHODS, SweepPlan, sample
-from hydropin.design.pool import dask_executor, executor_width, stop_pool, terminate_on_sigterm, worker_pool
+from hydropin.design.pool import dask_executor, executor_width, share, stop_pool, terminate_on_sigterm, worker_pool
 from hydropin.design.problem import DesignProblem
 from hydropin.design.results import export, load_dataframe, read_rows
 from hydropin.design.store import FORMAT, STAT_COLUMNS, SweepDatabase, SweepLock, open_sweep, result_row
@@ -157,11 +157,12 @@ def _run_locked(problem, plan, db_path, executor, workers, resume, chunk, progre
             # and each worker has its next task queued. The width is asked again every WIDTH_RECHECK
             # seconds: a dask cluster may grow (or shrink) during the run.
             it = iter(chunks)
+            shared = share(executor, problem)  # on dask: sent to the workers once, not with every task
             running: set = set()
             window, checked = 2 * max(1, n_workers), time.perf_counter()
             while True:
                 for c in itertools.islice(it, max(0, window - len(running))):
-                    running.add(executor.submit(_sweep_task, problem, c, X[c]))
+                    running.add(executor.submit(_sweep_task, shared, c, X[c]))
                 if not running:
                     break
                 finished, running = wait(running, return_when=FIRST_COMPLETED)
