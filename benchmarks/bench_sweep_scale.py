@@ -8,7 +8,9 @@ SQLite as they arrive (:func:`hydropin.design.sweep.run_sweep`).
 
 1. Throughput: the same ``--n-throughput`` designs on ``worker_pool(W)`` and on
    ``dask_executor(n_workers=W)`` (W single-threaded workers each, both started and warmed up
-   before timing), alternating, ``--repeats`` times; medians of designs/s and their ratio.
+   before timing), alternating, ``--repeats`` times; medians of designs/s and their ratio. Each
+   path with ``run_sweep``'s default task size for it (what ``hydropin sweep`` does), and dask
+   also with the pool's.
 2. Memory: sweeps of ``--sizes`` designs on the dask LocalCluster; the resident memory of the whole
    process tree (this process, which runs the scheduler and the SQLite writer, plus every worker)
    is sampled every ``--interval`` s with psutil: the peak of the summed RSS (counts shared pages
@@ -35,7 +37,7 @@ from pathlib import Path
 from _common import machine
 
 import hydropin as hp
-from hydropin.design import DesignProblem, SweepPlan, planar_arm_space
+from hydropin.design import DesignProblem, SweepPlan, planar_arm_space, sweep
 from hydropin.design.pool import dask_executor, worker_pool
 from hydropin.design.store import SweepDatabase
 from hydropin.design.sweep import run_sweep
@@ -85,10 +87,10 @@ class TreeMemory:
         self._thread.join()
 
 
-def one_sweep(problem, n: int, seed: int, executor, folder: Path) -> tuple[float, int, int]:
+def one_sweep(problem, n: int, seed: int, executor, folder: Path, chunk=None) -> tuple[float, int, int]:
     """Designs/s of one fresh sweep of ``n`` designs on ``executor``, the rows stored, the file size [bytes]."""
     db = folder / f"sweep-{time.monotonic_ns()}.sqlite"
-    s = run_sweep(problem, SweepPlan("lhs", n=n, seed=seed), db, executor=executor, progress=False)
+    s = run_sweep(problem, SweepPlan("lhs", n=n, seed=seed), db, executor=executor, progress=False, chunk=chunk)
     with SweepDatabase(db) as d:
         rows = d.count()
     size = db.stat().st_size
@@ -123,19 +125,28 @@ def main() -> None:
             with dask_executor(n_workers=W, temporary_directory=str(folder / "dask")) as dask_ex:
                 for ex in (pool, dask_ex):  # warm-up: every worker imports hydropin and loads the kernel
                     one_sweep(problem, 8 * W, 99, ex, folder)
-                rates = {"process pool": [], "dask LocalCluster": []}
+                n_t = args.n_throughput
+                paths = {  # name: (executor, chunk); None = run_sweep's default for that executor
+                    "process pool": (pool, None),
+                    "dask LocalCluster": (dask_ex, None),
+                    f"dask LocalCluster, pool's chunk ({sweep.CHUNK})": (dask_ex, sweep.CHUNK)}
+                rates = {k: [] for k in paths}
                 for r in range(args.repeats):
-                    for name, ex in (("process pool", pool), ("dask LocalCluster", dask_ex)):
-                        rate, rows, _ = one_sweep(problem, args.n_throughput, r, ex, folder)
-                        assert rows == args.n_throughput
+                    for name, (ex, chunk) in paths.items():
+                        rate, rows, _ = one_sweep(problem, n_t, r, ex, folder, chunk)
+                        assert rows == n_t
                         rates[name].append(rate)
                         print(f"  {name} repeat {r}: {rate:.1f} designs/s", flush=True)
                 med = {k: statistics.median(v) for k, v in rates.items()}
-                ratio = med["dask LocalCluster"] / med["process pool"]
-                lines += [f"### Throughput: {args.n_throughput} designs, median of {args.repeats} alternating runs",
-                          "", "| path | designs/s (median) | runs |", "|---|---:|---|"]
-                lines += [f"| {k} | {med[k]:.1f} | {', '.join(f'{x:.1f}' for x in v)} |" for k, v in rates.items()]
-                lines += ["", f"dask / pool = **{ratio:.3f}** (same run)", ""]
+                dflt = min(sweep.DASK_CHUNK, n_t // (4 * W))
+                lines += [f"### Throughput: {n_t} designs, median of {args.repeats} alternating runs", "",
+                          "| path | designs per task | designs/s (median) | / process pool | runs |",
+                          "|---|---:|---:|---:|---|"]
+                for k, v in rates.items():
+                    per = paths[k][1] or (min(sweep.CHUNK, n_t // (4 * W)) if paths[k][0] is pool else dflt)
+                    lines.append(f"| {k} | {per} | {med[k]:.1f} | {med[k] / med['process pool']:.3f} | "
+                                 f"{', '.join(f'{x:.1f}' for x in v)} |")
+                lines.append("")
                 pool.shutdown()
                 pool = None
                 lines += ["### Memory of the dask path (whole process tree: sweep process with the scheduler "

@@ -50,6 +50,15 @@ __all__ = ["FORMAT", "MAX_DESIGNS", "METHODS", "STAT_COLUMNS", "SweepDatabase", 
 
 #: Seconds between two looks at how many workers the executor has (see :func:`run_sweep`).
 WIDTH_RECHECK = 5.0
+#: Most designs per task by default (and about 4 tasks per worker): a process pool's task costs
+#: little, a dask task more (serialisation and scheduler round trips, in this process for a
+#: LocalCluster): on 2 cores, 32 designs per task (about 0.16 s of work) ran at 0.89x the pool's
+#: throughput on dask, 64 at 1.14x (benchmarks/results/sweep_scale.md).
+CHUNK = 32
+DASK_CHUNK = 128
+#: Tasks in flight per worker: one running, the others queued so no worker waits for the next
+#: submission (see :func:`run_sweep`).
+IN_FLIGHT = 2
 
 
 def _sweep_task(problem: DesignProblem, indices: Sequence[int], X: np.ndarray) -> list[tuple]:
@@ -97,7 +106,8 @@ def run_sweep(problem: DesignProblem, plan: SweepPlan, db_path: str | Path, *, e
     resume : bool
         Continue a sweep already in ``db_path``.
     chunk : int, optional
-        Designs per task (default: about 4 tasks per worker, at most 32 designs).
+        Designs per task (default: about 4 tasks per worker, at most :data:`CHUNK` designs, or
+        :data:`DASK_CHUNK` on a dask executor).
     progress : bool, optional
         A progress bar on stderr (:class:`hydropin.progress.Progress`; default: when stderr is a
         terminal).
@@ -126,7 +136,8 @@ def _run_locked(problem, plan, db_path, executor, workers, resume, chunk, progre
         own_pool = executor = worker_pool(workers or default_workers())
     n_workers = (executor_width(executor) if executor is not None else None) or workers or default_workers()
     if chunk is None:
-        chunk = max(1, min(32, len(todo) // (4 * max(1, n_workers)) or 1))
+        cap = DASK_CHUNK if hasattr(executor, "_client") else CHUNK
+        chunk = max(1, min(cap, len(todo) // (4 * max(1, n_workers)) or 1))
     chunks = [todo[k:k + chunk] for k in range(0, len(todo), chunk)]
     bar = Progress("sweep", len(X), progress, initial=n_before, unit="design")
     pending_rows: list[tuple] = []
@@ -159,7 +170,7 @@ def _run_locked(problem, plan, db_path, executor, workers, resume, chunk, progre
             it = iter(chunks)
             shared = share(executor, problem)  # on dask: sent to the workers once, not with every task
             running: set = set()
-            window, checked = 2 * max(1, n_workers), time.perf_counter()
+            window, checked = IN_FLIGHT * max(1, n_workers), time.perf_counter()
             while True:
                 for c in itertools.islice(it, max(0, window - len(running))):
                     running.add(executor.submit(_sweep_task, shared, c, X[c]))
@@ -170,7 +181,7 @@ def _run_locked(problem, plan, db_path, executor, workers, resume, chunk, progre
                     take(fut.result())
                 finished = fut = None  # drop the futures: dask releases a result once nobody holds its future
                 if time.perf_counter() - checked > WIDTH_RECHECK:
-                    window = 2 * max(1, executor_width(executor) or n_workers)
+                    window = IN_FLIGHT * max(1, executor_width(executor) or n_workers)
                     checked = time.perf_counter()
         flush(force=True)
     except BaseException:
