@@ -17,6 +17,7 @@ cleanup (keep finished rows, stop the pool) runs; :func:`stop_pool` ends the wor
 from __future__ import annotations
 
 import contextlib
+import logging
 import os
 import signal
 import sys
@@ -150,7 +151,14 @@ def dask_executor(scheduler: str | None = None, *, n_workers: int | None = None,
     cfg = {"distributed.admin.low-level-log-length": DASK_LOG_LENGTH}
     if temporary_directory:
         cfg["temporary-directory"] = temporary_directory
-    with dask.config.set(cfg):
+    # distributed logs every start, connection and close at INFO (30 lines per sweep): shown with -v only
+    dlog = logging.getLogger("distributed")
+    level = dlog.level
+    if logging.getLogger().getEffectiveLevel() > logging.INFO:
+        dlog.setLevel(logging.WARNING)
+    with contextlib.ExitStack() as stack:
+        stack.callback(dlog.setLevel, level)
+        stack.enter_context(dask.config.set(cfg))
         if scheduler is None:
             # host: the scheduler, the workers and the scheduler's HTTP routes (dashboard_address=None:
             # no bokeh dashboard, the routes on the scheduler's host) listen on loopback only
