@@ -113,6 +113,9 @@ def share(executor, obj):
     client = getattr(executor, "_client", None)  # distributed's ClientExecutor
     if client is None:
         return obj
+    # a batch-queued cluster may have no worker yet, and scatter gives up after the connect timeout;
+    # workers that join later fetch the object from a peer when their first task needs it
+    client.wait_for_workers(1)
     return client.scatter(obj, broadcast=True, hash=False)
 
 
