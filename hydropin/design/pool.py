@@ -17,6 +17,7 @@ cleanup (keep finished rows, stop the pool) runs; :func:`stop_pool` ends the wor
 from __future__ import annotations
 
 import contextlib
+import logging
 import os
 import signal
 import sys
@@ -98,13 +99,50 @@ def terminate_on_sigterm() -> Iterator[None]:
         signal.signal(signal.SIGTERM, previous)
 
 
+#: Messages each dask.distributed stream keeps for debugging (``distributed.admin.low-level-log-length``,
+#: default 1000), in this process and the LocalCluster's workers. The log holds whole payloads: with the
+#: default, the last 1000 task messages of every stream (each with its deserialised design problem) stayed
+#: alive, and a 10^5-design sweep's process tree grew from 0.52 GB (10^3 designs) to 0.76 GB before it
+#: levelled off (benchmarks/results/sweep_scale.md).
+DASK_LOG_LENGTH = 16
+
+
+def share(executor, obj):
+    """``obj`` as the argument of many tasks: on dask, scattered once to every worker (each task then
+    carries a reference, not another pickled copy); on other executors ``obj`` itself."""
+    client = getattr(executor, "_client", None)  # distributed's ClientExecutor
+    if client is None:
+        return obj
+    # a batch-queued cluster may have no worker yet, and scatter gives up after the connect timeout;
+    # workers that join later fetch the object from a peer when their first task needs it
+    client.wait_for_workers(1)
+    return client.scatter(obj, broadcast=True, hash=False)
+
+
+def executor_width(executor) -> int | None:
+    """How many tasks ``executor`` runs at once: a process pool's workers, the threads of the dask
+    workers connected now (a cluster may grow while a sweep runs); None when it cannot tell."""
+    n = getattr(executor, "_max_workers", None)
+    if n:
+        return int(n)
+    client = getattr(executor, "_client", None)  # distributed's ClientExecutor
+    if client is not None:
+        with contextlib.suppress(Exception):
+            return int(sum(client.nthreads().values())) or None
+    return None
+
+
 @contextlib.contextmanager
-def dask_executor(scheduler: str | None = None, *, n_workers: int = 2, temporary_directory: str | None = None,
-                  connect_timeout: float = 8.0) -> Iterator[Any]:
+def dask_executor(scheduler: str | None = None, *, n_workers: int | None = None,
+                  temporary_directory: str | None = None, connect_timeout: float = 8.0) -> Iterator[Any]:
     """A ``concurrent.futures``-style executor on dask.distributed.
 
-    ``scheduler=None`` starts a ``LocalCluster`` (processes, one thread each, no dashboard) and
-    stops it on exit; otherwise connects to ``tcp://host:port``, giving up after
+    ``scheduler=None`` starts a ``LocalCluster`` of ``n_workers`` processes (default: one per
+    CPU), one thread each, the scheduler and its HTTP routes bound to 127.0.0.1, no dashboard, and
+    stops it on exit. Its workers die with this process, also after SIGKILL: each one exits when
+    the pipe from its parent closes (``distributed.process.AsyncProcess``; checked by
+    ``tests/test_design_sweep.py``). Otherwise connects to ``tcp://host:port`` (a cluster started
+    elsewhere: ``dask scheduler``, dask-jobqueue, Kubernetes; see docs/sweeps.md), giving up after
     ``connect_timeout`` [s] with a :class:`DesignError`.
     """
     try:
@@ -113,11 +151,22 @@ def dask_executor(scheduler: str | None = None, *, n_workers: int = 2, temporary
     except ImportError:
         raise DesignError("dask.distributed is not installed; `pip install 'hydropin[dask]'` "
                           "(or use --workers).") from None
-    cfg = {"temporary-directory": temporary_directory} if temporary_directory else {}
-    with dask.config.set(cfg):
+    cfg = {"distributed.admin.low-level-log-length": DASK_LOG_LENGTH}
+    if temporary_directory:
+        cfg["temporary-directory"] = temporary_directory
+    # distributed logs every start, connection and close at INFO (30 lines per sweep): shown with -v only
+    dlog = logging.getLogger("distributed")
+    level = dlog.level
+    if logging.getLogger().getEffectiveLevel() > logging.INFO:
+        dlog.setLevel(logging.WARNING)
+    with contextlib.ExitStack() as stack:
+        stack.callback(dlog.setLevel, level)
+        stack.enter_context(dask.config.set(cfg))
         if scheduler is None:
-            cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
-                                   dashboard_address=None)
+            # host: the scheduler, the workers and the scheduler's HTTP routes (dashboard_address=None:
+            # no bokeh dashboard, the routes on the scheduler's host) listen on loopback only
+            cluster = LocalCluster(n_workers=n_workers or os.cpu_count() or 1, threads_per_worker=1,
+                                   processes=True, host="127.0.0.1", dashboard_address=None)
             client = Client(cluster)
         else:
             cluster = None

@@ -35,7 +35,7 @@ from typing import Sequence
 import numpy as np
 
 from hydropin.design.plan import MAX_DESIGNS, METHODS, SweepPlan, sample
-from hydropin.design.pool import dask_executor, stop_pool, terminate_on_sigterm, worker_pool
+from hydropin.design.pool import dask_executor, executor_width, share, stop_pool, terminate_on_sigterm, worker_pool
 from hydropin.design.problem import DesignProblem
 from hydropin.design.results import export, load_dataframe, read_rows
 from hydropin.design.store import FORMAT, STAT_COLUMNS, SweepDatabase, SweepLock, open_sweep, result_row
@@ -46,6 +46,19 @@ from hydropin.progress import Progress
 __all__ = ["FORMAT", "MAX_DESIGNS", "METHODS", "STAT_COLUMNS", "SweepDatabase", "SweepPlan", "SweepSummary",
            "dask_executor", "default_workers", "export", "load_dataframe", "open_sweep", "read_rows", "run_sweep",
            "sample", "sweep_from_file"]
+
+
+#: Seconds between two looks at how many workers the executor has (see :func:`run_sweep`).
+WIDTH_RECHECK = 5.0
+#: Most designs per task by default (and about 4 tasks per worker): a process pool's task costs
+#: little, a dask task more (serialisation and scheduler round trips, in this process for a
+#: LocalCluster): on 2 cores, dask ran at 0.86x the pool's throughput with 32 designs per task
+#: (about 0.15 s of work each), at 0.92x with 128 (benchmarks/results/sweep_scale.md).
+CHUNK = 32
+DASK_CHUNK = 128
+#: Tasks in flight per worker: one running, the others queued so no worker waits for the next
+#: submission (see :func:`run_sweep`).
+IN_FLIGHT = 2
 
 
 def _sweep_task(problem: DesignProblem, indices: Sequence[int], X: np.ndarray) -> list[tuple]:
@@ -93,7 +106,8 @@ def run_sweep(problem: DesignProblem, plan: SweepPlan, db_path: str | Path, *, e
     resume : bool
         Continue a sweep already in ``db_path``.
     chunk : int, optional
-        Designs per task (default: about 4 tasks per worker, at most 32 designs).
+        Designs per task (default: about 4 tasks per worker, at most :data:`CHUNK` designs, or
+        :data:`DASK_CHUNK` on a dask executor).
     progress : bool, optional
         A progress bar on stderr (:class:`hydropin.progress.Progress`; default: when stderr is a
         terminal).
@@ -120,9 +134,10 @@ def _run_locked(problem, plan, db_path, executor, workers, resume, chunk, progre
     serial = executor is None and (workers is not None and workers <= 1)
     if executor is None and not serial and todo:
         own_pool = executor = worker_pool(workers or default_workers())
-    n_workers = getattr(executor, "_max_workers", None) or workers or default_workers()
+    n_workers = (executor_width(executor) if executor is not None else None) or workers or default_workers()
     if chunk is None:
-        chunk = max(1, min(32, len(todo) // (4 * max(1, n_workers)) or 1))
+        cap = DASK_CHUNK if hasattr(executor, "_client") else CHUNK
+        chunk = max(1, min(cap, len(todo) // (4 * max(1, n_workers)) or 1))
     chunks = [todo[k:k + chunk] for k in range(0, len(todo), chunk)]
     bar = Progress("sweep", len(X), progress, initial=n_before, unit="design")
     pending_rows: list[tuple] = []
@@ -148,17 +163,26 @@ def _run_locked(problem, plan, db_path, executor, workers, resume, chunk, progre
             for c in chunks:
                 take(_sweep_task(problem, c, X[c]))
         elif chunks:
-            window = 2 * max(1, n_workers)
+            # At most 2 tasks per worker in flight: memory stays bounded whatever the sweep's size (only
+            # these tasks' designs and rows are held, every result is stored and dropped as it arrives),
+            # and each worker has its next task queued. The width is asked again every WIDTH_RECHECK
+            # seconds: a dask cluster may grow (or shrink) during the run.
             it = iter(chunks)
-            running = set()
-            for c in itertools.islice(it, window):
-                running.add(executor.submit(_sweep_task, problem, c, X[c]))
-            while running:
+            shared = share(executor, problem)  # on dask: sent to the workers once, not with every task
+            running: set = set()
+            window, checked = IN_FLIGHT * max(1, n_workers), time.perf_counter()
+            while True:
+                for c in itertools.islice(it, max(0, window - len(running))):
+                    running.add(executor.submit(_sweep_task, shared, c, X[c]))
+                if not running:
+                    break
                 finished, running = wait(running, return_when=FIRST_COMPLETED)
                 for fut in finished:
                     take(fut.result())
-                for c in itertools.islice(it, len(finished)):
-                    running.add(executor.submit(_sweep_task, problem, c, X[c]))
+                finished = fut = None  # drop the futures: dask releases a result once nobody holds its future
+                if time.perf_counter() - checked > WIDTH_RECHECK:
+                    window = IN_FLIGHT * max(1, executor_width(executor) or n_workers)
+                    checked = time.perf_counter()
         flush(force=True)
     except BaseException:
         # Ctrl-C or a worker failure: keep every finished row, then re-raise.
