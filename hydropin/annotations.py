@@ -139,7 +139,8 @@ def _number(value: Any, where: str, key: str, *, error: type = AnnotationError) 
         raise error(
             f"{where}: `{key}` must be a number, got {value!r:.80}. Write it as a plain decimal{unit}, e.g. 7.0e-4."
         ) from None
-    if not math.isfinite(out) and not (key == "spool_limit" and out == math.inf):  # inf: no spool limit
+    # +inf is a value only where the field's plausible range is unbounded (``spool_limit``: no limit)
+    if not math.isfinite(out) and not (out == math.inf and key in LIMITS and LIMITS[key][1] == math.inf):
         raise error(f"{where}: `{key}` must be finite, got {value!r}. Replace it with a real value{unit}.")
     return out
 
