@@ -22,6 +22,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import warnings
 
 import numpy as np
 from _common import machine, sine_input
@@ -80,6 +81,8 @@ def main() -> None:
     ap.add_argument("--trials", type=int, default=21)
     ap.add_argument("--rtol", type=float, default=1e-6)
     args = ap.parse_args()
+    # the "end stops hit" row reaches the stops on purpose: its validity warning is not news here
+    warnings.simplefilter("ignore", hp.HydropinWarning)
     ideal = hp.load_robot("paper_2dof")
     print(f"Machine: {machine()}")
     for f in FREQUENCIES:
