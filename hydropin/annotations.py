@@ -37,19 +37,17 @@ _ROBOT_KEYS = {
     *(f.name for f in CIRCUIT_FLUID_FIELDS),
 }
 _CYLINDER_NUMBERS = {
-    # name: (required, strictly positive, allow zero)
-    "cap_area": (True, True),
-    "head_area": (True, True),
-    "stroke": (True, True),
-    "cap_dead_volume": (True, True),
-    "head_dead_volume": (True, True),
-    "flow_coefficient": (True, False),
-    "viscous_friction": (False, False),
-    "mid_length": (False, True),
-    **{f.name: (False, f.rule == "positive") for f in CIRCUIT_CYLINDER_FIELDS},
+    # name: (required, sign rule: "positive", "nonnegative" or "finite")
+    "cap_area": (True, "positive"),
+    "head_area": (True, "positive"),
+    "stroke": (True, "positive"),
+    "cap_dead_volume": (True, "positive"),
+    "head_dead_volume": (True, "positive"),
+    "flow_coefficient": (True, "nonnegative"),
+    "viscous_friction": (False, "nonnegative"),
+    "mid_length": (False, "positive"),
+    **{f.name: (False, f.rule) for f in CIRCUIT_CYLINDER_FIELDS},   # underlap: "finite" (overlap < 0)
 }
-#: Numbers of any sign (the underlap: negative is an overlapped valve).
-_SIGNED = {f.name for f in CIRCUIT_CYLINDER_FIELDS if f.rule == "finite"}
 #: Valve sizing from a datasheet, an alternative to ``flow_coefficient`` (all three together).
 RATING_KEYS = ("rated_flow", "rated_pressure_drop", "rated_opening")
 _CYLINDER_KEYS = set(_CYLINDER_NUMBERS) | {"name", "base", "rod_end"} | set(RATING_KEYS)
@@ -237,16 +235,16 @@ def check_cylinder_numbers(values: dict[str, Any], where: str, *, error: type = 
                         f"{sorted(rating + (['flow_coefficient'] if 'flow_coefficient' in values else []))}.")
         values = {**values, "flow_coefficient": flow_coefficient_from_rating(
             *(_number(values[k], where, k, error=error) for k in RATING_KEYS), where, error=error)}
-    for key, (required, positive) in _CYLINDER_NUMBERS.items():
+    for key, (required, rule) in _CYLINDER_NUMBERS.items():
         val = values.get(key)
         if val is None:
             if required:
                 raise error(f"{where}: missing required field `{key}` (see docs/annotations.md).")
             continue
         val = _number(val, where, key, error=error)
-        if positive and val <= 0:
+        if rule == "positive" and val <= 0:
             raise error(f"{where}: `{key}` must be > 0, got {val:g}.")
-        if not positive and val < 0 and key not in _SIGNED:
+        if rule == "nonnegative" and val < 0:
             raise error(f"{where}: `{key}` must be >= 0, got {val:g}.")
         out[key] = check_range(val, where, key, error=error)
     if out.get("spool_time_constant", 0.0) > 0 and out.get("spool_frequency", 0.0) > 0:

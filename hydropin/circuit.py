@@ -15,10 +15,11 @@ form (``p_s``, or its Casimir). docs/circuits.md gives the equations.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
-__all__ = ["Circuit", "circuit_of", "split_circuit_state"]
+__all__ = ["Circuit", "circuit_of"]
 
 
 @dataclass(frozen=True)
@@ -41,6 +42,8 @@ class Circuit:
         gas accumulator.
     """
 
+    # The derived counts below are cached (cached_property): the reference engine's RHS reads them
+    # on every evaluation.
     spool_orders: tuple[int, ...] = ()
     saturated: bool = False
     leakage: bool = False
@@ -58,24 +61,24 @@ class Circuit:
     def m(self) -> int:
         return len(self.spool_orders)
 
-    @property
+    @cached_property
     def spool_cylinders(self) -> tuple[int, ...]:
         """Cylinders whose spool position is a state (order 1 or 2), in order."""
         return tuple(i for i, o in enumerate(self.spool_orders) if o > 0)
 
-    @property
+    @cached_property
     def second_order_cylinders(self) -> tuple[int, ...]:
         return tuple(i for i, o in enumerate(self.spool_orders) if o == 2)
 
-    @property
+    @cached_property
     def n_spool(self) -> int:
         return len(self.spool_cylinders) + len(self.second_order_cylinders)
 
-    @property
+    @cached_property
     def n_supply(self) -> int:
         return 1 if self.pump else 0
 
-    @property
+    @cached_property
     def n_extra(self) -> int:
         """States after ``h2``."""
         return self.n_spool + self.n_supply
@@ -102,11 +105,6 @@ class Circuit:
     def same_layout(self, other: "Circuit") -> bool:
         """The same states and fluid equations (optional terms aside)."""
         return all(getattr(self, f) == getattr(other, f) for f in self.LAYOUT)
-
-    def covers(self, other: "Circuit") -> bool:
-        """Whether code built for ``self`` computes ``other`` exactly: the same layout, and every
-        optional term of ``other`` present (a term with zero coefficients is exact)."""
-        return self.same_layout(other) and all(getattr(self, f) or not getattr(other, f) for f in self.OPTIONAL)
 
     def union(self, other: "Circuit") -> "Circuit":
         """This structure with the optional terms of ``other`` switched on as well."""
@@ -139,9 +137,3 @@ def circuit_of(robot, forced: Circuit | None = None) -> Circuit:
     )
     return c if forced is None else c.union(forced)
 
-
-def split_circuit_state(z, circuit: Circuit):
-    """``(spool positions (n1,), spool velocities (n2,), supply (0 or 1,))`` of the extra states ``z``."""
-    n1 = len(circuit.spool_cylinders)
-    n2 = len(circuit.second_order_cylinders)
-    return z[:n1], z[n1:n1 + n2], z[n1 + n2:n1 + n2 + circuit.n_supply]

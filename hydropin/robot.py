@@ -47,8 +47,8 @@ from hydropin.locate import (  # noqa: F401 (re-exported)
 )
 from hydropin.representations import get_representation
 from hydropin.schema import (
-    CIRCUIT_CYLINDER_FIELDS,
-    CIRCUIT_FLUID_FIELDS,
+    CIRCUIT_CYLINDER_NAMES,
+    CIRCUIT_FLUID_NAMES,
     CYLINDER_FIELDS,
     FLUID_FIELDS,
     CylinderCircuit,
@@ -141,9 +141,6 @@ class Cylinder(CylinderCircuit):
         return 2 if self.spool_frequency > 0 else (1 if self.spool_time_constant > 0 else 0)
 
 
-#: The circuit fields of a cylinder (same names on Cylinder, CylinderSpec and CylinderParams).
-CIRCUIT_CYLINDER_NAMES = tuple(f.name for f in CIRCUIT_CYLINDER_FIELDS)
-CIRCUIT_FLUID_NAMES = tuple(f.name for f in CIRCUIT_FLUID_FIELDS)
 
 
 @dataclass(frozen=True)

@@ -23,7 +23,7 @@ from hydropin.errors import DesignError
 
 __all__ = ["Field", "CYLINDER_FIELDS", "FLUID_FIELDS", "ParamLayout", "pack_params", "unpack_params",
            "symbolic_params", "describe_index", "check_params", "digest", "CIRCUIT_CYLINDER_FIELDS",
-           "CIRCUIT_FLUID_FIELDS", "CylinderCircuit", "FluidCircuit"]
+           "CIRCUIT_FLUID_FIELDS", "CIRCUIT_CYLINDER_NAMES", "CIRCUIT_FLUID_NAMES", "CylinderCircuit", "FluidCircuit"]
 
 
 @dataclass(frozen=True)
@@ -164,6 +164,9 @@ FLUID_FIELDS = (
           "0, or about 1e4"),
     *CIRCUIT_FLUID_FIELDS,
 )
+#: Their names (the same attributes on Cylinder, CylinderSpec, CylinderParams and Fluid).
+CIRCUIT_CYLINDER_NAMES = tuple(f.name for f in CIRCUIT_CYLINDER_FIELDS)
+CIRCUIT_FLUID_NAMES = tuple(f.name for f in CIRCUIT_FLUID_FIELDS)
 #: The circuit fields of a cylinder and of the fluid, with their defaults (docs/circuits.md).
 CylinderCircuit = _circuit_mixin("CylinderCircuit", CIRCUIT_CYLINDER_FIELDS,
                                  "A cylinder's circuit fields (leakage, spool, valve edges, end stops, friction), SI.")

@@ -22,10 +22,7 @@ from hydropin.annotations import (
     check_range,
 )
 from hydropin.errors import AnnotationError, ModelError, StateError, warn
-from hydropin.schema import CIRCUIT_CYLINDER_FIELDS, CIRCUIT_FLUID_FIELDS
-
-CIRCUIT_CYLINDER_NAMES = tuple(f.name for f in CIRCUIT_CYLINDER_FIELDS)
-CIRCUIT_FLUID_NAMES = tuple(f.name for f in CIRCUIT_FLUID_FIELDS)
+from hydropin.schema import CIRCUIT_CYLINDER_NAMES, CIRCUIT_FLUID_NAMES
 
 __all__ = ["PRESSURE_MARGIN", "LIMIT_TOLERANCE", "SUPPLY_WARN_RANGE", "check_pressures", "validate_robot",
            "warn_suspicious", "check_model", "check_mass_matrix", "validate_cylinder_numbers"]

@@ -41,15 +41,12 @@ class CasimirRepresentation(Representation):
         last = self._last_logs
         if last is not None and last[0] is vol_cap and last[1] is vol_head and last[2] is xp:
             return last[3]
-        b0 = self.fluid.bulk_modulus
-        logs = b0 * xp.log(vol_cap / self.vr_cap), b0 * xp.log(vol_head / self.vr_head)
+        logs = _volume_logs(xp, self.fluid, vol_cap, vol_head, self.vr_cap, self.vr_head)
         self._last_logs = (vol_cap, vol_head, xp, logs)
         return logs
 
     def from_pressures(self, xp, vol_cap, vol_head, p_cap, p_head):
-        fl = self.fluid
-        lc, lh = self._logs(xp, vol_cap, vol_head)
-        return hydraulics.fluid_psi(xp, p_cap, fl) + lc, hydraulics.fluid_psi(xp, p_head, fl) + lh
+        return _casimirs(xp, self.fluid, p_cap, p_head, self._logs(xp, vol_cap, vol_head))
 
     @staticmethod
     def casimirs_of(robot, vol_cap, vol_head, p_cap, p_head):
@@ -57,11 +54,8 @@ class CasimirRepresentation(Representation):
         fluid model: the forward map ψ exists even where this form refuses to integrate (entrained air)."""
         from hydropin.xp import NUMPY
 
-        fl, p = robot.fluid, robot.params
-        vr_cap, vr_head = hydraulics.reference_volumes(None, p)
-        b0 = fl.bulk_modulus
-        return (hydraulics.fluid_psi(NUMPY, p_cap, fl) + b0 * NUMPY.log(vol_cap / vr_cap),
-                hydraulics.fluid_psi(NUMPY, p_head, fl) + b0 * NUMPY.log(vol_head / vr_head))
+        vr = hydraulics.reference_volumes(None, robot.params)
+        return _casimirs(NUMPY, robot.fluid, p_cap, p_head, _volume_logs(NUMPY, robot.fluid, vol_cap, vol_head, *vr))
 
     def pressures(self, xp, vol_cap, vol_head, h1, h2):
         fl = self.fluid
@@ -83,3 +77,14 @@ class CasimirRepresentation(Representation):
 
     def supply_rate(self, xp, p_supply, net_flow, h):
         return self.fluid.bulk_modulus * net_flow / self.fluid.supply_volume
+
+
+def _volume_logs(xp, fluid, vol_cap, vol_head, vr_cap, vr_head):
+    """b0 ln(V±/Vr±) [Pa], the volume part of the Casimirs."""
+    b0 = fluid.bulk_modulus
+    return b0 * xp.log(vol_cap / vr_cap), b0 * xp.log(vol_head / vr_head)
+
+
+def _casimirs(xp, fluid, p_cap, p_head, logs):
+    """C± = ψ(p±) + b0 ln(V±/Vr±) [Pa] (physics.md §3; any fluid model's ψ)."""
+    return hydraulics.fluid_psi(xp, p_cap, fluid) + logs[0], hydraulics.fluid_psi(xp, p_head, fluid) + logs[1]
