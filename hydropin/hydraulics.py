@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from hydropin.errors import OptionError
 from hydropin.xp import NUMPY
 
 #: Floor of the regularisation width inside the root's linear branch: keeps ``z/√δ`` finite when
@@ -309,8 +310,10 @@ def fluid_psi(xp, p, fluid):
 def fluid_psi_inverse(xp, c, fluid):
     """Pressure [Pa] from ψ [Pa]; closed form for the liquid with or without cavitation (entrained
     air has none: the representations that need it refuse air)."""
-    if fluid.air:
-        raise ValueError("ψ⁻¹ has no closed form with entrained air")
+    if fluid.air:   # reached only by a representation that declares "air" in fluid_models and needs ψ⁻¹
+        raise OptionError("the pressure from ψ has no closed form with entrained air (`air_fraction` > 0): a "
+                          "representation that needs ψ⁻¹ must not list \"air\" in its fluid_models; use "
+                          "representation='pressure'.")
     p = psi_inverse(xp, c, fluid.bulk_modulus, fluid.bulk_modulus_slope, fluid.constant_bulk_modulus)
     if fluid.cavitation:
         w, pv = fluid.cavitation_width, fluid.vapour_pressure
