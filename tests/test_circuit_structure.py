@@ -52,6 +52,23 @@ def test_every_effect_loads_from_urdf_attributes_as_from_python(tmp_path):
     assert paper.with_design(by_hand.design_table()).design_table() == by_hand.design_table()
 
 
+def _cylinder_toml(name: str, base_link: str, base_point: str, rod_link: str, extra: str) -> str:
+    """One paper_2dof cylinder table of a sidecar (Table I numbers), with ``extra`` lines."""
+    return f"""[[hydraulics.cylinder]]
+name = "{name}"
+base_link = "{base_link}"
+base_point = {base_point}
+rod_link = "{rod_link}"
+rod_point = [0.2, 0, 0]
+cap_area = 7.0e-4
+head_area = 5.4e-4
+stroke = 0.075
+cap_dead_volume = 2.0e-6
+head_dead_volume = 2.0e-6
+{extra}
+"""
+
+
 def test_sidecar_fields_and_datasheet_sizing(tmp_path):
     urdf = robots_dir() / "paper_2dof.urdf"
     side = tmp_path / "circuit.hydro.toml"
@@ -69,37 +86,14 @@ accumulator_precharge = 5e6
 relief_pressure = 9e6
 nominal = {{ joint2 = -1.0471975511965976 }}
 
-[[hydraulics.cylinder]]
-name = "cyl1"
-base_link = "pedestal"
-base_point = [0, 0, 0.15]
-rod_link = "link1"
-rod_point = [0.2, 0, 0]
-cap_area = 7.0e-4
-head_area = 5.4e-4
-stroke = 0.075
-cap_dead_volume = 2.0e-6
-head_dead_volume = 2.0e-6
-rated_flow = 6.6667e-4
+{_cylinder_toml("cyl1", "pedestal", "[0, 0, 0.15]", "link1", """rated_flow = 6.6667e-4
 rated_pressure_drop = 3.5e6
 rated_opening = 1e-3
 spool_frequency = 120.0
-spool_damping = 0.8
-
-[[hydraulics.cylinder]]
-name = "cyl2"
-base_link = "link1"
-base_point = [0.35, 0, 0]
-rod_link = "link2"
-rod_point = [0.2, 0, 0]
-cap_area = 7.0e-4
-head_area = 5.4e-4
-stroke = 0.075
-cap_dead_volume = 2.0e-6
-head_dead_volume = 2.0e-6
-flow_coefficient = 1.63e-7
+spool_damping = 0.8""")}
+{_cylinder_toml("cyl2", "link1", "[0.35, 0, 0]", "link2", """flow_coefficient = 1.63e-7
 end_stop_stiffness = 0
-end_stop_damping = 0
+end_stop_damping = 0""")}
 ''', encoding="utf-8")
     with warnings.catch_warnings():
         warnings.simplefilter("error", hp.HydropinWarning)
