@@ -29,7 +29,8 @@ from hydropin.errors import DesignError, HydropinError, OptionError, SimulationE
 from hydropin.robot import Robot, State
 from hydropin.schema import check_params, pack_params
 from hydropin.simulate import default_atol, initial_vector, make_representation, prepare_run
-from hydropin.validity import check_batch
+from hydropin.summary import WATCH_STATS, Summary, summarize, watch_size
+from hydropin.validity import check_batch, states_problems
 
 __all__ = ["BatchResult", "apply_design", "simulate_batch"]
 
@@ -83,10 +84,12 @@ class BatchResult:
         Output times (shared by all designs).
     states : (B, N, nx) array
         State vectors ``[q, v, h1, h2]`` of ``representation`` (NaN rows for failed designs when
-        ``on_failure="nan"``).
+        ``on_failure="nan"``); (B, 0, nx) with ``keep="summary"``.
     representation : str
     robots : list of Robot
         The design variants, in order.
+    summary_table : (B, W, len(WATCH_STATS)) array or None
+        The loop's reductions (:mod:`hydropin.summary`); see :attr:`summaries`.
     rhs_count, steps, rejected_steps, status : (B,) int arrays
         Per-design integrator statistics; status 0 = ok, -1 max_steps reached, -2 step size
         underflow, -3 non-finite state, -6 a piston left its stroke.
@@ -110,10 +113,31 @@ class BatchResult:
     t_stop: np.ndarray | None = None
     failures: list = field(default_factory=list)
     stats: dict = field(default_factory=dict)
+    summary_table: np.ndarray | None = None
     _options: dict = field(default_factory=dict, repr=False)
 
     def __len__(self) -> int:
         return self.states.shape[0]
+
+    @property
+    def summaries(self) -> list:
+        """Per design, its :class:`~hydropin.summary.Summary` (None for a failed design).
+
+        Full level (forces, flows, supply energy, endpoint force) with ``keep="summary"``, else the
+        check level the loop reduced for the validity warnings (None entries without it).
+        """
+        tab = self.summary_table
+        if tab is None:
+            return [None] * len(self)
+        return [Summary(r, tab[b], self.t) if self.status[b] == 0 and np.isfinite(tab[b, 0, 0]) else None
+                for b, r in enumerate(self.robots)]
+
+    def summary(self, name: str) -> np.ndarray:
+        """One objective scalar of :class:`~hydropin.summary.Summary` for every design, (B,) or (B, m)
+        (NaN for failed designs), e.g. ``result.summary("peak_pressure")``."""
+        vals = [None if s is None else getattr(s, name) for s in self.summaries]
+        ref = next((np.asarray(v, float) for v in vals if v is not None), np.array(np.nan))
+        return np.array([np.full(ref.shape, np.nan) if v is None else np.asarray(v, float) for v in vals])
 
     @property
     def q(self) -> np.ndarray:
@@ -144,6 +168,16 @@ class BatchResult:
         X = self.states[i]
         out = [rep.pressures_from_state(robot, x[:robot.nq], x[n:n + m], x[n + m:n + 2 * m]) for x in X]
         return np.array([o[0] for o in out]), np.array([o[1] for o in out])
+
+    def rerun_findings(self, i: int) -> list:
+        """The validity findings of design ``i`` from a rerun that keeps its samples (a batch run with
+        ``keep="summary"`` has none to look at); :func:`hydropin.validity.states_problems`."""
+        run = self._options["rerun"]
+        k = run["index"][i]
+        opts = dataclasses.replace(run["options"], watch=None, keep_states=True, atol=run["options"].atol[k])
+        robot, rep = self.robots[i], self._rep(i)
+        raw = get_engine(run["engine"]).run(robot, rep, run["X0"][k][None], run["P"][k][None], opts)
+        return states_problems(robot, rep, self.t, raw.X[0])
 
     def trajectory(self, i: int):
         """The full :class:`hydropin.Trajectory` (derived quantities) of design ``i``."""
@@ -190,7 +224,7 @@ def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, 
                    initial_representation: str = "pressure", casimir_reference: str = "mid",
                    external_force=None, max_step: float = np.inf, max_steps: int = 50_000_000,
                    on_failure: str = "raise", compiler: str | None = None, engine: str = "compiled",
-                   max_wall_time: float = math.inf, warn: bool = True) -> BatchResult:
+                   max_wall_time: float = math.inf, warn: bool = True, keep: str = "states") -> BatchResult:
     """Simulate many designs of one robot topology with the compiled engine.
 
     Parameters
@@ -226,6 +260,11 @@ def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, 
         :class:`~hydropin.errors.HydropinWarning` per cause for the whole batch, naming how many
         designs show it and the first one (:func:`hydropin.validity.check_batch`); failed designs
         are not checked. False skips the check.
+    keep : {"states", "summary"}
+        ``"states"``: every design's samples (``states``, (B, N, nx)). ``"summary"``: only the
+        reductions of :mod:`hydropin.summary` over the samples (``summaries``: peak pressures,
+        stroke margins, forces, flows, supply energy, endpoint force), computed in the C loop as
+        it goes; memory does not grow with N, and no trajectory is made.
 
     Returns
     -------
@@ -233,6 +272,8 @@ def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, 
         ``states`` of shape ``(B, N, nx)``.
     """
     setup = time.perf_counter()
+    if keep not in ("states", "summary"):
+        raise OptionError(f"`keep` must be 'states' or 'summary', got {keep!r}.")
     if on_failure not in ("raise", "nan"):
         raise OptionError(f"`on_failure` must be 'raise' or 'nan', got {on_failure!r}.")
     designs = list(designs)
@@ -293,7 +334,12 @@ def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, 
         robots.append(r)
     good = [b for b in range(B) if failures[b] is None]
     nx, N = robot.nx, te.size
-    X = np.full((B, N, nx), np.nan)
+    keep_states = keep == "states"
+    X = np.full((B, N if keep_states else 0, nx), np.nan)
+    W = watch_size(robot, "full" if not keep_states else "check") if robot.m else 0
+    table = np.full((B, W, len(WATCH_STATS)), np.nan) if W and (warn or not keep_states) else None
+    opts = dataclasses.replace(opts, watch=None if table is None else "full" if not keep_states else "check",
+                               keep_states=keep_states)
     stats_rows = [Stats(status=-8, t_stop=0.0) for _ in range(B)]
     setup = time.perf_counter() - setup
     start = time.perf_counter()
@@ -312,11 +358,14 @@ def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, 
                         for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
             parts = list(executor.map(_run_chunk, payloads))
         n_chunks = max(n_chunks, 1)
-        Xg = np.concatenate([np.asarray(p.X) for p in parts], axis=0)
         st_g = [s for p in parts for s in p.stats]
         info = parts[0].info
+        if keep_states:
+            Xg = np.concatenate([np.asarray(p.X) for p in parts], axis=0)
+            X[good] = Xg
+        if table is not None:
+            table[good] = _chunk_summaries(parts, rep, robots, good, te, opts, keep_states)
         for k, b in enumerate(good):
-            X[b] = Xg[k]
             stats_rows[b] = st_g[k]
     wall = time.perf_counter() - start
     for b in good:
@@ -330,12 +379,31 @@ def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, 
     col = lambda name: np.array([getattr(s, name) for s in stats_rows])  # noqa: E731
     result = BatchResult(t=te, states=X, representation=rep.name, robots=robots, rhs_count=col("rhs_count"),
                          steps=col("steps"), rejected_steps=col("rejected_steps"), status=col("status"),
-                         t_stop=col("t_stop").astype(float), failures=failures, stats=stats,
+                         t_stop=col("t_stop").astype(float), failures=failures, stats=stats, summary_table=table,
                          _options={"inputs": opts.inputs, "external_force": external_force, "rep": rep,
+                                   "rerun": {"engine": eng.name, "options": opts, "index": {b: k for k, b in
+                                                                                       enumerate(good)},
+                                             "X0": X0, "P": P},
                                    "casimir_reference": casimir_reference})
     if warn:
         check_batch(result)
     return result
+
+
+def _chunk_summaries(parts, rep, robots, good, te, opts, keep_states: bool) -> np.ndarray:
+    """(len(good), W, K) reductions of the good designs: the engine's own, else from their samples."""
+    if all(p.summary is not None for p in parts):
+        return np.concatenate([p.summary for p in parts], axis=0)
+    # An engine without the loop's reductions (the reference engine, casadi's VM): the definition,
+    # from the derived arrays of each design's samples.
+    level = "check" if keep_states else "full"
+    Xg = np.concatenate([np.asarray(p.X) for p in parts], axis=0)
+    out = []
+    for k, b in enumerate(good):
+        r = robots[b]
+        tr = trajectory_from_states(r, te, Xg[k], representation=make_representation(r, rep), inputs=opts.inputs)
+        out.append(summarize(r, tr, level).table)
+    return np.stack(out)
 
 
 def _variant(robot, design, b: int):

@@ -92,6 +92,13 @@ class Circuit:
 
     def key(self) -> str:
         """What the generated code bakes in (part of the kernel's topology key)."""
+        got = self.__dict__.get("_key")   # read on every run: computed once (the Circuit is frozen)
+        if got is None:
+            got = self._make_key()
+            object.__setattr__(self, "_key", got)
+        return got
+
+    def _make_key(self) -> str:
         flags = ("saturated", "leakage", "friction", "four_edge", "end_stops", "air", "cavitation", "pump", "relief",
                  "accumulator")
         on = [f for f in flags if getattr(self, f)]

@@ -12,6 +12,7 @@ the simulation's representation) is accepted by the reference engine.
 
 from __future__ import annotations
 
+import copy
 import inspect
 from typing import Any, Callable
 
@@ -88,13 +89,53 @@ class Input:
     def _columns(self, *keys: str) -> tuple[np.ndarray, ...]:
         """``params[k]`` per cylinder, for ``keys``; cached (the reference engine asks at every RHS)."""
         cache = self.__dict__.setdefault("_column_cache", {})
-        hit = cache.get((self._m, keys))
+        key = (self._token(self._m), keys)
+        hit = cache.get(key)
         if hit is None:
-            hit = cache[(self._m, keys)] = tuple(self._per_cylinder(self.params[k]) for k in keys)
+            if len(cache) > 8:
+                cache.clear()
+            hit = cache[key] = tuple(self._per_cylinder(self.params[k]) for k in keys)
         return hit
+
+    def _token(self, m: int) -> tuple:
+        """What a check or an encoding depends on: ``m`` and the parameter objects (an input's
+        parameters are set once, at construction; replacing one gives a new token)."""
+        return (m, tuple((k, id(v)) for k, v in self.params.items()))
 
     def check(self, m: int) -> "Input":
         """Validate against ``m`` cylinders; returns self. Raises SimulationError."""
+        token = self._token(m)
+        if self.__dict__.get("_checked") == token:   # every simulate call checks its input again
+            self._m = m
+            return self
+        self._check(m)
+        self.__dict__["_checked"] = token
+        return self
+
+    def encoded(self, m: int) -> tuple[int, int, np.ndarray]:
+        """:meth:`encode`, computed once per ``m`` and parameter set (read-only data)."""
+        cache = self.__dict__.setdefault("_encoded", {})
+        token = self._token(m)
+        hit = cache.get(token)
+        if hit is None:
+            kind, n, data = self.encode(m)
+            data = np.ascontiguousarray(data, dtype=float)
+            data.flags.writeable = False
+            if len(cache) > 8:
+                cache.clear()
+            hit = cache[token] = (kind, n, data)
+        self._m = m
+        return hit
+
+    def snapshot(self) -> "Input":
+        """A copy whose parameters later changes to this input do not reach (a lazy trajectory keeps one)."""
+        new = copy.copy(self)
+        new.params = dict(self.params)
+        new.__dict__.pop("_column_cache", None)
+        new.__dict__.pop("_encoded", None)
+        return new
+
+    def _check(self, m: int) -> None:
         for key, val in self.params.items():
             arr = np.asarray(val, dtype=float)
             if not np.all(np.isfinite(arr)):
@@ -105,7 +146,6 @@ class Input:
                     "give one value per cylinder or a single shared value."
                 )
         self._m = m
-        return self
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.params})"

@@ -182,7 +182,7 @@ def hydraulic_terms(xp, rep, l, xdot, h1, h2, u, z=None, *, rates: bool = True) 
     else:
         flow_cap, flow_head = hydraulics.valve_flows(xp, s, p_cap, p_head, p.flow_coefficient, p_s,
                                                      fl.tank_pressure, fl.valve_regularization)
-        flow_supply = hydraulics.critical_supply_flow(xp, s, flow_cap, flow_head) if c.pump else None
+        flow_supply = hydraulics.critical_supply_flow(xp, s, flow_cap, flow_head)   # also without a pump: supply energy
     net_cap, net_head = flow_cap, flow_head
     leaks = (None, None, None)
     if c.leakage:   # they enter the mass balances (and Ċ) exactly like the valve flows

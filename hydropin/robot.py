@@ -14,7 +14,7 @@ import os
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 import pinocchio as pin
@@ -229,6 +229,10 @@ class State:
         return np.concatenate(parts) if parts else np.zeros(0)
 
 
+#: Entries :meth:`Robot.memo` keeps per design.
+MEMO_SIZE = 64
+
+
 @dataclass(frozen=True, eq=False)
 class Robot:
     """A hydraulic robot: Pinocchio model, cylinders, fluid and joint damping. Immutable.
@@ -318,6 +322,27 @@ class Robot:
     @cached_property
     def params(self) -> CylinderParams:
         return CylinderParams.from_cylinders(self.cylinders)
+
+    def memo(self, key: tuple, make: Callable[[], Any]) -> Any:
+        """``make()``, computed once per ``key`` for this (immutable) design and kept with it.
+
+        What a run derives from the design alone (packed parameters, the kernel's topology key,
+        a checked initial vector) is computed on the first run and reused by the next ones: about
+        0.5 ms of every ``simulate`` call otherwise. Arrays kept here are made read-only. At most
+        :data:`MEMO_SIZE` entries (then it starts over).
+        """
+        store = self.__dict__.setdefault("_memo", {})
+        try:
+            return store[key]
+        except KeyError:
+            pass
+        value = make()
+        if isinstance(value, np.ndarray):
+            value.flags.writeable = False
+        if len(store) >= MEMO_SIZE:
+            store.clear()
+        store[key] = value
+        return value
 
     @cached_property
     def end_effector_id(self) -> int | None:

@@ -31,7 +31,9 @@ from hydropin.progress import Progress
 from hydropin.representations import REFERENCES, REPRESENTATIONS, Representation, convert_state, get_representation
 from hydropin.robot import State
 from hydropin.schema import pack_params
-from hydropin.validity import check_states, check_trajectory
+from hydropin.summary import Summary, summarize
+from hydropin.trajectory import LazyTrajectory, robot_metadata
+from hydropin.validity import check_states, check_trajectory, summary_causes
 
 __all__ = ["simulate", "simulate_compiled", "initial_vector", "default_atol", "prepare_run", "make_representation",
            "METHODS", "DEFAULT_DT"]
@@ -58,10 +60,24 @@ def initial_vector(robot, x0: Any, representation, initial_representation="press
     """State vector of ``representation`` from a :class:`State` or a vector of ``initial_representation``."""
     rep = make_representation(robot, representation, casimir_reference)
     if isinstance(x0, State):
-        x0 = robot.state(x0.q, x0.v, x0.p_cap, x0.p_head, spool=x0.spool, spool_rate=x0.spool_rate,
-                         p_supply=x0.p_supply)  # a hand-made State is checked like any other
-        return x0.vector(robot, rep)
+        # Checked and converted once per design and state (the State's numbers are the key).
+        key = ("x0", rep.key(), *(None if a is None else np.asarray(a, float).tobytes()
+                                 for a in (x0.q, x0.v, x0.p_cap, x0.p_head, x0.spool, x0.spool_rate, x0.p_supply)))
+        return robot.memo(key, lambda: _state_vector(robot, x0, rep)).copy()
     src = make_representation(robot, initial_representation, casimir_reference, what="`initial_representation`")
+    if isinstance(x0, np.ndarray) and x0.dtype == float and x0.shape == (robot.nx,):
+        return robot.memo(("x0", rep.key(), src.key(), x0.tobytes()),
+                          lambda: _vector_state(robot, x0, src, rep)).copy()
+    return _vector_state(robot, x0, src, rep)
+
+
+def _state_vector(robot, x0: State, rep) -> np.ndarray:
+    x0 = robot.state(x0.q, x0.v, x0.p_cap, x0.p_head, spool=x0.spool, spool_rate=x0.spool_rate,
+                     p_supply=x0.p_supply)  # a hand-made State is checked like any other
+    return x0.vector(robot, rep)
+
+
+def _vector_state(robot, x0, src, rep) -> np.ndarray:
     try:
         x = np.asarray(x0, dtype=float)
     except (TypeError, ValueError):
@@ -162,7 +178,7 @@ def prepare_run(robot, engine: Engine, rep: Representation, *, duration, method,
         raise OptionError(f"`first_step` must be None (automatic) or a number in (0, duration = {duration:g}] s, "
                           f"got {first_step!r}.")
     if atol is None:
-        atol_v = default_atol(robot, rep, rtol)
+        atol_v = robot.memo(("atol", rep.key(), float(rtol)), lambda: default_atol(robot, rep, rtol))
     else:
         try:
             a = np.asarray(atol, dtype=float)
@@ -313,7 +329,10 @@ def simulate(robot, x0, duration: float = 1.0, inputs=None, *, representation="p
     if bar.enabled:
         opts = dataclasses.replace(opts, progress=bar)
     y0 = initial_vector(robot, x0, rep, initial_representation, casimir_reference)
-    P = pack_params(robot, external_force=d_const)
+    P = robot.memo(("params", None if d_const is None else d_const.tobytes()),
+                   lambda: pack_params(robot, external_force=d_const))
+    # The loop reduces what the validity checks read as it writes the samples (hydropin.summary).
+    opts = dataclasses.replace(opts, watch="check" if warn else None)
     try:
         run = eng.run(robot, rep, y0[None, :], P[None, :], opts)
     finally:
@@ -330,17 +349,34 @@ def simulate(robot, x0, duration: float = 1.0, inputs=None, *, representation="p
              "wall_time": run.wall_time, "duration": opts.duration, **run.info}
     if method in FIXED_STEP_METHODS:
         stats["dt"] = fixed_grid(opts.duration, dt)[1]
+    check = None if run.summary is None else Summary(robot, run.summary[0], t)
     if raw:
-        if warn:
+        if warn and (check is None or summary_causes(robot, check)):
             check_states(robot, rep, t, X)
         stats["call_time"] = time.perf_counter() - start
         return t, X, stats
-    traj, G = trajectory(robot, rep, t, X, P, opts, stats, engine=eng.name, derived=derived,
-                         external_force=external_force)
+
+    # What the derived arrays are computed from later, frozen now: a caller may change the input after.
+    frozen = dataclasses.replace(opts, inputs=opts.inputs.snapshot())
+    force = external_force if external_force is None or callable(external_force) else np.array(external_force)
+
+    def derive():
+        traj, G = trajectory(robot, rep, t, X, P, frozen, stats, engine=eng.name, derived=derived,
+                             external_force=force)
+        traj._moment_arms = G
+        return traj
+
+    traj = LazyTrajectory.deferred(t, X, robot.nq, robot.nv, rep.name, stats, derive, lambda: robot_metadata(robot),
+                                   summary=lambda tr: summarize(robot, tr))
     if warn:
-        check_trajectory(robot, traj, G=G)
-    # wall_time is the time loop alone; call_time the whole call (checks, derived quantities) [s].
-    traj.stats["call_time"] = time.perf_counter() - start
+        if check is None:      # an engine without the loop's reductions: the samples, from the states
+            check_states(robot, rep, t, X)
+        elif summary_causes(robot, check):   # rare: the messages need the samples
+            _ = traj.x   # computes the derived arrays, with the moment arms
+            check_trajectory(robot, traj, G=traj.__dict__.get("_moment_arms"))
+    # wall_time is the time loop alone; call_time the whole call (checks included) [s]. The derived
+    # arrays are computed on first access, outside call_time.
+    stats["call_time"] = time.perf_counter() - start
     return traj
 
 

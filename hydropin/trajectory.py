@@ -702,6 +702,112 @@ def _solve_gram(M, r):
     return [sum(adj[i][j] * r[j] for j in range(k)) / safe for i in range(k)], ok
 
 
+#: Fields a :class:`LazyTrajectory` holds from the start; every other field is computed on first access.
+EAGER_FIELDS = ("t", "q", "v", "states", "representation", "stats")
+#: Fields that describe the robot (:func:`robot_metadata`), computed apart from the arrays.
+METADATA_FIELDS = ("robot_name", "cylinder_names", "joint_names", "robot_fingerprint", "design_fingerprint",
+                   "design", "robot_source")
+
+
+class LazyTrajectory(Trajectory):
+    """A :class:`Trajectory` whose derived arrays are computed on first access (what ``simulate`` returns).
+
+    ``t``, ``q``, ``v``, ``states``, ``stats`` and ``representation`` are set when the run ends; the
+    first access of any other array computes all of them at once (on the compiled engine in
+    generated code over all samples), and the robot's metadata likewise. A simulation whose caller
+    reads only states, or only ``traj.summary``, never pays for the rest. Pickling, saving and
+    :func:`dataclasses.replace` see a complete trajectory.
+
+    Parameters
+    ----------
+    t : (N,) array [s]
+    states : (N, nx) array
+    nq, nv : int
+    representation : str
+    stats : dict
+    derive : callable () -> Trajectory
+        The complete trajectory (called once, on first access of a derived array).
+    metadata : callable () -> dict
+        :func:`robot_metadata` of the robot (called once).
+    summary : callable (trajectory) -> Summary, optional
+        Makes ``traj.summary`` (:mod:`hydropin.summary`) on first access.
+    """
+
+    def __init__(self, *args, **fields):
+        # dataclasses.replace and unpickling come here with every field: a plain, complete trajectory.
+        self.__dict__["_lazy"] = {}
+        super().__init__(*args, **fields)
+
+    @classmethod
+    def deferred(cls, t, states, nq: int, nv: int, representation: str, stats: dict, derive, metadata,
+                 summary=None) -> "LazyTrajectory":
+        self = cls.__new__(cls)
+        self.__dict__.update(_lazy={"t": t, "q": states[:, :nq], "v": states[:, nq:nq + nv], "states": states,
+                                    "representation": representation, "stats": stats},
+                             _derive=derive, _metadata=metadata, _summary_fn=summary)
+        return self
+
+    def _materialise(self, name: str) -> None:
+        cache = self.__dict__["_lazy"]
+        if name in METADATA_FIELDS:
+            fn = self.__dict__.pop("_metadata", None)
+            if fn is not None:
+                cache.update({k: v for k, v in fn().items() if k not in cache})
+                return
+        fn = self.__dict__.pop("_derive", None)
+        if fn is not None:
+            full = fn()
+            for f in dataclasses.fields(Trajectory):
+                if f.name not in cache:
+                    cache[f.name] = getattr(full, f.name)
+            self.__dict__["_moment_arms"] = getattr(full, "_moment_arms", None)
+            return
+        raise AttributeError(name)
+
+    @property
+    def summary(self):
+        """The run's :class:`~hydropin.summary.Summary` (full level: pressures, strokes, forces, flows,
+        the supply energy and the endpoint force), made on first access."""
+        got = self.__dict__.get("_summary")
+        if got is None:
+            fn = self.__dict__.pop("_summary_fn", None)
+            if fn is None:
+                raise AttributeError("this trajectory carries no summary; use hydropin.summary.summarize(robot, traj).")
+            got = self.__dict__["_summary"] = fn(self)
+        return got
+
+    @property
+    def materialised(self) -> bool:
+        """True once the derived arrays have been computed."""
+        return "_derive" not in self.__dict__
+
+    def __getstate__(self):
+        for f in dataclasses.fields(Trajectory):   # complete before it leaves the process
+            getattr(self, f.name)
+        return {"_lazy": dict(self.__dict__["_lazy"]), "_summary": self.__dict__.get("_summary")}
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+
+
+def _lazy_field(name: str):
+    def get(self):
+        cache = self.__dict__["_lazy"]
+        if name not in cache:
+            self._materialise(name)
+        return cache[name]
+
+    def put(self, value):
+        self.__dict__["_lazy"][name] = value
+
+    return property(get, put, doc=f"``{name}`` (computed on first access).")
+
+
+for _f in dataclasses.fields(Trajectory):
+    setattr(LazyTrajectory, _f.name, _lazy_field(_f.name))
+del _f
+
+
 def assemble(robot, t, states, representation: str, columns: dict[str, np.ndarray], kinetic_potential,
              stats: dict | None) -> Trajectory:
     """A Trajectory from states and per-sample columns (any engine): adds fluid terms and metadata.

@@ -45,7 +45,7 @@ from hydropin.validation import LIMIT_TOLERANCE, _unlimited
 from hydropin.xp import NUMPY
 
 __all__ = ["CAUSES", "VAPOUR_PRESSURE", "OVERPRESSURE_FACTOR", "Finding", "check_trajectory", "check_batch",
-           "check_states", "find_problems", "states_problems"]
+           "check_states", "find_problems", "states_problems", "summary_causes"]
 
 #: Gauge pressure [Pa] at which oil cavitates when the fluid gives no ``vapour_pressure``
 #: (physics.md errata 13: "real systems cavitate near −0.1 MPa gauge").
@@ -295,6 +295,62 @@ def find_problems(robot, t, q, x, p_cap, p_head, *, G=None, p_supply=None) -> li
     return found
 
 
+def _check_plan(robot) -> dict:
+    """The thresholds of :func:`summary_causes` for one design (computed once, kept with it)."""
+    fl, m, nq, nv = robot.fluid, robot.m, robot.nq, robot.nv
+    vapour = getattr(fl, "vapour_pressure", None)
+    vapour = VAPOUR_PRESSURE if vapour is None else float(vapour) + 3.0 * float(fl.cavitation_width)
+    relief = getattr(fl, "relief_pressure", None)
+    model = robot.model
+    lower, upper = np.asarray(model.lowerPositionLimit, float), np.asarray(model.upperPositionLimit, float)
+    free = _unlimited(lower, upper)
+    tol = LIMIT_TOLERANCE * np.maximum(1.0, np.where(free, 0.0, np.abs(upper - lower)))
+    return {"vapour": vapour, "relief": None if relief is None else OVERPRESSURE_FACTOR * float(relief),
+            "sag": SUPPLY_SAG_FACTOR * fl.supply_pressure if getattr(fl, "pump", False) else None,
+            "half": 0.5 * np.asarray(robot.params.stroke, float),
+            "q_lo": np.where(free, -np.inf, lower - tol), "q_hi": np.where(free, np.inf, upper + tol),
+            "rows": (nq, nq + m, nq + 3 * m, nq + 3 * m + 1, nq + 3 * m + 1 + m * nv), "nv": nv}
+
+
+def summary_causes(robot, summary) -> list[str]:
+    """The causes a run's :class:`~hydropin.summary.Summary` (check level or more) may show, in microseconds.
+
+    Exactly the tests of :func:`find_problems` on the extremes of the same samples, so an empty
+    list means :func:`find_problems` finds nothing; a cause listed here is then looked up sample by
+    sample for its message. (A dead point is listed whenever the first sample's dominant moment arm
+    is exactly zero: there the sample test decides.)
+    """
+    m = robot.m
+    if m == 0:
+        return []
+    plan = robot.memo(("check_plan",), lambda: _check_plan(robot))
+    tab = summary.table
+    x0, p0, s0, g0, g1 = plan["rows"]
+    first, lo, hi = tab[:, 0], tab[:, 2], tab[:, 3]
+    out = []
+    if lo[p0:s0].min() < plan["vapour"]:
+        out.append("cavitation")
+    # The supply's largest sample, as find_problems reads it from traj.p_supply.
+    limit = plan["relief"] if plan["relief"] is not None else OVERPRESSURE_FACTOR * hi[s0]
+    if hi[p0:s0].max() > limit:
+        out.append("overpressure")
+    if plan["sag"] is not None and lo[s0] < plan["sag"]:
+        out.append("supply_sag")
+    if np.any(np.maximum(hi[x0:p0], -lo[x0:p0]) >= plan["half"]):
+        out.append("end_stop")
+    nv = plan["nv"]
+    if nv:
+        g = first[g0:g1]
+        dom = np.argmax(np.abs(g.reshape(nv, m)), axis=0)     # column-major (m, nv): per cylinder
+        k = g0 + dom * m + np.arange(m)
+        ref = np.sign(first[k])
+        if np.any((ref == 0) | ((ref > 0) & (lo[k] < 0)) | ((ref < 0) & (hi[k] > 0))):
+            out.append("dead_point")
+    if np.any((lo[:x0] < plan["q_lo"]) | (hi[:x0] > plan["q_hi"])):
+        out.append("joint_limit")
+    return out
+
+
 def _issue(messages: list[str], warn: bool) -> list[str]:
     if warn:
         for msg in messages:
@@ -369,7 +425,10 @@ def check_batch(result, *, warn: bool = True) -> list[str]:
     """Check every finished design of a batch; one :class:`~hydropin.errors.HydropinWarning` per cause.
 
     Each warning says how many designs show the cause and gives the first such design's index and
-    its single-run text. Failed designs (status != 0) are not checked.
+    its single-run text. Failed designs (status != 0) are not checked. With the loop's reductions
+    (``result.summary_table``) only the designs they flag are looked at sample by sample; a batch
+    that kept no states (``keep="summary"``) reruns the first flagged design of each cause for its
+    message.
 
     Parameters
     ----------
@@ -384,26 +443,55 @@ def check_batch(result, *, warn: bool = True) -> list[str]:
     """
     if not len(result):
         return []
-    kin = batch_kinematics(result.robots[0])   # one topology for the batch; params vary per design
-    p_supply = getattr(result, "p_supply", None)
+    good = [int(b) for b in np.flatnonzero(result.ok) if not (result.failures and result.failures[b] is not None)]
+    summaries = result.summaries
+    has_states = result.states.shape[1] > 0
+    if result.summary_table is not None:
+        flagged = {b: summary_causes(result.robots[b], summaries[b]) for b in good if summaries[b] is not None}
+    else:
+        flagged = {b: list(CAUSES) for b in good}
     first: dict[str, tuple[int, Finding]] = {}
     count = dict.fromkeys(CAUSES, 0)
-    checked = 0
-    good = [int(b) for b in np.flatnonzero(result.ok) if not (result.failures and result.failures[b] is not None)]
-    n, nq = result.t.shape[0], result.robots[0].nq
-    # The joint frames of all designs in one call (they share the model; only the pin points differ):
-    # a third of the check's time when done per design.
-    R, org = kin.placements(result.states[good, :, :nq].reshape(-1, nq)) if good else ([], [])
-    for k, b in enumerate(good):
-        checked += 1
-        frames = ([r[k * n:(k + 1) * n] for r in R], [o[k * n:(k + 1) * n] for o in org])
-        ps = None if p_supply is None else np.asarray(p_supply)
-        ps = ps[b] if ps is not None and ps.ndim == 2 else ps     # (B, N) per design or (N,) shared
-        for f in states_problems(result.robots[b], result._rep(b), result.t, result.states[b], kin=kin,
-                                 frames=frames, p_supply=ps):
-            count[f.cause] += 1
-            first.setdefault(f.cause, (b, f))
-    messages = [f"batch of {len(result)} designs ({checked} finished): {count[c]} of them show '{c}'; first "
+    if has_states:
+        looked = [b for b in good if flagged.get(b)]
+        for b, found in _states_findings(result, looked):
+            for f in found:
+                count[f.cause] += 1
+                first.setdefault(f.cause, (b, f))
+    else:
+        for b in good:
+            for cause in flagged.get(b, ()):
+                count[cause] += 1
+        for cause in CAUSES:
+            b = next((b for b in good if cause in flagged.get(b, ())), None)
+            if b is None:
+                continue
+            found = [f for f in result.rerun_findings(b) if f.cause == cause]
+            if found:
+                first[cause] = (b, found[0])
+            else:   # the conservative dead-point flag of an exactly zero first moment arm
+                count[cause] = 0
+    messages = [f"batch of {len(result)} designs ({len(good)} finished): {count[c]} of them show '{c}'; first "
                 f"design {first[c][0]} ('{result.robots[first[c][0]].name}'): {first[c][1].message}"
                 for c in CAUSES if c in first]
     return _issue(messages, warn)
+
+
+def _states_findings(result, designs: list[int]):
+    """(design, findings) for the given designs of a batch with states, sharing the kinematics."""
+    if not designs:
+        return []
+    kin = batch_kinematics(result.robots[0])   # one topology for the batch; params vary per design
+    p_supply = getattr(result, "p_supply", None)
+    n, nq = result.t.shape[0], result.robots[0].nq
+    # The joint frames of all designs in one call (they share the model; only the pin points differ):
+    # a third of the check's time when done per design.
+    R, org = kin.placements(result.states[designs, :, :nq].reshape(-1, nq))
+    out = []
+    for k, b in enumerate(designs):
+        frames = ([r[k * n:(k + 1) * n] for r in R], [o[k * n:(k + 1) * n] for o in org])
+        ps = None if p_supply is None else np.asarray(p_supply)
+        ps = ps[b] if ps is not None and ps.ndim == 2 else ps     # (B, N) per design or (N,) shared
+        out.append((b, states_problems(result.robots[b], result._rep(b), result.t, result.states[b], kin=kin,
+                                       frames=frames, p_supply=ps)))
+    return out

@@ -58,6 +58,10 @@ class Objective:
         :class:`~hydropin.design.space.InfeasibleDesignError`.
     needs_trajectory : bool
     unit, description : str
+    uses_summary : bool
+        ``func`` reads only ``trajectory.summary`` (:class:`hydropin.summary.Summary`) when the
+        trajectory has one: the compiled engine then reduces the step response in its loop and
+        keeps no samples (:class:`~hydropin.design.problem.StepSummary`).
     """
 
     name: str
@@ -65,6 +69,7 @@ class Objective:
     needs_trajectory: bool = True
     unit: str = ""
     description: str = ""
+    uses_summary: bool = False
 
     def __call__(self, robot, trajectory=None) -> float:
         return float(self.func(robot, trajectory))
@@ -221,6 +226,9 @@ def endpoint_force(robot, trajectory) -> float:
     """e3: peak of ‖J_e^{−T} Gᵀ f(t)‖₂ over the step response [N]."""
     if trajectory is None:
         raise DesignError("e3 needs the step-response trajectory.")
+    summary = getattr(trajectory, "summary", None)
+    if summary is not None and "ee_force_norm" in summary:   # reduced in the compiled loop, same samples
+        return summary.peak_ee_force
     F = np.asarray(trajectory.ee_force)
     if F.ndim != 2 or F.shape[1] != 3:
         raise DesignError(f"e3 needs `ee_force` of shape (N, 3) in the trajectory (an end effector), got {F.shape}.")
@@ -232,7 +240,7 @@ E1 = Objective("e1", manipulability, needs_trajectory=False, unit="1",
 E2 = Objective("e2", workspace_area, needs_trajectory=False, unit="m²",
                description="workspace area within the strokes")
 E3 = Objective("e3", endpoint_force, needs_trajectory=True, unit="N",
-               description="peak endpoint force of the valve step response")
+               description="peak endpoint force of the valve step response", uses_summary=True)
 
 BUILTIN = {"e1": E1, "e2": E2, "e3": E3}
 

@@ -179,7 +179,30 @@ class StepTrajectory:
         return int(self.t.shape[0])
 
 
-def default_simulator(robots: Sequence[Any], *, representation: str, engine: str, step: StepResponse) -> list:
+class StepSummary:
+    """A step response reduced in the compiled loop (``simulate_batch(keep="summary")``): no samples.
+
+    Attributes
+    ----------
+    t : (N,) array [s]
+        The output grid the reductions ran over.
+    summary : hydropin.summary.Summary
+        Peak pressures, stroke margins, forces, flows, supply energy, endpoint force.
+    stats : dict
+    """
+
+    def __init__(self, robot, t, summary, stats: dict):
+        self.robot, self.t, self.summary, self.stats = robot, np.asarray(t, dtype=float), summary, dict(stats)
+
+    def __getattr__(self, name: str):
+        if name in ARRAYS:
+            raise DesignError(f"this step response was reduced in the compiled loop and keeps no `{name}`; an "
+                              "objective that reads arrays must say so (Objective(..., uses_summary=False)).")
+        raise AttributeError(name)
+
+
+def default_simulator(robots: Sequence[Any], *, representation: str, engine: str, step: StepResponse,
+                      summary: bool = False) -> list:
     """Step responses of several designs.
 
     ``engine="reference"``: one :func:`hydropin.simulate` call per design, full Trajectories.
@@ -188,12 +211,14 @@ def default_simulator(robots: Sequence[Any], *, representation: str, engine: str
     :class:`StepTrajectory`, so no Python runs per step or per sample. The seam for a batched
     engine: ``DesignProblem(batch_simulator=f)`` replaces this with any
     ``f(robots, representation=, engine=, step=) -> list`` returning, per robot, an object with
-    ``t``, ``ee_force`` and ``stats`` (or an Exception instance).
+    ``t``, ``ee_force`` and ``stats`` (or an Exception instance). ``summary=True`` (every objective
+    reads only :class:`~hydropin.summary.Summary` scalars): the compiled batch keeps no samples and
+    returns :class:`StepSummary` objects.
     """
     out: list = []
     inputs = hp.inputs.step(step.amplitude)
-    if engine == "compiled" and len(robots) > 1:
-        batched = _compiled_batch(robots, representation, step, inputs)
+    if engine == "compiled" and (len(robots) > 1 or summary):
+        batched = _compiled_batch(robots, representation, step, inputs, summary)
         if batched is not None:
             return batched
     options = {"raw": True} if engine == "compiled" else {}
@@ -211,23 +236,26 @@ def default_simulator(robots: Sequence[Any], *, representation: str, engine: str
     return out
 
 
-def _compiled_batch(robots: Sequence[Any], representation: str, step: StepResponse, inputs) -> list | None:
+def _compiled_batch(robots: Sequence[Any], representation: str, step: StepResponse, inputs,
+                    summary: bool = False) -> list | None:
     """All step responses in one call of :func:`hydropin.batch.simulate_batch` (None if it cannot run them)."""
     try:
         res = simulate_batch(robots[0], list(robots), rest_state, duration=step.duration, inputs=inputs,
                              representation=representation, method=step.method, rtol=step.rtol, dt=step.dt,
-                             t_eval=step.t_eval(), on_failure="nan")
+                             t_eval=step.t_eval(), on_failure="nan", keep="summary" if summary else "states")
     except HydropinError:
         return None  # e.g. a design the batch cannot take: fall back to one call per design
     out: list = []
+    summaries = res.summaries if summary else None
     for k, robot in enumerate(robots):
-        if int(res.status[k]) != 0 or not np.all(np.isfinite(res.states[k])):
+        if int(res.status[k]) != 0 or (summaries[k] is None if summary else not np.all(np.isfinite(res.states[k]))):
             out.append(SimulationError(f"compiled step response failed (status {int(res.status[k])})"))
             continue
         stats = {"engine": "compiled", "method": step.method, "representation": representation,
                  "rhs_count": int(res.rhs_count[k]), "steps": int(res.steps[k]),
                  "wall_time": float(res.stats.get("wall_time", np.nan)) / len(robots), "batch": len(robots)}
-        out.append(StepTrajectory(robot, res.t, res.states[k], representation, stats, inputs))
+        out.append(StepSummary(robot, res.t, summaries[k], stats) if summary else
+                   StepTrajectory(robot, res.t, res.states[k], representation, stats, inputs))
     return out
 
 
@@ -359,9 +387,18 @@ class DesignProblem:
                             score=float(sum(self.weights[n] * norm[n] for n in self.names)))
 
     # ------------------------------------------------------------------ evaluation
+    @property
+    def summary_only(self) -> bool:
+        """Every objective that needs the step response reads only its summary (so the compiled
+        engine reduces it in the loop and keeps no samples)."""
+        return all(o.uses_summary for o in self.objectives if o.needs_trajectory)
+
     def _trajectories(self, robots: list) -> list:
-        sim = self.batch_simulator or default_simulator
-        return list(sim(robots, representation=self.representation, engine=self.engine, step=self.step))
+        if self.batch_simulator is not None:
+            return list(self.batch_simulator(robots, representation=self.representation, engine=self.engine,
+                                             step=self.step))
+        return list(default_simulator(robots, representation=self.representation, engine=self.engine,
+                                      step=self.step, summary=self.summary_only and self.engine == "compiled"))
 
     def _score(self, robot, traj, x: np.ndarray, nominal: Mapping[str, float] | None = None) -> DesignResult:
         nominal = self.nominal_values if nominal is None else nominal

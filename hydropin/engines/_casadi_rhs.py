@@ -23,6 +23,7 @@ from hydropin.engines._casadi_model import SymbolicRobot, model_fingerprint
 from hydropin.physics import cylinder_geometry, extra_state, hydraulic_terms, joint_torque, split_state, stroke_ratio
 from hydropin.representations import get_representation
 from hydropin.schema import CYL_WIDTH, CYLINDER_FIELDS, FLUID_FIELDS, ParamLayout, pack_params, symbolic_params
+from hydropin.summary import WATCH_LEVELS, watch_size
 from hydropin.xp import casadi_namespace
 
 __all__ = ["ParamLayout", "CYLINDER_FIELDS", "CYL_WIDTH", "FLUID_FIELDS", "topology_key", "build_rhs_function",
@@ -73,6 +74,58 @@ def _or(value, default):
     return default if value is None else value
 
 
+def _live_rows(robot, samples: int = 4) -> list[int]:
+    """Rows of the end-effector Jacobian that are not zero at every posture (a planar arm's
+    out-of-plane row is), from the numeric model at random postures (seeded: the same every build)."""
+    from hydropin.kinematics import point_jacobian_frame
+
+    rng = np.random.default_rng(0)
+    data = robot.data()
+    lo = np.where(np.isfinite(robot.model.lowerPositionLimit), robot.model.lowerPositionLimit, -np.pi)
+    hi = np.where(np.isfinite(robot.model.upperPositionLimit), robot.model.upperPositionLimit, np.pi)
+    live = np.zeros(3, dtype=bool)
+    for _ in range(samples):
+        q = lo + (hi - lo) * rng.random(robot.nq)
+        live |= np.any(np.abs(point_jacobian_frame(robot, data, q)) > 1e-12, axis=1)
+    return [int(i) for i in np.flatnonzero(live)]
+
+
+def endpoint_force_symbolic(ca, Je, tau, live: list[int]):
+    """pinv(J_eᵀ) τ (3,) in casadi, as :func:`hydropin.trajectory.endpoint_force` (rows of J_e that
+    are zero everywhere dropped; the Gram matrix of the full-rank side solved): a singular posture
+    gives non-finite values here where the numpy version falls back to an SVD."""
+    A = Je[live, :].T                                   # (nv, k) = J_eᵀ on the live rows
+    nv, k = A.shape
+    if nv >= k:
+        F_live = ca.solve(ca.mtimes(A.T, A), ca.mtimes(A.T, tau))
+    else:
+        F_live = ca.mtimes(A.T, ca.solve(ca.mtimes(A, A.T), tau))
+    F = ca.SX.zeros(3, 1)
+    for j, row in enumerate(live):
+        F[row] = F_live[j]
+    return F
+
+
+def _watch_function(ca, robot, name, level, X, U, P, q, v, h1, h2, z, l, G, rep, params, world):
+    """``name(x, u, p) -> w (W,)``: the watched quantities of :func:`hydropin.summary.watch_layout`."""
+    m = robot.m
+    xdot = ca.mtimes(G, v)
+    ht = hydraulic_terms(casadi_namespace(), rep, l, xdot, h1, h2, U[:m], z)
+    parts = [q, ht.x, ht.p_cap, ht.p_head, ht.p_supply + ca.SX.zeros(1, 1), ca.vec(G)]
+    if level == "full":
+        flow_supply = ca.SX.zeros(m, 1) if ht.flow_supply is None else ht.flow_supply
+        parts += [ht.force, ht.flow_cap, ht.flow_head, ht.p_supply * ca.sum1(flow_supply)]
+        if robot.end_effector_id is not None:
+            jid, pt_ee = _ee_point(robot)
+            Je = ca.jacobian(world(jid, ca.DM(pt_ee)), q)
+            F = endpoint_force_symbolic(ca, Je, ca.mtimes(G.T, ht.force), _live_rows(robot))
+            parts += [F, ca.norm_2(F)]
+    w = ca.densify(ca.vertcat(*parts))
+    if w.shape[0] != watch_size(robot, level):   # guards watch_layout against this builder
+        raise RuntimeError(f"watch layout mismatch: {w.shape[0]} != {watch_size(robot, level)}")
+    return ca.Function(name, [X, U, P], [w], ["x_in", "u_in", "p_in"], ["w"])
+
+
 def build_rhs_function(robot, representation, *, with_external_force: bool = False,
                        name: str = "hp_rhs", outputs: str = "rhs", mechanics=None):
     """casadi Function of the full hydraulic RHS of ``robot`` in ``representation``.
@@ -87,11 +140,12 @@ def build_rhs_function(robot, representation, *, with_external_force: bool = Fal
     with_external_force : bool
         Add ``J_eᵀ d`` with ``d`` read from the parameter vector (needs an end effector).
     name : str
-    outputs : {"rhs", "all", "stroke"}
+    outputs : {"rhs", "all", "stroke", "check", "full"}
         ``"rhs"``: one dense output ``xdot``. ``"all"``: also ``l, x, xdot, G (m x nv, column-major),
         p_cap, p_head, flow_cap, flow_head, force, tau, vol_cap, vol_head, Gt_force`` and energies
         (for tests and derived quantities). ``"stroke"``: only ``r (m,) = x / (L/2)``, the piston
-        positions relative to half the stroke (the compiled loop's end-cap check).
+        positions relative to half the stroke (the compiled loop's end-cap check). ``"check"`` /
+        ``"full"``: the watched quantities of :func:`hydropin.summary.watch_layout` at that level.
     mechanics : object, optional
         Replaces the generic rigid-body part (used by the closed-form benchmark floor): it must
         provide ``world(q, joint, point) -> (3,) SX`` (a point fixed in a joint frame, in world
@@ -134,6 +188,8 @@ def build_rhs_function(robot, representation, *, with_external_force: bool = Fal
         aba = mechanics.aba
 
     l, G, _, _ = cylinder_geometry(xp, _SymbolicPoints(ca, world, q), params, m, nv)
+    if outputs in WATCH_LEVELS:
+        return _watch_function(ca, robot, name, outputs, X, U, P, q, v, h1, h2, z, l, G, rep, params, world)
     if outputs == "stroke":  # r_i >= 1: past an end cap (no end stop) or a crushed chamber
         r = stroke_ratio(xp, params, l - params.mid_length)
         return ca.Function(name, [X, U, P], [ca.densify(r)], ["x_in", "u_in", "p_in"], ["r"])

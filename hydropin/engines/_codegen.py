@@ -38,6 +38,7 @@ from hydropin.engines._kernel_cache import (  # noqa: F401 (re-exported)
 )
 from hydropin.errors import SimulationError
 from hydropin.progress import announce
+from hydropin.summary import WATCH_STATS
 
 __all__ = ["CompiledKernel", "KernelLoadError", "cache_dir", "signing_key", "find_compiler", "build_kernel",
            "METHOD_CODES"]
@@ -78,7 +79,8 @@ class CompiledKernel:
     def __init__(self, path: Path, nx: int, nu: int, np_: int):
         self.path = Path(path)
         lib = _load_library(self.path)
-        f_nx, f_nu, f_np, _, _ = _symbols(lib, self.path, ("hp_nx", "hp_nu", "hp_np", "hp_simulate", "hp_eval_rhs"))
+        f_nx, f_nu, f_np, _, _, f_nw = _symbols(lib, self.path, ("hp_nx", "hp_nu", "hp_np", "hp_simulate",
+                                                                  "hp_eval_rhs", "hp_watch_n"))
         sizes = (f_nx(), f_nu(), f_np())
         if sizes != (nx, nu, np_):
             raise KernelLoadError(
@@ -94,8 +96,12 @@ class CompiledKernel:
             ctypes.c_double, ctypes.c_double, ctypes.c_double, ctypes.c_double, dp, ctypes.c_long,
             ctypes.c_double, ctypes.c_double, ctypes.c_long,
             ctypes.c_int, ctypes.c_long, dp,
-            ctypes.c_long, dp, dp, dp, lp, dp, ctypes.c_int, ctypes.c_double,
+            ctypes.c_long, dp, dp, dp, lp, dp, ctypes.c_int, ctypes.c_double, ctypes.c_int, dp, ctypes.c_int,
         ]
+        f_nw.restype = ctypes.c_int
+        f_nw.argtypes = [ctypes.c_int]
+        #: Watched entries per level (0 none, 1 check, 2 full): rows of the summary tables.
+        self.watch_n = (0, f_nw(1), f_nw(2))
         lib.hp_eval_rhs.restype = ctypes.c_int
         lib.hp_eval_rhs.argtypes = [dp, dp, dp, dp]
         self._lib = lib
@@ -123,7 +129,7 @@ class CompiledKernel:
                  dt: float, rtol: float, atol: np.ndarray, first_step: float, max_step: float,
                  max_steps: int, input_kind: int, input_n: int, input_data: np.ndarray,
                  t_eval: np.ndarray | None, capacity: int = 0, t_stop: np.ndarray | None = None,
-                 irq_fd: int = -1, wall_budget: float = float("inf")):
+                 irq_fd: int = -1, wall_budget: float = float("inf"), watch: int = 0, keep_states: bool = True):
         """Run the compiled loop for a batch of designs.
 
         Parameters
@@ -143,6 +149,12 @@ class CompiledKernel:
             (``signal.set_wakeup_fd``), or -1; the loop stops (status -7) when it becomes readable.
         wall_budget : float [s]
             Wall-clock budget of the call (status -7 beyond it).
+        watch : {0, 1, 2}
+            Reduce no / the check-level / all watched quantities over the output samples
+            (:mod:`hydropin.summary`).
+        keep_states : bool
+            False (with ``t_eval`` and ``watch``): the samples of all designs go through one buffer and
+            ``X`` is that (1, N, nx) buffer (the last design's samples); memory does not grow with B.
 
         Returns
         -------
@@ -153,6 +165,8 @@ class CompiledKernel:
         stats : (B, 7) int array
             RHS evaluations, accepted steps, rejected steps, status code, number of outputs,
             Jacobian evaluations, cylinder that left its stroke (status -6; else -1).
+        summary : (B, W, len(WATCH_STATS)) array or None
+            The reductions (``watch`` > 0 and the kernel has them).
         """
         x0 = np.ascontiguousarray(np.atleast_2d(x0), dtype=float)
         p = np.ascontiguousarray(np.atleast_2d(p), dtype=float)
@@ -177,27 +191,31 @@ class CompiledKernel:
         if per_design and atol.shape != (B, self.nx):
             raise SimulationError(f"per-design `atol` must have shape ({B}, {self.nx}), got {atol.shape}.")
         data = np.ascontiguousarray(input_data if np.size(input_data) else np.zeros(1), dtype=float)
-        out = np.empty((B, n, self.nx))
+        share = not keep_states and not record and watch in (1, 2)
+        out = np.empty((1 if share else B, n, self.nx))
         cl = np.int64 if ctypes.sizeof(ctypes.c_long) == 8 else np.int32
         stats = np.zeros((B, 7), dtype=cl)
         if t_stop is None or t_stop.shape != (B,) or t_stop.dtype != np.float64 or not t_stop.flags.c_contiguous:
             t_stop = np.empty(B)
+        nw = self.watch_n[watch] if watch in (1, 2) else 0
+        summary = np.empty((B, nw, len(WATCH_STATS))) if nw else np.zeros(1)
         self._lib.hp_simulate(
             METHOD_CODES[method], B, self._ptr(x0), self._ptr(p),
             float(t0), float(t1), float(dt), float(rtol), self._ptr(atol), self.nx if per_design else 0,
             float(first_step), float(max_step), int(max_steps),
             int(input_kind), int(input_n), self._ptr(data),
             n_eval, self._ptr(t_eval), self._ptr(out), self._ptr(t_rec),
-            self._ptr(stats), self._ptr(t_stop), int(irq_fd), float(wall_budget),
+            self._ptr(stats), self._ptr(t_stop), int(irq_fd), float(wall_budget), int(watch if nw else 0),
+            self._ptr(summary), int(share),
         )
-        return (t_rec if record else None), out, stats
+        return (t_rec if record else None), out, stats, (summary if nw else None)
 
 
 #: Modules whose code ends up in (or decides) a generated binary: any edit gives new cache keys.
 #: Paths relative to the hydropin package: the generator and the single-source physics it calls.
 GENERATOR_FILES = ("engines/_casadi_model.py", "engines/_casadi_rhs.py", "engines/_casadi_derived.py",
                    "engines/_codegen_driver.py", "engines/_codegen.py", "engines/c/hp_driver.c",
-                   "engines/c/hp_eval.c", "physics.py", "hydraulics.py",
+                   "engines/c/hp_eval.c", "physics.py", "hydraulics.py", "summary.py",
                    "schema.py", "xp.py", "inputs.py", "representations/base.py", "representations/pressure.py",
                    "representations/casimir.py", "representations/reduced.py")
 
@@ -266,7 +284,7 @@ def _compile(so: Path, f, driver_files: dict[str, str], compiler: str | None) ->
 
 def build_kernel(key: str, make_function, *, nx: int, nu: int, np_: int, nq: int,
                  compiler: str | None = None, with_jacobian: bool = False,
-                 make_stroke=None, label: str = "") -> CompiledKernel:
+                 make_stroke=None, make_watch=None, label: str = "") -> CompiledKernel:
     """Return the compiled kernel for ``key``, building it on a cache miss.
 
     Parameters
@@ -286,6 +304,9 @@ def build_kernel(key: str, make_function, *, nx: int, nu: int, np_: int, nq: int
         ``make_stroke() -> casadi.Function (x, u, p) -> r (m,)``, the piston positions relative to
         half the stroke (``|r_i| > 1``: piston ``i`` is past an end cap). When given, the loop checks
         every accepted step and stops with status -6 (time and cylinder reported).
+    make_watch : callable, optional
+        ``make_watch() -> (check, full)``, casadi Functions ``(x, u, p) -> w`` of the watched
+        quantities (:mod:`hydropin.summary`); compiled in as ``hp_check`` / ``hp_watch``.
     label : str
         What the kernel is for (robot, representation), named in the note printed before compiling.
 
@@ -317,9 +338,15 @@ def build_kernel(key: str, make_function, *, nx: int, nu: int, np_: int, nq: int
             if g.name() != "hp_stroke":
                 g = ca.Function("hp_stroke", g.sx_in(), g.call(g.sx_in()))
             fns.append(g)
+        m_stroke = fns[-1].size1_out(0) if with_stroke else 0
+        n_check = n_watch = 0
+        if make_watch is not None:
+            for fname, fn in zip(("hp_check", "hp_watch"), make_watch()):
+                fns.append(ca.Function(fname, fn.sx_in(), fn.call(fn.sx_in())))
+            n_check, n_watch = fns[-2].size1_out(0), fns[-1].size1_out(0)
         size = {k: max(getattr(fn, k)() for fn in fns) for k in ("sz_arg", "sz_res", "sz_iw", "sz_w")}
         _compile(so, fns, render_driver(nx=nx, nu=nu, np_=np_, nq=nq, with_jacobian=with_jacobian,
-                                        m_stroke=fns[-1].size1_out(0) if with_stroke else 0, **size), compiler)
+                                        m_stroke=m_stroke, n_check=n_check, n_watch=n_watch, **size), compiler)
 
     kernel, built = _load_kernel(so, build, lambda: CompiledKernel(so, nx, nu, np_))
     kernel.built = built

@@ -23,7 +23,7 @@ held constant outside the samples), 4 piecewise constant (zero-order hold).
 
 from pathlib import Path
 
-DRIVER_VERSION = "8"
+DRIVER_VERSION = "10"
 C_DIR = Path(__file__).resolve().parent / "c"
 #: The C sources of the engine (shipped as package data).
 C_SOURCES = ("hp_driver.c", "hp_eval.c")
@@ -42,7 +42,8 @@ def _config(values: dict) -> str:
 
 
 def render_driver(*, nx: int, nu: int, np_: int, nq: int, sz_arg: int, sz_res: int, sz_iw: int,
-                  sz_w: int, with_jacobian: bool = False, m_stroke: int = 0) -> dict[str, str]:
+                  sz_w: int, with_jacobian: bool = False, m_stroke: int = 0, n_check: int = 0,
+                  n_watch: int = 0) -> dict[str, str]:
     """The files of one time-loop build: ``hp_config.h`` (the sizes) and ``hp_driver.c``.
 
     Parameters
@@ -56,6 +57,9 @@ def render_driver(*, nx: int, nu: int, np_: int, nq: int, sz_arg: int, sz_res: i
     m_stroke : int
         > 0: check the stroke on every accepted state with ``hp_stroke(x, u, p) -> r (m_stroke,)``
         (status -6 when some ``|r_i| >= 1``).
+    n_check, n_watch : int
+        > 0: ``hp_check`` / ``hp_watch(x, u, p) -> w`` are compiled in (the watched quantities of
+        :mod:`hydropin.summary`, reduced over the output samples).
 
     Returns
     -------
@@ -64,7 +68,8 @@ def render_driver(*, nx: int, nu: int, np_: int, nq: int, sz_arg: int, sz_res: i
     """
     config = _config({"NX": nx, "NU": nu, "NP": np_, "NQ": nq, "HP_SZ_ARG": max(sz_arg, 3),
                       "HP_SZ_RES": max(sz_res, 2), "HP_SZ_IW": sz_iw, "HP_SZ_W": sz_w,
-                      "HP_WITH_JAC": int(bool(with_jacobian)), "HP_STROKE_M": int(m_stroke)})
+                      "HP_WITH_JAC": int(bool(with_jacobian)), "HP_STROKE_M": int(m_stroke),
+                      "HP_CHECK_N": int(n_check), "HP_WATCH_N": int(n_watch)})
     return {"hp_config.h": config, "hp_driver.c": c_source("hp_driver.c")}
 
 

@@ -101,6 +101,9 @@ class RawRun:
         Time spent in the time loop.
     info : dict
         Engine-level facts (kernel source and build time, fixed step, …).
+    summary : (B, W, len(WATCH_STATS)) array or None
+        The reductions of :mod:`hydropin.summary` over the output samples when the engine computed
+        them in its loop (``RunOptions.watch``); None: the caller reduces the samples itself.
     """
 
     t: Any
@@ -108,6 +111,7 @@ class RawRun:
     stats: list
     wall_time: float = 0.0
     info: dict = field(default_factory=dict)
+    summary: Any = None
 
 
 @dataclass(frozen=True)
@@ -137,6 +141,11 @@ class RunOptions:
         Wall-clock budget (inf: none); Ctrl-C always stops a run.
     engine_options : dict
         Engine-specific (``compiler`` for the compiled engine).
+    watch : {"check", "full"} or None
+        Reductions of :mod:`hydropin.summary` wanted over the output samples.
+    keep_states : bool
+        False: only the reductions are wanted (an engine may then return the samples of one
+        design only, with memory independent of the batch size).
     """
 
     method: str
@@ -154,6 +163,8 @@ class RunOptions:
     progress: Callable | None = None
     max_wall_time: float = math.inf
     engine_options: dict = field(default_factory=dict)
+    watch: str | None = None
+    keep_states: bool = True
 
 
 def fixed_grid(duration: float, dt: float | None) -> tuple[int, float]:

@@ -34,6 +34,7 @@ from hydropin.engines._casadi_rhs import build_rhs_function, topology_key
 from hydropin.engines._codegen import METHOD_CODES, CompiledKernel, build_kernel, find_compiler, kernel_key
 from hydropin.engines.base import Engine, RawRun, RunOptions, Stats, fixed_grid
 from hydropin.schema import ParamLayout, check_params
+from hydropin.summary import WATCH_LEVELS
 
 __all__ = ["get_kernel", "encode_input", "COMPILED_METHODS", "INPUT_KINDS", "run_kernel",
            "CompiledEngine"]
@@ -60,7 +61,7 @@ def encode_input(inputs, m: int) -> tuple[int, int, np.ndarray]:
     """
     if inputs is None:
         return 0, 0, np.zeros(1)
-    return inputs.encode(m)
+    return inputs.encoded(m)
 
 
 class _Kernel:
@@ -105,8 +106,11 @@ def get_kernel(robot, representation: str, *, with_external_force: bool = False,
     """
     global _warned_fallback
     start = time.perf_counter()
-    topo = topology_key(robot, representation, with_external_force=with_external_force)
-    key = kernel_key(topo, "jacobian" if with_jacobian else "rhs")
+    rep_key = representation.key() if hasattr(representation, "key") else str(representation)
+    topo = robot.memo(("topology", rep_key, with_external_force),
+                      lambda: topology_key(robot, representation, with_external_force=with_external_force))
+    key = robot.memo(("kernel_key", topo, with_jacobian),
+                     lambda: kernel_key(topo, "jacobian" if with_jacobian else "rhs"))
     if key in _kernels and compiler != "none":
         k = _kernels[key]
         return _Kernel(k.impl, "memory", time.perf_counter() - start, k.function_factory, k.stroke_factory)
@@ -118,6 +122,10 @@ def get_kernel(robot, representation: str, *, with_external_force: bool = False,
 
     def stroke_factory():
         return build_rhs_function(robot, representation, name="hp_stroke", outputs="stroke")
+
+    def watch_factory():
+        return tuple(build_rhs_function(robot, representation, name=f"hp_{level}", outputs=level)
+                     for level in WATCH_LEVELS)
 
     cc = None if compiler == "none" else (compiler or find_compiler())
     if cc is None:
@@ -133,6 +141,7 @@ def get_kernel(robot, representation: str, *, with_external_force: bool = False,
     rep_name = getattr(representation, "name", representation)
     impl = build_kernel(key, factory, nx=nx, nu=max(m, 1), np_=lay.size, nq=nq, compiler=cc,
                         with_jacobian=with_jacobian, make_stroke=stroke_factory if m else None,
+                        make_watch=watch_factory if m else None,
                         label=f"'{robot.name}' ({rep_name}{', with the Jacobian for ROS23' if with_jacobian else ''})")
     k = _Kernel(impl, "built" if impl.built else "disk", time.perf_counter() - start, factory,
                 stroke_factory if m else None)
@@ -173,8 +182,13 @@ def interrupt_fd():
 def run_kernel(kernel: _Kernel, method: str, X0: np.ndarray, P: np.ndarray, *, duration: float,
                dt: float | None, rtol: float, atol: np.ndarray, t_eval: np.ndarray | None,
                inputs, max_step: float = np.inf,
-               first_step: float | None = None, max_steps: int = 50_000_000, max_wall_time: float = np.inf):
+               first_step: float | None = None, max_steps: int = 50_000_000, max_wall_time: float = np.inf,
+               watch: str | None = None, keep_states: bool = True):
     """Run a batch through a kernel (compiled or fallback); arguments are checked by the caller.
+
+    ``watch`` (``"check"``, ``"full"`` or None) asks the C loop for the reductions of
+    :mod:`hydropin.summary` over the output samples (the fallback has none: the caller reduces);
+    ``keep_states=False`` with it keeps only those (``X`` is then one design's buffer).
 
     Returns
     -------
@@ -186,6 +200,7 @@ def run_kernel(kernel: _Kernel, method: str, X0: np.ndarray, P: np.ndarray, *, d
         Rows in the column order of :data:`hydropin.engines.base.Stats.ROW`.
     wall : float
         Seconds spent in the loop.
+    summary : (B, W, len(WATCH_STATS)) array or None
     """
     kind, n_in, data = encode_input(inputs, inputs.m)
     if method in ("RK4", "ABM4"):
@@ -198,19 +213,21 @@ def run_kernel(kernel: _Kernel, method: str, X0: np.ndarray, P: np.ndarray, *, d
         t_f, X_f, st_f, wall_f = run_fallback(kernel.function(), method, X0, P, duration=duration, n=n, h=h,
                                               rtol=rtol, atol=atol, t_out=t_out, inputs=inputs,
                                               max_step=max_step, max_steps=max_steps)
-        return t_f, X_f, _fallback_stats(kernel, st_f, t_f, X_f, P, duration), wall_f
+        return t_f, X_f, _fallback_stats(kernel, st_f, t_f, X_f, P, duration), wall_f, None
     impl: CompiledKernel = kernel.impl
     cap = RECORD_CAPACITY
     t_stop = np.empty(X0.shape[0])
     deadline = time.monotonic() + max_wall_time
+    level = 0 if watch is None else 1 + WATCH_LEVELS.index(watch)
     while True:
         start = time.perf_counter()
         with interrupt_fd() as fd:
-            t_rec, X, stats = impl.simulate(
+            t_rec, X, stats, summary = impl.simulate(
                 method, X0, P, t0=0.0, t1=duration, dt=h, rtol=rtol, atol=atol,
                 first_step=0.0 if first_step is None else first_step, max_step=max_step, max_steps=max_steps,
                 input_kind=kind, input_n=n_in, input_data=data, t_eval=t_out, capacity=cap, t_stop=t_stop,
-                irq_fd=fd, wall_budget=max(deadline - time.monotonic(), 0.0))
+                irq_fd=fd, wall_budget=max(deadline - time.monotonic(), 0.0), watch=level,
+                keep_states=keep_states)
         wall = time.perf_counter() - start
         if t_rec is None or not np.any(stats[:, 3] == -4):
             break
@@ -219,8 +236,8 @@ def run_kernel(kernel: _Kernel, method: str, X0: np.ndarray, P: np.ndarray, *, d
     if t_rec is not None:
         counts = stats[:, 4].astype(int)
         return ([t_rec[b, :counts[b]] for b in range(X.shape[0])],
-                [X[b, :counts[b]] for b in range(X.shape[0])], stats, wall)
-    return t_out, X, stats, wall
+                [X[b, :counts[b]] for b in range(X.shape[0])], stats, wall, summary)
+    return t_out, X, stats, wall, summary
 
 
 def _fallback_stats(kernel: _Kernel, st: np.ndarray, t, X, P: np.ndarray, duration: float) -> np.ndarray:
@@ -264,10 +281,10 @@ class CompiledEngine(Engine):
         P = np.atleast_2d(np.asarray(params, dtype=float))
         for b in range(P.shape[0]):
             check_params(robot, P[b], f" (design {b})" if P.shape[0] > 1 else "")
-        t, X, st, wall = run_kernel(kernel, options.method, np.atleast_2d(X0), P, duration=options.duration,
-                                    dt=options.dt, rtol=options.rtol, atol=options.atol, t_eval=options.t_eval,
-                                    inputs=options.inputs, max_step=options.max_step,
-                                    first_step=options.first_step, max_steps=options.max_steps,
-                                    max_wall_time=options.max_wall_time)
+        t, X, st, wall, summary = run_kernel(
+            kernel, options.method, np.atleast_2d(X0), P, duration=options.duration, dt=options.dt,
+            rtol=options.rtol, atol=options.atol, t_eval=options.t_eval, inputs=options.inputs,
+            max_step=options.max_step, first_step=options.first_step, max_steps=options.max_steps,
+            max_wall_time=options.max_wall_time, watch=options.watch, keep_states=options.keep_states)
         info = {"kernel": kernel.source, "kernel_time": kernel.build_time}
-        return RawRun(t, X, [Stats.from_row(row) for row in st], wall, info)
+        return RawRun(t, X, [Stats.from_row(row) for row in st], wall, info, summary)

@@ -95,6 +95,12 @@ class Representation:
 
     def key(self) -> str:
         """What generated code bakes in: class, its source, options and whether β is constant."""
+        got = self.__dict__.get("_key")   # read several times per run; an instance's options are fixed
+        if got is None:
+            got = self.__dict__["_key"] = self._make_key()
+        return got
+
+    def _make_key(self) -> str:
         cls = type(self)
         parts = [f"{cls.__module__}.{cls.__qualname__}", repr(sorted(self.options.items())),
                  f"constant_b={self.constant_bulk_modulus}", self.circuit.key()]

@@ -14,7 +14,7 @@
 #include <time.h>
 #include <unistd.h>
 
-#include "hp_config.h"   /* NX, NU, NP, NQ, HP_WITH_JAC, HP_STROKE_M, HP_SZ_*, HP_DRIVER_VERSION */
+#include "hp_config.h"   /* NX, NU, NP, NQ, HP_WITH_JAC, HP_STROKE_M, HP_CHECK_N, HP_WATCH_N, HP_SZ_*, HP_DRIVER_VERSION */
 /* casadi's generated functions take work arrays they do not always use. */
 #pragma GCC diagnostic push
 #pragma GCC diagnostic ignored "-Wunused-parameter"
@@ -23,7 +23,16 @@
 
 #define NU1 (NU > 0 ? NU : 1)
 /* HP_WITH_JAC: hp_jac(x, u, p) -> (df/dx, df/du) is compiled in (method ROS23).
-   HP_STROKE_M > 0: hp_stroke(x, u, p) -> r (m) is compiled in, |r_i| >= 1 = past an end cap. */
+   HP_STROKE_M > 0: hp_stroke(x, u, p) -> r (m) is compiled in, |r_i| >= 1 = past an end cap.
+   HP_WATCH_N > 0: hp_check(x, u, p) -> w (HP_CHECK_N) and hp_watch(x, u, p) -> w (HP_WATCH_N), the
+   watched quantities of hydropin/summary.py (check is a prefix of watch), reduced over the output
+   samples as they are written (HP_NSTAT statistics each, in the order of summary.WATCH_STATS). */
+#define HP_NSTAT 10
+#ifndef HP_WATCH_N
+#define HP_WATCH_N 0
+#define HP_CHECK_N 0
+#endif
+#define HP_WATCH1 (HP_WATCH_N > 0 ? HP_WATCH_N : 1)
 
 #ifndef M_PI
 #define M_PI 3.14159265358979323846
@@ -47,6 +56,12 @@ typedef struct {
   double deadline;/* CLOCK_MONOTONIC seconds after which the run stops (status -7) */
   long tick;      /* steps since the last stop check */
   int stop;       /* set when a signal arrived or the deadline passed */
+  int watch;      /* 0 no reductions, 1 hp_check's entries, 2 hp_watch's */
+  double* wsum;   /* this design's (entries, HP_NSTAT) statistics */
+  long nsamp;     /* output samples reduced so far */
+  double tlast;
+  double wlast[HP_WATCH1];
+  int pend[HP_WATCH1]; /* the sample after a new maximum is still to come */
 } hp_ctx_t;
 
 static double hp_now(void) {
@@ -128,6 +143,40 @@ static int hp_in_stroke(hp_ctx_t* c, const double* x) {
   return 1;
 }
 
+/* Reduce the watched quantities at one output sample (t, x) into c->wsum: first, last, min, max,
+   t_min, t_max, before_max, after_max, integral (trapezoid), index_max (summary.reduce_samples). */
+static void hp_watch_sample(hp_ctx_t* c, double t, const double* x) {
+#if HP_WATCH_N > 0
+  double w[HP_WATCH_N];
+  int i, n;
+  if (!c->watch) return;
+  n = c->watch == 1 ? HP_CHECK_N : HP_WATCH_N;
+  hp_input(c, t, c->u);
+  c->arg[0] = x; c->arg[1] = c->u; c->arg[2] = c->p;
+  c->res[0] = w;
+  if (c->watch == 1) hp_check(c->arg, c->res, c->iw, c->w, 0);
+  else hp_watch(c->arg, c->res, c->iw, c->w, 0);
+  for (i = 0; i < n; ++i) {
+    double* s = c->wsum + i * HP_NSTAT;
+    if (c->nsamp == 0) {
+      s[0] = s[1] = s[2] = s[3] = w[i]; s[4] = s[5] = t; s[6] = s[7] = NAN; s[8] = 0.0; s[9] = 0.0;
+      c->pend[i] = 1;
+    } else {
+      s[8] += 0.5 * (t - c->tlast) * (w[i] + c->wlast[i]);
+      s[1] = w[i];
+      if (w[i] < s[2]) { s[2] = w[i]; s[4] = t; }
+      if (w[i] > s[3]) { s[3] = w[i]; s[5] = t; s[6] = c->wlast[i]; s[7] = NAN; s[9] = (double)c->nsamp; c->pend[i] = 1; }
+      else if (c->pend[i]) { s[7] = w[i]; c->pend[i] = 0; }
+    }
+    c->wlast[i] = w[i];
+  }
+  c->tlast = t;
+  c->nsamp++;
+#else
+  (void)c; (void)t; (void)x;
+#endif
+}
+
 /* Cubic Hermite interpolation on [ta, tb] from values and slopes at both ends. */
 static void hp_hermite(double ta, double tb, const double* xa, const double* fa,
                        const double* xb, const double* fb, double t, double* out) {
@@ -139,7 +188,7 @@ static void hp_hermite(double ta, double tb, const double* xa, const double* fa,
 
 /* Emit outputs for t_eval in (ta, tb] (all of them up to tb, plus those at ta on the first call).
    Points within 1e-9 of a step of a grid point take the grid value exactly. */
-static void hp_emit_fixed(double ta, double tb, const double* xa, const double* fa,
+static void hp_emit_fixed(hp_ctx_t* c, double ta, double tb, const double* xa, const double* fa,
                           const double* xb, const double* fb, long n_eval, const double* t_eval,
                           long* je, double* out, int last) {
   double tol = 1e-9 * (tb - ta);
@@ -149,6 +198,7 @@ static void hp_emit_fixed(double ta, double tb, const double* xa, const double* 
     if (fabs(te - ta) <= tol) memcpy(o, xa, sizeof(double) * NX);
     else if (fabs(te - tb) <= tol) memcpy(o, xb, sizeof(double) * NX);
     else hp_hermite(ta, tb, xa, fa, xb, fb, te, o);
+    hp_watch_sample(c, te, o);
     (*je)++;
   }
 }
@@ -200,7 +250,7 @@ static int hp_fixed(hp_ctx_t* c, int abm, const double* x0, double t0, double t1
     c->t_stop = tb;
     if (!hp_finite(xn)) { status = -3; memcpy(x, xn, sizeof x); memcpy(f, fn, sizeof f); *nsteps_out = k + 1; break; }
     if (!hp_in_stroke(c, xn)) { status = -6; *nsteps_out = k + 1; break; }
-    hp_emit_fixed(ta, tb, x, f, xn, fn, n_eval, t_eval, &je, out, k + 1 == n_steps);
+    hp_emit_fixed(c, ta, tb, x, f, xn, fn, n_eval, t_eval, &je, out, k + 1 == n_steps);
     memmove(hist[1], hist[0], sizeof(double) * 3 * NX);
     memcpy(hist[0], fn, sizeof fn);
     memcpy(x, xn, sizeof x);
@@ -281,8 +331,10 @@ static int hp_adaptive_start(hp_ctx_t* c, const double* y, const double* f, doub
   c->t_stop = t0;
   if (!hp_in_stroke(c, y)) status = -6;
   else if (!hp_finite(f)) status = -3;
-  if (record) { if (cap > 0) { memcpy(out, y, sizeof(double) * NX); t_rec[0] = t0; } *nrec = 1; }
-  while (status == 0 && *je < n_eval && t_eval[*je] <= t0) { memcpy(out + *je * NX, y, sizeof(double) * NX); (*je)++; }
+  if (record) { if (cap > 0) { memcpy(out, y, sizeof(double) * NX); t_rec[0] = t0; } *nrec = 1; hp_watch_sample(c, t0, y); }
+  while (status == 0 && *je < n_eval && t_eval[*je] <= t0) {
+    memcpy(out + *je * NX, y, sizeof(double) * NX); hp_watch_sample(c, t_eval[*je], y); (*je)++;
+  }
   return status;
 }
 
@@ -306,6 +358,7 @@ static int hp_step_accepted(hp_ctx_t* c, const double* ynew, double t_new, int r
   if (record) {
     if (*nrec < cap) { memcpy(out + *nrec * NX, ynew, sizeof(double) * NX); t_rec[*nrec] = t_new; }
     (*nrec)++;
+    hp_watch_sample(c, t_new, ynew);
   }
   return 0;
 }
@@ -393,6 +446,7 @@ static int hp_erk(hp_ctx_t* c, int m45, const double* x0, double t0, double t1, 
         }
         o[i] = h * acc + y[i];
       }
+      hp_watch_sample(c, t_eval[je], o);
       je++;
     }
     t = t_new;
@@ -528,6 +582,7 @@ static int hp_ros23(hp_ctx_t* c, const double* x0, double t0, double t1, double 
       double s_ = (t_eval[je] - t) / h, *o = out + je * NX;
       double a1 = s_ * (1.0 - s_) / (1.0 - 2.0 * d), a2 = s_ * (s_ - 2.0 * d) / (1.0 - 2.0 * d);
       for (i = 0; i < NX; ++i) o[i] = y[i] + h * (a1 * k1[i] + a2 * k2[i]);
+      hp_watch_sample(c, t_eval[je], o);
       je++;
     }
     t = t_new;
@@ -545,6 +600,7 @@ int hp_nx(void) { return NX; }
 int hp_nu(void) { return NU; }
 int hp_np(void) { return NP; }
 int hp_driver_version(void) { return HP_DRIVER_VERSION; }
+int hp_watch_n(int level) { return level == 1 ? HP_CHECK_N : level == 2 ? HP_WATCH_N : 0; }
 
 /* One RHS evaluation (tests): xdot = f(x, u, p) with u given. */
 int hp_eval_rhs(const double* x, const double* u, const double* p, double* xdot) {
@@ -566,14 +622,20 @@ int hp_eval_rhs(const double* x, const double* u, const double* p, double* xdot)
    -6 a piston left its stroke, -7 interrupted, -9 out of memory); t_stop (nbatch,) is the time reached.
    irq_fd: a non-blocking fd that becomes readable on Ctrl-C/SIGTERM (Python's signal wakeup pipe), or -1;
    wall_budget: seconds of wall clock for the whole call (inf: none). Both stop the run within a
-   few milliseconds with status -7. */
+   few milliseconds with status -7.
+   watch: 0 none, 1 hp_check, 2 hp_watch reduced over the output samples into summary
+   (nbatch, hp_watch_n(watch), HP_NSTAT), NaN for a design without samples.
+   share_out: with t_eval given, every design writes its samples into the same (|n_eval|, NX) buffer
+   (the caller keeps only the summary: memory independent of the batch size). */
 int hp_simulate(int method, long nbatch, const double* x0, const double* p,
                 double t0, double t1, double dt, double rtol, const double* atol, long atol_stride,
                 double first_step, double max_step, long max_steps,
                 int in_kind, long in_n, const double* in_data,
                 long n_eval, const double* t_eval, double* out, double* t_rec, long* stats, double* t_stop,
-                int irq_fd, double wall_budget) {
+                int irq_fd, double wall_budget, int watch, double* summary, int share_out) {
   const long nout = n_eval < 0 ? -n_eval : n_eval;
+  const long ostride = share_out ? 0 : nout * NX; /* share_out: one design-sized buffer for all (summary only) */
+  const long nw = hp_watch_n(watch);
   long b;
   int worst = 0;
   hp_ctx_t* c = (hp_ctx_t*)calloc(1, sizeof(hp_ctx_t));
@@ -581,33 +643,38 @@ int hp_simulate(int method, long nbatch, const double* x0, const double* p,
   c->in_kind = in_kind; c->in_n = in_n; c->in_data = in_data;
   c->irq_fd = irq_fd;
   c->deadline = hp_now() + wall_budget;
+  c->watch = nw > 0 ? watch : 0;
   for (b = 0; b < nbatch; ++b) {
-    long nacc = 0, nrej = 0, nrec = 0;
+    long nacc = 0, nrej = 0, nrec = 0, k;
     int st;
+    if (c->watch) {
+      c->wsum = summary + b * nw * HP_NSTAT;
+      for (k = 0; k < nw * HP_NSTAT; ++k) c->wsum[k] = NAN;
+      c->nsamp = 0;
+    }
     c->p = p + b * NP;
     c->nfev = 0;
     c->njev = 0;
     c->t_stop = t0;
     c->fail_cyl = -1;
     if (c->stop) { /* interrupted before this design started: nothing of it is computed */
-      long k;
-      for (k = 0; k < nout * NX; ++k) out[b * nout * NX + k] = NAN;
+      for (k = 0; k < nout * NX; ++k) out[b * ostride + k] = NAN;
       stats[7 * b + 0] = 0; stats[7 * b + 1] = 0; stats[7 * b + 2] = 0; stats[7 * b + 3] = -7;
       stats[7 * b + 4] = (n_eval < 0) ? 0 : nout; stats[7 * b + 5] = 0; stats[7 * b + 6] = -1;
       t_stop[b] = t0; worst = -7;
       continue;
     }
-    if (method <= 1) st = hp_fixed(c, method == 1, x0 + b * NX, t0, t1, dt, nout, t_eval, out + b * nout * NX, &nacc);
+    if (method <= 1) st = hp_fixed(c, method == 1, x0 + b * NX, t0, t1, dt, nout, t_eval, out + b * ostride, &nacc);
     else if (method == 4) {
 #if HP_WITH_JAC
       st = hp_ros23(c, x0 + b * NX, t0, t1, rtol, atol + b * atol_stride, first_step, max_step, max_steps,
-                    n_eval, t_eval, out + b * nout * NX, t_rec + (n_eval < 0 ? b * nout : 0), &nrec, &nacc, &nrej);
+                    n_eval, t_eval, out + b * ostride, t_rec + (n_eval < 0 ? b * nout : 0), &nrec, &nacc, &nrej);
 #else
       st = -5;
 #endif
     }
     else st = hp_erk(c, method == 2, x0 + b * NX, t0, t1, rtol, atol + b * atol_stride, first_step, max_step, max_steps,
-                     n_eval, t_eval, out + b * nout * NX, t_rec + (n_eval < 0 ? b * nout : 0), &nrec, &nacc, &nrej);
+                     n_eval, t_eval, out + b * ostride, t_rec + (n_eval < 0 ? b * nout : 0), &nrec, &nacc, &nrej);
     stats[7 * b + 0] = c->nfev; stats[7 * b + 1] = nacc; stats[7 * b + 2] = nrej; stats[7 * b + 3] = st;
     stats[7 * b + 4] = (n_eval < 0) ? nrec : nout; stats[7 * b + 5] = c->njev; stats[7 * b + 6] = c->fail_cyl;
     t_stop[b] = c->t_stop;
