@@ -25,7 +25,6 @@ from hydropin.summary import WATCH_STATS, Summary, reduce_samples, summarize, wa
 from hydropin.trajectory import LazyTrajectory
 from hydropin.validity import find_problems, summary_causes
 
-
 #: The statistics that do not depend on where a constant row peaks (a structurally zero moment arm
 #: is exactly 0 in numpy and rounding noise in generated code: its argmax is arbitrary).
 VALUES = [WATCH_STATS.index(k) for k in ("first", "last", "min", "max", "integral")]
