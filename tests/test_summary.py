@@ -82,8 +82,9 @@ def test_loop_reductions_with_a_real_circuit(excavator):
     # Pump supply, relief, leakage, friction and a first-order spool: the supply row and the
     # supply energy come from the circuit's own states and flows.
     robot = excavator.with_fluid(pump_flow=2e-4, supply_volume=2e-3, relief_pressure=2.2e7)
-    robot = robot.with_design({"cylinders": [{"name": n, "internal_leakage": 1e-12, "coulomb_friction": 30.0, "static_friction": 45.0,
-                                              "spool_time_constant": 5e-3} for n in robot.cylinder_names]})
+    effects = {"internal_leakage": 1e-12, "coulomb_friction": 30.0, "static_friction": 45.0,
+               "spool_time_constant": 5e-3}
+    robot = robot.with_design({"cylinders": [{"name": n, **effects} for n in robot.cylinder_names]})
     inp = hp.inputs.sine(2e-3, 2.0)
     t, X, table, P, opts = _raw(robot, "ROS23", t_eval=np.linspace(0, 0.3, 61), inputs=inp, duration=0.3)
     assert worst(table, _definition(robot, t, X, P, opts)) < 1e-11
