@@ -1,0 +1,563 @@
+"""``method="auto"``: the integrator and its step or tolerance from the linearised stiffness and the input.
+
+:func:`choose_method` linearises the RHS at the initial state and the initial input,
+``A = ∂f/∂x`` (nx, nx) and ``B = ∂f/∂u`` (nx, m), by central finite differences of the compiled
+RHS (all evaluations in one C call), and compares the input's bandwidth ``ω_in`` [rad/s] with the
+spectral radius ``ρ = max |eig(A)|`` [rad/s]:
+
+* a fast sine (``ω_in ≥ FAST_RATIO · ρ``): explicit fixed-step RK4 at the largest step of a
+  ladder ``duration / n`` that is stable along the whole spectrum (with the margin
+  ``STABILITY_MARGIN``) and whose *predicted* q-error is at most ``accuracy / RK4_SAFETY``. The
+  prediction is exact for the linearised system ``x' = A x + B δu(t)`` started at rest: the RK4
+  one-step map of a forced linear system, ``x⁺ = M x + N b e^{iωt}`` with ``M = R(hA)``, has the
+  discrete steady state ``X_d = (e^{iωh} − M)⁻¹ N b``, the exact one is ``X = (iωI − A)⁻¹ b``, and
+  the transients ``−X_d M^n`` and ``−X e^{nhA}`` differ too (:func:`rk4_linear_error`);
+* a slow or zero input, a step, a piecewise-constant or a sampled input that is not fast: the
+  L-stable adaptive Rosenbrock ROS23 at ``rtol = accuracy / (ROS23_ERROR_PER_RTOL · ROS23_SAFETY)``
+  (the ratio ``err_q / rtol`` measured across paper_2dof designs and inputs).
+
+The thresholds are calibrated by measurement (``docs`` of the constants below).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Any, Callable
+
+import numpy as np
+
+from hydropin.errors import OptionError
+from hydropin.inputs import Input, Sampled, Sine, Step, Zero
+
+__all__ = ["AutoChoice", "choose_method", "linearise", "rk4_linear_error", "input_components"]
+
+#: A sine is "fast" (RK4) when ω_in ≥ FAST_RATIO · ρ. Calibrated on paper_2dof (ρ ≈ 2e3–3e3 rad/s):
+#: see the module's calibration notes in :func:`choose_method`.
+FAST_RATIO = 1.0 / 50.0
+#: RK4 steps are kept this far inside the stability region: |R(hλ / margin)| ≤ 1 for every λ.
+STABILITY_MARGIN = 0.8
+#: The RK4 step is chosen for a predicted error ≤ accuracy / RK4_SAFETY (nonlinearity, sampling).
+RK4_SAFETY = 1.0
+#: Measured max err_q / rtol of ROS23 (default atol = rtol × scale) over paper_2dof designs and inputs.
+ROS23_ERROR_PER_RTOL = 0.11
+#: rtol is chosen for a predicted error of accuracy / ROS23_SAFETY.
+ROS23_SAFETY = 2.0
+#: ROS23 steps over a run of ``ω_in T`` input radians at rtol ROS23_STEPS_RTOL: ROS23_STEPS (ω_in T)^(2/3),
+#: scaling as rtol^(-1/3) (third order). Fitted on paper_2dof, rtol 4.5e-6, 1 s, 1–300 Hz:
+#: 95, 215, 496, 1024, 2590, 3901 steps at 1, 3, 10, 30, 100, 300 Hz (26–35 × (ω T)^(2/3)).
+ROS23_STEPS = 30.0
+ROS23_STEPS_RTOL = 4.5e-6
+#: Cost of a ROS23 step in RK4 steps (paper_2dof, nx = 8: 1.6–1.7 µs against 0.55 µs).
+ROS23_STEP_COST = 3.0
+#: Step-count mantissas of the RK4 ladder: n = mantissa × 10^k steps over the run.
+_LADDER_MANTISSAS = (1.0, 1.25, 1.6, 2.0, 2.5, 3.2, 4.0, 5.0, 6.4, 8.0)
+#: Time samples (log-spaced step indices) at which the transient error is evaluated.
+_TRANSIENT_SAMPLES = 24
+#: Central-difference step relative to each component's scale (optimal ~ eps^(1/3) of the RHS).
+_FD_STEP = 1e-6
+
+
+@dataclass(frozen=True)
+class AutoChoice:
+    """The integrator picked by :func:`choose_method`.
+
+    Attributes
+    ----------
+    method : str
+        ``"RK4"`` (fixed step) or ``"ROS23"`` (adaptive, L-stable).
+    dt : float or None
+        RK4 step [s] (None for ROS23).
+    rtol : float or None
+        ROS23 relative tolerance (None for RK4); atol is the default ``rtol × scale``.
+    error_estimate : float
+        Predicted max |q error| over the run [rad].
+    reason : str
+        One sentence saying why.
+    spectral_radius : float
+        ρ = max |eig(∂f/∂x)| at the initial state [rad/s].
+    input_bandwidth : float
+        ω_in [rad/s] (inf for an input with jumps).
+    """
+
+    method: str
+    dt: float | None
+    rtol: float | None
+    error_estimate: float
+    reason: str
+    spectral_radius: float
+    input_bandwidth: float
+
+    def as_stats(self) -> dict[str, Any]:
+        """The choice as ``{"auto_<field>": value}`` entries for a trajectory's stats."""
+        return {f"auto_{k}": v for k, v in asdict(self).items()}
+
+
+# ---------------------------------------------------------------------------------------------- checks
+def _check_accuracy(accuracy) -> float:
+    ok = isinstance(accuracy, (int, float, np.integer, np.floating)) and not isinstance(accuracy, (bool, np.bool_))
+    val = float(accuracy) if ok else float("nan")
+    if not (val > 0 and np.isfinite(val)):
+        raise OptionError(
+            f"`accuracy` must be a positive finite number, the target max |q error| over the run in rad "
+            f"(e.g. 1e-6), got {accuracy!r}; pass accuracy=1e-6, or a fixed method with dt/rtol instead of "
+            "method='auto'."
+        )
+    return val
+
+
+def _check_duration(duration) -> float:
+    ok = isinstance(duration, (int, float, np.integer, np.floating)) and not isinstance(duration, (bool, np.bool_))
+    val = float(duration) if ok else float("nan")
+    if not (val > 0 and np.isfinite(val)):
+        raise OptionError(f"`duration` must be a positive finite number of seconds, got {duration!r}.")
+    return val
+
+
+# -------------------------------------------------------------------------------------- linearisation
+class _Evaluator:
+    """f(X, U) at many (x, u) rows for one robot and representation: ``(N, nx), (N, nu) -> (N, nx)``."""
+
+    def __init__(self, robot, representation) -> None:
+        self.robot = robot          # kept alive: the cache is keyed by id(robot)
+        self.nu = max(robot.m, 1)
+        self._many: Callable | None = None
+        self._one: Callable | None = None
+        from hydropin.engines.compiled import get_kernel
+
+        kernel = get_kernel(robot, representation)
+        if kernel.impl is not None:
+            try:
+                self._many = _many_sample_kernel(robot, representation, kernel)
+            except Exception:  # noqa: BLE001 - the one-call-per-row path below still works
+                self._one = kernel.impl.eval_rhs
+        else:
+            self._reference = representation
+
+    def __call__(self, X: np.ndarray, U: np.ndarray, P: np.ndarray) -> np.ndarray:
+        if self._many is not None:
+            return self._many(X, U, P)
+        if self._one is not None:
+            return np.array([self._one(x, u, P) for x, u in zip(X, U)])
+        return self._reference_rows(X, U, P)
+
+    def _reference_rows(self, X, U, P) -> np.ndarray:
+        # No C compiler: the reference engine's RHS with a constant input per row (slow, ~ms each).
+        from hydropin.engines.reference import ReferenceRHS
+
+        out = np.empty_like(X)
+        for r, (x, u) in enumerate(zip(X, U)):
+            rhs = ReferenceRHS(self.robot, self._reference, Step(u[: self.robot.m], 0.0), params=P)
+            out[r] = rhs(0.0, x)
+        return out
+
+
+def _many_sample_kernel(robot, representation, kernel) -> Callable:
+    """The compiled RHS as a many-sample evaluator (one ctypes call for all FD rows; cached on disk)."""
+    from hydropin.engines._casadi_rhs import topology_key
+    from hydropin.engines._codegen import build_eval_kernel, kernel_key
+    from hydropin.schema import ParamLayout
+
+    topo = topology_key(robot, representation, with_external_force=False)
+    return build_eval_kernel(kernel_key(topo, "auto-rhs-many"), kernel.function, nx=robot.nx,
+                             nu=max(robot.m, 1), np_=ParamLayout(robot.m, robot.nv).size, nout=robot.nx,
+                             label=f"'{robot.name}' (method='auto' linearisation)")
+
+
+_evaluators: dict[tuple, _Evaluator] = {}
+
+
+def _evaluator(robot, representation) -> _Evaluator:
+    key = (id(robot), representation.key() if hasattr(representation, "key") else str(representation))
+    ev = _evaluators.get(key)
+    if ev is None or ev.robot is not robot:
+        ev = _evaluators[key] = _Evaluator(robot, representation)
+    return ev
+
+
+def linearise(robot, representation, x0: np.ndarray, params: np.ndarray,
+              u0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``f(x0, u0)``, ``A = ∂f/∂x`` and ``B = ∂f/∂u`` by central differences of the compiled RHS.
+
+    Parameters
+    ----------
+    robot : Robot
+    representation : Representation
+    x0 : (nx,) array
+        State of ``representation`` ([q (nq), v (nv), h1 (m), h2 (m), circuit extras]).
+    params : (np,) array
+        Packed parameters (:func:`hydropin.schema.pack_params`).
+    u0 : (m,) array
+        Spool positions [m].
+
+    Returns
+    -------
+    f0 : (nx,) array
+    A : (nx, nx) array [1/s in the state's units]
+    B : (nx, max(m, 1)) array
+
+    Notes
+    -----
+    Perturbations are scaled per component (1 for q and v, ``representation.scale()`` for the
+    hydraulic entries, the spool limit or 1 mm for u), so a pressure and an angle are perturbed by
+    the same relative amount; all 2 (nx + m) + 1 rows go to C in one call.
+    """
+    x0 = np.asarray(x0, dtype=float)
+    params = np.asarray(params, dtype=float)
+    nx = x0.shape[0]
+    ev = _evaluator(robot, representation)
+    nu, m = ev.nu, robot.m
+    u0 = np.zeros(nu) if m == 0 else np.asarray(u0, dtype=float).reshape(m)
+    n_mech = robot.nq + robot.nv
+    sx = np.ones(nx)
+    sx[n_mech:] = np.asarray(representation.scale(), dtype=float)[: nx - n_mech]
+    dx = _FD_STEP * np.maximum(sx, np.abs(x0))
+    lim = np.asarray(representation.params.spool_limit, dtype=float) if m else np.ones(1)
+    du = _FD_STEP * np.where(np.isfinite(lim), lim, 1e-3) * np.ones(nu)
+    n = nx + (m if m else 0)
+    X = np.broadcast_to(x0, (2 * n + 1, nx)).copy()
+    U = np.broadcast_to(u0, (2 * n + 1, nu)).copy()
+    idx = np.arange(nx)
+    X[1 + idx, idx] += dx
+    X[1 + n + idx, idx] -= dx
+    if m:
+        j = np.arange(m)
+        U[1 + nx + j, j] += du[:m]
+        U[1 + n + nx + j, j] -= du[:m]
+    F = ev(X, U, params)
+    D = (F[1:1 + n] - F[1 + n:]).T          # (nx, n): column c is f(+) − f(−) for input c
+    A = D[:, :nx] / (2.0 * dx)
+    B = D[:, nx:] / (2.0 * du[:m]) if m else np.zeros((nx, 1))
+    return F[0], A, B
+
+
+# ----------------------------------------------------------------------------------------- the input
+def input_components(inputs: Input, m: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A sine input as a sum of complex exponentials around its initial value.
+
+    Parameters
+    ----------
+    inputs : Sine
+    m : int
+        Number of cylinders.
+
+    Returns
+    -------
+    u0 : (m,) array
+        u(0) [m] (the linearisation point).
+    omega : (K,) array
+        Angular frequencies [rad/s] (±ω per cylinder, and 0).
+    c : (K, m) complex array
+        ``u(t) − u(0) = Σ_k c_k e^{i ω_k t}`` [m] (a real sum: conjugate pairs).
+    """
+    amp, freq, ph, off = (np.broadcast_to(np.asarray(inputs.params[k], dtype=float), (m,))
+                          for k in ("amplitude", "frequency", "phase", "offset"))
+    u0 = off + amp * np.sin(ph)
+    rows, omegas = [], []
+    for i in range(m):
+        if amp[i] == 0.0 or freq[i] == 0.0:
+            continue
+        w = 2.0 * np.pi * freq[i]
+        for sign in (1.0, -1.0):
+            row = np.zeros(m, complex)
+            row[i] = sign * amp[i] * np.exp(1j * sign * ph[i]) / 2j   # sin θ = (e^{iθ} − e^{−iθ}) / 2i
+            rows.append(row)
+            omegas.append(sign * w)
+    const = -(amp * np.sin(ph)).astype(complex)                      # δu(0) = 0
+    rows.append(const)
+    omegas.append(0.0)
+    return u0, np.array(omegas), np.array(rows)
+
+
+def _bandwidth(inputs: Input, m: int, duration: float) -> tuple[float, bool, str]:
+    """``(ω_in [rad/s], has_jumps, description)`` of an input.
+
+    A sine: 2π × its largest frequency (cylinders with a nonzero amplitude). A step or a
+    piecewise-constant sequence with changes inside the run: jumps (inf). A linearly interpolated
+    sampled input: ``max |du/dt| / (half the range of u)`` per cylinder, the largest, over the
+    segments inside the run; this is exactly ω for a sampled sine (``a ω / a``), and a ramp of
+    one segment gets ``2 / Δt`` — a quantity in rad/s comparable to ρ without an FFT of samples
+    that need not be uniform.
+    """
+    if isinstance(inputs, Zero):
+        return 0.0, False, "no input"
+    if isinstance(inputs, Sine):
+        amp = np.broadcast_to(np.asarray(inputs.params["amplitude"], dtype=float), (m,))
+        freq = np.broadcast_to(np.asarray(inputs.params["frequency"], dtype=float), (m,))
+        active = (amp != 0.0) & (freq != 0.0)
+        w = float(2.0 * np.pi * np.abs(freq[active]).max()) if active.any() else 0.0
+        return w, False, f"sine input ({w / (2 * np.pi):.3g} Hz)"
+    if isinstance(inputs, Step):
+        t0 = float(inputs.params["t0"])
+        amp = np.asarray(inputs.params["amplitude"], dtype=float)
+        jumps = 0.0 < t0 < duration and np.any(amp != 0.0)
+        return (math.inf if jumps else 0.0), bool(jumps), "step input" if jumps else "constant input"
+    if isinstance(inputs, Sampled):
+        t = inputs.t
+        u = np.broadcast_to(inputs.u, (t.size, m)) if inputs.u.shape[1] == 1 else inputs.u
+        inside = (t > 0.0) & (t < duration)
+        if inputs.hold:
+            changes = np.any(np.diff(u, axis=0) != 0.0, axis=1)
+            jumps = bool(np.any(changes & inside[1:]))
+            return (math.inf if jumps else 0.0), jumps, "piecewise-constant input"
+        if t.size < 2:
+            return 0.0, False, "constant sampled input"
+        seg = (t[1:] > 0.0) & (t[:-1] < duration)
+        if not seg.any():
+            return 0.0, False, "constant sampled input"
+        rate = np.abs(np.diff(u, axis=0)) / np.diff(t)[:, None]
+        half_range = 0.5 * (u.max(axis=0) - u.min(axis=0))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            w = np.where(half_range > 0, rate[seg].max(axis=0) / half_range, 0.0)
+        return float(w.max()), False, "sampled input"
+    raise OptionError(f"method='auto' cannot read a {inputs.kind!r} input (a Python callable); give "
+                      "method= and dt=/rtol= explicitly, or use hp.inputs.sine/step/sampled.")
+
+
+# ------------------------------------------------------------------------------- RK4 on linear systems
+def _rk4_factors(mu: np.ndarray, s: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """RK4's growth factor R(μ) and forcing factor N for ``z' = λ z + g e^{iωt}``, μ = hλ, s = e^{iωh/2}.
+
+    One step from t maps z to ``R z + N g e^{iωt}`` (stages at t, t + h/2, t + h/2, t + h).
+    """
+    R = 1.0 + mu * (1.0 + mu * (0.5 + mu * (1.0 / 6.0 + mu / 24.0)))
+    N = h / 6.0 * (1.0 + 4.0 * s + s * s + mu * (1.0 + 2.0 * s) + mu * mu * 0.5 * (1.0 + s) + 0.25 * mu ** 3)
+    return R, N
+
+
+def rk4_linear_error(A: np.ndarray, G: np.ndarray, omega: np.ndarray, h, duration: float,
+                     rows: np.ndarray | None = None, *, exact: bool = False) -> np.ndarray:
+    """Predicted max error of fixed-step RK4 on ``x' = A x + Σ_k G[:, k] e^{iω_k t}``, ``x(0) = 0``.
+
+    Parameters
+    ----------
+    A : (n, n) array
+        Diagonalisable system matrix [1/s].
+    G : (n, K) complex array
+        Forcing amplitudes (a real forcing: conjugate pairs of columns at ±ω).
+    omega : (K,) array
+        Angular frequencies [rad/s]; 0 for a constant forcing.
+    h : float or (L,) array
+        Steps [s].
+    duration : float
+        Run length [s]; the error is maximised over steps n ≤ duration / h.
+    rows : (r,) int array, optional
+        Components whose error is wanted (default all).
+    exact : bool
+        False (the fast estimate): steady-state amplitude plus the transient's maximum over
+        log-spaced step indices, summed over modes by magnitude (an upper bound up to the sampling of
+        n). True: the error at every step, its exact maximum (O(n) memory; for tests).
+
+    Returns
+    -------
+    (L, r) array
+        max_n |x_RK4(nh) − x(nh)| per step size and component (same units as x).
+
+    Notes
+    -----
+    In the eigenbasis ``A = V Λ V⁻¹`` every mode j and forcing k is scalar: the exact solution is
+    ``Z e^{iωt} − Z e^{λt}`` with ``Z = g / (iω − λ)``; RK4 gives ``Z_d e^{iωt_n} − Z_d R^n`` with
+    ``Z_d = N g / (e^{iωh} − R)``. RK4 keeps equilibria of a constant forcing exactly, so at ω = 0
+    ``Z_d = Z``, and a mode with λ = 0 under constant forcing (a polynomial) has no error.
+    """
+    lam, V = np.linalg.eig(np.asarray(A, dtype=float))
+    return _rk4_error(lam, V, G, omega, h, duration, rows, exact=exact)
+
+
+def _rk4_error(lam, V, G, omega, h, duration, rows, *, exact: bool) -> np.ndarray:
+    """:func:`rk4_linear_error` with the eigendecomposition ``A = V diag(lam) V⁻¹`` given."""
+    Gm = np.linalg.solve(V, np.asarray(G, dtype=complex))            # (J, K) modal forcing
+    rows = np.arange(V.shape[0]) if rows is None else np.asarray(rows)
+    Vr = V[rows]                                                       # (r, J)
+    h = np.atleast_1d(np.asarray(h, dtype=float))                      # (L,)
+    omega = np.asarray(omega, dtype=float)
+    mu = h[:, None] * lam[None, :]                                     # (L, J)
+    s = np.exp(0.5j * omega[None, :] * h[:, None])                     # (L, K)
+    R, N = _rk4_factors(mu[:, :, None], s[:, None, :], h[:, None, None])   # (L, J, K)
+    R = R[:, :, 0]
+    rho = max(float(np.abs(lam).max()), 1e-300)
+    den_exact = 1j * omega[None, :] - lam[:, None]                     # (J, K)
+    degenerate = np.abs(den_exact) <= 1e-12 * max(rho, float(np.abs(omega).max(initial=0.0)))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        Ze = np.where(degenerate, 0.0, Gm / den_exact)                 # (J, K)
+        Zd = np.where(degenerate, 0.0, N * Gm[None] / (s[:, None, :] ** 2 - R[:, :, None]))
+    static = omega == 0.0
+    Zd[:, :, static] = Ze[None][:, :, static]                          # exact equilibria (see Notes)
+    steady = np.einsum("rj,ljk->lrk", Vr, Zd - Ze[None])               # (L, r, K)
+    ce = Ze.sum(axis=1)                                                # (J,) exact homogeneous −coefficient
+    cd = Zd.sum(axis=2)                                                # (L, J)
+    n_max = np.maximum(np.floor(duration / h * (1 + 1e-12)), 1.0)      # (L,)
+    logR = np.log(R.astype(complex))
+    if exact:
+        out = np.empty((h.size, rows.size))
+        for i in range(h.size):
+            n = np.arange(int(n_max[i]) + 1, dtype=float)
+            tn = n * h[i]
+            e = (np.einsum("rk,kn->rn", steady[i], np.exp(1j * omega[:, None] * tn[None]))
+                 + np.einsum("rj,jn->rn", Vr, ce[:, None] * np.exp(lam[:, None] * tn[None])
+                             - cd[i][:, None] * np.exp(n[None] * logR[i][:, None])))
+            out[i] = np.abs(e.real).max(axis=1)
+        return out
+    g = np.linspace(0.0, 1.0, _TRANSIENT_SAMPLES)
+    n = np.round(np.exp(g[None, :] * np.log(n_max[:, None])))         # (L, S) log-spaced step indices
+    tn = n * h[:, None]
+    with np.errstate(over="ignore", invalid="ignore"):
+        T = (ce[None, :, None] * np.exp(lam[None, :, None] * tn[:, None, :])
+             - cd[:, :, None] * np.exp(n[:, None, :] * logR[:, :, None]))    # (L, J, S)
+    VT = Vr[None, :, :, None] * T[:, None, :, :]                             # (L, r, J, S)
+    # Modes slower than 1e-6 ρ (valves closed: the chambers' pressure levels, a near-defective
+    # cluster of λ ≈ 0) have large modal amplitudes that cancel in q: summed exactly. The others
+    # oscillate within a sample spacing, so each conjugate pair counts by its envelope 2|V T|.
+    slow = np.abs(lam) <= 1e-6 * rho
+    trans = (np.abs(VT[:, :, slow].sum(axis=2).real)
+             + np.abs(VT[:, :, ~slow]).sum(axis=2)).max(axis=2)                # (L, r)
+    est = np.abs(steady).sum(axis=2) + trans
+    return np.where(np.isfinite(est), est, np.inf)
+
+
+def _ladder(duration: float) -> np.ndarray:
+    """Candidate RK4 steps [s], largest first: ``duration / n`` for n = mantissa × 10^k ≥ 1."""
+    n = np.sort(np.outer(10.0 ** np.arange(0, 9), _LADDER_MANTISSAS).ravel())
+    return duration / n
+
+
+_LADDER_CACHE: dict[float, np.ndarray] = {}
+
+
+def _stable(h: np.ndarray, lam: np.ndarray) -> np.ndarray:
+    """(L,) bool: RK4 at step h, with the margin, does not amplify any mode more than the ODE does."""
+    mu = h[:, None] * lam[None, :] / STABILITY_MARGIN
+    R = 1.0 + mu * (1.0 + mu * (0.5 + mu * (1.0 / 6.0 + mu / 24.0)))
+    # A linearisation that grows (Re λ > 0, e.g. a load past its balance) may grow as fast as the ODE.
+    bound = np.maximum(1.0, np.exp(np.minimum(mu.real, 700.0))) * (1.0 + 1e-9)
+    return np.all(np.abs(R) <= bound, axis=1)
+
+
+def _ladder_for(duration: float) -> np.ndarray:
+    ladder = _LADDER_CACHE.get(duration)
+    if ladder is None:
+        ladder = _LADDER_CACHE[duration] = _ladder(duration)
+    return ladder
+
+
+def _stable_step(duration: float, lam: np.ndarray) -> float:
+    """The largest ladder step [s] that is stable with the margin (the smallest ladder step if none)."""
+    ladder = _ladder_for(duration)
+    stable = _stable(ladder, lam)
+    return float(ladder[int(np.argmax(stable))] if stable.any() else ladder[-1])
+
+
+def choose_method(robot, representation, x0: np.ndarray, params: np.ndarray, inputs, duration: float,
+                  accuracy: float = 1e-6, engine: str = "compiled") -> AutoChoice:
+    """Pick the integrator and its step (RK4) or tolerance (ROS23) for a run.
+
+    Parameters
+    ----------
+    robot : Robot
+    representation : Representation
+        The run's state representation (its :meth:`~Representation.scale` sets the FD steps).
+    x0 : (nx,) array
+        Initial state in ``representation``.
+    params : (np,) array
+        Packed parameters (:func:`hydropin.schema.pack_params`).
+    inputs : Input or None
+        The valve input (``None``: valves closed). Python callables cannot be analysed.
+    duration : float
+        Run length [s].
+    accuracy : float
+        Target max |q error| over the run [rad] (or m for prismatic joints).
+    engine : str
+        The engine that will run it; the choice is the same for "compiled" and "reference" (both
+        integrate the same RHS with the same methods).
+
+    Returns
+    -------
+    AutoChoice
+
+    Raises
+    ------
+    OptionError
+        ``accuracy`` or ``duration`` is not a positive finite number; the input is a callable.
+
+    Notes
+    -----
+    Calibration (paper_2dof, 8 random designs of :func:`hydropin.design.planar_arm_space`, sine
+    amplitude 1e-3 m, 1 s, err_q against RK45 rtol 1e-12): see ``tests/test_auto.py`` and the
+    constants of this module. ``FAST_RATIO``: at ω_in / ρ ≳ 1/50 the RK4 step set by accuracy is
+    close to its stability limit and ROS23 needs more steps per input period than RK4 (each step
+    costs a Jacobian and an LU), so RK4 is cheaper; below it ROS23 takes far fewer steps.
+    """
+    from hydropin.inputs import as_input
+
+    accuracy = _check_accuracy(accuracy)
+    duration = _check_duration(duration)
+    m = robot.m
+    inp = as_input(inputs, m)
+    omega_in, jumps, what = _bandwidth(inp, m, duration)
+    if isinstance(inp, Sine):
+        u0, omega, c = input_components(inp, m)
+    else:
+        u0, omega, c = (np.asarray(inp.value(0.0), dtype=float) * np.ones(m) if m else np.zeros(0),
+                        None, None)
+    f0, A, B = linearise(robot, representation, x0, params, u0)
+    lam, V = np.linalg.eig(A)
+    rho = float(np.abs(lam).max()) if lam.size else 0.0
+    rtol = accuracy / (ROS23_ERROR_PER_RTOL * ROS23_SAFETY)
+    rtol = float(min(max(rtol, 1e-13), 1e-3))
+    # Cost rule: RK4 when its steps cost less than ROS23's predicted ones (each ROS23 step costs
+    # ROS23_STEP_COST RK4 steps: a Jacobian and an LU); ROS23's step count follows the input.
+    n_ros = ROS23_STEPS * (omega_in * duration) ** (2.0 / 3.0) * (rtol / ROS23_STEPS_RTOL) ** (-1.0 / 3.0)
+    fast = (omega is not None and not jumps and omega_in > 0.0
+            and ROS23_STEP_COST * n_ros >= duration / _stable_step(duration, lam))
+    if fast:
+        choice = _rk4_choice(robot, lam, V, f0, B, omega, c, duration, accuracy, rho, omega_in, what)
+        if choice is not None and duration / choice.dt <= ROS23_STEP_COST * n_ros:
+            return choice
+    if jumps:
+        why = f"{what} with jumps: the adaptive, L-stable ROS23 (max |λ| = {rho:.2g} rad/s)"
+    elif fast:
+        why = (f"{what} near the hydraulic modes (max |λ| = {rho:.2g} rad/s) but no stable RK4 step meets "
+               "the accuracy: ROS23")
+    else:
+        why = (f"{what} slow against the hydraulic modes (ω_in = {omega_in:.2g} rad/s, max |λ| = {rho:.2g} "
+               "rad/s): the stiff ROS23 takes steps set by the input, not by the stiffness")
+    return AutoChoice("ROS23", None, rtol, ROS23_ERROR_PER_RTOL * rtol, why, rho, omega_in)
+
+
+def _rk4_choice(robot, lam, V, f0, B, omega, c, duration, accuracy, rho, omega_in, what) -> AutoChoice | None:
+    """The largest stable ladder step whose predicted linear error is ≤ accuracy / RK4_SAFETY, or None."""
+    G = B[:, : c.shape[1]] @ c.T if robot.m else np.zeros((B.shape[0], omega.size), complex)   # (nx, K)
+    G[:, omega == 0.0] += f0[:, None]          # a non-equilibrium start: constant forcing
+    ladder = _ladder_for(duration)
+    stable = _stable(ladder, lam)
+    if not stable.any():
+        return None
+    first = int(np.argmax(stable))
+    rows = np.arange(robot.nq)
+    target = accuracy / RK4_SAFETY
+    # RK4's error falls as h^4: one estimate at the stability limit predicts the step, then a
+    # short window of the ladder around that prediction is checked (a few estimates per call).
+    h = ladder[first:first + 1]
+    est = _rk4_error(lam, V, G, omega, h, duration, rows, exact=False).max(axis=1)
+    i = first
+    if not est[0] <= target:
+        guess = h[0] * (target / est[0]) ** 0.25 if np.isfinite(est[0]) and est[0] > 0 else h[0] * 1e-2
+        i = max(first + 1, int(np.searchsorted(-ladder, -guess * 1.3)))
+        window = 6
+        while i < ladder.size:
+            h = ladder[i:i + window]
+            est = _rk4_error(lam, V, G, omega, h, duration, rows, exact=False).max(axis=1)
+            ok = np.nonzero((est <= target) & stable[i:i + window])[0]
+            if ok.size:
+                i += int(ok[0])
+                est = est[ok[:1]]
+                break
+            i += window
+        else:
+            return None
+    dt = float(ladder[i])
+    limit = "stability" if i == first else "accuracy"
+    why = (f"fast {what} near the hydraulic modes (ω_in = {omega_in:.2g} rad/s, max |λ| = {rho:.2g} "
+           f"rad/s): RK4 at the {limit}-limited step")
+    return AutoChoice("RK4", dt, None, float(est[0]), why, rho, omega_in)
+    return None
