@@ -164,15 +164,40 @@ def _many_sample_kernel(robot, representation, kernel) -> Callable:
                              label=f"'{robot.name}' (method='auto' linearisation)")
 
 
-_evaluators: dict[tuple, _Evaluator] = {}
+class _Plan:
+    """What a linearisation of one (robot, representation) reuses: the evaluator, the FD steps' scales
+    and the perturbation pattern (built once; a call then fills two arrays and makes one C call)."""
+
+    def __init__(self, robot, representation) -> None:
+        self.robot, self.representation = robot, representation   # kept alive: keyed by their ids
+        self.evaluator = _Evaluator(robot, representation)
+        nx, m, nu = robot.nx, robot.m, self.evaluator.nu
+        n_mech = robot.nq + robot.nv
+        self.sx = np.ones(nx)
+        self.sx[n_mech:] = np.asarray(representation.scale(), dtype=float)[: nx - n_mech]
+        lim = np.asarray(representation.params.spool_limit, dtype=float) if m else np.ones(1)
+        self.du = _FD_STEP * np.where(np.isfinite(lim), lim, 1e-3) * np.ones(nu)
+        self.n = n = nx + m
+        self.nx, self.m, self.nu = nx, m, nu
+        # Row 0: (x0, u0); rows 1..n: + perturbation of x_i then u_j; rows n+1..2n: − perturbation.
+        self.sign = np.zeros((2 * n + 1, n))
+        self.sign[1 + np.arange(n), np.arange(n)] = 1.0
+        self.sign[1 + n + np.arange(n), np.arange(n)] = -1.0
+        self.U_pert = self.sign[:, nx:] * self.du[:m] if m else np.zeros((2 * n + 1, nu))
+        self.memo: dict[tuple, AutoChoice] = {}
 
 
-def _evaluator(robot, representation) -> _Evaluator:
-    key = (id(robot), representation.key() if hasattr(representation, "key") else str(representation))
-    ev = _evaluators.get(key)
-    if ev is None or ev.robot is not robot:
-        ev = _evaluators[key] = _Evaluator(robot, representation)
-    return ev
+_plans: dict[tuple[int, int], _Plan] = {}
+
+
+def _plan(robot, representation) -> _Plan:
+    key = (id(robot), id(representation))
+    plan = _plans.get(key)
+    if plan is None or plan.robot is not robot or plan.representation is not representation:
+        if len(_plans) > 64:        # a sweep over many designs: keep the cache bounded
+            _plans.clear()
+        plan = _plans[key] = _Plan(robot, representation)
+    return plan
 
 
 def linearise(robot, representation, x0: np.ndarray, params: np.ndarray,
@@ -202,32 +227,17 @@ def linearise(robot, representation, x0: np.ndarray, params: np.ndarray,
     hydraulic entries, the spool limit or 1 mm for u), so a pressure and an angle are perturbed by
     the same relative amount; all 2 (nx + m) + 1 rows go to C in one call.
     """
+    pl = _plan(robot, representation)
     x0 = np.asarray(x0, dtype=float)
-    params = np.asarray(params, dtype=float)
-    nx = x0.shape[0]
-    ev = _evaluator(robot, representation)
-    nu, m = ev.nu, robot.m
-    u0 = np.zeros(nu) if m == 0 else np.asarray(u0, dtype=float).reshape(m)
-    n_mech = robot.nq + robot.nv
-    sx = np.ones(nx)
-    sx[n_mech:] = np.asarray(representation.scale(), dtype=float)[: nx - n_mech]
-    dx = _FD_STEP * np.maximum(sx, np.abs(x0))
-    lim = np.asarray(representation.params.spool_limit, dtype=float) if m else np.ones(1)
-    du = _FD_STEP * np.where(np.isfinite(lim), lim, 1e-3) * np.ones(nu)
-    n = nx + (m if m else 0)
-    X = np.broadcast_to(x0, (2 * n + 1, nx)).copy()
-    U = np.broadcast_to(u0, (2 * n + 1, nu)).copy()
-    idx = np.arange(nx)
-    X[1 + idx, idx] += dx
-    X[1 + n + idx, idx] -= dx
-    if m:
-        j = np.arange(m)
-        U[1 + nx + j, j] += du[:m]
-        U[1 + n + nx + j, j] -= du[:m]
-    F = ev(X, U, params)
+    nx, m = pl.nx, pl.m
+    dx = _FD_STEP * np.maximum(pl.sx, np.abs(x0))
+    X = x0 + pl.sign[:, :nx] * dx
+    U = (np.asarray(u0, dtype=float).reshape(m) if m else np.zeros(pl.nu)) + pl.U_pert
+    F = pl.evaluator(X, U, np.asarray(params, dtype=float))
+    n = pl.n
     D = (F[1:1 + n] - F[1 + n:]).T          # (nx, n): column c is f(+) − f(−) for input c
     A = D[:, :nx] / (2.0 * dx)
-    B = D[:, nx:] / (2.0 * du[:m]) if m else np.zeros((nx, 1))
+    B = D[:, nx:] / (2.0 * pl.du[:m]) if m else np.zeros((nx, 1))
     return F[0], A, B
 
 
@@ -250,23 +260,19 @@ def input_components(inputs: Input, m: int) -> tuple[np.ndarray, np.ndarray, np.
     c : (K, m) complex array
         ``u(t) − u(0) = Σ_k c_k e^{i ω_k t}`` [m] (a real sum: conjugate pairs).
     """
-    amp, freq, ph, off = (np.broadcast_to(np.asarray(inputs.params[k], dtype=float), (m,))
-                          for k in ("amplitude", "frequency", "phase", "offset"))
+    amp, freq, ph, off = inputs._columns("amplitude", "frequency", "phase", "offset")
     u0 = off + amp * np.sin(ph)
-    rows, omegas = [], []
-    for i in range(m):
-        if amp[i] == 0.0 or freq[i] == 0.0:
-            continue
-        w = 2.0 * np.pi * freq[i]
-        for sign in (1.0, -1.0):
-            row = np.zeros(m, complex)
-            row[i] = sign * amp[i] * np.exp(1j * sign * ph[i]) / 2j   # sin θ = (e^{iθ} − e^{−iθ}) / 2i
-            rows.append(row)
-            omegas.append(sign * w)
-    const = -(amp * np.sin(ph)).astype(complex)                      # δu(0) = 0
-    rows.append(const)
-    omegas.append(0.0)
-    return u0, np.array(omegas), np.array(rows)
+    on = np.nonzero((amp != 0.0) & (freq != 0.0))[0]
+    k = np.arange(on.size)
+    c = np.zeros((2 * on.size + 1, m), complex)
+    half = amp[on] * np.exp(1j * ph[on]) / 2j                           # sin θ = (e^{iθ} − e^{−iθ}) / 2i
+    c[2 * k, on] = half
+    c[2 * k + 1, on] = np.conj(half)                                     # the −ω term: −(e^{−iφ}/2i) = conj
+    c[-1] = -(amp * np.sin(ph))                                          # δu(0) = 0
+    w = 2.0 * np.pi * freq[on]
+    omega = np.zeros(2 * on.size + 1)
+    omega[2 * k], omega[2 * k + 1] = w, -w
+    return u0, omega, c
 
 
 def _bandwidth(inputs: Input, m: int, duration: float) -> tuple[float, bool, str]:
@@ -282,8 +288,7 @@ def _bandwidth(inputs: Input, m: int, duration: float) -> tuple[float, bool, str
     if isinstance(inputs, Zero):
         return 0.0, False, "no input"
     if isinstance(inputs, Sine):
-        amp = np.broadcast_to(np.asarray(inputs.params["amplitude"], dtype=float), (m,))
-        freq = np.broadcast_to(np.asarray(inputs.params["frequency"], dtype=float), (m,))
+        amp, freq = inputs._columns("amplitude", "frequency")
         active = (amp != 0.0) & (freq != 0.0)
         w = float(2.0 * np.pi * np.abs(freq[active]).max()) if active.any() else 0.0
         return w, False, f"sine input ({w / (2 * np.pi):.3g} Hz)"
@@ -366,53 +371,64 @@ def rk4_linear_error(A: np.ndarray, G: np.ndarray, omega: np.ndarray, h, duratio
 
 def _rk4_error(lam, V, G, omega, h, duration, rows, *, exact: bool) -> np.ndarray:
     """:func:`rk4_linear_error` with the eigendecomposition ``A = V diag(lam) V⁻¹`` given."""
+    # Written for few, small arrays (L ≤ 8 steps, J = nx modes, K forcing terms): the cost is the
+    # number of numpy calls, so degenerate denominators are patched instead of masked with where().
+    with np.errstate(all="ignore"):
+        return _rk4_error_body(lam, V, G, omega, h, duration, rows, exact)
+
+
+def _rk4_error_body(lam, V, G, omega, h, duration, rows, exact):
     Gm = np.linalg.solve(V, np.asarray(G, dtype=complex))            # (J, K) modal forcing
     rows = np.arange(V.shape[0]) if rows is None else np.asarray(rows)
     Vr = V[rows]                                                       # (r, J)
     h = np.atleast_1d(np.asarray(h, dtype=float))                      # (L,)
     omega = np.asarray(omega, dtype=float)
-    mu = h[:, None] * lam[None, :]                                     # (L, J)
-    s = np.exp(0.5j * omega[None, :] * h[:, None])                     # (L, K)
-    R, N = _rk4_factors(mu[:, :, None], s[:, None, :], h[:, None, None])   # (L, J, K)
-    R = R[:, :, 0]
+    mu = np.multiply.outer(h, lam)                                     # (L, J)
+    s = np.exp(np.multiply.outer(0.5j * h, omega))                     # (L, K) = e^{iωh/2}
+    R = 1.0 + mu * (1.0 + mu * (0.5 + mu * (1.0 / 6.0 + mu / 24.0)))  # RK4 growth factor
+    m3 = mu[:, :, None]
+    s3 = s[:, None, :]
+    # RK4's forcing factor N for z' = λz + g e^{iωt} (stages at t, t + h/2, t + h/2, t + h):
+    # N = h/6 [1 + 4s + s² + μ(1 + 2s) + μ²(1 + s)/2 + μ³/4]  (h φ₁(μ) truncated at s = 1).
+    N = (h / 6.0)[:, None, None] * (1.0 + s3 * (4.0 + s3) + m3 * (1.0 + 2.0 * s3 + m3 * (0.5 + 0.5 * s3 + 0.25 * m3)))
     rho = max(float(np.abs(lam).max()), 1e-300)
-    den_exact = 1j * omega[None, :] - lam[:, None]                     # (J, K)
-    degenerate = np.abs(den_exact) <= 1e-12 * max(rho, float(np.abs(omega).max(initial=0.0)))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        Ze = np.where(degenerate, 0.0, Gm / den_exact)                 # (J, K)
-        Zd = np.where(degenerate, 0.0, N * Gm[None] / (s[:, None, :] ** 2 - R[:, :, None]))
+    den = 1j * omega[None, :] - lam[:, None]                           # (J, K)
+    deg = np.abs(den) <= 1e-12 * max(rho, float(np.abs(omega).max(initial=0.0)))
+    den[deg] = np.inf                                                  # λ = 0 under constant forcing: no error
+    Ze = Gm / den                                                      # (J, K)
+    Zd = N * (Ze * den)[None] / (s3 * s3 - R[:, :, None])              # (L, J, K)
+    Zd[:, deg] = 0.0
     static = omega == 0.0
-    Zd[:, :, static] = Ze[None][:, :, static]                          # exact equilibria (see Notes)
-    steady = np.einsum("rj,ljk->lrk", Vr, Zd - Ze[None])               # (L, r, K)
-    ce = Ze.sum(axis=1)                                                # (J,) exact homogeneous −coefficient
-    cd = Zd.sum(axis=2)                                                # (L, J)
+    Zd[:, :, static] = Ze[:, static]                                   # exact equilibria (see Notes)
+    steady = np.matmul(Vr[None], Zd - Ze[None])                        # (L, r, K)
+    ce = Ze.sum(axis=1)                                                # (J,) −coefficient of e^{λt}
+    cd = Zd.sum(axis=2)                                                # (L, J) −coefficient of R^n
     n_max = np.maximum(np.floor(duration / h * (1 + 1e-12)), 1.0)      # (L,)
     logR = np.log(R.astype(complex))
     if exact:
         out = np.empty((h.size, rows.size))
         for i in range(h.size):
             n = np.arange(int(n_max[i]) + 1, dtype=float)
-            tn = n * h[i]
-            e = (np.einsum("rk,kn->rn", steady[i], np.exp(1j * omega[:, None] * tn[None]))
-                 + np.einsum("rj,jn->rn", Vr, ce[:, None] * np.exp(lam[:, None] * tn[None])
-                             - cd[i][:, None] * np.exp(n[None] * logR[i][:, None])))
+            e = (steady[i] @ np.exp(1j * np.multiply.outer(omega, n * h[i]))
+                 + Vr @ (ce[:, None] * np.exp(np.multiply.outer(mu[i], n))
+                         - cd[i][:, None] * np.exp(np.multiply.outer(logR[i], n))))
             out[i] = np.abs(e.real).max(axis=1)
         return out
-    g = np.linspace(0.0, 1.0, _TRANSIENT_SAMPLES)
-    n = np.round(np.exp(g[None, :] * np.log(n_max[:, None])))         # (L, S) log-spaced step indices
-    tn = n * h[:, None]
-    with np.errstate(over="ignore", invalid="ignore"):
-        T = (ce[None, :, None] * np.exp(lam[None, :, None] * tn[:, None, :])
-             - cd[:, :, None] * np.exp(n[:, None, :] * logR[:, :, None]))    # (L, J, S)
-    VT = Vr[None, :, :, None] * T[:, None, :, :]                             # (L, r, J, S)
+    n = np.round(np.exp(np.multiply.outer(np.log(n_max), _GRID)))      # (L, S) log-spaced step indices
+    n3 = n[:, None, :]
+    T = ce[None, :, None] * np.exp(mu[:, :, None] * n3) - cd[:, :, None] * np.exp(logR[:, :, None] * n3)
+    VT = Vr[None, :, :, None] * T[:, None, :, :]                       # (L, r, J, S)
     # Modes slower than 1e-6 ρ (valves closed: the chambers' pressure levels, a near-defective
     # cluster of λ ≈ 0) have large modal amplitudes that cancel in q: summed exactly. The others
     # oscillate within a sample spacing, so each conjugate pair counts by its envelope 2|V T|.
     slow = np.abs(lam) <= 1e-6 * rho
-    trans = (np.abs(VT[:, :, slow].sum(axis=2).real)
-             + np.abs(VT[:, :, ~slow]).sum(axis=2)).max(axis=2)                # (L, r)
+    trans = (np.abs(VT[:, :, slow].sum(axis=2).real) + np.abs(VT[:, :, ~slow]).sum(axis=2)).max(axis=2)
     est = np.abs(steady).sum(axis=2) + trans
-    return np.where(np.isfinite(est), est, np.inf)
+    est[~np.isfinite(est)] = np.inf
+    return est
+
+
+_GRID = np.linspace(0.0, 1.0, _TRANSIENT_SAMPLES)
 
 
 def _ladder(duration: float) -> np.ndarray:
@@ -440,11 +456,20 @@ def _ladder_for(duration: float) -> np.ndarray:
     return ladder
 
 
-def _stable_step(duration: float, lam: np.ndarray) -> float:
-    """The largest ladder step [s] that is stable with the margin (the smallest ladder step if none)."""
-    ladder = _ladder_for(duration)
-    stable = _stable(ladder, lam)
-    return float(ladder[int(np.argmax(stable))] if stable.any() else ladder[-1])
+def _first_stable(ladder: np.ndarray, lam: np.ndarray) -> int:
+    """Index of the largest stable ladder step (``ladder.size`` if none is).
+
+    RK4's stability region lies inside |hλ| < 2.9, so only the ladder from ``2.9 · margin / ρ``
+    down is tested (a dozen entries, not the whole ladder).
+    """
+    rho = float(np.abs(lam).max()) if lam.size else 0.0
+    start = 0 if rho == 0.0 else int(np.searchsorted(-ladder, -2.9 * STABILITY_MARGIN / rho))
+    while start < ladder.size:
+        ok = _stable(ladder[start:start + 12], lam)
+        if ok.any():
+            return start + int(np.argmax(ok))
+        start += 12
+    return ladder.size
 
 
 def choose_method(robot, representation, x0: np.ndarray, params: np.ndarray, inputs, duration: float,
@@ -492,72 +517,97 @@ def choose_method(robot, representation, x0: np.ndarray, params: np.ndarray, inp
     accuracy = _check_accuracy(accuracy)
     duration = _check_duration(duration)
     m = robot.m
-    inp = as_input(inputs, m)
+    # An Input already checked for this robot is used as is (check() re-validates every parameter).
+    inp = inputs if isinstance(inputs, Input) and inputs.m == m else as_input(inputs, m)
+    pl = _plan(robot, representation)
+    x0 = np.asarray(x0, dtype=float)
+    params = np.asarray(params, dtype=float)
+    # The choice is a function of these numbers only: a repeated call (a batch of runs of one
+    # design, a notebook re-run) is answered from a small per-robot memo.
+    key = (x0.tobytes(), params.tobytes(), _input_key(inp), duration, accuracy)
+    hit = pl.memo.get(key)
+    if hit is not None:
+        return hit
+    if len(pl.memo) > 256:
+        pl.memo.clear()
     omega_in, jumps, what = _bandwidth(inp, m, duration)
     if isinstance(inp, Sine):
         u0, omega, c = input_components(inp, m)
     else:
         u0, omega, c = (np.asarray(inp.value(0.0), dtype=float) * np.ones(m) if m else np.zeros(0),
                         None, None)
+    choice = pl.memo[key] = _choose(robot, representation, x0, params, inp, u0, omega, c, omega_in, jumps,
+                                    what, duration, accuracy)
+    return choice
+
+
+def _input_key(inp: Input) -> tuple:
+    return (inp.kind, *(np.asarray(v, dtype=float).tobytes() for v in inp.params.values()))
+
+
+def _choose(robot, representation, x0, params, inp, u0, omega, c, omega_in, jumps, what, duration,
+            accuracy) -> AutoChoice:
     f0, A, B = linearise(robot, representation, x0, params, u0)
-    lam, V = np.linalg.eig(A)
-    rho = float(np.abs(lam).max()) if lam.size else 0.0
     rtol = accuracy / (ROS23_ERROR_PER_RTOL * ROS23_SAFETY)
     rtol = float(min(max(rtol, 1e-13), 1e-3))
+    if omega is None or jumps or omega_in == 0.0:
+        lam = np.linalg.eigvals(A)
+        rho = float(np.abs(lam).max()) if lam.size else 0.0
+        if jumps:
+            why = f"{what} with jumps: the adaptive, L-stable ROS23 (max |λ| = {rho:.2g} rad/s)"
+        else:
+            why = (f"{what}, steady: ROS23 (L-stable, max |λ| = {rho:.2g} rad/s) takes steps set by the "
+                   "accuracy, not by the stiffness")
+        return AutoChoice("ROS23", None, rtol, ROS23_ERROR_PER_RTOL * rtol, why, rho, omega_in)
+    lam, V = np.linalg.eig(A)
+    rho = float(np.abs(lam).max()) if lam.size else 0.0
     # Cost rule: RK4 when its steps cost less than ROS23's predicted ones (each ROS23 step costs
     # ROS23_STEP_COST RK4 steps: a Jacobian and an LU); ROS23's step count follows the input.
     n_ros = ROS23_STEPS * (omega_in * duration) ** (2.0 / 3.0) * (rtol / ROS23_STEPS_RTOL) ** (-1.0 / 3.0)
-    fast = (omega is not None and not jumps and omega_in > 0.0
-            and ROS23_STEP_COST * n_ros >= duration / _stable_step(duration, lam))
-    if fast:
-        choice = _rk4_choice(robot, lam, V, f0, B, omega, c, duration, accuracy, rho, omega_in, what)
+    ladder = _ladder_for(duration)
+    first = _first_stable(ladder, lam)
+    n_rk4 = duration / ladder[first] if first < ladder.size else math.inf
+    why = (f"{what} slow against the hydraulic modes (ω_in = {omega_in:.2g} rad/s, max |λ| = {rho:.2g} "
+           f"rad/s): ROS23 (~{n_ros:.0f} steps) is cheaper than RK4 at its stability limit ({n_rk4:.0f} steps)")
+    if ROS23_STEP_COST * n_ros >= n_rk4:
+        choice = _rk4_choice(robot, lam, V, f0, B, omega, c, ladder, first, duration, accuracy, rho,
+                             omega_in, what)
         if choice is not None and duration / choice.dt <= ROS23_STEP_COST * n_ros:
             return choice
-    if jumps:
-        why = f"{what} with jumps: the adaptive, L-stable ROS23 (max |λ| = {rho:.2g} rad/s)"
-    elif fast:
-        why = (f"{what} near the hydraulic modes (max |λ| = {rho:.2g} rad/s) but no stable RK4 step meets "
-               "the accuracy: ROS23")
-    else:
-        why = (f"{what} slow against the hydraulic modes (ω_in = {omega_in:.2g} rad/s, max |λ| = {rho:.2g} "
-               "rad/s): the stiff ROS23 takes steps set by the input, not by the stiffness")
+        why = (f"{what} near the hydraulic modes (max |λ| = {rho:.2g} rad/s), but RK4 would need "
+               f"{'more than ' if choice is None else ''}{duration / (choice.dt if choice else ladder[-1]):.0f} "
+               f"steps for the accuracy: ROS23 (~{n_ros:.0f} steps)")
     return AutoChoice("ROS23", None, rtol, ROS23_ERROR_PER_RTOL * rtol, why, rho, omega_in)
 
 
-def _rk4_choice(robot, lam, V, f0, B, omega, c, duration, accuracy, rho, omega_in, what) -> AutoChoice | None:
+def _rk4_choice(robot, lam, V, f0, B, omega, c, ladder, first, duration, accuracy, rho, omega_in,
+                what) -> AutoChoice | None:
     """The largest stable ladder step whose predicted linear error is ≤ accuracy / RK4_SAFETY, or None."""
     G = B[:, : c.shape[1]] @ c.T if robot.m else np.zeros((B.shape[0], omega.size), complex)   # (nx, K)
     G[:, omega == 0.0] += f0[:, None]          # a non-equilibrium start: constant forcing
-    ladder = _ladder_for(duration)
-    stable = _stable(ladder, lam)
-    if not stable.any():
+    if first >= ladder.size:
         return None
-    first = int(np.argmax(stable))
     rows = np.arange(robot.nq)
     target = accuracy / RK4_SAFETY
-    # RK4's error falls as h^4: one estimate at the stability limit predicts the step, then a
-    # short window of the ladder around that prediction is checked (a few estimates per call).
-    h = ladder[first:first + 1]
-    est = _rk4_error(lam, V, G, omega, h, duration, rows, exact=False).max(axis=1)
+    # One estimate for a window of the ladder from the stability limit down (a factor ~4 in h, ~250
+    # in error: usually enough); beyond it RK4's h^4 law extrapolates where to look next.
+    window = 6
     i = first
-    if not est[0] <= target:
-        guess = h[0] * (target / est[0]) ** 0.25 if np.isfinite(est[0]) and est[0] > 0 else h[0] * 1e-2
-        i = max(first + 1, int(np.searchsorted(-ladder, -guess * 1.3)))
-        window = 6
-        while i < ladder.size:
-            h = ladder[i:i + window]
-            est = _rk4_error(lam, V, G, omega, h, duration, rows, exact=False).max(axis=1)
-            ok = np.nonzero((est <= target) & stable[i:i + window])[0]
-            if ok.size:
-                i += int(ok[0])
-                est = est[ok[:1]]
-                break
-            i += window
-        else:
+    while True:
+        h = ladder[i:i + window]
+        if h.size == 0:
             return None
+        est = _rk4_error(lam, V, G, omega, h, duration, rows, exact=False).max(axis=1)
+        ok = np.nonzero((est <= target) & _stable(h, lam))[0]
+        if ok.size:
+            i += int(ok[0])
+            est = est[ok[:1]]
+            break
+        last = est[-1]
+        guess = h[-1] * (target / last) ** 0.25 if np.isfinite(last) and last > 0 else h[-1] * 0.25
+        i = max(i + window, int(np.searchsorted(-ladder, -guess * 1.3)))
     dt = float(ladder[i])
     limit = "stability" if i == first else "accuracy"
     why = (f"fast {what} near the hydraulic modes (ω_in = {omega_in:.2g} rad/s, max |λ| = {rho:.2g} "
            f"rad/s): RK4 at the {limit}-limited step")
     return AutoChoice("RK4", dt, None, float(est[0]), why, rho, omega_in)
-    return None
