@@ -1,0 +1,197 @@
+"""``method="auto"`` (:mod:`hydropin.auto`): the RK4 error model against RK4 itself, the choice on
+paper_2dof against a tight reference run, across random designs, and the ``accuracy`` checks.
+
+Every error here is measured: a numpy RK4 loop against the matrix exponential for the model, the
+compiled engine against RK45 at rtol 1e-12 for the choices.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+from scipy.linalg import expm
+
+import hydropin as hp
+from hydropin.auto import AutoChoice, choose_method, input_components, rk4_linear_error
+from hydropin.design import planar_arm_space
+from hydropin.errors import OptionError
+from hydropin.schema import pack_params
+from hydropin.simulate import initial_vector, make_representation
+
+T_EVAL = np.linspace(0.0, 1.0, 101)
+
+
+# ------------------------------------------------------------------- 1. the linear RK4 error model
+def _test_system():
+    """A damped oscillator (ω0 = 40 rad/s, ζ = 0.1) driven through a first-order lag (a = 300 1/s)."""
+    w0, zeta, a = 40.0, 0.1, 300.0
+    A = np.array([[0.0, 1.0, 0.0], [-w0 ** 2, -2 * zeta * w0, 1.0], [0.0, 0.0, -a]])
+    B = np.array([0.0, 0.0, a])
+    return A, B
+
+
+def _rk4_against_exact(A, B, amp, w, phase, f0, h, n_steps):
+    """max_n |x_RK4 − x_exact| per component for x' = A x + B (amp sin(wt + φ) − amp sin φ) + f0, x(0) = 0.
+
+    The exact solution is the matrix exponential of the system augmented with the forcing's own
+    oscillator (s, c) and a constant state.
+    """
+    n = A.shape[0]
+    Aa = np.zeros((n + 3, n + 3))
+    Aa[:n, :n] = A
+    Aa[:n, n] = B * amp                               # u = amp s − amp sin φ (+ f0 through the constant)
+    Aa[:n, n + 2] = f0 - B * amp * np.sin(phase)
+    Aa[n, n + 1], Aa[n + 1, n] = w, -w                # s' = w c, c' = −w s
+    z = np.concatenate([np.zeros(n), [np.sin(phase), np.cos(phase), 1.0]])
+    step = expm(h * Aa)
+
+    def f(t, x):
+        return A @ x + B * (amp * np.sin(w * t + phase) - amp * np.sin(phase)) + f0
+
+    x = np.zeros(n)
+    worst = np.zeros(n)
+    for k in range(n_steps):
+        t = k * h
+        k1 = f(t, x)
+        k2 = f(t + h / 2, x + h / 2 * k1)
+        k3 = f(t + h / 2, x + h / 2 * k2)
+        k4 = f(t + h, x + h * k3)
+        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        z = step @ z
+        worst = np.maximum(worst, np.abs(x - z[:n]))
+    return worst
+
+
+@pytest.mark.parametrize("h", [0.002, 0.006])   # h·|λ|max = 0.6 and 1.8 (near RK4's stability limit)
+@pytest.mark.parametrize("push", [50.0, 0.0])     # a start off equilibrium (transient-dominated), or at rest
+def test_rk4_error_model_matches_rk4_on_a_linear_system(h, push):
+    A, B = _test_system()
+    amp, w, phase = 1.0, 150.0, 0.4
+    f0 = np.array([0.0, push, 0.0])
+    duration = 1.2
+    measured = _rk4_against_exact(A, B, amp, w, phase, f0, h, int(round(duration / h)))
+    sine = hp.inputs.sine(amp, w / (2 * np.pi), phase=phase).check(1)
+    _, omega, c = input_components(sine, 1)
+    G = np.outer(B, c[:, 0]).astype(complex)
+    G[:, omega == 0.0] += f0[:, None]
+    exact = rk4_linear_error(A, G, omega, h, duration, exact=True)[0]
+    fast = rk4_linear_error(A, G, omega, h, duration)[0]
+    assert measured[0] > 1e-9                          # a real error, far above rounding
+    # Steady state + transient evaluated at every step is the RK4 recursion itself: equal to rounding.
+    np.testing.assert_allclose(exact, measured, rtol=1e-6)
+    # The cheap estimate choose_method uses (steady amplitude + the transient's envelope at sampled
+    # steps, added) bounds the error from above, by less than 2x (measured 1.0-1.9x).
+    assert np.all(fast >= 0.95 * measured) and np.all(fast <= 2.0 * measured)
+    if push:   # transient-dominated: the sum of the two maxima is the maximum of the sum
+        np.testing.assert_allclose(fast[:2], measured[:2], rtol=0.10)
+
+
+def test_rk4_error_model_sees_instability():
+    A, B = _test_system()
+    G = np.zeros((3, 1), complex)
+    G[:, 0] = [0.0, 0.0, 1.0]                          # a constant forcing of the lag, from rest
+    # h·300 = 3.3: outside RK4's stability interval on the real axis (2.785): the lag mode grows
+    assert rk4_linear_error(A, G, np.zeros(1), 0.011, 1.0)[0].max() > 1e3
+    assert rk4_linear_error(A, G, np.zeros(1), 0.009, 1.0)[0].max() < 1e-1
+
+
+# ---------------------------------------------------------------------- 2. paper_2dof choices
+def _setup(robot):
+    x0s = robot.rest_state()
+    rep = make_representation(robot, "pressure")
+    return x0s, rep, initial_vector(robot, x0s, rep), pack_params(robot)
+
+
+def _err_q(robot, x0s, inp, choice: AutoChoice) -> float:
+    kw = {"dt": choice.dt} if choice.method == "RK4" else {"rtol": choice.rtol}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", hp.HydropinWarning)
+        run = hp.simulate(robot, x0s, 1.0, inp, engine="compiled", method=choice.method, t_eval=T_EVAL, **kw)
+        ref = hp.simulate(robot, x0s, 1.0, inp, engine="compiled", method="RK45", rtol=1e-12, t_eval=T_EVAL)
+    return float(np.abs(run.q - ref.q).max())
+
+
+@pytest.fixture(scope="module")
+def paper():
+    return hp.load_robot("paper_2dof")
+
+
+@pytest.mark.parametrize("accuracy", [1e-6, 1e-5])
+def test_paper_2dof_fast_sine_gets_rk4_and_meets_the_accuracy(paper, accuracy):
+    x0s, rep, x0, P = _setup(paper)
+    inp = hp.inputs.sine(1e-3, 300.0).check(paper.m)
+    choice = choose_method(paper, rep, x0, P, inp, 1.0, accuracy=accuracy)
+    assert choice.method == "RK4" and choice.rtol is None
+    # Measured: dt 1e-3 gives 3.0e-7, 2e-3 is unstable; the choice is the stability/accuracy limit.
+    assert 5e-4 <= choice.dt <= 1.6e-3
+    assert choice.spectral_radius > 1e3 and choice.input_bandwidth == pytest.approx(2 * np.pi * 300)
+    err = _err_q(paper, x0s, inp, choice)
+    print(f"300 Hz accuracy {accuracy:.0e}: {choice.method} dt {choice.dt:.3g} err_q {err:.2e} "
+          f"(estimate {choice.error_estimate:.2e})")
+    assert err <= accuracy
+
+
+@pytest.mark.parametrize("accuracy", [1e-6, 1e-5])
+def test_paper_2dof_slow_sine_gets_ros23_and_meets_the_accuracy(paper, accuracy):
+    x0s, rep, x0, P = _setup(paper)
+    inp = hp.inputs.sine(1e-3, 1.0).check(paper.m)
+    choice = choose_method(paper, rep, x0, P, inp, 1.0, accuracy=accuracy)
+    assert choice.method == "ROS23" and choice.dt is None
+    assert accuracy <= choice.rtol <= 20 * accuracy
+    err = _err_q(paper, x0s, inp, choice)
+    print(f"1 Hz accuracy {accuracy:.0e}: ROS23 rtol {choice.rtol:.3g} err_q {err:.2e} "
+          f"(estimate {choice.error_estimate:.2e})")
+    assert err <= accuracy
+
+
+def test_paper_2dof_step_gets_ros23(paper):
+    x0s, rep, x0, P = _setup(paper)
+    inp = hp.inputs.step(2e-4, 0.1).check(paper.m)
+    choice = choose_method(paper, rep, x0, P, inp, 1.0, accuracy=1e-6)
+    assert choice.method == "ROS23" and choice.input_bandwidth == np.inf
+    assert _err_q(paper, x0s, inp, choice) <= 1e-6
+    stats = choice.as_stats()
+    assert stats["auto_method"] == "ROS23" and stats["auto_rtol"] == choice.rtol
+
+
+def test_sampled_sine_bandwidth_is_its_frequency(paper):
+    x0s, rep, x0, P = _setup(paper)
+    t = np.linspace(0.0, 1.0, 2001)
+    inp = hp.inputs.sampled(t, 1e-3 * np.sin(2 * np.pi * 20.0 * t)).check(paper.m)
+    choice = choose_method(paper, rep, x0, P, inp, 1.0)
+    assert choice.input_bandwidth == pytest.approx(2 * np.pi * 20.0, rel=0.01)
+
+
+# ----------------------------------------------------------------------------- 3. across designs
+def test_accuracy_holds_across_designs(paper, rng):
+    space = planar_arm_space(paper)
+    designs = []
+    while len(designs) < 8:
+        x = space.lower + rng.random(space.dim) * (space.upper - space.lower)
+        try:
+            designs.append(space.robot_at(paper, x))
+        except hp.errors.HydropinError:
+            continue
+    failures = []
+    for i, robot in enumerate(designs):
+        x0s, rep, x0, P = _setup(robot)
+        for freq, method in ((300.0, "RK4"), (1.0, "ROS23")):
+            inp = hp.inputs.sine(1e-3, freq).check(robot.m)
+            choice = choose_method(robot, rep, x0, P, inp, 1.0, accuracy=1e-6)
+            err = _err_q(robot, x0s, inp, choice)
+            print(f"design {i} {freq:g} Hz: {choice.method} dt {choice.dt} rtol {choice.rtol} "
+                  f"ρ {choice.spectral_radius:.0f} rad/s err_q {err:.2e} estimate {choice.error_estimate:.2e}")
+            if choice.method != method or not err <= 1e-6:
+                failures.append((i, freq, choice.method, err))
+    assert not failures
+
+
+# ------------------------------------------------------------------------------- 4. bad accuracy
+@pytest.mark.parametrize("bad", [0.0, -1e-6, float("nan"), float("inf"), "1e-6", None, True])
+def test_bad_accuracy_is_an_option_error_naming_the_fix(paper, bad):
+    _, rep, x0, P = _setup(paper)
+    with pytest.raises(OptionError, match=r"`accuracy` must be a positive finite number") as info:
+        choose_method(paper, rep, x0, P, hp.inputs.sine(1e-3, 1.0), 1.0, accuracy=bad)
+    assert "rad" in str(info.value) and "accuracy=1e-6" in str(info.value)
