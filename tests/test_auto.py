@@ -146,6 +146,22 @@ def test_paper_2dof_slow_sine_gets_ros23_and_meets_the_accuracy(paper, accuracy)
     assert err <= accuracy
 
 
+def test_stability_limited_rk4_step_is_stable_and_twice_it_is_not(paper):
+    x0s, rep, x0, P = _setup(paper)
+    inp = hp.inputs.sine(1e-3, 100.0).check(paper.m)
+    choice = choose_method(paper, rep, x0, P, inp, 1.0, accuracy=1e-5)
+    assert choice.method == "RK4" and "stability-limited" in choice.reason
+    assert _err_q(paper, x0s, inp, choice) <= 1e-5
+    # The margin is real: at twice the step RK4 leaves its stability region (the run blows up
+    # into an end stop or its error explodes).
+    twice = AutoChoice("RK4", 2 * choice.dt, None, 0.0, "", 0.0, 0.0)
+    try:
+        err = _err_q(paper, x0s, inp, twice)
+    except hp.errors.SimulationError:
+        err = np.inf
+    assert err > 1e-3
+
+
 def test_paper_2dof_step_gets_ros23(paper):
     x0s, rep, x0, P = _setup(paper)
     inp = hp.inputs.step(2e-4, 0.1).check(paper.m)
