@@ -22,7 +22,7 @@ The thresholds are calibrated by measurement (``docs`` of the constants below).
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Any, Callable
 
 import numpy as np
@@ -41,8 +41,11 @@ STABILITY_MARGIN = 0.8
 RK4_SAFETY = 1.0
 #: Measured max err_q / rtol of ROS23 (default atol = rtol × scale) over paper_2dof designs and inputs.
 ROS23_ERROR_PER_RTOL = 0.11
+#: ... plus this much per rad of predicted q range (larger motions accumulate more): measured
+#: err/rtol 0.07–0.10 on paper_2dof (q ranges 4e-4–6e-3 rad), 0.41–3.1 on excavator_3dof (0.02–0.8 rad).
+ROS23_ERROR_PER_RTOL_RAD = 4.0
 #: rtol is chosen for a predicted error of accuracy / ROS23_SAFETY.
-ROS23_SAFETY = 2.0
+ROS23_SAFETY = 3.0
 #: ROS23 steps over a run of ``ω_in T`` input radians at rtol ROS23_STEPS_RTOL: ROS23_STEPS (ω_in T)^(2/3),
 #: scaling as rtol^(-1/3) (third order). Fitted on paper_2dof, rtol 4.5e-6, 1 s, 1–300 Hz:
 #: 95, 215, 496, 1024, 2590, 3901 steps at 1, 3, 10, 30, 100, 300 Hz (26–35 × (ω T)^(2/3)).
@@ -239,6 +242,7 @@ def linearise(robot, representation, x0: np.ndarray, params: np.ndarray,
     A = D[:, :nx] / (2.0 * dx)
     B = D[:, nx:] / (2.0 * pl.du[:m]) if m else np.zeros((nx, 1))
     return F[0], A, B
+
 
 
 # ----------------------------------------------------------------------------------------- the input
@@ -449,6 +453,22 @@ def _stable(h: np.ndarray, lam: np.ndarray) -> np.ndarray:
     return np.all(np.abs(R) <= bound, axis=1)
 
 
+def _eig(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Eigenvalues (n,) and an invertible eigenvector matrix (n, n) of A.
+
+    A defective A (a Jordan block: e.g. λ = 0 twice with one eigenvector, a joint without
+    stiffness) has no eigenbasis; its zero block is split by a diagonal perturbation of 1e-9 ρ
+    (distinct per component), which moves the RK4 error by a relative O(1e-9 ρ t) and makes V
+    invertible (the slow cluster's large modal amplitudes are summed exactly, see _rk4_error).
+    """
+    lam, V = np.linalg.eig(A)
+    if np.linalg.cond(V) < 1e12:
+        return lam, V
+    rho = max(float(np.abs(lam).max()), 1.0)
+    split = -1e-9 * rho * np.linspace(1.0, 2.0, A.shape[0])
+    return np.linalg.eig(A + np.diag(split))
+
+
 def _ladder_for(duration: float) -> np.ndarray:
     ladder = _LADDER_CACHE.get(duration)
     if ladder is None:
@@ -548,19 +568,19 @@ def _input_key(inp: Input) -> tuple:
 def _choose(robot, representation, x0, params, inp, u0, omega, c, omega_in, jumps, what, duration,
             accuracy) -> AutoChoice:
     f0, A, B = linearise(robot, representation, x0, params, u0)
-    rtol = accuracy / (ROS23_ERROR_PER_RTOL * ROS23_SAFETY)
-    rtol = float(min(max(rtol, 1e-13), 1e-3))
+    lam, V = _eig(A)
+    rho = float(np.abs(lam).max()) if lam.size else 0.0
+    span = _q_span(robot, inp, lam, V, f0, B, u0, omega, c, duration)
+    per_rtol = ROS23_ERROR_PER_RTOL + ROS23_ERROR_PER_RTOL_RAD * span
+    rtol = float(min(max(accuracy / (per_rtol * ROS23_SAFETY), 1e-13), 1e-3))
+    ros = AutoChoice("ROS23", None, rtol, per_rtol * rtol, "", rho, omega_in)
     if omega is None or jumps or omega_in == 0.0:
-        lam = np.linalg.eigvals(A)
-        rho = float(np.abs(lam).max()) if lam.size else 0.0
         if jumps:
             why = f"{what} with jumps: the adaptive, L-stable ROS23 (max |λ| = {rho:.2g} rad/s)"
         else:
             why = (f"{what}, steady: ROS23 (L-stable, max |λ| = {rho:.2g} rad/s) takes steps set by the "
                    "accuracy, not by the stiffness")
-        return AutoChoice("ROS23", None, rtol, ROS23_ERROR_PER_RTOL * rtol, why, rho, omega_in)
-    lam, V = np.linalg.eig(A)
-    rho = float(np.abs(lam).max()) if lam.size else 0.0
+        return replace(ros, reason=why)
     # Cost rule: RK4 when its steps cost less than ROS23's predicted ones (each ROS23 step costs
     # ROS23_STEP_COST RK4 steps: a Jacobian and an LU); ROS23's step count follows the input.
     n_ros = ROS23_STEPS * (omega_in * duration) ** (2.0 / 3.0) * (rtol / ROS23_STEPS_RTOL) ** (-1.0 / 3.0)
@@ -577,7 +597,36 @@ def _choose(robot, representation, x0, params, inp, u0, omega, c, omega_in, jump
         why = (f"{what} near the hydraulic modes (max |λ| = {rho:.2g} rad/s), but RK4 would need "
                f"{'more than ' if choice is None else ''}{duration / (choice.dt if choice else ladder[-1]):.0f} "
                f"steps for the accuracy: ROS23 (~{n_ros:.0f} steps)")
-    return AutoChoice("ROS23", None, rtol, ROS23_ERROR_PER_RTOL * rtol, why, rho, omega_in)
+    return replace(ros, reason=why)
+
+
+def _q_span(robot, inp, lam, V, f0, B, u0, omega, c, duration) -> float:
+    """Predicted range of q over the run [rad] from the linearisation (scales ROS23's error).
+
+    A sine: twice the steady amplitude of q. Any other input: |q(T) − q(0)| of the linear response
+    to the largest deviation of u from u0 held over the run (and the start's drift f0).
+    """
+    nq = robot.nq
+    if omega is not None:
+        G = B[:, : c.shape[1]] @ c.T if robot.m else np.zeros((B.shape[0], omega.size), complex)
+        moving = omega != 0.0
+        Gm = np.linalg.solve(V, G[:, moving])
+        amp = np.abs(V[:nq] @ (Gm / (1j * omega[moving][None, :] - lam[:, None]))).sum(axis=1)
+        return float(2.0 * amp.max(initial=0.0))
+    du = np.zeros(B.shape[1])
+    if robot.m and not isinstance(inp, Zero):
+        if isinstance(inp, Sampled):
+            us = np.broadcast_to(inp.u, (inp.t.size, robot.m))
+            du[: robot.m] = np.abs(us - u0).max(axis=0)
+        else:
+            a = inp._columns("amplitude")[0]          # a step takes the values 0 and a
+            du[: robot.m] = np.maximum(np.abs(a - u0), np.abs(u0))
+    g = B @ du + np.abs(f0)
+    mu = lam * duration
+    small = np.abs(mu) < 1e-8
+    phi = np.where(small, duration, (np.exp(np.where(small, 0.0, mu)) - 1.0) / np.where(small, 1.0, lam))
+    x_T = V[:nq] @ (phi * np.linalg.solve(V, g.astype(complex)))
+    return float(np.abs(x_T).max(initial=0.0))
 
 
 def _rk4_choice(robot, lam, V, f0, B, omega, c, ladder, first, duration, accuracy, rho, omega_in,
