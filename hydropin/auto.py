@@ -3,20 +3,23 @@
 :func:`choose_method` linearises the RHS at the initial state and the initial input,
 ``A = ∂f/∂x`` (nx, nx) and ``B = ∂f/∂u`` (nx, m), by central finite differences of the compiled
 RHS (all evaluations in one C call), and compares the input's bandwidth ``ω_in`` [rad/s] with the
-spectral radius ``ρ = max |eig(A)|`` [rad/s]:
+spectral radius ``ρ = max |eig(A)|`` [rad/s] through the cost of each method:
 
-* a fast sine (``ω_in ≥ FAST_RATIO · ρ``): explicit fixed-step RK4 at the largest step of a
-  ladder ``duration / n`` that is stable along the whole spectrum (with the margin
+* a sine whose RK4 run is cheaper than ROS23's (RK4 at its stability limit takes ~ρT/2.2 steps;
+  ROS23 takes ~``ROS23_STEPS (ω_in T)^(2/3)`` steps, each costing ``ROS23_STEP_COST`` RK4 steps; on
+  paper_2dof the crossover is ω_in ≈ ρ/50, about 5 Hz): explicit fixed-step RK4 at the largest
+  step of a ladder ``duration / n`` that is stable along the whole spectrum (with the margin
   ``STABILITY_MARGIN``) and whose *predicted* q-error is at most ``accuracy / RK4_SAFETY``. The
   prediction is exact for the linearised system ``x' = A x + B δu(t)`` started at rest: the RK4
   one-step map of a forced linear system, ``x⁺ = M x + N b e^{iωt}`` with ``M = R(hA)``, has the
   discrete steady state ``X_d = (e^{iωh} − M)⁻¹ N b``, the exact one is ``X = (iωI − A)⁻¹ b``, and
   the transients ``−X_d M^n`` and ``−X e^{nhA}`` differ too (:func:`rk4_linear_error`);
-* a slow or zero input, a step, a piecewise-constant or a sampled input that is not fast: the
-  L-stable adaptive Rosenbrock ROS23 at ``rtol = accuracy / (ROS23_ERROR_PER_RTOL · ROS23_SAFETY)``
-  (the ratio ``err_q / rtol`` measured across paper_2dof designs and inputs).
+* a slow sine, no input, a step, a piecewise-constant or a sampled input: the L-stable adaptive
+  Rosenbrock ROS23 at ``rtol = accuracy / (ratio · ROS23_SAFETY)``, ``ratio = err_q / rtol`` measured
+  across designs and robots and growing with the predicted q range (``ROS23_ERROR_PER_RTOL``,
+  ``ROS23_ERROR_PER_RTOL_RAD``).
 
-The thresholds are calibrated by measurement (``docs`` of the constants below).
+The constants below are calibrated by measurement (their comments give the numbers).
 """
 
 from __future__ import annotations
@@ -32,13 +35,18 @@ from hydropin.inputs import Input, Sampled, Sine, Step, Zero
 
 __all__ = ["AutoChoice", "choose_method", "linearise", "rk4_linear_error", "input_components"]
 
-#: A sine is "fast" (RK4) when ω_in ≥ FAST_RATIO · ρ. Calibrated on paper_2dof (ρ ≈ 2e3–3e3 rad/s):
-#: see the module's calibration notes in :func:`choose_method`.
+#: Where the cost rule puts the RK4/ROS23 crossover on paper_2dof (ρ ≈ 1.4e3–2.5e3 rad/s) at accuracy
+#: 1e-6: ω_in ≈ ρ/50 (measured: 3 Hz ROS23 215 steps against RK4 800, 10 Hz ROS23 496 against 800).
+#: For information; the rule itself compares the step counts.
 FAST_RATIO = 1.0 / 50.0
 #: RK4 steps are kept this far inside the stability region: |R(hλ / margin)| ≤ 1 for every λ.
 STABILITY_MARGIN = 0.8
-#: The RK4 step is chosen for a predicted error ≤ accuracy / RK4_SAFETY (nonlinearity, sampling).
-RK4_SAFETY = 1.0
+#: The RK4 step is chosen for a predicted error ≤ accuracy / RK4_SAFETY. The estimate is an upper
+#: bound of the linear error (1.0–2.7x the exact linear error, which matches paper_2dof to 15 %: 3.5e-7
+#: against a measured 3.0e-7 at 300 Hz, dt 1e-3); the margin covers what linearisation misses: on
+#: excavator_3dof at 300 Hz the valves' kink at u = 0 rectifies the sine into a drift whose RK4 error
+#: grows with t (4.4x the linear error after 1 s at 5e-5 m amplitude, 1.9x at 5e-6 m).
+RK4_SAFETY = 1.5
 #: Measured max err_q / rtol of ROS23 (default atol = rtol × scale) over paper_2dof designs and inputs.
 ROS23_ERROR_PER_RTOL = 0.11
 #: ... plus this much per rad of predicted q range (larger motions accumulate more): measured
@@ -526,11 +534,10 @@ def choose_method(robot, representation, x0: np.ndarray, params: np.ndarray, inp
 
     Notes
     -----
-    Calibration (paper_2dof, 8 random designs of :func:`hydropin.design.planar_arm_space`, sine
-    amplitude 1e-3 m, 1 s, err_q against RK45 rtol 1e-12): see ``tests/test_auto.py`` and the
-    constants of this module. ``FAST_RATIO``: at ω_in / ρ ≳ 1/50 the RK4 step set by accuracy is
-    close to its stability limit and ROS23 needs more steps per input period than RK4 (each step
-    costs a Jacobian and an LU), so RK4 is cheaper; below it ROS23 takes far fewer steps.
+    Calibration (paper_2dof nominal and 8 random designs of :func:`hydropin.design.planar_arm_space`,
+    sine amplitude 1e-3 m at 1, 3, 10, 100, 300 Hz and a 2e-4 m step, 1 s, err_q against RK45 at
+    rtol 1e-12; excavator_3dof and arm_1dof as checks): the worst err_q / accuracy was 0.51 at
+    accuracy 1e-6 and 1e-5. The choice is memoised per (robot, representation) on its numbers.
     """
     from hydropin.inputs import as_input
 

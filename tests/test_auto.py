@@ -162,6 +162,17 @@ def test_stability_limited_rk4_step_is_stable_and_twice_it_is_not(paper):
     assert err > 1e-3
 
 
+@pytest.mark.parametrize("freq", [1.0, 300.0])
+def test_arm_1dof_defective_linearisation_meets_the_accuracy(freq):
+    # arm_1dof's A at rest has a Jordan block at 0 (no eigenbasis): the choice must still hold.
+    robot = hp.load_robot("arm_1dof")
+    x0s, rep, x0, P = _setup(robot)
+    inp = hp.inputs.sine(1e-3, freq).check(robot.m)
+    choice = choose_method(robot, rep, x0, P, inp, 1.0, accuracy=1e-6)
+    assert choice.method == ("RK4" if freq > 100 else "ROS23")
+    assert _err_q(robot, x0s, inp, choice) <= 1e-6
+
+
 def test_paper_2dof_step_gets_ros23(paper):
     x0s, rep, x0, P = _setup(paper)
     inp = hp.inputs.step(2e-4, 0.1).check(paper.m)
