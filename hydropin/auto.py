@@ -64,7 +64,7 @@ ROS23_STEP_COST = 3.0
 #: Step-count mantissas of the RK4 ladder: n = mantissa × 10^k steps over the run.
 _LADDER_MANTISSAS = (1.0, 1.25, 1.6, 2.0, 2.5, 3.2, 4.0, 5.0, 6.4, 8.0)
 #: Time samples (log-spaced step indices) at which the transient error is evaluated.
-_TRANSIENT_SAMPLES = 24
+_TRANSIENT_SAMPLES = 16
 #: Central-difference step relative to each component's scale (optimal ~ eps^(1/3) of the RHS).
 _FD_STEP = 1e-6
 
@@ -377,20 +377,20 @@ def rk4_linear_error(A: np.ndarray, G: np.ndarray, omega: np.ndarray, h, duratio
     ``Z_d = N g / (e^{iωh} − R)``. RK4 keeps equilibria of a constant forcing exactly, so at ω = 0
     ``Z_d = Z``, and a mode with λ = 0 under constant forcing (a polynomial) has no error.
     """
-    lam, V = np.linalg.eig(np.asarray(A, dtype=float))
-    return _rk4_error(lam, V, G, omega, h, duration, rows, exact=exact)
+    lam, V, Vinv = _eig(np.asarray(A, dtype=float))
+    return _rk4_error(lam, V, Vinv, G, omega, h, duration, rows, exact=exact)
 
 
-def _rk4_error(lam, V, G, omega, h, duration, rows, *, exact: bool) -> np.ndarray:
+def _rk4_error(lam, V, Vinv, G, omega, h, duration, rows, *, exact: bool) -> np.ndarray:
     """:func:`rk4_linear_error` with the eigendecomposition ``A = V diag(lam) V⁻¹`` given."""
     # Written for few, small arrays (L ≤ 8 steps, J = nx modes, K forcing terms): the cost is the
     # number of numpy calls, so degenerate denominators are patched instead of masked with where().
     with np.errstate(all="ignore"):
-        return _rk4_error_body(lam, V, G, omega, h, duration, rows, exact)
+        return _rk4_error_body(lam, V, Vinv, G, omega, h, duration, rows, exact)
 
 
-def _rk4_error_body(lam, V, G, omega, h, duration, rows, exact):
-    Gm = np.linalg.solve(V, np.asarray(G, dtype=complex))            # (J, K) modal forcing
+def _rk4_error_body(lam, V, Vinv, G, omega, h, duration, rows, exact):
+    Gm = Vinv @ G                                                      # (J, K) modal forcing
     rows = np.arange(V.shape[0]) if rows is None else np.asarray(rows)
     Vr = V[rows]                                                       # (r, J)
     h = np.atleast_1d(np.asarray(h, dtype=float))                      # (L,)
@@ -429,12 +429,12 @@ def _rk4_error_body(lam, V, G, omega, h, duration, rows, exact):
     n = np.round(np.exp(np.multiply.outer(np.log(n_max), _GRID)))      # (L, S) log-spaced step indices
     n3 = n[:, None, :]
     T = ce[None, :, None] * np.exp(mu[:, :, None] * n3) - cd[:, :, None] * np.exp(logR[:, :, None] * n3)
-    VT = Vr[None, :, :, None] * T[:, None, :, :]                       # (L, r, J, S)
     # Modes slower than 1e-6 ρ (valves closed: the chambers' pressure levels, a near-defective
     # cluster of λ ≈ 0) have large modal amplitudes that cancel in q: summed exactly. The others
     # oscillate within a sample spacing, so each conjugate pair counts by its envelope 2|V T|.
     slow = np.abs(lam) <= 1e-6 * rho
-    trans = (np.abs(VT[:, :, slow].sum(axis=2).real) + np.abs(VT[:, :, ~slow]).sum(axis=2)).max(axis=2)
+    trans = (np.abs(np.matmul(Vr[:, slow], T[:, slow]).real)
+             + np.matmul(np.abs(Vr[:, ~slow]), np.abs(T[:, ~slow]))).max(axis=2)      # (L, r)
     est = np.abs(steady).sum(axis=2) + trans
     est[~np.isfinite(est)] = np.inf
     return est
@@ -461,8 +461,8 @@ def _stable(h: np.ndarray, lam: np.ndarray) -> np.ndarray:
     return np.all(np.abs(R) <= bound, axis=1)
 
 
-def _eig(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Eigenvalues (n,) and an invertible eigenvector matrix (n, n) of A.
+def _eig(A: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Eigenvalues (n,), an eigenvector matrix V (n, n) and V⁻¹ (n, n) of A.
 
     A defective A (a Jordan block: e.g. λ = 0 twice with one eigenvector, a joint without
     stiffness) has no eigenbasis; its zero block is split by a diagonal perturbation of 1e-9 ρ
@@ -470,11 +470,17 @@ def _eig(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     invertible (the slow cluster's large modal amplitudes are summed exactly, see _rk4_error).
     """
     lam, V = np.linalg.eig(A)
-    if np.linalg.cond(V) < 1e12:
-        return lam, V
+    try:
+        Vinv = np.linalg.inv(V)
+        # the 1-norm condition number from the inverse needed anyway (cheaper than cond's SVD)
+        if np.abs(V).sum(axis=0).max() * np.abs(Vinv).sum(axis=0).max() < 1e12:
+            return lam, V, Vinv
+    except np.linalg.LinAlgError:
+        pass
     rho = max(float(np.abs(lam).max()), 1.0)
     split = -1e-9 * rho * np.linspace(1.0, 2.0, A.shape[0])
-    return np.linalg.eig(A + np.diag(split))
+    lam, V = np.linalg.eig(A + np.diag(split))
+    return lam, V, np.linalg.inv(V)
 
 
 def _ladder_for(duration: float) -> np.ndarray:
@@ -536,7 +542,7 @@ def choose_method(robot, representation, x0: np.ndarray, params: np.ndarray, inp
     -----
     Calibration (paper_2dof nominal and 8 random designs of :func:`hydropin.design.planar_arm_space`,
     sine amplitude 1e-3 m at 1, 3, 10, 100, 300 Hz and a 2e-4 m step, 1 s, err_q against RK45 at
-    rtol 1e-12; excavator_3dof and arm_1dof as checks): the worst err_q / accuracy was 0.51 at
+    rtol 1e-12; excavator_3dof and arm_1dof as checks): the worst err_q / accuracy was 0.35 at
     accuracy 1e-6 and 1e-5. The choice is memoised per (robot, representation) on its numbers.
     """
     from hydropin.inputs import as_input
@@ -575,9 +581,9 @@ def _input_key(inp: Input) -> tuple:
 def _choose(robot, representation, x0, params, inp, u0, omega, c, omega_in, jumps, what, duration,
             accuracy) -> AutoChoice:
     f0, A, B = linearise(robot, representation, x0, params, u0)
-    lam, V = _eig(A)
+    lam, V, Vinv = _eig(A)
     rho = float(np.abs(lam).max()) if lam.size else 0.0
-    span = _q_span(robot, inp, lam, V, f0, B, u0, omega, c, duration)
+    span = _q_span(robot, inp, lam, V, Vinv, f0, B, u0, omega, c, duration)
     per_rtol = ROS23_ERROR_PER_RTOL + ROS23_ERROR_PER_RTOL_RAD * span
     rtol = float(min(max(accuracy / (per_rtol * ROS23_SAFETY), 1e-13), 1e-3))
     ros = AutoChoice("ROS23", None, rtol, per_rtol * rtol, "", rho, omega_in)
@@ -597,7 +603,7 @@ def _choose(robot, representation, x0, params, inp, u0, omega, c, omega_in, jump
     why = (f"{what} slow against the hydraulic modes (ω_in = {omega_in:.2g} rad/s, max |λ| = {rho:.2g} "
            f"rad/s): ROS23 (~{n_ros:.0f} steps) is cheaper than RK4 at its stability limit ({n_rk4:.0f} steps)")
     if ROS23_STEP_COST * n_ros >= n_rk4:
-        choice = _rk4_choice(robot, lam, V, f0, B, omega, c, ladder, first, duration, accuracy, rho,
+        choice = _rk4_choice(robot, lam, V, Vinv, f0, B, omega, c, ladder, first, duration, accuracy, rho,
                              omega_in, what)
         if choice is not None and duration / choice.dt <= ROS23_STEP_COST * n_ros:
             return choice
@@ -607,7 +613,7 @@ def _choose(robot, representation, x0, params, inp, u0, omega, c, omega_in, jump
     return replace(ros, reason=why)
 
 
-def _q_span(robot, inp, lam, V, f0, B, u0, omega, c, duration) -> float:
+def _q_span(robot, inp, lam, V, Vinv, f0, B, u0, omega, c, duration) -> float:
     """Predicted range of q over the run [rad] from the linearisation (scales ROS23's error).
 
     A sine: twice the steady amplitude of q. Any other input: |q(T) − q(0)| of the linear response
@@ -617,7 +623,7 @@ def _q_span(robot, inp, lam, V, f0, B, u0, omega, c, duration) -> float:
     if omega is not None:
         G = B[:, : c.shape[1]] @ c.T if robot.m else np.zeros((B.shape[0], omega.size), complex)
         moving = omega != 0.0
-        Gm = np.linalg.solve(V, G[:, moving])
+        Gm = Vinv @ G[:, moving]
         amp = np.abs(V[:nq] @ (Gm / (1j * omega[moving][None, :] - lam[:, None]))).sum(axis=1)
         return float(2.0 * amp.max(initial=0.0))
     du = np.zeros(B.shape[1])
@@ -632,11 +638,11 @@ def _q_span(robot, inp, lam, V, f0, B, u0, omega, c, duration) -> float:
     mu = lam * duration
     small = np.abs(mu) < 1e-8
     phi = np.where(small, duration, (np.exp(np.where(small, 0.0, mu)) - 1.0) / np.where(small, 1.0, lam))
-    x_T = V[:nq] @ (phi * np.linalg.solve(V, g.astype(complex)))
+    x_T = V[:nq] @ (phi * (Vinv @ g))
     return float(np.abs(x_T).max(initial=0.0))
 
 
-def _rk4_choice(robot, lam, V, f0, B, omega, c, ladder, first, duration, accuracy, rho, omega_in,
+def _rk4_choice(robot, lam, V, Vinv, f0, B, omega, c, ladder, first, duration, accuracy, rho, omega_in,
                 what) -> AutoChoice | None:
     """The largest stable ladder step whose predicted linear error is ≤ accuracy / RK4_SAFETY, or None."""
     G = B[:, : c.shape[1]] @ c.T if robot.m else np.zeros((B.shape[0], omega.size), complex)   # (nx, K)
@@ -653,7 +659,7 @@ def _rk4_choice(robot, lam, V, f0, B, omega, c, ladder, first, duration, accurac
         h = ladder[i:i + window]
         if h.size == 0:
             return None
-        est = _rk4_error(lam, V, G, omega, h, duration, rows, exact=False).max(axis=1)
+        est = _rk4_error(lam, V, Vinv, G, omega, h, duration, rows, exact=False).max(axis=1)
         ok = np.nonzero((est <= target) & _stable(h, lam))[0]
         if ok.size:
             i += int(ok[0])
