@@ -64,7 +64,7 @@ ROS23_STEP_COST = 3.0
 #: Step-count mantissas of the RK4 ladder: n = mantissa × 10^k steps over the run.
 _LADDER_MANTISSAS = (1.0, 1.25, 1.6, 2.0, 2.5, 3.2, 4.0, 5.0, 6.4, 8.0)
 #: Time samples (log-spaced step indices) at which the transient error is evaluated.
-_TRANSIENT_SAMPLES = 16
+_TRANSIENT_SAMPLES = 12
 #: Central-difference step relative to each component's scale (optimal ~ eps^(1/3) of the RHS).
 _FD_STEP = 1e-6
 
@@ -651,9 +651,9 @@ def _rk4_choice(robot, lam, V, Vinv, f0, B, omega, c, ladder, first, duration, a
         return None
     rows = np.arange(robot.nq)
     target = accuracy / RK4_SAFETY
-    # One estimate for a window of the ladder from the stability limit down (a factor ~4 in h, ~250
-    # in error: usually enough); beyond it RK4's h^4 law extrapolates where to look next.
-    window = 6
+    # One estimate for three ladder steps from the stability limit down (a factor 1.6 in h, ~6 in
+    # error: the usual answer); beyond them RK4's h^4 law extrapolates where to look next.
+    window = 3
     i = first
     while True:
         h = ladder[i:i + window]
