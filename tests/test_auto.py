@@ -222,3 +222,19 @@ def test_bad_accuracy_is_an_option_error_naming_the_fix(paper, bad):
     with pytest.raises(OptionError, match=r"`accuracy` must be a positive finite number") as info:
         choose_method(paper, rep, x0, P, hp.inputs.sine(1e-3, 1.0), 1.0, accuracy=bad)
     assert "rad" in str(info.value) and "accuracy=1e-6" in str(info.value)
+
+
+def test_reference_rhs_fallback_matches_the_compiled_rhs(paper):
+    # Without a C compiler the linearisation evaluates the reference engine's RHS row by row.
+    from hydropin.auto import _Evaluator
+
+    _, rep, x0, P = _setup(paper)
+    X = np.tile(x0, (3, 1))
+    X[1, 4] += 1e3                                    # a cap pressure 1 kPa up
+    U = np.zeros((3, paper.m))
+    U[2, 0] = 1e-5                                    # a spool 10 µm open
+    ev = _Evaluator(paper, rep)
+    compiled = ev(X, U, P)
+    ev._many = ev._one = None
+    ev._reference = rep
+    np.testing.assert_allclose(ev(X, U, P), compiled, rtol=1e-10, atol=1e-9 * np.abs(compiled).max())
