@@ -1,0 +1,675 @@
+"""``method="auto"``: the integrator and its step or tolerance from the linearised stiffness and the input.
+
+:func:`choose_method` linearises the RHS at the initial state and the initial input,
+``A = ∂f/∂x`` (nx, nx) and ``B = ∂f/∂u`` (nx, m), by central finite differences of the compiled
+RHS (all evaluations in one C call), and compares the input's bandwidth ``ω_in`` [rad/s] with the
+spectral radius ``ρ = max |eig(A)|`` [rad/s] through the cost of each method:
+
+* a sine whose RK4 run is cheaper than ROS23's (RK4 at its stability limit takes ~ρT/2.2 steps;
+  ROS23 takes ~``ROS23_STEPS (ω_in T)^(2/3)`` steps, each costing ``ROS23_STEP_COST`` RK4 steps; on
+  paper_2dof the crossover is ω_in ≈ ρ/50, about 5 Hz): explicit fixed-step RK4 at the largest
+  step of a ladder ``duration / n`` that is stable along the whole spectrum (with the margin
+  ``STABILITY_MARGIN``) and whose *predicted* q-error is at most ``accuracy / RK4_SAFETY``. The
+  prediction is exact for the linearised system ``x' = A x + B δu(t)`` started at rest: the RK4
+  one-step map of a forced linear system, ``x⁺ = M x + N b e^{iωt}`` with ``M = R(hA)``, has the
+  discrete steady state ``X_d = (e^{iωh} − M)⁻¹ N b``, the exact one is ``X = (iωI − A)⁻¹ b``, and
+  the transients ``−X_d M^n`` and ``−X e^{nhA}`` differ too (:func:`rk4_linear_error`);
+* a slow sine, no input, a step, a piecewise-constant or a sampled input: the L-stable adaptive
+  Rosenbrock ROS23 at ``rtol = accuracy / (ratio · ROS23_SAFETY)``, ``ratio = err_q / rtol`` measured
+  across designs and robots and growing with the predicted q range (``ROS23_ERROR_PER_RTOL``,
+  ``ROS23_ERROR_PER_RTOL_RAD``).
+
+The constants below are calibrated by measurement (their comments give the numbers).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, replace
+from typing import Any, Callable
+
+import numpy as np
+
+from hydropin.errors import OptionError
+from hydropin.inputs import Input, Sampled, Sine, Step, Zero
+
+__all__ = ["AutoChoice", "choose_method", "linearise", "rk4_linear_error", "input_components"]
+
+#: Where the cost rule puts the RK4/ROS23 crossover on paper_2dof (ρ ≈ 1.4e3–2.5e3 rad/s) at accuracy
+#: 1e-6: ω_in ≈ ρ/50 (measured: 3 Hz ROS23 215 steps against RK4 800, 10 Hz ROS23 496 against 800).
+#: For information; the rule itself compares the step counts.
+FAST_RATIO = 1.0 / 50.0
+#: RK4 steps are kept this far inside the stability region: |R(hλ / margin)| ≤ 1 for every λ.
+STABILITY_MARGIN = 0.8
+#: The RK4 step is chosen for a predicted error ≤ accuracy / RK4_SAFETY. The estimate is an upper
+#: bound of the linear error (1.0–2.7x the exact linear error, which matches paper_2dof to 15 %: 3.5e-7
+#: against a measured 3.0e-7 at 300 Hz, dt 1e-3); the margin covers what linearisation misses: on
+#: excavator_3dof at 300 Hz the valves' kink at u = 0 rectifies the sine into a drift whose RK4 error
+#: grows with t (4.4x the linear error after 1 s at 5e-5 m amplitude, 1.9x at 5e-6 m).
+RK4_SAFETY = 1.5
+#: Measured max err_q / rtol of ROS23 (default atol = rtol × scale) over paper_2dof designs and inputs.
+ROS23_ERROR_PER_RTOL = 0.11
+#: ... plus this much per rad of predicted q range (larger motions accumulate more): measured
+#: err/rtol 0.07–0.10 on paper_2dof (q ranges 4e-4–6e-3 rad), 0.41–3.1 on excavator_3dof (0.02–0.8 rad).
+ROS23_ERROR_PER_RTOL_RAD = 4.0
+#: rtol is chosen for a predicted error of accuracy / ROS23_SAFETY.
+ROS23_SAFETY = 3.0
+#: ROS23 steps over a run of ``ω_in T`` input radians at rtol ROS23_STEPS_RTOL: ROS23_STEPS (ω_in T)^(2/3),
+#: scaling as rtol^(-1/3) (third order). Fitted on paper_2dof, rtol 4.5e-6, 1 s, 1–300 Hz:
+#: 95, 215, 496, 1024, 2590, 3901 steps at 1, 3, 10, 30, 100, 300 Hz (26–35 × (ω T)^(2/3)).
+ROS23_STEPS = 30.0
+ROS23_STEPS_RTOL = 4.5e-6
+#: Cost of a ROS23 step in RK4 steps (paper_2dof, nx = 8: 1.6–1.7 µs against 0.55 µs).
+ROS23_STEP_COST = 3.0
+#: Step-count mantissas of the RK4 ladder: n = mantissa × 10^k steps over the run.
+_LADDER_MANTISSAS = (1.0, 1.25, 1.6, 2.0, 2.5, 3.2, 4.0, 5.0, 6.4, 8.0)
+#: Time samples (log-spaced step indices) at which the transient error is evaluated.
+_TRANSIENT_SAMPLES = 12
+#: Central-difference step relative to each component's scale (optimal ~ eps^(1/3) of the RHS).
+_FD_STEP = 1e-6
+
+
+@dataclass(frozen=True)
+class AutoChoice:
+    """The integrator picked by :func:`choose_method`.
+
+    Attributes
+    ----------
+    method : str
+        ``"RK4"`` (fixed step) or ``"ROS23"`` (adaptive, L-stable).
+    dt : float or None
+        RK4 step [s] (None for ROS23).
+    rtol : float or None
+        ROS23 relative tolerance (None for RK4); atol is the default ``rtol × scale``.
+    error_estimate : float
+        Predicted max |q error| over the run [rad].
+    reason : str
+        One sentence saying why.
+    spectral_radius : float
+        ρ = max |eig(∂f/∂x)| at the initial state [rad/s].
+    input_bandwidth : float
+        ω_in [rad/s] (inf for an input with jumps).
+    """
+
+    method: str
+    dt: float | None
+    rtol: float | None
+    error_estimate: float
+    reason: str
+    spectral_radius: float
+    input_bandwidth: float
+
+    def as_stats(self) -> dict[str, Any]:
+        """The choice as ``{"auto_<field>": value}`` entries for a trajectory's stats."""
+        return {f"auto_{k}": v for k, v in asdict(self).items()}
+
+
+# ---------------------------------------------------------------------------------------------- checks
+def _check_accuracy(accuracy) -> float:
+    ok = isinstance(accuracy, (int, float, np.integer, np.floating)) and not isinstance(accuracy, (bool, np.bool_))
+    val = float(accuracy) if ok else float("nan")
+    if not (val > 0 and np.isfinite(val)):
+        raise OptionError(
+            f"`accuracy` must be a positive finite number, the target max |q error| over the run in rad "
+            f"(e.g. 1e-6), got {accuracy!r}; pass accuracy=1e-6, or a fixed method with dt/rtol instead of "
+            "method='auto'."
+        )
+    return val
+
+
+def _check_duration(duration) -> float:
+    ok = isinstance(duration, (int, float, np.integer, np.floating)) and not isinstance(duration, (bool, np.bool_))
+    val = float(duration) if ok else float("nan")
+    if not (val > 0 and np.isfinite(val)):
+        raise OptionError(f"`duration` must be a positive finite number of seconds, got {duration!r}.")
+    return val
+
+
+# -------------------------------------------------------------------------------------- linearisation
+class _Evaluator:
+    """f(X, U) at many (x, u) rows for one robot and representation: ``(N, nx), (N, nu) -> (N, nx)``."""
+
+    def __init__(self, robot, representation) -> None:
+        self.robot = robot          # kept alive: the cache is keyed by id(robot)
+        self.nu = max(robot.m, 1)
+        self._many: Callable | None = None
+        self._one: Callable | None = None
+        from hydropin.engines.compiled import get_kernel
+
+        kernel = get_kernel(robot, representation)
+        if kernel.impl is not None:
+            try:
+                self._many = _many_sample_kernel(robot, representation, kernel)
+            except Exception:  # noqa: BLE001 - the one-call-per-row path below still works
+                self._one = kernel.impl.eval_rhs
+        else:
+            self._reference = representation
+
+    def __call__(self, X: np.ndarray, U: np.ndarray, P: np.ndarray) -> np.ndarray:
+        if self._many is not None:
+            return self._many(X, U, P)
+        if self._one is not None:
+            return np.array([self._one(x, u, P) for x, u in zip(X, U)])
+        return self._reference_rows(X, U, P)
+
+    def _reference_rows(self, X, U, P) -> np.ndarray:
+        # No C compiler: the reference engine's RHS with a constant input per row (slow, ~ms each).
+        from hydropin.engines.reference import ReferenceRHS
+
+        out = np.empty_like(X)
+        for r, (x, u) in enumerate(zip(X, U)):
+            rhs = ReferenceRHS(self.robot, self._reference, Step(u[: self.robot.m], 0.0), params=P)
+            out[r] = rhs(0.0, x)
+        return out
+
+
+def _many_sample_kernel(robot, representation, kernel) -> Callable:
+    """The compiled RHS as a many-sample evaluator (one ctypes call for all FD rows; cached on disk)."""
+    from hydropin.engines._casadi_rhs import topology_key
+    from hydropin.engines._codegen import build_eval_kernel, kernel_key
+    from hydropin.schema import ParamLayout
+
+    topo = topology_key(robot, representation, with_external_force=False)
+    return build_eval_kernel(kernel_key(topo, "auto-rhs-many"), kernel.function, nx=robot.nx,
+                             nu=max(robot.m, 1), np_=ParamLayout(robot.m, robot.nv).size, nout=robot.nx,
+                             label=f"'{robot.name}' (method='auto' linearisation)")
+
+
+class _Plan:
+    """What a linearisation of one (robot, representation) reuses: the evaluator, the FD steps' scales
+    and the perturbation pattern (built once; a call then fills two arrays and makes one C call)."""
+
+    def __init__(self, robot, representation) -> None:
+        self.robot, self.representation = robot, representation   # kept alive: keyed by their ids
+        self.evaluator = _Evaluator(robot, representation)
+        nx, m, nu = robot.nx, robot.m, self.evaluator.nu
+        n_mech = robot.nq + robot.nv
+        self.sx = np.ones(nx)
+        self.sx[n_mech:] = np.asarray(representation.scale(), dtype=float)[: nx - n_mech]
+        lim = np.asarray(representation.params.spool_limit, dtype=float) if m else np.ones(1)
+        self.du = _FD_STEP * np.where(np.isfinite(lim), lim, 1e-3) * np.ones(nu)
+        self.n = n = nx + m
+        self.nx, self.m, self.nu = nx, m, nu
+        # Row 0: (x0, u0); rows 1..n: + perturbation of x_i then u_j; rows n+1..2n: − perturbation.
+        self.sign = np.zeros((2 * n + 1, n))
+        self.sign[1 + np.arange(n), np.arange(n)] = 1.0
+        self.sign[1 + n + np.arange(n), np.arange(n)] = -1.0
+        self.U_pert = self.sign[:, nx:] * self.du[:m] if m else np.zeros((2 * n + 1, nu))
+        self.memo: dict[tuple, AutoChoice] = {}
+
+
+_plans: dict[tuple[int, int], _Plan] = {}
+
+
+def _plan(robot, representation) -> _Plan:
+    key = (id(robot), id(representation))
+    plan = _plans.get(key)
+    if plan is None or plan.robot is not robot or plan.representation is not representation:
+        if len(_plans) > 64:        # a sweep over many designs: keep the cache bounded
+            _plans.clear()
+        plan = _plans[key] = _Plan(robot, representation)
+    return plan
+
+
+def linearise(robot, representation, x0: np.ndarray, params: np.ndarray,
+              u0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``f(x0, u0)``, ``A = ∂f/∂x`` and ``B = ∂f/∂u`` by central differences of the compiled RHS.
+
+    Parameters
+    ----------
+    robot : Robot
+    representation : Representation
+    x0 : (nx,) array
+        State of ``representation`` ([q (nq), v (nv), h1 (m), h2 (m), circuit extras]).
+    params : (np,) array
+        Packed parameters (:func:`hydropin.schema.pack_params`).
+    u0 : (m,) array
+        Spool positions [m].
+
+    Returns
+    -------
+    f0 : (nx,) array
+    A : (nx, nx) array [1/s in the state's units]
+    B : (nx, max(m, 1)) array
+
+    Notes
+    -----
+    Perturbations are scaled per component (1 for q and v, ``representation.scale()`` for the
+    hydraulic entries, the spool limit or 1 mm for u), so a pressure and an angle are perturbed by
+    the same relative amount; all 2 (nx + m) + 1 rows go to C in one call.
+    """
+    pl = _plan(robot, representation)
+    x0 = np.asarray(x0, dtype=float)
+    nx, m = pl.nx, pl.m
+    dx = _FD_STEP * np.maximum(pl.sx, np.abs(x0))
+    X = x0 + pl.sign[:, :nx] * dx
+    U = (np.asarray(u0, dtype=float).reshape(m) if m else np.zeros(pl.nu)) + pl.U_pert
+    F = pl.evaluator(X, U, np.asarray(params, dtype=float))
+    n = pl.n
+    D = (F[1:1 + n] - F[1 + n:]).T          # (nx, n): column c is f(+) − f(−) for input c
+    A = D[:, :nx] / (2.0 * dx)
+    B = D[:, nx:] / (2.0 * pl.du[:m]) if m else np.zeros((nx, 1))
+    return F[0], A, B
+
+
+
+# ----------------------------------------------------------------------------------------- the input
+def input_components(inputs: Input, m: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A sine input as a sum of complex exponentials around its initial value.
+
+    Parameters
+    ----------
+    inputs : Sine
+    m : int
+        Number of cylinders.
+
+    Returns
+    -------
+    u0 : (m,) array
+        u(0) [m] (the linearisation point).
+    omega : (K,) array
+        Angular frequencies [rad/s] (±ω per cylinder, and 0).
+    c : (K, m) complex array
+        ``u(t) − u(0) = Σ_k c_k e^{i ω_k t}`` [m] (a real sum: conjugate pairs).
+    """
+    amp, freq, ph, off = inputs._columns("amplitude", "frequency", "phase", "offset")
+    u0 = off + amp * np.sin(ph)
+    on = np.nonzero((amp != 0.0) & (freq != 0.0))[0]
+    k = np.arange(on.size)
+    c = np.zeros((2 * on.size + 1, m), complex)
+    half = amp[on] * np.exp(1j * ph[on]) / 2j                           # sin θ = (e^{iθ} − e^{−iθ}) / 2i
+    c[2 * k, on] = half
+    c[2 * k + 1, on] = np.conj(half)                                     # the −ω term: −(e^{−iφ}/2i) = conj
+    c[-1] = -(amp * np.sin(ph))                                          # δu(0) = 0
+    w = 2.0 * np.pi * freq[on]
+    omega = np.zeros(2 * on.size + 1)
+    omega[2 * k], omega[2 * k + 1] = w, -w
+    return u0, omega, c
+
+
+def _bandwidth(inputs: Input, m: int, duration: float) -> tuple[float, bool, str]:
+    """``(ω_in [rad/s], has_jumps, description)`` of an input.
+
+    A sine: 2π × its largest frequency (cylinders with a nonzero amplitude). A step or a
+    piecewise-constant sequence with changes inside the run: jumps (inf). A linearly interpolated
+    sampled input: ``max |du/dt| / (half the range of u)`` per cylinder, the largest, over the
+    segments inside the run; this is exactly ω for a sampled sine (``a ω / a``), and a ramp of
+    one segment gets ``2 / Δt`` — a quantity in rad/s comparable to ρ without an FFT of samples
+    that need not be uniform.
+    """
+    if isinstance(inputs, Zero):
+        return 0.0, False, "no input"
+    if isinstance(inputs, Sine):
+        amp, freq = inputs._columns("amplitude", "frequency")
+        active = (amp != 0.0) & (freq != 0.0)
+        w = float(2.0 * np.pi * np.abs(freq[active]).max()) if active.any() else 0.0
+        return w, False, f"sine input ({w / (2 * np.pi):.3g} Hz)"
+    if isinstance(inputs, Step):
+        t0 = float(inputs.params["t0"])
+        amp = np.asarray(inputs.params["amplitude"], dtype=float)
+        jumps = 0.0 < t0 < duration and np.any(amp != 0.0)
+        return (math.inf if jumps else 0.0), bool(jumps), "step input" if jumps else "constant input"
+    if isinstance(inputs, Sampled):
+        t = inputs.t
+        u = np.broadcast_to(inputs.u, (t.size, m)) if inputs.u.shape[1] == 1 else inputs.u
+        inside = (t > 0.0) & (t < duration)
+        if inputs.hold:
+            changes = np.any(np.diff(u, axis=0) != 0.0, axis=1)
+            jumps = bool(np.any(changes & inside[1:]))
+            return (math.inf if jumps else 0.0), jumps, "piecewise-constant input"
+        if t.size < 2:
+            return 0.0, False, "constant sampled input"
+        seg = (t[1:] > 0.0) & (t[:-1] < duration)
+        if not seg.any():
+            return 0.0, False, "constant sampled input"
+        rate = np.abs(np.diff(u, axis=0)) / np.diff(t)[:, None]
+        half_range = 0.5 * (u.max(axis=0) - u.min(axis=0))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            w = np.where(half_range > 0, rate[seg].max(axis=0) / half_range, 0.0)
+        return float(w.max()), False, "sampled input"
+    raise OptionError(f"method='auto' cannot read a {inputs.kind!r} input (a Python callable); give "
+                      "method= and dt=/rtol= explicitly, or use hp.inputs.sine/step/sampled.")
+
+
+# ------------------------------------------------------------------------------- RK4 on linear systems
+def _rk4_factors(mu: np.ndarray, s: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """RK4's growth factor R(μ) and forcing factor N for ``z' = λ z + g e^{iωt}``, μ = hλ, s = e^{iωh/2}.
+
+    One step from t maps z to ``R z + N g e^{iωt}`` (stages at t, t + h/2, t + h/2, t + h).
+    """
+    R = 1.0 + mu * (1.0 + mu * (0.5 + mu * (1.0 / 6.0 + mu / 24.0)))
+    N = h / 6.0 * (1.0 + 4.0 * s + s * s + mu * (1.0 + 2.0 * s) + mu * mu * 0.5 * (1.0 + s) + 0.25 * mu ** 3)
+    return R, N
+
+
+def rk4_linear_error(A: np.ndarray, G: np.ndarray, omega: np.ndarray, h, duration: float,
+                     rows: np.ndarray | None = None, *, exact: bool = False) -> np.ndarray:
+    """Predicted max error of fixed-step RK4 on ``x' = A x + Σ_k G[:, k] e^{iω_k t}``, ``x(0) = 0``.
+
+    Parameters
+    ----------
+    A : (n, n) array
+        Diagonalisable system matrix [1/s].
+    G : (n, K) complex array
+        Forcing amplitudes (a real forcing: conjugate pairs of columns at ±ω).
+    omega : (K,) array
+        Angular frequencies [rad/s]; 0 for a constant forcing.
+    h : float or (L,) array
+        Steps [s].
+    duration : float
+        Run length [s]; the error is maximised over steps n ≤ duration / h.
+    rows : (r,) int array, optional
+        Components whose error is wanted (default all).
+    exact : bool
+        False (the fast estimate): steady-state amplitude plus the transient's maximum over
+        log-spaced step indices, summed over modes by magnitude (an upper bound up to the sampling of
+        n). True: the error at every step, its exact maximum (O(n) memory; for tests).
+
+    Returns
+    -------
+    (L, r) array
+        max_n |x_RK4(nh) − x(nh)| per step size and component (same units as x).
+
+    Notes
+    -----
+    In the eigenbasis ``A = V Λ V⁻¹`` every mode j and forcing k is scalar: the exact solution is
+    ``Z e^{iωt} − Z e^{λt}`` with ``Z = g / (iω − λ)``; RK4 gives ``Z_d e^{iωt_n} − Z_d R^n`` with
+    ``Z_d = N g / (e^{iωh} − R)``. RK4 keeps equilibria of a constant forcing exactly, so at ω = 0
+    ``Z_d = Z``, and a mode with λ = 0 under constant forcing (a polynomial) has no error.
+    """
+    lam, V, Vinv = _eig(np.asarray(A, dtype=float))
+    return _rk4_error(lam, V, Vinv, G, omega, h, duration, rows, exact=exact)
+
+
+def _rk4_error(lam, V, Vinv, G, omega, h, duration, rows, *, exact: bool) -> np.ndarray:
+    """:func:`rk4_linear_error` with the eigendecomposition ``A = V diag(lam) V⁻¹`` given."""
+    # Written for few, small arrays (L ≤ 8 steps, J = nx modes, K forcing terms): the cost is the
+    # number of numpy calls, so degenerate denominators are patched instead of masked with where().
+    with np.errstate(all="ignore"):
+        return _rk4_error_body(lam, V, Vinv, G, omega, h, duration, rows, exact)
+
+
+def _rk4_error_body(lam, V, Vinv, G, omega, h, duration, rows, exact):
+    Gm = Vinv @ G                                                      # (J, K) modal forcing
+    rows = np.arange(V.shape[0]) if rows is None else np.asarray(rows)
+    Vr = V[rows]                                                       # (r, J)
+    h = np.atleast_1d(np.asarray(h, dtype=float))                      # (L,)
+    omega = np.asarray(omega, dtype=float)
+    mu = np.multiply.outer(h, lam)                                     # (L, J)
+    s = np.exp(np.multiply.outer(0.5j * h, omega))                     # (L, K) = e^{iωh/2}
+    R = 1.0 + mu * (1.0 + mu * (0.5 + mu * (1.0 / 6.0 + mu / 24.0)))  # RK4 growth factor
+    m3 = mu[:, :, None]
+    s3 = s[:, None, :]
+    # RK4's forcing factor N for z' = λz + g e^{iωt} (stages at t, t + h/2, t + h/2, t + h):
+    # N = h/6 [1 + 4s + s² + μ(1 + 2s) + μ²(1 + s)/2 + μ³/4]  (h φ₁(μ) truncated at s = 1).
+    N = (h / 6.0)[:, None, None] * (1.0 + s3 * (4.0 + s3) + m3 * (1.0 + 2.0 * s3 + m3 * (0.5 + 0.5 * s3 + 0.25 * m3)))
+    rho = max(float(np.abs(lam).max()), 1e-300)
+    den = 1j * omega[None, :] - lam[:, None]                           # (J, K)
+    deg = np.abs(den) <= 1e-12 * max(rho, float(np.abs(omega).max(initial=0.0)))
+    den[deg] = np.inf                                                  # λ = 0 under constant forcing: no error
+    Ze = Gm / den                                                      # (J, K)
+    Zd = N * (Ze * den)[None] / (s3 * s3 - R[:, :, None])              # (L, J, K)
+    Zd[:, deg] = 0.0
+    static = omega == 0.0
+    Zd[:, :, static] = Ze[:, static]                                   # exact equilibria (see Notes)
+    steady = np.matmul(Vr[None], Zd - Ze[None])                        # (L, r, K)
+    ce = Ze.sum(axis=1)                                                # (J,) −coefficient of e^{λt}
+    cd = Zd.sum(axis=2)                                                # (L, J) −coefficient of R^n
+    n_max = np.maximum(np.floor(duration / h * (1 + 1e-12)), 1.0)      # (L,)
+    logR = np.log(R.astype(complex))
+    if exact:
+        out = np.empty((h.size, rows.size))
+        for i in range(h.size):
+            n = np.arange(int(n_max[i]) + 1, dtype=float)
+            e = (steady[i] @ np.exp(1j * np.multiply.outer(omega, n * h[i]))
+                 + Vr @ (ce[:, None] * np.exp(np.multiply.outer(mu[i], n))
+                         - cd[i][:, None] * np.exp(np.multiply.outer(logR[i], n))))
+            out[i] = np.abs(e.real).max(axis=1)
+        return out
+    n = np.round(np.exp(np.multiply.outer(np.log(n_max), _GRID)))      # (L, S) log-spaced step indices
+    n3 = n[:, None, :]
+    T = ce[None, :, None] * np.exp(mu[:, :, None] * n3) - cd[:, :, None] * np.exp(logR[:, :, None] * n3)
+    # Modes slower than 1e-6 ρ (valves closed: the chambers' pressure levels, a near-defective
+    # cluster of λ ≈ 0) have large modal amplitudes that cancel in q: summed exactly. The others
+    # oscillate within a sample spacing, so each conjugate pair counts by its envelope 2|V T|.
+    slow = np.abs(lam) <= 1e-6 * rho
+    trans = (np.abs(np.matmul(Vr[:, slow], T[:, slow]).real)
+             + np.matmul(np.abs(Vr[:, ~slow]), np.abs(T[:, ~slow]))).max(axis=2)      # (L, r)
+    est = np.abs(steady).sum(axis=2) + trans
+    est[~np.isfinite(est)] = np.inf
+    return est
+
+
+_GRID = np.linspace(0.0, 1.0, _TRANSIENT_SAMPLES)
+
+
+def _ladder(duration: float) -> np.ndarray:
+    """Candidate RK4 steps [s], largest first: ``duration / n`` for n = mantissa × 10^k ≥ 1."""
+    n = np.sort(np.outer(10.0 ** np.arange(0, 9), _LADDER_MANTISSAS).ravel())
+    return duration / n
+
+
+_LADDER_CACHE: dict[float, np.ndarray] = {}
+
+
+def _stable(h: np.ndarray, lam: np.ndarray) -> np.ndarray:
+    """(L,) bool: RK4 at step h, with the margin, does not amplify any mode more than the ODE does."""
+    mu = h[:, None] * lam[None, :] / STABILITY_MARGIN
+    R = 1.0 + mu * (1.0 + mu * (0.5 + mu * (1.0 / 6.0 + mu / 24.0)))
+    # A linearisation that grows (Re λ > 0, e.g. a load past its balance) may grow as fast as the ODE.
+    bound = np.maximum(1.0, np.exp(np.minimum(mu.real, 700.0))) * (1.0 + 1e-9)
+    return np.all(np.abs(R) <= bound, axis=1)
+
+
+def _eig(A: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Eigenvalues (n,), an eigenvector matrix V (n, n) and V⁻¹ (n, n) of A.
+
+    A defective A (a Jordan block: e.g. λ = 0 twice with one eigenvector, a joint without
+    stiffness) has no eigenbasis; its zero block is split by a diagonal perturbation of 1e-9 ρ
+    (distinct per component), which moves the RK4 error by a relative O(1e-9 ρ t) and makes V
+    invertible (the slow cluster's large modal amplitudes are summed exactly, see _rk4_error).
+    """
+    lam, V = np.linalg.eig(A)
+    try:
+        Vinv = np.linalg.inv(V)
+        # the 1-norm condition number from the inverse needed anyway (cheaper than cond's SVD)
+        if np.abs(V).sum(axis=0).max() * np.abs(Vinv).sum(axis=0).max() < 1e12:
+            return lam, V, Vinv
+    except np.linalg.LinAlgError:
+        pass
+    rho = max(float(np.abs(lam).max()), 1.0)
+    split = -1e-9 * rho * np.linspace(1.0, 2.0, A.shape[0])
+    lam, V = np.linalg.eig(A + np.diag(split))
+    return lam, V, np.linalg.inv(V)
+
+
+def _ladder_for(duration: float) -> np.ndarray:
+    ladder = _LADDER_CACHE.get(duration)
+    if ladder is None:
+        ladder = _LADDER_CACHE[duration] = _ladder(duration)
+    return ladder
+
+
+def _first_stable(ladder: np.ndarray, lam: np.ndarray) -> int:
+    """Index of the largest stable ladder step (``ladder.size`` if none is).
+
+    RK4's stability region lies inside |hλ| < 2.9, so only the ladder from ``2.9 · margin / ρ``
+    down is tested (a dozen entries, not the whole ladder).
+    """
+    rho = float(np.abs(lam).max()) if lam.size else 0.0
+    start = 0 if rho == 0.0 else int(np.searchsorted(-ladder, -2.9 * STABILITY_MARGIN / rho))
+    while start < ladder.size:
+        ok = _stable(ladder[start:start + 12], lam)
+        if ok.any():
+            return start + int(np.argmax(ok))
+        start += 12
+    return ladder.size
+
+
+def choose_method(robot, representation, x0: np.ndarray, params: np.ndarray, inputs, duration: float,
+                  accuracy: float = 1e-6, engine: str = "compiled") -> AutoChoice:
+    """Pick the integrator and its step (RK4) or tolerance (ROS23) for a run.
+
+    Parameters
+    ----------
+    robot : Robot
+    representation : Representation
+        The run's state representation (its :meth:`~Representation.scale` sets the FD steps).
+    x0 : (nx,) array
+        Initial state in ``representation``.
+    params : (np,) array
+        Packed parameters (:func:`hydropin.schema.pack_params`).
+    inputs : Input or None
+        The valve input (``None``: valves closed). Python callables cannot be analysed.
+    duration : float
+        Run length [s].
+    accuracy : float
+        Target max |q error| over the run [rad] (or m for prismatic joints).
+    engine : str
+        The engine that will run it; the choice is the same for "compiled" and "reference" (both
+        integrate the same RHS with the same methods).
+
+    Returns
+    -------
+    AutoChoice
+
+    Raises
+    ------
+    OptionError
+        ``accuracy`` or ``duration`` is not a positive finite number; the input is a callable.
+
+    Notes
+    -----
+    Calibration (paper_2dof nominal and 8 random designs of :func:`hydropin.design.planar_arm_space`,
+    sine amplitude 1e-3 m at 1, 3, 10, 100, 300 Hz and a 2e-4 m step, 1 s, err_q against RK45 at
+    rtol 1e-12; excavator_3dof and arm_1dof as checks): the worst err_q / accuracy was 0.35 at
+    accuracy 1e-6 and 1e-5. The choice is memoised per (robot, representation) on its numbers.
+    """
+    from hydropin.inputs import as_input
+
+    accuracy = _check_accuracy(accuracy)
+    duration = _check_duration(duration)
+    m = robot.m
+    # An Input already checked for this robot is used as is (check() re-validates every parameter).
+    inp = inputs if isinstance(inputs, Input) and inputs.m == m else as_input(inputs, m)
+    pl = _plan(robot, representation)
+    x0 = np.asarray(x0, dtype=float)
+    params = np.asarray(params, dtype=float)
+    # The choice is a function of these numbers only: a repeated call (a batch of runs of one
+    # design, a notebook re-run) is answered from a small per-robot memo.
+    key = (x0.tobytes(), params.tobytes(), _input_key(inp), duration, accuracy)
+    hit = pl.memo.get(key)
+    if hit is not None:
+        return hit
+    if len(pl.memo) > 256:
+        pl.memo.clear()
+    omega_in, jumps, what = _bandwidth(inp, m, duration)
+    if isinstance(inp, Sine):
+        u0, omega, c = input_components(inp, m)
+    else:
+        u0, omega, c = (np.asarray(inp.value(0.0), dtype=float) * np.ones(m) if m else np.zeros(0),
+                        None, None)
+    choice = pl.memo[key] = _choose(robot, representation, x0, params, inp, u0, omega, c, omega_in, jumps,
+                                    what, duration, accuracy)
+    return choice
+
+
+def _input_key(inp: Input) -> tuple:
+    return (inp.kind, *(np.asarray(v, dtype=float).tobytes() for v in inp.params.values()))
+
+
+def _choose(robot, representation, x0, params, inp, u0, omega, c, omega_in, jumps, what, duration,
+            accuracy) -> AutoChoice:
+    f0, A, B = linearise(robot, representation, x0, params, u0)
+    lam, V, Vinv = _eig(A)
+    rho = float(np.abs(lam).max()) if lam.size else 0.0
+    span = _q_span(robot, inp, lam, V, Vinv, f0, B, u0, omega, c, duration)
+    per_rtol = ROS23_ERROR_PER_RTOL + ROS23_ERROR_PER_RTOL_RAD * span
+    rtol = float(min(max(accuracy / (per_rtol * ROS23_SAFETY), 1e-13), 1e-3))
+    ros = AutoChoice("ROS23", None, rtol, per_rtol * rtol, "", rho, omega_in)
+    if omega is None or jumps or omega_in == 0.0:
+        if jumps:
+            why = f"{what} with jumps: the adaptive, L-stable ROS23 (max |λ| = {rho:.2g} rad/s)"
+        else:
+            why = (f"{what}, steady: ROS23 (L-stable, max |λ| = {rho:.2g} rad/s) takes steps set by the "
+                   "accuracy, not by the stiffness")
+        return replace(ros, reason=why)
+    # Cost rule: RK4 when its steps cost less than ROS23's predicted ones (each ROS23 step costs
+    # ROS23_STEP_COST RK4 steps: a Jacobian and an LU); ROS23's step count follows the input.
+    n_ros = ROS23_STEPS * (omega_in * duration) ** (2.0 / 3.0) * (rtol / ROS23_STEPS_RTOL) ** (-1.0 / 3.0)
+    ladder = _ladder_for(duration)
+    first = _first_stable(ladder, lam)
+    n_rk4 = duration / ladder[first] if first < ladder.size else math.inf
+    why = (f"{what} slow against the hydraulic modes (ω_in = {omega_in:.2g} rad/s, max |λ| = {rho:.2g} "
+           f"rad/s): ROS23 (~{n_ros:.0f} steps) is cheaper than RK4 at its stability limit ({n_rk4:.0f} steps)")
+    if ROS23_STEP_COST * n_ros >= n_rk4:
+        choice = _rk4_choice(robot, lam, V, Vinv, f0, B, omega, c, ladder, first, duration, accuracy, rho,
+                             omega_in, what)
+        if choice is not None and duration / choice.dt <= ROS23_STEP_COST * n_ros:
+            return choice
+        why = (f"{what} near the hydraulic modes (max |λ| = {rho:.2g} rad/s), but RK4 would need "
+               f"{'more than ' if choice is None else ''}{duration / (choice.dt if choice else ladder[-1]):.0f} "
+               f"steps for the accuracy: ROS23 (~{n_ros:.0f} steps)")
+    return replace(ros, reason=why)
+
+
+def _q_span(robot, inp, lam, V, Vinv, f0, B, u0, omega, c, duration) -> float:
+    """Predicted range of q over the run [rad] from the linearisation (scales ROS23's error).
+
+    A sine: twice the steady amplitude of q. Any other input: |q(T) − q(0)| of the linear response
+    to the largest deviation of u from u0 held over the run (and the start's drift f0).
+    """
+    nq = robot.nq
+    if omega is not None:
+        G = B[:, : c.shape[1]] @ c.T if robot.m else np.zeros((B.shape[0], omega.size), complex)
+        moving = omega != 0.0
+        Gm = Vinv @ G[:, moving]
+        amp = np.abs(V[:nq] @ (Gm / (1j * omega[moving][None, :] - lam[:, None]))).sum(axis=1)
+        return float(2.0 * amp.max(initial=0.0))
+    du = np.zeros(B.shape[1])
+    if robot.m and not isinstance(inp, Zero):
+        if isinstance(inp, Sampled):
+            us = np.broadcast_to(inp.u, (inp.t.size, robot.m))
+            du[: robot.m] = np.abs(us - u0).max(axis=0)
+        else:
+            a = inp._columns("amplitude")[0]          # a step takes the values 0 and a
+            du[: robot.m] = np.maximum(np.abs(a - u0), np.abs(u0))
+    g = B @ du + np.abs(f0)
+    mu = lam * duration
+    small = np.abs(mu) < 1e-8
+    phi = np.where(small, duration, (np.exp(np.where(small, 0.0, mu)) - 1.0) / np.where(small, 1.0, lam))
+    x_T = V[:nq] @ (phi * (Vinv @ g))
+    return float(np.abs(x_T).max(initial=0.0))
+
+
+def _rk4_choice(robot, lam, V, Vinv, f0, B, omega, c, ladder, first, duration, accuracy, rho, omega_in,
+                what) -> AutoChoice | None:
+    """The largest stable ladder step whose predicted linear error is ≤ accuracy / RK4_SAFETY, or None."""
+    G = B[:, : c.shape[1]] @ c.T if robot.m else np.zeros((B.shape[0], omega.size), complex)   # (nx, K)
+    G[:, omega == 0.0] += f0[:, None]          # a non-equilibrium start: constant forcing
+    if first >= ladder.size:
+        return None
+    rows = np.arange(robot.nq)
+    target = accuracy / RK4_SAFETY
+    # One estimate for three ladder steps from the stability limit down (a factor 1.6 in h, ~6 in
+    # error: the usual answer); beyond them RK4's h^4 law extrapolates where to look next.
+    window = 3
+    i = first
+    while True:
+        h = ladder[i:i + window]
+        if h.size == 0:
+            return None
+        est = _rk4_error(lam, V, Vinv, G, omega, h, duration, rows, exact=False).max(axis=1)
+        ok = np.nonzero((est <= target) & _stable(h, lam))[0]
+        if ok.size:
+            i += int(ok[0])
+            est = est[ok[:1]]
+            break
+        last = est[-1]
+        guess = h[-1] * (target / last) ** 0.25 if np.isfinite(last) and last > 0 else h[-1] * 0.25
+        i = max(i + window, int(np.searchsorted(-ladder, -guess * 1.3)))
+    dt = float(ladder[i])
+    limit = "stability" if i == first else "accuracy"
+    why = (f"fast {what} near the hydraulic modes (ω_in = {omega_in:.2g} rad/s, max |λ| = {rho:.2g} "
+           f"rad/s): RK4 at the {limit}-limited step")
+    return AutoChoice("RK4", dt, None, float(est[0]), why, rho, omega_in)
