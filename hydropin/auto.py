@@ -25,7 +25,7 @@ The constants below are calibrated by measurement (their comments give the numbe
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass, fields, replace
 from typing import Any, Callable
 
 import numpy as np
@@ -101,7 +101,8 @@ class AutoChoice:
 
     def as_stats(self) -> dict[str, Any]:
         """The choice as ``{"auto_<field>": value}`` entries for a trajectory's stats."""
-        return {f"auto_{k}": v for k, v in asdict(self).items()}
+        # Read on every auto run: the fields directly (asdict deep-copies, ~30 µs).
+        return {f"auto_{f.name}": getattr(self, f.name) for f in fields(self)}
 
 
 # ---------------------------------------------------------------------------------------------- checks

@@ -40,6 +40,8 @@ __all__ = ["simulate", "simulate_compiled", "initial_vector", "default_atol", "p
 
 COMPILED_ONLY_METHODS = ("ROS23",)
 METHODS = SCIPY_METHODS + FIXED_STEP_METHODS + COMPILED_ONLY_METHODS
+#: ``method=`` values: the integrators, and "auto" (:mod:`hydropin.auto` picks one).
+METHOD_CHOICES = METHODS + ("auto",)
 DEFAULT_MAX_STEPS = 50_000_000
 
 
@@ -52,7 +54,10 @@ def make_representation(robot, representation, casimir_reference: str = "mid", *
     if not isinstance(representation, str) or representation not in REPRESENTATIONS:
         raise OptionError(f"unknown {what} {representation!r}; choose one of {sorted(REPRESENTATIONS)} "
                           "(or register your own with hydropin.representations.register).")
-    return get_representation(representation, robot, reference=casimir_reference)
+    # One instance per design and form (its key and the auto chooser's plan are kept with it).
+    cls = REPRESENTATIONS[representation]
+    return robot.memo(("representation", representation, id(cls), casimir_reference),
+                      lambda: get_representation(representation, robot, reference=casimir_reference))
 
 
 def initial_vector(robot, x0: Any, representation, initial_representation="pressure",
@@ -145,7 +150,7 @@ def check_output_budget(robot, n_samples: int, *, grid_bytes: int = 0, designs: 
 
 def prepare_run(robot, engine: Engine, rep: Representation, *, duration, method, rtol, atol, t_eval, dt,
                 max_step, first_step, max_steps, inputs, external_force, external_force_frame,
-                max_wall_time, progress=None, engine_options=None, designs=1):
+                max_wall_time, progress=None, engine_options=None, designs=1, watch=None):
     """Check every option once for any engine; returns ``(RunOptions, constant force or None)``.
 
     Raises
@@ -240,7 +245,7 @@ def prepare_run(robot, engine: Engine, rep: Representation, *, duration, method,
     opts = RunOptions(method=method, duration=duration, rtol=float(rtol), atol=atol_v, t_eval=te, dt=dt,
                       max_step=max_step, first_step=first_step, max_steps=int(max_steps), inputs=inp,
                       external_force=force_fn, external_force_frame=frame, progress=progress,
-                      max_wall_time=max_wall_time, engine_options=engine_options)
+                      max_wall_time=max_wall_time, engine_options=engine_options, watch=watch)
     return opts, d_const
 
 
@@ -250,7 +255,7 @@ def simulate(robot, x0, duration: float = 1.0, inputs=None, *, representation="p
              casimir_reference: str = "mid", max_step: float = np.inf, progress: bool | None = False,
              external_force_frame: str | None = None, first_step: float | None = None,
              max_steps: int | None = None, max_wall_time: float = math.inf, raw: bool = False,
-             warn: bool = True, **engine_options):
+             warn: bool = True, accuracy: float | None = None, **engine_options):
     """Simulate a hydraulic robot.
 
     Parameters
@@ -265,9 +270,16 @@ def simulate(robot, x0, duration: float = 1.0, inputs=None, *, representation="p
     representation : str or Representation
         ``"pressure"``, ``"casimir"``, ``"reduced"``, a registered user form, or an instance.
     method : str
-        A ``solve_ivp`` method, ``"RK4"`` / ``"ABM4"`` (fixed step ``dt``, default 1e-5 s), or
-        ``"ROS23"`` (Rosenbrock 2(3) with the exact Jacobian; compiled engine only). The compiled
-        engine runs RK4, ABM4, RK45, RK23 and ROS23 in generated C.
+        A ``solve_ivp`` method, ``"RK4"`` / ``"ABM4"`` (fixed step ``dt``, default 1e-5 s),
+        ``"ROS23"`` (Rosenbrock 2(3) with the exact Jacobian; compiled engine only), or ``"auto"``:
+        the integrator and its step or tolerance chosen from the linearised stiffness and the
+        input's bandwidth for a target ``accuracy`` (:func:`hydropin.auto.choose_method`: RK4 at the
+        stability/accuracy-limited step for fast inputs, ROS23 for slow ones; ``rtol`` and ``dt``
+        are then chosen, and the choice is in ``stats["auto_*"]``). The compiled engine runs RK4,
+        ABM4, RK45, RK23 and ROS23 in generated C; the reference engine runs an auto choice of ROS23
+        as Radau at the same tolerance.
+    accuracy : float [rad], optional
+        With ``method="auto"``: the target max |q error| over the run (default 1e-6 rad).
     rtol, atol : float, float or (nx,) array
         Tolerances of adaptive methods; ``atol=None`` uses :func:`default_atol`.
     t_eval : (N,) array [s], optional
@@ -317,10 +329,21 @@ def simulate(robot, x0, duration: float = 1.0, inputs=None, *, representation="p
     rep = make_representation(robot, representation, casimir_reference)
     if not isinstance(initial_representation, Representation):
         _check_choice("`initial_representation`", initial_representation, sorted(REPRESENTATIONS))
+    auto = None
+    if method == "auto":
+        auto = _auto_choice(robot, eng, rep, x0, initial_representation, casimir_reference, duration, inputs,
+                            external_force, dt, accuracy)
+        method, rtol, dt = auto.method, (auto.rtol if auto.rtol is not None else rtol), auto.dt
+        if method == "ROS23" and "ROS23" not in eng.methods:
+            method = "Radau"      # the reference engine's L-stable implicit method, at the same tolerance
+    elif accuracy is not None:
+        raise OptionError(f"`accuracy` is the target of method='auto'; with method={method!r} set `rtol` or `dt` "
+                          "instead, or pass method='auto'.")
     opts, d_const = prepare_run(
         robot, eng, rep, duration=duration, method=method, rtol=rtol, atol=atol, t_eval=t_eval, dt=dt,
         max_step=max_step, first_step=first_step, max_steps=max_steps, inputs=inputs, external_force=external_force,
-        external_force_frame=external_force_frame, max_wall_time=max_wall_time, engine_options=engine_options)
+        external_force_frame=external_force_frame, max_wall_time=max_wall_time, engine_options=engine_options,
+        watch="check" if warn else None)   # the loop reduces what the validity checks read (hydropin.summary)
     # An engine option (the reference engine refuses it in prepare_run): how derived quantities are computed.
     derived = opts.engine_options.get("derived", "compiled")
     if derived not in ("compiled", "reference"):
@@ -331,8 +354,6 @@ def simulate(robot, x0, duration: float = 1.0, inputs=None, *, representation="p
     y0 = initial_vector(robot, x0, rep, initial_representation, casimir_reference)
     P = robot.memo(("params", None if d_const is None else d_const.tobytes()),
                    lambda: pack_params(robot, external_force=d_const))
-    # The loop reduces what the validity checks read as it writes the samples (hydropin.summary).
-    opts = dataclasses.replace(opts, watch="check" if warn else None)
     try:
         run = eng.run(robot, rep, y0[None, :], P[None, :], opts)
     finally:
@@ -349,6 +370,8 @@ def simulate(robot, x0, duration: float = 1.0, inputs=None, *, representation="p
              "wall_time": run.wall_time, "duration": opts.duration, **run.info}
     if method in FIXED_STEP_METHODS:
         stats["dt"] = fixed_grid(opts.duration, dt)[1]
+    if auto is not None:
+        stats.update(auto.as_stats(), requested_method="auto")
     check = None if run.summary is None else Summary(robot, run.summary[0], t)
     if raw:
         if warn and (check is None or summary_causes(robot, check)):
@@ -378,6 +401,29 @@ def simulate(robot, x0, duration: float = 1.0, inputs=None, *, representation="p
     # arrays are computed on first access, outside call_time.
     stats["call_time"] = time.perf_counter() - start
     return traj
+
+
+def _auto_choice(robot, eng, rep, x0, initial_representation, casimir_reference, duration, inputs, external_force,
+                 dt, accuracy):
+    """:func:`hydropin.auto.choose_method` for one run (its arguments checked as a run checks them)."""
+    from hydropin.auto import choose_method   # only runs with method="auto" load the chooser
+
+    if dt is not None:
+        raise OptionError("method='auto' chooses the step itself; drop `dt`, or pick a fixed method "
+                          "(method='RK4', dt=...).")
+    if external_force is not None and callable(external_force):
+        raise OptionError("method='auto' linearises a constant external force only; pass a fixed method for a "
+                          "time-varying `external_force`.")
+    duration = _positive(duration, "duration", " of seconds")
+    inp = as_input(inputs, robot.m)
+    if inp.kind == "callable":
+        raise OptionError("method='auto' needs an input it can analyse (hp.inputs.sine/step/sampled/"
+                          "piecewise_constant or None), not a Python callable; pass a fixed method.")
+    y0 = initial_vector(robot, x0, rep, initial_representation, casimir_reference)
+    d = None if external_force is None else constant_force(external_force)
+    P = robot.memo(("params", None if d is None else d.tobytes()), lambda: pack_params(robot, external_force=d))
+    return choose_method(robot, rep, y0, P, inp, duration, 1e-6 if accuracy is None else accuracy,
+                         engine=eng.name)
 
 
 def simulate_compiled(robot, x0, *, duration: float, inputs=None, representation: str = "pressure", **options: Any):
