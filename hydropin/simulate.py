@@ -406,7 +406,7 @@ def simulate(robot, x0, duration: float = 1.0, inputs=None, *, representation="p
 def _auto_choice(robot, eng, rep, x0, initial_representation, casimir_reference, duration, inputs, external_force,
                  dt, accuracy):
     """:func:`hydropin.auto.choose_method` for one run (its arguments checked as a run checks them)."""
-    from hydropin.auto import choose_method   # only runs with method="auto" load the chooser
+    from hydropin.auto import choose_method  # only runs with method="auto" load the chooser
 
     if dt is not None:
         raise OptionError("method='auto' chooses the step itself; drop `dt`, or pick a fixed method "
