@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields, replace
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -128,33 +128,28 @@ def _check_duration(duration) -> float:
 
 # -------------------------------------------------------------------------------------- linearisation
 class _Evaluator:
-    """f(X, U) at many (x, u) rows for one robot and representation: ``(N, nx), (N, nu) -> (N, nx)``."""
+    """f(X, U) at many (x, u) rows for one robot and representation: ``(N, nx), (N, nu) -> (N, nx)``.
 
-    def __init__(self, robot, representation) -> None:
+    Compiled: the derived-quantity evaluator of :mod:`hydropin.engines._casadi_derived` (its first
+    output is the RHS), which a run reading its trajectory builds anyway, so ``method="auto"`` compiles
+    nothing of its own; all rows in one C call. Reference: the reference RHS row by row (ms each).
+    """
+
+    def __init__(self, robot, representation, compiled: bool = True) -> None:
         self.robot = robot          # kept alive: the cache is keyed by id(robot)
         self.nu = max(robot.m, 1)
-        self._many: Callable | None = None
-        self._one: Callable | None = None
-        from hydropin.engines.compiled import get_kernel
-
-        kernel = get_kernel(robot, representation)
-        if kernel.impl is not None:
-            try:
-                self._many = _many_sample_kernel(robot, representation, kernel)
-            except Exception:  # noqa: BLE001 - the one-call-per-row path below still works
-                self._one = kernel.impl.eval_rhs
-        else:
-            self._reference = representation
+        self._reference = representation
+        self._compiled = compiled
 
     def __call__(self, X: np.ndarray, U: np.ndarray, P: np.ndarray) -> np.ndarray:
-        if self._many is not None:
-            return self._many(X, U, P)
-        if self._one is not None:
-            return np.array([self._one(x, u, P) for x, u in zip(X, U)])
+        if self._compiled:
+            from hydropin.engines._casadi_derived import evaluate_outputs
+
+            return evaluate_outputs(self.robot, self._reference, X, U, P, names=("dx",))["dx"]
         return self._reference_rows(X, U, P)
 
     def _reference_rows(self, X, U, P) -> np.ndarray:
-        # No C compiler: the reference engine's RHS with a constant input per row (slow, ~ms each).
+        # The reference engine's RHS with a constant input per row (slow, ~ms each).
         from hydropin.engines.reference import ReferenceRHS
 
         out = np.empty_like(X)
@@ -164,25 +159,13 @@ class _Evaluator:
         return out
 
 
-def _many_sample_kernel(robot, representation, kernel) -> Callable:
-    """The compiled RHS as a many-sample evaluator (one ctypes call for all FD rows; cached on disk)."""
-    from hydropin.engines._casadi_rhs import topology_key
-    from hydropin.engines._codegen import build_eval_kernel, kernel_key
-    from hydropin.schema import ParamLayout
-
-    topo = topology_key(robot, representation, with_external_force=False)
-    return build_eval_kernel(kernel_key(topo, "auto-rhs-many"), kernel.function, nx=robot.nx,
-                             nu=max(robot.m, 1), np_=ParamLayout(robot.m, robot.nv).size, nout=robot.nx,
-                             label=f"'{robot.name}' (method='auto' linearisation)")
-
-
 class _Plan:
     """What a linearisation of one (robot, representation) reuses: the evaluator, the FD steps' scales
     and the perturbation pattern (built once; a call then fills two arrays and makes one C call)."""
 
-    def __init__(self, robot, representation) -> None:
+    def __init__(self, robot, representation, compiled: bool = True) -> None:
         self.robot, self.representation = robot, representation   # kept alive: keyed by their ids
-        self.evaluator = _Evaluator(robot, representation)
+        self.evaluator = _Evaluator(robot, representation, compiled)
         nx, m, nu = robot.nx, robot.m, self.evaluator.nu
         n_mech = robot.nq + robot.nv
         self.sx = np.ones(nx)
@@ -202,18 +185,18 @@ class _Plan:
 _plans: dict[tuple[int, int], _Plan] = {}
 
 
-def _plan(robot, representation) -> _Plan:
-    key = (id(robot), id(representation))
+def _plan(robot, representation, compiled: bool = True) -> _Plan:
+    key = (id(robot), id(representation), compiled)
     plan = _plans.get(key)
     if plan is None or plan.robot is not robot or plan.representation is not representation:
         if len(_plans) > 64:        # a sweep over many designs: keep the cache bounded
             _plans.clear()
-        plan = _plans[key] = _Plan(robot, representation)
+        plan = _plans[key] = _Plan(robot, representation, compiled)
     return plan
 
 
 def linearise(robot, representation, x0: np.ndarray, params: np.ndarray,
-              u0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+              u0: np.ndarray, compiled: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``f(x0, u0)``, ``A = ∂f/∂x`` and ``B = ∂f/∂u`` by central differences of the compiled RHS.
 
     Parameters
@@ -239,7 +222,7 @@ def linearise(robot, representation, x0: np.ndarray, params: np.ndarray,
     hydraulic entries, the spool limit or 1 mm for u), so a pressure and an angle are perturbed by
     the same relative amount; all 2 (nx + m) + 1 rows go to C in one call.
     """
-    pl = _plan(robot, representation)
+    pl = _plan(robot, representation, compiled)
     x0 = np.asarray(x0, dtype=float)
     nx, m = pl.nx, pl.m
     dx = _FD_STEP * np.maximum(pl.sx, np.abs(x0))
@@ -527,8 +510,8 @@ def choose_method(robot, representation, x0: np.ndarray, params: np.ndarray, inp
     accuracy : float
         Target max |q error| over the run [rad] (or m for prismatic joints).
     engine : str
-        The engine that will run it; the choice is the same for "compiled" and "reference" (both
-        integrate the same RHS with the same methods).
+        The engine that will run it: "compiled" linearises with the compiled RHS (one C call),
+        "reference" with the reference RHS (nothing compiled; milliseconds). The choice is the same.
 
     Returns
     -------
@@ -553,7 +536,7 @@ def choose_method(robot, representation, x0: np.ndarray, params: np.ndarray, inp
     m = robot.m
     # An Input already checked for this robot is used as is (check() re-validates every parameter).
     inp = inputs if isinstance(inputs, Input) and inputs.m == m else as_input(inputs, m)
-    pl = _plan(robot, representation)
+    pl = _plan(robot, representation, engine == "compiled")
     x0 = np.asarray(x0, dtype=float)
     params = np.asarray(params, dtype=float)
     # The choice is a function of these numbers only: a repeated call (a batch of runs of one
@@ -571,7 +554,7 @@ def choose_method(robot, representation, x0: np.ndarray, params: np.ndarray, inp
         u0, omega, c = (np.asarray(inp.value(0.0), dtype=float) * np.ones(m) if m else np.zeros(0),
                         None, None)
     choice = pl.memo[key] = _choose(robot, representation, x0, params, inp, u0, omega, c, omega_in, jumps,
-                                    what, duration, accuracy)
+                                    what, duration, accuracy, engine == "compiled")
     return choice
 
 
@@ -580,8 +563,8 @@ def _input_key(inp: Input) -> tuple:
 
 
 def _choose(robot, representation, x0, params, inp, u0, omega, c, omega_in, jumps, what, duration,
-            accuracy) -> AutoChoice:
-    f0, A, B = linearise(robot, representation, x0, params, u0)
+            accuracy, compiled: bool = True) -> AutoChoice:
+    f0, A, B = linearise(robot, representation, x0, params, u0, compiled)
     lam, V, Vinv = _eig(A)
     rho = float(np.abs(lam).max()) if lam.size else 0.0
     span = _q_span(robot, inp, lam, V, Vinv, f0, B, u0, omega, c, duration)

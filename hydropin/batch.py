@@ -191,8 +191,8 @@ class BatchResult:
 
 def _initial_state(r, x0, b: int, B: int, rep, initial_representation: str, casimir_reference: str):
     """Initial state vector of design ``b`` (robot ``r``) in ``rep``."""
-    if x0 is None:
-        return initial_vector(r, r.rest_state(), rep, "pressure", casimir_reference)
+    if x0 is None:   # rest_state builds its State through Robot.state, which checks it: no second check
+        return r.rest_state().vector(r, rep)
     if callable(x0):
         return initial_vector(r, x0(r), rep, initial_representation, casimir_reference)
     if isinstance(x0, State):
@@ -224,7 +224,8 @@ def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, 
                    initial_representation: str = "pressure", casimir_reference: str = "mid",
                    external_force=None, max_step: float = np.inf, max_steps: int = 50_000_000,
                    on_failure: str = "raise", compiler: str | None = None, engine: str = "compiled",
-                   max_wall_time: float = math.inf, warn: bool = True, keep: str = "states") -> BatchResult:
+                   max_wall_time: float = math.inf, warn: bool = True, keep: str = "states",
+                   accuracy: float | None = None) -> BatchResult:
     """Simulate many designs of one robot topology with the compiled engine.
 
     Parameters
@@ -240,8 +241,10 @@ def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, 
     duration : float [s]
     inputs : hydropin.inputs.Input or None
         One input shared by all designs (sine, step, sampled, piecewise_constant).
-    representation, method, rtol, atol, dt, max_step, max_steps, max_wall_time :
-        As :func:`hydropin.simulate`.
+    representation, method, rtol, atol, dt, max_step, max_steps, max_wall_time, accuracy :
+        As :func:`hydropin.simulate`. ``method="auto"`` chooses per design and runs the batch with
+        the most demanding choice (RK4 at the smallest step when every design chose RK4, else
+        ROS23 at the smallest tolerance), so ``accuracy`` holds for every design.
     engine : {"compiled", "reference"}
         The compiled engine runs the whole batch in one call per chunk; the reference engine
         loops over the designs in Python (slow; the ground truth).
@@ -284,8 +287,14 @@ def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, 
     te = np.linspace(0.0, duration, DEFAULT_SAMPLES) if t_eval is None and isinstance(duration, (int, float)) \
         and not isinstance(duration, bool) and np.isfinite(duration) and duration > 0 else t_eval
     B = len(designs)
+    auto = method == "auto"
+    if auto and dt is not None:
+        raise OptionError("method='auto' chooses the step itself; drop `dt`, or pick a fixed method.")
+    if not auto and accuracy is not None:
+        raise OptionError(f"`accuracy` is the target of method='auto'; with method={method!r} set `rtol` or `dt` "
+                          "instead, or pass method='auto'.")
     opts, d_const = prepare_run(
-        robot, eng, rep, duration=duration, method=method, rtol=rtol, atol=atol, t_eval=te, dt=dt,
+        robot, eng, rep, duration=duration, method="RK45" if auto else method, rtol=rtol, atol=atol, t_eval=te, dt=dt,
         max_step=max_step, first_step=None, max_steps=max_steps, inputs=inputs, external_force=external_force,
         external_force_frame=None, max_wall_time=max_wall_time, designs=B,
         engine_options={} if compiler is None else {"compiler": compiler})
@@ -333,6 +342,12 @@ def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, 
             r = robot
         robots.append(r)
     good = [b for b in range(B) if failures[b] is None]
+    choice_stats: dict = {}
+    if auto and good:
+        method, rtol, dt, choice_stats = _auto_for_batch(robots, good, X0, P, opts, accuracy, eng, rep)
+        opts = dataclasses.replace(opts, method=method, rtol=rtol, dt=dt)
+        if atol is None:
+            atols = [default_atol(robots[b], make_representation(robots[b], rep), rtol) for b in good]
     nx, N = robot.nx, te.size
     keep_states = keep == "states"
     X = np.full((B, N if keep_states else 0, nx), np.nan)
@@ -375,7 +390,10 @@ def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, 
             if on_failure == "raise":
                 raise SimulationError(failures[b])
     stats = {"engine": eng.name, "method": method, "representation": rep.name, "wall_time": wall,
-             "setup_time": setup, "chunks": n_chunks, "designs": B, "rtol": rtol, "duration": opts.duration, **info}
+             "setup_time": setup, "chunks": n_chunks, "designs": B, "rtol": rtol, "duration": opts.duration, **info,
+             **choice_stats}
+    if opts.method in ("RK4", "ABM4"):
+        stats["dt"] = opts.duration / max(1, int(np.ceil(opts.duration / (opts.dt or 1e-5) - 1e-9)))
     col = lambda name: np.array([getattr(s, name) for s in stats_rows])  # noqa: E731
     result = BatchResult(t=te, states=X, representation=rep.name, robots=robots, rhs_count=col("rhs_count"),
                          steps=col("steps"), rejected_steps=col("rejected_steps"), status=col("status"),
@@ -388,6 +406,31 @@ def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, 
     if warn:
         check_batch(result)
     return result
+
+
+def _auto_for_batch(robots, good, X0, P, opts, accuracy, eng, rep):
+    """One method for the batch from every design's :func:`hydropin.auto.choose_method`: RK4 at the
+    smallest chosen step when every design chose RK4, else ROS23 at the smallest chosen tolerance
+    (on the reference engine, Radau), so the accuracy holds for every design."""
+    from hydropin.auto import choose_method  # only method="auto" loads the chooser
+
+    target = 1e-6 if accuracy is None else accuracy
+    choices = [choose_method(robots[b], make_representation(robots[b], rep), X0[k], P[k],
+                             opts.inputs, opts.duration, target, engine=eng.name) for k, b in enumerate(good)]
+    rk4 = [c for c in choices if c.method == "RK4"]
+    if len(rk4) == len(choices):
+        method, rtol, dt = "RK4", opts.rtol, min(c.dt for c in rk4)
+    else:
+        ros = [c for c in choices if c.method != "RK4"]
+        method, rtol, dt = "ROS23", min(c.rtol for c in ros), None
+    if method == "ROS23" and "ROS23" not in eng.methods:
+        method = "Radau"
+    stats = {"requested_method": "auto", "auto_accuracy": target,
+             "auto_error_estimate": max(c.error_estimate for c in choices),
+             "auto_methods": {m: sum(c.method == m for c in choices) for m in ("RK4", "ROS23")},
+             "auto_reason": f"{len(rk4)} of {len(choices)} designs chose RK4; the batch runs {method} at "
+                            + (f"dt = {dt:.3g} s" if dt else f"rtol = {rtol:.3g}") + " (the most demanding design)"}
+    return method, rtol, dt, stats
 
 
 def _chunk_summaries(parts, rep, robots, good, te, opts, keep_states: bool) -> np.ndarray:

@@ -137,7 +137,12 @@ def _joint_units(robot) -> list[str]:
 
 def _cmd_simulate(args) -> int:
     inp = parse_input(args.input) if args.input else None   # syntax first: a typo fails in no time
-    if args.engine == "compiled":
+    if args.method != "auto" and args.accuracy is not None:
+        raise UsageError("--accuracy is the target of --method auto (the default); with --method "
+                         f"{args.method} set --rtol or --dt instead.")
+    if args.method == "auto" and args.dt is not None:
+        raise UsageError("--method auto chooses the step itself; drop --dt, or pick --method RK4 --dt ...")
+    if args.engine == "compiled" and args.method != "auto":
         if args.method not in COMPILED_METHODS:
             raise UsageError(f"--method {args.method} is not available with --engine compiled; choose one of "
                              f"{', '.join(COMPILED_METHODS)}, or use --engine reference.")
@@ -173,9 +178,10 @@ def _cmd_simulate(args) -> int:
                         "impossible pressures), so the arm falls under gravity.")
     t_eval = np.linspace(0.0, args.duration, args.samples) if args.samples else None
     start = time.perf_counter()
+    auto = {"accuracy": args.accuracy} if args.method == "auto" and args.accuracy is not None else {}
     traj = hp.simulate(robot, x0, args.duration, inp, representation=args.representation, method=args.method,
                        rtol=args.rtol, dt=args.dt, t_eval=t_eval, engine=args.engine,
-                       progress=False if _quiet(args) else None)
+                       progress=False if _quiet(args) else None, **auto)
     total = time.perf_counter() - start
     s = traj.stats
     if _quiet(args):
@@ -186,7 +192,10 @@ def _cmd_simulate(args) -> int:
             extra = {"built": f" (kernel compiled in {_seconds(s.get('kernel_time', 0))})",
                      "disk": " (kernel from the cache)", "memory": "",
                      "casadi-fallback": " (casadi virtual machine: no C compiler)"}.get(s.get("kernel"), "")
-        print(f"{robot.name}: {args.duration:g} s, {args.representation}, {args.method}, {args.engine}: "
+        method = s.get("method", args.method)
+        if args.method == "auto":   # what it chose, and with which step or tolerance
+            method = f"auto: {method} " + (f"dt={s['dt']:.3g} s" if s.get("dt") else f"rtol={s.get('rtol'):.3g}")
+        print(f"{robot.name}: {args.duration:g} s, {args.representation}, {method}, {args.engine}: "
               f"{len(traj)} samples, {s.get('rhs_count')} RHS evaluations, "
               f"{_seconds(s.get('wall_time', 0))} time loop, {_seconds(total)} in all{extra}")
         units = _joint_units(robot)
@@ -250,9 +259,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--representation", default="pressure", choices=sorted(REPRESENTATIONS), help="state form")
     p.add_argument("--input", metavar="SPEC", help="valve input; see above (default: zero, valves closed)")
     p.add_argument("--duration", type=float, default=1.0, help="simulated time [s]")
-    p.add_argument("--method", default="RK45", choices=SCIPY_METHODS + FIXED_STEP_METHODS + ("ROS23",),
-                   help="integrator (ROS23: compiled engine only)")
-    p.add_argument("--rtol", type=float, default=1e-8, help="relative tolerance of adaptive methods")
+    p.add_argument("--method", default="auto", choices=("auto",) + SCIPY_METHODS + FIXED_STEP_METHODS + ("ROS23",),
+                   help="integrator; auto picks RK4 or ROS23 and its step or tolerance for --accuracy "
+                        "(ROS23: compiled engine only)")
+    p.add_argument("--accuracy", type=float, help="with --method auto: target max joint error [rad]; 1e-6 if not given")
+    p.add_argument("--rtol", type=float, default=1e-8, help="relative tolerance of adaptive methods (not auto)")
     p.add_argument("--dt", type=float, help="step of RK4/ABM4 [s] (default 1e-5)")
     p.add_argument("--samples", type=_non_negative_int, default=1001, help="output samples (0: every solver step)")
     p.add_argument("--engine", default="reference", choices=["reference", "compiled"],

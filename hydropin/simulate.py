@@ -371,7 +371,7 @@ def simulate(robot, x0, duration: float = 1.0, inputs=None, *, representation="p
     if method in FIXED_STEP_METHODS:
         stats["dt"] = fixed_grid(opts.duration, dt)[1]
     if auto is not None:
-        stats.update(auto.as_stats(), requested_method="auto")
+        stats.update(auto.as_stats(), requested_method="auto", auto_accuracy=1e-6 if accuracy is None else accuracy)
     check = None if run.summary is None else Summary(robot, run.summary[0], t)
     if raw:
         if warn and (check is None or summary_causes(robot, check)):

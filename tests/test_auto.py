@@ -233,8 +233,71 @@ def test_reference_rhs_fallback_matches_the_compiled_rhs(paper):
     X[1, 4] += 1e3                                    # a cap pressure 1 kPa up
     U = np.zeros((3, paper.m))
     U[2, 0] = 1e-5                                    # a spool 10 µm open
-    ev = _Evaluator(paper, rep)
-    compiled = ev(X, U, P)
-    ev._many = ev._one = None
-    ev._reference = rep
-    np.testing.assert_allclose(ev(X, U, P), compiled, rtol=1e-10, atol=1e-9 * np.abs(compiled).max())
+    compiled = _Evaluator(paper, rep)(X, U, P)
+    reference = _Evaluator(paper, rep, compiled=False)(X, U, P)
+    assert not np.array_equal(reference, compiled)     # two computations, not one
+    np.testing.assert_allclose(reference, compiled, rtol=1e-10, atol=1e-9 * np.abs(compiled).max())
+
+
+# ------------------------------------------------------------------ 5. through simulate and batches
+@pytest.mark.parametrize("engine", ["compiled", "reference"])
+def test_simulate_auto_meets_the_accuracy_and_reports_its_choice(paper, engine):
+    x0 = paper.rest_state()
+    for freq, chosen in ((300.0, "RK4"), (1.0, "ROS23" if engine == "compiled" else "Radau")):
+        inp = hp.inputs.sine(1e-3, freq)
+        duration = 1.0 if engine == "compiled" else 0.2     # the reference engine is slow
+        te = np.linspace(0.0, duration, 51)
+        ref = hp.simulate(paper, x0, duration, inp, engine="compiled", method="RK45", rtol=1e-12, t_eval=te)
+        tr = hp.simulate(paper, x0, duration, inp, engine=engine, method="auto", accuracy=1e-6, t_eval=te)
+        s = tr.stats
+        assert s["method"] == chosen and s["requested_method"] == "auto" and s["auto_accuracy"] == 1e-6
+        assert np.abs(tr.q - ref.q).max() <= 1e-6
+        assert s["auto_error_estimate"] <= 1e-6 and s["auto_reason"]
+
+
+def test_auto_refuses_what_it_cannot_choose_for(paper):
+    x0 = paper.rest_state()
+    with pytest.raises(OptionError, match="dt"):
+        hp.simulate(paper, x0, 0.1, method="auto", dt=1e-4)
+    with pytest.raises(OptionError, match="callable"):
+        hp.simulate(paper, x0, 0.1, lambda t: np.zeros(2), method="auto")
+    with pytest.raises(OptionError, match="method='auto'"):
+        hp.simulate(paper, x0, 0.1, method="RK45", accuracy=1e-6)
+    with pytest.raises(OptionError, match="accuracy"):
+        hp.simulate(paper, x0, 0.1, method="auto", accuracy=-1.0, engine="compiled")
+
+
+def test_batch_auto_holds_the_accuracy_for_every_design(paper, rng):
+    space = planar_arm_space(paper)
+    designs = []
+    while len(designs) < 6:
+        x = space.lower + rng.random(space.dim) * (space.upper - space.lower)
+        try:
+            designs.append(space.robot_at(paper, x))
+        except hp.errors.HydropinError:
+            continue
+    te = np.linspace(0.0, 1.0, 51)
+    for freq in (300.0, 1.0):
+        inp = hp.inputs.sine(1e-3, freq)
+        res = hp.simulate_batch(paper, designs, duration=1.0, inputs=inp, method="auto", t_eval=te)
+        ref = hp.simulate_batch(paper, designs, duration=1.0, inputs=inp, method="RK45", rtol=1e-12, t_eval=te)
+        assert res.ok.all() and res.stats["requested_method"] == "auto"
+        assert np.abs(res.q - ref.q).max() <= 1e-6
+        # the batch runs the most demanding design's choice
+        singles = [hp.simulate(r, r.rest_state(), 1.0, inp, engine="compiled", method="auto", t_eval=te).stats
+                   for r in designs]
+        if res.stats["method"] == "RK4":
+            assert res.stats["dt"] == pytest.approx(min(s["dt"] for s in singles))
+        else:
+            assert res.stats["rtol"] == pytest.approx(min(s["rtol"] for s in singles))
+
+
+def test_cli_defaults_to_auto(tmp_path, capsys):
+    from hydropin.cli import main
+
+    code = main(["simulate", "paper_2dof", "--input", "sine:1e-3,300", "--duration", "0.2", "--engine", "compiled"])
+    out = capsys.readouterr().out
+    assert code == 0 and "auto: RK4 dt=" in out
+    code = main(["simulate", "paper_2dof", "--duration", "0.2", "--engine", "compiled", "--method", "RK45",
+                 "--accuracy", "1e-6"])
+    assert code == 2 and "--accuracy is the target of --method auto" in capsys.readouterr().err

@@ -227,7 +227,7 @@ def test_version():
 
 
 @pytest.mark.parametrize("command,expect", [
-    ("simulate", ["(default: pressure)", "(default: RK45)", "(default: 1e-08)", "(default: reference)",
+    ("simulate", ["(default: pressure)", "(default: auto)", "(default: 1e-08)", "(default: reference)",
                   "(default: 1.0)", "(default: 1001)"]),
     ("paper", ["(default: hydropin-paper)", "(default: reference)", "(default: 1e-07)"]),
     ("replay", ["(default 30)", "(default: where the trajectory"]),
@@ -248,8 +248,12 @@ def test_cli_defaults_are_the_python_api_defaults():
 
     sim = inspect.signature(hp.simulate).parameters
     sub = next(a for a in build_parser()._actions if a.dest == "command").choices["simulate"]
-    for option in ("rtol", "method", "representation", "engine", "duration"):
+    for option in ("rtol", "representation", "engine", "duration"):
         assert sub.get_default(option) == sim[option].default, option
+    # The one planned difference (issue 14): the command line picks its integrator (method="auto"),
+    # while hp.simulate keeps RK45 so that scripts reproduce their numbers; "auto" is one argument away.
+    assert sub.get_default("method") == "auto" and sim["method"].default == "RK45"
+    assert "auto" in inspect.getdoc(hp.simulate)
 
 
 def test_readme_quick_start_uses_the_cli_default_representation():

@@ -19,7 +19,7 @@ from hydropin.representations import get_representation
 from hydropin.schema import pack_params
 from hydropin.trajectory import assemble, endpoint_force
 
-__all__ = ["derived_arrays", "compiled_trajectory"]
+__all__ = ["derived_arrays", "compiled_trajectory", "evaluate_outputs"]
 
 _functions: dict[str, object] = {}
 
@@ -73,6 +73,24 @@ def _evaluate(robot, representation: str, with_external_force: bool, X, U, P,
         res[name] = out[:, k:k + size]
         k += size
     return res
+
+
+def evaluate_outputs(robot, representation, X: np.ndarray, U: np.ndarray, P: np.ndarray, *,
+                     names: tuple[str, ...] | None = None, compiler: str | None = None) -> dict[str, np.ndarray]:
+    """Outputs of ``build_rhs_function(..., outputs="all")`` at N rows (no external force).
+
+    Parameters
+    ----------
+    X : (N, nx) array
+    U : (N, nu) array
+    P : (np,) array
+        One design's packed parameters.
+    names : tuple of str, optional
+        The outputs wanted (default all of :func:`output_layout`), each (N, k).
+    """
+    out = _evaluate(robot, representation, False, np.ascontiguousarray(X, dtype=float),
+                    np.ascontiguousarray(U, dtype=float), np.asarray(P, dtype=float), compiler)
+    return out if names is None else {k: out[k] for k in names}
 
 
 def _expand(f):

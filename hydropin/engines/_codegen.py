@@ -388,7 +388,8 @@ class EvalKernel:
 
 
 def build_eval_kernel(key: str, make_function, *, nx: int, nu: int, np_: int, nout: int,
-                      compiler: str | None = None, label: str = "") -> EvalKernel:
+                      compiler: str | None = None, label: str = "",
+                      what: str = "derived-quantity evaluator") -> EvalKernel:
     """Like :func:`build_kernel` for a many-sample evaluator of ``make_function()`` (one dense output)."""
     with _lock:
         if key in _loaded:
@@ -396,8 +397,7 @@ def build_eval_kernel(key: str, make_function, *, nx: int, nu: int, np_: int, no
     so = cache_dir() / f"hp_eval_{key}.so"
 
     def build():
-        announce(f"compiling the derived-quantity evaluator{' for ' + label if label else ''} (once per robot "
-                 "topology) ...")
+        announce(f"compiling the {what}{' for ' + label if label else ''} (once per robot topology) ...")
         f = make_function()
         _compile(so, f, render_eval(nx=nx, nu=nu, np_=np_, nout=nout, fname=f.name(), sz_arg=f.sz_arg(),
                                     sz_res=f.sz_res(), sz_iw=f.sz_iw(), sz_w=f.sz_w()), compiler)
