@@ -1,17 +1,22 @@
 """The C loop against the whole ``hp.simulate`` call: what the Python around the loop costs.
 
-paper_2dof, 1 s from the rest state, the paper's two inputs (u = 0.001 sin(2π f t), f = 300 Hz with
-compiled RK45, f = 1 Hz with compiled ROS23, rtol 1e-6), 101 output samples. *loop* is
-``stats["wall_time"]`` (the compiled time loop), *call* the wall time of the whole call, measured
-around it (it includes the checks, the derived quantities, the energy terms and the validity
-warnings). Medians over the trials; the kernel is built and warmed first.
+paper_2dof, 1 s from the rest state, the paper's two inputs (u = 0.001 sin(2π f t), f = 300 Hz and
+1 Hz). Rows: the fixed settings of earlier releases (compiled RK45 at 300 Hz, ROS23 at 1 Hz, rtol
+1e-6) and ``method="auto"`` at ``accuracy=1e-6`` (its choice printed). *loop* is
+``stats["wall_time"]`` (the compiled time loop, which now includes the validity reductions),
+*call* the wall time of the whole call measured around it (checks, validity warnings, the
+Trajectory; the derived arrays are computed on first access, timed apart as *derived*). Medians
+over the trials and the median of the per-call ratio; the kernel is built and warmed first.
+*err_q* is the largest joint error at 101 samples against compiled RK45 at rtol 1e-12 (one more
+run per row). Targets (issue 14): call ≤ 1.0 ms at 300 Hz and ≤ 0.3 ms at 1 Hz at err_q ≤ 1e-6
+rad; call ≤ 1.3x loop.
 
-Only the public API is used, so the same command runs on an older checkout (``git worktree add``),
-and the two results compare releases on one machine.
+Only the public API is used, so the same command runs on an older checkout (``git worktree add``;
+rows it cannot run print n/a), and the two results compare releases on one machine.
 
 Usage::
 
-    python benchmarks/bench_call_overhead.py [--trials 51]
+    python benchmarks/bench_call_overhead.py [--trials 101]
 """
 
 from __future__ import annotations
@@ -21,35 +26,56 @@ import statistics
 import time
 import warnings
 
+import numpy as np
 from _common import machine
 
 import hydropin as hp
 
-CASES = (("300 Hz", 300.0, "RK45"), ("1 Hz", 1.0, "ROS23"))
+CASES = (("300 Hz", 300.0, {"method": "RK45", "rtol": 1e-6}), ("300 Hz", 300.0, {"method": "auto", "accuracy": 1e-6}),
+         ("1 Hz", 1.0, {"method": "ROS23", "rtol": 1e-6}), ("1 Hz", 1.0, {"method": "auto", "accuracy": 1e-6}))
+T_EVAL = np.linspace(0.0, 1.0, 101)
+
+
+def _setting(stats: dict, options: dict) -> str:
+    if options["method"] != "auto":
+        return f"{options['method']} rtol {options['rtol']:g}"
+    chosen = stats["method"]
+    return f"auto: {chosen} " + (f"dt {stats['dt']:.3g}" if stats.get("dt") else f"rtol {stats['rtol']:.3g}")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--trials", type=int, default=51)
+    ap.add_argument("--trials", type=int, default=101)
     args = ap.parse_args()
     robot = hp.load_robot("paper_2dof")
     x0 = robot.rest_state()
     print(f"Machine: {machine()}\n")
-    print("| input | method | loop [ms] | call [ms] | call / loop | RHS |")
-    print("|---|---|---:|---:|---:|---:|")
+    print("| input | setting | loop [ms] | call [ms] | call / loop | derived [ms] | err_q [rad] | RHS |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|")
     warnings.simplefilter("ignore")
-    for label, freq, method in CASES:
+    for label, freq, options in CASES:
         inputs = hp.inputs.sine(1e-3, freq)
-        hp.simulate(robot, x0, 1.0, inputs, engine="compiled", method=method, rtol=1e-6)
-        loops, calls = [], []
+        try:
+            tr = hp.simulate(robot, x0, 1.0, inputs, engine="compiled", **options)
+        except (TypeError, hp.errors.HydropinError) as exc:     # an older release without this option
+            print(f"| {label} | {options['method']} | n/a | n/a | n/a | n/a | n/a | {type(exc).__name__} |")
+            continue
+        loops, calls, ratios, derived = [], [], [], []
         for _ in range(args.trials):
             start = time.perf_counter()
-            tr = hp.simulate(robot, x0, 1.0, inputs, engine="compiled", method=method, rtol=1e-6)
-            calls.append(time.perf_counter() - start)
+            tr = hp.simulate(robot, x0, 1.0, inputs, engine="compiled", **options)
+            call = time.perf_counter() - start
+            start = time.perf_counter()
+            _ = tr.p_cap        # the derived arrays (computed on first access since issue 14)
+            derived.append(time.perf_counter() - start)
+            calls.append(call)
             loops.append(tr.stats["wall_time"])
-        loop, call = statistics.median(loops), statistics.median(calls)
-        print(f"| {label} | {method} | {loop * 1e3:.3f} | {call * 1e3:.3f} | {call / loop:.2f} | "
-              f"{tr.stats['rhs_count']} |")
+            ratios.append(call / tr.stats["wall_time"])
+        ref = hp.simulate(robot, x0, 1.0, inputs, engine="compiled", method="RK45", rtol=1e-12, t_eval=T_EVAL)
+        err = np.abs(hp.simulate(robot, x0, 1.0, inputs, engine="compiled", t_eval=T_EVAL, **options).q - ref.q).max()
+        print(f"| {label} | {_setting(tr.stats, options)} | {statistics.median(loops) * 1e3:.3f} | "
+              f"{statistics.median(calls) * 1e3:.3f} | {statistics.median(ratios):.2f} | "
+              f"{statistics.median(derived) * 1e3:.3f} | {err:.1e} | {tr.stats['rhs_count']} |")
     print(f"\ntrials: {args.trials}")
 
 

@@ -296,7 +296,9 @@ def find_problems(robot, t, q, x, p_cap, p_head, *, G=None, p_supply=None) -> li
 
 
 def _check_plan(robot) -> dict:
-    """The thresholds of :func:`summary_causes` for one design (computed once, kept with it)."""
+    """The thresholds of :func:`summary_causes` for one design, row by row of a summary table
+    (computed once, kept with the design): a row's minimum below ``lo`` or maximum above ``hi``
+    shows the row's cause."""
     fl, m, nq, nv = robot.fluid, robot.m, robot.nq, robot.nv
     vapour = getattr(fl, "vapour_pressure", None)
     vapour = VAPOUR_PRESSURE if vapour is None else float(vapour) + 3.0 * float(fl.cavitation_width)
@@ -305,11 +307,23 @@ def _check_plan(robot) -> dict:
     lower, upper = np.asarray(model.lowerPositionLimit, float), np.asarray(model.upperPositionLimit, float)
     free = _unlimited(lower, upper)
     tol = LIMIT_TOLERANCE * np.maximum(1.0, np.where(free, 0.0, np.abs(upper - lower)))
-    return {"vapour": vapour, "relief": None if relief is None else OVERPRESSURE_FACTOR * float(relief),
-            "sag": SUPPLY_SAG_FACTOR * fl.supply_pressure if getattr(fl, "pump", False) else None,
-            "half": 0.5 * np.asarray(robot.params.stroke, float),
-            "q_lo": np.where(free, -np.inf, lower - tol), "q_hi": np.where(free, np.inf, upper + tol),
-            "rows": (nq, nq + m, nq + 3 * m, nq + 3 * m + 1, nq + 3 * m + 1 + m * nv), "nv": nv}
+    half = 0.5 * np.asarray(robot.params.stroke, float)
+    x0, p0, s0 = nq, nq + m, nq + 3 * m
+    rows = s0 + 1
+    lo, hi = np.full(rows, -np.inf), np.full(rows, np.inf)
+    cause_lo, cause_hi = np.zeros(rows, dtype=int), np.zeros(rows, dtype=int)
+    lo[:x0], hi[:x0] = np.where(free, -np.inf, lower - tol), np.where(free, np.inf, upper + tol)
+    cause_lo[:x0] = cause_hi[:x0] = CAUSES.index("joint_limit")
+    # |x| >= L/2 as strict comparisons: x > the float below L/2, or x < the float above -L/2
+    lo[x0:p0], hi[x0:p0] = np.nextafter(-half, np.inf), np.nextafter(half, -np.inf)
+    cause_lo[x0:p0] = cause_hi[x0:p0] = CAUSES.index("end_stop")
+    lo[p0:s0], cause_lo[p0:s0] = vapour, CAUSES.index("cavitation")
+    if relief is not None:   # else 1.5 x the largest supply sample, known after the run
+        hi[p0:s0], cause_hi[p0:s0] = OVERPRESSURE_FACTOR * float(relief), CAUSES.index("overpressure")
+    if getattr(fl, "pump", False):
+        lo[s0], cause_lo[s0] = SUPPLY_SAG_FACTOR * fl.supply_pressure, CAUSES.index("supply_sag")
+    return {"lo": lo, "hi": hi, "cause_lo": cause_lo, "cause_hi": cause_hi, "relief": relief is not None,
+            "rows": (p0, s0, s0 + 1), "nv": nv, "dom": np.arange(m)}
 
 
 def summary_causes(robot, summary) -> list[str]:
@@ -325,30 +339,23 @@ def summary_causes(robot, summary) -> list[str]:
         return []
     plan = robot.memo(("check_plan",), lambda: _check_plan(robot))
     tab = summary.table
-    x0, p0, s0, g0, g1 = plan["rows"]
-    first, lo, hi = tab[:, 0], tab[:, 2], tab[:, 3]
-    out = []
-    if lo[p0:s0].min() < plan["vapour"]:
-        out.append("cavitation")
-    # The supply's largest sample, as find_problems reads it from traj.p_supply.
-    limit = plan["relief"] if plan["relief"] is not None else OVERPRESSURE_FACTOR * hi[s0]
-    if hi[p0:s0].max() > limit:
-        out.append("overpressure")
-    if plan["sag"] is not None and lo[s0] < plan["sag"]:
-        out.append("supply_sag")
-    if np.any(np.maximum(hi[x0:p0], -lo[x0:p0]) >= plan["half"]):
-        out.append("end_stop")
+    p0, s0, g0 = plan["rows"]
+    lo, hi = tab[:g0, 2], tab[:g0, 3]
+    found = set(plan["cause_lo"][lo < plan["lo"]].tolist()) | set(plan["cause_hi"][hi > plan["hi"]].tolist())
+    # Without a relief valve: overpressure against 1.5 x the largest supply sample (as find_problems
+    # reads traj.p_supply).
+    if not plan["relief"] and hi[p0:s0].max() > OVERPRESSURE_FACTOR * hi[s0]:
+        found.add(CAUSES.index("overpressure"))
     nv = plan["nv"]
     if nv:
-        g = first[g0:g1]
-        dom = np.argmax(np.abs(g.reshape(nv, m)), axis=0)     # column-major (m, nv): per cylinder
-        k = g0 + dom * m + np.arange(m)
+        g = tab[g0:g0 + m * nv]
+        first = g[:, 0]
+        dom = np.argmax(np.abs(first.reshape(nv, m)), axis=0)     # column-major (m, nv): per cylinder
+        k = dom * m + plan["dom"]
         ref = np.sign(first[k])
-        if np.any((ref == 0) | ((ref > 0) & (lo[k] < 0)) | ((ref < 0) & (hi[k] > 0))):
-            out.append("dead_point")
-    if np.any((lo[:x0] < plan["q_lo"]) | (hi[:x0] > plan["q_hi"])):
-        out.append("joint_limit")
-    return out
+        if np.any((ref == 0) | ((ref > 0) & (g[k, 2] < 0)) | ((ref < 0) & (g[k, 3] > 0))):
+            found.add(CAUSES.index("dead_point"))
+    return [CAUSES[i] for i in sorted(found)]
 
 
 def _issue(messages: list[str], warn: bool) -> list[str]:

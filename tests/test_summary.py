@@ -138,6 +138,19 @@ def test_the_fast_filter_finds_exactly_what_the_samples_show(paper):
         fast, slow = _causes_both_ways(paper, traj)
         assert fast == slow
     assert _causes_both_ways(paper, cases[1])[1] == ["cavitation", "overpressure"]
+    # A pump too small for a valve ~600x the paper's, with a relief valve: the supply sags.
+    big = paper.with_fluid(valve_regularization=1e5, pump_flow=2e-5, supply_volume=1e-4, relief_pressure=7.5e6)
+    for i in range(big.m):
+        big = big.replace_cylinder(i, flow_coefficient=1e-4, spool_limit=1e-3)
+    inp = hp.inputs.piecewise_constant([0.0, 0.1], [[1e-3, 1e-3], [0.0, 0.0]])
+    sag = hp.simulate(big, big.rest_state(), 0.4, inp, engine="compiled", t_eval=np.linspace(0, 0.4, 401),
+                      warn=False)
+    fast, slow = _causes_both_ways(big, sag)
+    assert fast == slow and "supply_sag" in slow
+    # the same run against a relief valve set so low that the chambers pass 1.5 x its pressure
+    low = big.with_fluid(relief_pressure=2e6)
+    fast, slow = _causes_both_ways(low, dataclasses.replace(sag))
+    assert fast == slow and "overpressure" in slow
     # Moved samples (as in test_validity): past a joint limit, on an end stop, through a dead point.
     normal = cases[0]
     n = len(normal)

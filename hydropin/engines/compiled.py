@@ -149,6 +149,23 @@ def get_kernel(robot, representation: str, *, with_external_force: bool = False,
     return k
 
 
+_WAKE: dict[int, tuple[int, int]] = {}   # pid -> (read, write) end of this process's wakeup pipe
+
+
+def _wake_pipe() -> tuple[int, int]:
+    """This process's non-blocking wakeup pipe, made once (a forked child makes its own: a signal to
+    the child must not stop the parent's loop)."""
+    pid = os.getpid()
+    pipe = _WAKE.get(pid)
+    if pipe is None:
+        pipe = os.pipe()
+        for fd in pipe:
+            os.set_blocking(fd, False)
+        _WAKE.clear()
+        _WAKE[pid] = pipe
+    return pipe
+
+
 @contextlib.contextmanager
 def interrupt_fd():
     """A non-blocking fd that becomes readable when a signal arrives (Ctrl-C, SIGTERM), or -1.
@@ -156,27 +173,28 @@ def interrupt_fd():
     Python's C-level signal handler writes to the wakeup fd even while the compiled loop holds the
     thread, so the loop can poll it and stop within milliseconds; the Python-level handler (e.g.
     KeyboardInterrupt) then runs as usual once the call returns. Only the main thread receives
-    signals, so elsewhere this yields -1.
+    signals, so elsewhere this yields -1. One pipe per process serves every run (made per run, it
+    cost about 10 µs of each call); it is drained before a run.
     """
     if threading.current_thread() is not threading.main_thread():
         yield -1
         return
-    r, w = os.pipe()
-    os.set_blocking(r, False)
-    os.set_blocking(w, False)
     try:
+        r, w = _wake_pipe()
+        while True:      # bytes of signals a previous run did not read
+            try:
+                if not os.read(r, 256):
+                    break
+            except BlockingIOError:
+                break
         old = signal.set_wakeup_fd(w, warn_on_full_buffer=False)
     except (ValueError, OSError):   # e.g. an embedded interpreter without signal support
-        os.close(r)
-        os.close(w)
         yield -1
         return
     try:
         yield r
     finally:
         signal.set_wakeup_fd(old)
-        os.close(r)
-        os.close(w)
 
 
 def run_kernel(kernel: _Kernel, method: str, X0: np.ndarray, P: np.ndarray, *, duration: float,
