@@ -2,8 +2,10 @@
 
 Designs: the paper's design vector (a1, a2, b1, b2) drawn uniformly in its bounds (physics.md §9),
 u = 0.001 sin(2π·300 t), each from its own gravity-balanced rest state. Integrators: compiled
-RK45 at rtol 1e-6 (err_q ≤ 1e-6 rad on the nominal design, see bench_speedup.py) and ABM4 with
-dt = 1e-4. Reported: total wall (design set-up in Python + integration), integration only, and
+RK45 at rtol 1e-6 (err_q ≤ 1e-6 rad on the nominal design, see bench_speedup.py), ABM4 with
+dt = 1e-4, and ``method="auto"`` at accuracy 1e-6 (the most demanding design's choice for the
+batch; its setup includes one linearisation per design), with all states kept and with
+``keep="summary"`` (only the loop's reductions). Reported: total wall (design set-up in Python + integration), integration only, and
 designs per second; five designs are re-run singly and must equal their batch rows bit for bit.
 
 Usage::
@@ -44,10 +46,17 @@ def main() -> None:
     print(f"Machine: {machine()}\n")
     print("| integrator | execution | designs | total [s] | integration [s] | designs/s | failed |")
     print("|---|---|---:|---:|---:|---:|---:|")
-    for label, kw in (("RK45 rtol=1e-6", {"method": "RK45", "rtol": 1e-6}),
-                      ("ABM4 dt=1e-4", {"method": "ABM4", "dt": 1e-4})):
+    cases = [("RK45 rtol=1e-6", {"method": "RK45", "rtol": 1e-6}), ("ABM4 dt=1e-4", {"method": "ABM4", "dt": 1e-4}),
+             ("auto, accuracy 1e-6", {"method": "auto", "accuracy": 1e-6}),
+             ("auto, accuracy 1e-6, keep=summary", {"method": "auto", "accuracy": 1e-6, "keep": "summary"})]
+    for label, kw in cases:
         for mode in ("serial", "2 threads", "2 processes"):
             kw_run = dict(duration=1.0, inputs=inp, representation="pressure", on_failure="nan", **kw)
+            try:
+                simulate_batch(robot, ds[:2], **kw_run)
+            except TypeError:        # an older release without this option
+                print(f"| {label} | {mode} | n/a |||||")
+                continue
             start = time.perf_counter()
             if mode == "serial":
                 res = simulate_batch(robot, ds, **kw_run)
@@ -56,9 +65,13 @@ def main() -> None:
                 with pool(max_workers=2) as ex:
                     res = simulate_batch(robot, ds, executor=ex, chunks=2 if mode == "2 threads" else 8, **kw_run)
             total = time.perf_counter() - start
-            print(f"| {label} | {mode} | {len(ds)} | {total:.2f} | {res.stats['wall_time']:.2f} | "
+            chosen = f" ({res.stats['method']} dt {res.stats['dt']:.3g})" if kw.get("method") == "auto" \
+                and res.stats.get("dt") else ""
+            print(f"| {label}{chosen} | {mode} | {len(ds)} | {total:.2f} | {res.stats['wall_time']:.2f} | "
                   f"{len(ds) / total:.0f} | "
                   f"{int(np.sum(~res.ok))} |", flush=True)
+        if kw.get("method") == "auto":
+            continue        # the auto rows' own checks: tests/test_auto.py (accuracy across designs)
         for b in (0, 1, len(ds) // 2, len(ds) - 2, len(ds) - 1):   # batched = single
             r = apply_design(robot, ds[b])
             y0 = initial_vector(r, r.rest_state(), "pressure")

@@ -304,6 +304,7 @@ def main() -> None:
              hp_run("RK45", "rtol")),
             ("hydropin", "compiled ROS23", "rtol", [1e-3, 1e-4, 1e-5, 1e-6, 1e-7], hp_refs, hp_run("ROS23", "rtol")),
             ("hydropin", "compiled RK4", "dt", [1e-3, 5e-4, 2.5e-4, 2e-4, 1e-4, 5e-5], hp_refs, hp_run("RK4", "dt")),
+            ("hydropin", "compiled auto", "accuracy", [1e-5, 3e-6, 1e-6], hp_refs, hp_run("auto", "accuracy")),
             ("Exudyn", "RK44", "dt", [1e-3, 5e-4, 2.5e-4, 2e-4, 1e-4, 5e-5, 2.5e-5], exu_refs, exu_run("RK44", "dt")),
             ("Exudyn", "DOPRI5", "tol", [1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10], exu_refs,
              exu_run("DOPRI5", "tol")),
@@ -344,7 +345,8 @@ def main() -> None:
             fixed_s = f"{fixed * 1e3:.3g}" if np.isfinite(fixed) else ""
             print(f"| {freq:g} Hz | {code} | {method} | {setting} | {fmt(e_own)} | {fmt(e_other)} | {wall_s} | "
                   f"{ratio} | {build_s} | {fixed_s} |")
-    print(f"\nwall = median whole call (hydropin: hp.simulate returning a Trajectory, {args.hydropin_trials} "
+    print(f"\nwall = median whole call (hydropin: hp.simulate returning a Trajectory whose derived arrays are "
+          f"computed on first access, not read here; q is, {args.hydropin_trials} "
           f"trials; Exudyn: SolveDynamic with the per-step Python valve input + reading the sensors, "
           f"{args.trials} trials); ratio = wall / fastest hydropin row of the same input; Exudyn build "
           "(model assembly in Python) is not in wall; 'valve fixed' = the same fixed-step Exudyn solve with a "

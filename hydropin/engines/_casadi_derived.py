@@ -41,7 +41,9 @@ def _evaluate(robot, representation: str, with_external_force: bool, X, U, P,
               compiler: str | None = None) -> dict[str, np.ndarray]:
     """All outputs at N samples, each (N, k): compiled evaluator if possible, else casadi's VM."""
     layout = output_layout(robot, representation)
-    topo = topology_key(robot, representation, with_external_force=with_external_force)
+    rep_key = representation.key() if hasattr(representation, "key") else str(representation)
+    topo = robot.memo(("topology", rep_key, with_external_force),      # the same memo as the kernels'
+                      lambda: topology_key(robot, representation, with_external_force=with_external_force))
 
     def flat():
         import casadi as ca
