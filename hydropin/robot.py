@@ -64,6 +64,7 @@ from hydropin.validation import (  # noqa: F401 (re-exported)
     check_pressures,
     links_of,
     validate_robot,
+    warn_suspicious,
 )
 from hydropin.xp import NUMPY
 
@@ -379,6 +380,85 @@ class Robot:
         ``flow_coefficient``: datasheet sizing).
         """
         i = self.cylinder_index(which)
+        specs = [_spec_of(c) for c in self.cylinders]
+        specs[i] = self._changed_spec(i, specs[i], changes)
+        return self._with_specs(specs)
+
+    def replace_cylinders(self, changes: Mapping[str | int, Mapping[str, Any]]) -> "Robot":
+        """A new robot with several cylinders changed in one step (the design tools' fast path).
+
+        The same robot, errors and first error as one :meth:`replace_cylinder` call per entry of
+        ``changes`` (in its order), but built once: each changed cylinder's numbers are checked
+        (spec, nominal-posture stroke rule, then the resolved cylinder), the unchanged cylinders,
+        fluid, damping and nominal posture are those of this already validated robot and are not
+        checked again, and the forward kinematics at ``q_nominal`` is computed once per model.
+        The variant shares :meth:`model_memo` with this robot (same model, posture, end effector).
+
+        Parameters
+        ----------
+        changes : mapping cylinder name or index -> mapping field -> value
+            The fields of :meth:`replace_cylinder` (pin points in the links' frames [m], areas
+            [m²], stroke [m], ...).
+
+        Raises
+        ------
+        ModelError, AnnotationError
+            Unknown cylinders or fields, numbers outside their plausible ranges, a piston outside
+            its stroke at the nominal posture.
+        """
+        cylinders = list(self.cylinders)
+        where = f"robot '{self.name}'"
+        oMi = self.model_memo(("oMi_nominal",), self._nominal_placements)
+        for which, ch in changes.items():
+            i = self.cylinder_index(which)
+            spec = self._changed_spec(i, _spec_of(cylinders[i]), ch)
+            cyl = _resolve_cylinder(self.model, spec, self.q_nominal, self.source, oMi=oMi)
+            _validate_cylinder_numbers(cyl, where)   # what validate_robot checks of a resolved cylinder
+            cylinders[i] = cyl
+        new = object.__new__(type(self))
+        for f in dataclasses.fields(self):
+            object.__setattr__(new, f.name, getattr(self, f.name))
+        object.__setattr__(new, "cylinders", tuple(cylinders))
+        new.__dict__["_model_memo"] = self.__dict__.setdefault("_model_memo", {})
+        warn_suspicious(new)   # the rest of validate_robot: warnings only, for the changed numbers
+        return new
+
+    def model_memo(self, key: tuple, make: Callable[[], Any]) -> Any:
+        """Like :meth:`memo`, for what depends only on the model, ``q_nominal`` and the end effector.
+
+        Shared by this robot and the variants :meth:`replace_cylinders` makes from it (their
+        cylinders differ, nothing else), e.g. the joint placements at the nominal posture.
+        Values must not be mutated (arrays kept here are made read-only).
+        """
+        store = self.__dict__.setdefault("_model_memo", {})
+        try:
+            return store[key]
+        except KeyError:
+            pass
+        value = make()
+        if isinstance(value, np.ndarray):
+            value.flags.writeable = False
+        if len(store) >= MEMO_SIZE:
+            store.clear()
+        store[key] = value
+        return value
+
+    def __getstate__(self) -> dict:
+        # memo and model_memo are caches holding objects that do not pickle (a representation's
+        # array-module lambdas, Pinocchio placements): a robot shipped to a worker process
+        # rebuilds them there on first use.
+        state = dict(self.__dict__)
+        state.pop("_memo", None)
+        state.pop("_model_memo", None)
+        return state
+
+    def _nominal_placements(self) -> tuple:
+        data = self.model.createData()
+        pin.forwardKinematics(self.model, data, self.q_nominal)
+        return tuple(pin.SE3(M) for M in data.oMi)
+
+    def _changed_spec(self, i: int, spec: CylinderSpec, changes: Mapping[str, Any]) -> CylinderSpec:
+        """Cylinder ``i``'s spec with ``changes`` applied and checked (replace_cylinder's rules)."""
         changes = {END_ALIASES.get(k, k): v for k, v in changes.items()}  # rod_end_point -> rod_point, ...
         rating = {k: changes.pop(k) for k in RATING_KEYS if k in changes}
         if rating:
@@ -388,9 +468,7 @@ class Robot:
                                  f"not a mix; got {sorted(rating) + sorted({'flow_coefficient'} & set(changes))}.")
             changes["flow_coefficient"] = flow_coefficient_from_rating(
                 *(_as_float(rating[k], where, k) for k in RATING_KEYS), where, error=ModelError)
-        specs = [_spec_of(c) for c in self.cylinders]
         allowed = {f.name for f in dataclasses.fields(CylinderSpec)} - {"name", "base", "rod_end"}
-        spec = specs[i]
         for key, val in changes.items():
             if key == "base_point":
                 spec = dataclasses.replace(spec, base=AttachmentSpec(spec.base.link, _point3(val, key)))
@@ -403,8 +481,7 @@ class Robot:
                 raise ModelError(f"cannot change cylinder field `{key}`; allowed: "
                                  f"{sorted(allowed | {'base_point', 'rod_point'})}.")
         _validate_cylinder_numbers(spec, f"robot '{self.name}'")
-        specs[i] = spec
-        return self._with_specs(specs)
+        return spec
 
     def with_fluid(self, **changes: Any) -> "Robot":
         """A new robot with fluid fields changed (e.g. ``supply_pressure``, ``valve_regularization``)."""
@@ -604,12 +681,23 @@ class Robot:
             [tank, supply], naming the cylinder, the pressure, the interval and the fix.
         """
         q = self.q_nominal.copy() if q is None else _vector(q, self.nq, "q", StateError)
+        d = _vector(external_force, 3, "external_force", StateError) if balance and external_force is not None \
+            else None
+        # Memoised per design and arguments: a design sweep asks for the same rest state in its
+        # feasibility check, as the simulation's start and in state(); copies keep the memo intact.
+        key = ("rest_state", q.tobytes(), bool(balance), None if d is None else d.tobytes(), bool(strict))
+        s = self.memo(key, lambda: self._rest_state(q, bool(balance), d, bool(strict)))
+        return State(s.q.copy(), s.v.copy(), s.p_cap.copy(), s.p_head.copy(),
+                     None if s.spool is None else s.spool.copy(),
+                     None if s.spool_rate is None else s.spool_rate.copy(), s.p_supply)
+
+    def _rest_state(self, q: np.ndarray, balance: bool, d: np.ndarray | None, strict: bool) -> State:
+        # rest_state's computation (checked q and external force d [N], or None)
         data = self.data()
         kin = _cylinder_kinematics(self, data, q)
         if balance:
             load = pin.computeGeneralizedGravity(self.model, data, q).copy()
-            if external_force is not None:
-                d = _vector(external_force, 3, "external_force", StateError)
+            if d is not None:
                 load -= point_jacobian_frame(self, data, q).T @ d
             f, *_ = np.linalg.lstsq(kin.G.T, load, rcond=None)
             resid = np.linalg.norm(kin.G.T @ f - load)
@@ -730,7 +818,10 @@ def _link_anchor(model, link: str, where: str) -> tuple[int, pin.SE3]:
     raise AnnotationError(f"{where}: unknown link '{link}'. Links of this URDF: {links}.")
 
 
-def _resolve_cylinder(model, s: CylinderSpec, q_nominal: np.ndarray, source: str) -> Cylinder:
+def _resolve_cylinder(model, s: CylinderSpec, q_nominal: np.ndarray, source: str, *,
+                      oMi: Sequence | None = None) -> Cylinder:
+    """The Cylinder of a spec (mid-stroke rule at ``q_nominal``); ``oMi`` reuses the joint
+    placements at ``q_nominal`` (:meth:`Robot.replace_cylinders`)."""
     where = f"{source}: cylinder '{s.name}'"
     jb, Mb = _link_anchor(model, s.base.link, f"{where} `base`")
     jr, Mr = _link_anchor(model, s.rod_end.link, f"{where} `rod_end`")
@@ -741,9 +832,11 @@ def _resolve_cylinder(model, s: CylinderSpec, q_nominal: np.ndarray, source: str
             f"{where}: base ('{s.base.link}') and rod end ('{s.rod_end.link}') are on the same rigid body, "
             "so the cylinder can never move. Attach the ends to bodies separated by at least one joint."
         )
-    data = model.createData()
-    pin.forwardKinematics(model, data, q_nominal)
-    length_nominal = float(np.linalg.norm(data.oMi[jr].act(pr) - data.oMi[jb].act(pb)))
+    if oMi is None:
+        data = model.createData()
+        pin.forwardKinematics(model, data, q_nominal)
+        oMi = data.oMi
+    length_nominal = float(np.linalg.norm(oMi[jr].act(pr) - oMi[jb].act(pb)))
     if length_nominal < 1e-9:
         raise AnnotationError(
             f"{where}: zero pin-to-pin length at the nominal posture (both points coincide); move an attachment point."

@@ -31,6 +31,7 @@ User objectives are :class:`Objective` objects wrapping ``f(robot, trajectory) -
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache, partial
 from typing import Callable
 
 import numpy as np
@@ -85,18 +86,42 @@ def cylinder_jacobian(robot, q=None, data=None) -> np.ndarray:
         raise DesignError(f"e1/e2/e3 need an end effector; robot '{robot.name}' has none "
                           "(set `end_effector` in its annotations).")
     data = robot.data() if data is None else data
-    q = robot.q_nominal if q is None else q
-    G = cylinder_kinematics(robot, data, q).G
-    Je = point_jacobian_frame(robot, data, q)
+    G = cylinder_kinematics(robot, data, robot.q_nominal if q is None else q).G
+    Je = _ee_jacobian(robot, data, q)
     return np.linalg.solve(G.T, Je.T).T
+
+
+def _ee_jacobian(robot, data, q) -> np.ndarray:
+    """J_e (3, nv) at ``q``; at q_nominal (None) it depends on the model only, so design variants
+    share one (Robot.model_memo): the same Pinocchio call, computed once per base robot."""
+    if q is None:
+        return robot.model_memo(("ee_jacobian_nominal",),
+                                lambda: point_jacobian_frame(robot, robot.data(), robot.q_nominal))
+    return point_jacobian_frame(robot, data, q)
+
+
+def _batch_kinematics(robot) -> BatchKinematics:
+    # One instance per model and end effector: BatchKinematics reads only those (the pin points
+    # come from `params` at call time), so every variant of replace_cylinders shares it.
+    return robot.model_memo(("batch_kinematics",), lambda: BatchKinematics(robot))
+
+
+@lru_cache(maxsize=8)
+def _gauss_legendre(order: int) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss–Legendre nodes and weights on [-1, 1] (read-only; numpy recomputes them per call)."""
+    nodes, weights = np.polynomial.legendre.leggauss(order)
+    nodes.flags.writeable = False
+    weights.flags.writeable = False
+    return nodes, weights
 
 
 def manipulability(robot, trajectory=None, *, q=None) -> float:
     """e1 at ``q`` (default q_nominal) [dimensionless]: the product of the singular values of J_c
     in the task space, i.e. √det(J_c J_cᵀ) restricted to the directions the tip can move in
     (rank of J_e: 2 for a planar arm, whatever nv)."""
-    Jc = cylinder_jacobian(robot, q)
-    Je = point_jacobian_frame(robot, robot.data(), robot.q_nominal if q is None else q)
+    data = robot.data()
+    Jc = cylinder_jacobian(robot, q, data)
+    Je = _ee_jacobian(robot, data, q)
     sv_e = np.linalg.svd(Je, compute_uv=False)
     rank = int(np.sum(sv_e > 1e-10 * max(sv_e[0], 1e-300)))
     sv = np.linalg.svd(Jc, compute_uv=False)
@@ -138,7 +163,7 @@ def stroke_box(robot) -> np.ndarray:
             f"e2 (workspace) needs every cylinder to span exactly one joint and every joint to carry one cylinder; "
             f"robot '{robot.name}' has cylinders spanning joints {[sorted(s) for s in spans]} of {model.njoints - 1}."
         )
-    kin = BatchKinematics(robot)
+    kin = _batch_kinematics(robot)
     params = robot.params
     half = 0.5 * params.stroke
     mid = params.mid_length
@@ -147,10 +172,11 @@ def stroke_box(robot) -> np.ndarray:
     for i, j in enumerate(joints):
         k = model.idx_qs[j]
         revolute = kin.kinds[j] == "R"
-        probe = np.array([0.0, 0.5 * np.pi, np.pi]) if revolute else np.array([0.0, 0.1, -0.1])
-        Q = np.repeat(q0[None, :], 3, axis=0)
-        Q[:, k] += probe
-        f = kin.cylinders(Q, params)[0][:, i] ** 2
+        # The probe postures depend on the model and q_nominal only: their joint placements are
+        # computed once per base robot (the same numbers kin.cylinders would compute per design).
+        Q = _probe(q0, k, revolute)
+        frames = robot.model_memo(("stroke_box_probe", k, revolute), partial(kin.placements, Q))
+        f = kin.cylinders(Q, params, frames=frames)[0][:, i] ** 2
         roots = []
         for target in (mid[i] + half[i], mid[i] - half[i]):
             if target <= 0:
@@ -190,6 +216,14 @@ def stroke_box(robot) -> np.ndarray:
     return box
 
 
+def _probe(q0: np.ndarray, k: int, revolute: bool) -> np.ndarray:
+    """The three postures (3, nq) stroke_box samples l² at: q_nominal with q_k moved by the probe."""
+    probe = np.array([0.0, 0.5 * np.pi, np.pi]) if revolute else np.array([0.0, 0.1, -0.1])
+    Q = np.repeat(q0[None, :], 3, axis=0)
+    Q[:, k] += probe
+    return Q
+
+
 def workspace_area(robot, trajectory=None, *, order: int = GAUSS_ORDER) -> float:
     """e2: area [m²] of the tip positions reachable with every piston within its stroke."""
     if robot.nv != 2:
@@ -197,12 +231,12 @@ def workspace_area(robot, trajectory=None, *, order: int = GAUSS_ORDER) -> float
     if robot.end_effector_id is None:
         raise DesignError(f"e2 needs an end effector; robot '{robot.name}' has none.")
     box = stroke_box(robot)
-    nodes, weights = np.polynomial.legendre.leggauss(order)
+    nodes, weights = _gauss_legendre(int(order))
     c = 0.5 * (box[:, 1] + box[:, 0])
     h = 0.5 * (box[:, 1] - box[:, 0])
     A, B = np.meshgrid(nodes, nodes, indexing="ij")
     Q = c + h * np.stack([A.ravel(), B.ravel()], axis=1)
-    _, Je = BatchKinematics(robot).end_effector(Q)
+    _, Je = _batch_kinematics(robot).end_effector(Q)
     dA = np.sqrt(np.clip(np.linalg.det(np.einsum("nkv,nkw->nvw", Je, Je)), 0.0, None))
     W = np.outer(weights, weights).ravel()
     return float(np.sum(W * dA) * h[0] * h[1])

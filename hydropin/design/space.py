@@ -5,7 +5,7 @@ an area, the stroke, a dead volume, the valve coefficient, the friction) or of t
 (``supply_pressure``) through an affine map ``field = offset + scale * value``, so that a
 variable can be the paper's "distance a below the joint" (``offset = H0``, ``scale = -1``) rather
 than a raw coordinate. :meth:`DesignSpace.robot_at` applies a design vector with
-``Robot.replace_cylinder`` (the Pinocchio model is shared, nothing is re-read and the mid-stroke
+``Robot.replace_cylinders`` (the Pinocchio model is shared, nothing is re-read and the mid-stroke
 rule is re-applied per design) and raises :class:`InfeasibleDesignError` with a reason when the
 design cannot work (piston outside its stroke at the nominal posture, zero pin-to-pin length, a
 zero moment arm at the nominal posture, a static load the cylinders cannot hold).
@@ -349,16 +349,17 @@ class DesignSpace:
                 ch[v.field] = fv
         out = robot
         try:
-            # No load-time HydropinWarnings from here: the intermediate robots (one change at a time)
-            # may trip them spuriously, and a sweep builds hundreds of variants whose warnings would
-            # flood stderr without naming the design; feasibility (check_feasible) is the design
-            # tools' verdict.
+            # No load-time HydropinWarnings from here: a sweep builds hundreds of variants whose
+            # warnings would flood stderr without naming the design; feasibility (check_feasible)
+            # is the design tools' verdict.
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", HydropinWarning)
                 if fluid:
                     out = out.with_fluid(**fluid)
-                for name, ch in changes.items():
-                    out = out.replace_cylinder(name, **ch)
+                if changes:
+                    # one step, one check per changed cylinder (the errors of one replace_cylinder
+                    # per cylinder, in this order), the model's placements shared with the base
+                    out = out.replace_cylinders(changes)
         except (AnnotationError, ModelError, StateError) as exc:
             raise InfeasibleDesignError(_one_line(exc)) from None
         check_feasible(out)

@@ -1,0 +1,155 @@
+"""The fast design path gives the results of the straightforward one, bit for bit (issue 14).
+
+:meth:`DesignSpace.robot_at` builds a variant with one ``Robot.replace_cylinders`` call (one check per
+changed cylinder, the model's placements shared through ``Robot.model_memo``), rest states are
+memoised per design, and e1/e2 reuse what depends on the model only. The reference here is the
+path before that: one ``replace_cylinder`` per cylinder (each a fully validated robot with empty
+caches), then :func:`check_feasible` and the objectives on that fresh robot, and the step
+responses of robots rebuilt once more (so no memo is shared with the fast path).
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+from hydropin.design import DesignProblem, DesignSpace, DesignVariable, InfeasibleDesignError, planar_arm_space, pso
+from hydropin.design.objectives import endpoint_force, manipulability, workspace_area
+from hydropin.design.problem import _compiled_batch
+from hydropin.design.space import POINT_FIELDS, check_feasible
+from hydropin.errors import AnnotationError, HydropinWarning, ModelError, StateError
+from hydropin.inputs import step as step_input
+
+
+def _reference_variant(space: DesignSpace, robot, x):
+    """The robot of design ``x`` the slow way: with_fluid, then one replace_cylinder per cylinder."""
+    changes, fluid = {}, {}
+    for v, val in zip(space.variables, x):
+        fv = v.field_value(val)
+        if v.cylinder is None:
+            fluid[v.field] = fv
+            continue
+        ch = changes.setdefault(v.cylinder, {})
+        if v.field in POINT_FIELDS:
+            point = list(ch.get(v.field, getattr(robot.cylinders[robot.cylinder_index(v.cylinder)], v.field)))
+            point[v.component] = fv
+            ch[v.field] = tuple(point)
+        else:
+            ch[v.field] = fv
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", HydropinWarning)
+        out = robot.with_fluid(**fluid) if fluid else robot
+        for name, ch in changes.items():
+            out = out.replace_cylinder(name, **ch)
+    return out
+
+
+def _reference(problem: DesignProblem, X: np.ndarray) -> list[tuple[str, str, dict]]:
+    """(status, reason, raw values) per design, computed design by design on fresh robots."""
+    out, ok = [], []
+    for x in X:
+        try:
+            try:
+                robot = _reference_variant(problem.space, problem.robot, x)
+            except (AnnotationError, ModelError, StateError) as exc:
+                raise InfeasibleDesignError(" ".join(str(exc).split())) from None
+            check_feasible(robot)
+        except InfeasibleDesignError as exc:
+            out.append(("infeasible", exc.reason, {}))
+            continue
+        out.append(("ok", "", {"e1": manipulability(robot), "e2": workspace_area(robot)}))
+        ok.append(len(out) - 1)
+    # e3 from robots built once more: their rest states are computed afresh in the batch
+    fresh = [_reference_variant(problem.space, problem.robot, X[k]) for k in ok]
+    trajs = _compiled_batch(fresh, problem.representation, problem.step, step_input(problem.step.amplitude), True)
+    for k, robot, traj in zip(ok, fresh, trajs):
+        out[k][2]["e3"] = endpoint_force(robot, traj)
+    return out
+
+
+def _spaces(robot) -> list[tuple[DesignSpace, int, dict]]:
+    wide = planar_arm_space(robot, a_bounds=(0.005, 0.6), b_bounds=(0.005, 0.6), name="wide")
+    c1, c2 = robot.cylinders
+    # fluid + scalar fields: a cap area below the head area (spec check), a mid-stroke length that puts
+    # the piston outside its stroke (resolved cylinder), a load the cylinders cannot hold (rest state)
+    mixed = DesignSpace((
+        DesignVariable("mid1", c1.mid_length - 0.06, c1.mid_length + 0.06, field="mid_length", cylinder=c1.name),
+        DesignVariable("cap2", 0.5 * c2.head_area, 2.0 * c2.cap_area, field="cap_area", cylinder=c2.name),
+        DesignVariable("ps", 3e5, 2.1e7, field="supply_pressure"),
+    ), name="mixed")
+    # forced rows: {row: {variable: value}} (the rest random)
+    return [(planar_arm_space(robot), 20, {}), (wide, 10, {0: {"b1": 0.005}, 1: {"b1": 0.006}}),
+            (mixed, 12, {0: {"mid1": c1.mid_length, "cap2": c2.cap_area, "ps": 3e5},
+                         1: {"mid1": c1.mid_length + 0.06},
+                         2: {"cap2": 0.5 * c2.head_area, "mid1": c1.mid_length}})]
+
+
+def test_fast_path_equals_reference_bit_for_bit(paper, rng):
+    for space, n, forced in _spaces(paper):
+        problem = DesignProblem(paper, space, ("e1", "e2", "e3"), "I", engine="compiled")
+        X = space.lower + rng.random((n, space.dim)) * (space.upper - space.lower)
+        for row, values in forced.items():
+            for name, val in values.items():
+                X[row, space.index(name)] = val
+        got = problem.evaluate_batch(X)
+        ref = _reference(problem, X)
+        statuses = [r.status for r in got]
+        assert statuses == [s for s, _, _ in ref], space.name
+        assert [r.reason for r in got] == [why for _, why, _ in ref], space.name
+        for r, (_, _, values) in zip(got, ref):
+            assert r.values == values   # exact: the same floating-point operations
+        if space.name == "paper":
+            assert statuses.count("ok") == n
+        else:
+            assert 0 < statuses.count("infeasible") < n, (space.name, statuses)
+        if space.name == "mixed":   # every kind of rejection is exercised
+            reasons = " ".join(r.reason for r in got)
+            assert "outside its stroke" in reasons and "cannot hold the static load" in reasons
+            assert "head_area" in reasons or "head area" in reasons, reasons
+
+
+def test_replace_cylinders_is_one_replace_cylinder_per_cylinder(paper):
+    changes = {"cyl1": {"base_point": (0.0, 0.0, 0.12), "stroke": 0.08},
+               "cyl2": {"rod_point": (0.25, 0.0, 0.0), "cap_area": 8e-4}}
+    fast = paper.replace_cylinders(changes)
+    slow = paper.replace_cylinder("cyl1", **changes["cyl1"]).replace_cylinder("cyl2", **changes["cyl2"])
+    assert fast.cylinders == slow.cylinders
+    assert fast.design_table() == slow.design_table()
+    assert np.array_equal(fast.params.mid_length, slow.params.mid_length)
+    # the first error is the one of the chained calls, with the same message
+    for bad in ({"cyl1": {"stroke": -1.0}}, {"cyl2": {"nope": 1.0}}, {"cyl1": {"mid_length": 0.4}},
+                {"cyl1": {"cap_area": 8e-4}, "cyl2": {"head_area": 1.0}}):
+        with pytest.raises((AnnotationError, ModelError)) as e_fast:
+            paper.replace_cylinders(bad)
+        with pytest.raises((AnnotationError, ModelError)) as e_slow:
+            out = paper
+            for name, ch in bad.items():
+                out = out.replace_cylinder(name, **ch)
+        assert type(e_fast.value) is type(e_slow.value) and str(e_fast.value) == str(e_slow.value)
+
+
+def test_rest_state_memo_returns_copies(paper):
+    robot = paper.replace_cylinders({"cyl1": {"rod_point": (0.22, 0.0, 0.0)}})
+    first = robot.rest_state()
+    expected = [a.copy() for a in (first.q, first.v, first.p_cap, first.p_head)]
+    first.p_cap[:] = -1.0
+    first.q[:] = 9.0
+    again = robot.rest_state()
+    for a, b in zip((again.q, again.v, again.p_cap, again.p_head), expected):
+        assert np.array_equal(a, b)
+    # the memo keys on the arguments: another posture or no balance is another state
+    assert not np.array_equal(robot.rest_state(balance=False).p_cap, expected[2])
+    q = robot.q_nominal + np.array([0.0, 0.05])
+    assert not np.array_equal(robot.rest_state(q).p_cap, expected[2])
+    assert np.array_equal(robot.rest_state(q).q, q)
+
+
+def test_case_one_pso_optimum_unchanged(paper):
+    """Case I (10 particles x 50 iterations, seed 0): the optimum of the code before issue 14."""
+    problem = DesignProblem(paper, planar_arm_space(paper), ("e1", "e2", "e3"), "I", engine="compiled")
+    res = pso(problem, n_particles=10, iterations=50, seed=0)
+    assert res.n_evaluations == 510
+    np.testing.assert_allclose(res.x, [0.1, 0.1, 0.15, 0.15], rtol=0, atol=1e-12)
+    assert res.score == pytest.approx(1.6050305046897453, rel=1e-12)
