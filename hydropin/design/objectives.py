@@ -36,8 +36,8 @@ from typing import Callable
 
 import numpy as np
 
-from hydropin.design.fastkin import BatchKinematics
-from hydropin.errors import DesignError
+from hydropin.design.fastkin import BatchKinematics, nominal_kinematics
+from hydropin.errors import DesignError, HydropinError
 from hydropin.kinematics import cylinder_kinematics, point_jacobian_frame
 
 GAUSS_ORDER = 16
@@ -63,6 +63,10 @@ class Objective:
         ``func`` reads only ``trajectory.summary`` (:class:`hydropin.summary.Summary`) when the
         trajectory has one: the compiled engine then reduces the step response in its loop and
         keeps no samples (:class:`~hydropin.design.problem.StepSummary`).
+    batch : callable f(robots) -> list, optional
+        For objectives without a trajectory: the values of many designs at once, one float or
+        exception instance (what ``func`` would raise) per robot, the same numbers as ``func``.
+        :class:`~hydropin.design.problem.DesignProblem` scores a population with it.
     """
 
     name: str
@@ -71,6 +75,7 @@ class Objective:
     unit: str = ""
     description: str = ""
     uses_summary: bool = False
+    batch: Callable | None = None
 
     def __call__(self, robot, trajectory=None) -> float:
         return float(self.func(robot, trajectory))
@@ -85,9 +90,12 @@ def cylinder_jacobian(robot, q=None, data=None) -> np.ndarray:
     if robot.end_effector_id is None:
         raise DesignError(f"e1/e2/e3 need an end effector; robot '{robot.name}' has none "
                           "(set `end_effector` in its annotations).")
-    data = robot.data() if data is None else data
-    G = cylinder_kinematics(robot, data, robot.q_nominal if q is None else q).G
-    Je = _ee_jacobian(robot, data, q)
+    if q is None:
+        # at q_nominal: G of the design's memo (shared with check_feasible), J_e of the model's
+        G, Je = nominal_kinematics(robot).G, _ee_jacobian(robot, None, None)
+    else:
+        data = robot.data() if data is None else data
+        G, Je = cylinder_kinematics(robot, data, q).G, _ee_jacobian(robot, data, q)
     return np.linalg.solve(G.T, Je.T).T
 
 
@@ -119,7 +127,7 @@ def manipulability(robot, trajectory=None, *, q=None) -> float:
     """e1 at ``q`` (default q_nominal) [dimensionless]: the product of the singular values of J_c
     in the task space, i.e. √det(J_c J_cᵀ) restricted to the directions the tip can move in
     (rank of J_e: 2 for a planar arm, whatever nv)."""
-    data = robot.data()
+    data = None if q is None else robot.data()
     Jc = cylinder_jacobian(robot, q, data)
     Je = _ee_jacobian(robot, data, q)
     sv_e = np.linalg.svd(Je, compute_uv=False)
@@ -156,7 +164,9 @@ def stroke_box(robot) -> np.ndarray:
     in closed form.
     """
     model = robot.model
-    spans = cylinder_joints(robot)
+    # the joints each cylinder spans depend on its two links only (a model fact per pin-joint pair)
+    pairs = tuple((c.base_joint, c.rod_joint) for c in robot.cylinders)
+    spans = robot.model_memo(("cylinder_joints", pairs), partial(cylinder_joints, robot))
     joints = [next(iter(s)) for s in spans if len(s) == 1]
     if len(joints) != len(spans) or sorted(joints) != list(range(1, model.njoints)) or robot.nq != robot.nv:
         raise DesignError(
@@ -169,14 +179,17 @@ def stroke_box(robot) -> np.ndarray:
     mid = params.mid_length
     q0 = robot.q_nominal
     box = np.empty((robot.nv, 2))
+    kinds = tuple(kin.kinds[j] == "R" for j in joints)
+    # The probe postures depend on the model and q_nominal only: their joint placements are
+    # computed once per base robot (the numbers kin.cylinders would compute per design), and
+    # every joint's three probes go through one kin.cylinders call (rows are independent).
+    Q = np.concatenate([_probe(q0, model.idx_qs[j], rev) for j, rev in zip(joints, kinds)])
+    frames = robot.model_memo(("stroke_box_probes", tuple(joints), kinds), partial(kin.placements, Q))
+    lengths = kin.cylinders(Q, params, frames=frames)[0]
     for i, j in enumerate(joints):
         k = model.idx_qs[j]
-        revolute = kin.kinds[j] == "R"
-        # The probe postures depend on the model and q_nominal only: their joint placements are
-        # computed once per base robot (the same numbers kin.cylinders would compute per design).
-        Q = _probe(q0, k, revolute)
-        frames = robot.model_memo(("stroke_box_probe", k, revolute), partial(kin.placements, Q))
-        f = kin.cylinders(Q, params, frames=frames)[0][:, i] ** 2
+        revolute = kinds[i]
+        f = lengths[3 * i:3 * i + 3, i] ** 2
         roots = []
         for target in (mid[i] + half[i], mid[i] - half[i]):
             if target <= 0:
@@ -224,22 +237,72 @@ def _probe(q0: np.ndarray, k: int, revolute: bool) -> np.ndarray:
     return Q
 
 
-def workspace_area(robot, trajectory=None, *, order: int = GAUSS_ORDER) -> float:
-    """e2: area [m²] of the tip positions reachable with every piston within its stroke."""
+def _check_area_robot(robot) -> None:
     if robot.nv != 2:
         raise DesignError(f"e2 (workspace area) is defined for 2-DOF arms; robot '{robot.name}' has nv = {robot.nv}.")
     if robot.end_effector_id is None:
         raise DesignError(f"e2 needs an end effector; robot '{robot.name}' has none.")
-    box = stroke_box(robot)
-    nodes, weights = _gauss_legendre(int(order))
+
+
+@lru_cache(maxsize=8)
+def _gauss_grid(order: int) -> tuple[np.ndarray, np.ndarray]:
+    """The tensor Gauss–Legendre rule on [-1, 1]²: nodes (order², 2) and weights (order²,), read-only."""
+    nodes, weights = _gauss_legendre(order)
+    A, B = np.meshgrid(nodes, nodes, indexing="ij")
+    grid, W = np.stack([A.ravel(), B.ravel()], axis=1), np.outer(weights, weights).ravel()
+    grid.flags.writeable = False
+    W.flags.writeable = False
+    return grid, W
+
+
+def _area_nodes(box: np.ndarray, order: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Quadrature postures (order², 2), half widths (2,) and weights (order²,) on a joint box."""
+    grid, W = _gauss_grid(int(order))
     c = 0.5 * (box[:, 1] + box[:, 0])
     h = 0.5 * (box[:, 1] - box[:, 0])
-    A, B = np.meshgrid(nodes, nodes, indexing="ij")
-    Q = c + h * np.stack([A.ravel(), B.ravel()], axis=1)
+    return c + h * grid, h, W
+
+
+def _area_element(Je: np.ndarray) -> np.ndarray:
+    """√det(J_eᵀ J_e) per posture [m²/rad²] for a stack (N, 3, 2)."""
+    return np.sqrt(np.clip(np.linalg.det(np.einsum("nkv,nkw->nvw", Je, Je)), 0.0, None))
+
+
+def workspace_area(robot, trajectory=None, *, order: int = GAUSS_ORDER) -> float:
+    """e2: area [m²] of the tip positions reachable with every piston within its stroke."""
+    _check_area_robot(robot)
+    Q, h, W = _area_nodes(stroke_box(robot), order)
     _, Je = _batch_kinematics(robot).end_effector(Q)
-    dA = np.sqrt(np.clip(np.linalg.det(np.einsum("nkv,nkw->nvw", Je, Je)), 0.0, None))
-    W = np.outer(weights, weights).ravel()
-    return float(np.sum(W * dA) * h[0] * h[1])
+    return float(np.sum(W * _area_element(Je)) * h[0] * h[1])
+
+
+def workspace_areas(robots, *, order: int = GAUSS_ORDER) -> list:
+    """e2 of many designs [m²]: per robot the float :func:`workspace_area` returns, or the
+    :class:`~hydropin.errors.HydropinError` it raises (an instance, not raised).
+
+    The quadrature postures of all designs that share one model go through one batched
+    end-effector Jacobian (its rows are independent, so the numbers are those of one call per
+    design); the stroke box stays per design.
+    """
+    out: list = [None] * len(robots)
+    groups: dict[int, tuple[BatchKinematics, list]] = {}
+    for k, robot in enumerate(robots):
+        try:
+            _check_area_robot(robot)
+            Q, h, W = _area_nodes(stroke_box(robot), order)
+        except HydropinError as exc:
+            out[k] = exc
+            continue
+        kin = _batch_kinematics(robot)
+        groups.setdefault(id(kin), (kin, []))[1].append((k, Q, h, W))
+    for kin, items in groups.values():
+        _, Je = kin.end_effector(np.concatenate([Q for _, Q, _, _ in items]))
+        dA = _area_element(Je)
+        start = 0
+        for k, Q, h, W in items:
+            out[k] = float(np.sum(W * dA[start:start + len(Q)]) * h[0] * h[1])
+            start += len(Q)
+    return out
 
 
 # --------------------------------------------------------------------------- e3
@@ -272,7 +335,7 @@ def endpoint_force(robot, trajectory) -> float:
 E1 = Objective("e1", manipulability, needs_trajectory=False, unit="1",
                description="cylinder-space manipulability √det(J_cᵀJ_c) at q_nominal")
 E2 = Objective("e2", workspace_area, needs_trajectory=False, unit="m²",
-               description="workspace area within the strokes")
+               description="workspace area within the strokes", batch=workspace_areas)
 E3 = Objective("e3", endpoint_force, needs_trajectory=True, unit="N",
                description="peak endpoint force of the valve step response", uses_summary=True)
 

@@ -400,14 +400,22 @@ class DesignProblem:
         return list(default_simulator(robots, representation=self.representation, engine=self.engine,
                                       step=self.step, summary=self.summary_only and self.engine == "compiled"))
 
-    def _score(self, robot, traj, x: np.ndarray, nominal: Mapping[str, float] | None = None) -> DesignResult:
+    def _score(self, robot, traj, x: np.ndarray, nominal: Mapping[str, float] | None = None,
+               batched: Mapping[str, Any] | None = None) -> DesignResult:
         nominal = self.nominal_values if nominal is None else nominal
         if isinstance(traj, BaseException):
             return DesignResult(x, "error", reason=" ".join(str(traj).split()))
         values = {}
+        batched = batched or {}
         try:
             for o in self.objectives:
-                values[o.name] = o(robot, traj if o.needs_trajectory else None)
+                if o.name in batched:   # from Objective.batch: a value, or what func would have raised
+                    v = batched[o.name]
+                    if isinstance(v, BaseException):
+                        raise v
+                    values[o.name] = float(v)
+                else:
+                    values[o.name] = o(robot, traj if o.needs_trajectory else None)
         except InfeasibleDesignError as exc:
             return DesignResult(x, "infeasible", reason=exc.reason)
         except HydropinError as exc:
@@ -440,9 +448,13 @@ class DesignProblem:
                 where.append(k)
             except InfeasibleDesignError as exc:
                 out[k] = DesignResult(x, "infeasible", reason=exc.reason)
+        # Objectives with a population form (e2) score every design at once, the same numbers.
+        batched = {o.name: o.batch(robots) for o in self.objectives
+                   if o.batch is not None and not o.needs_trajectory} if robots else {}
         trajs = self._trajectories(robots) if (self.needs_trajectory and robots) else [None] * len(robots)
-        for k, robot, traj in zip(where, robots, trajs):
-            out[k] = self._score(robot, traj, np.asarray(X[k], dtype=float), nominal)
+        for i, (k, robot, traj) in enumerate(zip(where, robots, trajs)):
+            out[k] = self._score(robot, traj, np.asarray(X[k], dtype=float), nominal,
+                                 {n: v[i] for n, v in batched.items()})
         per = (time.perf_counter() - start) / max(1, len(X))
         for r in out:
             r.wall_time = per if r.wall_time == 0.0 else r.wall_time

@@ -27,8 +27,8 @@ import numpy as np
 
 from hydropin import schema
 from hydropin.annotations import LIMITS
+from hydropin.design.fastkin import nominal_kinematics
 from hydropin.errors import AnnotationError, DesignError, HydropinError, HydropinWarning, ModelError, StateError
-from hydropin.kinematics import cylinder_kinematics
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -378,8 +378,7 @@ def check_feasible(robot) -> None:
     :data:`MOMENT_ARM_TOL` times the largest attachment distance); the gravity-balanced rest state
     exists (``Robot.rest_state``, exact when m ≥ nv, least squares otherwise).
     """
-    data = robot.data()
-    kin = cylinder_kinematics(robot, data, robot.q_nominal)
+    kin = nominal_kinematics(robot)   # memoised: e1 reads the same G
     half = 0.5 * robot.params.stroke
     for i, c in enumerate(robot.cylinders):
         if abs(kin.x[i]) >= half[i]:
