@@ -411,9 +411,17 @@ class Robot:
         oMi = self.model_memo(("oMi_nominal",), self._nominal_placements)
         for which, ch in changes.items():
             i = self.cylinder_index(which)
-            spec = self._changed_spec(i, _spec_of(cylinders[i]), ch)
-            cyl = _resolve_cylinder(self.model, spec, self.q_nominal, self.source, oMi=oMi)
-            _validate_cylinder_numbers(cyl, where)   # what validate_robot checks of a resolved cylinder
+            spec = self._changed_spec(i, _spec_of(cylinders[i]), ch, check=False)
+            try:
+                cyl = _resolve_cylinder(self.model, spec, self.q_nominal, self.source, oMi=oMi)
+                # what validate_robot checks of a resolved cylinder: the spec's numbers (copied
+                # unchanged) and the mid-stroke length, so the spec needs no check of its own ...
+                _validate_cylinder_numbers(cyl, where)
+            except Exception:
+                # ... except for the message: replace_cylinder checks the spec first, so an invalid
+                # spec reports its own error; a valid one lets the resolve/cylinder error through.
+                _validate_cylinder_numbers(spec, where)
+                raise
             cylinders[i] = cyl
         new = object.__new__(type(self))
         for f in dataclasses.fields(self):
@@ -457,8 +465,10 @@ class Robot:
         pin.forwardKinematics(self.model, data, self.q_nominal)
         return tuple(pin.SE3(M) for M in data.oMi)
 
-    def _changed_spec(self, i: int, spec: CylinderSpec, changes: Mapping[str, Any]) -> CylinderSpec:
-        """Cylinder ``i``'s spec with ``changes`` applied and checked (replace_cylinder's rules)."""
+    def _changed_spec(self, i: int, spec: CylinderSpec, changes: Mapping[str, Any], *,
+                      check: bool = True) -> CylinderSpec:
+        """Cylinder ``i``'s spec with ``changes`` applied (fields and types checked) and, with
+        ``check``, its numbers checked too (replace_cylinder's rules)."""
         changes = {END_ALIASES.get(k, k): v for k, v in changes.items()}  # rod_end_point -> rod_point, ...
         rating = {k: changes.pop(k) for k in RATING_KEYS if k in changes}
         if rating:
@@ -480,7 +490,8 @@ class Robot:
             else:
                 raise ModelError(f"cannot change cylinder field `{key}`; allowed: "
                                  f"{sorted(allowed | {'base_point', 'rod_point'})}.")
-        _validate_cylinder_numbers(spec, f"robot '{self.name}'")
+        if check:
+            _validate_cylinder_numbers(spec, f"robot '{self.name}'")
         return spec
 
     def with_fluid(self, **changes: Any) -> "Robot":
@@ -694,7 +705,7 @@ class Robot:
     def _rest_state(self, q: np.ndarray, balance: bool, d: np.ndarray | None, strict: bool) -> State:
         # rest_state's computation (checked q and external force d [N], or None)
         data = self.data()
-        kin = _cylinder_kinematics(self, data, q)
+        kin = self._kinematics_at(q)
         if balance:
             load = pin.computeGeneralizedGravity(self.model, data, q).copy()
             if d is not None:
@@ -727,6 +738,17 @@ class Robot:
                 "arm, or lighten the load; rest_state(..., strict=False) returns these pressures anyway."
             )
         return self.state(q, None, p_cap, total - p_cap)
+
+    def _kinematics_at(self, q: np.ndarray):
+        """``kinematics.cylinder_kinematics`` at a checked ``q``, memoised per design (read-only
+        arrays): the rest state and the design tools' feasibility check and e1 read the same one."""
+        def make():
+            kin = _cylinder_kinematics(self, self.data(), q)
+            for a in kin:
+                if isinstance(a, np.ndarray):
+                    a.flags.writeable = False
+            return kin
+        return self.memo(("cylinder_kinematics", np.asarray(q, dtype=float).tobytes()), make)
 
     def __repr__(self) -> str:
         return f"Robot({self.name!r}, nq={self.nq}, nv={self.nv}, cylinders={self.cylinder_names})"

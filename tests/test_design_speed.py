@@ -119,8 +119,13 @@ def test_replace_cylinders_is_one_replace_cylinder_per_cylinder(paper):
     assert fast.design_table() == slow.design_table()
     assert np.array_equal(fast.params.mid_length, slow.params.mid_length)
     # the first error is the one of the chained calls, with the same message
-    for bad in ({"cyl1": {"stroke": -1.0}}, {"cyl2": {"nope": 1.0}}, {"cyl1": {"mid_length": 0.4}},
-                {"cyl1": {"cap_area": 8e-4}, "cyl2": {"head_area": 1.0}}):
+    # (each kind of error: one the stroke rule would also hit, non-finite and out-of-range numbers,
+    # pin points out of reach, an unknown field, a given mid-stroke length off the stroke, the
+    # second cylinder's error after a valid first one)
+    for bad in ({"cyl1": {"stroke": -1.0}}, {"cyl1": {"stroke": float("nan")}}, {"cyl2": {"nope": 1.0}},
+                {"cyl1": {"mid_length": 0.4}}, {"cyl2": {"mid_length": -0.1}}, {"cyl1": {"rod_point": (1e5, 0, 0)}},
+                {"cyl1": {"cap_area": float("inf")}}, {"cyl1": {"cap_area": 8e-4}, "cyl2": {"head_area": 1.0}},
+                {"cyl1": {"stroke": -1.0, "rod_point": (1e5, 0, 0)}}):
         with pytest.raises((AnnotationError, ModelError)) as e_fast:
             paper.replace_cylinders(bad)
         with pytest.raises((AnnotationError, ModelError)) as e_slow:

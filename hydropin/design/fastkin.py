@@ -15,7 +15,6 @@ import numpy as np
 
 from hydropin import hydraulics
 from hydropin.batch_kinematics import BatchKinematics
-from hydropin.kinematics import cylinder_kinematics
 from hydropin.physics import cylinder_force
 from hydropin.representations import get_representation
 from hydropin.xp import NUMPY
@@ -25,15 +24,9 @@ __all__ = ["BatchKinematics", "endpoint_forces", "nominal_kinematics"]
 
 def nominal_kinematics(robot):
     """Cylinder kinematics at ``q_nominal`` (:class:`hydropin.kinematics.CylinderKinematics`,
-    read-only arrays), computed once per design (``Robot.memo``): the feasibility check and e1
-    both read it."""
-    def make():
-        kin = cylinder_kinematics(robot, robot.data(), robot.q_nominal)
-        for a in kin:
-            if isinstance(a, np.ndarray):
-                a.flags.writeable = False
-        return kin
-    return robot.memo(("nominal_kinematics",), make)
+    read-only arrays), computed once per design: the feasibility check, the rest state and e1
+    all read it (the robot's own memo)."""
+    return robot._kinematics_at(robot.q_nominal)
 
 def endpoint_forces(robot, states: np.ndarray, representation: str = "pressure", *, kin: BatchKinematics | None = None,
                     casimir_reference: str = "mid") -> np.ndarray:
