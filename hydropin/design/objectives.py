@@ -180,33 +180,31 @@ def stroke_box(robot) -> np.ndarray:
     q0 = robot.q_nominal
     box = np.empty((robot.nv, 2))
     kinds = tuple(kin.kinds[j] == "R" for j in joints)
-    # The probe postures depend on the model and q_nominal only: their joint placements are
-    # computed once per base robot (the numbers kin.cylinders would compute per design), and
-    # every joint's three probes go through one kin.cylinders call (rows are independent).
-    Q = np.concatenate([_probe(q0, model.idx_qs[j], rev) for j, rev in zip(joints, kinds)])
-    frames = robot.model_memo(("stroke_box_probes", tuple(joints), kinds), partial(kin.placements, Q))
+    Q, frames = robot.model_memo(("stroke_box_probes", tuple(joints), kinds), partial(_probes, kin, q0, joints, kinds))
     lengths = kin.cylinders(Q, params, frames=frames)[0]
     for i, j in enumerate(joints):
         k = model.idx_qs[j]
         revolute = kinds[i]
         f = lengths[3 * i:3 * i + 3, i] ** 2
+        targets = [t for t in (mid[i] + half[i], mid[i] - half[i]) if t > 0]
         roots = []
-        for target in (mid[i] + half[i], mid[i] - half[i]):
-            if target <= 0:
-                continue
-            T = target ** 2
-            if revolute:
-                A, B = 0.5 * (f[0] + f[2]), 0.5 * (f[0] - f[2])
-                C = f[1] - A
-                R = np.hypot(B, C)
-                if R > 0 and abs(T - A) <= R:
-                    phi, a = np.arctan2(C, B), np.arccos(np.clip((T - A) / R, -1.0, 1.0))
-                    roots += [float(np.angle(np.exp(1j * (phi + s * a)))) for s in (1.0, -1.0)]
-                if R > 0:
-                    # dead points: l² extremal at δ = φ and φ + π (zero moment arm)
-                    phi = np.arctan2(C, B)
-                    roots += [float(np.angle(np.exp(1j * (phi + s)))) for s in (0.0, np.pi)]
-            else:
+        if revolute and targets:
+            # A, B, C and the dead points depend on l² only: once per joint, not per stroke end
+            A, B = 0.5 * (f[0] + f[2]), 0.5 * (f[0] - f[2])
+            C = f[1] - A
+            R = np.hypot(B, C)
+            if R > 0:
+                phi = np.arctan2(C, B)
+                # dead points: l² extremal at δ = φ and φ + π (zero moment arm)
+                roots += [float(np.angle(np.exp(1j * (phi + s)))) for s in (0.0, np.pi)]
+                for target in targets:
+                    T = target ** 2
+                    if abs(T - A) <= R:
+                        a = np.arccos(np.clip((T - A) / R, -1.0, 1.0))
+                        roots += [float(np.angle(np.exp(1j * (phi + s * a)))) for s in (1.0, -1.0)]
+        if not revolute:
+            for target in targets:
+                T = target ** 2
                 c0 = f[0]
                 b1 = (f[1] - f[2]) / 0.2
                 a2 = (f[1] + f[2] - 2 * c0) / 0.02
@@ -227,6 +225,16 @@ def stroke_box(robot) -> np.ndarray:
                               "its range is unbounded.")
         box[i] = q0[k] + lo_edge, q0[k] + hi_edge
     return box
+
+
+def _probes(kin: BatchKinematics, q0: np.ndarray, joints: list[int], kinds: tuple[bool, ...]) -> tuple:
+    """stroke_box's probe postures of every joint, stacked (3 nv, nq), and their joint placements.
+
+    They depend on the model and q_nominal only (kept in Robot.model_memo); every joint's three
+    probes go through one kin.cylinders call per design (its rows are independent)."""
+    Q = np.concatenate([_probe(q0, kin.iq[j], rev) for j, rev in zip(joints, kinds)])
+    Q.flags.writeable = False
+    return Q, kin.placements(Q)
 
 
 def _probe(q0: np.ndarray, k: int, revolute: bool) -> np.ndarray:
