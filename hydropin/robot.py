@@ -694,9 +694,12 @@ class Robot:
         q = self.q_nominal.copy() if q is None else _vector(q, self.nq, "q", StateError)
         d = _vector(external_force, 3, "external_force", StateError) if balance and external_force is not None \
             else None
-        # Memoised per design and arguments: a design sweep asks for the same rest state in its
-        # feasibility check, as the simulation's start and in state(); copies keep the memo intact.
-        key = ("rest_state", q.tobytes(), bool(balance), None if d is None else d.tobytes(), bool(strict))
+        if q.tobytes() != self.q_nominal.tobytes():
+            return self._rest_state(q, bool(balance), d, bool(strict))
+        # At q_nominal, memoised per design and arguments: a design sweep asks for the same rest
+        # state in its feasibility check, as the simulation's start and in state(); copies keep
+        # the memo intact. (Other postures are not kept: a loop over postures would flush the memo.)
+        key = ("rest_state", bool(balance), None if d is None else d.tobytes(), bool(strict))
         s = self.memo(key, lambda: self._rest_state(q, bool(balance), d, bool(strict)))
         return State(s.q.copy(), s.v.copy(), s.p_cap.copy(), s.p_head.copy(),
                      None if s.spool is None else s.spool.copy(),
@@ -705,7 +708,8 @@ class Robot:
     def _rest_state(self, q: np.ndarray, balance: bool, d: np.ndarray | None, strict: bool) -> State:
         # rest_state's computation (checked q and external force d [N], or None)
         data = self.data()
-        kin = self._kinematics_at(q)
+        kin = self._nominal_kinematics() if q.tobytes() == self.q_nominal.tobytes() else \
+            _cylinder_kinematics(self, data, q)
         if balance:
             load = pin.computeGeneralizedGravity(self.model, data, q).copy()
             if d is not None:
@@ -739,16 +743,16 @@ class Robot:
             )
         return self.state(q, None, p_cap, total - p_cap)
 
-    def _kinematics_at(self, q: np.ndarray):
-        """``kinematics.cylinder_kinematics`` at a checked ``q``, memoised per design (read-only
+    def _nominal_kinematics(self):
+        """``kinematics.cylinder_kinematics`` at ``q_nominal``, memoised per design (read-only
         arrays): the rest state and the design tools' feasibility check and e1 read the same one."""
         def make():
-            kin = _cylinder_kinematics(self, self.data(), q)
+            kin = _cylinder_kinematics(self, self.data(), self.q_nominal)
             for a in kin:
                 if isinstance(a, np.ndarray):
                     a.flags.writeable = False
             return kin
-        return self.memo(("cylinder_kinematics", np.asarray(q, dtype=float).tobytes()), make)
+        return self.memo(("nominal_kinematics",), make)
 
     def __repr__(self) -> str:
         return f"Robot({self.name!r}, nq={self.nq}, nv={self.nv}, cylinders={self.cylinder_names})"

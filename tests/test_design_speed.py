@@ -149,6 +149,11 @@ def test_rest_state_memo_returns_copies(paper):
     q = robot.q_nominal + np.array([0.0, 0.05])
     assert not np.array_equal(robot.rest_state(q).p_cap, expected[2])
     assert np.array_equal(robot.rest_state(q).q, q)
+    # only q_nominal is kept: a loop over postures does not fill (and flush) the design's memo
+    size = len(robot.__dict__["_memo"])
+    for dq in np.linspace(-0.05, 0.05, 80):
+        robot.rest_state(robot.q_nominal + np.array([0.0, dq]), strict=False)
+    assert len(robot.__dict__["_memo"]) == size
 
 
 def test_case_one_pso_optimum_unchanged(paper):

@@ -26,7 +26,7 @@ def nominal_kinematics(robot):
     """Cylinder kinematics at ``q_nominal`` (:class:`hydropin.kinematics.CylinderKinematics`,
     read-only arrays), computed once per design: the feasibility check, the rest state and e1
     all read it (the robot's own memo)."""
-    return robot._kinematics_at(robot.q_nominal)
+    return robot._nominal_kinematics()
 
 def endpoint_forces(robot, states: np.ndarray, representation: str = "pressure", *, kin: BatchKinematics | None = None,
                     casimir_reference: str = "mid") -> np.ndarray:
