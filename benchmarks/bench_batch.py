@@ -5,8 +5,9 @@ u = 0.001 sin(2π·300 t), each from its own gravity-balanced rest state. Integr
 RK45 at rtol 1e-6 (err_q ≤ 1e-6 rad on the nominal design, see bench_speedup.py), ABM4 with
 dt = 1e-4, and ``method="auto"`` at accuracy 1e-6 (the most demanding design's choice for the
 batch; its setup includes one linearisation per design), with all states kept and with
-``keep="summary"`` (only the loop's reductions). Reported: total wall (design set-up in Python + integration), integration only, and
-designs per second; five designs are re-run singly and must equal their batch rows bit for bit.
+``keep="summary"`` (only the loop's reductions). Reported: total wall (design set-up in Python +
+integration), integration only, and designs per second; five designs per fixed integrator are
+re-run singly and must equal their batch rows bit for bit.
 
 Usage::
 

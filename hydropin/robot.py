@@ -324,13 +324,6 @@ class Robot:
     def params(self) -> CylinderParams:
         return CylinderParams.from_cylinders(self.cylinders)
 
-    def __getstate__(self) -> dict:
-        # The memo is this process's (it may hold representation instances with casadi helpers):
-        # a pickled robot (a worker process's copy) starts without it.
-        state = dict(self.__dict__)
-        state.pop("_memo", None)
-        return state
-
     def memo(self, key: tuple, make: Callable[[], Any]) -> Any:
         """``make()``, computed once per ``key`` for this (immutable) design and kept with it.
 
