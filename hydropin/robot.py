@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import os
+import weakref
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -212,6 +213,12 @@ class State:
     spool_rate: np.ndarray | None = None  # (m,) spool velocities [m/s]; None: 0
     p_supply: float | None = None         # supply pressure [Pa] (pump supply); None: the nominal supply_pressure
 
+    def __getstate__(self) -> dict:
+        # The mark of Robot.is_checked refers to this process's robot (a weak reference): not pickled.
+        state = dict(self.__dict__)
+        state.pop("_checked", None)
+        return state
+
     def vector(self, robot: "Robot", representation: str = "pressure") -> np.ndarray:
         """State vector ``[q, v, h1, h2, circuit states]`` of the given representation, shape ``(robot.nx,)``."""
         rep = get_representation(representation, robot) if isinstance(representation, str) else representation
@@ -228,6 +235,14 @@ class State:
             ps = robot.fluid.supply_pressure if self.p_supply is None else float(self.p_supply)
             parts.append([float(rep.supply_from_pressure(NUMPY, ps))])
         return np.concatenate(parts) if parts else np.zeros(0)
+
+
+def _state_numbers(state: State) -> bytes:
+    """The numbers of a State, as bytes (what :meth:`Robot.is_checked` compares)."""
+    parts = [np.asarray(a, dtype=float).tobytes() for a in (state.q, state.v, state.p_cap, state.p_head)]
+    parts += [b"-" if a is None else np.asarray(a, dtype=float).tobytes()
+              for a in (state.spool, state.spool_rate, state.p_supply)]
+    return b"|".join(parts)
 
 
 #: Entries :meth:`Robot.memo` keeps per design.
@@ -659,7 +674,19 @@ class Robot:
                                  "(m³/s), or leave `p_supply` out.")
             p_supply = float(_vector([p_supply], 1, "p_supply", StateError)[0])
             check_pressures(self, np.array([p_supply]), np.array([self.fluid.supply_pressure]))
-        return State(q, v, p_cap, p_head, spool, spool_rate, p_supply)
+        return self._mark_checked(State(q, v, p_cap, p_head, spool, spool_rate, p_supply))
+
+    def _mark_checked(self, state: State) -> State:
+        """Record that ``state`` passed :meth:`state`'s checks for this design, with its numbers then
+        (a run skips the second check while they are unchanged)."""
+        object.__setattr__(state, "_checked", (weakref.ref(self), _state_numbers(state)))
+        return state
+
+    def is_checked(self, state: State) -> bool:
+        """True if ``state`` was made (checked) by this design's :meth:`state` or :meth:`rest_state`
+        and its numbers have not changed since."""
+        mark = state.__dict__.get("_checked")
+        return mark is not None and mark[0]() is self and mark[1] == _state_numbers(state)
 
     def rest_state(self, q: Any = None, *, balance: bool = True, external_force: Any = None,
                    strict: bool = True) -> State:
@@ -701,9 +728,9 @@ class Robot:
         # the memo intact. (Other postures are not kept: a loop over postures would flush the memo.)
         key = ("rest_state", bool(balance), None if d is None else d.tobytes(), bool(strict))
         s = self.memo(key, lambda: self._rest_state(q, bool(balance), d, bool(strict)))
-        return State(s.q.copy(), s.v.copy(), s.p_cap.copy(), s.p_head.copy(),
-                     None if s.spool is None else s.spool.copy(),
-                     None if s.spool_rate is None else s.spool_rate.copy(), s.p_supply)
+        return self._mark_checked(State(s.q.copy(), s.v.copy(), s.p_cap.copy(), s.p_head.copy(),
+                                        None if s.spool is None else s.spool.copy(),
+                                        None if s.spool_rate is None else s.spool_rate.copy(), s.p_supply))
 
     def _rest_state(self, q: np.ndarray, balance: bool, d: np.ndarray | None, strict: bool) -> State:
         # rest_state's computation (checked q and external force d [N], or None)

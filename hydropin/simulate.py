@@ -77,8 +77,9 @@ def initial_vector(robot, x0: Any, representation, initial_representation="press
 
 
 def _state_vector(robot, x0: State, rep) -> np.ndarray:
-    x0 = robot.state(x0.q, x0.v, x0.p_cap, x0.p_head, spool=x0.spool, spool_rate=x0.spool_rate,
-                     p_supply=x0.p_supply)  # a hand-made State is checked like any other
+    if not robot.is_checked(x0):   # a hand-made (or changed) State is checked like any other
+        x0 = robot.state(x0.q, x0.v, x0.p_cap, x0.p_head, spool=x0.spool, spool_rate=x0.spool_rate,
+                         p_supply=x0.p_supply)
     return x0.vector(robot, rep)
 
 
