@@ -5,7 +5,8 @@ paper_2dof, 1 s from the rest state, the paper's two inputs (u = 0.001 sin(2π f
 1e-6) and ``method="auto"`` at ``accuracy=1e-6`` (its choice printed). *loop* is
 ``stats["wall_time"]`` (the compiled time loop, which now includes the validity reductions),
 *call* the wall time of the whole call measured around it (checks, validity warnings, the
-Trajectory; the derived arrays are computed on first access, timed apart as *derived*). Medians
+Trajectory), calls back to back; the derived arrays are computed on first access, timed apart in
+further runs as *derived* (the first read of ``traj.p_cap``). Medians
 over the trials and the median of the per-call ratio; the kernel is built and warmed first.
 *err_q* is the largest joint error at 101 samples against compiled RK45 at rtol 1e-12 (one more
 run per row). Targets (issue 14): call ≤ 1.0 ms at 300 Hz and ≤ 0.3 ms at 1 Hz at err_q ≤ 1e-6
@@ -61,16 +62,18 @@ def main() -> None:
             print(f"| {label} | {options['method']} | n/a | n/a | n/a | n/a | n/a | {type(exc).__name__} |")
             continue
         loops, calls, ratios, derived = [], [], [], []
-        for _ in range(args.trials):
+        for _ in range(args.trials):     # calls back to back, as the earlier releases were timed
             start = time.perf_counter()
             tr = hp.simulate(robot, x0, 1.0, inputs, engine="compiled", **options)
             call = time.perf_counter() - start
-            start = time.perf_counter()
-            _ = tr.p_cap        # the derived arrays (computed on first access since issue 14)
-            derived.append(time.perf_counter() - start)
             calls.append(call)
             loops.append(tr.stats["wall_time"])
             ratios.append(call / tr.stats["wall_time"])
+        for _ in range(max(5, args.trials // 4)):   # then the derived arrays' first access, apart
+            tr = hp.simulate(robot, x0, 1.0, inputs, engine="compiled", **options)
+            start = time.perf_counter()
+            _ = tr.p_cap        # the derived arrays (computed on first access since issue 14)
+            derived.append(time.perf_counter() - start)
         ref = hp.simulate(robot, x0, 1.0, inputs, engine="compiled", method="RK45", rtol=1e-12, t_eval=T_EVAL)
         err = np.abs(hp.simulate(robot, x0, 1.0, inputs, engine="compiled", t_eval=T_EVAL, **options).q - ref.q).max()
         print(f"| {label} | {_setting(tr.stats, options)} | {statistics.median(loops) * 1e3:.3f} | "

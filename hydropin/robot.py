@@ -606,11 +606,15 @@ class Robot:
         if not isinstance(rows, (list, tuple)) or not all(isinstance(r, Mapping) and "name" in r for r in rows):
             raise ModelError(f"robot '{self.name}': design table `cylinders` must be rows with a `name` "
                              f"(one of {self.cylinder_names}).")
+        merged: dict[str, dict[str, Any]] = {}
         for row in rows:
             changes = {k: v for k, v in row.items() if k not in ("name", "mid_length_given")}
             if row.get("mid_length_given") is False:
                 changes["mid_length"] = None
-            variant = variant.replace_cylinder(row["name"], **changes)
+            # A later row of the same cylinder overrides its fields, as one replace_cylinder per row would.
+            merged.setdefault(row["name"], {}).update(changes)
+        if merged:   # one step for all rows (a sweep builds thousands of variants)
+            variant = variant.replace_cylinders(merged)
         if table.get("fluid"):
             fluid = table["fluid"]
             if not isinstance(fluid, Mapping):
