@@ -650,9 +650,14 @@ class Robot:
         StateError
             Wrong shapes, non-finite values, or a piston outside its stroke at q.
         """
+        return self._state(q, v, p_cap, p_head, spool=spool, spool_rate=spool_rate, p_supply=p_supply)
+
+    def _state(self, q: Any = None, v: Any = None, p_cap: Any = None, p_head: Any = None, *, spool: Any = None,
+               spool_rate: Any = None, p_supply: Any = None, kin=None) -> State:
+        # state()'s work; ``kin``: the cylinder kinematics at q when the caller has them (rest_state)
         q = self.q_nominal.copy() if q is None else _vector(q, self.nq, "q", StateError)
         v = np.zeros(self.nv) if v is None else _vector(v, self.nv, "v", StateError)
-        kin = _cylinder_kinematics(self, self.data(), q)
+        kin = _cylinder_kinematics(self, self.data(), q) if kin is None else kin
         half = 0.5 * self.params.stroke
         bad = np.flatnonzero(np.abs(kin.x) >= half)
         if bad.size:
@@ -742,7 +747,11 @@ class Robot:
         kin = self._nominal_kinematics() if q.tobytes() == self.q_nominal.tobytes() else \
             _cylinder_kinematics(self, data, q)
         if balance:
-            load = pin.computeGeneralizedGravity(self.model, data, q).copy()
+            if q.tobytes() == self.q_nominal.tobytes():   # the same for every variant of the model
+                load = self.model_memo(("gravity_nominal",),
+                                       lambda: pin.computeGeneralizedGravity(self.model, data, q).copy()).copy()
+            else:
+                load = pin.computeGeneralizedGravity(self.model, data, q).copy()
             if d is not None:
                 load -= point_jacobian_frame(self, data, q).T @ d
             f, *_ = np.linalg.lstsq(kin.G.T, load, rcond=None)
@@ -772,7 +781,7 @@ class Robot:
                 "(with_fluid(supply_pressure=...)), use a bigger cylinder (cap_area, head_area) or a longer moment "
                 "arm, or lighten the load; rest_state(..., strict=False) returns these pressures anyway."
             )
-        return self.state(q, None, p_cap, total - p_cap)
+        return self._state(q, None, p_cap, total - p_cap, kin=kin)
 
     def _nominal_kinematics(self):
         """``kinematics.cylinder_kinematics`` at ``q_nominal``, memoised per design (read-only
