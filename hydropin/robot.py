@@ -245,6 +245,22 @@ def _state_numbers(state: State) -> bytes:
     return b"|".join(parts)
 
 
+def _memoised(store: dict, key: tuple, make: Callable[[], Any]) -> Any:
+    """``store[key]``, made by ``make()`` on a miss (arrays made read-only; the store starts over at
+    :data:`MEMO_SIZE` entries)."""
+    try:
+        return store[key]
+    except KeyError:
+        pass
+    value = make()
+    if isinstance(value, np.ndarray):
+        value.flags.writeable = False
+    if len(store) >= MEMO_SIZE:
+        store.clear()
+    store[key] = value
+    return value
+
+
 #: Entries :meth:`Robot.memo` keeps per design.
 MEMO_SIZE = 64
 
@@ -347,18 +363,7 @@ class Robot:
         0.5 ms of every ``simulate`` call otherwise. Arrays kept here are made read-only. At most
         :data:`MEMO_SIZE` entries (then it starts over).
         """
-        store = self.__dict__.setdefault("_memo", {})
-        try:
-            return store[key]
-        except KeyError:
-            pass
-        value = make()
-        if isinstance(value, np.ndarray):
-            value.flags.writeable = False
-        if len(store) >= MEMO_SIZE:
-            store.clear()
-        store[key] = value
-        return value
+        return _memoised(self.__dict__.setdefault("_memo", {}), key, make)
 
     @cached_property
     def end_effector_id(self) -> int | None:
@@ -453,18 +458,7 @@ class Robot:
         cylinders differ, nothing else), e.g. the joint placements at the nominal posture.
         Values must not be mutated (arrays kept here are made read-only).
         """
-        store = self.__dict__.setdefault("_model_memo", {})
-        try:
-            return store[key]
-        except KeyError:
-            pass
-        value = make()
-        if isinstance(value, np.ndarray):
-            value.flags.writeable = False
-        if len(store) >= MEMO_SIZE:
-            store.clear()
-        store[key] = value
-        return value
+        return _memoised(self.__dict__.setdefault("_model_memo", {}), key, make)
 
     def __getstate__(self) -> dict:
         # memo and model_memo are caches holding objects that do not pickle (a representation's

@@ -192,15 +192,21 @@ def test_sampled_sine_bandwidth_is_its_frequency(paper):
 
 
 # ----------------------------------------------------------------------------- 3. across designs
-def test_accuracy_holds_across_designs(paper, rng):
+def _random_designs(paper, rng, n: int) -> list:
+    """``n`` feasible designs drawn uniformly in the paper's space (infeasible draws skipped)."""
     space = planar_arm_space(paper)
     designs = []
-    while len(designs) < 8:
+    while len(designs) < n:
         x = space.lower + rng.random(space.dim) * (space.upper - space.lower)
         try:
             designs.append(space.robot_at(paper, x))
         except hp.errors.HydropinError:
             continue
+    return designs
+
+
+def test_accuracy_holds_across_designs(paper, rng):
+    designs = _random_designs(paper, rng, 8)
     failures = []
     for i, robot in enumerate(designs):
         x0s, rep, x0, P = _setup(robot)
@@ -268,14 +274,7 @@ def test_auto_refuses_what_it_cannot_choose_for(paper):
 
 
 def test_batch_auto_holds_the_accuracy_for_every_design(paper, rng):
-    space = planar_arm_space(paper)
-    designs = []
-    while len(designs) < 6:
-        x = space.lower + rng.random(space.dim) * (space.upper - space.lower)
-        try:
-            designs.append(space.robot_at(paper, x))
-        except hp.errors.HydropinError:
-            continue
+    designs = _random_designs(paper, rng, 6)
     te = np.linspace(0.0, 1.0, 51)
     for freq in (300.0, 1.0):
         inp = hp.inputs.sine(1e-3, freq)
