@@ -40,8 +40,6 @@ __all__ = ["simulate", "simulate_compiled", "initial_vector", "default_atol", "p
 
 COMPILED_ONLY_METHODS = ("ROS23",)
 METHODS = SCIPY_METHODS + FIXED_STEP_METHODS + COMPILED_ONLY_METHODS
-#: ``method=`` values: the integrators, and "auto" (:mod:`hydropin.auto` picks one).
-METHOD_CHOICES = METHODS + ("auto",)
 DEFAULT_MAX_STEPS = 50_000_000
 
 
@@ -305,9 +303,10 @@ def simulate(robot, x0, duration: float = 1.0, inputs=None, *, representation="p
     warn : bool
         Check the finished run's output samples and issue one :class:`~hydropin.errors.HydropinWarning`
         per cause (a cavitating or over-pressured chamber, a piston on its end stop, a cylinder
-        through a dead point, a joint past its URDF limits; :mod:`hydropin.validity`). False skips
-        the check (0.07-0.14 ms for 101-1001 samples after a compiled run; 0.3-0.7 ms on the
-        reference engine, which recomputes the moment arms). ``raw=True`` runs are checked too.
+        through a dead point, a joint past its URDF limits; :mod:`hydropin.validity`). The compiled
+        loop reduces what the check reads as it writes the samples, so it costs microseconds there
+        (the samples are looked at only when a cause shows); the reference engine checks its
+        samples (0.3-0.7 ms). False skips the check. ``raw=True`` runs are checked too.
     **engine_options
         Compiled engine: ``compiler`` (``"none"`` forces casadi's VM) and ``derived``
         (``"compiled"`` or ``"reference"``: how the derived quantities are computed).
@@ -353,8 +352,7 @@ def simulate(robot, x0, duration: float = 1.0, inputs=None, *, representation="p
     if bar.enabled:
         opts = dataclasses.replace(opts, progress=bar)
     y0 = initial_vector(robot, x0, rep, initial_representation, casimir_reference)
-    P = robot.memo(("params", None if d_const is None else d_const.tobytes()),
-                   lambda: pack_params(robot, external_force=d_const))
+    P = _packed(robot, d_const)
     try:
         run = eng.run(robot, rep, y0[None, :], P[None, :], opts)
     finally:
@@ -404,6 +402,11 @@ def simulate(robot, x0, duration: float = 1.0, inputs=None, *, representation="p
     return traj
 
 
+def _packed(robot, d: np.ndarray | None) -> np.ndarray:
+    """The design's packed parameters with the constant end-effector force ``d`` [N] (memoised)."""
+    return robot.memo(("params", None if d is None else d.tobytes()), lambda: pack_params(robot, external_force=d))
+
+
 def _auto_choice(robot, eng, rep, x0, initial_representation, casimir_reference, duration, inputs, external_force,
                  dt, accuracy):
     """:func:`hydropin.auto.choose_method` for one run (its arguments checked as a run checks them)."""
@@ -421,8 +424,7 @@ def _auto_choice(robot, eng, rep, x0, initial_representation, casimir_reference,
         raise OptionError("method='auto' needs an input it can analyse (hp.inputs.sine/step/sampled/"
                           "piecewise_constant or None), not a Python callable; pass a fixed method.")
     y0 = initial_vector(robot, x0, rep, initial_representation, casimir_reference)
-    d = None if external_force is None else constant_force(external_force)
-    P = robot.memo(("params", None if d is None else d.tobytes()), lambda: pack_params(robot, external_force=d))
+    P = _packed(robot, None if external_force is None else constant_force(external_force))
     return choose_method(robot, rep, y0, P, inp, duration, 1e-6 if accuracy is None else accuracy,
                          engine=eng.name)
 

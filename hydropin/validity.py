@@ -24,12 +24,14 @@ output samples and issue one :class:`~hydropin.errors.HydropinWarning` per cause
     A joint outside its URDF position limits (unlimited joints are skipped, as in
     :mod:`hydropin.validation`).
 
-Only output samples are checked (a crossing between two samples is missed); nothing here runs
-inside an engine's time loop. The moment arms come with the compiled engine's derived quantities;
-otherwise the vectorised :class:`~hydropin.batch_kinematics.BatchKinematics` computes them. Measured
-after a compiled 1 s paper_2dof run (about 2 ms, u = 1 mm sin 2πt, a loaded 2-core machine): the
-check takes 0.07 ms at 101 samples and 0.14 ms at 1001 (3-4 %); recomputing G adds 0.2-0.5 ms
-(the reference engine's case, whose run takes 0.5 s).
+Only output samples are checked (a crossing between two samples is missed). On the compiled
+engine the time loop reduces the checked quantities over the samples as it writes them
+(:mod:`hydropin.summary`), and :func:`summary_causes` applies these tests to the extremes in
+microseconds (exactly the result of the sample tests); only a cause that shows sends the check to
+the samples, for its message (the moment arms then come with the compiled engine's derived
+quantities). The reference engine, and the casadi fallback, check the samples directly with the
+vectorised :class:`~hydropin.batch_kinematics.BatchKinematics` (0.2-0.5 ms to recompute the
+moment arms, against a run of about 0.5 s).
 """
 
 from __future__ import annotations
