@@ -143,3 +143,55 @@ def test_design_cli_has_no_own_error_handler():
     res = subprocess.run([sys.executable, "-m", "hydropin.design.cli", "sweep", "paper_2dof", "--n", "-3"],
                          capture_output=True, text=True, timeout=120)
     assert res.returncode == 2 and "Traceback" not in res.stderr and "--n" in res.stderr, res.stderr
+
+
+# --------------------------------------------------------------------------- one design-space format
+def test_optimize_reads_the_tables_sweep_reads(paper, tmp_path, capsys):
+    import json
+
+    import numpy as np
+
+    from hydropin.design.cli import _optimize_problem, add_optimize_arguments
+    from hydropin.design.sweep_file import sweep_from_file
+
+    path = tmp_path / "space.toml"
+    path.write_text(space_to_toml(planar_arm_space(paper), objectives={"names": ["e1", "e3"], "weights": [0.3, 0.7],
+                                                                        "engine": "compiled"},
+                                  step={"amplitude": 5e-4, "duration": 0.05, "n_samples": 51}))
+    parse = add_optimize_arguments(argparse.ArgumentParser()).parse_args
+    problem = _optimize_problem(paper, parse(["paper_2dof", "--space", str(path)]))
+    swept, _ = sweep_from_file(path, paper)
+    assert problem.names == swept.names == ["e1", "e3"] and problem.weights == swept.weights
+    assert problem.step == swept.step and problem.step.amplitude == 5e-4 and problem.engine == "compiled"
+    x = planar_arm_space(paper).nominal(paper) + np.array([0.01, -0.01, 0.02, 0.0])
+    a, b = problem.evaluate(x), swept.evaluate(x)
+    assert a.values == b.values and a.score == b.score     # the same value for the same design and tables
+    # the command line over the file
+    flags = _optimize_problem(paper, parse(["paper_2dof", "--space", str(path), "--step-amplitude", "2e-4",
+                                            "--objectives", "e1,e2,e3", "--engine", "reference"]))
+    assert flags.step.amplitude == 2e-4 and flags.step.duration == 0.05 and flags.names == ["e1", "e2", "e3"]
+    assert flags.weights == {"e1": 0.4, "e2": 0.2, "e3": 0.4} and flags.engine == "reference"   # Case I
+    code, err = _run(["optimize", "paper_2dof", "--step-amplitude", "2.0"], capsys)
+    _one_error_line(code, err, "amplitude", "1 m")
+    out = tmp_path / "opt"
+    code = cli.main(["optimize", "paper_2dof", "--space", str(path), "--iterations", "1", "--particles", "2",
+                     "--no-plots", "--out", str(out), "--quiet"])
+    assert code == 0
+    result = json.loads((out / "result.json").read_text())
+    assert result["step"]["amplitude"] == 5e-4 and result["weights"] == {"e1": 0.3, "e3": 0.7}
+
+
+def test_objectives_refuse_a_robot_before_any_simulation(excavator, monkeypatch):
+    import hydropin.design.problem as problem_module
+    from hydropin.design import DesignProblem
+    from hydropin.design.space import DesignSpace, DesignVariable
+
+    def no_simulation(*a, **k):
+        raise AssertionError("a step response was simulated before the objectives were checked")
+
+    monkeypatch.setattr(problem_module, "default_simulator", no_simulation)
+    space = DesignSpace((DesignVariable("area", 5e-4, 2e-3, field="cap_area", cylinder=excavator.cylinder_names[0]),))
+    with pytest.raises(DesignError) as info:
+        DesignProblem(excavator, space, ("e1", "e2", "e3"), engine="compiled")
+    msg = str(info.value)
+    assert "['e2']" in msg and "2-DOF arms" in msg and "nv = 3" in msg and "['e1', 'e3']" in msg

@@ -56,7 +56,19 @@ def test_samplers_are_deterministic_and_well_formed(problem, rng):
     rnd = sample(space, "random", n=50, seed=1)
     assert np.all((rnd >= space.lower) & (rnd <= space.upper))
     with pytest.raises(DesignError, match="unknown sampling method"):
-        SweepPlan("sobol")
+        SweepPlan("simplex")
+    # The low-discrepancy sequences (scipy.stats.qmc): deterministic per seed, inside the bounds, and
+    # more even than uniform random points (scipy's centred L2 discrepancy of the unit-cube points).
+    from scipy.stats import qmc
+
+    rnd64 = space.to_unit(sample(space, "random", n=64, seed=3))
+    for method in ("sobol", "halton"):
+        pts = sample(space, method, n=64, seed=3)
+        np.testing.assert_array_equal(pts, sample(space, method, n=64, seed=3))
+        assert not np.array_equal(pts, sample(space, method, n=64, seed=4))
+        assert np.all((pts >= space.lower) & (pts <= space.upper))
+        assert qmc.discrepancy(space.to_unit(pts)) < 0.5 * qmc.discrepancy(rnd64), method
+    assert SweepPlan("halton", n=10).samples(space).shape == (10, 4)
     with pytest.raises(DesignError, match="grid `points`"):
         sample(space, "grid", points=[2, 3])
 

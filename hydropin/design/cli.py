@@ -24,9 +24,10 @@ import hydropin as hp
 from hydropin import paths
 from hydropin.cli_support import HelpFormatter, add_verbosity_to, run_main
 from hydropin.design import optimize  # called as optimize.X: tests replace an optimiser there
+from hydropin.design.plan import METHODS as PLAN_METHODS
 from hydropin.design.plots import draw_arm, plot_convergence, plot_objective_map
 from hydropin.design.pool import dask_executor, stop_pool, worker_pool
-from hydropin.design.problem import DesignProblem
+from hydropin.design.problem import DesignProblem, StepResponse
 from hydropin.design.results import export
 from hydropin.design.space import load_space, planar_arm_space
 from hydropin.design.store import result_columns
@@ -94,11 +95,19 @@ def add_optimize_arguments(parser: argparse.ArgumentParser) -> argparse.Argument
     g = parser.add_mutually_exclusive_group()
     g.add_argument("--case", choices=["I", "II"], help="the paper's weights: I = (0.4, 0.2, 0.4), II = (0.2, 0.6, 0.2)")
     g.add_argument("--weights", help="weights of the normalised objectives: e1=0.4,e2=0.2,e3=0.4 or 0.4,0.2,0.4")
-    parser.add_argument("--objectives", default="e1,e2,e3",
-                        help="comma-separated built-in objectives (default e1,e2,e3)")
-    parser.add_argument("--representation", default="pressure", choices=["pressure", "casimir", "reduced"])
-    parser.add_argument("--engine", default="auto", choices=["auto", "reference", "compiled"],
-                        help="simulation engine of the step responses (auto: compiled when available)")
+    parser.add_argument("--objectives",
+                        help="comma-separated built-in objectives (default: e1,e2,e3, or the space file's "
+                             "[objectives] names)")
+    parser.add_argument("--representation", choices=["pressure", "casimir", "reduced"],
+                        help="state form (default: pressure, or the space file's [objectives] representation)")
+    parser.add_argument("--engine", choices=["auto", "reference", "compiled"],
+                        help="simulation engine of the step responses (default: auto, compiled when available, or "
+                             "the space file's [objectives] engine)")
+    parser.add_argument("--step-amplitude", type=float, metavar="M",
+                        help="valve step of the step response [m] (overrides the space file's [step] amplitude; "
+                             "the paper's: 1e-3)")
+    parser.add_argument("--step-duration", type=float, metavar="S",
+                        help="length of the step response [s] (overrides [step] duration; the paper's: 0.2)")
     parser.add_argument("--optimizer", default="pso",
                         help="pso (the paper's), de (scipy differential_evolution) or pymoo:NAME "
                              "(e.g. pymoo:GA, pymoo:DE)")
@@ -115,14 +124,9 @@ def add_optimize_arguments(parser: argparse.ArgumentParser) -> argparse.Argument
 def run_optimize(args) -> int:
     """``hydropin optimize``: run one optimisation, print the optimum, write results to ``--out``."""
     robot = hp.load_robot(args.robot, annotations=args.annotations)
-    space = _space_for(robot, args.space)
-    weights = args.case or (_parse_weights(args.weights) if args.weights else "I")
-    objectives = [o.strip() for o in args.objectives.split(",") if o.strip()]
-    if isinstance(weights, str) and objectives != ["e1", "e2", "e3"]:
-        raise DesignError("--case needs the objectives e1,e2,e3; give --weights for other objectives.")
-    engine = resolve_engine(args.engine)
+    problem = _optimize_problem(robot, args)
+    space, engine = problem.space, problem.engine
     out = check_output_dir(args.out, "--out")  # before the optimisation, not after it
-    problem = DesignProblem(robot, space, objectives, weights, representation=args.representation, engine=engine)
     executor = None
     if args.workers > 1:
         executor = worker_pool(args.workers)  # workers die with this process (SIGKILL, SIGTERM)
@@ -148,8 +152,9 @@ def run_optimize(args) -> int:
         if executor is not None:
             executor.shutdown()
     summary = res.summary()
-    summary.update({"robot": robot.name, "weights": problem.weights, "representation": args.representation,
-                    "engine": engine, "nominal": problem.nominal_values, "space": space.to_dict()})
+    summary.update({"robot": robot.name, "weights": problem.weights, "representation": problem.representation,
+                    "engine": engine, "nominal": problem.nominal_values, "space": space.to_dict(),
+                    "step": problem.step.to_dict()})
     try:
         (out / "result.json").write_text(json.dumps(summary, indent=2, default=float), encoding="utf-8")
         res.save(out / "history.npz")
@@ -160,12 +165,42 @@ def run_optimize(args) -> int:
         raise DesignError(f"--out {out}: cannot write the results ({exc}); "
                           "fix: free space or pass another --out.") from None
     v = res.result.values
-    print(f"{robot.name}: {res.method}, {args.representation} form, {engine} engine: "
+    print(f"{robot.name}: {res.method}, {problem.representation} form, {engine} engine: "
           f"{res.n_evaluations} evaluations in {res.wall_time:.2f} s")
     print("optimum: " + ", ".join(f"{n} = {x:.5g}" for n, x in zip(space.names, res.x)))
     print(f"score F = {res.score:.6g}; " + ", ".join(f"{n} = {v[n]:.5g}" for n in problem.names))
     print(f"written to {out}/ (result.json, history.npz{'' if args.no_plots else ', convergence.png, arm.png'})")
     return 0
+
+
+def _optimize_problem(robot, args) -> DesignProblem:
+    """The problem of ``hydropin optimize``: the space file's ``[objectives]`` and ``[step]`` tables
+    (read exactly as ``hydropin sweep`` reads them), then the command line's flags over them."""
+    if args.space:
+        problem, _ = sweep_from_file(args.space, robot)
+    else:
+        problem = DesignProblem(robot, _space_for(robot, None), ("e1", "e2", "e3"), "I")
+    objectives = problem.objectives
+    if args.objectives is not None:
+        objectives = [o.strip() for o in args.objectives.split(",") if o.strip()]
+    names = [getattr(o, "name", o) for o in objectives]
+    given = problem.space.extra.get("objectives", {})     # what the file itself says
+    weights = args.case or (_parse_weights(args.weights) if args.weights else None)
+    if weights is None and args.objectives is None and ("case" in given or "weights" in given):
+        weights = problem.weights
+    if weights is None:   # optimize's own default: the paper's Case I for e1-e3, else equal weights
+        weights = "I" if names == ["e1", "e2", "e3"] else None
+    if isinstance(weights, str) and names != ["e1", "e2", "e3"]:
+        raise DesignError("--case needs the objectives e1,e2,e3; give --weights for other objectives.")
+    step = problem.step
+    if args.step_amplitude is not None or args.step_duration is not None:
+        changes = {k: v for k, v in (("amplitude", args.step_amplitude), ("duration", args.step_duration))
+                   if v is not None}
+        step = StepResponse(**{**step.to_dict(), **changes})   # checked like a [step] table
+    engine = args.engine or given.get("engine", "auto")
+    return problem.with_options(objectives=objectives, weights=weights, step=step,
+                                representation=args.representation or problem.representation,
+                                engine=resolve_engine(engine))
 
 
 def _pymoo_algorithm(name: str, pop: int):
@@ -200,8 +235,8 @@ def add_sweep_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPar
                              "see docs/sweeps.md)")
     parser.add_argument("--resume", action="store_true",
                         help="continue the sweep already in --db (computes only what is missing)")
-    parser.add_argument("--method", choices=["grid", "random", "lhs"], help="override [sweep] method")
-    parser.add_argument("--n", type=_positive_int, help="override [sweep] n (random, lhs)")
+    parser.add_argument("--method", choices=list(PLAN_METHODS), help="override [sweep] method")
+    parser.add_argument("--n", type=_positive_int, help="override [sweep] n (random, lhs, sobol, halton)")
     parser.add_argument("--points", type=_positive_int, help="override [sweep] points per variable (grid)")
     parser.add_argument("--seed", type=int, help="override [sweep] seed")
     parser.add_argument("--engine", choices=["auto", "reference", "compiled"], help="override [objectives] engine")

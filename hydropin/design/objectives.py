@@ -63,6 +63,9 @@ class Objective:
         ``func`` reads only ``trajectory.summary`` (:class:`hydropin.summary.Summary`) when the
         trajectory has one: the compiled engine then reduces the step response in its loop and
         keeps no samples (:class:`~hydropin.design.problem.StepSummary`).
+    supports : callable f(robot) -> str or None, optional
+        Why the objective cannot be computed for a robot (None: it can); a
+        :class:`~hydropin.design.problem.DesignProblem` asks before it simulates anything.
     batch : callable f(robots) -> list, optional
         For objectives without a trajectory: the values of many designs at once, one float or
         exception instance (what ``func`` would raise) per robot, the same numbers as ``func``.
@@ -76,9 +79,14 @@ class Objective:
     description: str = ""
     uses_summary: bool = False
     batch: Callable | None = None
+    supports: Callable | None = None
 
     def __call__(self, robot, trajectory=None) -> float:
         return float(self.func(robot, trajectory))
+
+    def refusal(self, robot) -> str | None:
+        """Why this objective cannot be computed for ``robot`` (checked before any simulation), or None."""
+        return None if self.supports is None else self.supports(robot)
 
 
 # --------------------------------------------------------------------------- e1
@@ -340,12 +348,38 @@ def endpoint_force(robot, trajectory) -> float:
     return peak(np.asarray(trajectory.t), np.linalg.norm(F, axis=1))
 
 
+def _needs_end_effector(robot) -> str | None:
+    if robot.end_effector_id is None:
+        return f"robot '{robot.name}' has no end effector (set `end_effector` in its annotations)"
+    return None
+
+
+def _e1_supports(robot) -> str | None:
+    """e1 is J_e G⁻¹: an end effector and a square G (as many cylinders as joints)."""
+    if robot.m != robot.nv:
+        return (f"e1 needs as many cylinders as joints (G square); robot '{robot.name}' has m = {robot.m}, "
+                f"nv = {robot.nv}")
+    return _needs_end_effector(robot)
+
+
+def _e2_supports(robot) -> str | None:
+    """e2 is an area: a 2-DOF arm whose cylinders each span one joint, one per joint."""
+    if robot.nv != 2:
+        return f"e2 (workspace area) is defined for 2-DOF arms; robot '{robot.name}' has nv = {robot.nv}"
+    spans = cylinder_joints(robot)
+    if sorted(len(s) for s in spans) != [1] * robot.m or sorted(next(iter(s)) for s in spans) != [1, 2]:
+        return (f"e2 needs every cylinder to span exactly one joint and every joint to carry one cylinder; robot "
+                f"'{robot.name}' has cylinders spanning joints {[sorted(s) for s in spans]}")
+    return _needs_end_effector(robot)
+
+
 E1 = Objective("e1", manipulability, needs_trajectory=False, unit="1",
-               description="cylinder-space manipulability √det(J_cᵀJ_c) at q_nominal")
+               description="cylinder-space manipulability √det(J_cᵀJ_c) at q_nominal", supports=_e1_supports)
 E2 = Objective("e2", workspace_area, needs_trajectory=False, unit="m²",
-               description="workspace area within the strokes", batch=workspace_areas)
+               description="workspace area within the strokes", batch=workspace_areas, supports=_e2_supports)
 E3 = Objective("e3", endpoint_force, needs_trajectory=True, unit="N",
-               description="peak endpoint force of the valve step response", uses_summary=True)
+               description="peak endpoint force of the valve step response", uses_summary=True,
+               supports=_needs_end_effector)
 
 BUILTIN = {"e1": E1, "e2": E2, "e3": E3}
 

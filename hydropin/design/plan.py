@@ -25,7 +25,7 @@ __all__ = ["LHS_SAMPLER", "MAX_DESIGNS", "METHODS", "SweepPlan", "sample"]
 #: Most designs one sweep may hold (grid points multiplied out, or n): the sample matrix and the
 #: database stay in the hundreds of megabytes.
 MAX_DESIGNS = 1_000_000
-METHODS = ("grid", "random", "lhs")
+METHODS = ("grid", "random", "lhs", "sobol", "halton")
 #: The generator of LHS samples, part of an LHS sweep's identity (:mod:`hydropin.design.store`): sweeps
 #: begun before LHS moved to scipy hold other designs for the same (n, seed) and must not be resumed.
 LHS_SAMPLER = "scipy.stats.qmc.LatinHypercube"
@@ -37,7 +37,7 @@ class SweepPlan:
 
     Parameters
     ----------
-    method : {"grid", "random", "lhs"}
+    method : {"grid", "random", "lhs", "sobol", "halton"}
     n : int
         Number of samples (random, lhs). For a grid, ``points`` per variable instead.
     seed : int
@@ -89,6 +89,8 @@ def sample(space: DesignSpace, method: str = "lhs", *, n: int = 100, seed: int =
     ``lhs``: Latin hypercube (``scipy.stats.qmc.LatinHypercube``, scrambled, seeded by
     ``default_rng(seed)``) — each variable's range cut into ``n`` equal strata, one sample per
     stratum at a uniform position, strata paired by independent random permutations.
+    ``sobol`` / ``halton``: scrambled low-discrepancy sequences (``scipy.stats.qmc.Sobol`` /
+    ``Halton``, seeded the same way; Sobol is balanced for n a power of two).
     """
     lo, hi = space.lower, space.upper
     if method == "grid":
@@ -102,6 +104,8 @@ def sample(space: DesignSpace, method: str = "lhs", *, n: int = 100, seed: int =
         return lo + rng.random((n, space.dim)) * (hi - lo)
     if method == "lhs":
         return lo + _latin_hypercube(space.dim, int(n), rng) * (hi - lo)
+    if method in ("sobol", "halton"):
+        return lo + _low_discrepancy(method, space.dim, int(n), rng) * (hi - lo)
     raise DesignError(f"unknown sampling method {method!r}; choose one of {list(METHODS)}.")
 
 
@@ -120,6 +124,26 @@ def _grid(space: DesignSpace, points) -> np.ndarray:
     axes = [np.linspace(lo, hi, int(p)) if int(p) > 1 else np.array([0.5 * (lo + hi)])
             for lo, hi, p in zip(space.lower, space.upper, pts)]
     return np.array(list(itertools.product(*axes)), dtype=float).reshape(-1, space.dim)
+
+
+def _low_discrepancy(method: str, dim: int, n: int, rng: np.random.Generator) -> np.ndarray:
+    """``(n, dim)`` scrambled Sobol or Halton points in the unit cube (``scipy.stats.qmc``), seeded by ``rng``.
+
+    Sobol's balance properties hold for n a power of two; other n are allowed (scipy warns, the
+    points are still a valid low-discrepancy prefix), the warning is kept out of the sweep's output.
+    """
+    import warnings
+
+    from scipy.stats import qmc
+
+    cls = qmc.Sobol if method == "sobol" else qmc.Halton
+    try:
+        engine = cls(dim, scramble=True, rng=rng)
+    except TypeError:  # scipy < 1.15 calls the generator `seed`
+        engine = cls(dim, scramble=True, seed=rng)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)   # Sobol's "n not a power of 2" balance note
+        return engine.random(n)
 
 
 def _latin_hypercube(dim: int, n: int, rng: np.random.Generator) -> np.ndarray:

@@ -25,7 +25,7 @@ import hydropin as hp
 from hydropin.batch import simulate_batch
 from hydropin.derived import trajectory_from_states
 from hydropin.design.fastkin import endpoint_forces
-from hydropin.design.objectives import Objective, get_objective
+from hydropin.design.objectives import BUILTIN, Objective, get_objective
 from hydropin.design.space import DesignSpace, InfeasibleDesignError, check_feasible
 from hydropin.engines import ENGINES
 from hydropin.errors import DesignError, HydropinError, SimulationError
@@ -289,6 +289,13 @@ class DesignProblem:
         self.robot = robot
         self.space = space
         self.objectives: tuple[Objective, ...] = tuple(get_objective(o) for o in objectives)
+        refused = [(o.name, why) for o in self.objectives if (why := o.refusal(robot)) is not None]
+        if refused:   # at the door: before a nominal step response or any design is simulated
+            usable = [n for n, o in BUILTIN.items() if o.refusal(robot) is None]
+            raise DesignError(f"objective(s) {[n for n, _ in refused]} cannot be computed for robot '{robot.name}': "
+                              + "; ".join(why for _, why in refused)
+                              + f". Built-in objectives it supports: {usable or 'none'}"
+                              + " (or pass an Objective(name, f(robot, trajectory))).")
         names = [o.name for o in self.objectives]
         if len(set(names)) != len(names):
             raise DesignError(f"objective names must be unique, got {names}.")
