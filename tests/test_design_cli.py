@@ -194,4 +194,4 @@ def test_objectives_refuse_a_robot_before_any_simulation(excavator, monkeypatch)
     with pytest.raises(DesignError) as info:
         DesignProblem(excavator, space, ("e1", "e2", "e3"), engine="compiled")
     msg = str(info.value)
-    assert "['e2']" in msg and "2-DOF arms" in msg and "nv = 3" in msg and "['e1', 'e3']" in msg
+    assert "['e2']" in msg and "2-DOF arms" in msg and "nv = 3" in msg and "['e1', 'e3', " in msg

@@ -273,3 +273,37 @@ def test_e3_from_the_loop_equals_e3_from_the_samples(paper, rng):
         assert a.status == b.status
         if a.feasible:
             assert a.values["e3"] == pytest.approx(b.values["e3"], rel=1e-12)
+
+
+def test_margin_objectives_by_hand(paper):
+    import pinocchio as pin
+
+    from hydropin.design import DesignProblem, planar_arm_space
+    from hydropin.design.objectives import MOMENT_ARM, STROKE_MARGIN
+
+    # moment_arm: the rows of G = dl/dq by central differences of pin distances from Pinocchio's
+    # forward kinematics (no hydropin kinematics involved)
+    def lengths(q):
+        data = paper.model.createData()
+        pin.forwardKinematics(paper.model, data, q)
+        out = []
+        for c in paper.cylinders:
+            def world(j, p):
+                return np.asarray(data.oMi[j].act(np.asarray(p, float))) if j else np.asarray(p, float)
+            out.append(np.linalg.norm(world(c.rod_joint, c.rod_point_joint) - world(c.base_joint, c.base_point_joint)))
+        return np.array(out)
+
+    q0, h = paper.q_nominal, 1e-6
+    G = np.column_stack([(lengths(q0 + h * e) - lengths(q0 - h * e)) / (2 * h) for e in np.eye(paper.nv)])
+    assert MOMENT_ARM(paper) == pytest.approx(np.linalg.norm(G, axis=1).min(), rel=1e-8)
+    # stroke_margin: the loop's summary, the samples, and 1 - max|x|/(L/2) of a reference-engine run agree
+    space = planar_arm_space(paper)
+    fast = DesignProblem(paper, space, ("stroke_margin", "moment_arm"), normalize=False, engine="compiled")
+    assert fast.summary_only
+    value = fast.evaluate(space.nominal(paper)).values["stroke_margin"]
+    step = fast.step
+    ref = hp.simulate(paper, paper.rest_state(), step.duration, hp.inputs.step(step.amplitude), method="RK45",
+                      rtol=step.rtol, t_eval=step.t_eval())
+    by_hand = float(np.min(1.0 - np.abs(ref.x).max(axis=0) / (0.5 * paper.params.stroke)))
+    assert 0.0 < value < 1.0 and value == pytest.approx(by_hand, rel=1e-6)
+    assert STROKE_MARGIN(paper, ref) == pytest.approx(by_hand, rel=1e-15)

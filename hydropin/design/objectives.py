@@ -348,6 +348,33 @@ def endpoint_force(robot, trajectory) -> float:
     return peak(np.asarray(trajectory.t), np.linalg.norm(F, axis=1))
 
 
+# --------------------------------------------------------------------------- margins
+def stroke_margin(robot, trajectory) -> float:
+    """The smallest stroke margin over the step response [1]: min over cylinders of
+    1 − max_t |x_i(t)| / (L_i/2) (1: never left mid-stroke; 0: reached an end of its stroke).
+
+    Reads the loop's summary when the trajectory has one (:class:`hydropin.summary.Summary`), else
+    the piston positions ``x`` of the samples (the same numbers on the same samples).
+    """
+    if trajectory is None:
+        raise DesignError("stroke_margin needs the step-response trajectory.")
+    summary = getattr(trajectory, "summary", None)
+    if summary is not None and "x" in summary:
+        return float(np.min(summary.stroke_margin))
+    x = np.asarray(trajectory.x, dtype=float)
+    return float(np.min(1.0 - np.abs(x).max(axis=0) / (0.5 * robot.params.stroke)))
+
+
+def moment_arm(robot, trajectory=None) -> float:
+    """The weakest cylinder's moment arm at q_nominal [m/rad or m/m]: min over cylinders of the
+    norm of its row of G = ∂l/∂q (0 at a dead point, where the cylinder cannot move its joints)."""
+    return float(np.min(np.linalg.norm(nominal_kinematics(robot).G, axis=1)))
+
+
+def _has_cylinders(robot) -> str | None:
+    return None if robot.m else f"robot '{robot.name}' has no cylinders"
+
+
 def _needs_end_effector(robot) -> str | None:
     if robot.end_effector_id is None:
         return f"robot '{robot.name}' has no end effector (set `end_effector` in its annotations)"
@@ -381,7 +408,13 @@ E3 = Objective("e3", endpoint_force, needs_trajectory=True, unit="N",
                description="peak endpoint force of the valve step response", uses_summary=True,
                supports=_needs_end_effector)
 
-BUILTIN = {"e1": E1, "e2": E2, "e3": E3}
+STROKE_MARGIN = Objective("stroke_margin", stroke_margin, needs_trajectory=True, unit="1",
+                          description="smallest stroke margin 1 - max|x|/(L/2) over the step response",
+                          uses_summary=True, supports=_has_cylinders)
+MOMENT_ARM = Objective("moment_arm", moment_arm, needs_trajectory=False, unit="m/rad",
+                       description="weakest cylinder's moment arm min_i |G_i| at q_nominal", supports=_has_cylinders)
+
+BUILTIN = {"e1": E1, "e2": E2, "e3": E3, "stroke_margin": STROKE_MARGIN, "moment_arm": MOMENT_ARM}
 
 
 def get_objective(obj) -> Objective:
