@@ -88,42 +88,40 @@ class Input:
 
     def _columns(self, *keys: str) -> tuple[np.ndarray, ...]:
         """``params[k]`` per cylinder, for ``keys``; cached (the reference engine asks at every RHS)."""
-        cache = self.__dict__.setdefault("_column_cache", {})
-        key = (self._token(self._m), keys)
-        hit = cache.get(key)
-        if hit is None:
-            if len(cache) > 8:
-                cache.clear()
-            hit = cache[key] = tuple(self._per_cylinder(self.params[k]) for k in keys)
-        return hit
+        return self._cached(("columns", keys), self._m, lambda: tuple(self._per_cylinder(self.params[k]) for k in keys))
 
     def _token(self, m: int) -> tuple:
         """What a check or an encoding depends on: ``m`` and the parameter objects (an input's
         parameters are set once, at construction; replacing one gives a new token)."""
         return (m, tuple((k, id(v)) for k, v in self.params.items()))
 
+    def _cached(self, what: tuple, m: int, make: Callable[[], Any]) -> Any:
+        """``make()`` once per ``what``, ``m`` and parameter set. The entry keeps the parameter
+        objects alive, so the ids in its key cannot be taken by other objects while it exists."""
+        store = self.__dict__.setdefault("_cache", {})
+        key = (what, self._token(m))
+        hit = store.get(key)
+        if hit is None:
+            if len(store) > 16:
+                store.clear()
+            hit = store[key] = (tuple(self.params.values()), make())
+        return hit[1]
+
     def check(self, m: int) -> "Input":
         """Validate against ``m`` cylinders; returns self. Raises SimulationError."""
-        token = self._token(m)
-        if self.__dict__.get("_checked") == token:   # every simulate call checks its input again
-            self._m = m
-            return self
-        self._check(m)
-        self.__dict__["_checked"] = token
+        self._cached(("check",), m, lambda: self._check(m))   # every simulate call checks its input again
+        self._m = m
         return self
 
     def encoded(self, m: int) -> tuple[int, int, np.ndarray]:
         """:meth:`encode`, computed once per ``m`` and parameter set (read-only data)."""
-        cache = self.__dict__.setdefault("_encoded", {})
-        token = self._token(m)
-        hit = cache.get(token)
-        if hit is None:
+        def make():
             kind, n, data = self.encode(m)
             data = np.ascontiguousarray(data, dtype=float)
             data.flags.writeable = False
-            if len(cache) > 8:
-                cache.clear()
-            hit = cache[token] = (kind, n, data)
+            return kind, n, data
+
+        hit = self._cached(("encode",), m, make)
         self._m = m
         return hit
 
@@ -131,8 +129,7 @@ class Input:
         """A copy whose parameters later changes to this input do not reach (a lazy trajectory keeps one)."""
         new = copy.copy(self)
         new.params = dict(self.params)
-        new.__dict__.pop("_column_cache", None)
-        new.__dict__.pop("_encoded", None)
+        new.__dict__.pop("_cache", None)
         return new
 
     def _check(self, m: int) -> None:

@@ -212,6 +212,12 @@ def test_memoised_setup_follows_the_state_and_input(paper):
     inp.params["amplitude"] = 2e-3          # a replaced parameter is a new encoding
     d = hp.simulate(paper, rest, 0.05, inp, engine="compiled", method="RK4", dt=1e-4)
     np.testing.assert_allclose(d.u, 2 * c.u, rtol=1e-14)
+    # ... also when CPython hands a new number the id of one freed before (its float free list does,
+    # in this very loop): the caches keep their parameter objects alive, so no id is reused under them
+    for k in range(1, 30):
+        inp.params["amplitude"] = float(k) * 1e-4
+        assert inp.encoded(paper.m)[2][0] == float(k) * 1e-4
+        assert inp.check(paper.m)._columns("amplitude")[0][0] == float(k) * 1e-4
     with pytest.raises(hp.errors.StateError):   # a hand-made State is still checked (off its stroke)
         hp.simulate(paper, hp.State(rest.q + 9.0, rest.v, rest.p_cap, rest.p_head), 0.05, engine="compiled")
     # A State the design made is trusted only while its numbers are the ones it checked.
