@@ -618,6 +618,45 @@ class Robot:
             variant = variant.with_joint_damping(table["joint_damping"])
         return variant
 
+    # ------------------------------------------------------------------ writing the design back
+    def save_sidecar(self, path: str | os.PathLike, *, urdf: str | os.PathLike | None = None) -> Path:
+        """Write this design as a sidecar ``.hydro.toml`` that ``hp.load_robot(path)`` loads back
+        to the same design (:func:`hydropin.writeback.save_sidecar`; docs/annotations.md).
+
+        Parameters
+        ----------
+        path : str or PathLike
+            The file to write, conventionally ``NAME.hydro.toml``.
+        urdf : str or PathLike, optional
+            The URDF reference to write instead of this robot's own URDF.
+
+        Returns
+        -------
+        Path
+        """
+        from hydropin.writeback import save_sidecar  # lazy: writeback imports what robot.py imports
+
+        return save_sidecar(self, path, urdf=urdf)
+
+    def save_urdf(self, path: str | os.PathLike, *, check_meshes: bool = True) -> Path:
+        """Write this robot's URDF with the design as inline ``<hydro:hydraulics>`` annotations
+        (:func:`hydropin.writeback.save_urdf`; relative mesh paths rewritten for the new folder).
+
+        Parameters
+        ----------
+        path : str or PathLike
+            The ``.urdf`` file to write.
+        check_meshes : bool
+            Refuse (ModelError) a URDF whose mesh files do not exist.
+
+        Returns
+        -------
+        Path
+        """
+        from hydropin.writeback import save_urdf  # lazy, as save_sidecar
+
+        return save_urdf(self, path, check_meshes=check_meshes)
+
     def _with_specs(self, specs: Sequence[CylinderSpec]) -> "Robot":
         # Changed specs were checked by their caller (replace_cylinder); the new Robot's
         # __post_init__ checks every cylinder once more (validate_robot), so no third pass here.

@@ -36,6 +36,9 @@ from hydropin.design.sweep_file import sweep_from_file
 from hydropin.engines import resolve_engine
 from hydropin.errors import DesignError
 
+#: The optimum's sidecar in ``hydropin optimize --out DIR`` (``hp.load_robot(DIR / SIDECAR)``).
+SIDECAR = "optimum.hydro.toml"
+
 check_output_dir = partial(paths.check_output_dir, error=DesignError)
 check_output_file = partial(paths.check_output_file, error=DesignError)
 
@@ -115,7 +118,9 @@ def add_optimize_arguments(parser: argparse.ArgumentParser) -> argparse.Argument
     parser.add_argument("--particles", type=_positive_int, default=10, help="swarm / population size (default 10)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--workers", type=_worker_count, default=0, help="processes per batch (0: in this process)")
-    parser.add_argument("--out", default="hydropin-optimize", help="output folder (result.json, history.npz, plots)")
+    parser.add_argument("--out", default="hydropin-optimize",
+                        help="output folder (result.json, history.npz, optimum.hydro.toml: the optimum as a "
+                             "sidecar, plots)")
     parser.add_argument("--no-plots", action="store_true", help="skip the convergence plot and arm drawing")
     parser.add_argument("--quiet", action="store_true")
     return parser
@@ -154,10 +159,12 @@ def run_optimize(args) -> int:
     summary = res.summary()
     summary.update({"robot": robot.name, "weights": problem.weights, "representation": problem.representation,
                     "engine": engine, "nominal": problem.nominal_values, "space": space.to_dict(),
-                    "step": problem.step.to_dict()})
+                    "step": problem.step.to_dict(), "sidecar": SIDECAR})
     try:
         (out / "result.json").write_text(json.dumps(summary, indent=2, default=float), encoding="utf-8")
         res.save(out / "history.npz")
+        optimum = res.robot if res.robot is not None else space.robot_at(robot, res.x)
+        optimum.save_sidecar(out / SIDECAR)   # the optimum as a loadable design, not only x
         if not args.no_plots:
             plot_convergence(res, out / "convergence.png")
             draw_arm([robot, space.robot_at(robot, res.x)], out / "arm.png", labels=["nominal", "optimum"])
@@ -169,7 +176,8 @@ def run_optimize(args) -> int:
           f"{res.n_evaluations} evaluations in {res.wall_time:.2f} s")
     print("optimum: " + ", ".join(f"{n} = {x:.5g}" for n, x in zip(space.names, res.x)))
     print(f"score F = {res.score:.6g}; " + ", ".join(f"{n} = {v[n]:.5g}" for n in problem.names))
-    print(f"written to {out}/ (result.json, history.npz{'' if args.no_plots else ', convergence.png, arm.png'})")
+    print(f"written to {out}/ (result.json, history.npz, {SIDECAR}"
+          f"{'' if args.no_plots else ', convergence.png, arm.png'})")
     return 0
 
 

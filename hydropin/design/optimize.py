@@ -52,6 +52,9 @@ class OptimizationResult:
     wall_time : float [s]
     method : str
     settings : dict
+    robot : Robot or None       the design of ``x`` (``space.robot_at(problem.robot, x)``), ready for
+                                ``robot.save_sidecar(path)`` / ``save_urdf(path)``; None for a problem
+                                without a base robot
     """
 
     x: np.ndarray
@@ -66,6 +69,7 @@ class OptimizationResult:
     wall_time: float
     method: str
     settings: dict = field(default_factory=dict)
+    robot: Any = field(default=None, repr=False)
 
     def summary(self) -> dict:
         r = self.result
@@ -82,6 +86,12 @@ class OptimizationResult:
                             best_score=self.best_score, x=self.x,
                             meta=np.array(json.dumps({**self.summary(), "names": self.names}, default=float)))
         return path
+
+
+def _optimum_robot(problem, x: np.ndarray) -> Any:
+    """The Robot of the optimum ``x``: the optimisers see only vectors, a user wants a design to save."""
+    base = getattr(problem, "robot", None)
+    return None if base is None else problem.space.robot_at(base, x)
 
 
 def _batch_scores(problem, X: np.ndarray, executor) -> tuple[np.ndarray, list]:
@@ -179,7 +189,7 @@ def pso(problem, *, n_particles: int = 10, iterations: int = 50, inertia: float 
                 "seed": seed, "velocity_clamp": velocity_clamp, "clamp_schedule": clamp_schedule}
     return OptimizationResult(pbest_x[g].copy(), float(pbest_f[g]), pbest_res[g], space.names, np.array(positions),
                               np.array(scores), np.array(best_x), np.array(best_score), n_eval,
-                              time.perf_counter() - start, "pso", settings)
+                              time.perf_counter() - start, "pso", settings, _optimum_robot(problem, pbest_x[g]))
 
 
 # --------------------------------------------------------------------------- pymoo
@@ -290,4 +300,4 @@ def _from_batches(problem, rec: list, wall: float, method: str, settings: dict) 
     if best_res is None:
         raise DesignError(f"{method}: every evaluated design was infeasible.")
     return OptimizationResult(bx, best, best_res, problem.space.names, positions, scores, np.array(best_x),
-                              np.array(best_score), n_eval, wall, method, settings)
+                              np.array(best_score), n_eval, wall, method, settings, _optimum_robot(problem, bx))
