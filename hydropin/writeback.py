@@ -69,6 +69,11 @@ def toml_string(text: str) -> str:
     return '"' + "".join(out) + '"'
 
 
+def _comment(text: str) -> str:
+    """``text`` safe inside a TOML comment: a newline in a robot name or path would end the comment."""
+    return "".join("?" if ord(ch) < 0x20 or ord(ch) == 0x7F else ch for ch in str(text))
+
+
 def _toml_key(key: str) -> str:
     return key if _BARE_KEY.match(key) else toml_string(key)
 
@@ -172,7 +177,7 @@ def sidecar_text(robot: Robot, path: str | os.PathLike, *, urdf: str | os.PathLi
     origin = robot.origin.get("robot") if robot.origin else None
     lines = [
         f"# hydropin sidecar (annotation format v{FORMAT_VERSION}), written by hydropin {_version()}",
-        f"# robot '{robot.name}'" + (f" (loaded as {origin})" if origin else "")
+        _comment(f"# robot '{robot.name}'" + (f" (loaded as {origin})" if origin else ""))
         + f", design fingerprint {robot.design_fingerprint()}. All quantities SI (docs/annotations.md).",
         "",
         "[hydraulics]",
@@ -308,14 +313,15 @@ def urdf_text(robot: Robot, path: str | os.PathLike, *, check_meshes: bool = Tru
     for el in list(root.iter(f"{{{NAMESPACE}}}*")):
         _remove_keeping_layout(el)
     dirs = _package_dirs(robot)
-    for mesh in root.iter("mesh"):
+    # <mesh> geometry and <texture> images of materials: the files a viewer of the new URDF opens
+    for mesh in root.iter("mesh", "texture"):
         uri = mesh.get("filename")
         if not uri:
             continue
         found = _mesh_path(uri, base, dirs)
         if found is None and check_meshes:
             raise ModelError(
-                f"robot '{robot.name}': mesh '{uri}' of the URDF {robot.urdf_path} does not exist (searched "
+                f"robot '{robot.name}': {mesh.tag} '{uri}' of the URDF {robot.urdf_path} does not exist (searched "
                 f"{'the package folders ' + str(dirs) if uri.startswith('package://') else 'from ' + str(base)}); "
                 "the written URDF would reference a missing file. Fix: install the meshes or pass their folder "
                 "in load_robot(..., package_dirs=[...]) / $HYDROPIN_PACKAGE_DIRS, or save_urdf(..., "
@@ -328,7 +334,11 @@ def urdf_text(robot: Robot, path: str | os.PathLike, *, check_meshes: bool = Tru
         mesh.set("filename", Path(os.path.relpath(found.resolve(), new_dir.resolve())).as_posix())
     indent = "  "
     last = root[-1] if len(root) else None
-    block = _annotation_element(robot, etree, indent)
+    try:
+        block = _annotation_element(robot, etree, indent)
+    except ValueError as exc:   # lxml: a control character in a name cannot be stored in XML 1.0
+        raise ModelError(f"robot '{robot.name}': a name cannot be written into a URDF ({exc}); XML 1.0 has no "
+                         "control characters. Fix: rename it, or write a sidecar (save_sidecar escapes it).") from None
     if last is not None:
         block.tail = last.tail if last.tail is not None else "\n"
         last.tail = "\n" + indent

@@ -136,6 +136,9 @@ def test_sidecar_content(tmp_path):
     robot.save_urdf(local / "arm.urdf")
     assert 'urdf = "arm.urdf"' in robot.save_sidecar(local / "arm.hydro.toml", urdf=local / "arm.urdf").read_text()
     _assert_same_design(robot, hp.load_robot(local / "arm.hydro.toml"))
+    own = hp.load_robot(local / "arm.urdf")             # its own URDF next to it: relative by default
+    assert 'urdf = "arm.urdf"' in own.save_sidecar(local / "b.hydro.toml").read_text()
+    assert 'urdf = "../pair/arm.urdf"' in own.save_sidecar(local / "c.hydro.toml", urdf="../pair/arm.urdf").read_text()
 
 
 def test_save_urdf_keeps_the_rest(tmp_path):
@@ -190,6 +193,8 @@ def test_round_trip_example_robot_data(name, tmp_path):
     assert meshes and all("package://example-robot-data/" in ln for ln in meshes)   # kept as they were
     back = hp.load_robot(urdf)
     _assert_same_design(robot, back)
+    want = _objectives(robot)                        # e3 (the step response's peak endpoint force)
+    assert "e3" in want and _objectives(back) == want == _objectives(hp.load_robot(side))
     assert back.model.nq == robot.model.nq and list(back.model.names) == list(robot.model.names)
     # the viewer resolves the kept package:// URIs from example-robot-data's share folder
     from hydropin.viz.meshes import check_mesh_files, load_visual_model, share_dirs
@@ -263,6 +268,20 @@ def test_hostile_names_round_trip(tmp_path):
         assert back.cylinder_names == [HOSTILE, "cyl2"]
         assert back.model.names[2] == joint
         _assert_same_design(robot, back)
+
+
+def test_control_characters(tmp_path):
+    """A control character round-trips through a sidecar (TOML \\u escape) and is refused by name for a
+    URDF (XML 1.0 cannot hold it); a newline in the robot's name cannot break the sidecar's comment."""
+    base = hp.load_robot("arm_1dof")
+    odd = "cyl\x01\n1"
+    robot = dataclasses.replace(base, name="two\nlines", cylinders=(dataclasses.replace(base.cylinders[0], name=odd),))
+    back = hp.load_robot(robot.save_sidecar(tmp_path / "c.hydro.toml"))
+    assert back.cylinder_names == [odd]
+    _assert_same_design(robot, back)
+    with pytest.raises(ModelError, match="cannot be written into a URDF.*save_sidecar"):
+        robot.save_urdf(tmp_path / "c.urdf")
+    assert not (tmp_path / "c.urdf").exists()
 
 
 @pytest.mark.parametrize("target", ["/proc/hydropin-test/x.hydro.toml", "/proc/x.urdf"])

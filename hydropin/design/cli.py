@@ -167,7 +167,7 @@ def run_optimize(args) -> int:
         optimum.save_sidecar(out / SIDECAR)   # the optimum as a loadable design, not only x
         if not args.no_plots:
             plot_convergence(res, out / "convergence.png")
-            draw_arm([robot, space.robot_at(robot, res.x)], out / "arm.png", labels=["nominal", "optimum"])
+            draw_arm([robot, optimum], out / "arm.png", labels=["nominal", "optimum"])
     except OSError as exc:  # e.g. the disk filled up or the folder vanished during the run
         raise DesignError(f"--out {out}: cannot write the results ({exc}); "
                           "fix: free space or pass another --out.") from None
