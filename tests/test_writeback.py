@@ -147,7 +147,7 @@ def test_save_urdf_keeps_the_rest(tmp_path):
     original = robot.urdf_text
     assert text.count("<hydro:hydraulics") == 1 and 'cap_area="0.0008"' in text
     assert "<!-- massless tip frame" in text and "<!-- hydropin reference robot" in text  # comments kept
-    assert 'xmlns:hydro="https://hydropin.org/schema/1"' in text
+    assert 'xmlns:hydro="https://hydropin.org/schema/1"' in text and "-->\n<robot " in text
     # everything between <robot ...> and the old annotation block is there, byte for byte
     lines = original.splitlines()
     start = next(i for i, ln in enumerate(lines) if ln.startswith("<robot")) + 1
