@@ -223,12 +223,11 @@ def test_optimization_result_robot_and_cli_sidecar(tmp_path, capsys):
     optimum = hp.load_robot(out / "optimum.hydro.toml")
     x = np.array([summary["x"][n] for n in space.names])
     assert optimum.design_fingerprint() == space.robot_at(base, x).design_fingerprint()
-    # the optimum's objective values, recomputed from the file alone, are the ones result.json reports
-    ospace = planar_arm_space(optimum)
-    again = DesignProblem(optimum, ospace, ("e1", "e2", "e3"), "I", engine="compiled",
-                          step=StepResponse(duration=0.05)).evaluate(ospace.nominal(optimum))
-    assert np.array_equal(ospace.nominal(optimum), x)
-    assert again.values == summary["values"]
+    # The optimum's objective values, recomputed from the file alone, are the ones result.json reports.
+    # (Evaluated through a cap_area variable, an identity map: the space's a/b variables map x to
+    # points by offset - x, whose inverse is not exact in the last bit, so it would test the map.)
+    assert set(summary["values"]) == {"e1", "e2", "e3"}
+    assert _objectives(optimum) == summary["values"]
 
 
 @pytest.mark.parametrize("method", ["de", "pymoo"])
