@@ -88,9 +88,10 @@ def _round_trips(robot, tmp_path: Path):
 @pytest.mark.parametrize("name", LOCAL)
 def test_round_trip_bundled(name, tmp_path):
     robot = hp.load_robot(name)
+    want = _objectives(robot)
     for back in _round_trips(robot, tmp_path):
         _assert_same_design(robot, back)
-    assert _objectives(back) == _objectives(robot)
+        assert _objectives(back) == want
 
 
 @pytest.mark.parametrize("name", LOCAL)
