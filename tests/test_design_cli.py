@@ -9,6 +9,7 @@ import inspect
 
 import pytest
 
+import hydropin as hp
 from hydropin import cli
 from hydropin.design import planar_arm_space, space_to_toml
 from hydropin.design.sweep import SweepDatabase, dask_executor
@@ -173,6 +174,9 @@ def test_optimize_reads_the_tables_sweep_reads(paper, tmp_path, capsys):
     assert flags.weights == {"e1": 0.4, "e2": 0.2, "e3": 0.4} and flags.engine == "reference"   # Case I
     code, err = _run(["optimize", "paper_2dof", "--step-amplitude", "2.0"], capsys)
     _one_error_line(code, err, "amplitude", "1 m")
+    # the flags replace objectives before any is checked against the robot: arm_1dof has no e2
+    arm = _optimize_problem(hp.load_robot("arm_1dof"), parse(["arm_1dof", "--objectives", "e1,e3"]))
+    assert arm.names == ["e1", "e3"]
     out = tmp_path / "opt"
     code = cli.main(["optimize", "paper_2dof", "--space", str(path), "--iterations", "1", "--particles", "2",
                      "--no-plots", "--out", str(out), "--quiet"])

@@ -18,7 +18,7 @@ import tomllib
 from conftest import erd_param
 
 import hydropin as hp
-from hydropin.design.objectives import manipulability
+from hydropin.design.objectives import BUILTIN, manipulability
 from hydropin.design.optimize import pso
 from hydropin.design.problem import DesignProblem, StepResponse
 from hydropin.design.space import DesignSpace, DesignVariable, planar_arm_space
@@ -28,10 +28,11 @@ LOCAL = ("paper_2dof", "excavator_3dof", "arm_1dof")
 
 
 # --------------------------------------------------------------------------- helpers
-def _objectives(robot) -> dict:
-    """Every built-in objective the robot supports, at its own design (x = nominal of a one-variable space)."""
-    names = [n for n, o in __import__("hydropin.design.objectives", fromlist=["BUILTIN"]).BUILTIN.items()
-             if o.supports is None or o.supports(robot) is None]
+def _objectives(robot, names=None) -> dict:
+    """Built-in objectives (default: every one the robot supports) at its own design (x = nominal
+    of a one-variable space)."""
+    if names is None:
+        names = [n for n, o in BUILTIN.items() if o.refusal(robot) is None]
     c = robot.cylinders[0]
     space = DesignSpace((DesignVariable("A", 0.5 * c.cap_area, 2.0 * c.cap_area, field="cap_area", cylinder=c.name),))
     problem = DesignProblem(robot, space, names, normalize=False, engine="compiled",
@@ -228,7 +229,7 @@ def test_optimization_result_robot_and_cli_sidecar(tmp_path, capsys):
     # (Evaluated through a cap_area variable, an identity map: the space's a/b variables map x to
     # points by offset - x, whose inverse is not exact in the last bit, so it would test the map.)
     assert set(summary["values"]) == {"e1", "e2", "e3"}
-    assert _objectives(optimum) == summary["values"]
+    assert _objectives(optimum, list(summary["values"])) == summary["values"]
 
 
 @pytest.mark.parametrize("method", ["de", "pymoo"])

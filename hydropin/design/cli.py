@@ -32,7 +32,7 @@ from hydropin.design.results import export
 from hydropin.design.space import load_space, planar_arm_space
 from hydropin.design.store import result_columns
 from hydropin.design.sweep import run_sweep as run_design_sweep
-from hydropin.design.sweep_file import sweep_from_file
+from hydropin.design.sweep_file import read_tables, sweep_from_file
 from hydropin.engines import resolve_engine
 from hydropin.errors import DesignError
 
@@ -183,32 +183,29 @@ def run_optimize(args) -> int:
 
 def _optimize_problem(robot, args) -> DesignProblem:
     """The problem of ``hydropin optimize``: the space file's ``[objectives]`` and ``[step]`` tables
-    (read exactly as ``hydropin sweep`` reads them), then the command line's flags over them."""
+    (read and checked exactly as ``hydropin sweep`` reads them), the command line's flags over
+    them, and only then the problem (which checks its objectives against the robot)."""
     if args.space:
-        problem, _ = sweep_from_file(args.space, robot)
+        space, _, given, step = read_tables(args.space)
     else:
-        problem = DesignProblem(robot, _space_for(robot, None), ("e1", "e2", "e3"), "I")
-    objectives = problem.objectives
+        space, given, step = _space_for(robot, None), {}, StepResponse()
+    names = list(given.get("names", ("e1", "e2", "e3")))
     if args.objectives is not None:
-        objectives = [o.strip() for o in args.objectives.split(",") if o.strip()]
-    names = [getattr(o, "name", o) for o in objectives]
-    given = problem.space.extra.get("objectives", {})     # what the file itself says
+        names = [o.strip() for o in args.objectives.split(",") if o.strip()]
     weights = args.case or (_parse_weights(args.weights) if args.weights else None)
-    if weights is None and args.objectives is None and ("case" in given or "weights" in given):
-        weights = problem.weights
+    if weights is None and args.objectives is None:
+        weights = given.get("case", given.get("weights"))
     if weights is None:   # optimize's own default: the paper's Case I for e1-e3, else equal weights
         weights = "I" if names == ["e1", "e2", "e3"] else None
     if isinstance(weights, str) and names != ["e1", "e2", "e3"]:
         raise DesignError("--case needs the objectives e1,e2,e3; give --weights for other objectives.")
-    step = problem.step
     if args.step_amplitude is not None or args.step_duration is not None:
         changes = {k: v for k, v in (("amplitude", args.step_amplitude), ("duration", args.step_duration))
                    if v is not None}
         step = StepResponse(**{**step.to_dict(), **changes})   # checked like a [step] table
-    engine = args.engine or given.get("engine", "auto")
-    return problem.with_options(objectives=objectives, weights=weights, step=step,
-                                representation=args.representation or problem.representation,
-                                engine=resolve_engine(engine))
+    return DesignProblem(robot, space, names, weights, normalize=bool(given.get("normalize", True)),
+                         representation=args.representation or given.get("representation", "pressure"),
+                         engine=resolve_engine(args.engine or given.get("engine", "auto")), step=step)
 
 
 def _pymoo_algorithm(name: str, pop: int):

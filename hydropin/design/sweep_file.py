@@ -16,26 +16,19 @@ from hydropin.design.space import load_space
 from hydropin.engines import resolve_engine
 from hydropin.errors import DesignError
 
-__all__ = ["sweep_from_file"]
+__all__ = ["read_tables", "sweep_from_file"]
 
 
-def sweep_from_file(path: str | Path, robot, *, engine: str | None = None,
-                    representation: str | None = None) -> tuple[DesignProblem, SweepPlan]:
-    """A (problem, plan) pair from a space TOML with optional ``[sweep]``, ``[objectives]``, ``[step]`` tables::
+def read_tables(path: str | Path) -> tuple:
+    """The space and the checked ``[sweep]``, ``[objectives]`` and ``[step]`` tables of a file, not yet a problem.
 
-        [sweep]
-        method = "lhs"      # grid | random | lhs
-        n = 200
-        seed = 0
-        points = 5          # grid: per variable, or a list
-        [objectives]
-        names = ["e1", "e2", "e3"]
-        weights = { e1 = 0.4, e2 = 0.2, e3 = 0.4 }   # or case = "I"
-        representation = "pressure"
-        engine = "reference"
-        [step]
-        amplitude = 1e-3
-        duration = 0.2
+    Returns
+    -------
+    (DesignSpace, SweepPlan, dict, StepResponse)
+        The dict holds what ``[objectives]`` gives (``names``, ``weights`` or ``case``, ``normalize``,
+        ``representation``, ``engine``); absent keys are absent. ``hydropin optimize`` merges its
+        flags into them before building the problem, so an objective the flags replace is never
+        checked against the robot.
     """
     space = load_space(path)
     extra = space.extra
@@ -72,6 +65,30 @@ def sweep_from_file(path: str | Path, robot, *, engine: str | None = None,
         raise DesignError(f"{path}: bad [step] table ({exc}).") from None
     except DesignError as exc:
         raise DesignError(f"{path}: {exc}") from None
+    return space, plan, ob, step
+
+
+def sweep_from_file(path: str | Path, robot, *, engine: str | None = None,
+                    representation: str | None = None) -> tuple[DesignProblem, SweepPlan]:
+    """A (problem, plan) pair from a space TOML with optional ``[sweep]``, ``[objectives]``, ``[step]`` tables::
+
+        [sweep]
+        method = "lhs"      # grid | random | lhs | sobol | halton
+        n = 200
+        seed = 0
+        points = 5          # grid: per variable, or a list
+        [objectives]
+        names = ["e1", "e2", "e3"]
+        weights = { e1 = 0.4, e2 = 0.2, e3 = 0.4 }   # or case = "I"
+        representation = "pressure"
+        engine = "reference"
+        [step]
+        amplitude = 1e-3
+        duration = 0.2
+
+    The format is documented in docs/design.md.
+    """
+    space, plan, ob, step = read_tables(path)
     weights = ob.get("case", ob.get("weights"))
     if (engine or ob.get("engine")) == "auto":
         engine = resolve_engine("auto")
