@@ -1,14 +1,16 @@
 """Design optimisation and sweeps (step *design/* of the data flow).
 
 space (variables -> Robot) -> objectives, problem (e1, e2, e3, weights, step response) ->
-optimize (PSO, pymoo, scipy DE), or a sweep: plan (grid, random, LHS samples) -> sweep (the run
-loop, on pool executors) -> store (SQLite) -> results (rows, DataFrame, CSV) -> plots, paper.
-A sweep file (sweep_file) turns one TOML into a problem and a plan; cli holds the commands.
-pymoo, dask, pandas and matplotlib are imported only by the functions that need them.
+optimize (PSO, pymoo, scipy DE; NSGA-II -> pareto: the front, a design picked by weights), or a
+sweep: plan (grid, random, LHS, Sobol, Halton samples) -> sweep (the run loop, on pool executors)
+-> store (SQLite) -> results (rows, DataFrame, CSV) -> plots, paper. A sweep file (sweep_file)
+turns one TOML into a problem and a plan; cli holds the commands. pymoo, dask, pandas and
+matplotlib are imported only by the functions that need them.
 """
 
 from hydropin.design.objectives import Objective, endpoint_force, manipulability, workspace_area
-from hydropin.design.optimize import OptimizationResult, pso, run_differential_evolution, run_pymoo
+from hydropin.design.optimize import OptimizationResult, nsga2, pso, run_differential_evolution, run_pymoo
+from hydropin.design.pareto import ParetoFront
 from hydropin.design.plan import SweepPlan, sample
 from hydropin.design.problem import CASES, DesignProblem, DesignResult, StepResponse, case_weights
 from hydropin.design.results import export, load_dataframe
@@ -24,6 +26,7 @@ from hydropin.design.space import (
 from hydropin.design.sweep import run_sweep
 
 __all__ = ["CASES", "DesignProblem", "DesignResult", "DesignSpace", "DesignVariable", "InfeasibleDesignError",
-           "Objective", "OptimizationResult", "StepResponse", "SweepPlan", "case_weights", "endpoint_force", "export",
-           "load_dataframe", "load_space", "manipulability", "planar_arm_space", "pso", "run_differential_evolution",
-           "run_pymoo", "run_sweep", "sample", "space_from_mapping", "space_to_toml", "workspace_area"]
+           "Objective", "OptimizationResult", "ParetoFront", "StepResponse", "SweepPlan", "case_weights",
+           "endpoint_force", "export", "load_dataframe", "load_space", "manipulability", "nsga2", "planar_arm_space",
+           "pso", "run_differential_evolution", "run_pymoo", "run_sweep", "sample", "space_from_mapping",
+           "space_to_toml", "workspace_area"]

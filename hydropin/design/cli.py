@@ -113,7 +113,7 @@ def add_optimize_arguments(parser: argparse.ArgumentParser) -> argparse.Argument
                         help="length of the step response [s] (overrides [step] duration; the paper's: 0.2)")
     parser.add_argument("--optimizer", default="pso",
                         help="pso (the paper's), de (scipy differential_evolution) or pymoo:NAME "
-                             "(e.g. pymoo:GA, pymoo:DE)")
+                             "(e.g. pymoo:GA, pymoo:DE; pymoo:NSGA2 returns a Pareto front: front.csv, front.png)")
     parser.add_argument("--iterations", type=_positive_int, default=50, help="iterations / generations (default 50)")
     parser.add_argument("--particles", type=_positive_int, default=10, help="swarm / population size (default 10)")
     parser.add_argument("--seed", type=int, default=0)
@@ -144,8 +144,9 @@ def run_optimize(args) -> int:
             res = optimize.run_differential_evolution(problem, maxiter=args.iterations, popsize=pop, seed=args.seed,
                                                       executor=executor)
         elif args.optimizer.startswith("pymoo:"):
-            res = optimize.run_pymoo(problem, _pymoo_algorithm(args.optimizer[6:], args.particles),
-                                     n_gen=args.iterations, seed=args.seed, executor=executor)
+            name = args.optimizer[6:]
+            res = optimize.run_pymoo(problem, _pymoo_algorithm(name, args.particles), n_gen=args.iterations,
+                                     seed=args.seed, executor=executor, multi=name in MULTI_OBJECTIVE)
         else:
             raise DesignError(f"unknown --optimizer {args.optimizer!r}; use pso, de or pymoo:NAME.")
     except BaseException:
@@ -165,6 +166,11 @@ def run_optimize(args) -> int:
         res.save(out / "history.npz")
         optimum = res.robot if res.robot is not None else space.robot_at(robot, res.x)
         optimum.save_sidecar(out / SIDECAR)   # the optimum as a loadable design, not only x
+        extra = []
+        if res.front is not None:             # a multi-objective run: the whole trade-off, picked by weights
+            extra.append(res.front.to_csv(out / "front.csv").name)
+            if not args.no_plots:
+                extra.append(res.front.plot(out / "front.png", picked=res.front.pick(problem.weights)).name)
         if not args.no_plots:
             plot_convergence(res, out / "convergence.png")
             draw_arm([robot, optimum], out / "arm.png", labels=["nominal", "optimum"])
@@ -176,7 +182,10 @@ def run_optimize(args) -> int:
           f"{res.n_evaluations} evaluations in {res.wall_time:.2f} s")
     print("optimum: " + ", ".join(f"{n} = {x:.5g}" for n, x in zip(space.names, res.x)))
     print(f"score F = {res.score:.6g}; " + ", ".join(f"{n} = {v[n]:.5g}" for n in problem.names))
-    print(f"written to {out}/ (result.json, history.npz, {SIDECAR}"
+    if res.front is not None:
+        print(f"Pareto front: {len(res.front)} of {res.front.evaluated} evaluated designs; the optimum above is "
+              "its member of best weighted score")
+    print(f"written to {out}/ (result.json, history.npz, {SIDECAR}{''.join(', ' + e for e in extra)}"
           f"{'' if args.no_plots else ', convergence.png, arm.png'})")
     return 0
 
@@ -208,9 +217,14 @@ def _optimize_problem(robot, args) -> DesignProblem:
                          engine=resolve_engine(args.engine or given.get("engine", "auto")), step=step)
 
 
+#: pymoo algorithms that return a Pareto front (run with one objective per problem objective).
+MULTI_OBJECTIVE = ("NSGA2",)
+
+
 def _pymoo_algorithm(name: str, pop: int):
     # pymoo is imported by name, only when asked for: an optional dependency, slow to import
     table = {"GA": "pymoo.algorithms.soo.nonconvex.ga", "DE": "pymoo.algorithms.soo.nonconvex.de",
+             "NSGA2": "pymoo.algorithms.moo.nsga2",
              "PSO": "pymoo.algorithms.soo.nonconvex.pso", "NelderMead": "pymoo.algorithms.soo.nonconvex.nelder",
              "PatternSearch": "pymoo.algorithms.soo.nonconvex.pattern", "CMAES": "pymoo.algorithms.soo.nonconvex.cmaes"}
     if name not in table:
@@ -218,7 +232,7 @@ def _pymoo_algorithm(name: str, pop: int):
     cls = getattr(importlib.import_module(table[name]), name)
     if name == "PSO":
         return cls(pop_size=pop, w=1.0, c1=0.4, c2=0.4, adaptive=False)
-    if name in ("GA", "DE"):
+    if name in ("GA", "DE", "NSGA2"):
         return cls(pop_size=pop)
     return cls()
 

@@ -20,6 +20,7 @@ by clipping, and a velocity component that pushed a particle through a bound is 
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from dataclasses import dataclass, field
@@ -28,6 +29,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from hydropin.design.pareto import ParetoFront
 from hydropin.errors import DesignError
 from hydropin.progress import Progress
 
@@ -55,6 +57,9 @@ class OptimizationResult:
     robot : Robot or None       the design of ``x`` (``space.robot_at(problem.robot, x)``), ready for
                                 ``robot.save_sidecar(path)`` / ``save_urdf(path)``; None for a problem
                                 without a base robot
+    front : ParetoFront or None the non-dominated designs of a multi-objective run
+                                (:mod:`hydropin.design.pareto`); ``x`` is then its member of best
+                                weighted score
     """
 
     x: np.ndarray
@@ -70,13 +75,17 @@ class OptimizationResult:
     method: str
     settings: dict = field(default_factory=dict)
     robot: Any = field(default=None, repr=False)
+    front: Any = field(default=None, repr=False)
 
     def summary(self) -> dict:
         r = self.result
-        return {"method": self.method, "x": dict(zip(self.names, map(float, self.x))), "score": float(self.score),
-                "values": getattr(r, "values", {}), "normalized": getattr(r, "normalized", {}),
-                "n_evaluations": int(self.n_evaluations), "wall_time": float(self.wall_time),
-                "iterations": int(self.positions.shape[0] - 1), "settings": self.settings}
+        out = {"method": self.method, "x": dict(zip(self.names, map(float, self.x))), "score": float(self.score),
+               "values": getattr(r, "values", {}), "normalized": getattr(r, "normalized", {}),
+               "n_evaluations": int(self.n_evaluations), "wall_time": float(self.wall_time),
+               "iterations": int(self.positions.shape[0] - 1), "settings": self.settings}
+        if self.front is not None:
+            out["front"] = {"size": len(self.front), "objectives": self.front.objectives}
+        return out
 
     def save(self, path: str | Path) -> Path:
         """Write the history as ``.npz`` (no pickle) with the summary as JSON metadata."""
@@ -244,9 +253,29 @@ def run_pymoo(problem, algorithm=None, *, n_gen: int = 20, seed: int = 0, execut
                    ("n_gen", n_gen), seed=seed, verbose=verbose)
     out = _from_batches(problem, rec, time.perf_counter() - start, f"pymoo:{type(algorithm).__name__}",
                         {"n_gen": n_gen, "seed": seed, "multi": multi})
-    if multi and res.X is not None:
-        out.settings["pareto_x"] = np.atleast_2d(res.X).tolist()
+    if multi:
+        # The front among every design evaluated (not only the last population), and the optimum
+        # its member of best weighted score: the problem's weights pick it, as they would after the run.
+        front = ParetoFront.from_history(problem, rec)
+        best = front.pick(problem.weights)
+        result = problem.evaluate(front.X[best])
+        out = dataclasses.replace(out, x=front.X[best].copy(), score=float(result.score), result=result,
+                                  front=front, robot=_optimum_robot(problem, front.X[best]))
+        if res.X is not None:
+            out.settings["pareto_x"] = np.atleast_2d(res.X).tolist()
     return out
+
+
+def nsga2(problem, *, pop_size: int = 20, n_gen: int = 20, seed: int = 0, executor=None) -> OptimizationResult:
+    """pymoo's NSGA-II on the problem's objectives (each normalised objective maximised on its own).
+
+    Returns an :class:`OptimizationResult` whose ``front`` is the Pareto front
+    (:class:`hydropin.design.pareto.ParetoFront`) and whose ``x`` is the front's member of best
+    weighted score (the problem's weights); ``front.pick(other_weights)`` chooses another.
+    """
+    from pymoo.algorithms.moo.nsga2 import NSGA2  # lazy: an optional dependency (the design extra)
+
+    return run_pymoo(problem, NSGA2(pop_size=pop_size), n_gen=n_gen, seed=seed, executor=executor, multi=True)
 
 
 # --------------------------------------------------------------------------- scipy
