@@ -106,6 +106,10 @@ def add_optimize_arguments(parser: argparse.ArgumentParser) -> argparse.Argument
     parser.add_argument("--engine", choices=["auto", "reference", "compiled"],
                         help="simulation engine of the step responses (default: auto, compiled when available, or "
                              "the space file's [objectives] engine)")
+    parser.add_argument("--constraints", metavar="NAMES",
+                        help="comma-separated constraints that must hold over the step response: stroke, "
+                             "overpressure, cavitation, dead_point, joint_limits (default: the space file's "
+                             "[constraints] names, or none)")
     parser.add_argument("--step-amplitude", type=float, metavar="M",
                         help="valve step of the step response [m] (overrides the space file's [step] amplitude; "
                              "the paper's: 1e-3)")
@@ -212,9 +216,13 @@ def _optimize_problem(robot, args) -> DesignProblem:
         changes = {k: v for k, v in (("amplitude", args.step_amplitude), ("duration", args.step_duration))
                    if v is not None}
         step = StepResponse(**{**step.to_dict(), **changes})   # checked like a [step] table
+    constraints = given.get("constraints", ())
+    if args.constraints is not None:
+        constraints = [c.strip() for c in args.constraints.split(",") if c.strip()]
     return DesignProblem(robot, space, names, weights, normalize=bool(given.get("normalize", True)),
                          representation=args.representation or given.get("representation", "pressure"),
-                         engine=resolve_engine(args.engine or given.get("engine", "auto")), step=step)
+                         engine=resolve_engine(args.engine or given.get("engine", "auto")), step=step,
+                         constraints=constraints)
 
 
 #: pymoo algorithms that return a Pareto front (run with one objective per problem objective).

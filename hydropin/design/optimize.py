@@ -83,6 +83,8 @@ class OptimizationResult:
                "values": getattr(r, "values", {}), "normalized": getattr(r, "normalized", {}),
                "n_evaluations": int(self.n_evaluations), "wall_time": float(self.wall_time),
                "iterations": int(self.positions.shape[0] - 1), "settings": self.settings}
+        if getattr(r, "constraints", None):
+            out.update(constraints=dict(r.constraints), violation=float(r.violation))
         if self.front is not None:
             out["front"] = {"size": len(self.front), "objectives": self.front.objectives}
         return out
@@ -104,8 +106,9 @@ def _optimum_robot(problem, x: np.ndarray) -> Any:
 
 
 def _batch_scores(problem, X: np.ndarray, executor) -> tuple[np.ndarray, list]:
+    # The penalty method: a design violating the problem's constraints scores below any that holds them.
     results = problem.evaluate_batch(X, executor)
-    return np.array([r.score if r.feasible else -np.inf for r in results]), results
+    return np.array([r.penalized_score for r in results]), results
 
 
 def pso(problem, *, n_particles: int = 10, iterations: int = 50, inertia: float = 1.0, c1: float = 0.4,
@@ -206,17 +209,21 @@ def pymoo_problem(problem, *, executor=None, multi: bool = False, recorder: list
     """A ``pymoo.core.problem.Problem`` minimising −F (or −ê_k each, ``multi=True``).
 
     Infeasible designs get one constraint ``G = 1`` (feasible: ``G = −1``) and F = 0, so pymoo's
-    constraint handling ranks them behind every feasible design. ``recorder`` (a list) receives
-    ``(X, scores, results)`` for every batch.
+    constraint handling ranks them behind every feasible design; the problem's own constraints
+    follow as one inequality ``g <= 0`` each (natively; 1 for a design that could not be
+    evaluated). ``recorder`` (a list) receives ``(X, scores, results)`` for every batch, the scores
+    penalised as the penalty methods see them.
     """
     from pymoo.core.problem import Problem  # lazy: an optional dependency (the design extra), slow to import
 
     space = problem.space
     n_obj = len(problem.names) if multi else 1
+    cnames = [c.name for c in problem.constraints]
 
     class _Design(Problem):
         def __init__(self):
-            super().__init__(n_var=space.dim, n_obj=n_obj, n_ieq_constr=1, xl=space.lower, xu=space.upper)
+            super().__init__(n_var=space.dim, n_obj=n_obj, n_ieq_constr=1 + len(cnames), xl=space.lower,
+                             xu=space.upper)
 
         def _evaluate(self, X, out, *args, **kwargs):
             results = problem.evaluate_batch(np.asarray(X, dtype=float), executor)
@@ -227,9 +234,11 @@ def pymoo_problem(problem, *, executor=None, multi: bool = False, recorder: list
             else:
                 F = np.array([[-r.score if r.feasible else 0.0] for r in results])
             out["F"] = F
-            out["G"] = np.where(ok, -1.0, 1.0)[:, None]
+            g = np.array([[r.constraints[c] if r.feasible else 1.0 for c in cnames] for r in results]).reshape(
+                len(results), len(cnames))
+            out["G"] = np.column_stack([np.where(ok, -1.0, 1.0), g])
             if recorder is not None:
-                recorder.append((np.array(X, dtype=float), np.array([r.score for r in results]), results))
+                recorder.append((np.array(X, dtype=float), np.array([r.penalized_score for r in results]), results))
 
     return _Design()
 
@@ -294,7 +303,7 @@ def run_differential_evolution(problem, *, maxiter: int = 20, popsize: int = 10,
         X = np.atleast_2d(np.asarray(xT, dtype=float).T)
         X = np.clip(X, problem.space.lower, problem.space.upper)
         results = problem.evaluate_batch(X, executor)
-        sc = np.array([r.score if r.feasible else -np.inf for r in results])
+        sc = np.array([r.penalized_score for r in results])   # constraints as a penalty (see below)
         rec.append((X, sc, results))
         return np.where(np.isfinite(sc), -sc, 1e6)
 

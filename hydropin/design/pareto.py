@@ -83,14 +83,14 @@ class ParetoFront:
             for x, r in zip(np.asarray(X, dtype=float), results):
                 n += 1
                 key = np.asarray(x, dtype=float).tobytes()
-                if not r.feasible or key in seen:
+                if not r.acceptable or key in seen:   # evaluated and within the problem's constraints
                     continue
                 seen.add(key)
                 xs.append(np.array(x, dtype=float))
                 vals.append([r.values[k] for k in names])
                 norm.append([r.normalized[k] for k in names])
         if not xs:
-            raise DesignError("no feasible design was evaluated: the Pareto front is empty.")
+            raise DesignError("no feasible design within the constraints was evaluated: the Pareto front is empty.")
         idx = non_dominated(np.array(norm))
         return cls(list(problem.space.names), names, np.array(xs)[idx], np.array(vals)[idx], np.array(norm)[idx], n)
 

@@ -24,6 +24,7 @@ import numpy as np
 import hydropin as hp
 from hydropin.batch import simulate_batch
 from hydropin.derived import trajectory_from_states
+from hydropin.design.constraints import PENALTY, Constraint, get_constraint
 from hydropin.design.fastkin import endpoint_forces
 from hydropin.design.objectives import BUILTIN, Objective, get_objective
 from hydropin.design.space import DesignSpace, InfeasibleDesignError, check_feasible
@@ -118,6 +119,10 @@ class DesignResult:
         Simulation statistics (``rhs_count``, ``steps``, ``sim_wall_time`` [s]).
     wall_time : float [s]
         Total evaluation time of this design.
+    constraints : dict name -> float
+        The problem's constraint values g (acceptable when g <= 0; :mod:`hydropin.design.constraints`).
+    violation : float
+        Σ max(g, 0) over the constraints (0: every constraint holds).
     """
 
     x: np.ndarray
@@ -128,10 +133,23 @@ class DesignResult:
     score: float = -np.inf
     stats: dict = field(default_factory=dict)
     wall_time: float = 0.0
+    constraints: dict = field(default_factory=dict)
+    violation: float = 0.0
 
     @property
     def feasible(self) -> bool:
         return self.status == "ok"
+
+    @property
+    def acceptable(self) -> bool:
+        """Evaluated (ok) and every constraint holds."""
+        return self.status == "ok" and self.violation <= 0.0
+
+    @property
+    def penalized_score(self) -> float:
+        """The score minus :data:`~hydropin.design.constraints.PENALTY` × violation (−inf unless ok):
+        what the penalty methods (PSO, differential evolution) maximise."""
+        return self.score - PENALTY * self.violation if self.feasible else -np.inf
 
 
 def rest_state(robot):
@@ -280,15 +298,28 @@ class DesignProblem:
     step : StepResponse
     batch_simulator : callable, optional
         See :func:`default_simulator`.
+    constraints : sequence of str / Constraint
+        Must hold over the step response (:mod:`hydropin.design.constraints`: ``"stroke"``,
+        ``"overpressure"``, ``"cavitation"``, ``"dead_point"``, ``"joint_limits"``, or your own);
+        every optimiser handles them (a penalty for PSO and differential evolution, natively in pymoo).
     """
 
     def __init__(self, robot, space: DesignSpace, objectives: Sequence = ("e1", "e2", "e3"), weights=None, *,
                  normalize: bool = True, representation: str = "pressure", engine: str = "reference",
-                 step: StepResponse | None = None, batch_simulator: Callable | None = None):
+                 step: StepResponse | None = None, batch_simulator: Callable | None = None,
+                 constraints: Sequence = ()):
         space.check_robot(robot)
         self.robot = robot
         self.space = space
         self.objectives: tuple[Objective, ...] = tuple(get_objective(o) for o in objectives)
+        self.constraints: tuple[Constraint, ...] = tuple(get_constraint(c) for c in constraints)
+        cnames = [c.name for c in self.constraints]
+        if len(set(cnames)) != len(cnames):
+            raise DesignError(f"constraint names must be unique, got {cnames}.")
+        refused_c = [(c.name, why) for c in self.constraints if (why := c.refusal(robot)) is not None]
+        if refused_c:
+            raise DesignError(f"constraint(s) {[n for n, _ in refused_c]} cannot be evaluated for robot "
+                              f"'{robot.name}': " + "; ".join(why for _, why in refused_c) + ".")
         refused = [(o.name, why) for o in self.objectives if (why := o.refusal(robot)) is not None]
         if refused:   # at the door: before a nominal step response or any design is simulated
             usable = [n for n, o in BUILTIN.items() if o.refusal(robot) is None]
@@ -340,13 +371,13 @@ class DesignProblem:
 
     @property
     def needs_trajectory(self) -> bool:
-        return any(o.needs_trajectory for o in self.objectives)
+        return any(o.needs_trajectory for o in self.objectives) or any(c.needs_trajectory for c in self.constraints)
 
     def with_options(self, **changes) -> "DesignProblem":
         """A copy with other ``representation``, ``engine``, ``weights``, ``step`` …"""
         kw = dict(objectives=self.objectives, weights=self.weights, normalize=self.normalize,
                   representation=self.representation, engine=self.engine, step=self.step,
-                  batch_simulator=self.batch_simulator)
+                  batch_simulator=self.batch_simulator, constraints=self.constraints)
         kw.update(changes)
         robot, space = kw.pop("robot", self.robot), kw.pop("space", self.space)
         return DesignProblem(robot, space, **kw)
@@ -359,7 +390,8 @@ class DesignProblem:
         return {"robot": self.robot.name, "robot_fingerprint": robot_fingerprint(self.robot), "base_design": base,
                 "q_nominal": self.robot.q_nominal.tolist(), "space": self.space.to_dict(),
                 "objectives": self.names, "weights": self.weights, "normalize": self.normalize,
-                "step": self.step.to_dict()}
+                "step": self.step.to_dict(), **({"constraints": [c.name for c in self.constraints]}
+                                                if self.constraints else {})}
 
     # ------------------------------------------------------------------ nominal
     @property
@@ -398,7 +430,8 @@ class DesignProblem:
     def summary_only(self) -> bool:
         """Every objective that needs the step response reads only its summary (so the compiled
         engine reduces it in the loop and keeps no samples)."""
-        return all(o.uses_summary for o in self.objectives if o.needs_trajectory)
+        return (all(o.uses_summary for o in self.objectives if o.needs_trajectory)
+                and all(c.uses_summary for c in self.constraints if c.needs_trajectory))
 
     def _trajectories(self, robots: list) -> list:
         if self.batch_simulator is not None:
@@ -431,13 +464,23 @@ class DesignProblem:
         if bad:
             return DesignResult(x, "error", reason=f"objectives {bad} are not finite", values=values)
         norm = {n: (v / nominal[n] if self.normalize else v) for n, v in values.items()}
+        cons = {}
+        try:
+            for c in self.constraints:
+                cons[c.name] = c(robot, traj if c.needs_trajectory else None)
+        except HydropinError as exc:
+            return DesignResult(x, "error", reason=" ".join(f"{type(exc).__name__}: {exc}".split()))
+        bad = [n for n, v in cons.items() if not np.isfinite(v)]
+        if bad:
+            return DesignResult(x, "error", reason=f"constraints {bad} are not finite", values=values)
         stats = {}
         if traj is not None:
             s = traj.stats
             stats = {"rhs_count": int(s.get("rhs_count", -1)), "steps": int(s.get("steps", -1)),
                      "sim_wall_time": float(s.get("wall_time", np.nan))}
         return DesignResult(x, "ok", values=values, normalized=norm,
-                            score=float(sum(self.weights[n] * norm[n] for n in self.names)), stats=stats)
+                            score=float(sum(self.weights[n] * norm[n] for n in self.names)), stats=stats,
+                            constraints=cons, violation=float(sum(max(g, 0.0) for g in cons.values())))
 
     def evaluate(self, x) -> DesignResult:
         """Score one design vector ``(dim,)``; never raises for infeasible designs or failed runs."""

@@ -45,7 +45,7 @@ _COMPONENTS = {"x": 0, "y": 1, "z": 2, 0: 0, 1: 1, 2: 2}
 _UNITS = {f.name: f.unit for f in schema.CYLINDER_FIELDS + schema.FLUID_FIELDS if f.name in FIELDS}
 
 #: Top-level keys of a design space file: the space itself, and the tables read by the sweep tools.
-TOP_LEVEL_KEYS = frozenset({"name", "robot", "variables", "variable", "sweep", "objectives", "step"})
+TOP_LEVEL_KEYS = frozenset({"name", "robot", "variables", "variable", "sweep", "objectives", "step", "constraints"})
 
 #: relative threshold on the smallest singular value of G (scaled by the attachment size) below
 #: which a design is reported as having a zero moment arm
@@ -424,7 +424,7 @@ def space_from_mapping(raw: Mapping[str, Any], source: str = "<mapping>") -> Des
     if unknown:
         raise DesignError(f"{source}: unknown top-level table(s) or key(s) {unknown}; a design space holds "
                           f"{sorted(TOP_LEVEL_KEYS)}. Check the spelling.")
-    for key in ("sweep", "objectives", "step"):
+    for key in ("sweep", "objectives", "step", "constraints"):
         if key in raw and not isinstance(raw[key], Mapping):
             raise DesignError(f"{source}: `{key}` must be a table ([{key}]), got {raw[key]!r}.")
     for key in ("name", "robot"):

@@ -62,6 +62,8 @@ def result_columns(problem: DesignProblem) -> list[tuple[str, str]]:
     cols += [("status", "TEXT"), ("reason", "TEXT"), ("score", "REAL")]
     cols += [(n, "REAL") for n in problem.names] + [(f"{n}_norm", "REAL") for n in problem.names]
     cols += [("rhs_count", "INTEGER"), ("steps", "INTEGER"), ("sim_wall_time", "REAL"), ("wall_time", "REAL")]
+    if problem.constraints:   # g per constraint (acceptable when <= 0) and the total violation
+        cols += [(f"g_{c.name}", "REAL") for c in problem.constraints] + [("violation", "REAL")]
     names = [c for c, _ in cols]
     dup = sorted({c for c in names if names.count(c) > 1})
     if dup:
@@ -77,6 +79,9 @@ def result_row(idx: int, res: DesignResult, problem: DesignProblem) -> tuple:
     vals += [float(res.values[n]) if ok else None for n in problem.names]
     vals += [float(res.normalized[n]) if ok else None for n in problem.names]
     vals += [res.stats.get("rhs_count"), res.stats.get("steps"), res.stats.get("sim_wall_time"), float(res.wall_time)]
+    if problem.constraints:
+        vals += [float(res.constraints[c.name]) if ok else None for c in problem.constraints]
+        vals += [float(res.violation) if ok else None]
     return (int(idx), *vals)
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from hydropin.design.constraints import get_constraint
 from hydropin.design.plan import SweepPlan
 from hydropin.design.problem import DesignProblem, StepResponse
 from hydropin.design.space import load_space
@@ -26,7 +27,8 @@ def read_tables(path: str | Path) -> tuple:
     -------
     (DesignSpace, SweepPlan, dict, StepResponse)
         The dict holds what ``[objectives]`` gives (``names``, ``weights`` or ``case``, ``normalize``,
-        ``representation``, ``engine``); absent keys are absent. ``hydropin optimize`` merges its
+        ``representation``, ``engine``) and ``constraints`` (the names of ``[constraints]``); absent
+        keys are absent. ``hydropin optimize`` merges its
         flags into them before building the problem, so an objective the flags replace is never
         checked against the robot.
     """
@@ -58,6 +60,19 @@ def read_tables(path: str | Path) -> tuple:
         if vals is None or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in vals):
             raise DesignError(f"{path}: [objectives] `weights` must be a table name = number or a list of numbers, "
                               f"got {w!r}.")
+    co = dict(extra.get("constraints", {}))
+    unknown = sorted(set(co) - {"names"})
+    if unknown:
+        raise DesignError(f"{path}: unknown keys {unknown} in [constraints]; allowed: names.")
+    if "names" in co:
+        if not isinstance(co["names"], list) or not all(isinstance(n, str) for n in co["names"]):
+            raise DesignError(f"{path}: [constraints] `names` must be a list of constraint names, got {co['names']!r}.")
+        try:
+            for name in co["names"]:
+                get_constraint(name)
+        except DesignError as exc:
+            raise DesignError(f"{path}: [constraints]: {exc}") from None
+        ob = {**ob, "constraints": list(co["names"])}
     st = dict(extra.get("step", {}))
     try:
         step = StepResponse(**st)
@@ -85,6 +100,8 @@ def sweep_from_file(path: str | Path, robot, *, engine: str | None = None,
         [step]
         amplitude = 1e-3
         duration = 0.2
+        [constraints]
+        names = ["stroke", "overpressure"]
 
     The format is documented in docs/design.md.
     """
@@ -95,5 +112,6 @@ def sweep_from_file(path: str | Path, robot, *, engine: str | None = None,
     problem = DesignProblem(robot, space, ob.get("names", ("e1", "e2", "e3")), weights,
                             normalize=bool(ob.get("normalize", True)),
                             representation=representation or ob.get("representation", "pressure"),
-                            engine=engine or ob.get("engine", "reference"), step=step)
+                            engine=engine or ob.get("engine", "reference"), step=step,
+                            constraints=ob.get("constraints", ()))
     return problem, plan
