@@ -47,7 +47,7 @@ from hydropin.validation import LIMIT_TOLERANCE, _unlimited
 from hydropin.xp import NUMPY
 
 __all__ = ["CAUSES", "VAPOUR_PRESSURE", "OVERPRESSURE_FACTOR", "Finding", "check_trajectory", "check_batch",
-           "check_states", "find_problems", "states_problems", "summary_causes"]
+           "check_states", "find_problems", "states_problems", "summary_causes", "vapour_threshold"]
 
 #: Gauge pressure [Pa] at which oil cavitates when the fluid gives no ``vapour_pressure``
 #: (physics.md errata 13: "real systems cavitate near −0.1 MPa gauge").
@@ -108,13 +108,18 @@ def _others(names: list[str], mask: np.ndarray, col: int) -> str:
     return f" (also {more})" if more else ""
 
 
+def vapour_threshold(fluid) -> float:
+    """The chamber pressure [Pa] below which a chamber counts as cavitating: :data:`VAPOUR_PRESSURE`
+    without a cavitation model; with one (``vapour_pressure``), three transition widths above p_v
+    (the modelled pressure never passes p_v, and a chamber that close to it is cavitating)."""
+    vapour = getattr(fluid, "vapour_pressure", None)
+    return VAPOUR_PRESSURE if vapour is None else float(vapour) + 3.0 * float(fluid.cavitation_width)
+
+
 def _pressure_findings(robot, t, p_cap, p_head, p_supply) -> list[Finding]:
     fl = robot.fluid
-    vapour = getattr(fl, "vapour_pressure", None)
-    modelled = vapour is not None
-    # With the cavitation model the pressure never passes p_v: a chamber within a few transition
-    # widths of it is cavitating.
-    vapour = VAPOUR_PRESSURE if vapour is None else float(vapour) + 3.0 * float(fl.cavitation_width)
+    modelled = getattr(fl, "vapour_pressure", None) is not None
+    vapour = vapour_threshold(fl)
     relief = getattr(fl, "relief_pressure", None)
     if relief is not None:
         limit, of = OVERPRESSURE_FACTOR * float(relief), f"{OVERPRESSURE_FACTOR:g} x the relief pressure"
@@ -302,8 +307,7 @@ def _check_plan(robot) -> dict:
     (computed once, kept with the design): a row's minimum below ``lo`` or maximum above ``hi``
     shows the row's cause."""
     fl, m, nq, nv = robot.fluid, robot.m, robot.nq, robot.nv
-    vapour = getattr(fl, "vapour_pressure", None)
-    vapour = VAPOUR_PRESSURE if vapour is None else float(vapour) + 3.0 * float(fl.cavitation_width)
+    vapour = vapour_threshold(fl)
     relief = getattr(fl, "relief_pressure", None)
     model = robot.model
     lower, upper = np.asarray(model.lowerPositionLimit, float), np.asarray(model.upperPositionLimit, float)

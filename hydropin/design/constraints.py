@@ -32,7 +32,7 @@ import numpy as np
 from hydropin.errors import DesignError
 from hydropin.summary import summarize
 from hydropin.validation import LIMIT_TOLERANCE, _unlimited
-from hydropin.validity import OVERPRESSURE_FACTOR, VAPOUR_PRESSURE
+from hydropin.validity import OVERPRESSURE_FACTOR, vapour_threshold
 
 __all__ = ["Constraint", "BUILTIN_CONSTRAINTS", "get_constraint", "PENALTY"]
 
@@ -94,10 +94,7 @@ def _overpressure(robot, trajectory) -> float:
 
 
 def _cavitation(robot, trajectory) -> float:
-    fl = robot.fluid
-    vapour = getattr(fl, "vapour_pressure", None)
-    vapour = VAPOUR_PRESSURE if vapour is None else float(vapour) + 3.0 * float(fl.cavitation_width)
-    return (vapour - _summary(robot, trajectory).min_pressure) / fl.supply_pressure
+    return (vapour_threshold(robot.fluid) - _summary(robot, trajectory).min_pressure) / robot.fluid.supply_pressure
 
 
 def _dead_point(robot, trajectory) -> float:
