@@ -313,3 +313,44 @@ def test_margin_objectives_by_hand(paper):
     by_hand = float(np.min(1.0 - np.abs(ref.x).max(axis=0) / (0.5 * paper.params.stroke)))
     assert 0.0 < value < 1.0 and value == pytest.approx(by_hand, rel=1e-6)
     assert STROKE_MARGIN(paper, ref) == pytest.approx(by_hand, rel=1e-15)
+
+
+def test_force_capacity_against_a_direction_sweep(paper):
+    """The analytic capacity equals the smallest force held over 720 in-plane directions, found by
+    bisection from Pinocchio's gravity and frame Jacobian and finite-difference moment arms."""
+    import pinocchio as pin
+
+    from hydropin.design.objectives import FORCE_CAPACITY
+
+    model, q0 = paper.model, paper.q_nominal
+    data = model.createData()
+
+    def lengths(q):
+        pin.forwardKinematics(model, data, q)
+        w = [lambda j, p: np.asarray(data.oMi[j].act(np.asarray(p, float))) if j else np.asarray(p, float)]
+        return np.array([np.linalg.norm(w[0](c.rod_joint, c.rod_point_joint) - w[0](c.base_joint, c.base_point_joint))
+                         for c in paper.cylinders])
+
+    h = 1e-6
+    G = np.column_stack([(lengths(q0 + h * e) - lengths(q0 - h * e)) / (2 * h) for e in np.eye(paper.nv)])
+    g = pin.computeGeneralizedGravity(model, data, q0)
+    Je = pin.computeFrameJacobian(model, data, q0, paper.end_effector_id, pin.LOCAL_WORLD_ALIGNED)[:3]
+    fl, p = paper.fluid, paper.params
+    f_hi = fl.supply_pressure * p.cap_area - fl.tank_pressure * p.head_area
+    f_lo = fl.tank_pressure * p.cap_area - fl.supply_pressure * p.head_area
+
+    def holds(F):
+        f = np.linalg.solve(G.T, g + Je.T @ F)
+        return bool(np.all((f >= f_lo) & (f <= f_hi)))
+
+    best = np.inf
+    for th in np.linspace(0, 2 * np.pi, 720, endpoint=False):     # the arm's plane is x-z
+        d = np.array([np.cos(th), 0.0, np.sin(th)])
+        lo, hi = 0.0, 1e5
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if holds(mid * d) else (lo, mid)
+        best = min(best, lo)
+    value = FORCE_CAPACITY(paper)
+    assert value > 0 and value == pytest.approx(best, rel=2e-5)
+    assert best >= value * (1 - 1e-9)               # no direction holds less than the capacity

@@ -371,6 +371,51 @@ def moment_arm(robot, trajectory=None) -> float:
     return float(np.min(np.linalg.norm(nominal_kinematics(robot).G, axis=1)))
 
 
+# --------------------------------------------------------------------------- force capacity
+def force_capacity(robot, trajectory=None, *, q=None) -> float:
+    """The static endpoint force the arm can push with in *every* task-space direction at ``q``
+    (default q_nominal) [N], from the supply pressure, the areas and the moment arms (analytic).
+
+    Each cylinder force lies in [p_t A+ − p_s A−, p_s A+ − p_t A−] (each chamber at tank or supply).
+    Pushing with F on its surroundings while holding gravity needs Gᵀ f = g(q) + J_eᵀ F, so
+    f = G⁻ᵀ g + G⁻ᵀ J_eᵀ F, and the forces F the cylinders can hold form a polytope bounded by
+    two planes per cylinder. Its distance from F = 0 (the radius of the largest ball of forces
+    around 0 inside it) is ``min_i min(f_max,i − b_i, b_i − f_min,i) / |r_i|`` with b = G⁻ᵀ g and
+    r_i the rows of G⁻ᵀ J_eᵀ restricted to the directions the tip can move in. It is negative when
+    the cylinders cannot hold the arm against gravity at q.
+    """
+    import pinocchio as pin  # the gravity load (Pinocchio is imported by the robot anyway)
+
+    if q is None:
+        G, Je = nominal_kinematics(robot).G, _ee_jacobian(robot, None, None)
+        q = robot.q_nominal
+    else:
+        data = robot.data()
+        G, Je = cylinder_kinematics(robot, data, q).G, _ee_jacobian(robot, data, q)
+    g = pin.computeGeneralizedGravity(robot.model, robot.data(), np.asarray(q, dtype=float))
+    # the task space: J_e's row space (for a planar arm, its plane)
+    U, sv, _ = np.linalg.svd(Je, full_matrices=False)
+    basis = U[:, sv > 1e-10 * max(sv[0], 1e-300)]                   # (3, k) orthonormal directions
+    R = np.linalg.solve(G.T, Je.T @ basis)                            # (m, k): f per unit force
+    b = np.linalg.solve(G.T, g)                                       # (m,): f holding gravity
+    p, fl = robot.params, robot.fluid
+    f_max = fl.supply_pressure * p.cap_area - fl.tank_pressure * p.head_area
+    f_min = fl.tank_pressure * p.cap_area - fl.supply_pressure * p.head_area
+    norm = np.linalg.norm(R, axis=1)
+    margin = np.minimum(f_max - b, b - f_min)
+    used = norm > 1e-12 * max(norm.max(), 1e-300)     # a cylinder the tip force does not load bounds nothing
+    if np.any(margin[~used] < 0):                     # ... unless it cannot hold gravity
+        return float(margin[~used].min())
+    return float(np.min(margin[used] / norm[used]))
+
+
+def _force_capacity_supports(robot) -> str | None:
+    if robot.m != robot.nv:
+        return (f"force_capacity needs as many cylinders as joints (G square); robot '{robot.name}' has "
+                f"m = {robot.m}, nv = {robot.nv}")
+    return _needs_end_effector(robot)
+
+
 def _has_cylinders(robot) -> str | None:
     return None if robot.m else f"robot '{robot.name}' has no cylinders"
 
@@ -414,7 +459,12 @@ STROKE_MARGIN = Objective("stroke_margin", stroke_margin, needs_trajectory=True,
 MOMENT_ARM = Objective("moment_arm", moment_arm, needs_trajectory=False, unit="m/rad",
                        description="weakest cylinder's moment arm min_i |G_i| at q_nominal", supports=_has_cylinders)
 
-BUILTIN = {"e1": E1, "e2": E2, "e3": E3, "stroke_margin": STROKE_MARGIN, "moment_arm": MOMENT_ARM}
+FORCE_CAPACITY = Objective("force_capacity", force_capacity, needs_trajectory=False, unit="N",
+                           description="static endpoint force available in every direction at q_nominal",
+                           supports=_force_capacity_supports)
+
+BUILTIN = {"e1": E1, "e2": E2, "e3": E3, "stroke_margin": STROKE_MARGIN, "moment_arm": MOMENT_ARM,
+           "force_capacity": FORCE_CAPACITY}
 
 
 def get_objective(obj) -> Objective:
