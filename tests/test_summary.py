@@ -281,26 +281,32 @@ def test_e3_from_the_loop_equals_e3_from_the_samples(paper, rng):
             assert a.values["e3"] == pytest.approx(b.values["e3"], rel=1e-12)
 
 
-def test_margin_objectives_by_hand(paper):
+def _moment_arms_by_hand(robot, h: float = 1e-6) -> np.ndarray:
+    """G = dl/dq (m, nv) at q_nominal by central differences of pin-to-pin distances computed with
+    Pinocchio's forward kinematics alone (no hydropin kinematics involved)."""
     import pinocchio as pin
+
+    data = robot.model.createData()
+
+    def world(j, p):
+        return np.asarray(data.oMi[j].act(np.asarray(p, float))) if j else np.asarray(p, float)
+
+    def lengths(q):
+        pin.forwardKinematics(robot.model, data, q)
+        return np.array([np.linalg.norm(world(c.rod_joint, c.rod_point_joint) - world(c.base_joint, c.base_point_joint))
+                         for c in robot.cylinders])
+
+    q0 = robot.q_nominal
+    return np.column_stack([(lengths(q0 + h * e) - lengths(q0 - h * e)) / (2 * h) for e in np.eye(robot.nv)])
+
+
+def test_margin_objectives_by_hand(paper):
 
     from hydropin.design import DesignProblem, planar_arm_space
     from hydropin.design.objectives import MOMENT_ARM, STROKE_MARGIN
 
-    # moment_arm: the rows of G = dl/dq by central differences of pin distances from Pinocchio's
-    # forward kinematics (no hydropin kinematics involved)
-    def lengths(q):
-        data = paper.model.createData()
-        pin.forwardKinematics(paper.model, data, q)
-        out = []
-        for c in paper.cylinders:
-            def world(j, p):
-                return np.asarray(data.oMi[j].act(np.asarray(p, float))) if j else np.asarray(p, float)
-            out.append(np.linalg.norm(world(c.rod_joint, c.rod_point_joint) - world(c.base_joint, c.base_point_joint)))
-        return np.array(out)
-
-    q0, h = paper.q_nominal, 1e-6
-    G = np.column_stack([(lengths(q0 + h * e) - lengths(q0 - h * e)) / (2 * h) for e in np.eye(paper.nv)])
+    # moment_arm: the rows of G = dl/dq from Pinocchio's forward kinematics alone
+    G = _moment_arms_by_hand(paper)
     assert MOMENT_ARM(paper) == pytest.approx(np.linalg.norm(G, axis=1).min(), rel=1e-8)
     # stroke_margin: the loop's summary, the samples, and 1 - max|x|/(L/2) of a reference-engine run agree
     space = planar_arm_space(paper)
@@ -324,15 +330,7 @@ def test_force_capacity_against_a_direction_sweep(paper):
 
     model, q0 = paper.model, paper.q_nominal
     data = model.createData()
-
-    def lengths(q):
-        pin.forwardKinematics(model, data, q)
-        w = [lambda j, p: np.asarray(data.oMi[j].act(np.asarray(p, float))) if j else np.asarray(p, float)]
-        return np.array([np.linalg.norm(w[0](c.rod_joint, c.rod_point_joint) - w[0](c.base_joint, c.base_point_joint))
-                         for c in paper.cylinders])
-
-    h = 1e-6
-    G = np.column_stack([(lengths(q0 + h * e) - lengths(q0 - h * e)) / (2 * h) for e in np.eye(paper.nv)])
+    G = _moment_arms_by_hand(paper)
     g = pin.computeGeneralizedGravity(model, data, q0)
     Je = pin.computeFrameJacobian(model, data, q0, paper.end_effector_id, pin.LOCAL_WORLD_ALIGNED)[:3]
     fl, p = paper.fluid, paper.params
