@@ -35,10 +35,9 @@ from hydropin.inputs import Input, Sampled, Sine, Step, Zero
 
 __all__ = ["AutoChoice", "choose_method", "linearise", "rk4_linear_error", "input_components"]
 
-#: Where the cost rule puts the RK4/ROS23 crossover on paper_2dof (ρ ≈ 1.4e3–2.5e3 rad/s) at accuracy
-#: 1e-6: ω_in ≈ ρ/50 (measured: 3 Hz ROS23 215 steps against RK4 800, 10 Hz ROS23 496 against 800).
-#: For information; the rule itself compares the step counts.
-FAST_RATIO = 1.0 / 50.0
+# The cost rule (below) puts the RK4/ROS23 crossover on paper_2dof (ρ ≈ 1.4e3–2.5e3 rad/s) at accuracy
+# 1e-6 at ω_in ≈ ρ/50 (measured: 3 Hz ROS23 215 steps against RK4 800, 10 Hz ROS23 496 against 800);
+# the rule itself compares step counts, not that ratio.
 #: RK4 steps are kept this far inside the stability region: |R(hλ / margin)| ≤ 1 for every λ.
 STABILITY_MARGIN = 0.8
 #: The RK4 step is chosen for a predicted error ≤ accuracy / RK4_SAFETY. The estimate is an upper

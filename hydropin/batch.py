@@ -24,12 +24,12 @@ import numpy as np
 from hydropin.circuit import Circuit
 from hydropin.derived import trajectory_from_states
 from hydropin.engines import get_engine, model_fingerprint
-from hydropin.engines.base import Stats, failure_message
+from hydropin.engines.base import Stats, failure_message, fixed_grid
 from hydropin.errors import DesignError, HydropinError, OptionError, SimulationError
 from hydropin.robot import Robot, State
 from hydropin.schema import check_params, pack_params
 from hydropin.simulate import default_atol, initial_vector, make_representation, prepare_run
-from hydropin.summary import WATCH_STATS, Summary, summarize, watch_size
+from hydropin.summary import SUMMARY_SCALARS, WATCH_STATS, Summary, summarize, watch_size
 from hydropin.validity import check_batch, states_problems
 
 __all__ = ["BatchResult", "apply_design", "simulate_batch"]
@@ -135,6 +135,9 @@ class BatchResult:
     def summary(self, name: str) -> np.ndarray:
         """One objective scalar of :class:`~hydropin.summary.Summary` for every design, (B,) or (B, m)
         (NaN for failed designs), e.g. ``result.summary("peak_pressure")``."""
+        if name not in SUMMARY_SCALARS:
+            raise OptionError(f"unknown summary scalar {name!r}; choose one of {list(SUMMARY_SCALARS)} "
+                              "(or read result.summaries[b][quantity] for any watched quantity).")
         vals = [None if s is None else getattr(s, name) for s in self.summaries]
         ref = next((np.asarray(v, float) for v in vals if v is not None), np.array(np.nan))
         return np.array([np.full(ref.shape, np.nan) if v is None else np.asarray(v, float) for v in vals])
@@ -393,7 +396,7 @@ def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, 
              "setup_time": setup, "chunks": n_chunks, "designs": B, "rtol": rtol, "duration": opts.duration, **info,
              **choice_stats}
     if opts.method in ("RK4", "ABM4"):
-        stats["dt"] = opts.duration / max(1, int(np.ceil(opts.duration / (opts.dt or 1e-5) - 1e-9)))
+        stats["dt"] = fixed_grid(opts.duration, opts.dt)[1]
     col = lambda name: np.array([getattr(s, name) for s in stats_rows])  # noqa: E731
     result = BatchResult(t=te, states=X, representation=rep.name, robots=robots, rhs_count=col("rhs_count"),
                          steps=col("steps"), rejected_steps=col("rejected_steps"), status=col("status"),

@@ -16,7 +16,7 @@ import numpy as np
 
 from hydropin.errors import DesignError
 
-__all__ = ["BatchKinematics"]
+__all__ = ["BatchKinematics", "batch_kinematics"]
 
 _AXES = {"X": np.array([1.0, 0.0, 0.0]), "Y": np.array([0.0, 1.0, 0.0]), "Z": np.array([0.0, 0.0, 1.0])}
 
@@ -170,3 +170,24 @@ class BatchKinematics:
         if R is None:
             R, p = self.placements(Q)
         return self.point(R, p, *self.ee)
+
+
+_KINEMATICS: dict[int, tuple[object, BatchKinematics]] = {}
+
+
+def batch_kinematics(robot) -> BatchKinematics:
+    """The :class:`BatchKinematics` of ``robot``'s Pinocchio model, built once per model.
+
+    Building one reads the model through Pinocchio's bindings (about 50 µs, a quarter of a check
+    at 101 samples); design variants share their model. At most 16 models are kept, each with a
+    reference so its ``id`` cannot be reused. For :meth:`BatchKinematics.cylinders` (the pins come
+    with the parameters passed); its end effector is that of the first robot of the model seen.
+    """
+    hit = _KINEMATICS.get(id(robot.model))
+    if hit is not None and hit[0] is robot.model:
+        return hit[1]
+    if len(_KINEMATICS) >= 16:
+        _KINEMATICS.clear()
+    kin = BatchKinematics(robot)
+    _KINEMATICS[id(robot.model)] = (robot.model, kin)
+    return kin

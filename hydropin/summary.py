@@ -19,15 +19,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hydropin.batch_kinematics import BatchKinematics
+from hydropin.batch_kinematics import batch_kinematics
 
-__all__ = ["WATCH_STATS", "WATCH_LEVELS", "watch_layout", "watch_values", "reduce_samples", "Summary", "summarize"]
+__all__ = ["WATCH_STATS", "WATCH_LEVELS", "watch_layout", "watch_values", "reduce_samples", "Summary", "summarize",
+           "refined_peak", "SUMMARY_SCALARS"]
 
 #: Statistics of each watched entry over the output samples, in the column order of a summary table.
 #: ``before_max`` / ``after_max``: the samples next to the (first) maximum (NaN at an end), for a
 #: parabola through the peak; ``integral``: trapezoid rule over the samples; ``index_max``: its sample.
 WATCH_STATS = ("first", "last", "min", "max", "t_min", "t_max", "before_max", "after_max", "integral", "index_max")
 WATCH_LEVELS = ("check", "full")
+#: The objective scalars of a :class:`Summary` (its properties; the check level has the first three).
+SUMMARY_SCALARS = ("peak_pressure", "min_pressure", "stroke_margin", "peak_force", "peak_flow", "supply_energy",
+                   "peak_ee_force")
 _COL = {name: k for k, name in enumerate(WATCH_STATS)}
 
 
@@ -116,6 +120,19 @@ def reduce_samples(t: np.ndarray, W: np.ndarray) -> np.ndarray:
     return out
 
 
+def refined_peak(t: np.ndarray | None, i: int, before: float, y: float, after: float) -> float:
+    """The largest sample ``y`` (sample ``i`` of times ``t``), refined by a parabola through it and its
+    neighbours ``before`` and ``after`` when they exist and the grid is uniform there."""
+    if t is None or not (np.isfinite(before) and np.isfinite(after)) or not 0 < i < np.size(t) - 1:
+        return float(y)
+    dt = np.diff(t[i - 1:i + 2])
+    if abs(dt[0] - dt[1]) <= 1e-9 * abs(dt[0]):
+        den = 2.0 * y - before - after
+        if den > 0:
+            return float(y + (after - before) ** 2 / (8.0 * den))
+    return float(y)
+
+
 @dataclass(frozen=True)
 class Stat:
     """One watched quantity's statistics, each an array of its size (see :data:`WATCH_STATS`)."""
@@ -166,7 +183,6 @@ class Summary:
             self._slices[name] = slice(k, k + size)
             k += size
         self.half_stroke = 0.5 * np.asarray(robot.params.stroke, dtype=float)
-        self.cylinder_names = list(robot.cylinder_names)
         self.t = None if t is None else np.asarray(t, dtype=float)
 
     @property
@@ -224,28 +240,14 @@ class Summary:
         """max ‖pinv(J_eᵀ) Gᵀ f‖ [N] over the samples, refined by a parabola through the peak and its
         neighbours on a uniform grid (as the design objective e3, :func:`hydropin.design.objectives.peak`)."""
         s = self["ee_force_norm"]
-        y, before, after = float(s.max[0]), float(s.before_max[0]), float(s.after_max[0])
-        i = int(s.index_max[0])
-        t = self.t
-        if t is None or not (np.isfinite(before) and np.isfinite(after)) or not 0 < i < t.size - 1:
-            return y
-        dt = np.diff(t[i - 1:i + 2])
-        if abs(dt[0] - dt[1]) <= 1e-9 * abs(dt[0]):
-            den = 2.0 * y - before - after
-            if den > 0:
-                return float(y + (after - before) ** 2 / (8.0 * den))
-        return y
+        return refined_peak(self.t, int(s.index_max[0]), float(s.before_max[0]), float(s.max[0]),
+                            float(s.after_max[0]))
 
     def as_dict(self) -> dict[str, object]:
-        """The objective scalars (those this summary's level has) as plain numbers and lists."""
-        out: dict[str, object] = {"peak_pressure": self.peak_pressure, "min_pressure": self.min_pressure,
-                                  "stroke_margin": self.stroke_margin.tolist()}
-        if self.level == "full":
-            out.update(peak_force=self.peak_force.tolist(), peak_flow=self.peak_flow.tolist(),
-                       supply_energy=self.supply_energy)
-            if "ee_force_norm" in self:
-                out["peak_ee_force"] = self.peak_ee_force
-        return out
+        """The objective scalars of :data:`SUMMARY_SCALARS` this summary's level has, as numbers and lists."""
+        names = SUMMARY_SCALARS[:3] if self.level == "check" else \
+            [n for n in SUMMARY_SCALARS if n != "peak_ee_force" or "ee_force_norm" in self]
+        return {n: (v.tolist() if isinstance(v, np.ndarray) else v) for n in names for v in [getattr(self, n)]}
 
     def __repr__(self) -> str:
         return f"Summary({self.level}, {len(self.layout)} quantities)"
@@ -259,7 +261,7 @@ def summarize(robot, traj, level: str = "full") -> Summary:
     """
     G = getattr(traj, "_moment_arms", None)
     if G is None:
-        G = BatchKinematics(robot).cylinders(np.asarray(traj.q, float), robot.params)[1]
+        G = batch_kinematics(robot).cylinders(np.asarray(traj.q, float), robot.params)[1]
     cols = {name: getattr(traj, name) for name in ("q", "x", "p_cap", "p_head", "p_supply", "force", "flow_cap",
                                                    "flow_head", "flow_supply", "ee_force")}
     cols["G"] = G

@@ -702,8 +702,6 @@ def _solve_gram(M, r):
     return [sum(adj[i][j] * r[j] for j in range(k)) / safe for i in range(k)], ok
 
 
-#: Fields a :class:`LazyTrajectory` holds from the start; every other field is computed on first access.
-EAGER_FIELDS = ("t", "q", "v", "states", "representation", "stats")
 #: Fields that describe the robot (:func:`robot_metadata`), computed apart from the arrays.
 METADATA_FIELDS = ("robot_name", "cylinder_names", "joint_names", "robot_fingerprint", "design_fingerprint",
                    "design", "robot_source")

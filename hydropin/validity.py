@@ -41,7 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hydropin import hydraulics
-from hydropin.batch_kinematics import BatchKinematics
+from hydropin.batch_kinematics import batch_kinematics
 from hydropin.errors import warn as _warn
 from hydropin.validation import LIMIT_TOLERANCE, _unlimited
 from hydropin.xp import NUMPY
@@ -246,26 +246,6 @@ def _joint_limit_finding(robot, t, q) -> Finding | None:
                    f"[{lower[i]:.6g}, {upper[i]:.6g}]; nothing in the model stops it there (only the "
                    "cylinders' strokes do), so the real robot would hit its joint stop. Reduce the motion "
                    f"or fix the limits in the URDF.{_others(names, mask, i)}")
-
-
-_KINEMATICS: dict[int, tuple[object, BatchKinematics]] = {}
-
-
-def batch_kinematics(robot) -> BatchKinematics:
-    """The :class:`BatchKinematics` of ``robot``'s Pinocchio model, built once per model.
-
-    Building one reads the model through Pinocchio's bindings (about 50 µs, a quarter of a check
-    at 101 samples); design variants share their model. At most 16 models are kept, each with a
-    reference so its ``id`` cannot be reused.
-    """
-    hit = _KINEMATICS.get(id(robot.model))
-    if hit is not None and hit[0] is robot.model:
-        return hit[1]
-    if len(_KINEMATICS) >= 16:
-        _KINEMATICS.clear()
-    kin = BatchKinematics(robot)
-    _KINEMATICS[id(robot.model)] = (robot.model, kin)
-    return kin
 
 
 def find_problems(robot, t, q, x, p_cap, p_head, *, G=None, p_supply=None) -> list[Finding]:
@@ -476,14 +456,15 @@ def check_batch(result, *, warn: bool = True) -> list[str]:
             for cause in flagged.get(b, ()):
                 count[cause] += 1
         for cause in CAUSES:
-            b = next((b for b in good if cause in flagged.get(b, ())), None)
-            if b is None:
-                continue
-            found = [f for f in result.rerun_findings(b) if f.cause == cause]
-            if found:
-                first[cause] = (b, found[0])
-            else:   # the conservative dead-point flag of an exactly zero first moment arm
-                count[cause] = 0
+            # The first flagged design whose samples confirm the cause gives the message; a design
+            # they do not confirm (the conservative dead-point flag of an exactly zero first moment
+            # arm) is not counted.
+            for b in (b for b in good if cause in flagged.get(b, ())):
+                found = [f for f in result.rerun_findings(b) if f.cause == cause]
+                if found:
+                    first[cause] = (b, found[0])
+                    break
+                count[cause] -= 1
     messages = [f"batch of {len(result)} designs ({len(good)} finished): {count[c]} of them show '{c}'; first "
                 f"design {first[c][0]} ('{result.robots[first[c][0]].name}'): {first[c][1].message}"
                 for c in CAUSES if c in first]

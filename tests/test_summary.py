@@ -120,6 +120,10 @@ def test_summary_scalars_by_hand(paper):
                                             rel=1e-10)
     from hydropin.design.objectives import peak
     assert s.peak_ee_force == pytest.approx(peak(tr.t, np.linalg.norm(tr.ee_force, axis=1)), rel=1e-12)
+    d = s.as_dict()      # every scalar, as plain numbers (for JSON)
+    assert list(d) == ["peak_pressure", "min_pressure", "stroke_margin", "peak_force", "peak_flow", "supply_energy",
+                       "peak_ee_force"]
+    assert d["peak_pressure"] == s.peak_pressure and d["stroke_margin"] == s.stroke_margin.tolist()
 
 
 # --------------------------------------------------------------------------- validity filter
@@ -246,6 +250,10 @@ def test_batch_summaries_equal_the_trajectories(paper):
         assert got.peak_ee_force == pytest.approx(ref.peak_ee_force, rel=1e-10)
     np.testing.assert_allclose(red.summary("peak_pressure"), [s.peak_pressure for s in red.summaries])
     assert red.summary("stroke_margin").shape == (4, paper.m)
+    with pytest.raises(hp.errors.OptionError, match="unknown summary scalar 'peak_presure'.*peak_pressure"):
+        red.summary("peak_presure")
+    with pytest.raises(KeyError, match="keep='summary'"):      # a check-level summary has no forces
+        full.summary("peak_force")
     with pytest.raises(hp.errors.OptionError, match="keep"):
         simulate_batch(paper, designs, keep="everything", **kw)
 

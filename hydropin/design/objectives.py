@@ -39,6 +39,7 @@ import numpy as np
 from hydropin.design.fastkin import BatchKinematics, nominal_kinematics
 from hydropin.errors import DesignError, HydropinError
 from hydropin.kinematics import cylinder_kinematics, point_jacobian_frame
+from hydropin.summary import refined_peak
 
 GAUSS_ORDER = 16
 
@@ -326,13 +327,8 @@ def peak(t: np.ndarray, y: np.ndarray) -> float:
     """max(y), refined by a parabola through the largest sample and its neighbours (uniform t)."""
     y = np.asarray(y, dtype=float)
     i = int(np.argmax(y))
-    if 0 < i < y.size - 1:
-        dt = np.diff(t[i - 1:i + 2])
-        if abs(dt[0] - dt[1]) <= 1e-9 * abs(dt[0]):
-            den = 2.0 * y[i] - y[i - 1] - y[i + 1]
-            if den > 0:
-                return float(y[i] + (y[i + 1] - y[i - 1]) ** 2 / (8.0 * den))
-    return float(y[i])
+    nb = (lambda k: float(y[k]) if 0 <= k < y.size else np.nan)   # noqa: E731  a neighbour, NaN past an end
+    return refined_peak(np.asarray(t, dtype=float), i, nb(i - 1), float(y[i]), nb(i + 1))
 
 
 def endpoint_force(robot, trajectory) -> float:
