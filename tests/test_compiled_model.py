@@ -121,17 +121,19 @@ def test_point_jacobian_matches_pinocchio():
     np.testing.assert_allclose(J, J_ref, atol=1e-12)
 
 
-def test_free_flyer_is_rejected_with_joint_name():
-    model = pin.buildModelFromXML(TWO_LINK, pin.JointModelFreeFlyer())
-    with pytest.raises(ModelError, match="root_joint.*FreeFlyer.*engine='reference'"):
+def test_planar_root_is_rejected_with_joint_name():
+    # free-flyer and continuous joints are supported (tests/test_symbolic_joints.py); planar is not
+    model = pin.buildModelFromXML(TWO_LINK, pin.JointModelPlanar())
+    with pytest.raises(ModelError, match="root_joint.*Planar.*engine='reference'"):
         joint_table(model)
 
 
-def test_continuous_joint_is_rejected_with_joint_name():
+def test_continuous_joint_is_accepted_with_its_widths():
     urdf = TWO_LINK.replace('name="j2" type="revolute"', 'name="j2" type="continuous"')
     model = pin.buildModelFromXML(urdf)
-    with pytest.raises(ModelError, match=r"joint 'j2'.*nq=2, nv=1"):
-        SymbolicRobot(model)
+    sr = SymbolicRobot(model)
+    assert (sr.nq, sr.nv) == (3, 2)
+    assert [(j.kind, j.idx_q, j.idx_v, j.nq, j.nv) for j in sr.joints] == [("R", 0, 0, 1, 1), ("RUB", 1, 1, 2, 1)]
 
 
 def test_fingerprint_changes_with_inertia_not_with_pickle():
