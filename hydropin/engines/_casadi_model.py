@@ -255,7 +255,7 @@ class SymbolicRobot:
     Parameters
     ----------
     model : pinocchio.Model
-        Fixed-base tree of supported joints (see module docstring).
+        Tree of supported joints (see module docstring), fixed-base or with a free-flyer root.
 
     Attributes
     ----------
@@ -452,7 +452,10 @@ class SymbolicRobot:
         Returns
         -------
         casadi SX (nv, 1)
-            Joint accelerations [rad/s² or m/s²], the same quantity as ``pin.aba``.
+            Joint accelerations [rad/s² or m/s²], the same quantity as ``pin.aba`` (for a free-flyer
+            the local-frame ``(linear, angular)`` acceleration [m/s², rad/s²], Pinocchio's ``dv/dt``).
+            Unit blocks of ``q`` enter normalised, so the result at a drifted ``q`` is ``pin.aba``
+            at ``hydropin.configuration.normalize_configuration(model, q)``.
         """
         ca = self._ca
         n = len(self.joints)
