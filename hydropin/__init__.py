@@ -16,7 +16,7 @@ if not _os.path.isdir(_os.path.join(_here, "viz")) and _os.path.isfile(_os.path.
     __path__.append(_root)  # noqa: F821 (package __path__)
 
 # E402: the package's own imports follow the __path__ set-up above on purpose.
-from hydropin import inputs  # noqa: E402
+from hydropin import control, environment, inputs, targets  # noqa: E402
 from hydropin.errors import HydropinError, HydropinWarning  # noqa: E402
 from hydropin.kinematics import CylinderKinematics  # noqa: E402
 from hydropin.robot import Cylinder, Fluid, Robot, State, bundled_robots, cylinder_kinematics, load_robot  # noqa: E402
@@ -26,8 +26,8 @@ from hydropin.trajectory import Trajectory  # noqa: E402
 __version__ = "0.1.0"
 
 __all__ = ["HydropinError", "HydropinWarning", "Cylinder", "CylinderKinematics", "Fluid", "Robot", "State",
-           "Trajectory", "bundled_robots", "cylinder_kinematics", "inputs", "load_robot", "simulate", "viz",
-           "simulate_batch"]
+           "Trajectory", "bundled_robots", "control", "cylinder_kinematics", "environment", "inputs", "load_robot",
+           "simulate", "targets", "viz", "simulate_batch"]
 
 
 def __getattr__(name):

@@ -136,7 +136,7 @@ class _Evaluator:
 
     def __init__(self, robot, representation, compiled: bool = True) -> None:
         self.robot = robot          # kept alive: the cache is keyed by id(robot)
-        self.nu = max(robot.m, 1)
+        self.nu = robot.nu
         self._reference = representation
         self._compiled = compiled
 

@@ -17,6 +17,7 @@ from hydropin.engines.base import RunOptions
 from hydropin.engines.reference import ReferenceRHS
 from hydropin.inputs import as_input
 from hydropin.kinematics import frame_position, point_jacobian_frame
+from hydropin.schema import unpack_params
 from hydropin.trajectory import Trajectory, assemble, endpoint_force
 
 __all__ = ["trajectory", "trajectory_from_states"]
@@ -34,7 +35,7 @@ def trajectory(robot, rep, t, X, P, options: RunOptions, stats: dict, *, engine:
         them on the way (for the validity checks), else None.
     """
     if engine == "compiled" and derived == "compiled":
-        d = None if options.external_force_frame is None else P[-3:]
+        d = None if options.external_force_frame is None else unpack_params(robot, P)[3]
         return compiled_trajectory(robot, t, X, representation=rep, inputs=options.inputs, stats=stats,
                                    external_force=d, compiler=options.engine_options.get("compiler"), params=P,
                                    moment_arms=True)
@@ -65,15 +66,16 @@ def trajectory_from_states(robot, t: np.ndarray, states: np.ndarray, *, represen
     t = np.asarray(t, dtype=float)
     states = np.asarray(states, dtype=float)
     n, m, nq, nv = t.shape[0], robot.m, robot.nq, robot.nv
-    rhs = ReferenceRHS(robot, representation, as_input(inputs, m), external_force, casimir_reference,
-                       external_force_frame)
+    ctrl = robot.controller
+    inp = as_input(inputs, robot.nu if ctrl is not None else m)
+    rhs = ReferenceRHS(robot, representation, inp, external_force, casimir_reference, external_force_frame)
     names = ("p_cap", "p_head", "vol_cap", "vol_head", "x", "xdot", "u", "flow_cap", "flow_head", "force")
     circuit = ("spool", "flow_supply", "leak_internal", "leak_cap", "leak_head", "friction_force", "end_stop_force")
     cols = {k: np.zeros((n, m)) for k in names + circuit}
     cols.update(p_supply=np.empty(n), relief_flow=np.zeros(n))
     ne = 3 if robot.end_effector_id is not None else 0
     cols.update(tau=np.empty((n, nv)), ee_position=np.empty((n, ne)), ee_force=np.empty((n, ne)),
-                external_force=np.zeros((n, 3)), power_external=np.zeros(n))
+                external_force=np.zeros((n, 3)), power_external=np.zeros(n), power_loads=np.zeros(n))
     energy = np.empty(n)
     model, data = robot.model, rhs.data
     for i in range(n):
@@ -92,6 +94,8 @@ def trajectory_from_states(robot, t: np.ndarray, states: np.ndarray, *, represen
         if ht.relief is not None:
             cols["relief_flow"][i] = ht.relief
         cols["external_force"][i] = ev.external_force
+        if rhs.last_terms.tau_loads is not None:
+            cols["power_loads"][i] = v @ rhs.last_terms.tau_loads
         # computeJointJacobians inside evaluate ran forward kinematics at q: energies reuse it.
         energy[i] = pin.computeKineticEnergy(model, data, q, v) + pin.computePotentialEnergy(model, data, q)
         if ev.force_jacobian is not None:
@@ -100,4 +104,6 @@ def trajectory_from_states(robot, t: np.ndarray, states: np.ndarray, *, represen
             Je = point_jacobian_frame(robot, data, q, robot.end_effector_id, kinematics_done=True)
             cols["ee_position"][i] = frame_position(robot, data, robot.end_effector_id)
             cols["ee_force"][i] = endpoint_force(Je[None], (ev.kin.G.T @ ev.force)[None])[0]
+    if ctrl is not None:
+        cols["target"] = inp.values(t)[:, :robot.nu // 2]
     return assemble(robot, t, states, rhs.rep.name, cols, energy, stats)

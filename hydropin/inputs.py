@@ -282,6 +282,63 @@ class Sampled(Input):
         return self.code, self.t.size, np.concatenate([self.t, np.ascontiguousarray(u).ravel()])
 
 
+class MinimumJerk(Input):
+    """Point-to-point minimum-jerk moves and their rates, per channel (a steady target with ``duration = 0``
+    is a step): ``r = r0 + (r1 − r0) s(τ)``, ``s = 10τ³ − 15τ⁴ + 6τ⁵``, ``τ = clip((t − t0)/T, 0, 1)``.
+
+    The input has ``2n`` columns: the n positions, then their exact rates ``ṙ = (r1 − r0) s'(τ)/T``
+    (0 for a step). Used by :mod:`hydropin.targets` (a controller's target and its feed-forward).
+
+    Parameters
+    ----------
+    start, final : (n,) arrays [rad, m or N]
+    t0 : (n,) array [s]
+    duration : (n,) array [s], >= 0
+    """
+
+    kind = "minimum_jerk"
+    code = 5
+
+    def __init__(self, start, final, t0, duration) -> None:
+        super().__init__()
+        self.params = {"start": start, "final": final, "t0": t0, "duration": duration}
+        for k, v in self.params.items():
+            _numbers(v, k, "minimum_jerk")
+        if np.any(np.asarray(duration, dtype=float) < 0):
+            raise SimulationError(f"minimum-jerk target: `duration` must be >= 0 s, got {duration!r}.")
+
+    def _check(self, m: int) -> None:
+        if m % 2:
+            raise SimulationError(f"minimum-jerk target: {m} columns asked for; it gives positions and rates "
+                                  "(an even number, 2 per channel).")
+        n = m // 2
+        for key, val in self.params.items():
+            arr = np.asarray(val, dtype=float)
+            if arr.ndim == 1 and arr.shape[0] not in (1, n):
+                raise SimulationError(f"minimum-jerk target: `{key}` has {arr.shape[0]} entries for {n} channels; "
+                                      "give one value per channel or a single shared value.")
+        self._m = m
+
+    def _channel(self, key: str) -> np.ndarray:
+        n = self._m // 2
+        return np.broadcast_to(np.atleast_1d(np.asarray(self.params[key], dtype=float)), (n,)).copy()
+
+    def evaluate(self, xp, t):
+        r0, r1, t0, T = (xp.const(self._channel(k)) for k in ("start", "final", "t0", "duration"))
+        moving = T > 0
+        span = xp.maximum(T, 1e-300)
+        tau = xp.where(moving, xp.minimum(xp.maximum((t - t0) / span, 0.0), 1.0), xp.where(t >= t0, 1.0, 0.0))
+        s = tau * tau * tau * (10.0 - 15.0 * tau + 6.0 * tau * tau)
+        ds = xp.where(moving, 30.0 * tau * tau * (1.0 - tau) * (1.0 - tau) / span, 0.0 * tau)
+        d = r1 - r0
+        return xp.concat([r0 + d * s, d * ds]) if xp.symbolic else np.concatenate(
+            np.broadcast_arrays(r0 + d * s, d * ds), axis=-1)
+
+    def encode(self, m: int):
+        self._m = m
+        return self.code, 0, np.concatenate([self._channel(k) for k in ("start", "final", "t0", "duration")])
+
+
 class Callback(Input):
     """A user function u(t) or u(t, x); reference engine only."""
 

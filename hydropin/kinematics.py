@@ -95,6 +95,9 @@ class PinocchioPoints:
         skew = np.array([[0.0, -o[2], o[1]], [o[2], 0.0, -o[0]], [-o[1], o[0], 0.0]])
         return oMi.translation + offset, J[:3] - skew @ J[3:]
 
+    #: Position and linear Jacobian of a point (the loads' and controllers' name for :meth:`point`).
+    motion = point
+
 
 def cylinder_kinematics(robot, data, q: np.ndarray, v: np.ndarray | None = None, *,
                         params=None) -> CylinderKinematics:

@@ -32,6 +32,7 @@ from hydropin.annotations import (
     read_urdf_annotations,
 )
 from hydropin.circuit import Circuit, circuit_of
+from hydropin.elements import controller_of, elements_of, input_size, n_element_states
 from hydropin.errors import AnnotationError, ModelError, RobotNotFoundError, StateError
 from hydropin.kinematics import cylinder_kinematics as _cylinder_kinematics  # this module's own is the public one
 from hydropin.kinematics import point_jacobian_frame
@@ -46,6 +47,7 @@ from hydropin.locate import (  # noqa: F401 (re-exported)
     example_robot_data_urdf,
     robots_dir,
 )
+from hydropin.plant import Element, frame_anchor
 from hydropin.representations import get_representation
 from hydropin.schema import (
     CIRCUIT_CYLINDER_NAMES,
@@ -220,10 +222,12 @@ class State:
         return state
 
     def vector(self, robot: "Robot", representation: str = "pressure") -> np.ndarray:
-        """State vector ``[q, v, h1, h2, circuit states]`` of the given representation, shape ``(robot.nx,)``."""
+        """State vector ``[q, v, h1, h2, circuit states, element states]`` of the given representation, shape
+        ``(robot.nx,)``; the element states (controller integrators, a held command) start at 0."""
         rep = get_representation(representation, robot) if isinstance(representation, str) else representation
         h1, h2 = rep.state_from_pressures(robot, self.q, self.p_cap, self.p_head)
-        return np.concatenate([self.q, self.v, h1, h2, self.circuit_vector(robot, rep)])
+        return np.concatenate([self.q, self.v, h1, h2, self.circuit_vector(robot, rep),
+                               np.zeros(n_element_states(robot))])
 
     def circuit_vector(self, robot: "Robot", rep) -> np.ndarray:
         """The circuit's extra states (:mod:`hydropin.circuit`) of this state in representation ``rep``."""
@@ -307,6 +311,9 @@ class Robot:
     origin: dict = field(default_factory=dict, compare=False)
     #: Optional circuit terms switched on although their coefficients are zero (:meth:`with_effects`).
     effects: Any = None
+    #: Loads and a controller attached to the robot (:mod:`hydropin.environment`, :mod:`hydropin.control`);
+    #: the joint-limit torque and the URDF's joint friction are added unless given (:mod:`hydropin.elements`).
+    elements: tuple = ()
 
     def __post_init__(self) -> None:
         # Every robot -- loaded, a design variant, or made by dataclasses.replace -- passes the same
@@ -329,8 +336,84 @@ class Robot:
 
     @property
     def nx(self) -> int:
-        """Length of a state vector ``[q, v, h1, h2, circuit states]`` (:mod:`hydropin.circuit`)."""
-        return self.model.nq + self.model.nv + 2 * self.m + self.circuit.n_extra
+        """Length of a state vector ``[q, v, h1, h2, circuit states, element states]`` (:mod:`hydropin.circuit`,
+        :mod:`hydropin.elements`)."""
+        return self.model.nq + self.model.nv + 2 * self.m + self.circuit.n_extra + n_element_states(self)
+
+    @property
+    def nu(self) -> int:
+        """Length of the engines' input vector: one valve command per cylinder, or the controller's targets
+        and their rates."""
+        return input_size(self)
+
+    @property
+    def controller(self):
+        """The attached controller (bound to this robot), or None."""
+        return controller_of(self)
+
+    def with_environment(self, *loads: Any) -> "Robot":
+        """The robot with environment loads added (springs, contacts, walls, ground; :mod:`hydropin.environment`).
+
+        Lists (e.g. :func:`hydropin.environment.ground`'s) are flattened. Each load's numbers are runtime
+        parameters; which loads, at which frames, is structure (one binary per set of loads).
+        """
+        flat = []
+        for item in loads:
+            flat += list(item) if isinstance(item, (list, tuple)) else [item]
+        for item in flat:
+            if not isinstance(item, Element) or item.role != "load":
+                raise ModelError(f"with_environment: expected loads (hp.environment.spring/contact/ground/wall), got "
+                                 f"{item!r}.")
+        out = dataclasses.replace(self, elements=tuple(self.elements) + tuple(flat))
+        elements_of(out)   # checks every load against the robot now (frames exist)
+        return out
+
+    def with_controller(self, controller: Any) -> "Robot":
+        """The robot under ``controller`` (:mod:`hydropin.control`; replaces an attached one; None removes it)."""
+        if controller is not None and not (isinstance(controller, Element) and controller.role == "controller"):
+            raise ModelError(f"with_controller: expected an hp.control.position(...) or hp.control.force(...) "
+                             f"controller, got {controller!r}.")
+        kept = tuple(e for e in self.elements if e.role != "controller")
+        out = dataclasses.replace(self, elements=kept + (() if controller is None else (controller,)))
+        elements_of(out)
+        return out
+
+    def with_joint_limits(self, enabled: bool = True, **options: Any) -> "Robot":
+        """The robot with the joint-limit torque on (its stiffness, damping, transition) or off
+        (:class:`hydropin.environment.JointLimits`)."""
+        from hydropin.environment import JointLimits
+
+        kept = tuple(e for e in self.elements if not isinstance(e, JointLimits))
+        out = dataclasses.replace(self, elements=kept + (JointLimits(enabled, **options),))
+        elements_of(out)
+        return out
+
+    def with_gravity(self, gravity: Any) -> "Robot":
+        """The robot under another gravity vector (3,) [m/s²] (world frame; default (0, 0, −9.81))."""
+        g = _vector(gravity, 3, "gravity")
+        model = self.model.copy()
+        model.gravity = pin.Motion(g, np.zeros(3))
+        return dataclasses.replace(self, model=model)
+
+    def with_payload(self, mass: float, frame: str, *, point: Any = (0.0, 0.0, 0.0), inertia: Any = None) -> "Robot":
+        """The robot carrying a payload of ``mass`` [kg] at ``point`` [m] of ``frame`` (its centre of mass),
+        with rotational ``inertia`` (3, 3) [kg·m²] about that point in the frame's axes (default: a point mass).
+
+        The payload is added to the inertia of the frame's parent joint (Pinocchio's model is copied), so
+        the rigid-body dynamics of both engines carry it; it changes the model, hence the compiled binary.
+        """
+        if not (isinstance(mass, (int, float, np.integer, np.floating)) and np.isfinite(mass) and mass > 0):
+            raise ModelError(f"with_payload: `mass` must be a positive number of kg, got {mass!r}.")
+        I = np.zeros((3, 3)) if inertia is None else np.asarray(inertia, dtype=float)
+        if I.shape != (3, 3) or not np.all(np.isfinite(I)) or np.min(np.linalg.eigvalsh(0.5 * (I + I.T))) < -1e-12:
+            raise ModelError(f"with_payload: `inertia` must be a symmetric positive semi-definite (3, 3) matrix "
+                             f"[kg·m²], got {inertia!r}.")
+        jid, local = frame_anchor(self, frame, point, what="with_payload")
+        f = self.model.frames[self.model.getFrameId(frame)]
+        R = np.asarray(f.placement.rotation)
+        model = self.model.copy()
+        model.inertias[jid] = model.inertias[jid] + pin.Inertia(float(mass), local, R @ I @ R.T)
+        return dataclasses.replace(self, model=model)
 
     @cached_property
     def circuit(self):

@@ -22,7 +22,7 @@ import numpy as np
 from hydropin.errors import DesignError
 
 __all__ = ["Field", "CYLINDER_FIELDS", "FLUID_FIELDS", "ParamLayout", "pack_params", "unpack_params",
-           "symbolic_params", "describe_index", "check_params", "digest", "CIRCUIT_CYLINDER_FIELDS",
+           "symbolic_params", "element_block", "describe_index", "check_params", "digest", "CIRCUIT_CYLINDER_FIELDS",
            "CIRCUIT_FLUID_FIELDS", "CIRCUIT_CYLINDER_NAMES", "CIRCUIT_FLUID_NAMES", "CylinderCircuit", "FluidCircuit"]
 
 
@@ -186,15 +186,29 @@ class ParamLayout:
 
     Layout: ``m`` blocks of :data:`CYLINDER_FIELDS` (``CYL_WIDTH`` numbers each), then
     :data:`FLUID_FIELDS`, then joint damping ``(nv,)`` [N·m·s/rad], then the external end-effector
-    force ``(3,)`` [N] (world frame; zeros when unused).
+    force ``(3,)`` [N] (world frame; zeros when unused), then the numbers of the robot's loads and
+    controller (``n_elements``, :func:`hydropin.plant.element_numbers`).
     """
 
     m: int
     nv: int
+    #: Runtime numbers of the robot's loads and controller (:mod:`hydropin.plant`), after the force.
+    n_elements: int = 0
+
+    @classmethod
+    def of(cls, robot) -> "ParamLayout":
+        """The layout of ``robot``'s parameter vector (with its elements' block)."""
+        from hydropin.elements import n_element_params
+
+        return cls(robot.m, robot.nv, n_element_params(robot))
 
     @property
     def size(self) -> int:
-        return self.m * CYL_WIDTH + len(FLUID_FIELDS) + self.nv + 3
+        return self.m * CYL_WIDTH + len(FLUID_FIELDS) + self.nv + 3 + self.n_elements
+
+    @property
+    def element_offset(self) -> int:
+        return self.force_offset + 3
 
     def cylinder_offset(self, i: int, field: str) -> int:
         off = i * CYL_WIDTH
@@ -232,8 +246,11 @@ def pack_params(robot, *, external_force=None, **_ignored) -> np.ndarray:
     external_force : (3,) array [N], optional
         Constant world-frame force at the end-effector frame.
     """
+    from hydropin.elements import element_numbers
+
     p, m, nv = robot.params, robot.m, robot.nv
-    lay = ParamLayout(m, nv)
+    elements = element_numbers(robot)
+    lay = ParamLayout(m, nv, elements.size)
     out = np.empty(lay.size)
     if m:
         # One (m, CYL_WIDTH) block filled column by column (called once per design of a sweep).
@@ -246,7 +263,9 @@ def pack_params(robot, *, external_force=None, **_ignored) -> np.ndarray:
     out[lay.global_offset: lay.damping_offset] = [0.0 if (v := getattr(fl, f.name)) is None else v
                                                   for f in FLUID_FIELDS]
     out[lay.damping_offset: lay.force_offset] = np.broadcast_to(np.asarray(robot.joint_damping, float), (nv,))
-    out[lay.force_offset:] = 0.0 if external_force is None else np.asarray(external_force, dtype=float).reshape(3)
+    out[lay.force_offset:lay.element_offset] = (0.0 if external_force is None
+                                                else np.asarray(external_force, dtype=float).reshape(3))
+    out[lay.element_offset:] = elements
     inf = np.isinf(out)
     if inf.any():
         out[inf] = np.copysign(1e300, out[inf])
@@ -276,7 +295,12 @@ def unpack_params(robot, P: np.ndarray):
     # An optional field that is off (None) stays None: its packed 0 is a placeholder.
     fluid = dataclasses.replace(robot.fluid, **{f.name: float(P[lay.fluid_offset(f.name)]) for f in FLUID_FIELDS
                                                 if not (f.optional and getattr(robot.fluid, f.name) is None)})
-    return params, fluid, P[lay.damping_offset:lay.force_offset].copy(), P[lay.force_offset:].copy()
+    return params, fluid, P[lay.damping_offset:lay.force_offset].copy(), P[lay.force_offset:lay.force_offset + 3].copy()
+
+
+def element_block(robot, P):
+    """The elements' numbers (:mod:`hydropin.plant`) of a parameter vector (numbers or symbols)."""
+    return P[ParamLayout(robot.m, robot.nv).element_offset:]
 
 
 def symbolic_params(robot, P):
@@ -338,4 +362,6 @@ def describe_index(robot, k: int) -> str:
         return f"fluid `{f.name}` [{f.unit}]"
     if k < lay.force_offset:
         return f"`joint_damping[{k - lay.damping_offset}]`"
-    return "`external_force` [N]"
+    if k < lay.element_offset:
+        return "`external_force` [N]"
+    return f"number {k - lay.element_offset} of the robot's loads and controller (robot.elements)"

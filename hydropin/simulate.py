@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from hydropin.derived import trajectory
+from hydropin.elements import element_scale, sample_period
 from hydropin.engines import get_engine
 from hydropin.engines.base import DEFAULT_DT, MAX_OUTPUT_BYTES, Engine, RunOptions, failure_message, fixed_grid
 from hydropin.engines.reference import constant_force
@@ -108,7 +109,7 @@ def _vector_state(robot, x0, src, rep) -> np.ndarray:
 def default_atol(robot, representation, rtol: float) -> np.ndarray:
     """Per-component absolute tolerance: rtol × (1 for q and v, p_s for hydraulic entries)."""
     rep = make_representation(robot, representation)
-    return rtol * np.concatenate([np.ones(robot.nq + robot.nv), rep.scale()])
+    return rtol * np.concatenate([np.ones(robot.nq + robot.nv), rep.scale(), element_scale(robot)])
 
 
 def _positive(value, name: str, unit: str, allow_inf: bool = False) -> float:
@@ -219,7 +220,7 @@ def prepare_run(robot, engine: Engine, rep: Representation, *, duration, method,
         n_out = te.size if te is not None else 0
         grid = 0
     check_output_budget(robot, n_out, grid_bytes=grid, designs=designs)
-    inp = as_input(inputs, robot.m)
+    inp = as_input(inputs, robot.nu if robot.controller is not None else robot.m)
     if inp.kind == "callable" and not engine.callable_inputs:
         raise OptionError(f"engine='{engine.name}' cannot evaluate a Python callable input (it would run per step); "
                           "use hp.inputs.sine/step/sampled/piecewise_constant, or engine='reference'.")
@@ -254,7 +255,8 @@ def simulate(robot, x0, duration: float = 1.0, inputs=None, *, representation="p
              casimir_reference: str = "mid", max_step: float = np.inf, progress: bool | None = False,
              external_force_frame: str | None = None, first_step: float | None = None,
              max_steps: int | None = None, max_wall_time: float = math.inf, raw: bool = False,
-             warn: bool = True, accuracy: float | None = None, **engine_options):
+             warn: bool = True, accuracy: float | None = None, controller=None, environment=None,
+             **engine_options):
     """Simulate a hydraulic robot.
 
     Parameters
@@ -307,6 +309,14 @@ def simulate(robot, x0, duration: float = 1.0, inputs=None, *, representation="p
         loop reduces what the check reads as it writes the samples, so it costs microseconds there
         (the samples are looked at only when a cause shows); the reference engine checks its
         samples (0.3-0.7 ms). False skips the check. ``raw=True`` runs are checked too.
+    controller : hp.control.position(...) or hp.control.force(...), optional
+        Closes the loop around the valves (both engines, in generated C on the compiled one); its
+        targets replace ``inputs`` (which must then be None). Same as ``robot.with_controller(...)``.
+        ``traj.u`` is then the command applied and ``traj.target`` the targets. A sampled
+        controller's outputs default to its sample instants (adaptive methods) or the step grid.
+    environment : load or list of loads, optional
+        Springs, contacts, walls, ground (:mod:`hydropin.environment`); same as
+        ``robot.with_environment(...)``.
     **engine_options
         Compiled engine: ``compiler`` (``"none"`` forces casadi's VM) and ``derived``
         (``"compiled"`` or ``"reference"``: how the derived quantities are computed).
@@ -326,7 +336,21 @@ def simulate(robot, x0, duration: float = 1.0, inputs=None, *, representation="p
     start = time.perf_counter()
     eng = get_engine(engine)
     _check_choice("casimir_reference", casimir_reference, REFERENCES)
+    if environment is not None:
+        robot = robot.with_environment(environment)
+    if controller is not None:
+        robot = robot.with_controller(controller)
     rep = make_representation(robot, representation, casimir_reference)
+    ctrl = robot.controller
+    if ctrl is not None:
+        if inputs is not None:
+            raise OptionError(f"robot '{robot.name}' runs under a {ctrl.kind} controller: its targets are the input; "
+                              "pass `inputs=None` (a feed-forward belongs in the controller's `feedforward`).")
+        y_ctrl = initial_vector(robot, x0, rep, initial_representation, casimir_reference)
+        inputs = ctrl.target_input(robot, measured_channels(robot, rep, y_ctrl))
+        period = sample_period(robot)
+        if period and t_eval is None:   # a hybrid system: outputs where the state is defined at the jumps
+            t_eval = _sampled_grid(duration, period, method, dt)
     if not isinstance(initial_representation, Representation):
         _check_choice("`initial_representation`", initial_representation, sorted(REPRESENTATIONS))
     auto = None
@@ -400,6 +424,29 @@ def simulate(robot, x0, duration: float = 1.0, inputs=None, *, representation="p
     # arrays are computed on first access, outside call_time.
     stats["call_time"] = time.perf_counter() - start
     return traj
+
+
+def measured_channels(robot, rep, y0: np.ndarray) -> dict:
+    """What a controller measures at the state vector ``y0``: ``joint`` q (nq,), ``cylinder`` x (m,) [m],
+    ``force`` A+p+ − A−p− (m,) [N] and ``torque`` Gᵀ f (nv,) [N·m] (the targets' default start)."""
+    from hydropin.kinematics import cylinder_kinematics
+
+    q = y0[:robot.nq]
+    n, m = robot.nq + robot.nv, robot.m
+    kin = cylinder_kinematics(robot, robot.data(), q)
+    pc, ph = rep.pressures_from_state(robot, q, y0[n:n + m], y0[n + m:n + 2 * m])
+    f = robot.params.cap_area * pc - robot.params.head_area * ph
+    return {"joint": q, "cylinder": kin.x, "force": f, "torque": kin.G.T @ f}
+
+
+def _sampled_grid(duration, period: float, method: str, dt) -> np.ndarray:
+    """Default outputs of a sampled controller's run: the step grid (fixed steps), else its sample instants."""
+    T = _positive(duration, "duration", " of seconds")
+    if method in FIXED_STEP_METHODS:
+        n, h = fixed_grid(T, dt)
+        return h * np.arange(n + 1)
+    k = np.arange(int(np.ceil(T / period - 1e-9)))
+    return np.append(k * period, T)
 
 
 def _packed(robot, d: np.ndarray | None) -> np.ndarray:

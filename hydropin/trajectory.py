@@ -72,11 +72,13 @@ CIRCUIT_ARRAYS = {
     "power_end_stop": "Σ F_stop ẋ, the end stops' work on the pistons (N,) [W]",
     "power_pump": "φ(p_s) Q_p, the pump's enthalpy into the supply line; 0 for the ideal supply (N,) [W]",
     "power_relief": "−φ(p_s) Q_relief, the enthalpy the relief valve takes from the supply line (N,) [W]",
+    "power_loads": "vᵀ τ_loads, the work of the environment loads and joint limits/friction (N,) [W]",
+    "target": "a controller's targets (N, n) [rad, m, N or N·m] (None without a controller)",
 }
 #: The power terms: name in :attr:`Trajectory.power` -> array. Their sum is dH/dt exactly (§7).
 POWER_TERMS = {"damping": "power_damping", "friction": "power_friction", "external": "power_external",
                "hydraulic": "power_hydraulic", "leakage": "power_leakage", "end_stop": "power_end_stop",
-               "pump": "power_pump", "relief": "power_relief"}
+               "pump": "power_pump", "relief": "power_relief", "loads": "power_loads"}
 
 
 @dataclass
@@ -133,6 +135,8 @@ class Trajectory:
     power_end_stop: np.ndarray | None = None
     power_pump: np.ndarray | None = None
     power_relief: np.ndarray | None = None
+    power_loads: np.ndarray | None = None
+    target: np.ndarray | None = None
     robot_name: str = ""
     representation: str = "pressure"
     cylinder_names: list[str] = field(default_factory=list)
@@ -442,6 +446,10 @@ def _check_shapes(path: Path, heads: dict, meta: dict, max_bytes: int) -> None:
                                        "leak_cap", "leak_head", "friction_force", "end_stop_force")})
     expected.update(q=(nj,), v=(nj,), tau=(nj,), external_force=(3,),
                     states=(2 * nj + 2 * m + _extra_states(meta.get("design")),))
+    if "target" in width:     # a controller's channels: any count
+        expected["target"] = width["target"] if len(width["target"]) == 1 else (-1,)
+    if len(width.get("states", ())) == 1 and width["states"][0] > expected["states"][0]:
+        expected["states"] = width["states"]   # a controller's states after the circuit's
     ne = width["ee_position"][0] if len(width["ee_position"]) == 1 and width["ee_position"][0] in (0, 3) else 3
     expected.update(ee_position=(ne,), ee_force=(ne,))
     wrong = {k: width[k] for k in heads if width[k] != expected[k]}

@@ -51,6 +51,9 @@ NUMPY = SimpleNamespace(
     zeros=lambda *shape: np.zeros(shape),
     #: A constant array of numbers in this namespace.
     const=np.asarray,
+    #: An (n,) vector with ``values`` (k,) at ``indices`` and zeros elsewhere.
+    scatter=lambda values, indices, n: np.bincount(np.asarray(indices, dtype=int), weights=values, minlength=n)
+    if len(indices) else np.zeros(n),
     pi=np.pi,
 )
 
@@ -63,6 +66,12 @@ def casadi_namespace():
     if _casadi is not None:
         return _casadi
     import casadi as ca
+
+    def _ca_scatter(values, indices, n):
+        out = ca.SX.zeros(n, 1)
+        for k, i in enumerate(indices):
+            out[int(i)] = out[int(i)] + values[k]
+        return out
 
     def rows(rows):
         return ca.vertcat(*[ca.reshape(r, 1, -1) for r in rows]) if rows else ca.SX(0, 0)
@@ -85,6 +94,7 @@ def casadi_namespace():
         total=ca.sum1,
         zeros=lambda *shape: ca.SX.zeros(*shape),
         const=lambda a: ca.DM(np.asarray(a, dtype=float)),
+        scatter=_ca_scatter,
         pi=np.pi,
     )
     return _casadi

@@ -41,7 +41,8 @@ def test_shapes_are_time_major(run):
     for key in ("rhs_count", "steps", "wall_time", "method", "representation", "engine"):
         assert key in tr.stats, key
     assert tr.stats["rhs_count"] > tr.stats["steps"] > 0
-    assert set(tr.power) == {"damping", "friction", "external", "hydraulic", "leakage", "end_stop", "pump", "relief"}
+    assert set(tr.power) == {"damping", "friction", "external", "hydraulic", "leakage", "end_stop", "pump", "relief",
+                             "loads"}
     np.testing.assert_allclose(tr.total_power, sum(tr.power.values()), rtol=1e-15)
     assert "paper_2dof" in repr(tr) and "casimir" in repr(tr)
 

@@ -31,7 +31,7 @@ def output_layout(robot, representation: str) -> list[tuple[str, int]]:
            ("flow_cap", m), ("flow_head", m), ("force", m), ("tau", nv), ("vol_cap", m), ("vol_head", m),
            ("Gt_force", nv), ("spool", m), ("p_supply", 1), ("flow_supply", m), ("leak_internal", m),
            ("leak_cap", m), ("leak_head", m), ("friction", m), ("end_stop", m), ("relief", 1),
-           ("kinetic", 1), ("potential", 1)]
+           ("u_applied", m), ("tau_loads", nv), ("kinetic", 1), ("potential", 1)]
     if robot.end_effector_id is not None:
         out += [("ee_position", 3), ("ee_jacobian", 3 * nv)]
     return out
@@ -61,7 +61,7 @@ def _evaluate(robot, representation: str, with_external_force: bool, X, U, P,
     N = X.shape[0]
     cc = None if compiler == "none" else (compiler or find_compiler())
     if cc is not None:
-        ev = build_eval_kernel(kernel_key("derived", topo), lambda: _expand(flat()), nx=robot.nx, nu=max(robot.m, 1),
+        ev = build_eval_kernel(kernel_key("derived", topo), lambda: _expand(flat()), nx=robot.nx, nu=robot.nu,
                                np_=P.size, nout=nout, compiler=cc, label=f"'{robot.name}'")
         out = ev(X, U, P)
     else:
@@ -128,7 +128,8 @@ def derived_arrays(robot, representation: str, t: np.ndarray, X: np.ndarray, inp
     N, m, nv = t.size, robot.m, robot.nv
     d = None if external_force is None else np.asarray(external_force, dtype=float).reshape(3)
     P = pack_params(robot, casimir_reference=casimir_reference, external_force=d) if params is None else params
-    U = as_input(inputs, m).values(t)
+    ctrl = robot.controller
+    U = as_input(inputs, robot.nu if ctrl is not None else m).values(t)
     o = _evaluate(robot, representation, d is not None, X, np.ascontiguousarray(U), P, compiler)
     col = o.__getitem__
     v = X[:, robot.nq:robot.nq + nv]
@@ -139,8 +140,12 @@ def derived_arrays(robot, representation: str, t: np.ndarray, X: np.ndarray, inp
                relief_flow=col("relief")[:, 0])
     # The moment arms, column-major (m, nv) per sample -> (N, m, nv): not a Trajectory field, but the
     # validity checks after a run read them here instead of recomputing the kinematics.
-    out.update(u=U, external_force=ext, G=o["G"].reshape(N, nv, m).transpose(0, 2, 1),
+    # u: the commands applied (a controller's output); the target input is kept as `target` then.
+    out.update(u=col("u_applied"), external_force=ext, G=o["G"].reshape(N, nv, m).transpose(0, 2, 1),
                kinetic_potential=o["kinetic"][:, 0] + o["potential"][:, 0])
+    out["power_loads"] = np.einsum("ij,ij->i", v, col("tau_loads"))
+    if ctrl is not None:
+        out["target"] = U[:, :U.shape[1] // 2]
     if "ee_position" in o:
         Je = o["ee_jacobian"].reshape(N, nv, 3).transpose(0, 2, 1)         # column-major (3, nv) -> (N, 3, nv)
         out["ee_position"] = col("ee_position")

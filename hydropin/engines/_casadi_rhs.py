@@ -19,10 +19,27 @@ import hashlib
 
 import numpy as np
 
+from hydropin.elements import plant_key
 from hydropin.engines._casadi_model import SymbolicRobot, model_fingerprint
-from hydropin.physics import cylinder_geometry, extra_state, hydraulic_terms, joint_torque, split_state, stroke_ratio
+from hydropin.physics import (
+    cylinder_geometry,
+    element_state,
+    extra_state,
+    split_state,
+    stroke_ratio,
+    system_terms,
+    system_update,
+)
 from hydropin.representations import get_representation
-from hydropin.schema import CYL_WIDTH, CYLINDER_FIELDS, FLUID_FIELDS, ParamLayout, pack_params, symbolic_params
+from hydropin.schema import (
+    CYL_WIDTH,
+    CYLINDER_FIELDS,
+    FLUID_FIELDS,
+    ParamLayout,
+    element_block,
+    pack_params,
+    symbolic_params,
+)
 from hydropin.summary import WATCH_LEVELS, watch_size
 from hydropin.xp import casadi_namespace
 
@@ -48,7 +65,7 @@ def topology_key(robot, representation, *, with_external_force: bool) -> str:
         model_fingerprint(robot.model), rep.key(), robot.circuit.key(), f"m={robot.m}",
         "base=" + ",".join(str(int(j)) for j in p.base_joint),
         "rod=" + ",".join(str(int(j)) for j in p.rod_joint),
-        f"ext={with_external_force}",
+        f"ext={with_external_force}", f"plant={plant_key(robot)}",
     ]
     if with_external_force:
         jid, pt = _ee_point(robot)
@@ -58,16 +75,24 @@ def topology_key(robot, representation, *, with_external_force: bool) -> str:
 
 class _SymbolicPoints:
     """Pin points from a symbolic world map, for :func:`hydropin.physics.cylinder_geometry`: the
-    length Jacobian G is the exact derivative of the generated lengths (casadi differentiation)."""
+    length Jacobian G is the exact derivative of the generated lengths (casadi differentiation).
 
-    def __init__(self, ca, world, q):
-        self._ca, self._world, self._q = ca, world, q
+    ``tangent`` (nq, nv): ∂q̇/∂v of a model with nq != nv (continuous joints, a floating base), so that
+    derivatives are taken along the velocity space: ``∂l/∂q · ∂q̇/∂v``."""
+
+    def __init__(self, ca, world, q, tangent=None):
+        self._ca, self._world, self._q, self._tangent = ca, world, q, tangent
 
     def point(self, joint: int, point):
         return self._world(joint, point), None
 
     def derivative(self, l):
-        return self._ca.jacobian(l, self._q)
+        J = self._ca.jacobian(l, self._q)
+        return J if self._tangent is None else self._ca.mtimes(J, self._tangent)
+
+    def motion(self, joint: int, point):
+        r = self._world(joint, point)
+        return r, self.derivative(r)
 
 
 def _or(value, default):
@@ -106,18 +131,17 @@ def endpoint_force_symbolic(ca, Je, tau, live: list[int]):
     return F
 
 
-def _watch_function(ca, robot, name, level, X, U, P, q, v, h1, h2, z, l, G, rep, params, world):
+def _watch_function(ca, robot, name, level, X, U, P, q, st, world, points):
     """``name(x, u, p) -> w (W,)``: the watched quantities of :func:`hydropin.summary.watch_layout`."""
     m = robot.m
-    xdot = ca.mtimes(G, v)
-    ht = hydraulic_terms(casadi_namespace(), rep, l, xdot, h1, h2, U[:m], z)
+    ht, G = st.ht, st.G
     parts = [q, ht.x, ht.p_cap, ht.p_head, ht.p_supply + ca.SX.zeros(1, 1), ca.vec(G)]
     if level == "full":
         flow_supply = ca.SX.zeros(m, 1) if ht.flow_supply is None else ht.flow_supply
         parts += [ht.force, ht.flow_cap, ht.flow_head, ht.p_supply * ca.sum1(flow_supply)]
         if robot.end_effector_id is not None:
             jid, pt_ee = _ee_point(robot)
-            Je = ca.jacobian(world(jid, ca.DM(pt_ee)), q)
+            Je = points.derivative(world(jid, ca.DM(pt_ee)))
             F = endpoint_force_symbolic(ca, Je, ca.mtimes(G.T, ht.force), _live_rows(robot))
             parts += [F, ca.norm_2(F)]
     w = ca.densify(ca.vertcat(*parts))
@@ -162,18 +186,24 @@ def build_rhs_function(robot, representation, *, with_external_force: bool = Fal
     model = robot.model
     nq, nv, m = model.nq, model.nv, robot.m
     n_extra = robot.circuit.n_extra
-    nx = nq + nv + 2 * m + n_extra
-    lay = ParamLayout(m, nv)
+    nx = robot.nx
+    lay = ParamLayout.of(robot)
     X = ca.SX.sym("x", nx)
-    U = ca.SX.sym("u", max(m, 1))
+    U = ca.SX.sym("u", robot.nu)
     P = ca.SX.sym("p", lay.size)
     q, v, h1, h2 = split_state(X, nq, nv, m)
     z = extra_state(X, nq, nv, m, n_extra)
+    ze = element_state(X, nq, nv, m, n_extra)
     params, fluid, damping, dvec = symbolic_params(robot, P)
+    pe = element_block(robot, P)
     rep = get_representation(representation, robot).with_params(params, fluid)
+    qdot, tangent = v, None
     if mechanics is None:
         sr = SymbolicRobot(model)
         oM = sr.forward_kinematics(q)
+        if nq != nv:   # continuous joints or a floating base: q̇ = V(q) v, derivatives along v
+            qdot = sr.configuration_rate(q, v)
+            tangent = ca.jacobian(qdot, v)
 
         def world(joint, point):
             if joint == 0:  # the world itself: the point is already in world coordinates
@@ -187,25 +217,30 @@ def build_rhs_function(robot, representation, *, with_external_force: bool = Fal
 
         aba = mechanics.aba
 
-    l, G, _, _ = cylinder_geometry(xp, _SymbolicPoints(ca, world, q), params, m, nv)
-    if outputs in WATCH_LEVELS:
-        return _watch_function(ca, robot, name, outputs, X, U, P, q, v, h1, h2, z, l, G, rep, params, world)
+    points = _SymbolicPoints(ca, world, q, tangent)
     if outputs == "stroke":  # r_i >= 1: past an end cap (no end stop) or a crushed chamber
+        l, _, _, _ = cylinder_geometry(xp, points, params, m, nv)
         r = stroke_ratio(xp, params, l - params.mid_length)
         return ca.Function(name, [X, U, P], [ca.densify(r)], ["x_in", "u_in", "p_in"], ["r"])
-    xdot = ca.mtimes(G, v)
-    ht = hydraulic_terms(xp, rep, l, xdot, h1, h2, U[:m], z)
-    tau = joint_torque(xp, G, ht.force, damping, v)
+    if outputs == "update":   # a sampled controller's states just after a sample instant
+        zn = system_update(xp, robot, rep, points, q, v, h1, h2, ze, U, pe)
+        new = ca.densify(ca.vertcat(X[:nx - ze.shape[0]], *zn))
+        return ca.Function(name, [X, U, P], [new], ["x_in", "u_in", "p_in"], ["x_new"])
+    st = system_terms(xp, robot, rep, points, q, v, h1, h2, z, ze, U, pe, damping, rates=outputs not in WATCH_LEVELS)
+    if outputs in WATCH_LEVELS:
+        return _watch_function(ca, robot, name, outputs, X, U, P, q, st, world, points)
+    ht, G, tau = st.ht, st.G, st.tau
     if with_external_force:
         jid, pt_ee = _ee_point(robot)
         r_e = world(jid, ca.DM(pt_ee))
-        tau = tau + ca.mtimes(ca.jacobian(r_e, q).T, dvec)
+        tau = tau + ca.mtimes(points.derivative(r_e).T, dvec)
     a = aba(q, v, tau)
-    dx = ca.densify(ca.vertcat(v, a, ht.dh1, ht.dh2, *([] if ht.dz is None else [ht.dz])))
+    dx = ca.densify(ca.vertcat(qdot, a, ht.dh1, ht.dh2, *([] if ht.dz is None else [ht.dz]), *st.d_elements))
     outs = [dx]
     names = ["dx"]
     if outputs == "all":
-        extra = {"l": l, "x": ht.x, "xdot": xdot, "G": ca.vec(G), "p_cap": ht.p_cap, "p_head": ht.p_head,
+        xdot = st.xdot
+        extra = {"l": st.l, "x": ht.x, "xdot": xdot, "G": ca.vec(G), "p_cap": ht.p_cap, "p_head": ht.p_head,
                  "flow_cap": ht.flow_cap, "flow_head": ht.flow_head, "force": ht.force, "tau": tau,
                  "vol_cap": ht.vol_cap, "vol_head": ht.vol_head, "Gt_force": ca.mtimes(G.T, ht.force)}
         zero = ca.SX.zeros(m, 1)
@@ -213,7 +248,9 @@ def build_rhs_function(robot, representation, *, with_external_force: bool = Fal
                      flow_supply=_or(ht.flow_supply, zero),
                      leak_internal=_or(ht.leak_internal, zero), leak_cap=_or(ht.leak_cap, zero),
                      leak_head=_or(ht.leak_head, zero), friction=_or(ht.friction, zero),
-                     end_stop=_or(ht.end_stop, zero), relief=_or(ht.relief, ca.SX.zeros(1, 1)))
+                     end_stop=_or(ht.end_stop, zero), relief=_or(ht.relief, ca.SX.zeros(1, 1)),
+                     u_applied=st.u + zero,
+                     tau_loads=_or(st.tau_loads, ca.SX.zeros(nv, 1)))
         if mechanics is None:
             extra["kinetic"] = sr.kinetic_energy(q, v)
             extra["potential"] = sr.potential_energy(q)
@@ -221,7 +258,7 @@ def build_rhs_function(robot, representation, *, with_external_force: bool = Fal
                 jid, pt_ee = _ee_point(robot)
                 r_e = world(jid, ca.DM(pt_ee))
                 extra["ee_position"] = r_e
-                extra["ee_jacobian"] = ca.vec(ca.jacobian(r_e, q))   # (3, nv) column-major
+                extra["ee_jacobian"] = ca.vec(points.derivative(r_e))   # (3, nv) column-major
         outs += [ca.densify(e) for e in extra.values()]
         names += list(extra)
     return ca.Function(name, [X, U, P], outs, ["x_in", "u_in", "p_in"], names)

@@ -97,6 +97,7 @@ class CompiledKernel:
             ctypes.c_double, ctypes.c_double, ctypes.c_long,
             ctypes.c_int, ctypes.c_long, dp,
             ctypes.c_long, dp, dp, dp, lp, dp, ctypes.c_int, ctypes.c_double, ctypes.c_int, dp, ctypes.c_int,
+            ctypes.c_double,
         ]
         f_nw.restype = ctypes.c_int
         f_nw.argtypes = [ctypes.c_int]
@@ -129,7 +130,8 @@ class CompiledKernel:
                  dt: float, rtol: float, atol: np.ndarray, first_step: float, max_step: float,
                  max_steps: int, input_kind: int, input_n: int, input_data: np.ndarray,
                  t_eval: np.ndarray | None, capacity: int = 0, t_stop: np.ndarray | None = None,
-                 irq_fd: int = -1, wall_budget: float = float("inf"), watch: int = 0, keep_states: bool = True):
+                 irq_fd: int = -1, wall_budget: float = float("inf"), watch: int = 0, keep_states: bool = True,
+                 sample_period: float = 0.0):
         """Run the compiled loop for a batch of designs.
 
         Parameters
@@ -155,6 +157,8 @@ class CompiledKernel:
         keep_states : bool
             False (with ``t_eval`` and ``watch``): the samples of all designs go through one buffer and
             ``X`` is that (1, N, nx) buffer (the last design's samples); memory does not grow with B.
+        sample_period : float [s]
+            > 0: a sampled controller's period (needs ``t_eval`` and a kernel built with its update).
 
         Returns
         -------
@@ -206,7 +210,7 @@ class CompiledKernel:
             int(input_kind), int(input_n), self._ptr(data),
             n_eval, self._ptr(t_eval), self._ptr(out), self._ptr(t_rec),
             self._ptr(stats), self._ptr(t_stop), int(irq_fd), float(wall_budget), int(watch if nw else 0),
-            self._ptr(summary), int(share),
+            self._ptr(summary), int(share), float(sample_period),
         )
         return (t_rec if record else None), out, stats, (summary if nw else None)
 
@@ -216,7 +220,8 @@ class CompiledKernel:
 GENERATOR_FILES = ("engines/_casadi_model.py", "engines/_casadi_rhs.py", "engines/_casadi_derived.py",
                    "engines/_codegen_driver.py", "engines/_codegen.py", "engines/c/hp_driver.c",
                    "engines/c/hp_eval.c", "physics.py", "hydraulics.py", "summary.py",
-                   "schema.py", "xp.py", "inputs.py", "representations/base.py", "representations/pressure.py",
+                   "schema.py", "xp.py", "inputs.py", "plant.py", "elements.py", "environment.py", "control.py",
+                   "configuration.py", "representations/base.py", "representations/pressure.py",
                    "representations/casimir.py", "representations/reduced.py")
 
 
@@ -284,7 +289,7 @@ def _compile(so: Path, f, driver_files: dict[str, str], compiler: str | None) ->
 
 def build_kernel(key: str, make_function, *, nx: int, nu: int, np_: int, nq: int,
                  compiler: str | None = None, with_jacobian: bool = False,
-                 make_stroke=None, make_watch=None, label: str = "") -> CompiledKernel:
+                 make_stroke=None, make_watch=None, make_update=None, label: str = "") -> CompiledKernel:
     """Return the compiled kernel for ``key``, building it on a cache miss.
 
     Parameters
@@ -307,6 +312,9 @@ def build_kernel(key: str, make_function, *, nx: int, nu: int, np_: int, nq: int
     make_watch : callable, optional
         ``make_watch() -> (check, full)``, casadi Functions ``(x, u, p) -> w`` of the watched
         quantities (:mod:`hydropin.summary`); compiled in as ``hp_check`` / ``hp_watch``.
+    make_update : callable, optional
+        ``make_update() -> casadi.Function (x, u, p) -> x_new``: a sampled controller's jump at its sample
+        instants, compiled in as ``hp_update``.
     label : str
         What the kernel is for (robot, representation), named in the note printed before compiling.
 
@@ -344,9 +352,13 @@ def build_kernel(key: str, make_function, *, nx: int, nu: int, np_: int, nq: int
             for fname, fn in zip(("hp_check", "hp_watch"), make_watch()):
                 fns.append(ca.Function(fname, fn.sx_in(), fn.call(fn.sx_in())))
             n_check, n_watch = fns[-2].size1_out(0), fns[-1].size1_out(0)
+        if make_update is not None:
+            up = make_update()
+            fns.append(ca.Function("hp_update", up.sx_in(), up.call(up.sx_in())))
         size = {k: max(getattr(fn, k)() for fn in fns) for k in ("sz_arg", "sz_res", "sz_iw", "sz_w")}
         _compile(so, fns, render_driver(nx=nx, nu=nu, np_=np_, nq=nq, with_jacobian=with_jacobian,
-                                        m_stroke=m_stroke, n_check=n_check, n_watch=n_watch, **size), compiler)
+                                        m_stroke=m_stroke, n_check=n_check, n_watch=n_watch,
+                                        with_update=make_update is not None, **size), compiler)
 
     kernel, built = _load_kernel(so, build, lambda: CompiledKernel(so, nx, nu, np_))
     kernel.built = built

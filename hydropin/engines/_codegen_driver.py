@@ -18,12 +18,13 @@ Integrators (``method`` codes):
 
 Input kinds (``input_kind``), ``data`` laid out as documented in :data:`INPUT_KINDS` of
 :mod:`hydropin.engines.compiled`: 0 zero, 1 sine, 2 step, 3 sampled (linear interpolation,
-held constant outside the samples), 4 piecewise constant (zero-order hold).
+held constant outside the samples), 4 piecewise constant (zero-order hold), 5 minimum-jerk moves
+(a controller's targets and their rates; a step when the duration is 0).
 """
 
 from pathlib import Path
 
-DRIVER_VERSION = "10"
+DRIVER_VERSION = "11"
 C_DIR = Path(__file__).resolve().parent / "c"
 #: The C sources of the engine (shipped as package data).
 C_SOURCES = ("hp_driver.c", "hp_eval.c")
@@ -43,7 +44,7 @@ def _config(values: dict) -> str:
 
 def render_driver(*, nx: int, nu: int, np_: int, nq: int, sz_arg: int, sz_res: int, sz_iw: int,
                   sz_w: int, with_jacobian: bool = False, m_stroke: int = 0, n_check: int = 0,
-                  n_watch: int = 0) -> dict[str, str]:
+                  n_watch: int = 0, with_update: bool = False) -> dict[str, str]:
     """The files of one time-loop build: ``hp_config.h`` (the sizes) and ``hp_driver.c``.
 
     Parameters
@@ -60,6 +61,8 @@ def render_driver(*, nx: int, nu: int, np_: int, nq: int, sz_arg: int, sz_res: i
     n_check, n_watch : int
         > 0: ``hp_check`` / ``hp_watch(x, u, p) -> w`` are compiled in (the watched quantities of
         :mod:`hydropin.summary`, reduced over the output samples).
+    with_update : bool
+        ``hp_update(x, u, p) -> x_new`` is compiled in (a sampled controller's jump at its sample instants).
 
     Returns
     -------
@@ -69,7 +72,8 @@ def render_driver(*, nx: int, nu: int, np_: int, nq: int, sz_arg: int, sz_res: i
     config = _config({"NX": nx, "NU": nu, "NP": np_, "NQ": nq, "HP_SZ_ARG": max(sz_arg, 3),
                       "HP_SZ_RES": max(sz_res, 2), "HP_SZ_IW": sz_iw, "HP_SZ_W": sz_w,
                       "HP_WITH_JAC": int(bool(with_jacobian)), "HP_STROKE_M": int(m_stroke),
-                      "HP_CHECK_N": int(n_check), "HP_WATCH_N": int(n_watch)})
+                      "HP_CHECK_N": int(n_check), "HP_WATCH_N": int(n_watch),
+                      "HP_WITH_UPDATE": int(bool(with_update))})
     return {"hp_config.h": config, "hp_driver.c": c_source("hp_driver.c")}
 
 

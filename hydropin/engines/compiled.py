@@ -29,10 +29,12 @@ import warnings
 
 import numpy as np
 
+from hydropin.elements import sample_period
 from hydropin.engines._casadi_fallback import run_fallback
 from hydropin.engines._casadi_rhs import build_rhs_function, topology_key
 from hydropin.engines._codegen import METHOD_CODES, CompiledKernel, build_kernel, find_compiler, kernel_key
 from hydropin.engines.base import Engine, RawRun, RunOptions, Stats, fixed_grid
+from hydropin.errors import OptionError
 from hydropin.schema import ParamLayout, check_params
 from hydropin.summary import WATCH_LEVELS
 
@@ -115,7 +117,7 @@ def get_kernel(robot, representation: str, *, with_external_force: bool = False,
         k = _kernels[key]
         return _Kernel(k.impl, "memory", time.perf_counter() - start, k.function_factory, k.stroke_factory)
     nx, m, nq = robot.nx, robot.m, robot.nq
-    lay = ParamLayout(m, robot.nv)
+    lay = ParamLayout.of(robot)
 
     def factory():
         return build_rhs_function(robot, representation, with_external_force=with_external_force)
@@ -126,6 +128,9 @@ def get_kernel(robot, representation: str, *, with_external_force: bool = False,
     def watch_factory():
         return tuple(build_rhs_function(robot, representation, name=f"hp_{level}", outputs=level)
                      for level in WATCH_LEVELS)
+
+    def update_factory():
+        return build_rhs_function(robot, representation, name="hp_update", outputs="update")
 
     cc = None if compiler == "none" else (compiler or find_compiler())
     if cc is None:
@@ -139,9 +144,10 @@ def get_kernel(robot, representation: str, *, with_external_force: bool = False,
         return k
 
     rep_name = getattr(representation, "name", representation)
-    impl = build_kernel(key, factory, nx=nx, nu=max(m, 1), np_=lay.size, nq=nq, compiler=cc,
+    impl = build_kernel(key, factory, nx=nx, nu=robot.nu, np_=lay.size, nq=nq, compiler=cc,
                         with_jacobian=with_jacobian, make_stroke=stroke_factory if m else None,
                         make_watch=watch_factory if m else None,
+                        make_update=update_factory if sample_period(robot) else None,
                         label=f"'{robot.name}' ({rep_name}{', with the Jacobian for ROS23' if with_jacobian else ''})")
     k = _Kernel(impl, "built" if impl.built else "disk", time.perf_counter() - start, factory,
                 stroke_factory if m else None)
@@ -201,7 +207,7 @@ def run_kernel(kernel: _Kernel, method: str, X0: np.ndarray, P: np.ndarray, *, d
                dt: float | None, rtol: float, atol: np.ndarray, t_eval: np.ndarray | None,
                inputs, max_step: float = np.inf,
                first_step: float | None = None, max_steps: int = 50_000_000, max_wall_time: float = np.inf,
-               watch: str | None = None, keep_states: bool = True):
+               watch: str | None = None, keep_states: bool = True, period: float | None = None):
     """Run a batch through a kernel (compiled or fallback); arguments are checked by the caller.
 
     ``watch`` (``"check"``, ``"full"`` or None) asks the C loop for the reductions of
@@ -221,6 +227,9 @@ def run_kernel(kernel: _Kernel, method: str, X0: np.ndarray, P: np.ndarray, *, d
     summary : (B, W, len(WATCH_STATS)) array or None
     """
     kind, n_in, data = encode_input(inputs, inputs.m)
+    if period and kernel.impl is None:
+        raise OptionError("a sampled controller (rate=...) needs the compiled loop (a C compiler); without one use "
+                          "engine='reference' or a continuous controller (rate=None).")
     if method in ("RK4", "ABM4"):
         n, h = fixed_grid(duration, dt)
         t_out = h * np.arange(n + 1) if t_eval is None else np.asarray(t_eval, dtype=float)
@@ -245,7 +254,7 @@ def run_kernel(kernel: _Kernel, method: str, X0: np.ndarray, P: np.ndarray, *, d
                 first_step=0.0 if first_step is None else first_step, max_step=max_step, max_steps=max_steps,
                 input_kind=kind, input_n=n_in, input_data=data, t_eval=t_out, capacity=cap, t_stop=t_stop,
                 irq_fd=fd, wall_budget=max(deadline - time.monotonic(), 0.0), watch=level,
-                keep_states=keep_states)
+                keep_states=keep_states, sample_period=period or 0.0)
         wall = time.perf_counter() - start
         if t_rec is None or not np.any(stats[:, 3] == -4):
             break
@@ -303,6 +312,7 @@ class CompiledEngine(Engine):
             kernel, options.method, np.atleast_2d(X0), P, duration=options.duration, dt=options.dt,
             rtol=options.rtol, atol=options.atol, t_eval=options.t_eval, inputs=options.inputs,
             max_step=options.max_step, first_step=options.first_step, max_steps=options.max_steps,
-            max_wall_time=options.max_wall_time, watch=options.watch, keep_states=options.keep_states)
+            max_wall_time=options.max_wall_time, watch=options.watch, keep_states=options.keep_states,
+            period=sample_period(robot))
         info = {"kernel": kernel.source, "kernel_time": kernel.build_time}
         return RawRun(t, X, [Stats.from_row(row) for row in st], wall, info, summary)

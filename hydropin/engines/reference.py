@@ -16,14 +16,16 @@ from typing import Callable, NamedTuple
 import numpy as np
 import pinocchio as pin
 
+from hydropin.configuration import configuration_rate
+from hydropin.elements import sample_period
 from hydropin.engines.base import Engine, RawRun, RunOptions, Stats, fixed_grid
 from hydropin.errors import HydropinError, OptionError, SimulationError
 from hydropin.inputs import as_input
 from hydropin.integrators import FIXED_STEP, FIXED_STEP_METHODS, SCIPY_METHODS, hermite
 from hydropin.kinematics import Kin, PinocchioPoints, cylinder_lengths, frame_id, point_jacobian_frame
-from hydropin.physics import cylinder_geometry, extra_state, hydraulic_terms, joint_torque, split_state, stroke_ratio
+from hydropin.physics import element_state, extra_state, split_state, stroke_ratio, system_terms, system_update
 from hydropin.representations import Representation, get_representation
-from hydropin.schema import pack_params, unpack_params
+from hydropin.schema import element_block, pack_params, unpack_params
 from hydropin.xp import NUMPY
 
 __all__ = ["Evaluation", "ReferenceRHS", "ReferenceEngine", "external_force_function"]
@@ -111,8 +113,9 @@ class ReferenceRHS:
             params = pack_params(robot, external_force=None if external_force is None or callable(external_force)
                                  else constant_force(external_force))
         self.params, fluid, self.damping, d_const = unpack_params(robot, params)
+        self.p_elements = element_block(robot, np.asarray(params, dtype=float)).copy()
         self.rep = rep.with_params(self.params, fluid)
-        self.inputs = as_input(inputs, robot.m)
+        self.inputs = as_input(inputs, robot.nu if robot.controller is not None else robot.m)
         self.force_fn = None
         self.force_frame = None
         if external_force is not None or (external_force_frame is not None and np.any(d_const)):
@@ -132,17 +135,21 @@ class ReferenceRHS:
         self.strict_stroke = False
         self._nq, self._nv, self._m = robot.nq, robot.nv, robot.m
         self._n_extra = robot.circuit.n_extra
+        self._nu = robot.nu if robot.controller is not None else robot.m
+        self._manifold = robot.nq != robot.nv
 
     def _terms(self, t: float, x: np.ndarray, rates: bool = True):
-        """The one pass of the equations: kinematics, hydraulics, joint torque (all engines' physics)."""
+        """The one pass of the equations: kinematics, controller, hydraulics, loads, joint torque (all engines'
+        physics, :func:`hydropin.physics.system_terms`)."""
         robot, nq, nv, m = self.robot, self._nq, self._nv, self._m
         q, v, h1, h2 = split_state(x, nq, nv, m)
         z = extra_state(x, nq, nv, m, self._n_extra)
-        l, G, rb, rr = cylinder_geometry(NUMPY, PinocchioPoints(robot.model, self.data, q), self.params, m, nv)
-        xdot = G @ v
-        u = np.broadcast_to(self.inputs(t, x), (m,))
-        ht = hydraulic_terms(NUMPY, self.rep, l, xdot, h1, h2, u, z, rates=rates)
-        tau = joint_torque(NUMPY, G, ht.force, self.damping, v)
+        ze = element_state(x, nq, nv, m, self._n_extra)
+        u_in = np.broadcast_to(self.inputs(t, x), (self._nu,))
+        st = system_terms(NUMPY, robot, self.rep, PinocchioPoints(robot.model, self.data, q), q, v, h1, h2, z, ze,
+                          u_in, self.p_elements, self.damping, rates=rates)
+        l, G, rb, rr, xdot, u, ht, tau = st.l, st.G, st.r_base, st.r_rod, st.xdot, st.u, st.ht, st.tau
+        self.last_terms = st
         d = Je = None
         if self.force_fn is not None:
             d = self.force_fn(t)
@@ -178,9 +185,25 @@ class ReferenceRHS:
     def _derivative(self, q, v, tau, ht) -> np.ndarray:
         # A fresh array every call: scipy's RK keeps references to returned arrays (style.md).
         a = pin.aba(self.robot.model, self.data, q, v, tau)
-        if ht.dz is None:
-            return np.concatenate([v, a, ht.dh1, ht.dh2])
-        return np.concatenate([v, a, ht.dh1, ht.dh2, ht.dz])
+        qdot = configuration_rate(self.robot.model, q, v) if self._manifold else v
+        parts = [qdot, a, ht.dh1, ht.dh2]
+        if ht.dz is not None:
+            parts.append(ht.dz)
+        if self.last_terms.d_elements:
+            parts.append(np.asarray(self.last_terms.d_elements, dtype=float))
+        return np.concatenate(parts)
+
+    def update(self, t: float, x: np.ndarray) -> np.ndarray:
+        """The state just after a sample instant of a sampled controller (:func:`hydropin.physics.system_update`)."""
+        robot, nq, nv, m = self.robot, self._nq, self._nv, self._m
+        q, v, h1, h2 = split_state(x, nq, nv, m)
+        ze = element_state(x, nq, nv, m, self._n_extra)
+        u_in = np.broadcast_to(self.inputs(t, x), (self._nu,))
+        new = system_update(NUMPY, robot, self.rep, PinocchioPoints(robot.model, self.data, q), q, v, h1, h2, ze,
+                            u_in, self.p_elements)
+        out = x.copy()
+        out[x.size - ze.size:] = new
+        return out
 
     def stroke_ratio(self, x: np.ndarray) -> np.ndarray:
         """Piston positions relative to where the run stops, (m,): ``>= 1`` is past an end cap (no end
@@ -213,8 +236,47 @@ class _Watch:
             self.progress(t)
 
 
-def _run_one(rhs: ReferenceRHS, y0: np.ndarray, options: RunOptions) -> tuple[np.ndarray, np.ndarray, Stats]:
-    """Integrate one design; returns output times, states (NaN after a failure) and its Stats."""
+def _run_sampled(rhs: ReferenceRHS, y0: np.ndarray, options: RunOptions, period: float):
+    """A sampled controller: at ``t_k = k T_s`` the state jumps to :meth:`ReferenceRHS.update` (held
+    command, integrators), then the method integrates to ``t_{k+1}`` (as the compiled ``hp_sampled``:
+    outputs at ``t_k`` show the state after the jump; fixed steps divide the sample period)."""
+    T, te = options.duration, options.t_eval
+    K = max(int(np.ceil(T / period - 1e-9)), 1)
+    y = y0
+    outs, total = [], Stats(t_stop=T)
+    je0 = 0
+    watch = _Watch(options)
+    for k in range(K):
+        ta, tb = k * period, (T if k + 1 == K else (k + 1) * period)
+        y = rhs.update(ta, y)
+        je1 = te.size if k + 1 == K else int(np.searchsorted(te, tb, side="left"))
+        dt = options.dt
+        if options.method in FIXED_STEP_METHODS:
+            n = max(int(np.ceil((tb - ta) / options.dt - 1e-9)), 1)
+            dt = (tb - ta) / n
+        seg = _replace(options, duration=tb, t_eval=te[je0:je1], dt=dt,
+                       max_wall_time=max(watch.deadline - time.monotonic(), 0.0))
+        t_o, y_o, st, y = _run_one(rhs, y, seg, t0=ta, final=True)
+        outs.append(y_o)
+        total.steps += st.steps
+        total.rejected_steps += st.rejected_steps
+        total.jacobian_count += st.jacobian_count
+        je0 = je1
+        if st.status:
+            total.status, total.t_stop = st.status, st.t_stop
+            total.fail_cylinder, total.detail = st.fail_cylinder, st.detail
+            break
+    total.rhs_count = rhs.count
+    Y = np.full((te.size, y0.size), np.nan)
+    Y[:je0] = np.concatenate(outs) if outs else Y[:0]
+    return te, Y, total
+
+
+def _run_one(rhs: ReferenceRHS, y0: np.ndarray, options: RunOptions, t0: float = 0.0, final: bool = False):
+    """Integrate one design from ``t0`` to ``options.duration``; returns output times, states (NaN after a
+    failure) and its Stats, and with ``final=True`` also the state reached."""
+    if not final:
+        return _run_one(rhs, y0, options, t0, final=True)[:3]
     method, T = options.method, options.duration
     watch = _Watch(options)
     m = rhs.robot.m
@@ -222,21 +284,21 @@ def _run_one(rhs: ReferenceRHS, y0: np.ndarray, options: RunOptions) -> tuple[np
     if m:
         r = rhs.stroke_ratio(y0)
         if not np.all(np.abs(r) < 1.0):
-            st.status, st.fail_cylinder, st.t_stop = -6, int(np.argmax(~(np.abs(r) < 1.0))), 0.0
-            return _failed_output(options, y0, st)
+            st.status, st.fail_cylinder, st.t_stop = -6, int(np.argmax(~(np.abs(r) < 1.0))), t0
+            return (*_failed_output(options, y0, st, t0), y0)
     # A non-finite first derivative would make scipy's first step NaN and loop forever at t = nan.
-    dx0 = rhs.evaluate(0.0, y0).dx   # not counted: the integrator evaluates it again
+    dx0 = rhs.evaluate(t0, y0).dx   # not counted: the integrator evaluates it again
     if not np.all(np.isfinite(dx0)):
-        st.status, st.t_stop = -3, 0.0
+        st.status, st.t_stop = -3, t0
         st.detail = non_finite_detail(rhs.robot, dx0)
-        return _failed_output(options, y0, st)
+        return (*_failed_output(options, y0, st, t0), y0)
 
     def f(t, y):
         watch(t)
         return rhs(t, y)
 
     if method in FIXED_STEP_METHODS:
-        n, h = fixed_grid(T, options.dt)
+        n, h = fixed_grid(T - t0, options.dt)
         steps_done = [0]
 
         def on_step(i, k):
@@ -244,11 +306,11 @@ def _run_one(rhs: ReferenceRHS, y0: np.ndarray, options: RunOptions) -> tuple[np
 
         rhs.strict_stroke = True
         try:
-            tg, yg, dyg = FIXED_STEP[method](f, 0.0, y0, h, n, progress=on_step)
+            tg, yg, dyg = FIXED_STEP[method](f, t0, y0, h, n, progress=on_step)
         except _Stop as stop:
             st.status, st.t_stop, st.steps, st.rhs_count = stop.status, stop.t, steps_done[0], rhs.count
             st.fail_cylinder = stop.cylinder
-            return _failed_output(options, y0, st)
+            return (*_failed_output(options, y0, st, t0), y0)
         st.steps, st.rhs_count = n, rhs.count
         finite = np.all(np.isfinite(yg), axis=1)
         if not finite.all():
@@ -259,7 +321,7 @@ def _run_one(rhs: ReferenceRHS, y0: np.ndarray, options: RunOptions) -> tuple[np
         if st.status:
             y_out = y_out.copy()
             y_out[t_out >= st.t_stop] = np.nan
-        return t_out, y_out, st
+        return t_out, y_out, st, yg[-1]
 
     from scipy.integrate import solve_ivp
 
@@ -273,12 +335,12 @@ def _run_one(rhs: ReferenceRHS, y0: np.ndarray, options: RunOptions) -> tuple[np
         leaves_stroke.direction = -1
         events.append(leaves_stroke)
     try:
-        sol = solve_ivp(f, (0.0, T), y0, method=method, rtol=options.rtol, atol=options.atol,
+        sol = solve_ivp(f, (t0, T), y0, method=method, rtol=options.rtol, atol=options.atol,
                         dense_output=options.t_eval is not None, max_step=options.max_step,
                         first_step=options.first_step, events=events or None)
     except _Stop as stop:
         st.status, st.t_stop, st.rhs_count = stop.status, stop.t, rhs.count
-        return _failed_output(options, y0, st)
+        return (*_failed_output(options, y0, st, t0), y0)
     st.steps, st.rhs_count = int(sol.t.size - 1), rhs.count
     st.jacobian_count = int(sol.njev)
     if sol.status == 1 and m:   # the stroke event fired
@@ -290,12 +352,12 @@ def _run_one(rhs: ReferenceRHS, y0: np.ndarray, options: RunOptions) -> tuple[np
         st.status = -3
         st.t_stop = float(sol.t[int(np.argmin(np.all(np.isfinite(sol.y), axis=0)))])
     if options.t_eval is None:
-        return sol.t, sol.y.T, st
+        return sol.t, sol.y.T, st, sol.y[:, -1]
     t_out = options.t_eval
-    y_out = sol.sol(t_out).T
+    y_out = sol.sol(t_out).T if t_out.size else np.zeros((0, y0.size))
     if st.status:
         y_out[t_out > st.t_stop] = np.nan
-    return t_out, y_out, st
+    return t_out, y_out, st, sol.y[:, -1]
 
 
 def non_finite_detail(robot, dx: np.ndarray) -> str:
@@ -316,10 +378,10 @@ def non_finite_detail(robot, dx: np.ndarray) -> str:
     return "not finite at t = 0: " + "; ".join(parts)
 
 
-def _failed_output(options: RunOptions, y0: np.ndarray, st: Stats):
-    t = options.t_eval if options.t_eval is not None else np.array([0.0])
+def _failed_output(options: RunOptions, y0: np.ndarray, st: Stats, t0: float = 0.0):
+    t = options.t_eval if options.t_eval is not None else np.array([t0])
     y = np.full((t.size, y0.size), np.nan)
-    y[t <= 0.0] = y0
+    y[t <= t0] = y0
     return t, y, st
 
 
@@ -346,7 +408,8 @@ class ReferenceEngine(Engine):
                                    external_force=options.external_force,
                                    external_force_frame=options.external_force_frame, params=params[b])
                 opts = options if atol.ndim < 2 else _replace(options, atol=atol[b])
-                t, X, st = _run_one(rhs, X0[b], opts)
+                period = sample_period(robot)
+                t, X, st = _run_sampled(rhs, X0[b], opts, period) if period else _run_one(rhs, X0[b], opts)
                 ts.append(t)
                 Xs.append(X)
                 stats.append(st)

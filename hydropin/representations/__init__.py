@@ -102,8 +102,9 @@ def convert_state(robot, x, source, target, **options):
     pc, ph = src.pressures_from_state(robot, q, x[n: n + m], x[n + m:n + 2 * m])
     h1, h2 = dst.state_from_pressures(robot, q, pc, ph)
     extra = x[n + 2 * m:].copy()
-    if robot.circuit.pump:   # the supply state (last): through the supply pressure
-        extra[-1] = dst.supply_from_pressure(NUMPY, src.supply_pressure(NUMPY, extra[-1]))
+    if robot.circuit.pump:   # the supply state (after the spool states): through the supply pressure
+        k = robot.circuit.n_spool
+        extra[k] = dst.supply_from_pressure(NUMPY, src.supply_pressure(NUMPY, extra[k]))
     return np.concatenate([x[:n], h1, h2, extra])
 
 

@@ -33,6 +33,11 @@
 #define HP_CHECK_N 0
 #endif
 #define HP_WATCH1 (HP_WATCH_N > 0 ? HP_WATCH_N : 1)
+/* HP_WITH_UPDATE: hp_update(x, u, p) -> x_new is compiled in: the state just after a sample instant of
+   a sampled controller (its held command and integrators; hydropin/physics.py system_update). */
+#ifndef HP_WITH_UPDATE
+#define HP_WITH_UPDATE 0
+#endif
 
 #ifndef M_PI
 #define M_PI 3.14159265358979323846
@@ -62,6 +67,7 @@ typedef struct {
   double tlast;
   double wlast[HP_WATCH1];
   int pend[HP_WATCH1]; /* the sample after a new maximum is still to come */
+  double xend[NX];     /* the state the last integrator call ended at (sampled controllers go on from it) */
 } hp_ctx_t;
 
 static double hp_now(void) {
@@ -107,6 +113,18 @@ static void hp_input(const hp_ctx_t* c, double t, double* u) {
       if (c->in_kind == 4) { for (i = 0; i < NU; ++i) u[i] = us[lo * NU + i]; return; }
       { double s = (t - ts[lo]) / (ts[hi] - ts[lo]);
         for (i = 0; i < NU; ++i) u[i] = us[lo * NU + i] + s * (us[hi * NU + i] - us[lo * NU + i]); }
+      return; }
+    case 5: { /* minimum jerk (a step when T = 0), NU = 2n: r0 (n), r1 (n), t0 (n), T (n) -> r (n), dr/dt (n) */
+      const int n = NU / 2;
+      const double* r0 = c->in_data; const double* r1 = r0 + n; const double* t0 = r1 + n; const double* T = t0 + n;
+      for (i = 0; i < n; ++i) {
+        double tau, d = r1[i] - r0[i];
+        if (T[i] > 0.0) {
+          tau = (t - t0[i]) / T[i]; tau = tau < 0.0 ? 0.0 : (tau > 1.0 ? 1.0 : tau);
+          u[n + i] = d * 30.0 * tau * tau * (1.0 - tau) * (1.0 - tau) / T[i];
+        } else { tau = (t >= t0[i]) ? 1.0 : 0.0; u[n + i] = 0.0; }
+        u[i] = r0[i] + d * tau * tau * tau * (10.0 - 15.0 * tau + 6.0 * tau * tau);
+      }
       return; }
     default:
       for (i = 0; i < NU; ++i) u[i] = 0.0;
@@ -257,6 +275,7 @@ static int hp_fixed(hp_ctx_t* c, int abm, const double* x0, double t0, double t1
     memcpy(f, fn, sizeof f);
     *nsteps_out = k + 1;
   }
+  memcpy(c->xend, x, sizeof x);
   for (; je < n_eval; ++je) for (i = 0; i < NX; ++i) out[je * NX + i] = NAN;
   return status;
 }
@@ -454,6 +473,7 @@ static int hp_erk(hp_ctx_t* c, int m45, const double* x0, double t0, double t1, 
     memcpy(f, K[S], sizeof f);
   }
   *nacc = steps;
+  memcpy(c->xend, y, sizeof y);
   return hp_adaptive_end(status, record, cap, nrec, n_rec, je, n_eval, out);
 }
 
@@ -472,6 +492,17 @@ static void hp_input_rate(const hp_ctx_t* c, double t, double* du) {
     if (K < 2 || t < ts[0] || t >= ts[K - 1]) return;
     while (hi - lo > 1) { long mid = (lo + hi) / 2; if (ts[mid] <= t) lo = mid; else hi = mid; }
     for (i = 0; i < NU; ++i) du[i] = (us[hi * NU + i] - us[lo * NU + i]) / (ts[hi] - ts[lo]);
+  } else if (c->in_kind == 5) {
+    const int n = NU / 2;
+    const double* r0 = c->in_data; const double* r1 = r0 + n; const double* t0 = r1 + n; const double* T = t0 + n;
+    for (i = 0; i < n; ++i) {
+      double tau, d = r1[i] - r0[i];
+      if (!(T[i] > 0.0)) continue;
+      tau = (t - t0[i]) / T[i];
+      if (tau <= 0.0 || tau >= 1.0) continue;
+      du[i] = d * 30.0 * tau * tau * (1.0 - tau) * (1.0 - tau) / T[i];
+      du[n + i] = d * 60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau) / (T[i] * T[i]);
+    }
   }
 }
 
@@ -591,9 +622,63 @@ static int hp_ros23(hp_ctx_t* c, const double* x0, double t0, double t1, double 
   }
   free(J); free(W);
   *nacc = steps;
+  memcpy(c->xend, y, sizeof y);
   return hp_adaptive_end(status, record, cap, nrec, n_rec, je, n_eval, out);
 }
 #endif
+
+/* ------------------------------------------------------------------------ one design */
+static int hp_method(hp_ctx_t* c, int method, const double* x0, double t0, double t1, double dt, double rtol,
+                     const double* atol, double first_step, double max_step, long max_steps, long n_eval,
+                     const double* t_eval, double* out, double* t_rec, long* nrec, long* nacc, long* nrej) {
+  if (method <= 1) return hp_fixed(c, method == 1, x0, t0, t1, dt, n_eval, t_eval, out, nacc);
+  if (method == 4) {
+#if HP_WITH_JAC
+    return hp_ros23(c, x0, t0, t1, rtol, atol, first_step, max_step, max_steps, n_eval, t_eval, out, t_rec, nrec,
+                    nacc, nrej);
+#else
+    return -5;
+#endif
+  }
+  return hp_erk(c, method == 2, x0, t0, t1, rtol, atol, first_step, max_step, max_steps, n_eval, t_eval, out, t_rec,
+                nrec, nacc, nrej);
+}
+
+/* A sampled controller: at t_k = t0 + k T_s the state jumps to hp_update(x, u(t_k), p) (its held command
+   and integrators), then the method integrates to t_{k+1}. Outputs at t_k show the state after the jump;
+   a fixed-step method takes the largest step <= dt that divides the sample period. */
+static int hp_sampled(hp_ctx_t* c, int method, const double* x0, double t0, double t1, double dt, double rtol,
+                      const double* atol, double first_step, double max_step, long max_steps, long n_eval,
+                      const double* t_eval, double* out, double period, long* nacc, long* nrej) {
+#if HP_WITH_UPDATE
+  double x[NX];
+  long K = (long)ceil((t1 - t0) / period - 1e-9), k, je0 = 0, i;
+  int st = 0;
+  if (K < 1) K = 1;
+  memcpy(x, x0, sizeof x);
+  for (k = 0; k < K && st == 0; ++k) {
+    const double ta = t0 + k * period, tb = (k + 1 == K) ? t1 : t0 + (k + 1) * period;
+    long je1 = je0, a = 0, r = 0, nr = 0;
+    double h = dt;
+    hp_input(c, ta, c->u);
+    c->arg[0] = x; c->arg[1] = c->u; c->arg[2] = c->p; c->res[0] = x;
+    hp_update(c->arg, c->res, c->iw, c->w, 0);
+    while (je1 < n_eval && (k + 1 == K || t_eval[je1] < tb)) je1++;
+    if (method <= 1) { long n = (long)ceil((tb - ta) / dt - 1e-9); h = (tb - ta) / (double)(n < 1 ? 1 : n); }
+    st = hp_method(c, method, x, ta, tb, h, rtol, atol, first_step, max_step, max_steps - *nacc, je1 - je0,
+                   t_eval + je0, out + je0 * NX, NULL, &nr, &a, &r);
+    *nacc += a; *nrej += r;
+    memcpy(x, c->xend, sizeof x);
+    je0 = je1;
+  }
+  for (; je0 < n_eval; ++je0) for (i = 0; i < NX; ++i) out[je0 * NX + i] = NAN;
+  return st;
+#else
+  (void)c; (void)method; (void)x0; (void)t0; (void)t1; (void)dt; (void)rtol; (void)atol; (void)first_step;
+  (void)max_step; (void)max_steps; (void)n_eval; (void)t_eval; (void)out; (void)period; (void)nacc; (void)nrej;
+  return -5;
+#endif
+}
 
 /* ------------------------------------------------------------------------ entry points */
 int hp_nx(void) { return NX; }
@@ -626,13 +711,14 @@ int hp_eval_rhs(const double* x, const double* u, const double* p, double* xdot)
    watch: 0 none, 1 hp_check, 2 hp_watch reduced over the output samples into summary
    (nbatch, hp_watch_n(watch), HP_NSTAT), NaN for a design without samples.
    share_out: with t_eval given, every design writes its samples into the same (|n_eval|, NX) buffer
-   (the caller keeps only the summary: memory independent of the batch size). */
+   (the caller keeps only the summary: memory independent of the batch size).
+   sample_period > 0 (needs t_eval and hp_update): a sampled controller's period [s] (hp_sampled). */
 int hp_simulate(int method, long nbatch, const double* x0, const double* p,
                 double t0, double t1, double dt, double rtol, const double* atol, long atol_stride,
                 double first_step, double max_step, long max_steps,
                 int in_kind, long in_n, const double* in_data,
                 long n_eval, const double* t_eval, double* out, double* t_rec, long* stats, double* t_stop,
-                int irq_fd, double wall_budget, int watch, double* summary, int share_out) {
+                int irq_fd, double wall_budget, int watch, double* summary, int share_out, double sample_period) {
   const long nout = n_eval < 0 ? -n_eval : n_eval;
   const long ostride = share_out ? 0 : nout * NX; /* share_out: one design-sized buffer for all (summary only) */
   const long nw = hp_watch_n(watch);
@@ -664,17 +750,14 @@ int hp_simulate(int method, long nbatch, const double* x0, const double* p,
       t_stop[b] = t0; worst = -7;
       continue;
     }
-    if (method <= 1) st = hp_fixed(c, method == 1, x0 + b * NX, t0, t1, dt, nout, t_eval, out + b * ostride, &nacc);
-    else if (method == 4) {
-#if HP_WITH_JAC
-      st = hp_ros23(c, x0 + b * NX, t0, t1, rtol, atol + b * atol_stride, first_step, max_step, max_steps,
-                    n_eval, t_eval, out + b * ostride, t_rec + (n_eval < 0 ? b * nout : 0), &nrec, &nacc, &nrej);
-#else
-      st = -5;
-#endif
+    if (sample_period > 0.0 && n_eval >= 0) {
+      st = hp_sampled(c, method, x0 + b * NX, t0, t1, dt, rtol, atol + b * atol_stride, first_step, max_step,
+                      max_steps, n_eval, t_eval, out + b * ostride, sample_period, &nacc, &nrej);
+    } else {
+      st = hp_method(c, method, x0 + b * NX, t0, t1, dt, rtol, atol + b * atol_stride, first_step, max_step,
+                     max_steps, n_eval, t_eval, out + b * ostride, t_rec + (n_eval < 0 ? b * nout : 0), &nrec,
+                     &nacc, &nrej);
     }
-    else st = hp_erk(c, method == 2, x0 + b * NX, t0, t1, rtol, atol + b * atol_stride, first_step, max_step, max_steps,
-                     n_eval, t_eval, out + b * ostride, t_rec + (n_eval < 0 ? b * nout : 0), &nrec, &nacc, &nrej);
     stats[7 * b + 0] = c->nfev; stats[7 * b + 1] = nacc; stats[7 * b + 2] = nrej; stats[7 * b + 3] = st;
     stats[7 * b + 4] = (n_eval < 0) ? nrec : nout; stats[7 * b + 5] = c->njev; stats[7 * b + 6] = c->fail_cyl;
     t_stop[b] = c->t_stop;

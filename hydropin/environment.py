@@ -1,0 +1,349 @@
+"""Environment loads: springs and dampers, penalty contacts with friction, joint limits and joint friction.
+
+Step of the data flow: *robot -> engines* (elements of :mod:`hydropin.plant`). Each load is a
+state-dependent joint torque written once against ``xp``; both engines evaluate it (the compiled
+engine in generated C), and every stiffness, damping and friction number is a runtime parameter.
+Attach loads with ``robot.with_environment(...)``; the joint-limit torque is on by default for every
+joint with finite URDF limits (``robot.with_joint_limits(False)`` turns it off), and the URDF's
+``<dynamics friction>`` becomes a joint Coulomb friction.
+
+Conventions (docs/control.md): forces in the world frame [N], at a point fixed in a named frame
+(coordinates in that frame [m]); the joint torque is ``Jᵀ F`` with ``J`` the point's linear Jacobian.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import numpy as np
+
+from hydropin.errors import ModelError
+from hydropin.plant import Element, PlantContext, frame_anchor
+
+__all__ = ["Spring", "Contact", "JointLimits", "JointFriction", "spring", "contact", "ground", "wall",
+           "default_loads", "limited_joints", "LIMIT_FREQUENCY"]
+
+#: Default natural frequency of the joint-limit spring on the joint's own inertia [Hz] (critically damped).
+LIMIT_FREQUENCY = 50.0
+
+
+def _positive_number(value, name: str, what: str, allow_zero: bool = True) -> float:
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        x = float("nan")
+    if not (np.isfinite(x) and (x >= 0 if allow_zero else x > 0)):
+        raise ModelError(f"{what}: `{name}` must be a finite number {'>= 0' if allow_zero else '> 0'}, "
+                         f"got {value!r}.")
+    return x
+
+
+def _vec3(value, name: str, what: str, unit: bool = False) -> np.ndarray:
+    try:
+        a = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        a = np.full(1, np.nan)
+    if a.shape == ():
+        a = np.full(3, float(a))
+    if a.shape != (3,) or not np.all(np.isfinite(a)):
+        raise ModelError(f"{what}: `{name}` must be 3 finite numbers, got {value!r}.")
+    if unit:
+        n = float(np.linalg.norm(a))
+        if not n > 0:
+            raise ModelError(f"{what}: `{name}` must be a non-zero direction, got {value!r}.")
+        a = a / n
+    return a
+
+
+def _point_motion(ctx: PlantContext, joint: int, point, xp):
+    """World position r (3,), velocity ṙ (3,) and linear Jacobian J (3, nv) of a point fixed in a joint frame."""
+    r, J = ctx.point(joint, xp.const(point))
+    return r, xp.matvec(J, ctx.v), J
+
+
+class Spring(Element):
+    """Spring and damper from a point of a frame to a world anchor: ``F = −K (r − r₀) − D ṙ`` [N].
+
+    ``K``, ``D`` are per world axis (3,) [N/m], [N·s/m]; ``r₀`` the anchor [m] (default: where the
+    point is at the robot's nominal posture).
+    """
+
+    kind = "spring"
+
+    def __init__(self, frame: str, stiffness, damping=0.0, *, point=(0.0, 0.0, 0.0), anchor=None) -> None:
+        what = f"spring at '{frame}'"
+        self.frame, self.point = frame, _vec3(point, "point", what)
+        self.stiffness = _vec3(stiffness, "stiffness", what)
+        self.damping = _vec3(damping, "damping", what)
+        if np.any(self.stiffness < 0) or np.any(self.damping < 0):
+            raise ModelError(f"{what}: `stiffness` and `damping` must be >= 0 (per world axis).")
+        self.anchor = None if anchor is None else _vec3(anchor, "anchor", what)
+
+    def _anchor(self, robot):
+        return frame_anchor(robot, self.frame, self.point, what=f"spring at '{self.frame}'")
+
+    def check(self, robot) -> None:
+        self._joint, self._pt = self._anchor(robot)
+
+    def key(self, robot) -> str:
+        jid, pt = self._anchor(robot)
+        return f"{jid}:" + ",".join(f"{v:.17g}" for v in pt)
+
+    def numbers(self, robot) -> np.ndarray:
+        anchor = self.anchor
+        if anchor is None:
+            import pinocchio as pin
+
+            jid, pt = self._anchor(robot)
+            data = robot.model.createData()
+            pin.forwardKinematics(robot.model, data, robot.q_nominal)
+            anchor = data.oMi[jid].act(pt)
+        return np.concatenate([self.stiffness, self.damping, anchor])
+
+    def torque(self, xp, ctx, p):
+        jid, pt = self._joint, self._pt
+        r, rd, J = _point_motion(ctx, jid, pt, xp)
+        F = -p[0:3] * (r - p[6:9]) - p[3:6] * rd
+        return xp.matvec(xp.transpose(J), F)
+
+
+class Contact(Element):
+    """Unilateral penalty contact of a point with a plane, with regularised Coulomb friction.
+
+    Penetration ``δ = −n·(r − o)`` (> 0 inside), normal force
+    ``F_n = max(k δ + c δ̇ min(δ/δ_t, 1), 0)`` for δ > 0 (the damping ramps in over ``transition``
+    δ_t, so the force has no step at touch-down, and the contact never pulls), friction
+    ``F_t = −μ F_n v_t / √(|v_t|² + v_s²)`` with ``v_t`` the tangential point velocity.
+
+    Parameters
+    ----------
+    frame : str
+        Frame the contact point is fixed in; ``point`` its coordinates there [m].
+    normal : (3,) direction
+        Plane normal, pointing out of the obstacle (world frame).
+    origin : (3,) [m]
+        A point of the plane.
+    stiffness [N/m], damping [N·s/m], friction [-], slip_velocity [m/s], transition [m]
+    """
+
+    kind = "contact"
+
+    def __init__(self, frame: str, point=(0.0, 0.0, 0.0), *, normal=(0.0, 0.0, 1.0), origin=(0.0, 0.0, 0.0),
+                 stiffness: float = 1e6, damping: float = 2e3, friction: float = 0.8, slip_velocity: float = 1e-3,
+                 transition: float = 1e-4) -> None:
+        what = f"contact at '{frame}'"
+        self.frame, self.point = frame, _vec3(point, "point", what)
+        self.normal = _vec3(normal, "normal", what, unit=True)
+        self.origin = _vec3(origin, "origin", what)
+        self.stiffness = _positive_number(stiffness, "stiffness", what, allow_zero=False)
+        self.damping = _positive_number(damping, "damping", what)
+        self.friction = _positive_number(friction, "friction", what)
+        self.slip_velocity = _positive_number(slip_velocity, "slip_velocity", what, allow_zero=False)
+        self.transition = _positive_number(transition, "transition", what, allow_zero=False)
+
+    def check(self, robot) -> None:
+        self._joint, self._pt = frame_anchor(robot, self.frame, self.point, what=f"contact at '{self.frame}'")
+
+    def key(self, robot) -> str:
+        self.check(robot)
+        return f"{self._joint}:" + ",".join(f"{v:.17g}" for v in self._pt)
+
+    def numbers(self, robot) -> np.ndarray:
+        return np.concatenate([self.normal, self.origin, [self.stiffness, self.damping, self.transition,
+                                                          self.friction, self.slip_velocity]])
+
+    def forces(self, xp, ctx, p):
+        """``(F (3,) world force [N], F_n normal force [N], δ penetration [m], J (3, nv))``."""
+        r, rd, J = _point_motion(ctx, self._joint, self._pt, xp)
+        n, o = p[0:3], p[3:6]
+        k, c, dt, mu, vs = p[6], p[7], p[8], p[9], p[10]
+        delta = -xp.dot(n, r - o)
+        ddelta = -xp.dot(n, rd)
+        pen = xp.maximum(delta, 0.0)
+        fn = xp.where(delta > 0, xp.maximum(k * pen + c * ddelta * xp.minimum(pen / dt, 1.0), 0.0), 0.0 * delta)
+        vt = rd - n * xp.dot(n, rd)
+        ft = -(mu * fn / xp.sqrt(xp.dot(vt, vt) + vs * vs)) * vt
+        return n * fn + ft, fn, delta, J
+
+    def torque(self, xp, ctx, p):
+        F, _, _, J = self.forces(xp, ctx, p)
+        return xp.matvec(xp.transpose(J), F)
+
+
+def contact(frame: str, point=(0.0, 0.0, 0.0), **options: Any) -> Contact:
+    """A penalty contact of a frame point with a plane (see :class:`Contact`)."""
+    return Contact(frame, point, **options)
+
+
+def ground(frames: Sequence[str] | str, *, height: float = 0.0, points=None, **options: Any) -> list[Contact]:
+    """Contacts of each frame's point with the horizontal ground ``z = height`` (normal +z)."""
+    names = [frames] if isinstance(frames, str) else list(frames)
+    pts = [(0.0, 0.0, 0.0)] * len(names) if points is None else list(points)
+    if len(pts) != len(names):
+        raise ModelError(f"ground: {len(names)} frames but {len(pts)} points; give one point per frame.")
+    return [Contact(f, p, normal=(0.0, 0.0, 1.0), origin=(0.0, 0.0, float(height)), **options)
+            for f, p in zip(names, pts)]
+
+
+def wall(frame: str, point=(0.0, 0.0, 0.0), *, normal, origin, **options: Any) -> Contact:
+    """A penalty contact with a wall: the plane through ``origin`` [m] with outward ``normal``."""
+    return Contact(frame, point, normal=normal, origin=origin, **options)
+
+
+def spring(frame: str, stiffness, damping=0.0, **options: Any) -> Spring:
+    """A spring and damper from a frame point to a world anchor (see :class:`Spring`)."""
+    return Spring(frame, stiffness, damping, **options)
+
+
+# ----------------------------------------------------------------------------- joints
+def limited_joints(model) -> list[tuple[int, int, float, float]]:
+    """``(joint id, v index, lower, upper)`` of the 1-DOF joints with finite limits lower < upper
+    (0/0 limits, as in example-robot-data's double pendulum, count as none)."""
+    out = []
+    lo, hi = np.asarray(model.lowerPositionLimit), np.asarray(model.upperPositionLimit)
+    for jid in range(1, model.njoints):
+        j = model.joints[jid]
+        if j.nq != 1 or j.nv != 1:
+            continue
+        a, b = float(lo[j.idx_q]), float(hi[j.idx_q])
+        if np.isfinite(a) and np.isfinite(b) and a < b:
+            out.append((jid, int(j.idx_v), a, b))
+    return out
+
+
+def _joint_inertia(robot) -> np.ndarray:
+    """Diagonal of the mass matrix at the nominal posture (nv,) [kg·m² or kg]."""
+    import pinocchio as pin
+
+    def make():
+        data = robot.model.createData()
+        return np.diag(pin.crba(robot.model, data, robot.q_nominal)).copy()
+
+    return robot.model_memo(("joint_inertia",), make)
+
+
+class JointLimits(Element):
+    """Smooth torque at the URDF joint position limits: past a limit (penetration δ), a spring ``k δ``
+    and a damper ``c q̇`` whose strength ramps in over ``transition`` [rad or m]; it only pushes back.
+    Zero inside the limits, so results there are those of the free joint.
+
+    Default stiffness and damping: a critically damped :data:`LIMIT_FREQUENCY` oscillator on the
+    joint's own inertia at the nominal posture, ``k = M_jj ω²``, ``c = 2 M_jj ω``.
+
+    Parameters
+    ----------
+    enabled : bool
+        False: no limit torque at all.
+    stiffness, damping : float or mapping joint name -> value, optional
+    transition : float [rad or m]
+    """
+
+    kind = "joint_limits"
+
+    def __init__(self, enabled: bool = True, *, stiffness=None, damping=None, transition: float = 1e-3) -> None:
+        self.enabled = bool(enabled)
+        self.stiffness, self.damping = stiffness, damping
+        self.transition = _positive_number(transition, "transition", "joint limits", allow_zero=False)
+
+    def _joints(self, robot):
+        return robot.model_memo(("limited_joints",), lambda: limited_joints(robot.model)) if self.enabled else []
+
+    def key(self, robot) -> str:
+        return ",".join(str(iv) for _, iv, _, _ in self._joints(robot))
+
+    def _per_joint(self, robot, value, default: np.ndarray, name: str) -> np.ndarray:
+        joints = self._joints(robot)
+        if value is None:
+            return default
+        if isinstance(value, dict):
+            out = default.copy()
+            names = [robot.model.names[j] for j, _, _, _ in joints]
+            for k, v in value.items():
+                if k not in names:
+                    raise ModelError(f"joint limits: `{name}` names '{k}', which is not a limited joint of robot "
+                                     f"'{robot.name}' (limited joints: {names}).")
+                out[names.index(k)] = _positive_number(v, name, "joint limits")
+            return out
+        return np.full(len(joints), _positive_number(value, name, "joint limits"))
+
+    def numbers(self, robot) -> np.ndarray:
+        joints = self._joints(robot)
+        if not joints:
+            return np.zeros(0)
+        M = _joint_inertia(robot)[[iv for _, iv, _, _ in joints]]
+        w = 2.0 * np.pi * LIMIT_FREQUENCY
+        k = self._per_joint(robot, self.stiffness, M * w * w, "stiffness")
+        c = self._per_joint(robot, self.damping, 2.0 * M * w, "damping")
+        lo = np.array([a for _, _, a, _ in joints])
+        hi = np.array([b for _, _, _, b in joints])
+        return np.concatenate([lo, hi, k, c, [self.transition]])
+
+    def torques(self, xp, ctx, p):
+        """Per limited joint: the limit torque (n,) [N·m or N] (joint order of :func:`limited_joints`)."""
+        idx = self._index
+        n = len(idx)
+        q = xp.stack([ctx.q[self._iq[i]] for i in range(n)])
+        v = xp.stack([ctx.v[idx[i]] for i in range(n)])
+        lo, hi, k, c, dt = p[0:n], p[n:2 * n], p[2 * n:3 * n], p[3 * n:4 * n], p[4 * n]
+        over, under = xp.maximum(q - hi, 0.0), xp.maximum(lo - q, 0.0)
+        pen = over + under
+        side = xp.where(q > hi, 1.0, 0.0) - xp.where(q < lo, 1.0, 0.0)   # +1 past upper, −1 past lower, 0 inside
+        push = k * pen + c * (side * v) * xp.minimum(pen / dt, 1.0)
+        return -side * xp.maximum(push, 0.0)
+
+    def check(self, robot) -> None:
+        joints = self._joints(robot)
+        self._index = [iv for _, iv, _, _ in joints]
+        self._iq = [int(robot.model.joints[j].idx_q) for j, _, _, _ in joints]
+        self._nv = robot.nv
+
+    def torque(self, xp, ctx, p):
+        if not self._index:
+            return None
+        t = self.torques(xp, ctx, p)
+        return xp.scatter(t, self._index, self._nv)
+
+
+class JointFriction(Element):
+    """Coulomb joint friction ``τ_f = −F_c tanh(q̇ / v_f)`` [N·m or N], from the URDF's
+    ``<dynamics friction>`` (Pinocchio's ``model.friction``) unless given."""
+
+    kind = "joint_friction"
+
+    def __init__(self, friction=None, *, velocity: float = 1e-3) -> None:
+        self.friction = None if friction is None else np.asarray(friction, dtype=float)
+        self.velocity = _positive_number(velocity, "velocity", "joint friction", allow_zero=False)
+
+    def _values(self, robot) -> np.ndarray:
+        f = np.asarray(robot.model.friction, dtype=float) if self.friction is None else self.friction
+        f = np.broadcast_to(f, (robot.nv,)).astype(float)
+        if not (np.all(np.isfinite(f)) and np.all(f >= 0)):
+            raise ModelError(f"joint friction of robot '{robot.name}': expected nv = {robot.nv} finite numbers >= 0 "
+                             f"[N·m or N], got {f!r}.")
+        return f
+
+    def check(self, robot) -> None:
+        self._values(robot)
+
+    def key(self, robot) -> str:
+        return "on"
+
+    def numbers(self, robot) -> np.ndarray:
+        return np.concatenate([self._values(robot), [self.velocity]])
+
+    def torque(self, xp, ctx, p):
+        nv = p.shape[0] - 1
+        return -p[:nv] * xp.tanh(ctx.v / p[nv])
+
+
+def default_loads(robot, given: Sequence[Element]) -> list[Element]:
+    """The loads a robot has unless told otherwise: joint limits, and the URDF's joint friction."""
+    out: list[Element] = []
+    if not any(isinstance(e, JointLimits) for e in given):
+        lim = JointLimits()
+        if lim._joints(robot):
+            out.append(lim)
+    if not any(isinstance(e, JointFriction) for e in given):
+        if np.any(np.asarray(robot.model.friction, dtype=float) > 0):
+            out.append(JointFriction())
+    return out
