@@ -21,10 +21,12 @@ from hydropin.errors import ModelError
 from hydropin.plant import Element, PlantContext, frame_anchor
 
 __all__ = ["Spring", "Contact", "JointLimits", "JointFriction", "spring", "contact", "ground", "wall",
-           "default_loads", "limited_joints", "LIMIT_FREQUENCY"]
+           "default_loads", "limited_joints", "LIMIT_FREQUENCY", "LIMIT_PENETRATION", "stall_torque"]
 
 #: Default natural frequency of the joint-limit spring on the joint's own inertia [Hz] (critically damped).
 LIMIT_FREQUENCY = 50.0
+#: Penetration past a limit at which the default limit spring holds the cylinders' stall torque [rad or m].
+LIMIT_PENETRATION = 1e-3
 
 
 def _positive_number(value, name: str, what: str, allow_zero: bool = True) -> float:
@@ -222,13 +224,31 @@ def _joint_inertia(robot) -> np.ndarray:
     return robot.model_memo(("joint_inertia",), make)
 
 
+def stall_torque(robot) -> np.ndarray:
+    """Σ_i |G_ij| max(A+, A−)(p_s − p_t) per joint at the nominal posture (nv,) [N·m or N]: the most
+    the cylinders can push a joint with."""
+    from hydropin.kinematics import cylinder_kinematics
+
+    def make():
+        if not robot.m:
+            return np.zeros(robot.nv)
+        G = cylinder_kinematics(robot, robot.data(), robot.q_nominal).G
+        p, fl = robot.params, robot.fluid
+        force = np.maximum(p.cap_area, p.head_area) * max(fl.supply_pressure - fl.tank_pressure, 0.0)
+        return np.abs(G).T @ force
+
+    return robot.memo(("stall_torque",), make)
+
+
 class JointLimits(Element):
     """Smooth torque at the URDF joint position limits: past a limit (penetration δ), a spring ``k δ``
     and a damper ``c q̇`` whose strength ramps in over ``transition`` [rad or m]; it only pushes back.
     Zero inside the limits, so results there are those of the free joint.
 
-    Default stiffness and damping: a critically damped :data:`LIMIT_FREQUENCY` oscillator on the
-    joint's own inertia at the nominal posture, ``k = M_jj ω²``, ``c = 2 M_jj ω``.
+    Default stiffness: the larger of a :data:`LIMIT_FREQUENCY` oscillator on the joint's own inertia at
+    the nominal posture, ``M_jj ω²``, and the cylinders' stall torque on the joint over
+    :data:`LIMIT_PENETRATION` (so a cylinder pushing at full supply pressure goes at most about that far
+    past the limit); damping critical on that inertia, ``c = 2 √(k M_jj)``.
 
     Parameters
     ----------
@@ -270,10 +290,12 @@ class JointLimits(Element):
         joints = self._joints(robot)
         if not joints:
             return np.zeros(0)
-        M = _joint_inertia(robot)[[iv for _, iv, _, _ in joints]]
+        iv = [i for _, i, _, _ in joints]
+        M = _joint_inertia(robot)[iv]
         w = 2.0 * np.pi * LIMIT_FREQUENCY
-        k = self._per_joint(robot, self.stiffness, M * w * w, "stiffness")
-        c = self._per_joint(robot, self.damping, 2.0 * M * w, "damping")
+        k = self._per_joint(robot, self.stiffness, np.maximum(M * w * w, stall_torque(robot)[iv] / LIMIT_PENETRATION),
+                            "stiffness")
+        c = self._per_joint(robot, self.damping, 2.0 * np.sqrt(k * M), "damping")
         lo = np.array([a for _, _, a, _ in joints])
         hi = np.array([b for _, _, _, b in joints])
         return np.concatenate([lo, hi, k, c, [self.transition]])

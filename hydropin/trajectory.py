@@ -73,6 +73,9 @@ CIRCUIT_ARRAYS = {
     "power_pump": "φ(p_s) Q_p, the pump's enthalpy into the supply line; 0 for the ideal supply (N,) [W]",
     "power_relief": "−φ(p_s) Q_relief, the enthalpy the relief valve takes from the supply line (N,) [W]",
     "power_loads": "vᵀ τ_loads, the work of the environment loads and joint limits/friction (N,) [W]",
+}
+#: Arrays only some runs have (None otherwise; files store them when present).
+OPTIONAL_ARRAYS = {
     "target": "a controller's targets (N, n) [rad, m, N or N·m] (None without a controller)",
 }
 #: The power terms: name in :attr:`Trajectory.power` -> array. Their sum is dH/dt exactly (§7).
@@ -179,7 +182,7 @@ class Trajectory:
                 "design": _jsonable(self.design), "stats": _jsonable(self.stats),
                 "robot_source": _source_for_file(self.robot_source, path)}
         arrays = {name: np.asarray(getattr(self, name)) for name in ARRAYS}
-        arrays.update({name: np.asarray(getattr(self, name)) for name in CIRCUIT_ARRAYS
+        arrays.update({name: np.asarray(getattr(self, name)) for name in (*CIRCUIT_ARRAYS, *OPTIONAL_ARRAYS)
                        if getattr(self, name) is not None})
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
@@ -238,7 +241,8 @@ class Trajectory:
                     "again."
                 )
         contents.update(_circuit_defaults(contents, meta))
-        return cls(**{k: contents[k] for k in (*ARRAYS, *CIRCUIT_ARRAYS)}, robot_name=meta.get("robot_name", ""),
+        return cls(**{k: contents[k] for k in (*ARRAYS, *CIRCUIT_ARRAYS)},
+                   **{k: contents.get(k) for k in OPTIONAL_ARRAYS}, robot_name=meta.get("robot_name", ""),
                    representation=meta.get("representation", ""), cylinder_names=list(meta.get("cylinder_names", [])),
                    joint_names=list(meta.get("joint_names", [])), robot_fingerprint=meta.get("robot_fingerprint", ""),
                    design_fingerprint=meta.get("design_fingerprint", ""), design=dict(meta.get("design", {})),
@@ -347,7 +351,7 @@ def _read_checked(path: Path, max_bytes: int) -> tuple[dict[str, np.ndarray], di
             raise TrajectoryFileError(f"trajectory file {path} lacks arrays {missing}; it is truncated or from another "
                                       "tool.")
         _check_meta(path, meta)
-        present = [k for k in (*ARRAYS, *CIRCUIT_ARRAYS) if k in heads]
+        present = [k for k in (*ARRAYS, *CIRCUIT_ARRAYS, *OPTIONAL_ARRAYS) if k in heads]
         _check_shapes(path, {k: heads[k] for k in present}, meta, max_bytes)
         contents = {}
         for name in present:
@@ -824,7 +828,7 @@ def assemble(robot, t, states, representation: str, columns: dict[str, np.ndarra
     nq, nv = robot.nq, robot.nv
     v = states[:, nq:nq + nv]
     fl = fluid_columns(robot, v, columns)
-    keep = {k: columns[k] for k in (*ARRAYS, *CIRCUIT_ARRAYS) if k in columns}
+    keep = {k: columns[k] for k in (*ARRAYS, *CIRCUIT_ARRAYS, *OPTIONAL_ARRAYS) if k in columns}
     keep.update({k: fl[k] for k in POWER_TERMS.values() if k in fl})
     return Trajectory(
         t=np.asarray(t, dtype=float), q=states[:, :nq].copy(), v=v.copy(), states=states.copy(),

@@ -241,10 +241,16 @@ def _joint_limit_finding(robot, t, q) -> Finding | None:
     k, i = hit
     names = [_joint_name(model, c) for c in range(model.nq)]
     where = f"joint '{names[i]}'"
+    from hydropin.elements import elements_of
+    from hydropin.environment import JointLimits
+
+    limited = any(isinstance(e, JointLimits) and e.enabled for e in elements_of(robot))
+    held = ("the model's limit torque holds it there (hydropin.environment.JointLimits), the real robot's joint "
+            "stop would take that load" if limited else "nothing in the model stops it there (only the cylinders' "
+            "strokes do), so the real robot would hit its joint stop")
     return Finding("joint_limit", float(t[k]), where,
                    f"{where}: q = {q[k, i]:.6g} rad or m at t = {t[k]:.6g} s is outside its URDF limits "
-                   f"[{lower[i]:.6g}, {upper[i]:.6g}]; nothing in the model stops it there (only the "
-                   "cylinders' strokes do), so the real robot would hit its joint stop. Reduce the motion "
+                   f"[{lower[i]:.6g}, {upper[i]:.6g}]; {held}. Reduce the motion "
                    f"or fix the limits in the URDF.{_others(names, mask, i)}")
 
 
