@@ -33,7 +33,7 @@ FORMAT_VERSION = 1
 
 _ROBOT_KEYS = {
     "version", "urdf", "bulk_modulus", "bulk_modulus_slope", "supply_pressure", "tank_pressure",
-    "joint_damping", "end_effector", "nominal", "damping", "cylinder", "valve_regularization",
+    "joint_damping", "end_effector", "nominal", "damping", "cylinder", "valve_regularization", "floating_base",
     *(f.name for f in CIRCUIT_FLUID_FIELDS),
 }
 _CYLINDER_NUMBERS = {
@@ -100,13 +100,17 @@ class HydraulicsSpec:
     bulk_modulus_slope: float = 0.0
     joint_damping: float | None = None   # None: the URDF's <dynamics damping> per joint
     end_effector: str | None = None
-    nominal: dict[str, float] = field(default_factory=dict)
+    #: Joint name -> a number (1-DOF joint [rad or m]; continuous joint: its angle θ [rad]) or a
+    #: tuple of numbers (a free-flyer's 7: x, y, z [m], quaternion x, y, z, w).
+    nominal: dict[str, float | tuple[float, ...]] = field(default_factory=dict)
     damping: dict[str, float] = field(default_factory=dict)
     cylinders: tuple[CylinderSpec, ...] = ()
     urdf: str | None = None
     valve_regularization: float = 0.0
     #: The circuit's fluid and supply fields given (names of ``CIRCUIT_FLUID_FIELDS``); the rest default.
     circuit: dict[str, float | None] = field(default_factory=dict)
+    #: ``floating_base = true``: the URDF's root link is free (a Pinocchio free-flyer joint "root_joint").
+    floating_base: bool = False
 
 
 #: Plausible range of every number, checked wherever a number enters (annotation files, design
@@ -355,9 +359,7 @@ def spec_from_mapping(raw: dict[str, Any], source: str) -> HydraulicsSpec:
             raise AnnotationError(f"{source}: `{key}` must be a table of joint name -> number, got {val!r}.")
         return {str(k): _number(v, f"{source} [{key}]", str(k)) for k, v in val.items()}
 
-    nominal = table("nominal")
-    for name, val in nominal.items():
-        check_range(val, f"{source} [nominal]", name, limit="nominal")
+    nominal = _nominal_table(raw.get("nominal", {}), source)
     per_joint = table("damping")
     for name, val in per_joint.items():
         if val < 0:
@@ -379,7 +381,40 @@ def spec_from_mapping(raw: dict[str, Any], source: str) -> HydraulicsSpec:
         source=source, bulk_modulus=b, supply_pressure=ps, tank_pressure=pt, bulk_modulus_slope=slope,
         joint_damping=damping, end_effector=ee, nominal=nominal, damping=per_joint,
         cylinders=cylinders, urdf=urdf, valve_regularization=reg, circuit=circuit,
+        floating_base=_flag(raw.get("floating_base", False), source, "floating_base"),
     )
+
+
+def _flag(value: Any, where: str, key: str) -> bool:
+    """A TOML boolean, or the XML attribute text ``"true"`` / ``"false"``; anything else is an error."""
+    if isinstance(value, bool):
+        return value
+    if isinstance(value, str) and value.strip().lower() in ("true", "false"):
+        return value.strip().lower() == "true"
+    raise AnnotationError(f"{where}: `{key}` must be true or false, got {value!r:.80} ({type(value).__name__}). "
+                          f"Write `{key} = true` (TOML) or {key}=\"true\" (URDF attribute).")
+
+
+def _nominal_table(val: Any, source: str) -> dict[str, float | tuple[float, ...]]:
+    """``[nominal]``: joint name -> a number, or a list of numbers (a free-flyer's 7: x y z [m] then the
+    quaternion x y z w; in a URDF attribute, space-separated). Lengths are checked against the joint
+    when the model is built (:func:`hydropin.robot._build`)."""
+    val = val or {}
+    if not isinstance(val, dict):
+        raise AnnotationError(f"{source}: `nominal` must be a table of joint name -> number, got {val!r}.")
+    out: dict[str, float | tuple[float, ...]] = {}
+    where = f"{source} [nominal]"
+    for k, v in val.items():
+        name = str(k)
+        parts = v.split() if isinstance(v, str) and len(v.split()) > 1 else v
+        if isinstance(parts, (list, tuple)):
+            if not parts:
+                raise AnnotationError(f"{where}: joint '{name}' has an empty list; give a number (1-DOF or "
+                                      "continuous joint) or 7 numbers (free-flyer: x y z qx qy qz qw).")
+            out[name] = tuple(check_range(_number(x, where, name), where, name, limit="nominal") for x in parts)
+        else:
+            out[name] = check_range(_number(parts, where, name), where, name, limit="nominal")
+    return out
 
 
 def _cylinder(raw: Any, source: str, index: int) -> CylinderSpec:

@@ -20,7 +20,8 @@ import numpy as np
 
 from hydropin.errors import ModelError, StateError
 
-__all__ = ["configuration_rate", "normalize_configuration", "unit_groups"]
+__all__ = ["UNIT_TOLERANCE", "check_configuration", "configuration_rate", "held_velocity_rows", "is_floating_base",
+           "normalize_configuration", "unit_groups"]
 
 _ONE_DOF = {"JointModelRX", "JointModelRY", "JointModelRZ", "JointModelPX", "JointModelPY", "JointModelPZ",
             "JointModelRevoluteUnaligned", "JointModelPrismaticUnaligned"}
@@ -184,3 +185,61 @@ def normalize_configuration(model, q) -> np.ndarray:
                              "non-zero finite (cos, sin) pair or quaternion.")
         out[start:start + length] = blk / r
     return out
+
+
+#: How far [-] a unit block of a configuration may be from norm 1 in :func:`check_configuration`
+#: (rounding of saved or hand-typed values; an integrator's drift over a run stays far below it).
+UNIT_TOLERANCE = 1e-6
+
+
+def check_configuration(model, q: np.ndarray, *, tol: float = UNIT_TOLERANCE, where: str = "") -> None:
+    """Raise :class:`StateError` unless every unit block of ``q`` has norm 1 within ``tol``.
+
+    Parameters
+    ----------
+    model : pinocchio.Model
+    q : (nq,) ndarray
+        A configuration of the right shape (checked by the caller).
+    tol : float
+        Allowed ``|‖block‖ − 1|`` [-].
+    where : str
+        Prefix of the message (e.g. ``"robot 'hyq_floating'"``).
+
+    Raises
+    ------
+    StateError
+        Naming the joint, the block, its norm and the fix (:func:`normalize_configuration`, or
+        ``(cos θ, sin θ)`` for a continuous joint).
+    """
+    groups = unit_groups(model)
+    if not groups:
+        return
+    names = {iq: name for name, _, iq, _ in _table(model)}
+    for start, length in groups:
+        blk = q[start:start + length]
+        r = float(np.sqrt(blk @ blk))
+        if abs(r - 1.0) > tol:
+            joint = names.get(start, names.get(start - 3))
+            what = "(cos θ, sin θ) pair" if length == 2 else "quaternion (x, y, z, w)"
+            raise StateError(
+                f"{where + ': ' if where else ''}joint '{joint}': q[{start}:{start + length}] = "
+                f"{np.round(blk, 9).tolist()} is its {what} and must have norm 1, got {r:.9g} "
+                f"(tolerance {tol:g}). Fix: pass hydropin.configuration.normalize_configuration(model, q), or "
+                "build q with pinocchio.neutral / pinocchio.integrate."
+            )
+
+
+def is_floating_base(model) -> bool:
+    """True when the model's first joint is a free-flyer on the world (``load_robot(...,
+    floating_base=True)``, sidecar ``floating_base = true``)."""
+    return model.njoints > 1 and model.parents[1] == 0 and model.joints[1].shortname() == "JointModelFreeFlyer"
+
+
+def held_velocity_rows(model) -> slice:
+    """The velocity entries a gravity balance of the cylinders acts on, as a slice of ``v`` (nv).
+
+    A floating base's six entries (its weight and the wrench about it) are carried by whatever holds
+    the base (ground contacts, a fixture), never by the cylinders, which act between the robot's own
+    bodies: they are left out (``slice(6, None)``). Every entry otherwise (``slice(None)``).
+    """
+    return slice(6, None) if is_floating_base(model) else slice(None)

@@ -32,6 +32,7 @@ from hydropin.annotations import (
     read_urdf_annotations,
 )
 from hydropin.circuit import Circuit, circuit_of
+from hydropin.configuration import check_configuration, held_velocity_rows
 from hydropin.errors import AnnotationError, ModelError, RobotNotFoundError, StateError
 from hydropin.kinematics import cylinder_kinematics as _cylinder_kinematics  # this module's own is the public one
 from hydropin.kinematics import point_jacobian_frame
@@ -678,10 +679,18 @@ class Robot:
         """A checked physical state; defaults: q_nominal, v = 0, rest pressures (least-squares balance),
         centred spools at rest, the nominal supply pressure.
 
+        ``q`` has shape ``(nq,)`` and ``v`` ``(nv,)``: with continuous joints ``(cos θ, sin θ)``, with a
+        floating base position + quaternion (x, y, z, w) then the joints, and ``v`` the base's
+        linear and angular velocity in its own frame then the joint rates. Unit blocks are checked,
+        not normalised silently: a pair or quaternion off norm 1 by more than
+        :data:`hydropin.configuration.UNIT_TOLERANCE` is refused (normalise it with
+        :func:`hydropin.configuration.normalize_configuration`).
+
         Raises
         ------
         StateError
-            Wrong shapes, non-finite values, or a piston outside its stroke at q.
+            Wrong shapes, non-finite values, a unit block of q not of norm 1 (naming the joint), or a
+            piston outside its stroke at q.
         """
         return self._state(q, v, p_cap, p_head, spool=spool, spool_rate=spool_rate, p_supply=p_supply)
 
@@ -690,6 +699,7 @@ class Robot:
         # state()'s work; ``kin``: the cylinder kinematics at q when the caller has them (rest_state)
         q = self.q_nominal.copy() if q is None else _vector(q, self.nq, "q", StateError)
         v = np.zeros(self.nv) if v is None else _vector(v, self.nv, "v", StateError)
+        check_configuration(self.model, q, where=f"robot '{self.name}'")   # unit (cos, sin) pairs, quaternions
         kin = _cylinder_kinematics(self, self.data(), q) if kin is None else kin
         half = 0.5 * self.params.stroke
         bad = np.flatnonzero(np.abs(kin.x) >= half)
@@ -738,10 +748,18 @@ class Robot:
         that ``p+ + p− = ps + pt``. With ``balance=False`` the net cylinder forces are zero instead
         (the start of the paper's Fig. 3).
 
+        A floating base (``floating_base = true``) is held: the cylinders act between the robot's
+        own bodies and cannot carry its weight, so only the joint rows of ``v`` after the base's six
+        (:func:`hydropin.configuration.held_velocity_rows`) are balanced, with the base where ``q``
+        puts it — the gravity torques of a fixed-base robot at the same joint angles. The base's
+        six rows (weight, wrench about the base) are left to ground contacts or a fixture, which
+        hydropin does not model; ``v`` is zero, the base included.
+
         Parameters
         ----------
         q : (nq,) array, optional
-            Posture; default ``q_nominal``.
+            Posture; default ``q_nominal``. Its unit blocks ((cos θ, sin θ) pairs, quaternions) must
+            have norm 1 (:func:`hydropin.configuration.check_configuration`).
         balance : bool
             Balance gravity (and ``external_force``) or start with zero cylinder force.
         external_force : (3,) array [N], optional
@@ -761,6 +779,7 @@ class Robot:
             [tank, supply], naming the cylinder, the pressure, the interval and the fix.
         """
         q = self.q_nominal.copy() if q is None else _vector(q, self.nq, "q", StateError)
+        check_configuration(self.model, q, where=f"robot '{self.name}'")
         d = _vector(external_force, 3, "external_force", StateError) if balance and external_force is not None \
             else None
         if q.tobytes() != self.q_nominal.tobytes():
@@ -787,8 +806,11 @@ class Robot:
                 load = pin.computeGeneralizedGravity(self.model, data, q).copy()
             if d is not None:
                 load -= point_jacobian_frame(self, data, q).T @ d
-            f, *_ = np.linalg.lstsq(kin.G.T, load, rcond=None)
-            resid = np.linalg.norm(kin.G.T @ f - load)
+            # A floating base is held (its 6 rows are carried by contacts or a fixture, not by cylinders)
+            rows = held_velocity_rows(self.model)
+            GT, load = kin.G.T[rows], load[rows]
+            f, *_ = np.linalg.lstsq(GT, load, rcond=None)
+            resid = np.linalg.norm(GT @ f - load)
             if strict and resid > 1e-9 * max(1.0, np.linalg.norm(load)):
                 raise StateError(
                     f"robot '{self.name}': the cylinders cannot balance the static load at q = "
@@ -856,6 +878,7 @@ def cylinder_kinematics(robot: Robot, q: Any = None, v: Any = None):
     """
     q = robot.q_nominal.copy() if q is None else _vector(q, robot.nq, "q", StateError)
     v = None if v is None else _vector(v, robot.nv, "v", StateError)
+    check_configuration(robot.model, q, where=f"robot '{robot.name}'")
     return _cylinder_kinematics(robot, robot.data(), q, v)._replace(stroke=robot.params.stroke.copy())
 
 
@@ -960,25 +983,71 @@ def _resolve_cylinder(model, s: CylinderSpec, q_nominal: np.ndarray, source: str
 def default_nominal(model) -> np.ndarray:
     """The nominal posture of joints that ``[nominal]`` leaves out, shape (nq,) [rad or m].
 
-    0 (Pinocchio's neutral configuration) when 0 lies within the joint's limits, else the midpoint of
-    the limits: a posture the URDF forbids would put every mid-stroke length in the wrong place.
-    Limits with lower >= upper (e.g. 0/0) or infinite ones count as "no limits".
+    1-DOF joints: 0 (Pinocchio's neutral configuration) when 0 lies within the joint's limits, else
+    the midpoint of the limits: a posture the URDF forbids would put every mid-stroke length in the
+    wrong place. Limits with lower >= upper (e.g. 0/0) or infinite ones count as "no limits".
+    Joints with ``nq != nv`` sit at ``pin.neutral``: a continuous joint at θ = 0, i.e. ``(1, 0)``;
+    a free-flyer (floating base) at the origin with the identity quaternion ``(0, 0, 0, 0, 0, 0, 1)``
+    (give its standing height in ``[nominal]``); a spherical joint at the identity quaternion.
     """
     q = pin.neutral(model).copy()
     lo = np.asarray(model.lowerPositionLimit, dtype=float)
     hi = np.asarray(model.upperPositionLimit, dtype=float)
-    for k in range(model.nq):
+    for j in range(1, model.njoints):
+        if model.nqs[j] != 1 or model.nvs[j] != 1:
+            continue   # unit blocks (cos, sin) / quaternions: the neutral value is the only sensible default
+        k = model.idx_qs[j]
         limited = np.isfinite(lo[k]) and np.isfinite(hi[k]) and lo[k] < hi[k]
         if limited and not lo[k] <= q[k] <= hi[k]:
             q[k] = 0.5 * (lo[k] + hi[k])
     return q
 
 
-def _build(urdf_path: Path, package_dirs: Sequence[str], spec: HydraulicsSpec, name: str | None) -> Robot:
+def _nominal_block(model, jid: int, value: Any, source: str) -> np.ndarray:
+    """The q entries (nq of the joint) of an annotation's ``[nominal]`` value for joint ``jid``.
+
+    A number for a 1-DOF joint [rad or m]; a continuous joint's angle θ [rad] -> ``(cos θ, sin θ)``;
+    7 numbers for a free-flyer (x, y, z [m], quaternion x, y, z, w) and 4 for a spherical joint
+    (quaternion). Quaternions are normalised (written values are rounded); one far from norm 1
+    (by more than 1e-3) is a typing error.
+    """
+    joint = model.joints[jid]
+    short, name = joint.shortname(), model.names[jid]
+    nq, nv = int(joint.nq), int(joint.nv)
+    vals = np.atleast_1d(np.asarray(value, dtype=float))
+    expected = {1: "one number [rad or m]"}.get(nq, "")
+    if nq == 2 and nv == 1:  # continuous: the angle
+        if vals.shape == (1,):
+            return np.array([np.cos(vals[0]), np.sin(vals[0])])
+        expected = "its angle θ in rad (one number; hydropin stores (cos θ, sin θ))"
+    elif nq == 1 and vals.shape == (1,):
+        return vals
+    elif nq in (4, 7) and vals.shape == (nq,):
+        out = vals.copy()
+        quat = out[nq - 4:]
+        r = float(np.linalg.norm(quat))
+        if abs(r - 1.0) > 1e-3:
+            raise AnnotationError(f"{source}: nominal posture of joint '{name}': the quaternion (x, y, z, w) = "
+                                  f"{quat.tolist()} has norm {r:.6g}; expected 1 (identity: 0, 0, 0, 1).")
+        out[nq - 4:] = quat / r
+        return out
+    else:
+        expected = expected or ("7 numbers: x, y, z [m] then the quaternion x, y, z, w" if nq == 7 else
+                                "4 numbers: the quaternion x, y, z, w")
+    raise AnnotationError(f"{source}: nominal posture of joint '{name}' ({short}) is {vals.tolist()}; expected "
+                          f"{expected}.")
+
+
+def _build(urdf_path: Path, package_dirs: Sequence[str], spec: HydraulicsSpec, name: str | None, *,
+           floating_base: bool = False) -> Robot:
+    """The Robot of a URDF and its annotations; ``floating_base``: the URDF's root link hangs on a
+    Pinocchio free-flyer joint named ``"root_joint"`` (q gains 7 entries, v 6)."""
     source = spec.source
     text = urdf_path.read_text(encoding="utf-8")
     try:
-        model = pin.buildModelFromXML(text)
+        # The free-flyer is Pinocchio's own root joint (name "root_joint"); nothing else changes in the tree.
+        model = pin.buildModelFromXML(text, pin.JointModelFreeFlyer()) if floating_base else \
+            pin.buildModelFromXML(text)
     except (RuntimeError, ValueError) as exc:
         raise ModelError(f"{urdf_path}: Pinocchio could not build the model: {exc}") from None
     _check_model(model, str(urdf_path))
@@ -988,7 +1057,8 @@ def _build(urdf_path: Path, package_dirs: Sequence[str], spec: HydraulicsSpec, n
             raise AnnotationError(f"{source}: nominal posture names unknown joint '{joint}'; joints: "
                                   f"{list(model.names)[1:]}.")
         jid = model.getJointId(joint)
-        q_nom[model.idx_qs[jid]] = value
+        iq = model.idx_qs[jid]
+        q_nom[iq:iq + model.nqs[jid]] = _nominal_block(model, jid, value, source)
     # A Pinocchio user expects the URDF's <dynamics damping> (model.damping) to be the joint damping;
     # an explicit `joint_damping` replaces it on every joint, per-joint [damping] entries win over both.
     if spec.joint_damping is None:
@@ -1055,7 +1125,7 @@ def _no_annotations(urdf_path: Path, shown: str, text: str) -> AnnotationError:
 
 
 def load_robot(robot: str | os.PathLike, annotations: str | os.PathLike | None = None, *,
-               package_dirs: Sequence[str] = ()) -> Robot:
+               package_dirs: Sequence[str] = (), floating_base: bool | None = None) -> Robot:
     """Load a hydraulic robot.
 
     Parameters
@@ -1075,12 +1145,18 @@ def load_robot(robot: str | os.PathLike, annotations: str | os.PathLike | None =
         A sidecar TOML for a URDF that carries no (or other) annotations; it wins over the URDF's.
     package_dirs : sequence of str
         Extra folders for ``package://`` mesh lookup (viewer only).
+    floating_base : bool, optional
+        None (default): what the annotation says (``floating_base = true``, default false).
+        True: the URDF's root link hangs on a free-flyer joint ``"root_joint"`` (q gains
+        position + quaternion (x, y, z, w), 7 entries; v gains 6, linear then angular velocity in
+        the base frame); False: a fixed base even if the annotation says otherwise.
 
     Returns
     -------
     Robot
         Its ``origin`` records how it was found (saved with every trajectory, so that
-        ``hydropin replay`` finds the robot again).
+        ``hydropin replay`` finds the robot again); ``origin["floating_base"]`` is there when the
+        base floats or the keyword overrode the annotation (a reload passes it back).
 
     Raises
     ------
@@ -1146,5 +1222,11 @@ def load_robot(robot: str | os.PathLike, annotations: str | os.PathLike | None =
         raise _no_annotations(urdf_path, shown, text)
     origin = {"robot": origin_robot,
               "annotations": None if annotations is None else str(Path(annotations).resolve())}
-    built = _build(urdf_path, list(dirs) + list(package_dirs), spec, name)
+    if floating_base is not None and not isinstance(floating_base, (bool, np.bool_)):
+        raise ModelError(f"load_robot({key!r}): `floating_base` must be True, False or None (the annotation's "
+                         f"choice), got {floating_base!r} ({type(floating_base).__name__}).")
+    floating = spec.floating_base if floating_base is None else bool(floating_base)
+    if floating or floating_base is not None:   # recorded only then: fixed-base origins stay as they were
+        origin["floating_base"] = floating
+    built = _build(urdf_path, list(dirs) + list(package_dirs), spec, name, floating_base=floating)
     return dataclasses.replace(built, origin=origin)

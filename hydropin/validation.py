@@ -124,7 +124,8 @@ def validate_robot(robot) -> None:
         raise ModelError(f"{where}: `q_nominal` must be {model.nq} finite numbers, got {np.asarray(q).tolist()}.")
     lower, upper = np.asarray(model.lowerPositionLimit), np.asarray(model.upperPositionLimit)
     free = _unlimited(lower, upper)
-    tol = LIMIT_TOLERANCE * np.maximum(1.0, np.where(free, 0.0, np.abs(upper - lower)))
+    # unlimited entries (a free-flyer's ±1.8e308) left out of the span first: upper − lower would overflow
+    tol = LIMIT_TOLERANCE * np.maximum(1.0, np.abs(np.where(free, 0.0, upper) - np.where(free, 0.0, lower)))
     out = np.flatnonzero(~free & ((q < lower - tol) | (q > upper + tol)))
     if out.size:
         i = int(out[0])
@@ -171,9 +172,30 @@ def links_of(model, j: int) -> list[str]:
     return [f.name for f in model.frames if f.type == pin.FrameType.BODY and f.parentJoint == j] or [model.names[j]]
 
 
+#: Joints with one coordinate per velocity (``nq == nv == 1``).
+ONE_DOF_JOINTS = frozenset({"JointModelRX", "JointModelRY", "JointModelRZ", "JointModelPX", "JointModelPY",
+                            "JointModelPZ", "JointModelRevoluteUnaligned", "JointModelPrismaticUnaligned"})
+#: Joints whose configuration is longer than their velocity (``nq > nv``), with unit-norm blocks
+#: (:func:`hydropin.configuration.unit_groups`): continuous (``(cos θ, sin θ)``), free-flyer
+#: (position + quaternion x, y, z, w) and spherical (quaternion). The set the compiled engine's
+#: :func:`hydropin.engines._casadi_model.joint_table` accepts.
+MULTI_COORDINATE_JOINTS = frozenset({"JointModelRUBX", "JointModelRUBY", "JointModelRUBZ",
+                                     "JointModelRevoluteUnboundedUnaligned", "JointModelFreeFlyer",
+                                     "JointModelSpherical"})
+
+
 def _check_model(model, source: str) -> None:
     """Joint types, finite and plausible placements, physical inertias (mass >= 0, a positive
-    semi-definite rotational inertia)."""
+    semi-definite rotational inertia).
+
+    Joint types: revolute and prismatic (axis-aligned or not), continuous (Pinocchio's RUBX/Y/Z and
+    RevoluteUnboundedUnaligned, ``q = (cos θ, sin θ)``), free-flyer and spherical joints. Others
+    (planar, translation, helical, composite, universal …) raise :class:`ModelError` naming the
+    joint. URDF ``<mimic>`` joints: Pinocchio builds them as independent joints unless asked for
+    ``mimic=True`` (:func:`hydropin.robot.load_robot` never asks), so hydropin treats a mimicking
+    joint as a joint of its own, with its own coordinate, velocity and damping (the mimic relation is
+    not enforced: see docs/annotations.md); a ``JointModelMimic`` in a model built by hand is refused.
+    """
     for j in range(model.njoints):
         links = links_of(model, j)
         t = np.asarray(model.jointPlacements[j].translation)
@@ -195,11 +217,19 @@ def _check_model(model, source: str) -> None:
                              "fix ixx..izz in their <inertia> elements.")
     for j in range(1, model.njoints):
         joint = model.joints[j]
-        if joint.nq != joint.nv:
+        short = joint.shortname()
+        if joint.nq != joint.nv and short not in MULTI_COORDINATE_JOINTS:
             raise ModelError(
-                f"{source}: joint '{model.names[j]}' ({joint.shortname()}) has nq={joint.nq} != nv={joint.nv}; "
-                "hydropin integrates q̇ = v and supports revolute and prismatic joints only. "
-                "Give the joint limits (type=\"revolute\") or fix it in the URDF."
+                f"{source}: joint '{model.names[j]}' ({short}) has nq={joint.nq} != nv={joint.nv}; hydropin "
+                "supports revolute, prismatic, continuous (RUB*), free-flyer and spherical joints, not "
+                f"{short.replace('JointModel', '')}. Make it revolute or prismatic (type=\"revolute\" with "
+                "<limit>), continuous, or fixed in the URDF."
+            )
+        if short not in MULTI_COORDINATE_JOINTS and short not in ONE_DOF_JOINTS:
+            raise ModelError(
+                f"{source}: joint '{model.names[j]}' is a {short} (nq={joint.nq}, nv={joint.nv}); hydropin supports "
+                "revolute, prismatic, continuous (RUB*), free-flyer and spherical joints. Change its type in "
+                "the URDF (a mimic joint: load it without mimic=True, as load_robot does)."
             )
 
 

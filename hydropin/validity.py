@@ -233,7 +233,7 @@ def _joint_limit_finding(robot, t, q) -> Finding | None:
     model = robot.model
     lower, upper = np.asarray(model.lowerPositionLimit), np.asarray(model.upperPositionLimit)
     free = _unlimited(lower, upper)
-    tol = LIMIT_TOLERANCE * np.maximum(1.0, np.where(free, 0.0, np.abs(upper - lower)))
+    tol = LIMIT_TOLERANCE * np.maximum(1.0, np.abs(np.where(free, 0.0, upper) - np.where(free, 0.0, lower)))
     mask = ~free & ((q < lower - tol) | (q > upper + tol))
     hit = _first(mask)
     if hit is None:
@@ -292,7 +292,7 @@ def _check_plan(robot) -> dict:
     model = robot.model
     lower, upper = np.asarray(model.lowerPositionLimit, float), np.asarray(model.upperPositionLimit, float)
     free = _unlimited(lower, upper)
-    tol = LIMIT_TOLERANCE * np.maximum(1.0, np.where(free, 0.0, np.abs(upper - lower)))
+    tol = LIMIT_TOLERANCE * np.maximum(1.0, np.abs(np.where(free, 0.0, upper) - np.where(free, 0.0, lower)))
     half = 0.5 * np.asarray(robot.params.stroke, float)
     x0, p0, s0 = nq, nq + m, nq + 3 * m
     rows = s0 + 1
