@@ -4,8 +4,9 @@
 calls; :class:`BatchKinematics` does the same forward kinematics and point Jacobians for a stack
 ``Q (N, nq)`` in vectorised numpy: the design objectives (hundreds of configurations per design)
 and the validity checks after a run (:mod:`hydropin.validity`, every output sample) use it.
-Revolute and prismatic joints (axis-aligned or unaligned) are supported — the joints hydropin
-allows. Tested against :func:`~hydropin.kinematics.cylinder_kinematics` (``tests/test_design.py``).
+Revolute and prismatic joints (axis-aligned or unaligned), continuous joints (``(cos θ, sin θ)``),
+free-flyer and spherical joints (quaternion ``x, y, z, w``, local-frame velocities) are supported —
+the joints hydropin allows. Tested against :func:`~hydropin.kinematics.cylinder_kinematics` (``tests/test_design.py``).
 It lives in the core (not in :mod:`hydropin.design`, which re-exports it) so that ``simulate``
 can use it without importing the design tools.
 """
@@ -22,15 +23,48 @@ _AXES = {"X": np.array([1.0, 0.0, 0.0]), "Y": np.array([0.0, 1.0, 0.0]), "Z": np
 
 
 def _joint_axis(joint) -> tuple[str, np.ndarray]:
+    """Kind and local axis of a joint: ``R``/``P`` (1-DOF), ``C`` (continuous, revolute about the axis),
+    ``FF`` (free-flyer) and ``S`` (spherical; no single axis: ``None``)."""
     name = joint.shortname()
-    for kind, prefix in (("R", "JointModelR"), ("P", "JointModelP")):
+    for kind, prefix in (("R", "JointModelR"), ("P", "JointModelP"), ("C", "JointModelRUB")):
         if name in (prefix + "X", prefix + "Y", prefix + "Z"):
             return kind, _AXES[name[-1]]
     if name == "JointModelRevoluteUnaligned":
         return "R", np.asarray(joint.extract().axis, dtype=float).copy()
+    if name == "JointModelRevoluteUnboundedUnaligned":
+        return "C", np.asarray(joint.extract().axis, dtype=float).copy()
     if name == "JointModelPrismaticUnaligned":
         return "P", np.asarray(joint.extract().axis, dtype=float).copy()
-    raise DesignError(f"batched kinematics supports revolute and prismatic joints only, got {name}.")
+    if name == "JointModelFreeFlyer":
+        return "FF", None
+    if name == "JointModelSpherical":
+        return "S", None
+    raise DesignError(f"batched kinematics supports revolute, prismatic, continuous, free-flyer and spherical "
+                      f"joints, got {name}.")
+
+
+def _dofs(kind: str, axis, iv: int) -> list[tuple[str, int, np.ndarray]]:
+    """The velocity entries of a joint as (``R`` revolute or ``P`` prismatic, v index, axis in the
+    joint's own frame): Pinocchio's free-flyer and spherical velocities are local, so their linear
+    and angular parts move along / about the joint frame's own x, y, z."""
+    if kind in ("R", "C"):
+        return [("R", iv, axis)]
+    if kind == "P":
+        return [("P", iv, axis)]
+    unit = [_AXES[c] for c in "XYZ"]
+    if kind == "FF":
+        return [("P", iv + c, unit[c]) for c in range(3)] + [("R", iv + 3 + c, unit[c]) for c in range(3)]
+    return [("R", iv + c, unit[c]) for c in range(3)]
+
+
+def _quat_rotations(quat: np.ndarray) -> np.ndarray:
+    """Rotations (N, 3, 3) of quaternions (N, 4) ``(x, y, z, w)`` (normalised here)."""
+    x, y, z, w = (quat / np.linalg.norm(quat, axis=1, keepdims=True)).T
+    return np.stack([
+        1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w),
+        2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w),
+        2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y),
+    ], axis=1).reshape(-1, 3, 3)
 
 
 def _times(R: np.ndarray, B: np.ndarray) -> np.ndarray:
@@ -62,7 +96,7 @@ class BatchKinematics:
         model = robot.model
         self.nq, self.nv, self.njoints = model.nq, model.nv, model.njoints
         self.parents = [int(p) for p in model.parents]
-        self.kinds, self.axes, self.iq, self.iv = [None], [None], [-1], [-1]
+        self.kinds, self.axes, self.iq, self.iv, self.dofs = [None], [None], [-1], [-1], [[]]
         self.place_R = [np.eye(3)]
         self.place_p = [np.zeros(3)]
         for j in range(1, model.njoints):
@@ -71,6 +105,7 @@ class BatchKinematics:
             self.axes.append(axis)
             self.iq.append(int(model.idx_qs[j]))
             self.iv.append(int(model.idx_vs[j]))
+            self.dofs.append(_dofs(kind, axis, int(model.idx_vs[j])))
             M = model.jointPlacements[j]
             self.place_R.append(np.array(M.rotation))
             self.place_p.append(np.array(M.translation))
@@ -97,21 +132,36 @@ class BatchKinematics:
         # 3-4x slower (paper_2dof, 1001 samples: 0.7 ms -> 0.2 ms).
         for j in range(1, self.njoints):
             par = self.parents[j]
-            q = Q[:, self.iq[j]]
+            iq, kind = self.iq[j], self.kinds[j]
+            q = Q[:, iq]
             a = self.axes[j]
             if par == 0:   # a joint on the world: its parent placement is constant, no stacked products
                 Rp, pj = self.place_R[j], np.broadcast_to(self.place_p[j], (n, 3))
             else:
                 Rp, pj = _times(R[par], self.place_R[j]), p[par] + _times(R[par], self.place_p[j])
-            if self.kinds[j] == "R":
+            if kind in ("FF", "S"):
+                off = 3 if kind == "FF" else 0
+                Rq = _quat_rotations(Q[:, iq + off:iq + off + 4])
+                Rpn = np.broadcast_to(Rp, (n, 3, 3))
+                R.append(np.einsum("nij,njk->nik", Rpn, Rq))
+                # the free-flyer's position is expressed in its parent frame (Pinocchio's M = (R(quat), xyz))
+                p.append(pj + np.einsum("nij,nj->ni", Rpn, Q[:, iq:iq + 3]) if kind == "FF" else pj)
+            elif kind in ("R", "C"):
+                # continuous: (cos θ, sin θ) stored, normalised here as Pinocchio does
+                if kind == "C":
+                    c, sn = Q[:, iq], Q[:, iq + 1]
+                    r = np.sqrt(c * c + sn * sn)
+                    c, sn = c / r, sn / r
+                else:
+                    c, sn = np.cos(q), np.sin(q)
                 # Rp @ (I + sin q K + (1 - cos q) K²) (Rodrigues), without an (N, 3, 3) @ (N, 3, 3) product.
                 K = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
                 if par == 0:   # constant Rp, RpK, RpK²: the rotations are one (N, 3) @ (3, 9) product
-                    W = np.stack([np.ones(n), np.sin(q), 1.0 - np.cos(q)], axis=1)
+                    W = np.stack([np.ones(n), sn, 1.0 - c], axis=1)
                     R.append((W @ np.stack([Rp, Rp @ K, Rp @ K @ K]).reshape(3, 9)).reshape(n, 3, 3))
                 else:
                     RK = _times(Rp, K)
-                    R.append(Rp + np.sin(q)[:, None, None] * RK + (1.0 - np.cos(q))[:, None, None] * _times(RK, K))
+                    R.append(Rp + sn[:, None, None] * RK + (1.0 - c)[:, None, None] * _times(RK, K))
                 p.append(pj)
             else:
                 R.append(np.broadcast_to(Rp, (n, 3, 3)))
@@ -126,13 +176,15 @@ class BatchKinematics:
             return np.broadcast_to(np.asarray(point, float), (n, 3)).copy(), J
         r = p[joint] + _times(R[joint], np.asarray(point, dtype=float))
         for k in self.support[joint]:
-            w = _times(R[k], self.axes[k])
-            J[:, :, self.iv[k]] = _cross(w, r - p[k]) if self.kinds[k] == "R" else w
+            for kind, iv, axis in self.dofs[k]:
+                w = _times(R[k], axis)
+                J[:, :, iv] = _cross(w, r - p[k]) if kind == "R" else w
         return r, J
 
     def cylinders(self, Q: np.ndarray, params, *, frames: tuple[list, list] | None = None
                   ) -> tuple[np.ndarray, np.ndarray]:
-        """Lengths l (N, m) [m] and moment arms G = ∂l/∂q (N, m, nv) [m/rad or m/m].
+        """Lengths l (N, m) [m] and moment arms G = ∂l/∂q (N, m, nv) [m/rad or m/m] (∂l/∂v along
+        ``pin.integrate`` for joints with nq != nv).
 
         Only the joints that move one pin and not the other enter a row of G: a joint moving both
         pins moves the cylinder rigidly, so its entry is exactly 0 here (Pinocchio's is ~1e-17).
@@ -151,10 +203,11 @@ class BatchKinematics:
             e = d / L[:, i:i + 1]
             sb, sr = set(self.support[jb]), set(self.support[jr])
             for k, r, sign in [(k, rr, 1.0) for k in sr - sb] + [(k, rb, -1.0) for k in sb - sr]:
-                w = _times(R[k], self.axes[k])
-                # ∂l/∂q_k = ±e · (w × (r − p_k)) for a revolute joint, ±e · w for a prismatic one.
-                rate = _cross(w, r - org[k]) if self.kinds[k] == "R" else w
-                G[:, i, self.iv[k]] = sign * np.einsum("nk,nk->n", e, rate)
+                for kind, iv, axis in self.dofs[k]:
+                    w = _times(R[k], axis)
+                    # ∂l/∂v_k = ±e · (w × (r − p_k)) for a revolute dof, ±e · w for a prismatic one.
+                    rate = _cross(w, r - org[k]) if kind == "R" else w
+                    G[:, i, iv] = sign * np.einsum("nk,nk->n", e, rate)
         return L, G
 
     @staticmethod

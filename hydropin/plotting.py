@@ -26,13 +26,34 @@ def pyplot():
 
 
 def joint_kinds(model) -> list[str]:
-    """``"revolute"`` or ``"prismatic"`` per configuration entry of a Pinocchio model (nq entries)."""
+    """``"revolute"`` or ``"prismatic"`` per configuration entry of a Pinocchio model (nq entries).
+
+    Unit blocks are ``"unit"`` (a continuous joint's (cos θ, sin θ), a quaternion): they are not
+    angles and are not plotted; a free-flyer's position entries are ``"prismatic"``.
+    """
     kinds: list[str] = []
     for j in range(1, model.njoints):
         short = model.joints[j].shortname()
-        kind = "prismatic" if "Prismatic" in short or short.startswith("JointModelP") else "revolute"
-        kinds += [kind] * model.joints[j].nq
+        nq = model.joints[j].nq
+        if short == "JointModelFreeFlyer":
+            kinds += ["prismatic"] * 3 + ["unit"] * 4
+        elif nq != model.joints[j].nv:   # continuous, spherical
+            kinds += ["unit"] * nq
+        else:
+            kind = "prismatic" if "Prismatic" in short or short.startswith("JointModelP") else "revolute"
+            kinds += [kind] * nq
     return kinds
+
+
+def q_labels(model) -> list[str]:
+    """A label per configuration entry (nq): the joint name, suffixed for joints with several entries
+    (``root_joint.x`` … ``root_joint.qw``, ``joint2.cos``, ``joint2.sin``)."""
+    labels: list[str] = []
+    for j in range(1, model.njoints):
+        name, nq = model.names[j], model.joints[j].nq
+        suffix = {7: ["x", "y", "z", "qx", "qy", "qz", "qw"], 4: ["qx", "qy", "qz", "qw"], 2: ["cos", "sin"]}
+        labels += [name] if nq == 1 else [f"{name}.{s}" for s in suffix.get(nq, [str(k) for k in range(nq)])]
+    return labels
 
 
 def _robot_of(traj):
@@ -41,7 +62,8 @@ def _robot_of(traj):
     if not src.get("robot"):
         return None
     try:
-        robot = load_robot(src["robot"], annotations=src.get("annotations"))
+        robot = load_robot(src["robot"], annotations=src.get("annotations"),
+                           floating_base=src.get("floating_base"))
     except Exception:  # moved files, missing extras: fall back to the saved design table
         return None
     return robot if robot.nq == traj.q.shape[1] and robot.m == traj.x.shape[1] else None
@@ -106,6 +128,8 @@ def plot_trajectory(traj, path=None, *, title: str | None = None, robot=None):
     fig, axes = plt.subplots(len(panels), 1, figsize=(width, 1.9 * len(panels) + 1.2), sharex=True, squeeze=False)
     axes = axes[:, 0]
     jnames = [traj.joint_names[j] if j < len(traj.joint_names) else f"q{j + 1}" for j in range(nq)]
+    if robot is not None and robot.nq == nq and robot.nq != robot.nv:   # q entries are not one per joint
+        jnames = q_labels(robot.model)
     cnames = [traj.cylinder_names[i] if i < len(traj.cylinder_names) else f"cyl{i + 1}" for i in range(m)]
     t = traj.t
     for ax, (what, kind) in zip(axes, panels):

@@ -253,7 +253,8 @@ class Trajectory:
 def _source_for_file(source: dict, path: Path) -> dict:
     """``robot_source`` as saved in ``path``: file paths also relative to its folder (a moved project
     folder keeps working), JSON-ready."""
-    out = {k: v for k, v in (source or {}).items() if isinstance(v, (str, type(None)))}
+    # str/None: paths and names; bool: `floating_base` (Robot.origin), passed back to load_robot on replay
+    out = {k: v for k, v in (source or {}).items() if isinstance(v, (str, bool, type(None)))}
     for key in ("robot", "annotations"):
         val = out.get(key)
         if isinstance(val, str) and os.path.isabs(val):
@@ -265,7 +266,8 @@ def _source_for_file(source: dict, path: Path) -> dict:
 
 
 def _source_from_meta(raw: Any) -> dict:
-    return {str(k): v for k, v in raw.items() if isinstance(v, (str, type(None)))} if isinstance(raw, dict) else {}
+    return {str(k): v for k, v in raw.items() if isinstance(v, (str, bool, type(None)))} \
+        if isinstance(raw, dict) else {}
 
 
 #: Arrays that must be finite in a file: the states (every other column is derived from them).
@@ -342,7 +344,7 @@ def _read_checked(path: Path, max_bytes: int) -> tuple[dict[str, np.ndarray], di
         if missing:
             raise TrajectoryFileError(f"trajectory file {path} lacks arrays {missing}; it is truncated or from another "
                                       "tool.")
-        _check_meta(path, meta)
+        _check_meta(path, meta, heads)
         present = [k for k in (*ARRAYS, *CIRCUIT_ARRAYS) if k in heads]
         _check_shapes(path, {k: heads[k] for k in present}, meta, max_bytes)
         contents = {}
@@ -358,8 +360,9 @@ _META_TYPES = {"robot_name": str, "representation": str, "cylinder_names": list,
                "robot_fingerprint": str, "design_fingerprint": str, "design": dict, "stats": dict}
 
 
-def _check_meta(path: Path, meta: dict) -> None:
-    """Types of the metadata fields and the structure of the design table."""
+def _check_meta(path: Path, meta: dict, heads: dict | None = None) -> None:
+    """Types of the metadata fields and the structure of the design table (``heads``: the arrays'
+    headers, whose ``q`` and ``v`` widths give nq and nv)."""
     for key, kind in _META_TYPES.items():
         if key in meta and not isinstance(meta[key], kind):
             raise TrajectoryFileError(f"trajectory file {path}: meta `{key}` must be a {kind.__name__}, "
@@ -368,15 +371,21 @@ def _check_meta(path: Path, meta: dict) -> None:
         if not all(isinstance(n, str) for n in meta.get(key, [])):
             raise TrajectoryFileError(f"trajectory file {path}: meta `{key}` must be a list of names.")
     try:
-        check_design_table(meta.get("design", {}), len(meta.get("joint_names", [])), meta.get("cylinder_names", []))
+        # q_nominal has nq entries and joint_damping nv, which differ from the number of joints with
+        # continuous joints or a floating base: the widths of the q and v arrays when they are there.
+        width = {k: heads[k][0][1] for k in ("q", "v") if heads and k in heads and len(heads[k][0]) == 2}
+        n_joints = len(meta.get("joint_names", []))
+        check_design_table(meta.get("design", {}), width.get("v", n_joints), meta.get("cylinder_names", []),
+                           nq=width.get("q", n_joints))
     except TrajectoryFileError as exc:
         raise TrajectoryFileError(f"trajectory file {path}: {exc}") from None
 
 
-def check_design_table(design: Any, n_joints: int, cylinder_names: list) -> None:
+def check_design_table(design: Any, n_joints: int, cylinder_names: list, *, nq: int | None = None) -> None:
     """Raise :class:`TrajectoryFileError` unless ``design`` has the structure :func:`design_table`
-    writes: ``cylinders`` (rows naming known cylinders), ``fluid`` (known fields), ``joint_damping`` and
-    ``q_nominal`` (one real number per joint). Values are checked by the robot when it is rebuilt."""
+    writes: ``cylinders`` (rows naming known cylinders), ``fluid`` (known fields), ``joint_damping``
+    (``n_joints`` = nv real numbers) and ``q_nominal`` (``nq`` numbers; default ``n_joints``, right
+    when nq == nv). Values are checked by the robot when it is rebuilt."""
     def numbers(val, n, key):
         if (not isinstance(val, list) or len(val) != n
                 or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in val)):
@@ -388,9 +397,9 @@ def check_design_table(design: Any, n_joints: int, cylinder_names: list) -> None
     unknown = sorted(set(design) - {"cylinders", "fluid", "joint_damping", "q_nominal"})
     if unknown:
         raise TrajectoryFileError(f"design table: unknown entries {unknown}.")
-    for key in ("joint_damping", "q_nominal"):
+    for key, n in (("joint_damping", n_joints), ("q_nominal", n_joints if nq is None else nq)):
         if key in design:
-            numbers(design[key], n_joints, key)
+            numbers(design[key], n, key)
     if "fluid" in design:
         fluid = design["fluid"]
         allowed = {f.name for f in dataclasses.fields(Fluid)}
@@ -559,7 +568,7 @@ def robot_for_trajectory(robot, traj: "Trajectory"):
     design = traj.design
     if not traj.design_fingerprint or traj.design_fingerprint == design_fingerprint(robot) or not design:
         return robot
-    check_design_table(design, robot.nv, robot.cylinder_names)
+    check_design_table(design, robot.nv, robot.cylinder_names, nq=robot.nq)
     try:
         return _rebuild_variant(robot, design)
     except HydropinError as exc:

@@ -87,9 +87,15 @@ class Finding:
 
 
 def _joint_name(model, index: int) -> str:
-    """Name of the joint owning q (or v) entry ``index`` (hydropin's joints have nq = nv)."""
+    """Name of the joint owning q entry ``index`` (``model.idx_qs``; a continuous joint or a floating
+    base has more q entries than v entries, see :func:`_velocity_joint`)."""
     return next((model.names[j] for j in range(1, model.njoints)
                  if model.idx_qs[j] <= index < model.idx_qs[j] + model.nqs[j]), str(index))
+
+
+def _velocity_joint(model, index: int) -> int:
+    """Id of the joint owning v entry ``index`` (``model.idx_vs``), 0 if none."""
+    return next((j for j in range(1, model.njoints) if model.idx_vs[j] <= index < model.idx_vs[j] + model.nvs[j]), 0)
 
 
 def _first(mask: np.ndarray) -> tuple[int, int] | None:
@@ -217,9 +223,12 @@ def _dead_point_finding(robot, t, G) -> Finding | None:
     k, i = hit
     j = int(dom[i])
     model = robot.model
-    joint = _joint_name(model, j)
-    unit = "m/m" if any(model.joints[jj].shortname().startswith("JointModelP") for jj in range(1, model.njoints)
-                        if model.idx_vs[jj] == j) else "m/rad"
+    jid = _velocity_joint(model, j)
+    joint = model.names[jid] if jid else str(j)
+    short = model.joints[jid].shortname() if jid else ""
+    # prismatic joints and a free-flyer's three linear velocities (the first three of its six) are lengths
+    linear = short.startswith("JointModelP") or (short == "JointModelFreeFlyer" and j - model.idx_vs[jid] < 3)
+    unit = "m/m" if linear else "m/rad"
     where = f"cylinder '{robot.cylinder_names[i]}'"
     return Finding("dead_point", float(t[k]), where,
                    f"{where}: passes a dead point at t = {t[k]:.6g} s: its moment arm about joint '{joint}' "

@@ -25,7 +25,10 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any, Iterable
 
+import numpy as np
+
 from hydropin.annotations import FORMAT_VERSION, NAMESPACE
+from hydropin.configuration import is_floating_base
 from hydropin.errors import ModelError, OutputError, RobotNotFoundError
 from hydropin.locate import ERD_PREFIX, example_robot_data_share
 from hydropin.schema import CIRCUIT_CYLINDER_FIELDS, CIRCUIT_FLUID_FIELDS
@@ -103,9 +106,29 @@ def _joint_entries(robot: Robot) -> tuple[float, dict[str, float], dict[str, flo
     # A robot without joints has no damping to write; 0 is then as good as any value.
     common = Counter(damping.values()).most_common(1)[0][0] if damping else 0.0
     exceptions = {name: d for name, d in damping.items() if d != common}
-    nominal = {model.names[j]: float(robot.q_nominal[model.idx_qs[j]]) for j in range(1, model.njoints)
+    nominal = {model.names[j]: _nominal_entry(model, robot.q_nominal, j) for j in range(1, model.njoints)
                if model.joints[j].nq}
     return common, exceptions, nominal
+
+
+def _nominal_entry(model, q: np.ndarray, j: int) -> float | list[float]:
+    """What ``[nominal]`` holds for joint ``j`` (as :func:`hydropin.robot._nominal_block` reads it back):
+    the coordinate of a 1-DOF joint, a continuous joint's angle atan2(sin, cos) [rad] (reloaded as
+    (cos θ, sin θ): equal to the last bit or so), a free-flyer's 7 / a spherical joint's 4 numbers."""
+    iq, nq, nv = int(model.idx_qs[j]), int(model.nqs[j]), int(model.nvs[j])
+    if nq == 2 and nv == 1:
+        return float(np.arctan2(q[iq + 1], q[iq]))
+    if nq == 1:
+        return float(q[iq])
+    return [float(x) for x in q[iq:iq + nq]]
+
+
+def _nominal_text(value: float | list[float], sep: str) -> str:
+    """A nominal entry as TOML (``sep=", "``: a number or ``[a, b, ...]``) or an XML attribute (``sep=" "``)."""
+    if isinstance(value, list):
+        body = sep.join(_num(v) for v in value)
+        return f"[{body}]" if sep == ", " else body
+    return _num(value)
 
 
 def _fluid_fields(robot: Robot) -> list[tuple[str, float]]:
@@ -188,8 +211,11 @@ def sidecar_toml(robot: Robot, path: str | os.PathLike, *, urdf: str | os.PathLi
     lines.append(f"joint_damping = {_num(common)}")
     if robot.end_effector is not None:
         lines.append(f"end_effector = {toml_string(robot.end_effector)}")
+    if is_floating_base(robot.model):
+        lines.append("floating_base = true")
     if nominal:
-        lines += ["", "[hydraulics.nominal]"] + [f"{_toml_key(k)} = {_num(v)}" for k, v in nominal.items()]
+        lines += ["", "[hydraulics.nominal]"] + [f"{_toml_key(k)} = {_nominal_text(v, ', ')}"
+                                                 for k, v in nominal.items()]
     if exceptions:
         lines += ["", "[hydraulics.damping]"] + [f"{_toml_key(k)} = {_num(v)}" for k, v in exceptions.items()]
     for c in robot.cylinders:
@@ -281,9 +307,12 @@ def _annotation_element(robot: Robot, etree: Any, indent: str) -> Any:
              "joint_damping": _num(common)}
     if robot.end_effector is not None:
         attrs["end_effector"] = robot.end_effector
+    if is_floating_base(robot.model):
+        attrs["floating_base"] = "true"
     block = etree.Element(q("hydraulics"), attrs)
     inner = indent * 2
-    children = [etree.Element(q("nominal"), {"joint": k, "position": _num(v)}) for k, v in nominal.items()]
+    children = [etree.Element(q("nominal"), {"joint": k, "position": _nominal_text(v, " ")})
+                for k, v in nominal.items()]
     children += [etree.Element(q("damping"), {"joint": k, "value": _num(v)}) for k, v in exceptions.items()]
     for c in robot.cylinders:
         children.append(etree.Element(q("cylinder"), {

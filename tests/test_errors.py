@@ -158,8 +158,11 @@ URDF_CASES = [
      r"<hydro:pump>: unknown element; <hydro:hydraulics> holds <hydro:cylinder>, <hydro:nominal> and <hydro:damping>"),
     ("bad_xyz", dict(rod=dict(xyz="0.2 0")), errors.AnnotationError,
      r"cylinder 'cyl1' `rod_end`: `xyz` must have 3 numbers \(x y z in metres\), got '0.2 0'"),
-    ("continuous_joint", dict(joint_type="continuous"), errors.ModelError,
-     r"joint 'joint1' \(JointModel\w+\) has nq=2 != nv=1.*revolute and prismatic joints only\. Give the joint limits"),
+    # continuous joints load now (tests/test_floating_base.py); a planar joint is still refused, by name
+    ("planar_joint", dict(joint_type="planar"), errors.ModelError,
+     r"joint 'joint1' \(JointModelPlanar\) has nq=4 != nv=3; hydropin supports revolute, prismatic, continuous"),
+    ("floating_base_not_bool", dict(robot=dict(floating_base="yes")), errors.AnnotationError,
+     r"`floating_base` must be true or false, got 'yes'"),
 ]
 
 

@@ -160,6 +160,8 @@ def _robot_from_source(traj, traj_path: Path, annotations=None):
         return out
 
     sidecars = [annotations] if annotations is not None else candidates("annotations")
+    # a floating base chosen by load_robot(..., floating_base=...) is recorded in the source (a bool)
+    floating = src.get("floating_base") if isinstance(src.get("floating_base"), bool) else None
     tried = []
     for robot in candidates("robot"):
         for side in sidecars:
@@ -167,7 +169,7 @@ def _robot_from_source(traj, traj_path: Path, annotations=None):
                 tried.append((robot, side))
                 continue
             try:
-                return hp.load_robot(robot, annotations=side)
+                return hp.load_robot(robot, annotations=side, floating_base=floating)
             except (RobotNotFoundError, AnnotationError) as exc:
                 if "does not exist" not in str(exc) and "no robot" not in str(exc):
                     raise
