@@ -1053,6 +1053,8 @@ def _build(urdf_path: Path, package_dirs: Sequence[str], spec: HydraulicsSpec, n
     _check_model(model, str(urdf_path))
     q_nom = default_nominal(model)
     for joint, value in spec.nominal.items():
+        if joint == "root_joint" and spec.floating_base and not floating_base:
+            continue   # load_robot(..., floating_base=False) fixed the base the annotation lets float
         if not model.existJointName(joint):
             raise AnnotationError(f"{source}: nominal posture names unknown joint '{joint}'; joints: "
                                   f"{list(model.names)[1:]}.")
