@@ -313,3 +313,34 @@ def test_root_joint_nominal_without_floating_base(tmp_path):
     path = _hyq_variant(tmp_path, lambda t: t.replace("floating_base = true", ""))
     with pytest.raises(errors.AnnotationError, match="nominal posture names unknown joint 'root_joint'"):
         hp.load_robot(path)
+
+
+MIMIC_URDF = """<?xml version="1.0"?>
+<robot name="mimic2" xmlns:hydro="https://hydropin.org/schema/1">
+  <link name="world"/>
+  <link name="l1"><inertial><origin xyz="0.25 0 0"/><mass value="4"/>
+    <inertia ixx="0.001" ixy="0" ixz="0" iyy="0.08" iyz="0" izz="0.08"/></inertial></link>
+  <link name="l2"><inertial><origin xyz="0.2 0 0"/><mass value="2"/>
+    <inertia ixx="0.001" ixy="0" ixz="0" iyy="0.03" iyz="0" izz="0.03"/></inertial></link>
+  <joint name="j1" type="revolute"><parent link="world"/><child link="l1"/><origin xyz="0 0 0.3"/>
+    <axis xyz="0 -1 0"/><limit lower="-3" upper="3" effort="1e4" velocity="10"/></joint>
+  <joint name="j2" type="revolute"><parent link="l1"/><child link="l2"/><origin xyz="0.5 0 0"/>
+    <axis xyz="0 -1 0"/><limit lower="-3" upper="3" effort="1e4" velocity="10"/>
+    <mimic joint="j1" multiplier="2.0" offset="0.0"/></joint>
+  <hydro:hydraulics version="1" bulk_modulus="1.5e9" supply_pressure="7e6" joint_damping="100">
+    <hydro:cylinder name="c1" cap_area="7e-4" head_area="5.4e-4" stroke="0.075" cap_dead_volume="2e-6"
+        head_dead_volume="2e-6" flow_coefficient="1.63e-7" base_link="world" base_point="0.15 0 0"
+        rod_link="l1" rod_point="0.2 0 0"/>
+  </hydro:hydraulics>
+</robot>
+"""
+
+
+def test_mimic_joint_is_an_independent_joint(tmp_path):
+    path = tmp_path / "mimic2.urdf"
+    path.write_text(MIMIC_URDF, encoding="utf-8")
+    robot = hp.load_robot(path)
+    # documented (docs/annotations.md): the mimic relation is not enforced; j2 is a joint of its own
+    assert (robot.nq, robot.nv) == (2, 2)
+    assert "Mimic" not in "".join(robot.model.joints[j].shortname() for j in (1, 2))
+    assert robot.state(np.array([0.1, 0.05])).q.shape == (2,)
