@@ -21,6 +21,7 @@ from hydropin.annotations import (
     check_fluid_numbers,
     check_range,
 )
+from hydropin.configuration import check_configuration
 from hydropin.errors import AnnotationError, ModelError, StateError, warn
 from hydropin.schema import CIRCUIT_CYLINDER_NAMES, CIRCUIT_FLUID_NAMES
 
@@ -96,7 +97,8 @@ def validate_robot(robot) -> None:
 
     Fluid (:func:`~hydropin.annotations.check_fluid_numbers`), every cylinder's numbers, the joint
     damping (shape ``(nv,)``, finite, >= 0, plausible), the nominal posture (shape ``(nq,)``,
-    finite, inside the URDF joint limits up to :data:`LIMIT_TOLERANCE`; a joint with
+    finite, unit (cos, sin) pairs and quaternions, inside the URDF joint limits up to
+    :data:`LIMIT_TOLERANCE`; a joint with
     lower = upper = 0 counts as unlimited). Then :func:`warn_suspicious`: warnings, not errors, for
     a supply pressure in the wrong unit and a cylinder shorter than its stroke.
     """
@@ -122,6 +124,10 @@ def validate_robot(robot) -> None:
     q = robot.q_nominal
     if not isinstance(q, np.ndarray) or q.shape != (model.nq,) or not np.all(np.isfinite(q)):
         raise ModelError(f"{where}: `q_nominal` must be {model.nq} finite numbers, got {np.asarray(q).tolist()}.")
+    try:   # (cos θ, sin θ) pairs and quaternions of unit norm: a posture Pinocchio's kinematics mean
+        check_configuration(model, q)
+    except StateError as exc:
+        raise ModelError(f"{where}: `q_nominal`: {exc}") from None
     lower, upper = np.asarray(model.lowerPositionLimit), np.asarray(model.upperPositionLimit)
     free = _unlimited(lower, upper)
     # unlimited entries (a free-flyer's ±1.8e308) left out of the span first: upper − lower would overflow

@@ -344,3 +344,13 @@ def test_mimic_joint_is_an_independent_joint(tmp_path):
     assert (robot.nq, robot.nv) == (2, 2)
     assert "Mimic" not in "".join(robot.model.joints[j].shortname() for j in (1, 2))
     assert robot.state(np.array([0.1, 0.05])).q.shape == (2,)
+
+
+def test_nominal_posture_off_the_unit_sphere_is_refused(hyq_floating):
+    q = hyq_floating.q_nominal.copy()
+    q[6] = 2.0
+    with pytest.raises(errors.ModelError, match=r"robot 'hyq_floating': `q_nominal`: joint 'root_joint'"):
+        hyq_floating.with_nominal(q)
+    dv = np.r_[np.zeros(6), 0.1 * np.ones(12)]
+    moved = hyq_floating.with_nominal(pin.integrate(hyq_floating.model, hyq_floating.q_nominal, dv))
+    assert moved.nq == 19
