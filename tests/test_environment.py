@@ -22,7 +22,6 @@ from hydropin.engines.reference import ReferenceRHS
 from hydropin.environment import LIMIT_PENETRATION
 from hydropin.schema import pack_params
 
-
 #: Stiff contacts and limits: the L-stable method of each engine (explicit ones take 10⁵ steps here).
 STIFF = {"reference": "Radau", "compiled": "ROS23"}
 
