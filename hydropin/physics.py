@@ -12,12 +12,10 @@ from __future__ import annotations
 
 from typing import Any, NamedTuple
 
-from hydropin import elements, hydraulics
-from hydropin.plant import PlantContext
+from hydropin import hydraulics
 
-__all__ = ["HydraulicTerms", "SystemTerms", "cylinder_geometry", "cylinder_force", "hydraulic_terms", "joint_torque",
-           "split_state", "extra_state", "element_state", "spool_terms", "stroke_ratio", "system_terms",
-           "system_update"]
+__all__ = ["HydraulicTerms", "cylinder_geometry", "cylinder_force", "hydraulic_terms", "joint_torque",
+           "split_state", "extra_state", "element_state", "spool_terms", "stroke_ratio"]
 
 
 def split_state(x, nq: int, nv: int, m: int):
@@ -214,89 +212,3 @@ def hydraulic_terms(xp, rep, l, xdot, h1, h2, u, z=None, *, rates: bool = True) 
 def joint_torque(xp, G, force, damping, v):
     """τ = Gᵀ f − D v: cylinder forces mapped to the joints, minus joint damping (nv,) [N·m or N]."""
     return xp.matvec(xp.transpose(G), force) - damping * v
-
-
-class SystemTerms(NamedTuple):
-    """One pass of the whole right-hand side before the rigid-body dynamics (SI units)."""
-
-    l: Any             # (m,) pin-to-pin lengths [m]
-    G: Any             # (m, nv) cylinder Jacobian
-    r_base: Any        # lists of (3,) pin positions [m]
-    r_rod: Any
-    xdot: Any          # (m,) piston velocities [m/s]
-    u: Any             # (m,) valve commands applied (the controller's, else the input) [m]
-    ht: HydraulicTerms
-    tau: Any           # (nv,) joint torque without the external force [N·m or N]
-    tau_loads: Any     # (nv,) the loads' part of tau, or None
-    d_elements: list   # rates of the element states
-    context: PlantContext
-
-
-def _pressure_force(xp, rep, l, h1, h2):
-    """A+ p+ − A− p− [N] from the chamber states: what a force loop measures (pressure sensors)."""
-    p = rep.params
-    vol_cap, vol_head = hydraulics.volumes(xp, p, l - p.mid_length)
-    p_cap, p_head = rep.pressures(xp, vol_cap, vol_head, h1, h2)
-    return p.cap_area * p_cap - p.head_area * p_head
-
-
-def _context(xp, robot, rep, points, q, v, l, G, xdot, h1, h2, with_force: bool) -> PlantContext:
-    p = rep.params
-    force = _pressure_force(xp, rep, l, h1, h2) if with_force else None
-    return PlantContext(q, v, G, l - p.mid_length, xdot, force, p.spool_limit, points.motion)
-
-
-def system_terms(xp, robot, rep, points, q, v, h1, h2, z, z_elements, u_in, p_elements, damping, *,
-                 rates: bool = True) -> SystemTerms:
-    """Cylinder geometry, the controller's command, hydraulics, the joint torque of cylinders, damping
-    and loads, and the element states' rates: everything of the RHS but the rigid-body dynamics.
-
-    Parameters
-    ----------
-    xp : array namespace
-    robot : Robot
-        Its structure (elements, circuit); numbers come from ``rep.params`` and ``p_elements``.
-    rep : Representation
-    points : object
-        ``point(joint, point) -> (r, J or None)`` as for :func:`cylinder_geometry`, and
-        ``motion(joint, point) -> (r (3,), J (3, nv))`` (the linear Jacobian always).
-    q, v, h1, h2, z, z_elements : the state's parts (:func:`split_state`, :func:`extra_state`, :func:`element_state`)
-    u_in : (nu,)
-        Valve commands (m,) [m], or the controller's targets and rates.
-    p_elements : (k,)
-        The elements' numbers (:func:`hydropin.schema.element_block`).
-    damping : (nv,) [N·m·s/rad]
-    """
-    m, nv = robot.m, robot.nv
-    l, G, r_base, r_rod = cylinder_geometry(xp, points, rep.params, m, nv)
-    xdot = xp.matvec(G, v)
-    els = elements.elements_of(robot)
-    numbers = elements.split_numbers(robot, p_elements)
-    states = elements.split_states(robot, z_elements)
-    ctrl = elements.controller_of(robot)
-    ctx = _context(xp, robot, rep, points, q, v, l, G, xdot, h1, h2, with_force=ctrl is not None)
-    u, d_ctrl = (elements.controller_command(xp, robot, ctx, numbers, states, u_in) if ctrl is not None
-                 else (u_in[:m], []))
-    ht = hydraulic_terms(xp, rep, l, xdot, h1, h2, u, z, rates=rates)
-    tau = joint_torque(xp, G, ht.force, damping, v)
-    tau_loads = elements.loads_torque(xp, robot, ctx, numbers, nv)
-    if tau_loads is not None:
-        tau = tau + tau_loads
-    d_el: list = []
-    for e in els:
-        n = e.n_state(robot)
-        if e.role == "controller" and e.rate is None:
-            d_el += list(d_ctrl)
-        else:   # held between sample instants (a sampled controller), or no states
-            d_el += [0.0 * q[0]] * n
-    return SystemTerms(l, G, r_base, r_rod, xdot, u, ht, tau, tau_loads, d_el, ctx)
-
-
-def system_update(xp, robot, rep, points, q, v, h1, h2, z_elements, u_in, p_elements):
-    """The element states just after a sample instant of a sampled controller (list of entries)."""
-    m, nv = robot.m, robot.nv
-    l, G, _, _ = cylinder_geometry(xp, points, rep.params, m, nv)
-    xdot = xp.matvec(G, v)
-    ctx = _context(xp, robot, rep, points, q, v, l, G, xdot, h1, h2, with_force=True)
-    return elements.sampled_update(xp, robot, ctx, elements.split_numbers(robot, p_elements),
-                                   elements.split_states(robot, z_elements), u_in)

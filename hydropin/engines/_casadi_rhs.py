@@ -21,15 +21,7 @@ import numpy as np
 
 from hydropin.elements import plant_key
 from hydropin.engines._casadi_model import SymbolicRobot, model_fingerprint
-from hydropin.physics import (
-    cylinder_geometry,
-    element_state,
-    extra_state,
-    split_state,
-    stroke_ratio,
-    system_terms,
-    system_update,
-)
+from hydropin.physics import cylinder_geometry, element_state, extra_state, split_state, stroke_ratio
 from hydropin.representations import get_representation
 from hydropin.schema import (
     CYL_WIDTH,
@@ -41,6 +33,7 @@ from hydropin.schema import (
     symbolic_params,
 )
 from hydropin.summary import WATCH_LEVELS, watch_size
+from hydropin.system import system_terms, system_update
 from hydropin.xp import casadi_namespace
 
 __all__ = ["ParamLayout", "CYLINDER_FIELDS", "CYL_WIDTH", "FLUID_FIELDS", "topology_key", "build_rhs_function",

@@ -219,7 +219,7 @@ class CompiledKernel:
 #: Paths relative to the hydropin package: the generator and the single-source physics it calls.
 GENERATOR_FILES = ("engines/_casadi_model.py", "engines/_casadi_rhs.py", "engines/_casadi_derived.py",
                    "engines/_codegen_driver.py", "engines/_codegen.py", "engines/c/hp_driver.c",
-                   "engines/c/hp_eval.c", "physics.py", "hydraulics.py", "summary.py",
+                   "engines/c/hp_eval.c", "physics.py", "system.py", "hydraulics.py", "summary.py",
                    "schema.py", "xp.py", "inputs.py", "plant.py", "elements.py", "environment.py", "control.py",
                    "configuration.py", "representations/base.py", "representations/pressure.py",
                    "representations/casimir.py", "representations/reduced.py")

@@ -23,9 +23,10 @@ from hydropin.errors import HydropinError, OptionError, SimulationError
 from hydropin.inputs import as_input
 from hydropin.integrators import FIXED_STEP, FIXED_STEP_METHODS, SCIPY_METHODS, hermite
 from hydropin.kinematics import Kin, PinocchioPoints, cylinder_lengths, frame_id, point_jacobian_frame
-from hydropin.physics import element_state, extra_state, split_state, stroke_ratio, system_terms, system_update
+from hydropin.physics import element_state, extra_state, split_state, stroke_ratio
 from hydropin.representations import Representation, get_representation
 from hydropin.schema import element_block, pack_params, unpack_params
+from hydropin.system import system_terms, system_update
 from hydropin.xp import NUMPY
 
 __all__ = ["Evaluation", "ReferenceRHS", "ReferenceEngine", "external_force_function"]
