@@ -20,8 +20,9 @@ import numpy as np
 from hydropin.errors import ModelError
 from hydropin.plant import Element, PlantContext, frame_anchor
 
-__all__ = ["Spring", "Contact", "JointLimits", "JointFriction", "spring", "contact", "ground", "wall",
-           "default_loads", "limited_joints", "LIMIT_FREQUENCY", "LIMIT_PENETRATION", "stall_torque"]
+__all__ = ["Spring", "Contact", "JointLimits", "JointFriction", "JointServo", "spring", "contact", "ground", "wall",
+           "joint_servo",
+           "default_loads", "limited_joints", "LIMIT_FREQUENCY", "LIMIT_PENETRATION", "stall_torque", "standing_state"]
 
 #: Default natural frequency of the joint-limit spring on the joint's own inertia [Hz] (critically damped).
 LIMIT_FREQUENCY = 50.0
@@ -326,6 +327,69 @@ class JointLimits(Element):
         return xp.scatter(t, self._index, self._nv)
 
 
+class JointServo(Element):
+    """A joint-torque servo for joints without cylinders (electric drives, e.g. HyQ's hip abduction):
+    ``τ_j = kp_j (q_ref,j − q_j) − kd_j q̇_j + τ_ff,j`` [N·m or N], numbers per joint (runtime).
+
+    Parameters
+    ----------
+    joints : names of 1-DOF joints
+    kp [N·m/rad], kd [N·m·s/rad] : float or one per joint
+    reference : float or one per joint, optional
+        Set points [rad or m] (default: the robot's nominal posture).
+    feedforward : float or one per joint [N·m or N]
+    """
+
+    kind = "joint_servo"
+
+    def __init__(self, joints: Sequence[str], kp, kd=0.0, *, reference=None, feedforward=0.0) -> None:
+        self.joints = [joints] if isinstance(joints, str) else list(joints)
+        self.kp, self.kd, self.reference, self.feedforward = kp, kd, reference, feedforward
+
+    def check(self, robot) -> None:
+        model = robot.model
+        self._iq, self._iv = [], []
+        for name in self.joints:
+            if not isinstance(name, str) or not model.existJointName(name):
+                raise ModelError(f"joint servo: robot '{robot.name}' has no joint {name!r}; joints: "
+                                 f"{list(model.names)[1:]}.")
+            j = model.joints[model.getJointId(name)]
+            if j.nq != 1 or j.nv != 1:
+                raise ModelError(f"joint servo: joint '{name}' has nq = {j.nq}, nv = {j.nv}; it takes 1-DOF joints.")
+            self._iq.append(int(j.idx_q))
+            self._iv.append(int(j.idx_v))
+        self._nv = robot.nv
+
+    def key(self, robot) -> str:
+        return ",".join(map(str, self._iv))
+
+    def _values(self, value, name: str) -> np.ndarray:
+        n = len(self._iv)
+        a = np.atleast_1d(np.asarray(value, dtype=float))
+        if a.ndim != 1 or a.size not in (1, n) or not np.all(np.isfinite(a)):
+            raise ModelError(f"joint servo: `{name}` must be a finite number or {n} of them, got {value!r}.")
+        return np.broadcast_to(a, (n,)).astype(float)
+
+    def numbers(self, robot) -> np.ndarray:
+        ref = robot.q_nominal[self._iq] if self.reference is None else self._values(self.reference, "reference")
+        kp, kd = self._values(self.kp, "kp"), self._values(self.kd, "kd")
+        if np.any(kp < 0) or np.any(kd < 0):
+            raise ModelError("joint servo: `kp` and `kd` must be >= 0.")
+        return np.concatenate([kp, kd, ref, self._values(self.feedforward, "feedforward")])
+
+    def torque(self, xp, ctx, p):
+        n = len(self._iv)
+        q = xp.stack([ctx.q[i] for i in self._iq])
+        v = xp.stack([ctx.v[i] for i in self._iv])
+        t = p[0:n] * (p[2 * n:3 * n] - q) - p[n:2 * n] * v + p[3 * n:4 * n]
+        return xp.scatter(t, self._iv, self._nv)
+
+
+def joint_servo(joints: Sequence[str], kp, kd=0.0, **options: Any) -> JointServo:
+    """A PD joint-torque servo for joints without cylinders (see :class:`JointServo`)."""
+    return JointServo(joints, kp, kd, **options)
+
+
 class JointFriction(Element):
     """Coulomb joint friction ``τ_f = −F_c tanh(q̇ / v_f)`` [N·m or N], from the URDF's
     ``<dynamics friction>`` (Pinocchio's ``model.friction``) unless given."""
@@ -369,3 +433,108 @@ def default_loads(robot, given: Sequence[Element]) -> list[Element]:
         if np.any(np.asarray(robot.model.friction, dtype=float) > 0):
             out.append(JointFriction())
     return out
+
+
+def standing_state(robot, q=None):
+    """A static start on the robot's contacts: contact forces that carry the floating base, the base lowered
+    so the penalty springs hold them, and chamber pressures whose cylinder forces balance the rest.
+
+    The base is lowered and tilted (roll, pitch) until the penalty springs' normal forces
+    ``F_n = k δ`` (one per contact of ``robot.elements``; at rest the regularised friction is zero)
+    carry it: the base's six equilibrium rows ``Σ J_c,baseᵀ n F_n = g_base(q)`` hold to 1e-9. The
+    cylinder forces then solve the remaining rows ``Gᵀ f = g(q) − Σ J_cᵀ n F_n`` in least squares and
+    the pressures split as in ``rest_state`` (``p+ + p− = p_s + p_t``).
+
+    Parameters
+    ----------
+    robot : Robot
+        With a floating base and contacts (``with_environment(hp.environment.ground(...))``).
+    q : (nq,) array, optional
+        The posture (default: the nominal one, feet on the contact planes).
+
+    Returns
+    -------
+    state : State
+    info : dict
+        ``normal_forces`` (k,) [N], ``lowered`` [m], ``tilt`` (roll, pitch) [rad] and ``residual`` (nv,)
+        [N·m or N], the torque the
+        cylinders leave on joints they do not span (a joint servo's ``feedforward``).
+    """
+    import pinocchio as pin
+
+    from hydropin.configuration import held_velocity_rows, is_floating_base
+    from hydropin.elements import elements_of
+    from hydropin.kinematics import PinocchioPoints, cylinder_kinematics
+
+    model = robot.model
+    if not is_floating_base(model):
+        raise ModelError(f"standing_state: robot '{robot.name}' has a fixed base; use rest_state (load it with "
+                         "floating_base=True to stand it on contacts).")
+    contacts = [e for e in elements_of(robot) if isinstance(e, Contact)]
+    if not contacts:
+        raise ModelError(f"standing_state: robot '{robot.name}' has no contacts; add them with "
+                         "robot.with_environment(hp.environment.ground([...feet frames...])).")
+    q = np.array(robot.q_nominal if q is None else q, dtype=float)
+    rows = np.arange(robot.nv)[held_velocity_rows(model)]
+    base = [i for i in range(robot.nv) if i not in set(rows.tolist())]
+
+    def normal_columns(qq):
+        data = model.createData()
+        pts = PinocchioPoints(model, data, qq)
+        cols, deltas = [], []
+        for c in contacts:
+            r, J = pts.motion(c._joint, c._pt)
+            cols.append(J.T @ c.normal)
+            deltas.append(-float(c.normal @ (r - c.origin)))
+        return np.stack(cols, axis=1), np.array(deltas)
+
+    k = np.array([c.stiffness for c in contacts])
+
+    def posed(s):
+        """q with the base lowered by s[0] [m] and turned by roll s[1], pitch s[2] [rad] (world axes)."""
+        out = q.copy()
+        out[2] -= s[0]
+        turn = pin.Quaternion(pin.rpy.rpyToMatrix(s[1], s[2], 0.0)) * pin.Quaternion(out[6], *out[3:6])
+        out[3:7] = turn.coeffs()
+        return out
+
+    def imbalance(s):
+        qq = posed(s)
+        A, delta = normal_columns(qq)
+        fn = k * np.maximum(delta, 0.0)
+        g = pin.computeGeneralizedGravity(model, model.createData(), qq)
+        return (g - A @ fn)[base], fn
+
+    # Penalty springs hold the forces only at their own penetrations: find the base height and tilt whose
+    # penetrations carry the base (Gauss-Newton on the six base rows; three unknowns, so the forces are
+    # statically determined by the contact plane).
+    g0 = pin.computeGeneralizedGravity(model, model.createData(), q)
+    A0, _ = normal_columns(q)
+    fn0, *_ = np.linalg.lstsq(A0[base], g0[base], rcond=None)   # at rest: A F_n = g on the base rows
+    if np.any(fn0 <= 0):
+        raise ModelError(f"standing_state: the contacts cannot carry robot '{robot.name}' at this posture (normal "
+                         f"forces {np.round(fn0, 3).tolist()} N); put the contact points under the centre of mass.")
+    s = np.array([float(np.mean(fn0 / k)), 0.0, 0.0])
+    for _ in range(20):
+        res, fn = imbalance(s)
+        if np.linalg.norm(res) < 1e-9 * max(1.0, float(np.linalg.norm(g0[base]))):
+            break
+        J = np.stack([(imbalance(s + h)[0] - imbalance(s - h)[0]) / (2e-7) for h in np.eye(3) * 1e-7], axis=1)
+        s = s - np.linalg.lstsq(J, res, rcond=None)[0]
+    else:
+        raise ModelError(f"standing_state: no base height and tilt balance robot '{robot.name}' on its contacts "
+                         f"(residual {np.linalg.norm(res):.3g} N); check the contact frames and stiffness.")
+    lowered = float(s[0])
+    q = posed(s)
+    A, _ = normal_columns(q)
+    g = pin.computeGeneralizedGravity(model, model.createData(), q)
+    load = g - A @ fn
+    G = cylinder_kinematics(robot, robot.data(), q).G
+    f, *_ = np.linalg.lstsq(G.T[rows], load[rows], rcond=None)
+    residual = load - G.T @ f
+    residual[base] = 0.0
+    p, fl = robot.params, robot.fluid
+    total = fl.supply_pressure + fl.tank_pressure
+    p_cap = (f + p.head_area * total) / (p.cap_area + p.head_area)
+    return robot.state(q, None, p_cap, total - p_cap), {"normal_forces": fn, "lowered": lowered,
+                                                        "tilt": (float(s[1]), float(s[2])), "residual": residual}

@@ -16,7 +16,7 @@ from typing import Callable, NamedTuple
 import numpy as np
 import pinocchio as pin
 
-from hydropin.configuration import configuration_rate
+from hydropin.configuration import configuration_rate, normalize_configuration
 from hydropin.elements import sample_period
 from hydropin.engines.base import Engine, RawRun, RunOptions, Stats, fixed_grid
 from hydropin.errors import HydropinError, OptionError, SimulationError
@@ -144,10 +144,14 @@ class ReferenceRHS:
         physics, :func:`hydropin.physics.system_terms`)."""
         robot, nq, nv, m = self.robot, self._nq, self._nv, self._m
         q, v, h1, h2 = split_state(x, nq, nv, m)
+        # Quaternions and (cos, sin) pairs drift off norm 1 between steps: Pinocchio reads them normalised
+        # (as the generated code does); q̇ = V(q) v is taken at the state's own q.
+        qk = normalize_configuration(robot.model, q) if self._manifold else q
+        self._qk = qk
         z = extra_state(x, nq, nv, m, self._n_extra)
         ze = element_state(x, nq, nv, m, self._n_extra)
         u_in = np.broadcast_to(self.inputs(t, x), (self._nu,))
-        st = system_terms(NUMPY, robot, self.rep, PinocchioPoints(robot.model, self.data, q), q, v, h1, h2, z, ze,
+        st = system_terms(NUMPY, robot, self.rep, PinocchioPoints(robot.model, self.data, qk), qk, v, h1, h2, z, ze,
                           u_in, self.p_elements, self.damping, rates=rates)
         l, G, rb, rr, xdot, u, ht, tau = st.l, st.G, st.r_base, st.r_rod, st.xdot, st.u, st.ht, st.tau
         self.last_terms = st
@@ -185,7 +189,7 @@ class ReferenceRHS:
 
     def _derivative(self, q, v, tau, ht) -> np.ndarray:
         # A fresh array every call: scipy's RK keeps references to returned arrays (style.md).
-        a = pin.aba(self.robot.model, self.data, q, v, tau)
+        a = pin.aba(self.robot.model, self.data, self._qk, v, tau)
         qdot = configuration_rate(self.robot.model, q, v) if self._manifold else v
         parts = [qdot, a, ht.dh1, ht.dh2]
         if ht.dz is not None:
@@ -198,6 +202,7 @@ class ReferenceRHS:
         """The state just after a sample instant of a sampled controller (:func:`hydropin.physics.system_update`)."""
         robot, nq, nv, m = self.robot, self._nq, self._nv, self._m
         q, v, h1, h2 = split_state(x, nq, nv, m)
+        q = normalize_configuration(robot.model, q) if self._manifold else q
         ze = element_state(x, nq, nv, m, self._n_extra)
         u_in = np.broadcast_to(self.inputs(t, x), (self._nu,))
         new = system_update(NUMPY, robot, self.rep, PinocchioPoints(robot.model, self.data, q), q, v, h1, h2, ze,
@@ -209,7 +214,8 @@ class ReferenceRHS:
     def stroke_ratio(self, x: np.ndarray) -> np.ndarray:
         """Piston positions relative to where the run stops, (m,): ``>= 1`` is past an end cap (no end
         stop) or a crushed chamber (:func:`hydropin.physics.stroke_ratio`)."""
-        l = cylinder_lengths(self.robot, self.data, x[:self._nq], params=self.params)
+        q = normalize_configuration(self.robot.model, x[:self._nq]) if self._manifold else x[:self._nq]
+        l = cylinder_lengths(self.robot, self.data, q, params=self.params)
         return stroke_ratio(NUMPY, self.params, l - self.params.mid_length)
 
 
