@@ -76,7 +76,7 @@ def fresh_caches(monkeypatch):
 @needs_cc
 def test_damaged_cached_kernels_are_detected_and_rebuilt(paper, tmp_path):
     # Warm kernels from the user cache, copied into a private cache, then damaged two ways.
-    hp.simulate(paper, paper.rest_state(), 0.001, engine="compiled", method="RK4", dt=1e-4).x   # .x: the evaluator too
+    _ = hp.simulate(paper, paper.rest_state(), 0.001, engine="compiled", method="RK4", dt=1e-4).x  # the evaluator too
     rhs_name, eval_name = _paper_kernel_files(paper)
     cache = tmp_path / "cache"
     (cache / "compiled").mkdir(parents=True)
