@@ -40,7 +40,8 @@ from hydropin.hydraulics import clip_spool
 from hydropin.plant import Controller, PlantContext
 from hydropin.targets import Target, constant
 
-__all__ = ["PositionController", "ForceController", "position", "force", "SPACES"]
+__all__ = ["PositionController", "ForceController", "position", "force", "SPACES", "valve_gain", "force_gain",
+           "position_gains"]
 
 SPACES = ("joint", "cylinder")
 _BIG = 1e300     # "no limit" in the parameter vector (as schema packs inf)
@@ -408,3 +409,42 @@ def force(targets, kp, ki=0.0, *, space: str = "cylinder", joints: Sequence[str]
     return ForceController(targets, outer=outer, space=space, joints=joints, cylinders=cylinders, limit=limit,
                            tracking_time=tracking_time, rate=rate,
                            gains={"kp": kp, "ki": ki, "velocity_gain": velocity_gain})
+
+
+# ----------------------------------------------------------------------------- gains from the hydraulics
+def valve_gain(robot) -> np.ndarray:
+    """Piston speed per spool travel at half the supply pressure across each edge, ``K_v = k √(p_s/2) / A+``
+    (m,) [(m/s)/m] (docs/control.md: the loop's plant is ẋ ≈ K_v u)."""
+    p, fl = robot.params, robot.fluid
+    return p.flow_coefficient * np.sqrt(max(fl.supply_pressure - fl.tank_pressure, 0.0) / 2.0) / p.cap_area
+
+
+def force_gain(robot) -> np.ndarray:
+    """Force rate per spool travel of a blocked piston at mid-stroke, ``K_f = k √(p_s/2) β (A+/V+ + A−/V−)``
+    (m,) [N/(s·m)] (docs/control.md: the force loop's plant is ḟ ≈ K_f u)."""
+    p, fl = robot.params, robot.fluid
+    vc = p.cap_dead_volume + p.cap_area * p.stroke / 2
+    vh = p.head_dead_volume + p.head_area * p.stroke / 2
+    root = np.sqrt(max(fl.supply_pressure - fl.tank_pressure, 0.0) / 2.0)
+    return p.flow_coefficient * root * fl.bulk_modulus * (p.cap_area / vc + p.head_area / vh)
+
+
+def position_gains(robot, time_constant: float, *, space: str = "joint", joints: Sequence[str] | None = None,
+                   cylinders: Sequence[str] | None = None) -> np.ndarray:
+    """Proportional gains giving each channel a first-order closed loop of ``time_constant`` [s] near the
+    nominal posture: ``kp = 1/(τ K_v)`` in cylinder space, ``kp_j = 1/(τ K_v |G_ij|)`` in joint space (i the
+    cylinder with the largest moment arm on joint j). Returns (n,) [m/m] in the order of the channels."""
+    if not (isinstance(time_constant, (int, float)) and time_constant > 0):
+        raise ModelError(f"position_gains: `time_constant` must be a positive time [s], got {time_constant!r}.")
+    loop = position(constant(0.0), kp=1.0, space=space, joints=joints, cylinders=cylinders).bound(robot)
+    kv = valve_gain(robot)
+    if space == "cylinder":
+        return 1.0 / (time_constant * kv[loop._iv])
+    from hydropin.kinematics import cylinder_kinematics
+
+    G = cylinder_kinematics(robot, robot.data(), robot.q_nominal).G
+    out = []
+    for j in loop._iv:
+        i = int(np.argmax(np.abs(G[:, j])))
+        out.append(1.0 / (time_constant * kv[i] * abs(G[i, j])))
+    return np.array(out)

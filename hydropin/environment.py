@@ -463,14 +463,13 @@ def standing_state(robot, q=None):
     import pinocchio as pin
 
     from hydropin.configuration import held_velocity_rows, is_floating_base
-    from hydropin.elements import elements_of
     from hydropin.kinematics import PinocchioPoints, cylinder_kinematics
 
     model = robot.model
     if not is_floating_base(model):
         raise ModelError(f"standing_state: robot '{robot.name}' has a fixed base; use rest_state (load it with "
                          "floating_base=True to stand it on contacts).")
-    contacts = [e for e in elements_of(robot) if isinstance(e, Contact)]
+    contacts = [e.bound(robot) for e in robot.elements if isinstance(e, Contact)]
     if not contacts:
         raise ModelError(f"standing_state: robot '{robot.name}' has no contacts; add them with "
                          "robot.with_environment(hp.environment.ground([...feet frames...])).")

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from hydropin import hydraulics
+from hydropin.elements import n_element_states
 from hydropin.errors import HydropinError, OutputError, TrajectoryFileError
 from hydropin.plotting import plot_trajectory
 from hydropin.representations import CasimirRepresentation
@@ -140,6 +141,8 @@ class Trajectory:
     power_relief: np.ndarray | None = None
     power_loads: np.ndarray | None = None
     target: np.ndarray | None = None
+    #: States after the circuit's in ``states`` (a controller's integrators and held command).
+    element_states: int = 0
     robot_name: str = ""
     representation: str = "pressure"
     cylinder_names: list[str] = field(default_factory=list)
@@ -180,7 +183,8 @@ class Trajectory:
                 "cylinder_names": self.cylinder_names, "joint_names": self.joint_names,
                 "robot_fingerprint": self.robot_fingerprint, "design_fingerprint": self.design_fingerprint,
                 "design": _jsonable(self.design), "stats": _jsonable(self.stats),
-                "robot_source": _source_for_file(self.robot_source, path)}
+                "robot_source": _source_for_file(self.robot_source, path),
+                "element_states": int(self.element_states)}
         arrays = {name: np.asarray(getattr(self, name)) for name in ARRAYS}
         arrays.update({name: np.asarray(getattr(self, name)) for name in (*CIRCUIT_ARRAYS, *OPTIONAL_ARRAYS)
                        if getattr(self, name) is not None})
@@ -246,7 +250,8 @@ class Trajectory:
                    representation=meta.get("representation", ""), cylinder_names=list(meta.get("cylinder_names", [])),
                    joint_names=list(meta.get("joint_names", [])), robot_fingerprint=meta.get("robot_fingerprint", ""),
                    design_fingerprint=meta.get("design_fingerprint", ""), design=dict(meta.get("design", {})),
-                   stats=dict(meta.get("stats", {})), robot_source=_source_from_meta(meta.get("robot_source")))
+                   stats=dict(meta.get("stats", {})), robot_source=_source_from_meta(meta.get("robot_source")),
+                   element_states=int(meta.get("element_states", 0)))
 
     # ------------------------------------------------------------------ plots
     def plot(self, path: str | os.PathLike | None = None, *, title: str | None = None, robot=None):
@@ -352,9 +357,9 @@ def _read_checked(path: Path, max_bytes: int) -> tuple[dict[str, np.ndarray], di
         if missing:
             raise TrajectoryFileError(f"trajectory file {path} lacks arrays {missing}; it is truncated or from another "
                                       "tool.")
-        _check_meta(path, meta, heads)
         present = [k for k in (*ARRAYS, *CIRCUIT_ARRAYS, *OPTIONAL_ARRAYS) if k in heads]
-        _check_shapes(path, {k: heads[k] for k in present}, meta, max_bytes)
+        _check_shapes(path, {k: heads[k] for k in present}, meta, max_bytes)   # widths first: the clearest message
+        _check_meta(path, meta, heads)
         contents = {}
         for name in present:
             try:
@@ -365,7 +370,7 @@ def _read_checked(path: Path, max_bytes: int) -> tuple[dict[str, np.ndarray], di
 
 
 _META_TYPES = {"robot_name": str, "representation": str, "cylinder_names": list, "joint_names": list,
-               "robot_fingerprint": str, "design_fingerprint": str, "design": dict, "stats": dict}
+               "robot_fingerprint": str, "design_fingerprint": str, "design": dict, "stats": dict, "element_states": int}
 
 
 def _check_meta(path: Path, meta: dict, heads: dict | None = None) -> None:
@@ -463,8 +468,9 @@ def _check_shapes(path: Path, heads: dict, meta: dict, max_bytes: int) -> None:
                     states=(nj + nvw + 2 * m + _extra_states(meta.get("design")),))
     if "target" in width:     # a controller's channels: any count
         expected["target"] = width["target"] if len(width["target"]) == 1 else (-1,)
-    if len(width.get("states", ())) == 1 and width["states"][0] > expected["states"][0]:
-        expected["states"] = width["states"]   # a controller's states after the circuit's
+    extra = meta.get("element_states", 0)
+    if isinstance(extra, int) and not isinstance(extra, bool) and 0 < extra < 10_000:
+        expected["states"] = (expected["states"][0] + extra,)   # a controller's states after the circuit's
     ne = width["ee_position"][0] if len(width["ee_position"]) == 1 and width["ee_position"][0] in (0, 3) else 3
     expected.update(ee_position=(ne,), ee_force=(ne,))
     wrong = {k: width[k] for k in heads if width[k] != expected[k]}
@@ -560,7 +566,8 @@ def robot_metadata(robot) -> dict[str, Any]:
     return {"robot_name": robot.name, "cylinder_names": robot.cylinder_names,
             "joint_names": list(robot.model.names)[1:], "robot_fingerprint": robot_fingerprint(robot),
             "design_fingerprint": design_fingerprint(robot), "design": design_table(robot),
-            "robot_source": dict(getattr(robot, "origin", None) or {})}
+            "robot_source": dict(getattr(robot, "origin", None) or {}),
+            "element_states": n_element_states(robot)}
 
 
 def robot_for_trajectory(robot, traj: "Trajectory"):

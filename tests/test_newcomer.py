@@ -368,7 +368,7 @@ def test_cli_plot(tmp_path):
 def test_docs_say_what_is_supported():
     for doc in ("README.md", "docs/annotations.md"):
         text = " ".join((ROOT / doc).read_text().split())
-        assert "revolute and prismatic" in text and "fixed-base" in text, doc
+        assert "prismatic" in text and "continuous" in text and "floating" in text and "mimic" in text, doc
 
 
 def test_urdf_damping_is_used_without_joint_damping(tmp_path):
