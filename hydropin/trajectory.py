@@ -370,7 +370,8 @@ def _read_checked(path: Path, max_bytes: int) -> tuple[dict[str, np.ndarray], di
 
 
 _META_TYPES = {"robot_name": str, "representation": str, "cylinder_names": list, "joint_names": list,
-               "robot_fingerprint": str, "design_fingerprint": str, "design": dict, "stats": dict, "element_states": int}
+               "robot_fingerprint": str, "design_fingerprint": str, "design": dict, "stats": dict,
+               "element_states": int}
 
 
 def _check_meta(path: Path, meta: dict, heads: dict | None = None) -> None:
