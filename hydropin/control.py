@@ -432,8 +432,10 @@ def force_gain(robot) -> np.ndarray:
 def position_gains(robot, time_constant: float, *, space: str = "joint", joints: Sequence[str] | None = None,
                    cylinders: Sequence[str] | None = None) -> np.ndarray:
     """Proportional gains giving each channel a first-order closed loop of ``time_constant`` [s] near the
-    nominal posture: ``kp = 1/(τ K_v)`` in cylinder space, ``kp_j = 1/(τ K_v |G_ij|)`` in joint space (i the
-    cylinder with the largest moment arm on joint j). Returns (n,) [m/m] in the order of the channels."""
+    nominal posture: ``kp = 1/(τ K_v)`` [m/m] in both spaces. In joint space the law maps the joint error
+    through G (``u = G kp e``) and the joint moves at ``ẋ/G``, so G cancels: ``q̇ = K_v kp e``; ``K_v`` is
+    that of the cylinder with the largest moment arm on the joint. ``1/K_v`` is also the exact velocity
+    feed-forward gain. Returns (n,) in the order of the channels."""
     if not (isinstance(time_constant, (int, float)) and time_constant > 0):
         raise ModelError(f"position_gains: `time_constant` must be a positive time [s], got {time_constant!r}.")
     loop = position(constant(0.0), kp=1.0, space=space, joints=joints, cylinders=cylinders).bound(robot)
@@ -443,8 +445,4 @@ def position_gains(robot, time_constant: float, *, space: str = "joint", joints:
     from hydropin.kinematics import cylinder_kinematics
 
     G = cylinder_kinematics(robot, robot.data(), robot.q_nominal).G
-    out = []
-    for j in loop._iv:
-        i = int(np.argmax(np.abs(G[:, j])))
-        out.append(1.0 / (time_constant * kv[i] * abs(G[i, j])))
-    return np.array(out)
+    return np.array([1.0 / (time_constant * kv[int(np.argmax(np.abs(G[:, j])))]) for j in loop._iv])

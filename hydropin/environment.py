@@ -20,7 +20,8 @@ import numpy as np
 from hydropin.errors import ModelError
 from hydropin.plant import Element, PlantContext, frame_anchor
 
-__all__ = ["Spring", "Contact", "JointLimits", "JointFriction", "JointServo", "spring", "contact", "ground", "wall",
+__all__ = ["Spring", "Contact", "JointLimits", "JointFriction", "JointServo", "MimicCoupling", "urdf_mimics", "spring",
+           "contact", "ground", "wall",
            "joint_servo",
            "default_loads", "limited_joints", "LIMIT_FREQUENCY", "LIMIT_PENETRATION", "stall_torque", "standing_state"]
 
@@ -422,8 +423,95 @@ class JointFriction(Element):
         return -p[:nv] * xp.tanh(ctx.v / p[nv])
 
 
+def urdf_mimics(text: str | None) -> list[tuple[str, str, float, float]]:
+    """``(joint, mimicked joint, multiplier, offset)`` of every URDF ``<mimic>`` element (none without text)."""
+    if not text or "<mimic" not in text:
+        return []
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.fromstring(text)
+    except ET.ParseError:
+        return []
+    out = []
+    for joint in root.iter("joint"):
+        mimic = joint.find("mimic")
+        if mimic is None or joint.get("type") in ("fixed", None):
+            continue
+        try:
+            out.append((joint.get("name"), mimic.get("joint"), float(mimic.get("multiplier", 1.0)),
+                        float(mimic.get("offset", 0.0))))
+        except ValueError:
+            raise ModelError(f"URDF <mimic> of joint '{joint.get('name')}': multiplier and offset must be numbers, got "
+                             f"{mimic.get('multiplier')!r} and {mimic.get('offset')!r}.") from None
+    return out
+
+
+class MimicCoupling(Element):
+    """URDF ``<mimic>`` joints as a stiff spring-damper on the constraint ``e = q_m − (r q_j + o)``
+    (a soft equality constraint, as MuJoCo's): ``τ_m = −(k e + c ė)`` on the mimic joint and ``+r (k e + c ė)``
+    on the joint it follows, so the coupling does no net work but its damping's. Default ``k``: a
+    :data:`LIMIT_FREQUENCY` × 2 oscillator on the mimic joint's inertia, critically damped.
+
+    Pinocchio 4 builds exact mimic joints only with ``mimic=True``, and its ``aba`` refuses them; hydropin
+    loads mimic joints as independent joints and couples them with this load (on by default when the URDF
+    has ``<mimic>`` elements; ``robot.with_environment(MimicCoupling(enabled=False))`` turns it off).
+    """
+
+    kind = "mimic"
+
+    def __init__(self, enabled: bool = True, *, stiffness=None, damping=None) -> None:
+        self.enabled = bool(enabled)
+        self.stiffness, self.damping = stiffness, damping
+
+    def _pairs(self, robot):
+        if not self.enabled:
+            return []
+        model = robot.model
+        out = []
+        for name, ref, mult, off in urdf_mimics(getattr(robot, "urdf_text", None)):
+            if not (model.existJointName(name) and model.existJointName(ref)):
+                continue
+            jm, jr = model.joints[model.getJointId(name)], model.joints[model.getJointId(ref)]
+            if jm.nq != 1 or jm.nv != 1 or jr.nq != 1 or jr.nv != 1:
+                raise ModelError(f"mimic joint '{name}' (of '{ref}'): only 1-DOF joints can be coupled.")
+            out.append((int(jm.idx_q), int(jm.idx_v), int(jr.idx_q), int(jr.idx_v), mult, off))
+        return out
+
+    def check(self, robot) -> None:
+        self._p = self._pairs(robot)
+        self._nv = robot.nv
+
+    def key(self, robot) -> str:
+        return ";".join(f"{a},{b},{c},{d}" for a, b, c, d, _, _ in self._p)
+
+    def numbers(self, robot) -> np.ndarray:
+        if not self._p:
+            return np.zeros(0)
+        M = _joint_inertia(robot)[[iv for _, iv, _, _, _, _ in self._p]]
+        w = 4.0 * np.pi * LIMIT_FREQUENCY
+        k = np.full(len(self._p), float(self.stiffness)) if self.stiffness is not None else np.maximum(M, 1e-6) * w * w
+        c = (np.full(len(self._p), float(self.damping)) if self.damping is not None
+             else 2.0 * np.sqrt(k * np.maximum(M, 1e-6)))
+        return np.concatenate([[m for *_, m, _ in self._p], [o for *_, o in self._p], k, c])
+
+    def torque(self, xp, ctx, p):
+        n = len(self._p)
+        if not n:
+            return None
+        tau = None
+        for i, (qm, vm, qr, vr, _, _) in enumerate(self._p):
+            r, o, k, c = p[i], p[n + i], p[2 * n + i], p[3 * n + i]
+            e = ctx.q[qm] - (r * ctx.q[qr] + o)
+            de = ctx.v[vm] - r * ctx.v[vr]
+            push = k * e + c * de
+            t = xp.scatter(xp.stack([-push, r * push]), [vm, vr], self._nv)
+            tau = t if tau is None else tau + t
+        return tau
+
+
 def default_loads(robot, given: Sequence[Element]) -> list[Element]:
-    """The loads a robot has unless told otherwise: joint limits, and the URDF's joint friction."""
+    """The loads a robot has unless told otherwise: joint limits, the URDF's joint friction and mimic couplings."""
     out: list[Element] = []
     if not any(isinstance(e, JointLimits) for e in given):
         lim = JointLimits()
@@ -432,6 +520,10 @@ def default_loads(robot, given: Sequence[Element]) -> list[Element]:
     if not any(isinstance(e, JointFriction) for e in given):
         if np.any(np.asarray(robot.model.friction, dtype=float) > 0):
             out.append(JointFriction())
+    if not any(isinstance(e, MimicCoupling) for e in given):
+        mimic = MimicCoupling()
+        if mimic._pairs(robot):
+            out.append(mimic)
     return out
 
 

@@ -94,27 +94,21 @@ def ground_stance(robot, feet: Sequence[str], *, servo_joints: Sequence[str] | N
     return Stance(on_ground, state, info["normal_forces"], driven, list(servo_joints))
 
 
-def leg_controller(stance: Stance, targets: Target | None = None, *, time_constant: float = 0.03,
+def leg_controller(stance: Stance, targets: Target | None = None, *, time_constant: float = 0.06,
                    integral_time: float = 0.5, rate: float | None = None) -> PositionController:
     """A joint-space position PI loop on the driven joints, ``kp`` from :func:`~hydropin.control.position_gains`
     for ``time_constant`` [s], ``ki = kp / integral_time``, velocity feed-forward ``1/K_v`` (the target's rate
-    becomes the piston speed it needs); targets default to holding the start posture."""
+    becomes the piston speed it needs); targets default to holding the start posture.
+
+    The default 0.06 s keeps the loop below the legs' hydraulic resonance (Merritt: the P loop's bandwidth
+    1/τ_c must stay below about 2ζω_h; on hyq, 0.03 s oscillates with growing amplitude on the loaded legs,
+    measured in docs/control.md)."""
     kp = position_gains(stance.robot, time_constant, joints=stance.driven_joints)
-    ff = position_gains(stance.robot, 1.0, joints=stance.driven_joints) * np.abs(_moment_arms(stance))
+    ff = position_gains(stance.robot, 1.0, joints=stance.driven_joints)     # 1/K_v: the exact velocity feed-forward
     if not (isinstance(integral_time, (int, float)) and integral_time > 0):
         raise ModelError(f"leg_controller: `integral_time` must be a positive time [s], got {integral_time!r}.")
     return position(constant(stance.posture()) if targets is None else targets, kp=kp, ki=kp / integral_time,
                     feedforward=ff, joints=stance.driven_joints, rate=rate)
-
-
-def _moment_arms(stance: Stance) -> np.ndarray:
-    """The largest |G_ij| of each driven joint at the nominal posture [m/rad]."""
-    from hydropin.kinematics import cylinder_kinematics
-
-    robot = stance.robot
-    G = cylinder_kinematics(robot, robot.data(), robot.q_nominal).G
-    iv = [robot.model.joints[robot.model.getJointId(n)].idx_v for n in stance.driven_joints]
-    return np.array([np.max(np.abs(G[:, j])) for j in iv])
 
 
 def squat_targets(stance: Stance, knee: float = 0.3, *, hip_ratio: float = 0.5, period: float = 1.0, cycles: int = 1,

@@ -128,23 +128,31 @@ def test_position_run_equals_independent_in_both_engines():
 
 
 def test_joint_step_settles():
-    """A 0.2 rad step of joint 1 (joint 2 held) with kp from the documented rule kp = 1/(τ_c K_v |G|):
-    within 1 % of the step (2 mrad) after 5 τ_c, no more than 5 % overshoot, joint 2 within 1 mrad."""
+    """kp = 1/(τ_c K_v) (docs/control.md; in joint space G cancels), τ_c = 40 ms.
+
+    A small step (0.02 rad, where the valve's flow gain holds) falls to e^-1 within τ_c ± 30 %. The
+    0.2 rad step of joint 1 (joint 2 held) is slower at first (the joint damping's torque at the speed
+    asked for exceeds the stall force, so the pressures saturate) and settles within 1 % (2 mrad) after
+    0.4 s, with no more than 5 % overshoot and joint 2 within 1 mrad."""
     robot = hp.load_robot("paper_2dof")
     x0 = robot.rest_state()
     tau_c = 0.04
-    G = hp.cylinder_kinematics(robot, robot.q_nominal).G
-    kp = 1.0 / (tau_c * KV * np.abs(np.diag(G)))
-    final = robot.q_nominal + np.array([0.2, 0.0])
-    ctrl = hp.control.position(hp.targets.step(final, t0=0.02), kp=kp)
+    kp = 1.0 / (tau_c * KV)
+    np.testing.assert_allclose(hp.control.position_gains(robot, tau_c), kp, rtol=1e-12)
     for eng in ("reference", "compiled"):
-        tr = hp.simulate(robot, x0, 0.5, controller=ctrl, engine=eng, method="RK45", rtol=1e-8,
-                         t_eval=np.linspace(0, 0.5, 501))
-        e = tr.q - final
-        settled = tr.t >= 0.02 + 5 * tau_c
-        assert np.max(np.abs(e[settled, 0])) < 2e-3, eng
-        assert np.max(tr.q[:, 0] - final[0]) < 0.05 * 0.2, eng
-        assert np.max(np.abs(e[:, 1])) < 1e-3, eng
+        for size, check in ((0.02, "time constant"), (0.2, "settling")):
+            final = robot.q_nominal + np.array([size, 0.0])
+            ctrl = hp.control.position(hp.targets.step(final, t0=0.02), kp=kp)
+            tr = hp.simulate(robot, x0, 0.5, controller=ctrl, engine=eng, method="RK45", rtol=1e-8,
+                             t_eval=np.linspace(0, 0.5, 1001))
+            e = tr.q - final
+            if check == "time constant":
+                t63 = tr.t[np.argmax(np.abs(e[:, 0]) < size * np.exp(-1.0))] - 0.02
+                assert 0.7 * tau_c < t63 < 1.3 * tau_c, (eng, t63)
+            else:
+                assert np.max(np.abs(e[tr.t >= 0.4, 0])) < 2e-3, eng
+                assert np.max(tr.q[:, 0] - final[0]) < 0.05 * size, eng
+                assert np.max(np.abs(e[:, 1])) < 1e-3, eng
 
 
 def test_force_loop_tracks_a_force_step():
