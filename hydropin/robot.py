@@ -1160,10 +1160,15 @@ def _build(urdf_path: Path, package_dirs: Sequence[str], spec: HydraulicsSpec, n
                 "`joint_damping` to keep the URDF's values, or give per-joint [damping] entries.",
                 source, spec.joint_damping, len(replaced),
                 ", ".join(replaced[:4]) + (", ..." if len(replaced) > 4 else ""))
+    # A floating base is no joint: `joint_damping` (a drag on the whole robot) does not apply to it.
+    for jid in range(1, model.njoints):
+        if model.joints[jid].shortname() == "JointModelFreeFlyer" and model.names[jid] not in spec.damping:
+            damping[model.idx_vs[jid]:model.idx_vs[jid] + model.joints[jid].nv] = 0.0
     for joint, value in spec.damping.items():
         if not model.existJointName(joint):
             raise AnnotationError(f"{source}: damping names unknown joint '{joint}'; joints: {list(model.names)[1:]}.")
-        damping[model.idx_vs[model.getJointId(joint)]] = value
+        jid = model.getJointId(joint)
+        damping[model.idx_vs[jid]:model.idx_vs[jid] + max(model.joints[jid].nv, 1)] = value   # every DOF of it
     if spec.end_effector is not None and not model.existFrame(spec.end_effector):
         frames = sorted({f.name for f in model.frames})
         raise AnnotationError(f"{source}: unknown end_effector frame '{spec.end_effector}'; frames: {frames}.")

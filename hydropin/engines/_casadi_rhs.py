@@ -97,13 +97,17 @@ def _live_rows(robot, samples: int = 4) -> list[int]:
     out-of-plane row is), from the numeric model at random postures (seeded: the same every build)."""
     from hydropin.kinematics import point_jacobian_frame
 
+    from hydropin.configuration import normalize_configuration
+
     rng = np.random.default_rng(0)
     data = robot.data()
-    lo = np.where(np.isfinite(robot.model.lowerPositionLimit), robot.model.lowerPositionLimit, -np.pi)
-    hi = np.where(np.isfinite(robot.model.upperPositionLimit), robot.model.upperPositionLimit, np.pi)
+    # a free-flyer's limits are ±1.8e308: "no limits", like inf; quaternions and (cos, sin) pairs normalised
+    lo, hi = np.asarray(robot.model.lowerPositionLimit), np.asarray(robot.model.upperPositionLimit)
+    lo = np.where(np.isfinite(lo) & (np.abs(lo) < 1e6), lo, -np.pi)
+    hi = np.where(np.isfinite(hi) & (np.abs(hi) < 1e6), hi, np.pi)
     live = np.zeros(3, dtype=bool)
     for _ in range(samples):
-        q = lo + (hi - lo) * rng.random(robot.nq)
+        q = normalize_configuration(robot.model, lo + (hi - lo) * rng.random(robot.nq))
         live |= np.any(np.abs(point_jacobian_frame(robot, data, q)) > 1e-12, axis=1)
     return [int(i) for i in np.flatnonzero(live)]
 
