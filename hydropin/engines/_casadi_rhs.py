@@ -95,9 +95,8 @@ def _or(value, default):
 def _live_rows(robot, samples: int = 4) -> list[int]:
     """Rows of the end-effector Jacobian that are not zero at every posture (a planar arm's
     out-of-plane row is), from the numeric model at random postures (seeded: the same every build)."""
-    from hydropin.kinematics import point_jacobian_frame
-
     from hydropin.configuration import normalize_configuration
+    from hydropin.kinematics import point_jacobian_frame
 
     rng = np.random.default_rng(0)
     data = robot.data()
