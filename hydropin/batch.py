@@ -228,7 +228,7 @@ def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, 
                    external_force=None, max_step: float = np.inf, max_steps: int = 50_000_000,
                    on_failure: str = "raise", compiler: str | None = None, engine: str = "compiled",
                    max_wall_time: float = math.inf, warn: bool = True, keep: str = "states",
-                   accuracy: float | None = None) -> BatchResult:
+                   accuracy: float | None = None, controller=None, environment=None) -> BatchResult:
     """Simulate many designs of one robot topology with the compiled engine.
 
     Parameters
@@ -271,6 +271,11 @@ def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, 
         reductions of :mod:`hydropin.summary` over the samples (``summaries``: peak pressures,
         stroke margins, forces, flows, supply energy, endpoint force), computed in the C loop as
         it goes; memory does not grow with N, and no trajectory is made.
+    controller, environment : optional
+        As in :func:`hydropin.simulate`: every design runs under the controller (its gains are runtime
+        parameters, so ``designs`` may vary them through the robot's elements) and with the loads. The
+        designs share one target input; a target without an explicit ``start`` begins where the first
+        design's channels are at its initial state.
 
     Returns
     -------
@@ -287,6 +292,13 @@ def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, 
         raise DesignError("`designs` is empty; give at least one design.")
     eng = get_engine(engine)
     rep = make_representation(robot, representation, casimir_reference)
+    if environment is not None:
+        robot = robot.with_environment(environment)
+    if controller is not None:
+        robot = robot.with_controller(controller)
+    if robot.controller is not None and inputs is not None:
+        raise OptionError(f"robot '{robot.name}' runs under a {robot.controller.kind} controller: its targets are "
+                          "the input; pass `inputs=None`.")
     te = np.linspace(0.0, duration, DEFAULT_SAMPLES) if t_eval is None and isinstance(duration, (int, float)) \
         and not isinstance(duration, bool) and np.isfinite(duration) and duration > 0 else t_eval
     B = len(designs)
@@ -345,6 +357,14 @@ def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, 
             r = robot
         robots.append(r)
     good = [b for b in range(B) if failures[b] is None]
+    if robot.controller is not None and good:
+        # One target input for the batch; a target without an explicit start begins where the first
+        # design's channels are at its initial state (give `start=` when the designs start elsewhere).
+        from hydropin.simulate import measured_channels
+
+        r0 = robots[good[0]]
+        target = r0.controller.target_input(r0, measured_channels(r0, make_representation(r0, rep), X0[0]))
+        opts = dataclasses.replace(opts, inputs=target)
     choice_stats: dict = {}
     if auto and good:
         method, rtol, dt, choice_stats = _auto_for_batch(robots, good, X0, P, opts, accuracy, eng, rep)

@@ -232,7 +232,7 @@ class _Loop(Controller):
         space = self._target_space()
         index = self._iq if space == "joint" else self._iv
         return self.targets.as_input(self._n, np.asarray(measured[space], dtype=float)[index], space=space,
-                                     channels=self._iv)
+                                     channels={"q": self._iq, "v": self._iv})
 
     def _target_space(self) -> str:
         return self.space

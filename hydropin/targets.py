@@ -12,6 +12,7 @@ resolved by :func:`hydropin.simulate` from ``x0``.
 
 from __future__ import annotations
 
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -77,15 +78,18 @@ def minimum_jerk(final, duration: float, t0: float = 0.0, start=None) -> Target:
     if np.any(T < 0):
         raise SimulationError(f"target minimum_jerk: `duration` must be >= 0 s, got {duration!r}.")
     st = None if start is None else _numbers(start, "start", "minimum_jerk")
+    return Target("minimum_jerk", partial(_minimum_jerk_input, fin, T, t0a, st), st is None,
+                  _width(fin, T, t0a, *(() if st is None else (st,))))
 
-    def build(n, start_state, space, channels):
-        s0 = st if st is not None else start_state
-        if s0 is None:
-            raise SimulationError("target: `start` is needed (no initial state to start from).")
-        return MinimumJerk(np.broadcast_to(s0, (n,)).copy(), np.broadcast_to(fin, (n,)).copy(),
-                           np.broadcast_to(t0a, (n,)).copy(), np.broadcast_to(T, (n,)).copy())
 
-    return Target("minimum_jerk", build, st is None, _width(fin, T, t0a, *(() if st is None else (st,))))
+# The builders are module-level functions bound with functools.partial: a Target (and the robot whose
+# controller holds it) pickles, so batches run on process pools and dask workers.
+def _minimum_jerk_input(fin, T, t0a, st, n, start_state, space, channels) -> Input:
+    s0 = st if st is not None else start_state
+    if s0 is None:
+        raise SimulationError("target: `start` is needed (no initial state to start from).")
+    return MinimumJerk(np.broadcast_to(s0, (n,)).copy(), np.broadcast_to(fin, (n,)).copy(),
+                       np.broadcast_to(t0a, (n,)).copy(), np.broadcast_to(T, (n,)).copy())
 
 
 def step(final, t0: float = 0.0, start=None) -> Target:
@@ -104,17 +108,18 @@ def sine(amplitude, frequency, *, phase=0.0, offset=None) -> Target:
     f = _numbers(frequency, "frequency", "sine")
     ph = _numbers(phase, "phase", "sine")
     off = None if offset is None else _numbers(offset, "offset", "sine")
+    return Target("sine", partial(_sine_input, A, f, ph, off), off is None,
+                  _width(A, f, ph, *(() if off is None else (off,))))
 
-    def build(n, start_state, space, channels):
-        o = off if off is not None else start_state
-        if o is None:
-            raise SimulationError("target sine: `offset` is needed (no initial state to start from).")
-        a, fr, p, o = (np.broadcast_to(x, (n,)) for x in (A, f, ph, o))
-        w = 2.0 * np.pi * fr
-        return Sine(np.concatenate([a, a * w]), np.concatenate([fr, fr]), np.concatenate([p, p + 0.5 * np.pi]),
-                    np.concatenate([o, np.zeros(n)]))
 
-    return Target("sine", build, off is None, _width(A, f, ph, *(() if off is None else (off,))))
+def _sine_input(A, f, ph, off, n, start_state, space, channels) -> Input:
+    o = off if off is not None else start_state
+    if o is None:
+        raise SimulationError("target sine: `offset` is needed (no initial state to start from).")
+    a, fr, p, o = (np.broadcast_to(x, (n,)) for x in (A, f, ph, o))
+    w = 2.0 * np.pi * fr
+    return Sine(np.concatenate([a, a * w]), np.concatenate([fr, fr]), np.concatenate([p, p + 0.5 * np.pi]),
+                np.concatenate([o, np.zeros(n)]))
 
 
 def sampled(t, values, rates=None) -> Target:
@@ -137,13 +142,14 @@ def sampled(t, values, rates=None) -> Target:
         if not np.all(np.isfinite(d)):
             raise SimulationError("target sampled: `rates` must be finite.")
 
-    def build(n, start_state, space, channels):
-        if y.shape[1] not in (1, n):
-            raise SimulationError(f"target sampled: {y.shape[1]} columns for {n} channels.")
-        yy, dd = np.broadcast_to(y, (t.size, n)), np.broadcast_to(d, (t.size, n))
-        return Sampled(t, np.hstack([yy, dd]))
+    return Target("sampled", partial(_sampled_input, t, y, d), False, y.shape[1])
 
-    return Target("sampled", build, False, y.shape[1])
+
+def _sampled_input(t, y, d, n, start_state, space, channels) -> Input:
+    if y.shape[1] not in (1, n):
+        raise SimulationError(f"target sampled: {y.shape[1]} columns for {n} channels.")
+    yy, dd = np.broadcast_to(y, (t.size, n)), np.broadcast_to(d, (t.size, n))
+    return Sampled(t, np.hstack([yy, dd]))
 
 
 def from_trajectory(traj: Any, quantity: str | None = None) -> Target:
@@ -151,25 +157,29 @@ def from_trajectory(traj: Any, quantity: str | None = None) -> Target:
     (joint-space controllers), piston positions and velocities (cylinder space) or forces, chosen by the
     controller's space unless ``quantity`` ("q", "x", "force") is given."""
     t = np.asarray(traj.t, dtype=float)
+    data = {k: np.asarray(getattr(traj, k)) for k in ("q", "v", "x", "xdot", "force", "tau")}   # not the trajectory
+    return Target("trajectory", partial(_trajectory_input, t, data, quantity), False, None)
 
-    def build(n, start_state, space, channels):
-        what = quantity or {"joint": "q", "cylinder": "x", "force": "force", "torque": "tau"}[space]
-        sel = channels if channels is not None else slice(None)
-        if what == "q":
-            y, d = np.asarray(traj.q)[:, sel], np.asarray(traj.v)[:, sel]
-        elif what == "x":
-            y, d = np.asarray(traj.x)[:, sel], np.asarray(traj.xdot)[:, sel]
-        elif what in ("force", "tau"):
-            y = np.asarray(getattr(traj, what))[:, sel]
-            d = np.gradient(y, t, axis=0)
-        else:
-            raise SimulationError(f"target from_trajectory: unknown quantity {what!r}; use 'q', 'x' or 'force'.")
-        if y.shape[1] != n:
-            raise SimulationError(f"target from_trajectory: the trajectory has {y.shape[1]} '{what}' channels, "
-                                  f"the controller {n}.")
-        return Sampled(t, np.hstack([y, d]))
 
-    return Target("trajectory", build, False, None)
+def _trajectory_input(t, data, quantity, n, start_state, space, channels) -> Input:
+    what = quantity or {"joint": "q", "cylinder": "x", "force": "force", "torque": "tau"}[space]
+    # channels: the controller's indices into q ("q") and into v or the cylinders ("v")
+    sel_q = slice(None) if channels is None else channels["q"]
+    sel = slice(None) if channels is None else channels["v"]
+    if what == "q":
+        y, d = data["q"][:, sel_q], data["v"][:, sel]
+    elif what == "x":
+        y, d = data["x"][:, sel], data["xdot"][:, sel]
+    elif what in ("force", "tau"):
+        y = data[what][:, sel]
+        d = np.gradient(y, t, axis=0)
+    else:
+        raise SimulationError(f"target from_trajectory: unknown quantity {what!r}; use 'q', 'x' or 'force'.")
+    if y.shape[1] != n:
+        raise SimulationError(f"target from_trajectory: the trajectory has {y.shape[1]} '{what}' channels, "
+                              f"the controller {n}.")
+    return Sampled(t, np.hstack([y, d]))
+
 
 
 

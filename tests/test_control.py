@@ -239,3 +239,69 @@ def test_controller_errors_name_the_culprit():
     with pytest.raises(hp.HydropinError, match="targets are the input"):
         hp.simulate(robot, robot.rest_state(), 0.1, hp.inputs.step(1e-4),
                     controller=hp.control.position(hp.targets.step([0.1, 0.0]), kp=10.0))
+
+
+def test_from_trajectory_follows_a_recording():
+    """A recorded run as the target: the target input reproduces the recorded q at its samples, and a
+    second loop follows it within 2 mrad."""
+    robot = hp.load_robot("paper_2dof")
+    x0 = robot.rest_state()
+    kp = hp.control.position_gains(robot, 0.04)
+    first = hp.simulate(robot, x0, 0.4, controller=hp.control.position(
+        hp.targets.minimum_jerk(robot.q_nominal + [0.02, -0.01], 0.2, t0=0.05), kp=kp), engine="compiled",
+        method="RK45", rtol=1e-9, t_eval=np.linspace(0, 0.4, 201))
+    follow = hp.control.position(hp.targets.from_trajectory(first), kp=kp, feedforward=1.0 / KV)
+    second = hp.simulate(robot, x0, 0.4, controller=follow, engine="compiled", method="RK45", rtol=1e-9,
+                         t_eval=first.t)
+    np.testing.assert_allclose(second.target, first.q, atol=1e-15)
+    assert np.max(np.abs(second.q - first.q)) < 2e-3
+
+
+def test_force_loop_with_outer_position_loop():
+    """A force loop with an outer position loop (cylinder space, paper_2dof): both engines agree, and the
+    command applied is the law by hand at the recorded states."""
+    robot = hp.load_robot("paper_2dof")
+    x0 = robot.rest_state()
+    f0 = robot.params.cap_area * x0.p_cap - robot.params.head_area * x0.p_head
+    kp = 1.0 / (0.01 * hp.control.force_gain(robot))     # the documented rules (docs/control.md)
+    ki, kv = kp / 0.05, 1.0 / hp.control.valve_gain(robot)
+    kpo, kio, kdo = 2e5, 2e4, 1e4
+    outer = hp.control.position(hp.targets.step([0.004, -0.002], t0=0.02), kp=kpo, ki=kio, kd=kdo, space="cylinder")
+    ctrl = hp.control.force(hp.targets.constant(f0), kp=kp, ki=ki, velocity_gain=kv, outer=outer)
+    te = np.linspace(0, 0.3, 31)
+    runs = [hp.simulate(robot, x0, 0.3, controller=ctrl, engine=e, method="RK45", rtol=1e-10, t_eval=te)
+            for e in ("reference", "compiled")]
+    assert np.max(np.abs(runs[0].q - runs[1].q)) < 1e-9
+    tr = runs[1]
+    assert np.ptp(tr.x[:, 0]) > 1e-3                       # the outer loop moved the pistons
+    ri = np.array([0.004, -0.002])
+    for k in (5, 15, 30):
+        f = robot.params.cap_area * tr.p_cap[k] - robot.params.head_area * tr.p_head[k]
+        I, Io = tr.states[k, 8:10], tr.states[k, 10:12]
+        ref = f0 + kpo * (ri - tr.x[k]) + Io + kdo * (0.0 - tr.xdot[k])
+        u = kp * (ref - f) + I + kv * tr.xdot[k]
+        np.testing.assert_allclose(tr.u[k], u, rtol=1e-8, atol=1e-13)
+
+
+def test_gains_are_runtime_parameters_and_batches_run_controllers():
+    """Two gain sets share one compiled kernel; simulate_batch runs a controlled robot over designs and
+    gives each design's single run; a robot under a controller pickles (process pools)."""
+    import pickle
+
+    from hydropin.engines._casadi_rhs import topology_key
+
+    robot = hp.load_robot("paper_2dof")
+    target = hp.targets.step(robot.q_nominal + [0.02, 0.0], t0=0.01)
+    a = robot.with_controller(hp.control.position(target, kp=20.0, ki=1.0))
+    b = robot.with_controller(hp.control.position(target, kp=60.0, ki=4.0))
+    assert topology_key(a, "pressure", with_external_force=False) == topology_key(b, "pressure",
+                                                                                    with_external_force=False)
+    assert not np.array_equal(pack_params(a), pack_params(b))
+    designs = [{"cyl1": {"cap_area": 7e-4 * s}} for s in (0.9, 1.0, 1.1)]
+    res = hp.simulate_batch(a, designs, duration=0.2, method="RK45", rtol=1e-9)
+    for k, d in enumerate(designs):
+        r = a.replace_cylinder("cyl1", **d["cyl1"])
+        one = hp.simulate(r, r.rest_state(), 0.2, engine="compiled", method="RK45", rtol=1e-9, t_eval=res.t)
+        np.testing.assert_allclose(res.states[k], one.states, rtol=1e-9, atol=1e-12)
+    back = pickle.loads(pickle.dumps(a))
+    np.testing.assert_array_equal(pack_params(back), pack_params(a))

@@ -182,3 +182,28 @@ def test_environment_errors_name_the_culprit():
         robot.with_payload(-1.0, robot.end_effector)
     with pytest.raises(hp.HydropinError, match="not a limited joint"):
         hp.simulate(robot.with_joint_limits(stiffness={"elbow": 1.0}), robot.rest_state(), 0.01)
+
+
+def test_urdf_joint_friction_in_both_engines(tmp_path):
+    """<dynamics friction="F"> becomes τ_f = −F tanh(q̇ / v_f) on that joint (v_f = 1e-3), in both engines."""
+    from test_floating_base import MIMIC_URDF
+
+    text = MIMIC_URDF.replace('<mimic joint="j1" multiplier="2.0" offset="0.0"/>', '<dynamics friction="5.0"/>')
+    path = tmp_path / "fric.urdf"
+    path.write_text(text, encoding="utf-8")
+    robot = hp.load_robot(path)
+    assert np.asarray(robot.model.friction)[1] == 5.0
+    free = robot.with_environment(hp.environment.JointFriction(np.zeros(2)))
+    P, Pf = pack_params(robot), pack_params(free)
+    x = robot.rest_state(np.array([0.1, 0.2]), strict=False).vector(robot)
+    kern, kern_f = get_kernel(robot, "pressure").impl, get_kernel(free, "pressure").impl
+    M = pin.crba(robot.model, robot.model.createData(), x[:2])
+    for v2 in (0.0, 5e-4, -0.3):
+        xx = x.copy()
+        xx[3] = v2
+        tau = np.array([0.0, -5.0 * np.tanh(v2 / 1e-3)])
+        want = np.linalg.solve(M, tau)
+        d_ref = ReferenceRHS(robot, "pressure", None)(0.0, xx)[2:4] - ReferenceRHS(free, "pressure", None)(0.0, xx)[2:4]
+        d_c = kern.eval_rhs(xx, np.zeros(1), P)[2:4] - kern_f.eval_rhs(xx, np.zeros(1), Pf)[2:4]
+        np.testing.assert_allclose(d_ref, want, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(d_c, want, rtol=1e-9, atol=1e-9)

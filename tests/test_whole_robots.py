@@ -123,3 +123,28 @@ def test_hyq_squat_tracks(stance):
     assert np.ptp(tr.q[:, 2]) > 0.03                             # the trunk went down and up
     assert abs(tr.q[-1, 2] - tr.q[0, 2]) < 2e-3
     assert _slip(stance.robot, tr) < 0.01
+
+
+def test_panda_fingers_follow_their_mimic(tmp_path):
+    """example-robot-data's panda: panda_finger_joint2 mimics panda_finger_joint1 (multiplier 1); with the
+    coupling on by default, a finger moved by a joint servo carries the other with it, in both engines."""
+    from conftest import HAVE_ERD
+    from test_compiled import PANDA_SIDECAR
+
+    if not HAVE_ERD:
+        pytest.skip("example-robot-data not installed")
+    path = tmp_path / "panda.hydro.toml"
+    path.write_text(PANDA_SIDECAR)
+    robot = hp.load_robot(path)
+    assert any(isinstance(e, MimicCoupling) for e in hp.elements.elements_of(robot))
+    servo = hp.environment.joint_servo(["panda_finger_joint1"], kp=200.0, kd=5.0, reference=[0.03])
+    robot = robot.with_environment(servo)
+    model = robot.model
+    i1, i2 = (model.joints[model.getJointId(n)].idx_q for n in ("panda_finger_joint1", "panda_finger_joint2"))
+    x0 = robot.rest_state(strict=False)
+    runs = [hp.simulate(robot, x0, 0.3, engine=e, method=STIFF[e], rtol=1e-8, t_eval=np.linspace(0, 0.3, 31),
+                        warn=False) for e in ("reference", "compiled")]
+    assert np.max(np.abs(runs[0].q - runs[1].q)) < 1e-6
+    tr = runs[1]
+    assert tr.q[-1, i1] > 0.01                                       # the servo opened finger 1
+    assert np.max(np.abs(tr.q[:, i2] - tr.q[:, i1])) < 1e-3          # finger 2 came along
