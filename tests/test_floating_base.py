@@ -15,12 +15,13 @@ from types import SimpleNamespace
 import numpy as np
 import pinocchio as pin
 import pytest
+from test_kinematics import fd_jacobian_of_lengths
 
 import hydropin as hp
 from hydropin import errors
 from hydropin.batch_kinematics import BatchKinematics
 from hydropin.configuration import held_velocity_rows, is_floating_base, normalize_configuration
-from hydropin.kinematics import cylinder_lengths, point_jacobian_frame
+from hydropin.kinematics import point_jacobian_frame
 from hydropin.locate import example_robot_data_urdf
 
 FEET = ("lf_foot", "rf_foot", "lh_foot", "rh_foot")
@@ -93,19 +94,6 @@ def hyq():
     return hp.load_robot("hyq")
 
 
-def _fd_moment_arms(robot, q: np.ndarray, eps: float = 1e-6) -> np.ndarray:
-    """∂l/∂v (m, nv) by central differences along pin.integrate."""
-    data = robot.data()
-    G = np.empty((robot.m, robot.nv))
-    for k in range(robot.nv):
-        dv = np.zeros(robot.nv)
-        dv[k] = eps
-        lp = cylinder_lengths(robot, data, pin.integrate(robot.model, q, dv))
-        lm = cylinder_lengths(robot, data, pin.integrate(robot.model, q, -dv))
-        G[:, k] = (lp - lm) / (2 * eps)
-    return G
-
-
 def _random_q(robot, rng, scale: float = 0.2) -> np.ndarray:
     return pin.integrate(robot.model, robot.q_nominal, scale * rng.standard_normal(robot.nv))
 
@@ -155,7 +143,7 @@ def test_pendulum_moment_arms_match_finite_differences(pendulum):
         q = _random_q(pendulum, rng)
         kin = hp.cylinder_kinematics(pendulum, q)
         assert kin.G.shape == (2, 2)
-        np.testing.assert_allclose(kin.G, _fd_moment_arms(pendulum, q), atol=1e-8)
+        np.testing.assert_allclose(kin.G, fd_jacobian_of_lengths(pendulum, q), atol=1e-8)
         assert abs(kin.G[0, 0]) > 1e-3 and abs(kin.G[1, 1]) > 1e-3, "each cylinder moves with its joint"
         L, G = bk.cylinders(q[None], pendulum.params)
         np.testing.assert_allclose(L[0], kin.l, atol=1e-13)
@@ -235,7 +223,7 @@ def test_hyq_floating_moment_arms_and_batch(hyq_floating):
     data = hyq_floating.data()
     for k, q in enumerate(Q):
         kin = hp.cylinder_kinematics(hyq_floating, q)
-        np.testing.assert_allclose(kin.G, _fd_moment_arms(hyq_floating, q), atol=1e-8)
+        np.testing.assert_allclose(kin.G, fd_jacobian_of_lengths(hyq_floating, q), atol=1e-8)
         np.testing.assert_allclose(kin.G[:, :6], 0.0, atol=1e-12)   # cylinders act inside the robot
         np.testing.assert_allclose(L[k], kin.l, atol=1e-12)
         np.testing.assert_allclose(G[k], kin.G, atol=1e-12)
