@@ -30,8 +30,9 @@ from typing import Any
 
 import numpy as np
 
+from hydropin.elements import element_scale
 from hydropin.errors import OptionError
-from hydropin.inputs import Input, Sampled, Sine, Step, Zero
+from hydropin.inputs import Input, MinimumJerk, Sampled, Sine, Step, Zero
 
 __all__ = ["AutoChoice", "choose_method", "linearise", "rk4_linear_error", "input_components"]
 
@@ -153,7 +154,7 @@ class _Evaluator:
 
         out = np.empty_like(X)
         for r, (x, u) in enumerate(zip(X, U)):
-            rhs = ReferenceRHS(self.robot, self._reference, Step(u[: self.robot.m], 0.0), params=P)
+            rhs = ReferenceRHS(self.robot, self._reference, Step(u[: self.nu], 0.0), params=P)
             out[r] = rhs(0.0, x)
         return out
 
@@ -165,12 +166,15 @@ class _Plan:
     def __init__(self, robot, representation, compiled: bool = True) -> None:
         self.robot, self.representation = robot, representation   # kept alive: keyed by their ids
         self.evaluator = _Evaluator(robot, representation, compiled)
-        nx, m, nu = robot.nx, robot.m, self.evaluator.nu
+        nx, nu = robot.nx, self.evaluator.nu
+        controlled = robot.controller is not None
+        m = nu if controlled else robot.m          # the inputs: valve commands, or a controller's targets and rates
         n_mech = robot.nq + robot.nv
         self.sx = np.ones(nx)
-        self.sx[n_mech:] = np.asarray(representation.scale(), dtype=float)[: nx - n_mech]
-        lim = np.asarray(representation.params.spool_limit, dtype=float) if m else np.ones(1)
-        self.du = _FD_STEP * np.where(np.isfinite(lim), lim, 1e-3) * np.ones(nu)
+        scale = np.concatenate([np.asarray(representation.scale(), dtype=float), element_scale(robot)])
+        self.sx[n_mech:] = scale[: nx - n_mech]
+        lim = np.asarray(representation.params.spool_limit, dtype=float) if robot.m and not controlled else np.ones(1)
+        self.du = _FD_STEP * np.where(np.isfinite(lim), lim, 1e-3 if not controlled else 1.0) * np.ones(nu)
         self.n = n = nx + m
         self.nx, self.m, self.nu = nx, m, nu
         # Row 0: (x0, u0); rows 1..n: + perturbation of x_i then u_j; rows n+1..2n: − perturbation.
@@ -292,6 +296,17 @@ def _bandwidth(inputs: Input, m: int, duration: float) -> tuple[float, bool, str
         amp = np.asarray(inputs.params["amplitude"], dtype=float)
         jumps = 0.0 < t0 < duration and np.any(amp != 0.0)
         return (math.inf if jumps else 0.0), bool(jumps), "step input" if jumps else "constant input"
+    if isinstance(inputs, MinimumJerk):       # a controller's moves: a step when T = 0
+        n = m // 2
+        r0, r1, t0, T = (inputs._channel(k) for k in ("start", "final", "t0", "duration"))
+        moving = (r1 != r0) & (t0 + T > 0.0) & (t0 < duration)
+        if not moving.any():
+            return 0.0, False, "constant target"
+        if np.any(moving & (T == 0.0) & (t0 > 0.0)):
+            return math.inf, True, "step target"
+        # s(τ) = 10τ³ − 15τ⁴ + 6τ⁵: max |ṡ| / half its range = (15/8)/T / (1/2) = 3.75/T
+        w = float(np.max(np.where(moving & (T > 0), 3.75 / np.where(T > 0, T, 1.0), 0.0)))
+        return w, False, f"minimum-jerk target ({n} channels)"
     if isinstance(inputs, Sampled):
         t = inputs.t
         u = np.broadcast_to(inputs.u, (t.size, m)) if inputs.u.shape[1] == 1 else inputs.u
@@ -532,7 +547,8 @@ def choose_method(robot, representation, x0: np.ndarray, params: np.ndarray, inp
 
     accuracy = _check_accuracy(accuracy)
     duration = _check_duration(duration)
-    m = robot.m
+    # Under a controller the input is its targets and their rates (the closed loop is in the linearisation).
+    m = robot.nu if robot.controller is not None else robot.m
     # An Input already checked for this robot is used as is (check() re-validates every parameter).
     inp = inputs if isinstance(inputs, Input) and inputs.m == m else as_input(inputs, m)
     pl = _plan(robot, representation, engine == "compiled")
@@ -604,13 +620,16 @@ def _q_span(robot, inp, lam, V, Vinv, f0, B, u0, omega, c, duration) -> float:
     """
     nq = robot.nq
     if omega is not None:
-        G = B[:, : c.shape[1]] @ c.T if robot.m else np.zeros((B.shape[0], omega.size), complex)
+        G = B[:, : c.shape[1]] @ c.T if B.shape[1] else np.zeros((B.shape[0], omega.size), complex)
         moving = omega != 0.0
         Gm = Vinv @ G[:, moving]
         amp = np.abs(V[:nq] @ (Gm / (1j * omega[moving][None, :] - lam[:, None]))).sum(axis=1)
         return float(2.0 * amp.max(initial=0.0))
     du = np.zeros(B.shape[1])
-    if robot.m and not isinstance(inp, Zero):
+    if robot.controller is not None and not isinstance(inp, Zero):   # targets: their largest deviation
+        tg = np.linspace(0.0, duration, 257)
+        du[:] = np.abs(inp.values(tg)[:, :du.size] - u0).max(axis=0)
+    elif robot.m and not isinstance(inp, Zero):
         if isinstance(inp, Sampled):
             us = np.broadcast_to(inp.u, (inp.t.size, robot.m))
             du[: robot.m] = np.abs(us - u0).max(axis=0)
@@ -628,7 +647,7 @@ def _q_span(robot, inp, lam, V, Vinv, f0, B, u0, omega, c, duration) -> float:
 def _rk4_choice(robot, lam, V, Vinv, f0, B, omega, c, ladder, first, duration, accuracy, rho, omega_in,
                 what) -> AutoChoice | None:
     """The largest stable ladder step whose predicted linear error is ≤ accuracy / RK4_SAFETY, or None."""
-    G = B[:, : c.shape[1]] @ c.T if robot.m else np.zeros((B.shape[0], omega.size), complex)   # (nx, K)
+    G = B[:, : c.shape[1]] @ c.T if B.shape[1] else np.zeros((B.shape[0], omega.size), complex)   # (nx, K)
     G[:, omega == 0.0] += f0[:, None]          # a non-equilibrium start: constant forcing
     if first >= ladder.size:
         return None

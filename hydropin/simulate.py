@@ -466,7 +466,7 @@ def _auto_choice(robot, eng, rep, x0, initial_representation, casimir_reference,
         raise OptionError("method='auto' linearises a constant external force only; pass a fixed method for a "
                           "time-varying `external_force`.")
     duration = _positive(duration, "duration", " of seconds")
-    inp = as_input(inputs, robot.m)
+    inp = as_input(inputs, robot.nu if robot.controller is not None else robot.m)   # a controller: its targets
     if inp.kind == "callable":
         raise OptionError("method='auto' needs an input it can analyse (hp.inputs.sine/step/sampled/"
                           "piecewise_constant or None), not a Python callable; pass a fixed method.")

@@ -305,3 +305,20 @@ def test_gains_are_runtime_parameters_and_batches_run_controllers():
         np.testing.assert_allclose(res.states[k], one.states, rtol=1e-9, atol=1e-12)
     back = pickle.loads(pickle.dumps(a))
     np.testing.assert_array_equal(pack_params(back), pack_params(a))
+
+
+def test_auto_method_holds_its_accuracy_under_a_controller():
+    """method="auto" reads a controller's targets (step, minimum-jerk, sine) and linearises the closed loop:
+    err_q ≤ 1e-6 rad against RK45 at rtol 1e-12, in both engines."""
+    robot = hp.load_robot("paper_2dof")
+    kp = hp.control.position_gains(robot, 0.04)
+    te = np.linspace(0, 0.5, 501)
+    for target in (hp.targets.step(robot.q_nominal + [0.02, 0.0], t0=0.05),
+                   hp.targets.minimum_jerk(robot.q_nominal + [0.05, -0.02], 0.3, t0=0.05), hp.targets.sine(0.01, 2.0)):
+        ctrl = hp.control.position(target, kp=kp, ki=2 * kp, feedforward=1.0 / KV)
+        ref = hp.simulate(robot, robot.rest_state(), 0.5, controller=ctrl, engine="compiled", method="RK45", rtol=1e-12,
+                          t_eval=te)
+        for engine in ("compiled", "reference"):
+            tr = hp.simulate(robot, robot.rest_state(), 0.5, controller=ctrl, engine=engine, method="auto", t_eval=te)
+            assert tr.stats["requested_method"] == "auto"
+            assert np.max(np.abs(tr.q - ref.q)) <= 1e-6, (target.kind, engine)
