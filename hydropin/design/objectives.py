@@ -361,6 +361,99 @@ def stroke_margin(robot, trajectory) -> float:
     return float(np.min(1.0 - np.abs(x).max(axis=0) / (0.5 * robot.params.stroke)))
 
 
+# --------------------------------------------------------------------------- tasks under a controller
+# A robot with a controller (robot.with_controller(...)) runs its task instead of the valve step: the
+# controller's targets drive the run, its loads (walls, payloads) act on it. These objectives score that
+# run; all are maximised, so costs enter with a minus sign.
+def _summary_or_arrays(trajectory, what: str):
+    if trajectory is None:
+        raise DesignError(f"{what} needs the task's trajectory.")
+    return getattr(trajectory, "summary", None)
+
+
+def tracking(robot, trajectory) -> float:
+    """Minus the largest tracking error max_t,j |y_j(t) − r_j(t)| of the controller's channels [rad, m, N].
+
+    Position loops: joint angles or piston positions against the targets; force loops: the measured
+    force A+p+ − A−p− (or Gᵀf) against the force targets.
+    """
+    if trajectory is None:
+        raise DesignError("tracking needs the task's trajectory.")
+    ctrl = robot.controller
+    target = np.asarray(trajectory.target, dtype=float)
+    space = ctrl._target_space()
+    if space == "joint":
+        y = np.asarray(trajectory.q)[:, ctrl._iq]
+    elif space == "cylinder":
+        y = np.asarray(trajectory.x)[:, ctrl._iv]
+    else:
+        p = robot.params
+        f = p.cap_area * np.asarray(trajectory.p_cap) - p.head_area * np.asarray(trajectory.p_head)
+        if space == "torque":   # Gᵀ f at every sample
+            data = robot.data()
+            f = np.stack([cylinder_kinematics(robot, data, q).G.T @ fk for q, fk in zip(np.asarray(trajectory.q), f)])
+        y = f[:, ctrl._iv]
+    return -float(np.max(np.abs(y - target[:, :y.shape[1]])))
+
+
+def peak_pressure(robot, trajectory) -> float:
+    """Minus the largest chamber pressure over the run [Pa] (cylinder and hose rating)."""
+    summary = _summary_or_arrays(trajectory, "peak_pressure")
+    if summary is not None and "p_cap" in summary:
+        return -summary.peak_pressure
+    return -float(max(np.max(trajectory.p_cap), np.max(trajectory.p_head)))
+
+
+def peak_flow(robot, trajectory) -> float:
+    """Minus the largest valve flow max(|Q+|, |Q−|) over the run and the cylinders [m³/s] (valve sizing)."""
+    summary = _summary_or_arrays(trajectory, "peak_flow")
+    if summary is not None and "flow_cap" in summary:
+        return -float(np.max(summary.peak_flow))
+    return -float(max(np.max(np.abs(trajectory.flow_cap)), np.max(np.abs(trajectory.flow_head))))
+
+
+def hydraulic_energy(robot, trajectory) -> float:
+    """Minus the hydraulic energy drawn from the supply ∫ p_s Σ Q_supply dt [J] (pump sizing)."""
+    summary = _summary_or_arrays(trajectory, "hydraulic_energy")
+    if summary is not None and "supply_power" in summary:
+        return -summary.supply_energy
+    p_s = np.asarray(trajectory.p_supply, dtype=float)
+    power = p_s * np.sum(np.asarray(trajectory.flow_supply), axis=1)
+    t = np.asarray(trajectory.t, dtype=float)
+    return -float(np.sum(0.5 * (power[1:] + power[:-1]) * np.diff(t)))
+
+
+def saturation_time(robot, trajectory) -> float:
+    """Minus the time some valve command sits at its limit [s] (trapezoid over the samples; the limit is the
+    smaller of the spool limit and the controller's ``limit``)."""
+    if trajectory is None:
+        raise DesignError("saturation_time needs the task's trajectory.")
+    lim = np.asarray(robot.params.spool_limit, dtype=float)
+    ctrl = robot.controller
+    if ctrl is not None and ctrl.limit is not None:
+        lim = np.minimum(lim, ctrl.limit)
+    u = np.abs(np.asarray(trajectory.u, dtype=float))
+    at = np.any(u >= lim * (1.0 - 1e-9), axis=1).astype(float)
+    t = np.asarray(trajectory.t, dtype=float)
+    return -float(np.sum(0.5 * (at[1:] + at[:-1]) * np.diff(t)))
+
+
+def _needs_controller(robot) -> str | None:
+    if robot.controller is None:
+        return (f"robot '{robot.name}' has no controller: `tracking` scores a task; attach one with "
+                "robot.with_controller(hp.control.position(...)) (docs/control.md)")
+    return _has_cylinders(robot)
+
+
+def _needs_a_limit(robot) -> str | None:
+    lim = np.asarray(robot.params.spool_limit, dtype=float)
+    ctrl = robot.controller
+    if np.all(~np.isfinite(lim)) and (ctrl is None or ctrl.limit is None):
+        return (f"robot '{robot.name}': no valve has a spool limit (and no controller `limit`), so nothing "
+                "saturates; give the cylinders `spool_limit` or the controller `limit=`")
+    return _has_cylinders(robot)
+
+
 def moment_arm(robot, trajectory=None) -> float:
     """The weakest cylinder's moment arm at q_nominal [m/rad or m/m]: min over cylinders of the
     norm of its row of G = ∂l/∂q (0 at a dead point, where the cylinder cannot move its joints)."""
@@ -459,8 +552,22 @@ FORCE_CAPACITY = Objective("force_capacity", force_capacity, needs_trajectory=Fa
                            description="static endpoint force available in every direction at q_nominal",
                            supports=_force_capacity_supports)
 
+TRACKING = Objective("tracking", tracking, needs_trajectory=True, unit="rad, m or N",
+                     description="minus the largest tracking error of the controller's task",
+                     supports=_needs_controller)
+PEAK_PRESSURE = Objective("peak_pressure", peak_pressure, needs_trajectory=True, unit="Pa", uses_summary=True,
+                          description="minus the largest chamber pressure of the run", supports=_has_cylinders)
+PEAK_FLOW = Objective("peak_flow", peak_flow, needs_trajectory=True, unit="m³/s", uses_summary=True,
+                      description="minus the largest valve flow of the run (valve sizing)", supports=_has_cylinders)
+HYDRAULIC_ENERGY = Objective("hydraulic_energy", hydraulic_energy, needs_trajectory=True, unit="J",
+                             uses_summary=True, description="minus the energy drawn from the supply (pump sizing)",
+                             supports=_has_cylinders)
+SATURATION_TIME = Objective("saturation_time", saturation_time, needs_trajectory=True, unit="s",
+                            description="minus the time a valve command sits at its limit", supports=_needs_a_limit)
+
 BUILTIN = {"e1": E1, "e2": E2, "e3": E3, "stroke_margin": STROKE_MARGIN, "moment_arm": MOMENT_ARM,
-           "force_capacity": FORCE_CAPACITY}
+           "force_capacity": FORCE_CAPACITY, "tracking": TRACKING, "peak_pressure": PEAK_PRESSURE,
+           "peak_flow": PEAK_FLOW, "hydraulic_energy": HYDRAULIC_ENERGY, "saturation_time": SATURATION_TIME}
 
 
 def get_objective(obj) -> Objective:

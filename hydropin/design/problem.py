@@ -31,7 +31,7 @@ from hydropin.design.space import DesignSpace, InfeasibleDesignError, check_feas
 from hydropin.engines import ENGINES
 from hydropin.errors import DesignError, HydropinError, SimulationError
 from hydropin.representations import REPRESENTATIONS
-from hydropin.trajectory import ARRAYS, robot_fingerprint
+from hydropin.trajectory import ARRAYS, CIRCUIT_ARRAYS, OPTIONAL_ARRAYS, robot_fingerprint
 
 #: Most output samples of one design's step response (and 100x that many fixed steps).
 MAX_STEP_SAMPLES = 1_000_000
@@ -188,8 +188,8 @@ class StepTrajectory:
         return self._full
 
     def __getattr__(self, name: str):
-        # Any other Trajectory array (p_cap, force, energy, …) comes from the full trajectory.
-        if name in ARRAYS:
+        # Any other Trajectory array (p_cap, force, energy, …, a controller's targets) comes from the full trajectory.
+        if name in ARRAYS or name in CIRCUIT_ARRAYS or name in OPTIONAL_ARRAYS:
             return getattr(self.full(), name)
         raise AttributeError(name)
 
@@ -234,7 +234,9 @@ def default_simulator(robots: Sequence[Any], *, representation: str, engine: str
     returns :class:`StepSummary` objects.
     """
     out: list = []
-    inputs = hp.inputs.step(step.amplitude)
+    controlled = bool(robots) and robots[0].controller is not None
+    # Under a controller the run is its task: the targets drive it (no valve step), its loads act on it.
+    inputs = None if controlled else hp.inputs.step(step.amplitude)
     if engine == "compiled" and (len(robots) > 1 or summary):
         batched = _compiled_batch(robots, representation, step, inputs, summary)
         if batched is not None:
@@ -247,7 +249,8 @@ def default_simulator(robots: Sequence[Any], *, representation: str, engine: str
                               rtol=step.rtol, dt=step.dt, t_eval=step.t_eval(), engine=engine, **options)
             if engine == "compiled":
                 t, X, stats = res
-                res = StepTrajectory(robot, t, X, representation, stats, inputs)
+                res = StepTrajectory(robot, t, X, representation, stats,
+                                     _target_input(robot, representation, x0) if controlled else inputs)
             out.append(res)
         except HydropinError as exc:
             out.append(exc)
@@ -265,6 +268,8 @@ def _compiled_batch(robots: Sequence[Any], representation: str, step: StepRespon
         return None  # e.g. a design the batch cannot take: fall back to one call per design
     out: list = []
     summaries = res.summaries if summary else None
+    # a batch shares one target input, built from the first design's start (hydropin.batch.simulate_batch)
+    target = _target_input(robots[0], representation, rest_state(robots[0])) if inputs is None else None
     for k, robot in enumerate(robots):
         if int(res.status[k]) != 0 or (summaries[k] is None if summary else not np.all(np.isfinite(res.states[k]))):
             out.append(SimulationError(f"compiled step response failed (status {int(res.status[k])})"))
@@ -273,8 +278,17 @@ def _compiled_batch(robots: Sequence[Any], representation: str, step: StepRespon
                  "rhs_count": int(res.rhs_count[k]), "steps": int(res.steps[k]),
                  "wall_time": float(res.stats.get("wall_time", np.nan)) / len(robots), "batch": len(robots)}
         out.append(StepSummary(robot, res.t, summaries[k], stats) if summary else
-                   StepTrajectory(robot, res.t, res.states[k], representation, stats, inputs))
+                   StepTrajectory(robot, res.t, res.states[k], representation, stats,
+                                  inputs if inputs is not None else target))
     return out
+
+
+def _target_input(robot, representation: str, x0):
+    """The controller's target input of a task run from ``x0`` (as :func:`hydropin.simulate` builds it)."""
+    from hydropin.simulate import initial_vector, make_representation, measured_channels
+
+    rep = make_representation(robot, representation)
+    return robot.controller.target_input(robot, measured_channels(robot, rep, initial_vector(robot, x0, rep)))
 
 
 class DesignProblem:
