@@ -58,3 +58,60 @@ def test_task_objectives_refuse_before_simulating():
     with pytest.raises(DesignError, match="nothing saturates"):
         free = _controlled(limit=None)
         DesignProblem(free, planar_arm_space(free), ("saturation_time",), engine="compiled")
+
+
+def test_e1_and_force_capacity_on_an_arm_with_fewer_cylinders_than_joints(tmp_path):
+    """example-robot-data's panda (nv = 9) with 2 cylinders on joints 2 and 4: e1 and force_capacity hold the
+    other joints and use G on the two driven ones. By hand: G from finite differences of Pinocchio pin
+    distances, J_e from Pinocchio, e1 = √det(J_cᵀJ_c), capacity from a 720-direction bisection in the plane
+    J_e,S spans (QR basis)."""
+    import pinocchio as pin
+    from conftest import HAVE_ERD
+    from test_compiled import PANDA_SIDECAR
+    from test_summary import _moment_arms_by_hand
+
+    from hydropin.design.objectives import E1, FORCE_CAPACITY, driven_velocities
+
+    if not HAVE_ERD:
+        pytest.skip("example-robot-data not installed")
+    path = tmp_path / "panda.hydro.toml"
+    # the elbow cylinder from link 3 (not link 2): each cylinder then moves one joint (2 and 4)
+    path.write_text(PANDA_SIDECAR.replace('base = { link = "panda_link2", xyz = [0.06, -0.1, 0.0] }',
+                                          'base = { link = "panda_link3", xyz = [0.08, 0.0, -0.12] }'))
+    robot = hp.load_robot(path)
+    assert (robot.m, robot.nv) == (2, 9)
+    S = driven_velocities(robot)
+    model = robot.model
+    assert S == [model.joints[model.getJointId(n)].idx_v for n in ("panda_joint2", "panda_joint4")]
+    assert E1.refusal(robot) is None and FORCE_CAPACITY.refusal(robot) is None
+    q0 = robot.q_nominal
+    data = model.createData()
+    G = _moment_arms_by_hand(robot)[:, S]
+    Je = pin.computeFrameJacobian(model, data, q0, robot.end_effector_id, pin.LOCAL_WORLD_ALIGNED)[:3][:, S]
+    Jc = Je @ np.linalg.inv(G)
+    assert E1(robot) == pytest.approx(np.sqrt(np.linalg.det(Jc.T @ Jc)), rel=1e-6)
+    g = pin.computeGeneralizedGravity(model, data, q0)[S]
+    fl, p = robot.fluid, robot.params
+    f_hi = fl.supply_pressure * p.cap_area - fl.tank_pressure * p.head_area
+    f_lo = fl.tank_pressure * p.cap_area - fl.supply_pressure * p.head_area
+
+    def holds(F):
+        f = np.linalg.solve(G.T, g + Je.T @ F)
+        return bool(np.all((f >= f_lo) & (f <= f_hi)))
+
+    basis, _ = np.linalg.qr(Je)                     # (3, 2): the plane the tip moves in with joints 2 and 4
+    best = np.inf
+    for th in np.linspace(0, 2 * np.pi, 720, endpoint=False):
+        d = basis @ np.array([np.cos(th), np.sin(th)])
+        lo, hi = 0.0, 1e6
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if holds(mid * d) else (lo, mid)
+        best = min(best, lo)
+    value = FORCE_CAPACITY(robot)
+    assert value > 0 and value == pytest.approx(best, rel=1e-4)
+    # the elbow cylinder from link 2 moves joints 3 and 4: G is 2 x 3 on the driven joints, refused by name
+    other = tmp_path / "panda2.hydro.toml"
+    other.write_text(PANDA_SIDECAR)
+    reason = E1.refusal(hp.load_robot(other))
+    assert reason is not None and "m = 2 cylinders moving 3 joint velocities" in reason

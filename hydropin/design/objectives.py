@@ -12,7 +12,8 @@ e3     max_t ‖J_e^{−T} Gᵀ f(t)‖₂ over a valve step response         N 
   m×nv moment-arm matrix. For a planar arm J_c has a zero row (the joint-axis direction); e1 is
   the product of J_c's singular values over the task-space rank (that of J_e), which for a
   2-DOF planar arm is √det(J_cᵀ J_c) = |det| of the planar 2×2 map — the paper's √det(J_c J_cᵀ)
-  in the plane (tip velocity per unit cylinder velocity). Needs m = nv (G square).
+  in the plane (tip velocity per unit cylinder velocity). Needs G square on the joints the cylinders
+  move (the other joints held).
 * e2 integrates the area element √det(J_eᵀ J_e) (= |det J_planar|) over the joint-space set
   within the strokes that the cylinders can drive to from q_nominal (not through a dead point of
   zero moment arm, see :func:`stroke_box`). That set is a box when every cylinder spans exactly one joint and every
@@ -91,21 +92,46 @@ class Objective:
 
 
 # --------------------------------------------------------------------------- e1
+def driven_velocities(robot) -> list[int]:
+    """Velocity indices of the joints the cylinders move (the union of the joints between each cylinder's
+    two bodies); the other joints are held (by their own drives, or locked) in e1 and force_capacity."""
+    def make():
+        model = robot.model
+        out = set()
+        for js in cylinder_joints(robot):
+            for j in js:
+                out.update(range(model.idx_vs[j], model.idx_vs[j] + model.joints[j].nv))
+        return sorted(out)
+
+    return robot.model_memo(("driven_velocities", tuple((c.base_joint, c.rod_joint) for c in robot.cylinders)), make)
+
+
 def cylinder_jacobian(robot, q=None, data=None) -> np.ndarray:
-    """J_c = J_e G⁻¹, shape (3, m): tip velocity [m/s] per cylinder velocity [m/s]."""
-    if robot.m != robot.nv:
-        raise DesignError(f"e1 needs as many cylinders as joints (G square); robot '{robot.name}' has "
-                          f"m = {robot.m}, nv = {robot.nv}.")
+    """J_c = J_e,S G_S⁻¹, shape (3, m): tip velocity [m/s] per cylinder velocity [m/s], the joints S the
+    cylinders move free and every other joint held (all joints when m = nv and the cylinders span them)."""
+    reason = _square_on_driven(robot)
+    if reason:
+        raise DesignError(reason)
     if robot.end_effector_id is None:
         raise DesignError(f"e1/e2/e3 need an end effector; robot '{robot.name}' has none "
                           "(set `end_effector` in its annotations).")
+    S = driven_velocities(robot)
     if q is None:
         # at q_nominal: G of the design's memo (shared with check_feasible), J_e of the model's
         G, Je = nominal_kinematics(robot).G, _ee_jacobian(robot, None, None)
     else:
         data = robot.data() if data is None else data
         G, Je = cylinder_kinematics(robot, data, q).G, _ee_jacobian(robot, data, q)
-    return np.linalg.solve(G.T, Je.T).T
+    return np.linalg.solve(G[:, S].T, Je[:, S].T).T
+
+
+def _square_on_driven(robot) -> str | None:
+    """Why G restricted to the driven joints is not square (None: it is)."""
+    S = driven_velocities(robot) if robot.m else []
+    if robot.m == 0 or len(S) != robot.m:
+        return (f"e1 and force_capacity need as many cylinders as the joints they move (G square on them); robot "
+                f"'{robot.name}' has m = {robot.m} cylinders moving {len(S)} joint velocities")
+    return None
 
 
 def _ee_jacobian(robot, data, q) -> np.ndarray:
@@ -482,6 +508,9 @@ def force_capacity(robot, trajectory=None, *, q=None) -> float:
         data = robot.data()
         G, Je = cylinder_kinematics(robot, data, q).G, _ee_jacobian(robot, data, q)
     g = pin.computeGeneralizedGravity(robot.model, robot.data(), np.asarray(q, dtype=float))
+    # joints the cylinders do not move are held by their own drives: only the driven rows balance
+    S = driven_velocities(robot)
+    G, Je, g = G[:, S], Je[:, S], g[S]
     # the task space: J_e's row space (for a planar arm, its plane)
     U, sv, _ = np.linalg.svd(Je, full_matrices=False)
     basis = U[:, sv > 1e-10 * max(sv[0], 1e-300)]                   # (3, k) orthonormal directions
@@ -499,10 +528,7 @@ def force_capacity(robot, trajectory=None, *, q=None) -> float:
 
 
 def _force_capacity_supports(robot) -> str | None:
-    if robot.m != robot.nv:
-        return (f"force_capacity needs as many cylinders as joints (G square); robot '{robot.name}' has "
-                f"m = {robot.m}, nv = {robot.nv}")
-    return _needs_end_effector(robot)
+    return _square_on_driven(robot) or _needs_end_effector(robot)
 
 
 def _has_cylinders(robot) -> str | None:
@@ -516,11 +542,8 @@ def _needs_end_effector(robot) -> str | None:
 
 
 def _e1_supports(robot) -> str | None:
-    """e1 is J_e G⁻¹: an end effector and a square G (as many cylinders as joints)."""
-    if robot.m != robot.nv:
-        return (f"e1 needs as many cylinders as joints (G square); robot '{robot.name}' has m = {robot.m}, "
-                f"nv = {robot.nv}")
-    return _needs_end_effector(robot)
+    """e1 is J_e,S G_S⁻¹: an end effector and G square on the joints S the cylinders move."""
+    return _square_on_driven(robot) or _needs_end_effector(robot)
 
 
 def _e2_supports(robot) -> str | None:
