@@ -115,3 +115,25 @@ def test_e1_and_force_capacity_on_an_arm_with_fewer_cylinders_than_joints(tmp_pa
     other.write_text(PANDA_SIDECAR)
     reason = E1.refusal(hp.load_robot(other))
     assert reason is not None and "m = 2 cylinders moving 3 joint velocities" in reason
+
+
+def test_posture_set_objectives():
+    """over_postures: the worst (or mean) of e1 / force_capacity over a posture set, each posture's value the
+    objective at that q; a design problem takes it, and a set of the wrong width is refused by name."""
+    from hydropin.design.objectives import E1, FORCE_CAPACITY, force_capacity, manipulability, over_postures
+
+    robot = hp.load_robot("paper_2dof")
+    Q = robot.q_nominal + np.array([[0.0, 0.0], [0.2, -0.1], [-0.15, 0.25], [0.1, 0.1]])
+    e1s = [manipulability(robot, q=q) for q in Q]
+    assert len(set(np.round(e1s, 12))) == 4                          # the postures differ
+    assert over_postures("e1", Q)(robot) == pytest.approx(min(e1s), rel=1e-14)
+    assert over_postures(E1, Q, reduce="mean")(robot) == pytest.approx(np.mean(e1s), rel=1e-14)
+    assert over_postures("e1", Q[:1])(robot) == pytest.approx(E1(robot), rel=1e-12)   # q_nominal alone: e1
+    fcs = [force_capacity(robot, q=q) for q in Q]
+    assert over_postures(FORCE_CAPACITY, Q)(robot) == pytest.approx(min(fcs), rel=1e-14)
+    problem = DesignProblem(robot, planar_arm_space(robot), (over_postures("e1", Q), "e2"), normalize=False)
+    assert problem.nominal_values["e1_min"] == pytest.approx(min(e1s), rel=1e-12)
+    with pytest.raises(DesignError, match="postures have 3 coordinates"):
+        DesignProblem(robot, planar_arm_space(robot), (over_postures("e1", np.zeros((2, 3))),))
+    with pytest.raises(DesignError, match="reads a trajectory"):
+        over_postures("e3", Q)

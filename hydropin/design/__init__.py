@@ -8,7 +8,7 @@ turns one TOML into a problem and a plan; cli holds the commands. pymoo, dask, p
 matplotlib are imported only by the functions that need them.
 """
 
-from hydropin.design.objectives import Objective, endpoint_force, manipulability, workspace_area
+from hydropin.design.objectives import Objective, endpoint_force, manipulability, over_postures, workspace_area
 from hydropin.design.optimize import OptimizationResult, nsga2, pso, run_differential_evolution, run_pymoo
 from hydropin.design.pareto import ParetoFront
 from hydropin.design.plan import SweepPlan, sample
@@ -27,6 +27,7 @@ from hydropin.design.sweep import run_sweep
 
 __all__ = ["CASES", "DesignProblem", "DesignResult", "DesignSpace", "DesignVariable", "InfeasibleDesignError",
            "Objective", "OptimizationResult", "ParetoFront", "StepResponse", "SweepPlan", "case_weights",
-           "endpoint_force", "export", "load_dataframe", "load_space", "manipulability", "nsga2", "planar_arm_space",
+           "endpoint_force", "export", "load_dataframe", "load_space", "manipulability", "nsga2", "over_postures",
+           "planar_arm_space",
            "pso", "run_differential_evolution", "run_pymoo", "run_sweep", "sample", "space_from_mapping",
            "space_to_toml", "workspace_area"]

@@ -593,6 +593,43 @@ BUILTIN = {"e1": E1, "e2": E2, "e3": E3, "stroke_margin": STROKE_MARGIN, "moment
            "peak_flow": PEAK_FLOW, "hydraulic_energy": HYDRAULIC_ENERGY, "saturation_time": SATURATION_TIME}
 
 
+def _at_postures(func, postures, reduce, robot, trajectory=None) -> float:
+    values = [func(robot, None, q=np.asarray(q, dtype=float)) for q in postures]
+    return float(np.min(values) if reduce == "min" else np.mean(values))
+
+
+def over_postures(objective, postures, *, reduce: str = "min", name: str | None = None) -> Objective:
+    """A posture-set version of a posture objective (``"e1"``, ``"force_capacity"`` or an Objective whose
+    function takes ``q=``): the worst (``reduce="min"``) or the mean value over ``postures`` (K, nq).
+
+    A design must then work everywhere in the set, not only at q_nominal. Postures are checked against
+    the robot (shape, finiteness) when the problem is built.
+    """
+    base = get_objective(objective)
+    if base.needs_trajectory:
+        raise DesignError(f"over_postures: objective {base.name!r} reads a trajectory; only posture objectives "
+                          "(e1, force_capacity, or your own f(robot, trajectory, q=)) take a posture set.")
+    if reduce not in ("min", "mean"):
+        raise DesignError(f"over_postures: `reduce` must be 'min' or 'mean', got {reduce!r}.")
+    try:
+        Q = np.atleast_2d(np.asarray(postures, dtype=float))
+    except (TypeError, ValueError):
+        Q = np.full((1, 1), np.nan)
+    if Q.ndim != 2 or Q.shape[0] == 0 or not np.all(np.isfinite(Q)):
+        raise DesignError(f"over_postures: `postures` must be a finite (K, nq) array of joint positions, got "
+                          f"shape {np.shape(postures)}.")
+
+    def supports(robot):
+        if Q.shape[1] != robot.nq:
+            return (f"over_postures: the postures have {Q.shape[1]} coordinates, robot '{robot.name}' has "
+                    f"nq = {robot.nq}")
+        return base.refusal(robot)
+
+    func = partial(_at_postures, base.func, tuple(map(tuple, Q)), reduce)    # picklable: worker processes
+    return Objective(name or f"{base.name}_{reduce}", func, needs_trajectory=False, unit=base.unit,
+                     description=f"{reduce} of {base.name} over {Q.shape[0]} postures", supports=supports)
+
+
 def get_objective(obj) -> Objective:
     """An :class:`Objective` from a built-in name ('e1', 'e2', 'e3') or an Objective."""
     if isinstance(obj, Objective):
