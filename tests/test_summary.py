@@ -329,6 +329,28 @@ def test_margin_objectives_by_hand(paper):
     assert STROKE_MARGIN(paper, ref) == pytest.approx(by_hand, rel=1e-15)
 
 
+def capacity_by_bisection(robot, G, g, Je, plane, upper: float, n: int = 720) -> float:
+    """The smallest endpoint force the cylinders hold over n directions of ``plane`` (3, 2), each found by
+    bisection on Gᵀ f = g + J_eᵀ F with every f inside [p_t A+ − p_s A−, p_s A+ − p_t A−]."""
+    fl, p = robot.fluid, robot.params
+    f_hi = fl.supply_pressure * p.cap_area - fl.tank_pressure * p.head_area
+    f_lo = fl.tank_pressure * p.cap_area - fl.supply_pressure * p.head_area
+
+    def holds(F):
+        f = np.linalg.solve(G.T, g + Je.T @ F)
+        return bool(np.all((f >= f_lo) & (f <= f_hi)))
+
+    best = np.inf
+    for th in np.linspace(0, 2 * np.pi, n, endpoint=False):
+        d = plane @ np.array([np.cos(th), np.sin(th)])
+        lo, hi = 0.0, upper
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if holds(mid * d) else (lo, mid)
+        best = min(best, lo)
+    return best
+
+
 def test_force_capacity_against_a_direction_sweep(paper):
     """The analytic capacity equals the smallest force held over 720 in-plane directions, found by
     bisection from Pinocchio's gravity and frame Jacobian and finite-difference moment arms."""
@@ -341,22 +363,8 @@ def test_force_capacity_against_a_direction_sweep(paper):
     G = _moment_arms_by_hand(paper)
     g = pin.computeGeneralizedGravity(model, data, q0)
     Je = pin.computeFrameJacobian(model, data, q0, paper.end_effector_id, pin.LOCAL_WORLD_ALIGNED)[:3]
-    fl, p = paper.fluid, paper.params
-    f_hi = fl.supply_pressure * p.cap_area - fl.tank_pressure * p.head_area
-    f_lo = fl.tank_pressure * p.cap_area - fl.supply_pressure * p.head_area
-
-    def holds(F):
-        f = np.linalg.solve(G.T, g + Je.T @ F)
-        return bool(np.all((f >= f_lo) & (f <= f_hi)))
-
-    best = np.inf
-    for th in np.linspace(0, 2 * np.pi, 720, endpoint=False):     # the arm's plane is x-z
-        d = np.array([np.cos(th), 0.0, np.sin(th)])
-        lo, hi = 0.0, 1e5
-        for _ in range(60):
-            mid = 0.5 * (lo + hi)
-            lo, hi = (mid, hi) if holds(mid * d) else (lo, mid)
-        best = min(best, lo)
+    plane = np.array([[1.0, 0.0], [0.0, 0.0], [0.0, 1.0]])          # the arm's plane is x-z
+    best = capacity_by_bisection(paper, G, g, Je, plane, 1e5)
     value = FORCE_CAPACITY(paper)
     assert value > 0 and value == pytest.approx(best, rel=2e-5)
     assert best >= value * (1 - 1e-9)               # no direction holds less than the capacity

@@ -68,7 +68,7 @@ def test_e1_and_force_capacity_on_an_arm_with_fewer_cylinders_than_joints(tmp_pa
     import pinocchio as pin
     from conftest import HAVE_ERD
     from test_compiled import PANDA_SIDECAR
-    from test_summary import _moment_arms_by_hand
+    from test_summary import _moment_arms_by_hand, capacity_by_bisection
 
     from hydropin.design.objectives import E1, FORCE_CAPACITY, driven_velocities
 
@@ -91,23 +91,8 @@ def test_e1_and_force_capacity_on_an_arm_with_fewer_cylinders_than_joints(tmp_pa
     Jc = Je @ np.linalg.inv(G)
     assert E1(robot) == pytest.approx(np.sqrt(np.linalg.det(Jc.T @ Jc)), rel=1e-6)
     g = pin.computeGeneralizedGravity(model, data, q0)[S]
-    fl, p = robot.fluid, robot.params
-    f_hi = fl.supply_pressure * p.cap_area - fl.tank_pressure * p.head_area
-    f_lo = fl.tank_pressure * p.cap_area - fl.supply_pressure * p.head_area
-
-    def holds(F):
-        f = np.linalg.solve(G.T, g + Je.T @ F)
-        return bool(np.all((f >= f_lo) & (f <= f_hi)))
-
     basis, _ = np.linalg.qr(Je)                     # (3, 2): the plane the tip moves in with joints 2 and 4
-    best = np.inf
-    for th in np.linspace(0, 2 * np.pi, 720, endpoint=False):
-        d = basis @ np.array([np.cos(th), np.sin(th)])
-        lo, hi = 0.0, 1e6
-        for _ in range(60):
-            mid = 0.5 * (lo + hi)
-            lo, hi = (mid, hi) if holds(mid * d) else (lo, mid)
-        best = min(best, lo)
+    best = capacity_by_bisection(robot, G, g, Je, basis, 1e6)
     value = FORCE_CAPACITY(robot)
     assert value > 0 and value == pytest.approx(best, rel=1e-4)
     # the elbow cylinder from link 2 moves joints 3 and 4: G is 2 x 3 on the driven joints, refused by name
