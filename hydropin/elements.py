@@ -102,7 +102,7 @@ def split_states(robot, z_elements) -> list:
 
 
 # ----------------------------------------------------------------------------- the equations' use
-def loads_torque(xp, robot, ctx: PlantContext, numbers: list, nv: int):
+def loads_torque(xp, robot, ctx: PlantContext, numbers: list):
     """Σ of the loads' joint torques (nv,), or None when the robot has no loads."""
     tau = None
     for e, p in zip(elements_of(robot), numbers):

@@ -81,7 +81,7 @@ def system_terms(xp, robot, rep, points, q, v, h1, h2, z, z_elements, u_in, p_el
                  else (u_in[:m], []))
     ht = hydraulic_terms(xp, rep, l, xdot, h1, h2, u, z, rates=rates)
     tau = joint_torque(xp, G, ht.force, damping, v)
-    tau_loads = elements.loads_torque(xp, robot, ctx, numbers, nv)
+    tau_loads = elements.loads_torque(xp, robot, ctx, numbers)
     if tau_loads is not None:
         tau = tau + tau_loads
     d_el: list = []
