@@ -35,7 +35,7 @@ from typing import Sequence
 
 import numpy as np
 
-from hydropin.errors import ModelError
+from hydropin.errors import HydropinError, ModelError
 from hydropin.hydraulics import clip_spool
 from hydropin.plant import Controller, PlantContext
 from hydropin.targets import Target, constant
@@ -62,7 +62,7 @@ def _as_target(targets, what: str) -> Target:
         return targets
     try:
         return constant(targets)
-    except Exception:   # noqa: BLE001 - re-raised with the controller's name
+    except (HydropinError, TypeError, ValueError):   # not set-point numbers: named with the controller
         raise ModelError(f"{what}: `targets` must be an hp.targets object (step, sine, minimum_jerk, sampled, "
                          f"from_trajectory) or set-point numbers, got {targets!r}.") from None
 
@@ -171,15 +171,15 @@ class _Loop(Controller):
 
     # ------------------------------------------------------------------ the law
     def _measure(self, xp, ctx: PlantContext, quantity: str):
+        # fancy indexing: the same for numpy arrays and casadi SX
         if quantity == "joint":
-            return (xp.stack([ctx.q[i] for i in self._iq]), xp.stack([ctx.v[i] for i in self._iv]))
+            return ctx.q[self._iq], ctx.v[self._iv]
         if quantity == "cylinder":
-            return xp.stack([ctx.x[i] for i in self._iv]), xp.stack([ctx.xdot[i] for i in self._iv])
+            return ctx.x[self._iv], ctx.xdot[self._iv]
         if quantity == "force":
-            return xp.stack([ctx.force[i] for i in self._iv]), None
+            return ctx.force[self._iv], None
         # "torque": (Gᵀ f)_j
-        tau = xp.matvec(xp.transpose(ctx.G), ctx.force)
-        return xp.stack([tau[i] for i in self._iv]), None
+        return xp.matvec(xp.transpose(ctx.G), ctx.force)[self._iv], None
 
     def _to_command(self, xp, ctx, w):
         """u_raw (m,) from the channel command w (n,)."""

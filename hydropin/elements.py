@@ -33,7 +33,12 @@ def _elements(robot) -> tuple:
     if len(ctrl) > 1:
         raise ModelError(f"robot '{robot.name}': {len(ctrl)} controllers attached; a robot has at most one "
                          "(combine the loops in one controller, e.g. hp.control.force(..., outer=position)).")
-    return tuple(e.bound(robot) for e in loads + ctrl)
+    out = tuple(e.bound(robot) for e in loads + ctrl)
+    stateful = [e.kind for e in out if e.role == "load" and e.n_state(robot)]
+    if stateful:   # system.system_terms gives states to the controller only
+        raise ModelError(f"robot '{robot.name}': loads {stateful} declare states; only a controller may have "
+                         "states (give the load's dynamics to a controller, or make it stateless).")
+    return out
 
 
 def controller_of(robot) -> Controller | None:
@@ -81,24 +86,28 @@ def sample_period(robot) -> float | None:
     return None if ctrl is None or ctrl.rate is None else 1.0 / float(ctrl.rate)
 
 
+def _bounds(robot) -> tuple:
+    """``((start, stop) of the numbers, (start, stop) of the states)`` per element (memoised: the
+    reference engine splits at every RHS evaluation)."""
+    def make():
+        out, kp, ks = [], 0, 0
+        for e in elements_of(robot):
+            n_p, n_s = int(np.asarray(e.numbers(robot)).size), e.n_state(robot)
+            out.append(((kp, kp + n_p), (ks, ks + n_s)))
+            kp, ks = kp + n_p, ks + n_s
+        return tuple(out)
+
+    return robot.memo(("element_bounds",), make)
+
+
 def split_numbers(robot, P_elements) -> list:
     """Each element's slice of the elements' parameter block (numbers or symbols)."""
-    out, k = [], 0
-    for e in elements_of(robot):
-        n = int(np.asarray(e.numbers(robot)).size)
-        out.append(P_elements[k:k + n])
-        k += n
-    return out
+    return [P_elements[a:b] for (a, b), _ in _bounds(robot)]
 
 
 def split_states(robot, z_elements) -> list:
     """Each element's slice of the element states."""
-    out, k = [], 0
-    for e in elements_of(robot):
-        n = e.n_state(robot)
-        out.append(z_elements[k:k + n])
-        k += n
-    return out
+    return [z_elements[a:b] for _, (a, b) in _bounds(robot)]
 
 
 # ----------------------------------------------------------------------------- the equations' use

@@ -304,13 +304,10 @@ class JointLimits(Element):
 
     def torques(self, xp, ctx, p):
         """Per limited joint: the limit torque (n,) [N·m or N] (joint order of :func:`limited_joints`)."""
-        idx = self._index
-        n = len(idx)
-        q = xp.stack([ctx.q[self._iq[i]] for i in range(n)])
-        v = xp.stack([ctx.v[idx[i]] for i in range(n)])
+        n = len(self._index)
+        q, v = ctx.q[self._iq], ctx.v[self._index]     # fancy indexing: numpy arrays and casadi SX alike
         lo, hi, k, c, dt = p[0:n], p[n:2 * n], p[2 * n:3 * n], p[3 * n:4 * n], p[4 * n]
-        over, under = xp.maximum(q - hi, 0.0), xp.maximum(lo - q, 0.0)
-        pen = over + under
+        pen = xp.maximum(q - hi, 0.0) + xp.maximum(lo - q, 0.0)
         side = xp.where(q > hi, 1.0, 0.0) - xp.where(q < lo, 1.0, 0.0)   # +1 past upper, −1 past lower, 0 inside
         push = k * pen + c * (side * v) * xp.minimum(pen / dt, 1.0)
         return -side * xp.maximum(push, 0.0)
@@ -324,6 +321,11 @@ class JointLimits(Element):
     def torque(self, xp, ctx, p):
         if not self._index:
             return None
+        if not xp.symbolic:   # numbers inside every limit: the law gives exactly 0 there; skip it (hot path)
+            n = len(self._index)
+            q = ctx.q[self._iq]
+            if ((q <= p[n:2 * n]) & (q >= p[0:n])).all():
+                return None
         t = self.torques(xp, ctx, p)
         return xp.scatter(t, self._index, self._nv)
 
@@ -380,8 +382,7 @@ class JointServo(Element):
 
     def torque(self, xp, ctx, p):
         n = len(self._iv)
-        q = xp.stack([ctx.q[i] for i in self._iq])
-        v = xp.stack([ctx.v[i] for i in self._iv])
+        q, v = ctx.q[self._iq], ctx.v[self._iv]
         t = p[0:n] * (p[2 * n:3 * n] - q) - p[n:2 * n] * v + p[3 * n:4 * n]
         return xp.scatter(t, self._iv, self._nv)
 

@@ -65,17 +65,17 @@ def system_terms(xp, robot, rep, points, q, v, h1, h2, z, z_elements, u_in, p_el
     q, v, h1, h2, z, z_elements : the state's parts (:func:`split_state`, :func:`extra_state`, :func:`element_state`)
     u_in : (nu,)
         Valve commands (m,) [m], or the controller's targets and rates.
-    p_elements : (k,)
-        The elements' numbers (:func:`hydropin.schema.element_block`).
+    p_elements : (k,) or list
+        The elements' numbers (:func:`hydropin.schema.element_block`), or already split per element
+        (:func:`hydropin.elements.split_numbers`: the reference engine splits once per design).
     damping : (nv,) [N·m·s/rad]
     """
     m, nv = robot.m, robot.nv
     l, G, r_base, r_rod = cylinder_geometry(xp, points, rep.params, m, nv)
     xdot = xp.matvec(G, v)
-    els = elements.elements_of(robot)
-    numbers = elements.split_numbers(robot, p_elements)
-    states = elements.split_states(robot, z_elements)
+    numbers = p_elements if isinstance(p_elements, list) else elements.split_numbers(robot, p_elements)
     ctrl = elements.controller_of(robot)
+    states = elements.split_states(robot, z_elements) if ctrl is not None else None
     ctx = _context(xp, robot, rep, points, q, v, l, G, xdot, h1, h2, with_force=ctrl is not None)
     u, d_ctrl = (elements.controller_command(xp, robot, ctx, numbers, states, u_in) if ctrl is not None
                  else (u_in[:m], []))
@@ -84,13 +84,11 @@ def system_terms(xp, robot, rep, points, q, v, h1, h2, z, z_elements, u_in, p_el
     tau_loads = elements.loads_torque(xp, robot, ctx, numbers)
     if tau_loads is not None:
         tau = tau + tau_loads
+    # Only a controller has states (loads have none): a continuous one's rates, a sampled one's zeros (its
+    # states jump at the sample instants, system_update).
     d_el: list = []
-    for e in els:
-        n = e.n_state(robot)
-        if e.role == "controller" and e.rate is None:
-            d_el += list(d_ctrl)
-        else:   # held between sample instants (a sampled controller), or no states
-            d_el += [0.0 * q[0]] * n
+    if ctrl is not None:
+        d_el = list(d_ctrl) if ctrl.rate is None else [0.0 * q[0]] * ctrl.n_state(robot)
     return SystemTerms(l, G, r_base, r_rod, xdot, u, ht, tau, tau_loads, d_el, ctx)
 
 
@@ -100,5 +98,6 @@ def system_update(xp, robot, rep, points, q, v, h1, h2, z_elements, u_in, p_elem
     l, G, _, _ = cylinder_geometry(xp, points, rep.params, m, nv)
     xdot = xp.matvec(G, v)
     ctx = _context(xp, robot, rep, points, q, v, l, G, xdot, h1, h2, with_force=True)
-    return elements.sampled_update(xp, robot, ctx, elements.split_numbers(robot, p_elements),
+    numbers = p_elements if isinstance(p_elements, list) else elements.split_numbers(robot, p_elements)
+    return elements.sampled_update(xp, robot, ctx, numbers,
                                    elements.split_states(robot, z_elements), u_in)

@@ -41,8 +41,8 @@ class Target:
     kind : str
     """
 
-    def __init__(self, kind: str, build, needs_start: bool = False, n: int | None = None) -> None:
-        self.kind, self._build, self.needs_start, self._n = kind, build, needs_start, n
+    def __init__(self, kind: str, build, n: int | None = None) -> None:
+        self.kind, self._build, self._n = kind, build, n
 
     def as_input(self, n: int, start: np.ndarray | None = None, *, space: str = "joint",
                  channels: list | None = None) -> Input:
@@ -78,7 +78,7 @@ def minimum_jerk(final, duration: float, t0: float = 0.0, start=None) -> Target:
     if np.any(T < 0):
         raise SimulationError(f"target minimum_jerk: `duration` must be >= 0 s, got {duration!r}.")
     st = None if start is None else _numbers(start, "start", "minimum_jerk")
-    return Target("minimum_jerk", partial(_minimum_jerk_input, fin, T, t0a, st), st is None,
+    return Target("minimum_jerk", partial(_minimum_jerk_input, fin, T, t0a, st),
                   _width(fin, T, t0a, *(() if st is None else (st,))))
 
 
@@ -108,8 +108,7 @@ def sine(amplitude, frequency, *, phase=0.0, offset=None) -> Target:
     f = _numbers(frequency, "frequency", "sine")
     ph = _numbers(phase, "phase", "sine")
     off = None if offset is None else _numbers(offset, "offset", "sine")
-    return Target("sine", partial(_sine_input, A, f, ph, off), off is None,
-                  _width(A, f, ph, *(() if off is None else (off,))))
+    return Target("sine", partial(_sine_input, A, f, ph, off), _width(A, f, ph, *(() if off is None else (off,))))
 
 
 def _sine_input(A, f, ph, off, n, start_state, space, channels) -> Input:
@@ -142,7 +141,7 @@ def sampled(t, values, rates=None) -> Target:
         if not np.all(np.isfinite(d)):
             raise SimulationError("target sampled: `rates` must be finite.")
 
-    return Target("sampled", partial(_sampled_input, t, y, d), False, y.shape[1])
+    return Target("sampled", partial(_sampled_input, t, y, d), y.shape[1])
 
 
 def _sampled_input(t, y, d, n, start_state, space, channels) -> Input:
@@ -158,7 +157,7 @@ def from_trajectory(traj: Any, quantity: str | None = None) -> Target:
     controller's space unless ``quantity`` ("q", "x", "force") is given."""
     t = np.asarray(traj.t, dtype=float)
     data = {k: np.asarray(getattr(traj, k)) for k in ("q", "v", "x", "xdot", "force", "tau")}   # not the trajectory
-    return Target("trajectory", partial(_trajectory_input, t, data, quantity), False, None)
+    return Target("trajectory", partial(_trajectory_input, t, data, quantity))
 
 
 def _trajectory_input(t, data, quantity, n, start_state, space, channels) -> Input:

@@ -17,7 +17,7 @@ import numpy as np
 import pinocchio as pin
 
 from hydropin.configuration import configuration_rate, normalize_configuration
-from hydropin.elements import sample_period
+from hydropin.elements import sample_period, split_numbers
 from hydropin.engines.base import Engine, RawRun, RunOptions, Stats, fixed_grid
 from hydropin.errors import HydropinError, OptionError, SimulationError
 from hydropin.inputs import as_input
@@ -114,7 +114,8 @@ class ReferenceRHS:
             params = pack_params(robot, external_force=None if external_force is None or callable(external_force)
                                  else constant_force(external_force))
         self.params, fluid, self.damping, d_const = unpack_params(robot, params)
-        self.p_elements = element_block(robot, np.asarray(params, dtype=float)).copy()
+        # the elements' numbers, split per element once (not at every evaluation)
+        self.p_elements = split_numbers(robot, element_block(robot, np.asarray(params, dtype=float)).copy())
         self.rep = rep.with_params(self.params, fluid)
         self.inputs = as_input(inputs, robot.nu if robot.controller is not None else robot.m)
         self.force_fn = None
