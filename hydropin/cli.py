@@ -22,7 +22,14 @@ from hydropin.cli_support import HelpFormatter as _HelpFormatter
 from hydropin.cli_support import UsageError, run_main
 from hydropin.cli_support import add_verbosity_to as _add_verbosity_to
 from hydropin.cli_support import verbosity as _verbosity
-from hydropin.design.cli import add_optimize_arguments, add_sweep_arguments, run_optimize, run_sweep
+from hydropin.design.cli import (
+    add_optimize_arguments,
+    add_study_arguments,
+    add_sweep_arguments,
+    run_optimize,
+    run_study_command,
+    run_sweep,
+)
 from hydropin.engines.compiled import COMPILED_METHODS
 from hydropin.errors import HydropinError, SimulationError, StateError
 from hydropin.integrators import FIXED_STEP_METHODS, SCIPY_METHODS
@@ -297,6 +304,11 @@ def build_parser() -> argparse.ArgumentParser:
     add_sweep_arguments(p)
     _add_verbosity_to(p)
     p.set_defaults(func=run_sweep)
+    p = sub.add_parser("design-study", help="a worked design study on a real robot (excavator_dig, panda_pick_place)",
+                       formatter_class=_HelpFormatter)
+    add_study_arguments(p)
+    _add_verbosity_to(p)
+    p.set_defaults(func=run_study_command)
     for command in sub.choices.values():   # options added without help text still show their default
         for action in command._actions:
             if action.help is None and action.default is not None and action.default is not False \

@@ -342,3 +342,51 @@ def main(argv=None) -> int:
 
 if __name__ == "__main__":  # pragma: no cover - `python -m hydropin.design.cli optimize ...`
     sys.exit(main())
+
+
+# --------------------------------------------------------------------------- design-study
+def add_study_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """Options of ``hydropin design-study NAME``."""
+    from hydropin.design.studies import STUDIES
+
+    parser.description = ("Run a worked design study on a real robot: NSGA-II over its cylinder attachments "
+                          "under its task, a design picked from the Pareto front, written back and replayed. "
+                          "Studies: " + "; ".join(f"{n}: {s.title}" for n, s in STUDIES.items()) + ".")
+    parser.add_argument("name", choices=sorted(STUDIES), help="the study")
+    parser.add_argument("--out", help="report folder (default: design-study-NAME)")
+    parser.add_argument("--budget", default="full", choices=("full", "ci"),
+                        help="full: the study's NSGA-II budget; ci: a few generations, end to end")
+    parser.add_argument("--engine", default="auto", choices=("auto", "compiled", "reference"))
+    parser.add_argument("--seed", type=_int_at_least_zero, default=0)
+    parser.add_argument("--workers", type=_worker_count, default=1, help="worker processes per generation")
+    parser.add_argument("--no-replay", action="store_true", help="skip the HTML replays")
+    parser.add_argument("--no-plots", action="store_true", help="skip front.png and convergence.png")
+    return parser
+
+
+def _int_at_least_zero(text: str) -> int:
+    return _int_at_least(text, 0, "an integer >= 0")
+
+
+def run_study_command(args) -> int:
+    """``hydropin design-study NAME``: run the study, print where its report is."""
+    from hydropin.design.studies import run_study
+
+    executor = worker_pool(args.workers) if args.workers > 1 else None
+    try:
+        rep = run_study(args.name, args.out or f"design-study-{args.name}", budget=args.budget, engine=args.engine,
+                        seed=args.seed, executor=executor, replay=not args.no_replay, plots=not args.no_plots,
+                        quiet=getattr(args, "quiet", False))
+    except BaseException:
+        if executor is not None:
+            stop_pool(executor)
+            executor = None
+        raise
+    finally:
+        if executor is not None:
+            executor.shutdown()
+    print(f"{args.name}: {rep.result.n_evaluations} designs in {rep.wall_time:.2f} s "
+          f"({rep.evaluations_per_second:.2f} per second); front of {len(rep.result.front)}; chosen: "
+          + ", ".join(f"{n} = {v:.5g}" for n, v in rep.chosen["values"].items()))
+    print(f"report: {rep.out / 'report.md'}")
+    return 0

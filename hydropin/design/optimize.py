@@ -60,6 +60,8 @@ class OptimizationResult:
     front : ParetoFront or None the non-dominated designs of a multi-objective run
                                 (:mod:`hydropin.design.pareto`); ``x`` is then its member of best
                                 weighted score
+    batches : list              ``(X, scores, results)`` of every evaluated batch (a generation of a
+                                population method), in order: convergence of a front is read from it
     """
 
     x: np.ndarray
@@ -76,6 +78,7 @@ class OptimizationResult:
     settings: dict = field(default_factory=dict)
     robot: Any = field(default=None, repr=False)
     front: Any = field(default=None, repr=False)
+    batches: list = field(default_factory=list, repr=False)
 
     def summary(self) -> dict:
         r = self.result
@@ -338,4 +341,5 @@ def _from_batches(problem, rec: list, wall: float, method: str, settings: dict) 
     if best_res is None:
         raise DesignError(f"{method}: every evaluated design was infeasible.")
     return OptimizationResult(bx, best, best_res, problem.space.names, positions, scores, np.array(best_x),
-                              np.array(best_score), n_eval, wall, method, settings, _optimum_robot(problem, bx))
+                              np.array(best_score), n_eval, wall, method, settings, _optimum_robot(problem, bx),
+                              batches=rec)

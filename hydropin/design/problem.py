@@ -112,7 +112,7 @@ class DesignResult:
     values : dict name -> float
         Raw objective values in their units (empty unless ok).
     normalized : dict name -> float
-        ``values / nominal values``.
+        ``values / |nominal values|`` (1 for the nominal design, −1 for a cost objective).
     score : float
         Weighted sum of the normalised values; ``-inf`` unless ok.
     stats : dict
@@ -305,7 +305,8 @@ class DesignProblem:
         Weights of the normalised objectives (default: all 1/k). ``"I"`` / ``"II"`` select the
         paper's cases.
     normalize : bool
-        Divide every objective by its nominal value (the paper's ê = e/e_nominal).
+        Divide every objective by the magnitude of its nominal value (the paper's ê = e/e_nominal;
+        ê = e/|e_nominal| keeps a cost, which enters negated, a cost: the nominal design scores −1 in it).
     representation : {"pressure", "casimir", "reduced"}
         State form of the step-response simulation.
     engine : {"reference", "compiled"}
@@ -435,7 +436,7 @@ class DesignProblem:
         """The nominal design scored like any other (score = Σ w when normalised)."""
         x = self.space.nominal(self.robot)
         nom = self.nominal_values
-        norm = {n: (v / nom[n] if self.normalize else v) for n, v in nom.items()}
+        norm = {n: (v / abs(nom[n]) if self.normalize else v) for n, v in nom.items()}
         return DesignResult(x, "ok", values=dict(nom), normalized=norm,
                             score=float(sum(self.weights[n] * norm[n] for n in self.names)))
 
@@ -477,7 +478,9 @@ class DesignProblem:
         bad = [n for n, v in values.items() if not np.isfinite(v)]
         if bad:
             return DesignResult(x, "error", reason=f"objectives {bad} are not finite", values=values)
-        norm = {n: (v / nominal[n] if self.normalize else v) for n, v in values.items()}
+        # by |nominal|: a cost enters negated (tracking, energy, ...), and dividing by its negative nominal
+        # would turn minimising it into maximising it
+        norm = {n: (v / abs(nominal[n]) if self.normalize else v) for n, v in values.items()}
         cons = {}
         try:
             for c in self.constraints:
