@@ -8,9 +8,14 @@ the compiled run's first 60). Reported: wall time, designs, the optimum, and the
 compiled ratio on the identical shortened run plus the per-design ratio. Target (issue 4): Case I
 with the fast engine in ≤ 5 s (the paper: 101 s).
 
+Then the two worked real-robot studies of ``hydropin design-study`` (issue 13): each study's NSGA-II
+run (``--study-budget``, default ``full``: 24 × 12 = 288 designs) with its wall time and design
+evaluations per second, compiled engine, the kernel compiled outside the timing (a ``ci``-budget
+warm-up run first). ``--studies-only`` skips Case I. Writes ``benchmarks/results/design_studies.md``.
+
 Usage::
 
-    python benchmarks/bench_design.py [--iterations 50] [--reference-iterations 5]
+    python benchmarks/bench_design.py [--iterations 50] [--reference-iterations 5] [--study-budget full]
 """
 
 from __future__ import annotations
@@ -38,7 +43,39 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--iterations", type=int, default=50)
     ap.add_argument("--reference-iterations", type=int, default=5)
+    ap.add_argument("--study-budget", default="full", choices=("full", "ci"))
+    ap.add_argument("--studies-only", action="store_true")
     args = ap.parse_args()
+    if not args.studies_only:
+        case_one(args)
+    studies(args.study_budget)
+
+
+def studies(budget: str) -> None:
+    """Both design studies: wall time and design evaluations per second of one NSGA-II run each."""
+    import tempfile
+    from pathlib import Path
+
+    from hydropin.design.studies import STUDIES, run_study
+
+    lines = [f"Machine: {machine()}", "", f"`python benchmarks/bench_design.py --studies-only --study-budget {budget}`",
+             "", "| study | NSGA-II | designs | wall [s] | design evaluations per second | front | hypervolume |",
+             "|---|---|---:|---:|---:|---:|---:|"]
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, study in STUDIES.items():
+            run_study(name, Path(tmp) / "warm", budget="ci", replay=False, plots=False, quiet=True)   # compile
+            rep = run_study(name, Path(tmp) / name, budget=budget, replay=False, plots=False, quiet=True)
+            plan = study.budgets[budget]
+            lines.append(f"| {name} | {plan.pop_size} × {plan.n_gen} | {rep.result.n_evaluations} | "
+                         f"{rep.wall_time:.1f} | {rep.evaluations_per_second:.2f} | {len(rep.result.front)} | "
+                         f"{rep.hypervolume[-1]:.4g} |")
+    text = "\n".join(lines) + "\n"
+    print(text)
+    out = Path(__file__).resolve().parent / "results" / "design_studies.md"
+    out.write_text(text, encoding="utf-8")
+
+
+def case_one(args) -> None:
     # warm-up: compile/load the kernels and import scipy outside the timings
     for rep in ("pressure", "casimir"):
         run("compiled", rep, 0)

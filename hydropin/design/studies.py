@@ -274,7 +274,7 @@ class StudyReport:
     reloaded : dict             the chosen design's objective values after a sidecar and a URDF round trip
     wall_time : float [s]       the optimisation (evaluations only, not compile, report or replays)
     evaluations_per_second : float
-    hypervolume : (n_gen,) array the normalised front's hypervolume beyond the nominal design, per generation
+    hypervolume : (n_gen,) array the normalised front's hypervolume per generation (:func:`hypervolume_history`)
     files : dict name -> Path
     """
 
@@ -292,21 +292,28 @@ class StudyReport:
 
 def hypervolume_history(problem, batches) -> np.ndarray:
     """Per batch (generation), the hypervolume of the acceptable designs evaluated so far, in the
-    normalised objectives, over the region where a design beats the nominal one in every objective
-    (the nominal design's normalised values are ±1; 0 until some design beats it everywhere)."""
+    normalised objectives (each maximised), with the first generation's nadir as the reference point
+    (the worst value of every objective among its acceptable designs): fixed for the run, so the
+    history never decreases, and it grows as the front moves out."""
     from pymoo.indicators.hv import HV  # lazy: the design extra
 
     names = problem.names
-    ref = -np.array([np.sign(problem.nominal_values[n]) if problem.normalize else problem.nominal_values[n]
-                     for n in names], dtype=float)
+
+    def F(results):
+        return np.array([[-r.normalized[n] for n in names] for r in results if r.acceptable],
+                        dtype=float).reshape(-1, len(names))
+
+    first = F(batches[0][2]) if batches else np.empty((0, len(names)))
+    if len(first) == 0:
+        return np.zeros(len(batches))
+    ref = first.max(axis=0)
     indicator = HV(ref_point=ref)
-    seen: list = []
+    seen = np.empty((0, len(names)))
     out = []
     for _, _, results in batches:
-        seen += [[-r.normalized[n] for n in names] for r in results if r.acceptable]
-        F = np.array(seen, dtype=float).reshape(-1, len(names))
-        F = F[np.all(F < ref, axis=1)]
-        out.append(float(indicator(F)) if len(F) else 0.0)
+        seen = np.vstack([seen, F(results)])
+        inside = seen[np.all(seen < ref, axis=1)]
+        out.append(float(indicator(inside)) if len(inside) else 0.0)
     return np.array(out)
 
 
@@ -406,7 +413,7 @@ def _plot_convergence(res, hv: np.ndarray, path: Path, plot_convergence) -> Path
     gen = np.arange(len(hv))
     a.plot(gen, hv, "o-")
     a.set_xlabel("generation")
-    a.set_ylabel("hypervolume beyond nominal")
+    a.set_ylabel("hypervolume from generation 0's nadir")
     a.set_title("front")
     b.plot(np.arange(len(res.best_score)), res.best_score, "o-")
     b.set_xlabel("generation")
@@ -457,7 +464,7 @@ def _write_report(study: Study, problem, rep: StudyReport, plan: Budget, budget:
              f"**{rep.evaluations_per_second:.2f} design evaluations per second** "
              f"(nominal design and kernel compile: {compile_time:.1f} s, not counted)",
              f"- Pareto front: {len(rep.result.front)} of {rep.result.front.evaluated} evaluated designs "
-             f"(`front.csv`, `front.png`); hypervolume beyond the nominal design: "
+             f"(`front.csv`, `front.png`); hypervolume (normalised objectives, from the first generation's nadir): "
              f"{rep.hypervolume[-1]:.4g} (`convergence.png`)",
              f"- validity warnings raised by evaluated designs: {n_warn}", "",
              "## Objectives (maximised; costs enter negated)", "",
