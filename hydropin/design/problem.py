@@ -54,6 +54,10 @@ class StepResponse:
         Integrator and relative tolerance (any method of :func:`hydropin.simulate`).
     dt : float or None
         Step of fixed-step methods (RK4/ABM4) [s].
+    wall : bool
+        Run the step with the tip against a wall (:func:`tip_wall`): e3 then measures the force the
+        cylinders build up at a blocked tip, which depends on the attachments, instead of the free
+        arm's (mostly gravity's) endpoint force.
     """
 
     amplitude: float = 1e-3
@@ -62,6 +66,7 @@ class StepResponse:
     method: str = "RK45"
     rtol: float = 1e-7
     dt: float | None = None
+    wall: bool = False
 
     def __post_init__(self) -> None:
         def real(key, lo, hi, unit):
@@ -85,6 +90,8 @@ class StepResponse:
         object.__setattr__(self, "n_samples", int(n))
         if not isinstance(self.method, str):
             raise DesignError(f"[step] `method` must be a method name such as \"RK45\", got {self.method!r}.")
+        if not isinstance(self.wall, bool):
+            raise DesignError(f"[step] `wall` must be true or false, got {self.wall!r}.")
         if self.dt is not None:
             real("dt", 0.0, self.duration, "s (at most `duration`)")
             if self.duration / self.dt > MAX_STEP_SAMPLES * 100:
@@ -95,8 +102,9 @@ class StepResponse:
         return np.linspace(0.0, self.duration, self.n_samples)
 
     def to_dict(self) -> dict:
-        return {"amplitude": self.amplitude, "duration": self.duration, "n_samples": self.n_samples,
-                "method": self.method, "rtol": self.rtol, "dt": self.dt}
+        out = {"amplitude": self.amplitude, "duration": self.duration, "n_samples": self.n_samples,
+               "method": self.method, "rtol": self.rtol, "dt": self.dt}
+        return {**out, "wall": True} if self.wall else out   # the free step's description stays as it was
 
 
 @dataclass
@@ -150,6 +158,37 @@ class DesignResult:
         """The score minus :data:`~hydropin.design.constraints.PENALTY` × violation (−inf unless ok):
         what the penalty methods (PSO, differential evolution) maximise."""
         return self.score - PENALTY * self.violation if self.feasible else -np.inf
+
+
+#: The probe of :func:`tip_wall`: the valve step's first milliseconds give the direction the tip starts in.
+WALL_PROBE = 2e-3
+
+
+def tip_wall(robot, amplitude: float = 1e-3, *, stiffness: float = 1e7, damping: float = 1e4,
+             friction: float = 0.8):
+    """A wall touching the tip at rest, facing the way the valve step starts to move it.
+
+    The wall passes through the end effector's position in the rest state at q_nominal. Its normal
+    is opposite to the tip's displacement over the first :data:`WALL_PROBE` s of the valve step of
+    ``amplitude`` [m] (reference engine, rtol 1e-10). Every design of a space shares the base
+    robot's kinematics, so one wall serves them all. The contact is a penalty contact
+    (:func:`hydropin.environment.wall`) of ``stiffness`` [N/m], ``damping`` [N·s/m] and Coulomb
+    ``friction`` [-].
+
+    Returns
+    -------
+    hydropin.environment.Contact
+    """
+    if robot.end_effector_id is None:
+        raise DesignError(f"tip_wall: robot '{robot.name}' has no end effector (set `end_effector`).")
+    x0 = rest_state(robot)
+    tr = hp.simulate(robot, x0, WALL_PROBE, hp.inputs.step(amplitude), method="RK45", rtol=1e-10,
+                     t_eval=np.array([0.0, WALL_PROBE]), engine="reference", progress=False)
+    d = np.asarray(tr.ee_position[-1] - tr.ee_position[0], dtype=float)
+    if not np.linalg.norm(d) > 0:
+        raise DesignError(f"tip_wall: the valve step does not move the tip of '{robot.name}'; no wall direction.")
+    return hp.environment.wall(robot.end_effector, normal=-d / np.linalg.norm(d), origin=tr.ee_position[0],
+                               stiffness=stiffness, damping=damping, friction=friction)
 
 
 def rest_state(robot):
@@ -324,6 +363,12 @@ class DesignProblem:
                  step: StepResponse | None = None, batch_simulator: Callable | None = None,
                  constraints: Sequence = ()):
         space.check_robot(robot)
+        self._given_robot = robot     # with_options starts again from it (the wall is added once)
+        if step is not None and step.wall:
+            if robot.controller is not None:
+                raise DesignError(f"[step] wall = true is for the valve step; robot '{robot.name}' runs a controller "
+                                  "task: put the wall in the task (robot.with_environment(hp.environment.wall(...))).")
+            robot = robot.with_environment(tip_wall(robot, step.amplitude))
         self.robot = robot
         self.space = space
         self.objectives: tuple[Objective, ...] = tuple(get_objective(o) for o in objectives)
@@ -394,7 +439,7 @@ class DesignProblem:
                   representation=self.representation, engine=self.engine, step=self.step,
                   batch_simulator=self.batch_simulator, constraints=self.constraints)
         kw.update(changes)
-        robot, space = kw.pop("robot", self.robot), kw.pop("space", self.space)
+        robot, space = kw.pop("robot", self._given_robot), kw.pop("space", self.space)
         return DesignProblem(robot, space, **kw)
 
     def describe(self) -> dict:

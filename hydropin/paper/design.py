@@ -20,7 +20,7 @@ import numpy as np
 import hydropin as hp
 from hydropin.design.optimize import pso
 from hydropin.design.plots import draw_arm, plot_convergence
-from hydropin.design.problem import DesignProblem
+from hydropin.design.problem import DesignProblem, StepResponse
 from hydropin.design.space import planar_arm_space
 from hydropin.engines import resolve_engine
 from hydropin.errors import HydropinError
@@ -35,7 +35,7 @@ pick_engine = resolve_engine
 
 def run_paper_design(out_dir, *, iterations: int = 50, engine: str = "auto", progress: Callable | bool | None = None,
                      particles: int = 10, seed: int = 0, executor=None, representations=("pressure", "casimir"),
-                     cases=("I", "II"), link_prefix: str = "") -> dict:
+                     cases=("I", "II"), link_prefix: str = "", wall: bool = True) -> dict:
     """Run Case I and II of paper §V with PSO in each representation; write figures and a report section.
 
     Parameters
@@ -51,12 +51,16 @@ def run_paper_design(out_dir, *, iterations: int = 50, engine: str = "auto", pro
         Evaluates each PSO batch in parallel.
     link_prefix : str
         Prefix of figure links in the markdown (their folder relative to the report).
+    wall : bool
+        Also run each case with e3 measured with the tip against a wall (``StepResponse(wall=True)``,
+        :func:`hydropin.design.problem.tip_wall`), in the first representation.
 
     Returns
     -------
     dict
         ``markdown`` (str), ``figures`` (list of Path), ``results`` {(case, representation):
-        OptimizationResult}, ``engine``, ``wall_times`` {(case, representation): s}.
+        OptimizationResult}, ``engine``, ``wall_times`` {(case, representation): s}, ``wall_results``
+        {case: OptimizationResult} and their ``wall_nominal`` values.
     """
     say = _sayer(progress)
     out = Path(out_dir)
@@ -91,9 +95,52 @@ def run_paper_design(out_dir, *, iterations: int = 50, engine: str = "auto", pro
     _close(fig)
     md = _markdown(results, walls, nominal, engine, particles, iterations, seed, representations, cases, figures,
                    link_prefix)
+    wall_results, wall_nominal = {}, None
+    if wall:
+        rep = representations[0]
+        for case in cases:
+            problem = DesignProblem(robot, space, ("e1", "e2", "e3"), case, representation=rep, engine=engine,
+                                    step=StepResponse(wall=True))
+            wall_nominal = problem.nominal_values
+            say(f"design: Case {case}, e3 against a wall, {rep} form, {particles} particles x {iterations} iterations")
+            start = time.perf_counter()
+            res = pso(problem, n_particles=particles, iterations=iterations, seed=seed, executor=executor)
+            walls[(case, "wall")] = time.perf_counter() - start
+            wall_results[case] = res
+            res.save(out / f"design_case_{case}_wall.npz")
+        md += _wall_markdown(wall_results, wall_nominal, walls, rep, cases)
     md += _still_drawing(dict(zip(["nominal"] + [f"Case {c}" for c in cases], arms)), out / "design_arms.html",
                          link_prefix)
-    return {"markdown": md, "figures": figures, "results": results, "engine": engine, "wall_times": walls}
+    return {"markdown": md, "figures": figures, "results": results, "engine": engine, "wall_times": walls,
+            "wall_results": wall_results, "wall_nominal": wall_nominal}
+
+
+def _wall_markdown(results, nominal, walls, rep, cases) -> str:
+    """The second e3 variant: the same cases with the valve step pushing the tip against a wall."""
+    lines = ["", "### e3 with the tip against a wall", "",
+             "The same PSO and weights, with the step response run against a wall that touches the tip at rest "
+             "and faces the way the step starts to move it (`[step] wall = true`, "
+             "`hydropin.design.problem.tip_wall`: penalty contact 1e7 N/m, friction 0.8). e3 is then the force "
+             "the cylinders build up at the blocked tip, which grows with the moment arms, so it trades against "
+             f"e1 and e2. Nominal: e3 = {nominal['e3']:.4g} N against the wall.", "",
+             "| case | form | a1 | a2 | b1 | b2 | F | e1 | e2 [m²] | e3 at the wall [N] | evaluations | wall [s] |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for c in cases:
+        res = results[c]
+        v = res.result.values
+        lines.append(f"| {c} | {rep} | " + " | ".join(f"{x:.4f}" for x in res.x) +
+                     f" | {res.score:.5f} | {v['e1']:.4g} | {v['e2']:.4g} | {v['e3']:.4g}"
+                     f" | {res.n_evaluations} | {walls[(c, 'wall')]:.2f} |")
+    if len(cases) > 1:
+        same = np.allclose(results[cases[0]].x, results[cases[1]].x, atol=1e-6)
+        r = {n: results[cases[0]].result.values[n] / nominal[n] for n in ("e1", "e2", "e3")}
+        lines += ["", f"Case I and Case II end at the same design here too. There e3 against the wall falls to "
+                      f"{r['e3']:.2f} of its nominal value, so it does trade against the others now. But e1 grows to "
+                      f"{r['e1']:.2f}× and e2 to {r['e2']:.2f}×, and with both cases' weights that gain wins."
+                  if same else
+                  "Case I and Case II now end at different designs: the force at the wall pulls towards long "
+                  "moment arms, manipulability and workspace towards short ones, and the weights decide."]
+    return "\n".join(lines + [""])
 
 
 def _still_drawing(arms: dict, path: Path, prefix: str) -> str:
