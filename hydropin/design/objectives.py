@@ -220,46 +220,56 @@ def stroke_box(robot) -> np.ndarray:
     for i, j in enumerate(joints):
         k = model.idx_qs[j]
         revolute = kinds[i]
-        f = lengths[3 * i:3 * i + 3, i] ** 2
-        targets = [t for t in (mid[i] + half[i], mid[i] - half[i]) if t > 0]
-        roots = []
-        if revolute and targets:
-            # A, B, C and the dead points depend on l² only: once per joint, not per stroke end
-            A, B = 0.5 * (f[0] + f[2]), 0.5 * (f[0] - f[2])
-            C = f[1] - A
-            R = np.hypot(B, C)
-            if R > 0:
-                phi = np.arctan2(C, B)
-                # dead points: l² extremal at δ = φ and φ + π (zero moment arm)
-                roots += [float(np.angle(np.exp(1j * (phi + s)))) for s in (0.0, np.pi)]
-                for target in targets:
-                    T = target ** 2
-                    if abs(T - A) <= R:
-                        a = np.arccos(np.clip((T - A) / R, -1.0, 1.0))
-                        roots += [float(np.angle(np.exp(1j * (phi + s * a)))) for s in (1.0, -1.0)]
-        if not revolute:
-            for target in targets:
-                T = target ** 2
-                c0 = f[0]
-                b1 = (f[1] - f[2]) / 0.2
-                a2 = (f[1] + f[2] - 2 * c0) / 0.02
-                poly = np.roots([a2, b1, c0 - T]) if a2 != 0 else np.array([(T - c0) / b1]) if b1 != 0 else []
-                roots += [float(r.real) for r in np.atleast_1d(poly) if abs(r.imag) < 1e-12]
-                if a2 != 0:
-                    roots.append(-b1 / (2 * a2))  # dead point of a prismatic joint
+        lo_root, hi_root = _stroke_edges(lengths[3 * i:3 * i + 3, i] ** 2, revolute, mid[i], half[i])
         lo_lim = float(model.lowerPositionLimit[k]) - q0[k] if np.isfinite(model.lowerPositionLimit[k]) else -np.inf
         hi_lim = float(model.upperPositionLimit[k]) - q0[k] if np.isfinite(model.upperPositionLimit[k]) else np.inf
         if revolute:
             lo_lim, hi_lim = max(lo_lim, -np.pi), min(hi_lim, np.pi)
-        neg = [r for r in roots if r < 0]
-        pos = [r for r in roots if r > 0]
-        lo_edge = max(max(neg) if neg else -np.inf, lo_lim)
-        hi_edge = min(min(pos) if pos else np.inf, hi_lim)
+        lo_edge = max(lo_root, lo_lim)
+        hi_edge = min(hi_root, hi_lim)
         if not (np.isfinite(lo_edge) and np.isfinite(hi_edge)):
             raise DesignError(f"e2: joint '{model.names[j]}' has no stroke end and no position limit; "
                               "its range is unbounded.")
         box[i] = q0[k] + lo_edge, q0[k] + hi_edge
     return box
+
+
+def _stroke_edges(f: np.ndarray, revolute: bool, mid: float, half: float) -> tuple[float, float]:
+    """The offsets (δ_lo ≤ 0, δ_hi ≥ 0) [rad or m] from q_nominal at which a cylinder spanning one joint
+    reaches an end of its stroke or a dead point first (±inf: none on that side).
+
+    ``f`` (3,) holds l² [m²] at the three probes of :func:`_probe` (δ = 0, π/2, π for a revolute joint,
+    δ = 0, 0.1, −0.1 for a prismatic one); ``mid`` and ``half`` [m] are l_mid and L/2.
+    """
+    targets = [t for t in (mid + half, mid - half) if t > 0]
+    roots = []
+    if revolute and targets:
+        # A, B, C and the dead points depend on l² only: once per joint, not per stroke end
+        A, B = 0.5 * (f[0] + f[2]), 0.5 * (f[0] - f[2])
+        C = f[1] - A
+        R = np.hypot(B, C)
+        if R > 0:
+            phi = np.arctan2(C, B)
+            # dead points: l² extremal at δ = φ and φ + π (zero moment arm)
+            roots += [float(np.angle(np.exp(1j * (phi + s)))) for s in (0.0, np.pi)]
+            for target in targets:
+                T = target ** 2
+                if abs(T - A) <= R:
+                    a = np.arccos(np.clip((T - A) / R, -1.0, 1.0))
+                    roots += [float(np.angle(np.exp(1j * (phi + s * a)))) for s in (1.0, -1.0)]
+    if not revolute:
+        for target in targets:
+            T = target ** 2
+            c0 = f[0]
+            b1 = (f[1] - f[2]) / 0.2
+            a2 = (f[1] + f[2] - 2 * c0) / 0.02
+            poly = np.roots([a2, b1, c0 - T]) if a2 != 0 else np.array([(T - c0) / b1]) if b1 != 0 else []
+            roots += [float(r.real) for r in np.atleast_1d(poly) if abs(r.imag) < 1e-12]
+            if a2 != 0:
+                roots.append(-b1 / (2 * a2))  # dead point of a prismatic joint
+    neg = [r for r in roots if r < 0]
+    pos = [r for r in roots if r > 0]
+    return (max(neg) if neg else -np.inf), (min(pos) if pos else np.inf)
 
 
 def _probes(kin: BatchKinematics, q0: np.ndarray, joints: list[int], kinds: tuple[bool, ...]) -> tuple:
@@ -345,6 +355,355 @@ def workspace_areas(robots, *, order: int = GAUSS_ORDER) -> list:
         for k, Q, h, W in items:
             out[k] = float(np.sum(W * dA[start:start + len(Q)]) * h[0] * h[1])
             start += len(Q)
+    return out
+
+
+# --------------------------------------------------------------------------- workspace volume (any arm)
+WORKSPACE_SAMPLES = 2 ** 14
+WORKSPACE_REPLICATES = 8
+WORKSPACE_METHODS = ("auto", "jacobian", "occupancy")
+_OCCUPANCY_PER_CELL = 24.0   # occupancy grid: first guess of feasible samples per occupied cell
+_OCCUPANCY_LOW = 5.0         # ... and the samples its sparsest 5 % of interior cells are sized to hold
+_OCCUPANCY_PASSES = 6
+
+
+@dataclass(frozen=True)
+class WorkspaceEstimate:
+    """A sampled workspace measure with its error estimate (see :func:`workspace_estimate`).
+
+    Attributes
+    ----------
+    value : float
+        The measure [m^d]: a length, area or volume.
+    error : float
+        The stated error [m^d]. ``"jacobian"``: the 95 % half-width of the randomised quasi-Monte
+        Carlo estimate (Student t over the independent scrambles). ``"occupancy"``: half the width of
+        the bracket [interior cells, occupied cells]·h^d, which holds the true value under the
+        coverage assumption (every grid cell meeting the workspace holds a sample).
+    dimension : int
+        d ∈ {1, 2, 3}: the rank of the tip position Jacobian on the driven joints at q_nominal.
+    method : str
+        ``"jacobian"`` or ``"occupancy"``.
+    samples : int
+        Joint-space postures evaluated (feasible or not).
+    joints : tuple of str
+        The joints that varied (those the cylinders move); every other joint sat at q_nominal.
+    feasible : float
+        Fraction of the samples inside the feasible set [1].
+    cell : float
+        Occupancy grid spacing h [m] (0 for ``"jacobian"``).
+    """
+
+    value: float
+    error: float
+    dimension: int
+    method: str
+    samples: int
+    joints: tuple[str, ...]
+    feasible: float
+    cell: float = 0.0
+
+
+@lru_cache(maxsize=16)
+def _sobol_points(k: int, m: int, replicates: int, seed: int) -> np.ndarray:
+    """``replicates`` independently scrambled Sobol' sets of 2^m points in [0, 1)^k, stacked
+    (replicates, 2^m, k), read-only. They depend on (k, m, replicates, seed) only, so every design of a
+    study reuses them (and evaluating a design again reproduces its value bit for bit)."""
+    from scipy.stats import qmc  # scipy is a core dependency; imported here to keep `import hydropin` lean
+
+    streams = np.random.SeedSequence(seed).spawn(replicates)
+    # bits=52: scipy's default 30 bits puts every point on a 2^-30 lattice, a bias of ~2^-31 relative
+    # (4e-10 on paper_2dof against its exact quadrature), far above the replicate spread at 2^14 points
+    U = np.stack([qmc.Sobol(k, scramble=True, bits=52, rng=np.random.default_rng(s)).random_base2(m) for s in streams])
+    U.flags.writeable = False
+    return U
+
+
+def _workspace_joints(robot) -> list[int]:
+    """Pinocchio ids of the joints the cylinders move, in velocity order."""
+    model = robot.model
+    S = set(driven_velocities(robot))
+    return [j for j in range(1, model.njoints) if model.idx_vs[j] in S]
+
+
+def _workspace_refusal(robot) -> str | None:
+    """Why the sampled workspace cannot be computed for ``robot`` (None: it can). Model facts only."""
+    reason = _needs_end_effector(robot) or _has_cylinders(robot)
+    if reason:
+        return reason
+    kin = _batch_kinematics(robot)
+    model = robot.model
+    joints = _workspace_joints(robot)
+    odd = [model.names[j] for j in joints if kin.kinds[j] not in ("R", "P", "C")]
+    if odd:
+        return (f"robot '{robot.name}': the workspace samples 1-DOF joints (revolute, prismatic, continuous); the "
+                f"cylinders move multi-DOF joint(s) {odd}; attach the cylinders across 1-DOF joints")
+    single = {next(iter(s)) for s in cylinder_joints(robot) if len(s) == 1}
+    for j in joints:
+        k = model.idx_qs[j]
+        if kin.kinds[j] == "P" and j not in single and not (
+                np.isfinite(model.lowerPositionLimit[k]) and np.isfinite(model.upperPositionLimit[k])):
+            return (f"robot '{robot.name}': prismatic joint '{model.names[j]}' has no position limits and no "
+                    "cylinder of its own to bound it, so its workspace is unbounded; give it URDF <limit>s")
+    S = driven_velocities(robot)
+    sv = np.linalg.svd(_ee_jacobian(robot, None, None)[:, S], compute_uv=False)
+    if sv[0] <= 1e-12:
+        return (f"robot '{robot.name}': the end effector does not move with the cylinder-driven joints "
+                f"{[model.names[j] for j in joints]} at q_nominal (tip Jacobian zero); move `end_effector` "
+                "beyond those joints or choose another q_nominal")
+    return None
+
+
+def _workspace_dimension(robot) -> int:
+    """d: the rank of the tip position Jacobian J_e,S on the driven joints at q_nominal."""
+    sv = np.linalg.svd(_ee_jacobian(robot, None, None)[:, driven_velocities(robot)], compute_uv=False)
+    return int(np.sum(sv > 1e-10 * max(sv[0], 1e-300)))
+
+
+def _workspace_box(robot, joints: list[int]) -> np.ndarray:
+    """The sampling box (k, 2) [rad or m] of the driven joints' coordinates (the angle for a continuous
+    joint): URDF limits, q_nominal ± π for revolute joints, tightened for a joint that a cylinder spans
+    alone by that cylinder's exact stroke/dead-point interval (:func:`_stroke_edges`). Every feasible
+    posture lies inside; the per-sample test decides."""
+    model, kin, params = robot.model, _batch_kinematics(robot), robot.params
+    q0 = robot.q_nominal
+    spans = cylinder_joints(robot)
+    own = {}   # joint -> cylinders spanning it alone
+    for i, s in enumerate(spans):
+        if len(s) == 1:
+            own.setdefault(next(iter(s)), []).append(i)
+    probe = [j for j in joints if j in own and kin.kinds[j] in ("R", "P")]
+    kinds = tuple(kin.kinds[j] == "R" for j in probe)
+    lengths = None
+    if probe:
+        Q, frames = robot.model_memo(("stroke_box_probes", tuple(probe), kinds),
+                                     partial(_probes, kin, q0, probe, kinds))
+        lengths = kin.cylinders(Q, params, frames=frames)[0]
+    box = np.empty((len(joints), 2))
+    for n, j in enumerate(joints):
+        k, kind = model.idx_qs[j], kin.kinds[j]
+        if kind == "C":
+            c = float(np.arctan2(q0[k + 1], q0[k]))
+            box[n] = c - np.pi, c + np.pi
+            continue
+        lo = float(model.lowerPositionLimit[k]) - q0[k] if np.isfinite(model.lowerPositionLimit[k]) else -np.inf
+        hi = float(model.upperPositionLimit[k]) - q0[k] if np.isfinite(model.upperPositionLimit[k]) else np.inf
+        if kind == "R":
+            lo, hi = max(lo, -np.pi), min(hi, np.pi)
+        if j in probe:
+            p = probe.index(j)
+            for i in own[j]:
+                a, b = _stroke_edges(lengths[3 * p:3 * p + 3, i] ** 2, kind == "R",
+                                     params.mid_length[i], 0.5 * params.stroke[i])
+                lo, hi = max(lo, a), min(hi, b)
+        if not (np.isfinite(lo) and np.isfinite(hi)):
+            raise DesignError(f"workspace: joint '{model.names[j]}' of robot '{robot.name}' has no stroke end and "
+                              "no position limit; its range is unbounded.")
+        box[n] = q0[k] + lo, q0[k] + hi
+    return box
+
+
+def _workspace_samples(robot, joints: list[int], box: np.ndarray, U: np.ndarray):
+    """Postures from unit points U (N, k) mapped into ``box``; their feasibility (N,) bool, tip
+    positions (N, 3) [m] and tip Jacobians on the driven joints (N, 3, k) [m/rad or m/m].
+
+    Feasible: every piston inside its stroke, |l_i − l_mid,i| ≤ L_i/2, and every moment arm
+    ∂l_i/∂q_j (j a joint cylinder i spans) with its sign at q_nominal (no dead point crossed). The box
+    already lies inside the joint limits."""
+    model, kin, params = robot.model, _batch_kinematics(robot), robot.params
+    q0 = robot.q_nominal
+    theta = box[:, 0] + U * (box[:, 1] - box[:, 0])
+    Q = np.repeat(q0[None, :], len(U), axis=0)
+    for n, j in enumerate(joints):
+        k = model.idx_qs[j]
+        if kin.kinds[j] == "C":
+            Q[:, k], Q[:, k + 1] = np.cos(theta[:, n]), np.sin(theta[:, n])
+        else:
+            Q[:, k] = theta[:, n]
+    R, p = kin.placements(np.concatenate([q0[None, :], Q]))
+    L, G = kin.cylinders(None, params, frames=(R, p))
+    x, J = kin.end_effector(None, R, p)
+    ok = np.all(np.abs(L[1:] - params.mid_length) <= 0.5 * params.stroke, axis=1)
+    for i, s in enumerate(cylinder_joints(robot)):
+        for j in s:
+            iv = model.idx_vs[j]
+            sign = np.sign(G[0, i, iv])
+            if sign != 0:   # a zero arm at q_nominal is refused by check_feasible; nothing to keep here
+                ok &= np.sign(G[1:, i, iv]) == sign
+    S = [model.idx_vs[j] for j in joints]
+    return ok, x[1:], J[1:][:, :, S], x[0], J[0][:, S]
+
+
+def workspace_estimate(robot, trajectory=None, *, samples: int = WORKSPACE_SAMPLES,
+                       replicates: int = WORKSPACE_REPLICATES, seed: int = 0,
+                       method: str = "auto") -> WorkspaceEstimate:
+    """The workspace of the end effector inside the strokes, joint limits and dead points, sampled.
+
+    The joints that vary are those the cylinders move (:func:`driven_velocities`); every other joint
+    is held at q_nominal, as in e1 and force_capacity. The feasible set F of their coordinates q_S is
+    the URDF joint limits (and q_nominal ± π for a revolute joint), every piston within its stroke,
+    |l_i(q) − l_mid,i| ≤ L_i/2, and every moment arm ∂l_i/∂q_j (j a joint cylinder i spans) with its
+    sign at q_nominal (a cylinder cannot drive through a dead point). Sampling runs in a box around F
+    (the limits, tightened by the exact interval of a cylinder that spans one joint alone).
+
+    d is the rank of the tip position Jacobian J_S (3, k) on the k driven joints at q_nominal: the
+    value is a length, area or volume [m^d] in the d-dimensional affine hull of the tip positions.
+
+    * ``"jacobian"`` (auto when k == d): V = ∫_F √det(J_Sᵀ J_S) dq_S by randomised quasi-Monte
+      Carlo: ``replicates`` independently scrambled Sobol' sets (scipy.stats.qmc, seeded from
+      ``seed``) of 2^⌈log2(samples/replicates)⌉ points each; the value is their mean and ``error`` the
+      95 % half-width t_0.975,R−1 · s/√R of the replicate estimates. The tip positions are counted with
+      multiplicity: V is the workspace volume when the tip map is one-to-one on F (no elbow flip inside
+      it), else larger.
+    * ``"occupancy"`` (auto when k > d, a redundant arm such as excavator_3dof; valid for any k): all
+      sampled feasible tip positions are projected onto the d-dim affine hull (SVD of J_S at q_nominal;
+      refused if they leave it, i.e. q_nominal is singular), binned on a grid of spacing h chosen so
+      that an occupied cell holds about 24 samples on average (two refinement passes), and the value
+      is the midpoint of [interior cells, occupied cells]·h^d (interior: the 2d face neighbours are
+      occupied too) with ``error`` half that bracket. Coverage assumption: every cell that meets the
+      workspace holds a sample and every interior cell lies inside it; it fails where the
+      posture-to-tip map concentrates samples away from a thin part of the workspace.
+
+    Deterministic for a given ``seed``: the same design gives the same value bit for bit.
+
+    Parameters
+    ----------
+    robot : Robot
+        With an end effector and at least one cylinder.
+    trajectory : None
+        Unused (the Objective signature).
+    samples : int, default 16384
+        Postures per evaluation, split over the replicates (rounded up to a power of two each).
+    replicates : int, default 8
+        Independent scrambles (≥ 2 for an error estimate).
+    seed : int, default 0
+    method : {"auto", "jacobian", "occupancy"}
+
+    Returns
+    -------
+    WorkspaceEstimate
+
+    Notes
+    -----
+    Cost and error at the defaults (2 shared cores, ``python /tmp/vol/bench.py``): panda (k = d = 3,
+    jacobian) PANDA_COST; paper_2dof (jacobian) PAPER_COST; excavator_3dof (k = 3, d = 2, occupancy)
+    EXC_COST.
+    """
+    if method not in WORKSPACE_METHODS:
+        raise DesignError(f"`method` must be one of {WORKSPACE_METHODS}, got {method!r}.")
+    if int(replicates) != replicates or replicates < 2:
+        raise DesignError(f"`replicates` must be a whole number >= 2 (an error estimate needs two), "
+                          f"got {replicates!r}.")
+    if int(samples) != samples or samples < 2 * replicates:
+        raise DesignError(f"`samples` must be a whole number >= 2 * replicates = {2 * replicates}, got {samples!r}.")
+    reason = _workspace_refusal(robot)
+    if reason:
+        raise DesignError(f"workspace: {reason}.")
+    joints = _workspace_joints(robot)
+    k, d = len(joints), _workspace_dimension(robot)
+    if method == "auto":
+        method = "jacobian" if k == d else "occupancy"
+    if method == "jacobian" and k != d:
+        raise DesignError(f"workspace: method 'jacobian' integrates √det(J_SᵀJ_S), which needs as many driven "
+                          f"joints as tip dimensions; robot '{robot.name}' has k = {k} joints onto d = {d} "
+                          "(redundant): use method='occupancy' (or 'auto').")
+    m = max(1, int(np.ceil(np.log2(samples / replicates))))
+    U = _sobol_points(k, m, int(replicates), int(seed))
+    box = _workspace_box(robot, joints)
+    size = float(np.prod(box[:, 1] - box[:, 0]))
+    ok, x, J, x0, J0 = _workspace_samples(robot, joints, box, U.reshape(-1, k))
+    names = tuple(robot.model.names[j] for j in joints)
+    n = U.shape[0] * U.shape[1]
+    if method == "jacobian":
+        dV = np.zeros(n)
+        dV[ok] = np.sqrt(np.clip(np.linalg.det(np.einsum("nkv,nkw->nvw", J[ok], J[ok])), 0.0, None))
+        est = size * dV.reshape(U.shape[:2]).mean(axis=1)
+        from scipy.stats import t as student_t
+
+        half = float(student_t.ppf(0.975, replicates - 1) * est.std(ddof=1) / np.sqrt(replicates))
+        return WorkspaceEstimate(float(est.mean()), half, d, method, n, names, float(ok.mean()))
+    value, half, h = _occupancy(robot, x[ok], x0, J0, d)
+    return WorkspaceEstimate(value, half, d, method, n, names, float(ok.mean()), h)
+
+
+def _occupancy(robot, X: np.ndarray, x0: np.ndarray, J0: np.ndarray, d: int) -> tuple[float, float, float]:
+    """Occupancy bracket of tip positions X (M, 3) [m] in the d-dim affine hull through x0 spanned by J0's
+    leading left singular vectors: (midpoint, half width) [m^d] and the cell size h [m]."""
+    if len(X) < 2 ** d:
+        raise DesignError(f"workspace: only {len(X)} feasible samples on robot '{robot.name}'; raise `samples`.")
+    basis = np.linalg.svd(J0, full_matrices=False)[0][:, :d]
+    Y = (X - x0) @ basis
+    extent = float(np.max(np.ptp(X, axis=0)))
+    off = float(np.max(np.linalg.norm((X - x0) - Y @ basis.T, axis=1)))
+    if off > 1e-6 * max(extent, 1e-300):
+        raise DesignError(f"workspace: robot '{robot.name}''s tip positions leave the {d}-dim span of its tip "
+                          f"Jacobian at q_nominal by {off:.3g} m (q_nominal is singular); choose a regular q_nominal.")
+    lo = Y.min(axis=0)
+    span = np.maximum(np.ptp(Y, axis=0), 1e-12 * max(extent, 1e-300))
+    h = (float(np.prod(span)) * _OCCUPANCY_PER_CELL / len(Y)) ** (1.0 / d)
+    for _ in range(_OCCUPANCY_PASSES):
+        # The tip density varies over the workspace (the posture-to-tip map stretches some parts): size the
+        # cells so that the sparsest 5 % of the interior cells (wholly inside, so their counts measure the
+        # density) still expect ~_OCCUPANCY_LOW samples; a cell expecting λ is missed with probability e^-λ.
+        grid, inner, counts = _occupancy_grid(Y, lo, h, d)
+        low = float(np.quantile(counts[inner], 0.05)) if inner.any() else 0.0
+        if 0.8 <= low / _OCCUPANCY_LOW <= 1.25:
+            break
+        h *= np.clip(_OCCUPANCY_LOW / max(low, 0.5), 0.5, 2.0) ** (1.0 / d)
+    else:
+        grid, inner, counts = _occupancy_grid(Y, lo, h, d)
+    n_occ, n_in = int(grid.sum()), int(inner.sum())
+    return 0.5 * (n_occ + n_in) * h ** d, 0.5 * (n_occ - n_in) * h ** d, float(h)
+
+
+def _occupancy_grid(Y: np.ndarray, lo: np.ndarray, h: float, d: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Occupied cells (boolean grid, one empty cell of padding per side), interior cells (all 2d face
+    neighbours occupied) and the samples per cell, for points Y (M, d) [m] on cells of size h [m]."""
+    idx = np.floor((Y - lo) / h).astype(np.int64) + 1
+    shape = tuple(idx.max(axis=0) + 2)
+    counts = np.bincount(np.ravel_multi_index(idx.T, shape), minlength=int(np.prod(shape))).reshape(shape)
+    grid = counts > 0
+    inner = grid.copy()
+    for axis in range(d):   # the padding makes np.roll's wrap-around harmless
+        inner &= np.roll(grid, 1, axis=axis) & np.roll(grid, -1, axis=axis)
+    return grid, inner, counts
+
+
+def workspace_volume(robot, trajectory=None, *, samples: int = WORKSPACE_SAMPLES,
+                     replicates: int = WORKSPACE_REPLICATES, seed: int = 0, method: str = "auto") -> float:
+    """The sampled workspace measure [m^d] (length, area or volume) of :func:`workspace_estimate`'s value."""
+    return workspace_estimate(robot, trajectory, samples=samples, replicates=replicates, seed=seed,
+                              method=method).value
+
+
+def _paper_form(robot) -> bool:
+    """The arms e2's exact quadrature covers: nv = 2, each cylinder spanning one joint, one per joint."""
+    if robot.nv != 2 or robot.end_effector_id is None:
+        return False
+    spans = cylinder_joints(robot)
+    return sorted(len(s) for s in spans) == [1] * robot.m and sorted(next(iter(s)) for s in spans) == [1, 2]
+
+
+def workspace_measure(robot, trajectory=None) -> float:
+    """e2 [m², or m^d]: the exact Gauss–Legendre :func:`workspace_area` on the paper's form of arm (2-DOF,
+    one cylinder per joint), the sampled :func:`workspace_volume` at its defaults on any other arm."""
+    return workspace_area(robot) if _paper_form(robot) else workspace_volume(robot)
+
+
+def workspace_measures(robots) -> list:
+    """e2 of many designs: per robot the float :func:`workspace_measure` returns or the
+    :class:`~hydropin.errors.HydropinError` it raises (an instance); the paper-form designs go through
+    the batched :func:`workspace_areas`."""
+    out: list = [None] * len(robots)
+    paper = [k for k, r in enumerate(robots) if _paper_form(r)]
+    for k, v in zip(paper, workspace_areas([robots[k] for k in paper])):
+        out[k] = v
+    for k, r in enumerate(robots):
+        if out[k] is None:
+            try:
+                out[k] = workspace_volume(r)
+            except HydropinError as exc:
+                out[k] = exc
     return out
 
 
@@ -547,20 +906,19 @@ def _e1_supports(robot) -> str | None:
 
 
 def _e2_supports(robot) -> str | None:
-    """e2 is an area: a 2-DOF arm whose cylinders each span one joint, one per joint."""
-    if robot.nv != 2:
-        return f"e2 (workspace area) is defined for 2-DOF arms; robot '{robot.name}' has nv = {robot.nv}"
-    spans = cylinder_joints(robot)
-    if sorted(len(s) for s in spans) != [1] * robot.m or sorted(next(iter(s)) for s in spans) != [1, 2]:
-        return (f"e2 needs every cylinder to span exactly one joint and every joint to carry one cylinder; robot "
-                f"'{robot.name}' has cylinders spanning joints {[sorted(s) for s in spans]}")
-    return _needs_end_effector(robot)
+    """e2 needs an end effector, a cylinder and a tip that the cylinder-driven joints move (the paper's
+    2-DOF form takes the exact quadrature, any other arm the sampled :func:`workspace_volume`)."""
+    return _workspace_refusal(robot)
 
 
 E1 = Objective("e1", manipulability, needs_trajectory=False, unit="1",
                description="cylinder-space manipulability √det(J_cᵀJ_c) at q_nominal", supports=_e1_supports)
-E2 = Objective("e2", workspace_area, needs_trajectory=False, unit="m²",
-               description="workspace area within the strokes", batch=workspace_areas, supports=_e2_supports)
+E2 = Objective("e2", workspace_measure, needs_trajectory=False, unit="m² or m³",
+               description="workspace area (planar) or volume within the strokes, limits and dead points",
+               batch=workspace_measures, supports=_e2_supports)
+WORKSPACE_VOLUME = Objective("workspace_volume", workspace_volume, needs_trajectory=False, unit="m² or m³",
+                             description="sampled workspace area or volume (randomised QMC or occupancy)",
+                             supports=_workspace_refusal)
 E3 = Objective("e3", endpoint_force, needs_trajectory=True, unit="N",
                description="peak endpoint force of the valve step response", uses_summary=True,
                supports=_needs_end_effector)
@@ -588,7 +946,8 @@ HYDRAULIC_ENERGY = Objective("hydraulic_energy", hydraulic_energy, needs_traject
 SATURATION_TIME = Objective("saturation_time", saturation_time, needs_trajectory=True, unit="s",
                             description="minus the time a valve command sits at its limit", supports=_needs_a_limit)
 
-BUILTIN = {"e1": E1, "e2": E2, "e3": E3, "stroke_margin": STROKE_MARGIN, "moment_arm": MOMENT_ARM,
+BUILTIN = {"e1": E1, "e2": E2, "e3": E3, "workspace_volume": WORKSPACE_VOLUME, "stroke_margin": STROKE_MARGIN,
+           "moment_arm": MOMENT_ARM,
            "force_capacity": FORCE_CAPACITY, "tracking": TRACKING, "peak_pressure": PEAK_PRESSURE,
            "peak_flow": PEAK_FLOW, "hydraulic_energy": HYDRAULIC_ENERGY, "saturation_time": SATURATION_TIME}
 
