@@ -4,7 +4,7 @@
 name   formula                                                     unit       needs
 =====  ==========================================================  =========  ===================
 e1     √det(J_c J_cᵀ) in the task plane, J_c = J_e G⁻¹ at q_nom   m/m (1)    kinematics
-e2     area of {p_tip(q) : |x_i(q)| ≤ L_i/2 ∀ i}                    m²         kinematics
+e2     area of {p_tip(q) : |x_i(q)| ≤ L_i/2 ∀ i} (volume: 3-D arms)  m² or m³   kinematics
 e3     max_t ‖J_e^{−T} Gᵀ f(t)‖₂ over a valve step response         N          a simulation
 =====  ==========================================================  =========  ===================
 
@@ -20,7 +20,13 @@ e3     max_t ‖J_e^{−T} Gᵀ f(t)‖₂ over a valve step response         N 
   joint has one cylinder (paper_2dof): its edges are found per joint by root finding on x_i(q_j)
   (the connected interval containing q_nominal), and the integral uses Gauss–Legendre quadrature.
   The area is exact when the tip map is one-to-one on the box (no elbow flip through q_2 = 0
-  inside it, which holds on the paper's design space); nv = 2 only (an area).
+  inside it, which holds on the paper's design space). On any other arm (more joints, cylinders
+  spanning several joints, joints without a cylinder, a spatial workspace) e2 is the sampled
+  :func:`workspace_volume` instead: randomised quasi-Monte Carlo of the same integral over the
+  feasible set when as many joints move as the tip has dimensions (panda: a volume), an occupancy
+  grid of the tip positions when the arm is redundant (excavator_3dof: an area), each with a stated
+  error (:class:`WorkspaceEstimate`). ``workspace_volume`` is also an objective of its own (always
+  the sampled estimate, also on paper_2dof).
 * e3: the step u = +``amplitude`` on every valve from the gravity-balanced rest state at
   q_nominal for ``duration``; ``ee_force`` of the Trajectory is pinv(J_eᵀ) Gᵀ f (= J_e^{−T} Gᵀ f on
   the planar 2×2 part). The maximum is taken over the output samples and refined by a parabola
@@ -292,7 +298,8 @@ def _probe(q0: np.ndarray, k: int, revolute: bool) -> np.ndarray:
 
 def _check_area_robot(robot) -> None:
     if robot.nv != 2:
-        raise DesignError(f"e2 (workspace area) is defined for 2-DOF arms; robot '{robot.name}' has nv = {robot.nv}.")
+        raise DesignError(f"workspace_area (e2's exact quadrature) is defined for 2-DOF arms; robot '{robot.name}' "
+                          f"has nv = {robot.nv}: workspace_volume samples any arm.")
     if robot.end_effector_id is None:
         raise DesignError(f"e2 needs an end effector; robot '{robot.name}' has none.")
 
@@ -365,6 +372,7 @@ WORKSPACE_METHODS = ("auto", "jacobian", "occupancy")
 _OCCUPANCY_PER_CELL = 24.0   # occupancy grid: first guess of feasible samples per occupied cell
 _OCCUPANCY_LOW = 5.0         # ... and the samples its sparsest 5 % of interior cells are sized to hold
 _OCCUPANCY_PASSES = 6
+_WORKSPACE_BLOCK = 4096       # postures per batched kinematics call
 
 
 @dataclass(frozen=True)
@@ -520,18 +528,27 @@ def _workspace_samples(robot, joints: list[int], box: np.ndarray, U: np.ndarray)
             Q[:, k], Q[:, k + 1] = np.cos(theta[:, n]), np.sin(theta[:, n])
         else:
             Q[:, k] = theta[:, n]
-    R, p = kin.placements(np.concatenate([q0[None, :], Q]))
-    L, G = kin.cylinders(None, params, frames=(R, p))
-    x, J = kin.end_effector(None, R, p)
-    ok = np.all(np.abs(L[1:] - params.mid_length) <= 0.5 * params.stroke, axis=1)
+    S = [model.idx_vs[j] for j in joints]
+
+    def kinematics(Qc):
+        R, p = kin.placements(Qc)
+        L, G = kin.cylinders(None, params, frames=(R, p))
+        x, J = kin.end_effector(None, R, p)
+        return L, G, x, J[:, :, S]
+
+    L0, G0, x0, J0 = kinematics(q0[None, :])
+    # blocks of _WORKSPACE_BLOCK rows: the kinematics' (3N, 3) products stay in cache (2^16 postures in one
+    # call ran 4x slower per posture on excavator_3dof); rows are independent, so the numbers do not change
+    blocks = [kinematics(Q[a:a + _WORKSPACE_BLOCK]) for a in range(0, len(Q), _WORKSPACE_BLOCK)]
+    L, G, x, J = (np.concatenate(parts) for parts in zip(*blocks))
+    ok = np.all(np.abs(L - params.mid_length) <= 0.5 * params.stroke, axis=1)
     for i, s in enumerate(cylinder_joints(robot)):
         for j in s:
             iv = model.idx_vs[j]
-            sign = np.sign(G[0, i, iv])
+            sign = np.sign(G0[0, i, iv])
             if sign != 0:   # a zero arm at q_nominal is refused by check_feasible; nothing to keep here
-                ok &= np.sign(G[1:, i, iv]) == sign
-    S = [model.idx_vs[j] for j in joints]
-    return ok, x[1:], J[1:][:, :, S], x[0], J[0][:, S]
+                ok &= np.sign(G[:, i, iv]) == sign
+    return ok, x, J, x0[0], J0[0]
 
 
 def workspace_estimate(robot, trajectory=None, *, samples: int = WORKSPACE_SAMPLES,
@@ -653,7 +670,7 @@ def _occupancy(robot, X: np.ndarray, x0: np.ndarray, J0: np.ndarray, d: int) -> 
     else:
         grid, inner, counts = _occupancy_grid(Y, lo, h, d)
     n_occ, n_in = int(grid.sum()), int(inner.sum())
-    return 0.5 * (n_occ + n_in) * h ** d, 0.5 * (n_occ - n_in) * h ** d, float(h)
+    return float(0.5 * (n_occ + n_in) * h ** d), float(0.5 * (n_occ - n_in) * h ** d), float(h)
 
 
 def _occupancy_grid(Y: np.ndarray, lo: np.ndarray, h: float, d: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
