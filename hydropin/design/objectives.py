@@ -574,12 +574,13 @@ def workspace_estimate(robot, trajectory=None, *, samples: int = WORKSPACE_SAMPL
       it), else larger.
     * ``"occupancy"`` (auto when k > d, a redundant arm such as excavator_3dof; valid for any k): all
       sampled feasible tip positions are projected onto the d-dim affine hull (SVD of J_S at q_nominal;
-      refused if they leave it, i.e. q_nominal is singular), binned on a grid of spacing h chosen so
-      that an occupied cell holds about 24 samples on average (two refinement passes), and the value
-      is the midpoint of [interior cells, occupied cells]·h^d (interior: the 2d face neighbours are
-      occupied too) with ``error`` half that bracket. Coverage assumption: every cell that meets the
-      workspace holds a sample and every interior cell lies inside it; it fails where the
-      posture-to-tip map concentrates samples away from a thin part of the workspace.
+      refused if they leave it, i.e. q_nominal is singular), binned on a grid of spacing h, and the
+      value is the midpoint of [interior cells, occupied cells]·h^d (interior: the 2d face neighbours
+      are occupied too) with ``error`` half that bracket. h is set from the samples (up to 6 passes) so
+      that the sparsest 5 % of the interior cells still hold about 5 samples: the tip density is far
+      from uniform, and a cell expecting λ samples stays empty with probability e^−λ. Coverage
+      assumption: every cell that meets the workspace holds a sample and every interior cell lies
+      inside it; it fails for workspace parts thinner than h or reached by very few postures.
 
     Deterministic for a given ``seed``: the same design gives the same value bit for bit.
 
@@ -602,9 +603,23 @@ def workspace_estimate(robot, trajectory=None, *, samples: int = WORKSPACE_SAMPL
 
     Notes
     -----
-    Cost and error at the defaults (2 shared cores, ``python /tmp/vol/bench.py``): panda (k = d = 3,
-    jacobian) PANDA_COST; paper_2dof (jacobian) PAPER_COST; excavator_3dof (k = 3, d = 2, occupancy)
-    EXC_COST.
+    Cost per evaluation and error at the defaults, measured on 2 shared cores with ``python -m timeit -s
+    "import hydropin as hp; from hydropin.design.objectives import workspace_estimate as w;
+    r = hp.load_robot('panda'); print(w(r))" "w(r)"``:
+
+    ==============  ============  ===========  ===========================  =====
+    robot           method, d     value        error                        cost
+    ==============  ============  ===========  ===========================  =====
+    panda           jacobian, 3   0.020784 m³  1.6e-7 m³ (8e-6 relative)    29 ms
+    paper_2dof      jacobian, 2   0.120866 m²  1.9e-10 m² (exact quadrature 10 ms
+                                               0.12086597135 m²)
+    excavator_3dof  occupancy, 2  2.62 m²      0.23 m² (8.8 %)              14 ms
+    ==============  ============  ===========  ===========================  =====
+
+    On panda and paper_2dof every cylinder spans one joint alone, so the tightened box is the
+    feasible set and the integrand is smooth (hence the tiny error); cylinders spanning several
+    joints cut the box and the error grows. The occupancy bracket narrows as samples^(−1/d)
+    (excavator_3dof: 5 % at 2^16, 3.3 % at 2^18 samples, 0.4 s).
     """
     if method not in WORKSPACE_METHODS:
         raise DesignError(f"`method` must be one of {WORKSPACE_METHODS}, got {method!r}.")
