@@ -607,14 +607,13 @@ def workspace_estimate(robot, trajectory=None, *, samples: int = WORKSPACE_SAMPL
     "import hydropin as hp; from hydropin.design.objectives import workspace_estimate as w;
     r = hp.load_robot('panda'); print(w(r))" "w(r)"``:
 
-    ==============  ============  ===========  ===========================  =====
-    robot           method, d     value        error                        cost
-    ==============  ============  ===========  ===========================  =====
-    panda           jacobian, 3   0.020784 m³  1.6e-7 m³ (8e-6 relative)    29 ms
-    paper_2dof      jacobian, 2   0.120866 m²  1.9e-10 m² (exact quadrature 10 ms
-                                               0.12086597135 m²)
-    excavator_3dof  occupancy, 2  2.62 m²      0.23 m² (8.8 %)              14 ms
-    ==============  ============  ===========  ===========================  =====
+    ==============  ============  ===========  =============================  =====
+    robot           method, d     value        error                          cost
+    ==============  ============  ===========  =============================  =====
+    panda           jacobian, 3   0.020784 m³  1.6e-7 m³ (8e-6 relative)      29 ms
+    paper_2dof      jacobian, 2   0.120866 m²  1.9e-10 m² (8e-11 from exact)  10 ms
+    excavator_3dof  occupancy, 2  2.62 m²      0.23 m² (8.8 %)                14 ms
+    ==============  ============  ===========  =============================  =====
 
     On panda and paper_2dof every cylinder spans one joint alone, so the tightened box is the
     feasible set and the integrand is smooth (hence the tiny error); cylinders spanning several
