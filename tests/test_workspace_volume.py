@@ -326,9 +326,12 @@ def test_excavator_occupancy_bracket_contains_fine_estimate(excavator):
     fine = 0.5 * (lo + hi)
     assert hi - lo < est.error                           # the fine estimate is much sharper than the default
     assert est.value - est.error <= fine <= est.value + est.error
-    # more samples: a narrower bracket that still holds the fine value
-    big = workspace_estimate(robot, samples=2 ** 16)
-    assert big.error < 0.75 * est.error and abs(big.value - fine) <= big.error + 0.5 * (hi - lo)
+    # 16x the samples: a bracket half as wide that still holds the fine value (it is narrow enough to
+    # exclude a stroke test at 0.6 L instead of L/2, or one without the dead-point test: 2.87 and 2.89 m²
+    # at its lower end)
+    big = workspace_estimate(robot, samples=2 ** 18)
+    assert big.error < 0.5 * est.error
+    assert big.value - big.error <= fine <= big.value + big.error
 
 
 # --------------------------------------------------------------------------- convergence and determinism
@@ -363,6 +366,10 @@ def test_refusals_name_the_robot_before_simulating(paper, monkeypatch):
         assert why is not None and "'paper_2dof'" in why and "end effector" in why and "end_effector" in why
     with pytest.raises(DesignError, match="no end effector"):
         workspace_volume(no_ee)
+    on_base = dataclasses.replace(paper, end_effector="pedestal")      # a frame the joints do not move
+    why = E2.refusal(on_base)
+    assert why is not None and "'paper_2dof'" in why and "does not move" in why and "`end_effector`" in why
+    assert BUILTIN["workspace_volume"].refusal(on_base) == why
     no_cyl = hp.load_robot("arm_1dof")
     no_cyl = dataclasses.replace(no_cyl, cylinders=())
     why = E2.refusal(no_cyl)
