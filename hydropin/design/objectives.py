@@ -4,7 +4,7 @@
 name   formula                                                     unit       needs
 =====  ==========================================================  =========  ===================
 e1     √det(J_c J_cᵀ) in the task plane, J_c = J_e G⁻¹ at q_nom   m/m (1)    kinematics
-e2     area of {p_tip(q) : |x_i(q)| ≤ L_i/2 ∀ i} (volume: 3-D arms)  m² or m³   kinematics
+e2     area (3-D: volume) of {p_tip(q) : |x_i(q)| ≤ L_i/2 ∀ i}     m² or m³   kinematics
 e3     max_t ‖J_e^{−T} Gᵀ f(t)‖₂ over a valve step response         N          a simulation
 =====  ==========================================================  =========  ===================
 
