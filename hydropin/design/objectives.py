@@ -428,10 +428,15 @@ def _sobol_points(k: int, m: int, replicates: int, seed: int) -> np.ndarray:
 
 
 def _workspace_joints(robot) -> list[int]:
-    """Pinocchio ids of the joints the cylinders move, in velocity order."""
+    """Pinocchio ids of the joints the cylinders move *and* that move the end effector, in velocity order.
+
+    A cylinder-driven joint off the tip's kinematic chain (another leg of HyQ) only changes the strokes of
+    its own cylinders, which are feasible at q_nominal: holding it there leaves the workspace as it is and
+    keeps the sampled dimension that of the tip's chain (12 joints onto 3-D on hyq would be hopeless)."""
     model = robot.model
     S = set(driven_velocities(robot))
-    return [j for j in range(1, model.njoints) if model.idx_vs[j] in S]
+    ee = _support(model, int(model.frames[robot.end_effector_id].parentJoint))
+    return [j for j in range(1, model.njoints) if model.idx_vs[j] in S and j in ee]
 
 
 def _workspace_refusal(robot) -> str | None:
@@ -453,8 +458,8 @@ def _workspace_refusal(robot) -> str | None:
                 np.isfinite(model.lowerPositionLimit[k]) and np.isfinite(model.upperPositionLimit[k])):
             return (f"robot '{robot.name}': prismatic joint '{model.names[j]}' has no position limits and no "
                     "cylinder of its own to bound it, so its workspace is unbounded; give it URDF <limit>s")
-    S = driven_velocities(robot)
-    sv = np.linalg.svd(_ee_jacobian(robot, None, None)[:, S], compute_uv=False)
+    S = [model.idx_vs[j] for j in joints]
+    sv = np.linalg.svd(_ee_jacobian(robot, None, None)[:, S], compute_uv=False) if S else np.zeros(1)
     if sv[0] <= 1e-12:
         return (f"robot '{robot.name}': the end effector does not move with the cylinder-driven joints "
                 f"{[model.names[j] for j in joints]} at q_nominal (tip Jacobian zero); move `end_effector` "
@@ -464,7 +469,8 @@ def _workspace_refusal(robot) -> str | None:
 
 def _workspace_dimension(robot) -> int:
     """d: the rank of the tip position Jacobian J_e,S on the driven joints at q_nominal."""
-    sv = np.linalg.svd(_ee_jacobian(robot, None, None)[:, driven_velocities(robot)], compute_uv=False)
+    S = [robot.model.idx_vs[j] for j in _workspace_joints(robot)]
+    sv = np.linalg.svd(_ee_jacobian(robot, None, None)[:, S], compute_uv=False)
     return int(np.sum(sv > 1e-10 * max(sv[0], 1e-300)))
 
 
@@ -556,8 +562,9 @@ def workspace_estimate(robot, trajectory=None, *, samples: int = WORKSPACE_SAMPL
                        method: str = "auto") -> WorkspaceEstimate:
     """The workspace of the end effector inside the strokes, joint limits and dead points, sampled.
 
-    The joints that vary are those the cylinders move (:func:`driven_velocities`); every other joint
-    is held at q_nominal, as in e1 and force_capacity. The feasible set F of their coordinates q_S is
+    The joints that vary are those the cylinders move (:func:`driven_velocities`) on the end effector's
+    chain (all of them on an arm; one leg of a quadruped); every other joint is held at q_nominal, as in
+    e1 and force_capacity. The feasible set F of their coordinates q_S is
     the URDF joint limits (and q_nominal ± π for a revolute joint), every piston within its stroke,
     |l_i(q) − l_mid,i| ≤ L_i/2, and every moment arm ∂l_i/∂q_j (j a joint cylinder i spans) with its
     sign at q_nominal (a cylinder cannot drive through a dead point). Sampling runs in a box around F
