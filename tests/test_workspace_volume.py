@@ -381,3 +381,18 @@ def test_refusals_name_the_robot_before_simulating(paper, monkeypatch):
     monkeypatch.setattr(DesignProblem, "_trajectories", no_simulation)
     with pytest.raises(DesignError, match=r"\['e2'\] cannot be computed for robot 'paper_2dof'.*end effector"):
         DesignProblem(no_ee, hp.design.planar_arm_space(paper), ("e2",))
+
+
+@needs_erd
+def test_quadruped_varies_only_the_legs_joints_that_move_its_foot():
+    hyq = hp.load_robot("hyq")
+    model = hyq.model
+    est = workspace_estimate(hyq)
+    foot_chain = set()
+    j = int(model.frames[hyq.end_effector_id].parentJoint)
+    while j > 0:
+        foot_chain.add(model.names[j])
+        j = model.parents[j]
+    assert set(est.joints) <= foot_chain and len(est.joints) == 3     # one leg, not all twelve joints
+    assert est.method == "jacobian" and est.dimension == 3 and 0 < est.error < 0.02 * est.value
+    assert E2.refusal(hyq) is None and E2(hyq) == est.value
