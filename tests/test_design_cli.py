@@ -196,6 +196,7 @@ def test_objectives_refuse_a_robot_before_any_simulation(excavator, monkeypatch)
     monkeypatch.setattr(problem_module, "default_simulator", no_simulation)
     space = DesignSpace((DesignVariable("area", 5e-4, 2e-3, field="cap_area", cylinder=excavator.cylinder_names[0]),))
     with pytest.raises(DesignError) as info:
-        DesignProblem(excavator, space, ("e1", "e2", "e3"), engine="compiled")
+        DesignProblem(excavator, space, ("e1", "e2", "tracking"), engine="compiled")
     msg = str(info.value)
-    assert "['e2']" in msg and "2-DOF arms" in msg and "nv = 3" in msg and "['e1', 'e3', " in msg
+    # e1 and e2 hold for the 3-cylinder excavator (e2 as a sampled area); a task objective needs a controller
+    assert "['tracking']" in msg and "no controller" in msg and "['e1', 'e2', 'e3', " in msg

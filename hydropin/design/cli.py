@@ -115,6 +115,9 @@ def add_optimize_arguments(parser: argparse.ArgumentParser) -> argparse.Argument
                              "the paper's: 1e-3)")
     parser.add_argument("--step-duration", type=float, metavar="S",
                         help="length of the step response [s] (overrides [step] duration; the paper's: 0.2)")
+    parser.add_argument("--step-wall", action="store_true",
+                        help="run the step response with the tip against a wall (e3 at a blocked tip; "
+                             "like [step] wall = true)")
     parser.add_argument("--optimizer", default="pso",
                         help="pso (the paper's), de (scipy differential_evolution) or pymoo:NAME "
                              "(e.g. pymoo:GA, pymoo:DE; pymoo:NSGA2 returns a Pareto front: front.csv, front.png)")
@@ -212,9 +215,9 @@ def _optimize_problem(robot, args) -> DesignProblem:
         weights = "I" if names == ["e1", "e2", "e3"] else None
     if isinstance(weights, str) and names != ["e1", "e2", "e3"]:
         raise DesignError("--case needs the objectives e1,e2,e3; give --weights for other objectives.")
-    if args.step_amplitude is not None or args.step_duration is not None:
-        changes = {k: v for k, v in (("amplitude", args.step_amplitude), ("duration", args.step_duration))
-                   if v is not None}
+    if args.step_amplitude is not None or args.step_duration is not None or getattr(args, "step_wall", False):
+        changes = {k: v for k, v in (("amplitude", args.step_amplitude), ("duration", args.step_duration),
+                                     ("wall", True if getattr(args, "step_wall", False) else None)) if v is not None}
         step = StepResponse(**{**step.to_dict(), **changes})   # checked like a [step] table
     constraints = given.get("constraints", ())
     if args.constraints is not None:
