@@ -1,5 +1,5 @@
 """11. A design study on an example-robot-data arm: the Franka Panda with three hydraulic cylinders
-(robots/panda.hydro.toml: slew, shoulder, elbow; its other joints electric) carries 2 kg from a pick to a
+(robots/panda_3cyl.hydro.toml: slew, shoulder, elbow; its other joints electric) carries 2 kg from a pick to a
 place posture. Where should the cylinders attach for tight tracking, little pump energy and a large static
 force capacity at both postures?
 

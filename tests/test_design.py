@@ -441,3 +441,6 @@ def test_paper_reproduction_writes_section_and_figures(tmp_path):
     p, c = out["results"][("I", "pressure")], out["results"][("I", "casimir")]
     np.testing.assert_allclose(p.x, c.x, atol=1e-12)
     assert set(out["wall_times"]) == {("I", "pressure"), ("I", "casimir")}
+    # the second e3 variant: the same case with the tip against a wall, where e3 is the blocked tip's force
+    assert "### e3 with the tip against a wall" in md and set(out["wall_variant_times"]) == {"I"}
+    assert out["wall_nominal"]["e3"] > 5 * p.result.values["e3"] / p.result.normalized["e3"]

@@ -149,7 +149,7 @@ def test_excavator_task_digs_into_the_wall():
 @pytest.mark.skipif(not HAVE_ERD, reason="example-robot-data not installed")
 def test_panda_task_holds_the_electric_joints_and_tracks():
     robot = panda_pick_place_robot()
-    plain = hp.load_robot("panda")
+    plain = hp.load_robot("panda_3cyl")
     assert sum(i.mass for i in robot.model.inertias) == pytest.approx(sum(i.mass for i in plain.model.inertias) + 2.0)
     assert robot.m == 3 and robot.nv == 9
     tr = _task_run(robot, STUDIES["panda_pick_place"])

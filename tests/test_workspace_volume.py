@@ -41,7 +41,7 @@ def excavator():
 
 @pytest.fixture(scope="module")
 def panda():
-    return hp.load_robot("panda")
+    return hp.load_robot("panda_3cyl")
 
 
 # --------------------------------------------------------------------------- independent kinematics

@@ -612,7 +612,7 @@ def workspace_estimate(robot, trajectory=None, *, samples: int = WORKSPACE_SAMPL
     -----
     Cost per evaluation and error at the defaults, measured on 2 shared cores with ``python -m timeit -s
     "import hydropin as hp; from hydropin.design.objectives import workspace_estimate as w;
-    r = hp.load_robot('panda'); print(w(r))" "w(r)"``:
+    r = hp.load_robot('panda_3cyl'); print(w(r))" "w(r)"``:
 
     ==============  ============  ===========  =============================  =====
     robot           method, d     value        error                          cost

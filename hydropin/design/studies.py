@@ -13,7 +13,7 @@ convergence and a replay of the nominal and the chosen design.
   the wall), the approach's tracking error (before the teeth reach the wall) and the hydraulic energy
   drawn from the supply (pump sizing).
 - ``panda_pick_place``: example-robot-data's Franka Panda with the bundled 3-cylinder sidecar
-  (``robots/panda.hydro.toml``: slew, shoulder, elbow cylinders; the other arm joints electric, held by
+  (``robots/panda_3cyl.hydro.toml``: slew, shoulder, elbow cylinders; the other arm joints electric, held by
   a joint servo) carries a 2 kg payload from a pick to a place posture and back along minimum-jerk
   moves. Objectives: tracking error, hydraulic energy and the static force capacity at the pick and
   place postures (the worst of the two).
@@ -167,10 +167,10 @@ def panda_pick_place_robot(base=None, *, time_constant: float = 0.06):
     driven joints under a joint-space PI loop with velocity feed-forward; the electric joints (3, 5, 6, 7
     and the fingers, half open) held by a PD joint servo (kp 2000 N·m/rad, kd 60 N·m·s/rad) with their gravity torque
     at the nominal posture as feed-forward. ``base``: another design of the 3-cylinder Panda (default: the
-    bundled ``robots/panda.hydro.toml``) gets the same payload and task."""
+    bundled ``robots/panda_3cyl.hydro.toml``) gets the same payload and task."""
     import pinocchio as pin
 
-    base = (hp.load_robot("panda") if base is None else base).with_payload(PANDA_PAYLOAD, "panda_hand_tcp")
+    base = (hp.load_robot("panda_3cyl") if base is None else base).with_payload(PANDA_PAYLOAD, "panda_hand_tcp")
     model = base.model
     g = pin.computeGeneralizedGravity(model, model.createData(), base.q_nominal)
     iv = [int(model.joints[model.getJointId(n)].idx_v) for n in PANDA_ELECTRIC]

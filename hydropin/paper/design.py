@@ -60,7 +60,7 @@ def run_paper_design(out_dir, *, iterations: int = 50, engine: str = "auto", pro
     dict
         ``markdown`` (str), ``figures`` (list of Path), ``results`` {(case, representation):
         OptimizationResult}, ``engine``, ``wall_times`` {(case, representation): s}, ``wall_results``
-        {case: OptimizationResult} and their ``wall_nominal`` values.
+        {case: OptimizationResult}, their ``wall_nominal`` values and ``wall_variant_times`` {case: s}.
     """
     say = _sayer(progress)
     out = Path(out_dir)
@@ -95,7 +95,7 @@ def run_paper_design(out_dir, *, iterations: int = 50, engine: str = "auto", pro
     _close(fig)
     md = _markdown(results, walls, nominal, engine, particles, iterations, seed, representations, cases, figures,
                    link_prefix)
-    wall_results, wall_nominal = {}, None
+    wall_results, wall_nominal, wall_walls = {}, None, {}
     if wall:
         rep = representations[0]
         for case in cases:
@@ -105,14 +105,14 @@ def run_paper_design(out_dir, *, iterations: int = 50, engine: str = "auto", pro
             say(f"design: Case {case}, e3 against a wall, {rep} form, {particles} particles x {iterations} iterations")
             start = time.perf_counter()
             res = pso(problem, n_particles=particles, iterations=iterations, seed=seed, executor=executor)
-            walls[(case, "wall")] = time.perf_counter() - start
+            wall_walls[case] = time.perf_counter() - start
             wall_results[case] = res
             res.save(out / f"design_case_{case}_wall.npz")
-        md += _wall_markdown(wall_results, wall_nominal, walls, rep, cases)
+        md += _wall_markdown(wall_results, wall_nominal, wall_walls, rep, cases)
     md += _still_drawing(dict(zip(["nominal"] + [f"Case {c}" for c in cases], arms)), out / "design_arms.html",
                          link_prefix)
     return {"markdown": md, "figures": figures, "results": results, "engine": engine, "wall_times": walls,
-            "wall_results": wall_results, "wall_nominal": wall_nominal}
+            "wall_results": wall_results, "wall_nominal": wall_nominal, "wall_variant_times": wall_walls}
 
 
 def _wall_markdown(results, nominal, walls, rep, cases) -> str:
@@ -130,7 +130,7 @@ def _wall_markdown(results, nominal, walls, rep, cases) -> str:
         v = res.result.values
         lines.append(f"| {c} | {rep} | " + " | ".join(f"{x:.4f}" for x in res.x) +
                      f" | {res.score:.5f} | {v['e1']:.4g} | {v['e2']:.4g} | {v['e3']:.4g}"
-                     f" | {res.n_evaluations} | {walls[(c, 'wall')]:.2f} |")
+                     f" | {res.n_evaluations} | {walls[c]:.2f} |")
     if len(cases) > 1:
         same = np.allclose(results[cases[0]].x, results[cases[1]].x, atol=1e-6)
         r = {n: results[cases[0]].result.values[n] / nominal[n] for n in ("e1", "e2", "e3")}
