@@ -14,8 +14,4 @@ from hydropin.design.studies import run_study
 
 budget = "ci" if os.environ.get("HYDROPIN_QUICK") == "1" else "full"
 report = run_study("excavator_dig", "example-output/10_excavator_dig", budget=budget)
-print(f"{report.result.n_evaluations} designs, {report.evaluations_per_second:.1f} per second; "
-      f"Pareto front of {len(report.result.front)}")
-for name, value in report.chosen["values"].items():
-    print(f"  {name}: nominal {report.nominal[name]:.4g} -> chosen {value:.4g}")
-print("report:", report.out / "report.md")
+print(report.summary())

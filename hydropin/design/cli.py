@@ -13,6 +13,7 @@ and failed); usage errors (a bad option value that argparse sees) exit 2.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import importlib
 import json
@@ -44,6 +45,23 @@ check_output_file = partial(paths.check_output_file, error=DesignError)
 
 
 # --------------------------------------------------------------------------- shared
+@contextlib.contextmanager
+def _executor(workers: int):
+    """A process pool of ``workers`` for the run (None for 0 or 1): shut down after it, and stopped at once on
+    an error or Ctrl-C (its workers die with this process in any case: SIGKILL, SIGTERM)."""
+    executor = worker_pool(workers) if workers > 1 else None
+    try:
+        yield executor
+    except BaseException:
+        if executor is not None:
+            stop_pool(executor)
+            executor = None
+        raise
+    finally:
+        if executor is not None:
+            executor.shutdown()
+
+
 def _space_for(robot, space_path):
     if space_path:
         return load_space(space_path)
@@ -139,10 +157,7 @@ def run_optimize(args) -> int:
     problem = _optimize_problem(robot, args)
     space, engine = problem.space, problem.engine
     out = check_output_dir(args.out, "--out")  # before the optimisation, not after it
-    executor = None
-    if args.workers > 1:
-        executor = worker_pool(args.workers)  # workers die with this process (SIGKILL, SIGTERM)
-    try:
+    with _executor(args.workers) as executor:
         if args.optimizer == "pso":
             res = optimize.pso(problem, n_particles=args.particles, iterations=args.iterations, seed=args.seed,
                       executor=executor, progress=not args.quiet)
@@ -156,14 +171,6 @@ def run_optimize(args) -> int:
                                      seed=args.seed, executor=executor, multi=name in MULTI_OBJECTIVE)
         else:
             raise DesignError(f"unknown --optimizer {args.optimizer!r}; use pso, de or pymoo:NAME.")
-    except BaseException:
-        if executor is not None:
-            stop_pool(executor)
-            executor = None
-        raise
-    finally:
-        if executor is not None:
-            executor.shutdown()
     summary = res.summary()
     summary.update({"robot": robot.name, "weights": problem.weights, "representation": problem.representation,
                     "engine": engine, "nominal": problem.nominal_values, "space": space.to_dict(),
@@ -375,21 +382,9 @@ def run_study_command(args) -> int:
     """``hydropin design-study NAME``: run the study, print where its report is."""
     from hydropin.design.studies import run_study
 
-    executor = worker_pool(args.workers) if args.workers > 1 else None
-    try:
+    with _executor(args.workers) as executor:
         rep = run_study(args.name, args.out or f"design-study-{args.name}", budget=args.budget, engine=args.engine,
                         seed=args.seed, executor=executor, replay=not args.no_replay, plots=not args.no_plots,
                         quiet=getattr(args, "quiet", False))
-    except BaseException:
-        if executor is not None:
-            stop_pool(executor)
-            executor = None
-        raise
-    finally:
-        if executor is not None:
-            executor.shutdown()
-    print(f"{args.name}: {rep.result.n_evaluations} designs in {rep.wall_time:.2f} s "
-          f"({rep.evaluations_per_second:.2f} per second); front of {len(rep.result.front)}; chosen: "
-          + ", ".join(f"{n} = {v:.5g}" for n, v in rep.chosen["values"].items()))
-    print(f"report: {rep.out / 'report.md'}")
+    print(rep.summary())
     return 0

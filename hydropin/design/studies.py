@@ -109,6 +109,17 @@ def _attachment_space(robot, entries, rel: float, name: str) -> DesignSpace:
     return DesignSpace(tuple(variables), name=name, robot=robot.name)
 
 
+def _with_task(base, targets, load, time_constant: float, joints=None):
+    """Both studies' loop: joint-space PI (kp from :func:`hydropin.control.position_gains`, T_i = 0.3 s) with
+    the exact velocity feed-forward 1/K_v, spools limited to 1 mm; the valve's √Δp regularised at 1e4 Pa
+    (a stalled or slowly settling valve otherwise makes every integrator crawl, docs/control.md); ``load``
+    the task's environment."""
+    kp = hp.control.position_gains(base, time_constant, joints=joints)
+    ctrl = hp.control.position(targets, kp=kp, ki=kp / 0.3, joints=joints,
+                               feedforward=1.0 / hp.control.valve_gain(base), limit=1e-3)
+    return base.with_fluid(valve_regularization=1e4).with_environment([load]).with_controller(ctrl)
+
+
 # --------------------------------------------------------------------------- excavator: digging
 EXCAVATOR_WALL_GAP = 0.05      # m in front of the nominal teeth
 EXCAVATOR_REACH = 0.12         # m: the target goes this far forward, so 7 cm into the wall
@@ -136,17 +147,11 @@ def excavator_dig_robot(base=None, *, time_constant: float = 0.06):
     wall = hp.environment.wall(base.end_effector, normal=(-1.0, 0.0, 0.0),
                                origin=tip + [EXCAVATOR_WALL_GAP, 0.0, 0.0], stiffness=2e6, damping=2e4,
                                friction=0.5)
-    kp = hp.control.position_gains(base, time_constant)
-    ctrl = hp.control.position(hp.targets.minimum_jerk(q1, 0.8, t0=0.1), kp=kp, ki=kp / 0.3,
-                               feedforward=1.0 / hp.control.valve_gain(base), limit=1e-3)
-    return base.with_fluid(valve_regularization=1e4).with_environment([wall]).with_controller(ctrl)
+    return _with_task(base, hp.targets.minimum_jerk(q1, 0.8, t0=0.1), wall, time_constant)
 
 
-def _excavator_space(robot) -> DesignSpace:
-    return _attachment_space(robot, [("boom", "base_point", "x"), ("boom", "rod_point", "x"),
-                                     ("stick", "base_point", "x"), ("stick", "rod_point", "x"),
-                                     ("bucket", "base_point", "x"), ("bucket", "rod_point", "x")],
-                             0.25, "excavator_dig")
+#: (cylinder, field, component) of the excavator study's variables: each pin's position along its link
+EXCAVATOR_VARIABLES = tuple((c, f, "x") for c in ("boom", "stick", "bucket") for f in ("base_point", "rod_point"))
 
 
 def _excavator_objectives(robot) -> tuple:
@@ -184,17 +189,12 @@ def panda_pick_place_robot(base=None, *, time_constant: float = 0.06):
     t, r, rd = _minimum_jerk_path(way, np.array([0.1, 0.7, 0.9, 1.7, 1.9, 2.5]))
     t = np.concatenate([[0.0], t + 0.1])
     r, rd = np.vstack([r[:1], r]), np.vstack([rd[:1], rd])
-    kp = hp.control.position_gains(base, time_constant, joints=list(PANDA_DRIVEN))
-    ctrl = hp.control.position(hp.targets.sampled(t, r, rd), kp=kp, ki=kp / 0.3, joints=list(PANDA_DRIVEN),
-                               feedforward=1.0 / hp.control.valve_gain(base), limit=1e-3)
-    return base.with_fluid(valve_regularization=1e4).with_environment([servo]).with_controller(ctrl)
+    return _with_task(base, hp.targets.sampled(t, r, rd), servo, time_constant, joints=list(PANDA_DRIVEN))
 
 
-def _panda_space(robot) -> DesignSpace:
-    return _attachment_space(robot, [("slew", "base_point", "y"), ("slew", "rod_point", "x"),
-                                     ("shoulder", "base_point", "x"), ("shoulder", "rod_point", "y"),
-                                     ("elbow", "base_point", "z"), ("elbow", "rod_point", "x")],
-                             0.25, "panda_pick_place")
+#: the Panda study's variables: for each cylinder, the base and rod pin coordinates that set its moment arm
+PANDA_VARIABLES = (("slew", "base_point", "y"), ("slew", "rod_point", "x"), ("shoulder", "base_point", "x"),
+                   ("shoulder", "rod_point", "y"), ("elbow", "base_point", "z"), ("elbow", "rod_point", "x"))
 
 
 def _panda_objectives(robot) -> tuple:
@@ -230,13 +230,15 @@ class Study:
 STUDIES: dict[str, Study] = {
     "excavator_dig": Study(
         "excavator_dig", "excavator_3dof digging into a wall under position control",
-        excavator_dig_robot, _excavator_space, _excavator_objectives,
+        excavator_dig_robot, partial(_attachment_space, entries=EXCAVATOR_VARIABLES, rel=0.25, name="excavator_dig"),
+        _excavator_objectives,
         {"e3": 0.5, "approach_tracking": 0.25, "hydraulic_energy": 0.25}, ("stroke", "dead_point"),
         StepResponse(duration=1.5, n_samples=301, method="ROS23", rtol=1e-6),
         {"full": Budget(24, 12), "ci": Budget(6, 2)}),
     "panda_pick_place": Study(
         "panda_pick_place", "3-cylinder Panda carrying 2 kg from pick to place",
-        panda_pick_place_robot, _panda_space, _panda_objectives,
+        panda_pick_place_robot, partial(_attachment_space, entries=PANDA_VARIABLES, rel=0.25, name="panda_pick_place"),
+        _panda_objectives,
         {"tracking": 0.4, "hydraulic_energy": 0.3, "force_capacity_min": 0.3}, ("stroke", "dead_point"),
         StepResponse(duration=2.7, n_samples=271, method="ROS23", rtol=1e-6),
         {"full": Budget(24, 12), "ci": Budget(6, 2)}),
@@ -288,6 +290,13 @@ class StudyReport:
     evaluations_per_second: float
     hypervolume: np.ndarray
     files: dict
+
+    def summary(self) -> str:
+        """Three lines for a terminal: designs and rate, front size, nominal → chosen objective values."""
+        lines = [f"{self.name}: {self.result.n_evaluations} designs in {self.wall_time:.2f} s "
+                 f"({self.evaluations_per_second:.2f} per second); Pareto front of {len(self.result.front)}"]
+        lines += [f"  {n}: nominal {self.nominal[n]:.5g} -> chosen {v:.5g}" for n, v in self.chosen["values"].items()]
+        return "\n".join(lines + [f"report: {self.out / 'report.md'}"])
 
 
 def hypervolume_history(problem, batches) -> np.ndarray:
