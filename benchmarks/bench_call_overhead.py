@@ -10,7 +10,9 @@ further runs as *derived* (the first read of ``traj.p_cap``). Medians
 over the trials and the median of the per-call ratio; the kernel is built and warmed first.
 *err_q* is the largest joint error at 101 samples against compiled RK45 at rtol 1e-12 (one more
 run per row). Targets (issue 14): call ≤ 1.0 ms at 300 Hz and ≤ 0.3 ms at 1 Hz at err_q ≤ 1e-6
-rad; call ≤ 1.3x loop.
+rad; call ≤ 1.3x loop. *prepared* is the same run through ``run = hp.prepare(robot, 1.0, inputs,
+**options)``, ``run(x0)`` (checked and built once; the calls alternate with the ``hp.simulate`` ones,
+so both see the same machine state), its call and ratio to its own loop.
 
 Only the public API is used, so the same command runs on an older checkout (``git worktree add``;
 rows it cannot run print n/a), and the two results compare releases on one machine.
@@ -51,8 +53,9 @@ def main() -> None:
     robot = hp.load_robot("paper_2dof")
     x0 = robot.rest_state()
     print(f"Machine: {machine()}\n")
-    print("| input | setting | loop [ms] | call [ms] | call / loop | derived [ms] | err_q [rad] | RHS |")
-    print("|---|---|---:|---:|---:|---:|---:|---:|")
+    print("| input | setting | loop [ms] | call [ms] | call / loop | prepared call [ms] | prepared / loop | "
+          "derived [ms] | err_q [rad] | RHS |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|")
     warnings.simplefilter("ignore")
     for label, freq, options in CASES:
         inputs = hp.inputs.sine(1e-3, freq)
@@ -61,7 +64,9 @@ def main() -> None:
         except (TypeError, hp.errors.HydropinError) as exc:     # an older release without this option
             print(f"| {label} | {options['method']} | n/a | n/a | n/a | n/a | n/a | {type(exc).__name__} |")
             continue
-        loops, calls, ratios, derived = [], [], [], []
+        prepared = getattr(hp, "prepare", None)
+        run = prepared(robot, 1.0, inputs, engine="compiled", **options) if prepared else None
+        loops, calls, ratios, derived, p_calls, p_ratios = [], [], [], [], [], []
         for _ in range(args.trials):     # calls back to back, as the earlier releases were timed
             start = time.perf_counter()
             tr = hp.simulate(robot, x0, 1.0, inputs, engine="compiled", **options)
@@ -69,6 +74,12 @@ def main() -> None:
             calls.append(call)
             loops.append(tr.stats["wall_time"])
             ratios.append(call / tr.stats["wall_time"])
+            if run is not None:
+                start = time.perf_counter()
+                tp = run(x0)
+                call = time.perf_counter() - start
+                p_calls.append(call)
+                p_ratios.append(call / tp.stats["wall_time"])
         for _ in range(max(5, args.trials // 4)):   # then the derived arrays' first access, apart
             tr = hp.simulate(robot, x0, 1.0, inputs, engine="compiled", **options)
             start = time.perf_counter()
@@ -76,8 +87,9 @@ def main() -> None:
             derived.append(time.perf_counter() - start)
         ref = hp.simulate(robot, x0, 1.0, inputs, engine="compiled", method="RK45", rtol=1e-12, t_eval=T_EVAL)
         err = np.abs(hp.simulate(robot, x0, 1.0, inputs, engine="compiled", t_eval=T_EVAL, **options).q - ref.q).max()
+        pc = f"{statistics.median(p_calls) * 1e3:.3f} | {statistics.median(p_ratios):.2f}" if p_calls else "n/a | n/a"
         print(f"| {label} | {_setting(tr.stats, options)} | {statistics.median(loops) * 1e3:.3f} | "
-              f"{statistics.median(calls) * 1e3:.3f} | {statistics.median(ratios):.2f} | "
+              f"{statistics.median(calls) * 1e3:.3f} | {statistics.median(ratios):.2f} | {pc} | "
               f"{statistics.median(derived) * 1e3:.3f} | {err:.1e} | {tr.stats['rhs_count']} |")
     print(f"\ntrials: {args.trials}")
 

@@ -20,14 +20,14 @@ from hydropin import control, environment, inputs, targets  # noqa: E402
 from hydropin.errors import HydropinError, HydropinWarning  # noqa: E402
 from hydropin.kinematics import CylinderKinematics  # noqa: E402
 from hydropin.robot import Cylinder, Fluid, Robot, State, bundled_robots, cylinder_kinematics, load_robot  # noqa: E402
-from hydropin.simulate import simulate  # noqa: E402
+from hydropin.simulate import PreparedRun, prepare, simulate  # noqa: E402
 from hydropin.trajectory import Trajectory  # noqa: E402
 
 __version__ = "0.1.0"
 
 __all__ = ["HydropinError", "HydropinWarning", "Cylinder", "CylinderKinematics", "Fluid", "Robot", "State",
            "Trajectory", "bundled_robots", "control", "cylinder_kinematics", "environment", "inputs", "load_robot",
-           "simulate", "targets", "viz", "simulate_batch"]
+           "simulate", "targets", "viz", "simulate_batch", "prepare", "PreparedRun"]
 
 
 def __getattr__(name):

@@ -129,7 +129,10 @@ class Input:
         """A copy whose parameters later changes to this input do not reach (a lazy trajectory keeps one)."""
         new = copy.copy(self)
         new.params = dict(self.params)
-        new.__dict__.pop("_cache", None)
+        # One cache for both: it is keyed by the parameter objects' ids (and keeps them alive), so its entries hold
+        # for the copy, whose parameters are those objects, and a later change to this input gives new keys. A hot
+        # path: every hp.simulate runs its snapshot, and the next call's snapshot finds the encoding made.
+        new._cache = self.__dict__.setdefault("_cache", {})
         return new
 
     def _check(self, m: int) -> None:

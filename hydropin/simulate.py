@@ -15,7 +15,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -36,7 +36,8 @@ from hydropin.summary import Summary, summarize
 from hydropin.trajectory import LazyTrajectory, robot_metadata
 from hydropin.validity import check_states, check_trajectory, summary_causes
 
-__all__ = ["simulate", "simulate_compiled", "initial_vector", "default_atol", "prepare_run", "make_representation",
+__all__ = ["simulate", "prepare", "PreparedRun", "simulate_compiled",
+           "initial_vector", "default_atol", "prepare_run", "make_representation",
            "METHODS", "DEFAULT_DT"]
 
 COMPILED_ONLY_METHODS = ("ROS23",)
@@ -334,6 +335,43 @@ def simulate(robot, x0, duration: float = 1.0, inputs=None, *, representation="p
         when, which cylinder and the fix.
     """
     start = time.perf_counter()
+    setup = _setup(robot, x0, duration, inputs, representation=representation, method=method, rtol=rtol, atol=atol,
+                   t_eval=t_eval, dt=dt, engine=engine, initial_representation=initial_representation,
+                   external_force=external_force, casimir_reference=casimir_reference, max_step=max_step,
+                   progress=progress, external_force_frame=external_force_frame, first_step=first_step,
+                   max_steps=max_steps, max_wall_time=max_wall_time, warn=warn, accuracy=accuracy,
+                   controller=controller, environment=environment, engine_options=engine_options)
+    return _execute(setup, x0, raw=raw, warn=warn, start=start)
+
+
+class _Setup(NamedTuple):   # a tuple: built on every hp.simulate call, where a frozen dataclass costs microseconds
+    """Everything a run needs that does not change with x0 (once checked): what :func:`simulate` prepares and
+    :class:`PreparedRun` keeps between calls."""
+
+    robot: Any
+    eng: Engine
+    rep: Representation
+    opts: RunOptions
+    d_const: Any
+    P: np.ndarray
+    derived: str
+    method: str
+    rtol: float
+    dt: Any
+    atol: Any
+    auto: Any
+    accuracy: Any
+    external_force: Any
+    initial_representation: Any
+    casimir_reference: str
+    progress: Any
+
+
+def _setup(robot, x0, duration, inputs, *, representation, method, rtol, atol, t_eval, dt, engine,
+           initial_representation, external_force, casimir_reference, max_step, progress, external_force_frame,
+           first_step, max_steps, max_wall_time, warn, accuracy, controller, environment, engine_options) -> _Setup:
+    """Check the options and build the run of :func:`simulate` (x0 is read only by a controller's targets and by
+    ``method="auto"``)."""
     eng = get_engine(engine)
     _check_choice("casimir_reference", casimir_reference, REFERENCES)
     if environment is not None:
@@ -372,11 +410,20 @@ def simulate(robot, x0, duration: float = 1.0, inputs=None, *, representation="p
     derived = opts.engine_options.get("derived", "compiled")
     if derived not in ("compiled", "reference"):
         raise OptionError(f"`derived` must be 'compiled' or 'reference', got {derived!r}.")
-    bar = Progress(f"simulate {robot.name} [{rep.name}, {method}]", opts.duration, progress, unit="s")
+    # The input as it is now, for the loop and the derived arrays alike: a caller may change it later (also
+    # between the calls of a prepared run).
+    opts = dataclasses.replace(opts, inputs=opts.inputs.snapshot())
+    return _Setup(robot, eng, rep, opts, d_const, _packed(robot, d_const), derived, method, rtol, dt, atol, auto,
+                  accuracy, external_force, initial_representation, casimir_reference, progress)
+
+
+def _execute(setup: _Setup, x0, *, raw: bool, warn: bool, start: float):
+    """One run of a checked setup from ``x0``: the engine's loop, the validity checks, the Trajectory."""
+    robot, eng, rep, opts, P, method = setup.robot, setup.eng, setup.rep, setup.opts, setup.P, setup.method
+    bar = Progress(f"simulate {robot.name} [{rep.name}, {method}]", opts.duration, setup.progress, unit="s")
     if bar.enabled:
         opts = dataclasses.replace(opts, progress=bar)
-    y0 = initial_vector(robot, x0, rep, initial_representation, casimir_reference)
-    P = _packed(robot, d_const)
+    y0 = initial_vector(robot, x0, rep, setup.initial_representation, setup.casimir_reference)
     try:
         run = eng.run(robot, rep, y0[None, :], P[None, :], opts)
     finally:
@@ -387,14 +434,16 @@ def simulate(robot, x0, duration: float = 1.0, inputs=None, *, representation="p
         raise cls(failure_message(robot, method, eng.name, st))
     t = run.t[0] if isinstance(run.t, list) else run.t
     X = run.X[0]
-    stats = {"engine": eng.name, "method": method, "representation": rep.name, "rtol": rtol,
+    atol = setup.atol
+    stats = {"engine": eng.name, "method": method, "representation": rep.name, "rtol": setup.rtol,
              "atol": None if atol is None else np.asarray(atol).tolist(), "rhs_count": st.rhs_count,
              "steps": st.steps, "rejected_steps": st.rejected_steps, "jacobian_count": st.jacobian_count,
              "wall_time": run.wall_time, "duration": opts.duration, **run.info}
     if method in FIXED_STEP_METHODS:
-        stats["dt"] = fixed_grid(opts.duration, dt)[1]
-    if auto is not None:
-        stats.update(auto.as_stats(), requested_method="auto", auto_accuracy=1e-6 if accuracy is None else accuracy)
+        stats["dt"] = fixed_grid(opts.duration, setup.dt)[1]
+    if setup.auto is not None:
+        stats.update(setup.auto.as_stats(), requested_method="auto",
+                     auto_accuracy=1e-6 if setup.accuracy is None else setup.accuracy)
     check = None if run.summary is None else Summary(robot, run.summary[0], t)
     if raw:
         if warn and (check is None or summary_causes(robot, check)):
@@ -402,9 +451,10 @@ def simulate(robot, x0, duration: float = 1.0, inputs=None, *, representation="p
         stats["call_time"] = time.perf_counter() - start
         return t, X, stats
 
-    # What the derived arrays are computed from later, frozen now: a caller may change the input after.
-    frozen = dataclasses.replace(opts, inputs=opts.inputs.snapshot())
+    frozen = opts        # the derived arrays, computed later, read the input snapshot of _setup
+    external_force = setup.external_force
     force = external_force if external_force is None or callable(external_force) else np.array(external_force)
+    derived = setup.derived
 
     def derive():
         traj, G = trajectory(robot, rep, t, X, P, frozen, stats, engine=eng.name, derived=derived,
@@ -424,6 +474,92 @@ def simulate(robot, x0, duration: float = 1.0, inputs=None, *, representation="p
     # arrays are computed on first access, outside call_time.
     stats["call_time"] = time.perf_counter() - start
     return traj
+
+
+class PreparedRun:
+    """A simulation checked and built once, run from many initial states: ``run = hp.prepare(robot, 1.0, inputs,
+    **options)``, then ``run(x0)`` returns what ``hp.simulate(robot, x0, 1.0, inputs, **options)`` returns.
+
+    The options, the kernel, the packed parameters and the input are set up in :func:`prepare`; a call runs the
+    loop, the validity checks and builds the Trajectory only, so repeated runs (rollouts, Monte-Carlo over
+    initial states, a receding-horizon loop) pay the Python around the loop once. A controller's targets and
+    ``method="auto"`` depend on x0: such runs keep one setup per initial state, for the last
+    :data:`PREPARED_STATES` distinct ones (the same x0 again reuses its setup exactly; ``run.prepared`` is
+    then False). The input is used as it was when the run was prepared: change it and prepare again.
+    """
+
+    def __init__(self, robot, duration: float, inputs, options: dict) -> None:
+        self._raw = bool(options.pop("raw", False))
+        self._warn = bool(options.pop("warn", True))
+        self._args = (robot, duration, inputs)
+        self._options = options
+        dynamic = (options.get("method", "RK45") == "auto" or robot.controller is not None
+                   or options.get("controller") is not None)
+        engine_options = {k: options.pop(k) for k in list(options) if k not in _SIMULATE_OPTIONS}
+        self._engine_options = engine_options
+        self._by_state: dict = {}
+        self._setup = None if dynamic else self._build(None)
+
+    def _build(self, x0) -> _Setup:
+        robot, duration, inputs = self._args
+        return _setup(robot, x0, duration, inputs, warn=self._warn, engine_options=self._engine_options,
+                      **{**_SIMULATE_DEFAULTS, **self._options})
+
+    def _setup_for(self, x0) -> _Setup:
+        """The setup of a run whose set-up reads x0 (a controller, method="auto"): one per distinct x0."""
+        key = _state_key(x0)
+        setup = self._by_state.pop(key, None)
+        if setup is None:
+            setup = self._build(x0)
+            while len(self._by_state) >= PREPARED_STATES:
+                self._by_state.pop(next(iter(self._by_state)))
+        self._by_state[key] = setup        # most recent last
+        return setup
+
+    @property
+    def prepared(self) -> bool:
+        """True when the setup is kept between calls (no controller, no ``method="auto"``)."""
+        return self._setup is not None
+
+    def __call__(self, x0):
+        """Run from ``x0`` (a State or a vector of ``initial_representation``); see :func:`simulate`."""
+        start = time.perf_counter()
+        setup = self._setup if self._setup is not None else self._setup_for(x0)
+        return _execute(setup, x0, raw=self._raw, warn=self._warn, start=start)
+
+
+#: How many initial states a :class:`PreparedRun` keeps a setup for when its setup reads x0.
+PREPARED_STATES = 8
+
+
+def _state_key(x0) -> tuple:
+    """An exact, hashable image of an initial state (a State's arrays, or a vector)."""
+    if isinstance(x0, State):
+        parts = [getattr(x0, f.name) for f in dataclasses.fields(State)]
+        return ("state",) + tuple(None if a is None else np.asarray(a, dtype=float).tobytes() for a in parts)
+    try:
+        return ("vector", np.asarray(x0, dtype=float).tobytes())
+    except (TypeError, ValueError):
+        raise StateError(f"an initial state must be a State or a vector of numbers, got {type(x0).__name__}.") from None
+
+
+def prepare(robot, duration: float = 1.0, inputs=None, **options) -> PreparedRun:
+    """Check and build a simulation once for many runs: ``prepare(robot, duration, inputs, **options)(x0)``
+    equals ``simulate(robot, x0, duration, inputs, **options)`` (same options, same result, same errors at
+    prepare time instead of at the first call), with the Python set-up paid once (:class:`PreparedRun`)."""
+    unknown = sorted(set(options) - set(_SIMULATE_OPTIONS) - {"raw", "warn", "compiler", "derived"})
+    if unknown:
+        raise OptionError(f"prepare: unknown options {unknown}; it takes hp.simulate's options.")
+    return PreparedRun(robot, duration, inputs, dict(options))
+
+
+#: simulate's keyword options (but raw and warn) and their defaults, for :func:`prepare`.
+_SIMULATE_DEFAULTS = {"representation": "pressure", "method": "RK45", "rtol": 1e-8, "atol": None, "t_eval": None,
+                      "dt": None, "engine": "reference", "initial_representation": "pressure", "external_force": None,
+                      "casimir_reference": "mid", "max_step": np.inf, "progress": False, "external_force_frame": None,
+                      "first_step": None, "max_steps": None, "max_wall_time": math.inf, "accuracy": None,
+                      "controller": None, "environment": None}
+_SIMULATE_OPTIONS = tuple(_SIMULATE_DEFAULTS)
 
 
 def measured_channels(robot, rep, y0: np.ndarray) -> dict:

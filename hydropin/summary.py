@@ -149,6 +149,22 @@ class Stat:
     index_max: np.ndarray
 
 
+def _layout(robot, rows: int) -> tuple[list, str, dict]:
+    """The watched quantities a table of ``rows`` rows holds, its level and each quantity's rows."""
+    full = watch_layout(robot, "full")
+    layout, k = [], 0
+    for name, size in full:
+        if k + size > rows:
+            break
+        layout.append((name, size))
+        k += size
+    slices, k = {}, 0
+    for name, size in layout:
+        slices[name] = slice(k, k + size)
+        k += size
+    return layout, "full" if len(layout) == len(full) else "check", slices
+
+
 class Summary:
     """The reductions of one run (``traj.summary``, ``BatchResult.summaries[b]``).
 
@@ -169,19 +185,9 @@ class Summary:
 
     def __init__(self, robot, table: np.ndarray, t: np.ndarray | None = None):
         self.table = np.asarray(table, dtype=float)
-        full = watch_layout(robot, "full")
-        layout, k = [], 0
-        for name, size in full:
-            if k + size > self.table.shape[0]:
-                break
-            layout.append((name, size))
-            k += size
-        self.layout = layout
-        self.level = "full" if len(layout) == len(full) else "check"
-        self._slices, k = {}, 0
-        for name, size in layout:
-            self._slices[name] = slice(k, k + size)
-            k += size
+        # the layout depends on the robot and the table's length only: once per robot (a hot path after every run)
+        self.layout, self.level, self._slices = robot.memo(("summary_layout", self.table.shape[0]),
+                                                           lambda: _layout(robot, self.table.shape[0]))
         self.half_stroke = 0.5 * np.asarray(robot.params.stroke, dtype=float)
         self.t = None if t is None else np.asarray(t, dtype=float)
 

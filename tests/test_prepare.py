@@ -1,0 +1,73 @@
+"""hp.prepare: a simulation checked and built once, run from many initial states. Every prepared run must equal
+hp.simulate with the same options, bit for bit, in both engines, with and without a controller or
+method="auto" (whose setups read x0 and are kept per initial state); errors come at prepare time."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import hydropin as hp
+from hydropin.engines._codegen import find_compiler
+from hydropin.errors import OptionError
+
+ENGINES = ["reference"] + (["compiled"] if find_compiler() is not None else [])
+T = np.linspace(0.0, 0.2, 41)
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return hp.load_robot("paper_2dof")
+
+
+def _same(a, b):
+    assert np.array_equal(a.t, b.t) and np.array_equal(a.q, b.q) and np.array_equal(a.p_cap, b.p_cap)
+    assert np.array_equal(a.ee_force, b.ee_force)
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+@pytest.mark.parametrize("options", [dict(method="RK45", rtol=1e-7), dict(method="RK4", dt=1e-4),
+                                     dict(method="auto", accuracy=1e-6)], ids=["RK45", "RK4", "auto"])
+def test_prepared_runs_equal_simulate(robot, engine, options):
+    inputs = hp.inputs.sine(1e-3, 20.0)
+    run = hp.prepare(robot, 0.2, inputs, engine=engine, t_eval=T, **options)
+    assert run.prepared == (options["method"] != "auto")
+    starts = [robot.rest_state(), robot.rest_state(robot.q_nominal + [0.05, -0.02])]
+    for x0 in starts + starts:           # each start twice: a kept setup gives the same run again
+        _same(run(x0), hp.simulate(robot, x0, 0.2, inputs, engine=engine, t_eval=T, **options))
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_prepared_controller_runs_start_their_targets_at_each_x0(robot, engine):
+    kp = hp.control.position_gains(robot, 0.03)
+    ctrl = hp.control.position(hp.targets.minimum_jerk(robot.q_nominal + [0.1, -0.05], 0.1), kp=kp)
+    run = hp.prepare(robot, 0.2, controller=ctrl, engine=engine, t_eval=T, rtol=1e-8)
+    assert not run.prepared
+    a, b = robot.rest_state(), robot.rest_state(robot.q_nominal + [0.03, 0.0])
+    ra, rb = run(a), run(b)
+    _same(ra, hp.simulate(robot, a, 0.2, controller=ctrl, engine=engine, t_eval=T, rtol=1e-8))
+    _same(rb, hp.simulate(robot, b, 0.2, controller=ctrl, engine=engine, t_eval=T, rtol=1e-8))
+    assert ra.target[0, 0] != rb.target[0, 0]        # a minimum-jerk move starts where the joint is
+
+
+def test_raw_and_the_input_as_prepared(robot):
+    inputs = hp.inputs.sine(1e-3, 20.0)
+    run = hp.prepare(robot, 0.2, inputs, t_eval=T, raw=True)
+    t, X, stats = run(robot.rest_state())
+    t2, X2, _ = hp.simulate(robot, robot.rest_state(), 0.2, inputs, t_eval=T, raw=True)
+    assert np.array_equal(X, X2) and stats["call_time"] > 0
+    inputs.params["amplitude"] = 2e-3      # a later change to the input does not reach the prepared run
+    assert np.array_equal(run(robot.rest_state())[1], X)
+    assert not np.array_equal(hp.simulate(robot, robot.rest_state(), 0.2, inputs, t_eval=T, raw=True)[1], X)
+
+
+def test_errors_at_prepare_time(robot):
+    with pytest.raises(OptionError, match="unknown options"):
+        hp.prepare(robot, 0.2, None, metod="RK45")
+    with pytest.raises(OptionError, match="duration"):
+        hp.prepare(robot, -1.0, None)
+    with pytest.raises(OptionError, match="method"):
+        hp.prepare(robot, 0.2, None, method="RK99")
+    run = hp.prepare(robot, 0.2, None, method="auto")
+    with pytest.raises(hp.HydropinError):
+        run("not a state")
