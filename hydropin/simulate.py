@@ -359,7 +359,7 @@ class _Setup(NamedTuple):   # a tuple: built on every hp.simulate call, where a 
     rtol: float
     dt: Any
     atol: Any
-    auto: Any
+    auto: Any             # the auto choice's stats entries, or None
     accuracy: Any
     external_force: Any
     initial_representation: Any
@@ -413,8 +413,10 @@ def _setup(robot, x0, duration, inputs, *, representation, method, rtol, atol, t
     # The input as it is now, for the loop and the derived arrays alike: a caller may change it later (also
     # between the calls of a prepared run).
     opts = dataclasses.replace(opts, inputs=opts.inputs.snapshot())
-    return _Setup(robot, eng, rep, opts, d_const, _packed(robot, d_const), derived, method, rtol, dt, atol, auto,
-                  accuracy, external_force, initial_representation, casimir_reference, progress)
+    auto_stats = None if auto is None else {**auto.as_stats(), "requested_method": "auto",
+                                            "auto_accuracy": 1e-6 if accuracy is None else accuracy}
+    return _Setup(robot, eng, rep, opts, d_const, _packed(robot, d_const), derived, method, rtol, dt, atol,
+                  auto_stats, accuracy, external_force, initial_representation, casimir_reference, progress)
 
 
 def _execute(setup: _Setup, x0, *, raw: bool, warn: bool, start: float):
@@ -442,8 +444,7 @@ def _execute(setup: _Setup, x0, *, raw: bool, warn: bool, start: float):
     if method in FIXED_STEP_METHODS:
         stats["dt"] = fixed_grid(opts.duration, setup.dt)[1]
     if setup.auto is not None:
-        stats.update(setup.auto.as_stats(), requested_method="auto",
-                     auto_accuracy=1e-6 if setup.accuracy is None else setup.accuracy)
+        stats.update(setup.auto)     # the choice's stats entries, made once in _setup
     check = None if run.summary is None else Summary(robot, run.summary[0], t)
     if raw:
         if warn and (check is None or summary_causes(robot, check)):
