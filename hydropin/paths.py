@@ -78,3 +78,32 @@ def check_output_file(path: str | os.PathLike, option: str, *, suffixes: tuple[s
                 f"fix: make it writable or choose another {option} path."
             ) from None
     return path
+
+
+def write_text_atomic(path: str | os.PathLike, text: str, *, what: str = "file",
+                      error: type[HydropinError] = OutputError) -> Path:
+    """Write ``text`` to ``path`` through a temporary file in the same folder and a rename: a crash or
+    Ctrl-C leaves the old file or the new one, never half of one. The file gets the user's usual mode
+    (``0o666`` less the umask; ``mkstemp`` alone makes it 0600)."""
+    path = Path(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+    except OSError as exc:
+        raise error(f"cannot write the {what} {path}: {exc.strerror or exc}; choose a writable folder.") from None
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
+            fh.write(text)
+        mask = os.umask(0)
+        os.umask(mask)
+        os.chmod(tmp, 0o666 & ~mask)
+        os.replace(tmp, path)
+    except BaseException as exc:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        if isinstance(exc, OSError):
+            raise error(f"cannot write the {what} {path}: {exc.strerror or exc}; choose a writable folder.") from None
+        raise
+    return path

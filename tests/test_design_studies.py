@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import csv
 import json
+import os
+import stat
 import warnings
 
 import numpy as np
@@ -63,8 +65,12 @@ def test_study_end_to_end_from_the_cli(tmp_path, name, capsys):
     data = json.loads((out / "report.json").read_text())
     files = ["report.md", "front.csv", "front.png", "convergence.png", "chosen.hydro.toml", "chosen.urdf"]
     files += ["nominal.html", "chosen.html"] if _have_meshcat() else []
+    mask = os.umask(0)
+    os.umask(mask)
     for f in files:
         assert (out / f).stat().st_size > 0, f
+    for f in ("report.md", "report.json", "front.csv"):     # written atomically, with the user's usual mode
+        assert stat.S_IMODE((out / f).stat().st_mode) == 0o666 & ~mask, f
     plan = study.budgets["ci"]
     assert data["evaluations"] == plan.pop_size * plan.n_gen
     assert data["evaluations_per_second"] == pytest.approx(data["evaluations"] / data["wall_time"])

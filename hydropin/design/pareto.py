@@ -13,7 +13,6 @@ from __future__ import annotations
 import csv
 import io
 import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Mapping, Sequence
@@ -21,6 +20,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from hydropin.errors import DesignError, OutputError
+from hydropin.paths import write_text_atomic
 
 __all__ = ["ParetoFront", "non_dominated"]
 
@@ -134,16 +134,7 @@ class ParetoFront:
         writer = csv.DictWriter(buf, fieldnames=[*self.variables, *self.objectives])
         writer.writeheader()
         writer.writerows(self.rows())
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-            with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
-                fh.write(buf.getvalue())
-            os.replace(tmp, path)
-        except OSError as exc:
-            raise OutputError(f"cannot write the Pareto front to {path}: {exc.strerror or exc}; "
-                              "choose a writable folder.") from None
-        return path
+        return write_text_atomic(path, buf.getvalue(), what="Pareto front")
 
     def plot(self, path: str | os.PathLike, *, picked: int | None = None) -> Path:
         """Objective against objective for every pair (normalised values), the picked member marked."""

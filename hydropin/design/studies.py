@@ -38,6 +38,7 @@ from hydropin.design.objectives import Objective, over_postures
 from hydropin.design.problem import DesignProblem, StepResponse
 from hydropin.design.space import DesignSpace, DesignVariable
 from hydropin.errors import DesignError
+from hydropin.paths import write_text_atomic
 
 __all__ = ["STUDIES", "Budget", "Study", "StudyReport", "approach_tracking", "excavator_dig_robot",
            "panda_pick_place_robot", "run_study", "study_problem"]
@@ -495,11 +496,12 @@ def _write_report(study: Study, problem, rep: StudyReport, plan: Budget, budget:
         lines.append(replay_note)
     else:
         lines += ["- [nominal design](nominal.html)", "- [chosen design](chosen.html)"]
-    rep.out.joinpath("report.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
+    write_text_atomic(rep.out / "report.md", "\n".join(lines) + "\n", what="study report", error=DesignError)
     data = {"study": study.name, "budget": budget, "seed": seed, "pop_size": plan.pop_size, "n_gen": plan.n_gen,
             "engine": problem.engine, "evaluations": int(rep.result.n_evaluations), "wall_time": rep.wall_time,
             "evaluations_per_second": rep.evaluations_per_second, "compile_and_nominal_time": compile_time,
             "front_size": len(rep.result.front), "hypervolume": rep.hypervolume.tolist(), "weights": problem.weights,
             "nominal": rep.nominal, "chosen": rep.chosen, "reloaded": rep.reloaded, "reload_drift": drift,
             "warnings": n_warn, "files": {k: Path(p).name for k, p in rep.files.items()}}
-    rep.out.joinpath("report.json").write_text(json.dumps(data, indent=2, default=float), encoding="utf-8")
+    write_text_atomic(rep.out / "report.json", json.dumps(data, indent=2, default=float), what="study report",
+                      error=DesignError)
