@@ -229,12 +229,10 @@ def _joint_inertia(robot) -> np.ndarray:
 def stall_torque(robot) -> np.ndarray:
     """Σ_i |G_ij| max(A+, A−)(p_s − p_t) per joint at the nominal posture (nv,) [N·m or N]: the most
     the cylinders can push a joint with."""
-    from hydropin.kinematics import cylinder_kinematics
-
     def make():
         if not robot.m:
             return np.zeros(robot.nv)
-        G = cylinder_kinematics(robot, robot.data(), robot.q_nominal).G
+        G = robot._nominal_kinematics().G    # the rest state's kinematics at q_nominal: computed once per design
         p, fl = robot.params, robot.fluid
         force = np.maximum(p.cap_area, p.head_area) * max(fl.supply_pressure - fl.tank_pressure, 0.0)
         return np.abs(G).T @ force

@@ -37,6 +37,15 @@ def _numbers(value, key: str, kind: str, scalar: bool = False) -> np.ndarray:
     return arr
 
 
+def _value_key(v) -> Any:
+    """A hashable image of one input parameter: an immutable number itself (by identity, as the cache entry keeps
+    it alive), an array or a list by its contents."""
+    if isinstance(v, (np.ndarray, list, tuple)):
+        a = np.asarray(v, dtype=float)
+        return (a.shape, a.tobytes())
+    return ("id", id(v))
+
+
 class Input:
     """Base class. Subclasses set ``kind``, ``code`` and ``params`` and implement :meth:`evaluate`
     and :meth:`encode` (or, for Python-only inputs, ``__call__``)."""
@@ -91,9 +100,10 @@ class Input:
         return self._cached(("columns", keys), self._m, lambda: tuple(self._per_cylinder(self.params[k]) for k in keys))
 
     def _token(self, m: int) -> tuple:
-        """What a check or an encoding depends on: ``m`` and the parameter objects (an input's
-        parameters are set once, at construction; replacing one gives a new token)."""
-        return (m, tuple((k, id(v)) for k, v in self.params.items()))
+        """What a check or an encoding depends on: ``m`` and the parameter values. Immutable numbers by
+        identity (cheap); arrays and lists by their contents, so that an array changed in place (a reused
+        buffer of samples) gives a new token instead of a stale encoding."""
+        return (m, tuple((k, _value_key(v)) for k, v in self.params.items()))
 
     def _cached(self, what: tuple, m: int, make: Callable[[], Any]) -> Any:
         """``make()`` once per ``what``, ``m`` and parameter set. The entry keeps the parameter
@@ -128,10 +138,12 @@ class Input:
     def snapshot(self) -> "Input":
         """A copy whose parameters later changes to this input do not reach (a lazy trajectory keeps one)."""
         new = copy.copy(self)
-        new.params = dict(self.params)
-        # One cache for both: it is keyed by the parameter objects' ids (and keeps them alive), so its entries hold
-        # for the copy, whose parameters are those objects, and a later change to this input gives new keys. A hot
-        # path: every hp.simulate runs its snapshot, and the next call's snapshot finds the encoding made.
+        # arrays copied: a later in-place change to the caller's array must not reach the snapshot
+        new.params = {k: (np.array(v, dtype=float) if isinstance(v, (np.ndarray, list)) else v)
+                      for k, v in self.params.items()}
+        # One cache for both: it is keyed by the parameter values (_token), so its entries hold for the copy, and a
+        # later change to this input gives new keys. A hot path: every hp.simulate runs its snapshot, and the next
+        # call's snapshot finds the encoding made.
         new._cache = self.__dict__.setdefault("_cache", {})
         return new
 

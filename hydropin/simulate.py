@@ -198,7 +198,8 @@ def prepare_run(robot, engine: Engine, rep: Representation, *, duration, method,
     te = None
     if t_eval is not None:
         try:
-            te = np.asarray(t_eval, dtype=float)
+            te = np.array(t_eval, dtype=float)   # a copy: a prepared run must not see the caller change it later
+            te.flags.writeable = False
         except (TypeError, ValueError):
             raise OptionError("`t_eval` must be a 1-dimensional array of times [s].") from None
         if te.ndim != 1 or te.size == 0:
@@ -486,7 +487,8 @@ class PreparedRun:
     initial states, a receding-horizon loop) pay the Python around the loop once. A controller's targets and
     ``method="auto"`` depend on x0: such runs keep one setup per initial state, for the last
     :data:`PREPARED_STATES` distinct ones (the same x0 again reuses its setup exactly; ``run.prepared`` is
-    then False). The input is used as it was when the run was prepared: change it and prepare again.
+    then False; the options are checked at prepare time on the robot's rest state). The input is used as it
+    was when the run was prepared: change it and prepare again.
     """
 
     def __init__(self, robot, duration: float, inputs, options: dict) -> None:
@@ -500,6 +502,15 @@ class PreparedRun:
         self._engine_options = engine_options
         self._by_state: dict = {}
         self._setup = None if dynamic else self._build(None)
+        if dynamic:
+            # Checked now, as a static run is: the setup at the robot's rest state (kept: a common start)
+            try:
+                probe = (robot if options.get("controller") is None
+                         else robot.with_controller(options["controller"])).rest_state(strict=False)
+            except HydropinError:
+                probe = None   # no rest state to check at (e.g. a floating base off the ground): the first call checks
+            if probe is not None:
+                self._setup_for(probe)
 
     def _build(self, x0) -> _Setup:
         robot, duration, inputs = self._args

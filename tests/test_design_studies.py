@@ -197,3 +197,43 @@ def test_design_study_cli_refuses_unknown_names_and_budgets(tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:
         main(["design-study", "excavator_dig", "--budget", "huge", "--out", str(tmp_path)])
     assert exc.value.code == 2
+
+
+@needs_cc
+@pytest.mark.parametrize("name", _study_names())
+def test_study_problems_go_to_worker_processes_and_keep_one_controller(name):
+    """--workers N pickles the problem (every objective, the posture sets included), and every design of a study
+    runs the nominal design's controller: a reloaded design is scored as the optimiser scored it."""
+    import pickle
+
+    from hydropin.design.studies import study_problem
+
+    problem = study_problem(name)
+    again = pickle.loads(pickle.dumps(problem))
+    assert again.names == problem.names
+    study = STUDIES[name]
+    x = problem.space.upper                       # far from the nominal design: other moment arms
+    other = study.robot(problem.space.robot_at(hp.load_robot(problem.robot.name if name.startswith("excavator")
+                                                             else "panda_3cyl"), x))
+    for key in ("kp", "ki", "feedforward"):
+        assert np.array_equal(np.asarray(other.controller.raw_gains[key]),
+                              np.asarray(problem.robot.controller.raw_gains[key])), key
+
+
+def test_study_outputs_are_checked_before_the_optimisation(tmp_path, monkeypatch):
+    from hydropin.design import optimize
+    from hydropin.errors import DesignError
+
+    def no_run(*a, **k):
+        raise AssertionError("the optimisation started before the outputs were checked")
+
+    monkeypatch.setattr(optimize, "run_pymoo", no_run)
+    (tmp_path / "front.png").mkdir()
+    with pytest.raises(DesignError, match="front.png"):
+        from hydropin.design.studies import run_study
+
+        run_study("excavator_dig", tmp_path, budget="ci")
+    with pytest.raises(DesignError, match="empty"):
+        run_study("excavator_dig", "", budget="ci")
+    with pytest.raises(DesignError, match="compiled engine"):
+        run_study("excavator_dig", tmp_path / "x", budget="ci", engine="reference")

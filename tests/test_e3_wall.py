@@ -115,3 +115,17 @@ def test_wall_step_refuses_a_controller_task(paper):
     robot = paper.with_controller(hp.control.position(hp.targets.step(paper.q_nominal + 0.1), kp=kp))
     with pytest.raises(DesignError, match="controller task"):
         DesignProblem(robot, planar_arm_space(robot), ("e3",), step=StepResponse(wall=True))
+
+
+def test_the_wall_faces_what_the_valves_do_not_the_sag():
+    """ur5 has 2 cylinders on 6 joints: its rest state is a least-squares balance, and it sags. The wall faces
+    the step's displacement less the valves-closed drift; with no step there is nothing to face."""
+    robot = hp.load_robot("ur5")
+    with pytest.raises(DesignError, match="does not move the tip"):
+        tip_wall(robot, 0.0)
+    x0 = rest_state(robot)
+    te = np.array([0.0, 2e-3])
+    run = [hp.simulate(robot, x0, 2e-3, hp.inputs.step(u), rtol=1e-10, t_eval=te, warn=False).ee_position
+           for u in (1e-3, 0.0)]
+    d = (run[0][-1] - run[0][0]) - (run[1][-1] - run[1][0])
+    assert np.allclose(tip_wall(robot).normal, -d / np.linalg.norm(d), atol=1e-9)

@@ -71,3 +71,31 @@ def test_errors_at_prepare_time(robot):
     run = hp.prepare(robot, 0.2, None, method="auto")
     with pytest.raises(hp.HydropinError):
         run("not a state")
+
+
+def test_prepared_runs_keep_their_t_eval_and_inputs_follow_in_place_changes(robot):
+    te = np.linspace(0.0, 0.2, 5)
+    run = hp.prepare(robot, 0.2, None, t_eval=te)
+    te[:] = [0.0, 0.3, 0.1, 0.5, np.nan]            # the caller reuses its array
+    assert np.array_equal(run(robot.rest_state()).t, np.linspace(0.0, 0.2, 5))
+    # hp.simulate with an input whose array is changed in place between calls: the new numbers, never a
+    # stale encoding (a reused buffer of samples, MPC style), and a clear error for non-finite ones
+    for engine in ENGINES:
+        amp = np.array([1e-4, 1e-4])
+        inp = hp.inputs.sine(amp, 2.0)
+        a = hp.simulate(robot, robot.rest_state(), 0.2, inp, engine=engine, t_eval=T)
+        amp[:] = 5e-4
+        b = hp.simulate(robot, robot.rest_state(), 0.2, inp, engine=engine, t_eval=T)
+        fresh = hp.simulate(robot, robot.rest_state(), 0.2, hp.inputs.sine(np.array([5e-4, 5e-4]), 2.0),
+                            engine=engine, t_eval=T)
+        assert not np.array_equal(a.q, b.q) and np.array_equal(b.q, fresh.q)
+        amp[:] = np.nan
+        with pytest.raises(hp.HydropinError, match="finite"):
+            hp.simulate(robot, robot.rest_state(), 0.2, inp, engine=engine)
+
+
+def test_dynamic_prepared_runs_check_their_options_at_prepare_time(robot):
+    with pytest.raises(OptionError, match="engine"):
+        hp.prepare(robot, 0.2, None, method="auto", engine="nope")
+    with pytest.raises(OptionError, match="duration"):
+        hp.prepare(robot, -1.0, None, method="auto")

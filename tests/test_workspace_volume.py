@@ -396,3 +396,15 @@ def test_quadruped_varies_only_the_legs_joints_that_move_its_foot():
     assert set(est.joints) <= foot_chain and len(est.joints) == 3     # one leg, not all twelve joints
     assert est.method == "jacobian" and est.dimension == 3 and 0 < est.error < 0.02 * est.value
     assert E2.refusal(hyq) is None and E2(hyq) == est.value
+
+
+def test_bad_workspace_arguments_are_named():
+    from hydropin.design.objectives import workspace_estimate
+    from hydropin.errors import DesignError
+
+    robot = hp.load_robot("paper_2dof")
+    cases = ((dict(seed=-1), "seed"), (dict(replicates=np.inf), "replicates"), (dict(samples=np.nan), "samples"),
+             (dict(samples=10**8), "samples"), (dict(method=3), "method"), (dict(samples=True), "samples"))
+    for kw, name in cases:
+        with pytest.raises(DesignError, match=f"`{name}`"):
+            workspace_estimate(robot, **kw)

@@ -366,7 +366,8 @@ def add_study_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPar
     parser.add_argument("--out", help="report folder (default: design-study-NAME)")
     parser.add_argument("--budget", default="full", choices=("full", "ci"),
                         help="full: the study's NSGA-II budget; ci: a few generations, end to end")
-    parser.add_argument("--engine", default="auto", choices=("auto", "compiled", "reference"))
+    parser.add_argument("--engine", default="auto", choices=("auto", "compiled"),
+                        help="the tasks run ROS23, which needs the compiled engine (a C compiler)")
     parser.add_argument("--seed", type=_int_at_least_zero, default=0)
     parser.add_argument("--workers", type=_worker_count, default=1, help="worker processes per generation")
     parser.add_argument("--no-replay", action="store_true", help="skip the HTML replays")
@@ -383,8 +384,9 @@ def run_study_command(args) -> int:
     from hydropin.design.studies import run_study
 
     with _executor(args.workers) as executor:
-        rep = run_study(args.name, args.out or f"design-study-{args.name}", budget=args.budget, engine=args.engine,
+        rep = run_study(args.name, f"design-study-{args.name}" if args.out is None else args.out,
+                        budget=args.budget, engine=args.engine,
                         seed=args.seed, executor=executor, replay=not args.no_replay, plots=not args.no_plots,
-                        quiet=getattr(args, "quiet", False))
+                        quiet=getattr(args, "quiet", False), option="--out")
     print(rep.summary())
     return 0

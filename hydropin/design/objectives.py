@@ -557,6 +557,20 @@ def _workspace_samples(robot, joints: list[int], box: np.ndarray, U: np.ndarray)
     return ok, x, J, x0[0], J0[0]
 
 
+#: The most postures one workspace evaluation takes (2^22: about 1 GB of batched kinematics on a 7-DOF arm).
+WORKSPACE_MAX_SAMPLES = 2**22
+
+
+def _whole(value, name: str, low: int, high: int, why: str) -> int:
+    """``value`` as an int in [low, high], or a DesignError naming the argument."""
+    ok = isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+    if not ok and isinstance(value, (float, np.floating)) and np.isfinite(value) and float(value).is_integer():
+        value, ok = int(value), True
+    if not ok or not low <= int(value) <= high:
+        raise DesignError(f"`{name}` must be a whole number in [{low}, {high}] {why}, got {value!r}.")
+    return int(value)
+
+
 def workspace_estimate(robot, trajectory=None, *, samples: int = WORKSPACE_SAMPLES,
                        replicates: int = WORKSPACE_REPLICATES, seed: int = 0,
                        method: str = "auto") -> WorkspaceEstimate:
@@ -627,13 +641,12 @@ def workspace_estimate(robot, trajectory=None, *, samples: int = WORKSPACE_SAMPL
     joints cut the box and the error grows. The occupancy bracket narrows as samples^(−1/d)
     (excavator_3dof: 5 % at 2^16, 3.3 % at 2^18 samples, 0.4 s).
     """
-    if method not in WORKSPACE_METHODS:
+    if not isinstance(method, str) or method not in WORKSPACE_METHODS:
         raise DesignError(f"`method` must be one of {WORKSPACE_METHODS}, got {method!r}.")
-    if int(replicates) != replicates or replicates < 2:
-        raise DesignError(f"`replicates` must be a whole number >= 2 (an error estimate needs two), "
-                          f"got {replicates!r}.")
-    if int(samples) != samples or samples < 2 * replicates:
-        raise DesignError(f"`samples` must be a whole number >= 2 * replicates = {2 * replicates}, got {samples!r}.")
+    replicates = _whole(replicates, "replicates", 2, 64, "(an error estimate needs two)")
+    samples = _whole(samples, "samples", 2 * replicates, WORKSPACE_MAX_SAMPLES,
+                     f"(at least 2 per replicate; at most {WORKSPACE_MAX_SAMPLES}, about 1 GB of kinematics)")
+    seed = _whole(seed, "seed", 0, 2**63 - 1, "(a non-negative integer)")
     reason = _workspace_refusal(robot)
     if reason:
         raise DesignError(f"workspace: {reason}.")
@@ -1016,15 +1029,17 @@ def over_postures(objective, postures, *, reduce: str = "min", name: str | None 
         raise DesignError(f"over_postures: `postures` must be a finite (K, nq) array of joint positions, got "
                           f"shape {np.shape(postures)}.")
 
-    def supports(robot):
-        if Q.shape[1] != robot.nq:
-            return (f"over_postures: the postures have {Q.shape[1]} coordinates, robot '{robot.name}' has "
-                    f"nq = {robot.nq}")
-        return base.refusal(robot)
-
     func = partial(_at_postures, base.func, tuple(map(tuple, Q)), reduce)    # picklable: worker processes
     return Objective(name or f"{base.name}_{reduce}", func, needs_trajectory=False, unit=base.unit,
-                     description=f"{reduce} of {base.name} over {Q.shape[0]} postures", supports=supports)
+                     description=f"{reduce} of {base.name} over {Q.shape[0]} postures",
+                     supports=partial(_postures_supported, base, Q.shape[1]))
+
+
+def _postures_supported(base: Objective, width: int, robot) -> str | None:
+    """over_postures' refusal: postures of the robot's width, and what the posture objective itself refuses."""
+    if width != robot.nq:
+        return f"over_postures: the postures have {width} coordinates, robot '{robot.name}' has nq = {robot.nq}"
+    return base.refusal(robot)
 
 
 def get_objective(obj) -> Objective:

@@ -170,8 +170,9 @@ def tip_wall(robot, amplitude: float = 1e-3, *, stiffness: float = 1e7, damping:
 
     The wall passes through the end effector's position in the rest state at q_nominal. Its normal
     is opposite to the tip's displacement over the first :data:`WALL_PROBE` s of the valve step of
-    ``amplitude`` [m] (reference engine, rtol 1e-10). Every design of a space shares the base
-    robot's kinematics, so one wall serves them all. The contact is a penalty contact
+    ``amplitude`` [m], less its displacement with the valves closed (a robot with fewer cylinders than
+    joints sags from its least-squares rest state; reference engine, rtol 1e-10). Every design of a
+    space shares the base robot's kinematics, so one wall serves them all. The contact is a penalty contact
     (:func:`hydropin.environment.wall`) of ``stiffness`` [N/m], ``damping`` [N·s/m] and Coulomb
     ``friction`` [-].
 
@@ -181,13 +182,26 @@ def tip_wall(robot, amplitude: float = 1e-3, *, stiffness: float = 1e7, damping:
     """
     if robot.end_effector_id is None:
         raise DesignError(f"tip_wall: robot '{robot.name}' has no end effector (set `end_effector`).")
+    if robot.controller is not None:
+        raise DesignError(f"tip_wall: robot '{robot.name}' runs a controller task; the wall of a valve step needs "
+                          "the plain robot (put a task's wall in the task: robot.with_environment(...)).")
     x0 = rest_state(robot)
-    tr = hp.simulate(robot, x0, WALL_PROBE, hp.inputs.step(amplitude), method="RK45", rtol=1e-10,
-                     t_eval=np.array([0.0, WALL_PROBE]), engine="reference", progress=False)
-    d = np.asarray(tr.ee_position[-1] - tr.ee_position[0], dtype=float)
-    if not np.linalg.norm(d) > 0:
-        raise DesignError(f"tip_wall: the valve step does not move the tip of '{robot.name}'; no wall direction.")
-    return hp.environment.wall(robot.end_effector, normal=-d / np.linalg.norm(d), origin=tr.ee_position[0],
+
+    def tip_after(u: float) -> np.ndarray:
+        tr = hp.simulate(robot, x0, WALL_PROBE, hp.inputs.step(u), method="RK45", rtol=1e-10, warn=False,
+                         t_eval=np.array([0.0, WALL_PROBE]), engine="reference", progress=False)
+        return np.asarray(tr.ee_position, dtype=float)
+
+    moved, still = tip_after(float(amplitude)), tip_after(0.0)
+    # What the valves do, without what the rest state does on its own (a robot whose cylinders cannot hold
+    # every joint sags from its least-squares balance: that drift is not the direction the step pushes).
+    d = (moved[-1] - moved[0]) - (still[-1] - still[0])
+    scale = np.linalg.norm(moved[-1] - moved[0]) + np.linalg.norm(still[-1] - still[0])
+    if not np.linalg.norm(d) > 1e-9 * max(scale, 1e-300):
+        raise DesignError(f"tip_wall: the valve step of {amplitude!r} m does not move the tip of '{robot.name}' "
+                          "(beyond its drift from the rest state); there is no direction to face. Use a non-zero "
+                          "[step] amplitude.")
+    return hp.environment.wall(robot.end_effector, normal=-d / np.linalg.norm(d), origin=moved[0],
                                stiffness=stiffness, damping=damping, friction=friction)
 
 

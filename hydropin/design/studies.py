@@ -110,14 +110,15 @@ def _attachment_space(robot, entries, rel: float, name: str) -> DesignSpace:
     return DesignSpace(tuple(variables), name=name, robot=robot.name)
 
 
-def _with_task(base, targets, load, time_constant: float, joints=None):
+def _with_task(base, tuned, targets, load, time_constant: float, joints=None):
     """Both studies' loop: joint-space PI (kp from :func:`hydropin.control.position_gains`, T_i = 0.3 s) with
     the exact velocity feed-forward 1/K_v, spools limited to 1 mm; the valve's √Δp regularised at 1e4 Pa
     (a stalled or slowly settling valve otherwise makes every integrator crawl, docs/control.md); ``load``
-    the task's environment."""
-    kp = hp.control.position_gains(base, time_constant, joints=joints)
+    the task's environment. The gains come from ``tuned``, the bundled nominal design, whatever ``base`` is:
+    every design of a study runs the same controller (a reloaded design too), as the optimiser ran them."""
+    kp = hp.control.position_gains(tuned, time_constant, joints=joints)
     ctrl = hp.control.position(targets, kp=kp, ki=kp / 0.3, joints=joints,
-                               feedforward=1.0 / hp.control.valve_gain(base), limit=1e-3)
+                               feedforward=1.0 / hp.control.valve_gain(tuned), limit=1e-3)
     return base.with_fluid(valve_regularization=1e4).with_environment([load]).with_controller(ctrl)
 
 
@@ -137,7 +138,8 @@ def excavator_dig_robot(base=None, *, time_constant: float = 0.06):
     design of ``excavator_3dof`` (default: the bundled one) gets the same task."""
     import pinocchio as pin  # Pinocchio is a core dependency; imported here as the study's kinematics
 
-    base = hp.load_robot("excavator_3dof") if base is None else base
+    tuned = hp.load_robot("excavator_3dof")
+    base = tuned if base is None else base
     model, data = base.model, base.model.createData()
     fid = model.getFrameId(base.end_effector)
     q0 = base.q_nominal.copy()
@@ -148,7 +150,7 @@ def excavator_dig_robot(base=None, *, time_constant: float = 0.06):
     wall = hp.environment.wall(base.end_effector, normal=(-1.0, 0.0, 0.0),
                                origin=tip + [EXCAVATOR_WALL_GAP, 0.0, 0.0], stiffness=2e6, damping=2e4,
                                friction=0.5)
-    return _with_task(base, hp.targets.minimum_jerk(q1, 0.8, t0=0.1), wall, time_constant)
+    return _with_task(base, tuned, hp.targets.minimum_jerk(q1, 0.8, t0=0.1), wall, time_constant)
 
 
 #: (cylinder, field, component) of the excavator study's variables: each pin's position along its link
@@ -176,7 +178,8 @@ def panda_pick_place_robot(base=None, *, time_constant: float = 0.06):
     bundled ``robots/panda_3cyl.hydro.toml``) gets the same payload and task."""
     import pinocchio as pin
 
-    base = (hp.load_robot("panda_3cyl") if base is None else base).with_payload(PANDA_PAYLOAD, "panda_hand_tcp")
+    tuned = hp.load_robot("panda_3cyl")
+    base = (tuned if base is None else base).with_payload(PANDA_PAYLOAD, "panda_hand_tcp")
     model = base.model
     g = pin.computeGeneralizedGravity(model, model.createData(), base.q_nominal)
     iv = [int(model.joints[model.getJointId(n)].idx_v) for n in PANDA_ELECTRIC]
@@ -190,7 +193,7 @@ def panda_pick_place_robot(base=None, *, time_constant: float = 0.06):
     t, r, rd = _minimum_jerk_path(way, np.array([0.1, 0.7, 0.9, 1.7, 1.9, 2.5]))
     t = np.concatenate([[0.0], t + 0.1])
     r, rd = np.vstack([r[:1], r]), np.vstack([rd[:1], rd])
-    return _with_task(base, hp.targets.sampled(t, r, rd), servo, time_constant, joints=list(PANDA_DRIVEN))
+    return _with_task(base, tuned, hp.targets.sampled(t, r, rd), servo, time_constant, joints=list(PANDA_DRIVEN))
 
 
 #: the Panda study's variables: for each cylinder, the base and rod pin coordinates that set its moment arm
@@ -257,9 +260,14 @@ def study_problem(name: str, *, engine: str = "auto", robot=None) -> DesignProbl
     from hydropin.engines import resolve_engine
 
     study = get_study(name)
+    resolved = resolve_engine(engine)
+    if resolved != "compiled":
+        raise DesignError(f"design study {name!r} runs its task with ROS23 (stiff contacts and stalled valves), which "
+                          "needs the compiled engine: install a C compiler (gcc) and use engine 'auto' or "
+                          f"'compiled' (got {engine!r}, which resolves to {resolved!r}).")
     base = study.robot() if robot is None else robot
     return DesignProblem(base, study.space(base), study.objectives(base), dict(study.weights),
-                         engine=resolve_engine(engine), step=study.step, constraints=study.constraints)
+                         engine=resolved, step=study.step, constraints=study.constraints)
 
 
 # --------------------------------------------------------------------------- running one
@@ -336,8 +344,14 @@ def _fmt(v: float) -> str:
     return f"{v:.5g}"
 
 
+#: The files :func:`run_study` writes into its folder (replaced when they exist).
+REPORT_FILES = ("report.md", "report.json", "front.csv", "front.png", "convergence.png", "chosen.hydro.toml",
+                "chosen.urdf", "nominal.html", "chosen.html")
+
+
 def run_study(name: str, out: str | Path, *, budget: str = "full", engine: str = "auto", seed: int = 0,
-              executor=None, replay: bool = True, plots: bool = True, quiet: bool = False) -> StudyReport:
+              executor=None, replay: bool = True, plots: bool = True, quiet: bool = False,
+              option: str = "out") -> StudyReport:
     """Run design study ``name`` (:data:`STUDIES`) and write its report to the folder ``out``.
 
     NSGA-II (pymoo) on the study's problem for the budget's population and generations; the design
@@ -357,6 +371,8 @@ def run_study(name: str, out: str | Path, *, budget: str = "full", engine: str =
     engine : {"auto", "compiled", "reference"}
     executor : Executor-like, optional
         Evaluates each generation (a process pool: ``hydropin.design.pool.worker_pool``).
+    option : str
+        How error messages name ``out`` (the CLI passes ``"--out"``).
     """
     from hydropin import paths
     from hydropin.design import optimize
@@ -366,7 +382,13 @@ def run_study(name: str, out: str | Path, *, budget: str = "full", engine: str =
     if budget not in study.budgets:
         raise DesignError(f"design study {name!r}: unknown budget {budget!r}; budgets: {sorted(study.budgets)}.")
     plan = study.budgets[budget]
-    out = paths.check_output_dir(out, "out", error=DesignError)
+    if not str(out).strip():
+        raise DesignError(f"{option} is empty; pass a folder for the report (e.g. design-study-{name}).")
+    out = paths.check_output_dir(out, option, error=DesignError)
+    blocked = [f for f in REPORT_FILES if (out / f).exists() and not (out / f).is_file()]
+    if blocked:   # before the optimisation, not after it
+        raise DesignError(f"{option} {out}: {blocked} exist there and are not files; the report writes files of "
+                          "these names. Fix: remove them or pass another folder.")
     _say(f"{name}: {study.title}; NSGA-II {plan.pop_size} x {plan.n_gen} ({budget} budget)", quiet)
     import warnings
 
