@@ -13,6 +13,7 @@ engines (:mod:`hydropin.engines`) trust what they get. A single simulation is a 
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import math
 import time
 from typing import Any, NamedTuple
@@ -353,7 +354,6 @@ class _Setup(NamedTuple):   # a tuple: built on every hp.simulate call, where a 
     eng: Engine
     rep: Representation
     opts: RunOptions
-    d_const: Any
     P: np.ndarray
     derived: str
     method: str
@@ -361,7 +361,6 @@ class _Setup(NamedTuple):   # a tuple: built on every hp.simulate call, where a 
     dt: Any
     atol: Any
     auto: Any             # the auto choice's stats entries, or None
-    accuracy: Any
     external_force: Any
     initial_representation: Any
     casimir_reference: str
@@ -416,8 +415,8 @@ def _setup(robot, x0, duration, inputs, *, representation, method, rtol, atol, t
     opts = dataclasses.replace(opts, inputs=opts.inputs.snapshot())
     auto_stats = None if auto is None else {**auto.as_stats(), "requested_method": "auto",
                                             "auto_accuracy": 1e-6 if accuracy is None else accuracy}
-    return _Setup(robot, eng, rep, opts, d_const, _packed(robot, d_const), derived, method, rtol, dt, atol,
-                  auto_stats, accuracy, external_force, initial_representation, casimir_reference, progress)
+    return _Setup(robot, eng, rep, opts, _packed(robot, d_const), derived, method, rtol, dt, atol, auto_stats,
+                  external_force, initial_representation, casimir_reference, progress)
 
 
 def _execute(setup: _Setup, x0, *, raw: bool, warn: bool, start: float):
@@ -565,12 +564,10 @@ def prepare(robot, duration: float = 1.0, inputs=None, **options) -> PreparedRun
     return PreparedRun(robot, duration, inputs, dict(options))
 
 
-#: simulate's keyword options (but raw and warn) and their defaults, for :func:`prepare`.
-_SIMULATE_DEFAULTS = {"representation": "pressure", "method": "RK45", "rtol": 1e-8, "atol": None, "t_eval": None,
-                      "dt": None, "engine": "reference", "initial_representation": "pressure", "external_force": None,
-                      "casimir_reference": "mid", "max_step": np.inf, "progress": False, "external_force_frame": None,
-                      "first_step": None, "max_steps": None, "max_wall_time": math.inf, "accuracy": None,
-                      "controller": None, "environment": None}
+#: simulate's keyword options (but raw and warn) and their defaults, for :func:`prepare`: read from its signature,
+#: so the two cannot drift apart.
+_SIMULATE_DEFAULTS = {k: p.default for k, p in inspect.signature(simulate).parameters.items()
+                      if p.kind is inspect.Parameter.KEYWORD_ONLY and k not in ("raw", "warn")}
 _SIMULATE_OPTIONS = tuple(_SIMULATE_DEFAULTS)
 
 

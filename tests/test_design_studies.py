@@ -212,9 +212,12 @@ def test_study_problems_go_to_worker_processes_and_keep_one_controller(name):
     again = pickle.loads(pickle.dumps(problem))
     assert again.names == problem.names
     study = STUDIES[name]
-    x = problem.space.upper                       # far from the nominal design: other moment arms
-    other = study.robot(problem.space.robot_at(hp.load_robot(problem.robot.name if name.startswith("excavator")
-                                                             else "panda_3cyl"), x))
+    # a design far from the nominal one (other moment arms), built from the plain machine as a reload is
+    plain = hp.load_robot({"excavator_dig": "excavator_3dof", "panda_pick_place": "panda_3cyl"}[name])
+    design = problem.space.robot_at(plain, problem.space.lower)
+    if name == "excavator_dig":   # its bucket cylinder spans two joints: this design would tune other gains
+        assert not np.allclose(hp.control.position_gains(design, 0.06), hp.control.position_gains(plain, 0.06))
+    other = study.robot(design)
     for key in ("kp", "ki", "feedforward"):
         assert np.array_equal(np.asarray(other.controller.raw_gains[key]),
                               np.asarray(problem.robot.controller.raw_gains[key])), key

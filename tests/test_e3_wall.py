@@ -103,8 +103,8 @@ def test_wall_in_the_space_file(paper, tmp_path):
     path.write_text(space_to_toml(planar_arm_space(paper), step={"wall": True, "duration": 0.1}))
     problem, _ = sweep_from_file(path, paper)
     assert problem.step.wall and any(getattr(e, "kind", "") == "contact" for e in problem.robot.elements)
-    assert problem.with_options(normalize=False).robot.elements == problem.robot.elements or \
-        len(problem.with_options(normalize=False).robot.elements) == 1          # the wall is added once
+    again = problem.with_options(normalize=False).robot           # the wall is added once, not once per copy
+    assert sum(getattr(e, "kind", "") == "contact" for e in again.elements) == 1
     path.write_text(space_to_toml(planar_arm_space(paper), step={"wall": "yes"}))
     with pytest.raises(DesignError, match="wall"):
         sweep_from_file(path, paper)

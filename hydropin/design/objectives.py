@@ -807,27 +807,30 @@ def _summary_or_arrays(trajectory, what: str):
     return getattr(trajectory, "summary", None)
 
 
-def tracking(robot, trajectory) -> float:
+def tracking(robot, trajectory, *, until: float | None = None) -> float:
     """Minus the largest tracking error max_t,j |y_j(t) − r_j(t)| of the controller's channels [rad, m, N].
 
     Position loops: joint angles or piston positions against the targets; force loops: the measured
-    force A+p+ − A−p− (or Gᵀf) against the force targets.
+    force A+p+ − A−p− (or Gᵀf) against the force targets. ``until`` [s]: only the samples up to that
+    time (e.g. the free-air part of a task that then pushes against an obstacle).
     """
     if trajectory is None:
         raise DesignError("tracking needs the task's trajectory.")
     ctrl = robot.controller
-    target = np.asarray(trajectory.target, dtype=float)
+    on = slice(None) if until is None else np.asarray(trajectory.t, dtype=float) <= until
+    target = np.asarray(trajectory.target, dtype=float)[on]
     space = ctrl._target_space()
     if space == "joint":
-        y = np.asarray(trajectory.q)[:, ctrl._iq]
+        y = np.asarray(trajectory.q)[on][:, ctrl._iq]
     elif space == "cylinder":
-        y = np.asarray(trajectory.x)[:, ctrl._iv]
+        y = np.asarray(trajectory.x)[on][:, ctrl._iv]
     else:
         p = robot.params
-        f = p.cap_area * np.asarray(trajectory.p_cap) - p.head_area * np.asarray(trajectory.p_head)
+        f = p.cap_area * np.asarray(trajectory.p_cap)[on] - p.head_area * np.asarray(trajectory.p_head)[on]
         if space == "torque":   # Gᵀ f at every sample
             data = robot.data()
-            f = np.stack([cylinder_kinematics(robot, data, q).G.T @ fk for q, fk in zip(np.asarray(trajectory.q), f)])
+            f = np.stack([cylinder_kinematics(robot, data, q).G.T @ fk
+                          for q, fk in zip(np.asarray(trajectory.q)[on], f)])
         y = f[:, ctrl._iv]
     return -float(np.max(np.abs(y - target[:, :y.shape[1]])))
 

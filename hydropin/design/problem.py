@@ -183,8 +183,9 @@ def tip_wall(robot, amplitude: float = 1e-3, *, stiffness: float = 1e7, damping:
     if robot.end_effector_id is None:
         raise DesignError(f"tip_wall: robot '{robot.name}' has no end effector (set `end_effector`).")
     if robot.controller is not None:
-        raise DesignError(f"tip_wall: robot '{robot.name}' runs a controller task; the wall of a valve step needs "
-                          "the plain robot (put a task's wall in the task: robot.with_environment(...)).")
+        raise DesignError(f"tip_wall ([step] wall = true): robot '{robot.name}' runs a controller task, and the wall "
+                          "is for the valve step; put a task's wall in the task "
+                          "(robot.with_environment(hp.environment.wall(...))).")
     x0 = rest_state(robot)
 
     def tip_after(u: float) -> np.ndarray:
@@ -378,10 +379,7 @@ class DesignProblem:
                  constraints: Sequence = ()):
         space.check_robot(robot)
         self._given_robot = robot     # with_options starts again from it (the wall is added once)
-        if step is not None and step.wall:
-            if robot.controller is not None:
-                raise DesignError(f"[step] wall = true is for the valve step; robot '{robot.name}' runs a controller "
-                                  "task: put the wall in the task (robot.with_environment(hp.environment.wall(...))).")
+        if step is not None and step.wall:   # tip_wall refuses a controlled robot by name
             robot = robot.with_environment(tip_wall(robot, step.amplitude))
         self.robot = robot
         self.space = space

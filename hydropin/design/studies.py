@@ -34,7 +34,7 @@ from typing import Any, Callable, Mapping
 import numpy as np
 
 import hydropin as hp
-from hydropin.design.objectives import Objective, over_postures
+from hydropin.design.objectives import TRACKING, Objective, over_postures, tracking
 from hydropin.design.problem import DesignProblem, StepResponse
 from hydropin.design.space import DesignSpace, DesignVariable
 from hydropin.errors import DesignError
@@ -71,29 +71,13 @@ def _minimum_jerk_path(waypoints: np.ndarray, times: np.ndarray, dt: float = 1e-
     return t, r, rd
 
 
-def _tracking_before(t_end: float, robot, trajectory) -> float:
-    ctrl = robot.controller
-    t = np.asarray(trajectory.t, dtype=float)
-    on = t <= t_end
-    y = np.asarray(trajectory.q)[on][:, ctrl._iq]
-    r = np.asarray(trajectory.target, dtype=float)[on][:, :y.shape[1]]
-    return -float(np.max(np.abs(y - r)))
-
-
-def _has_position_loop(robot) -> str | None:
-    ctrl = robot.controller
-    if ctrl is None or ctrl._target_space() != "joint":
-        return f"robot '{robot.name}' has no joint-space position controller: approach_tracking scores its task"
-    return None
-
-
 def approach_tracking(t_end: float) -> Objective:
-    """Minus the largest joint tracking error [rad] of a joint-space position loop up to ``t_end`` [s]
-    (the free-air part of a task that then pushes against an obstacle, where the target is not reached
-    by design)."""
-    return Objective("approach_tracking", partial(_tracking_before, float(t_end)), needs_trajectory=True,
-                     unit="rad", description=f"minus the largest joint tracking error before t = {t_end:g} s",
-                     supports=_has_position_loop)
+    """Minus the largest tracking error [rad, m or N] of the controller up to ``t_end`` [s]
+    (:func:`hydropin.design.objectives.tracking` with ``until``): the free-air part of a task that then
+    pushes against an obstacle, where the target is not reached by design."""
+    return Objective("approach_tracking", partial(tracking, until=float(t_end)), needs_trajectory=True,
+                     unit="rad, m or N", description=f"minus the largest tracking error before t = {t_end:g} s",
+                     supports=TRACKING.supports)
 
 
 def _attachment_space(robot, entries, rel: float, name: str) -> DesignSpace:

@@ -115,6 +115,13 @@ def run_paper_design(out_dir, *, iterations: int = 50, engine: str = "auto", pro
             "wall_results": wall_results, "wall_nominal": wall_nominal, "wall_variant_times": wall_walls}
 
 
+def _row(case: str, rep: str, res, wall: float) -> str:
+    """One table row of a run: case, form, the design, F, e1–e3, evaluations, wall time."""
+    v = res.result.values
+    return (f"| {case} | {rep} | " + " | ".join(f"{x:.4f}" for x in res.x) +
+            f" | {res.score:.5f} | {v['e1']:.4g} | {v['e2']:.4g} | {v['e3']:.4g} | {res.n_evaluations} | {wall:.2f} |")
+
+
 def _wall_markdown(results, nominal, walls, rep, cases) -> str:
     """The second e3 variant: the same cases with the valve step pushing the tip against a wall."""
     lines = ["", "### e3 with the tip against a wall", "",
@@ -126,11 +133,7 @@ def _wall_markdown(results, nominal, walls, rep, cases) -> str:
              "| case | form | a1 | a2 | b1 | b2 | F | e1 | e2 [m²] | e3 at the wall [N] | evaluations | wall [s] |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for c in cases:
-        res = results[c]
-        v = res.result.values
-        lines.append(f"| {c} | {rep} | " + " | ".join(f"{x:.4f}" for x in res.x) +
-                     f" | {res.score:.5f} | {v['e1']:.4g} | {v['e2']:.4g} | {v['e3']:.4g}"
-                     f" | {res.n_evaluations} | {walls[c]:.2f} |")
+        lines.append(_row(c, rep, results[c], walls[c]))
     if len(cases) > 1:
         same = np.allclose(results[cases[0]].x, results[cases[1]].x, atol=1e-6)
         r = {n: results[cases[0]].result.values[n] / nominal[n] for n in ("e1", "e2", "e3")}
@@ -170,11 +173,7 @@ def _markdown(results, walls, nominal, engine, particles, iterations, seed, reps
              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for c in cases:
         for r in reps:
-            res = results[(c, r)]
-            v = res.result.values
-            lines.append(f"| {c} | {r} | " + " | ".join(f"{x:.4f}" for x in res.x) +
-                         f" | {res.score:.5f} | {v['e1']:.4g} | {v['e2']:.4g} | {v['e3']:.4g}"
-                         f" | {res.n_evaluations} | {walls[(c, r)]:.2f} |")
+            lines.append(_row(c, r, results[(c, r)], walls[(c, r)]))
     lines.append("")
     for c in cases:
         xs = [results[(c, r)].x for r in reps]
