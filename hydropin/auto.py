@@ -34,7 +34,8 @@ from hydropin.elements import element_scale
 from hydropin.errors import OptionError
 from hydropin.inputs import Input, MinimumJerk, Sampled, Sine, Step, Zero
 
-__all__ = ["AutoChoice", "choose_method", "linearise", "rk4_linear_error", "input_components"]
+__all__ = ["AutoChoice", "choose_method", "choose_methods", "linearise", "linearise_many", "rk4_linear_error",
+           "input_components"]
 
 # The cost rule (below) puts the RK4/ROS23 crossover on paper_2dof (ρ ≈ 1.4e3–2.5e3 rad/s) at accuracy
 # 1e-6 at ω_in ≈ ρ/50 (measured: 3 Hz ROS23 215 steps against RK4 800, 10 Hz ROS23 496 against 800);
@@ -128,11 +129,13 @@ def _check_duration(duration) -> float:
 
 # -------------------------------------------------------------------------------------- linearisation
 class _Evaluator:
-    """f(X, U) at many (x, u) rows for one robot and representation: ``(N, nx), (N, nu) -> (N, nx)``.
+    """f(X, U, P) at many (x, u, p) rows for one topology and representation:
+    ``(N, nx), (N, nu), (N, np) -> (N, nx)``.
 
     Compiled: the derived-quantity evaluator of :mod:`hydropin.engines._casadi_derived` (its first
     output is the RHS), which a run reading its trajectory builds anyway, so ``method="auto"`` compiles
-    nothing of its own; all rows in one C call. Reference: the reference RHS row by row (ms each).
+    nothing of its own; all rows, of every design of a batch, in one C call. Reference: the reference
+    RHS row by row (ms each).
     """
 
     def __init__(self, robot, representation, compiled: bool = True) -> None:
@@ -153,36 +156,41 @@ class _Evaluator:
         from hydropin.engines.reference import ReferenceRHS
 
         out = np.empty_like(X)
+        P = np.broadcast_to(P, (X.shape[0], P.shape[-1]))
         for r, (x, u) in enumerate(zip(X, U)):
-            rhs = ReferenceRHS(self.robot, self._reference, Step(u[: self.nu], 0.0), params=P)
+            rhs = ReferenceRHS(self.robot, self._reference, Step(u[: self.nu], 0.0), params=P[r])
             out[r] = rhs(0.0, x)
         return out
 
 
 class _Plan:
-    """What a linearisation of one (robot, representation) reuses: the evaluator, the FD steps' scales
-    and the perturbation pattern (built once; a call then fills two arrays and makes one C call)."""
+    """What a linearisation of one topology and representation reuses: the evaluator and the
+    perturbation pattern (built once; a call then fills two arrays and makes one C call)."""
 
     def __init__(self, robot, representation, compiled: bool = True) -> None:
         self.robot, self.representation = robot, representation   # kept alive: keyed by their ids
         self.evaluator = _Evaluator(robot, representation, compiled)
         nx, nu = robot.nx, self.evaluator.nu
-        controlled = robot.controller is not None
-        m = nu if controlled else robot.m          # the inputs: valve commands, or a controller's targets and rates
-        n_mech = robot.nq + robot.nv
-        self.sx = np.ones(nx)
-        scale = np.concatenate([np.asarray(representation.scale(), dtype=float), element_scale(robot)])
-        self.sx[n_mech:] = scale[: nx - n_mech]
-        lim = np.asarray(representation.params.spool_limit, dtype=float) if robot.m and not controlled else np.ones(1)
-        self.du = _FD_STEP * np.where(np.isfinite(lim), lim, 1e-3 if not controlled else 1.0) * np.ones(nu)
+        self.controlled = robot.controller is not None
+        m = nu if self.controlled else robot.m     # the inputs: valve commands, or a controller's targets and rates
         self.n = n = nx + m
-        self.nx, self.m, self.nu = nx, m, nu
+        self.nx, self.m, self.nu, self.n_mech = nx, m, nu, robot.nq + robot.nv
         # Row 0: (x0, u0); rows 1..n: + perturbation of x_i then u_j; rows n+1..2n: − perturbation.
         self.sign = np.zeros((2 * n + 1, n))
         self.sign[1 + np.arange(n), np.arange(n)] = 1.0
         self.sign[1 + n + np.arange(n), np.arange(n)] = -1.0
-        self.U_pert = self.sign[:, nx:] * self.du[:m] if m else np.zeros((2 * n + 1, nu))
         self.memo: dict[tuple, AutoChoice] = {}
+
+    def steps(self, robot, representation) -> tuple[np.ndarray, np.ndarray]:
+        """One design's scales of the FD steps: ``sx`` (nx,) (1 for q and v, the representation's and
+        the elements' state scales for the rest) and the input steps ``du`` (nu,)."""
+        sx = np.ones(self.nx)
+        scale = np.concatenate([np.asarray(representation.scale(), dtype=float), element_scale(robot)])
+        sx[self.n_mech:] = scale[: self.nx - self.n_mech]
+        lim = (np.asarray(representation.params.spool_limit, dtype=float) if robot.m and not self.controlled
+               else np.ones(1))
+        du = _FD_STEP * np.where(np.isfinite(lim), lim, 1e-3 if not self.controlled else 1.0) * np.ones(self.nu)
+        return sx, du
 
 
 _plans: dict[tuple[int, int], _Plan] = {}
@@ -223,21 +231,58 @@ def linearise(robot, representation, x0: np.ndarray, params: np.ndarray,
     -----
     Perturbations are scaled per component (1 for q and v, ``representation.scale()`` for the
     hydraulic entries, the spool limit or 1 mm for u), so a pressure and an angle are perturbed by
-    the same relative amount; all 2 (nx + m) + 1 rows go to C in one call.
+    the same relative amount; all 2 (nx + m) + 1 rows go to C in one call. :func:`linearise_many`
+    does the same for many designs of one topology in one call.
     """
-    pl = _plan(robot, representation, compiled)
-    x0 = np.asarray(x0, dtype=float)
-    nx, m = pl.nx, pl.m
-    dx = _FD_STEP * np.maximum(pl.sx, np.abs(x0))
-    X = x0 + pl.sign[:, :nx] * dx
-    U = (np.asarray(u0, dtype=float).reshape(m) if m else np.zeros(pl.nu)) + pl.U_pert
-    F = pl.evaluator(X, U, np.asarray(params, dtype=float))
-    n = pl.n
-    D = (F[1:1 + n] - F[1 + n:]).T          # (nx, n): column c is f(+) − f(−) for input c
-    A = D[:, :nx] / (2.0 * dx)
-    B = D[:, nx:] / (2.0 * pl.du[:m]) if m else np.zeros((nx, 1))
-    return F[0], A, B
+    f0, A, B = linearise_many([robot], [representation], np.asarray(x0, dtype=float)[None],
+                              np.asarray(params, dtype=float)[None], u0, compiled)
+    return f0[0], A[0], B[0]
 
+
+def linearise_many(robots, representations, X0: np.ndarray, P: np.ndarray, u0: np.ndarray,
+                   compiled: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`linearise` for D designs of one topology (a batch), all rows in one C call.
+
+    Parameters
+    ----------
+    robots : sequence of D Robot
+        Design variants sharing the first one's kernel (:func:`hydropin.batch.simulate_batch`'s rule).
+    representations : sequence of D Representation
+    X0 : (D, nx) array
+    P : (D, np) array
+        Each design's packed parameters.
+    u0 : (m,) array
+        The input at the linearisation point (shared).
+
+    Returns
+    -------
+    f0 : (D, nx) array
+    A : (D, nx, nx) array
+    B : (D, nx, max(m, 1)) array
+    """
+    pl = _plan(robots[0], representations[0], compiled)
+    nx, m, n = pl.nx, pl.m, pl.n
+    X0 = np.asarray(X0, dtype=float)
+    D = X0.shape[0]
+    steps = [pl.steps(r, rep) for r, rep in zip(robots, representations)]
+    SX, DU = np.array([s[0] for s in steps]), np.array([s[1] for s in steps])
+    dx = _FD_STEP * np.maximum(SX, np.abs(X0))                        # (D, nx)
+    X = X0[:, None, :] + pl.sign[None, :, :nx] * dx[:, None, :]       # (D, 2n + 1, nx)
+    U = np.zeros((D, 2 * n + 1, pl.nu))
+    if m:
+        U[:] = np.asarray(u0, dtype=float).reshape(m)
+        U[:, :, :m] += pl.sign[None, :, nx:] * DU[:, None, :m]
+    rows = 2 * n + 1
+    if compiled:    # every design's rows in one call: the evaluator reads a parameter row per row
+        F = pl.evaluator(X.reshape(D * rows, nx), U.reshape(D * rows, pl.nu),
+                         np.repeat(np.asarray(P, dtype=float), rows, axis=0)).reshape(D, rows, nx)
+    else:           # the reference RHS reads its robot's own numbers too: each design on its own
+        F = np.stack([_plan(r, rep, False).evaluator(X[d], U[d], np.asarray(P[d], dtype=float))
+                      for d, (r, rep) in enumerate(zip(robots, representations))])
+    Dm = (F[:, 1:1 + n] - F[:, 1 + n:]).transpose(0, 2, 1)            # (D, nx, n): f(+) − f(−) per input
+    A = Dm[:, :, :nx] / (2.0 * dx[:, None, :])
+    B = Dm[:, :, nx:] / (2.0 * DU[:, None, :m]) if m else np.zeros((D, nx, 1))
+    return F[:, 0], A, B
 
 
 # ----------------------------------------------------------------------------------------- the input
@@ -330,16 +375,6 @@ def _bandwidth(inputs: Input, m: int, duration: float) -> tuple[float, bool, str
 
 
 # ------------------------------------------------------------------------------- RK4 on linear systems
-def _rk4_factors(mu: np.ndarray, s: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """RK4's growth factor R(μ) and forcing factor N for ``z' = λ z + g e^{iωt}``, μ = hλ, s = e^{iωh/2}.
-
-    One step from t maps z to ``R z + N g e^{iωt}`` (stages at t, t + h/2, t + h/2, t + h).
-    """
-    R = 1.0 + mu * (1.0 + mu * (0.5 + mu * (1.0 / 6.0 + mu / 24.0)))
-    N = h / 6.0 * (1.0 + 4.0 * s + s * s + mu * (1.0 + 2.0 * s) + mu * mu * 0.5 * (1.0 + s) + 0.25 * mu ** 3)
-    return R, N
-
-
 def rk4_linear_error(A: np.ndarray, G: np.ndarray, omega: np.ndarray, h, duration: float,
                      rows: np.ndarray | None = None, *, exact: bool = False) -> np.ndarray:
     """Predicted max error of fixed-step RK4 on ``x' = A x + Σ_k G[:, k] e^{iω_k t}``, ``x(0) = 0``.
@@ -375,65 +410,71 @@ def rk4_linear_error(A: np.ndarray, G: np.ndarray, omega: np.ndarray, h, duratio
     ``Z_d = N g / (e^{iωh} − R)``. RK4 keeps equilibria of a constant forcing exactly, so at ω = 0
     ``Z_d = Z``, and a mode with λ = 0 under constant forcing (a polynomial) has no error.
     """
-    lam, V, Vinv = _eig(np.asarray(A, dtype=float))
-    return _rk4_error(lam, V, Vinv, G, omega, h, duration, rows, exact=exact)
+    lam, V, Vinv = _eig_many(np.asarray(A, dtype=float)[None])
+    h = np.atleast_1d(np.asarray(h, dtype=float))
+    G = np.asarray(G, dtype=complex)[None]
+    return _rk4_error(lam, V, Vinv, G, omega, h[None], duration, rows, exact=exact)[0]
 
 
 def _rk4_error(lam, V, Vinv, G, omega, h, duration, rows, *, exact: bool) -> np.ndarray:
-    """:func:`rk4_linear_error` with the eigendecomposition ``A = V diag(lam) V⁻¹`` given."""
-    # Written for few, small arrays (L ≤ 8 steps, J = nx modes, K forcing terms): the cost is the
-    # number of numpy calls, so degenerate denominators are patched instead of masked with where().
+    """:func:`rk4_linear_error` for D designs with their eigendecompositions ``A_d = V_d diag(lam_d) V_d⁻¹``.
+
+    Shapes: lam (D, J), V (D, n, J), Vinv (D, J, n), G (D, n, K), omega (K,), h (D, L) (each
+    design its own steps); returns (D, L, r).
+    """
+    # Written for small arrays (L ≤ 8 steps, J = nx modes, K forcing terms) of many designs at once:
+    # the cost is the number of numpy calls, so it is one set of calls for the whole batch.
     with np.errstate(all="ignore"):
         return _rk4_error_body(lam, V, Vinv, G, omega, h, duration, rows, exact)
 
 
 def _rk4_error_body(lam, V, Vinv, G, omega, h, duration, rows, exact):
-    Gm = Vinv @ G                                                      # (J, K) modal forcing
-    rows = np.arange(V.shape[0]) if rows is None else np.asarray(rows)
-    Vr = V[rows]                                                       # (r, J)
-    h = np.atleast_1d(np.asarray(h, dtype=float))                      # (L,)
+    Gm = Vinv @ G                                                      # (D, J, K) modal forcing
+    rows = np.arange(V.shape[1]) if rows is None else np.asarray(rows)
+    Vr = V[:, rows]                                                    # (D, r, J)
     omega = np.asarray(omega, dtype=float)
-    mu = np.multiply.outer(h, lam)                                     # (L, J)
-    s = np.exp(np.multiply.outer(0.5j * h, omega))                     # (L, K) = e^{iωh/2}
+    mu = h[:, :, None] * lam[:, None, :]                               # (D, L, J)
+    s = np.exp(0.5j * h[:, :, None] * omega)                           # (D, L, K) = e^{iωh/2}
     R = 1.0 + mu * (1.0 + mu * (0.5 + mu * (1.0 / 6.0 + mu / 24.0)))  # RK4 growth factor
-    m3 = mu[:, :, None]
-    s3 = s[:, None, :]
+    m4 = mu[..., None]
+    s4 = s[:, :, None, :]
     # RK4's forcing factor N for z' = λz + g e^{iωt} (stages at t, t + h/2, t + h/2, t + h):
     # N = h/6 [1 + 4s + s² + μ(1 + 2s) + μ²(1 + s)/2 + μ³/4]  (h φ₁(μ) truncated at s = 1).
-    N = (h / 6.0)[:, None, None] * (1.0 + s3 * (4.0 + s3) + m3 * (1.0 + 2.0 * s3 + m3 * (0.5 + 0.5 * s3 + 0.25 * m3)))
-    rho = max(float(np.abs(lam).max()), 1e-300)
-    den = 1j * omega[None, :] - lam[:, None]                           # (J, K)
-    deg = np.abs(den) <= 1e-12 * max(rho, float(np.abs(omega).max(initial=0.0)))
+    N = (h / 6.0)[:, :, None, None] * (1.0 + s4 * (4.0 + s4) + m4 * (1.0 + 2.0 * s4 + m4 * (0.5 + 0.5 * s4
+                                                                                           + 0.25 * m4)))
+    rho = np.maximum(np.abs(lam).max(axis=1), 1e-300)                  # (D,)
+    den = 1j * omega - lam[:, :, None]                                 # (D, J, K)
+    deg = np.abs(den) <= 1e-12 * np.maximum(rho, np.abs(omega).max(initial=0.0))[:, None, None]
     den[deg] = np.inf                                                  # λ = 0 under constant forcing: no error
-    Ze = Gm / den                                                      # (J, K)
-    Zd = N * (Ze * den)[None] / (s3 * s3 - R[:, :, None])              # (L, J, K)
-    Zd[:, deg] = 0.0
+    Ze = Gm / den                                                      # (D, J, K)
+    Zd = N * (Ze * den)[:, None] / (s4 * s4 - R[..., None])            # (D, L, J, K)
+    Zd[np.broadcast_to(deg[:, None], Zd.shape)] = 0.0
     static = omega == 0.0
-    Zd[:, :, static] = Ze[:, static]                                   # exact equilibria (see Notes)
-    steady = np.matmul(Vr[None], Zd - Ze[None])                        # (L, r, K)
-    ce = Ze.sum(axis=1)                                                # (J,) −coefficient of e^{λt}
-    cd = Zd.sum(axis=2)                                                # (L, J) −coefficient of R^n
-    n_max = np.maximum(np.floor(duration / h * (1 + 1e-12)), 1.0)      # (L,)
+    Zd[..., static] = Ze[:, None][..., static]                         # exact equilibria (see Notes)
+    steady = Vr[:, None] @ (Zd - Ze[:, None])                          # (D, L, r, K)
+    ce = Ze.sum(axis=2)                                                # (D, J) −coefficient of e^{λt}
+    cd = Zd.sum(axis=3)                                                # (D, L, J) −coefficient of R^n
+    n_max = np.maximum(np.floor(duration / h * (1 + 1e-12)), 1.0)      # (D, L)
     logR = np.log(R.astype(complex))
     if exact:
-        out = np.empty((h.size, rows.size))
-        for i in range(h.size):
-            n = np.arange(int(n_max[i]) + 1, dtype=float)
-            e = (steady[i] @ np.exp(1j * np.multiply.outer(omega, n * h[i]))
-                 + Vr @ (ce[:, None] * np.exp(np.multiply.outer(mu[i], n))
-                         - cd[i][:, None] * np.exp(np.multiply.outer(logR[i], n))))
-            out[i] = np.abs(e.real).max(axis=1)
+        out = np.empty(h.shape + (rows.size,))
+        for d, i in np.ndindex(*h.shape):
+            n = np.arange(int(n_max[d, i]) + 1, dtype=float)
+            e = (steady[d, i] @ np.exp(1j * np.multiply.outer(omega, n * h[d, i]))
+                 + Vr[d] @ (ce[d][:, None] * np.exp(np.multiply.outer(mu[d, i], n))
+                            - cd[d, i][:, None] * np.exp(np.multiply.outer(logR[d, i], n))))
+            out[d, i] = np.abs(e.real).max(axis=1)
         return out
-    n = np.round(np.exp(np.multiply.outer(np.log(n_max), _GRID)))      # (L, S) log-spaced step indices
-    n3 = n[:, None, :]
-    T = ce[None, :, None] * np.exp(mu[:, :, None] * n3) - cd[:, :, None] * np.exp(logR[:, :, None] * n3)
+    n = np.round(np.exp(np.log(n_max)[..., None] * _GRID))[:, :, None, :]   # (D, L, 1, S) log-spaced step indices
+    T = ce[:, None, :, None] * np.exp(m4 * n) - cd[..., None] * np.exp(logR[..., None] * n)   # (D, L, J, S)
     # Modes slower than 1e-6 ρ (valves closed: the chambers' pressure levels, a near-defective
     # cluster of λ ≈ 0) have large modal amplitudes that cancel in q: summed exactly. The others
     # oscillate within a sample spacing, so each conjugate pair counts by its envelope 2|V T|.
-    slow = np.abs(lam) <= 1e-6 * rho
-    trans = (np.abs(np.matmul(Vr[:, slow], T[:, slow]).real)
-             + np.matmul(np.abs(Vr[:, ~slow]), np.abs(T[:, ~slow]))).max(axis=2)      # (L, r)
-    est = np.abs(steady).sum(axis=2) + trans
+    slow = (np.abs(lam) <= 1e-6 * rho[:, None])[:, None, :, None]      # (D, 1, J, 1)
+    Vd = Vr[:, None]
+    trans = (np.abs((Vd @ np.where(slow, T, 0.0)).real)
+             + np.abs(Vd) @ np.abs(np.where(slow, 0.0, T))).max(axis=3)   # (D, L, r)
+    est = np.abs(steady).sum(axis=3) + trans
     est[~np.isfinite(est)] = np.inf
     return est
 
@@ -451,34 +492,43 @@ _LADDER_CACHE: dict[float, np.ndarray] = {}
 
 
 def _stable(h: np.ndarray, lam: np.ndarray) -> np.ndarray:
-    """(L,) bool: RK4 at step h, with the margin, does not amplify any mode more than the ODE does."""
-    mu = h[:, None] * lam[None, :] / STABILITY_MARGIN
+    """(D, L) bool: RK4 at the steps h (D, L), with the margin, does not amplify any mode of lam (D, J)
+    more than the ODE does."""
+    mu = h[:, :, None] * lam[:, None, :] / STABILITY_MARGIN
     R = 1.0 + mu * (1.0 + mu * (0.5 + mu * (1.0 / 6.0 + mu / 24.0)))
     # A linearisation that grows (Re λ > 0, e.g. a load past its balance) may grow as fast as the ODE.
     bound = np.maximum(1.0, np.exp(np.minimum(mu.real, 700.0))) * (1.0 + 1e-9)
-    return np.all(np.abs(R) <= bound, axis=1)
+    return np.all(np.abs(R) <= bound, axis=2)
 
 
-def _eig(A: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Eigenvalues (n,), an eigenvector matrix V (n, n) and V⁻¹ (n, n) of A.
+def _eig_many(A: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Eigenvalues (D, n), eigenvector matrices V (D, n, n) and V⁻¹ (D, n, n) of A (D, n, n), complex.
 
     A defective A (a Jordan block: e.g. λ = 0 twice with one eigenvector, a joint without
     stiffness) has no eigenbasis; its zero block is split by a diagonal perturbation of 1e-9 ρ
     (distinct per component), which moves the RK4 error by a relative O(1e-9 ρ t) and makes V
     invertible (the slow cluster's large modal amplitudes are summed exactly, see _rk4_error).
     """
-    lam, V = np.linalg.eig(A)
+    lam, V = (a.astype(complex) for a in np.linalg.eig(A))
+    Vinv = np.empty_like(V)
+    ok = np.zeros(A.shape[0], bool)
     try:
         Vinv = np.linalg.inv(V)
         # the 1-norm condition number from the inverse needed anyway (cheaper than cond's SVD)
-        if np.abs(V).sum(axis=0).max() * np.abs(Vinv).sum(axis=0).max() < 1e12:
-            return lam, V, Vinv
-    except np.linalg.LinAlgError:
-        pass
-    rho = max(float(np.abs(lam).max()), 1.0)
-    split = -1e-9 * rho * np.linspace(1.0, 2.0, A.shape[0])
-    lam, V = np.linalg.eig(A + np.diag(split))
-    return lam, V, np.linalg.inv(V)
+        ok = np.abs(V).sum(axis=1).max(axis=1) * np.abs(Vinv).sum(axis=1).max(axis=1) < 1e12
+    except np.linalg.LinAlgError:   # one singular V in the stack: each design on its own
+        for d in range(A.shape[0]):
+            try:
+                Vinv[d] = np.linalg.inv(V[d])
+                ok[d] = np.abs(V[d]).sum(axis=0).max() * np.abs(Vinv[d]).sum(axis=0).max() < 1e12
+            except np.linalg.LinAlgError:
+                pass
+    for d in np.flatnonzero(~ok):
+        rho = max(float(np.abs(lam[d]).max()), 1.0)
+        split = -1e-9 * rho * np.linspace(1.0, 2.0, A.shape[1])
+        lam_d, V_d = np.linalg.eig(A[d] + np.diag(split))
+        lam[d], V[d], Vinv[d] = lam_d, V_d, np.linalg.inv(V_d)
+    return lam, V, Vinv
 
 
 def _ladder_for(duration: float) -> np.ndarray:
@@ -488,20 +538,26 @@ def _ladder_for(duration: float) -> np.ndarray:
     return ladder
 
 
-def _first_stable(ladder: np.ndarray, lam: np.ndarray) -> int:
-    """Index of the largest stable ladder step (``ladder.size`` if none is).
+def _first_stable(ladder: np.ndarray, lam: np.ndarray) -> np.ndarray:
+    """(D,) index of each design's largest stable ladder step (``ladder.size`` if none is).
 
     RK4's stability region lies inside |hλ| < 2.9, so only the ladder from ``2.9 · margin / ρ``
-    down is tested (a dozen entries, not the whole ladder).
+    down is tested (a dozen entries per round, not the whole ladder).
     """
-    rho = float(np.abs(lam).max()) if lam.size else 0.0
-    start = 0 if rho == 0.0 else int(np.searchsorted(-ladder, -2.9 * STABILITY_MARGIN / rho))
-    while start < ladder.size:
-        ok = _stable(ladder[start:start + 12], lam)
-        if ok.any():
-            return start + int(np.argmax(ok))
-        start += 12
-    return ladder.size
+    rho = np.abs(lam).max(axis=1, initial=0.0)
+    with np.errstate(divide="ignore"):
+        start = np.where(rho == 0.0, 0, np.searchsorted(-ladder, -2.9 * STABILITY_MARGIN / rho))
+    out = np.full(lam.shape[0], ladder.size)
+    todo = np.flatnonzero(start < ladder.size)
+    padded = np.concatenate([ladder, np.full(12, ladder[-1])])
+    while todo.size:
+        idx = start[todo, None] + np.arange(12)
+        ok = _stable(padded[idx], lam[todo]) & (idx < ladder.size)
+        hit = ok.any(axis=1)
+        out[todo[hit]] = idx[hit, np.argmax(ok[hit], axis=1)]
+        start[todo] += 12
+        todo = todo[~hit & (start[todo] < ladder.size)]
+    return out
 
 
 def choose_method(robot, representation, x0: np.ndarray, params: np.ndarray, inputs, duration: float,
@@ -542,90 +598,134 @@ def choose_method(robot, representation, x0: np.ndarray, params: np.ndarray, inp
     sine amplitude 1e-3 m at 1, 3, 10, 100, 300 Hz and a 2e-4 m step, 1 s, err_q against RK45 at
     rtol 1e-12; excavator_3dof and arm_1dof as checks): the worst err_q / accuracy was 0.35 at
     accuracy 1e-6 and 1e-5. The choice is memoised per (robot, representation) on its numbers.
+    :func:`choose_methods` makes the same choices for many designs at once.
+    """
+    return choose_methods([robot], [representation], np.asarray(x0, dtype=float)[None],
+                          np.asarray(params, dtype=float)[None], inputs, duration, accuracy, engine)[0]
+
+
+def choose_methods(robots, representations, X0: np.ndarray, P: np.ndarray, inputs, duration: float,
+                   accuracy: float = 1e-6, engine: str = "compiled") -> list[AutoChoice]:
+    """:func:`choose_method` for D designs of one topology under one input, as arrays (a batch).
+
+    The same choices as one :func:`choose_method` call per design (``tests/test_auto.py`` compares
+    them), from one C call for every design's linearisation, stacked eigendecompositions and the RK4
+    error model evaluated for all designs together: about 0.1 ms per design instead of 0.6 ms.
+
+    Parameters
+    ----------
+    robots : sequence of D Robot
+        Variants of one topology (they share the first one's compiled kernel).
+    representations : sequence of D Representation
+    X0 : (D, nx) array
+        Initial states.
+    P : (D, np) array
+        Packed parameters.
+    inputs, duration, accuracy, engine :
+        As :func:`choose_method` (one input for all designs).
+
+    Returns
+    -------
+    list of D AutoChoice
     """
     from hydropin.inputs import as_input
 
     accuracy = _check_accuracy(accuracy)
     duration = _check_duration(duration)
+    robot = robots[0]
     # Under a controller the input is its targets and their rates (the closed loop is in the linearisation).
     m = robot.nu if robot.controller is not None else robot.m
     # An Input already checked for this robot is used as is (check() re-validates every parameter).
     inp = inputs if isinstance(inputs, Input) and inputs.m == m else as_input(inputs, m)
-    pl = _plan(robot, representation, engine == "compiled")
-    x0 = np.asarray(x0, dtype=float)
-    params = np.asarray(params, dtype=float)
+    compiled = engine == "compiled"
+    X0, P = np.asarray(X0, dtype=float), np.asarray(P, dtype=float)
     # The choice is a function of these numbers only: a repeated call (a batch of runs of one
-    # design, a notebook re-run) is answered from a small per-robot memo.
-    key = (x0.tobytes(), params.tobytes(), _input_key(inp), duration, accuracy)
-    hit = pl.memo.get(key)
-    if hit is not None:
-        return hit
-    if len(pl.memo) > 256:
-        pl.memo.clear()
-    omega_in, jumps, what = _bandwidth(inp, m, duration)
-    if isinstance(inp, Sine):
-        u0, omega, c = input_components(inp, m)
-    else:
-        u0, omega, c = (np.asarray(inp.value(0.0), dtype=float) * np.ones(m) if m else np.zeros(0),
-                        None, None)
-    choice = pl.memo[key] = _choose(robot, representation, x0, params, inp, u0, omega, c, omega_in, jumps,
-                                    what, duration, accuracy, engine == "compiled")
-    return choice
+    # design, a notebook re-run) is answered from a small memo of the topology's plan.
+    pl = _plan(robot, representations[0], compiled)
+    tail = (_input_key(inp), duration, accuracy)
+    keys = [(x.tobytes(), p.tobytes(), *tail) for x, p in zip(X0, P)]
+    out: list = [pl.memo.get(k) for k in keys]
+    todo = [d for d, c in enumerate(out) if c is None]
+    if todo:
+        if len(pl.memo) + len(todo) > 4096:
+            pl.memo.clear()
+        omega_in, jumps, what = _bandwidth(inp, m, duration)
+        if isinstance(inp, Sine):
+            u0, omega, c = input_components(inp, m)
+        else:
+            u0, omega, c = (np.asarray(inp.value(0.0), dtype=float) * np.ones(m) if m else np.zeros(0),
+                            None, None)
+        new = _choose([robots[d] for d in todo], [representations[d] for d in todo], X0[todo], P[todo], inp,
+                      u0, omega, c, omega_in, jumps, what, duration, accuracy, compiled)
+        for d, choice in zip(todo, new):
+            out[d] = pl.memo[keys[d]] = choice
+    return out
 
 
 def _input_key(inp: Input) -> tuple:
     return (inp.kind, *(np.asarray(v, dtype=float).tobytes() for v in inp.params.values()))
 
 
-def _choose(robot, representation, x0, params, inp, u0, omega, c, omega_in, jumps, what, duration,
-            accuracy, compiled: bool = True) -> AutoChoice:
-    f0, A, B = linearise(robot, representation, x0, params, u0, compiled)
-    lam, V, Vinv = _eig(A)
-    rho = float(np.abs(lam).max()) if lam.size else 0.0
+def _choose(robots, representations, X0, P, inp, u0, omega, c, omega_in, jumps, what, duration,
+            accuracy, compiled: bool = True) -> list[AutoChoice]:
+    robot = robots[0]
+    f0, A, B = linearise_many(robots, representations, X0, P, u0, compiled)
+    lam, V, Vinv = _eig_many(A)
+    rho = np.abs(lam).max(axis=1, initial=0.0)
     span = _q_span(robot, inp, lam, V, Vinv, f0, B, u0, omega, c, duration)
     per_rtol = ROS23_ERROR_PER_RTOL + ROS23_ERROR_PER_RTOL_RAD * span
-    rtol = float(min(max(accuracy / (per_rtol * ROS23_SAFETY), 1e-13), 1e-3))
-    ros = AutoChoice("ROS23", None, rtol, per_rtol * rtol, "", rho, omega_in)
+    rtol = np.minimum(np.maximum(accuracy / (per_rtol * ROS23_SAFETY), 1e-13), 1e-3)
+    D = len(robots)
+    ros = [AutoChoice("ROS23", None, float(rtol[d]), float(per_rtol[d] * rtol[d]), "", float(rho[d]), omega_in)
+           for d in range(D)]
     if omega is None or jumps or omega_in == 0.0:
         if jumps:
-            why = f"{what} with jumps: the adaptive, L-stable ROS23 (max |λ| = {rho:.2g} rad/s)"
-        else:
-            why = (f"{what}, steady: ROS23 (L-stable, max |λ| = {rho:.2g} rad/s) takes steps set by the "
-                   "accuracy, not by the stiffness")
-        return replace(ros, reason=why)
+            return [replace(r, reason=f"{what} with jumps: the adaptive, L-stable ROS23 (max |λ| = "
+                                      f"{r.spectral_radius:.2g} rad/s)") for r in ros]
+        return [replace(r, reason=f"{what}, steady: ROS23 (L-stable, max |λ| = {r.spectral_radius:.2g} rad/s) "
+                                  "takes steps set by the accuracy, not by the stiffness") for r in ros]
     # Cost rule: RK4 when its steps cost less than ROS23's predicted ones (each ROS23 step costs
     # ROS23_STEP_COST RK4 steps: a Jacobian and an LU); ROS23's step count follows the input.
     n_ros = ROS23_STEPS * (omega_in * duration) ** (2.0 / 3.0) * (rtol / ROS23_STEPS_RTOL) ** (-1.0 / 3.0)
     ladder = _ladder_for(duration)
     first = _first_stable(ladder, lam)
-    n_rk4 = duration / ladder[first] if first < ladder.size else math.inf
-    why = (f"{what} slow against the hydraulic modes (ω_in = {omega_in:.2g} rad/s, max |λ| = {rho:.2g} "
-           f"rad/s): ROS23 (~{n_ros:.0f} steps) is cheaper than RK4 at its stability limit ({n_rk4:.0f} steps)")
-    if ROS23_STEP_COST * n_ros >= n_rk4:
-        choice = _rk4_choice(robot, lam, V, Vinv, f0, B, omega, c, ladder, first, duration, accuracy, rho,
-                             omega_in, what)
-        if choice is not None and duration / choice.dt <= ROS23_STEP_COST * n_ros:
-            return choice
-        why = (f"{what} near the hydraulic modes (max |λ| = {rho:.2g} rad/s), but RK4 would need "
-               f"{'more than ' if choice is None else ''}{duration / (choice.dt if choice else ladder[-1]):.0f} "
-               f"steps for the accuracy: ROS23 (~{n_ros:.0f} steps)")
-    return replace(ros, reason=why)
+    n_rk4 = np.where(first < ladder.size, duration / ladder[np.minimum(first, ladder.size - 1)], math.inf)
+    try_rk4 = np.flatnonzero(ROS23_STEP_COST * n_ros >= n_rk4)
+    rk4 = dict(zip(try_rk4, _rk4_choices(robot, lam[try_rk4], V[try_rk4], Vinv[try_rk4], f0[try_rk4],
+                                         B[try_rk4], omega, c, ladder, first[try_rk4], duration, accuracy,
+                                         rho[try_rk4], omega_in, what))) if try_rk4.size else {}
+    out = []
+    for d in range(D):
+        why = (f"{what} slow against the hydraulic modes (ω_in = {omega_in:.2g} rad/s, max |λ| = {rho[d]:.2g} "
+               f"rad/s): ROS23 (~{n_ros[d]:.0f} steps) is cheaper than RK4 at its stability limit "
+               f"({n_rk4[d]:.0f} steps)")
+        if d in rk4:
+            choice = rk4[d]
+            if choice is not None and duration / choice.dt <= ROS23_STEP_COST * n_ros[d]:
+                out.append(choice)
+                continue
+            why = (f"{what} near the hydraulic modes (max |λ| = {rho[d]:.2g} rad/s), but RK4 would need "
+                   f"{'more than ' if choice is None else ''}"
+                   f"{duration / (choice.dt if choice else ladder[-1]):.0f} steps for the accuracy: ROS23 "
+                   f"(~{n_ros[d]:.0f} steps)")
+        out.append(replace(ros[d], reason=why))
+    return out
 
 
-def _q_span(robot, inp, lam, V, Vinv, f0, B, u0, omega, c, duration) -> float:
-    """Predicted range of q over the run [rad] from the linearisation (scales ROS23's error).
+def _q_span(robot, inp, lam, V, Vinv, f0, B, u0, omega, c, duration) -> np.ndarray:
+    """(D,) predicted range of q over the run [rad] from each design's linearisation (scales ROS23's error).
 
     A sine: twice the steady amplitude of q. Any other input: |q(T) − q(0)| of the linear response
     to the largest deviation of u from u0 held over the run (and the start's drift f0).
     """
     nq = robot.nq
     if omega is not None:
-        G = B[:, : c.shape[1]] @ c.T if B.shape[1] else np.zeros((B.shape[0], omega.size), complex)
+        G = B[:, :, : c.shape[1]] @ c.T if B.shape[2] else np.zeros((B.shape[0], B.shape[1], omega.size), complex)
         moving = omega != 0.0
-        Gm = Vinv @ G[:, moving]
-        amp = np.abs(V[:nq] @ (Gm / (1j * omega[moving][None, :] - lam[:, None]))).sum(axis=1)
-        return float(2.0 * amp.max(initial=0.0))
-    du = np.zeros(B.shape[1])
+        Gm = Vinv @ G[:, :, moving]
+        amp = np.abs(V[:, :nq] @ (Gm / (1j * omega[moving] - lam[:, :, None]))).sum(axis=2)
+        return 2.0 * amp.max(axis=1, initial=0.0)
+    du = np.zeros(B.shape[2])
     if robot.controller is not None and not isinstance(inp, Zero):   # targets: their largest deviation
         tg = np.linspace(0.0, duration, 257)
         du[:] = np.abs(inp.values(tg)[:, :du.size] - u0).max(axis=0)
@@ -636,42 +736,56 @@ def _q_span(robot, inp, lam, V, Vinv, f0, B, u0, omega, c, duration) -> float:
         else:
             a = inp._columns("amplitude")[0]          # a step takes the values 0 and a
             du[: robot.m] = np.maximum(np.abs(a - u0), np.abs(u0))
-    g = B @ du + np.abs(f0)
+    g = B @ du + np.abs(f0)                                              # (D, nx)
     mu = lam * duration
     small = np.abs(mu) < 1e-8
     phi = np.where(small, duration, (np.exp(np.where(small, 0.0, mu)) - 1.0) / np.where(small, 1.0, lam))
-    x_T = V[:nq] @ (phi * (Vinv @ g))
-    return float(np.abs(x_T).max(initial=0.0))
+    x_T = V[:, :nq] @ (phi * (Vinv @ g[:, :, None])[:, :, 0])[:, :, None]
+    return np.abs(x_T[:, :, 0]).max(axis=1, initial=0.0)
 
 
-def _rk4_choice(robot, lam, V, Vinv, f0, B, omega, c, ladder, first, duration, accuracy, rho, omega_in,
-                what) -> AutoChoice | None:
-    """The largest stable ladder step whose predicted linear error is ≤ accuracy / RK4_SAFETY, or None."""
-    G = B[:, : c.shape[1]] @ c.T if B.shape[1] else np.zeros((B.shape[0], omega.size), complex)   # (nx, K)
-    G[:, omega == 0.0] += f0[:, None]          # a non-equilibrium start: constant forcing
-    if first >= ladder.size:
-        return None
+def _rk4_choices(robot, lam, V, Vinv, f0, B, omega, c, ladder, first, duration, accuracy, rho, omega_in,
+                 what) -> list[AutoChoice | None]:
+    """Per design, the largest stable ladder step whose predicted linear error is ≤ accuracy / RK4_SAFETY
+    (an :class:`AutoChoice`), or None; every design's search step in the same numpy calls."""
+    G = B[:, :, : c.shape[1]] @ c.T if B.shape[2] else np.zeros((B.shape[0], B.shape[1], omega.size), complex)
+    G[:, :, omega == 0.0] += f0[:, :, None]    # a non-equilibrium start: constant forcing
+    D = lam.shape[0]
     rows = np.arange(robot.nq)
     target = accuracy / RK4_SAFETY
     # One estimate for three ladder steps from the stability limit down (a factor 1.6 in h, ~6 in
     # error: the usual answer); beyond them RK4's h^4 law extrapolates where to look next.
     window = 3
-    i = first
-    while True:
-        h = ladder[i:i + window]
-        if h.size == 0:
-            return None
-        est = _rk4_error(lam, V, Vinv, G, omega, h, duration, rows, exact=False).max(axis=1)
-        ok = np.nonzero((est <= target) & _stable(h, lam))[0]
-        if ok.size:
-            i += int(ok[0])
-            est = est[ok[:1]]
-            break
-        last = est[-1]
-        guess = h[-1] * (target / last) ** 0.25 if np.isfinite(last) and last > 0 else h[-1] * 0.25
-        i = max(i + window, int(np.searchsorted(-ladder, -guess * 1.3)))
-    dt = float(ladder[i])
-    limit = "stability" if i == first else "accuracy"
-    why = (f"fast {what} near the hydraulic modes (ω_in = {omega_in:.2g} rad/s, max |λ| = {rho:.2g} "
-           f"rad/s): RK4 at the {limit}-limited step")
-    return AutoChoice("RK4", dt, None, float(est[0]), why, rho, omega_in)
+    i = np.array(first)
+    found, est_at = np.full(D, -1), np.full(D, np.nan)
+    todo = np.flatnonzero(i < ladder.size)
+    padded = np.concatenate([ladder, np.full(window, ladder[-1])])
+    while todo.size:
+        idx = i[todo, None] + np.arange(window)                           # (d, window)
+        valid = idx < ladder.size
+        h = padded[idx]
+        est = _rk4_error(lam[todo], V[todo], Vinv[todo], G[todo], omega, h, duration, rows, exact=False).max(axis=2)
+        ok = (est <= target) & _stable(h, lam[todo]) & valid
+        hit = ok.any(axis=1)
+        k = np.argmax(ok, axis=1)
+        found[todo[hit]] = idx[hit, k[hit]]
+        est_at[todo[hit]] = est[hit, k[hit]]
+        # the window's last valid step: RK4's h^4 law from its estimate to the target
+        last_k = valid.sum(axis=1) - 1
+        last = est[np.arange(todo.size), last_k]
+        h_last = h[np.arange(todo.size), last_k]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            guess = np.where(np.isfinite(last) & (last > 0), h_last * (target / last) ** 0.25, h_last * 0.25)
+        nxt = np.maximum(i[todo] + window, np.searchsorted(-ladder, -guess * 1.3))
+        i[todo] = np.where(hit, i[todo], nxt)
+        todo = todo[~hit & (i[todo] < ladder.size)]
+    out: list[AutoChoice | None] = []
+    for d in range(D):
+        if found[d] < 0:
+            out.append(None)
+            continue
+        limit = "stability" if found[d] == first[d] else "accuracy"
+        why = (f"fast {what} near the hydraulic modes (ω_in = {omega_in:.2g} rad/s, max |λ| = {rho[d]:.2g} "
+               f"rad/s): RK4 at the {limit}-limited step")
+        out.append(AutoChoice("RK4", float(ladder[found[d]]), None, float(est_at[d]), why, float(rho[d]), omega_in))
+    return out

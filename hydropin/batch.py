@@ -432,14 +432,15 @@ def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, 
 
 
 def _auto_for_batch(robots, good, X0, P, opts, accuracy, eng, rep):
-    """One method for the batch from every design's :func:`hydropin.auto.choose_method`: RK4 at the
-    smallest chosen step when every design chose RK4, else ROS23 at the smallest chosen tolerance
-    (on the reference engine, Radau), so the accuracy holds for every design."""
-    from hydropin.auto import choose_method  # only method="auto" loads the chooser
+    """One method for the batch from every design's choice (:func:`hydropin.auto.choose_methods`, the
+    designs' :func:`~hydropin.auto.choose_method` as arrays): RK4 at the smallest chosen step when every
+    design chose RK4, else ROS23 at the smallest chosen tolerance (on the reference engine, Radau), so
+    the accuracy holds for every design."""
+    from hydropin.auto import choose_methods  # only method="auto" loads the chooser
 
     target = 1e-6 if accuracy is None else accuracy
-    choices = [choose_method(robots[b], make_representation(robots[b], rep), X0[k], P[k],
-                             opts.inputs, opts.duration, target, engine=eng.name) for k, b in enumerate(good)]
+    choices = choose_methods([robots[b] for b in good], [make_representation(robots[b], rep) for b in good],
+                             np.stack(X0), np.stack(P), opts.inputs, opts.duration, target, engine=eng.name)
     rk4 = [c for c in choices if c.method == "RK4"]
     if len(rk4) == len(choices):
         method, rtol, dt = "RK4", opts.rtol, min(c.dt for c in rk4)

@@ -14,7 +14,8 @@ import pytest
 from scipy.linalg import expm
 
 import hydropin as hp
-from hydropin.auto import AutoChoice, choose_method, input_components, rk4_linear_error
+from hydropin import auto
+from hydropin.auto import AutoChoice, choose_method, choose_methods, input_components, rk4_linear_error
 from hydropin.design import planar_arm_space
 from hydropin.errors import OptionError
 from hydropin.schema import pack_params
@@ -219,6 +220,39 @@ def test_accuracy_holds_across_designs(paper, rng):
             if choice.method != method or not err <= 1e-6:
                 failures.append((i, freq, choice.method, err))
     assert not failures
+
+
+@pytest.mark.parametrize("representation", ["pressure", "casimir"])
+def test_a_batch_chooses_what_each_design_chooses_alone(paper, rng, representation):
+    """choose_methods (one C call, stacked eigendecompositions, the error model for all designs at
+    once) gives every design exactly the AutoChoice its own choose_method call gives: the same method,
+    step, tolerance, estimate and reason, bit for bit; at 5 Hz some designs choose RK4, others ROS23."""
+    designs = _random_designs(paper, rng, 12) + [paper]
+    reps = [make_representation(r, representation) for r in designs]
+    X0 = np.stack([initial_vector(r, r.rest_state(), rep) for r, rep in zip(designs, reps)])
+    P = np.stack([pack_params(r) for r in designs])
+    for inp in (hp.inputs.sine(1e-3, 300.0), hp.inputs.sine(1e-3, 5.0), hp.inputs.sine(1e-3, 1.0),
+                hp.inputs.step(2e-4, 0.1), None):
+        auto._plans.clear()                         # no memo shared between the two ways
+        batched = choose_methods(designs, reps, X0, P, inp, 1.0, accuracy=1e-6)
+        auto._plans.clear()
+        alone = [choose_method(r, rep, x, p, inp, 1.0, accuracy=1e-6) for r, rep, x, p in zip(designs, reps, X0, P)]
+        assert batched == alone
+        if isinstance(inp, hp.inputs.Sine) and inp.params["frequency"] == 5.0:
+            assert {c.method for c in batched} == {"RK4", "ROS23"}
+
+
+def test_stacked_eigendecompositions_split_a_defective_matrix_alone():
+    # A Jordan block (λ = 0 twice, one eigenvector) among diagonalisable matrices gets the split of
+    # _eig_many on its own; the others keep their plain decomposition.
+    A = np.array([[[-3.0, 1.0], [0.0, -5.0]], [[0.0, 1.0], [0.0, 0.0]], [[-1.0, 2.0], [-2.0, -1.0]]])
+    lam, V, Vinv = auto._eig_many(A)
+    for d in range(3):
+        lam_d, V_d, Vinv_d = auto._eig_many(A[d][None])
+        assert np.array_equal(lam[d], lam_d[0]) and np.array_equal(V[d], V_d[0])
+        np.testing.assert_allclose(V[d] @ np.diag(lam[d]) @ Vinv[d], A[d], atol=1e-6)
+    assert np.array_equal(np.sort_complex(lam[0]), [-5.0, -3.0])       # untouched
+    assert np.all(lam[1] != 0.0) and np.abs(lam[1]).max() < 1e-8         # split by ~1e-9 ρ
 
 
 # ------------------------------------------------------------------------------- 4. bad accuracy

@@ -62,14 +62,15 @@ def _evaluate(robot, representation: str, with_external_force: bool, X, U, P,
     cc = None if compiler == "none" else (compiler or find_compiler())
     if cc is not None:
         ev = build_eval_kernel(kernel_key("derived", topo), lambda: _expand(flat()), nx=robot.nx, nu=robot.nu,
-                               np_=P.size, nout=nout, compiler=cc, label=f"'{robot.name}'")
+                               np_=P.shape[-1], nout=nout, compiler=cc, label=f"'{robot.name}'")
         out = ev(X, U, P)
     else:
         f = _functions.get(topo)
         if f is None:
             f = _functions[topo] = _expand(flat())
         # The parameter is tiled, not broadcast: casadi's map has mis-handled broadcast inputs (performance.md).
-        out = np.array(f.map(N)(X.T, U.T, np.tile(P[:, None], (1, N)))).T
+        Pm = P.T if P.ndim == 2 else np.tile(P[:, None], (1, N))
+        out = np.array(f.map(N)(X.T, U.T, Pm)).T
     res, k = {}, 0
     for name, size in layout:
         res[name] = out[:, k:k + size]
@@ -85,8 +86,8 @@ def evaluate_outputs(robot, representation, X: np.ndarray, U: np.ndarray, P: np.
     ----------
     X : (N, nx) array
     U : (N, nu) array
-    P : (np,) array
-        One design's packed parameters.
+    P : (np,) or (N, np) array
+        One design's packed parameters, or one row per sample (many designs in one call).
     names : tuple of str, optional
         The outputs wanted (default all of :func:`output_layout`), each (N, k).
     """
