@@ -16,6 +16,7 @@ import dataclasses
 import math
 import os
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any, Mapping, Sequence
 
@@ -192,26 +193,171 @@ class BatchResult:
                                       external_force=self._options.get("external_force"))
 
 
-def _initial_state(r, x0, b: int, B: int, rep, initial_representation: str, casimir_reference: str):
-    """Initial state vector of design ``b`` (robot ``r``) in ``rep``."""
-    if x0 is None:   # rest_state builds its State through Robot.state, which checks it: no second check
-        return r.rest_state().vector(r, rep)
-    if callable(x0):
-        return initial_vector(r, x0(r), rep, initial_representation, casimir_reference)
-    if isinstance(x0, State):
-        return initial_vector(r, x0, rep, initial_representation, casimir_reference)
+def _x0_items(x0, B: int, nx: int, initial_representation: str) -> list:
+    """``x0`` of :func:`simulate_batch` as one entry per design: None, a State, a callable or an (nx,) array."""
+    if x0 is None or callable(x0) or isinstance(x0, State):
+        return [x0] * B
     if isinstance(x0, Sequence) and len(x0) == B and all(isinstance(s, State) for s in x0):
-        return initial_vector(r, x0[b], rep, initial_representation, casimir_reference)
+        return list(x0)
     arr = np.asarray(x0, dtype=float)
-    nx = r.nx
     if arr.shape == (nx,):
-        arr = np.broadcast_to(arr, (B, nx))
+        return [arr] * B
     if arr.shape != (B, nx):
         raise OptionError(
             f"`x0` must be None (rest states), a State, a callable robot -> State, a list of {B} States, "
             f"or an array ({nx},) / ({B}, {nx}) of {initial_representation!r} vectors; got shape {arr.shape}."
         )
-    return initial_vector(r, arr[b], rep, initial_representation, casimir_reference)
+    return list(arr)
+
+
+def _initial_state(r, x0, rep, initial_representation: str, casimir_reference: str):
+    """Initial state vector of design ``r`` in ``rep`` from its entry of :func:`_x0_items`."""
+    if x0 is None:   # rest_state builds its State through Robot.state, which checks it: no second check
+        return r.rest_state().vector(r, rep)
+    if callable(x0):
+        return initial_vector(r, x0(r), rep, initial_representation, casimir_reference)
+    return initial_vector(r, x0, rep, initial_representation, casimir_reference)
+
+
+@dataclass(frozen=True)
+class _SetupJob:
+    """What the set-up of every chunk of designs reads (pickled once per chunk for a worker process)."""
+
+    robot: Any                    # the base design, as given
+    representation: Any           # the run's representation: a name or an instance
+    initial_representation: str
+    casimir_reference: str
+    external_force: Any           # the constant end-effector force packed into every design's parameters
+    forced: Circuit | None = None  # the batch's union of optional circuit terms, when it differs from the base's
+    choose: tuple | None = None   # method="auto": (inputs, duration, accuracy, engine) of the choice
+
+
+@dataclass
+class _SetupPart:
+    """One chunk's designs, set up: every design's robot (the base for an invalid design) and failure
+    message (None if valid); initial vectors, packed parameters, tolerance scales and (auto) choices
+    of the valid ones; the union of their optional circuit terms."""
+
+    robots: list
+    failures: list
+    X0: list
+    P: list
+    scales: list
+    circuit: Circuit
+    choices: list = field(default_factory=list)
+    shipped: bool = False         # robots as deltas (_robot_delta) from a worker process
+
+
+def _setup_chunk(args) -> _SetupPart:
+    """Worker: set up designs ``lo, lo + 1, ...`` (module level, so processes can import it). With a
+    ``prior`` part only the auto choices are added to it; with ``ship`` its robots go back as deltas."""
+    job, lo, designs, x0_items, prior, ship = args
+    base = job.robot if job.forced is None else dataclasses.replace(job.robot, effects=job.forced)
+    rep = make_representation(base, job.representation, job.casimir_reference)
+    part = prior if prior is not None else _setup_designs(job, base, rep, lo, designs, x0_items)
+    robots = part.robots if not part.shipped else [_from_delta(base, d) for d in part.robots]
+    if job.choose is not None and part.X0:
+        from hydropin.auto import choose_methods  # only method="auto" loads the chooser
+
+        inputs, duration, accuracy, engine = job.choose
+        ok = [r for r, f in zip(robots, part.failures) if f is None]
+        part.choices = choose_methods(ok, [make_representation(r, rep) for r in ok], np.stack(part.X0),
+                                      np.stack(part.P), inputs, duration, accuracy, engine=engine)
+    if ship and not part.shipped:
+        part.robots, part.shipped = [_robot_delta(base, r) for r in robots], True
+    return part
+
+
+def _robot_delta(base, r) -> dict | None:
+    """The fields of design ``r`` that are not ``base``'s own objects: what a worker sends back (a
+    variant shares the model, the URDF text and most numbers with the base; 1.2 MB for 500
+    paper_2dof designs as whole robots, a third of it as deltas)."""
+    if r is base:
+        return None
+    return {f.name: getattr(r, f.name) for f in dataclasses.fields(r)
+            if getattr(r, f.name) is not getattr(base, f.name)}
+
+
+def _from_delta(base, delta: dict | None):
+    """The design a worker set up, rebuilt on ``base`` from :func:`_robot_delta` (checked there)."""
+    if delta is None:
+        return base
+    new = object.__new__(type(base))
+    for f in dataclasses.fields(base):
+        object.__setattr__(new, f.name, delta[f.name] if f.name in delta else getattr(base, f.name))
+    if not {"model", "q_nominal", "end_effector"} & set(delta):   # what model_memo's entries depend on
+        new.__dict__["_model_memo"] = base.__dict__.setdefault("_model_memo", {})
+    return new
+
+
+def _setup_designs(job: _SetupJob, base, rep, lo: int, designs, x0_items) -> _SetupPart:
+    robots, failures, X0, P, scales = [], [], [], [], []
+    union = job.robot.circuit
+    variants: list = []
+    for k, design in enumerate(designs):
+        try:
+            r = _variant(job.robot, design, lo + k)
+            union = union.union(r.circuit)
+            variants.append(r if job.forced is None else dataclasses.replace(r, effects=job.forced))
+        except OptionError:
+            raise
+        except (HydropinError, ValueError, TypeError) as exc:
+            variants.append(exc)
+    for k, design in enumerate(designs):
+        b = lo + k
+        try:
+            r = variants[k]
+            if not isinstance(r, Robot):
+                raise r
+            rb = make_representation(r, rep)
+            x0_b = _initial_state(r, x0_items[k], rb, job.initial_representation, job.casimir_reference)
+            Pb = pack_params(r, external_force=job.external_force)
+            check_params(r, Pb, f" (design {b})")
+            X0.append(x0_b)
+            P.append(Pb)
+            scales.append(default_atol(r, rb, 1.0))
+            failures.append(None)
+        except OptionError:
+            raise
+        except (HydropinError, ValueError, TypeError) as exc:  # unknown cylinder/field, NaN, impossible value
+            failures.append(str(exc) if str(exc).startswith("design ")
+                            else f"design {b} ({design!r}) is invalid: {exc}")
+            r = base
+        robots.append(r)
+    return _SetupPart(robots, failures, X0, P, scales, union)
+
+
+def _spreads_setup(executor) -> bool:
+    """Designs are set up in the executor's workers unless it runs threads (the set-up is Python: it
+    holds the GIL, so threads would take turns)."""
+    return executor is not None and not isinstance(executor, ThreadPoolExecutor)
+
+
+def _n_chunks(executor, chunks: int | None, n: int) -> int:
+    k = chunks or getattr(executor, "_max_workers", None) or os.cpu_count() or 1
+    return max(1, min(int(k), n))
+
+
+def _chunk_bounds(n: int, k: int) -> list[tuple[int, int]]:
+    edges = np.linspace(0, n, k + 1).astype(int)
+    return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]) if b > a]
+
+
+def _setup_parts(job: _SetupJob, bounds, designs, x0_items, executor, prior=None) -> tuple[list, str]:
+    """Every chunk's :class:`_SetupPart` (``prior``: the parts to add the auto choices to), in the
+    executor's workers when ``bounds`` has several chunks, and where that happened."""
+    def payloads(ship: bool) -> list:
+        return [(job, a, designs[a:b], x0_items[a:b], None if prior is None else prior[i], ship)
+                for i, (a, b) in enumerate(bounds)]
+
+    if len(bounds) > 1:
+        try:
+            return list(executor.map(_setup_chunk, payloads(True))), "workers"
+        except OptionError:
+            raise
+        except Exception:   # noqa: BLE001 -- e.g. an x0 callable or a design that does not pickle:
+            pass            # set up here instead; a real error of a design is raised there, by name
+    return [_setup_chunk(p) for p in payloads(False)], "here"
 
 
 def _run_chunk(payload: dict):
@@ -219,6 +365,11 @@ def _run_chunk(payload: dict):
     run = get_engine(payload["engine"]).run(payload["robot"], payload["rep"], payload["X0"], payload["P"],
                                             payload["options"])
     return run
+
+
+def _robots_of(parts: list, base) -> list:
+    """Every design's robot, in order (rebuilt on ``base`` where a worker sent deltas)."""
+    return [r if not p.shipped else _from_delta(base, r) for p in parts for r in p.robots]
 
 
 def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, inputs=None,
@@ -314,49 +465,38 @@ def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, 
         external_force_frame=None, max_wall_time=max_wall_time, designs=B,
         engine_options={} if compiler is None else {"compiler": compiler})
     te = opts.t_eval
-    # Each design on its own: one bad design is reported (on_failure="nan") and the rest still run.
-    robots, X0, P, atols, failures = [], [], [], [], [None] * B
-    variants: list = []
-    for b, design in enumerate(designs):
-        try:
-            variants.append(_variant(robot, design, b))
-        except OptionError:
-            raise
-        except (HydropinError, ValueError, TypeError) as exc:
-            variants.append(exc)
+    x0_items = _x0_items(x0, B, robot.nx, initial_representation)
+    target_accuracy = 1e-6 if accuracy is None else accuracy
+    # A controller's target input starts from the first design's state: its choice waits for the set-up.
+    choose = (opts.inputs, opts.duration, target_accuracy, eng.name) if auto and robot.controller is None else None
+    # Each design is set up on its own (a bad design is reported with on_failure="nan" and the rest still
+    # run), in the executor's worker processes when there is one: the set-up is Python per design, on
+    # paper_2dof as long as the integration itself, and splits over the workers like it.
+    bounds = _chunk_bounds(B, _n_chunks(executor, chunks, B)) if _spreads_setup(executor) else [(0, B)]
+    job = _SetupJob(robot, representation, initial_representation, casimir_reference, d_const, choose=choose)
+    parts, where = _setup_parts(job, bounds, designs, x0_items, executor)
     # One kernel for the batch: the optional circuit terms of every design are compiled in (a term with
     # zero coefficients is exact), so no design's friction or leakage is silently left out.
     union = robot.circuit
-    for r in variants:
-        if isinstance(r, Robot):
-            union = union.union(r.circuit)
+    for part in parts:
+        union = union.union(part.circuit)
     if union != robot.circuit:
         forced = Circuit(**{f: getattr(union, f) for f in Circuit.OPTIONAL})
+        job = dataclasses.replace(job, forced=forced)
+        parts, where = _setup_parts(job, bounds, designs, x0_items, executor)
         robot = dataclasses.replace(robot, effects=forced)
         rep = make_representation(robot, representation, casimir_reference)
-        variants = [dataclasses.replace(r, effects=forced) if isinstance(r, Robot) else r for r in variants]
-    for b, design in enumerate(designs):
-        try:
-            r = variants[b]
-            if not isinstance(r, Robot):
-                raise r
-            rb = make_representation(r, rep)
-            x0_b = _initial_state(r, x0, b, B, rb, initial_representation, casimir_reference)
-            Pb = pack_params(r, external_force=d_const)
-            check_params(r, Pb, f" (design {b})")
-            X0.append(x0_b)
-            P.append(Pb)
-            atols.append(default_atol(r, rb, rtol) if atol is None else opts.atol)
-        except OptionError:
-            raise
-        except (HydropinError, ValueError, TypeError) as exc:  # unknown cylinder/field, NaN, impossible value
-            msg = str(exc) if str(exc).startswith("design ") else f"design {b} ({design!r}) is invalid: {exc}"
-            if on_failure == "raise":
-                raise DesignError(msg) from None
-            failures[b] = msg
-            r = robot
-        robots.append(r)
+    robots = _robots_of(parts, robot)
+    failures = [f for p in parts for f in p.failures]
+    if on_failure == "raise":
+        first = next((f for f in failures if f is not None), None)
+        if first is not None:
+            raise DesignError(first)
     good = [b for b in range(B) if failures[b] is None]
+    X0 = [x for p in parts for x in p.X0]
+    P = [x for p in parts for x in p.P]
+    scales = [x for p in parts for x in p.scales]
+    atols = [s * rtol for s in scales] if atol is None else [opts.atol] * len(good)
     if robot.controller is not None and good:
         # One target input for the batch; a target without an explicit start begins where the first
         # design's channels are at its initial state (give `start=` when the designs start elsewhere).
@@ -367,10 +507,14 @@ def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, 
         opts = dataclasses.replace(opts, inputs=target)
     choice_stats: dict = {}
     if auto and good:
-        method, rtol, dt, choice_stats = _auto_for_batch(robots, good, X0, P, opts, accuracy, eng, rep)
+        if choose is None:
+            job = dataclasses.replace(job, choose=(opts.inputs, opts.duration, target_accuracy, eng.name))
+            parts, _ = _setup_parts(job, bounds, designs, x0_items, executor, parts)
+        method, rtol, dt, choice_stats = _batch_method([c for p in parts for c in p.choices], opts,
+                                                       target_accuracy, eng)
         opts = dataclasses.replace(opts, method=method, rtol=rtol, dt=dt)
         if atol is None:
-            atols = [default_atol(robots[b], make_representation(robots[b], rep), rtol) for b in good]
+            atols = [s * rtol for s in scales]
     nx, N = robot.nx, te.size
     keep_states = keep == "states"
     X = np.full((B, N if keep_states else 0, nx), np.nan)
@@ -388,12 +532,10 @@ def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, 
         if executor is None:
             parts = [_run_chunk({"engine": eng.name, "robot": robot, "rep": rep, "X0": X0g, "P": Pg, "options": opts})]
         else:
-            n_chunks = chunks or getattr(executor, "_max_workers", None) or os.cpu_count() or 1
-            n_chunks = max(1, min(int(n_chunks), len(good)))
-            bounds = np.linspace(0, len(good), n_chunks + 1).astype(int)
+            n_chunks = _n_chunks(executor, chunks, len(good))
             payloads = [{"engine": eng.name, "robot": robot, "rep": rep, "X0": X0g[a:b], "P": Pg[a:b],
                          "options": dataclasses.replace(opts, atol=opts.atol[a:b])}
-                        for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
+                        for a, b in _chunk_bounds(len(good), n_chunks)]
             parts = list(executor.map(_run_chunk, payloads))
         n_chunks = max(n_chunks, 1)
         st_g = [s for p in parts for s in p.stats]
@@ -413,7 +555,8 @@ def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, 
             if on_failure == "raise":
                 raise SimulationError(failures[b])
     stats = {"engine": eng.name, "method": method, "representation": rep.name, "wall_time": wall,
-             "setup_time": setup, "chunks": n_chunks, "designs": B, "rtol": rtol, "duration": opts.duration, **info,
+             "setup_time": setup, "setup_in": where, "chunks": n_chunks, "designs": B, "rtol": rtol,
+             "duration": opts.duration, **info,
              **choice_stats}
     if opts.method in ("RK4", "ABM4"):
         stats["dt"] = fixed_grid(opts.duration, opts.dt)[1]
@@ -431,16 +574,10 @@ def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, 
     return result
 
 
-def _auto_for_batch(robots, good, X0, P, opts, accuracy, eng, rep):
-    """One method for the batch from every design's choice (:func:`hydropin.auto.choose_methods`, the
-    designs' :func:`~hydropin.auto.choose_method` as arrays): RK4 at the smallest chosen step when every
-    design chose RK4, else ROS23 at the smallest chosen tolerance (on the reference engine, Radau), so
-    the accuracy holds for every design."""
-    from hydropin.auto import choose_methods  # only method="auto" loads the chooser
-
-    target = 1e-6 if accuracy is None else accuracy
-    choices = choose_methods([robots[b] for b in good], [make_representation(robots[b], rep) for b in good],
-                             np.stack(X0), np.stack(P), opts.inputs, opts.duration, target, engine=eng.name)
+def _batch_method(choices: list, opts, target: float, eng) -> tuple:
+    """One method for the batch from every design's choice (:func:`hydropin.auto.choose_methods`): RK4
+    at the smallest chosen step when every design chose RK4, else ROS23 at the smallest chosen
+    tolerance (on the reference engine, Radau), so the accuracy holds for every design."""
     rk4 = [c for c in choices if c.method == "RK4"]
     if len(rk4) == len(choices):
         method, rtol, dt = "RK4", opts.rtol, min(c.dt for c in rk4)

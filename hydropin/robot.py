@@ -520,7 +520,8 @@ class Robot:
                 cyl = _resolve_cylinder(self.model, spec, self.q_nominal, self.source, oMi=oMi)
                 # what validate_robot checks of a resolved cylinder: the spec's numbers (copied
                 # unchanged) and the mid-stroke length, so the spec needs no check of its own ...
-                _validate_cylinder_numbers(cyl, where)
+                _validate_cylinder_numbers(cyl, where, points_only=_POINT_KEYS.issuperset(
+                    END_ALIASES.get(k, k) for k in ch))
             except Exception:
                 # ... except for the message: replace_cylinder checks the spec first, so an invalid
                 # spec reports its own error; a valid one lets the resolve/cylinder error through.
@@ -571,18 +572,19 @@ class Robot:
                                  f"not a mix; got {sorted(rating) + sorted({'flow_coefficient'} & set(changes))}.")
             changes["flow_coefficient"] = flow_coefficient_from_rating(
                 *(_as_float(rating[k], where, k) for k in RATING_KEYS), where, error=ModelError)
-        allowed = {f.name for f in dataclasses.fields(CylinderSpec)} - {"name", "base", "rod_end"}
+        allowed = _SPEC_NUMBERS
+        new: dict[str, Any] = {}   # one dataclasses.replace for all fields (about 10 µs each)
         for key, val in changes.items():
             if key == "base_point":
-                spec = dataclasses.replace(spec, base=AttachmentSpec(spec.base.link, _point3(val, key)))
+                new["base"] = AttachmentSpec(spec.base.link, _point3(val, key))
             elif key == "rod_point":
-                spec = dataclasses.replace(spec, rod_end=AttachmentSpec(spec.rod_end.link, _point3(val, key)))
+                new["rod_end"] = AttachmentSpec(spec.rod_end.link, _point3(val, key))
             elif key in allowed:
-                num = None if val is None else _as_float(val, f"robot '{self.name}': cylinder '{spec.name}'", key)
-                spec = dataclasses.replace(spec, **{key: num})
+                new[key] = None if val is None else _as_float(val, f"robot '{self.name}': cylinder '{spec.name}'", key)
             else:
                 raise ModelError(f"cannot change cylinder field `{key}`; allowed: "
                                  f"{sorted(allowed | {'base_point', 'rod_point'})}.")
+        spec = dataclasses.replace(spec, **new) if new else spec
         if check:
             _validate_cylinder_numbers(spec, f"robot '{self.name}'")
         return spec
@@ -1000,6 +1002,12 @@ def _as_float(value: Any, where: str, key: str) -> float:
 
 def _point3(value: Any, name: str) -> tuple[float, float, float]:
     return tuple(_vector(value, 3, name))  # type: ignore[return-value]
+
+
+#: The cylinder spec's number fields a variant may change (besides the two attachment points).
+_SPEC_NUMBERS = frozenset(f.name for f in dataclasses.fields(CylinderSpec)) - {"name", "base", "rod_end"}
+#: A change of only these leaves every number of a validated cylinder as it was, except its mid-stroke length.
+_POINT_KEYS = frozenset({"base_point", "rod_point"})
 
 
 def _spec_of(c: Cylinder) -> CylinderSpec:

@@ -29,9 +29,22 @@ __all__ = ["PRESSURE_MARGIN", "LIMIT_TOLERANCE", "SUPPLY_WARN_RANGE", "check_pre
            "warn_suspicious", "check_model", "check_mass_matrix", "validate_cylinder_numbers"]
 
 
-def _validate_cylinder_numbers(s: CylinderSpec | Any, where: str) -> None:
+def _validate_cylinder_numbers(s: CylinderSpec | Any, where: str, *, points_only: bool = False) -> None:
     """Type, sign, plausible range (unit in the message) of every number of a cylinder, head area below
-    cap area, attachment points within reach; the rules of annotation files (:mod:`annotations`)."""
+    cap area, attachment points within reach; the rules of annotation files (:mod:`annotations`).
+
+    ``points_only``: ``s`` is a validated cylinder with other attachment points (a design variant, the
+    design tools' commonest change): only what those change is checked, the points and the mid-stroke
+    length, with the same rules and messages (a fifth of the time).
+    """
+    cw = f"{where}: cylinder '{s.name}'"
+    if points_only:
+        if s.mid_length is not None:
+            if not np.isfinite(s.mid_length) or s.mid_length <= 0:
+                raise AnnotationError(f"{cw}: `mid_length` must be > 0 and finite (m), got {s.mid_length:g}.")
+            check_range(float(s.mid_length), cw, "mid_length")
+        _check_points(s, cw)
+        return
     for key in ("cap_area", "head_area", "stroke", "cap_dead_volume", "head_dead_volume"):
         val = getattr(s, key)
         if isinstance(val, bool) or not np.isfinite(val) or val <= 0:
@@ -43,10 +56,13 @@ def _validate_cylinder_numbers(s: CylinderSpec | Any, where: str) -> None:
     if s.mid_length is not None and (not np.isfinite(s.mid_length) or s.mid_length <= 0):
         raise AnnotationError(f"{where}: cylinder '{s.name}': `mid_length` must be > 0 and finite (m), "
                               f"got {s.mid_length:g}.")
-    cw = f"{where}: cylinder '{s.name}'"
     check_cylinder_numbers({k: getattr(s, k) for k in (
         "cap_area", "head_area", "stroke", "cap_dead_volume", "head_dead_volume", "flow_coefficient",
         "viscous_friction", "mid_length", *CIRCUIT_CYLINDER_NAMES)}, cw)
+    _check_points(s, cw)
+
+
+def _check_points(s: CylinderSpec | Any, cw: str) -> None:
     points = ((s.base.xyz, s.rod_end.xyz) if isinstance(s, CylinderSpec) else (s.base_point, s.rod_point))
     for name, xyz in zip(("base", "rod_end"), points):
         for c in xyz:

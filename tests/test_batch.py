@@ -84,6 +84,46 @@ def test_executor_results_equal_serial(paper, rng, pool):
     np.testing.assert_array_equal(par.rhs_count, serial.rhs_count)
 
 
+def test_designs_are_set_up_in_worker_processes_as_here(paper, rng):
+    """With a process pool the designs are set up (variants, rest states, packed parameters, the auto
+    choices) in the workers: the same robots, failures, method and states as the serial batch."""
+    designs = _designs(rng, 6)
+    designs.insert(3, {0: {"stroke": -1.0}})                        # invalid: reported, the others run
+    kw = dict(duration=0.05, inputs=hp.inputs.sine(1e-3, 300.0), representation="casimir", method="auto",
+              accuracy=1e-6, on_failure="nan", warn=False)
+    serial = simulate_batch(paper, designs, **kw)
+    with ProcessPoolExecutor(max_workers=2) as ex:
+        par = simulate_batch(paper, designs, executor=ex, chunks=3, **kw)
+        with pytest.raises(DesignError, match=r"design 3 .*stroke"):
+            simulate_batch(paper, designs, executor=ex, chunks=3, **{**kw, "on_failure": "raise"})
+        # an x0 callable that cannot be pickled is run here instead, with the same result
+        local = simulate_batch(paper, designs, x0=lambda r: r.rest_state(), executor=ex, chunks=3, **kw)
+    assert serial.stats["setup_in"] == "here" and par.stats["setup_in"] == "workers"
+    assert local.stats["setup_in"] == "here"
+    assert par.failures == serial.failures and par.failures[3] is not None and "stroke" in par.failures[3]
+    assert par.stats["method"] == serial.stats["method"] == "RK4" and par.stats["dt"] == serial.stats["dt"]
+    assert par.stats["auto_error_estimate"] == serial.stats["auto_error_estimate"]
+    np.testing.assert_array_equal(par.states, serial.states)
+    np.testing.assert_array_equal(local.states, serial.states)
+    for a, b in zip(par.robots, serial.robots):
+        assert a.cylinders == b.cylinders and a.fluid == b.fluid and a.model is paper.model
+        np.testing.assert_array_equal(a.params.mid_length, b.params.mid_length)
+
+
+def test_a_workers_design_changing_the_circuit_recompiles_the_batch_union(paper, rng):
+    # Design 4 (in the second worker's chunk) adds leakage: every design must run the union's kernel,
+    # as in the serial batch.
+    designs = _designs(rng, 5)
+    designs[4] = {**designs[4], 0: {**designs[4][0], "internal_leakage": 2e-12}}
+    kw = dict(duration=0.02, inputs=hp.inputs.sine(1e-3, 300.0), method="RK45", rtol=1e-7)
+    serial = simulate_batch(paper, designs, **kw)
+    with ProcessPoolExecutor(max_workers=2) as ex:
+        par = simulate_batch(paper, designs, executor=ex, chunks=2, **kw)
+    assert par.robots[0].circuit == par.robots[4].circuit == serial.robots[0].circuit
+    assert serial.robots[0].circuit != paper.circuit
+    np.testing.assert_array_equal(par.states, serial.states)
+
+
 def test_initial_states_options(paper, rng):
     designs = _designs(rng, 2)
     q0 = paper.q_nominal + np.array([0.05, -0.05])

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pytest
@@ -370,6 +371,33 @@ def test_pso_on_a_process_pool_equals_serial(paper, space):
         par = pso(problem, n_particles=6, iterations=3, seed=2, executor=ex)
     np.testing.assert_array_equal(serial.positions, par.positions)
     np.testing.assert_array_equal(serial.scores, par.scores)
+
+
+def test_a_population_goes_to_the_workers_as_batches_and_equals_serial(paper, space):
+    # e3 needs step responses: each worker scores its share of the population as one batch.
+    import pickle
+    from concurrent.futures import ProcessPoolExecutor
+
+    from hydropin.design.problem import _RECEIVED, _Shipped
+
+    problem = DesignProblem(paper, space, ("e1", "e2", "e3"), "I")
+    X = space.lower + np.random.default_rng(4).random((7, space.dim)) * (space.upper - space.lower)
+    serial = problem.evaluate_batch(X)
+    with ProcessPoolExecutor(max_workers=2) as ex:
+        par = problem.evaluate_batch(X, ex)
+        small = problem.evaluate_batch(X, ex, chunksize=2)
+    for a, b, c in zip(serial, par, small):
+        assert a.status == b.status == c.status and a.values == b.values == c.values and a.score == b.score
+    assert {r.stats.get("rhs_count") for r in serial if r.status == "ok"} == \
+        {r.stats.get("rhs_count") for r in par if r.status == "ok"}
+    with pytest.raises(DesignError, match="chunksize"):
+        problem.evaluate_batch(X, ThreadPoolExecutor(1), chunksize=0)
+    # a worker unpickles a problem once per content, and a changed problem anew
+    _RECEIVED.clear()
+    sent = pickle.dumps(_Shipped(problem))
+    assert pickle.loads(sent) is pickle.loads(sent)
+    other = problem.with_options(weights={"e1": 1.0, "e2": 0.0, "e3": 0.0})
+    assert pickle.loads(pickle.dumps(_Shipped(other))) is not pickle.loads(sent)
 
 
 def test_all_infeasible_swarm_is_an_error(paper):

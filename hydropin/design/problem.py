@@ -13,10 +13,11 @@ The simulation engine is an option (``engine="reference" | "compiled"``, passed 
 
 from __future__ import annotations
 
+import hashlib
+import os
+import pickle
 import time
-from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import dataclass, field
-from functools import partial
 from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
@@ -584,7 +585,7 @@ class DesignProblem:
             r.wall_time = per if r.wall_time == 0.0 else r.wall_time
         return out  # type: ignore[return-value]
 
-    def evaluate_batch(self, X, executor=None, *, chunksize: int = 1) -> list[DesignResult]:
+    def evaluate_batch(self, X, executor=None, *, chunksize: int | None = None) -> list[DesignResult]:
         """Score a population ``X`` of shape ``(n, dim)``.
 
         Parameters
@@ -593,6 +594,10 @@ class DesignProblem:
         executor : concurrent.futures.Executor-like, optional
             Anything with ``map(fn, iterable)`` (process pool, dask ``client.get_executor()``);
             None evaluates here, as one batch (one ``batch_simulator`` call).
+        chunksize : int, optional
+            Designs per task. Default: the population split evenly over the executor's workers, so
+            each worker scores its part as one batch (one compiled call for its step responses) and
+            the problem travels once per task (a worker keeps it between tasks).
         """
         X = np.asarray(X, dtype=float)
         if X.ndim != 2 or X.shape[1] != self.space.dim:
@@ -601,21 +606,55 @@ class DesignProblem:
         _ = self.nominal_values  # computed here once, shipped to the workers with the problem
         if executor is None or len(X) <= 1:
             return self._evaluate_serial(X)
-        kwargs = {"chunksize": chunksize} if _accepts_chunksize(executor) else {}
-        return list(executor.map(partial(_evaluate_one, self), list(X), **kwargs))
+        if chunksize is None:
+            workers = getattr(executor, "_max_workers", None) or os.cpu_count() or 1
+            chunksize = -(-len(X) // max(1, min(int(workers), len(X))))
+        if isinstance(chunksize, bool) or not isinstance(chunksize, (int, np.integer)) or chunksize < 1:
+            raise DesignError(f"`chunksize` must be a positive number of designs per task, got {chunksize!r}.")
+        shipped = _Shipped(self)
+        tasks = [(shipped, X[a:a + chunksize]) for a in range(0, len(X), int(chunksize))]
+        return [r for part in executor.map(_evaluate_chunk, tasks) for r in part]
 
     def __repr__(self) -> str:
         return (f"DesignProblem({self.robot.name!r}, {self.space!r}, weights={self.weights}, "
                 f"representation={self.representation!r}, engine={self.engine!r})")
 
 
-def _accepts_chunksize(executor) -> bool:
-    return isinstance(executor, (ProcessPoolExecutor, ThreadPoolExecutor))
+class _Shipped:
+    """A problem on its way to worker processes: pickled once here, unpickled once per worker and
+    content (a population's tasks, and the next generation's, reuse the worker's copy with its warm
+    caches: kernels, nominal kinematics, representations)."""
+
+    def __init__(self, problem: "DesignProblem") -> None:
+        self.problem = problem
+        self._sent: tuple[str, bytes] | None = None
+
+    def __reduce__(self):
+        # pickled once for all tasks (threads never pickle it)
+        if self._sent is None:
+            data = pickle.dumps(self.problem, protocol=pickle.HIGHEST_PROTOCOL)
+            self._sent = (hashlib.blake2b(data, digest_size=16).hexdigest(), data)
+        return _unship, self._sent
 
 
-def _evaluate_one(problem: DesignProblem, x: np.ndarray) -> DesignResult:
-    """Worker entry point (module level, so process pools and dask can import it)."""
-    return problem._evaluate_serial(np.atleast_2d(x))[0]
+#: In a worker: the problems received, by the digest of their pickle (a few: one run's at a time).
+_RECEIVED: dict[str, "DesignProblem"] = {}
+
+
+def _unship(key: str, data: bytes) -> "DesignProblem":
+    problem = _RECEIVED.get(key)
+    if problem is None:
+        if len(_RECEIVED) >= 4:
+            _RECEIVED.clear()
+        problem = _RECEIVED[key] = pickle.loads(data)
+    return problem
+
+
+def _evaluate_chunk(task) -> list[DesignResult]:
+    """Worker entry point (module level, so process pools and dask can import it): one batch of designs."""
+    shipped, X = task
+    problem = shipped.problem if isinstance(shipped, _Shipped) else shipped
+    return problem._evaluate_serial(np.atleast_2d(X))
 
 
 def case_weights(case: str) -> dict[str, float]:
