@@ -7,7 +7,10 @@ dt = 1e-4, and ``method="auto"`` at accuracy 1e-6 (the most demanding design's c
 batch; its setup includes one linearisation per design), with all states kept and with
 ``keep="summary"`` (only the loop's reductions). Reported: total wall (design set-up in Python +
 integration), integration only, and designs per second; five designs per fixed integrator are
-re-run singly and must equal their batch rows bit for bit.
+re-run singly and must equal their batch rows bit for bit. The thread and process pools (2 workers,
+2 chunks) start once, before the timings, and each case warms them with a 4-design batch (a sweep
+keeps its pool; starting one costs about 0.1 s); with processes the designs are set up in the
+workers too (``set-up workers``).
 
 Usage::
 
@@ -50,36 +53,41 @@ def main() -> None:
     cases = [("RK45 rtol=1e-6", {"method": "RK45", "rtol": 1e-6}), ("ABM4 dt=1e-4", {"method": "ABM4", "dt": 1e-4}),
              ("auto, accuracy 1e-6", {"method": "auto", "accuracy": 1e-6}),
              ("auto, accuracy 1e-6, keep=summary", {"method": "auto", "accuracy": 1e-6, "keep": "summary"})]
-    for label, kw in cases:
-        for mode in ("serial", "2 threads", "2 processes"):
-            kw_run = dict(duration=1.0, inputs=inp, representation="pressure", on_failure="nan", **kw)
-            try:
-                simulate_batch(robot, ds[:2], **kw_run)
-            except TypeError:        # an older release without this option
-                print(f"| {label} | {mode} | n/a |||||")
-                continue
-            start = time.perf_counter()
-            if mode == "serial":
-                res = simulate_batch(robot, ds, **kw_run)
-            else:
-                pool = ThreadPoolExecutor if mode == "2 threads" else ProcessPoolExecutor
-                with pool(max_workers=2) as ex:
-                    res = simulate_batch(robot, ds, executor=ex, chunks=2 if mode == "2 threads" else 8, **kw_run)
-            total = time.perf_counter() - start
-            chosen = f" ({res.stats['method']} dt {res.stats['dt']:.3g})" if kw.get("method") == "auto" \
-                and res.stats.get("dt") else ""
-            print(f"| {label}{chosen} | {mode} | {len(ds)} | {total:.2f} | {res.stats['wall_time']:.2f} | "
-                  f"{len(ds) / total:.0f} | "
-                  f"{int(np.sum(~res.ok))} |", flush=True)
-        if kw.get("method") == "auto":
-            continue        # the auto rows' own checks: tests/test_auto.py (accuracy across designs)
-        for b in (0, 1, len(ds) // 2, len(ds) - 2, len(ds) - 1):   # batched = single
-            r = apply_design(robot, ds[b])
-            y0 = initial_vector(r, r.rest_state(), "pressure")
-            _, X, _ = simulate_compiled(r, y0, t_eval=res.t, raw=True,
-                                        **{k: v for k, v in kw_run.items() if k != "on_failure"})
-            assert np.array_equal(X, res.states[b]), f"design {b}: batch row differs from the single run"
+    # The pools start once, outside the timings (a sweep keeps its pool): each case warms them with a
+    # small batch, so the workers have imported hydropin and loaded the kernel before the timed call.
+    with ThreadPoolExecutor(max_workers=2) as threads, ProcessPoolExecutor(max_workers=2) as processes:
+        pools = {"serial": None, "2 threads": threads, "2 processes": processes}
+        for label, kw in cases:
+            for mode, ex in pools.items():
+                kw_run = dict(duration=1.0, inputs=inp, representation="pressure", on_failure="nan", **kw)
+                try:
+                    simulate_batch(robot, ds[:4], executor=ex, chunks=2, **kw_run)
+                except TypeError:        # an older release without this option
+                    print(f"| {label} | {mode} | n/a |||||")
+                    continue
+                start = time.perf_counter()
+                res = simulate_batch(robot, ds, executor=ex, chunks=2, **kw_run)
+                total = time.perf_counter() - start
+                chosen = f" ({res.stats['method']} dt {res.stats['dt']:.3g})" if kw.get("method") == "auto" \
+                    and res.stats.get("dt") else ""
+                where = f", set-up {res.stats['setup_in']}" if "setup_in" in res.stats and ex is not None else ""
+                print(f"| {label}{chosen} | {mode}{where} | {len(ds)} | {total:.2f} | {res.stats['wall_time']:.2f} | "
+                      f"{len(ds) / total:.0f} | "
+                      f"{int(np.sum(~res.ok))} |", flush=True)
+            _check_single(robot, ds, res, kw, kw_run)
     print("\n(five designs per integrator re-run singly: identical to their batch rows)")
+
+
+def _check_single(robot, ds, res, kw, kw_run) -> None:
+    """Five designs of a fixed-step or adaptive row re-run singly must equal their batch rows bit for bit."""
+    if kw.get("method") == "auto":
+        return        # the auto rows' own checks: tests/test_auto.py (accuracy across designs)
+    for b in (0, 1, len(ds) // 2, len(ds) - 2, len(ds) - 1):   # batched = single
+        r = apply_design(robot, ds[b])
+        y0 = initial_vector(r, r.rest_state(), "pressure")
+        _, X, _ = simulate_compiled(r, y0, t_eval=res.t, raw=True,
+                                    **{k: v for k, v in kw_run.items() if k != "on_failure"})
+        assert np.array_equal(X, res.states[b]), f"design {b}: batch row differs from the single run"
 
 
 if __name__ == "__main__":

@@ -6,7 +6,8 @@ The compiled engine runs the full optimisation in both representations; the refe
 runs the same swarm for ``--reference-iterations`` (default 5: its first 60 designs, identical to
 the compiled run's first 60). Reported: wall time, designs, the optimum, and the reference /
 compiled ratio on the identical shortened run plus the per-design ratio. Target (issue 4): Case I
-with the fast engine in ≤ 5 s (the paper: 101 s).
+with the fast engine in ≤ 5 s (the paper: 101 s); issue 14's: 0.3 s. The pressure form runs again on
+a pool of 2 worker processes (one batch per worker per generation), which must follow the same swarm.
 
 Then the two worked real-robot studies of ``hydropin design-study`` (issue 13): each study's NSGA-II
 run (``--study-budget``, default ``full``: 24 × 12 = 288 designs) with its wall time and design
@@ -30,12 +31,12 @@ import hydropin as hp
 from hydropin.design import DesignProblem, planar_arm_space, pso
 
 
-def run(engine: str, representation: str, iterations: int):
+def run(engine: str, representation: str, iterations: int, executor=None):
     robot = hp.load_robot("paper_2dof")
     problem = DesignProblem(robot, planar_arm_space(robot), ("e1", "e2", "e3"), "I",
                             representation=representation, engine=engine)
     start = time.perf_counter()
-    res = pso(problem, n_particles=10, iterations=iterations, seed=0)
+    res = pso(problem, n_particles=10, iterations=iterations, seed=0, executor=executor)
     return time.perf_counter() - start, res
 
 
@@ -81,12 +82,21 @@ def case_one(args) -> None:
         run("compiled", rep, 0)
     run("reference", "pressure", 0)
 
+    from hydropin.design.pool import worker_pool
+
     rows = []
     full = {}
     for rep in ("pressure", "casimir"):
         wall, res = run("compiled", rep, args.iterations)
         full[rep] = res
         rows.append(("compiled", rep, args.iterations, res.n_evaluations, wall, res))
+    # The same swarm on both cores: each generation's 10 designs as two batches of 5, one per worker
+    # (the workers keep the problem between generations); the pool is started outside the timing.
+    with worker_pool(2) as pool:
+        run("compiled", "pressure", 1, pool)
+        wall, res = run("compiled", "pressure", args.iterations, pool)
+    rows.append(("compiled, 2 workers", "pressure", args.iterations, res.n_evaluations, wall, res))
+    same_on_workers = np.array_equal(res.x, full["pressure"].x) and res.score == full["pressure"].score
     short = {}
     for engine in ("compiled", "reference"):
         wall, res = run(engine, "pressure", args.reference_iterations)
@@ -103,9 +113,11 @@ def case_one(args) -> None:
     (wc, rc), (wr, rr) = short["compiled"], short["reference"]
     same = np.array_equal(rc.x, rr.x)
     print()
-    print(f"Case I, fast engine, {args.iterations} iterations: pressure {rows[0][4]:.2f} s, casimir {rows[1][4]:.2f} s "
-          f"(target ≤ 5 s; the paper: 101 s). Same optimum in both forms: "
-          f"{np.allclose(full['pressure'].x, full['casimir'].x, atol=1e-9)}.")
+    same_forms = np.allclose(full["pressure"].x, full["casimir"].x, atol=1e-9)
+    print(f"Case I, fast engine, {args.iterations} iterations: pressure {rows[0][4]:.2f} s, "
+          f"casimir {rows[1][4]:.2f} s, pressure on 2 workers {rows[2][4]:.2f} s (issue 14's target: 0.3 s; "
+          f"the paper: 101 s). Same optimum in both forms: {same_forms}; the same swarm on the workers: "
+          f"{same_on_workers}.")
     print(f"Reference / compiled on the identical {args.reference_iterations}-iteration run: {wr / wc:.1f}x "
           f"({wr:.2f} s vs {wc:.2f} s; same best design: {same}). "
           f"Extrapolated reference Case I ({rows[0][3]} designs): {wr / rr.n_evaluations * rows[0][3]:.0f} s.")

@@ -240,9 +240,9 @@ class _SetupPart:
 
     robots: list
     failures: list
-    X0: list
-    P: list
-    scales: list
+    X0: np.ndarray                # (valid designs, nx)
+    P: np.ndarray                 # (valid designs, np)
+    scales: np.ndarray            # (valid designs, nx): atol = rtol × scale
     circuit: Circuit
     choices: list = field(default_factory=list)
     shipped: bool = False         # robots as deltas (_robot_delta) from a worker process
@@ -256,13 +256,13 @@ def _setup_chunk(args) -> _SetupPart:
     rep = make_representation(base, job.representation, job.casimir_reference)
     part = prior if prior is not None else _setup_designs(job, base, rep, lo, designs, x0_items)
     robots = part.robots if not part.shipped else [_from_delta(base, d) for d in part.robots]
-    if job.choose is not None and part.X0:
+    if job.choose is not None and len(part.X0):
         from hydropin.auto import choose_methods  # only method="auto" loads the chooser
 
         inputs, duration, accuracy, engine = job.choose
         ok = [r for r, f in zip(robots, part.failures) if f is None]
-        part.choices = choose_methods(ok, [make_representation(r, rep) for r in ok], np.stack(part.X0),
-                                      np.stack(part.P), inputs, duration, accuracy, engine=engine)
+        part.choices = choose_methods(ok, [make_representation(r, rep) for r in ok], part.X0, part.P, inputs,
+                                      duration, accuracy, engine=engine)
     if ship and not part.shipped:
         part.robots, part.shipped = [_robot_delta(base, r) for r in robots], True
     return part
@@ -324,7 +324,14 @@ def _setup_designs(job: _SetupJob, base, rep, lo: int, designs, x0_items) -> _Se
                             else f"design {b} ({design!r}) is invalid: {exc}")
             r = base
         robots.append(r)
-    return _SetupPart(robots, failures, X0, P, scales, union)
+    # one array per quantity (a worker pickles 3 arrays, not 3 x 500 small ones)
+    return _SetupPart(robots, failures, *(np.stack(a) if a else np.zeros((0, 0)) for a in (X0, P, scales)), union)
+
+
+def _stacked(arrays: list) -> np.ndarray:
+    """The parts' rows in order (parts without valid designs hold (0, 0))."""
+    full = [a for a in arrays if len(a)]
+    return np.concatenate(full) if full else np.zeros((0, 0))
 
 
 def _spreads_setup(executor) -> bool:
@@ -493,9 +500,7 @@ def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, 
         if first is not None:
             raise DesignError(first)
     good = [b for b in range(B) if failures[b] is None]
-    X0 = [x for p in parts for x in p.X0]
-    P = [x for p in parts for x in p.P]
-    scales = [x for p in parts for x in p.scales]
+    X0, P, scales = (_stacked([getattr(p, name) for p in parts]) for name in ("X0", "P", "scales"))
     atols = [s * rtol for s in scales] if atol is None else [opts.atol] * len(good)
     if robot.controller is not None and good:
         # One target input for the batch; a target without an explicit start begins where the first

@@ -79,28 +79,52 @@ class PinocchioPoints:
         self.model, self.data, self.nv = model, data, model.nv
         pin.computeJointJacobians(model, data, q)
 
+    def _joint(self, joint: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """World rotation (3, 3), origin (3,) and LOCAL_WORLD_ALIGNED Jacobian (6, nv) of a joint frame."""
+        oMi = self.data.oMi[joint]
+        # reshape: for nv = 1 the binding returns a (6,) vector instead of (6, 1)
+        J = np.asarray(pin.getJointJacobian(self.model, self.data, joint,
+                                            pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)).reshape(6, self.nv)
+        return oMi.rotation, oMi.translation, J
+
     def point(self, joint: int, point: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """World position (3,) and linear point Jacobian (3, nv) of a point fixed in a joint frame."""
         nv = self.nv
         if joint == 0:
             return np.array(point, dtype=float), np.zeros((3, nv))
-        oMi = self.data.oMi[joint]
-        offset = oMi.rotation @ point
-        # reshape: for nv = 1 the binding returns a (6,) vector instead of (6, 1)
-        J = np.asarray(pin.getJointJacobian(self.model, self.data, joint,
-                                            pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)).reshape(6, nv)
+        R, origin, J = self._joint(joint)
+        offset = R @ point
         # v_point = v_origin + ω × (R p) = v_origin − [R p]× ω; the skew-matrix product measured
         # fastest here (np.cross 2.4x slower, a stacked row expression 1.5x slower)
         o = offset
         skew = np.array([[0.0, -o[2], o[1]], [o[2], 0.0, -o[0]], [-o[1], o[0], 0.0]])
-        return oMi.translation + offset, J[:3] - skew @ J[3:]
+        return origin + offset, J[:3] - skew @ J[3:]
 
     #: Position and linear Jacobian of a point (the loads' and controllers' name for :meth:`point`).
     motion = point
 
 
+class FrozenPoints(PinocchioPoints):
+    """:class:`PinocchioPoints` at one configuration, kept for reuse: each joint's frame is read from
+    Pinocchio once. The design variants of a model at its nominal posture share one (their
+    kinematics then skip the Data allocation and ``computeJointJacobians``: 60 -> 15 µs on
+    paper_2dof); its arrays must not be changed."""
+
+    def __init__(self, model, q: np.ndarray):
+        super().__init__(model, model.createData(), q)
+        self._frames: dict[int, tuple] = {}
+
+    def _joint(self, joint: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        hit = self._frames.get(joint)
+        if hit is None:
+            hit = self._frames[joint] = tuple(np.array(a) for a in super()._joint(joint))
+            for a in hit:
+                a.flags.writeable = False
+        return hit
+
+
 def cylinder_kinematics(robot, data, q: np.ndarray, v: np.ndarray | None = None, *,
-                        params=None) -> CylinderKinematics:
+                        params=None, points: PinocchioPoints | None = None) -> CylinderKinematics:
     """Lengths, displacements and Jacobians of all cylinders (low level: your data, unchecked q).
 
     The public, checked form is :func:`hydropin.cylinder_kinematics` ``(robot, q, v)``, which also
@@ -115,6 +139,8 @@ def cylinder_kinematics(robot, data, q: np.ndarray, v: np.ndarray | None = None,
     v : (nv,) array [rad/s or m/s], optional
     params : CylinderParams, optional
         Override ``robot.params`` (design variants on a shared model).
+    points : PinocchioPoints, optional
+        The joint frames at ``q`` already computed (a :class:`FrozenPoints`); ``data`` is then unused.
 
     Returns
     -------
@@ -124,7 +150,8 @@ def cylinder_kinematics(robot, data, q: np.ndarray, v: np.ndarray | None = None,
     model = robot.model
     p = robot.params if params is None else params
     m = p.mid_length.shape[0]
-    l, G, rb, rr = cylinder_geometry(NUMPY, PinocchioPoints(model, data, q), p, m, model.nv)
+    points = PinocchioPoints(model, data, q) if points is None else points
+    l, G, rb, rr = cylinder_geometry(NUMPY, points, p, m, model.nv)
     rb = np.array(rb).reshape(m, 3)
     rr = np.array(rr).reshape(m, 3)
     e = (rr - rb) / l[:, None] if m else np.zeros((0, 3))
@@ -132,13 +159,16 @@ def cylinder_kinematics(robot, data, q: np.ndarray, v: np.ndarray | None = None,
     return CylinderKinematics(l, l - p.mid_length, G, xdot, e, rb, rr)
 
 
-def cylinder_lengths(robot, data, q: np.ndarray, *, params=None) -> np.ndarray:
-    """Pin-to-pin lengths l(q), shape (m,) [m] (forward kinematics only)."""
+def cylinder_lengths(robot, data, q: np.ndarray, *, params=None, placements=None) -> np.ndarray:
+    """Pin-to-pin lengths l(q), shape (m,) [m] (forward kinematics only; ``placements``: the joint
+    placements ``oMi`` at ``q`` already computed, e.g. :meth:`Robot.nominal_placements`)."""
     p = robot.params if params is None else params
-    pin.forwardKinematics(robot.model, data, q)
+    if placements is None:
+        pin.forwardKinematics(robot.model, data, q)
+        placements = data.oMi
 
     def world(j: int, pt: np.ndarray) -> np.ndarray:
-        return pt if j == 0 else data.oMi[j].act(pt)
+        return pt if j == 0 else placements[j].act(pt)
 
     return np.array([np.linalg.norm(world(int(p.rod_joint[i]), p.rod_point[i])
                                     - world(int(p.base_joint[i]), p.base_point[i]))

@@ -35,8 +35,8 @@ from hydropin.circuit import Circuit, circuit_of
 from hydropin.configuration import check_configuration, held_velocity_rows
 from hydropin.elements import controller_of, elements_of, input_size, n_element_states
 from hydropin.errors import AnnotationError, ModelError, RobotNotFoundError, StateError
+from hydropin.kinematics import FrozenPoints, point_jacobian_frame
 from hydropin.kinematics import cylinder_kinematics as _cylinder_kinematics  # this module's own is the public one
-from hydropin.kinematics import point_jacobian_frame
 from hydropin.locate import (  # noqa: F401 (re-exported)
     ERD_ENV,
     ERD_PREFIX,
@@ -512,12 +512,14 @@ class Robot:
         """
         cylinders = list(self.cylinders)
         where = f"robot '{self.name}'"
-        oMi = self.model_memo(("oMi_nominal",), self._nominal_placements)
+        oMi = self.nominal_placements()
+        # link -> (joint, placement): a fact of the model, found once for all variants (a cache)
+        anchors = self.model_memo(("link_anchors",), dict)
         for which, ch in changes.items():
             i = self.cylinder_index(which)
             spec = self._changed_spec(i, _spec_of(cylinders[i]), ch, check=False)
             try:
-                cyl = _resolve_cylinder(self.model, spec, self.q_nominal, self.source, oMi=oMi)
+                cyl = _resolve_cylinder(self.model, spec, self.q_nominal, self.source, oMi=oMi, anchors=anchors)
                 # what validate_robot checks of a resolved cylinder: the spec's numbers (copied
                 # unchanged) and the mid-stroke length, so the spec needs no check of its own ...
                 _validate_cylinder_numbers(cyl, where, points_only=_POINT_KEYS.issuperset(
@@ -553,6 +555,11 @@ class Robot:
         state.pop("_memo", None)
         state.pop("_model_memo", None)
         return state
+
+    def nominal_placements(self) -> tuple:
+        """The joint placements ``oMi`` (``pinocchio.SE3``, world <- joint) at ``q_nominal``, one per
+        joint (index 0 = world), shared by the variants :meth:`replace_cylinders` makes; read-only."""
+        return self.model_memo(("oMi_nominal",), self._nominal_placements)
 
     def _nominal_placements(self) -> tuple:
         data = self.model.createData()
@@ -880,13 +887,14 @@ class Robot:
 
     def _rest_state(self, q: np.ndarray, balance: bool, d: np.ndarray | None, strict: bool) -> State:
         # rest_state's computation (checked q and external force d [N], or None)
-        data = self.data()
-        kin = self._nominal_kinematics() if q.tobytes() == self.q_nominal.tobytes() else \
-            _cylinder_kinematics(self, data, q)
+        nominal = q.tobytes() == self.q_nominal.tobytes()
+        # at q_nominal (without a force) all it reads is memoised: no Data to allocate (12 µs)
+        data = None if nominal and d is None else self.data()
+        kin = self._nominal_kinematics() if nominal else _cylinder_kinematics(self, data, q)
         if balance:
-            if q.tobytes() == self.q_nominal.tobytes():   # the same for every variant of the model
-                load = self.model_memo(("gravity_nominal",),
-                                       lambda: pin.computeGeneralizedGravity(self.model, data, q).copy()).copy()
+            if nominal:   # the same for every variant of the model
+                load = self.model_memo(("gravity_nominal",), lambda: pin.computeGeneralizedGravity(
+                    self.model, self.model.createData(), q).copy()).copy()
             else:
                 load = pin.computeGeneralizedGravity(self.model, data, q).copy()
             if d is not None:
@@ -927,7 +935,9 @@ class Robot:
         """``kinematics.cylinder_kinematics`` at ``q_nominal``, memoised per design (read-only
         arrays): the rest state and the design tools' feasibility check and e1 read the same one."""
         def make():
-            kin = _cylinder_kinematics(self, self.data(), self.q_nominal)
+            # the joint frames at q_nominal are the model's: read once for all variants
+            points = self.model_memo(("points_nominal",), lambda: FrozenPoints(self.model, self.q_nominal))
+            kin = _cylinder_kinematics(self, None, self.q_nominal, points=points)
             for a in kin:
                 if isinstance(a, np.ndarray):
                     a.flags.writeable = False
@@ -1032,12 +1042,22 @@ def _link_anchor(model, link: str, where: str) -> tuple[int, pin.SE3]:
 
 
 def _resolve_cylinder(model, s: CylinderSpec, q_nominal: np.ndarray, source: str, *,
-                      oMi: Sequence | None = None) -> Cylinder:
+                      oMi: Sequence | None = None, anchors: dict | None = None) -> Cylinder:
     """The Cylinder of a spec (mid-stroke rule at ``q_nominal``); ``oMi`` reuses the joint
-    placements at ``q_nominal`` (:meth:`Robot.replace_cylinders`)."""
+    placements at ``q_nominal`` and ``anchors`` the links' anchors found before, ``link -> (joint,
+    placement)`` (:meth:`Robot.replace_cylinders`: two Pinocchio frame look-ups per pin otherwise)."""
     where = f"{source}: cylinder '{s.name}'"
-    jb, Mb = _link_anchor(model, s.base.link, f"{where} `base`")
-    jr, Mr = _link_anchor(model, s.rod_end.link, f"{where} `rod_end`")
+
+    def anchor(link: str, end: str) -> tuple[int, pin.SE3]:
+        if anchors is None:
+            return _link_anchor(model, link, f"{where} `{end}`")
+        hit = anchors.get(link)
+        if hit is None:
+            hit = anchors[link] = _link_anchor(model, link, f"{where} `{end}`")
+        return hit
+
+    jb, Mb = anchor(s.base.link, "base")
+    jr, Mr = anchor(s.rod_end.link, "rod_end")
     pb = Mb.act(np.asarray(s.base.xyz, dtype=float))
     pr = Mr.act(np.asarray(s.rod_end.xyz, dtype=float))
     if jb == jr:

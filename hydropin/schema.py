@@ -256,8 +256,8 @@ def pack_params(robot, *, external_force=None, **_ignored) -> np.ndarray:
         # One (m, CYL_WIDTH) block filled column by column (called once per design of a sweep).
         block = out[: m * CYL_WIDTH].reshape(m, CYL_WIDTH)
         k = 0
-        for f in CYLINDER_FIELDS:
-            block[:, k:k + f.width] = np.reshape(getattr(p, f.name), (m, f.width))
+        for f in CYLINDER_FIELDS:   # the fields are (m,) or (m, w) arrays: a method call, not np.reshape
+            block[:, k:k + f.width] = getattr(p, f.name).reshape(m, f.width)
             k += f.width
     fl = robot.fluid
     out[lay.global_offset: lay.damping_offset] = [0.0 if (v := getattr(fl, f.name)) is None else v

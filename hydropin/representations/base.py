@@ -112,7 +112,11 @@ class Representation:
 
     # -- conversions at a configuration q (numbers)
     def _volumes_at(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        l = cylinder_lengths(self._robot, self._robot.data(), np.asarray(q, dtype=float), params=self.params)
+        q, r = np.asarray(q, dtype=float), self._robot
+        if q.tobytes() == r.q_nominal.tobytes():   # a start at rest: the placements every variant shares
+            l = cylinder_lengths(r, None, q, params=self.params, placements=r.nominal_placements())
+        else:
+            l = cylinder_lengths(r, r.data(), q, params=self.params)
         return hydraulics.volumes(NUMPY, self.params, l - self.params.mid_length)
 
     def state_from_pressures(self, robot, q, p_cap, p_head) -> tuple[np.ndarray, np.ndarray]:
