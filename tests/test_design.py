@@ -400,6 +400,58 @@ def test_a_population_goes_to_the_workers_as_batches_and_equals_serial(paper, sp
     assert pickle.loads(pickle.dumps(_Shipped(other))) is not pickle.loads(sent)
 
 
+def test_repeated_designs_are_answered_from_the_cache_with_the_same_results(paper, space):
+    """A design vector scored before is not simulated again: the same numbers, flagged as cached;
+    anything a score depends on (weights, nominal values) empties the cache."""
+    import pickle
+
+    from hydropin.design.problem import _Shipped
+
+    problem = DesignProblem(paper, space, ("e1", "e2", "e3"), "I")
+    plain = problem.with_options(cache=False)
+    rng = np.random.default_rng(7)
+    X = space.lower + rng.random((4, space.dim)) * (space.upper - space.lower)
+    X = np.concatenate([X, X[[1, 1, 3]], [space.lower]])        # repeats within the batch, and a corner
+    simulated = []
+
+    def counting(problem_):
+        inner = problem_._evaluate_serial
+        problem_._evaluate_serial = lambda Y: simulated.append(len(Y)) or inner(Y)
+
+    counting(problem)
+    first = problem.evaluate_batch(X)
+    again = problem.evaluate_batch(X[::-1])
+    assert simulated == [5]                                     # 5 distinct designs, each simulated once
+    expect = plain.evaluate_batch(X)
+    for a, b in zip(first, expect):
+        assert a.status == b.status and a.values == b.values and a.score == b.score
+    assert [bool(r.stats.get("cached")) for r in first] == [False] * 4 + [True] * 3 + [False]
+    assert all(r.stats.get("cached") and r.wall_time == 0.0 for r in again)
+    assert [r.score for r in again] == [r.score for r in first[::-1]]
+    again[0].values["e1"] = -1.0                                # a caller's change stays with the caller
+    assert problem.evaluate_batch(X[-1:])[0].values == first[-1].values
+    other = DesignProblem(paper, space, ("e1", "e2", "e3"), "I")   # the cache does not travel to workers
+    _ = other.nominal_values
+    before = pickle.dumps(_Shipped(other))
+    other.evaluate_batch(X)
+    assert pickle.dumps(_Shipped(other)) == before and len(other._scored) == 5
+    problem.weights = {"e1": 1.0, "e2": 0.0, "e3": 0.0}          # a new score: nothing stale is served
+    rescored = problem.evaluate_batch(X[:1])
+    assert simulated == [5, 1] and rescored[0].score == pytest.approx(rescored[0].normalized["e1"])
+    problem.set_nominal_values({"e1": 1.0, "e2": 1.0, "e3": 1.0})
+    assert problem.evaluate_batch(X[:1])[0].score == pytest.approx(first[0].values["e1"]) and simulated[-1] == 1
+
+
+def test_pso_with_the_cache_follows_the_same_swarm(paper, space):
+    problem = DesignProblem(paper, space, ("e1", "e2", "e3"), "I", engine="compiled")
+    cached = pso(problem, n_particles=6, iterations=12, seed=3)
+    fresh = pso(problem.with_options(cache=False), n_particles=6, iterations=12, seed=3)
+    np.testing.assert_array_equal(cached.positions, fresh.positions)
+    np.testing.assert_array_equal(cached.scores, fresh.scores)
+    assert cached.n_cached > 0 and fresh.n_cached == 0 and cached.summary()["n_cached"] == cached.n_cached
+    assert cached.n_evaluations == fresh.n_evaluations == 6 * 13
+
+
 def test_all_infeasible_swarm_is_an_error(paper):
     arm_space = DesignSpace((DesignVariable("a1", -1e-9, 1e-9, field="base_point", cylinder="cyl1", component="z",
                                             offset=H0, scale=-1.0),))

@@ -73,7 +73,9 @@ def test_study_end_to_end_from_the_cli(tmp_path, name, capsys):
         assert stat.S_IMODE((out / f).stat().st_mode) == 0o666 & ~mask, f
     plan = study.budgets["ci"]
     assert data["evaluations"] == plan.pop_size * plan.n_gen
-    assert data["evaluations_per_second"] == pytest.approx(data["evaluations"] / data["wall_time"])
+    simulated = data["evaluations"] - data["cached_evaluations"]
+    assert 0 <= data["cached_evaluations"] < data["evaluations"]
+    assert data["evaluations_per_second"] == pytest.approx(simulated / data["wall_time"])
 
     # the front: no member dominates another (all objectives maximised)
     with open(out / "front.csv", newline="") as fh:

@@ -51,6 +51,8 @@ class OptimizationResult:
     best_x : (K+1, dim)         best-so-far design after each iteration
     best_score : (K+1,)         best-so-far score
     n_evaluations : int
+    n_cached : int              evaluations answered from the problem's cache (a design scored before:
+                                :meth:`DesignProblem.evaluate_batch`); the rest were simulated
     wall_time : float [s]
     method : str
     settings : dict
@@ -79,12 +81,14 @@ class OptimizationResult:
     robot: Any = field(default=None, repr=False)
     front: Any = field(default=None, repr=False)
     batches: list = field(default_factory=list, repr=False)
+    n_cached: int = 0
 
     def summary(self) -> dict:
         r = self.result
         out = {"method": self.method, "x": dict(zip(self.names, map(float, self.x))), "score": float(self.score),
                "values": getattr(r, "values", {}), "normalized": getattr(r, "normalized", {}),
-               "n_evaluations": int(self.n_evaluations), "wall_time": float(self.wall_time),
+               "n_evaluations": int(self.n_evaluations), "n_cached": int(self.n_cached),
+               "wall_time": float(self.wall_time),
                "iterations": int(self.positions.shape[0] - 1), "settings": self.settings}
         if getattr(r, "constraints", None):
             out.update(constraints=dict(r.constraints), violation=float(r.violation))
@@ -106,6 +110,11 @@ def _optimum_robot(problem, x: np.ndarray) -> Any:
     """The Robot of the optimum ``x``: the optimisers see only vectors, a user wants a design to save."""
     base = getattr(problem, "robot", None)
     return None if base is None else problem.space.robot_at(base, x)
+
+
+def _cached(results) -> int:
+    """How many of a batch's results came from the problem's cache."""
+    return sum(bool(getattr(r, "stats", {}).get("cached")) for r in results)
 
 
 def _batch_scores(problem, X: np.ndarray, executor) -> tuple[np.ndarray, list]:
@@ -171,7 +180,7 @@ def pso(problem, *, n_particles: int = 10, iterations: int = 50, inertia: float 
     g = int(np.argmax(pbest_f))
     positions, scores = [x.copy()], [f.copy()]
     best_x, best_score = [pbest_x[g].copy()], [pbest_f[g]]
-    n_eval = n_particles
+    n_eval, n_cached = n_particles, _cached(results)
     report(0, pbest_f[g])
     for k in range(1, iterations + 1):
         r1 = rng.random(x.shape)
@@ -186,6 +195,7 @@ def pso(problem, *, n_particles: int = 10, iterations: int = 50, inertia: float 
         v[hit] = 0.0
         f, results = _batch_scores(problem, x, executor)
         n_eval += n_particles
+        n_cached += _cached(results)
         better = f > pbest_f
         pbest_x[better], pbest_f[better] = x[better], f[better]
         for i in np.flatnonzero(better):
@@ -204,7 +214,8 @@ def pso(problem, *, n_particles: int = 10, iterations: int = 50, inertia: float 
                 "seed": seed, "velocity_clamp": velocity_clamp, "clamp_schedule": clamp_schedule}
     return OptimizationResult(pbest_x[g].copy(), float(pbest_f[g]), pbest_res[g], space.names, np.array(positions),
                               np.array(scores), np.array(best_x), np.array(best_score), n_eval,
-                              time.perf_counter() - start, "pso", settings, _optimum_robot(problem, pbest_x[g]))
+                              time.perf_counter() - start, "pso", settings, _optimum_robot(problem, pbest_x[g]),
+                              n_cached=n_cached)
 
 
 # --------------------------------------------------------------------------- pymoo
@@ -327,12 +338,13 @@ def _from_batches(problem, rec: list, wall: float, method: str, settings: dict) 
     scores = np.full((len(rec), width), -np.inf)
     best_x, best_score = [], []
     best, best_res, bx = -np.inf, None, None
-    n_eval = 0
+    n_eval = n_cached = 0
     for k, (X, sc, results) in enumerate(rec):
         positions[k, :len(X)] = X
         sc = np.where(np.isfinite(sc), sc, -np.inf)
         scores[k, :len(X)] = sc
         n_eval += len(X)
+        n_cached += _cached(results)
         i = int(np.argmax(sc))
         if sc[i] > best:
             best, best_res, bx = float(sc[i]), results[i], X[i].copy()
@@ -342,4 +354,4 @@ def _from_batches(problem, rec: list, wall: float, method: str, settings: dict) 
         raise DesignError(f"{method}: every evaluated design was infeasible.")
     return OptimizationResult(bx, best, best_res, problem.space.names, positions, scores, np.array(best_x),
                               np.array(best_score), n_eval, wall, method, settings, _optimum_robot(problem, bx),
-                              batches=rec)
+                              batches=rec, n_cached=n_cached)

@@ -13,10 +13,12 @@ The simulation engine is an option (``engine="reference" | "compiled"``, passed 
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import os
 import pickle
 import time
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping, Sequence
 
@@ -372,12 +374,15 @@ class DesignProblem:
         Must hold over the step response (:mod:`hydropin.design.constraints`: ``"stroke"``,
         ``"overpressure"``, ``"cavitation"``, ``"dead_point"``, ``"joint_limits"``, or your own);
         every optimiser handles them (a penalty for PSO and differential evolution, natively in pymoo).
+    cache : bool
+        :meth:`evaluate_batch` answers a design vector it has scored before from memory (the same
+        result; ``stats["cached"]``); False scores every request again (e.g. to time the evaluations).
     """
 
     def __init__(self, robot, space: DesignSpace, objectives: Sequence = ("e1", "e2", "e3"), weights=None, *,
                  normalize: bool = True, representation: str = "pressure", engine: str = "reference",
                  step: StepResponse | None = None, batch_simulator: Callable | None = None,
-                 constraints: Sequence = ()):
+                 constraints: Sequence = (), cache: bool = True):
         space.check_robot(robot)
         self._given_robot = robot     # with_options starts again from it (the wall is added once)
         if step is not None and step.wall:   # tip_wall refuses a controlled robot by name
@@ -414,6 +419,9 @@ class DesignProblem:
         self.step = step or StepResponse()
         self.batch_simulator = batch_simulator
         self._nominal: dict[str, float] | None = None
+        self.cache = bool(cache)
+        self._scored: OrderedDict[bytes, DesignResult] = OrderedDict()
+        self._scored_for: tuple | None = None
 
     @staticmethod
     def _weights(weights, names: list[str]) -> dict[str, float]:
@@ -450,7 +458,7 @@ class DesignProblem:
         """A copy with other ``representation``, ``engine``, ``weights``, ``step`` …"""
         kw = dict(objectives=self.objectives, weights=self.weights, normalize=self.normalize,
                   representation=self.representation, engine=self.engine, step=self.step,
-                  batch_simulator=self.batch_simulator, constraints=self.constraints)
+                  batch_simulator=self.batch_simulator, constraints=self.constraints, cache=self.cache)
         kw.update(changes)
         robot, space = kw.pop("robot", self._given_robot), kw.pop("space", self.space)
         return DesignProblem(robot, space, **kw)
@@ -588,6 +596,12 @@ class DesignProblem:
     def evaluate_batch(self, X, executor=None, *, chunksize: int | None = None) -> list[DesignResult]:
         """Score a population ``X`` of shape ``(n, dim)``.
 
+        A design vector this problem has scored before (the same numbers, bit for bit) is answered
+        from its cache (``cache=True``, the last :data:`CACHE_SIZE` designs): the same
+        :class:`DesignResult`, with ``stats["cached"] = True`` and ``wall_time = 0``. Swarms revisit
+        designs: the paper's Case I asks for 510 evaluations of 109 distinct designs (particles
+        clipped to the bounds). A repeat within ``X`` is scored once too.
+
         Parameters
         ----------
         X : (n, dim) array
@@ -603,21 +617,76 @@ class DesignProblem:
         if X.ndim != 2 or X.shape[1] != self.space.dim:
             raise DesignError(f"a population must have shape (n, {self.space.dim}) for {self.space.names}, "
                               f"got {X.shape}.")
+        if chunksize is not None and (isinstance(chunksize, bool) or not isinstance(chunksize, (int, np.integer))
+                                      or chunksize < 1):
+            raise DesignError(f"`chunksize` must be a positive number of designs per task, got {chunksize!r}.")
         _ = self.nominal_values  # computed here once, shipped to the workers with the problem
+        if not self.cache:
+            return self._evaluate_fresh(X, executor, chunksize)
+        store = self._store()
+        keys = [row.tobytes() for row in X]
+        first: dict[bytes, int] = {}
+        for k, key in enumerate(keys):
+            if key not in store and key not in first:
+                first[key] = k
+        fresh = self._evaluate_fresh(X[list(first.values())], executor, chunksize) if first else []
+        for key, r in zip(first, fresh):
+            store[key] = _copy_result(r)
+            if len(store) > CACHE_SIZE:
+                store.popitem(last=False)
+        where = {key: i for i, key in enumerate(first)}
+        out = []
+        for k, key in enumerate(keys):
+            if first.get(key) == k:
+                out.append(fresh[where[key]])
+            else:
+                store.move_to_end(key)
+                out.append(_copy_result(store[key], cached=True))
+        return out
+
+    def _store(self) -> "OrderedDict[bytes, DesignResult]":
+        """The cache of scored designs, emptied when anything a score depends on has been changed."""
+        nominal = self._nominal
+        settings = (id(self.robot), id(self.space), tuple(map(id, self.objectives)), tuple(map(id, self.constraints)),
+                    tuple(self.weights.items()), self.normalize, self.representation, self.engine, repr(self.step),
+                    id(self.batch_simulator), None if nominal is None else tuple(nominal.items()))
+        if settings != self._scored_for:
+            self._scored.clear()
+            self._scored_for = settings
+        return self._scored
+
+    def _evaluate_fresh(self, X: np.ndarray, executor, chunksize: int | None) -> list[DesignResult]:
         if executor is None or len(X) <= 1:
             return self._evaluate_serial(X)
         if chunksize is None:
             workers = getattr(executor, "_max_workers", None) or os.cpu_count() or 1
             chunksize = -(-len(X) // max(1, min(int(workers), len(X))))
-        if isinstance(chunksize, bool) or not isinstance(chunksize, (int, np.integer)) or chunksize < 1:
-            raise DesignError(f"`chunksize` must be a positive number of designs per task, got {chunksize!r}.")
         shipped = _Shipped(self)
         tasks = [(shipped, X[a:a + chunksize]) for a in range(0, len(X), int(chunksize))]
         return [r for part in executor.map(_evaluate_chunk, tasks) for r in part]
 
+    def __getstate__(self) -> dict:
+        # the cache stays here: a worker gets the problem's settings, not the designs scored so far
+        # (and a problem's pickle, _Shipped's digest, does not change as the cache fills)
+        state = dict(self.__dict__)
+        state["_scored"], state["_scored_for"] = OrderedDict(), None
+        return state
+
     def __repr__(self) -> str:
         return (f"DesignProblem({self.robot.name!r}, {self.space!r}, weights={self.weights}, "
                 f"representation={self.representation!r}, engine={self.engine!r})")
+
+
+#: Designs a DesignProblem keeps scored (about 2 kB each).
+CACHE_SIZE = 8192
+
+
+def _copy_result(r: DesignResult, cached: bool = False) -> DesignResult:
+    """A copy of a result that shares no mutable part with ``r`` (what the cache keeps and hands out)."""
+    stats = {**r.stats, "cached": True} if cached else dict(r.stats)
+    return dataclasses.replace(r, x=np.array(r.x, dtype=float), values=dict(r.values), normalized=dict(r.normalized),
+                               stats=stats, constraints=dict(r.constraints),
+                               wall_time=0.0 if cached else r.wall_time)
 
 
 class _Shipped:

@@ -268,7 +268,7 @@ class StudyReport:
     nominal : dict              the base design's raw objective values
     reloaded : dict             the chosen design's objective values after a sidecar and a URDF round trip
     wall_time : float [s]       the optimisation (evaluations only, not compile, report or replays)
-    evaluations_per_second : float
+    evaluations_per_second : float  designs simulated per second (repeats the cache answered not counted)
     hypervolume : (n_gen,) array the normalised front's hypervolume per generation (:func:`hypervolume_history`)
     files : dict name -> Path
     """
@@ -391,8 +391,11 @@ def run_study(name: str, out: str | Path, *, budget: str = "full", engine: str =
                                  executor=executor, multi=True)
     n_warn = sum(issubclass(w.category, hp.HydropinWarning) for w in caught)
     wall = float(res.wall_time)
-    rate = res.n_evaluations / wall if wall > 0 else float("nan")
-    _say(f"{res.n_evaluations} designs in {wall:.1f} s ({rate:.2f} per second); front of {len(res.front)}", quiet)
+    # the rate counts designs simulated: a repeat the problem's cache answered took no time
+    simulated = res.n_evaluations - res.n_cached
+    rate = simulated / wall if wall > 0 else float("nan")
+    _say(f"{res.n_evaluations} designs ({res.n_cached} repeats from the cache) in {wall:.1f} s ({rate:.2f} "
+         f"simulated per second); front of {len(res.front)}", quiet)
     chosen_robot = res.robot
     files = {"sidecar": chosen_robot.save_sidecar(out / "chosen.hydro.toml"),
              "urdf": chosen_robot.save_urdf(out / "chosen.urdf"),
@@ -476,8 +479,8 @@ def _write_report(study: Study, problem, rep: StudyReport, plan: Budget, budget:
              f"- robot: `{problem.robot.name}`; engine {problem.engine}; task {study.step.duration:g} s "
              f"({study.step.method}, rtol {study.step.rtol:g})",
              f"- NSGA-II, population {plan.pop_size}, {plan.n_gen} generations (`{budget}` budget, seed {seed})",
-             f"- {rep.result.n_evaluations} designs in {rep.wall_time:.2f} s: "
-             f"**{rep.evaluations_per_second:.2f} design evaluations per second** "
+             f"- {rep.result.n_evaluations} designs ({rep.result.n_cached} repeats answered from the cache) in "
+             f"{rep.wall_time:.2f} s: **{rep.evaluations_per_second:.2f} design evaluations per second** "
              f"(nominal design and kernel compile: {compile_time:.1f} s, not counted)",
              f"- Pareto front: {len(rep.result.front)} of {rep.result.front.evaluated} evaluated designs "
              f"(`front.csv`, `front.png`); hypervolume (normalised objectives, from the first generation's nadir): "
@@ -504,7 +507,8 @@ def _write_report(study: Study, problem, rep: StudyReport, plan: Budget, budget:
         lines += ["- [nominal design](nominal.html)", "- [chosen design](chosen.html)"]
     write_text_atomic(rep.out / "report.md", "\n".join(lines) + "\n", what="study report", error=DesignError)
     data = {"study": study.name, "budget": budget, "seed": seed, "pop_size": plan.pop_size, "n_gen": plan.n_gen,
-            "engine": problem.engine, "evaluations": int(rep.result.n_evaluations), "wall_time": rep.wall_time,
+            "engine": problem.engine, "evaluations": int(rep.result.n_evaluations),
+            "cached_evaluations": int(rep.result.n_cached), "wall_time": rep.wall_time,
             "evaluations_per_second": rep.evaluations_per_second, "compile_and_nominal_time": compile_time,
             "front_size": len(rep.result.front), "hypervolume": rep.hypervolume.tolist(), "weights": problem.weights,
             "nominal": rep.nominal, "chosen": rep.chosen, "reloaded": rep.reloaded, "reload_drift": drift,
