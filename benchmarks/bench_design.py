@@ -31,10 +31,10 @@ import hydropin as hp
 from hydropin.design import DesignProblem, planar_arm_space, pso
 
 
-def run(engine: str, representation: str, iterations: int, executor=None):
+def run(engine: str, representation: str, iterations: int, executor=None, cache: bool = True):
     robot = hp.load_robot("paper_2dof")
     problem = DesignProblem(robot, planar_arm_space(robot), ("e1", "e2", "e3"), "I",
-                            representation=representation, engine=engine)
+                            representation=representation, engine=engine, cache=cache)
     start = time.perf_counter()
     res = pso(problem, n_particles=10, iterations=iterations, seed=0, executor=executor)
     return time.perf_counter() - start, res
@@ -92,32 +92,47 @@ def case_one(args) -> None:
         rows.append(("compiled", rep, args.iterations, res.n_evaluations, wall, res))
     # The same swarm on both cores: each generation's 10 designs as two batches of 5, one per worker
     # (the workers keep the problem between generations); the pool is started outside the timing.
+    # Without the problem's cache every one of the 510 requests is simulated (the swarm revisits designs):
+    # the throughput of the evaluations themselves, here and on the workers.
+    wall, res = run("compiled", "pressure", args.iterations, cache=False)
+    rows.append(("compiled, no cache", "pressure", args.iterations, res.n_evaluations, wall, res))
+    same_on_workers = np.array_equal(res.x, full["pressure"].x)
     with worker_pool(2) as pool:
         run("compiled", "pressure", 1, pool)
-        wall, res = run("compiled", "pressure", args.iterations, pool)
-    rows.append(("compiled, 2 workers", "pressure", args.iterations, res.n_evaluations, wall, res))
-    same_on_workers = np.array_equal(res.x, full["pressure"].x) and res.score == full["pressure"].score
+        for cache in (True, False):
+            wall, res = run("compiled", "pressure", args.iterations, pool, cache=cache)
+            rows.append((f"compiled, 2 workers{'' if cache else ', no cache'}", "pressure", args.iterations,
+                         res.n_evaluations, wall, res))
+            same_on_workers &= np.array_equal(res.x, full["pressure"].x) and res.score == full["pressure"].score
     short = {}
     for engine in ("compiled", "reference"):
-        wall, res = run(engine, "pressure", args.reference_iterations)
+        wall, res = run(engine, "pressure", args.reference_iterations, cache=False)   # the engines, every request
         short[engine] = (wall, res)
         rows.append((engine, "pressure", args.reference_iterations, res.n_evaluations, wall, res))
 
     print(f"Machine: {machine()}")
     print()
-    print("| engine | form | iterations | designs | wall [s] | per design [ms] | optimum (a1, a2, b1, b2) [m] | F |")
-    print("|---|---|---|---|---|---|---|---|")
+    lines = ["| engine | form | iterations | evaluations | simulated | wall [s] | per evaluation [ms] | "
+             "optimum (a1, a2, b1, b2) [m] | F |", "|---|---|---|---:|---:|---:|---:|---|---|"]
     for engine, rep, it, n, wall, res in rows:
         x = ", ".join(f"{v:.4f}" for v in res.x)
-        print(f"| {engine} | {rep} | {it} | {n} | {wall:.2f} | {1e3 * wall / n:.2f} | ({x}) | {res.score:.5f} |")
+        lines.append(f"| {engine} | {rep} | {it} | {n} | {n - res.n_cached} | {wall:.2f} | {1e3 * wall / n:.2f} | "
+                     f"({x}) | {res.score:.5f} |")
+    print("\n".join(lines))
     (wc, rc), (wr, rr) = short["compiled"], short["reference"]
     same = np.array_equal(rc.x, rr.x)
     print()
     same_forms = np.allclose(full["pressure"].x, full["casimir"].x, atol=1e-9)
-    print(f"Case I, fast engine, {args.iterations} iterations: pressure {rows[0][4]:.2f} s, "
-          f"casimir {rows[1][4]:.2f} s, pressure on 2 workers {rows[2][4]:.2f} s (issue 14's target: 0.3 s; "
-          f"the paper: 101 s). Same optimum in both forms: {same_forms}; the same swarm on the workers: "
-          f"{same_on_workers}.")
+    verdict = (f"Case I, fast engine, {args.iterations} iterations: pressure {rows[0][4]:.2f} s, "
+               f"casimir {rows[1][4]:.2f} s; without the cache {rows[2][4]:.2f} s here, {rows[4][4]:.2f} s on 2 "
+               f"workers (with it {rows[3][4]:.2f} s); issue 14's target 0.3 s, the paper 101 s. Same optimum in "
+               f"both forms: {same_forms}; the same optimum without the cache and on the workers: {same_on_workers}.")
+    print(verdict)
+    from pathlib import Path
+
+    out = Path(__file__).resolve().parent / "results" / "case_one.md"
+    out.write_text("\n".join([f"Machine: {machine()}", "", "`python benchmarks/bench_design.py`", "", *lines, "",
+                              verdict, ""]), encoding="utf-8")
     print(f"Reference / compiled on the identical {args.reference_iterations}-iteration run: {wr / wc:.1f}x "
           f"({wr:.2f} s vs {wc:.2f} s; same best design: {same}). "
           f"Extrapolated reference Case I ({rows[0][3]} designs): {wr / rr.n_evaluations * rows[0][3]:.0f} s.")

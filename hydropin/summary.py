@@ -185,9 +185,10 @@ class Summary:
 
     def __init__(self, robot, table: np.ndarray, t: np.ndarray | None = None):
         self.table = np.asarray(table, dtype=float)
-        # the layout depends on the robot and the table's length only: once per robot (a hot path after every run)
-        self.layout, self.level, self._slices = robot.memo(("summary_layout", self.table.shape[0]),
-                                                           lambda: _layout(robot, self.table.shape[0]))
+        # the layout depends on the model, the number of cylinders and the table's length only: once for
+        # all variants of a model (a hot path after every run and for every design of a batch)
+        self.layout, self.level, self._slices = robot.model_memo(("summary_layout", robot.m, self.table.shape[0]),
+                                                                 lambda: _layout(robot, self.table.shape[0]))
         self.half_stroke = 0.5 * np.asarray(robot.params.stroke, dtype=float)
         self.t = None if t is None else np.asarray(t, dtype=float)
 

@@ -333,13 +333,13 @@ def summary_causes(robot, summary) -> list[str]:
     Exactly the tests of :func:`find_problems` on the extremes of the same samples, so an empty
     list means :func:`find_problems` finds nothing; a cause listed here is then looked up sample by
     sample for its message. (A dead point is listed whenever the first sample's dominant moment arm
-    is exactly zero: there the sample test decides.)
+    is exactly zero: there the sample test decides.) ``summary`` may also be its (W, K) table.
     """
     m = robot.m
     if m == 0:
         return []
     plan = robot.memo(("check_plan",), lambda: _check_plan(robot))
-    tab = summary.table
+    tab = summary if isinstance(summary, np.ndarray) else summary.table
     p0, s0, g0 = plan["rows"]
     lo, hi = tab[:g0, 2], tab[:g0, 3]
     found = set(plan["cause_lo"][lo < plan["lo"]].tolist()) | set(plan["cause_hi"][hi > plan["hi"]].tolist())
@@ -452,10 +452,10 @@ def check_batch(result, *, warn: bool = True) -> list[str]:
     if not len(result):
         return []
     good = [int(b) for b in np.flatnonzero(result.ok) if not (result.failures and result.failures[b] is not None)]
-    summaries = result.summaries
     has_states = result.states.shape[1] > 0
-    if result.summary_table is not None:
-        flagged = {b: summary_causes(result.robots[b], summaries[b]) for b in good if summaries[b] is not None}
+    tab = result.summary_table
+    if tab is not None:   # the tables themselves: no Summary object per design (what result.summaries makes)
+        flagged = {b: summary_causes(result.robots[b], tab[b]) for b in good if np.isfinite(tab[b, 0, 0])}
     else:
         flagged = {b: list(CAUSES) for b in good}
     first: dict[str, tuple[int, Finding]] = {}

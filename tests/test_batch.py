@@ -91,6 +91,8 @@ def test_designs_are_set_up_in_worker_processes_as_here(paper, rng):
     designs.insert(3, {0: {"stroke": -1.0}})                        # invalid: reported, the others run
     kw = dict(duration=0.05, inputs=hp.inputs.sine(1e-3, 300.0), representation="casimir", method="auto",
               accuracy=1e-6, on_failure="nan", warn=False)
+    # a single run first: the casimir representation it used (and the batch reuses) must still pickle
+    hp.simulate(paper, paper.rest_state(), 0.01, kw["inputs"], representation="casimir", engine="compiled")
     serial = simulate_batch(paper, designs, **kw)
     with ProcessPoolExecutor(max_workers=2) as ex:
         par = simulate_batch(paper, designs, executor=ex, chunks=3, **kw)

@@ -36,6 +36,11 @@ class CasimirRepresentation(Representation):
         else:
             self.vr_cap, self.vr_head = 1.0 * p.cap_area, 1.0 * p.head_area
 
+    def __getstate__(self) -> dict:
+        # the last evaluation's cache holds the array module (its functions do not pickle): a
+        # representation sent to a worker process (a batch's chunk) starts without it
+        return {**self.__dict__, "_last_logs": None}
+
     def _logs(self, xp, vol_cap, vol_head):
         # One RHS asks for these twice (pressures, then the reduced force) with the same arrays.
         last = self._last_logs
