@@ -442,6 +442,18 @@ def test_repeated_designs_are_answered_from_the_cache_with_the_same_results(pape
     assert problem.evaluate_batch(X[:1])[0].score == pytest.approx(first[0].values["e1"]) and simulated[-1] == 1
 
 
+def test_the_cache_stays_bounded_and_a_batch_larger_than_it_is_whole(paper, space, monkeypatch):
+    import hydropin.design.problem as problem_module
+
+    monkeypatch.setattr(problem_module, "CACHE_SIZE", 3)
+    problem = DesignProblem(paper, space, ("e1", "e2"))
+    X = space.lower + np.random.default_rng(8).random((5, space.dim)) * (space.upper - space.lower)
+    problem.evaluate_batch(X[:2])
+    out = problem.evaluate_batch(np.concatenate([X[:2], X[2:], X[:1]]))      # 2 hits, 3 new, a repeat
+    assert [bool(r.stats.get("cached")) for r in out] == [True, True, False, False, False, True]
+    assert len(problem._scored) == 3 and out[0].values == out[-1].values
+
+
 def test_pso_with_the_cache_follows_the_same_swarm(paper, space):
     problem = DesignProblem(paper, space, ("e1", "e2", "e3"), "I", engine="compiled")
     cached = pso(problem, n_particles=6, iterations=12, seed=3)

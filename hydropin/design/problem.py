@@ -632,8 +632,6 @@ class DesignProblem:
         fresh = self._evaluate_fresh(X[list(first.values())], executor, chunksize) if first else []
         for key, r in zip(first, fresh):
             store[key] = _copy_result(r)
-            if len(store) > CACHE_SIZE:
-                store.popitem(last=False)
         where = {key: i for i, key in enumerate(first)}
         out = []
         for k, key in enumerate(keys):
@@ -642,6 +640,8 @@ class DesignProblem:
             else:
                 store.move_to_end(key)
                 out.append(_copy_result(store[key], cached=True))
+        while len(store) > CACHE_SIZE:   # after the batch's look-ups: its own hits stay valid
+            store.popitem(last=False)
         return out
 
     def _store(self) -> "OrderedDict[bytes, DesignResult]":
