@@ -26,7 +26,7 @@ from hydropin.engines import get_engine
 from hydropin.engines.base import DEFAULT_DT, MAX_OUTPUT_BYTES, Engine, RunOptions, failure_message, fixed_grid
 from hydropin.engines.reference import constant_force
 from hydropin.errors import HydropinError, OptionError, SimulationError, SimulationInterrupted, StateError
-from hydropin.inputs import as_input
+from hydropin.inputs import Input, as_input
 from hydropin.integrators import FIXED_STEP_METHODS, SCIPY_METHODS
 from hydropin.kinematics import frame_id
 from hydropin.progress import Progress
@@ -337,13 +337,71 @@ def simulate(robot, x0, duration: float = 1.0, inputs=None, *, representation="p
         when, which cylinder and the fix.
     """
     start = time.perf_counter()
-    setup = _setup(robot, x0, duration, inputs, representation=representation, method=method, rtol=rtol, atol=atol,
-                   t_eval=t_eval, dt=dt, engine=engine, initial_representation=initial_representation,
-                   external_force=external_force, casimir_reference=casimir_reference, max_step=max_step,
-                   progress=progress, external_force_frame=external_force_frame, first_step=first_step,
-                   max_steps=max_steps, max_wall_time=max_wall_time, warn=warn, accuracy=accuracy,
-                   controller=controller, environment=environment, engine_options=engine_options)
+    key = _setup_key(robot, x0, duration, inputs, representation, method, rtol, atol, t_eval, dt, engine,
+                     initial_representation, external_force, casimir_reference, max_step, progress,
+                     external_force_frame, first_step, max_steps, max_wall_time, warn, accuracy, controller,
+                     environment, engine_options)
+    hit = None if key is None else _SETUPS.get(key)
+    if hit is not None and hit[0] is robot and hit[1] is inputs:
+        setup = hit[2]
+    else:
+        setup = _setup(robot, x0, duration, inputs, representation=representation, method=method, rtol=rtol,
+                       atol=atol, t_eval=t_eval, dt=dt, engine=engine, initial_representation=initial_representation,
+                       external_force=external_force, casimir_reference=casimir_reference, max_step=max_step,
+                       progress=progress, external_force_frame=external_force_frame, first_step=first_step,
+                       max_steps=max_steps, max_wall_time=max_wall_time, warn=warn, accuracy=accuracy,
+                       controller=controller, environment=environment, engine_options=engine_options)
+        if key is not None:
+            if len(_SETUPS) >= SETUP_MEMO:
+                _SETUPS.pop(next(iter(_SETUPS)))
+            # the entry keeps the robot, the input and its parameters alive: the ids in the key stay theirs
+            _SETUPS[key] = (robot, inputs, setup, None if inputs is None else tuple(inputs.params.values()))
     return _execute(setup, x0, raw=raw, warn=warn, start=start)
+
+
+#: How many checked set-ups :func:`simulate` keeps (a loop calling it with the same arguments pays the
+#: checks once, as a :class:`PreparedRun` does).
+SETUP_MEMO = 8
+_SETUPS: dict = {}
+
+
+def _setup_key(robot, x0, duration, inputs, representation, method, rtol, atol, t_eval, dt, engine,
+               initial_representation, external_force, casimir_reference, max_step, progress, external_force_frame,
+               first_step, max_steps, max_wall_time, warn, accuracy, controller, environment,
+               engine_options) -> tuple | None:
+    """A key of everything :func:`_setup` reads, by value (arrays by their bytes, an input by its parameters'
+    values: one changed in place gets a new key), or None when an argument cannot be keyed safely: a
+    callable or an object a caller could change in place (a controller or loads passed here, a
+    representation instance), an input that is not a built-in one."""
+    if controller is not None or environment is not None or callable(external_force) or progress not in (False, None):
+        return None
+    if not (isinstance(representation, str) and isinstance(initial_representation, str)):
+        return None
+    if inputs is not None and (not isinstance(inputs, Input) or inputs.code is None):
+        return None
+    try:
+        arrays = tuple(_arg_key(a) for a in (atol, t_eval, external_force))
+        options = tuple(sorted(engine_options.items()))
+        scalars = (duration, method, rtol, dt, engine, representation, initial_representation, casimir_reference,
+                   max_step, external_force_frame, first_step, max_steps, max_wall_time, bool(warn), accuracy)
+        hash((options, scalars))
+        # a controller's targets and method="auto" read x0: one setup per initial state
+        state = _state_key(x0) if method == "auto" or robot.controller is not None else None
+    except (TypeError, ValueError, HydropinError):   # an argument _setup will refuse, by name
+        return None
+    return (id(robot), id(inputs), None if inputs is None else inputs._token(inputs.m), arrays, options, scalars,
+            state)
+
+
+def _arg_key(a) -> Any:
+    """A hashable image of an argument by value: a number as a float (its object may be freed and its id
+    reused), an array or a list by its shape and bytes."""
+    if a is None or isinstance(a, (str, bool)):
+        return a
+    if isinstance(a, (int, float, np.integer, np.floating)):
+        return ("number", float(a))
+    arr = np.asarray(a, dtype=float)
+    return (arr.shape, arr.tobytes())
 
 
 class _Setup(NamedTuple):   # a tuple: built on every hp.simulate call, where a frozen dataclass costs microseconds

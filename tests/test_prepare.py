@@ -99,3 +99,60 @@ def test_dynamic_prepared_runs_check_their_options_at_prepare_time(robot):
         hp.prepare(robot, 0.2, None, method="auto", engine="nope")
     with pytest.raises(OptionError, match="duration"):
         hp.prepare(robot, -1.0, None, method="auto")
+
+
+@pytest.mark.skipif(find_compiler() is None, reason="no C compiler")
+def test_simulate_keeps_its_last_setups_and_never_serves_a_stale_one(robot):
+    """hp.simulate with the arguments of a recent call reuses that call's checked setup (as a prepared run
+    does); any change of an argument, also of an array changed in place, gets its own setup."""
+    import sys
+
+    sim = sys.modules["hydropin.simulate"]
+
+    sim._SETUPS.clear()
+    x0 = robot.rest_state()
+    amp = np.array([1e-3, -5e-4])
+    inputs = hp.inputs.sine(amp, 20.0)
+    t_eval = T.copy()
+    kw = dict(engine="compiled", method="RK45", rtol=1e-7)
+
+    def fresh(**changes):   # the same run with no memo
+        saved = dict(sim._SETUPS)
+        sim._SETUPS.clear()
+        args = {"inputs": inputs, "t_eval": t_eval, **kw, **changes}
+        out = hp.simulate(robot, x0, 0.2, args.pop("inputs"), **args)
+        sim._SETUPS.clear()
+        sim._SETUPS.update(saved)
+        return out
+
+    a = hp.simulate(robot, x0, 0.2, inputs, t_eval=t_eval, **kw)
+    b = hp.simulate(robot, x0, 0.2, inputs, t_eval=t_eval, **kw)
+    _same(a, b)
+    assert len(sim._SETUPS) == 2            # the first call's input was not yet checked for 2 cylinders
+    c = hp.simulate(robot, x0, 0.2, inputs, t_eval=t_eval, **kw)
+    assert len(sim._SETUPS) == 2
+    _same(a, c)
+    amp[1] = 8e-4                           # the input's array, changed in place
+    d = hp.simulate(robot, x0, 0.2, inputs, t_eval=t_eval, **kw)
+    assert not np.array_equal(d.q, a.q)
+    _same(d, fresh())
+    t_eval[-1] = 0.1975                     # the output grid, changed in place
+    e = hp.simulate(robot, x0, 0.2, inputs, t_eval=t_eval, **kw)
+    assert e.t[-1] == 0.1975
+    _same(e, fresh())
+    for changes in (dict(rtol=1e-8), dict(atol=1e-9), dict(warn=False), dict(representation="casimir")):
+        _same(hp.simulate(robot, x0, 0.2, inputs, t_eval=t_eval, **{**kw, **changes}), fresh(**changes))
+    other = robot.replace_cylinder("cyl1", cap_area=8e-4)
+    assert not np.array_equal(hp.simulate(other, other.rest_state(), 0.2, inputs, t_eval=t_eval, **kw).q, e.q)
+    assert len(sim._SETUPS) <= sim.SETUP_MEMO
+    # method="auto" reads x0: another start, another choice
+    starts = [robot.rest_state(), robot.rest_state(robot.q_nominal + [0.2, -0.3])]
+    for s in starts + starts:
+        got = hp.simulate(robot, s, 0.2, inputs, engine="compiled", method="auto", t_eval=t_eval)
+        sim._SETUPS.clear()
+        _same(got, hp.simulate(robot, s, 0.2, inputs, engine="compiled", method="auto", t_eval=t_eval))
+    # a controller passed to the call is not kept (the caller may change it): every call builds its own setup
+    before = dict(sim._SETUPS)
+    ctrl = hp.control.position(hp.targets.constant(robot.q_nominal), kp=2e-3)
+    hp.simulate(robot, x0, 0.05, None, engine="compiled", controller=ctrl)
+    assert sim._SETUPS == before
