@@ -389,8 +389,8 @@ def _setup_key(robot, x0, duration, inputs, representation, method, rtol, atol, 
         state = _state_key(x0) if method == "auto" or robot.controller is not None else None
     except (TypeError, ValueError, HydropinError):   # an argument _setup will refuse, by name
         return None
-    return (id(robot), id(inputs), None if inputs is None else inputs._token(inputs.m), arrays, options, scalars,
-            state)
+    m = robot.nu if robot.controller is not None else robot.m    # what the run checks the input for
+    return (id(robot), id(inputs), None if inputs is None else inputs._token(m), arrays, options, scalars, state)
 
 
 def _arg_key(a) -> Any:

@@ -128,9 +128,10 @@ def test_simulate_keeps_its_last_setups_and_never_serves_a_stale_one(robot):
     a = hp.simulate(robot, x0, 0.2, inputs, t_eval=t_eval, **kw)
     b = hp.simulate(robot, x0, 0.2, inputs, t_eval=t_eval, **kw)
     _same(a, b)
-    assert len(sim._SETUPS) == 2            # the first call's input was not yet checked for 2 cylinders
+    assert len(sim._SETUPS) == 1
+    setup = next(iter(sim._SETUPS.values()))[2]
     c = hp.simulate(robot, x0, 0.2, inputs, t_eval=t_eval, **kw)
-    assert len(sim._SETUPS) == 2
+    assert len(sim._SETUPS) == 1 and next(iter(sim._SETUPS.values()))[2] is setup
     _same(a, c)
     amp[1] = 8e-4                           # the input's array, changed in place
     d = hp.simulate(robot, x0, 0.2, inputs, t_eval=t_eval, **kw)
