@@ -15,6 +15,7 @@ from __future__ import annotations
 import dataclasses
 import inspect
 import math
+import threading
 import time
 from typing import Any, NamedTuple
 
@@ -352,10 +353,11 @@ def simulate(robot, x0, duration: float = 1.0, inputs=None, *, representation="p
                        max_steps=max_steps, max_wall_time=max_wall_time, warn=warn, accuracy=accuracy,
                        controller=controller, environment=environment, engine_options=engine_options)
         if key is not None:
-            if len(_SETUPS) >= SETUP_MEMO:
-                _SETUPS.pop(next(iter(_SETUPS)))
-            # the entry keeps the robot, the input and its parameters alive: the ids in the key stay theirs
-            _SETUPS[key] = (robot, inputs, setup, None if inputs is None else tuple(inputs.params.values()))
+            with _SETUPS_LOCK:     # simulate may run in several threads
+                while len(_SETUPS) >= SETUP_MEMO:
+                    _SETUPS.pop(next(iter(_SETUPS)))
+                # the entry keeps the robot, the input and its parameters alive: the ids in the key stay theirs
+                _SETUPS[key] = (robot, inputs, setup, None if inputs is None else tuple(inputs.params.values()))
     return _execute(setup, x0, raw=raw, warn=warn, start=start)
 
 
@@ -363,6 +365,7 @@ def simulate(robot, x0, duration: float = 1.0, inputs=None, *, representation="p
 #: checks once, as a :class:`PreparedRun` does).
 SETUP_MEMO = 8
 _SETUPS: dict = {}
+_SETUPS_LOCK = threading.Lock()
 
 
 def _setup_key(robot, x0, duration, inputs, representation, method, rtol, atol, t_eval, dt, engine,
