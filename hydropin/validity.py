@@ -348,15 +348,26 @@ def summary_causes(robot, summary) -> list[str]:
     if not plan["relief"] and hi[p0:s0].max() > OVERPRESSURE_FACTOR * hi[s0]:
         found.add(CAUSES.index("overpressure"))
     nv = plan["nv"]
-    if nv:
-        g = tab[g0:g0 + m * nv]
-        first = g[:, 0]
-        dom = np.argmax(np.abs(first.reshape(nv, m)), axis=0)     # column-major (m, nv): per cylinder
-        k = dom * m + plan["dom"]
-        ref = np.sign(first[k])
-        if np.any((ref == 0) | ((ref > 0) & (g[k, 2] < 0)) | ((ref < 0) & (g[k, 3] > 0))):
-            found.add(CAUSES.index("dead_point"))
+    if nv and _dead_point_possible(tab[g0:g0 + m * nv], m, nv):
+        found.add(CAUSES.index("dead_point"))
     return [CAUSES[i] for i in sorted(found)]
+
+
+def _dead_point_possible(rows: np.ndarray, m: int, nv: int) -> bool:
+    """Whether a cylinder's dominant moment arm (the largest |G[i, j]| of the first sample) is zero
+    there or changes sign over the run: ``rows`` are the summary rows of G, column-major (entry
+    G[i, j] at ``j m + i``), with the first sample, the minimum and the maximum in columns 0, 2 and 3.
+
+    In Python floats: a few dozen numbers, where each numpy call on them costs a microsecond (12 µs
+    with numpy, 3 µs so, on paper_2dof, after every run). The rows come from a finished run (finite).
+    """
+    first, low, high = rows[:, 0].tolist(), rows[:, 2].tolist(), rows[:, 3].tolist()
+    for i in range(m):
+        k = max(range(i, m * nv, m), key=lambda r: abs(first[r]))   # the first largest, as argmax picks
+        f = first[k]
+        if f == 0.0 or (f > 0.0 and low[k] < 0.0) or (f < 0.0 and high[k] > 0.0):
+            return True
+    return False
 
 
 def _issue(messages: list[str], warn: bool) -> list[str]:
