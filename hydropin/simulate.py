@@ -600,6 +600,7 @@ class PreparedRun:
         return _execute(setup, x0, raw=self._raw, warn=self._warn, start=start)
 
 
+_STATE_FIELDS = tuple(f.name for f in dataclasses.fields(State))   # (dataclasses.fields costs µs per call)
 #: How many initial states a :class:`PreparedRun` keeps a setup for when its setup reads x0.
 PREPARED_STATES = 8
 
@@ -607,8 +608,8 @@ PREPARED_STATES = 8
 def _state_key(x0) -> tuple:
     """An exact, hashable image of an initial state (a State's arrays, or a vector)."""
     if isinstance(x0, State):
-        parts = [getattr(x0, f.name) for f in dataclasses.fields(State)]
-        return ("state",) + tuple(None if a is None else np.asarray(a, dtype=float).tobytes() for a in parts)
+        return ("state",) + tuple(None if (a := getattr(x0, name)) is None else np.asarray(a, dtype=float).tobytes()
+                                  for name in _STATE_FIELDS)
     try:
         return ("vector", np.asarray(x0, dtype=float).tobytes())
     except (TypeError, ValueError):
