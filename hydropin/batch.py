@@ -199,14 +199,16 @@ def _x0_items(x0, B: int, nx: int, initial_representation: str) -> list:
         return [x0] * B
     if isinstance(x0, Sequence) and len(x0) == B and all(isinstance(s, State) for s in x0):
         return list(x0)
-    arr = np.asarray(x0, dtype=float)
+    expected = (f"`x0` must be None (rest states), a State, a callable robot -> State, a list of {B} States, "
+                f"or an array ({nx},) / ({B}, {nx}) of {initial_representation!r} vectors")
+    try:
+        arr = np.asarray(x0, dtype=float)
+    except (TypeError, ValueError):
+        raise OptionError(f"{expected}; got {type(x0).__name__} {x0!r:.80}.") from None
     if arr.shape == (nx,):
         return [arr] * B
     if arr.shape != (B, nx):
-        raise OptionError(
-            f"`x0` must be None (rest states), a State, a callable robot -> State, a list of {B} States, "
-            f"or an array ({nx},) / ({B}, {nx}) of {initial_representation!r} vectors; got shape {arr.shape}."
-        )
+        raise OptionError(f"{expected}; got shape {arr.shape}.")
     return list(arr)
 
 

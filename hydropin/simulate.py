@@ -374,9 +374,12 @@ def _setup_key(robot, x0, duration, inputs, representation, method, rtol, atol, 
                engine_options) -> tuple | None:
     """A key of everything :func:`_setup` reads, by value (arrays by their bytes, an input by its parameters'
     values: one changed in place gets a new key), or None when an argument cannot be keyed safely: a
-    callable or an object a caller could change in place (a controller or loads passed here, a
-    representation instance), an input that is not a built-in one."""
+    callable or an object a caller could change in place (a controller or loads, passed here or attached
+    to the robot: their targets and numbers may be the caller's arrays), a representation instance, an
+    input that is not a built-in one."""
     if controller is not None or environment is not None or callable(external_force) or progress not in (False, None):
+        return None
+    if robot.elements:
         return None
     if not (isinstance(representation, str) and isinstance(initial_representation, str)):
         return None
@@ -388,12 +391,12 @@ def _setup_key(robot, x0, duration, inputs, representation, method, rtol, atol, 
         scalars = (duration, method, rtol, dt, engine, representation, initial_representation, casimir_reference,
                    max_step, external_force_frame, first_step, max_steps, max_wall_time, bool(warn), accuracy)
         hash((options, scalars))
-        # a controller's targets and method="auto" read x0: one setup per initial state
-        state = _state_key(x0) if method == "auto" or robot.controller is not None else None
+        # method="auto" reads x0: one setup per initial state
+        state = _state_key(x0) if method == "auto" else None
     except (TypeError, ValueError, HydropinError):   # an argument _setup will refuse, by name
         return None
-    m = robot.nu if robot.controller is not None else robot.m    # what the run checks the input for
-    return (id(robot), id(inputs), None if inputs is None else inputs._token(m), arrays, options, scalars, state)
+    return (id(robot), id(inputs), None if inputs is None else inputs._token(robot.m), arrays, options, scalars,
+            state)
 
 
 def _arg_key(a) -> Any:

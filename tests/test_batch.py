@@ -12,7 +12,7 @@ pytest.importorskip("casadi")
 import hydropin as hp
 from hydropin.batch import apply_design, simulate_batch
 from hydropin.engines._codegen import find_compiler
-from hydropin.errors import DesignError, SimulationError
+from hydropin.errors import DesignError, OptionError, SimulationError
 from hydropin.simulate import initial_vector, simulate_compiled
 
 pytestmark = pytest.mark.skipif(find_compiler() is None, reason="no C compiler")
@@ -133,6 +133,9 @@ def test_initial_states_options(paper, rng):
     np.testing.assert_allclose(res.q[:, 0], np.tile(q0, (2, 1)))
     with pytest.raises(SimulationError, match="`x0` must be"):
         simulate_batch(paper, designs, x0=np.zeros(3), duration=0.005, method="RK4")
+    for bad in ("abc", {"q": 1}, [paper.rest_state(), np.zeros(paper.nx)], object()):   # named, not a numpy error
+        with pytest.raises(OptionError, match=r"`x0` must be None \(rest states\), a State.*; got"):
+            simulate_batch(paper, designs, x0=bad, duration=0.005, method="RK4")
 
 
 def test_failed_design_raise_or_nan(paper, rng):

@@ -154,6 +154,13 @@ def test_simulate_keeps_its_last_setups_and_never_serves_a_stale_one(robot):
         _same(got, hp.simulate(robot, s, 0.2, inputs, engine="compiled", method="auto", t_eval=t_eval))
     # a controller passed to the call is not kept (the caller may change it): every call builds its own setup
     before = dict(sim._SETUPS)
-    ctrl = hp.control.position(hp.targets.constant(robot.q_nominal), kp=2e-3)
+    target = robot.q_nominal + 0.05
+    ctrl = hp.control.position(hp.targets.constant(target), kp=2e-3)
     hp.simulate(robot, x0, 0.05, None, engine="compiled", controller=ctrl)
     assert sim._SETUPS == before
+    # nor one attached to the robot: its target array is the caller's, and may change in place
+    controlled = robot.with_controller(ctrl)
+    first = hp.simulate(controlled, x0, 0.2, None, engine="compiled")
+    target[:] = robot.q_nominal - 0.1
+    moved = hp.simulate(controlled, x0, 0.2, None, engine="compiled")
+    assert sim._SETUPS == before and not np.allclose(moved.q[-1], first.q[-1])
