@@ -116,10 +116,12 @@ def run_paper_design(out_dir, *, iterations: int = 50, engine: str = "auto", pro
 
 
 def _row(case: str, rep: str, res, wall: float) -> str:
-    """One table row of a run: case, form, the design, F, e1–e3, evaluations, wall time."""
+    """One table row of a run: case, form, the design, F, e1–e3, evaluations (and how many of them were
+    simulated: the problem's cache answers a design the swarm asks for again), wall time."""
     v = res.result.values
     return (f"| {case} | {rep} | " + " | ".join(f"{x:.4f}" for x in res.x) +
-            f" | {res.score:.5f} | {v['e1']:.4g} | {v['e2']:.4g} | {v['e3']:.4g} | {res.n_evaluations} | {wall:.2f} |")
+            f" | {res.score:.5f} | {v['e1']:.4g} | {v['e2']:.4g} | {v['e3']:.4g} | {res.n_evaluations} | "
+            f"{res.n_evaluations - res.n_cached} | {wall:.2f} |")
 
 
 def _wall_markdown(results, nominal, walls, rep, cases) -> str:
@@ -130,8 +132,8 @@ def _wall_markdown(results, nominal, walls, rep, cases) -> str:
              "`hydropin.design.problem.tip_wall`: penalty contact 1e7 N/m, friction 0.8). e3 is then the force "
              "the cylinders build up at the blocked tip, which grows with the moment arms, so it trades against "
              f"e1 and e2. Nominal: e3 = {nominal['e3']:.4g} N against the wall.", "",
-             "| case | form | a1 | a2 | b1 | b2 | F | e1 | e2 [m²] | e3 at the wall [N] | evaluations | wall [s] |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| case | form | a1 | a2 | b1 | b2 | F | e1 | e2 [m²] | e3 at the wall [N] | evaluations | simulated | "
+             "wall [s] |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for c in cases:
         lines.append(_row(c, rep, results[c], walls[c]))
     if len(cases) > 1:
@@ -169,8 +171,8 @@ def _markdown(results, walls, nominal, engine, particles, iterations, seed, reps
              f"PSO: {particles} particles, inertia 1, c1 = c2 = 0.4, seed {seed}, {iterations} iterations; "
              "velocity clamped to 0.2 × range, shrinking linearly to 0 (with inertia 1 an unclamped swarm never "
              f"settles); positions clipped to the bounds. Engine `{engine}`, RK45 rtol 1e-7, 401 output samples.", "",
-             "| case | form | a1 | a2 | b1 | b2 | F | e1 | e2 [m²] | e3 [N] | evaluations | wall [s] |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| case | form | a1 | a2 | b1 | b2 | F | e1 | e2 [m²] | e3 [N] | evaluations | simulated | wall [s] |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for c in cases:
         for r in reps:
             lines.append(_row(c, r, results[(c, r)], walls[(c, r)]))
