@@ -282,14 +282,7 @@ def _robot_delta(base, r) -> dict | None:
 
 def _from_delta(base, delta: dict | None):
     """The design a worker set up, rebuilt on ``base`` from :func:`_robot_delta` (checked there)."""
-    if delta is None:
-        return base
-    new = object.__new__(type(base))
-    for f in dataclasses.fields(base):
-        object.__setattr__(new, f.name, delta[f.name] if f.name in delta else getattr(base, f.name))
-    if not {"model", "q_nominal", "end_effector"} & set(delta):   # what model_memo's entries depend on
-        new.__dict__["_model_memo"] = base.__dict__.setdefault("_model_memo", {})
-    return new
+    return base if delta is None else base._unchecked_variant(delta)
 
 
 def _setup_designs(job: _SetupJob, base, rep, lo: int, designs, x0_items) -> _SetupPart:

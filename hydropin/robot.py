@@ -530,12 +530,19 @@ class Robot:
                 _validate_cylinder_numbers(spec, where)
                 raise
             cylinders[i] = cyl
+        new = self._unchecked_variant({"cylinders": tuple(cylinders)})
+        warn_suspicious(new)   # the rest of validate_robot: warnings only, for the changed numbers
+        return new
+
+    def _unchecked_variant(self, changes: Mapping[str, Any]) -> "Robot":
+        """This robot with some fields replaced (``field -> value``), not validated again: the caller checked
+        the new values (:meth:`replace_cylinders`; a design a batch's worker set up). The variant shares
+        :meth:`model_memo` unless the model, the nominal posture or the end effector is among the changes."""
         new = object.__new__(type(self))
         for f in dataclasses.fields(self):
-            object.__setattr__(new, f.name, getattr(self, f.name))
-        object.__setattr__(new, "cylinders", tuple(cylinders))
-        new.__dict__["_model_memo"] = self.__dict__.setdefault("_model_memo", {})
-        warn_suspicious(new)   # the rest of validate_robot: warnings only, for the changed numbers
+            object.__setattr__(new, f.name, changes[f.name] if f.name in changes else getattr(self, f.name))
+        if not {"model", "q_nominal", "end_effector"} & set(changes):
+            new.__dict__["_model_memo"] = self.__dict__.setdefault("_model_memo", {})
         return new
 
     def model_memo(self, key: tuple, make: Callable[[], Any]) -> Any:

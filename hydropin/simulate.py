@@ -388,8 +388,11 @@ def _setup_key(robot, x0, duration, inputs, representation, method, rtol, atol, 
     try:
         arrays = tuple(_arg_key(a) for a in (atol, t_eval, external_force))
         options = tuple(sorted(engine_options.items()))
-        scalars = (duration, method, rtol, dt, engine, representation, initial_representation, casimir_reference,
-                   max_step, external_force_frame, first_step, max_steps, max_wall_time, bool(warn), accuracy)
+        # with their types: True == 1 == 1.0, but a bool duration is refused and 1.0 is not
+        scalars = tuple((type(v), v) for v in (duration, method, rtol, dt, engine, representation,
+                                               initial_representation, casimir_reference, max_step,
+                                               external_force_frame, first_step, max_steps, max_wall_time, warn,
+                                               accuracy))
         hash((options, scalars))
         # method="auto" reads x0: one setup per initial state
         state = _state_key(x0) if method == "auto" else None

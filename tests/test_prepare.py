@@ -146,6 +146,10 @@ def test_simulate_keeps_its_last_setups_and_never_serves_a_stale_one(robot):
     other = robot.replace_cylinder("cyl1", cap_area=8e-4)
     assert not np.array_equal(hp.simulate(other, other.rest_state(), 0.2, inputs, t_eval=t_eval, **kw).q, e.q)
     assert len(sim._SETUPS) <= sim.SETUP_MEMO
+    # a kept setup is no way around a check: True equals 1.0, but a bool is not a duration
+    hp.simulate(robot, x0, 1.0, inputs, **kw)
+    with pytest.raises(OptionError, match="duration"):
+        hp.simulate(robot, x0, True, inputs, **kw)
     # method="auto" reads x0: another start, another choice
     starts = [robot.rest_state(), robot.rest_state(robot.q_nominal + [0.2, -0.3])]
     for s in starts + starts:
