@@ -440,6 +440,10 @@ def test_repeated_designs_are_answered_from_the_cache_with_the_same_results(pape
     assert simulated == [5, 1] and rescored[0].score == pytest.approx(rescored[0].normalized["e1"])
     problem.set_nominal_values({"e1": 1.0, "e2": 1.0, "e3": 1.0})
     assert problem.evaluate_batch(X[:1])[0].score == pytest.approx(first[0].values["e1"]) and simulated[-1] == 1
+    # another robot in place of the first (a variant with other areas): scored again, not served from the cache
+    problem.robot = paper.replace_cylinder("cyl1", cap_area=9e-4)
+    swapped = problem.evaluate_batch(X[:1])[0]
+    assert simulated[-1] == 1 and len(simulated) == 4 and swapped.values["e3"] != first[0].values["e3"]
 
 
 def test_the_cache_stays_bounded_and_a_batch_larger_than_it_is_whole(paper, space, monkeypatch):

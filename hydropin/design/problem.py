@@ -647,12 +647,15 @@ class DesignProblem:
     def _store(self) -> "OrderedDict[bytes, DesignResult]":
         """The cache of scored designs, emptied when anything a score depends on has been changed."""
         nominal = self._nominal
-        settings = (id(self.robot), id(self.space), tuple(map(id, self.objectives)), tuple(map(id, self.constraints)),
-                    tuple(self.weights.items()), self.normalize, self.representation, self.engine, repr(self.step),
-                    id(self.batch_simulator), None if nominal is None else tuple(nominal.items()))
-        if settings != self._scored_for:
+        # objects compared by identity (kept here, so no other object can take an id they had), numbers by value
+        objects = (self.robot, self.space, *self.objectives, *self.constraints, self.batch_simulator)
+        values = (tuple(self.weights.items()), self.normalize, self.representation, self.engine, repr(self.step),
+                  None if nominal is None else tuple(nominal.items()))
+        old = self._scored_for
+        if old is None or len(old[0]) != len(objects) or any(a is not b for a, b in zip(old[0], objects)) \
+                or old[1] != values:
             self._scored.clear()
-            self._scored_for = settings
+            self._scored_for = (objects, values)
         return self._scored
 
     def _evaluate_fresh(self, X: np.ndarray, executor, chunksize: int | None) -> list[DesignResult]:
