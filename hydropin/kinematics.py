@@ -107,7 +107,7 @@ class PinocchioPoints:
 class FrozenPoints(PinocchioPoints):
     """:class:`PinocchioPoints` at one configuration, kept for reuse: each joint's frame is read from
     Pinocchio once. The design variants of a model at its nominal posture share one (their
-    kinematics then skip the Data allocation and ``computeJointJacobians``: 60 -> 15 µs on
+    kinematics then skip the Data allocation and ``computeJointJacobians``: 60 -> 38 µs on
     paper_2dof); its arrays must not be changed."""
 
     def __init__(self, model, q: np.ndarray):
