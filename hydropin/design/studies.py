@@ -215,6 +215,9 @@ class Study:
     budgets: Mapping[str, Budget]
 
 
+#: Both studies' budgets: ``full`` 24 × 12 = 288 designs, ``ci`` 6 × 2 (what CI runs).
+BUDGETS: Mapping[str, Budget] = {"full": Budget(24, 12), "ci": Budget(6, 2)}
+
 STUDIES: dict[str, Study] = {
     "excavator_dig": Study(
         "excavator_dig", "excavator_3dof digging into a wall under position control",
@@ -222,14 +225,14 @@ STUDIES: dict[str, Study] = {
         _excavator_objectives,
         {"e3": 0.5, "approach_tracking": 0.25, "hydraulic_energy": 0.25}, ("stroke", "dead_point"),
         StepResponse(duration=1.5, n_samples=301, method="ROS23", rtol=1e-6),
-        {"full": Budget(24, 12), "ci": Budget(6, 2)}),
+        BUDGETS),
     "panda_pick_place": Study(
         "panda_pick_place", "3-cylinder Panda carrying 2 kg from pick to place",
         panda_pick_place_robot, partial(_attachment_space, entries=PANDA_VARIABLES, rel=0.25, name="panda_pick_place"),
         _panda_objectives,
         {"tracking": 0.4, "hydraulic_energy": 0.3, "force_capacity_min": 0.3}, ("stroke", "dead_point"),
         StepResponse(duration=2.7, n_samples=271, method="ROS23", rtol=1e-6),
-        {"full": Budget(24, 12), "ci": Budget(6, 2)}),
+        BUDGETS),
 }
 
 
