@@ -34,7 +34,7 @@ from hydropin.progress import Progress
 from hydropin.representations import REFERENCES, REPRESENTATIONS, Representation, convert_state, get_representation
 from hydropin.robot import State
 from hydropin.schema import pack_params
-from hydropin.summary import Summary, summarize
+from hydropin.summary import summarize
 from hydropin.trajectory import LazyTrajectory, robot_metadata
 from hydropin.validity import check_states, check_trajectory, summary_causes
 
@@ -386,13 +386,12 @@ def _setup_key(robot, x0, duration, inputs, representation, method, rtol, atol, 
     if inputs is not None and (not isinstance(inputs, Input) or inputs.code is None):
         return None
     try:
-        arrays = tuple(_arg_key(a) for a in (atol, t_eval, external_force))
-        options = tuple(sorted(engine_options.items()))
+        arrays = (_arg_key(atol), _arg_key(t_eval), _arg_key(external_force))
+        options = tuple(sorted(engine_options.items())) if engine_options else ()
+        values = (duration, method, rtol, dt, engine, representation, initial_representation, casimir_reference,
+                  max_step, external_force_frame, first_step, max_steps, max_wall_time, warn, accuracy)
         # with their types: True == 1 == 1.0, but a bool duration is refused and 1.0 is not
-        scalars = tuple((type(v), v) for v in (duration, method, rtol, dt, engine, representation,
-                                               initial_representation, casimir_reference, max_step,
-                                               external_force_frame, first_step, max_steps, max_wall_time, warn,
-                                               accuracy))
+        scalars = (values, tuple(map(type, values)))
         hash((options, scalars))
         # method="auto" reads x0: one setup per initial state
         state = _state_key(x0) if method == "auto" else None
@@ -432,6 +431,7 @@ class _Setup(NamedTuple):   # a tuple: built on every hp.simulate call, where a 
     initial_representation: Any
     casimir_reference: str
     progress: Any
+    run: Any              # eng.bind(robot, rep, P, opts): the engine's run from X0, its set-up done once
 
 
 def _setup(robot, x0, duration, inputs, *, representation, method, rtol, atol, t_eval, dt, engine,
@@ -482,21 +482,24 @@ def _setup(robot, x0, duration, inputs, *, representation, method, rtol, atol, t
     opts = dataclasses.replace(opts, inputs=opts.inputs.snapshot())
     auto_stats = None if auto is None else {**auto.as_stats(), "requested_method": "auto",
                                             "auto_accuracy": 1e-6 if accuracy is None else accuracy}
-    return _Setup(robot, eng, rep, opts, _packed(robot, d_const), derived, method, rtol, dt, atol, auto_stats,
-                  external_force, initial_representation, casimir_reference, progress)
+    P = _packed(robot, d_const)
+    return _Setup(robot, eng, rep, opts, P, derived, method, rtol, dt, atol, auto_stats, external_force,
+                  initial_representation, casimir_reference, progress, eng.bind(robot, rep, P[None, :], opts))
 
 
 def _execute(setup: _Setup, x0, *, raw: bool, warn: bool, start: float):
     """One run of a checked setup from ``x0``: the engine's loop, the validity checks, the Trajectory."""
     robot, eng, rep, opts, P, method = setup.robot, setup.eng, setup.rep, setup.opts, setup.P, setup.method
-    bar = Progress(f"simulate {robot.name} [{rep.name}, {method}]", opts.duration, setup.progress, unit="s")
-    if bar.enabled:
-        opts = dataclasses.replace(opts, progress=bar)
     y0 = initial_vector(robot, x0, rep, setup.initial_representation, setup.casimir_reference)
-    try:
-        run = eng.run(robot, rep, y0[None, :], P[None, :], opts)
-    finally:
-        bar.close()
+    bar = None if setup.progress is False else Progress(f"simulate {robot.name} [{rep.name}, {method}]",
+                                                        opts.duration, setup.progress, unit="s")
+    if bar is None or not bar.enabled:
+        run = setup.run(y0[None, :])      # the engine's set-up was done once, in _setup
+    else:
+        try:
+            run = eng.run(robot, rep, y0[None, :], P[None, :], dataclasses.replace(opts, progress=bar))
+        finally:
+            bar.close()
     st = run.stats[0]
     if not st.ok:
         cls = SimulationInterrupted if st.status == -7 else SimulationError
@@ -512,7 +515,7 @@ def _execute(setup: _Setup, x0, *, raw: bool, warn: bool, start: float):
         stats["dt"] = fixed_grid(opts.duration, setup.dt)[1]
     if setup.auto is not None:
         stats.update(setup.auto)     # the choice's stats entries, made once in _setup
-    check = None if run.summary is None else Summary(robot, run.summary[0], t)
+    check = None if run.summary is None else run.summary[0]   # the loop's reductions: a summary table
     if raw:
         if warn and (check is None or summary_causes(robot, check)):
             check_states(robot, rep, t, X)

@@ -324,7 +324,9 @@ def _check_plan(robot) -> dict:
     if getattr(fl, "pump", False):
         lo[s0], cause_lo[s0] = SUPPLY_SAG_FACTOR * fl.supply_pressure, CAUSES.index("supply_sag")
     return {"lo": lo, "hi": hi, "cause_lo": cause_lo, "cause_hi": cause_hi, "relief": relief is not None,
-            "rows": (p0, s0, s0 + 1), "nv": nv, "dom": np.arange(m)}
+            "rows": (p0, s0, s0 + 1), "nv": nv, "dom": np.arange(m),
+            # the same limits as Python numbers, for summary_causes
+            "limits": list(zip(lo.tolist(), hi.tolist(), cause_lo.tolist(), cause_hi.tolist()))}
 
 
 def summary_causes(robot, summary) -> list[str]:
@@ -341,31 +343,36 @@ def summary_causes(robot, summary) -> list[str]:
     plan = robot.memo(("check_plan",), lambda: _check_plan(robot))
     tab = summary if isinstance(summary, np.ndarray) else summary.table
     p0, s0, g0 = plan["rows"]
-    lo, hi = tab[:g0, 2], tab[:g0, 3]
-    found = set(plan["cause_lo"][lo < plan["lo"]].tolist()) | set(plan["cause_hi"][hi > plan["hi"]].tolist())
+    nv = plan["nv"]
+    # In Python floats: a few dozen numbers, where each numpy call on them costs a microsecond (6 -> 3 µs
+    # after every run on paper_2dof). The table comes from a finished run (finite), so max() and the
+    # comparisons are numpy's.
+    rows = tab[:g0 + m * nv, :4].tolist()     # first, last, min, max of each watched entry
+    found = set()
+    for (_, _, low, high), (lo, hi, cause_lo, cause_hi) in zip(rows, plan["limits"]):
+        if low < lo:
+            found.add(cause_lo)
+        if high > hi:
+            found.add(cause_hi)
     # Without a relief valve: overpressure against 1.5 x the largest supply sample (as find_problems
     # reads traj.p_supply).
-    if not plan["relief"] and hi[p0:s0].max() > OVERPRESSURE_FACTOR * hi[s0]:
+    if not plan["relief"] and max(r[3] for r in rows[p0:s0]) > OVERPRESSURE_FACTOR * rows[s0][3]:
         found.add(CAUSES.index("overpressure"))
-    nv = plan["nv"]
-    if nv and _dead_point_possible(tab[g0:g0 + m * nv], m, nv):
+    if nv and _dead_point_possible(rows[g0:], m, nv):
         found.add(CAUSES.index("dead_point"))
     return [CAUSES[i] for i in sorted(found)]
 
 
-def _dead_point_possible(rows: np.ndarray, m: int, nv: int) -> bool:
+def _dead_point_possible(rows: list, m: int, nv: int) -> bool:
     """Whether a cylinder's dominant moment arm (the largest |G[i, j]| of the first sample) is zero
-    there or changes sign over the run: ``rows`` are the summary rows of G, column-major (entry
-    G[i, j] at ``j m + i``), with the first sample, the minimum and the maximum in columns 0, 2 and 3.
-
-    In Python floats: a few dozen numbers, where each numpy call on them costs a microsecond (12 µs
-    with numpy, 3 µs so, on paper_2dof, after every run). The rows come from a finished run (finite).
+    there or changes sign over the run: ``rows`` are the summary rows of G as lists, column-major
+    (entry G[i, j] at ``j m + i``), with the first sample, the minimum and the maximum at 0, 2 and 3
+    (12 µs with numpy, 2 µs so, on paper_2dof, after every run).
     """
-    first, low, high = rows[:, 0].tolist(), rows[:, 2].tolist(), rows[:, 3].tolist()
     for i in range(m):
-        k = max(range(i, m * nv, m), key=lambda r: abs(first[r]))   # the first largest, as argmax picks
-        f = first[k]
-        if f == 0.0 or (f > 0.0 and low[k] < 0.0) or (f < 0.0 and high[k] > 0.0):
+        k = max(range(i, m * nv, m), key=lambda r: abs(rows[r][0]))   # the first largest, as argmax picks
+        f = rows[k][0]
+        if f == 0.0 or (f > 0.0 and rows[k][2] < 0.0) or (f < 0.0 and rows[k][3] > 0.0):
             return True
     return False
 

@@ -126,6 +126,21 @@ class CompiledKernel:
         self._lib.hp_eval_rhs(self._ptr(x), self._ptr(u), self._ptr(p), self._ptr(out))
         return out
 
+    def bind(self, method: str, p: np.ndarray, *, t0: float, t1: float, dt: float, rtol: float,
+             atol: np.ndarray, first_step: float, max_step: float, max_steps: int, input_kind: int, input_n: int,
+             input_data: np.ndarray, t_eval: np.ndarray | None, watch: int = 0, keep_states: bool = True,
+             sample_period: float = 0.0) -> "KernelCall":
+        """The loop's arguments that do not change from one start to the next, checked and converted once.
+
+        ``bind(...)(x0, capacity=...)`` equals :meth:`simulate` with the same arguments; a caller that
+        runs one setting from many initial states (``hp.simulate`` with kept set-ups, ``hp.prepare``)
+        pays the conversions once. Parameters as in :meth:`simulate`.
+        """
+        return KernelCall(self, method, p, t0=t0, t1=t1, dt=dt, rtol=rtol, atol=atol, first_step=first_step,
+                          max_step=max_step, max_steps=max_steps, input_kind=input_kind, input_n=input_n,
+                          input_data=input_data, t_eval=t_eval, watch=watch, keep_states=keep_states,
+                          sample_period=sample_period)
+
     def simulate(self, method: str, x0: np.ndarray, p: np.ndarray, *, t0: float, t1: float,
                  dt: float, rtol: float, atol: np.ndarray, first_step: float, max_step: float,
                  max_steps: int, input_kind: int, input_n: int, input_data: np.ndarray,
@@ -172,47 +187,85 @@ class CompiledKernel:
         summary : (B, W, len(WATCH_STATS)) array or None
             The reductions (``watch`` > 0 and the kernel has them).
         """
-        x0 = np.ascontiguousarray(np.atleast_2d(x0), dtype=float)
-        p = np.ascontiguousarray(np.atleast_2d(p), dtype=float)
-        B = x0.shape[0]
-        if p.shape != (B, self.np) or x0.shape != (B, self.nx):
-            raise SimulationError(f"kernel expects x0 ({B}, {self.nx}) and p ({B}, {self.np}); "
-                                  f"got {x0.shape} and {p.shape}.")
-        record = t_eval is None
-        if record:
+        call = self.bind(method, p, t0=t0, t1=t1, dt=dt, rtol=rtol, atol=atol, first_step=first_step,
+                         max_step=max_step, max_steps=max_steps, input_kind=input_kind, input_n=input_n,
+                         input_data=input_data, t_eval=t_eval, watch=watch, keep_states=keep_states,
+                         sample_period=sample_period)
+        return call(x0, capacity=capacity, t_stop=t_stop, irq_fd=irq_fd, wall_budget=wall_budget)
+
+
+_LONG = np.int64 if ctypes.sizeof(ctypes.c_long) == 8 else np.int32   # the driver's statistics entries
+
+
+class KernelCall:
+    """One setting of a :class:`CompiledKernel`'s loop, bound to its design parameters: called with the
+    initial states. Made by :meth:`CompiledKernel.bind`; it keeps its converted arrays alive, because the C
+    call reads them through raw addresses."""
+
+    def __init__(self, kernel: CompiledKernel, method: str, p: np.ndarray, *, t0: float, t1: float, dt: float,
+                 rtol: float, atol: np.ndarray, first_step: float, max_step: float, max_steps: int,
+                 input_kind: int, input_n: int, input_data: np.ndarray, t_eval: np.ndarray | None,
+                 watch: int = 0, keep_states: bool = True, sample_period: float = 0.0):
+        self.kernel = kernel
+        nx = kernel.nx
+        self.p = np.ascontiguousarray(np.atleast_2d(p), dtype=float)
+        B = self.B = self.p.shape[0]
+        if self.p.shape != (B, kernel.np):
+            raise SimulationError(f"kernel expects p ({B}, {kernel.np}); got {self.p.shape}.")
+        self.record = t_eval is None
+        self.t_eval = np.zeros(1) if self.record else np.ascontiguousarray(t_eval, dtype=float)
+        atol = np.asarray(atol, dtype=float)
+        self.per_design = atol.ndim == 2
+        self.atol = np.ascontiguousarray(atol if self.per_design else np.broadcast_to(atol, (nx,)), dtype=float)
+        if self.per_design and atol.shape != (B, nx):
+            raise SimulationError(f"per-design `atol` must have shape ({B}, {nx}), got {atol.shape}.")
+        self.data = np.ascontiguousarray(input_data if np.size(input_data) else np.zeros(1), dtype=float)
+        self.share = not keep_states and not self.record and watch in (1, 2)
+        self.nw = kernel.watch_n[watch] if watch in (1, 2) else 0
+        self.watch = int(watch if self.nw else 0)
+        ptr = CompiledKernel._ptr
+        # The arguments from the time span to the output times, in the driver's order, converted once.
+        self._head = (METHOD_CODES[method], B)
+        self._middle = (float(t0), float(t1), float(dt), float(rtol), ptr(self.atol), nx if self.per_design else 0,
+                        float(first_step), float(max_step), int(max_steps), int(input_kind), int(input_n),
+                        ptr(self.data))
+        self._t_eval = ptr(self.t_eval)
+        self._tail = (self.watch,)
+        self._period = float(sample_period)
+
+    def __call__(self, x0: np.ndarray, *, capacity: int = 0, t_stop: np.ndarray | None = None, irq_fd: int = -1,
+                 wall_budget: float = float("inf")):
+        """Run from ``x0`` (B, nx); returns ``(t, X, stats, summary)`` as :meth:`CompiledKernel.simulate`."""
+        kernel, B, nx = self.kernel, self.B, self.kernel.nx
+        if not (type(x0) is np.ndarray and x0.dtype == np.float64 and x0.flags.c_contiguous):
+            x0 = np.ascontiguousarray(np.atleast_2d(x0), dtype=float)
+        if x0.shape != (B, nx):
+            raise SimulationError(f"kernel expects x0 ({B}, {nx}) and p ({B}, {kernel.np}); "
+                                  f"got {x0.shape} and {self.p.shape}.")
+        if self.record:
             n = int(capacity)
-            t_eval = np.zeros(1)
             t_rec = np.empty((B, n))
             n_eval = -n
         else:
-            t_eval = np.ascontiguousarray(t_eval, dtype=float)
-            n = t_eval.size
-            t_rec = np.zeros(1)
+            n = self.t_eval.size
+            t_rec = _ONE
             n_eval = n
-        atol = np.asarray(atol, dtype=float)
-        per_design = atol.ndim == 2
-        atol = np.ascontiguousarray(atol if per_design else np.broadcast_to(atol, (self.nx,)), dtype=float)
-        if per_design and atol.shape != (B, self.nx):
-            raise SimulationError(f"per-design `atol` must have shape ({B}, {self.nx}), got {atol.shape}.")
-        data = np.ascontiguousarray(input_data if np.size(input_data) else np.zeros(1), dtype=float)
-        share = not keep_states and not record and watch in (1, 2)
-        out = np.empty((1 if share else B, n, self.nx))
-        cl = np.int64 if ctypes.sizeof(ctypes.c_long) == 8 else np.int32
-        stats = np.zeros((B, 7), dtype=cl)
+        out = np.empty((1 if self.share else B, n, nx))
+        stats = np.zeros((B, 7), dtype=_LONG)
         if t_stop is None or t_stop.shape != (B,) or t_stop.dtype != np.float64 or not t_stop.flags.c_contiguous:
             t_stop = np.empty(B)
-        nw = self.watch_n[watch] if watch in (1, 2) else 0
+        nw = self.nw
         summary = np.empty((B, nw, len(WATCH_STATS))) if nw else np.zeros(1)
-        self._lib.hp_simulate(
-            METHOD_CODES[method], B, self._ptr(x0), self._ptr(p),
-            float(t0), float(t1), float(dt), float(rtol), self._ptr(atol), self.nx if per_design else 0,
-            float(first_step), float(max_step), int(max_steps),
-            int(input_kind), int(input_n), self._ptr(data),
-            n_eval, self._ptr(t_eval), self._ptr(out), self._ptr(t_rec),
-            self._ptr(stats), self._ptr(t_stop), int(irq_fd), float(wall_budget), int(watch if nw else 0),
-            self._ptr(summary), int(share), float(sample_period),
-        )
-        return (t_rec if record else None), out, stats, (summary if nw else None)
+        ptr = CompiledKernel._ptr
+        kernel._lib.hp_simulate(*self._head, ptr(x0), ptr(self.p), *self._middle, n_eval, self._t_eval, ptr(out),
+                                ptr(t_rec), ptr(stats), ptr(t_stop), int(irq_fd), float(wall_budget), *self._tail,
+                                ptr(summary), int(self.share), self._period)
+        return (t_rec if self.record else None), out, stats, (summary if nw else None)
+
+
+#: A one-entry buffer the driver is handed where it writes nothing (the recorded times of a run with
+#: output times): never written, so one array serves every call.
+_ONE = np.zeros(1)
 
 
 #: Modules whose code ends up in (or decides) a generated binary: any edit gives new cache keys.

@@ -16,6 +16,7 @@ messages are defined here once for every engine.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Any, Callable
@@ -196,6 +197,13 @@ class Engine:
 
     def run(self, robot, representation, X0: np.ndarray, params: np.ndarray, options: RunOptions) -> RawRun:
         raise NotImplementedError
+
+    def bind(self, robot, representation, params: np.ndarray, options: RunOptions) -> Callable[[np.ndarray], RawRun]:
+        """:meth:`run` with everything but the initial states fixed: ``bind(robot, rep, P, options)(X0)``
+        equals ``run(robot, rep, X0, P, options)``. An engine with per-run set-up of its own (the compiled
+        one: the kernel, its arguments) does it once here, for a caller that runs one setting from many
+        starts; this default calls :meth:`run` each time."""
+        return functools.partial(self.run, robot, representation, params=params, options=options)
 
 
 def failure_message(robot, method: str, engine: str, st: Stats, who: str = "") -> str:

@@ -32,13 +32,13 @@ import numpy as np
 from hydropin.elements import sample_period
 from hydropin.engines._casadi_fallback import run_fallback
 from hydropin.engines._casadi_rhs import build_rhs_function, topology_key
-from hydropin.engines._codegen import METHOD_CODES, CompiledKernel, build_kernel, find_compiler, kernel_key
+from hydropin.engines._codegen import METHOD_CODES, build_kernel, find_compiler, kernel_key
 from hydropin.engines.base import Engine, RawRun, RunOptions, Stats, fixed_grid
 from hydropin.errors import OptionError
 from hydropin.schema import ParamLayout, check_params
 from hydropin.summary import WATCH_LEVELS
 
-__all__ = ["get_kernel", "encode_input", "COMPILED_METHODS", "INPUT_KINDS", "run_kernel",
+__all__ = ["get_kernel", "encode_input", "COMPILED_METHODS", "INPUT_KINDS", "run_kernel", "BoundKernel",
            "CompiledEngine"]
 
 COMPILED_METHODS = tuple(METHOD_CODES)
@@ -226,45 +226,76 @@ def run_kernel(kernel: _Kernel, method: str, X0: np.ndarray, P: np.ndarray, *, d
         Seconds spent in the loop.
     summary : (B, W, len(WATCH_STATS)) array or None
     """
-    kind, n_in, data = encode_input(inputs, inputs.m)
-    if period and kernel.impl is None:
-        raise OptionError("a sampled controller (rate=...) needs the compiled loop (a C compiler); without one use "
-                          "engine='reference' or a continuous controller (rate=None).")
-    if method in ("RK4", "ABM4"):
-        n, h = fixed_grid(duration, dt)
-        t_out = h * np.arange(n + 1) if t_eval is None else np.asarray(t_eval, dtype=float)
-    else:
-        n, h = 0, 0.0
-        t_out = None if t_eval is None else np.asarray(t_eval, dtype=float)
-    if kernel.impl is None:
-        t_f, X_f, st_f, wall_f = run_fallback(kernel.function(), method, X0, P, duration=duration, n=n, h=h,
-                                              rtol=rtol, atol=atol, t_out=t_out, inputs=inputs,
-                                              max_step=max_step, max_steps=max_steps)
-        return t_f, X_f, _fallback_stats(kernel, st_f, t_f, X_f, P, duration), wall_f, None
-    impl: CompiledKernel = kernel.impl
-    cap = RECORD_CAPACITY
-    t_stop = np.empty(X0.shape[0])
-    deadline = time.monotonic() + max_wall_time
-    level = 0 if watch is None else 1 + WATCH_LEVELS.index(watch)
-    while True:
-        start = time.perf_counter()
-        with interrupt_fd() as fd:
-            t_rec, X, stats, summary = impl.simulate(
-                method, X0, P, t0=0.0, t1=duration, dt=h, rtol=rtol, atol=atol,
-                first_step=0.0 if first_step is None else first_step, max_step=max_step, max_steps=max_steps,
-                input_kind=kind, input_n=n_in, input_data=data, t_eval=t_out, capacity=cap, t_stop=t_stop,
-                irq_fd=fd, wall_budget=max(deadline - time.monotonic(), 0.0), watch=level,
-                keep_states=keep_states, sample_period=period or 0.0)
-        wall = time.perf_counter() - start
-        if t_rec is None or not np.any(stats[:, 3] == -4):
-            break
-        cap = int(stats[:, 4].max()) + 1
-    stats = np.concatenate([stats.astype(float), t_stop[:, None]], axis=1)
-    if t_rec is not None:
-        counts = stats[:, 4].astype(int)
-        return ([t_rec[b, :counts[b]] for b in range(X.shape[0])],
-                [X[b, :counts[b]] for b in range(X.shape[0])], stats, wall, summary)
-    return t_out, X, stats, wall, summary
+    return BoundKernel(kernel, method, P, duration=duration, dt=dt, rtol=rtol, atol=atol, t_eval=t_eval,
+                       inputs=inputs, max_step=max_step, first_step=first_step, max_steps=max_steps,
+                       max_wall_time=max_wall_time, watch=watch, keep_states=keep_states, period=period)(X0)
+
+
+class BoundKernel:
+    """:func:`run_kernel` with everything but the initial states fixed: ``BoundKernel(kernel, method, P,
+    **options)(X0)`` equals ``run_kernel(kernel, method, X0, P, **options)``.
+
+    The input is encoded, the output grid made and the C arguments converted once, so a setting run
+    from many starts (a kept ``hp.simulate`` set-up, ``hp.prepare``) pays them once: about 15 µs of
+    each call on paper_2dof (benchmarks/bench_call_overhead.py).
+    """
+
+    def __init__(self, kernel: _Kernel, method: str, P: np.ndarray, *, duration: float, dt: float | None,
+                 rtol: float, atol: np.ndarray, t_eval: np.ndarray | None, inputs, max_step: float = np.inf,
+                 first_step: float | None = None, max_steps: int = 50_000_000, max_wall_time: float = np.inf,
+                 watch: str | None = None, keep_states: bool = True, period: float | None = None):
+        kind, n_in, data = encode_input(inputs, inputs.m)
+        if period and kernel.impl is None:
+            raise OptionError("a sampled controller (rate=...) needs the compiled loop (a C compiler); without one "
+                              "use engine='reference' or a continuous controller (rate=None).")
+        if method in ("RK4", "ABM4"):
+            n, h = fixed_grid(duration, dt)
+            t_out = h * np.arange(n + 1) if t_eval is None else np.asarray(t_eval, dtype=float)
+        else:
+            n, h = 0, 0.0
+            t_out = None if t_eval is None else np.asarray(t_eval, dtype=float)
+        self.kernel, self.P, self.max_wall_time = kernel, P, max_wall_time
+        if kernel.impl is None:   # casadi's VM: its own loop, called with the same arguments each time
+            self._fallback = dict(method=method, duration=duration, n=n, h=h, rtol=rtol, atol=atol, t_out=t_out,
+                                  inputs=inputs, max_step=max_step, max_steps=max_steps)
+            return
+        self._fallback = None
+        self._t_out = t_out
+        level = 0 if watch is None else 1 + WATCH_LEVELS.index(watch)
+        self._call = kernel.impl.bind(
+            method, P, t0=0.0, t1=duration, dt=h, rtol=rtol, atol=atol,
+            first_step=0.0 if first_step is None else first_step, max_step=max_step, max_steps=max_steps,
+            input_kind=kind, input_n=n_in, input_data=data, t_eval=t_out, watch=level, keep_states=keep_states,
+            sample_period=period or 0.0)
+
+    def __call__(self, X0: np.ndarray):
+        """Run from ``X0`` (B, nx); returns ``(t, X, stats, wall, summary)`` as :func:`run_kernel`."""
+        if self._fallback is not None:
+            kernel, P, duration = self.kernel, self.P, self._fallback["duration"]
+            t_f, X_f, st_f, wall_f = run_fallback(kernel.function(), X0=X0, P=P, **self._fallback)
+            return t_f, X_f, _fallback_stats(kernel, st_f, t_f, X_f, P, duration), wall_f, None
+        call = self._call
+        B = call.B
+        cap = RECORD_CAPACITY
+        t_stop = np.empty(B)
+        deadline = time.monotonic() + self.max_wall_time
+        while True:
+            start = time.perf_counter()
+            with interrupt_fd() as fd:
+                t_rec, X, stats, summary = call(X0, capacity=cap, t_stop=t_stop, irq_fd=fd,
+                                                wall_budget=max(deadline - time.monotonic(), 0.0))
+            wall = time.perf_counter() - start
+            # the statuses as Python ints: numpy's any() on B entries costs microseconds of a 1-design run
+            if t_rec is None or -4 not in stats[:, 3].tolist():
+                break
+            cap = int(stats[:, 4].max()) + 1
+        stats = np.concatenate([stats.astype(float), t_stop[:, None]], axis=1)
+        if t_rec is not None:
+            counts = stats[:, 4].astype(int).tolist()
+            return ([t_rec[b, :counts[b]] for b in range(B)], [X[b, :counts[b]] for b in range(B)], stats, wall,
+                    summary)
+        # a copy: the caller may change its times in place, and the loop reads these for every run
+        return (None if self._t_out is None else self._t_out.copy()), X, stats, wall, summary
 
 
 def _fallback_stats(kernel: _Kernel, st: np.ndarray, t, X, P: np.ndarray, duration: float) -> np.ndarray:
@@ -304,15 +335,25 @@ class CompiledEngine(Engine):
                           compiler=options.engine_options.get("compiler"), with_jacobian=options.method == "ROS23")
 
     def run(self, robot, representation, X0, params, options: RunOptions) -> RawRun:
+        return self.bind(robot, representation, params, options)(X0)
+
+    def bind(self, robot, representation, params, options: RunOptions):
         kernel = self.kernel(robot, representation, options)
         P = np.atleast_2d(np.asarray(params, dtype=float))
         for b in range(P.shape[0]):
             check_params(robot, P[b], f" (design {b})" if P.shape[0] > 1 else "")
-        t, X, st, wall, summary = run_kernel(
-            kernel, options.method, np.atleast_2d(X0), P, duration=options.duration, dt=options.dt,
+        loop = BoundKernel(
+            kernel, options.method, P, duration=options.duration, dt=options.dt,
             rtol=options.rtol, atol=options.atol, t_eval=options.t_eval, inputs=options.inputs,
             max_step=options.max_step, first_step=options.first_step, max_steps=options.max_steps,
             max_wall_time=options.max_wall_time, watch=options.watch, keep_states=options.keep_states,
             period=sample_period(robot))
-        info = {"kernel": kernel.source, "kernel_time": kernel.build_time}
-        return RawRun(t, X, [Stats.from_row(row) for row in st], wall, info, summary)
+        info = [{"kernel": kernel.source, "kernel_time": kernel.build_time}]
+
+        def run(X0) -> RawRun:
+            t, X, st, wall, summary = loop(np.atleast_2d(X0))
+            # the first run reports how its kernel was found; later runs found it in memory
+            facts = info.pop() if info else {"kernel": "memory", "kernel_time": 0.0}
+            return RawRun(t, X, [Stats.from_row(row) for row in st.tolist()], wall, facts, summary)
+
+        return run
