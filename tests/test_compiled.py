@@ -407,3 +407,49 @@ def test_fallback_rosenbrock_uses_cvodes_bdf(paper):
                                     t_eval=te, raw=True, compiler="none")
     assert st["kernel"] == "casadi-fallback"
     assert np.max(np.abs(X[:, :2] - tight.q)) <= 1e-6
+
+
+# --------------------------------------------------------------------------- a run bound once
+def _bound_and_fresh(robot, method, *, t_eval=None, compiler=None, **kw):
+    """The engine's run bound once, and a function running it afresh: both take X0 (B, nx)."""
+    import dataclasses
+
+    from hydropin.engines import get_engine
+    from hydropin.simulate import make_representation, prepare_run
+
+    eng = get_engine("compiled")
+    rep = make_representation(robot, "pressure")
+    opts, _ = prepare_run(robot, eng, rep, duration=0.1, method=method, rtol=1e-7, atol=None, t_eval=t_eval,
+                          dt=kw.get("dt"), max_step=np.inf, first_step=None, max_steps=None,
+                          inputs=hp.inputs.sine(1e-3, 30.0), external_force=None, external_force_frame=None,
+                          max_wall_time=np.inf, engine_options={} if compiler is None else {"compiler": compiler})
+    opts = dataclasses.replace(opts, watch="check")
+    P = np.stack([pack_params(robot)] * 2)
+    return eng.bind(robot, rep, P, opts), lambda X0: eng.run(robot, rep, X0, P, opts)
+
+
+@pytest.mark.parametrize("method, t_eval, compiler", [("RK4", None, None), ("RK45", None, None),
+                                                      ("ROS23", np.linspace(0, 0.1, 11), None),
+                                                      ("RK4", None, "none")],
+                         ids=["RK4-grid", "RK45-steps", "ROS23-t_eval", "RK4-casadi-VM"])
+def test_a_bound_run_equals_a_fresh_run_from_every_start(paper, method, t_eval, compiler):
+    """Engine.bind(...)(X0) is Engine.run(..., X0, ...) with the set-up done once: the same times, states,
+    statistics and reductions from start to start, and times of its own (changing a run's times in place
+    changes neither the next run's outputs nor its grid)."""
+    if compiler is None and find_compiler() is None:
+        pytest.skip("no C compiler")
+    bound, fresh = _bound_and_fresh(paper, method, t_eval=t_eval, compiler=compiler, dt=1e-4)
+    rest = initial_vector(paper, paper.rest_state(), "pressure")
+    moved = initial_vector(paper, paper.rest_state(paper.q_nominal + np.array([0.05, -0.03])), "pressure")
+    for k, X0 in enumerate([np.stack([rest, moved]), np.stack([moved, rest]), np.stack([rest, moved])]):
+        a, b = bound(X0), fresh(X0)
+        ta, tb = (a.t, b.t) if isinstance(a.t, list) else ([a.t] * 2, [b.t] * 2)
+        for i in range(2):
+            np.testing.assert_array_equal(ta[i], tb[i])
+            np.testing.assert_array_equal(a.X[i], b.X[i])
+        assert [vars(s) for s in a.stats] == [vars(s) for s in b.stats]
+        if compiler is None:
+            np.testing.assert_array_equal(a.summary, b.summary)
+            if k:    # the first run says how bind found its kernel; later ones found it in memory
+                assert a.info == {"kernel": "memory", "kernel_time": 0.0}
+        ta[0][:] = -1.0          # the caller's copy: the next run keeps its own grid and output times

@@ -271,8 +271,11 @@ class BoundKernel:
     def __call__(self, X0: np.ndarray):
         """Run from ``X0`` (B, nx); returns ``(t, X, stats, wall, summary)`` as :func:`run_kernel`."""
         if self._fallback is not None:
-            kernel, P, duration = self.kernel, self.P, self._fallback["duration"]
-            t_f, X_f, st_f, wall_f = run_fallback(kernel.function(), X0=X0, P=P, **self._fallback)
+            kernel, P, args = self.kernel, self.P, dict(self._fallback)
+            if args["t_out"] is not None:    # its own times (returned to the caller, who may change them)
+                args["t_out"] = args["t_out"].copy()
+            duration = args["duration"]
+            t_f, X_f, st_f, wall_f = run_fallback(kernel.function(), X0=X0, P=P, **args)
             return t_f, X_f, _fallback_stats(kernel, st_f, t_f, X_f, P, duration), wall_f, None
         call = self._call
         B = call.B
