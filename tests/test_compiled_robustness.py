@@ -12,6 +12,7 @@
 from __future__ import annotations
 
 import dataclasses
+import importlib
 import os
 import shutil
 import subprocess
@@ -65,8 +66,10 @@ def _paper_kernel_files(paper) -> tuple[str, str]:
 
 @pytest.fixture
 def fresh_caches(monkeypatch):
-    """Empty the in-process kernel caches (restored afterwards by monkeypatch)."""
+    """Empty the in-process kernel caches (restored afterwards by monkeypatch), with hp.simulate's kept
+    set-ups, which hold their bound kernels."""
     monkeypatch.setattr(ce, "_kernels", {})
+    monkeypatch.setattr(importlib.import_module("hydropin.simulate"), "_SETUPS", {})
     monkeypatch.setattr(_codegen, "_loaded", {})
     monkeypatch.setattr(_kernel_cache, "_checked_dirs", {})
     monkeypatch.setattr(_kernel_cache, "_warned_dirs", set())
