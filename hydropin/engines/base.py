@@ -10,7 +10,9 @@ arguments once, then call :meth:`Engine.run` with
 - ``options``: a :class:`RunOptions`.
 
 and get a :class:`RawRun` back: output times, states and one :class:`Stats` per design. A single
-simulation is a batch of one. Budgets (steps, output memory, wall clock / Ctrl-C) and the failure
+simulation is a batch of one. :meth:`Engine.bind` fixes everything but ``X0``, for a caller that runs one
+setting from many starts (``hp.prepare``, ``hp.simulate``'s kept set-ups): the compiled engine finds its
+kernel and converts the loop's arguments there, once. Budgets (steps, output memory, wall clock / Ctrl-C) and the failure
 messages are defined here once for every engine.
 """
 
