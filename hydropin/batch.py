@@ -24,14 +24,18 @@ import numpy as np
 
 from hydropin.circuit import Circuit
 from hydropin.derived import trajectory_from_states
+from hydropin.elements import element_numbers, n_element_states
 from hydropin.engines import get_engine, model_fingerprint
 from hydropin.engines.base import Stats, failure_message, fixed_grid
-from hydropin.errors import DesignError, HydropinError, OptionError, SimulationError
+from hydropin.errors import DesignError, HydropinError, ModelError, OptionError, SimulationError, StateError
+from hydropin.representations import PressureRepresentation, Representation
 from hydropin.robot import Robot, State
-from hydropin.schema import check_params, pack_params
+from hydropin.schema import CYL_WIDTH, ParamLayout, check_params, pack_params
 from hydropin.simulate import default_atol, initial_vector, make_representation, prepare_run
 from hydropin.summary import SUMMARY_SCALARS, WATCH_STATS, Summary, summarize, watch_size
+from hydropin.validation import PRESSURE_MARGIN
 from hydropin.validity import check_batch, states_problems
+from hydropin.xp import NUMPY
 
 __all__ = ["BatchResult", "apply_design", "simulate_batch"]
 
@@ -288,8 +292,14 @@ def _from_delta(base, delta: dict | None):
 def _setup_designs(job: _SetupJob, base, rep, lo: int, designs, x0_items) -> _SetupPart:
     robots, failures, X0, P, scales = [], [], [], [], []
     union = job.robot.circuit
+    # The common case of a design sweep, attachment points only from rest: set up together (_points_setup);
+    # every other design, and a fast one that any check refuses, one by one below.
+    fast = _points_setup(job, base, rep, designs, x0_items)
     variants: list = []
     for k, design in enumerate(designs):
+        if k in fast:
+            variants.append(fast[k][0])
+            continue
         try:
             r = _variant(job.robot, design, lo + k)
             union = union.union(r.circuit)
@@ -300,6 +310,14 @@ def _setup_designs(job: _SetupJob, base, rep, lo: int, designs, x0_items) -> _Se
             variants.append(exc)
     for k, design in enumerate(designs):
         b = lo + k
+        if k in fast:
+            r, x0_b, Pb, scale = fast[k]
+            X0.append(x0_b)
+            P.append(Pb)
+            scales.append(scale)
+            failures.append(None)
+            robots.append(r)
+            continue
         try:
             r = variants[k]
             if not isinstance(r, Robot):
@@ -321,6 +339,113 @@ def _setup_designs(job: _SetupJob, base, rep, lo: int, designs, x0_items) -> _Se
         robots.append(r)
     # one array per quantity (a worker pickles 3 arrays, not 3 x 500 small ones)
     return _SetupPart(robots, failures, *(np.stack(a) if a else np.zeros((0, 0)) for a in (X0, P, scales)), union)
+
+
+def _points_setup(job: _SetupJob, base, rep, designs, x0_items) -> dict:
+    """``k -> (robot, x0, P, scale)`` of the designs ``k`` that move attachment points only and start at
+    rest, bit-identical to the one-by-one set-up: each variant's numbers from the same calls as
+    :meth:`Robot.replace_cylinders` and :meth:`Robot.rest_state` (lengths, moment arms, the balance),
+    what designs of one chunk share (the base's parameter row, fluid, tolerance scales, gravity at
+    ``q_nominal``) once, and the element-wise rest (pressures, their checks, the packed rows) as arrays.
+    A design any check refuses is left out (the one-by-one set-up reports it by name)."""
+    if job.forced is not None or base.elements or base is not job.robot:
+        return {}
+    rep_b = make_representation(base, rep)
+    cls = type(rep_b)
+    if cls.scale is not Representation.scale:   # a user's scale may read the design's numbers
+        return {}
+    pressure_form = (cls.state_from_pressures is Representation.state_from_pressures
+                     and cls.from_pressures is PressureRepresentation.from_pressures)
+    found = []
+    for k, design in enumerate(designs):
+        if x0_items[k] is None:
+            r = _points_variant(base, design)
+            if r is not None:
+                found.append((k, r))
+    if not found:
+        return {}
+    q, g, m = base.q_nominal, base._nominal_gravity(), base.m
+    half = 0.5 * base.params.stroke
+    ok, rows = [], []
+    for k, r in found:
+        kin = r._nominal_kinematics()
+        try:
+            p_cap = r._rest_pressures(q, kin.G, g, True)
+        except StateError:
+            continue
+        if np.any(np.abs(kin.x) >= half):   # _state's stroke check
+            continue
+        ok.append((k, r))
+        rows.append(p_cap)
+    if not ok:
+        return {}
+    fl = base.fluid
+    p_cap = np.array(rows).reshape(len(ok), m)
+    p_head = (fl.supply_pressure + fl.tank_pressure) - p_cap
+    keep = _pressures_ok(fl, p_cap) & _pressures_ok(fl, p_head)   # _state's checks (NaN fails them too)
+    if pressure_form:
+        h1, h2 = rep_b.from_pressures(NUMPY, None, None, p_cap, p_head)
+    else:
+        hh = [make_representation(r, rep).state_from_pressures(r, q, p_cap[j], p_head[j])
+              for j, (_, r) in enumerate(ok)]
+        h1, h2 = np.array([h[0] for h in hh]).reshape(-1, m), np.array([h[1] for h in hh]).reshape(-1, m)
+    D = len(ok)
+    if base.circuit.pump:
+        v = np.zeros(base.nv)
+        extra = np.array([State(q, v, p_cap[j], p_head[j]).circuit_vector(r, make_representation(r, rep))
+                          for j, (_, r) in enumerate(ok)]).reshape(D, -1)
+    else:
+        extra = np.zeros((D, base.circuit.n_extra))
+    X0 = np.concatenate([np.broadcast_to(q, (D, base.nq)), np.zeros((D, base.nv)), h1, h2, extra,
+                         np.zeros((D, n_element_states(base)))], axis=1)
+    P = _points_params(pack_params(base, external_force=job.external_force), [r for _, r in ok])
+    keep &= np.all(np.isfinite(P), axis=1)   # check_params
+    scale = default_atol(base, rep_b, 1.0)
+    return {k: (r, X0[j], P[j], scale) for j, (k, r) in enumerate(ok) if keep[j]}
+
+
+def _points_variant(robot, design):
+    """The variant of a design mapping ``{cylinder: {point: xyz}}`` (:func:`apply_design`'s merge, then
+    :meth:`Robot._points_variant`), or None for any other design."""
+    if not isinstance(design, Mapping):
+        return None
+    merged: dict = {}
+    for key, changes in design.items():
+        if key in ("fluid", "all") or not isinstance(changes, Mapping):
+            return None
+        try:
+            i = robot.cylinder_index(key)
+        except ModelError:
+            return None
+        merged.setdefault(i, {}).update(changes)   # with_design's merge of rows naming one cylinder
+    return robot._points_variant(merged)
+
+
+def _pressures_ok(fl, p: np.ndarray) -> np.ndarray:
+    """(D,) rows of chamber pressures :func:`~hydropin.validation.check_pressures` accepts."""
+    span = fl.supply_pressure - fl.tank_pressure
+    lo, hi = fl.tank_pressure - PRESSURE_MARGIN * span, fl.supply_pressure + PRESSURE_MARGIN * span
+    beta = fl.bulk_modulus + fl.bulk_modulus_slope * p
+    return np.all((p >= lo) & (p <= hi) & (beta > 0), axis=1)
+
+
+def _points_params(P_base: np.ndarray, robots: list) -> np.ndarray:
+    """(D, np) :func:`pack_params` rows of points-only variants from the base's row: their pin points,
+    mid-stroke lengths and element numbers (the stall torque follows the moment arms) differ."""
+    r0 = robots[0]
+    m, D = r0.m, len(robots)
+    lay = ParamLayout(m, r0.nv)
+    P = np.repeat(P_base[None], D, axis=0)
+    block = P[:, : m * CYL_WIDTH].reshape(D, m, CYL_WIDTH)
+    for name in ("base_point", "rod_point", "mid_length"):
+        k = lay.cylinder_offset(0, name)
+        vals = np.array([getattr(r.params, name) for r in robots])
+        block[:, :, k:k + (vals.shape[2] if vals.ndim == 3 else 1)] = vals.reshape(D, m, -1)
+    P[:, lay.element_offset:] = np.array([element_numbers(r) for r in robots]).reshape(D, -1)
+    inf = np.isinf(P)
+    if inf.any():
+        P[inf] = np.copysign(1e300, P[inf])
+    return P
 
 
 def _stacked(arrays: list) -> np.ndarray:

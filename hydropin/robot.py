@@ -22,6 +22,7 @@ import pinocchio as pin
 
 from hydropin.annotations import (
     END_ALIASES,
+    LIMITS,
     RATING_KEYS,
     AttachmentSpec,
     CylinderSpec,
@@ -33,7 +34,7 @@ from hydropin.annotations import (
 )
 from hydropin.circuit import Circuit, circuit_of
 from hydropin.configuration import check_configuration, held_velocity_rows
-from hydropin.elements import controller_of, elements_of, input_size, n_element_states
+from hydropin.elements import controller_of, elements_of, input_size, n_element_params, n_element_states
 from hydropin.errors import AnnotationError, ModelError, RobotNotFoundError, StateError
 from hydropin.kinematics import FrozenPoints, point_jacobian_frame
 from hydropin.kinematics import cylinder_kinematics as _cylinder_kinematics  # this module's own is the public one
@@ -62,6 +63,7 @@ from hydropin.schema import (
 from hydropin.validation import (  # noqa: F401 (re-exported)
     LIMIT_TOLERANCE,
     PRESSURE_MARGIN,
+    SUPPLY_WARN_RANGE,
     _check_mass_matrix,
     _check_model,
     _validate_cylinder_numbers,
@@ -539,11 +541,81 @@ class Robot:
         the new values (:meth:`replace_cylinders`; a design a batch's worker set up). The variant shares
         :meth:`model_memo` unless the model, the nominal posture or the end effector is among the changes."""
         new = object.__new__(type(self))
-        for f in dataclasses.fields(self):
-            object.__setattr__(new, f.name, changes[f.name] if f.name in changes else getattr(self, f.name))
+        mine = self.__dict__
+        new.__dict__.update({name: changes[name] if name in changes else mine[name] for name in _ROBOT_FIELDS})
         if not {"model", "q_nominal", "end_effector"} & set(changes):
             new.__dict__["_model_memo"] = self.__dict__.setdefault("_model_memo", {})
         return new
+
+    def _points_variant(self, changes: Mapping[int, Mapping[str, Any]]) -> "Robot | None":
+        """:meth:`replace_cylinders` for changes of attachment points only, without its per-field work;
+        None for other changes, or where any of its checks would fail or warn (the caller then takes
+        :meth:`replace_cylinders` for the message).
+
+        Parameters
+        ----------
+        changes : mapping cylinder index -> mapping field -> value
+            As :meth:`replace_cylinders`, keyed by index; fields ``base_point``, ``rod_point`` and their
+            aliases [m] in the links' frames.
+
+        The numbers come from the same calls as :func:`_resolve_cylinder` (bit-identical cylinders);
+        ``params`` and ``circuit`` are filled in (a points-only variant's circuit is this robot's), and
+        without explicit elements the default loads, bound to the model only, are shared with this robot.
+        """
+        lo, hi = SUPPLY_WARN_RANGE
+        if not lo <= self.fluid.supply_pressure <= hi:   # warn_suspicious warns for every variant
+            return None
+        points = {}
+        for i, ch in changes.items():
+            ends = [None, None]
+            for key, val in ch.items():   # in order: a later alias of the same point wins, as in _changed_spec
+                key = END_ALIASES.get(key, key)
+                if key not in _POINT_KEYS:
+                    return None
+                try:
+                    ends[key == "rod_point"] = _vector(val, 3, key)
+                except ModelError:
+                    return None
+            points[i] = ends
+        oMi = self.nominal_placements()
+        anchors = self.model_memo(("link_anchors",), dict)
+        lo, hi = LIMITS["xyz"][:2]
+        mlo, mhi = LIMITS["mid_length"][:2]
+        cylinders = list(self.cylinders)
+        for i, (bp, rp) in points.items():
+            c = cylinders[i]
+            base = c.base_point if bp is None else tuple(bp)
+            rod = c.rod_point if rp is None else tuple(rp)
+            if not all(lo <= float(v) <= hi for v in base + rod):
+                return None
+            (jb, Mb), (jr, Mr) = (anchors.get(link) or anchors.setdefault(link, _link_anchor(self.model, link, ""))
+                                  for link in (c.base_link, c.rod_link))
+            pb = Mb.act(np.asarray(base, dtype=float))
+            pr = Mr.act(np.asarray(rod, dtype=float))
+            length = float(np.linalg.norm(oMi[jr].act(pr) - oMi[jb].act(pb)))
+            mid = c.mid_length if c.mid_length_given else length
+            if length < 1e-9 or abs(length - mid) >= 0.5 * c.stroke or not mlo <= float(mid) <= mhi \
+                    or mid < c.stroke:   # the last: warn_suspicious would warn
+                return None
+            new = object.__new__(Cylinder)
+            new.__dict__.update(c.__dict__)
+            new.__dict__.update(base_point=base, rod_point=rod, mid_length=float(mid),
+                                base_point_joint=tuple(map(float, pb)), rod_point_joint=tuple(map(float, pr)))
+            cylinders[i] = new
+        variant = self._unchecked_variant({"cylinders": tuple(cylinders)})
+        params = object.__new__(CylinderParams)
+        params.__dict__.update(self.params.__dict__)
+        params.__dict__.update(
+            mid_length=np.array([c.mid_length for c in cylinders], dtype=float),
+            base_point=np.array([c.base_point_joint for c in cylinders], dtype=float).reshape(-1, 3),
+            rod_point=np.array([c.rod_point_joint for c in cylinders], dtype=float).reshape(-1, 3))
+        variant.__dict__.update(params=params, circuit=self.circuit)
+        if not self.elements:
+            # the default loads are bound to the model only (elements.py's memo keys)
+            variant.__dict__["_memo"] = {("elements",): elements_of(self),
+                                         ("n_element_states",): n_element_states(self),
+                                         ("n_element_params",): n_element_params(self)}
+        return variant
 
     def model_memo(self, key: tuple, make: Callable[[], Any]) -> Any:
         """Like :meth:`memo`, for what depends only on the model, ``q_nominal`` and the end effector.
@@ -898,17 +970,32 @@ class Robot:
         # at q_nominal (without a force) all it reads is memoised: no Data to allocate (12 µs)
         data = None if nominal and d is None else self.data()
         kin = self._nominal_kinematics() if nominal else _cylinder_kinematics(self, data, q)
+        load = None
         if balance:
             if nominal:   # the same for every variant of the model
-                load = self.model_memo(("gravity_nominal",), lambda: pin.computeGeneralizedGravity(
-                    self.model, self.model.createData(), q).copy()).copy()
+                load = self._nominal_gravity().copy()
             else:
                 load = pin.computeGeneralizedGravity(self.model, data, q).copy()
             if d is not None:
                 load -= point_jacobian_frame(self, data, q).T @ d
+        p_cap = self._rest_pressures(q, kin.G, load, strict)
+        total = self.fluid.supply_pressure + self.fluid.tank_pressure
+        return self._state(q, None, p_cap, total - p_cap, kin=kin)
+
+    def _nominal_gravity(self) -> np.ndarray:
+        """The generalized gravity g(q_nominal) (nv,) [N·m or N], shared by the variants (read-only)."""
+        return self.model_memo(("gravity_nominal",), lambda: pin.computeGeneralizedGravity(
+            self.model, self.model.createData(), self.q_nominal).copy())
+
+    def _rest_pressures(self, q: np.ndarray, G: np.ndarray, load: np.ndarray | None, strict: bool) -> np.ndarray:
+        """Cap pressures (m,) [Pa] of the rest state at ``q`` with moment arms ``G`` (m, nv) balancing
+        ``load`` (nv,) [N·m or N] (None: zero cylinder force); the head pressures are ``ps + pt − p_cap``.
+        Raises :class:`StateError` as :meth:`rest_state` with ``strict``."""
+        balance = load is not None
+        if balance:
             # A floating base is held (its 6 rows are carried by contacts or a fixture, not by cylinders)
             rows = held_velocity_rows(self.model)
-            GT, load = kin.G.T[rows], load[rows]
+            GT, load = G.T[rows], load[rows]
             f, *_ = np.linalg.lstsq(GT, load, rcond=None)
             resid = np.linalg.norm(GT @ f - load)
             if strict and resid > 1e-9 * max(1.0, np.linalg.norm(load)):
@@ -936,7 +1023,7 @@ class Robot:
                 "(with_fluid(supply_pressure=...)), use a bigger cylinder (cap_area, head_area) or a longer moment "
                 "arm, or lighten the load; rest_state(..., strict=False) returns these pressures anyway."
             )
-        return self._state(q, None, p_cap, total - p_cap, kin=kin)
+        return p_cap
 
     def _nominal_kinematics(self):
         """``kinematics.cylinder_kinematics`` at ``q_nominal``, memoised per design (read-only
@@ -1021,6 +1108,8 @@ def _point3(value: Any, name: str) -> tuple[float, float, float]:
     return tuple(_vector(value, 3, name))  # type: ignore[return-value]
 
 
+#: The dataclass fields of a Robot (what :meth:`Robot._unchecked_variant` copies).
+_ROBOT_FIELDS = tuple(f.name for f in dataclasses.fields(Robot))
 #: The cylinder spec's number fields a variant may change (besides the two attachment points).
 _SPEC_NUMBERS = frozenset(f.name for f in dataclasses.fields(CylinderSpec)) - {"name", "base", "rod_end"}
 #: A change of only these leaves every number of a validated cylinder as it was, except its mid-stroke length.

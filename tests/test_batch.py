@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 
 import numpy as np
@@ -179,3 +180,72 @@ def test_executor_runs_the_jacobian_kernel_for_ros23(paper, rng):
         par = simulate_batch(paper, designs, executor=ex, chunks=2, **kw)
     assert par.ok.all()
     np.testing.assert_array_equal(par.states, serial.states)
+
+
+def _point_designs(rng, n):
+    """Attachment points only (the sweep's commonest design), with aliases and a cylinder named twice."""
+    out = []
+    for _ in range(n):
+        a1, a2, b1, b2 = rng.uniform([0.10, 0.10, 0.15, 0.15], [0.25, 0.25, 0.30, 0.30])
+        out.append({0: {"base_point": (0.0, 0.0, 0.3 - a1), "rod_end_point": [b1, 0.0, 0.0]},
+                    "cyl2" if rng.uniform() < 0.5 else 1: {"base_xyz": np.array([0.5 - a2, 0.0, 0.0]),
+                                                           "rod_point": (b2, 0.0, 0.0)}})
+    out[1] = {**out[1], "cyl1": {"rod_point": (0.21, 0.0, 0.0)}}        # cylinder 0 again, by name
+    return out
+
+
+#: Designs the points-only set-up must leave to the one-by-one one (each with its message there).
+_ODD_POINT_DESIGNS = [
+    {0: {"base_point": (0.0, 0.0, np.nan)}}, {0: {"base_point": (0.0, 0.0, 5e3)}},
+    {"cyl9": {"base_point": (0.0, 0.0, 0.1)}},
+    {0: {"base_point": (0.0, 0.0)}}, {0: {"base_point": "abc"}}, {0: {"rod_point": (3.0, 0.0, 0.0)}},
+    {0: {"base_point": (0.0, 0.0, 0.0)}, 1: {"rod_point": (0.01, 0.0, 0.0)}}, {0: {"stroke": 0.2}},
+    {0: {"rod_point": (0.2, 0.0, 0.0)}, "fluid": {"supply_pressure": 7e6}}, {0: [1.0]}, 3.0,
+    {1: {"rod_point": (0.0, 0.0, 0.0)}}, {1: {"rod_point": (0.0005, 0.0, 0.0)}},   # no rest state
+]
+
+
+@pytest.mark.parametrize("rep", ["pressure", "casimir"])
+def test_points_only_setup_equals_one_by_one(paper, rng, rep, monkeypatch):
+    """The set-up of points-only designs together (batch._points_setup) gives the robots, failures,
+    initial states, parameter rows, tolerance scales and auto choices of the one-by-one set-up, bit for
+    bit; the invalid designs among them are reported by name as before."""
+    import hydropin.batch as batch
+
+    designs = _point_designs(rng, 12)
+    for k, odd in enumerate(_ODD_POINT_DESIGNS):
+        designs.insert(2 * k + 1, odd)
+    inp = hp.inputs.sine(1e-3, 300.0)
+    job = batch._SetupJob(paper, rep, "pressure", "mid", None, choose=(inp, 0.05, 1e-6, "compiled"))
+    args = (job, 0, designs, [None] * len(designs), None, False)
+    fast = batch._setup_chunk(args)
+    taken = batch._points_setup(job, paper, rep, designs, [None] * len(designs))
+    monkeypatch.setattr(batch, "_points_setup", lambda *a: {})
+    slow = batch._setup_chunk(args)                 # every design one by one
+    assert fast.failures == slow.failures
+    # the valid points-only designs took the array path (the odd ones' two valid points-only designs too)
+    assert sorted(taken) == [k for k, f in enumerate(slow.failures) if f is None and k not in (15, 17)]
+    assert len(taken) == 14 and sum(f is not None for f in fast.failures) == len(_ODD_POINT_DESIGNS) - 4
+    assert "design 23 ({1: {'rod_point': (0.0, 0.0, 0.0)}}) is invalid: robot 'paper_2dof': the cylinders " \
+        "cannot balance" in fast.failures[23]
+    assert "design 24" in fast.failures[24] and "cannot hold the static load" in fast.failures[24]
+    assert "design 1 ({0: {'base_point': (0.0, 0.0, nan)}}) is invalid" in fast.failures[1]
+    for name in ("X0", "P", "scales"):
+        assert getattr(fast, name).tobytes() == getattr(slow, name).tobytes(), name
+    assert fast.choices == slow.choices
+    for a, b in zip(fast.robots, slow.robots):
+        assert a.cylinders == b.cylinders and a.circuit == b.circuit and a.fluid == b.fluid
+        assert [repr(c.__dict__) for c in a.cylinders] == [repr(c.__dict__) for c in b.cylinders]   # types too
+        for f in dataclasses.fields(a.params):
+            assert np.asarray(getattr(a.params, f.name)).tobytes() == np.asarray(getattr(b.params, f.name)).tobytes()
+
+
+def test_points_only_batch_equals_single_runs(paper, rng):
+    designs = _point_designs(rng, 4)
+    kw = dict(duration=0.01, inputs=hp.inputs.sine(1e-3, 300.0), method="RK45", rtol=1e-7,
+              t_eval=np.linspace(0.0, 0.01, 6))
+    res = simulate_batch(paper, designs, **kw)
+    for b, d in enumerate(designs):
+        robot = apply_design(paper, d)
+        _, X, _ = simulate_compiled(robot, initial_vector(robot, robot.rest_state(), "pressure"), raw=True, **kw)
+        np.testing.assert_array_equal(res.states[b], X)
