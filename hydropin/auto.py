@@ -183,14 +183,18 @@ class _Plan:
 
     def steps(self, robot, representation) -> tuple[np.ndarray, np.ndarray]:
         """One design's scales of the FD steps: ``sx`` (nx,) (1 for q and v, the representation's and
-        the elements' state scales for the rest) and the input steps ``du`` (nu,)."""
+        the elements' state scales for the rest: ``simulate.default_atol`` at rtol 1) and the input
+        steps ``du`` (nu,)."""
         sx = np.ones(self.nx)
         scale = np.concatenate([np.asarray(representation.scale(), dtype=float), element_scale(robot)])
         sx[self.n_mech:] = scale[: self.nx - self.n_mech]
+        return sx, self.input_steps(robot, representation)
+
+    def input_steps(self, robot, representation) -> np.ndarray:
+        """One design's input steps ``du`` (nu,) of :meth:`steps`."""
         lim = (np.asarray(representation.params.spool_limit, dtype=float) if robot.m and not self.controlled
                else np.ones(1))
-        du = _FD_STEP * np.where(np.isfinite(lim), lim, 1e-3 if not self.controlled else 1.0) * np.ones(self.nu)
-        return sx, du
+        return _FD_STEP * np.where(np.isfinite(lim), lim, 1e-3 if not self.controlled else 1.0) * np.ones(self.nu)
 
 
 _plans: dict[tuple[int, int], _Plan] = {}
@@ -240,7 +244,8 @@ def linearise(robot, representation, x0: np.ndarray, params: np.ndarray,
 
 
 def linearise_many(robots, representations, X0: np.ndarray, P: np.ndarray, u0: np.ndarray,
-                   compiled: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                   compiled: bool = True,
+                   scales: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`linearise` for D designs of one topology (a batch), all rows in one C call.
 
     Parameters
@@ -253,6 +258,11 @@ def linearise_many(robots, representations, X0: np.ndarray, P: np.ndarray, u0: n
         Each design's packed parameters.
     u0 : (m,) array
         The input at the linearisation point (shared).
+    compiled : bool
+        The compiled RHS (one C call), else the reference RHS.
+    scales : (D, nx) array, optional
+        The designs' state scales (``simulate.default_atol`` at rtol 1), when the caller has them
+        (a batch's set-up): not computed again.
 
     Returns
     -------
@@ -264,8 +274,12 @@ def linearise_many(robots, representations, X0: np.ndarray, P: np.ndarray, u0: n
     nx, m, n = pl.nx, pl.m, pl.n
     X0 = np.asarray(X0, dtype=float)
     D = X0.shape[0]
-    steps = [pl.steps(r, rep) for r, rep in zip(robots, representations)]
-    SX, DU = np.array([s[0] for s in steps]), np.array([s[1] for s in steps])
+    if scales is None:
+        steps = [pl.steps(r, rep) for r, rep in zip(robots, representations)]
+        SX, DU = np.array([s[0] for s in steps]), np.array([s[1] for s in steps])
+    else:
+        SX = np.asarray(scales, dtype=float).reshape(D, nx)
+        DU = np.array([pl.input_steps(r, rep) for r, rep in zip(robots, representations)])
     dx = _FD_STEP * np.maximum(SX, np.abs(X0))                        # (D, nx)
     X = X0[:, None, :] + pl.sign[None, :, :nx] * dx[:, None, :]       # (D, 2n + 1, nx)
     U = np.zeros((D, 2 * n + 1, pl.nu))
@@ -605,7 +619,8 @@ def choose_method(robot, representation, x0: np.ndarray, params: np.ndarray, inp
 
 
 def choose_methods(robots, representations, X0: np.ndarray, P: np.ndarray, inputs, duration: float,
-                   accuracy: float = 1e-6, engine: str = "compiled") -> list[AutoChoice]:
+                   accuracy: float = 1e-6, engine: str = "compiled", *,
+                   scales: np.ndarray | None = None) -> list[AutoChoice]:
     """:func:`choose_method` for D designs of one topology under one input, as arrays (a batch).
 
     The same choices as one :func:`choose_method` call per design (``tests/test_auto.py`` compares
@@ -623,6 +638,8 @@ def choose_methods(robots, representations, X0: np.ndarray, P: np.ndarray, input
         Packed parameters.
     inputs, duration, accuracy, engine :
         As :func:`choose_method` (one input for all designs).
+    scales : (D, nx) array, optional
+        The designs' state scales, when the caller has them (:func:`linearise_many`).
 
     Returns
     -------
@@ -656,7 +673,8 @@ def choose_methods(robots, representations, X0: np.ndarray, P: np.ndarray, input
             u0, omega, c = (np.asarray(inp.value(0.0), dtype=float) * np.ones(m) if m else np.zeros(0),
                             None, None)
         new = _choose([robots[d] for d in todo], [representations[d] for d in todo], X0[todo], P[todo], inp,
-                      u0, omega, c, omega_in, jumps, what, duration, accuracy, compiled)
+                      u0, omega, c, omega_in, jumps, what, duration, accuracy, compiled,
+                      None if scales is None else np.asarray(scales, dtype=float)[todo])
         for d, choice in zip(todo, new):
             out[d] = pl.memo[keys[d]] = choice
     return out
@@ -667,9 +685,9 @@ def _input_key(inp: Input) -> tuple:
 
 
 def _choose(robots, representations, X0, P, inp, u0, omega, c, omega_in, jumps, what, duration,
-            accuracy, compiled: bool = True) -> list[AutoChoice]:
+            accuracy, compiled: bool = True, scales=None) -> list[AutoChoice]:
     robot = robots[0]
-    f0, A, B = linearise_many(robots, representations, X0, P, u0, compiled)
+    f0, A, B = linearise_many(robots, representations, X0, P, u0, compiled, scales)
     lam, V, Vinv = _eig_many(A)
     rho = np.abs(lam).max(axis=1, initial=0.0)
     span = _q_span(robot, inp, lam, V, Vinv, f0, B, u0, omega, c, duration)

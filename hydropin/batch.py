@@ -268,7 +268,7 @@ def _setup_chunk(args) -> _SetupPart:
         inputs, duration, accuracy, engine = job.choose
         ok = [r for r, f in zip(robots, part.failures) if f is None]
         part.choices = choose_methods(ok, [make_representation(r, rep) for r in ok], part.X0, part.P, inputs,
-                                      duration, accuracy, engine=engine)
+                                      duration, accuracy, engine=engine, scales=part.scales)
     if ship and not part.shipped:
         part.robots, part.shipped = [_robot_delta(base, r) for r in robots], True
     return part

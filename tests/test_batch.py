@@ -233,6 +233,14 @@ def test_points_only_setup_equals_one_by_one(paper, rng, rep, monkeypatch):
     for name in ("X0", "P", "scales"):
         assert getattr(fast, name).tobytes() == getattr(slow, name).tobytes(), name
     assert fast.choices == slow.choices
+    # the set-up's scales passed to the chooser are the ones it would compute
+    from hydropin.auto import _plans, choose_methods
+    from hydropin.simulate import make_representation
+
+    ok = [r for r, f in zip(fast.robots, fast.failures) if f is None]
+    _plans.clear()   # no memoised choices
+    assert choose_methods(ok, [make_representation(r, rep) for r in ok], fast.X0, fast.P, inp, 0.05, 1e-6,
+                          engine="compiled") == fast.choices
     for a, b in zip(fast.robots, slow.robots):
         assert a.cylinders == b.cylinders and a.circuit == b.circuit and a.fluid == b.fluid
         assert [repr(c.__dict__) for c in a.cylinders] == [repr(c.__dict__) for c in b.cylinders]   # types too
