@@ -30,7 +30,7 @@ from hydropin.engines.base import Stats, failure_message, fixed_grid
 from hydropin.errors import DesignError, HydropinError, ModelError, OptionError, SimulationError, StateError
 from hydropin.representations import PressureRepresentation, Representation
 from hydropin.robot import Robot, State
-from hydropin.schema import CYL_WIDTH, ParamLayout, check_params, pack_params
+from hydropin.schema import CYL_WIDTH, CYLINDER_FIELDS, ParamLayout, check_params, pack_params
 from hydropin.simulate import default_atol, initial_vector, make_representation, prepare_run
 from hydropin.summary import SUMMARY_SCALARS, WATCH_STATS, Summary, summarize, watch_size
 from hydropin.validation import PRESSURE_MARGIN
@@ -371,7 +371,7 @@ def _points_setup(job: _SetupJob, base, rep, designs, x0_items) -> dict:
         kin = r._nominal_kinematics()
         try:
             p_cap = r._rest_pressures(q, kin.G, g, True)
-        except StateError:
+        except (StateError, ValueError):   # ValueError: numpy's LinAlgError
             continue
         if np.any(np.abs(kin.x) >= half):   # _state's stroke check
             continue
@@ -437,10 +437,10 @@ def _points_params(P_base: np.ndarray, robots: list) -> np.ndarray:
     lay = ParamLayout(m, r0.nv)
     P = np.repeat(P_base[None], D, axis=0)
     block = P[:, : m * CYL_WIDTH].reshape(D, m, CYL_WIDTH)
-    for name in ("base_point", "rod_point", "mid_length"):
-        k = lay.cylinder_offset(0, name)
-        vals = np.array([getattr(r.params, name) for r in robots])
-        block[:, :, k:k + (vals.shape[2] if vals.ndim == 3 else 1)] = vals.reshape(D, m, -1)
+    for f in CYLINDER_FIELDS:
+        if f.name in ("base_point", "rod_point", "mid_length"):
+            k = lay.cylinder_offset(0, f.name)
+            block[:, :, k:k + f.width] = np.array([getattr(r.params, f.name) for r in robots]).reshape(D, m, f.width)
     P[:, lay.element_offset:] = np.array([element_numbers(r) for r in robots]).reshape(D, -1)
     inf = np.isinf(P)
     if inf.any():

@@ -594,14 +594,15 @@ class Robot:
             pr = Mr.act(np.asarray(rod, dtype=float))
             length = float(np.linalg.norm(oMi[jr].act(pr) - oMi[jb].act(pb)))
             mid = c.mid_length if c.mid_length_given else length
-            if length < 1e-9 or abs(length - mid) >= 0.5 * c.stroke or not mlo <= float(mid) <= mhi \
-                    or mid < c.stroke:   # the last: warn_suspicious would warn
+            if length < 1e-9 or abs(length - mid) >= 0.5 * c.stroke or not mlo <= float(mid) <= mhi:
                 return None
             new = object.__new__(Cylinder)
             new.__dict__.update(c.__dict__)
             new.__dict__.update(base_point=base, rod_point=rod, mid_length=float(mid),
                                 base_point_joint=tuple(map(float, pb)), rod_point_joint=tuple(map(float, pr)))
             cylinders[i] = new
+        if any(c.mid_length < c.stroke for c in cylinders):   # warn_suspicious would warn
+            return None
         variant = self._unchecked_variant({"cylinders": tuple(cylinders)})
         params = object.__new__(CylinderParams)
         params.__dict__.update(self.params.__dict__)

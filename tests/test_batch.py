@@ -206,12 +206,17 @@ _ODD_POINT_DESIGNS = [
 
 
 @pytest.mark.parametrize("rep", ["pressure", "casimir"])
-def test_points_only_setup_equals_one_by_one(paper, rng, rep, monkeypatch):
+@pytest.mark.parametrize("circuit", [False, True])
+def test_points_only_setup_equals_one_by_one(paper, rng, rep, circuit, monkeypatch):
     """The set-up of points-only designs together (batch._points_setup) gives the robots, failures,
     initial states, parameter rows, tolerance scales and auto choices of the one-by-one set-up, bit for
-    bit; the invalid designs among them are reported by name as before."""
+    bit; the invalid designs among them are reported by name as before. ``circuit``: a pump supply and
+    a spool lag (extra states)."""
     import hydropin.batch as batch
 
+    if circuit:
+        paper = paper.with_fluid(pump_flow=2e-5, supply_volume=5e-4).replace_cylinder(0, spool_time_constant=2e-3)
+        assert paper.circuit.n_extra == 2
     designs = _point_designs(rng, 12)
     for k, odd in enumerate(_ODD_POINT_DESIGNS):
         designs.insert(2 * k + 1, odd)
