@@ -12,8 +12,8 @@ arguments once, then call :meth:`Engine.run` with
 and get a :class:`RawRun` back: output times, states and one :class:`Stats` per design. A single
 simulation is a batch of one. :meth:`Engine.bind` fixes everything but ``X0``, for a caller that runs one
 setting from many starts (``hp.prepare``, ``hp.simulate``'s kept set-ups): the compiled engine finds its
-kernel and converts the loop's arguments there, once. Budgets (steps, output memory, wall clock / Ctrl-C) and the failure
-messages are defined here once for every engine.
+kernel and converts the loop's arguments there, once. Budgets (steps, output memory, wall clock /
+Ctrl-C) and the failure messages are defined here once for every engine.
 """
 
 from __future__ import annotations
