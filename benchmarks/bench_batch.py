@@ -3,8 +3,8 @@
 Designs: the paper's design vector (a1, a2, b1, b2) drawn uniformly in its bounds (physics.md §9),
 u = 0.001 sin(2π·300 t), each from its own gravity-balanced rest state. Integrators: compiled
 RK45 at rtol 1e-6 (err_q ≤ 1e-6 rad on the nominal design, see bench_speedup.py), ABM4 with
-dt = 1e-4, and ``method="auto"`` at accuracy 1e-6 (the most demanding design's choice for the
-batch; its setup includes one linearisation per design), with all states kept and with
+dt = 1e-4, and ``method="auto"`` at accuracy 1e-6 (every design that chose RK4 at its own step, one
+kernel call per step; its setup includes one linearisation per design), with all states kept and with
 ``keep="summary"`` (only the loop's reductions). Reported: total wall (design set-up in Python +
 integration), integration only, and designs per second; five designs per fixed integrator are
 re-run singly and must equal their batch rows bit for bit. The thread and process pools (2 workers,
@@ -68,8 +68,12 @@ def main() -> None:
                 start = time.perf_counter()
                 res = simulate_batch(robot, ds, executor=ex, chunks=2, **kw_run)
                 total = time.perf_counter() - start
-                chosen = f" ({res.stats['method']} dt {res.stats['dt']:.3g})" if kw.get("method") == "auto" \
-                    and res.stats.get("dt") else ""
+                chosen = (" (" + ", ".join(f"{len(g['designs'])} {g['method']} "
+                                           + (f"dt {g['dt']:.3g}" if g["dt"] else f"rtol {g['rtol']:.3g}")
+                                           for g in res.stats["auto_groups"]) + ")"
+                          if "auto_groups" in res.stats else
+                          f" ({res.stats['method']} dt {res.stats['dt']:.3g})" if kw.get("method") == "auto"
+                          and res.stats.get("dt") else "")
                 where = f", set-up {res.stats['setup_in']}" if "setup_in" in res.stats and ex is not None else ""
                 print(f"| {label}{chosen} | {mode}{where} | {len(ds)} | {total:.2f} | {res.stats['wall_time']:.2f} | "
                       f"{len(ds) / total:.0f} | "

@@ -28,6 +28,7 @@ from hydropin.elements import element_numbers, n_element_states
 from hydropin.engines import get_engine, model_fingerprint
 from hydropin.engines.base import Stats, failure_message, fixed_grid
 from hydropin.errors import DesignError, HydropinError, ModelError, OptionError, SimulationError, StateError
+from hydropin.integrators import FIXED_STEP_METHODS
 from hydropin.representations import PressureRepresentation, Representation
 from hydropin.robot import Robot, State
 from hydropin.schema import CYL_WIDTH, CYLINDER_FIELDS, ParamLayout, check_params, pack_params
@@ -181,15 +182,18 @@ class BatchResult:
         """The validity findings of design ``i`` from a rerun that keeps its samples (a batch run with
         ``keep="summary"`` has none to look at); :func:`hydropin.validity.states_problems`."""
         run = self._options["rerun"]
-        k = run["index"][i]
-        opts = dataclasses.replace(run["options"], watch=None, keep_states=True, atol=run["options"].atol[k])
+        g, j, k = run["index"][i]       # design i ran in run g, as its j-th design, the k-th valid one
+        opts = dataclasses.replace(run["runs"][g], watch=None, keep_states=True, atol=run["runs"][g].atol[j])
         robot, rep = self.robots[i], self._rep(i)
         raw = get_engine(run["engine"]).run(robot, rep, run["X0"][k][None], run["P"][k][None], opts)
         return states_problems(robot, rep, self.t, raw.X[0])
 
     def trajectory(self, i: int):
         """The full :class:`hydropin.Trajectory` (derived quantities) of design ``i``."""
-        stats = {"engine": self.stats.get("engine"), "method": self.stats.get("method"),
+        run = self._options.get("rerun")
+        method = (run["runs"][run["index"][i][0]].method if run and i in run["index"]
+                  else self.stats.get("method"))
+        stats = {"engine": self.stats.get("engine"), "method": method,
                  "representation": self.representation, "rhs_count": int(self.rhs_count[i]),
                  "steps": int(self.steps[i]), "batch_index": i}
         return trajectory_from_states(self.robots[i], self.t, self.states[i], representation=self._rep(i),
@@ -523,9 +527,11 @@ def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, 
     inputs : hydropin.inputs.Input or None
         One input shared by all designs (sine, step, sampled, piecewise_constant).
     representation, method, rtol, atol, dt, max_step, max_steps, max_wall_time, accuracy :
-        As :func:`hydropin.simulate`. ``method="auto"`` chooses per design and runs the batch with
-        the most demanding choice (RK4 at the smallest step when every design chose RK4, else
-        ROS23 at the smallest tolerance), so ``accuracy`` holds for every design.
+        As :func:`hydropin.simulate`. ``method="auto"`` chooses per design: a design that chose RK4
+        runs at its own step (its row is its single ``hp.simulate(method="auto")`` run, bit for bit;
+        one engine call per distinct step), the designs that chose ROS23 run together at the smallest
+        of their tolerances. So ``accuracy`` holds for every design; ``stats["auto_groups"]`` lists
+        the runs and their designs, and ``stats["dt"]`` is the smallest step.
     engine : {"compiled", "reference"}
         The compiled engine runs the whole batch in one call per chunk; the reference engine
         loops over the designs in Python (slow; the ground truth).
@@ -621,7 +627,6 @@ def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, 
             raise DesignError(first)
     good = [b for b in range(B) if failures[b] is None]
     X0, P, scales = (_stacked([getattr(p, name) for p in parts]) for name in ("X0", "P", "scales"))
-    atols = [s * rtol for s in scales] if atol is None else [opts.atol] * len(good)
     if robot.controller is not None and good:
         # One target input for the batch; a target without an explicit start begins where the first
         # design's channels are at its initial state (give `start=` when the designs start elsewhere).
@@ -631,15 +636,15 @@ def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, 
         target = r0.controller.target_input(r0, measured_channels(r0, make_representation(r0, rep), X0[0]))
         opts = dataclasses.replace(opts, inputs=target)
     choice_stats: dict = {}
+    # The runs of the batch: (method, rtol, dt, positions in `good`); one unless method="auto" chose several.
+    groups = [(opts.method, opts.rtol, opts.dt, list(range(len(good))))]
     if auto and good:
         if choose is None:
             job = dataclasses.replace(job, choose=(opts.inputs, opts.duration, target_accuracy, eng.name))
             parts, _ = _setup_parts(job, bounds, designs, x0_items, executor, parts)
-        method, rtol, dt, choice_stats = _batch_method([c for p in parts for c in p.choices], opts,
-                                                       target_accuracy, eng)
-        opts = dataclasses.replace(opts, method=method, rtol=rtol, dt=dt)
-        if atol is None:
-            atols = [s * rtol for s in scales]
+        groups, choice_stats = _auto_groups([c for p in parts for c in p.choices], opts, target_accuracy, eng)
+    method = "+".join(dict.fromkeys(g[0] for g in groups))
+    rtol = next((g[1] for g in groups if g[0] not in FIXED_STEP_METHODS), groups[0][1])
     nx, N = robot.nx, te.size
     keep_states = keep == "states"
     X = np.full((B, N if keep_states else 0, nx), np.nan)
@@ -647,51 +652,56 @@ def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, 
     table = np.full((B, W, len(WATCH_STATS)), np.nan) if W and (warn or not keep_states) else None
     opts = dataclasses.replace(opts, watch=None if table is None else "full" if not keep_states else "check",
                                keep_states=keep_states)
+    # each group's options, with every design's atol (default: its scales × the group's rtol)
+    runs = [(dataclasses.replace(opts, method=m, rtol=r, dt=d,
+                                 atol=np.stack([scales[k] * r for k in ks]) if atol is None
+                                 else np.stack([opts.atol] * len(ks))), ks) for m, r, d, ks in groups]
     stats_rows = [Stats(status=-8, t_stop=0.0) for _ in range(B)]
     setup = time.perf_counter() - setup
     start = time.perf_counter()
     n_chunks, info = 0, {}
     if good:
         X0g, Pg = np.stack(X0), np.stack(P)
-        opts = dataclasses.replace(opts, atol=np.stack(atols))
-        if executor is None:
-            parts = [_run_chunk({"engine": eng.name, "robot": robot, "rep": rep, "X0": X0g, "P": Pg, "options": opts})]
-        else:
-            n_chunks = _n_chunks(executor, chunks, len(good))
-            payloads = [{"engine": eng.name, "robot": robot, "rep": rep, "X0": X0g[a:b], "P": Pg[a:b],
-                         "options": dataclasses.replace(opts, atol=opts.atol[a:b])}
-                        for a, b in _chunk_bounds(len(good), n_chunks)]
-            parts = list(executor.map(_run_chunk, payloads))
-        n_chunks = max(n_chunks, 1)
-        st_g = [s for p in parts for s in p.stats]
+        n_chunks = 1 if executor is None else _n_chunks(executor, chunks, len(good))
+        payloads, where_to = [], []
+        for g, (opts_g, ks) in enumerate(runs):
+            for a, b in _chunk_bounds(len(ks), min(n_chunks, len(ks))):
+                sel = ks[a:b]
+                payloads.append({"engine": eng.name, "robot": robot, "rep": rep, "X0": X0g[sel], "P": Pg[sel],
+                                 "options": dataclasses.replace(opts_g, atol=opts_g.atol[a:b])})
+                where_to.append((g, sel))
+        parts = [_run_chunk(pl) for pl in payloads] if executor is None else list(executor.map(_run_chunk, payloads))
         info = parts[0].info
-        if keep_states:
-            Xg = np.concatenate([np.asarray(p.X) for p in parts], axis=0)
-            X[good] = Xg
-        if table is not None:
-            table[good] = _chunk_summaries(parts, rep, robots, good, te, opts, keep_states)
-        for k, b in enumerate(good):
-            stats_rows[b] = st_g[k]
+        for (g, sel), part in zip(where_to, parts):
+            rows = [good[k] for k in sel]
+            if keep_states:
+                X[rows] = np.asarray(part.X)
+            if table is not None:
+                table[rows] = _chunk_summaries([part], rep, robots, rows, te, runs[g][0], keep_states)
+            for b, st in zip(rows, part.stats):
+                stats_rows[b] = st
     wall = time.perf_counter() - start
+    method_of = {good[k]: runs[g][0].method for g, (_, ks) in enumerate(runs) for k in ks}
     for b in good:
         st = stats_rows[b]
         if not st.ok:
-            failures[b] = failure_message(robots[b], method, eng.name, st, f" (design {b})")
+            failures[b] = failure_message(robots[b], method_of[b], eng.name, st, f" (design {b})")
             if on_failure == "raise":
                 raise SimulationError(failures[b])
     stats = {"engine": eng.name, "method": method, "representation": rep.name, "wall_time": wall,
              "setup_time": setup, "setup_in": where, "chunks": n_chunks, "designs": B, "rtol": rtol,
              "duration": opts.duration, **info,
              **choice_stats}
-    if opts.method in ("RK4", "ABM4"):
-        stats["dt"] = fixed_grid(opts.duration, opts.dt)[1]
+    steps = [fixed_grid(o.duration, o.dt)[1] for o, _ in runs if o.method in FIXED_STEP_METHODS]
+    if steps:     # the fixed step (the smallest, when method="auto" chose several: see auto_groups)
+        stats["dt"] = min(steps)
     col = lambda name: np.array([getattr(s, name) for s in stats_rows])  # noqa: E731
+    index = {good[k]: (g, j, k) for g, (_, ks) in enumerate(runs) for j, k in enumerate(ks)}
     result = BatchResult(t=te, states=X, representation=rep.name, robots=robots, rhs_count=col("rhs_count"),
                          steps=col("steps"), rejected_steps=col("rejected_steps"), status=col("status"),
                          t_stop=col("t_stop").astype(float), failures=failures, stats=stats, summary_table=table,
                          _options={"inputs": opts.inputs, "external_force": external_force, "rep": rep,
-                                   "rerun": {"engine": eng.name, "options": opts, "index": {b: k for k, b in
-                                                                                       enumerate(good)},
+                                   "rerun": {"engine": eng.name, "runs": [o for o, _ in runs], "index": index,
                                              "X0": X0, "P": P},
                                    "casimir_reference": casimir_reference})
     if warn:
@@ -699,24 +709,42 @@ def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, 
     return result
 
 
-def _batch_method(choices: list, opts, target: float, eng) -> tuple:
-    """One method for the batch from every design's choice (:func:`hydropin.auto.choose_methods`): RK4
-    at the smallest chosen step when every design chose RK4, else ROS23 at the smallest chosen
-    tolerance (on the reference engine, Radau), so the accuracy holds for every design."""
-    rk4 = [c for c in choices if c.method == "RK4"]
-    if len(rk4) == len(choices):
-        method, rtol, dt = "RK4", opts.rtol, min(c.dt for c in rk4)
-    else:
-        ros = [c for c in choices if c.method != "RK4"]
-        method, rtol, dt = "ROS23", min(c.rtol for c in ros), None
-    if method == "ROS23" and "ROS23" not in eng.methods:
-        method = "Radau"
+def _auto_groups(choices: list, opts, target: float, eng) -> tuple[list, dict]:
+    """The runs of a ``method="auto"`` batch from every design's choice (:func:`hydropin.auto.choose_methods`).
+
+    A design that chose RK4 runs at its own step, as it would alone (the steps come from a short
+    ladder, so a few runs cover a batch); the designs that chose ROS23 run together at the smallest of
+    their tolerances (a tolerance is chosen per design on a continuous scale; on the reference engine,
+    Radau), so the accuracy holds for every design.
+
+    Returns
+    -------
+    groups : list of (method, rtol, dt, positions)
+        One run per distinct RK4 step, then the ROS23 run; ``positions`` index ``choices``.
+    stats : dict
+        The batch's ``auto_*`` entries; ``auto_groups`` lists the runs with their designs' positions.
+    """
+    by_step: dict = {}
+    ros = []
+    for k, c in enumerate(choices):
+        if c.method == "RK4":
+            by_step.setdefault(c.dt, []).append(k)
+        else:
+            ros.append(k)
+    groups = [("RK4", opts.rtol, dt, ks) for dt, ks in sorted(by_step.items(), reverse=True)]
+    if ros:
+        groups.append(("ROS23" if "ROS23" in eng.methods else "Radau", min(choices[k].rtol for k in ros), None, ros))
+    n_rk4 = len(choices) - len(ros)
+    runs = "; ".join(f"{len(ks)} {m} at " + (f"dt = {d:.3g} s" if d else f"rtol = {r:.3g}") for m, r, d, ks in groups)
     stats = {"requested_method": "auto", "auto_accuracy": target,
              "auto_error_estimate": max(c.error_estimate for c in choices),
-             "auto_methods": {m: sum(c.method == m for c in choices) for m in ("RK4", "ROS23")},
-             "auto_reason": f"{len(rk4)} of {len(choices)} designs chose RK4; the batch runs {method} at "
-                            + (f"dt = {dt:.3g} s" if dt else f"rtol = {rtol:.3g}") + " (the most demanding design)"}
-    return method, rtol, dt, stats
+             "auto_methods": {"RK4": n_rk4, "ROS23": len(ros)},
+             "auto_reason": f"{n_rk4} of {len(choices)} designs chose RK4, each run at its own step; "
+                            + (f"the other {len(ros)} run ROS23 at the smallest of their tolerances; " if ros else "")
+                            + f"runs: {runs}",
+             "auto_groups": [{"method": m, "rtol": None if d else r, "dt": d, "designs": ks}
+                             for m, r, d, ks in groups]}
+    return groups, stats
 
 
 def _chunk_summaries(parts, rep, robots, good, te, opts, keep_states: bool) -> np.ndarray:

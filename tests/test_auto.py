@@ -8,6 +8,7 @@ compiled engine against RK45 at rtol 1e-12 for the choices.
 from __future__ import annotations
 
 import warnings
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pytest
@@ -316,13 +317,42 @@ def test_batch_auto_holds_the_accuracy_for_every_design(paper, rng):
         ref = hp.simulate_batch(paper, designs, duration=1.0, inputs=inp, method="RK45", rtol=1e-12, t_eval=te)
         assert res.ok.all() and res.stats["requested_method"] == "auto"
         assert np.abs(res.q - ref.q).max() <= 1e-6
-        # the batch runs the most demanding design's choice
-        singles = [hp.simulate(r, r.rest_state(), 1.0, inp, engine="compiled", method="auto", t_eval=te).stats
-                   for r in designs]
-        if res.stats["method"] == "RK4":
-            assert res.stats["dt"] == pytest.approx(min(s["dt"] for s in singles))
+
+
+
+@pytest.mark.parametrize("freq", [300.0, 3.0, 1.0])
+def test_batch_auto_runs_each_rk4_design_as_alone_and_ros23_at_the_smallest_tolerance(paper, rng, freq):
+    """A design that chose RK4 runs at its own step: its batch row is its single auto run, bit for bit.
+    The designs that chose ROS23 run together at the smallest of their tolerances (at 3 Hz both kinds are
+    in one batch). The runs partition the designs, and a thread pool gives the same rows."""
+    designs = _random_designs(paper, rng, 8) + [paper]
+    te = np.linspace(0.0, 0.5, 51)
+    inp = hp.inputs.sine(1e-3, freq)
+    kw = dict(duration=0.5, inputs=inp, method="auto", accuracy=1e-6, t_eval=te)
+    res = hp.simulate_batch(paper, designs, **kw)
+    singles = [hp.simulate(r, r.rest_state(), 0.5, inp, engine="compiled", method="auto", t_eval=te)
+               for r in designs]
+    rk4 = [b for b, s in enumerate(singles) if s.stats["method"] == "RK4"]
+    ros = [b for b, s in enumerate(singles) if s.stats["method"] == "ROS23"]
+    if freq == 3.0:
+        assert rk4 and ros
+    for b in rk4:
+        np.testing.assert_array_equal(res.states[b], singles[b].states)
+        assert res.steps[b] == singles[b].stats["steps"]
+    groups = res.stats["auto_groups"]
+    assert sorted(k for g in groups for k in g["designs"]) == list(range(len(designs)))
+    for g in groups:
+        if g["method"] == "RK4":
+            assert {singles[k].stats["dt"] for k in g["designs"]} == {g["dt"]}
         else:
-            assert res.stats["rtol"] == pytest.approx(min(s["rtol"] for s in singles))
+            assert sorted(g["designs"]) == ros and g["rtol"] == min(singles[k].stats["rtol"] for k in ros)
+    assert res.stats["method"] == "+".join(dict.fromkeys(g["method"] for g in groups))
+    for b in (0, len(designs) - 1):     # a design's own method in its trajectory's stats
+        assert res.trajectory(b).stats["method"] == singles[b].stats["method"]
+    with ThreadPoolExecutor(max_workers=2) as ex:
+        par = hp.simulate_batch(paper, designs, executor=ex, chunks=2, **kw)
+    np.testing.assert_array_equal(par.states, res.states)
+    assert par.stats["auto_groups"] == groups
 
 
 def test_cli_defaults_to_auto(tmp_path, capsys):
