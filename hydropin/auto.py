@@ -17,7 +17,7 @@ spectral radius ``ρ = max |eig(A)|`` [rad/s] through the cost of each method:
 * a slow sine, no input, a step, a piecewise-constant or a sampled input: the L-stable adaptive
   Rosenbrock ROS23 at ``rtol = accuracy / (ratio · ROS23_SAFETY)``, ``ratio = err_q / rtol`` measured
   across designs and robots and growing with the predicted q range (``ROS23_ERROR_PER_RTOL``,
-  ``ROS23_ERROR_PER_RTOL_RAD``).
+  ``ROS23_ERROR_PER_RTOL_RAD``), rounded down to a ladder of four tolerances per octave.
 
 The constants below are calibrated by measurement (their comments give the numbers).
 """
@@ -60,6 +60,10 @@ ROS23_SAFETY = 3.0
 #: 95, 215, 496, 1024, 2590, 3901 steps at 1, 3, 10, 30, 100, 300 Hz (26–35 × (ω T)^(2/3)).
 ROS23_STEPS = 30.0
 ROS23_STEPS_RTOL = 4.5e-6
+#: ROS23 tolerances are rounded down to a ladder of this many values per factor 2: the designs of a
+#: batch share a few tolerances, so each runs at its own choice, as it would alone (``simulate_batch``),
+#: at most 16 % tighter than the formula (2^(1/4)), about 6 % more steps (ROS23 steps ∝ rtol^(-1/3)).
+ROS23_RTOL_PER_OCTAVE = 4
 #: Cost of a ROS23 step in RK4 steps (paper_2dof, nx = 8: 1.6–1.7 µs against 0.55 µs).
 ROS23_STEP_COST = 3.0
 #: Step-count mantissas of the RK4 ladder: n = mantissa × 10^k steps over the run.
@@ -684,6 +688,11 @@ def _input_key(inp: Input) -> tuple:
     return (inp.kind, *(np.asarray(v, dtype=float).tobytes() for v in inp.params.values()))
 
 
+def _rtol_ladder(rtol: np.ndarray) -> np.ndarray:
+    """``rtol`` rounded down to the ladder 2^(k / ROS23_RTOL_PER_OCTAVE), k an integer."""
+    return np.exp2(np.floor(np.log2(rtol) * ROS23_RTOL_PER_OCTAVE) / ROS23_RTOL_PER_OCTAVE)
+
+
 def _choose(robots, representations, X0, P, inp, u0, omega, c, omega_in, jumps, what, duration,
             accuracy, compiled: bool = True, scales=None) -> list[AutoChoice]:
     robot = robots[0]
@@ -692,7 +701,7 @@ def _choose(robots, representations, X0, P, inp, u0, omega, c, omega_in, jumps, 
     rho = np.abs(lam).max(axis=1, initial=0.0)
     span = _q_span(robot, inp, lam, V, Vinv, f0, B, u0, omega, c, duration)
     per_rtol = ROS23_ERROR_PER_RTOL + ROS23_ERROR_PER_RTOL_RAD * span
-    rtol = np.minimum(np.maximum(accuracy / (per_rtol * ROS23_SAFETY), 1e-13), 1e-3)
+    rtol = _rtol_ladder(np.minimum(np.maximum(accuracy / (per_rtol * ROS23_SAFETY), 1e-13), 1e-3))
     D = len(robots)
     ros = [AutoChoice("ROS23", None, float(rtol[d]), float(per_rtol[d] * rtol[d]), "", float(rho[d]), omega_in)
            for d in range(D)]

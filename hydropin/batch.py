@@ -527,11 +527,11 @@ def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, 
     inputs : hydropin.inputs.Input or None
         One input shared by all designs (sine, step, sampled, piecewise_constant).
     representation, method, rtol, atol, dt, max_step, max_steps, max_wall_time, accuracy :
-        As :func:`hydropin.simulate`. ``method="auto"`` chooses per design: a design that chose RK4
-        runs at its own step (its row is its single ``hp.simulate(method="auto")`` run, bit for bit;
-        one engine call per distinct step), the designs that chose ROS23 run together at the smallest
-        of their tolerances. So ``accuracy`` holds for every design; ``stats["auto_groups"]`` lists
-        the runs and their designs, and ``stats["dt"]`` is the smallest step.
+        As :func:`hydropin.simulate`. ``method="auto"`` chooses per design, and every design runs at
+        its own choice: its row is its single ``hp.simulate(method="auto")`` run, bit for bit, whatever
+        the other designs are (one engine call per distinct choice; steps and tolerances come from short
+        ladders). ``stats["auto_groups"]`` lists the runs and their designs; ``stats["dt"]`` is the
+        smallest RK4 step and ``stats["rtol"]`` the smallest ROS23 tolerance.
     engine : {"compiled", "reference"}
         The compiled engine runs the whole batch in one call per chunk; the reference engine
         loops over the designs in Python (slow; the ground truth).
@@ -644,7 +644,7 @@ def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, 
             parts, _ = _setup_parts(job, bounds, designs, x0_items, executor, parts)
         groups, choice_stats = _auto_groups([c for p in parts for c in p.choices], opts, target_accuracy, eng)
     method = "+".join(dict.fromkeys(g[0] for g in groups))
-    rtol = next((g[1] for g in groups if g[0] not in FIXED_STEP_METHODS), groups[0][1])
+    rtol = min((g[1] for g in groups if g[0] not in FIXED_STEP_METHODS), default=groups[0][1])
     nx, N = robot.nx, te.size
     keep_states = keep == "states"
     X = np.full((B, N if keep_states else 0, nx), np.nan)
@@ -710,38 +710,29 @@ def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, 
 
 
 def _auto_groups(choices: list, opts, target: float, eng) -> tuple[list, dict]:
-    """The runs of a ``method="auto"`` batch from every design's choice (:func:`hydropin.auto.choose_methods`).
-
-    A design that chose RK4 runs at its own step, as it would alone (the steps come from a short
-    ladder, so a few runs cover a batch); the designs that chose ROS23 run together at the smallest of
-    their tolerances (a tolerance is chosen per design on a continuous scale; on the reference engine,
-    Radau), so the accuracy holds for every design.
+    """The runs of a ``method="auto"`` batch from every design's choice (:func:`hydropin.auto.choose_methods`):
+    one per distinct choice, so every design runs as it would alone. RK4 steps and ROS23 tolerances come
+    from short ladders, so a few runs cover a batch (on the reference engine ROS23 runs as Radau).
 
     Returns
     -------
     groups : list of (method, rtol, dt, positions)
-        One run per distinct RK4 step, then the ROS23 run; ``positions`` index ``choices``.
+        The RK4 runs from the largest step down, then the ROS23 runs from the largest tolerance down;
+        ``positions`` index ``choices``.
     stats : dict
         The batch's ``auto_*`` entries; ``auto_groups`` lists the runs with their designs' positions.
     """
-    by_step: dict = {}
-    ros = []
+    by_choice: dict = {}
     for k, c in enumerate(choices):
-        if c.method == "RK4":
-            by_step.setdefault(c.dt, []).append(k)
-        else:
-            ros.append(k)
-    groups = [("RK4", opts.rtol, dt, ks) for dt, ks in sorted(by_step.items(), reverse=True)]
-    if ros:
-        groups.append(("ROS23" if "ROS23" in eng.methods else "Radau", min(choices[k].rtol for k in ros), None, ros))
-    n_rk4 = len(choices) - len(ros)
+        by_choice.setdefault((c.method == "RK4", c.dt or 0.0, c.rtol or 0.0), []).append(k)
+    groups = [("RK4", opts.rtol, dt, ks) if rk4 else ("ROS23" if "ROS23" in eng.methods else "Radau", rtol, None, ks)
+              for (rk4, dt, rtol), ks in sorted(by_choice.items(), reverse=True)]
+    n_rk4 = sum(len(ks) for m, _, _, ks in groups if m == "RK4")
     runs = "; ".join(f"{len(ks)} {m} at " + (f"dt = {d:.3g} s" if d else f"rtol = {r:.3g}") for m, r, d, ks in groups)
     stats = {"requested_method": "auto", "auto_accuracy": target,
              "auto_error_estimate": max(c.error_estimate for c in choices),
-             "auto_methods": {"RK4": n_rk4, "ROS23": len(ros)},
-             "auto_reason": f"{n_rk4} of {len(choices)} designs chose RK4, each run at its own step; "
-                            + (f"the other {len(ros)} run ROS23 at the smallest of their tolerances; " if ros else "")
-                            + f"runs: {runs}",
+             "auto_methods": {"RK4": n_rk4, "ROS23": len(choices) - n_rk4},
+             "auto_reason": f"{n_rk4} of {len(choices)} designs chose RK4; each design runs at its own choice: {runs}",
              "auto_groups": [{"method": m, "rtol": None if d else r, "dt": d, "designs": ks}
                              for m, r, d, ks in groups]}
     return groups, stats

@@ -321,10 +321,10 @@ def test_batch_auto_holds_the_accuracy_for_every_design(paper, rng):
 
 
 @pytest.mark.parametrize("freq", [300.0, 3.0, 1.0])
-def test_batch_auto_runs_each_rk4_design_as_alone_and_ros23_at_the_smallest_tolerance(paper, rng, freq):
-    """A design that chose RK4 runs at its own step: its batch row is its single auto run, bit for bit.
-    The designs that chose ROS23 run together at the smallest of their tolerances (at 3 Hz both kinds are
-    in one batch). The runs partition the designs, and a thread pool gives the same rows."""
+def test_batch_auto_runs_every_design_as_alone(paper, rng, freq):
+    """Every design of a method="auto" batch runs at its own choice: its row is its single auto run, bit for
+    bit (at 3 Hz RK4 and ROS23 designs share the batch), one run per distinct choice. The runs partition
+    the designs, the ROS23 tolerances lie on their ladder, and a thread pool gives the same rows."""
     designs = _random_designs(paper, rng, 8) + [paper]
     te = np.linspace(0.0, 0.5, 51)
     inp = hp.inputs.sine(1e-3, freq)
@@ -332,20 +332,21 @@ def test_batch_auto_runs_each_rk4_design_as_alone_and_ros23_at_the_smallest_tole
     res = hp.simulate_batch(paper, designs, **kw)
     singles = [hp.simulate(r, r.rest_state(), 0.5, inp, engine="compiled", method="auto", t_eval=te)
                for r in designs]
-    rk4 = [b for b, s in enumerate(singles) if s.stats["method"] == "RK4"]
-    ros = [b for b, s in enumerate(singles) if s.stats["method"] == "ROS23"]
-    if freq == 3.0:
-        assert rk4 and ros
-    for b in rk4:
-        np.testing.assert_array_equal(res.states[b], singles[b].states)
-        assert res.steps[b] == singles[b].stats["steps"]
+    methods = {s.stats["method"] for s in singles}
+    assert methods == ({"RK4", "ROS23"} if freq == 3.0 else {"RK4"} if freq == 300.0 else {"ROS23"})
+    for b, single in enumerate(singles):
+        np.testing.assert_array_equal(res.states[b], single.states)
+        assert res.steps[b] == single.stats["steps"] and res.rhs_count[b] == single.stats["rhs_count"]
     groups = res.stats["auto_groups"]
     assert sorted(k for g in groups for k in g["designs"]) == list(range(len(designs)))
     for g in groups:
-        if g["method"] == "RK4":
-            assert {singles[k].stats["dt"] for k in g["designs"]} == {g["dt"]}
-        else:
-            assert sorted(g["designs"]) == ros and g["rtol"] == min(singles[k].stats["rtol"] for k in ros)
+        own = {(singles[k].stats["method"], singles[k].stats.get("dt"), singles[k].stats["auto_rtol"])
+               for k in g["designs"]}
+        assert own == {(g["method"], g["dt"], g["rtol"])}
+        if g["rtol"] is not None:
+            k = np.log2(g["rtol"]) * auto.ROS23_RTOL_PER_OCTAVE
+            assert abs(k - round(k)) < 1e-9
+    assert len({(g["dt"], g["rtol"]) for g in groups}) == len(groups)
     assert res.stats["method"] == "+".join(dict.fromkeys(g["method"] for g in groups))
     for b in (0, len(designs) - 1):     # a design's own method in its trajectory's stats
         assert res.trajectory(b).stats["method"] == singles[b].stats["method"]
