@@ -30,7 +30,7 @@ from hydropin.engines.base import Stats, failure_message, fixed_grid
 from hydropin.errors import DesignError, HydropinError, ModelError, OptionError, SimulationError, StateError
 from hydropin.integrators import FIXED_STEP_METHODS
 from hydropin.representations import PressureRepresentation, Representation
-from hydropin.robot import Robot, State
+from hydropin.robot import Cylinder, CylinderParams, Robot, State
 from hydropin.schema import CYL_WIDTH, CYLINDER_FIELDS, ParamLayout, check_params, pack_params
 from hydropin.simulate import default_atol, initial_vector, make_representation, prepare_run
 from hydropin.summary import SUMMARY_SCALARS, WATCH_STATS, Summary, summarize, watch_size
@@ -39,6 +39,13 @@ from hydropin.validity import check_batch, states_problems
 from hydropin.xp import NUMPY
 
 __all__ = ["BatchResult", "apply_design", "simulate_batch"]
+
+#: A points-only variant's fields that are its base's own objects (all but the cylinders and their numbers).
+_SHARED_FIELDS = tuple(f.name for f in dataclasses.fields(Robot) if f.name not in ("cylinders", "params"))
+#: The fields of a cylinder and of the cylinder parameters that a change of attachment points leaves as they are.
+_POINT_FIELDS = ("base_point", "rod_point", "mid_length", "base_point_joint", "rod_point_joint")
+_CYLINDER_SAME = tuple(f.name for f in dataclasses.fields(Cylinder) if f.name not in _POINT_FIELDS)
+_PARAMS_SAME = tuple(f.name for f in dataclasses.fields(CylinderParams) if f.name not in _POINT_FIELDS)
 
 DEFAULT_SAMPLES = 101
 
@@ -363,7 +370,7 @@ def _points_setup(job: _SetupJob, base, rep, designs, x0_items) -> dict:
     found = []
     for k, design in enumerate(designs):
         if x0_items[k] is None:
-            r = _points_variant(base, design)
+            r = _points_robot(base, design) if isinstance(design, Robot) else _points_variant(base, design)
             if r is not None:
                 found.append((k, r))
     if not found:
@@ -423,6 +430,25 @@ def _points_variant(robot, design):
             return None
         merged.setdefault(i, {}).update(changes)   # with_design's merge of rows naming one cylinder
     return robot._points_variant(merged)
+
+
+def _points_robot(base, r):
+    """``r`` if it is a points-only variant of ``base`` (what ``replace_cylinders`` of attachment points
+    returns: every field but the cylinders and their parameters is ``base``'s own object, and the
+    cylinders and parameters differ in the points and mid-stroke lengths only), else None. A design
+    problem hands its batches such robots (``DesignSpace.robot_at``)."""
+    if r is base:
+        return None
+    mine, theirs = r.__dict__, base.__dict__
+    if any(mine[f] is not theirs[f] for f in _SHARED_FIELDS) or len(r.cylinders) != len(base.cylinders):
+        return None
+    for c, b in zip(r.cylinders, base.cylinders):
+        if c is not b and any(getattr(c, f) != getattr(b, f) for f in _CYLINDER_SAME):
+            return None
+    pm, pb = r.params.__dict__, base.params.__dict__
+    if any(not np.array_equal(pm[f], pb[f]) for f in _PARAMS_SAME):
+        return None
+    return r
 
 
 def _pressures_ok(fl, p: np.ndarray) -> np.ndarray:

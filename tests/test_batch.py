@@ -253,6 +253,44 @@ def test_points_only_setup_equals_one_by_one(paper, rng, rep, circuit, monkeypat
             assert np.asarray(getattr(a.params, f.name)).tobytes() == np.asarray(getattr(b.params, f.name)).tobytes()
 
 
+@pytest.mark.parametrize("rep", ["pressure", "casimir"])
+def test_points_only_robots_are_set_up_like_one_by_one(paper, rng, rep, monkeypatch):
+    """Robots that are points-only variants of the base (what a design problem hands its batches) take
+    the array set-up too, with the numbers of the one-by-one set-up, bit for bit; a robot that differs
+    otherwise (an area, the fluid, the base itself, a point with another mid-stroke length given) and a
+    design whose rest state is impossible go one by one."""
+    import hydropin.batch as batch
+    from hydropin.design import planar_arm_space
+
+    space = planar_arm_space(paper)
+    robots = []
+    while len(robots) < 6:
+        x = space.lower + rng.random(space.dim) * (space.upper - space.lower)
+        try:
+            robots.append(space.robot_at(paper, x))
+        except hp.errors.HydropinError:
+            continue
+    others = [paper, robots[0].replace_cylinder(0, cap_area=1.1 * paper.cylinders[0].cap_area),
+              robots[1].with_fluid(supply_pressure=0.9 * paper.fluid.supply_pressure),
+              paper.replace_cylinder(1, rod_point=(0.0, 0.0, 0.0)),           # cannot balance at rest
+              paper.replace_cylinder(0, base_point=(0.0, 0.0, 0.12), mid_length=paper.cylinders[0].mid_length)]
+    designs = robots[:3] + others + robots[3:] + _point_designs(rng, 2)
+    job = batch._SetupJob(paper, rep, "pressure", "mid", None, choose=(hp.inputs.sine(1e-3, 300.0), 0.05, 1e-6,
+                                                                       "compiled"))
+    args = (job, 0, designs, [None] * len(designs), None, False)
+    taken = batch._points_setup(job, paper, rep, designs, [None] * len(designs))
+    assert sorted(taken) == [0, 1, 2, 8, 9, 10, 11, 12]   # the six robots and the two mappings
+    fast = batch._setup_chunk(args)
+    monkeypatch.setattr(batch, "_points_setup", lambda *a: {})
+    slow = batch._setup_chunk(args)
+    assert fast.failures == slow.failures and fast.failures[6] is not None and "balance" in fast.failures[6]
+    for name in ("X0", "P", "scales"):
+        assert getattr(fast, name).tobytes() == getattr(slow, name).tobytes(), name
+    assert fast.choices == slow.choices
+    assert all(fast.robots[k] is designs[k] for k in range(len(designs)) if isinstance(designs[k], hp.Robot)
+               and fast.failures[k] is None)
+
+
 def test_points_only_batch_equals_single_runs(paper, rng):
     designs = _point_designs(rng, 4)
     kw = dict(duration=0.01, inputs=hp.inputs.sine(1e-3, 300.0), method="RK45", rtol=1e-7,
