@@ -163,3 +163,53 @@ def test_case_one_pso_optimum_unchanged(paper):
     assert res.n_evaluations == 510
     np.testing.assert_allclose(res.x, [0.1, 0.1, 0.15, 0.15], rtol=0, atol=1e-12)
     assert res.score == pytest.approx(1.6050305046897453, rel=1e-12)
+
+
+def _verdict(make, *args):
+    """(robot, None) of a design path ``make(*args)``, or (None, reason) when it is infeasible."""
+    try:
+        out = make(*args)
+        check_feasible(out)
+        return out, None
+    except InfeasibleDesignError as exc:
+        return None, exc.reason
+
+
+def test_points_variant_equals_replace_cylinders(paper, rng):
+    """robot_at of a points-only space takes Robot._points_variant; the robot (cylinders, params arrays,
+    circuit, rest state) and every verdict and message are those of the replace_cylinders path."""
+    spaces = [planar_arm_space(paper), planar_arm_space(paper, a_bounds=(0.001, 0.6), b_bounds=(0.001, 0.6)),
+              planar_arm_space(paper, a_bounds=(0.001, 0.6), b_bounds=(0.001, 0.03)),
+              planar_arm_space(paper, a_bounds=(0.3, 0.6), b_bounds=(0.001, 0.6)),
+              planar_arm_space(paper, a_bounds=(0.0, 0.3), b_bounds=(0.0, 0.3))]
+    fast_taken = kinds = 0
+    reasons = set()
+    for space in spaces:
+        assert space._points_only
+        X = space.lower + rng.random((60, space.dim)) * (space.upper - space.lower)
+        if space.lower[0] == 0.0:
+            # a rod end on its joint axis (zero moment arm), both pins there (zero length: the fallback)
+            X[:4] = [[0.1, 0.1, 0.0, 0.2], [0.1, 0.1, 0.2, 0.0], [0.0, 0.1, 0.0, 0.2], [0.1, 0.0, 0.2, 0.0]]
+        for x in X:
+            arr = space.check_vector(x)
+            fast = space._points_robot(paper, arr)
+            fast_taken += fast is not None
+            got, why = _verdict(space.robot_at, paper, x)
+            ref, ref_why = _verdict(space._replaced_robot, paper, arr)
+            assert why == ref_why
+            if why is not None:
+                reasons |= {k for k in ("cannot hold", "zero moment arm", "zero pin-to-pin") if k in why}
+                continue
+            assert got.cylinders == ref.cylinders
+            assert [type(v) for c in got.cylinders for v in c.base_point + c.rod_point] == \
+                [type(v) for c in ref.cylinders for v in c.base_point + c.rod_point]
+            for name in got.params.__dataclass_fields__:
+                a, b = getattr(got.params, name), getattr(ref.params, name)
+                assert a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes(), name
+            assert got.circuit == ref.circuit
+            s, t = got.rest_state(), ref.rest_state()
+            assert s.p_cap.tobytes() == t.p_cap.tobytes() and s.p_head.tobytes() == t.p_head.tobytes()
+            assert manipulability(got) == manipulability(ref) and workspace_area(got) == workspace_area(ref)
+            kinds += 1
+    assert fast_taken > kinds // 2 and kinds > 50
+    assert len(reasons) == 3, reasons   # every kind of infeasible points-only design

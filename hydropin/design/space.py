@@ -332,6 +332,44 @@ class DesignSpace:
         """
         self.check_robot(robot)
         arr = self.check_vector(x) if check_bounds else np.asarray(x, dtype=float).reshape(-1)
+        out = self._points_robot(robot, arr)
+        if out is None:
+            out = self._replaced_robot(robot, arr)
+        check_feasible(out)
+        return out
+
+    def _points_robot(self, robot, arr: np.ndarray) -> Any:
+        """The robot of ``arr`` (checked) through ``Robot._points_variant`` when every variable is an
+        attachment coordinate; None otherwise, or where that variant declines (a check would fail or
+        warn: :meth:`_replaced_robot` then gives the robot or the message).
+
+        The variant equals the one ``replace_cylinders`` builds (cylinders, params, circuit; tested
+        against it on random designs) without its per-field spec work: about a third of a design's
+        set-up in a sweep.
+        """
+        if not self._points_only:
+            return None
+        changes: dict[int, dict[str, Any]] = {}
+        for v, val in zip(self.variables, arr):
+            i = robot.cylinder_index(v.cylinder)
+            ch = changes.setdefault(i, {})
+            point = list(ch.get(v.field, getattr(robot.cylinders[i], v.field)))
+            point[v.component] = v.field_value(val)
+            ch[v.field] = tuple(point)
+        return robot._points_variant(changes)
+
+    @property
+    def _points_only(self) -> bool:
+        """Every variable sets a coordinate of an attachment point (a fact of the space, kept)."""
+        hit = self.__dict__.get("_points_only_memo")
+        if hit is None:
+            hit = all(v.field in POINT_FIELDS and v.cylinder is not None for v in self.variables)
+            object.__setattr__(self, "_points_only_memo", hit)
+        return hit
+
+    def _replaced_robot(self, robot, arr: np.ndarray) -> Any:
+        """The robot of ``arr`` (checked) through ``with_fluid`` / ``replace_cylinders``, their errors
+        as :class:`InfeasibleDesignError` (not yet checked for feasibility)."""
         changes: dict[str, dict[str, Any]] = {}
         fluid: dict[str, float] = {}
         for v, val in zip(self.variables, arr):
@@ -362,7 +400,6 @@ class DesignSpace:
                     out = out.replace_cylinders(changes)
         except (AnnotationError, ModelError, StateError) as exc:
             raise InfeasibleDesignError(_one_line(exc)) from None
-        check_feasible(out)
         return out
 
 
