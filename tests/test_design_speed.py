@@ -15,11 +15,12 @@ import warnings
 import numpy as np
 import pytest
 
+import hydropin as hp
 from hydropin.design import DesignProblem, DesignSpace, DesignVariable, InfeasibleDesignError, planar_arm_space, pso
-from hydropin.design.objectives import endpoint_force, manipulability, workspace_area
+from hydropin.design.objectives import endpoint_force, manipulability, stroke_box, workspace_area
 from hydropin.design.problem import _compiled_batch
 from hydropin.design.space import POINT_FIELDS, check_feasible
-from hydropin.errors import AnnotationError, HydropinWarning, ModelError, StateError
+from hydropin.errors import AnnotationError, DesignError, HydropinWarning, ModelError, StateError
 from hydropin.inputs import step as step_input
 
 
@@ -213,3 +214,76 @@ def test_points_variant_equals_replace_cylinders(paper, rng):
             kinds += 1
     assert fast_taken > kinds // 2 and kinds > 50
     assert len(reasons) == 3, reasons   # every kind of infeasible points-only design
+
+
+def _reference_stroke_box(robot) -> np.ndarray:
+    """stroke_box before its model facts were kept (a verbatim copy): all cylinders' lengths and moment
+    arms at the probes by BatchKinematics.cylinders, the limits read per design, np.angle and np.clip."""
+    from hydropin.design.objectives import _batch_kinematics, _probes, cylinder_joints
+
+    model = robot.model
+    spans = cylinder_joints(robot)
+    joints = [next(iter(s)) for s in spans if len(s) == 1]
+    if len(joints) != len(spans) or sorted(joints) != list(range(1, model.njoints)) or robot.nq != robot.nv:
+        raise DesignError(
+            f"e2 (workspace) needs every cylinder to span exactly one joint and every joint to carry one cylinder; "
+            f"robot '{robot.name}' has cylinders spanning joints {[sorted(s) for s in spans]} of {model.njoints - 1}."
+        )
+    kin = _batch_kinematics(robot)
+    params = robot.params
+    half, mid, q0 = 0.5 * params.stroke, params.mid_length, robot.q_nominal
+    box = np.empty((robot.nv, 2))
+    kinds = tuple(kin.kinds[j] == "R" for j in joints)
+    Q, frames = _probes(kin, q0, joints, kinds)
+    lengths = kin.cylinders(Q, params, frames=frames)[0]
+    for i, j in enumerate(joints):
+        k = model.idx_qs[j]
+        revolute = kinds[i]
+        f = lengths[3 * i:3 * i + 3, i] ** 2
+        targets = [t for t in (mid[i] + half[i], mid[i] - half[i]) if t > 0]
+        roots = []
+        if revolute and targets:
+            A, B = 0.5 * (f[0] + f[2]), 0.5 * (f[0] - f[2])
+            C = f[1] - A
+            R = np.hypot(B, C)
+            if R > 0:
+                phi = np.arctan2(C, B)
+                roots += [float(np.angle(np.exp(1j * (phi + s)))) for s in (0.0, np.pi)]
+                for target in targets:
+                    T = target ** 2
+                    if abs(T - A) <= R:
+                        a = np.arccos(np.clip((T - A) / R, -1.0, 1.0))
+                        roots += [float(np.angle(np.exp(1j * (phi + s * a)))) for s in (1.0, -1.0)]
+        assert revolute   # the bundled arms' cylinder joints
+        neg, pos = [r for r in roots if r < 0], [r for r in roots if r > 0]
+        lo_root, hi_root = (max(neg) if neg else -np.inf), (min(pos) if pos else np.inf)
+        lo_lim = float(model.lowerPositionLimit[k]) - q0[k] if np.isfinite(model.lowerPositionLimit[k]) else -np.inf
+        hi_lim = float(model.upperPositionLimit[k]) - q0[k] if np.isfinite(model.upperPositionLimit[k]) else np.inf
+        lo_lim, hi_lim = max(lo_lim, -np.pi), min(hi_lim, np.pi)
+        box[i] = q0[k] + max(lo_root, lo_lim), q0[k] + min(hi_root, hi_lim)
+    return box
+
+
+@pytest.mark.parametrize("name", ["paper_2dof", "arm_1dof"])
+def test_stroke_box_equals_reference_bit_for_bit(name, rng):
+    robot = hp.load_robot(name)
+    space = planar_arm_space(robot, a_bounds=(0.005, 0.6), b_bounds=(0.005, 0.6))
+    X = space.lower + rng.random((150, space.dim)) * (space.upper - space.lower)
+    compared = 0
+    for x in X:
+        try:
+            design = space.robot_at(robot, x)
+        except InfeasibleDesignError:
+            continue
+        assert stroke_box(design).tobytes() == _reference_stroke_box(design).tobytes()
+        compared += 1
+    assert compared > 50
+
+
+def test_stroke_box_refusal_unchanged():
+    robot = hp.load_robot("excavator_3dof")
+    with pytest.raises(DesignError) as got:
+        stroke_box(robot)
+    with pytest.raises(DesignError) as ref:
+        _reference_stroke_box(robot)
+    assert str(got.value) == str(ref.value)

@@ -39,7 +39,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache, partial
-from typing import Callable
+from typing import Callable, NamedTuple
 
 import numpy as np
 
@@ -204,40 +204,77 @@ def stroke_box(robot) -> np.ndarray:
     joint), so three evaluations give A, B, C and the stroke ends ``l = l_mid ± L/2`` are solved
     in closed form.
     """
-    model = robot.model
-    # the joints each cylinder spans depend on its two links only (a model fact per pin-joint pair)
     pairs = tuple((c.base_joint, c.rod_joint) for c in robot.cylinders)
-    spans = robot.model_memo(("cylinder_joints", pairs), partial(cylinder_joints, robot))
-    joints = [next(iter(s)) for s in spans if len(s) == 1]
-    if len(joints) != len(spans) or sorted(joints) != list(range(1, model.njoints)) or robot.nq != robot.nv:
+    plan = robot.model_memo(("stroke_box_plan", pairs), partial(_stroke_plan, robot))
+    if plan.joints is None:
         raise DesignError(
             f"e2 (workspace) needs every cylinder to span exactly one joint and every joint to carry one cylinder; "
-            f"robot '{robot.name}' has cylinders spanning joints {[sorted(s) for s in spans]} of {model.njoints - 1}."
+            f"robot '{robot.name}' has cylinders spanning joints {[sorted(s) for s in plan.spans]} of "
+            f"{robot.model.njoints - 1}."
         )
-    kin = _batch_kinematics(robot)
     params = robot.params
     half = 0.5 * params.stroke
     mid = params.mid_length
     q0 = robot.q_nominal
     box = np.empty((robot.nv, 2))
-    kinds = tuple(kin.kinds[j] == "R" for j in joints)
-    Q, frames = robot.model_memo(("stroke_box_probes", tuple(joints), kinds), partial(_probes, kin, q0, joints, kinds))
-    lengths = kin.cylinders(Q, params, frames=frames)[0]
-    for i, j in enumerate(joints):
-        k = model.idx_qs[j]
-        revolute = kinds[i]
-        lo_root, hi_root = _stroke_edges(lengths[3 * i:3 * i + 3, i] ** 2, revolute, mid[i], half[i])
-        lo_lim = float(model.lowerPositionLimit[k]) - q0[k] if np.isfinite(model.lowerPositionLimit[k]) else -np.inf
-        hi_lim = float(model.upperPositionLimit[k]) - q0[k] if np.isfinite(model.upperPositionLimit[k]) else np.inf
-        if revolute:
-            lo_lim, hi_lim = max(lo_lim, -np.pi), min(hi_lim, np.pi)
+    for i, (j, k, revolute, (lo_lim, hi_lim)) in enumerate(zip(plan.joints, plan.iq, plan.kinds, plan.limits)):
+        lo_root, hi_root = _stroke_edges(_probe_lengths(plan, params, i)[3 * i:3 * i + 3] ** 2, revolute,
+                                         mid[i], half[i])
         lo_edge = max(lo_root, lo_lim)
         hi_edge = min(hi_root, hi_lim)
         if not (np.isfinite(lo_edge) and np.isfinite(hi_edge)):
-            raise DesignError(f"e2: joint '{model.names[j]}' has no stroke end and no position limit; "
+            raise DesignError(f"e2: joint '{robot.model.names[j]}' has no stroke end and no position limit; "
                               "its range is unbounded.")
         box[i] = q0[k] + lo_edge, q0[k] + hi_edge
     return box
+
+
+class _StrokePlan(NamedTuple):
+    """What :func:`stroke_box` reads of the model, its q_nominal and the cylinders' pin joints: the same
+    for every design variant (kept in ``Robot.model_memo``; about half of a stroke box otherwise)."""
+
+    spans: list            # per cylinder, the joint ids it spans
+    joints: list | None    # per cylinder, its one joint (None: not the form stroke_box covers)
+    iq: list               # per cylinder, the q index of its joint
+    kinds: tuple           # per cylinder, True for a revolute joint
+    limits: list           # per cylinder, the joint's (lower, upper) offsets from q_nominal [rad or m]
+    kin: BatchKinematics | None
+    frames: tuple | None   # the probes' joint placements (BatchKinematics.placements)
+
+
+def _stroke_plan(robot) -> _StrokePlan:
+    """stroke_box's model facts: the joints the cylinders span, their limits as offsets from q_nominal
+    (the URDF limits, within ±π for revolute joints), the probe postures' placements."""
+    model = robot.model
+    spans = cylinder_joints(robot)
+    joints = [next(iter(s)) for s in spans if len(s) == 1]
+    if len(joints) != len(spans) or sorted(joints) != list(range(1, model.njoints)) or robot.nq != robot.nv:
+        return _StrokePlan(spans, None, [], (), [], None, None)
+    kin = _batch_kinematics(robot)
+    q0 = robot.q_nominal
+    kinds = tuple(kin.kinds[j] == "R" for j in joints)
+    iq, limits = [], []
+    lower, upper = model.lowerPositionLimit, model.upperPositionLimit
+    for j, revolute in zip(joints, kinds):
+        k = model.idx_qs[j]
+        lo_lim = float(lower[k]) - q0[k] if np.isfinite(lower[k]) else -np.inf
+        hi_lim = float(upper[k]) - q0[k] if np.isfinite(upper[k]) else np.inf
+        if revolute:
+            lo_lim, hi_lim = max(lo_lim, -np.pi), min(hi_lim, np.pi)
+        iq.append(k)
+        limits.append((lo_lim, hi_lim))
+    _, frames = _probes(kin, q0, joints, kinds)
+    return _StrokePlan(spans, joints, iq, kinds, limits, kin, frames)
+
+
+def _probe_lengths(plan: _StrokePlan, params, i: int) -> np.ndarray:
+    """Cylinder ``i``'s pin-to-pin lengths (3 nv,) [m] at all probe postures: the operations of
+    ``BatchKinematics.cylinders`` for its column (bit for bit), without the moment arms."""
+    R, org = plan.frames
+    position = plan.kin._position
+    d = position(R, org, int(params.rod_joint[i]), params.rod_point[i]) \
+        - position(R, org, int(params.base_joint[i]), params.base_point[i])
+    return np.sqrt(np.einsum("nk,nk->n", d, d))
 
 
 def _stroke_edges(f: np.ndarray, revolute: bool, mid: float, half: float) -> tuple[float, float]:
@@ -257,12 +294,13 @@ def _stroke_edges(f: np.ndarray, revolute: bool, mid: float, half: float) -> tup
         if R > 0:
             phi = np.arctan2(C, B)
             # dead points: l² extremal at δ = φ and φ + π (zero moment arm)
-            roots += [float(np.angle(np.exp(1j * (phi + s)))) for s in (0.0, np.pi)]
+            roots += [_wrapped(phi + s) for s in (0.0, np.pi)]
             for target in targets:
                 T = target ** 2
                 if abs(T - A) <= R:
-                    a = np.arccos(np.clip((T - A) / R, -1.0, 1.0))
-                    roots += [float(np.angle(np.exp(1j * (phi + s * a)))) for s in (1.0, -1.0)]
+                    # min/max: np.clip's value on a scalar without its dispatch (~4 µs)
+                    a = np.arccos(min(max((T - A) / R, -1.0), 1.0))
+                    roots += [_wrapped(phi + s * a) for s in (1.0, -1.0)]
     if not revolute:
         for target in targets:
             T = target ** 2
@@ -276,6 +314,13 @@ def _stroke_edges(f: np.ndarray, revolute: bool, mid: float, half: float) -> tup
     neg = [r for r in roots if r < 0]
     pos = [r for r in roots if r > 0]
     return (max(neg) if neg else -np.inf), (min(pos) if pos else np.inf)
+
+
+def _wrapped(angle) -> float:
+    """``angle`` [rad] wrapped into (−π, π] as ``np.angle(np.exp(1j * angle))``: the same two ufunc calls
+    (``np.angle`` is ``arctan2(z.imag, z.real)``) without np.angle's array conversion (~3 µs a call)."""
+    z = np.exp(1j * angle)
+    return float(np.arctan2(z.imag, z.real))
 
 
 def _probes(kin: BatchKinematics, q0: np.ndarray, joints: list[int], kinds: tuple[bool, ...]) -> tuple:
