@@ -1093,7 +1093,7 @@ def _vector(value: Any, n: int, name: str, error: type = ModelError) -> np.ndarr
         raise error(f"`{name}` must be an array of {n} numbers, got {value!r}.") from None
     if arr.shape != (n,):
         raise error(f"`{name}` must have shape ({n},), got shape {np.shape(value)}.")
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():   # the method: np.all's dispatch cost more than the test (~2 µs a call)
         raise error(f"`{name}` must be finite, got {arr.tolist()}.")
     return arr
 

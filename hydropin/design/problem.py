@@ -577,7 +577,8 @@ class DesignProblem:
         for k, x in enumerate(X):
             x = self.space.check_vector(x)
             try:
-                robots.append(self.space.robot_at(self.robot, x))
+                # x is checked: robot_at need not check it again
+                robots.append(self.space.robot_at(self.robot, x, check_bounds=False))
                 where.append(k)
             except InfeasibleDesignError as exc:
                 out[k] = DesignResult(x, "infeasible", reason=exc.reason)

@@ -249,13 +249,25 @@ class DesignSpace:
                               f"{self.names}, got shape {np.shape(x)}.")
         if not np.all(np.isfinite(arr)):
             raise DesignError(f"design vector {arr.tolist()} has non-finite entries.")
-        span = self.upper - self.lower
-        bad = np.flatnonzero((arr < self.lower - tol * span) | (arr > self.upper + tol * span))
+        lower, upper = self._bound_arrays
+        span = upper - lower
+        bad = np.flatnonzero((arr < lower - tol * span) | (arr > upper + tol * span))
         if bad.size:
             v = self.variables[int(bad[0])]
             raise DesignError(f"design variable '{v.name}' = {arr[bad[0]]:g} is outside its bounds "
                               f"[{v.lower:g}, {v.upper:g}].")
         return arr
+
+    @property
+    def _bound_arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """:attr:`lower` and :attr:`upper`, built once (read-only): every design vector is checked against them."""
+        hit = self.__dict__.get("_bound_arrays_memo")
+        if hit is None:
+            hit = (self.lower, self.upper)
+            for a in hit:
+                a.flags.writeable = False
+            object.__setattr__(self, "_bound_arrays_memo", hit)
+        return hit
 
     def as_dict(self, x: Any) -> dict[str, float]:
         arr = np.asarray(x, dtype=float).reshape(-1)
@@ -287,8 +299,9 @@ class DesignSpace:
                 f"design space '{self.name}' was written for robot '{self.robot}', not '{robot.name}'; "
                 "load that robot, or remove/adjust `robot` in the space file."
             )
+        names = robot.cylinder_names
         for v in self.variables:
-            if v.cylinder is not None and v.cylinder not in robot.cylinder_names:
+            if v.cylinder is not None and v.cylinder not in names:
                 raise DesignError(
                     f"design variable '{v.name}': robot '{robot.name}' has no cylinder '{v.cylinder}'; "
                     f"cylinders: {robot.cylinder_names}. The space does not fit this robot."
@@ -350,8 +363,9 @@ class DesignSpace:
         if not self._points_only:
             return None
         changes: dict[int, dict[str, Any]] = {}
+        index = {name: i for i, name in enumerate(robot.cylinder_names)}   # check_robot found every name
         for v, val in zip(self.variables, arr):
-            i = robot.cylinder_index(v.cylinder)
+            i = index[v.cylinder]
             ch = changes.setdefault(i, {})
             point = list(ch.get(v.field, getattr(robot.cylinders[i], v.field)))
             point[v.component] = v.field_value(val)
@@ -423,7 +437,7 @@ def check_feasible(robot) -> None:
                 f"cylinder '{c.name}' is outside its stroke at the nominal posture "
                 f"(x = {kin.x[i]:+.4g} m, L/2 = {half[i]:.4g} m)")
     sv = np.linalg.svd(kin.G, compute_uv=False)
-    scale = max(1e-3, float(np.max(np.abs(robot.params.rod_point))), float(np.max(np.abs(robot.params.base_point))))
+    scale = max(1e-3, float(np.abs(robot.params.rod_point).max()), float(np.abs(robot.params.base_point).max()))
     if sv.size == 0 or sv[-1] < MOMENT_ARM_TOL * scale:
         weakest = int(np.argmin(np.linalg.norm(kin.G, axis=1)))
         raise InfeasibleDesignError(
