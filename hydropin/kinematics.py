@@ -96,7 +96,7 @@ class PinocchioPoints:
         offset = R @ point
         # v_point = v_origin + ω × (R p) = v_origin − [R p]× ω; the skew-matrix product measured
         # fastest here (np.cross 2.4x slower, a stacked row expression 1.5x slower)
-        o = offset
+        o = offset.tolist()   # the same numbers as Python floats: the (3, 3) array builds faster from them
         skew = np.array([[0.0, -o[2], o[1]], [o[2], 0.0, -o[0]], [-o[1], o[0], 0.0]])
         return origin + offset, J[:3] - skew @ J[3:]
 

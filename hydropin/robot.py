@@ -874,7 +874,7 @@ class Robot:
         check_configuration(self.model, q, where=f"robot '{self.name}'")   # unit (cos, sin) pairs, quaternions
         kin = _cylinder_kinematics(self, self.data(), q) if kin is None else kin
         half = 0.5 * self.params.stroke
-        bad = np.flatnonzero(np.abs(kin.x) >= half)
+        bad = (np.abs(kin.x) >= half).nonzero()[0]   # = np.flatnonzero (1-D), without its dispatch
         if bad.size:
             i = int(bad[0])
             raise StateError(
@@ -998,8 +998,8 @@ class Robot:
             rows = held_velocity_rows(self.model)
             GT, load = G.T[rows], load[rows]
             f, *_ = np.linalg.lstsq(GT, load, rcond=None)
-            resid = np.linalg.norm(GT @ f - load)
-            if strict and resid > 1e-9 * max(1.0, np.linalg.norm(load)):
+            resid = _norm(GT @ f - load)
+            if strict and resid > 1e-9 * max(1.0, _norm(load)):
                 raise StateError(
                     f"robot '{self.name}': the cylinders cannot balance the static load at q = "
                     f"{np.round(q, 6).tolist()} (residual torque {resid:.3g} N·m on joints without a cylinder, "
@@ -1013,7 +1013,7 @@ class Robot:
         total = fl.supply_pressure + fl.tank_pressure
         p_cap = (f + p.head_area * total) / (p.cap_area + p.head_area)
         # p_cap + p_head = ps + pt: one chamber leaves [pt, ps] exactly when the other does.
-        out = np.flatnonzero((p_cap < fl.tank_pressure) | (p_cap > fl.supply_pressure))
+        out = ((p_cap < fl.tank_pressure) | (p_cap > fl.supply_pressure)).nonzero()[0]   # = np.flatnonzero (1-D)
         if strict and balance and out.size:
             i = int(out[0])
             side, val = ("p_cap", p_cap[i]) if p_cap[i] < fl.tank_pressure else ("p_head", total - p_cap[i])
@@ -1096,6 +1096,13 @@ def _vector(value: Any, n: int, name: str, error: type = ModelError) -> np.ndarr
     if not np.isfinite(arr).all():   # the method: np.all's dispatch cost more than the test (~2 µs a call)
         raise error(f"`{name}` must be finite, got {arr.tolist()}.")
     return arr
+
+
+def _norm(x: np.ndarray) -> np.floating:
+    """``np.linalg.norm(x)`` of a float vector, by the operations of its fast path (``ravel``, ``dot``,
+    ``sqrt``) without its argument handling (~2 µs a call)."""
+    x = x.ravel(order="K")
+    return np.sqrt(x.dot(x))
 
 
 def _as_float(value: Any, where: str, key: str) -> float:

@@ -170,11 +170,18 @@ def manipulability(robot, trajectory=None, *, q=None) -> float:
     (rank of J_e: 2 for a planar arm, whatever nv)."""
     data = None if q is None else robot.data()
     Jc = cylinder_jacobian(robot, q, data)
-    Je = _ee_jacobian(robot, data, q)
-    sv_e = np.linalg.svd(Je, compute_uv=False)
-    rank = int(np.sum(sv_e > 1e-10 * max(sv_e[0], 1e-300)))
+    if q is None:   # J_e at q_nominal is the model's: its rank too (one SVD per model, not per design)
+        rank = robot.model_memo(("ee_rank_nominal",), lambda: _task_rank(_ee_jacobian(robot, None, None)))
+    else:
+        rank = _task_rank(_ee_jacobian(robot, data, q))
     sv = np.linalg.svd(Jc, compute_uv=False)
     return float(np.prod(sv[:rank]))
+
+
+def _task_rank(Je: np.ndarray) -> int:
+    """The rank of an end-effector Jacobian (3, nv): the directions the tip can move in."""
+    sv_e = np.linalg.svd(Je, compute_uv=False)
+    return int(np.sum(sv_e > 1e-10 * max(sv_e[0], 1e-300)))
 
 
 # --------------------------------------------------------------------------- e2
