@@ -592,7 +592,7 @@ class Robot:
                                   for link in (c.base_link, c.rod_link))
             pb = Mb.act(np.asarray(base, dtype=float))
             pr = Mr.act(np.asarray(rod, dtype=float))
-            length = float(np.linalg.norm(oMi[jr].act(pr) - oMi[jb].act(pb)))
+            length = float(_norm(oMi[jr].act(pr) - oMi[jb].act(pb)))
             mid = c.mid_length if c.mid_length_given else length
             if length < 1e-9 or abs(length - mid) >= 0.5 * c.stroke or not mlo <= float(mid) <= mhi:
                 return None
@@ -1173,7 +1173,7 @@ def _resolve_cylinder(model, s: CylinderSpec, q_nominal: np.ndarray, source: str
         data = model.createData()
         pin.forwardKinematics(model, data, q_nominal)
         oMi = data.oMi
-    length_nominal = float(np.linalg.norm(oMi[jr].act(pr) - oMi[jb].act(pb)))
+    length_nominal = float(_norm(oMi[jr].act(pr) - oMi[jb].act(pb)))
     if length_nominal < 1e-9:
         raise AnnotationError(
             f"{where}: zero pin-to-pin length at the nominal posture (both points coincide); move an attachment point."
