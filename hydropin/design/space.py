@@ -6,7 +6,8 @@ an area, the stroke, a dead volume, the valve coefficient, the friction) or of t
 variable can be the paper's "distance a below the joint" (``offset = H0``, ``scale = -1``) rather
 than a raw coordinate. :meth:`DesignSpace.robot_at` applies a design vector with
 ``Robot.replace_cylinders`` (the Pinocchio model is shared, nothing is re-read and the mid-stroke
-rule is re-applied per design) and raises :class:`InfeasibleDesignError` with a reason when the
+rule is re-applied per design; a space of attachment coordinates only takes ``Robot._points_variant``,
+the same robot without the per-field spec work) and raises :class:`InfeasibleDesignError` with a reason when the
 design cannot work (piston outside its stroke at the nominal posture, zero pin-to-pin length, a
 zero moment arm at the nominal posture, a static load the cylinders cannot hold).
 
