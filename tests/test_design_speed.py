@@ -15,11 +15,12 @@ import warnings
 import numpy as np
 import pytest
 
+import hydropin as hp
 from hydropin.design import DesignProblem, DesignSpace, DesignVariable, InfeasibleDesignError, planar_arm_space, pso
-from hydropin.design.objectives import endpoint_force, manipulability, workspace_area
+from hydropin.design.objectives import endpoint_force, manipulability, stroke_box, workspace_area
 from hydropin.design.problem import _compiled_batch
 from hydropin.design.space import POINT_FIELDS, check_feasible
-from hydropin.errors import AnnotationError, HydropinWarning, ModelError, StateError
+from hydropin.errors import AnnotationError, DesignError, HydropinWarning, ModelError, StateError
 from hydropin.inputs import step as step_input
 
 
@@ -163,3 +164,126 @@ def test_case_one_pso_optimum_unchanged(paper):
     assert res.n_evaluations == 510
     np.testing.assert_allclose(res.x, [0.1, 0.1, 0.15, 0.15], rtol=0, atol=1e-12)
     assert res.score == pytest.approx(1.6050305046897453, rel=1e-12)
+
+
+def _verdict(make, *args):
+    """(robot, None) of a design path ``make(*args)``, or (None, reason) when it is infeasible."""
+    try:
+        out = make(*args)
+        check_feasible(out)
+        return out, None
+    except InfeasibleDesignError as exc:
+        return None, exc.reason
+
+
+def test_points_variant_equals_replace_cylinders(paper, rng):
+    """robot_at of a points-only space takes Robot._points_variant; the robot (cylinders, params arrays,
+    circuit, rest state) and every verdict and message are those of the replace_cylinders path."""
+    spaces = [planar_arm_space(paper), planar_arm_space(paper, a_bounds=(0.001, 0.6), b_bounds=(0.001, 0.6)),
+              planar_arm_space(paper, a_bounds=(0.001, 0.6), b_bounds=(0.001, 0.03)),
+              planar_arm_space(paper, a_bounds=(0.3, 0.6), b_bounds=(0.001, 0.6)),
+              planar_arm_space(paper, a_bounds=(0.0, 0.3), b_bounds=(0.0, 0.3))]
+    fast_taken = kinds = 0
+    reasons = set()
+    for space in spaces:
+        assert space._points_only
+        X = space.lower + rng.random((60, space.dim)) * (space.upper - space.lower)
+        if space.lower[0] == 0.0:
+            # a rod end on its joint axis (zero moment arm), both pins there (zero length: the fallback)
+            X[:4] = [[0.1, 0.1, 0.0, 0.2], [0.1, 0.1, 0.2, 0.0], [0.0, 0.1, 0.0, 0.2], [0.1, 0.0, 0.2, 0.0]]
+        for x in X:
+            arr = space.check_vector(x)
+            fast = space._points_robot(paper, arr)
+            fast_taken += fast is not None
+            got, why = _verdict(space.robot_at, paper, x)
+            ref, ref_why = _verdict(space._replaced_robot, paper, arr)
+            assert why == ref_why
+            if why is not None:
+                reasons |= {k for k in ("cannot hold", "zero moment arm", "zero pin-to-pin") if k in why}
+                continue
+            assert got.cylinders == ref.cylinders
+            assert [type(v) for c in got.cylinders for v in c.base_point + c.rod_point] == \
+                [type(v) for c in ref.cylinders for v in c.base_point + c.rod_point]
+            for name in got.params.__dataclass_fields__:
+                a, b = getattr(got.params, name), getattr(ref.params, name)
+                assert a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes(), name
+            assert got.circuit == ref.circuit
+            s, t = got.rest_state(), ref.rest_state()
+            assert s.p_cap.tobytes() == t.p_cap.tobytes() and s.p_head.tobytes() == t.p_head.tobytes()
+            assert manipulability(got) == manipulability(ref) and workspace_area(got) == workspace_area(ref)
+            kinds += 1
+    assert fast_taken > kinds // 2 and kinds > 50
+    assert len(reasons) == 3, reasons   # every kind of infeasible points-only design
+
+
+def _reference_stroke_box(robot) -> np.ndarray:
+    """stroke_box before its model facts were kept (a verbatim copy): all cylinders' lengths and moment
+    arms at the probes by BatchKinematics.cylinders, the limits read per design, np.angle and np.clip."""
+    from hydropin.design.objectives import _batch_kinematics, _probes, cylinder_joints
+
+    model = robot.model
+    spans = cylinder_joints(robot)
+    joints = [next(iter(s)) for s in spans if len(s) == 1]
+    if len(joints) != len(spans) or sorted(joints) != list(range(1, model.njoints)) or robot.nq != robot.nv:
+        raise DesignError(
+            f"e2 (workspace) needs every cylinder to span exactly one joint and every joint to carry one cylinder; "
+            f"robot '{robot.name}' has cylinders spanning joints {[sorted(s) for s in spans]} of {model.njoints - 1}."
+        )
+    kin = _batch_kinematics(robot)
+    params = robot.params
+    half, mid, q0 = 0.5 * params.stroke, params.mid_length, robot.q_nominal
+    box = np.empty((robot.nv, 2))
+    kinds = tuple(kin.kinds[j] == "R" for j in joints)
+    Q, frames = _probes(kin, q0, joints, kinds)
+    lengths = kin.cylinders(Q, params, frames=frames)[0]
+    for i, j in enumerate(joints):
+        k = model.idx_qs[j]
+        revolute = kinds[i]
+        f = lengths[3 * i:3 * i + 3, i] ** 2
+        targets = [t for t in (mid[i] + half[i], mid[i] - half[i]) if t > 0]
+        roots = []
+        if revolute and targets:
+            A, B = 0.5 * (f[0] + f[2]), 0.5 * (f[0] - f[2])
+            C = f[1] - A
+            R = np.hypot(B, C)
+            if R > 0:
+                phi = np.arctan2(C, B)
+                roots += [float(np.angle(np.exp(1j * (phi + s)))) for s in (0.0, np.pi)]
+                for target in targets:
+                    T = target ** 2
+                    if abs(T - A) <= R:
+                        a = np.arccos(np.clip((T - A) / R, -1.0, 1.0))
+                        roots += [float(np.angle(np.exp(1j * (phi + s * a)))) for s in (1.0, -1.0)]
+        assert revolute   # the bundled arms' cylinder joints
+        neg, pos = [r for r in roots if r < 0], [r for r in roots if r > 0]
+        lo_root, hi_root = (max(neg) if neg else -np.inf), (min(pos) if pos else np.inf)
+        lo_lim = float(model.lowerPositionLimit[k]) - q0[k] if np.isfinite(model.lowerPositionLimit[k]) else -np.inf
+        hi_lim = float(model.upperPositionLimit[k]) - q0[k] if np.isfinite(model.upperPositionLimit[k]) else np.inf
+        lo_lim, hi_lim = max(lo_lim, -np.pi), min(hi_lim, np.pi)
+        box[i] = q0[k] + max(lo_root, lo_lim), q0[k] + min(hi_root, hi_lim)
+    return box
+
+
+@pytest.mark.parametrize("name", ["paper_2dof", "arm_1dof"])
+def test_stroke_box_equals_reference_bit_for_bit(name, rng):
+    robot = hp.load_robot(name)
+    space = planar_arm_space(robot, a_bounds=(0.005, 0.6), b_bounds=(0.005, 0.6))
+    X = space.lower + rng.random((150, space.dim)) * (space.upper - space.lower)
+    compared = 0
+    for x in X:
+        try:
+            design = space.robot_at(robot, x)
+        except InfeasibleDesignError:
+            continue
+        assert stroke_box(design).tobytes() == _reference_stroke_box(design).tobytes()
+        compared += 1
+    assert compared > 50
+
+
+def test_stroke_box_refusal_unchanged():
+    robot = hp.load_robot("excavator_3dof")
+    with pytest.raises(DesignError) as got:
+        stroke_box(robot)
+    with pytest.raises(DesignError) as ref:
+        _reference_stroke_box(robot)
+    assert str(got.value) == str(ref.value)

@@ -6,7 +6,8 @@ an area, the stroke, a dead volume, the valve coefficient, the friction) or of t
 variable can be the paper's "distance a below the joint" (``offset = H0``, ``scale = -1``) rather
 than a raw coordinate. :meth:`DesignSpace.robot_at` applies a design vector with
 ``Robot.replace_cylinders`` (the Pinocchio model is shared, nothing is re-read and the mid-stroke
-rule is re-applied per design) and raises :class:`InfeasibleDesignError` with a reason when the
+rule is re-applied per design; a space of attachment coordinates only takes ``Robot._points_variant``,
+the same robot without the per-field spec work) and raises :class:`InfeasibleDesignError` with a reason when the
 design cannot work (piston outside its stroke at the nominal posture, zero pin-to-pin length, a
 zero moment arm at the nominal posture, a static load the cylinders cannot hold).
 
@@ -249,13 +250,25 @@ class DesignSpace:
                               f"{self.names}, got shape {np.shape(x)}.")
         if not np.all(np.isfinite(arr)):
             raise DesignError(f"design vector {arr.tolist()} has non-finite entries.")
-        span = self.upper - self.lower
-        bad = np.flatnonzero((arr < self.lower - tol * span) | (arr > self.upper + tol * span))
+        lower, upper = self._bound_arrays
+        span = upper - lower
+        bad = np.flatnonzero((arr < lower - tol * span) | (arr > upper + tol * span))
         if bad.size:
             v = self.variables[int(bad[0])]
             raise DesignError(f"design variable '{v.name}' = {arr[bad[0]]:g} is outside its bounds "
                               f"[{v.lower:g}, {v.upper:g}].")
         return arr
+
+    @property
+    def _bound_arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """:attr:`lower` and :attr:`upper`, built once (read-only): every design vector is checked against them."""
+        hit = self.__dict__.get("_bound_arrays_memo")
+        if hit is None:
+            hit = (self.lower, self.upper)
+            for a in hit:
+                a.flags.writeable = False
+            object.__setattr__(self, "_bound_arrays_memo", hit)
+        return hit
 
     def as_dict(self, x: Any) -> dict[str, float]:
         arr = np.asarray(x, dtype=float).reshape(-1)
@@ -287,8 +300,9 @@ class DesignSpace:
                 f"design space '{self.name}' was written for robot '{self.robot}', not '{robot.name}'; "
                 "load that robot, or remove/adjust `robot` in the space file."
             )
+        names = robot.cylinder_names
         for v in self.variables:
-            if v.cylinder is not None and v.cylinder not in robot.cylinder_names:
+            if v.cylinder is not None and v.cylinder not in names:
                 raise DesignError(
                     f"design variable '{v.name}': robot '{robot.name}' has no cylinder '{v.cylinder}'; "
                     f"cylinders: {robot.cylinder_names}. The space does not fit this robot."
@@ -332,6 +346,45 @@ class DesignSpace:
         """
         self.check_robot(robot)
         arr = self.check_vector(x) if check_bounds else np.asarray(x, dtype=float).reshape(-1)
+        out = self._points_robot(robot, arr)
+        if out is None:
+            out = self._replaced_robot(robot, arr)
+        check_feasible(out)
+        return out
+
+    def _points_robot(self, robot, arr: np.ndarray) -> Any:
+        """The robot of ``arr`` (checked) through ``Robot._points_variant`` when every variable is an
+        attachment coordinate; None otherwise, or where that variant declines (a check would fail or
+        warn: :meth:`_replaced_robot` then gives the robot or the message).
+
+        The variant equals the one ``replace_cylinders`` builds (cylinders, params, circuit; tested
+        against it on random designs) without its per-field spec work: about a third of a design's
+        set-up in a sweep.
+        """
+        if not self._points_only:
+            return None
+        changes: dict[int, dict[str, Any]] = {}
+        index = {name: i for i, name in enumerate(robot.cylinder_names)}   # check_robot found every name
+        for v, val in zip(self.variables, arr):
+            i = index[v.cylinder]
+            ch = changes.setdefault(i, {})
+            point = list(ch.get(v.field, getattr(robot.cylinders[i], v.field)))
+            point[v.component] = v.field_value(val)
+            ch[v.field] = tuple(point)
+        return robot._points_variant(changes)
+
+    @property
+    def _points_only(self) -> bool:
+        """Every variable sets a coordinate of an attachment point (a fact of the space, kept)."""
+        hit = self.__dict__.get("_points_only_memo")
+        if hit is None:
+            hit = all(v.field in POINT_FIELDS and v.cylinder is not None for v in self.variables)
+            object.__setattr__(self, "_points_only_memo", hit)
+        return hit
+
+    def _replaced_robot(self, robot, arr: np.ndarray) -> Any:
+        """The robot of ``arr`` (checked) through ``with_fluid`` / ``replace_cylinders``, their errors
+        as :class:`InfeasibleDesignError` (not yet checked for feasibility)."""
         changes: dict[str, dict[str, Any]] = {}
         fluid: dict[str, float] = {}
         for v, val in zip(self.variables, arr):
@@ -362,7 +415,6 @@ class DesignSpace:
                     out = out.replace_cylinders(changes)
         except (AnnotationError, ModelError, StateError) as exc:
             raise InfeasibleDesignError(_one_line(exc)) from None
-        check_feasible(out)
         return out
 
 
@@ -386,7 +438,7 @@ def check_feasible(robot) -> None:
                 f"cylinder '{c.name}' is outside its stroke at the nominal posture "
                 f"(x = {kin.x[i]:+.4g} m, L/2 = {half[i]:.4g} m)")
     sv = np.linalg.svd(kin.G, compute_uv=False)
-    scale = max(1e-3, float(np.max(np.abs(robot.params.rod_point))), float(np.max(np.abs(robot.params.base_point))))
+    scale = max(1e-3, float(np.abs(robot.params.rod_point).max()), float(np.abs(robot.params.base_point).max()))
     if sv.size == 0 or sv[-1] < MOMENT_ARM_TOL * scale:
         weakest = int(np.argmin(np.linalg.norm(kin.G, axis=1)))
         raise InfeasibleDesignError(
