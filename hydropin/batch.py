@@ -379,6 +379,11 @@ def _points_setup(job: _SetupJob, base, rep, designs, x0_items) -> dict:
     half = 0.5 * base.params.stroke
     ok, rows = [], []
     for k, r in found:
+        kept = r._kept_rest_state()
+        if kept is not None:     # made and checked already (a design space's feasibility check)
+            ok.append((k, r))
+            rows.append(kept.p_cap)
+            continue
         kin = r._nominal_kinematics()
         try:
             p_cap = r._rest_pressures(q, kin.G, g, True)

@@ -965,6 +965,11 @@ class Robot:
                                         None if s.spool is None else s.spool.copy(),
                                         None if s.spool_rate is None else s.spool_rate.copy(), s.p_supply))
 
+    def _kept_rest_state(self) -> State | None:
+        """The strict, balanced rest state at q_nominal without a force if :meth:`rest_state` has made it
+        (read-only, memoised), else None."""
+        return self.__dict__.get("_memo", {}).get(("rest_state", True, None, True))
+
     def _rest_state(self, q: np.ndarray, balance: bool, d: np.ndarray | None, strict: bool) -> State:
         # rest_state's computation (checked q and external force d [N], or None)
         nominal = q.tobytes() == self.q_nominal.tobytes()

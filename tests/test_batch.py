@@ -274,6 +274,7 @@ def test_points_only_robots_are_set_up_like_one_by_one(paper, rng, rep, monkeypa
               robots[1].with_fluid(supply_pressure=0.9 * paper.fluid.supply_pressure),
               paper.replace_cylinder(1, rod_point=(0.0, 0.0, 0.0)),           # cannot balance at rest
               paper.replace_cylinder(0, base_point=(0.0, 0.0, 0.12), mid_length=paper.cylinders[0].mid_length)]
+    assert all(r._kept_rest_state() is not None for r in robots)   # robot_at's feasibility check made them
     designs = robots[:3] + others + robots[3:] + _point_designs(rng, 2)
     job = batch._SetupJob(paper, rep, "pressure", "mid", None, choose=(hp.inputs.sine(1e-3, 300.0), 0.05, 1e-6,
                                                                        "compiled"))

@@ -318,7 +318,10 @@ def _compiled_batch(robots: Sequence[Any], representation: str, step: StepRespon
                     summary: bool = False) -> list | None:
     """All step responses in one call of :func:`hydropin.batch.simulate_batch` (None if it cannot run them)."""
     try:
-        res = simulate_batch(robots[0], list(robots), rest_state, duration=step.duration, inputs=inputs,
+        # x0=None is the rest state of rest_state() when it is strict (m >= nv): simulate_batch then sets up
+        # the points-only variants of a design space as arrays
+        start = None if robots[0].m >= robots[0].nv else rest_state
+        res = simulate_batch(robots[0], list(robots), start, duration=step.duration, inputs=inputs,
                              representation=representation, method=step.method, rtol=step.rtol, dt=step.dt,
                              t_eval=step.t_eval(), on_failure="nan", keep="summary" if summary else "states")
     except HydropinError:
