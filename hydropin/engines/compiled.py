@@ -236,8 +236,9 @@ class BoundKernel:
     **options)(X0)`` equals ``run_kernel(kernel, method, X0, P, **options)``.
 
     The input is encoded, the output grid made and the C arguments converted once, so a setting run
-    from many starts (a kept ``hp.simulate`` set-up, ``hp.prepare``) pays them once: about 15 µs of
-    each call on paper_2dof (benchmarks/bench_call_overhead.py).
+    from many starts (a kept ``hp.simulate`` set-up, ``hp.prepare``) pays them once. With the engine's
+    own set-up bound too (:meth:`CompiledEngine.bind`), the Python around a 1 Hz paper_2dof auto call
+    went from 62 to 39 µs (benchmarks/bench_call_overhead.py: call / loop 1.37 -> 1.23).
     """
 
     def __init__(self, kernel: _Kernel, method: str, P: np.ndarray, *, duration: float, dt: float | None,
