@@ -196,10 +196,7 @@ class BatchKinematics:
         L, G = np.empty((n, m)), np.zeros((n, m, self.nv))
         for i in range(m):
             jb, jr = int(params.base_joint[i]), int(params.rod_joint[i])
-            rb = self._position(R, org, jb, params.base_point[i])
-            rr = self._position(R, org, jr, params.rod_point[i])
-            d = rr - rb
-            L[:, i] = np.sqrt(np.einsum("nk,nk->n", d, d))
+            rb, rr, d, L[:, i] = self.pins(R, org, params, i)
             e = d / L[:, i:i + 1]
             sb, sr = set(self.support[jb]), set(self.support[jr])
             for k, r, sign in [(k, rr, 1.0) for k in sr - sb] + [(k, rb, -1.0) for k in sb - sr]:
@@ -209,6 +206,14 @@ class BatchKinematics:
                     rate = _cross(w, r - org[k]) if kind == "R" else w
                     G[:, i, iv] = sign * np.einsum("nk,nk->n", e, rate)
         return L, G
+
+    def pins(self, R: list, org: list, params, i: int) -> tuple[np.ndarray, ...]:
+        """Cylinder ``i``'s base and rod pins (N, 3) [m] in the world at the placements ``R, org``
+        (:meth:`placements`), the vector between them ``d`` (N, 3) and its length (N,) [m]."""
+        rb = self._position(R, org, int(params.base_joint[i]), params.base_point[i])
+        rr = self._position(R, org, int(params.rod_joint[i]), params.rod_point[i])
+        d = rr - rb
+        return rb, rr, d, np.sqrt(np.einsum("nk,nk->n", d, d))
 
     @staticmethod
     def _position(R: list, org: list, joint: int, point: np.ndarray) -> np.ndarray:

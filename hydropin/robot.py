@@ -588,11 +588,9 @@ class Robot:
             rod = c.rod_point if rp is None else tuple(rp)
             if not all(lo <= float(v) <= hi for v in base + rod):
                 return None
-            (jb, Mb), (jr, Mr) = (anchors.get(link) or anchors.setdefault(link, _link_anchor(self.model, link, ""))
-                                  for link in (c.base_link, c.rod_link))
-            pb = Mb.act(np.asarray(base, dtype=float))
-            pr = Mr.act(np.asarray(rod, dtype=float))
-            length = float(_norm(oMi[jr].act(pr) - oMi[jb].act(pb)))
+            ends = [anchors.get(link) or anchors.setdefault(link, _link_anchor(self.model, link, ""))
+                    for link in (c.base_link, c.rod_link)]
+            pb, pr, length = _pins(oMi, *ends, base, rod)
             mid = c.mid_length if c.mid_length_given else length
             if length < 1e-9 or abs(length - mid) >= 0.5 * c.stroke or not mlo <= float(mid) <= mhi:
                 return None
@@ -1150,6 +1148,16 @@ def _link_anchor(model, link: str, where: str) -> tuple[int, pin.SE3]:
     raise AnnotationError(f"{where}: unknown link '{link}'. Links of this URDF: {links}.")
 
 
+def _pins(oMi: Sequence, base: tuple, rod: tuple, base_xyz, rod_xyz) -> tuple[np.ndarray, np.ndarray, float]:
+    """A cylinder's pins in their joints' frames, (3,) each [m], and the pin-to-pin length [m] at the joint
+    placements ``oMi``; ``base`` and ``rod`` are the links' anchors ``(joint, placement)``, the points
+    ``*_xyz`` are in the links' frames."""
+    (jb, Mb), (jr, Mr) = base, rod
+    pb = Mb.act(np.asarray(base_xyz, dtype=float))
+    pr = Mr.act(np.asarray(rod_xyz, dtype=float))
+    return pb, pr, float(_norm(oMi[jr].act(pr) - oMi[jb].act(pb)))
+
+
 def _resolve_cylinder(model, s: CylinderSpec, q_nominal: np.ndarray, source: str, *,
                       oMi: Sequence | None = None, anchors: dict | None = None) -> Cylinder:
     """The Cylinder of a spec (mid-stroke rule at ``q_nominal``); ``oMi`` reuses the joint
@@ -1167,8 +1175,6 @@ def _resolve_cylinder(model, s: CylinderSpec, q_nominal: np.ndarray, source: str
 
     jb, Mb = anchor(s.base.link, "base")
     jr, Mr = anchor(s.rod_end.link, "rod_end")
-    pb = Mb.act(np.asarray(s.base.xyz, dtype=float))
-    pr = Mr.act(np.asarray(s.rod_end.xyz, dtype=float))
     if jb == jr:
         raise AnnotationError(
             f"{where}: base ('{s.base.link}') and rod end ('{s.rod_end.link}') are on the same rigid body, "
@@ -1178,7 +1184,7 @@ def _resolve_cylinder(model, s: CylinderSpec, q_nominal: np.ndarray, source: str
         data = model.createData()
         pin.forwardKinematics(model, data, q_nominal)
         oMi = data.oMi
-    length_nominal = float(_norm(oMi[jr].act(pr) - oMi[jb].act(pb)))
+    pb, pr, length_nominal = _pins(oMi, (jb, Mb), (jr, Mr), s.base.xyz, s.rod_end.xyz)
     if length_nominal < 1e-9:
         raise AnnotationError(
             f"{where}: zero pin-to-pin length at the nominal posture (both points coincide); move an attachment point."

@@ -225,8 +225,8 @@ def stroke_box(robot) -> np.ndarray:
     q0 = robot.q_nominal
     box = np.empty((robot.nv, 2))
     for i, (j, k, revolute, (lo_lim, hi_lim)) in enumerate(zip(plan.joints, plan.iq, plan.kinds, plan.limits)):
-        lo_root, hi_root = _stroke_edges(_probe_lengths(plan, params, i)[3 * i:3 * i + 3] ** 2, revolute,
-                                         mid[i], half[i])
+        lengths = plan.kin.pins(*plan.frames, params, i)[3]   # at every probe posture (3 nv,)
+        lo_root, hi_root = _stroke_edges(lengths[3 * i:3 * i + 3] ** 2, revolute, mid[i], half[i])
         lo_edge = max(lo_root, lo_lim)
         hi_edge = min(hi_root, hi_lim)
         if not (np.isfinite(lo_edge) and np.isfinite(hi_edge)):
@@ -272,16 +272,6 @@ def _stroke_plan(robot) -> _StrokePlan:
         limits.append((lo_lim, hi_lim))
     _, frames = _probes(kin, q0, joints, kinds)
     return _StrokePlan(spans, joints, iq, kinds, limits, kin, frames)
-
-
-def _probe_lengths(plan: _StrokePlan, params, i: int) -> np.ndarray:
-    """Cylinder ``i``'s pin-to-pin lengths (3 nv,) [m] at all probe postures: the operations of
-    ``BatchKinematics.cylinders`` for its column (bit for bit), without the moment arms."""
-    R, org = plan.frames
-    position = plan.kin._position
-    d = position(R, org, int(params.rod_joint[i]), params.rod_point[i]) \
-        - position(R, org, int(params.base_joint[i]), params.base_point[i])
-    return np.sqrt(np.einsum("nk,nk->n", d, d))
 
 
 def _stroke_edges(f: np.ndarray, revolute: bool, mid: float, half: float) -> tuple[float, float]:
