@@ -31,10 +31,10 @@ from hydropin.errors import DesignError, HydropinError, ModelError, OptionError,
 from hydropin.integrators import FIXED_STEP_METHODS
 from hydropin.representations import PressureRepresentation, Representation
 from hydropin.robot import Cylinder, CylinderParams, Robot, State
-from hydropin.schema import CYL_WIDTH, CYLINDER_FIELDS, ParamLayout, check_params, pack_params
+from hydropin.schema import CYL_WIDTH, CYLINDER_FIELDS, ParamLayout, check_params, pack_params, with_placeholders
 from hydropin.simulate import default_atol, initial_vector, make_representation, prepare_run
 from hydropin.summary import SUMMARY_SCALARS, WATCH_STATS, Summary, summarize, watch_size
-from hydropin.validation import PRESSURE_MARGIN
+from hydropin.validation import pressures_accepted
 from hydropin.validity import check_batch, states_problems
 from hydropin.xp import NUMPY
 
@@ -398,7 +398,7 @@ def _points_setup(job: _SetupJob, base, rep, designs, x0_items) -> dict:
     fl = base.fluid
     p_cap = np.array(rows).reshape(len(ok), m)
     p_head = (fl.supply_pressure + fl.tank_pressure) - p_cap
-    keep = _pressures_ok(fl, p_cap) & _pressures_ok(fl, p_head)   # _state's checks (NaN fails them too)
+    keep = np.all(pressures_accepted(fl, p_cap) & pressures_accepted(fl, p_head), axis=1)   # _state's checks
     if pressure_form:
         h1, h2 = rep_b.from_pressures(NUMPY, None, None, p_cap, p_head)
     else:
@@ -456,14 +456,6 @@ def _points_robot(base, r):
     return r
 
 
-def _pressures_ok(fl, p: np.ndarray) -> np.ndarray:
-    """(D,) rows of chamber pressures :func:`~hydropin.validation.check_pressures` accepts."""
-    span = fl.supply_pressure - fl.tank_pressure
-    lo, hi = fl.tank_pressure - PRESSURE_MARGIN * span, fl.supply_pressure + PRESSURE_MARGIN * span
-    beta = fl.bulk_modulus + fl.bulk_modulus_slope * p
-    return np.all((p >= lo) & (p <= hi) & (beta > 0), axis=1)
-
-
 def _points_params(P_base: np.ndarray, robots: list) -> np.ndarray:
     """(D, np) :func:`pack_params` rows of points-only variants from the base's row: their pin points,
     mid-stroke lengths and element numbers (the stall torque follows the moment arms) differ."""
@@ -473,14 +465,11 @@ def _points_params(P_base: np.ndarray, robots: list) -> np.ndarray:
     P = np.repeat(P_base[None], D, axis=0)
     block = P[:, : m * CYL_WIDTH].reshape(D, m, CYL_WIDTH)
     for f in CYLINDER_FIELDS:
-        if f.name in ("base_point", "rod_point", "mid_length"):
+        if f.name in _POINT_FIELDS:
             k = lay.cylinder_offset(0, f.name)
             block[:, :, k:k + f.width] = np.array([getattr(r.params, f.name) for r in robots]).reshape(D, m, f.width)
     P[:, lay.element_offset:] = np.array([element_numbers(r) for r in robots]).reshape(D, -1)
-    inf = np.isinf(P)
-    if inf.any():
-        P[inf] = np.copysign(1e300, P[inf])
-    return P
+    return with_placeholders(P)
 
 
 def _stacked(arrays: list) -> np.ndarray:

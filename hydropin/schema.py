@@ -21,7 +21,8 @@ import numpy as np
 
 from hydropin.errors import DesignError
 
-__all__ = ["Field", "CYLINDER_FIELDS", "FLUID_FIELDS", "ParamLayout", "pack_params", "unpack_params",
+__all__ = ["Field", "CYLINDER_FIELDS", "FLUID_FIELDS", "ParamLayout", "pack_params", "with_placeholders",
+           "unpack_params",
            "symbolic_params", "element_block", "describe_index", "check_params", "digest", "CIRCUIT_CYLINDER_FIELDS",
            "CIRCUIT_FLUID_FIELDS", "CIRCUIT_CYLINDER_NAMES", "CIRCUIT_FLUID_NAMES", "CylinderCircuit", "FluidCircuit"]
 
@@ -266,10 +267,15 @@ def pack_params(robot, *, external_force=None, **_ignored) -> np.ndarray:
     out[lay.force_offset:lay.element_offset] = (0.0 if external_force is None
                                                 else np.asarray(external_force, dtype=float).reshape(3))
     out[lay.element_offset:] = elements
-    inf = np.isinf(out)
+    return with_placeholders(out)
+
+
+def with_placeholders(P: np.ndarray) -> np.ndarray:
+    """``P`` (packed rows) with "no limit" (±inf) as the finite placeholders ±1e300, in place; returns ``P``."""
+    inf = np.isinf(P)
     if inf.any():
-        out[inf] = np.copysign(1e300, out[inf])
-    return out
+        P[inf] = np.copysign(1e300, P[inf])
+    return P
 
 
 def unpack_params(robot, P: np.ndarray):

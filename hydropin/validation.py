@@ -75,12 +75,24 @@ def _check_points(s: CylinderSpec | Any, cw: str) -> None:
 PRESSURE_MARGIN = 3.0
 
 
+def pressure_band(fl) -> tuple[float, float]:
+    """The chamber pressures [Pa] a state may hold: :data:`PRESSURE_MARGIN` supply spans beyond tank and supply."""
+    span = fl.supply_pressure - fl.tank_pressure
+    return fl.tank_pressure - PRESSURE_MARGIN * span, fl.supply_pressure + PRESSURE_MARGIN * span
+
+
+def pressures_accepted(fl, p: np.ndarray) -> np.ndarray:
+    """Elementwise: the pressures ``p`` [Pa] :func:`check_pressures` accepts (inside :func:`pressure_band`,
+    β(p) > 0); False for NaN (a caller on a fast path then takes the checked one)."""
+    lo, hi = pressure_band(fl)
+    return (p >= lo) & (p <= hi) & (fl.bulk_modulus + fl.bulk_modulus_slope * p > 0)
+
+
 def check_pressures(robot, p_cap: np.ndarray, p_head: np.ndarray) -> None:
     """Raise :class:`StateError` for chamber pressures far outside [tank, supply] (more than
     :data:`PRESSURE_MARGIN` supply spans beyond either end) or where β(p) ≤ 0."""
     fl = robot.fluid
-    span = fl.supply_pressure - fl.tank_pressure
-    lo, hi = fl.tank_pressure - PRESSURE_MARGIN * span, fl.supply_pressure + PRESSURE_MARGIN * span
+    lo, hi = pressure_band(fl)
     for side, p in (("p_cap", p_cap), ("p_head", p_head)):
         bad = np.flatnonzero((p < lo) | (p > hi))
         if bad.size:
