@@ -15,7 +15,7 @@ from hydropin.environment import default_loads
 from hydropin.errors import ModelError
 from hydropin.plant import Controller, PlantContext
 
-__all__ = ["elements_of", "plant_key", "element_numbers", "n_element_params", "n_element_states",
+__all__ = ["elements_of", "share_default_loads", "plant_key", "element_numbers", "n_element_params", "n_element_states",
            "element_state_names", "element_scale", "input_size", "controller_of", "split_numbers", "split_states",
            "loads_torque", "controller_command", "sampled_update", "sample_period"]
 
@@ -39,6 +39,16 @@ def _elements(robot) -> tuple:
         raise ModelError(f"robot '{robot.name}': loads {stateful} declare states; only a controller may have "
                          "states (give the load's dynamics to a controller, or make it stateless).")
     return out
+
+
+def share_default_loads(robot, variant) -> None:
+    """Give ``variant`` (a design of ``robot``'s model without explicit elements, like ``robot``) the default
+    loads ``robot`` has bound, instead of binding them again: they are bound to the model only, and their
+    numbers are read per design (:func:`element_numbers`)."""
+    memo = variant.__dict__.setdefault("_memo", {})
+    memo[("elements",)] = elements_of(robot)
+    memo[("n_element_states",)] = n_element_states(robot)
+    memo[("n_element_params",)] = n_element_params(robot)
 
 
 def controller_of(robot) -> Controller | None:

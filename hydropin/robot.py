@@ -34,7 +34,7 @@ from hydropin.annotations import (
 )
 from hydropin.circuit import Circuit, circuit_of
 from hydropin.configuration import check_configuration, held_velocity_rows
-from hydropin.elements import controller_of, elements_of, input_size, n_element_params, n_element_states
+from hydropin.elements import controller_of, elements_of, input_size, n_element_states, share_default_loads
 from hydropin.errors import AnnotationError, ModelError, RobotNotFoundError, StateError
 from hydropin.kinematics import FrozenPoints, point_jacobian_frame
 from hydropin.kinematics import cylinder_kinematics as _cylinder_kinematics  # this module's own is the public one
@@ -610,10 +610,7 @@ class Robot:
             rod_point=np.array([c.rod_point_joint for c in cylinders], dtype=float).reshape(-1, 3))
         variant.__dict__.update(params=params, circuit=self.circuit)
         if not self.elements:
-            # the default loads are bound to the model only (elements.py's memo keys)
-            variant.__dict__["_memo"] = {("elements",): elements_of(self),
-                                         ("n_element_states",): n_element_states(self),
-                                         ("n_element_params",): n_element_params(self)}
+            share_default_loads(self, variant)
         return variant
 
     def model_memo(self, key: tuple, make: Callable[[], Any]) -> Any:
