@@ -370,7 +370,7 @@ def _points_setup(job: _SetupJob, base, rep, designs, x0_items) -> dict:
     found = []
     for k, design in enumerate(designs):
         if x0_items[k] is None:
-            r = _points_robot(base, design) if isinstance(design, Robot) else _points_variant(base, design)
+            r = _given_points_variant(base, design) if isinstance(design, Robot) else _points_variant(base, design)
             if r is not None:
                 found.append((k, r))
     if not found:
@@ -437,7 +437,7 @@ def _points_variant(robot, design):
     return robot._points_variant(merged)
 
 
-def _points_robot(base, r):
+def _given_points_variant(base, r):
     """``r`` if it is a points-only variant of ``base`` (what ``replace_cylinders`` of attachment points
     returns: every field but the cylinders and their parameters is ``base``'s own object, and the
     cylinders and parameters differ in the points and mid-stroke lengths only), else None. A design
