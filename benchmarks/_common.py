@@ -72,7 +72,7 @@ def tight_reference(robot, inputs, duration: float, t_eval: np.ndarray) -> np.nd
 
 def errors(robot, t_eval, states, representation: str, ref_pressure_states) -> tuple[float, float]:
     """(err_q [rad], err_p [relative to supply pressure]) against a pressure-form reference."""
-    from hydropin.representations import get_representation
+    from hydropin.physics.representations import get_representation
 
     nq, n, m = robot.nq, robot.nq + robot.nv, robot.m
     err_q = float(np.max(np.abs(states[:, :nq] - ref_pressure_states[:, :nq])))

@@ -3,10 +3,10 @@
 paper_2dof, ``--designs`` (default 400) random designs of the paper's space (bench_batch's draw,
 seed 9), each from its rest state, 1 s, accuracy 1e-6, three inputs: a 300 Hz and a 10 Hz sine
 (RK4 territory, the RK4 error model's ladder search) and a 2e-4 m step (ROS23: linearisation and
-spectrum only). ``one by one`` is one :func:`hydropin.auto.choose_method` call per design;
-``batch`` is one :func:`hydropin.auto.choose_methods` call for all (what ``simulate_batch`` does).
+spectrum only). ``one by one`` is one :func:`hydropin.simulation.auto.choose_method` call per design;
+``batch`` is one :func:`hydropin.simulation.auto.choose_methods` call for all (what ``simulate_batch`` does).
 The memo of choices is emptied before each timing, and the two must agree exactly (every field
-of every :class:`~hydropin.auto.AutoChoice`). Medians of ``--trials`` timings. Writes
+of every :class:`~hydropin.simulation.auto.AutoChoice`). Medians of ``--trials`` timings. Writes
 ``benchmarks/results/auto_batch.md``.
 
 Usage::
@@ -26,10 +26,10 @@ from _common import machine
 from bench_batch import designs
 
 import hydropin as hp
-from hydropin import auto
-from hydropin.batch import apply_design
-from hydropin.schema import pack_params
-from hydropin.simulate import initial_vector, make_representation
+from hydropin.physics.schema import pack_params
+from hydropin.simulation import auto
+from hydropin.simulation.batch import apply_design
+from hydropin.simulation.simulate import initial_vector, make_representation
 
 INPUTS = (("sine 300 Hz", hp.inputs.sine(1e-3, 300.0)), ("sine 10 Hz", hp.inputs.sine(1e-3, 10.0)),
           ("step 2e-4 m", hp.inputs.step(2e-4, 0.1)))

@@ -27,8 +27,8 @@ import numpy as np
 from _common import machine, sine_input
 
 import hydropin as hp
-from hydropin.batch import apply_design, simulate_batch
-from hydropin.simulate import initial_vector, simulate_compiled
+from hydropin.simulation.batch import apply_design, simulate_batch
+from hydropin.simulation.simulate import initial_vector, simulate_compiled
 
 
 def designs(n: int, seed: int = 0):

@@ -57,7 +57,7 @@ def studies(budget: str) -> None:
     import tempfile
     from pathlib import Path
 
-    from hydropin.design.studies import STUDIES, run_study
+    from hydropin.apps.studies import STUDIES, run_study
 
     lines = [f"Machine: {machine()}", "", f"`python benchmarks/bench_design.py --studies-only --study-budget {budget}`",
              "", "| study | NSGA-II | designs | wall [s] | design evaluations per second | front | hypervolume |",

@@ -20,10 +20,10 @@ from _common import machine, median_time, sine_input
 from floor_2link import ClosedForm2Link
 
 import hydropin as hp
-from hydropin.engines._casadi_rhs import ParamLayout, build_rhs_function, pack_params, topology_key
-from hydropin.engines._codegen import build_kernel, kernel_key
-from hydropin.engines.compiled import encode_input, get_kernel
-from hydropin.simulate import default_atol, initial_vector
+from hydropin.engines.compiled.codegen import build_kernel, kernel_key
+from hydropin.engines.compiled.engine import encode_input, get_kernel
+from hydropin.engines.compiled.rhs import ParamLayout, build_rhs_function, pack_params, topology_key
+from hydropin.simulation.simulate import default_atol, initial_vector
 
 
 def main() -> None:

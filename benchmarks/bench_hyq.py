@@ -1,6 +1,6 @@
 """HyQ on the ground (issue 12): the cost of 1 s of a standing and a squatting hydraulic quadruped.
 
-``hydropin.quadruped.hyq()``: the bundled ``hyq_floating`` (free-flyer base, 8 cylinders on the hips
+``hydropin.apps.quadruped.hyq()``: the bundled ``hyq_floating`` (free-flyer base, 8 cylinders on the hips
 and knees, 4 electric hip-abduction joints on a PD servo) on 4 penalty ground contacts with friction,
 joint position PI control (``leg_controller``). Compiled engine, ROS23 at rtol 1e-6 (the contacts and
 the stiff regularised friction make explicit methods take ~10⁵ steps per second). Rows:
@@ -28,7 +28,7 @@ import numpy as np
 import pinocchio as pin
 
 import hydropin as hp
-from hydropin.quadruped import HYQ_FEET, hyq, leg_controller, squat_targets
+from hydropin.apps.quadruped import HYQ_FEET, hyq, leg_controller, squat_targets
 
 
 def _feet(robot, q):

@@ -26,8 +26,8 @@ import numpy as np
 from _common import machine
 
 import hydropin as hp
-from hydropin.engines import compiled as ce
-from hydropin.simulate import initial_vector, simulate_compiled
+from hydropin.engines.compiled import engine as ce
+from hydropin.simulation.simulate import initial_vector, simulate_compiled
 
 ROBOTS = ("arm_1dof", "paper_2dof", "excavator_3dof", "ur5", "hyq")
 AMPLITUDE = {"arm_1dof": 1e-3, "paper_2dof": 1e-3, "excavator_3dof": 5e-4, "ur5": 1e-4, "hyq": 1e-4}
@@ -36,7 +36,7 @@ HIT = """
 import sys, time
 sys.path.insert(0, {root!r})
 import hydropin as hp
-from hydropin.engines import compiled as ce
+from hydropin.engines.compiled import engine as ce
 robot = hp.load_robot({name!r})
 t0 = time.perf_counter()
 k = ce.get_kernel(robot, "casimir")

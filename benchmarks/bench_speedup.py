@@ -24,7 +24,7 @@ import numpy as np
 from _common import errors, fmt, machine, sine_input
 
 import hydropin as hp
-from hydropin.simulate import initial_vector, simulate_compiled
+from hydropin.simulation.simulate import initial_vector, simulate_compiled
 
 T = 1.0
 TE = np.linspace(0.0, T, 1001)

@@ -27,7 +27,7 @@ import numpy as np
 from _common import errors, fmt, machine, sine_input
 
 import hydropin as hp
-from hydropin.simulate import initial_vector, simulate_compiled
+from hydropin.simulation.simulate import initial_vector, simulate_compiled
 
 REPS = ("pressure", "casimir", "reduced")
 T = 1.0
@@ -59,9 +59,9 @@ def _reference(robot, rep, method, inputs, *, rtol, atol, dt):
     """The reference engine's loop without the (slow, Python) derived quantities of a Trajectory."""
     from scipy.integrate import solve_ivp
 
+    from hydropin.engines.integrators import FIXED_STEP, hermite
     from hydropin.engines.reference import ReferenceRHS
-    from hydropin.integrators import FIXED_STEP, hermite
-    from hydropin.simulate import default_atol
+    from hydropin.simulation.simulate import default_atol
 
     cref = "area" if rep == "casimir-area" else "mid"
     rep = "casimir" if rep == "casimir-area" else rep

@@ -20,9 +20,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from hydropin.viz.testing import synthetic_trajectory
-
 import hydropin as hp
+from hydropin.viz.testing import synthetic_trajectory
 
 LIMIT_BYTES = 1.5e6
 LIMIT_SECONDS = 1.0

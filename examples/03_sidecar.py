@@ -40,7 +40,7 @@ j2 = -0.8
 """ + cylinder.format(name="shoulder", base=[0.0, 0.0, 0.15], rod_link="l1")
     + cylinder.format(name="long", base=[-0.1, 0.0, 0.1], rod_link="l2"))
 robot = hp.load_robot(folder / "plain.urdf", annotations=folder / "plain.hydro.toml")
-from hydropin.kinematics import cylinder_kinematics
+from hydropin.physics.kinematics import cylinder_kinematics
 
 kin = cylinder_kinematics(robot, robot.data(), robot.q_nominal)
 print(robot)

@@ -1,7 +1,7 @@
 """9. A hydraulic quadruped squats: HyQ on a floating base, standing on penalty ground contacts at its
 four feet, its eight leg cylinders under a joint-space position loop (docs/control.md).
 
-- `hydropin.quadruped.hyq()` stands the bundled `hyq_floating` on its feet: the base is lowered until
+- `hydropin.apps.quadruped.hyq()` stands the bundled `hyq_floating` on its feet: the base is lowered until
   the contact springs carry it, the chamber pressures balance the legs, and a PD servo holds the four
   hip-abduction joints (electric on the real robot; no cylinder drives them).
 - `leg_controller` closes a PI loop with velocity feed-forward on the hip and knee joints, gains from
@@ -24,7 +24,7 @@ import numpy as np
 import pinocchio as pin
 
 import hydropin as hp
-from hydropin.quadruped import HYQ_FEET, hyq, leg_controller, squat_targets
+from hydropin.apps.quadruped import HYQ_FEET, hyq, leg_controller, squat_targets
 
 quick = os.environ.get("HYDROPIN_QUICK") == "1"
 knee = float(sys.argv[1]) if len(sys.argv) > 1 else 0.2      # rad of extra knee bend at the bottom

@@ -10,7 +10,7 @@ Usage: python 10_excavator_dig_study.py            (HYDROPIN_QUICK=1: the CI bud
 
 import os
 
-from hydropin.design.studies import run_study
+from hydropin.apps.studies import run_study
 
 budget = "ci" if os.environ.get("HYDROPIN_QUICK") == "1" else "full"
 report = run_study("excavator_dig", "example-output/10_excavator_dig", budget=budget)

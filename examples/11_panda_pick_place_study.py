@@ -11,7 +11,7 @@ Usage: python 11_panda_pick_place_study.py         (HYDROPIN_QUICK=1: the CI bud
 
 import os
 
-from hydropin.design.studies import run_study
+from hydropin.apps.studies import run_study
 
 budget = "ci" if os.environ.get("HYDROPIN_QUICK") == "1" else "full"
 report = run_study("panda_pick_place", "example-output/11_panda_pick_place", budget=budget)

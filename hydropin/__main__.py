@@ -1,5 +1,5 @@
 import sys
 
-from hydropin.cli import main
+from hydropin.apps.cli import main
 
 sys.exit(main())

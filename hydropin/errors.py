@@ -65,7 +65,7 @@ class HydropinWarning(UserWarning):
 
     Issued with :func:`warnings.warn`: a run that left the model's range of validity (a cavitating or
     over-pressured chamber, a piston on its end stop, a cylinder through a dead point, a joint past its
-    URDF limits; :mod:`hydropin.validity`), or a robot with suspicious numbers (a supply pressure in bar
+    URDF limits; :mod:`hydropin.results.validity`), or a robot with suspicious numbers (a supply pressure in bar
     or MPa instead of Pa). Turn them into errors with ``-W error::hydropin.HydropinWarning`` or
     ``warnings.simplefilter("error", hydropin.HydropinWarning)``.
     """

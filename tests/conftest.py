@@ -96,7 +96,7 @@ def random_posture(robot: hp.Robot, rng: np.random.Generator, spread: float = 0.
 
     Rejection sampling; ``spread`` [rad] is the std of the joint offsets.
     """
-    from hydropin.kinematics import cylinder_lengths
+    from hydropin.physics.kinematics import cylinder_lengths
 
     half = 0.5 * robot.params.stroke
     data = robot.data()

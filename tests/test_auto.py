@@ -1,4 +1,4 @@
-"""``method="auto"`` (:mod:`hydropin.auto`): the RK4 error model against RK4 itself, the choice on
+"""``method="auto"`` (:mod:`hydropin.simulation.auto`): the RK4 error model against RK4 itself, the choice on
 paper_2dof against a tight reference run, across random designs, and the ``accuracy`` checks.
 
 Every error here is measured: a numpy RK4 loop against the matrix exponential for the model, the
@@ -15,12 +15,12 @@ import pytest
 from scipy.linalg import expm
 
 import hydropin as hp
-from hydropin import auto
-from hydropin.auto import AutoChoice, choose_method, choose_methods, input_components, rk4_linear_error
 from hydropin.design import planar_arm_space
 from hydropin.errors import OptionError
-from hydropin.schema import pack_params
-from hydropin.simulate import initial_vector, make_representation
+from hydropin.physics.schema import pack_params
+from hydropin.simulation import auto
+from hydropin.simulation.auto import AutoChoice, choose_method, choose_methods, input_components, rk4_linear_error
+from hydropin.simulation.simulate import initial_vector, make_representation
 
 T_EVAL = np.linspace(0.0, 1.0, 101)
 
@@ -267,7 +267,7 @@ def test_bad_accuracy_is_an_option_error_naming_the_fix(paper, bad):
 
 def test_reference_rhs_fallback_matches_the_compiled_rhs(paper):
     # Without a C compiler the linearisation evaluates the reference engine's RHS row by row.
-    from hydropin.auto import _Evaluator
+    from hydropin.simulation.auto import _Evaluator
 
     _, rep, x0, P = _setup(paper)
     X = np.tile(x0, (3, 1))
@@ -357,7 +357,7 @@ def test_batch_auto_runs_every_design_as_alone(paper, rng, freq):
 
 
 def test_cli_defaults_to_auto(tmp_path, capsys):
-    from hydropin.cli import main
+    from hydropin.apps.cli import main
 
     code = main(["simulate", "paper_2dof", "--input", "sine:1e-3,300", "--duration", "0.2", "--engine", "compiled"])
     out = capsys.readouterr().out

@@ -11,10 +11,10 @@ import pytest
 pytest.importorskip("casadi")
 
 import hydropin as hp
-from hydropin.batch import apply_design, simulate_batch
-from hydropin.engines._codegen import find_compiler
+from hydropin.engines.compiled.codegen import find_compiler
 from hydropin.errors import DesignError, OptionError, SimulationError
-from hydropin.simulate import initial_vector, simulate_compiled
+from hydropin.simulation.batch import apply_design, simulate_batch
+from hydropin.simulation.simulate import initial_vector, simulate_compiled
 
 pytestmark = pytest.mark.skipif(find_compiler() is None, reason="no C compiler")
 
@@ -212,7 +212,7 @@ def test_points_only_setup_equals_one_by_one(paper, rng, rep, circuit, monkeypat
     initial states, parameter rows, tolerance scales and auto choices of the one-by-one set-up, bit for
     bit; the invalid designs among them are reported by name as before. ``circuit``: a pump supply and
     a spool lag (extra states)."""
-    import hydropin.batch as batch
+    import hydropin.simulation.batch as batch
 
     if circuit:
         paper = paper.with_fluid(pump_flow=2e-5, supply_volume=5e-4).replace_cylinder(0, spool_time_constant=2e-3)
@@ -239,8 +239,8 @@ def test_points_only_setup_equals_one_by_one(paper, rng, rep, circuit, monkeypat
         assert getattr(fast, name).tobytes() == getattr(slow, name).tobytes(), name
     assert fast.choices == slow.choices
     # the set-up's scales passed to the chooser are the ones it would compute
-    from hydropin.auto import _plans, choose_methods
-    from hydropin.simulate import make_representation
+    from hydropin.simulation.auto import _plans, choose_methods
+    from hydropin.simulation.simulate import make_representation
 
     ok = [r for r, f in zip(fast.robots, fast.failures) if f is None]
     _plans.clear()   # no memoised choices
@@ -259,7 +259,7 @@ def test_points_only_robots_are_set_up_like_one_by_one(paper, rng, rep, monkeypa
     the array set-up too, with the numbers of the one-by-one set-up, bit for bit; a robot that differs
     otherwise (an area, the fluid, the base itself, a point with another mid-stroke length given) and a
     design whose rest state is impossible go one by one."""
-    import hydropin.batch as batch
+    import hydropin.simulation.batch as batch
     from hydropin.design import planar_arm_space
 
     space = planar_arm_space(paper)

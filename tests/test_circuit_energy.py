@@ -11,12 +11,12 @@ from scipy.integrate import cumulative_trapezoid, quad
 from scipy.optimize import brentq
 
 import hydropin as hp
-from hydropin import hydraulics
-from hydropin.derived import trajectory_from_states
 from hydropin.engines.reference import ReferenceRHS
-from hydropin.kinematics import cylinder_kinematics
-from hydropin.robot import Fluid
-from hydropin.xp import NUMPY
+from hydropin.model.robot import Fluid
+from hydropin.physics import hydraulics
+from hydropin.physics.kinematics import cylinder_kinematics
+from hydropin.physics.xp import NUMPY
+from hydropin.results.derived import trajectory_from_states
 
 _BASE = Fluid(bulk_modulus=1.5e9, supply_pressure=7e6)
 FLUIDS = {
@@ -196,7 +196,7 @@ def _short_circuit_trajectory():
 
 
 def test_circuit_arrays_and_power_terms_round_trip(tmp_path):
-    from hydropin.trajectory import CIRCUIT_ARRAYS
+    from hydropin.results.trajectory import CIRCUIT_ARRAYS
     robot, tr = _short_circuit_trajectory()
     assert tr.states.shape[1] == 2 * robot.nq + 2 * robot.m + robot.circuit.n_extra
     back = hp.Trajectory.load(tr.save(tmp_path / "c.npz"))
@@ -219,7 +219,7 @@ def _rewrite(path, out, drop=(), replace=None):
 def test_files_without_circuit_arrays_load_as_the_ideal_circuit(tmp_path):
     """A file written before the circuit arrays (paper_2dof, ideal circuit) loads with zero circuit flows,
     forces and power terms, the input as spool position and the design's supply pressure."""
-    from hydropin.trajectory import CIRCUIT_ARRAYS
+    from hydropin.results.trajectory import CIRCUIT_ARRAYS
     robot = hp.load_robot("paper_2dof")
     tr = hp.simulate(robot, robot.rest_state(), 1e-3, hp.inputs.step([5e-4, 0.0]), method="RK4", dt=1e-4)
     old = _rewrite(tr.save(tmp_path / "new.npz"), tmp_path / "old.npz", drop=CIRCUIT_ARRAYS)

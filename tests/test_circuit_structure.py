@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 
 import hydropin as hp
-from hydropin.batch import apply_design
 from hydropin.errors import AnnotationError, DesignError, ModelError, OptionError, StateError
-from hydropin.locate import robots_dir
+from hydropin.io.locate import robots_dir
+from hydropin.simulation.batch import apply_design
 
 EFFECTS = dict(internal_leakage=1e-12, external_leakage=2e-13, spool_time_constant=4e-3, spool_limit=2e-3,
                underlap=-1e-5, end_stop_stiffness=5e8, end_stop_damping=2e4, coulomb_friction=30.0,

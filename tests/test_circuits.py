@@ -1,7 +1,7 @@
 """Acceptance tests of the real circuit (docs/circuits.md; issue 11).
 
 1. An RHS written here (numpy + ``pin.aba``, own cylinder geometry, own valve, leakage, spool,
-   friction and end stops; nothing from ``hydropin.physics`` / ``hydropin.hydraulics``) against
+   friction and end stops; nothing from ``hydropin.physics.cylinders`` / ``hydropin.physics.hydraulics``) against
    ``hp.simulate`` on both engines.
 2. The three representations agree with every effect each supports.
 3. Closed valves: the Casimirs drift by exactly the integrated leak flow.

@@ -14,8 +14,7 @@ EXE = shutil.which("hydropin")
 
 
 def run(*args, cwd):
-    cmd = [EXE, *args] if EXE else [sys.executable, "-c", "import sys; from hydropin.cli import main; sys.exit(main())",
-                                    *args]
+    cmd = [EXE, *args] if EXE else [sys.executable, "-m", "hydropin", *args]
     return subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=900)
 
 
@@ -28,8 +27,8 @@ def test_robots_lists_every_bundled_robot(tmp_path):
 
 def test_robots_lists_a_robot_that_does_not_load_as_unavailable(tmp_path, monkeypatch, capsys):
     """An example-robot-data robot whose data is missing is listed as unavailable (was a NameError)."""
-    from hydropin.cli import main
-    from hydropin.locate import ERD_ENV
+    from hydropin.apps.cli import main
+    from hydropin.io.locate import ERD_ENV
 
     monkeypatch.setenv(ERD_ENV, str(tmp_path))   # no example-robot-data/ in there
     assert main(["robots"]) == 0

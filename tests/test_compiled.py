@@ -17,12 +17,12 @@ pytest.importorskip("casadi")
 from conftest import ALL_ROBOTS, HAVE_ERD, REPRESENTATIONS, random_posture, robot_by_name
 
 import hydropin as hp
-from hydropin.engines import compiled as ce
-from hydropin.engines._casadi_rhs import pack_params
-from hydropin.engines._codegen import find_compiler
+from hydropin.engines.compiled import engine as ce
+from hydropin.engines.compiled.codegen import find_compiler
+from hydropin.engines.compiled.rhs import pack_params
 from hydropin.engines.reference import ReferenceRHS
 from hydropin.errors import SimulationError
-from hydropin.simulate import default_atol, initial_vector, simulate_compiled
+from hydropin.simulation.simulate import default_atol, initial_vector, simulate_compiled
 
 needs_cc = pytest.mark.skipif(find_compiler() is None, reason="no C compiler")
 
@@ -274,7 +274,7 @@ def test_callable_external_force_is_refused(paper):
 def test_kernel_cache_memory_and_disk(paper, tmp_path, monkeypatch):
     monkeypatch.setenv("HYDROPIN_CACHE_DIR", str(tmp_path))
     monkeypatch.setattr(ce, "_kernels", {})
-    from hydropin.engines import _codegen
+    from hydropin.engines.compiled import codegen as _codegen
 
     monkeypatch.setattr(_codegen, "_loaded", {})
     k1 = ce.get_kernel(paper, "pressure")
@@ -381,7 +381,7 @@ def test_rosenbrock_jacobian_is_exact(paper, rng):
     """The generated Jacobian equals central finite differences of the compiled RHS."""
     import casadi as ca
 
-    from hydropin.engines._casadi_rhs import build_rhs_function
+    from hydropin.engines.compiled.rhs import build_rhs_function
 
     f = build_rhs_function(paper, "casimir")
     xs, us, ps = f.sx_in()
@@ -415,7 +415,7 @@ def _bound_and_fresh(robot, method, *, t_eval=None, compiler=None, **kw):
     import dataclasses
 
     from hydropin.engines import get_engine
-    from hydropin.simulate import make_representation, prepare_run
+    from hydropin.simulation.simulate import make_representation, prepare_run
 
     eng = get_engine("compiled")
     rep = make_representation(robot, "pressure")

@@ -11,7 +11,7 @@ import pytest
 ca = pytest.importorskip("casadi")
 pin = pytest.importorskip("pinocchio")
 
-from hydropin.engines._casadi_model import SymbolicRobot, joint_table, model_fingerprint
+from hydropin.engines.compiled.symbolic import SymbolicRobot, joint_table, model_fingerprint
 from hydropin.errors import ModelError
 
 TWO_LINK = """<?xml version="1.0"?>

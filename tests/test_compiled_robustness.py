@@ -26,11 +26,13 @@ import pytest
 pytest.importorskip("casadi")
 
 import hydropin as hp
-from hydropin.engines import _casadi_model, _codegen, _kernel_cache
-from hydropin.engines import compiled as ce
-from hydropin.engines._casadi_rhs import topology_key
+from hydropin.engines.compiled import codegen as _codegen
+from hydropin.engines.compiled import engine as ce
+from hydropin.engines.compiled import kernel_cache as _kernel_cache
+from hydropin.engines.compiled import symbolic as _casadi_model
+from hydropin.engines.compiled.rhs import topology_key
 from hydropin.errors import DesignError, SimulationError
-from hydropin.simulate import initial_vector, simulate_compiled
+from hydropin.simulation.simulate import initial_vector, simulate_compiled
 
 needs_cc = pytest.mark.skipif(_codegen.find_compiler() is None, reason="no C compiler")
 REPO = Path(__file__).resolve().parents[1]
@@ -69,7 +71,7 @@ def fresh_caches(monkeypatch):
     """Empty the in-process kernel caches (restored afterwards by monkeypatch), with hp.simulate's kept
     set-ups, which hold their bound kernels."""
     monkeypatch.setattr(ce, "_kernels", {})
-    monkeypatch.setattr(importlib.import_module("hydropin.simulate"), "_SETUPS", {})
+    monkeypatch.setattr(importlib.import_module("hydropin.simulation.simulate"), "_SETUPS", {})
     monkeypatch.setattr(_codegen, "_loaded", {})
     monkeypatch.setattr(_kernel_cache, "_checked_dirs", {})
     monkeypatch.setattr(_kernel_cache, "_warned_dirs", set())
@@ -275,15 +277,15 @@ def test_bad_step_controls_are_refused_not_ignored(paper, option, value):
 
 def test_every_generator_module_is_in_the_cache_key():
     # An edit of any module that shapes a generated binary must give new cache keys (no stale .so).
-    # Since the physics is written once, the single-source modules the generator calls shape it too.
-    here = Path(_codegen.__file__).parent
-    shaping = {f"engines/{p.name}" for p in here.glob("_casadi_*.py") if p.name != "_casadi_fallback.py"}
-    shaping |= {f"engines/{p.name}" for p in here.glob("_codegen*.py")}
-    shaping |= {"physics.py", "hydraulics.py", "schema.py", "xp.py"}
-    shaping |= {f"representations/{p.name}" for p in (here.parent / "representations").glob("*.py")
-                if p.name != "__init__.py"}
-    assert shaping <= set(_codegen.GENERATOR_FILES)
-    assert all((here.parent / name).is_file() for name in _codegen.GENERATOR_FILES)
+    # The physics is written once (hydropin/physics) and the generator and C loop live in hydropin/engines:
+    # every file under both is hashed, kinematics.py (once left out of a hand-kept list) included.
+    pkg = Path(hp.__file__).parent
+    hashed = {p.relative_to(pkg).as_posix() for p in _codegen.generator_files()}
+    for layer in ("physics", "engines"):
+        on_disk = {p.relative_to(pkg).as_posix() for p in (pkg / layer).rglob("*")
+                   if p.suffix in (".py", ".c", ".h") and p.is_file()}
+        assert on_disk and on_disk <= hashed
+    assert {"physics/kinematics.py", "physics/schema.py", "engines/compiled/c/hp_driver.c"} <= hashed
 
 
 def test_fallback_adaptive_solver_failure_is_a_simulation_error(paper_no_stops, recwarn):

@@ -11,10 +11,10 @@ from hydropin.design import DesignProblem, nsga2, planar_arm_space, pso, run_dif
 from hydropin.design.constraints import BUILTIN_CONSTRAINTS, Constraint
 from hydropin.design.problem import StepSummary
 from hydropin.errors import DesignError
-from hydropin.kinematics import cylinder_kinematics
-from hydropin.summary import Summary
-from hydropin.validation import LIMIT_TOLERANCE
-from hydropin.validity import VAPOUR_PRESSURE
+from hydropin.model.validation import LIMIT_TOLERANCE
+from hydropin.physics.kinematics import cylinder_kinematics
+from hydropin.results.summary import Summary
+from hydropin.results.validity import VAPOUR_PRESSURE
 
 TE = np.linspace(0.0, 0.05, 101)
 

@@ -17,9 +17,9 @@ from scipy.integrate import solve_ivp
 from test_rhs_independent import PS, own_rhs, planar_setup
 
 import hydropin as hp
-from hydropin.engines.compiled import get_kernel
+from hydropin.engines.compiled.engine import get_kernel
 from hydropin.engines.reference import ReferenceRHS
-from hydropin.schema import pack_params
+from hydropin.physics.schema import pack_params
 
 KV = 1.63e-7 * np.sqrt(PS / 2) / 7.0e-4       # valve flow gain over the cap area [(m/s)/m]: docs/control.md
 
@@ -288,7 +288,7 @@ def test_gains_are_runtime_parameters_and_batches_run_controllers():
     gives each design's single run; a robot under a controller pickles (process pools)."""
     import pickle
 
-    from hydropin.engines._casadi_rhs import topology_key
+    from hydropin.engines.compiled.rhs import topology_key
 
     robot = hp.load_robot("paper_2dof")
     target = hp.targets.step(robot.q_nominal + [0.02, 0.0], t0=0.01)

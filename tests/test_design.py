@@ -34,7 +34,7 @@ from hydropin.design import (
 from hydropin.design.fastkin import BatchKinematics, endpoint_forces
 from hydropin.design.objectives import manipulability, stroke_box, workspace_area
 from hydropin.errors import DesignError
-from hydropin.kinematics import cylinder_kinematics, point_jacobian_frame
+from hydropin.physics.kinematics import cylinder_kinematics, point_jacobian_frame
 
 H0, L1, L2, M1, M2, GRAV = 0.3, 0.5, 0.5, 4.0, 3.0, 9.81
 STROKE = 0.075
@@ -478,7 +478,7 @@ def test_all_infeasible_swarm_is_an_error(paper):
 
 # --------------------------------------------------------------------------- CLI
 def test_cli_optimize_writes_results(tmp_path, capsys):
-    from hydropin.design.cli import add_optimize_arguments, run_optimize
+    from hydropin.apps.design_cli import add_optimize_arguments, run_optimize
 
     parser = add_optimize_arguments(argparse.ArgumentParser())
     args = parser.parse_args(["paper_2dof", "--weights", "e1=0.5,e2=0.5", "--objectives", "e1,e2", "--iterations", "4",
@@ -526,7 +526,7 @@ def test_objectives_on_a_three_joint_arm(excavator):
 
 
 def test_paper_reproduction_writes_section_and_figures(tmp_path):
-    from hydropin.design.paper import run_paper_design
+    from hydropin.apps.paper.design import run_paper_design
 
     out = run_paper_design(tmp_path / "design", iterations=2, particles=4, cases=("I",), link_prefix="design/")
     md = out["markdown"]

@@ -10,7 +10,7 @@ import inspect
 import pytest
 
 import hydropin as hp
-from hydropin import cli
+from hydropin.apps import cli
 from hydropin.design import planar_arm_space, space_to_toml
 from hydropin.design.sweep import SweepDatabase, dask_executor
 from hydropin.errors import DesignError
@@ -68,7 +68,7 @@ def test_optimize_counts_are_validated_by_argparse(option, value, capsys):
 
 
 def test_workers_zero_is_allowed_but_iterations_zero_is_not():
-    from hydropin.design.cli import add_optimize_arguments, add_sweep_arguments
+    from hydropin.apps.design_cli import add_optimize_arguments, add_sweep_arguments
 
     p = add_optimize_arguments(argparse.ArgumentParser())
     assert p.parse_args(["paper_2dof", "--workers", "0"]).workers == 0
@@ -130,18 +130,18 @@ def test_sweep_scheduler_and_workers_are_checked_before_the_sweep(space_file, tm
 
 
 def test_design_cli_has_no_own_error_handler():
-    """hydropin.cli_support.run_main is the one place that turns errors into lines and exit codes."""
+    """hydropin.apps.cli_support.run_main is the one place that turns errors into lines and exit codes."""
     import inspect
     import subprocess
     import sys
 
-    import hydropin.cli as cli
-    import hydropin.design.cli as dcli
+    import hydropin.apps.cli as cli
+    import hydropin.apps.design_cli as dcli
 
     for module in (dcli, cli):
         src = inspect.getsource(module)
         assert 'print(f"hydropin: error' not in src and "run_main(" in src
-    res = subprocess.run([sys.executable, "-m", "hydropin.design.cli", "sweep", "paper_2dof", "--n", "-3"],
+    res = subprocess.run([sys.executable, "-m", "hydropin.apps.design_cli", "sweep", "paper_2dof", "--n", "-3"],
                          capture_output=True, text=True, timeout=120)
     assert res.returncode == 2 and "Traceback" not in res.stderr and "--n" in res.stderr, res.stderr
 
@@ -152,7 +152,7 @@ def test_optimize_reads_the_tables_sweep_reads(paper, tmp_path, capsys):
 
     import numpy as np
 
-    from hydropin.design.cli import _optimize_problem, add_optimize_arguments
+    from hydropin.apps.design_cli import _optimize_problem, add_optimize_arguments
     from hydropin.design.sweep_file import sweep_from_file
 
     path = tmp_path / "space.toml"

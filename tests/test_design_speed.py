@@ -21,7 +21,7 @@ from hydropin.design.objectives import endpoint_force, manipulability, stroke_bo
 from hydropin.design.problem import _compiled_batch
 from hydropin.design.space import POINT_FIELDS, check_feasible
 from hydropin.errors import AnnotationError, DesignError, HydropinWarning, ModelError, StateError
-from hydropin.inputs import step as step_input
+from hydropin.physics.inputs import step as step_input
 
 
 def _reference_variant(space: DesignSpace, robot, x):

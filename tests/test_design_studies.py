@@ -16,10 +16,8 @@ import pytest
 from conftest import HAVE_ERD
 
 import hydropin as hp
-from hydropin.cli import main
-from hydropin.design import DesignProblem, planar_arm_space
-from hydropin.design.problem import StepResponse, rest_state
-from hydropin.design.studies import (
+from hydropin.apps.cli import main
+from hydropin.apps.studies import (
     EXCAVATOR_CONTACT,
     EXCAVATOR_WALL_GAP,
     PANDA_ELECTRIC,
@@ -27,7 +25,9 @@ from hydropin.design.studies import (
     excavator_dig_robot,
     panda_pick_place_robot,
 )
-from hydropin.engines._codegen import find_compiler
+from hydropin.design import DesignProblem, planar_arm_space
+from hydropin.design.problem import StepResponse, rest_state
+from hydropin.engines.compiled.codegen import find_compiler
 
 needs_cc = pytest.mark.skipif(find_compiler() is None, reason="no C compiler")
 
@@ -141,7 +141,7 @@ def test_excavator_task_digs_into_the_wall():
     assert tip0 is None or tip0[0] < x_wall - 0.9 * EXCAVATOR_WALL_GAP
     assert np.max(np.abs(tr.v[-20:])) < 1e-2            # pushing, not moving
     # the joint torque the cylinders deliver beyond gravity is the wall force through J_eᵀ
-    from hydropin.kinematics import cylinder_kinematics
+    from hydropin.physics.kinematics import cylinder_kinematics
 
     G = cylinder_kinematics(robot, robot.data(), q_end).G
     p = robot.params
@@ -208,7 +208,7 @@ def test_study_problems_go_to_worker_processes_and_keep_one_controller(name):
     runs the nominal design's controller: a reloaded design is scored as the optimiser scored it."""
     import pickle
 
-    from hydropin.design.studies import study_problem
+    from hydropin.apps.studies import study_problem
 
     problem = study_problem(name)
     again = pickle.loads(pickle.dumps(problem))
@@ -235,7 +235,7 @@ def test_study_outputs_are_checked_before_the_optimisation(tmp_path, monkeypatch
     monkeypatch.setattr(optimize, "run_pymoo", no_run)
     (tmp_path / "front.png").mkdir()
     with pytest.raises(DesignError, match="front.png"):
-        from hydropin.design.studies import run_study
+        from hydropin.apps.studies import run_study
 
         run_study("excavator_dig", tmp_path, budget="ci")
     with pytest.raises(DesignError, match="empty"):

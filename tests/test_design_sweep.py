@@ -253,8 +253,8 @@ def test_export_and_objective_map(problem, tmp_path):
 
 
 def test_cli_sweep_with_space_file(paper, tmp_path, capsys):
-    from hydropin.design.cli import add_sweep_arguments
-    from hydropin.design.cli import run_sweep as cli_sweep
+    from hydropin.apps.design_cli import add_sweep_arguments
+    from hydropin.apps.design_cli import run_sweep as cli_sweep
 
     space_file = tmp_path / "space.toml"
     space_file.write_text(space_to_toml(planar_arm_space(paper), sweep={"method": "lhs", "n": 4, "seed": 1},
@@ -305,8 +305,8 @@ def test_resume_refuses_an_lhs_sweep_whose_samples_or_sampler_differ(problem, tm
 
 def test_cli_sweep_on_a_local_dask_cluster_gives_the_serial_rows(paper, tmp_path, capsys):
     pytest.importorskip("distributed")
-    from hydropin.design.cli import add_sweep_arguments
-    from hydropin.design.cli import run_sweep as cli_sweep
+    from hydropin.apps.design_cli import add_sweep_arguments
+    from hydropin.apps.design_cli import run_sweep as cli_sweep
 
     space_file = tmp_path / "space.toml"
     space_file.write_text(space_to_toml(planar_arm_space(paper), sweep={"method": "lhs", "n": 6, "seed": 3},

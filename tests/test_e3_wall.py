@@ -13,9 +13,9 @@ import hydropin as hp
 from hydropin.design import DesignProblem, planar_arm_space, space_to_toml
 from hydropin.design.problem import StepResponse, rest_state, tip_wall
 from hydropin.design.sweep_file import sweep_from_file
-from hydropin.engines._codegen import find_compiler
+from hydropin.engines.compiled.codegen import find_compiler
 from hydropin.errors import DesignError
-from hydropin.kinematics import cylinder_kinematics
+from hydropin.physics.kinematics import cylinder_kinematics
 
 ENGINES = ["reference"] + (["compiled"] if find_compiler() is not None else [])
 

@@ -17,10 +17,10 @@ import pinocchio as pin
 import pytest
 
 import hydropin as hp
-from hydropin.engines.compiled import get_kernel
+from hydropin.engines.compiled.engine import get_kernel
 from hydropin.engines.reference import ReferenceRHS
-from hydropin.environment import LIMIT_PENETRATION
-from hydropin.schema import pack_params
+from hydropin.physics.plant.environment import LIMIT_PENETRATION
+from hydropin.physics.schema import pack_params
 
 #: Stiff contacts and limits: the L-stable method of each engine (explicit ones take 10⁵ steps here).
 STIFF = {"reference": "Radau", "compiled": "ROS23"}

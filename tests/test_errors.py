@@ -12,7 +12,7 @@ import pytest
 
 import hydropin as hp
 from hydropin import errors
-from hydropin.inputs import parse_spec
+from hydropin.physics.inputs import parse_spec
 
 NS = 'xmlns:hydro="https://hydropin.org/schema/1"'
 
@@ -511,7 +511,7 @@ def test_input_constructors_check_their_numbers():
 
 
 def test_hand_made_state_is_checked(paper):
-    from hydropin.robot import State
+    from hydropin.model.robot import State
 
     good = paper.rest_state()
     outside = State(np.array([0.6, good.q[1]]), good.v, good.p_cap, good.p_head)   # cylinder 1 beyond its stroke

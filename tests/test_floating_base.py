@@ -19,10 +19,10 @@ from test_kinematics import fd_jacobian_of_lengths
 
 import hydropin as hp
 from hydropin import errors
-from hydropin.batch_kinematics import BatchKinematics
-from hydropin.configuration import held_velocity_rows, is_floating_base, normalize_configuration
-from hydropin.kinematics import point_jacobian_frame
-from hydropin.locate import example_robot_data_urdf
+from hydropin.io.locate import example_robot_data_urdf
+from hydropin.physics.batch_kinematics import BatchKinematics
+from hydropin.physics.configuration import held_velocity_rows, is_floating_base, normalize_configuration
+from hydropin.physics.kinematics import point_jacobian_frame
 
 FEET = ("lf_foot", "rf_foot", "lh_foot", "rh_foot")
 
@@ -255,11 +255,11 @@ def test_floating_base_keyword_and_round_trip(tmp_path, hyq):
     with pytest.raises(errors.ModelError, match=r"`floating_base` must be True, False or None .*got 'yes'"):
         hp.load_robot("hyq", floating_base="yes")
     # the trajectory's robot_source keeps the choice; the replay path reloads the same robot
-    from hydropin.trajectory import _source_for_file, _source_from_meta, robot_metadata
+    from hydropin.results.trajectory import _source_for_file, _source_from_meta, robot_metadata
     saved = json.loads(json.dumps(_source_for_file(robot_metadata(ff)["robot_source"], tmp_path / "t.npz")))
     src = _source_from_meta(saved)
     assert src["floating_base"] is True
-    from hydropin.viz.cli import _robot_from_source
+    from hydropin.apps.replay_cli import _robot_from_source
     again = _robot_from_source(SimpleNamespace(robot_source=src, robot_name=ff.name), tmp_path / "t.npz")
     assert (again.nq, again.nv) == (19, 18) and again.fingerprint() == ff.fingerprint()
     # the written sidecar and URDF say floating_base themselves

@@ -330,7 +330,8 @@ def test_a_hijacked_temp_fallback_is_replaced(kernels, tmp_path, owner):
 
 @needs_cc
 def test_a_signed_library_without_its_functions_is_rebuilt_not_an_attribute_error(kernels, tmp_path, monkeypatch):
-    from hydropin.engines import _codegen, _kernel_cache
+    from hydropin.engines.compiled import codegen as _codegen
+    from hydropin.engines.compiled import kernel_cache as _kernel_cache
 
     config, names, reference, built = kernels
     monkeypatch.setenv("HYDROPIN_CONFIG_DIR", str(config))
@@ -355,7 +356,7 @@ def test_a_signed_library_without_its_functions_is_rebuilt_not_an_attribute_erro
 
 
 def test_the_signing_key_is_private_and_a_shared_key_is_refused(tmp_path, monkeypatch):
-    from hydropin.engines import _kernel_cache
+    from hydropin.engines.compiled import kernel_cache as _kernel_cache
 
     conf = tmp_path / "conf"
     monkeypatch.setenv("HYDROPIN_CONFIG_DIR", str(conf))
@@ -555,7 +556,7 @@ def _header_only_npz(path: Path, shapes: dict, meta: dict) -> None:
 
 @pytest.mark.parametrize("n", [50_000_000, 3_000_000_000])
 def test_a_decompression_bomb_is_refused_from_its_headers(saved, tmp_path, n):
-    from hydropin.trajectory import ARRAYS
+    from hydropin.results.trajectory import ARRAYS
 
     _, arrays = saved
     meta = json.loads(str(arrays["meta"]))
@@ -643,7 +644,7 @@ def test_non_finite_states_in_a_file_are_refused(saved, tmp_path, name, where):
 
 
 def test_an_impossible_design_table_is_a_trajectory_error_when_rebuilt(saved):
-    from hydropin.trajectory import robot_for_trajectory
+    from hydropin.results.trajectory import robot_for_trajectory
 
     path, _ = saved
     tr = hp.Trajectory.load(path)

@@ -33,7 +33,7 @@ import pytest
 from _content import assert_replay
 
 import hydropin as hp
-import hydropin.paper.replays
+import hydropin.apps.paper.replays
 
 pytest.importorskip("meshcat")
 from hydropin.viz import VizError, recorder, scene
@@ -334,7 +334,7 @@ def paper_traj():
 
 
 def _cli(*args, timeout=120):
-    return subprocess.run([sys.executable, "-m", "hydropin.cli", "replay", *map(str, args)],
+    return subprocess.run([sys.executable, "-m", "hydropin.apps.cli", "replay", *map(str, args)],
                           capture_output=True, text=True, timeout=timeout)
 
 
@@ -401,8 +401,8 @@ _ODD = [None, 5, "x", [1], {"a": 1}, True, 1e308, -1.0, [], {}, "../../etc/passw
 def test_replay_of_mutated_files_never_raises_a_non_hydropin_error(paper_traj, tmp_path, capsys):
     """Every metadata field, design field and array replaced by odd values: a result or one
     ``hydropin: error:`` line (in-process: any other exception fails the test with its traceback)."""
-    from hydropin import cli
-    from hydropin.trajectory import ARRAYS
+    from hydropin.apps import cli
+    from hydropin.results.trajectory import ARRAYS
 
     src = paper_traj.save(tmp_path / "src.npz")
     with np.load(src, allow_pickle=False) as z:
@@ -439,7 +439,8 @@ def test_replay_of_mutated_files_never_raises_a_non_hydropin_error(paper_traj, t
 def test_cli_replay_never_loads_a_file_named_by_the_trajectory(paper_traj, tmp_path, name):
     # As an older file would be: no recorded source, only the (hostile) name.
     f = dataclasses.replace(paper_traj, robot_name=name, robot_source={}).save(tmp_path / "t.npz")
-    r = subprocess.run([sys.executable, "-m", "hydropin.cli", "replay", str(f), "--html", str(tmp_path / "o.html")],
+    r = subprocess.run([sys.executable, "-m", "hydropin.apps.cli", "replay", str(f), "--html", str(tmp_path /
+    "o.html")],
                        capture_output=True, text=True, timeout=120, cwd=REPO)
     _one_line(r, "not a bundled robot", r"--robot")
 
@@ -456,7 +457,7 @@ def test_paper_section_link_text_is_escaped(paper_traj, tmp_path):
     robot = hp.load_robot("paper_2dof")
     run = type("Run", (), {"key": "k", "title": "<img src=x onerror=alert(1)> [x](javascript:alert(1))",
                            "trajectories": {"pressure": paper_traj}})()
-    lines = hydropin.paper.replays.paper_section(robot, [run], tmp_path, {"quiet": True})
+    lines = hydropin.apps.paper.replays.paper_section(robot, [run], tmp_path, {"quiet": True})
     (link,) = [ln for ln in lines if ln.startswith("- [")]
     assert "<img" not in link and "](javascript" not in link and "(replay_k.html)" in link
 
@@ -608,8 +609,9 @@ class _Browser:
     page, waits until ``ready`` holds *or an injected script ran*, and returns :data:`_PAGE_STATE`."""
 
     def __enter__(self):
-        from hydropin.viz.testing import CHROMIUM_FLAGS, chromium_path
         from playwright.sync_api import sync_playwright
+
+        from hydropin.viz.testing import CHROMIUM_FLAGS, chromium_path
 
         self._pw = sync_playwright().start()
         self.browser = self._pw.chromium.launch(executable_path=chromium_path(), headless=True,
@@ -701,6 +703,7 @@ def test_socket_folder_of_a_killed_server_is_removed_later(tmp_path):
 def test_cli_replay_loads_only_robot_files_recorded_in_the_trajectory(paper_traj, tmp_path, source):
     # The recorded source may name a bundled robot, a URDF or a sidecar, never another file.
     f = dataclasses.replace(paper_traj, robot_source=source).save(tmp_path / "t.npz")
-    r = subprocess.run([sys.executable, "-m", "hydropin.cli", "replay", str(f), "--html", str(tmp_path / "o.html")],
+    r = subprocess.run([sys.executable, "-m", "hydropin.apps.cli", "replay", str(f), "--html", str(tmp_path /
+    "o.html")],
                        capture_output=True, text=True, timeout=120, cwd=REPO)
     _one_line(r, "not a robot name, URDF or \\*.hydro.toml", r"--robot")

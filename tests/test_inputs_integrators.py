@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 import hydropin as hp
-from hydropin.inputs import as_input, from_csv, parse_spec
-from hydropin.integrators import hermite
+from hydropin.engines.integrators import hermite
+from hydropin.physics.inputs import as_input, from_csv, parse_spec
 
 SCALE_P = 7.0e6  # ps of the paper robots: error scale of hydraulic entries [Pa]
 
@@ -166,7 +166,7 @@ def test_scipy_methods_agree_with_a_tight_reference(method, paper):
 
 
 def test_default_atol_is_matched_per_component(paper):
-    from hydropin.simulate import default_atol
+    from hydropin.simulation.simulate import default_atol
 
     for rep in ("pressure", "casimir", "reduced"):
         np.testing.assert_allclose(default_atol(paper, rep, 1e-8), 1e-8 * np.array([1, 1, 1, 1] + [SCALE_P] * 4))

@@ -8,7 +8,7 @@ import pinocchio as pin
 import pytest
 from conftest import ALL_ROBOTS, random_posture, robot_by_name
 
-from hydropin.kinematics import cylinder_kinematics, cylinder_lengths, frame_position, point_jacobian_frame
+from hydropin.physics.kinematics import cylinder_kinematics, cylinder_lengths, frame_position, point_jacobian_frame
 
 
 def fd_jacobian_of_lengths(robot, q: np.ndarray, h: float = 1e-6) -> np.ndarray:

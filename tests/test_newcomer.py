@@ -244,7 +244,7 @@ def test_help_shows_the_defaults(command, expect):
 
 
 def test_cli_defaults_are_the_python_api_defaults():
-    from hydropin.cli import build_parser
+    from hydropin.apps.cli import build_parser
 
     sim = inspect.signature(hp.simulate).parameters
     sub = next(a for a in build_parser()._actions if a.dest == "command").choices["simulate"]
@@ -327,7 +327,7 @@ def _labels(fig):
 
 
 def test_plot_units_per_joint_type_and_hydraulic_panels(tmp_path):
-    from hydropin.plotting import plot_trajectory
+    from hydropin.results.plotting import plot_trajectory
 
     robot = hp.load_robot(write(tmp_path, chain_urdf(1, prismatic=True)))
     traj = hp.simulate(robot, robot.rest_state(), 0.02, hp.inputs.sine([1e-3, 1e-3], 20.0))
@@ -345,7 +345,7 @@ def test_plot_units_per_joint_type_and_hydraulic_panels(tmp_path):
 
 
 def test_many_joints_put_the_legend_beside_the_axes(tmp_path):
-    from hydropin.plotting import LEGEND_INSIDE_MAX, plot_trajectory
+    from hydropin.results.plotting import LEGEND_INSIDE_MAX, plot_trajectory
 
     robot = hp.load_robot(write(tmp_path, chain_urdf(8, prismatic=False)))
     traj = hp.simulate(robot, robot.state(), 0.002)
@@ -477,7 +477,7 @@ def test_annotation_docs_name_one_scheme():
 
 # ============================================================== 8. per-cylinder inputs
 def test_parse_per_cylinder_inputs():
-    from hydropin.cli import UsageError, parse_input
+    from hydropin.apps.cli import UsageError, parse_input
 
     sine = parse_input("sine:1e-3/2e-3,300")
     np.testing.assert_allclose(sine.value(1.0 / 1200.0), [1e-3, 2e-3])

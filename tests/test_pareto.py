@@ -9,7 +9,7 @@ import json
 import numpy as np
 import pytest
 
-from hydropin import cli
+from hydropin.apps import cli
 from hydropin.design import DesignProblem, ParetoFront, nsga2, planar_arm_space
 from hydropin.design.pareto import non_dominated
 from hydropin.errors import DesignError

@@ -19,9 +19,9 @@ from conftest import REPRESENTATIONS, random_posture
 from scipy.integrate import simpson
 
 import hydropin as hp
-from hydropin.derived import trajectory_from_states
 from hydropin.engines.reference import ReferenceRHS
-from hydropin.representations import convert_state, get_representation
+from hydropin.physics.representations import convert_state, get_representation
+from hydropin.results.derived import trajectory_from_states
 
 
 def with_friction(robot, c_f):
@@ -266,7 +266,7 @@ def _phi_prime_and_F0(robot, x):
 @pytest.mark.parametrize("name_fixture", ["paper", "excavator"])
 def test_reduced_force_is_the_gradient_of_the_oil_potential(name_fixture, request, rng):
     """With C̄ fixed: f = −∂U_h/∂x, U_h = Σ[Φ(x) − ‖A‖C̄+ x], and ∂f/∂x = −F0 = −Φ''."""
-    from hydropin.kinematics import cylinder_kinematics
+    from hydropin.physics.kinematics import cylinder_kinematics
 
     robot = request.getfixturevalue(name_fixture)
     rhs = ReferenceRHS(robot, "reduced", hp.inputs.as_input(None, robot.m))
@@ -315,7 +315,7 @@ def test_reduced_force_is_the_gradient_of_the_oil_potential(name_fixture, reques
 
 def test_linearised_pressure_coupling_blocks(excavator):
     """Errata 7: ∂ṗ+/∂v = −b V+⁻¹ A+ G and ∂ṗ−/∂v = +b V−⁻¹ A− G, (m×n) blocks, not scalars."""
-    from hydropin.kinematics import cylinder_kinematics
+    from hydropin.physics.kinematics import cylinder_kinematics
 
     robot = excavator
     J = _linearisation(robot)
@@ -381,7 +381,7 @@ def test_external_force_at_a_named_frame_does_virtual_work_there():
 
     import hydropin as hp
     from hydropin.engines.reference import ReferenceRHS
-    from hydropin.inputs import as_input
+    from hydropin.physics.inputs import as_input
 
     robot = hp.load_robot("paper_2dof")
     d = np.array([3.0, 0.0, -40.0])

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import hydropin as hp
-from hydropin.engines._codegen import find_compiler
+from hydropin.engines.compiled.codegen import find_compiler
 from hydropin.errors import OptionError
 
 ENGINES = ["reference"] + (["compiled"] if find_compiler() is not None else [])
@@ -107,7 +107,7 @@ def test_simulate_keeps_its_last_setups_and_never_serves_a_stale_one(robot):
     does); any change of an argument, also of an array changed in place, gets its own setup."""
     import sys
 
-    sim = sys.modules["hydropin.simulate"]
+    sim = sys.modules["hydropin.simulation.simulate"]
 
     sim._SETUPS.clear()
     x0 = robot.rest_state()

@@ -14,8 +14,8 @@ from conftest import REPRESENTATIONS, random_posture, robot_by_name
 import hydropin as hp
 from hydropin.engines.reference import ReferenceRHS
 from hydropin.errors import SimulationError
-from hydropin.kinematics import cylinder_lengths
-from hydropin.representations import convert_state, get_representation
+from hydropin.physics.kinematics import cylinder_lengths
+from hydropin.physics.representations import convert_state, get_representation
 
 PS = 7.0e6  # supply pressure of the paper robots [Pa]
 
@@ -272,7 +272,7 @@ from hypothesis import strategies as st
        target=st.sampled_from(["pressure", "casimir", "reduced"]))
 def test_conversions_round_trip_property(frac, q2, p_cap, p_head, source, target):
     """Any state in the stroke, any pressures: source -> target -> source is the identity."""
-    from hydropin.representations import convert_state
+    from hydropin.physics.representations import convert_state
 
     robot = hp.load_robot("paper_2dof")
     q = np.array([frac * 0.25, q2])          # |q1| <= 0.23 rad keeps cylinder 1 inside its stroke

@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 
 import hydropin as hp
-from hydropin import hydraulics
 from hydropin.errors import OptionError
-from hydropin.representations import REPRESENTATIONS, Representation, register
+from hydropin.physics import hydraulics
+from hydropin.physics.representations import REPRESENTATIONS, Representation, register
 
 casadi = pytest.importorskip("casadi")
 ROOT = Path(__file__).resolve().parent.parent
@@ -124,7 +124,7 @@ def test_register_refuses_what_is_not_a_representation():
 
 
 def test_editing_a_user_representation_changes_the_kernel_key(paper, asinh):
-    from hydropin.engines._casadi_rhs import topology_key
+    from hydropin.engines.compiled.rhs import topology_key
 
     class Other(AsinhRepresentation):
         name = "asinh_other"
@@ -239,9 +239,9 @@ def test_c_sources_compile_clean_with_all_warnings(paper, tmp_path):
     import shutil
     import subprocess
 
-    from hydropin.engines._casadi_rhs import build_rhs_function
-    from hydropin.engines._codegen import find_compiler
-    from hydropin.engines._codegen_driver import C_SOURCES, render_driver, render_eval
+    from hydropin.engines.compiled.codegen import find_compiler
+    from hydropin.engines.compiled.driver import C_SOURCES, render_driver, render_eval
+    from hydropin.engines.compiled.rhs import build_rhs_function
 
     cc = find_compiler()
     assert cc is not None and shutil.which(cc), "the test machines have gcc (CI installs it with the image)"
@@ -289,7 +289,7 @@ def test_the_representation_guide_example_runs(capsys):
 
 def test_the_plausible_ranges_are_documented():
     """docs/annotations.md lists every range the door checks, with the numbers the code uses."""
-    from hydropin.annotations import LIMITS
+    from hydropin.io.annotations import LIMITS
 
     doc = (ROOT / "docs" / "annotations.md").read_text(encoding="utf-8")
     for key, (lo, hi, unit, _) in LIMITS.items():

@@ -1,4 +1,4 @@
-"""Reductions in the compiled loop (:mod:`hydropin.summary`), lazy trajectories and what uses them.
+"""Reductions in the compiled loop (:mod:`hydropin.results.summary`), lazy trajectories and what uses them.
 
 The loop's reductions are tested against their definition (:func:`reduce_samples` of
 :func:`watch_values` over the derived arrays of the same samples), the compiled engine against
@@ -16,14 +16,15 @@ import numpy as np
 import pytest
 
 import hydropin as hp
-from hydropin.batch import simulate_batch
 from hydropin.engines import get_engine
-from hydropin.engines._casadi_derived import derived_arrays
-from hydropin.schema import pack_params
-from hydropin.simulate import initial_vector, make_representation, prepare_run
-from hydropin.summary import WATCH_STATS, Summary, reduce_samples, summarize, watch_layout, watch_values
-from hydropin.trajectory import LazyTrajectory
-from hydropin.validity import find_problems, summary_causes
+from hydropin.engines.compiled.derived import derived_arrays
+from hydropin.engines.watch import WATCH_STATS, reduce_samples, watch_layout, watch_values
+from hydropin.physics.schema import pack_params
+from hydropin.results.summary import Summary, summarize
+from hydropin.results.trajectory import LazyTrajectory
+from hydropin.results.validity import find_problems, summary_causes
+from hydropin.simulation.batch import simulate_batch
+from hydropin.simulation.simulate import initial_vector, make_representation, prepare_run
 
 #: The statistics that do not depend on where a constant row peaks (a structurally zero moment arm
 #: is exactly 0 in numpy and rounding noise in generated code: its argmax is arbitrary).

@@ -1,4 +1,4 @@
-"""Continuous, free-flyer and spherical joints in the symbolic dynamics and hydropin.configuration.
+"""Continuous, free-flyer and spherical joints in the symbolic dynamics and hydropin.physics.configuration.
 
 Each model is checked at random states (unit quaternions, unit (cos, sin) pairs, random v and tau)
 against Pinocchio: ``pin.aba``, ``pin.forwardKinematics`` (``data.oMi`` and points fixed in the
@@ -17,9 +17,9 @@ import pytest
 ca = pytest.importorskip("casadi")
 pin = pytest.importorskip("pinocchio")
 
-from hydropin import configuration as cf
-from hydropin.engines._casadi_model import SymbolicRobot, joint_table, model_fingerprint
+from hydropin.engines.compiled.symbolic import SymbolicRobot, joint_table, model_fingerprint
 from hydropin.errors import ModelError, StateError
+from hydropin.physics import configuration as cf
 
 _LINK = ('<link name="{n}"><inertial><origin xyz="{c}" rpy="0.1 -0.2 0.3"/><mass value="{m}"/>'
          '<inertia ixx="0.05" ixy="0.001" ixz="-0.002" iyy="0.04" iyz="0.003" izz="0.03"/></inertial></link>')

@@ -10,9 +10,9 @@ import pinocchio as pin
 import pytest
 
 import hydropin as hp
-from hydropin.derived import trajectory_from_states
-from hydropin.kinematics import cylinder_kinematics, point_jacobian_frame
-from hydropin.trajectory import ARRAYS, CIRCUIT_ARRAYS
+from hydropin.physics.kinematics import cylinder_kinematics, point_jacobian_frame
+from hydropin.results.derived import trajectory_from_states
+from hydropin.results.trajectory import ARRAYS, CIRCUIT_ARRAYS
 
 
 @pytest.fixture(scope="module")
@@ -132,7 +132,7 @@ def test_rederiving_from_states_reproduces_the_trajectory(run):
     for k in ARRAYS:
         np.testing.assert_array_equal(getattr(again, k), getattr(tr, k), err_msg=k)
     # and from the equivalent pressure-form states
-    from hydropin.representations import convert_state
+    from hydropin.physics.representations import convert_state
     ps = np.array([convert_state(robot, s, "casimir", "pressure") for s in tr.states])
     viap = trajectory_from_states(robot, tr.t, ps, representation="pressure", inputs=hp.inputs.sine(1e-3, 300.0),
                                   external_force=d)
@@ -142,7 +142,7 @@ def test_rederiving_from_states_reproduces_the_trajectory(run):
 
 def test_design_variant_is_recorded_and_rebuilt(tmp_path):
     """A trajectory of a design variant carries its cylinder table; the variant is rebuilt from it."""
-    from hydropin.trajectory import design_fingerprint, robot_for_trajectory
+    from hydropin.results.trajectory import design_fingerprint, robot_for_trajectory
 
     base = hp.load_robot("paper_2dof")
     variant = base.replace_cylinder("cyl1", base_point=(0.0, 0.0, 0.12), cap_area=8e-4).with_fluid(supply_pressure=9e6)
@@ -160,7 +160,7 @@ def test_design_variant_is_recorded_and_rebuilt(tmp_path):
 
 def test_trajectory_of_another_robot_is_refused(tmp_path):
     from hydropin.errors import TrajectoryFileError
-    from hydropin.trajectory import robot_for_trajectory
+    from hydropin.results.trajectory import robot_for_trajectory
 
     arm = hp.load_robot("arm_1dof")
     tr = hp.simulate(arm, arm.rest_state(), 0.001, None, method="RK4", dt=1e-4)
@@ -170,7 +170,7 @@ def test_trajectory_of_another_robot_is_refused(tmp_path):
 
 @pytest.mark.parametrize("nv", [1, 2, 3, 6, 12])
 def test_endpoint_force_equals_pseudo_inverse(rng, nv):
-    from hydropin.trajectory import endpoint_force
+    from hydropin.physics.endpoint import endpoint_force
 
     J = rng.normal(size=(7, 3, nv))
     tau = rng.normal(size=(7, nv))

@@ -1,4 +1,4 @@
-"""Validity warnings (:mod:`hydropin.validity`, :func:`hydropin.validation.warn_suspicious`) and the
+"""Validity warnings (:mod:`hydropin.results.validity`, :func:`hydropin.model.validation.warn_suspicious`) and the
 rest state's pressure check.
 
 Each cause is provoked physically where the model can reach it (an arm swung against closed
@@ -17,9 +17,9 @@ import numpy as np
 import pytest
 
 import hydropin as hp
-from hydropin.batch import simulate_batch
-from hydropin.kinematics import cylinder_kinematics
-from hydropin.validity import CAUSES, check_trajectory
+from hydropin.physics.kinematics import cylinder_kinematics
+from hydropin.results.validity import CAUSES, check_trajectory
+from hydropin.simulation.batch import simulate_batch
 
 
 def recorded(fn, *args, **kw):
@@ -122,8 +122,8 @@ def test_compiled_engine_warns_the_same(swung, paper):
 
 
 def test_engine_moment_arms_equal_the_vectorised_kinematics(paper, excavator):
-    from hydropin.engines._casadi_derived import derived_arrays
-    from hydropin.validity import batch_kinematics
+    from hydropin.engines.compiled.derived import derived_arrays
+    from hydropin.results.validity import batch_kinematics
 
     for robot in (paper, excavator):
         u = hp.inputs.sine(0.002, 3.0)

@@ -13,7 +13,7 @@ import pytest
 from _content import assert_replay
 
 import hydropin as hp
-import hydropin.paper.replays
+import hydropin.apps.paper.replays
 
 pytest.importorskip("meshcat")
 
@@ -224,7 +224,7 @@ def test_error_not_a_robot(tmp_path, paper_traj):
 
 # ------------------------------------------------------------------------------------ CLI
 def _cli(*args, **kw):
-    return subprocess.run([sys.executable, "-m", "hydropin.viz.cli", *map(str, args)],
+    return subprocess.run([sys.executable, "-m", "hydropin.apps.replay_cli", *map(str, args)],
                           capture_output=True, text=True, timeout=120, **kw)
 
 
@@ -251,7 +251,7 @@ def test_paper_section_writes_linked_replays(paper, paper_traj, tmp_path):
 
     runs = [SimpleNamespace(key="fig3", title="Fig. 3", trajectories={"casimir": paper_traj, "pressure": paper_traj}),
             SimpleNamespace(key="table2", title="Table II", trajectories={"pressure": paper_traj})]
-    lines = hydropin.paper.replays.paper_section(paper, runs, tmp_path, {"quiet": True}, playback=4.0)
+    lines = hydropin.apps.paper.replays.paper_section(paper, runs, tmp_path, {"quiet": True}, playback=4.0)
     assert lines[0] == "## Replays"
     for key in ("fig3", "table2"):
         assert_replay(tmp_path / f"replay_{key}.html")
@@ -259,12 +259,12 @@ def test_paper_section_writes_linked_replays(paper, paper_traj, tmp_path):
 
 
 def test_hydropin_cli_wires_replay(paper_traj, tmp_path):
-    from hydropin import cli
+    from hydropin.apps import cli
 
     parser = cli.build_parser()
     sub = next(a for a in parser._actions if isinstance(a, __import__("argparse")._SubParsersAction))
-    assert "replay" in sub.choices  # wired with hydropin.viz.cli.add_arguments / run
-    from hydropin.viz import cli as viz_cli
+    assert "replay" in sub.choices  # wired with hydropin.apps.replay_cli.add_arguments / run
+    from hydropin.apps import replay_cli as viz_cli
 
     # hydropin's wrapper checks the usage (exit 2), then calls viz_cli.run
     assert sub.choices["replay"].get_default("func") is cli._cmd_replay and callable(viz_cli.run)

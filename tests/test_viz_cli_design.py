@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import hydropin as hp
-from hydropin import cli
+from hydropin.apps import cli
 
 pytest.importorskip("meshcat")
 from hydropin.viz import VizError, sampling, scene
@@ -57,7 +57,7 @@ def test_replay_errors_use_hydropin_prefix(traj_file, capsys):
 def test_run_raises_instead_of_printing(traj_file):
     import argparse
 
-    from hydropin.viz import cli as viz_cli
+    from hydropin.apps import replay_cli as viz_cli
 
     args = viz_cli.add_arguments(argparse.ArgumentParser()).parse_args([str(traj_file)])
     with pytest.raises(VizError, match="nothing to do"):
@@ -88,7 +88,7 @@ def test_bad_port_is_rejected(traj_file, value, capsys):
 
 
 def test_port_zero_means_automatic():
-    from hydropin.viz import cli as viz_cli
+    from hydropin.apps import replay_cli as viz_cli
     from hydropin.viz.server import LiveViewer
 
     assert viz_cli._port("0") is None and viz_cli._port("8123") == 8123
@@ -115,7 +115,7 @@ def test_record_checks_the_path_before_recording(paper, monkeypatch):
 
 
 def test_module_entry_point_is_hydropin_replay(traj_file):
-    r = subprocess.run([sys.executable, "-m", "hydropin.viz.cli", str(traj_file)],
+    r = subprocess.run([sys.executable, "-m", "hydropin.apps.replay_cli", str(traj_file)],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2
     assert r.stderr.strip() == "hydropin: error: replay: nothing to do: pass --html OUT.html and/or --serve"

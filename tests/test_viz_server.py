@@ -104,7 +104,7 @@ def test_live_server_accepts_loopback_only():
 
 def _start_cli(traj_file, *extra):
     proc = subprocess.Popen(
-        [sys.executable, "-m", "hydropin.viz.cli", str(traj_file), "--serve", *extra],
+        [sys.executable, "-m", "hydropin.apps.replay_cli", str(traj_file), "--serve", *extra],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
     sel = selectors.DefaultSelector()

@@ -18,8 +18,8 @@ import pytest
 from test_floating_base import MIMIC_URDF, _pendulum_sidecar
 
 import hydropin as hp
-from hydropin.environment import MimicCoupling
-from hydropin.quadruped import HYQ_FEET, hyq, leg_controller, squat_targets
+from hydropin.apps.quadruped import HYQ_FEET, hyq, leg_controller, squat_targets
+from hydropin.physics.plant.environment import MimicCoupling
 
 
 def test_continuous_pendulum_in_both_engines(tmp_path):

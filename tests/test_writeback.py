@@ -1,4 +1,4 @@
-"""Writing a design back (hydropin.writeback): sidecar and URDF round trips reproduce the design exactly.
+"""Writing a design back (hydropin.io.writeback): sidecar and URDF round trips reproduce the design exactly.
 
 Every comparison is exact (``==`` on design tables, objective values and simulated states): the
 writers print each float as its shortest round-trip text, so a reloaded design is the same design,
@@ -213,7 +213,7 @@ def test_optimization_result_robot_and_cli_sidecar(tmp_path, capsys):
     assert res.robot.design_fingerprint() == space.robot_at(base, res.x).design_fingerprint()
     assert res.robot.design_fingerprint() != base.design_fingerprint()
 
-    from hydropin.design.cli import add_optimize_arguments, run_optimize
+    from hydropin.apps.design_cli import add_optimize_arguments, run_optimize
     out = tmp_path / "opt"
     args = add_optimize_arguments(argparse.ArgumentParser()).parse_args(
         ["paper_2dof", "--iterations", "1", "--particles", "3", "--seed", "3", "--engine", "compiled",

@@ -7,9 +7,9 @@ every optimiser handles them. PSO and scipy's differential evolution subtract a 
 total violation Σ max(g, 0) from the score (:data:`PENALTY`). pymoo receives each g as an
 inequality constraint of its own (native handling).
 
-The built-ins read the step response's :class:`~hydropin.summary.Summary`, reduced in the compiled
+The built-ins read the step response's :class:`~hydropin.results.summary.Summary`, reduced in the compiled
 loop, so they cost nothing more than the run, on the same samples as the validity warnings
-(:mod:`hydropin.validity`):
+(:mod:`hydropin.results.validity`):
 
 =============  ==============================================================  ======
 name           g (acceptable when <= 0)                                        unit
@@ -30,9 +30,9 @@ from typing import Callable
 import numpy as np
 
 from hydropin.errors import DesignError
-from hydropin.summary import summarize
-from hydropin.validation import LIMIT_TOLERANCE, _unlimited
-from hydropin.validity import OVERPRESSURE_FACTOR, vapour_threshold
+from hydropin.model.validation import LIMIT_TOLERANCE, _unlimited
+from hydropin.results.summary import summarize
+from hydropin.results.validity import OVERPRESSURE_FACTOR, vapour_threshold
 
 __all__ = ["Constraint", "BUILTIN_CONSTRAINTS", "get_constraint", "PENALTY"]
 

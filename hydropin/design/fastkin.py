@@ -2,7 +2,7 @@
 
 The design objectives evaluate kinematics on hundreds of configurations per design (e2's
 quadrature nodes, e3's output samples) with :class:`BatchKinematics`, which lives in the core
-(:mod:`hydropin.batch_kinematics`, so that ``simulate``'s validity checks can use it without
+(:mod:`hydropin.physics.batch_kinematics`, so that ``simulate``'s validity checks can use it without
 importing the design tools) and is re-exported here.
 
 Also :func:`endpoint_forces`: ``F_e = pinv(J_eᵀ) Gᵀ f`` for a raw state series of any
@@ -13,17 +13,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from hydropin import hydraulics
-from hydropin.batch_kinematics import BatchKinematics
-from hydropin.physics import cylinder_force
-from hydropin.representations import get_representation
-from hydropin.xp import NUMPY
+from hydropin.physics import hydraulics
+from hydropin.physics.batch_kinematics import BatchKinematics
+from hydropin.physics.cylinders import cylinder_force
+from hydropin.physics.representations import get_representation
+from hydropin.physics.xp import NUMPY
 
 __all__ = ["BatchKinematics", "endpoint_forces", "nominal_kinematics"]
 
 
 def nominal_kinematics(robot):
-    """Cylinder kinematics at ``q_nominal`` (:class:`hydropin.kinematics.CylinderKinematics`,
+    """Cylinder kinematics at ``q_nominal`` (:class:`hydropin.physics.kinematics.CylinderKinematics`,
     read-only arrays), computed once per design: the feasibility check, the rest state and e1
     all read it (the robot's own memo)."""
     return robot._nominal_kinematics()

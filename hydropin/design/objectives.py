@@ -45,8 +45,8 @@ import numpy as np
 
 from hydropin.design.fastkin import BatchKinematics, nominal_kinematics
 from hydropin.errors import DesignError, HydropinError
-from hydropin.kinematics import cylinder_kinematics, point_jacobian_frame
-from hydropin.summary import refined_peak
+from hydropin.physics.kinematics import cylinder_kinematics, point_jacobian_frame
+from hydropin.results.summary import refined_peak
 
 GAUSS_ORDER = 16
 
@@ -68,7 +68,7 @@ class Objective:
     needs_trajectory : bool
     unit, description : str
     uses_summary : bool
-        ``func`` reads only ``trajectory.summary`` (:class:`hydropin.summary.Summary`) when the
+        ``func`` reads only ``trajectory.summary`` (:class:`hydropin.results.summary.Summary`) when the
         trajectory has one: the compiled engine then reduces the step response in its loop and
         keeps no samples (:class:`~hydropin.design.problem.StepSummary`).
     supports : callable f(robot) -> str or None, optional
@@ -827,7 +827,7 @@ def stroke_margin(robot, trajectory) -> float:
     """The smallest stroke margin over the step response [1]: min over cylinders of
     1 − max_t |x_i(t)| / (L_i/2) (1: never left mid-stroke; 0: reached an end of its stroke).
 
-    Reads the loop's summary when the trajectory has one (:class:`hydropin.summary.Summary`), else
+    Reads the loop's summary when the trajectory has one (:class:`hydropin.results.summary.Summary`), else
     the piston positions ``x`` of the samples (the same numbers on the same samples).
     """
     if trajectory is None:

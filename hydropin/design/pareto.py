@@ -20,7 +20,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from hydropin.errors import DesignError, OutputError
-from hydropin.paths import write_text_atomic
+from hydropin.io.paths import write_text_atomic
 
 __all__ = ["ParetoFront", "non_dominated"]
 

@@ -16,8 +16,8 @@ import pinocchio as pin
 
 from hydropin.design.results import load_dataframe
 from hydropin.errors import DesignError
-from hydropin.kinematics import cylinder_kinematics, point_jacobian_frame
-from hydropin.plotting import pyplot
+from hydropin.physics.kinematics import cylinder_kinematics, point_jacobian_frame
+from hydropin.results.plotting import pyplot
 
 
 def _save(fig, path):

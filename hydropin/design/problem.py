@@ -8,7 +8,7 @@ point every optimiser (PSO, pymoo, scipy) and the sweeps use. Infeasible designs
 has objective values (never NaN scores).
 
 The simulation engine is an option (``engine="reference" | "compiled"``, passed to
-:func:`hydropin.simulate`); a batched simulator can be plugged in with ``batch_simulator``.
+:func:`hydropin.simulation.simulate`); a batched simulator can be plugged in with ``batch_simulator``.
 """
 
 from __future__ import annotations
@@ -24,17 +24,19 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-import hydropin as hp
-from hydropin.batch import simulate_batch
-from hydropin.derived import trajectory_from_states
 from hydropin.design.constraints import PENALTY, Constraint, get_constraint
 from hydropin.design.fastkin import endpoint_forces
 from hydropin.design.objectives import BUILTIN, Objective, get_objective
 from hydropin.design.space import DesignSpace, InfeasibleDesignError, check_feasible
 from hydropin.engines import ENGINES
 from hydropin.errors import DesignError, HydropinError, SimulationError
-from hydropin.representations import REPRESENTATIONS
-from hydropin.trajectory import ARRAYS, CIRCUIT_ARRAYS, OPTIONAL_ARRAYS, robot_fingerprint
+from hydropin.physics import inputs as hp_inputs
+from hydropin.physics.plant import environment
+from hydropin.physics.representations import REPRESENTATIONS
+from hydropin.results.derived import trajectory_from_states
+from hydropin.results.trajectory import ARRAYS, CIRCUIT_ARRAYS, OPTIONAL_ARRAYS, robot_fingerprint
+from hydropin.simulation.batch import simulate_batch
+from hydropin.simulation.simulate import simulate
 
 #: Most output samples of one design's step response (and 100x that many fixed steps).
 MAX_STEP_SAMPLES = 1_000_000
@@ -54,7 +56,7 @@ class StepResponse:
     n_samples : int
         Output samples on a uniform grid over [0, duration] (0.5 ms spacing by default).
     method, rtol : str, float
-        Integrator and relative tolerance (any method of :func:`hydropin.simulate`).
+        Integrator and relative tolerance (any method of :func:`hydropin.simulation.simulate`).
     dt : float or None
         Step of fixed-step methods (RK4/ABM4) [s].
     wall : bool
@@ -192,7 +194,7 @@ def tip_wall(robot, amplitude: float = 1e-3, *, stiffness: float = 1e7, damping:
     x0 = rest_state(robot)
 
     def tip_after(u: float) -> np.ndarray:
-        tr = hp.simulate(robot, x0, WALL_PROBE, hp.inputs.step(u), method="RK45", rtol=1e-10, warn=False,
+        tr = simulate(robot, x0, WALL_PROBE, hp_inputs.step(u), method="RK45", rtol=1e-10, warn=False,
                          t_eval=np.array([0.0, WALL_PROBE]), engine="reference", progress=False)
         return np.asarray(tr.ee_position, dtype=float)
 
@@ -205,7 +207,7 @@ def tip_wall(robot, amplitude: float = 1e-3, *, stiffness: float = 1e7, damping:
         raise DesignError(f"tip_wall: the valve step of {amplitude!r} m does not move the tip of '{robot.name}' "
                           "(beyond its drift from the rest state); there is no direction to face. Use a non-zero "
                           "[step] amplitude.")
-    return hp.environment.wall(robot.end_effector, normal=-d / np.linalg.norm(d), origin=moved[0],
+    return environment.wall(robot.end_effector, normal=-d / np.linalg.norm(d), origin=moved[0],
                                stiffness=stiffness, damping=damping, friction=friction)
 
 
@@ -261,7 +263,7 @@ class StepSummary:
     ----------
     t : (N,) array [s]
         The output grid the reductions ran over.
-    summary : hydropin.summary.Summary
+    summary : hydropin.results.summary.Summary
         Peak pressures, stroke margins, forces, flows, supply energy, endpoint force.
     stats : dict
     """
@@ -280,20 +282,20 @@ def default_simulator(robots: Sequence[Any], *, representation: str, engine: str
                       summary: bool = False) -> list:
     """Step responses of several designs.
 
-    ``engine="reference"``: one :func:`hydropin.simulate` call per design, full Trajectories.
-    ``engine="compiled"``: one :func:`hydropin.batch.simulate_batch` call for the whole batch
-    (falling back to ``hydropin.simulate(..., raw=True)`` per design), raw states wrapped in a
+    ``engine="reference"``: one :func:`hydropin.simulation.simulate` call per design, full Trajectories.
+    ``engine="compiled"``: one :func:`hydropin.simulation.batch.simulate_batch` call for the whole batch
+    (falling back to ``hydropin.simulation.simulate(..., raw=True)`` per design), raw states wrapped in a
     :class:`StepTrajectory`, so no Python runs per step or per sample. The seam for a batched
     engine: ``DesignProblem(batch_simulator=f)`` replaces this with any
     ``f(robots, representation=, engine=, step=) -> list`` returning, per robot, an object with
     ``t``, ``ee_force`` and ``stats`` (or an Exception instance). ``summary=True`` (every objective
-    reads only :class:`~hydropin.summary.Summary` scalars): the compiled batch keeps no samples and
+    reads only :class:`~hydropin.results.summary.Summary` scalars): the compiled batch keeps no samples and
     returns :class:`StepSummary` objects.
     """
     out: list = []
     controlled = bool(robots) and robots[0].controller is not None
     # Under a controller the run is its task: the targets drive it (no valve step), its loads act on it.
-    inputs = None if controlled else hp.inputs.step(step.amplitude)
+    inputs = None if controlled else hp_inputs.step(step.amplitude)
     if engine == "compiled" and (len(robots) > 1 or summary):
         batched = _compiled_batch(robots, representation, step, inputs, summary)
         if batched is not None:
@@ -302,7 +304,7 @@ def default_simulator(robots: Sequence[Any], *, representation: str, engine: str
     for robot in robots:
         try:
             x0 = rest_state(robot)
-            res = hp.simulate(robot, x0, step.duration, inputs, representation=representation, method=step.method,
+            res = simulate(robot, x0, step.duration, inputs, representation=representation, method=step.method,
                               rtol=step.rtol, dt=step.dt, t_eval=step.t_eval(), engine=engine, **options)
             if engine == "compiled":
                 t, X, stats = res
@@ -316,7 +318,8 @@ def default_simulator(robots: Sequence[Any], *, representation: str, engine: str
 
 def _compiled_batch(robots: Sequence[Any], representation: str, step: StepResponse, inputs,
                     summary: bool = False) -> list | None:
-    """All step responses in one call of :func:`hydropin.batch.simulate_batch` (None if it cannot run them)."""
+    """All step responses in one call of :func:`hydropin.simulation.batch.simulate_batch` (None if it cannot run
+    them)."""
     try:
         # x0=None is the rest state of rest_state() when it is strict (m >= nv): simulate_batch then sets up
         # the points-only variants of a design space as arrays
@@ -328,7 +331,7 @@ def _compiled_batch(robots: Sequence[Any], representation: str, step: StepRespon
         return None  # e.g. a design the batch cannot take: fall back to one call per design
     out: list = []
     summaries = res.summaries if summary else None
-    # a batch shares one target input, built from the first design's start (hydropin.batch.simulate_batch)
+    # a batch shares one target input, built from the first design's start (hydropin.simulation.batch.simulate_batch)
     target = _target_input(robots[0], representation, rest_state(robots[0])) if inputs is None else None
     for k, robot in enumerate(robots):
         if int(res.status[k]) != 0 or (summaries[k] is None if summary else not np.all(np.isfinite(res.states[k]))):
@@ -344,8 +347,8 @@ def _compiled_batch(robots: Sequence[Any], representation: str, step: StepRespon
 
 
 def _target_input(robot, representation: str, x0):
-    """The controller's target input of a task run from ``x0`` (as :func:`hydropin.simulate` builds it)."""
-    from hydropin.simulate import initial_vector, make_representation, measured_channels
+    """The controller's target input of a task run from ``x0`` (as :func:`hydropin.simulation.simulate` builds it)."""
+    from hydropin.simulation.simulate import initial_vector, make_representation, measured_channels
 
     rep = make_representation(robot, representation)
     return robot.controller.target_input(robot, measured_channels(robot, rep, initial_vector(robot, x0, rep)))

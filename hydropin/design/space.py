@@ -26,17 +26,17 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from hydropin import schema
-from hydropin.annotations import LIMITS
 from hydropin.design.fastkin import nominal_kinematics
 from hydropin.errors import AnnotationError, DesignError, HydropinError, HydropinWarning, ModelError, StateError
+from hydropin.io.annotations import LIMITS
+from hydropin.physics import schema
 
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
     import tomli as tomllib
 
-# The design variables are the schema's runtime design numbers (hydropin.schema), one place for
+# The design variables are the schema's runtime design numbers (hydropin.physics.schema), one place for
 # names and units; the fluid ones a design space may vary are the pressures and the bulk modulus.
 POINT_FIELDS = tuple(f.name for f in schema.CYLINDER_FIELDS if f.width == 3)
 SCALAR_FIELDS = tuple(f.name for f in schema.CYLINDER_FIELDS if f.width == 1)

@@ -31,7 +31,7 @@ import numpy as np
 from hydropin.design.plan import LHS_SAMPLER, SweepPlan
 from hydropin.design.problem import DesignProblem, DesignResult
 from hydropin.errors import DesignError
-from hydropin.schema import digest
+from hydropin.physics.schema import digest
 
 __all__ = ["FORMAT", "STAT_COLUMNS", "SweepDatabase", "SweepLock", "open_sweep", "result_columns", "result_row",
            "samples_digest", "sqlite_errors", "sweep_identity"]

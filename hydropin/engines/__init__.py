@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import importlib.util
 
-from hydropin.engines._casadi_model import model_fingerprint
 from hydropin.engines.base import Engine
-from hydropin.engines.compiled import CompiledEngine
+from hydropin.engines.compiled.engine import CompiledEngine
+from hydropin.engines.compiled.symbolic import model_fingerprint
 from hydropin.engines.reference import ReferenceEngine
 from hydropin.errors import OptionError
 

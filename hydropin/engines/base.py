@@ -6,7 +6,7 @@ arguments once, then call :meth:`Engine.run` with
 - ``robot``: the topology (Pinocchio model, attachment joints, end effector);
 - ``representation``: a :class:`hydropin.representations.Representation` instance;
 - ``X0``: ``(B, nx)`` initial states of that representation;
-- ``params``: ``(B, np)`` runtime design parameters (:mod:`hydropin.schema`);
+- ``params``: ``(B, np)`` runtime design parameters (:mod:`hydropin.physics.schema`);
 - ``options``: a :class:`RunOptions`.
 
 and get a :class:`RawRun` back: output times, states and one :class:`Stats` per design. A single
@@ -105,7 +105,7 @@ class RawRun:
     info : dict
         Engine-level facts (kernel source and build time, fixed step, …).
     summary : (B, W, len(WATCH_STATS)) array or None
-        The reductions of :mod:`hydropin.summary` over the output samples when the engine computed
+        The reductions of :mod:`hydropin.results.summary` over the output samples when the engine computed
         them in its loop (``RunOptions.watch``); None: the caller reduces the samples itself.
     """
 
@@ -145,7 +145,7 @@ class RunOptions:
     engine_options : dict
         Engine-specific (``compiler`` for the compiled engine).
     watch : {"check", "full"} or None
-        Reductions of :mod:`hydropin.summary` wanted over the output samples.
+        Reductions of :mod:`hydropin.results.summary` wanted over the output samples.
     keep_states : bool
         False: only the reductions are wanted (an engine may then return the samples of one
         design only, with memory independent of the batch size).

@@ -1,7 +1,7 @@
 """Reference engine: the single-source physics evaluated with numpy + ``pinocchio.aba``.
 
 Readable on purpose: it is the ground truth the compiled engine is tested against, state by
-state. The equations are :mod:`hydropin.physics` (written once, also used to generate the
+state. The equations are :mod:`hydropin.physics.cylinders` (written once, also used to generate the
 compiled engine's C); this module adds Pinocchio's rigid-body part and a Python time loop
 (scipy's ``solve_ivp`` or the fixed-step RK4/ABM4) with the budgets every engine has: steps,
 wall clock / Ctrl-C, and the exact time a piston leaves its stroke (an event, not the next
@@ -16,18 +16,18 @@ from typing import Callable, NamedTuple
 import numpy as np
 import pinocchio as pin
 
-from hydropin.configuration import configuration_rate, normalize_configuration
-from hydropin.elements import sample_period, split_numbers
 from hydropin.engines.base import Engine, RawRun, RunOptions, Stats, fixed_grid
+from hydropin.engines.integrators import FIXED_STEP, FIXED_STEP_METHODS, SCIPY_METHODS, hermite
 from hydropin.errors import HydropinError, OptionError, SimulationError
-from hydropin.inputs import as_input
-from hydropin.integrators import FIXED_STEP, FIXED_STEP_METHODS, SCIPY_METHODS, hermite
-from hydropin.kinematics import Kin, PinocchioPoints, cylinder_lengths, frame_id, point_jacobian_frame
-from hydropin.physics import element_state, extra_state, split_state, stroke_ratio
-from hydropin.representations import Representation, get_representation
-from hydropin.schema import element_block, pack_params, unpack_params
-from hydropin.system import system_terms, system_update
-from hydropin.xp import NUMPY
+from hydropin.physics.configuration import configuration_rate, normalize_configuration
+from hydropin.physics.cylinders import element_state, extra_state, split_state, stroke_ratio
+from hydropin.physics.inputs import as_input
+from hydropin.physics.kinematics import Kin, PinocchioPoints, cylinder_lengths, frame_id, point_jacobian_frame
+from hydropin.physics.plant.elements import sample_period, split_numbers
+from hydropin.physics.representations import Representation, get_representation
+from hydropin.physics.schema import element_block, pack_params, unpack_params
+from hydropin.physics.system import system_terms, system_update
+from hydropin.physics.xp import NUMPY
 
 __all__ = ["Evaluation", "ReferenceRHS", "ReferenceEngine", "external_force_function"]
 
@@ -97,7 +97,7 @@ class ReferenceRHS:
     external_force_frame : str or int, optional
         Frame the force acts at (name or Pinocchio id); default the robot's end effector.
     params : (np,) array, optional
-        The design's runtime parameters (:mod:`hydropin.schema`); default ``robot``'s own. A
+        The design's runtime parameters (:mod:`hydropin.physics.schema`); default ``robot``'s own. A
         constant external force is read from it unless ``external_force`` is given.
 
     Attributes
@@ -142,7 +142,7 @@ class ReferenceRHS:
 
     def _terms(self, t: float, x: np.ndarray, rates: bool = True):
         """The one pass of the equations: kinematics, controller, hydraulics, loads, joint torque (all engines'
-        physics, :func:`hydropin.physics.system_terms`)."""
+        physics, :func:`hydropin.physics.cylinders.system_terms`)."""
         robot, nq, nv, m = self.robot, self._nq, self._nv, self._m
         q, v, h1, h2 = split_state(x, nq, nv, m)
         # Quaternions and (cos, sin) pairs drift off norm 1 between steps: Pinocchio reads them normalised
@@ -200,7 +200,8 @@ class ReferenceRHS:
         return np.concatenate(parts)
 
     def update(self, t: float, x: np.ndarray) -> np.ndarray:
-        """The state just after a sample instant of a sampled controller (:func:`hydropin.physics.system_update`)."""
+        """The state just after a sample instant of a sampled controller
+        (:func:`hydropin.physics.cylinders.system_update`)."""
         robot, nq, nv, m = self.robot, self._nq, self._nv, self._m
         q, v, h1, h2 = split_state(x, nq, nv, m)
         q = normalize_configuration(robot.model, q) if self._manifold else q
@@ -214,7 +215,7 @@ class ReferenceRHS:
 
     def stroke_ratio(self, x: np.ndarray) -> np.ndarray:
         """Piston positions relative to where the run stops, (m,): ``>= 1`` is past an end cap (no end
-        stop) or a crushed chamber (:func:`hydropin.physics.stroke_ratio`)."""
+        stop) or a crushed chamber (:func:`hydropin.physics.cylinders.stroke_ratio`)."""
         q = normalize_configuration(self.robot.model, x[:self._nq]) if self._manifold else x[:self._nq]
         l = cylinder_lengths(self.robot, self.data, q, params=self.params)
         return stroke_ratio(NUMPY, self.params, l - self.params.mid_length)

@@ -1,0 +1,143 @@
+"""Legged robots on the ground: a stance set-up (contacts, servos, leg position control) and motions.
+
+Step of the data flow: *robot -> simulate* (a convenience over :mod:`hydropin.environment` and
+:mod:`hydropin.control`). :func:`ground_stance` puts a floating-base robot on penalty ground contacts at
+its feet, holds joints without cylinders with a PD servo, and starts from :func:`hydropin.environment.
+standing_state` (the contacts carry the base; the cylinders balance the rest; the servos' feed-forward
+takes what the cylinders cannot). :func:`leg_controller` closes a joint-space position loop on the joints
+the cylinders drive, with gains from the hydraulics (:func:`hydropin.control.position_gains`).
+:func:`hyq` does both for the bundled ``hyq_floating`` (8 cylinders on the HFE/KFE joints; the four HAA
+hip-abduction joints are electric on the real HyQ and are held by the servo here).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from hydropin.errors import ModelError
+from hydropin.physics.plant.control import PositionController, position, position_gains
+from hydropin.physics.plant.environment import ground, joint_servo, standing_state
+from hydropin.physics.plant.targets import Target, constant, sampled
+
+__all__ = ["Stance", "ground_stance", "leg_controller", "squat_targets", "hyq", "HYQ_FEET"]
+
+HYQ_FEET = ("lf_foot", "lh_foot", "rf_foot", "rh_foot")
+
+
+@dataclass(frozen=True)
+class Stance:
+    """A robot standing on its contacts.
+
+    Attributes
+    ----------
+    robot : Robot
+        With the ground contacts and servos attached (no controller).
+    state : State
+        The static start (:func:`hydropin.environment.standing_state`).
+    normal_forces : (k,) array [N]
+    driven_joints : list of str
+        Joints the cylinders move (the leg controller's channels).
+    servo_joints : list of str
+        Joints held by the PD servo.
+    """
+
+    robot: object
+    state: object
+    normal_forces: np.ndarray
+    driven_joints: list
+    servo_joints: list
+
+    def posture(self, joints: Sequence[str] | None = None) -> np.ndarray:
+        """The start's angles of ``joints`` (default: the driven joints) [rad]."""
+        model = self.robot.model
+        names = self.driven_joints if joints is None else list(joints)
+        return np.array([self.state.q[model.joints[model.getJointId(n)].idx_q] for n in names])
+
+
+def ground_stance(robot, feet: Sequence[str], *, servo_joints: Sequence[str] | None = None, stiffness: float = 2e5,
+                  damping: float = 2e3, friction: float = 0.8, slip_velocity: float = 1e-3, servo_kp: float = 3000.0,
+                  servo_kd: float = 60.0, height: float = 0.0) -> Stance:
+    """A floating-base robot on ground contacts at ``feet``, joints without cylinders held by a PD servo.
+
+    Parameters
+    ----------
+    robot : Robot
+        Floating base (``load_robot(..., floating_base=True)``), nominal posture with the feet on the ground.
+    feet : frame names
+    servo_joints : joint names, optional
+        Default: every 1-DOF joint no cylinder moves.
+    stiffness [N/m], damping [N·s/m], friction [-], slip_velocity [m/s] : the ground contacts
+        (:class:`hydropin.environment.Contact`).
+    servo_kp [N·m/rad], servo_kd [N·m·s/rad] : the servo's gains.
+    height : float [m]
+        Ground height.
+    """
+    from hydropin.physics.plant.control import _spanned_joints
+
+    model = robot.model
+    driven = _spanned_joints(robot)
+    if servo_joints is None:
+        servo_joints = [model.names[j] for j in range(1, model.njoints)
+                        if model.joints[j].nq == 1 and model.joints[j].nv == 1 and model.names[j] not in driven]
+    on_ground = robot.with_environment(ground(list(feet), height=height, stiffness=stiffness, damping=damping,
+                                              friction=friction, slip_velocity=slip_velocity))
+    state, info = standing_state(on_ground)
+    if servo_joints:
+        iq = [model.joints[model.getJointId(n)].idx_q for n in servo_joints]
+        iv = [model.joints[model.getJointId(n)].idx_v for n in servo_joints]
+        on_ground = on_ground.with_environment(joint_servo(servo_joints, kp=servo_kp, kd=servo_kd,
+                                                           reference=state.q[iq], feedforward=info["residual"][iv]))
+        state = on_ground.state(state.q, state.v, state.p_cap, state.p_head)
+    return Stance(on_ground, state, info["normal_forces"], driven, list(servo_joints))
+
+
+def leg_controller(stance: Stance, targets: Target | None = None, *, time_constant: float = 0.06,
+                   integral_time: float = 0.5, rate: float | None = None) -> PositionController:
+    """A joint-space position PI loop on the driven joints, ``kp`` from
+    :func:`~hydropin.control.position_gains`
+    for ``time_constant`` [s], ``ki = kp / integral_time``, velocity feed-forward ``1/K_v`` (the target's rate
+    becomes the piston speed it needs); targets default to holding the start posture.
+
+    The default 0.06 s keeps the loop below the legs' hydraulic resonance (Merritt: the P loop's bandwidth
+    1/τ_c must stay below about 2ζω_h; on hyq, 0.03 s oscillates with growing amplitude on the loaded legs,
+    measured in docs/control.md)."""
+    kp = position_gains(stance.robot, time_constant, joints=stance.driven_joints)
+    ff = position_gains(stance.robot, 1.0, joints=stance.driven_joints)     # 1/K_v: the exact velocity feed-forward
+    if not (isinstance(integral_time, (int, float)) and integral_time > 0):
+        raise ModelError(f"leg_controller: `integral_time` must be a positive time [s], got {integral_time!r}.")
+    return position(constant(stance.posture()) if targets is None else targets, kp=kp, ki=kp / integral_time,
+                    feedforward=ff, joints=stance.driven_joints, rate=rate)
+
+
+def squat_targets(stance: Stance, knee: float = 0.3, *, hip_ratio: float = 0.5, period: float = 1.0, cycles: int = 1,
+                  start: float = 0.1, samples: int = 400) -> Target:
+    """Squats: every knee bends by ``knee`` [rad] more (hips by ``hip_ratio`` × that, the other way) along a
+    minimum-jerk profile down in half a ``period`` [s] and back up in the other half, ``cycles`` times,
+    after ``start`` [s]; sampled with exact rates (``samples`` per period)."""
+    names = stance.driven_joints
+    q0 = stance.posture()
+    # the knee bends further from straight; the hip turns back by hip_ratio of it (0.5 keeps a foot under its
+    # hip for equal link lengths: Δθ_hip = −Δθ_knee/2, and hip and knee angles have opposite signs)
+    direction = np.array([np.sign(q0[k]) * (1.0 if "kfe" in n or "knee" in n else hip_ratio)
+                          for k, n in enumerate(names)])
+    t = np.linspace(0.0, start + cycles * period + 0.2, int(samples * (cycles + 1)) + 1)
+    phase = np.clip((t - start) / (0.5 * period), 0.0, 2.0 * cycles)
+    k = np.floor(phase)
+    tau = phase - k
+    s = tau ** 3 * (10 - 15 * tau + 6 * tau ** 2)
+    ds = 30 * tau ** 2 * (1 - tau) ** 2 / (0.5 * period)
+    moving = phase < 2.0 * cycles          # after the last cycle: back at the start posture, at rest
+    down = (k % 2 == 0) & moving
+    level = np.where(moving, np.where(down, s, 1.0 - s), 0.0)
+    rate = np.where(down, ds, -ds) * moving
+    return sampled(t, q0 + knee * level[:, None] * direction, rates=knee * rate[:, None] * direction)
+
+
+def hyq(**options) -> Stance:
+    """The bundled ``hyq_floating`` standing on its four feet (:func:`ground_stance` options)."""
+    from hydropin.model.robot import load_robot
+
+    return ground_stance(load_robot("hyq_floating"), HYQ_FEET, **options)

@@ -1,0 +1,479 @@
+"""Generate C for a casadi RHS + the time-loop driver, compile with gcc, and wrap the library in ctypes.
+
+Step of the data flow: *engines / compiled*. One shared library per robot topology and options
+(the cache key is chosen by the caller: a hash of the Pinocchio model, the cylinder topology, the
+representation and the options). Design parameters are runtime inputs of the library, so one
+binary serves a whole sweep. Where libraries are kept and which may be loaded (trusted folders,
+this user's signature): :mod:`hydropin.engines.compiled.kernel_cache`. Cache folder:
+``$HYDROPIN_CACHE_DIR``, else ``platformdirs.user_cache_dir("hydropin")``, else ``~/.cache/hydropin``.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import functools
+import hashlib
+import os
+import platform
+import shutil
+import struct
+import subprocess
+import sys
+import tempfile
+import threading
+from pathlib import Path
+
+import numpy as np
+
+from hydropin.engines.compiled.driver import DRIVER_VERSION, render_driver, render_eval
+from hydropin.engines.compiled.kernel_cache import (  # noqa: F401 (re-exported)
+    KEY_FILE,
+    KernelLoadError,
+    _load_kernel,
+    _load_library,
+    _seal,
+    _symbols,
+    cache_dir,
+    signing_key,
+)
+from hydropin.engines.watch import WATCH_STATS
+from hydropin.errors import SimulationError
+from hydropin.progress import announce
+
+__all__ = ["CompiledKernel", "KernelLoadError", "cache_dir", "signing_key", "find_compiler", "build_kernel",
+           "METHOD_CODES"]
+
+METHOD_CODES = {"RK4": 0, "ABM4": 1, "RK45": 2, "RK23": 3, "ROS23": 4}
+COMPILE_FLAGS = ("-O2", "-fPIC", "-shared", "-fno-math-errno")
+
+_lock = threading.Lock()
+_loaded: dict[str, "CompiledKernel"] = {}
+
+
+def find_compiler() -> str | None:
+    """Path of a C compiler (``$CC``, gcc, cc, clang) or None (memoised per ``$CC`` and ``$PATH``)."""
+    return _find_compiler(os.environ.get("CC"), os.environ.get("PATH"))
+
+
+@functools.lru_cache(maxsize=8)
+def _find_compiler(cc_env: str | None, path_env: str | None) -> str | None:
+    for name in (cc_env, "gcc", "cc", "clang"):
+        if name:
+            path = shutil.which(name, path=path_env)
+            if path:
+                return path
+    return None
+
+
+class CompiledKernel:
+    """A loaded shared library exposing ``hp_simulate`` and ``hp_eval_rhs``.
+
+    Parameters
+    ----------
+    path : Path
+        The ``.so`` file.
+    nx, nu, np_ : int
+        State, input and parameter dimensions the library was generated for (checked on load).
+    """
+
+    def __init__(self, path: Path, nx: int, nu: int, np_: int):
+        self.path = Path(path)
+        lib = _load_library(self.path)
+        f_nx, f_nu, f_np, _, _, f_nw = _symbols(lib, self.path, ("hp_nx", "hp_nu", "hp_np", "hp_simulate",
+                                                                  "hp_eval_rhs", "hp_watch_n"))
+        sizes = (f_nx(), f_nu(), f_np())
+        if sizes != (nx, nu, np_):
+            raise KernelLoadError(
+                f"cached kernel {self.path} has sizes (nx, nu, np) = {sizes}, "
+                f"expected {(nx, nu, np_)}; delete the file (or the cache folder) to rebuild it."
+            )
+        # Raw addresses (c_void_p) rather than POINTER(c_double): ~10x cheaper per argument.
+        dp = ctypes.c_void_p
+        lp = ctypes.c_void_p
+        lib.hp_simulate.restype = ctypes.c_int
+        lib.hp_simulate.argtypes = [
+            ctypes.c_int, ctypes.c_long, dp, dp,
+            ctypes.c_double, ctypes.c_double, ctypes.c_double, ctypes.c_double, dp, ctypes.c_long,
+            ctypes.c_double, ctypes.c_double, ctypes.c_long,
+            ctypes.c_int, ctypes.c_long, dp,
+            ctypes.c_long, dp, dp, dp, lp, dp, ctypes.c_int, ctypes.c_double, ctypes.c_int, dp, ctypes.c_int,
+            ctypes.c_double,
+        ]
+        f_nw.restype = ctypes.c_int
+        f_nw.argtypes = [ctypes.c_int]
+        #: Watched entries per level (0 none, 1 check, 2 full): rows of the summary tables.
+        self.watch_n = (0, f_nw(1), f_nw(2))
+        lib.hp_eval_rhs.restype = ctypes.c_int
+        lib.hp_eval_rhs.argtypes = [dp, dp, dp, dp]
+        self._lib = lib
+        self.nx, self.nu, self.np = nx, nu, np_
+        self.built = False  # set by build_kernel: compiled by this process (else loaded from disk)
+
+    @staticmethod
+    def _ptr(a: np.ndarray) -> int:
+        # The caller keeps `a` alive (a local) for the duration of the C call.
+        return a.__array_interface__["data"][0]
+
+    def eval_rhs(self, x: np.ndarray, u: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """One RHS evaluation ``xdot = f(x, u, p)`` (for tests), shape ``(nx,)``."""
+        x = np.ascontiguousarray(x, dtype=float)
+        u = np.ascontiguousarray(u if self.nu else np.zeros(1), dtype=float)
+        p = np.ascontiguousarray(p, dtype=float)
+        if x.shape != (self.nx,) or u.shape != (max(self.nu, 1),) or p.shape != (self.np,):
+            raise SimulationError(f"eval_rhs expects x ({self.nx},), u ({self.nu},), p ({self.np},); "
+                                  f"got {x.shape}, {u.shape}, {p.shape}.")
+        out = np.empty(self.nx)
+        self._lib.hp_eval_rhs(self._ptr(x), self._ptr(u), self._ptr(p), self._ptr(out))
+        return out
+
+    def bind(self, method: str, p: np.ndarray, *, t0: float, t1: float, dt: float, rtol: float,
+             atol: np.ndarray, first_step: float, max_step: float, max_steps: int, input_kind: int, input_n: int,
+             input_data: np.ndarray, t_eval: np.ndarray | None, watch: int = 0, keep_states: bool = True,
+             sample_period: float = 0.0) -> "KernelCall":
+        """The loop's arguments that do not change from one start to the next, checked and converted once.
+
+        ``bind(...)(x0, capacity=...)`` equals :meth:`simulate` with the same arguments; a caller that
+        runs one setting from many initial states (``hp.simulate`` with kept set-ups, ``hp.prepare``)
+        pays the conversions once. Parameters as in :meth:`simulate`.
+        """
+        return KernelCall(self, method, p, t0=t0, t1=t1, dt=dt, rtol=rtol, atol=atol, first_step=first_step,
+                          max_step=max_step, max_steps=max_steps, input_kind=input_kind, input_n=input_n,
+                          input_data=input_data, t_eval=t_eval, watch=watch, keep_states=keep_states,
+                          sample_period=sample_period)
+
+    def simulate(self, method: str, x0: np.ndarray, p: np.ndarray, *, t0: float, t1: float,
+                 dt: float, rtol: float, atol: np.ndarray, first_step: float, max_step: float,
+                 max_steps: int, input_kind: int, input_n: int, input_data: np.ndarray,
+                 t_eval: np.ndarray | None, capacity: int = 0, t_stop: np.ndarray | None = None,
+                 irq_fd: int = -1, wall_budget: float = float("inf"), watch: int = 0, keep_states: bool = True,
+                 sample_period: float = 0.0):
+        """Run the compiled loop for a batch of designs.
+
+        Parameters
+        ----------
+        method : str
+            A key of :data:`METHOD_CODES`.
+        x0 : (B, nx) array
+        p : (B, np) array
+        atol : (nx,) array, or (B, nx) for per-design absolute tolerances
+        t_eval : (N,) increasing array [s], or None
+            Output times. None (adaptive methods only): every accepted step, at most
+            ``capacity`` points per design (status -4 beyond, with the count needed in stats).
+        t_stop : (B,) float array, optional
+            Filled with the time each design reached (``t1`` unless it failed).
+        irq_fd : int
+            Read end of a non-blocking pipe that Python's signal handler writes to
+            (``signal.set_wakeup_fd``), or -1; the loop stops (status -7) when it becomes readable.
+        wall_budget : float [s]
+            Wall-clock budget of the call (status -7 beyond it).
+        watch : {0, 1, 2}
+            Reduce no / the check-level / all watched quantities over the output samples
+            (:mod:`hydropin.results.summary`).
+        keep_states : bool
+            False (with ``t_eval`` and ``watch``): the samples of all designs go through one buffer and
+            ``X`` is that (1, N, nx) buffer (the last design's samples); memory does not grow with B.
+        sample_period : float [s]
+            > 0: a sampled controller's period (needs ``t_eval`` and a kernel built with its update).
+
+        Returns
+        -------
+        t : (B, N) array or None
+            Recorded step times (only when ``t_eval`` is None).
+        X : (B, N, nx) array
+            States (NaN where not reached after a failure).
+        stats : (B, 7) int array
+            RHS evaluations, accepted steps, rejected steps, status code, number of outputs,
+            Jacobian evaluations, cylinder that left its stroke (status -6; else -1).
+        summary : (B, W, len(WATCH_STATS)) array or None
+            The reductions (``watch`` > 0 and the kernel has them).
+        """
+        call = self.bind(method, p, t0=t0, t1=t1, dt=dt, rtol=rtol, atol=atol, first_step=first_step,
+                         max_step=max_step, max_steps=max_steps, input_kind=input_kind, input_n=input_n,
+                         input_data=input_data, t_eval=t_eval, watch=watch, keep_states=keep_states,
+                         sample_period=sample_period)
+        return call(x0, capacity=capacity, t_stop=t_stop, irq_fd=irq_fd, wall_budget=wall_budget)
+
+
+_LONG = np.int64 if ctypes.sizeof(ctypes.c_long) == 8 else np.int32   # the driver's statistics entries
+
+
+class KernelCall:
+    """One setting of a :class:`CompiledKernel`'s loop, bound to its design parameters: called with the
+    initial states. Made by :meth:`CompiledKernel.bind`; it keeps its converted arrays alive, because the C
+    call reads them through raw addresses."""
+
+    def __init__(self, kernel: CompiledKernel, method: str, p: np.ndarray, *, t0: float, t1: float, dt: float,
+                 rtol: float, atol: np.ndarray, first_step: float, max_step: float, max_steps: int,
+                 input_kind: int, input_n: int, input_data: np.ndarray, t_eval: np.ndarray | None,
+                 watch: int = 0, keep_states: bool = True, sample_period: float = 0.0):
+        self.kernel = kernel
+        nx = kernel.nx
+        self.p = np.ascontiguousarray(np.atleast_2d(p), dtype=float)
+        B = self.B = self.p.shape[0]
+        if self.p.shape != (B, kernel.np):
+            raise SimulationError(f"kernel expects p ({B}, {kernel.np}); got {self.p.shape}.")
+        self.record = t_eval is None
+        self.t_eval = np.zeros(1) if self.record else np.ascontiguousarray(t_eval, dtype=float)
+        atol = np.asarray(atol, dtype=float)
+        self.per_design = atol.ndim == 2
+        self.atol = np.ascontiguousarray(atol if self.per_design else np.broadcast_to(atol, (nx,)), dtype=float)
+        if self.per_design and atol.shape != (B, nx):
+            raise SimulationError(f"per-design `atol` must have shape ({B}, {nx}), got {atol.shape}.")
+        self.data = np.ascontiguousarray(input_data if np.size(input_data) else np.zeros(1), dtype=float)
+        self.share = not keep_states and not self.record and watch in (1, 2)
+        self.nw = kernel.watch_n[watch] if watch in (1, 2) else 0
+        self.watch = int(watch if self.nw else 0)
+        ptr = CompiledKernel._ptr
+        # The arguments from the time span to the output times, in the driver's order, converted once.
+        self._head = (METHOD_CODES[method], B)
+        self._middle = (float(t0), float(t1), float(dt), float(rtol), ptr(self.atol), nx if self.per_design else 0,
+                        float(first_step), float(max_step), int(max_steps), int(input_kind), int(input_n),
+                        ptr(self.data))
+        self._t_eval = ptr(self.t_eval)
+        self._tail = (self.watch,)
+        self._period = float(sample_period)
+
+    def __call__(self, x0: np.ndarray, *, capacity: int = 0, t_stop: np.ndarray | None = None, irq_fd: int = -1,
+                 wall_budget: float = float("inf")):
+        """Run from ``x0`` (B, nx); returns ``(t, X, stats, summary)`` as :meth:`CompiledKernel.simulate`."""
+        kernel, B, nx = self.kernel, self.B, self.kernel.nx
+        if not (type(x0) is np.ndarray and x0.dtype == np.float64 and x0.flags.c_contiguous):
+            x0 = np.ascontiguousarray(np.atleast_2d(x0), dtype=float)
+        if x0.shape != (B, nx):
+            raise SimulationError(f"kernel expects x0 ({B}, {nx}) and p ({B}, {kernel.np}); "
+                                  f"got {x0.shape} and {self.p.shape}.")
+        if self.record:
+            n = int(capacity)
+            t_rec = np.empty((B, n))
+            n_eval = -n
+        else:
+            n = self.t_eval.size
+            t_rec = _ONE
+            n_eval = n
+        out = np.empty((1 if self.share else B, n, nx))
+        stats = np.zeros((B, 7), dtype=_LONG)
+        if t_stop is None or t_stop.shape != (B,) or t_stop.dtype != np.float64 or not t_stop.flags.c_contiguous:
+            t_stop = np.empty(B)
+        nw = self.nw
+        summary = np.empty((B, nw, len(WATCH_STATS))) if nw else np.zeros(1)
+        ptr = CompiledKernel._ptr
+        kernel._lib.hp_simulate(*self._head, ptr(x0), ptr(self.p), *self._middle, n_eval, self._t_eval, ptr(out),
+                                ptr(t_rec), ptr(stats), ptr(t_stop), int(irq_fd), float(wall_budget), *self._tail,
+                                ptr(summary), int(self.share), self._period)
+        return (t_rec if self.record else None), out, stats, (summary if nw else None)
+
+
+#: A one-entry buffer the driver is handed where it writes nothing (the recorded times of a run with
+#: output times): never written, so one array serves every call.
+_ONE = np.zeros(1)
+
+
+#: Packages whose code ends up in (or decides) a generated binary: every file under them is hashed, so any
+#: edit gives new cache keys. ``physics`` is the single source of the equations; ``engines`` holds the
+#: generator, the watch layout and the C loop.
+GENERATOR_PACKAGES = ("physics", "engines")
+
+
+def generator_files() -> list[Path]:
+    """Every source file whose content is hashed into the kernel cache key (sorted, package-relative)."""
+    here = Path(__file__).resolve().parents[2]
+    found = []
+    for pkg in GENERATOR_PACKAGES:
+        found += [p for p in (here / pkg).rglob("*") if p.suffix in (".py", ".c", ".h") and p.is_file()]
+    return sorted(found, key=lambda p: p.relative_to(here).as_posix())
+
+
+def _generator_digest() -> str:
+    """Hash of the code that writes the kernels, so an edited generator never reuses stale binaries."""
+    here = Path(__file__).resolve().parents[2]
+    h = hashlib.sha256()
+    files = generator_files()
+    if not files:  # e.g. a zipped install: fall back to the package version
+        h.update(b"no-sources")
+    for path in files:
+        h.update(path.relative_to(here).as_posix().encode())
+        h.update(path.read_bytes())
+    return h.hexdigest()
+
+
+_GENERATOR_DIGEST = _generator_digest()
+_PLATFORM = f"{sys.platform}-{platform.machine()}-{struct.calcsize('P') * 8}bit"
+
+
+@functools.lru_cache(maxsize=None)
+def _casadi_version() -> str:
+    import importlib.metadata as md
+
+    try:
+        return md.version("casadi")
+    except md.PackageNotFoundError:
+        return "none"
+
+
+def kernel_key(*parts: str) -> str:
+    """Cache key: SHA-256 over the caller's parts, the generator code, casadi's version, the flags and
+    the platform (a cache folder shared between machines never hands out a foreign binary)."""
+    h = hashlib.sha256()
+    for part in (*parts, DRIVER_VERSION, _GENERATOR_DIGEST, _casadi_version(), " ".join(COMPILE_FLAGS),
+                 _PLATFORM):
+        h.update(part.encode())
+        h.update(b"\0")
+    return h.hexdigest()[:24]
+
+
+def _compile(so: Path, f, driver_files: dict[str, str], compiler: str | None) -> None:
+    """Generate ``f`` (a casadi Function or a list of them) as C next to the driver files
+    (name -> text, the main one ``hp_driver.c``), compile to a shared library and move it to ``so``."""
+    cc = compiler or find_compiler()
+    if cc is None:
+        raise SimulationError("no C compiler found (tried $CC, gcc, cc, clang); install gcc or set $CC.")
+    import casadi as ca
+
+    with tempfile.TemporaryDirectory(dir=so.parent) as tmp:
+        tmp = Path(tmp)
+        cg = ca.CodeGenerator("hp_rhs_gen.c", {"with_header": False})
+        for fn in (f if isinstance(f, (list, tuple)) else [f]):
+            cg.add(fn)
+        cg.generate(str(tmp) + os.sep)
+        for name, text in driver_files.items():
+            (tmp / name).write_text(text)
+        out = tmp / "lib.so"
+        cmd = [cc, *COMPILE_FLAGS, "hp_driver.c", "-o", str(out), "-lm"]
+        res = subprocess.run(cmd, cwd=tmp, capture_output=True, text=True)
+        if res.returncode != 0:
+            raise SimulationError(f"compiling the kernel failed ({' '.join(cmd)}):\n{res.stderr[-4000:]}")
+        _seal(out)
+        os.replace(out, so)  # atomic: concurrent builders never see a half-written file
+
+
+def build_kernel(key: str, make_function, *, nx: int, nu: int, np_: int, nq: int,
+                 compiler: str | None = None, with_jacobian: bool = False,
+                 make_stroke=None, make_watch=None, make_update=None, label: str = "") -> CompiledKernel:
+    """Return the compiled kernel for ``key``, building it on a cache miss.
+
+    Parameters
+    ----------
+    key : str
+        Cache key (see :func:`kernel_key`).
+    make_function : callable
+        ``make_function() -> casadi.Function`` named ``hp_rhs`` with inputs ``(x, u, p)`` and one
+        dense output ``xdot``; only called on a cache miss.
+    nx, nu, np_, nq : int
+        Dimensions (checked against the library).
+    compiler : str, optional
+        C compiler; default :func:`find_compiler`.
+    with_jacobian : bool
+        Also compile the exact Jacobian and the ROS23 method.
+    make_stroke : callable, optional
+        ``make_stroke() -> casadi.Function (x, u, p) -> r (m,)``, the piston positions relative to
+        half the stroke (``|r_i| > 1``: piston ``i`` is past an end cap). When given, the loop checks
+        every accepted step and stops with status -6 (time and cylinder reported).
+    make_watch : callable, optional
+        ``make_watch() -> (check, full)``, casadi Functions ``(x, u, p) -> w`` of the watched
+        quantities (:mod:`hydropin.results.summary`); compiled in as ``hp_check`` / ``hp_watch``.
+    make_update : callable, optional
+        ``make_update() -> casadi.Function (x, u, p) -> x_new``: a sampled controller's jump at its sample
+        instants, compiled in as ``hp_update``.
+    label : str
+        What the kernel is for (robot, representation), named in the note printed before compiling.
+
+    Raises
+    ------
+    SimulationError
+        If no compiler is found or compilation fails (message contains the compiler output).
+    """
+    with _lock:
+        if key in _loaded:
+            return _loaded[key]
+    so = cache_dir() / f"hp_{key}.so"
+
+    def build():
+        import casadi as ca
+
+        announce(f"compiling the C kernel{' for ' + label if label else ''} (once per robot topology, then "
+                 f"cached in {so.parent}) ...")
+        f = make_function()
+        fns = [f]
+        if with_jacobian:
+            xs, us, ps = f.sx_in()
+            dx = f(xs, us, ps)
+            fns.append(ca.Function("hp_jac", [xs, us, ps],
+                                   [ca.densify(ca.jacobian(dx, xs)), ca.densify(ca.jacobian(dx, us))]))
+        with_stroke = make_stroke is not None
+        if with_stroke:
+            g = make_stroke()
+            if g.name() != "hp_stroke":
+                g = ca.Function("hp_stroke", g.sx_in(), g.call(g.sx_in()))
+            fns.append(g)
+        m_stroke = fns[-1].size1_out(0) if with_stroke else 0
+        n_check = n_watch = 0
+        if make_watch is not None:
+            for fname, fn in zip(("hp_check", "hp_watch"), make_watch()):
+                fns.append(ca.Function(fname, fn.sx_in(), fn.call(fn.sx_in())))
+            n_check, n_watch = fns[-2].size1_out(0), fns[-1].size1_out(0)
+        if make_update is not None:
+            up = make_update()
+            fns.append(ca.Function("hp_update", up.sx_in(), up.call(up.sx_in())))
+        size = {k: max(getattr(fn, k)() for fn in fns) for k in ("sz_arg", "sz_res", "sz_iw", "sz_w")}
+        _compile(so, fns, render_driver(nx=nx, nu=nu, np_=np_, nq=nq, with_jacobian=with_jacobian,
+                                        m_stroke=m_stroke, n_check=n_check, n_watch=n_watch,
+                                        with_update=make_update is not None, **size), compiler)
+
+    kernel, built = _load_kernel(so, build, lambda: CompiledKernel(so, nx, nu, np_))
+    kernel.built = built
+    with _lock:
+        _loaded[key] = kernel
+    return kernel
+
+
+class EvalKernel:
+    """A loaded many-sample evaluator ``out[k] = f(X[k], U[k], P[k])`` (derived quantities)."""
+
+    def __init__(self, path: Path, nx: int, nu: int, np_: int, nout: int):
+        self.path = Path(path)
+        lib = _load_library(self.path)
+        fns = _symbols(lib, self.path, ("hp_nx", "hp_nu", "hp_np", "hp_nout", "hp_eval_many"))
+        sizes = tuple(f() for f in fns[:4])
+        if sizes != (nx, nu, np_, nout):
+            raise KernelLoadError(f"cached evaluator {self.path} has sizes (nx, nu, np, nout) = {sizes}, expected "
+                                  f"{(nx, nu, np_, nout)}; delete it to rebuild.")
+        dp = ctypes.c_void_p
+        lib.hp_eval_many.restype = ctypes.c_int
+        lib.hp_eval_many.argtypes = [ctypes.c_long, dp, dp, dp, ctypes.c_long, dp]
+        self._lib = lib
+        self.nx, self.nu, self.np, self.nout = nx, nu, np_, nout
+
+    def __call__(self, X: np.ndarray, U: np.ndarray, P: np.ndarray) -> np.ndarray:
+        """Evaluate at N samples: X (N, nx), U (N, nu), P (np,) shared or (N, np); returns (N, nout)."""
+        X = np.ascontiguousarray(X, dtype=float)
+        U = np.ascontiguousarray(U, dtype=float)
+        P = np.ascontiguousarray(P, dtype=float)
+        n = X.shape[0]
+        if X.shape != (n, self.nx) or U.shape != (n, self.nu) or P.shape not in ((self.np,), (n, self.np)):
+            raise SimulationError(f"evaluator expects X (N, {self.nx}), U (N, {self.nu}), P ({self.np},); "
+                                  f"got {X.shape}, {U.shape}, {P.shape}.")
+        out = np.empty((n, self.nout))
+        ptr = CompiledKernel._ptr
+        self._lib.hp_eval_many(n, ptr(X), ptr(U), ptr(P), self.np if P.ndim == 2 else 0, ptr(out))
+        return out
+
+
+def build_eval_kernel(key: str, make_function, *, nx: int, nu: int, np_: int, nout: int,
+                      compiler: str | None = None, label: str = "",
+                      what: str = "derived-quantity evaluator") -> EvalKernel:
+    """Like :func:`build_kernel` for a many-sample evaluator of ``make_function()`` (one dense output)."""
+    with _lock:
+        if key in _loaded:
+            return _loaded[key]
+    so = cache_dir() / f"hp_eval_{key}.so"
+
+    def build():
+        announce(f"compiling the {what}{' for ' + label if label else ''} (once per robot topology) ...")
+        f = make_function()
+        _compile(so, f, render_eval(nx=nx, nu=nu, np_=np_, nout=nout, fname=f.name(), sz_arg=f.sz_arg(),
+                                    sz_res=f.sz_res(), sz_iw=f.sz_iw(), sz_w=f.sz_w()), compiler)
+
+    kernel, _ = _load_kernel(so, build, lambda: EvalKernel(so, nx, nu, np_, nout))
+    with _lock:
+        _loaded[key] = kernel
+    return kernel

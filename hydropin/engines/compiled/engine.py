@@ -1,0 +1,363 @@
+"""Compiled engine: the whole time loop (RHS + integrator + output sampling) in generated C.
+
+Step of the data flow: *engines*. For a robot topology and representation, the full hydraulic
+RHS is expressed in casadi SX (:mod:`hydropin.engines.compiled.rhs`, a symbolic Featherstone ABA
+built from the Pinocchio model), generated as C, ``#include``-d into a hand-written driver
+(:mod:`hydropin.engines.compiled.driver`: RK4, ABM4, scipy-exact RK45 / RK23 with error control
+and dense output, and the linearly implicit Rosenbrock ROS23 with the exact Jacobian), compiled once with gcc
+and cached (:mod:`hydropin.engines.compiled.codegen`).
+Python calls the library once per simulation (or per batch); it never runs per step.
+
+Design parameters (attachment points, areas, stroke, dead volumes, valve coefficient, supply and
+tank pressure, bulk modulus, mid-stroke length, friction, damping, a constant end-effector force)
+are runtime inputs: every design of a sweep reuses one binary.
+
+Without a C compiler the engine falls back to casadi's own virtual machine (a one-line warning):
+fixed-step methods run as a casadi ``mapaccum`` over all steps and the adaptive methods are
+replaced by casadi's CVODES (Adams for RK45/RK23, BDF with the exact Jacobian for ROS23) with the
+same tolerances — still no Python per step.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import threading
+import time
+import warnings
+
+import numpy as np
+
+from hydropin.engines.base import Engine, RawRun, RunOptions, Stats, fixed_grid
+from hydropin.engines.compiled.codegen import METHOD_CODES, build_kernel, find_compiler, kernel_key
+from hydropin.engines.compiled.fallback import run_fallback
+from hydropin.engines.compiled.rhs import build_rhs_function, topology_key
+from hydropin.engines.watch import WATCH_LEVELS
+from hydropin.errors import OptionError
+from hydropin.physics.plant.elements import sample_period
+from hydropin.physics.schema import ParamLayout, check_params
+
+__all__ = ["get_kernel", "encode_input", "COMPILED_METHODS", "INPUT_KINDS", "run_kernel", "BoundKernel",
+           "CompiledEngine"]
+
+COMPILED_METHODS = tuple(METHOD_CODES)
+#: Input kinds of :mod:`hydropin.inputs` -> code of the C driver and layout of its data.
+INPUT_KINDS = {
+    "zero": (0, "no data"),
+    "sine": (1, "amplitude (m), frequency (m) [Hz], phase (m) [rad], offset (m) [m]"),
+    "step": (2, "amplitude (m), t0 (m) [s]"),
+    "sampled": (3, "t (K) [s], u (K, m) row-major; linear, end values held outside"),
+    "piecewise_constant": (4, "t (K) [s], u (K, m) row-major; zero-order hold"),
+}
+RECORD_CAPACITY = 4096
+
+
+def encode_input(inputs, m: int) -> tuple[int, int, np.ndarray]:
+    """The driver's ``(kind, n, data)`` of a :mod:`hydropin.inputs` object (None: valves closed).
+
+    Raises
+    ------
+    OptionError
+        For a Python callable input (reference engine only).
+    """
+    if inputs is None:
+        return 0, 0, np.zeros(1)
+    return inputs.encoded(m)
+
+
+class _Kernel:
+    """A compiled kernel, or its casadi fallback, with provenance (for stats)."""
+
+    def __init__(self, impl, source: str, build_time: float, function_factory, stroke_factory=None):
+        self.stroke_factory = stroke_factory
+        self.impl = impl
+        self.source = source              # "memory", "disk", "built" or "casadi-fallback"
+        self.build_time = build_time
+        self.function_factory = function_factory
+        self._fn = None
+
+    def function(self):
+        if self._fn is None:
+            self._fn = self.function_factory()
+        return self._fn
+
+    def stroke_function(self):
+        """casadi ``hp_stroke(x, u, p) -> r (m,)`` (fallback stroke check), or None."""
+        return None if self.stroke_factory is None else self.stroke_factory()
+
+
+_kernels: dict[str, _Kernel] = {}
+_warned_fallback = False
+
+
+def get_kernel(robot, representation: str, *, with_external_force: bool = False,
+               compiler: str | None = None, with_jacobian: bool = False) -> _Kernel:
+    """The compiled kernel for a robot topology and representation (memory -> disk cache -> gcc).
+
+    Parameters
+    ----------
+    robot : Robot
+    representation : {"pressure", "casimir", "reduced"}
+    with_external_force : bool
+    compiler : str, optional
+        C compiler; default ``$CC``/gcc/cc/clang. ``"none"`` forces the casadi fallback.
+    with_jacobian : bool
+        Also compile the exact Jacobian and the Rosenbrock method (``method="ROS23"``); another
+        binary, built on first use.
+    """
+    global _warned_fallback
+    start = time.perf_counter()
+    rep_key = representation.key() if hasattr(representation, "key") else str(representation)
+    topo = robot.memo(("topology", rep_key, with_external_force),
+                      lambda: topology_key(robot, representation, with_external_force=with_external_force))
+    key = robot.memo(("kernel_key", topo, with_jacobian),
+                     lambda: kernel_key(topo, "jacobian" if with_jacobian else "rhs"))
+    if key in _kernels and compiler != "none":
+        k = _kernels[key]
+        return _Kernel(k.impl, "memory", time.perf_counter() - start, k.function_factory, k.stroke_factory)
+    nx, m, nq = robot.nx, robot.m, robot.nq
+    lay = ParamLayout.of(robot)
+
+    def factory():
+        return build_rhs_function(robot, representation, with_external_force=with_external_force)
+
+    def stroke_factory():
+        return build_rhs_function(robot, representation, name="hp_stroke", outputs="stroke")
+
+    def watch_factory():
+        return tuple(build_rhs_function(robot, representation, name=f"hp_{level}", outputs=level)
+                     for level in WATCH_LEVELS)
+
+    def update_factory():
+        return build_rhs_function(robot, representation, name="hp_update", outputs="update")
+
+    cc = None if compiler == "none" else (compiler or find_compiler())
+    if cc is None:
+        if not _warned_fallback:
+            why = "compiler='none'" if compiler == "none" else "no C compiler found"
+            warnings.warn(f"hydropin: {why}; the compiled engine runs in casadi's virtual machine "
+                          "(slower; install gcc for full speed).", RuntimeWarning, stacklevel=3)
+            _warned_fallback = True
+        k = _Kernel(None, "casadi-fallback", 0.0, factory, stroke_factory if m else None)
+        k.build_time = time.perf_counter() - start
+        return k
+
+    rep_name = getattr(representation, "name", representation)
+    impl = build_kernel(key, factory, nx=nx, nu=robot.nu, np_=lay.size, nq=nq, compiler=cc,
+                        with_jacobian=with_jacobian, make_stroke=stroke_factory if m else None,
+                        make_watch=watch_factory if m else None,
+                        make_update=update_factory if sample_period(robot) else None,
+                        label=f"'{robot.name}' ({rep_name}{', with the Jacobian for ROS23' if with_jacobian else ''})")
+    k = _Kernel(impl, "built" if impl.built else "disk", time.perf_counter() - start, factory,
+                stroke_factory if m else None)
+    _kernels[key] = k
+    return k
+
+
+_WAKE: dict[int, tuple[int, int]] = {}   # pid -> (read, write) end of this process's wakeup pipe
+
+
+def _wake_pipe() -> tuple[int, int]:
+    """This process's non-blocking wakeup pipe, made once (a forked child makes its own: a signal to
+    the child must not stop the parent's loop)."""
+    pid = os.getpid()
+    pipe = _WAKE.get(pid)
+    if pipe is None:
+        pipe = os.pipe()
+        for fd in pipe:
+            os.set_blocking(fd, False)
+        _WAKE.clear()
+        _WAKE[pid] = pipe
+    return pipe
+
+
+@contextlib.contextmanager
+def interrupt_fd():
+    """A non-blocking fd that becomes readable when a signal arrives (Ctrl-C, SIGTERM), or -1.
+
+    Python's C-level signal handler writes to the wakeup fd even while the compiled loop holds the
+    thread, so the loop can poll it and stop within milliseconds; the Python-level handler (e.g.
+    KeyboardInterrupt) then runs as usual once the call returns. Only the main thread receives
+    signals, so elsewhere this yields -1. One pipe per process serves every run (made per run, it
+    cost about 10 µs of each call); it is drained before a run.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield -1
+        return
+    try:
+        r, w = _wake_pipe()
+        while True:      # bytes of signals a previous run did not read
+            try:
+                if not os.read(r, 256):
+                    break
+            except BlockingIOError:
+                break
+        old = signal.set_wakeup_fd(w, warn_on_full_buffer=False)
+    except (ValueError, OSError):   # e.g. an embedded interpreter without signal support
+        yield -1
+        return
+    try:
+        yield r
+    finally:
+        signal.set_wakeup_fd(old)
+
+
+def run_kernel(kernel: _Kernel, method: str, X0: np.ndarray, P: np.ndarray, *, duration: float,
+               dt: float | None, rtol: float, atol: np.ndarray, t_eval: np.ndarray | None,
+               inputs, max_step: float = np.inf,
+               first_step: float | None = None, max_steps: int = 50_000_000, max_wall_time: float = np.inf,
+               watch: str | None = None, keep_states: bool = True, period: float | None = None):
+    """Run a batch through a kernel (compiled or fallback); arguments are checked by the caller.
+
+    ``watch`` (``"check"``, ``"full"`` or None) asks the C loop for the reductions of
+    :mod:`hydropin.results.summary` over the output samples (the fallback has none: the caller reduces);
+    ``keep_states=False`` with it keeps only those (``X`` is then one design's buffer).
+
+    Returns
+    -------
+    t : (N,) array or list of (N_b,) arrays
+        Output times (a list only for adaptive runs without ``t_eval``, where each design has its
+        own steps).
+    X : (B, N, nx) array, or list of (N_b, nx) arrays (same case)
+    stats : (B, 8) float array
+        Rows in the column order of :data:`hydropin.engines.base.Stats.ROW`.
+    wall : float
+        Seconds spent in the loop.
+    summary : (B, W, len(WATCH_STATS)) array or None
+    """
+    return BoundKernel(kernel, method, P, duration=duration, dt=dt, rtol=rtol, atol=atol, t_eval=t_eval,
+                       inputs=inputs, max_step=max_step, first_step=first_step, max_steps=max_steps,
+                       max_wall_time=max_wall_time, watch=watch, keep_states=keep_states, period=period)(X0)
+
+
+class BoundKernel:
+    """:func:`run_kernel` with everything but the initial states fixed: ``BoundKernel(kernel, method, P,
+    **options)(X0)`` equals ``run_kernel(kernel, method, X0, P, **options)``.
+
+    The input is encoded, the output grid made and the C arguments converted once, so a setting run
+    from many starts (a kept ``hp.simulate`` set-up, ``hp.prepare``) pays them once. With the engine's
+    own set-up bound too (:meth:`CompiledEngine.bind`), the Python around a 1 Hz paper_2dof auto call
+    went from 62 to 39 µs (benchmarks/bench_call_overhead.py: call / loop 1.37 -> 1.23).
+    """
+
+    def __init__(self, kernel: _Kernel, method: str, P: np.ndarray, *, duration: float, dt: float | None,
+                 rtol: float, atol: np.ndarray, t_eval: np.ndarray | None, inputs, max_step: float = np.inf,
+                 first_step: float | None = None, max_steps: int = 50_000_000, max_wall_time: float = np.inf,
+                 watch: str | None = None, keep_states: bool = True, period: float | None = None):
+        kind, n_in, data = encode_input(inputs, inputs.m)
+        if period and kernel.impl is None:
+            raise OptionError("a sampled controller (rate=...) needs the compiled loop (a C compiler); without one "
+                              "use engine='reference' or a continuous controller (rate=None).")
+        if method in ("RK4", "ABM4"):
+            n, h = fixed_grid(duration, dt)
+            t_out = h * np.arange(n + 1) if t_eval is None else np.asarray(t_eval, dtype=float)
+        else:
+            n, h = 0, 0.0
+            t_out = None if t_eval is None else np.asarray(t_eval, dtype=float)
+        self.kernel, self.P, self.max_wall_time = kernel, P, max_wall_time
+        if kernel.impl is None:   # casadi's VM: its own loop, called with the same arguments each time
+            self._fallback = dict(method=method, duration=duration, n=n, h=h, rtol=rtol, atol=atol, t_out=t_out,
+                                  inputs=inputs, max_step=max_step, max_steps=max_steps)
+            return
+        self._fallback = None
+        self._t_out = t_out
+        level = 0 if watch is None else 1 + WATCH_LEVELS.index(watch)
+        self._call = kernel.impl.bind(
+            method, P, t0=0.0, t1=duration, dt=h, rtol=rtol, atol=atol,
+            first_step=0.0 if first_step is None else first_step, max_step=max_step, max_steps=max_steps,
+            input_kind=kind, input_n=n_in, input_data=data, t_eval=t_out, watch=level, keep_states=keep_states,
+            sample_period=period or 0.0)
+
+    def __call__(self, X0: np.ndarray):
+        """Run from ``X0`` (B, nx); returns ``(t, X, stats, wall, summary)`` as :func:`run_kernel`."""
+        if self._fallback is not None:
+            kernel, P, args = self.kernel, self.P, dict(self._fallback)
+            if args["t_out"] is not None:    # its own times (returned to the caller, who may change them)
+                args["t_out"] = args["t_out"].copy()
+            duration = args["duration"]
+            t_f, X_f, st_f, wall_f = run_fallback(kernel.function(), X0=X0, P=P, **args)
+            return t_f, X_f, _fallback_stats(kernel, st_f, t_f, X_f, P, duration), wall_f, None
+        call = self._call
+        B = call.B
+        cap = RECORD_CAPACITY
+        t_stop = np.empty(B)
+        deadline = time.monotonic() + self.max_wall_time
+        while True:
+            start = time.perf_counter()
+            with interrupt_fd() as fd:
+                t_rec, X, stats, summary = call(X0, capacity=cap, t_stop=t_stop, irq_fd=fd,
+                                                wall_budget=max(deadline - time.monotonic(), 0.0))
+            wall = time.perf_counter() - start
+            # the statuses as Python ints: numpy's any() on B entries costs microseconds of a 1-design run
+            if t_rec is None or -4 not in stats[:, 3].tolist():
+                break
+            cap = int(stats[:, 4].max()) + 1
+        stats = np.concatenate([stats.astype(float), t_stop[:, None]], axis=1)
+        if t_rec is not None:
+            counts = stats[:, 4].astype(int).tolist()
+            return ([t_rec[b, :counts[b]] for b in range(B)], [X[b, :counts[b]] for b in range(B)], stats, wall,
+                    summary)
+        # a copy: the caller may change its times in place, and the loop reads these for every run
+        return (None if self._t_out is None else self._t_out.copy()), X, stats, wall, summary
+
+
+def _fallback_stats(kernel: _Kernel, st: np.ndarray, t, X, P: np.ndarray, duration: float) -> np.ndarray:
+    """Widen the fallback's (B, 6) statistics to the compiled loop's (B, 8) and apply the stroke
+    check to the output samples (the casadi VM has no per-step hook)."""
+    B = st.shape[0]
+    out = np.array(st, dtype=float)  # (B, 8) from run_fallback
+    g = kernel.stroke_function()
+    for b in range(B):
+        Xb, tb = (X[b], np.asarray(t[b])) if isinstance(X, list) else (X[b], np.asarray(t))
+        finite = np.all(np.isfinite(Xb), axis=1)
+        k_nan = int(np.argmin(finite)) if not finite.all() else Xb.shape[0]   # first non-finite sample
+        if k_nan < Xb.shape[0] and out[b, 3] == 0:
+            out[b, 3], out[b, 7] = -3, float(tb[k_nan])
+        if g is None or k_nan == 0:
+            continue
+        r = np.array(g.map(k_nan)(Xb[:k_nan].T, 0.0, np.tile(P[b][:, None], (1, k_nan)))).T
+        outside = np.abs(r) >= 1.0
+        bad = np.flatnonzero(outside.any(axis=1))
+        if bad.size:   # a piston left its stroke (at or before the first non-finite sample)
+            k = int(bad[0])
+            out[b, 3], out[b, 6], out[b, 7] = -6, int(np.flatnonzero(outside[k])[0]), float(tb[k])
+            Xb[k:] = np.nan  # as the compiled loop: nothing after the failure
+    return out
+
+
+class CompiledEngine(Engine):
+    """Generated C time loop (RK4, ABM4, RK45, RK23, ROS23); casadi's VM without a C compiler."""
+
+    name = "compiled"
+    methods = COMPILED_METHODS
+    option_names = ("compiler", "derived")
+    runs_without_cylinders = False   # the generated code's inputs are (m,) vectors
+
+    def kernel(self, robot, representation, options: RunOptions) -> "_Kernel":
+        return get_kernel(robot, representation, with_external_force=options.external_force_frame is not None,
+                          compiler=options.engine_options.get("compiler"), with_jacobian=options.method == "ROS23")
+
+    def run(self, robot, representation, X0, params, options: RunOptions) -> RawRun:
+        return self.bind(robot, representation, params, options)(X0)
+
+    def bind(self, robot, representation, params, options: RunOptions):
+        kernel = self.kernel(robot, representation, options)
+        P = np.atleast_2d(np.asarray(params, dtype=float))
+        for b in range(P.shape[0]):
+            check_params(robot, P[b], f" (design {b})" if P.shape[0] > 1 else "")
+        loop = BoundKernel(
+            kernel, options.method, P, duration=options.duration, dt=options.dt,
+            rtol=options.rtol, atol=options.atol, t_eval=options.t_eval, inputs=options.inputs,
+            max_step=options.max_step, first_step=options.first_step, max_steps=options.max_steps,
+            max_wall_time=options.max_wall_time, watch=options.watch, keep_states=options.keep_states,
+            period=sample_period(robot))
+        info = [{"kernel": kernel.source, "kernel_time": kernel.build_time}]
+
+        def run(X0) -> RawRun:
+            t, X, st, wall, summary = loop(np.atleast_2d(X0))
+            # the first run reports how its kernel was found; later runs found it in memory
+            facts = info.pop() if info else {"kernel": "memory", "kernel_time": 0.0}
+            return RawRun(t, X, [Stats.from_row(row) for row in st.tolist()], wall, facts, summary)
+
+        return run

@@ -1,0 +1,476 @@
+"""Valve inputs u(t) [m of spool travel], one value per cylinder.
+
+Every input is an :class:`Input` with a ``kind`` and plain-number ``params``. Its law is written
+once, in :meth:`Input.evaluate` against an array namespace ``xp``: the reference engine calls it
+with a time (``__call__(t, x) -> (m,)``), derived quantities with all output times at once
+(:meth:`Input.values`), and the compiled engine's casadi fallback with a symbol
+(:meth:`Input.expression`). The compiled C loop evaluates the same laws in ``hp_input`` of
+``engines/c/hp_driver.c`` from :meth:`Input.encode`'s numbers (tested against :meth:`values`).
+``None`` means valves closed. Any callable ``u(t)`` or ``u(t, x)`` (``x`` the state vector of
+the simulation's representation) is accepted by the reference engine.
+"""
+
+from __future__ import annotations
+
+import copy
+import inspect
+from typing import Any, Callable
+
+import numpy as np
+
+from hydropin.errors import OptionError, SimulationError
+from hydropin.physics.xp import NUMPY, casadi_namespace
+
+
+def _numbers(value, key: str, kind: str, scalar: bool = False) -> np.ndarray:
+    """A finite scalar or 1-D array of floats, else a SimulationError naming the parameter."""
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise SimulationError(f"input {kind}: `{key}` must be a number or one number per cylinder, "
+                              f"got {value!r}.") from None
+    if arr.ndim > (0 if scalar else 1) or not np.all(np.isfinite(arr)):
+        raise SimulationError(
+            f"input {kind}: `{key}` must be a finite "
+            f"{'number' if scalar else 'number or 1-D array (one per cylinder)'}, got {value!r}."
+        )
+    return arr
+
+
+def _value_key(v) -> Any:
+    """A hashable image of one input parameter: an immutable number itself (by identity, as the cache entry keeps
+    it alive), an array or a list by its contents."""
+    if isinstance(v, (np.ndarray, list, tuple)):
+        a = np.asarray(v, dtype=float)
+        return (a.shape, a.tobytes())
+    return ("id", id(v))
+
+
+class Input:
+    """Base class. Subclasses set ``kind``, ``code`` and ``params`` and implement :meth:`evaluate`
+    and :meth:`encode` (or, for Python-only inputs, ``__call__``)."""
+
+    kind = "custom"
+    #: Input kind of the compiled driver's ``hp_input`` (None: the compiled engine cannot run it).
+    code: int | None = None
+
+    def __init__(self) -> None:
+        self.params: dict[str, Any] = {}
+        self._m = 1
+
+    @property
+    def m(self) -> int:
+        """Number of cylinders the input was checked for (1 before :meth:`check`)."""
+        return self._m
+
+    def evaluate(self, xp, t):
+        """u at time ``t`` [s]: a number -> (m,), a column (N, 1) -> (N, m), or a casadi symbol -> SX (m, 1)."""
+        raise NotImplementedError
+
+    def encode(self, m: int) -> tuple[int, int, np.ndarray]:
+        """``(code, n, data)`` for the compiled driver (layout: ``INPUT_KINDS`` of the compiled engine)."""
+        raise OptionError(
+            f"engine='compiled' cannot evaluate a {self.kind!r} input (a Python callable u(t) would run per step); "
+            "use hp.inputs.sine/step/sampled/piecewise_constant, or engine='reference' for arbitrary callables."
+        )
+
+    def value(self, t: float) -> np.ndarray:
+        return np.asarray(self.evaluate(NUMPY, float(t)), dtype=float)
+
+    def values(self, t) -> np.ndarray:
+        """u at all times ``t`` (N,) at once, shape (N, m) [m]."""
+        t = np.asarray(t, dtype=float).reshape(-1, 1)
+        out = np.asarray(self.evaluate(NUMPY, t), dtype=float)
+        return np.broadcast_to(out, (t.shape[0], max(self._m, out.shape[-1] if out.ndim else 1))).copy()
+
+    def expression(self, t):
+        """u as a casadi SX (m, 1) expression of the time symbol ``t``."""
+        return self.evaluate(casadi_namespace(), t)
+
+    def __call__(self, t: float, x: np.ndarray | None = None) -> np.ndarray:
+        return self.value(t)
+
+    def _per_cylinder(self, value) -> np.ndarray:
+        arr = np.atleast_1d(np.asarray(value, dtype=float))
+        # Before check(m) the cylinder count is unknown: keep per-cylinder values as given.
+        return np.broadcast_to(arr, (self._m,)).copy() if arr.size in (1, self._m) else arr.copy()
+
+    def _columns(self, *keys: str) -> tuple[np.ndarray, ...]:
+        """``params[k]`` per cylinder, for ``keys``; cached (the reference engine asks at every RHS)."""
+        return self._cached(("columns", keys), self._m, lambda: tuple(self._per_cylinder(self.params[k]) for k in keys))
+
+    def _token(self, m: int) -> tuple:
+        """What a check or an encoding depends on: ``m`` and the parameter values. Immutable numbers by
+        identity (cheap); arrays and lists by their contents, so that an array changed in place (a reused
+        buffer of samples) gives a new token instead of a stale encoding."""
+        return (m, tuple((k, _value_key(v)) for k, v in self.params.items()))
+
+    def _cached(self, what: tuple, m: int, make: Callable[[], Any]) -> Any:
+        """``make()`` once per ``what``, ``m`` and parameter set. The entry keeps the parameter
+        objects alive, so the ids in its key cannot be taken by other objects while it exists."""
+        store = self.__dict__.setdefault("_cache", {})
+        key = (what, self._token(m))
+        hit = store.get(key)
+        if hit is None:
+            if len(store) > 16:
+                store.clear()
+            hit = store[key] = (tuple(self.params.values()), make())
+        return hit[1]
+
+    def check(self, m: int) -> "Input":
+        """Validate against ``m`` cylinders; returns self. Raises SimulationError."""
+        self._cached(("check",), m, lambda: self._check(m))   # every simulate call checks its input again
+        self._m = m
+        return self
+
+    def encoded(self, m: int) -> tuple[int, int, np.ndarray]:
+        """:meth:`encode`, computed once per ``m`` and parameter set (read-only data)."""
+        def make():
+            kind, n, data = self.encode(m)
+            data = np.ascontiguousarray(data, dtype=float)
+            data.flags.writeable = False
+            return kind, n, data
+
+        hit = self._cached(("encode",), m, make)
+        self._m = m
+        return hit
+
+    def snapshot(self) -> "Input":
+        """A copy whose parameters later changes to this input do not reach (a lazy trajectory keeps one)."""
+        new = copy.copy(self)
+        # arrays copied: a later in-place change to the caller's array must not reach the snapshot
+        new.params = {k: (np.array(v, dtype=float) if isinstance(v, (np.ndarray, list)) else v)
+                      for k, v in self.params.items()}
+        # One cache for both: it is keyed by the parameter values (_token), so its entries hold for the copy, and a
+        # later change to this input gives new keys. A hot path: every hp.simulate runs its snapshot, and the next
+        # call's snapshot finds the encoding made.
+        new._cache = self.__dict__.setdefault("_cache", {})
+        return new
+
+    def _check(self, m: int) -> None:
+        for key, val in self.params.items():
+            arr = np.asarray(val, dtype=float)
+            if not np.all(np.isfinite(arr)):
+                raise SimulationError(f"input {self.kind}: `{key}` must be finite, got {val!r}.")
+            if arr.ndim == 1 and key not in ("t",) and arr.shape[0] not in (1, m):
+                raise SimulationError(
+                    f"input {self.kind}: `{key}` has {arr.shape[0]} entries but the robot has {m} cylinders; "
+                    "give one value per cylinder or a single shared value."
+                )
+        self._m = m
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({self.params})"
+
+
+class Zero(Input):
+    """Valves closed, u = 0."""
+
+    kind = "zero"
+    code = 0
+
+    def __init__(self, m: int = 1) -> None:
+        super().__init__()
+        self._m = m
+
+    def check(self, m: int) -> "Input":
+        self._m = m
+        return self
+
+    def evaluate(self, xp, t):
+        return 0.0 * t + xp.const(np.zeros(self._m))
+
+    def encode(self, m: int):
+        return 0, 0, np.zeros(1)
+
+
+class Sine(Input):
+    """u(t) = offset + amplitude · sin(2π frequency t + phase); each may be per cylinder."""
+
+    kind = "sine"
+    code = 1
+
+    def __init__(self, amplitude, frequency, phase=0.0, offset=0.0) -> None:
+        super().__init__()
+        self.params = {"amplitude": amplitude, "frequency": frequency, "phase": phase, "offset": offset}
+        for k, v in self.params.items():
+            _numbers(v, k, "sine")
+
+    def evaluate(self, xp, t):
+        a, f, ph, off = (xp.const(c) for c in self._columns("amplitude", "frequency", "phase", "offset"))
+        return off + a * xp.sin(2.0 * xp.pi * f * t + ph)
+
+    def encode(self, m: int):
+        self._m = m
+        return self.code, 0, np.concatenate([self._per_cylinder(self.params[k])
+                                             for k in ("amplitude", "frequency", "phase", "offset")])
+
+
+class Step(Input):
+    """u(t) = amplitude for t ≥ t0, else 0."""
+
+    kind = "step"
+    code = 2
+
+    def __init__(self, amplitude, t0: float = 0.0) -> None:
+        super().__init__()
+        self.params = {"amplitude": amplitude, "t0": t0}
+        _numbers(amplitude, "amplitude", "step")
+        _numbers(t0, "t0", "step", scalar=True)
+
+    def evaluate(self, xp, t):
+        a, t0 = (xp.const(c) for c in self._columns("amplitude", "t0"))
+        return xp.where(t >= t0, a, 0.0 * a)
+
+    def encode(self, m: int):
+        self._m = m
+        return self.code, 0, np.concatenate([self._per_cylinder(self.params["amplitude"]),
+                                             self._per_cylinder(self.params["t0"])])
+
+
+class Sampled(Input):
+    """Samples u_k at times t_k, interpolated linearly (``hold=False``) or held (piecewise constant).
+
+    Parameters
+    ----------
+    t : (K,) array [s], strictly increasing
+    u : (K,) or (K, m) array [m]
+    hold : bool
+        Piecewise-constant (zero-order hold) instead of linear interpolation.
+    Outside [t_0, t_K−1] the end values are held.
+    """
+
+    def __init__(self, t, u, hold: bool = False) -> None:
+        super().__init__()
+        t = np.asarray(t, dtype=float)
+        u = np.asarray(u, dtype=float)
+        given = u.shape
+        if t.ndim != 1 or t.size < 1:
+            raise SimulationError(f"sampled input: `t` must be a 1-D array of times, got shape {t.shape}.")
+        if u.ndim == 1:
+            u = u[:, None]
+        if u.ndim != 2 or u.shape[0] != t.size:
+            raise SimulationError(f"sampled input: `u` must have shape ({t.size},) or ({t.size}, m), got {given}.")
+        if not (np.all(np.isfinite(t)) and np.all(np.isfinite(u))):
+            raise SimulationError("sampled input: `t` and `u` must be finite (no NaN or inf).")
+        if t.size > 1 and np.any(np.diff(t) <= 0):
+            raise SimulationError("sampled input: `t` must be strictly increasing.")
+        self.kind = "piecewise_constant" if hold else "sampled"
+        self.code = 4 if hold else 3
+        self.t, self.u, self.hold = t, u, hold
+        self.params = {"t": t, "u": u}
+
+    def check(self, m: int) -> "Input":
+        super().check(m)
+        if self.u.shape[1] not in (1, m):
+            raise SimulationError(f"sampled input: `u` has {self.u.shape[1]} columns, the robot has {m} cylinders.")
+        return self
+
+    def evaluate(self, xp, t):
+        ts = self.t
+        us = np.broadcast_to(self.u, (ts.size, self._m)) if self.u.shape[1] == 1 else self.u
+        m = us.shape[1]
+        if not xp.symbolic:
+            t = np.asarray(t, dtype=float)
+            if self.hold:
+                k = np.clip(np.searchsorted(ts, t[..., 0] if t.ndim else t, side="right") - 1, 0, ts.size - 1)
+                return us[k].copy()
+            tt = t[..., 0] if t.ndim else t
+            return np.stack([np.interp(tt, ts, col) for col in us.T], axis=-1)
+        # A symbol: the same law as a chain of selections over the samples (end values held).
+        out = []
+        for j in range(m):
+            expr = 0.0 * t + us[0, j]
+            for k in range(1, ts.size):
+                if self.hold:
+                    expr = xp.where(t >= ts[k], us[k, j], expr)
+                else:
+                    s = (t - ts[k - 1]) / (ts[k] - ts[k - 1])
+                    lin = us[k - 1, j] + s * (us[k, j] - us[k - 1, j])
+                    expr = xp.where(t >= ts[k - 1], xp.where(t < ts[k], lin, us[k, j]), expr)
+            out.append(expr)
+        return xp.stack(out)
+
+    def encode(self, m: int):
+        self._m = m
+        u = np.broadcast_to(self.u, (self.t.size, m))
+        return self.code, self.t.size, np.concatenate([self.t, np.ascontiguousarray(u).ravel()])
+
+
+class MinimumJerk(Input):
+    """Point-to-point minimum-jerk moves and their rates, per channel (a steady target with ``duration = 0``
+    is a step): ``r = r0 + (r1 − r0) s(τ)``, ``s = 10τ³ − 15τ⁴ + 6τ⁵``, ``τ = clip((t − t0)/T, 0, 1)``.
+
+    The input has ``2n`` columns: the n positions, then their exact rates ``ṙ = (r1 − r0) s'(τ)/T``
+    (0 for a step). Used by :mod:`hydropin.targets` (a controller's target and its feed-forward).
+
+    Parameters
+    ----------
+    start, final : (n,) arrays [rad, m or N]
+    t0 : (n,) array [s]
+    duration : (n,) array [s], >= 0
+    """
+
+    kind = "minimum_jerk"
+    code = 5
+
+    def __init__(self, start, final, t0, duration) -> None:
+        super().__init__()
+        self.params = {"start": start, "final": final, "t0": t0, "duration": duration}
+        for k, v in self.params.items():
+            _numbers(v, k, "minimum_jerk")
+        if np.any(np.asarray(duration, dtype=float) < 0):
+            raise SimulationError(f"minimum-jerk target: `duration` must be >= 0 s, got {duration!r}.")
+
+    def _check(self, m: int) -> None:
+        if m % 2:
+            raise SimulationError(f"minimum-jerk target: {m} columns asked for; it gives positions and rates "
+                                  "(an even number, 2 per channel).")
+        n = m // 2
+        for key, val in self.params.items():
+            arr = np.asarray(val, dtype=float)
+            if arr.ndim == 1 and arr.shape[0] not in (1, n):
+                raise SimulationError(f"minimum-jerk target: `{key}` has {arr.shape[0]} entries for {n} channels; "
+                                      "give one value per channel or a single shared value.")
+        self._m = m
+
+    def _channel(self, key: str) -> np.ndarray:
+        n = self._m // 2
+        return np.broadcast_to(np.atleast_1d(np.asarray(self.params[key], dtype=float)), (n,)).copy()
+
+    def evaluate(self, xp, t):
+        r0, r1, t0, T = (xp.const(self._channel(k)) for k in ("start", "final", "t0", "duration"))
+        moving = T > 0
+        span = xp.maximum(T, 1e-300)
+        tau = xp.where(moving, xp.minimum(xp.maximum((t - t0) / span, 0.0), 1.0), xp.where(t >= t0, 1.0, 0.0))
+        s = tau * tau * tau * (10.0 - 15.0 * tau + 6.0 * tau * tau)
+        ds = xp.where(moving, 30.0 * tau * tau * (1.0 - tau) * (1.0 - tau) / span, 0.0 * tau)
+        d = r1 - r0
+        return xp.concat([r0 + d * s, d * ds]) if xp.symbolic else np.concatenate(
+            np.broadcast_arrays(r0 + d * s, d * ds), axis=-1)
+
+    def encode(self, m: int):
+        self._m = m
+        return self.code, 0, np.concatenate([self._channel(k) for k in ("start", "final", "t0", "duration")])
+
+
+class Callback(Input):
+    """A user function u(t) or u(t, x); reference engine only."""
+
+    kind = "callable"
+
+    def __init__(self, fn: Callable) -> None:
+        super().__init__()
+        self.fn = fn
+        self._m = 1
+        self._name = getattr(fn, "__name__", type(fn).__name__)
+        try:
+            n = len([p for p in inspect.signature(fn).parameters.values()
+                     if p.default is p.empty and p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)])
+        except (TypeError, ValueError):
+            n = 2
+        self._with_state = n >= 2
+
+    def __call__(self, t: float, x: np.ndarray | None = None) -> np.ndarray:
+        try:
+            u = np.atleast_1d(np.asarray(self.fn(t, x) if self._with_state else self.fn(t), dtype=float))
+        except (TypeError, ValueError) as exc:
+            raise SimulationError(f"input function {self._name} at t = {t:.6g} s "
+                                  f"did not return numbers: {exc}.") from None
+        # A NaN here would stall scipy's step-size control (NaN step), so it is an error at once.
+        if u.ndim != 1 or u.shape[0] not in (1, self._m) or not np.all(np.isfinite(u)):
+            raise SimulationError(
+                f"input function {self._name} returned {u!r} at t = {t:.6g} s; expected {self._m} finite "
+                "spool positions [m] (one per cylinder) or one shared value."
+            )
+        return u
+
+    def value(self, t: float) -> np.ndarray:
+        return self(t, None)
+
+    def values(self, t) -> np.ndarray:
+        return np.array([np.broadcast_to(self(float(tk), None), (self._m,)) for tk in np.asarray(t, dtype=float)])
+
+    def check(self, m: int) -> "Input":
+        self._m = m
+        return self
+
+
+def sine(amplitude, frequency, phase=0.0, offset=0.0) -> Sine:
+    """Sinusoidal spool input; ``frequency`` in Hz, ``amplitude`` in m (scalar or per cylinder)."""
+    return Sine(amplitude, frequency, phase, offset)
+
+
+def step(amplitude, t0: float = 0.0) -> Step:
+    """Step of the spool to ``amplitude`` [m] at ``t0`` [s]."""
+    return Step(amplitude, t0)
+
+
+def sampled(t, u, hold: bool = False) -> Sampled:
+    """Sampled input (see :class:`Sampled`)."""
+    return Sampled(t, u, hold)
+
+
+def piecewise_constant(t, u) -> Sampled:
+    """Zero-order-hold sequence: u[k] from t[k] until t[k+1]."""
+    return Sampled(t, u, hold=True)
+
+
+def from_csv(path) -> Sampled:
+    """Read ``t,u1,...,um`` rows (a header line allowed) into a linearly interpolated input."""
+    from pathlib import Path
+
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise SimulationError(f"input file {path}: cannot be read ({exc}).") from None
+    rows = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
+    if rows and not (rows[0].replace(",", "").replace(".", "").replace("-", "").replace("e", "").replace("+", "")
+                     .replace(" ", "").isdigit()):
+        rows = rows[1:]
+    try:
+        data = np.array([[float(v) for v in ln.split(",")] for ln in rows])
+    except ValueError as exc:
+        raise SimulationError(f"input file {path}: expected numeric CSV rows t,u1,...,um ({exc}).") from None
+    if data.ndim != 2 or data.shape[1] < 2:
+        raise SimulationError(f"input file {path}: expected at least two columns t,u1[,u2,...].")
+    return Sampled(data[:, 0], data[:, 1:])
+
+
+def as_input(obj: Any, m: int) -> Input:
+    """Normalise ``None`` / Input / callable / constant into a checked :class:`Input`."""
+    if obj is None:
+        return Zero(m)
+    if isinstance(obj, Input):
+        return obj.check(m)
+    if callable(obj):
+        return Callback(obj).check(m)
+    arr = np.asarray(obj, dtype=float) if not isinstance(obj, str) else None
+    if arr is not None and arr.ndim <= 1:
+        return Step(arr, 0.0).check(m)
+    raise SimulationError(
+        "`inputs` must be None, a hydropin.inputs object (sine/step/sampled), a constant, or a callable u(t[, x]); "
+        f"got {obj!r}."
+    )
+
+
+def parse_spec(spec: str) -> Input:
+    """CLI syntax: ``sine:AMP,FREQ``, ``step:AMP``, ``zero`` or a CSV file path."""
+    from pathlib import Path
+
+    kind, _, args = spec.partition(":")
+    try:
+        nums = [float(a) for a in args.split(",")] if args else []
+    except ValueError:
+        raise SimulationError(f"input {spec!r}: numbers expected after ':', e.g. sine:0.001,300.") from None
+    if kind == "sine" and len(nums) in (2, 3):
+        return Sine(nums[0], nums[1], nums[2] if len(nums) == 3 else 0.0)
+    if kind == "step" and len(nums) in (1, 2):
+        return Step(nums[0], nums[1] if len(nums) == 2 else 0.0)
+    if kind in ("zero", "none") and not nums:
+        return Zero()
+    if Path(spec).suffix == ".csv":
+        return from_csv(spec)
+    raise SimulationError(f"input {spec!r} not understood; use sine:AMP,FREQ[,PHASE], step:AMP[,T0], zero, "
+                          "or a .csv file.")

@@ -1,0 +1,128 @@
+"""Derived trajectory quantities: which engine computes them, and the reference definition.
+
+Step of the data flow: *engines -> trajectory*. :func:`trajectory_from_states` is the definition:
+it re-evaluates the reference RHS (:class:`hydropin.engines.reference.ReferenceRHS`) at every
+sample, so any engine's raw states give the same outputs. The compiled engine evaluates the same
+single-source expressions for all samples at once in generated code
+(:func:`hydropin.engines.compiled.derived.compiled_trajectory`); :func:`trajectory` picks one.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from hydropin.engines.base import RunOptions
+from hydropin.engines.compiled.derived import derived_arrays
+from hydropin.engines.reference import ReferenceRHS
+from hydropin.physics.endpoint import endpoint_force
+from hydropin.physics.inputs import as_input
+from hydropin.physics.kinematics import frame_position, point_jacobian_frame
+from hydropin.physics.representations import get_representation
+from hydropin.physics.schema import unpack_params
+from hydropin.results.trajectory import Trajectory, assemble
+
+__all__ = ["trajectory", "trajectory_from_states"]
+
+
+def trajectory(robot, rep, t, X, P, options: RunOptions, stats: dict, *, engine: str, derived: str = "compiled",
+               external_force=None) -> tuple[Trajectory, np.ndarray | None]:
+    """The Trajectory of one run: derived quantities in generated code (compiled engine) or by the
+    reference definition (:func:`trajectory_from_states`).
+
+    Returns
+    -------
+    (Trajectory, G)
+        ``G`` (N, m, nv) [m/rad or m/m] the moment arms at the samples when generated code computed
+        them on the way (for the validity checks), else None.
+    """
+    if engine == "compiled" and derived == "compiled":
+        d = None if options.external_force_frame is None else unpack_params(robot, P)[3]
+        return compiled_trajectory(robot, t, X, representation=rep, inputs=options.inputs, stats=stats,
+                                   external_force=d, compiler=options.engine_options.get("compiler"), params=P,
+                                   moment_arms=True)
+    frame = options.external_force_frame if external_force is not None else None
+    return trajectory_from_states(robot, t, X, representation=rep, inputs=options.inputs, stats=stats,
+                                  external_force=external_force, external_force_frame=frame), None
+
+
+def trajectory_from_states(robot, t: np.ndarray, states: np.ndarray, *, representation: str = "pressure",
+                           inputs=None, stats: dict | None = None, external_force=None,
+                           casimir_reference: str = "mid", external_force_frame: str | None = None) -> Trajectory:
+    """Build a :class:`Trajectory` from raw states of any representation (reference evaluation).
+
+    Parameters
+    ----------
+    robot : Robot
+    t : (N,) array [s]
+    states : (N, nx) array
+        State vectors ``[q, v, h1, h2]`` of ``representation``.
+    inputs : Input, optional
+        The valve input used (re-evaluated at the samples); None for closed valves.
+    stats : dict, optional
+        Integrator statistics to keep.
+    external_force : None, (3,) array or callable d(t) [N]
+    external_force_frame : str or int, optional
+        Frame of the external force (default: the end effector).
+    """
+    t = np.asarray(t, dtype=float)
+    states = np.asarray(states, dtype=float)
+    n, m, nq, nv = t.shape[0], robot.m, robot.nq, robot.nv
+    ctrl = robot.controller
+    inp = as_input(inputs, robot.nu if ctrl is not None else m)
+    rhs = ReferenceRHS(robot, representation, inp, external_force, casimir_reference, external_force_frame)
+    names = ("p_cap", "p_head", "vol_cap", "vol_head", "x", "xdot", "u", "flow_cap", "flow_head", "force")
+    circuit = ("spool", "flow_supply", "leak_internal", "leak_cap", "leak_head", "friction_force", "end_stop_force")
+    cols = {k: np.zeros((n, m)) for k in names + circuit}
+    cols.update(p_supply=np.empty(n), relief_flow=np.zeros(n))
+    ne = 3 if robot.end_effector_id is not None else 0
+    cols.update(tau=np.empty((n, nv)), ee_position=np.empty((n, ne)), ee_force=np.empty((n, ne)),
+                external_force=np.zeros((n, 3)), power_external=np.zeros(n), power_loads=np.zeros(n))
+    energy = np.empty(n)
+    model, data = robot.model, rhs.data
+    for i in range(n):
+        ev = rhs.evaluate(t[i], states[i], dynamics=False)
+        q, v = states[i, :nq], states[i, nq:nq + nv]
+        for k, val in zip(names, (ev.p_cap, ev.p_head, ev.vol_cap, ev.vol_head, ev.kin.x, ev.kin.xdot, ev.u,
+                                  ev.flow_cap, ev.flow_head, ev.force)):
+            cols[k][i] = val
+        cols["tau"][i] = ev.tau
+        ht = ev.terms
+        for k, val in zip(circuit, (ht.spool, ht.flow_supply, ht.leak_internal, ht.leak_cap, ht.leak_head,
+                                    ht.friction, ht.end_stop)):
+            if val is not None:
+                cols[k][i] = val
+        cols["p_supply"][i] = ht.p_supply
+        if ht.relief is not None:
+            cols["relief_flow"][i] = ht.relief
+        cols["external_force"][i] = ev.external_force
+        if rhs.last_terms.tau_loads is not None:
+            cols["power_loads"][i] = v @ rhs.last_terms.tau_loads
+        # computeJointJacobians inside evaluate ran forward kinematics at q: energies reuse it.
+        energy[i] = pin.computeKineticEnergy(model, data, q, v) + pin.computePotentialEnergy(model, data, q)
+        if ev.force_jacobian is not None:
+            cols["power_external"][i] = v @ (ev.force_jacobian.T @ ev.external_force)
+        if ne:
+            Je = point_jacobian_frame(robot, data, q, robot.end_effector_id, kinematics_done=True)
+            cols["ee_position"][i] = frame_position(robot, data, robot.end_effector_id)
+            cols["ee_force"][i] = endpoint_force(Je[None], (ev.kin.G.T @ ev.force)[None])[0]
+    if ctrl is not None:
+        cols["target"] = inp.values(t)[:, :robot.nu // 2]
+    return assemble(robot, t, states, rhs.rep.name, cols, energy, stats)
+
+
+def compiled_trajectory(robot, t, X, *, representation: str, inputs, stats: dict, external_force=None,
+                        casimir_reference: str = "mid", compiler: str | None = None,
+                        params: np.ndarray | None = None, moment_arms: bool = False):
+    """A :class:`hydropin.Trajectory` with derived quantities from :func:`derived_arrays`.
+
+    With ``moment_arms=True``: ``(Trajectory, G (N, m, nv))``, the moment arms at the samples too.
+    """
+    t = np.asarray(t, dtype=float)
+    X = np.asarray(X, dtype=float)
+    cols = derived_arrays(robot, representation, t, X, inputs, external_force=external_force,
+                          casimir_reference=casimir_reference, compiler=compiler, params=params)
+    G = cols.pop("G")
+    traj = assemble(robot, t, X, get_representation(representation, robot).name, cols,
+                    cols.pop("kinetic_potential"), stats)
+    return (traj, G) if moment_arms else traj

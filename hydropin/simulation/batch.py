@@ -1,0 +1,807 @@
+"""Batches of designs: N parameter sets of one robot topology in one compiled call.
+
+Step of the data flow: *simulate* (the optimisation workload). All designs share the Pinocchio
+model and the compiled kernel; each design contributes one row of runtime parameters and one
+initial state. Without an executor the whole batch runs in one call into the compiled loop;
+with a ``concurrent.futures``-compatible executor (``ThreadPoolExecutor`` works in parallel
+because the compiled call releases the GIL; ``ProcessPoolExecutor`` and dask's
+``client.get_executor()`` also work) the batch is split into chunks, one call per chunk.
+
+Results are stacked time-major per design: ``states`` is ``(B, N, nx)``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from hydropin.engines import get_engine, model_fingerprint
+from hydropin.engines.base import Stats, failure_message, fixed_grid
+from hydropin.engines.integrators import FIXED_STEP_METHODS
+from hydropin.engines.watch import WATCH_STATS, watch_size
+from hydropin.errors import DesignError, HydropinError, ModelError, OptionError, SimulationError, StateError
+from hydropin.model.circuit import Circuit
+from hydropin.model.robot import Cylinder, CylinderParams, Robot, State
+from hydropin.model.validation import pressures_accepted
+from hydropin.physics.plant.elements import element_numbers, n_element_states
+from hydropin.physics.representations import PressureRepresentation, Representation
+from hydropin.physics.schema import (
+    CYL_WIDTH,
+    CYLINDER_FIELDS,
+    ParamLayout,
+    check_params,
+    pack_params,
+    with_placeholders,
+)
+from hydropin.physics.xp import NUMPY
+from hydropin.results.derived import trajectory_from_states
+from hydropin.results.summary import SUMMARY_SCALARS, Summary, summarize
+from hydropin.results.validity import check_batch, states_problems
+from hydropin.simulation.simulate import default_atol, initial_vector, make_representation, prepare_run
+
+__all__ = ["BatchResult", "apply_design", "simulate_batch"]
+
+#: A points-only variant's fields that are its base's own objects (all but the cylinders and their numbers).
+_SHARED_FIELDS = tuple(f.name for f in dataclasses.fields(Robot) if f.name not in ("cylinders", "params"))
+#: The fields of a cylinder and of the cylinder parameters that a change of attachment points leaves as they are.
+_POINT_FIELDS = ("base_point", "rod_point", "mid_length", "base_point_joint", "rod_point_joint")
+_CYLINDER_SAME = tuple(f.name for f in dataclasses.fields(Cylinder) if f.name not in _POINT_FIELDS)
+_PARAMS_SAME = tuple(f.name for f in dataclasses.fields(CylinderParams) if f.name not in _POINT_FIELDS)
+
+DEFAULT_SAMPLES = 101
+
+
+def apply_design(robot, design) -> Any:
+    """A design variant of ``robot``.
+
+    Parameters
+    ----------
+    robot : Robot
+    design : Robot or mapping
+        A Robot (used as is; it must share ``robot``'s topology), or a mapping whose keys are
+        cylinder names or indices (values: keyword arguments of :meth:`Robot.replace_cylinder`,
+        e.g. ``{"cyl1": {"base_point": (0, 0, 0.12)}}``), ``"all"`` (fields applied to every
+        cylinder) and ``"fluid"`` (keyword arguments of :meth:`Robot.with_fluid`).
+
+    Returns
+    -------
+    Robot
+    """
+    if isinstance(design, Robot):
+        return design
+    if not isinstance(design, Mapping):
+        raise DesignError(
+            "a design must be a Robot or a mapping {cylinder: {field: value}, 'fluid': {...}}; "
+            f"got {type(design).__name__}."
+        )
+    # The batch mapping is a shorthand for a design table (Robot.with_design builds every variant).
+    table: dict[str, Any] = {"cylinders": []}
+    for key, changes in design.items():
+        if not isinstance(changes, Mapping):
+            raise DesignError(f"design entry {key!r} must map field names to values, got {changes!r}.")
+        if key == "fluid":
+            table["fluid"] = dict(changes)
+        elif key == "all":
+            table["cylinders"] += [{"name": name, **changes} for name in robot.cylinder_names]
+        else:
+            table["cylinders"].append({"name": robot.cylinders[robot.cylinder_index(key)].name, **changes})
+    return robot.with_design(table)
+
+
+@dataclass
+class BatchResult:
+    """Stacked results of a batch of designs.
+
+    Attributes
+    ----------
+    t : (N,) array [s]
+        Output times (shared by all designs).
+    states : (B, N, nx) array
+        State vectors ``[q, v, h1, h2]`` of ``representation`` (NaN rows for failed designs when
+        ``on_failure="nan"``); (B, 0, nx) with ``keep="summary"``.
+    representation : str
+    robots : list of Robot
+        The design variants, in order.
+    summary_table : (B, W, len(WATCH_STATS)) array or None
+        The loop's reductions (:mod:`hydropin.results.summary`); see :attr:`summaries`.
+    rhs_count, steps, rejected_steps, status : (B,) int arrays
+        Per-design integrator statistics; status 0 = ok, -1 max_steps reached, -2 step size
+        underflow, -3 non-finite state, -6 a piston left its stroke.
+    t_stop : (B,) float array [s]
+        Time each design reached (``duration`` unless it failed).
+    failures : list of (str or None)
+        Per design: None if it finished, else the message a single run would raise (what
+        failed, when, which cylinder, and the fix); states after ``t_stop`` are NaN.
+    stats : dict
+        Batch-level: wall_time [s] (kernel calls only), setup_time [s], method, engine, chunks.
+    """
+
+    t: np.ndarray
+    states: np.ndarray
+    representation: str
+    robots: list
+    rhs_count: np.ndarray
+    steps: np.ndarray
+    rejected_steps: np.ndarray
+    status: np.ndarray
+    t_stop: np.ndarray | None = None
+    failures: list = field(default_factory=list)
+    stats: dict = field(default_factory=dict)
+    summary_table: np.ndarray | None = None
+    _options: dict = field(default_factory=dict, repr=False)
+
+    def __len__(self) -> int:
+        return self.states.shape[0]
+
+    @property
+    def summaries(self) -> list:
+        """Per design, its :class:`~hydropin.results.summary.Summary` (None for a failed design).
+
+        Full level (forces, flows, supply energy, endpoint force) with ``keep="summary"``, else the
+        check level the loop reduced for the validity warnings (None entries without it).
+        """
+        tab = self.summary_table
+        if tab is None:
+            return [None] * len(self)
+        return [Summary(r, tab[b], self.t) if self.status[b] == 0 and np.isfinite(tab[b, 0, 0]) else None
+                for b, r in enumerate(self.robots)]
+
+    def summary(self, name: str) -> np.ndarray:
+        """One objective scalar of :class:`~hydropin.results.summary.Summary` for every design, (B,) or (B, m)
+        (NaN for failed designs), e.g. ``result.summary("peak_pressure")``."""
+        if name not in SUMMARY_SCALARS:
+            raise OptionError(f"unknown summary scalar {name!r}; choose one of {list(SUMMARY_SCALARS)} "
+                              "(or read result.summaries[b][quantity] for any watched quantity).")
+        vals = [None if s is None else getattr(s, name) for s in self.summaries]
+        ref = next((np.asarray(v, float) for v in vals if v is not None), np.array(np.nan))
+        return np.array([np.full(ref.shape, np.nan) if v is None else np.asarray(v, float) for v in vals])
+
+    @property
+    def q(self) -> np.ndarray:
+        """(B, N, nq) joint positions."""
+        nq = self.robots[0].nq
+        return self.states[:, :, :nq]
+
+    @property
+    def v(self) -> np.ndarray:
+        """(B, N, nv) joint velocities."""
+        r = self.robots[0]
+        return self.states[:, :, r.nq:r.nq + r.nv]
+
+    @property
+    def ok(self) -> np.ndarray:
+        """(B,) bool: designs that finished."""
+        return self.status == 0
+
+    def _rep(self, i: int):
+        return make_representation(self.robots[i], self._options.get("rep", self.representation),
+                                   self._options.get("casimir_reference", "mid"))
+
+    def pressures(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        """(p_cap, p_head), each (N, m) [Pa], of design ``i`` (computed from its states)."""
+        robot = self.robots[i]
+        rep = self._rep(i)
+        n, m = robot.nq + robot.nv, robot.m
+        X = self.states[i]
+        out = [rep.pressures_from_state(robot, x[:robot.nq], x[n:n + m], x[n + m:n + 2 * m]) for x in X]
+        return np.array([o[0] for o in out]), np.array([o[1] for o in out])
+
+    def rerun_findings(self, i: int) -> list:
+        """The validity findings of design ``i`` from a rerun that keeps its samples (a batch run with
+        ``keep="summary"`` has none to look at); :func:`hydropin.results.validity.states_problems`."""
+        run = self._options["rerun"]
+        g, j, k = run["index"][i]       # design i ran in run g, as its j-th design, the k-th valid one
+        opts = dataclasses.replace(run["runs"][g], watch=None, keep_states=True, atol=run["runs"][g].atol[j])
+        robot, rep = self.robots[i], self._rep(i)
+        raw = get_engine(run["engine"]).run(robot, rep, run["X0"][k][None], run["P"][k][None], opts)
+        return states_problems(robot, rep, self.t, raw.X[0])
+
+    def trajectory(self, i: int):
+        """The full :class:`hydropin.Trajectory` (derived quantities) of design ``i``."""
+        run = self._options.get("rerun")
+        method = (run["runs"][run["index"][i][0]].method if run and i in run["index"]
+                  else self.stats.get("method"))
+        stats = {"engine": self.stats.get("engine"), "method": method,
+                 "representation": self.representation, "rhs_count": int(self.rhs_count[i]),
+                 "steps": int(self.steps[i]), "batch_index": i}
+        return trajectory_from_states(self.robots[i], self.t, self.states[i], representation=self._rep(i),
+                                      inputs=self._options.get("inputs"), stats=stats,
+                                      external_force=self._options.get("external_force"))
+
+
+def _x0_items(x0, B: int, nx: int, initial_representation: str) -> list:
+    """``x0`` of :func:`simulate_batch` as one entry per design: None, a State, a callable or an (nx,) array."""
+    if x0 is None or callable(x0) or isinstance(x0, State):
+        return [x0] * B
+    if isinstance(x0, Sequence) and len(x0) == B and all(isinstance(s, State) for s in x0):
+        return list(x0)
+    expected = (f"`x0` must be None (rest states), a State, a callable robot -> State, a list of {B} States, "
+                f"or an array ({nx},) / ({B}, {nx}) of {initial_representation!r} vectors")
+    try:
+        arr = np.asarray(x0, dtype=float)
+    except (TypeError, ValueError):
+        raise OptionError(f"{expected}; got {type(x0).__name__} {x0!r:.80}.") from None
+    if arr.shape == (nx,):
+        return [arr] * B
+    if arr.shape != (B, nx):
+        raise OptionError(f"{expected}; got shape {arr.shape}.")
+    return list(arr)
+
+
+def _initial_state(r, x0, rep, initial_representation: str, casimir_reference: str):
+    """Initial state vector of design ``r`` in ``rep`` from its entry of :func:`_x0_items`."""
+    if x0 is None:   # rest_state builds its State through Robot.state, which checks it: no second check
+        return r.rest_state().vector(r, rep)
+    if callable(x0):
+        return initial_vector(r, x0(r), rep, initial_representation, casimir_reference)
+    return initial_vector(r, x0, rep, initial_representation, casimir_reference)
+
+
+@dataclass(frozen=True)
+class _SetupJob:
+    """What the set-up of every chunk of designs reads (pickled once per chunk for a worker process)."""
+
+    robot: Any                    # the base design, as given
+    representation: Any           # the run's representation: a name or an instance
+    initial_representation: str
+    casimir_reference: str
+    external_force: Any           # the constant end-effector force packed into every design's parameters
+    forced: Circuit | None = None  # the batch's union of optional circuit terms, when it differs from the base's
+    choose: tuple | None = None   # method="auto": (inputs, duration, accuracy, engine) of the choice
+
+
+@dataclass
+class _SetupPart:
+    """One chunk's designs, set up: every design's robot (the base for an invalid design) and failure
+    message (None if valid); initial vectors, packed parameters, tolerance scales and (auto) choices
+    of the valid ones; the union of their optional circuit terms."""
+
+    robots: list
+    failures: list
+    X0: np.ndarray                # (valid designs, nx)
+    P: np.ndarray                 # (valid designs, np)
+    scales: np.ndarray            # (valid designs, nx): atol = rtol × scale
+    circuit: Circuit
+    choices: list = field(default_factory=list)
+    shipped: bool = False         # robots as deltas (_robot_delta) from a worker process
+
+
+def _setup_chunk(args) -> _SetupPart:
+    """Worker: set up designs ``lo, lo + 1, ...`` (module level, so processes can import it). With a
+    ``prior`` part only the auto choices are added to it; with ``ship`` its robots go back as deltas."""
+    job, lo, designs, x0_items, prior, ship = args
+    base = job.robot if job.forced is None else dataclasses.replace(job.robot, effects=job.forced)
+    rep = make_representation(base, job.representation, job.casimir_reference)
+    part = prior if prior is not None else _setup_designs(job, base, rep, lo, designs, x0_items)
+    robots = part.robots if not part.shipped else [_from_delta(base, d) for d in part.robots]
+    if job.choose is not None and len(part.X0):
+        from hydropin.simulation.auto import choose_methods  # only method="auto" loads the chooser
+
+        inputs, duration, accuracy, engine = job.choose
+        ok = [r for r, f in zip(robots, part.failures) if f is None]
+        part.choices = choose_methods(ok, [make_representation(r, rep) for r in ok], part.X0, part.P, inputs,
+                                      duration, accuracy, engine=engine, scales=part.scales)
+    if ship and not part.shipped:
+        part.robots, part.shipped = [_robot_delta(base, r) for r in robots], True
+    return part
+
+
+def _robot_delta(base, r) -> dict | None:
+    """The fields of design ``r`` that are not ``base``'s own objects: what a worker sends back (a
+    variant shares the model, the URDF text and most numbers with the base; 1.2 MB for 500
+    paper_2dof designs as whole robots, a third of it as deltas)."""
+    if r is base:
+        return None
+    return {f.name: getattr(r, f.name) for f in dataclasses.fields(r)
+            if getattr(r, f.name) is not getattr(base, f.name)}
+
+
+def _from_delta(base, delta: dict | None):
+    """The design a worker set up, rebuilt on ``base`` from :func:`_robot_delta` (checked there)."""
+    return base if delta is None else base._unchecked_variant(delta)
+
+
+def _setup_designs(job: _SetupJob, base, rep, lo: int, designs, x0_items) -> _SetupPart:
+    robots, failures, X0, P, scales = [], [], [], [], []
+    union = job.robot.circuit
+    # The common case of a design sweep, attachment points only from rest: set up together (_points_setup);
+    # every other design, and a fast one that any check refuses, one by one below.
+    fast = _points_setup(job, base, rep, designs, x0_items)
+    variants: list = []
+    for k, design in enumerate(designs):
+        if k in fast:
+            variants.append(fast[k][0])
+            continue
+        try:
+            r = _variant(job.robot, design, lo + k)
+            union = union.union(r.circuit)
+            variants.append(r if job.forced is None else dataclasses.replace(r, effects=job.forced))
+        except OptionError:
+            raise
+        except (HydropinError, ValueError, TypeError) as exc:
+            variants.append(exc)
+    for k, design in enumerate(designs):
+        b = lo + k
+        if k in fast:
+            r, x0_b, Pb, scale = fast[k]
+            X0.append(x0_b)
+            P.append(Pb)
+            scales.append(scale)
+            failures.append(None)
+            robots.append(r)
+            continue
+        try:
+            r = variants[k]
+            if not isinstance(r, Robot):
+                raise r
+            rb = make_representation(r, rep)
+            x0_b = _initial_state(r, x0_items[k], rb, job.initial_representation, job.casimir_reference)
+            Pb = pack_params(r, external_force=job.external_force)
+            check_params(r, Pb, f" (design {b})")
+            X0.append(x0_b)
+            P.append(Pb)
+            scales.append(default_atol(r, rb, 1.0))
+            failures.append(None)
+        except OptionError:
+            raise
+        except (HydropinError, ValueError, TypeError) as exc:  # unknown cylinder/field, NaN, impossible value
+            failures.append(str(exc) if str(exc).startswith("design ")
+                            else f"design {b} ({design!r}) is invalid: {exc}")
+            r = base
+        robots.append(r)
+    # one array per quantity (a worker pickles 3 arrays, not 3 x 500 small ones)
+    return _SetupPart(robots, failures, *(np.stack(a) if a else np.zeros((0, 0)) for a in (X0, P, scales)), union)
+
+
+def _points_setup(job: _SetupJob, base, rep, designs, x0_items) -> dict:
+    """``k -> (robot, x0, P, scale)`` of the designs ``k`` that move attachment points only and start at
+    rest, bit-identical to the one-by-one set-up: each variant's numbers from the same calls as
+    :meth:`Robot.replace_cylinders` and :meth:`Robot.rest_state` (lengths, moment arms, the balance),
+    what designs of one chunk share (the base's parameter row, fluid, tolerance scales, gravity at
+    ``q_nominal``) once, and the element-wise rest (pressures, their checks, the packed rows) as arrays.
+    A design any check refuses is left out (the one-by-one set-up reports it by name)."""
+    if job.forced is not None or base.elements or base is not job.robot:
+        return {}
+    rep_b = make_representation(base, rep)
+    cls = type(rep_b)
+    if cls.scale is not Representation.scale:   # a user's scale may read the design's numbers
+        return {}
+    pressure_form = (cls.state_from_pressures is Representation.state_from_pressures
+                     and cls.from_pressures is PressureRepresentation.from_pressures)
+    found = []
+    for k, design in enumerate(designs):
+        if x0_items[k] is None:
+            r = _given_points_variant(base, design) if isinstance(design, Robot) else _points_variant(base, design)
+            if r is not None:
+                found.append((k, r))
+    if not found:
+        return {}
+    q, g, m = base.q_nominal, base._nominal_gravity(), base.m
+    half = 0.5 * base.params.stroke
+    ok, rows = [], []
+    for k, r in found:
+        kept = r._kept_rest_state()
+        if kept is not None:     # made and checked already (a design space's feasibility check)
+            ok.append((k, r))
+            rows.append(kept.p_cap)
+            continue
+        kin = r._nominal_kinematics()
+        try:
+            p_cap = r._rest_pressures(q, kin.G, g, True)
+        except (StateError, ValueError):   # ValueError: numpy's LinAlgError
+            continue
+        if np.any(np.abs(kin.x) >= half):   # _state's stroke check
+            continue
+        ok.append((k, r))
+        rows.append(p_cap)
+    if not ok:
+        return {}
+    fl = base.fluid
+    p_cap = np.array(rows).reshape(len(ok), m)
+    p_head = (fl.supply_pressure + fl.tank_pressure) - p_cap
+    keep = np.all(pressures_accepted(fl, p_cap) & pressures_accepted(fl, p_head), axis=1)   # _state's checks
+    if pressure_form:
+        h1, h2 = rep_b.from_pressures(NUMPY, None, None, p_cap, p_head)
+    else:
+        hh = [make_representation(r, rep).state_from_pressures(r, q, p_cap[j], p_head[j])
+              for j, (_, r) in enumerate(ok)]
+        h1, h2 = np.array([h[0] for h in hh]).reshape(-1, m), np.array([h[1] for h in hh]).reshape(-1, m)
+    D = len(ok)
+    if base.circuit.pump:
+        v = np.zeros(base.nv)
+        extra = np.array([State(q, v, p_cap[j], p_head[j]).circuit_vector(r, make_representation(r, rep))
+                          for j, (_, r) in enumerate(ok)]).reshape(D, -1)
+    else:
+        extra = np.zeros((D, base.circuit.n_extra))
+    X0 = np.concatenate([np.broadcast_to(q, (D, base.nq)), np.zeros((D, base.nv)), h1, h2, extra,
+                         np.zeros((D, n_element_states(base)))], axis=1)
+    P = _points_params(pack_params(base, external_force=job.external_force), [r for _, r in ok])
+    keep &= np.all(np.isfinite(P), axis=1)   # check_params
+    scale = default_atol(base, rep_b, 1.0)
+    return {k: (r, X0[j], P[j], scale) for j, (k, r) in enumerate(ok) if keep[j]}
+
+
+def _points_variant(robot, design):
+    """The variant of a design mapping ``{cylinder: {point: xyz}}`` (:func:`apply_design`'s merge, then
+    :meth:`Robot._points_variant`), or None for any other design."""
+    if not isinstance(design, Mapping):
+        return None
+    merged: dict = {}
+    for key, changes in design.items():
+        if key in ("fluid", "all") or not isinstance(changes, Mapping):
+            return None
+        try:
+            i = robot.cylinder_index(key)
+        except ModelError:
+            return None
+        merged.setdefault(i, {}).update(changes)   # with_design's merge of rows naming one cylinder
+    return robot._points_variant(merged)
+
+
+def _given_points_variant(base, r):
+    """``r`` if it is a points-only variant of ``base`` (what ``replace_cylinders`` of attachment points
+    returns: every field but the cylinders and their parameters is ``base``'s own object, and the
+    cylinders and parameters differ in the points and mid-stroke lengths only), else None. A design
+    problem hands its batches such robots (``DesignSpace.robot_at``)."""
+    if r is base:
+        return None
+    mine, theirs = r.__dict__, base.__dict__
+    if any(mine[f] is not theirs[f] for f in _SHARED_FIELDS) or len(r.cylinders) != len(base.cylinders):
+        return None
+    for c, b in zip(r.cylinders, base.cylinders):
+        if c is not b and any(getattr(c, f) != getattr(b, f) for f in _CYLINDER_SAME):
+            return None
+    pm, pb = r.params.__dict__, base.params.__dict__
+    if any(not np.array_equal(pm[f], pb[f]) for f in _PARAMS_SAME):
+        return None
+    return r
+
+
+def _points_params(P_base: np.ndarray, robots: list) -> np.ndarray:
+    """(D, np) :func:`pack_params` rows of points-only variants from the base's row: their pin points,
+    mid-stroke lengths and element numbers (the stall torque follows the moment arms) differ."""
+    r0 = robots[0]
+    m, D = r0.m, len(robots)
+    lay = ParamLayout(m, r0.nv)
+    P = np.repeat(P_base[None], D, axis=0)
+    block = P[:, : m * CYL_WIDTH].reshape(D, m, CYL_WIDTH)
+    for f in CYLINDER_FIELDS:
+        if f.name in _POINT_FIELDS:
+            k = lay.cylinder_offset(0, f.name)
+            block[:, :, k:k + f.width] = np.array([getattr(r.params, f.name) for r in robots]).reshape(D, m, f.width)
+    P[:, lay.element_offset:] = np.array([element_numbers(r) for r in robots]).reshape(D, -1)
+    return with_placeholders(P)
+
+
+def _stacked(arrays: list) -> np.ndarray:
+    """The parts' rows in order (parts without valid designs hold (0, 0))."""
+    full = [a for a in arrays if len(a)]
+    return np.concatenate(full) if full else np.zeros((0, 0))
+
+
+def _spreads_setup(executor) -> bool:
+    """Designs are set up in the executor's workers unless it runs threads (the set-up is Python: it
+    holds the GIL, so threads would take turns)."""
+    return executor is not None and not isinstance(executor, ThreadPoolExecutor)
+
+
+def _n_chunks(executor, chunks: int | None, n: int) -> int:
+    k = chunks or getattr(executor, "_max_workers", None) or os.cpu_count() or 1
+    return max(1, min(int(k), n))
+
+
+def _chunk_bounds(n: int, k: int) -> list[tuple[int, int]]:
+    edges = np.linspace(0, n, k + 1).astype(int)
+    return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]) if b > a]
+
+
+def _setup_parts(job: _SetupJob, bounds, designs, x0_items, executor, prior=None) -> tuple[list, str]:
+    """Every chunk's :class:`_SetupPart` (``prior``: the parts to add the auto choices to), in the
+    executor's workers when ``bounds`` has several chunks, and where that happened."""
+    def payloads(ship: bool) -> list:
+        return [(job, a, designs[a:b], x0_items[a:b], None if prior is None else prior[i], ship)
+                for i, (a, b) in enumerate(bounds)]
+
+    if len(bounds) > 1:
+        try:
+            return list(executor.map(_setup_chunk, payloads(True))), "workers"
+        except OptionError:
+            raise
+        except Exception:   # noqa: BLE001 -- e.g. an x0 callable or a design that does not pickle:
+            pass            # set up here instead; a real error of a design is raised there, by name
+    return [_setup_chunk(p) for p in payloads(False)], "here"
+
+
+def _run_chunk(payload: dict):
+    """Worker: one engine call for a chunk of designs (module level, so processes can import it)."""
+    run = get_engine(payload["engine"]).run(payload["robot"], payload["rep"], payload["X0"], payload["P"],
+                                            payload["options"])
+    return run
+
+
+def _robots_of(parts: list, base) -> list:
+    """Every design's robot, in order (rebuilt on ``base`` where a worker sent deltas)."""
+    return [r if not p.shipped else _from_delta(base, r) for p in parts for r in p.robots]
+
+
+def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, inputs=None,
+                   representation: str = "pressure", method: str = "RK45", rtol: float = 1e-8, atol=None,
+                   t_eval=None, dt: float | None = None, executor=None, chunks: int | None = None,
+                   initial_representation: str = "pressure", casimir_reference: str = "mid",
+                   external_force=None, max_step: float = np.inf, max_steps: int = 50_000_000,
+                   on_failure: str = "raise", compiler: str | None = None, engine: str = "compiled",
+                   max_wall_time: float = math.inf, warn: bool = True, keep: str = "states",
+                   accuracy: float | None = None, controller=None, environment=None) -> BatchResult:
+    """Simulate many designs of one robot topology with the compiled engine.
+
+    Parameters
+    ----------
+    robot : Robot
+        The base design (its Pinocchio model and cylinder topology are shared by all designs).
+    designs : sequence of Robot or mappings
+        See :func:`apply_design`. Designs may change attachment points, areas, stroke, dead
+        volumes, valve coefficient, friction, mid-stroke length and the fluid (supply/tank
+        pressure, bulk modulus), but not which links the cylinders join.
+    x0 : None, State, callable robot -> State, list of States, or (nx,) / (B, nx) array
+        Initial states; default: each design's gravity-balanced rest state at ``q_nominal``.
+    duration : float [s]
+    inputs : hydropin.inputs.Input or None
+        One input shared by all designs (sine, step, sampled, piecewise_constant).
+    representation, method, rtol, atol, dt, max_step, max_steps, max_wall_time, accuracy :
+        As :func:`hydropin.simulation.simulate`. ``method="auto"`` chooses per design, and every design runs at
+        its own choice: its row is its single ``hp.simulate(method="auto")`` run, bit for bit, whatever
+        the other designs are (one engine call per distinct choice; steps and tolerances come from short
+        ladders). ``stats["auto_groups"]`` lists the runs and their designs; ``stats["dt"]`` is the
+        smallest RK4 step and ``stats["rtol"]`` the smallest ROS23 tolerance.
+    engine : {"compiled", "reference"}
+        The compiled engine runs the whole batch in one call per chunk; the reference engine
+        loops over the designs in Python (slow; the ground truth).
+    t_eval : (N,) array [s], optional
+        Output times shared by all designs; default 101 evenly spaced samples of [0, duration].
+    executor : concurrent.futures.Executor-like, optional
+        Anything with ``map(fn, iterable)``; the batch is split into ``chunks`` parts
+        (default: the executor's worker count, else ``os.cpu_count()``).
+    on_failure : {"raise", "nan"}
+        Raise on the first failed design, or keep NaN states, its status code and the message
+        in ``failures`` (an invalid design gets status -8 and does not stop the others).
+    compiler : str, optional
+        C compiler (``"none"``: casadi fallback).
+    warn : bool
+        Check every finished design's output samples and issue one
+        :class:`~hydropin.errors.HydropinWarning` per cause for the whole batch, naming how many
+        designs show it and the first one (:func:`hydropin.results.validity.check_batch`); failed designs
+        are not checked. False skips the check.
+    keep : {"states", "summary"}
+        ``"states"``: every design's samples (``states``, (B, N, nx)). ``"summary"``: only the
+        reductions of :mod:`hydropin.results.summary` over the samples (``summaries``: peak pressures,
+        stroke margins, forces, flows, supply energy, endpoint force), computed in the C loop as
+        it goes; memory does not grow with N, and no trajectory is made.
+    controller, environment : optional
+        As in :func:`hydropin.simulation.simulate`: every design runs under the controller (its gains are runtime
+        parameters, so ``designs`` may vary them through the robot's elements) and with the loads. The
+        designs share one target input; a target without an explicit ``start`` begins where the first
+        design's channels are at its initial state.
+
+    Returns
+    -------
+    BatchResult
+        ``states`` of shape ``(B, N, nx)``.
+    """
+    setup = time.perf_counter()
+    if keep not in ("states", "summary"):
+        raise OptionError(f"`keep` must be 'states' or 'summary', got {keep!r}.")
+    if on_failure not in ("raise", "nan"):
+        raise OptionError(f"`on_failure` must be 'raise' or 'nan', got {on_failure!r}.")
+    designs = list(designs)
+    if not designs:
+        raise DesignError("`designs` is empty; give at least one design.")
+    eng = get_engine(engine)
+    rep = make_representation(robot, representation, casimir_reference)
+    if environment is not None:
+        robot = robot.with_environment(environment)
+    if controller is not None:
+        robot = robot.with_controller(controller)
+    if robot.controller is not None and inputs is not None:
+        raise OptionError(f"robot '{robot.name}' runs under a {robot.controller.kind} controller: its targets are "
+                          "the input; pass `inputs=None`.")
+    te = np.linspace(0.0, duration, DEFAULT_SAMPLES) if t_eval is None and isinstance(duration, (int, float)) \
+        and not isinstance(duration, bool) and np.isfinite(duration) and duration > 0 else t_eval
+    B = len(designs)
+    auto = method == "auto"
+    if auto and dt is not None:
+        raise OptionError("method='auto' chooses the step itself; drop `dt`, or pick a fixed method.")
+    if not auto and accuracy is not None:
+        raise OptionError(f"`accuracy` is the target of method='auto'; with method={method!r} set `rtol` or `dt` "
+                          "instead, or pass method='auto'.")
+    opts, d_const = prepare_run(
+        robot, eng, rep, duration=duration, method="RK45" if auto else method, rtol=rtol, atol=atol, t_eval=te, dt=dt,
+        max_step=max_step, first_step=None, max_steps=max_steps, inputs=inputs, external_force=external_force,
+        external_force_frame=None, max_wall_time=max_wall_time, designs=B,
+        engine_options={} if compiler is None else {"compiler": compiler})
+    te = opts.t_eval
+    x0_items = _x0_items(x0, B, robot.nx, initial_representation)
+    target_accuracy = 1e-6 if accuracy is None else accuracy
+    # A controller's target input starts from the first design's state: its choice waits for the set-up.
+    choose = (opts.inputs, opts.duration, target_accuracy, eng.name) if auto and robot.controller is None else None
+    # Each design is set up on its own (a bad design is reported with on_failure="nan" and the rest still
+    # run), in the executor's worker processes when there is one: the set-up is Python per design, on
+    # paper_2dof as long as the integration itself, and splits over the workers like it.
+    bounds = _chunk_bounds(B, _n_chunks(executor, chunks, B)) if _spreads_setup(executor) else [(0, B)]
+    job = _SetupJob(robot, representation, initial_representation, casimir_reference, d_const, choose=choose)
+    parts, where = _setup_parts(job, bounds, designs, x0_items, executor)
+    # One kernel for the batch: the optional circuit terms of every design are compiled in (a term with
+    # zero coefficients is exact), so no design's friction or leakage is silently left out.
+    union = robot.circuit
+    for part in parts:
+        union = union.union(part.circuit)
+    if union != robot.circuit:
+        forced = Circuit(**{f: getattr(union, f) for f in Circuit.OPTIONAL})
+        job = dataclasses.replace(job, forced=forced)
+        parts, where = _setup_parts(job, bounds, designs, x0_items, executor)
+        robot = dataclasses.replace(robot, effects=forced)
+        rep = make_representation(robot, representation, casimir_reference)
+    robots = _robots_of(parts, robot)
+    failures = [f for p in parts for f in p.failures]
+    if on_failure == "raise":
+        first = next((f for f in failures if f is not None), None)
+        if first is not None:
+            raise DesignError(first)
+    good = [b for b in range(B) if failures[b] is None]
+    X0, P, scales = (_stacked([getattr(p, name) for p in parts]) for name in ("X0", "P", "scales"))
+    if robot.controller is not None and good:
+        # One target input for the batch; a target without an explicit start begins where the first
+        # design's channels are at its initial state (give `start=` when the designs start elsewhere).
+        from hydropin.simulation.simulate import measured_channels
+
+        r0 = robots[good[0]]
+        target = r0.controller.target_input(r0, measured_channels(r0, make_representation(r0, rep), X0[0]))
+        opts = dataclasses.replace(opts, inputs=target)
+    choice_stats: dict = {}
+    # The runs of the batch: (method, rtol, dt, positions in `good`); one unless method="auto" chose several.
+    groups = [(opts.method, opts.rtol, opts.dt, list(range(len(good))))]
+    if auto and good:
+        if choose is None:
+            job = dataclasses.replace(job, choose=(opts.inputs, opts.duration, target_accuracy, eng.name))
+            parts, _ = _setup_parts(job, bounds, designs, x0_items, executor, parts)
+        groups, choice_stats = _auto_groups([c for p in parts for c in p.choices], opts, target_accuracy, eng)
+    method = "+".join(dict.fromkeys(g[0] for g in groups))
+    rtol = min((g[1] for g in groups if g[0] not in FIXED_STEP_METHODS), default=groups[0][1])
+    nx, N = robot.nx, te.size
+    keep_states = keep == "states"
+    X = np.full((B, N if keep_states else 0, nx), np.nan)
+    W = watch_size(robot, "full" if not keep_states else "check") if robot.m else 0
+    table = np.full((B, W, len(WATCH_STATS)), np.nan) if W and (warn or not keep_states) else None
+    opts = dataclasses.replace(opts, watch=None if table is None else "full" if not keep_states else "check",
+                               keep_states=keep_states)
+    # each group's options, with every design's atol (default: its scales × the group's rtol)
+    runs = [(dataclasses.replace(opts, method=m, rtol=r, dt=d,
+                                 atol=np.stack([scales[k] * r for k in ks]) if atol is None
+                                 else np.stack([opts.atol] * len(ks))), ks) for m, r, d, ks in groups]
+    stats_rows = [Stats(status=-8, t_stop=0.0) for _ in range(B)]
+    setup = time.perf_counter() - setup
+    start = time.perf_counter()
+    n_chunks, info = 0, {}
+    if good:
+        X0g, Pg = np.stack(X0), np.stack(P)
+        n_chunks = 1 if executor is None else _n_chunks(executor, chunks, len(good))
+        payloads, where_to = [], []
+        for g, (opts_g, ks) in enumerate(runs):
+            for a, b in _chunk_bounds(len(ks), min(n_chunks, len(ks))):
+                sel = ks[a:b]
+                payloads.append({"engine": eng.name, "robot": robot, "rep": rep, "X0": X0g[sel], "P": Pg[sel],
+                                 "options": dataclasses.replace(opts_g, atol=opts_g.atol[a:b])})
+                where_to.append((g, sel))
+        parts = [_run_chunk(pl) for pl in payloads] if executor is None else list(executor.map(_run_chunk, payloads))
+        info = parts[0].info
+        for (g, sel), part in zip(where_to, parts):
+            rows = [good[k] for k in sel]
+            if keep_states:
+                X[rows] = np.asarray(part.X)
+            if table is not None:
+                table[rows] = _chunk_summaries([part], rep, robots, rows, te, runs[g][0], keep_states)
+            for b, st in zip(rows, part.stats):
+                stats_rows[b] = st
+    wall = time.perf_counter() - start
+    method_of = {good[k]: runs[g][0].method for g, (_, ks) in enumerate(runs) for k in ks}
+    for b in good:
+        st = stats_rows[b]
+        if not st.ok:
+            failures[b] = failure_message(robots[b], method_of[b], eng.name, st, f" (design {b})")
+            if on_failure == "raise":
+                raise SimulationError(failures[b])
+    stats = {"engine": eng.name, "method": method, "representation": rep.name, "wall_time": wall,
+             "setup_time": setup, "setup_in": where, "chunks": n_chunks, "designs": B, "rtol": rtol,
+             "duration": opts.duration, **info,
+             **choice_stats}
+    steps = [fixed_grid(o.duration, o.dt)[1] for o, _ in runs if o.method in FIXED_STEP_METHODS]
+    if steps:     # the fixed step (the smallest, when method="auto" chose several: see auto_groups)
+        stats["dt"] = min(steps)
+    col = lambda name: np.array([getattr(s, name) for s in stats_rows])  # noqa: E731
+    index = {good[k]: (g, j, k) for g, (_, ks) in enumerate(runs) for j, k in enumerate(ks)}
+    result = BatchResult(t=te, states=X, representation=rep.name, robots=robots, rhs_count=col("rhs_count"),
+                         steps=col("steps"), rejected_steps=col("rejected_steps"), status=col("status"),
+                         t_stop=col("t_stop").astype(float), failures=failures, stats=stats, summary_table=table,
+                         _options={"inputs": opts.inputs, "external_force": external_force, "rep": rep,
+                                   "rerun": {"engine": eng.name, "runs": [o for o, _ in runs], "index": index,
+                                             "X0": X0, "P": P},
+                                   "casimir_reference": casimir_reference})
+    if warn:
+        check_batch(result)
+    return result
+
+
+def _auto_groups(choices: list, opts, target: float, eng) -> tuple[list, dict]:
+    """The runs of a ``method="auto"`` batch from every design's choice
+    (:func:`hydropin.simulation.auto.choose_methods`):
+    one per distinct choice, so every design runs as it would alone. RK4 steps and ROS23 tolerances come
+    from short ladders, so a few runs cover a batch (on the reference engine ROS23 runs as Radau).
+
+    Returns
+    -------
+    groups : list of (method, rtol, dt, positions)
+        The RK4 runs from the largest step down, then the ROS23 runs from the largest tolerance down;
+        ``positions`` index ``choices``.
+    stats : dict
+        The batch's ``auto_*`` entries; ``auto_groups`` lists the runs with their designs' positions.
+    """
+    by_choice: dict = {}
+    for k, c in enumerate(choices):
+        by_choice.setdefault((c.method == "RK4", c.dt or 0.0, c.rtol or 0.0), []).append(k)
+    groups = [("RK4", opts.rtol, dt, ks) if rk4 else ("ROS23" if "ROS23" in eng.methods else "Radau", rtol, None, ks)
+              for (rk4, dt, rtol), ks in sorted(by_choice.items(), reverse=True)]
+    n_rk4 = sum(len(ks) for m, _, _, ks in groups if m == "RK4")
+    runs = "; ".join(f"{len(ks)} {m} at " + (f"dt = {d:.3g} s" if d else f"rtol = {r:.3g}") for m, r, d, ks in groups)
+    stats = {"requested_method": "auto", "auto_accuracy": target,
+             "auto_error_estimate": max(c.error_estimate for c in choices),
+             "auto_methods": {"RK4": n_rk4, "ROS23": len(choices) - n_rk4},
+             "auto_reason": f"{n_rk4} of {len(choices)} designs chose RK4; each design runs at its own choice: {runs}",
+             "auto_groups": [{"method": m, "rtol": None if d else r, "dt": d, "designs": ks}
+                             for m, r, d, ks in groups]}
+    return groups, stats
+
+
+def _chunk_summaries(parts, rep, robots, good, te, opts, keep_states: bool) -> np.ndarray:
+    """(len(good), W, K) reductions of the good designs: the engine's own, else from their samples."""
+    if all(p.summary is not None for p in parts):
+        return np.concatenate([p.summary for p in parts], axis=0)
+    # An engine without the loop's reductions (the reference engine, casadi's VM): the definition,
+    # from the derived arrays of each design's samples.
+    level = "check" if keep_states else "full"
+    Xg = np.concatenate([np.asarray(p.X) for p in parts], axis=0)
+    out = []
+    for k, b in enumerate(good):
+        r = robots[b]
+        tr = trajectory_from_states(r, te, Xg[k], representation=make_representation(r, rep), inputs=opts.inputs)
+        out.append(summarize(r, tr, level).table)
+    return np.stack(out)
+
+
+def _variant(robot, design, b: int):
+    """Design ``b`` as a robot variant of ``robot``'s topology (DesignError naming the design)."""
+    try:
+        r = apply_design(robot, design)
+    except DesignError as exc:
+        raise DesignError(f"design {b}: {exc}") from None
+    except (HydropinError, ValueError, TypeError) as exc:
+        raise DesignError(f"design {b} ({design!r}) is invalid: {exc}") from None
+    if r.model is not robot.model and model_fingerprint(r.model) != model_fingerprint(robot.model):
+        raise DesignError(
+            f"design {b} ('{r.name}') has another topology than '{robot.name}' (the model differs); "
+            "a batch shares one compiled kernel: split it by topology."
+        )
+    if (r.params.base_joint != robot.params.base_joint).any() or (r.params.rod_joint != robot.params.rod_joint).any():
+        raise DesignError(f"design {b}: cylinders attach to other joints than in '{robot.name}'; split the batch.")
+    mine, base = r.circuit, robot.circuit
+    if not mine.same_layout(base):
+        raise DesignError(f"design {b}: its circuit has other states or another fluid model than '{robot.name}' "
+                          f"({mine.key()} vs {base.key()}: spool orders, pump supply, relief, accumulator, air, "
+                          "cavitation and β(p) change the state vector or the equations); a batch shares one "
+                          "kernel: give the base robot the same spool dynamics and supply, or split the batch.")
+    return r
