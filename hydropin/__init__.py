@@ -4,6 +4,7 @@ Annotated URDF -> :func:`load_robot` -> :class:`Robot` -> :func:`simulate` -> :c
 Heavy optional parts (viewer, plots, compiled engine, design tools) are imported on use.
 """
 
+from hydropin.cache import clear_caches
 from hydropin.errors import HydropinError, HydropinWarning
 from hydropin.model.robot import Cylinder, Fluid, Robot, State, bundled_robots, cylinder_kinematics, load_robot
 from hydropin.physics import inputs
@@ -16,7 +17,7 @@ __version__ = "0.1.0"
 
 __all__ = ["HydropinError", "HydropinWarning", "Cylinder", "CylinderKinematics", "Fluid", "Robot", "State",
            "Trajectory", "bundled_robots", "control", "cylinder_kinematics", "environment", "inputs", "load_robot",
-           "representations", "simulate", "targets", "viz", "simulate_batch", "prepare", "PreparedRun"]
+           "representations", "simulate", "targets", "viz", "simulate_batch", "prepare", "PreparedRun", "clear_caches"]
 
 
 def __getattr__(name):

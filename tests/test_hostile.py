@@ -340,7 +340,7 @@ def test_a_signed_library_without_its_functions_is_rebuilt_not_an_attribute_erro
     src.write_text("int unrelated(void) { return 1; }\n")
     lib = tmp_path / "lib.so"
     subprocess.run(["gcc", "-shared", "-fPIC", str(src), "-o", str(lib)], check=True)
-    _kernel_cache._seal(lib)                                        # signed with this user's key: trusted bytes
+    _kernel_cache.seal_file(lib)                                        # signed with this user's key: trusted bytes
     with pytest.raises(errors.SimulationError, match=r"lib\.so lacks the function hp_nx.*delete the file"):
         _codegen.CompiledKernel(lib, 8, 2, 40)
     with pytest.raises(errors.SimulationError, match=r"lib\.so lacks the function hp_n"):

@@ -75,10 +75,10 @@ def ground_stance(robot, feet: Sequence[str], *, servo_joints: Sequence[str] | N
     height : float [m]
         Ground height.
     """
-    from hydropin.physics.plant.control import _spanned_joints
+    from hydropin.physics.plant.control import spanned_joints
 
     model = robot.model
-    driven = _spanned_joints(robot)
+    driven = spanned_joints(robot)
     if servo_joints is None:
         servo_joints = [model.names[j] for j in range(1, model.njoints)
                         if model.joints[j].nq == 1 and model.joints[j].nv == 1 and model.names[j] not in driven]

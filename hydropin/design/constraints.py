@@ -30,7 +30,7 @@ from typing import Callable
 import numpy as np
 
 from hydropin.errors import DesignError
-from hydropin.model.validation import LIMIT_TOLERANCE, _unlimited
+from hydropin.model.validation import LIMIT_TOLERANCE, unlimited_mask
 from hydropin.results.summary import summarize
 from hydropin.results.validity import OVERPRESSURE_FACTOR, vapour_threshold
 
@@ -112,7 +112,7 @@ def _joint_limits(robot, trajectory) -> float:
     q = _summary(robot, trajectory)["q"]
     model = robot.model
     lower, upper = np.asarray(model.lowerPositionLimit, float), np.asarray(model.upperPositionLimit, float)
-    limited = ~_unlimited(lower, upper)
+    limited = ~unlimited_mask(lower, upper)
     if not limited.any():
         return -1.0       # nothing to leave: always acceptable
     tol = LIMIT_TOLERANCE * np.maximum(1.0, np.abs(upper - lower))

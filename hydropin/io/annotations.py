@@ -129,7 +129,7 @@ LIMITS: dict[str, tuple[float, float, str, str]] = {
 }
 
 
-def _number(value: Any, where: str, key: str, *, error: type = AnnotationError) -> float:
+def parse_number(value: Any, where: str, key: str, *, error: type = AnnotationError) -> float:
     """``value`` as a finite float inside ``LIMITS[limit or key]`` (when listed); bools are refused."""
     unit = f" in {LIMITS[key][2]}" if key in LIMITS else ""
     if isinstance(value, bool):  # TOML `true` is not 1 m²
@@ -238,14 +238,14 @@ def check_cylinder_numbers(values: dict[str, Any], where: str, *, error: type = 
                         f"opening); got "
                         f"{sorted(rating + (['flow_coefficient'] if 'flow_coefficient' in values else []))}.")
         values = {**values, "flow_coefficient": flow_coefficient_from_rating(
-            *(_number(values[k], where, k, error=error) for k in RATING_KEYS), where, error=error)}
+            *(parse_number(values[k], where, k, error=error) for k in RATING_KEYS), where, error=error)}
     for key, (required, rule) in _CYLINDER_NUMBERS.items():
         val = values.get(key)
         if val is None:
             if required:
                 raise error(f"{where}: missing required field `{key}` (see docs/annotations.md).")
             continue
-        val = _number(val, where, key, error=error)
+        val = parse_number(val, where, key, error=error)
         if rule == "positive" and val <= 0:
             raise error(f"{where}: `{key}` must be > 0, got {val:g}.")
         if rule == "nonnegative" and val < 0:
@@ -294,7 +294,7 @@ def _xyz(value: Any, where: str) -> tuple[float, float, float]:
         parts = []
     if len(parts) != 3:
         raise AnnotationError(f"{where}: `xyz` must have 3 numbers (x y z in metres), got {value!r}.")
-    return tuple(check_range(_number(p, where, "xyz"), where, "xyz") for p in parts)  # type: ignore[return-value]
+    return tuple(check_range(parse_number(p, where, "xyz"), where, "xyz") for p in parts)  # type: ignore[return-value]
 
 
 def _attachment(raw: Any, where: str) -> AttachmentSpec:
@@ -334,17 +334,17 @@ def spec_from_mapping(raw: dict[str, Any], source: str) -> HydraulicsSpec:
     for key in ("bulk_modulus", "supply_pressure"):
         if key not in raw:
             raise AnnotationError(f"{source}: missing required hydraulics field `{key}` (Pa).")
-    b = _number(raw["bulk_modulus"], source, "bulk_modulus")
-    slope = _number(raw.get("bulk_modulus_slope", 0.0), source, "bulk_modulus_slope")
-    ps = _number(raw["supply_pressure"], source, "supply_pressure")
-    pt = _number(raw.get("tank_pressure", 0.0), source, "tank_pressure")
-    reg = _number(raw.get("valve_regularization", 0.0), source, "valve_regularization")
+    b = parse_number(raw["bulk_modulus"], source, "bulk_modulus")
+    slope = parse_number(raw.get("bulk_modulus_slope", 0.0), source, "bulk_modulus_slope")
+    ps = parse_number(raw["supply_pressure"], source, "supply_pressure")
+    pt = parse_number(raw.get("tank_pressure", 0.0), source, "tank_pressure")
+    reg = parse_number(raw.get("valve_regularization", 0.0), source, "valve_regularization")
     check_fluid_numbers(b, slope, ps, pt, reg, source)
     circuit = {f.name: (None if f.optional and raw[f.name] in (None, "none", "None") else
-                        _number(raw[f.name], source, f.name)) for f in CIRCUIT_FLUID_FIELDS if f.name in raw}
+                        parse_number(raw[f.name], source, f.name)) for f in CIRCUIT_FLUID_FIELDS if f.name in raw}
     check_circuit_numbers(circuit, ps, pt, source)
     # None: the URDF's <dynamics damping> per joint (documented in docs/annotations.md).
-    damping = None if raw.get("joint_damping") is None else _number(raw["joint_damping"], source, "joint_damping")
+    damping = None if raw.get("joint_damping") is None else parse_number(raw["joint_damping"], source, "joint_damping")
     if damping is not None and damping < 0:
         raise AnnotationError(f"{source}: `joint_damping` must be >= 0, got {damping:g}.")
     if damping is not None:
@@ -357,7 +357,7 @@ def spec_from_mapping(raw: dict[str, Any], source: str) -> HydraulicsSpec:
         val = raw.get(key, {}) or {}
         if not isinstance(val, dict):
             raise AnnotationError(f"{source}: `{key}` must be a table of joint name -> number, got {val!r}.")
-        return {str(k): _number(v, f"{source} [{key}]", str(k)) for k, v in val.items()}
+        return {str(k): parse_number(v, f"{source} [{key}]", str(k)) for k, v in val.items()}
 
     nominal = _nominal_table(raw.get("nominal", {}), source)
     per_joint = table("damping")
@@ -411,9 +411,9 @@ def _nominal_table(val: Any, source: str) -> dict[str, float | tuple[float, ...]
             if not parts:
                 raise AnnotationError(f"{where}: joint '{name}' has an empty list; give a number (1-DOF or "
                                       "continuous joint) or 7 numbers (free-flyer: x y z qx qy qz qw).")
-            out[name] = tuple(check_range(_number(x, where, name), where, name, limit="nominal") for x in parts)
+            out[name] = tuple(check_range(parse_number(x, where, name), where, name, limit="nominal") for x in parts)
         else:
-            out[name] = check_range(_number(parts, where, name), where, name, limit="nominal")
+            out[name] = check_range(parse_number(parts, where, name), where, name, limit="nominal")
     return out
 
 

@@ -96,7 +96,7 @@ ERD_NAMES = {
 }
 
 
-def _erd_relative(ref: str) -> str | None:
+def erd_relative(ref: str) -> str | None:
     """``<path>`` under example-robot-data's ``robots/`` for a robot name or a path, or None if unknown.
 
     ``ref`` is a name (``"panda"``, ``"ur5"``), a path (``"panda_description/urdf/panda.urdf"``),
@@ -118,7 +118,7 @@ def example_robot_data_urdf(ref: str) -> Path:
     RobotNotFoundError
         example-robot-data is not installed, or has no such robot.
     """
-    rel = _erd_relative(ref)
+    rel = erd_relative(ref)
     if rel is None:
         robots = example_robot_data_share() / "example-robot-data" / "robots"
         raise RobotNotFoundError(
@@ -128,16 +128,16 @@ def example_robot_data_urdf(ref: str) -> Path:
     return example_robot_data_share() / "example-robot-data" / "robots" / rel
 
 
-def _resolve_urdf_reference(ref: str, relative_to: Path) -> tuple[Path, list[str]]:
+def resolve_urdf_reference(ref: str, relative_to: Path) -> tuple[Path, list[str]]:
     if ref.startswith(ERD_PREFIX):
         return example_robot_data_urdf(ref), [str(example_robot_data_share())]
     path = (relative_to / ref).resolve()
     return path, [str(path.parent)]
 
 
-def _erd_name_available(key: str) -> bool:
+def erd_name_available(key: str) -> bool:
     """True if ``key`` names an example-robot-data robot (False when it is not installed)."""
     try:
-        return _erd_relative(key) is not None
+        return erd_relative(key) is not None
     except RobotNotFoundError:
         return False

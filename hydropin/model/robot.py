@@ -28,20 +28,20 @@ from hydropin.io.annotations import (
     AttachmentSpec,
     CylinderSpec,
     HydraulicsSpec,
-    _number,
     flow_coefficient_from_rating,
+    parse_number,
     read_sidecar,
     read_urdf_annotations,
 )
 from hydropin.io.locate import (  # noqa: F401 (re-exported)
     ERD_ENV,
     ERD_PREFIX,
-    _erd_name_available,
-    _erd_relative,
-    _resolve_urdf_reference,
     bundled_robots,
+    erd_name_available,
+    erd_relative,
     example_robot_data_share,
     example_robot_data_urdf,
+    resolve_urdf_reference,
     robots_dir,
 )
 from hydropin.model.circuit import Circuit, circuit_of
@@ -49,11 +49,11 @@ from hydropin.model.validation import (  # noqa: F401 (re-exported)
     LIMIT_TOLERANCE,
     PRESSURE_MARGIN,
     SUPPLY_WARN_RANGE,
-    _check_mass_matrix,
-    _check_model,
-    _validate_cylinder_numbers,
+    check_mass_matrix,
+    check_model,
     check_pressures,
     links_of,
+    validate_cylinder_numbers,
     validate_robot,
     warn_suspicious,
 )
@@ -537,12 +537,12 @@ class Robot:
                 cyl = _resolve_cylinder(self.model, spec, self.q_nominal, self.source, oMi=oMi, anchors=anchors)
                 # what validate_robot checks of a resolved cylinder: the spec's numbers (copied
                 # unchanged) and the mid-stroke length, so the spec needs no check of its own ...
-                _validate_cylinder_numbers(cyl, where, points_only=_POINT_KEYS.issuperset(
+                validate_cylinder_numbers(cyl, where, points_only=_POINT_KEYS.issuperset(
                     END_ALIASES.get(k, k) for k in ch))
             except Exception:
                 # ... except for the message: replace_cylinder checks the spec first, so an invalid
                 # spec reports its own error; a valid one lets the resolve/cylinder error through.
-                _validate_cylinder_numbers(spec, where)
+                validate_cylinder_numbers(spec, where)
                 raise
             cylinders[i] = cyl
         new = self._unchecked_variant({"cylinders": tuple(cylinders)})
@@ -681,7 +681,7 @@ class Robot:
                                  f"{sorted(allowed | {'base_point', 'rod_point'})}.")
         spec = dataclasses.replace(spec, **new) if new else spec
         if check:
-            _validate_cylinder_numbers(spec, f"robot '{self.name}'")
+            validate_cylinder_numbers(spec, f"robot '{self.name}'")
         return spec
 
     def with_fluid(self, **changes: Any) -> "Robot":
@@ -691,7 +691,7 @@ class Robot:
         if unknown:
             raise ModelError(f"unknown fluid field(s) {unknown}; allowed: {allowed}.")
         optional = {f.name for f in FLUID_FIELDS if f.optional}
-        values = {k: None if (v is None and k in optional) else _number(v, f"robot '{self.name}': fluid", k,
+        values = {k: None if (v is None and k in optional) else parse_number(v, f"robot '{self.name}': fluid", k,
                                                                          error=ModelError)
                   for k, v in changes.items()}
         fluid = dataclasses.replace(self.fluid, **values)
@@ -1286,7 +1286,7 @@ def _build(urdf_path: Path, package_dirs: Sequence[str], spec: HydraulicsSpec, n
             pin.buildModelFromXML(text)
     except (RuntimeError, ValueError) as exc:
         raise ModelError(f"{urdf_path}: Pinocchio could not build the model: {exc}") from None
-    _check_model(model, str(urdf_path))
+    check_model(model, str(urdf_path))
     q_nom = default_nominal(model)
     for joint, value in spec.nominal.items():
         if joint == "root_joint" and spec.floating_base and not floating_base:
@@ -1325,9 +1325,9 @@ def _build(urdf_path: Path, package_dirs: Sequence[str], spec: HydraulicsSpec, n
     if spec.end_effector is not None and not model.existFrame(spec.end_effector):
         frames = sorted({f.name for f in model.frames})
         raise AnnotationError(f"{source}: unknown end_effector frame '{spec.end_effector}'; frames: {frames}.")
-    _check_mass_matrix(model, q_nom, str(urdf_path))
+    check_mass_matrix(model, q_nom, str(urdf_path))
     for c in spec.cylinders:
-        _validate_cylinder_numbers(c, source)
+        validate_cylinder_numbers(c, source)
     cylinders = tuple(_resolve_cylinder(model, c, q_nom, source) for c in spec.cylinders)
     fluid = Fluid(spec.bulk_modulus, spec.supply_pressure, spec.tank_pressure, spec.bulk_modulus_slope,
                   spec.valve_regularization, **spec.circuit)
@@ -1415,7 +1415,7 @@ def load_robot(robot: str | os.PathLike, annotations: str | os.PathLike | None =
     if key.startswith(ERD_PREFIX):
         path = example_robot_data_urdf(key)
         erd_dirs = [str(example_robot_data_share())]
-        origin_robot = ERD_PREFIX + _erd_relative(key)
+        origin_robot = ERD_PREFIX + erd_relative(key)
         shown = key
     elif path.exists():
         origin_robot, shown = str(path.resolve()), key
@@ -1424,10 +1424,10 @@ def load_robot(robot: str | os.PathLike, annotations: str | os.PathLike | None =
         if key in bundled:
             path, name = bundled[key], key
             origin_robot, shown = key, key
-        elif _erd_name_available(key):
+        elif erd_name_available(key):
             path = example_robot_data_urdf(key)
             erd_dirs = [str(example_robot_data_share())]
-            origin_robot = ERD_PREFIX + _erd_relative(key)
+            origin_robot = ERD_PREFIX + erd_relative(key)
             shown = key
         else:
             raise RobotNotFoundError(
@@ -1446,7 +1446,7 @@ def load_robot(robot: str | os.PathLike, annotations: str | os.PathLike | None =
         if sidecar.urdf is None:
             raise AnnotationError(f"{path}: a sidecar loaded on its own needs `urdf = \"...\"` naming the URDF it "
                                   "annotates.")
-        urdf_path, dirs = _resolve_urdf_reference(sidecar.urdf, path.parent)
+        urdf_path, dirs = resolve_urdf_reference(sidecar.urdf, path.parent)
         if name is None and path.name.endswith(".hydro.toml"):
             name = path.name[: -len(".hydro.toml")]
     else:

@@ -29,7 +29,7 @@ __all__ = ["PRESSURE_MARGIN", "LIMIT_TOLERANCE", "SUPPLY_WARN_RANGE", "check_pre
            "warn_suspicious", "check_model", "check_mass_matrix", "validate_cylinder_numbers"]
 
 
-def _validate_cylinder_numbers(s: CylinderSpec | Any, where: str, *, points_only: bool = False) -> None:
+def validate_cylinder_numbers(s: CylinderSpec | Any, where: str, *, points_only: bool = False) -> None:
     """Type, sign, plausible range (unit in the message) of every number of a cylinder, head area below
     cap area, attachment points within reach; the rules of annotation files (:mod:`annotations`).
 
@@ -111,7 +111,7 @@ def check_pressures(robot, p_cap: np.ndarray, p_head: np.ndarray) -> None:
                              f"{beta[i]:.4g} Pa is not > 0; raise the pressure or `bulk_modulus`.")
 
 
-def _unlimited(lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+def unlimited_mask(lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
     """Joints without usable limits: lower = upper = 0 (URDF without <limit>), non-finite, or huge."""
     return ((lower == 0) & (upper == 0)) | ~np.isfinite(lower) | ~np.isfinite(upper) | (np.abs(lower) > 1e300)
 
@@ -138,7 +138,7 @@ def validate_robot(robot) -> None:
                           fl.tank_pressure, f"{where}: fluid", error=ModelError)
 
     for c in robot.cylinders:
-        _validate_cylinder_numbers(c, where)
+        validate_cylinder_numbers(c, where)
     model = robot.model
     d = robot.joint_damping
     if not isinstance(d, np.ndarray) or d.shape != (model.nv,) or not np.issubdtype(d.dtype, np.number) \
@@ -157,7 +157,7 @@ def validate_robot(robot) -> None:
     except StateError as exc:
         raise ModelError(f"{where}: `q_nominal`: {exc}") from None
     lower, upper = np.asarray(model.lowerPositionLimit), np.asarray(model.upperPositionLimit)
-    free = _unlimited(lower, upper)
+    free = unlimited_mask(lower, upper)
     # unlimited entries (a free-flyer's ±1.8e308) left out of the span first: upper − lower would overflow
     tol = LIMIT_TOLERANCE * np.maximum(1.0, np.abs(np.where(free, 0.0, upper) - np.where(free, 0.0, lower)))
     out = np.flatnonzero(~free & ((q < lower - tol) | (q > upper + tol)))
@@ -218,7 +218,7 @@ MULTI_COORDINATE_JOINTS = frozenset({"JointModelRUBX", "JointModelRUBY", "JointM
                                      "JointModelSpherical"})
 
 
-def _check_model(model, source: str) -> None:
+def check_model(model, source: str) -> None:
     """Joint types, finite and plausible placements, physical inertias (mass >= 0, a positive
     semi-definite rotational inertia).
 
@@ -267,7 +267,7 @@ def _check_model(model, source: str) -> None:
             )
 
 
-def _check_mass_matrix(model, q: np.ndarray, source: str) -> None:
+def check_mass_matrix(model, q: np.ndarray, source: str) -> None:
     """Refuse a model whose joint-space mass matrix M(q_nominal) is singular: a joint that moves no
     mass or inertia (a massless moving link) makes the dynamics undefined (NaN accelerations)."""
     if model.nv == 0:
@@ -290,7 +290,3 @@ def _check_mass_matrix(model, q: np.ndarray, source: str) -> None:
         )
 
 
-#: Public names of the checks (the underscore names are kept for the callers in robot.py).
-validate_cylinder_numbers = _validate_cylinder_numbers
-check_model = _check_model
-check_mass_matrix = _check_mass_matrix

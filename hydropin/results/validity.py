@@ -41,7 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hydropin.errors import warn as _warn
-from hydropin.model.validation import LIMIT_TOLERANCE, _unlimited
+from hydropin.model.validation import LIMIT_TOLERANCE, unlimited_mask
 from hydropin.physics import hydraulics
 from hydropin.physics.batch_kinematics import batch_kinematics
 from hydropin.physics.xp import NUMPY
@@ -241,7 +241,7 @@ def _dead_point_finding(robot, t, G) -> Finding | None:
 def _joint_limit_finding(robot, t, q) -> Finding | None:
     model = robot.model
     lower, upper = np.asarray(model.lowerPositionLimit), np.asarray(model.upperPositionLimit)
-    free = _unlimited(lower, upper)
+    free = unlimited_mask(lower, upper)
     tol = LIMIT_TOLERANCE * np.maximum(1.0, np.abs(np.where(free, 0.0, upper) - np.where(free, 0.0, lower)))
     mask = ~free & ((q < lower - tol) | (q > upper + tol))
     hit = _first(mask)
@@ -306,7 +306,7 @@ def _check_plan(robot) -> dict:
     relief = getattr(fl, "relief_pressure", None)
     model = robot.model
     lower, upper = np.asarray(model.lowerPositionLimit, float), np.asarray(model.upperPositionLimit, float)
-    free = _unlimited(lower, upper)
+    free = unlimited_mask(lower, upper)
     tol = LIMIT_TOLERANCE * np.maximum(1.0, np.abs(np.where(free, 0.0, upper) - np.where(free, 0.0, lower)))
     half = 0.5 * np.asarray(robot.params.stroke, float)
     x0, p0, s0 = nq, nq + m, nq + 3 * m

@@ -29,11 +29,11 @@ from hydropin.engines.compiled.driver import DRIVER_VERSION, render_driver, rend
 from hydropin.engines.compiled.kernel_cache import (  # noqa: F401 (re-exported)
     KEY_FILE,
     KernelLoadError,
-    _load_kernel,
-    _load_library,
-    _seal,
-    _symbols,
     cache_dir,
+    kernel_symbols,
+    load_kernel,
+    load_library,
+    seal_file,
     signing_key,
 )
 from hydropin.engines.watch import WATCH_STATS
@@ -78,8 +78,8 @@ class CompiledKernel:
 
     def __init__(self, path: Path, nx: int, nu: int, np_: int):
         self.path = Path(path)
-        lib = _load_library(self.path)
-        f_nx, f_nu, f_np, _, _, f_nw = _symbols(lib, self.path, ("hp_nx", "hp_nu", "hp_np", "hp_simulate",
+        lib = load_library(self.path)
+        f_nx, f_nu, f_np, _, _, f_nw = kernel_symbols(lib, self.path, ("hp_nx", "hp_nu", "hp_np", "hp_simulate",
                                                                   "hp_eval_rhs", "hp_watch_n"))
         sizes = (f_nx(), f_nu(), f_np())
         if sizes != (nx, nu, np_):
@@ -342,7 +342,7 @@ def _compile(so: Path, f, driver_files: dict[str, str], compiler: str | None) ->
         res = subprocess.run(cmd, cwd=tmp, capture_output=True, text=True)
         if res.returncode != 0:
             raise SimulationError(f"compiling the kernel failed ({' '.join(cmd)}):\n{res.stderr[-4000:]}")
-        _seal(out)
+        seal_file(out)
         os.replace(out, so)  # atomic: concurrent builders never see a half-written file
 
 
@@ -419,7 +419,7 @@ def build_kernel(key: str, make_function, *, nx: int, nu: int, np_: int, nq: int
                                         m_stroke=m_stroke, n_check=n_check, n_watch=n_watch,
                                         with_update=make_update is not None, **size), compiler)
 
-    kernel, built = _load_kernel(so, build, lambda: CompiledKernel(so, nx, nu, np_))
+    kernel, built = load_kernel(so, build, lambda: CompiledKernel(so, nx, nu, np_))
     kernel.built = built
     with _lock:
         _loaded[key] = kernel
@@ -431,8 +431,8 @@ class EvalKernel:
 
     def __init__(self, path: Path, nx: int, nu: int, np_: int, nout: int):
         self.path = Path(path)
-        lib = _load_library(self.path)
-        fns = _symbols(lib, self.path, ("hp_nx", "hp_nu", "hp_np", "hp_nout", "hp_eval_many"))
+        lib = load_library(self.path)
+        fns = kernel_symbols(lib, self.path, ("hp_nx", "hp_nu", "hp_np", "hp_nout", "hp_eval_many"))
         sizes = tuple(f() for f in fns[:4])
         if sizes != (nx, nu, np_, nout):
             raise KernelLoadError(f"cached evaluator {self.path} has sizes (nx, nu, np, nout) = {sizes}, expected "
@@ -473,7 +473,7 @@ def build_eval_kernel(key: str, make_function, *, nx: int, nu: int, np_: int, no
         _compile(so, f, render_eval(nx=nx, nu=nu, np_=np_, nout=nout, fname=f.name(), sz_arg=f.sz_arg(),
                                     sz_res=f.sz_res(), sz_iw=f.sz_iw(), sz_w=f.sz_w()), compiler)
 
-    kernel, _ = _load_kernel(so, build, lambda: EvalKernel(so, nx, nu, np_, nout))
+    kernel, _ = load_kernel(so, build, lambda: EvalKernel(so, nx, nu, np_, nout))
     with _lock:
         _loaded[key] = kernel
     return kernel

@@ -276,7 +276,7 @@ def _mac(body: bytes) -> bytes:
     return hmac.new(signing_key(), body, hashlib.sha256).digest()
 
 
-def _seal(path: Path) -> None:
+def seal_file(path: Path) -> None:
     """Append the signed trailer to a freshly linked library (before it is renamed into place)."""
     data = path.read_bytes()
     with open(path, "ab") as fh:
@@ -355,7 +355,7 @@ class KernelLoadError(SimulationError):
     """A cached library that cannot be used (unsigned, unloadable, missing symbols, other sizes)."""
 
 
-def _load_library(path: Path):
+def load_library(path: Path):
     """dlopen ``path`` only after verifying, on the very bytes that get mapped, that this user built
     it: the file is opened once, its signature checked through that descriptor, and the descriptor
     (``/proc/self/fd/N`` on Linux) is what dlopen maps, so the file cannot be swapped in between."""
@@ -387,7 +387,7 @@ def _load_library(path: Path):
         os.close(fd)
 
 
-def _symbols(lib, path: Path, names: tuple[str, ...]):
+def kernel_symbols(lib, path: Path, names: tuple[str, ...]):
     """The functions ``names`` of ``lib``; a missing one is a KernelLoadError, never an AttributeError."""
     try:
         return [getattr(lib, n) for n in names]
@@ -450,7 +450,7 @@ def _ensure_library(so: Path, build) -> bool:
     return False
 
 
-def _load_kernel(so: Path, build, load):
+def load_kernel(so: Path, build, load):
     """``load()`` the library at ``so`` (built on demand); one rebuild when a cached file turns out to
     be unusable (unsigned, other sizes, missing functions). Returns (kernel, built)."""
     built = _ensure_library(so, build)

@@ -97,7 +97,7 @@ class _Loop(Controller):
         model = robot.model
         if self.space == "joint":
             if self.joints is None:
-                names = _spanned_joints(robot)
+                names = spanned_joints(robot)
             else:
                 names = self.joints
             sel = []
@@ -355,7 +355,7 @@ class ForceController(_Loop):
         return u, [dI[i] for i in range(n)] + rates_outer
 
 
-def _spanned_joints(robot) -> list[str]:
+def spanned_joints(robot) -> list[str]:
     """1-DOF joints some cylinder moves (a non-zero column of G at the nominal posture)."""
     from hydropin.physics.kinematics import cylinder_kinematics
 
