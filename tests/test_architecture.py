@@ -116,3 +116,14 @@ def test_the_rule_catches_an_upward_import():
         assert LAYERS.index(layer_of(target)) > LAYERS.index(layer_of(module_name(fake))), text
     (line, target, names), = list(imports_of(fake, "from hydropin.physics.xp import _private\n"))
     assert names == ["_private"]
+
+
+def test_every_imported_module_exists():
+    # A module moved between layers leaves relative or absolute imports of its old place behind.
+    missing = []
+    for path in SOURCES:
+        for line, target, _ in imports_of(path):
+            sub = PKG.parent.joinpath(*target.split("."))
+            if not (sub.with_suffix(".py").is_file() or (sub / "__init__.py").is_file()):
+                missing.append(f"{path.relative_to(PKG.parent)}:{line} imports {target}, which does not exist")
+    assert not missing, "\n".join(missing)

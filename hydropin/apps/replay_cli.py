@@ -196,7 +196,7 @@ def run(args: argparse.Namespace) -> int:
     if args.html is None and not args.serve:
         raise VizError("replay: nothing to do: pass --html OUT.html and/or --serve")
     if args.html is not None:
-        from .recorder import check_output_path  # imports meshcat: only when an HTML file is asked for
+        from hydropin.viz.recorder import check_output_path  # imports meshcat: only when an HTML file is asked for
 
         check_output_path(args.html)  # before loading and recording
     robot, traj = _load(args)
