@@ -40,7 +40,7 @@ from hydropin.viz import VizError, recorder, scene
 from hydropin.viz.testing import require_browser, synthetic_trajectory
 
 REPO = Path(__file__).resolve().parents[1]
-PAPER_URDF = REPO / "robots" / "paper_2dof.urdf"
+PAPER_URDF = REPO / "hydropin" / "robots" / "paper_2dof.urdf"
 
 #: Names that would break out of a <script>, an attribute or element text if written unescaped.
 #: Each payload, if it ran, would set window.__pwned or change document.title.

@@ -189,7 +189,7 @@ def _module_name(path: Path, roots: dict[str, Path]) -> str:
 
 
 def test_no_import_cycles_in_hydropin_and_viz():
-    roots = {"hydropin.viz": ROOT / "viz", "hydropin.robots": ROOT / "robots", "hydropin": ROOT / "hydropin"}
+    roots = {"hydropin": ROOT / "hydropin"}   # viz/ and robots/ are inside the package
     files = [p for root in roots.values() for p in root.rglob("*.py")]
     modules = {_module_name(p, roots): p for p in files}
     graph = {}

@@ -22,15 +22,6 @@ ERD_ENV = "HYDROPIN_EXAMPLE_ROBOT_DATA"
 
 def robots_dir() -> Path:
     """Folder of the bundled robots (package data ``hydropin.robots``)."""
-    try:
-        from importlib.resources import files
-
-        path = Path(str(files("hydropin.robots")))
-        if path.is_dir():
-            return path
-    except (ModuleNotFoundError, TypeError):
-        pass
-    # Running from a source checkout without installation: robots/ sits next to hydropin/.
     return Path(__file__).resolve().parent.parent / "robots"
 
 
