@@ -240,7 +240,7 @@ def test_c_sources_compile_clean_with_all_warnings(paper, tmp_path):
     import subprocess
 
     from hydropin.engines.compiled.codegen import find_compiler
-    from hydropin.engines.compiled.driver import C_SOURCES, render_driver, render_eval
+    from hydropin.engines.compiled.driver import C_DIR, C_SOURCES, render_driver, render_eval
     from hydropin.engines.compiled.rhs import build_rhs_function
 
     cc = find_compiler()
@@ -259,7 +259,7 @@ def test_c_sources_compile_clean_with_all_warnings(paper, tmp_path):
                                    **{f"sz_{k}": getattr(f, f"sz_{k}")() for k in ("arg", "res", "iw", "w")})),
     }
     assert {files["hp_driver.c"] for _, files in builds.values()} == {
-        (Path(hp.engines._codegen_driver.__file__).parent / "c" / name).read_text() for name in C_SOURCES}
+        (C_DIR / name).read_text() for name in C_SOURCES}
     for label, (functions, files) in builds.items():
         d = tmp_path / label
         d.mkdir()

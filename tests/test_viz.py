@@ -6,7 +6,6 @@ import json
 import re
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -205,7 +204,7 @@ def test_error_bad_options(paper, paper_traj, tmp_path, fps, speed, match):
 
 
 def test_error_missing_mesh(tmp_path):
-    src = Path(hp.robot.robots_dir()) / "arm_1dof.urdf"
+    src = hp.bundled_robots()["arm_1dof"]
     text = src.read_text()
     mesh = '<geometry><mesh filename="package://nowhere_description/meshes/missing.stl"/></geometry>'
     text = re.sub(r"<geometry>\s*<box[^>]*/>\s*</geometry>", mesh, text, count=1)

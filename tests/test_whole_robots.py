@@ -19,6 +19,7 @@ from test_floating_base import MIMIC_URDF, _pendulum_sidecar
 
 import hydropin as hp
 from hydropin.apps.quadruped import HYQ_FEET, hyq, leg_controller, squat_targets
+from hydropin.physics.plant.elements import elements_of
 from hydropin.physics.plant.environment import MimicCoupling
 
 
@@ -41,7 +42,7 @@ def test_mimic_joint_follows_its_joint(tmp_path):
     path = tmp_path / "mimic2.urdf"
     path.write_text(MIMIC_URDF, encoding="utf-8")
     robot = hp.load_robot(path)
-    assert any(isinstance(e, MimicCoupling) for e in hp.elements.elements_of(robot))
+    assert any(isinstance(e, MimicCoupling) for e in elements_of(robot))
     q0 = np.array([0.1, 0.2])
     x0 = robot.rest_state(q0, strict=False)
     te = np.linspace(0, 0.5, 51)
@@ -136,7 +137,7 @@ def test_panda_fingers_follow_their_mimic(tmp_path):
     path = tmp_path / "panda.hydro.toml"
     path.write_text(PANDA_SIDECAR)
     robot = hp.load_robot(path)
-    assert any(isinstance(e, MimicCoupling) for e in hp.elements.elements_of(robot))
+    assert any(isinstance(e, MimicCoupling) for e in elements_of(robot))
     servo = hp.environment.joint_servo(["panda_finger_joint1"], kp=200.0, kd=5.0, reference=[0.03])
     robot = robot.with_environment(servo)
     model = robot.model
