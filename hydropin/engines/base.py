@@ -25,26 +25,19 @@ from typing import Any, Callable
 
 import numpy as np
 
-__all__ = ["Engine", "RawRun", "RunOptions", "Stats", "STATUS_TEXT", "failure_message", "DEFAULT_DT", "fixed_grid",
-           "MAX_OUTPUT_BYTES"]
+from hydropin.engines.abi import STATS_COLUMNS, STATUS_TEXT, Status
+
+__all__ = ["Engine", "RawRun", "RunOptions", "Stats", "Status", "STATUS_TEXT", "failure_message", "DEFAULT_DT",
+           "fixed_grid", "MAX_OUTPUT_BYTES"]
 
 #: Default step of the fixed-step methods [s].
 DEFAULT_DT = 1e-5
 #: Largest output an engine is asked to hold (states and derived arrays), bytes.
 MAX_OUTPUT_BYTES = 2 * 1024 ** 3
 
-#: Status codes of a run (shared by every engine).
-STATUS_TEXT = {
-    0: "finished",
-    -1: "the maximum number of steps (max_steps) was reached",
-    -2: "the step size fell below the minimum",
-    -3: "the state became non-finite",
-    -4: "the output buffer was too small",
-    -6: "a piston left its stroke",
-    -7: "interrupted (Ctrl-C, SIGTERM or the wall-clock budget)",
-    -8: "the design is invalid (not run)",
-    -9: "out of memory",
-}
+# The status codes of a run and their messages (shared by every engine and the C loop) are the table
+# hydropin.engines.abi.Status; STATUS_TEXT maps each code to its message.
+_N_COUNTS = len(STATS_COLUMNS)
 
 
 @dataclass
@@ -55,11 +48,11 @@ class Stats:
     ----------
     rhs_count, steps, rejected_steps, jacobian_count : int
     status : int
-        0 finished; see :data:`STATUS_TEXT`.
+        A :class:`hydropin.engines.abi.Status` code (0 finished; messages: :data:`STATUS_TEXT`).
     outputs : int
         Output samples written.
     fail_cylinder : int
-        Cylinder that left its stroke (status -6), else -1.
+        Cylinder that left its stroke (``Status.STROKE``), else -1.
     t_stop : float [s]
         Time reached (the duration unless the run failed; NaN when the solver did not say).
     """
@@ -75,17 +68,18 @@ class Stats:
     #: What exactly was not finite, when the engine knows.
     detail: str = ""
 
-    #: Columns of the compiled loop's statistics rows, in order.
-    ROW = ("rhs_count", "steps", "rejected_steps", "status", "outputs", "jacobian_count", "fail_cylinder", "t_stop")
+    #: Columns of the compiled loop's statistics rows (:data:`hydropin.engines.abi.STATS_COLUMNS`) and the time
+    #: reached, in order.
+    ROW = (*STATS_COLUMNS, "t_stop")
 
     @classmethod
     def from_row(cls, row) -> "Stats":
-        """From one row of the compiled loop's statistics (columns :data:`ROW`)."""
-        return cls(*[int(row[i]) for i in range(7)], float(row[7]))
+        """From one row of the compiled loop's statistics (columns :data:`ROW`, the first fields in order)."""
+        return cls(*[int(row[i]) for i in range(_N_COUNTS)], float(row[_N_COUNTS]))
 
     @property
     def ok(self) -> bool:
-        return self.status == 0
+        return self.status == Status.OK
 
 
 @dataclass
@@ -209,15 +203,16 @@ class Engine:
 
 
 def failure_message(robot, method: str, engine: str, st: Stats, who: str = "") -> str:
-    """Why one design failed, from its :class:`Stats` (with the fix)."""
+    """Why one design failed, from its :class:`Stats` (with the fix); every status of
+    :class:`hydropin.engines.abi.Status` has a message, an unknown code says so."""
     code, t_stop = st.status, st.t_stop
     where = f"'{robot.name}'{who}"
     on = f"engine='{engine}'"
     if not np.isfinite(t_stop):  # the casadi fallback's CVODES does not report where it gave up
-        return (f"{method} on {on} (casadi fallback, CVODES) failed for {where}: {STATUS_TEXT.get(code, code)}"
+        return (f"{method} on {on} (casadi fallback, CVODES) failed for {where}: {_text(code)}"
                 " or the solver gave up, usually at a singularity (a piston at an end cap); reduce the input amplitude "
                 "or the duration, or install a C compiler for the compiled loop's diagnostics.")
-    if code == -6:
+    if code == Status.STROKE:
         i = st.fail_cylinder
         name = robot.cylinders[i].name if 0 <= i < robot.m else f"#{i}"
         cyl = robot.cylinders[i] if 0 <= i < robot.m else None
@@ -233,25 +228,29 @@ def failure_message(robot, method: str, engine: str, st: Stats, who: str = "") -
                 "its end cap, and its end stop is switched off, end_stop_stiffness = 0). Reduce the input amplitude "
                 "or the duration, start closer to mid-stroke, or change the design (stroke, mid_length, attachment "
                 "points).")
-    if code == -3 and st.detail:
+    if code == Status.NON_FINITE and st.detail:
         return (f"the state derivative of {where} is {st.detail}; this is the model or the initial state, not the "
                 "step size: fix the named links, cylinders or values.")
-    if code == -3 and t_stop == 0.0:
+    if code == Status.NON_FINITE and t_stop == 0.0:
         return (f"the state derivative of {where} is not finite at t = 0 (a moving link without mass or inertia, a "
                 "chamber volume at or below zero, or a non-finite design number); this is the model or the initial "
                 "state, not the step size.")
-    if code == -3:
+    if code == Status.NON_FINITE:
         return (f"the simulation of {where} produced non-finite values at t = {t_stop:.6g} s (a pressure blow-up or a "
                 "piston at its stroke end); reduce `dt`/`rtol`, the input amplitude, or the duration.")
-    if code == -1:
+    if code == Status.MAX_STEPS:
         return (f"{method} on {on} stopped at t = {t_stop:.6g} s for {where}: the maximum number of steps "
                 f"(max_steps) was reached after {st.steps} steps; raise `max_steps`, loosen `rtol`/`atol`, "
                 "or use method='ROS23' (engine='compiled') if the run is stiff.")
-    if code == -2:
+    if code == Status.STEP_UNDERFLOW:
         return (f"{method} on {on} failed at t = {t_stop:.6g} s for {where}: the step size fell below "
                 "the minimum (10 ulp of t), usually a state approaching a singularity (a piston at an end cap, "
                 "a chamber volume near zero); reduce the input amplitude, or loosen `rtol`/`atol`.")
-    if code == -7:
+    if code == Status.INTERRUPTED:
         return (f"the simulation of {where} was interrupted at t = {t_stop:.6g} s (Ctrl-C, SIGTERM or the "
                 "`max_wall_time` budget); raise `max_wall_time` or shorten the run.")
-    return f"{method} on {on} failed at t = {t_stop:.6g} s for {where}: {STATUS_TEXT.get(code, code)} (status {code})."
+    return f"{method} on {on} failed at t = {t_stop:.6g} s for {where}: {_text(code)} (status {code})."
+
+
+def _text(code: int) -> str:
+    return STATUS_TEXT.get(code, f"an unknown status {code} (a kernel of another hydropin version?)")

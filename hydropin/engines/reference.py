@@ -16,6 +16,7 @@ from typing import Callable, NamedTuple
 import numpy as np
 import pinocchio as pin
 
+from hydropin.engines.abi import Status
 from hydropin.engines.base import Engine, RawRun, RunOptions, Stats, fixed_grid
 from hydropin.engines.integrators import FIXED_STEP, FIXED_STEP_METHODS, SCIPY_METHODS, hermite
 from hydropin.errors import HydropinError, OptionError, SimulationError
@@ -240,7 +241,7 @@ class _Watch:
     def __call__(self, t: float) -> None:
         self.calls += 1
         if self.calls & 63 == 0 and time.monotonic() > self.deadline:
-            raise _Stop(-7, t)
+            raise _Stop(Status.INTERRUPTED, t)
         if self.progress is not None:
             self.progress(t)
 
@@ -293,12 +294,12 @@ def _run_one(rhs: ReferenceRHS, y0: np.ndarray, options: RunOptions, t0: float =
     if m:
         r = rhs.stroke_ratio(y0)
         if not np.all(np.abs(r) < 1.0):
-            st.status, st.fail_cylinder, st.t_stop = -6, int(np.argmax(~(np.abs(r) < 1.0))), t0
+            st.status, st.fail_cylinder, st.t_stop = Status.STROKE, int(np.argmax(~(np.abs(r) < 1.0))), t0
             return (*_failed_output(options, y0, st, t0), y0)
     # A non-finite first derivative would make scipy's first step NaN and loop forever at t = nan.
     dx0 = rhs.evaluate(t0, y0).dx   # not counted: the integrator evaluates it again
     if not np.all(np.isfinite(dx0)):
-        st.status, st.t_stop = -3, t0
+        st.status, st.t_stop = Status.NON_FINITE, t0
         st.detail = non_finite_detail(rhs.robot, dx0)
         return (*_failed_output(options, y0, st, t0), y0)
 
@@ -324,7 +325,7 @@ def _run_one(rhs: ReferenceRHS, y0: np.ndarray, options: RunOptions, t0: float =
         finite = np.all(np.isfinite(yg), axis=1)
         if not finite.all():
             k = int(np.argmin(finite))
-            st.status, st.t_stop = -3, float(tg[k])
+            st.status, st.t_stop = Status.NON_FINITE, float(tg[k])
         t_out = tg if options.t_eval is None else options.t_eval
         y_out = yg if options.t_eval is None else hermite(tg, yg, dyg, t_out)
         if st.status:
@@ -354,11 +355,12 @@ def _run_one(rhs: ReferenceRHS, y0: np.ndarray, options: RunOptions, t0: float =
     st.jacobian_count = int(sol.njev)
     if sol.status == 1 and m:   # the stroke event fired
         r = rhs.stroke_ratio(sol.y_events[0][0])
-        st.status, st.fail_cylinder, st.t_stop = -6, int(np.argmax(np.abs(r))), float(sol.t_events[0][0])
+        st.status, st.fail_cylinder, st.t_stop = Status.STROKE, int(np.argmax(np.abs(r))), float(sol.t_events[0][0])
     elif sol.status < 0:
-        st.status, st.t_stop = (-3 if not np.all(np.isfinite(sol.y[:, -1])) else -2), float(sol.t[-1])
+        bad = Status.NON_FINITE if not np.all(np.isfinite(sol.y[:, -1])) else Status.STEP_UNDERFLOW
+        st.status, st.t_stop = bad, float(sol.t[-1])
     elif not np.all(np.isfinite(sol.y)):
-        st.status = -3
+        st.status = Status.NON_FINITE
         st.t_stop = float(sol.t[int(np.argmin(np.all(np.isfinite(sol.y), axis=0)))])
     if options.t_eval is None:
         return sol.t, sol.y.T, st, sol.y[:, -1]

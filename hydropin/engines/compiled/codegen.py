@@ -11,7 +11,6 @@ this user's signature): :mod:`hydropin.engines.compiled.kernel_cache`. Cache fol
 from __future__ import annotations
 
 import ctypes
-import functools
 import hashlib
 import os
 import platform
@@ -25,6 +24,19 @@ from pathlib import Path
 
 import numpy as np
 
+from hydropin.cache import Cache
+from hydropin.engines.abi import (
+    ABI_HASH,
+    EVAL_ARGS,
+    METHOD_CODES,
+    OPTION_FIELDS,
+    SIMULATE_ARGS,
+    STATS_COLUMNS,
+    WATCH_CODES,
+    Options,
+    Status,
+    argtypes,
+)
 from hydropin.engines.compiled.driver import DRIVER_VERSION, render_driver, render_eval
 from hydropin.engines.compiled.kernel_cache import (  # noqa: F401 (re-exported)
     KEY_FILE,
@@ -43,19 +55,19 @@ from hydropin.progress import announce
 __all__ = ["CompiledKernel", "KernelLoadError", "cache_dir", "signing_key", "find_compiler", "build_kernel",
            "METHOD_CODES"]
 
-METHOD_CODES = {"RK4": 0, "ABM4": 1, "RK45": 2, "RK23": 3, "ROS23": 4}
 COMPILE_FLAGS = ("-O2", "-fPIC", "-shared", "-fno-math-errno")
 
 _lock = threading.Lock()
 _loaded: dict[str, "CompiledKernel"] = {}
+_COMPILERS = Cache("engines.compiled.compiler", maxsize=8)
 
 
 def find_compiler() -> str | None:
     """Path of a C compiler (``$CC``, gcc, cc, clang) or None (memoised per ``$CC`` and ``$PATH``)."""
-    return _find_compiler(os.environ.get("CC"), os.environ.get("PATH"))
+    cc_env, path_env = os.environ.get("CC"), os.environ.get("PATH")
+    return _COMPILERS.get((cc_env, path_env), lambda: _find_compiler(cc_env, path_env))
 
 
-@functools.lru_cache(maxsize=8)
 def _find_compiler(cc_env: str | None, path_env: str | None) -> str | None:
     for name in (cc_env, "gcc", "cc", "clang"):
         if name:
@@ -63,6 +75,43 @@ def _find_compiler(cc_env: str | None, path_env: str | None) -> str | None:
             if path:
                 return path
     return None
+
+
+_char_at = ctypes.c_char.from_buffer
+_addressof = ctypes.addressof
+
+
+def address(a: np.ndarray) -> int:
+    """Address of the first byte of a C-contiguous array; the caller keeps ``a`` alive during the C call.
+
+    Through ctypes' buffer protocol, which costs a fraction of numpy's ``__array_interface__`` (the per-call
+    path takes several); read-only and empty arrays take numpy's.
+    """
+    try:
+        return _addressof(_char_at(a))
+    except (TypeError, ValueError, BufferError):
+        return a.__array_interface__["data"][0]
+
+
+def check_abi(lib, path: Path, layout: bool = True) -> None:
+    """Raise :class:`KernelLoadError` unless ``lib`` was compiled with this :mod:`hydropin.engines.abi`: the
+    header's hash and (``layout``) the offsets and size of ``hp_options_t`` as ctypes lays them out."""
+    (f_hash,) = kernel_symbols(lib, path, ("hp_abi_hash",))
+    f_hash.restype, f_hash.argtypes = ctypes.c_uint, []
+    got = f_hash()
+    if got != ABI_HASH:
+        raise KernelLoadError(f"cached kernel {path} was compiled against another interface (hp_abi.h hash "
+                              f"{got:08x}, expected {ABI_HASH:08x}); delete the file to rebuild it.")
+    if not layout:
+        return
+    (f_layout,) = kernel_symbols(lib, path, ("hp_options_layout",))
+    f_layout.restype, f_layout.argtypes = ctypes.c_long, [ctypes.c_void_p]
+    offsets = (ctypes.c_long * len(OPTION_FIELDS))()
+    size = f_layout(ctypes.addressof(offsets))
+    want = [getattr(Options, f.name).offset for f in OPTION_FIELDS]
+    if size != ctypes.sizeof(Options) or list(offsets) != want:
+        raise KernelLoadError(f"cached kernel {path} lays out hp_options_t as {list(offsets)} ({size} bytes), ctypes "
+                              f"as {want} ({ctypes.sizeof(Options)} bytes); delete the file to rebuild it.")
 
 
 class CompiledKernel:
@@ -81,38 +130,26 @@ class CompiledKernel:
         lib = load_library(self.path)
         f_nx, f_nu, f_np, _, _, f_nw = kernel_symbols(lib, self.path, ("hp_nx", "hp_nu", "hp_np", "hp_simulate",
                                                                   "hp_eval_rhs", "hp_watch_n"))
+        check_abi(lib, self.path)
         sizes = (f_nx(), f_nu(), f_np())
         if sizes != (nx, nu, np_):
             raise KernelLoadError(
                 f"cached kernel {self.path} has sizes (nx, nu, np) = {sizes}, "
                 f"expected {(nx, nu, np_)}; delete the file (or the cache folder) to rebuild it."
             )
-        # Raw addresses (c_void_p) rather than POINTER(c_double): ~10x cheaper per argument.
+        # Raw addresses (c_void_p) rather than POINTER(c_double): far cheaper per argument.
         dp = ctypes.c_void_p
-        lp = ctypes.c_void_p
         lib.hp_simulate.restype = ctypes.c_int
-        lib.hp_simulate.argtypes = [
-            ctypes.c_int, ctypes.c_long, dp, dp,
-            ctypes.c_double, ctypes.c_double, ctypes.c_double, ctypes.c_double, dp, ctypes.c_long,
-            ctypes.c_double, ctypes.c_double, ctypes.c_long,
-            ctypes.c_int, ctypes.c_long, dp,
-            ctypes.c_long, dp, dp, dp, lp, dp, ctypes.c_int, ctypes.c_double, ctypes.c_int, dp, ctypes.c_int,
-            ctypes.c_double,
-        ]
+        lib.hp_simulate.argtypes = argtypes(SIMULATE_ARGS)
         f_nw.restype = ctypes.c_int
         f_nw.argtypes = [ctypes.c_int]
-        #: Watched entries per level (0 none, 1 check, 2 full): rows of the summary tables.
-        self.watch_n = (0, f_nw(1), f_nw(2))
+        #: Watched entries per watch code (:data:`WATCH_CODES`): rows of the summary tables.
+        self.watch_n = tuple(f_nw(code) for code in sorted(WATCH_CODES.values()))
         lib.hp_eval_rhs.restype = ctypes.c_int
         lib.hp_eval_rhs.argtypes = [dp, dp, dp, dp]
         self._lib = lib
         self.nx, self.nu, self.np = nx, nu, np_
         self.built = False  # set by build_kernel: compiled by this process (else loaded from disk)
-
-    @staticmethod
-    def _ptr(a: np.ndarray) -> int:
-        # The caller keeps `a` alive (a local) for the duration of the C call.
-        return a.__array_interface__["data"][0]
 
     def eval_rhs(self, x: np.ndarray, u: np.ndarray, p: np.ndarray) -> np.ndarray:
         """One RHS evaluation ``xdot = f(x, u, p)`` (for tests), shape ``(nx,)``."""
@@ -123,7 +160,9 @@ class CompiledKernel:
             raise SimulationError(f"eval_rhs expects x ({self.nx},), u ({self.nu},), p ({self.np},); "
                                   f"got {x.shape}, {u.shape}, {p.shape}.")
         out = np.empty(self.nx)
-        self._lib.hp_eval_rhs(self._ptr(x), self._ptr(u), self._ptr(p), self._ptr(out))
+        status = self._lib.hp_eval_rhs(address(x), address(u), address(p), address(out))
+        if status != Status.OK:
+            raise SimulationError(f"eval_rhs failed: {Status(status).text} (status {status}).")
         return out
 
     def bind(self, method: str, p: np.ndarray, *, t0: float, t1: float, dt: float, rtol: float,
@@ -158,17 +197,17 @@ class CompiledKernel:
         atol : (nx,) array, or (B, nx) for per-design absolute tolerances
         t_eval : (N,) increasing array [s], or None
             Output times. None (adaptive methods only): every accepted step, at most
-            ``capacity`` points per design (status -4 beyond, with the count needed in stats).
+            ``capacity`` points per design (``Status.RECORD_FULL`` beyond, with the count needed in stats).
         t_stop : (B,) float array, optional
             Filled with the time each design reached (``t1`` unless it failed).
         irq_fd : int
             Read end of a non-blocking pipe that Python's signal handler writes to
-            (``signal.set_wakeup_fd``), or -1; the loop stops (status -7) when it becomes readable.
+            (``signal.set_wakeup_fd``), or -1; the loop stops (``Status.INTERRUPTED``) when it becomes readable.
         wall_budget : float [s]
-            Wall-clock budget of the call (status -7 beyond it).
-        watch : {0, 1, 2}
-            Reduce no / the check-level / all watched quantities over the output samples
-            (:mod:`hydropin.results.summary`).
+            Wall-clock budget of the call (``Status.INTERRUPTED`` beyond it).
+        watch : int
+            A code of :data:`hydropin.engines.abi.WATCH_CODES`: reduce no / the check-level / all watched
+            quantities over the output samples (:mod:`hydropin.results.summary`).
         keep_states : bool
             False (with ``t_eval`` and ``watch``): the samples of all designs go through one buffer and
             ``X`` is that (1, N, nx) buffer (the last design's samples); memory does not grow with B.
@@ -182,8 +221,8 @@ class CompiledKernel:
         X : (B, N, nx) array
             States (NaN where not reached after a failure).
         stats : (B, 7) int array
-            RHS evaluations, accepted steps, rejected steps, status code, number of outputs,
-            Jacobian evaluations, cylinder that left its stroke (status -6; else -1).
+            Columns :data:`hydropin.engines.abi.STATS_COLUMNS`: RHS evaluations, accepted steps, rejected steps,
+            status code, number of outputs, Jacobian evaluations, cylinder that left its stroke (else -1).
         summary : (B, W, len(WATCH_STATS)) array or None
             The reductions (``watch`` > 0 and the kernel has them).
         """
@@ -199,8 +238,9 @@ _LONG = np.int64 if ctypes.sizeof(ctypes.c_long) == 8 else np.int32   # the driv
 
 class KernelCall:
     """One setting of a :class:`CompiledKernel`'s loop, bound to its design parameters: called with the
-    initial states. Made by :meth:`CompiledKernel.bind`; it keeps its converted arrays alive, because the C
-    call reads them through raw addresses."""
+    initial states. Made by :meth:`CompiledKernel.bind`; the setting is one ``hp_options_t``
+    (:class:`hydropin.engines.abi.Options`), filled once and never written again (a call may run in
+    several threads at once), and it keeps the arrays the struct points to alive."""
 
     def __init__(self, kernel: CompiledKernel, method: str, p: np.ndarray, *, t0: float, t1: float, dt: float,
                  rtol: float, atol: np.ndarray, first_step: float, max_step: float, max_steps: int,
@@ -220,18 +260,18 @@ class KernelCall:
         if self.per_design and atol.shape != (B, nx):
             raise SimulationError(f"per-design `atol` must have shape ({B}, {nx}), got {atol.shape}.")
         self.data = np.ascontiguousarray(input_data if np.size(input_data) else np.zeros(1), dtype=float)
-        self.share = not keep_states and not self.record and watch in (1, 2)
-        self.nw = kernel.watch_n[watch] if watch in (1, 2) else 0
-        self.watch = int(watch if self.nw else 0)
-        ptr = CompiledKernel._ptr
-        # The arguments from the time span to the output times, in the driver's order, converted once.
-        self._head = (METHOD_CODES[method], B)
-        self._middle = (float(t0), float(t1), float(dt), float(rtol), ptr(self.atol), nx if self.per_design else 0,
-                        float(first_step), float(max_step), int(max_steps), int(input_kind), int(input_n),
-                        ptr(self.data))
-        self._t_eval = ptr(self.t_eval)
-        self._tail = (self.watch,)
-        self._period = float(sample_period)
+        watching = watch in _WATCHING
+        self.share = not keep_states and not self.record and watching
+        self.nw = kernel.watch_n[watch] if watching else 0
+        self.watch = int(watch if self.nw else WATCH_CODES[None])
+        self.options = Options(
+            method=METHOD_CODES[method], nbatch=B, p=address(self.p), t0=float(t0), t1=float(t1), dt=float(dt),
+            rtol=float(rtol), atol=address(self.atol), atol_stride=nx if self.per_design else 0,
+            first_step=float(first_step), max_step=float(max_step), max_steps=int(max_steps),
+            in_kind=int(input_kind), in_n=int(input_n), in_data=address(self.data), t_eval=address(self.t_eval),
+            watch=self.watch, share_out=int(self.share), sample_period=float(sample_period))
+        self._options = ctypes.addressof(self.options)
+        self._n_eval = None if self.record else self.t_eval.size
 
     def __call__(self, x0: np.ndarray, *, capacity: int = 0, t_stop: np.ndarray | None = None, irq_fd: int = -1,
                  wall_budget: float = float("inf")):
@@ -245,27 +285,31 @@ class KernelCall:
         if self.record:
             n = int(capacity)
             t_rec = np.empty((B, n))
-            n_eval = -n
+            n_eval, rec = -n, address(t_rec)
         else:
-            n = self.t_eval.size
-            t_rec = _ONE
-            n_eval = n
+            n = n_eval = self._n_eval
+            t_rec, rec = None, _ONE_ADDRESS
         out = np.empty((1 if self.share else B, n, nx))
-        stats = np.zeros((B, 7), dtype=_LONG)
+        stats = np.zeros((B, _NSTATS), dtype=_LONG)
         if t_stop is None or t_stop.shape != (B,) or t_stop.dtype != np.float64 or not t_stop.flags.c_contiguous:
             t_stop = np.empty(B)
         nw = self.nw
-        summary = np.empty((B, nw, len(WATCH_STATS))) if nw else np.zeros(1)
-        ptr = CompiledKernel._ptr
-        kernel._lib.hp_simulate(*self._head, ptr(x0), ptr(self.p), *self._middle, n_eval, self._t_eval, ptr(out),
-                                ptr(t_rec), ptr(stats), ptr(t_stop), int(irq_fd), float(wall_budget), *self._tail,
-                                ptr(summary), int(self.share), self._period)
-        return (t_rec if self.record else None), out, stats, (summary if nw else None)
+        if nw:
+            summary = np.empty((B, nw, len(WATCH_STATS)))
+            into = address(summary)
+        else:
+            summary, into = None, _ONE_ADDRESS
+        kernel._lib.hp_simulate(self._options, address(x0), n_eval, address(out), rec, address(stats),
+                                address(t_stop), into, int(irq_fd), float(wall_budget))
+        return t_rec, out, stats, summary
 
 
 #: A one-entry buffer the driver is handed where it writes nothing (the recorded times of a run with
-#: output times): never written, so one array serves every call.
+#: output times, the summary of a run without reductions): never written, so one array serves every call.
 _ONE = np.zeros(1)
+_ONE_ADDRESS = address(_ONE)
+_NSTATS = len(STATS_COLUMNS)
+_WATCHING = frozenset(code for level, code in WATCH_CODES.items() if level is not None)
 
 
 #: Packages whose code ends up in (or decides) a generated binary: every file under them is hashed, so any
@@ -300,14 +344,19 @@ _GENERATOR_DIGEST = _generator_digest()
 _PLATFORM = f"{sys.platform}-{platform.machine()}-{struct.calcsize('P') * 8}bit"
 
 
-@functools.lru_cache(maxsize=None)
-def _casadi_version() -> str:
-    import importlib.metadata as md
+_CASADI_VERSION = Cache("engines.compiled.casadi_version", maxsize=1)
 
-    try:
-        return md.version("casadi")
-    except md.PackageNotFoundError:
-        return "none"
+
+def _casadi_version() -> str:
+    def read() -> str:
+        import importlib.metadata as md
+
+        try:
+            return md.version("casadi")
+        except md.PackageNotFoundError:
+            return "none"
+
+    return _CASADI_VERSION.get("casadi", read)
 
 
 def kernel_key(*parts: str) -> str:
@@ -367,7 +416,7 @@ def build_kernel(key: str, make_function, *, nx: int, nu: int, np_: int, nq: int
     make_stroke : callable, optional
         ``make_stroke() -> casadi.Function (x, u, p) -> r (m,)``, the piston positions relative to
         half the stroke (``|r_i| > 1``: piston ``i`` is past an end cap). When given, the loop checks
-        every accepted step and stops with status -6 (time and cylinder reported).
+        every accepted step and stops with ``Status.STROKE`` (time and cylinder reported).
     make_watch : callable, optional
         ``make_watch() -> (check, full)``, casadi Functions ``(x, u, p) -> w`` of the watched
         quantities (:mod:`hydropin.results.summary`); compiled in as ``hp_check`` / ``hp_watch``.
@@ -433,13 +482,13 @@ class EvalKernel:
         self.path = Path(path)
         lib = load_library(self.path)
         fns = kernel_symbols(lib, self.path, ("hp_nx", "hp_nu", "hp_np", "hp_nout", "hp_eval_many"))
+        check_abi(lib, self.path, layout=False)
         sizes = tuple(f() for f in fns[:4])
         if sizes != (nx, nu, np_, nout):
             raise KernelLoadError(f"cached evaluator {self.path} has sizes (nx, nu, np, nout) = {sizes}, expected "
                                   f"{(nx, nu, np_, nout)}; delete it to rebuild.")
-        dp = ctypes.c_void_p
         lib.hp_eval_many.restype = ctypes.c_int
-        lib.hp_eval_many.argtypes = [ctypes.c_long, dp, dp, dp, ctypes.c_long, dp]
+        lib.hp_eval_many.argtypes = argtypes(EVAL_ARGS)
         self._lib = lib
         self.nx, self.nu, self.np, self.nout = nx, nu, np_, nout
 
@@ -453,8 +502,11 @@ class EvalKernel:
             raise SimulationError(f"evaluator expects X (N, {self.nx}), U (N, {self.nu}), P ({self.np},); "
                                   f"got {X.shape}, {U.shape}, {P.shape}.")
         out = np.empty((n, self.nout))
-        ptr = CompiledKernel._ptr
-        self._lib.hp_eval_many(n, ptr(X), ptr(U), ptr(P), self.np if P.ndim == 2 else 0, ptr(out))
+        status = self._lib.hp_eval_many(n, address(X), address(U), address(P), self.np if P.ndim == 2 else 0,
+                                        address(out))
+        if status != Status.OK:
+            raise SimulationError(f"evaluating the derived quantities of {n} samples failed: {Status(status).text} "
+                                  f"(status {status}); evaluate fewer samples at a time.")
         return out
 
 

@@ -67,7 +67,7 @@ def _evaluate(robot, representation: str, with_external_force: bool, X, U, P,
         f = _functions.get(topo)
         if f is None:
             f = _functions[topo] = _expand(flat())
-        # The parameter is tiled, not broadcast: casadi's map has mis-handled broadcast inputs (performance.md).
+        # The parameter is tiled, not broadcast: casadi's map has mis-handled broadcast inputs.
         Pm = P.T if P.ndim == 2 else np.tile(P[:, None], (1, N))
         out = np.array(f.map(N)(X.T, U.T, Pm)).T
     res, k = {}, 0

@@ -29,8 +29,10 @@ import warnings
 
 import numpy as np
 
+from hydropin.cache import memo
+from hydropin.engines.abi import INPUT_CODES, METHOD_CODES, WATCH_CODES, InputKind, Status
 from hydropin.engines.base import Engine, RawRun, RunOptions, Stats, fixed_grid
-from hydropin.engines.compiled.codegen import METHOD_CODES, build_kernel, find_compiler, kernel_key
+from hydropin.engines.compiled.codegen import build_kernel, find_compiler, kernel_key
 from hydropin.engines.compiled.fallback import run_fallback
 from hydropin.engines.compiled.rhs import build_rhs_function, topology_key
 from hydropin.engines.watch import WATCH_LEVELS
@@ -42,28 +44,33 @@ __all__ = ["get_kernel", "encode_input", "COMPILED_METHODS", "INPUT_KINDS", "run
            "CompiledEngine"]
 
 COMPILED_METHODS = tuple(METHOD_CODES)
-#: Input kinds of :mod:`hydropin.inputs` -> code of the C driver and layout of its data.
-INPUT_KINDS = {
-    "zero": (0, "no data"),
-    "sine": (1, "amplitude (m), frequency (m) [Hz], phase (m) [rad], offset (m) [m]"),
-    "step": (2, "amplitude (m), t0 (m) [s]"),
-    "sampled": (3, "t (K) [s], u (K, m) row-major; linear, end values held outside"),
-    "piecewise_constant": (4, "t (K) [s], u (K, m) row-major; zero-order hold"),
-}
+#: Input kinds of :mod:`hydropin.physics.inputs` -> code of the C driver and layout of its data
+#: (:class:`hydropin.engines.abi.InputKind`).
+INPUT_KINDS = {k.kind: (int(k), k.text) for k in InputKind}
 RECORD_CAPACITY = 4096
+_STATUS, _OUTPUTS = Stats.ROW.index("status"), Stats.ROW.index("outputs")
+_FAIL_CYLINDER, _T_STOP = Stats.ROW.index("fail_cylinder"), Stats.ROW.index("t_stop")
 
 
 def encode_input(inputs, m: int) -> tuple[int, int, np.ndarray]:
-    """The driver's ``(kind, n, data)`` of a :mod:`hydropin.inputs` object (None: valves closed).
+    """The driver's ``(kind, n, data)`` of a :mod:`hydropin.physics.inputs` object (None: valves closed).
+
+    The code is the ABI table's for the input's ``kind`` (:data:`hydropin.engines.abi.INPUT_CODES`), the
+    data the input's own encoding (its layout: :class:`hydropin.engines.abi.InputKind`).
 
     Raises
     ------
     OptionError
-        For a Python callable input (reference engine only).
+        For a Python callable input (reference engine only), or an input kind the C loop does not know.
     """
     if inputs is None:
-        return 0, 0, np.zeros(1)
-    return inputs.encoded(m)
+        return int(InputKind.ZERO), 0, np.zeros(1)
+    _, n, data = inputs.encoded(m)
+    code = INPUT_CODES.get(inputs.kind)
+    if code is None:
+        raise OptionError(f"engine='compiled' has no input kind {inputs.kind!r}; its C loop knows "
+                          f"{sorted(INPUT_CODES)}. Use one of them or engine='reference'.")
+    return code, n, data
 
 
 class _Kernel:
@@ -109,10 +116,10 @@ def get_kernel(robot, representation: str, *, with_external_force: bool = False,
     global _warned_fallback
     start = time.perf_counter()
     rep_key = representation.key() if hasattr(representation, "key") else str(representation)
-    topo = robot.memo(("topology", rep_key, with_external_force),
-                      lambda: topology_key(robot, representation, with_external_force=with_external_force))
-    key = robot.memo(("kernel_key", topo, with_jacobian),
-                     lambda: kernel_key(topo, "jacobian" if with_jacobian else "rhs"))
+    topo = memo(robot, ("topology", rep_key, with_external_force),
+                lambda: topology_key(robot, representation, with_external_force=with_external_force))
+    key = memo(robot, ("kernel_key", topo, with_jacobian),
+               lambda: kernel_key(topo, "jacobian" if with_jacobian else "rhs"))
     if key in _kernels and compiler != "none":
         k = _kernels[key]
         return _Kernel(k.impl, "memory", time.perf_counter() - start, k.function_factory, k.stroke_factory)
@@ -179,8 +186,8 @@ def interrupt_fd():
     Python's C-level signal handler writes to the wakeup fd even while the compiled loop holds the
     thread, so the loop can poll it and stop within milliseconds; the Python-level handler (e.g.
     KeyboardInterrupt) then runs as usual once the call returns. Only the main thread receives
-    signals, so elsewhere this yields -1. One pipe per process serves every run (made per run, it
-    cost about 10 µs of each call); it is drained before a run.
+    signals, so elsewhere this yields -1. One pipe per process serves every run (a pipe per run would
+    add two system calls to every call); it is drained before a run.
     """
     if threading.current_thread() is not threading.main_thread():
         yield -1
@@ -236,9 +243,8 @@ class BoundKernel:
     **options)(X0)`` equals ``run_kernel(kernel, method, X0, P, **options)``.
 
     The input is encoded, the output grid made and the C arguments converted once, so a setting run
-    from many starts (a kept ``hp.simulate`` set-up, ``hp.prepare``) pays them once. With the engine's
-    own set-up bound too (:meth:`CompiledEngine.bind`), the Python around a 1 Hz paper_2dof auto call
-    went from 62 to 39 µs (benchmarks/bench_call_overhead.py: call / loop 1.37 -> 1.23).
+    from many starts (a kept ``hp.simulate`` set-up, ``hp.prepare``) pays them once
+    (benchmarks/bench_call_overhead.py measures what remains per call).
     """
 
     def __init__(self, kernel: _Kernel, method: str, P: np.ndarray, *, duration: float, dt: float | None,
@@ -262,7 +268,9 @@ class BoundKernel:
             return
         self._fallback = None
         self._t_out = t_out
-        level = 0 if watch is None else 1 + WATCH_LEVELS.index(watch)
+        if watch not in WATCH_CODES:
+            raise OptionError(f"`watch` must be one of {list(WATCH_CODES)}, got {watch!r}.")
+        level = WATCH_CODES[watch]
         self._call = kernel.impl.bind(
             method, P, t0=0.0, t1=duration, dt=h, rtol=rtol, atol=atol,
             first_step=0.0 if first_step is None else first_step, max_step=max_step, max_steps=max_steps,
@@ -290,12 +298,12 @@ class BoundKernel:
                                                 wall_budget=max(deadline - time.monotonic(), 0.0))
             wall = time.perf_counter() - start
             # the statuses as Python ints: numpy's any() on B entries costs microseconds of a 1-design run
-            if t_rec is None or -4 not in stats[:, 3].tolist():
+            if t_rec is None or Status.RECORD_FULL not in stats[:, _STATUS].tolist():
                 break
-            cap = int(stats[:, 4].max()) + 1
+            cap = int(stats[:, _OUTPUTS].max()) + 1
         stats = np.concatenate([stats.astype(float), t_stop[:, None]], axis=1)
         if t_rec is not None:
-            counts = stats[:, 4].astype(int).tolist()
+            counts = stats[:, _OUTPUTS].astype(int).tolist()
             return ([t_rec[b, :counts[b]] for b in range(B)], [X[b, :counts[b]] for b in range(B)], stats, wall,
                     summary)
         # a copy: the caller may change its times in place, and the loop reads these for every run
@@ -312,8 +320,8 @@ def _fallback_stats(kernel: _Kernel, st: np.ndarray, t, X, P: np.ndarray, durati
         Xb, tb = (X[b], np.asarray(t[b])) if isinstance(X, list) else (X[b], np.asarray(t))
         finite = np.all(np.isfinite(Xb), axis=1)
         k_nan = int(np.argmin(finite)) if not finite.all() else Xb.shape[0]   # first non-finite sample
-        if k_nan < Xb.shape[0] and out[b, 3] == 0:
-            out[b, 3], out[b, 7] = -3, float(tb[k_nan])
+        if k_nan < Xb.shape[0] and out[b, _STATUS] == Status.OK:
+            out[b, _STATUS], out[b, _T_STOP] = Status.NON_FINITE, float(tb[k_nan])
         if g is None or k_nan == 0:
             continue
         r = np.array(g.map(k_nan)(Xb[:k_nan].T, 0.0, np.tile(P[b][:, None], (1, k_nan)))).T
@@ -321,7 +329,8 @@ def _fallback_stats(kernel: _Kernel, st: np.ndarray, t, X, P: np.ndarray, durati
         bad = np.flatnonzero(outside.any(axis=1))
         if bad.size:   # a piston left its stroke (at or before the first non-finite sample)
             k = int(bad[0])
-            out[b, 3], out[b, 6], out[b, 7] = -6, int(np.flatnonzero(outside[k])[0]), float(tb[k])
+            out[b, _STATUS], out[b, _T_STOP] = Status.STROKE, float(tb[k])
+            out[b, _FAIL_CYLINDER] = int(np.flatnonzero(outside[k])[0])
             Xb[k:] = np.nan  # as the compiled loop: nothing after the failure
     return out
 

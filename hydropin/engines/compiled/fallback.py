@@ -18,6 +18,7 @@ import time
 
 import numpy as np
 
+from hydropin.engines.abi import STATS_COLUMNS, Status
 from hydropin.engines.integrators import hermite
 
 __all__ = ["run_fallback"]
@@ -27,15 +28,19 @@ def _hermite(tg, y, dy, t_out):
     return hermite(tg, y, dy, t_out)
 
 
+_STATUS, _OUTPUTS, _FAIL_CYLINDER = (STATS_COLUMNS.index(c) for c in ("status", "outputs", "fail_cylinder"))
+_T_STOP = len(STATS_COLUMNS)   # the time reached follows the loop's columns (Stats.ROW)
+
+
 def _with_stop(stats: np.ndarray, duration: float, t_fail=None) -> np.ndarray:
     """(B, 6) counts -> the compiled loop's (B, 8) rows: + failing cylinder (-1) and time reached."""
-    out = np.zeros((stats.shape[0], 8))
-    out[:, :6] = stats
-    out[:, 6] = -1
-    out[:, 7] = duration
+    out = np.zeros((stats.shape[0], _T_STOP + 1))
+    out[:, :_FAIL_CYLINDER] = stats
+    out[:, _FAIL_CYLINDER] = -1
+    out[:, _T_STOP] = duration
     if t_fail is not None:  # NaN: CVODES failed without saying where
-        failed = stats[:, 3] != 0
-        out[failed, 7] = t_fail[failed]
+        failed = stats[:, _STATUS] != Status.OK
+        out[failed, _T_STOP] = t_fail[failed]
     return out
 
 
@@ -53,7 +58,7 @@ def run_fallback(f, method: str, X0: np.ndarray, P: np.ndarray, *, duration: flo
     m = f.size1_in(1)
     npar = f.size1_in(2)
     start = time.perf_counter()
-    stats = np.zeros((B, 6), dtype=np.int64)
+    stats = np.zeros((B, _FAIL_CYLINDER), dtype=np.int64)   # the loop's columns before the failing cylinder
     if method in ("RK4", "ABM4"):
         tg = h * np.arange(n + 1)
         x, fx = ca.SX.sym("x", nx), ca.SX.sym("fx", nx)
@@ -71,7 +76,7 @@ def run_fallback(f, method: str, X0: np.ndarray, P: np.ndarray, *, duration: flo
             pb = P[b]
             f0 = np.array(f(x0, u_grid[:, 0], pb)).ravel()
             # The parameter is repeated per step rather than broadcast: casadi's map/mapaccum
-            # broadcasting of an input has given wrong results (performance.md).
+            # broadcasting of an input has given wrong results.
             if method == "RK4":
                 acc = rk.mapaccum("rk4_all", n)
                 out = np.array(acc(np.concatenate([x0, f0]), u_mid, u_grid[:, 1:], np.tile(pb[:, None], (1, n))))
@@ -102,8 +107,8 @@ def run_fallback(f, method: str, X0: np.ndarray, P: np.ndarray, *, duration: flo
             X = Xs
         else:
             X = np.stack([_hermite(tg, Xs[b], Fs[b], t_out) for b in range(B)])
-        stats[:, 3] = np.where(np.all(np.isfinite(X), axis=(1, 2)), 0, -3)
-        stats[:, 4] = X.shape[1]
+        stats[:, _STATUS] = np.where(np.all(np.isfinite(X), axis=(1, 2)), Status.OK, Status.NON_FINITE)
+        stats[:, _OUTPUTS] = X.shape[1]
         return (tg if t_out is None else t_out), X, _with_stop(stats, duration), time.perf_counter() - start
 
     # adaptive: CVODES on the scaled state z = x / s, s = atol / rtol, so that CVODES' scalar
@@ -137,9 +142,9 @@ def run_fallback(f, method: str, X0: np.ndarray, P: np.ndarray, *, duration: flo
         X[b, :n0] = X0[b]
         try:
             res = integ(x0=X0[b] / scale, p=P[b])
-        except RuntimeError as exc:  # CVODES gave up (no partial result): NaN rows, status -2
+        except RuntimeError as exc:  # CVODES gave up (no partial result): NaN rows, STEP_UNDERFLOW
             X[b, n0:] = np.nan
-            stats[b, 3] = -2
+            stats[b, _STATUS] = Status.STEP_UNDERFLOW
             found = re.search(r"At t = ([-+0-9.eE]+)", str(exc))
             t_fail[b] = float(found.group(1)) if found else np.nan
             continue
@@ -147,7 +152,7 @@ def run_fallback(f, method: str, X0: np.ndarray, P: np.ndarray, *, duration: flo
         st = integ.stats()
         stats[b, 0] = int(st.get("nfevals", 0) or 0)
         stats[b, 1] = int(st.get("nsteps", 0) or 0)
-        stats[b, 3] = 0 if np.all(np.isfinite(X[b])) else -3
-        stats[b, 4] = t_grid.size
-    stats[:, 4] = t_grid.size
+        stats[b, _STATUS] = Status.OK if np.all(np.isfinite(X[b])) else Status.NON_FINITE
+        stats[b, _OUTPUTS] = t_grid.size
+    stats[:, _OUTPUTS] = t_grid.size
     return t_grid, X, _with_stop(stats, duration, t_fail), time.perf_counter() - start

@@ -1,10 +1,11 @@
 /* hydropin compiled time loop (integrators, inputs, output sampling, budgets).
 
-   Compiled by hydropin/engines/_codegen.py together with a casadi-generated right-hand side:
-   the build writes hp_config.h (sizes of the generated functions, HP_DRIVER_VERSION) and
+   Compiled by hydropin/engines/compiled/codegen.py together with a casadi-generated right-hand side:
+   the build writes hp_config.h (sizes of the generated functions, HP_DRIVER_VERSION), hp_abi.h (the
+   codes, the options struct and the prototypes, generated from hydropin/engines/abi.py) and
    hp_rhs_gen.c next to this file, so gcc sees one translation unit and can inline the RHS into
    the stepping loops. Python calls hp_simulate() once per simulation or batch; no Python runs per
-   step. Integrators and input kinds: see hydropin/engines/_codegen_driver.py. */
+   step. Every status, method, input kind and watch level is named by its HP_* macro of hp_abi.h. */
 #ifndef _GNU_SOURCE
 #define _GNU_SOURCE 1   /* clock_gettime, read; the glibc default set (gnu17), not strict POSIX */
 #endif
@@ -15,6 +16,7 @@
 #include <unistd.h>
 
 #include "hp_config.h"   /* NX, NU, NP, NQ, HP_WITH_JAC, HP_STROKE_M, HP_CHECK_N, HP_WATCH_N, HP_SZ_*, HP_DRIVER_VERSION */
+#include "hp_abi.h"      /* HP_STATUS_*, HP_METHOD_*, HP_INPUT_*, HP_WATCH_*, HP_STAT_*, hp_options_t */
 /* casadi's generated functions take work arrays they do not always use. */
 #pragma GCC diagnostic push
 #pragma GCC diagnostic ignored "-Wunused-parameter"
@@ -25,16 +27,15 @@
 /* HP_WITH_JAC: hp_jac(x, u, p) -> (df/dx, df/du) is compiled in (method ROS23).
    HP_STROKE_M > 0: hp_stroke(x, u, p) -> r (m) is compiled in, |r_i| >= 1 = past an end cap.
    HP_WATCH_N > 0: hp_check(x, u, p) -> w (HP_CHECK_N) and hp_watch(x, u, p) -> w (HP_WATCH_N), the
-   watched quantities of hydropin/summary.py (check is a prefix of watch), reduced over the output
-   samples as they are written (HP_NSTAT statistics each, in the order of summary.WATCH_STATS). */
-#define HP_NSTAT 10
+   watched quantities of hydropin/engines/watch.py (check is a prefix of watch), reduced over the output
+   samples as they are written (HP_NSTAT statistics each, in the order of watch.WATCH_STATS). */
 #ifndef HP_WATCH_N
 #define HP_WATCH_N 0
 #define HP_CHECK_N 0
 #endif
 #define HP_WATCH1 (HP_WATCH_N > 0 ? HP_WATCH_N : 1)
 /* HP_WITH_UPDATE: hp_update(x, u, p) -> x_new is compiled in: the state just after a sample instant of
-   a sampled controller (its held command and integrators; hydropin/physics.py system_update). */
+   a sampled controller (its held command and integrators; hydropin/physics/system.py system_update). */
 #ifndef HP_WITH_UPDATE
 #define HP_WITH_UPDATE 0
 #endif
@@ -56,12 +57,12 @@ typedef struct {
   long nfev;
   long njev;
   double t_stop;  /* time reached (t1 on success, the failing step's end otherwise) */
-  long fail_cyl;  /* cylinder that left its stroke (status -6), else -1 */
+  long fail_cyl;  /* cylinder that left its stroke (HP_STATUS_STROKE), else -1 */
   int irq_fd;     /* non-blocking read end of Python's signal wakeup pipe, or -1 */
-  double deadline;/* CLOCK_MONOTONIC seconds after which the run stops (status -7) */
+  double deadline;/* CLOCK_MONOTONIC seconds after which the run stops (HP_STATUS_INTERRUPTED) */
   long tick;      /* steps since the last stop check */
   int stop;       /* set when a signal arrived or the deadline passed */
-  int watch;      /* 0 no reductions, 1 hp_check's entries, 2 hp_watch's */
+  int watch;      /* HP_WATCH_NONE no reductions, HP_WATCH_CHECK hp_check's entries, HP_WATCH_FULL hp_watch's */
   double* wsum;   /* this design's (entries, HP_NSTAT) statistics */
   long nsamp;     /* output samples reduced so far */
   double tlast;
@@ -79,7 +80,7 @@ static double hp_now(void) {
 /* Once per step, and every 256 steps (at most milliseconds apart) for real: has Python's signal
    handler written to the wakeup pipe (Ctrl-C, SIGTERM), or has the wall-clock budget run out?
    The byte read is not given back: Python's own handler has already recorded the signal and runs
-   once the call returns. Kept out of the RHS call, where it cost about 5 % of an RK4 step. */
+   once the call returns. Kept out of the RHS call, which runs several times per step. */
 static int hp_poll_stop(hp_ctx_t* c) {
   char buf[16];
   c->tick = 0;
@@ -94,15 +95,15 @@ static inline int hp_should_stop(hp_ctx_t* c) { return (++c->tick >= 256) ? hp_p
 static void hp_input(const hp_ctx_t* c, double t, double* u) {
   int i;
   switch (c->in_kind) {
-    case 1: { /* sine: A (NU), f (NU), phase (NU), offset (NU) */
+    case HP_INPUT_SINE: { /* sine: A (NU), f (NU), phase (NU), offset (NU) */
       const double* A = c->in_data; const double* f = A + NU; const double* ph = f + NU; const double* off = ph + NU;
       for (i = 0; i < NU; ++i) u[i] = off[i] + A[i] * sin(2.0 * M_PI * f[i] * t + ph[i]);
       return; }
-    case 2: { /* step: A (NU), t0 (NU) */
+    case HP_INPUT_STEP: { /* step: A (NU), t0 (NU) */
       const double* A = c->in_data; const double* t0 = A + NU;
       for (i = 0; i < NU; ++i) u[i] = (t >= t0[i]) ? A[i] : 0.0;
       return; }
-    case 3: case 4: { /* sampled / piecewise constant: ts (K), us (K x NU, row-major) */
+    case HP_INPUT_SAMPLED: case HP_INPUT_PIECEWISE_CONSTANT: { /* sampled / piecewise constant: ts (K), us (K x NU, row-major) */
       long K = c->in_n, lo = 0, hi;
       const double* ts = c->in_data; const double* us = ts + K;
       if (K <= 0) { for (i = 0; i < NU; ++i) u[i] = 0.0; return; }
@@ -110,11 +111,11 @@ static void hp_input(const hp_ctx_t* c, double t, double* u) {
       if (t >= ts[K - 1]) { for (i = 0; i < NU; ++i) u[i] = us[(K - 1) * NU + i]; return; }
       hi = K - 1; /* invariant ts[lo] <= t < ts[hi] */
       while (hi - lo > 1) { long mid = (lo + hi) / 2; if (ts[mid] <= t) lo = mid; else hi = mid; }
-      if (c->in_kind == 4) { for (i = 0; i < NU; ++i) u[i] = us[lo * NU + i]; return; }
+      if (c->in_kind == HP_INPUT_PIECEWISE_CONSTANT) { for (i = 0; i < NU; ++i) u[i] = us[lo * NU + i]; return; }
       { double s = (t - ts[lo]) / (ts[hi] - ts[lo]);
         for (i = 0; i < NU; ++i) u[i] = us[lo * NU + i] + s * (us[hi * NU + i] - us[lo * NU + i]); }
       return; }
-    case 5: { /* minimum jerk (a step when T = 0), NU = 2n: r0 (n), r1 (n), t0 (n), T (n) -> r (n), dr/dt (n) */
+    case HP_INPUT_MINIMUM_JERK: { /* minimum jerk (a step when T = 0), NU = 2n: r0 (n), r1 (n), t0 (n), T (n) -> r (n), dr/dt (n) */
       const int n = NU / 2;
       const double* r0 = c->in_data; const double* r1 = r0 + n; const double* t0 = r1 + n; const double* T = t0 + n;
       for (i = 0; i < n; ++i) {
@@ -126,7 +127,7 @@ static void hp_input(const hp_ctx_t* c, double t, double* u) {
         u[i] = r0[i] + d * tau * tau * tau * (10.0 - 15.0 * tau + 6.0 * tau * tau);
       }
       return; }
-    default:
+    default: /* HP_INPUT_ZERO */
       for (i = 0; i < NU; ++i) u[i] = 0.0;
   }
 }
@@ -168,11 +169,11 @@ static void hp_watch_sample(hp_ctx_t* c, double t, const double* x) {
   double w[HP_WATCH_N];
   int i, n;
   if (!c->watch) return;
-  n = c->watch == 1 ? HP_CHECK_N : HP_WATCH_N;
+  n = c->watch == HP_WATCH_CHECK ? HP_CHECK_N : HP_WATCH_N;
   hp_input(c, t, c->u);
   c->arg[0] = x; c->arg[1] = c->u; c->arg[2] = c->p;
   c->res[0] = w;
-  if (c->watch == 1) hp_check(c->arg, c->res, c->iw, c->w, 0);
+  if (c->watch == HP_WATCH_CHECK) hp_check(c->arg, c->res, c->iw, c->w, 0);
   else hp_watch(c->arg, c->res, c->iw, c->w, 0);
   for (i = 0; i < n; ++i) {
     double* s = c->wsum + i * HP_NSTAT;
@@ -247,10 +248,10 @@ static int hp_fixed(hp_ctx_t* c, int abm, const double* x0, double t0, double t1
   hp_f(c, t0, x, f);
   memcpy(hist[0], f, sizeof f);
   c->t_stop = t0;
-  if (!hp_in_stroke(c, x)) { status = -6; n_steps = 0; }
-  else if (!hp_finite(f)) { status = -3; n_steps = 0; } /* the model or x0, not the step size */
+  if (!hp_in_stroke(c, x)) { status = HP_STATUS_STROKE; n_steps = 0; }
+  else if (!hp_finite(f)) { status = HP_STATUS_NON_FINITE; n_steps = 0; } /* the model or x0, not the step size */
   for (k = 0; k < n_steps; ++k) {
-    if (hp_should_stop(c)) { status = -7; break; }
+    if (hp_should_stop(c)) { status = HP_STATUS_INTERRUPTED; break; }
     double ta = t0 + k * dt;
     double tb = t0 + (k + 1) * dt;
     double h = tb - ta;
@@ -266,8 +267,8 @@ static int hp_fixed(hp_ctx_t* c, int abm, const double* x0, double t0, double t1
     }
     hp_f(c, tb, xn, fn);
     c->t_stop = tb;
-    if (!hp_finite(xn)) { status = -3; memcpy(x, xn, sizeof x); memcpy(f, fn, sizeof f); *nsteps_out = k + 1; break; }
-    if (!hp_in_stroke(c, xn)) { status = -6; *nsteps_out = k + 1; break; }
+    if (!hp_finite(xn)) { status = HP_STATUS_NON_FINITE; memcpy(x, xn, sizeof x); memcpy(f, fn, sizeof f); *nsteps_out = k + 1; break; }
+    if (!hp_in_stroke(c, xn)) { status = HP_STATUS_STROKE; *nsteps_out = k + 1; break; }
     hp_emit_fixed(c, ta, tb, x, f, xn, fn, n_eval, t_eval, &je, out, k + 1 == n_steps);
     memmove(hist[1], hist[0], sizeof(double) * 3 * NX);
     memcpy(hist[0], fn, sizeof fn);
@@ -337,57 +338,57 @@ static double hp_initial_step(hp_ctx_t* c, double t0, double t1, const double* y
    the bookkeeping of an accepted step and the end, written once. */
 
 /* The first step size (given, or scipy's choice with the error exponent), then the status before the
-   first step: -6 outside the stroke, -3 a non-finite first derivative (the model or x0, not the step
-   size), else 0; writes the outputs requested at t0 (record mode: the first point). */
+   first step: HP_STATUS_STROKE outside the stroke, HP_STATUS_NON_FINITE a non-finite first derivative (the
+   model or x0, not the step size), else HP_STATUS_OK; writes the outputs requested at t0 (record mode: the first point). */
 static int hp_adaptive_start(hp_ctx_t* c, const double* y, const double* f, double t0, double t1,
                              double first_step, const double* atol, double rtol, double max_step, double exponent,
                              double* h_abs, int record, long cap, long n_eval, const double* t_eval, double* out,
                              double* t_rec, long* nrec, long* je) {
-  int status = 0;
+  int status = HP_STATUS_OK;
   /* A non-finite first derivative would make the first step NaN and the loop spin at t = NaN. */
   *h_abs = !hp_finite(f) ? 0.0 : first_step > 0 ? first_step
          : hp_initial_step(c, t0, t1, y, f, atol, rtol, max_step, exponent);
   c->t_stop = t0;
-  if (!hp_in_stroke(c, y)) status = -6;
-  else if (!hp_finite(f)) status = -3;
+  if (!hp_in_stroke(c, y)) status = HP_STATUS_STROKE;
+  else if (!hp_finite(f)) status = HP_STATUS_NON_FINITE;
   if (record) { if (cap > 0) { memcpy(out, y, sizeof(double) * NX); t_rec[0] = t0; } *nrec = 1; hp_watch_sample(c, t0, y); }
-  while (status == 0 && *je < n_eval && t_eval[*je] <= t0) {
+  while (status == HP_STATUS_OK && *je < n_eval && t_eval[*je] <= t0) {
     memcpy(out + *je * NX, y, sizeof(double) * NX); hp_watch_sample(c, t_eval[*je], y); (*je)++;
   }
   return status;
 }
 
 /* Head of every step: the step budget, signals / wall clock, and h clipped to [10 ulp of t, max_step].
-   Returns 0 to go on, else the status to stop with; *min_step is the smallest step allowed at t. */
+   Returns HP_STATUS_OK to go on, else the status to stop with; *min_step is the smallest step allowed at t. */
 static int hp_step_head(hp_ctx_t* c, long steps, long max_steps, double t, double max_step, double* h_abs,
                         double* min_step) {
   *min_step = 10.0 * fabs(nextafter(t, INFINITY) - t);
-  if (steps >= max_steps) return -1;
-  if (hp_should_stop(c)) return -7;
+  if (steps >= max_steps) return HP_STATUS_MAX_STEPS;
+  if (hp_should_stop(c)) return HP_STATUS_INTERRUPTED;
   if (*h_abs > max_step) *h_abs = max_step;
   else if (*h_abs < *min_step) *h_abs = *min_step;
-  return 0;
+  return HP_STATUS_OK;
 }
 
-/* An accepted step to t_new: the time reached, the stroke check (-6), and the record of the state. */
+/* An accepted step to t_new: the time reached, the stroke check (HP_STATUS_STROKE), and the record of the state. */
 static int hp_step_accepted(hp_ctx_t* c, const double* ynew, double t_new, int record, long cap, double* out,
                             double* t_rec, long* nrec) {
   c->t_stop = t_new;
-  if (!hp_in_stroke(c, ynew)) return -6;
+  if (!hp_in_stroke(c, ynew)) return HP_STATUS_STROKE;
   if (record) {
     if (*nrec < cap) { memcpy(out + *nrec * NX, ynew, sizeof(double) * NX); t_rec[*nrec] = t_new; }
     (*nrec)++;
     hp_watch_sample(c, t_new, ynew);
   }
-  return 0;
+  return HP_STATUS_OK;
 }
 
-/* After the loop: unreached outputs are NaN; record mode reports -4 when the buffer was too small. */
+/* After the loop: unreached outputs are NaN; record mode reports HP_STATUS_RECORD_FULL when the buffer was too small. */
 static int hp_adaptive_end(int status, int record, long cap, long nrec, long* n_rec, long je, long n_eval,
                            double* out) {
   long k;
   for (; je < n_eval; ++je) for (k = 0; k < NX; ++k) out[je * NX + k] = NAN;
-  if (record) { *n_rec = nrec; if (nrec > cap && status == 0) status = -4; }
+  if (record) { *n_rec = nrec; if (nrec > cap && status == HP_STATUS_OK) status = HP_STATUS_RECORD_FULL; }
   return status;
 }
 
@@ -420,7 +421,7 @@ static int hp_erk(hp_ctx_t* c, int m45, const double* x0, double t0, double t1, 
     if ((status = hp_step_head(c, steps, max_steps, t, max_step, &h_abs, &min_step)) != 0) break;
     while (!accepted) {
       double err;
-      if (h_abs < min_step) { status = -2; break; }
+      if (h_abs < min_step) { status = HP_STATUS_STEP_UNDERFLOW; break; }
       h = h_abs; t_new = t + h;
       if (t_new > t1) t_new = t1;
       h = t_new - t; h_abs = fabs(h);
@@ -483,16 +484,16 @@ static int hp_erk(hp_ctx_t* c, int m45, const double* x0, double t0, double t1, 
 static void hp_input_rate(const hp_ctx_t* c, double t, double* du) {
   int i;
   for (i = 0; i < NU; ++i) du[i] = 0.0;
-  if (c->in_kind == 1) {
+  if (c->in_kind == HP_INPUT_SINE) {
     const double* A = c->in_data; const double* f = A + NU; const double* ph = f + NU;
     for (i = 0; i < NU; ++i) du[i] = A[i] * 2.0 * M_PI * f[i] * cos(2.0 * M_PI * f[i] * t + ph[i]);
-  } else if (c->in_kind == 3) {
+  } else if (c->in_kind == HP_INPUT_SAMPLED) {
     long K = c->in_n, lo = 0, hi = K - 1;
     const double* ts = c->in_data; const double* us = ts + K;
     if (K < 2 || t < ts[0] || t >= ts[K - 1]) return;
     while (hi - lo > 1) { long mid = (lo + hi) / 2; if (ts[mid] <= t) lo = mid; else hi = mid; }
     for (i = 0; i < NU; ++i) du[i] = (us[hi * NU + i] - us[lo * NU + i]) / (ts[hi] - ts[lo]);
-  } else if (c->in_kind == 5) {
+  } else if (c->in_kind == HP_INPUT_MINIMUM_JERK) {
     const int n = NU / 2;
     const double* r0 = c->in_data; const double* r1 = r0 + n; const double* t0 = r1 + n; const double* T = t0 + n;
     for (i = 0; i < n; ++i) {
@@ -557,7 +558,7 @@ static int hp_ros23(hp_ctx_t* c, const double* x0, double t0, double t1, double 
   double t = t0, h_abs;
   long je = 0, steps = 0, nrec = 0;
   int i, j, status = 0;
-  if (!J || !W) { free(J); free(W); return -9; }
+  if (!J || !W) { free(J); free(W); return HP_STATUS_NO_MEMORY; }
   if (record) n_eval = 0;
   memcpy(y, x0, sizeof y);
   hp_f(c, t, y, F0);
@@ -574,7 +575,7 @@ static int hp_ros23(hp_ctx_t* c, const double* x0, double t0, double t1, double 
     for (i = 0; i < NX; ++i) { double a = 0.0; for (j = 0; j < NU; ++j) a += Fu[i + j * NX] * du[j]; T[i] = a; }
     while (!accepted) {
       double err;
-      if (h_abs < min_step) { status = -2; break; }
+      if (h_abs < min_step) { status = HP_STATUS_STEP_UNDERFLOW; break; }
       h = h_abs; t_new = t + h;
       if (t_new > t1) t_new = t1;
       h = t_new - t; h_abs = fabs(h);
@@ -631,16 +632,18 @@ static int hp_ros23(hp_ctx_t* c, const double* x0, double t0, double t1, double 
 static int hp_method(hp_ctx_t* c, int method, const double* x0, double t0, double t1, double dt, double rtol,
                      const double* atol, double first_step, double max_step, long max_steps, long n_eval,
                      const double* t_eval, double* out, double* t_rec, long* nrec, long* nacc, long* nrej) {
-  if (method <= 1) return hp_fixed(c, method == 1, x0, t0, t1, dt, n_eval, t_eval, out, nacc);
-  if (method == 4) {
+  if (method == HP_METHOD_RK4 || method == HP_METHOD_ABM4)
+    return hp_fixed(c, method == HP_METHOD_ABM4, x0, t0, t1, dt, n_eval, t_eval, out, nacc);
+  if (method == HP_METHOD_ROS23) {
 #if HP_WITH_JAC
     return hp_ros23(c, x0, t0, t1, rtol, atol, first_step, max_step, max_steps, n_eval, t_eval, out, t_rec, nrec,
                     nacc, nrej);
 #else
-    return -5;
+    return HP_STATUS_NOT_COMPILED;
 #endif
   }
-  return hp_erk(c, method == 2, x0, t0, t1, rtol, atol, first_step, max_step, max_steps, n_eval, t_eval, out, t_rec,
+  if (method != HP_METHOD_RK45 && method != HP_METHOD_RK23) return HP_STATUS_NOT_COMPILED;
+  return hp_erk(c, method == HP_METHOD_RK45, x0, t0, t1, rtol, atol, first_step, max_step, max_steps, n_eval, t_eval, out, t_rec,
                 nrec, nacc, nrej);
 }
 
@@ -653,10 +656,10 @@ static int hp_sampled(hp_ctx_t* c, int method, const double* x0, double t0, doub
 #if HP_WITH_UPDATE
   double x[NX];
   long K = (long)ceil((t1 - t0) / period - 1e-9), k, je0 = 0, i;
-  int st = 0;
+  int st = HP_STATUS_OK;
   if (K < 1) K = 1;
   memcpy(x, x0, sizeof x);
-  for (k = 0; k < K && st == 0; ++k) {
+  for (k = 0; k < K && st == HP_STATUS_OK; ++k) {
     const double ta = t0 + k * period, tb = (k + 1 == K) ? t1 : t0 + (k + 1) * period;
     long je1 = je0, a = 0, r = 0, nr = 0;
     double h = dt;
@@ -664,7 +667,7 @@ static int hp_sampled(hp_ctx_t* c, int method, const double* x0, double t0, doub
     c->arg[0] = x; c->arg[1] = c->u; c->arg[2] = c->p; c->res[0] = x;
     hp_update(c->arg, c->res, c->iw, c->w, 0);
     while (je1 < n_eval && (k + 1 == K || t_eval[je1] < tb)) je1++;
-    if (method <= 1) { long n = (long)ceil((tb - ta) / dt - 1e-9); h = (tb - ta) / (double)(n < 1 ? 1 : n); }
+    if (method == HP_METHOD_RK4 || method == HP_METHOD_ABM4) { long n = (long)ceil((tb - ta) / dt - 1e-9); h = (tb - ta) / (double)(n < 1 ? 1 : n); }
     st = hp_method(c, method, x, ta, tb, h, rtol, atol, first_step, max_step, max_steps - *nacc, je1 - je0,
                    t_eval + je0, out + je0 * NX, NULL, &nr, &a, &r);
     *nacc += a; *nrej += r;
@@ -676,7 +679,7 @@ static int hp_sampled(hp_ctx_t* c, int method, const double* x0, double t0, doub
 #else
   (void)c; (void)method; (void)x0; (void)t0; (void)t1; (void)dt; (void)rtol; (void)atol; (void)first_step;
   (void)max_step; (void)max_steps; (void)n_eval; (void)t_eval; (void)out; (void)period; (void)nacc; (void)nrej;
-  return -5;
+  return HP_STATUS_NOT_COMPILED;
 #endif
 }
 
@@ -685,81 +688,94 @@ int hp_nx(void) { return NX; }
 int hp_nu(void) { return NU; }
 int hp_np(void) { return NP; }
 int hp_driver_version(void) { return HP_DRIVER_VERSION; }
-int hp_watch_n(int level) { return level == 1 ? HP_CHECK_N : level == 2 ? HP_WATCH_N : 0; }
+int hp_watch_n(int level) { return level == HP_WATCH_CHECK ? HP_CHECK_N : level == HP_WATCH_FULL ? HP_WATCH_N : 0; }
+unsigned int hp_abi_hash(void) { return HP_ABI_HASH; }
+long hp_options_layout(long* offsets) { HP_OPTIONS_OFFSETS(offsets); return (long)sizeof(hp_options_t); }
 
 /* One RHS evaluation (tests): xdot = f(x, u, p) with u given. */
 int hp_eval_rhs(const double* x, const double* u, const double* p, double* xdot) {
   hp_ctx_t* c = (hp_ctx_t*)calloc(1, sizeof(hp_ctx_t));
-  if (!c) return -9;
+  if (!c) return HP_STATUS_NO_MEMORY;
   c->arg[0] = x; c->arg[1] = u; c->arg[2] = p; c->res[0] = xdot;
   hp_rhs(c->arg, c->res, c->iw, c->w, 0);
   free(c);
-  return 0;
+  return HP_STATUS_OK;
 }
 
-/* Simulate nbatch designs (rows of x0 and p) with one shared input; out is (nbatch, |n_eval|, NX).
-   atol is (NX,) shared (atol_stride 0) or (nbatch, NX) (atol_stride NX).
+/* Simulate the options' nbatch designs (rows of x0 and options->p) with one shared input; the arguments are
+   documented in hp_abi.h (generated from hydropin/engines/abi.py). out is (nbatch, |n_eval|, NX); atol is
+   (NX,) shared (atol_stride 0) or (nbatch, NX) (atol_stride NX).
    n_eval < 0 (adaptive methods only): record every accepted step instead, capacity -n_eval per
    design, times into t_rec (nbatch, -n_eval).
-   stats is (nbatch, 7): RHS evaluations, accepted steps, rejected steps, status, outputs, Jacobian
-   evaluations, cylinder that left its stroke (-1: none) (status 0 ok, -1 max_steps reached, -2 step
-   size underflow, -3 non-finite state, -4 record capacity exceeded, -5 method not compiled in,
-   -6 a piston left its stroke, -7 interrupted, -9 out of memory); t_stop (nbatch,) is the time reached.
+   stats is (nbatch, HP_NSTATS), columns HP_STAT_*: RHS evaluations, accepted steps, rejected steps, status
+   (HP_STATUS_*), outputs, Jacobian evaluations, cylinder that left its stroke (-1: none); t_stop (nbatch,) is
+   the time reached. Returns the worst status.
    irq_fd: a non-blocking fd that becomes readable on Ctrl-C/SIGTERM (Python's signal wakeup pipe), or -1;
    wall_budget: seconds of wall clock for the whole call (inf: none). Both stop the run within a
-   few milliseconds with status -7.
-   watch: 0 none, 1 hp_check, 2 hp_watch reduced over the output samples into summary
-   (nbatch, hp_watch_n(watch), HP_NSTAT), NaN for a design without samples.
+   few milliseconds with HP_STATUS_INTERRUPTED.
+   watch: HP_WATCH_NONE, or HP_WATCH_CHECK / HP_WATCH_FULL: hp_check / hp_watch reduced over the output
+   samples into summary (nbatch, hp_watch_n(watch), HP_NSTAT), NaN for a design without samples.
    share_out: with t_eval given, every design writes its samples into the same (|n_eval|, NX) buffer
    (the caller keeps only the summary: memory independent of the batch size).
    sample_period > 0 (needs t_eval and hp_update): a sampled controller's period [s] (hp_sampled). */
-int hp_simulate(int method, long nbatch, const double* x0, const double* p,
-                double t0, double t1, double dt, double rtol, const double* atol, long atol_stride,
-                double first_step, double max_step, long max_steps,
-                int in_kind, long in_n, const double* in_data,
-                long n_eval, const double* t_eval, double* out, double* t_rec, long* stats, double* t_stop,
-                int irq_fd, double wall_budget, int watch, double* summary, int share_out, double sample_period) {
+int hp_simulate(const hp_options_t* options, const double* x0, long n_eval, double* out, double* t_rec, long* stats,
+                double* t_stop, double* summary, int irq_fd, double wall_budget) {
+  const hp_options_t* o = options;
+  const long nbatch = o->nbatch;
+  const double t0 = o->t0;
   const long nout = n_eval < 0 ? -n_eval : n_eval;
-  const long ostride = share_out ? 0 : nout * NX; /* share_out: one design-sized buffer for all (summary only) */
-  const long nw = hp_watch_n(watch);
+  const long ostride = o->share_out ? 0 : nout * NX; /* share_out: one design-sized buffer for all (summary only) */
+  const long nw = hp_watch_n(o->watch);
   long b;
-  int worst = 0;
+  int worst = HP_STATUS_OK;
   hp_ctx_t* c = (hp_ctx_t*)calloc(1, sizeof(hp_ctx_t));
-  if (!c) return -9;
-  c->in_kind = in_kind; c->in_n = in_n; c->in_data = in_data;
+  if (!c) {
+    for (b = 0; b < nbatch; ++b) {
+      long k;
+      for (k = 0; k < HP_NSTATS; ++k) stats[HP_NSTATS * b + k] = 0;
+      stats[HP_NSTATS * b + HP_STAT_STATUS] = HP_STATUS_NO_MEMORY; stats[HP_NSTATS * b + HP_STAT_FAIL_CYLINDER] = -1;
+      t_stop[b] = t0;
+    }
+    return HP_STATUS_NO_MEMORY;
+  }
+  c->in_kind = o->in_kind; c->in_n = o->in_n; c->in_data = o->in_data;
   c->irq_fd = irq_fd;
   c->deadline = hp_now() + wall_budget;
-  c->watch = nw > 0 ? watch : 0;
+  c->watch = nw > 0 ? o->watch : HP_WATCH_NONE;
   for (b = 0; b < nbatch; ++b) {
     long nacc = 0, nrej = 0, nrec = 0, k;
+    long* row = stats + HP_NSTATS * b;
+    const double* atol = o->atol + b * o->atol_stride;
     int st;
     if (c->watch) {
       c->wsum = summary + b * nw * HP_NSTAT;
       for (k = 0; k < nw * HP_NSTAT; ++k) c->wsum[k] = NAN;
       c->nsamp = 0;
     }
-    c->p = p + b * NP;
+    c->p = o->p + b * NP;
     c->nfev = 0;
     c->njev = 0;
     c->t_stop = t0;
     c->fail_cyl = -1;
     if (c->stop) { /* interrupted before this design started: nothing of it is computed */
       for (k = 0; k < nout * NX; ++k) out[b * ostride + k] = NAN;
-      stats[7 * b + 0] = 0; stats[7 * b + 1] = 0; stats[7 * b + 2] = 0; stats[7 * b + 3] = -7;
-      stats[7 * b + 4] = (n_eval < 0) ? 0 : nout; stats[7 * b + 5] = 0; stats[7 * b + 6] = -1;
-      t_stop[b] = t0; worst = -7;
+      row[HP_STAT_RHS_COUNT] = 0; row[HP_STAT_STEPS] = 0; row[HP_STAT_REJECTED_STEPS] = 0;
+      row[HP_STAT_STATUS] = HP_STATUS_INTERRUPTED; row[HP_STAT_OUTPUTS] = (n_eval < 0) ? 0 : nout;
+      row[HP_STAT_JACOBIAN_COUNT] = 0; row[HP_STAT_FAIL_CYLINDER] = -1;
+      t_stop[b] = t0; worst = HP_STATUS_INTERRUPTED;
       continue;
     }
-    if (sample_period > 0.0 && n_eval >= 0) {
-      st = hp_sampled(c, method, x0 + b * NX, t0, t1, dt, rtol, atol + b * atol_stride, first_step, max_step,
-                      max_steps, n_eval, t_eval, out + b * ostride, sample_period, &nacc, &nrej);
+    if (o->sample_period > 0.0 && n_eval >= 0) {
+      st = hp_sampled(c, o->method, x0 + b * NX, t0, o->t1, o->dt, o->rtol, atol, o->first_step, o->max_step,
+                      o->max_steps, n_eval, o->t_eval, out + b * ostride, o->sample_period, &nacc, &nrej);
     } else {
-      st = hp_method(c, method, x0 + b * NX, t0, t1, dt, rtol, atol + b * atol_stride, first_step, max_step,
-                     max_steps, n_eval, t_eval, out + b * ostride, t_rec + (n_eval < 0 ? b * nout : 0), &nrec,
+      st = hp_method(c, o->method, x0 + b * NX, t0, o->t1, o->dt, o->rtol, atol, o->first_step, o->max_step,
+                     o->max_steps, n_eval, o->t_eval, out + b * ostride, t_rec + (n_eval < 0 ? b * nout : 0), &nrec,
                      &nacc, &nrej);
     }
-    stats[7 * b + 0] = c->nfev; stats[7 * b + 1] = nacc; stats[7 * b + 2] = nrej; stats[7 * b + 3] = st;
-    stats[7 * b + 4] = (n_eval < 0) ? nrec : nout; stats[7 * b + 5] = c->njev; stats[7 * b + 6] = c->fail_cyl;
+    row[HP_STAT_RHS_COUNT] = c->nfev; row[HP_STAT_STEPS] = nacc; row[HP_STAT_REJECTED_STEPS] = nrej;
+    row[HP_STAT_STATUS] = st; row[HP_STAT_OUTPUTS] = (n_eval < 0) ? nrec : nout;
+    row[HP_STAT_JACOBIAN_COUNT] = c->njev; row[HP_STAT_FAIL_CYLINDER] = c->fail_cyl;
     t_stop[b] = c->t_stop;
     if (st < worst) worst = st;
   }
