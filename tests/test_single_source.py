@@ -239,8 +239,9 @@ def test_c_sources_compile_clean_with_all_warnings(paper, tmp_path):
     import shutil
     import subprocess
 
+    from hydropin.engines.abi import HEADER_NAME, header
     from hydropin.engines.compiled.codegen import find_compiler
-    from hydropin.engines.compiled.driver import C_SOURCES, render_driver, render_eval
+    from hydropin.engines.compiled.driver import C_DIR, C_SOURCES, render_driver, render_eval
     from hydropin.engines.compiled.rhs import build_rhs_function
 
     cc = find_compiler()
@@ -258,8 +259,8 @@ def test_c_sources_compile_clean_with_all_warnings(paper, tmp_path):
         "eval": ((f,), render_eval(nx=paper.nx, nu=paper.m, np_=f.size1_in(2), nout=paper.nx, fname=f.name(),
                                    **{f"sz_{k}": getattr(f, f"sz_{k}")() for k in ("arg", "res", "iw", "w")})),
     }
-    assert {files["hp_driver.c"] for _, files in builds.values()} == {
-        (Path(hp.engines._codegen_driver.__file__).parent / "c" / name).read_text() for name in C_SOURCES}
+    assert {files["hp_driver.c"] for _, files in builds.values()} == {(C_DIR / name).read_text() for name in C_SOURCES}
+    assert all(files[HEADER_NAME] == header() for _, files in builds.values())   # the generated interface
     for label, (functions, files) in builds.items():
         d = tmp_path / label
         d.mkdir()

@@ -239,9 +239,9 @@ def failure_message(robot, method: str, engine: str, st: Stats, who: str = "") -
         return (f"the simulation of {where} produced non-finite values at t = {t_stop:.6g} s (a pressure blow-up or a "
                 "piston at its stroke end); reduce `dt`/`rtol`, the input amplitude, or the duration.")
     if code == Status.MAX_STEPS:
+        stiff = "" if method == "ROS23" else ", or use method='ROS23' (engine='compiled') if the run is stiff"
         return (f"{method} on {on} stopped at t = {t_stop:.6g} s for {where}: the maximum number of steps "
-                f"(max_steps) was reached after {st.steps} steps; raise `max_steps`, loosen `rtol`/`atol`, "
-                "or use method='ROS23' (engine='compiled') if the run is stiff.")
+                f"(max_steps) was reached after {st.steps} steps; raise `max_steps` or loosen `rtol`/`atol`{stiff}.")
     if code == Status.STEP_UNDERFLOW:
         return (f"{method} on {on} failed at t = {t_stop:.6g} s for {where}: the step size fell below "
                 "the minimum (10 ulp of t), usually a state approaching a singularity (a piston at an end cap, "
