@@ -270,19 +270,27 @@ def test_callable_external_force_is_refused(paper):
                     external_force=lambda t: np.zeros(3))
 
 
-@needs_cc
-def test_kernel_cache_memory_and_disk(paper, tmp_path, monkeypatch):
-    monkeypatch.setenv("HYDROPIN_CACHE_DIR", str(tmp_path))
-    monkeypatch.setattr(ce, "_kernels", {})
-    from hydropin.engines.compiled import codegen as _codegen
+@pytest.fixture
+def empty_kernel_caches():
+    """The in-process kernel caches emptied before and after (a kernel found in a test's own cache folder
+    does not outlive the test)."""
+    from hydropin.engines.compiled import codegen
 
-    monkeypatch.setattr(_codegen, "_loaded", {})
+    ce.KERNELS.clear()
+    codegen.LIBRARIES.clear()
+    yield lambda: (ce.KERNELS.clear(), codegen.LIBRARIES.clear())
+    ce.KERNELS.clear()
+    codegen.LIBRARIES.clear()
+
+
+@needs_cc
+def test_kernel_cache_memory_and_disk(paper, tmp_path, monkeypatch, empty_kernel_caches):
+    monkeypatch.setenv("HYDROPIN_CACHE_DIR", str(tmp_path))
     k1 = ce.get_kernel(paper, "pressure")
     assert k1.source == "built"
     assert list((tmp_path / "compiled").glob("hp_*.so"))
     assert ce.get_kernel(paper, "pressure").source == "memory"
-    monkeypatch.setattr(ce, "_kernels", {})
-    monkeypatch.setattr(_codegen, "_loaded", {})
+    empty_kernel_caches()
     k3 = ce.get_kernel(paper, "pressure")
     assert k3.source == "disk"
     # another topology (the casimir form) is another binary

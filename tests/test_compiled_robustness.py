@@ -68,13 +68,16 @@ def _paper_kernel_files(paper) -> tuple[str, str]:
 
 @pytest.fixture
 def fresh_caches(monkeypatch):
-    """Empty the in-process kernel caches (restored afterwards by monkeypatch), with hp.simulate's kept
-    set-ups, which hold their bound kernels."""
-    monkeypatch.setattr(ce, "_kernels", {})
+    """Empty the in-process kernel caches (before and after the test), with hp.simulate's kept set-ups,
+    which hold their bound kernels (restored afterwards by monkeypatch)."""
+    ce.KERNELS.clear()
+    _codegen.LIBRARIES.clear()
     monkeypatch.setattr(importlib.import_module("hydropin.simulation.simulate"), "_SETUPS", {})
-    monkeypatch.setattr(_codegen, "_loaded", {})
     monkeypatch.setattr(_kernel_cache, "_checked_dirs", {})
     monkeypatch.setattr(_kernel_cache, "_warned_dirs", set())
+    yield
+    ce.KERNELS.clear()
+    _codegen.LIBRARIES.clear()
 
 
 # --------------------------------------------------------------------------- the binary cache
@@ -285,7 +288,8 @@ def test_every_generator_module_is_in_the_cache_key():
         on_disk = {p.relative_to(pkg).as_posix() for p in (pkg / layer).rglob("*")
                    if p.suffix in (".py", ".c", ".h") and p.is_file()}
         assert on_disk and on_disk <= hashed
-    assert {"physics/kinematics.py", "physics/schema.py", "engines/compiled/c/hp_driver.c"} <= hashed
+    assert {"physics/kinematics.py", "physics/schema.py", "engines/compiled/c/hp_driver.c",
+            "engines/abi.py"} <= hashed   # abi.py: the table hp_abi.h is generated from
 
 
 def test_fallback_adaptive_solver_failure_is_a_simulation_error(paper_no_stops, recwarn):

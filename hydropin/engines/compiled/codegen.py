@@ -19,7 +19,6 @@ import struct
 import subprocess
 import sys
 import tempfile
-import threading
 from pathlib import Path
 
 import numpy as np
@@ -57,8 +56,8 @@ __all__ = ["CompiledKernel", "KernelLoadError", "cache_dir", "signing_key", "fin
 
 COMPILE_FLAGS = ("-O2", "-fPIC", "-shared", "-fno-math-errno")
 
-_lock = threading.Lock()
-_loaded: dict[str, "CompiledKernel"] = {}
+#: Libraries loaded by this process, by cache key (a library evicted here is loaded again from disk).
+LIBRARIES = Cache("engines.compiled.libraries", maxsize=256)
 _COMPILERS = Cache("engines.compiled.compiler", maxsize=8)
 
 
@@ -431,9 +430,9 @@ def build_kernel(key: str, make_function, *, nx: int, nu: int, np_: int, nq: int
     SimulationError
         If no compiler is found or compilation fails (message contains the compiler output).
     """
-    with _lock:
-        if key in _loaded:
-            return _loaded[key]
+    hit = LIBRARIES.peek(key)
+    if hit is not None:
+        return hit
     so = cache_dir() / f"hp_{key}.so"
 
     def build():
@@ -470,9 +469,7 @@ def build_kernel(key: str, make_function, *, nx: int, nu: int, np_: int, nq: int
 
     kernel, built = load_kernel(so, build, lambda: CompiledKernel(so, nx, nu, np_))
     kernel.built = built
-    with _lock:
-        _loaded[key] = kernel
-    return kernel
+    return LIBRARIES.get(key, lambda: kernel)
 
 
 class EvalKernel:
@@ -514,9 +511,9 @@ def build_eval_kernel(key: str, make_function, *, nx: int, nu: int, np_: int, no
                       compiler: str | None = None, label: str = "",
                       what: str = "derived-quantity evaluator") -> EvalKernel:
     """Like :func:`build_kernel` for a many-sample evaluator of ``make_function()`` (one dense output)."""
-    with _lock:
-        if key in _loaded:
-            return _loaded[key]
+    hit = LIBRARIES.peek(key)
+    if hit is not None:
+        return hit
     so = cache_dir() / f"hp_eval_{key}.so"
 
     def build():
@@ -526,6 +523,4 @@ def build_eval_kernel(key: str, make_function, *, nx: int, nu: int, np_: int, no
                                     sz_res=f.sz_res(), sz_iw=f.sz_iw(), sz_w=f.sz_w()), compiler)
 
     kernel, _ = load_kernel(so, build, lambda: EvalKernel(so, nx, nu, np_, nout))
-    with _lock:
-        _loaded[key] = kernel
-    return kernel
+    return LIBRARIES.get(key, lambda: kernel)

@@ -5,13 +5,14 @@ compiled RHS (``build_rhs_function(..., outputs="all")``) are generated as C, co
 topology and cached like the simulation kernels, and evaluated over all output samples in one
 call (casadi's virtual machine when there is no C compiler); numpy then assembles them into the
 fields of :class:`hydropin.Trajectory` exactly as :func:`hydropin.results.trajectory.trajectory_from_states`
-defines them (which re-evaluates the Python reference RHS per sample: about 0.3 ms each).
+defines them (which re-evaluates the Python reference RHS per sample).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from hydropin.cache import Cache, memo
 from hydropin.engines.compiled.codegen import build_eval_kernel, find_compiler, kernel_key
 from hydropin.engines.compiled.rhs import build_rhs_function, topology_key
 from hydropin.physics.endpoint import endpoint_force
@@ -20,7 +21,8 @@ from hydropin.physics.schema import pack_params
 
 __all__ = ["derived_arrays", "evaluate_outputs"]
 
-_functions: dict[str, object] = {}
+#: casadi Functions of the derived quantities by topology, for runs without a C compiler.
+_FUNCTIONS = Cache("engines.compiled.derived_functions", maxsize=64)
 
 
 def output_layout(robot, representation: str) -> list[tuple[str, int]]:
@@ -41,8 +43,8 @@ def _evaluate(robot, representation: str, with_external_force: bool, X, U, P,
     """All outputs at N samples, each (N, k): compiled evaluator if possible, else casadi's VM."""
     layout = output_layout(robot, representation)
     rep_key = representation.key() if hasattr(representation, "key") else str(representation)
-    topo = robot.memo(("topology", rep_key, with_external_force),      # the same memo as the kernels'
-                      lambda: topology_key(robot, representation, with_external_force=with_external_force))
+    topo = memo(robot, ("topology", rep_key, with_external_force),      # the same memo as the kernels'
+                lambda: topology_key(robot, representation, with_external_force=with_external_force))
 
     def flat():
         import casadi as ca
@@ -64,9 +66,7 @@ def _evaluate(robot, representation: str, with_external_force: bool, X, U, P,
                                np_=P.shape[-1], nout=nout, compiler=cc, label=f"'{robot.name}'")
         out = ev(X, U, P)
     else:
-        f = _functions.get(topo)
-        if f is None:
-            f = _functions[topo] = _expand(flat())
+        f = _FUNCTIONS.get(topo, lambda: _expand(flat()))
         # The parameter is tiled, not broadcast: casadi's map has mis-handled broadcast inputs.
         Pm = P.T if P.ndim == 2 else np.tile(P[:, None], (1, N))
         out = np.array(f.map(N)(X.T, U.T, Pm)).T

@@ -29,7 +29,7 @@ import warnings
 
 import numpy as np
 
-from hydropin.cache import memo
+from hydropin.cache import Cache, memo
 from hydropin.engines.abi import INPUT_CODES, METHOD_CODES, WATCH_CODES, InputKind, Status
 from hydropin.engines.base import Engine, RawRun, RunOptions, Stats, fixed_grid
 from hydropin.engines.compiled.codegen import build_kernel, find_compiler, kernel_key
@@ -94,7 +94,8 @@ class _Kernel:
         return None if self.stroke_factory is None else self.stroke_factory()
 
 
-_kernels: dict[str, _Kernel] = {}
+#: Kernels found by this process, by cache key.
+KERNELS = Cache("engines.compiled.kernels", maxsize=256)
 _warned_fallback = False
 
 
@@ -120,8 +121,8 @@ def get_kernel(robot, representation: str, *, with_external_force: bool = False,
                 lambda: topology_key(robot, representation, with_external_force=with_external_force))
     key = memo(robot, ("kernel_key", topo, with_jacobian),
                lambda: kernel_key(topo, "jacobian" if with_jacobian else "rhs"))
-    if key in _kernels and compiler != "none":
-        k = _kernels[key]
+    k = None if compiler == "none" else KERNELS.peek(key)
+    if k is not None:
         return _Kernel(k.impl, "memory", time.perf_counter() - start, k.function_factory, k.stroke_factory)
     nx, m, nq = robot.nx, robot.m, robot.nq
     lay = ParamLayout.of(robot)
@@ -158,8 +159,7 @@ def get_kernel(robot, representation: str, *, with_external_force: bool = False,
                         label=f"'{robot.name}' ({rep_name}{', with the Jacobian for ROS23' if with_jacobian else ''})")
     k = _Kernel(impl, "built" if impl.built else "disk", time.perf_counter() - start, factory,
                 stroke_factory if m else None)
-    _kernels[key] = k
-    return k
+    return KERNELS.get(key, lambda: k)
 
 
 _WAKE: dict[int, tuple[int, int]] = {}   # pid -> (read, write) end of this process's wakeup pipe
@@ -297,7 +297,7 @@ class BoundKernel:
                 t_rec, X, stats, summary = call(X0, capacity=cap, t_stop=t_stop, irq_fd=fd,
                                                 wall_budget=max(deadline - time.monotonic(), 0.0))
             wall = time.perf_counter() - start
-            # the statuses as Python ints: numpy's any() on B entries costs microseconds of a 1-design run
+            # the statuses as Python ints: cheaper than a numpy reduction for the few designs of most calls
             if t_rec is None or Status.RECORD_FULL not in stats[:, _STATUS].tolist():
                 break
             cap = int(stats[:, _OUTPUTS].max()) + 1

@@ -37,6 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hydropin.cache import ObjectCache
 from hydropin.errors import ModelError
 
 __all__ = ["JointInfo", "SymbolicRobot", "joint_table", "model_fingerprint"]
@@ -159,12 +160,13 @@ def joint_table(model) -> list[JointInfo]:
     return out
 
 
-_fingerprints: dict[int, tuple] = {}
+#: (numeric digest, fingerprint) per live Pinocchio model (the entry dies with its model).
+_FINGERPRINTS = ObjectCache("engines.compiled.model_fingerprint", per_object=1)
 
 
 def _numeric_digest(model) -> bytes:
-    """Cheap digest of the model's numbers (placements, inertias, gravity, sizes): ~5 µs for a 2-DOF
-    arm against ~90 µs for the full fingerprint, so an in-place edit of a memoised model is seen."""
+    """Cheap digest of the model's numbers (placements, inertias, gravity, sizes), a small part of the
+    full fingerprint's work, so an in-place edit of a memoised model is seen."""
     h = hashlib.sha256(repr((model.njoints, model.nq, model.nv, model.nframes)).encode())
     for jid in range(1, model.njoints):
         h.update(model.jointPlacements[jid].homogeneous.tobytes())
@@ -177,17 +179,14 @@ def model_fingerprint(model) -> str:
     """Hash of everything the symbolic dynamics bakes in as constants (memoised per model object).
 
     The full fingerprint is computed once per ``pinocchio.Model`` object and reused while the
-    model's numbers are unchanged (checked by :func:`_numeric_digest` on every call), so
-    per-simulation calls cost microseconds.
+    model's numbers are unchanged (checked by :func:`_numeric_digest` on every call).
     """
     digest = _numeric_digest(model)
-    hit = _fingerprints.get(id(model))
-    if hit is not None and hit[0] is model and hit[1] == digest:
-        return hit[2]
+    hit = _FINGERPRINTS.peek(model, "fingerprint")
+    if hit is not None and hit[0] == digest:
+        return hit[1]
     fp = _full_fingerprint(model)
-    if len(_fingerprints) > 256:  # keeps the models alive (ids stay unique); bound the memory
-        _fingerprints.clear()
-    _fingerprints[id(model)] = (model, digest, fp)
+    _FINGERPRINTS.put(model, "fingerprint", (digest, fp))
     return fp
 
 
