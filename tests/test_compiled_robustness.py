@@ -281,7 +281,7 @@ def test_bad_step_controls_are_refused_not_ignored(paper, option, value):
 def test_every_generator_module_is_in_the_cache_key():
     # An edit of any module that shapes a generated binary must give new cache keys (no stale .so).
     # The physics is written once (hydropin/physics) and the generator and C loop live in hydropin/engines:
-    # every file under both is hashed, kinematics.py (once left out of a hand-kept list) included.
+    # every file under both is hashed, kinematics.py included.
     pkg = Path(hp.__file__).parent
     hashed = {p.relative_to(pkg).as_posix() for p in _codegen.generator_files()}
     for layer in ("physics", "engines"):

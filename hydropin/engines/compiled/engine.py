@@ -301,7 +301,10 @@ class BoundKernel:
             if t_rec is None or Status.RECORD_FULL not in stats[:, _STATUS].tolist():
                 break
             cap = int(stats[:, _OUTPUTS].max()) + 1
-        stats = np.concatenate([stats.astype(float), t_stop[:, None]], axis=1)
+        rows = np.empty((B, _T_STOP + 1))     # the loop's counts, then the time reached (Stats.ROW)
+        rows[:, :_T_STOP] = stats
+        rows[:, _T_STOP] = t_stop
+        stats = rows
         if t_rec is not None:
             counts = stats[:, _OUTPUTS].astype(int).tolist()
             return ([t_rec[b, :counts[b]] for b in range(B)], [X[b, :counts[b]] for b in range(B)], stats, wall,
