@@ -39,8 +39,8 @@ class SimulationError(HydropinError, RuntimeError):
 class OptionError(SimulationError, ValueError):
     """An invalid argument or option of ``simulate``, ``simulate_batch`` or an engine.
 
-    A ``ValueError`` (invalid arguments raise ``ValueError`` subclasses); it also stays a
-    :class:`SimulationError`, which such errors were before 0.2, so existing handlers keep working.
+    A ``ValueError`` (invalid arguments raise ``ValueError`` subclasses) and a :class:`SimulationError`,
+    so a handler of either catches it.
     """
 
 
