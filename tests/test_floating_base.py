@@ -255,9 +255,10 @@ def test_floating_base_keyword_and_round_trip(tmp_path, hyq):
     with pytest.raises(errors.ModelError, match=r"`floating_base` must be True, False or None .*got 'yes'"):
         hp.load_robot("hyq", floating_base="yes")
     # the trajectory's robot_source keeps the choice; the replay path reloads the same robot
-    from hydropin.results.trajectory import _source_for_file, _source_from_meta, robot_metadata
-    saved = json.loads(json.dumps(_source_for_file(robot_metadata(ff)["robot_source"], tmp_path / "t.npz")))
-    src = _source_from_meta(saved)
+    from hydropin.io.trajectory_file import source_for_file, source_from_meta
+    from hydropin.results.trajectory import robot_metadata
+    saved = json.loads(json.dumps(source_for_file(robot_metadata(ff)["robot_source"], tmp_path / "t.npz")))
+    src = source_from_meta(saved)
     assert src["floating_base"] is True
     from hydropin.apps.replay_cli import _robot_from_source
     again = _robot_from_source(SimpleNamespace(robot_source=src, robot_name=ff.name), tmp_path / "t.npz")

@@ -1,10 +1,12 @@
 """Derived trajectory quantities: which engine computes them, and the reference definition.
 
-Step of the data flow: *engines -> trajectory*. :func:`trajectory_from_states` is the definition:
+:func:`trajectory_from_states` is the definition:
 it re-evaluates the reference RHS (:class:`hydropin.engines.reference.ReferenceRHS`) at every
 sample, so any engine's raw states give the same outputs. The compiled engine evaluates the same
 single-source expressions for all samples at once in generated code
-(:func:`hydropin.engines.compiled.derived.compiled_trajectory`); :func:`trajectory` picks one.
+(:func:`hydropin.engines.compiled.derived.derived_arrays`); :func:`trajectory` picks one.
+Either way :func:`assemble` adds the fluid terms (:mod:`hydropin.physics.energy`) and the robot's
+metadata.
 """
 
 from __future__ import annotations
@@ -16,13 +18,14 @@ from hydropin.engines.base import RunOptions
 from hydropin.engines.compiled.derived import derived_arrays
 from hydropin.engines.reference import ReferenceRHS
 from hydropin.physics.endpoint import endpoint_force
+from hydropin.physics.energy import fluid_columns
 from hydropin.physics.inputs import as_input
 from hydropin.physics.kinematics import frame_position, point_jacobian_frame
 from hydropin.physics.representations import get_representation
 from hydropin.physics.schema import unpack_params
-from hydropin.results.trajectory import Trajectory, assemble
+from hydropin.results.trajectory import ARRAYS, CIRCUIT_ARRAYS, OPTIONAL_ARRAYS, POWER_TERMS, Trajectory, robot_metadata
 
-__all__ = ["trajectory", "trajectory_from_states"]
+__all__ = ["assemble", "compiled_trajectory", "trajectory", "trajectory_from_states"]
 
 
 def trajectory(robot, rep, t, X, P, options: RunOptions, stats: dict, *, engine: str, derived: str = "compiled",
@@ -126,3 +129,22 @@ def compiled_trajectory(robot, t, X, *, representation: str, inputs, stats: dict
     traj = assemble(robot, t, X, get_representation(representation, robot).name, cols,
                     cols.pop("kinetic_potential"), stats)
     return (traj, G) if moment_arms else traj
+
+
+def assemble(robot, t, states, representation: str, columns: dict[str, np.ndarray], kinetic_potential,
+             stats: dict | None) -> Trajectory:
+    """A Trajectory from states and per-sample columns (any engine): adds fluid terms and metadata.
+
+    ``columns`` holds p_cap, p_head, vol_cap, vol_head, x, xdot, u, flow_cap, flow_head, force, tau,
+    ee_position, ee_force, external_force, power_external; ``kinetic_potential`` is (N,) [J].
+    """
+    nq, nv = robot.nq, robot.nv
+    v = states[:, nq:nq + nv]
+    held = ("t", "q", "v", "states")
+    fl = fluid_columns(robot, v, columns)
+    values = {k: columns[k] for k in (*ARRAYS, *CIRCUIT_ARRAYS, *OPTIONAL_ARRAYS) if k in columns and k not in held}
+    values.update({k: fl[k] for k in POWER_TERMS.values() if k in fl})
+    values.update(casimir_cap=fl["casimir_cap"], casimir_head=fl["casimir_head"],
+                  energy=kinetic_potential + fl["fluid_energy"], **robot_metadata(robot))
+    return Trajectory.from_parts(np.asarray(t, dtype=float), states[:, :nq].copy(), v.copy(), states.copy(),
+                                 representation, dict(stats or {}), values)

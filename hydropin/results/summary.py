@@ -1,11 +1,10 @@
 """Per-run summaries of the watched quantities: the scalars a check or a design needs, without a Trajectory.
 
-Step of the data flow: *engines -> summary -> validity / design*. What is watched and how the
-samples are reduced is the engines' contract (:mod:`hydropin.engines.watch`); a :class:`Summary`
-reads those tables. Two levels: ``"check"`` (q, x, pressures, supply pressure, moment arms: what
-the validity warnings read) runs after every simulation; ``"full"`` adds cylinder forces, flows,
-the supply power and the endpoint force (the design objectives), and is what
-:func:`hydropin.simulate_batch` reduces with ``keep="summary"``.
+What is watched and how the samples are reduced is the engines' contract
+(:mod:`hydropin.engines.watch`); a :class:`Summary` reads those tables. Two levels: ``"check"`` (q,
+x, pressures, supply pressure, moment arms: what the validity warnings read) runs after every
+simulation; ``"full"`` adds cylinder forces, flows, the supply power and the endpoint force (the
+design objectives), and is what :func:`hydropin.simulate_batch` reduces with ``keep="summary"``.
 """
 
 from __future__ import annotations
@@ -14,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hydropin.cache import model_memo
 from hydropin.engines.watch import WATCH_STATS, reduce_samples, watch_layout, watch_values
 from hydropin.physics.batch_kinematics import batch_kinematics
 
@@ -91,8 +91,8 @@ class Summary:
         self.table = np.asarray(table, dtype=float)
         # the layout depends on the model, the number of cylinders and the table's length only: once for
         # all variants of a model (a hot path after every run and for every design of a batch)
-        self.layout, self.level, self._slices = robot.model_memo(("summary_layout", robot.m, self.table.shape[0]),
-                                                                 lambda: _layout(robot, self.table.shape[0]))
+        self.layout, self.level, self._slices = model_memo(robot, ("summary_layout", robot.m, self.table.shape[0]),
+                                                           lambda: _layout(robot, self.table.shape[0]))
         self.half_stroke = 0.5 * np.asarray(robot.params.stroke, dtype=float)
         self.t = None if t is None else np.asarray(t, dtype=float)
 
@@ -170,7 +170,7 @@ def summarize(robot, traj, level: str = "full") -> Summary:
     Uses the moment arms the compiled engine computed with the derived arrays when the trajectory
     has them, else recomputes them from ``traj.q``.
     """
-    G = getattr(traj, "_moment_arms", None)
+    G = getattr(traj, "moment_arms", None)
     if G is None:
         G = batch_kinematics(robot).cylinders(np.asarray(traj.q, float), robot.params)[1]
     cols = {name: getattr(traj, name) for name in ("q", "x", "p_cap", "p_head", "p_supply", "force", "flow_cap",

@@ -1,91 +1,142 @@
-"""The result of a simulation: time-major arrays, derived quantities, portable save/load.
+"""The result of a simulation: the times, the states and metadata; derived arrays on first access.
 
-:func:`assemble` makes a :class:`Trajectory` from states and per-sample columns computed by an
-engine (:mod:`hydropin.results.derived` chooses how), adding the fluid terms and the robot's metadata.
-Files are ``.npz`` without pickle: numeric arrays plus one JSON string of metadata; writes go to
-a temporary file that replaces the target atomically.
+A :class:`Trajectory` holds ``t``, the states (``states`` and their ``q``, ``v`` parts), the
+representation and the run's statistics. Every other array (pressures, forces, flows, energy,
+powers, ...; :data:`ARRAYS`) and the robot's metadata are read through one :class:`Derived`
+object, which computes them together on first access (:mod:`hydropin.results.derived` says how)
+or holds them when they were given (a loaded file, a trajectory built by hand). Files are
+:mod:`hydropin.io.trajectory_file`'s.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
-from hydropin.errors import HydropinError, OutputError, TrajectoryFileError
-from hydropin.model.robot import Fluid
-from hydropin.physics.energy import fluid_columns
+from hydropin.errors import HydropinError, TrajectoryFileError
+from hydropin.io import trajectory_file
+from hydropin.io.trajectory_file import (
+    ARRAYS,
+    CIRCUIT_ARRAYS,
+    FORMAT,
+    MAX_LOAD_BYTES,
+    OPTIONAL_ARRAYS,
+    POWER_TERMS,
+    check_design_table,
+)
 from hydropin.physics.plant.elements import n_element_states
-from hydropin.physics.schema import CYLINDER_FIELDS
 from hydropin.results.plotting import plot_trajectory
 
-FORMAT = "hydropin-trajectory/1"
+__all__ = ["ARRAYS", "CIRCUIT_ARRAYS", "OPTIONAL_ARRAYS", "POWER_TERMS", "FORMAT", "MAX_LOAD_BYTES", "Derived",
+           "LazyTrajectory", "METADATA_FIELDS", "Trajectory", "check_design_table", "design_fingerprint",
+           "design_table", "robot_fingerprint", "robot_for_trajectory", "robot_metadata"]
 
-# name -> description (unit); every array is time-major, first axis N samples.
-ARRAYS = {
-    "t": "time (N,) [s]",
-    "q": "joint positions (N, nq) [rad or m]",
-    "v": "joint velocities (N, nv) [rad/s or m/s]",
-    "p_cap": "cap (+) chamber pressures (N, m) [Pa]",
-    "p_head": "head (−) chamber pressures (N, m) [Pa]",
-    "casimir_cap": "C+ = ψ(p+) + b ln(V+/V+(0)) (N, m) [Pa]; ψ(p) = p for constant b",
-    "casimir_head": "C− = ψ(p−) + b ln(V−/V−(0)) (N, m) [Pa]",
-    "x": "piston displacement from mid-stroke (N, m) [m]",
-    "xdot": "piston velocity (N, m) [m/s]",
-    "u": "valve spool input (N, m) [m]",
-    "flow_cap": "flow into the cap chamber (N, m) [m³/s]",
-    "flow_head": "flow out of the head chamber (N, m) [m³/s]",
-    "force": "cylinder force, rod pushed out positive (N, m) [N]",
-    "tau": "joint torque from cylinders, damping and external force (N, nv) [N·m or N]",
-    "ee_position": "end-effector position, world (N, 3) [m]; (N, 0) without end effector",
-    "ee_force": "endpoint force of the cylinders pinv(J_eᵀ) Gᵀ f, world (N, 3) [N]; (N, 0) without end effector",
-    "external_force": "applied world force at the end effector (N, 3) [N]",
-    "energy": "total energy H = T + U_g + Σ V± e(p±), plus with a pump supply (V_s + V_acc) e(p_s) + E_gas "
-              "(N,) [J]; e(p) = φ(p) − p the fluid model's stored energy per volume (docs/circuits.md §7)",
-    "power_damping": "−vᵀ D v (N,) [W]",
-    "power_friction": "−Σ c_f ẋ² − Σ F_fr ẋ, viscous plus Coulomb/Stribeck (N,) [W]",
-    "power_external": "vᵀ J_eᵀ d (N,) [W]",
-    "power_hydraulic": "valves: Σ φ(p+) Q+ − φ(p−) Q−, minus with a pump supply φ(p_s) Σ Q_supply (their draw on "
-                       "the supply line); φ(p) = e(p) + p the enthalpy per volume (N,) [W]",
-    "states": "raw state vectors of the simulation's representation (N, nx)",
-}
-#: The real circuit's outputs (docs/circuits.md); files written before them load with zeros / the
-#: nominal supply pressure, which is what those runs had.
-CIRCUIT_ARRAYS = {
-    "spool": "spool positions (N, m) [m] (the clipped input when the spool has no dynamics)",
-    "p_supply": "supply pressure (N,) [Pa] (constant for the ideal supply)",
-    "flow_supply": "flow each valve draws from the supply (N, m) [m³/s]",
-    "leak_internal": "leakage from cap to head chamber (N, m) [m³/s]",
-    "leak_cap": "leakage from the cap chamber to tank (N, m) [m³/s]",
-    "leak_head": "leakage from the head chamber to tank (N, m) [m³/s]",
-    "friction_force": "Coulomb/Stribeck friction force, opposing ẋ (N, m) [N] (viscous friction not included)",
-    "end_stop_force": "end-stop force on the rod, rod pushed out positive (N, m) [N]",
-    "relief_flow": "relief valve flow to tank (N,) [m³/s]",
-    "power_leakage": "−Σ φ(p+)(Q_int + Q_ext+) − φ(p−)(Q_int − Q_ext−), the leak flows' enthalpy (N,) [W]",
-    "power_end_stop": "Σ F_stop ẋ, the end stops' work on the pistons (N,) [W]",
-    "power_pump": "φ(p_s) Q_p, the pump's enthalpy into the supply line; 0 for the ideal supply (N,) [W]",
-    "power_relief": "−φ(p_s) Q_relief, the enthalpy the relief valve takes from the supply line (N,) [W]",
-    "power_loads": "vᵀ τ_loads, the work of the environment loads and joint limits/friction (N,) [W]",
-}
-#: Arrays only some runs have (None otherwise; files store them when present).
-OPTIONAL_ARRAYS = {
-    "target": "a controller's targets (N, n) [rad, m, N or N·m] (None without a controller)",
-}
-#: The power terms: name in :attr:`Trajectory.power` -> array. Their sum is dH/dt exactly (§7).
-POWER_TERMS = {"damping": "power_damping", "friction": "power_friction", "external": "power_external",
-               "hydraulic": "power_hydraulic", "leakage": "power_leakage", "end_stop": "power_end_stop",
-               "pump": "power_pump", "relief": "power_relief", "loads": "power_loads"}
+#: Fields that describe the robot (:func:`robot_metadata`), computed apart from the arrays.
+METADATA_FIELDS = ("robot_name", "cylinder_names", "joint_names", "robot_fingerprint", "design_fingerprint",
+                   "design", "robot_source", "element_states")
+#: Fields a :class:`Trajectory` holds itself; every other field is read through its :class:`Derived`.
+STATE_FIELDS = ("t", "q", "v", "states", "representation", "stats")
+
+
+class Derived:
+    """The derived arrays and the robot's metadata of one trajectory, computed together on first access.
+
+    Parameters
+    ----------
+    compute : callable () -> Trajectory or (Trajectory, G), optional
+        The complete trajectory (called once, on first access of a derived array); ``G`` (N, m, nv)
+        [m/rad or m/m] the moment arms at the samples, when computed on the way.
+    describe : callable () -> dict, optional
+        :func:`robot_metadata` of the robot (called once, on first access of a metadata field).
+    summarize : callable (Trajectory) -> Summary, optional
+        Makes ``traj.summary`` (:mod:`hydropin.results.summary`) on first access.
+
+    Attributes
+    ----------
+    values : dict
+        name -> array (or metadata value) of what is known so far.
+    moment_arms : (N, m, nv) array or None
+        The moment arms, when the engine computed them with the derived arrays.
+    summary : Summary or None
+    """
+
+    __slots__ = ("values", "moment_arms", "summary", "_compute", "_describe", "_summarize")
+
+    def __init__(self, compute: Callable | None = None, describe: Callable | None = None,
+                 summarize: Callable | None = None) -> None:
+        self.values: dict[str, Any] = {}
+        self.moment_arms = None
+        self.summary = None
+        self._compute, self._describe, self._summarize = compute, describe, summarize
+
+    @property
+    def done(self) -> bool:
+        """True once the derived arrays are known."""
+        return self._compute is None
+
+    def get(self, name: str) -> Any:
+        """The value of ``name``, computing the arrays (or the metadata) if it is not known yet."""
+        try:
+            return self.values[name]
+        except KeyError:
+            pass
+        if name in METADATA_FIELDS and self._describe is not None:
+            describe, self._describe = self._describe, None
+            for key, val in describe().items():
+                self.values.setdefault(key, val)
+            if name in self.values:
+                return self.values[name]
+        if self._compute is not None:
+            self.compute()
+            return self.values[name]
+        raise AttributeError(name)
+
+    def compute(self) -> None:
+        """Compute the derived arrays now (nothing when they are known)."""
+        compute, self._compute = self._compute, None
+        if compute is None:
+            return
+        got = compute()
+        full, G = got if isinstance(got, tuple) else (got, None)
+        for key, val in full.derived.values.items():
+            self.values.setdefault(key, val)
+        self.moment_arms = G
+
+    def summary_of(self, traj: "Trajectory"):
+        """``traj``'s summary, made on first call; AttributeError when there is no way to make one."""
+        if self.summary is None:
+            summarize, self._summarize = self._summarize, None
+            if summarize is None:
+                raise AttributeError("this trajectory carries no summary; use "
+                                     "hydropin.results.summary.summarize(robot, traj).")
+            self.summary = summarize(traj)
+        return self.summary
+
+    def complete(self) -> "Derived":
+        """Every value computed, as a new holder without the callables (what a copy or a pickle keeps)."""
+        self.compute()
+        if self._describe is not None:
+            self.get("robot_name")
+        out = Derived()
+        out.values = dict(self.values)
+        out.summary = self.summary
+        return out
 
 
 @dataclass
 class Trajectory:
     """A simulated trajectory; all arrays time-major (see :data:`ARRAYS` for shapes and units).
+
+    The fields are its constructor's arguments (``dataclasses.replace`` and ``dataclasses.fields``
+    see all of them); ``t``, ``q``, ``v``, ``states``, ``representation`` and ``stats`` are held by
+    the trajectory, the others by :attr:`derived`, which computes them on first access for a
+    trajectory returned by :func:`hydropin.simulate`. Pickling, saving and ``dataclasses.replace``
+    see a complete trajectory.
 
     Attributes
     ----------
@@ -99,6 +150,8 @@ class Trajectory:
         path, or ``"example-robot-data:<path>"``) and ``annotations`` (absolute sidecar path or None);
         a saved file adds ``robot_relative`` / ``annotations_relative``, the paths relative to the
         file's folder. ``hydropin replay`` loads the robot from it.
+    derived : Derived
+        The holder of every other field.
     """
 
     t: np.ndarray
@@ -151,8 +204,65 @@ class Trajectory:
     stats: dict[str, Any] = field(default_factory=dict)
     robot_source: dict[str, Any] = field(default_factory=dict)
 
+    def __new__(cls, *args, **kwargs):
+        self = super().__new__(cls)
+        self.derived = Derived()     # before __init__ sets the fields it holds
+        return self
+
+    @classmethod
+    def deferred(cls, t, states, nq: int, nv: int, representation: str, stats: dict, derive: Callable,
+                 metadata: Callable, summary: Callable | None = None) -> "Trajectory":
+        """A trajectory of ``t`` and ``states`` whose other fields are computed on first access.
+
+        Parameters
+        ----------
+        t : (N,) array [s]
+        states : (N, nx) array
+        nq, nv : int
+        representation : str
+        stats : dict
+        derive : callable () -> Trajectory or (Trajectory, G)
+            The complete trajectory (:class:`Derived`'s ``compute``).
+        metadata : callable () -> dict
+            :func:`robot_metadata` of the robot (called once).
+        summary : callable (trajectory) -> Summary, optional
+            Makes ``traj.summary`` on first access.
+        """
+        self = cls.__new__(cls)
+        self.__dict__.update(t=t, q=states[:, :nq], v=states[:, nq:nq + nv], states=states,
+                             representation=representation, stats=stats, derived=Derived(derive, metadata, summary))
+        return self
+
+    @classmethod
+    def from_parts(cls, t, q, v, states, representation: str, stats: dict, values: dict[str, Any]) -> "Trajectory":
+        """A complete trajectory from its held fields and the ``values`` of the others (absent optional
+        arrays are None), without the keyword-by-keyword constructor."""
+        self = cls.__new__(cls)
+        self.__dict__.update(t=t, q=q, v=v, states=states, representation=representation, stats=stats)
+        self.derived.values = {**_DEFAULTS, **values}
+        return self
+
     def __len__(self) -> int:
         return int(self.t.shape[0])
+
+    @property
+    def materialised(self) -> bool:
+        """True once the derived arrays have been computed (always for a trajectory given its arrays)."""
+        return self.derived.done
+
+    @property
+    def moment_arms(self) -> np.ndarray | None:
+        """The moment arms G (N, m, nv) [m/rad or m/m] at the samples when the engine computed them with
+        the derived arrays (computing those), else None."""
+        self.derived.compute()
+        return self.derived.moment_arms
+
+    @property
+    def summary(self):
+        """The run's :class:`~hydropin.results.summary.Summary` (full level: pressures, strokes, forces, flows,
+        the supply energy and the endpoint force), made on first access; AttributeError for a trajectory
+        without one (use :func:`hydropin.results.summary.summarize`)."""
+        return self.derived.summary_of(self)
 
     @property
     def power(self) -> dict[str, np.ndarray]:
@@ -171,40 +281,29 @@ class Trajectory:
         span = f"{self.t[0]:.4g}..{self.t[-1]:.4g} s" if len(self) else "empty"
         return f"Trajectory({self.robot_name!r}, {self.representation}, N={len(self)}, t={span})"
 
+    def __getstate__(self) -> dict:
+        state = dict(self.__dict__)
+        state["derived"] = self.derived.complete()    # complete before it leaves the process
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+
     # ------------------------------------------------------------------ files
     def save(self, path: str | os.PathLike) -> Path:
-        """Write an ``.npz`` (no pickle) atomically: an interrupted save leaves the old file intact."""
-        path = Path(path)
-        if path.suffix != ".npz":
-            path = path.with_suffix(path.suffix + ".npz") if path.suffix else path.with_suffix(".npz")
-        meta = {"format": FORMAT, "robot_name": self.robot_name, "representation": self.representation,
+        """Write an ``.npz`` (no pickle) atomically: an interrupted save leaves the old file intact.
+
+        See :func:`hydropin.io.trajectory_file.write`; returns the path written (``.npz`` added).
+        """
+        meta = {"robot_name": self.robot_name, "representation": self.representation,
                 "cylinder_names": self.cylinder_names, "joint_names": self.joint_names,
                 "robot_fingerprint": self.robot_fingerprint, "design_fingerprint": self.design_fingerprint,
-                "design": _jsonable(self.design), "stats": _jsonable(self.stats),
-                "robot_source": _source_for_file(self.robot_source, path),
-                "element_states": int(self.element_states)}
+                "design": self.design, "stats": self.stats, "robot_source": self.robot_source,
+                "element_states": self.element_states}
         arrays = {name: np.asarray(getattr(self, name)) for name in ARRAYS}
         arrays.update({name: np.asarray(getattr(self, name)) for name in (*CIRCUIT_ARRAYS, *OPTIONAL_ARRAYS)
                        if getattr(self, name) is not None})
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-        except OSError as exc:
-            raise OutputError(f"cannot write trajectory file {path}: {exc.strerror or exc}; "
-                              "choose a writable folder.") from None
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                np.savez_compressed(fh, meta=np.array(json.dumps(meta)), **arrays)
-                fh.flush()
-                os.fsync(fh.fileno())
-            mask = os.umask(0)
-            os.umask(mask)
-            os.chmod(tmp, 0o666 & ~mask)  # mkstemp makes 0600; a saved result should get the usual mode
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
-        return path
+        return trajectory_file.write(path, arrays, meta)
 
     @classmethod
     def load(cls, path: str | os.PathLike, *, max_bytes: int | None = None) -> "Trajectory":
@@ -220,36 +319,8 @@ class Trajectory:
         TrajectoryFileError
             Missing, corrupt, of another format, too large, or with inconsistent shapes or dtypes.
         """
-        path = Path(path)
-        if path.is_dir():
-            raise TrajectoryFileError(f"trajectory file {path} is a folder; pass the .npz file written by `--out`.")
-        if not path.is_file():
-            raise TrajectoryFileError(f"trajectory file {path} does not exist.")
-        max_bytes = MAX_LOAD_BYTES if max_bytes is None else int(max_bytes)
-        contents, meta = _read_checked(path, max_bytes)
-        t = contents["t"]
-        if t.shape[0] == 0 or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
-            raise TrajectoryFileError(
-                f"trajectory file {path}: `t` must hold at least one finite, strictly increasing time "
-                f"(got {t.shape[0]} samples); the file is damaged or was not written by hydropin."
-            )
-        contents = {k: np.asarray(a, dtype=float) for k, a in contents.items()}
-        for name in _FINITE_ARRAYS:  # hydropin never saves a non-finite state (simulate raises instead)
-            bad = np.flatnonzero(~np.all(np.isfinite(contents[name].reshape(t.shape[0], -1)), axis=1))
-            if bad.size:
-                raise TrajectoryFileError(
-                    f"trajectory file {path}: `{name}` is not finite at {bad.size} of {t.shape[0]} samples (first at "
-                    f"t = {t[bad[0]]:.6g} s); the file is damaged or was edited. Re-run the simulation and save it "
-                    "again."
-                )
-        contents.update(_circuit_defaults(contents, meta))
-        return cls(**{k: contents[k] for k in (*ARRAYS, *CIRCUIT_ARRAYS)},
-                   **{k: contents.get(k) for k in OPTIONAL_ARRAYS}, robot_name=meta.get("robot_name", ""),
-                   representation=meta.get("representation", ""), cylinder_names=list(meta.get("cylinder_names", [])),
-                   joint_names=list(meta.get("joint_names", [])), robot_fingerprint=meta.get("robot_fingerprint", ""),
-                   design_fingerprint=meta.get("design_fingerprint", ""), design=dict(meta.get("design", {})),
-                   stats=dict(meta.get("stats", {})), robot_source=_source_from_meta(meta.get("robot_source")),
-                   element_states=int(meta.get("element_states", 0)))
+        arrays, meta = trajectory_file.read(path, max_bytes=max_bytes)
+        return cls(**arrays, **meta)
 
     # ------------------------------------------------------------------ plots
     def plot(self, path: str | os.PathLike | None = None, *, title: str | None = None, robot=None):
@@ -261,302 +332,52 @@ class Trajectory:
         return plot_trajectory(self, path, title=title, robot=robot)
 
 
-def _source_for_file(source: dict, path: Path) -> dict:
-    """``robot_source`` as saved in ``path``: file paths also relative to its folder (a moved project
-    folder keeps working), JSON-ready."""
-    # str/None: paths and names; bool: `floating_base` (Robot.origin), passed back to load_robot on replay
-    out = {k: v for k, v in (source or {}).items() if isinstance(v, (str, bool, type(None)))}
-    for key in ("robot", "annotations"):
-        val = out.get(key)
-        if isinstance(val, str) and os.path.isabs(val):
-            try:
-                out[f"{key}_relative"] = os.path.relpath(val, Path(path).resolve().parent)
-            except ValueError:  # another drive (Windows)
-                pass
-    return out
+class _Held:
+    """A field of :class:`Trajectory` held by its :class:`Derived` (computed there on first access)."""
 
+    __slots__ = ("name",)
 
-def _source_from_meta(raw: Any) -> dict:
-    return {str(k): v for k, v in raw.items() if isinstance(v, (str, bool, type(None)))} \
-        if isinstance(raw, dict) else {}
+    def __init__(self, name: str) -> None:
+        self.name = name
 
-
-#: Arrays that must be finite in a file: the states (every other column is derived from them).
-_FINITE_ARRAYS = ("q", "v", "p_cap", "p_head", "states")
-
-#: Largest total decompressed size [bytes] :meth:`Trajectory.load` accepts (override with
-#: ``max_bytes=``): 2 GiB, e.g. 5e6 samples of a 3-cylinder arm.
-MAX_LOAD_BYTES = 2 << 30
-_MAX_META_BYTES = 64 << 20
-
-
-def _not_readable(path: Path, why: str) -> TrajectoryFileError:
-    return TrajectoryFileError(f"trajectory file {path} is not a readable hydropin .npz ({why}). "
-                               "Re-run the simulation and save it again.")
-
-
-def _headers(zf, path: Path) -> dict[str, tuple[tuple[int, ...], np.dtype, bool, Any]]:
-    """name -> (shape, dtype, fortran order, ZipInfo) of every ``.npy`` member, from its header only."""
-    from numpy.lib import format as npy
-
-    out = {}
-    names = [i.filename for i in zf.infolist()]
-    if len(names) != len(set(names)):
-        raise _not_readable(path, "duplicate archive members")
-    for info in zf.infolist():
-        if not info.filename.endswith(".npy"):
-            continue
-        with zf.open(info) as fh:
-            version = npy.read_magic(fh)
-            if version == (1, 0):
-                shape, fortran, dtype = npy.read_array_header_1_0(fh, max_header_size=10000)
-            elif version in ((2, 0), (3, 0)):
-                shape, fortran, dtype = npy.read_array_header_2_0(fh, max_header_size=10000)
-            else:
-                raise ValueError(f"npy version {version}")
-        out[info.filename[:-4]] = (tuple(int(d) for d in shape), dtype, fortran, info)
-    return out
-
-
-def _read_checked(path: Path, max_bytes: int) -> tuple[dict[str, np.ndarray], dict]:
-    """The arrays and metadata of a trajectory file, every size and dtype checked before reading."""
-    import zipfile
-
-    try:
-        zf = zipfile.ZipFile(path)
-    except (zipfile.BadZipFile, OSError, ValueError) as exc:
-        raise _not_readable(path, type(exc).__name__) from None
-    with zf:
+    def __get__(self, obj, cls=None):
+        if obj is None:
+            return self
+        derived = obj.derived
         try:
-            heads = _headers(zf, path)
-        except TrajectoryFileError:
-            raise
-        except Exception as exc:  # zipfile, zlib, a malformed header (ValueError, SyntaxError) …
-            raise _not_readable(path, f"{type(exc).__name__} in an array header") from None
-        if "meta" not in heads:
-            raise TrajectoryFileError(f"trajectory file {path} has no valid `meta` entry; "
-                                      "it was not written by hydropin.")
-        shape, dtype, _, info = heads["meta"]
-        if shape != () or dtype.kind != "U" or info.file_size > _MAX_META_BYTES:
-            raise TrajectoryFileError(f"trajectory file {path} has no valid `meta` entry (a text scalar of at most "
-                                      f"{_MAX_META_BYTES >> 20} MB; got dtype {dtype}, shape {shape}); "
-                                      "it was not written by hydropin.")
-        try:
-            meta = json.loads(str(_read_member(zf, "meta")))
-        except TrajectoryFileError:
-            raise
-        except Exception:
-            raise TrajectoryFileError(f"trajectory file {path} has no valid `meta` entry; "
-                                      "it was not written by hydropin.") from None
-        if not isinstance(meta, dict) or meta.get("format") != FORMAT:
-            raise TrajectoryFileError(f"trajectory file {path}: format "
-                                      f"{meta.get('format') if isinstance(meta, dict) else meta!r} is not {FORMAT!r}.")
-        missing = sorted(set(ARRAYS) - set(heads))
-        if missing:
-            raise TrajectoryFileError(f"trajectory file {path} lacks arrays {missing}; it is truncated or from another "
-                                      "tool.")
-        present = [k for k in (*ARRAYS, *CIRCUIT_ARRAYS, *OPTIONAL_ARRAYS) if k in heads]
-        _check_shapes(path, {k: heads[k] for k in present}, meta, max_bytes)   # widths first: the clearest message
-        _check_meta(path, meta, heads)
-        contents = {}
-        for name in present:
-            try:
-                contents[name] = _read_member(zf, name)
-            except Exception as exc:
-                raise _not_readable(path, f"{type(exc).__name__} in `{name}`") from None
-    return contents, meta
+            return derived.values[self.name]
+        except KeyError:
+            return derived.get(self.name)
+
+    def __set__(self, obj, value) -> None:
+        obj.derived.values[self.name] = value
 
 
-_META_TYPES = {"robot_name": str, "representation": str, "cylinder_names": list, "joint_names": list,
-               "robot_fingerprint": str, "design_fingerprint": str, "design": dict, "stats": dict,
-               "element_states": int}
+#: Defaults of the fields a Derived holds (the optional arrays: None).
+_DEFAULTS = {f.name: f.default for f in dataclasses.fields(Trajectory)
+             if f.name not in STATE_FIELDS and f.default is not dataclasses.MISSING}
+for _f in dataclasses.fields(Trajectory):
+    if _f.name not in STATE_FIELDS:
+        setattr(Trajectory, _f.name, _Held(_f.name))
+del _f
+
+#: The name :func:`hydropin.simulate`'s trajectories had when they were a class of their own.
+LazyTrajectory = Trajectory
 
 
-def _check_meta(path: Path, meta: dict, heads: dict | None = None) -> None:
-    """Types of the metadata fields and the structure of the design table (``heads``: the arrays'
-    headers, whose ``q`` and ``v`` widths give nq and nv)."""
-    for key, kind in _META_TYPES.items():
-        if key in meta and not isinstance(meta[key], kind):
-            raise TrajectoryFileError(f"trajectory file {path}: meta `{key}` must be a {kind.__name__}, "
-                                      f"got {type(meta[key]).__name__}; the file is damaged or not from hydropin.")
-    for key in ("cylinder_names", "joint_names"):
-        if not all(isinstance(n, str) for n in meta.get(key, [])):
-            raise TrajectoryFileError(f"trajectory file {path}: meta `{key}` must be a list of names.")
-    try:
-        # q_nominal has nq entries and joint_damping nv, which differ from the number of joints with
-        # continuous joints or a floating base: the widths of the q and v arrays when they are there.
-        width = {k: heads[k][0][1] for k in ("q", "v") if heads and k in heads and len(heads[k][0]) == 2}
-        n_joints = len(meta.get("joint_names", []))
-        check_design_table(meta.get("design", {}), width.get("v", n_joints), meta.get("cylinder_names", []),
-                           nq=width.get("q", n_joints))
-    except TrajectoryFileError as exc:
-        raise TrajectoryFileError(f"trajectory file {path}: {exc}") from None
-
-
-def check_design_table(design: Any, n_joints: int, cylinder_names: list, *, nq: int | None = None) -> None:
-    """Raise :class:`TrajectoryFileError` unless ``design`` has the structure :func:`design_table`
-    writes: ``cylinders`` (rows naming known cylinders), ``fluid`` (known fields), ``joint_damping``
-    (``n_joints`` = nv real numbers) and ``q_nominal`` (``nq`` numbers; default ``n_joints``, right
-    when nq == nv). Values are checked by the robot when it is rebuilt."""
-    def numbers(val, n, key):
-        if (not isinstance(val, list) or len(val) != n
-                or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in val)):
-            got = f"{len(val)} entries" if isinstance(val, list) else type(val).__name__
-            raise TrajectoryFileError(f"design table `{key}` must be a list of {n} numbers (one per joint), got {got}.")
-
-    if not isinstance(design, dict):
-        raise TrajectoryFileError(f"the design table must be a mapping, got {type(design).__name__}.")
-    unknown = sorted(set(design) - {"cylinders", "fluid", "joint_damping", "q_nominal"})
-    if unknown:
-        raise TrajectoryFileError(f"design table: unknown entries {unknown}.")
-    for key, n in (("joint_damping", n_joints), ("q_nominal", n_joints if nq is None else nq)):
-        if key in design:
-            numbers(design[key], n, key)
-    if "fluid" in design:
-        fluid = design["fluid"]
-        allowed = {f.name for f in dataclasses.fields(Fluid)}
-        if not isinstance(fluid, dict) or set(fluid) - allowed or not all(
-                isinstance(v, (int, float)) and not isinstance(v, bool) for v in fluid.values()):
-            raise TrajectoryFileError(f"design table `fluid` must map {sorted(allowed)} to numbers, "
-                                      f"got {fluid!r:.200}.")
-    rows = design.get("cylinders", [])
-    if not isinstance(rows, list) or not all(isinstance(r, dict) and r.get("name") in cylinder_names for r in rows):
-        raise TrajectoryFileError(f"design table `cylinders` must be rows naming the cylinders {cylinder_names}.")
-    for r in rows:
-        unknown = sorted(set(r) - set(_CYLINDER_FIELDS) - {"name", "mid_length_given"})
-        if unknown:
-            raise TrajectoryFileError(f"design table, cylinder '{r['name']}': unknown fields {unknown}.")
-
-
-def _read_member(zf, name: str) -> np.ndarray:
-    from numpy.lib import format as npy
-
-    with zf.open(name + ".npy") as fh:
-        return npy.read_array(fh, allow_pickle=False)
-
-
-def _check_shapes(path: Path, heads: dict, meta: dict, max_bytes: int) -> None:
-    """Dtypes (real floats), shapes (a common time axis; widths matching each other and the metadata)
-    and the total size, all from the headers."""
-    for name, (_shape, dtype, _, _) in heads.items():
-        if dtype.kind != "f" or dtype.itemsize not in (4, 8) or dtype.hasobject:
-            what = "pickled objects are never loaded" if dtype.hasobject else "expected float64"
-            raise _not_readable(path, f"array `{name}` has dtype {dtype}; {what}")
-    t_shape = heads["t"][0]
-    if len(t_shape) != 1:
-        raise TrajectoryFileError(f"trajectory file {path}: arrays ['t'] do not share the time axis of `t` "
-                                  f"(`t` has shape {t_shape}, expected (N,)).")
-    n = t_shape[0]
-    bad = [k for k, h in heads.items() if len(h[0]) == 0 or h[0][0] != n]
-    if bad:
-        raise TrajectoryFileError(f"trajectory file {path}: arrays {bad} do not share the time axis of `t`.")
-    one_d = {"t", "energy", "p_supply", "relief_flow", *POWER_TERMS.values()}
-    width = {k: h[0][1:] for k, h in heads.items()}
-    cyl_names, joint_names = meta.get("cylinder_names", []), meta.get("joint_names", [])
-    if not isinstance(cyl_names, list) or not isinstance(joint_names, list):
-        raise TrajectoryFileError(f"trajectory file {path}: `cylinder_names` and `joint_names` in meta must be lists.")
-    m = len(cyl_names)
-    nj = width["q"][0] if len(width["q"]) == 1 else -1
-    expected = {k: () for k in one_d}
-    expected.update({k: (m,) for k in ("p_cap", "p_head", "casimir_cap", "casimir_head", "x", "xdot", "u",
-                                       "flow_cap", "flow_head", "force", "spool", "flow_supply", "leak_internal",
-                                       "leak_cap", "leak_head", "friction_force", "end_stop_force")})
-    # nv = nq unless a joint has more coordinates than velocities (continuous joints, a floating base)
-    nvw = width["v"][0] if len(width["v"]) == 1 and 0 < width["v"][0] <= nj else nj
-    expected.update(q=(nj,), v=(nvw,), tau=(nvw,), external_force=(3,),
-                    states=(nj + nvw + 2 * m + _extra_states(meta.get("design")),))
-    if "target" in width:     # a controller's channels: any count
-        expected["target"] = width["target"] if len(width["target"]) == 1 else (-1,)
-    extra = meta.get("element_states", 0)
-    if isinstance(extra, int) and not isinstance(extra, bool) and 0 < extra < 10_000:
-        expected["states"] = (expected["states"][0] + extra,)   # a controller's states after the circuit's
-    ne = width["ee_position"][0] if len(width["ee_position"]) == 1 and width["ee_position"][0] in (0, 3) else 3
-    expected.update(ee_position=(ne,), ee_force=(ne,))
-    wrong = {k: width[k] for k in heads if width[k] != expected[k]}
-    if nj < 0 or (joint_names and nj != len(joint_names)):
-        wrong["q"] = width["q"]
-    if wrong:
-        raise TrajectoryFileError(
-            f"trajectory file {path}: array widths {wrong} do not fit {m} cylinders and {len(joint_names)} joints "
-            f"(meta); expected e.g. q (N, {len(joint_names)}), p_cap (N, {m}). The file is damaged or not from "
-            "hydropin."
-        )
-    total = sum(int(np.prod(h[0], dtype=np.int64)) * h[1].itemsize for h in heads.values())
-    claimed = sum(h[3].file_size for h in heads.values())
-    if max(total, claimed) > max_bytes:
-        raise TrajectoryFileError(
-            f"trajectory file {path}: its arrays would take {max(total, claimed) / 1e9:.3g} GB in memory "
-            f"({n} samples), above the limit of {max_bytes / 1e9:.3g} GB; "
-            "pass a larger `max_bytes` to Trajectory.load if the file is yours and trusted."
-        )
-
-
-def _extra_states(design: Any) -> int:
-    """Number of circuit states after ``h2`` (robot.circuit.n_extra) from a saved design table: a spool
-    state per cylinder with a spool time constant or frequency (two with a frequency), one for a pump
-    supply. Files written before the real circuit have none of these entries: 0."""
-    if not isinstance(design, dict):
-        return 0
-    n = 0
-    for row in design.get("cylinders", []) if isinstance(design.get("cylinders"), list) else []:
-        if isinstance(row, dict):
-            second = (row.get("spool_frequency") or 0) > 0
-            n += 2 if second else int((row.get("spool_time_constant") or 0) > 0)
-    fluid = design.get("fluid")
-    return n + int(isinstance(fluid, dict) and fluid.get("pump_flow") is not None)
-
-
-def _circuit_defaults(contents: dict, meta: dict) -> dict[str, np.ndarray]:
-    """The circuit arrays a file lacks (written before them), as those runs had them: zero flows, forces
-    and power terms, the clipped input as the spool position, the design's supply pressure."""
-    n, m = contents["t"].shape[0], contents["p_cap"].shape[1]
-    out = {}
-    for name in CIRCUIT_ARRAYS:
-        if name in contents:
-            continue
-        if name == "spool":
-            out[name] = contents["u"].copy()
-        elif name == "p_supply":
-            fluid = (meta.get("design") or {}).get("fluid") or {}
-            out[name] = np.full(n, float(fluid.get("supply_pressure", np.nan)))
-        elif name in ("relief_flow", *POWER_TERMS.values()):
-            out[name] = np.zeros(n)
-        else:
-            out[name] = np.zeros((n, m))
-    return out
-
-
-def _jsonable(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, (np.integer,)):
-        return int(obj)
-    if isinstance(obj, (np.floating,)):
-        return float(obj)
-    if obj is None or isinstance(obj, (str, int, float, bool)):
-        return obj
-    return repr(obj)
-
-
+# --------------------------------------------------------------------------- the robot's metadata
 def robot_fingerprint(robot) -> str:
-    """:meth:`hydropin.Robot.fingerprint` (matches files to robots; kept: it was public here)."""
+    """:meth:`hydropin.Robot.fingerprint` (matches files to robots)."""
     return robot.fingerprint()
 
 
-_CYLINDER_FIELDS = tuple(f.name for f in CYLINDER_FIELDS)
-
-
 def design_table(robot) -> dict[str, Any]:
-    """:meth:`hydropin.Robot.design_table` (kept: it was public here)."""
+    """:meth:`hydropin.Robot.design_table`."""
     return robot.design_table()
 
 
 def design_fingerprint(robot) -> str:
-    """:meth:`hydropin.Robot.design_fingerprint` (kept: it was public here)."""
+    """:meth:`hydropin.Robot.design_fingerprint`."""
     return robot.design_fingerprint()
 
 
@@ -569,7 +390,7 @@ def robot_metadata(robot) -> dict[str, Any]:
             "element_states": n_element_states(robot)}
 
 
-def robot_for_trajectory(robot, traj: "Trajectory"):
+def robot_for_trajectory(robot, traj: Trajectory):
     """The robot a trajectory was simulated with, given the robot loaded by its name.
 
     Returns ``robot`` when the design matches, else the design variant rebuilt from the design
@@ -589,140 +410,11 @@ def robot_for_trajectory(robot, traj: "Trajectory"):
     if not traj.design_fingerprint or traj.design_fingerprint == design_fingerprint(robot) or not design:
         return robot
     check_design_table(design, robot.nv, robot.cylinder_names, nq=robot.nq)
+    # Rows without `mid_length_given` follow the nominal-posture rule.
+    rows = [{**row, "mid_length_given": bool(row.get("mid_length_given", False))}
+            for row in design.get("cylinders", [])]
     try:
-        return _rebuild_variant(robot, design)
+        return robot.with_design({**design, "cylinders": rows})
     except HydropinError as exc:
         raise TrajectoryFileError(f"the design table saved with the trajectory of '{traj.robot_name}' describes "
                                   f"an impossible robot: {exc}") from None
-
-
-def _rebuild_variant(robot, design: dict):
-    # Older files lack `mid_length_given`: their rows then follow the nominal-posture rule, as they did.
-    rows = [{**row, "mid_length_given": bool(row.get("mid_length_given", False))}
-            for row in design.get("cylinders", [])]
-    return robot.with_design({**design, "cylinders": rows})
-
-
-#: Fields that describe the robot (:func:`robot_metadata`), computed apart from the arrays.
-METADATA_FIELDS = ("robot_name", "cylinder_names", "joint_names", "robot_fingerprint", "design_fingerprint",
-                   "design", "robot_source")
-
-
-class LazyTrajectory(Trajectory):
-    """A :class:`Trajectory` whose derived arrays are computed on first access (what ``simulate`` returns).
-
-    ``t``, ``q``, ``v``, ``states``, ``stats`` and ``representation`` are set when the run ends; the
-    first access of any other array computes all of them at once (on the compiled engine in
-    generated code over all samples), and the robot's metadata likewise. A simulation whose caller
-    reads only states, or only ``traj.summary``, never pays for the rest. Pickling, saving and
-    :func:`dataclasses.replace` see a complete trajectory.
-
-    Parameters
-    ----------
-    t : (N,) array [s]
-    states : (N, nx) array
-    nq, nv : int
-    representation : str
-    stats : dict
-    derive : callable () -> Trajectory
-        The complete trajectory (called once, on first access of a derived array).
-    metadata : callable () -> dict
-        :func:`robot_metadata` of the robot (called once).
-    summary : callable (trajectory) -> Summary, optional
-        Makes ``traj.summary`` (:mod:`hydropin.results.summary`) on first access.
-    """
-
-    def __init__(self, *args, **fields):
-        # dataclasses.replace and unpickling come here with every field: a plain, complete trajectory.
-        self.__dict__["_lazy"] = {}
-        super().__init__(*args, **fields)
-
-    @classmethod
-    def deferred(cls, t, states, nq: int, nv: int, representation: str, stats: dict, derive, metadata,
-                 summary=None) -> "LazyTrajectory":
-        self = cls.__new__(cls)
-        self.__dict__.update(_lazy={"t": t, "q": states[:, :nq], "v": states[:, nq:nq + nv], "states": states,
-                                    "representation": representation, "stats": stats},
-                             _derive=derive, _metadata=metadata, _summary_fn=summary)
-        return self
-
-    def _materialise(self, name: str) -> None:
-        cache = self.__dict__["_lazy"]
-        if name in METADATA_FIELDS:
-            fn = self.__dict__.pop("_metadata", None)
-            if fn is not None:
-                cache.update({k: v for k, v in fn().items() if k not in cache})
-                return
-        fn = self.__dict__.pop("_derive", None)
-        if fn is not None:
-            full = fn()
-            for f in dataclasses.fields(Trajectory):
-                if f.name not in cache:
-                    cache[f.name] = getattr(full, f.name)
-            self.__dict__["_moment_arms"] = getattr(full, "_moment_arms", None)
-            return
-        raise AttributeError(name)
-
-    @property
-    def summary(self):
-        """The run's :class:`~hydropin.results.summary.Summary` (full level: pressures, strokes, forces, flows,
-        the supply energy and the endpoint force), made on first access."""
-        got = self.__dict__.get("_summary")
-        if got is None:
-            fn = self.__dict__.pop("_summary_fn", None)
-            if fn is None:
-                raise AttributeError("this trajectory carries no summary; use "
-                                     "hydropin.results.summary.summarize(robot, traj).")
-            got = self.__dict__["_summary"] = fn(self)
-        return got
-
-    @property
-    def materialised(self) -> bool:
-        """True once the derived arrays have been computed."""
-        return "_derive" not in self.__dict__
-
-    def __getstate__(self):
-        for f in dataclasses.fields(Trajectory):   # complete before it leaves the process
-            getattr(self, f.name)
-        return {"_lazy": dict(self.__dict__["_lazy"]), "_summary": self.__dict__.get("_summary")}
-
-    def __setstate__(self, state):
-        self.__dict__.update(state)
-
-
-def _lazy_field(name: str):
-    def get(self):
-        cache = self.__dict__["_lazy"]
-        if name not in cache:
-            self._materialise(name)
-        return cache[name]
-
-    def put(self, value):
-        self.__dict__["_lazy"][name] = value
-
-    return property(get, put, doc=f"``{name}`` (computed on first access).")
-
-
-for _f in dataclasses.fields(Trajectory):
-    setattr(LazyTrajectory, _f.name, _lazy_field(_f.name))
-del _f
-
-
-def assemble(robot, t, states, representation: str, columns: dict[str, np.ndarray], kinetic_potential,
-             stats: dict | None) -> Trajectory:
-    """A Trajectory from states and per-sample columns (any engine): adds fluid terms and metadata.
-
-    ``columns`` holds p_cap, p_head, vol_cap, vol_head, x, xdot, u, flow_cap, flow_head, force, tau,
-    ee_position, ee_force, external_force, power_external; ``kinetic_potential`` is (N,) [J].
-    """
-    nq, nv = robot.nq, robot.nv
-    v = states[:, nq:nq + nv]
-    fl = fluid_columns(robot, v, columns)
-    keep = {k: columns[k] for k in (*ARRAYS, *CIRCUIT_ARRAYS, *OPTIONAL_ARRAYS) if k in columns}
-    keep.update({k: fl[k] for k in POWER_TERMS.values() if k in fl})
-    return Trajectory(
-        t=np.asarray(t, dtype=float), q=states[:, :nq].copy(), v=v.copy(), states=states.copy(),
-        casimir_cap=fl["casimir_cap"], casimir_head=fl["casimir_head"],
-        energy=kinetic_potential + fl["fluid_energy"], representation=representation, stats=dict(stats or {}),
-        **robot_metadata(robot), **keep,
-    )

@@ -41,7 +41,7 @@ from hydropin.physics.schema import pack_params
 from hydropin.progress import Progress
 from hydropin.results.derived import trajectory
 from hydropin.results.summary import summarize
-from hydropin.results.trajectory import LazyTrajectory, robot_metadata
+from hydropin.results.trajectory import Trajectory, robot_metadata
 from hydropin.results.validity import check_states, check_trajectory, summary_causes
 
 __all__ = ["simulate", "prepare", "PreparedRun", "simulate_compiled",
@@ -533,20 +533,17 @@ def _execute(setup: _Setup, x0, *, raw: bool, warn: bool, start: float):
     force = external_force if external_force is None or callable(external_force) else np.array(external_force)
     derived = setup.derived
 
-    def derive():
-        traj, G = trajectory(robot, rep, t, X, P, frozen, stats, engine=eng.name, derived=derived,
-                             external_force=force)
-        traj._moment_arms = G
-        return traj
+    def derive():   # (Trajectory, moment arms G or None)
+        return trajectory(robot, rep, t, X, P, frozen, stats, engine=eng.name, derived=derived, external_force=force)
 
-    traj = LazyTrajectory.deferred(t, X, robot.nq, robot.nv, rep.name, stats, derive, lambda: robot_metadata(robot),
+    traj = Trajectory.deferred(t, X, robot.nq, robot.nv, rep.name, stats, derive, lambda: robot_metadata(robot),
                                    summary=lambda tr: summarize(robot, tr))
     if warn:
         if check is None:      # an engine without the loop's reductions: the samples, from the states
             check_states(robot, rep, t, X)
         elif summary_causes(robot, check):   # rare: the messages need the samples
             _ = traj.x   # computes the derived arrays, with the moment arms
-            check_trajectory(robot, traj, G=traj.__dict__.get("_moment_arms"))
+            check_trajectory(robot, traj, G=traj.moment_arms)
     # wall_time is the time loop alone; call_time the whole call (checks included) [s]. The derived
     # arrays are computed on first access, outside call_time.
     stats["call_time"] = time.perf_counter() - start
