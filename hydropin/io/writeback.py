@@ -30,7 +30,7 @@ import numpy as np
 from hydropin.errors import ModelError, OutputError, RobotNotFoundError
 from hydropin.io.annotations import FORMAT_VERSION, NAMESPACE
 from hydropin.io.locate import ERD_PREFIX, example_robot_data_share
-from hydropin.physics.configuration import is_floating_base
+from hydropin.physics.configuration import is_floating_base, joint_kind
 from hydropin.physics.schema import CIRCUIT_CYLINDER_FIELDS, CIRCUIT_FLUID_FIELDS
 
 #: A :class:`hydropin.model.robot.Robot`. Not imported, not even for type checking: robot.py imports this
@@ -115,8 +115,8 @@ def _nominal_entry(model, q: np.ndarray, j: int) -> float | list[float]:
     """What ``[nominal]`` holds for joint ``j`` (as :func:`hydropin.model.robot._nominal_block` reads it back):
     the coordinate of a 1-DOF joint, a continuous joint's angle atan2(sin, cos) [rad] (reloaded as
     (cos θ, sin θ): equal to the last bit or so), a free-flyer's 7 / a spherical joint's 4 numbers."""
-    iq, nq, nv = int(model.idx_qs[j]), int(model.nqs[j]), int(model.nvs[j])
-    if nq == 2 and nv == 1:
+    iq, nq = int(model.idx_qs[j]), int(model.nqs[j])
+    if getattr(joint_kind(model.joints[j]), "kind", "") == "continuous":
         return float(np.arctan2(q[iq + 1], q[iq]))
     if nq == 1:
         return float(q[iq])

@@ -57,7 +57,7 @@ from hydropin.model.validation import (  # noqa: F401 (re-exported)
     validate_robot,
     warn_suspicious,
 )
-from hydropin.physics.configuration import check_configuration, held_velocity_rows
+from hydropin.physics.configuration import check_configuration, held_velocity_rows, joint_kind, joint_kind_name
 from hydropin.physics.kinematics import FrozenPoints, point_jacobian_frame
 from hydropin.physics.kinematics import (
     cylinder_kinematics as _cylinder_kinematics,  # this module's own is the public one
@@ -1315,7 +1315,7 @@ def _build(urdf_path: Path, package_dirs: Sequence[str], spec: HydraulicsSpec, n
                 ", ".join(replaced[:4]) + (", ..." if len(replaced) > 4 else ""))
     # A floating base is no joint: `joint_damping` (a drag on the whole robot) does not apply to it.
     for jid in range(1, model.njoints):
-        if model.joints[jid].shortname() == "JointModelFreeFlyer" and model.names[jid] not in spec.damping:
+        if getattr(joint_kind(model.joints[jid]), "kind", "") == "free" and model.names[jid] not in spec.damping:
             damping[model.idx_vs[jid]:model.idx_vs[jid] + model.joints[jid].nv] = 0.0
     for joint, value in spec.damping.items():
         if not model.existJointName(joint):
@@ -1338,21 +1338,11 @@ def _build(urdf_path: Path, package_dirs: Sequence[str], spec: HydraulicsSpec, n
     )
 
 
-def _joint_kind(shortname: str) -> str:
-    """``revolute`` / ``prismatic`` / Pinocchio's own name (``JointModelFreeFlyer`` …) for other joints."""
-    short = shortname.replace("JointModel", "")
-    if short.startswith("Prismatic") or short in ("PX", "PY", "PZ"):
-        return "prismatic"
-    if short.startswith("Revolute") and "Unbounded" not in short or short in ("RX", "RY", "RZ"):
-        return "revolute"
-    return short
-
-
 def _no_annotations(urdf_path: Path, shown: str, text: str) -> AnnotationError:
     """The error for a URDF without cylinders: what to write, with the joint and link names it needs."""
     try:
         model = pin.buildModelFromXML(text)
-        joints = [f"{model.names[j]} ({_joint_kind(model.joints[j].shortname())})" for j in range(1, model.njoints)]
+        joints = [f"{model.names[j]} ({joint_kind_name(model.joints[j].shortname())})" for j in range(1, model.njoints)]
         links = sorted({f.name for f in model.frames if f.type == pin.FrameType.BODY})
         names = f" Joints: {', '.join(joints)}. Links: {', '.join(links)}."
     except (RuntimeError, ValueError):

@@ -22,7 +22,7 @@ from hydropin.io.annotations import (
     check_fluid_numbers,
     check_range,
 )
-from hydropin.physics.configuration import check_configuration
+from hydropin.physics.configuration import JOINT_KINDS, check_configuration
 from hydropin.physics.schema import CIRCUIT_CYLINDER_NAMES, CIRCUIT_FLUID_NAMES
 
 __all__ = ["PRESSURE_MARGIN", "LIMIT_TOLERANCE", "SUPPLY_WARN_RANGE", "check_pressures", "validate_robot",
@@ -207,15 +207,12 @@ def links_of(model, j: int) -> list[str]:
 
 
 #: Joints with one coordinate per velocity (``nq == nv == 1``).
-ONE_DOF_JOINTS = frozenset({"JointModelRX", "JointModelRY", "JointModelRZ", "JointModelPX", "JointModelPY",
-                            "JointModelPZ", "JointModelRevoluteUnaligned", "JointModelPrismaticUnaligned"})
+ONE_DOF_JOINTS = frozenset(s for s, k in JOINT_KINDS.items() if k.kind in ("revolute", "prismatic"))
 #: Joints whose configuration is longer than their velocity (``nq > nv``), with unit-norm blocks
 #: (:func:`hydropin.physics.configuration.unit_groups`): continuous (``(cos θ, sin θ)``), free-flyer
 #: (position + quaternion x, y, z, w) and spherical (quaternion). The set the compiled engine's
 #: :func:`hydropin.engines.compiled.symbolic.joint_table` accepts.
-MULTI_COORDINATE_JOINTS = frozenset({"JointModelRUBX", "JointModelRUBY", "JointModelRUBZ",
-                                     "JointModelRevoluteUnboundedUnaligned", "JointModelFreeFlyer",
-                                     "JointModelSpherical"})
+MULTI_COORDINATE_JOINTS = frozenset(s for s, k in JOINT_KINDS.items() if k.kind in ("continuous", "free", "spherical"))
 
 
 def check_model(model, source: str) -> None:

@@ -17,31 +17,24 @@ from __future__ import annotations
 import numpy as np
 
 from hydropin.errors import DesignError
+from hydropin.physics.configuration import joint_axis, joint_kind
 
 __all__ = ["BatchKinematics", "batch_kinematics"]
 
 _AXES = {"X": np.array([1.0, 0.0, 0.0]), "Y": np.array([0.0, 1.0, 0.0]), "Z": np.array([0.0, 0.0, 1.0])}
+#: This module's codes of the joint kinds of :data:`hydropin.physics.configuration.JOINT_KINDS`.
+_CODES = {"revolute": "R", "prismatic": "P", "continuous": "C", "free": "FF", "spherical": "S"}
 
 
 def _joint_axis(joint) -> tuple[str, np.ndarray]:
     """Kind and local axis of a joint: ``R``/``P`` (1-DOF), ``C`` (continuous, revolute about the axis),
     ``FF`` (free-flyer) and ``S`` (spherical; no single axis: ``None``)."""
-    name = joint.shortname()
-    for kind, prefix in (("R", "JointModelR"), ("P", "JointModelP"), ("C", "JointModelRUB")):
-        if name in (prefix + "X", prefix + "Y", prefix + "Z"):
-            return kind, _AXES[name[-1]]
-    if name == "JointModelRevoluteUnaligned":
-        return "R", np.asarray(joint.extract().axis, dtype=float).copy()
-    if name == "JointModelRevoluteUnboundedUnaligned":
-        return "C", np.asarray(joint.extract().axis, dtype=float).copy()
-    if name == "JointModelPrismaticUnaligned":
-        return "P", np.asarray(joint.extract().axis, dtype=float).copy()
-    if name == "JointModelFreeFlyer":
-        return "FF", None
-    if name == "JointModelSpherical":
-        return "S", None
-    raise DesignError(f"batched kinematics supports revolute, prismatic, continuous, free-flyer and spherical "
-                      f"joints, got {name}.")
+    info = joint_kind(joint)
+    kind = _CODES.get(info.kind) if info is not None else None
+    if kind is None:
+        raise DesignError(f"batched kinematics supports revolute, prismatic, continuous, free-flyer and spherical "
+                          f"joints, got {joint.shortname()}.")
+    return kind, joint_axis(joint)
 
 
 def _dofs(kind: str, axis, iv: int) -> list[tuple[str, int, np.ndarray]]:

@@ -1,60 +1,134 @@
-"""Configuration vectors with unit-norm blocks: rates, renormalisation and the blocks themselves.
+"""Joint types, and configuration vectors with unit-norm blocks: rates, renormalisation and the blocks.
 
-Step of the data flow: *state* — the numeric twin of
-:meth:`hydropin.engines.compiled.symbolic.SymbolicRobot.configuration_rate`. With continuous joints
-(``q = (cos θ, sin θ)``), free-flyer joints (position, quaternion ``(x, y, z, w)``) and spherical
-joints (quaternion) the configuration ``q`` (``nq``) is longer than the velocity ``v`` (``nv``), so
-``dq/dt`` is not ``v`` and an integrated ``q`` slowly leaves the unit circle / sphere. Conventions
-are Pinocchio's: ``v`` of a free-flyer is ``(linear, angular)``, both in the local body frame; to
-first order ``q + dt configuration_rate(model, q, v)`` is ``pin.integrate(model, q, v dt)``.
+:data:`JOINT_KINDS` is the one table of the joint types hydropin handles (Pinocchio's shortname ->
+kind, nq, nv, aligned axis); every module that asks what a joint is reads it (:func:`joint_kind`,
+:func:`joint_axis`). The numeric twin of
+:meth:`hydropin.engines.compiled.symbolic.SymbolicRobot.configuration_rate` follows: with continuous
+joints (``q = (cos θ, sin θ)``), free-flyer joints (position, quaternion ``(x, y, z, w)``) and
+spherical joints (quaternion) the configuration ``q`` (``nq``) is longer than the velocity ``v``
+(``nv``), so ``dq/dt`` is not ``v`` and an integrated ``q`` slowly leaves the unit circle / sphere.
+Conventions are Pinocchio's: ``v`` of a free-flyer is ``(linear, angular)``, both in the local body
+frame; to first order ``q + dt configuration_rate(model, q, v)`` is ``pin.integrate(model, q, v dt)``.
 
-Joints handled (the compiled engine's set): revolute and prismatic (RX/RY/RZ/PX/PY/PZ/unaligned),
-continuous (RUBX/RUBY/RUBZ/RevoluteUnboundedUnaligned), free-flyer, spherical, and mimic joints
-(``nq == nv == 0`` in Pinocchio 4: nothing to do). Others raise :class:`hydropin.errors.ModelError`
-naming the joint.
+Joints handled: revolute and prismatic (RX/RY/RZ/PX/PY/PZ/unaligned), continuous
+(RUBX/RUBY/RUBZ/RevoluteUnboundedUnaligned), free-flyer, spherical, and mimic joints (``nq == nv
+== 0`` in Pinocchio 4: nothing to do here; the model checks refuse them). Others raise
+:class:`hydropin.errors.ModelError` naming the joint.
 """
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
+from hydropin.cache import ObjectCache
 from hydropin.errors import ModelError, StateError
 
-__all__ = ["UNIT_TOLERANCE", "check_configuration", "configuration_rate", "held_velocity_rows", "is_floating_base",
+__all__ = ["JOINT_KINDS", "JointKind", "UNIT_TOLERANCE", "check_configuration", "configuration_rate",
+           "held_velocity_rows", "is_floating_base", "joint_axis", "joint_kind", "joint_kind_name",
            "normalize_configuration", "unit_groups"]
 
-_ONE_DOF = {"JointModelRX", "JointModelRY", "JointModelRZ", "JointModelPX", "JointModelPY", "JointModelPZ",
-            "JointModelRevoluteUnaligned", "JointModelPrismaticUnaligned"}
-_KINDS = {"JointModelRUBX": "RUB", "JointModelRUBY": "RUB", "JointModelRUBZ": "RUB",
-          "JointModelRevoluteUnboundedUnaligned": "RUB", "JointModelFreeFlyer": "FF",
-          "JointModelSpherical": "S", "JointModelMimic": "mimic", **{s: "1" for s in _ONE_DOF}}
 
-# id(model) -> (model, (njoints, nq, nv), table); the model is kept so the id stays unique
-_tables: dict[int, tuple] = {}
+class JointKind(NamedTuple):
+    """What a Pinocchio joint type is to hydropin.
+
+    Attributes
+    ----------
+    kind : str
+        ``"revolute"``, ``"prismatic"``, ``"continuous"`` (a revolute joint without limits, ``q = (cos θ,
+        sin θ)``), ``"free"`` (free-flyer: position and quaternion), ``"spherical"`` (quaternion) or
+        ``"mimic"``.
+    nq, nv : int
+        Its configuration and velocity widths (a mimic joint's are Pinocchio 4's: 0).
+    axis : str or None
+        ``"X"``, ``"Y"`` or ``"Z"`` for an axis-aligned revolute, prismatic or continuous joint; None
+        for an unaligned one (its own axis: :func:`joint_axis`) and for joints without one axis.
+    """
+
+    kind: str
+    nq: int
+    nv: int
+    axis: str | None = None
+
+
+#: Pinocchio's joint shortname -> :class:`JointKind`, for every joint type hydropin handles.
+JOINT_KINDS: dict[str, JointKind] = {
+    **{f"JointModelR{a}": JointKind("revolute", 1, 1, a) for a in "XYZ"},
+    "JointModelRevoluteUnaligned": JointKind("revolute", 1, 1),
+    **{f"JointModelP{a}": JointKind("prismatic", 1, 1, a) for a in "XYZ"},
+    "JointModelPrismaticUnaligned": JointKind("prismatic", 1, 1),
+    **{f"JointModelRUB{a}": JointKind("continuous", 2, 1, a) for a in "XYZ"},
+    "JointModelRevoluteUnboundedUnaligned": JointKind("continuous", 2, 1),
+    "JointModelFreeFlyer": JointKind("free", 7, 6),
+    "JointModelSpherical": JointKind("spherical", 4, 3),
+    "JointModelMimic": JointKind("mimic", 0, 0),
+}
+
+_AXES = {"X": (1.0, 0.0, 0.0), "Y": (0.0, 1.0, 0.0), "Z": (0.0, 0.0, 1.0)}
+
+
+def joint_kind(joint) -> JointKind | None:
+    """The :class:`JointKind` of a Pinocchio joint model (``model.joints[j]``), None for a type outside
+    :data:`JOINT_KINDS`."""
+    return JOINT_KINDS.get(joint.shortname())
+
+
+def joint_kind_name(shortname: str) -> str:
+    """The kind of a joint type by its shortname (``"revolute"``, ``"continuous"`` …), else the
+    shortname without ``JointModel`` (``"Planar"``): for messages."""
+    got = JOINT_KINDS.get(shortname)
+    return got.kind if got is not None else shortname.replace("JointModel", "")
+
+
+def joint_axis(joint) -> np.ndarray | None:
+    """The axis (3,) in the joint's frame of a revolute, prismatic or continuous joint (as Pinocchio stores
+    it, not renormalised), None for free-flyer, spherical and mimic joints.
+
+    Raises
+    ------
+    ModelError
+        For a joint type outside :data:`JOINT_KINDS`.
+    """
+    info = joint_kind(joint)
+    if info is None:
+        raise ModelError(f"joint type {joint.shortname()} is not one hydropin handles; supported are revolute, "
+                         "prismatic, continuous, free-flyer and spherical joints.")
+    if info.axis is not None:
+        return np.array(_AXES[info.axis])
+    if info.kind in ("revolute", "prismatic"):
+        return np.asarray(joint.extract().axis, dtype=float).copy()
+    if info.kind == "continuous":
+        # The binding does not expose a RevoluteUnboundedUnaligned's axis: the angular part of its
+        # motion subspace S at the neutral configuration.
+        data = joint.createData()
+        joint.calc(data, np.array([1.0, 0.0]))
+        return np.asarray(data.S, dtype=float).ravel()[3:6].copy()
+    return None
+
+
+#: (joint name, kind, idx_q, idx_v) per joint with coordinates, per Pinocchio model.
+_TABLES = ObjectCache("configuration_joints", per_object=4)
 
 
 def _table(model) -> list[tuple[str, str, int, int]]:
     """(joint name, kind, idx_q, idx_v) per joint with coordinates, cached per model object."""
-    key = (int(model.njoints), int(model.nq), int(model.nv))
-    hit = _tables.get(id(model))
-    if hit is not None and hit[0] is model and hit[1] == key:
-        return hit[2]
+    return _TABLES.get(model, (int(model.njoints), int(model.nq), int(model.nv)), lambda: _make_table(model))
+
+
+def _make_table(model) -> list[tuple[str, str, int, int]]:
     table = []
     for jid in range(1, model.njoints):
         jm = model.joints[jid]
-        short = jm.shortname()
-        kind = _KINDS.get(short)
-        if kind is None:
+        info = joint_kind(jm)
+        if info is None:
             raise ModelError(
-                f"joint '{model.names[jid]}' is a {short} (nq={jm.nq}, nv={jm.nv}); configuration rates "
+                f"joint '{model.names[jid]}' is a {jm.shortname()} (nq={jm.nq}, nv={jm.nv}); configuration rates "
                 "are defined for revolute, prismatic, continuous (RUB*), free-flyer, spherical and mimic "
                 "joints. Fix: use pin.integrate for other joint types."
             )
-        if kind != "mimic":
-            table.append((model.names[jid], kind, int(jm.idx_q), int(jm.idx_v)))
-    if len(_tables) > 256:  # bound the memory (the cached models are kept alive)
-        _tables.clear()
-    _tables[id(model)] = (model, key, table)
+        if info.kind != "mimic":
+            table.append((model.names[jid], info.kind, int(jm.idx_q), int(jm.idx_v)))
     return table
 
 
@@ -112,12 +186,12 @@ def configuration_rate(model, q, v) -> np.ndarray:
     v = _vector(model, v, model.nv, "v")
     out = np.empty(model.nq)
     for _, kind, iq, iv in table:
-        if kind == "1":
+        if kind in ("revolute", "prismatic"):
             out[iq] = v[iv]
-        elif kind == "RUB":
+        elif kind == "continuous":
             out[iq] = -q[iq + 1] * v[iv]
             out[iq + 1] = q[iq] * v[iv]
-        elif kind == "FF":
+        elif kind == "free":
             quat = q[iq + 3:iq + 7]
             out[iq:iq + 3] = _quat_matrix(quat) @ v[iv:iv + 3]
             out[iq + 3:iq + 7] = _quat_rate(quat, v[iv + 3:iv + 6])
@@ -146,11 +220,11 @@ def unit_groups(model) -> list[tuple[int, int]]:
     """
     groups = []
     for _, kind, iq, _ in _table(model):
-        if kind == "RUB":
+        if kind == "continuous":
             groups.append((iq, 2))
-        elif kind == "FF":
+        elif kind == "free":
             groups.append((iq + 3, 4))
-        elif kind == "S":
+        elif kind == "spherical":
             groups.append((iq, 4))
     return groups
 
@@ -232,7 +306,7 @@ def check_configuration(model, q: np.ndarray, *, tol: float = UNIT_TOLERANCE, wh
 def is_floating_base(model) -> bool:
     """True when the model's first joint is a free-flyer on the world (``load_robot(...,
     floating_base=True)``, sidecar ``floating_base = true``)."""
-    return model.njoints > 1 and model.parents[1] == 0 and model.joints[1].shortname() == "JointModelFreeFlyer"
+    return model.njoints > 1 and model.parents[1] == 0 and getattr(joint_kind(model.joints[1]), "kind", "") == "free"
 
 
 def held_velocity_rows(model) -> slice:

@@ -8,6 +8,7 @@ import numpy as np
 
 from hydropin.errors import HydropinError
 from hydropin.model.robot import load_robot
+from hydropin.physics.configuration import joint_kind
 
 #: Above this many curves a panel's legend moves out of the axes (to their right), in small type.
 LEGEND_INSIDE_MAX = 6
@@ -33,15 +34,14 @@ def joint_kinds(model) -> list[str]:
     """
     kinds: list[str] = []
     for j in range(1, model.njoints):
-        short = model.joints[j].shortname()
-        nq = model.joints[j].nq
-        if short == "JointModelFreeFlyer":
+        joint = model.joints[j]
+        kind = getattr(joint_kind(joint), "kind", "revolute")
+        if kind == "free":
             kinds += ["prismatic"] * 3 + ["unit"] * 4
-        elif nq != model.joints[j].nv:   # continuous, spherical
-            kinds += ["unit"] * nq
+        elif joint.nq != joint.nv:   # continuous, spherical
+            kinds += ["unit"] * joint.nq
         else:
-            kind = "prismatic" if "Prismatic" in short or short.startswith("JointModelP") else "revolute"
-            kinds += [kind] * nq
+            kinds += ["prismatic" if kind == "prismatic" else "revolute"] * joint.nq
     return kinds
 
 

@@ -38,10 +38,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from hydropin.errors import ModelError
+from hydropin.physics.configuration import joint_axis, joint_kind
 
 __all__ = ["JointInfo", "SymbolicRobot", "joint_table", "model_fingerprint"]
-
-_AXES = {"X": (1.0, 0.0, 0.0), "Y": (0.0, 1.0, 0.0), "Z": (0.0, 0.0, 1.0)}
 
 
 @dataclass(frozen=True)
@@ -81,15 +80,8 @@ class JointInfo:
 # Columns of the 6-vector (linear-first) that a multi-DOF joint's motion subspace S selects: S is
 # that column selection of the 6x6 identity, so S^T x and M S are plain indexing.
 _MULTI_COLS = {"FF": list(range(6)), "S": [3, 4, 5]}
-_WIDTHS = {"R": (1, 1), "P": (1, 1), "RUB": (2, 1), "FF": (7, 6), "S": (4, 3)}
-
-
-def _unaligned_axis(jm) -> np.ndarray:
-    """Axis of a ``RevoluteUnboundedUnaligned`` joint, which the Python binding does not expose:
-    the angular part of its motion subspace S at the neutral configuration."""
-    jd = jm.createData()
-    jm.calc(jd, np.array([1.0, 0.0]))
-    return np.asarray(jd.S, dtype=float).ravel()[3:6].copy()
+#: This module's codes of the joint kinds of :data:`hydropin.physics.configuration.JOINT_KINDS`.
+_CODES = {"revolute": "R", "prismatic": "P", "continuous": "RUB", "free": "FF", "spherical": "S"}
 
 
 def joint_table(model) -> list[JointInfo]:
@@ -114,28 +106,9 @@ def joint_table(model) -> list[JointInfo]:
         jm = model.joints[jid]
         name = model.names[jid]
         short = jm.shortname()
-        kind = aligned = None
-        axis = None
-        if short in ("JointModelRUBX", "JointModelRUBY", "JointModelRUBZ"):
-            kind, aligned = "RUB", short[-1]
-        elif short == "JointModelRevoluteUnboundedUnaligned":
-            kind = "RUB"
-            axis = _unaligned_axis(jm)
-        elif short == "JointModelFreeFlyer":
-            kind = "FF"
-        elif short == "JointModelSpherical":
-            kind = "S"
-        elif short in ("JointModelRX", "JointModelRY", "JointModelRZ"):
-            kind, aligned = "R", short[-1]
-        elif short in ("JointModelPX", "JointModelPY", "JointModelPZ"):
-            kind, aligned = "P", short[-1]
-        elif short == "JointModelRevoluteUnaligned":
-            kind = "R"
-            axis = np.asarray(jm.extract().axis, dtype=float)
-        elif short == "JointModelPrismaticUnaligned":
-            kind = "P"
-            axis = np.asarray(jm.extract().axis, dtype=float)
-        if kind is None or (jm.nq, jm.nv) != _WIDTHS[kind]:
+        info = joint_kind(jm)
+        kind = _CODES.get(info.kind) if info is not None else None
+        if kind is None or (jm.nq, jm.nv) != (info.nq, info.nv):
             extra = " (pin.aba refuses mimic joints too)" if short == "JointModelMimic" else ""
             raise ModelError(
                 f"joint '{name}' is a {short} (nq={jm.nq}, nv={jm.nv}){extra}; the compiled engine "
@@ -145,12 +118,11 @@ def joint_table(model) -> list[JointInfo]:
                 "joints are not supported. Fix: use engine='reference', or replace the joint in the "
                 "URDF (e.g. a mimic joint by an independent 'revolute' joint)."
             )
+        aligned, axis = info.axis, joint_axis(jm)
         if kind in _MULTI_COLS:
             out.append(JointInfo(kind, (), None, int(jm.idx_q), int(jm.idx_v), int(jm.nq), int(jm.nv)))
             continue
-        if aligned is not None:
-            axis = np.array(_AXES[aligned])
-        elif not float(np.linalg.norm(axis)) > 0.0:
+        if aligned is None and not float(np.linalg.norm(axis)) > 0.0:
             raise ModelError(f"joint '{name}': axis {axis} has zero length; expected a unit vector.")
         # The axis is used exactly as Pinocchio stores it (it does not renormalise a prismatic
         # axis either), so both agree even for a non-unit axis built by hand.
