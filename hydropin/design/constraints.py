@@ -1,15 +1,14 @@
 """Design constraints: what a design must satisfy over its step response (feasible when g <= 0).
 
-Step of the data flow: *space -> objectives, constraints -> problem -> optimize*. A constraint is
-a function ``g(robot, trajectory) -> float``, with the design acceptable when ``g <= 0``. A
+A constraint is a function ``g(robot, trajectory) -> float``, with the design acceptable when ``g <= 0``. A
 :class:`~hydropin.design.problem.DesignProblem` evaluates its constraints with the objectives, and
 every optimiser handles them. PSO and scipy's differential evolution subtract a penalty of the
 total violation Σ max(g, 0) from the score (:data:`PENALTY`). pymoo receives each g as an
 inequality constraint of its own (native handling).
 
 The built-ins read the step response's :class:`~hydropin.results.summary.Summary`, reduced in the compiled
-loop, so they cost nothing more than the run, on the same samples as the validity warnings
-(:mod:`hydropin.results.validity`):
+loop, so they cost nothing more than the run, on the same samples and against the same thresholds
+(:class:`~hydropin.results.validity.Limits`) as the validity warnings (:mod:`hydropin.results.validity`):
 
 =============  ==============================================================  ======
 name           g (acceptable when <= 0)                                        unit
@@ -30,9 +29,8 @@ from typing import Callable
 import numpy as np
 
 from hydropin.errors import DesignError
-from hydropin.model.validation import LIMIT_TOLERANCE, unlimited_mask
 from hydropin.results.summary import summarize
-from hydropin.results.validity import OVERPRESSURE_FACTOR, vapour_threshold
+from hydropin.results.validity import dominant_joints, limits
 
 __all__ = ["Constraint", "BUILTIN_CONSTRAINTS", "get_constraint", "PENALTY"]
 
@@ -87,21 +85,17 @@ def _stroke(robot, trajectory) -> float:
 
 
 def _overpressure(robot, trajectory) -> float:
-    fl = robot.fluid
-    relief = getattr(fl, "relief_pressure", None)
-    limit = OVERPRESSURE_FACTOR * float(relief if relief is not None else fl.supply_pressure)
-    return _summary(robot, trajectory).peak_pressure / limit - 1.0
+    return _summary(robot, trajectory).peak_pressure / limits(robot).overpressure() - 1.0
 
 
 def _cavitation(robot, trajectory) -> float:
-    return (vapour_threshold(robot.fluid) - _summary(robot, trajectory).min_pressure) / robot.fluid.supply_pressure
+    return (limits(robot).vapour - _summary(robot, trajectory).min_pressure) / robot.fluid.supply_pressure
 
 
 def _dead_point(robot, trajectory) -> float:
     g = _summary(robot, trajectory)["G"]
     m, nv = robot.m, robot.nv
-    first = g.first.reshape(nv, m)                     # column-major (m, nv): entry [i, j] at j m + i
-    dom = np.argmax(np.abs(first), axis=0)             # each cylinder's dominant joint at the start
+    dom = dominant_joints(g.first.reshape(nv, m).T)    # column-major (m, nv): entry [i, j] at j m + i
     k = dom * m + np.arange(m)
     sign = np.sign(g.first[k])
     low = np.where(sign >= 0, g.min[k], -g.max[k])    # min_t s_i G_i,dom(t)
@@ -109,15 +103,11 @@ def _dead_point(robot, trajectory) -> float:
 
 
 def _joint_limits(robot, trajectory) -> float:
-    q = _summary(robot, trajectory)["q"]
-    model = robot.model
-    lower, upper = np.asarray(model.lowerPositionLimit, float), np.asarray(model.upperPositionLimit, float)
-    limited = ~unlimited_mask(lower, upper)
-    if not limited.any():
+    q, lim = _summary(robot, trajectory)["q"], limits(robot)
+    if not lim.limited.any():
         return -1.0       # nothing to leave: always acceptable
-    tol = LIMIT_TOLERANCE * np.maximum(1.0, np.abs(upper - lower))
-    over = np.maximum(q.max - (upper + tol), (lower - tol) - q.min)
-    return float(np.max(over[limited]))
+    over = np.maximum(q.max - lim.q_high, lim.q_low - q.min)
+    return float(np.max(over[lim.limited]))
 
 
 def _has_cylinders(robot) -> str | None:

@@ -1,4 +1,4 @@
-"""Validity warnings: a finished run checked against what the model is good for (after step 5, simulate).
+"""Validity warnings: a finished run checked against what the model is good for.
 
 A run can succeed numerically and still leave the range where its physics holds. After every
 successful :func:`hydropin.simulation.simulate` and :func:`hydropin.simulate_batch` these checks look at the
@@ -24,14 +24,14 @@ output samples and issue one :class:`~hydropin.errors.HydropinWarning` per cause
     A joint outside its URDF position limits (unlimited joints are skipped, as in
     :mod:`hydropin.model.validation`).
 
-Only output samples are checked (a crossing between two samples is missed). On the compiled
-engine the time loop reduces the checked quantities over the samples as it writes them
-(:mod:`hydropin.results.summary`), and :func:`summary_causes` applies these tests to the extremes in
-microseconds (exactly the result of the sample tests); only a cause that shows sends the check to
-the samples, for its message (the moment arms then come with the compiled engine's derived
+Every threshold is a design's :class:`Limits` (:func:`limits`), which the design constraints
+(:mod:`hydropin.design.constraints`) read too. Only output samples are checked (a crossing between
+two samples is missed). On the compiled engine the time loop reduces the checked quantities over the
+samples as it writes them (:mod:`hydropin.results.summary`), and :func:`summary_causes` applies these
+tests to the extremes (exactly the result of the sample tests); only a cause that shows sends the
+check to the samples, for its message (the moment arms then come with the compiled engine's derived
 quantities). The reference engine, and the casadi fallback, check the samples directly with the
-vectorised :class:`~hydropin.physics.batch_kinematics.BatchKinematics` (0.2-0.5 ms to recompute the
-moment arms, against a run of about 0.5 s).
+vectorised :class:`~hydropin.physics.batch_kinematics.BatchKinematics`.
 """
 
 from __future__ import annotations
@@ -40,14 +40,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hydropin.cache import memo
 from hydropin.errors import warn as _warn
 from hydropin.model.validation import LIMIT_TOLERANCE, unlimited_mask
 from hydropin.physics import hydraulics
 from hydropin.physics.batch_kinematics import batch_kinematics
+from hydropin.physics.configuration import joint_kind
 from hydropin.physics.xp import NUMPY
 
-__all__ = ["CAUSES", "VAPOUR_PRESSURE", "OVERPRESSURE_FACTOR", "Finding", "check_trajectory", "check_batch",
-           "check_states", "find_problems", "states_problems", "summary_causes", "vapour_threshold"]
+__all__ = ["CAUSES", "VAPOUR_PRESSURE", "OVERPRESSURE_FACTOR", "Finding", "Limits", "check_trajectory",
+           "check_batch", "check_states", "dominant_joints", "find_problems", "limits", "states_problems",
+           "summary_causes", "vapour_threshold"]
 
 #: Gauge pressure [Pa] at which oil cavitates when the fluid gives no ``vapour_pressure``
 #: (physics.md errata 13: "real systems cavitate near −0.1 MPa gauge").
@@ -84,6 +87,73 @@ class Finding:
     time: float
     where: str
     message: str
+
+
+@dataclass(frozen=True)
+class Limits:
+    """The thresholds of every check of one design (the warnings here, the design constraints).
+
+    Attributes
+    ----------
+    vapour : float [Pa]
+        :func:`vapour_threshold`: a chamber below it cavitates.
+    relief : float or None [Pa]
+        :data:`OVERPRESSURE_FACTOR` x the relief pressure; None without a relief valve (then the
+        limit follows the supply pressure, :meth:`overpressure`).
+    supply_pressure : float [Pa]
+        The nominal supply pressure.
+    supply_sag : float or None [Pa]
+        :data:`SUPPLY_SAG_FACTOR` x the nominal supply pressure with a pump supply, else None.
+    half_stroke : (m,) array [m]
+        L/2: a piston at ``|x| >= L/2`` is on its end stop.
+    q_low, q_high : (nq,) arrays [rad or m]
+        The URDF position limits widened by :data:`~hydropin.model.validation.LIMIT_TOLERANCE`; ±inf for
+        unlimited joints.
+    limited : (nq,) bool array
+        The entries with limits.
+    """
+
+    vapour: float
+    relief: float | None
+    supply_pressure: float
+    supply_sag: float | None
+    half_stroke: np.ndarray
+    q_low: np.ndarray
+    q_high: np.ndarray
+    limited: np.ndarray
+
+    def overpressure(self, supply: float | None = None) -> float:
+        """The chamber pressure above which a run is reported [Pa]: :data:`OVERPRESSURE_FACTOR` x the relief
+        pressure, else x ``supply`` (default the nominal supply pressure)."""
+        if self.relief is not None:
+            return self.relief
+        return OVERPRESSURE_FACTOR * (self.supply_pressure if supply is None else supply)
+
+
+def limits(robot) -> Limits:
+    """The :class:`Limits` of ``robot`` (computed once per design)."""
+    return memo(robot, ("validity_limits",), lambda: _limits(robot))
+
+
+def _limits(robot) -> Limits:
+    fl, model = robot.fluid, robot.model
+    relief = getattr(fl, "relief_pressure", None)
+    lower, upper = np.asarray(model.lowerPositionLimit, float), np.asarray(model.upperPositionLimit, float)
+    free = unlimited_mask(lower, upper)
+    tol = LIMIT_TOLERANCE * np.maximum(1.0, np.abs(np.where(free, 0.0, upper) - np.where(free, 0.0, lower)))
+    arrays = (0.5 * np.asarray(robot.params.stroke, float), np.where(free, -np.inf, lower - tol),
+              np.where(free, np.inf, upper + tol), ~free)
+    for a in arrays:
+        a.flags.writeable = False
+    return Limits(vapour_threshold(fl), None if relief is None else OVERPRESSURE_FACTOR * float(relief),
+                  fl.supply_pressure, SUPPLY_SAG_FACTOR * fl.supply_pressure if getattr(fl, "pump", False) else None,
+                  *arrays)
+
+
+def dominant_joints(G0: np.ndarray) -> np.ndarray:
+    """Each cylinder's dominant joint (m,): the v entry of the largest ``|G[i, j]|`` in ``G0`` (m, nv), the
+    moment arms at the first sample (the first one on ties). A dead point is a sign change of that arm."""
+    return np.argmax(np.abs(G0), axis=1)
 
 
 def _joint_name(model, index: int) -> str:
@@ -123,15 +193,11 @@ def vapour_threshold(fluid) -> float:
 
 
 def _pressure_findings(robot, t, p_cap, p_head, p_supply) -> list[Finding]:
-    fl = robot.fluid
+    fl, lim = robot.fluid, limits(robot)
     modelled = getattr(fl, "vapour_pressure", None) is not None
-    vapour = vapour_threshold(fl)
-    relief = getattr(fl, "relief_pressure", None)
-    if relief is not None:
-        limit, of = OVERPRESSURE_FACTOR * float(relief), f"{OVERPRESSURE_FACTOR:g} x the relief pressure"
-    else:
-        supply = fl.supply_pressure if p_supply is None else float(np.max(p_supply))
-        limit, of = OVERPRESSURE_FACTOR * supply, f"{OVERPRESSURE_FACTOR:g} x the supply pressure"
+    vapour = lim.vapour
+    limit = lim.overpressure(None if p_supply is None else float(np.max(p_supply)))
+    of = f"{OVERPRESSURE_FACTOR:g} x the {'relief' if lim.relief is not None else 'supply'} pressure"
     out = []
     if p_cap.size == 0:   # no cylinders (a bare rigid-body model on the reference engine)
         return out
@@ -168,11 +234,10 @@ def _pressure_findings(robot, t, p_cap, p_head, p_supply) -> list[Finding]:
 
 def _supply_finding(robot, t, p_supply) -> Finding | None:
     """A pump supply sagging below :data:`SUPPLY_SAG_FACTOR` of its nominal pressure."""
-    fl = robot.fluid
-    if p_supply is None or not getattr(fl, "pump", False):
+    fl, low = robot.fluid, limits(robot).supply_sag
+    if p_supply is None or low is None:
         return None
     p_supply = np.asarray(p_supply, dtype=float)
-    low = SUPPLY_SAG_FACTOR * fl.supply_pressure
     bad = np.flatnonzero(p_supply < low)
     if not bad.size:
         return None
@@ -185,7 +250,7 @@ def _supply_finding(robot, t, p_supply) -> Finding | None:
 
 
 def _end_stop_finding(robot, t, x) -> Finding | None:
-    half = 0.5 * robot.params.stroke
+    half = limits(robot).half_stroke
     mask = np.abs(x) >= half
     hit = _first(mask)
     if hit is None:
@@ -210,7 +275,7 @@ def _dead_point_finding(robot, t, G) -> Finding | None:
     m = robot.m
     if m == 0 or G.shape[0] < 2 or G.shape[2] == 0:
         return None
-    dom = np.argmax(np.abs(G[0]), axis=1)                        # (m,) dominant joint per cylinder
+    dom = dominant_joints(G[0])                                  # (m,) dominant joint per cylinder
     g = G[:, np.arange(m), dom]                                  # (N, m) dominant moment arms
     s = np.sign(g)
     # Reference sign: the first nonzero sample's (a run starting exactly at a dead point still counts
@@ -225,9 +290,9 @@ def _dead_point_finding(robot, t, G) -> Finding | None:
     model = robot.model
     jid = _velocity_joint(model, j)
     joint = model.names[jid] if jid else str(j)
-    short = model.joints[jid].shortname() if jid else ""
+    kind = getattr(joint_kind(model.joints[jid]), "kind", "") if jid else ""
     # prismatic joints and a free-flyer's three linear velocities (the first three of its six) are lengths
-    linear = short.startswith("JointModelP") or (short == "JointModelFreeFlyer" and j - model.idx_vs[jid] < 3)
+    linear = kind == "prismatic" or (kind == "free" and j - model.idx_vs[jid] < 3)
     unit = "m/m" if linear else "m/rad"
     where = f"cylinder '{robot.cylinder_names[i]}'"
     return Finding("dead_point", float(t[k]), where,
@@ -239,11 +304,9 @@ def _dead_point_finding(robot, t, G) -> Finding | None:
 
 
 def _joint_limit_finding(robot, t, q) -> Finding | None:
-    model = robot.model
+    model, lim = robot.model, limits(robot)
     lower, upper = np.asarray(model.lowerPositionLimit), np.asarray(model.upperPositionLimit)
-    free = unlimited_mask(lower, upper)
-    tol = LIMIT_TOLERANCE * np.maximum(1.0, np.abs(np.where(free, 0.0, upper) - np.where(free, 0.0, lower)))
-    mask = ~free & ((q < lower - tol) | (q > upper + tol))
+    mask = (q < lim.q_low) | (q > lim.q_high)
     hit = _first(mask)
     if hit is None:
         return None
@@ -301,29 +364,23 @@ def _check_plan(robot) -> dict:
     """The thresholds of :func:`summary_causes` for one design, row by row of a summary table
     (computed once, kept with the design): a row's minimum below ``lo`` or maximum above ``hi``
     shows the row's cause."""
-    fl, m, nq, nv = robot.fluid, robot.m, robot.nq, robot.nv
-    vapour = vapour_threshold(fl)
-    relief = getattr(fl, "relief_pressure", None)
-    model = robot.model
-    lower, upper = np.asarray(model.lowerPositionLimit, float), np.asarray(model.upperPositionLimit, float)
-    free = unlimited_mask(lower, upper)
-    tol = LIMIT_TOLERANCE * np.maximum(1.0, np.abs(np.where(free, 0.0, upper) - np.where(free, 0.0, lower)))
-    half = 0.5 * np.asarray(robot.params.stroke, float)
+    m, nq, nv, lim = robot.m, robot.nq, robot.nv, limits(robot)
+    half = lim.half_stroke
     x0, p0, s0 = nq, nq + m, nq + 3 * m
     rows = s0 + 1
     lo, hi = np.full(rows, -np.inf), np.full(rows, np.inf)
     cause_lo, cause_hi = np.zeros(rows, dtype=int), np.zeros(rows, dtype=int)
-    lo[:x0], hi[:x0] = np.where(free, -np.inf, lower - tol), np.where(free, np.inf, upper + tol)
+    lo[:x0], hi[:x0] = lim.q_low, lim.q_high
     cause_lo[:x0] = cause_hi[:x0] = CAUSES.index("joint_limit")
     # |x| >= L/2 as strict comparisons: x > the float below L/2, or x < the float above -L/2
     lo[x0:p0], hi[x0:p0] = np.nextafter(-half, np.inf), np.nextafter(half, -np.inf)
     cause_lo[x0:p0] = cause_hi[x0:p0] = CAUSES.index("end_stop")
-    lo[p0:s0], cause_lo[p0:s0] = vapour, CAUSES.index("cavitation")
-    if relief is not None:   # else 1.5 x the largest supply sample, known after the run
-        hi[p0:s0], cause_hi[p0:s0] = OVERPRESSURE_FACTOR * float(relief), CAUSES.index("overpressure")
-    if getattr(fl, "pump", False):
-        lo[s0], cause_lo[s0] = SUPPLY_SAG_FACTOR * fl.supply_pressure, CAUSES.index("supply_sag")
-    return {"lo": lo, "hi": hi, "cause_lo": cause_lo, "cause_hi": cause_hi, "relief": relief is not None,
+    lo[p0:s0], cause_lo[p0:s0] = lim.vapour, CAUSES.index("cavitation")
+    if lim.relief is not None:   # else 1.5 x the largest supply sample, known after the run
+        hi[p0:s0], cause_hi[p0:s0] = lim.relief, CAUSES.index("overpressure")
+    if lim.supply_sag is not None:
+        lo[s0], cause_lo[s0] = lim.supply_sag, CAUSES.index("supply_sag")
+    return {"lo": lo, "hi": hi, "cause_lo": cause_lo, "cause_hi": cause_hi, "relief": lim.relief is not None,
             "rows": (p0, s0, s0 + 1), "nv": nv, "dom": np.arange(m),
             # the same limits as Python numbers, for summary_causes
             "limits": list(zip(lo.tolist(), hi.tolist(), cause_lo.tolist(), cause_hi.tolist()))}
@@ -340,12 +397,12 @@ def summary_causes(robot, summary) -> list[str]:
     m = robot.m
     if m == 0:
         return []
-    plan = robot.memo(("check_plan",), lambda: _check_plan(robot))
+    plan = memo(robot, ("check_plan",), lambda: _check_plan(robot))
     tab = summary if isinstance(summary, np.ndarray) else summary.table
     p0, s0, g0 = plan["rows"]
     nv = plan["nv"]
-    # In Python floats: a few dozen numbers, where each numpy call on them costs a microsecond (6 -> 3 µs
-    # after every run on paper_2dof). The table comes from a finished run (finite), so max() and the
+    # In Python floats: a few dozen numbers, where each numpy call would cost more than the comparison
+    # (this runs after every run). The table comes from a finished run (finite), so max() and the
     # comparisons are numpy's.
     rows = tab[:g0 + m * nv, :4].tolist()     # first, last, min, max of each watched entry
     found = set()
@@ -367,7 +424,7 @@ def _dead_point_possible(rows: list, m: int, nv: int) -> bool:
     """Whether a cylinder's dominant moment arm (the largest |G[i, j]| of the first sample) is zero
     there or changes sign over the run: ``rows`` are the summary rows of G as lists, column-major
     (entry G[i, j] at ``j m + i``), with the first sample, the minimum and the maximum at 0, 2 and 3
-    (12 µs with numpy, 2 µs so, on paper_2dof, after every run).
+    (in Python numbers: this runs after every run); the dominant entry as :func:`dominant_joints` picks it.
     """
     for i in range(m):
         k = max(range(i, m * nv, m), key=lambda r: abs(rows[r][0]))   # the first largest, as argmax picks
@@ -434,7 +491,7 @@ def states_problems(robot, rep, t, X, *, kin=None, frames=None, p_supply=None) -
     params = robot.params
     L, G = kin.cylinders(Q, params, frames=frames)
     x = L - params.mid_length
-    # The single-source hydraulics on (N, m) arrays, as hydropin.design.fastkin.endpoint_forces.
+    # The single-source hydraulics on (N, m) arrays.
     vc, vh = hydraulics.volumes(NUMPY, params, x)
     pc, ph = rep.pressures(NUMPY, vc, vh, X[:, nq + nv:nq + nv + m], X[:, nq + nv + m:nq + nv + 2 * m])
     if p_supply is None and robot.circuit.pump:   # the supply state is the last one
@@ -511,8 +568,7 @@ def _states_findings(result, designs: list[int]):
     kin = batch_kinematics(result.robots[0])   # one topology for the batch; params vary per design
     p_supply = getattr(result, "p_supply", None)
     n, nq = result.t.shape[0], result.robots[0].nq
-    # The joint frames of all designs in one call (they share the model; only the pin points differ):
-    # a third of the check's time when done per design.
+    # The joint frames of all designs in one call (they share the model; only the pin points differ).
     R, org = kin.placements(result.states[designs, :, :nq].reshape(-1, nq))
     out = []
     for k, b in enumerate(designs):
