@@ -1,4 +1,4 @@
-"""Step 3 of the data flow: chamber volumes, valve flows, bulk modulus (physics.md §2, §3, §5).
+"""Chamber volumes, valve flows, rod force, bulk modulus (physics.md §2, §3, §5).
 
 Each equation is written once against an array namespace ``xp`` (:mod:`hydropin.physics.xp`): numpy
 in the reference engine, casadi SX when the compiled engine generates C from the very same
@@ -38,6 +38,24 @@ def volumes(xp, params, x):
             params.head_dead_volume + params.head_area * (half - x))
 
 
+def rod_force(params, p_cap, p_head):
+    """The pressure force on the rod, A+ p+ − A− p− [N], pushed out positive (physics.md §2).
+
+    Parameters
+    ----------
+    params : CylinderParams (or symbolic fields of the same names)
+        ``cap_area`` A+ and ``head_area`` A− [m²].
+    p_cap, p_head : (m,) or (N, m) arrays [Pa]
+        Chamber pressures (numbers or symbols).
+
+    Returns
+    -------
+    (m,) or (N, m) array [N]
+        What pressure sensors measure; friction and end stops are not included.
+    """
+    return params.cap_area * p_cap - params.head_area * p_head
+
+
 def reference_volumes(xp, params):
     """Chamber volumes at mid-stroke, V±(x = 0) [m³], the default Casimir reference."""
     return volumes(xp, params, 0.0 * params.stroke)
@@ -53,7 +71,7 @@ def signed_sqrt(xp, z, regularization=0.0):
     if isinstance(regularization, (int, float)) and regularization == 0.0:
         return root   # a number (not a symbol) and the exact orifice: nothing to select
     # + _TINY rather than max(): equal for any real width (δ + 1e-300 == δ), and no libm fmax call per
-    # evaluation in generated code (measured: 2 fmax calls cost about 4 % of a compiled RK45 run).
+    # evaluation in generated code (this runs in the inner loop).
     return xp.where(xp.abs(z) < regularization, z / xp.sqrt(regularization + _TINY), root)
 
 
@@ -195,8 +213,7 @@ def end_stop_force(xp, params, x, xdot):
     Past an end (penetration δ = |x| − L/2 > 0) a spring k·δ plus a damper c·ẋ_in whose strength
     ramps in over ``end_stop_transition`` (no force step at contact); the stop only pushes, never
     pulls. Zero inside the stroke, so the ideal model's results are unchanged there. Written with
-    one sign and three min/max (measured: 10 % of a compiled paper_2dof RK45 loop, against 15 %
-    for the two ends written out separately).
+    one sign and three min/max (cheaper in generated code than the two ends written out separately).
     """
     side = xp.sign(x)                                        # +1 past +L/2, −1 past −L/2
     pen = xp.maximum(xp.abs(x) - 0.5 * params.stroke, 0.0)

@@ -40,7 +40,7 @@ def _pressure_force(xp, rep, l, h1, h2):
     p = rep.params
     vol_cap, vol_head = hydraulics.volumes(xp, p, l - p.mid_length)
     p_cap, p_head = rep.pressures(xp, vol_cap, vol_head, h1, h2)
-    return p.cap_area * p_cap - p.head_area * p_head
+    return hydraulics.rod_force(p, p_cap, p_head)
 
 
 def _context(xp, robot, rep, points, q, v, l, G, xdot, h1, h2, with_force: bool) -> PlantContext:

@@ -27,6 +27,7 @@ from hydropin.engines.integrators import FIXED_STEP_METHODS, SCIPY_METHODS
 from hydropin.engines.reference import constant_force
 from hydropin.errors import HydropinError, OptionError, SimulationError, SimulationInterrupted, StateError
 from hydropin.model.robot import State
+from hydropin.physics.hydraulics import rod_force
 from hydropin.physics.inputs import Input, as_input
 from hydropin.physics.kinematics import frame_id
 from hydropin.physics.plant.elements import element_scale, sample_period
@@ -654,7 +655,7 @@ def measured_channels(robot, rep, y0: np.ndarray) -> dict:
     n, m = robot.nq + robot.nv, robot.m
     kin = cylinder_kinematics(robot, robot.data(), q)
     pc, ph = rep.pressures_from_state(robot, q, y0[n:n + m], y0[n + m:n + 2 * m])
-    f = robot.params.cap_area * pc - robot.params.head_area * ph
+    f = rod_force(robot.params, pc, ph)
     return {"joint": q, "cylinder": kin.x, "force": f, "torque": kin.G.T @ f}
 
 

@@ -138,7 +138,7 @@ class Representation:
 
     def force(self, xp, x, xdot, vol_cap, vol_head, p_cap, p_head, h1, h2):
         p = self.params
-        return p.cap_area * p_cap - p.head_area * p_head - p.viscous_friction * xdot
+        return hydraulics.rod_force(p, p_cap, p_head) - p.viscous_friction * xdot
 
     def rates(self, xp, xdot, vol_cap, vol_head, p_cap, p_head, flow_cap, flow_head, h1, h2):
         raise NotImplementedError(f"representation {self.name!r} must implement rates")
