@@ -5,8 +5,8 @@ quadrature nodes, e3's output samples) with :class:`BatchKinematics`, which live
 (:mod:`hydropin.physics.batch_kinematics`, so that ``simulate``'s validity checks can use it without
 importing the design tools) and is re-exported here.
 
-Also :func:`endpoint_forces`: ``F_e = pinv(J_eᵀ) Gᵀ f`` for a raw state series of any
-representation, the quantity behind e3, without building a full Trajectory.
+Also :func:`endpoint_forces`: ``F_e = pinv(J_eᵀ) Gᵀ f`` (:func:`hydropin.physics.endpoint.endpoint_force`)
+for a raw state series of any representation, the quantity behind e3, without building a full Trajectory.
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ import numpy as np
 from hydropin.physics import hydraulics
 from hydropin.physics.batch_kinematics import BatchKinematics
 from hydropin.physics.cylinders import cylinder_force
+from hydropin.physics.endpoint import endpoint_force
 from hydropin.physics.representations import get_representation
 from hydropin.physics.xp import NUMPY
 
@@ -28,15 +29,21 @@ def nominal_kinematics(robot):
     all read it (the robot's own memo)."""
     return robot._nominal_kinematics()
 
+
 def endpoint_forces(robot, states: np.ndarray, representation: str = "pressure", *, kin: BatchKinematics | None = None,
                     casimir_reference: str = "mid") -> np.ndarray:
     """World endpoint force ``pinv(J_eᵀ) Gᵀ f`` [N] for raw states, shape (N, 3).
+
+    The cylinder forces of the single-source hydraulics, on (N, m) arrays, and
+    :func:`hydropin.physics.endpoint.endpoint_force`, the formula of the Trajectory's ``ee_force``.
 
     Parameters
     ----------
     robot : Robot
     states : (N, nx) array
         ``[q, v, h1, h2]`` of ``representation``.
+    kin : BatchKinematics, optional
+        Reused across the designs of one topology.
     """
     X = np.atleast_2d(np.asarray(states, dtype=float))
     nq, nv, m = robot.nq, robot.nv, robot.m
@@ -45,25 +52,12 @@ def endpoint_forces(robot, states: np.ndarray, representation: str = "pressure",
     h1, h2 = X[:, nq + nv:nq + nv + m], X[:, nq + nv + m:nq + nv + 2 * m]
     params = robot.params
     R, p = kin.placements(Q)
-    L = np.empty((X.shape[0], m))
-    G = np.empty((X.shape[0], m, nv))
-    for i in range(m):
-        rb, Jb = kin.point(R, p, int(params.base_joint[i]), params.base_point[i])
-        rr, Jr = kin.point(R, p, int(params.rod_joint[i]), params.rod_point[i])
-        d = rr - rb
-        L[:, i] = np.sqrt(np.einsum("nk,nk->n", d, d))
-        G[:, i] = np.einsum("nk,nkv->nv", d / L[:, i:i + 1], Jr - Jb)
+    L, G = kin.cylinders(Q, params, frames=(R, p))
     x = L - params.mid_length
     xdot = np.einsum("nmv,nv->nm", G, V)
-    # The single-source hydraulics, on (N, m) arrays (they broadcast against the (m,) parameters).
     vc, vh = hydraulics.volumes(NUMPY, params, x)
     rep = get_representation(representation, robot, reference=casimir_reference)
     pc, ph = rep.pressures(NUMPY, vc, vh, h1, h2)
     f = cylinder_force(NUMPY, rep, x, xdot, vc, vh, pc, ph, h1, h2)[0]
-    tau = np.einsum("nmv,nm->nv", G, f)
     _, Je = kin.end_effector(Q, R, p)
-    # pinv(J_eᵀ) τ, the same least-squares / min-norm solution as the Trajectory's lstsq (also for
-    # planar arms with nv = 3, where J_e has a zero row and J_eᵀ is rank deficient)
-    JeT = np.swapaxes(Je, 1, 2)
-    tol = np.finfo(float).eps * max(JeT.shape[1:])
-    return np.einsum("nkv,nv->nk", np.linalg.pinv(JeT, rtol=tol), tau)
+    return endpoint_force(Je, np.einsum("nmv,nm->nv", G, f))

@@ -112,7 +112,7 @@ def _live_rows(robot, samples: int = 4) -> list[int]:
 
 
 def endpoint_force_symbolic(ca, Je, tau, live: list[int]):
-    """pinv(J_eᵀ) τ (3,) in casadi, as :func:`hydropin.results.trajectory.endpoint_force` (rows of J_e that
+    """pinv(J_eᵀ) τ (3,) in casadi, as :func:`hydropin.physics.endpoint.endpoint_force` (rows of J_e that
     are zero everywhere dropped; the Gram matrix of the full-rank side solved): a singular posture
     gives non-finite values here where the numpy version falls back to an SVD."""
     A = Je[live, :].T                                   # (nv, k) = J_eᵀ on the live rows
