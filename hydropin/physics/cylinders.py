@@ -1,4 +1,4 @@
-"""Step 4 of the data flow: the hydraulic right-hand side, written once for both engines.
+"""The hydraulic right-hand side, written once for both engines.
 
 :func:`cylinder_geometry` (lengths and G = ∂l/∂q from pin-point positions and Jacobians),
 :func:`hydraulic_terms` (volumes, pressures, valve flows, force and the representation's
@@ -45,7 +45,7 @@ def cylinder_geometry(xp, points, params, m: int, nv: int):
         ``points.point(joint, point) -> (r (3,), J (3, nv) or None)``: world position of a point
         fixed in a joint frame (joint 0 = the world) and its linear Jacobian. A symbolic points
         object returns ``J = None`` and provides ``derivative(l) -> ∂l/∂q`` instead (automatic
-        differentiation of the very lengths computed here; measured 4 % faster in generated code
+        differentiation of the very lengths computed here, which makes leaner generated code
         than the chain rule below).
     params : CylinderParams or symbolic equivalent
         ``base_joint``, ``rod_joint`` (ints) and ``base_point[i]``, ``rod_point[i]`` (3,) [m].

@@ -55,7 +55,7 @@ def _solve_gram(M, r):
     arrays, k ≤ 3), in closed form (adjugate), and ``ok`` (N,) where ``M`` is well conditioned.
 
     numpy's batched ``solve`` (and even ``einsum`` / ``@`` on (N, 2, 3) stacks) pays a per-matrix
-    overhead: 0.5 + 0.25 ms for 2027 samples of a 2-joint arm, against about 0.05 ms here.
+    overhead, which these whole-array products avoid.
     """
     k = len(r)
     if k == 1:
@@ -73,7 +73,7 @@ def _solve_gram(M, r):
         det = M[0][0] * adj[0][0] + M[0][1] * adj[1][0] + M[0][2] * adj[2][0]
     scale = sum(M[i][i] for i in range(k)) ** k
     # The Gram matrix squares J_e's condition number: refuse the closed form where det/trace^k says
-    # cond(M) beyond about 1e8 (SVD there), so the result keeps the accuracy of the old LAPACK solve.
+    # cond(M) beyond about 1e8 (SVD there), so the result keeps the accuracy of an SVD-based pinv.
     ok = np.abs(det) > 1e-8 * scale
     safe = np.where(ok, det, 1.0)
     return [sum(adj[i][j] * r[j] for j in range(k)) / safe for i in range(k)], ok

@@ -45,7 +45,7 @@ def fluid_columns(robot, v, columns: dict[str, np.ndarray]) -> dict[str, np.ndar
     phi_cap, phi_head = hydraulics.fluid_enthalpy_factor(p_cap, fl), hydraulics.fluid_enthalpy_factor(p_head, fl)
     if fl.air or fl.cavitation:   # e = φ − p: the quadrature runs once
         e_cap, e_head = phi_cap - p_cap, phi_head - p_head
-    else:                         # the liquid's closed form, bit for bit as before the real circuit
+    else:                         # the liquid's closed form (exact, no quadrature)
         e_cap, e_head = hydraulics.fluid_energy_density(p_cap, fl), hydraulics.fluid_energy_density(p_head, fl)
     fluid_energy = np.sum(vol_cap * e_cap + vol_head * e_head, axis=1)
     hydraulic = np.sum(phi_cap * flow_cap - phi_head * flow_head, axis=1)
