@@ -1,20 +1,34 @@
-"""Stored fluid energy, Casimirs and the power terms of a run, over N samples (physics.md §3, §5).
+"""The energy and the power terms of a run: H = T + U_g + stored fluid energy, and dH/dt's parts
+(physics.md §3, §5; docs/circuits.md §7).
 
-Written against numpy arrays of per-sample columns, so every engine's derived arrays share it.
+:func:`mechanical_energy` and :func:`joint_power` are one sample's; :func:`fluid_columns` works on
+numpy arrays of per-sample columns, so every engine's derived arrays share it.
 """
 
 from __future__ import annotations
 
 import numpy as np
+import pinocchio as pin
 
 from hydropin.physics import hydraulics
 from hydropin.physics.representations.casimir import CasimirRepresentation
 from hydropin.physics.xp import NUMPY
 
-__all__ = ["fluid_columns"]
+__all__ = ["fluid_columns", "joint_power", "mechanical_energy"]
 
 
-def fluid_columns(robot, v, columns: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+def mechanical_energy(model, data, q, v) -> float:
+    """T + U_g [J] of the rigid bodies at (q, v) (nq,), (nv,): Pinocchio's kinetic and potential energies
+    (``data`` is written)."""
+    return pin.computeKineticEnergy(model, data, q, v) + pin.computePotentialEnergy(model, data, q)
+
+
+def joint_power(v, tau) -> float:
+    """vᵀ τ [W]: the power of a joint torque ``tau`` (nv,) [N·m or N] at the velocities ``v`` (nv,)."""
+    return v @ tau
+
+
+def fluid_columns(robot, v, columns: dict[str, np.ndarray], kinetic_potential=None) -> dict[str, np.ndarray]:
     """Casimirs, stored fluid energy and power terms over N samples (physics.md §3, §5; docs/circuits.md §7).
 
     Parameters
@@ -23,13 +37,16 @@ def fluid_columns(robot, v, columns: dict[str, np.ndarray]) -> dict[str, np.ndar
     v : (N, nv) array [rad/s or m/s]
     columns : dict
         ``xdot``, ``vol_cap``, ``vol_head``, ``p_cap``, ``p_head``, ``flow_cap``, ``flow_head`` (N, m)
-        (SI), and the circuit's columns of :data:`CIRCUIT_ARRAYS` (absent ones count as zero, the
-        supply pressure as the nominal one).
+        (SI), and the circuit's columns of :data:`~hydropin.io.trajectory_file.CIRCUIT_ARRAYS` (absent
+        ones count as zero, the supply pressure as the nominal one).
+    kinetic_potential : (N,) array [J], optional
+        T + U_g at the samples (:func:`mechanical_energy`): then ``energy`` H too.
 
     Returns
     -------
-    dict with ``casimir_cap``, ``casimir_head`` (N, m) [Pa], ``fluid_energy`` (N,) [J] and the
-    power arrays of :data:`POWER_TERMS` except ``power_external`` (N,) [W].
+    dict with ``casimir_cap``, ``casimir_head`` (N, m) [Pa], ``fluid_energy`` (N,) [J], ``energy`` (N,)
+    [J] when ``kinetic_potential`` is given, and the power arrays of
+    :data:`~hydropin.io.trajectory_file.POWER_TERMS` except ``power_external`` and ``power_loads`` (N,) [W].
     """
     fl, circuit = robot.fluid, robot.circuit
     xdot, vol_cap, vol_head = columns["xdot"], columns["vol_cap"], columns["vol_head"]
@@ -70,4 +87,6 @@ def fluid_columns(robot, v, columns: dict[str, np.ndarray]) -> dict[str, np.ndar
         out["power_pump"] = phi_s * fl.pump_flow
         out["power_relief"] = -phi_s * col("relief_flow", (n,))
     out.update(fluid_energy=fluid_energy, power_hydraulic=hydraulic)
+    if kinetic_potential is not None:
+        out["energy"] = kinetic_potential + fluid_energy
     return out

@@ -12,13 +12,12 @@ metadata.
 from __future__ import annotations
 
 import numpy as np
-import pinocchio as pin
 
 from hydropin.engines.base import RunOptions
 from hydropin.engines.compiled.derived import derived_arrays
 from hydropin.engines.reference import ReferenceRHS
 from hydropin.physics.endpoint import endpoint_force
-from hydropin.physics.energy import fluid_columns
+from hydropin.physics.energy import fluid_columns, joint_power, mechanical_energy
 from hydropin.physics.inputs import as_input
 from hydropin.physics.kinematics import frame_position, point_jacobian_frame
 from hydropin.physics.representations import get_representation
@@ -100,11 +99,10 @@ def trajectory_from_states(robot, t: np.ndarray, states: np.ndarray, *, represen
             cols["relief_flow"][i] = ht.relief
         cols["external_force"][i] = ev.external_force
         if rhs.last_terms.tau_loads is not None:
-            cols["power_loads"][i] = v @ rhs.last_terms.tau_loads
-        # computeJointJacobians inside evaluate ran forward kinematics at q: energies reuse it.
-        energy[i] = pin.computeKineticEnergy(model, data, q, v) + pin.computePotentialEnergy(model, data, q)
+            cols["power_loads"][i] = joint_power(v, rhs.last_terms.tau_loads)
+        energy[i] = mechanical_energy(model, data, q, v)
         if ev.force_jacobian is not None:
-            cols["power_external"][i] = v @ (ev.force_jacobian.T @ ev.external_force)
+            cols["power_external"][i] = joint_power(v, ev.force_jacobian.T @ ev.external_force)
         if ne:
             Je = point_jacobian_frame(robot, data, q, robot.end_effector_id, kinematics_done=True)
             cols["ee_position"][i] = frame_position(robot, data, robot.end_effector_id)
@@ -141,10 +139,10 @@ def assemble(robot, t, states, representation: str, columns: dict[str, np.ndarra
     nq, nv = robot.nq, robot.nv
     v = states[:, nq:nq + nv]
     held = ("t", "q", "v", "states")
-    fl = fluid_columns(robot, v, columns)
+    fl = fluid_columns(robot, v, columns, kinetic_potential)
     values = {k: columns[k] for k in (*ARRAYS, *CIRCUIT_ARRAYS, *OPTIONAL_ARRAYS) if k in columns and k not in held}
     values.update({k: fl[k] for k in POWER_TERMS.values() if k in fl})
-    values.update(casimir_cap=fl["casimir_cap"], casimir_head=fl["casimir_head"],
-                  energy=kinetic_potential + fl["fluid_energy"], **robot_metadata(robot))
+    values.update(casimir_cap=fl["casimir_cap"], casimir_head=fl["casimir_head"], energy=fl["energy"],
+                  **robot_metadata(robot))
     return Trajectory.from_parts(np.asarray(t, dtype=float), states[:, :nq].copy(), v.copy(), states.copy(),
                                  representation, dict(stats or {}), values)
