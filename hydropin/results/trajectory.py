@@ -228,7 +228,7 @@ class Trajectory:
         summary : callable (trajectory) -> Summary, optional
             Makes ``traj.summary`` on first access.
         """
-        self = cls.__new__(cls)
+        self = object.__new__(cls)      # its own Derived, not the empty one of __new__
         self.__dict__.update(t=t, q=states[:, :nq], v=states[:, nq:nq + nv], states=states,
                              representation=representation, stats=stats, derived=Derived(derive, metadata, summary))
         return self
@@ -237,9 +237,11 @@ class Trajectory:
     def from_parts(cls, t, q, v, states, representation: str, stats: dict, values: dict[str, Any]) -> "Trajectory":
         """A complete trajectory from its held fields and the ``values`` of the others (absent optional
         arrays are None), without the keyword-by-keyword constructor."""
-        self = cls.__new__(cls)
-        self.__dict__.update(t=t, q=q, v=v, states=states, representation=representation, stats=stats)
-        self.derived.values = {**_DEFAULTS, **values}
+        self = object.__new__(cls)
+        derived = Derived()
+        derived.values = {**_DEFAULTS, **values}
+        self.__dict__.update(t=t, q=q, v=v, states=states, representation=representation, stats=stats,
+                             derived=derived)
         return self
 
     def __len__(self) -> int:
