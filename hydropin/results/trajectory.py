@@ -235,8 +235,20 @@ class Trajectory:
 
     @classmethod
     def from_parts(cls, t, q, v, states, representation: str, stats: dict, values: dict[str, Any]) -> "Trajectory":
-        """A complete trajectory from its held fields and the ``values`` of the others (absent optional
-        arrays are None), without the keyword-by-keyword constructor."""
+        """A complete trajectory from its held fields and the values of the others (no keyword-by-keyword
+        constructor).
+
+        Parameters
+        ----------
+        t : (N,) array [s]
+        q, v : (N, nq), (N, nv) arrays [rad or m, rad/s or m/s]
+        states : (N, nx) array
+        representation : str
+        stats : dict
+        values : dict
+            Every other field by name (:data:`ARRAYS`, :data:`CIRCUIT_ARRAYS`, the metadata); absent
+            optional arrays are None.
+        """
         self = object.__new__(cls)
         derived = Derived()
         derived.values = {**_DEFAULTS, **values}
