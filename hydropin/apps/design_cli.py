@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
-import importlib
 import json
 import os
 import sys
@@ -23,17 +22,17 @@ from functools import partial
 
 import hydropin as hp
 from hydropin.apps.cli_support import HelpFormatter, add_verbosity_to, run_main
-from hydropin.design import optimize  # called as optimize.X: tests replace an optimiser there
+from hydropin.design import optimize  # the module, callable; a test replaces an optimiser on it
 from hydropin.design.plan import METHODS as PLAN_METHODS
 from hydropin.design.plots import draw_arm, plot_convergence, plot_objective_map
 from hydropin.design.pool import dask_executor, stop_pool, worker_pool
-from hydropin.design.problem import DesignProblem, StepResponse
+from hydropin.design.problem import DesignProblem
 from hydropin.design.results import export
 from hydropin.design.space import load_space, planar_arm_space
+from hydropin.design.step import StepResponse
 from hydropin.design.store import result_columns
 from hydropin.design.sweep import run_sweep as run_design_sweep
 from hydropin.design.sweep_file import read_tables, sweep_from_file
-from hydropin.engines import resolve_engine
 from hydropin.errors import DesignError
 from hydropin.io import paths
 
@@ -137,8 +136,9 @@ def add_optimize_arguments(parser: argparse.ArgumentParser) -> argparse.Argument
                         help="run the step response with the tip against a wall (e3 at a blocked tip; "
                              "like [step] wall = true)")
     parser.add_argument("--optimizer", default="pso",
-                        help="pso (the paper's), de (scipy differential_evolution) or pymoo:NAME "
-                             "(e.g. pymoo:GA, pymoo:DE; pymoo:NSGA2 returns a Pareto front: front.csv, front.png)")
+                        help="pso (the paper's), de (scipy differential_evolution), nsga2 or pymoo:NAME "
+                             "(e.g. pymoo:GA, pymoo:DE; nsga2 and pymoo:NSGA2 return a Pareto front: front.csv, "
+                             "front.png)")
     parser.add_argument("--iterations", type=_positive_int, default=50, help="iterations / generations (default 50)")
     parser.add_argument("--particles", type=_positive_int, default=10, help="swarm / population size (default 10)")
     parser.add_argument("--seed", type=int, default=0)
@@ -158,19 +158,8 @@ def run_optimize(args) -> int:
     space, engine = problem.space, problem.engine
     out = check_output_dir(args.out, "--out")  # before the optimisation, not after it
     with _executor(args.workers) as executor:
-        if args.optimizer == "pso":
-            res = optimize.pso(problem, n_particles=args.particles, iterations=args.iterations, seed=args.seed,
-                      executor=executor, progress=not args.quiet)
-        elif args.optimizer == "de":
-            pop = max(1, -(-args.particles // space.dim))
-            res = optimize.run_differential_evolution(problem, maxiter=args.iterations, popsize=pop, seed=args.seed,
-                                                      executor=executor)
-        elif args.optimizer.startswith("pymoo:"):
-            name = args.optimizer[6:]
-            res = optimize.run_pymoo(problem, _pymoo_algorithm(name, args.particles), n_gen=args.iterations,
-                                     seed=args.seed, executor=executor, multi=name in MULTI_OBJECTIVE)
-        else:
-            raise DesignError(f"unknown --optimizer {args.optimizer!r}; use pso, de or pymoo:NAME.")
+        res = optimize(problem, args.optimizer, iterations=args.iterations, population=args.particles,
+                       seed=args.seed, executor=executor, progress=not args.quiet)
     summary = res.summary()
     summary.update({"robot": robot.name, "weights": problem.weights, "representation": problem.representation,
                     "engine": engine, "nominal": problem.nominal_values, "space": space.to_dict(),
@@ -231,28 +220,8 @@ def _optimize_problem(robot, args) -> DesignProblem:
         constraints = [c.strip() for c in args.constraints.split(",") if c.strip()]
     return DesignProblem(robot, space, names, weights, normalize=bool(given.get("normalize", True)),
                          representation=args.representation or given.get("representation", "pressure"),
-                         engine=resolve_engine(args.engine or given.get("engine", "auto")), step=step,
+                         engine=args.engine or given.get("engine", "auto"), step=step,
                          constraints=constraints)
-
-
-#: pymoo algorithms that return a Pareto front (run with one objective per problem objective).
-MULTI_OBJECTIVE = ("NSGA2",)
-
-
-def _pymoo_algorithm(name: str, pop: int):
-    # pymoo is imported by name, only when asked for: an optional dependency, slow to import
-    table = {"GA": "pymoo.algorithms.soo.nonconvex.ga", "DE": "pymoo.algorithms.soo.nonconvex.de",
-             "NSGA2": "pymoo.algorithms.moo.nsga2",
-             "PSO": "pymoo.algorithms.soo.nonconvex.pso", "NelderMead": "pymoo.algorithms.soo.nonconvex.nelder",
-             "PatternSearch": "pymoo.algorithms.soo.nonconvex.pattern", "CMAES": "pymoo.algorithms.soo.nonconvex.cmaes"}
-    if name not in table:
-        raise DesignError(f"unknown pymoo algorithm {name!r}; choose one of {sorted(table)}.")
-    cls = getattr(importlib.import_module(table[name]), name)
-    if name == "PSO":
-        return cls(pop_size=pop, w=1.0, c1=0.4, c2=0.4, adaptive=False)
-    if name in ("GA", "DE", "NSGA2"):
-        return cls(pop_size=pop)
-    return cls()
 
 
 # --------------------------------------------------------------------------- sweep
@@ -298,8 +267,7 @@ def run_sweep(args) -> int:
             raise DesignError(f"--plot {args.plot!r}: expected X,Y or X,Y,Z (column names).")
         check_output_file(db_path.with_suffix(".png"), "--plot (writes <db>.png)")
     robot = hp.load_robot(args.robot, annotations=args.annotations)
-    engine = resolve_engine(args.engine) if args.engine else None
-    problem, plan = sweep_from_file(args.space, robot, engine=engine, representation=args.representation)
+    problem, plan = sweep_from_file(args.space, robot, engine=args.engine, representation=args.representation)
     over = {k: getattr(args, k) for k in ("method", "n", "points", "seed") if getattr(args, k) is not None}
     if over:
         plan = dataclasses.replace(plan, **over)

@@ -35,8 +35,9 @@ import numpy as np
 
 import hydropin as hp
 from hydropin.design.objectives import TRACKING, Objective, over_postures, tracking
-from hydropin.design.problem import DesignProblem, StepResponse
+from hydropin.design.problem import DesignProblem
 from hydropin.design.space import DesignSpace, DesignVariable
+from hydropin.design.step import StepResponse
 from hydropin.errors import DesignError
 from hydropin.io.paths import write_text_atomic
 
@@ -380,8 +381,6 @@ def run_study(name: str, out: str | Path, *, budget: str = "full", engine: str =
     _say(f"{name}: {study.title}; NSGA-II {plan.pop_size} x {plan.n_gen} ({budget} budget)", quiet)
     import warnings
 
-    from pymoo.algorithms.moo.nsga2 import NSGA2  # lazy: the design extra
-
     problem = study_problem(name, engine=engine)
     with warnings.catch_warnings(record=True) as caught:
         # per-design validity warnings (a design cavitating, a joint on its limit) are counted in the report,
@@ -391,8 +390,8 @@ def run_study(name: str, out: str | Path, *, budget: str = "full", engine: str =
         nominal = problem.nominal_values      # compiles the task's kernel once
         compile_time = time.perf_counter() - start
         _say(f"nominal design scored in {compile_time:.1f} s (includes compiling)", quiet)
-        res = optimize.run_pymoo(problem, NSGA2(pop_size=plan.pop_size), n_gen=plan.n_gen, seed=seed,
-                                 executor=executor, multi=True)
+        res = optimize(problem, "pymoo:NSGA2", population=plan.pop_size, iterations=plan.n_gen, seed=seed,
+                       executor=executor)
     n_warn = sum(issubclass(w.category, hp.HydropinWarning) for w in caught)
     wall = float(res.wall_time)
     # the rate counts designs simulated: a repeat the problem's cache answered took no time
@@ -458,7 +457,7 @@ def _replays(study: Study, problem, robots: Mapping[str, Any], out: Path, files:
         return f"Replays skipped: {exc}."
     import warnings
 
-    from hydropin.design.problem import rest_state
+    from hydropin.design.step import rest_state
 
     step = study.step
     for key, robot in robots.items():

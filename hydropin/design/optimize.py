@@ -1,9 +1,14 @@
 """Optimisers over a :class:`~hydropin.design.problem.DesignProblem` (all *maximise* F).
 
+:func:`optimize` is the one entry point: ``hydropin.design.optimize(problem, "pso" | "de" | "nsga2" |
+"pymoo:NAME", **settings)`` returns an :class:`OptimizationResult`. (This module is callable itself:
+``from hydropin.design import optimize`` gives it, with every optimiser below as an attribute.) The
+implementations:
+
 * :func:`pso` — particle swarm with the paper's settings (10 particles, inertia 1, c1 = c2 = 0.4,
   bounds, a seed), one batch evaluation per iteration, full history.
 * :func:`run_pymoo` — any pymoo algorithm (GA, DE, PSO, NSGA2 with ``multi=True`` …) on the same
-  problem (:func:`pymoo_problem`).
+  problem (:func:`pymoo_problem`); :func:`nsga2` is NSGA-II with a front.
 * :func:`run_differential_evolution` — scipy's ``differential_evolution`` (vectorised: one batch
   per generation).
 
@@ -21,9 +26,14 @@ by clipping, and a velocity component that pushed a particle through a bound is 
 from __future__ import annotations
 
 import dataclasses
+import importlib
+import inspect
 import json
+import sys
 import time
+import types
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Any, Callable
 
@@ -355,3 +365,120 @@ def _from_batches(problem, rec: list, wall: float, method: str, settings: dict) 
     return OptimizationResult(bx, best, best_res, problem.space.names, positions, scores, np.array(best_x),
                               np.array(best_score), n_eval, wall, method, settings, _optimum_robot(problem, bx),
                               batches=rec, n_cached=n_cached)
+
+
+# --------------------------------------------------------------------------- the one entry point
+#: pymoo's algorithms by name (``"pymoo:NAME"``), each a module of pymoo.
+PYMOO_ALGORITHMS = {"GA": "pymoo.algorithms.soo.nonconvex.ga", "DE": "pymoo.algorithms.soo.nonconvex.de",
+                    "NSGA2": "pymoo.algorithms.moo.nsga2", "PSO": "pymoo.algorithms.soo.nonconvex.pso",
+                    "NelderMead": "pymoo.algorithms.soo.nonconvex.nelder",
+                    "PatternSearch": "pymoo.algorithms.soo.nonconvex.pattern",
+                    "CMAES": "pymoo.algorithms.soo.nonconvex.cmaes"}
+#: pymoo algorithms that return a Pareto front (run with one objective per problem objective).
+MULTI_OBJECTIVE = ("NSGA2",)
+#: The names :func:`optimize` takes (and ``"pymoo:NAME"`` for every NAME of :data:`PYMOO_ALGORITHMS`).
+OPTIMIZERS = ("pso", "de", "nsga2")
+
+
+def pymoo_algorithm(name: str, pop_size: int | None = None):
+    """The pymoo algorithm ``name`` (:data:`PYMOO_ALGORITHMS`) with a population of ``pop_size``.
+
+    PSO takes the paper's settings (inertia 1, c1 = c2 = 0.4, not adaptive; 10 particles by default);
+    GA, DE and NSGA2 take ``pop_size`` (pymoo's default when None); the others have no population.
+    """
+    if name not in PYMOO_ALGORITHMS:
+        raise DesignError(f"unknown pymoo algorithm {name!r}; choose one of {sorted(PYMOO_ALGORITHMS)}.")
+    # imported by name, only when asked for: pymoo is an optional dependency, slow to import
+    cls = getattr(importlib.import_module(PYMOO_ALGORITHMS[name]), name)
+    if name == "PSO":
+        return cls(pop_size=10 if pop_size is None else pop_size, w=1.0, c1=0.4, c2=0.4, adaptive=False)
+    if name in ("GA", "DE", "NSGA2") and pop_size is not None:
+        return cls(pop_size=pop_size)
+    return cls()
+
+
+def optimize(problem, optimizer: str = "pso", *, iterations: int | None = None, population: int | None = None,
+             seed: int = 0, executor=None, progress: Callable | bool | None = None,
+             **settings) -> OptimizationResult:
+    """Optimise ``problem`` (maximise its score) with ``optimizer``: the one entry point of the design tools.
+
+    Parameters
+    ----------
+    problem : DesignProblem
+    optimizer : {"pso", "de", "nsga2"} or "pymoo:NAME"
+        ``"pso"``: :func:`pso` (the paper's swarm). ``"de"``: :func:`run_differential_evolution`
+        (scipy). ``"nsga2"``: :func:`nsga2` (a Pareto front, ``result.front``). ``"pymoo:NAME"``:
+        :func:`run_pymoo` with pymoo's algorithm NAME (:data:`PYMOO_ALGORITHMS`; ``pymoo:NSGA2``
+        returns a front, the others one optimum).
+    iterations : int, optional
+        Iterations (PSO) or generations (``n_gen`` of pymoo, ``maxiter`` of scipy); default: the
+        optimiser's own.
+    population : int, optional
+        Swarm or population size (``n_particles``, ``pop_size``; for ``"de"`` scipy's multiplier
+        ⌈population / dim⌉); default: the optimiser's own. pymoo algorithms without a population ignore it.
+    seed : int
+    executor : Executor-like, optional
+        Evaluates each batch in parallel (:meth:`DesignProblem.evaluate_batch`).
+    progress : callable or bool, optional
+        :func:`pso`'s progress report (the other optimisers show none).
+    **settings
+        Passed to the implementation: e.g. ``inertia``, ``velocity_clamp`` (pso), ``polish``, ``tol``
+        (de), ``algorithm`` (a pymoo algorithm object in place of NAME's), ``multi``, ``verbose`` (pymoo).
+
+    Returns
+    -------
+    OptimizationResult
+    """
+    if not isinstance(optimizer, str):
+        raise DesignError(f"`optimizer` must be a name {list(OPTIMIZERS)} or 'pymoo:NAME', got {optimizer!r}.")
+    # the optimisers are this module's globals, looked up at call time: one replaced on the module runs
+    if optimizer == "pso":
+        call = _settings(pso, optimizer, settings, n_particles=population, iterations=iterations,
+                         progress=progress)
+    elif optimizer == "de":
+        popsize = None if population is None else max(1, -(-int(population) // problem.space.dim))
+        call = _settings(run_differential_evolution, optimizer, settings, maxiter=iterations, popsize=popsize)
+    elif optimizer == "nsga2":
+        call = _settings(nsga2, optimizer, settings, pop_size=population, n_gen=iterations)
+    elif optimizer.startswith("pymoo:"):
+        name = optimizer[len("pymoo:"):]
+        algorithm = settings.pop("algorithm", None)
+        if algorithm is None:
+            algorithm = pymoo_algorithm(name, population)
+        settings.setdefault("multi", name in MULTI_OBJECTIVE)
+        call = _settings(partial(run_pymoo, algorithm=algorithm), optimizer, settings, n_gen=iterations)
+    else:
+        raise DesignError(f"unknown optimizer {optimizer!r}; use {', '.join(OPTIMIZERS)} or pymoo:NAME "
+                          f"(NAME one of {sorted(PYMOO_ALGORITHMS)}).")
+    return call(problem, seed=seed, executor=executor)
+
+
+def _settings(impl: Callable, optimizer: str, settings: dict, **common) -> Callable:
+    """``impl`` with the common settings that were given (not None) and the optimiser's own ones, checked
+    against its signature (an unknown name is a DesignError naming the ones it takes)."""
+    given = {k: v for k, v in common.items() if v is not None}
+    both = sorted(set(given) & set(settings))
+    if both:
+        raise DesignError(f"optimizer {optimizer!r}: {both} given twice (as `iterations`/`population` and by name); "
+                          "give each once.")
+    try:
+        params = inspect.signature(impl).parameters
+    except (TypeError, ValueError):   # a stand-in without a signature takes what it is given
+        params = {}
+    if params and not any(p.kind is p.VAR_KEYWORD for p in params.values()):
+        unknown = sorted(set(settings) - set(params))
+        if unknown:
+            takes = sorted(n for n, p in params.items() if p.kind is p.KEYWORD_ONLY and n not in ("seed", "executor"))
+            raise DesignError(f"optimizer {optimizer!r} has no setting(s) {unknown}; it takes {takes}.")
+    return partial(impl, **given, **settings)
+
+
+class _CallableModule(types.ModuleType):
+    """This module, callable as :func:`optimize`: ``hydropin.design.optimize(problem, "pso")`` runs an
+    optimisation, ``hydropin.design.optimize.pso`` is still the swarm."""
+
+    def __call__(self, problem, optimizer: str = "pso", **settings) -> OptimizationResult:
+        return optimize(problem, optimizer, **settings)
+
+
+sys.modules[__name__].__class__ = _CallableModule

@@ -17,6 +17,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from hydropin.design.fastkin import endpoint_forces
+from hydropin.engines import resolve_engine
 from hydropin.errors import DesignError, HydropinError, SimulationError
 from hydropin.physics import inputs as hp_inputs
 from hydropin.physics.plant import environment
@@ -219,7 +220,8 @@ def default_simulator(robots: Sequence[Any], *, representation: str, engine: str
                       summary: bool = False) -> list:
     """Step responses of several designs.
 
-    ``engine="reference"``: one :func:`hydropin.simulation.simulate` call per design, full Trajectories.
+    ``engine="reference"``: one :func:`hydropin.simulation.simulate` call per design, full Trajectories
+    (``"auto"`` is the compiled engine when casadi imports, else the reference one).
     ``engine="compiled"``: one :func:`hydropin.simulation.batch.simulate_batch` call for the whole batch
     (falling back to ``hydropin.simulation.simulate(..., raw=True)`` per design), raw states wrapped in a
     :class:`StepTrajectory`, so no Python runs per step or per sample. The seam for a batched
@@ -229,6 +231,7 @@ def default_simulator(robots: Sequence[Any], *, representation: str, engine: str
     reads only :class:`~hydropin.results.summary.Summary` scalars): the compiled batch keeps no samples and
     returns :class:`StepSummary` objects.
     """
+    engine = resolve_engine(engine)
     out: list = []
     controlled = bool(robots) and robots[0].controller is not None
     # Under a controller the run is its task: the targets drive it (no valve step), its loads act on it.

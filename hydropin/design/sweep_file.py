@@ -12,9 +12,9 @@ from pathlib import Path
 
 from hydropin.design.constraints import get_constraint
 from hydropin.design.plan import SweepPlan
-from hydropin.design.problem import DesignProblem, StepResponse
+from hydropin.design.problem import DesignProblem
 from hydropin.design.space import load_space
-from hydropin.engines import resolve_engine
+from hydropin.design.step import StepResponse
 from hydropin.errors import DesignError
 
 __all__ = ["read_tables", "sweep_from_file"]
@@ -96,7 +96,7 @@ def sweep_from_file(path: str | Path, robot, *, engine: str | None = None,
         names = ["e1", "e2", "e3"]
         weights = { e1 = 0.4, e2 = 0.2, e3 = 0.4 }   # or case = "I"
         representation = "pressure"
-        engine = "reference"
+        engine = "auto"     # auto (compiled when casadi imports) | compiled | reference
         [step]
         amplitude = 1e-3
         duration = 0.2
@@ -107,11 +107,9 @@ def sweep_from_file(path: str | Path, robot, *, engine: str | None = None,
     """
     space, plan, ob, step = read_tables(path)
     weights = ob.get("case", ob.get("weights"))
-    if (engine or ob.get("engine")) == "auto":
-        engine = resolve_engine("auto")
     problem = DesignProblem(robot, space, ob.get("names", ("e1", "e2", "e3")), weights,
                             normalize=bool(ob.get("normalize", True)),
                             representation=representation or ob.get("representation", "pressure"),
-                            engine=engine or ob.get("engine", "reference"), step=step,
+                            engine=engine or ob.get("engine", "auto"), step=step,
                             constraints=ob.get("constraints", ()))
     return problem, plan

@@ -20,6 +20,7 @@ import numpy as np
 import hydropin as hp
 from hydropin.apps.paper.design import paper_section as design_paper_section
 from hydropin.apps.paper.replays import paper_section as replay_paper_section
+from hydropin.engines import resolve_engine
 
 REPRESENTATION_ORDER = ("pressure", "casimir", "reduced")
 
@@ -97,7 +98,7 @@ def _design_section(robot, runs, out, options):
 SECTIONS.extend([_design_section, _replay_section])
 
 
-def run_paper(out_dir: str | Path = "hydropin-paper", *, quick: bool = False, engine: str = "reference",
+def run_paper(out_dir: str | Path = "hydropin-paper", *, quick: bool = False, engine: str = "auto",
               method: str = "RK45", rtol: float = 1e-7, plots: bool = True, quiet: bool = False,
               sections: bool = True) -> Path:
     """Run the paper's experiments and write ``report.md``, plots and trajectories to ``out_dir``.
@@ -106,7 +107,9 @@ def run_paper(out_dir: str | Path = "hydropin-paper", *, quick: bool = False, en
     ----------
     quick : bool
         0.05 s runs instead of 1 s (a smoke test of the whole pipeline).
-    engine, method, rtol :
+    engine : {"auto", "compiled", "reference"}
+        Engine of the runs (auto: compiled when casadi imports); the report names the one it resolved to.
+    method, rtol :
         Passed to :func:`hydropin.simulation.simulate`.
 
     Returns
@@ -115,6 +118,7 @@ def run_paper(out_dir: str | Path = "hydropin-paper", *, quick: bool = False, en
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    engine = resolve_engine(engine)
     robot = hp.load_robot("paper_2dof")
     duration = 0.05 if quick else 1.0
     start = time.perf_counter()

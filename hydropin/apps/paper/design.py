@@ -18,10 +18,11 @@ from typing import Callable
 import numpy as np
 
 import hydropin as hp
-from hydropin.design.optimize import pso
+from hydropin.design import optimize
 from hydropin.design.plots import draw_arm, plot_convergence
-from hydropin.design.problem import DesignProblem, StepResponse
+from hydropin.design.problem import DesignProblem
 from hydropin.design.space import planar_arm_space
+from hydropin.design.step import StepResponse
 from hydropin.engines import resolve_engine
 from hydropin.errors import HydropinError
 from hydropin.results.plotting import pyplot
@@ -29,7 +30,7 @@ from hydropin.results.plotting import pyplot
 CASE_TEXT = {"I": "w = (0.4, 0.2, 0.4)", "II": "w = (0.2, 0.6, 0.2)"}
 
 
-#: Kept for scripts written before the resolver moved to :mod:`hydropin.engines`.
+#: The engine resolver (:func:`hydropin.engines.resolve_engine`) under this module's name for it.
 pick_engine = resolve_engine
 
 
@@ -77,7 +78,8 @@ def run_paper_design(out_dir, *, iterations: int = 50, engine: str = "auto", pro
             nominal_values = problem.nominal_values
             nominal = nominal or nominal_values
             say(f"design: Case {case}, {rep} form, {particles} particles x {iterations} iterations ({engine} engine)")
-            res = pso(problem, n_particles=particles, iterations=iterations, seed=seed, executor=executor)
+            res = optimize(problem, "pso", population=particles, iterations=iterations, seed=seed,
+                           executor=executor)
             walls[(case, rep)] = time.perf_counter() - start
             results[(case, rep)] = res
             res.save(out / f"design_case_{case}_{rep}.npz")
@@ -104,7 +106,8 @@ def run_paper_design(out_dir, *, iterations: int = 50, engine: str = "auto", pro
             wall_nominal = problem.nominal_values
             say(f"design: Case {case}, e3 against a wall, {rep} form, {particles} particles x {iterations} iterations")
             start = time.perf_counter()
-            res = pso(problem, n_particles=particles, iterations=iterations, seed=seed, executor=executor)
+            res = optimize(problem, "pso", population=particles, iterations=iterations, seed=seed,
+                           executor=executor)
             wall_walls[case] = time.perf_counter() - start
             wall_results[case] = res
             res.save(out / f"design_case_{case}_wall.npz")
