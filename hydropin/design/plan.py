@@ -26,8 +26,8 @@ __all__ = ["LHS_SAMPLER", "MAX_DESIGNS", "METHODS", "SweepPlan", "sample"]
 #: database stay in the hundreds of megabytes.
 MAX_DESIGNS = 1_000_000
 METHODS = ("grid", "random", "lhs", "sobol", "halton")
-#: The generator of LHS samples, part of an LHS sweep's identity (:mod:`hydropin.design.store`): sweeps
-#: begun before LHS moved to scipy hold other designs for the same (n, seed) and must not be resumed.
+#: The generator of LHS samples, part of an LHS sweep's identity (:mod:`hydropin.design.store`): another
+#: generator draws other designs for the same (n, seed), so a sweep it began must not be resumed with this one.
 LHS_SAMPLER = "scipy.stats.qmc.LatinHypercube"
 
 

@@ -100,10 +100,9 @@ def terminate_on_sigterm() -> Iterator[None]:
 
 
 #: Messages each dask.distributed stream keeps for debugging (``distributed.admin.low-level-log-length``,
-#: default 1000), in this process and the LocalCluster's workers. The log holds whole payloads: with the
-#: default, the last 1000 task messages of every stream (each with its deserialised design problem) stayed
-#: alive, and a 10^5-design sweep's process tree grew from 0.52 GB (10^3 designs) to 0.76 GB before it
-#: levelled off (benchmarks/results/sweep_scale.md).
+#: default 1000), in this process and the LocalCluster's workers. The log holds whole payloads: at the
+#: default, the last 1000 task messages of every stream (each with its deserialised design problem) stay
+#: alive, and a long sweep's memory grows with them (measured in benchmarks/results/sweep_scale.md).
 DASK_LOG_LENGTH = 16
 
 

@@ -288,7 +288,7 @@ def open_sweep(path: str | Path, problem: DesignProblem, plan: SweepPlan, *,
                 f"this sweep is {sweep_id}; differences in: {diff or 'settings'}). Use another --db file, "
                 "or rerun with the original settings to resume."
             )
-        if meta.get("samples_sha256", digest) != digest:  # databases written before the digest have none
+        if meta.get("samples_sha256", digest) != digest:  # a database without the digest is not checked
             raise DesignError(
                 f"{path} holds this sweep, but its designs were drawn differently (another numpy or scipy "
                 "version draws other samples from the same seed); finish it with the versions that began it, "

@@ -52,8 +52,7 @@ __all__ = ["FORMAT", "MAX_DESIGNS", "METHODS", "STAT_COLUMNS", "SweepDatabase", 
 WIDTH_RECHECK = 5.0
 #: Most designs per task by default (and about 4 tasks per worker): a process pool's task costs
 #: little, a dask task more (serialisation and scheduler round trips, in this process for a
-#: LocalCluster): on 2 cores, dask ran at 0.86x the pool's throughput with 32 designs per task
-#: (about 0.15 s of work each), at 0.92x with 128 (benchmarks/results/sweep_scale.md).
+#: LocalCluster), so dask tasks are larger (the throughputs: benchmarks/results/sweep_scale.md).
 CHUNK = 32
 DASK_CHUNK = 128
 #: Tasks in flight per worker: one running, the others queued so no worker waits for the next
