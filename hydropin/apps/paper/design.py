@@ -54,7 +54,7 @@ def run_paper_design(out_dir, *, iterations: int = 50, engine: str = "auto", pro
         Prefix of figure links in the markdown (their folder relative to the report).
     wall : bool
         Also run each case with e3 measured with the tip against a wall (``StepResponse(wall=True)``,
-        :func:`hydropin.design.problem.tip_wall`), in the first representation.
+        :func:`hydropin.design.step.tip_wall`), in the first representation.
 
     Returns
     -------
@@ -132,7 +132,7 @@ def _wall_markdown(results, nominal, walls, rep, cases) -> str:
     lines = ["", "### e3 with the tip against a wall", "",
              "The same PSO and weights, with the step response run against a wall that touches the tip at rest "
              "and faces the way the step starts to move it (`[step] wall = true`, "
-             "`hydropin.design.problem.tip_wall`: penalty contact 1e7 N/m, friction 0.8). e3 is then the force "
+             "`hydropin.design.step.tip_wall`: penalty contact 1e7 N/m, friction 0.8). e3 is then the force "
              "the cylinders build up at the blocked tip, which grows with the moment arms, so it trades against "
              f"e1 and e2. Nominal: e3 = {nominal['e3']:.4g} N against the wall.", "",
              "| case | form | a1 | a2 | b1 | b2 | F | e1 | e2 [m²] | e3 at the wall [N] | evaluations | simulated | "
