@@ -18,10 +18,11 @@ from typing import Callable
 import numpy as np
 
 import hydropin as hp
-from hydropin.design.optimize import pso
+from hydropin.design import optimize
 from hydropin.design.plots import draw_arm, plot_convergence
-from hydropin.design.problem import DesignProblem, StepResponse
+from hydropin.design.problem import DesignProblem
 from hydropin.design.space import planar_arm_space
+from hydropin.design.step import StepResponse
 from hydropin.engines import resolve_engine
 from hydropin.errors import HydropinError
 from hydropin.results.plotting import pyplot
@@ -29,7 +30,7 @@ from hydropin.results.plotting import pyplot
 CASE_TEXT = {"I": "w = (0.4, 0.2, 0.4)", "II": "w = (0.2, 0.6, 0.2)"}
 
 
-#: Kept for scripts written before the resolver moved to :mod:`hydropin.engines`.
+#: The engine resolver (:func:`hydropin.engines.resolve_engine`) under this module's name for it.
 pick_engine = resolve_engine
 
 
@@ -53,7 +54,7 @@ def run_paper_design(out_dir, *, iterations: int = 50, engine: str = "auto", pro
         Prefix of figure links in the markdown (their folder relative to the report).
     wall : bool
         Also run each case with e3 measured with the tip against a wall (``StepResponse(wall=True)``,
-        :func:`hydropin.design.problem.tip_wall`), in the first representation.
+        :func:`hydropin.design.step.tip_wall`), in the first representation.
 
     Returns
     -------
@@ -77,7 +78,8 @@ def run_paper_design(out_dir, *, iterations: int = 50, engine: str = "auto", pro
             nominal_values = problem.nominal_values
             nominal = nominal or nominal_values
             say(f"design: Case {case}, {rep} form, {particles} particles x {iterations} iterations ({engine} engine)")
-            res = pso(problem, n_particles=particles, iterations=iterations, seed=seed, executor=executor)
+            res = optimize(problem, "pso", population=particles, iterations=iterations, seed=seed,
+                           executor=executor)
             walls[(case, rep)] = time.perf_counter() - start
             results[(case, rep)] = res
             res.save(out / f"design_case_{case}_{rep}.npz")
@@ -104,7 +106,8 @@ def run_paper_design(out_dir, *, iterations: int = 50, engine: str = "auto", pro
             wall_nominal = problem.nominal_values
             say(f"design: Case {case}, e3 against a wall, {rep} form, {particles} particles x {iterations} iterations")
             start = time.perf_counter()
-            res = pso(problem, n_particles=particles, iterations=iterations, seed=seed, executor=executor)
+            res = optimize(problem, "pso", population=particles, iterations=iterations, seed=seed,
+                           executor=executor)
             wall_walls[case] = time.perf_counter() - start
             wall_results[case] = res
             res.save(out / f"design_case_{case}_wall.npz")
@@ -129,7 +132,7 @@ def _wall_markdown(results, nominal, walls, rep, cases) -> str:
     lines = ["", "### e3 with the tip against a wall", "",
              "The same PSO and weights, with the step response run against a wall that touches the tip at rest "
              "and faces the way the step starts to move it (`[step] wall = true`, "
-             "`hydropin.design.problem.tip_wall`: penalty contact 1e7 N/m, friction 0.8). e3 is then the force "
+             "`hydropin.design.step.tip_wall`: penalty contact 1e7 N/m, friction 0.8). e3 is then the force "
              "the cylinders build up at the blocked tip, which grows with the moment arms, so it trades against "
              f"e1 and e2. Nominal: e3 = {nominal['e3']:.4g} N against the wall.", "",
              "| case | form | a1 | a2 | b1 | b2 | F | e1 | e2 [m²] | e3 at the wall [N] | evaluations | simulated | "
