@@ -42,7 +42,7 @@ j2 = -0.8
 robot = hp.load_robot(folder / "plain.urdf", annotations=folder / "plain.hydro.toml")
 from hydropin.physics.kinematics import cylinder_kinematics
 
-kin = cylinder_kinematics(robot, robot.data(), robot.q_nominal)
+kin = cylinder_kinematics(robot, robot.q_nominal)
 print(robot)
 print("G (m x nv) at the nominal posture:\n", kin.G)
 traj = hp.simulate(robot, robot.rest_state(), 0.05, hp.inputs.step([5e-4, -5e-4]), rtol=1e-7)

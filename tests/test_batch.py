@@ -205,62 +205,59 @@ _ODD_POINT_DESIGNS = [
 ]
 
 
+def _same_batches(together, alone, designs):
+    """Two batches of ``designs`` with the same failures, states, auto choice and robots, bit for bit."""
+    assert together.failures == alone.failures
+    np.testing.assert_array_equal(together.states, alone.states)
+    np.testing.assert_array_equal(together.rhs_count, alone.rhs_count)
+    for key in ("method", "dt", "auto_error_estimate"):
+        assert together.stats.get(key) == alone.stats.get(key), key
+    for a, b in zip(together.robots, alone.robots):
+        assert a.cylinders == b.cylinders and a.circuit == b.circuit and a.fluid == b.fluid
+        assert [repr(vars(c)) for c in a.cylinders] == [repr(vars(c)) for c in b.cylinders]   # types too
+        for f in dataclasses.fields(a.params):
+            assert np.asarray(getattr(a.params, f.name)).tobytes() == np.asarray(getattr(b.params, f.name)).tobytes()
+
+
 @pytest.mark.parametrize("rep", ["pressure", "casimir"])
 @pytest.mark.parametrize("circuit", [False, True])
-def test_points_only_setup_equals_one_by_one(paper, rng, rep, circuit, monkeypatch):
-    """The set-up of points-only designs together (batch._points_setup) gives the robots, failures,
-    initial states, parameter rows, tolerance scales and auto choices of the one-by-one set-up, bit for
-    bit; the invalid designs among them are reported by name as before. ``circuit``: a pump supply and
-    a spool lag (extra states)."""
-    import hydropin.simulation.batch as batch
-
+def test_points_only_designs_set_up_together_as_one_by_one(paper, rng, rep, circuit):
+    """Designs that move attachment points only and start at rest are set up together (one population of
+    variants and rest states); the same batch with their rest states given (``x0=robot.rest_state()``: each
+    design set up alone) has the same failures, named as before, the same states, auto choice and robots,
+    bit for bit. ``circuit``: a pump supply and a spool lag (extra states)."""
     if circuit:
         paper = paper.with_fluid(pump_flow=2e-5, supply_volume=5e-4).replace_cylinder(0, spool_time_constant=2e-3)
         assert paper.circuit.n_extra == 2
     designs = _point_designs(rng, 12)
     for k, odd in enumerate(_ODD_POINT_DESIGNS):
         designs.insert(2 * k + 1, odd)
-    inp = hp.inputs.sine(1e-3, 300.0)
-    job = batch._SetupJob(paper, rep, "pressure", "mid", None, choose=(inp, 0.05, 1e-6, "compiled"))
-    args = (job, 0, designs, [None] * len(designs), None, False)
-    fast = batch._setup_chunk(args)
-    taken = batch._points_setup(job, paper, rep, designs, [None] * len(designs))
-    monkeypatch.setattr(batch, "_points_setup", lambda *a: {})
-    slow = batch._setup_chunk(args)                 # every design one by one
-    assert fast.failures == slow.failures
-    # the valid points-only designs took the array path (the odd ones' two valid points-only designs too)
-    assert sorted(taken) == [k for k, f in enumerate(slow.failures) if f is None and k not in (15, 17)]
-    assert len(taken) == 14 and sum(f is not None for f in fast.failures) == len(_ODD_POINT_DESIGNS) - 4
+    kw = dict(duration=0.01, inputs=hp.inputs.sine(1e-3, 300.0), representation=rep, method="auto", accuracy=1e-6,
+              on_failure="nan", warn=False)
+    together = simulate_batch(paper, designs, **kw)
+    alone = simulate_batch(paper, designs, x0=lambda r: r.rest_state(), **kw)
+    _same_batches(together, alone, designs)
+    assert sum(f is not None for f in together.failures) == len(_ODD_POINT_DESIGNS) - 4
     assert "design 23 ({1: {'rod_point': (0.0, 0.0, 0.0)}}) is invalid: robot 'paper_2dof': the cylinders " \
-        "cannot balance" in fast.failures[23]
-    assert "design 24" in fast.failures[24] and "cannot hold the static load" in fast.failures[24]
-    assert "design 1 ({0: {'base_point': (0.0, 0.0, nan)}}) is invalid" in fast.failures[1]
-    for name in ("X0", "P", "scales"):
-        assert getattr(fast, name).tobytes() == getattr(slow, name).tobytes(), name
-    assert fast.choices == slow.choices
-    # the set-up's scales passed to the chooser are the ones it would compute
-    from hydropin.simulation.auto import _plans, choose_methods
-    from hydropin.simulation.simulate import make_representation
-
-    ok = [r for r, f in zip(fast.robots, fast.failures) if f is None]
-    _plans.clear()   # no memoised choices
-    assert choose_methods(ok, [make_representation(r, rep) for r in ok], fast.X0, fast.P, inp, 0.05, 1e-6,
-                          engine="compiled") == fast.choices
-    for a, b in zip(fast.robots, slow.robots):
-        assert a.cylinders == b.cylinders and a.circuit == b.circuit and a.fluid == b.fluid
-        assert [repr(c.__dict__) for c in a.cylinders] == [repr(c.__dict__) for c in b.cylinders]   # types too
-        for f in dataclasses.fields(a.params):
-            assert np.asarray(getattr(a.params, f.name)).tobytes() == np.asarray(getattr(b.params, f.name)).tobytes()
+        "cannot balance" in together.failures[23]
+    assert "design 24" in together.failures[24] and "cannot hold the static load" in together.failures[24]
+    assert "design 1 ({0: {'base_point': (0.0, 0.0, nan)}}) is invalid" in together.failures[1]
+    # each valid row is the single run of its design
+    for b in [b for b, f in enumerate(together.failures) if f is None][::7]:
+        robot = apply_design(paper, designs[b])
+        single = hp.simulate(robot, robot.rest_state(), engine="compiled", **{k: v for k, v in kw.items()
+                                                                            if k != "on_failure"})
+        np.testing.assert_allclose(together.states[b][-1], single.states[-1], rtol=1e-6, atol=1e-9)
 
 
 @pytest.mark.parametrize("rep", ["pressure", "casimir"])
-def test_points_only_robots_are_set_up_like_one_by_one(paper, rng, rep, monkeypatch):
-    """Robots that are points-only variants of the base (what a design problem hands its batches) take
-    the array set-up too, with the numbers of the one-by-one set-up, bit for bit; a robot that differs
-    otherwise (an area, the fluid, the base itself, a point with another mid-stroke length given) and a
-    design whose rest state is impossible go one by one."""
-    import hydropin.simulation.batch as batch
+def test_points_only_robots_are_set_up_like_one_by_one(paper, rng, rep):
+    """Robots that are points-only variants of the base (what a design problem hands its batches, their rest
+    states kept by the feasibility check) are set up together too: the same batch with their rest states given
+    has the same numbers, bit for bit; a robot that differs otherwise (an area, the fluid, the base itself, a
+    point with another mid-stroke length given) and a design whose rest state is impossible are in it too."""
     from hydropin.design import planar_arm_space
+    from hydropin.model.statics import kept_rest_state
 
     space = planar_arm_space(paper)
     robots = []
@@ -274,22 +271,16 @@ def test_points_only_robots_are_set_up_like_one_by_one(paper, rng, rep, monkeypa
               robots[1].with_fluid(supply_pressure=0.9 * paper.fluid.supply_pressure),
               paper.replace_cylinder(1, rod_point=(0.0, 0.0, 0.0)),           # cannot balance at rest
               paper.replace_cylinder(0, base_point=(0.0, 0.0, 0.12), mid_length=paper.cylinders[0].mid_length)]
-    assert all(r._kept_rest_state() is not None for r in robots)   # robot_at's feasibility check made them
+    assert all(kept_rest_state(r) is not None for r in robots)   # robot_at's feasibility check made them
     designs = robots[:3] + others + robots[3:] + _point_designs(rng, 2)
-    job = batch._SetupJob(paper, rep, "pressure", "mid", None, choose=(hp.inputs.sine(1e-3, 300.0), 0.05, 1e-6,
-                                                                       "compiled"))
-    args = (job, 0, designs, [None] * len(designs), None, False)
-    taken = batch._points_setup(job, paper, rep, designs, [None] * len(designs))
-    assert sorted(taken) == [0, 1, 2, 8, 9, 10, 11, 12]   # the six robots and the two mappings
-    fast = batch._setup_chunk(args)
-    monkeypatch.setattr(batch, "_points_setup", lambda *a: {})
-    slow = batch._setup_chunk(args)
-    assert fast.failures == slow.failures and fast.failures[6] is not None and "balance" in fast.failures[6]
-    for name in ("X0", "P", "scales"):
-        assert getattr(fast, name).tobytes() == getattr(slow, name).tobytes(), name
-    assert fast.choices == slow.choices
-    assert all(fast.robots[k] is designs[k] for k in range(len(designs)) if isinstance(designs[k], hp.Robot)
-               and fast.failures[k] is None)
+    kw = dict(duration=0.01, inputs=hp.inputs.sine(1e-3, 300.0), representation=rep, method="auto", accuracy=1e-6,
+              on_failure="nan", warn=False)
+    together = simulate_batch(paper, designs, **kw)
+    alone = simulate_batch(paper, designs, x0=lambda r: r.rest_state(), **kw)
+    _same_batches(together, alone, designs)
+    assert together.failures[6] is not None and "balance" in together.failures[6]
+    assert all(together.robots[k] is designs[k] for k in range(len(designs)) if isinstance(designs[k], hp.Robot)
+               and together.failures[k] is None)
 
 
 def test_points_only_batch_equals_single_runs(paper, rng):

@@ -117,7 +117,7 @@ def _posture(robot, gap):
     q0 = robot.q_nominal
 
     def short(a):
-        return cylinder_kinematics(robot, data, q0 + np.array([a, 0.0]), np.zeros(robot.nv)).x[0] - (0.0375 - gap)
+        return cylinder_kinematics(robot, q0 + np.array([a, 0.0]), np.zeros(robot.nv), data=data).x[0] - (0.0375 - gap)
 
     return q0 + np.array([brentq(short, 0.1, 0.6), 0.0])
 

@@ -25,7 +25,7 @@ def _by_hand(robot, tr) -> dict:
     half = 0.5 * robot.params.stroke
     p = np.concatenate([tr.p_cap, tr.p_head], axis=1)
     data = robot.data()
-    G = np.array([cylinder_kinematics(robot, data, q).G for q in tr.q])           # (N, m, nv)
+    G = np.array([cylinder_kinematics(robot, q, data=data).G for q in tr.q])           # (N, m, nv)
     dom = np.argmax(np.abs(G[0]), axis=1)
     arms = G[:, np.arange(robot.m), dom] * np.sign(G[0, np.arange(robot.m), dom])
     lo, hi = robot.model.lowerPositionLimit, robot.model.upperPositionLimit

@@ -176,7 +176,7 @@ def test_batch_kinematics_equals_pinocchio(rng):
         _, Je = kin.end_effector(Q)
         data = robot.data()
         for n in range(len(Q)):
-            ref = cylinder_kinematics(robot, data, Q[n])
+            ref = cylinder_kinematics(robot, Q[n], data=data)
             np.testing.assert_allclose(L[n], ref.l, atol=1e-13)
             np.testing.assert_allclose(G[n], ref.G, atol=1e-13)
             np.testing.assert_allclose(Je[n], point_jacobian_frame(robot, data, Q[n]), atol=1e-13)

@@ -1,16 +1,17 @@
-"""The fast design path gives the results of the straightforward one, bit for bit (issue 14).
+"""The design tools' results are those of the public one-by-one calls, and their numbers keep their physics.
 
-:meth:`DesignSpace.robot_at` builds a variant with one ``Robot.replace_cylinders`` call (one check per
-changed cylinder, the model's placements shared through ``Robot.model_memo``), rest states are
-memoised per design, and e1/e2 reuse what depends on the model only. The reference here is the
-path before that: one ``replace_cylinder`` per cylinder (each a fully validated robot with empty
-caches), then :func:`check_feasible` and the objectives on that fresh robot, and the step
-responses of robots rebuilt once more (so no memo is shared with the fast path).
+:meth:`DesignProblem.evaluate_batch` builds its variants as one population of changes
+(:func:`hydropin.model.variants.cylinder_variants`), keeps rest states per design and sets its step
+responses up as arrays. Here its rows are compared, bit for bit, with robots built by one
+``replace_cylinder`` call per cylinder, :func:`check_feasible`, the objectives and a batch of those
+robots; and the numbers are checked against what they mean: a stroke box's edges are stroke ends,
+dead points or joint limits, a rest state balances gravity.
 """
 
 from __future__ import annotations
 
 import warnings
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -18,14 +19,15 @@ import pytest
 import hydropin as hp
 from hydropin.design import DesignProblem, DesignSpace, DesignVariable, InfeasibleDesignError, planar_arm_space, pso
 from hydropin.design.objectives import endpoint_force, manipulability, stroke_box, workspace_area
-from hydropin.design.problem import _compiled_batch
 from hydropin.design.space import POINT_FIELDS, check_feasible
 from hydropin.errors import AnnotationError, DesignError, HydropinWarning, ModelError, StateError
+from hydropin.model.statics import kept_rest_state
 from hydropin.physics.inputs import step as step_input
+from hydropin.simulation.batch import simulate_batch
 
 
-def _reference_variant(space: DesignSpace, robot, x):
-    """The robot of design ``x`` the slow way: with_fluid, then one replace_cylinder per cylinder."""
+def _chained_variant(space: DesignSpace, robot, x):
+    """The robot of design ``x`` one public call at a time: with_fluid, then one replace_cylinder per cylinder."""
     changes, fluid = {}, {}
     for v, val in zip(space.variables, x):
         fv = v.field_value(val)
@@ -47,13 +49,13 @@ def _reference_variant(space: DesignSpace, robot, x):
     return out
 
 
-def _reference(problem: DesignProblem, X: np.ndarray) -> list[tuple[str, str, dict]]:
-    """(status, reason, raw values) per design, computed design by design on fresh robots."""
+def _one_by_one(problem: DesignProblem, X: np.ndarray) -> list[tuple[str, str, dict]]:
+    """(status, reason, raw values) per design from public calls on robots built one call at a time."""
     out, ok = [], []
     for x in X:
         try:
             try:
-                robot = _reference_variant(problem.space, problem.robot, x)
+                robot = _chained_variant(problem.space, problem.robot, x)
             except (AnnotationError, ModelError, StateError) as exc:
                 raise InfeasibleDesignError(" ".join(str(exc).split())) from None
             check_feasible(robot)
@@ -62,11 +64,14 @@ def _reference(problem: DesignProblem, X: np.ndarray) -> list[tuple[str, str, di
             continue
         out.append(("ok", "", {"e1": manipulability(robot), "e2": workspace_area(robot)}))
         ok.append(len(out) - 1)
-    # e3 from robots built once more: their rest states are computed afresh in the batch
-    fresh = [_reference_variant(problem.space, problem.robot, X[k]) for k in ok]
-    trajs = _compiled_batch(fresh, problem.representation, problem.step, step_input(problem.step.amplitude), True)
-    for k, robot, traj in zip(ok, fresh, trajs):
-        out[k][2]["e3"] = endpoint_force(robot, traj)
+    # e3: the step responses of robots built once more (no rest state kept), as one public batch
+    fresh = [_chained_variant(problem.space, problem.robot, X[k]) for k in ok]
+    step = problem.step
+    res = simulate_batch(fresh[0], fresh, duration=step.duration, inputs=step_input(step.amplitude),
+                         representation=problem.representation, method=step.method, rtol=step.rtol, dt=step.dt,
+                         t_eval=step.t_eval(), on_failure="nan", keep="summary", engine="compiled")
+    for k, robot, summary in zip(ok, fresh, res.summaries):
+        out[k][2]["e3"] = endpoint_force(robot, SimpleNamespace(summary=summary))
     return out
 
 
@@ -87,7 +92,7 @@ def _spaces(robot) -> list[tuple[DesignSpace, int, dict]]:
                          2: {"cap2": 0.5 * c2.head_area, "mid1": c1.mid_length}})]
 
 
-def test_fast_path_equals_reference_bit_for_bit(paper, rng):
+def test_problem_rows_equal_one_by_one_calls(paper, rng):
     for space, n, forced in _spaces(paper):
         problem = DesignProblem(paper, space, ("e1", "e2", "e3"), "I", engine="compiled")
         X = space.lower + rng.random((n, space.dim)) * (space.upper - space.lower)
@@ -95,7 +100,7 @@ def test_fast_path_equals_reference_bit_for_bit(paper, rng):
             for name, val in values.items():
                 X[row, space.index(name)] = val
         got = problem.evaluate_batch(X)
-        ref = _reference(problem, X)
+        ref = _one_by_one(problem, X)
         statuses = [r.status for r in got]
         assert statuses == [s for s, _, _ in ref], space.name
         assert [r.reason for r in got] == [why for _, why, _ in ref], space.name
@@ -136,25 +141,27 @@ def test_replace_cylinders_is_one_replace_cylinder_per_cylinder(paper):
         assert type(e_fast.value) is type(e_slow.value) and str(e_fast.value) == str(e_slow.value)
 
 
-def test_rest_state_memo_returns_copies(paper):
+def test_rest_state_is_kept_and_handed_out_as_copies(paper):
     robot = paper.replace_cylinders({"cyl1": {"rod_point": (0.22, 0.0, 0.0)}})
+    assert kept_rest_state(robot) is None
     first = robot.rest_state()
+    kept = kept_rest_state(robot)
+    assert kept is not None and not kept.p_cap.flags.writeable   # shared: read-only
     expected = [a.copy() for a in (first.q, first.v, first.p_cap, first.p_head)]
     first.p_cap[:] = -1.0
     first.q[:] = 9.0
     again = robot.rest_state()
     for a, b in zip((again.q, again.v, again.p_cap, again.p_head), expected):
         assert np.array_equal(a, b)
-    # the memo keys on the arguments: another posture or no balance is another state
+    # kept by the arguments: another posture or no balance is another state
     assert not np.array_equal(robot.rest_state(balance=False).p_cap, expected[2])
     q = robot.q_nominal + np.array([0.0, 0.05])
     assert not np.array_equal(robot.rest_state(q).p_cap, expected[2])
     assert np.array_equal(robot.rest_state(q).q, q)
-    # only q_nominal is kept: a loop over postures does not fill (and flush) the design's memo
-    size = len(robot.__dict__["_memo"])
+    # only q_nominal is kept: a loop over postures does not flush the design's entries
     for dq in np.linspace(-0.05, 0.05, 80):
         robot.rest_state(robot.q_nominal + np.array([0.0, dq]), strict=False)
-    assert len(robot.__dict__["_memo"]) == size
+    assert kept_rest_state(robot) is kept
 
 
 def test_case_one_pso_optimum_unchanged(paper):
@@ -166,124 +173,125 @@ def test_case_one_pso_optimum_unchanged(paper):
     assert res.score == pytest.approx(1.6050305046897453, rel=1e-12)
 
 
-def _verdict(make, *args):
-    """(robot, None) of a design path ``make(*args)``, or (None, reason) when it is infeasible."""
-    try:
-        out = make(*args)
-        check_feasible(out)
-        return out, None
-    except InfeasibleDesignError as exc:
-        return None, exc.reason
+def _points_spaces(robot) -> list[DesignSpace]:
+    return [planar_arm_space(robot), planar_arm_space(robot, a_bounds=(0.001, 0.6), b_bounds=(0.001, 0.6)),
+            planar_arm_space(robot, a_bounds=(0.001, 0.6), b_bounds=(0.001, 0.03)),
+            planar_arm_space(robot, a_bounds=(0.3, 0.6), b_bounds=(0.001, 0.6)),
+            planar_arm_space(robot, a_bounds=(0.0, 0.3), b_bounds=(0.0, 0.3))]
 
 
-def test_points_variant_equals_replace_cylinders(paper, rng):
-    """robot_at of a points-only space takes Robot._points_variant; the robot (cylinders, params arrays,
-    circuit, rest state) and every verdict and message are those of the replace_cylinders path."""
-    spaces = [planar_arm_space(paper), planar_arm_space(paper, a_bounds=(0.001, 0.6), b_bounds=(0.001, 0.6)),
-              planar_arm_space(paper, a_bounds=(0.001, 0.6), b_bounds=(0.001, 0.03)),
-              planar_arm_space(paper, a_bounds=(0.3, 0.6), b_bounds=(0.001, 0.6)),
-              planar_arm_space(paper, a_bounds=(0.0, 0.3), b_bounds=(0.0, 0.3))]
-    fast_taken = kinds = 0
-    reasons = set()
-    for space in spaces:
-        assert space._points_only
+def test_points_designs_keep_their_physics(paper, rng):
+    """robot_at of attachment points: the verdicts and messages of the one-by-one calls; a feasible
+    variant's cylinders reach their mid-stroke at q_nominal, its rest state balances gravity
+    (Gᵀ f = g(q) with f = A+ p+ − A− p−, p+ + p− = ps + pt) and its base is left as it was."""
+    base_params = {name: getattr(paper.params, name).tobytes() for name in paper.params.__dataclass_fields__}
+    base_cylinders = paper.cylinders
+    g = paper.model.createData()
+    import pinocchio as pin
+
+    gravity = pin.computeGeneralizedGravity(paper.model, g, paper.q_nominal)
+    kinds, reasons = 0, set()
+    for space in _points_spaces(paper):
         X = space.lower + rng.random((60, space.dim)) * (space.upper - space.lower)
         if space.lower[0] == 0.0:
-            # a rod end on its joint axis (zero moment arm), both pins there (zero length: the fallback)
+            # a rod end on its joint axis (zero moment arm), both pins there (zero length)
             X[:4] = [[0.1, 0.1, 0.0, 0.2], [0.1, 0.1, 0.2, 0.0], [0.0, 0.1, 0.0, 0.2], [0.1, 0.0, 0.2, 0.0]]
         for x in X:
-            arr = space.check_vector(x)
-            fast = space._points_robot(paper, arr)
-            fast_taken += fast is not None
-            got, why = _verdict(space.robot_at, paper, x)
-            ref, ref_why = _verdict(space._replaced_robot, paper, arr)
+            try:
+                got = space.robot_at(paper, x)
+                why = None
+            except InfeasibleDesignError as exc:
+                got, why = None, exc.reason
+            try:
+                ref = _chained_variant(space, paper, space.check_vector(x))
+                check_feasible(ref)
+                ref_why = None
+            except (AnnotationError, ModelError, StateError) as exc:
+                ref, ref_why = None, " ".join(str(exc).split())
+            except InfeasibleDesignError as exc:
+                ref, ref_why = None, exc.reason
             assert why == ref_why
             if why is not None:
                 reasons |= {k for k in ("cannot hold", "zero moment arm", "zero pin-to-pin") if k in why}
                 continue
-            assert got.cylinders == ref.cylinders
-            assert [type(v) for c in got.cylinders for v in c.base_point + c.rod_point] == \
-                [type(v) for c in ref.cylinders for v in c.base_point + c.rod_point]
+            assert got.cylinders == ref.cylinders and got.design_table() == ref.design_table()
             for name in got.params.__dataclass_fields__:
                 a, b = getattr(got.params, name), getattr(ref.params, name)
-                assert a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes(), name
-            assert got.circuit == ref.circuit
-            s, t = got.rest_state(), ref.rest_state()
-            assert s.p_cap.tobytes() == t.p_cap.tobytes() and s.p_head.tobytes() == t.p_head.tobytes()
+                assert a.dtype == b.dtype and a.tobytes() == b.tobytes(), name
+            kin = hp.cylinder_kinematics(got)
+            np.testing.assert_allclose(kin.x, 0.0, atol=1e-12)   # mid-stroke at the nominal posture
+            s = got.rest_state()
+            p, fl = got.params, got.fluid
+            np.testing.assert_allclose(s.p_cap + s.p_head, fl.supply_pressure + fl.tank_pressure, rtol=1e-15)
+            f = p.cap_area * s.p_cap - p.head_area * s.p_head
+            np.testing.assert_allclose(kin.G.T @ f, gravity, rtol=1e-9, atol=1e-9 * np.abs(gravity).max())
+            assert s.p_cap.tobytes() == ref.rest_state().p_cap.tobytes()
             assert manipulability(got) == manipulability(ref) and workspace_area(got) == workspace_area(ref)
             kinds += 1
-    assert fast_taken > kinds // 2 and kinds > 50
+    assert kinds > 50
     assert len(reasons) == 3, reasons   # every kind of infeasible points-only design
+    assert paper.cylinders is base_cylinders
+    assert {name: getattr(paper.params, name).tobytes() for name in paper.params.__dataclass_fields__} == base_params
 
 
-def _reference_stroke_box(robot) -> np.ndarray:
-    """stroke_box before its model facts were kept (a verbatim copy): all cylinders' lengths and moment
-    arms at the probes by BatchKinematics.cylinders, the limits read per design, np.angle and np.clip."""
-    from hydropin.design.objectives import _batch_kinematics, _probes, cylinder_joints
-
-    model = robot.model
-    spans = cylinder_joints(robot)
-    joints = [next(iter(s)) for s in spans if len(s) == 1]
-    if len(joints) != len(spans) or sorted(joints) != list(range(1, model.njoints)) or robot.nq != robot.nv:
-        raise DesignError(
-            f"e2 (workspace) needs every cylinder to span exactly one joint and every joint to carry one cylinder; "
-            f"robot '{robot.name}' has cylinders spanning joints {[sorted(s) for s in spans]} of {model.njoints - 1}."
-        )
-    kin = _batch_kinematics(robot)
-    params = robot.params
-    half, mid, q0 = 0.5 * params.stroke, params.mid_length, robot.q_nominal
-    box = np.empty((robot.nv, 2))
-    kinds = tuple(kin.kinds[j] == "R" for j in joints)
-    Q, frames = _probes(kin, q0, joints, kinds)
-    lengths = kin.cylinders(Q, params, frames=frames)[0]
-    for i, j in enumerate(joints):
-        k = model.idx_qs[j]
-        revolute = kinds[i]
-        f = lengths[3 * i:3 * i + 3, i] ** 2
-        targets = [t for t in (mid[i] + half[i], mid[i] - half[i]) if t > 0]
-        roots = []
-        if revolute and targets:
-            A, B = 0.5 * (f[0] + f[2]), 0.5 * (f[0] - f[2])
-            C = f[1] - A
-            R = np.hypot(B, C)
-            if R > 0:
-                phi = np.arctan2(C, B)
-                roots += [float(np.angle(np.exp(1j * (phi + s)))) for s in (0.0, np.pi)]
-                for target in targets:
-                    T = target ** 2
-                    if abs(T - A) <= R:
-                        a = np.arccos(np.clip((T - A) / R, -1.0, 1.0))
-                        roots += [float(np.angle(np.exp(1j * (phi + s * a)))) for s in (1.0, -1.0)]
-        assert revolute   # the bundled arms' cylinder joints
-        neg, pos = [r for r in roots if r < 0], [r for r in roots if r > 0]
-        lo_root, hi_root = (max(neg) if neg else -np.inf), (min(pos) if pos else np.inf)
-        lo_lim = float(model.lowerPositionLimit[k]) - q0[k] if np.isfinite(model.lowerPositionLimit[k]) else -np.inf
-        hi_lim = float(model.upperPositionLimit[k]) - q0[k] if np.isfinite(model.upperPositionLimit[k]) else np.inf
-        lo_lim, hi_lim = max(lo_lim, -np.pi), min(hi_lim, np.pi)
-        box[i] = q0[k] + max(lo_root, lo_lim), q0[k] + min(hi_root, hi_lim)
-    return box
+def _edge_kind(robot, i: int, j: int, k: int, q_edge: float, offset_limit: float) -> str:
+    """What bounds the stroke box of cylinder ``i`` (joint velocity ``j``, configuration index ``k``) at ``q_edge``."""
+    q = robot.q_nominal.copy()
+    q[k] = q_edge
+    kin = hp.cylinder_kinematics(robot, q)
+    half = 0.5 * robot.params.stroke[i]
+    if abs(abs(kin.x[i]) - half) <= 1e-9 * max(1.0, half):
+        return "stroke end"
+    if abs(kin.G[i, j]) <= 1e-9 * max(1.0, float(np.abs(kin.G).max())):
+        return "dead point"
+    if q_edge == offset_limit:
+        return "limit"
+    return f"nothing (x = {kin.x[i]:+.6g}, L/2 = {half:.6g}, G = {kin.G[i, j]:.3g})"
 
 
 @pytest.mark.parametrize("name", ["paper_2dof", "arm_1dof"])
-def test_stroke_box_equals_reference_bit_for_bit(name, rng):
+def test_stroke_box_edges_are_stroke_ends_dead_points_or_limits(name, rng):
+    """Each edge of stroke_box is a root of l(q) = l_mid ± L/2, a dead point (∂l/∂q = 0) or a joint limit
+    (q_nominal ± π for a revolute joint); inside, every piston is within its stroke and the moment arm
+    keeps its sign."""
     robot = hp.load_robot(name)
     space = planar_arm_space(robot, a_bounds=(0.005, 0.6), b_bounds=(0.005, 0.6))
     X = space.lower + rng.random((150, space.dim)) * (space.upper - space.lower)
-    compared = 0
+    model = robot.model
+    checked, kinds = 0, set()
     for x in X:
         try:
             design = space.robot_at(robot, x)
         except InfeasibleDesignError:
             continue
-        assert stroke_box(design).tobytes() == _reference_stroke_box(design).tobytes()
-        compared += 1
-    assert compared > 50
+        box = stroke_box(design)
+        for i, c in enumerate(design.cylinders):
+            jid = c.rod_joint
+            j, k = model.idx_vs[jid], model.idx_qs[jid]
+            q0 = design.q_nominal[k]
+            lo_lim = max(float(model.lowerPositionLimit[k]) - q0, -np.pi) + q0
+            hi_lim = min(float(model.upperPositionLimit[k]) - q0, np.pi) + q0
+            assert box[j, 0] <= q0 <= box[j, 1]
+            for edge, limit in ((box[j, 0], lo_lim), (box[j, 1], hi_lim)):
+                kind = _edge_kind(design, i, j, k, edge, limit)
+                assert kind in ("stroke end", "dead point", "limit"), (x, i, edge, kind)
+                kinds.add(kind)
+            signs = set()
+            for qk in np.linspace(box[j, 0], box[j, 1], 41)[1:-1]:
+                q = design.q_nominal.copy()
+                q[k] = qk
+                kin = hp.cylinder_kinematics(design, q)
+                assert abs(kin.x[i]) < 0.5 * design.params.stroke[i] + 1e-12
+                signs.add(bool(kin.G[i, j] > 0))
+            assert len(signs) == 1
+        checked += 1
+    assert checked > 50
+    assert "stroke end" in kinds, kinds   # the common edge (limits and dead points bound some designs)
 
 
-def test_stroke_box_refusal_unchanged():
+def test_stroke_box_refuses_cylinders_over_several_joints():
     robot = hp.load_robot("excavator_3dof")
-    with pytest.raises(DesignError) as got:
+    with pytest.raises(DesignError, match=r"^e2 \(workspace\) needs every cylinder to span exactly one joint and every "
+                                          r"joint to carry one cylinder; robot 'excavator_3dof' has cylinders spanning "
+                                          r"joints \[.*\] of \d+\.$"):
         stroke_box(robot)
-    with pytest.raises(DesignError) as ref:
-        _reference_stroke_box(robot)
-    assert str(got.value) == str(ref.value)

@@ -143,7 +143,7 @@ def test_excavator_task_digs_into_the_wall():
     # the joint torque the cylinders deliver beyond gravity is the wall force through J_eᵀ
     from hydropin.physics.kinematics import cylinder_kinematics
 
-    G = cylinder_kinematics(robot, robot.data(), q_end).G
+    G = cylinder_kinematics(robot, q_end).G
     p = robot.params
     f = p.cap_area * tr.p_cap[-1] - p.head_area * tr.p_head[-1]
     tau = G.T @ f - pin.computeGeneralizedGravity(model, model.createData(), q_end) - robot.joint_damping * tr.v[-1]

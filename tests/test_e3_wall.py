@@ -83,7 +83,7 @@ def test_static_balance_at_the_wall(paper):
     J = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)[:3]
     ramp = min(depth / wall.transition, 1.0)          # the damping ramps in over the transition depth
     normal_force = wall.stiffness * depth + wall.damping * -float(wall.normal @ (J @ v)) * ramp
-    G = cylinder_kinematics(robot, robot.data(), q).G
+    G = cylinder_kinematics(robot, q).G
     p = robot.params
     f = p.cap_area * tr.p_cap[-1] - p.head_area * tr.p_head[-1]
     tau = G.T @ f - pin.computeGeneralizedGravity(model, model.createData(), q) - robot.joint_damping * v

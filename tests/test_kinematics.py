@@ -30,7 +30,7 @@ def test_G_matches_central_differences(name, rng):
     data = robot.data()
     postures = [robot.q_nominal] + [random_posture(robot, rng) for _ in range(4)]
     for q in postures:
-        kin = cylinder_kinematics(robot, data, q)
+        kin = cylinder_kinematics(robot, q, data=data)
         G_fd = fd_jacobian_of_lengths(robot, q)
         # Row-wise relative error: each cylinder's moment-arm vector against its own size.
         # Central differences with h = 1e-6 have ~1e-10 relative truncation+rounding error.
@@ -46,11 +46,11 @@ def test_mid_stroke_rule_and_xdot(name, rng):
     """x(q_nom) = 0 (nominal posture is mid-stroke), x = l − l_mid, ẋ = G v, l from two routes agree."""
     robot = robot_by_name(name)
     data = robot.data()
-    kin0 = cylinder_kinematics(robot, data, robot.q_nominal)
+    kin0 = cylinder_kinematics(robot, robot.q_nominal, data=data)
     np.testing.assert_allclose(kin0.x, 0.0, atol=1e-12)
     q = random_posture(robot, rng)
     v = rng.standard_normal(robot.nv)
-    kin = cylinder_kinematics(robot, data, q, v)
+    kin = cylinder_kinematics(robot, q, v, data=data)
     np.testing.assert_allclose(kin.l, cylinder_lengths(robot, robot.data(), q), rtol=1e-14)
     np.testing.assert_allclose(kin.x, kin.l - robot.params.mid_length, rtol=0, atol=1e-15)
     np.testing.assert_allclose(kin.xdot, kin.G @ v, rtol=1e-14, atol=1e-16)
@@ -65,7 +65,7 @@ def test_mid_stroke_rule_and_xdot(name, rng):
 
 def test_spanning_cylinder_is_not_diagonal(excavator):
     """The excavator's bucket cylinder runs from the boom to the bucket: it moves with two joints."""
-    kin = cylinder_kinematics(excavator, excavator.data(), excavator.q_nominal)
+    kin = cylinder_kinematics(excavator, excavator.q_nominal)
     i = excavator.cylinder_index("bucket")
     G = fd_jacobian_of_lengths(excavator, excavator.q_nominal)
     assert np.count_nonzero(np.abs(G[i]) > 1e-4) >= 2, G[i]
@@ -82,7 +82,7 @@ def test_arm_1dof_length_closed_form(arm, rng):
     """Base at (0, 0, H0 − a), rod end at joint + b(cos q, 0, sin q): l² = a² + b² + 2ab sin q."""
     data = arm.data()
     for q in rng.uniform(-0.3, 0.3, 7):
-        kin = cylinder_kinematics(arm, data, np.array([q]))
+        kin = cylinder_kinematics(arm, np.array([q]), data=data)
         l = np.sqrt(A1 ** 2 + B1 ** 2 + 2 * A1 * B1 * np.sin(q))
         np.testing.assert_allclose(kin.l, [l], rtol=1e-14)
         np.testing.assert_allclose(kin.G[:, 0], [A1 * B1 * np.cos(q) / l], rtol=1e-13)
@@ -99,7 +99,7 @@ def test_paper_2dof_lengths_and_tip_closed_form(paper, rng):
     a2, b2, l1 = 0.15, 0.20, 0.5
     for _ in range(5):
         q = paper.q_nominal + rng.uniform(-0.2, 0.2, 2)
-        kin = cylinder_kinematics(paper, data, q)
+        kin = cylinder_kinematics(paper, q, data=data)
         l_1 = np.sqrt(A1 ** 2 + B1 ** 2 + 2 * A1 * B1 * np.sin(q[0]))
         l_2 = np.sqrt(a2 ** 2 + b2 ** 2 + 2 * a2 * b2 * np.cos(q[1]))
         np.testing.assert_allclose(kin.l, [l_1, l_2], rtol=1e-14)
@@ -121,7 +121,7 @@ def test_design_variant_moves_the_pin_and_reapplies_mid_stroke(paper):
     robot = paper.replace_cylinder("cyl1", base_point=(0.0, 0.0, H0 - a1))
     assert robot.model is paper.model
     assert robot.cylinders[0].mid_length == pytest.approx(np.hypot(a1, B1), rel=1e-14)
-    kin = cylinder_kinematics(robot, robot.data(), robot.q_nominal)
+    kin = cylinder_kinematics(robot, robot.q_nominal)
     np.testing.assert_allclose(kin.x, 0.0, atol=1e-15)
     np.testing.assert_allclose(kin.G[0, 0], a1 * B1 / np.hypot(a1, B1), rtol=1e-13)
 
@@ -130,7 +130,7 @@ def test_with_nominal_recomputes_mid_stroke(paper):
     q_new = np.array([0.1, -0.9])
     robot = paper.with_nominal(q_new)
     np.testing.assert_array_equal(robot.q_nominal, q_new)
-    kin = cylinder_kinematics(robot, robot.data(), q_new)
+    kin = cylinder_kinematics(robot, q_new)
     np.testing.assert_allclose(kin.x, 0.0, atol=1e-15)
     l2 = np.sqrt(0.15 ** 2 + 0.20 ** 2 + 2 * 0.15 * 0.20 * np.cos(-0.9))
     assert robot.cylinders[1].mid_length == pytest.approx(l2, rel=1e-14)

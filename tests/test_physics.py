@@ -304,7 +304,7 @@ def test_reduced_force_is_the_gradient_of_the_oil_potential(name_fixture, reques
 
         hq = 1e-6
         K_fd = -numerical_jacobian(tau_h, q, np.full(robot.nq, hq))
-        hess = [numerical_jacobian(lambda qq, i=i, data=data: cylinder_kinematics(robot, data, qq).G[i], q,
+        hess = [numerical_jacobian(lambda qq, i=i, data=data: cylinder_kinematics(robot, qq, data=data).G[i], q,
                                    np.full(robot.nq, hq))
                 for i in range(robot.m)]
         G = ev.kin.G
@@ -321,7 +321,7 @@ def test_linearised_pressure_coupling_blocks(excavator):
     J = _linearisation(robot)
     nq, nv, m = robot.nq, robot.nv, robot.m
     s = robot.rest_state()
-    kin = cylinder_kinematics(robot, robot.data(), s.q)
+    kin = cylinder_kinematics(robot, s.q)
     p = robot.params
     Vp = p.cap_dead_volume + p.cap_area * (p.stroke / 2 + kin.x)
     Vm = p.head_dead_volume + p.head_area * (p.stroke / 2 - kin.x)

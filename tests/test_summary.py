@@ -225,12 +225,10 @@ def test_memoised_setup_follows_the_state_and_input(paper):
         assert inp.check(paper.m)._columns("amplitude")[0][0] == float(k) * 1e-4
     with pytest.raises(hp.errors.StateError):   # a hand-made State is still checked (off its stroke)
         hp.simulate(paper, hp.State(rest.q + 9.0, rest.v, rest.p_cap, rest.p_head), 0.05, engine="compiled")
-    # A State the design made is trusted only while its numbers are the ones it checked.
+    # A State the design made is checked like any other: changed in place, it is refused.
     made = paper.rest_state()
-    assert paper.is_checked(made) and not paper.is_checked(hp.State(made.q, made.v, made.p_cap, made.p_head))
-    assert not paper.replace_cylinder("cyl1", cap_area=8e-4).is_checked(made)     # another design
+    hp.simulate(paper, made, 0.05, engine="compiled")
     made.p_cap[0] = 1e9                           # changed in place: above the supply pressure
-    assert not paper.is_checked(made)
     with pytest.raises(hp.errors.StateError, match="p_cap"):
         hp.simulate(paper, made, 0.05, engine="compiled")
 

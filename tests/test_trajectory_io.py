@@ -55,7 +55,7 @@ def test_derived_quantities_by_hand(run):
     V0p, V0m = 2e-6 + 7e-4 * 0.0375, 2e-6 + 5.4e-4 * 0.0375
     for i in range(0, len(tr), 5):
         q, v = tr.q[i], tr.v[i]
-        kin = cylinder_kinematics(robot, data, q, v)
+        kin = cylinder_kinematics(robot, q, v, data=data)
         np.testing.assert_allclose(tr.x[i], kin.x, atol=1e-16)
         f = 7e-4 * tr.p_cap[i] - 5.4e-4 * tr.p_head[i]
         np.testing.assert_allclose(tr.force[i], f, rtol=1e-9, atol=1e-6)

@@ -176,7 +176,7 @@ def test_dead_point_warns_at_the_first_sign_change(paper, normal):
     n = len(normal)
     q = np.column_stack([np.linspace(-3.0, 3.0, n), np.full(n, normal.q[0, 1])])
     data = paper.data()
-    G = np.array([cylinder_kinematics(paper, data, qk).G for qk in q])
+    G = np.array([cylinder_kinematics(paper, qk, data=data).G for qk in q])
     sign = np.sign(G[:, 0, 0])
     k = int(np.argmax(sign != sign[0]))
     assert k > 0

@@ -16,17 +16,12 @@ import numpy as np
 from hydropin.physics import hydraulics
 from hydropin.physics.batch_kinematics import BatchKinematics
 from hydropin.physics.cylinders import cylinder_force
+from hydropin.physics.kinematics import nominal_kinematics  # kept per design; re-exported
 from hydropin.physics.representations import get_representation
 from hydropin.physics.xp import NUMPY
 
 __all__ = ["BatchKinematics", "endpoint_forces", "nominal_kinematics"]
 
-
-def nominal_kinematics(robot):
-    """Cylinder kinematics at ``q_nominal`` (:class:`hydropin.physics.kinematics.CylinderKinematics`,
-    read-only arrays), computed once per design: the feasibility check, the rest state and e1
-    all read it (the robot's own memo)."""
-    return robot._nominal_kinematics()
 
 def endpoint_forces(robot, states: np.ndarray, representation: str = "pressure", *, kin: BatchKinematics | None = None,
                     casimir_reference: str = "mid") -> np.ndarray:

@@ -43,6 +43,7 @@ from typing import Callable, NamedTuple
 
 import numpy as np
 
+from hydropin.cache import model_memo
 from hydropin.design.fastkin import BatchKinematics, nominal_kinematics
 from hydropin.errors import DesignError, HydropinError
 from hydropin.physics.kinematics import cylinder_kinematics, point_jacobian_frame
@@ -109,7 +110,7 @@ def driven_velocities(robot) -> list[int]:
                 out.update(range(model.idx_vs[j], model.idx_vs[j] + model.joints[j].nv))
         return sorted(out)
 
-    return robot.model_memo(("driven_velocities", tuple((c.base_joint, c.rod_joint) for c in robot.cylinders)), make)
+    return model_memo(robot, ("driven_velocities", tuple((c.base_joint, c.rod_joint) for c in robot.cylinders)), make)
 
 
 def cylinder_jacobian(robot, q=None, data=None) -> np.ndarray:
@@ -127,7 +128,7 @@ def cylinder_jacobian(robot, q=None, data=None) -> np.ndarray:
         G, Je = nominal_kinematics(robot).G, _ee_jacobian(robot, None, None)
     else:
         data = robot.data() if data is None else data
-        G, Je = cylinder_kinematics(robot, data, q).G, _ee_jacobian(robot, data, q)
+        G, Je = cylinder_kinematics(robot, q, data=data).G, _ee_jacobian(robot, data, q)
     return np.linalg.solve(G[:, S].T, Je[:, S].T).T
 
 
@@ -144,7 +145,7 @@ def _ee_jacobian(robot, data, q) -> np.ndarray:
     """J_e (3, nv) at ``q``; at q_nominal (None) it depends on the model only, so design variants
     share one (Robot.model_memo): the same Pinocchio call, computed once per base robot."""
     if q is None:
-        return robot.model_memo(("ee_jacobian_nominal",),
+        return model_memo(robot, ("ee_jacobian_nominal",),
                                 lambda: point_jacobian_frame(robot, robot.data(), robot.q_nominal))
     return point_jacobian_frame(robot, data, q)
 
@@ -152,7 +153,7 @@ def _ee_jacobian(robot, data, q) -> np.ndarray:
 def _batch_kinematics(robot) -> BatchKinematics:
     # One instance per model and end effector: BatchKinematics reads only those (the pin points
     # come from `params` at call time), so every variant of replace_cylinders shares it.
-    return robot.model_memo(("batch_kinematics",), lambda: BatchKinematics(robot))
+    return model_memo(robot, ("batch_kinematics",), lambda: BatchKinematics(robot))
 
 
 @lru_cache(maxsize=8)
@@ -171,7 +172,7 @@ def manipulability(robot, trajectory=None, *, q=None) -> float:
     data = None if q is None else robot.data()
     Jc = cylinder_jacobian(robot, q, data)
     if q is None:   # J_e at q_nominal is the model's: its rank too (one SVD per model, not per design)
-        rank = robot.model_memo(("ee_rank_nominal",), lambda: _task_rank(_ee_jacobian(robot, None, None)))
+        rank = model_memo(robot, ("ee_rank_nominal",), lambda: _task_rank(_ee_jacobian(robot, None, None)))
     else:
         rank = _task_rank(_ee_jacobian(robot, data, q))
     sv = np.linalg.svd(Jc, compute_uv=False)
@@ -212,7 +213,7 @@ def stroke_box(robot) -> np.ndarray:
     in closed form.
     """
     pairs = tuple((c.base_joint, c.rod_joint) for c in robot.cylinders)
-    plan = robot.model_memo(("stroke_box_plan", pairs), partial(_stroke_plan, robot))
+    plan = model_memo(robot, ("stroke_box_plan", pairs), partial(_stroke_plan, robot))
     if plan.joints is None:
         raise DesignError(
             f"e2 (workspace) needs every cylinder to span exactly one joint and every joint to carry one cylinder; "
@@ -532,7 +533,7 @@ def _workspace_box(robot, joints: list[int]) -> np.ndarray:
     kinds = tuple(kin.kinds[j] == "R" for j in probe)
     lengths = None
     if probe:
-        Q, frames = robot.model_memo(("stroke_box_probes", tuple(probe), kinds),
+        Q, frames = model_memo(robot, ("stroke_box_probes", tuple(probe), kinds),
                                      partial(_probes, kin, q0, probe, kinds))
         lengths = kin.cylinders(Q, params, frames=frames)[0]
     box = np.empty((len(joints), 2))
@@ -871,7 +872,7 @@ def tracking(robot, trajectory, *, until: float | None = None) -> float:
         f = p.cap_area * np.asarray(trajectory.p_cap)[on] - p.head_area * np.asarray(trajectory.p_head)[on]
         if space == "torque":   # Gᵀ f at every sample
             data = robot.data()
-            f = np.stack([cylinder_kinematics(robot, data, q).G.T @ fk
+            f = np.stack([cylinder_kinematics(robot, q, data=data).G.T @ fk
                           for q, fk in zip(np.asarray(trajectory.q)[on], f)])
         y = f[:, ctrl._iv]
     return -float(np.max(np.abs(y - target[:, :y.shape[1]])))
@@ -961,7 +962,7 @@ def force_capacity(robot, trajectory=None, *, q=None) -> float:
         q = robot.q_nominal
     else:
         data = robot.data()
-        G, Je = cylinder_kinematics(robot, data, q).G, _ee_jacobian(robot, data, q)
+        G, Je = cylinder_kinematics(robot, q, data=data).G, _ee_jacobian(robot, data, q)
     g = pin.computeGeneralizedGravity(robot.model, robot.data(), np.asarray(q, dtype=float))
     # joints the cylinders do not move are held by their own drives: only the driven rows balance
     S = driven_velocities(robot)

@@ -116,7 +116,7 @@ def draw_arm(robots: Sequence, path=None, *, labels: Sequence[str] | None = None
         if robot.end_effector_id is not None:
             tip = data.oMf[robot.end_effector_id].translation
             axn.plot(tip[i0], tip[i1], "o", color="C3", ms=7, zorder=4)
-        kin = cylinder_kinematics(robot, data, qn)
+        kin = cylinder_kinematics(robot, qn, data=data)
         for c, cyl in enumerate(robot.cylinders):
             rb, rr = kin.r_base[c], kin.r_rod[c]
             e = (rr - rb) / kin.l[c]

@@ -5,11 +5,11 @@ an area, the stroke, a dead volume, the valve coefficient, the friction) or of t
 (``supply_pressure``) through an affine map ``field = offset + scale * value``, so that a
 variable can be the paper's "distance a below the joint" (``offset = H0``, ``scale = -1``) rather
 than a raw coordinate. :meth:`DesignSpace.robot_at` applies a design vector with
-``Robot.replace_cylinders`` (the Pinocchio model is shared, nothing is re-read and the mid-stroke
-rule is re-applied per design; a space of attachment coordinates only takes ``Robot._points_variant``,
-the same robot without the per-field spec work) and raises :class:`InfeasibleDesignError` with a reason when the
-design cannot work (piston outside its stroke at the nominal posture, zero pin-to-pin length, a
-zero moment arm at the nominal posture, a static load the cylinders cannot hold).
+:func:`hydropin.model.variants.cylinder_variants` (``Robot.replace_cylinders``: the Pinocchio model is
+shared, nothing is re-read and the mid-stroke rule is re-applied per design) and raises
+:class:`InfeasibleDesignError` with a reason when the design cannot work (piston outside its stroke at
+the nominal posture, zero pin-to-pin length, a zero moment arm at the nominal posture, a static load
+the cylinders cannot hold).
 
 Spaces are written in Python or in TOML (``[[variables]]`` tables, see :func:`space_from_mapping`).
 """
@@ -26,9 +26,11 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from hydropin.cache import ObjectCache
 from hydropin.design.fastkin import nominal_kinematics
 from hydropin.errors import AnnotationError, DesignError, HydropinError, HydropinWarning, ModelError, StateError
 from hydropin.io.annotations import LIMITS
+from hydropin.model.variants import cylinder_variants
 from hydropin.physics import schema
 
 if sys.version_info >= (3, 11):
@@ -47,6 +49,9 @@ _UNITS = {f.name: f.unit for f in schema.CYLINDER_FIELDS + schema.FLUID_FIELDS i
 
 #: Top-level keys of a design space file: the space itself, and the tables read by the sweep tools.
 TOP_LEVEL_KEYS = frozenset({"name", "robot", "variables", "variable", "sweep", "objectives", "step", "constraints"})
+
+#: What a design space derives from its variables (its bounds as arrays), kept beside it.
+_SPACE_CACHE = ObjectCache("design space", per_object=4)
 
 #: relative threshold on the smallest singular value of G (scaled by the attachment size) below
 #: which a design is reported as having a zero moment arm
@@ -262,13 +267,12 @@ class DesignSpace:
     @property
     def _bound_arrays(self) -> tuple[np.ndarray, np.ndarray]:
         """:attr:`lower` and :attr:`upper`, built once (read-only): every design vector is checked against them."""
-        hit = self.__dict__.get("_bound_arrays_memo")
-        if hit is None:
+        def make():
             hit = (self.lower, self.upper)
             for a in hit:
                 a.flags.writeable = False
-            object.__setattr__(self, "_bound_arrays_memo", hit)
-        return hit
+            return hit
+        return _SPACE_CACHE.get(self, "bound_arrays", make)
 
     def as_dict(self, x: Any) -> dict[str, float]:
         arr = np.asarray(x, dtype=float).reshape(-1)
@@ -346,75 +350,48 @@ class DesignSpace:
         """
         self.check_robot(robot)
         arr = self.check_vector(x) if check_bounds else np.asarray(x, dtype=float).reshape(-1)
-        out = self._points_robot(robot, arr)
-        if out is None:
-            out = self._replaced_robot(robot, arr)
+        out = self._variant(robot, arr)
         check_feasible(out)
         return out
 
-    def _points_robot(self, robot, arr: np.ndarray) -> Any:
-        """The robot of ``arr`` (checked) through ``Robot._points_variant`` when every variable is an
-        attachment coordinate; None otherwise, or where that variant declines (a check would fail or
-        warn: :meth:`_replaced_robot` then gives the robot or the message).
-
-        The variant equals the one ``replace_cylinders`` builds (cylinders, params, circuit; tested
-        against it on random designs) without its per-field spec work: about a third of a design's
-        set-up in a sweep.
-        """
-        if not self._points_only:
-            return None
+    def _variant(self, robot, arr: np.ndarray) -> Any:
+        """The robot of ``arr`` (checked) through ``with_fluid`` and one population of cylinder changes
+        (:func:`hydropin.model.variants.cylinder_variants`), their errors as :class:`InfeasibleDesignError`
+        (not yet checked for feasibility). No load-time HydropinWarnings from here: a sweep builds
+        hundreds of variants whose warnings would flood stderr without naming the design; feasibility
+        (:func:`check_feasible`) is the design tools' verdict."""
         changes: dict[int, dict[str, Any]] = {}
-        index = {name: i for i, name in enumerate(robot.cylinder_names)}   # check_robot found every name
-        for v, val in zip(self.variables, arr):
-            i = index[v.cylinder]
-            ch = changes.setdefault(i, {})
-            point = list(ch.get(v.field, getattr(robot.cylinders[i], v.field)))
-            point[v.component] = v.field_value(val)
-            ch[v.field] = tuple(point)
-        return robot._points_variant(changes)
-
-    @property
-    def _points_only(self) -> bool:
-        """Every variable sets a coordinate of an attachment point (a fact of the space, kept)."""
-        hit = self.__dict__.get("_points_only_memo")
-        if hit is None:
-            hit = all(v.field in POINT_FIELDS and v.cylinder is not None for v in self.variables)
-            object.__setattr__(self, "_points_only_memo", hit)
-        return hit
-
-    def _replaced_robot(self, robot, arr: np.ndarray) -> Any:
-        """The robot of ``arr`` (checked) through ``with_fluid`` / ``replace_cylinders``, their errors
-        as :class:`InfeasibleDesignError` (not yet checked for feasibility)."""
-        changes: dict[str, dict[str, Any]] = {}
         fluid: dict[str, float] = {}
+        index = {name: i for i, name in enumerate(robot.cylinder_names)}   # check_robot found every name
         for v, val in zip(self.variables, arr):
             fv = v.field_value(val)
             if v.cylinder is None:
                 fluid[v.field] = fv
                 continue
-            cyl = robot.cylinders[robot.cylinder_index(v.cylinder)]
-            ch = changes.setdefault(v.cylinder, {})
+            i = index[v.cylinder]
+            ch = changes.setdefault(i, {})
             if v.field in POINT_FIELDS:
-                point = list(ch.get(v.field, getattr(cyl, v.field)))
+                point = list(ch.get(v.field, getattr(robot.cylinders[i], v.field)))
                 point[v.component] = fv
                 ch[v.field] = tuple(point)
             else:
                 ch[v.field] = fv
         out = robot
-        try:
-            # No load-time HydropinWarnings from here: a sweep builds hundreds of variants whose
-            # warnings would flood stderr without naming the design; feasibility (check_feasible)
-            # is the design tools' verdict.
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", HydropinWarning)
-                if fluid:
+        if fluid:
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", HydropinWarning)
                     out = out.with_fluid(**fluid)
-                if changes:
-                    # one step, one check per changed cylinder (the errors of one replace_cylinder
-                    # per cylinder, in this order), the model's placements shared with the base
-                    out = out.replace_cylinders(changes)
-        except (AnnotationError, ModelError, StateError) as exc:
-            raise InfeasibleDesignError(_one_line(exc)) from None
+            except (AnnotationError, ModelError, StateError) as exc:
+                raise InfeasibleDesignError(_one_line(exc)) from None
+        if changes:
+            # one step, one check per changed cylinder (the errors of one replace_cylinder per cylinder,
+            # in this order), the model's placements shared with the base
+            out = cylinder_variants(out, [changes], warn=False)[0]
+            if isinstance(out, (AnnotationError, ModelError, StateError)):
+                raise InfeasibleDesignError(_one_line(out)) from None
+            if isinstance(out, BaseException):
+                raise out
         return out
 
 

@@ -26,23 +26,22 @@ from hydropin.physics.configuration import check_configuration
 from hydropin.physics.schema import CIRCUIT_CYLINDER_NAMES, CIRCUIT_FLUID_NAMES
 
 __all__ = ["PRESSURE_MARGIN", "LIMIT_TOLERANCE", "SUPPLY_WARN_RANGE", "check_pressures", "validate_robot",
-           "warn_suspicious", "check_model", "check_mass_matrix", "validate_cylinder_numbers"]
+           "warn_suspicious", "check_model", "check_mass_matrix", "validate_cylinder_numbers", "check_mid_length",
+           "pressure_band", "pressures_accepted"]
 
 
 def validate_cylinder_numbers(s: CylinderSpec | Any, where: str, *, points_only: bool = False) -> None:
     """Type, sign, plausible range (unit in the message) of every number of a cylinder, head area below
     cap area, attachment points within reach; the rules of annotation files (:mod:`annotations`).
 
-    ``points_only``: ``s`` is a validated cylinder with other attachment points (a design variant, the
-    design tools' commonest change): only what those change is checked, the points and the mid-stroke
-    length, with the same rules and messages (a fifth of the time).
+    ``points_only``: ``s`` has the numbers of a validated cylinder and other attachment points (a design
+    variant's commonest change): only what those change is checked, the points and a given mid-stroke
+    length, with the same rules and messages.
     """
     cw = f"{where}: cylinder '{s.name}'"
     if points_only:
         if s.mid_length is not None:
-            if not np.isfinite(s.mid_length) or s.mid_length <= 0:
-                raise AnnotationError(f"{cw}: `mid_length` must be > 0 and finite (m), got {s.mid_length:g}.")
-            check_range(float(s.mid_length), cw, "mid_length")
+            check_mid_length(s.mid_length, cw)
         _check_points(s, cw)
         return
     for key in ("cap_area", "head_area", "stroke", "cap_dead_volume", "head_dead_volume"):
@@ -60,6 +59,14 @@ def validate_cylinder_numbers(s: CylinderSpec | Any, where: str, *, points_only:
         "cap_area", "head_area", "stroke", "cap_dead_volume", "head_dead_volume", "flow_coefficient",
         "viscous_friction", "mid_length", *CIRCUIT_CYLINDER_NAMES)}, cw)
     _check_points(s, cw)
+
+
+def check_mid_length(mid_length: float, cw: str) -> None:
+    """A mid-stroke length [m] must be finite, > 0 and plausible (the messages of :func:`validate_cylinder_numbers`;
+    ``cw``: ``"<where>: cylinder '<name>'"``)."""
+    if not np.isfinite(mid_length) or mid_length <= 0:
+        raise AnnotationError(f"{cw}: `mid_length` must be > 0 and finite (m), got {mid_length:g}.")
+    check_range(float(mid_length), cw, "mid_length")
 
 
 def _check_points(s: CylinderSpec | Any, cw: str) -> None:

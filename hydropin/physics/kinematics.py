@@ -1,19 +1,31 @@
 """Step 3 of the data flow: cylinder kinematics l(q), x(q), G(q) = ∂l/∂q and ẋ = G v (physics.md §1).
 
-Attachment points are fixed in Pinocchio *joint* frames (resolved once by :mod:`hydropin.model.robot`),
+Attachment points are fixed in Pinocchio *joint* frames (resolved once by :mod:`hydropin.model.variants`),
 so design changes never touch the Pinocchio model. Point Jacobians are LOCAL_WORLD_ALIGNED.
+
+:func:`cylinder_kinematics` is the one query (``hp.cylinder_kinematics``); what depends on the nominal
+posture alone (:func:`nominal_kinematics`, :func:`nominal_gravity`, :func:`nominal_placements`) is kept
+per design or per model in :mod:`hydropin.cache`, and :func:`scratch_data` hands each thread its own
+``pinocchio.Data``.
 """
 
 from __future__ import annotations
 
-from typing import NamedTuple
+import threading
+from typing import Any, NamedTuple
 
 import numpy as np
 import pinocchio as pin
 
-from hydropin.errors import ModelError
+from hydropin.cache import MODEL_CACHE, memo, model_memo
+from hydropin.errors import ModelError, StateError
+from hydropin.physics.configuration import check_configuration
 from hydropin.physics.cylinders import cylinder_geometry
 from hydropin.physics.xp import NUMPY
+
+__all__ = ["CylinderKinematics", "Kin", "PinocchioPoints", "FrozenPoints", "cylinder_kinematics", "cylinder_lengths",
+           "nominal_kinematics", "nominal_gravity", "nominal_placements", "nominal_points", "scratch_data",
+           "checked_vector", "euclidean_norm", "frame_id", "point_jacobian_frame", "frame_position"]
 
 
 class CylinderKinematics(NamedTuple):
@@ -37,8 +49,7 @@ class CylinderKinematics(NamedTuple):
     r_base, r_rod : (m, 3) arrays [m]
         World positions of the base and rod-end pins.
     stroke : (m,) array [m] or None
-        The strokes L (filled by :func:`hydropin.cylinder_kinematics`; None from the low-level
-        :func:`cylinder_kinematics` below, which does not read them).
+        The strokes L (read-only: the design's own); None in a tuple built by hand.
 
     Properties ``moment_arms`` (= ``G``) and ``margin`` (``L/2 − |x|`` [m], > 0 inside the stroke).
     """
@@ -61,11 +72,11 @@ class CylinderKinematics(NamedTuple):
     def margin(self) -> np.ndarray:
         """Distance of each piston from its nearer end cap, ``L/2 − |x|``, (m,) [m]; needs ``stroke``."""
         if self.stroke is None:
-            raise ValueError("`margin` needs the strokes: use hydropin.cylinder_kinematics(robot, q).")
+            raise ValueError("`margin` needs the strokes (hydropin.cylinder_kinematics(robot, q) fills them).")
         return 0.5 * self.stroke - np.abs(self.x)
 
 
-#: Former name of :class:`CylinderKinematics` (kept: it was importable).
+#: Another name of :class:`CylinderKinematics` (importable under it).
 Kin = CylinderKinematics
 
 
@@ -95,9 +106,9 @@ class PinocchioPoints:
             return np.array(point, dtype=float), np.zeros((3, nv))
         R, origin, J = self._joint(joint)
         offset = R @ point
-        # v_point = v_origin + ω × (R p) = v_origin − [R p]× ω; the skew-matrix product measured
-        # fastest here (np.cross 2.4x slower, a stacked row expression 1.5x slower)
-        o = offset.tolist()   # the same numbers as Python floats: the (3, 3) array builds faster from them
+        # v_point = v_origin + ω × (R p) = v_origin − [R p]× ω, as a skew-matrix product (faster here
+        # than np.cross); the (3, 3) array builds faster from the same numbers as Python floats
+        o = offset.tolist()
         skew = np.array([[0.0, -o[2], o[1]], [o[2], 0.0, -o[0]], [-o[1], o[0], 0.0]])
         return origin + offset, J[:3] - skew @ J[3:]
 
@@ -107,9 +118,9 @@ class PinocchioPoints:
 
 class FrozenPoints(PinocchioPoints):
     """:class:`PinocchioPoints` at one configuration, kept for reuse: each joint's frame is read from
-    Pinocchio once. The design variants of a model at its nominal posture share one (their
-    kinematics then skip the Data allocation and ``computeJointJacobians``: 60 -> 38 µs on
-    paper_2dof); its arrays must not be changed."""
+    Pinocchio once. The design variants of a model at its nominal posture share one
+    (:func:`nominal_points`; their kinematics then skip the Data allocation and
+    ``computeJointJacobians``); its arrays are read-only."""
 
     def __init__(self, model, q: np.ndarray):
         super().__init__(model, model.createData(), q)
@@ -124,47 +135,124 @@ class FrozenPoints(PinocchioPoints):
         return hit
 
 
-def cylinder_kinematics(robot, data, q: np.ndarray, v: np.ndarray | None = None, *,
-                        params=None, points: PinocchioPoints | None = None) -> CylinderKinematics:
-    """Lengths, displacements and Jacobians of all cylinders (low level: your data, unchecked q).
+def checked_vector(value: Any, n: int, name: str, error: type = ModelError) -> np.ndarray:
+    """``value`` as a float vector of shape ``(n,)``, finite; else ``error`` naming ``name``, the shape or the
+    entries."""
+    try:
+        arr = np.asarray(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise error(f"`{name}` must be an array of {n} numbers, got {value!r}.") from None
+    if arr.shape != (n,):
+        raise error(f"`{name}` must have shape ({n},), got shape {np.shape(value)}.")
+    if not np.isfinite(arr).all():   # the array method: np.all's dispatch costs more than the test
+        raise error(f"`{name}` must be finite, got {arr.tolist()}.")
+    return arr
 
-    The public, checked form is :func:`hydropin.cylinder_kinematics` ``(robot, q, v)``, which also
-    fills ``stroke``. This one is for loops: it reuses ``data`` and does not validate ``q``.
+
+def euclidean_norm(x: np.ndarray) -> np.floating:
+    """``np.linalg.norm(x)`` of a float vector by the operations of its fast path (``ravel``, ``dot``,
+    ``sqrt``; the same number), without its argument handling."""
+    x = x.ravel(order="K")
+    return np.sqrt(x.dot(x))
+
+
+def scratch_data(robot) -> Any:
+    """A ``pinocchio.Data`` of ``robot.model`` for this thread alone (kept per model and thread, reused by
+    the next call in the same thread): overwritten by every call that takes it, so read what it holds
+    before calling anything else that may take it. ``robot.create_data()`` gives one of your own."""
+    model = robot.model
+    return MODEL_CACHE.get(model, ("scratch_data", threading.get_ident()), model.createData)
+
+
+def cylinder_kinematics(robot, q: Any = None, v: Any = None, *, data: Any = None, params=None,
+                        points: PinocchioPoints | None = None, check: bool = True) -> CylinderKinematics:
+    """Cylinder lengths, piston positions, moment arms and strokes of ``robot`` at ``q`` (``hp.cylinder_kinematics``).
 
     Parameters
     ----------
     robot : Robot
-    data : pinocchio.Data
-        Scratch data of ``robot.model`` (overwritten: joint placements and Jacobians at q).
-    q : (nq,) array [rad or m]
+    q : (nq,) array [rad or m], optional
+        Configuration; default ``robot.q_nominal``.
     v : (nv,) array [rad/s or m/s], optional
+        Joint velocities; give them for the piston velocities ``xdot`` (else zeros).
+    data : pinocchio.Data, optional
+        Scratch data of ``robot.model`` (overwritten: joint placements and Jacobians at ``q``); default this
+        thread's (:func:`scratch_data`).
     params : CylinderParams, optional
         Override ``robot.params`` (design variants on a shared model).
     points : PinocchioPoints, optional
         The joint frames at ``q`` already computed (a :class:`FrozenPoints`); ``data`` is then unused.
+    check : bool
+        Check ``q`` and ``v`` (shapes, finite, unit blocks of ``q``: :class:`~hydropin.errors.StateError`);
+        ``False`` for a caller that checked them.
 
     Returns
     -------
     CylinderKinematics
-        With ``stroke = None``.
+        ``l``, ``x``, ``G`` (= ``moment_arms``), ``xdot``, ``e``, ``r_base``, ``r_rod`` and ``stroke``,
+        ``margin``; shapes ``(m,)``, ``(m, nv)``, ``(m, 3)``, SI units (see its docstring).
     """
     model = robot.model
+    if q is None:
+        q = robot.q_nominal
+    elif check:
+        q = checked_vector(q, model.nq, "q", StateError)
+    if check:
+        v = None if v is None else checked_vector(v, model.nv, "v", StateError)
+        check_configuration(model, q, where=f"robot '{robot.name}'")
     p = robot.params if params is None else params
     m = p.mid_length.shape[0]
-    points = PinocchioPoints(model, data, q) if points is None else points
+    if points is None:
+        points = PinocchioPoints(model, scratch_data(robot) if data is None else data, q)
     l, G, rb, rr = cylinder_geometry(NUMPY, points, p, m, model.nv)
     rb = np.array(rb).reshape(m, 3)
     rr = np.array(rr).reshape(m, 3)
     e = (rr - rb) / l[:, None] if m else np.zeros((0, 3))
     xdot = G @ v if v is not None else np.zeros(m)
-    return CylinderKinematics(l, l - p.mid_length, G, xdot, e, rb, rr)
+    return CylinderKinematics(l, l - p.mid_length, G, xdot, e, rb, rr, p.stroke)
+
+
+# ----------------------------------------------------------------------------- at the nominal posture
+def nominal_points(robot) -> FrozenPoints:
+    """The joint frames at ``q_nominal`` (:class:`FrozenPoints`), shared by the design variants of a model."""
+    return model_memo(robot, ("points_nominal",), lambda: FrozenPoints(robot.model, robot.q_nominal))
+
+
+def nominal_kinematics(robot) -> CylinderKinematics:
+    """:func:`cylinder_kinematics` at ``q_nominal``, kept per design (read-only arrays): the rest state, the
+    design tools' feasibility check, e1 and the joint-limit stiffness read the same one."""
+    def make():
+        kin = cylinder_kinematics(robot, robot.q_nominal, points=nominal_points(robot), check=False)
+        for a in kin:
+            if isinstance(a, np.ndarray):
+                a.flags.writeable = False
+        return kin
+    return memo(robot, ("nominal_kinematics",), make)
+
+
+def nominal_gravity(robot) -> np.ndarray:
+    """The generalized gravity g(q_nominal) (nv,) [N·m or N], shared by the design variants (read-only)."""
+    return model_memo(robot, ("gravity_nominal",), lambda: pin.computeGeneralizedGravity(
+        robot.model, robot.model.createData(), robot.q_nominal).copy())
+
+
+def nominal_placements(robot) -> tuple:
+    """The joint placements ``oMi`` (``pinocchio.SE3``, world <- joint) at ``q_nominal``, one per joint (index
+    0 = world), shared by the design variants of a model; not to be changed."""
+    def make():
+        data = robot.model.createData()
+        pin.forwardKinematics(robot.model, data, robot.q_nominal)
+        return tuple(pin.SE3(M) for M in data.oMi)
+    return model_memo(robot, ("oMi_nominal",), make)
 
 
 def cylinder_lengths(robot, data, q: np.ndarray, *, params=None, placements=None) -> np.ndarray:
-    """Pin-to-pin lengths l(q), shape (m,) [m] (forward kinematics only; ``placements``: the joint
-    placements ``oMi`` at ``q`` already computed, e.g. :meth:`Robot.nominal_placements`)."""
+    """Pin-to-pin lengths l(q), shape (m,) [m] (forward kinematics only, into ``data``, default this thread's
+    :func:`scratch_data`; ``placements``: the joint placements ``oMi`` at ``q`` already computed, e.g.
+    :func:`nominal_placements`)."""
     p = robot.params if params is None else params
     if placements is None:
+        data = scratch_data(robot) if data is None else data
         pin.forwardKinematics(robot.model, data, q)
         placements = data.oMi
 

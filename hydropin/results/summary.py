@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hydropin.cache import model_memo
 from hydropin.engines.watch import WATCH_STATS, reduce_samples, watch_layout, watch_values
 from hydropin.physics.batch_kinematics import batch_kinematics
 
@@ -91,7 +92,7 @@ class Summary:
         self.table = np.asarray(table, dtype=float)
         # the layout depends on the model, the number of cylinders and the table's length only: once for
         # all variants of a model (a hot path after every run and for every design of a batch)
-        self.layout, self.level, self._slices = robot.model_memo(("summary_layout", robot.m, self.table.shape[0]),
+        self.layout, self.level, self._slices = model_memo(robot, ("summary_layout", robot.m, self.table.shape[0]),
                                                                  lambda: _layout(robot, self.table.shape[0]))
         self.half_stroke = 0.5 * np.asarray(robot.params.stroke, dtype=float)
         self.t = None if t is None else np.asarray(t, dtype=float)

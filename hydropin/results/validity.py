@@ -40,6 +40,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hydropin.cache import memo
 from hydropin.errors import warn as _warn
 from hydropin.model.validation import LIMIT_TOLERANCE, unlimited_mask
 from hydropin.physics import hydraulics
@@ -340,7 +341,7 @@ def summary_causes(robot, summary) -> list[str]:
     m = robot.m
     if m == 0:
         return []
-    plan = robot.memo(("check_plan",), lambda: _check_plan(robot))
+    plan = memo(robot, ("check_plan",), lambda: _check_plan(robot))
     tab = summary if isinstance(summary, np.ndarray) else summary.table
     p0, s0, g0 = plan["rows"]
     nv = plan["nv"]

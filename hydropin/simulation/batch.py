@@ -26,10 +26,12 @@ from hydropin.engines import get_engine, model_fingerprint
 from hydropin.engines.base import Stats, failure_message, fixed_grid
 from hydropin.engines.integrators import FIXED_STEP_METHODS
 from hydropin.engines.watch import WATCH_STATS, watch_size
-from hydropin.errors import DesignError, HydropinError, ModelError, OptionError, SimulationError, StateError
+from hydropin.errors import DesignError, HydropinError, ModelError, OptionError, SimulationError
+from hydropin.io.annotations import END_ALIASES
 from hydropin.model.circuit import Circuit
-from hydropin.model.robot import Cylinder, CylinderParams, Robot, State
-from hydropin.model.validation import pressures_accepted
+from hydropin.model.robot import Robot, State
+from hydropin.model.statics import rest_states
+from hydropin.model.variants import POINT_FIELDS, POINT_KEYS, cylinder_variants, points_variant_of, rebuilt
 from hydropin.physics.plant.elements import element_numbers, n_element_states
 from hydropin.physics.representations import PressureRepresentation, Representation
 from hydropin.physics.schema import (
@@ -47,13 +49,6 @@ from hydropin.results.validity import check_batch, states_problems
 from hydropin.simulation.simulate import default_atol, initial_vector, make_representation, prepare_run
 
 __all__ = ["BatchResult", "apply_design", "simulate_batch"]
-
-#: A points-only variant's fields that are its base's own objects (all but the cylinders and their numbers).
-_SHARED_FIELDS = tuple(f.name for f in dataclasses.fields(Robot) if f.name not in ("cylinders", "params"))
-#: The fields of a cylinder and of the cylinder parameters that a change of attachment points leaves as they are.
-_POINT_FIELDS = ("base_point", "rod_point", "mid_length", "base_point_joint", "rod_point_joint")
-_CYLINDER_SAME = tuple(f.name for f in dataclasses.fields(Cylinder) if f.name not in _POINT_FIELDS)
-_PARAMS_SAME = tuple(f.name for f in dataclasses.fields(CylinderParams) if f.name not in _POINT_FIELDS)
 
 DEFAULT_SAMPLES = 101
 
@@ -305,7 +300,7 @@ def _robot_delta(base, r) -> dict | None:
 
 def _from_delta(base, delta: dict | None):
     """The design a worker set up, rebuilt on ``base`` from :func:`_robot_delta` (checked there)."""
-    return base if delta is None else base._unchecked_variant(delta)
+    return base if delta is None else rebuilt(base, delta)
 
 
 def _setup_designs(job: _SetupJob, base, rep, lo: int, designs, x0_items) -> _SetupPart:
@@ -362,11 +357,10 @@ def _setup_designs(job: _SetupJob, base, rep, lo: int, designs, x0_items) -> _Se
 
 def _points_setup(job: _SetupJob, base, rep, designs, x0_items) -> dict:
     """``k -> (robot, x0, P, scale)`` of the designs ``k`` that move attachment points only and start at
-    rest, bit-identical to the one-by-one set-up: each variant's numbers from the same calls as
-    :meth:`Robot.replace_cylinders` and :meth:`Robot.rest_state` (lengths, moment arms, the balance),
-    what designs of one chunk share (the base's parameter row, fluid, tolerance scales, gravity at
-    ``q_nominal``) once, and the element-wise rest (pressures, their checks, the packed rows) as arrays.
-    A design any check refuses is left out (the one-by-one set-up reports it by name)."""
+    rest, set up together: their variants (:func:`hydropin.model.variants.cylinder_variants`) and rest
+    states (:func:`hydropin.model.statics.rest_states`) as one population, what they share (the base's
+    parameter row, fluid, tolerance scales) once, and the initial vectors and packed rows as arrays. A
+    design any check refuses is left out (the one-by-one set-up reports it by name)."""
     if job.forced is not None or base.elements or base is not job.robot:
         return {}
     rep_b = make_representation(base, rep)
@@ -375,93 +369,59 @@ def _points_setup(job: _SetupJob, base, rep, designs, x0_items) -> dict:
         return {}
     pressure_form = (cls.state_from_pressures is Representation.state_from_pressures
                      and cls.from_pressures is PressureRepresentation.from_pressures)
-    found = []
+    given, asked = [], []   # (k, robot) handed in; (k, changes) to build
     for k, design in enumerate(designs):
-        if x0_items[k] is None:
-            r = _given_points_variant(base, design) if isinstance(design, Robot) else _points_variant(base, design)
-            if r is not None:
-                found.append((k, r))
-    if not found:
-        return {}
-    q, g, m = base.q_nominal, base._nominal_gravity(), base.m
-    half = 0.5 * base.params.stroke
-    ok, rows = [], []
-    for k, r in found:
-        kept = r._kept_rest_state()
-        if kept is not None:     # made and checked already (a design space's feasibility check)
-            ok.append((k, r))
-            rows.append(kept.p_cap)
+        if x0_items[k] is not None:
             continue
-        kin = r._nominal_kinematics()
-        try:
-            p_cap = r._rest_pressures(q, kin.G, g, True)
-        except (StateError, ValueError):   # ValueError: numpy's LinAlgError
-            continue
-        if np.any(np.abs(kin.x) >= half):   # _state's stroke check
-            continue
-        ok.append((k, r))
-        rows.append(p_cap)
+        if isinstance(design, Robot):
+            if points_variant_of(base, design):
+                given.append((k, design))
+        else:
+            changes = _points_changes(base, design)
+            if changes is not None:
+                asked.append((k, changes))
+    built = cylinder_variants(base, [ch for _, ch in asked]) if asked else []
+    found = sorted(given + [(k, r) for (k, _), r in zip(asked, built) if isinstance(r, Robot)], key=lambda kr: kr[0])
+    states = rest_states([r for _, r in found])
+    ok = [(k, r, s) for (k, r), s in zip(found, states) if isinstance(s, State)]
     if not ok:
         return {}
-    fl = base.fluid
-    p_cap = np.array(rows).reshape(len(ok), m)
-    p_head = (fl.supply_pressure + fl.tank_pressure) - p_cap
-    keep = np.all(pressures_accepted(fl, p_cap) & pressures_accepted(fl, p_head), axis=1)   # _state's checks
+    q, m, D = base.q_nominal, base.m, len(ok)
+    p_cap = np.array([s.p_cap for _, _, s in ok]).reshape(D, m)
+    p_head = np.array([s.p_head for _, _, s in ok]).reshape(D, m)
     if pressure_form:
         h1, h2 = rep_b.from_pressures(NUMPY, None, None, p_cap, p_head)
     else:
-        hh = [make_representation(r, rep).state_from_pressures(r, q, p_cap[j], p_head[j])
-              for j, (_, r) in enumerate(ok)]
+        hh = [make_representation(r, rep).state_from_pressures(r, q, s.p_cap, s.p_head) for _, r, s in ok]
         h1, h2 = np.array([h[0] for h in hh]).reshape(-1, m), np.array([h[1] for h in hh]).reshape(-1, m)
-    D = len(ok)
     if base.circuit.pump:
-        v = np.zeros(base.nv)
-        extra = np.array([State(q, v, p_cap[j], p_head[j]).circuit_vector(r, make_representation(r, rep))
-                          for j, (_, r) in enumerate(ok)]).reshape(D, -1)
+        extra = np.array([s.circuit_vector(r, make_representation(r, rep)) for _, r, s in ok]).reshape(D, -1)
     else:
         extra = np.zeros((D, base.circuit.n_extra))
     X0 = np.concatenate([np.broadcast_to(q, (D, base.nq)), np.zeros((D, base.nv)), h1, h2, extra,
                          np.zeros((D, n_element_states(base)))], axis=1)
-    P = _points_params(pack_params(base, external_force=job.external_force), [r for _, r in ok])
-    keep &= np.all(np.isfinite(P), axis=1)   # check_params
+    P = _points_params(pack_params(base, external_force=job.external_force), [r for _, r, _ in ok])
+    keep = np.all(np.isfinite(P), axis=1)   # check_params
     scale = default_atol(base, rep_b, 1.0)
-    return {k: (r, X0[j], P[j], scale) for j, (k, r) in enumerate(ok) if keep[j]}
+    return {k: (r, X0[j], P[j], scale) for j, (k, r, _) in enumerate(ok) if keep[j]}
 
 
-def _points_variant(robot, design):
-    """The variant of a design mapping ``{cylinder: {point: xyz}}`` (:func:`apply_design`'s merge, then
-    :meth:`Robot._points_variant`), or None for any other design."""
+def _points_changes(robot, design) -> dict | None:
+    """``{cylinder index: changes}`` of a design mapping ``{cylinder: {point: xyz}}`` (:func:`apply_design`'s
+    merge of the entries naming one cylinder), or None for any other design."""
     if not isinstance(design, Mapping):
         return None
     merged: dict = {}
     for key, changes in design.items():
-        if key in ("fluid", "all") or not isinstance(changes, Mapping):
+        if key in ("fluid", "all") or not isinstance(changes, Mapping) \
+                or not POINT_KEYS.issuperset(END_ALIASES.get(k, k) for k in changes):
             return None
         try:
             i = robot.cylinder_index(key)
         except ModelError:
             return None
         merged.setdefault(i, {}).update(changes)   # with_design's merge of rows naming one cylinder
-    return robot._points_variant(merged)
-
-
-def _given_points_variant(base, r):
-    """``r`` if it is a points-only variant of ``base`` (what ``replace_cylinders`` of attachment points
-    returns: every field but the cylinders and their parameters is ``base``'s own object, and the
-    cylinders and parameters differ in the points and mid-stroke lengths only), else None. A design
-    problem hands its batches such robots (``DesignSpace.robot_at``)."""
-    if r is base:
-        return None
-    mine, theirs = r.__dict__, base.__dict__
-    if any(mine[f] is not theirs[f] for f in _SHARED_FIELDS) or len(r.cylinders) != len(base.cylinders):
-        return None
-    for c, b in zip(r.cylinders, base.cylinders):
-        if c is not b and any(getattr(c, f) != getattr(b, f) for f in _CYLINDER_SAME):
-            return None
-    pm, pb = r.params.__dict__, base.params.__dict__
-    if any(not np.array_equal(pm[f], pb[f]) for f in _PARAMS_SAME):
-        return None
-    return r
+    return merged
 
 
 def _points_params(P_base: np.ndarray, robots: list) -> np.ndarray:
@@ -473,7 +433,7 @@ def _points_params(P_base: np.ndarray, robots: list) -> np.ndarray:
     P = np.repeat(P_base[None], D, axis=0)
     block = P[:, : m * CYL_WIDTH].reshape(D, m, CYL_WIDTH)
     for f in CYLINDER_FIELDS:
-        if f.name in _POINT_FIELDS:
+        if f.name in POINT_FIELDS:
             k = lay.cylinder_offset(0, f.name)
             block[:, :, k:k + f.width] = np.array([getattr(r.params, f.name) for r in robots]).reshape(D, m, f.width)
     P[:, lay.element_offset:] = np.array([element_numbers(r) for r in robots]).reshape(D, -1)

@@ -21,6 +21,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from hydropin.cache import memo
 from hydropin.engines import get_engine
 from hydropin.engines.base import DEFAULT_DT, MAX_OUTPUT_BYTES, Engine, RunOptions, failure_message, fixed_grid
 from hydropin.engines.integrators import FIXED_STEP_METHODS, SCIPY_METHODS
@@ -64,7 +65,7 @@ def make_representation(robot, representation, casimir_reference: str = "mid", *
                           "(or register your own with hydropin.representations.register).")
     # One instance per design and form (its key and the auto chooser's plan are kept with it).
     cls = REPRESENTATIONS[representation]
-    return robot.memo(("representation", representation, id(cls), casimir_reference),
+    return memo(robot, ("representation", representation, id(cls), casimir_reference),
                       lambda: get_representation(representation, robot, reference=casimir_reference))
 
 
@@ -76,18 +77,17 @@ def initial_vector(robot, x0: Any, representation, initial_representation="press
         # Checked and converted once per design and state (the State's numbers are the key).
         key = ("x0", rep.key(), *(None if a is None else np.asarray(a, float).tobytes()
                                  for a in (x0.q, x0.v, x0.p_cap, x0.p_head, x0.spool, x0.spool_rate, x0.p_supply)))
-        return robot.memo(key, lambda: _state_vector(robot, x0, rep)).copy()
+        return memo(robot, key, lambda: _state_vector(robot, x0, rep)).copy()
     src = make_representation(robot, initial_representation, casimir_reference, what="`initial_representation`")
     if isinstance(x0, np.ndarray) and x0.dtype == float and x0.shape == (robot.nx,):
-        return robot.memo(("x0", rep.key(), src.key(), x0.tobytes()),
+        return memo(robot, ("x0", rep.key(), src.key(), x0.tobytes()),
                           lambda: _vector_state(robot, x0, src, rep)).copy()
     return _vector_state(robot, x0, src, rep)
 
 
 def _state_vector(robot, x0: State, rep) -> np.ndarray:
-    if not robot.is_checked(x0):   # a hand-made (or changed) State is checked like any other
-        x0 = robot.state(x0.q, x0.v, x0.p_cap, x0.p_head, spool=x0.spool, spool_rate=x0.spool_rate,
-                         p_supply=x0.p_supply)
+    # every State is checked against the design it starts (once per design and numbers: initial_vector's memo)
+    x0 = robot.state(x0.q, x0.v, x0.p_cap, x0.p_head, spool=x0.spool, spool_rate=x0.spool_rate, p_supply=x0.p_supply)
     return x0.vector(robot, rep)
 
 
@@ -192,7 +192,7 @@ def prepare_run(robot, engine: Engine, rep: Representation, *, duration, method,
         raise OptionError(f"`first_step` must be None (automatic) or a number in (0, duration = {duration:g}] s, "
                           f"got {first_step!r}.")
     if atol is None:
-        atol_v = robot.memo(("atol", rep.key(), float(rtol)), lambda: default_atol(robot, rep, rtol))
+        atol_v = memo(robot, ("atol", rep.key(), float(rtol)), lambda: default_atol(robot, rep, rtol))
     else:
         try:
             a = np.asarray(atol, dtype=float)
@@ -655,7 +655,7 @@ def measured_channels(robot, rep, y0: np.ndarray) -> dict:
 
     q = y0[:robot.nq]
     n, m = robot.nq + robot.nv, robot.m
-    kin = cylinder_kinematics(robot, robot.data(), q)
+    kin = cylinder_kinematics(robot, q)
     pc, ph = rep.pressures_from_state(robot, q, y0[n:n + m], y0[n + m:n + 2 * m])
     f = robot.params.cap_area * pc - robot.params.head_area * ph
     return {"joint": q, "cylinder": kin.x, "force": f, "torque": kin.G.T @ f}
@@ -673,7 +673,7 @@ def _sampled_grid(duration, period: float, method: str, dt) -> np.ndarray:
 
 def _packed(robot, d: np.ndarray | None) -> np.ndarray:
     """The design's packed parameters with the constant end-effector force ``d`` [N] (memoised)."""
-    return robot.memo(("params", None if d is None else d.tobytes()), lambda: pack_params(robot, external_force=d))
+    return memo(robot, ("params", None if d is None else d.tobytes()), lambda: pack_params(robot, external_force=d))
 
 
 def _auto_choice(robot, eng, rep, x0, initial_representation, casimir_reference, duration, inputs, external_force,

@@ -90,7 +90,7 @@ def synthetic_trajectory(robot, *, duration: float = 2.0, n: int = 401, amplitud
         raise ValueError("synthetic_trajectory supports nq == nv robots only")
     q = q_nom[None, :] + amplitude * np.sin(2 * np.pi * t / duration)[:, None] * np.ones(model.nq)
     data = model.createData()
-    x = np.array([cylinder_kinematics(robot, data, qk).x for qk in q])
+    x = np.array([cylinder_kinematics(robot, qk, data=data).x for qk in q])
     m = robot.m
     pt, ps = robot.fluid.tank_pressure, robot.fluid.supply_pressure
     ramp = (t / duration)[:, None] * np.ones(m)

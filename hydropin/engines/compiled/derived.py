@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from hydropin.cache import memo
 from hydropin.engines.compiled.codegen import build_eval_kernel, find_compiler, kernel_key
 from hydropin.engines.compiled.rhs import build_rhs_function, topology_key
 from hydropin.physics.endpoint import endpoint_force
@@ -41,7 +42,7 @@ def _evaluate(robot, representation: str, with_external_force: bool, X, U, P,
     """All outputs at N samples, each (N, k): compiled evaluator if possible, else casadi's VM."""
     layout = output_layout(robot, representation)
     rep_key = representation.key() if hasattr(representation, "key") else str(representation)
-    topo = robot.memo(("topology", rep_key, with_external_force),      # the same memo as the kernels'
+    topo = memo(robot, ("topology", rep_key, with_external_force),      # the same memo as the kernels'
                       lambda: topology_key(robot, representation, with_external_force=with_external_force))
 
     def flat():

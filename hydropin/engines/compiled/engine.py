@@ -29,6 +29,7 @@ import warnings
 
 import numpy as np
 
+from hydropin.cache import memo
 from hydropin.engines.base import Engine, RawRun, RunOptions, Stats, fixed_grid
 from hydropin.engines.compiled.codegen import METHOD_CODES, build_kernel, find_compiler, kernel_key
 from hydropin.engines.compiled.fallback import run_fallback
@@ -109,9 +110,9 @@ def get_kernel(robot, representation: str, *, with_external_force: bool = False,
     global _warned_fallback
     start = time.perf_counter()
     rep_key = representation.key() if hasattr(representation, "key") else str(representation)
-    topo = robot.memo(("topology", rep_key, with_external_force),
+    topo = memo(robot, ("topology", rep_key, with_external_force),
                       lambda: topology_key(robot, representation, with_external_force=with_external_force))
-    key = robot.memo(("kernel_key", topo, with_jacobian),
+    key = memo(robot, ("kernel_key", topo, with_jacobian),
                      lambda: kernel_key(topo, "jacobian" if with_jacobian else "rhs"))
     if key in _kernels and compiler != "none":
         k = _kernels[key]

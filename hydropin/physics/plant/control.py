@@ -359,7 +359,7 @@ def spanned_joints(robot) -> list[str]:
     """1-DOF joints some cylinder moves (a non-zero column of G at the nominal posture)."""
     from hydropin.physics.kinematics import cylinder_kinematics
 
-    G = cylinder_kinematics(robot, robot.data(), robot.q_nominal).G
+    G = cylinder_kinematics(robot).G
     model = robot.model
     out = []
     for jid in range(1, model.njoints):
@@ -444,5 +444,5 @@ def position_gains(robot, time_constant: float, *, space: str = "joint", joints:
         return 1.0 / (time_constant * kv[loop._iv])
     from hydropin.physics.kinematics import cylinder_kinematics
 
-    G = cylinder_kinematics(robot, robot.data(), robot.q_nominal).G
+    G = cylinder_kinematics(robot).G
     return np.array([1.0 / (time_constant * kv[int(np.argmax(np.abs(G[:, j])))]) for j in loop._iv])

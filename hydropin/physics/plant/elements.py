@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from hydropin.cache import ROBOT_CACHE, memo
 from hydropin.errors import ModelError
 from hydropin.physics.plant.base import Controller, PlantContext
 from hydropin.physics.plant.environment import default_loads
@@ -23,7 +24,7 @@ __all__ = ["elements_of", "share_default_loads", "plant_key", "element_numbers",
 # ----------------------------------------------------------------------------- the robot's elements
 def elements_of(robot) -> tuple:
     """The robot's elements in state/parameter order: loads first, then the controller (memoised)."""
-    return robot.memo(("elements",), lambda: _elements(robot))
+    return memo(robot, ("elements",), lambda: _elements(robot))
 
 
 def _elements(robot) -> tuple:
@@ -45,10 +46,9 @@ def share_default_loads(robot, variant) -> None:
     """Give ``variant`` (a design of ``robot``'s model without explicit elements, like ``robot``) the default
     loads ``robot`` has bound, instead of binding them again: they are bound to the model only, and their
     numbers are read per design (:func:`element_numbers`)."""
-    memo = variant.__dict__.setdefault("_memo", {})
-    memo[("elements",)] = elements_of(robot)
-    memo[("n_element_states",)] = n_element_states(robot)
-    memo[("n_element_params",)] = n_element_params(robot)
+    ROBOT_CACHE.put(variant, ("elements",), elements_of(robot))
+    ROBOT_CACHE.put(variant, ("n_element_states",), n_element_states(robot))
+    ROBOT_CACHE.put(variant, ("n_element_params",), n_element_params(robot))
 
 
 def controller_of(robot) -> Controller | None:
@@ -58,7 +58,7 @@ def controller_of(robot) -> Controller | None:
 
 def plant_key(robot) -> str:
     """Structure of every element (part of the topology key of generated code)."""
-    return robot.memo(("plant_key",), lambda: "|".join(f"{type(e).__qualname__}:{e.key(robot)}"
+    return memo(robot, ("plant_key",), lambda: "|".join(f"{type(e).__qualname__}:{e.key(robot)}"
                                                         for e in elements_of(robot)))
 
 
@@ -69,11 +69,11 @@ def element_numbers(robot) -> np.ndarray:
 
 
 def n_element_params(robot) -> int:
-    return robot.memo(("n_element_params",), lambda: int(element_numbers(robot).size))
+    return memo(robot, ("n_element_params",), lambda: int(element_numbers(robot).size))
 
 
 def n_element_states(robot) -> int:
-    return robot.memo(("n_element_states",), lambda: sum(e.n_state(robot) for e in elements_of(robot)))
+    return memo(robot, ("n_element_states",), lambda: sum(e.n_state(robot) for e in elements_of(robot)))
 
 
 def element_state_names(robot) -> list[str]:
@@ -107,7 +107,7 @@ def _bounds(robot) -> tuple:
             kp, ks = kp + n_p, ks + n_s
         return tuple(out)
 
-    return robot.memo(("element_bounds",), make)
+    return memo(robot, ("element_bounds",), make)
 
 
 def split_numbers(robot, P_elements) -> list:

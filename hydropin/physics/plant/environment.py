@@ -17,6 +17,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from hydropin.cache import memo, model_memo
 from hydropin.errors import ModelError
 from hydropin.physics.plant.base import Element, PlantContext, frame_anchor
 
@@ -223,7 +224,7 @@ def _joint_inertia(robot) -> np.ndarray:
         data = robot.model.createData()
         return np.diag(pin.crba(robot.model, data, robot.q_nominal)).copy()
 
-    return robot.model_memo(("joint_inertia",), make)
+    return model_memo(robot, ("joint_inertia",), make)
 
 
 def stall_torque(robot) -> np.ndarray:
@@ -232,12 +233,14 @@ def stall_torque(robot) -> np.ndarray:
     def make():
         if not robot.m:
             return np.zeros(robot.nv)
-        G = robot._nominal_kinematics().G    # the rest state's kinematics at q_nominal: computed once per design
+        from hydropin.physics.kinematics import nominal_kinematics  # Pinocchio-backed: imported on use
+
+        G = nominal_kinematics(robot).G    # the rest state's kinematics at q_nominal: kept per design
         p, fl = robot.params, robot.fluid
         force = np.maximum(p.cap_area, p.head_area) * max(fl.supply_pressure - fl.tank_pressure, 0.0)
         return np.abs(G).T @ force
 
-    return robot.memo(("stall_torque",), make)
+    return memo(robot, ("stall_torque",), make)
 
 
 class JointLimits(Element):
@@ -266,7 +269,7 @@ class JointLimits(Element):
         self.transition = _positive_number(transition, "transition", "joint limits", allow_zero=False)
 
     def _joints(self, robot):
-        return robot.model_memo(("limited_joints",), lambda: limited_joints(robot.model)) if self.enabled else []
+        return model_memo(robot, ("limited_joints",), lambda: limited_joints(robot.model)) if self.enabled else []
 
     def key(self, robot) -> str:
         return ",".join(str(iv) for _, iv, _, _ in self._joints(robot))
@@ -619,7 +622,7 @@ def standing_state(robot, q=None):
     A, _ = normal_columns(q)
     g = pin.computeGeneralizedGravity(model, model.createData(), q)
     load = g - A @ fn
-    G = cylinder_kinematics(robot, robot.data(), q).G
+    G = cylinder_kinematics(robot, q, check=False).G
     f, *_ = np.linalg.lstsq(G.T[rows], load[rows], rcond=None)
     residual = load - G.T @ f
     residual[base] = 0.0

@@ -1,0 +1,363 @@
+"""States and statics of a robot, as free functions: checked states and gravity-balanced rest states.
+
+:func:`state` checks a physical state against a design; :func:`rest_state` balances gravity (and an
+end-effector force) at a posture (physics.md §8). :func:`rest_states` is the one implementation of the
+balance and its checks, for a population of designs at their nominal postures (``B = 1`` serves
+:func:`rest_state`): the least-squares balance per design, the pressures and their checks as arrays.
+``Robot.state`` and ``Robot.rest_state`` are these functions.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+import numpy as np
+import pinocchio as pin
+
+from hydropin.cache import ROBOT_CACHE, memo
+from hydropin.errors import StateError
+from hydropin.model.validation import check_pressures, pressures_accepted
+from hydropin.physics.configuration import check_configuration, held_velocity_rows
+from hydropin.physics.kinematics import (
+    checked_vector,
+    cylinder_kinematics,
+    euclidean_norm,
+    nominal_gravity,
+    nominal_kinematics,
+    point_jacobian_frame,
+    scratch_data,
+)
+from hydropin.physics.plant.elements import n_element_states
+from hydropin.physics.representations import get_representation
+from hydropin.physics.xp import NUMPY
+
+__all__ = ["State", "state", "rest_state", "rest_states", "kept_rest_state"]
+
+
+@dataclass(frozen=True)
+class State:
+    """A physical state, independent of representation.
+
+    Attributes
+    ----------
+    q : (nq,) array [rad or m]
+    v : (nv,) array [rad/s or m/s]
+    p_cap, p_head : (m,) arrays [Pa]
+    """
+
+    q: np.ndarray
+    v: np.ndarray
+    p_cap: np.ndarray
+    p_head: np.ndarray
+    spool: np.ndarray | None = None       # (m,) spool positions [m]; None: centred (0)
+    spool_rate: np.ndarray | None = None  # (m,) spool velocities [m/s]; None: 0
+    p_supply: float | None = None         # supply pressure [Pa] (pump supply); None: the nominal supply_pressure
+
+    def vector(self, robot, representation: str = "pressure") -> np.ndarray:
+        """State vector ``[q, v, h1, h2, circuit states, element states]`` of the given representation, shape
+        ``(robot.nx,)``; the element states (controller integrators, a held command) start at 0."""
+        rep = get_representation(representation, robot) if isinstance(representation, str) else representation
+        h1, h2 = rep.state_from_pressures(robot, self.q, self.p_cap, self.p_head)
+        return np.concatenate([self.q, self.v, h1, h2, self.circuit_vector(robot, rep),
+                               np.zeros(n_element_states(robot))])
+
+    def circuit_vector(self, robot, rep) -> np.ndarray:
+        """The circuit's extra states (:mod:`hydropin.model.circuit`) of this state in representation ``rep``."""
+        c = robot.circuit
+        spool = np.zeros(robot.m) if self.spool is None else np.asarray(self.spool, float)
+        rate = np.zeros(robot.m) if self.spool_rate is None else np.asarray(self.spool_rate, float)
+        parts = [spool[list(c.spool_cylinders)], rate[list(c.second_order_cylinders)]]
+        if c.pump:
+            ps = robot.fluid.supply_pressure if self.p_supply is None else float(self.p_supply)
+            parts.append([float(rep.supply_from_pressure(NUMPY, ps))])
+        return np.concatenate(parts) if parts else np.zeros(0)
+
+    def copy(self) -> "State":
+        """A State with copies of the arrays (a kept state handed out is changed by nobody else)."""
+        return State(self.q.copy(), self.v.copy(), self.p_cap.copy(), self.p_head.copy(),
+                     None if self.spool is None else self.spool.copy(),
+                     None if self.spool_rate is None else self.spool_rate.copy(), self.p_supply)
+
+
+# ----------------------------------------------------------------------------- checked states
+def state(robot, q: Any = None, v: Any = None, p_cap: Any = None, p_head: Any = None, *, spool: Any = None,
+          spool_rate: Any = None, p_supply: Any = None) -> State:
+    """A checked physical state of ``robot``; defaults: q_nominal, v = 0, rest pressures (least-squares
+    balance), centred spools at rest, the nominal supply pressure.
+
+    ``q`` has shape ``(nq,)`` and ``v`` ``(nv,)``: with continuous joints ``(cos θ, sin θ)``, with a
+    floating base position + quaternion (x, y, z, w) then the joints, and ``v`` the base's linear
+    and angular velocity in its own frame then the joint rates. Unit blocks are checked, not
+    normalised silently: a pair or quaternion off norm 1 by more than
+    :data:`hydropin.physics.configuration.UNIT_TOLERANCE` is refused (normalise it with
+    :func:`hydropin.physics.configuration.normalize_configuration`).
+
+    Raises
+    ------
+    StateError
+        Wrong shapes, non-finite values, a unit block of q not of norm 1 (naming the joint), or a
+        piston outside its stroke at q.
+    """
+    q = robot.q_nominal.copy() if q is None else checked_vector(q, robot.nq, "q", StateError)
+    v = np.zeros(robot.nv) if v is None else checked_vector(v, robot.nv, "v", StateError)
+    check_configuration(robot.model, q, where=f"robot '{robot.name}'")   # unit (cos, sin) pairs, quaternions
+    # at q_nominal the design's kept kinematics (the same numbers)
+    kin = nominal_kinematics(robot) if q.tobytes() == robot.q_nominal.tobytes() else \
+        cylinder_kinematics(robot, q, check=False)
+    error = _stroke_error(robot, q, kin.x)
+    if error is not None:
+        raise error
+    if p_cap is None or p_head is None:
+        # Least squares: a robot with joints no cylinder drives still gets a state (as the CLI does).
+        rest = rest_state(robot, q, strict=False)
+        p_cap = rest.p_cap if p_cap is None else p_cap
+        p_head = rest.p_head if p_head is None else p_head
+    p_cap = checked_vector(p_cap, robot.m, "p_cap", StateError)
+    p_head = checked_vector(p_head, robot.m, "p_head", StateError)
+    check_pressures(robot, p_cap, p_head)
+    spool = None if spool is None else checked_vector(spool, robot.m, "spool", StateError)
+    spool_rate = None if spool_rate is None else checked_vector(spool_rate, robot.m, "spool_rate", StateError)
+    if p_supply is not None:
+        if not robot.circuit.pump:
+            raise StateError(f"robot '{robot.name}': `p_supply` is a state only with a pump supply; this robot has "
+                             "the ideal constant-pressure source (`supply_pressure`). Set the fluid's `pump_flow` "
+                             "(m³/s), or leave `p_supply` out.")
+        p_supply = float(checked_vector([p_supply], 1, "p_supply", StateError)[0])
+        check_pressures(robot, np.array([p_supply]), np.array([robot.fluid.supply_pressure]))
+    return State(q, v, p_cap, p_head, spool, spool_rate, p_supply)
+
+
+def _stroke_error(robot, q: np.ndarray, x: np.ndarray) -> StateError | None:
+    """The error of a piston outside its stroke (``|x| >= L/2``) at ``q``, or None."""
+    half = 0.5 * robot.params.stroke
+    bad = (np.abs(x) >= half).nonzero()[0]   # = np.flatnonzero (1-D), without its dispatch
+    if not bad.size:
+        return None
+    i = int(bad[0])
+    return StateError(
+        f"cylinder '{robot.cylinders[i].name}' is outside its stroke at q = {np.round(q, 6).tolist()}: "
+        f"x = {x[i]:+.4g} m, but |x| must be < L/2 = {half[i]:.4g} m. Choose a posture closer to the "
+        "nominal one."
+    )
+
+
+# ----------------------------------------------------------------------------- rest states
+def rest_state(robot, q: Any = None, *, balance: bool = True, external_force: Any = None,
+               strict: bool = True) -> State:
+    """Gravity-balanced state of ``robot`` at rest (physics.md §8).
+
+    Cylinder forces solve ``Gᵀ f = g(q) − J_eᵀ d`` and each cylinder's pressures are split so
+    that ``p+ + p− = ps + pt``. With ``balance=False`` the net cylinder forces are zero instead
+    (the start of the paper's Fig. 3).
+
+    A floating base (``floating_base = true``) is held: the cylinders act between the robot's
+    own bodies and cannot carry its weight, so only the joint rows of ``v`` after the base's six
+    (:func:`hydropin.physics.configuration.held_velocity_rows`) are balanced, with the base where ``q``
+    puts it — the gravity torques of a fixed-base robot at the same joint angles. The base's
+    six rows (weight, wrench about the base) are left to ground contacts or a fixture, which
+    hydropin does not model; ``v`` is zero, the base included.
+
+    Parameters
+    ----------
+    robot : Robot
+    q : (nq,) array, optional
+        Posture; default ``q_nominal``. Its unit blocks ((cos θ, sin θ) pairs, quaternions) must
+        have norm 1 (:func:`hydropin.physics.configuration.check_configuration`).
+    balance : bool
+        Balance gravity (and ``external_force``) or start with zero cylinder force.
+    external_force : (3,) array [N], optional
+        World-frame force at the end-effector frame to balance as well.
+    strict : bool
+        Raise if the cylinders cannot balance the load exactly (fewer cylinders than loaded
+        joints), or only with a chamber pressure outside [tank, supply] (a load the cylinders
+        cannot hold at this supply). With ``False`` the least-squares forces are used and such
+        pressures are returned as they are (within :func:`~hydropin.model.validation.check_pressures`'
+        wider margin): :func:`state` starts from them, and a simulation from them shows the
+        load sinking or the cylinders pushing at the supply's limit.
+
+    Returns
+    -------
+    State
+        Arrays of its own (a kept rest state is copied).
+
+    Raises
+    ------
+    StateError
+        ``strict=True`` and the load cannot be balanced, or needs a chamber pressure outside
+        [tank, supply], naming the cylinder, the pressure, the interval and the fix.
+    """
+    q = robot.q_nominal.copy() if q is None else checked_vector(q, robot.nq, "q", StateError)
+    check_configuration(robot.model, q, where=f"robot '{robot.name}'")
+    d = checked_vector(external_force, 3, "external_force", StateError) if balance and external_force is not None \
+        else None
+    balance, strict = bool(balance), bool(strict)
+    if q.tobytes() != robot.q_nominal.tobytes():
+        return _raised(_rest_at(robot, q, balance, d, strict))
+    if d is None:
+        return _raised(rest_states([robot], balance=balance, strict=strict)[0]).copy()
+    # At q_nominal, kept per design and arguments (other postures are not kept: a loop over postures
+    # would flush the design's entries).
+    return memo(robot, _rest_key(balance, d, strict),
+                lambda: _read_only(_raised(_rest_at(robot, q, balance, d, strict)))).copy()
+
+
+def rest_states(robots: Sequence[Any], *, balance: bool = True, strict: bool = True) -> list:
+    """The rest states of a population of designs at their nominal postures without an external force.
+
+    Parameters
+    ----------
+    robots : sequence of Robot
+        Designs of one topology (the same ``m``; design variants of one robot).
+    balance, strict : bool
+        As :func:`rest_state`.
+
+    Returns
+    -------
+    list of State or Exception
+        Per design, what ``rest_state(robot, balance=balance, strict=strict)`` returns (kept per design:
+        read-only, copy before changing) or the error it raises, with the same numbers and messages.
+    """
+    key = _rest_key(bool(balance), None, bool(strict))
+    out = [kept_rest_state(r, balance=balance, strict=strict) for r in robots]
+    todo = [k for k, s in enumerate(out) if s is None]
+    if todo:
+        made = _balanced([robots[k] for k in todo], None, [nominal_kinematics(robots[k]) for k in todo],
+                         [nominal_gravity(robots[k]).copy() if balance else None for k in todo], bool(strict))
+        for k, s in zip(todo, made):
+            if isinstance(s, State):
+                ROBOT_CACHE.put(robots[k], key, _read_only(s))
+            out[k] = s
+    return out
+
+
+def kept_rest_state(robot, *, balance: bool = True, strict: bool = True) -> State | None:
+    """The rest state at ``q_nominal`` without an external force that :func:`rest_state` or :func:`rest_states`
+    has made for ``robot`` and keeps (read-only: copy before changing), else None."""
+    return ROBOT_CACHE.peek(robot, _rest_key(bool(balance), None, bool(strict)))
+
+
+def _rest_key(balance: bool, d: np.ndarray | None, strict: bool) -> tuple:
+    return ("rest_state", balance, None if d is None else d.tobytes(), strict)
+
+
+def _read_only(s: State) -> State:
+    """``s`` with read-only arrays (a kept state is shared)."""
+    for a in (s.q, s.v, s.p_cap, s.p_head):
+        a.flags.writeable = False
+    return s
+
+
+def _raised(result):
+    if isinstance(result, BaseException):
+        raise result
+    return result
+
+
+def _rest_at(robot, q: np.ndarray, balance: bool, d: np.ndarray | None, strict: bool):
+    """The rest state (or its error) at a checked posture ``q`` with the checked force ``d`` [N] or None."""
+    nominal = q.tobytes() == robot.q_nominal.tobytes()
+    data = None if nominal and d is None else scratch_data(robot)   # read at once below, by this thread alone
+    kin = nominal_kinematics(robot) if nominal else cylinder_kinematics(robot, q, data=data, check=False)
+    load = None
+    if balance:
+        if nominal:   # the same for every variant of the model
+            load = nominal_gravity(robot).copy()
+        else:
+            load = pin.computeGeneralizedGravity(robot.model, data, q).copy()
+        if d is not None:
+            load -= point_jacobian_frame(robot, data, q).T @ d
+    return _balanced([robot], q, [kin], [load], strict)[0]
+
+
+def _balanced(robots: Sequence[Any], q: np.ndarray | None, kins: Sequence[Any], loads: Sequence[Any],
+              strict: bool) -> list:
+    """Rest states (or their errors) of designs at one posture each: ``q``, or each design's q_nominal (None).
+
+    ``kins``: their cylinder kinematics there; ``loads``: the joint loads (nv,) [N·m or N] to balance (None:
+    zero cylinder force). The least-squares balance per design; the pressures and the checks of
+    :func:`state` on (B, m) arrays, elementwise the numbers of one design alone; a design a check
+    refuses gets the error its own call raises.
+    """
+    B, m = len(robots), robots[0].m if robots else 0
+    F = np.zeros((B, m))
+    errors: list = [None] * B
+    for b, (r, kin, load) in enumerate(zip(robots, kins, loads)):
+        if load is None:
+            continue
+        # A floating base is held (its 6 rows are carried by contacts or a fixture, not by cylinders)
+        rows = held_velocity_rows(r.model)
+        GT, load = kin.G.T[rows], load[rows]
+        try:
+            f, *_ = np.linalg.lstsq(GT, load, rcond=None)
+        except np.linalg.LinAlgError as exc:
+            errors[b] = exc
+            continue
+        resid = euclidean_norm(GT @ f - load)
+        if strict and resid > 1e-9 * max(1.0, euclidean_norm(load)):
+            errors[b] = StateError(
+                f"robot '{r.name}': the cylinders cannot balance the static load at q = "
+                f"{np.round(_posture(r, q), 6).tolist()} (residual torque {resid:.3g} N·m on joints without a "
+                "cylinder, or a zero moment arm). "
+                "Use rest_state(..., strict=False) for the least-squares balance, or give pressures with state()."
+            )
+        F[b] = f
+    cap = np.array([r.params.cap_area for r in robots]).reshape(B, m)
+    head = np.array([r.params.head_area for r in robots]).reshape(B, m)
+    tank = np.array([[r.fluid.tank_pressure] for r in robots]).reshape(B, 1)
+    supply = np.array([[r.fluid.supply_pressure] for r in robots]).reshape(B, 1)
+    total = supply + tank
+    p_cap = (F + head * total) / (cap + head)
+    # p_cap + p_head = ps + pt: one chamber leaves [pt, ps] exactly when the other does.
+    p_head = total - p_cap
+    outside = (p_cap < tank) | (p_cap > supply)
+    # check_pressures' band and β(p) > 0 (False for NaN), for the whole population when it shares its fluid
+    fl = robots[0].fluid if robots else None
+    if all(r.fluid is fl for r in robots):
+        accepted = pressures_accepted(fl, p_cap) & pressures_accepted(fl, p_head)
+    else:
+        accepted = np.array([pressures_accepted(r.fluid, a) & pressures_accepted(r.fluid, b)
+                             for r, a, b in zip(robots, p_cap, p_head)]).reshape(B, m)
+    out: list = []
+    for b, (r, kin) in enumerate(zip(robots, kins)):
+        if errors[b] is None and strict and loads[b] is not None and outside[b].any():
+            errors[b] = _hold_error(r, _posture(r, q), F[b], p_cap[b], float(total[b, 0]))
+        if errors[b] is None:
+            posture = _posture(r, q)
+            errors[b] = _stroke_error(r, posture, kin.x)
+            if errors[b] is None and not accepted[b].all():
+                errors[b] = _pressure_error(r, p_cap[b], p_head[b])
+        if errors[b] is not None:
+            out.append(errors[b])
+            continue
+        out.append(State(r.q_nominal.copy() if q is None else q, np.zeros(r.nv), p_cap[b].copy(), p_head[b].copy()))
+    return out
+
+
+def _posture(robot, q: np.ndarray | None) -> np.ndarray:
+    return robot.q_nominal if q is None else q
+
+
+def _hold_error(robot, q: np.ndarray, f: np.ndarray, p_cap: np.ndarray, total: float) -> StateError:
+    """The error of a cylinder that needs a chamber pressure outside [tank, supply] to hold the load."""
+    fl = robot.fluid
+    i = int(((p_cap < fl.tank_pressure) | (p_cap > fl.supply_pressure)).nonzero()[0][0])
+    side, val = ("p_cap", p_cap[i]) if p_cap[i] < fl.tank_pressure else ("p_head", total - p_cap[i])
+    return StateError(
+        f"robot '{robot.name}': cylinder '{robot.cylinders[i].name}' cannot hold the static load at q = "
+        f"{np.round(q, 6).tolist()}: it needs a force of {f[i]:.4g} N, so `{side}` = {val:.4g} Pa, outside "
+        f"[tank, supply] = [{fl.tank_pressure:.4g}, {fl.supply_pressure:.4g}] Pa. Raise the supply pressure "
+        "(with_fluid(supply_pressure=...)), use a bigger cylinder (cap_area, head_area) or a longer moment "
+        "arm, or lighten the load; rest_state(..., strict=False) returns these pressures anyway."
+    )
+
+
+def _pressure_error(robot, p_cap: np.ndarray, p_head: np.ndarray) -> StateError:
+    """The error :func:`state` raises for these chamber pressures (not finite, or refused by check_pressures)."""
+    try:
+        checked_vector(p_cap, robot.m, "p_cap", StateError)
+        checked_vector(p_head, robot.m, "p_head", StateError)
+        check_pressures(robot, p_cap, p_head)
+    except StateError as exc:
+        return exc
+    raise AssertionError("pressures refused by pressures_accepted but accepted by check_pressures")
