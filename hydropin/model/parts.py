@@ -5,7 +5,7 @@ numbers (:class:`CylinderParams`, what the engines read). Frozen dataclasses; SI
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any, NamedTuple, Sequence
 
 import numpy as np
 
@@ -90,8 +90,8 @@ class Cylinder(CylinderCircuit):
 
 @dataclass(frozen=True)
 class CylinderParams:
-    """Cylinder data stacked into arrays, shape ``(m,)`` unless noted (what engines read); arrays handed in
-    are made read-only (a design's numbers never change in place)."""
+    """Cylinder data stacked into arrays, shape ``(m,)`` unless noted (what engines read); a robot's are
+    read-only (:meth:`from_cylinders`, :meth:`with_points`)."""
 
     cap_area: np.ndarray
     head_area: np.ndarray
@@ -120,38 +120,40 @@ class CylinderParams:
     stribeck_velocity: np.ndarray | None = None
     friction_velocity: np.ndarray | None = None
 
-    def __post_init__(self) -> None:
-        # Read-only: the arrays are the design's (shared by its runs, its engines and its variants).
-        for value in self.__dict__.values():
-            if isinstance(value, np.ndarray):
-                value.flags.writeable = False
-
     def __setstate__(self, state: dict) -> None:
         # Unpickled arrays are writeable again: read-only, as made.
         self.__dict__.update(state)
-        self.__post_init__()
+        for value in state.values():
+            if isinstance(value, np.ndarray):
+                value.flags.writeable = False
 
     @classmethod
     def from_cylinders(cls, cylinders: Sequence[Cylinder]) -> "CylinderParams":
-        """The stacked numbers of ``cylinders`` (new, read-only arrays)."""
+        """The stacked numbers of ``cylinders`` (new, read-only arrays: a robot's numbers never change in place)."""
         def col(name: str) -> np.ndarray:
-            return np.array([getattr(c, name) for c in cylinders], dtype=float)
+            return _read_only(np.array([getattr(c, name) for c in cylinders], dtype=float))
 
         return cls(
             cap_area=col("cap_area"), head_area=col("head_area"), stroke=col("stroke"),
             cap_dead_volume=col("cap_dead_volume"), head_dead_volume=col("head_dead_volume"),
             flow_coefficient=col("flow_coefficient"), viscous_friction=col("viscous_friction"),
             mid_length=col("mid_length"),
-            base_joint=np.array([c.base_joint for c in cylinders], dtype=int),
-            base_point=np.array([c.base_point_joint for c in cylinders], dtype=float).reshape(-1, 3),
-            rod_joint=np.array([c.rod_joint for c in cylinders], dtype=int),
-            rod_point=np.array([c.rod_point_joint for c in cylinders], dtype=float).reshape(-1, 3),
+            base_joint=_read_only(np.array([c.base_joint for c in cylinders], dtype=int)),
+            base_point=_pins(cylinders, "base_point_joint"),
+            rod_joint=_read_only(np.array([c.rod_joint for c in cylinders], dtype=int)),
+            rod_point=_pins(cylinders, "rod_point_joint"),
             **{name: col(name) for name in CIRCUIT_CYLINDER_NAMES},
         )
 
+    def with_points(self, cylinders: Sequence[Cylinder]) -> "CylinderParams":
+        """These numbers with the pins and mid-stroke lengths of ``cylinders`` (the same cylinders but for their
+        attachment points: a design variant's commonest change); the other arrays shared."""
+        return CylinderParams(**{**vars(self), "mid_length": _read_only(np.array(
+            [c.mid_length for c in cylinders], dtype=float)), "base_point": _pins(cylinders, "base_point_joint"),
+            "rod_point": _pins(cylinders, "rod_point_joint")})
 
-@dataclass(frozen=True)
-class Checked:
+
+class Checked(NamedTuple):
     """What the builder of a design variant (:mod:`hydropin.model.variants`) checked and derived, handed to
     ``Robot(..., checked=...)``: the robot is then not validated again and takes these numbers.
 
@@ -161,10 +163,23 @@ class Checked:
         The stacked numbers of the variant's cylinders.
     circuit : Circuit or None
         Its circuit structure (a points-only variant's is its base's); None: derived from the numbers.
+    base : Robot or None
+        The robot it is a variant of (what it shares with it is not derived again).
     """
 
-    params: CylinderParams
+    params: "CylinderParams"
     circuit: Any = None
+    base: Any = None
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    a.flags.writeable = False
+    return a
+
+
+def _pins(cylinders: Sequence[Cylinder], name: str) -> np.ndarray:
+    """The pins ``name`` (in their joints' frames) of ``cylinders``, (m, 3) [m], read-only."""
+    return _read_only(np.array([getattr(c, name) for c in cylinders], dtype=float).reshape(-1, 3))
 
 
 def owned_array(value: Any) -> Any:

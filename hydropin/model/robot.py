@@ -147,14 +147,19 @@ class Robot:
             validate_robot(self)
         # The frozen dataclass's own initialisation: what it keeps, owned and read-only, and what it derives.
         init = object.__setattr__
-        init(self, "model", own_model(self.model))
-        init(self, "cylinders", tuple(self.cylinders))
-        init(self, "joint_damping", owned_array(self.joint_damping))
-        init(self, "q_nominal", owned_array(self.q_nominal))
+        for name, own in (("model", own_model), ("cylinders", tuple), ("joint_damping", owned_array),
+                          ("q_nominal", owned_array)):
+            value = getattr(self, name)
+            kept = own(value)
+            if kept is not value:
+                init(self, name, kept)
         init(self, "params", CylinderParams.from_cylinders(self.cylinders) if checked is None else checked.params)
         init(self, "circuit", circuit_of(self, self.effects) if checked is None or checked.circuit is None
              else checked.circuit)
-        init(self, "end_effector_id", None if self.end_effector is None else self.model.getFrameId(self.end_effector))
+        base = None if checked is None else checked.base
+        shared = base is not None and base.model is self.model and base.end_effector == self.end_effector
+        init(self, "end_effector_id", base.end_effector_id if shared else
+             None if self.end_effector is None else self.model.getFrameId(self.end_effector))
 
     def __setstate__(self, state: dict) -> None:
         # Unpickled (another process): its model is its own, its arrays read-only again.

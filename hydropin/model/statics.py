@@ -279,14 +279,19 @@ def _balanced(robots: Sequence[Any], q: np.ndarray | None, kins: Sequence[Any], 
     :func:`state` on (B, m) arrays, elementwise the numbers of one design alone; a design a check
     refuses gets the error its own call raises.
     """
-    B, m = len(robots), robots[0].m if robots else 0
+    B = len(robots)
+    if not B:
+        return []
+    m = robots[0].m
     F = np.zeros((B, m))
     errors: list = [None] * B
+    model = rows = None
     for b, (r, kin, load) in enumerate(zip(robots, kins, loads)):
         if load is None:
             continue
-        # A floating base is held (its 6 rows are carried by contacts or a fixture, not by cylinders)
-        rows = held_velocity_rows(r.model)
+        if r.model is not model:
+            # A floating base is held (its 6 rows are carried by contacts or a fixture, not by cylinders)
+            model, rows = r.model, held_velocity_rows(r.model)
         GT, load = kin.G.T[rows], load[rows]
         try:
             f, *_ = np.linalg.lstsq(GT, load, rcond=None)
@@ -302,36 +307,50 @@ def _balanced(robots: Sequence[Any], q: np.ndarray | None, kins: Sequence[Any], 
                 "Use rest_state(..., strict=False) for the least-squares balance, or give pressures with state()."
             )
         F[b] = f
-    cap = np.array([r.params.cap_area for r in robots]).reshape(B, m)
-    head = np.array([r.params.head_area for r in robots]).reshape(B, m)
-    tank = np.array([[r.fluid.tank_pressure] for r in robots]).reshape(B, 1)
-    supply = np.array([[r.fluid.supply_pressure] for r in robots]).reshape(B, 1)
+    # The designs' numbers as (B, m) / (B, 1) arrays, or one row / one number they all share (it broadcasts:
+    # elementwise the same operations).
+    cap, head, stroke = (_rows(robots, lambda r, a=name: getattr(r.params, a), m) for name in
+                         ("cap_area", "head_area", "stroke"))
+    fl = robots[0].fluid
+    shared_fluid = all(r.fluid is fl for r in robots)
+    if shared_fluid:
+        tank, supply = fl.tank_pressure, fl.supply_pressure
+    else:
+        tank = np.array([r.fluid.tank_pressure for r in robots]).reshape(B, 1)
+        supply = np.array([r.fluid.supply_pressure for r in robots]).reshape(B, 1)
     total = supply + tank
     p_cap = (F + head * total) / (cap + head)
     # p_cap + p_head = ps + pt: one chamber leaves [pt, ps] exactly when the other does.
     p_head = total - p_cap
-    outside = (p_cap < tank) | (p_cap > supply)
-    # check_pressures' band and β(p) > 0 (False for NaN), for the whole population when it shares its fluid
-    fl = robots[0].fluid if robots else None
-    if all(r.fluid is fl for r in robots):
-        accepted = pressures_accepted(fl, p_cap) & pressures_accepted(fl, p_head)
+    outside = ((p_cap < tank) | (p_cap > supply)).any(axis=1)
+    stroke_out = (np.abs(np.array([k.x for k in kins]).reshape(B, m)) >= 0.5 * stroke).any(axis=1)   # |x| >= L/2
+    # check_pressures' band and β(p) > 0 (False for NaN)
+    if shared_fluid:
+        accepted = (pressures_accepted(fl, p_cap) & pressures_accepted(fl, p_head)).all(axis=1)
     else:
-        accepted = np.array([pressures_accepted(r.fluid, a) & pressures_accepted(r.fluid, b)
-                             for r, a, b in zip(robots, p_cap, p_head)]).reshape(B, m)
+        accepted = np.array([(pressures_accepted(r.fluid, a) & pressures_accepted(r.fluid, b)).all()
+                             for r, a, b in zip(robots, p_cap, p_head)])
     out: list = []
     for b, (r, kin) in enumerate(zip(robots, kins)):
-        if errors[b] is None and strict and loads[b] is not None and outside[b].any():
-            errors[b] = _hold_error(r, _posture(r, q), F[b], p_cap[b], float(total[b, 0]))
-        if errors[b] is None:
-            posture = _posture(r, q)
-            errors[b] = _stroke_error(r, posture, kin.x)
-            if errors[b] is None and not accepted[b].all():
-                errors[b] = _pressure_error(r, p_cap[b], p_head[b])
+        if errors[b] is None and strict and loads[b] is not None and outside[b]:
+            errors[b] = _hold_error(r, _posture(r, q), F[b], p_cap[b], total if shared_fluid else float(total[b, 0]))
+        if errors[b] is None and stroke_out[b]:
+            errors[b] = _stroke_error(r, _posture(r, q), kin.x)
+        if errors[b] is None and not accepted[b]:
+            errors[b] = _pressure_error(r, p_cap[b], p_head[b])
         if errors[b] is not None:
             out.append(errors[b])
             continue
         out.append(State(r.q_nominal.copy() if q is None else q, np.zeros(r.nv), p_cap[b].copy(), p_head[b].copy()))
     return out
+
+
+def _rows(robots: Sequence[Any], get, m: int) -> np.ndarray:
+    """``get(robot)`` (m,) of every design as a (B, m) array, or the one array they all share."""
+    first = get(robots[0])
+    if all(get(r) is first for r in robots):
+        return first
+    return np.array([get(r) for r in robots]).reshape(len(robots), m)
 
 
 def _posture(robot, q: np.ndarray | None) -> np.ndarray:

@@ -16,6 +16,7 @@ import pinocchio as pin
 
 from hydropin.errors import AnnotationError, ModelError, StateError, warn
 from hydropin.io.annotations import (
+    LIMITS,
     CylinderSpec,
     check_circuit_numbers,
     check_cylinder_numbers,
@@ -41,7 +42,7 @@ def validate_cylinder_numbers(s: CylinderSpec | Any, where: str, *, points_only:
     cw = f"{where}: cylinder '{s.name}'"
     if points_only:
         if s.mid_length is not None:
-            check_mid_length(s.mid_length, cw)
+            check_mid_length(s.mid_length, where, s.name)
         _check_points(s, cw)
         return
     for key in ("cap_area", "head_area", "stroke", "cap_dead_volume", "head_dead_volume"):
@@ -61,19 +62,31 @@ def validate_cylinder_numbers(s: CylinderSpec | Any, where: str, *, points_only:
     _check_points(s, cw)
 
 
-def check_mid_length(mid_length: float, cw: str) -> None:
-    """A mid-stroke length [m] must be finite, > 0 and plausible (the messages of :func:`validate_cylinder_numbers`;
-    ``cw``: ``"<where>: cylinder '<name>'"``)."""
+_MID_RANGE = LIMITS["mid_length"][:2]
+
+
+def check_mid_length(mid_length: float, where: str, name: str) -> None:
+    """The mid-stroke length [m] of cylinder ``name`` must be finite, > 0 and plausible (the messages of
+    :func:`validate_cylinder_numbers`)."""
+    lo, hi = _MID_RANGE
+    if mid_length > 0 and lo <= mid_length <= hi:   # check_range's test (False for NaN)
+        return
+    cw = f"{where}: cylinder '{name}'"
     if not np.isfinite(mid_length) or mid_length <= 0:
         raise AnnotationError(f"{cw}: `mid_length` must be > 0 and finite (m), got {mid_length:g}.")
     check_range(float(mid_length), cw, "mid_length")
 
 
+_XYZ_RANGE = LIMITS["xyz"][:2]
+
+
 def _check_points(s: CylinderSpec | Any, cw: str) -> None:
     points = ((s.base.xyz, s.rod_end.xyz) if isinstance(s, CylinderSpec) else (s.base_point, s.rod_point))
+    lo, hi = _XYZ_RANGE
     for name, xyz in zip(("base", "rod_end"), points):
         for c in xyz:
-            check_range(float(c), f"{cw} `{name}`", "xyz")
+            if not lo <= float(c) <= hi:   # check_range's test; its message names the point (NaN too)
+                check_range(float(c), f"{cw} `{name}`", "xyz")
 
 
 #: Pressures of a state may leave [tank, supply] (a load or a closing valve can push a chamber

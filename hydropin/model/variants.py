@@ -50,6 +50,9 @@ _SPEC_VALUES = tuple(sorted(SPEC_NUMBERS - {"mid_length"}))
 #: The fields of a cylinder and of the cylinder parameters that a change of attachment points changes.
 POINT_FIELDS = ("base_point", "rod_point", "mid_length", "base_point_joint", "rod_point_joint")
 _CYLINDER_KEPT = tuple(f.name for f in dataclasses.fields(Cylinder) if f.name not in POINT_FIELDS)
+#: The fields a Robot is built from (its others are derived; tests/unit/model checks the list against Robot's).
+ROBOT_INIT_FIELDS = frozenset({"name", "model", "cylinders", "fluid", "joint_damping", "q_nominal", "end_effector",
+                         "urdf_path", "urdf_text", "package_dirs", "source", "origin", "effects", "elements"})
 _PARAMS_KEPT = tuple(f.name for f in dataclasses.fields(CylinderParams) if f.name not in POINT_FIELDS)
 
 
@@ -77,8 +80,8 @@ def cylinder_variants(base, population: Sequence[Mapping[Any, Mapping[str, Any]]
         elements, its bound default loads), or the error building it raises: the first of one
         ``replace_cylinder`` call per entry, same type and message.
     """
-    oMi = nominal_placements(base)
-    anchors = _link_anchors(base)
+    oMi, anchors = _frames(base)
+    where = f"robot '{base.name}'"
     out: list = []
     for changes in population:
         try:
@@ -86,7 +89,7 @@ def cylinder_variants(base, population: Sequence[Mapping[Any, Mapping[str, Any]]
             points_only = True
             for which, ch in changes.items():
                 i = base.cylinder_index(which)
-                cylinders[i], moved = _changed_cylinder(base, cylinders[i], ch, oMi, anchors)
+                cylinders[i], moved = _changed_cylinder(base, where, cylinders[i], ch, oMi, anchors)
                 points_only &= moved
             out.append(_variant(base, tuple(cylinders), points_only))
         except (HydropinError, ValueError, TypeError) as exc:
@@ -107,42 +110,44 @@ def replace_cylinders(robot, changes: Mapping[Any, Mapping[str, Any]]):
 
 def _variant(base, cylinders: tuple, points_only: bool):
     """The robot of the checked ``cylinders`` on ``base`` (not validated again)."""
+    fields = {name: value for name, value in vars(base).items() if name in ROBOT_INIT_FIELDS}
+    fields["cylinders"] = cylinders
     if points_only:
         # What moved: the pins and mid-stroke lengths; every other number is the base's (and so its circuit).
-        params = dataclasses.replace(
-            base.params, mid_length=np.array([c.mid_length for c in cylinders], dtype=float),
-            base_point=np.array([c.base_point_joint for c in cylinders], dtype=float).reshape(-1, 3),
-            rod_point=np.array([c.rod_point_joint for c in cylinders], dtype=float).reshape(-1, 3))
-        new = dataclasses.replace(base, cylinders=cylinders, checked=Checked(params, base.circuit))
+        new = type(base)(**fields, checked=Checked(base.params.with_points(cylinders), base.circuit, base))
         if not base.elements:
             share_default_loads(base, new)
         return new
-    return dataclasses.replace(base, cylinders=cylinders, checked=Checked(CylinderParams.from_cylinders(cylinders)))
+    return type(base)(**fields, checked=Checked(CylinderParams.from_cylinders(cylinders), None, base))
 
 
-def _changed_cylinder(base, c: Cylinder, changes: Mapping[str, Any], oMi: Sequence, anchors: dict
+def _changed_cylinder(base, where: str, c: Cylinder, changes: Mapping[str, Any], oMi: Sequence, anchors: dict
                       ) -> tuple[Cylinder, bool]:
     """Cylinder ``c`` of ``base`` with ``changes`` (checked; mid-stroke rule at q_nominal) and whether only its
     attachment points changed. The checks and messages of ``replace_cylinder``: field names and types,
-    the numbers of the changed spec, then the resolved cylinder."""
-    where = f"robot '{base.name}'"
-    cw = f"{where}: cylinder '{c.name}'"
+    the numbers of the changed spec, then the resolved cylinder (``where``: ``"robot '<name>'"``)."""
     changes = {END_ALIASES.get(k, k): v for k, v in changes.items()}   # rod_end_point -> rod_point, ...
-    rating = {k: changes.pop(k) for k in RATING_KEYS if k in changes}
-    if rating:
-        if len(rating) < 3 or "flow_coefficient" in changes:
-            raise ModelError(f"{cw}: give all of {list(RATING_KEYS)} (datasheet sizing) or `flow_coefficient`, "
-                             f"not a mix; got {sorted(rating) + sorted({'flow_coefficient'} & set(changes))}.")
-        changes["flow_coefficient"] = flow_coefficient_from_rating(
-            *(as_float(rating[k], cw, k) for k in RATING_KEYS), cw, error=ModelError)
     new: dict[str, Any] = {}
-    for key, val in changes.items():
-        if key in POINT_KEYS:
+    if not POINT_KEYS.issuperset(changes):
+        cw = f"{where}: cylinder '{c.name}'"
+        rating = {k: changes.pop(k) for k in RATING_KEYS if k in changes}
+        if rating:
+            if len(rating) < 3 or "flow_coefficient" in changes:
+                raise ModelError(f"{cw}: give all of {list(RATING_KEYS)} (datasheet sizing) or `flow_coefficient`, "
+                                 f"not a mix; got {sorted(rating) + sorted({'flow_coefficient'} & set(changes))}.")
+            changes["flow_coefficient"] = flow_coefficient_from_rating(
+                *(as_float(rating[k], cw, k) for k in RATING_KEYS), cw, error=ModelError)
+        for key, val in changes.items():
+            if key in POINT_KEYS:
+                new[key] = tuple(checked_vector(val, 3, key))
+            elif key in SPEC_NUMBERS:
+                new[key] = None if val is None else as_float(val, cw, key)
+            else:
+                raise ModelError(f"cannot change cylinder field `{key}`; allowed: "
+                                 f"{sorted(SPEC_NUMBERS | POINT_KEYS)}.")
+    else:
+        for key, val in changes.items():
             new[key] = tuple(checked_vector(val, 3, key))
-        elif key in SPEC_NUMBERS:
-            new[key] = None if val is None else as_float(val, cw, key)
-        else:
-            raise ModelError(f"cannot change cylinder field `{key}`; allowed: {sorted(SPEC_NUMBERS | POINT_KEYS)}.")
     points_only = POINT_KEYS.issuperset(new)
     mid_given = new["mid_length"] if "mid_length" in new else (c.mid_length if c.mid_length_given else None)
     base_xyz, rod_xyz = new.get("base_point", c.base_point), new.get("rod_point", c.rod_point)
@@ -151,38 +156,33 @@ def _changed_cylinder(base, c: Cylinder, changes: Mapping[str, Any], oMi: Sequen
     validate_cylinder_numbers(SimpleNamespace(**numbers, name=c.name, mid_length=mid_given, base_point=base_xyz,
                                               rod_point=rod_xyz), where, points_only=points_only)
     # the mid-stroke rule at the nominal posture
-    swhere = f"{base.source}: cylinder '{c.name}'"
-    (jb, Mb), (jr, Mr) = _anchor(base, anchors, c.base_link, swhere, "base"), \
-        _anchor(base, anchors, c.rod_link, swhere, "rod_end")
-    stroke = new.get("stroke", c.stroke)
-    pb, pr, length, mid = _resolved(base.model, swhere, c.base_link, c.rod_link, (jb, Mb), (jr, Mr), oMi, base_xyz,
-                                    rod_xyz, mid_given, stroke)
+    ends = anchors.get(c.base_link), anchors.get(c.rod_link)
+    if ends[0] is None or ends[1] is None:   # not a body frame: "world", or an error naming the link
+        ends = tuple(link_anchor(base.model, link, f"{base.source}: cylinder '{c.name}' `{end}`")
+                     for link, end in ((c.base_link, "base"), (c.rod_link, "rod_end")))
+    pb, pr, mid = _resolved(base.source, c.name, c.base_link, c.rod_link, *ends, oMi, base_xyz, rod_xyz, mid_given,
+                            new.get("stroke", c.stroke))
     if mid_given is None:
-        check_mid_length(mid, cw)
+        check_mid_length(mid, where, c.name)
     resolved = dict(base_point=tuple(base_xyz), rod_point=tuple(rod_xyz), mid_length=mid,
                     base_point_joint=tuple(map(float, pb)), rod_point_joint=tuple(map(float, pr)))
     if not points_only:
         resolved.update({k: v for k, v in new.items() if k not in resolved}, mid_length_given=mid_given is not None)
-    return dataclasses.replace(c, **resolved), points_only
+    return Cylinder(**{**vars(c), **resolved}), points_only
 
 
 # ----------------------------------------------------------------------------- resolving a cylinder
-def _link_anchors(robot) -> dict:
-    """link -> (joint id, placement of its body frame in that joint's frame), for every body frame of the
+def _frames(robot) -> tuple:
+    """The joint placements at q_nominal (:func:`~hydropin.physics.kinematics.nominal_placements`) and the links'
+    anchors: link -> (joint id, placement of its body frame in that joint's frame), for every body frame of the
     model (the first of a name, as Pinocchio's look-up finds it); shared by the variants of a model."""
     def make():
-        model = robot.model
-        out: dict = {}
-        for f in model.frames:
-            if f.type == pin.FrameType.BODY and f.name not in out:
-                out[f.name] = (int(f.parentJoint), f.placement)
-        return out
-    return model_memo(robot, ("link_anchors",), make)
-
-
-def _anchor(robot, anchors: dict, link: str, where: str, end: str) -> tuple[int, Any]:
-    hit = anchors.get(link)
-    return hit if hit is not None else link_anchor(robot.model, link, f"{where} `{end}`")
+        anchors: dict = {}
+        for f in robot.model.frames:
+            if f.type == pin.FrameType.BODY and f.name not in anchors:
+                anchors[f.name] = (int(f.parentJoint), f.placement)
+        return nominal_placements(robot), anchors
+    return model_memo(robot, ("variant_frames",), make)
 
 
 def link_anchor(model, link: str, where: str) -> tuple[int, Any]:
@@ -196,31 +196,30 @@ def link_anchor(model, link: str, where: str) -> tuple[int, Any]:
     raise AnnotationError(f"{where}: unknown link '{link}'. Links of this URDF: {links}.")
 
 
-def _resolved(model, where: str, base_link: str, rod_link: str, base: tuple, rod: tuple, oMi: Sequence, base_xyz,
-              rod_xyz, mid_given: float | None, stroke: float) -> tuple[np.ndarray, np.ndarray, float, float]:
-    """The pins in their joints' frames (3,) [m], the pin-to-pin length at the placements ``oMi`` and the
-    mid-stroke length [m] of a cylinder between the anchors ``base`` and ``rod`` ``(joint, placement)``;
-    AnnotationError for ends on one body, a zero length or a piston outside its stroke."""
+def _resolved(source: str, name: str, base_link: str, rod_link: str, base: tuple, rod: tuple, oMi: Sequence,
+              base_xyz, rod_xyz, mid_given: float | None, stroke: float) -> tuple[np.ndarray, np.ndarray, float]:
+    """The pins in their joints' frames (3,) [m] and the mid-stroke length [m] of cylinder ``name`` between the
+    anchors ``base`` and ``rod`` ``(joint, placement)``, the length measured at the placements ``oMi``;
+    AnnotationError (naming ``source``) for ends on one body, a zero length or a piston outside its stroke."""
     (jb, Mb), (jr, Mr) = base, rod
     if jb == jr:
         raise AnnotationError(
-            f"{where}: base ('{base_link}') and rod end ('{rod_link}') are on the same rigid body, "
-            "so the cylinder can never move. Attach the ends to bodies separated by at least one joint."
+            f"{source}: cylinder '{name}': base ('{base_link}') and rod end ('{rod_link}') are on the same rigid "
+            "body, so the cylinder can never move. Attach the ends to bodies separated by at least one joint."
         )
     pb = Mb.act(np.asarray(base_xyz, dtype=float))
     pr = Mr.act(np.asarray(rod_xyz, dtype=float))
     length = float(euclidean_norm(oMi[jr].act(pr) - oMi[jb].act(pb)))
     if length < 1e-9:
-        raise AnnotationError(
-            f"{where}: zero pin-to-pin length at the nominal posture (both points coincide); move an attachment point."
-        )
+        raise AnnotationError(f"{source}: cylinder '{name}': zero pin-to-pin length at the nominal posture (both "
+                              "points coincide); move an attachment point.")
     mid = mid_given if mid_given is not None else length
     if abs(length - mid) >= 0.5 * stroke:
         raise AnnotationError(
-            f"{where}: at the nominal posture the piston is outside its stroke (x = {length - mid:+.4g} m, "
-            f"|x| must be < L/2 = {0.5 * stroke:.4g} m). Adjust `mid_length` or `stroke`."
+            f"{source}: cylinder '{name}': at the nominal posture the piston is outside its stroke (x = "
+            f"{length - mid:+.4g} m, |x| must be < L/2 = {0.5 * stroke:.4g} m). Adjust `mid_length` or `stroke`."
         )
-    return pb, pr, length, float(mid)
+    return pb, pr, float(mid)
 
 
 def resolve_cylinder(model, s: CylinderSpec, q_nominal: np.ndarray, source: str, *, oMi: Sequence | None = None
@@ -233,8 +232,8 @@ def resolve_cylinder(model, s: CylinderSpec, q_nominal: np.ndarray, source: str,
         data = model.createData()
         pin.forwardKinematics(model, data, q_nominal)
         oMi = data.oMi
-    pb, pr, _, mid = _resolved(model, where, s.base.link, s.rod_end.link, base, rod, oMi, s.base.xyz, s.rod_end.xyz,
-                               s.mid_length, s.stroke)
+    pb, pr, mid = _resolved(source, s.name, s.base.link, s.rod_end.link, base, rod, oMi, s.base.xyz, s.rod_end.xyz,
+                            s.mid_length, s.stroke)
     return Cylinder(
         name=s.name, base_link=s.base.link, base_point=tuple(s.base.xyz), rod_link=s.rod_end.link,
         rod_point=tuple(s.rod_end.xyz), cap_area=s.cap_area, head_area=s.head_area, stroke=s.stroke,
@@ -331,4 +330,4 @@ def rebuilt(base, fields: Mapping[str, Any]):
     fields = dict(fields)
     params, circuit = fields.pop("params", base.params), fields.pop("circuit", base.circuit)
     fields.pop("end_effector_id", None)
-    return dataclasses.replace(base, **fields, checked=Checked(params, circuit))
+    return dataclasses.replace(base, **fields, checked=Checked(params, circuit, base))

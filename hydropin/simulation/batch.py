@@ -289,9 +289,9 @@ def _setup_chunk(args) -> _SetupPart:
 
 
 def _robot_delta(base, r) -> dict | None:
-    """The fields of design ``r`` that are not ``base``'s own objects: what a worker sends back (a
-    variant shares the model, the URDF text and most numbers with the base; 1.2 MB for 500
-    paper_2dof designs as whole robots, a third of it as deltas)."""
+    """The fields of design ``r`` that are not ``base``'s own objects: what a worker sends back (a variant
+    shares the model, the URDF text and most numbers with the base, so the deltas pickle much smaller than
+    whole robots)."""
     if r is base:
         return None
     return {f.name: getattr(r, f.name) for f in dataclasses.fields(r)

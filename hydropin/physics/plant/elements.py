@@ -24,7 +24,15 @@ __all__ = ["elements_of", "share_default_loads", "plant_key", "element_numbers",
 # ----------------------------------------------------------------------------- the robot's elements
 def elements_of(robot) -> tuple:
     """The robot's elements in state/parameter order: loads first, then the controller (memoised)."""
-    return memo(robot, ("elements",), lambda: _elements(robot))
+    return _plant(robot)[0]
+
+
+def _plant(robot) -> tuple:
+    """``(elements, number of element states)`` of the robot, kept per design."""
+    def make():
+        out = _elements(robot)
+        return out, sum(e.n_state(robot) for e in out)
+    return memo(robot, ("elements",), make)
 
 
 def _elements(robot) -> tuple:
@@ -46,8 +54,7 @@ def share_default_loads(robot, variant) -> None:
     """Give ``variant`` (a design of ``robot``'s model without explicit elements, like ``robot``) the default
     loads ``robot`` has bound, instead of binding them again: they are bound to the model only, and their
     numbers are read per design (:func:`element_numbers`)."""
-    ROBOT_CACHE.put(variant, ("elements",), elements_of(robot))
-    ROBOT_CACHE.put(variant, ("n_element_states",), n_element_states(robot))
+    ROBOT_CACHE.put(variant, ("elements",), _plant(robot))
     ROBOT_CACHE.put(variant, ("n_element_params",), n_element_params(robot))
 
 
@@ -73,7 +80,7 @@ def n_element_params(robot) -> int:
 
 
 def n_element_states(robot) -> int:
-    return memo(robot, ("n_element_states",), lambda: sum(e.n_state(robot) for e in elements_of(robot)))
+    return _plant(robot)[1]
 
 
 def element_state_names(robot) -> list[str]:
