@@ -16,6 +16,7 @@ import pinocchio as pin
 
 from hydropin.errors import AnnotationError, ModelError, StateError, warn
 from hydropin.io.annotations import (
+    LIMITS,
     CylinderSpec,
     check_circuit_numbers,
     check_cylinder_numbers,
@@ -26,23 +27,22 @@ from hydropin.physics.configuration import JOINT_KINDS, check_configuration
 from hydropin.physics.schema import CIRCUIT_CYLINDER_NAMES, CIRCUIT_FLUID_NAMES
 
 __all__ = ["PRESSURE_MARGIN", "LIMIT_TOLERANCE", "SUPPLY_WARN_RANGE", "check_pressures", "validate_robot",
-           "warn_suspicious", "check_model", "check_mass_matrix", "validate_cylinder_numbers"]
+           "warn_suspicious", "check_model", "check_mass_matrix", "validate_cylinder_numbers", "check_mid_length",
+           "pressure_band", "pressures_accepted"]
 
 
 def validate_cylinder_numbers(s: CylinderSpec | Any, where: str, *, points_only: bool = False) -> None:
     """Type, sign, plausible range (unit in the message) of every number of a cylinder, head area below
     cap area, attachment points within reach; the rules of annotation files (:mod:`annotations`).
 
-    ``points_only``: ``s`` is a validated cylinder with other attachment points (a design variant, the
-    design tools' commonest change): only what those change is checked, the points and the mid-stroke
-    length, with the same rules and messages (a fifth of the time).
+    ``points_only``: ``s`` has the numbers of a validated cylinder and other attachment points (a design
+    variant's commonest change): only what those change is checked, the points and a given mid-stroke
+    length, with the same rules and messages.
     """
     cw = f"{where}: cylinder '{s.name}'"
     if points_only:
         if s.mid_length is not None:
-            if not np.isfinite(s.mid_length) or s.mid_length <= 0:
-                raise AnnotationError(f"{cw}: `mid_length` must be > 0 and finite (m), got {s.mid_length:g}.")
-            check_range(float(s.mid_length), cw, "mid_length")
+            check_mid_length(s.mid_length, where, s.name)
         _check_points(s, cw)
         return
     for key in ("cap_area", "head_area", "stroke", "cap_dead_volume", "head_dead_volume"):
@@ -62,11 +62,31 @@ def validate_cylinder_numbers(s: CylinderSpec | Any, where: str, *, points_only:
     _check_points(s, cw)
 
 
+_MID_RANGE = LIMITS["mid_length"][:2]
+
+
+def check_mid_length(mid_length: float, where: str, name: str) -> None:
+    """The mid-stroke length [m] of cylinder ``name`` must be finite, > 0 and plausible (the messages of
+    :func:`validate_cylinder_numbers`)."""
+    lo, hi = _MID_RANGE
+    if mid_length > 0 and lo <= mid_length <= hi:   # check_range's test (False for NaN)
+        return
+    cw = f"{where}: cylinder '{name}'"
+    if not np.isfinite(mid_length) or mid_length <= 0:
+        raise AnnotationError(f"{cw}: `mid_length` must be > 0 and finite (m), got {mid_length:g}.")
+    check_range(float(mid_length), cw, "mid_length")
+
+
+_XYZ_RANGE = LIMITS["xyz"][:2]
+
+
 def _check_points(s: CylinderSpec | Any, cw: str) -> None:
     points = ((s.base.xyz, s.rod_end.xyz) if isinstance(s, CylinderSpec) else (s.base_point, s.rod_point))
+    lo, hi = _XYZ_RANGE
     for name, xyz in zip(("base", "rod_end"), points):
         for c in xyz:
-            check_range(float(c), f"{cw} `{name}`", "xyz")
+            if not lo <= float(c) <= hi:   # check_range's test; its message names the point (NaN too)
+                check_range(float(c), f"{cw} `{name}`", "xyz")
 
 
 #: Pressures of a state may leave [tank, supply] (a load or a closing valve can push a chamber

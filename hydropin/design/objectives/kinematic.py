@@ -55,7 +55,7 @@ def cylinder_jacobian(robot, q=None, data=None) -> np.ndarray:
         G, Je = nominal_kinematics(robot).G, ee_jacobian(robot, None, None)
     else:
         data = robot.data() if data is None else data
-        G, Je = cylinder_kinematics(robot, data, q).G, ee_jacobian(robot, data, q)
+        G, Je = cylinder_kinematics(robot, q, data=data).G, ee_jacobian(robot, data, q)
     return np.linalg.solve(G[:, S].T, Je[:, S].T).T
 
 
@@ -288,7 +288,7 @@ def force_capacity(robot, trajectory=None, *, q=None) -> float:
         q = robot.q_nominal
     else:
         data = robot.data()
-        G, Je = cylinder_kinematics(robot, data, q).G, ee_jacobian(robot, data, q)
+        G, Je = cylinder_kinematics(robot, q, data=data).G, ee_jacobian(robot, data, q)
     g = pin.computeGeneralizedGravity(robot.model, robot.data(), np.asarray(q, dtype=float))
     # joints the cylinders do not move are held by their own drives: only the driven rows balance
     S = driven_velocities(robot)

@@ -39,7 +39,7 @@ def tracking(robot, trajectory, *, until: float | None = None) -> float:
         f = p.cap_area * np.asarray(trajectory.p_cap)[on] - p.head_area * np.asarray(trajectory.p_head)[on]
         if space == "torque":   # Gᵀ f at every sample
             data = robot.data()
-            f = np.stack([cylinder_kinematics(robot, data, q).G.T @ fk
+            f = np.stack([cylinder_kinematics(robot, q, data=data).G.T @ fk
                           for q, fk in zip(np.asarray(trajectory.q)[on], f)])
         y = f[:, ctrl._iv]
     return -float(np.max(np.abs(y - target[:, :y.shape[1]])))

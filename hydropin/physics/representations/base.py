@@ -116,7 +116,7 @@ class Representation:
         if q.tobytes() == r.q_nominal.tobytes():   # a start at rest: the placements every variant shares
             l = cylinder_lengths(r, None, q, params=self.params, placements=r.nominal_placements())
         else:
-            l = cylinder_lengths(r, r.data(), q, params=self.params)
+            l = cylinder_lengths(r, None, q, params=self.params)   # None: this thread's scratch data
         return hydraulics.volumes(NUMPY, self.params, l - self.params.mid_length)
 
     def state_from_pressures(self, robot, q, p_cap, p_head) -> tuple[np.ndarray, np.ndarray]:
