@@ -31,7 +31,7 @@ from conftest import HAVE_ERD
 import hydropin as hp
 from hydropin import errors
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 NS = 'xmlns:hydro="https://hydropin.org/schema/1"'
 needs_erd = pytest.mark.skipif(not HAVE_ERD, reason="example-robot-data not installed")
 

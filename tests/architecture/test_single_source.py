@@ -19,7 +19,7 @@ from hydropin.physics import hydraulics
 from hydropin.physics.representations import REPRESENTATIONS, Representation, register
 
 casadi = pytest.importorskip("casadi")
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 
 
 class AsinhRepresentation(Representation):

@@ -35,7 +35,7 @@ from hydropin.errors import DesignError, SimulationError
 from hydropin.simulation.simulate import initial_vector, simulate_compiled
 
 needs_cc = pytest.mark.skipif(_codegen.find_compiler() is None, reason="no C compiler")
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[3]
 
 #: a child process: one short compiled run of paper_2dof (RHS kernel + derived evaluator), prints
 #: the kernel provenance and a checksum of the states.

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-PKG = Path(__file__).resolve().parents[1] / "hydropin"
+PKG = Path(__file__).resolve().parents[2] / "hydropin"
 
 #: Bottom to top. ``base`` is the modules directly in hydropin/ (errors, cache, progress) and the
 #: robot data package; ``facade`` is hydropin/__init__.py.

@@ -20,7 +20,7 @@ try:
 except ModuleNotFoundError:  # Python < 3.11
     import tomli as tomllib
 
-ROBOTS = Path(__file__).resolve().parent.parent / "hydropin" / "robots"
+ROBOTS = Path(__file__).resolve().parents[3] / "hydropin" / "robots"
 NS = "https://hydropin.org/schema/1"
 H = f"{{{NS}}}"
 

@@ -39,7 +39,7 @@ pytest.importorskip("meshcat")
 from hydropin.viz import VizError, recorder, scene
 from hydropin.viz.testing import require_browser, synthetic_trajectory
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 PAPER_URDF = REPO / "hydropin" / "robots" / "paper_2dof.urdf"
 
 #: Names that would break out of a <script>, an attribute or element text if written unescaped.
