@@ -1,7 +1,8 @@
 """hydropin: Pinocchio-backed multibody hydraulics.
 
-Annotated URDF -> :func:`load_robot` -> :class:`Robot` -> :func:`simulate` -> :class:`Trajectory`.
-Heavy optional parts (viewer, plots, compiled engine, design tools) are imported on use.
+Annotated URDF -> :func:`load_robot` -> :class:`Robot` -> :class:`Simulator` (with :class:`SimOptions`) or
+:func:`simulate` -> :class:`Trajectory`. Heavy optional parts (viewer, plots, compiled engine, design tools)
+are imported on use.
 """
 
 from hydropin.cache import clear_caches
@@ -11,13 +12,16 @@ from hydropin.physics import inputs
 from hydropin.physics.kinematics import CylinderKinematics
 from hydropin.physics.plant import control, environment, targets
 from hydropin.results.trajectory import Trajectory
+from hydropin.simulation.options import SimOptions
 from hydropin.simulation.simulate import PreparedRun, prepare, simulate
+from hydropin.simulation.simulator import Simulator
 
 __version__ = "0.1.0"
 
 __all__ = ["HydropinError", "HydropinWarning", "Cylinder", "CylinderKinematics", "Fluid", "Robot", "State",
            "Trajectory", "bundled_robots", "control", "cylinder_kinematics", "environment", "inputs", "load_robot",
-           "representations", "simulate", "targets", "viz", "simulate_batch", "prepare", "PreparedRun", "clear_caches"]
+           "representations", "simulate", "targets", "viz", "simulate_batch", "prepare", "PreparedRun", "clear_caches",
+           "SimOptions", "Simulator"]
 
 
 def __getattr__(name):

@@ -247,9 +247,9 @@ def test_stacked_eigendecompositions_split_a_defective_matrix_alone():
     # A Jordan block (λ = 0 twice, one eigenvector) among diagonalisable matrices gets the split of
     # _eig_many on its own; the others keep their plain decomposition.
     A = np.array([[[-3.0, 1.0], [0.0, -5.0]], [[0.0, 1.0], [0.0, 0.0]], [[-1.0, 2.0], [-2.0, -1.0]]])
-    lam, V, Vinv = auto._eig_many(A)
+    lam, V, Vinv = auto.eig_many(A)
     for d in range(3):
-        lam_d, V_d, Vinv_d = auto._eig_many(A[d][None])
+        lam_d, V_d, Vinv_d = auto.eig_many(A[d][None])
         assert np.array_equal(lam[d], lam_d[0]) and np.array_equal(V[d], V_d[0])
         np.testing.assert_allclose(V[d] @ np.diag(lam[d]) @ Vinv[d], A[d], atol=1e-6)
     assert np.array_equal(np.sort_complex(lam[0]), [-5.0, -3.0])       # untouched

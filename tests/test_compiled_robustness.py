@@ -71,7 +71,7 @@ def fresh_caches(monkeypatch):
     """Empty the in-process kernel caches (restored afterwards by monkeypatch), with hp.simulate's kept
     set-ups, which hold their bound kernels."""
     monkeypatch.setattr(ce, "_kernels", {})
-    monkeypatch.setattr(importlib.import_module("hydropin.simulation.simulate"), "_SETUPS", {})
+    importlib.import_module("hydropin.simulation.simulate").SETUPS.clear()
     monkeypatch.setattr(_codegen, "_loaded", {})
     monkeypatch.setattr(_kernel_cache, "_checked_dirs", {})
     monkeypatch.setattr(_kernel_cache, "_warned_dirs", set())

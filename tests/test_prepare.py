@@ -51,14 +51,22 @@ def test_prepared_controller_runs_start_their_targets_at_each_x0(robot, engine):
 
 
 def test_raw_and_the_input_as_prepared(robot):
-    inputs = hp.inputs.sine(1e-3, 20.0)
-    run = hp.prepare(robot, 0.2, inputs, t_eval=T, raw=True)
+    amp = np.array([1e-3, 1e-3])
+    inputs = hp.inputs.sine(amp, 20.0)
+    with pytest.warns(DeprecationWarning, match="raw=True"):
+        run = hp.prepare(robot, 0.2, inputs, t_eval=T, raw=True)
     t, X, stats = run(robot.rest_state())
-    t2, X2, _ = hp.simulate(robot, robot.rest_state(), 0.2, inputs, t_eval=T, raw=True)
+    with pytest.warns(DeprecationWarning, match="raw=True"):
+        t2, X2, _ = hp.simulate(robot, robot.rest_state(), 0.2, inputs, t_eval=T, raw=True)
     assert np.array_equal(X, X2) and stats["call_time"] > 0
-    inputs.params["amplitude"] = 2e-3      # a later change to the input does not reach the prepared run
+    tr = hp.simulate(robot, robot.rest_state(), 0.2, inputs, t_eval=T)   # the same arrays, in the Trajectory
+    assert np.array_equal(tr.t, t) and np.array_equal(tr.states, X)
+    with pytest.raises(TypeError):
+        inputs.params["amplitude"] = 2e-3  # an input is a value: its parameters cannot be replaced
+    amp[:] = 2e-3                          # a later change to the caller's array does not reach the prepared run
     assert np.array_equal(run(robot.rest_state())[1], X)
-    assert not np.array_equal(hp.simulate(robot, robot.rest_state(), 0.2, inputs, t_eval=T, raw=True)[1], X)
+    with pytest.warns(DeprecationWarning):
+        assert not np.array_equal(hp.simulate(robot, robot.rest_state(), 0.2, inputs, t_eval=T, raw=True)[1], X)
 
 
 def test_errors_at_prepare_time(robot):
@@ -108,31 +116,35 @@ def test_simulate_keeps_its_last_setups_and_never_serves_a_stale_one(robot):
     import sys
 
     sim = sys.modules["hydropin.simulation.simulate"]
+    kept = sim.SETUPS
 
-    sim._SETUPS.clear()
+    def setups():
+        return list(kept._data.values())
+
+    kept.clear()
     x0 = robot.rest_state()
     amp = np.array([1e-3, -5e-4])
     inputs = hp.inputs.sine(amp, 20.0)
     t_eval = T.copy()
     kw = dict(engine="compiled", method="RK45", rtol=1e-7)
 
-    def fresh(**changes):   # the same run with no memo
-        saved = dict(sim._SETUPS)
-        sim._SETUPS.clear()
+    def fresh(**changes):   # the same run with no memo: a new Simulator sets it up afresh
         args = {"inputs": inputs, "t_eval": t_eval, **kw, **changes}
-        out = hp.simulate(robot, x0, 0.2, args.pop("inputs"), **args)
-        sim._SETUPS.clear()
-        sim._SETUPS.update(saved)
-        return out
+        inp = args.pop("inputs")
+        return hp.Simulator(robot, **args).run(x0, 0.2, inp)
 
     a = hp.simulate(robot, x0, 0.2, inputs, t_eval=t_eval, **kw)
     b = hp.simulate(robot, x0, 0.2, inputs, t_eval=t_eval, **kw)
     _same(a, b)
-    assert len(sim._SETUPS) == 1
-    setup = next(iter(sim._SETUPS.values()))[2]
+    assert len(kept) == 1
+    setup = setups()[0]
     c = hp.simulate(robot, x0, 0.2, inputs, t_eval=t_eval, **kw)
-    assert len(sim._SETUPS) == 1 and next(iter(sim._SETUPS.values()))[2] is setup
+    assert len(kept) == 1 and setups()[0] is setup
     _same(a, c)
+    # an equal input built afresh is the same set-up (kept by value)
+    again = hp.simulate(robot, x0, 0.2, hp.inputs.sine(np.array([1e-3, -5e-4]), 20.0), t_eval=t_eval, **kw)
+    assert len(kept) == 1 and setups()[0] is setup
+    _same(a, again)
     amp[1] = 8e-4                           # the input's array, changed in place
     d = hp.simulate(robot, x0, 0.2, inputs, t_eval=t_eval, **kw)
     assert not np.array_equal(d.q, a.q)
@@ -145,7 +157,7 @@ def test_simulate_keeps_its_last_setups_and_never_serves_a_stale_one(robot):
         _same(hp.simulate(robot, x0, 0.2, inputs, t_eval=t_eval, **{**kw, **changes}), fresh(**changes))
     other = robot.replace_cylinder("cyl1", cap_area=8e-4)
     assert not np.array_equal(hp.simulate(other, other.rest_state(), 0.2, inputs, t_eval=t_eval, **kw).q, e.q)
-    assert len(sim._SETUPS) <= sim.SETUP_MEMO
+    assert len(kept) <= sim.SETUP_MEMO
     # a kept setup is no way around a check: True equals 1.0, but a bool is not a duration
     hp.simulate(robot, x0, 1.0, inputs, **kw)
     with pytest.raises(OptionError, match="duration"):
@@ -154,17 +166,16 @@ def test_simulate_keeps_its_last_setups_and_never_serves_a_stale_one(robot):
     starts = [robot.rest_state(), robot.rest_state(robot.q_nominal + [0.2, -0.3])]
     for s in starts + starts:
         got = hp.simulate(robot, s, 0.2, inputs, engine="compiled", method="auto", t_eval=t_eval)
-        sim._SETUPS.clear()
-        _same(got, hp.simulate(robot, s, 0.2, inputs, engine="compiled", method="auto", t_eval=t_eval))
+        _same(got, hp.Simulator(robot, engine="compiled", method="auto", t_eval=t_eval).run(s, 0.2, inputs))
     # a controller passed to the call is not kept (the caller may change it): every call builds its own setup
-    before = dict(sim._SETUPS)
+    before = setups()
     target = robot.q_nominal + 0.05
     ctrl = hp.control.position(hp.targets.constant(target), kp=2e-3)
     hp.simulate(robot, x0, 0.05, None, engine="compiled", controller=ctrl)
-    assert sim._SETUPS == before
+    assert setups() == before
     # nor one attached to the robot: its target array is the caller's, and may change in place
     controlled = robot.with_controller(ctrl)
     first = hp.simulate(controlled, x0, 0.2, None, engine="compiled")
     target[:] = robot.q_nominal - 0.1
     moved = hp.simulate(controlled, x0, 0.2, None, engine="compiled")
-    assert sim._SETUPS == before and not np.allclose(moved.q[-1], first.q[-1])
+    assert setups() == before and not np.allclose(moved.q[-1], first.q[-1])

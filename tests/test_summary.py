@@ -214,15 +214,27 @@ def test_memoised_setup_follows_the_state_and_input(paper):
     np.testing.assert_allclose(b.q[0], other.q, rtol=0, atol=0)
     inp = hp.inputs.sine(1e-3, 5.0)
     c = hp.simulate(paper, rest, 0.05, inp, engine="compiled", method="RK4", dt=1e-4)
-    inp.params["amplitude"] = 2e-3          # a replaced parameter is a new encoding
-    d = hp.simulate(paper, rest, 0.05, inp, engine="compiled", method="RK4", dt=1e-4)
-    np.testing.assert_allclose(d.u, 2 * c.u, rtol=1e-14)
-    # ... also when CPython hands a new number the id of one freed before (its float free list does,
-    # in this very loop): the caches keep their parameter objects alive, so no id is reused under them
+    d = hp.simulate(paper, rest, 0.05, hp.inputs.sine(2e-3, 5.0), engine="compiled", method="RK4", dt=1e-4)
+    np.testing.assert_allclose(d.u, 2 * c.u, rtol=1e-14)   # other numbers: a new encoding
+    amp = np.array([1e-3, 1e-3])
+    by_array = hp.inputs.sine(amp, 5.0)
+    e = hp.simulate(paper, rest, 0.05, by_array, engine="compiled", method="RK4", dt=1e-4)
+    amp[:] = 2e-3                            # the caller's array changed in place: a new encoding too
+    f = hp.simulate(paper, rest, 0.05, by_array, engine="compiled", method="RK4", dt=1e-4)
+    np.testing.assert_allclose(e.u, c.u, rtol=1e-14)
+    np.testing.assert_allclose(f.u, 2 * c.u, rtol=1e-14)
+    # inputs built afresh with new numbers, also when CPython hands a new number the id of one freed
+    # before (its float free list does, in this very loop): every encoding and binding has its own numbers
     for k in range(1, 30):
-        inp.params["amplitude"] = float(k) * 1e-4
-        assert inp.encoded(paper.m)[2][0] == float(k) * 1e-4
-        assert inp.check(paper.m)._columns("amplitude")[0][0] == float(k) * 1e-4
+        fresh = hp.inputs.sine(float(k) * 1e-4, 5.0)
+        assert fresh.encoded(paper.m)[2][0] == float(k) * 1e-4
+        assert fresh.check(paper.m)._columns("amplitude")[0][0] == float(k) * 1e-4
+        assert fresh.m == 1 and not fresh.is_bound                  # binding returned a copy
+        buffer = np.array([float(k) * 1e-4, 0.0])
+        in_place = hp.inputs.sine(buffer, 5.0)
+        bound = in_place.check(paper.m)
+        buffer[0] = 1.0                                             # the bound copy keeps its own numbers
+        assert bound._columns("amplitude")[0][0] == float(k) * 1e-4 and in_place.encoded(paper.m)[2][0] == 1.0
     with pytest.raises(hp.errors.StateError):   # a hand-made State is still checked (off its stroke)
         hp.simulate(paper, hp.State(rest.q + 9.0, rest.v, rest.p_cap, rest.p_head), 0.05, engine="compiled")
     # A State the design made is trusted only while its numbers are the ones it checked.

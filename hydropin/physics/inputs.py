@@ -8,13 +8,18 @@ with a time (``__call__(t, x) -> (m,)``), derived quantities with all output tim
 ``engines/c/hp_driver.c`` from :meth:`Input.encode`'s numbers (tested against :meth:`values`).
 ``None`` means valves closed. Any callable ``u(t)`` or ``u(t, x)`` (``x`` the state vector of
 the simulation's representation) is accepted by the reference engine.
+
+Inputs are value objects: hydropin never changes one. Binding it to a robot (:meth:`Input.bound`)
+returns a checked copy with its own numbers, and :meth:`Input.value_key` compares inputs by kind
+and numbers, so a kept set-up serves an equal input built afresh.
 """
 
 from __future__ import annotations
 
 import copy
 import inspect
-from typing import Any, Callable
+from types import MappingProxyType
+from typing import Any, Callable, Mapping
 
 import numpy as np
 
@@ -37,38 +42,77 @@ def _numbers(value, key: str, kind: str, scalar: bool = False) -> np.ndarray:
     return arr
 
 
-def _value_key(v) -> Any:
-    """A hashable image of one input parameter: an immutable number itself (by identity, as the cache entry keeps
-    it alive), an array or a list by its contents."""
+def _number_key(v) -> Any:
+    """A hashable, exact image of one input parameter by value: a nonzero float itself, any other number by its
+    float bits, an array or a list by its shape and bytes (so an array changed in place gets a new key)."""
+    if type(v) is float and v:
+        return v
     if isinstance(v, (np.ndarray, list, tuple)):
         a = np.asarray(v, dtype=float)
         return (a.shape, a.tobytes())
-    return ("id", id(v))
+    return float(v).hex()
+
+
+def _own_copy(v) -> Any:
+    """A bound input's own copy of a parameter: an array read-only, a list copied, a number as is."""
+    if isinstance(v, np.ndarray):
+        a = np.array(v, dtype=float)
+        a.flags.writeable = False
+        return a
+    if isinstance(v, list):
+        return list(v)
+    return v
 
 
 class Input:
-    """Base class. Subclasses set ``kind``, ``code`` and ``params`` and implement :meth:`evaluate`
-    and :meth:`encode` (or, for Python-only inputs, ``__call__``)."""
+    """Base class of the valve inputs: a value object of a ``kind`` and plain-number ``params``.
+
+    Subclasses set ``kind``, ``code`` and ``params`` and implement :meth:`evaluate` and :meth:`encode`
+    (or, for Python-only inputs, ``__call__``). An input object is never changed by hydropin: binding it
+    to a robot's cylinder count (:meth:`bound`, which :meth:`check` and :func:`as_input` call) returns a
+    checked copy with its own copy of the numbers, and equal inputs have equal :meth:`value_key`, so a
+    set-up kept for one serves an equal input built afresh.
+    """
 
     kind = "custom"
     #: Input kind of the compiled driver's ``hp_input`` (None: the compiled engine cannot run it).
     code: int | None = None
+    #: Inputs whose numbers are all in ``params`` (their :meth:`value_key` is by value); a subclass of
+    #: them may keep other state and is keyed by identity.
+    _by_value = False
 
     def __init__(self) -> None:
-        self.params: dict[str, Any] = {}
+        self._params: dict[str, Any] = {}
         self._m = 1
+        self._bound = False
+        self._memo: dict = {}
+
+    @property
+    def params(self) -> Mapping[str, Any]:
+        """The law's numbers, read-only (build a new input for other numbers)."""
+        return MappingProxyType(self._params)
+
+    @params.setter
+    def params(self, value: Mapping[str, Any]) -> None:
+        self._params = dict(value)
 
     @property
     def m(self) -> int:
-        """Number of cylinders the input was checked for (1 before :meth:`check`)."""
+        """Number of cylinders the input is bound to (1 before :meth:`bound`)."""
         return self._m
+
+    @property
+    def is_bound(self) -> bool:
+        """True for the checked copies :meth:`bound` returns."""
+        return self._bound
 
     def evaluate(self, xp, t):
         """u at time ``t`` [s]: a number -> (m,), a column (N, 1) -> (N, m), or a casadi symbol -> SX (m, 1)."""
         raise NotImplementedError
 
     def encode(self, m: int) -> tuple[int, int, np.ndarray]:
-        """``(code, n, data)`` for the compiled driver (layout: ``INPUT_KINDS`` of the compiled engine)."""
+        """``(code, n, data)`` for the compiled driver (layout: ``INPUT_KINDS`` of the compiled engine), of an
+        input bound to ``m`` cylinders."""
         raise OptionError(
             f"engine='compiled' cannot evaluate a {self.kind!r} input (a Python callable u(t) would run per step); "
             "use hp.inputs.sine/step/sampled/piecewise_constant, or engine='reference' for arbitrary callables."
@@ -90,65 +134,67 @@ class Input:
     def __call__(self, t: float, x: np.ndarray | None = None) -> np.ndarray:
         return self.value(t)
 
-    def _per_cylinder(self, value) -> np.ndarray:
+    def _per_cylinder(self, value, m: int | None = None) -> np.ndarray:
+        m = self._m if m is None else m
         arr = np.atleast_1d(np.asarray(value, dtype=float))
-        # Before check(m) the cylinder count is unknown: keep per-cylinder values as given.
-        return np.broadcast_to(arr, (self._m,)).copy() if arr.size in (1, self._m) else arr.copy()
+        # Before binding the cylinder count is unknown: keep per-cylinder values as given.
+        return np.broadcast_to(arr, (m,)).copy() if arr.size in (1, m) else arr.copy()
 
     def _columns(self, *keys: str) -> tuple[np.ndarray, ...]:
-        """``params[k]`` per cylinder, for ``keys``; cached (the reference engine asks at every RHS)."""
-        return self._cached(("columns", keys), self._m, lambda: tuple(self._per_cylinder(self.params[k]) for k in keys))
-
-    def _token(self, m: int) -> tuple:
-        """What a check or an encoding depends on: ``m`` and the parameter values. Immutable numbers by
-        identity (cheap); arrays and lists by their contents, so that an array changed in place (a reused
-        buffer of samples) gives a new token instead of a stale encoding."""
-        return (m, tuple((k, _value_key(v)) for k, v in self.params.items()))
-
-    def _cached(self, what: tuple, m: int, make: Callable[[], Any]) -> Any:
-        """``make()`` once per ``what``, ``m`` and parameter set. The entry keeps the parameter
-        objects alive, so the ids in its key cannot be taken by other objects while it exists."""
-        store = self.__dict__.setdefault("_cache", {})
-        key = (what, self._token(m))
-        hit = store.get(key)
+        """``params[k]`` per cylinder, for ``keys``; kept by a bound input (the reference engine asks at every RHS)."""
+        if not self._bound:
+            return tuple(self._per_cylinder(self._params[k]) for k in keys)
+        hit = self._memo.get(keys)
         if hit is None:
-            if len(store) > 16:
-                store.clear()
-            hit = store[key] = (tuple(self.params.values()), make())
-        return hit[1]
+            hit = self._memo[keys] = tuple(self._per_cylinder(self._params[k]) for k in keys)
+        return hit
+
+    def value_key(self) -> tuple | None:
+        """A hashable image of the input: its class, kind and numbers, by value (equal for an equal input
+        built afresh, new after an in-place change of one of its arrays). None for a class that may keep
+        state outside ``params`` (a user's subclass): such an input cannot be compared by value."""
+        if type(self).__dict__.get("_by_value") is not True:
+            return None
+        return (type(self), self.kind, tuple(self._params), *map(_number_key, self._params.values()))
+
+    def bound(self, m: int) -> "Input":
+        """A checked copy for ``m`` cylinders (or channels), with its own read-only copy of the numbers: later
+        changes to the caller's arrays do not reach it. Raises SimulationError naming a bad parameter."""
+        if self._bound and self._m == m:
+            return self
+        new = copy.copy(self)
+        new._params = {k: _own_copy(v) for k, v in self._params.items()}
+        new._m, new._bound, new._memo = m, True, {}
+        new._check(m)
+        return new
 
     def check(self, m: int) -> "Input":
-        """Validate against ``m`` cylinders; returns self. Raises SimulationError."""
-        self._cached(("check",), m, lambda: self._check(m))   # every simulate call checks its input again
-        self._m = m
-        return self
+        """:meth:`bound`: validate against ``m`` cylinders; returns the bound copy (this input is not changed)."""
+        return self.bound(m)
 
     def encoded(self, m: int) -> tuple[int, int, np.ndarray]:
-        """:meth:`encode`, computed once per ``m`` and parameter set (read-only data)."""
-        def make():
-            kind, n, data = self.encode(m)
+        """:meth:`encode` of the input bound to ``m`` (read-only data), kept by the bound copy."""
+        b = self.bound(m)
+        hit = b._memo.get("encoded")
+        if hit is None:
+            kind, n, data = b.encode(m)
             data = np.ascontiguousarray(data, dtype=float)
             data.flags.writeable = False
-            return kind, n, data
-
-        hit = self._cached(("encode",), m, make)
-        self._m = m
+            hit = b._memo["encoded"] = (kind, n, data)
         return hit
 
     def snapshot(self) -> "Input":
-        """A copy whose parameters later changes to this input do not reach (a lazy trajectory keeps one)."""
+        """An input whose numbers later changes to the caller's arrays do not reach: a bound input itself, else a
+        copy with its own arrays."""
+        if self._bound:
+            return self
         new = copy.copy(self)
-        # arrays copied: a later in-place change to the caller's array must not reach the snapshot
-        new.params = {k: (np.array(v, dtype=float) if isinstance(v, (np.ndarray, list)) else v)
-                      for k, v in self.params.items()}
-        # One cache for both: it is keyed by the parameter values (_token), so its entries hold for the copy, and a
-        # later change to this input gives new keys. A hot path: every hp.simulate runs its snapshot, and the next
-        # call's snapshot finds the encoding made.
-        new._cache = self.__dict__.setdefault("_cache", {})
+        new._params = {k: _own_copy(v) for k, v in self._params.items()}
+        new._memo = {}
         return new
 
     def _check(self, m: int) -> None:
-        for key, val in self.params.items():
+        for key, val in self._params.items():
             arr = np.asarray(val, dtype=float)
             if not np.all(np.isfinite(arr)):
                 raise SimulationError(f"input {self.kind}: `{key}` must be finite, got {val!r}.")
@@ -157,10 +203,9 @@ class Input:
                     f"input {self.kind}: `{key}` has {arr.shape[0]} entries but the robot has {m} cylinders; "
                     "give one value per cylinder or a single shared value."
                 )
-        self._m = m
 
     def __repr__(self) -> str:
-        return f"{type(self).__name__}({self.params})"
+        return f"{type(self).__name__}({self._params})"
 
 
 class Zero(Input):
@@ -168,14 +213,11 @@ class Zero(Input):
 
     kind = "zero"
     code = 0
+    _by_value = True
 
     def __init__(self, m: int = 1) -> None:
         super().__init__()
         self._m = m
-
-    def check(self, m: int) -> "Input":
-        self._m = m
-        return self
 
     def evaluate(self, xp, t):
         return 0.0 * t + xp.const(np.zeros(self._m))
@@ -189,11 +231,12 @@ class Sine(Input):
 
     kind = "sine"
     code = 1
+    _by_value = True
 
     def __init__(self, amplitude, frequency, phase=0.0, offset=0.0) -> None:
         super().__init__()
-        self.params = {"amplitude": amplitude, "frequency": frequency, "phase": phase, "offset": offset}
-        for k, v in self.params.items():
+        self._params = {"amplitude": amplitude, "frequency": frequency, "phase": phase, "offset": offset}
+        for k, v in self._params.items():
             _numbers(v, k, "sine")
 
     def evaluate(self, xp, t):
@@ -201,8 +244,7 @@ class Sine(Input):
         return off + a * xp.sin(2.0 * xp.pi * f * t + ph)
 
     def encode(self, m: int):
-        self._m = m
-        return self.code, 0, np.concatenate([self._per_cylinder(self.params[k])
+        return self.code, 0, np.concatenate([self._per_cylinder(self._params[k], m)
                                              for k in ("amplitude", "frequency", "phase", "offset")])
 
 
@@ -211,10 +253,11 @@ class Step(Input):
 
     kind = "step"
     code = 2
+    _by_value = True
 
     def __init__(self, amplitude, t0: float = 0.0) -> None:
         super().__init__()
-        self.params = {"amplitude": amplitude, "t0": t0}
+        self._params = {"amplitude": amplitude, "t0": t0}
         _numbers(amplitude, "amplitude", "step")
         _numbers(t0, "t0", "step", scalar=True)
 
@@ -223,9 +266,8 @@ class Step(Input):
         return xp.where(t >= t0, a, 0.0 * a)
 
     def encode(self, m: int):
-        self._m = m
-        return self.code, 0, np.concatenate([self._per_cylinder(self.params["amplitude"]),
-                                             self._per_cylinder(self.params["t0"])])
+        return self.code, 0, np.concatenate([self._per_cylinder(self._params["amplitude"], m),
+                                             self._per_cylinder(self._params["t0"], m)])
 
 
 class Sampled(Input):
@@ -239,6 +281,8 @@ class Sampled(Input):
         Piecewise-constant (zero-order hold) instead of linear interpolation.
     Outside [t_0, t_K−1] the end values are held.
     """
+
+    _by_value = True
 
     def __init__(self, t, u, hold: bool = False) -> None:
         super().__init__()
@@ -257,14 +301,23 @@ class Sampled(Input):
             raise SimulationError("sampled input: `t` must be strictly increasing.")
         self.kind = "piecewise_constant" if hold else "sampled"
         self.code = 4 if hold else 3
-        self.t, self.u, self.hold = t, u, hold
-        self.params = {"t": t, "u": u}
+        self.hold = hold
+        self._params = {"t": t, "u": u}
 
-    def check(self, m: int) -> "Input":
-        super().check(m)
+    @property
+    def t(self) -> np.ndarray:
+        """(K,) sample times [s]."""
+        return self._params["t"]
+
+    @property
+    def u(self) -> np.ndarray:
+        """(K, 1) or (K, m) samples [m]."""
+        return self._params["u"]
+
+    def _check(self, m: int) -> None:
+        super()._check(m)
         if self.u.shape[1] not in (1, m):
             raise SimulationError(f"sampled input: `u` has {self.u.shape[1]} columns, the robot has {m} cylinders.")
-        return self
 
     def evaluate(self, xp, t):
         ts = self.t
@@ -292,7 +345,6 @@ class Sampled(Input):
         return xp.stack(out)
 
     def encode(self, m: int):
-        self._m = m
         u = np.broadcast_to(self.u, (self.t.size, m))
         return self.code, self.t.size, np.concatenate([self.t, np.ascontiguousarray(u).ravel()])
 
@@ -313,11 +365,12 @@ class MinimumJerk(Input):
 
     kind = "minimum_jerk"
     code = 5
+    _by_value = True
 
     def __init__(self, start, final, t0, duration) -> None:
         super().__init__()
-        self.params = {"start": start, "final": final, "t0": t0, "duration": duration}
-        for k, v in self.params.items():
+        self._params = {"start": start, "final": final, "t0": t0, "duration": duration}
+        for k, v in self._params.items():
             _numbers(v, k, "minimum_jerk")
         if np.any(np.asarray(duration, dtype=float) < 0):
             raise SimulationError(f"minimum-jerk target: `duration` must be >= 0 s, got {duration!r}.")
@@ -327,16 +380,15 @@ class MinimumJerk(Input):
             raise SimulationError(f"minimum-jerk target: {m} columns asked for; it gives positions and rates "
                                   "(an even number, 2 per channel).")
         n = m // 2
-        for key, val in self.params.items():
+        for key, val in self._params.items():
             arr = np.asarray(val, dtype=float)
             if arr.ndim == 1 and arr.shape[0] not in (1, n):
                 raise SimulationError(f"minimum-jerk target: `{key}` has {arr.shape[0]} entries for {n} channels; "
                                       "give one value per channel or a single shared value.")
-        self._m = m
 
-    def _channel(self, key: str) -> np.ndarray:
-        n = self._m // 2
-        return np.broadcast_to(np.atleast_1d(np.asarray(self.params[key], dtype=float)), (n,)).copy()
+    def _channel(self, key: str, m: int | None = None) -> np.ndarray:
+        n = (self._m if m is None else m) // 2
+        return np.broadcast_to(np.atleast_1d(np.asarray(self._params[key], dtype=float)), (n,)).copy()
 
     def evaluate(self, xp, t):
         r0, r1, t0, T = (xp.const(self._channel(k)) for k in ("start", "final", "t0", "duration"))
@@ -350,8 +402,7 @@ class MinimumJerk(Input):
             np.broadcast_arrays(r0 + d * s, d * ds), axis=-1)
 
     def encode(self, m: int):
-        self._m = m
-        return self.code, 0, np.concatenate([self._channel(k) for k in ("start", "final", "t0", "duration")])
+        return self.code, 0, np.concatenate([self._channel(k, m) for k in ("start", "final", "t0", "duration")])
 
 
 class Callback(Input):
@@ -391,9 +442,12 @@ class Callback(Input):
     def values(self, t) -> np.ndarray:
         return np.array([np.broadcast_to(self(float(tk), None), (self._m,)) for tk in np.asarray(t, dtype=float)])
 
-    def check(self, m: int) -> "Input":
-        self._m = m
-        return self
+    def value_key(self) -> tuple:
+        """The function itself (by identity: what it computes cannot be compared)."""
+        return (Callback, "callable", self.fn, self._with_state)
+
+    def _check(self, m: int) -> None:
+        pass   # the function's values are checked as it runs
 
 
 def sine(amplitude, frequency, phase=0.0, offset=0.0) -> Sine:
@@ -439,16 +493,17 @@ def from_csv(path) -> Sampled:
 
 
 def as_input(obj: Any, m: int) -> Input:
-    """Normalise ``None`` / Input / callable / constant into a checked :class:`Input`."""
+    """Normalise ``None`` / Input / callable / constant into an :class:`Input` bound to ``m`` cylinders (a
+    checked copy: ``obj`` itself is not changed)."""
     if obj is None:
-        return Zero(m)
+        return Zero(m).bound(m)
     if isinstance(obj, Input):
-        return obj.check(m)
+        return obj.bound(m)
     if callable(obj):
-        return Callback(obj).check(m)
+        return Callback(obj).bound(m)
     arr = np.asarray(obj, dtype=float) if not isinstance(obj, str) else None
     if arr is not None and arr.ndim <= 1:
-        return Step(arr, 0.0).check(m)
+        return Step(arr, 0.0).bound(m)
     raise SimulationError(
         "`inputs` must be None, a hydropin.inputs object (sine/step/sampled), a constant, or a callable u(t[, x]); "
         f"got {obj!r}."

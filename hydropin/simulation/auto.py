@@ -24,55 +24,40 @@ The constants below are calibrated by measurement (their comments give the numbe
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, fields, replace
 from typing import Any
 
 import numpy as np
 
+from hydropin.cache import Cache
 from hydropin.errors import OptionError
 from hydropin.physics.inputs import Input, MinimumJerk, Sampled, Sine, Step, Zero
 from hydropin.physics.plant.elements import element_scale
+from hydropin.simulation.auto_model import (  # noqa: F401  (the constants are this module's tables too)
+    FD_STEP,
+    RK4_SAFETY,
+    ROS23_ERROR_PER_RTOL,
+    ROS23_ERROR_PER_RTOL_RAD,
+    ROS23_RTOL_PER_OCTAVE,
+    ROS23_SAFETY,
+    ROS23_STEP_COST,
+    ROS23_STEPS,
+    ROS23_STEPS_RTOL,
+    STABILITY_MARGIN,
+    eig_many,
+    first_stable,
+    ladder_for,
+    rk4_error,
+    rk4_linear_error,
+    rk4_stable,
+    rtol_ladder,
+)
+from hydropin.simulation.options import check_accuracy
 
 __all__ = ["AutoChoice", "choose_method", "choose_methods", "linearise", "linearise_many", "rk4_linear_error",
-           "input_components"]
-
-# The cost rule (below) puts the RK4/ROS23 crossover on paper_2dof (ρ ≈ 1.4e3–2.5e3 rad/s) at accuracy
-# 1e-6 at ω_in ≈ ρ/50 (measured: 3 Hz ROS23 215 steps against RK4 800, 10 Hz ROS23 496 against 800);
-# the rule itself compares step counts, not that ratio.
-#: RK4 steps are kept this far inside the stability region: |R(hλ / margin)| ≤ 1 for every λ.
-STABILITY_MARGIN = 0.8
-#: The RK4 step is chosen for a predicted error ≤ accuracy / RK4_SAFETY. The estimate is an upper
-#: bound of the linear error (1.0–2.7x the exact linear error, which matches paper_2dof to 15 %: 3.5e-7
-#: against a measured 3.0e-7 at 300 Hz, dt 1e-3); the margin covers what linearisation misses: on
-#: excavator_3dof at 300 Hz the valves' kink at u = 0 rectifies the sine into a drift whose RK4 error
-#: grows with t (4.4x the linear error after 1 s at 5e-5 m amplitude, 1.9x at 5e-6 m).
-RK4_SAFETY = 1.5
-#: Measured max err_q / rtol of ROS23 (default atol = rtol × scale) over paper_2dof designs and inputs.
-ROS23_ERROR_PER_RTOL = 0.11
-#: ... plus this much per rad of predicted q range (larger motions accumulate more): measured
-#: err/rtol 0.07–0.10 on paper_2dof (q ranges 4e-4–6e-3 rad), 0.41–3.1 on excavator_3dof (0.02–0.8 rad).
-ROS23_ERROR_PER_RTOL_RAD = 4.0
-#: rtol is chosen for a predicted error of accuracy / ROS23_SAFETY.
-ROS23_SAFETY = 3.0
-#: ROS23 steps over a run of ``ω_in T`` input radians at rtol ROS23_STEPS_RTOL: ROS23_STEPS (ω_in T)^(2/3),
-#: scaling as rtol^(-1/3) (third order). Fitted on paper_2dof, rtol 4.5e-6, 1 s, 1–300 Hz:
-#: 95, 215, 496, 1024, 2590, 3901 steps at 1, 3, 10, 30, 100, 300 Hz (26–35 × (ω T)^(2/3)).
-ROS23_STEPS = 30.0
-ROS23_STEPS_RTOL = 4.5e-6
-#: ROS23 tolerances are rounded down to a ladder of this many values per factor 2: the designs of a
-#: batch share a few tolerances, so each runs at its own choice, as it would alone (``simulate_batch``),
-#: at most 16 % tighter than the formula (2^(1/4)), about 6 % more steps (ROS23 steps ∝ rtol^(-1/3)).
-ROS23_RTOL_PER_OCTAVE = 4
-#: Cost of a ROS23 step in RK4 steps (paper_2dof, nx = 8: 1.6–1.7 µs against 0.55 µs).
-ROS23_STEP_COST = 3.0
-#: Step-count mantissas of the RK4 ladder: n = mantissa × 10^k steps over the run.
-_LADDER_MANTISSAS = (1.0, 1.25, 1.6, 2.0, 2.5, 3.2, 4.0, 5.0, 6.4, 8.0)
-#: Time samples (log-spaced step indices) at which the transient error is evaluated.
-_TRANSIENT_SAMPLES = 12
-#: Central-difference step relative to each component's scale (optimal ~ eps^(1/3) of the RHS).
-_FD_STEP = 1e-6
-
+           "input_components", "auto_groups"]
 
 @dataclass(frozen=True)
 class AutoChoice:
@@ -106,23 +91,11 @@ class AutoChoice:
 
     def as_stats(self) -> dict[str, Any]:
         """The choice as ``{"auto_<field>": value}`` entries for a trajectory's stats."""
-        # Read on every auto run: the fields directly (asdict deep-copies, ~30 µs).
+        # the fields directly: asdict would deep-copy them
         return {f"auto_{f.name}": getattr(self, f.name) for f in fields(self)}
 
 
 # ---------------------------------------------------------------------------------------------- checks
-def _check_accuracy(accuracy) -> float:
-    ok = isinstance(accuracy, (int, float, np.integer, np.floating)) and not isinstance(accuracy, (bool, np.bool_))
-    val = float(accuracy) if ok else float("nan")
-    if not (val > 0 and np.isfinite(val)):
-        raise OptionError(
-            f"`accuracy` must be a positive finite number, the target max |q error| over the run in rad "
-            f"(e.g. 1e-6), got {accuracy!r}; pass accuracy=1e-6, or a fixed method with dt/rtol instead of "
-            "method='auto'."
-        )
-    return val
-
-
 def _check_duration(duration) -> float:
     ok = isinstance(duration, (int, float, np.integer, np.floating)) and not isinstance(duration, (bool, np.bool_))
     val = float(duration) if ok else float("nan")
@@ -139,11 +112,11 @@ class _Evaluator:
     Compiled: the derived-quantity evaluator of :mod:`hydropin.engines.compiled.derived` (its first
     output is the RHS), which a run reading its trajectory builds anyway, so ``method="auto"`` compiles
     nothing of its own; all rows, of every design of a batch, in one C call. Reference: the reference
-    RHS row by row (ms each).
+    RHS row by row (slow).
     """
 
     def __init__(self, robot, representation, compiled: bool = True) -> None:
-        self.robot = robot          # kept alive: the cache is keyed by id(robot)
+        self.robot = robot
         self.nu = robot.nu
         self._reference = representation
         self._compiled = compiled
@@ -156,7 +129,7 @@ class _Evaluator:
         return self._reference_rows(X, U, P)
 
     def _reference_rows(self, X, U, P) -> np.ndarray:
-        # The reference engine's RHS with a constant input per row (slow, ~ms each).
+        # The reference engine's RHS with a constant input per row.
         from hydropin.engines.reference import ReferenceRHS
 
         out = np.empty_like(X)
@@ -172,7 +145,7 @@ class _Plan:
     perturbation pattern (built once; a call then fills two arrays and makes one C call)."""
 
     def __init__(self, robot, representation, compiled: bool = True) -> None:
-        self.robot, self.representation = robot, representation   # kept alive: keyed by their ids
+        self.robot, self.representation = robot, representation
         self.evaluator = _Evaluator(robot, representation, compiled)
         nx, nu = robot.nx, self.evaluator.nu
         self.controlled = robot.controller is not None
@@ -183,7 +156,8 @@ class _Plan:
         self.sign = np.zeros((2 * n + 1, n))
         self.sign[1 + np.arange(n), np.arange(n)] = 1.0
         self.sign[1 + n + np.arange(n), np.arange(n)] = -1.0
-        self.memo: dict[tuple, AutoChoice] = {}
+        #: The choices made with this plan, by the numbers they depend on.
+        self.memo = Cache(f"simulation.auto.choices.{next(_NAMES)}", CHOICES_PER_PLAN)
 
     def steps(self, robot, representation) -> tuple[np.ndarray, np.ndarray]:
         """One design's scales of the FD steps: ``sx`` (nx,) (1 for q and v, the representation's and
@@ -198,20 +172,18 @@ class _Plan:
         """One design's input steps ``du`` (nu,) of :meth:`steps`."""
         lim = (np.asarray(representation.params.spool_limit, dtype=float) if robot.m and not self.controlled
                else np.ones(1))
-        return _FD_STEP * np.where(np.isfinite(lim), lim, 1e-3 if not self.controlled else 1.0) * np.ones(self.nu)
+        return FD_STEP * np.where(np.isfinite(lim), lim, 1e-3 if not self.controlled else 1.0) * np.ones(self.nu)
 
 
-_plans: dict[tuple[int, int], _Plan] = {}
+#: Plans kept (a sweep over many designs: the least recently used goes first), by robot and representation.
+_plans = Cache("simulation.auto.plans", 64)
+#: Choices one plan keeps.
+CHOICES_PER_PLAN = 4096
+_NAMES = itertools.count()
 
 
 def _plan(robot, representation, compiled: bool = True) -> _Plan:
-    key = (id(robot), id(representation), compiled)
-    plan = _plans.get(key)
-    if plan is None or plan.robot is not robot or plan.representation is not representation:
-        if len(_plans) > 64:        # a sweep over many designs: keep the cache bounded
-            _plans.clear()
-        plan = _plans[key] = _Plan(robot, representation, compiled)
-    return plan
+    return _plans.get((robot, representation, compiled), lambda: _Plan(robot, representation, compiled))
 
 
 def linearise(robot, representation, x0: np.ndarray, params: np.ndarray,
@@ -284,7 +256,7 @@ def linearise_many(robots, representations, X0: np.ndarray, P: np.ndarray, u0: n
     else:
         SX = np.asarray(scales, dtype=float).reshape(D, nx)
         DU = np.array([pl.input_steps(r, rep) for r, rep in zip(robots, representations)])
-    dx = _FD_STEP * np.maximum(SX, np.abs(X0))                        # (D, nx)
+    dx = FD_STEP * np.maximum(SX, np.abs(X0))                        # (D, nx)
     X = X0[:, None, :] + pl.sign[None, :, :nx] * dx[:, None, :]       # (D, 2n + 1, nx)
     U = np.zeros((D, 2 * n + 1, pl.nu))
     if m:
@@ -392,192 +364,6 @@ def _bandwidth(inputs: Input, m: int, duration: float) -> tuple[float, bool, str
                       "method= and dt=/rtol= explicitly, or use hp.inputs.sine/step/sampled.")
 
 
-# ------------------------------------------------------------------------------- RK4 on linear systems
-def rk4_linear_error(A: np.ndarray, G: np.ndarray, omega: np.ndarray, h, duration: float,
-                     rows: np.ndarray | None = None, *, exact: bool = False) -> np.ndarray:
-    """Predicted max error of fixed-step RK4 on ``x' = A x + Σ_k G[:, k] e^{iω_k t}``, ``x(0) = 0``.
-
-    Parameters
-    ----------
-    A : (n, n) array
-        Diagonalisable system matrix [1/s].
-    G : (n, K) complex array
-        Forcing amplitudes (a real forcing: conjugate pairs of columns at ±ω).
-    omega : (K,) array
-        Angular frequencies [rad/s]; 0 for a constant forcing.
-    h : float or (L,) array
-        Steps [s].
-    duration : float
-        Run length [s]; the error is maximised over steps n ≤ duration / h.
-    rows : (r,) int array, optional
-        Components whose error is wanted (default all).
-    exact : bool
-        False (the fast estimate): steady-state amplitude plus the transient's maximum over
-        log-spaced step indices, summed over modes by magnitude (an upper bound up to the sampling of
-        n). True: the error at every step, its exact maximum (O(n) memory; for tests).
-
-    Returns
-    -------
-    (L, r) array
-        max_n |x_RK4(nh) − x(nh)| per step size and component (same units as x).
-
-    Notes
-    -----
-    In the eigenbasis ``A = V Λ V⁻¹`` every mode j and forcing k is scalar: the exact solution is
-    ``Z e^{iωt} − Z e^{λt}`` with ``Z = g / (iω − λ)``; RK4 gives ``Z_d e^{iωt_n} − Z_d R^n`` with
-    ``Z_d = N g / (e^{iωh} − R)``. RK4 keeps equilibria of a constant forcing exactly, so at ω = 0
-    ``Z_d = Z``, and a mode with λ = 0 under constant forcing (a polynomial) has no error.
-    """
-    lam, V, Vinv = _eig_many(np.asarray(A, dtype=float)[None])
-    h = np.atleast_1d(np.asarray(h, dtype=float))
-    G = np.asarray(G, dtype=complex)[None]
-    return _rk4_error(lam, V, Vinv, G, omega, h[None], duration, rows, exact=exact)[0]
-
-
-def _rk4_error(lam, V, Vinv, G, omega, h, duration, rows, *, exact: bool) -> np.ndarray:
-    """:func:`rk4_linear_error` for D designs with their eigendecompositions ``A_d = V_d diag(lam_d) V_d⁻¹``.
-
-    Shapes: lam (D, J), V (D, n, J), Vinv (D, J, n), G (D, n, K), omega (K,), h (D, L) (each
-    design its own steps); returns (D, L, r).
-    """
-    # Written for small arrays (L ≤ 8 steps, J = nx modes, K forcing terms) of many designs at once:
-    # the cost is the number of numpy calls, so it is one set of calls for the whole batch.
-    with np.errstate(all="ignore"):
-        return _rk4_error_body(lam, V, Vinv, G, omega, h, duration, rows, exact)
-
-
-def _rk4_error_body(lam, V, Vinv, G, omega, h, duration, rows, exact):
-    Gm = Vinv @ G                                                      # (D, J, K) modal forcing
-    rows = np.arange(V.shape[1]) if rows is None else np.asarray(rows)
-    Vr = V[:, rows]                                                    # (D, r, J)
-    omega = np.asarray(omega, dtype=float)
-    mu = h[:, :, None] * lam[:, None, :]                               # (D, L, J)
-    s = np.exp(0.5j * h[:, :, None] * omega)                           # (D, L, K) = e^{iωh/2}
-    R = 1.0 + mu * (1.0 + mu * (0.5 + mu * (1.0 / 6.0 + mu / 24.0)))  # RK4 growth factor
-    m4 = mu[..., None]
-    s4 = s[:, :, None, :]
-    # RK4's forcing factor N for z' = λz + g e^{iωt} (stages at t, t + h/2, t + h/2, t + h):
-    # N = h/6 [1 + 4s + s² + μ(1 + 2s) + μ²(1 + s)/2 + μ³/4]  (h φ₁(μ) truncated at s = 1).
-    N = (h / 6.0)[:, :, None, None] * (1.0 + s4 * (4.0 + s4) + m4 * (1.0 + 2.0 * s4 + m4 * (0.5 + 0.5 * s4
-                                                                                           + 0.25 * m4)))
-    rho = np.maximum(np.abs(lam).max(axis=1), 1e-300)                  # (D,)
-    den = 1j * omega - lam[:, :, None]                                 # (D, J, K)
-    deg = np.abs(den) <= 1e-12 * np.maximum(rho, np.abs(omega).max(initial=0.0))[:, None, None]
-    den[deg] = np.inf                                                  # λ = 0 under constant forcing: no error
-    Ze = Gm / den                                                      # (D, J, K)
-    Zd = N * (Ze * den)[:, None] / (s4 * s4 - R[..., None])            # (D, L, J, K)
-    Zd[np.broadcast_to(deg[:, None], Zd.shape)] = 0.0
-    static = omega == 0.0
-    Zd[..., static] = Ze[:, None][..., static]                         # exact equilibria (see Notes)
-    steady = Vr[:, None] @ (Zd - Ze[:, None])                          # (D, L, r, K)
-    ce = Ze.sum(axis=2)                                                # (D, J) −coefficient of e^{λt}
-    cd = Zd.sum(axis=3)                                                # (D, L, J) −coefficient of R^n
-    n_max = np.maximum(np.floor(duration / h * (1 + 1e-12)), 1.0)      # (D, L)
-    logR = np.log(R.astype(complex))
-    if exact:
-        out = np.empty(h.shape + (rows.size,))
-        for d, i in np.ndindex(*h.shape):
-            n = np.arange(int(n_max[d, i]) + 1, dtype=float)
-            e = (steady[d, i] @ np.exp(1j * np.multiply.outer(omega, n * h[d, i]))
-                 + Vr[d] @ (ce[d][:, None] * np.exp(np.multiply.outer(mu[d, i], n))
-                            - cd[d, i][:, None] * np.exp(np.multiply.outer(logR[d, i], n))))
-            out[d, i] = np.abs(e.real).max(axis=1)
-        return out
-    n = np.round(np.exp(np.log(n_max)[..., None] * _GRID))[:, :, None, :]   # (D, L, 1, S) log-spaced step indices
-    T = ce[:, None, :, None] * np.exp(m4 * n) - cd[..., None] * np.exp(logR[..., None] * n)   # (D, L, J, S)
-    # Modes slower than 1e-6 ρ (valves closed: the chambers' pressure levels, a near-defective
-    # cluster of λ ≈ 0) have large modal amplitudes that cancel in q: summed exactly. The others
-    # oscillate within a sample spacing, so each conjugate pair counts by its envelope 2|V T|.
-    slow = (np.abs(lam) <= 1e-6 * rho[:, None])[:, None, :, None]      # (D, 1, J, 1)
-    Vd = Vr[:, None]
-    trans = (np.abs((Vd @ np.where(slow, T, 0.0)).real)
-             + np.abs(Vd) @ np.abs(np.where(slow, 0.0, T))).max(axis=3)   # (D, L, r)
-    est = np.abs(steady).sum(axis=3) + trans
-    est[~np.isfinite(est)] = np.inf
-    return est
-
-
-_GRID = np.linspace(0.0, 1.0, _TRANSIENT_SAMPLES)
-
-
-def _ladder(duration: float) -> np.ndarray:
-    """Candidate RK4 steps [s], largest first: ``duration / n`` for n = mantissa × 10^k ≥ 1."""
-    n = np.sort(np.outer(10.0 ** np.arange(0, 9), _LADDER_MANTISSAS).ravel())
-    return duration / n
-
-
-_LADDER_CACHE: dict[float, np.ndarray] = {}
-
-
-def _stable(h: np.ndarray, lam: np.ndarray) -> np.ndarray:
-    """(D, L) bool: RK4 at the steps h (D, L), with the margin, does not amplify any mode of lam (D, J)
-    more than the ODE does."""
-    mu = h[:, :, None] * lam[:, None, :] / STABILITY_MARGIN
-    R = 1.0 + mu * (1.0 + mu * (0.5 + mu * (1.0 / 6.0 + mu / 24.0)))
-    # A linearisation that grows (Re λ > 0, e.g. a load past its balance) may grow as fast as the ODE.
-    bound = np.maximum(1.0, np.exp(np.minimum(mu.real, 700.0))) * (1.0 + 1e-9)
-    return np.all(np.abs(R) <= bound, axis=2)
-
-
-def _eig_many(A: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Eigenvalues (D, n), eigenvector matrices V (D, n, n) and V⁻¹ (D, n, n) of A (D, n, n), complex.
-
-    A defective A (a Jordan block: e.g. λ = 0 twice with one eigenvector, a joint without
-    stiffness) has no eigenbasis; its zero block is split by a diagonal perturbation of 1e-9 ρ
-    (distinct per component), which moves the RK4 error by a relative O(1e-9 ρ t) and makes V
-    invertible (the slow cluster's large modal amplitudes are summed exactly, see _rk4_error).
-    """
-    lam, V = (a.astype(complex) for a in np.linalg.eig(A))
-    Vinv = np.empty_like(V)
-    ok = np.zeros(A.shape[0], bool)
-    try:
-        Vinv = np.linalg.inv(V)
-        # the 1-norm condition number from the inverse needed anyway (cheaper than cond's SVD)
-        ok = np.abs(V).sum(axis=1).max(axis=1) * np.abs(Vinv).sum(axis=1).max(axis=1) < 1e12
-    except np.linalg.LinAlgError:   # one singular V in the stack: each design on its own
-        for d in range(A.shape[0]):
-            try:
-                Vinv[d] = np.linalg.inv(V[d])
-                ok[d] = np.abs(V[d]).sum(axis=0).max() * np.abs(Vinv[d]).sum(axis=0).max() < 1e12
-            except np.linalg.LinAlgError:
-                pass
-    for d in np.flatnonzero(~ok):
-        rho = max(float(np.abs(lam[d]).max()), 1.0)
-        split = -1e-9 * rho * np.linspace(1.0, 2.0, A.shape[1])
-        lam_d, V_d = np.linalg.eig(A[d] + np.diag(split))
-        lam[d], V[d], Vinv[d] = lam_d, V_d, np.linalg.inv(V_d)
-    return lam, V, Vinv
-
-
-def _ladder_for(duration: float) -> np.ndarray:
-    ladder = _LADDER_CACHE.get(duration)
-    if ladder is None:
-        ladder = _LADDER_CACHE[duration] = _ladder(duration)
-    return ladder
-
-
-def _first_stable(ladder: np.ndarray, lam: np.ndarray) -> np.ndarray:
-    """(D,) index of each design's largest stable ladder step (``ladder.size`` if none is).
-
-    RK4's stability region lies inside |hλ| < 2.9, so only the ladder from ``2.9 · margin / ρ``
-    down is tested (a dozen entries per round, not the whole ladder).
-    """
-    rho = np.abs(lam).max(axis=1, initial=0.0)
-    with np.errstate(divide="ignore"):
-        start = np.where(rho == 0.0, 0, np.searchsorted(-ladder, -2.9 * STABILITY_MARGIN / rho))
-    out = np.full(lam.shape[0], ladder.size)
-    todo = np.flatnonzero(start < ladder.size)
-    padded = np.concatenate([ladder, np.full(12, ladder[-1])])
-    while todo.size:
-        idx = start[todo, None] + np.arange(12)
-        ok = _stable(padded[idx], lam[todo]) & (idx < ladder.size)
-        hit = ok.any(axis=1)
-        out[todo[hit]] = idx[hit, np.argmax(ok[hit], axis=1)]
-        start[todo] += 12
-        todo = todo[~hit & (start[todo] < ladder.size)]
-    return out
-
-
 def choose_method(robot, representation, x0: np.ndarray, params: np.ndarray, inputs, duration: float,
                   accuracy: float = 1e-6, engine: str = "compiled") -> AutoChoice:
     """Pick the integrator and its step (RK4) or tolerance (ROS23) for a run.
@@ -629,7 +415,7 @@ def choose_methods(robots, representations, X0: np.ndarray, P: np.ndarray, input
 
     The same choices as one :func:`choose_method` call per design (``tests/test_auto.py`` compares
     them), from one C call for every design's linearisation, stacked eigendecompositions and the RK4
-    error model evaluated for all designs together: about 0.1 ms per design instead of 0.6 ms.
+    error model evaluated for all designs together (docs/speed.md §2 has the timings).
 
     Parameters
     ----------
@@ -651,13 +437,12 @@ def choose_methods(robots, representations, X0: np.ndarray, P: np.ndarray, input
     """
     from hydropin.physics.inputs import as_input
 
-    accuracy = _check_accuracy(accuracy)
+    accuracy = check_accuracy(accuracy)
     duration = _check_duration(duration)
     robot = robots[0]
     # Under a controller the input is its targets and their rates (the closed loop is in the linearisation).
     m = robot.nu if robot.controller is not None else robot.m
-    # An Input already checked for this robot is used as is (check() re-validates every parameter).
-    inp = inputs if isinstance(inputs, Input) and inputs.m == m else as_input(inputs, m)
+    inp = as_input(inputs, m)   # an input bound to this robot already is used as is
     compiled = engine == "compiled"
     X0, P = np.asarray(X0, dtype=float), np.asarray(P, dtype=float)
     # The choice is a function of these numbers only: a repeated call (a batch of runs of one
@@ -665,11 +450,9 @@ def choose_methods(robots, representations, X0: np.ndarray, P: np.ndarray, input
     pl = _plan(robot, representations[0], compiled)
     tail = (_input_key(inp), duration, accuracy)
     keys = [(x.tobytes(), p.tobytes(), *tail) for x, p in zip(X0, P)]
-    out: list = [pl.memo.get(k) for k in keys]
+    out: list = [pl.memo.peek(k) for k in keys]
     todo = [d for d, c in enumerate(out) if c is None]
     if todo:
-        if len(pl.memo) + len(todo) > 4096:
-            pl.memo.clear()
         omega_in, jumps, what = _bandwidth(inp, m, duration)
         if isinstance(inp, Sine):
             u0, omega, c = input_components(inp, m)
@@ -680,7 +463,7 @@ def choose_methods(robots, representations, X0: np.ndarray, P: np.ndarray, input
                       u0, omega, c, omega_in, jumps, what, duration, accuracy, compiled,
                       None if scales is None else np.asarray(scales, dtype=float)[todo])
         for d, choice in zip(todo, new):
-            out[d] = pl.memo[keys[d]] = choice
+            out[d] = pl.memo.get(keys[d], lambda c=choice: c)
     return out
 
 
@@ -688,20 +471,15 @@ def _input_key(inp: Input) -> tuple:
     return (inp.kind, *(np.asarray(v, dtype=float).tobytes() for v in inp.params.values()))
 
 
-def _rtol_ladder(rtol: np.ndarray) -> np.ndarray:
-    """``rtol`` rounded down to the ladder 2^(k / ROS23_RTOL_PER_OCTAVE), k an integer."""
-    return np.exp2(np.floor(np.log2(rtol) * ROS23_RTOL_PER_OCTAVE) / ROS23_RTOL_PER_OCTAVE)
-
-
 def _choose(robots, representations, X0, P, inp, u0, omega, c, omega_in, jumps, what, duration,
             accuracy, compiled: bool = True, scales=None) -> list[AutoChoice]:
     robot = robots[0]
     f0, A, B = linearise_many(robots, representations, X0, P, u0, compiled, scales)
-    lam, V, Vinv = _eig_many(A)
+    lam, V, Vinv = eig_many(A)
     rho = np.abs(lam).max(axis=1, initial=0.0)
     span = _q_span(robot, inp, lam, V, Vinv, f0, B, u0, omega, c, duration)
     per_rtol = ROS23_ERROR_PER_RTOL + ROS23_ERROR_PER_RTOL_RAD * span
-    rtol = _rtol_ladder(np.minimum(np.maximum(accuracy / (per_rtol * ROS23_SAFETY), 1e-13), 1e-3))
+    rtol = rtol_ladder(np.minimum(np.maximum(accuracy / (per_rtol * ROS23_SAFETY), 1e-13), 1e-3))
     D = len(robots)
     ros = [AutoChoice("ROS23", None, float(rtol[d]), float(per_rtol[d] * rtol[d]), "", float(rho[d]), omega_in)
            for d in range(D)]
@@ -714,8 +492,8 @@ def _choose(robots, representations, X0, P, inp, u0, omega, c, omega_in, jumps, 
     # Cost rule: RK4 when its steps cost less than ROS23's predicted ones (each ROS23 step costs
     # ROS23_STEP_COST RK4 steps: a Jacobian and an LU); ROS23's step count follows the input.
     n_ros = ROS23_STEPS * (omega_in * duration) ** (2.0 / 3.0) * (rtol / ROS23_STEPS_RTOL) ** (-1.0 / 3.0)
-    ladder = _ladder_for(duration)
-    first = _first_stable(ladder, lam)
+    ladder = ladder_for(duration)
+    first = first_stable(ladder, lam)
     n_rk4 = np.where(first < ladder.size, duration / ladder[np.minimum(first, ladder.size - 1)], math.inf)
     try_rk4 = np.flatnonzero(ROS23_STEP_COST * n_ros >= n_rk4)
     rk4 = dict(zip(try_rk4, _rk4_choices(robot, lam[try_rk4], V[try_rk4], Vinv[try_rk4], f0[try_rk4],
@@ -791,8 +569,8 @@ def _rk4_choices(robot, lam, V, Vinv, f0, B, omega, c, ladder, first, duration, 
         idx = i[todo, None] + np.arange(window)                           # (d, window)
         valid = idx < ladder.size
         h = padded[idx]
-        est = _rk4_error(lam[todo], V[todo], Vinv[todo], G[todo], omega, h, duration, rows, exact=False).max(axis=2)
-        ok = (est <= target) & _stable(h, lam[todo]) & valid
+        est = rk4_error(lam[todo], V[todo], Vinv[todo], G[todo], omega, h, duration, rows, exact=False).max(axis=2)
+        ok = (est <= target) & rk4_stable(h, lam[todo]) & valid
         hit = ok.any(axis=1)
         k = np.argmax(ok, axis=1)
         found[todo[hit]] = idx[hit, k[hit]]
@@ -816,3 +594,33 @@ def _rk4_choices(robot, lam, V, Vinv, f0, B, omega, c, ladder, first, duration, 
                f"rad/s): RK4 at the {limit}-limited step")
         out.append(AutoChoice("RK4", float(ladder[found[d]]), None, float(est_at[d]), why, float(rho[d]), omega_in))
     return out
+
+
+def auto_groups(choices: list, opts, target: float, eng) -> tuple[list, dict]:
+    """The runs of a ``method="auto"`` batch from every design's choice
+    (:func:`hydropin.simulation.auto.choose_methods`):
+    one per distinct choice, so every design runs as it would alone. RK4 steps and ROS23 tolerances come
+    from short ladders, so a few runs cover a batch (on the reference engine ROS23 runs as Radau).
+
+    Returns
+    -------
+    groups : list of (method, rtol, dt, positions)
+        The RK4 runs from the largest step down, then the ROS23 runs from the largest tolerance down;
+        ``positions`` index ``choices``.
+    stats : dict
+        The batch's ``auto_*`` entries; ``auto_groups`` lists the runs with their designs' positions.
+    """
+    by_choice: dict = {}
+    for k, c in enumerate(choices):
+        by_choice.setdefault((c.method == "RK4", c.dt or 0.0, c.rtol or 0.0), []).append(k)
+    groups = [("RK4", opts.rtol, dt, ks) if rk4 else ("ROS23" if "ROS23" in eng.methods else "Radau", rtol, None, ks)
+              for (rk4, dt, rtol), ks in sorted(by_choice.items(), reverse=True)]
+    n_rk4 = sum(len(ks) for m, _, _, ks in groups if m == "RK4")
+    runs = "; ".join(f"{len(ks)} {m} at " + (f"dt = {d:.3g} s" if d else f"rtol = {r:.3g}") for m, r, d, ks in groups)
+    stats = {"requested_method": "auto", "auto_accuracy": target,
+             "auto_error_estimate": max(c.error_estimate for c in choices),
+             "auto_methods": {"RK4": n_rk4, "ROS23": len(choices) - n_rk4},
+             "auto_reason": f"{n_rk4} of {len(choices)} designs chose RK4; each design runs at its own choice: {runs}",
+             "auto_groups": [{"method": m, "rtol": None if d else r, "dt": d, "designs": ks}
+                             for m, r, d, ks in groups]}
+    return groups, stats

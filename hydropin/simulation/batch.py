@@ -1,6 +1,6 @@
 """Batches of designs: N parameter sets of one robot topology in one compiled call.
 
-Step of the data flow: *simulate* (the optimisation workload). All designs share the Pinocchio
+The optimisation workload. All designs share the Pinocchio
 model and the compiled kernel; each design contributes one row of runtime parameters and one
 initial state. Without an executor the whole batch runs in one call into the compiled loop;
 with a ``concurrent.futures``-compatible executor (``ThreadPoolExecutor`` works in parallel
@@ -13,7 +13,6 @@ Results are stacked time-major per design: ``states`` is ``(B, N, nx)``.
 from __future__ import annotations
 
 import dataclasses
-import math
 import os
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -42,11 +41,20 @@ from hydropin.physics.schema import (
 )
 from hydropin.physics.xp import NUMPY
 from hydropin.results.derived import trajectory_from_states
-from hydropin.results.summary import SUMMARY_SCALARS, Summary, summarize
-from hydropin.results.validity import check_batch, states_problems
-from hydropin.simulation.simulate import default_atol, initial_vector, make_representation, prepare_run
+from hydropin.results.summary import summarize
+from hydropin.results.validity import check_batch
+from hydropin.simulation.batch_result import BatchResult
+from hydropin.simulation.options import SimOptions
+from hydropin.simulation.preparation import (
+    choose_engine,
+    default_atol,
+    initial_vector,
+    make_representation,
+    measured_channels,
+    prepare_run,
+)
 
-__all__ = ["BatchResult", "apply_design", "simulate_batch"]
+__all__ = ["BatchResult", "apply_design", "simulate_batch", "run_batch"]
 
 #: A points-only variant's fields that are its base's own objects (all but the cylinders and their numbers).
 _SHARED_FIELDS = tuple(f.name for f in dataclasses.fields(Robot) if f.name not in ("cylinders", "params"))
@@ -93,127 +101,6 @@ def apply_design(robot, design) -> Any:
         else:
             table["cylinders"].append({"name": robot.cylinders[robot.cylinder_index(key)].name, **changes})
     return robot.with_design(table)
-
-
-@dataclass
-class BatchResult:
-    """Stacked results of a batch of designs.
-
-    Attributes
-    ----------
-    t : (N,) array [s]
-        Output times (shared by all designs).
-    states : (B, N, nx) array
-        State vectors ``[q, v, h1, h2]`` of ``representation`` (NaN rows for failed designs when
-        ``on_failure="nan"``); (B, 0, nx) with ``keep="summary"``.
-    representation : str
-    robots : list of Robot
-        The design variants, in order.
-    summary_table : (B, W, len(WATCH_STATS)) array or None
-        The loop's reductions (:mod:`hydropin.results.summary`); see :attr:`summaries`.
-    rhs_count, steps, rejected_steps, status : (B,) int arrays
-        Per-design integrator statistics; status 0 = ok, -1 max_steps reached, -2 step size
-        underflow, -3 non-finite state, -6 a piston left its stroke.
-    t_stop : (B,) float array [s]
-        Time each design reached (``duration`` unless it failed).
-    failures : list of (str or None)
-        Per design: None if it finished, else the message a single run would raise (what
-        failed, when, which cylinder, and the fix); states after ``t_stop`` are NaN.
-    stats : dict
-        Batch-level: wall_time [s] (kernel calls only), setup_time [s], method, engine, chunks.
-    """
-
-    t: np.ndarray
-    states: np.ndarray
-    representation: str
-    robots: list
-    rhs_count: np.ndarray
-    steps: np.ndarray
-    rejected_steps: np.ndarray
-    status: np.ndarray
-    t_stop: np.ndarray | None = None
-    failures: list = field(default_factory=list)
-    stats: dict = field(default_factory=dict)
-    summary_table: np.ndarray | None = None
-    _options: dict = field(default_factory=dict, repr=False)
-
-    def __len__(self) -> int:
-        return self.states.shape[0]
-
-    @property
-    def summaries(self) -> list:
-        """Per design, its :class:`~hydropin.results.summary.Summary` (None for a failed design).
-
-        Full level (forces, flows, supply energy, endpoint force) with ``keep="summary"``, else the
-        check level the loop reduced for the validity warnings (None entries without it).
-        """
-        tab = self.summary_table
-        if tab is None:
-            return [None] * len(self)
-        return [Summary(r, tab[b], self.t) if self.status[b] == 0 and np.isfinite(tab[b, 0, 0]) else None
-                for b, r in enumerate(self.robots)]
-
-    def summary(self, name: str) -> np.ndarray:
-        """One objective scalar of :class:`~hydropin.results.summary.Summary` for every design, (B,) or (B, m)
-        (NaN for failed designs), e.g. ``result.summary("peak_pressure")``."""
-        if name not in SUMMARY_SCALARS:
-            raise OptionError(f"unknown summary scalar {name!r}; choose one of {list(SUMMARY_SCALARS)} "
-                              "(or read result.summaries[b][quantity] for any watched quantity).")
-        vals = [None if s is None else getattr(s, name) for s in self.summaries]
-        ref = next((np.asarray(v, float) for v in vals if v is not None), np.array(np.nan))
-        return np.array([np.full(ref.shape, np.nan) if v is None else np.asarray(v, float) for v in vals])
-
-    @property
-    def q(self) -> np.ndarray:
-        """(B, N, nq) joint positions."""
-        nq = self.robots[0].nq
-        return self.states[:, :, :nq]
-
-    @property
-    def v(self) -> np.ndarray:
-        """(B, N, nv) joint velocities."""
-        r = self.robots[0]
-        return self.states[:, :, r.nq:r.nq + r.nv]
-
-    @property
-    def ok(self) -> np.ndarray:
-        """(B,) bool: designs that finished."""
-        return self.status == 0
-
-    def _rep(self, i: int):
-        return make_representation(self.robots[i], self._options.get("rep", self.representation),
-                                   self._options.get("casimir_reference", "mid"))
-
-    def pressures(self, i: int) -> tuple[np.ndarray, np.ndarray]:
-        """(p_cap, p_head), each (N, m) [Pa], of design ``i`` (computed from its states)."""
-        robot = self.robots[i]
-        rep = self._rep(i)
-        n, m = robot.nq + robot.nv, robot.m
-        X = self.states[i]
-        out = [rep.pressures_from_state(robot, x[:robot.nq], x[n:n + m], x[n + m:n + 2 * m]) for x in X]
-        return np.array([o[0] for o in out]), np.array([o[1] for o in out])
-
-    def rerun_findings(self, i: int) -> list:
-        """The validity findings of design ``i`` from a rerun that keeps its samples (a batch run with
-        ``keep="summary"`` has none to look at); :func:`hydropin.results.validity.states_problems`."""
-        run = self._options["rerun"]
-        g, j, k = run["index"][i]       # design i ran in run g, as its j-th design, the k-th valid one
-        opts = dataclasses.replace(run["runs"][g], watch=None, keep_states=True, atol=run["runs"][g].atol[j])
-        robot, rep = self.robots[i], self._rep(i)
-        raw = get_engine(run["engine"]).run(robot, rep, run["X0"][k][None], run["P"][k][None], opts)
-        return states_problems(robot, rep, self.t, raw.X[0])
-
-    def trajectory(self, i: int):
-        """The full :class:`hydropin.Trajectory` (derived quantities) of design ``i``."""
-        run = self._options.get("rerun")
-        method = (run["runs"][run["index"][i][0]].method if run and i in run["index"]
-                  else self.stats.get("method"))
-        stats = {"engine": self.stats.get("engine"), "method": method,
-                 "representation": self.representation, "rhs_count": int(self.rhs_count[i]),
-                 "steps": int(self.steps[i]), "batch_index": i}
-        return trajectory_from_states(self.robots[i], self.t, self.states[i], representation=self._rep(i),
-                                      inputs=self._options.get("inputs"), stats=stats,
-                                      external_force=self._options.get("external_force"))
 
 
 def _x0_items(x0, B: int, nx: int, initial_representation: str) -> list:
@@ -531,15 +418,11 @@ def _robots_of(parts: list, base) -> list:
     return [r if not p.shipped else _from_delta(base, r) for p in parts for r in p.robots]
 
 
-def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, inputs=None,
-                   representation: str = "pressure", method: str = "RK45", rtol: float = 1e-8, atol=None,
-                   t_eval=None, dt: float | None = None, executor=None, chunks: int | None = None,
-                   initial_representation: str = "pressure", casimir_reference: str = "mid",
-                   external_force=None, max_step: float = np.inf, max_steps: int = 50_000_000,
-                   on_failure: str = "raise", compiler: str | None = None, engine: str = "compiled",
-                   max_wall_time: float = math.inf, warn: bool = True, keep: str = "states",
-                   accuracy: float | None = None, controller=None, environment=None) -> BatchResult:
-    """Simulate many designs of one robot topology with the compiled engine.
+def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, inputs=None, executor=None,
+                   chunks: int | None = None, on_failure: str = "raise", keep: str = "states", controller=None,
+                   environment=None, external_force=None, options: SimOptions | None = None,
+                   **option_values) -> BatchResult:
+    """Simulate many designs of one robot topology: ``hp.Simulator(robot, options).run_batch(designs, ...)``.
 
     Parameters
     ----------
@@ -554,30 +437,12 @@ def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, 
     duration : float [s]
     inputs : hydropin.inputs.Input or None
         One input shared by all designs (sine, step, sampled, piecewise_constant).
-    representation, method, rtol, atol, dt, max_step, max_steps, max_wall_time, accuracy :
-        As :func:`hydropin.simulation.simulate`. ``method="auto"`` chooses per design, and every design runs at
-        its own choice: its row is its single ``hp.simulate(method="auto")`` run, bit for bit, whatever
-        the other designs are (one engine call per distinct choice; steps and tolerances come from short
-        ladders). ``stats["auto_groups"]`` lists the runs and their designs; ``stats["dt"]`` is the
-        smallest RK4 step and ``stats["rtol"]`` the smallest ROS23 tolerance.
-    engine : {"compiled", "reference"}
-        The compiled engine runs the whole batch in one call per chunk; the reference engine
-        loops over the designs in Python (slow; the ground truth).
-    t_eval : (N,) array [s], optional
-        Output times shared by all designs; default 101 evenly spaced samples of [0, duration].
     executor : concurrent.futures.Executor-like, optional
         Anything with ``map(fn, iterable)``; the batch is split into ``chunks`` parts
         (default: the executor's worker count, else ``os.cpu_count()``).
     on_failure : {"raise", "nan"}
         Raise on the first failed design, or keep NaN states, its status code and the message
         in ``failures`` (an invalid design gets status -8 and does not stop the others).
-    compiler : str, optional
-        C compiler (``"none"``: casadi fallback).
-    warn : bool
-        Check every finished design's output samples and issue one
-        :class:`~hydropin.errors.HydropinWarning` per cause for the whole batch, naming how many
-        designs show it and the first one (:func:`hydropin.results.validity.check_batch`); failed designs
-        are not checked. False skips the check.
     keep : {"states", "summary"}
         ``"states"``: every design's samples (``states``, (B, N, nx)). ``"summary"``: only the
         reductions of :mod:`hydropin.results.summary` over the samples (``summaries``: peak pressures,
@@ -588,12 +453,47 @@ def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, 
         parameters, so ``designs`` may vary them through the robot's elements) and with the loads. The
         designs share one target input; a target without an explicit ``start`` begins where the first
         design's channels are at its initial state.
+    external_force : None or (3,) array [N]
+        A constant end-effector force, the same for every design.
+    options, **option_values :
+        The run options (:class:`~hydropin.simulation.options.SimOptions`, as in
+        :func:`hydropin.simulation.simulate`). In a batch:
+
+        - ``engine``: ``"auto"`` (default) runs the whole batch in one compiled call per chunk when it
+          can; the reference engine loops over the designs in Python (slow; the ground truth).
+        - ``t_eval``: output times shared by all designs; default 101 evenly spaced samples of
+          [0, duration].
+        - ``method="auto"`` chooses per design, and every design runs at its own choice: its row is its
+          single ``hp.simulate(method="auto")`` run, bit for bit, whatever the other designs are (one
+          engine call per distinct choice; steps and tolerances come from short ladders).
+          ``stats["auto_groups"]`` lists the runs and their designs; ``stats["dt"]`` is the smallest RK4
+          step and ``stats["rtol"]`` the smallest ROS23 tolerance.
+        - ``warn``: check every finished design's output samples and issue one
+          :class:`~hydropin.errors.HydropinWarning` per cause for the whole batch, naming how many designs
+          show it and the first one (:func:`hydropin.results.validity.check_batch`); failed designs are not
+          checked.
+        - ``progress`` and ``derived`` do not apply to a batch.
 
     Returns
     -------
     BatchResult
         ``states`` of shape ``(B, N, nx)``.
     """
+    if options is None:
+        options = SimOptions.from_keywords(option_values, what="hp.simulate_batch")
+    elif not isinstance(options, SimOptions):
+        raise OptionError(f"`options` must be an hp.SimOptions, got {type(options).__name__}.")
+    elif option_values:
+        options = options.replace(**option_values)
+    return run_batch(robot, options, designs, x0, duration=duration, inputs=inputs, executor=executor, chunks=chunks,
+                     on_failure=on_failure, keep=keep, controller=controller, environment=environment,
+                     external_force=external_force)
+
+
+def run_batch(robot, options: SimOptions, designs: Sequence, x0=None, *, duration: float = 1.0, inputs=None,
+              executor=None, chunks: int | None = None, on_failure: str = "raise", keep: str = "states",
+              controller=None, environment=None, external_force=None) -> BatchResult:
+    """:func:`simulate_batch` with checked options (what :meth:`hydropin.Simulator.run_batch` calls)."""
     setup = time.perf_counter()
     if keep not in ("states", "summary"):
         raise OptionError(f"`keep` must be 'states' or 'summary', got {keep!r}.")
@@ -602,7 +502,10 @@ def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, 
     designs = list(designs)
     if not designs:
         raise DesignError("`designs` is empty; give at least one design.")
-    eng = get_engine(engine)
+    so = options
+    representation, casimir_reference, initial_representation = (so.representation, so.casimir_reference,
+                                                                  so.initial_representation)
+    method, atol = so.method, so.atol
     rep = make_representation(robot, representation, casimir_reference)
     if environment is not None:
         robot = robot.with_environment(environment)
@@ -611,23 +514,22 @@ def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, 
     if robot.controller is not None and inputs is not None:
         raise OptionError(f"robot '{robot.name}' runs under a {robot.controller.kind} controller: its targets are "
                           "the input; pass `inputs=None`.")
-    te = np.linspace(0.0, duration, DEFAULT_SAMPLES) if t_eval is None and isinstance(duration, (int, float)) \
-        and not isinstance(duration, bool) and np.isfinite(duration) and duration > 0 else t_eval
+    eng = choose_engine(so.engine, robot, method=method, inputs=inputs, external_force=external_force,
+                        external_force_frame=None, compiler=so.compiler)
+    te = np.linspace(0.0, duration, DEFAULT_SAMPLES) if so.t_eval is None and isinstance(duration, (int, float)) \
+        and not isinstance(duration, bool) and np.isfinite(duration) and duration > 0 else so.t_eval
     B = len(designs)
     auto = method == "auto"
-    if auto and dt is not None:
-        raise OptionError("method='auto' chooses the step itself; drop `dt`, or pick a fixed method.")
-    if not auto and accuracy is not None:
-        raise OptionError(f"`accuracy` is the target of method='auto'; with method={method!r} set `rtol` or `dt` "
-                          "instead, or pass method='auto'.")
+    # compiler (and derived) are the compiled engine's; "auto" drops them where it chose the reference engine
     opts, d_const = prepare_run(
-        robot, eng, rep, duration=duration, method="RK45" if auto else method, rtol=rtol, atol=atol, t_eval=te, dt=dt,
-        max_step=max_step, first_step=None, max_steps=max_steps, inputs=inputs, external_force=external_force,
-        external_force_frame=None, max_wall_time=max_wall_time, designs=B,
-        engine_options={} if compiler is None else {"compiler": compiler})
+        robot, eng, rep, duration=duration, method="RK45" if auto else method, rtol=so.rtol, atol=atol, t_eval=te,
+        dt=so.dt, max_step=so.max_step, first_step=so.first_step, max_steps=so.max_steps, inputs=inputs,
+        external_force=external_force, external_force_frame=None, max_wall_time=so.max_wall_time, designs=B,
+        engine_options=so.engine_options() if so.engine != "auto" or eng.name == "compiled" else {},
+        max_output_bytes=so.max_output_bytes)
     te = opts.t_eval
     x0_items = _x0_items(x0, B, robot.nx, initial_representation)
-    target_accuracy = 1e-6 if accuracy is None else accuracy
+    target_accuracy = so.target_accuracy
     # A controller's target input starts from the first design's state: its choice waits for the set-up.
     choose = (opts.inputs, opts.duration, target_accuracy, eng.name) if auto and robot.controller is None else None
     # Each design is set up on its own (a bad design is reported with on_failure="nan" and the rest still
@@ -658,8 +560,6 @@ def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, 
     if robot.controller is not None and good:
         # One target input for the batch; a target without an explicit start begins where the first
         # design's channels are at its initial state (give `start=` when the designs start elsewhere).
-        from hydropin.simulation.simulate import measured_channels
-
         r0 = robots[good[0]]
         target = r0.controller.target_input(r0, measured_channels(r0, make_representation(r0, rep), X0[0]))
         opts = dataclasses.replace(opts, inputs=target)
@@ -670,14 +570,16 @@ def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, 
         if choose is None:
             job = dataclasses.replace(job, choose=(opts.inputs, opts.duration, target_accuracy, eng.name))
             parts, _ = _setup_parts(job, bounds, designs, x0_items, executor, parts)
-        groups, choice_stats = _auto_groups([c for p in parts for c in p.choices], opts, target_accuracy, eng)
+        from hydropin.simulation.auto import auto_groups  # only method="auto" loads the chooser
+
+        groups, choice_stats = auto_groups([c for p in parts for c in p.choices], opts, target_accuracy, eng)
     method = "+".join(dict.fromkeys(g[0] for g in groups))
     rtol = min((g[1] for g in groups if g[0] not in FIXED_STEP_METHODS), default=groups[0][1])
     nx, N = robot.nx, te.size
     keep_states = keep == "states"
     X = np.full((B, N if keep_states else 0, nx), np.nan)
     W = watch_size(robot, "full" if not keep_states else "check") if robot.m else 0
-    table = np.full((B, W, len(WATCH_STATS)), np.nan) if W and (warn or not keep_states) else None
+    table = np.full((B, W, len(WATCH_STATS)), np.nan) if W and (so.warn or not keep_states) else None
     opts = dataclasses.replace(opts, watch=None if table is None else "full" if not keep_states else "check",
                                keep_states=keep_states)
     # each group's options, with every design's atol (default: its scales × the group's rtol)
@@ -732,39 +634,9 @@ def simulate_batch(robot, designs: Sequence, x0=None, *, duration: float = 1.0, 
                                    "rerun": {"engine": eng.name, "runs": [o for o, _ in runs], "index": index,
                                              "X0": X0, "P": P},
                                    "casimir_reference": casimir_reference})
-    if warn:
+    if so.warn:
         check_batch(result)
     return result
-
-
-def _auto_groups(choices: list, opts, target: float, eng) -> tuple[list, dict]:
-    """The runs of a ``method="auto"`` batch from every design's choice
-    (:func:`hydropin.simulation.auto.choose_methods`):
-    one per distinct choice, so every design runs as it would alone. RK4 steps and ROS23 tolerances come
-    from short ladders, so a few runs cover a batch (on the reference engine ROS23 runs as Radau).
-
-    Returns
-    -------
-    groups : list of (method, rtol, dt, positions)
-        The RK4 runs from the largest step down, then the ROS23 runs from the largest tolerance down;
-        ``positions`` index ``choices``.
-    stats : dict
-        The batch's ``auto_*`` entries; ``auto_groups`` lists the runs with their designs' positions.
-    """
-    by_choice: dict = {}
-    for k, c in enumerate(choices):
-        by_choice.setdefault((c.method == "RK4", c.dt or 0.0, c.rtol or 0.0), []).append(k)
-    groups = [("RK4", opts.rtol, dt, ks) if rk4 else ("ROS23" if "ROS23" in eng.methods else "Radau", rtol, None, ks)
-              for (rk4, dt, rtol), ks in sorted(by_choice.items(), reverse=True)]
-    n_rk4 = sum(len(ks) for m, _, _, ks in groups if m == "RK4")
-    runs = "; ".join(f"{len(ks)} {m} at " + (f"dt = {d:.3g} s" if d else f"rtol = {r:.3g}") for m, r, d, ks in groups)
-    stats = {"requested_method": "auto", "auto_accuracy": target,
-             "auto_error_estimate": max(c.error_estimate for c in choices),
-             "auto_methods": {"RK4": n_rk4, "ROS23": len(choices) - n_rk4},
-             "auto_reason": f"{n_rk4} of {len(choices)} designs chose RK4; each design runs at its own choice: {runs}",
-             "auto_groups": [{"method": m, "rtol": None if d else r, "dt": d, "designs": ks}
-                             for m, r, d, ks in groups]}
-    return groups, stats
 
 
 def _chunk_summaries(parts, rep, robots, good, te, opts, keep_states: bool) -> np.ndarray:

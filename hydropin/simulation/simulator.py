@@ -1,0 +1,460 @@
+"""The Simulator: one robot, one set of options, and the checked, bound set-ups of its runs.
+
+``sim = hp.Simulator(robot, method="auto")`` checks the options once (:class:`SimOptions`);
+``sim.run(x0, duration, inputs)`` sets a run up (the engine, the representation, the packed parameters,
+the input bound to the robot, the engine's own set-up through :meth:`Engine.bind`), keeps that set-up by
+value and returns a :class:`~hydropin.results.trajectory.Trajectory`; a later run with equal arguments
+(an equal input built afresh included) runs the loop only. ``sim.run_batch(designs, ...)`` runs many
+designs of the robot's topology (:mod:`hydropin.simulation.batch`). ``hp.simulate``, ``hp.prepare`` and
+``hp.simulate_batch`` are thin wrappers over it.
+
+A set-up is kept when everything it reads can be compared by value: the input (kind and numbers; a
+callable by identity), the duration, the force, the options, and the initial state where the set-up
+reads it (a controller's targets, ``method="auto"``). Runs with a controller or loads (on the robot or
+passed to the call: a target may be the caller's array), a representation instance or a callable force
+are set up on every call.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import time
+import warnings
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from hydropin.cache import Cache
+from hydropin.engines.base import Engine, RunOptions, failure_message, fixed_grid
+from hydropin.engines.integrators import FIXED_STEP_METHODS
+from hydropin.engines.reference import constant_force
+from hydropin.errors import HydropinError, OptionError, SimulationError, SimulationInterrupted, StateError
+from hydropin.model.robot import Robot, State
+from hydropin.physics.inputs import Input
+from hydropin.physics.plant.elements import sample_period
+from hydropin.physics.representations import Representation
+from hydropin.progress import Progress
+from hydropin.results.derived import trajectory
+from hydropin.results.summary import summarize
+from hydropin.results.trajectory import LazyTrajectory, robot_metadata
+from hydropin.results.validity import check_states, check_trajectory, summary_causes
+from hydropin.simulation.options import SimOptions, positive, value_key
+from hydropin.simulation.preparation import (
+    choose_engine,
+    initial_vector,
+    input_of,
+    make_representation,
+    measured_channels,
+    packed_params,
+    prepare_run,
+    sampled_grid,
+)
+
+__all__ = ["Simulator", "PreparedRun", "RunSetup", "build_setup", "execute", "run_key", "state_key",
+           "SIMULATOR_SETUPS", "PREPARED_STATES"]
+
+#: Set-ups a :class:`Simulator` keeps (the least recently used goes first).
+SIMULATOR_SETUPS = 16
+#: How many initial states a :class:`PreparedRun` keeps a set-up for when its set-up reads x0.
+PREPARED_STATES = 8
+_NAMES = itertools.count()
+
+
+class RunSetup(NamedTuple):   # a tuple: built on every set-up, where a frozen dataclass costs microseconds
+    """Everything a run needs that does not change with x0 (once checked)."""
+
+    robot: Any
+    eng: Engine
+    rep: Representation
+    opts: RunOptions
+    P: np.ndarray
+    derived: str
+    method: str
+    rtol: float
+    dt: Any
+    atol: Any
+    auto: Any             # the auto choice's stats entries, or None
+    external_force: Any
+    initial_representation: Any
+    casimir_reference: str
+    progress: Any
+    warn: bool
+    run: Any              # eng.bind(robot, rep, P, opts): the engine's run from X0, its set-up done once
+
+
+def build_setup(robot, options: SimOptions, x0, duration, inputs, *, controller=None, environment=None,
+                external_force=None, external_force_frame=None) -> RunSetup:
+    """Check a run against the robot and build it (x0 is read only by a controller's targets and by
+    ``method="auto"``)."""
+    o = options
+    if environment is not None:
+        robot = robot.with_environment(environment)
+    if controller is not None:
+        robot = robot.with_controller(controller)
+    rep = make_representation(robot, o.representation, o.casimir_reference)
+    ctrl = robot.controller
+    method, rtol, dt, t_eval = o.method, o.rtol, o.dt, o.t_eval
+    eng = choose_engine(o.engine, robot, method=method, inputs=inputs, external_force=external_force,
+                        external_force_frame=external_force_frame, compiler=o.compiler)
+    if ctrl is not None:
+        if inputs is not None:
+            raise OptionError(f"robot '{robot.name}' runs under a {ctrl.kind} controller: its targets are the input; "
+                              "pass `inputs=None` (a feed-forward belongs in the controller's `feedforward`).")
+        y_ctrl = initial_vector(robot, x0, rep, o.initial_representation, o.casimir_reference)
+        inputs = ctrl.target_input(robot, measured_channels(robot, rep, y_ctrl))
+        period = sample_period(robot)
+        if period and t_eval is None:   # a hybrid system: outputs where the state is defined at the jumps
+            t_eval = sampled_grid(duration, period, method, dt)
+    auto = None
+    if method == "auto":
+        auto = _auto_choice(robot, eng, rep, x0, o, duration, inputs, external_force)
+        method, rtol, dt = auto.method, (auto.rtol if auto.rtol is not None else rtol), auto.dt
+        if method == "ROS23" and "ROS23" not in eng.methods:
+            method = "Radau"      # the reference engine's L-stable implicit method, at the same tolerance
+    # compiler and derived are the compiled engine's; "auto" drops them where it chose the reference engine
+    engine_options = o.engine_options() if o.engine != "auto" or eng.name == "compiled" else {}
+    opts, d_const = prepare_run(
+        robot, eng, rep, duration=duration, method=method, rtol=rtol, atol=o.atol, t_eval=t_eval, dt=dt,
+        max_step=o.max_step, first_step=o.first_step, max_steps=o.max_steps, inputs=inputs,
+        external_force=external_force, external_force_frame=external_force_frame, max_wall_time=o.max_wall_time,
+        engine_options=engine_options, max_output_bytes=o.max_output_bytes,
+        watch="check" if o.warn else None)   # the loop reduces what the validity checks read (results.summary)
+    derived = opts.engine_options.get("derived", "compiled")
+    auto_stats = None if auto is None else {**auto.as_stats(), "requested_method": "auto",
+                                            "auto_accuracy": o.target_accuracy}
+    P = packed_params(robot, d_const)
+    return RunSetup(robot, eng, rep, opts, P, derived, method, rtol, dt, o.atol, auto_stats, external_force,
+                    o.initial_representation, o.casimir_reference, o.progress, bool(o.warn),
+                    eng.bind(robot, rep, P[None, :], opts))
+
+
+def _auto_choice(robot, eng, rep, x0, o: SimOptions, duration, inputs, external_force):
+    """:func:`hydropin.simulation.auto.choose_method` for one run (its arguments checked as a run checks them)."""
+    from hydropin.simulation.auto import choose_method  # only runs with method="auto" load the chooser
+
+    if external_force is not None and callable(external_force):
+        raise OptionError("method='auto' linearises a constant external force only; pass a fixed method for a "
+                          "time-varying `external_force`.")
+    duration = positive(duration, "duration", " of seconds")
+    inp = input_of(robot, inputs)   # under a controller: its targets
+    if inp.kind == "callable":
+        raise OptionError("method='auto' needs an input it can analyse (hp.inputs.sine/step/sampled/"
+                          "piecewise_constant or None), not a Python callable; pass a fixed method.")
+    y0 = initial_vector(robot, x0, rep, o.initial_representation, o.casimir_reference)
+    P = packed_params(robot, None if external_force is None else constant_force(external_force))
+    return choose_method(robot, rep, y0, P, inp, duration, o.target_accuracy, engine=eng.name)
+
+
+def execute(setup: RunSetup, x0, *, raw: bool = False, start: float | None = None):
+    """One run of a checked set-up from ``x0``: the engine's loop, the validity checks, the Trajectory (or
+    ``(t, X, stats)`` with ``raw``)."""
+    start = time.perf_counter() if start is None else start
+    robot, eng, rep, opts, P, method = setup.robot, setup.eng, setup.rep, setup.opts, setup.P, setup.method
+    warn = setup.warn
+    y0 = initial_vector(robot, x0, rep, setup.initial_representation, setup.casimir_reference)
+    bar = None if setup.progress is False else Progress(f"simulate {robot.name} [{rep.name}, {method}]",
+                                                        opts.duration, setup.progress, unit="s")
+    if bar is None or not bar.enabled:
+        run = setup.run(y0[None, :])      # the engine's set-up was done once, in build_setup
+    else:
+        try:
+            run = eng.run(robot, rep, y0[None, :], P[None, :], dataclasses.replace(opts, progress=bar))
+        finally:
+            bar.close()
+    st = run.stats[0]
+    if not st.ok:
+        cls = SimulationInterrupted if st.status == -7 else SimulationError
+        raise cls(failure_message(robot, method, eng.name, st))
+    t = run.t[0] if isinstance(run.t, list) else run.t
+    X = run.X[0]
+    atol = setup.atol
+    stats = {"engine": eng.name, "method": method, "representation": rep.name, "rtol": setup.rtol,
+             "atol": None if atol is None else np.asarray(atol).tolist(), "rhs_count": st.rhs_count,
+             "steps": st.steps, "rejected_steps": st.rejected_steps, "jacobian_count": st.jacobian_count,
+             "wall_time": run.wall_time, "duration": opts.duration, **run.info}
+    if method in FIXED_STEP_METHODS:
+        stats["dt"] = fixed_grid(opts.duration, setup.dt)[1]
+    if setup.auto is not None:
+        stats.update(setup.auto)     # the choice's stats entries, made once in build_setup
+    check = None if run.summary is None else run.summary[0]   # the loop's reductions: a summary table
+    if raw:
+        if warn and (check is None or summary_causes(robot, check)):
+            check_states(robot, rep, t, X)
+        stats["call_time"] = time.perf_counter() - start
+        return t, X, stats
+
+    frozen = opts        # the derived arrays, computed later, read the set-up's bound input
+    external_force = setup.external_force
+    force = external_force if external_force is None or callable(external_force) else np.array(external_force)
+    derived = setup.derived
+
+    def derive():
+        traj, G = trajectory(robot, rep, t, X, P, frozen, stats, engine=eng.name, derived=derived,
+                             external_force=force)
+        traj._moment_arms = G
+        return traj
+
+    traj = LazyTrajectory.deferred(t, X, robot.nq, robot.nv, rep.name, stats, derive, lambda: robot_metadata(robot),
+                                   summary=lambda tr: summarize(robot, tr))
+    if warn:
+        if check is None:      # an engine without the loop's reductions: the samples, from the states
+            check_states(robot, rep, t, X)
+        elif summary_causes(robot, check):   # rare: the messages need the samples
+            _ = traj.x   # computes the derived arrays, with the moment arms
+            check_trajectory(robot, traj, G=traj.__dict__.get("_moment_arms"))
+    # wall_time is the time loop alone; call_time the whole call (checks included) [s]. The derived
+    # arrays are computed on first access, outside call_time.
+    stats["call_time"] = time.perf_counter() - start
+    return traj
+
+
+# ------------------------------------------------------------------------------------------ keys
+_STATE_FIELDS = tuple(f.name for f in dataclasses.fields(State))
+
+
+def state_key(x0) -> tuple:
+    """An exact, hashable image of an initial state (a State's arrays, or a vector)."""
+    if isinstance(x0, State):
+        return ("state",) + tuple(None if (a := getattr(x0, name)) is None else np.asarray(a, dtype=float).tobytes()
+                                  for name in _STATE_FIELDS)
+    try:
+        return ("vector", np.asarray(x0, dtype=float).tobytes())
+    except (TypeError, ValueError):
+        raise StateError(f"an initial state must be a State or a vector of numbers, got {type(x0).__name__}.") from None
+
+
+def input_key(inputs) -> Any:
+    """The input by value (kind and numbers; a callable by identity), or raises TypeError when it cannot be
+    compared by value (a user's Input subclass)."""
+    if inputs is None:
+        return None
+    if isinstance(inputs, Input):
+        key = inputs.value_key()
+        if key is None:
+            raise TypeError("an input that cannot be compared by value")
+        return key
+    if callable(inputs):
+        return ("callable", inputs)
+    return ("constant", value_key(inputs))
+
+
+def run_key(robot, x0, duration, inputs, external_force, external_force_frame, *, dynamic: bool) -> tuple | None:
+    """A key of what a set-up reads besides the options, by value, or None when the run cannot be kept (a
+    robot with a controller or loads, a callable force, an argument that cannot be keyed)."""
+    if not isinstance(robot, Robot) or robot.elements or callable(external_force):
+        return None
+    try:
+        return (value_key(duration), input_key(inputs), None if external_force is None else value_key(external_force),
+                external_force_frame, state_key(x0) if dynamic else None)
+    except (TypeError, ValueError, OverflowError, HydropinError):   # an argument the set-up will refuse, by name
+        return None
+
+
+def options_keyable(options) -> bool:
+    """Whether a set-up of these options may be kept: representations by name, no progress bar."""
+    get = options.get if isinstance(options, dict) else lambda k, d: getattr(options, k)
+    return (isinstance(get("representation", "pressure"), str)
+            and isinstance(get("initial_representation", "pressure"), str)
+            and get("progress", False) in (False, None))
+
+
+# ------------------------------------------------------------------------------------------ Simulator
+class Simulator:
+    """A robot with one set of options, for many runs: ``sim = hp.Simulator(robot, method="auto")``, then
+    ``sim.run(x0, 1.0, hp.inputs.sine(1e-3, 300.0))``.
+
+    Parameters
+    ----------
+    robot : Robot
+    options : SimOptions, optional
+        The run options (default ``SimOptions()``: every option at its documented default).
+    **option_overrides
+        Fields of :class:`SimOptions` to change (``Simulator(robot, engine="reference", rtol=1e-10)``).
+
+    Attributes
+    ----------
+    robot : Robot
+    options : SimOptions
+
+    Notes
+    -----
+    The options are checked here, once; what depends on a run (its duration, input, force, the
+    robot's numbers) when it is first set up. Set-ups are kept by value (the last
+    :data:`SIMULATOR_SETUPS`), so repeated runs, with equal inputs built afresh too, pay only the loop,
+    the validity filter and the Trajectory.
+    """
+
+    def __init__(self, robot, options: SimOptions | None = None, **option_overrides) -> None:
+        if not isinstance(robot, Robot):
+            raise OptionError(f"a Simulator runs a hydropin Robot (hp.load_robot(...)), got {type(robot).__name__}.")
+        if options is None:
+            options = SimOptions.from_keywords(option_overrides, what="hp.Simulator")
+        elif not isinstance(options, SimOptions):
+            raise OptionError(f"`options` must be an hp.SimOptions, got {type(options).__name__}; pass the options "
+                              "as keywords, or hp.SimOptions(**options).")
+        elif option_overrides:
+            options = options.replace(**option_overrides)
+        self.robot = robot
+        self.options = options
+        try:
+            self._key = options.key() if options_keyable(options) else None
+        except (TypeError, ValueError, OverflowError):
+            self._key = None
+        self._setups = Cache(f"simulation.simulator.{next(_NAMES)}", SIMULATOR_SETUPS)
+
+    def __repr__(self) -> str:
+        return f"Simulator({self.robot.name!r}, {self.options!r})"
+
+    def __getstate__(self) -> dict:
+        # what a Simulator is: its robot and options (the kept set-ups are rebuilt where it is unpickled)
+        return {"robot": self.robot, "options": self.options}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__init__(state["robot"], state["options"])
+
+    def setup(self, x0=None, duration: float = 1.0, inputs=None, *, controller=None, environment=None,
+              external_force=None, external_force_frame: str | None = None) -> RunSetup:
+        """The checked, bound set-up of a run (kept by value; ``x0`` matters only to a controller's targets and
+        ``method="auto"``: None stands for the robot's rest state there)."""
+        if x0 is None and (self.options.method == "auto" or self.robot.controller is not None
+                           or controller is not None):
+            x0 = self._rest(controller)
+
+        def make():
+            return build_setup(self.robot, self.options, x0, duration, inputs, controller=controller,
+                               environment=environment, external_force=external_force,
+                               external_force_frame=external_force_frame)
+
+        dynamic = self.options.method == "auto"
+        key = None if self._key is None or controller is not None or environment is not None else run_key(
+            self.robot, x0, duration, inputs, external_force, external_force_frame, dynamic=dynamic)
+        return make() if key is None else self._setups.get(key, make)
+
+    def _rest(self, controller):
+        robot = self.robot if controller is None else self.robot.with_controller(controller)
+        return robot.rest_state(strict=False)
+
+    def run(self, x0, duration: float = 1.0, inputs=None, *, controller=None, environment=None,
+            external_force=None, external_force_frame: str | None = None):
+        """Simulate from ``x0`` for ``duration`` seconds.
+
+        Parameters
+        ----------
+        x0 : State or (nx,) array
+            Initial state: a :class:`State` (e.g. ``robot.rest_state(q)``), or a vector of
+            ``options.initial_representation``.
+        duration : float [s]
+        inputs : Input, callable u(t[, x]), constant, or None
+            Valve spool input [m]; None closes the valves.
+        controller : hp.control.position(...) or hp.control.force(...), optional
+            Closes the loop around the valves (both engines); its targets replace ``inputs`` (which must then
+            be None). Same as ``robot.with_controller(...)``: ``traj.u`` is the command applied and
+            ``traj.target`` the targets; a sampled controller's outputs default to its sample instants.
+        environment : load or list of loads, optional
+            Springs, contacts, walls, ground (:mod:`hydropin.environment`); same as
+            ``robot.with_environment(...)``.
+        external_force : None, (3,) array or callable d(t) [N]
+            World-frame force at the origin of ``external_force_frame``.
+        external_force_frame : str, optional
+            Any frame of the model (link, joint or operational frame); default the end effector.
+
+        Returns
+        -------
+        Trajectory
+            A :class:`~hydropin.results.trajectory.LazyTrajectory`: ``t``, ``q``, ``v``, ``states`` and
+            ``stats`` are there when the call returns, every derived array is computed on first access.
+
+        Raises
+        ------
+        OptionError
+            An invalid argument (a ValueError).
+        SimulationError
+            The run failed (a piston left its stroke, non-finite values, a budget ran out), naming when,
+            which cylinder and the fix.
+        """
+        start = time.perf_counter()
+        setup = self.setup(x0, duration, inputs, controller=controller, environment=environment,
+                           external_force=external_force, external_force_frame=external_force_frame)
+        return execute(setup, x0, start=start)
+
+    def run_batch(self, designs, x0=None, duration: float = 1.0, inputs=None, *, controller=None, environment=None,
+                  external_force=None, executor=None, chunks: int | None = None, on_failure: str = "raise",
+                  keep: str = "states"):
+        """Simulate many designs of the robot's topology: :func:`hydropin.simulation.batch.simulate_batch` with
+        this simulator's robot as the base design and its options. Returns a BatchResult."""
+        from hydropin.simulation.batch import run_batch
+
+        return run_batch(self.robot, self.options, designs, x0, duration=duration, inputs=inputs,
+                         controller=controller, environment=environment, external_force=external_force,
+                         executor=executor, chunks=chunks, on_failure=on_failure, keep=keep)
+
+    def prepare(self, duration: float = 1.0, inputs=None, *, raw: bool = False, controller=None, environment=None,
+                external_force=None, external_force_frame: str | None = None) -> "PreparedRun":
+        """A run checked and built once, for many initial states (:class:`PreparedRun`)."""
+        return PreparedRun(self, duration, inputs, raw=raw, controller=controller, environment=environment,
+                           external_force=external_force, external_force_frame=external_force_frame)
+
+
+class PreparedRun:
+    """A simulation checked and built once, run from many initial states: ``run = hp.prepare(robot, 1.0, inputs,
+    **options)``, then ``run(x0)`` returns what ``hp.simulate(robot, x0, 1.0, inputs, **options)`` returns.
+
+    The options, the kernel, the packed parameters and the input are set up when it is made; a call runs the
+    loop, the validity checks and builds the Trajectory only, so repeated runs (rollouts, Monte-Carlo over
+    initial states, a receding-horizon loop) pay the Python around the loop once. A controller's targets and
+    ``method="auto"`` depend on x0: such runs keep one set-up per initial state, for the last
+    :data:`PREPARED_STATES` distinct ones (the same x0 again reuses its set-up exactly; ``run.prepared`` is
+    then False; the options are checked at prepare time on the robot's rest state). The input is used as it
+    was when the run was prepared: change it and prepare again.
+    """
+
+    def __init__(self, simulator: Simulator, duration: float, inputs, *, raw: bool = False, controller=None,
+                 environment=None, external_force=None, external_force_frame: str | None = None) -> None:
+        self.simulator = simulator
+        robot, options = simulator.robot, simulator.options
+        self._raw = bool(raw)
+        if raw:
+            warnings.warn(RAW_DEPRECATED, DeprecationWarning, stacklevel=3)
+        # the input as it is now (a later change to the caller's arrays does not reach this run)
+        inputs = inputs.snapshot() if isinstance(inputs, Input) else inputs
+        if isinstance(external_force, (list, tuple, np.ndarray)):
+            external_force = np.array(external_force, dtype=float)
+        self._args = (duration, inputs, controller, environment, external_force, external_force_frame)
+        dynamic = options.method == "auto" or robot.controller is not None or controller is not None
+        self._by_state = Cache(f"simulation.prepared.{next(_NAMES)}", PREPARED_STATES) if dynamic else None
+        self._setup = None if dynamic else self._build(None)
+        if dynamic:
+            # Checked now, as a static run is: the set-up at the robot's rest state (kept: a common start)
+            try:
+                probe = (robot if controller is None else robot.with_controller(controller)).rest_state(strict=False)
+            except HydropinError:
+                probe = None   # no rest state to check at (e.g. a floating base off the ground): the first call checks
+            if probe is not None:
+                self._setup_for(probe)
+
+    def _build(self, x0) -> RunSetup:
+        duration, inputs, controller, environment, force, frame = self._args
+        sim = self.simulator
+        return build_setup(sim.robot, sim.options, x0, duration, inputs, controller=controller,
+                           environment=environment, external_force=force, external_force_frame=frame)
+
+    def _setup_for(self, x0) -> RunSetup:
+        """The set-up of a run whose set-up reads x0 (a controller, method="auto"): one per distinct x0."""
+        return self._by_state.get(state_key(x0), lambda: self._build(x0))
+
+    @property
+    def prepared(self) -> bool:
+        """True when the set-up is kept between calls (no controller, no ``method="auto"``)."""
+        return self._setup is not None
+
+    def __call__(self, x0):
+        """Run from ``x0`` (a State or a vector of ``initial_representation``); see :meth:`Simulator.run`."""
+        start = time.perf_counter()
+        setup = self._setup if self._setup is not None else self._setup_for(x0)
+        return execute(setup, x0, raw=self._raw, start=start)
+
+
+#: The message of ``raw=True`` (kept working, with the old return value).
+RAW_DEPRECATED = ("`raw=True` is deprecated: the Trajectory gives its arrays at no cost (traj.t, traj.states, "
+                  "traj.stats; derived arrays are computed on first access); drop `raw=True`.")
