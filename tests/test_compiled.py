@@ -248,7 +248,8 @@ def test_simulate_dispatch_returns_trajectory(paper):
                        representation="reduced", method="ABM4", dt=1e-5, engine="compiled",
                        t_eval=np.linspace(0, 0.01, 5))
     ref = hp.simulate(paper, paper.rest_state(), duration=0.01, inputs=hp.inputs.sine(1e-3, 300.0),
-                      representation="reduced", method="ABM4", dt=1e-5, t_eval=np.linspace(0, 0.01, 5))
+                      representation="reduced", method="ABM4", dt=1e-5, t_eval=np.linspace(0, 0.01, 5),
+                      engine="reference")
     np.testing.assert_allclose(traj.p_cap, ref.p_cap, rtol=1e-9)
     np.testing.assert_allclose(traj.q, ref.q, rtol=0, atol=1e-11)
     assert traj.stats["engine"] == "compiled"

@@ -58,7 +58,8 @@ def test_a_batch_output_budget_counts_every_design(paper, engine):
 def test_the_reference_grid_counts_in_the_memory_budget(paper):
     # 2e7 RK4 steps with two outputs: the compiled loop holds two samples, the Python loop the whole grid.
     with pytest.raises(OptionError, match=r"GB, more than the"):
-        hp.simulate(paper, paper.rest_state(), 20.0, None, method="RK4", dt=1e-6, t_eval=[0.0, 20.0])
+        hp.simulate(paper, paper.rest_state(), 20.0, None, method="RK4", dt=1e-6, t_eval=[0.0, 20.0],
+                    engine="reference")
 
 
 @pytest.mark.parametrize("engine,dt", [("compiled", 1e-6), ("reference", 1e-5)])
@@ -113,7 +114,7 @@ def test_reference_engine_reports_the_real_stroke_exit_time(paper_no_stops):
     paper = paper_no_stops   # leaving the stroke is an error only without end stops
     x0 = paper.rest_state()
     with pytest.raises(SimulationError, match=r"left its stroke at t = ([0-9.]+) s") as ref:
-        hp.simulate(paper, x0, 0.5, BIG, method="RK45", rtol=1e-8, t_eval=[0.0, 0.25, 0.5])
+        hp.simulate(paper, x0, 0.5, BIG, method="RK45", rtol=1e-8, t_eval=[0.0, 0.25, 0.5], engine="reference")
     with pytest.raises(SimulationError, match=r"left its stroke at t = ([0-9.]+) s") as comp:
         hp.simulate(paper, x0, 0.5, BIG, method="RK45", rtol=1e-8, engine="compiled", t_eval=[0.0, 0.25, 0.5])
     import re
@@ -122,7 +123,7 @@ def test_reference_engine_reports_the_real_stroke_exit_time(paper_no_stops):
     t_comp = float(re.search(r"left its stroke at t = ([0-9.]+) s", str(comp.value)).group(1))
     assert 0.25 < t_ref < 0.5 and abs(t_ref - t_comp) < 2e-3, (t_ref, t_comp)
     # The event's time is where |x| = L/2: just before it the piston is inside, at it on the cap.
-    tr = hp.simulate(paper, x0, t_ref * (1 - 1e-6), BIG, method="RK45", rtol=1e-10)
+    tr = hp.simulate(paper, x0, t_ref * (1 - 1e-6), BIG, method="RK45", rtol=1e-10, engine="reference")
     half = 0.5 * paper.cylinders[0].stroke
     assert half * 0.999 < np.abs(tr.x[-1, 0]) < half
 

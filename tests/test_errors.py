@@ -316,7 +316,7 @@ SIM_CASES = [
      r"`t_eval` must be finite, sorted and within \[0, duration=0.005\]"),
     ("t_eval_2d", dict(t_eval=np.zeros((2, 2))), errors.SimulationError,
      r"`t_eval` must be a non-empty 1-dimensional array of times \[s\]"),
-    ("unknown_engine_option", dict(threads=4), errors.SimulationError,
+    ("unknown_engine_option", dict(threads=4, engine="reference"), errors.SimulationError,
      r"unknown options \['threads'\] for the reference engine"),
     ("external_force_bad_shape", dict(external_force=[1.0, 2.0]), errors.SimulationError,
      r"`external_force` must be a finite \(3,\) world-frame force \[N\] or a callable d\(t\)"),
@@ -529,7 +529,8 @@ def test_reference_engine_reports_a_piston_leaving_its_stroke(paper_no_stops, me
     paper = paper_no_stops   # leaving the stroke is an error only without end stops
     with pytest.raises(errors.SimulationError, match=r"cylinder 'cyl1' left its stroke at t = 0\.2\d+ s .*Reduce the "
                                                      r"input"):
-        hp.simulate(paper, paper.rest_state(), 0.4, hp.inputs.step(1.0), method=method, dt=1e-4, rtol=1e-6)
+        hp.simulate(paper, paper.rest_state(), 0.4, hp.inputs.step(1.0), method=method, dt=1e-4, rtol=1e-6,
+                    engine="reference")
 
 
 def test_state_defaults_work_on_robots_with_undriven_joints():

@@ -67,7 +67,7 @@ def test_csv_and_cli_specs(tmp_path):
 def test_callable_inputs_equal_input_objects(paper):
     """u(t) and u(t, x) callables drive the same motion as the equivalent Sine object."""
     x0 = paper.rest_state()
-    kw = dict(method="RK4", dt=1e-4)
+    kw = dict(method="RK4", dt=1e-4, engine="reference")   # the engine that runs Python callables
     a = hp.simulate(paper, x0, 2e-3, hp.inputs.sine(1e-3, 300.0), **kw)
     b = hp.simulate(paper, x0, 2e-3, lambda t: 1e-3 * np.sin(2 * np.pi * 300.0 * t), **kw)
     seen = []
@@ -92,7 +92,8 @@ def smooth_reference():
     robot = hp.load_robot("paper_2dof")
     x0 = robot.rest_state(balance=False)
     T = 0.02
-    ref = hp.simulate(robot, x0, T, hp.inputs.sine(**SMOOTH), method="DOP853", rtol=1e-13, t_eval=[T])
+    ref = hp.simulate(robot, x0, T, hp.inputs.sine(**SMOOTH), method="DOP853", rtol=1e-13, t_eval=[T],
+                      engine="reference")
     # smooth means: no zero crossing of u and no pressure reaching ps or pt (√ stays away from 0)
     return robot, x0, T, ref
 
@@ -105,7 +106,7 @@ def test_fixed_step_convergence_order(method, smooth_reference):
     dts = np.array([2e-4, 1e-4, 5e-5, 2.5e-5])
     errs = []
     for dt in dts:
-        tr = hp.simulate(robot, x0, T, hp.inputs.sine(**SMOOTH), method=method, dt=dt)
+        tr = hp.simulate(robot, x0, T, hp.inputs.sine(**SMOOTH), method=method, dt=dt, engine="reference")
         assert tr.t[-1] == pytest.approx(T, rel=1e-14)
         assert np.all(tr.p_cap < SCALE_P) and np.all(tr.p_head > 0)
         errs.append(np.max(np.abs(tr.states[-1] - ref.states[-1]) / scale))
@@ -122,22 +123,23 @@ def test_rhs_counts_and_grid(paper):
     """RK4: 4 RHS per step (+1 at t0); ABM4: RK4 start for 3 steps then 2 per step (PECE)."""
     x0 = paper.rest_state()
     n = 50
-    rk = hp.simulate(paper, x0, 5e-3, None, method="RK4", dt=1e-4)
-    abm = hp.simulate(paper, x0, 5e-3, None, method="ABM4", dt=1e-4)
+    rk = hp.simulate(paper, x0, 5e-3, None, method="RK4", dt=1e-4, engine="reference")
+    abm = hp.simulate(paper, x0, 5e-3, None, method="ABM4", dt=1e-4, engine="reference")
     assert rk.stats["steps"] == abm.stats["steps"] == n
     assert rk.stats["rhs_count"] == 1 + 4 * n
     assert abm.stats["rhs_count"] == 1 + 4 * 3 + 2 * (n - 3)
     np.testing.assert_allclose(rk.t, np.linspace(0, 5e-3, n + 1), rtol=1e-15, atol=1e-20)
     # the grid is adjusted so it ends exactly at duration
-    odd = hp.simulate(paper, x0, 1e-3, None, method="RK4", dt=3e-4)
+    odd = hp.simulate(paper, x0, 1e-3, None, method="RK4", dt=3e-4, engine="reference")
     assert odd.stats["steps"] == 4 and odd.t[-1] == pytest.approx(1e-3, rel=1e-15)
 
 
 def test_fixed_step_t_eval_uses_hermite_output(paper):
     x0 = paper.rest_state(balance=False)
-    grid = hp.simulate(paper, x0, 4e-3, hp.inputs.sine(**SMOOTH), method="RK4", dt=1e-5)
+    grid = hp.simulate(paper, x0, 4e-3, hp.inputs.sine(**SMOOTH), method="RK4", dt=1e-5, engine="reference")
     te = np.linspace(0, 4e-3, 17)
-    out = hp.simulate(paper, x0, 4e-3, hp.inputs.sine(**SMOOTH), method="RK4", dt=1e-5, t_eval=te)
+    out = hp.simulate(paper, x0, 4e-3, hp.inputs.sine(**SMOOTH), method="RK4", dt=1e-5, t_eval=te,
+                      engine="reference")
     np.testing.assert_array_equal(out.t, te)
     # t_eval on grid points returns the grid states (to rounding of the grid times)
     idx = np.rint(te / 1e-5).astype(int)
@@ -156,8 +158,8 @@ def test_scipy_methods_agree_with_a_tight_reference(method, paper):
     x0 = paper.rest_state()
     T = 3e-3
     inp = hp.inputs.sine(1e-3, 300.0)
-    ref = hp.simulate(paper, x0, T, inp, method="DOP853", rtol=1e-13, t_eval=[T])
-    tr = hp.simulate(paper, x0, T, inp, method=method, rtol=1e-8, t_eval=[0.0, T])
+    ref = hp.simulate(paper, x0, T, inp, method="DOP853", rtol=1e-13, t_eval=[T], engine="reference")
+    tr = hp.simulate(paper, x0, T, inp, method=method, rtol=1e-8, t_eval=[0.0, T], engine="reference")
     scale = np.concatenate([np.ones(4), np.full(4, SCALE_P)])
     err = np.max(np.abs(tr.states[-1] - ref.states[-1]) / scale)
     assert err <= 1e-6, err

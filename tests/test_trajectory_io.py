@@ -20,7 +20,7 @@ def run():
     robot = hp.load_robot("paper_2dof")
     d = np.array([15.0, 0.0, -25.0])
     tr = hp.simulate(robot, robot.rest_state(), 4e-3, hp.inputs.sine(1e-3, 300.0), representation="casimir",
-                     method="RK45", rtol=1e-9, external_force=d, t_eval=np.linspace(0, 4e-3, 21))
+                     method="RK45", rtol=1e-9, external_force=d, t_eval=np.linspace(0, 4e-3, 21), engine="reference")
     return robot, tr, d
 
 

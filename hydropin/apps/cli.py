@@ -33,6 +33,7 @@ from hydropin.apps.design_cli import (
 from hydropin.apps.paper import run_paper
 from hydropin.apps.replay_cli import add_arguments as replay_arguments
 from hydropin.apps.replay_cli import run as run_replay
+from hydropin.engines import resolve_engine
 from hydropin.engines.compiled.engine import COMPILED_METHODS
 from hydropin.engines.integrators import FIXED_STEP_METHODS, SCIPY_METHODS
 from hydropin.errors import HydropinError, SimulationError, StateError
@@ -40,7 +41,7 @@ from hydropin.io.paths import check_output_dir, check_output_file
 from hydropin.physics import inputs
 from hydropin.physics.representations import REPRESENTATIONS
 from hydropin.results.plotting import joint_kinds
-from hydropin.simulation.simulate import check_output_budget
+from hydropin.simulation.preparation import check_output_budget
 
 
 def _non_negative_int(text: str) -> int:
@@ -153,9 +154,10 @@ def _cmd_simulate(args) -> int:
     if args.engine == "compiled" and args.method != "auto":
         if args.method not in COMPILED_METHODS:
             raise UsageError(f"--method {args.method} is not available with --engine compiled; choose one of "
-                             f"{', '.join(COMPILED_METHODS)}, or use --engine reference.")
-    elif args.method == "ROS23":
-        raise UsageError("--method ROS23 (Rosenbrock with the exact Jacobian) needs --engine compiled.")
+                             f"{', '.join(COMPILED_METHODS)}, or use --engine reference (or auto).")
+    elif args.method == "ROS23" and resolve_engine(args.engine) == "reference":
+        raise UsageError("--method ROS23 (Rosenbrock with the exact Jacobian) needs the compiled engine "
+                         "(--engine compiled, or auto with casadi installed).")
     for option, target in (("--out", args.out), ("--plot", args.plot)):
         if target:
             check_output_file(target, option)
@@ -203,7 +205,7 @@ def _cmd_simulate(args) -> int:
         method = s.get("method", args.method)
         if args.method == "auto":   # what it chose, and with which step or tolerance
             method = f"auto: {method} " + (f"dt={s['dt']:.3g} s" if s.get("dt") else f"rtol={s.get('rtol'):.3g}")
-        print(f"{robot.name}: {args.duration:g} s, {args.representation}, {method}, {args.engine}: "
+        print(f"{robot.name}: {args.duration:g} s, {args.representation}, {method}, {s.get('engine', args.engine)}: "
               f"{len(traj)} samples, {s.get('rhs_count')} RHS evaluations, "
               f"{_seconds(s.get('wall_time', 0))} time loop, {_seconds(total)} in all{extra}")
         units = _joint_units(robot)
@@ -229,8 +231,8 @@ def _cmd_simulate(args) -> int:
 
 def _cmd_paper(args) -> int:
     check_output_dir(args.out, "--out")
-    report = run_paper(args.out, quick=args.quick, engine=args.engine, method=args.method, rtol=args.rtol,
-                       plots=not args.no_plots, quiet=_quiet(args))
+    report = run_paper(args.out, quick=args.quick, engine=resolve_engine(args.engine), method=args.method,
+                       rtol=args.rtol, plots=not args.no_plots, quiet=_quiet(args))
     print(f"report written to {report}")
     return 0
 
@@ -274,8 +276,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rtol", type=float, default=1e-8, help="relative tolerance of adaptive methods (not auto)")
     p.add_argument("--dt", type=float, help="step of RK4/ABM4 [s] (default 1e-5)")
     p.add_argument("--samples", type=_non_negative_int, default=1001, help="output samples (0: every solver step)")
-    p.add_argument("--engine", default="reference", choices=["reference", "compiled"],
-                   help="reference (numpy) or compiled (generated C; compiles once per robot topology)")
+    p.add_argument("--engine", default="auto", choices=["auto", "reference", "compiled"],
+                   help="auto: compiled when casadi is installed and the run can be compiled, else reference; "
+                        "reference (numpy) or compiled (generated C; compiles once per robot topology)")
     p.add_argument("--out", metavar="NPZ", help="save the trajectory (.npz; `hydropin replay` reads it)")
     p.add_argument("--plot", metavar="PNG", help="write the figure: q, u, piston x in its stroke, force, pressures")
     p.set_defaults(func=_cmd_simulate)
@@ -283,7 +286,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("paper", help="the paper's experiments on paper_2dof, with a report", **opts())
     p.add_argument("--out", default="hydropin-paper", help="output folder")
     p.add_argument("--quick", action="store_true", help="short runs (smoke test)")
-    p.add_argument("--engine", default="reference", choices=["reference", "compiled"], help="simulation engine")
+    p.add_argument("--engine", default="auto", choices=["auto", "reference", "compiled"],
+                   help="simulation engine (auto: compiled when casadi is installed, else reference)")
     p.add_argument("--method", default="RK45", help="integrator")
     p.add_argument("--rtol", type=float, default=1e-7, help="relative tolerance (the report's setting)")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")

@@ -28,7 +28,7 @@ from hydropin.design.constraints import PENALTY, Constraint, get_constraint
 from hydropin.design.fastkin import endpoint_forces
 from hydropin.design.objectives import BUILTIN, Objective, get_objective
 from hydropin.design.space import DesignSpace, InfeasibleDesignError, check_feasible
-from hydropin.engines import ENGINES
+from hydropin.engines import ENGINES, resolve_engine
 from hydropin.errors import DesignError, HydropinError, SimulationError
 from hydropin.physics import inputs as hp_inputs
 from hydropin.physics.plant import environment
@@ -372,7 +372,7 @@ class DesignProblem:
         ê = e/|e_nominal| keeps a cost, which enters negated, a cost: the nominal design scores −1 in it).
     representation : {"pressure", "casimir", "reduced"}
         State form of the step-response simulation.
-    engine : {"reference", "compiled"}
+    engine : {"auto", "reference", "compiled"}, default "auto" (compiled when casadi is installed)
     step : StepResponse
     batch_simulator : callable, optional
         See :func:`default_simulator`.
@@ -386,7 +386,7 @@ class DesignProblem:
     """
 
     def __init__(self, robot, space: DesignSpace, objectives: Sequence = ("e1", "e2", "e3"), weights=None, *,
-                 normalize: bool = True, representation: str = "pressure", engine: str = "reference",
+                 normalize: bool = True, representation: str = "pressure", engine: str = "auto",
                  step: StepResponse | None = None, batch_simulator: Callable | None = None,
                  constraints: Sequence = (), cache: bool = True):
         space.check_robot(robot)
@@ -418,7 +418,7 @@ class DesignProblem:
         self.normalize = bool(normalize)
         if representation not in REPRESENTATIONS:
             raise DesignError(f"unknown representation {representation!r}; choose one of {sorted(REPRESENTATIONS)}.")
-        if engine not in ENGINES:
+        if (engine := resolve_engine(engine)) not in ENGINES:
             raise DesignError(f"unknown engine {engine!r}; choose one of {list(ENGINES)}.")
         self.representation = representation
         self.engine = engine

@@ -97,7 +97,7 @@ def _design_section(robot, runs, out, options):
 SECTIONS.extend([_design_section, _replay_section])
 
 
-def run_paper(out_dir: str | Path = "hydropin-paper", *, quick: bool = False, engine: str = "reference",
+def run_paper(out_dir: str | Path = "hydropin-paper", *, quick: bool = False, engine: str = "auto",
               method: str = "RK45", rtol: float = 1e-7, plots: bool = True, quiet: bool = False,
               sections: bool = True) -> Path:
     """Run the paper's experiments and write ``report.md``, plots and trajectories to ``out_dir``.
