@@ -227,9 +227,11 @@ def test_version():
 
 
 @pytest.mark.parametrize("command,expect", [
-    ("simulate", ["(default: pressure)", "(default: auto)", "(default: 1e-08)", "(default: reference)",
+    ("simulate", ["(default: pressure)", "(default: auto)", "(default: 1e-08)", "else reference; reference "
+                  "(numpy) or compiled (generated C; compiles once per robot topology) (default: auto)",
                   "(default: 1.0)", "(default: 1001)"]),
-    ("paper", ["(default: hydropin-paper)", "(default: reference)", "(default: 1e-07)"]),
+    ("paper", ["(default: hydropin-paper)", "(auto: compiled when casadi is installed, else reference) "
+               "(default: auto)", "(default: 1e-07)"]),
     ("replay", ["(default 30)", "(default: where the trajectory"]),
     ("optimize", ["(default 50)", "default: pso", "default: pressure"]),
     ("sweep", ["default results.sqlite", "default: CPU count"]),
@@ -246,13 +248,14 @@ def test_help_shows_the_defaults(command, expect):
 def test_cli_defaults_are_the_python_api_defaults():
     from hydropin.apps.cli import build_parser
 
-    sim = inspect.signature(hp.simulate).parameters
+    sim, options = inspect.signature(hp.simulate).parameters, hp.SimOptions()   # the options' one default each
     sub = next(a for a in build_parser()._actions if a.dest == "command").choices["simulate"]
-    for option in ("rtol", "representation", "engine", "duration"):
-        assert sub.get_default(option) == sim[option].default, option
+    for option in ("rtol", "representation", "engine"):
+        assert sub.get_default(option) == getattr(options, option), option
+    assert sub.get_default("duration") == sim["duration"].default
     # The one planned difference (issue 14): the command line picks its integrator (method="auto"),
     # while hp.simulate keeps RK45 so that scripts reproduce their numbers; "auto" is one argument away.
-    assert sub.get_default("method") == "auto" and sim["method"].default == "RK45"
+    assert sub.get_default("method") == "auto" and options.method == "RK45"
     assert "auto" in inspect.getdoc(hp.simulate)
 
 
@@ -281,7 +284,7 @@ def test_exit_codes_usage_2_failure_1(tmp_path):
 
 
 def test_engine_and_method_mismatch_is_a_usage_error_in_cli_words():
-    code, out, err = cli("simulate", "arm_1dof", "--method", "ROS23")
+    code, out, err = cli("simulate", "arm_1dof", "--method", "ROS23", "--engine", "reference")
     assert "--method ROS23" in (line := one_error_line(err, code, 2)) and "--engine compiled" in line
     code, out, err = cli("simulate", "arm_1dof", "--method", "DOP853", "--engine", "compiled")
     assert "--engine reference" in (line := one_error_line(err, code, 2)) and "engine='" not in line
