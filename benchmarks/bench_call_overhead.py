@@ -14,6 +14,13 @@ rad; call ≤ 1.3x loop. *prepared* is the same run through ``run = hp.prepare(r
 **options)``, ``run(x0)`` (checked and built once; the calls alternate with the ``hp.simulate`` ones,
 so both see the same machine state), its call and ratio to its own loop.
 
+A second table, timed after the first, interleaves three ways of calling ``hp.simulate`` (each trial
+runs all three in turn): the input object *reused* (as above); the input built *inline*, afresh in the
+loop (``hp.simulate(robot, x0, 1.0, hp.inputs.sine(1e-3, f), ...)``, timed with its construction); and
+*raw*, ``raw=True`` returning ``(t, X, stats)``, against the Trajectory (a lazy one: its arrays are
+there, derived ones computed on first access). Medians over the trials, and in brackets the median of
+the per-trial ratios. Target (issue 23): inline / reused ≤ 1.2.
+
 Only the public API is used, so the same command runs on an older checkout (``git worktree add``;
 rows it cannot run print n/a), and the two results compare releases on one machine.
 
@@ -91,7 +98,37 @@ def main() -> None:
         print(f"| {label} | {_setting(tr.stats, options)} | {statistics.median(loops) * 1e3:.3f} | "
               f"{statistics.median(calls) * 1e3:.3f} | {statistics.median(ratios):.2f} | {pc} | "
               f"{statistics.median(derived) * 1e3:.3f} | {err:.1e} | {tr.stats['rhs_count']} |")
+    print("\n| input | setting | reused input [ms] | inline input [ms] | inline / reused | raw=True [ms] | "
+          "raw / Trajectory |")
+    print("|---|---|---:|---:|---:|---:|---:|")
+    for label, freq, options in CASES:
+        print(_inline_and_raw(robot, x0, freq, options, args.trials, label))
     print(f"\ntrials: {args.trials}")
+
+
+def _inline_and_raw(robot, x0, freq: float, options: dict, trials: int, label: str) -> str:
+    """One row of the second table: reused, inline and raw calls, interleaved."""
+    inputs = hp.inputs.sine(1e-3, freq)
+    reused, inline, raws, inline_ratios, raw_ratios = [], [], [], [], []
+    for _ in range(trials):
+        start = time.perf_counter()
+        tr = hp.simulate(robot, x0, 1.0, inputs, engine="compiled", **options)
+        call = time.perf_counter() - start
+        start = time.perf_counter()
+        hp.simulate(robot, x0, 1.0, hp.inputs.sine(1e-3, freq), engine="compiled", **options)
+        fresh = time.perf_counter() - start
+        start = time.perf_counter()
+        hp.simulate(robot, x0, 1.0, inputs, engine="compiled", raw=True, **options)
+        raw = time.perf_counter() - start
+        reused.append(call)
+        inline.append(fresh)
+        raws.append(raw)
+        inline_ratios.append(fresh / call)
+        raw_ratios.append(raw / call)
+    med = statistics.median
+    return (f"| {label} | {_setting(tr.stats, options)} | {med(reused) * 1e3:.3f} | {med(inline) * 1e3:.3f} | "
+            f"{med(inline) / med(reused):.2f} ({med(inline_ratios):.2f}) | {med(raws) * 1e3:.3f} | "
+            f"{med(raws) / med(reused):.3f} ({med(raw_ratios):.3f}) |")
 
 
 if __name__ == "__main__":
