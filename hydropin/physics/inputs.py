@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import copy
 import inspect
+import math
 from types import MappingProxyType
 from typing import Any, Callable, Mapping
 
@@ -27,8 +28,10 @@ from hydropin.errors import OptionError, SimulationError
 from hydropin.physics.xp import NUMPY, casadi_namespace
 
 
-def _numbers(value, key: str, kind: str, scalar: bool = False) -> np.ndarray:
-    """A finite scalar or 1-D array of floats, else a SimulationError naming the parameter."""
+def _numbers(value, key: str, kind: str, scalar: bool = False) -> None:
+    """Check a finite scalar or 1-D array of floats, else a SimulationError naming the parameter."""
+    if type(value) is float and math.isfinite(value):   # the common case, without numpy
+        return
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
@@ -39,7 +42,6 @@ def _numbers(value, key: str, kind: str, scalar: bool = False) -> np.ndarray:
             f"input {kind}: `{key}` must be a finite "
             f"{'number' if scalar else 'number or 1-D array (one per cylinder)'}, got {value!r}."
         )
-    return arr
 
 
 def _number_key(v) -> Any:

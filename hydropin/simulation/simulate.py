@@ -161,7 +161,7 @@ _RUN_ARGUMENTS = ("raw", "controller", "environment", "external_force", "externa
 def simulate_compiled(robot, x0, *, duration: float, inputs=None, representation: str = "pressure", **options: Any):
     """``hp.simulate(..., engine="compiled")`` with ``x0`` a state vector of ``representation``.
 
-    Kept for scripts written before the engine interface; every keyword of :func:`simulate` is accepted.
+    A shorthand for a vector start on the compiled engine; every keyword of :func:`simulate` is accepted.
     """
     start = time.perf_counter()
     options.setdefault("initial_representation", representation)
