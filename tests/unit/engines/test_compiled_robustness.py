@@ -72,7 +72,7 @@ def fresh_caches(monkeypatch):
     which hold their bound kernels (restored afterwards by monkeypatch)."""
     ce.KERNELS.clear()
     _codegen.LIBRARIES.clear()
-    monkeypatch.setattr(importlib.import_module("hydropin.simulation.simulate"), "_SETUPS", {})
+    importlib.import_module("hydropin.simulation.simulate").SETUPS.clear()
     monkeypatch.setattr(_kernel_cache, "_checked_dirs", {})
     monkeypatch.setattr(_kernel_cache, "_warned_dirs", set())
     yield
