@@ -5,16 +5,26 @@ Annotated URDF -> :func:`load_robot` -> :class:`Robot` -> :class:`Simulator` (wi
 are imported on use.
 """
 
+import sys as _sys
+
 from hydropin.cache import clear_caches
 from hydropin.errors import HydropinError, HydropinWarning
-from hydropin.model.robot import Cylinder, Fluid, Robot, State, bundled_robots, cylinder_kinematics, load_robot
-from hydropin.physics import inputs
+from hydropin.model.loader import load_robot
+from hydropin.model.robot import Cylinder, Fluid, Robot, State, bundled_robots, cylinder_kinematics
+from hydropin.physics import inputs, representations
 from hydropin.physics.kinematics import CylinderKinematics
 from hydropin.physics.plant import control, environment, targets
 from hydropin.results.trajectory import Trajectory
 from hydropin.simulation.options import SimOptions
 from hydropin.simulation.simulate import PreparedRun, prepare, simulate
 from hydropin.simulation.simulator import Simulator
+
+# The user-facing modules keep their short import paths (``import hydropin.inputs``,
+# ``from hydropin.control import position``) now that they live in their layers.
+for _name, _module in {"inputs": inputs, "representations": representations, "control": control,
+                       "environment": environment, "targets": targets}.items():
+    _sys.modules.setdefault(f"hydropin.{_name}", _module)
+del _name, _module
 
 __version__ = "0.1.0"
 

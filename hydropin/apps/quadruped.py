@@ -138,6 +138,6 @@ def squat_targets(stance: Stance, knee: float = 0.3, *, hip_ratio: float = 0.5, 
 
 def hyq(**options) -> Stance:
     """The bundled ``hyq_floating`` standing on its four feet (:func:`ground_stance` options)."""
-    from hydropin.model.robot import load_robot
+    from hydropin.model.loader import load_robot
 
     return ground_stance(load_robot("hyq_floating"), HYQ_FEET, **options)

@@ -43,7 +43,7 @@ from hydropin.physics.plant.base import Element, frame_anchor
 from hydropin.physics.plant.elements import controller_of, elements_of, input_size, n_element_states
 from hydropin.physics.schema import CIRCUIT_FLUID_NAMES, CYLINDER_FIELDS, FLUID_FIELDS, digest
 
-__all__ = ["Robot", "Cylinder", "CylinderParams", "Fluid", "State", "Checked", "load_robot", "bundled_robots",
+__all__ = ["Robot", "Cylinder", "CylinderParams", "Fluid", "State", "Checked", "bundled_robots",
            "cylinder_kinematics", "own_model", "DESIGN_KEYS"]
 
 DESIGN_KEYS = variants.DESIGN_KEYS
@@ -514,8 +514,3 @@ def _plain_or_none(value: Any) -> Any:
 def _plain(value: Any) -> Any:
     """A JSON-ready number or list of numbers."""
     return [float(v) for v in value] if isinstance(value, (tuple, list, np.ndarray)) else float(value)
-
-
-# The loader builds Robots (it imports this module), so it is imported once Robot exists: the names users
-# import from here stay here.
-from hydropin.model.loader import load_robot  # noqa: E402

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from hydropin.errors import HydropinError
-from hydropin.model.robot import load_robot
+from hydropin.model.loader import load_robot
 from hydropin.physics.configuration import joint_kind
 
 #: Above this many curves a panel's legend moves out of the axes (to their right), in small type.
