@@ -127,3 +127,20 @@ def test_every_imported_module_exists():
             if not (sub.with_suffix(".py").is_file() or (sub / "__init__.py").is_file()):
                 missing.append(f"{path.relative_to(PKG.parent)}:{line} imports {target}, which does not exist")
     assert not missing, "\n".join(missing)
+
+
+def test_no_library_module_is_over_700_lines():
+    # A module that long holds more than one job: split it by what it does.
+    lengths = {str(p.relative_to(PKG.parent)): len(p.read_text(encoding="utf-8").splitlines()) for p in SOURCES}
+    long = {name: n for name, n in lengths.items() if n > 700}
+    assert not long, long
+
+
+def test_the_robot_is_a_short_description():
+    # Robot is the model half of model/data: fields, checks and with_*/replace_* variants; the statics, the
+    # loader and the variant core live in their own modules of hydropin/model.
+    tree = ast.parse((PKG / "model" / "robot.py").read_text(encoding="utf-8"))
+    (robot,) = [n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == "Robot"]
+    assert robot.end_lineno - robot.lineno + 1 <= 500
+    internals = {"memo", "model_memo", "is_checked", "_mark_checked"}
+    assert not internals & {n.name for n in robot.body if isinstance(n, ast.FunctionDef)}
