@@ -79,8 +79,8 @@ class Input:
     kind = "custom"
     #: Input kind of the compiled driver's ``hp_input`` (None: the compiled engine cannot run it).
     code: int | None = None
-    #: Inputs whose numbers are all in ``params`` (their :meth:`value_key` is by value); a subclass of
-    #: them may keep other state and is keyed by identity.
+    #: Set by the classes whose numbers are all in ``params`` (their :meth:`value_key` is by value); a
+    #: subclass of theirs that does not set it again may keep other state: it has no value key.
     _by_value = False
 
     def __init__(self) -> None:
