@@ -6,8 +6,10 @@ one bound and one lock:
 - :class:`Cache`: a bounded least-recently-used map from hashable keys (values made on a miss);
 - :class:`ObjectCache`: values that belong to one live object (a Robot, a Pinocchio model, a
   design space), kept beside the object and not inside it; an entry dies with its object, so an
-  object's ``id`` is never mistaken for another's. Objects that cannot be weakly referenced are
-  kept alive by the cache (bounded, least recently used first out).
+  object's ``id`` is never mistaken for another's. At most ``max_objects`` objects have entries
+  (least recently used out first): a value that refers to its own object (a representation holds
+  its robot) keeps that object alive only until it is pushed out, so a sweep of many designs holds
+  a bounded number of them.
 
 Arrays a cache returns are made read-only: a value is shared by every caller.
 """
@@ -100,14 +102,14 @@ class ObjectCache:
         Unique name.
     per_object : int
         Entries kept for one object (least recently used out first).
-    strong_objects : int
-        How many objects that cannot be weakly referenced are kept alive with their entries.
+    max_objects : int
+        Objects with entries (least recently used out first). Objects that cannot be weakly referenced
+        are kept alive by their entries until then.
     """
 
-    def __init__(self, name: str, per_object: int = 64, strong_objects: int = 64) -> None:
-        self.name, self.per_object, self.strong_objects = name, per_object, strong_objects
-        self._entries: dict[int, tuple[Any, OrderedDict]] = {}
-        self._strong: OrderedDict[int, Any] = OrderedDict()
+    def __init__(self, name: str, per_object: int = 64, max_objects: int = 256) -> None:
+        self.name, self.per_object, self.max_objects = name, per_object, max_objects
+        self._entries: OrderedDict[int, tuple[Any, OrderedDict]] = OrderedDict()
         self._lock = threading.RLock()
         _register(name, self)
 
@@ -115,19 +117,17 @@ class ObjectCache:
         key = id(obj)
         hit = self._entries.get(key)
         if hit is not None and (hit[0]() if isinstance(hit[0], weakref.ref) else hit[0]) is obj:
-            if key in self._strong:
-                self._strong.move_to_end(key)
+            self._entries.move_to_end(key)
             return hit[1]
         store: OrderedDict = OrderedDict()
         try:
             ref: Any = weakref.ref(obj, lambda _r, k=key: self._forget(k, _r))
-        except TypeError:   # not weakly referenceable: keep it alive, bounded
+        except TypeError:   # not weakly referenceable: its entries keep it alive
             ref = obj
-            self._strong[key] = obj
-            while len(self._strong) > self.strong_objects:
-                old, _ = self._strong.popitem(last=False)
-                self._entries.pop(old, None)
         self._entries[key] = (ref, store)
+        self._entries.move_to_end(key)
+        while len(self._entries) > self.max_objects:
+            self._entries.popitem(last=False)
         return store
 
     def _forget(self, key: int, ref: weakref.ref) -> None:
@@ -169,7 +169,6 @@ class ObjectCache:
     def clear(self) -> None:
         with self._lock:
             self._entries.clear()
-            self._strong.clear()
 
     def __len__(self) -> int:
         return len(self._entries)

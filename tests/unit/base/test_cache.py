@@ -46,7 +46,7 @@ def test_object_entries_die_with_their_object_and_never_alias_a_new_one():
 
 
 def test_objects_without_weak_references_are_kept_alive_and_bounded():
-    c = cache.ObjectCache("test-strong", per_object=4, strong_objects=3)
+    c = cache.ObjectCache("test-strong", per_object=4, max_objects=3)
     keys = [(i,) for i in range(5)]          # tuples cannot be weakly referenced
     for k in keys:
         c.get(k, "v", lambda k=k: k[0])
@@ -79,3 +79,16 @@ def test_concurrent_makers_agree_on_one_value():
     for t in threads:
         t.join()
     assert len({id(g) for g in got}) == 1
+
+
+def test_a_value_that_refers_to_its_object_frees_it_once_pushed_out():
+    # A representation keeps its robot: the entry must not keep every robot of a sweep alive.
+    c = cache.ObjectCache("test-self-reference", per_object=4, max_objects=2)
+    refs = []
+    for _ in range(5):
+        obj = Thing()
+        c.get(obj, "self", lambda obj=obj: [obj])
+        refs.append(__import__("weakref").ref(obj))
+        del obj
+    gc.collect()
+    assert [r() is None for r in refs] == [True, True, True, False, False]
