@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from hydropin.cache import ObjectCache
 from hydropin.errors import DesignError
 from hydropin.physics.configuration import joint_axis, joint_kind
 
@@ -122,8 +123,7 @@ class BatchKinematics:
         R = [np.broadcast_to(np.eye(3), (n, 3, 3))]
         p = [np.zeros((n, 3))]
         # Products with a constant 3x3 matrix or 3-vector go through one (3N, 3) BLAS product
-        # (_times); numpy's stacked matmul loops over the N small matrices and made placements
-        # 3-4x slower (paper_2dof, 1001 samples: 0.7 ms -> 0.2 ms).
+        # (_times): numpy's stacked matmul loops over the N small matrices.
         for j in range(1, self.njoints):
             par = self.parents[j]
             iq, kind = self.iq[j], self.kinds[j]
@@ -224,22 +224,16 @@ class BatchKinematics:
         return self.point(R, p, *self.ee)
 
 
-_KINEMATICS: dict[int, tuple[object, BatchKinematics]] = {}
+#: The batched kinematics of each Pinocchio model (entries die with their model).
+_KINEMATICS = ObjectCache("batch_kinematics", per_object=1, max_objects=16)
 
 
 def batch_kinematics(robot) -> BatchKinematics:
     """The :class:`BatchKinematics` of ``robot``'s Pinocchio model, built once per model.
 
-    Building one reads the model through Pinocchio's bindings (about 50 µs, a quarter of a check
-    at 101 samples); design variants share their model. At most 16 models are kept, each with a
-    reference so its ``id`` cannot be reused. For :meth:`BatchKinematics.cylinders` (the pins come
-    with the parameters passed); its end effector is that of the first robot of the model seen.
+    Building one reads the model through Pinocchio's bindings, a good part of a short check; design
+    variants share their model, so it is kept per model (:mod:`hydropin.cache`). For
+    :meth:`BatchKinematics.cylinders` (the pins come with the parameters passed); its end effector is
+    that of the first robot of the model seen.
     """
-    hit = _KINEMATICS.get(id(robot.model))
-    if hit is not None and hit[0] is robot.model:
-        return hit[1]
-    if len(_KINEMATICS) >= 16:
-        _KINEMATICS.clear()
-    kin = BatchKinematics(robot)
-    _KINEMATICS[id(robot.model)] = (robot.model, kin)
-    return kin
+    return _KINEMATICS.get(robot.model, "batch_kinematics", lambda: BatchKinematics(robot))
