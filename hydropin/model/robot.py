@@ -142,11 +142,20 @@ class Robot:
     checked: InitVar[Checked | None] = None
 
     def __post_init__(self, checked: Checked | None) -> None:
+        # The frozen dataclass's own initialisation: what it keeps, owned and read-only, and what it derives.
+        init = object.__setattr__
+        base = None if checked is None else checked.base
+        if base is not None and self.model is base.model and self.q_nominal is base.q_nominal \
+                and self.joint_damping is base.joint_damping and type(self.cylinders) is tuple:
+            # a variant of a robot on its model, posture and damping: owned and read-only already
+            init(self, "params", checked.params)
+            init(self, "circuit", circuit_of(self, self.effects) if checked.circuit is None else checked.circuit)
+            init(self, "end_effector_id", base.end_effector_id if self.end_effector == base.end_effector else
+                 None if self.end_effector is None else self.model.getFrameId(self.end_effector))
+            return
         if checked is None:
             # Every robot -- loaded, replaced, built by hand -- passes the same checks (numbers only).
             validate_robot(self)
-        # The frozen dataclass's own initialisation: what it keeps, owned and read-only, and what it derives.
-        init = object.__setattr__
         for name, own in (("model", own_model), ("cylinders", tuple), ("joint_damping", owned_array),
                           ("q_nominal", owned_array)):
             value = getattr(self, name)
@@ -156,10 +165,7 @@ class Robot:
         init(self, "params", CylinderParams.from_cylinders(self.cylinders) if checked is None else checked.params)
         init(self, "circuit", circuit_of(self, self.effects) if checked is None or checked.circuit is None
              else checked.circuit)
-        base = None if checked is None else checked.base
-        shared = base is not None and base.model is self.model and base.end_effector == self.end_effector
-        init(self, "end_effector_id", base.end_effector_id if shared else
-             None if self.end_effector is None else self.model.getFrameId(self.end_effector))
+        init(self, "end_effector_id", None if self.end_effector is None else self.model.getFrameId(self.end_effector))
 
     def __setstate__(self, state: dict) -> None:
         # Unpickled (another process): its model is its own, its arrays read-only again.

@@ -32,7 +32,7 @@ from hydropin.physics.plant.elements import n_element_states
 from hydropin.physics.representations import get_representation
 from hydropin.physics.xp import NUMPY
 
-__all__ = ["State", "state", "rest_state", "rest_states", "kept_rest_state"]
+__all__ = ["State", "state", "rest_state", "rest_states", "rest_pressures", "kept_rest_state"]
 
 
 @dataclass(frozen=True)
@@ -218,17 +218,48 @@ def rest_states(robots: Sequence[Any], *, balance: bool = True, strict: bool = T
         Per design, what ``rest_state(robot, balance=balance, strict=strict)`` returns (kept per design:
         read-only, copy before changing) or the error it raises, with the same numbers and messages.
     """
+    kept, p_cap, p_head, errors = _nominal_rest(robots, bool(balance), bool(strict))
     key = _rest_key(bool(balance), None, bool(strict))
-    out = [kept_rest_state(r, balance=balance, strict=strict) for r in robots]
-    todo = [k for k, s in enumerate(out) if s is None]
-    if todo:
-        made = _balanced([robots[k] for k in todo], None, [nominal_kinematics(robots[k]) for k in todo],
-                         [nominal_gravity(robots[k]).copy() if balance else None for k in todo], bool(strict))
-        for k, s in zip(todo, made):
-            if isinstance(s, State):
-                ROBOT_CACHE.put(robots[k], key, _read_only(s))
-            out[k] = s
+    out: list = []
+    for r, s, error, pc, ph in zip(robots, kept, errors, p_cap, p_head):
+        if s is None and error is None:
+            s = _read_only(State(r.q_nominal.copy(), np.zeros(r.nv), pc.copy(), ph.copy()))
+            ROBOT_CACHE.put(r, key, s)
+        out.append(s if error is None else error)
     return out
+
+
+def rest_pressures(robots: Sequence[Any], *, balance: bool = True, strict: bool = True
+                   ) -> tuple[np.ndarray, np.ndarray, list]:
+    """The chamber pressures of :func:`rest_states` as arrays: ``(p_cap, p_head, errors)``, (B, m) [Pa] each
+    and one error (or None) per design (its row then holds no rest state); the kept rest states' rows are
+    theirs, the others are not kept."""
+    _, p_cap, p_head, errors = _nominal_rest(robots, bool(balance), bool(strict))
+    return p_cap, p_head, errors
+
+
+def _nominal_rest(robots: Sequence[Any], balance: bool, strict: bool) -> tuple[list, np.ndarray, np.ndarray, list]:
+    """(kept states or None, p_cap, p_head, errors) of the rest states at the designs' nominal postures."""
+    kept = [kept_rest_state(r, balance=balance, strict=strict) for r in robots]
+    todo = [k for k, s in enumerate(kept) if s is None]
+    if len(todo) == len(robots):
+        p_cap, p_head, errors = _balanced(robots, None, [nominal_kinematics(r) for r in robots],
+                                          [nominal_gravity(r).copy() if balance else None for r in robots], strict)
+        return kept, p_cap, p_head, errors
+    m = robots[0].m
+    p_cap, p_head = np.empty((len(robots), m)), np.empty((len(robots), m))
+    errors: list = [None] * len(robots)
+    for k, s in enumerate(kept):
+        if s is not None:
+            p_cap[k], p_head[k] = s.p_cap, s.p_head
+    if todo:
+        made = [robots[k] for k in todo]
+        pc, ph, errs = _balanced(made, None, [nominal_kinematics(r) for r in made],
+                                 [nominal_gravity(r).copy() if balance else None for r in made], strict)
+        p_cap[todo], p_head[todo] = pc, ph
+        for k, error in zip(todo, errs):
+            errors[k] = error
+    return kept, p_cap, p_head, errors
 
 
 def kept_rest_state(robot, *, balance: bool = True, strict: bool = True) -> State | None:
@@ -267,12 +298,14 @@ def _rest_at(robot, q: np.ndarray, balance: bool, d: np.ndarray | None, strict: 
             load = pin.computeGeneralizedGravity(robot.model, data, q).copy()
         if d is not None:
             load -= point_jacobian_frame(robot, data, q).T @ d
-    return _balanced([robot], q, [kin], [load], strict)[0]
+    p_cap, p_head, (error,) = _balanced([robot], q, [kin], [load], strict)
+    return error if error is not None else State(q, np.zeros(robot.nv), p_cap[0].copy(), p_head[0].copy())
 
 
 def _balanced(robots: Sequence[Any], q: np.ndarray | None, kins: Sequence[Any], loads: Sequence[Any],
-              strict: bool) -> list:
-    """Rest states (or their errors) of designs at one posture each: ``q``, or each design's q_nominal (None).
+              strict: bool) -> tuple[np.ndarray, np.ndarray, list]:
+    """Rest pressures ``(p_cap, p_head, errors)`` ((B, m) [Pa] each, and one error or None per design) of
+    designs at one posture each: ``q``, or each design's q_nominal (None).
 
     ``kins``: their cylinder kinematics there; ``loads``: the joint loads (nv,) [N·m or N] to balance (None:
     zero cylinder force). The least-squares balance per design; the pressures and the checks of
@@ -281,7 +314,7 @@ def _balanced(robots: Sequence[Any], q: np.ndarray | None, kins: Sequence[Any], 
     """
     B = len(robots)
     if not B:
-        return []
+        return np.zeros((0, 0)), np.zeros((0, 0)), []
     m = robots[0].m
     F = np.zeros((B, m))
     errors: list = [None] * B
@@ -309,8 +342,7 @@ def _balanced(robots: Sequence[Any], q: np.ndarray | None, kins: Sequence[Any], 
         F[b] = f
     # The designs' numbers as (B, m) / (B, 1) arrays, or one row / one number they all share (it broadcasts:
     # elementwise the same operations).
-    cap, head, stroke = (_rows(robots, lambda r, a=name: getattr(r.params, a), m) for name in
-                         ("cap_area", "head_area", "stroke"))
+    cap, head, stroke = _rows(robots, "cap_area", m), _rows(robots, "head_area", m), _rows(robots, "stroke", m)
     fl = robots[0].fluid
     shared_fluid = all(r.fluid is fl for r in robots)
     if shared_fluid:
@@ -330,7 +362,6 @@ def _balanced(robots: Sequence[Any], q: np.ndarray | None, kins: Sequence[Any], 
     else:
         accepted = np.array([(pressures_accepted(r.fluid, a) & pressures_accepted(r.fluid, b)).all()
                              for r, a, b in zip(robots, p_cap, p_head)])
-    out: list = []
     for b, (r, kin) in enumerate(zip(robots, kins)):
         if errors[b] is None and strict and loads[b] is not None and outside[b]:
             errors[b] = _hold_error(r, _posture(r, q), F[b], p_cap[b], total if shared_fluid else float(total[b, 0]))
@@ -338,19 +369,16 @@ def _balanced(robots: Sequence[Any], q: np.ndarray | None, kins: Sequence[Any], 
             errors[b] = _stroke_error(r, _posture(r, q), kin.x)
         if errors[b] is None and not accepted[b]:
             errors[b] = _pressure_error(r, p_cap[b], p_head[b])
-        if errors[b] is not None:
-            out.append(errors[b])
-            continue
-        out.append(State(r.q_nominal.copy() if q is None else q, np.zeros(r.nv), p_cap[b].copy(), p_head[b].copy()))
-    return out
+    return p_cap, p_head, errors
 
 
-def _rows(robots: Sequence[Any], get, m: int) -> np.ndarray:
-    """``get(robot)`` (m,) of every design as a (B, m) array, or the one array they all share."""
-    first = get(robots[0])
-    if all(get(r) is first for r in robots):
-        return first
-    return np.array([get(r) for r in robots]).reshape(len(robots), m)
+def _rows(robots: Sequence[Any], name: str, m: int) -> np.ndarray:
+    """The parameter ``name`` (m,) of every design as a (B, m) array, or the one array they all share."""
+    first = getattr(robots[0].params, name)
+    for r in robots:
+        if getattr(r.params, name) is not first:
+            return np.array([getattr(r.params, name) for r in robots]).reshape(len(robots), m)
+    return first
 
 
 def _posture(robot, q: np.ndarray | None) -> np.ndarray:

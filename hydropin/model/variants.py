@@ -50,9 +50,11 @@ _SPEC_VALUES = tuple(sorted(SPEC_NUMBERS - {"mid_length"}))
 #: The fields of a cylinder and of the cylinder parameters that a change of attachment points changes.
 POINT_FIELDS = ("base_point", "rod_point", "mid_length", "base_point_joint", "rod_point_joint")
 _CYLINDER_KEPT = tuple(f.name for f in dataclasses.fields(Cylinder) if f.name not in POINT_FIELDS)
-#: The fields a Robot is built from (its others are derived; tests/unit/model checks the list against Robot's).
-ROBOT_INIT_FIELDS = frozenset({"name", "model", "cylinders", "fluid", "joint_damping", "q_nominal", "end_effector",
-                         "urdf_path", "urdf_text", "package_dirs", "source", "origin", "effects", "elements"})
+#: The fields a Robot derives from the others (tests/unit/model checks the list against Robot's).
+ROBOT_DERIVED_FIELDS = ("params", "circuit", "end_effector_id")
+#: The fields of a points-only variant that are its base's own objects.
+_SHARED_FIELDS = ("name", "model", "fluid", "joint_damping", "q_nominal", "end_effector", "urdf_path", "urdf_text",
+                  "package_dirs", "source", "origin", "effects", "elements")
 _PARAMS_KEPT = tuple(f.name for f in dataclasses.fields(CylinderParams) if f.name not in POINT_FIELDS)
 
 
@@ -110,7 +112,9 @@ def replace_cylinders(robot, changes: Mapping[Any, Mapping[str, Any]]):
 
 def _variant(base, cylinders: tuple, points_only: bool):
     """The robot of the checked ``cylinders`` on ``base`` (not validated again)."""
-    fields = {name: value for name, value in vars(base).items() if name in ROBOT_INIT_FIELDS}
+    fields = dict(vars(base))
+    for name in ROBOT_DERIVED_FIELDS:
+        del fields[name]
     fields["cylinders"] = cylinders
     if points_only:
         # What moved: the pins and mid-stroke lengths; every other number is the base's (and so its circuit).
@@ -315,13 +319,18 @@ def points_variant_of(base, robot) -> bool:
     but for the points and mid-stroke lengths (what :func:`cylinder_variants` of points returns)."""
     if robot is base or len(robot.cylinders) != len(base.cylinders):
         return False
-    for f in dataclasses.fields(base):
-        if f.name not in ("cylinders", "params") and getattr(robot, f.name) is not getattr(base, f.name):
-            return False
+    mine, theirs = vars(robot), vars(base)
+    if any(mine[name] is not theirs[name] for name in _SHARED_FIELDS):
+        return False
     for c, b in zip(robot.cylinders, base.cylinders):
-        if c is not b and any(getattr(c, f) != getattr(b, f) for f in _CYLINDER_KEPT):
+        if c is not b and _kept(vars(c), _CYLINDER_KEPT) != _kept(vars(b), _CYLINDER_KEPT):
             return False
-    return all(np.array_equal(getattr(robot.params, f), getattr(base.params, f)) for f in _PARAMS_KEPT)
+    p, q = vars(robot.params), vars(base.params)
+    return all(p[f] is q[f] or np.array_equal(p[f], q[f]) for f in _PARAMS_KEPT)
+
+
+def _kept(values: dict, names: tuple) -> tuple:
+    return tuple(map(values.__getitem__, names))
 
 
 def rebuilt(base, fields: Mapping[str, Any]):

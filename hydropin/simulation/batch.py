@@ -30,7 +30,7 @@ from hydropin.errors import DesignError, HydropinError, ModelError, OptionError,
 from hydropin.io.annotations import END_ALIASES
 from hydropin.model.circuit import Circuit
 from hydropin.model.robot import Robot, State
-from hydropin.model.statics import rest_states
+from hydropin.model.statics import rest_pressures
 from hydropin.model.variants import POINT_FIELDS, POINT_KEYS, cylinder_variants, points_variant_of, rebuilt
 from hydropin.physics.plant.elements import element_numbers, n_element_states
 from hydropin.physics.representations import PressureRepresentation, Representation
@@ -358,7 +358,7 @@ def _setup_designs(job: _SetupJob, base, rep, lo: int, designs, x0_items) -> _Se
 def _points_setup(job: _SetupJob, base, rep, designs, x0_items) -> dict:
     """``k -> (robot, x0, P, scale)`` of the designs ``k`` that move attachment points only and start at
     rest, set up together: their variants (:func:`hydropin.model.variants.cylinder_variants`) and rest
-    states (:func:`hydropin.model.statics.rest_states`) as one population, what they share (the base's
+    pressures (:func:`hydropin.model.statics.rest_pressures`) as one population, what they share (the base's
     parameter row, fluid, tolerance scales) once, and the initial vectors and packed rows as arrays. A
     design any check refuses is left out (the one-by-one set-up reports it by name)."""
     if job.forced is not None or base.elements or base is not job.robot:
@@ -382,28 +382,33 @@ def _points_setup(job: _SetupJob, base, rep, designs, x0_items) -> dict:
                 asked.append((k, changes))
     built = cylinder_variants(base, [ch for _, ch in asked]) if asked else []
     found = sorted(given + [(k, r) for (k, _), r in zip(asked, built) if isinstance(r, Robot)], key=lambda kr: kr[0])
-    states = rest_states([r for _, r in found])
-    ok = [(k, r, s) for (k, r), s in zip(found, states) if isinstance(s, State)]
-    if not ok:
+    if not found:
         return {}
+    p_cap, p_head, errors = rest_pressures([r for _, r in found])
+    rows = [j for j, error in enumerate(errors) if error is None]
+    if not rows:
+        return {}
+    ok = [found[j] for j in rows]
     q, m, D = base.q_nominal, base.m, len(ok)
-    p_cap = np.array([s.p_cap for _, _, s in ok]).reshape(D, m)
-    p_head = np.array([s.p_head for _, _, s in ok]).reshape(D, m)
+    p_cap, p_head = p_cap[rows], p_head[rows]
     if pressure_form:
         h1, h2 = rep_b.from_pressures(NUMPY, None, None, p_cap, p_head)
     else:
-        hh = [make_representation(r, rep).state_from_pressures(r, q, s.p_cap, s.p_head) for _, r, s in ok]
+        hh = [make_representation(r, rep).state_from_pressures(r, q, pc, ph)
+              for (_, r), pc, ph in zip(ok, p_cap, p_head)]
         h1, h2 = np.array([h[0] for h in hh]).reshape(-1, m), np.array([h[1] for h in hh]).reshape(-1, m)
     if base.circuit.pump:
-        extra = np.array([s.circuit_vector(r, make_representation(r, rep)) for _, r, s in ok]).reshape(D, -1)
+        v = np.zeros(base.nv)
+        extra = np.array([State(q, v, pc, ph).circuit_vector(r, make_representation(r, rep))
+                          for (_, r), pc, ph in zip(ok, p_cap, p_head)]).reshape(D, -1)
     else:
         extra = np.zeros((D, base.circuit.n_extra))
     X0 = np.concatenate([np.broadcast_to(q, (D, base.nq)), np.zeros((D, base.nv)), h1, h2, extra,
                          np.zeros((D, n_element_states(base)))], axis=1)
-    P = _points_params(pack_params(base, external_force=job.external_force), [r for _, r, _ in ok])
+    P = _points_params(pack_params(base, external_force=job.external_force), [r for _, r in ok])
     keep = np.all(np.isfinite(P), axis=1)   # check_params
     scale = default_atol(base, rep_b, 1.0)
-    return {k: (r, X0[j], P[j], scale) for j, (k, r, _) in enumerate(ok) if keep[j]}
+    return {k: (r, X0[j], P[j], scale) for j, (k, r) in enumerate(ok) if keep[j]}
 
 
 def _points_changes(robot, design) -> dict | None:

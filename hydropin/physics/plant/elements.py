@@ -55,7 +55,6 @@ def share_default_loads(robot, variant) -> None:
     loads ``robot`` has bound, instead of binding them again: they are bound to the model only, and their
     numbers are read per design (:func:`element_numbers`)."""
     ROBOT_CACHE.put(variant, ("elements",), _plant(robot))
-    ROBOT_CACHE.put(variant, ("n_element_params",), n_element_params(robot))
 
 
 def controller_of(robot) -> Controller | None:

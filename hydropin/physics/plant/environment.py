@@ -274,8 +274,7 @@ class JointLimits(Element):
     def key(self, robot) -> str:
         return ",".join(str(iv) for _, iv, _, _ in self._joints(robot))
 
-    def _per_joint(self, robot, value, default: np.ndarray, name: str) -> np.ndarray:
-        joints = self._joints(robot)
+    def _per_joint(self, robot, joints: list, value, default: np.ndarray, name: str) -> np.ndarray:
         if value is None:
             return default
         if isinstance(value, dict):
@@ -296,9 +295,9 @@ class JointLimits(Element):
         iv = [i for _, i, _, _ in joints]
         M = _joint_inertia(robot)[iv]
         w = 2.0 * np.pi * LIMIT_FREQUENCY
-        k = self._per_joint(robot, self.stiffness, np.maximum(M * w * w, stall_torque(robot)[iv] / LIMIT_PENETRATION),
-                            "stiffness")
-        c = self._per_joint(robot, self.damping, 2.0 * np.sqrt(k * M), "damping")
+        k = self._per_joint(robot, joints, self.stiffness,
+                            np.maximum(M * w * w, stall_torque(robot)[iv] / LIMIT_PENETRATION), "stiffness")
+        c = self._per_joint(robot, joints, self.damping, 2.0 * np.sqrt(k * M), "damping")
         lo = np.array([a for _, _, a, _ in joints])
         hi = np.array([b for _, _, _, b in joints])
         return np.concatenate([lo, hi, k, c, [self.transition]])

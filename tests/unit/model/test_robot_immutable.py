@@ -111,7 +111,9 @@ def test_the_population_core_is_one_variant_per_design(paper):
 
 
 def test_the_variant_builder_knows_the_robots_fields():
-    assert variants.ROBOT_INIT_FIELDS == {f.name for f in dataclasses.fields(hp.Robot) if f.init}
+    assert set(variants.ROBOT_DERIVED_FIELDS) == {f.name for f in dataclasses.fields(hp.Robot) if not f.init}
+    shared = {f.name for f in dataclasses.fields(hp.Robot) if f.init and f.name != "cylinders"}
+    assert set(variants._SHARED_FIELDS) == shared   # the fields points_variant_of compares
 
 
 def test_pickled_robots_stay_immutable_and_equal(paper):
