@@ -14,8 +14,7 @@ form (``p_s``, or its Casimir). docs/circuits.md gives the equations.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from functools import cached_property
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -42,8 +41,6 @@ class Circuit:
         gas accumulator.
     """
 
-    # The derived counts below are cached (cached_property): the reference engine's RHS reads them
-    # on every evaluation.
     spool_orders: tuple[int, ...] = ()
     saturated: bool = False
     leakage: bool = False
@@ -56,32 +53,30 @@ class Circuit:
     pump: bool = False
     relief: bool = False
     accumulator: bool = False
+    # Derived at construction (the reference engine's RHS reads them on every evaluation):
+    #: Cylinders whose spool position is a state (order 1 or 2), in order.
+    spool_cylinders: tuple[int, ...] = field(init=False, compare=False, repr=False)
+    #: Cylinders with a second-order spool (its velocity is a state too), in order.
+    second_order_cylinders: tuple[int, ...] = field(init=False, compare=False, repr=False)
+    #: Spool states, supply states, and all states after ``h2``.
+    n_spool: int = field(init=False, compare=False, repr=False)
+    n_supply: int = field(init=False, compare=False, repr=False)
+    n_extra: int = field(init=False, compare=False, repr=False)
+    _key: str = field(init=False, compare=False, repr=False)
+
+    def __post_init__(self) -> None:
+        # The frozen dataclass's own initialisation: its derived counts and key.
+        init = object.__setattr__
+        init(self, "spool_cylinders", tuple(i for i, o in enumerate(self.spool_orders) if o > 0))
+        init(self, "second_order_cylinders", tuple(i for i, o in enumerate(self.spool_orders) if o == 2))
+        init(self, "n_spool", len(self.spool_cylinders) + len(self.second_order_cylinders))
+        init(self, "n_supply", 1 if self.pump else 0)
+        init(self, "n_extra", self.n_spool + self.n_supply)
+        init(self, "_key", self._make_key())
 
     @property
     def m(self) -> int:
         return len(self.spool_orders)
-
-    @cached_property
-    def spool_cylinders(self) -> tuple[int, ...]:
-        """Cylinders whose spool position is a state (order 1 or 2), in order."""
-        return tuple(i for i, o in enumerate(self.spool_orders) if o > 0)
-
-    @cached_property
-    def second_order_cylinders(self) -> tuple[int, ...]:
-        return tuple(i for i, o in enumerate(self.spool_orders) if o == 2)
-
-    @cached_property
-    def n_spool(self) -> int:
-        return len(self.spool_cylinders) + len(self.second_order_cylinders)
-
-    @cached_property
-    def n_supply(self) -> int:
-        return 1 if self.pump else 0
-
-    @cached_property
-    def n_extra(self) -> int:
-        """States after ``h2``."""
-        return self.n_spool + self.n_supply
 
     @property
     def ideal(self) -> bool:
@@ -92,11 +87,7 @@ class Circuit:
 
     def key(self) -> str:
         """What the generated code bakes in (part of the kernel's topology key)."""
-        got = self.__dict__.get("_key")   # read on every run: computed once (the Circuit is frozen)
-        if got is None:
-            got = self._make_key()
-            object.__setattr__(self, "_key", got)
-        return got
+        return self._key
 
     def _make_key(self) -> str:
         flags = ("saturated", "leakage", "friction", "four_edge", "end_stops", "air", "cavitation", "pump", "relief",
