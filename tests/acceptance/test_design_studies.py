@@ -56,6 +56,7 @@ def _task_run(robot, study):
 
 
 @needs_cc
+@pytest.mark.slow
 @pytest.mark.parametrize("name", _study_names())
 def test_study_end_to_end_from_the_cli(tmp_path, name, capsys):
     study = STUDIES[name]

@@ -13,7 +13,12 @@ def test_there_are_examples():
     assert len(EXAMPLES) >= 4
 
 
-@pytest.mark.parametrize("script", EXAMPLES, ids=lambda p: p.name)
+#: Examples that run a whole robot task for minutes: marked slow (CI runs them too).
+SLOW_EXAMPLES = {"09_hyq_squat.py", "11_panda_pick_place_study.py"}
+
+
+@pytest.mark.parametrize("script", [pytest.param(p, marks=pytest.mark.slow) if p.name in SLOW_EXAMPLES else p
+                                    for p in EXAMPLES], ids=lambda p: p.name)
 def test_example_runs(script, tmp_path):
     # Run from a scratch folder: outputs land there, and the installed hydropin is the one imported.
     res = subprocess.run([sys.executable, str(script)], cwd=tmp_path, capture_output=True, text=True, timeout=600,

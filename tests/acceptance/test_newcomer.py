@@ -210,6 +210,7 @@ def test_bundled_names_win_over_example_robot_data():
 
 
 @needs_erd
+@pytest.mark.slow
 def test_cli_simulates_panda_with_a_sidecar(tmp_path):
     write(tmp_path, PANDA_SIDECAR.format(urdf="example-robot-data:panda"), "panda.hydro.toml")
     code, out, err = cli("simulate", "panda", "--annotations", "panda.hydro.toml", "--duration", "0.002",

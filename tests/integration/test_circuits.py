@@ -425,6 +425,7 @@ def random_designs(robot, rng, n, spool_order):
     return designs
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("spool_order", [1, 2])
 def test_random_designs_never_fail(paper, rng, spool_order):
     # the base robot carries the batch's state layout (a spool order is structure, not a number)

@@ -126,6 +126,7 @@ def test_hyq_squat_tracks(stance):
     assert _slip(stance.robot, tr) < 0.01
 
 
+@pytest.mark.slow
 def test_panda_fingers_follow_their_mimic(tmp_path):
     """example-robot-data's panda: panda_finger_joint2 mimics panda_finger_joint1 (multiplier 1); with the
     coupling on by default, a finger moved by a joint servo carries the other with it, in both engines."""
