@@ -223,7 +223,7 @@ def default_simulator(robots: Sequence[Any], *, representation: str, engine: str
     ``engine="reference"``: one :func:`hydropin.simulation.simulate` call per design, full Trajectories
     (``"auto"`` is the compiled engine when casadi imports, else the reference one).
     ``engine="compiled"``: one :func:`hydropin.simulation.batch.simulate_batch` call for the whole batch
-    (falling back to ``hydropin.simulation.simulate(..., raw=True)`` per design), raw states wrapped in a
+    (falling back to ``hydropin.simulation.simulate`` per design), raw states wrapped in a
     :class:`StepTrajectory`, so no Python runs per step or per sample. The seam for a batched
     engine: ``DesignProblem(batch_simulator=f)`` replaces this with any
     ``f(robots, representation=, engine=, step=) -> list`` returning, per robot, an object with
@@ -240,15 +240,13 @@ def default_simulator(robots: Sequence[Any], *, representation: str, engine: str
         batched = compiled_batch(robots, representation, step, inputs, summary)
         if batched is not None:
             return batched
-    options = {"raw": True} if engine == "compiled" else {}
     for robot in robots:
         try:
             x0 = rest_state(robot)
             res = simulate(robot, x0, step.duration, inputs, representation=representation, method=step.method,
-                              rtol=step.rtol, dt=step.dt, t_eval=step.t_eval(), engine=engine, **options)
-            if engine == "compiled":
-                t, X, stats = res
-                res = StepTrajectory(robot, t, X, representation, stats,
+                              rtol=step.rtol, dt=step.dt, t_eval=step.t_eval(), engine=engine)
+            if engine == "compiled":   # the raw states, wrapped: the derived arrays the objectives read come from them
+                res = StepTrajectory(robot, res.t, res.states, representation, res.stats,
                                      _target_input(robot, representation, x0) if controlled else inputs)
             out.append(res)
         except HydropinError as exc:
