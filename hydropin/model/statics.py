@@ -244,7 +244,7 @@ def _nominal_rest(robots: Sequence[Any], balance: bool, strict: bool) -> tuple[l
     todo = [k for k, s in enumerate(kept) if s is None]
     if len(todo) == len(robots):
         p_cap, p_head, errors = _balanced(robots, None, [nominal_kinematics(r) for r in robots],
-                                          [nominal_gravity(r).copy() if balance else None for r in robots], strict)
+                                          _gravity_loads(robots) if balance else [None] * len(robots), strict)
         return kept, p_cap, p_head, errors
     m = robots[0].m
     p_cap, p_head = np.empty((len(robots), m)), np.empty((len(robots), m))
@@ -255,7 +255,7 @@ def _nominal_rest(robots: Sequence[Any], balance: bool, strict: bool) -> tuple[l
     if todo:
         made = [robots[k] for k in todo]
         pc, ph, errs = _balanced(made, None, [nominal_kinematics(r) for r in made],
-                                 [nominal_gravity(r).copy() if balance else None for r in made], strict)
+                                 _gravity_loads(made) if balance else [None] * len(made), strict)
         p_cap[todo], p_head[todo] = pc, ph
         for k, error in zip(todo, errs):
             errors[k] = error
@@ -266,6 +266,16 @@ def kept_rest_state(robot, *, balance: bool = True, strict: bool = True) -> Stat
     """The rest state at ``q_nominal`` without an external force that :func:`rest_state` or :func:`rest_states`
     has made for ``robot`` and keeps (read-only: copy before changing), else None."""
     return ROBOT_CACHE.peek(robot, _rest_key(bool(balance), None, bool(strict)))
+
+
+def _gravity_loads(robots: Sequence[Any]) -> list:
+    """g(q_nominal) (nv,) of each design, a copy each (read once for designs on one model and posture)."""
+    out, last = [], None
+    for r in robots:
+        if last is None or r.model is not last.model or r.q_nominal is not last.q_nominal:
+            g, last = nominal_gravity(r), r
+        out.append(g.copy())
+    return out
 
 
 def _rest_key(balance: bool, d: np.ndarray | None, strict: bool) -> tuple:

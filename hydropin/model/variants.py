@@ -85,20 +85,25 @@ def cylinder_variants(base, population: Sequence[Mapping[Any, Mapping[str, Any]]
     oMi, anchors = _frames(base)
     where = f"robot '{base.name}'"
     out: list = []
+    moved: list = []   # the variants that move attachment points only
     for changes in population:
         try:
             cylinders = list(base.cylinders)
             points_only = True
             for which, ch in changes.items():
                 i = base.cylinder_index(which)
-                cylinders[i], moved = _changed_cylinder(base, where, cylinders[i], ch, oMi, anchors)
-                points_only &= moved
+                cylinders[i], points = _changed_cylinder(base, where, cylinders[i], ch, oMi, anchors)
+                points_only &= points
             out.append(_variant(base, tuple(cylinders), points_only))
         except (HydropinError, ValueError, TypeError) as exc:
             out.append(exc)
             continue
+        if points_only:
+            moved.append(out[-1])
         if warn:
             warn_suspicious(out[-1])   # the rest of validate_robot: warnings only
+    if moved and not base.elements:
+        share_default_loads(base, *moved)
     return out
 
 
@@ -118,10 +123,7 @@ def _variant(base, cylinders: tuple, points_only: bool):
     fields["cylinders"] = cylinders
     if points_only:
         # What moved: the pins and mid-stroke lengths; every other number is the base's (and so its circuit).
-        new = type(base)(**fields, checked=Checked(base.params.with_points(cylinders), base.circuit, base))
-        if not base.elements:
-            share_default_loads(base, new)
-        return new
+        return type(base)(**fields, checked=Checked(base.params.with_points(cylinders), base.circuit, base))
     return type(base)(**fields, checked=Checked(CylinderParams.from_cylinders(cylinders), None, base))
 
 

@@ -50,11 +50,13 @@ def _elements(robot) -> tuple:
     return out
 
 
-def share_default_loads(robot, variant) -> None:
-    """Give ``variant`` (a design of ``robot``'s model without explicit elements, like ``robot``) the default
+def share_default_loads(robot, *variants) -> None:
+    """Give ``variants`` (designs of ``robot``'s model without explicit elements, like ``robot``) the default
     loads ``robot`` has bound, instead of binding them again: they are bound to the model only, and their
     numbers are read per design (:func:`element_numbers`)."""
-    ROBOT_CACHE.put(variant, ("elements",), _plant(robot))
+    bound = _plant(robot)
+    for variant in variants:
+        ROBOT_CACHE.put(variant, ("elements",), bound)
 
 
 def controller_of(robot) -> Controller | None:
