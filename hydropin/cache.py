@@ -190,7 +190,10 @@ def clear_caches() -> None:
 
 
 #: Derived values of one robot (one design): its elements, parameter layout, rest states, kernels' keys.
-ROBOT_CACHE = ObjectCache("robot", per_object=64)
+#: Entries die with their robot (weak references); the object bound is sized for a live design population
+#: (a batch's set-up reads each design's entries in several passes, so a bound below the population size
+#: would evict them between passes and recompute every one).
+ROBOT_CACHE = ObjectCache("robot", per_object=64, max_objects=16384)
 #: Derived values of one Pinocchio model, shared by every design variant built on it.
 MODEL_CACHE = ObjectCache("model", per_object=64)
 
