@@ -66,8 +66,8 @@ def tight_reference(robot, inputs, duration: float, t_eval: np.ndarray) -> np.nd
     benchmarks against the reference engine's DOP853)."""
     x0 = robot.rest_state()
     traj = hp.simulate(robot, x0, duration=duration, inputs=inputs, representation="pressure", method="RK45",
-                       rtol=1e-12, t_eval=t_eval, engine="compiled", raw=True)
-    return traj[1]
+                       rtol=1e-12, t_eval=t_eval, engine="compiled")
+    return traj.states
 
 
 def errors(robot, t_eval, states, representation: str, ref_pressure_states) -> tuple[float, float]:

@@ -89,8 +89,7 @@ def _check_single(robot, ds, res, kw, kw_run) -> None:
     for b in (0, 1, len(ds) // 2, len(ds) - 2, len(ds) - 1):   # batched = single
         r = apply_design(robot, ds[b])
         y0 = initial_vector(r, r.rest_state(), "pressure")
-        _, X, _ = simulate_compiled(r, y0, t_eval=res.t, raw=True,
-                                    **{k: v for k, v in kw_run.items() if k != "on_failure"})
+        X = simulate_compiled(r, y0, t_eval=res.t, **{k: v for k, v in kw_run.items() if k != "on_failure"}).states
         assert np.array_equal(X, res.states[b]), f"design {b}: batch row differs from the single run"
 
 

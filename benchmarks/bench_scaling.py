@@ -78,11 +78,11 @@ def main() -> None:
 
         def rk4(robot=robot, y0=y0, inp=inp, te=te):
             return simulate_compiled(robot, y0, duration=1.0, inputs=inp, representation="casimir", method="RK4",
-                                        dt=1e-5, t_eval=te, raw=True)[2]
+                                        dt=1e-5, t_eval=te).stats
 
         def rk45(robot=robot, y0=y0, inp=inp, te=te):
             return simulate_compiled(robot, y0, duration=1.0, inputs=inp, representation="casimir", method="RK45",
-                                        rtol=1e-8, t_eval=te, raw=True)[2]
+                                        rtol=1e-8, t_eval=te).stats
 
         w4s = [rk4()["wall_time"] for _ in range(args.trials)]
         st45 = [rk45() for _ in range(args.trials)]

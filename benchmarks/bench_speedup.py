@@ -35,9 +35,9 @@ def loop(robot, rep, method, inputs, engine, **kw):
     """(states, stats) of one run; the loop time is stats['wall_time']."""
     if engine == "compiled":
         y0 = initial_vector(robot, robot.rest_state(), rep)
-        _, X, st = simulate_compiled(robot, y0, duration=T, inputs=inputs, representation=rep, method=method,
-                                     t_eval=TE, raw=True, **kw)
-        return X, st
+        res = simulate_compiled(robot, y0, duration=T, inputs=inputs, representation=rep, method=method, t_eval=TE,
+                                **kw)
+        return res.states, res.stats
     from bench_tables import _reference
 
     return _reference(robot, rep, method, inputs, rtol=kw.get("rtol", 1e-8), atol=None, dt=kw.get("dt"))
@@ -83,8 +83,8 @@ def main() -> None:
     inputs = sine_input(300.0)
     print(f"Machine: {machine()}")
     y0 = initial_vector(robot, robot.rest_state(), "pressure")
-    _, ref, _ = simulate_compiled(robot, y0, duration=T, inputs=inputs, representation="pressure", method="RK45",
-                                  rtol=1e-12, t_eval=TE, raw=True)
+    ref = simulate_compiled(robot, y0, duration=T, inputs=inputs, representation="pressure", method="RK45",
+                            rtol=1e-12, t_eval=TE).states
     Xd, _ = loop(robot, "pressure", "DOP853", inputs, "reference", rtol=1e-10)
     eq, _ = errors(robot, TE, Xd, "pressure", ref)
     print(f"tight reference (compiled RK45 rtol 1e-12) vs reference-engine DOP853 rtol 1e-10: err_q {fmt(eq)} rad")

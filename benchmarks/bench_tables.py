@@ -45,9 +45,9 @@ def run(robot, rep, method, inputs, *, engine, trials, rtol=1e-8, atol=None, dt=
     for _ in range(trials):
         if engine == "compiled":
             y0 = initial_vector(robot, robot.rest_state(), form, casimir_reference=cref)
-            _, states, stats = simulate_compiled(robot, y0, duration=T, inputs=inputs, representation=form,
-                                                 method=method, rtol=rtol, atol=atol, dt=dt, t_eval=TE, raw=True,
-                                                 casimir_reference=cref)
+            res = simulate_compiled(robot, y0, duration=T, inputs=inputs, representation=form, method=method, rtol=rtol,
+                                    atol=atol, dt=dt, t_eval=TE, casimir_reference=cref)
+            states, stats = res.states, res.stats
         else:
             traj = _reference(robot, rep, method, inputs, rtol=rtol, atol=atol, dt=dt)
             states, stats = traj
@@ -162,11 +162,11 @@ def main() -> None:
                         (1.0, "Table III: u = 0.001 sin(2π t), 1 s")):
         inputs = sine_input(freq)
         y0 = initial_vector(robot, robot.rest_state(), "pressure")
-        _, ref_states, _ = simulate_compiled(robot, y0, duration=T, inputs=inputs, representation="pressure",
-                                             method="RK45", rtol=1e-12, t_eval=TE, raw=True)
+        ref_states = simulate_compiled(robot, y0, duration=T, inputs=inputs, representation="pressure",
+                                       method="RK45", rtol=1e-12, t_eval=TE).states
         y0c = initial_vector(robot, robot.rest_state(), "casimir")
-        _, alt, _ = simulate_compiled(robot, y0c, duration=T, inputs=inputs, representation="casimir",
-                                      method="RK45", rtol=1e-12, t_eval=TE, raw=True)
+        alt = simulate_compiled(robot, y0c, duration=T, inputs=inputs, representation="casimir",
+                                method="RK45", rtol=1e-12, t_eval=TE).states
         eq, ep = errors(robot, TE, alt, "casimir", ref_states)
         print(f"\n(tight reference check, {freq:g} Hz: casimir vs pressure at rtol 1e-12: err_q {fmt(eq)} rad, "
               f"err_p {fmt(ep)} p_s)")
