@@ -60,10 +60,11 @@ def _evaluate(robot, representation: str, with_external_force: bool, X, U, P,
 
     nout = sum(k for _, k in layout)
     N = X.shape[0]
+    # The layout is part of the key: an evaluator is only ever loaded with the outputs it was built for.
     cc = None if compiler == "none" else (compiler or find_compiler())
     if cc is not None:
-        ev = build_eval_kernel(kernel_key("derived", topo), lambda: _expand(flat()), nx=robot.nx, nu=robot.nu,
-                               np_=P.shape[-1], nout=nout, compiler=cc, label=f"'{robot.name}'")
+        ev = build_eval_kernel(kernel_key("derived", topo, repr(layout)), lambda: _expand(flat()), nx=robot.nx,
+                               nu=robot.nu, np_=P.shape[-1], nout=nout, compiler=cc, label=f"'{robot.name}'")
         out = ev(X, U, P)
     else:
         f = _FUNCTIONS.get(topo, lambda: _expand(flat()))
