@@ -3,8 +3,10 @@
 The whole application lives in this package: the simulation cases here (Fig. 3, the gravity
 response from zero net cylinder force, u = 0; the Table II / III inputs u = 0.001 sin(2π·300 t)
 and u = 0.001 sin(2π t), each in the three representations, with their agreement and integrator
-statistics), the design optimisation of §V in :mod:`hydropin.apps.paper.design`, and the replays in
-:mod:`hydropin.apps.paper.replays`; :data:`SECTIONS` lists the report's extra sections in order.
+statistics), the design optimisation of §V in :mod:`hydropin.apps.paper.design`, the paper's own
+numbers and the load-robust timing in :mod:`hydropin.apps.paper.compare`, the figures in
+:mod:`hydropin.apps.paper.figures` and the replays in :mod:`hydropin.apps.paper.replays`;
+:data:`SECTIONS` lists the report's extra sections in order.
 """
 
 from __future__ import annotations
@@ -18,9 +20,12 @@ from typing import Callable
 import numpy as np
 
 import hydropin as hp
+from hydropin.apps.paper.compare import comparison_section, short_verdict, time_cases, timing_section
 from hydropin.apps.paper.design import paper_section as design_paper_section
+from hydropin.apps.paper.figures import plot_case
 from hydropin.apps.paper.replays import paper_section as replay_paper_section
 from hydropin.engines import resolve_engine
+from hydropin.results.plotting import pyplot
 
 REPRESENTATION_ORDER = ("pressure", "casimir", "reduced")
 
@@ -40,15 +45,20 @@ def _say(msg: str, quiet: bool) -> None:
         print(msg, file=sys.stderr, flush=True)
 
 
-def run_cases(robot, *, duration: float, method: str, rtol: float, engine: str, quiet: bool,
-              out: Path) -> list[PaperRun]:
-    """Simulate the paper's three cases in every representation and save each trajectory."""
-    cases = [
+def paper_cases(robot) -> list[tuple]:
+    """The paper's three cases: (key, title, input, initial state)."""
+    return [
         ("fig3", "Fig. 3: gravity response, u = 0, start with zero net cylinder force", None,
          robot.rest_state(balance=False)),
         ("table2", "Table II: u = 0.001 sin(2π·300 t)", hp.inputs.sine(1e-3, 300.0), robot.rest_state()),
         ("table3", "Table III: u = 0.001 sin(2π t)", hp.inputs.sine(1e-3, 1.0), robot.rest_state()),
     ]
+
+
+def run_cases(robot, *, duration: float, method: str, rtol: float, engine: str, quiet: bool,
+              out: Path) -> list[PaperRun]:
+    """Simulate the paper's three cases in every representation and save each trajectory."""
+    cases = paper_cases(robot)
     t_eval = np.linspace(0.0, duration, int(round(duration * 2000)) + 1)
     runs = []
     for key, title, inp, x0 in cases:
@@ -66,19 +76,18 @@ def run_cases(robot, *, duration: float, method: str, rtol: float, engine: str, 
 def _report_case(run: PaperRun, out: Path, plots: bool) -> list[str]:
     ref = run.trajectories["pressure"]
     lines = [f"### {run.title}", "",
-             "| representation | wall time [s] | RHS evaluations | steps | max abs dq vs pressure [rad] "
+             "| representation | steps | RHS evaluations | max abs dq vs pressure [rad] "
              "| max abs dp vs pressure [Pa] |",
-             "|---|---:|---:|---:|---:|---:|"]
+             "|---|---:|---:|---:|---:|"]
     for rep, tr in run.trajectories.items():
         dq = float(np.max(np.abs(tr.q - ref.q)))
         dp = float(max(np.max(np.abs(tr.p_cap - ref.p_cap)), np.max(np.abs(tr.p_head - ref.p_head))))
         s = tr.stats
-        lines.append(f"| {rep} | {s.get('wall_time', float('nan')):.3f} | {s.get('rhs_count', '')} | "
-                     f"{s.get('steps', '')} | {dq:.2e} | {dp:.2e} |")
-    lines.append("")
+        lines.append(f"| {rep} | {s.get('steps', '')} | {s.get('rhs_count', '')} | {dq:.2e} | {dp:.2e} |")
+    lines += ["", "Times: see *Cost of the three representations* (medians after a warm-up, both engines).", ""]
     if plots:
         fig = out / f"{run.key}.png"
-        ref.plot(fig, title=run.title)
+        pyplot().close(plot_case(run, fig))
         lines += [f"![{run.key}]({fig.name})", ""]
     return lines
 
@@ -92,7 +101,7 @@ def _replay_section(robot, runs, out, options):
 
 
 def _design_section(robot, runs, out, options):
-    return design_paper_section(robot, runs, out, options)
+    return design_paper_section(robot, runs, out, options)   # leaves its result in options["design_result"]
 
 
 SECTIONS.extend([_design_section, _replay_section])
@@ -100,7 +109,7 @@ SECTIONS.extend([_design_section, _replay_section])
 
 def run_paper(out_dir: str | Path = "hydropin-paper", *, quick: bool = False, engine: str = "auto",
               method: str = "RK45", rtol: float = 1e-7, plots: bool = True, quiet: bool = False,
-              sections: bool = True) -> Path:
+              sections: bool = True, timing: bool = True, timing_repeats: dict | None = None) -> Path:
     """Run the paper's experiments and write ``report.md``, plots and trajectories to ``out_dir``.
 
     Parameters
@@ -111,6 +120,11 @@ def run_paper(out_dir: str | Path = "hydropin-paper", *, quick: bool = False, en
         Engine of the runs (auto: compiled when casadi imports); the report names the one it resolved to.
     method, rtol :
         Passed to :func:`hydropin.simulation.simulate`.
+    timing : bool
+        Time every case and representation on both engines (:func:`hydropin.apps.paper.compare.time_cases`:
+        a warm-up run, then the median of repeats) and compare with the paper's Tables II–III.
+    timing_repeats : dict engine -> int, optional
+        Timed repeats per engine (default 7 compiled, 3 reference; 1 each in quick mode).
 
     Returns
     -------
@@ -130,14 +144,65 @@ def run_paper(out_dir: str | Path = "hydropin-paper", *, quick: bool = False, en
              "The three representations are exact changes of coordinates: their trajectories agree to the "
              "integration tolerance, and at matched tolerances they take about the same number of steps "
              "(physics.md §7) — compare the columns below rather than the paper's ~2x claim.", ""]
+    head = len(lines)   # the summary goes here, once every number is known
     for run in runs:
         lines += _report_case(run, out, plots)
+    timings = []
+    if timing:
+        reps = {"compiled": 1, "reference": 1} if quick else {}
+        reps.update(timing_repeats or {})
+        windows = {"reference": 0.01} if quick else None
+        timings = time_cases(robot, [(k, inp, x0) for k, _, inp, x0 in paper_cases(robot)], REPRESENTATION_ORDER,
+                             duration=duration, method=method, rtol=rtol, repeats=reps, windows=windows,
+                             say=lambda msg: _say(msg, quiet))
+        lines += timing_section(timings, {r.key: r.title for r in runs}, REPRESENTATION_ORDER)
+    options = {"quick": quick, "engine": engine, "quiet": quiet}
     if sections:
         for section in SECTIONS:
-            lines += section(robot, runs, out, {"quick": quick, "engine": engine, "quiet": quiet})
+            lines += section(robot, runs, out, options)
+    summary, comp = [], []
+    if timings:
+        comp, summary = comparison_section(timings, options.get("design_result"), REPRESENTATION_ORDER)
+        summary.append(cost_summary(runs, timings))
+    summary += design_summary(options.get("design_result"))
+    if summary:
+        lines[head:head] = ["## Summary", ""] + [f"- {s}" for s in summary] + [""] + comp
     lines += [f"Total wall time: {time.perf_counter() - start:.1f} s.", ""]
     report = out / "report.md"
     tmp = report.with_suffix(".md.tmp")
     tmp.write_text("\n".join(lines), encoding="utf-8")
     tmp.replace(report)
     return report
+
+
+def cost_summary(runs, timings) -> str:
+    """One line on cost: step counts first, then what the timed medians say (never "faster" inside the noise)."""
+    parts = []
+    for run, ct in zip(runs, timings):
+        steps = "/".join(str(int(tr.stats.get("steps", 0))) for tr in run.trajectories.values())
+        times = ", ".join(f"{e} {short_verdict(ct, e, 'casimir')}" for e in ct.duration)
+        parts.append(f"{run.key}: steps {steps}, Casimir time / pressure time {times}")
+    return ("Cost of the forms (steps pressure/casimir/reduced on the report's runs; median loop times after a "
+            "warm-up, \"alike\" within the repeats' noise): " + "; ".join(parts) + ".")
+
+
+def design_summary(design) -> list[str]:
+    """Where the design demo ends and why, and the case whose optimum is inside the box."""
+    if not design:
+        return []
+    out = []
+    bounds, names = design.get("at_bounds", {}), design.get("variables", [])
+    corner = [label for label, hit in bounds.items() if names and len(hit) == len(names)]
+    if corner:
+        out.append("Design demo: " + ", ".join(corner) + " end at a corner of the box (every variable at a bound). "
+                   "Reason: e1 and e2 grow as the moment arms shrink, and e3 is either nearly independent of them "
+                   "(free arm: mostly gravity) or grows as they lengthen (against the wall); a weighted sum of "
+                   "such monotone objectives is maximised at a corner (physics.md §10).")
+    inside = [label for label, hit in bounds.items() if not hit]
+    res = design.get("constrained")
+    if res is not None:
+        where = "inside the box" if "Case I against the wall, e3 ≥ nominal" in inside else \
+            "at a bound of " + ", ".join(bounds.get("Case I against the wall, e3 ≥ nominal", []))
+        out.append("Design with a requirement: Case I against the wall with e3 at least the nominal design's wall "
+                   f"force ends {where}, at (a1, a2, b1, b2) = ({', '.join(f'{v:.3f}' for v in res.x)}) m.")
+    return out

@@ -19,6 +19,8 @@ import numpy as np
 
 import hydropin as hp
 from hydropin.design import optimize
+from hydropin.design.constraints import Constraint
+from hydropin.design.objectives.response import endpoint_force
 from hydropin.design.plots import draw_arm, plot_convergence
 from hydropin.design.problem import DesignProblem
 from hydropin.design.space import planar_arm_space
@@ -36,7 +38,7 @@ pick_engine = resolve_engine
 
 def run_paper_design(out_dir, *, iterations: int = 50, engine: str = "auto", progress: Callable | bool | None = None,
                      particles: int = 10, seed: int = 0, executor=None, representations=("pressure", "casimir"),
-                     cases=("I", "II"), link_prefix: str = "", wall: bool = True) -> dict:
+                     cases=("I", "II"), link_prefix: str = "", wall: bool = True, constrained: bool = True) -> dict:
     """Run Case I and II of paper §V with PSO in each representation; write figures and a report section.
 
     Parameters
@@ -55,13 +57,18 @@ def run_paper_design(out_dir, *, iterations: int = 50, engine: str = "auto", pro
     wall : bool
         Also run each case with e3 measured with the tip against a wall (``StepResponse(wall=True)``,
         :func:`hydropin.design.step.tip_wall`), in the first representation.
+    constrained : bool
+        Also run Case I against the wall with the constraint that the tip pushes on the wall at least as
+        hard as the nominal design (:class:`WallForceFloor`): its optimum lies inside the box, on the
+        constraint, where the unconstrained cases end at a corner.
 
     Returns
     -------
     dict
         ``markdown`` (str), ``figures`` (list of Path), ``results`` {(case, representation):
         OptimizationResult}, ``engine``, ``wall_times`` {(case, representation): s}, ``wall_results``
-        {case: OptimizationResult}, their ``wall_nominal`` values and ``wall_variant_times`` {case: s}.
+        {case: OptimizationResult}, their ``wall_nominal`` values and ``wall_variant_times`` {case: s},
+        ``constrained`` (OptimizationResult or None), ``at_bounds`` {label: list of variable names at a bound}.
     """
     say = _sayer(progress)
     out = Path(out_dir)
@@ -96,7 +103,7 @@ def run_paper_design(out_dir, *, iterations: int = 50, engine: str = "auto", pro
     figures.append(out / "design_arms.png")
     _close(fig)
     md = _markdown(results, walls, nominal, engine, particles, iterations, seed, representations, cases, figures,
-                   link_prefix)
+                   link_prefix, space)
     wall_results, wall_nominal, wall_walls = {}, None, {}
     if wall:
         rep = representations[0]
@@ -112,10 +119,94 @@ def run_paper_design(out_dir, *, iterations: int = 50, engine: str = "auto", pro
             wall_results[case] = res
             res.save(out / f"design_case_{case}_wall.npz")
         md += _wall_markdown(wall_results, wall_nominal, wall_walls, rep, cases)
+    constrained_res = None
+    if constrained:
+        rep = representations[0]
+        probe = DesignProblem(robot, space, ("e1", "e2", "e3"), "I", representation=rep, engine=engine,
+                              step=StepResponse(wall=True))
+        floor = WallForceFloor(probe.nominal_values["e3"])
+        problem = DesignProblem(robot, space, ("e1", "e2", "e3"), "I", representation=rep, engine=engine,
+                                step=StepResponse(wall=True), constraints=(floor.constraint(),))
+        say(f"design: Case I against a wall with e3 >= {floor.minimum:.4g} N, {rep} form, {particles} particles x "
+            f"{iterations} iterations")
+        start = time.perf_counter()
+        constrained_res = optimize(problem, "pso", population=particles, iterations=iterations, seed=seed,
+                                   executor=executor)
+        elapsed = time.perf_counter() - start
+        constrained_res.save(out / "design_case_I_wall_constrained.npz")
+        fig = plot_convergence(constrained_res, out / "design_convergence_case_I_wall_constrained.png",
+                               title="Case I against the wall, e3 ≥ nominal: design variables per particle")
+        figures.append(out / "design_convergence_case_I_wall_constrained.png")
+        _close(fig)
+        md += _constrained_markdown(constrained_res, floor, space, rep, elapsed,
+                                    out / "design_convergence_case_I_wall_constrained.png", link_prefix)
+    at_bounds = {f"Case {c} ({representations[0]})": at_bound(space, results[(c, representations[0])].x)
+                 for c in cases}
+    at_bounds.update({f"Case {c} against the wall": at_bound(space, r.x) for c, r in wall_results.items()})
+    if constrained_res is not None:
+        at_bounds["Case I against the wall, e3 ≥ nominal"] = at_bound(space, constrained_res.x)
     md += _still_drawing(dict(zip(["nominal"] + [f"Case {c}" for c in cases], arms)), out / "design_arms.html",
                          link_prefix)
     return {"markdown": md, "figures": figures, "results": results, "engine": engine, "wall_times": walls,
-            "wall_results": wall_results, "wall_nominal": wall_nominal, "wall_variant_times": wall_walls}
+            "wall_results": wall_results, "wall_nominal": wall_nominal, "wall_variant_times": wall_walls,
+            "constrained": constrained_res, "at_bounds": at_bounds, "variables": list(space.names)}
+
+
+class WallForceFloor:
+    """A floor on the force the tip builds up against the wall: g = 1 − e3 / minimum ≤ 0.
+
+    A picklable callable (a module-level class), so the constraint runs in worker processes too. It reads
+    e3 from the step response of the problem it belongs to, which must run against the wall
+    (``StepResponse(wall=True)``).
+
+    Parameters
+    ----------
+    minimum : float [N]
+        The least acceptable peak endpoint force at the wall (the report uses the nominal design's).
+    """
+
+    def __init__(self, minimum: float):
+        if not np.isfinite(minimum) or minimum <= 0:
+            raise HydropinError(f"WallForceFloor: minimum must be a positive force in N, got {minimum!r}.")
+        self.minimum = float(minimum)
+
+    def __call__(self, robot, trajectory) -> float:
+        return 1.0 - endpoint_force(robot, trajectory) / self.minimum
+
+    def constraint(self) -> Constraint:
+        return Constraint("wall_force_floor", self, uses_summary=True, unit="1",
+                          description=f"peak endpoint force at the wall >= {self.minimum:.4g} N")
+
+
+def at_bound(space, x, *, rtol: float = 1e-3) -> list[str]:
+    """Names of the design variables of ``x`` within ``rtol`` × their range of a bound of ``space``."""
+    lo, hi = np.asarray(space.lower, float), np.asarray(space.upper, float)
+    tol = rtol * (hi - lo)
+    x = np.asarray(x, float)
+    hit = (np.abs(x - lo) <= tol) | (np.abs(hi - x) <= tol)
+    return [n for n, h in zip(space.names, hit) if h]
+
+
+def _constrained_markdown(res, floor, space, rep, wall, fig, prefix) -> str:
+    """The case whose optimum lies inside the box: Case I against the wall with a floor on the wall force."""
+    v, g = res.result.values, res.result.constraints.get("wall_force_floor", float("nan"))
+    bound = at_bound(space, res.x)
+    where = ("strictly inside the box (no variable at a bound)" if not bound else
+             f"on the bounds of {', '.join(bound)} only; the other variables are inside the box")
+    lines = ["", "### An optimum inside the box: Case I against the wall, e3 at least the nominal design's", "",
+             "The unconstrained cases above end at the lower corner: a weighted sum of objectives that are each "
+             "monotone in the moment arms (e1, e2 growing as they shrink, e3 at the wall growing as they lengthen) "
+             "has its maximum at a corner. A requirement turns it into a trade-off: Case I's weights, the step "
+             f"against the wall, and the constraint e3 ≥ {floor.minimum:.4g} N (the nominal design's wall force; "
+             "g = 1 − e3 / e3_nominal ≤ 0, PSO subtracts a penalty of 1e3 × violation).", "",
+             "| case | form | a1 | a2 | b1 | b2 | F | e1 | e2 [m²] | e3 at the wall [N] | evaluations | simulated | "
+             "wall [s] |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+             _row("I + e3 floor", rep, res, wall), "",
+             f"The optimum lies {where}; the constraint is {'active' if abs(g) < 1e-2 else 'inactive'} there "
+             f"(g = {g:.2e}): e1 = {v['e1']:.4g}, e2 = {v['e2']:.4g} m², e3 = {v['e3']:.4g} N. Final swarm spread "
+             f"(max over variables) {float(np.max(np.ptp(res.positions[-1], axis=0))):.2e} m.", "",
+             f"![{fig.stem}]({prefix}{fig.name})", ""]
+    return "\n".join(lines)
 
 
 def _row(case: str, rep: str, res, wall: float) -> str:
@@ -151,6 +242,16 @@ def _wall_markdown(results, nominal, walls, rep, cases) -> str:
     return "\n".join(lines + [""])
 
 
+def _wall_ratio_text(walls, reps, cases) -> str:
+    """The forms' total design wall times in words: no "faster" where one run each cannot tell."""
+    tot = {r: sum(walls[(c, r)] for c in cases) for r in reps}
+    base = tot[reps[0]]
+    if base <= 0 or len(reps) < 2:
+        return "not comparable"
+    return ", ".join(f"{r}/{reps[0]} = {tot[r] / base:.2f}" for r in reps[1:]) + " from one run each: not a speed " \
+        "measurement"
+
+
 def _still_drawing(arms: dict, path: Path, prefix: str) -> str:
     """The arms side by side in the meshcat viewer (the paper's Figs. 5-6), if meshcat is installed."""
     try:
@@ -163,7 +264,8 @@ def _still_drawing(arms: dict, path: Path, prefix: str) -> str:
             f"chambers coloured by the rest pressures): [{path.name}]({prefix}{path.name})\n")
 
 
-def _markdown(results, walls, nominal, engine, particles, iterations, seed, reps, cases, figures, prefix) -> str:
+def _markdown(results, walls, nominal, engine, particles, iterations, seed, reps, cases, figures, prefix,
+              space) -> str:
     lines = ["## Design optimisation (paper §V, physics.md §9)", "",
              "Design vector (a1, a2, b1, b2) [m] with 0.10 ≤ a ≤ 0.25, 0.15 ≤ b ≤ 0.30; maximise "
              "F = w1 ê1 + w2 ê2 + w3 ê3, each ê normalised by the nominal design (a = 0.15, b = 0.20). "
@@ -192,8 +294,15 @@ def _markdown(results, walls, nominal, engine, particles, iterations, seed, reps
     lines += ["",
               "Both forms give the same optimum, as the paper says: they are exact changes of coordinates, so "
               "the objective values agree to the integration tolerance and the seeded swarm takes the same path. "
-              "Their wall times are alike (same RHS cost, same step counts at matched tolerances, physics.md §7)."]
-    if same:
+              "They simulate the same designs (the *simulated* column) with the same step counts at matched "
+              "tolerances (physics.md §7). The wall column is one run of each, under whatever load the "
+              f"machine had ({_wall_ratio_text(walls, reps, cases)}); the section *Cost of the three "
+              "representations* times the forms with warm-up and medians."]
+    corner = same and len(at_bound(space, results[(cases[0], reps[0])].x)) == len(space.names)
+    if same and not corner:
+        lines += ["", f"Case I and Case II end at the same design after {iterations} iterations, not yet at a bound "
+                      "of every variable (the swarm has not converged)."]
+    if corner:
         lines += ["",
                   "Unlike the paper, Case I and Case II end at the same design here: the lower corner of the box "
                   "(short moment arms). With the objectives defined exactly as above, "
@@ -212,7 +321,8 @@ def _markdown(results, walls, nominal, engine, particles, iterations, seed, reps
 def paper_section(robot, runs, out_dir, options) -> list[str]:
     """Hook for ``hydropin.apps.paper.SECTIONS``: runs :func:`run_paper_design` into ``out_dir/design``.
 
-    ``options["quick"]`` uses 3 iterations; ``HYDROPIN_DESIGN_ITERATIONS`` overrides the count.
+    ``options["quick"]`` uses 3 iterations; ``HYDROPIN_DESIGN_ITERATIONS`` overrides the count. The
+    full result of :func:`run_paper_design` is left in ``options["design_result"]``.
     """
     quick = bool(options.get("quick"))
     iterations = int(os.environ.get("HYDROPIN_DESIGN_ITERATIONS", 3 if quick else 50))
@@ -221,6 +331,8 @@ def paper_section(robot, runs, out_dir, options) -> list[str]:
         engine = "auto"  # the design study needs ~2000 step responses: prefer the fast engine when present
     res = run_paper_design(Path(out_dir) / "design", iterations=iterations, engine=engine,
                            progress=not options.get("quiet", False), link_prefix="design/")
+    if isinstance(options, dict):
+        options["design_result"] = res   # the report's summary and paper comparison read it
     return res["markdown"].splitlines() + [""]
 
 
