@@ -67,11 +67,16 @@ class CaseTiming:
     key: str
     duration: dict = field(default_factory=dict)       # engine -> simulated seconds of each timed run
     times: dict = field(default_factory=dict)          # (engine, rep) -> list of loop times [s]
+    cpu: dict = field(default_factory=dict)            # (engine, rep) -> list of CPU times of the whole call [s]
     steps: dict = field(default_factory=dict)          # (engine, rep) -> int
     rhs: dict = field(default_factory=dict)            # (engine, rep) -> int
 
     def median(self, engine: str, rep: str) -> float:
         return float(statistics.median(self.times[(engine, rep)]))
+
+    def cpu_median(self, engine: str, rep: str) -> float:
+        """Median process CPU time of the whole call [s]: less sensitive to other processes than wall time."""
+        return float(statistics.median(self.cpu[(engine, rep)])) if self.cpu.get((engine, rep)) else float("nan")
 
     def spread(self, engine: str, rep: str) -> float:
         """(max − min) / median of the repeats [1]."""
@@ -99,7 +104,7 @@ def time_cases(robot, cases, representations, *, duration: float, method: str, r
     repeats : dict engine -> int, optional
         Timed repeats after the warm-up (default 7 compiled, 3 reference).
     windows : dict engine -> float [s], optional
-        Simulated time of the timed runs per engine (default: ``duration`` compiled, ``min(duration, 0.1)``
+        Simulated time of the timed runs per engine (default: ``duration`` compiled, ``min(duration, 0.05)``
         reference, whose numpy RHS costs about a millisecond a call).
 
     Returns
@@ -108,7 +113,7 @@ def time_cases(robot, cases, representations, *, duration: float, method: str, r
     """
     engines = engines or timing_engines()
     repeats = {"compiled": 7, "reference": 3, **(repeats or {})}
-    windows = {"compiled": duration, "reference": min(duration, 0.1), **(windows or {})}
+    windows = {"compiled": duration, "reference": min(duration, 0.05), **(windows or {})}
     out = []
     for key, inp, x0 in cases:
         ct = CaseTiming(key)
@@ -118,15 +123,17 @@ def time_cases(robot, cases, representations, *, duration: float, method: str, r
             t_eval = np.linspace(0.0, span, int(round(span * 2000)) + 1)
             say(f"[paper] timing {key} on the {engine} engine: warm-up + {repeats[engine]} repeats of {span:g} s")
             for rep in representations:
-                times = []
+                times, cpu = [], []
                 for i in range(repeats[engine] + 1):
-                    start = time.perf_counter()
+                    start, start_cpu = time.perf_counter(), time.process_time()
                     tr = hp.simulate(robot, x0, span, inp, representation=rep, method=method, rtol=rtol,
                                      t_eval=t_eval, engine=engine, progress=False)
-                    elapsed = time.perf_counter() - start
+                    elapsed, elapsed_cpu = time.perf_counter() - start, time.process_time() - start_cpu
                     if i:                                      # the first run loads kernels and caches
                         times.append(float(tr.stats.get("wall_time", elapsed)))
+                        cpu.append(float(elapsed_cpu))
                 ct.times[(engine, rep)] = times
+                ct.cpu[(engine, rep)] = cpu
                 ct.steps[(engine, rep)] = int(tr.stats.get("steps", 0))
                 ct.rhs[(engine, rep)] = int(tr.stats.get("rhs_count", 0))
         out.append(ct)
@@ -162,19 +169,22 @@ def timing_section(timings: list[CaseTiming], titles: dict, representations) -> 
              "Step counts and RHS evaluations do not depend on the machine or its load, so they come first. "
              "Times are the integration loop's, the median of repeated runs after one untimed warm-up run "
              "(which loads the compiled kernel and fills the caches), with the spread (max − min) / median "
-             "of the repeats. The reference (numpy) engine is timed on a shorter window of each case.", ""]
+             "of the repeats, and the median CPU time of the whole call (setup included; other processes "
+             "affect it less than wall time). The reference (numpy) engine is timed on a shorter window of each "
+             "case. Two forms are called *alike* when their medians differ by less than "
+             f"{ALIKE_TOLERANCE:.0%} or by less than the repeats' spread.", ""]
     engines = list(timings[0].duration) if timings else []
     for ct in timings:
         lines += [f"### {titles.get(ct.key, ct.key)}", "",
                   "| engine | representation | steps | RHS evaluations | simulated [s] | repeats | "
-                  "median loop time [ms] | spread | vs pressure |",
-                  "|---|---|---:|---:|---:|---:|---:|---:|---|"]
+                  "median loop time [ms] | spread | median CPU time [ms] | vs pressure |",
+                  "|---|---|---:|---:|---:|---:|---:|---:|---:|---|"]
         for engine in engines:
             for rep in representations:
                 n = len(ct.times[(engine, rep)])
                 lines.append(f"| {engine} | {rep} | {ct.steps[(engine, rep)]} | {ct.rhs[(engine, rep)]} | "
                              f"{ct.duration[engine]:g} | {n} | {1e3 * ct.median(engine, rep):.3g} | "
-                             f"{ct.spread(engine, rep):.0%} | "
+                             f"{ct.spread(engine, rep):.0%} | {1e3 * ct.cpu_median(engine, rep):.3g} | "
                              f"{'—' if rep == 'pressure' else verdict_speed(ct, engine, rep)} |")
         lines.append("")
     return lines
@@ -221,13 +231,15 @@ def comparison_section(timings: list[CaseTiming], design: dict | None, represent
         sp, sc = ct.steps[(engine, "pressure")], ct.steps[(engine, casimir)]
         rp, rc = ct.rhs[(engine, "pressure")], ct.rhs[(engine, casimir)]
         tratio = ct.median(engine, "pressure") / ct.median(engine, casimir)
+        noise = ", alike within the noise" if verdict_speed(ct, engine, casimir).startswith("alike") else ""
         step_ratio = sp / max(sc, 1)
         ok = abs(step_ratio - med) < 0.25 * med
         verdict = ("yes" if ok else f"no: hydropin's forms take the same steps ({step_ratio:.2f}×), the paper's "
                    f"{med:.2f}× does not come from the change of coordinates")
         lines.append(f"| {entry['cite']} | {statistics.median(entry['conventional']):.2f} | "
                      f"{statistics.median(entry['proposed']):.2f} | {med:.2f}× ({lo:.2f}–{hi:.2f}) | "
-                     f"{sp} / {sc} | {rp} / {rc} ({rp / max(rc, 1):.2f}×) | {tratio:.2f}× ({engine}) | {verdict} |")
+                     f"{sp} / {sc} | {rp} / {rc} ({rp / max(rc, 1):.2f}×) | {tratio:.2f}× ({engine}{noise}) | "
+                     f"{verdict} |")
         summary.append(f"{entry['cite'].split(',')[0]}: the paper's conventional form took {med:.2f}× the proposed "
                        f"form's time; hydropin's pressure and Casimir forms take {sp} and {sc} steps "
                        f"({'reproduces' if ok else 'does not reproduce'}).")

@@ -128,6 +128,7 @@ def test_time_cases_warms_up_and_takes_the_median_on_both_engines():
     for engine in engines:
         for rep in ("pressure", "casimir"):
             assert len(ct.times[(engine, rep)]) == reps[engine]          # the warm-up run is not counted
+            assert len(ct.cpu[(engine, rep)]) == reps[engine] and min(ct.cpu[(engine, rep)]) >= 0
             assert ct.median(engine, rep) == statistics.median(ct.times[(engine, rep)])
             span = ct.duration[engine]
             t_eval = np.linspace(0.0, span, int(round(span * 2000)) + 1)
