@@ -162,7 +162,8 @@ def run_paper(out_dir: str | Path = "hydropin-paper", *, quick: bool = False, en
             lines += section(robot, runs, out, options)
     summary, comp = [], []
     if timings:
-        comp, summary = comparison_section(timings, options.get("design_result"), REPRESENTATION_ORDER)
+        comp, summary = comparison_section(timings, options.get("design_result"), REPRESENTATION_ORDER,
+                                           runs)
         summary.append(cost_summary(runs, timings))
     summary += design_summary(options.get("design_result"))
     if summary:

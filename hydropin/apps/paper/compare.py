@@ -197,7 +197,8 @@ def _paper_ratio(entry) -> tuple[float, float, float]:
     return float(np.median(conv) / np.median(prop)), float(pair.min()), float(pair.max())
 
 
-def comparison_section(timings: list[CaseTiming], design: dict | None, representations) -> tuple[list[str], list[str]]:
+def comparison_section(timings: list[CaseTiming], design: dict | None, representations,
+                       runs=None) -> tuple[list[str], list[str]]:
     """The paper's Tables II–III and §V.D beside hydropin's numbers, with what reproduces.
 
     Parameters
@@ -206,6 +207,8 @@ def comparison_section(timings: list[CaseTiming], design: dict | None, represent
     design : dict or None
         :func:`hydropin.apps.paper.design.run_paper_design`'s result (or None when the design section
         did not run).
+    runs : list of PaperRun, optional
+        The report's runs; the ``fig3`` one is compared with the paper's Fig. 3 claim.
 
     Returns
     -------
@@ -244,6 +247,15 @@ def comparison_section(timings: list[CaseTiming], design: dict | None, represent
                        f"form's time; hydropin's pressure and Casimir forms take {sp} and {sc} steps "
                        f"({'reproduces' if ok else 'does not reproduce'}).")
     lines.append("")
+    fig3 = next((r for r in runs or () if r.key == "fig3"), None)
+    if fig3 is not None and "pressure" in fig3.trajectories and casimir in fig3.trajectories:
+        tp, tc = fig3.trajectories["pressure"], fig3.trajectories[casimir]
+        dq = float(np.max(np.abs(tc.q - tp.q)))
+        drift = float(np.max(np.abs(tp.q - tp.q[0])))
+        finite = bool(np.all(np.isfinite(tp.q))) and drift < 1.0
+        lines += [f"{PAPER['fig3']['cite']}: the paper says {PAPER['fig3']['claim']}. Here the pressure and "
+                  f"{casimir} forms differ by at most {dq:.1e} rad, and the joints move at most {drift:.2e} rad from "
+                  f"the start ({'reproduces' if finite else 'does not reproduce'}).", ""]
     if design:
         d = PAPER["design"]
         res, walls = design["results"], design["wall_times"]

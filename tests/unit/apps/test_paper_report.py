@@ -241,4 +241,7 @@ def test_the_quick_report_computes_its_columns_from_its_runs(tmp_path):
     for key in ("table2", "table3"):
         conv = statistics.median(compare.PAPER[key]["conventional"])
         assert f"| {conv:.2f} |" in text
+    f3 = {rep: hp.Trajectory.load(tmp_path / "out" / f"fig3_{rep}.npz") for rep in ("pressure", "casimir")}
+    dq = float(np.max(np.abs(f3["casimir"].q - f3["pressure"].q)))
+    assert f"{compare.PAPER['fig3']['cite']}: the paper says" in text and f"at most {dq:.1e} rad" in text
     assert "faster" not in text
