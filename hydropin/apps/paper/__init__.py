@@ -183,7 +183,7 @@ def cost_summary(runs, timings) -> str:
         steps = "/".join(str(int(tr.stats.get("steps", 0))) for tr in run.trajectories.values())
         times = ", ".join(f"{e} {short_verdict(ct, e, 'casimir')}" for e in ct.duration)
         parts.append(f"{run.key}: steps {steps}, Casimir time / pressure time {times}")
-    return ("Cost of the forms (steps pressure/casimir/reduced on the report's runs; median loop times after a "
+    return ("Cost of the forms (steps pressure/casimir/reduced on the report's runs; median CPU times after a "
             "warm-up, \"alike\" within the repeats' noise): " + "; ".join(parts) + ".")
 
 

@@ -71,17 +71,29 @@ class CaseTiming:
     steps: dict = field(default_factory=dict)          # (engine, rep) -> int
     rhs: dict = field(default_factory=dict)            # (engine, rep) -> int
 
-    def median(self, engine: str, rep: str) -> float:
-        return float(statistics.median(self.times[(engine, rep)]))
+    def series(self, engine: str, rep: str, measure: str = "loop") -> list:
+        """The repeats' times [s]: ``"loop"`` (the integration loop's wall time) or ``"cpu"`` (process CPU
+        time of the whole call, setup included)."""
+        return list((self.cpu if measure == "cpu" else self.times).get((engine, rep)) or [])
+
+    def measure(self, engine: str) -> str:
+        """What the verdicts compare: CPU time when it was recorded (other processes change it far less than
+        wall time), else the loop's wall time."""
+        return "cpu" if all(self.cpu.get(k) for k in self.times if k[0] == engine) and self.cpu else "loop"
+
+    def median(self, engine: str, rep: str, measure: str = "loop") -> float:
+        t = self.series(engine, rep, measure)
+        return float(statistics.median(t)) if t else float("nan")
 
     def cpu_median(self, engine: str, rep: str) -> float:
-        """Median process CPU time of the whole call [s]: less sensitive to other processes than wall time."""
-        return float(statistics.median(self.cpu[(engine, rep)])) if self.cpu.get((engine, rep)) else float("nan")
+        """Median process CPU time of the whole call [s]."""
+        return self.median(engine, rep, "cpu")
 
-    def spread(self, engine: str, rep: str) -> float:
+    def spread(self, engine: str, rep: str, measure: str = "loop") -> float:
         """(max − min) / median of the repeats [1]."""
-        t = self.times[(engine, rep)]
-        return float((max(t) - min(t)) / statistics.median(t)) if statistics.median(t) > 0 else 0.0
+        t = self.series(engine, rep, measure)
+        med = statistics.median(t) if t else 0.0
+        return float((max(t) - min(t)) / med) if med > 0 else 0.0
 
 
 def timing_engines() -> list[str]:
@@ -142,23 +154,27 @@ def time_cases(robot, cases, representations, *, duration: float, method: str, r
 
 def verdict_speed(ct: CaseTiming, engine: str, rep: str, base: str = "pressure") -> str:
     """How ``rep``'s median time compares with ``base``'s, in words that survive a skim: "alike" unless the
-    difference exceeds both :data:`ALIKE_TOLERANCE` and the spread of the repeats."""
-    tb, tr = ct.median(engine, base), ct.median(engine, rep)
-    if tb <= 0 or tr <= 0:
+    difference exceeds both :data:`ALIKE_TOLERANCE` and the spread of the repeats. Compares CPU times when
+    they were recorded (:meth:`CaseTiming.measure`)."""
+    m = ct.measure(engine)
+    tb, tr = ct.median(engine, base, m), ct.median(engine, rep, m)
+    if not (tb > 0 and tr > 0):
         return "not measurable"
     ratio = tr / tb
-    noise = max(ALIKE_TOLERANCE, ct.spread(engine, base), ct.spread(engine, rep))
+    noise = max(ALIKE_TOLERANCE, ct.spread(engine, base, m), ct.spread(engine, rep, m))
+    what = "CPU time" if m == "cpu" else "time"
     if abs(ratio - 1.0) <= noise:
-        return f"alike ({ratio:.2f}× the {base} time, within the ±{noise:.0%} noise)"
-    return (f"{ratio:.2f}× the {base} time ({'more' if ratio > 1 else 'less'} time per run; the step counts "
+        return f"alike ({ratio:.2f}× the {base} {what}, within the ±{noise:.0%} noise)"
+    return (f"{ratio:.2f}× the {base} {what} ({'more' if ratio > 1 else 'less'} per run; the step counts "
             f"differ by {ct.steps[(engine, rep)] / max(ct.steps[(engine, base)], 1) - 1:+.1%})")
 
 
 def short_verdict(ct: CaseTiming, engine: str, rep: str, base: str = "pressure") -> str:
     """``"1.12× (alike)"`` or ``"1.31×"``: ``rep``'s median time over ``base``'s ("alike" as in
     :func:`verdict_speed`)."""
-    tb, tr = ct.median(engine, base), ct.median(engine, rep)
-    if tb <= 0 or tr <= 0:
+    m = ct.measure(engine)
+    tb, tr = ct.median(engine, base, m), ct.median(engine, rep, m)
+    if not (tb > 0 and tr > 0):
         return "not measurable"
     return f"{tr / tb:.2f}×" + (" (alike)" if verdict_speed(ct, engine, rep, base).startswith("alike") else "")
 
@@ -171,20 +187,22 @@ def timing_section(timings: list[CaseTiming], titles: dict, representations) -> 
              "(which loads the compiled kernel and fills the caches), with the spread (max − min) / median "
              "of the repeats, and the median CPU time of the whole call (setup included; other processes "
              "affect it less than wall time). The reference (numpy) engine is timed on a shorter window of each "
-             "case. Two forms are called *alike* when their medians differ by less than "
-             f"{ALIKE_TOLERANCE:.0%} or by less than the repeats' spread.", ""]
+             "case. The last column compares CPU times: on a loaded machine the wall time of a run grows with "
+             "every other process, its CPU time far less. Two forms are called *alike* when their medians differ "
+             f"by less than {ALIKE_TOLERANCE:.0%} or by less than the repeats' spread.", ""]
     engines = list(timings[0].duration) if timings else []
     for ct in timings:
         lines += [f"### {titles.get(ct.key, ct.key)}", "",
                   "| engine | representation | steps | RHS evaluations | simulated [s] | repeats | "
-                  "median loop time [ms] | spread | median CPU time [ms] | vs pressure |",
-                  "|---|---|---:|---:|---:|---:|---:|---:|---:|---|"]
+                  "median loop time [ms] | spread | median CPU time [ms] | spread | vs pressure |",
+                  "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
         for engine in engines:
             for rep in representations:
                 n = len(ct.times[(engine, rep)])
                 lines.append(f"| {engine} | {rep} | {ct.steps[(engine, rep)]} | {ct.rhs[(engine, rep)]} | "
                              f"{ct.duration[engine]:g} | {n} | {1e3 * ct.median(engine, rep):.3g} | "
                              f"{ct.spread(engine, rep):.0%} | {1e3 * ct.cpu_median(engine, rep):.3g} | "
+                             f"{ct.spread(engine, rep, 'cpu'):.0%} | "
                              f"{'—' if rep == 'pressure' else verdict_speed(ct, engine, rep)} |")
         lines.append("")
     return lines
@@ -233,7 +251,8 @@ def comparison_section(timings: list[CaseTiming], design: dict | None, represent
         engine = "compiled" if "compiled" in ct.duration else next(iter(ct.duration))
         sp, sc = ct.steps[(engine, "pressure")], ct.steps[(engine, casimir)]
         rp, rc = ct.rhs[(engine, "pressure")], ct.rhs[(engine, casimir)]
-        tratio = ct.median(engine, "pressure") / ct.median(engine, casimir)
+        m = ct.measure(engine)
+        tratio = ct.median(engine, "pressure", m) / ct.median(engine, casimir, m)
         noise = ", alike within the noise" if verdict_speed(ct, engine, casimir).startswith("alike") else ""
         step_ratio = sp / max(sc, 1)
         ok = abs(step_ratio - med) < 0.25 * med

@@ -138,6 +138,18 @@ def test_time_cases_warms_up_and_takes_the_median_on_both_engines():
             assert ct.rhs[(engine, rep)] == direct.stats["rhs_count"]
 
 
+@pytest.mark.parametrize("cpu_c,alike", [([1.02, 1.0, 1.01], True), ([1.5, 1.52, 1.49], False)])
+def test_verdicts_compare_cpu_times_when_they_were_recorded(cpu_c, alike):
+    # a loaded machine: the loop's wall times are 3x apart and noisy, the CPU times tell the forms apart
+    ct = _timing(500, 500, [1.0, 2.5, 1.1], [3.0, 3.3, 2.9])
+    ct.cpu = {k: [1.0, 1.01, 0.99] for k in ct.times}
+    ct.cpu[("compiled", "casimir")] = cpu_c
+    words = compare.verdict_speed(ct, "compiled", "casimir")
+    assert ct.measure("compiled") == "cpu" and "CPU time" in words
+    assert words.startswith("alike") == alike
+    assert f"{statistics.median(cpu_c) / 1.0:.2f}×" in words
+
+
 # --------------------------------------------------------------------------- F.34: readable figures
 @pytest.mark.parametrize("peak,units,expect", [
     (3e-6, figures.LENGTH_UNITS, "µm"), (0.02, figures.LENGTH_UNITS, "mm"), (0.0, figures.LENGTH_UNITS, "nm"),
