@@ -50,7 +50,8 @@ PAPER: dict = {
     },
     "fig3": {
         "cite": "Fig. 3, “Disturbance response of q(t), p+(t), p−(t)”",
-        "claim": "conventional and proposed responses “sufficiently similar”; the joint displacement stays finite",
+        "claim": "the conventional and proposed responses are “sufficiently similar” and the joint displacement stays "
+                 "finite",
     },
 }
 
@@ -240,7 +241,7 @@ def comparison_section(timings: list[CaseTiming], design: dict | None, represent
              "The ratio conventional / proposed is what can be compared across machines.", "",
              "| run | paper: conventional [s] (median of 5) | paper: proposed [s] | paper: conventional / proposed "
              "(range over trials) | hydropin steps, pressure / casimir | hydropin RHS evaluations, pressure / "
-             "casimir | hydropin median time, pressure / casimir | reproduces |",
+             "casimir | hydropin median CPU time, pressure / casimir | reproduces |",
              "|---|---:|---:|---|---|---:|---:|---|"]
     summary = []
     for key in ("table2", "table3"):
