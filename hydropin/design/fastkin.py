@@ -17,6 +17,7 @@ from hydropin.physics import hydraulics
 from hydropin.physics.batch_kinematics import BatchKinematics
 from hydropin.physics.cylinders import cylinder_force
 from hydropin.physics.endpoint import endpoint_force
+from hydropin.physics.energy import bristle_deflections
 from hydropin.physics.kinematics import nominal_kinematics  # kept per design; re-exported
 from hydropin.physics.representations import get_representation
 from hydropin.physics.xp import NUMPY
@@ -52,6 +53,7 @@ def endpoint_forces(robot, states: np.ndarray, representation: str = "pressure",
     vc, vh = hydraulics.volumes(NUMPY, params, x)
     rep = get_representation(representation, robot, reference=casimir_reference)
     pc, ph = rep.pressures(NUMPY, vc, vh, h1, h2)
-    f = cylinder_force(NUMPY, rep, x, xdot, vc, vh, pc, ph, h1, h2)[0]
+    bristle = bristle_deflections(robot, X) if robot.circuit.lugre else None   # LuGre friction's states
+    f = cylinder_force(NUMPY, rep, x, xdot, vc, vh, pc, ph, h1, h2, bristle)[0]
     _, Je = kin.end_effector(Q, R, p)
     return endpoint_force(Je, np.einsum("nmv,nm->nv", G, f))

@@ -17,6 +17,8 @@ from hydropin.errors import AnnotationError
 from hydropin.physics.schema import (
     CIRCUIT_CYLINDER_FIELDS,
     CIRCUIT_FLUID_FIELDS,
+    CYLINDER_CHOICE_NAMES,
+    CYLINDER_CHOICES,
     CYLINDER_FIELDS,
     FLUID_FIELDS,
     JOINT_FIELDS,
@@ -50,7 +52,7 @@ _CYLINDER_NUMBERS = {
 }
 #: Valve sizing from a datasheet, an alternative to ``flow_coefficient`` (all three together).
 RATING_KEYS = ("rated_flow", "rated_pressure_drop", "rated_opening")
-_CYLINDER_KEYS = set(_CYLINDER_NUMBERS) | {"name", "base", "rod_end"} | set(RATING_KEYS)
+_CYLINDER_KEYS = set(_CYLINDER_NUMBERS) | {"name", "base", "rod_end"} | set(RATING_KEYS) | set(CYLINDER_CHOICES)
 
 #: One naming scheme for the two ends of a cylinder, in files and in Python: ``base_link`` /
 #: ``base_point`` and ``rod_link`` / ``rod_point`` (the names of :class:`hydropin.Cylinder`, of
@@ -266,6 +268,21 @@ def check_cylinder_numbers(values: dict[str, Any], where: str, *, error: type = 
     return out
 
 
+def check_friction_model(model: Any, coulomb_friction: float, static_friction: float, where: str, *,
+                         error: type = AnnotationError) -> str:
+    """The cylinder's ``friction_model`` (``"stribeck"`` or ``"lugre"``, docs/friction.md); LuGre needs a sliding
+    friction ``coulomb_friction`` > 0 (its bristle law divides by the friction force)."""
+    allowed, _ = CYLINDER_CHOICES["friction_model"]
+    if not isinstance(model, str) or model not in allowed:
+        raise error(f"{where}: `friction_model` must be one of {list(allowed)}, got {model!r:.80}.")
+    if model == "lugre" and not coulomb_friction > 0:
+        raise error(f"{where}: `friction_model = \"lugre\"` needs `coulomb_friction` > 0 N (got "
+                    f"{coulomb_friction:g}; `static_friction` {static_friction:g}): the bristle law "
+                    "ż = ẋ − σ0|ẋ|z/g(ẋ) divides by the friction force. Set the sliding friction (1 to 5 % of the "
+                    "stall force), or use friction_model = \"stribeck\".")
+    return model
+
+
 def flow_coefficient_from_rating(rated_flow: float, rated_pressure_drop: float, rated_opening: float,
                                  where: str = "", *, error: type = AnnotationError) -> float:
     """Valve flow coefficient k [m²/(s·√Pa)] from a datasheet: ``Q_rated = k · u_rated · √Δp_rated``.
@@ -435,9 +452,12 @@ def _cylinder(raw: Any, source: str, index: int) -> CylinderSpec:
             link, point = END_KEYS[key]
             raise AnnotationError(f"{where}: missing `{link}` and `{point}` (a link name and a point xyz in metres).")
     values = check_cylinder_numbers(raw, where)
+    choices = {k: raw[k] for k in CYLINDER_CHOICE_NAMES if k in raw}
+    check_friction_model(choices.get("friction_model", CYLINDER_CHOICES["friction_model"][1]),
+                         values.get("coulomb_friction", 0.0), values.get("static_friction", 0.0), where)
     return CylinderSpec(
         name=name, base=_attachment(raw["base"], f"{where} `base`"),
-        rod_end=_attachment(raw["rod_end"], f"{where} `rod_end`"), **values,
+        rod_end=_attachment(raw["rod_end"], f"{where} `rod_end`"), **values, **choices,
     )
 
 

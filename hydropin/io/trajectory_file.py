@@ -21,7 +21,7 @@ import numpy as np
 from numpy.lib import format as npy
 
 from hydropin.errors import OutputError, TrajectoryFileError
-from hydropin.physics.schema import CYLINDER_FIELDS, FLUID_FIELDS
+from hydropin.physics.schema import CYLINDER_CHOICES, CYLINDER_FIELDS, FLUID_FIELDS
 
 __all__ = ["ARRAYS", "CIRCUIT_ARRAYS", "OPTIONAL_ARRAYS", "POWER_TERMS", "FORMAT", "MAX_LOAD_BYTES", "META_DEFAULTS",
            "check_design_table", "jsonable", "read", "source_for_file", "source_from_meta", "write"]
@@ -376,7 +376,7 @@ def check_design_table(design: Any, n_joints: int, cylinder_names: list, *, nq: 
     if not isinstance(rows, list) or not all(isinstance(r, dict) and r.get("name") in cylinder_names for r in rows):
         raise TrajectoryFileError(f"design table `cylinders` must be rows naming the cylinders {cylinder_names}.")
     for r in rows:
-        unknown = sorted(set(r) - set(_CYLINDER_FIELDS) - {"name", "mid_length_given"})
+        unknown = sorted(set(r) - set(_CYLINDER_FIELDS) - {"name", "mid_length_given", *CYLINDER_CHOICES})
         if unknown:
             raise TrajectoryFileError(f"design table, cylinder '{r['name']}': unknown fields {unknown}.")
 
@@ -448,6 +448,7 @@ def _extra_states(design: Any) -> int:
         if isinstance(row, dict):
             second = (row.get("spool_frequency") or 0) > 0
             n += 2 if second else int((row.get("spool_time_constant") or 0) > 0)
+            n += int(row.get("friction_model") == "lugre")   # a LuGre bristle state (docs/friction.md)
     fluid = design.get("fluid")
     return n + int(isinstance(fluid, dict) and fluid.get("pump_flow") is not None)
 

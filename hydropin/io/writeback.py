@@ -31,7 +31,7 @@ from hydropin.errors import ModelError, OutputError, RobotNotFoundError
 from hydropin.io.annotations import FORMAT_VERSION, NAMESPACE
 from hydropin.io.locate import ERD_PREFIX, example_robot_data_share
 from hydropin.physics.configuration import is_floating_base, joint_kind
-from hydropin.physics.schema import CIRCUIT_CYLINDER_FIELDS, CIRCUIT_FLUID_FIELDS
+from hydropin.physics.schema import CIRCUIT_CYLINDER_FIELDS, CIRCUIT_FLUID_FIELDS, CYLINDER_CHOICES
 
 #: A :class:`hydropin.model.robot.Robot`. Not imported, not even for type checking: robot.py imports this
 #: module (inside its save methods), and the project keeps its import graph free of cycles.
@@ -150,6 +150,11 @@ def _cylinder_fields(c: Any) -> list[tuple[str, float]]:
     return out
 
 
+def _cylinder_choices(c: Any) -> list[tuple[str, str]]:
+    """The text fields of a cylinder that differ from their defaults (``friction_model``)."""
+    return [(k, getattr(c, k)) for k, (_, d) in CYLINDER_CHOICES.items() if getattr(c, k) != d]
+
+
 # --------------------------------------------------------------------------- the URDF reference
 def _erd_reference(urdf: Path) -> str | None:
     """``example-robot-data:<path>`` for a URDF under the installed example-robot-data, else None."""
@@ -223,6 +228,7 @@ def sidecar_toml(robot: Robot, path: str | os.PathLike, *, urdf: str | os.PathLi
                   f"base_link = {toml_string(c.base_link)}", f"base_point = {_toml_point(c.base_point)}",
                   f"rod_link = {toml_string(c.rod_link)}", f"rod_point = {_toml_point(c.rod_point)}"]
         lines += [f"{name} = {_num(val)}" for name, val in _cylinder_fields(c)]
+        lines += [f"{name} = {toml_string(val)}" for name, val in _cylinder_choices(c)]
     return "\n".join(lines) + "\n"
 
 
@@ -318,7 +324,7 @@ def _annotation_element(robot: Robot, etree: Any, indent: str) -> Any:
         children.append(etree.Element(q("cylinder"), {
             "name": c.name, "base_link": c.base_link, "base_point": _xml_point(c.base_point),
             "rod_link": c.rod_link, "rod_point": _xml_point(c.rod_point),
-            **{k: _num(v) for k, v in _cylinder_fields(c)}}))
+            **{k: _num(v) for k, v in _cylinder_fields(c)}, **dict(_cylinder_choices(c))}))
     block.text = "\n" + inner
     for k, child in enumerate(children):
         child.tail = "\n" + (inner if k < len(children) - 1 else indent)

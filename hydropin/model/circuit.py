@@ -5,11 +5,13 @@ Step of the data flow: *robot -> engines*. The numbers of every effect are runti
 order of each valve's spool dynamics, whether the supply pressure is a state, which optional terms
 are present (so the ideal circuit costs nothing extra), and the fluid model. A state vector is
 
-``[q (nq), v (nv), h1 (m), h2 (m), spool positions (n1), spool velocities (n2), supply (0 or 1)]``
+``[q (nq), v (nv), h1 (m), h2 (m), spool positions (n1), spool velocities (n2), supply (0 or 1),
+bristles (nb)]``
 
 where ``n1`` counts the cylinders with first- or second-order spools, ``n2`` the second-order
-ones (in cylinder order), and the supply state is the supply pressure in the representation's
-form (``p_s``, or its Casimir). docs/circuits.md gives the equations.
+ones (in cylinder order), the supply state is the supply pressure in the representation's
+form (``p_s``, or its Casimir), and ``nb`` counts the cylinders with LuGre friction (their bristle
+deflections z [m], in cylinder order; docs/friction.md). docs/circuits.md gives the equations.
 """
 
 from __future__ import annotations
@@ -53,14 +55,17 @@ class Circuit:
     pump: bool = False
     relief: bool = False
     accumulator: bool = False
+    #: Cylinders with LuGre friction (``friction_model = "lugre"``): a bristle state each, in order.
+    lugre: tuple[int, ...] = ()
     # Derived at construction (the reference engine's RHS reads them on every evaluation):
     #: Cylinders whose spool position is a state (order 1 or 2), in order.
     spool_cylinders: tuple[int, ...] = field(init=False, compare=False, repr=False)
     #: Cylinders with a second-order spool (its velocity is a state too), in order.
     second_order_cylinders: tuple[int, ...] = field(init=False, compare=False, repr=False)
-    #: Spool states, supply states, and all states after ``h2``.
+    #: Spool states, supply states, bristle states, and all states after ``h2``.
     n_spool: int = field(init=False, compare=False, repr=False)
     n_supply: int = field(init=False, compare=False, repr=False)
+    n_bristle: int = field(init=False, compare=False, repr=False)
     n_extra: int = field(init=False, compare=False, repr=False)
     _key: str = field(init=False, compare=False, repr=False)
 
@@ -71,7 +76,8 @@ class Circuit:
         init(self, "second_order_cylinders", tuple(i for i, o in enumerate(self.spool_orders) if o == 2))
         init(self, "n_spool", len(self.spool_cylinders) + len(self.second_order_cylinders))
         init(self, "n_supply", 1 if self.pump else 0)
-        init(self, "n_extra", self.n_spool + self.n_supply)
+        init(self, "n_bristle", len(self.lugre))
+        init(self, "n_extra", self.n_spool + self.n_supply + self.n_bristle)
         init(self, "_key", self._make_key())
 
     @property
@@ -93,10 +99,16 @@ class Circuit:
         flags = ("saturated", "leakage", "friction", "four_edge", "end_stops", "air", "cavitation", "pump", "relief",
                  "accumulator")
         on = [f for f in flags if getattr(self, f)]
-        return "spool=" + "".join(map(str, self.spool_orders)) + ";" + ",".join(on)
+        key = "spool=" + "".join(map(str, self.spool_orders)) + ";" + ",".join(on)
+        return key + (";lugre=" + ",".join(map(str, self.lugre)) if self.lugre else "")
+
+    @property
+    def bristle_offset(self) -> int:
+        """Index of the first bristle state among the extra states (after the spools and the supply)."""
+        return self.n_spool + self.n_supply
 
     #: What must be equal for two designs to share generated code (states and equations).
-    LAYOUT = ("spool_orders", "air", "cavitation", "constant_bulk_modulus", "pump", "relief", "accumulator")
+    LAYOUT = ("spool_orders", "air", "cavitation", "constant_bulk_modulus", "pump", "relief", "accumulator", "lugre")
     #: Terms that code may carry with zero coefficients (exact), so a batch compiles in their union.
     OPTIONAL = ("saturated", "leakage", "friction", "four_edge", "end_stops")
 
@@ -114,7 +126,7 @@ class Circuit:
         """Names of the extra states, e.g. ``["spool[cyl1]", "spool_rate[cyl1]", "p_supply"]``."""
         names = [f"spool[{cylinder_names[i]}]" for i in self.spool_cylinders]
         names += [f"spool_rate[{cylinder_names[i]}]" for i in self.second_order_cylinders]
-        return names + (["supply"] if self.pump else [])
+        return names + (["supply"] if self.pump else []) + [f"bristle[{cylinder_names[i]}]" for i in self.lugre]
 
 
 def circuit_of(robot, forced: Circuit | None = None) -> Circuit:
@@ -132,6 +144,7 @@ def circuit_of(robot, forced: Circuit | None = None) -> Circuit:
         air=bool(fl.air), cavitation=bool(fl.cavitation), constant_bulk_modulus=bool(fl.constant_bulk_modulus),
         pump=bool(fl.pump), relief=bool(fl.pump and fl.relief_pressure is not None),
         accumulator=bool(fl.pump and fl.accumulator_volume > 0),
+        lugre=tuple(i for i, cyl in enumerate(robot.cylinders) if cyl.friction_model == "lugre"),
     )
     return c if forced is None else c.union(forced)
 

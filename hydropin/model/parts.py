@@ -79,7 +79,8 @@ class Cylinder(CylinderCircuit):
     base_point_joint: tuple[float, float, float]
     rod_joint: int
     rod_point_joint: tuple[float, float, float]
-    # the circuit fields (leakage, spool, end stops, friction, ...) are inherited from CylinderCircuit
+    # the circuit fields (leakage, spool, end stops, friction, ...) are inherited from CylinderCircuit, and
+    # ``friction_model``: "stribeck" (regularised, the default) or "lugre" (a bristle state, docs/friction.md)
 
     @property
     def spool_order(self) -> int:
@@ -119,6 +120,8 @@ class CylinderParams:
     static_friction: np.ndarray | None = None
     stribeck_velocity: np.ndarray | None = None
     friction_velocity: np.ndarray | None = None
+    bristle_stiffness: np.ndarray | None = None    # LuGre σ0 [N/m], σ1 [N·s/m]; 0: derived (docs/friction.md)
+    bristle_damping: np.ndarray | None = None
 
     def __setstate__(self, state: dict) -> None:
         # Unpickled arrays are writeable again: read-only, as made.

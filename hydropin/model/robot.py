@@ -41,7 +41,7 @@ from hydropin.model.validation import validate_robot
 from hydropin.physics.kinematics import checked_vector, cylinder_kinematics, nominal_placements
 from hydropin.physics.plant.base import Element, frame_anchor
 from hydropin.physics.plant.elements import controller_of, elements_of, input_size, n_element_states
-from hydropin.physics.schema import CIRCUIT_FLUID_NAMES, CYLINDER_FIELDS, FLUID_FIELDS, digest
+from hydropin.physics.schema import CIRCUIT_FLUID_NAMES, CYLINDER_CHOICES, CYLINDER_FIELDS, FLUID_FIELDS, digest
 
 __all__ = ["Robot", "Cylinder", "CylinderParams", "Fluid", "State", "Checked", "bundled_robots",
            "cylinder_kinematics", "own_model", "DESIGN_KEYS"]
@@ -391,6 +391,7 @@ class Robot:
         return {
             "cylinders": [{"name": c.name, **{f.name: _plain(getattr(c, f.name)) for f in CYLINDER_FIELDS
                                               if f.default is None or getattr(c, f.name) != f.default},
+                           **{k: getattr(c, k) for k, (_, d) in CYLINDER_CHOICES.items() if getattr(c, k) != d},
                            "mid_length_given": c.mid_length_given} for c in self.cylinders],
             "fluid": {f.name: _plain_or_none(getattr(self.fluid, f.name)) for f in FLUID_FIELDS
                       if f.name not in CIRCUIT_FLUID_NAMES or getattr(self.fluid, f.name) != f.default},

@@ -71,6 +71,8 @@ class State:
         if c.pump:
             ps = robot.fluid.supply_pressure if self.p_supply is None else float(self.p_supply)
             parts.append([float(rep.supply_from_pressure(NUMPY, ps))])
+        # Relaxed bristles (LuGre, docs/friction.md): the rest pressures balance the load without friction.
+        parts.append(np.zeros(c.n_bristle))
         return np.concatenate(parts) if parts else np.zeros(0)
 
     def copy(self) -> "State":

@@ -21,6 +21,7 @@ from hydropin.io.annotations import (
     check_circuit_numbers,
     check_cylinder_numbers,
     check_fluid_numbers,
+    check_friction_model,
     check_range,
 )
 from hydropin.physics.configuration import JOINT_KINDS, check_configuration
@@ -59,6 +60,7 @@ def validate_cylinder_numbers(s: CylinderSpec | Any, where: str, *, points_only:
     check_cylinder_numbers({k: getattr(s, k) for k in (
         "cap_area", "head_area", "stroke", "cap_dead_volume", "head_dead_volume", "flow_coefficient",
         "viscous_friction", "mid_length", *CIRCUIT_CYLINDER_NAMES)}, cw)
+    check_friction_model(getattr(s, "friction_model", "stribeck"), s.coulomb_friction, s.static_friction, cw)
     _check_points(s, cw)
 
 

@@ -35,7 +35,7 @@ from hydropin.model.parts import Checked, Cylinder, CylinderParams
 from hydropin.model.validation import check_mid_length, validate_cylinder_numbers, warn_suspicious
 from hydropin.physics.kinematics import checked_vector, euclidean_norm, nominal_placements
 from hydropin.physics.plant.elements import share_default_loads
-from hydropin.physics.schema import CIRCUIT_CYLINDER_NAMES
+from hydropin.physics.schema import CIRCUIT_CYLINDER_NAMES, CYLINDER_CHOICE_NAMES, check_choice
 
 __all__ = ["DESIGN_KEYS", "cylinder_variants", "replace_cylinders", "with_nominal", "with_design", "resolve_cylinder",
            "spec_of", "points_variant_of", "rebuilt", "as_float", "POINT_KEYS"]
@@ -146,6 +146,8 @@ def _changed_cylinder(base, where: str, c: Cylinder, changes: Mapping[str, Any],
         for key, val in changes.items():
             if key in POINT_KEYS:
                 new[key] = tuple(checked_vector(val, 3, key))
+            elif key in CYLINDER_CHOICE_NAMES:   # text (a model's name), checked with its numbers below
+                new[key] = check_choice(val, key, cw, ModelError)
             elif key in SPEC_NUMBERS:
                 new[key] = None if val is None else as_float(val, cw, key)
             else:
@@ -247,7 +249,7 @@ def resolve_cylinder(model, s: CylinderSpec, q_nominal: np.ndarray, source: str,
         flow_coefficient=s.flow_coefficient, viscous_friction=s.viscous_friction, mid_length=mid,
         mid_length_given=s.mid_length is not None, base_joint=base[0], base_point_joint=tuple(map(float, pb)),
         rod_joint=rod[0], rod_point_joint=tuple(map(float, pr)),
-        **{name: getattr(s, name) for name in CIRCUIT_CYLINDER_NAMES},
+        **{name: getattr(s, name) for name in CIRCUIT_CYLINDER_NAMES + CYLINDER_CHOICE_NAMES},
     )
 
 
@@ -258,7 +260,7 @@ def spec_of(c: Cylinder) -> CylinderSpec:
         cap_area=c.cap_area, head_area=c.head_area, stroke=c.stroke, cap_dead_volume=c.cap_dead_volume,
         head_dead_volume=c.head_dead_volume, flow_coefficient=c.flow_coefficient,
         viscous_friction=c.viscous_friction, mid_length=c.mid_length if c.mid_length_given else None,
-        **{name: getattr(c, name) for name in CIRCUIT_CYLINDER_NAMES},
+        **{name: getattr(c, name) for name in CIRCUIT_CYLINDER_NAMES + CYLINDER_CHOICE_NAMES},
     )
 
 

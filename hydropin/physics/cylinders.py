@@ -12,10 +12,11 @@ from __future__ import annotations
 
 from typing import Any, NamedTuple
 
-from hydropin.physics import hydraulics
+from hydropin.physics import hydraulics, lugre
 
 __all__ = ["HydraulicTerms", "cylinder_geometry", "cylinder_force", "hydraulic_terms", "joint_torque",
-           "split_state", "extra_state", "element_state", "spool_terms", "stroke_ratio"]
+           "split_state", "extra_state", "element_state", "spool_terms", "stroke_ratio", "friction_terms",
+           "bristle_states"]
 
 
 def split_state(x, nq: int, nv: int, m: int):
@@ -94,7 +95,7 @@ class HydraulicTerms(NamedTuple):
     leak_internal: Any = None  # cap -> head leakage [m³/s]
     leak_cap: Any = None       # cap -> tank, head -> tank leakage [m³/s]
     leak_head: Any = None
-    friction: Any = None       # Coulomb/Stribeck friction force (opposing ẋ; viscous not included) [N]
+    friction: Any = None       # Coulomb/Stribeck or LuGre friction force (opposing ẋ; viscous not included) [N]
     end_stop: Any = None       # end-stop force on the rod, pushed out positive [N]
     relief: Any = None         # relief valve flow (scalar) [m³/s]
     dz: Any = None             # rates of the circuit's extra states (n_extra,)
@@ -127,26 +128,76 @@ def spool_terms(xp, circuit, params, u, z):
     return xp.stack(items), pos_rates + vel_rates
 
 
-def cylinder_force(xp, rep, x, xdot, vol_cap, vol_head, p_cap, p_head, h1, h2):
+def bristle_states(xp, circuit, z, m: int):
+    """The bristle deflections of all ``m`` cylinders (m,) [m] from the extra states ``z`` (:func:`extra_state`):
+    the LuGre cylinders' states in their places, 0 for the others (docs/friction.md)."""
+    start = circuit.bristle_offset
+    return xp.scatter(xp.stack([z[start + j] for j in range(circuit.n_bristle)]), circuit.lugre, m)
+
+
+def friction_terms(xp, circuit, params, xdot, bristle=None):
+    """Coulomb/Stribeck friction of every cylinder [N] (opposing ẋ; the viscous term is the representation's),
+    LuGre (σ0 z + σ1 ż) on the cylinders of ``circuit.lugre``, and those cylinders' bristle rates.
+
+    Parameters
+    ----------
+    xdot : (m,) or (N, m) [m/s]
+    bristle : like ``xdot`` [m], optional
+        Bristle deflections of all cylinders (:func:`bristle_states`; 0 where the model is Stribeck);
+        required when ``circuit.lugre`` is not empty.
+
+    Returns
+    -------
+    friction : like ``xdot`` [N]
+    rates : list
+        ż [m/s] of each LuGre cylinder, in the order of ``circuit.lugre`` (1-D ``xdot`` only; else []).
+    """
+    if not circuit.lugre:
+        return hydraulics.friction_force(xp, params, xdot), []
+    if bristle is None:
+        raise ValueError("friction_terms: the circuit has LuGre cylinders; pass their bristle states")
+    dynamic, rate = lugre.lugre_force(xp, params, xdot, bristle)
+    if len(circuit.lugre) == len(circuit.spool_orders):   # all LuGre: no Stribeck term to blend
+        friction = dynamic
+    else:   # a 0/1 constant per cylinder selects the model (exact: the other term is multiplied by 0)
+        mask = xp.const([1.0 if i in circuit.lugre else 0.0 for i in range(len(circuit.spool_orders))])
+        friction = mask * dynamic + (1.0 - mask) * hydraulics.friction_force(xp, params, xdot)
+    rates = [rate[i] for i in circuit.lugre] if len(getattr(xdot, "shape", (0,))) <= 1 or xp.symbolic else []
+    return friction, rates
+
+
+def cylinder_force(xp, rep, x, xdot, vol_cap, vol_head, p_cap, p_head, h1, h2, bristle=None):
     """Force on the rod [N], pushed out positive: the representation's (pressures and viscous
-    friction) minus Coulomb/Stribeck friction plus the end stops (docs/circuits.md §3–4).
+    friction) minus Coulomb/Stribeck or LuGre friction plus the end stops (docs/circuits.md §3–4,
+    docs/friction.md).
+
+    ``bristle``: the bristle deflections of all cylinders [m] (:func:`bristle_states`), needed when the
+    circuit has LuGre cylinders.
 
     Returns
     -------
     force, friction, end_stop : (m,) [N]
         ``friction`` and ``end_stop`` are None when the circuit has none.
     """
+    force, friction, end_stop, _ = _cylinder_force(xp, rep, x, xdot, vol_cap, vol_head, p_cap, p_head, h1, h2,
+                                                   bristle)
+    return force, friction, end_stop
+
+
+def _cylinder_force(xp, rep, x, xdot, vol_cap, vol_head, p_cap, p_head, h1, h2, bristle):
+    """:func:`cylinder_force` and the LuGre cylinders' bristle rates (list)."""
     p = rep.params
     force = rep.force(xp, x, xdot, vol_cap, vol_head, p_cap, p_head, h1, h2)
     friction = None
-    if rep.circuit.friction:
-        friction = hydraulics.friction_force(xp, p, xdot)
+    rates: list = []
+    if rep.circuit.friction or rep.circuit.lugre:
+        friction, rates = friction_terms(xp, rep.circuit, p, xdot, bristle)
         force = force - friction
     end_stop = None
     if rep.circuit.end_stops:   # zero inside the stroke: exact ideal results there
         end_stop = hydraulics.end_stop_force(xp, p, x, xdot)
         force = force + end_stop
-    return force, friction, end_stop
+    return force, friction, end_stop, rates
 
 
 def stroke_ratio(xp, params, x):
@@ -195,7 +246,9 @@ def hydraulic_terms(xp, rep, l, xdot, h1, h2, u, z=None, *, rates: bool = True) 
         leaks = hydraulics.leakage_flows(xp, p, p_cap, p_head, fl.tank_pressure)
         net_cap = flow_cap - leaks[0] - leaks[1]
         net_head = flow_head - leaks[0] + leaks[2]
-    force, friction, end_stop = cylinder_force(xp, rep, x, xdot, vol_cap, vol_head, p_cap, p_head, h1, h2)
+    bristle = bristle_states(xp, c, z, c.m) if c.lugre else None
+    force, friction, end_stop, bristle_rates = _cylinder_force(xp, rep, x, xdot, vol_cap, vol_head, p_cap, p_head,
+                                                               h1, h2, bristle)
     dh1 = dh2 = dz = relief = None
     if c.relief:
         relief = hydraulics.relief_flow(xp, fl, p_s)
@@ -205,6 +258,7 @@ def hydraulic_terms(xp, rep, l, xdot, h1, h2, u, z=None, *, rates: bool = True) 
         if c.pump:
             net = fl.pump_flow - xp.total(flow_supply) - (relief if c.relief else 0.0)
             parts.append(rep.supply_rate(xp, p_s, net, zs))
+        parts += bristle_rates
         dz = xp.stack(parts) if parts else None
     return HydraulicTerms(x, vol_cap, vol_head, p_cap, p_head, flow_cap, flow_head, force, dh1, dh2, s, p_s,
                           flow_supply, leaks[0], leaks[1], leaks[2], friction, end_stop, relief, dz)

@@ -10,11 +10,11 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from hydropin.physics import hydraulics
+from hydropin.physics import hydraulics, lugre
 from hydropin.physics.representations.casimir import CasimirRepresentation
 from hydropin.physics.xp import NUMPY
 
-__all__ = ["fluid_columns", "joint_power", "mechanical_energy"]
+__all__ = ["bristle_deflections", "fluid_columns", "joint_power", "mechanical_energy"]
 
 
 def mechanical_energy(model, data, q, v) -> float:
@@ -28,6 +28,17 @@ def joint_power(v, tau) -> float:
     return v @ tau
 
 
+def bristle_deflections(robot, states: np.ndarray) -> np.ndarray:
+    """The LuGre bristle deflections z of every cylinder over N samples, (N, m) [m] (0 for Stribeck cylinders;
+    docs/friction.md), from state vectors ``states`` (N, nx)."""
+    states = np.atleast_2d(np.asarray(states, dtype=float))
+    c = robot.circuit
+    out = np.zeros((states.shape[0], robot.m))
+    start = robot.nq + robot.nv + 2 * robot.m + c.bristle_offset
+    out[:, list(c.lugre)] = states[:, start:start + c.n_bristle]
+    return out
+
+
 def fluid_columns(robot, v, columns: dict[str, np.ndarray], kinetic_potential=None) -> dict[str, np.ndarray]:
     """Casimirs, stored fluid energy and power terms over N samples (physics.md §3, §5; docs/circuits.md §7).
 
@@ -37,7 +48,8 @@ def fluid_columns(robot, v, columns: dict[str, np.ndarray], kinetic_potential=No
     v : (N, nv) array [rad/s or m/s]
     columns : dict
         ``xdot``, ``vol_cap``, ``vol_head``, ``p_cap``, ``p_head``, ``flow_cap``, ``flow_head`` (N, m)
-        (SI), and the circuit's columns of :data:`~hydropin.io.trajectory_file.CIRCUIT_ARRAYS` (absent
+        (SI), ``bristle`` (N, m) [m] when the circuit has LuGre cylinders (:func:`bristle_deflections`), and
+        the circuit's columns of :data:`~hydropin.io.trajectory_file.CIRCUIT_ARRAYS` (absent
         ones count as zero, the supply pressure as the nominal one).
     kinetic_potential : (N,) array [J], optional
         T + U_g at the samples (:func:`mechanical_energy`): then ``energy`` H too.
@@ -87,6 +99,13 @@ def fluid_columns(robot, v, columns: dict[str, np.ndarray], kinetic_potential=No
         out["power_pump"] = phi_s * fl.pump_flow
         out["power_relief"] = -phi_s * col("relief_flow", (n,))
     out.update(fluid_energy=fluid_energy, power_hydraulic=hydraulic)
+    stored = 0.0
+    if circuit.lugre:   # the bristles store σ0 z²/2: friction dissipates F ẋ − σ0 z ż (docs/friction.md)
+        z = columns["bristle"]
+        s0 = lugre.bristle_parameters(NUMPY, robot.params)[0]
+        stored = np.sum(lugre.bristle_energy(robot.params, z), axis=1)
+        out["power_friction"] = out["power_friction"] + np.sum(
+            s0 * z * lugre.lugre_rate(NUMPY, robot.params, xdot, z), axis=1)
     if kinetic_potential is not None:
-        out["energy"] = kinetic_potential + fluid_energy
+        out["energy"] = kinetic_potential + fluid_energy + stored
     return out

@@ -24,7 +24,8 @@ from hydropin.errors import DesignError
 __all__ = ["Field", "CYLINDER_FIELDS", "FLUID_FIELDS", "ParamLayout", "pack_params", "with_placeholders",
            "unpack_params",
            "symbolic_params", "element_block", "describe_index", "check_params", "digest", "CIRCUIT_CYLINDER_FIELDS",
-           "CIRCUIT_FLUID_FIELDS", "CIRCUIT_CYLINDER_NAMES", "CIRCUIT_FLUID_NAMES", "CylinderCircuit", "FluidCircuit"]
+           "CIRCUIT_FLUID_FIELDS", "CIRCUIT_CYLINDER_NAMES", "CIRCUIT_FLUID_NAMES", "CylinderCircuit", "FluidCircuit",
+           "CYLINDER_CHOICES", "CYLINDER_CHOICE_NAMES", "check_choice"]
 
 
 @dataclass(frozen=True)
@@ -94,7 +95,16 @@ CIRCUIT_CYLINDER_FIELDS = (
           default=0.01),
     Field("friction_velocity", 1, "m/s", "positive", "velocity scale v_f of the smooth sign tanh(ẋ/v_f)", 1e-9, 1.0,
           "1e-4 to 1e-2", default=1e-3),
+    # LuGre (friction_model = "lugre", docs/friction.md); 0 derives them from the friction fields above
+    Field("bristle_stiffness", 1, "N/m", "nonnegative", "LuGre bristle stiffness σ0 (0: max(F_s, F_c) / 10 µm)",
+          0.0, 1e13, "0, or 1e5 to 1e8", default=0.0),
+    Field("bristle_damping", 1, "N·s/m", "nonnegative", "LuGre bristle damping σ1 (0: F_c / v_s)", 0.0, 1e10,
+          "0, or 1e2 to 1e5", default=0.0),
 )
+#: Per-cylinder choices of a model (text: structure, not runtime numbers; they change the states and the
+#: equations): name -> (allowed values, default).
+CYLINDER_CHOICES = {"friction_model": (("stribeck", "lugre"), "stribeck")}
+CYLINDER_CHOICE_NAMES = tuple(CYLINDER_CHOICES)
 #: Robot-level fluid and supply effects (docs/circuits.md); defaults give the paper's ideal circuit.
 CIRCUIT_FLUID_FIELDS = (
     Field("air_fraction", 1, "-", "nonnegative", "entrained-air volume fraction at atmospheric pressure", 0.0, 0.5,
@@ -122,13 +132,23 @@ CIRCUIT_FLUID_FIELDS = (
     Field("accumulator_index", 1, "-", "positive", "polytropic index of the accumulator gas", 1.0, 2.0,
           "1 to 1.4", default=1.4),
 )
-def _circuit_mixin(name: str, fields, doc: str):
+def check_choice(value, name: str, where: str, error: type = DesignError) -> str:
+    """``value`` if it is one of the allowed texts of the choice field ``name`` (:data:`CYLINDER_CHOICES`), else
+    ``error`` naming the field, the value and the choices."""
+    allowed = CYLINDER_CHOICES[name][0]
+    if not isinstance(value, str) or value not in allowed:
+        raise error(f"{where}: `{name}` must be one of {list(allowed)}, got {value!r:.80}.")
+    return value
+
+
+def _circuit_mixin(name: str, fields, doc: str, choices=None):
     """A frozen, keyword-only dataclass of circuit fields with the table's defaults: the one place the
     defaults live (annotation specs, cylinders and fluids inherit it; keyword-only, so their own
-    required fields keep their positions)."""
+    required fields keep their positions). ``choices``: text fields, name -> (allowed, default)."""
     cls = dataclasses.make_dataclass(
         name, [(f.name, "float | None" if f.optional else "float", dataclasses.field(default=f.default))
-               for f in fields], frozen=True, kw_only=True)
+               for f in fields] + [(k, "str", dataclasses.field(default=d)) for k, (_, d) in (choices or {}).items()],
+        frozen=True, kw_only=True)
     cls.__doc__ = doc
     cls.__module__ = __name__
     return cls
@@ -170,7 +190,8 @@ CIRCUIT_CYLINDER_NAMES = tuple(f.name for f in CIRCUIT_CYLINDER_FIELDS)
 CIRCUIT_FLUID_NAMES = tuple(f.name for f in CIRCUIT_FLUID_FIELDS)
 #: The circuit fields of a cylinder and of the fluid, with their defaults (docs/circuits.md).
 CylinderCircuit = _circuit_mixin("CylinderCircuit", CIRCUIT_CYLINDER_FIELDS,
-                                 "A cylinder's circuit fields (leakage, spool, valve edges, end stops, friction), SI.")
+                                 "A cylinder's circuit fields (leakage, spool, valve edges, end stops, friction), SI.",
+                                 CYLINDER_CHOICES)
 FluidCircuit = _circuit_mixin("FluidCircuit", CIRCUIT_FLUID_FIELDS,
                               "The fluid and supply circuit fields (air, cavitation, pump, relief, accumulator), SI.")
 #: The joint-space numbers that are not in the per-design vector's cylinder/fluid blocks.

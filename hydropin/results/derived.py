@@ -17,7 +17,7 @@ from hydropin.engines.base import RunOptions
 from hydropin.engines.compiled.derived import derived_arrays
 from hydropin.engines.reference import ReferenceRHS
 from hydropin.physics.endpoint import endpoint_force
-from hydropin.physics.energy import fluid_columns, joint_power, mechanical_energy
+from hydropin.physics.energy import bristle_deflections, fluid_columns, joint_power, mechanical_energy
 from hydropin.physics.inputs import as_input
 from hydropin.physics.kinematics import frame_position, point_jacobian_frame
 from hydropin.physics.representations import get_representation
@@ -139,6 +139,8 @@ def assemble(robot, t, states, representation: str, columns: dict[str, np.ndarra
     nq, nv = robot.nq, robot.nv
     v = states[:, nq:nq + nv]
     held = ("t", "q", "v", "states")
+    if robot.circuit.lugre:   # the bristles' stored energy and rates (docs/friction.md)
+        columns = {**columns, "bristle": bristle_deflections(robot, states)}
     fl = fluid_columns(robot, v, columns, kinetic_potential)
     values = {k: columns[k] for k in (*ARRAYS, *CIRCUIT_ARRAYS, *OPTIONAL_ARRAYS) if k in columns and k not in held}
     values.update({k: fl[k] for k in POWER_TERMS.values() if k in fl})

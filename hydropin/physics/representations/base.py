@@ -32,7 +32,7 @@ import inspect
 import numpy as np
 
 from hydropin.errors import OptionError
-from hydropin.physics import hydraulics
+from hydropin.physics import hydraulics, lugre
 from hydropin.physics.kinematics import cylinder_lengths
 from hydropin.physics.xp import NUMPY
 
@@ -168,7 +168,8 @@ class Representation:
     # -- tolerance scale of (h1, h2): Pa for every form, so tolerances match per component (§7)
     def scale(self) -> np.ndarray:
         """Tolerance scale of ``(h1, h2)`` and the circuit's extra states: Pa for pressures and Casimirs,
-        the spool limit (else 1 mm) for spool positions, that per τ or ω for spool velocities."""
+        the spool limit (else 1 mm) for spool positions, that per τ or ω for spool velocities, the
+        deflection at breakaway max(F_s, F_c)/σ0 for LuGre bristles."""
         ps = float(self.fluid.supply_pressure)
         m = np.shape(self.params.stroke)[0]
         c = self.circuit
@@ -176,7 +177,12 @@ class Representation:
         lim = np.where(np.isfinite(p.spool_limit), p.spool_limit, 1e-3)
         pos = [lim[i] for i in c.spool_cylinders]
         vel = [lim[i] * 2 * np.pi * p.spool_frequency[i] for i in c.second_order_cylinders]
-        return np.concatenate([np.full(2 * m, ps), pos, vel, [ps] * c.n_supply])
+        bristle = []
+        if c.lugre:
+            s0 = lugre.bristle_parameters(NUMPY, p)[0]
+            reach = np.maximum(p.static_friction, p.coulomb_friction) / np.where(s0 > 0, s0, 1.0)
+            bristle = [reach[i] if reach[i] > 0 else lugre.PRESLIDING_DISPLACEMENT for i in c.lugre]
+        return np.concatenate([np.full(2 * m, ps), pos, vel, [ps] * c.n_supply, bristle])
 
 
 @functools.lru_cache(maxsize=None)
