@@ -50,7 +50,7 @@ ARRAYS = {
     "energy": "total energy H = T + U_g + Σ V± e(p±), plus with a pump supply (V_s + V_acc) e(p_s) + E_gas "
               "(N,) [J]; e(p) = φ(p) − p the fluid model's stored energy per volume (docs/circuits.md §7)",
     "power_damping": "−vᵀ D v (N,) [W]",
-    "power_friction": "−Σ c_f ẋ² − Σ F_fr ẋ, viscous plus Coulomb/Stribeck (N,) [W]",
+    "power_friction": "−Σ c_f ẋ² − Σ F_fr ẋ (+ Σ σ0 z ż, LuGre bristles), the friction's dissipation (N,) [W]",
     "power_external": "vᵀ J_eᵀ d (N,) [W]",
     "power_hydraulic": "valves: Σ φ(p+) Q+ − φ(p−) Q−, minus with a pump supply φ(p_s) Σ Q_supply (their draw on "
                        "the supply line); φ(p) = e(p) + p the enthalpy per volume (N,) [W]",
@@ -65,7 +65,8 @@ CIRCUIT_ARRAYS = {
     "leak_internal": "leakage from cap to head chamber (N, m) [m³/s]",
     "leak_cap": "leakage from the cap chamber to tank (N, m) [m³/s]",
     "leak_head": "leakage from the head chamber to tank (N, m) [m³/s]",
-    "friction_force": "Coulomb/Stribeck friction force, opposing ẋ (N, m) [N] (viscous friction not included)",
+    "friction_force": "Coulomb/Stribeck or LuGre friction force, opposing ẋ (N, m) [N] (viscous friction not "
+                      "included)",
     "end_stop_force": "end-stop force on the rod, rod pushed out positive (N, m) [N]",
     "relief_flow": "relief valve flow to tank (N,) [m³/s]",
     "power_leakage": "−Σ φ(p+)(Q_int + Q_ext+) − φ(p−)(Q_int − Q_ext−), the leak flows' enthalpy (N,) [W]",

@@ -639,6 +639,7 @@ def _variant(robot, design, b: int):
     if not mine.same_layout(base):
         raise DesignError(f"design {b}: its circuit has other states or another fluid model than '{robot.name}' "
                           f"({mine.key()} vs {base.key()}: spool orders, pump supply, relief, accumulator, air, "
-                          "cavitation and β(p) change the state vector or the equations); a batch shares one "
+                          "cavitation, β(p) and LuGre friction change the state vector or the equations); a batch "
+                          "shares one "
                           "kernel: give the base robot the same spool dynamics and supply, or split the batch.")
     return r

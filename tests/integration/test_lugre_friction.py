@@ -13,7 +13,7 @@ from scipy.optimize import brentq
 
 import hydropin as hp
 from hydropin.engines.reference import ReferenceRHS
-from hydropin.errors import AnnotationError, HydropinError
+from hydropin.errors import AnnotationError, DesignError, HydropinError
 from hydropin.physics import lugre
 from hydropin.physics.representations import convert_state
 from hydropin.physics.xp import NUMPY
@@ -373,3 +373,25 @@ def test_bad_fields_are_refused_by_the_python_api(changes, match):
     robot = hp.load_robot("paper_2dof")
     with pytest.raises(HydropinError, match=match):
         robot.replace_cylinder("cyl1", **changes)
+
+
+def test_a_batch_of_lugre_designs_is_its_single_runs(mixed):
+    """simulate_batch over designs that vary the bristle numbers and the friction (one compiled call) gives
+    each design's own simulate run, bristle states included; a design that switches the model back to Stribeck
+    has another state layout and is refused with a clear message, not run with a wrong layout."""
+    robot = mixed["all_lugre"]
+    designs = [{"cyl1": {"bristle_stiffness": s0, "coulomb_friction": fc}}
+               for s0, fc in ((0.0, 60.0), (4e6, 30.0), (1e7, 80.0))]
+    T = 0.02
+    t = np.linspace(0, T, 11)
+    u = hp.inputs.step([6e-4, -4e-4])
+    batch = hp.simulate_batch(robot, designs, duration=T, inputs=u, engine="compiled", rtol=1e-10, t_eval=t)
+    for k, d in enumerate(designs):
+        r = robot.replace_cylinder("cyl1", **d["cyl1"])
+        one = hp.simulate(r, r.rest_state(), T, u, engine="compiled", rtol=1e-10, t_eval=t)
+        scale = np.concatenate([np.ones(r.nq + r.nv), np.full(2 * r.m, 7e6), np.full(r.circuit.n_extra, 1e-5)])
+        assert np.abs((batch.states[k] - one.states) / scale).max() < 1e-6
+    assert len({float(np.abs(batch.states[k][:, -2]).max()) for k in range(3)}) == 3   # the bristles differ
+    stribeck = {"cyl1": {"friction_model": "stribeck"}}
+    with pytest.raises(DesignError, match="LuGre friction change the state vector"):
+        hp.simulate_batch(robot, [designs[0], stribeck], duration=T, inputs=u, engine="compiled", t_eval=t)
