@@ -395,3 +395,19 @@ def test_a_batch_of_lugre_designs_is_its_single_runs(mixed):
     stribeck = {"cyl1": {"friction_model": "stribeck"}}
     with pytest.raises(DesignError, match="LuGre friction change the state vector"):
         hp.simulate_batch(robot, [designs[0], stribeck], duration=T, inputs=u, engine="compiled", t_eval=t)
+
+
+def test_the_design_fast_path_reads_the_bristles(mixed):
+    """The design objectives' batched endpoint force (design/fastkin.py) uses the bristle states: it equals the
+    trajectory's ee_force of a LuGre run, where the Stribeck law at the same states would give another force."""
+    from hydropin.design.fastkin import endpoint_forces
+
+    robot = mixed["mixed"]
+    T = 0.02
+    tr = hp.simulate(robot, robot.rest_state(), T, hp.inputs.step([6e-4, -4e-4]), engine="compiled",
+                     t_eval=np.linspace(0, T, 11))
+    got = endpoint_forces(robot, tr.states)
+    np.testing.assert_allclose(got, tr.ee_force, rtol=1e-10, atol=1e-9 * np.abs(tr.ee_force).max())
+    stribeck = robot.replace_cylinder("cyl1", friction_model="stribeck")
+    other = endpoint_forces(stribeck, np.delete(tr.states, robot.nq + robot.nv + 2 * robot.m, axis=1))
+    assert np.abs(other - got).max() > 1e-3 * np.abs(got).max()
