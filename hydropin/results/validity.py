@@ -40,7 +40,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hydropin.cache import memo
+from hydropin.cache import model_memo
 from hydropin.errors import warn as _warn
 from hydropin.model.validation import LIMIT_TOLERANCE, unlimited_mask
 from hydropin.physics import hydraulics
@@ -131,8 +131,9 @@ class Limits:
 
 
 def limits(robot) -> Limits:
-    """The :class:`Limits` of ``robot`` (computed once per design)."""
-    return memo(robot, ("validity_limits",), lambda: _limits(robot))
+    """The :class:`Limits` of ``robot``: computed once per model, fluid and strokes (what they read), so the
+    design variants of a sweep that move pins only share one."""
+    return model_memo(robot, ("validity_limits", robot.fluid, robot.params.stroke.tobytes()), lambda: _limits(robot))
 
 
 def _limits(robot) -> Limits:
@@ -397,7 +398,8 @@ def summary_causes(robot, summary) -> list[str]:
     m = robot.m
     if m == 0:
         return []
-    plan = memo(robot, ("check_plan",), lambda: _check_plan(robot))
+    # it reads the limits and the sizes only: shared like them (:func:`limits`)
+    plan = model_memo(robot, ("check_plan", robot.fluid, robot.params.stroke.tobytes()), lambda: _check_plan(robot))
     tab = summary if isinstance(summary, np.ndarray) else summary.table
     p0, s0, g0 = plan["rows"]
     nv = plan["nv"]
