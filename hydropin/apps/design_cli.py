@@ -20,8 +20,10 @@ import os
 import sys
 from functools import partial
 
+import numpy as np
+
 import hydropin as hp
-from hydropin.apps.cli_support import HelpFormatter, add_verbosity_to, run_main
+from hydropin.apps.cli_support import HelpFormatter, UsageError, add_verbosity_to, run_main
 from hydropin.design import optimize  # the module, callable; a test replaces an optimiser on it
 from hydropin.design.plan import METHODS as PLAN_METHODS
 from hydropin.design.plots import draw_arm, plot_convergence, plot_objective_map
@@ -80,19 +82,58 @@ def _parse_weights(text: str) -> dict | list:
         raise DesignError(f"--weights {text!r}: expected e1=0.4,e2=0.2,e3=0.4 or 0.4,0.2,0.4.") from None
 
 
-def _int_at_least(text: str, low: int, what: str) -> int:
+def _int_at_least(text: str, low: int, what: str, high: int | None = None) -> int:
     try:
         val = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+        try:   # a whole number in exponent form (1e4) is a whole number too
+            num = float(text)
+        except ValueError:
+            num = float("nan")
+        if not (np.isfinite(num) and num == int(num)):
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+        val = int(num)
     if val < low:
         raise argparse.ArgumentTypeError(f"expected {what}, got {val}")
+    if high is not None and val > high:
+        raise argparse.ArgumentTypeError(f"expected {what}, got {val}: above the budget of {high}")
     return val
 
 
 def _positive_int(text: str) -> int:
     """argparse type: an integer >= 1 (iterations, particles, sample counts)."""
     return _int_at_least(text, 1, "a positive integer (>= 1)")
+
+
+def _population(text: str) -> int:
+    """argparse type of ``--particles``: a whole number in [1, MAX_POPULATION] (refused before any allocation)."""
+    return _int_at_least(text, 1, f"a swarm / population size from 1 to {optimize.MAX_POPULATION}",
+                         optimize.MAX_POPULATION)
+
+
+def _iterations(text: str) -> int:
+    """argparse type of ``--iterations``: a whole number in [1, MAX_EVALUATIONS]."""
+    return _int_at_least(text, 1, f"a number of iterations from 1 to {optimize.MAX_EVALUATIONS}",
+                         optimize.MAX_EVALUATIONS)
+
+
+def _seed(text: str) -> int:
+    """argparse type of a seed: a whole number >= 0 (what numpy's generators take)."""
+    return _int_at_least(text, 0, "a seed, a whole number >= 0")
+
+
+def _names(text: str, flag: str, what: str) -> list[str]:
+    """The comma-separated names of ``--objectives`` / ``--constraints``; a list with an empty entry is a usage
+    error (``--objectives ,`` names nothing, ``e1,,e2`` has a stray comma)."""
+    parts = [p.strip() for p in text.split(",")]
+    if not any(parts):
+        if flag == "--constraints" and not text.strip():
+            return []   # --constraints "": drop the space file's constraints
+        raise UsageError(f"{flag} {text!r} names no {what}; give comma-separated names, e.g. {flag} "
+                         + ("e1,e2,e3" if flag == "--objectives" else "stroke,overpressure") + ".")
+    if not all(parts):
+        raise UsageError(f"{flag} {text!r} has an empty name (a stray comma); give comma-separated names.")
+    return parts
 
 
 def _worker_count(text: str) -> int:
@@ -139,9 +180,10 @@ def add_optimize_arguments(parser: argparse.ArgumentParser) -> argparse.Argument
                         help="pso (the paper's), de (scipy differential_evolution), nsga2 or pymoo:NAME "
                              "(e.g. pymoo:GA, pymoo:DE; nsga2 and pymoo:NSGA2 return a Pareto front: front.csv, "
                              "front.png)")
-    parser.add_argument("--iterations", type=_positive_int, default=50, help="iterations / generations (default 50)")
-    parser.add_argument("--particles", type=_positive_int, default=10, help="swarm / population size (default 10)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--iterations", type=_iterations, default=50, help="iterations / generations (default 50)")
+    parser.add_argument("--particles", type=_population, default=10,
+                        help=f"swarm / population size (default 10, at most {optimize.MAX_POPULATION})")
+    parser.add_argument("--seed", type=_seed, default=0, help="random seed, a whole number >= 0")
     parser.add_argument("--workers", type=_worker_count, default=0, help="processes per batch (0: in this process)")
     parser.add_argument("--out", default="hydropin-optimize",
                         help="output folder (result.json, history.npz, optimum.hydro.toml: the optimum as a "
@@ -153,6 +195,11 @@ def add_optimize_arguments(parser: argparse.ArgumentParser) -> argparse.Argument
 
 def run_optimize(args) -> int:
     """``hydropin optimize``: run one optimisation, print the optimum, write results to ``--out``."""
+    evaluations = args.particles * (args.iterations + 1)
+    if evaluations > optimize.MAX_EVALUATIONS:   # before the robot is loaded or anything allocated
+        raise UsageError(f"--particles {args.particles} x --iterations {args.iterations}: {evaluations} evaluations, "
+                         f"above the budget of {optimize.MAX_EVALUATIONS}; fix: fewer --iterations or --particles, "
+                         "or `hydropin sweep` for an exhaustive search.")
     robot = hp.load_robot(args.robot, annotations=args.annotations)
     problem = _optimize_problem(robot, args)
     space, engine = problem.space, problem.engine
@@ -203,7 +250,7 @@ def _optimize_problem(robot, args) -> DesignProblem:
         space, given, step = _space_for(robot, None), {}, StepResponse()
     names = list(given.get("names", ("e1", "e2", "e3")))
     if args.objectives is not None:
-        names = [o.strip() for o in args.objectives.split(",") if o.strip()]
+        names = _names(args.objectives, "--objectives", "objectives")
     weights = args.case or (_parse_weights(args.weights) if args.weights else None)
     if weights is None and args.objectives is None:
         weights = given.get("case", given.get("weights"))
@@ -217,7 +264,7 @@ def _optimize_problem(robot, args) -> DesignProblem:
         step = StepResponse(**{**step.to_dict(), **changes})   # checked like a [step] table
     constraints = given.get("constraints", ())
     if args.constraints is not None:
-        constraints = [c.strip() for c in args.constraints.split(",") if c.strip()]
+        constraints = _names(args.constraints, "--constraints", "constraints")
     return DesignProblem(robot, space, names, weights, normalize=bool(given.get("normalize", True)),
                          representation=args.representation or given.get("representation", "pressure"),
                          engine=args.engine or given.get("engine", "auto"), step=step,
@@ -244,7 +291,7 @@ def add_sweep_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPar
     parser.add_argument("--method", choices=list(PLAN_METHODS), help="override [sweep] method")
     parser.add_argument("--n", type=_positive_int, help="override [sweep] n (random, lhs, sobol, halton)")
     parser.add_argument("--points", type=_positive_int, help="override [sweep] points per variable (grid)")
-    parser.add_argument("--seed", type=int, help="override [sweep] seed")
+    parser.add_argument("--seed", type=_seed, help="override [sweep] seed")
     parser.add_argument("--engine", choices=["auto", "reference", "compiled"], help="override [objectives] engine")
     parser.add_argument("--representation", choices=["pressure", "casimir", "reduced"])
     parser.add_argument("--export", action="append", default=[],

@@ -116,6 +116,57 @@ class OptimizationResult:
         return path
 
 
+#: Most designs one batch (a swarm, a population, a generation) may hold: every design of a batch is a
+#: Robot in memory at once while it is scored.
+MAX_POPULATION = 10_000
+#: Most design evaluations one optimisation may ask for (population × batches): its history (and, for the
+#: pymoo and scipy optimisers, every batch's results, about 2 kB a design) is kept in memory.
+MAX_EVALUATIONS = 1_000_000
+
+
+def _whole(value, name: str, low: int) -> int:
+    """``value`` as an int if it is a whole number >= ``low`` (not a bool), else a DesignError naming it."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < low:
+        raise DesignError(f"`{name}` must be a whole number >= {low}, got {value!r}.")
+    return int(value)
+
+
+def check_seed(seed) -> int:
+    """``seed`` as an int if numpy can seed a generator with it (a whole number >= 0), else a DesignError."""
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise DesignError(f"`seed` must be a whole number >= 0 (it seeds numpy's random generator), got {seed!r}.")
+    return int(seed)
+
+
+def check_budget(method: str, population, batches, dim: int = 1) -> None:
+    """Refuse, before anything is allocated, an optimisation larger than the budget: at most
+    :data:`MAX_POPULATION` designs per batch and :data:`MAX_EVALUATIONS` evaluations in all.
+
+    Parameters
+    ----------
+    method : str
+        The optimiser's name (for the message).
+    population : int
+        Designs per batch.
+    batches : int
+        Batches evaluated (PSO: iterations + 1; generations of the others).
+    dim : int
+        Design variables (the message states the history's size).
+    """
+    population = _whole(population, "population", 1)
+    batches = _whole(batches, "iterations", 1)
+    if population > MAX_POPULATION:
+        raise DesignError(f"{method}: a population of {population} designs per batch is above the budget of "
+                          f"{MAX_POPULATION} (each design of a batch is a robot in memory while it is scored); "
+                          "fix: a smaller population (the paper's swarm has 10 particles), more iterations if needed.")
+    n = population * batches
+    if n > MAX_EVALUATIONS:
+        raise DesignError(f"{method}: {population} designs x {batches} batches = {n} evaluations is above the budget "
+                          f"of {MAX_EVALUATIONS} (the history of {dim} variables per design is kept in memory); fix: "
+                          "fewer iterations or a smaller population, or a sweep (hydropin sweep) for an exhaustive "
+                          "search.")
+
+
 def _optimum_robot(problem, x: np.ndarray) -> Any:
     """The Robot of the optimum ``x``: the optimisers see only vectors, a user wants a design to save."""
     base = getattr(problem, "robot", None)
@@ -163,8 +214,9 @@ def pso(problem, *, n_particles: int = 10, iterations: int = 50, inertia: float 
     space = problem.space
     lo, hi = space.lower, space.upper
     span = hi - lo
-    if n_particles < 1 or iterations < 0:
-        raise DesignError(f"`n_particles` must be >= 1 and `iterations` >= 0, got {n_particles}, {iterations}.")
+    n_particles, iterations = _whole(n_particles, "n_particles", 1), _whole(iterations, "iterations", 0)
+    check_budget("pso", n_particles, iterations + 1, space.dim)
+    seed = check_seed(seed)
     if clamp_schedule not in ("linear", "constant"):
         raise DesignError(f"`clamp_schedule` must be 'linear' or 'constant', got {clamp_schedule!r}.")
     if not velocity_clamp > 0:
@@ -276,6 +328,9 @@ def run_pymoo(problem, algorithm=None, *, n_gen: int = 20, seed: int = 0, execut
     """
     from pymoo.optimize import minimize  # lazy: an optional dependency (the design extra), slow to import
 
+    seed = check_seed(seed)
+    check_budget(f"pymoo:{type(algorithm).__name__}" if algorithm is not None else "pymoo:PSO",
+                 getattr(algorithm, "pop_size", None) or 10, _whole(n_gen, "n_gen", 1), problem.space.dim)
     if algorithm is None:
         from pymoo.algorithms.soo.nonconvex.pso import PSO
 
@@ -321,6 +376,11 @@ def run_differential_evolution(problem, *, maxiter: int = 20, popsize: int = 10,
     """
     from scipy.optimize import differential_evolution  # lazy: scipy.optimize takes a while to import
 
+    seed = check_seed(seed)
+    popsize = _whole(popsize, "popsize", 1)
+    # scipy's population is popsize x dim; it runs up to maxiter generations after the initial one
+    check_budget("scipy:differential_evolution", popsize * problem.space.dim, _whole(maxiter, "maxiter", 0) + 1,
+                 problem.space.dim)
     rec: list = []
 
     def f(xT):
@@ -378,6 +438,9 @@ PYMOO_ALGORITHMS = {"GA": "pymoo.algorithms.soo.nonconvex.ga", "DE": "pymoo.algo
 MULTI_OBJECTIVE = ("NSGA2",)
 #: The names :func:`optimize` takes (and ``"pymoo:NAME"`` for every NAME of :data:`PYMOO_ALGORITHMS`).
 OPTIMIZERS = ("pso", "de", "nsga2")
+#: The population and iterations each optimiser takes when :func:`optimize` is not given them.
+DEFAULT_POPULATION = {"pso": 10, "de": 10, "nsga2": 20}
+DEFAULT_ITERATIONS = {"pso": 50, "de": 20, "nsga2": 20}
 
 
 def pymoo_algorithm(name: str, pop_size: int | None = None):
@@ -431,6 +494,12 @@ def optimize(problem, optimizer: str = "pso", *, iterations: int | None = None, 
     """
     if not isinstance(optimizer, str):
         raise DesignError(f"`optimizer` must be a name {list(OPTIMIZERS)} or 'pymoo:NAME', got {optimizer!r}.")
+    seed = check_seed(seed)
+    # the budget before any algorithm object exists (pymoo's are built here from `population`)
+    if population is not None or iterations is not None:
+        pop = _whole(population, "population", 1) if population is not None else DEFAULT_POPULATION.get(optimizer, 1)
+        its = _whole(iterations, "iterations", 0) if iterations is not None else DEFAULT_ITERATIONS.get(optimizer, 1)
+        check_budget(optimizer, pop, its + (optimizer in ("pso", "de")), problem.space.dim)
     # the optimisers are this module's globals, looked up at call time: one replaced on the module runs
     if optimizer == "pso":
         call = _settings(pso, optimizer, settings, n_particles=population, iterations=iterations,

@@ -151,7 +151,12 @@ class DesignProblem:
             robot = robot.with_environment(tip_wall(robot, step.amplitude))
         self.robot = robot
         self.space = space
+        if isinstance(objectives, (str, Objective)) or callable(objectives):
+            objectives = (objectives,)   # one objective, not a sequence of characters
         self.objectives: tuple[Objective, ...] = tuple(get_objective(o) for o in objectives)
+        if not self.objectives:
+            raise DesignError(f"a design problem needs at least one objective, got {list(objectives)!r}; built-ins "
+                              f"are {sorted(BUILTIN)} (default: e1, e2, e3).")
         self.constraints: tuple[Constraint, ...] = tuple(get_constraint(c) for c in constraints)
         cnames = [c.name for c in self.constraints]
         if len(set(cnames)) != len(cnames):
@@ -253,7 +258,13 @@ class DesignProblem:
                 raise DesignError(f"the nominal design of '{self.robot.name}' could not be evaluated: {res.reason}")
             zero = [n for n, v in res.values.items() if v == 0.0 and self.normalize]
             if zero:
-                raise DesignError(f"objectives {zero} are zero at the nominal design; use normalize=False.")
+                rest = [n for n in self.names if n not in zero]
+                raise DesignError(
+                    f"objective(s) {zero} are zero at the nominal design of '{self.robot.name}': a normalised score "
+                    "divides each objective by its nominal value (ê = e/|e_nominal|), so these cannot be normalised. "
+                    "Fix: drop them" + (f" (keep {rest})" if rest else "") + ", choose a base design or q_nominal "
+                    "where they are not zero, or pass normalize=False ([objectives] normalize = false) if they are "
+                    "not zero at other designs (the weights then apply to the raw values in their units).")
             self._nominal = res.values
         return self._nominal
 

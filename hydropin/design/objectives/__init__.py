@@ -10,7 +10,10 @@ e3     max_t ‖J_e^{−T} Gᵀ f(t)‖₂ over a valve step response         N 
 
 * J_e is the 3×nv linear Jacobian of the end-effector frame (LOCAL_WORLD_ALIGNED), G = ∂l/∂q the
   m×nv moment-arm matrix. For a planar arm J_c has a zero row (the joint-axis direction); e1 is
-  the product of J_c's singular values over the task-space rank (that of J_e), which for a
+  the product of J_c's singular values over the rank of the task space the cylinders drive (that of
+  J_e,S, the tip Jacobian's columns of the cylinder-driven joints S: an arm whose cylinders turn
+  parallel axes, such as Unitree Z1's joints 2-4, has a planar e1 however many other joints it has;
+  a base design where e1 is zero or round-off is refused when the problem is built), which for a
   2-DOF planar arm is √det(J_cᵀ J_c) = |det| of the planar 2×2 map — the paper's √det(J_c J_cᵀ)
   in the plane (tip velocity per unit cylinder velocity). Needs G square on the joints the cylinders
   move (the other joints held).

@@ -17,12 +17,12 @@ import numpy as np
 from hydropin.cache import model_memo
 from hydropin.design.fastkin import BatchKinematics, nominal_kinematics
 from hydropin.design.objectives.base import Objective, has_cylinders, needs_end_effector
-from hydropin.errors import DesignError
+from hydropin.errors import DesignError, HydropinError
 from hydropin.physics.kinematics import cylinder_kinematics, point_jacobian_frame
 
-__all__ = ["E1", "FORCE_CAPACITY", "MOMENT_ARM", "batch_kinematics", "cylinder_jacobian", "cylinder_joints",
-           "driven_velocities", "ee_jacobian", "force_capacity", "joint_support", "manipulability", "moment_arm",
-           "stroke_box", "stroke_edges", "stroke_probes"]
+__all__ = ["E1", "E1_DEGENERATE", "FORCE_CAPACITY", "MOMENT_ARM", "batch_kinematics", "cylinder_jacobian",
+           "cylinder_joints", "driven_task_rank", "driven_velocities", "ee_jacobian", "force_capacity", "joint_support",
+           "manipulability", "moment_arm", "stroke_box", "stroke_edges", "stroke_probes"]
 
 
 # --------------------------------------------------------------------------- e1
@@ -86,22 +86,61 @@ def batch_kinematics(robot) -> BatchKinematics:
 
 def manipulability(robot, trajectory=None, *, q=None) -> float:
     """e1 at ``q`` (default q_nominal) [dimensionless]: the product of the singular values of J_c
-    in the task space, i.e. √det(J_c J_cᵀ) restricted to the directions the tip can move in
-    (rank of J_e: 2 for a planar arm, whatever nv)."""
+    in the task space the cylinders drive, i.e. √det(J_c J_cᵀ) restricted to the directions the tip
+    moves in when the cylinder-driven joints S move: the rank of J_e,S (2 for a planar arm, and for an
+    arm whose cylinders turn parallel axes, such as a Panda's joints 2, 4, 6, whatever nv). The held
+    joints' columns of J_e do not count: the cylinders cannot move the tip along them, and a rank taken
+    over them multiplies in singular values of J_c that are round-off."""
     data = None if q is None else robot.data()
     Jc = cylinder_jacobian(robot, q, data)
-    if q is None:   # J_e at q_nominal is the model's: its rank too (one SVD per model, not per design)
-        rank = model_memo(robot, ("ee_rank_nominal",), lambda: _task_rank(ee_jacobian(robot, None, None)))
-    else:
-        rank = _task_rank(ee_jacobian(robot, data, q))
     sv = np.linalg.svd(Jc, compute_uv=False)
-    return float(np.prod(sv[:rank]))
+    return float(np.prod(sv[:driven_task_rank(robot, q, data)]))
+
+
+def driven_task_rank(robot, q=None, data=None) -> int:
+    """The dimension of the task space the cylinders drive at ``q`` (default q_nominal): the rank of
+    J_e restricted to the cylinder-driven joints' columns, J_e,S (3, |S|)."""
+    S = driven_velocities(robot)
+    if q is None:   # J_e at q_nominal is the model's: its rank too (one SVD per model, not per design)
+        return model_memo(robot, ("driven_rank_nominal", tuple(S)),
+                          lambda: _task_rank(ee_jacobian(robot, None, None)[:, S]))
+    data = robot.data() if data is None else data
+    return _task_rank(ee_jacobian(robot, data, q)[:, S])
 
 
 def _task_rank(Je: np.ndarray) -> int:
-    """The rank of an end-effector Jacobian (3, nv): the directions the tip can move in."""
+    """The rank of an end-effector Jacobian (3, k): the directions the tip can move in (0 when it cannot move)."""
+    if Je.size == 0:
+        return 0
     sv_e = np.linalg.svd(Je, compute_uv=False)
-    return int(np.sum(sv_e > 1e-10 * max(sv_e[0], 1e-300)))
+    if not sv_e[0] > 1e-12:
+        return 0
+    return int(np.sum(sv_e > 1e-10 * sv_e[0]))
+
+
+#: e1 at the nominal design is round-off when the smallest singular value it multiplies is below this
+#: fraction of the largest (a dead or singular posture): normalising by it would optimise noise.
+E1_DEGENERATE = 1e-8
+
+
+def _e1_degenerate(robot) -> str | None:
+    """Why e1 is zero or round-off at the base design's q_nominal (None: it is a usable number)."""
+    S = driven_velocities(robot)
+    names = [robot.model.names[j] for j in sorted(set().union(*cylinder_joints(robot)))]
+    if driven_task_rank(robot) == 0:
+        return (f"e1 is zero at q_nominal of robot '{robot.name}': its end effector '{robot.end_effector}' does not "
+                f"move when the cylinder-driven joints {names} move (their columns of the tip Jacobian are zero); "
+                "move `end_effector` beyond those joints or choose another q_nominal")
+    try:
+        sv = np.linalg.svd(cylinder_jacobian(robot), compute_uv=False)
+    except (HydropinError, np.linalg.LinAlgError):
+        return None   # an infeasible base design: the problem says so with its reason (nominal_values)
+    r = driven_task_rank(robot)
+    if not np.all(np.isfinite(sv)) or not sv[r - 1] > E1_DEGENERATE * sv[0]:
+        return (f"e1 is round-off at q_nominal of robot '{robot.name}' (singular values of J_c {sv.tolist()} over "
+                f"the {r} task directions the {len(S)} driven joints span): q_nominal is a singular posture of the "
+                "cylinders; choose another q_nominal, or use force_capacity or moment_arm instead of e1")
+    return None
 
 
 
@@ -314,8 +353,9 @@ def _force_capacity_supports(robot) -> str | None:
 
 
 def _e1_supports(robot) -> str | None:
-    """e1 is J_e,S G_S⁻¹: an end effector and G square on the joints S the cylinders move."""
-    return _square_on_driven(robot) or needs_end_effector(robot)
+    """e1 is J_e,S G_S⁻¹: an end effector, G square on the joints S the cylinders move, and a tip that those
+    joints move at q_nominal (else e1 is zero or round-off there, and no design can be normalised by it)."""
+    return _square_on_driven(robot) or needs_end_effector(robot) or _e1_degenerate(robot)
 
 
 E1 = Objective("e1", manipulability, needs_trajectory=False, unit="1",
