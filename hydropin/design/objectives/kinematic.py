@@ -94,7 +94,8 @@ def manipulability(robot, trajectory=None, *, q=None) -> float:
     data = None if q is None else robot.data()
     Jc = cylinder_jacobian(robot, q, data)
     sv = np.linalg.svd(Jc, compute_uv=False)
-    return float(np.prod(sv[:driven_task_rank(robot, q, data)]))
+    rank = driven_task_rank(robot, q, data)
+    return float(np.prod(sv[:rank])) if rank else 0.0   # a tip the cylinders cannot move: zero, not the empty product
 
 
 def driven_task_rank(robot, q=None, data=None) -> int:
