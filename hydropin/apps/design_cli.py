@@ -32,7 +32,7 @@ from hydropin.design.problem import DesignProblem
 from hydropin.design.results import export
 from hydropin.design.space import load_space, planar_arm_space
 from hydropin.design.step import StepResponse
-from hydropin.design.store import result_columns
+from hydropin.design.store import refuse_foreign, result_columns
 from hydropin.design.sweep import run_sweep as run_design_sweep
 from hydropin.design.sweep_file import read_tables, sweep_from_file
 from hydropin.errors import DesignError
@@ -306,6 +306,7 @@ def run_sweep(args) -> int:
     """``hydropin sweep``: run or resume a sweep into ``--db``."""
     # every output is checked before the sweep starts: a typo must not cost the whole run
     db_path = check_output_file(args.db, "--db")
+    refuse_foreign(db_path)   # read only: another program's SQLite file is refused before anything touches it
     exports = [check_output_file(t, "--export", suffixes=EXPORT_SUFFIXES) for t in args.export]
     plot_axes = None
     if args.plot:

@@ -33,8 +33,8 @@ from hydropin.design.problem import DesignProblem, DesignResult
 from hydropin.errors import DesignError
 from hydropin.physics.schema import digest
 
-__all__ = ["FORMAT", "STAT_COLUMNS", "SweepDatabase", "SweepLock", "open_sweep", "result_columns", "result_row",
-           "samples_digest", "sqlite_errors", "sweep_identity"]
+__all__ = ["FORMAT", "STAT_COLUMNS", "SweepDatabase", "SweepLock", "open_sweep", "peek", "refuse_foreign",
+           "result_columns", "result_row", "samples_digest", "sqlite_errors", "sweep_identity"]
 
 FORMAT = "hydropin-sweep/1"
 STAT_COLUMNS = ("rhs_count", "steps", "sim_wall_time")
@@ -237,6 +237,51 @@ class SweepDatabase:
             return int(self.con.execute("SELECT COUNT(*) FROM results").fetchone()[0])
 
 
+def refuse_foreign(path: str | Path) -> bool:
+    """Whether ``path`` holds a sweep database (False: absent or empty, a new sweep); a DesignError when it is
+    anything else: not an SQLite file, or an SQLite file of another program. Nothing is written to the file:
+    it is read only (:func:`peek`), so a refused file keeps every byte."""
+    path = Path(path)
+    existed = path.exists() and path.stat().st_size > 0
+    if existed:
+        try:
+            with open(path, "rb") as fh:
+                head = fh.read(16)
+        except OSError as exc:
+            raise DesignError(f"sweep database {path} cannot be read: {exc}.") from None
+        if head != b"SQLite format 3\x00":
+            raise DesignError(f"{path} exists and is not an SQLite database; refusing to overwrite it. "
+                              "Choose another --db path.")
+        # read-only first: a foreign file is refused before anything is written to it (SweepDatabase switches
+        # the journal to WAL, which rewrites the file's header)
+        tables, meta = peek(path)
+        if not meta or meta.get("format") != FORMAT or "results" not in tables:
+            raise DesignError(f"{path} is an SQLite file but not a hydropin sweep database; refusing to modify it. "
+                              "Choose another --db path.")
+    return existed
+
+
+def peek(path: Path) -> tuple[set[str], dict[str, str]]:
+    """The table names and the ``meta`` table ({} when absent) of an existing SQLite file, read without writing
+    anything to it: read-only, and for a WAL-mode file with no ``-wal`` file beside it immutable (nothing is
+    outside the main file then, and SQLite creates no ``-shm`` / ``-wal`` files)."""
+    with open(path, "rb") as fh:
+        header = fh.read(20)
+    wal = len(header) == 20 and header[18] == 2          # the file's read format: 2 is WAL (sqlite.org/fileformat)
+    mode = "immutable=1" if wal and not Path(f"{path}-wal").exists() else "mode=ro"
+    with sqlite_errors(path, "read it"):
+        con = sqlite3.connect(f"{path.resolve().as_uri()}?{mode}", uri=True, timeout=30.0)
+        try:
+            tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+            try:
+                meta = dict(con.execute("SELECT key, value FROM meta").fetchall()) if "meta" in tables else {}
+            except sqlite3.Error:   # a `meta` table of another program's layout: not a sweep
+                meta = {}
+        finally:
+            con.close()
+    return tables, meta
+
+
 def open_sweep(path: str | Path, problem: DesignProblem, plan: SweepPlan, *,
                resume: bool) -> tuple[SweepDatabase, np.ndarray, set[int]]:
     """Open or create the database of a sweep.
@@ -259,22 +304,10 @@ def open_sweep(path: str | Path, problem: DesignProblem, plan: SweepPlan, *,
     sweep_id, spec = sweep_identity(problem, plan)
     X = plan.samples(problem.space)
     digest = samples_digest(X)
-    existed = path.exists() and path.stat().st_size > 0
-    if existed:
-        try:
-            with open(path, "rb") as fh:
-                head = fh.read(16)
-        except OSError as exc:
-            raise DesignError(f"sweep database {path} cannot be read: {exc}.") from None
-        if head != b"SQLite format 3\x00":
-            raise DesignError(f"{path} exists and is not an SQLite database; refusing to overwrite it. "
-                              "Choose another --db path.")
+    refuse_foreign(path)   # read only: a foreign file keeps every byte
     db = SweepDatabase(path)
     try:
         meta = db.meta()
-        if existed and (not meta or meta.get("format") != FORMAT or "results" not in db.tables()):
-            raise DesignError(f"{path} is an SQLite file but not a hydropin sweep database; refusing to modify it. "
-                              "Choose another --db path.")
         if not meta:
             db.create(sweep_id, spec, result_columns(problem), len(X), digest=digest)
             return db, X, set()

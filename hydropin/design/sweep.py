@@ -38,7 +38,15 @@ from hydropin.design.plan import MAX_DESIGNS, METHODS, SweepPlan, sample
 from hydropin.design.pool import dask_executor, executor_width, share, stop_pool, terminate_on_sigterm, worker_pool
 from hydropin.design.problem import DesignProblem
 from hydropin.design.results import export, load_dataframe, read_rows
-from hydropin.design.store import FORMAT, STAT_COLUMNS, SweepDatabase, SweepLock, open_sweep, result_row
+from hydropin.design.store import (
+    FORMAT,
+    STAT_COLUMNS,
+    SweepDatabase,
+    SweepLock,
+    open_sweep,
+    refuse_foreign,
+    result_row,
+)
 from hydropin.design.sweep_file import sweep_from_file
 from hydropin.errors import DesignError
 from hydropin.progress import Progress
@@ -114,6 +122,7 @@ def run_sweep(problem: DesignProblem, plan: SweepPlan, db_path: str | Path, *, e
         Results are committed at least this often (and at the end, and on interruption).
     """
     start = time.perf_counter()
+    refuse_foreign(db_path)     # before the nominal run: a foreign --db is refused first, and read only
     _ = problem.nominal_values  # once, here, before shipping the problem to workers
     lock = SweepLock(Path(db_path))  # one process per database: a concurrent resume is refused here
     try:
