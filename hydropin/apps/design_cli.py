@@ -338,7 +338,12 @@ def run_sweep(args) -> int:
         if local and args.workers == 0:
             raise DesignError(f"--workers 0 with {named} = local: a LocalCluster needs at least one worker; "
                               "drop the scheduler to evaluate in this process.")
-        with dask_executor(None if local else scheduler, n_workers=args.workers if local else None) as ex:
+        if named != "--scheduler" and not args.quiet:   # not typed on this command line: say where the sweep goes
+            print(f"hydropin: ${SCHEDULER_ENV} = {scheduler}: the sweep runs on "
+                  + ("a LocalCluster on this machine" if local else f"the dask scheduler at {scheduler}")
+                  + f" (unset ${SCHEDULER_ENV} or pass --scheduler to run elsewhere)", file=sys.stderr)
+        with dask_executor(None if local else scheduler, n_workers=args.workers if local else None,
+                           name=named) as ex:
             summary = run_design_sweep(problem, plan, db_path, executor=ex, resume=args.resume, progress=progress)
     else:
         summary = run_design_sweep(problem, plan, db_path, workers=args.workers, resume=args.resume,

@@ -131,9 +131,90 @@ def executor_width(executor) -> int | None:
     return None
 
 
+#: Most bytes a dask scheduler's first message (its handshake: compression, python, pickle protocol) may declare.
+#: distributed allocates whatever length a peer's first 8 bytes declare; a peer that is not a scheduler (an HTTP
+#: server answering "HTTP/1.1 ...") would make it allocate exabytes, so :func:`probe_scheduler` reads it first.
+HANDSHAKE_MAX_BYTES = 1 << 16
+
+
+def _split_address(address: str) -> tuple[str, int] | None:
+    """``(host, port)`` of a ``tcp://host:port`` or ``host:port`` address, None for other protocols (tls, inproc,
+    ucx: probed by distributed itself)."""
+    text = address.strip()
+    if "://" in text:
+        proto, text = text.split("://", 1)
+        if proto != "tcp":
+            return None
+    host, sep, port = text.rpartition(":")
+    if not sep or not port.isdigit():
+        return None
+    return host.strip("[]") or "127.0.0.1", int(port)
+
+
+def probe_scheduler(address: str, timeout: float = 8.0, *, name: str = "--scheduler") -> None:
+    """Check that ``address`` is a dask scheduler before distributed talks to it: a TCP connection within
+    ``timeout`` [s], then the scheduler's handshake (it speaks first) within ``timeout``, small and carrying the
+    keys a handshake has. A silent peer, an HTTP server, a peer declaring an oversized first message or closing
+    the connection is refused with a :class:`DesignError` naming ``name`` and the address; nothing the peer
+    declares is allocated. Addresses of other protocols than tcp are left to distributed."""
+    import socket
+    import struct
+
+    where = _split_address(address)
+    if where is None:
+        return
+    fix = ("fix: pass the address of a running dask scheduler (`dask scheduler` prints it: tcp://host:8786), "
+           "use --scheduler local, or use --workers N")
+    try:
+        sock = socket.create_connection(where, timeout=timeout)
+    except OSError as exc:
+        raise DesignError(f"{name} {address}: cannot connect within {timeout:g} s ({type(exc).__name__}: {exc}); "
+                          f"{fix}.") from None
+    with sock:
+        sock.settimeout(timeout)
+        data = b""
+        try:
+            while len(data) < 8:
+                chunk = sock.recv(8 - len(data))
+                if not chunk:
+                    break
+                data += chunk
+        except (socket.timeout, TimeoutError):
+            raise DesignError(f"{name} {address}: the peer accepted the connection but sent nothing within "
+                              f"{timeout:g} s (a dask scheduler greets at once): not a dask scheduler, or a "
+                              f"silent one; {fix}.") from None
+        except OSError as exc:
+            raise DesignError(f"{name} {address}: the connection failed ({type(exc).__name__}: {exc}); {fix}.") \
+                from None
+        if len(data) < 8:
+            raise DesignError(f"{name} {address}: the peer closed the connection without a dask handshake; {fix}.")
+        if data[:5] in (b"HTTP/", b"<!DOC", b"<html") or data[:4] in (b"GET ", b"SSH-"):
+            kind = "an SSH server" if data.startswith(b"SSH-") else "an HTTP server (a dashboard port?)"
+            raise DesignError(f"{name} {address}: the peer is {kind}, not a dask scheduler (it answered "
+                              f"{data!r}); the scheduler's port is printed by `dask scheduler` (default 8786, its "
+                              f"dashboard 8787); {fix}.")
+        (size,) = struct.unpack("<Q", data)
+        if not 0 < size <= HANDSHAKE_MAX_BYTES:
+            raise DesignError(f"{name} {address}: the peer's first message declares {size} bytes, not a dask "
+                              f"handshake (at most {HANDSHAKE_MAX_BYTES}): not a dask scheduler; {fix}.")
+        body = b""
+        try:
+            while len(body) < size:
+                chunk = sock.recv(size - len(body))
+                if not chunk:
+                    break
+                body += chunk
+        except OSError:
+            pass
+        if b"pickle-protocol" not in body and b"compression" not in body:
+            raise DesignError(f"{name} {address}: the peer's first message is not a dask handshake; not a dask "
+                              f"scheduler; {fix}.")
+
+
 @contextlib.contextmanager
 def dask_executor(scheduler: str | None = None, *, n_workers: int | None = None,
-                  temporary_directory: str | None = None, connect_timeout: float = 8.0) -> Iterator[Any]:
+                  temporary_directory: str | None = None, connect_timeout: float = 8.0,
+                  name: str = "--scheduler") -> Iterator[Any]:
     """A ``concurrent.futures``-style executor on dask.distributed.
 
     ``scheduler=None`` starts a ``LocalCluster`` of ``n_workers`` processes (default: one per
@@ -142,7 +223,10 @@ def dask_executor(scheduler: str | None = None, *, n_workers: int | None = None,
     the pipe from its parent closes (``distributed.process.AsyncProcess``; checked by
     ``tests/test_design_sweep.py``). Otherwise connects to ``tcp://host:port`` (a cluster started
     elsewhere: ``dask scheduler``, dask-jobqueue, Kubernetes; see docs/sweeps.md), giving up after
-    ``connect_timeout`` [s] with a :class:`DesignError`.
+    ``connect_timeout`` [s] with a :class:`DesignError`. A tcp address is probed first
+    (:func:`probe_scheduler`): a silent peer, an HTTP server or any other non-dask peer is refused within
+    ``connect_timeout`` and before distributed allocates what the peer declares. ``name`` is how the
+    messages call the address (``--scheduler`` or ``$HYDROPIN_SCHEDULER``).
     """
     try:
         import dask  # lazy: an optional dependency (the dask extra), slow to import
@@ -169,12 +253,14 @@ def dask_executor(scheduler: str | None = None, *, n_workers: int | None = None,
             client = Client(cluster)
         else:
             cluster = None
+            # before distributed reads a byte from the peer: a peer that is not a scheduler is refused by name
+            probe_scheduler(scheduler, connect_timeout, name=name)
             try:
                 # distributed's default connect timeout is 30 s; a typo should fail fast
                 client = Client(scheduler, timeout=connect_timeout)
-            except (OSError, TimeoutError, ValueError) as exc:
+            except Exception as exc:   # noqa: BLE001 -- distributed raises many kinds (comm, protocol, timeout)
                 raise DesignError(
-                    f"--scheduler {scheduler}: cannot connect to a dask scheduler within {connect_timeout:g} s "
+                    f"{name} {scheduler}: cannot connect to a dask scheduler within {connect_timeout:g} s "
                     f"({type(exc).__name__}: {exc}); fix: start one (`dask scheduler`) and pass its address "
                     "tcp://host:port, use --scheduler local, or use --workers N."
                 ) from None
