@@ -26,11 +26,21 @@ from hydropin.results.trajectory import ARRAYS, CIRCUIT_ARRAYS, OPTIONAL_ARRAYS
 from hydropin.simulation.batch import simulate_batch
 from hydropin.simulation.simulate import simulate
 
-__all__ = ["MAX_STEP_SAMPLES", "WALL_PROBE", "StepResponse", "StepSummary", "StepTrajectory", "compiled_batch",
-           "default_simulator", "rest_state", "tip_wall"]
+__all__ = ["MAX_STEP_SAMPLES", "STEP_ACCURACY", "STEP_RTOL", "STEP_SCORE_AGREEMENT", "WALL_PROBE", "StepResponse",
+           "StepSummary", "StepTrajectory", "compiled_batch", "default_simulator", "rest_state", "tip_wall"]
 
 #: Most output samples of one design's step response (and 100x that many fixed steps).
 MAX_STEP_SAMPLES = 1_000_000
+
+
+#: Target max |q error| [rad] of the step response's default integrator (``method="auto"``). On the paper's
+#: designs, excavator_3dof and an example-robot-data Z1, the scores agree with the former default (RK45 at
+#: rtol 1e-7) to :data:`STEP_SCORE_AGREEMENT` relative (tests/unit/design/test_step_auto_default.py).
+STEP_ACCURACY = 1e-7
+#: How closely (relative) the default step response's scores match RK45 at rtol 1e-7.
+STEP_SCORE_AGREEMENT = 1e-4
+#: The tolerance of a fixed adaptive method when none is given (the former default's).
+STEP_RTOL = 1e-7
 
 
 @dataclass(frozen=True)
@@ -44,8 +54,15 @@ class StepResponse:
     duration : float [s]
     n_samples : int
         Output samples on a uniform grid over [0, duration] (0.5 ms spacing by default).
-    method, rtol : str, float
-        Integrator and relative tolerance (any method of :func:`hydropin.simulation.simulate`).
+    method : str or None
+        Integrator (any method of :func:`hydropin.simulation.simulate`). Default None: ``"auto"`` (the
+        integrator and its tolerance chosen per design for ``accuracy``: ROS23 on stiff arms, where RK45
+        crawls), or ``"RK45"`` when ``rtol`` or ``dt`` is given.
+    rtol : float or None
+        Relative tolerance of a fixed adaptive method (default :data:`STEP_RTOL`, 1e-7); not with "auto".
+    accuracy : float [rad] or None
+        Target max |q error| of ``method="auto"`` (default :data:`STEP_ACCURACY`, 1e-7 rad: the scores
+        agree with RK45 at rtol 1e-7 to :data:`STEP_SCORE_AGREEMENT` relative); only with "auto".
     dt : float or None
         Step of fixed-step methods (RK4/ABM4) [s].
     wall : bool
@@ -57,10 +74,11 @@ class StepResponse:
     amplitude: float = 1e-3
     duration: float = 0.2
     n_samples: int = 401
-    method: str = "RK45"
-    rtol: float = 1e-7
+    method: str | None = None
+    rtol: float | None = None
     dt: float | None = None
     wall: bool = False
+    accuracy: float | None = None
 
     def __post_init__(self) -> None:
         # checked here, kept as given (an int or a numpy number is a number): to_dict writes plain floats
@@ -70,18 +88,35 @@ class StepResponse:
                     or not np.isfinite(val) or not lo < float(val) <= hi:
                 raise DesignError(f"[step] `{key}` must be a number in ({lo:g}, {hi:g}] {unit}, got {val!r}.")
 
+        if self.method is None:   # the default: "auto", unless a tolerance or a step says which method is meant
+            fixed = self.rtol is not None or self.dt is not None
+            object.__setattr__(self, "method", "RK45" if fixed else "auto")
+        if not isinstance(self.method, str):
+            raise DesignError(f"[step] `method` must be a method name such as \"auto\" or \"RK45\", "
+                              f"got {self.method!r}.")
+        if self.method == "auto":
+            if self.rtol is not None or self.dt is not None:
+                raise DesignError("[step] method \"auto\" chooses its own tolerance or step from `accuracy`; drop "
+                                  "`rtol` / `dt`, or name a method (method = \"RK45\").")
+            if self.accuracy is None:
+                object.__setattr__(self, "accuracy", STEP_ACCURACY)
+            real("accuracy", 0.0, 1.0, "rad (the target max |q error| of method \"auto\")")
+        else:
+            if self.accuracy is not None:
+                raise DesignError(f"[step] `accuracy` is the target of method \"auto\"; with method {self.method!r} "
+                                  "set `rtol` (or `dt`), or use method \"auto\".")
+            if self.rtol is None:
+                object.__setattr__(self, "rtol", STEP_RTOL)
+            real("rtol", 0.0, 0.5, "(relative)")
         amp = self.amplitude
         if isinstance(amp, bool) or not isinstance(amp, (int, float, np.integer, np.floating)) \
                 or not np.isfinite(amp) or not abs(float(amp)) <= 1.0:
             raise DesignError(f"[step] `amplitude` must be a spool step with |amplitude| <= 1 m, got {amp!r} "
                               "(the paper's: 1e-3 m).")
         real("duration", 0.0, 1e4, "s")
-        real("rtol", 0.0, 0.5, "(relative)")
         n = self.n_samples
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or not 2 <= n <= MAX_STEP_SAMPLES:
             raise DesignError(f"[step] `n_samples` must be a whole number in [2, {MAX_STEP_SAMPLES}], got {n!r}.")
-        if not isinstance(self.method, str):
-            raise DesignError(f"[step] `method` must be a method name such as \"RK45\", got {self.method!r}.")
         if not isinstance(self.wall, bool):
             raise DesignError(f"[step] `wall` must be true or false, got {self.wall!r}.")
         if self.dt is not None:
@@ -90,14 +125,26 @@ class StepResponse:
                 raise DesignError(f"[step] `dt` = {self.dt:g} s needs {self.duration / self.dt:.3g} steps over "
                                   f"{self.duration:g} s, above {MAX_STEP_SAMPLES * 100:.3g}; use a larger `dt`.")
 
+    def solver(self) -> dict:
+        """The integrator keywords of :func:`hydropin.simulation.simulate` / ``simulate_batch``: ``method`` and
+        ``accuracy`` for "auto", else ``method``, ``rtol`` and ``dt``."""
+        if self.method == "auto":
+            return {"method": "auto", "accuracy": float(self.accuracy)}
+        return {"method": self.method, "rtol": float(self.rtol), "dt": self.dt}
+
     def t_eval(self) -> np.ndarray:
         """The output grid (n_samples,) [s], uniform over [0, duration]."""
         return np.linspace(0.0, float(self.duration), int(self.n_samples))
 
     def to_dict(self) -> dict:
-        """Plain data (floats, an int, a str): what a sweep database stores and compares."""
+        """Plain data (floats, an int, a str): what a sweep database stores and compares. A fixed method is
+        described by its ``rtol`` and ``dt`` (as before ``auto`` was the default), ``auto`` by its ``accuracy``."""
         out = {"amplitude": float(self.amplitude), "duration": float(self.duration), "n_samples": int(self.n_samples),
-               "method": self.method, "rtol": float(self.rtol), "dt": None if self.dt is None else float(self.dt)}
+               "method": self.method}
+        if self.method == "auto":
+            out["accuracy"] = float(self.accuracy)
+        else:
+            out.update(rtol=float(self.rtol), dt=None if self.dt is None else float(self.dt))
         return {**out, "wall": True} if self.wall else out   # a free step is described without the key
 
 
@@ -243,8 +290,8 @@ def default_simulator(robots: Sequence[Any], *, representation: str, engine: str
     for robot in robots:
         try:
             x0 = rest_state(robot)
-            res = simulate(robot, x0, step.duration, inputs, representation=representation, method=step.method,
-                              rtol=step.rtol, dt=step.dt, t_eval=step.t_eval(), engine=engine)
+            res = simulate(robot, x0, step.duration, inputs, representation=representation, t_eval=step.t_eval(),
+                           engine=engine, **step.solver())
             if engine == "compiled":   # the raw states, wrapped: the derived arrays the objectives read come from them
                 res = StepTrajectory(robot, res.t, res.states, representation, res.stats,
                                      _target_input(robot, representation, x0) if controlled else inputs)
@@ -263,8 +310,8 @@ def compiled_batch(robots: Sequence[Any], representation: str, step: StepRespons
         # the points-only variants of a design space as arrays
         start = None if robots[0].m >= robots[0].nv else rest_state
         res = simulate_batch(robots[0], list(robots), start, duration=step.duration, inputs=inputs,
-                             representation=representation, method=step.method, rtol=step.rtol, dt=step.dt,
-                             t_eval=step.t_eval(), on_failure="nan", keep="summary" if summary else "states")
+                             representation=representation, t_eval=step.t_eval(), on_failure="nan",
+                             keep="summary" if summary else "states", **step.solver())
     except HydropinError:
         return None  # e.g. a design the batch cannot take: fall back to one call per design
     out: list = []
@@ -276,6 +323,7 @@ def compiled_batch(robots: Sequence[Any], representation: str, step: StepRespons
             out.append(SimulationError(f"compiled step response failed (status {int(res.status[k])})"))
             continue
         stats = {"engine": "compiled", "method": step.method, "representation": representation,
+                 **({"auto_accuracy": float(step.accuracy)} if step.method == "auto" else {}),
                  "rhs_count": int(res.rhs_count[k]), "steps": int(res.steps[k]),
                  "wall_time": float(res.stats.get("wall_time", np.nan)) / len(robots), "batch": len(robots)}
         out.append(StepSummary(robot, res.t, summaries[k], stats) if summary else

@@ -289,8 +289,9 @@ def test_weighted_normalised_score_and_user_objective(paper, space):
     x = np.array([0.2, 0.12, 0.25, 0.16])
     res = problem.evaluate(x)
     robot = space.robot_at(paper, x)
-    traj = hp.simulate(robot, robot.rest_state(), 0.05, hp.inputs.step(1e-3), method="RK45", rtol=1e-7,
-                       t_eval=np.linspace(0, 0.05, 51))
+    # the problem's own integrator (the default step response's: method "auto" at its accuracy)
+    traj = hp.simulate(robot, robot.rest_state(), 0.05, hp.inputs.step(1e-3), t_eval=np.linspace(0, 0.05, 51),
+                       engine=problem.engine, **problem.step.solver())
     assert res.values["lift"] == pytest.approx(traj.q[-1, 0], rel=1e-9)
     expected = 0.5 * manipulability(robot) / nom["e1"] + 0.25 * workspace_area(robot) / nom["e2"] \
         + 0.25 * traj.q[-1, 0] / nom["lift"]
@@ -339,8 +340,9 @@ def test_inertia_one_needs_the_shrinking_velocity_clamp(paper, space):
 def test_pressure_and_casimir_reach_the_same_optimum(paper, space):
     runs = {}
     for rep in ("pressure", "casimir"):
+        # one fixed integrator for both forms (auto would pick a tolerance per form): the forms must agree
         problem = DesignProblem(paper, space, weights="I", representation=rep,
-                                step=StepResponse(duration=0.05, n_samples=101))
+                                step=StepResponse(duration=0.05, n_samples=101, method="RK45"))
         runs[rep] = pso(problem, n_particles=4, iterations=3, seed=3)
     p, c = runs["pressure"], runs["casimir"]
     np.testing.assert_allclose(c.x, p.x, atol=1e-12)

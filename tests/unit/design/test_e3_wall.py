@@ -12,6 +12,7 @@ import pytest
 import hydropin as hp
 from hydropin.design import DesignProblem, planar_arm_space, space_to_toml
 from hydropin.design.problem import StepResponse, rest_state, tip_wall
+from hydropin.design.step import STEP_SCORE_AGREEMENT
 from hydropin.design.sweep_file import sweep_from_file
 from hydropin.engines.compiled.codegen import find_compiler
 from hydropin.errors import DesignError
@@ -50,8 +51,8 @@ def test_e3_at_the_wall_equals_a_direct_simulation(paper, engine):
     problem = DesignProblem(paper, planar_arm_space(paper), ("e3",), normalize=False, engine=engine, step=step)
     got = problem.nominal_values["e3"]
     robot = paper.with_environment(tip_wall(paper))
-    tr = hp.simulate(robot, rest_state(robot), step.duration, hp.inputs.step(step.amplitude), method=step.method,
-                     rtol=step.rtol, t_eval=step.t_eval(), engine=engine)
+    tr = hp.simulate(robot, rest_state(robot), step.duration, hp.inputs.step(step.amplitude), t_eval=step.t_eval(),
+                     engine=engine, **step.solver())
     assert got == pytest.approx(_refined_peak(tr.t, np.linalg.norm(tr.ee_force, axis=1)), rel=1e-9)
     free = DesignProblem(paper, planar_arm_space(paper), ("e3",), normalize=False, engine=engine).nominal_values
     assert got > 5 * free["e3"]          # a blocked tip takes the cylinders' force, a free one mostly gravity
@@ -60,9 +61,13 @@ def test_e3_at_the_wall_equals_a_direct_simulation(paper, engine):
 def test_engines_agree_at_the_wall(paper):
     if len(ENGINES) < 2:
         pytest.skip("no C compiler")
+    # one fixed integrator on both engines: they agree to 1e-6 (auto runs ROS23 on one, Radau on the other)
     vals = [DesignProblem(paper, planar_arm_space(paper), ("e3",), normalize=False, engine=e,
-                          step=StepResponse(wall=True)).nominal_values["e3"] for e in ENGINES]
+                          step=StepResponse(wall=True, method="RK45")).nominal_values["e3"] for e in ENGINES]
     assert vals[0] == pytest.approx(vals[1], rel=1e-6)
+    auto = [DesignProblem(paper, planar_arm_space(paper), ("e3",), normalize=False, engine=e,
+                          step=StepResponse(wall=True)).nominal_values["e3"] for e in ENGINES]
+    assert auto == pytest.approx(vals, rel=STEP_SCORE_AGREEMENT)   # the default, to its stated agreement
 
 
 def test_static_balance_at_the_wall(paper):
