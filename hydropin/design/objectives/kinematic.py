@@ -21,8 +21,9 @@ from hydropin.errors import DesignError, HydropinError
 from hydropin.physics.kinematics import cylinder_kinematics, point_jacobian_frame
 
 __all__ = ["E1", "E1_DEGENERATE", "FORCE_CAPACITY", "MOMENT_ARM", "batch_kinematics", "cylinder_jacobian",
-           "cylinder_joints", "driven_task_rank", "driven_velocities", "ee_jacobian", "force_capacity", "joint_support",
-           "manipulability", "moment_arm", "stroke_box", "stroke_edges", "stroke_probes"]
+           "cylinder_joints", "driven_task_rank", "driven_velocities", "e1_structure_refusal", "ee_jacobian",
+           "force_capacity", "joint_support", "manipulability", "moment_arm", "stroke_box", "stroke_edges",
+           "stroke_probes"]
 
 
 # --------------------------------------------------------------------------- e1
@@ -353,10 +354,15 @@ def _force_capacity_supports(robot) -> str | None:
     return _square_on_driven(robot) or needs_end_effector(robot)
 
 
+def e1_structure_refusal(robot) -> str | None:
+    """Why e1 cannot be computed for ``robot`` at any posture (an end effector, G square on the driven joints)."""
+    return _square_on_driven(robot) or needs_end_effector(robot)
+
+
 def _e1_supports(robot) -> str | None:
     """e1 is J_e,S G_S⁻¹: an end effector, G square on the joints S the cylinders move, and a tip that those
     joints move at q_nominal (else e1 is zero or round-off there, and no design can be normalised by it)."""
-    return _square_on_driven(robot) or needs_end_effector(robot) or _e1_degenerate(robot)
+    return e1_structure_refusal(robot) or _e1_degenerate(robot)
 
 
 E1 = Objective("e1", manipulability, needs_trajectory=False, unit="1",

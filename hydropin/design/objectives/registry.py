@@ -12,7 +12,7 @@ from functools import partial
 import numpy as np
 
 from hydropin.design.objectives.base import Objective
-from hydropin.design.objectives.kinematic import E1, FORCE_CAPACITY, MOMENT_ARM
+from hydropin.design.objectives.kinematic import E1, FORCE_CAPACITY, MOMENT_ARM, e1_structure_refusal
 from hydropin.design.objectives.response import E3, HYDRAULIC_ENERGY, PEAK_FLOW, PEAK_PRESSURE, STROKE_MARGIN
 from hydropin.design.objectives.task import SATURATION_TIME, TRACKING
 from hydropin.design.objectives.workspace import E2, WORKSPACE_VOLUME
@@ -63,6 +63,8 @@ def _postures_supported(base: Objective, width: int, robot) -> str | None:
     """over_postures' refusal: postures of the robot's width, and what the posture objective itself refuses."""
     if width != robot.nq:
         return f"over_postures: the postures have {width} coordinates, robot '{robot.name}' has nq = {robot.nq}"
+    if base is E1:   # e1 at q_nominal does not matter here: the set's postures are scored (zero values: nominal_values)
+        return e1_structure_refusal(robot)
     return base.refusal(robot)
 
 

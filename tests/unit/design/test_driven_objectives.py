@@ -94,13 +94,13 @@ def _lengths(robot, q):
     return np.array(out)
 
 
-def independent_e1(robot, h: float = 1e-6) -> tuple[float, int]:
+def independent_e1(robot, h: float = 1e-6, q=None) -> tuple[float, int]:
     """(e1, task dimension) from central differences: J_e,S and G_S on the driven joints (1-DOF joints here,
     so q and v indices coincide), J_c = J_e,S G_S^-1; e1 is the square root of the sum of the principal minors
     of order d of J_c^T J_c (the d-th elementary symmetric function of its eigenvalues), d the rank of J_e,S."""
     S = driven_velocities(robot)
     assert robot.nq == robot.nv
-    q0 = np.array(robot.q_nominal, dtype=float)
+    q0 = np.array(robot.q_nominal if q is None else q, dtype=float)
     Je, G = np.zeros((3, len(S))), np.zeros((robot.m, len(S)))
     for k, i in enumerate(S):
         dq = np.zeros(robot.nq)
@@ -268,3 +268,20 @@ def test_an_objective_zero_at_the_nominal_is_refused_with_the_fix(objectives):
     # without normalisation a zero nominal value divides nothing: accepted
     raw = DesignProblem(robot, space, objectives, engine="reference", normalize=False)
     assert raw.evaluate(space.nominal(robot)).values["flat"] == 0.0
+
+
+@pytest.mark.parametrize("name", sorted(ARMS))
+def test_posture_set_e1_has_the_driven_dimension(tmp_path, name):
+    """over_postures(e1) on a parallel-axis arm: the worst planar e1 over the set, accepted by the problem."""
+    from hydropin.design.objectives import over_postures
+
+    robot, _ = load(tmp_path, name)
+    S = driven_velocities(robot)
+    Q = np.repeat(np.array(robot.q_nominal, dtype=float)[None], 3, axis=0)
+    Q[1, S] += 0.05
+    Q[2, S] -= 0.05
+    obj = over_postures("e1", Q)
+    problem = DesignProblem(robot, space_from_mapping(rod_space(robot)), [obj], engine="reference")
+    expected = min(manipulability(robot, q=q) for q in Q)
+    assert problem.nominal_values[obj.name] == pytest.approx(expected, rel=1e-12)
+    assert expected == pytest.approx(min(independent_e1(robot, q=q)[0] for q in Q), rel=1e-5)
