@@ -20,6 +20,7 @@ import hydropin as hp
 from hydropin.design import DesignProblem, DesignSpace, DesignVariable, InfeasibleDesignError, planar_arm_space, pso
 from hydropin.design.objectives import endpoint_force, manipulability, stroke_box, workspace_area
 from hydropin.design.space import POINT_FIELDS, check_feasible
+from hydropin.design.step import StepResponse
 from hydropin.errors import AnnotationError, DesignError, HydropinWarning, ModelError, StateError
 from hydropin.model.statics import kept_rest_state
 from hydropin.physics.inputs import step as step_input
@@ -68,8 +69,8 @@ def _one_by_one(problem: DesignProblem, X: np.ndarray) -> list[tuple[str, str, d
     fresh = [_chained_variant(problem.space, problem.robot, X[k]) for k in ok]
     step = problem.step
     res = simulate_batch(fresh[0], fresh, duration=step.duration, inputs=step_input(step.amplitude),
-                         representation=problem.representation, method=step.method, rtol=step.rtol, dt=step.dt,
-                         t_eval=step.t_eval(), on_failure="nan", keep="summary", engine="compiled")
+                         representation=problem.representation, t_eval=step.t_eval(), on_failure="nan",
+                         keep="summary", engine="compiled", **step.solver())
     for k, robot, summary in zip(ok, fresh, res.summaries):
         out[k][2]["e3"] = endpoint_force(robot, SimpleNamespace(summary=summary))
     return out
@@ -165,8 +166,10 @@ def test_rest_state_is_kept_and_handed_out_as_copies(paper):
 
 
 def test_case_one_pso_optimum_unchanged(paper):
-    """Case I (10 particles x 50 iterations, seed 0): the optimum of the code before issue 14."""
-    problem = DesignProblem(paper, planar_arm_space(paper), ("e1", "e2", "e3"), "I", engine="compiled")
+    """Case I (10 particles x 50 iterations, seed 0): the optimum of the code before issue 14, bit for bit, with
+    the step response it had then (RK45 at rtol 1e-7, the default before issue 24 B.8)."""
+    problem = DesignProblem(paper, planar_arm_space(paper), ("e1", "e2", "e3"), "I", engine="compiled",
+                            step=StepResponse(method="RK45"))
     res = pso(problem, n_particles=10, iterations=50, seed=0)
     assert res.n_evaluations == 510
     np.testing.assert_allclose(res.x, [0.1, 0.1, 0.15, 0.15], rtol=0, atol=1e-12)
