@@ -333,8 +333,9 @@ def test_margin_objectives_by_hand(paper):
     assert fast.summary_only
     value = fast.evaluate(space.nominal(paper)).values["stroke_margin"]
     step = fast.step
+    # a tight reference run (the problem's default step response is method "auto" at 1e-7 rad)
     ref = hp.simulate(paper, paper.rest_state(), step.duration, hp.inputs.step(step.amplitude), method="RK45",
-                      rtol=step.rtol, t_eval=step.t_eval())
+                      rtol=1e-10, t_eval=step.t_eval())
     by_hand = float(np.min(1.0 - np.abs(ref.x).max(axis=0) / (0.5 * paper.params.stroke)))
     assert 0.0 < value < 1.0 and value == pytest.approx(by_hand, rel=1e-6)
     assert STROKE_MARGIN(paper, ref) == pytest.approx(by_hand, rel=1e-15)
