@@ -228,6 +228,11 @@ def dask_executor(scheduler: str | None = None, *, n_workers: int | None = None,
     ``connect_timeout`` and before distributed allocates what the peer declares. ``name`` is how the
     messages call the address (``--scheduler`` or ``$HYDROPIN_SCHEDULER``).
     """
+    if scheduler is not None and not isinstance(scheduler, str):
+        raise DesignError(f"{name}: a scheduler address is a string tcp://host:port, got {scheduler!r}.")
+    if isinstance(connect_timeout, bool) or not isinstance(connect_timeout, (int, float)) \
+            or not 0 < connect_timeout < float("inf"):
+        raise DesignError(f"`connect_timeout` must be a positive number of seconds, got {connect_timeout!r}.")
     try:
         import dask  # lazy: an optional dependency (the dask extra), slow to import
         from distributed import Client, LocalCluster

@@ -181,3 +181,14 @@ def test_cli_quiet_keeps_the_redirect_notice_out(peer, space_file, tmp_path, cap
                             "-q"]) == 1
     lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
     assert len(lines) == 1 and lines[0].startswith("hydropin: error: ")
+
+
+@pytest.mark.parametrize("kw, match", [(dict(scheduler=8786), "string"), (dict(scheduler="tcp://127.0.0.1:1",
+                                                                                 connect_timeout=0), "connect_timeout"),
+                                       (dict(scheduler="tcp://127.0.0.1:1", connect_timeout=float("inf")),
+                                        "connect_timeout"),
+                                       (dict(scheduler="tcp://127.0.0.1:1", connect_timeout=True), "connect_timeout")])
+def test_dask_executor_arguments_checked(kw, match):
+    with pytest.raises(DesignError, match=match):
+        with dask_executor(**kw):
+            pass
