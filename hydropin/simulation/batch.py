@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import pickle
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -31,7 +32,7 @@ from hydropin.model.circuit import Circuit
 from hydropin.model.robot import Robot, State
 from hydropin.model.statics import rest_pressures
 from hydropin.model.variants import POINT_FIELDS, POINT_KEYS, cylinder_variants, points_variant_of, rebuilt
-from hydropin.physics.plant.elements import element_numbers, n_element_states
+from hydropin.physics.plant.elements import element_numbers, elements_of, n_element_states, plant_key
 from hydropin.physics.representations import PressureRepresentation, Representation
 from hydropin.physics.schema import (
     CYL_WIDTH,
@@ -550,7 +551,7 @@ def run_batch(robot, options: SimOptions, designs: Sequence, x0=None, *, duratio
     # each group's options, with every design's atol (default: its scales × the group's rtol)
     runs = [(dataclasses.replace(opts, method=m, rtol=r, dt=d,
                                  atol=np.stack([scales[k] * r for k in ks]) if atol is None
-                                 else np.stack([opts.atol] * len(ks))), ks) for m, r, d, ks in groups]
+                                 else np.stack([opts.atol] * len(ks))), ks) for m, r, d, ks in groups if ks]
     stats_rows = [Stats(status=-8, t_stop=0.0) for _ in range(B)]
     setup = time.perf_counter() - setup
     start = time.perf_counter()
@@ -620,6 +621,29 @@ def _chunk_summaries(parts, rep, robots, good, te, opts, keep_states: bool) -> n
     return np.stack(out)
 
 
+def _same_target(a, b) -> bool:
+    """True if two controller targets are the same input (the same object, or equal when pickled)."""
+    if a is b:
+        return True
+    try:
+        return pickle.dumps(a) == pickle.dumps(b)
+    except Exception:  # noqa: BLE001 -- a target that does not pickle is compared by identity only
+        return False
+
+
+def _plant_summary(robot) -> str:
+    """The elements of ``robot`` in a few words (kind, frame or channels, space), for a message."""
+    out = []
+    for e in elements_of(robot):
+        where = getattr(e, "frame", None)
+        if where is None and hasattr(e, "channels"):
+            where = f"{e.space} {e.channels}"
+        elif where is None and hasattr(e, "joints"):
+            where = e.joints
+        out.append(f"{e.kind}" + ("" if where is None else f" at {where}"))
+    return "[" + ", ".join(out) + "]" if out else "no elements"
+
+
 def _variant(robot, design, b: int):
     """Design ``b`` as a robot variant of ``robot``'s topology (DesignError naming the design)."""
     try:
@@ -635,6 +659,19 @@ def _variant(robot, design, b: int):
         )
     if (r.params.base_joint != robot.params.base_joint).any() or (r.params.rod_joint != robot.params.rod_joint).any():
         raise DesignError(f"design {b}: cylinders attach to other joints than in '{robot.name}'; split the batch.")
+    mine_plant, base_plant = plant_key(r), plant_key(robot)
+    if mine_plant != base_plant:
+        # The kernel is generated from the base's elements (which frames touch which planes, which joints a
+        # controller or servo reads, its space): a design with the same parameter count but other elements
+        # would run the base's structure with its own numbers.
+        raise DesignError(f"design {b}: its elements (environment loads, controller, joint servos) differ in "
+                          f"structure from those of '{robot.name}' ({_plant_summary(r)} vs {_plant_summary(robot)});"
+                          " a batch shares one compiled kernel: give every design the base's elements (only their "
+                          "numbers may vary), or split the batch by structure.")
+    if r.controller is not None and not _same_target(r.controller.targets, robot.controller.targets):
+        raise DesignError(f"design {b}: its controller follows other targets than '{robot.name}''s; a batch runs "
+                          "one target input for every design (only gains and limits may vary): give the designs the "
+                          "base's target, or split the batch by target.")
     mine, base = r.circuit, robot.circuit
     if not mine.same_layout(base):
         raise DesignError(f"design {b}: its circuit has other states or another fluid model than '{robot.name}' "
