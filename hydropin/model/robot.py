@@ -10,8 +10,6 @@ from __future__ import annotations
 
 import dataclasses
 import os
-import threading
-import weakref
 from dataclasses import InitVar, dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
@@ -35,6 +33,7 @@ from hydropin.io.locate import (  # noqa: F401 (re-exported)
 )
 from hydropin.model import statics, variants
 from hydropin.model.circuit import Circuit, circuit_of
+from hydropin.model.ownership import check_model, own_model
 from hydropin.model.parts import Checked, Cylinder, CylinderParams, Fluid, owned_array
 from hydropin.model.statics import State
 from hydropin.model.validation import validate_robot
@@ -47,35 +46,6 @@ __all__ = ["Robot", "Cylinder", "CylinderParams", "Fluid", "State", "Checked", "
            "cylinder_kinematics", "own_model", "DESIGN_KEYS"]
 
 DESIGN_KEYS = variants.DESIGN_KEYS
-
-
-class _OwnedModels:
-    """The Pinocchio models robots own, by identity: a model's ``==`` compares whole models, so no set of
-    them; an entry dies with its model (weak values), and a look-up checks it is that very object."""
-
-    def __init__(self) -> None:
-        self._models: weakref.WeakValueDictionary = weakref.WeakValueDictionary()
-        self._lock = threading.Lock()
-
-    def __contains__(self, model: Any) -> bool:
-        return self._models.get(id(model)) is model
-
-    def add(self, model: Any) -> None:
-        with self._lock:
-            self._models[id(model)] = model
-
-
-_OWNED = _OwnedModels()
-
-
-def own_model(model: Any, *, fresh: bool = False) -> Any:
-    """A Pinocchio model a robot may keep: ``model`` itself if a robot owns it already or it is ``fresh``
-    (built or copied by the caller, who hands it over), else a copy (so no one else can change it)."""
-    if model not in _OWNED:
-        if not fresh:
-            model = model.copy()
-        _OWNED.add(model)
-    return model
 
 
 @dataclass(frozen=True, eq=False)
@@ -166,6 +136,11 @@ class Robot:
         init(self, "circuit", circuit_of(self, self.effects) if checked is None or checked.circuit is None
              else checked.circuit)
         init(self, "end_effector_id", None if self.end_effector is None else self.model.getFrameId(self.end_effector))
+
+    def __getstate__(self) -> dict:
+        # What a worker process gets: refused if the model was edited in place (it would run other numbers).
+        check_model(self, "pickling a robot")
+        return self.__dict__
 
     def __setstate__(self, state: dict) -> None:
         # Unpickled (another process): its model is its own, its arrays read-only again.

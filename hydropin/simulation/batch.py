@@ -29,6 +29,7 @@ from hydropin.engines.watch import WATCH_STATS, watch_size
 from hydropin.errors import DesignError, HydropinError, ModelError, OptionError, SimulationError
 from hydropin.io.annotations import END_ALIASES
 from hydropin.model.circuit import Circuit
+from hydropin.model.ownership import check_model
 from hydropin.model.robot import Robot, State
 from hydropin.model.statics import rest_pressures
 from hydropin.model.variants import POINT_FIELDS, POINT_KEYS, cylinder_variants, points_variant_of, rebuilt
@@ -652,6 +653,8 @@ def _variant(robot, design, b: int):
         raise DesignError(f"design {b}: {exc}") from None
     except (HydropinError, ValueError, TypeError) as exc:
         raise DesignError(f"design {b} ({design!r}) is invalid: {exc}") from None
+    if r.model is not robot.model:
+        check_model(r, f"design {b}")
     if r.model is not robot.model and model_fingerprint(r.model) != model_fingerprint(robot.model):
         raise DesignError(
             f"design {b} ('{r.name}') has another topology than '{robot.name}' (the model differs); "

@@ -17,6 +17,7 @@ from hydropin.engines.base import MAX_OUTPUT_BYTES, Engine, RunOptions, fixed_gr
 from hydropin.engines.integrators import FIXED_STEP_METHODS
 from hydropin.engines.reference import constant_force
 from hydropin.errors import HydropinError, OptionError, StateError
+from hydropin.model.ownership import check_model
 from hydropin.model.robot import State
 from hydropin.physics.hydraulics import rod_force
 from hydropin.physics.inputs import Callback, Input, as_input
@@ -199,6 +200,7 @@ def prepare_run(robot, engine: Engine, rep: Representation, *, duration, method,
         Naming the argument, what was expected and what to use instead.
     """
     engine_options = dict(engine_options or {})
+    check_model(robot, "a run's set-up")   # a model edited in place would give each engine another answer
     if robot.m == 0 and not engine.runs_without_cylinders:
         raise OptionError(f"robot '{robot.name}' has no cylinders; engine='{engine.name}' needs at least one "
                           "(use engine='reference' for the bare rigid-body model).")
