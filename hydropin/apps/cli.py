@@ -43,6 +43,9 @@ from hydropin.physics.representations import REPRESENTATIONS
 from hydropin.results.plotting import joint_kinds
 from hydropin.simulation.preparation import check_output_budget
 
+#: Figure formats ``--plot`` writes (matplotlib's own, by the file name's suffix).
+PLOT_SUFFIXES = (".png", ".pdf", ".svg", ".svgz", ".eps", ".ps", ".jpg", ".jpeg", ".tif", ".tiff", ".webp", ".gif")
+
 
 def _non_negative_int(text: str) -> int:
     try:
@@ -158,9 +161,9 @@ def _cmd_simulate(args) -> int:
     elif args.method == "ROS23" and resolve_engine(args.engine) == "reference":
         raise UsageError("--method ROS23 (Rosenbrock with the exact Jacobian) needs the compiled engine "
                          "(--engine compiled, or auto with casadi installed).")
-    for option, target in (("--out", args.out), ("--plot", args.plot)):
+    for option, target, suffixes in (("--out", args.out, None), ("--plot", args.plot, PLOT_SUFFIXES)):
         if target:
-            check_output_file(target, option)
+            check_output_file(target, option, suffixes=suffixes)   # a format matplotlib cannot write: now
     robot = hp.load_robot(args.robot, annotations=args.annotations)
     # --samples allocates its times here, before hp.simulate: the same output budget, in CLI terms.
     check_output_budget(robot, args.samples, what=f"--samples {args.samples}", fix="ask for fewer --samples")

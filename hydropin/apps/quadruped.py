@@ -79,9 +79,16 @@ def ground_stance(robot, feet: Sequence[str], *, servo_joints: Sequence[str] | N
 
     model = robot.model
     driven = spanned_joints(robot)
+    feet = _names(feet, "feet", "frame")
     if servo_joints is None:
         servo_joints = [model.names[j] for j in range(1, model.njoints)
                         if model.joints[j].nq == 1 and model.joints[j].nv == 1 and model.names[j] not in driven]
+    else:
+        servo_joints = _names(servo_joints, "servo_joints", "joint")
+        for name in servo_joints:
+            if not model.existJointName(name) or model.getJointId(name) == 0:
+                raise ModelError(f"ground_stance: robot '{robot.name}' has no joint {name!r} to hold with the servo; "
+                                 f"joints: {list(model.names)[1:]}.")
     on_ground = robot.with_environment(ground(list(feet), height=height, stiffness=stiffness, damping=damping,
                                               friction=friction, slip_velocity=slip_velocity))
     state, info = standing_state(on_ground)
@@ -92,6 +99,30 @@ def ground_stance(robot, feet: Sequence[str], *, servo_joints: Sequence[str] | N
                                                            reference=state.q[iq], feedforward=info["residual"][iv]))
         state = on_ground.state(state.q, state.v, state.p_cap, state.p_head)
     return Stance(on_ground, state, info["normal_forces"], driven, list(servo_joints))
+
+
+def _names(value, name: str, kind: str) -> list[str]:
+    """A list of distinct names from one name or a sequence of them (a bare string is one name, never its
+    characters)."""
+    names = [value] if isinstance(value, str) else value
+    if not isinstance(names, (list, tuple)) or not all(isinstance(n, str) for n in names):
+        raise ModelError(f"ground_stance: `{name}` must be a {kind} name or a list of them, got {value!r:.80}.")
+    if len(set(names)) != len(names):
+        raise ModelError(f"ground_stance: `{name}` {list(names)} names a {kind} twice; name each once.")
+    return list(names)
+
+
+#: The most target samples :func:`squat_targets` makes (their arrays are (samples, joints) each).
+MAX_TARGET_SAMPLES = 2_000_000
+
+
+def _real(value, name: str, positive: bool = True, zero: bool = False) -> float:
+    ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_)) \
+        and np.isfinite(value) and (not positive or value > 0 or (zero and value == 0))
+    if not ok:
+        want = "a finite number" + (" >= 0" if positive and zero else " > 0" if positive else "")
+        raise ModelError(f"squat_targets: `{name}` must be {want} (not text or a boolean), got {value!r}.")
+    return float(value)
 
 
 def leg_controller(stance: Stance, targets: Target | None = None, *, time_constant: float = 0.06,
@@ -117,6 +148,17 @@ def squat_targets(stance: Stance, knee: float = 0.3, *, hip_ratio: float = 0.5, 
     """Squats: every knee bends by ``knee`` [rad] more (hips by ``hip_ratio`` × that, the other way) along a
     minimum-jerk profile down in half a ``period`` [s] and back up in the other half, ``cycles`` times,
     after ``start`` [s]; sampled with exact rates (``samples`` per period)."""
+    knee, hip_ratio = _real(knee, "knee", positive=False), _real(hip_ratio, "hip_ratio", positive=False)
+    period, start = _real(period, "period"), _real(start, "start", zero=True)
+    for name, value in (("cycles", cycles), ("samples", samples)):
+        if not (isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_)) and value >= 1):
+            raise ModelError(f"squat_targets: `{name}` must be a whole number >= 1, got {value!r}.")
+    total = int(samples) * (int(cycles) + 1) + 1
+    if total > MAX_TARGET_SAMPLES:
+        raise ModelError(f"squat_targets: {samples} samples per period over {cycles} cycles make "
+                         f"{total:.3g} target samples, more than {MAX_TARGET_SAMPLES:.0e}; "
+                         "fix: fewer `samples` per period (a minimum-jerk profile needs few: the targets carry exact "
+                         "rates) or fewer `cycles`.")
     names = stance.driven_joints
     q0 = stance.posture()
     # the knee bends further from straight; the hip turns back by hip_ratio of it (0.5 keeps a foot under its

@@ -24,6 +24,7 @@ import hydropin as hp
 from hydropin import viz
 from hydropin.apps.cli_support import HelpFormatter, UsageError, run_main, verbosity
 from hydropin.errors import AnnotationError, HydropinError, RobotNotFoundError
+from hydropin.io.paths import check_target
 from hydropin.viz.errors import VizError
 
 
@@ -195,11 +196,17 @@ def run(args: argparse.Namespace) -> int:
     """
     if args.html is None and not args.serve:
         raise VizError("replay: nothing to do: pass --html OUT.html and/or --serve")
+    given = [args.trajectory, args.annotations] + ([args.robot] if args.robot and Path(args.robot).exists() else [])
     if args.html is not None:
         from hydropin.viz.recorder import check_output_path  # imports meshcat: only when an HTML file is asked for
 
-        check_output_path(args.html)  # before loading and recording
+        # never one of the inputs (the trajectory itself), never a device or FIFO; before loading and recording
+        check_target(args.html, "--html (replay HTML)", inputs=given, error=VizError)
+        check_output_path(args.html)
     robot, traj = _load(args)
+    if args.html is not None:   # nor the robot files the trajectory names
+        check_target(args.html, "--html (replay HTML)", error=VizError,
+                     inputs=[robot.urdf_path, (robot.origin or {}).get("annotations")])
     if args.html is not None:
         t0 = time.perf_counter()
         try:

@@ -503,6 +503,9 @@ def load_space(path: str | Path) -> DesignSpace:
         raise DesignError(f"design space file {path} cannot be read ({exc.strerror or exc}).") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise DesignError(f"{path}: not valid TOML ({exc}).") from None
+    except RecursionError:   # arrays or tables nested thousands deep: no design space nests beyond a few
+        raise DesignError(f"{path}: nested too deeply to be a design space (arrays or tables inside one another "
+                          "hundreds of levels deep); fix: write the variables as flat tables.") from None
     return space_from_mapping(raw, str(path))
 
 

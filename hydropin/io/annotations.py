@@ -191,6 +191,10 @@ def check_fluid_numbers(b: float, slope: float, ps: float, pt: float, reg: float
                     f"supply - tank = {ps - pt:g} Pa; typical 0 or about 1e4 Pa.")
 
 
+#: How far below 0 gauge (and the tank pressure) a vapour pressure must lie [Pa].
+MIN_VAPOUR_DEPTH = 1e3
+
+
 def check_circuit_numbers(values: dict[str, Any], ps: float, pt: float, where: str, *,
                           error: type = AnnotationError) -> None:
     """The rules of the fluid and supply effects (docs/circuits.md): signs, plausible ranges, and the pairs
@@ -207,15 +211,17 @@ def check_circuit_numbers(values: dict[str, Any], ps: float, pt: float, where: s
         check_range(val, where, f.name, error=error)
     vp, relief = values.get("vapour_pressure"), values.get("relief_pressure")
     pa = values.get("atmospheric_pressure", 101325.0)
-    if vp is not None and not -pa < vp < min(pt, 0.0):
-        # below 0 gauge: hydraulic oils boil far below atmospheric pressure, and the stored energy's
-        # reference pressure (0 gauge) must lie in the fluid's range
+    if vp is not None and not -pa < vp <= min(pt, 0.0) - MIN_VAPOUR_DEPTH:
+        # below 0 gauge: hydraulic oils boil far below atmospheric pressure, and the stored energy's reference
+        # pressure (0 gauge) must lie where the fluid is plain liquid; just below 0 (-5e-324 Pa) the energy's
+        # quadrature from p_v would span hundreds of e-folds (NaN, or a per-cent low)
         raise error(f"{where}: `vapour_pressure` ({vp:g} Pa gauge) must lie between absolute zero (-{pa:g} Pa gauge) "
-                    f"and the lower of 0 Pa gauge and the tank pressure ({pt:g} Pa); oil cavitates near -1e5 Pa "
-                    "gauge (a few kPa absolute).")
-    if relief is not None and relief <= pt:
-        raise error(f"{where}: `relief_pressure` ({relief:g} Pa) must exceed the tank pressure ({pt:g} Pa); "
-                    f"typically 1.1 to 1.2 times the supply pressure ({ps:g} Pa).")
+                    f"and {MIN_VAPOUR_DEPTH:g} Pa below the lower of 0 Pa gauge and the tank pressure ({pt:g} Pa); "
+                    "oil cavitates near -1e5 Pa gauge (a few kPa absolute).")
+    if relief is not None and (relief <= pt or relief < ps):
+        raise error(f"{where}: `relief_pressure` ({relief:g} Pa) must be at least the supply pressure ({ps:g} Pa) "
+                    f"and above the tank pressure ({pt:g} Pa): a relief valve that cracks below the supply pressure "
+                    "holds the supply under its nominal value; typically 1.1 to 1.2 times the supply pressure.")
     if values.get("pump_flow") is None and (relief is not None or values.get("accumulator_volume", 0.0) > 0):
         raise error(f"{where}: a relief valve or an accumulator needs a pump supply: set `pump_flow` (m³/s); "
                     "without it the supply is the ideal constant-pressure source.")

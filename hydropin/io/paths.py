@@ -7,6 +7,7 @@ A sweep, an optimisation or a recording can run for long; a typo in ``--out`` / 
 from __future__ import annotations
 
 import os
+import stat
 import tempfile
 from pathlib import Path
 
@@ -56,8 +57,8 @@ def check_output_file(path: str | os.PathLike, option: str, *, suffixes: tuple[s
     Raises
     ------
     error
-        Wrong suffix, a folder at ``path``, an existing read-only file, or a folder that cannot
-        be written.
+        Wrong suffix, a folder, device, FIFO or socket at ``path``, an existing read-only file, or a
+        folder that cannot be written.
     """
     path = Path(path)
     if suffixes is not None and path.suffix not in suffixes:
@@ -67,6 +68,7 @@ def check_output_file(path: str | os.PathLike, option: str, *, suffixes: tuple[s
         )
     if path.is_dir():
         raise error(f"{option} '{path}' is a folder; fix: pass a file path to {option}.")
+    check_target(path, option, error=error)   # before the append-open below: a FIFO would block it
     _probe_dir(path.parent if str(path.parent) else Path("."), f"file '{path}'", option, error)
     if path.exists():
         try:
@@ -80,12 +82,73 @@ def check_output_file(path: str | os.PathLike, option: str, *, suffixes: tuple[s
     return path
 
 
+def _name_max(folder: Path) -> int:
+    try:
+        return int(os.pathconf(folder if folder.exists() else ".", "PC_NAME_MAX"))
+    except (OSError, ValueError, AttributeError):
+        return 255
+
+
+def check_target(path, what: str, *, inputs=(), error: type[HydropinError] = OutputError) -> Path:
+    """``path`` as a file a writer may replace, or ``error`` naming it: the path must be a str or a PathLike
+    without NUL characters and with a file name the file system takes, must not be an existing folder,
+    device, FIFO or socket (an atomic write renames a new file over it: ``/dev/null`` would be replaced),
+    and must not be one of ``inputs`` (the files the written one is made from, e.g. the URDF a sidecar
+    names, or the trajectory a replay reads).
+
+    Parameters
+    ----------
+    path : str or PathLike
+    what : str
+        What is written, for the message (e.g. ``"sidecar"``, ``"--html (replay HTML)"``).
+    inputs : iterable of str or PathLike
+        Files that must not be overwritten (missing ones are ignored).
+    error : HydropinError subclass
+    """
+    if isinstance(path, bytes) or not isinstance(path, (str, os.PathLike)):
+        raise error(f"{what}: the path must be a str or a pathlib.Path, got {type(path).__name__} {path!r:.60}; "
+                    "fix: pass a file name.")
+    text = os.fspath(path)
+    if not isinstance(text, str) or not text or "\x00" in text:
+        raise error(f"{what}: {text!r:.80} is not a usable file name (empty, or a NUL character in it); "
+                    "fix: pass a plain file name.")
+    path = Path(text)
+    limit = _name_max(path.parent)
+    if len(path.name.encode("utf-8", "surrogateescape")) + 24 > limit:   # room for the temporary file's suffix
+        raise error(f"{what}: the file name '{path.name[:40]}...' has {len(path.name)} characters; this file system "
+                    f"takes names of up to {limit} bytes (less what a temporary write adds); fix: a shorter name.")
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        st = None
+    except OSError as exc:
+        raise error(f"{what}: cannot inspect '{path}' ({exc.strerror or exc}); fix: choose another path.") from None
+    if st is not None and not stat.S_ISREG(st.st_mode):
+        kind = ("a folder" if stat.S_ISDIR(st.st_mode) else "a FIFO (named pipe)" if stat.S_ISFIFO(st.st_mode)
+                else "a device" if stat.S_ISCHR(st.st_mode) or stat.S_ISBLK(st.st_mode)
+                else "a socket" if stat.S_ISSOCK(st.st_mode) else "not a regular file")
+        raise error(f"{what}: '{path}' is {kind}; a writer replaces the file at its path, so it writes only "
+                    "regular files; fix: pass the path of a (new or existing) regular file.")
+    for source in inputs:
+        if source is None:
+            continue
+        try:
+            same = st is not None and os.path.samefile(path, source)
+        except (OSError, TypeError, ValueError):
+            same = False
+        if same:
+            raise error(f"{what}: '{path}' is one of the files it is made from ('{source}'); writing it would "
+                        "destroy that input; fix: write to another path.")
+    return path
+
+
 def write_text_atomic(path: str | os.PathLike, text: str, *, what: str = "file",
                       error: type[HydropinError] = OutputError) -> Path:
     """Write ``text`` to ``path`` through a temporary file in the same folder and a rename: a crash or
     Ctrl-C leaves the old file or the new one, never half of one. The file gets the user's usual mode
-    (``0o666`` less the umask; ``mkstemp`` alone makes it 0600)."""
-    path = Path(path)
+    (``0o666`` less the umask; ``mkstemp`` alone makes it 0600). A folder, device, FIFO or socket at
+    ``path`` is refused (:func:`check_target`), never replaced."""
+    path = check_target(path, f"the {what}", error=error)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)

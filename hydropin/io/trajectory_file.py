@@ -11,6 +11,7 @@ file that inflates to gigabytes is refused, not loaded.
 from __future__ import annotations
 
 import json
+import math
 import os
 import tempfile
 import zipfile
@@ -21,6 +22,7 @@ import numpy as np
 from numpy.lib import format as npy
 
 from hydropin.errors import OutputError, TrajectoryFileError
+from hydropin.io.paths import check_target
 from hydropin.physics.schema import CYLINDER_FIELDS, FLUID_FIELDS
 
 __all__ = ["ARRAYS", "CIRCUIT_ARRAYS", "OPTIONAL_ARRAYS", "POWER_TERMS", "FORMAT", "MAX_LOAD_BYTES", "META_DEFAULTS",
@@ -101,6 +103,8 @@ _META_TYPES = {"robot_name": str, "representation": str, "cylinder_names": list,
                "element_states": int}
 _CYLINDER_FIELDS = tuple(f.name for f in CYLINDER_FIELDS)
 _FLUID_FIELDS = frozenset(f.name for f in FLUID_FIELDS)
+#: Cylinder fields whose saved values are numbers (or points: lists of numbers).
+_NUMERIC_CYLINDER_FIELDS = frozenset(f.name for f in CYLINDER_FIELDS if not isinstance(f.default, str))
 
 
 # --------------------------------------------------------------------------- writing
@@ -127,9 +131,10 @@ def write(path: str | os.PathLike, arrays: dict[str, np.ndarray], meta: dict[str
     OutputError
         The folder cannot be made or written.
     """
-    path = Path(path)
+    path = check_target(path, "trajectory file")
     if path.suffix != ".npz":
         path = path.with_suffix(path.suffix + ".npz") if path.suffix else path.with_suffix(".npz")
+    check_target(path, "trajectory file")   # never renamed over a device, FIFO or folder
     meta = {"format": FORMAT, **meta, "design": jsonable(meta.get("design", {})),
             "stats": jsonable(meta.get("stats", {})), "robot_source": source_for_file(meta.get("robot_source"), path),
             "element_states": int(meta.get("element_states", 0))}
@@ -229,7 +234,8 @@ def read(path: str | os.PathLike, *, max_bytes: int | None = None) -> tuple[dict
             f"(got {t.shape[0]} samples); the file is damaged or was not written by hydropin."
         )
     contents = {k: np.asarray(a, dtype=float) for k, a in contents.items()}
-    for name in FINITE_ARRAYS:  # hydropin never saves a non-finite state (simulate raises instead)
+    # hydropin never saves a non-finite state (simulate raises instead), nor a non-finite circuit output
+    for name in (*FINITE_ARRAYS, *(k for k in CIRCUIT_ARRAYS if k in contents)):
         bad = np.flatnonzero(~np.all(np.isfinite(contents[name].reshape(t.shape[0], -1)), axis=1))
         if bad.size:
             raise TrajectoryFileError(
@@ -346,6 +352,15 @@ def _check_meta(path: Path, meta: dict, heads: dict | None = None) -> None:
         raise TrajectoryFileError(f"trajectory file {path}: {exc}") from None
 
 
+def _finite_number(x: Any) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def _number(x: Any) -> bool:
+    """A real number that is not NaN (an inf is a field's "no limit")."""
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and not math.isnan(x)
+
+
 def check_design_table(design: Any, n_joints: int, cylinder_names: list, *, nq: int | None = None) -> None:
     """Raise :class:`TrajectoryFileError` unless ``design`` has the structure
     :meth:`hydropin.Robot.design_table` writes: ``cylinders`` (rows naming known cylinders),
@@ -354,7 +369,7 @@ def check_design_table(design: Any, n_joints: int, cylinder_names: list, *, nq: 
     when it is rebuilt."""
     def numbers(val, n, key):
         if (not isinstance(val, list) or len(val) != n
-                or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in val)):
+                or not all(_finite_number(x) for x in val)):
             got = f"{len(val)} entries" if isinstance(val, list) else type(val).__name__
             raise TrajectoryFileError(f"design table `{key}` must be a list of {n} numbers (one per joint), got {got}.")
 
@@ -369,7 +384,7 @@ def check_design_table(design: Any, n_joints: int, cylinder_names: list, *, nq: 
     if "fluid" in design:
         fluid = design["fluid"]
         if not isinstance(fluid, dict) or set(fluid) - _FLUID_FIELDS or not all(
-                isinstance(v, (int, float)) and not isinstance(v, bool) for v in fluid.values()):
+                _number(v) for v in fluid.values()):
             raise TrajectoryFileError(f"design table `fluid` must map {sorted(_FLUID_FIELDS)} to numbers, "
                                       f"got {fluid!r:.200}.")
     rows = design.get("cylinders", [])
@@ -379,6 +394,13 @@ def check_design_table(design: Any, n_joints: int, cylinder_names: list, *, nq: 
         unknown = sorted(set(r) - set(_CYLINDER_FIELDS) - {"name", "mid_length_given"})
         if unknown:
             raise TrajectoryFileError(f"design table, cylinder '{r['name']}': unknown fields {unknown}.")
+        for key in _NUMERIC_CYLINDER_FIELDS & set(r):
+            val = r[key]
+            items = val if isinstance(val, list) else [val]
+            if val is not None and not all(_number(x) for x in items):
+                raise TrajectoryFileError(f"design table, cylinder '{r['name']}': `{key}` must be a number "
+                                          f"(or a list of them for a point), got {val!r:.80}; the file is damaged "
+                                          "or was edited.")
 
 
 def _check_shapes(path: Path, heads: dict, meta: dict, max_bytes: int) -> None:
@@ -445,9 +467,10 @@ def _extra_states(design: Any) -> int:
         return 0
     n = 0
     for row in design.get("cylinders", []) if isinstance(design.get("cylinders"), list) else []:
-        if isinstance(row, dict):
-            second = (row.get("spool_frequency") or 0) > 0
-            n += 2 if second else int((row.get("spool_time_constant") or 0) > 0)
+        if isinstance(row, dict):   # malformed values count as absent (check_design_table names them)
+            freq, tau = row.get("spool_frequency"), row.get("spool_time_constant")
+            second = _finite_number(freq) and freq > 0
+            n += 2 if second else int(_finite_number(tau) and tau > 0)
     fluid = design.get("fluid")
     return n + int(isinstance(fluid, dict) and fluid.get("pump_flow") is not None)
 

@@ -30,6 +30,7 @@ import numpy as np
 from hydropin.errors import ModelError, OutputError, RobotNotFoundError
 from hydropin.io.annotations import FORMAT_VERSION, NAMESPACE
 from hydropin.io.locate import ERD_PREFIX, example_robot_data_share
+from hydropin.io.paths import check_target
 from hydropin.physics.configuration import is_floating_base, joint_kind
 from hydropin.physics.schema import CIRCUIT_CYLINDER_FIELDS, CIRCUIT_FLUID_FIELDS
 
@@ -253,7 +254,13 @@ def save_sidecar(robot: Robot, path: str | os.PathLike, *, urdf: str | os.PathLi
     ModelError
         The robot has no URDF file and no ``urdf`` is given.
     """
-    path = Path(path)
+    path = check_target(path, "sidecar", inputs=_inputs_of(robot))
+    if urdf is not None and (isinstance(urdf, bytes) or not isinstance(urdf, (str, os.PathLike))):
+        raise OutputError(f"save_sidecar: `urdf` must be a path (str or pathlib.Path) of the URDF the sidecar "
+                          f"annotates, or None for the robot's own; got {type(urdf).__name__} {urdf!r:.60}.")
+    if urdf is not None and "\x00" in os.fspath(urdf):
+        raise OutputError(f"save_sidecar: `urdf` {os.fspath(urdf)!r:.80} has a NUL character; fix: pass the URDF's "
+                          "path.")
     return _write_atomic(path, sidecar_toml(robot, path, urdf=urdf), "sidecar")
 
 
@@ -419,8 +426,14 @@ def save_urdf(robot: Robot, path: str | os.PathLike, *, check_meshes: bool = Tru
     OutputError
         The file cannot be written; nothing is left half-written.
     """
-    path = Path(path)
+    path = check_target(path, "URDF", inputs=_inputs_of(robot))
     return _write_atomic(path, urdf_xml(robot, path, check_meshes=check_meshes), "URDF")
+
+
+def _inputs_of(robot: Robot) -> list:
+    """The files a written design is made from, which a writer must not replace: the robot's URDF (a
+    sidecar names it; a URDF written over it would lose the user's own file)."""
+    return [robot.urdf_path] if robot.urdf_path is not None else []
 
 
 # --------------------------------------------------------------------------- atomic write
@@ -430,6 +443,7 @@ def _write_atomic(path: Path, text: str, what: str) -> Path:
     if path.is_dir():
         raise OutputError(f"{what} '{path}' is a folder; fix: pass a file path (e.g. {path / 'robot'}"
                           f"{'.hydro.toml' if what == 'sidecar' else '.urdf'}).")
+    check_target(path, what)   # a device, FIFO or socket is never renamed over
     tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:12]}.tmp")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)

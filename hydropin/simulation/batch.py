@@ -466,6 +466,16 @@ def run_batch(robot, options: SimOptions, designs: Sequence, x0=None, *, duratio
         raise OptionError(f"`keep` must be 'states' or 'summary', got {keep!r}.")
     if on_failure not in ("raise", "nan"):
         raise OptionError(f"`on_failure` must be 'raise' or 'nan', got {on_failure!r}.")
+    if executor is not None and not callable(getattr(executor, "map", None)):
+        raise OptionError(f"`executor` must be a concurrent.futures-like executor with a map(fn, iterable) method "
+                          f"(ThreadPoolExecutor, ProcessPoolExecutor, dask's client.get_executor()) or None, got "
+                          f"{type(executor).__name__}.")
+    if chunks is not None and not (isinstance(chunks, (int, np.integer)) and not isinstance(chunks, bool)
+                                   and chunks >= 1):
+        raise OptionError(f"`chunks` must be a whole number >= 1 or None, got {chunks!r}.")
+    if isinstance(designs, (str, bytes, Mapping)):
+        raise DesignError(f"`designs` must be a sequence of designs (Robots or mappings), got a "
+                          f"{type(designs).__name__}; wrap one design in a list: [design].")
     designs = list(designs)
     if not designs:
         raise DesignError("`designs` is empty; give at least one design.")

@@ -18,7 +18,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from hydropin.cache import memo, model_memo
-from hydropin.errors import ModelError
+from hydropin.errors import ModelError, StateError
 from hydropin.physics.plant.base import Element, PlantContext, frame_anchor
 
 __all__ = ["Spring", "Contact", "JointLimits", "JointFriction", "JointServo", "MimicCoupling", "urdf_mimics", "spring",
@@ -30,9 +30,29 @@ __all__ = ["Spring", "Contact", "JointLimits", "JointFriction", "JointServo", "M
 LIMIT_FREQUENCY = 50.0
 #: Penetration past a limit at which the default limit spring holds the cylinders' stall torque [rad or m].
 LIMIT_PENETRATION = 1e-3
+#: The deepest a robot may stand in its penalty contacts (:func:`standing_state`) [m].
+MAX_SINK = 0.05
+
+
+def _is_real(value) -> bool:
+    """A real number (Python or numpy), not a bool and not text ("1e6" or True would pass float())."""
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+
+
+def _reals(value, name: str, what: str) -> np.ndarray:
+    """``value`` as a float array, refusing booleans and text (also inside a sequence) by name."""
+    arr = np.asarray(value, dtype=object) if not isinstance(value, np.ndarray) else value
+    items = arr.ravel().tolist() if arr.dtype == object else None
+    if isinstance(value, (str, bytes, bool, np.bool_)) or arr.dtype.kind in "bUSO" and (
+            items is None or not all(_is_real(v) for v in items)):
+        raise ModelError(f"{what}: `{name}` must be numbers (not text or booleans), got {value!r:.80}.")
+    return np.asarray(value, dtype=float)
 
 
 def _positive_number(value, name: str, what: str, allow_zero: bool = True) -> float:
+    if not _is_real(value) and not (isinstance(value, np.ndarray) and value.shape == () and value.dtype.kind in "iuf"):
+        raise ModelError(f"{what}: `{name}` must be a finite number {'>= 0' if allow_zero else '> 0'} (not text or "
+                         f"a boolean), got {value!r}.")
     try:
         x = float(value)
     except (TypeError, ValueError):
@@ -45,7 +65,7 @@ def _positive_number(value, name: str, what: str, allow_zero: bool = True) -> fl
 
 def _vec3(value, name: str, what: str, unit: bool = False) -> np.ndarray:
     try:
-        a = np.asarray(value, dtype=float)
+        a = _reals(value, name, what)
     except (TypeError, ValueError):
         a = np.full(1, np.nan)
     if a.shape == ():
@@ -53,10 +73,13 @@ def _vec3(value, name: str, what: str, unit: bool = False) -> np.ndarray:
     if a.shape != (3,) or not np.all(np.isfinite(a)):
         raise ModelError(f"{what}: `{name}` must be 3 finite numbers, got {value!r}.")
     if unit:
-        n = float(np.linalg.norm(a))
-        if not n > 0:
+        # scaled by its largest entry first: the norm of (1e300, 1e300, 1e300) overflows to inf (and the
+        # direction to zero), that of (1e-200, ...) underflows to 0
+        big = float(np.max(np.abs(a)))
+        if not big > 0:
             raise ModelError(f"{what}: `{name}` must be a non-zero direction, got {value!r}.")
-        a = a / n
+        a = a / big
+        a = a / float(np.linalg.norm(a))
     return a
 
 
@@ -183,6 +206,8 @@ def contact(frame: str, point=(0.0, 0.0, 0.0), **options: Any) -> Contact:
 def ground(frames: Sequence[str] | str, *, height: float = 0.0, points=None, **options: Any) -> list[Contact]:
     """Contacts of each frame's point with the horizontal ground ``z = height`` (normal +z)."""
     names = [frames] if isinstance(frames, str) else list(frames)
+    if not _is_real(height) or not np.isfinite(height):
+        raise ModelError(f"ground: `height` must be a finite number of metres (not text or a boolean), got {height!r}.")
     pts = [(0.0, 0.0, 0.0)] * len(names) if points is None else list(points)
     if len(pts) != len(names):
         raise ModelError(f"ground: {len(names)} frames but {len(pts)} points; give one point per frame.")
@@ -347,13 +372,22 @@ class JointServo(Element):
 
     def __init__(self, joints: Sequence[str], kp, kd=0.0, *, reference=None, feedforward=0.0) -> None:
         self.joints = [joints] if isinstance(joints, str) else list(joints)
+        if not self.joints:
+            raise ModelError("joint servo: `joints` is empty; name the joints it holds.")
+        if len(set(map(repr, self.joints))) != len(self.joints):
+            raise ModelError(f"joint servo: `joints` {self.joints} names a joint twice (its gain would count twice); "
+                             "name each joint once.")
+        for name, value in (("kp", kp), ("kd", kd), ("reference", reference), ("feedforward", feedforward)):
+            if value is not None:
+                _reals(value, name, "joint servo")
         self.kp, self.kd, self.reference, self.feedforward = kp, kd, reference, feedforward
 
     def check(self, robot) -> None:
         model = robot.model
         self._iq, self._iv = [], []
         for name in self.joints:
-            if not isinstance(name, str) or not model.existJointName(name):
+            if not isinstance(name, str) or not model.existJointName(name) or model.getJointId(name) == 0:
+                # "universe" is Pinocchio's name of the world, not a joint
                 raise ModelError(f"joint servo: robot '{robot.name}' has no joint {name!r}; joints: "
                                  f"{list(model.names)[1:]}.")
             j = model.joints[model.getJointId(name)]
@@ -368,7 +402,7 @@ class JointServo(Element):
 
     def _values(self, value, name: str) -> np.ndarray:
         n = len(self._iv)
-        a = np.atleast_1d(np.asarray(value, dtype=float))
+        a = np.atleast_1d(_reals(value, name, "joint servo"))
         if a.ndim != 1 or a.size not in (1, n) or not np.all(np.isfinite(a)):
             raise ModelError(f"joint servo: `{name}` must be a finite number or {n} of them, got {value!r}.")
         return np.broadcast_to(a, (n,)).astype(float)
@@ -528,6 +562,19 @@ def default_loads(robot, given: Sequence[Element]) -> list[Element]:
     return out
 
 
+def _check_sink(robot, contacts, fn: np.ndarray, k: np.ndarray) -> None:
+    """Refuse a stance whose penalty contacts would sink deeper than :data:`MAX_SINK` (a contact holds its
+    load only at δ = F/k: a soft ground stands the robot far inside it)."""
+    depth = fn / k
+    if np.max(depth) > MAX_SINK:
+        worst = int(np.argmax(depth))
+        raise ModelError(
+            f"standing_state: robot '{robot.name}' would stand {depth[worst]:.3g} m deep in the ground at contact "
+            f"'{contacts[worst].frame}' (normal force {fn[worst]:.4g} N on stiffness {k[worst]:.4g} N/m); a penalty "
+            f"contact is meant to sink a few millimetres at most (here up to {MAX_SINK} m). Fix: a stiffness of at "
+            f"least {fn[worst] / 2e-3:.3g} N/m (2 mm) for these loads.")
+
+
 def standing_state(robot, q=None):
     """A static start on the robot's contacts: contact forces that carry the floating base, the base lowered
     so the penalty springs hold them, and chamber pressures whose cylinder forces balance the rest.
@@ -566,7 +613,16 @@ def standing_state(robot, q=None):
     if not contacts:
         raise ModelError(f"standing_state: robot '{robot.name}' has no contacts; add them with "
                          "robot.with_environment(hp.environment.ground([...feet frames...])).")
-    q = np.array(robot.q_nominal if q is None else q, dtype=float)
+    q = robot.q_nominal if q is None else _reals(q, "q", "standing_state")
+    q = np.array(q, dtype=float)
+    if q.shape != (robot.nq,) or not np.all(np.isfinite(q)):
+        raise StateError(f"standing_state: `q` must be {robot.nq} finite numbers (the configuration of robot "
+                         f"'{robot.name}', with the base's position and unit quaternion first), got shape "
+                         f"{q.shape}{'' if q.shape != (robot.nq,) else ' with non-finite entries'}.")
+    quat = np.linalg.norm(q[3:7])
+    if not abs(quat - 1.0) < 1e-6:
+        raise StateError(f"standing_state: the base quaternion q[3:7] = {q[3:7].tolist()} has norm {quat:.6g}, "
+                         "not 1; fix: normalise it (x, y, z, w).")
     rows = np.arange(robot.nv)[held_velocity_rows(model)]
     base = [i for i in range(robot.nv) if i not in set(rows.tolist())]
 
@@ -606,6 +662,7 @@ def standing_state(robot, q=None):
     if np.any(fn0 <= 0):
         raise ModelError(f"standing_state: the contacts cannot carry robot '{robot.name}' at this posture (normal "
                          f"forces {np.round(fn0, 3).tolist()} N); put the contact points under the centre of mass.")
+    _check_sink(robot, contacts, fn0, k)
     s = np.array([float(np.mean(fn0 / k)), 0.0, 0.0])
     for _ in range(20):
         res, fn = imbalance(s)
@@ -617,6 +674,7 @@ def standing_state(robot, q=None):
         raise ModelError(f"standing_state: no base height and tilt balance robot '{robot.name}' on its contacts "
                          f"(residual {np.linalg.norm(res):.3g} N); check the contact frames and stiffness.")
     lowered = float(s[0])
+    _check_sink(robot, contacts, fn, k)
     q = posed(s)
     A, _ = normal_columns(q)
     g = pin.computeGeneralizedGravity(model, model.createData(), q)

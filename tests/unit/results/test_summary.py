@@ -152,8 +152,9 @@ def test_the_fast_filter_finds_exactly_what_the_samples_show(paper):
                       warn=False)
     fast, slow = _causes_both_ways(big, sag)
     assert fast == slow and "supply_sag" in slow
-    # the same run against a relief valve set so low that the chambers pass 1.5 x its pressure
-    low = big.with_fluid(relief_pressure=2e6)
+    # the same samples against a relief valve set so low that the chambers pass 1.5 x its pressure (a relief
+    # below the supply pressure is refused: supply and relief both lowered)
+    low = big.with_fluid(supply_pressure=2e6, relief_pressure=2e6)
     fast, slow = _causes_both_ways(low, dataclasses.replace(sag))
     assert fast == slow and "overpressure" in slow
     # Moved samples (as in test_validity): past a joint limit, on an end stop, through a dead point.
