@@ -124,7 +124,13 @@ def state(robot, q: Any = None, v: Any = None, p_cap: Any = None, p_head: Any = 
                              "the ideal constant-pressure source (`supply_pressure`). Set the fluid's `pump_flow` "
                              "(m³/s), or leave `p_supply` out.")
         p_supply = float(checked_vector([p_supply], 1, "p_supply", StateError)[0])
-        check_pressures(robot, np.array([p_supply]), np.array([robot.fluid.supply_pressure]))
+        fl = robot.fluid
+        top = max(fl.relief_pressure or 0.0, fl.supply_pressure) * 1.5   # a relief valve caps it; else the rating
+        if not fl.tank_pressure <= p_supply <= top:
+            raise StateError(f"robot '{robot.name}': the supply line's pressure `p_supply` = {p_supply:g} Pa lies "
+                             "outside [tank, 1.5 x the relief or supply pressure] = "
+                             f"[{fl.tank_pressure:g}, {top:g}] Pa; "
+                             "give it in Pa gauge (default: the nominal supply_pressure).")
     return State(q, v, p_cap, p_head, spool, spool_rate, p_supply)
 
 

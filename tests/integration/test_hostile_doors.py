@@ -225,3 +225,48 @@ def test_a_space_nested_thousands_deep(tmp_path):
     path.write_text("[variables]\nx = " + "[" * 5000 + "]" * 5000 + "\n")
     with pytest.raises(DesignError, match="nested too deeply"):
         load_space(path)
+
+
+# ------------------------------------------------------------------ controllers and targets
+@pytest.mark.parametrize("kw, match", [
+    ({"kp": True}, "kp"), ({"kp": "5"}, "kp"), ({"ki": [1.0, "2"]}, "ki"),
+    ({"joints": ["joint1", "joint1"]}, "twice"), ({"rate": True}, "rate"), ({"limit": True}, "limit"),
+    ({"rate": 1e300}, "plausible range"), ({"rate": 1e-308}, "plausible range"),
+])
+def test_controller_numbers_and_channels(two, kw, match):
+    targets = [0.0] if "joints" in kw else [0.0, 0.0]
+    with pytest.raises(ModelError, match=match):
+        two.with_controller(hp.control.position(targets, **{"kp": 1.0, **kw}))
+
+
+def test_a_joint_name_is_one_channel(two):
+    one = two.with_controller(hp.control.position([0.0], kp=1.0, joints="joint2"))
+    assert one.controller.channels == ["joint2"]
+
+
+@pytest.mark.parametrize("make, match", [
+    (lambda: hp.targets.sampled([1.0, 2.0], [0.0, 1.0]), "first sample is at t = 1"),
+    (lambda: hp.targets.sampled([0.0, 1.0], ["0", 1.0]), "not text"),
+    (lambda: hp.targets.step(True), "not text"),
+    (lambda: hp.targets.step("0.3"), "not text"),
+    (lambda: hp.targets.sine([1.0, "2"], 1.0), "not text"),
+    (lambda: hp.targets.minimum_jerk([0.1], duration=False), "not text"),
+])
+def test_targets_refuse_text_booleans_and_a_late_grid(make, match):
+    with pytest.raises(HydropinError, match=match):
+        make()
+
+
+def test_a_sampled_grid_from_zero_or_before_is_taken():
+    for t in ([0.0, 1.0], [-0.5, 0.5, 1.0]):
+        target = hp.targets.sampled(t, np.linspace(0.0, 1.0, len(t)))
+        inp = target.as_input(1, np.zeros(1))
+        assert inp is not None
+
+
+@pytest.mark.parametrize("p_supply", [1e10, -1e7, float("nan"), 1e300])
+def test_the_supply_line_pressure_is_checked(two, p_supply):
+    pumped = two.with_fluid(pump_flow=1e-4, supply_volume=1e-4, relief_pressure=8e6)
+    with pytest.raises(StateError, match="p_supply"):
+        pumped.state(p_supply=p_supply)
+    assert pumped.state(p_supply=7.5e6).p_supply == 7.5e6

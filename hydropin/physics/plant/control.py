@@ -45,13 +45,19 @@ __all__ = ["PositionController", "ForceController", "position", "force", "SPACES
 
 SPACES = ("joint", "cylinder")
 _BIG = 1e300     # "no limit" in the parameter vector (as schema packs inf)
+#: The plausible range of a sampled controller's rate [Hz].
+MIN_RATE, MAX_RATE = 1e-3, 1e8
 
 
 def _gains(value, n: int, name: str, what: str) -> np.ndarray:
-    try:
-        a = np.atleast_1d(np.asarray(value, dtype=float))
-    except (TypeError, ValueError):
-        a = np.full(1, np.nan)
+    flat = np.asarray(value, dtype=object).ravel().tolist() if isinstance(value, (list, tuple)) else [value]
+    if any(isinstance(v, (str, bytes, bool, np.bool_)) for v in flat) or np.asarray(value).dtype.kind in "bUS":
+        a = np.full(1, np.nan)    # text or booleans are not gains (float("5") and float(True) would pass)
+    else:
+        try:
+            a = np.atleast_1d(np.asarray(value, dtype=float))
+        except (TypeError, ValueError):
+            a = np.full(1, np.nan)
     if a.ndim != 1 or a.size not in (1, n) or not np.all(np.isfinite(a)) or np.any(a < 0):
         raise ModelError(f"{what}: `{name}` must be a number >= 0 or {n} of them (one per channel), got {value!r}.")
     return np.broadcast_to(a, (n,)).astype(float)
@@ -78,17 +84,30 @@ class _Loop(Controller):
             raise ModelError(f"{what}: unknown space {space!r}; choose one of {list(SPACES)}.")
         self.space = space
         self.targets = _as_target(targets, what)
-        self.joints = None if joints is None else list(joints)
-        self.cylinders = None if cylinders is None else list(cylinders)
+        # a bare name is one channel, never its characters; a channel named twice would double its gain
+        self.joints = None if joints is None else [joints] if isinstance(joints, str) else list(joints)
+        self.cylinders = None if cylinders is None else [cylinders] if isinstance(cylinders, str) else list(cylinders)
+        for key, names in (("joints", self.joints), ("cylinders", self.cylinders)):
+            if names is not None and len(set(map(repr, names))) != len(names):
+                raise ModelError(f"{what}: `{key}` {names} names a channel twice (its gain would count twice); "
+                                 "name each once.")
         self.raw_gains = gains
-        if limit is not None and not (isinstance(limit, (int, float)) and limit > 0):
+        if limit is not None and not (isinstance(limit, (int, float)) and not isinstance(limit, bool) and limit > 0):
             raise ModelError(f"{what}: `limit` must be a positive spool travel [m] or None, got {limit!r}.")
         self.limit = None if limit is None else float(limit)
-        if tracking_time is not None and not (isinstance(tracking_time, (int, float)) and tracking_time > 0):
+        if tracking_time is not None and not (isinstance(tracking_time, (int, float))
+                                              and not isinstance(tracking_time, bool) and tracking_time > 0):
             raise ModelError(f"{what}: `tracking_time` must be a positive time [s] or None, got {tracking_time!r}.")
         self.tracking_time = tracking_time
-        if rate is not None and not (isinstance(rate, (int, float)) and np.isfinite(rate) and rate > 0):
+        if rate is not None and not (isinstance(rate, (int, float)) and not isinstance(rate, bool)
+                                     and np.isfinite(rate) and rate > 0):
             raise ModelError(f"{what}: `rate` must be a positive sample rate [Hz] or None (continuous), got {rate!r}.")
+        if rate is not None and not MIN_RATE <= rate <= MAX_RATE:
+            # beyond these a sample instant is below the time resolution of a run near 1 s (the first
+            # command held for ever) or the first instant lies past any run (an undefined command)
+            raise ModelError(f"{what}: `rate` {rate:g} Hz lies outside the plausible range [{MIN_RATE:g}, "
+                             f"{MAX_RATE:g}] Hz of a sampled controller; fix: a servo rate (typically 100 Hz to "
+                             "10 kHz), or rate=None for a continuous controller.")
         self.rate = None if rate is None else float(rate)
 
     # ------------------------------------------------------------------ channels

@@ -23,7 +23,16 @@ from hydropin.physics.inputs import Input, MinimumJerk, Sampled, Sine
 __all__ = ["Target", "step", "minimum_jerk", "sine", "sampled", "constant", "from_trajectory", "stack_inputs"]
 
 
+def _not_text(value, name: str, what: str) -> None:
+    """Refuse text and booleans given as numbers (``float("0.3")`` and ``float(True)`` would pass)."""
+    kind = np.asarray(value, dtype=object if isinstance(value, (list, tuple)) else None).dtype.kind
+    items = np.asarray(value, dtype=object).ravel().tolist() if kind == "O" else []
+    if kind in "bUS" or any(isinstance(v, (str, bytes, bool, np.bool_)) for v in items):
+        raise SimulationError(f"target {what}: `{name}` must be numbers (not text or booleans), got {value!r:.80}.")
+
+
 def _numbers(value, name: str, what: str) -> np.ndarray:
+    _not_text(value, name, what)
     try:
         a = np.atleast_1d(np.asarray(value, dtype=float))
     except (TypeError, ValueError):
@@ -124,7 +133,11 @@ def _sine_input(A, f, ph, off, n, start_state, space, channels) -> Input:
 def sampled(t, values, rates=None) -> Target:
     """Samples ``values`` (K,) or (K, n) at times ``t`` (K,) [s], interpolated linearly; the
     feed-forward rate is ``rates`` if given, else the samples' central differences (np.gradient),
-    also interpolated linearly. End values are held outside the samples."""
+    also interpolated linearly. The samples must begin at or before t = 0 (the run's start); the last
+    value is held after them."""
+    for name, value in (("t", t), ("values", values), ("rates", rates)):
+        if value is not None:
+            _not_text(value, name, "sampled")
     t = np.asarray(t, dtype=float)
     y = np.asarray(values, dtype=float)
     if y.ndim == 1:
@@ -134,6 +147,11 @@ def sampled(t, values, rates=None) -> Target:
                               f"shapes {t.shape} and {np.shape(values)}.")
     if np.any(np.diff(t) <= 0):
         raise SimulationError("target sampled: `t` must be strictly increasing.")
+    if t[0] > 0:
+        # a run starts at t = 0: before the first sample the target would be the first value held, a jump
+        # from wherever the channel starts that the samples never asked for
+        raise SimulationError(f"target sampled: the first sample is at t = {t[0]:.6g} s, after the run's start; "
+                              "give a sample at t = 0 (e.g. the start posture), or shift the times.")
     if rates is None:
         d = np.gradient(y, t, axis=0)
     else:
