@@ -97,19 +97,31 @@ def ground_stance(robot, feet: Sequence[str], *, servo_joints: Sequence[str] | N
 def leg_controller(stance: Stance, targets: Target | None = None, *, time_constant: float = 0.06,
                    integral_time: float = 0.5, rate: float | None = None) -> PositionController:
     """A joint-space position PI loop on the driven joints, ``kp`` from
-    :func:`~hydropin.control.position_gains`
-    for ``time_constant`` [s], ``ki = kp / integral_time``, velocity feed-forward ``1/K_v`` (the target's rate
-    becomes the piston speed it needs); targets default to holding the start posture.
+    :func:`~hydropin.control.position_gains` for ``time_constant`` [s], ``ki = kp / integral_time``,
+    velocity feed-forward ``1/K_v`` (the target's rate becomes the piston speed it needs); targets default
+    to holding the start posture.
 
-    The default 0.06 s keeps the loop below the legs' hydraulic resonance (Merritt: the P loop's bandwidth
-    1/τ_c must stay below about 2ζω_h; on hyq, 0.03 s oscillates with growing amplitude on the loaded legs,
-    measured in docs/control.md)."""
-    kp = position_gains(stance.robot, time_constant, joints=stance.driven_joints)
-    ff = position_gains(stance.robot, 1.0, joints=stance.driven_joints)     # 1/K_v: the exact velocity feed-forward
+    The valve gains are the exact ones of each cylinder at the stance's own forces
+    (:func:`~hydropin.control.valve_gains`): a leg cylinder holding the body extends and retracts at
+    different speeds per spool travel, K_v+ and K_v− (their ratio is about 1.25 on hyq's hips and 2.1 to 3.1
+    on its knees). One gain per channel cannot give one time constant both ways: ``kp`` and the feed-forward
+    use the mean gain, (K_v+ + K_v−)/2, so ``time_constant`` is the mean direction's. The faster direction runs
+    at ``time_constant·K_v,mean/K_v,max`` and the slower one at ``time_constant·K_v,mean/K_v,min``. The
+    feed-forward is off by ``±(K_v+ − K_v−)/(K_v+ + K_v−)`` of the speed asked for, opposite ways in the two
+    directions, and the feedback takes the rest.
+
+    The default 0.06 s keeps the faster direction below the legs' hydraulic resonance (Merritt: the P loop's
+    bandwidth must stay below about 2ζω_h; on hyq, 0.05 s already rings for the whole 2 s after a disturbed
+    landing, measured in docs/control.md §7)."""
     if not (isinstance(integral_time, (int, float)) and integral_time > 0):
         raise ModelError(f"leg_controller: `integral_time` must be a positive time [s], got {integral_time!r}.")
+    r = stance.robot
+    load = r.params.cap_area * stance.state.p_cap - r.params.head_area * stance.state.p_head   # [N], each cylinder
+    joints = stance.driven_joints
+    kp = position_gains(r, time_constant, joints=joints, direction="mean", force=load)
+    ff = position_gains(r, 1.0, joints=joints, direction="mean", force=load)     # 1/K_v,mean [s]
     return position(constant(stance.posture()) if targets is None else targets, kp=kp, ki=kp / integral_time,
-                    feedforward=ff, joints=stance.driven_joints, rate=rate)
+                    feedforward=ff, joints=joints, rate=rate)
 
 
 def squat_targets(stance: Stance, knee: float = 0.3, *, hip_ratio: float = 0.5, period: float = 1.0, cycles: int = 1,

@@ -21,7 +21,10 @@ from hydropin.engines.compiled.engine import get_kernel
 from hydropin.engines.reference import ReferenceRHS
 from hydropin.physics.schema import pack_params
 
-KV = 1.63e-7 * np.sqrt(PS / 2) / 7.0e-4       # valve flow gain over the cap area [(m/s)/m]: docs/control.md
+KV = 1.63e-7 * np.sqrt(PS / 2) / 7.0e-4       # valve flow gain over the cap area [(m/s)/m]: a feed-forward choice
+#: The exact extending valve gain of paper_2dof's cylinders (A+ = 7e-4, A− = 5.4e-4 m², p_t = 0) from flow
+#: continuity, docs/control.md §6: k √((A+ p_s − A− p_t)/(A+³ + A−³)).
+KV_EXTEND = 1.63e-7 * np.sqrt(7.0e-4 * PS / (7.0e-4 ** 3 + 5.4e-4 ** 3))
 
 
 def own_position_law(q, v, l_minus_mid, xdot, G, I, r, rd, g, space, lim):
@@ -128,7 +131,8 @@ def test_position_run_equals_independent_in_both_engines():
 
 
 def test_joint_step_settles():
-    """kp = 1/(τ_c K_v) (docs/control.md; in joint space G cancels), τ_c = 40 ms.
+    """kp = 1/(τ_c K_v) (docs/control.md; in joint space G cancels), τ_c = 40 ms, K_v the exact extending gain
+    (the step extends cylinder 1, and "both" takes the larger, extending gain of a single-rod cylinder).
 
     A small step (0.02 rad, where the valve's flow gain holds) falls to e^-1 within τ_c ± 30 %. The
     0.2 rad step of joint 1 (joint 2 held) is slower at first (the joint damping's torque at the speed
@@ -137,8 +141,9 @@ def test_joint_step_settles():
     robot = hp.load_robot("paper_2dof")
     x0 = robot.rest_state()
     tau_c = 0.04
-    kp = 1.0 / (tau_c * KV)
+    kp = 1.0 / (tau_c * KV_EXTEND)
     np.testing.assert_allclose(hp.control.position_gains(robot, tau_c), kp, rtol=1e-12)
+    np.testing.assert_allclose(hp.control.position_gains(robot, tau_c, direction="extend"), kp, rtol=1e-12)
     for eng in ("reference", "compiled"):
         for size, check in ((0.02, "time constant"), (0.2, "settling")):
             final = robot.q_nominal + np.array([size, 0.0])

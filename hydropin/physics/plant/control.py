@@ -41,7 +41,7 @@ from hydropin.physics.plant.base import Controller, PlantContext
 from hydropin.physics.plant.targets import Target, constant
 
 __all__ = ["PositionController", "ForceController", "position", "force", "SPACES", "valve_gain", "force_gain",
-           "position_gains"]
+           "position_gains", "valve_gains", "force_gains", "DIRECTIONS"]
 
 SPACES = ("joint", "cylinder")
 _BIG = 1e300     # "no limit" in the parameter vector (as schema packs inf)
@@ -412,37 +412,164 @@ def force(targets, kp, ki=0.0, *, space: str = "cylinder", joints: Sequence[str]
 
 
 # ----------------------------------------------------------------------------- gains from the hydraulics
-def valve_gain(robot) -> np.ndarray:
-    """Piston speed per spool travel at half the supply pressure across each edge, ``K_v = k √(p_s/2) / A+``
-    (m,) [(m/s)/m] (docs/control.md: the loop's plant is ẋ ≈ K_v u)."""
-    p, fl = robot.params, robot.fluid
-    return p.flow_coefficient * np.sqrt(max(fl.supply_pressure - fl.tank_pressure, 0.0) / 2.0) / p.cap_area
+#: Directions of the valve-gain rules: the piston extending (u > 0), retracting (u < 0), their mean
+#: (``valve_gain``/``force_gain``) or, for ``position_gains``, the faster of the two ("both").
+DIRECTIONS = ("extend", "retract", "mean")
 
 
-def force_gain(robot) -> np.ndarray:
-    """Force rate per spool travel of a blocked piston at mid-stroke, ``K_f = k √(p_s/2) β (A+/V+ + A−/V−)``
-    (m,) [N/(s·m)] (docs/control.md: the force loop's plant is ḟ ≈ K_f u)."""
+def _cylinder_load(robot, force) -> np.ndarray:
+    """The cylinder forces f = A+p+ − A−p− [N] of the operating point, (m,): zeros (an unloaded piston) or
+    ``force`` checked."""
+    m = robot.m
+    if force is None:
+        return np.zeros(m)
+    if isinstance(force, bool) or isinstance(force, str):
+        raise ModelError(f"valve gains: `force` must be cylinder forces [N] (a number or {m} numbers), "
+                         f"got {force!r}.")
+    try:
+        f = np.broadcast_to(np.asarray(force, dtype=float), (m,)).copy()
+    except (TypeError, ValueError):
+        raise ModelError(f"valve gains: `force` must be cylinder forces [N] (a number or {m} numbers), "
+                         f"got {force!r}.") from None
+    if not np.all(np.isfinite(f)):
+        raise ModelError(f"valve gains: `force` must be finite cylinder forces [N], got {f.tolist()}.")
+    return f
+
+
+def valve_gains(robot, *, force=None) -> tuple[np.ndarray, np.ndarray]:
+    """Exact steady piston speed per spool travel, extending and retracting, from flow continuity (docs/control.md §6).
+
+    A critical-centre valve ``Q = k u √Δp`` on a piston moving steadily at ẋ against a cylinder force
+    ``f = A+p+ − A−p−``: both edges pass the flow the moving piston displaces, ``Q+ = A+ ẋ`` and ``Q− = A− ẋ``.
+    Extending (u > 0, cap from supply, head to tank) this gives ``p+ = p_s − A+² w²``, ``p− = p_t + A−² w²``
+    with ``w = ẋ/(k u)``, and the force balance ``(A+³ + A−³) w² = A+ p_s − A− p_t − f``; retracting (u < 0,
+    cap to tank, head from supply) ``(A+³ + A−³) w² = A− p_s − A+ p_t + f``. So
+
+        K_v+ = k √((A+ p_s − A− p_t − f)/(A+³ + A−³)),   K_v− = k √((A− p_s − A+ p_t + f)/(A+³ + A−³)).
+
+    For equal areas (a double-rod cylinder) unloaded both are ``k √((p_s − p_t)/2)/A``; on a single-rod
+    cylinder the extending gain is the larger. A direction the load stalls (negative radicand) has gain 0.
+
+    Parameters
+    ----------
+    robot : Robot
+    force : float or (m,), optional
+        Cylinder force of the operating point [N] (default 0: unloaded).
+
+    Returns
+    -------
+    extend, retract : (m,) [(m/s)/m]
+    """
     p, fl = robot.params, robot.fluid
-    vc = p.cap_dead_volume + p.cap_area * p.stroke / 2
-    vh = p.head_dead_volume + p.head_area * p.stroke / 2
-    root = np.sqrt(max(fl.supply_pressure - fl.tank_pressure, 0.0) / 2.0)
-    return p.flow_coefficient * root * fl.bulk_modulus * (p.cap_area / vc + p.head_area / vh)
+    f = _cylinder_load(robot, force)
+    a, c = np.asarray(p.cap_area, float), np.asarray(p.head_area, float)
+    ps, pt = fl.supply_pressure, fl.tank_pressure
+    cube = a ** 3 + c ** 3
+    k = np.asarray(p.flow_coefficient, float)
+    return (k * np.sqrt(np.maximum(a * ps - c * pt - f, 0.0) / cube),
+            k * np.sqrt(np.maximum(c * ps - a * pt + f, 0.0) / cube))
+
+
+def force_gains(robot, *, force=None) -> tuple[np.ndarray, np.ndarray]:
+    """Exact force rate per spool travel of a blocked piston at mid-stroke, valve opening (u > 0) and closing
+    (u < 0), from flow continuity into the two trapped volumes (docs/control.md §6), (m,) each [N/(s·m)].
+
+    With ẋ = 0, ``ḟ = β(p+) A+ Q+/V+ + β(p−) A− Q−/V−``. The chamber pressures are those of the operating
+    force ``f`` split as :func:`hydropin.model.statics.rest_state` does, ``p+ + p− = p_s + p_t``:
+    ``p+ = (f + A−(p_s + p_t))/(A+ + A−)``. Then
+
+        K_f+ = k [β+ A+/V+ ssqrt(p_s − p+) + β− A−/V− ssqrt(p− − p_t)],
+        K_f− = k [β+ A+/V+ ssqrt(p+ − p_t) + β− A−/V− ssqrt(p_s − p−)],
+
+    ``ssqrt`` the valve's signed root. Unloaded on a double-rod cylinder both equal ``k √((p_s − p_t)/2) β
+    (A+/V+ + A−/V−)``. The rule assumes the piston does not move: against a wall or load softer than the
+    oil column (stiffness ``β (A+²/V+ + A−²/V−)``, :meth:`ReducedRepresentation.oil_stiffness`) part of the
+    flow moves the piston instead, and the force builds slower (about 2x for a wall as stiff as the oil).
+
+    Parameters
+    ----------
+    robot : Robot
+    force : float or (m,), optional
+        Cylinder force of the operating point [N] (default 0).
+    """
+    from hydropin.physics import hydraulics
+    from hydropin.physics.xp import NUMPY
+
+    p, fl = robot.params, robot.fluid
+    f = _cylinder_load(robot, force)
+    a, c = np.asarray(p.cap_area, float), np.asarray(p.head_area, float)
+    ps, pt = fl.supply_pressure, fl.tank_pressure
+    p_cap = (f + c * (ps + pt)) / (a + c)
+    p_head = ps + pt - p_cap
+    vc = p.cap_dead_volume + a * p.stroke / 2
+    vh = p.head_dead_volume + c * p.stroke / 2
+    bc = hydraulics.fluid_bulk_modulus(NUMPY, p_cap, fl) * a / vc
+    bh = hydraulics.fluid_bulk_modulus(NUMPY, p_head, fl) * c / vh
+    root = hydraulics.signed_sqrt
+    k = np.asarray(p.flow_coefficient, float)
+    return (k * (bc * root(NUMPY, ps - p_cap) + bh * root(NUMPY, p_head - pt)),
+            k * (bc * root(NUMPY, p_cap - pt) + bh * root(NUMPY, ps - p_head)))
+
+
+def _direction(gains: tuple[np.ndarray, np.ndarray], direction: str, who: str) -> np.ndarray:
+    if direction == "extend":
+        return gains[0]
+    if direction == "retract":
+        return gains[1]
+    if direction == "mean":
+        return 0.5 * (gains[0] + gains[1])
+    raise ModelError(f"{who}: `direction` must be one of {list(DIRECTIONS)}, got {direction!r}.")
+
+
+def valve_gain(robot, direction: str = "mean", *, force=None) -> np.ndarray:
+    """Piston speed per spool travel ``K_v`` (m,) [(m/s)/m], the position loop's plant ``ẋ ≈ K_v u``
+    (docs/control.md §6): the exact gain extending or retracting (:func:`valve_gains`), or their mean.
+
+    ``1/K_v`` of a direction is the exact velocity feed-forward in that direction; one gain for both,
+    ``1/mean``, is off by ``±(K_v+ − K_v−)/(K_v+ + K_v−)`` of the speed asked for, opposite ways in the
+    two directions (the feedback removes the rest).
+    """
+    return _direction(valve_gains(robot, force=force), direction, "valve_gain")
+
+
+def force_gain(robot, direction: str = "mean", *, force=None) -> np.ndarray:
+    """Force rate per spool travel of a blocked piston at mid-stroke ``K_f`` (m,) [N/(s·m)], the force loop's
+    plant ``ḟ ≈ K_f u`` (docs/control.md §6): the exact gain of a direction (:func:`force_gains`) or their mean."""
+    return _direction(force_gains(robot, force=force), direction, "force_gain")
 
 
 def position_gains(robot, time_constant: float, *, space: str = "joint", joints: Sequence[str] | None = None,
-                   cylinders: Sequence[str] | None = None) -> np.ndarray:
+                   cylinders: Sequence[str] | None = None, direction: str = "both", force=None) -> np.ndarray:
     """Proportional gains giving each channel a first-order closed loop of ``time_constant`` [s] near the
     nominal posture: ``kp = 1/(τ K_v)`` [m/m] in both spaces. In joint space the law maps the joint error
     through G (``u = G kp e``) and the joint moves at ``ẋ/G``, so G cancels: ``q̇ = K_v kp e``; ``K_v`` is
-    that of the cylinder with the largest moment arm on the joint. ``1/K_v`` is also the exact velocity
-    feed-forward gain. Returns (n,) in the order of the channels."""
-    if not (isinstance(time_constant, (int, float)) and time_constant > 0):
+    that of the cylinder with the largest moment arm on the joint.
+
+    The valve gain depends on the direction on a single-rod cylinder (:func:`valve_gains`): ``direction``
+    ``"extend"``/``"retract"`` gives exactly ``time_constant`` that way; ``"mean"`` the mean gain's;
+    ``"both"`` (default) the larger gain's, so that neither direction is faster than ``time_constant``
+    (the other is slower by ``K_v,max/K_v,min``): the stability limit of docs/control.md §7 bounds the
+    faster direction. ``force`` [N] is the cylinder force of the operating point (default: unloaded).
+    Returns (n,) in the order of the channels.
+    """
+    if not (isinstance(time_constant, (int, float)) and not isinstance(time_constant, bool)
+            and np.isfinite(time_constant) and time_constant > 0):
         raise ModelError(f"position_gains: `time_constant` must be a positive time [s], got {time_constant!r}.")
     loop = position(constant(0.0), kp=1.0, space=space, joints=joints, cylinders=cylinders).bound(robot)
-    kv = valve_gain(robot)
+    if direction == "both":
+        kv = np.maximum(*valve_gains(robot, force=force))
+    else:
+        kv = _direction(valve_gains(robot, force=force), direction, "position_gains")
     if space == "cylinder":
-        return 1.0 / (time_constant * kv[loop._iv])
-    from hydropin.physics.kinematics import cylinder_kinematics
+        rows = list(loop._iv)
+    else:
+        from hydropin.physics.kinematics import cylinder_kinematics
 
-    G = cylinder_kinematics(robot).G
-    return np.array([1.0 / (time_constant * kv[int(np.argmax(np.abs(G[:, j])))]) for j in loop._iv])
+        G = cylinder_kinematics(robot).G
+        rows = [int(np.argmax(np.abs(G[:, j]))) for j in loop._iv]
+    stalled = [robot.cylinders[i].name for i in rows if not kv[i] > 0]
+    if stalled:
+        raise ModelError(f"position_gains: cylinder(s) {stalled} have no valve gain {direction!r} (no flow "
+                         "coefficient, or the load stalls the piston that way: a plunger cannot retract unloaded); "
+                         "give them a flow_coefficient, another `direction` or the operating `force`.")
+    return np.array([1.0 / (time_constant * kv[i]) for i in rows])
