@@ -39,7 +39,7 @@ _ROBOT_KEYS = {
 _CYLINDER_NUMBERS = {
     # name: (required, sign rule: "positive", "nonnegative" or "finite")
     "cap_area": (True, "positive"),
-    "head_area": (True, "positive"),
+    "head_area": (True, "nonnegative"),
     "stroke": (True, "positive"),
     "cap_dead_volume": (True, "positive"),
     "head_dead_volume": (True, "positive"),
@@ -258,10 +258,11 @@ def check_cylinder_numbers(values: dict[str, Any], where: str, *, error: type = 
         raise error(f"{where}: `static_friction` ({out.get('static_friction', 0.0):g} N) must be >= "
                     f"`coulomb_friction` ({out['coulomb_friction']:g} N): the breakaway force is at least the sliding "
                     "force (equal: no Stribeck peak).")
-    if out["head_area"] >= out["cap_area"]:
+    if out["head_area"] > out["cap_area"]:
         raise error(
-            f"{where}: `head_area` ({out['head_area']:g} m²) must be smaller than `cap_area` "
-            f"({out['cap_area']:g} m²): the rod takes up part of the piston on the head side."
+            f"{where}: `head_area` ({out['head_area']:g} m²) must be at most `cap_area` "
+            f"({out['cap_area']:g} m²): the rod takes up part of the piston on the head side (equal: a double-rod "
+            "cylinder; 0: a plunger)."
         )
     return out
 

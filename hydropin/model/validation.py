@@ -47,8 +47,9 @@ def validate_cylinder_numbers(s: CylinderSpec | Any, where: str, *, points_only:
         return
     for key in ("cap_area", "head_area", "stroke", "cap_dead_volume", "head_dead_volume"):
         val = getattr(s, key)
-        if isinstance(val, bool) or not np.isfinite(val) or val <= 0:
-            raise AnnotationError(f"{where}: cylinder '{s.name}': `{key}` must be > 0 and finite, got {val:g}.")
+        if isinstance(val, bool) or not np.isfinite(val) or val < 0 or (val == 0 and key != "head_area"):
+            rule = ">= 0 (0: a plunger)" if key == "head_area" else "> 0"
+            raise AnnotationError(f"{where}: cylinder '{s.name}': `{key}` must be {rule} and finite, got {val:g}.")
     for key in ("flow_coefficient", "viscous_friction"):
         val = getattr(s, key)
         if isinstance(val, bool) or not np.isfinite(val) or val < 0:

@@ -182,17 +182,22 @@ def hydraulic_terms(xp, rep, l, xdot, h1, h2, u, z=None, *, rates: bool = True) 
     s, spool_rates = spool_terms(xp, c, p, u, z)
     zs = z[c.n_spool] if c.pump else None
     p_s = rep.supply_pressure(xp, zs) if c.pump else fl.supply_pressure
+    # a plunger (A− = 0) has no head chamber: no flow through its head port or leakage paths (× 1.0 otherwise)
+    head = hydraulics.head_port(xp, p)
     if c.four_edge:
         flow_cap, flow_head, flow_supply = hydraulics.four_edge_flows(
-            xp, s, p_cap, p_head, p.flow_coefficient, p.underlap, p_s, fl.tank_pressure, fl.valve_regularization)
+            xp, s, p_cap, p_head, p.flow_coefficient, p.underlap, p_s, fl.tank_pressure, fl.valve_regularization,
+            head=head)
     else:
         flow_cap, flow_head = hydraulics.valve_flows(xp, s, p_cap, p_head, p.flow_coefficient, p_s,
                                                      fl.tank_pressure, fl.valve_regularization)
+        flow_head = head * flow_head
         flow_supply = hydraulics.critical_supply_flow(xp, s, flow_cap, flow_head)   # also without a pump: supply energy
     net_cap, net_head = flow_cap, flow_head
     leaks = (None, None, None)
     if c.leakage:   # they enter the mass balances (and Ċ) exactly like the valve flows
         leaks = hydraulics.leakage_flows(xp, p, p_cap, p_head, fl.tank_pressure)
+        leaks = (head * leaks[0], leaks[1], head * leaks[2])
         net_cap = flow_cap - leaks[0] - leaks[1]
         net_head = flow_head - leaks[0] + leaks[2]
     force, friction, end_stop = cylinder_force(xp, rep, x, xdot, vol_cap, vol_head, p_cap, p_head, h1, h2)

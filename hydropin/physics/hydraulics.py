@@ -164,11 +164,13 @@ def clip_spool(xp, u, limit):
 
 
 def four_edge_flows(xp, s, p_cap, p_head, flow_coefficient, underlap, supply_pressure, tank_pressure,
-                    regularization=0.0):
+                    regularization=0.0, head=1.0):
     """Four-edge spool valve with underlap u0 (negative: overlap; 0: critical centre).
 
     ``Q+ = k [max(u0 + s, 0)·ssqrt(ps − p+) − max(u0 − s, 0)·ssqrt(p+ − pt)]``,
     ``Q− = k [max(u0 + s, 0)·ssqrt(p− − pt) − max(u0 − s, 0)·ssqrt(ps − p−)]``.
+
+    ``head`` (m,) multiplies the two head edges: 0 for a plunger (:func:`head_port`), else 1.
 
     Returns
     -------
@@ -181,10 +183,20 @@ def four_edge_flows(xp, s, p_cap, p_head, flow_coefficient, underlap, supply_pre
     open_p = k * xp.maximum(underlap + s, 0.0)
     open_m = k * xp.maximum(underlap - s, 0.0)
     from_supply_cap = open_p * signed_sqrt(xp, supply_pressure - p_cap, regularization)
-    from_supply_head = open_m * signed_sqrt(xp, supply_pressure - p_head, regularization)
+    from_supply_head = head * open_m * signed_sqrt(xp, supply_pressure - p_head, regularization)
     flow_cap = from_supply_cap - open_m * signed_sqrt(xp, p_cap - tank_pressure, regularization)
-    flow_head = open_p * signed_sqrt(xp, p_head - tank_pressure, regularization) - from_supply_head
+    flow_head = head * open_p * signed_sqrt(xp, p_head - tank_pressure, regularization) - from_supply_head
     return flow_cap, flow_head, from_supply_cap + from_supply_head
+
+
+def head_port(xp, params):
+    """1 where the cylinder has a head chamber (A− > 0), 0 for a plunger (A− = 0), (m,).
+
+    A plunger's head side is no chamber: its valve port and leakage paths carry no flow (multiplying by
+    this factor), so its head "pressure" state stays where it started and, with A− = 0, exerts no force.
+    Equal areas (a double-rod cylinder, A− = A+) need nothing special: every equation holds as written.
+    """
+    return xp.where(params.head_area > 0, 1.0, 0.0)
 
 
 def critical_supply_flow(xp, s, flow_cap, flow_head):
@@ -228,7 +240,8 @@ def stroke_limits(xp, params):
     else the point where a chamber's volume reaches zero (the stop was too soft for the load)."""
     half = 0.5 * params.stroke
     has_stop = params.end_stop_stiffness > 0
-    out = half + xp.where(has_stop, params.head_dead_volume / params.head_area, 0.0)
+    # a plunger (A− = 0) has no head chamber to crush: its limit that way is beyond any reach (1e-300: no 0/0)
+    out = half + xp.where(has_stop, params.head_dead_volume / xp.maximum(params.head_area, _TINY), 0.0)
     inward = half + xp.where(has_stop, params.cap_dead_volume / params.cap_area, 0.0)
     return out, inward
 

@@ -28,6 +28,11 @@ class CasimirRepresentation(Representation):
         if reference not in REFERENCES:
             raise OptionError(f"`casimir_reference` must be one of {REFERENCES}, got {reference!r}.")
         super().__init__(robot, params, fluid=fluid, reference=reference)
+        if reference == "area":
+            plungers = [c.name for c in robot.cylinders if not c.head_area > 0]
+            if plungers:   # Vr− = A− = 0: ln(V−/0)
+                raise OptionError(f"robot '{robot.name}': casimir_reference='area' divides by the head area, and "
+                                  f"plunger(s) {plungers} have none (`head_area` = 0); use casimir_reference='mid'.")
         self.reference = reference
         self._last_logs = None
         p = self.params

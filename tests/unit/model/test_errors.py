@@ -109,9 +109,9 @@ URDF_CASES = [
     ("zero_cap_area", dict(cyl=dict(cap_area="0")), errors.AnnotationError,
      r"cylinder 'cyl1': `cap_area` must be > 0, got 0"),
     ("negative_head_area", dict(cyl=dict(head_area="-5.4e-4")), errors.AnnotationError,
-     r"cylinder 'cyl1': `head_area` must be > 0, got -0.00054"),
-    ("head_area_not_below_cap_area", dict(cyl=dict(head_area="7.0e-4")), errors.AnnotationError,
-     r"cylinder 'cyl1': `head_area` \(0.0007 m²\) must be smaller than `cap_area` \(0.0007 m²\)"),
+     r"cylinder 'cyl1': `head_area` must be >= 0, got -0.00054"),
+    ("head_area_above_cap_area", dict(cyl=dict(head_area="7.5e-4")), errors.AnnotationError,
+     r"cylinder 'cyl1': `head_area` \(0.00075 m²\) must be at most `cap_area` \(0.0007 m²\)"),
     ("zero_stroke", dict(cyl=dict(stroke="0")), errors.AnnotationError,
      r"cylinder 'cyl1': `stroke` must be > 0, got 0"),
     ("negative_stroke", dict(cyl=dict(stroke="-0.075")), errors.AnnotationError,
@@ -242,7 +242,7 @@ def test_replace_cylinder_errors(paper):
         paper.replace_cylinder("cyl9", stroke=0.1)
     with pytest.raises(errors.ModelError, match=r"cylinder index 5 out of range 0..1"):
         paper.replace_cylinder(5, stroke=0.1)
-    with pytest.raises(errors.AnnotationError, match=r"cylinder 'cyl2': `head_area` \(0.0008 m²\) must be smaller than "
+    with pytest.raises(errors.AnnotationError, match=r"cylinder 'cyl2': `head_area` \(0.0008 m²\) must be at most "
                                                      r"`cap_area`"):
         paper.replace_cylinder("cyl2", head_area=8e-4)
     with pytest.raises(errors.AnnotationError, match=r"cylinder 'cyl1': `stroke` must be > 0 and finite, got nan"):
@@ -472,7 +472,7 @@ def test_cli_prints_the_error_without_traceback(tmp_path, case, code):
         argv, pattern = ["simulate", "paper_3dof"], r"no robot 'paper_3dof'.*Pass a URDF path"
     elif case == "bad_annotation":
         path = write(tmp_path, urdf(cyl=dict(head_area="9e-4")))
-        argv, pattern = ["simulate", str(path)], r"`head_area` \(0.0009 m²\) must be smaller than `cap_area`"
+        argv, pattern = ["simulate", str(path)], r"`head_area` \(0.0009 m²\) must be at most `cap_area`"
     else:
         argv = ["simulate", "arm_1dof", "--input", "square:1,2", "--duration", "1e-3"]
         pattern = r"input 'square:1,2' not understood"
