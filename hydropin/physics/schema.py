@@ -76,8 +76,9 @@ CIRCUIT_CYLINDER_FIELDS = (
           0.0, 1e5, "0, or 20 to 300", default=0.0),
     Field("spool_damping", 1, "-", "nonnegative", "second-order spool damping ratio", 0.0, 100.0, "0.5 to 1",
           default=0.7),
-    Field("spool_limit", 1, "m", "positive", "spool travel limit (the command is clipped to ±limit; inf: none)",
-          1e-8, float("inf"), "1e-4 to 1e-2, or inf", default=float("inf")),
+    Field("spool_limit", 1, "m", "positive",
+          "command limit of the spool (the command is clipped to ±limit before the spool dynamics: no spool stop; "
+          "inf: none)", 1e-8, float("inf"), "1e-4 to 1e-2, or inf", default=float("inf")),
     Field("underlap", 1, "m", "finite", "valve underlap u0 (negative: overlap; 0: critical centre)", -0.1, 0.1,
           "0, or ±1e-6 to 1e-4", default=0.0),
     Field("end_stop_stiffness", 1, "N/m", "nonnegative", "end-stop contact stiffness (0: no stop, leaving the stroke "
@@ -141,7 +142,8 @@ CYLINDER_FIELDS = (
     Field("rod_point", 3, "m", "finite", "rod-end pin point, in the rod joint's frame", -1e3, 1e3,
           "within a few metres of the link frame"),
     Field("cap_area", 1, "m²", "positive", "piston area on the cap side A+", 1e-9, 10.0, "1e-4 to 1e-2"),
-    Field("head_area", 1, "m²", "positive", "annulus area on the rod side A−", 1e-9, 10.0, "1e-4 to 1e-2"),
+    Field("head_area", 1, "m²", "nonnegative", "annulus area on the rod side A− (<= A+; = A+: double rod; 0: plunger)",
+          0.0, 10.0, "1e-4 to 1e-2"),
     Field("stroke", 1, "m", "positive", "stroke L", 1e-5, 100.0, "0.05 to 2"),
     Field("cap_dead_volume", 1, "m³", "nonnegative", "dead volume of the cap chamber", 1e-12, 10.0, "1e-6 to 1e-4"),
     Field("head_dead_volume", 1, "m³", "nonnegative", "dead volume of the head chamber", 1e-12, 10.0,
