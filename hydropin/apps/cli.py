@@ -30,6 +30,8 @@ from hydropin.apps.design_cli import (
     run_study_command,
     run_sweep,
 )
+from hydropin.apps.info_cli import add_arguments as info_arguments
+from hydropin.apps.info_cli import run as run_info
 from hydropin.apps.paper import run_paper
 from hydropin.apps.replay_cli import add_arguments as replay_arguments
 from hydropin.apps.replay_cli import run as run_replay
@@ -285,6 +287,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="NPZ", help="save the trajectory (.npz; `hydropin replay` reads it)")
     p.add_argument("--plot", metavar="PNG", help="write the figure: q, u, piston x in its stroke, force, pressures")
     p.set_defaults(func=_cmd_simulate)
+
+    p = sub.add_parser("info", help="a robot's joints, links, frames, nominal posture and cylinders (to place pins)",
+                       **opts())
+    info_arguments(p)
+    p.set_defaults(func=run_info)
 
     p = sub.add_parser("paper", help="the paper's experiments on paper_2dof, with a report", **opts())
     p.add_argument("--out", default="hydropin-paper", help="output folder")

@@ -18,6 +18,7 @@ from typing import Sequence
 import numpy as np
 
 from hydropin.errors import ModelError
+from hydropin.physics.frames import resolve_joint
 from hydropin.physics.plant.control import PositionController, position, position_gains
 from hydropin.physics.plant.environment import ground, joint_servo, standing_state
 from hydropin.physics.plant.targets import Target, constant, sampled
@@ -92,9 +93,11 @@ def ground_stance(robot, feet: Sequence[str], *, servo_joints: Sequence[str] | N
     on_ground = robot.with_environment(ground(list(feet), height=height, stiffness=stiffness, damping=damping,
                                               friction=friction, slip_velocity=slip_velocity))
     state, info = standing_state(on_ground)
+    servo_joints = [servo_joints] if isinstance(servo_joints, str) else list(servo_joints)
+    ids = [resolve_joint(model, n, what="ground_stance: `servo_joints`") for n in servo_joints]
     if servo_joints:
-        iq = [model.joints[model.getJointId(n)].idx_q for n in servo_joints]
-        iv = [model.joints[model.getJointId(n)].idx_v for n in servo_joints]
+        iq = [model.joints[j].idx_q for j in ids]
+        iv = [model.joints[j].idx_v for j in ids]
         on_ground = on_ground.with_environment(joint_servo(servo_joints, kp=servo_kp, kd=servo_kd,
                                                            reference=state.q[iq], feedforward=info["residual"][iv]))
         state = on_ground.state(state.q, state.v, state.p_cap, state.p_head)

@@ -127,7 +127,7 @@ def excavator_dig_robot(base=None, *, time_constant: float = 0.06):
     tuned = hp.load_robot("excavator_3dof")
     base = tuned if base is None else base
     model, data = base.model, base.model.createData()
-    fid = model.getFrameId(base.end_effector)
+    fid = base.end_effector_id
     q0 = base.q_nominal.copy()
     pin.framesForwardKinematics(model, data, q0)
     tip = data.oMf[fid].translation.copy()

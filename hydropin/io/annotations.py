@@ -8,10 +8,11 @@ resolves the link names against the Pinocchio model. The format is documented in
 from __future__ import annotations
 
 import math
+import os
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Mapping
 
 from hydropin.errors import AnnotationError
 from hydropin.physics.schema import (
@@ -36,6 +37,7 @@ FORMAT_VERSION = 1
 _ROBOT_KEYS = {
     "version", "urdf", "bulk_modulus", "bulk_modulus_slope", "supply_pressure", "tank_pressure",
     "joint_damping", "end_effector", "nominal", "damping", "cylinder", "valve_regularization", "floating_base",
+    "name", "joint_friction", "joint_friction_velocity",
     *(f.name for f in CIRCUIT_FLUID_FIELDS),
 }
 _CYLINDER_NUMBERS = {
@@ -113,6 +115,14 @@ class HydraulicsSpec:
     circuit: dict[str, float | None] = field(default_factory=dict)
     #: ``floating_base = true``: the URDF's root link is free (a Pinocchio free-flyer joint "root_joint").
     floating_base: bool = False
+    #: The robot's name (default: from the file names, see :func:`hydropin.model.loader.robot_name`).
+    name: str | None = None
+    #: ``joint_friction = F``: the Coulomb joint friction [N·m or N] of every joint, replacing the URDF's
+    #: ``<dynamics friction>`` (0 drops it); None: the URDF's. ``friction``: per-joint values (a table), winning.
+    joint_friction: float | None = None
+    friction: dict[str, float] = field(default_factory=dict)
+    #: Regularisation velocity v_f [rad/s or m/s] of the joint friction ``−F_c tanh(q̇/v_f)``; None: the default.
+    joint_friction_velocity: float | None = None
 
 
 #: Plausible range of every number, checked wherever a number enters (annotation files, design
@@ -128,6 +138,8 @@ LIMITS: dict[str, tuple[float, float, str, str]] = {
     "xyz": (-1e3, 1e3, "m", "within a few metres of the link frame"),
     "nominal": (-1e3, 1e3, "rad or m", "within the joint limits"),
     "damping": (0.0, 1e7, "N·m·s/rad", "10 to 5000"),
+    "joint_friction": (0.0, 1e6, "N·m or N", "0.1 to 100"),
+    "joint_friction_velocity": (1e-6, 1e3, "rad/s or m/s", "0.01 to 0.1"),
 }
 
 
@@ -390,6 +402,18 @@ def spec_from_mapping(raw: dict[str, Any], source: str) -> HydraulicsSpec:
             raise AnnotationError(f"{source}: damping of joint '{name}' must be >= 0, got {val:g}.")
         check_range(val, f"{source} [damping]", name, limit="damping")
 
+    name = raw.get("name")
+    if name is not None and (not isinstance(name, str) or not name.strip() or len(name) > 200 or "\x00" in name):
+        raise AnnotationError(f"{source}: `name` must be a robot name (a non-empty string of at most 200 characters, "
+                              f"no NUL), got {name!r:.80}.")
+    joint_friction, friction = _joint_friction(raw.get("joint_friction"), source)
+    v_f = raw.get("joint_friction_velocity")
+    if v_f is not None:
+        v_f = parse_number(v_f, source, "joint_friction_velocity")
+        if not v_f > 0:
+            raise AnnotationError(f"{source}: `joint_friction_velocity` must be > 0 (rad/s or m/s), got {v_f:g}.")
+        check_range(v_f, source, "joint_friction_velocity")
+
     raw_cyls = raw.get("cylinder", [])
     if not isinstance(raw_cyls, list) or not raw_cyls:
         raise AnnotationError(f"{source}: no cylinder declared; add at least one [[hydraulics.cylinder]].")
@@ -406,7 +430,30 @@ def spec_from_mapping(raw: dict[str, Any], source: str) -> HydraulicsSpec:
         joint_damping=damping, end_effector=ee, nominal=nominal, damping=per_joint,
         cylinders=cylinders, urdf=urdf, valve_regularization=reg, circuit=circuit,
         floating_base=_flag(raw.get("floating_base", False), source, "floating_base"),
+        name=None if name is None else name.strip(), joint_friction=joint_friction, friction=friction,
+        joint_friction_velocity=v_f,
     )
+
+
+def _joint_friction(val: Any, source: str) -> tuple[float | None, dict[str, float]]:
+    """``joint_friction``: one number for every joint, or a table joint name -> number [N·m or N], >= 0."""
+    if val is None:
+        return None, {}
+    if isinstance(val, dict):
+        out = {}
+        for k, v in val.items():
+            f = parse_number(v, f"{source} [joint_friction]", str(k))
+            if f < 0:
+                raise AnnotationError(f"{source}: joint_friction of joint '{k}' must be >= 0 (N·m or N), got {f:g}.")
+            check_range(f, f"{source} [joint_friction]", str(k), limit="joint_friction")
+            out[str(k)] = f
+        return None, out
+    f = parse_number(val, source, "joint_friction")
+    if f < 0:
+        raise AnnotationError(f"{source}: `joint_friction` must be >= 0 (N·m or N; 0 drops the URDF's "
+                              f"<dynamics friction>), got {f:g}.")
+    check_range(f, source, "joint_friction")
+    return f, {}
 
 
 def _flag(value: Any, where: str, key: str) -> bool:
@@ -599,3 +646,29 @@ def _require(el: Any, attr: str, where: str) -> str:
     if val is None:
         raise AnnotationError(f"{where}: missing attribute `{attr}`.")
     return val
+
+
+def read_annotations(annotations: Any) -> HydraulicsSpec:
+    """The annotations of :func:`hydropin.load_robot`'s ``annotations=``: a sidecar file, or a Python mapping.
+
+    Parameters
+    ----------
+    annotations : str, PathLike, Mapping or HydraulicsSpec
+        A ``*.hydro.toml`` path; a mapping as the TOML file would parse, either the whole document
+        (``{"hydraulics": {...}}``) or its ``[hydraulics]`` table (``{"version": 1, "cylinder": [...], ...}``);
+        or a spec already read.
+    """
+    if isinstance(annotations, HydraulicsSpec):
+        return annotations
+    if isinstance(annotations, Mapping):
+        raw = annotations.get("hydraulics", annotations) if set(annotations) <= {"hydraulics"} else annotations
+        if not isinstance(raw, Mapping):
+            raise AnnotationError(f"annotations dict: `hydraulics` must be a table (dict), got {raw!r:.80}.")
+        return spec_from_mapping(dict(raw), "annotations (dict)")
+    if isinstance(annotations, (str, os.PathLike)):
+        if isinstance(annotations, str) and (not annotations or "\x00" in annotations):
+            raise AnnotationError(f"annotations: {annotations!r:.80} is no file name; pass a .hydro.toml path "
+                                  "or a dict.")
+        return read_sidecar(annotations)
+    raise AnnotationError(f"annotations: expected a .hydro.toml path or a dict of the [hydraulics] table, got "
+                          f"{type(annotations).__name__}.")

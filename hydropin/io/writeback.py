@@ -211,6 +211,7 @@ def sidecar_toml(robot: Robot, path: str | os.PathLike, *, urdf: str | os.PathLi
         "",
         "[hydraulics]",
         f"version = {FORMAT_VERSION}",
+        f"name = {toml_string(robot.name)}",   # the robot keeps its name (not the file's, e.g. "optimum")
         f"urdf = {toml_string(ref)}",
     ]
     lines += [f"{name} = {_num(val)}" for name, val in _fluid_fields(robot)]
@@ -219,11 +220,20 @@ def sidecar_toml(robot: Robot, path: str | os.PathLike, *, urdf: str | os.PathLi
         lines.append(f"end_effector = {toml_string(robot.end_effector)}")
     if is_floating_base(robot.model):
         lines.append("floating_base = true")
+    friction = {robot.model.names[j]: float(robot.model.friction[robot.model.idx_vs[j]])
+                for j in range(1, robot.model.njoints) if robot.model.joints[j].nv}
+    if not any(friction.values()) and "friction=" in (robot.urdf_text or ""):
+        lines.append("joint_friction = 0.0")   # dropped: the URDF's <dynamics friction> must not come back
+    velocity = [e.velocity for e in robot.elements if getattr(e, "kind", "") == "joint_friction"]
+    if velocity and any(friction.values()):
+        lines.append(f"joint_friction_velocity = {_num(velocity[0])}")
     if nominal:
         lines += ["", "[hydraulics.nominal]"] + [f"{_toml_key(k)} = {_nominal_text(v, ', ')}"
                                                  for k, v in nominal.items()]
     if exceptions:
         lines += ["", "[hydraulics.damping]"] + [f"{_toml_key(k)} = {_num(v)}" for k, v in exceptions.items()]
+    if any(friction.values()):   # the joint friction the robot has (the URDF's, or as the annotations changed it)
+        lines += ["", "[hydraulics.joint_friction]"] + [f"{_toml_key(k)} = {_num(v)}" for k, v in friction.items()]
     for c in robot.cylinders:
         lines += ["", "[[hydraulics.cylinder]]", f"name = {toml_string(c.name)}",
                   f"base_link = {toml_string(c.base_link)}", f"base_point = {_toml_point(c.base_point)}",

@@ -12,14 +12,22 @@ import dataclasses
 import logging
 import os
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 import pinocchio as pin
 
 from hydropin.errors import AnnotationError, ModelError, RobotNotFoundError
-from hydropin.io.annotations import HydraulicsSpec, read_sidecar, read_urdf_annotations
+from hydropin.io.annotations import (
+    HydraulicsSpec,
+    check_range,
+    parse_number,
+    read_annotations,
+    read_sidecar,
+    read_urdf_annotations,
+)
 from hydropin.io.locate import (
+    ERD_NAMES,
     ERD_PREFIX,
     bundled_robots,
     erd_name_available,
@@ -30,11 +38,20 @@ from hydropin.io.locate import (
 )
 from hydropin.model.parts import Fluid
 from hydropin.model.robot import Robot, own_model
-from hydropin.model.validation import check_mass_matrix, check_model, validate_cylinder_numbers
+from hydropin.model.validation import (
+    check_mass_matrix,
+    check_model,
+    check_urdf_structure,
+    validate_cylinder_numbers,
+    yourdfpy_findings,
+)
 from hydropin.model.variants import resolve_cylinder
 from hydropin.physics.configuration import joint_kind, joint_kind_name
+from hydropin.physics.frames import resolve_frame, resolve_joint
+from hydropin.physics.plant.environment import DEFAULT_FRICTION_VELOCITY, JointFriction
+from hydropin.progress import announce
 
-__all__ = ["load_robot", "bundled_robots", "default_nominal"]
+__all__ = ["load_robot", "bundled_robots", "default_nominal", "locate_robot", "robot_name"]
 
 
 def default_nominal(model) -> np.ndarray:
@@ -95,18 +112,80 @@ def _nominal_block(model, jid: int, value: Any, source: str) -> np.ndarray:
                           f"{expected}.")
 
 
+def robot_name(spec: HydraulicsSpec, urdf_path: Path, sidecar_name: str | None = None,
+               urdf_name: str = "") -> str:
+    """The one name of a robot, whichever way it is loaded.
+
+    In this order: ``name`` in the annotations; the stem of the sidecar that annotates it
+    (``z1_3cyl.hydro.toml`` -> ``z1_3cyl``; a bundled sidecar's is its bundled name); for an
+    example-robot-data URDF (by name, prefix or path) its example-robot-data name
+    (:data:`~hydropin.io.locate.ERD_NAMES`: ``ur5_robot.urdf`` -> ``ur5``, else the file's stem:
+    ``z1.urdf`` -> ``z1``); for another URDF its ``<robot name>`` (``urdf_name``) without a ``_description``
+    suffix, else the file's stem. A renamed or moved URDF file keeps its robot's name.
+    """
+    if spec.name:
+        return spec.name
+    if sidecar_name:
+        return sidecar_name
+    posix = urdf_path.resolve().as_posix()
+    try:
+        share = (example_robot_data_share() / "example-robot-data" / "robots").resolve().as_posix() + "/"
+    except RobotNotFoundError:
+        share = None
+    if share is not None and posix.startswith(share):
+        rel = posix[len(share):]
+        return next((key for key, value in ERD_NAMES.items() if value == rel), urdf_path.stem)
+    name = urdf_name[: -len("_description")] if urdf_name.endswith("_description") else urdf_name
+    return name or urdf_path.stem
+
+
+def _joint_friction(model, spec: HydraulicsSpec, source: str) -> np.ndarray:
+    """The Coulomb joint friction F_c per velocity (nv,) [N·m or N]: the URDF's ``<dynamics friction>``
+    (Pinocchio's ``model.friction``), replaced on every joint by ``joint_friction = F`` and per joint by a
+    ``joint_friction`` table. A floating base has none."""
+    f = np.asarray(model.friction, dtype=float).copy()
+    if spec.joint_friction is not None:
+        f[:] = spec.joint_friction
+    for joint, value in spec.friction.items():
+        jid = resolve_joint(model, joint, what=f"{source}: joint_friction", error=AnnotationError)
+        f[model.idx_vs[jid]:model.idx_vs[jid] + model.joints[jid].nv] = value
+    for jid in range(1, model.njoints):
+        if getattr(joint_kind(model.joints[jid]), "kind", "") == "free" and model.names[jid] not in spec.friction:
+            f[model.idx_vs[jid]:model.idx_vs[jid] + model.joints[jid].nv] = 0.0
+    return f
+
+
+def _say_friction(name: str, model, spec: HydraulicsSpec) -> None:
+    """One line at load when the robot carries joint Coulomb friction (from the URDF or the annotations)."""
+    f = np.asarray(model.friction, dtype=float)
+    if not np.any(f > 0):
+        return
+    v_f = DEFAULT_FRICTION_VELOCITY if spec.joint_friction_velocity is None else spec.joint_friction_velocity
+    on = [(model.names[j], float(f[model.idx_vs[j]])) for j in range(1, model.njoints)
+          if model.joints[j].nv and f[model.idx_vs[j]] > 0]
+    given = spec.joint_friction is not None or spec.friction
+    origin = "the annotations'" if given else "the URDF's <dynamics friction>"
+    listed = ", ".join(f"{n} {v:g}" for n, v in on[:8]) + (", ..." if len(on) > 8 else "")
+    announce(f"robot '{name}': {origin} joint Coulomb friction −F_c·tanh(q̇/v_f), v_f = {v_f:g} rad/s, on "
+             f"{len(on)} joint(s) [N·m or N]: {listed}; `joint_friction = 0` in the annotations (or "
+             "load_robot(..., joint_friction=0)) drops it (docs/annotations.md).")
+
+
 def _build(urdf_path: Path, package_dirs: Sequence[str], spec: HydraulicsSpec, name: str | None, *,
            floating_base: bool = False) -> Robot:
     """The Robot of a URDF and its annotations; ``floating_base``: the URDF's root link hangs on a
     Pinocchio free-flyer joint named ``"root_joint"`` (q gains 7 entries, v 6)."""
     source = spec.source
     text = urdf_path.read_text(encoding="utf-8")
+    check_urdf_structure(text, str(urdf_path))   # clear messages before Pinocchio's raw exceptions
     try:
         # The free-flyer is Pinocchio's own root joint (name "root_joint"); nothing else changes in the tree.
         model = pin.buildModelFromXML(text, pin.JointModelFreeFlyer()) if floating_base else \
             pin.buildModelFromXML(text)
     except (RuntimeError, ValueError) as exc:
-        raise ModelError(f"{urdf_path}: Pinocchio could not build the model: {exc}") from None
+        found = yourdfpy_findings(text)
+        raise ModelError(f"{urdf_path}: Pinocchio could not build the model: {exc}"
+                         + (f" (yourdfpy: {'; '.join(found)})" if found else "")) from None
     check_model(model, str(urdf_path))
     q_nom = default_nominal(model)
     for joint, value in spec.nominal.items():
@@ -115,7 +194,7 @@ def _build(urdf_path: Path, package_dirs: Sequence[str], spec: HydraulicsSpec, n
         if not model.existJointName(joint):
             raise AnnotationError(f"{source}: nominal posture names unknown joint '{joint}'; joints: "
                                   f"{list(model.names)[1:]}.")
-        jid = model.getJointId(joint)
+        jid = resolve_joint(model, joint, what=f"{source}: nominal posture", error=AnnotationError)
         iq = model.idx_qs[jid]
         q_nom[iq:iq + model.nqs[jid]] = _nominal_block(model, jid, value, source)
     # A Pinocchio user expects the URDF's <dynamics damping> (model.damping) to be the joint damping;
@@ -141,22 +220,64 @@ def _build(urdf_path: Path, package_dirs: Sequence[str], spec: HydraulicsSpec, n
     for joint, value in spec.damping.items():
         if not model.existJointName(joint):
             raise AnnotationError(f"{source}: damping names unknown joint '{joint}'; joints: {list(model.names)[1:]}.")
-        jid = model.getJointId(joint)
+        jid = resolve_joint(model, joint, what=f"{source}: [damping]", error=AnnotationError)
         damping[model.idx_vs[jid]:model.idx_vs[jid] + max(model.joints[jid].nv, 1)] = value   # every DOF of it
-    if spec.end_effector is not None and not model.existFrame(spec.end_effector):
-        frames = sorted({f.name for f in model.frames})
-        raise AnnotationError(f"{source}: unknown end_effector frame '{spec.end_effector}'; frames: {frames}.")
+    if spec.end_effector is not None:   # by kind, body frame first (a link and a joint may share the name)
+        try:
+            resolve_frame(model, spec.end_effector, what=f"{source}: end_effector", error=AnnotationError)
+        except AnnotationError:
+            if ":" in spec.end_effector:   # "joint:NAME": resolve_frame's message names the kinds
+                raise
+            raise AnnotationError(f"{source}: unknown end_effector frame '{spec.end_effector}'; frames: "
+                                  f"{sorted({f.name for f in model.frames})}.") from None
+    model.friction[:] = _joint_friction(model, spec, source)
     check_mass_matrix(model, q_nom, str(urdf_path))
     for c in spec.cylinders:
         validate_cylinder_numbers(c, source)
     cylinders = tuple(resolve_cylinder(model, c, q_nom, source) for c in spec.cylinders)
     fluid = Fluid(spec.bulk_modulus, spec.supply_pressure, spec.tank_pressure, spec.bulk_modulus_slope,
                   spec.valve_regularization, **spec.circuit)
+    elements = () if spec.joint_friction_velocity is None or not np.any(model.friction > 0) else \
+        (JointFriction(velocity=spec.joint_friction_velocity),)
+    name = robot_name(spec, urdf_path, name, model.name)
+    _say_friction(name, model, spec)
     return Robot(
-        name=name or model.name or urdf_path.stem, model=own_model(model), cylinders=cylinders, fluid=fluid,
+        name=name, elements=elements, model=own_model(model), cylinders=cylinders, fluid=fluid,
         joint_damping=damping, q_nominal=q_nom, end_effector=spec.end_effector, urdf_path=urdf_path,
         urdf_text=text, package_dirs=tuple(package_dirs), source=source,
     )
+
+
+def _with_friction_arguments(spec: HydraulicsSpec, friction: Any, velocity: Any, key: str) -> HydraulicsSpec:
+    """``spec`` with load_robot's ``joint_friction`` / ``joint_friction_velocity`` arguments (checked as the
+    annotation keys are) in place of the annotations' own."""
+    where = f"load_robot({key!r})"
+    changes: dict[str, Any] = {}
+    if friction is not None:
+        if isinstance(friction, Mapping):
+            table = {}
+            for joint, value in friction.items():
+                f = parse_number(value, f"{where}: joint_friction", str(joint))
+                if f < 0:
+                    raise AnnotationError(f"{where}: joint_friction of joint '{joint}' must be >= 0 (N·m or N), "
+                                          f"got {f:g}.")
+                check_range(f, f"{where}: joint_friction", str(joint), limit="joint_friction")
+                table[str(joint)] = f
+            changes.update(joint_friction=None, friction=table)
+        else:
+            f = parse_number(friction, where, "joint_friction")
+            if f < 0:
+                raise AnnotationError(f"{where}: `joint_friction` must be >= 0 (N·m or N; 0 drops the URDF's "
+                                      f"<dynamics friction>), got {f:g}.")
+            check_range(f, where, "joint_friction")
+            changes.update(joint_friction=f, friction={})
+    if velocity is not None:
+        v = parse_number(velocity, where, "joint_friction_velocity")
+        if not v > 0:
+            raise AnnotationError(f"{where}: `joint_friction_velocity` must be > 0 (rad/s or m/s), got {v:g}.")
+        check_range(v, where, "joint_friction_velocity")
+        changes["joint_friction_velocity"] = v
+    return dataclasses.replace(spec, **changes) if changes else spec
 
 
 def _no_annotations(urdf_path: Path, shown: str, text: str) -> AnnotationError:
@@ -179,44 +300,9 @@ def _no_annotations(urdf_path: Path, shown: str, text: str) -> AnnotationError:
     )
 
 
-def load_robot(robot: str | os.PathLike, annotations: str | os.PathLike | None = None, *,
-               package_dirs: Sequence[str] = (), floating_base: bool | None = None) -> Robot:
-    """Load a hydraulic robot.
-
-    Parameters
-    ----------
-    robot : str or path
-        One of, in this order of lookup:
-
-        - a URDF file with ``<hydro:hydraulics>`` annotations, or a sidecar ``*.hydro.toml`` that
-          names its URDF (``urdf = "..."``);
-        - a bundled robot name (see ``hydropin robots``: ``paper_2dof``, ``ur5``, ``hyq`` …);
-        - ``"example-robot-data:<path>"`` (a file under example-robot-data's ``robots/`` folder,
-          e.g. ``"example-robot-data:panda_description/urdf/panda.urdf"``) or
-          ``"example-robot-data:<name>"``, or a bare example-robot-data name (``"panda"``,
-          ``"ur10"``, ``"z1"`` …; see :data:`ERD_NAMES`) that is not a bundled name. These URDFs
-          carry no cylinders: give ``annotations``.
-    annotations : str or path, optional
-        A sidecar TOML for a URDF that carries no (or other) annotations; it wins over the URDF's.
-    package_dirs : sequence of str
-        Extra folders for ``package://`` mesh lookup (viewer only).
-    floating_base : bool, optional
-        None (default): what the annotation says (``floating_base = true``, default false).
-        True: the URDF's root link hangs on a free-flyer joint ``"root_joint"`` (q gains
-        position + quaternion (x, y, z, w), 7 entries; v gains 6, linear then angular velocity in
-        the base frame); False: a fixed base even if the annotation says otherwise.
-
-    Returns
-    -------
-    Robot
-        Its ``origin`` records how it was found (saved with every trajectory, so that
-        ``hydropin replay`` finds the robot again); ``origin["floating_base"]`` is there when the
-        base floats or the keyword overrode the annotation (a reload passes it back).
-
-    Raises
-    ------
-    RobotNotFoundError, AnnotationError, ModelError
-    """
+def locate_robot(robot: str | os.PathLike) -> tuple[Path, str | None, str, str, list[str]]:
+    """Where :func:`load_robot` finds ``robot`` (nothing parsed): ``(file, bundled name or None, origin, shown,
+    example-robot-data folders)``; the file is a URDF or a sidecar ``.toml``. Raises RobotNotFoundError."""
     key = str(robot)
     path = Path(robot)
     name: str | None = None
@@ -247,7 +333,65 @@ def load_robot(robot: str | os.PathLike, annotations: str | os.PathLike | None =
                 "a sidecar .hydro.toml, one of the bundled names, or an example-robot-data name (panda, ur10, "
                 "z1, ...; needs `pip install 'hydropin[robots]'`)."
             )
-    sidecar: HydraulicsSpec | None = read_sidecar(annotations) if annotations is not None else None
+    return path, name, origin_robot, shown, erd_dirs
+
+
+def load_robot(robot: str | os.PathLike, annotations: str | os.PathLike | Mapping[str, Any] | None = None, *,
+               package_dirs: Sequence[str] = (), floating_base: bool | None = None,
+               joint_friction: float | Mapping[str, float] | None = None,
+               joint_friction_velocity: float | None = None) -> Robot:
+    """Load a hydraulic robot.
+
+    Parameters
+    ----------
+    robot : str or path
+        One of, in this order of lookup:
+
+        - a URDF file with ``<hydro:hydraulics>`` annotations, or a sidecar ``*.hydro.toml`` that
+          names its URDF (``urdf = "..."``);
+        - a bundled robot name (see ``hydropin robots``: ``paper_2dof``, ``ur5``, ``hyq`` …);
+        - ``"example-robot-data:<path>"`` (a file under example-robot-data's ``robots/`` folder,
+          e.g. ``"example-robot-data:panda_description/urdf/panda.urdf"``) or
+          ``"example-robot-data:<name>"``, or a bare example-robot-data name (``"panda"``,
+          ``"ur10"``, ``"z1"`` …; see :data:`ERD_NAMES`) that is not a bundled name. These URDFs
+          carry no cylinders: give ``annotations``.
+    annotations : str, path or dict, optional
+        A sidecar TOML for a URDF that carries no (or other) annotations; it wins over the URDF's. A dict
+        holds what the TOML file would: its ``[hydraulics]`` table (``{"version": 1, "bulk_modulus": ...,
+        "cylinder": [...]}``) or the whole document (``{"hydraulics": {...}}``).
+    package_dirs : sequence of str
+        Extra folders for ``package://`` mesh lookup (viewer only).
+    floating_base : bool, optional
+        None (default): what the annotation says (``floating_base = true``, default false).
+        True: the URDF's root link hangs on a free-flyer joint ``"root_joint"`` (q gains
+        position + quaternion (x, y, z, w), 7 entries; v gains 6, linear then angular velocity in
+        the base frame); False: a fixed base even if the annotation says otherwise.
+    joint_friction : float or dict, optional
+        The joint Coulomb friction F_c [N·m or N] of ``−F_c tanh(q̇/v_f)``: one number for every joint
+        (0 drops the URDF's ``<dynamics friction>``) or ``{joint: F_c}``; wins over the annotations'
+        ``joint_friction``. None (default): the annotations', else the URDF's.
+    joint_friction_velocity : float, optional
+        Its regularisation velocity v_f > 0 [rad/s or m/s] (default: the annotations', else
+        :data:`~hydropin.physics.plant.environment.DEFAULT_FRICTION_VELOCITY`).
+
+    Returns
+    -------
+    Robot
+        Named by :func:`robot_name` (one name whichever way it is loaded). Its ``origin`` records how it
+        was found (saved with every trajectory, so that
+        ``hydropin replay`` finds the robot again); ``origin["floating_base"]`` is there when the
+        base floats or the keyword overrode the annotation (a reload passes it back).
+
+    Raises
+    ------
+    RobotNotFoundError, AnnotationError, ModelError
+    """
+    key = str(robot)
+    path, name, origin_robot, shown, erd_dirs = locate_robot(robot)
+    sidecar: HydraulicsSpec | None = read_annotations(annotations) if annotations is not None else None
+    if sidecar is not None and isinstance(annotations, (str, os.PathLike)) \
+            and str(annotations).endswith(".hydro.toml"):   # the sidecar names the robot it annotates
+        name = Path(annotations).name[: -len(".hydro.toml")]
     if path.name.endswith(".toml"):
         if sidecar is not None:
             raise AnnotationError(
@@ -275,8 +419,9 @@ def load_robot(robot: str | os.PathLike, annotations: str | os.PathLike | None =
     spec = sidecar if sidecar is not None else inline
     if spec is None:
         raise _no_annotations(urdf_path, shown, text)
-    origin = {"robot": origin_robot,
-              "annotations": None if annotations is None else str(Path(annotations).resolve())}
+    spec = _with_friction_arguments(spec, joint_friction, joint_friction_velocity, key)
+    origin = {"robot": origin_robot, "annotations": str(Path(annotations).resolve())
+              if isinstance(annotations, (str, os.PathLike)) else None}
     if floating_base is not None and not isinstance(floating_base, (bool, np.bool_)):
         raise ModelError(f"load_robot({key!r}): `floating_base` must be True, False or None (the annotation's "
                          f"choice), got {floating_base!r} ({type(floating_base).__name__}).")

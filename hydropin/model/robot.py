@@ -37,6 +37,7 @@ from hydropin.model.ownership import check_model, own_model
 from hydropin.model.parts import Checked, Cylinder, CylinderParams, Fluid, owned_array
 from hydropin.model.statics import State
 from hydropin.model.validation import validate_robot
+from hydropin.physics.frames import resolve_frame
 from hydropin.physics.kinematics import checked_vector, cylinder_kinematics, nominal_placements
 from hydropin.physics.plant.base import Element, frame_anchor
 from hydropin.physics.plant.elements import controller_of, elements_of, input_size, n_element_states
@@ -121,7 +122,7 @@ class Robot:
             init(self, "params", checked.params)
             init(self, "circuit", circuit_of(self, self.effects) if checked.circuit is None else checked.circuit)
             init(self, "end_effector_id", base.end_effector_id if self.end_effector == base.end_effector else
-                 None if self.end_effector is None else self.model.getFrameId(self.end_effector))
+                 None if self.end_effector is None else self._end_effector_frame())
             return
         if checked is None:
             # Every robot -- loaded, replaced, built by hand -- passes the same checks (numbers only).
@@ -135,7 +136,11 @@ class Robot:
         init(self, "params", CylinderParams.from_cylinders(self.cylinders) if checked is None else checked.params)
         init(self, "circuit", circuit_of(self, self.effects) if checked is None or checked.circuit is None
              else checked.circuit)
-        init(self, "end_effector_id", None if self.end_effector is None else self.model.getFrameId(self.end_effector))
+        init(self, "end_effector_id", None if self.end_effector is None else self._end_effector_frame())
+
+    def _end_effector_frame(self) -> int:
+        # a link and a joint may share the name (Z1's gripperStator): resolved by kind, body frame first
+        return resolve_frame(self.model, self.end_effector, what=f"robot '{self.name}': end_effector")
 
     def __getstate__(self) -> dict:
         # What a worker process gets: refused if the model was edited in place (it would run other numbers).
@@ -270,7 +275,7 @@ class Robot:
             raise ModelError(f"with_payload: `inertia` must be a symmetric positive semi-definite (3, 3) matrix "
                              f"[kg·m²], got {inertia!r}.")
         jid, local = frame_anchor(self, frame, point, what="with_payload")
-        f = self.model.frames[self.model.getFrameId(frame)]
+        f = self.model.frames[resolve_frame(self.model, frame, what="with_payload")]
         R = np.asarray(f.placement.rotation)
         model = self.model.copy()
         model.inertias[jid] = model.inertias[jid] + pin.Inertia(float(mass), local, R @ I @ R.T)

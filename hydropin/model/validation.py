@@ -29,7 +29,7 @@ from hydropin.physics.schema import CIRCUIT_CYLINDER_NAMES, CIRCUIT_FLUID_NAMES
 
 __all__ = ["PRESSURE_MARGIN", "LIMIT_TOLERANCE", "SUPPLY_WARN_RANGE", "check_pressures", "validate_robot",
            "warn_suspicious", "check_model", "check_mass_matrix", "validate_cylinder_numbers", "check_mid_length",
-           "pressure_band", "pressures_accepted"]
+           "pressure_band", "pressures_accepted", "check_urdf_structure", "yourdfpy_findings"]
 
 
 def validate_cylinder_numbers(s: CylinderSpec | Any, where: str, *, points_only: bool = False) -> None:
@@ -310,3 +310,75 @@ def check_mass_matrix(model, q: np.ndarray, source: str) -> None:
         )
 
 
+
+
+def yourdfpy_findings(text: str) -> list[str]:
+    """yourdfpy's validation of a URDF text (``URDF.load(...).validate()``, meshes not loaded): its findings,
+    one string each; ``[]`` when it finds nothing or is not installed. Imported here, lazily: its import
+    (trimesh) costs seconds, so :func:`check_urdf_structure` calls it only once a defect is found."""
+    import io
+
+    try:
+        import yourdfpy
+    except ImportError:   # a dependency; without it the structural checks still run
+        return []
+    found: list[str] = []
+    try:
+        urdf = yourdfpy.URDF.load(io.StringIO(text), load_meshes=False, build_scene_graph=False,
+                                  load_collision_meshes=False, build_collision_scene_graph=False)
+        urdf.validate(lambda errors: found.extend(str(e) for e in errors) or not errors)
+    except Exception as exc:   # noqa: BLE001 -- yourdfpy's own parse errors are findings too
+        found.append(f"{type(exc).__name__}: {exc}")
+    return found
+
+
+def check_urdf_structure(text: str, source: str) -> None:
+    """Refuse a URDF whose tree Pinocchio would reject with a raw exception (or build wrongly), before it parses.
+
+    Every ``<joint>`` has a name, a type, one ``<parent link>`` and one ``<child link>`` naming links of the
+    file; link and joint names are unique; no link is the child of two joints; the tree has exactly one root
+    link; revolute and prismatic joints have a ``<limit>``. On a defect, yourdfpy's findings
+    (:func:`yourdfpy_findings`) are added to the :class:`ModelError`.
+    """
+    from lxml import etree
+
+    parser = etree.XMLParser(resolve_entities=False, no_network=True, huge_tree=False)
+    try:
+        root = etree.fromstring(text.encode("utf-8"), parser)
+    except etree.XMLSyntaxError as exc:
+        raise ModelError(f"{source}: not well-formed XML: {exc}.") from None
+    problems: list[str] = []
+    links = [el.get("name") for el in root.findall("link")]
+    joints = root.findall("joint")
+    for kind, names in (("link", links), ("joint", [j.get("name") for j in joints])):
+        if any(not n for n in names):
+            problems.append(f"a <{kind}> without a name")
+        dupes = sorted({n for n in names if n and names.count(n) > 1})
+        if dupes:
+            problems.append(f"{kind} name(s) used twice: {dupes}")
+    known, children = set(links), {}
+    for j in joints:
+        name = j.get("name") or "?"
+        if j.get("type") is None:
+            problems.append(f"joint '{name}' has no type")
+        for end in ("parent", "child"):
+            els = j.findall(end)
+            if len(els) != 1 or not els[0].get("link"):
+                problems.append(f"joint '{name}' needs exactly one <{end} link=\"...\"/>")
+            elif els[0].get("link") not in known:
+                problems.append(f"joint '{name}': {end} link '{els[0].get('link')}' is not a <link> of the file")
+            elif end == "child":
+                children.setdefault(els[0].get("link"), []).append(name)
+        if j.get("type") in ("revolute", "prismatic") and j.find("limit") is None:
+            problems.append(f"joint '{name}' ({j.get('type')}) has no <limit lower upper effort velocity>")
+    problems += [f"link '{link}' is the child of several joints {names}" for link, names in children.items()
+                 if len(names) > 1]
+    roots = [n for n in dict.fromkeys(links) if n and n not in children]
+    if links and len(roots) != 1:
+        problems.append(f"the tree needs one root link, found {len(roots)}: {roots[:8]} (connect them with joints)")
+    if not problems:
+        return
+    extra = yourdfpy_findings(text)
+    raise ModelError(f"{source}: this URDF is not a valid kinematic tree: " + "; ".join(problems) + "."
+                     + (f" yourdfpy: {'; '.join(extra)}." if extra else "")
+                     + " Fix the URDF (Pinocchio would refuse it or build another robot).")

@@ -21,6 +21,7 @@ from hydropin.cache import MODEL_CACHE, memo, model_memo
 from hydropin.errors import ModelError, StateError
 from hydropin.physics.configuration import check_configuration
 from hydropin.physics.cylinders import cylinder_geometry
+from hydropin.physics.frames import resolve_frame
 from hydropin.physics.xp import NUMPY
 
 __all__ = ["CylinderKinematics", "Kin", "PinocchioPoints", "FrozenPoints", "cylinder_kinematics", "cylinder_lengths",
@@ -270,10 +271,7 @@ def frame_id(robot, frame: str | None = None) -> int:
         if robot.end_effector_id is None:
             raise ModelError(f"robot '{robot.name}' has no end_effector; set `end_effector` in its annotations.")
         return robot.end_effector_id
-    if not robot.model.existFrame(frame):
-        names = sorted({f.name for f in robot.model.frames})
-        raise ModelError(f"robot '{robot.name}' has no frame '{frame}'; frames: {names}.")
-    return robot.model.getFrameId(frame)
+    return resolve_frame(robot.model, frame, what=f"robot '{robot.name}'")
 
 
 def point_jacobian_frame(robot, data, q: np.ndarray, frame: str | int | None = None, *,

@@ -185,8 +185,10 @@ def test_environment_errors_name_the_culprit():
 
 
 def test_urdf_joint_friction_in_both_engines(tmp_path):
-    """<dynamics friction="F"> becomes τ_f = −F tanh(q̇ / v_f) on that joint (v_f = 1e-3), in both engines."""
+    """<dynamics friction="F"> becomes τ_f = −F tanh(q̇ / v_f) on that joint (v_f the default), in both engines."""
     from test_floating_base import MIMIC_URDF
+
+    from hydropin.physics.plant.environment import DEFAULT_FRICTION_VELOCITY
 
     text = MIMIC_URDF.replace('<mimic joint="j1" multiplier="2.0" offset="0.0"/>', '<dynamics friction="5.0"/>')
     path = tmp_path / "fric.urdf"
@@ -201,7 +203,7 @@ def test_urdf_joint_friction_in_both_engines(tmp_path):
     for v2 in (0.0, 5e-4, -0.3):
         xx = x.copy()
         xx[3] = v2
-        tau = np.array([0.0, -5.0 * np.tanh(v2 / 1e-3)])
+        tau = np.array([0.0, -5.0 * np.tanh(v2 / DEFAULT_FRICTION_VELOCITY)])
         want = np.linalg.solve(M, tau)
         d_ref = ReferenceRHS(robot, "pressure", None)(0.0, xx)[2:4] - ReferenceRHS(free, "pressure", None)(0.0, xx)[2:4]
         d_c = kern.eval_rhs(xx, np.zeros(1), P)[2:4] - kern_f.eval_rhs(xx, np.zeros(1), Pf)[2:4]

@@ -31,6 +31,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from hydropin.errors import ModelError
+from hydropin.physics.frames import resolve_frame
 
 __all__ = ["Element", "Controller", "PlantContext", "frame_anchor"]
 
@@ -130,10 +131,7 @@ def frame_anchor(robot, frame, point=(0.0, 0.0, 0.0), *, what: str) -> tuple[int
     """(joint id, point in that joint's frame) of a point given in a named frame's coordinates [m]."""
     model = robot.model
     if isinstance(frame, str):
-        if not model.existFrame(frame):
-            names = sorted({f.name for f in model.frames})
-            raise ModelError(f"{what}: robot '{robot.name}' has no frame '{frame}'; frames: {names}.")
-        fid = model.getFrameId(frame)
+        fid = resolve_frame(model, frame, what=f"{what}: robot '{robot.name}'")
     else:
         raise ModelError(f"{what}: `frame` must be a frame name (str), got {frame!r}.")
     f = model.frames[fid]

@@ -36,6 +36,7 @@ from typing import Sequence
 import numpy as np
 
 from hydropin.errors import HydropinError, ModelError
+from hydropin.physics.frames import resolve_joint
 from hydropin.physics.hydraulics import clip_spool
 from hydropin.physics.plant.base import Controller, PlantContext
 from hydropin.physics.plant.targets import Target, constant
@@ -121,10 +122,7 @@ class _Loop(Controller):
                 names = self.joints
             sel = []
             for name in names:
-                if not isinstance(name, str) or not model.existJointName(name):
-                    raise ModelError(f"{what}: robot '{robot.name}' has no joint {name!r}; joints: "
-                                     f"{list(model.names)[1:]}.")
-                j = model.joints[model.getJointId(name)]
+                j = model.joints[resolve_joint(model, name, what=f"{what}: robot '{robot.name}'")]
                 if j.nq != 1 or j.nv != 1:
                     raise ModelError(f"{what}: joint '{name}' has nq = {j.nq}, nv = {j.nv}; joint-space control "
                                      "takes 1-DOF joints (control a continuous joint in cylinder space).")

@@ -19,6 +19,7 @@ import numpy as np
 
 from hydropin.cache import memo, model_memo
 from hydropin.errors import ModelError, StateError
+from hydropin.physics.frames import resolve_joint
 from hydropin.physics.plant.base import Element, PlantContext, frame_anchor
 
 __all__ = ["Spring", "Contact", "JointLimits", "JointFriction", "JointServo", "MimicCoupling", "urdf_mimics", "spring",
@@ -386,11 +387,7 @@ class JointServo(Element):
         model = robot.model
         self._iq, self._iv = [], []
         for name in self.joints:
-            if not isinstance(name, str) or not model.existJointName(name) or model.getJointId(name) == 0:
-                # "universe" is Pinocchio's name of the world, not a joint
-                raise ModelError(f"joint servo: robot '{robot.name}' has no joint {name!r}; joints: "
-                                 f"{list(model.names)[1:]}.")
-            j = model.joints[model.getJointId(name)]
+            j = model.joints[resolve_joint(model, name, what=f"joint servo: robot '{robot.name}'")]
             if j.nq != 1 or j.nv != 1:
                 raise ModelError(f"joint servo: joint '{name}' has nq = {j.nq}, nv = {j.nv}; it takes 1-DOF joints.")
             self._iq.append(int(j.idx_q))
@@ -426,13 +423,21 @@ def joint_servo(joints: Sequence[str], kp, kd=0.0, **options: Any) -> JointServo
     return JointServo(joints, kp, kd, **options)
 
 
+#: Default regularisation velocity v_f [rad/s or m/s] of the joint friction: below it the friction acts as a
+#: viscous damper of slope F_c / v_f. The URDF's ``<dynamics friction>`` of a small arm (1 to 2 N·m on links of
+#: 1e-3 kg·m²) at 1e-3 rad/s makes time constants of microseconds (an explicit integrator crawls); at 0.05 rad/s
+#: (3 °/s) the friction is still full above a few degrees per second. See docs/annotations.md.
+DEFAULT_FRICTION_VELOCITY = 0.05
+
+
 class JointFriction(Element):
     """Coulomb joint friction ``τ_f = −F_c tanh(q̇ / v_f)`` [N·m or N], from the URDF's
-    ``<dynamics friction>`` (Pinocchio's ``model.friction``) unless given."""
+    ``<dynamics friction>`` (Pinocchio's ``model.friction``, as the annotations' ``joint_friction`` left it)
+    unless given; ``velocity`` v_f default :data:`DEFAULT_FRICTION_VELOCITY`."""
 
     kind = "joint_friction"
 
-    def __init__(self, friction=None, *, velocity: float = 1e-3) -> None:
+    def __init__(self, friction=None, *, velocity: float = DEFAULT_FRICTION_VELOCITY) -> None:
         self.friction = None if friction is None else np.asarray(friction, dtype=float)
         self.velocity = _positive_number(velocity, "velocity", "joint friction", allow_zero=False)
 
