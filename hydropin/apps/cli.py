@@ -170,22 +170,16 @@ def _cmd_simulate(args) -> int:
         except SimulationError as exc:
             raise UsageError(f"--input {args.input!r}: {exc} "
                              f"Cylinders of '{robot.name}': {robot.cylinder_names}.") from None
+    # The API's rest state: what the cylinders cannot balance is reported (a warning) as the residual.
     try:
         x0 = robot.rest_state()
-    except StateError as refused:
+    except StateError as refused:   # a load the cylinders cannot hold: start from it anyway, and say so
         try:
             x0 = robot.rest_state(strict=False)
-            if "cannot hold the static load" in str(refused):   # enough cylinders, too little supply
-                _note(args, f"note: {refused} Starting from these pressures (the load will sink).")
-            else:
-                _note(args, f"note: the {robot.m} cylinders of '{robot.name}' cannot balance gravity on all "
-                            f"{robot.nv} joints; starting from the least-squares balance (unactuated joints will "
-                            "move).")
+            _note(args, f"note: {refused} Starting from these pressures (the load will sink).")
         except StateError as exc:   # the least-squares forces need impossible pressures
             x0 = robot.rest_state(balance=False)
-            _note(args, f"note: the {robot.m} cylinders of '{robot.name}' cannot balance gravity on all {robot.nv} "
-                        f"joints ({exc}); starting with zero cylinder force (the least-squares balance would need "
-                        "impossible pressures), so the arm falls under gravity.")
+            _note(args, f"note: {exc} Starting with zero cylinder force, so the arm falls under gravity.")
     t_eval = np.linspace(0.0, args.duration, args.samples) if args.samples else None
     start = time.perf_counter()
     auto = {"accuracy": args.accuracy} if args.method == "auto" and args.accuracy is not None else {}

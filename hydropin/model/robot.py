@@ -484,7 +484,7 @@ class Robot:
         return statics.state(self, q, v, p_cap, p_head, spool=spool, spool_rate=spool_rate, p_supply=p_supply)
 
     def rest_state(self, q: Any = None, *, balance: bool = True, external_force: Any = None,
-                   strict: bool = True) -> State:
+                   strict: bool | None = None) -> State:
         """Gravity-balanced state at rest (physics.md §8; :func:`hydropin.model.statics.rest_state`):
         cylinder forces solve ``Gᵀ f = g(q) − J_eᵀ d``, each cylinder's pressures split so that
         ``p+ + p− = ps + pt``; ``balance=False``: zero net cylinder forces.
@@ -497,15 +497,15 @@ class Robot:
             Balance gravity (and ``external_force``) or start with zero cylinder force.
         external_force : (3,) array [N], optional
             World-frame force at the end-effector frame to balance as well.
-        strict : bool
-            Raise if the cylinders cannot balance the load exactly, or only with a chamber pressure
-            outside [tank, supply]; ``False``: the least-squares forces and such pressures as they are.
+        strict : bool or None
+            None: joints no cylinder spans keep their load as ``State.residual`` (warned once); the
+            cylinders' own joints must balance within [tank, supply]. ``True``: every loaded joint
+            balanced by cylinders; ``False``: the least-squares forces and pressures as they are.
 
         Raises
         ------
         StateError
-            ``strict=True`` and the load cannot be balanced, or needs a chamber pressure outside
-            [tank, supply], naming the cylinder, the pressure, the interval and the fix.
+            A load refused as ``strict`` says, naming the cylinder or joints, the numbers and the fix.
         """
         return statics.rest_state(self, q, balance=balance, external_force=external_force, strict=strict)
 

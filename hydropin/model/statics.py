@@ -15,8 +15,9 @@ from typing import Any, Sequence
 import numpy as np
 import pinocchio as pin
 
-from hydropin.cache import ROBOT_CACHE, memo
+from hydropin.cache import ROBOT_CACHE, memo, model_memo
 from hydropin.errors import StateError
+from hydropin.errors import warn as _warn
 from hydropin.model.validation import check_pressures, pressures_accepted
 from hydropin.physics.configuration import check_configuration, held_velocity_rows
 from hydropin.physics.kinematics import (
@@ -32,7 +33,11 @@ from hydropin.physics.plant.elements import n_element_states
 from hydropin.physics.representations import get_representation
 from hydropin.physics.xp import NUMPY
 
-__all__ = ["State", "state", "rest_state", "rest_states", "rest_pressures", "kept_rest_state"]
+__all__ = ["State", "state", "rest_state", "rest_states", "rest_pressures", "kept_rest_state",
+           "RESIDUAL_TOLERANCE"]
+
+#: Relative size (to max(1, |load|)) of a joint load [N·m or N] below which a rest state counts as balanced.
+RESIDUAL_TOLERANCE = 1e-9
 
 
 @dataclass(frozen=True)
@@ -53,6 +58,10 @@ class State:
     spool: np.ndarray | None = None       # (m,) spool positions [m]; None: centred (0)
     spool_rate: np.ndarray | None = None  # (m,) spool velocities [m/s]; None: 0
     p_supply: float | None = None         # supply pressure [Pa] (pump supply); None: the nominal supply_pressure
+    #: (nv,) joint load [N·m or N] the cylinders do not carry at rest (:func:`rest_state`): gravity (and the
+    #: external force) minus the cylinders' least-squares balance, nonzero on joints the cylinders cannot hold
+    #: (a joint servo with this feed-forward holds them); None: not a balanced rest state.
+    residual: np.ndarray | None = None
 
     def vector(self, robot, representation: str = "pressure") -> np.ndarray:
         """State vector ``[q, v, h1, h2, circuit states, element states]`` of the given representation, shape
@@ -77,7 +86,8 @@ class State:
         """A State with copies of the arrays (a kept state handed out is changed by nobody else)."""
         return State(self.q.copy(), self.v.copy(), self.p_cap.copy(), self.p_head.copy(),
                      None if self.spool is None else self.spool.copy(),
-                     None if self.spool_rate is None else self.spool_rate.copy(), self.p_supply)
+                     None if self.spool_rate is None else self.spool_rate.copy(), self.p_supply,
+                     None if self.residual is None else self.residual.copy())
 
 
 # ----------------------------------------------------------------------------- checked states
@@ -144,19 +154,28 @@ def _stroke_error(robot, q: np.ndarray, x: np.ndarray) -> StateError | None:
 
 # ----------------------------------------------------------------------------- rest states
 def rest_state(robot, q: Any = None, *, balance: bool = True, external_force: Any = None,
-               strict: bool = True) -> State:
+               strict: bool | None = None) -> State:
     """Gravity-balanced state of ``robot`` at rest (physics.md §8).
 
-    Cylinder forces solve ``Gᵀ f = g(q) − J_eᵀ d`` and each cylinder's pressures are split so
-    that ``p+ + p− = ps + pt``. With ``balance=False`` the net cylinder forces are zero instead
-    (the start of the paper's Fig. 3).
+    Cylinder forces solve ``Gᵀ f = g(q) − J_eᵀ d`` in the least-squares sense and each cylinder's
+    pressures are split so that ``p+ + p− = ps + pt``. With ``balance=False`` the net cylinder forces
+    are zero instead (the start of the paper's Fig. 3).
+
+    The cylinders balance what they can (the least-squares forces); the load they cannot carry — on
+    joints no cylinder spans (a wrist, a gripper, electric joints), or on more joints than there are
+    cylinders spanning them — is the **residual**, ``State.residual`` (nv,) [N·m or N]: nothing in the
+    rest state holds it, so from this state those joints sink
+    unless something else holds them (a joint servo, :func:`hydropin.environment.joint_servo`, with
+    ``feedforward = residual`` on them holds them exactly). A residual on joints without a servo of
+    the robot is reported once per robot model by a :class:`~hydropin.errors.HydropinWarning` naming
+    the joints and the torques.
 
     A floating base (``floating_base = true``) is held: the cylinders act between the robot's
     own bodies and cannot carry its weight, so only the joint rows of ``v`` after the base's six
     (:func:`hydropin.physics.configuration.held_velocity_rows`) are balanced, with the base where ``q``
     puts it — the gravity torques of a fixed-base robot at the same joint angles. The base's
     six rows (weight, wrench about the base) are left to ground contacts or a fixture, which
-    hydropin does not model; ``v`` is zero, the base included.
+    hydropin does not model (their residual is 0); ``v`` is zero, the base included.
 
     Parameters
     ----------
@@ -168,30 +187,32 @@ def rest_state(robot, q: Any = None, *, balance: bool = True, external_force: An
         Balance gravity (and ``external_force``) or start with zero cylinder force.
     external_force : (3,) array [N], optional
         World-frame force at the end-effector frame to balance as well.
-    strict : bool
-        Raise if the cylinders cannot balance the load exactly (fewer cylinders than loaded
-        joints), or only with a chamber pressure outside [tank, supply] (a load the cylinders
-        cannot hold at this supply). With ``False`` the least-squares forces are used and such
-        pressures are returned as they are (within :func:`~hydropin.model.validation.check_pressures`'
-        wider margin): :func:`state` starts from them, and a simulation from them shows the
-        load sinking or the cylinders pushing at the supply's limit.
+    strict : bool or None
+        None (the default): the residual is accepted and reported; refused are a residual left by
+        degenerate cylinders (a zero moment arm, or two cylinders with parallel moment arms: the
+        moment-arm matrix of lower rank than ``min(m, joints)``) and a chamber pressure outside
+        [tank, supply] (a load the cylinders cannot hold at this supply). ``True``: any residual is
+        refused as well (every loaded joint balanced by cylinders). ``False``: nothing of this is
+        refused: the
+        least-squares forces and such pressures as they are (within
+        :func:`~hydropin.model.validation.check_pressures`' wider margin); a simulation from them
+        shows the load sinking or the cylinders pushing at the supply's limit.
 
     Returns
     -------
     State
-        Arrays of its own (a kept rest state is copied).
+        Arrays of its own (a kept rest state is copied), ``residual`` set.
 
     Raises
     ------
     StateError
-        ``strict=True`` and the load cannot be balanced, or needs a chamber pressure outside
-        [tank, supply], naming the cylinder, the pressure, the interval and the fix.
+        A load refused as ``strict`` says, naming the cylinder or joints, the numbers and the fix.
     """
     q = robot.q_nominal.copy() if q is None else checked_vector(q, robot.nq, "q", StateError)
     check_configuration(robot.model, q, where=f"robot '{robot.name}'")
     d = checked_vector(external_force, 3, "external_force", StateError) if balance and external_force is not None \
         else None
-    balance, strict = bool(balance), bool(strict)
+    balance, strict = bool(balance), _strictness(strict, robot)
     if q.tobytes() != robot.q_nominal.tobytes():
         return _raised(_rest_at(robot, q, balance, d, strict))
     if d is None:
@@ -202,7 +223,7 @@ def rest_state(robot, q: Any = None, *, balance: bool = True, external_force: An
                 lambda: _read_only(_raised(_rest_at(robot, q, balance, d, strict)))).copy()
 
 
-def rest_states(robots: Sequence[Any], *, balance: bool = True, strict: bool = True) -> list:
+def rest_states(robots: Sequence[Any], *, balance: bool = True, strict: bool | None = None) -> list:
     """The rest states of a population of designs at their nominal postures without an external force.
 
     Parameters
@@ -218,54 +239,70 @@ def rest_states(robots: Sequence[Any], *, balance: bool = True, strict: bool = T
         Per design, what ``rest_state(robot, balance=balance, strict=strict)`` returns (kept per design:
         read-only, copy before changing) or the error it raises, with the same numbers and messages.
     """
-    kept, p_cap, p_head, errors = _nominal_rest(robots, bool(balance), bool(strict))
-    key = _rest_key(bool(balance), None, bool(strict))
+    strict = _strictness(strict, robots[0]) if len(robots) else None
+    kept, p_cap, p_head, errors, resid = _nominal_rest(robots, bool(balance), strict)
+    key = _rest_key(bool(balance), None, strict)
     out: list = []
-    for r, s, error, pc, ph in zip(robots, kept, errors, p_cap, p_head):
+    for r, s, error, pc, ph, res in zip(robots, kept, errors, p_cap, p_head, resid):
         if s is None and error is None:
-            s = _read_only(State(r.q_nominal.copy(), np.zeros(r.nv), pc.copy(), ph.copy()))
+            s = _read_only(State(r.q_nominal.copy(), np.zeros(r.nv), pc.copy(), ph.copy(),
+                                     residual=None if res is None else res.copy()))
             ROBOT_CACHE.put(r, key, s)
         out.append(s if error is None else error)
     return out
 
 
-def rest_pressures(robots: Sequence[Any], *, balance: bool = True, strict: bool = True
+def rest_pressures(robots: Sequence[Any], *, balance: bool = True, strict: bool | None = None
                    ) -> tuple[np.ndarray, np.ndarray, list]:
     """The chamber pressures of :func:`rest_states` as arrays: ``(p_cap, p_head, errors)``, (B, m) [Pa] each
     and one error (or None) per design (its row then holds no rest state); the kept rest states' rows are
     theirs, the others are not kept."""
-    _, p_cap, p_head, errors = _nominal_rest(robots, bool(balance), bool(strict))
+    strict = _strictness(strict, robots[0]) if len(robots) else None
+    _, p_cap, p_head, errors, _ = _nominal_rest(robots, bool(balance), strict)
     return p_cap, p_head, errors
 
 
-def _nominal_rest(robots: Sequence[Any], balance: bool, strict: bool) -> tuple[list, np.ndarray, np.ndarray, list]:
-    """(kept states or None, p_cap, p_head, errors) of the rest states at the designs' nominal postures."""
+def _strictness(strict: bool | None, robot) -> bool | None:
+    """``strict`` as a key: None is True on a robot with a cylinder per balanced joint (the same results: a
+    residual there is left by degenerate cylinders alone), so that the two share their kept states."""
+    if strict is None:
+        rows = held_velocity_rows(robot.model)
+        return True if robot.m >= len(range(robot.nv)[rows]) else None
+    return bool(strict)
+
+
+def _nominal_rest(robots: Sequence[Any], balance: bool, strict: bool | None
+                  ) -> tuple[list, np.ndarray, np.ndarray, list, np.ndarray]:
+    """(kept states or None, p_cap, p_head, errors, residuals (B, nv)) of the rest states at the designs'
+    nominal postures."""
     kept = [kept_rest_state(r, balance=balance, strict=strict) for r in robots]
     todo = [k for k, s in enumerate(kept) if s is None]
     if len(todo) == len(robots):
-        p_cap, p_head, errors = _balanced(robots, None, [nominal_kinematics(r) for r in robots],
-                                          _gravity_loads(robots) if balance else [None] * len(robots), strict)
-        return kept, p_cap, p_head, errors
+        p_cap, p_head, errors, resid = _balanced(robots, None, [nominal_kinematics(r) for r in robots],
+                                                 _gravity_loads(robots) if balance else [None] * len(robots), strict)
+        return kept, p_cap, p_head, errors, resid
     m = robots[0].m
     p_cap, p_head = np.empty((len(robots), m)), np.empty((len(robots), m))
+    resid: list = [None] * len(robots)
     errors: list = [None] * len(robots)
     for k, s in enumerate(kept):
         if s is not None:
             p_cap[k], p_head[k] = s.p_cap, s.p_head
+            resid[k] = s.residual
     if todo:
         made = [robots[k] for k in todo]
-        pc, ph, errs = _balanced(made, None, [nominal_kinematics(r) for r in made],
-                                 _gravity_loads(made) if balance else [None] * len(made), strict)
+        pc, ph, errs, res = _balanced(made, None, [nominal_kinematics(r) for r in made],
+                                      _gravity_loads(made) if balance else [None] * len(made), strict)
         p_cap[todo], p_head[todo] = pc, ph
-        for k, error in zip(todo, errs):
-            errors[k] = error
-    return kept, p_cap, p_head, errors
+        for k, error, r_k in zip(todo, errs, res):
+            errors[k], resid[k] = error, r_k
+    return kept, p_cap, p_head, errors, resid
 
 
-def kept_rest_state(robot, *, balance: bool = True, strict: bool = True) -> State | None:
+def kept_rest_state(robot, *, balance: bool = True, strict: bool | None = None) -> State | None:
     """The rest state at ``q_nominal`` without an external force that :func:`rest_state` or :func:`rest_states`
     has made for ``robot`` and keeps (read-only: copy before changing), else None."""
-    return ROBOT_CACHE.peek(robot, _rest_key(bool(balance), None, bool(strict)))
+    return ROBOT_CACHE.peek(robot, _rest_key(bool(balance), None, _strictness(strict, robot)))
 
 
 def _gravity_loads(robots: Sequence[Any]) -> list:
@@ -278,14 +315,15 @@ def _gravity_loads(robots: Sequence[Any]) -> list:
     return out
 
 
-def _rest_key(balance: bool, d: np.ndarray | None, strict: bool) -> tuple:
+def _rest_key(balance: bool, d: np.ndarray | None, strict: bool | None) -> tuple:
     return ("rest_state", balance, None if d is None else d.tobytes(), strict)
 
 
 def _read_only(s: State) -> State:
     """``s`` with read-only arrays (a kept state is shared)."""
-    for a in (s.q, s.v, s.p_cap, s.p_head):
-        a.flags.writeable = False
+    for a in (s.q, s.v, s.p_cap, s.p_head, s.residual):
+        if a is not None:
+            a.flags.writeable = False
     return s
 
 
@@ -295,7 +333,7 @@ def _raised(result):
     return result
 
 
-def _rest_at(robot, q: np.ndarray, balance: bool, d: np.ndarray | None, strict: bool):
+def _rest_at(robot, q: np.ndarray, balance: bool, d: np.ndarray | None, strict: bool | None):
     """The rest state (or its error) at a checked posture ``q`` with the checked force ``d`` [N] or None."""
     nominal = q.tobytes() == robot.q_nominal.tobytes()
     data = None if nominal and d is None else scratch_data(robot)   # read at once below, by this thread alone
@@ -308,26 +346,30 @@ def _rest_at(robot, q: np.ndarray, balance: bool, d: np.ndarray | None, strict: 
             load = pin.computeGeneralizedGravity(robot.model, data, q).copy()
         if d is not None:
             load -= point_jacobian_frame(robot, data, q).T @ d
-    p_cap, p_head, (error,) = _balanced([robot], q, [kin], [load], strict)
-    return error if error is not None else State(q, np.zeros(robot.nv), p_cap[0].copy(), p_head[0].copy())
+    p_cap, p_head, (error,), resid = _balanced([robot], q, [kin], [load], strict)
+    return error if error is not None else State(q, np.zeros(robot.nv), p_cap[0].copy(), p_head[0].copy(),
+                                                 residual=None if resid[0] is None else resid[0].copy())
 
 
 def _balanced(robots: Sequence[Any], q: np.ndarray | None, kins: Sequence[Any], loads: Sequence[Any],
-              strict: bool) -> tuple[np.ndarray, np.ndarray, list]:
-    """Rest pressures ``(p_cap, p_head, errors)`` ((B, m) [Pa] each, and one error or None per design) of
-    designs at one posture each: ``q``, or each design's q_nominal (None).
+              strict: bool | None) -> tuple[np.ndarray, np.ndarray, list, list]:
+    """Rest pressures ``(p_cap, p_head, errors, residuals)`` ((B, m) [Pa] each, one error or None and one
+    residual (nv,) [N·m or N] or None per design) of designs at one posture each: ``q``, or each design's
+    q_nominal (None).
 
     ``kins``: their cylinder kinematics there; ``loads``: the joint loads (nv,) [N·m or N] to balance (None:
-    zero cylinder force). The least-squares balance per design; the pressures and the checks of
+    zero cylinder force, no residual). The least-squares balance per design; the pressures and the checks of
     :func:`state` on (B, m) arrays, elementwise the numbers of one design alone; a design a check
     refuses gets the error its own call raises.
     """
     B = len(robots)
     if not B:
-        return np.zeros((0, 0)), np.zeros((0, 0)), []
+        return np.zeros((0, 0)), np.zeros((0, 0)), [], []
     m = robots[0].m
     F = np.zeros((B, m))
     errors: list = [None] * B
+    residuals: list = [None] * B
+    unheld: dict = {}   # joint names -> (robot, largest residual per joint), for one warning
     model = rows = None
     for b, (r, kin, load) in enumerate(zip(robots, kins, loads)):
         if load is None:
@@ -335,21 +377,40 @@ def _balanced(robots: Sequence[Any], q: np.ndarray | None, kins: Sequence[Any], 
         if r.model is not model:
             # A floating base is held (its 6 rows are carried by contacts or a fixture, not by cylinders)
             model, rows = r.model, held_velocity_rows(r.model)
-        GT, load = kin.G.T[rows], load[rows]
+        GT, held = kin.G.T[rows], load[rows]
         try:
-            f, *_ = np.linalg.lstsq(GT, load, rcond=None)
+            f, _, rank, _ = np.linalg.lstsq(GT, held, rcond=None)
         except np.linalg.LinAlgError as exc:
             errors[b] = exc
             continue
-        resid = euclidean_norm(GT @ f - load)
-        if strict and resid > 1e-9 * max(1.0, euclidean_norm(load)):
+        res = np.zeros(r.nv)
+        res[rows] = held - GT @ f
+        residuals[b] = res
+        tol = RESIDUAL_TOLERANCE * max(1.0, euclidean_norm(held))
+        off = np.abs(res) > tol
+        # Degenerate: a cylinder whose force reaches no joint (a zero moment arm) or two that push alike; the
+        # balance then leaves a load on joints the cylinders were meant to carry.
+        degenerate = rank < min(GT.shape)
+        if off.any() and (strict or (strict is None and degenerate)):
+            why = "a zero moment arm, or cylinders with parallel moment arms" if degenerate else \
+                "joints without a cylinder"
             errors[b] = StateError(
                 f"robot '{r.name}': the cylinders cannot balance the static load at q = "
-                f"{np.round(_posture(r, q), 6).tolist()} (residual torque {resid:.3g} N·m on joints without a "
-                "cylinder, or a zero moment arm). "
+                f"{np.round(_posture(r, q), 6).tolist()} (residual torque {euclidean_norm(res):.3g} N·m, "
+                f"largest on joint '{_row_joint(r, int(np.argmax(np.abs(res))))}': {why}). "
                 "Use rest_state(..., strict=False) for the least-squares balance, or give pressures with state()."
             )
+        elif off.any():
+            hold = off & ~_servo_rows(r)
+            names = tuple(_row_joint(r, int(i)) for i in np.flatnonzero(hold))
+            if names:
+                _, worst = unheld.get(names, (r, {}))   # one topology per call: the names say which rows
+                for i, n in zip(np.flatnonzero(hold), names):
+                    worst[n] = max(worst.get(n, 0.0), abs(float(res[i])))
+                unheld[names] = (r, worst)
         F[b] = f
+    for names, (r, worst) in unheld.items():
+        _warn_residual(r, names, worst)
     # The designs' numbers as (B, m) / (B, 1) arrays, or one row / one number they all share (it broadcasts:
     # elementwise the same operations).
     cap, head, stroke = _rows(robots, "cap_area", m), _rows(robots, "head_area", m), _rows(robots, "stroke", m)
@@ -373,13 +434,51 @@ def _balanced(robots: Sequence[Any], q: np.ndarray | None, kins: Sequence[Any], 
         accepted = np.array([(pressures_accepted(r.fluid, a) & pressures_accepted(r.fluid, b)).all()
                              for r, a, b in zip(robots, p_cap, p_head)])
     for b, (r, kin) in enumerate(zip(robots, kins)):
-        if errors[b] is None and strict and loads[b] is not None and outside[b]:
+        if errors[b] is None and strict is not False and loads[b] is not None and outside[b]:
             errors[b] = _hold_error(r, _posture(r, q), F[b], p_cap[b], total if shared_fluid else float(total[b, 0]))
         if errors[b] is None and stroke_out[b]:
             errors[b] = _stroke_error(r, _posture(r, q), kin.x)
         if errors[b] is None and not accepted[b]:
             errors[b] = _pressure_error(r, p_cap[b], p_head[b])
-    return p_cap, p_head, errors
+    return p_cap, p_head, errors, residuals
+
+
+def _servo_rows(robot) -> np.ndarray:
+    """(nv,) bool: the velocity entries a joint servo element of ``robot`` holds."""
+    out = np.zeros(robot.nv, dtype=bool)
+    model = robot.model
+    for e in getattr(robot, "elements", ()):
+        if getattr(e, "kind", None) == "joint_servo":
+            for name in e.joints:
+                if isinstance(name, str) and model.existJointName(name):
+                    jm = model.joints[model.getJointId(name)]
+                    out[jm.idx_v:jm.idx_v + jm.nv] = True
+    return out
+
+
+def _row_joint(robot, i: int) -> str:
+    """The name of the joint owning velocity entry ``i``."""
+    model = robot.model
+    for j in range(1, model.njoints):
+        jm = model.joints[j]
+        if jm.idx_v <= i < jm.idx_v + jm.nv:
+            return str(model.names[j])
+    return f"v[{i}]"
+
+
+def _warn_residual(robot, names: tuple, worst: dict) -> None:
+    """The one warning (per model and joint set) of a rest state that leaves a load on joints nothing holds."""
+    def issue():
+        loads = ", ".join(f"'{n}' {worst[n]:.3g}" for n in names)
+        _warn(f"robot '{robot.name}': the cylinders cannot balance the static load on joint"
+              f"{'s' if len(names) > 1 else ''} {loads} N·m or N (no cylinder, or fewer cylinders than joints): the "
+              "rest state leaves it to them (State.residual), held by nothing, so they sink from rest. Hold them "
+              "with a joint servo "
+              f"(hp.environment.joint_servo({list(names)}, kp=..., feedforward=state.residual[those joints])), "
+              "or refuse such robots with rest_state(..., strict=True).")
+        return True
+
+    model_memo(robot, ("rest_residual_warned", names), issue)
 
 
 def _rows(robots: Sequence[Any], name: str, m: int) -> np.ndarray:

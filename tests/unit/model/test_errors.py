@@ -362,12 +362,13 @@ def test_external_force_needs_an_end_effector(tmp_path):
 
 
 def test_rest_state_that_cannot_balance(tmp_path, paper):
-    """paper_2dof with one cylinder only: joint 2 carries gravity no cylinder can take."""
+    """paper_2dof with one cylinder only: joint 2 carries gravity no cylinder can take (refused when strict; the
+    default holds it as the reported residual, tests/unit/model/test_rest_residual.py)."""
     text = (paper.urdf_text.split("<hydro:cylinder name=\"cyl2\"")[0] + "</hydro:hydraulics>\n</robot>\n")
     robot = hp.load_robot(write(tmp_path, text, "one_cyl.urdf"))
     with pytest.raises(errors.StateError, match=r"the cylinders cannot balance the static load.*rest_state\(\.\.\., "
                                                 r"strict=False\)"):
-        robot.rest_state()
+        robot.rest_state(strict=True)
     robot.rest_state(strict=False)
 
 
@@ -534,13 +535,14 @@ def test_reference_engine_reports_a_piston_leaving_its_stroke(paper_no_stops, me
 
 
 def test_state_defaults_work_on_robots_with_undriven_joints():
-    """ur5 has 2 cylinders on 6 joints: rest_state() refuses an exact balance, state() uses least squares."""
+    """ur5 has 2 cylinders on 6 joints: rest_state(strict=True) refuses an exact balance, state() uses least
+    squares (as the default rest_state() does)."""
     from conftest import HAVE_ERD
 
     if not HAVE_ERD:
         pytest.skip("example-robot-data is not installed")
     ur5 = hp.load_robot("ur5")
     with pytest.raises(errors.StateError, match=r"cannot balance the static load.*strict=False"):
-        ur5.rest_state()
+        ur5.rest_state(strict=True)
     st = ur5.state()
     np.testing.assert_allclose(st.p_cap, ur5.rest_state(strict=False).p_cap)

@@ -200,7 +200,7 @@ def test_hyq_floating_matches_fixed_base(hyq_floating, hyq):
 def test_hyq_floating_rest_state_holds_the_base(hyq_floating, hyq):
     # the haa joints carry no cylinder (as on hyq): only the least-squares balance exists
     with pytest.raises(errors.StateError, match="cannot balance the static load"):
-        hyq_floating.rest_state()
+        hyq_floating.rest_state(strict=True)
     rest = hyq_floating.rest_state(strict=False)
     assert rest.q.shape == (19,) and rest.v.shape == (18,) and not rest.v.any()
     np.testing.assert_allclose(rest.p_cap, hyq.rest_state(strict=False).p_cap, rtol=1e-9)
