@@ -19,7 +19,7 @@ import numpy as np
 import hydropin as hp
 from hydropin import __version__
 from hydropin.apps.cli_support import HelpFormatter as _HelpFormatter
-from hydropin.apps.cli_support import UsageError, run_main
+from hydropin.apps.cli_support import UsageError, positive_float, run_main
 from hydropin.apps.cli_support import add_verbosity_to as _add_verbosity_to
 from hydropin.apps.cli_support import verbosity as _verbosity
 from hydropin.apps.design_cli import (
@@ -262,13 +262,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--annotations", metavar="TOML", help="sidecar .hydro.toml for a URDF without annotations")
     p.add_argument("--representation", default="pressure", choices=sorted(REPRESENTATIONS), help="state form")
     p.add_argument("--input", metavar="SPEC", help="valve input; see above (default: zero, valves closed)")
-    p.add_argument("--duration", type=float, default=1.0, help="simulated time [s]")
+    p.add_argument("--duration", type=positive_float, default=1.0, help="simulated time [s]")
     p.add_argument("--method", default="auto", choices=("auto",) + SCIPY_METHODS + FIXED_STEP_METHODS + ("ROS23",),
                    help="integrator; auto picks RK4 or ROS23 and its step or tolerance for --accuracy "
                         "(ROS23: compiled engine only)")
-    p.add_argument("--accuracy", type=float, help="with --method auto: target max joint error [rad]; 1e-6 if not given")
-    p.add_argument("--rtol", type=float, default=1e-8, help="relative tolerance of adaptive methods (not auto)")
-    p.add_argument("--dt", type=float, help="step of RK4/ABM4 [s] (default 1e-5)")
+    p.add_argument("--accuracy", type=positive_float,
+                   help="with --method auto: target max joint error [rad]; 1e-6 if not given")
+    p.add_argument("--rtol", type=positive_float, default=1e-8,
+                   help="relative tolerance of adaptive methods (not auto)")
+    p.add_argument("--dt", type=positive_float, help="step of RK4/ABM4 [s] (default 1e-5)")
     p.add_argument("--samples", type=_non_negative_int, default=1001, help="output samples (0: every solver step)")
     p.add_argument("--engine", default="auto", choices=["auto", "reference", "compiled"],
                    help="auto: compiled when casadi is installed and the run can be compiled, else reference; "
@@ -283,7 +285,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--engine", default="auto", choices=["auto", "reference", "compiled"],
                    help="simulation engine (auto: compiled when casadi is installed, else reference)")
     p.add_argument("--method", default="RK45", help="integrator")
-    p.add_argument("--rtol", type=float, default=1e-7, help="relative tolerance (the report's setting)")
+    p.add_argument("--rtol", type=positive_float, default=1e-7, help="relative tolerance (the report's setting)")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
     p.set_defaults(func=_cmd_paper)
 

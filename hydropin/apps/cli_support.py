@@ -8,13 +8,17 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
+import re
 import sys
+import warnings
 from typing import Sequence
 
 from hydropin.errors import HydropinError
 from hydropin.progress import set_announce
 
-__all__ = ["UsageError", "HelpFormatter", "verbosity", "add_verbosity_to", "run_main"]
+__all__ = ["UsageError", "HelpFormatter", "verbosity", "add_verbosity_to", "run_main", "WarningReport",
+           "positive_float", "finite_float"]
 
 
 class UsageError(HydropinError, ValueError):
@@ -63,6 +67,97 @@ def add_verbosity_to(p: argparse.ArgumentParser) -> None:
                    help="more detail (log lines, tracebacks of errors)")
 
 
+def positive_float(text: str) -> float:
+    """An argparse type: a finite number > 0 (a bad value is a usage error, exit 2)."""
+    try:
+        val = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
+    if not (math.isfinite(val) and val > 0):
+        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}")
+    return val
+
+
+def finite_float(text: str) -> float:
+    """An argparse type: a finite number (a bad value is a usage error, exit 2)."""
+    try:
+        val = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(val):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    return val
+
+
+# Numbers (with units' exponents and signs) in a warning's text: what differs between designs or samples of
+# one cause.
+_NUMBER = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?")
+
+
+class WarningReport:
+    """The warnings of one command, one line each in hydropin's format and grouped per cause.
+
+    The first warning of a cause (its category and its text with the numbers left out: the same check on
+    another design, sample or joint value) is printed at once as ``hydropin: warning: TEXT`` (no source
+    line, no location: ``-v`` adds the category and where it was issued); the others of that cause are
+    counted and reported at the end as ``hydropin: warning: N more like "…"``. ``quiet`` hides them all.
+    """
+
+    def __init__(self, *, quiet: bool = False, verbose: int = 0, stream=None) -> None:
+        self.quiet, self.verbose = bool(quiet), int(verbose)
+        self.stream = stream
+        self.counts: dict = {}    # cause -> [first text, count]
+        self._saved = None
+
+    def cause(self, message: str, category: type) -> tuple:
+        return category.__name__, _NUMBER.sub("#", message)
+
+    def show(self, message, category, filename, lineno, file=None, line=None) -> None:
+        """A :func:`warnings.showwarning` replacement."""
+        text = " ".join(str(message).split())
+        key = self.cause(text, category)
+        seen = self.counts.get(key)
+        if seen is not None:
+            seen[1] += 1
+            return
+        self.counts[key] = [text, 1]
+        if self.quiet:
+            return
+        from hydropin.errors import HydropinWarning
+
+        head = "" if issubclass(category, HydropinWarning) else f"{category.__name__}: "
+        where = f" [{category.__name__} at {filename}:{lineno}]" if self.verbose else ""
+        self._write(f"hydropin: warning: {head}{text}{where}")
+
+    def summary(self) -> None:
+        """One line per cause that came more than once."""
+        if self.quiet:
+            return
+        for text, n in self.counts.values():
+            if n > 1:
+                short = text if len(text) <= 90 else text[:87] + "..."
+                self._write(f"hydropin: warning: {n - 1} more like \"{short}\" ({n} in all)")
+
+    def _write(self, line: str) -> None:
+        stream = self.stream or sys.stderr
+        stream.write(line + "\n")
+        stream.flush()
+
+    def __enter__(self) -> "WarningReport":
+        self._saved = warnings.catch_warnings()
+        self._saved.__enter__()
+        from hydropin.errors import HydropinWarning
+
+        # every hydropin warning reaches the report, which groups them; others keep Python's filters
+        warnings.filterwarnings("always", category=HydropinWarning)
+        warnings.showwarning = self.show
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._saved.__exit__(*exc)
+        self.summary()
+
+
 def run_main(parser: argparse.ArgumentParser, argv: Sequence[str] | None = None) -> int:
     """Parse ``argv`` and run ``args.func(args)``: one line per error, exit 0 / 1 / 2 / 130.
 
@@ -76,6 +171,11 @@ def run_main(parser: argparse.ArgumentParser, argv: Sequence[str] | None = None)
                         level=logging.INFO if args.verbose else logging.WARNING, force=False)
     # Notes about slow work (compiling a kernel): printed unless -q; with -v the INFO log shows them.
     set_announce(not args.quiet and not args.verbose)
+    with WarningReport(quiet=args.quiet, verbose=args.verbose):
+        return _run(args)
+
+
+def _run(args) -> int:
     try:
         return int(args.func(args) or 0)
     except UsageError as exc:

@@ -21,7 +21,7 @@ import sys
 from functools import partial
 
 import hydropin as hp
-from hydropin.apps.cli_support import HelpFormatter, add_verbosity_to, run_main
+from hydropin.apps.cli_support import HelpFormatter, add_verbosity_to, finite_float, positive_float, run_main
 from hydropin.design import optimize  # the module, callable; a test replaces an optimiser on it
 from hydropin.design.plan import METHODS as PLAN_METHODS
 from hydropin.design.plots import draw_arm, plot_convergence, plot_objective_map
@@ -127,10 +127,10 @@ def add_optimize_arguments(parser: argparse.ArgumentParser) -> argparse.Argument
                         help="comma-separated constraints that must hold over the step response: stroke, "
                              "overpressure, cavitation, dead_point, joint_limits (default: the space file's "
                              "[constraints] names, or none)")
-    parser.add_argument("--step-amplitude", type=float, metavar="M",
+    parser.add_argument("--step-amplitude", type=finite_float, metavar="M",
                         help="valve step of the step response [m] (overrides the space file's [step] amplitude; "
                              "the paper's: 1e-3)")
-    parser.add_argument("--step-duration", type=float, metavar="S",
+    parser.add_argument("--step-duration", type=positive_float, metavar="S",
                         help="length of the step response [s] (overrides [step] duration; the paper's: 0.2)")
     parser.add_argument("--step-wall", action="store_true",
                         help="run the step response with the tip against a wall (e3 at a blocked tip; "

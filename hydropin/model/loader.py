@@ -42,7 +42,9 @@ def default_nominal(model) -> np.ndarray:
 
     1-DOF joints: 0 (Pinocchio's neutral configuration) when 0 lies within the joint's limits, else
     the midpoint of the limits: a posture the URDF forbids would put every mid-stroke length in the
-    wrong place. Limits with lower >= upper (e.g. 0/0) or infinite ones count as "no limits".
+    wrong place. A 0 exactly on a limit (a gripper closed on its stop) is moved inside by
+    :data:`NOMINAL_LIMIT_MARGIN` of the range, so that a joint sagging from rest is not past its limit.
+    Limits with lower >= upper (e.g. 0/0) or infinite ones count as "no limits".
     Joints with ``nq != nv`` sit at ``pin.neutral``: a continuous joint at θ = 0, i.e. ``(1, 0)``;
     a free-flyer (floating base) at the origin with the identity quaternion ``(0, 0, 0, 0, 0, 0, 1)``
     (give its standing height in ``[nominal]``); a spherical joint at the identity quaternion.
@@ -57,7 +59,13 @@ def default_nominal(model) -> np.ndarray:
         limited = np.isfinite(lo[k]) and np.isfinite(hi[k]) and lo[k] < hi[k]
         if limited and not lo[k] <= q[k] <= hi[k]:
             q[k] = 0.5 * (lo[k] + hi[k])
+        elif limited and q[k] in (lo[k], hi[k]):
+            q[k] += NOMINAL_LIMIT_MARGIN * (hi[k] - lo[k]) * (1.0 if q[k] == lo[k] else -1.0)
     return q
+
+
+#: Fraction of a joint's range by which a default nominal posture on a limit is moved inside.
+NOMINAL_LIMIT_MARGIN = 1e-2
 
 
 def _nominal_block(model, jid: int, value: Any, source: str) -> np.ndarray:

@@ -48,9 +48,9 @@ from hydropin.physics.batch_kinematics import batch_kinematics
 from hydropin.physics.configuration import joint_kind
 from hydropin.physics.xp import NUMPY
 
-__all__ = ["CAUSES", "VAPOUR_PRESSURE", "OVERPRESSURE_FACTOR", "Finding", "Limits", "check_trajectory",
-           "check_batch", "check_states", "dominant_joints", "find_problems", "limits", "states_problems",
-           "summary_causes", "vapour_threshold"]
+__all__ = ["CAUSES", "VAPOUR_PRESSURE", "OVERPRESSURE_FACTOR", "JOINT_LIMIT_SLACK", "Finding", "Limits",
+           "check_trajectory", "check_batch", "check_states", "dominant_joints", "find_problems", "limits",
+           "states_problems", "summary_causes", "vapour_threshold"]
 
 #: Gauge pressure [Pa] at which oil cavitates when the fluid gives no ``vapour_pressure``
 #: (physics.md errata 13: "real systems cavitate near −0.1 MPa gauge").
@@ -62,6 +62,11 @@ OVERPRESSURE_FACTOR = 1.5
 
 #: The causes, in the order their warnings are issued.
 CAUSES = ("cavitation", "overpressure", "supply_sag", "end_stop", "dead_point", "joint_limit")
+
+#: A joint is reported past its URDF limit when it is further out than this fraction of its range (at least
+#: :data:`~hydropin.model.validation.LIMIT_TOLERANCE`): a joint parked on its stop (a closed gripper) sags a few
+#: µrad past it under gravity or the limit's penalty torque, which no real stop notices.
+JOINT_LIMIT_SLACK = 1e-4
 
 #: With a pump supply, a supply pressure below this fraction of its nominal value is reported.
 SUPPLY_SAG_FACTOR = 0.5
@@ -107,8 +112,8 @@ class Limits:
     half_stroke : (m,) array [m]
         L/2: a piston at ``|x| >= L/2`` is on its end stop.
     q_low, q_high : (nq,) arrays [rad or m]
-        The URDF position limits widened by :data:`~hydropin.model.validation.LIMIT_TOLERANCE`; ±inf for
-        unlimited joints.
+        The URDF position limits widened by :data:`JOINT_LIMIT_SLACK` of the range (at least
+        :data:`~hydropin.model.validation.LIMIT_TOLERANCE`); ±inf for unlimited joints.
     limited : (nq,) bool array
         The entries with limits.
     """
@@ -140,7 +145,8 @@ def _limits(robot) -> Limits:
     relief = getattr(fl, "relief_pressure", None)
     lower, upper = np.asarray(model.lowerPositionLimit, float), np.asarray(model.upperPositionLimit, float)
     free = unlimited_mask(lower, upper)
-    tol = LIMIT_TOLERANCE * np.maximum(1.0, np.abs(np.where(free, 0.0, upper) - np.where(free, 0.0, lower)))
+    span = np.abs(np.where(free, 0.0, upper) - np.where(free, 0.0, lower))
+    tol = np.maximum(LIMIT_TOLERANCE * np.maximum(1.0, span), JOINT_LIMIT_SLACK * span)
     arrays = (0.5 * np.asarray(robot.params.stroke, float), np.where(free, -np.inf, lower - tol),
               np.where(free, np.inf, upper + tol), ~free)
     for a in arrays:

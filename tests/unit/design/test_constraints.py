@@ -14,7 +14,7 @@ from hydropin.errors import DesignError
 from hydropin.model.validation import LIMIT_TOLERANCE
 from hydropin.physics.kinematics import cylinder_kinematics
 from hydropin.results.summary import Summary
-from hydropin.results.validity import VAPOUR_PRESSURE
+from hydropin.results.validity import JOINT_LIMIT_SLACK, VAPOUR_PRESSURE
 
 TE = np.linspace(0.0, 0.05, 101)
 
@@ -29,7 +29,8 @@ def _by_hand(robot, tr) -> dict:
     dom = np.argmax(np.abs(G[0]), axis=1)
     arms = G[:, np.arange(robot.m), dom] * np.sign(G[0, np.arange(robot.m), dom])
     lo, hi = robot.model.lowerPositionLimit, robot.model.upperPositionLimit
-    tol = LIMIT_TOLERANCE * np.maximum(1.0, hi - lo)   # as the validity warnings
+    # as the validity warnings: a slack of JOINT_LIMIT_SLACK of the range, at least LIMIT_TOLERANCE
+    tol = np.maximum(LIMIT_TOLERANCE * np.maximum(1.0, hi - lo), JOINT_LIMIT_SLACK * (hi - lo))
     return {"stroke": -np.min(1 - np.abs(tr.x).max(axis=0) / half),
             "overpressure": p.max() / (1.5 * ps) - 1,
             "cavitation": (VAPOUR_PRESSURE - p.min()) / ps,
