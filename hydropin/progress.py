@@ -1,7 +1,10 @@
 """One progress helper for every long job (simulations, optimisations, sweeps).
 
 A tqdm bar on stderr when tqdm is installed, else a one-line report at most twice a second; off
-when stderr is not a terminal (unless asked for) or with ``enabled=False``.
+when stderr is not a terminal (unless asked for) or with ``enabled=False``. A bar of simulated seconds
+(``unit="s"``) reads ``0.42 / 1 s simulated`` with the elapsed time and the ETA. A bar left to the
+terminal (``enabled=None``) appears only once the work has taken :data:`AUTO_DELAY` seconds: short runs
+stay quiet, long ones show how far they are.
 """
 
 from __future__ import annotations
@@ -10,7 +13,13 @@ import logging
 import sys
 import time
 
-__all__ = ["Progress", "announce", "set_announce"]
+__all__ = ["Progress", "announce", "set_announce", "AUTO_DELAY", "SECONDS_FORMAT"]
+
+#: Wall-clock seconds after which a bar with ``enabled=None`` appears.
+AUTO_DELAY = 2.0
+#: The tqdm bar format of simulated seconds: fraction, simulated / total seconds, elapsed < remaining.
+SECONDS_FORMAT = ("{desc}: {percentage:3.0f}%|{bar}| {n:.4g} / {total:.4g} s simulated "
+                  "[{elapsed} elapsed, ETA {remaining}]")
 
 _log = logging.getLogger("hydropin")
 #: None: announce when stderr is a terminal; True/False: always / never (the CLI sets it from -q).
@@ -47,12 +56,17 @@ class Progress:
     initial : float
         Work already done (a resumed sweep).
     unit : str
+        ``"s"``: simulated seconds (the bar says so, with an ETA).
+    delay : float or None
+        Seconds before the bar appears; None: :data:`AUTO_DELAY` when ``enabled`` is None, else 0.
     """
 
     def __init__(self, label: str, total: float, enabled: bool | None = None, *, initial: float = 0,
-                 unit: str = ""):
+                 unit: str = "", delay: float | None = None):
         self.label, self.total, self.unit = label, total, unit
         self.enabled = sys.stderr.isatty() if enabled is None else bool(enabled)
+        self.delay = (AUTO_DELAY if enabled is None else 0.0) if delay is None else float(delay)
+        self._start = time.perf_counter()
         self._last = 0.0
         self._done = initial
         self._bar = None
@@ -62,8 +76,9 @@ class Progress:
             except ImportError:
                 tqdm = None
             if tqdm is not None:
+                extra = {"bar_format": SECONDS_FORMAT} if unit == "s" else {}
                 self._bar = tqdm(total=total, initial=initial, desc=label, unit=unit or "it", file=sys.stderr,
-                                 leave=False)
+                                 leave=False, delay=self.delay, **extra)
 
     def __call__(self, done: float, total: float | None = None, *, note: str | None = None) -> None:
         """Report ``done`` units (absolute, not an increment).
@@ -79,14 +94,20 @@ class Progress:
             self._done = max(done, self._done)
             return
         now = time.perf_counter()
-        if now - self._last < 0.5:
+        if now - self._last < 0.5 or now - self._start < self.delay:
             return
         self._last = now
         total = total or self.total
-        frac = done / total if total else 1.0
-        tail = f" {note}" if note else ""
-        sys.stderr.write(f"\r{self.label}: {100 * min(frac, 1.0):5.1f} %{tail}")
+        sys.stderr.write(f"\r{self.text(done, total, now - self._start)}{f' {note}' if note else ''}")
         sys.stderr.flush()
+
+    def text(self, done: float, total: float | None, elapsed: float) -> str:
+        """The one-line report without tqdm: percentage, simulated seconds (``unit="s"``), elapsed and ETA."""
+        total = total or self.total
+        frac = min(done / total, 1.0) if total else 1.0
+        eta = f", ETA {_clock(elapsed * (1 - frac) / frac)}" if 0 < frac < 1 else ""
+        amount = f" ({done:.4g} / {total:.4g} s simulated)" if self.unit == "s" else ""
+        return f"{self.label}: {100 * frac:5.1f} %{amount} [{_clock(elapsed)} elapsed{eta}]"
 
     def advance(self, n: float = 1.0, *, note: str | None = None) -> None:
         """Report ``n`` more units."""
@@ -100,3 +121,10 @@ class Progress:
             self._bar = None
         elif self.enabled and self._last:
             sys.stderr.write(f"\r{self.label}: done      \n")
+
+
+def _clock(seconds: float) -> str:
+    """``mm:ss`` (``h:mm:ss`` past an hour) of a duration [s]."""
+    s = int(round(seconds))
+    h, rest = divmod(s, 3600)
+    return f"{h}:{rest // 60:02d}:{rest % 60:02d}" if h else f"{rest // 60:02d}:{rest % 60:02d}"

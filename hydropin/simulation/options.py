@@ -144,7 +144,8 @@ class SimOptions:
         Memory budget of a call's outputs (states, derived arrays, a Python loop's grid), default 2 GiB;
         a run that would need more is refused before it starts.
     progress : bool or None
-        One-line progress on stderr, default False; None shows it when stderr is a terminal.
+        A progress bar on stderr in simulated seconds with an ETA (reference engine). Default None: when
+        stderr is a terminal and the run lasts more than :data:`hydropin.progress.AUTO_DELAY` seconds.
     warn : bool
         Check the finished run's samples and issue one :class:`~hydropin.errors.HydropinWarning` per cause
         (a cavitating or over-pressured chamber, a piston on its end stop, a dead point, a joint past its
@@ -177,7 +178,7 @@ class SimOptions:
     max_steps: int = DEFAULT_MAX_STEPS
     max_wall_time: float = math.inf
     max_output_bytes: int = MAX_OUTPUT_BYTES
-    progress: bool | None = False
+    progress: bool | None = None
     warn: bool = True
     compiler: str | None = None
     derived: str | None = None

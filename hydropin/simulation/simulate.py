@@ -73,7 +73,7 @@ def simulate(robot, x0, duration: float = 1.0, inputs=None, *, options: SimOptio
         ``engine`` ("auto"), ``method`` ("RK45"), ``rtol`` (1e-8), ``atol``, ``dt``, ``accuracy``,
         ``representation`` ("pressure"), ``initial_representation``, ``casimir_reference``, ``t_eval``,
         ``max_step``, ``first_step``, ``max_steps``, ``max_wall_time``, ``max_output_bytes``,
-        ``progress`` (False), ``warn`` (True), ``compiler``, ``derived``.
+        ``progress`` (None: on a terminal, after 2 s), ``warn`` (True), ``compiler``, ``derived``.
     raw : bool
         Deprecated: ``(t (N,), X (N, nx), stats dict)`` instead of the Trajectory, which gives the same
         arrays (``traj.t``, ``traj.states``, ``traj.stats``) at no cost.

@@ -154,8 +154,9 @@ def execute(setup: RunSetup, x0, *, raw: bool = False, start: float | None = Non
     robot, eng, rep, opts, P, method = setup.robot, setup.eng, setup.rep, setup.opts, setup.P, setup.method
     warn = setup.warn
     y0 = initial_vector(robot, x0, rep, setup.initial_representation, setup.casimir_reference)
-    bar = None if setup.progress is False else Progress(f"simulate {robot.name} [{rep.name}, {method}]",
-                                                        opts.duration, setup.progress, unit="s")
+    # The reference engine reports its simulated time (the compiled C loop does not)
+    bar = None if setup.progress is False or eng.name != "reference" else \
+        Progress(f"simulate {robot.name} [{rep.name}, {method}]", opts.duration, setup.progress, unit="s")
     if bar is None or not bar.enabled:
         run = setup.run(y0[None, :])      # the engine's set-up was done once, in build_setup
     else:
