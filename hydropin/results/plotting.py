@@ -79,6 +79,29 @@ def _legend(ax, n: int) -> None:
                   borderaxespad=0.0, handlelength=1.2)
 
 
+def target_columns(traj, robot, jnames: list, cnames: list) -> tuple[str | None, dict]:
+    """``(space, {column: target (N,)})`` of a controlled run's ``traj.target``: the q column (joint space) or
+    cylinder index (cylinder or force space) each target is drawn over; ``(None, {})`` without targets or
+    when their channels are unknown. The channels come from the run's stats (``target_space``,
+    ``target_channels``), else from the robot's controller."""
+    target = getattr(traj, "target", None)
+    if target is None or not np.size(target):
+        return None, {}
+    target = np.asarray(target, dtype=float).reshape(len(traj.t), -1)
+    space, channels = traj.stats.get("target_space"), traj.stats.get("target_channels")
+    ctrl = getattr(robot, "controller", None) if robot is not None else None
+    if (space is None or channels is None) and getattr(ctrl, "space", None) is not None:
+        try:
+            space, channels = ctrl.space, list(ctrl.channels)
+        except Exception:  # noqa: BLE001 - a controller not yet checked against the robot: no overlay
+            return None, {}
+    if space is None or channels is None or len(channels) != target.shape[1]:
+        return None, {}
+    names = jnames if space == "joint" else cnames
+    out = {names.index(c): target[:, k] for k, c in enumerate(channels) if c in names}
+    return space, out
+
+
 def _joint_scale(kind: str, span: float) -> tuple[float, str]:
     """Factor and unit for a motion of size ``span``: mrad / rad, or mm / m."""
     if kind == "prismatic":
@@ -132,16 +155,22 @@ def plot_trajectory(traj, path=None, *, title: str | None = None, robot=None):
         jnames = q_labels(robot.model)
     cnames = [traj.cylinder_names[i] if i < len(traj.cylinder_names) else f"cyl{i + 1}" for i in range(m)]
     t = traj.t
+    space, targets = target_columns(traj, robot, jnames, cnames)
     for ax, (what, kind) in zip(axes, panels):
         if what == "q":
             idx = [j for j in range(nq) if kinds[j] == kind]
             dq = traj.q[:, idx] - traj.q[0, idx]
-            scale, unit = _joint_scale(kind, float(np.max(np.abs(dq))) if dq.size else 0.0)
+            shown = {j: targets[j] - traj.q[0, j] for j in idx if space == "joint" and j in targets}
+            span = max([float(np.max(np.abs(dq))) if dq.size else 0.0]
+                       + [float(np.max(np.abs(r))) for r in shown.values()])
+            scale, unit = _joint_scale(kind, span)
             base = "rad" if kind == "revolute" else "m"
             for k, j in enumerate(idx):
-                ax.plot(t, scale * dq[:, k], label=f"{jnames[j]} (q0 = {traj.q[0, j]:+.4f} {base})")
+                ln, = ax.plot(t, scale * dq[:, k], label=f"{jnames[j]} (q0 = {traj.q[0, j]:+.4f} {base})")
+                if j in shown:   # the controller's target over the measured joint
+                    ax.plot(t, scale * shown[j], ls="--", lw=0.9, color=ln.get_color(), label=f"{jnames[j]} target")
             ax.set_ylabel(f"q − q(0) [{unit}]\n{kind}")
-            _legend(ax, len(idx))
+            _legend(ax, len(idx) + len(shown))
         elif what == "u":
             for i in range(m):
                 ax.plot(t, 1e3 * traj.u[:, i], label=cnames[i])
@@ -151,6 +180,9 @@ def plot_trajectory(traj, path=None, *, title: str | None = None, robot=None):
             lines = []
             for i in range(m):
                 lines += ax.plot(t, 1e3 * traj.x[:, i], label=cnames[i])
+                if space == "cylinder" and i in targets:
+                    ax.plot(t, 1e3 * targets[i], ls="--", lw=0.9, color=lines[-1].get_color(),
+                            label=f"{cnames[i]} target")
             if np.all(np.isfinite(strokes)):
                 half = 500.0 * strokes
                 for i, ln in enumerate(lines):
@@ -164,7 +196,10 @@ def plot_trajectory(traj, path=None, *, title: str | None = None, robot=None):
         elif what == "force":
             big = float(np.max(np.abs(traj.force))) >= 1e3 if traj.force.size else False
             for i in range(m):
-                ax.plot(t, traj.force[:, i] / (1e3 if big else 1.0), label=cnames[i])
+                ln, = ax.plot(t, traj.force[:, i] / (1e3 if big else 1.0), label=cnames[i])
+                if space == "force" and i in targets:
+                    ax.plot(t, targets[i] / (1e3 if big else 1.0), ls="--", lw=0.9, color=ln.get_color(),
+                            label=f"{cnames[i]} target")
             ax.set_ylabel(f"cylinder force [{'kN' if big else 'N'}]\n(rod out +)")
             _legend(ax, m)
         else:

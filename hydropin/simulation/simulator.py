@@ -179,6 +179,8 @@ def execute(setup: RunSetup, x0, *, raw: bool = False, start: float | None = Non
         stats["dt"] = fixed_grid(opts.duration, setup.dt)[1]
     if setup.auto is not None:
         stats.update(setup.auto)     # the choice's stats entries, made once in build_setup
+    if getattr(robot.controller, "space", None) is not None:   # what traj.target's columns are (plots)
+        stats.update(target_space=robot.controller.space, target_channels=list(robot.controller.channels))
     check = None if run.summary is None else run.summary[0]   # the loop's reductions: a summary table
     if raw:
         if warn and (check is None or summary_causes(robot, check)):

@@ -16,18 +16,47 @@ from pinocchio.visualize import meshcat_visualizer as pmv
 
 from .animation import Track
 from .errors import VizError
+from .meshes import COMPACT_BYTES, CompactMesh, compact_mesh
 from .poses import Poses, aabb_corners, quat_xyzw
 from .scene_paths import path_segment
 from .shapes import rgb_int
 
 
+class PackedMeshGeometry(mg.Geometry):
+    """A :class:`~hydropin.viz.meshes.CompactMesh` as a three.js BufferGeometry: positions, normals, vertex
+    colours (if any) and the triangle index as binary float32 / uint32 arrays."""
+
+    def __init__(self, mesh: CompactMesh):
+        super().__init__()
+        self.mesh = mesh
+
+    def lower(self, object_data):
+        m = self.mesh
+        attrs = {"position": mg.pack_numpy_array(m.vertices.T), "normal": mg.pack_numpy_array(m.normals.T)}
+        if m.colors is not None:
+            attrs["color"] = mg.pack_numpy_array(m.colors.T)
+        return {"uuid": self.uuid, "type": "BufferGeometry",
+                "data": {"attributes": attrs, "index": mg.pack_numpy_array(m.faces.T)}}
+
+
 def load_geometry_object(vis_node, g: pin.GeometryObject):
-    """Put one pin GeometryObject into ``vis_node`` (meshes read from file, primitives as shapes)."""
+    """Put one pin GeometryObject into ``vis_node`` (meshes read from file, primitives as shapes).
+
+    A mesh file bigger than :data:`~hydropin.viz.meshes.COMPACT_BYTES` is drawn from its triangles, decimated
+    (:func:`~hydropin.viz.meshes.compact_mesh`, with trimesh), not embedded as its text."""
     ext = Path(g.meshPath).suffix.lower() if g.meshPath else ""
     obj = None
-    if ext in (".dae", ".obj", ".stl"):
+    if ext in (".dae", ".obj", ".stl", ".ply", ".glb", ".gltf"):
         if not Path(g.meshPath).is_file():
             raise VizError(f"mesh of visual '{g.name}' not found: '{g.meshPath}'")
+        packed = compact_mesh(g.meshPath) if Path(g.meshPath).stat().st_size > COMPACT_BYTES \
+            or ext not in (".dae", ".obj", ".stl") else None
+        if packed is not None:
+            _set_packed(vis_node, g, packed)
+            return
+        if ext not in (".dae", ".obj", ".stl"):
+            raise VizError(f"mesh '{g.meshPath}' of visual '{g.name}' needs trimesh to be read "
+                           "(`pip install trimesh`), or a .dae/.obj/.stl file")
         if ext == ".dae":
             try:
                 obj = pmv.DaeMeshGeometry(g.meshPath)
@@ -63,6 +92,16 @@ def load_geometry_object(vis_node, g: pin.GeometryObject):
         vis_node.set_object(obj)
     else:
         vis_node.set_object(obj, material)
+
+
+def _set_packed(vis_node, g: pin.GeometryObject, packed: CompactMesh) -> None:
+    rgba = np.asarray(g.meshColor, dtype=float)
+    colored = packed.colors is not None and not g.overrideMaterial
+    material = mg.MeshPhongMaterial(color=0xFFFFFF if colored else rgb_int(rgba[:3]), vertexColors=colored)
+    if rgba[3] < 1.0:
+        material.transparent = True
+        material.opacity = float(rgba[3])
+    vis_node.set_object(PackedMeshGeometry(packed), material)
 
 
 def draw_links(root, gm: pin.GeometryModel, poses: Poses):

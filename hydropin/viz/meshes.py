@@ -12,6 +12,7 @@ import os
 import xml.etree.ElementTree as Et
 from pathlib import Path
 
+import numpy as np
 import pinocchio as pin
 
 from .errors import VizError
@@ -139,3 +140,111 @@ def load_visual_model(model: pin.Model, urdf_path=None, urdf_xml=None, package_d
         ) from exc
     check_mesh_files(gm, dirs, where)
     return gm
+
+
+# ----------------------------------------------------------------------------- compact meshes
+#: A mesh file bigger than this [bytes] is drawn from its triangles (read with trimesh, decimated to
+#: :data:`MAX_FACES`, sent as binary float32 arrays) rather than embedded as its text: a Collada file
+#: of an example-robot-data arm is a few MB of XML per link.
+COMPACT_BYTES = 256 * 1024
+#: Triangle budget of one compacted mesh (a viewer needs no more for a link).
+MAX_FACES = 10_000
+
+_COMPACT = None
+
+
+def compact_mesh(path) -> "CompactMesh | None":
+    """The triangles of the mesh file ``path`` as a :class:`CompactMesh` (kept per file and version), or
+    None when trimesh is not installed or cannot read it (the caller embeds the file as it is)."""
+    global _COMPACT
+    from hydropin.cache import Cache
+
+    if _COMPACT is None:
+        _COMPACT = Cache("viz.compact_meshes", 64)
+    p = Path(path).resolve()
+    st = p.stat()
+    return _COMPACT.get((str(p), st.st_mtime_ns, st.st_size, MAX_FACES), lambda: _read_compact(p))
+
+
+class CompactMesh:
+    """A triangle mesh: ``vertices`` (V, 3) float32 [file units], ``faces`` (F, 3) uint32, ``normals`` (V, 3)
+    float32, ``colors`` (V, 3) float32 in [0, 1] or None; ``source_faces``: the file's triangle count."""
+
+    def __init__(self, vertices, faces, normals, colors, source_faces: int):
+        self.vertices, self.faces, self.normals, self.colors = vertices, faces, normals, colors
+        self.source_faces = int(source_faces)
+
+
+def _read_compact(p: Path):
+    try:
+        import trimesh  # optional (the viz extra): a big mesh is embedded as its file without it
+    except ImportError:
+        return None
+    try:
+        mesh = trimesh.load(str(p), force="mesh")
+        vertices = np.asarray(mesh.vertices, dtype=float)
+        faces = np.asarray(mesh.faces, dtype=np.int64)
+    except Exception:  # noqa: BLE001 - trimesh raises many kinds on odd files: embed the file instead
+        return None
+    if not len(faces) or not np.all(np.isfinite(vertices)):
+        return None
+    colors = None
+    try:
+        c = np.asarray(mesh.visual.to_color().vertex_colors, dtype=float)[:, :3] / 255.0
+        if c.shape == vertices.shape and np.ptp(c, axis=0).max() > 0:
+            colors = c
+    except Exception:  # noqa: BLE001 - no colour information: the visual's material colour is used
+        colors = None
+    source = len(faces)
+    # coincident vertices (a Collada file repeats them per face) merged, then coarser until the budget holds
+    vertices, faces, colors = decimate(vertices, faces, colors, MAX_FACES)
+    normals = vertex_normals(vertices, faces)
+    return CompactMesh(vertices.astype(np.float32), faces.astype(np.uint32), normals.astype(np.float32),
+                       None if colors is None else colors.astype(np.float32), source)
+
+
+def decimate(vertices: np.ndarray, faces: np.ndarray, colors, max_faces: int):
+    """Vertex clustering: vertices merged on a grid (their mean; colours too), collapsed and repeated
+    triangles dropped, the grid coarsened until at most ``max_faces`` triangles remain. The first grid is
+    fine (1e-5 of the mesh's size): it merges the coincident vertices only.
+
+    Returns ``(vertices (V', 3), faces (F', 3), colors (V', 3) or None)``.
+    """
+    lo = vertices.min(axis=0)
+    size = float(np.linalg.norm(vertices.max(axis=0) - lo)) or 1.0
+    cell, coarse = 1e-5 * size, size * np.sqrt(max_faces / 2.0) ** -1   # about max_faces / 2 vertices
+    while True:
+        keys = np.floor((vertices - lo) / cell).astype(np.int64)
+        _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+        inverse = inverse.reshape(-1)
+        n = len(counts)
+        v = np.zeros((n, 3))
+        np.add.at(v, inverse, vertices)
+        v /= counts[:, None]
+        f = inverse[faces]
+        f = f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])]
+        _, first = np.unique(np.sort(f, axis=1), axis=0, return_index=True)
+        f = f[np.sort(first)]
+        if len(f) <= max_faces or cell > size:
+            break
+        cell = coarse if cell < coarse else 1.3 * cell
+    c = None
+    if colors is not None:
+        c = np.zeros((n, 3))
+        np.add.at(c, inverse, colors)
+        c /= counts[:, None]
+    used = np.unique(f)
+    remap = np.full(n, -1, dtype=np.int64)
+    remap[used] = np.arange(len(used))
+    return v[used], remap[f], None if c is None else c[used]
+
+
+def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Unit normals (V, 3) per vertex: the area-weighted sum of its triangles' normals."""
+    tri = vertices[faces]
+    fn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    out = np.zeros_like(vertices)
+    for k in range(3):
+        np.add.at(out, faces[:, k], fn)
+    norm = np.linalg.norm(out, axis=1, keepdims=True)
+    return out / np.where(norm > 0, norm, 1.0)
