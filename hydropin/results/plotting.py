@@ -79,6 +79,19 @@ def _legend(ax, n: int) -> None:
                   borderaxespad=0.0, handlelength=1.2)
 
 
+def contact_planes(robot) -> list:
+    """The distinct planes of a robot's contact elements, ``[[normal (3), origin (3)], ...]`` as lists [m]
+    (what a replay draws as the ground), in the order first met."""
+    out: list = []
+    for e in getattr(robot, "elements", ()) or ():
+        if getattr(e, "kind", None) != "contact":
+            continue
+        plane = [[float(v) for v in e.normal], [float(v) for v in e.origin]]
+        if plane not in out:
+            out.append(plane)
+    return out
+
+
 def target_columns(traj, robot, jnames: list, cnames: list) -> tuple[str | None, dict]:
     """``(space, {column: target (N,)})`` of a controlled run's ``traj.target``: the q column (joint space) or
     cylinder index (cylinder or force space) each target is drawn over; ``(None, {})`` without targets or

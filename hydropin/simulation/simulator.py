@@ -37,6 +37,7 @@ from hydropin.physics.plant.elements import sample_period
 from hydropin.physics.representations import Representation
 from hydropin.progress import Progress
 from hydropin.results.derived import trajectory
+from hydropin.results.plotting import contact_planes
 from hydropin.results.summary import summarize
 from hydropin.results.trajectory import Trajectory, robot_metadata
 from hydropin.results.validity import check_states, check_trajectory, summary_causes
@@ -181,6 +182,9 @@ def execute(setup: RunSetup, x0, *, raw: bool = False, start: float | None = Non
         stats.update(setup.auto)     # the choice's stats entries, made once in build_setup
     if getattr(robot.controller, "space", None) is not None:   # what traj.target's columns are (plots)
         stats.update(target_space=robot.controller.space, target_channels=list(robot.controller.channels))
+    planes = contact_planes(robot)
+    if planes:   # the replay draws them (a ground plane)
+        stats["contact_planes"] = planes
     check = None if run.summary is None else run.summary[0]   # the loop's reductions: a summary table
     if raw:
         if warn and (check is None or summary_causes(robot, check)):

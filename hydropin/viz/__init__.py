@@ -109,6 +109,7 @@ def record(robot, traj, path, fps: float = 30.0, speed: float = 1.0, *, forces: 
     recorder.check_output_path(path)  # before the (possibly long) recording
     robot = replay_robot.robot_for_replay(robot, traj)  # a design variant's trajectory shows the variant
     view = adapter.robot_view(robot, visual_model=visual_model, package_dirs=package_dirs)
+    view = adapter.with_planes(view, (getattr(traj, "stats", None) or {}).get("contact_planes"))   # the ground
     frames = sampling.sample_frames(view, traj, fps=fps, speed=speed)
     vis = recorder.recording_visualizer()
     info = compose.build_scene(vis, view, frames, forces=forces, loop=loop)

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from hydropin.results.plotting import contact_planes
 from hydropin.results.trajectory import robot_fingerprint
 
 from .errors import VizError
@@ -45,6 +46,8 @@ class RobotView:
     supply_pressure: float = 1.0  # [Pa]
     q_nominal: np.ndarray | None = None
     fingerprint: str | None = None  # hydropin.results.trajectory.robot_fingerprint of the robot, if known
+    #: Planes of ground contacts, drawn as a floor: ((normal (3,), origin (3,) [m]), ...)
+    planes: tuple = ()
 
     @property
     def m(self) -> int:
@@ -133,4 +136,22 @@ def robot_view(robot, *, visual_model=None, package_dirs=None) -> RobotView:
         supply_pressure=float(getattr(fluid, "supply_pressure", 1.0)),
         q_nominal=getattr(robot, "q_nominal", None),
         fingerprint=fingerprint_of(robot),
+        planes=tuple((np.array(n, float), np.array(o, float)) for n, o in contact_planes(robot)),
     )
+
+
+def with_planes(view: RobotView, planes) -> RobotView:
+    """``view`` with the contact planes ``[[normal, origin], ...]`` of a run (its ``stats["contact_planes"]``)."""
+    import dataclasses
+
+    extra = []
+    for item in planes or ():
+        try:
+            n, o = (np.asarray(v, dtype=float).reshape(3) for v in item)
+        except (TypeError, ValueError):
+            continue   # a malformed entry of a file: no floor rather than no replay
+        if np.all(np.isfinite(n)) and np.all(np.isfinite(o)) and np.linalg.norm(n) > 0:
+            extra.append((n / np.linalg.norm(n), o))
+    known = [(tuple(n), tuple(o)) for n, o in view.planes]
+    new = tuple(p for p in extra if (tuple(p[0]), tuple(p[1])) not in known)
+    return dataclasses.replace(view, planes=view.planes + new) if new else view

@@ -73,7 +73,43 @@ def draw_robot(root, view: RobotView, frames: Frames, *, forces: bool, name: str
     tracks += cyl_tracks
     points += cyl_points
     radii += cyl_radii
+    for k, (normal, origin) in enumerate(getattr(view, "planes", ())):
+        draw_plane(root[f"ground_{k}"], normal, origin, np.concatenate(points))
     return DrawnRobot(name, view, frames, root, tracks, np.concatenate(points), np.concatenate(radii), cyl_paths)
+
+
+#: Thickness [m] of a drawn ground plane (a slab whose top face is the contact plane).
+PLANE_THICKNESS = 0.004
+
+
+def plane_pose(normal: np.ndarray, origin: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, float]:
+    """``(T (4, 4), side [m])``: the pose of a square slab on the plane through ``origin`` with unit
+    ``normal`` (its local z) under the drawn ``points`` (P, 3), centred below their mean and wide enough for
+    all of them (1.5 x their spread on the plane, at least 0.5 m); its top face lies on the plane."""
+    n = np.asarray(normal, float) / np.linalg.norm(normal)
+    o = np.asarray(origin, float)
+    mean = points.mean(axis=0) if len(points) else o
+    centre = mean - np.dot(mean - o, n) * n
+    flat = points - np.outer((points - o) @ n, n) - centre if len(points) else np.zeros((1, 3))
+    side = max(0.5, 3.0 * float(np.max(np.linalg.norm(flat, axis=1))))
+    # a rotation taking z to n
+    a = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    x = np.cross(a, n)
+    x /= np.linalg.norm(x)
+    T = np.eye(4)
+    T[:3, :3] = np.column_stack([x, np.cross(n, x), n])
+    T[:3, 3] = centre - 0.5 * PLANE_THICKNESS * n
+    return T, side
+
+
+def draw_plane(node, normal, origin, points) -> None:
+    """A ground slab for the contact plane (``normal``, ``origin``) under the drawn points."""
+    import meshcat.geometry as mg
+
+    T, side = plane_pose(normal, origin, points)
+    node.set_object(mg.Box([side, side, PLANE_THICKNESS]),
+                    mg.MeshPhongMaterial(color=0xB8B8B0, transparent=True, opacity=0.7))
+    node.set_transform(T)
 
 
 def build_scene(vis, view: RobotView, frames: Frames, *, forces: bool = False, loop: bool = True) -> SceneInfo:
