@@ -133,12 +133,75 @@ def load_visual_model(model: pin.Model, urdf_path=None, urdf_xml=None, package_d
         else:
             gm = pin.buildGeomFromUrdfString(model, urdf_xml, pin.GeometryType.VISUAL, package_dirs=dirs)
     except (RuntimeError, ValueError, OSError) as exc:
-        raise VizError(
-            f"cannot load the visual geometry of {where}: {str(exc).rstrip('. ')}. Searched package folders: {dirs}. "
-            "Fix: install the package that holds the meshes (e.g. `pip install example-robot-data`) "
-            "or set HYDROPIN_PACKAGE_DIRS to the folder that contains it"
-        ) from exc
+        # Pinocchio's own loader (assimp) refused: read the visuals with yourdfpy and the meshes with trimesh
+        gm = visuals_with_yourdfpy(model, urdf_path, urdf_xml, dirs)
+        if gm is None:
+            raise VizError(
+                f"cannot load the visual geometry of {where}: {str(exc).rstrip('. ')}. Searched package folders: "
+                f"{dirs}. Fix: install the package that holds the meshes (e.g. `pip install example-robot-data`) "
+                "or set HYDROPIN_PACKAGE_DIRS to the folder that contains it"
+            ) from exc
     check_mesh_files(gm, dirs, where)
+    return gm
+
+
+def resolve_mesh_uri(uri: str, urdf_dir: Path | None, dirs) -> Path:
+    """The file a URDF mesh ``filename`` names: ``package://PKG/REST`` under a package folder (``DIR/PKG/REST``,
+    or ``DIR/REST`` for a folder that is the package), ``file://``, or a path relative to the URDF's folder."""
+    if uri.startswith("package://"):
+        rest = uri[len("package://"):]
+        pkg, _, tail = rest.partition("/")
+        for d in dirs:
+            for cand in (Path(d) / pkg / tail, Path(d) / tail):
+                if cand.is_file():
+                    return cand
+        return Path(dirs[0]) / rest if dirs else Path(rest)
+    if uri.startswith("file://"):
+        return Path(uri[len("file://"):])
+    p = Path(uri)
+    return p if p.is_absolute() or urdf_dir is None else urdf_dir / p
+
+
+def visuals_with_yourdfpy(model: pin.Model, urdf_path, urdf_xml, dirs) -> pin.GeometryModel | None:
+    """The visual meshes of a URDF read with yourdfpy as a Pinocchio ``GeometryModel`` on ``model`` (each
+    visual at its link's body frame times its ``<origin>``, a box of the mesh's extent as its geometry), or
+    None without yourdfpy / coal or when the URDF cannot be read so."""
+    try:
+        import io
+
+        import coal
+        import yourdfpy
+    except ImportError:
+        return None
+    urdf_dir = Path(urdf_path).resolve().parent if urdf_path is not None else None
+    source = str(urdf_path) if urdf_path is not None else io.StringIO(urdf_xml)
+    try:
+        urdf = yourdfpy.URDF.load(source, build_scene_graph=False, load_meshes=False,
+                                  filename_handler=lambda f: str(resolve_mesh_uri(f, urdf_dir, dirs)))
+    except Exception:  # noqa: BLE001 - yourdfpy raises many kinds: the caller reports Pinocchio's error
+        return None
+    gm = pin.GeometryModel()
+    for link in urdf.robot.links:
+        if not model.existFrame(link.name, pin.BODY):
+            continue
+        fid = model.getFrameId(link.name, pin.BODY)
+        frame = model.frames[fid]
+        for k, vis in enumerate(link.visuals):
+            mesh = getattr(vis.geometry, "mesh", None)
+            if mesh is None:
+                continue
+            path = resolve_mesh_uri(mesh.filename, urdf_dir, dirs)
+            scale = np.broadcast_to(np.asarray(1.0 if mesh.scale is None else mesh.scale, dtype=float), (3,)).copy()
+            origin = np.eye(4) if vis.origin is None else np.asarray(vis.origin, dtype=float)
+            placement = frame.placement * pin.SE3(origin[:3, :3], origin[:3, 3])
+            packed = compact_mesh(path) if path.is_file() else None
+            extent = np.ptp(packed.vertices, axis=0).astype(float) if packed is not None else np.full(3, 0.05)
+            obj = pin.GeometryObject(f"{link.name}_{k}", int(frame.parentJoint), int(fid), placement,
+                                     coal.Box(*np.maximum(extent, 1e-6)), str(path), scale)
+            color = getattr(getattr(vis, "material", None), "color", None)
+            if color is not None and getattr(color, "rgba", None) is not None:
+                obj.meshColor = np.asarray(color.rgba, dtype=float)
+            gm.addGeometryObject(obj)
     return gm
 
 

@@ -73,3 +73,30 @@ def test_a_drawing_is_smaller_than_its_mesh_files(name):
     total = sum(Path(p).stat().st_size for p in files)
     page = hp.viz.draw(robot)
     assert len(page.encode()) < 0.5 * total + 2e6, (len(page), total)   # + the viewer's script
+
+
+@pytest.mark.parametrize("name", [erd_param("panda_3cyl"), erd_param("ur5")])
+def test_visuals_read_with_yourdfpy_where_pinocchio_fails(name, monkeypatch):
+    """The fallback reader gives the visuals Pinocchio's loader gives: the same meshes at the same placements
+    on the same joints."""
+    pytest.importorskip("yourdfpy")
+    import pinocchio as pin
+
+    robot = hp.load_robot(name)
+    ref = meshes.load_visual_model(robot.model, robot.urdf_path, package_dirs=robot.package_dirs)
+
+    def refuse(*args, **kw):
+        raise RuntimeError("assimp: cannot read the mesh")
+
+    monkeypatch.setattr(pin, "buildGeomFromUrdf", refuse)
+    got = meshes.load_visual_model(robot.model, robot.urdf_path, package_dirs=robot.package_dirs)
+    key = lambda g: (Path(g.meshPath).resolve().as_posix(), g.parentJoint)  # noqa: E731
+    want = sorted(((key(g), g.placement.homogeneous) for g in ref.geometryObjects if Path(g.meshPath).suffix),
+                  key=lambda kv: kv[0])
+    have = sorted(((key(g), g.placement.homogeneous) for g in got.geometryObjects), key=lambda kv: kv[0])
+    assert [k for k, _ in have] == [k for k, _ in want]
+    for (_, a), (_, b) in zip(have, want):
+        np.testing.assert_allclose(a, b, atol=1e-12)
+    monkeypatch.setattr(meshes, "visuals_with_yourdfpy", lambda *a: None)
+    with pytest.raises(hp.viz.VizError, match="cannot load the visual geometry.*assimp"):
+        meshes.load_visual_model(robot.model, robot.urdf_path, package_dirs=robot.package_dirs)
