@@ -179,7 +179,8 @@ def _cmd_simulate(args) -> int:
             _note(args, f"note: {refused} Starting from these pressures (the load will sink).")
         except StateError as exc:   # the least-squares forces need impossible pressures
             x0 = robot.rest_state(balance=False)
-            _note(args, f"note: {exc} Starting with zero cylinder force, so the arm falls under gravity.")
+            _note(args, f"note: {exc} The least-squares balance needs impossible pressures: starting with zero "
+                        "cylinder force, so the arm falls under gravity.")
     t_eval = np.linspace(0.0, args.duration, args.samples) if args.samples else None
     start = time.perf_counter()
     auto = {"accuracy": args.accuracy} if args.method == "auto" and args.accuracy is not None else {}

@@ -369,7 +369,7 @@ def _balanced(robots: Sequence[Any], q: np.ndarray | None, kins: Sequence[Any], 
     F = np.zeros((B, m))
     errors: list = [None] * B
     residuals: list = [None] * B
-    unheld: dict = {}   # joint names -> (robot, largest residual per joint), for one warning
+    unheld: dict = {}   # design -> (joint names, |residual| on them): warned below if the design is accepted
     model = rows = None
     for b, (r, kin, load) in enumerate(zip(robots, kins, loads)):
         if load is None:
@@ -404,13 +404,8 @@ def _balanced(robots: Sequence[Any], q: np.ndarray | None, kins: Sequence[Any], 
             hold = off & ~_servo_rows(r)
             names = tuple(_row_joint(r, int(i)) for i in np.flatnonzero(hold))
             if names:
-                _, worst = unheld.get(names, (r, {}))   # one topology per call: the names say which rows
-                for i, n in zip(np.flatnonzero(hold), names):
-                    worst[n] = max(worst.get(n, 0.0), abs(float(res[i])))
-                unheld[names] = (r, worst)
+                unheld[b] = (names, [abs(float(res[i])) for i in np.flatnonzero(hold)])
         F[b] = f
-    for names, (r, worst) in unheld.items():
-        _warn_residual(r, names, worst)
     # The designs' numbers as (B, m) / (B, 1) arrays, or one row / one number they all share (it broadcasts:
     # elementwise the same operations).
     cap, head, stroke = _rows(robots, "cap_area", m), _rows(robots, "head_area", m), _rows(robots, "stroke", m)
@@ -440,6 +435,15 @@ def _balanced(robots: Sequence[Any], q: np.ndarray | None, kins: Sequence[Any], 
             errors[b] = _stroke_error(r, _posture(r, q), kin.x)
         if errors[b] is None and not accepted[b]:
             errors[b] = _pressure_error(r, p_cap[b], p_head[b])
+    worst: dict = {}   # joint names -> (a robot, the largest residual per joint): one warning per joint set
+    for b, (names, values) in unheld.items():
+        if errors[b] is None:
+            r, most = worst.get(names, (robots[b], {}))
+            for n, v in zip(names, values):
+                most[n] = max(most.get(n, 0.0), v)
+            worst[names] = (r, most)
+    for names, (r, most) in worst.items():
+        _warn_residual(r, names, most)
     return p_cap, p_head, errors, residuals
 
 
