@@ -20,7 +20,7 @@ def test_the_defaults_are_the_documented_ones():
     assert o.t_eval is None and o.max_step == math.inf and o.first_step is None
     assert o.max_steps == DEFAULT_MAX_STEPS == 50_000_000 and o.max_wall_time == math.inf
     assert o.max_output_bytes == 2 * 1024 ** 3
-    assert (o.progress, o.warn, o.compiler, o.derived) == (False, True, None, None)
+    assert (o.progress, o.warn, o.compiler, o.derived) == (None, True, None, None)  # progress: a terminal, after 2 s
     assert o.target_accuracy == 1e-6
     # every field is documented in the class docstring, with its default
     doc = hp.SimOptions.__doc__
