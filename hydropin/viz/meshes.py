@@ -12,6 +12,7 @@ import os
 import xml.etree.ElementTree as Et
 from pathlib import Path
 
+import numpy as np
 import pinocchio as pin
 
 from .errors import VizError
@@ -132,10 +133,181 @@ def load_visual_model(model: pin.Model, urdf_path=None, urdf_xml=None, package_d
         else:
             gm = pin.buildGeomFromUrdfString(model, urdf_xml, pin.GeometryType.VISUAL, package_dirs=dirs)
     except (RuntimeError, ValueError, OSError) as exc:
-        raise VizError(
-            f"cannot load the visual geometry of {where}: {str(exc).rstrip('. ')}. Searched package folders: {dirs}. "
-            "Fix: install the package that holds the meshes (e.g. `pip install example-robot-data`) "
-            "or set HYDROPIN_PACKAGE_DIRS to the folder that contains it"
-        ) from exc
+        # Pinocchio's own loader (assimp) refused: read the visuals with yourdfpy and the meshes with trimesh
+        gm = visuals_with_yourdfpy(model, urdf_path, urdf_xml, dirs)
+        if gm is None:
+            raise VizError(
+                f"cannot load the visual geometry of {where}: {str(exc).rstrip('. ')}. Searched package folders: "
+                f"{dirs}. Fix: install the package that holds the meshes (e.g. `pip install example-robot-data`) "
+                "or set HYDROPIN_PACKAGE_DIRS to the folder that contains it"
+            ) from exc
     check_mesh_files(gm, dirs, where)
     return gm
+
+
+def resolve_mesh_uri(uri: str, urdf_dir: Path | None, dirs) -> Path:
+    """The file a URDF mesh ``filename`` names: ``package://PKG/REST`` under a package folder (``DIR/PKG/REST``,
+    or ``DIR/REST`` for a folder that is the package), ``file://``, or a path relative to the URDF's folder."""
+    if uri.startswith("package://"):
+        rest = uri[len("package://"):]
+        pkg, _, tail = rest.partition("/")
+        for d in dirs:
+            for cand in (Path(d) / pkg / tail, Path(d) / tail):
+                if cand.is_file():
+                    return cand
+        return Path(dirs[0]) / rest if dirs else Path(rest)
+    if uri.startswith("file://"):
+        return Path(uri[len("file://"):])
+    p = Path(uri)
+    return p if p.is_absolute() or urdf_dir is None else urdf_dir / p
+
+
+def visuals_with_yourdfpy(model: pin.Model, urdf_path, urdf_xml, dirs) -> pin.GeometryModel | None:
+    """The visual meshes of a URDF read with yourdfpy as a Pinocchio ``GeometryModel`` on ``model`` (each
+    visual at its link's body frame times its ``<origin>``, a box of the mesh's extent as its geometry), or
+    None without yourdfpy / coal or when the URDF cannot be read so."""
+    try:
+        import io
+
+        import coal
+        import yourdfpy
+    except ImportError:
+        return None
+    urdf_dir = Path(urdf_path).resolve().parent if urdf_path is not None else None
+    source = str(urdf_path) if urdf_path is not None else io.StringIO(urdf_xml)
+    try:
+        urdf = yourdfpy.URDF.load(source, build_scene_graph=False, load_meshes=False,
+                                  filename_handler=lambda f: str(resolve_mesh_uri(f, urdf_dir, dirs)))
+    except Exception:  # noqa: BLE001 - yourdfpy raises many kinds: the caller reports Pinocchio's error
+        return None
+    gm = pin.GeometryModel()
+    for link in urdf.robot.links:
+        if not model.existFrame(link.name, pin.BODY):
+            continue
+        fid = model.getFrameId(link.name, pin.BODY)
+        frame = model.frames[fid]
+        for k, vis in enumerate(link.visuals):
+            mesh = getattr(vis.geometry, "mesh", None)
+            if mesh is None:
+                continue
+            path = resolve_mesh_uri(mesh.filename, urdf_dir, dirs)
+            scale = np.broadcast_to(np.asarray(1.0 if mesh.scale is None else mesh.scale, dtype=float), (3,)).copy()
+            origin = np.eye(4) if vis.origin is None else np.asarray(vis.origin, dtype=float)
+            placement = frame.placement * pin.SE3(origin[:3, :3], origin[:3, 3])
+            packed = compact_mesh(path) if path.is_file() else None
+            extent = np.ptp(packed.vertices, axis=0).astype(float) if packed is not None else np.full(3, 0.05)
+            obj = pin.GeometryObject(f"{link.name}_{k}", int(frame.parentJoint), int(fid), placement,
+                                     coal.Box(*np.maximum(extent, 1e-6)), str(path), scale)
+            color = getattr(getattr(vis, "material", None), "color", None)
+            if color is not None and getattr(color, "rgba", None) is not None:
+                obj.meshColor = np.asarray(color.rgba, dtype=float)
+            gm.addGeometryObject(obj)
+    return gm
+
+
+# ----------------------------------------------------------------------------- compact meshes
+#: A mesh file bigger than this [bytes] is drawn from its triangles (read with trimesh, decimated to
+#: :data:`MAX_FACES`, sent as binary float32 arrays) rather than embedded as its text: a Collada file
+#: of an example-robot-data arm is a few MB of XML per link.
+COMPACT_BYTES = 256 * 1024
+#: Triangle budget of one compacted mesh (a viewer needs no more for a link).
+MAX_FACES = 10_000
+
+_COMPACT = None
+
+
+def compact_mesh(path) -> "CompactMesh | None":
+    """The triangles of the mesh file ``path`` as a :class:`CompactMesh` (kept per file and version), or
+    None when trimesh is not installed or cannot read it (the caller embeds the file as it is)."""
+    global _COMPACT
+    from hydropin.cache import Cache
+
+    if _COMPACT is None:
+        _COMPACT = Cache("viz.compact_meshes", 64)
+    p = Path(path).resolve()
+    st = p.stat()
+    return _COMPACT.get((str(p), st.st_mtime_ns, st.st_size, MAX_FACES), lambda: _read_compact(p))
+
+
+class CompactMesh:
+    """A triangle mesh: ``vertices`` (V, 3) float32 [file units], ``faces`` (F, 3) uint32, ``normals`` (V, 3)
+    float32, ``colors`` (V, 3) float32 in [0, 1] or None; ``source_faces``: the file's triangle count."""
+
+    def __init__(self, vertices, faces, normals, colors, source_faces: int):
+        self.vertices, self.faces, self.normals, self.colors = vertices, faces, normals, colors
+        self.source_faces = int(source_faces)
+
+
+def _read_compact(p: Path):
+    try:
+        import trimesh  # optional (the viz extra): a big mesh is embedded as its file without it
+    except ImportError:
+        return None
+    try:
+        mesh = trimesh.load(str(p), force="mesh")
+        vertices = np.asarray(mesh.vertices, dtype=float)
+        faces = np.asarray(mesh.faces, dtype=np.int64)
+    except Exception:  # noqa: BLE001 - trimesh raises many kinds on odd files: embed the file instead
+        return None
+    if not len(faces) or not np.all(np.isfinite(vertices)):
+        return None
+    colors = None
+    try:
+        c = np.asarray(mesh.visual.to_color().vertex_colors, dtype=float)[:, :3] / 255.0
+        if c.shape == vertices.shape and np.ptp(c, axis=0).max() > 0:
+            colors = c
+    except Exception:  # noqa: BLE001 - no colour information: the visual's material colour is used
+        colors = None
+    source = len(faces)
+    # coincident vertices (a Collada file repeats them per face) merged, then coarser until the budget holds
+    vertices, faces, colors = decimate(vertices, faces, colors, MAX_FACES)
+    normals = vertex_normals(vertices, faces)
+    return CompactMesh(vertices.astype(np.float32), faces.astype(np.uint32), normals.astype(np.float32),
+                       None if colors is None else colors.astype(np.float32), source)
+
+
+def decimate(vertices: np.ndarray, faces: np.ndarray, colors, max_faces: int):
+    """Vertex clustering: vertices merged on a grid (their mean; colours too), collapsed and repeated
+    triangles dropped, the grid coarsened until at most ``max_faces`` triangles remain. The first grid is
+    fine (1e-5 of the mesh's size): it merges the coincident vertices only.
+
+    Returns ``(vertices (V', 3), faces (F', 3), colors (V', 3) or None)``.
+    """
+    lo = vertices.min(axis=0)
+    size = float(np.linalg.norm(vertices.max(axis=0) - lo)) or 1.0
+    cell, coarse = 1e-5 * size, size * np.sqrt(max_faces / 2.0) ** -1   # about max_faces / 2 vertices
+    while True:
+        keys = np.floor((vertices - lo) / cell).astype(np.int64)
+        _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+        inverse = inverse.reshape(-1)
+        n = len(counts)
+        v = np.zeros((n, 3))
+        np.add.at(v, inverse, vertices)
+        v /= counts[:, None]
+        f = inverse[faces]
+        f = f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])]
+        _, first = np.unique(np.sort(f, axis=1), axis=0, return_index=True)
+        f = f[np.sort(first)]
+        if len(f) <= max_faces or cell > size:
+            break
+        cell = coarse if cell < coarse else 1.3 * cell
+    c = None
+    if colors is not None:
+        c = np.zeros((n, 3))
+        np.add.at(c, inverse, colors)
+        c /= counts[:, None]
+    used = np.unique(f)
+    remap = np.full(n, -1, dtype=np.int64)
+    remap[used] = np.arange(len(used))
+    return v[used], remap[f], None if c is None else c[used]
+
+
+def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Unit normals (V, 3) per vertex: the area-weighted sum of its triangles' normals."""
+    tri = vertices[faces]
+    fn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    out = np.zeros_like(vertices)
+    for k in range(3):
+        np.add.at(out, faces[:, k], fn)
+    norm = np.linalg.norm(out, axis=1, keepdims=True)
+    return out / np.where(norm > 0, norm, 1.0)
