@@ -86,10 +86,8 @@ def ground_stance(robot, feet: Sequence[str], *, servo_joints: Sequence[str] | N
                         if model.joints[j].nq == 1 and model.joints[j].nv == 1 and model.names[j] not in driven]
     else:
         servo_joints = _names(servo_joints, "servo_joints", "joint")
-        for name in servo_joints:
-            if not model.existJointName(name) or model.getJointId(name) == 0:
-                raise ModelError(f"ground_stance: robot '{robot.name}' has no joint {name!r} to hold with the servo; "
-                                 f"joints: {list(model.names)[1:]}.")
+        for name in servo_joints:   # checked before the standing state is searched for
+            resolve_joint(model, name, what=f"ground_stance: robot '{robot.name}', `servo_joints`")
     on_ground = robot.with_environment(ground(list(feet), height=height, stiffness=stiffness, damping=damping,
                                               friction=friction, slip_velocity=slip_velocity))
     state, info = standing_state(on_ground)

@@ -33,7 +33,7 @@ def hyq():
 
 # ------------------------------------------------------------------ environment elements
 @pytest.mark.parametrize("joints, kw, match", [
-    (["universe"], {}, "no joint 'universe'"),
+    (["universe"], {}, "'universe' is Pinocchio's name for the fixed world"),
     (["joint1", "joint1"], {}, "twice"),
     ([], {}, "empty"),
     (["joint1"], {"kp": True}, "not text or booleans"),
@@ -106,7 +106,7 @@ def test_ground_stance_checks_its_names(hyq):
     robot = hp.load_robot("hyq_floating")
     with pytest.raises(ModelError, match="no joint 'nope'"):
         Q.ground_stance(robot, Q.HYQ_FEET, servo_joints=["nope"])
-    with pytest.raises(ModelError, match="no joint 'universe'"):
+    with pytest.raises(ModelError, match="'universe' is Pinocchio's name for the fixed world"):
         Q.ground_stance(robot, Q.HYQ_FEET, servo_joints=["universe"])
     with pytest.raises(ModelError, match="twice"):
         Q.ground_stance(robot, ["lf_foot", "lf_foot", "rf_foot", "rh_foot"])
