@@ -23,8 +23,14 @@ from functools import partial
 import numpy as np
 
 import hydropin as hp
-from hydropin.apps.cli_support import (HelpFormatter, UsageError, add_verbosity_to, finite_float, positive_float,
-                                       run_main)
+from hydropin.apps.cli_support import (
+    HelpFormatter,
+    UsageError,
+    add_verbosity_to,
+    finite_float,
+    positive_float,
+    run_main,
+)
 from hydropin.design import optimize  # the module, callable; a test replaces an optimiser on it
 from hydropin.design.plan import METHODS as PLAN_METHODS
 from hydropin.design.plots import draw_arm, plot_convergence, plot_objective_map

@@ -13,7 +13,6 @@ that is when the pins are still to be placed. The URDF's joints as written are r
 from __future__ import annotations
 
 import argparse
-import io
 from pathlib import Path
 from typing import Any
 
@@ -24,7 +23,7 @@ import hydropin as hp
 from hydropin.errors import AnnotationError
 from hydropin.io.annotations import read_urdf_annotations
 from hydropin.model.loader import default_nominal, locate_robot
-from hydropin.model.validation import check_urdf_structure
+from hydropin.model.validation import check_urdf_structure, yourdfpy_urdf
 from hydropin.physics.configuration import joint_kind_name
 from hydropin.physics.frames import KIND_ORDER
 
@@ -46,11 +45,9 @@ def _urdf_parts(text: str) -> tuple[dict[str, Any], dict[str, float]]:
     """(joint name -> yourdfpy joint (axis, origin 4x4, limit) as the URDF writes it, link name -> mass [kg]);
     empty without yourdfpy."""
     try:
-        import yourdfpy
+        urdf = yourdfpy_urdf(text)
     except ImportError:
         return {}, {}
-    urdf = yourdfpy.URDF.load(io.StringIO(text), load_meshes=False, build_scene_graph=False,
-                              load_collision_meshes=False, build_collision_scene_graph=False)
     masses = {link.name: float(link.inertial.mass) for link in urdf.robot.links
               if link.inertial is not None and link.inertial.mass is not None}
     return {j.name: j for j in urdf.robot.joints}, masses

@@ -29,7 +29,7 @@ from hydropin.physics.schema import CIRCUIT_CYLINDER_NAMES, CIRCUIT_FLUID_NAMES
 
 __all__ = ["PRESSURE_MARGIN", "LIMIT_TOLERANCE", "SUPPLY_WARN_RANGE", "check_pressures", "validate_robot",
            "warn_suspicious", "check_model", "check_mass_matrix", "validate_cylinder_numbers", "check_mid_length",
-           "pressure_band", "pressures_accepted", "check_urdf_structure", "yourdfpy_findings"]
+           "pressure_band", "pressures_accepted", "check_urdf_structure", "yourdfpy_findings", "yourdfpy_urdf"]
 
 
 def validate_cylinder_numbers(s: CylinderSpec | Any, where: str, *, points_only: bool = False) -> None:
@@ -312,20 +312,42 @@ def check_mass_matrix(model, q: np.ndarray, source: str) -> None:
 
 
 
+def yourdfpy_urdf(text: str, **options: Any):
+    """``yourdfpy.URDF.load`` of a URDF text (meshes and scene graphs not loaded unless ``options`` ask).
+
+    The text goes in as UTF-8 bytes: lxml refuses a ``str`` that carries an ``<?xml ... encoding=...?>``
+    declaration (as many example-robot-data files do), and yourdfpy's fallback then fails on a text stream.
+    yourdfpy's own log lines are kept quiet meanwhile (its parse errors are raised, and reported by the caller).
+    Raises ImportError without yourdfpy.
+    """
+    import io
+    import logging
+
+    import yourdfpy
+
+    kwargs = dict(load_meshes=False, build_scene_graph=False, load_collision_meshes=False,
+                  build_collision_scene_graph=False)
+    kwargs.update(options)
+    log = logging.getLogger("yourdfpy")
+    level = log.level
+    log.setLevel(logging.CRITICAL)
+    try:
+        return yourdfpy.URDF.load(io.BytesIO(text.encode("utf-8")), **kwargs)
+    finally:
+        log.setLevel(level)
+
+
 def yourdfpy_findings(text: str) -> list[str]:
     """yourdfpy's validation of a URDF text (``URDF.load(...).validate()``, meshes not loaded): its findings,
     one string each; ``[]`` when it finds nothing or is not installed. Imported here, lazily: its import
     (trimesh) costs seconds, so :func:`check_urdf_structure` calls it only once a defect is found."""
-    import io
-
     try:
-        import yourdfpy
+        import yourdfpy  # noqa: F401 -- present?
     except ImportError:   # a dependency; without it the structural checks still run
         return []
     found: list[str] = []
     try:
-        urdf = yourdfpy.URDF.load(io.StringIO(text), load_meshes=False, build_scene_graph=False,
-                                  load_collision_meshes=False, build_collision_scene_graph=False)
+        urdf = yourdfpy_urdf(text)
         urdf.validate(lambda errors: found.extend(str(e) for e in errors) or not errors)
     except Exception as exc:   # noqa: BLE001 -- yourdfpy's own parse errors are findings too
         found.append(f"{type(exc).__name__}: {exc}")

@@ -15,6 +15,8 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from hydropin.model.validation import yourdfpy_urdf
+
 from .errors import VizError
 
 #: File endings of DAE textures that may be embedded (Pinocchio embeds them as base64 images).
@@ -167,17 +169,15 @@ def visuals_with_yourdfpy(model: pin.Model, urdf_path, urdf_xml, dirs) -> pin.Ge
     visual at its link's body frame times its ``<origin>``, a box of the mesh's extent as its geometry), or
     None without yourdfpy / coal or when the URDF cannot be read so."""
     try:
-        import io
-
         import coal
         import yourdfpy
     except ImportError:
         return None
     urdf_dir = Path(urdf_path).resolve().parent if urdf_path is not None else None
-    source = str(urdf_path) if urdf_path is not None else io.StringIO(urdf_xml)
+    handler = lambda f: str(resolve_mesh_uri(f, urdf_dir, dirs))  # noqa: E731
     try:
-        urdf = yourdfpy.URDF.load(source, build_scene_graph=False, load_meshes=False,
-                                  filename_handler=lambda f: str(resolve_mesh_uri(f, urdf_dir, dirs)))
+        urdf = (yourdfpy.URDF.load(str(urdf_path), build_scene_graph=False, load_meshes=False, filename_handler=handler)
+                if urdf_path is not None else yourdfpy_urdf(urdf_xml, filename_handler=handler))
     except Exception:  # noqa: BLE001 - yourdfpy raises many kinds: the caller reports Pinocchio's error
         return None
     gm = pin.GeometryModel()
