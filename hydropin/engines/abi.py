@@ -103,7 +103,8 @@ INPUT_CODES = {k.kind: int(k) for k in InputKind}
 WATCH_CODES = {None: 0, **{level: 1 + i for i, level in enumerate(WATCH_LEVELS)}}
 
 #: Columns of one row of the loop's ``stats`` (C ``long``), in order.
-STATS_COLUMNS = ("rhs_count", "steps", "rejected_steps", "status", "outputs", "jacobian_count", "fail_cylinder")
+STATS_COLUMNS = ("rhs_count", "steps", "rejected_steps", "status", "outputs", "jacobian_count", "fail_cylinder",
+                 "fail_component")
 
 
 class Field(NamedTuple):

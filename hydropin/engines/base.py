@@ -27,7 +27,8 @@ import numpy as np
 
 from hydropin.engines.abi import STATS_COLUMNS, STATUS_TEXT, Status
 
-__all__ = ["Engine", "RawRun", "RunOptions", "Stats", "Status", "STATUS_TEXT", "failure_message", "DEFAULT_DT",
+__all__ = ["Engine", "RawRun", "RunOptions", "Stats", "Status", "STATUS_TEXT", "failure_message", "state_component",
+           "DEFAULT_DT",
            "fixed_grid", "MAX_OUTPUT_BYTES"]
 
 #: Default step of the fixed-step methods [s].
@@ -53,6 +54,9 @@ class Stats:
         Output samples written.
     fail_cylinder : int
         Cylinder that left its stroke (``Status.STROKE``), else -1.
+    fail_component : int
+        State component that failed the run, else -1: the one with the largest scaled error when the
+        step collapsed (``Status.STEP_UNDERFLOW``), the first non-finite one (``Status.NON_FINITE``).
     t_stop : float [s]
         Time reached (the duration unless the run failed; NaN when the solver did not say).
     """
@@ -64,6 +68,7 @@ class Stats:
     outputs: int = 0
     jacobian_count: int = 0
     fail_cylinder: int = -1
+    fail_component: int = -1
     t_stop: float = math.nan
     #: What exactly was not finite, when the engine knows.
     detail: str = ""
@@ -202,7 +207,59 @@ class Engine:
         return functools.partial(self.run, robot, representation, params=params, options=options)
 
 
-def failure_message(robot, method: str, engine: str, st: Stats, who: str = "") -> str:
+def state_component(robot, i: int, representation: str | None = None) -> str:
+    """What state component ``i`` of ``robot``'s state vector is, in words: ``"the angle of joint
+    'shoulder' (q[0])"``, ``"the cap-chamber hydraulic state h1 of cylinder 'cyl1'
+    (pressure form) (x[4])"``, ...
+
+    Parameters
+    ----------
+    robot : Robot
+    i : int
+        Index into the state ``[q (nq), v (nv), h1 (m), h2 (m), circuit extras, element states]``.
+    representation : str, optional
+        The run's representation name, said with the hydraulic entries (in the pressure form h1 and h2
+        are the cap and head pressures).
+    """
+    nq, nv, m = robot.nq, robot.nv, robot.m
+    model = robot.model
+    if 0 <= i < nq + nv:
+        vel = i >= nq
+        k = i - nq if vel else i
+        idx, size = (model.idx_vs, model.nvs) if vel else (model.idx_qs, model.nqs)
+        joint = next((j for j in range(1, model.njoints) if idx[j] <= k < idx[j] + size[j]), None)
+        name = model.names[joint] if joint is not None else f"#{k}"
+        what = "velocity" if vel else "position"
+        comp = f" (coordinate {k - idx[joint]} of {size[joint]})" if joint is not None and size[joint] > 1 else ""
+        return f"the {what} of joint '{name}'{comp} ({'v' if vel else 'q'}[{k}])"
+    k = i - nq - nv
+    if 0 <= k < 2 * m:
+        side = "cap" if k < m else "head"
+        cyl = robot.cylinders[k % m].name
+        h = f"h{1 if k < m else 2}"
+        what = f"{side}-chamber hydraulic state {h}" + (f" ({representation} form)" if representation else "")
+        return f"the {what} of cylinder '{cyl}' (x[{i}])"
+    k -= 2 * m
+    extra = list(robot.circuit.state_names(robot.cylinder_names))
+    from hydropin.physics.plant.elements import element_state_names
+
+    extra += element_state_names(robot)
+    if 0 <= k < len(extra):
+        return f"the state {extra[k]} (x[{i}])"
+    return f"state component x[{i}]"
+
+
+def _component_clause(robot, st: Stats, representation: str | None, collapsed: bool) -> str:
+    """`` in <component>`` for a failure that names one, else ``""``."""
+    i = getattr(st, "fail_component", -1)
+    if not (0 <= i < robot.nx):
+        return ""
+    what = state_component(robot, i, representation)
+    return f"; the step collapsed on {what}" if collapsed else f"; first non-finite: {what}"
+
+
+def failure_message(robot, method: str, engine: str, st: Stats, who: str = "",
+                    representation: str | None = None) -> str:
     """Why one design failed, from its :class:`Stats` (with the fix); every status of
     :class:`hydropin.engines.abi.Status` has a message, an unknown code says so."""
     code, t_stop = st.status, st.t_stop
@@ -237,15 +294,17 @@ def failure_message(robot, method: str, engine: str, st: Stats, who: str = "") -
                 "state, not the step size.")
     if code == Status.NON_FINITE:
         return (f"the simulation of {where} produced non-finite values at t = {t_stop:.6g} s (a pressure blow-up or a "
-                "piston at its stroke end); reduce `dt`/`rtol`, the input amplitude, or the duration.")
+                f"piston at its stroke end{_component_clause(robot, st, representation, False)}); reduce `dt`/`rtol`, "
+                "the input amplitude, or the duration.")
     if code == Status.MAX_STEPS:
         stiff = "" if method == "ROS23" else ", or use method='ROS23' (engine='compiled') if the run is stiff"
         return (f"{method} on {on} stopped at t = {t_stop:.6g} s for {where}: the maximum number of steps "
                 f"(max_steps) was reached after {st.steps} steps; raise `max_steps` or loosen `rtol`/`atol`{stiff}.")
     if code == Status.STEP_UNDERFLOW:
         return (f"{method} on {on} failed at t = {t_stop:.6g} s for {where}: the step size fell below "
-                "the minimum (10 ulp of t), usually a state approaching a singularity (a piston at an end cap, "
-                "a chamber volume near zero); reduce the input amplitude, or loosen `rtol`/`atol`.")
+                f"the minimum (10 ulp of t){_component_clause(robot, st, representation, True)}; usually a state "
+                "approaching a singularity (a piston at an end cap, a chamber volume near zero, a valve wide open "
+                "against a stop); reduce the input amplitude, loosen `rtol`/`atol`, or try another method.")
     if code == Status.INTERRUPTED:
         return (f"the simulation of {where} was interrupted at t = {t_stop:.6g} s (Ctrl-C, SIGTERM or the "
                 "`max_wall_time` budget); raise `max_wall_time` or shorten the run.")

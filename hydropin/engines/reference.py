@@ -274,7 +274,7 @@ def _run_sampled(rhs: ReferenceRHS, y0: np.ndarray, options: RunOptions, period:
         je0 = je1
         if st.status:
             total.status, total.t_stop = st.status, st.t_stop
-            total.fail_cylinder, total.detail = st.fail_cylinder, st.detail
+            total.fail_cylinder, total.fail_component, total.detail = st.fail_cylinder, st.fail_component, st.detail
             break
     total.rhs_count = rhs.count
     Y = np.full((te.size, y0.size), np.nan)
@@ -326,6 +326,7 @@ def _run_one(rhs: ReferenceRHS, y0: np.ndarray, options: RunOptions, t0: float =
         if not finite.all():
             k = int(np.argmin(finite))
             st.status, st.t_stop = Status.NON_FINITE, float(tg[k])
+            st.fail_component = int(np.flatnonzero(~np.isfinite(yg[k]))[0])
         t_out = tg if options.t_eval is None else options.t_eval
         y_out = yg if options.t_eval is None else hermite(tg, yg, dyg, t_out)
         if st.status:
@@ -357,8 +358,10 @@ def _run_one(rhs: ReferenceRHS, y0: np.ndarray, options: RunOptions, t0: float =
         r = rhs.stroke_ratio(sol.y_events[0][0])
         st.status, st.fail_cylinder, st.t_stop = Status.STROKE, int(np.argmax(np.abs(r))), float(sol.t_events[0][0])
     elif sol.status < 0:
-        bad = Status.NON_FINITE if not np.all(np.isfinite(sol.y[:, -1])) else Status.STEP_UNDERFLOW
+        y_end = sol.y[:, -1]
+        bad = Status.NON_FINITE if not np.all(np.isfinite(y_end)) else Status.STEP_UNDERFLOW
         st.status, st.t_stop = bad, float(sol.t[-1])
+        st.fail_component = _failing_component(rhs, st.t_stop, y_end, options)
     elif not np.all(np.isfinite(sol.y)):
         st.status = Status.NON_FINITE
         st.t_stop = float(sol.t[int(np.argmin(np.all(np.isfinite(sol.y), axis=0)))])
@@ -369,6 +372,21 @@ def _run_one(rhs: ReferenceRHS, y0: np.ndarray, options: RunOptions, t0: float =
     if st.status:
         y_out[t_out > st.t_stop] = np.nan
     return t_out, y_out, st, sol.y[:, -1]
+
+
+def _failing_component(rhs: ReferenceRHS, t: float, y: np.ndarray, options: RunOptions) -> int:
+    """The state component a failed scipy run names (scipy keeps its error vector to itself): the first
+    non-finite one, else the one changing fastest against its tolerance, |f_i| / (atol_i + rtol |y_i|)."""
+    bad = np.flatnonzero(~np.isfinite(y))
+    if bad.size:
+        return int(bad[0])
+    with np.errstate(all="ignore"):
+        dx = rhs.evaluate(t, y).dx
+        bad = np.flatnonzero(~np.isfinite(dx))
+        if bad.size:
+            return int(bad[0])
+        rate = np.abs(dx) / (np.asarray(options.atol, dtype=float) + options.rtol * np.abs(y))
+    return int(np.argmax(rate)) if rate.size else -1
 
 
 def non_finite_detail(robot, dx: np.ndarray) -> str:

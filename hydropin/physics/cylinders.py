@@ -14,8 +14,25 @@ from typing import Any, NamedTuple
 
 from hydropin.physics import hydraulics
 
-__all__ = ["HydraulicTerms", "cylinder_geometry", "cylinder_force", "hydraulic_terms", "joint_torque",
+__all__ = ["HydraulicTerms", "ROOT_FLOOR", "valve_root_width",
+           "cylinder_geometry", "cylinder_force", "hydraulic_terms", "joint_torque",
            "split_state", "extra_state", "element_state", "spool_terms", "stroke_ratio"]
+
+
+#: Smallest linear zone of the valve's square root [Pa] (``valve_regularization`` below it, 0 included, uses
+#: it). The exact orifice ``√Δp`` is not Lipschitz at Δp = 0, which a valve held open against an end stop
+#: or a contact reaches and then sits at (the chamber is driven to the supply or tank pressure): every
+#: integrator's step collapses there (hundreds of thousands of steps per second, an infinite Jacobian for
+#: ROS23). One pascal against supplies of MPa moves the flow only where |Δp| < 1 Pa, by at most
+#: ``k·s·0.25 √Pa`` (a ten-thousandth of the flow at 7 MPa at most), and makes the rest state smooth.
+ROOT_FLOOR = 1.0
+
+
+def valve_root_width(xp, regularization):
+    """The linear-zone width the valve laws use [Pa]: ``max(valve_regularization, ROOT_FLOOR)``."""
+    if isinstance(regularization, (int, float)):
+        return max(float(regularization), ROOT_FLOOR)
+    return xp.maximum(regularization, ROOT_FLOOR)
 
 
 def split_state(x, nq: int, nv: int, m: int):
@@ -182,12 +199,13 @@ def hydraulic_terms(xp, rep, l, xdot, h1, h2, u, z=None, *, rates: bool = True) 
     s, spool_rates = spool_terms(xp, c, p, u, z)
     zs = z[c.n_spool] if c.pump else None
     p_s = rep.supply_pressure(xp, zs) if c.pump else fl.supply_pressure
+    width = valve_root_width(xp, fl.valve_regularization)
     if c.four_edge:
         flow_cap, flow_head, flow_supply = hydraulics.four_edge_flows(
-            xp, s, p_cap, p_head, p.flow_coefficient, p.underlap, p_s, fl.tank_pressure, fl.valve_regularization)
+            xp, s, p_cap, p_head, p.flow_coefficient, p.underlap, p_s, fl.tank_pressure, width)
     else:
         flow_cap, flow_head = hydraulics.valve_flows(xp, s, p_cap, p_head, p.flow_coefficient, p_s,
-                                                     fl.tank_pressure, fl.valve_regularization)
+                                                     fl.tank_pressure, width)
         flow_supply = hydraulics.critical_supply_flow(xp, s, flow_cap, flow_head)   # also without a pump: supply energy
     net_cap, net_head = flow_cap, flow_head
     leaks = (None, None, None)

@@ -166,7 +166,7 @@ def execute(setup: RunSetup, x0, *, raw: bool = False, start: float | None = Non
     st = run.stats[0]
     if not st.ok:
         cls = SimulationInterrupted if st.status == Status.INTERRUPTED else SimulationError
-        raise cls(failure_message(robot, method, eng.name, st))
+        raise cls(failure_message(robot, method, eng.name, st, representation=rep.name))
     t = run.t[0] if isinstance(run.t, list) else run.t
     X = run.X[0]
     atol = setup.atol

@@ -33,10 +33,11 @@ _T_STOP = len(STATS_COLUMNS)   # the time reached follows the loop's columns (St
 
 
 def _with_stop(stats: np.ndarray, duration: float, t_fail=None) -> np.ndarray:
-    """(B, 6) counts -> the compiled loop's (B, 8) rows: + failing cylinder (-1) and time reached."""
+    """(B, 6) counts -> the compiled loop's rows (Stats.ROW): + failing cylinder and component (-1, not
+    known here) and time reached."""
     out = np.zeros((stats.shape[0], _T_STOP + 1))
     out[:, :_FAIL_CYLINDER] = stats
-    out[:, _FAIL_CYLINDER] = -1
+    out[:, _FAIL_CYLINDER:_T_STOP] = -1
     out[:, _T_STOP] = duration
     if t_fail is not None:  # NaN: CVODES failed without saying where
         failed = stats[:, _STATUS] != Status.OK

@@ -58,6 +58,7 @@ typedef struct {
   long njev;
   double t_stop;  /* time reached (t1 on success, the failing step's end otherwise) */
   long fail_cyl;  /* cylinder that left its stroke (HP_STATUS_STROKE), else -1 */
+  long fail_comp; /* state component that failed the run (HP_STAT_FAIL_COMPONENT), else -1 */
   int irq_fd;     /* non-blocking read end of Python's signal wakeup pipe, or -1 */
   double deadline;/* CLOCK_MONOTONIC seconds after which the run stops (HP_STATUS_INTERRUPTED) */
   long tick;      /* steps since the last stop check */
@@ -235,6 +236,17 @@ static void hp_rk4_step(hp_ctx_t* c, double t, double h, const double* x, const 
   for (i = 0; i < NX; ++i) xn[i] = x[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
 }
 
+/* The component with the largest |v_i| (a scaled error: the one that forced the step down), the first
+   non-finite one if any (HP_STAT_FAIL_COMPONENT). */
+static long hp_worst(const double* v) {
+  long i, k = 0; double best = -1.0;
+  for (i = 0; i < NX; ++i) {
+    if (!isfinite(v[i])) return i;
+    if (fabs(v[i]) > best) { best = fabs(v[i]); k = i; }
+  }
+  return k;
+}
+
 /* Uniform grid t_k = t0 + k*dt, n_steps = ceil((t1 - t0)/dt - 1e-9) (the caller passes
    dt = duration/n, as the reference engine's grid). */
 static int hp_fixed(hp_ctx_t* c, int abm, const double* x0, double t0, double t1, double dt,
@@ -267,7 +279,7 @@ static int hp_fixed(hp_ctx_t* c, int abm, const double* x0, double t0, double t1
     }
     hp_f(c, tb, xn, fn);
     c->t_stop = tb;
-    if (!hp_finite(xn)) { status = HP_STATUS_NON_FINITE; memcpy(x, xn, sizeof x); memcpy(f, fn, sizeof f); *nsteps_out = k + 1; break; }
+    if (!hp_finite(xn)) { status = HP_STATUS_NON_FINITE; c->fail_comp = hp_worst(xn); memcpy(x, xn, sizeof x); memcpy(f, fn, sizeof f); *nsteps_out = k + 1; break; }
     if (!hp_in_stroke(c, xn)) { status = HP_STATUS_STROKE; *nsteps_out = k + 1; break; }
     hp_emit_fixed(c, ta, tb, x, f, xn, fn, n_eval, t_eval, &je, out, k + 1 == n_steps);
     memmove(hist[1], hist[0], sizeof(double) * 3 * NX);
@@ -418,10 +430,11 @@ static int hp_erk(hp_ctx_t* c, int m45, const double* x0, double t0, double t1, 
   while (t < t1) {
     double min_step, h = 0.0, t_new = t;
     int accepted = 0, rejected = 0;
+    long culprit = -1;
     if ((status = hp_step_head(c, steps, max_steps, t, max_step, &h_abs, &min_step)) != 0) break;
     while (!accepted) {
       double err;
-      if (h_abs < min_step) { status = HP_STATUS_STEP_UNDERFLOW; break; }
+      if (h_abs < min_step) { status = HP_STATUS_STEP_UNDERFLOW; c->fail_comp = culprit; break; }
       h = h_abs; t_new = t + h;
       if (t_new > t1) t_new = t1;
       h = t_new - t; h_abs = fabs(h);
@@ -438,6 +451,7 @@ static int hp_erk(hp_ctx_t* c, int m45, const double* x0, double t0, double t1, 
         tmp[i] = e * h / scale;
       }
       err = hp_rms(tmp);
+      culprit = hp_worst(tmp);
       if (err < 1.0) {
         double factor = (err == 0.0) ? 10.0 : fmin(10.0, 0.9 * pow(err, err_exp));
         if (rejected) factor = fmin(1.0, factor);
@@ -516,6 +530,30 @@ static void hp_jac_eval(hp_ctx_t* c, double t, const double* x, double* J, doubl
   c->njev++;
 }
 
+/* Columns of J (column-major) that are not finite, replaced by central differences of f with a step
+   relative to the component's tolerance scale. The exact Jacobian is infinite where a root has a zero
+   argument (the exact orifice at zero pressure drop: a valve wide open against a stop drives the chamber
+   to the supply pressure), and W = I - h d J then has no LU for any h: the step would collapse on a
+   state the RHS handles perfectly well. A Rosenbrock step with a difference column there is still
+   controlled by its error estimate. Returns the first column that stays non-finite, or -1. */
+static long hp_jac_repair(hp_ctx_t* c, double t, const double* y, const double* atol, double rtol, double* J) {
+  double yp[NX], fp[NX], fm[NX];
+  long j, bad = -1;
+  int i;
+  for (j = 0; j < NX; ++j) {
+    int ok = 1;
+    for (i = 0; i < NX; ++i) if (!isfinite(J[i + j * NX])) { ok = 0; break; }
+    if (ok) continue;
+    { double scale = fmax(fabs(y[j]), atol[j] / fmax(rtol, 1e-300)), d = 1.49e-8 * (scale > 0.0 ? scale : 1.0);
+      memcpy(yp, y, sizeof yp);
+      yp[j] = y[j] + d; hp_f(c, t, yp, fp);
+      yp[j] = y[j] - d; hp_f(c, t, yp, fm);
+      for (i = 0; i < NX; ++i) J[i + j * NX] = (fp[i] - fm[i]) / (2.0 * d);
+      for (i = 0; i < NX; ++i) if (!isfinite(J[i + j * NX]) && bad < 0) bad = j; }
+  }
+  return bad;
+}
+
 /* In-place LU with partial pivoting of a row-major NX x NX matrix; 0 if singular. */
 static int hp_lu(double* A, int* piv) {
   int i, j, k;
@@ -569,13 +607,15 @@ static int hp_ros23(hp_ctx_t* c, const double* x0, double t0, double t1, double 
   while (t < t1) {
     double min_step, h = 0.0, t_new = t;
     int accepted = 0, rejected = 0;
+    long culprit = -1;
     if ((status = hp_step_head(c, steps, max_steps, t, max_step, &h_abs, &min_step)) != 0) break;
     hp_jac_eval(c, t, y, J, Fu);
+    culprit = hp_jac_repair(c, t, y, atol, rtol, J);   /* a column still non-finite: named if the step collapses */
     hp_input_rate(c, t, du);
     for (i = 0; i < NX; ++i) { double a = 0.0; for (j = 0; j < NU; ++j) a += Fu[i + j * NX] * du[j]; T[i] = a; }
     while (!accepted) {
       double err;
-      if (h_abs < min_step) { status = HP_STATUS_STEP_UNDERFLOW; break; }
+      if (h_abs < min_step) { status = HP_STATUS_STEP_UNDERFLOW; c->fail_comp = culprit; break; }
       h = h_abs; t_new = t + h;
       if (t_new > t1) t_new = t1;
       h = t_new - t; h_abs = fabs(h);
@@ -596,6 +636,7 @@ static int hp_ros23(hp_ctx_t* c, const double* x0, double t0, double t1, double 
         tmp[i] = h / 6.0 * (k1[i] - 2.0 * k2[i] + k3[i]) / scale;
       }
       err = hp_rms(tmp);
+      culprit = hp_worst(tmp);
       if (err <= 1.0 && hp_finite(ynew)) {
         double factor = (err == 0.0) ? 5.0 : fmin(5.0, 0.8 * pow(err, -1.0 / 3.0));
         if (rejected) factor = fmin(1.0, factor);
@@ -708,7 +749,8 @@ int hp_eval_rhs(const double* x, const double* u, const double* p, double* xdot)
    n_eval < 0 (adaptive methods only): record every accepted step instead, capacity -n_eval per
    design, times into t_rec (nbatch, -n_eval).
    stats is (nbatch, HP_NSTATS), columns HP_STAT_*: RHS evaluations, accepted steps, rejected steps, status
-   (HP_STATUS_*), outputs, Jacobian evaluations, cylinder that left its stroke (-1: none); t_stop (nbatch,) is
+   (HP_STATUS_*), outputs, Jacobian evaluations, cylinder that left its stroke (-1: none), state component
+   that failed the run (the largest scaled error of a collapsed step, the first non-finite one; -1: none); t_stop (nbatch,) is
    the time reached. Returns the worst status.
    irq_fd: a non-blocking fd that becomes readable on Ctrl-C/SIGTERM (Python's signal wakeup pipe), or -1;
    wall_budget: seconds of wall clock for the whole call (inf: none). Both stop the run within a
@@ -734,6 +776,7 @@ int hp_simulate(const hp_options_t* options, const double* x0, long n_eval, doub
       long k;
       for (k = 0; k < HP_NSTATS; ++k) stats[HP_NSTATS * b + k] = 0;
       stats[HP_NSTATS * b + HP_STAT_STATUS] = HP_STATUS_NO_MEMORY; stats[HP_NSTATS * b + HP_STAT_FAIL_CYLINDER] = -1;
+      stats[HP_NSTATS * b + HP_STAT_FAIL_COMPONENT] = -1;
       t_stop[b] = t0;
     }
     return HP_STATUS_NO_MEMORY;
@@ -757,11 +800,12 @@ int hp_simulate(const hp_options_t* options, const double* x0, long n_eval, doub
     c->njev = 0;
     c->t_stop = t0;
     c->fail_cyl = -1;
+    c->fail_comp = -1;
     if (c->stop) { /* interrupted before this design started: nothing of it is computed */
       for (k = 0; k < nout * NX; ++k) out[b * ostride + k] = NAN;
       row[HP_STAT_RHS_COUNT] = 0; row[HP_STAT_STEPS] = 0; row[HP_STAT_REJECTED_STEPS] = 0;
       row[HP_STAT_STATUS] = HP_STATUS_INTERRUPTED; row[HP_STAT_OUTPUTS] = (n_eval < 0) ? 0 : nout;
-      row[HP_STAT_JACOBIAN_COUNT] = 0; row[HP_STAT_FAIL_CYLINDER] = -1;
+      row[HP_STAT_JACOBIAN_COUNT] = 0; row[HP_STAT_FAIL_CYLINDER] = -1; row[HP_STAT_FAIL_COMPONENT] = -1;
       t_stop[b] = t0; worst = HP_STATUS_INTERRUPTED;
       continue;
     }
@@ -776,6 +820,7 @@ int hp_simulate(const hp_options_t* options, const double* x0, long n_eval, doub
     row[HP_STAT_RHS_COUNT] = c->nfev; row[HP_STAT_STEPS] = nacc; row[HP_STAT_REJECTED_STEPS] = nrej;
     row[HP_STAT_STATUS] = st; row[HP_STAT_OUTPUTS] = (n_eval < 0) ? nrec : nout;
     row[HP_STAT_JACOBIAN_COUNT] = c->njev; row[HP_STAT_FAIL_CYLINDER] = c->fail_cyl;
+    row[HP_STAT_FAIL_COMPONENT] = c->fail_comp;
     t_stop[b] = c->t_stop;
     if (st < worst) worst = st;
   }
