@@ -258,6 +258,13 @@ def _run_sampled(rhs: ReferenceRHS, y0: np.ndarray, options: RunOptions, period:
     watch = _Watch(options)
     for k in range(K):
         ta, tb = k * period, (T if k + 1 == K else (k + 1) * period)
+        # every sample instant: a segment may be shorter than the RHS calls between the watch's clock reads
+        if time.monotonic() > watch.deadline:
+            total.status, total.t_stop = Status.INTERRUPTED, ta
+            break
+        if total.steps >= options.max_steps:   # the budget is the whole run's, as the C loop's
+            total.status, total.t_stop = Status.MAX_STEPS, ta
+            break
         y = rhs.update(ta, y)
         je1 = te.size if k + 1 == K else int(np.searchsorted(te, tb, side="left"))
         dt = options.dt

@@ -473,8 +473,46 @@ def _input_key(inp: Input) -> tuple:
 
 def _choose(robots, representations, X0, P, inp, u0, omega, c, omega_in, jumps, what, duration,
             accuracy, compiled: bool = True, scales=None) -> list[AutoChoice]:
-    robot = robots[0]
     f0, A, B = linearise_many(robots, representations, X0, P, u0, compiled, scales)
+    # A non-finite linearisation (an overflowing gain, a state at the edge of the model's domain) has no
+    # eigenvalues to read: those designs take ROS23 at the tolerance of a unit q range, and say why; the
+    # run itself then reports a non-finite model by name.
+    bad = ~(np.isfinite(f0).all(axis=1) & np.isfinite(A).all(axis=(1, 2)) & np.isfinite(B).all(axis=(1, 2)))
+    good = np.flatnonzero(~bad)
+    out: list = [None] * len(robots)
+    if good.size:
+        sub = _choose_linear([robots[d] for d in good], inp, u0, omega, c, omega_in, jumps, what, duration,
+                             accuracy, f0[good], A[good], B[good])
+        for d, choice in zip(good, sub):
+            out[d] = choice
+    for d in np.flatnonzero(bad):
+        out[d] = _non_finite_choice(robots[d], X0[d], f0[d], A[d], B[d], accuracy, omega_in, what)
+    return out
+
+
+def _non_finite_choice(robot, x0, f0, A, B, accuracy, omega_in, what) -> AutoChoice:
+    """ROS23 for a design whose linearisation is not finite, with the culprit named in the reason."""
+    from hydropin.engines.base import state_component
+
+    per_rtol = ROS23_ERROR_PER_RTOL + ROS23_ERROR_PER_RTOL_RAD
+    rtol = float(rtol_ladder(np.array([min(max(accuracy / (per_rtol * ROS23_SAFETY), 1e-13), 1e-3)]))[0])
+    rows = np.flatnonzero(~np.isfinite(f0))
+    cols = np.flatnonzero(~np.isfinite(A).all(axis=0))
+    if rows.size:
+        where = f"the state derivative of {state_component(robot, int(rows[0]))}"
+    elif cols.size:
+        where = f"the derivative with respect to {state_component(robot, int(cols[0]))}"
+    else:
+        where = "the derivative with respect to the input"
+    return AutoChoice("ROS23", None, rtol, per_rtol * rtol,
+                      f"{what}: the linearisation at the initial state is not finite ({where} overflows: a gain "
+                      "or a parameter too large, or a state at the edge of the model); the adaptive, L-stable "
+                      "ROS23 at the tolerance of a unit q range", math.inf, omega_in)
+
+
+def _choose_linear(robots, inp, u0, omega, c, omega_in, jumps, what, duration, accuracy, f0, A, B
+                   ) -> list[AutoChoice]:
+    robot = robots[0]
     lam, V, Vinv = eig_many(A)
     rho = np.abs(lam).max(axis=1, initial=0.0)
     span = _q_span(robot, inp, lam, V, Vinv, f0, B, u0, omega, c, duration)

@@ -7,6 +7,7 @@ The engines (:mod:`hydropin.engines`) trust what they get from here. :class:`hyd
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -16,10 +17,10 @@ from hydropin.engines import ENGINES, get_engine, resolve_engine
 from hydropin.engines.base import MAX_OUTPUT_BYTES, Engine, RunOptions, fixed_grid
 from hydropin.engines.integrators import FIXED_STEP_METHODS
 from hydropin.engines.reference import constant_force
-from hydropin.errors import HydropinError, OptionError, StateError
+from hydropin.errors import HydropinError, OptionError, StateError, warn
 from hydropin.model.robot import State
 from hydropin.physics.hydraulics import rod_force
-from hydropin.physics.inputs import Callback, Input, as_input
+from hydropin.physics.inputs import Callback, Input, Sine, as_input
 from hydropin.physics.kinematics import frame_id
 from hydropin.physics.plant.elements import element_scale, sample_period
 from hydropin.physics.representations import (
@@ -32,7 +33,8 @@ from hydropin.physics.schema import pack_params
 from hydropin.simulation.options import DEFAULT_MAX_STEPS, METHODS, check_choice, positive
 
 __all__ = ["make_representation", "initial_vector", "default_atol", "check_output_budget", "prepare_run",
-           "choose_engine", "compiled_refusal", "measured_channels", "sampled_grid", "packed_params", "input_of"]
+           "choose_engine", "compiled_refusal", "measured_channels", "sampled_grid", "check_sample_instants",
+           "check_spool_command", "PLAUSIBLE_SPOOL", "packed_params", "input_of"]
 
 
 def make_representation(robot, representation, casimir_reference: str = "mid", *,
@@ -261,7 +263,12 @@ def prepare_run(robot, engine: Engine, rep: Representation, *, duration, method,
         n_out = te.size if te is not None else 0
         grid = 0
     check_output_budget(robot, n_out, grid_bytes=grid, designs=designs, budget=max_output_bytes)
+    period = sample_period(robot)
+    if period:
+        check_sample_instants(duration, period, max_steps)
     inp = input_of(robot, inputs)
+    if robot.controller is None:
+        check_spool_command(robot, inp, duration)
     if inp.kind == "callable" and not engine.callable_inputs:
         raise OptionError(f"engine='{engine.name}' cannot evaluate a Python callable input (it would run per step); "
                           "use hp.inputs.sine/step/sampled/piecewise_constant, or engine='reference'.")
@@ -290,6 +297,40 @@ def prepare_run(robot, engine: Engine, rep: Representation, *, duration, method,
     return opts, d_const
 
 
+#: Largest spool travel of real servo and proportional valves [m] (a few mm; schema's spool_limit: 1e-4 to
+#: 1e-2 m). A command beyond it (and beyond the cylinder's `spool_limit`) is a unit mistake, or a valve wide
+#: open that drives the pistons into their stops.
+PLAUSIBLE_SPOOL = 0.01
+
+
+def check_spool_command(robot, inp: Input, duration: float) -> None:
+    """Warn (a :class:`hydropin.errors.HydropinWarning`) when a valve command exceeds :data:`PLAUSIBLE_SPOOL`
+    on a cylinder whose ``spool_limit`` does not clip it, naming the cylinder and the largest command [m]."""
+    if robot.m == 0 or inp.kind == "callable" or inp.kind == "zero":
+        return
+    try:
+        if isinstance(inp, Sine):   # its peak, which a grid may miss
+            amp, off = inp._columns("amplitude", "offset")
+            peak = np.abs(off) + np.abs(amp)
+        else:
+            t = np.linspace(0.0, duration, 257)
+            if getattr(inp, "t", None) is not None:   # a sampled input: its own samples too
+                t = np.union1d(t, np.clip(np.asarray(inp.t, dtype=float), 0.0, duration))
+            peak = np.max(np.abs(np.asarray(inp.values(t), dtype=float).reshape(t.size, -1)), axis=0)
+    except (HydropinError, TypeError, ValueError, AttributeError):
+        return
+    peak = np.broadcast_to(peak, (robot.m,))
+    limit = np.asarray(robot.params.spool_limit, dtype=float)
+    bad = np.flatnonzero((np.minimum(peak, limit) > PLAUSIBLE_SPOOL) & np.isfinite(peak))
+    if bad.size:
+        i = int(bad[np.argmax(peak[bad])])
+        warn(f"the valve command reaches {peak[i]:.4g} m on cylinder '{robot.cylinders[i].name}'"
+                      + (f" and {bad.size - 1} other(s)" if bad.size > 1 else "")
+                      + f", beyond any plausible spool travel ({PLAUSIBLE_SPOOL:g} m; valve commands are spool "
+                      "positions in metres): the valve is wide open and drives the pistons into their stops. If "
+                      "meant, set the cylinder's `spool_limit`, or scale the input to millimetres (e.g. 1e-3).")
+
+
 def input_of(robot, inputs) -> Input:
     """The run's input bound to the robot: its valve commands (m), or under a controller its targets (nu)."""
     return as_input(inputs, robot.nu if robot.controller is not None else robot.m)
@@ -309,9 +350,29 @@ def measured_channels(robot, rep, y0: np.ndarray) -> dict:
     return {"joint": q, "cylinder": kin.x, "force": f, "torque": kin.G.T @ f}
 
 
-def sampled_grid(duration, period: float, method: str, dt) -> np.ndarray:
-    """Default outputs of a sampled controller's run: the step grid (fixed steps), else its sample instants."""
+def check_sample_instants(duration: float, period: float, max_steps) -> int:
+    """The number of sample instants of a sampled controller's run, refused beyond ``max_steps`` (each
+    instant is at least one step of the loop).
+
+    Raises
+    ------
+    OptionError
+        Naming the rate, the instants and the fix.
+    """
+    budget = DEFAULT_MAX_STEPS if max_steps is None else max_steps
+    n = math.ceil(duration / period - 1e-9)
+    if n > budget:
+        raise OptionError(f"the sampled controller at {1.0 / period:.4g} Hz has {n:.4g} sample instants in "
+                          f"{duration:g} s, more than max_steps = {budget} (each instant is a step); lower the "
+                          "controller's `rate`, shorten `duration`, or raise `max_steps`.")
+    return n
+
+
+def sampled_grid(duration, period: float, method: str, dt, max_steps=None) -> np.ndarray:
+    """Default outputs of a sampled controller's run: the step grid (fixed steps), else its sample instants
+    (at most ``max_steps``, :func:`check_sample_instants`)."""
     T = positive(duration, "duration", " of seconds")
+    check_sample_instants(T, period, max_steps)
     if method in FIXED_STEP_METHODS:
         n, h = fixed_grid(T, dt)
         return h * np.arange(n + 1)

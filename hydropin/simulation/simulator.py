@@ -106,7 +106,7 @@ def build_setup(robot, options: SimOptions, x0, duration, inputs, *, controller=
         inputs = ctrl.target_input(robot, measured_channels(robot, rep, y_ctrl))
         period = sample_period(robot)
         if period and t_eval is None:   # a hybrid system: outputs where the state is defined at the jumps
-            t_eval = sampled_grid(duration, period, method, dt)
+            t_eval = sampled_grid(duration, period, method, dt, o.max_steps)
     auto = None
     if method == "auto":
         auto = _auto_choice(robot, eng, rep, x0, o, duration, inputs, external_force)
@@ -166,7 +166,12 @@ def execute(setup: RunSetup, x0, *, raw: bool = False, start: float | None = Non
     st = run.stats[0]
     if not st.ok:
         cls = SimulationInterrupted if st.status == Status.INTERRUPTED else SimulationError
-        raise cls(failure_message(robot, method, eng.name, st, representation=rep.name))
+        message = failure_message(robot, method, eng.name, st, representation=rep.name)
+        if setup.auto is not None and cls is SimulationError:   # the tolerances were auto's, not the user's
+            chose = (f"dt = {setup.dt:.3g} s" if setup.dt is not None else f"rtol = {setup.rtol:.3g}")
+            message += (f" (method='auto' chose {method} at {chose} for accuracy = {setup.auto['auto_accuracy']:g}: "
+                        f"{setup.auto['auto_reason']}; a looser `accuracy`, or a fixed method, changes that.)")
+        raise cls(message)
     t = run.t[0] if isinstance(run.t, list) else run.t
     X = run.X[0]
     atol = setup.atol

@@ -31,6 +31,7 @@ Euler, ``I_{k+1} = I_k + T_s İ_k``.
 
 from __future__ import annotations
 
+import copy
 from typing import Sequence
 
 import numpy as np
@@ -40,20 +41,44 @@ from hydropin.physics.hydraulics import clip_spool
 from hydropin.physics.plant.base import Controller, PlantContext
 from hydropin.physics.plant.targets import Target, constant
 
-__all__ = ["PositionController", "ForceController", "position", "force", "SPACES", "valve_gain", "force_gain",
-           "position_gains"]
+__all__ = ["PositionController", "ForceController", "position", "force", "SPACES", "RATE_RANGE", "GAIN_LIMITS",
+           "valve_gain", "force_gain", "position_gains"]
 
 SPACES = ("joint", "cylinder")
+#: Sample rates a sampled controller may have [Hz]: beyond them the period is below the time resolution
+#: of a run (a held first command) or longer than any run (a NaN grid).
+RATE_RANGE = (1e-3, 1e7)
 _BIG = 1e300     # "no limit" in the parameter vector (as schema packs inf)
 
 
-def _gains(value, n: int, name: str, what: str) -> np.ndarray:
+#: Largest gain of each loop [SI, per channel] (docs/control.md): far above any tuned loop (position_gains
+#: gives kp = 1/(τ K_v), about 2e3 m/m at τ = 1 ms on paper_2dof; a force loop's kp = 1/(τ K_f) about 5e-5 m/N),
+#: below the gains whose loop is stiffer than any integrator can follow (kp 1e12 or kd 1e300 "hang" a run).
+GAIN_LIMITS = {
+    "position": {"kp": 1e6, "ki": 1e9, "kd": 1e3, "feedforward": 1e3},
+    "force": {"kp": 1.0, "ki": 1e3, "velocity_gain": 1e3},
+    # the outer position loop of a force loop outputs a force target: an impedance
+    "outer": {"kp": 1e10, "ki": 1e13, "kd": 1e8, "feedforward": 1e8},
+}
+_GAIN_UNITS = {"position": {"kp": "m/m", "ki": "1/s·m/m", "kd": "s·m/m", "feedforward": "s·m/m"},
+               "force": {"kp": "m/N", "ki": "m/(N·s)", "velocity_gain": "m/(m/s)"},
+               "outer": {"kp": "N/m", "ki": "N/(m·s)", "kd": "N·s/m", "feedforward": "N·s/m"}}
+
+
+def _gains(value, n: int, name: str, what: str, kind: str | None = None) -> np.ndarray:
     try:
-        a = np.atleast_1d(np.asarray(value, dtype=float))
+        bad_type = isinstance(value, (bool, np.bool_, str))
+        a = np.full(1, np.nan) if bad_type else np.atleast_1d(np.asarray(value, dtype=float))
     except (TypeError, ValueError):
         a = np.full(1, np.nan)
     if a.ndim != 1 or a.size not in (1, n) or not np.all(np.isfinite(a)) or np.any(a < 0):
         raise ModelError(f"{what}: `{name}` must be a number >= 0 or {n} of them (one per channel), got {value!r}.")
+    top = GAIN_LIMITS.get(kind, {}).get(name)
+    if top is not None and np.any(a > top):
+        unit = _GAIN_UNITS[kind][name]
+        raise ModelError(f"{what}: `{name}` = {float(a.max()):.4g} {unit} is beyond any plausible gain (at most "
+                         f"{top:g} {unit}); a loop that stiff cannot be integrated. Tune it with "
+                         "hp.control.position_gains (position loops) or from hp.control.force_gain (force loops).")
     return np.broadcast_to(a, (n,)).astype(float)
 
 
@@ -87,8 +112,11 @@ class _Loop(Controller):
         if tracking_time is not None and not (isinstance(tracking_time, (int, float)) and tracking_time > 0):
             raise ModelError(f"{what}: `tracking_time` must be a positive time [s] or None, got {tracking_time!r}.")
         self.tracking_time = tracking_time
-        if rate is not None and not (isinstance(rate, (int, float)) and np.isfinite(rate) and rate > 0):
-            raise ModelError(f"{what}: `rate` must be a positive sample rate [Hz] or None (continuous), got {rate!r}.")
+        lo, hi = RATE_RANGE
+        if rate is not None and not (isinstance(rate, (int, float, np.integer, np.floating))
+                                     and not isinstance(rate, (bool, np.bool_)) and lo <= rate <= hi):
+            raise ModelError(f"{what}: `rate` must be a positive sample rate from {lo:g} to {hi:g} Hz (digital servo loops "
+                             f"run at 100 Hz to 10 kHz) or None (continuous time), got {rate!r}.")
         self.rate = None if rate is None else float(rate)
 
     # ------------------------------------------------------------------ channels
@@ -124,7 +152,7 @@ class _Loop(Controller):
             self._channels = [robot.cylinder_names[i] for i in self._iv]
         self._n, self._m = len(self._channels), robot.m
         for k, v in self.raw_gains.items():
-            _gains(v, self._n, k, what)
+            _gains(v, self._n, k, what, getattr(self, "_gain_kind", self.kind))
 
     @property
     def channels(self) -> list[str]:
@@ -276,7 +304,9 @@ class ForceController(_Loop):
     def check(self, robot) -> None:
         super().check(robot)
         if self.outer is not None:
-            outer = self.outer.bound(robot)
+            outer = copy.copy(self.outer)
+            outer._gain_kind = "outer"     # its gains make a force target: the impedance limits
+            outer = outer.bound(robot)
             if outer.space != self.space or outer._iv != self._iv:
                 raise ModelError("force controller: the outer position loop must control the same channels in the "
                                  f"same space (force: {self.space} {self._channels}; outer: {outer.space} "
