@@ -115,8 +115,8 @@ class _Loop(Controller):
         lo, hi = RATE_RANGE
         if rate is not None and not (isinstance(rate, (int, float, np.integer, np.floating))
                                      and not isinstance(rate, (bool, np.bool_)) and lo <= rate <= hi):
-            raise ModelError(f"{what}: `rate` must be a positive sample rate from {lo:g} to {hi:g} Hz (digital servo loops "
-                             f"run at 100 Hz to 10 kHz) or None (continuous time), got {rate!r}.")
+            raise ModelError(f"{what}: `rate` must be a positive sample rate from {lo:g} to {hi:g} Hz (digital "
+                             f"servo loops run at 100 Hz to 10 kHz) or None (continuous time), got {rate!r}.")
         self.rate = None if rate is None else float(rate)
 
     # ------------------------------------------------------------------ channels
