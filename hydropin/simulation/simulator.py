@@ -30,7 +30,7 @@ from hydropin.engines.abi import Status
 from hydropin.engines.base import Engine, RunOptions, failure_message, fixed_grid
 from hydropin.engines.integrators import FIXED_STEP_METHODS
 from hydropin.engines.reference import constant_force
-from hydropin.errors import HydropinError, OptionError, SimulationError, SimulationInterrupted, StateError
+from hydropin.errors import HydropinError, OptionError, SimulationError, SimulationInterrupted, StateError, warn
 from hydropin.model.robot import Robot, State
 from hydropin.physics.inputs import Input
 from hydropin.physics.plant.elements import sample_period
@@ -40,9 +40,10 @@ from hydropin.results.derived import trajectory
 from hydropin.results.summary import summarize
 from hydropin.results.trajectory import Trajectory, robot_metadata
 from hydropin.results.validity import check_states, check_trajectory, summary_causes
-from hydropin.simulation.options import SimOptions, positive, value_key
+from hydropin.simulation.options import DEFAULT_MAX_STEPS, SimOptions, positive, value_key
 from hydropin.simulation.preparation import (
     choose_engine,
+    default_atol,
     initial_vector,
     input_of,
     make_representation,
@@ -113,6 +114,8 @@ def build_setup(robot, options: SimOptions, x0, duration, inputs, *, controller=
         method, rtol, dt = auto.method, (auto.rtol if auto.rtol is not None else rtol), auto.dt
         if method == "ROS23" and "ROS23" not in eng.methods:
             method = "Radau"      # the reference engine's L-stable implicit method, at the same tolerance
+    if method in EXPLICIT_STABILITY:
+        check_stiffness(robot, rep, x0, o, method, duration, inputs, external_force)
     # compiler and derived are the compiled engine's; "auto" drops them where it chose the reference engine
     engine_options = o.engine_options() if o.engine != "auto" or eng.name == "compiled" else {}
     opts, d_const = prepare_run(
@@ -128,6 +131,59 @@ def build_setup(robot, options: SimOptions, x0, duration, inputs, *, controller=
     return RunSetup(robot, eng, rep, opts, P, derived, method, rtol, dt, o.atol, auto_stats, external_force,
                     o.initial_representation, o.casimir_reference, o.progress, bool(o.warn),
                     eng.bind(robot, rep, P[None, :], opts))
+
+
+#: Explicit adaptive methods and the reach of their stability region on the negative real axis, h|λ|.
+EXPLICIT_STABILITY = {"RK45": 3.3, "RK23": 2.5, "DOP853": 6.0}
+#: Predicted steps above which an explicit run is announced as slow (a warning naming method='auto').
+STIFF_WARNING_STEPS = 5_000_000
+
+
+def check_stiffness(robot, rep, x0, o: SimOptions, method: str, duration, inputs, external_force) -> None:
+    """Estimate an explicit method's steps from the stiffness at the start, ``ρ T / (h|λ|)_max`` with ``ρ`` the
+    spectral radius of ∂f/∂x (the reference RHS, nothing compiled), and refuse a run beyond ``max_steps``
+    (a warning beyond :data:`STIFF_WARNING_STEPS`), naming the stiff state and the fix.
+
+    Raises
+    ------
+    OptionError
+        The run would exceed its step budget at the stability limit alone.
+    """
+    from hydropin.engines.base import state_component
+    from hydropin.simulation.auto import linearise
+
+    if callable(external_force) or (inputs is not None and not isinstance(inputs, Input) and callable(inputs)):
+        return
+    inp = input_of(robot, inputs)
+    if inp.kind == "callable":
+        return
+    try:
+        T = positive(duration, "duration", " of seconds")
+        y0 = initial_vector(robot, x0, rep, o.initial_representation, o.casimir_reference)
+        P = packed_params(robot, None if external_force is None else constant_force(external_force))
+        u0 = np.asarray(inp.value(0.0), dtype=float).reshape(-1)
+        with np.errstate(all="ignore"):
+            _, A, _ = linearise(robot, rep, y0, P, u0, compiled=False)
+            if not np.all(np.isfinite(A)):
+                return            # the run reports a non-finite model by name
+            lam, vec = np.linalg.eig(A)
+    except (HydropinError, np.linalg.LinAlgError, ValueError, TypeError):
+        return                    # the run's own checks say what is wrong, by name
+    k = int(np.argmax(np.abs(lam)))
+    rho = float(np.abs(lam[k]))
+    steps = rho * T / EXPLICIT_STABILITY[method]
+    budget = o.max_steps or DEFAULT_MAX_STEPS
+    if steps <= min(budget, STIFF_WARNING_STEPS):
+        return
+    scale = default_atol(robot, rep, 1.0)     # a pressure and an angle on one footing
+    where = state_component(robot, int(np.argmax(np.abs(vec[:, k]) / scale)), rep.name)
+    text = (f"{method} needs about {steps:.3g} steps for {T:g} s of robot '{robot.name}': its fastest mode at the "
+            f"start, |λ| = {rho:.3g} rad/s, mostly {where}, is stiffer than an explicit method can step over "
+            "(a large leakage, friction, gain or a fast spool)")
+    fix = "use method='auto' (or 'ROS23' on engine='compiled', 'Radau' on the reference engine)"
+    if steps > budget:
+        raise OptionError(f"{text}; that is more than max_steps = {budget}: {fix}, or check the parameters.")
+    warn(f"{text}: {fix} for a faster run.")
 
 
 def _auto_choice(robot, eng, rep, x0, o: SimOptions, duration, inputs, external_force):

@@ -224,3 +224,56 @@ def test_tuned_gains_are_taken(paper):
     paper.with_controller(hp.control.position(hp.targets.constant([0.0, -1.0]), kp=kp, kd=0.1 * kp))
     kf = 1.0 / (1e-3 * hp.control.force_gain(paper))
     paper.with_controller(hp.control.force(hp.targets.constant([0.0, 0.0]), kp=kf, ki=10 * kf))
+
+
+# ------------------------------------------------------------------ E.24: stiffness estimated at the door
+def _with(robot, **fields):
+    for i in range(robot.m):
+        robot = robot.replace_cylinder(i, **fields)
+    return robot
+
+
+@pytest.mark.parametrize("fields, culprit", [
+    (dict(spool_time_constant=1e-12), "spool[cyl1]"),
+    (dict(coulomb_friction=1e7, static_friction=1e7), "velocity of joint"),
+])
+def test_an_explicit_run_too_stiff_for_its_budget_is_refused_at_the_door(paper, fields, culprit):
+    """Values inside the documented ranges that make RK45 (the default) need more than max_steps: refused at
+    once, naming the stiff state, with the spectral radius checked against an independent estimate."""
+    import time
+
+    robot = _with(paper, **fields)
+    start = time.monotonic()
+    with pytest.raises(errors.OptionError, match="method='auto'") as info:
+        hp.simulate(robot, robot.rest_state(), duration=1.0, inputs=hp.inputs.sine(1e-3, 10.0), max_wall_time=WALL)
+    assert time.monotonic() - start < 30.0
+    msg = str(info.value)
+    assert culprit in msg and "max_steps" in msg
+    if "spool_time_constant" in fields:   # the first-order spool's own rate, 1/τ
+        rho = float(msg.split("|λ| = ")[1].split(" rad/s")[0])
+        assert rho == pytest.approx(1.0 / fields["spool_time_constant"], rel=1e-2)
+
+
+def test_a_stiff_but_affordable_explicit_run_is_warned_about(paper):
+    robot = _with(paper, spool_time_constant=1e-7)     # ρ = 1/τ = 1e7 rad/s: ~3e6 RK45 steps per second
+    x0, sine = robot.rest_state(), hp.inputs.sine(1e-3, 10.0)
+    with pytest.raises(errors.OptionError, match="max_steps = 1000000"):   # beyond a smaller budget: refused
+        hp.simulate(robot, x0, duration=1.0, inputs=sine, max_steps=1_000_000, max_wall_time=WALL)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        with pytest.raises(errors.SimulationInterrupted):      # within it: warned, then run (cut short here)
+            hp.simulate(robot, x0, duration=2.0, inputs=sine, max_wall_time=1.0)
+    assert [w for w in caught if "stiffer than an explicit method" in str(w.message)]
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        tr = hp.simulate(robot, x0, duration=2.0, inputs=sine, method="auto", max_wall_time=WALL)
+    assert tr.stats["method"] == "ROS23"
+    assert not [w for w in caught if "stiffer than an explicit method" in str(w.message)]
+
+
+@pytest.mark.parametrize("fields", [dict(spool_time_constant=1e-12), dict(coulomb_friction=1e7, static_friction=1e7)])
+def test_auto_runs_what_the_default_refuses(paper, fields):
+    robot = _with(paper, **fields)
+    tr = _quiet(hp.simulate, robot, robot.rest_state(), duration=0.2, inputs=hp.inputs.sine(1e-3, 10.0),
+                method="auto", max_wall_time=WALL)
+    assert tr.stats["method"] == "ROS23" and np.all(np.isfinite(tr.q))
