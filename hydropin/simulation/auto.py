@@ -134,8 +134,12 @@ class _Evaluator:
 
         out = np.empty_like(X)
         P = np.broadcast_to(P, (X.shape[0], P.shape[-1]))
+        made: dict = {}   # one RHS per distinct (u, p): a linearisation's state rows share theirs
         for r, (x, u) in enumerate(zip(X, U)):
-            rhs = ReferenceRHS(self.robot, self._reference, Step(u[: self.nu], 0.0), params=P[r])
+            key = (u.tobytes(), P[r].tobytes())
+            rhs = made.get(key)
+            if rhs is None:
+                rhs = made[key] = ReferenceRHS(self.robot, self._reference, Step(u[: self.nu], 0.0), params=P[r])
             out[r] = rhs(0.0, x)
         return out
 

@@ -25,7 +25,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from hydropin.cache import Cache
+from hydropin.cache import Cache, memo
 from hydropin.engines.abi import Status
 from hydropin.engines.base import Engine, RunOptions, failure_message, fixed_grid
 from hydropin.engines.integrators import FIXED_STEP_METHODS
@@ -115,7 +115,7 @@ def build_setup(robot, options: SimOptions, x0, duration, inputs, *, controller=
         if method == "ROS23" and "ROS23" not in eng.methods:
             method = "Radau"      # the reference engine's L-stable implicit method, at the same tolerance
     if method in EXPLICIT_STABILITY:
-        check_stiffness(robot, rep, x0, o, method, duration, inputs, external_force)
+        check_stiffness(robot, rep, x0, o, method, duration, inputs, external_force, compiled=eng.name == "compiled")
     # compiler and derived are the compiled engine's; "auto" drops them where it chose the reference engine
     engine_options = o.engine_options() if o.engine != "auto" or eng.name == "compiled" else {}
     opts, d_const = prepare_run(
@@ -139,10 +139,13 @@ EXPLICIT_STABILITY = {"RK45": 3.3, "RK23": 2.5, "DOP853": 6.0}
 STIFF_WARNING_STEPS = 5_000_000
 
 
-def check_stiffness(robot, rep, x0, o: SimOptions, method: str, duration, inputs, external_force) -> None:
+def check_stiffness(robot, rep, x0, o: SimOptions, method: str, duration, inputs, external_force, *,
+                    compiled: bool = False) -> None:
     """Estimate an explicit method's steps from the stiffness at the start, ``ρ T / (h|λ|)_max`` with ``ρ`` the
-    spectral radius of ∂f/∂x (the reference RHS, nothing compiled), and refuse a run beyond ``max_steps``
-    (a warning beyond :data:`STIFF_WARNING_STEPS`), naming the stiff state and the fix.
+    spectral radius of ∂f/∂x (the compiled run's derived-quantity evaluator, which its trajectory builds
+    anyway, or the reference RHS), and refuse a run beyond ``max_steps`` (a warning beyond
+    :data:`STIFF_WARNING_STEPS`), naming the stiff state and the fix. Only robots with effects that add
+    rates without bound are checked (leakage, friction, spool dynamics, air, a pump, elements).
 
     Raises
     ------
@@ -152,6 +155,11 @@ def check_stiffness(robot, rep, x0, o: SimOptions, method: str, duration, inputs
     from hydropin.engines.base import state_component
     from hydropin.simulation.auto import linearise
 
+    c = robot.circuit
+    # The ideal circuit's modes (oil columns, end stops) are what explicit methods are tuned on; the effects
+    # below add rates without bound (leakage β c/V, friction F_c/(v_f m), a spool 1/τ, a loop's gains).
+    if not (c.leakage or c.friction or c.n_spool or c.air or c.cavitation or c.pump or robot.elements):
+        return
     if callable(external_force) or (inputs is not None and not isinstance(inputs, Input) and callable(inputs)):
         return
     inp = input_of(robot, inputs)
@@ -163,7 +171,8 @@ def check_stiffness(robot, rep, x0, o: SimOptions, method: str, duration, inputs
         P = packed_params(robot, None if external_force is None else constant_force(external_force))
         u0 = np.asarray(inp.value(0.0), dtype=float).reshape(-1)
         with np.errstate(all="ignore"):
-            _, A, _ = linearise(robot, rep, y0, P, u0, compiled=False)
+            _, A, _ = memo(robot, ("door_linearisation", rep.key(), y0.tobytes(), P.tobytes(), u0.tobytes(),
+                                   compiled), lambda: linearise(robot, rep, y0, P, u0, compiled=compiled))
             if not np.all(np.isfinite(A)):
                 return            # the run reports a non-finite model by name
             lam, vec = np.linalg.eig(A)
