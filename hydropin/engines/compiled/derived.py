@@ -19,7 +19,7 @@ from hydropin.physics.endpoint import endpoint_force
 from hydropin.physics.inputs import as_input
 from hydropin.physics.schema import pack_params
 
-__all__ = ["derived_arrays", "evaluate_outputs"]
+__all__ = ["derived_arrays", "evaluate_outputs", "evaluator_key"]
 
 #: casadi Functions of the derived quantities by topology, for runs without a C compiler.
 _FUNCTIONS = Cache("engines.compiled.derived_functions", maxsize=64)
@@ -38,13 +38,25 @@ def output_layout(robot, representation: str) -> list[tuple[str, int]]:
     return out
 
 
+def _topology(robot, representation, with_external_force: bool) -> str:
+    rep_key = representation.key() if hasattr(representation, "key") else str(representation)
+    return memo(robot, ("topology", rep_key, with_external_force),      # the same memo as the kernels'
+                lambda: topology_key(robot, representation, with_external_force=with_external_force))
+
+
+def evaluator_key(robot, representation, with_external_force: bool = False) -> str:
+    """The cache key of the compiled derived-array evaluator of ``robot`` in ``representation`` (its file is
+    ``hp_eval_<key>.so`` in the kernel cache). The output layout is part of it: an evaluator is only ever
+    loaded with the outputs it was built for."""
+    return kernel_key("derived", _topology(robot, representation, with_external_force),
+                      repr(output_layout(robot, representation)))
+
+
 def _evaluate(robot, representation: str, with_external_force: bool, X, U, P,
               compiler: str | None = None) -> dict[str, np.ndarray]:
     """All outputs at N samples, each (N, k): compiled evaluator if possible, else casadi's VM."""
     layout = output_layout(robot, representation)
-    rep_key = representation.key() if hasattr(representation, "key") else str(representation)
-    topo = memo(robot, ("topology", rep_key, with_external_force),      # the same memo as the kernels'
-                lambda: topology_key(robot, representation, with_external_force=with_external_force))
+    topo = _topology(robot, representation, with_external_force)
 
     def flat():
         import casadi as ca
@@ -60,11 +72,11 @@ def _evaluate(robot, representation: str, with_external_force: bool, X, U, P,
 
     nout = sum(k for _, k in layout)
     N = X.shape[0]
-    # The layout is part of the key: an evaluator is only ever loaded with the outputs it was built for.
     cc = None if compiler == "none" else (compiler or find_compiler())
     if cc is not None:
-        ev = build_eval_kernel(kernel_key("derived", topo, repr(layout)), lambda: _expand(flat()), nx=robot.nx,
-                               nu=robot.nu, np_=P.shape[-1], nout=nout, compiler=cc, label=f"'{robot.name}'")
+        ev = build_eval_kernel(evaluator_key(robot, representation, with_external_force), lambda: _expand(flat()),
+                               nx=robot.nx, nu=robot.nu, np_=P.shape[-1], nout=nout, compiler=cc,
+                               label=f"'{robot.name}'")
         out = ev(X, U, P)
     else:
         f = _FUNCTIONS.get(topo, lambda: _expand(flat()))

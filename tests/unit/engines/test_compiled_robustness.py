@@ -30,6 +30,7 @@ from hydropin.engines.compiled import codegen as _codegen
 from hydropin.engines.compiled import engine as ce
 from hydropin.engines.compiled import kernel_cache as _kernel_cache
 from hydropin.engines.compiled import symbolic as _casadi_model
+from hydropin.engines.compiled.derived import evaluator_key
 from hydropin.engines.compiled.rhs import topology_key
 from hydropin.errors import DesignError, SimulationError
 from hydropin.simulation.simulate import initial_vector, simulate_compiled
@@ -63,7 +64,7 @@ def _run_child(cache: Path) -> subprocess.CompletedProcess:
 
 def _paper_kernel_files(paper) -> tuple[str, str]:
     topo = topology_key(paper, "pressure", with_external_force=False)
-    return (f"hp_{_codegen.kernel_key(topo, 'rhs')}.so", f"hp_eval_{_codegen.kernel_key('derived', topo)}.so")
+    return (f"hp_{_codegen.kernel_key(topo, 'rhs')}.so", f"hp_eval_{evaluator_key(paper, 'pressure')}.so")
 
 
 @pytest.fixture
