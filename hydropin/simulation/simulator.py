@@ -17,6 +17,7 @@ are set up on every call.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import itertools
 import time
@@ -84,6 +85,7 @@ class RunSetup(NamedTuple):   # a tuple: built on every set-up, where a frozen d
     progress: Any
     warn: bool
     run: Any              # eng.bind(robot, rep, P, opts): the engine's run from X0, its set-up done once
+    robot_stats: dict     # stats entries read from the robot alone (controller targets, contact planes)
 
 
 def build_setup(robot, options: SimOptions, x0, duration, inputs, *, controller=None, environment=None,
@@ -131,7 +133,20 @@ def build_setup(robot, options: SimOptions, x0, duration, inputs, *, controller=
     P = packed_params(robot, d_const)
     return RunSetup(robot, eng, rep, opts, P, derived, method, rtol, dt, o.atol, auto_stats, external_force,
                     o.initial_representation, o.casimir_reference, o.progress, bool(o.warn),
-                    eng.bind(robot, rep, P[None, :], opts))
+                    eng.bind(robot, rep, P[None, :], opts), _robot_stats(robot))
+
+
+def _robot_stats(robot) -> dict:
+    """The stats entries a run takes from its robot alone: what ``traj.target``'s columns are (plots) and the
+    contact planes (the replay draws them as a ground)."""
+    out: dict = {}
+    ctrl = robot.controller
+    if getattr(ctrl, "space", None) is not None:
+        out.update(target_space=ctrl.space, target_channels=list(ctrl.channels))
+    planes = contact_planes(robot)
+    if planes:
+        out["contact_planes"] = planes
+    return out
 
 
 #: Explicit adaptive methods and the reach of their stability region on the negative real axis, h|λ|.
@@ -250,11 +265,8 @@ def execute(setup: RunSetup, x0, *, raw: bool = False, start: float | None = Non
         stats["dt"] = fixed_grid(opts.duration, setup.dt)[1]
     if setup.auto is not None:
         stats.update(setup.auto)     # the choice's stats entries, made once in build_setup
-    if getattr(robot.controller, "space", None) is not None:   # what traj.target's columns are (plots)
-        stats.update(target_space=robot.controller.space, target_channels=list(robot.controller.channels))
-    planes = contact_planes(robot)
-    if planes:   # the replay draws them (a ground plane)
-        stats["contact_planes"] = planes
+    if setup.robot_stats:   # made once in build_setup; copied, as a run's stats are the caller's to change
+        stats.update(copy.deepcopy(setup.robot_stats))
     check = None if run.summary is None else run.summary[0]   # the loop's reductions: a summary table
     if raw:
         if warn and (check is None or summary_causes(robot, check)):
