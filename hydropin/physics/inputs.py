@@ -129,6 +129,15 @@ class Input:
         out = np.asarray(self.evaluate(NUMPY, t), dtype=float)
         return np.broadcast_to(out, (t.shape[0], max(self._m, out.shape[-1] if out.ndim else 1))).copy()
 
+    def peak(self, duration: float) -> np.ndarray:
+        """The largest |u| of each cylinder over [0, ``duration``] [m] (m,) or (1,): sampled on a 257-point
+        grid and at the input's own sample times (a sine gives its exact peak)."""
+        t = np.linspace(0.0, float(duration), 257)
+        own = getattr(self, "t", None)
+        if own is not None:
+            t = np.union1d(t, np.clip(np.asarray(own, dtype=float), 0.0, float(duration)))
+        return np.max(np.abs(self.values(t).reshape(t.size, -1)), axis=0)
+
     def expression(self, t):
         """u as a casadi SX (m, 1) expression of the time symbol ``t``."""
         return self.evaluate(casadi_namespace(), t)
@@ -248,6 +257,11 @@ class Sine(Input):
     def encode(self, m: int):
         return self.code, 0, np.concatenate([self._per_cylinder(self._params[k], m)
                                              for k in ("amplitude", "frequency", "phase", "offset")])
+
+    def peak(self, duration: float) -> np.ndarray:
+        """|offset| + |amplitude| per cylinder [m]: the exact peak, which a sampling grid may miss."""
+        amp, off = self._columns("amplitude", "offset")
+        return np.abs(off) + np.abs(amp)
 
 
 class Step(Input):

@@ -21,7 +21,7 @@ from hydropin.errors import HydropinError, OptionError, StateError, warn
 from hydropin.model.ownership import check_model
 from hydropin.model.robot import State
 from hydropin.physics.hydraulics import rod_force
-from hydropin.physics.inputs import Callback, Input, Sine, as_input
+from hydropin.physics.inputs import Callback, Input, as_input
 from hydropin.physics.kinematics import frame_id
 from hydropin.physics.plant.elements import element_scale, sample_period
 from hydropin.physics.representations import (
@@ -311,15 +311,8 @@ def check_spool_command(robot, inp: Input, duration: float) -> None:
     if robot.m == 0 or inp.kind == "callable" or inp.kind == "zero":
         return
     try:
-        if isinstance(inp, Sine):   # its peak, which a grid may miss
-            amp, off = inp._columns("amplitude", "offset")
-            peak = np.abs(off) + np.abs(amp)
-        else:
-            t = np.linspace(0.0, duration, 257)
-            if getattr(inp, "t", None) is not None:   # a sampled input: its own samples too
-                t = np.union1d(t, np.clip(np.asarray(inp.t, dtype=float), 0.0, duration))
-            peak = np.max(np.abs(np.asarray(inp.values(t), dtype=float).reshape(t.size, -1)), axis=0)
-    except (HydropinError, TypeError, ValueError, AttributeError):
+        peak = inp.peak(duration)
+    except (HydropinError, TypeError, ValueError, AttributeError):   # a user's Input subclass: no warning
         return
     peak = np.broadcast_to(peak, (robot.m,))
     limit = np.asarray(robot.params.spool_limit, dtype=float)
