@@ -31,10 +31,12 @@ def test_a_declared_encoding_is_read(declaration):
     assert urdf.robot.links[[lk.name for lk in urdf.robot.links].index("arm")].inertial.mass == 1.5
 
 
-def test_findings_of_a_declared_text_are_yourdfpys_not_a_parse_failure():
-    broken = '<?xml version="1.0" encoding="UTF-8"?>\n' + BODY.replace('<child link="arm"/>', '<child link="nope"/>')
+@pytest.mark.parametrize("declaration", ['<?xml version="1.0" encoding="UTF-8"?>\n', ""])
+def test_findings_of_a_declared_text_are_yourdfpys_not_a_parse_failure(declaration):
+    broken = declaration + BODY.replace('type="revolute"', 'type="hinge"')
     found = yourdfpy_findings(broken)
-    assert not any("encoding declaration" in f or "bytes objects" in f for f in found), found
+    assert len(found) == 1 and "type" in found[0] and "revolute" in found[0], found   # yourdfpy's own finding
+    assert yourdfpy_findings(declaration + BODY) == []
 
 
 def test_info_on_an_example_robot_data_arm_with_a_declaration():
