@@ -116,7 +116,7 @@ def test_a_controller(machine):
 
 
 def test_replay_to_html(machine, tmp_path):
-    pytest.importorskip("meshcat")
+    import meshcat  # noqa: F401 -- the viz extra, in the test extra: missing it is a failure, not a skip
     which, robot = machine
     run_robot, x0 = _start(robot)
     with warnings.catch_warnings():

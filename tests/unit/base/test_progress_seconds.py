@@ -43,7 +43,7 @@ def _feed(bar, total=1.0, steps=7):
 
 @pytest.mark.parametrize("total", [1.0, 0.05, 37.5])
 def test_the_tqdm_bar_reads_simulated_seconds_and_an_eta(stderr, total):
-    pytest.importorskip("tqdm")
+    import tqdm  # noqa: F401 -- in the test extra (design): missing it is a failure
     bar = Progress("simulate arm", total, True, unit="s")
     _feed(bar, total)
     text = stderr.getvalue()
@@ -73,7 +73,7 @@ def test_the_plain_report_without_tqdm_too(stderr, monkeypatch, total):
 
 def test_left_to_the_terminal_it_waits_before_it_appears(stderr, monkeypatch):
     """enabled=None: on a terminal, after AUTO_DELAY seconds only (a short run shows nothing)."""
-    pytest.importorskip("tqdm")
+    import tqdm  # noqa: F401 -- in the test extra (design): missing it is a failure
     monkeypatch.setattr(sys.stderr, "isatty", lambda: True)
     bar = Progress("simulate arm", 1.0, None, unit="s")
     assert bar.enabled and bar.delay == AUTO_DELAY
@@ -97,7 +97,7 @@ def test_off_when_stderr_is_not_a_terminal(monkeypatch):
 
 
 def test_a_reference_run_shows_its_simulated_time(stderr):
-    pytest.importorskip("tqdm")
+    import tqdm  # noqa: F401 -- in the test extra (design): missing it is a failure
     robot = hp.load_robot("arm_1dof")
     tr = hp.simulate(robot, robot.rest_state(), 0.05, hp.inputs.step(1e-4), engine="reference", method="RK45",
                      progress=True, t_eval=np.linspace(0, 0.05, 3))

@@ -118,7 +118,7 @@ def test_http_peers_are_named(peer):
 
 @pytest.mark.parametrize("peer", ["silent", "huge", "http_greeting"], indirect=True)
 def test_dask_executor_refuses_before_distributed_reads(peer):
-    pytest.importorskip("distributed")
+    import distributed  # noqa: F401 -- in the test extra (dask)
     start = time.perf_counter()
     with pytest.raises(DesignError, match="--scheduler"):
         with dask_executor(peer, connect_timeout=1.0):
@@ -127,7 +127,7 @@ def test_dask_executor_refuses_before_distributed_reads(peer):
 
 
 def test_a_real_scheduler_passes_the_probe():
-    distributed = pytest.importorskip("distributed")
+    import distributed
     with distributed.LocalCluster(n_workers=0, processes=False, protocol="tcp://", host="127.0.0.1",
                                   dashboard_address=None) as cluster:
         probe_scheduler(cluster.scheduler_address, timeout=5.0)       # no error

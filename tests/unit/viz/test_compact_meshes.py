@@ -6,12 +6,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import trimesh  # in the viz extra
 from conftest import erd_param
 
 import hydropin as hp
 from hydropin.viz import meshes
-
-trimesh = pytest.importorskip("trimesh")
 
 
 @pytest.mark.parametrize("subdivisions,budget", [(5, 2000), (6, 10_000), (4, 500)])
@@ -79,7 +78,6 @@ def test_a_drawing_is_smaller_than_its_mesh_files(name):
 def test_visuals_read_with_yourdfpy_where_pinocchio_fails(name, monkeypatch):
     """The fallback reader gives the visuals Pinocchio's loader gives: the same meshes at the same placements
     on the same joints."""
-    pytest.importorskip("yourdfpy")
     import pinocchio as pin
 
     robot = hp.load_robot(name)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import meshcat  # noqa: E402,F401 -- in the viz extra: missing it is a failure
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -9,8 +10,6 @@ import umsgpack
 
 import hydropin as hp
 from hydropin.viz import adapter, compose, recorder, sampling
-
-pytest.importorskip("meshcat")
 
 
 def _paths(robot, traj=None):
