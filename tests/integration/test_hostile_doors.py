@@ -18,7 +18,7 @@ from hydropin.errors import DesignError, HydropinError, ModelError, OptionError,
 from hydropin.physics.hydraulics import fluid_energy_density, fluid_psi
 from hydropin.physics.plant.environment import MAX_SINK
 from hydropin.physics.xp import NUMPY
-from tests._hostile import cli
+from _hostile import cli
 
 
 @pytest.fixture(scope="module")

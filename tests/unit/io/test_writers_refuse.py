@@ -17,7 +17,7 @@ import pytest
 import hydropin as hp
 from hydropin.errors import HydropinError, OutputError
 from hydropin.io.paths import check_target, write_text_atomic
-from tests._hostile import cli
+from _hostile import cli
 
 
 @pytest.fixture(scope="module")
