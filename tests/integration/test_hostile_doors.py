@@ -10,6 +10,7 @@ import time
 
 import numpy as np
 import pytest
+from _hostile import cli
 from scipy.integrate import quad
 
 import hydropin as hp
@@ -18,7 +19,6 @@ from hydropin.errors import DesignError, HydropinError, ModelError, OptionError,
 from hydropin.physics.hydraulics import fluid_energy_density, fluid_psi
 from hydropin.physics.plant.environment import MAX_SINK
 from hydropin.physics.xp import NUMPY
-from _hostile import cli
 
 
 @pytest.fixture(scope="module")

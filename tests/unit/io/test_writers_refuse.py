@@ -13,11 +13,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _hostile import cli
 
 import hydropin as hp
 from hydropin.errors import HydropinError, OutputError
 from hydropin.io.paths import check_target, write_text_atomic
-from _hostile import cli
 
 
 @pytest.fixture(scope="module")
