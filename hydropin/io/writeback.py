@@ -143,11 +143,19 @@ def _fluid_fields(robot: Robot) -> list[tuple[str, float]]:
     return out
 
 
-def _cylinder_fields(c: Any) -> list[tuple[str, float]]:
+def _derived(robot: Robot) -> list[bool]:
+    """Per cylinder: its end-stop damping is the one its design derives (the design table leaves it out)."""
+    return ["end_stop_damping" not in row for row in robot.design_table()["cylinders"]]
+
+
+def _cylinder_fields(c: Any, derived: bool = False) -> list[tuple[str, float]]:
+    """The numbers a file gives for cylinder ``c``; ``derived``: its end-stop damping is the one its design
+    derives (left out, so that the reload derives it again)."""
     out = [(name, float(getattr(c, name))) for name in _CYLINDER_ALWAYS]
     if c.mid_length_given:   # else the mid-stroke rule recomputes it from the nominal posture
         out.append(("mid_length", float(c.mid_length)))
-    out += [(f.name, float(getattr(c, f.name))) for f in CIRCUIT_CYLINDER_FIELDS if getattr(c, f.name) != f.default]
+    out += [(f.name, float(getattr(c, f.name))) for f in CIRCUIT_CYLINDER_FIELDS
+            if not (f.derived and derived) and getattr(c, f.name) != f.default]
     return out
 
 
@@ -234,11 +242,11 @@ def sidecar_toml(robot: Robot, path: str | os.PathLike, *, urdf: str | os.PathLi
         lines += ["", "[hydraulics.damping]"] + [f"{_toml_key(k)} = {_num(v)}" for k, v in exceptions.items()]
     if any(friction.values()):   # the joint friction the robot has (the URDF's, or as the annotations changed it)
         lines += ["", "[hydraulics.joint_friction]"] + [f"{_toml_key(k)} = {_num(v)}" for k, v in friction.items()]
-    for c in robot.cylinders:
+    for c, derived in zip(robot.cylinders, _derived(robot)):
         lines += ["", "[[hydraulics.cylinder]]", f"name = {toml_string(c.name)}",
                   f"base_link = {toml_string(c.base_link)}", f"base_point = {_toml_point(c.base_point)}",
                   f"rod_link = {toml_string(c.rod_link)}", f"rod_point = {_toml_point(c.rod_point)}"]
-        lines += [f"{name} = {_num(val)}" for name, val in _cylinder_fields(c)]
+        lines += [f"{name} = {_num(val)}" for name, val in _cylinder_fields(c, derived)]
         lines += [f"{name} = {toml_string(val)}" for name, val in _cylinder_choices(c)]
     return "\n".join(lines) + "\n"
 
@@ -337,11 +345,11 @@ def _annotation_element(robot: Robot, etree: Any, indent: str) -> Any:
     children = [etree.Element(q("nominal"), {"joint": k, "position": _nominal_text(v, " ")})
                 for k, v in nominal.items()]
     children += [etree.Element(q("damping"), {"joint": k, "value": _num(v)}) for k, v in exceptions.items()]
-    for c in robot.cylinders:
+    for c, derived in zip(robot.cylinders, _derived(robot)):
         children.append(etree.Element(q("cylinder"), {
             "name": c.name, "base_link": c.base_link, "base_point": _xml_point(c.base_point),
             "rod_link": c.rod_link, "rod_point": _xml_point(c.rod_point),
-            **{k: _num(v) for k, v in _cylinder_fields(c)}, **dict(_cylinder_choices(c))}))
+            **{k: _num(v) for k, v in _cylinder_fields(c, derived)}, **dict(_cylinder_choices(c))}))
     block.text = "\n" + inner
     for k, child in enumerate(children):
         child.tail = "\n" + (inner if k < len(children) - 1 else indent)

@@ -38,6 +38,7 @@ from hydropin.io.locate import (
 )
 from hydropin.model.parts import Fluid
 from hydropin.model.robot import Robot, own_model
+from hydropin.model.stops import with_derived_damping
 from hydropin.model.validation import (
     check_mass_matrix,
     check_model,
@@ -243,6 +244,7 @@ def _build(urdf_path: Path, package_dirs: Sequence[str], spec: HydraulicsSpec, n
     for c in spec.cylinders:
         validate_cylinder_numbers(c, source)
     cylinders = tuple(resolve_cylinder(model, c, q_nom, source) for c in spec.cylinders)
+    cylinders = with_derived_damping(model, q_nom, cylinders)   # stops left undamped in the file
     fluid = Fluid(spec.bulk_modulus, spec.supply_pressure, spec.tank_pressure, spec.bulk_modulus_slope,
                   spec.valve_regularization, **spec.circuit)
     elements = () if spec.joint_friction_velocity is None or not np.any(model.friction > 0) else \

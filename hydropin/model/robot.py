@@ -31,7 +31,7 @@ from hydropin.io.locate import (  # noqa: F401 (re-exported)
     resolve_urdf_reference,
     robots_dir,
 )
-from hydropin.model import statics, variants
+from hydropin.model import statics, stops, variants
 from hydropin.model.circuit import Circuit, circuit_of
 from hydropin.model.ownership import check_model, own_model
 from hydropin.model.parts import Checked, Cylinder, CylinderParams, Fluid, owned_array
@@ -368,11 +368,13 @@ class Robot:
         """
         # Circuit fields appear only where they differ from their defaults: the table (and its digest) of a
         # design without them is the one saved files and sweep databases already hold.
+        derived = stops.left_out(self)   # an end-stop damping the design derives is left out, as a file does
         return {
             "cylinders": [{"name": c.name, **{f.name: _plain(getattr(c, f.name)) for f in CYLINDER_FIELDS
-                                              if f.default is None or getattr(c, f.name) != f.default},
+                                              if not (f.derived and derived[i])
+                                              and (f.default is None or getattr(c, f.name) != f.default)},
                            **{k: getattr(c, k) for k, (_, d) in CYLINDER_CHOICES.items() if getattr(c, k) != d},
-                           "mid_length_given": c.mid_length_given} for c in self.cylinders],
+                           "mid_length_given": c.mid_length_given} for i, c in enumerate(self.cylinders)],
             "fluid": {f.name: _plain_or_none(getattr(self.fluid, f.name)) for f in FLUID_FIELDS
                       if f.name not in CIRCUIT_FLUID_NAMES or getattr(self.fluid, f.name) != f.default},
             "joint_damping": [float(d) for d in self.joint_damping],

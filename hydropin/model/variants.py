@@ -32,6 +32,7 @@ from hydropin.io.annotations import (
     flow_coefficient_from_rating,
 )
 from hydropin.model.parts import Checked, Cylinder, CylinderParams
+from hydropin.model.stops import with_derived_damping
 from hydropin.model.validation import check_mid_length, validate_cylinder_numbers, warn_suspicious
 from hydropin.physics.kinematics import checked_vector, euclidean_norm, nominal_placements
 from hydropin.physics.plant.elements import share_default_loads
@@ -176,7 +177,10 @@ def _changed_cylinder(base, where: str, c: Cylinder, changes: Mapping[str, Any],
                     base_point_joint=tuple(map(float, pb)), rod_point_joint=tuple(map(float, pr)))
     if not points_only:
         resolved.update({k: v for k, v in new.items() if k not in resolved}, mid_length_given=mid_given is not None)
-    return Cylinder(**{**vars(c), **resolved}), points_only
+    out = Cylinder(**{**vars(c), **resolved})
+    if out.end_stop_damping is None:   # `end_stop_damping=None`: derive it again, at this variant's pins
+        out = with_derived_damping(base.model, base.q_nominal, (out,))[0]
+    return out, points_only
 
 
 # ----------------------------------------------------------------------------- resolving a cylinder

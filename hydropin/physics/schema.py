@@ -62,6 +62,9 @@ class Field:
     default: float | None = None
     #: None is a value ("this effect is off"); it is packed as 0 and the structure flag says "off".
     optional: bool = False
+    #: How the model derives the value when a file or a call leaves it out (default None): the derived
+    #: number is what the cylinder holds, so the parameter vector never sees None.
+    derived: str = ""
 
 
 #: Per-cylinder circuit effects (docs/circuits.md); defaults give the paper's ideal circuit, except the
@@ -85,9 +88,11 @@ CIRCUIT_CYLINDER_FIELDS = (
     Field("end_stop_stiffness", 1, "N/m", "nonnegative", "end-stop contact stiffness (0: no stop, leaving the stroke "
           "is an error)", 0.0, 1e13, "1e8 to 1e10", default=1e8),
     Field("end_stop_damping", 1, "N·s/m", "nonnegative", "end-stop contact damping (full past the transition depth)",
-          0.0, 1e10, "1e3 to 1e6", default=1e4),
+          0.0, 1e10, "1e3 to 1e6", default=None,
+          derived="critical damping 2·sqrt(k·m) of the stop's spring k with the cylinder's moving mass m at the "
+                  "nominal posture"),
     Field("end_stop_transition", 1, "m", "positive", "penetration over which the stop damping ramps in",
-          1e-9, 0.1, "1e-5 to 1e-3", default=1e-4),
+          1e-9, 0.1, "1e-6 to 1e-3", default=1e-5),
     Field("coulomb_friction", 1, "N", "nonnegative", "Coulomb (sliding) friction force F_c", 0.0, 1e7,
           "0, or 1 to 5 % of the stall force", default=0.0),
     Field("static_friction", 1, "N", "nonnegative", "static (breakaway) friction force F_s >= F_c", 0.0, 1e7,
@@ -147,7 +152,7 @@ def _circuit_mixin(name: str, fields, doc: str, choices=None):
     defaults live (annotation specs, cylinders and fluids inherit it; keyword-only, so their own
     required fields keep their positions). ``choices``: text fields, name -> (allowed, default)."""
     cls = dataclasses.make_dataclass(
-        name, [(f.name, "float | None" if f.optional else "float", dataclasses.field(default=f.default))
+        name, [(f.name, "float | None" if f.optional or f.derived else "float", dataclasses.field(default=f.default))
                for f in fields] + [(k, "str", dataclasses.field(default=d)) for k, (_, d) in (choices or {}).items()],
         frozen=True, kw_only=True)
     cls.__doc__ = doc

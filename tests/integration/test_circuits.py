@@ -321,8 +321,12 @@ def test_valve_reversal_at_full_flow():
 
 @pytest.mark.parametrize("representation", ["pressure", "casimir"])
 def test_cavitation_on_fast_retraction(representation):
-    plain = big_valve_robot()
-    r = big_valve_robot(vapour_pressure=P_VAPOUR)
+    # the pistons rebound off lightly damped stops (ζ ≈ 0.03, restitution ≈ 0.8): the rebound pulls the
+    # cap chambers into tension (the derived, critically damped default stops them without a rebound)
+    def bouncy(rr):
+        return rr.replace_cylinders({i: {"end_stop_damping": 1e4} for i in range(rr.m)})
+    plain = bouncy(big_valve_robot())
+    r = bouncy(big_valve_robot(vapour_pressure=P_VAPOUR))
     run = lambda rr: hp.simulate(rr, rr.rest_state(), 0.3, inputs=hp.inputs.step(-2e-3 * np.ones(rr.m)),  # noqa: E731
                                  representation=representation, engine="compiled", rtol=1e-10,
                                  t_eval=np.linspace(0.0, 0.3, 3001))
