@@ -23,7 +23,14 @@ from hydropin.errors import HydropinError, OptionError, SimulationError
 from hydropin.physics.configuration import configuration_rate, normalize_configuration
 from hydropin.physics.cylinders import element_state, extra_state, split_state, stroke_ratio
 from hydropin.physics.inputs import as_input
-from hydropin.physics.kinematics import Kin, PinocchioPoints, cylinder_lengths, frame_id, point_jacobian_frame
+from hydropin.physics.kinematics import (
+    Kin,
+    PinocchioPoints,
+    checked_vector,
+    cylinder_lengths,
+    frame_id,
+    point_jacobian_frame,
+)
 from hydropin.physics.plant.elements import sample_period, split_numbers
 from hydropin.physics.representations import Representation, get_representation
 from hydropin.physics.schema import element_block, pack_params, unpack_params
@@ -73,14 +80,13 @@ def external_force_function(external_force) -> Callable[[float], np.ndarray] | N
 
 
 def constant_force(external_force) -> np.ndarray:
-    """A constant external force as a checked (3,) array [N]."""
+    """A constant external force as a checked (3,) array [N] (booleans refused, as every vector at the door)."""
     try:
-        d = np.asarray(external_force, dtype=float)
-    except (TypeError, ValueError):
-        d = np.full(1, np.nan)
-    if d.shape != (3,) or not np.all(np.isfinite(d)):
+        d = checked_vector(external_force, 3, "external_force", OptionError)
+    except OptionError as exc:
+        why = " (a boolean is not a force)" if "boolean" in str(exc) else ""
         raise OptionError("`external_force` must be a finite (3,) world-frame force [N] or a callable d(t); "
-                          f"got {external_force!r}.")
+                          f"got {external_force!r:.200}{why}.") from None
     return d
 
 

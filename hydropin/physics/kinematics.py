@@ -139,6 +139,9 @@ class FrozenPoints(PinocchioPoints):
 def checked_vector(value: Any, n: int, name: str, error: type = ModelError) -> np.ndarray:
     """``value`` as a float vector of shape ``(n,)``, finite; else ``error`` naming ``name``, the shape or the
     entries."""
+    if _has_bool(value):   # True is 1.0 to numpy: a flag where a number belongs is a mistake, not a value
+        raise error(f"`{name}` must be {'a number' if n == 1 else f'an array of {n} numbers'}, got a boolean "
+                    f"{value!r:.80}.")
     try:
         arr = np.asarray(value, dtype=float).reshape(-1)
     except (TypeError, ValueError):
@@ -148,6 +151,16 @@ def checked_vector(value: Any, n: int, name: str, error: type = ModelError) -> n
     if not np.isfinite(arr).all():   # the array method: np.all's dispatch costs more than the test
         raise error(f"`{name}` must be finite, got {arr.tolist()}.")
     return arr
+
+
+def _has_bool(value: Any) -> bool:
+    """``value`` is a bool, a bool array or a (nested) list or tuple holding one."""
+    if isinstance(value, (bool, np.bool_)):
+        return True
+    dtype = getattr(value, "dtype", None)
+    if dtype is not None:
+        return getattr(dtype, "kind", "") == "b"
+    return isinstance(value, (list, tuple)) and any(_has_bool(v) for v in value)
 
 
 def euclidean_norm(x: np.ndarray) -> np.floating:
