@@ -340,6 +340,9 @@ def _annotation_element(robot: Robot, etree: Any, indent: str) -> Any:
         attrs["end_effector"] = robot.end_effector
     if is_floating_base(robot.model):
         attrs["floating_base"] = "true"
+    velocity = [e.velocity for e in robot.elements if getattr(e, "kind", "") == "joint_friction"]
+    if velocity and np.any(np.asarray(robot.model.friction) > 0):
+        attrs["joint_friction_velocity"] = _num(velocity[0])
     block = etree.Element(q("hydraulics"), attrs)
     inner = indent * 2
     children = [etree.Element(q("nominal"), {"joint": k, "position": _nominal_text(v, " ")})
@@ -355,6 +358,39 @@ def _annotation_element(robot: Robot, etree: Any, indent: str) -> Any:
         child.tail = "\n" + (inner if k < len(children) - 1 else indent)
         block.append(child)
     return block
+
+
+def _write_joint_friction(robot: Robot, root: Any, etree: Any) -> None:
+    """The robot's joint friction [N·m or N] written into the URDF's ``<dynamics friction>`` (where
+    Pinocchio reads it): what a sidecar's ``joint_friction`` changed survives an inline write. Joints
+    whose friction is the file's keep their element untouched."""
+    model = robot.model
+    for joint in root.iter("joint"):
+        name = joint.get("name")
+        if not name or not model.existJointName(name):
+            continue
+        jid = model.getJointId(name)
+        if not model.joints[jid].nv:
+            continue
+        value = float(model.friction[model.idx_vs[jid]])
+        dyn = joint.find("dynamics")
+        written = 0.0 if dyn is None or dyn.get("friction") is None else _float_or_none(dyn.get("friction"))
+        if written == value:
+            continue
+        if dyn is None:   # a new last child, indented as its siblings are
+            last = joint[-1] if len(joint) else None
+            dyn = etree.SubElement(joint, "dynamics")
+            if last is not None:
+                dyn.tail = last.tail
+                last.tail = joint[0].tail if len(joint) > 2 else joint.text
+        dyn.set("friction", _num(value))
+
+
+def _float_or_none(text: str) -> float | None:
+    try:
+        return float(text)
+    except ValueError:
+        return None
 
 
 def urdf_xml(robot: Robot, path: str | os.PathLike, *, check_meshes: bool = True) -> str:
@@ -395,6 +431,7 @@ def urdf_xml(robot: Robot, path: str | os.PathLike, *, check_meshes: bool = True
         # a relative reference was relative to the old file: make it relative to the new one
         # abspath, not resolve: a mesh reached through a symlinked folder keeps that path
         mesh.set("filename", Path(os.path.relpath(os.path.abspath(found), os.path.abspath(new_dir))).as_posix())
+    _write_joint_friction(robot, root, etree)
     indent = "  "
     last = root[-1] if len(root) else None
     try:
