@@ -53,9 +53,13 @@ _CACHE: dict[str, hp.Robot] = {}
 
 
 def robot_by_name(name: str) -> hp.Robot:
-    """Load a bundled robot once per session."""
+    """Load a bundled robot once per session, with the plain liquid: the cavitation floor (on by default
+    on every robot but the paper's) switched off, so that the physics checks run in every representation,
+    the reduced form included (which is exact for the plain liquid only). The floor itself is checked on
+    the robots as they load in tests/integration/test_cavitation_default.py."""
     if name not in _CACHE:
-        _CACHE[name] = hp.load_robot(name)
+        robot = hp.load_robot(name)
+        _CACHE[name] = robot.with_fluid(vapour_pressure=None) if robot.fluid.vapour_pressure is not None else robot
     return _CACHE[name]
 
 

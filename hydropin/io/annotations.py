@@ -376,7 +376,7 @@ def spec_from_mapping(raw: dict[str, Any], source: str) -> HydraulicsSpec:
     pt = parse_number(raw.get("tank_pressure", 0.0), source, "tank_pressure")
     reg = parse_number(raw.get("valve_regularization", 0.0), source, "valve_regularization")
     check_fluid_numbers(b, slope, ps, pt, reg, source)
-    circuit = {f.name: (None if f.optional and raw[f.name] in (None, "none", "None") else
+    circuit = {f.name: (None if f.optional and raw[f.name] in (None, "none", "None", "off") else
                         parse_number(raw[f.name], source, f.name)) for f in CIRCUIT_FLUID_FIELDS if f.name in raw}
     check_circuit_numbers(circuit, ps, pt, source)
     # None: the URDF's <dynamics damping> per joint (documented in docs/annotations.md).

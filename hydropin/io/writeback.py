@@ -132,15 +132,26 @@ def _nominal_text(value: float | list[float], sep: str) -> str:
     return _num(value)
 
 
-def _fluid_fields(robot: Robot) -> list[tuple[str, float]]:
+def _fluid_fields(robot: Robot) -> list[tuple[str, float | str]]:
+    """The fluid numbers a file gives; an optional effect that is on by default (the cavitation floor)
+    and off here is written as ``"off"``."""
     fl = robot.fluid
-    out = [(name, float(getattr(fl, name))) for name in _FLUID_ALWAYS]
+    out: list[tuple[str, float | str]] = [(name, float(getattr(fl, name))) for name in _FLUID_ALWAYS]
     for f in CIRCUIT_FLUID_FIELDS:
         val = getattr(fl, f.name)
-        # optional fields: None means "off", the default, which a file says by leaving the key out
-        if val is not None and (f.default is None or val != f.default):
+        if val is None:   # "off": the default of most optional effects, which a file says by leaving the key out
+            if f.default is not None:
+                out.append((f.name, "off"))
+        elif f.default is None or val != f.default:
             out.append((f.name, float(val)))
     return out
+
+
+def _value(value: float | str, toml: bool) -> str:
+    """A number as :func:`_num` writes it; ``"off"`` as a TOML string or a bare attribute text."""
+    if isinstance(value, str):
+        return toml_string(value) if toml else value
+    return _num(value)
 
 
 def _derived(robot: Robot) -> list[bool]:
@@ -222,7 +233,7 @@ def sidecar_toml(robot: Robot, path: str | os.PathLike, *, urdf: str | os.PathLi
         f"name = {toml_string(robot.name)}",   # the robot keeps its name (not the file's, e.g. "optimum")
         f"urdf = {toml_string(ref)}",
     ]
-    lines += [f"{name} = {_num(val)}" for name, val in _fluid_fields(robot)]
+    lines += [f"{name} = {_value(val, True)}" for name, val in _fluid_fields(robot)]
     lines.append(f"joint_damping = {_num(common)}")
     if robot.end_effector is not None:
         lines.append(f"end_effector = {toml_string(robot.end_effector)}")
@@ -334,7 +345,7 @@ def _annotation_element(robot: Robot, etree: Any, indent: str) -> Any:
         return f"{{{NAMESPACE}}}{tag}"
 
     common, exceptions, nominal = _joint_entries(robot)
-    attrs = {"version": str(FORMAT_VERSION), **{k: _num(v) for k, v in _fluid_fields(robot)},
+    attrs = {"version": str(FORMAT_VERSION), **{k: _value(v, False) for k, v in _fluid_fields(robot)},
              "joint_damping": _num(common)}
     if robot.end_effector is not None:
         attrs["end_effector"] = robot.end_effector

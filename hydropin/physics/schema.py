@@ -67,6 +67,10 @@ class Field:
     derived: str = ""
 
 
+#: The cavitation floor every fluid has unless it says "off" [Pa gauge]: about 1.3 kPa absolute at the
+#: default atmosphere, where oil releases its gas and boils; without it a chamber's pressure may fall below
+#: absolute zero (a liquid in tension), which no real circuit does.
+DEFAULT_VAPOUR_PRESSURE = -1e5
 #: Per-cylinder circuit effects (docs/circuits.md); defaults give the paper's ideal circuit, except the
 #: end stops, which are on (they only act past the stroke ends, where the ideal model fails).
 CIRCUIT_CYLINDER_FIELDS = (
@@ -119,8 +123,8 @@ CIRCUIT_FLUID_FIELDS = (
           "1 (isothermal) to 1.4 (adiabatic)", default=1.0),
     Field("atmospheric_pressure", 1, "Pa", "positive", "absolute pressure at gauge 0", 1e4, 2e5, "101325",
           default=101325.0),
-    Field("vapour_pressure", 1, "Pa", "finite", "cavitation pressure, gauge (None: no cavitation model)",
-          -1.01325e5, 0.0, "-1e5 (about 1 kPa absolute)", default=None, optional=True),
+    Field("vapour_pressure", 1, "Pa", "finite", "cavitation pressure, gauge (None, \"off\" in files: no cavitation "
+          "model)", -1.01325e5, 0.0, "-1e5 (about 1 kPa absolute)", default=DEFAULT_VAPOUR_PRESSURE, optional=True),
     Field("cavitation_width", 1, "Pa", "positive", "pressure width over which the fluid softens above the vapour "
           "pressure", 1.0, 1e6, "1e3 to 2e4", default=1e4),
     Field("pump_flow", 1, "m³/s", "nonnegative", "pump flow into the supply volume (None: ideal constant-pressure "

@@ -66,6 +66,7 @@
       bulk_modulus_slope="0"
       supply_pressure="7.0e6"
       tank_pressure="0"
+      vapour_pressure="off"
       joint_damping="363"
       end_effector="tip">
     <hydro:cylinder name="cyl1"

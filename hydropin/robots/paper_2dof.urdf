@@ -90,6 +90,7 @@
       bulk_modulus_slope="0"
       supply_pressure="7.0e6"
       tank_pressure="0"
+      vapour_pressure="off"
       joint_damping="363"
       end_effector="tip">
     <hydro:nominal joint="joint2" position="-1.0471975511965976"/>

@@ -52,8 +52,14 @@ def test_a_valve_held_open_against_the_stops_is_cheap(engine):
     """The rest on the stops with the valve wide open (p_cap -> p_s, p_head -> p_t) took ~1e5 steps per
     simulated second and collapsed ROS23 (an infinite Jacobian at zero pressure drop)."""
     robot = hp.load_robot("paper_2dof")
-    # the reference engine's Radau is a Python loop: a shorter rest on the stops (they are reached at ~1.6 s)
+    # the reference engine's Radau is a Python loop: a shorter rest on the stops (they are reached at ~1.6 s),
+    # on soft, lightly damped stops (the default ones, critically damped, stop the pistons within
+    # 0.1 ms, and Radau's finite-difference Newton then needs minutes for the impact; this test is about
+    # the orifice at zero pressure drop, which both kinds of stop bring about)
     method, duration, rtol = ("ROS23", 3.0, 1e-7) if engine == "compiled" else ("Radau", 1.9, 1e-5)
+    if engine == "reference":
+        robot = robot.replace_cylinders({i: {"end_stop_damping": 1e4, "end_stop_transition": 1e-4}
+                                         for i in range(robot.m)})
     tr = _quiet(hp.simulate, robot, robot.rest_state(), duration=duration, inputs=hp.inputs.step(0.05),
                 method=method, rtol=rtol, engine=engine, max_wall_time=WALL)
     # the pistons on their stops rest there: the cap at supply, the head at tank pressure

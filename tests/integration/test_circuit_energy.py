@@ -18,7 +18,7 @@ from hydropin.physics.kinematics import cylinder_kinematics
 from hydropin.physics.xp import NUMPY
 from hydropin.results.derived import trajectory_from_states
 
-_BASE = Fluid(bulk_modulus=1.5e9, supply_pressure=7e6)
+_BASE = Fluid(bulk_modulus=1.5e9, supply_pressure=7e6, vapour_pressure=None)   # the plain liquid
 FLUIDS = {
     "liquid": _BASE,
     "liquid_slope": dataclasses.replace(_BASE, bulk_modulus_slope=6.0),
@@ -103,9 +103,12 @@ def _every_effect(air: bool):
     """paper_2dof with leakage, first-order spools, Coulomb/Stribeck friction, underlap, a pump supply
     with relief and accumulator, and cavitation (``air=False``) or entrained air (``air=True``)."""
     robot = hp.load_robot("paper_2dof")
+    # lightly damped stops (not the critically damped default): the piston's rebound off the stop pulls
+    # its chamber down to the vapour pressure, so cavitation takes part in the balance
     for name in robot.cylinder_names:
         robot = robot.replace_cylinder(name, internal_leakage=2e-14, external_leakage=5e-15, spool_time_constant=2e-3,
-                                       coulomb_friction=50.0, static_friction=80.0, underlap=5e-5)
+                                       coulomb_friction=50.0, static_friction=80.0, underlap=5e-5,
+                                       end_stop_damping=1e4, end_stop_transition=1e-4)
     fluid = dict(air_fraction=0.01) if air else dict(vapour_pressure=-9e4, cavitation_width=1e5)
     return robot.with_fluid(pump_flow=4e-7, relief_pressure=7.15e6, accumulator_volume=1e-4,
                             accumulator_precharge=4e6, **fluid)

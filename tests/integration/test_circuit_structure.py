@@ -31,6 +31,8 @@ def _annotated_urdf(tmp_path, cylinder_attrs: str, robot_attrs: str) -> str:
     text = text.replace('flow_coefficient="1.63e-7" viscous_friction="0">',
                         f'flow_coefficient="1.63e-7" viscous_friction="0" {cylinder_attrs}>', 1)
     text = text.replace('end_effector="tip">', f'end_effector="tip" {robot_attrs}>', 1)
+    if "vapour_pressure=" in robot_attrs:   # the paper's arm switches the cavitation floor off: this one sets it
+        text = text.replace('vapour_pressure="off"', "", 1)
     path = tmp_path / "paper_circuit.urdf"
     path.write_text(text, encoding="utf-8")
     return str(path)

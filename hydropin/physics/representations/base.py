@@ -75,9 +75,11 @@ class Representation:
             if on and model not in self.fluid_models:
                 hint = ("entrained air has no closed-form ψ⁻¹" if model == "air" else "the closed form needs the plain "
                         "liquid")
+                off = ("; or switch the cavitation floor off (on by default): robot.with_fluid(vapour_pressure=None), "
+                       "`vapour_pressure = \"off\"` in the file" if model == "cavitation" else "")
                 raise OptionError(f"robot '{robot.name}': representation {self.name!r} is not exact with {model} "
                                   f"({hint}); use representation='pressure'"
-                                  + (" or 'casimir'" if model == "cavitation" else "") + ".")
+                                  + (" or 'casimir'" if model == "cavitation" else "") + off + ".")
         if self.circuit.accumulator and not self.supports_accumulator:
             raise OptionError(f"robot '{robot.name}': representation {self.name!r} has no closed-form supply "
                               "pressure with a gas accumulator (its oil volume depends on the pressure); use "
