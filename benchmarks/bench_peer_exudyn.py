@@ -1,357 +1,393 @@
-"""Peer benchmark: the paper arm in Exudyn (HydraulicActuatorSimple) against hydropin, same run.
+"""Peer benchmark: the paper arm in Exudyn (HydraulicActuatorSimple) against hydropin, each at its best.
 
-paper_2dof, 1 s, from ``robot.rest_state()``, outputs every 1 ms. The Exudyn model is the same arm:
-an ``ObjectKinematicTree`` (minimal coordinates q, like hydropin) with the masses, inertias,
-joint offsets and gravity read from the robot's Pinocchio model, joint damping D = 363 N·m·s/rad
-as the tree's D-control term, and one ``HydraulicActuatorSimple`` per cylinder between the same
-pin points (``MarkerBodyPosition`` on the ground, ``MarkerKinematicTreeRigid`` on the links).
+paper_2dof, 1 s from ``robot.rest_state()``, u = 0.001 sin(2π f t) m on both valves, f = 1 Hz and
+300 Hz. The Exudyn model (``_exudyn_arm.py``) is the same arm with the same chamber and valve
+equations; the script checks that before timing (a constant input, then both sine inputs: the two
+codes' tight runs must agree in q, v and both chamber pressures) and exits non-zero otherwise.
 
-Same chamber physics (docs/physics.md §2), checked against Exudyn's source
-(CObjectConnectorHydraulicsActuatorSimple.cpp): with ``useChamberVolumeChange=True`` and zero
-cylinder / hose compliance, Exudyn's chamber volumes are ``hoseVolume + A·stroke``, its pressure
-rates ``K/V·(±A·ṡ + Qn·a·ssqrt(Δp))`` with the supply edge for an opening a ≥ 0 and the tank edge
-for a < 0. Mapping (exact, no approximation):
+**Scan.** Accuracy target err_q = max_t |q − q_ref| ≤ 1e-6 rad, q_ref the tight reference (hydropin
+compiled RK45 at rtol 1e-12, every 10 µs, a cubic spline evaluated at each run's stored times; Exudyn's
+own tight run, RK44 at h = 10 µs, is printed as a cross-check). Each family of settings is scanned
+cheapest first and stops one setting after the first that meets the target:
 
-* stroke s = l − offsetLength with offsetLength = l_mid − L/2, so s = L/2 + x;
-* hoseVolume0/1 = V0+ / V0− (the dead volumes), chamber 0 = cap (A+), chamber 1 = head (A−);
-* nominalFlow = k·u_ref, valveOpening0 = u/u_ref, valveOpening1 = −u/u_ref (u_ref = 1 mm), which
-  gives hydropin's critical-centre valve Q± = k·u·ssqrt(...) on both edges and both signs of u.
+* Exudyn, implicit, fixed step h from 50 ms down: ``GeneralizedAlpha`` (its default solver) with its
+  default settings (spectralRadius 0.9, modified Newton, Newton rtol 1e-8), with the settings of
+  Exudyn's own hydraulics examples (spectralRadius 0.5, Newton rtol 1e-6, minimumCoordinateSize 1),
+  with a looser Newton (rtol 1e-4) and with full Newton; ``TrapezoidalIndex2`` with the default and
+  the examples' settings;
+* Exudyn, explicit, fixed step h from 2.5 ms down: ``ExplicitMidpoint``, ``RK44``, ``RK67``;
+* Exudyn, adaptive (tol = rtol = atol from 1e-3 down), largest step 1 ms and 10 ms: ``DOPRI5``, ``ODE23``;
+* hydropin: ``RK4`` (dt from 1.6 ms down), ``ROS23``, ``RK45``, ``RK23`` (rtol from 1e-3 down),
+  ``method="auto"`` (accuracy from 1e-5 down), and any ``--hp-method NAME`` (rtol scan).
 
-What differs: Exudyn holds the valve opening constant over a step; it is set from Python in a
-``preStepUserFunction`` (the only way to drive it in Exudyn 1.13), which Exudyn calls with the
-*end* time of the coming step. The input is sampled at the step's midpoint (from the previous call's
-time), which makes the held input second-order accurate; hydropin evaluates u(t) at every stage.
-With a constant input the two models agree to round-off; the script asserts that before timing.
+Exudyn's valve opening is held over each step and set from Python in a ``preStepUserFunction``, as
+its users do (Exudyn's hydraulics examples; ``HydraulicActuatorSimple`` has no user function for it).
+Every Exudyn family is scanned twice: u sampled at the time Exudyn passes (the end of the coming
+step: second order for its trapezoidal-type implicit solvers, which take a held load as the step
+end's) and at the step's midpoint (second order for the Runge-Kutta solvers); the better is kept.
+Exudyn runs its build without range checks (``sys.exudynFast = True``), the faster of its two
+builds, without solution or sensor files, and without the end-of-step accelerations (a second RHS
+call per explicit step, not needed for q, v, p).
 
-Equal accuracy: for each input and code, the cheapest setting of a sweep with
-err_q = max_t |q − q_tight| ≤ 1e-6 rad is timed, q_tight being the code's own tight run (hydropin:
-compiled RK45 rtol 1e-12; Exudyn: RK44 at h = 1e-5 s); the error against the other code's tight
-run is printed as a cross-check. Wall times are whole calls: ``hp.simulate(...)`` returning a
-Trajectory, and Exudyn's ``SolveDynamic`` + reading the sensors (per-step Python input included).
-Building the Exudyn model (Python, once per design) is reported separately, and so is the same
-solve with the valve fixed (no Python per step). Exudyn runs its build without range checks
-(``sys.exudynFast = True``), the faster of its two builds.
+**Timing.** Each family's fastest setting that meets the target (by the scan's single run) is timed
+in ``--rounds`` interleaved rounds (every contender once per round, in turn): per round the median of
+``--trials`` calls, then the median and the range over the rounds. Ratios are per round (the
+fastest Exudyn contender against the fastest hydropin one of the same round), given as median and
+range. Whole call against whole call:
+
+* hydropin: ``hp.simulate(robot, robot.rest_state(), 1.0, inputs=hp.inputs.sine(1e-3, f),
+  method=..., t_eval=T1MS)`` with the input built inline, 1001 samples (1 ms), then reading
+  ``traj.q``, ``traj.v``, ``traj.p_cap`` and ``traj.p_head`` ("pressures read"); the same call reading
+  ``traj.q`` only is timed too;
+* Exudyn, as its user's script does: building the system (Python, ``mbs.Assemble()``), then
+  ``SolveDynamic`` and reading q, v and both chamber pressures from its sensors (stored every 1 ms, or
+  at every step when the step is longer) ("build + solve"); and the solve alone on a built system
+  reused ("solve only").
 
 Usage::
 
-    python benchmarks/bench_peer_exudyn.py [--trials 5] [--hydropin-trials 21]
+    python benchmarks/bench_peer_exudyn.py [--rounds 5] [--trials 3] [--hp-trials 21] [--hp-method NAME]
 
-Needs ``pip install "hydropin[peer]"`` (exudyn >= 1.13).
+Needs ``pip install "hydropin[peer]"`` (exudyn >= 1.13). Results: ``benchmarks/results/peer_exudyn.md``.
 """
 
 from __future__ import annotations
 
 import argparse
+import statistics
 import sys
 import time
+from dataclasses import dataclass, field
 
 import numpy as np
 from _common import fmt, machine
+from _exudyn_arm import ADAPTIVE, IMPLICIT, ExudynArm, exu
+from scipy.interpolate import CubicSpline
 
 import hydropin as hp
 
-# Exudyn's build without range checks, its fastest (2.4x faster than the default build here)
-sys.exudynFast = True
-try:
-    import exudyn as exu
-    from exudyn.itemInterface import (
-        HydraulicActuatorSimple,
-        MarkerBodyPosition,
-        MarkerKinematicTreeRigid,
-        NodeGenericODE1,
-        NodeGenericODE2,
-        ObjectGround,
-        ObjectKinematicTree,
-        SensorNode,
-    )
-except ImportError:
-    raise SystemExit('bench_peer_exudyn.py needs exudyn >= 1.13: pip install "hydropin[peer]" '
-                     '(or pip install exudyn)') from None
-
 T = 1.0
-PERIOD = 1e-3  # output period [s]; errors are taken at the times each run stored (Exudyn: its step ends)
-TE = np.linspace(0.0, T, 1001)
-TARGET = 1e-6  # err_q [rad], the issue's accuracy target
-U_REF = 1e-3  # spool displacement [m] that maps to Exudyn's valveOpening 1
+T1MS = np.linspace(0.0, T, 1001)  # hydropin's output times [s]; Exudyn's sensor period is the same 1 ms
+TARGET = 1e-6  # err_q [rad]
+AMPLITUDE = 1e-3  # spool amplitude [m]
 U_CONST = 5e-4  # validation input [m]
-AGREE = 1e-8  # asserted max |q_exudyn − q_hydropin| [rad] at constant input, tight settings
-EXU_TIGHT_DT = 1e-5  # Exudyn's own tight run: RK44 at this step [s]
+AGREE_Q = 1e-8  # asserted max |q_exudyn − q_hydropin| [rad] of the tight runs
+AGREE_P = 1e-6  # asserted max |p_exudyn − p_hydropin| / p_s of the tight runs
+TIGHT_H = 1e-5  # Exudyn's tight run: RK44 at this step [s], stored at every step
+FREQS = (1.0, 300.0)
+
+NEWTON = "timeIntegration.newton."
+GA = "timeIntegration.generalizedAlpha."
+#: the settings of Exudyn's hydraulics examples (HydraulicActuator2Arms.py, HydraulicsUserFunction.py)
+EXAMPLES = {GA + "spectralRadius": 0.5, NEWTON + "relativeTolerance": 1e-6, NEWTON + "absoluteTolerance": 1e-10,
+            NEWTON + "useModifiedNewton": True, NEWTON + "numericalDifferentiation.minimumCoordinateSize": 1.0}
 
 
-def build_exudyn(robot, u=None, *, solver="RK44", dt=1e-4, tol=1e-8, period=None):
-    """The arm in Exudyn, ready to solve.
-
-    Parameters
-    ----------
-    robot : Robot
-        paper_2dof (revolute joints about −y, cylinders between world/link points).
-    u : float or callable u(t) [m] or None
-        Valve spool input of both cylinders; a callable is applied per step.
-    solver : str
-        An ``exu.DynamicSolverType`` name: ``"RK44"`` (fixed step ``dt``) or ``"DOPRI5"``
-        (adaptive, tolerance ``tol``, steps at most ``PERIOD``).
-    period : float [s] or None
-        Sensor period (default ``PERIOD``). Exudyn stores at the first step ending at or after each
-        multiple, so the stored times are read back with the states.
-
-    Returns
-    -------
-    (container, mbs, settings, solver_type, sensors)
-        ``sensors`` = (q sensor, [pressure sensor per cylinder]).
-    """
-    model, par, fluid = robot.model, robot.params, robot.fluid
-    x0 = robot.rest_state()
-    for j in (1, 2):  # the mapping below assumes the paper arm's joints
-        axis = np.asarray(model.joints[j].extract().axis)
-        assert np.allclose(axis, [0.0, -1.0, 0.0]), axis
-        assert np.allclose(model.jointPlacements[j].rotation, np.eye(3))
-    SC = exu.SystemContainer()
-    mbs = SC.AddSystem()
-    ground = mbs.AddObject(ObjectGround())
-    node_q = mbs.AddNode(NodeGenericODE2(referenceCoordinates=[0.0, 0.0], initialCoordinates=list(x0.q),
-                                         initialCoordinates_t=[0.0, 0.0], numberOfODE2Coordinates=2))
-    # RevoluteY turns about +y; a half turn about x in front of joint 1 makes its (and, inherited,
-    # joint 2's) axis the world's −y, so Exudyn's q is hydropin's q. Link data lie on the x axis
-    # and the inertias are symmetric in y, z, so the half turn changes nothing else.
-    flip = np.diag([1.0, -1.0, -1.0])
-    tree = mbs.AddObject(ObjectKinematicTree(
-        nodeNumber=node_q, gravity=list(model.gravity.linear), jointTypes=[exu.JointType.RevoluteY] * 2,
-        linkParents=[-1, 0], jointTransformations=exu.Matrix3DList([flip, np.eye(3)]),
-        jointOffsets=exu.Vector3DList([list(model.jointPlacements[j].translation) for j in (1, 2)]),
-        linkInertiasCOM=exu.Matrix3DList([np.array(model.inertias[j].inertia) for j in (1, 2)]),
-        linkCOMs=exu.Vector3DList([list(model.inertias[j].lever) for j in (1, 2)]),
-        linkMasses=[model.inertias[j].mass for j in (1, 2)],
-        # joint damping as the tree's D control: τ = D·(0 − v)
-        jointPositionOffsetVector=[0.0, 0.0], jointVelocityOffsetVector=[0.0, 0.0],
-        jointPControlVector=[0.0, 0.0], jointDControlVector=list(robot.joint_damping)))
-
-    def marker(joint, point):
-        if joint == 0:  # the pedestal frame is the world frame (physics.md §10)
-            return mbs.AddMarker(MarkerBodyPosition(bodyNumber=ground, localPosition=list(point)))
-        return mbs.AddMarker(MarkerKinematicTreeRigid(objectNumber=tree, linkNumber=joint - 1,
-                                                      localPosition=list(point)))
-
-    a0 = 0.0 if (u is None or callable(u)) else float(u) / U_REF
-    actuators, p_sensors = [], []
-    for i in range(robot.m):
-        node_p = mbs.AddNode(NodeGenericODE1(referenceCoordinates=[0.0, 0.0], numberOfODE1Coordinates=2,
-                                             initialCoordinates=[x0.p_cap[i], x0.p_head[i]]))
-        stroke = float(par.stroke[i])
-        actuators.append(mbs.AddObject(HydraulicActuatorSimple(
-            markerNumbers=[marker(int(par.base_joint[i]), par.base_point[i]),
-                           marker(int(par.rod_joint[i]), par.rod_point[i])],
-            nodeNumbers=[node_p], offsetLength=float(par.mid_length[i]) - stroke / 2, strokeLength=stroke,
-            chamberCrossSection0=float(par.cap_area[i]), chamberCrossSection1=float(par.head_area[i]),
-            hoseVolume0=float(par.cap_dead_volume[i]), hoseVolume1=float(par.head_dead_volume[i]),
-            valveOpening0=a0, valveOpening1=-a0, actuatorDamping=float(par.viscous_friction[i]),
-            oilBulkModulus=fluid.bulk_modulus, cylinderBulkModulus=0.0, hoseBulkModulus=0.0,
-            nominalFlow=float(par.flow_coefficient[i]) * U_REF, systemPressure=fluid.supply_pressure,
-            tankPressure=fluid.tank_pressure, useChamberVolumeChange=True)))
-        p_sensors.append(mbs.AddSensor(SensorNode(nodeNumber=node_p, storeInternal=True,
-                                                  outputVariableType=exu.OutputVariableType.Coordinates)))
-    q_sensor = mbs.AddSensor(SensorNode(nodeNumber=node_q, storeInternal=True,
-                                        outputVariableType=exu.OutputVariableType.Coordinates))
-    if callable(u):
-        times = [0.0, 0.0]  # [start of the coming step, end time of the previous call]
-
-        def pre_step(mbs, t):
-            # Exudyn passes the end time t of the coming step; the midpoint of the step makes the
-            # held opening a second-order approximation of u over the step. An adaptive solver
-            # that rejects a step calls again with a smaller t from the same start.
-            if t > times[1]:  # the previous attempt was accepted: this step starts where it ended
-                times[0] = times[1]
-            times[1] = t
-            a = u(0.5 * (times[0] + t)) / U_REF
-            for obj in actuators:
-                mbs.SetObjectParameter(obj, "valveOpening0", a)
-                mbs.SetObjectParameter(obj, "valveOpening1", -a)
-            return True
-
-        mbs.SetPreStepUserFunction(pre_step)
-    mbs.Assemble()
-
-    settings = exu.SimulationSettings()
-    ti = settings.timeIntegration
-    ti.endTime = T
-    ti.verboseMode = 0
-    if solver == "DOPRI5":
-        ti.numberOfSteps = int(round(T / PERIOD))  # Exudyn's maximum step is endTime/numberOfSteps
-        ti.automaticStepSize = True
-        ti.relativeTolerance = tol
-        ti.absoluteTolerance = tol
-    else:
-        ti.numberOfSteps = int(round(T / dt))
-        ti.automaticStepSize = False
-    ti.explicit.computeEndOfStepAccelerations = False  # not needed for q, p
-    settings.solution.file.write = False
-    settings.solution.sensors.writePeriod = PERIOD if period is None else period
-    settings.show.computationTime = False
-    settings.show.statistics = False
-    # the container is returned too: it owns the system
-    return SC, mbs, settings, getattr(exu.DynamicSolverType, solver), (q_sensor, p_sensors)
+def ladder(start: float, stop: float, per_octave: int) -> list[float]:
+    """Steps T/n [s] from about ``start`` down to ``stop``, ``per_octave`` a halving (a scan, cheapest first)."""
+    k_max = int(np.floor(np.log2(start / stop) * per_octave + 1e-9))
+    counts = sorted({int(round(T / start * 2.0 ** (k / per_octave))) for k in range(k_max + 1)})
+    return [T / n for n in counts]
 
 
-def solve_exudyn(model):
-    """Solve a built model: (t, q (N, 2), p_cap (N, 2), p_head (N, 2))."""
-    _, mbs, settings, solver_type, (q_sensor, p_sensors) = model
-    mbs.SolveDynamic(settings, solverType=solver_type)
-    data = mbs.GetSensorStoredData(q_sensor)
-    p = [mbs.GetSensorStoredData(s) for s in p_sensors]
-    return data[:, 0], data[:, 1:3], np.column_stack([d[:, 1] for d in p]), np.column_stack([d[:, 2] for d in p])
+H_IMPLICIT = ladder(5e-2, 5e-5, 3)
+H_EXPLICIT = ladder(2.5e-3, 2.5e-5, 4)
+TOLS = [float(f"{10.0 ** (-k / 2):.3g}") for k in range(4, 21)]  # 1e-2 ... 1e-10
+RTOLS = [float(f"{10.0 ** (-k / 4):.3g}") for k in range(12, 37)]  # 1e-3 ... 1e-9
+SAMPLES = {1.0: "u at step end", 0.5: "u at step midpoint"}
 
 
-def run_exudyn(robot, u, **kw):
-    """(t, q, p_cap, p_head, build seconds, solve seconds) of one Exudyn run."""
-    start = time.perf_counter()
-    model = build_exudyn(robot, u, **kw)
-    built = time.perf_counter()
-    out = solve_exudyn(model)
-    return (*out, built - start, time.perf_counter() - built)
+@dataclass
+class Family:
+    """A scanned family of settings of one code: ``run(value)`` returns (t, q); ``values`` cheapest first."""
+
+    code: str  # "hydropin" or "Exudyn"
+    name: str
+    key: str  # the scanned setting: "h", "dt", "rtol", "tol", "accuracy"
+    values: list
+    kwargs: dict = field(default_factory=dict)  # fixed settings of the family
+    best: tuple | None = None  # (value, err_q, err_q vs Exudyn's tight, scan seconds, samples)
 
 
-def run_hydropin(robot, inputs, method, **kw):
-    """(Trajectory, whole-call seconds) of one hydropin run at the output times TE."""
-    start = time.perf_counter()
-    tr = hp.simulate(robot, robot.rest_state(), T, inputs, engine="compiled", method=method, t_eval=TE, **kw)
-    return tr, time.perf_counter() - start
+def exudyn_families() -> list[Family]:
+    fams = []
+    for sample in SAMPLES:
+        implicit = [
+            ("GeneralizedAlpha, default settings", "GeneralizedAlpha", {}),
+            ("GeneralizedAlpha, the examples' settings", "GeneralizedAlpha", EXAMPLES),
+            ("GeneralizedAlpha, Newton rtol 1e-4", "GeneralizedAlpha", {NEWTON + "relativeTolerance": 1e-4}),
+            ("GeneralizedAlpha, full Newton", "GeneralizedAlpha", {NEWTON + "useModifiedNewton": False}),
+            ("TrapezoidalIndex2, default settings", "TrapezoidalIndex2", {}),
+            ("TrapezoidalIndex2, the examples' settings", "TrapezoidalIndex2", EXAMPLES),
+        ]
+        for name, solver, options in implicit:
+            fams.append(Family("Exudyn", f"{name}, {SAMPLES[sample]}", "h", H_IMPLICIT,
+                               dict(solver=solver, options=options, sample=sample)))
+        for solver in ("ExplicitMidpoint", "RK44", "RK67"):
+            fams.append(Family("Exudyn", f"{solver}, {SAMPLES[sample]}", "h", H_EXPLICIT,
+                               dict(solver=solver, sample=sample)))
+        for solver in ("DOPRI5", "ODE23"):
+            for h_max in (1e-3, 1e-2):
+                fams.append(Family("Exudyn", f"{solver}, max step {h_max * 1e3:g} ms, {SAMPLES[sample]}", "tol",
+                                   TOLS, dict(solver=solver, h=h_max, sample=sample)))
+    return fams
 
 
-def err_q(q, ref) -> float:
-    return float(np.max(np.abs(q - ref)))
+def hydropin_families(extra_methods) -> list[Family]:
+    fams = [Family("hydropin", "RK4", "dt", ladder(1.6e-3, 1e-4, 4), dict(method="RK4")),
+            Family("hydropin", "ROS23", "rtol", RTOLS, dict(method="ROS23")),
+            Family("hydropin", "RK45", "rtol", RTOLS, dict(method="RK45")),
+            Family("hydropin", "RK23", "rtol", RTOLS, dict(method="RK23")),
+            Family("hydropin", "auto", "accuracy", [2e-5, 1e-5, 5e-6, 3e-6, 2e-6, 1e-6, 5e-7],
+                   dict(method="auto"))]
+    fams += [Family("hydropin", m, "rtol", RTOLS, dict(method=m)) for m in extra_methods]
+    return fams
+
+
+def valve(freq: float):
+    def u(t, freq=freq):
+        return AMPLITUDE * np.sin(2.0 * np.pi * freq * t)
+    return u
+
+
+def hp_call(robot, freq: float, read_pressures: bool, **kw):
+    """One hydropin call as its users write it: (t, q, v, p_cap, p_head) (pressures None when not read)."""
+    traj = hp.simulate(robot, robot.rest_state(), T, inputs=hp.inputs.sine(AMPLITUDE, freq), t_eval=T1MS, **kw)
+    if read_pressures:
+        return traj.t, traj.q, traj.v, traj.p_cap, traj.p_head
+    return traj.t, traj.q, None, None, None
+
+
+def exu_call(robot, freq: float, **kw):
+    """One Exudyn run as its user's script does: build the system, solve, read the sensors."""
+    return ExudynArm(robot, valve(freq), T, **kw).solve()
+
+
+def run_family(fam: Family, robot, freq: float, value):
+    kw = {**fam.kwargs, fam.key: value}
+    if fam.code == "hydropin":
+        return hp_call(robot, freq, True, **kw)
+    return exu_call(robot, freq, **kw)
+
+
+def scan(fam: Family, robot, freq: float, ref, exu_ref) -> None:
+    """Cheapest first; stops one setting after the first meeting TARGET; keeps the fastest that met it."""
+    met, after = [], 0
+    for value in fam.values:
+        try:
+            start = time.perf_counter()
+            out = run_family(fam, robot, freq, value)
+            wall = time.perf_counter() - start
+        except Exception as exc:  # an unstable step or tolerance ends a run with an error in either code
+            print(f"  {freq:g} Hz {fam.code} {fam.name} {fam.key} {value:.3g}: failed ({type(exc).__name__}: "
+                  f"{str(exc).splitlines()[0][:80] if str(exc) else ''})", flush=True)
+            if met:
+                break
+            continue
+        t, q = out[0], out[1]
+        if not np.all(np.isfinite(q)):
+            print(f"  {freq:g} Hz {fam.code} {fam.name} {fam.key} {value:.3g}: not finite", flush=True)
+            continue
+        err, err_exu = float(np.max(np.abs(q - ref(t)))), float(np.max(np.abs(q - exu_ref(t))))
+        print(f"  {freq:g} Hz {fam.code} {fam.name} {fam.key} {value:.3g}: err_q {fmt(err)} rad "
+              f"(vs Exudyn tight {fmt(err_exu)}), {len(t)} samples, {wall * 1e3:.3g} ms", flush=True)
+        if err <= TARGET:
+            met.append((value, err, err_exu, wall, len(t)))
+        if met:
+            after += 1
+            if after > 1:
+                break
+    fam.best = min(met, key=lambda m: m[3]) if met else None
+
+
+def tight_refs(robot, freq: float):
+    """Splines q(t) of hydropin's and Exudyn's tight runs, and their largest differences in q, v, p."""
+    tf = np.linspace(0.0, T, int(round(T / TIGHT_H)) + 1)
+    tr = hp.simulate(robot, robot.rest_state(), T, inputs=hp.inputs.sine(AMPLITUDE, freq), engine="compiled",
+                     method="RK45", rtol=1e-12, t_eval=tf)
+    t, q, v, pc, ph = ExudynArm(robot, valve(freq), T, solver="RK44", h=TIGHT_H, period=TIGHT_H).solve()
+    keep = np.concatenate([[True], np.diff(t) > 0])  # Exudyn may store the last step twice
+    t, q, v, pc, ph = t[keep], q[keep], v[keep], pc[keep], ph[keep]
+    ps = robot.fluid.supply_pressure
+    ref_q = CubicSpline(tf, tr.q)
+    diff = (float(np.max(np.abs(ref_q(t) - q))), float(np.max(np.abs(CubicSpline(tf, tr.v)(t) - v))),
+            max(float(np.max(np.abs(CubicSpline(tf, tr.p_cap)(t) - pc))),
+                float(np.max(np.abs(CubicSpline(tf, tr.p_head)(t) - ph)))) / ps)
+    return ref_q, CubicSpline(t, q), diff
 
 
 def validate(robot) -> None:
-    """Constant input on both cylinders: both models must agree before anything is timed."""
-    t, q, pc, ph, _, _ = run_exudyn(robot, U_CONST, solver="RK44", dt=EXU_TIGHT_DT)
+    """Constant input on both valves: both models must agree before anything is timed."""
+    t, q, v, pc, ph = ExudynArm(robot, U_CONST, T, solver="RK44", h=TIGHT_H).solve()
     tr = hp.simulate(robot, robot.rest_state(), T, U_CONST, engine="compiled", method="RK45", rtol=1e-12, t_eval=t)
     ps = robot.fluid.supply_pressure
-    dq = err_q(q, tr.q)
+    dq, dv = float(np.max(np.abs(q - tr.q))), float(np.max(np.abs(v - tr.v)))
     dp = max(float(np.max(np.abs(pc - tr.p_cap))), float(np.max(np.abs(ph - tr.p_head)))) / ps
-    motion = float(np.max(np.abs(tr.q - tr.q[0])))
-    print(f"validation, u = {U_CONST:g} m constant on both cylinders, 1 s (arm moves {fmt(motion)} rad): "
-          f"hydropin RK45 rtol 1e-12 vs Exudyn RK44 h {EXU_TIGHT_DT:g} s: "
-          f"max|dq| {fmt(dq)} rad, max|dp|/ps {fmt(dp)}")
-    if not dq <= AGREE:
-        print(f"FAILED: the models disagree (max|dq| {fmt(dq)} > {AGREE:g} rad)", file=sys.stderr)
+    print(f"validation, u = {U_CONST:g} m constant on both valves, 1 s (arm moves "
+          f"{fmt(float(np.max(np.abs(tr.q - tr.q[0]))))} rad): hydropin RK45 rtol 1e-12 vs Exudyn RK44 h "
+          f"{TIGHT_H:g} s: max|dq| {fmt(dq)} rad, max|dv| {fmt(dv)} rad/s, max|dp|/ps {fmt(dp)}")
+    check(dq, dp, "constant input")
+
+
+def check(dq: float, dp: float, what: str) -> None:
+    if not (dq <= AGREE_Q and dp <= AGREE_P):
+        print(f"FAILED: the models disagree ({what}: max|dq| {fmt(dq)} rad, max|dp|/ps {fmt(dp)})", file=sys.stderr)
         raise SystemExit(1)
 
 
-def sweep(label, values, run, refs):
-    """First (cheapest-first) setting with err_q <= TARGET against the own tight run.
-
-    ``run(value)`` returns (t, q); ``refs`` = (own tight, other code's tight), splines q(t).
-    Returns (value, err_own, err_other) or None.
-    """
-    for val in values:
-        try:
-            t, q = run(val)
-        except Exception as exc:  # an unstable step size ends a run with an error in either code
-            print(f"  sweep {label} {val:g}: failed ({type(exc).__name__}: {str(exc)[:80]})", flush=True)
-            continue
-        e_own, e_other = err_q(q, refs[0](t)), err_q(q, refs[1](t))
-        print(f"  sweep {label} {val:g}: err_q {fmt(e_own)} rad (vs other tight {fmt(e_other)})", flush=True)
-        if e_own <= TARGET:
-            return val, e_own, e_other
-    return None
+def setting(fam: Family) -> str:
+    value = fam.best[0]
+    if fam.key in ("h", "dt"):
+        return f"{fam.key} {value * 1e3:.3g} ms" + ("" if fam.kwargs.get("solver") not in ADAPTIVE else " max")
+    return f"{fam.key} {value:.3g}"
 
 
-def tight_splines(robot, inputs, u):
-    """Cubic splines q(t) of the two tight runs, hydropin's and Exudyn's, stored every 10 µs.
+def time_rounds(robot, freq: float, contenders: list[Family], args) -> dict:
+    """Interleaved rounds: {(family name, mode): [median per round]} [s]."""
+    out: dict = {}
+    for r in range(args.rounds):
+        for fam in contenders if r % 2 == 0 else contenders[::-1]:  # alternate the order between rounds
+            value = fam.best[0]
+            kw = {**fam.kwargs, fam.key: value}
+            if fam.code == "hydropin":
+                for mode, read in (("call + pressures read", True), ("call, q read", False)):
+                    walls = []
+                    for _ in range(args.hp_trials):
+                        start = time.perf_counter()
+                        hp_call(robot, freq, read, **kw)
+                        walls.append(time.perf_counter() - start)
+                    out.setdefault((fam.name, mode), []).append(statistics.median(walls))
+            else:
+                reused = ExudynArm(robot, valve(freq), T, **kw)
+                reused.solve()
+                fixed = None
+                if fam.kwargs["solver"] not in ADAPTIVE:  # the same steps with a constant opening
+                    fixed = ExudynArm(robot, AMPLITUDE / 2, T, **kw)
+                    fixed.solve()
+                whole, solve, const = [], [], []
+                for _ in range(args.trials):
+                    start = time.perf_counter()
+                    exu_call(robot, freq, **kw)
+                    whole.append(time.perf_counter() - start)
+                    start = time.perf_counter()
+                    reused.solve()
+                    solve.append(time.perf_counter() - start)
+                    if fixed is not None:
+                        start = time.perf_counter()
+                        fixed.solve()
+                        const.append(time.perf_counter() - start)
+                out.setdefault((fam.name, "build + solve"), []).append(statistics.median(whole))
+                out.setdefault((fam.name, "solve only"), []).append(statistics.median(solve))
+                if const:
+                    out.setdefault((fam.name, "solve only, constant opening"), []).append(statistics.median(const))
+    return out
 
-    Exudyn's adaptive runs store at their own step ends, not on the 1 ms grid; a spline through
-    10 µs samples evaluates the references there (interpolation error ~1e-13 rad, far below the
-    1e-6 target; on the 1 ms grid it returns the samples themselves).
-    """
-    from scipy.interpolate import CubicSpline
 
-    tf = np.linspace(0.0, T, int(round(T / EXU_TIGHT_DT)) + 1)
-    tr = hp.simulate(robot, robot.rest_state(), T, inputs, engine="compiled", method="RK45", rtol=1e-12, t_eval=tf)
-    t, q, *_ = run_exudyn(robot, u, solver="RK44", dt=EXU_TIGHT_DT, period=EXU_TIGHT_DT)
-    keep = np.concatenate([[True], np.diff(t) > 0])  # Exudyn may store the last step twice
-    return CubicSpline(tf, tr.q), CubicSpline(t[keep], q[keep])
+def ms_range(xs) -> str:
+    xs = [x * 1e3 for x in xs]
+    return f"{statistics.median(xs):.3g} ({min(xs):.3g}–{max(xs):.3g})"
+
+
+def ratio_range(num, den) -> str:
+    r = [a / b for a, b in zip(num, den)]
+    return f"{statistics.median(r):.3g}x ({min(r):.3g}–{max(r):.3g})"
+
+
+def report(freq: float, contenders: list[Family], times: dict, rounds: int) -> list[str]:
+    lines = [f"\n### {freq:g} Hz: each family at its fastest setting meeting err_q <= {TARGET:g} rad "
+             f"(median of {rounds} interleaved rounds, range in brackets)\n",
+             "| code | family | setting | err_q [rad] | samples | whole call [ms] | second mode [ms] | "
+             "Exudyn, constant opening [ms] |",
+             "|---|---|---|---:|---:|---:|---:|---:|"]
+    hp_fams = [f for f in contenders if f.code == "hydropin"]
+    ex_fams = [f for f in contenders if f.code == "Exudyn"]
+
+    def main_mode(f):
+        return "call + pressures read" if f.code == "hydropin" else "build + solve"
+
+    def key(f):
+        return statistics.median(times[(f.name, main_mode(f))])
+
+    for fam in sorted(hp_fams, key=key) + sorted(ex_fams, key=key):
+        other = "call, q read" if fam.code == "hydropin" else "solve only"
+        const = times.get((fam.name, "solve only, constant opening"))
+        lines.append(f"| {fam.code} | {fam.name} | {setting(fam)} | {fmt(fam.best[1])} | {fam.best[4]} | "
+                     f"{ms_range(times[(fam.name, main_mode(fam))])} | {other}: {ms_range(times[(fam.name, other)])} | "
+                     f"{ms_range(const) if const else ''} |")
+    # per round: the fastest of each code in that round
+    n = rounds
+
+    def fastest(fams, mode):
+        return [min(times[(f.name, mode)][r] for f in fams) for r in range(n)]
+
+    hp_p, hp_q = fastest(hp_fams, "call + pressures read"), fastest(hp_fams, "call, q read")
+    ex_w, ex_s = fastest(ex_fams, "build + solve"), fastest(ex_fams, "solve only")
+    implicit = [f for f in ex_fams if f.kwargs["solver"] in IMPLICIT]
+    explicit = [f for f in ex_fams if f.kwargs["solver"] not in IMPLICIT]
+    lines.append("")
+    lines.append(f"{freq:g} Hz ratios, Exudyn's fastest / hydropin's fastest, per round (median, range):")
+    lines.append(f"- whole call, pressures read: Exudyn build + solve / hydropin call + pressures read: "
+                 f"**{ratio_range(ex_w, hp_p)}**")
+    lines.append(f"- Exudyn solve only (system reused) / hydropin call + pressures read: {ratio_range(ex_s, hp_p)}")
+    lines.append(f"- Exudyn build + solve / hydropin call, q read: {ratio_range(ex_w, hp_q)}")
+    if implicit:
+        lines.append(f"- Exudyn's fastest implicit (build + solve) / hydropin call + pressures read: "
+                     f"{ratio_range(fastest(implicit, 'build + solve'), hp_p)}")
+    if explicit:
+        lines.append(f"- Exudyn's fastest explicit (build + solve) / hydropin call + pressures read: "
+                     f"{ratio_range(fastest(explicit, 'build + solve'), hp_p)}")
+    return lines
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--trials", type=int, default=5, help="timed Exudyn runs per setting")
-    ap.add_argument("--hydropin-trials", type=int, default=21)
+    ap.add_argument("--rounds", type=int, default=5, help="interleaved timing rounds")
+    ap.add_argument("--trials", type=int, default=3, help="Exudyn calls per contender and round")
+    ap.add_argument("--hp-trials", type=int, default=21, help="hydropin calls per contender and round")
+    ap.add_argument("--hp-method", action="append", default=[], help="a further hydropin method (rtol scan)")
+    ap.add_argument("--freq", type=float, action="append", help="input frequencies [Hz] (default 1 and 300)")
     args = ap.parse_args()
     robot = hp.load_robot("paper_2dof")
     print(f"Machine: {machine()}, exudyn {exu.__version__}")
+    probe = hp.simulate(robot, robot.rest_state(), 0.01, 0.0, method="RK4", dt=1e-3)
+    print(f"hydropin engine: {probe.stats['engine']}")
     validate(robot)
-
-    rows = []
-    for freq in (300.0, 1.0):
-        inputs = hp.inputs.sine(1e-3, freq)
-
-        def u(t, freq=freq):
-            return 1e-3 * np.sin(2.0 * np.pi * freq * t)
-
-        hp_ref, exu_ref = tight_splines(robot, inputs, u)
-        tf = np.linspace(0.0, T, int(round(T / EXU_TIGHT_DT)) + 1)
-        print(f"\n{freq:g} Hz: tight runs, Exudyn RK44 h {EXU_TIGHT_DT:g} s vs hydropin RK45 rtol 1e-12: "
-              f"max|dq| {fmt(err_q(exu_ref(tf), hp_ref(tf)))} rad (every 10 µs)")
-        hp_refs, exu_refs = (hp_ref, exu_ref), (exu_ref, hp_ref)
-
-        def hp_run(method, key, inputs=inputs):
-            return lambda v: run_hydropin(robot, inputs, method, **{key: v})
-
-        def exu_run(solver, key, u=u):
-            return lambda v: run_exudyn(robot, u, solver=solver, **{key: v})
-
-        contenders = [
-            ("hydropin", "compiled RK45", "rtol", [1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8], hp_refs,
-             hp_run("RK45", "rtol")),
-            ("hydropin", "compiled ROS23", "rtol", [1e-3, 1e-4, 1e-5, 1e-6, 1e-7], hp_refs, hp_run("ROS23", "rtol")),
-            ("hydropin", "compiled RK4", "dt", [1e-3, 5e-4, 2.5e-4, 2e-4, 1e-4, 5e-5], hp_refs, hp_run("RK4", "dt")),
-            ("hydropin", "compiled auto", "accuracy", [1e-5, 3e-6, 1e-6], hp_refs, hp_run("auto", "accuracy")),
-            ("Exudyn", "RK44", "dt", [1e-3, 5e-4, 2.5e-4, 2e-4, 1e-4, 5e-5, 2.5e-5], exu_refs, exu_run("RK44", "dt")),
-            ("Exudyn", "DOPRI5", "tol", [1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10], exu_refs,
-             exu_run("DOPRI5", "tol")),
-        ]
-        for code, method, key, values, refs, run in contenders:
-            def t_q(v, run=run, code=code):
-                out = run(v)
-                return (TE, out[0].q) if code == "hydropin" else (out[0], out[1])
-
-            found = sweep(f"{freq:g} Hz {code} {method} {key}", values, t_q, refs)
-            if found is None:
-                rows.append((freq, code, method, "none reached", np.nan, np.nan, np.nan, np.nan, np.nan))
-                continue
-            val, e_own, e_other = found
-            walls, builds, fixed = [], [], []
-            for _ in range(args.trials if code == "Exudyn" else args.hydropin_trials):
-                out = run(val)
-                walls.append(out[-1])
-                if code == "Exudyn":
-                    builds.append(out[-2])
-                if method == "RK44":  # fixed steps: the same solve with the valve fixed, no Python per step
-                    fixed.append(run_exudyn(robot, 1e-3, solver=method, **{key: val})[-1])
-            med = [float(np.median(x)) if x else np.nan for x in (walls, builds, fixed)]
-            rows.append((freq, code, method, f"{key} {val:g}", e_own, e_other, *med))
-    print(f"\n### Equal accuracy (err_q <= {TARGET:g} rad), paper_2dof, 1 s, u = 0.001 sin(2π f t) m on both "
-          "cylinders\n")
-    print("| input | code | method | setting | err_q own tight [rad] | err_q other tight [rad] | wall [ms] | "
-          "ratio | Exudyn build [ms] | Exudyn solve, valve fixed [ms] |")
-    print("|---|---|---|---|---:|---:|---:|---:|---:|---:|")
-    for freq in (300.0, 1.0):
-        best = min(r[6] for r in rows if r[0] == freq and r[1] == "hydropin" and np.isfinite(r[6]))
-        for f, code, method, setting, e_own, e_other, wall, build, fixed in rows:
-            if f != freq:
-                continue
-            ratio = f"{wall / best:.3g}x" if np.isfinite(wall) else "-"
-            wall_s = f"{wall * 1e3:.3g}" if np.isfinite(wall) else "-"
-            build_s = f"{build * 1e3:.3g}" if np.isfinite(build) else ""
-            fixed_s = f"{fixed * 1e3:.3g}" if np.isfinite(fixed) else ""
-            print(f"| {freq:g} Hz | {code} | {method} | {setting} | {fmt(e_own)} | {fmt(e_other)} | {wall_s} | "
-                  f"{ratio} | {build_s} | {fixed_s} |")
-    print(f"\nwall = median whole call (hydropin: hp.simulate returning a Trajectory whose derived arrays are "
-          f"computed on first access, not read here; q is, {args.hydropin_trials} "
-          f"trials; Exudyn: SolveDynamic with the per-step Python valve input + reading the sensors, "
-          f"{args.trials} trials); ratio = wall / fastest hydropin row of the same input; Exudyn build "
-          "(model assembly in Python) is not in wall; 'valve fixed' = the same fixed-step Exudyn solve with a "
-          "constant opening and no preStepUserFunction (the solver alone; not given for DOPRI5, whose steps "
-          "would differ).")
+    tables = []
+    for freq in args.freq or FREQS:
+        ref, exu_ref, (dq, dv, dp) = tight_refs(robot, freq)
+        print(f"\n{freq:g} Hz: tight runs, Exudyn RK44 h {TIGHT_H:g} s vs hydropin RK45 rtol 1e-12 (every 10 µs): "
+              f"max|dq| {fmt(dq)} rad, max|dv| {fmt(dv)} rad/s, max|dp|/ps {fmt(dp)}", flush=True)
+        check(dq, dp, f"{freq:g} Hz tight runs")
+        fams = hydropin_families(args.hp_method) + exudyn_families()
+        for fam in fams:
+            if fam.code == "hydropin" and fam.kwargs["method"] in args.hp_method:
+                try:
+                    hp_call(robot, freq, False, **fam.kwargs, rtol=1e-6)
+                except Exception as exc:  # a method this checkout does not have
+                    print(f"  hydropin {fam.name}: not available ({type(exc).__name__}: {exc})")
+                    continue
+            scan(fam, robot, freq, ref, exu_ref)
+        found = [f for f in fams if f.best is not None]
+        for f in fams:
+            if f.best is None:
+                print(f"  {freq:g} Hz {f.code} {f.name}: no setting of the scan meets err_q <= {TARGET:g}")
+        # of the two samplings of an Exudyn family, time the one faster in the scan
+        by_base: dict = {}
+        for f in found:
+            base = f.name.rsplit(", u at", 1)[0] if f.code == "Exudyn" else f.name
+            if base not in by_base or f.best[3] < by_base[base].best[3]:
+                by_base[base] = f
+        contenders = list(by_base.values())
+        times = time_rounds(robot, freq, contenders, args)
+        tables += report(freq, contenders, times, args.rounds)
+    print(f"\n## Equal accuracy, paper_2dof, 1 s, u = {AMPLITUDE:g} sin(2π f t) m on both valves\n")
+    print("\n".join(tables))
+    print(f"\nwhole call: hydropin `hp.simulate(...)` with the input built inline, 1001 samples, then reading q, v, "
+          f"p_cap and p_head ({args.hp_trials} calls per round; second mode: reading q only); Exudyn: building "
+          f"the system, SolveDynamic with the per-step Python valve input, reading q, v and both pressures from "
+          f"its sensors ({args.trials} calls per round; second mode: the solve and sensors alone, on a system "
+          f"built once). samples: stored output times. Each family's fastest setting in the scan; the two "
+          f"samplings of the valve input of an Exudyn family were scanned and the faster is timed.")
 
 
 if __name__ == "__main__":
