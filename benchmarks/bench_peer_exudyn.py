@@ -8,17 +8,19 @@ codes' tight runs must agree in q, v and both chamber pressures) and exits non-z
 **Scan.** Accuracy target err_q = max_t |q − q_ref| ≤ 1e-6 rad, q_ref the tight reference (hydropin
 compiled RK45 at rtol 1e-12, every 10 µs, a cubic spline evaluated at each run's stored times; Exudyn's
 own tight run, RK44 at h = 10 µs, is printed as a cross-check). Each family of settings is scanned
-cheapest first and stops one setting after the first that meets the target:
+cheapest first and stops one setting after the first that meets the target (or after a run longer
+than ``--max-run``, 2 s, which cannot be the fastest):
 
 * Exudyn, implicit, fixed step h from 50 ms down: ``GeneralizedAlpha`` (its default solver) with its
   default settings (spectralRadius 0.9, modified Newton, Newton rtol 1e-8), with the settings of
   Exudyn's own hydraulics examples (spectralRadius 0.5, Newton rtol 1e-6, minimumCoordinateSize 1),
-  with a looser Newton (rtol 1e-4) and with full Newton; ``TrapezoidalIndex2`` with the default and
-  the examples' settings;
+  with looser Newton tolerances (rtol 1e-4 and 1e-2: a user's speed setting; the step's error stays
+  that of the converged step) and with full Newton; ``TrapezoidalIndex2`` with the default settings,
+  the examples' and Newton rtol 1e-2;
 * Exudyn, explicit, fixed step h from 2.5 ms down: ``ExplicitMidpoint``, ``RK44``, ``RK67``;
-* Exudyn, adaptive (tol = rtol = atol from 1e-3 down), largest step 1 ms and 10 ms: ``DOPRI5``, ``ODE23``;
+* Exudyn, adaptive (tol = rtol = atol from 1e-2 down), largest step 1 ms and 10 ms: ``DOPRI5``, ``ODE23``;
 * hydropin: ``RK4`` (dt from 1.6 ms down), ``ROS23``, ``RK45``, ``RK23`` (rtol from 1e-3 down),
-  ``method="auto"`` (accuracy from 1e-5 down), and any ``--hp-method NAME`` (rtol scan).
+  ``method="auto"`` (accuracy from 2e-5 down), and any ``--hp-method NAME`` (rtol scan).
 
 Exudyn's valve opening is held over each step and set from Python in a ``preStepUserFunction``, as
 its users do (Exudyn's hydraulics examples; ``HydraulicActuatorSimple`` has no user function for it).
@@ -29,7 +31,7 @@ Exudyn runs its build without range checks (``sys.exudynFast = True``), the fast
 builds, without solution or sensor files, and without the end-of-step accelerations (a second RHS
 call per explicit step, not needed for q, v, p).
 
-**Timing.** Each family's fastest setting that meets the target (by the scan's single run) is timed
+**Timing.** Each family's fastest setting that meets the target (least of three scan runs) is timed
 in ``--rounds`` interleaved rounds (every contender once per round, in turn): per round the median of
 ``--trials`` calls, then the median and the range over the rounds. Ratios are per round (the
 fastest Exudyn contender against the fastest hydropin one of the same round), given as median and
@@ -116,9 +118,11 @@ def exudyn_families() -> list[Family]:
             ("GeneralizedAlpha, default settings", "GeneralizedAlpha", {}),
             ("GeneralizedAlpha, the examples' settings", "GeneralizedAlpha", EXAMPLES),
             ("GeneralizedAlpha, Newton rtol 1e-4", "GeneralizedAlpha", {NEWTON + "relativeTolerance": 1e-4}),
+            ("GeneralizedAlpha, Newton rtol 1e-2", "GeneralizedAlpha", {NEWTON + "relativeTolerance": 1e-2}),
             ("GeneralizedAlpha, full Newton", "GeneralizedAlpha", {NEWTON + "useModifiedNewton": False}),
             ("TrapezoidalIndex2, default settings", "TrapezoidalIndex2", {}),
             ("TrapezoidalIndex2, the examples' settings", "TrapezoidalIndex2", EXAMPLES),
+            ("TrapezoidalIndex2, Newton rtol 1e-2", "TrapezoidalIndex2", {NEWTON + "relativeTolerance": 1e-2}),
         ]
         for name, solver, options in implicit:
             fams.append(Family("Exudyn", f"{name}, {SAMPLES[sample]}", "h", H_IMPLICIT,
@@ -170,8 +174,9 @@ def run_family(fam: Family, robot, freq: float, value):
     return exu_call(robot, freq, **kw)
 
 
-def scan(fam: Family, robot, freq: float, ref, exu_ref) -> None:
-    """Cheapest first; stops one setting after the first meeting TARGET; keeps the fastest that met it."""
+def scan(fam: Family, robot, freq: float, ref, exu_ref, max_run: float) -> None:
+    """Cheapest first; stops one setting after the first meeting TARGET, or after a run longer than
+    ``max_run`` seconds (it cannot be the fastest); keeps the fastest that met it (least of three runs)."""
     met, after = [], 0
     for value in fam.values:
         try:
@@ -192,7 +197,14 @@ def scan(fam: Family, robot, freq: float, ref, exu_ref) -> None:
         print(f"  {freq:g} Hz {fam.code} {fam.name} {fam.key} {value:.3g}: err_q {fmt(err)} rad "
               f"(vs Exudyn tight {fmt(err_exu)}), {len(t)} samples, {wall * 1e3:.3g} ms", flush=True)
         if err <= TARGET:
+            for _ in range(2):
+                start = time.perf_counter()
+                run_family(fam, robot, freq, value)
+                wall = min(wall, time.perf_counter() - start)
             met.append((value, err, err_exu, wall, len(t)))
+        elif wall > max_run:
+            print(f"  {freq:g} Hz {fam.code} {fam.name}: scan stopped, a run took more than {max_run:g} s")
+            break
         if met:
             after += 1
             if after > 1:
@@ -346,6 +358,7 @@ def main() -> None:
     ap.add_argument("--hp-trials", type=int, default=21, help="hydropin calls per contender and round")
     ap.add_argument("--hp-method", action="append", default=[], help="a further hydropin method (rtol scan)")
     ap.add_argument("--freq", type=float, action="append", help="input frequencies [Hz] (default 1 and 300)")
+    ap.add_argument("--max-run", type=float, default=2.0, help="a scan stops after a run longer than this [s]")
     args = ap.parse_args()
     robot = hp.load_robot("paper_2dof")
     print(f"Machine: {machine()}, exudyn {exu.__version__}")
@@ -366,7 +379,7 @@ def main() -> None:
                 except Exception as exc:  # a method this checkout does not have
                     print(f"  hydropin {fam.name}: not available ({type(exc).__name__}: {exc})")
                     continue
-            scan(fam, robot, freq, ref, exu_ref)
+            scan(fam, robot, freq, ref, exu_ref, args.max_run)
         found = [f for f in fams if f.best is not None]
         for f in fams:
             if f.best is None:
