@@ -14,8 +14,8 @@ than ``--max-run``, 2 s, which cannot be the fastest):
 * Exudyn, implicit, fixed step h from 50 ms down: ``GeneralizedAlpha`` (its default solver) with its
   default settings (spectralRadius 0.9, modified Newton, Newton rtol 1e-8), with the settings of
   Exudyn's own hydraulics examples (spectralRadius 0.5, Newton rtol 1e-6, minimumCoordinateSize 1),
-  with looser Newton tolerances (rtol 1e-4 and 1e-2: a user's speed setting; the step's error stays
-  that of the converged step) and with full Newton; ``TrapezoidalIndex2`` with the default settings,
+  with looser Newton tolerances (rtol 1e-4 and 1e-2, as a user tuning for speed sets them) and with
+  full Newton; ``TrapezoidalIndex2`` with the default settings,
   the examples' and Newton rtol 1e-2;
 * Exudyn, explicit, fixed step h from 2.5 ms down: ``ExplicitMidpoint``, ``RK44``, ``RK67``;
 * Exudyn, adaptive (tol = rtol = atol from 1e-2 down), largest step 1 ms and 10 ms: ``DOPRI5``, ``ODE23``;
@@ -96,6 +96,7 @@ H_IMPLICIT = ladder(5e-2, 5e-5, 3)
 H_EXPLICIT = ladder(2.5e-3, 2.5e-5, 4)
 TOLS = [float(f"{10.0 ** (-k / 2):.3g}") for k in range(4, 21)]  # 1e-2 ... 1e-10
 RTOLS = [float(f"{10.0 ** (-k / 4):.3g}") for k in range(12, 37)]  # 1e-3 ... 1e-9
+MATCH = "call + pressures read, Exudyn's samples"
 SAMPLES = {1.0: "u at step end", 0.5: "u at step midpoint"}
 
 
@@ -109,6 +110,7 @@ class Family:
     values: list
     kwargs: dict = field(default_factory=dict)  # fixed settings of the family
     best: tuple | None = None  # (value, err_q, err_q vs Exudyn's tight, scan seconds, samples)
+    match_err: float = np.nan  # hydropin: err_q on the output grid of Exudyn's fastest
 
 
 def exudyn_families() -> list[Family]:
@@ -154,9 +156,9 @@ def valve(freq: float):
     return u
 
 
-def hp_call(robot, freq: float, read_pressures: bool, **kw):
+def hp_call(robot, freq: float, read_pressures: bool, t_eval=T1MS, **kw):
     """One hydropin call as its users write it: (t, q, v, p_cap, p_head) (pressures None when not read)."""
-    traj = hp.simulate(robot, robot.rest_state(), T, inputs=hp.inputs.sine(AMPLITUDE, freq), t_eval=T1MS, **kw)
+    traj = hp.simulate(robot, robot.rest_state(), T, inputs=hp.inputs.sine(AMPLITUDE, freq), t_eval=t_eval, **kw)
     if read_pressures:
         return traj.t, traj.q, traj.v, traj.p_cap, traj.p_head
     return traj.t, traj.q, None, None, None
@@ -254,19 +256,31 @@ def setting(fam: Family) -> str:
     return f"{fam.key} {value:.3g}"
 
 
-def time_rounds(robot, freq: float, contenders: list[Family], args) -> dict:
-    """Interleaved rounds: {(family name, mode): [median per round]} [s]."""
+def time_rounds(robot, freq: float, contenders: list[Family], args, ref) -> dict:
+    """Interleaved rounds: {(family name, mode): [median per round]} [s].
+
+    hydropin is timed on its 1 ms grid and on as many samples as Exudyn's fastest contender of the
+    scan stores (``MATCH``), evenly spaced.
+    """
     out: dict = {}
+    ex_best = min((f for f in contenders if f.code == "Exudyn"), key=lambda f: f.best[3])
+    t_match = np.linspace(0.0, T, ex_best.best[4])
+    for fam in contenders:
+        if fam.code == "hydropin":
+            t, q, *_ = hp_call(robot, freq, False, t_eval=t_match, **{**fam.kwargs, fam.key: fam.best[0]})
+            fam.match_err = float(np.max(np.abs(q - ref(t))))
+    out["samples"] = len(t_match)
     for r in range(args.rounds):
         for fam in contenders if r % 2 == 0 else contenders[::-1]:  # alternate the order between rounds
             value = fam.best[0]
             kw = {**fam.kwargs, fam.key: value}
             if fam.code == "hydropin":
-                for mode, read in (("call + pressures read", True), ("call, q read", False)):
+                for mode, read, t_eval in (("call + pressures read", True, T1MS), ("call, q read", False, T1MS),
+                                           (MATCH, True, t_match)):
                     walls = []
                     for _ in range(args.hp_trials):
                         start = time.perf_counter()
-                        hp_call(robot, freq, read, **kw)
+                        hp_call(robot, freq, read, t_eval=t_eval, **kw)
                         walls.append(time.perf_counter() - start)
                     out.setdefault((fam.name, mode), []).append(statistics.median(walls))
             else:
@@ -309,7 +323,8 @@ def report(freq: float, contenders: list[Family], times: dict, rounds: int) -> l
     lines = [f"\n### {freq:g} Hz: each family at its fastest setting meeting err_q <= {TARGET:g} rad "
              f"(median of {rounds} interleaved rounds, range in brackets)\n",
              "| code | family | setting | err_q [rad] | samples | whole call [ms] | second mode [ms] | "
-             "Exudyn, constant opening [ms] |",
+             f"hydropin on {times['samples']} samples: err_q [rad], call + pressures read [ms]; "
+             "Exudyn: solve only, constant opening [ms] |",
              "|---|---|---|---:|---:|---:|---:|---:|"]
     hp_fams = [f for f in contenders if f.code == "hydropin"]
     ex_fams = [f for f in contenders if f.code == "Exudyn"]
@@ -322,10 +337,14 @@ def report(freq: float, contenders: list[Family], times: dict, rounds: int) -> l
 
     for fam in sorted(hp_fams, key=key) + sorted(ex_fams, key=key):
         other = "call, q read" if fam.code == "hydropin" else "solve only"
-        const = times.get((fam.name, "solve only, constant opening"))
+        if fam.code == "hydropin":
+            third = f"{fmt(fam.match_err)}, {ms_range(times[(fam.name, MATCH)])}"
+        else:
+            const = times.get((fam.name, "solve only, constant opening"))
+            third = ms_range(const) if const else ""
         lines.append(f"| {fam.code} | {fam.name} | {setting(fam)} | {fmt(fam.best[1])} | {fam.best[4]} | "
                      f"{ms_range(times[(fam.name, main_mode(fam))])} | {other}: {ms_range(times[(fam.name, other)])} | "
-                     f"{ms_range(const) if const else ''} |")
+                     f"{third} |")
     # per round: the fastest of each code in that round
     n = rounds
 
@@ -341,6 +360,8 @@ def report(freq: float, contenders: list[Family], times: dict, rounds: int) -> l
     lines.append(f"- whole call, pressures read: Exudyn build + solve / hydropin call + pressures read: "
                  f"**{ratio_range(ex_w, hp_p)}**")
     lines.append(f"- Exudyn solve only (system reused) / hydropin call + pressures read: {ratio_range(ex_s, hp_p)}")
+    lines.append(f"- Exudyn build + solve / hydropin call + pressures read on Exudyn's {times['samples']} samples: "
+                 f"{ratio_range(ex_w, fastest(hp_fams, MATCH))}")
     lines.append(f"- Exudyn build + solve / hydropin call, q read: {ratio_range(ex_w, hp_q)}")
     if implicit:
         lines.append(f"- Exudyn's fastest implicit (build + solve) / hydropin call + pressures read: "
@@ -391,7 +412,7 @@ def main() -> None:
             if base not in by_base or f.best[3] < by_base[base].best[3]:
                 by_base[base] = f
         contenders = list(by_base.values())
-        times = time_rounds(robot, freq, contenders, args)
+        times = time_rounds(robot, freq, contenders, args, ref)
         tables += report(freq, contenders, times, args.rounds)
     print(f"\n## Equal accuracy, paper_2dof, 1 s, u = {AMPLITUDE:g} sin(2π f t) m on both valves\n")
     print("\n".join(tables))
