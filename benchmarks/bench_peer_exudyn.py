@@ -86,7 +86,7 @@ EXAMPLES = {GA + "spectralRadius": 0.5, NEWTON + "relativeTolerance": 1e-6, NEWT
 
 
 def ladder(start: float, stop: float, per_octave: int) -> list[float]:
-    """Steps T/n [s] from about ``start`` down to ``stop``, ``per_octave`` a halving (a scan, cheapest first)."""
+    """Steps T/n [s] from about ``start`` down to ``stop``, ``per_octave`` per halving (a scan, cheapest first)."""
     k_max = int(np.floor(np.log2(start / stop) * per_octave + 1e-9))
     counts = sorted({int(round(T / start * 2.0 ** (k / per_octave))) for k in range(k_max + 1)})
     return [T / n for n in counts]
@@ -102,7 +102,7 @@ SAMPLES = {1.0: "u at step end", 0.5: "u at step midpoint"}
 
 @dataclass
 class Family:
-    """A scanned family of settings of one code: ``run(value)`` returns (t, q); ``values`` cheapest first."""
+    """A scanned family of settings of one code (``run_family`` runs one value); ``values`` cheapest first."""
 
     code: str  # "hydropin" or "Exudyn"
     name: str
@@ -275,8 +275,10 @@ def time_rounds(robot, freq: float, contenders: list[Family], args, ref) -> dict
             value = fam.best[0]
             kw = {**fam.kwargs, fam.key: value}
             if fam.code == "hydropin":
-                for mode, read, t_eval in (("call + pressures read", True, T1MS), ("call, q read", False, T1MS),
-                                           (MATCH, True, t_match)):
+                modes = [("call + pressures read", True, T1MS), ("call, q read", False, T1MS)]
+                if len(t_match) != len(T1MS):  # else the first mode again
+                    modes.append((MATCH, True, t_match))
+                for mode, read, t_eval in modes:
                     walls = []
                     for _ in range(args.hp_trials):
                         start = time.perf_counter()
@@ -338,7 +340,8 @@ def report(freq: float, contenders: list[Family], times: dict, rounds: int) -> l
     for fam in sorted(hp_fams, key=key) + sorted(ex_fams, key=key):
         other = "call, q read" if fam.code == "hydropin" else "solve only"
         if fam.code == "hydropin":
-            third = f"{fmt(fam.match_err)}, {ms_range(times[(fam.name, MATCH)])}"
+            match = times.get((fam.name, MATCH))
+            third = f"{fmt(fam.match_err)}, {ms_range(match)}" if match else "the 1 ms grid"
         else:
             const = times.get((fam.name, "solve only, constant opening"))
             third = ms_range(const) if const else ""
@@ -360,8 +363,9 @@ def report(freq: float, contenders: list[Family], times: dict, rounds: int) -> l
     lines.append(f"- whole call, pressures read: Exudyn build + solve / hydropin call + pressures read: "
                  f"**{ratio_range(ex_w, hp_p)}**")
     lines.append(f"- Exudyn solve only (system reused) / hydropin call + pressures read: {ratio_range(ex_s, hp_p)}")
-    lines.append(f"- Exudyn build + solve / hydropin call + pressures read on Exudyn's {times['samples']} samples: "
-                 f"{ratio_range(ex_w, fastest(hp_fams, MATCH))}")
+    if (hp_fams[0].name, MATCH) in times:
+        lines.append(f"- Exudyn build + solve / hydropin call + pressures read on Exudyn's {times['samples']} samples: "
+                     f"{ratio_range(ex_w, fastest(hp_fams, MATCH))}")
     lines.append(f"- Exudyn build + solve / hydropin call, q read: {ratio_range(ex_w, hp_q)}")
     if implicit:
         lines.append(f"- Exudyn's fastest implicit (build + solve) / hydropin call + pressures read: "
