@@ -14,36 +14,15 @@ import sys
 import time
 from typing import Sequence
 
-import numpy as np
-
-import hydropin as hp
 from hydropin import __version__
 from hydropin.apps.cli_support import HelpFormatter as _HelpFormatter
 from hydropin.apps.cli_support import UsageError, positive_float, run_main
 from hydropin.apps.cli_support import add_verbosity_to as _add_verbosity_to
 from hydropin.apps.cli_support import verbosity as _verbosity
-from hydropin.apps.design_cli import (
-    add_optimize_arguments,
-    add_study_arguments,
-    add_sweep_arguments,
-    run_optimize,
-    run_study_command,
-    run_sweep,
-)
-from hydropin.apps.info_cli import add_arguments as info_arguments
-from hydropin.apps.info_cli import run as run_info
-from hydropin.apps.paper import run_paper
-from hydropin.apps.replay_cli import add_arguments as replay_arguments
-from hydropin.apps.replay_cli import run as run_replay
-from hydropin.engines import resolve_engine
-from hydropin.engines.compiled.engine import COMPILED_METHODS
-from hydropin.engines.integrators import FIXED_STEP_METHODS, SCIPY_METHODS
 from hydropin.errors import HydropinError, SimulationError, StateError
-from hydropin.io.paths import check_output_dir, check_output_file
-from hydropin.physics import inputs
-from hydropin.physics.representations import REPRESENTATIONS
-from hydropin.results.plotting import joint_kinds
-from hydropin.simulation.preparation import check_output_budget
+
+# Everything else (numpy, Pinocchio, the engines, the design tools) is imported by the command that uses it, so
+# `hydropin --version` and `--help` start without them.
 
 #: Figure formats ``--plot`` writes (matplotlib's own, by the file name's suffix).
 PLOT_SUFFIXES = (".png", ".pdf", ".svg", ".svgz", ".eps", ".ps", ".jpg", ".jpeg", ".tif", ".tiff", ".webp", ".gif")
@@ -98,6 +77,10 @@ def parse_input(spec: str):
     kind, _, rest = spec.partition(":")
     hint = ("use sine:AMP,FREQ[,PHASE], step:AMP[,T0], zero or FILE.csv; AMP/FREQ/PHASE may be per cylinder "
             "(sine:1e-3/2e-3,300)")
+    import numpy as np
+
+    from hydropin.physics import inputs
+
     if kind in ("sine", "step") and rest:
         try:
             fields = [[float(v) for v in part.split("/")] for part in rest.split(",")]
@@ -127,6 +110,8 @@ def parse_input(spec: str):
 
 # --------------------------------------------------------------------------- commands
 def _cmd_robots(args) -> int:
+    import hydropin as hp
+
     rows = []
     for name, path in hp.bundled_robots().items():
         try:
@@ -146,10 +131,20 @@ def _cmd_robots(args) -> int:
 
 def _joint_units(robot) -> list[str]:
     """'rad' or 'm' per configuration entry (revolute / prismatic)."""
+    from hydropin.results.plotting import joint_kinds
+
     return ["m" if k == "prismatic" else "rad" for k in joint_kinds(robot.model)]
 
 
 def _cmd_simulate(args) -> int:
+    import numpy as np
+
+    import hydropin as hp
+    from hydropin.engines import resolve_engine
+    from hydropin.engines.compiled.engine import COMPILED_METHODS
+    from hydropin.io.paths import check_output_file
+    from hydropin.simulation.preparation import check_output_budget
+
     inp = parse_input(args.input) if args.input else None   # syntax first: a typo fails in no time
     if args.method != "auto" and args.accuracy is not None:
         raise UsageError("--accuracy is the target of --method auto (the default); with --method "
@@ -230,6 +225,10 @@ def _cmd_simulate(args) -> int:
 
 
 def _cmd_paper(args) -> int:
+    from hydropin.apps.paper import run_paper
+    from hydropin.engines import resolve_engine
+    from hydropin.io.paths import check_output_dir
+
     check_output_dir(args.out, "--out")
     report = run_paper(args.out, quick=args.quick, engine=resolve_engine(args.engine), method=args.method,
                        rtol=args.rtol, plots=not args.no_plots, quiet=_quiet(args))
@@ -238,6 +237,8 @@ def _cmd_paper(args) -> int:
 
 
 def _cmd_replay(args) -> int:
+    from hydropin.apps.replay_cli import run as run_replay
+
     if args.html is None and not args.serve:
         raise UsageError("replay: nothing to do: pass --html OUT.html and/or --serve")
     return run_replay(args)
@@ -245,6 +246,20 @@ def _cmd_replay(args) -> int:
 
 # --------------------------------------------------------------------------- parser
 def build_parser() -> argparse.ArgumentParser:
+    from hydropin.apps.design_cli import (
+        add_optimize_arguments,
+        add_study_arguments,
+        add_sweep_arguments,
+        run_optimize,
+        run_study_command,
+        run_sweep,
+    )
+    from hydropin.apps.info_cli import add_arguments as info_arguments
+    from hydropin.apps.info_cli import run as run_info
+    from hydropin.apps.replay_cli import add_arguments as replay_arguments
+    from hydropin.engines.integrators import FIXED_STEP_METHODS, SCIPY_METHODS
+    from hydropin.physics.representations import REPRESENTATIONS
+
     parser = argparse.ArgumentParser(
         prog="hydropin", formatter_class=_HelpFormatter, parents=[_verbosity(True)],
         description="Hydraulic robots on Pinocchio.",
@@ -331,7 +346,25 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``hydropin ARGS``: run one command; returns the exit code (see the module docstring)."""
+    if _asks_version(sys.argv[1:] if argv is None else list(argv)):
+        print(f"hydropin {__version__}", flush=True)   # argparse's --version text, without building the parser
+        return 0
     return run_main(build_parser(), argv)
+
+
+def _asks_version(args: list[str]) -> bool:
+    """Whether ``args`` is ``--version`` after only -q/-v options (what argparse answers with the version)."""
+    kinds = set()   # -q and -v together are a usage error, which argparse reports before the version
+    for arg in args:
+        if arg == "--version":
+            return len(kinds) < 2
+        if arg in ("-q", "--quiet"):
+            kinds.add("quiet")
+        elif arg == "--verbose" or (arg.startswith("-v") and set(arg[1:]) == {"v"}):
+            kinds.add("verbose")
+        else:
+            return False
+    return False
 
 
 if __name__ == "__main__":  # pragma: no cover
