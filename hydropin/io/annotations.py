@@ -26,11 +26,6 @@ from hydropin.physics.schema import (
     CylinderCircuit,
 )
 
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
-
 NAMESPACE = "https://hydropin.org/schema/1"
 FORMAT_VERSION = 1
 
@@ -554,6 +549,10 @@ def read_sidecar(path: str | Path) -> HydraulicsSpec:
         raise AnnotationError(f"annotation file {path} does not exist; check the path.") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise AnnotationError(f"annotation file {path} cannot be read: {exc}.") from None
+    if sys.version_info >= (3, 11):   # here: a robot without a sidecar file never needs the TOML parser
+        import tomllib
+    else:  # pragma: no cover
+        import tomli as tomllib
     try:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

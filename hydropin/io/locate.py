@@ -7,7 +7,6 @@ Finds a robot's URDF or sidecar from what a user types (``paper_2dof``, ``panda`
 
 from __future__ import annotations
 
-import importlib.metadata as md
 import os
 from pathlib import Path
 
@@ -44,6 +43,8 @@ def example_robot_data_share() -> Path:
             raise RobotNotFoundError(f"${ERD_ENV}={env} does not contain example-robot-data/; "
                                      "point it at the share folder.")
         return path
+    import importlib.metadata as md  # here: reading the installed packages' metadata is slow to import
+
     try:
         dist = md.distribution("example-robot-data")
     except md.PackageNotFoundError:
