@@ -245,20 +245,13 @@ def _cmd_replay(args) -> int:
 
 
 # --------------------------------------------------------------------------- parser
-def build_parser() -> argparse.ArgumentParser:
-    from hydropin.apps.design_cli import (
-        add_optimize_arguments,
-        add_study_arguments,
-        add_sweep_arguments,
-        run_optimize,
-        run_study_command,
-        run_sweep,
-    )
-    from hydropin.apps.info_cli import add_arguments as info_arguments
-    from hydropin.apps.info_cli import run as run_info
-    from hydropin.apps.replay_cli import add_arguments as replay_arguments
-    from hydropin.engines.integrators import FIXED_STEP_METHODS, SCIPY_METHODS
-    from hydropin.physics.representations import REPRESENTATIONS
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The ``hydropin`` parser, every command with its options; given ``command``, only that command gets its
+    options (the others are listed, empty): each command's options import its modules, so a run of one
+    command does not import the design tools, the viewer or the inspector of the others."""
+
+    def full(name: str) -> bool:
+        return command is None or command == name
 
     parser = argparse.ArgumentParser(
         prog="hydropin", formatter_class=_HelpFormatter, parents=[_verbosity(True)],
@@ -279,6 +272,65 @@ def build_parser() -> argparse.ArgumentParser:
         description="Simulate a robot from its gravity-balanced rest state at the nominal posture.\n\n" + INPUT_HELP,
         epilog="examples:\n  hydropin simulate paper_2dof --input sine:1e-3,300 --out run.npz --plot run.png\n"
                "  hydropin simulate panda --annotations panda.hydro.toml --engine compiled", **opts())
+    if full("simulate"):
+        _simulate_arguments(p)
+    p.set_defaults(func=_cmd_simulate)
+
+    p = sub.add_parser("info", help="a robot's joints, links, frames, nominal posture and cylinders (to place pins)",
+                       **opts())
+    if full("info"):
+        from hydropin.apps.info_cli import add_arguments as info_arguments
+        from hydropin.apps.info_cli import run as run_info
+
+        info_arguments(p)
+        p.set_defaults(func=run_info)
+
+    p = sub.add_parser("paper", help="the paper's experiments on paper_2dof, with a report", **opts())
+    p.add_argument("--out", default="hydropin-paper", help="output folder")
+    p.add_argument("--quick", action="store_true", help="short runs (smoke test)")
+    p.add_argument("--engine", default="auto", choices=["auto", "reference", "compiled"],
+                   help="simulation engine (auto: compiled when casadi is installed, else reference)")
+    p.add_argument("--method", default="RK45", help="integrator")
+    p.add_argument("--rtol", type=positive_float, default=1e-7, help="relative tolerance (the report's setting)")
+    p.add_argument("--no-plots", action="store_true", help="skip the figures")
+    p.set_defaults(func=_cmd_paper)
+
+    p = sub.add_parser("replay", help="replay a saved trajectory: self-contained HTML (--html) or live (--serve)",
+                       description="Replay a saved trajectory. The robot is found from the file (it records "
+                                   "the robot's name or paths); pass --robot if its files moved.", **opts())
+    if full("replay"):
+        from hydropin.apps.replay_cli import add_arguments as replay_arguments
+
+        replay_arguments(p)
+    p.set_defaults(func=_cmd_replay)
+
+    for name, help_text in (("optimize", "optimise cylinder attachments (paper §V): PSO, scipy DE or pymoo"),
+                            ("sweep", "grid / random / LHS design sweep into a resumable SQLite file"),
+                            ("design-study", "a worked design study on a real robot (excavator_dig, "
+                                             "panda_pick_place)")):
+        p = sub.add_parser(name, help=help_text, formatter_class=_HelpFormatter)
+        if full(name):
+            from hydropin.apps import design_cli
+
+            add, run = {"optimize": (design_cli.add_optimize_arguments, design_cli.run_optimize),
+                        "sweep": (design_cli.add_sweep_arguments, design_cli.run_sweep),
+                        "design-study": (design_cli.add_study_arguments, design_cli.run_study_command)}[name]
+            add(p)
+            p.set_defaults(func=run)
+        _add_verbosity_to(p)
+    for command in sub.choices.values():   # options added without help text still show their default
+        for action in command._actions:
+            if action.help is None and action.default is not None and action.default is not False \
+                    and action.option_strings and action.default != []:
+                action.help = "default: %(default)s"
+    return parser
+
+
+def _simulate_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of ``hydropin simulate``."""
+    from hydropin.engines.integrators import FIXED_STEP_METHODS, SCIPY_METHODS
+    from hydropin.physics.representations import REPRESENTATIONS
+
     p.add_argument("robot", help="bundled robot name, URDF, sidecar .hydro.toml, or example-robot-data name")
     p.add_argument("--annotations", metavar="TOML", help="sidecar .hydro.toml for a URDF without annotations")
     p.add_argument("--representation", default="pressure", choices=sorted(REPRESENTATIONS), help="state form")
@@ -298,58 +350,20 @@ def build_parser() -> argparse.ArgumentParser:
                         "reference (numpy) or compiled (generated C; compiles once per robot topology)")
     p.add_argument("--out", metavar="NPZ", help="save the trajectory (.npz; `hydropin replay` reads it)")
     p.add_argument("--plot", metavar="PNG", help="write the figure: q, u, piston x in its stroke, force, pressures")
-    p.set_defaults(func=_cmd_simulate)
-
-    p = sub.add_parser("info", help="a robot's joints, links, frames, nominal posture and cylinders (to place pins)",
-                       **opts())
-    info_arguments(p)
-    p.set_defaults(func=run_info)
-
-    p = sub.add_parser("paper", help="the paper's experiments on paper_2dof, with a report", **opts())
-    p.add_argument("--out", default="hydropin-paper", help="output folder")
-    p.add_argument("--quick", action="store_true", help="short runs (smoke test)")
-    p.add_argument("--engine", default="auto", choices=["auto", "reference", "compiled"],
-                   help="simulation engine (auto: compiled when casadi is installed, else reference)")
-    p.add_argument("--method", default="RK45", help="integrator")
-    p.add_argument("--rtol", type=positive_float, default=1e-7, help="relative tolerance (the report's setting)")
-    p.add_argument("--no-plots", action="store_true", help="skip the figures")
-    p.set_defaults(func=_cmd_paper)
-
-    p = sub.add_parser("replay", help="replay a saved trajectory: self-contained HTML (--html) or live (--serve)",
-                       description="Replay a saved trajectory. The robot is found from the file (it records "
-                                   "the robot's name or paths); pass --robot if its files moved.", **opts())
-    replay_arguments(p)
-    p.set_defaults(func=_cmd_replay)
-
-    p = sub.add_parser("optimize", help="optimise cylinder attachments (paper §V): PSO, scipy DE or pymoo",
-                       formatter_class=_HelpFormatter)
-    add_optimize_arguments(p)
-    _add_verbosity_to(p)
-    p.set_defaults(func=run_optimize)
-    p = sub.add_parser("sweep", help="grid / random / LHS design sweep into a resumable SQLite file",
-                       formatter_class=_HelpFormatter)
-    add_sweep_arguments(p)
-    _add_verbosity_to(p)
-    p.set_defaults(func=run_sweep)
-    p = sub.add_parser("design-study", help="a worked design study on a real robot (excavator_dig, panda_pick_place)",
-                       formatter_class=_HelpFormatter)
-    add_study_arguments(p)
-    _add_verbosity_to(p)
-    p.set_defaults(func=run_study_command)
-    for command in sub.choices.values():   # options added without help text still show their default
-        for action in command._actions:
-            if action.help is None and action.default is not None and action.default is not False \
-                    and action.option_strings and action.default != []:
-                action.help = "default: %(default)s"
-    return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``hydropin ARGS``: run one command; returns the exit code (see the module docstring)."""
-    if _asks_version(sys.argv[1:] if argv is None else list(argv)):
+    args = sys.argv[1:] if argv is None else list(argv)
+    if _asks_version(args):
         print(f"hydropin {__version__}", flush=True)   # argparse's --version text, without building the parser
         return 0
-    return run_main(build_parser(), argv)
+    return run_main(build_parser(_command_of(args)), argv)
+
+
+def _command_of(args: list[str]) -> str | None:
+    """The command ``args`` runs: the first word that is not an option (the global options take no value)."""
+    return next((a for a in args if not a.startswith("-")), None)
 
 
 def _asks_version(args: list[str]) -> bool:
