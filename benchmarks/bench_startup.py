@@ -79,14 +79,18 @@ def environment(root: Path, bytecode: str, prefix: str) -> dict[str, str]:
 CWD = tempfile.gettempdir()
 
 
-def run_once(args: list[str], env: dict[str, str]) -> float:
+def run_once(args: list[str], env: dict[str, str]) -> tuple[float, float]:
+    """(wall seconds, CPU seconds: user + system) of one fresh process."""
     start = time.perf_counter()
-    res = subprocess.run([sys.executable, *args], env=env, cwd=CWD, stdout=subprocess.DEVNULL,
-                         stderr=subprocess.PIPE)
+    proc = subprocess.Popen([sys.executable, *args], env=env, cwd=CWD, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE)
+    err = proc.stderr.read()
+    _, status, usage = os.wait4(proc.pid, 0)
     took = time.perf_counter() - start
-    if res.returncode != 0:
-        raise SystemExit(f"{' '.join(args)} failed ({res.returncode}):\n{res.stderr.decode()[-2000:]}")
-    return took
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    if proc.returncode != 0:
+        raise SystemExit(f"{' '.join(args)} failed ({proc.returncode}):\n{err.decode()[-2000:]}")
+    return took, usage.ru_utime + usage.ru_stime
 
 
 def loaded_modules(code: str, env: dict[str, str]) -> list[str]:
@@ -111,6 +115,7 @@ def main(argv=None) -> int:
         print("note: a hydropin/__pycache__ exists, so the `source` setting reads bytecode for it too.")
     settings = ("cached", "source") if args.bytecode == "both" else (args.bytecode,)
     todo = cases(args.simulate)
+    load_before = os.getloadavg()[0]
     with tempfile.TemporaryDirectory(prefix="hp-pyc-") as prefix:
         envs = {(r, b): environment(root, b, os.path.join(prefix, r.replace(" ", "_")))
                 for r, root in roots.items() for b in settings}
@@ -122,36 +127,47 @@ def main(argv=None) -> int:
         for env in envs.values():   # warm-up: bytecode written (cached setting), the kernel built, disk caches hot
             for case in todo.values():
                 run_once(case, env)
-        times: dict[tuple, list[float]] = {(k, c): [] for k in envs for c in todo}
+        wall: dict[tuple, list[float]] = {(k, c): [] for k in envs for c in todo}
+        cpu: dict[tuple, list[float]] = {(k, c): [] for k in envs for c in todo}
         for i in range(args.rounds):
             order = list(envs.items())
             order = order[i % len(order):] + order[:i % len(order)]   # rotate: no setting always goes first
             for key, env in order:
                 for name, case in todo.items():
-                    times[key, name].append(run_once(case, env))
+                    w, c = run_once(case, env)
+                    wall[key, name].append(w)
+                    cpu[key, name].append(c)
 
+        med = statistics.median
         print(f"Python {sys.version.split()[0]} ({sys.executable}), {os.cpu_count()} logical CPUs, "
-              f"{args.rounds} rounds, interleaved. Wall time of a fresh process [ms]: min / median.\n")
+              f"{args.rounds} rounds, interleaved; load average before {load_before:.1f}, now "
+              f"{os.getloadavg()[0]:.1f}. Per fresh process [ms]: wall time min and median, CPU time (user + "
+              "system) median. \"paired\": the median over the rounds of the difference to `import pinocchio` "
+              "timed in the same round.\n")
         for key, env in envs.items():
             root, bytecode = key
             print(f"### {root} ({roots[root]}), bytecode {bytecode}\n")
-            print("| case | min | median |")
-            print("|---|---:|---:|")
+            print("| case | wall min | wall median | CPU median | paired wall − pinocchio |")
+            print("|---|---:|---:|---:|---:|")
+            pin = wall[key, "import pinocchio"]
             for name in todo:
-                t = times[key, name]
-                print(f"| {name} | {1e3 * min(t):.0f} | {1e3 * statistics.median(t):.0f} |")
-            pin, hp, core = (times[key, n] for n in ("import pinocchio", "import hydropin", "core API"))
-            version = times[key, "hydropin --version" if (key, "hydropin --version") in times
-                            else "python -m hydropin --version"]
+                t = wall[key, name]
+                paired = med([a - b for a, b in zip(t, pin)])
+                print(f"| {name} | {1e3 * min(t):.0f} | {1e3 * med(t):.0f} | {1e3 * med(cpu[key, name]):.0f} | "
+                      f"{1e3 * paired:+.0f} |")
             print()
-            for label, t in (("import hydropin", hp), ("core API", core)):
-                d_min, d_med = min(t) - min(pin), statistics.median(t) - statistics.median(pin)
-                verdict = "meets" if d_med <= 0.15 else "misses"
-                print(f"- {label} − import pinocchio: {1e3 * d_min:+.0f} ms (min), {1e3 * d_med:+.0f} ms (median): "
-                      f"{verdict} ≤ +150 ms")
-            v_med = statistics.median(version)
-            print(f"- hydropin --version: {1e3 * min(version):.0f} ms (min), {1e3 * v_med:.0f} ms (median): "
-                  f"{'meets' if v_med <= 0.2 else 'misses'} ≤ 200 ms")
+            for label in ("import hydropin", "core API"):
+                t = wall[key, label]
+                paired = med([a - b for a, b in zip(t, pin)])
+                print(f"- {label} − import pinocchio: {1e3 * (min(t) - min(pin)):+.0f} ms (min), "
+                      f"{1e3 * (med(t) - med(pin)):+.0f} ms (median), {1e3 * paired:+.0f} ms (paired), CPU "
+                      f"{1e3 * (med(cpu[key, label]) - med(cpu[key, 'import pinocchio'])):+.0f} ms: "
+                      f"{'meets' if paired <= 0.15 else 'misses'} ≤ +150 ms")
+            name = "hydropin --version" if (key, "hydropin --version") in wall else "python -m hydropin --version"
+            t, empty = wall[key, name], wall[key, "python (empty)"]
+            print(f"- {name}: {1e3 * min(t):.0f} ms (min), {1e3 * med(t):.0f} ms (median), CPU "
+                  f"{1e3 * med(cpu[key, name]):.0f} ms; the empty interpreter {1e3 * min(empty):.0f} / "
+                  f"{1e3 * med(empty):.0f} ms: {'meets' if med(t) <= 0.2 else 'misses'} ≤ 200 ms (median)")
             bare, full = (" ".join(loaded_modules(code, env)) or "none" for code in ("import hydropin", CORE))
             print(f"- of {', '.join(HEAVY)}: `import hydropin` loads {bare}; the core API loads {full}\n")
     return 0
