@@ -1,7 +1,9 @@
 """Start-up: what a fresh interpreter pays for ``import hydropin``, the core API and the command line.
 
-Every case runs in a new ``python`` process (wall time of the whole process, from the parent), the cases
-interleaved round by round so that load on the machine hits them alike; min and median over the rounds.
+Every case runs in a new ``python`` process, the cases interleaved round by round so that load on the machine
+hits them alike: the wall time of the whole process (min and median over the rounds), its CPU time (user +
+system, median: what a loaded machine disturbs least) and the median over the rounds of its difference to
+``import pinocchio`` timed in the same round.
 
 Cases: an empty interpreter; ``import pinocchio``; ``import hydropin``; the core API (``import hydropin as
 hp`` and ``hp.load_robot``, ``hp.simulate`` resolved: everything that loading a robot and running it
