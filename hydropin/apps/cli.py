@@ -14,36 +14,15 @@ import sys
 import time
 from typing import Sequence
 
-import numpy as np
-
-import hydropin as hp
 from hydropin import __version__
 from hydropin.apps.cli_support import HelpFormatter as _HelpFormatter
 from hydropin.apps.cli_support import UsageError, positive_float, run_main
 from hydropin.apps.cli_support import add_verbosity_to as _add_verbosity_to
 from hydropin.apps.cli_support import verbosity as _verbosity
-from hydropin.apps.design_cli import (
-    add_optimize_arguments,
-    add_study_arguments,
-    add_sweep_arguments,
-    run_optimize,
-    run_study_command,
-    run_sweep,
-)
-from hydropin.apps.info_cli import add_arguments as info_arguments
-from hydropin.apps.info_cli import run as run_info
-from hydropin.apps.paper import run_paper
-from hydropin.apps.replay_cli import add_arguments as replay_arguments
-from hydropin.apps.replay_cli import run as run_replay
-from hydropin.engines import resolve_engine
-from hydropin.engines.compiled.engine import COMPILED_METHODS
-from hydropin.engines.integrators import FIXED_STEP_METHODS, SCIPY_METHODS
 from hydropin.errors import HydropinError, SimulationError, StateError
-from hydropin.io.paths import check_output_dir, check_output_file
-from hydropin.physics import inputs
-from hydropin.physics.representations import REPRESENTATIONS
-from hydropin.results.plotting import joint_kinds
-from hydropin.simulation.preparation import check_output_budget
+
+# Everything else (numpy, Pinocchio, the engines, the design tools) is imported by the command that uses it, so
+# `hydropin --version` and `--help` start without them.
 
 #: Figure formats ``--plot`` writes (matplotlib's own, by the file name's suffix).
 PLOT_SUFFIXES = (".png", ".pdf", ".svg", ".svgz", ".eps", ".ps", ".jpg", ".jpeg", ".tif", ".tiff", ".webp", ".gif")
@@ -98,6 +77,10 @@ def parse_input(spec: str):
     kind, _, rest = spec.partition(":")
     hint = ("use sine:AMP,FREQ[,PHASE], step:AMP[,T0], zero or FILE.csv; AMP/FREQ/PHASE may be per cylinder "
             "(sine:1e-3/2e-3,300)")
+    import numpy as np
+
+    from hydropin.physics import inputs
+
     if kind in ("sine", "step") and rest:
         try:
             fields = [[float(v) for v in part.split("/")] for part in rest.split(",")]
@@ -127,6 +110,8 @@ def parse_input(spec: str):
 
 # --------------------------------------------------------------------------- commands
 def _cmd_robots(args) -> int:
+    import hydropin as hp
+
     rows = []
     for name, path in hp.bundled_robots().items():
         try:
@@ -146,10 +131,20 @@ def _cmd_robots(args) -> int:
 
 def _joint_units(robot) -> list[str]:
     """'rad' or 'm' per configuration entry (revolute / prismatic)."""
+    from hydropin.results.plotting import joint_kinds
+
     return ["m" if k == "prismatic" else "rad" for k in joint_kinds(robot.model)]
 
 
 def _cmd_simulate(args) -> int:
+    import numpy as np
+
+    import hydropin as hp
+    from hydropin.engines import resolve_engine
+    from hydropin.engines.compiled.engine import COMPILED_METHODS
+    from hydropin.io.paths import check_output_file
+    from hydropin.simulation.preparation import check_output_budget
+
     inp = parse_input(args.input) if args.input else None   # syntax first: a typo fails in no time
     if args.method != "auto" and args.accuracy is not None:
         raise UsageError("--accuracy is the target of --method auto (the default); with --method "
@@ -230,6 +225,10 @@ def _cmd_simulate(args) -> int:
 
 
 def _cmd_paper(args) -> int:
+    from hydropin.apps.paper import run_paper
+    from hydropin.engines import resolve_engine
+    from hydropin.io.paths import check_output_dir
+
     check_output_dir(args.out, "--out")
     report = run_paper(args.out, quick=args.quick, engine=resolve_engine(args.engine), method=args.method,
                        rtol=args.rtol, plots=not args.no_plots, quiet=_quiet(args))
@@ -238,13 +237,22 @@ def _cmd_paper(args) -> int:
 
 
 def _cmd_replay(args) -> int:
+    from hydropin.apps.replay_cli import run as run_replay
+
     if args.html is None and not args.serve:
         raise UsageError("replay: nothing to do: pass --html OUT.html and/or --serve")
     return run_replay(args)
 
 
 # --------------------------------------------------------------------------- parser
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The ``hydropin`` parser, every command with its options; given ``command``, only that command gets its
+    options (the others are listed, empty): each command's options import its modules, so a run of one
+    command does not import the design tools, the viewer or the inspector of the others."""
+
+    def full(name: str) -> bool:
+        return command is None or command == name
+
     parser = argparse.ArgumentParser(
         prog="hydropin", formatter_class=_HelpFormatter, parents=[_verbosity(True)],
         description="Hydraulic robots on Pinocchio.",
@@ -264,6 +272,65 @@ def build_parser() -> argparse.ArgumentParser:
         description="Simulate a robot from its gravity-balanced rest state at the nominal posture.\n\n" + INPUT_HELP,
         epilog="examples:\n  hydropin simulate paper_2dof --input sine:1e-3,300 --out run.npz --plot run.png\n"
                "  hydropin simulate panda --annotations panda.hydro.toml --engine compiled", **opts())
+    if full("simulate"):
+        _simulate_arguments(p)
+    p.set_defaults(func=_cmd_simulate)
+
+    p = sub.add_parser("info", help="a robot's joints, links, frames, nominal posture and cylinders (to place pins)",
+                       **opts())
+    if full("info"):
+        from hydropin.apps.info_cli import add_arguments as info_arguments
+        from hydropin.apps.info_cli import run as run_info
+
+        info_arguments(p)
+        p.set_defaults(func=run_info)
+
+    p = sub.add_parser("paper", help="the paper's experiments on paper_2dof, with a report", **opts())
+    p.add_argument("--out", default="hydropin-paper", help="output folder")
+    p.add_argument("--quick", action="store_true", help="short runs (smoke test)")
+    p.add_argument("--engine", default="auto", choices=["auto", "reference", "compiled"],
+                   help="simulation engine (auto: compiled when casadi is installed, else reference)")
+    p.add_argument("--method", default="RK45", help="integrator")
+    p.add_argument("--rtol", type=positive_float, default=1e-7, help="relative tolerance (the report's setting)")
+    p.add_argument("--no-plots", action="store_true", help="skip the figures")
+    p.set_defaults(func=_cmd_paper)
+
+    p = sub.add_parser("replay", help="replay a saved trajectory: self-contained HTML (--html) or live (--serve)",
+                       description="Replay a saved trajectory. The robot is found from the file (it records "
+                                   "the robot's name or paths); pass --robot if its files moved.", **opts())
+    if full("replay"):
+        from hydropin.apps.replay_cli import add_arguments as replay_arguments
+
+        replay_arguments(p)
+    p.set_defaults(func=_cmd_replay)
+
+    for name, help_text in (("optimize", "optimise cylinder attachments (paper §V): PSO, scipy DE or pymoo"),
+                            ("sweep", "grid / random / LHS design sweep into a resumable SQLite file"),
+                            ("design-study", "a worked design study on a real robot (excavator_dig, "
+                                             "panda_pick_place)")):
+        p = sub.add_parser(name, help=help_text, formatter_class=_HelpFormatter)
+        if full(name):
+            from hydropin.apps import design_cli
+
+            add, run = {"optimize": (design_cli.add_optimize_arguments, design_cli.run_optimize),
+                        "sweep": (design_cli.add_sweep_arguments, design_cli.run_sweep),
+                        "design-study": (design_cli.add_study_arguments, design_cli.run_study_command)}[name]
+            add(p)
+            p.set_defaults(func=run)
+        _add_verbosity_to(p)
+    for command in sub.choices.values():   # options added without help text still show their default
+        for action in command._actions:
+            if action.help is None and action.default is not None and action.default is not False \
+                    and action.option_strings and action.default != []:
+                action.help = "default: %(default)s"
+    return parser
+
+
+def _simulate_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of ``hydropin simulate``."""
+    from hydropin.engines.integrators import FIXED_STEP_METHODS, SCIPY_METHODS
+    from hydropin.physics.representations import REPRESENTATIONS
+
     p.add_argument("robot", help="bundled robot name, URDF, sidecar .hydro.toml, or example-robot-data name")
     p.add_argument("--annotations", metavar="TOML", help="sidecar .hydro.toml for a URDF without annotations")
     p.add_argument("--representation", default="pressure", choices=sorted(REPRESENTATIONS), help="state form")
@@ -283,55 +350,35 @@ def build_parser() -> argparse.ArgumentParser:
                         "reference (numpy) or compiled (generated C; compiles once per robot topology)")
     p.add_argument("--out", metavar="NPZ", help="save the trajectory (.npz; `hydropin replay` reads it)")
     p.add_argument("--plot", metavar="PNG", help="write the figure: q, u, piston x in its stroke, force, pressures")
-    p.set_defaults(func=_cmd_simulate)
-
-    p = sub.add_parser("info", help="a robot's joints, links, frames, nominal posture and cylinders (to place pins)",
-                       **opts())
-    info_arguments(p)
-    p.set_defaults(func=run_info)
-
-    p = sub.add_parser("paper", help="the paper's experiments on paper_2dof, with a report", **opts())
-    p.add_argument("--out", default="hydropin-paper", help="output folder")
-    p.add_argument("--quick", action="store_true", help="short runs (smoke test)")
-    p.add_argument("--engine", default="auto", choices=["auto", "reference", "compiled"],
-                   help="simulation engine (auto: compiled when casadi is installed, else reference)")
-    p.add_argument("--method", default="RK45", help="integrator")
-    p.add_argument("--rtol", type=positive_float, default=1e-7, help="relative tolerance (the report's setting)")
-    p.add_argument("--no-plots", action="store_true", help="skip the figures")
-    p.set_defaults(func=_cmd_paper)
-
-    p = sub.add_parser("replay", help="replay a saved trajectory: self-contained HTML (--html) or live (--serve)",
-                       description="Replay a saved trajectory. The robot is found from the file (it records "
-                                   "the robot's name or paths); pass --robot if its files moved.", **opts())
-    replay_arguments(p)
-    p.set_defaults(func=_cmd_replay)
-
-    p = sub.add_parser("optimize", help="optimise cylinder attachments (paper §V): PSO, scipy DE or pymoo",
-                       formatter_class=_HelpFormatter)
-    add_optimize_arguments(p)
-    _add_verbosity_to(p)
-    p.set_defaults(func=run_optimize)
-    p = sub.add_parser("sweep", help="grid / random / LHS design sweep into a resumable SQLite file",
-                       formatter_class=_HelpFormatter)
-    add_sweep_arguments(p)
-    _add_verbosity_to(p)
-    p.set_defaults(func=run_sweep)
-    p = sub.add_parser("design-study", help="a worked design study on a real robot (excavator_dig, panda_pick_place)",
-                       formatter_class=_HelpFormatter)
-    add_study_arguments(p)
-    _add_verbosity_to(p)
-    p.set_defaults(func=run_study_command)
-    for command in sub.choices.values():   # options added without help text still show their default
-        for action in command._actions:
-            if action.help is None and action.default is not None and action.default is not False \
-                    and action.option_strings and action.default != []:
-                action.help = "default: %(default)s"
-    return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``hydropin ARGS``: run one command; returns the exit code (see the module docstring)."""
-    return run_main(build_parser(), argv)
+    args = sys.argv[1:] if argv is None else list(argv)
+    if _asks_version(args):
+        print(f"hydropin {__version__}", flush=True)   # argparse's --version text, without building the parser
+        return 0
+    return run_main(build_parser(_command_of(args)), argv)
+
+
+def _command_of(args: list[str]) -> str | None:
+    """The command ``args`` runs: the first word that is not an option (the global options take no value)."""
+    return next((a for a in args if not a.startswith("-")), None)
+
+
+def _asks_version(args: list[str]) -> bool:
+    """Whether ``args`` is ``--version`` after only -q/-v options (what argparse answers with the version)."""
+    kinds = set()   # -q and -v together are a usage error, which argparse reports before the version
+    for arg in args:
+        if arg == "--version":
+            return len(kinds) < 2
+        if arg in ("-q", "--quiet"):
+            kinds.add("quiet")
+        elif arg == "--verbose" or (arg.startswith("-v") and set(arg[1:]) == {"v"}):
+            kinds.add("verbose")
+        else:
+            return False
+    return False
 
 
 if __name__ == "__main__":  # pragma: no cover
