@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from hydropin.engines.base import RunOptions
-from hydropin.engines.compiled.derived import derived_arrays
+from hydropin.engines.compiled.derived import DerivedColumns, derived_arrays, state_arrays
 from hydropin.engines.reference import ReferenceRHS
 from hydropin.physics.endpoint import endpoint_force
 from hydropin.physics.energy import bristle_deflections, fluid_columns, joint_power, mechanical_energy
@@ -24,7 +24,8 @@ from hydropin.physics.representations import get_representation
 from hydropin.physics.schema import unpack_params
 from hydropin.results.trajectory import ARRAYS, CIRCUIT_ARRAYS, OPTIONAL_ARRAYS, POWER_TERMS, Trajectory, robot_metadata
 
-__all__ = ["assemble", "compiled_trajectory", "trajectory", "trajectory_from_states"]
+__all__ = ["FLUID_FIELDS", "alone", "assemble", "compiled_trajectory", "fluid_fields", "trajectory",
+           "trajectory_from_states"]
 
 
 def trajectory(robot, rep, t, X, P, options: RunOptions, stats: dict, *, engine: str, derived: str = "compiled",
@@ -46,6 +47,62 @@ def trajectory(robot, rep, t, X, P, options: RunOptions, stats: dict, *, engine:
     frame = options.external_force_frame if external_force is not None else None
     return trajectory_from_states(robot, t, X, representation=rep, inputs=options.inputs, stats=stats,
                                   external_force=external_force, external_force_frame=frame), None
+
+
+def alone(robot, rep, t, X, P, options: RunOptions, *, engine: str, derived: str = "compiled"):
+    """The derived arrays of the run :func:`trajectory` describes, one at a time
+    (:class:`hydropin.results.trajectory.Derived`'s ``alone``): ``name -> dict or None``.
+
+    The pressures of the pressure form are the states' columns with either engine. With the compiled
+    engine's derived arrays, the commands, the external force and the targets are the input and the
+    parameters at the samples (:func:`hydropin.engines.compiled.derived.state_arrays`); every other array
+    is assembled alone from one evaluation of the generated outputs, shared by all the arrays read
+    (:class:`~hydropin.engines.compiled.derived.DerivedColumns`), the fluid terms (Casimirs, energy, power
+    terms) together. ``"G"`` gives the moment arms. Each equals the value :func:`trajectory` gives, bit
+    for bit; None (for the other engine's other arrays) means "with the complete trajectory".
+    """
+    compiled = engine == "compiled" and derived == "compiled"
+    d = None if options.external_force_frame is None else unpack_params(robot, P)[3]
+    made: list = []
+
+    def columns() -> DerivedColumns:
+        if not made:
+            made.append(DerivedColumns(robot, rep, t, X, options.inputs, external_force=d,
+                                       compiler=options.engine_options.get("compiler"), params=P))
+        return made[0]
+
+    def one(name: str):
+        got = state_arrays(robot, rep, name, t, X, options.inputs, external_force=d, evaluated_input=compiled)
+        if got is not None or not compiled:
+            return got
+        if name in FLUID_FIELDS:
+            return fluid_fields(robot, X, columns())
+        if name in DerivedColumns.NAMES:
+            try:
+                return {name: columns().get(name)}
+            except KeyError:     # `target` without a controller
+                return None
+        return None
+
+    return one
+
+
+#: The Trajectory fields :func:`assemble` makes from :func:`~hydropin.physics.energy.fluid_columns`.
+FLUID_FIELDS = ("casimir_cap", "casimir_head", "energy", *(k for k in POWER_TERMS.values()
+                                                          if k not in ("power_external", "power_loads")))
+#: The columns :func:`~hydropin.physics.energy.fluid_columns` reads.
+_FLUID_INPUTS = ("xdot", "vol_cap", "vol_head", "p_cap", "p_head", "flow_cap", "flow_head", "leak_internal",
+                 "leak_cap", "leak_head", "friction_force", "end_stop_force", "p_supply", "flow_supply", "relief_flow")
+
+
+def fluid_fields(robot, states: np.ndarray, columns: DerivedColumns) -> dict[str, np.ndarray]:
+    """The fields of :data:`FLUID_FIELDS`, as :func:`assemble` makes them from the same columns."""
+    cols = {k: columns.get(k) for k in _FLUID_INPUTS}
+    if robot.circuit.lugre:
+        cols["bristle"] = bristle_deflections(robot, states)
+    v = states[:, robot.nq:robot.nq + robot.nv]
+    fl = fluid_columns(robot, v, cols, columns.get("kinetic_potential"))
+    return {k: fl[k] for k in FLUID_FIELDS}
 
 
 def trajectory_from_states(robot, t: np.ndarray, states: np.ndarray, *, representation: str = "pressure",

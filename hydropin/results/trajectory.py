@@ -3,8 +3,9 @@
 A :class:`Trajectory` holds ``t``, the states (``states`` and their ``q``, ``v`` parts), the
 representation and the run's statistics. Every other array (pressures, forces, flows, energy,
 powers, ...; :data:`ARRAYS`) and the robot's metadata are read through one :class:`Derived`
-object, which computes them together on first access (:mod:`hydropin.results.derived` says how)
-or holds them when they were given (a loaded file, a trajectory built by hand). Files are
+object, which computes them on first access (:mod:`hydropin.results.derived` says how): an array
+that needs no evaluation of the physics (the pressures of the pressure form are state columns) alone,
+the others together; or holds them when they were given (a loaded file, a trajectory built by hand). Files are
 :mod:`hydropin.io.trajectory_file`'s.
 """
 
@@ -44,17 +45,21 @@ STATE_FIELDS = ("t", "q", "v", "states", "representation", "stats")
 
 
 class Derived:
-    """The derived arrays and the robot's metadata of one trajectory, computed together on first access.
+    """The derived arrays and the robot's metadata of one trajectory, computed on first access.
 
     Parameters
     ----------
     compute : callable () -> Trajectory or (Trajectory, G), optional
-        The complete trajectory (called once, on first access of a derived array); ``G`` (N, m, nv)
-        [m/rad or m/m] the moment arms at the samples, when computed on the way.
+        The complete trajectory (called once, on first access of a derived array that ``alone`` does not
+        give); ``G`` (N, m, nv) [m/rad or m/m] the moment arms at the samples, when computed on the way.
     describe : callable () -> dict, optional
         :func:`robot_metadata` of the robot (called once, on first access of a metadata field).
     summarize : callable (Trajectory) -> Summary, optional
         Makes ``traj.summary`` (:mod:`hydropin.results.summary`) on first access.
+    alone : callable (name) -> dict or None, optional
+        The arrays that can be had without the complete trajectory, asked for ``name`` before ``compute``
+        is called: a dict holding ``name`` (and what came with it), or None for "only with the others".
+        Each value must equal, bit for bit, the one ``compute`` would give (``compute`` does not replace it).
 
     Attributes
     ----------
@@ -65,19 +70,31 @@ class Derived:
     summary : Summary or None
     """
 
-    __slots__ = ("values", "moment_arms", "summary", "_compute", "_describe", "_summarize")
+    __slots__ = ("values", "moment_arms", "summary", "_compute", "_describe", "_summarize", "_alone")
 
     def __init__(self, compute: Callable | None = None, describe: Callable | None = None,
-                 summarize: Callable | None = None) -> None:
+                 summarize: Callable | None = None, alone: Callable | None = None) -> None:
         self.values: dict[str, Any] = {}
         self.moment_arms = None
         self.summary = None
         self._compute, self._describe, self._summarize = compute, describe, summarize
+        self._alone = alone if compute is not None else None
 
     @property
     def done(self) -> bool:
-        """True once the derived arrays are known."""
-        return self._compute is None
+        """True once the derived arrays are known (computed together, or each one read)."""
+        return self._compute is None or _DERIVED_FIELDS <= self.values.keys()
+
+    def arms(self):
+        """The moment arms (N, m, nv) when the engine computes them with the derived arrays (computing them:
+        alone when ``alone`` gives ``"G"``, else with the others), else None."""
+        if self.moment_arms is None and self._compute is not None:
+            got = self._alone("G") if self._alone is not None else None
+            if got is not None:
+                self.moment_arms = got["G"]
+            else:
+                self.compute()
+        return self.moment_arms
 
     def get(self, name: str) -> Any:
         """The value of ``name``, computing the arrays (or the metadata) if it is not known yet."""
@@ -91,6 +108,12 @@ class Derived:
                 self.values.setdefault(key, val)
             if name in self.values:
                 return self.values[name]
+        if self._alone is not None and name not in METADATA_FIELDS:
+            got = self._alone(name)
+            if got is not None and name in got:
+                for key, val in got.items():
+                    self.values.setdefault(key, val)
+                return self.values[name]
         if self._compute is not None:
             self.compute()
             return self.values[name]
@@ -101,6 +124,7 @@ class Derived:
         compute, self._compute = self._compute, None
         if compute is None:
             return
+        self._alone = None
         got = compute()
         full, G = got if isinstance(got, tuple) else (got, None)
         for key, val in full.derived.values.items():
@@ -119,7 +143,8 @@ class Derived:
 
     def complete(self) -> "Derived":
         """Every value computed, as a new holder without the callables (what a copy or a pickle keeps)."""
-        self.compute()
+        if not self.done:
+            self.compute()
         if self._describe is not None:
             self.get("robot_name")
         out = Derived()
@@ -211,7 +236,7 @@ class Trajectory:
 
     @classmethod
     def deferred(cls, t, states, nq: int, nv: int, representation: str, stats: dict, derive: Callable,
-                 metadata: Callable, summary: Callable | None = None) -> "Trajectory":
+                 metadata: Callable, summary: Callable | None = None, alone: Callable | None = None) -> "Trajectory":
         """A trajectory of ``t`` and ``states`` whose other fields are computed on first access.
 
         Parameters
@@ -227,10 +252,13 @@ class Trajectory:
             :func:`robot_metadata` of the robot (called once).
         summary : callable (trajectory) -> Summary, optional
             Makes ``traj.summary`` on first access.
+        alone : callable (name) -> dict or None, optional
+            The arrays computed one at a time (:class:`Derived`'s ``alone``), tried before ``derive``.
         """
         self = object.__new__(cls)      # its own Derived, not the empty one of __new__
         self.__dict__.update(t=t, q=states[:, :nq], v=states[:, nq:nq + nv], states=states,
-                             representation=representation, stats=stats, derived=Derived(derive, metadata, summary))
+                             representation=representation, stats=stats,
+                             derived=Derived(derive, metadata, summary, alone))
         return self
 
     @classmethod
@@ -268,8 +296,7 @@ class Trajectory:
     def moment_arms(self) -> np.ndarray | None:
         """The moment arms G (N, m, nv) [m/rad or m/m] at the samples when the engine computed them with
         the derived arrays (computing those), else None."""
-        self.derived.compute()
-        return self.derived.moment_arms
+        return self.derived.arms()
 
     @property
     def summary(self):
@@ -374,6 +401,9 @@ for _f in dataclasses.fields(Trajectory):
     if _f.name not in STATE_FIELDS:
         setattr(Trajectory, _f.name, _Held(_f.name))
 del _f
+#: The fields a Derived computes (every field but the held ones and the metadata).
+_DERIVED_FIELDS = frozenset(f.name for f in dataclasses.fields(Trajectory)
+                            if f.name not in STATE_FIELDS and f.name not in METADATA_FIELDS)
 
 #: The name :func:`hydropin.simulate`'s trajectories had when they were a class of their own.
 LazyTrajectory = Trajectory

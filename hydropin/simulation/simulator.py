@@ -37,7 +37,7 @@ from hydropin.physics.inputs import Input
 from hydropin.physics.plant.elements import sample_period
 from hydropin.physics.representations import Representation
 from hydropin.progress import Progress
-from hydropin.results.derived import trajectory
+from hydropin.results.derived import alone, trajectory
 from hydropin.results.plotting import contact_planes
 from hydropin.results.summary import summarize
 from hydropin.results.trajectory import Trajectory, robot_metadata
@@ -283,7 +283,8 @@ def execute(setup: RunSetup, x0, *, raw: bool = False, start: float | None = Non
         return trajectory(robot, rep, t, X, P, frozen, stats, engine=eng.name, derived=derived, external_force=force)
 
     traj = Trajectory.deferred(t, X, robot.nq, robot.nv, rep.name, stats, derive, lambda: robot_metadata(robot),
-                                   summary=lambda tr: summarize(robot, tr))
+                                   summary=lambda tr: summarize(robot, tr),
+                                   alone=alone(robot, rep, t, X, P, frozen, engine=eng.name, derived=derived))
     if warn:
         if check is None:      # an engine without the loop's reductions: the samples, from the states
             check_states(robot, rep, t, X)

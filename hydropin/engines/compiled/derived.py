@@ -17,9 +17,13 @@ from hydropin.engines.compiled.codegen import build_eval_kernel, find_compiler, 
 from hydropin.engines.compiled.rhs import build_rhs_function, topology_key
 from hydropin.physics.endpoint import endpoint_force
 from hydropin.physics.inputs import as_input
+from hydropin.physics.representations.pressure import PressureRepresentation
 from hydropin.physics.schema import pack_params
 
-__all__ = ["derived_arrays", "evaluate_outputs", "evaluator_key"]
+__all__ = ["STATE_ARRAYS", "DerivedColumns", "derived_arrays", "evaluate_outputs", "evaluator_key", "state_arrays"]
+
+#: The derived arrays :func:`state_arrays` can give (which ones it does depends on the representation).
+STATE_ARRAYS = ("p_cap", "p_head", "u", "external_force", "target")
 
 #: casadi Functions of the derived quantities by topology, for runs without a C compiler.
 _FUNCTIONS = Cache("engines.compiled.derived_functions", maxsize=64)
@@ -136,38 +140,158 @@ def derived_arrays(robot, representation: str, t: np.ndarray, X: np.ndarray, inp
     dict of arrays, time-major (see :data:`hydropin.results.trajectory.ARRAYS`), plus ``G`` (N, m, nv), the
     moment arms ∂l/∂q [m/rad or m/m], and ``kinetic_potential`` (N,) [J].
     """
-    t = np.asarray(t, dtype=float)
-    X = np.asarray(X, dtype=float)
-    N, m, nv = t.size, robot.m, robot.nv
-    d = None if external_force is None else np.asarray(external_force, dtype=float).reshape(3)
-    P = pack_params(robot, casimir_reference=casimir_reference, external_force=d) if params is None else params
+    return DerivedColumns(robot, representation, t, X, inputs, external_force=external_force,
+                          casimir_reference=casimir_reference, compiler=compiler, params=params).all()
+
+
+class DerivedColumns:
+    """The columns of :func:`derived_arrays`, each assembled on first request from one evaluation of the
+    generated outputs at every sample (made on the first request that needs it).
+
+    The parameters are :func:`derived_arrays`'. :meth:`get` of a name gives the array :func:`derived_arrays`
+    holds under it (the same code: bit for bit), :meth:`all` the whole dict.
+    """
+
+    #: The names :meth:`get` knows (the keys of :func:`derived_arrays`, ``target`` with a controller only).
+    NAMES = ("p_cap", "p_head", "x", "xdot", "force", "tau", "flow_cap", "flow_head", "vol_cap", "vol_head", "spool",
+             "flow_supply", "leak_internal", "leak_cap", "leak_head", "friction_force", "end_stop_force", "p_supply",
+             "relief_flow", "u", "external_force", "G", "kinetic_potential", "power_loads", "target", "ee_position",
+             "ee_force", "power_external")
+    _RENAMED = {"friction_force": "friction", "end_stop_force": "end_stop", "u": "u_applied"}
+
+    def __init__(self, robot, representation, t: np.ndarray, X: np.ndarray, inputs, *, external_force=None,
+                 casimir_reference: str = "mid", compiler: str | None = None,
+                 params: np.ndarray | None = None) -> None:
+        self.robot, self.representation, self.compiler = robot, representation, compiler
+        self.t = np.asarray(t, dtype=float)
+        self.X = np.asarray(X, dtype=float)
+        self.d = None if external_force is None else np.asarray(external_force, dtype=float).reshape(3)
+        self.P = (pack_params(robot, casimir_reference=casimir_reference, external_force=self.d) if params is None
+                  else params)
+        self.inputs = inputs
+        self._U = self._o = None
+        self.values: dict[str, np.ndarray] = {}
+
+    @property
+    def U(self) -> np.ndarray:
+        """The inputs at the samples (N, nu)."""
+        if self._U is None:
+            robot = self.robot
+            self._U = as_input(self.inputs, robot.nu if robot.controller is not None else robot.m).values(self.t)
+        return self._U
+
+    @property
+    def outputs(self) -> dict[str, np.ndarray]:
+        """Every output of :func:`output_layout` at the samples, each (N, k) (evaluated on first use)."""
+        if self._o is None:
+            self._o = _evaluate(self.robot, self.representation, self.d is not None, self.X,
+                                np.ascontiguousarray(self.U), self.P, self.compiler)
+        return self._o
+
+    def get(self, name: str) -> np.ndarray:
+        """The column ``name`` of :data:`NAMES`; KeyError for another name (or ``target`` without a controller)."""
+        try:
+            return self.values[name]
+        except KeyError:
+            pass
+        if name not in self.NAMES or (name == "target" and self.robot.controller is None):
+            raise KeyError(name)
+        self.values[name] = value = self._make(name)
+        return value
+
+    def all(self) -> dict[str, np.ndarray]:
+        """:func:`derived_arrays`' dict (a new dict; the arrays are the ones :meth:`get` gives)."""
+        return {name: self.get(name) for name in self.NAMES
+                if name != "target" or self.robot.controller is not None}
+
+    def _make(self, name: str) -> np.ndarray:
+        robot = self.robot
+        N, nv = self.t.size, robot.nv
+        if name == "external_force":
+            return np.zeros((N, 3)) if self.d is None else np.tile(self.d, (N, 1))
+        if name == "target":
+            U = self.U
+            return U[:, :U.shape[1] // 2]
+        o = self.outputs
+        if name in ("p_supply", "relief_flow"):
+            return o["p_supply" if name == "p_supply" else "relief"][:, 0]
+        if name == "G":
+            # The moment arms, column-major (m, nv) per sample -> (N, m, nv): not a Trajectory field, but the
+            # validity checks after a run read them here instead of recomputing the kinematics.
+            return o["G"].reshape(N, nv, robot.m).transpose(0, 2, 1)
+        if name == "kinetic_potential":
+            return o["kinetic"][:, 0] + o["potential"][:, 0]
+        if name == "power_loads":
+            return np.einsum("ij,ij->i", self.X[:, robot.nq:robot.nq + nv], o["tau_loads"])
+        if name in ("ee_position", "ee_force", "power_external"):
+            if "ee_position" not in o:
+                return np.zeros(N) if name == "power_external" else np.empty((N, 0))
+            if name == "ee_position":
+                return o["ee_position"]
+            Je = o["ee_jacobian"].reshape(N, nv, 3).transpose(0, 2, 1)         # column-major (3, nv) -> (N, 3, nv)
+            if name == "ee_force":
+                return endpoint_force(Je, o["Gt_force"])
+            # Without an external force the power is zero: skip the (N, 3, nv) contraction.
+            v = self.X[:, robot.nq:robot.nq + nv]
+            return np.zeros(N) if self.d is None else np.einsum("ni,nij,nj->n", self.get("external_force"), Je, v)
+        # u: the commands applied (a controller's output); the target input is kept as `target` then.
+        return o[self._RENAMED.get(name, name)]
+
+def _pressures_are_states(rep) -> bool:
+    """True when ``rep``'s chamber states are the pressures themselves (``pressures`` returns them as they are)."""
+    return getattr(type(rep), "pressures", None) is PressureRepresentation.pressures
+
+
+def state_arrays(robot, rep, name: str, t: np.ndarray, X: np.ndarray, inputs=None, *, external_force=None,
+                 evaluated_input: bool = True) -> dict[str, np.ndarray] | None:
+    """The derived array ``name`` when it needs no evaluation of the physics, else None.
+
+    Each value equals, bit for bit, the one :func:`derived_arrays` gives: the chamber pressures of a
+    representation whose states are the pressures (columns of ``X``, copied), and with
+    ``evaluated_input`` the commands without a controller (the input at the samples), the constant
+    external force and a controller's targets.
+
+    Parameters
+    ----------
+    robot : Robot
+    rep : Representation
+        The run's instance.
+    name : str
+        A Trajectory field.
+    t : (N,) array [s]
+    X : (N, nx) array
+        States of ``rep``.
+    inputs : Input or None
+    external_force : (3,) array [N], optional
+        The constant external force (a callable one: None is returned for ``external_force``).
+    evaluated_input : bool
+        The input is evaluated as :func:`derived_arrays` does (``Input.values(t)``, the compiled engine's
+        derived arrays); False gives the pressures only.
+
+    Returns
+    -------
+    dict or None
+        ``{"p_cap", "p_head"}`` (N, m) [Pa] together, or ``{name: array}``.
+    """
+    m, nq, nv = robot.m, robot.nq, robot.nv
+    if name in ("p_cap", "p_head"):
+        if not _pressures_are_states(rep):
+            return None
+        start = nq + nv
+        return {"p_cap": X[:, start:start + m].copy(), "p_head": X[:, start + m:start + 2 * m].copy()}
+    if not evaluated_input:
+        return None
     ctrl = robot.controller
-    U = as_input(inputs, robot.nu if ctrl is not None else m).values(t)
-    o = _evaluate(robot, representation, d is not None, X, np.ascontiguousarray(U), P, compiler)
-    col = o.__getitem__
-    v = X[:, robot.nq:robot.nq + nv]
-    ext = np.zeros((N, 3)) if d is None else np.tile(d, (N, 1))
-    out = {k: col(k) for k in ("p_cap", "p_head", "x", "xdot", "force", "tau", "flow_cap", "flow_head", "vol_cap",
-                               "vol_head", "spool", "flow_supply", "leak_internal", "leak_cap", "leak_head")}
-    out.update(friction_force=col("friction"), end_stop_force=col("end_stop"), p_supply=col("p_supply")[:, 0],
-               relief_flow=col("relief")[:, 0])
-    # The moment arms, column-major (m, nv) per sample -> (N, m, nv): not a Trajectory field, but the
-    # validity checks after a run read them here instead of recomputing the kinematics.
-    # u: the commands applied (a controller's output); the target input is kept as `target` then.
-    out.update(u=col("u_applied"), external_force=ext, G=o["G"].reshape(N, nv, m).transpose(0, 2, 1),
-               kinetic_potential=o["kinetic"][:, 0] + o["potential"][:, 0])
-    out["power_loads"] = np.einsum("ij,ij->i", v, col("tau_loads"))
-    if ctrl is not None:
-        out["target"] = U[:, :U.shape[1] // 2]
-    if "ee_position" in o:
-        Je = o["ee_jacobian"].reshape(N, nv, 3).transpose(0, 2, 1)         # column-major (3, nv) -> (N, 3, nv)
-        out["ee_position"] = col("ee_position")
-        rhs = col("Gt_force")                                               # (N, nv)
-        out["ee_force"] = endpoint_force(Je, rhs)
-        # Without an external force the power is zero: skip the (N, 3, nv) contraction.
-        out["power_external"] = np.zeros(N) if d is None else np.einsum("ni,nij,nj->n", ext, Je, v)
-    else:
-        out["ee_position"] = np.empty((N, 0))
-        out["ee_force"] = np.empty((N, 0))
-        out["power_external"] = np.zeros(N)
-    return out
+    if name == "u" and ctrl is None:
+        return {"u": np.ascontiguousarray(as_input(inputs, m).values(np.asarray(t, dtype=float)))[:, :m]}
+    if name == "target":
+        if ctrl is None:
+            return {"target": None}
+        U = np.ascontiguousarray(as_input(inputs, robot.nu).values(np.asarray(t, dtype=float)))
+        return {"target": U[:, :U.shape[1] // 2]}
+    if name == "external_force" and not callable(external_force):
+        N = np.asarray(t).shape[0]
+        if external_force is None:
+            return {"external_force": np.zeros((N, 3))}
+        return {"external_force": np.tile(np.asarray(external_force, dtype=float).reshape(3), (N, 1))}
+    return None

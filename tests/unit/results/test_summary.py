@@ -177,7 +177,7 @@ def test_compiled_run_warns_through_the_filter(paper):
         tr = hp.simulate(paper, swung, 0.05, engine="compiled")
     msgs = [str(w.message) for w in caught if issubclass(w.category, hp.HydropinWarning)]
     assert len(msgs) == 2 and "vapour pressure" in msgs[0] and "supply pressure" in msgs[1]
-    assert tr.materialised       # the messages needed the samples
+    assert "x" in tr.derived.values and not tr.materialised   # the messages needed samples: those arrays only
     quiet = hp.simulate(paper, rest, 0.2, hp.inputs.sine(1e-3, 1.0), engine="compiled")
     assert not quiet.materialised   # nothing to say: no derived array was computed
 
