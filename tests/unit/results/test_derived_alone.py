@@ -34,8 +34,17 @@ def _every_effect(name: str):
                             accumulator_precharge=0.6 * ps, vapour_pressure=-9e4, cavitation_width=1e5)
 
 
+def _controlled():
+    """paper_2dof under a joint-space position PID (commands applied, targets kept)."""
+    robot = hp.load_robot("paper_2dof")
+    ctrl = hp.control.position(hp.targets.constant(robot.q_nominal + 0.05), kp=[40.0, 25.0], ki=[8.0, 0.0],
+                               kd=[0.05, 0.02], space="joint")
+    return robot.with_controller(ctrl)
+
+
 CASES = {
     "paper_2dof-pressure": (lambda: hp.load_robot("paper_2dof"), "pressure", hp.inputs.sine(1e-3, 20.0)),
+    "paper_2dof-controller": (_controlled, "pressure", None),
     "paper_2dof-casimir": (lambda: hp.load_robot("paper_2dof"), "casimir", hp.inputs.sine(1e-3, 20.0)),
     "excavator_3dof-every_effect": (lambda: _every_effect("excavator_3dof"), "pressure",
                                     hp.inputs.step([8e-4, -6e-4, 5e-4])),
@@ -108,3 +117,14 @@ def test_reference_engine_pressures_alone(case):
     full.derived.compute()
     for name in ("p_cap", "p_head", "force", "energy"):
         _same(getattr(tr, name), getattr(full, name), name)
+
+
+def test_the_cases_cover_what_they_name(case):
+    """The controller's targets, the circuit's arrays and the Casimir form are really there."""
+    robot, _, together = case
+    assert (together.target is not None) == (robot.controller is not None)
+    c = robot.circuit
+    if robot.name == "excavator_3dof":
+        assert c.leakage and c.pump and c.relief and c.friction and c.four_edge and c.cavitation and c.n_spool
+        assert np.abs(together.leak_internal).max() > 0 and np.abs(together.friction_force).max() > 0
+    assert together.representation in ("pressure", "casimir")

@@ -1,0 +1,98 @@
+"""What reading a derived array costs: the whole ``hp.simulate`` call with and without the first read.
+
+paper_2dof, 1 s from the rest state, u = 1 mm sin(2π f t) built inline as users write it
+(``inputs=hp.inputs.sine(1e-3, f)``), 1001 output times (``t_eval``), compiled engine. Rows: the 1 Hz
+input with ROS23 at rtol 1e-5 and with ``method="auto"`` at ``accuracy=1e-6``, in the pressure and the
+Casimir form, and the 300 Hz input with RK4 at dt 1 ms. Each trial runs every variant in turn
+(interleaved, so all see the same machine state):
+
+- *none*: the call alone (the Trajectory returned, nothing read);
+- *p_cap*: the call and ``traj.p_cap`` (and ``traj.p_head``);
+- *force*: the call and ``traj.force``;
+- *energy*: the call and ``traj.energy``;
+- *all*: the call and every derived array computed together (``traj.derived.compute()``, what the first
+  read of any array cost before arrays were computed alone).
+
+*loop* is ``stats["wall_time"]`` of the *none* calls (the C time loop). Times are medians over the trials
+[ms]; ratios are medians of the per-trial ratios (to *none* of the same trial, and to that call's own loop).
+Targets (issue 25): p_cap / none ≤ 1.2; (call + first read of the pressures) / loop ≤ 1.3.
+
+Usage::
+
+    python benchmarks/bench_derived.py [--trials 201]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+import warnings
+
+import numpy as np
+from _common import machine
+
+import hydropin as hp
+
+T_EVAL = np.linspace(0.0, 1.0, 1001)
+ROWS = (("1 Hz", 1.0, "pressure", {"method": "ROS23", "rtol": 1e-5}),
+        ("1 Hz", 1.0, "pressure", {"method": "auto", "accuracy": 1e-6}),
+        ("1 Hz", 1.0, "casimir", {"method": "ROS23", "rtol": 1e-5}),
+        ("300 Hz", 300.0, "pressure", {"method": "RK4", "dt": 1e-3}))
+VARIANTS = ("none", "p_cap", "force", "energy", "all")
+
+
+def _read(traj, variant: str) -> None:
+    if variant == "p_cap":
+        _ = traj.p_cap, traj.p_head
+    elif variant in ("force", "energy"):
+        _ = getattr(traj, variant)
+    elif variant == "all":
+        traj.derived.compute()
+
+
+def _call(robot, x0, freq: float, representation: str, options: dict, variant: str) -> tuple[float, float]:
+    """(whole call with the read [s], its C loop [s])."""
+    start = time.perf_counter()
+    traj = hp.simulate(robot, x0, 1.0, inputs=hp.inputs.sine(1e-3, freq), engine="compiled",
+                       representation=representation, t_eval=T_EVAL, **options)
+    _read(traj, variant)
+    return time.perf_counter() - start, traj.stats["wall_time"]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--trials", type=int, default=201)
+    args = ap.parse_args()
+    warnings.simplefilter("ignore")
+    robot = hp.load_robot("paper_2dof")
+    x0 = robot.rest_state()
+    print(f"Machine: {machine()}\n")
+    heads = " | ".join(f"{v} [ms]" for v in VARIANTS)
+    print(f"| input | form | setting | loop [ms] | {heads} | p_cap / none | force / none | energy / none | "
+          "all / none | none / loop | p_cap / loop |")
+    print("|---|---|---|" + "---:|" * (1 + len(VARIANTS) + 6))
+    med = statistics.median
+    for label, freq, representation, options in ROWS:
+        for variant in VARIANTS:    # warm: kernels built, set-ups kept
+            _call(robot, x0, freq, representation, options, variant)
+        times = {v: [] for v in VARIANTS}
+        ratios = {v: [] for v in VARIANTS}
+        loops, to_loop = [], {v: [] for v in VARIANTS}
+        for _ in range(args.trials):
+            got = {v: _call(robot, x0, freq, representation, options, v) for v in VARIANTS}
+            loops.append(got["none"][1])
+            for v in VARIANTS:
+                times[v].append(got[v][0])
+                ratios[v].append(got[v][0] / got["none"][0])
+                to_loop[v].append(got[v][0] / got[v][1])
+        setting = ", ".join(f"{k} {val:g}" if isinstance(val, float) else f"{k} {val}" for k, val in options.items())
+        cells = " | ".join(f"{med(times[v]) * 1e3:.3f}" for v in VARIANTS)
+        rat = " | ".join(f"{med(ratios[v]):.2f}" for v in ("p_cap", "force", "energy", "all"))
+        print(f"| {label} | {representation} | {setting} | {med(loops) * 1e3:.3f} | {cells} | {rat} | "
+              f"{med(to_loop['none']):.2f} | {med(to_loop['p_cap']):.2f} |")
+    print(f"\ntrials: {args.trials}, {T_EVAL.size} output times")
+
+
+if __name__ == "__main__":
+    main()
