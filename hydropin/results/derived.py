@@ -62,16 +62,21 @@ def alone(robot, rep, t, X, P, options: RunOptions, *, engine: str, derived: str
     for bit; None (for the other engine's other arrays) means "with the complete trajectory".
     """
     compiled = engine == "compiled" and derived == "compiled"
-    d = None if options.external_force_frame is None else unpack_params(robot, P)[3]
-    made: list = []
+    made: dict = {}
+
+    def force():     # the constant external force of the compiled run, as trajectory() reads it
+        if "d" not in made:
+            made["d"] = None if options.external_force_frame is None else unpack_params(robot, P)[3]
+        return made["d"]
 
     def columns() -> DerivedColumns:
-        if not made:
-            made.append(DerivedColumns(robot, rep, t, X, options.inputs, external_force=d,
-                                       compiler=options.engine_options.get("compiler"), params=P))
-        return made[0]
+        if "columns" not in made:
+            made["columns"] = DerivedColumns(robot, rep, t, X, options.inputs, external_force=force(),
+                                             compiler=options.engine_options.get("compiler"), params=P)
+        return made["columns"]
 
     def one(name: str):
+        d = force() if compiled and name == "external_force" else None
         got = state_arrays(robot, rep, name, t, X, options.inputs, external_force=d, evaluated_input=compiled)
         if got is not None or not compiled:
             return got

@@ -45,6 +45,8 @@ def _controlled():
 CASES = {
     "paper_2dof-pressure": (lambda: hp.load_robot("paper_2dof"), "pressure", hp.inputs.sine(1e-3, 20.0)),
     "paper_2dof-controller": (_controlled, "pressure", None),
+    "paper_2dof-external_force": (lambda: hp.load_robot("paper_2dof"), "pressure", hp.inputs.sine(1e-3, 20.0),
+                                  {"external_force": [5.0, 0.0, -20.0]}),
     "paper_2dof-casimir": (lambda: hp.load_robot("paper_2dof"), "casimir", hp.inputs.sine(1e-3, 20.0)),
     "excavator_3dof-every_effect": (lambda: _every_effect("excavator_3dof"), "pressure",
                                     hp.inputs.step([8e-4, -6e-4, 5e-4])),
@@ -53,14 +55,15 @@ CASES = {
 
 @pytest.fixture(scope="module", params=sorted(CASES))
 def case(request):
-    make, representation, inputs = CASES[request.param]
+    make, representation, inputs, *more = CASES[request.param]
+    options = more[0] if more else {}
     robot = make()
 
     def run(engine: str = "compiled") -> Trajectory:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             return hp.simulate(robot, robot.rest_state(), 0.05, inputs, engine=engine, method="RK45", rtol=1e-8,
-                               t_eval=np.linspace(0.0, 0.05, 51), representation=representation)
+                               t_eval=np.linspace(0.0, 0.05, 51), representation=representation, **options)
 
     together = run()
     together.derived.compute()
@@ -128,3 +131,4 @@ def test_the_cases_cover_what_they_name(case):
         assert c.leakage and c.pump and c.relief and c.friction and c.four_edge and c.cavitation and c.n_spool
         assert np.abs(together.leak_internal).max() > 0 and np.abs(together.friction_force).max() > 0
     assert together.representation in ("pressure", "casimir")
+    assert np.abs(together.external_force).max() > 0 or np.abs(together.power_external).max() == 0
