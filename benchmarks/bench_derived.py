@@ -13,9 +13,13 @@ Casimir form, and the 300 Hz input with RK4 at dt 1 ms. Each trial runs every va
 - *all*: the call and every derived array computed together (``traj.derived.compute()``, what the first
   read of any array cost before arrays were computed alone).
 
-*loop* is ``stats["wall_time"]`` of the *none* calls (the C time loop). Times are medians over the trials
-[ms]; ratios are medians of the per-trial ratios (to *none* of the same trial, and to that call's own loop).
-Targets (issue 25): p_cap / none ≤ 1.2; (call + first read of the pressures) / loop ≤ 1.3.
+The variants run in a new random order each trial (in a fixed or turning order each one follows
+the same other). *loop* is ``stats["wall_time"]`` of the *none* calls (the C time loop). Times are
+medians over the trials [ms]; ratios are medians of the per-trial ratios (to *none* of the same
+trial, and to that call's own loop). A second table gives the same in CPU time
+(``time.process_time``): on a shared machine a call of a few ms is often preempted, which the wall
+times show and the CPU times do not. Targets (issue 25): p_cap / none ≤ 1.2; (call + first read of
+the pressures) / loop ≤ 1.3.
 
 Usage::
 
@@ -25,6 +29,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import random
 import statistics
 import time
 import warnings
@@ -51,13 +56,14 @@ def _read(traj, variant: str) -> None:
         traj.derived.compute()
 
 
-def _call(robot, x0, freq: float, representation: str, options: dict, variant: str) -> tuple[float, float]:
-    """(whole call with the read [s], its C loop [s])."""
+def _call(robot, x0, freq: float, representation: str, options: dict, variant: str) -> tuple[float, float, float]:
+    """(whole call with the read [s], its C loop [s], the call's CPU time [s])."""
+    cpu = time.process_time()
     start = time.perf_counter()
     traj = hp.simulate(robot, x0, 1.0, inputs=hp.inputs.sine(1e-3, freq), engine="compiled",
                        representation=representation, t_eval=T_EVAL, **options)
     _read(traj, variant)
-    return time.perf_counter() - start, traj.stats["wall_time"]
+    return time.perf_counter() - start, traj.stats["wall_time"], time.process_time() - cpu
 
 
 def main() -> None:
@@ -73,24 +79,38 @@ def main() -> None:
           "all / none | none / loop | p_cap / loop |")
     print("|---|---|---|" + "---:|" * (1 + len(VARIANTS) + 6))
     med = statistics.median
+    cpu_rows = []
     for label, freq, representation, options in ROWS:
         for variant in VARIANTS:    # warm: kernels built, set-ups kept
             _call(robot, x0, freq, representation, options, variant)
         times = {v: [] for v in VARIANTS}
         ratios = {v: [] for v in VARIANTS}
-        loops, to_loop = [], {v: [] for v in VARIANTS}
+        cpu_ratios = {v: [] for v in VARIANTS}
+        loops, to_loop, cpu_times = [], {v: [] for v in VARIANTS}, {v: [] for v in VARIANTS}
+        shuffle = random.Random(25)
         for _ in range(args.trials):
-            got = {v: _call(robot, x0, freq, representation, options, v) for v in VARIANTS}
+            order = list(VARIANTS)
+            shuffle.shuffle(order)
+            got = {v: _call(robot, x0, freq, representation, options, v) for v in order}
             loops.append(got["none"][1])
             for v in VARIANTS:
                 times[v].append(got[v][0])
                 ratios[v].append(got[v][0] / got["none"][0])
                 to_loop[v].append(got[v][0] / got[v][1])
+                cpu_times[v].append(got[v][2])
+                cpu_ratios[v].append(got[v][2] / got["none"][2])
         setting = ", ".join(f"{k} {val:g}" if isinstance(val, float) else f"{k} {val}" for k, val in options.items())
         cells = " | ".join(f"{med(times[v]) * 1e3:.3f}" for v in VARIANTS)
         rat = " | ".join(f"{med(ratios[v]):.2f}" for v in ("p_cap", "force", "energy", "all"))
         print(f"| {label} | {representation} | {setting} | {med(loops) * 1e3:.3f} | {cells} | {rat} | "
               f"{med(to_loop['none']):.2f} | {med(to_loop['p_cap']):.2f} |")
+        cpu_cells = " | ".join(f"{med(cpu_times[v]) * 1e3:.3f}" for v in VARIANTS)
+        cpu_rat = " | ".join(f"{med(cpu_ratios[v]):.2f}" for v in ("p_cap", "force", "energy", "all"))
+        cpu_rows.append(f"| {label} | {representation} | {setting} | {cpu_cells} | {cpu_rat} |")
+    print("\nCPU time (time.process_time) of the same calls:\n")
+    print(f"| input | form | setting | {heads} | p_cap / none | force / none | energy / none | all / none |")
+    print("|---|---|---|" + "---:|" * (len(VARIANTS) + 4))
+    print("\n".join(cpu_rows))
     print(f"\ntrials: {args.trials}, {T_EVAL.size} output times")
 
 
