@@ -18,8 +18,10 @@ the same other). *loop* is ``stats["wall_time"]`` of the *none* calls (the C tim
 medians over the trials [ms]; ratios are medians of the per-trial ratios (to *none* of the same
 trial, and to that call's own loop). A second table gives the same in CPU time
 (``time.process_time``): on a shared machine a call of a few ms is often preempted, which the wall
-times show and the CPU times do not. Targets (issue 25): p_cap / none ≤ 1.2; (call + first read of
-the pressures) / loop ≤ 1.3.
+times show and the CPU times do not. A last line times, for the first row's runs, the two parts an
+array that needs the physics costs: the evaluation of the generated outputs at all samples
+(``DerivedColumns.outputs``) and the fluid terms' assembly (``fluid_fields``), against the loop.
+Targets (issue 25): p_cap / none ≤ 1.2; (call + first read of the pressures) / loop ≤ 1.3.
 
 Usage::
 
@@ -38,6 +40,8 @@ import numpy as np
 from _common import machine
 
 import hydropin as hp
+from hydropin.engines.compiled.derived import DerivedColumns
+from hydropin.results.derived import fluid_fields
 
 T_EVAL = np.linspace(0.0, 1.0, 1001)
 ROWS = (("1 Hz", 1.0, "pressure", {"method": "ROS23", "rtol": 1e-5}),
@@ -111,7 +115,31 @@ def main() -> None:
     print(f"| input | form | setting | {heads} | p_cap / none | force / none | energy / none | all / none |")
     print("|---|---|---|" + "---:|" * (len(VARIANTS) + 4))
     print("\n".join(cpu_rows))
+    print("\n" + _parts(robot, x0, args.trials))
     print(f"\ntrials: {args.trials}, {T_EVAL.size} output times")
+
+
+def _parts(robot, x0, trials: int) -> str:
+    """The evaluation of the generated outputs and the fluid assembly at the samples of the first row's runs."""
+    _, freq, representation, options = ROWS[0]
+    loops, evals, fluids = [], [], []
+    for _ in range(trials):
+        inputs = hp.inputs.sine(1e-3, freq)
+        traj = hp.simulate(robot, x0, 1.0, inputs=inputs, engine="compiled", representation=representation,
+                           t_eval=T_EVAL, **options)
+        columns = DerivedColumns(robot, representation, traj.t, traj.states, inputs)
+        _ = columns.U
+        start = time.perf_counter()
+        _ = columns.outputs
+        evals.append(time.perf_counter() - start)
+        start = time.perf_counter()
+        fluid_fields(robot, traj.states, columns)
+        fluids.append(time.perf_counter() - start)
+        loops.append(traj.stats["wall_time"])
+    med = statistics.median
+    return (f"{ROWS[0][0]} {representation} {ROWS[0][3]}: loop {med(loops) * 1e3:.3f} ms, evaluation of the generated "
+            f"outputs at the {T_EVAL.size} samples {med(evals) * 1e3:.3f} ms, fluid terms' assembly "
+            f"{med(fluids) * 1e3:.3f} ms (medians)")
 
 
 if __name__ == "__main__":
