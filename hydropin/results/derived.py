@@ -6,7 +6,9 @@ sample, so any engine's raw states give the same outputs. The compiled engine ev
 single-source expressions for all samples at once in generated code
 (:func:`hydropin.engines.compiled.derived.derived_arrays`); :func:`trajectory` picks one.
 Either way :func:`assemble` adds the fluid terms (:mod:`hydropin.physics.energy`) and the robot's
-metadata.
+metadata. :func:`alone` gives a trajectory's arrays one at a time, each equal to :func:`trajectory`'s
+bit for bit: the pressure form's pressures from the states, the compiled engine's other arrays from
+one shared evaluation (:class:`~hydropin.engines.compiled.derived.DerivedColumns`).
 """
 
 from __future__ import annotations

@@ -3,10 +3,9 @@
 A :class:`Trajectory` holds ``t``, the states (``states`` and their ``q``, ``v`` parts), the
 representation and the run's statistics. Every other array (pressures, forces, flows, energy,
 powers, ...; :data:`ARRAYS`) and the robot's metadata are read through one :class:`Derived`
-object, which computes them on first access (:mod:`hydropin.results.derived` says how): an array
-that needs no evaluation of the physics (the pressures of the pressure form are state columns) alone,
-the others together; or holds them when they were given (a loaded file, a trajectory built by hand). Files are
-:mod:`hydropin.io.trajectory_file`'s.
+object, which computes them on first access, each alone where the engine can give it so and the
+others together (:mod:`hydropin.results.derived` says how), or holds them when they were given (a
+loaded file, a trajectory built by hand). Files are :mod:`hydropin.io.trajectory_file`'s.
 """
 
 from __future__ import annotations

@@ -5,7 +5,9 @@ compiled RHS (``build_rhs_function(..., outputs="all")``) are generated as C, co
 topology and cached like the simulation kernels, and evaluated over all output samples in one
 call (casadi's virtual machine when there is no C compiler); numpy then assembles them into the
 fields of :class:`hydropin.Trajectory` exactly as :func:`hydropin.results.trajectory.trajectory_from_states`
-defines them (which re-evaluates the Python reference RHS per sample).
+defines them (which re-evaluates the Python reference RHS per sample). :class:`DerivedColumns`
+assembles each field on its own first request, from the one evaluation; :func:`state_arrays` gives
+the fields that need no evaluation (the pressure form's pressures are state columns).
 """
 
 from __future__ import annotations
