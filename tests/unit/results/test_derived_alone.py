@@ -4,7 +4,7 @@ A trajectory returned by ``hp.simulate`` computes a derived array on first acces
 pressures from the state columns, the compiled engine's other arrays each from one shared evaluation of the
 generated outputs. Every field read first, on its own fresh trajectory, must equal the one of a trajectory
 whose arrays were all computed together (``Derived.compute``), in the pressure and Casimir forms and with
-every circuit effect on.
+every circuit effect on (and LuGre friction, whose bristles enter the energy).
 """
 
 from __future__ import annotations
@@ -48,6 +48,9 @@ CASES = {
     "paper_2dof-external_force": (lambda: hp.load_robot("paper_2dof"), "pressure", hp.inputs.sine(1e-3, 20.0),
                                   {"external_force": [5.0, 0.0, -20.0]}),
     "paper_2dof-casimir": (lambda: hp.load_robot("paper_2dof"), "casimir", hp.inputs.sine(1e-3, 20.0)),
+    "paper_2dof-lugre": (lambda: hp.load_robot("paper_2dof").replace_cylinder(
+        "cyl1", coulomb_friction=60.0, static_friction=90.0, friction_model="lugre"), "pressure",
+        hp.inputs.sine(1e-3, 20.0)),
     "excavator_3dof-every_effect": (lambda: _every_effect("excavator_3dof"), "pressure",
                                     hp.inputs.step([8e-4, -6e-4, 5e-4])),
 }
