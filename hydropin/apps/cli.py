@@ -37,7 +37,7 @@ from hydropin.apps.replay_cli import add_arguments as replay_arguments
 from hydropin.apps.replay_cli import run as run_replay
 from hydropin.engines import resolve_engine
 from hydropin.engines.compiled.engine import COMPILED_METHODS
-from hydropin.engines.integrators import FIXED_STEP_METHODS, SCIPY_METHODS
+from hydropin.engines.integrators import FIXED_STEP_METHODS, ROSENBROCK_METHODS, SCIPY_METHODS
 from hydropin.errors import HydropinError, SimulationError, StateError
 from hydropin.io.paths import check_output_dir, check_output_file
 from hydropin.physics import inputs
@@ -160,8 +160,8 @@ def _cmd_simulate(args) -> int:
         if args.method not in COMPILED_METHODS:
             raise UsageError(f"--method {args.method} is not available with --engine compiled; choose one of "
                              f"{', '.join(COMPILED_METHODS)}, or use --engine reference (or auto).")
-    elif args.method == "ROS23" and resolve_engine(args.engine) == "reference":
-        raise UsageError("--method ROS23 (Rosenbrock with the exact Jacobian) needs the compiled engine "
+    elif args.method in ROSENBROCK_METHODS and resolve_engine(args.engine) == "reference":
+        raise UsageError(f"--method {args.method} (Rosenbrock with the exact Jacobian) needs the compiled engine "
                          "(--engine compiled, or auto with casadi installed).")
     for option, target, suffixes in (("--out", args.out, None), ("--plot", args.plot, PLOT_SUFFIXES)):
         if target:
@@ -269,9 +269,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--representation", default="pressure", choices=sorted(REPRESENTATIONS), help="state form")
     p.add_argument("--input", metavar="SPEC", help="valve input; see above (default: zero, valves closed)")
     p.add_argument("--duration", type=positive_float, default=1.0, help="simulated time [s]")
-    p.add_argument("--method", default="auto", choices=("auto",) + SCIPY_METHODS + FIXED_STEP_METHODS + ("ROS23",),
-                   help="integrator; auto picks RK4 or ROS23 and its step or tolerance for --accuracy "
-                        "(ROS23: compiled engine only)")
+    p.add_argument("--method", default="auto", choices=("auto",) + SCIPY_METHODS + FIXED_STEP_METHODS + ROSENBROCK_METHODS,
+                   help="integrator; auto picks RK4, ROS23 or RODAS4 and its step or tolerance for --accuracy "
+                        "(ROS23, RODAS4: compiled engine only)")
     p.add_argument("--accuracy", type=positive_float,
                    help="with --method auto: target max joint error [rad]; 1e-6 if not given")
     p.add_argument("--rtol", type=positive_float, default=1e-8,

@@ -1,6 +1,7 @@
-"""Fixed-step integrators of the reference engine: RK4 and Adams–Bashforth–Moulton 4 (PECE).
+"""Fixed-step integrators of the reference engine: RK4 and Adams–Bashforth–Moulton 4 (PECE), and the lists of
+integrator names.
 
-Both take ``f(t, y) -> ẏ`` and return the grid, the states and the derivatives at the grid
+The fixed-step integrators take ``f(t, y) -> ẏ`` and return the grid, the states and the derivatives at the grid
 (used for cubic Hermite output at arbitrary times). scipy's ``solve_ivp`` methods are used
 directly by :mod:`hydropin.simulation.simulate`.
 """
@@ -13,6 +14,9 @@ import numpy as np
 
 FIXED_STEP_METHODS = ("RK4", "ABM4")
 SCIPY_METHODS = ("RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA")
+#: Linearly implicit Rosenbrock methods with the exact generated Jacobian (compiled engine only): ROS23, the
+#: Shampine-Reichelt 2(3) pair, and RODAS4, Hairer-Wanner's L-stable, stiffly accurate 4(3) method.
+ROSENBROCK_METHODS = ("ROS23", "RODAS4")
 
 
 def _rk4_step(f, t, y, h, k1):

@@ -17,14 +17,14 @@ import numpy as np
 
 from hydropin.engines import ENGINES
 from hydropin.engines.base import MAX_OUTPUT_BYTES
-from hydropin.engines.integrators import FIXED_STEP_METHODS, SCIPY_METHODS
+from hydropin.engines.integrators import FIXED_STEP_METHODS, ROSENBROCK_METHODS, SCIPY_METHODS
 from hydropin.errors import OptionError
 from hydropin.physics.representations import REFERENCES, REPRESENTATIONS, Representation
 
 __all__ = ["SimOptions", "METHODS", "ENGINE_NAMES", "DEFAULT_MAX_STEPS", "DEFAULT_ACCURACY", "positive",
            "check_choice", "check_accuracy", "value_key"]
 
-COMPILED_ONLY_METHODS = ("ROS23",)
+COMPILED_ONLY_METHODS = ROSENBROCK_METHODS
 #: Every integrator a run may ask for (``"auto"`` besides: the choice of :mod:`hydropin.simulation.auto`).
 METHODS = SCIPY_METHODS + FIXED_STEP_METHODS + COMPILED_ONLY_METHODS
 #: What ``engine=`` accepts.
@@ -108,10 +108,12 @@ class SimOptions:
     method : str
         Integrator, default ``"RK45"``: a ``solve_ivp`` method (RK45, RK23, DOP853, Radau, BDF, LSODA;
         the compiled engine runs RK45 and RK23), fixed-step ``"RK4"`` / ``"ABM4"`` (step ``dt``),
-        ``"ROS23"`` (Rosenbrock 2(3) with the exact Jacobian; compiled engine), or ``"auto"``: the
+        ``"ROS23"`` (Rosenbrock 2(3) with the exact Jacobian; compiled engine), ``"RODAS4"`` (Hairer-Wanner's
+        L-stable Rosenbrock 4(3) with the exact Jacobian; compiled engine: fewer steps than ROS23 at tight
+        tolerances on smooth inputs), or ``"auto"``: the
         integrator and its step or tolerance chosen from the linearised stiffness and the input's
         bandwidth for a target ``accuracy`` (:func:`hydropin.simulation.auto.choose_method`; the choice
-        is in ``stats["auto_*"]``; on the reference engine a choice of ROS23 runs as Radau).
+        is in ``stats["auto_*"]``; on the reference engine a choice of ROS23 or RODAS4 runs as Radau).
     rtol : float
         Relative tolerance of adaptive methods, default 1e-8.
     atol : None, float or (nx,) array

@@ -29,7 +29,7 @@ import numpy as np
 from hydropin.cache import Cache, memo
 from hydropin.engines.abi import Status
 from hydropin.engines.base import Engine, RunOptions, failure_message, fixed_grid
-from hydropin.engines.integrators import FIXED_STEP_METHODS
+from hydropin.engines.integrators import FIXED_STEP_METHODS, ROSENBROCK_METHODS
 from hydropin.engines.reference import constant_force
 from hydropin.errors import HydropinError, OptionError, SimulationError, SimulationInterrupted, StateError, warn
 from hydropin.model.robot import Robot, State
@@ -115,7 +115,7 @@ def build_setup(robot, options: SimOptions, x0, duration, inputs, *, controller=
     if method == "auto":
         auto = _auto_choice(robot, eng, rep, x0, o, duration, inputs, external_force)
         method, rtol, dt = auto.method, (auto.rtol if auto.rtol is not None else rtol), auto.dt
-        if method == "ROS23" and "ROS23" not in eng.methods:
+        if method in ROSENBROCK_METHODS and method not in eng.methods:
             method = "Radau"      # the reference engine's L-stable implicit method, at the same tolerance
     if method in EXPLICIT_STABILITY:
         check_stiffness(robot, rep, x0, o, method, duration, inputs, external_force, compiled=eng.name == "compiled")

@@ -16,6 +16,9 @@ Integrators (:class:`hydropin.engines.abi.Method`):
 - ``RK23`` Bogacki–Shampine 3(2), likewise a transcription of :class:`scipy.integrate.RK23`.
 - ``ROS23`` Shampine–Reichelt modified Rosenbrock (2,3) pair (MATLAB's ode23s): linearly implicit,
   L-stable, with the exact Jacobian of the generated RHS (kernels built with ``with_jacobian``).
+- ``RODAS4`` Hairer–Wanner's RODAS 4(3) (``rodas.f``): six stages, order 4, L-stable and stiffly
+  accurate, embedded order-3 error estimate, continuous extension of order 3, Gustafsson's predictive
+  step-size control; same Jacobian, kernels and loop machinery as ROS23.
 
 Input kinds and the layout of their data: :class:`hydropin.engines.abi.InputKind`.
 """
@@ -24,7 +27,7 @@ from pathlib import Path
 
 from hydropin.engines.abi import HEADER_NAME, header
 
-DRIVER_VERSION = "12"
+DRIVER_VERSION = "13"
 C_DIR = Path(__file__).resolve().parent / "c"
 #: The C sources of the engine (shipped as package data).
 C_SOURCES = ("hp_driver.c", "hp_eval.c")

@@ -4,7 +4,8 @@ Step of the data flow: *engines*. For a robot topology and representation, the f
 RHS is expressed in casadi SX (:mod:`hydropin.engines.compiled.rhs`, a symbolic Featherstone ABA
 built from the Pinocchio model), generated as C, ``#include``-d into a hand-written driver
 (:mod:`hydropin.engines.compiled.driver`: RK4, ABM4, scipy-exact RK45 / RK23 with error control
-and dense output, and the linearly implicit Rosenbrock ROS23 with the exact Jacobian), compiled once with gcc
+and dense output, and the linearly implicit Rosenbrock methods ROS23 and RODAS4 with the exact Jacobian),
+compiled once with gcc
 and cached (:mod:`hydropin.engines.compiled.codegen`).
 Python calls the library once per simulation (or per batch); it never runs per step.
 
@@ -14,7 +15,7 @@ are runtime inputs: every design of a sweep reuses one binary.
 
 Without a C compiler the engine falls back to casadi's own virtual machine (a one-line warning):
 fixed-step methods run as a casadi ``mapaccum`` over all steps and the adaptive methods are
-replaced by casadi's CVODES (Adams for RK45/RK23, BDF with the exact Jacobian for ROS23) with the
+replaced by casadi's CVODES (Adams for RK45/RK23, BDF with the exact Jacobian for ROS23 and RODAS4) with the
 same tolerances — still no Python per step.
 """
 
@@ -35,6 +36,7 @@ from hydropin.engines.base import Engine, RawRun, RunOptions, Stats, fixed_grid
 from hydropin.engines.compiled.codegen import build_kernel, find_compiler, kernel_key
 from hydropin.engines.compiled.fallback import run_fallback
 from hydropin.engines.compiled.rhs import build_rhs_function, topology_key
+from hydropin.engines.integrators import ROSENBROCK_METHODS
 from hydropin.engines.watch import WATCH_LEVELS
 from hydropin.errors import OptionError
 from hydropin.physics.plant.elements import sample_period
@@ -111,7 +113,7 @@ def get_kernel(robot, representation: str, *, with_external_force: bool = False,
     compiler : str, optional
         C compiler; default ``$CC``/gcc/cc/clang. ``"none"`` forces the casadi fallback.
     with_jacobian : bool
-        Also compile the exact Jacobian and the Rosenbrock method (``method="ROS23"``); another
+        Also compile the exact Jacobian and the Rosenbrock methods (``method="ROS23"`` or ``"RODAS4"``); another
         binary, built on first use.
     """
     global _warned_fallback
@@ -156,7 +158,7 @@ def get_kernel(robot, representation: str, *, with_external_force: bool = False,
                         with_jacobian=with_jacobian, make_stroke=stroke_factory if m else None,
                         make_watch=watch_factory if m else None,
                         make_update=update_factory if sample_period(robot) else None,
-                        label=f"'{robot.name}' ({rep_name}{', with the Jacobian for ROS23' if with_jacobian else ''})")
+                        label=f"'{robot.name}' ({rep_name}{', with the Jacobian for ROS23/RODAS4' if with_jacobian else ''})")
     k = _Kernel(impl, "built" if impl.built else "disk", time.perf_counter() - start, factory,
                 stroke_factory if m else None)
     return KERNELS.get(key, lambda: k)
@@ -339,7 +341,7 @@ def _fallback_stats(kernel: _Kernel, st: np.ndarray, t, X, P: np.ndarray, durati
 
 
 class CompiledEngine(Engine):
-    """Generated C time loop (RK4, ABM4, RK45, RK23, ROS23); casadi's VM without a C compiler."""
+    """Generated C time loop (RK4, ABM4, RK45, RK23, ROS23, RODAS4); casadi's VM without a C compiler."""
 
     name = "compiled"
     methods = COMPILED_METHODS
@@ -348,7 +350,8 @@ class CompiledEngine(Engine):
 
     def kernel(self, robot, representation, options: RunOptions) -> "_Kernel":
         return get_kernel(robot, representation, with_external_force=options.external_force_frame is not None,
-                          compiler=options.engine_options.get("compiler"), with_jacobian=options.method == "ROS23")
+                          compiler=options.engine_options.get("compiler"),
+                          with_jacobian=options.method in ROSENBROCK_METHODS)
 
     def run(self, robot, representation, X0, params, options: RunOptions) -> RawRun:
         return self.bind(robot, representation, params, options)(X0)

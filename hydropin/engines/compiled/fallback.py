@@ -7,8 +7,8 @@ warning is issued by :func:`hydropin.engines.compiled.engine.get_kernel`). No Py
   (inputs are sampled on the grid beforehand in numpy); outputs by cubic Hermite interpolation
   from the stored grid states and derivatives (as the reference engine).
 - ``RK45`` / ``RK23``: replaced by casadi's CVODES (Adams, error controlled) on the state scaled
-  by ``atol/rtol``, which reproduces per-component absolute tolerances; ``ROS23`` by CVODES BDF
-  with Newton iterations. Their steps differ, so the statistics differ from the compiled loop.
+  by ``atol/rtol``, which reproduces per-component absolute tolerances; ``ROS23`` and ``RODAS4`` by
+  CVODES BDF with Newton iterations on the exact Jacobian. Their steps differ, so the statistics differ from the compiled loop.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import time
 import numpy as np
 
 from hydropin.engines.abi import STATS_COLUMNS, Status
-from hydropin.engines.integrators import hermite
+from hydropin.engines.integrators import ROSENBROCK_METHODS, hermite
 
 __all__ = ["run_fallback"]
 
@@ -123,7 +123,7 @@ def run_fallback(f, method: str, X0: np.ndarray, P: np.ndarray, *, duration: flo
     # stalls at a singularity (a piston at an end cap) then fails in seconds, not minutes.
     opts = {"abstol": rtol, "reltol": rtol, "max_num_steps": int(min(max_steps, 500_000)),
             "show_eval_warnings": False}
-    if method == "ROS23":  # stiff: BDF with Newton iterations on the exact (casadi) Jacobian
+    if method in ROSENBROCK_METHODS:  # stiff: BDF with Newton iterations on the exact (casadi) Jacobian
         opts.update({"linear_multistep_method": "bdf", "nonlinear_solver_iteration": "newton"})
     else:
         opts.update({"linear_multistep_method": "adams", "nonlinear_solver_iteration": "functional"})

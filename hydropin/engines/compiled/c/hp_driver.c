@@ -24,7 +24,7 @@
 #pragma GCC diagnostic pop
 
 #define NU1 (NU > 0 ? NU : 1)
-/* HP_WITH_JAC: hp_jac(x, u, p) -> (df/dx, df/du) is compiled in (method ROS23).
+/* HP_WITH_JAC: hp_jac(x, u, p) -> (df/dx, df/du) is compiled in (methods ROS23 and RODAS4).
    HP_STROKE_M > 0: hp_stroke(x, u, p) -> r (m) is compiled in, |r_i| >= 1 = past an end cap.
    HP_WATCH_N > 0: hp_check(x, u, p) -> w (HP_CHECK_N) and hp_watch(x, u, p) -> w (HP_WATCH_N), the
    watched quantities of hydropin/engines/watch.py (check is a prefix of watch), reduced over the output
@@ -667,6 +667,143 @@ static int hp_ros23(hp_ctx_t* c, const double* x0, double t0, double t1, double 
   memcpy(c->xend, y, sizeof y);
   return hp_adaptive_end(status, record, cap, nrec, n_rec, je, n_eval, out);
 }
+
+/* ------------------------------------------------------------------------ Rosenbrock RODAS4 */
+/* Hairer & Wanner's RODAS (Solving ODEs II, section VI.4; rodas.f, ROCOE with METH = 1, the digits of
+   OrdinaryDiffEq.jl's Rodas4Tableau): six stages, order 4, L-stable and stiffly accurate, with an
+   embedded order-3 solution (the last stage's increment is the error estimate) and a continuous
+   extension of order 3. Stage i solves (I - h gamma J) k_i = h gamma (f(t + c_i h, y + sum_j a_ij k_j)
+   + sum_j C_ij / h k_j + h d_i f_t): the transformed form of rodas.f, with W scaled as in hp_ros23. */
+static const double RODAS4_GAMMA = 0.25;
+static const double RODAS4_C[6] = {0.0, 0.386, 0.21, 0.63, 1.0, 1.0};
+static const double RODAS4_D[6] = {0.25, -0.1043, 0.1035, -0.03620000000000023, 0.0, 0.0};
+static const double RODAS4_A[6][5] = {
+  {0, 0, 0, 0, 0},
+  {1.544, 0, 0, 0, 0},
+  {0.9466785280815826, 0.2557011698983284, 0, 0, 0},
+  {3.314825187068521, 2.896124015972201, 0.9986419139977817, 0, 0},
+  {1.221224509226641, 6.019134481288629, 12.53708332932087, -0.6878860361058950, 0},
+  {1.221224509226641, 6.019134481288629, 12.53708332932087, -0.6878860361058950, 1.0}};
+static const double RODAS4_CC[6][5] = {
+  {0, 0, 0, 0, 0},
+  {-5.6688, 0, 0, 0, 0},
+  {-2.430093356833875, -0.2063599157091915, 0, 0, 0},
+  {-0.1073529058151375, -9.594562251023355, -20.47028614809616, 0, 0},
+  {7.496443313967647, -10.24680431464352, -33.99990352819905, 11.70890893206160, 0},
+  {8.083246795921522, -7.981132988064893, -31.52159432874371, 16.31930543123136, -6.058818238834054}};
+/* Dense output y(t + s h) = (1 - s) y0 + s (y1 + (1 - s) (D2 + s D3)), D2 = sum H2_j k_j, D3 = sum H3_j k_j. */
+static const double RODAS4_H[2][5] = {
+  {10.12623508344586, -7.487995877610167, -34.80091861555747, -7.992771707568823, 1.025137723295662},
+  {-0.6762803392801253, 6.087714651680015, 16.43084320892478, 24.76722511418386, -6.594389125716872}};
+
+static int hp_rodas4(hp_ctx_t* c, const double* x0, double t0, double t1, double rtol,
+                     const double* atol, double first_step, double max_step, long max_steps,
+                     long n_eval, const double* t_eval, double* out, double* t_rec, long* n_rec,
+                     long* nacc, long* nrej) {
+  const int record = n_eval < 0;
+  const long cap = record ? -n_eval : 0;
+  const double g = RODAS4_GAMMA;
+  double y[NX], ynew[NX], F0[NX], Fs[NX], K[6][NX], T[NX], tmp[NX], du[NU1], D2[NX], D3[NX];
+  double* J = (double*)malloc(sizeof(double) * NX * NX);
+  double* W = (double*)malloc(sizeof(double) * NX * NX);
+  double Fu[NX * NU1];
+  int piv[NX];
+  double t = t0, h_abs, err_old = 1e-4, h_old = 0.0;
+  long je = 0, steps = 0, nrec = 0;
+  int i, j, s, status = 0, have_old = 0;
+  if (!J || !W) { free(J); free(W); return HP_STATUS_NO_MEMORY; }
+  if (record) n_eval = 0;
+  memcpy(y, x0, sizeof y);
+  hp_f(c, t, y, F0);
+  /* error-estimator order 3 */
+  status = hp_adaptive_start(c, y, F0, t0, t1, first_step, atol, rtol, max_step, 1.0 / 4.0, &h_abs, record, cap,
+                             n_eval, t_eval, out, t_rec, &nrec, &je);
+  if (status) t = t1; /* skips the loop */
+  while (t < t1) {
+    double min_step, h = 0.0, t_new = t;
+    int accepted = 0, rejected = 0;
+    long culprit = -1;
+    if ((status = hp_step_head(c, steps, max_steps, t, max_step, &h_abs, &min_step)) != 0) break;
+    hp_jac_eval(c, t, y, J, Fu);
+    culprit = hp_jac_repair(c, t, y, atol, rtol, J);   /* a column still non-finite: named if the step collapses */
+    hp_input_rate(c, t, du);
+    for (i = 0; i < NX; ++i) { double a = 0.0; for (j = 0; j < NU; ++j) a += Fu[i + j * NX] * du[j]; T[i] = a; }
+    while (!accepted) {
+      double err, hg;
+      int ok = 1;
+      if (h_abs < min_step) { status = HP_STATUS_STEP_UNDERFLOW; c->fail_comp = culprit; break; }
+      h = h_abs; t_new = t + h;
+      if (t_new > t1) t_new = t1;
+      h = t_new - t; h_abs = fabs(h); hg = h * g;
+      for (i = 0; i < NX; ++i) for (j = 0; j < NX; ++j) W[i * NX + j] = (i == j ? 1.0 : 0.0) - hg * J[i + j * NX];
+      if (!hp_lu(W, piv)) { h_abs *= 0.5; rejected = 1; (*nrej)++; continue; }
+      for (s = 0; s < 6; ++s) {
+        const double* Fst = F0;
+        if (s > 0) {
+          for (i = 0; i < NX; ++i) { double a = y[i]; for (j = 0; j < s; ++j) a += RODAS4_A[s][j] * K[j][i]; tmp[i] = a; }
+          hp_f(c, t + RODAS4_C[s] * h, tmp, Fs);
+          if (!hp_finite(Fs)) { ok = 0; break; }
+          Fst = Fs;
+        }
+        for (i = 0; i < NX; ++i) {
+          double a = Fst[i] + h * RODAS4_D[s] * T[i];
+          for (j = 0; j < s; ++j) a += RODAS4_CC[s][j] / h * K[j][i];
+          K[s][i] = hg * a;
+        }
+        hp_lu_solve(W, piv, K[s]);
+      }
+      if (ok) {
+        for (i = 0; i < NX; ++i) ynew[i] = tmp[i] + K[5][i];  /* tmp: the stage-6 argument, the embedded solution */
+        for (i = 0; i < NX; ++i) {
+          double scale = atol[i] + fmax(fabs(y[i]), fabs(ynew[i])) * rtol;
+          tmp[i] = K[5][i] / scale;
+        }
+        err = hp_rms(tmp);
+        culprit = hp_worst(tmp);
+      } else err = INFINITY;
+      if (err <= 1.0 && hp_finite(ynew)) {
+        /* Gustafsson's predictive controller (as rodas.f): fewer rejections where the error grows */
+        double factor = (err == 0.0) ? 6.0 : fmin(6.0, 0.9 * pow(err, -0.25));
+        if (have_old && err > 0.0) {
+          double fp = 0.9 * (h / h_old) * pow(err * err / err_old, -0.25);
+          factor = fmin(factor, fmin(6.0, fp));
+        }
+        factor = fmax(factor, 0.2);
+        if (rejected) factor = fmin(1.0, factor);
+        h_old = h; err_old = fmax(1e-2, err); have_old = 1;
+        h_abs *= factor;
+        accepted = 1;
+      } else {
+        h_abs *= (isfinite(err) ? fmax(0.2, 0.9 * pow(err, -0.25)) : 0.2);
+        rejected = 1;
+        (*nrej)++;
+      }
+    }
+    if (!accepted) break;
+    steps++;
+    if ((status = hp_step_accepted(c, ynew, t_new, record, cap, out, t_rec, &nrec)) != 0) break;
+    if (je < n_eval && t_eval[je] <= t_new) {
+      for (i = 0; i < NX; ++i) {
+        double a2 = 0.0, a3 = 0.0;
+        for (j = 0; j < 5; ++j) { a2 += RODAS4_H[0][j] * K[j][i]; a3 += RODAS4_H[1][j] * K[j][i]; }
+        D2[i] = a2; D3[i] = a3;
+      }
+      while (je < n_eval && t_eval[je] <= t_new) { /* the method's own continuous extension */
+        double s_ = (t_eval[je] - t) / h, *o = out + je * NX;
+        for (i = 0; i < NX; ++i) o[i] = (1.0 - s_) * y[i] + s_ * (ynew[i] + (1.0 - s_) * (D2[i] + s_ * D3[i]));
+        hp_watch_sample(c, t_eval[je], o);
+        je++;
+      }
+    }
+    t = t_new;
+    memcpy(y, ynew, sizeof y);
+    hp_f(c, t, y, F0);
+  }
+  free(J); free(W);
+  *nacc = steps;
+  memcpy(c->xend, y, sizeof y);
+  return hp_adaptive_end(status, record, cap, nrec, n_rec, je, n_eval, out);
+}
 #endif
 
 /* ------------------------------------------------------------------------ one design */
@@ -679,6 +816,14 @@ static int hp_method(hp_ctx_t* c, int method, const double* x0, double t0, doubl
 #if HP_WITH_JAC
     return hp_ros23(c, x0, t0, t1, rtol, atol, first_step, max_step, max_steps, n_eval, t_eval, out, t_rec, nrec,
                     nacc, nrej);
+#else
+    return HP_STATUS_NOT_COMPILED;
+#endif
+  }
+  if (method == HP_METHOD_RODAS4) {
+#if HP_WITH_JAC
+    return hp_rodas4(c, x0, t0, t1, rtol, atol, first_step, max_step, max_steps, n_eval, t_eval, out, t_rec, nrec,
+                     nacc, nrej);
 #else
     return HP_STATUS_NOT_COMPILED;
 #endif
