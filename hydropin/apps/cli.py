@@ -269,7 +269,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--representation", default="pressure", choices=sorted(REPRESENTATIONS), help="state form")
     p.add_argument("--input", metavar="SPEC", help="valve input; see above (default: zero, valves closed)")
     p.add_argument("--duration", type=positive_float, default=1.0, help="simulated time [s]")
-    p.add_argument("--method", default="auto", choices=("auto",) + SCIPY_METHODS + FIXED_STEP_METHODS + ROSENBROCK_METHODS,
+    p.add_argument("--method", default="auto",
+                   choices=("auto",) + SCIPY_METHODS + FIXED_STEP_METHODS + ROSENBROCK_METHODS,
                    help="integrator; auto picks RK4, ROS23 or RODAS4 and its step or tolerance for --accuracy "
                         "(ROS23, RODAS4: compiled engine only)")
     p.add_argument("--accuracy", type=positive_float,

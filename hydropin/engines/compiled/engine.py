@@ -154,11 +154,12 @@ def get_kernel(robot, representation: str, *, with_external_force: bool = False,
         return k
 
     rep_name = getattr(representation, "name", representation)
+    jac_label = ", with the Jacobian for ROS23/RODAS4"
     impl = build_kernel(key, factory, nx=nx, nu=robot.nu, np_=lay.size, nq=nq, compiler=cc,
                         with_jacobian=with_jacobian, make_stroke=stroke_factory if m else None,
                         make_watch=watch_factory if m else None,
                         make_update=update_factory if sample_period(robot) else None,
-                        label=f"'{robot.name}' ({rep_name}{', with the Jacobian for ROS23/RODAS4' if with_jacobian else ''})")
+                        label=f"'{robot.name}' ({rep_name}{jac_label if with_jacobian else ''})")
     k = _Kernel(impl, "built" if impl.built else "disk", time.perf_counter() - start, factory,
                 stroke_factory if m else None)
     return KERNELS.get(key, lambda: k)
