@@ -271,8 +271,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=positive_float, default=1.0, help="simulated time [s]")
     p.add_argument("--method", default="auto",
                    choices=("auto",) + SCIPY_METHODS + FIXED_STEP_METHODS + ROSENBROCK_METHODS,
-                   help="integrator; auto picks RK4, ROS23 or RODAS4 and its step or tolerance for --accuracy "
-                        "(ROS23, RODAS4: compiled engine only)")
+                   help="integrator; auto picks RK4, ROS23 or RODAS4P2 and its step or tolerance for --accuracy "
+                        "(the Rosenbrock methods ROS23, RODAS4, RODAS4P2: compiled engine only)")
     p.add_argument("--accuracy", type=positive_float,
                    help="with --method auto: target max joint error [rad]; 1e-6 if not given")
     p.add_argument("--rtol", type=positive_float, default=1e-8,

@@ -51,7 +51,7 @@ class Status(_Coded):
     STEP_UNDERFLOW = -2, "the step size fell below the minimum"
     NON_FINITE = -3, "the state became non-finite"
     RECORD_FULL = -4, "the output buffer was too small"
-    NOT_COMPILED = -5, ("the method or the sampled controller is not compiled into this kernel (ROS23 and RODAS4 "
+    NOT_COMPILED = -5, ("the method or the sampled controller is not compiled into this kernel (ROS23 and RODAS4(P2) "
                         "need a kernel built with the Jacobian, a sampled controller one built with its update)")
     STROKE = -6, "a piston left its stroke"
     INTERRUPTED = -7, "interrupted (Ctrl-C, SIGTERM or the wall-clock budget)"
@@ -72,6 +72,8 @@ class Method(_Coded):
     RK23 = 3, "Bogacki-Shampine 3(2), as scipy's RK23"
     ROS23 = 4, "Shampine-Reichelt modified Rosenbrock (2,3) (MATLAB's ode23s) with the exact Jacobian"
     RODAS4 = 5, "Hairer-Wanner RODAS 4(3): L-stable, stiffly accurate Rosenbrock with the exact Jacobian"
+    RODAS4P2 = 6, ("Steinebach's RODAS4P2 4(3): RODAS4 improved for stiff modes driven by the input (no order "
+                   "reduction on the Prothero-Robinson problem), exact Jacobian")
 
 
 #: Method name -> code of the C loop.

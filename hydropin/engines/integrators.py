@@ -15,8 +15,9 @@ import numpy as np
 FIXED_STEP_METHODS = ("RK4", "ABM4")
 SCIPY_METHODS = ("RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA")
 #: Linearly implicit Rosenbrock methods with the exact generated Jacobian (compiled engine only): ROS23, the
-#: Shampine-Reichelt 2(3) pair, and RODAS4, Hairer-Wanner's L-stable, stiffly accurate 4(3) method.
-ROSENBROCK_METHODS = ("ROS23", "RODAS4")
+#: Shampine-Reichelt 2(3) pair; RODAS4, Hairer-Wanner's L-stable, stiffly accurate 4(3) method; RODAS4P2,
+#: Steinebach's improvement of it, which keeps order 4 where the input drives a stiff mode.
+ROSENBROCK_METHODS = ("ROS23", "RODAS4", "RODAS4P2")
 
 
 def _rk4_step(f, t, y, h, k1):

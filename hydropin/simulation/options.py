@@ -109,11 +109,12 @@ class SimOptions:
         Integrator, default ``"RK45"``: a ``solve_ivp`` method (RK45, RK23, DOP853, Radau, BDF, LSODA;
         the compiled engine runs RK45 and RK23), fixed-step ``"RK4"`` / ``"ABM4"`` (step ``dt``),
         ``"ROS23"`` (Rosenbrock 2(3) with the exact Jacobian; compiled engine), ``"RODAS4"`` (Hairer-Wanner's
-        L-stable Rosenbrock 4(3) with the exact Jacobian; compiled engine: fewer steps than ROS23 at tight
-        tolerances on smooth inputs), or ``"auto"``: the
+        L-stable Rosenbrock 4(3) with the exact Jacobian; compiled engine), ``"RODAS4P2"`` (its improvement
+        for stiff modes driven by the input, Steinebach 2020: fewer steps than ROS23 at tight tolerances on
+        smooth inputs; compiled engine), or ``"auto"``: the
         integrator and its step or tolerance chosen from the linearised stiffness and the input's
         bandwidth for a target ``accuracy`` (:func:`hydropin.simulation.auto.choose_method`; the choice
-        is in ``stats["auto_*"]``; on the reference engine a choice of ROS23 or RODAS4 runs as Radau).
+        is in ``stats["auto_*"]``; on the reference engine a Rosenbrock choice runs as Radau).
     rtol : float
         Relative tolerance of adaptive methods, default 1e-8.
     atol : None, float or (nx,) array

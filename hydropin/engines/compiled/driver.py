@@ -19,6 +19,9 @@ Integrators (:class:`hydropin.engines.abi.Method`):
 - ``RODAS4`` Hairer–Wanner's RODAS 4(3) (``rodas.f``): six stages, order 4, L-stable and stiffly
   accurate, embedded order-3 error estimate, continuous extension of order 3, Gustafsson's predictive
   step-size control; same Jacobian, kernels and loop machinery as ROS23.
+- ``RODAS4P2`` Steinebach's RODAS4P2 (2020): the same scheme with coefficients that also meet the
+  conditions of the Prothero–Robinson problem, so it keeps order 4 where the input drives a stiff mode
+  (RODAS4 drops to order 2 there); the method ``method="auto"`` picks for smooth inputs at tight accuracy.
 
 Input kinds and the layout of their data: :class:`hydropin.engines.abi.InputKind`.
 """

@@ -4,9 +4,8 @@ Step of the data flow: *engines*. For a robot topology and representation, the f
 RHS is expressed in casadi SX (:mod:`hydropin.engines.compiled.rhs`, a symbolic Featherstone ABA
 built from the Pinocchio model), generated as C, ``#include``-d into a hand-written driver
 (:mod:`hydropin.engines.compiled.driver`: RK4, ABM4, scipy-exact RK45 / RK23 with error control
-and dense output, and the linearly implicit Rosenbrock methods ROS23 and RODAS4 with the exact Jacobian),
-compiled once with gcc
-and cached (:mod:`hydropin.engines.compiled.codegen`).
+and dense output, and the linearly implicit Rosenbrock methods ROS23, RODAS4 and RODAS4P2 with the
+exact Jacobian), compiled once with gcc and cached (:mod:`hydropin.engines.compiled.codegen`).
 Python calls the library once per simulation (or per batch); it never runs per step.
 
 Design parameters (attachment points, areas, stroke, dead volumes, valve coefficient, supply and
@@ -15,8 +14,8 @@ are runtime inputs: every design of a sweep reuses one binary.
 
 Without a C compiler the engine falls back to casadi's own virtual machine (a one-line warning):
 fixed-step methods run as a casadi ``mapaccum`` over all steps and the adaptive methods are
-replaced by casadi's CVODES (Adams for RK45/RK23, BDF with the exact Jacobian for ROS23 and RODAS4) with the
-same tolerances — still no Python per step.
+replaced by casadi's CVODES (Adams for RK45/RK23, BDF with the exact Jacobian for the Rosenbrock
+methods) with the same tolerances — still no Python per step.
 """
 
 from __future__ import annotations
@@ -113,8 +112,8 @@ def get_kernel(robot, representation: str, *, with_external_force: bool = False,
     compiler : str, optional
         C compiler; default ``$CC``/gcc/cc/clang. ``"none"`` forces the casadi fallback.
     with_jacobian : bool
-        Also compile the exact Jacobian and the Rosenbrock methods (``method="ROS23"`` or ``"RODAS4"``); another
-        binary, built on first use.
+        Also compile the exact Jacobian and the Rosenbrock methods (``method="ROS23"``, ``"RODAS4"``,
+        ``"RODAS4P2"``); another binary, built on first use.
     """
     global _warned_fallback
     start = time.perf_counter()
@@ -154,7 +153,7 @@ def get_kernel(robot, representation: str, *, with_external_force: bool = False,
         return k
 
     rep_name = getattr(representation, "name", representation)
-    jac_label = ", with the Jacobian for ROS23/RODAS4"
+    jac_label = ", with the Jacobian for the Rosenbrock methods"
     impl = build_kernel(key, factory, nx=nx, nu=robot.nu, np_=lay.size, nq=nq, compiler=cc,
                         with_jacobian=with_jacobian, make_stroke=stroke_factory if m else None,
                         make_watch=watch_factory if m else None,
@@ -342,7 +341,7 @@ def _fallback_stats(kernel: _Kernel, st: np.ndarray, t, X, P: np.ndarray, durati
 
 
 class CompiledEngine(Engine):
-    """Generated C time loop (RK4, ABM4, RK45, RK23, ROS23, RODAS4); casadi's VM without a C compiler."""
+    """Generated C time loop (RK4, ABM4, RK45, RK23, ROS23, RODAS4, RODAS4P2); casadi's VM without a C compiler."""
 
     name = "compiled"
     methods = COMPILED_METHODS

@@ -7,7 +7,7 @@ warning is issued by :func:`hydropin.engines.compiled.engine.get_kernel`). No Py
   (inputs are sampled on the grid beforehand in numpy); outputs by cubic Hermite interpolation
   from the stored grid states and derivatives (as the reference engine).
 - ``RK45`` / ``RK23``: replaced by casadi's CVODES (Adams, error controlled) on the state scaled
-  by ``atol/rtol``, which reproduces per-component absolute tolerances; ``ROS23`` and ``RODAS4`` by
+  by ``atol/rtol``, which reproduces per-component absolute tolerances; the Rosenbrock methods by
   CVODES BDF with Newton iterations on the exact Jacobian. Their steps differ, so the statistics
   differ from the compiled loop.
 """

@@ -668,41 +668,68 @@ static int hp_ros23(hp_ctx_t* c, const double* x0, double t0, double t1, double 
   return hp_adaptive_end(status, record, cap, nrec, n_rec, je, n_eval, out);
 }
 
-/* ------------------------------------------------------------------------ Rosenbrock RODAS4 */
-/* Hairer & Wanner's RODAS (Solving ODEs II, section VI.4; rodas.f, ROCOE with METH = 1, the digits of
-   OrdinaryDiffEq.jl's Rodas4Tableau): six stages, order 4, L-stable and stiffly accurate, with an
-   embedded order-3 solution (the last stage's increment is the error estimate) and a continuous
-   extension of order 3. Stage i solves (I - h gamma J) k_i = h gamma (f(t + c_i h, y + sum_j a_ij k_j)
-   + sum_j C_ij / h k_j + h d_i f_t): the transformed form of rodas.f, with W scaled as in hp_ros23. */
-static const double RODAS4_GAMMA = 0.25;
-static const double RODAS4_C[6] = {0.0, 0.386, 0.21, 0.63, 1.0, 1.0};
-static const double RODAS4_D[6] = {0.25, -0.1043, 0.1035, -0.03620000000000023, 0.0, 0.0};
-static const double RODAS4_A[6][5] = {
-  {0, 0, 0, 0, 0},
-  {1.544, 0, 0, 0, 0},
-  {0.9466785280815826, 0.2557011698983284, 0, 0, 0},
-  {3.314825187068521, 2.896124015972201, 0.9986419139977817, 0, 0},
-  {1.221224509226641, 6.019134481288629, 12.53708332932087, -0.6878860361058950, 0},
-  {1.221224509226641, 6.019134481288629, 12.53708332932087, -0.6878860361058950, 1.0}};
-static const double RODAS4_CC[6][5] = {
-  {0, 0, 0, 0, 0},
-  {-5.6688, 0, 0, 0, 0},
-  {-2.430093356833875, -0.2063599157091915, 0, 0, 0},
-  {-0.1073529058151375, -9.594562251023355, -20.47028614809616, 0, 0},
-  {7.496443313967647, -10.24680431464352, -33.99990352819905, 11.70890893206160, 0},
-  {8.083246795921522, -7.981132988064893, -31.52159432874371, 16.31930543123136, -6.058818238834054}};
-/* Dense output y(t + s h) = (1 - s) y0 + s (y1 + (1 - s) (D2 + s D3)), D2 = sum H2_j k_j, D3 = sum H3_j k_j. */
-static const double RODAS4_H[2][5] = {
-  {10.12623508344586, -7.487995877610167, -34.80091861555747, -7.992771707568823, 1.025137723295662},
-  {-0.6762803392801253, 6.087714651680015, 16.43084320892478, 24.76722511418386, -6.594389125716872}};
+/* ------------------------------------------------------------------------ Rosenbrock RODAS4, RODAS4P2 */
+/* Six-stage, stiffly accurate, L-stable Rosenbrock methods of order 4 with gamma = 1/4, in the
+   transformed form of Hairer's rodas.f: stage i solves
+     (I - h gamma J) k_i = h gamma (f(t + c_i h, y + sum_j a_ij k_j) + sum_j C_ij / h k_j + h d_i f_t),
+   W scaled as in hp_ros23. The last two stages are evaluated at t + h; the argument of the sixth is the
+   embedded order-3 solution and its increment k_6 is the error estimate (y1 = that argument + k_6).
+   Continuous extension of order 3: y(t + s h) = (1 - s) y0 + s (y1 + (1 - s) (D2 + s D3)),
+   D2 = sum_j H_2j k_j, D3 = sum_j H_3j k_j.
+   RODAS4: Hairer & Wanner, Solving ODEs II, section VI.4 (rodas.f, ROCOE with METH = 1; the digits of
+   OrdinaryDiffEq.jl's Rodas4Tableau). RODAS4P2: Steinebach, "Improvement of Rosenbrock-Wanner method
+   RODASP", Progress in Differential-Algebraic Equations II (2020) (OrdinaryDiffEq.jl's RODAS4P2A/C/c/d/H):
+   its stages also satisfy the conditions of the Prothero-Robinson problem, so it keeps its order where a
+   stiff mode is driven by the input (the oil columns under a sine valve command), where RODAS4 drops to
+   order 2 (tests/unit/engines/test_rodas.py). */
+typedef struct {
+  double c[6], d[6], a[6][5], cc[6][5], hd[2][5];
+} hp_rodas_tableau_t;
+static const hp_rodas_tableau_t RODAS4_TAB = {
+  {0.0, 0.386, 0.21, 0.63, 1.0, 1.0},
+  {0.25, -0.1043, 0.1035, -0.03620000000000023, 0.0, 0.0},
+  {{0, 0, 0, 0, 0},
+   {1.544, 0, 0, 0, 0},
+   {0.9466785280815826, 0.2557011698983284, 0, 0, 0},
+   {3.314825187068521, 2.896124015972201, 0.9986419139977817, 0, 0},
+   {1.221224509226641, 6.019134481288629, 12.53708332932087, -0.6878860361058950, 0},
+   {1.221224509226641, 6.019134481288629, 12.53708332932087, -0.6878860361058950, 1.0}},
+  {{0, 0, 0, 0, 0},
+   {-5.6688, 0, 0, 0, 0},
+   {-2.430093356833875, -0.2063599157091915, 0, 0, 0},
+   {-0.1073529058151375, -9.594562251023355, -20.47028614809616, 0, 0},
+   {7.496443313967647, -10.24680431464352, -33.99990352819905, 11.70890893206160, 0},
+   {8.083246795921522, -7.981132988064893, -31.52159432874371, 16.31930543123136, -6.058818238834054}},
+  {{10.12623508344586, -7.487995877610167, -34.80091861555747, -7.992771707568823, 1.025137723295662},
+   {-0.6762803392801253, 6.087714651680015, 16.43084320892478, 24.76722511418386, -6.594389125716872}}};
+static const hp_rodas_tableau_t RODAS4P2_TAB = {
+  {0.0, 0.75, 0.321448134013046, 0.519745732277726, 1.0, 1.0},
+  {0.25, -0.5, -0.189532918363016, 0.085612108792769, 0.0, 0.0},
+  {{0, 0, 0, 0, 0},
+   {3.0, 0, 0, 0, 0},
+   {0.906377755268814, -0.189707390391685, 0, 0, 0},
+   {3.758617027739064, 1.161741776019525, -0.849258085312803, 0, 0},
+   {7.089566927282776, 4.573591406461604, -8.423496976860259, -0.959280113459775, 0},
+   {7.089566927282776, 4.573591406461604, -8.423496976860259, -0.959280113459775, 1.0}},
+  {{0, 0, 0, 0, 0},
+   {-12.0, 0, 0, 0, 0},
+   {-6.354581592719008, 0.338972550544623, 0, 0, 0},
+   {-8.575016317114033, -7.606483992117508, 12.224997650124820, 0, 0},
+   {-5.888975457523102, -8.157396617841821, 24.805546872612922, 12.790401512796979, 0},
+   {-4.408651676063871, -6.692003137674639, 24.625568527593117, 16.627521966636085, -5.714285714285718}},
+  {{-5.323528268423303, -10.042123754867493, 17.175254928256965, -5.079931171878093, -0.016185991706112},
+   {6.984505741529879, 6.914061169603662, -0.849178943070653, 18.104410789349338, -3.516963011559032}}};
+#ifndef HP_RODAS_TAB
+#define HP_RODAS_TAB RODAS4P2_TAB
+#endif
 
-static int hp_rodas4(hp_ctx_t* c, const double* x0, double t0, double t1, double rtol,
+static int hp_rodas(hp_ctx_t* c, const hp_rodas_tableau_t* tb, const double* x0, double t0, double t1, double rtol,
                      const double* atol, double first_step, double max_step, long max_steps,
                      long n_eval, const double* t_eval, double* out, double* t_rec, long* n_rec,
                      long* nacc, long* nrej) {
   const int record = n_eval < 0;
   const long cap = record ? -n_eval : 0;
-  const double g = RODAS4_GAMMA;
+  const double g = 0.25; /* gamma of both tableaus */
   double y[NX], ynew[NX], F0[NX], Fs[NX], K[6][NX], T[NX], tmp[NX], du[NU1], D2[NX], D3[NX];
   double* J = (double*)malloc(sizeof(double) * NX * NX);
   double* W = (double*)malloc(sizeof(double) * NX * NX);
@@ -740,14 +767,14 @@ static int hp_rodas4(hp_ctx_t* c, const double* x0, double t0, double t1, double
       for (s = 0; s < 6; ++s) {
         const double* Fst = F0;
         if (s > 0) {
-          for (i = 0; i < NX; ++i) { double a = y[i]; for (j = 0; j < s; ++j) a += RODAS4_A[s][j] * K[j][i]; tmp[i] = a; }
-          hp_f(c, t + RODAS4_C[s] * h, tmp, Fs);
+          for (i = 0; i < NX; ++i) { double a = y[i]; for (j = 0; j < s; ++j) a += tb->a[s][j] * K[j][i]; tmp[i] = a; }
+          hp_f(c, t + tb->c[s] * h, tmp, Fs);
           if (!hp_finite(Fs)) { ok = 0; break; }
           Fst = Fs;
         }
         for (i = 0; i < NX; ++i) {
-          double a = Fst[i] + h * RODAS4_D[s] * T[i];
-          for (j = 0; j < s; ++j) a += RODAS4_CC[s][j] / h * K[j][i];
+          double a = Fst[i] + h * tb->d[s] * T[i];
+          for (j = 0; j < s; ++j) a += tb->cc[s][j] / h * K[j][i];
           K[s][i] = hg * a;
         }
         hp_lu_solve(W, piv, K[s]);
@@ -785,7 +812,7 @@ static int hp_rodas4(hp_ctx_t* c, const double* x0, double t0, double t1, double
     if (je < n_eval && t_eval[je] <= t_new) {
       for (i = 0; i < NX; ++i) {
         double a2 = 0.0, a3 = 0.0;
-        for (j = 0; j < 5; ++j) { a2 += RODAS4_H[0][j] * K[j][i]; a3 += RODAS4_H[1][j] * K[j][i]; }
+        for (j = 0; j < 5; ++j) { a2 += tb->hd[0][j] * K[j][i]; a3 += tb->hd[1][j] * K[j][i]; }
         D2[i] = a2; D3[i] = a3;
       }
       while (je < n_eval && t_eval[je] <= t_new) { /* the method's own continuous extension */
@@ -797,7 +824,7 @@ static int hp_rodas4(hp_ctx_t* c, const double* x0, double t0, double t1, double
     }
     t = t_new;
     memcpy(y, ynew, sizeof y);
-    hp_f(c, t, y, F0);
+    if (t < t1) hp_f(c, t, y, F0);   /* not stiffly "first same as last": y1 is no stage argument */
   }
   free(J); free(W);
   *nacc = steps;
@@ -820,10 +847,10 @@ static int hp_method(hp_ctx_t* c, int method, const double* x0, double t0, doubl
     return HP_STATUS_NOT_COMPILED;
 #endif
   }
-  if (method == HP_METHOD_RODAS4) {
+  if (method == HP_METHOD_RODAS4 || method == HP_METHOD_RODAS4P2) {
 #if HP_WITH_JAC
-    return hp_rodas4(c, x0, t0, t1, rtol, atol, first_step, max_step, max_steps, n_eval, t_eval, out, t_rec, nrec,
-                     nacc, nrej);
+    return hp_rodas(c, method == HP_METHOD_RODAS4 ? &RODAS4_TAB : &RODAS4P2_TAB, x0, t0, t1, rtol, atol, first_step,
+                    max_step, max_steps, n_eval, t_eval, out, t_rec, nrec, nacc, nrej);
 #else
     return HP_STATUS_NOT_COMPILED;
 #endif
