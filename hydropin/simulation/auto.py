@@ -17,7 +17,12 @@ spectral radius ``ρ = max |eig(A)|`` [rad/s] through the cost of each method:
 * a slow sine, no input, a step, a piecewise-constant or a sampled input: the L-stable adaptive
   Rosenbrock ROS23 at ``rtol = accuracy / (ratio · ROS23_SAFETY)``, ``ratio = err_q / rtol`` measured
   across designs and robots and growing with the predicted q range (``ROS23_ERROR_PER_RTOL``,
-  ``ROS23_ERROR_PER_RTOL_RAD``), rounded down to a ladder of four tolerances per octave.
+  ``ROS23_ERROR_PER_RTOL_RAD``), rounded down to a ladder of four tolerances per octave; a sine
+  takes the fourth-order RODAS4P2 at the same tolerance instead where its predicted cost is lower
+  (``RODAS_STEPS (ω_in T)^(2/3)`` steps at ``RODAS_STEPS_RTOL``, ∝ rtol^(-1/4), each costing
+  ``RODAS_STEP_COST`` RK4 steps; its err_q / rtol stays within ROS23's model). Inputs with jumps and
+  steady runs keep ROS23: a step restarts the integration at every jump, where a higher order does
+  not pay.
 
 The constants below are calibrated by measurement (their comments give the numbers).
 """
@@ -38,6 +43,9 @@ from hydropin.physics.plant.elements import element_scale
 from hydropin.simulation.auto_model import (  # noqa: F401  (the constants are this module's tables too)
     FD_STEP,
     RK4_SAFETY,
+    RODAS_STEP_COST,
+    RODAS_STEPS,
+    RODAS_STEPS_RTOL,
     ROS23_ERROR_PER_RTOL,
     ROS23_ERROR_PER_RTOL_RAD,
     ROS23_RTOL_PER_OCTAVE,
@@ -66,7 +74,7 @@ class AutoChoice:
     Attributes
     ----------
     method : str
-        ``"RK4"`` (fixed step) or ``"ROS23"`` (adaptive, L-stable).
+        ``"RK4"`` (fixed step), ``"ROS23"`` or ``"RODAS4P2"`` (adaptive, L-stable Rosenbrock).
     dt : float or None
         RK4 step [s] (None for ROS23).
     rtol : float or None
@@ -531,29 +539,34 @@ def _choose_linear(robots, inp, u0, omega, c, omega_in, jumps, what, duration, a
                                       f"{r.spectral_radius:.2g} rad/s)") for r in ros]
         return [replace(r, reason=f"{what}, steady: ROS23 (L-stable, max |λ| = {r.spectral_radius:.2g} rad/s) "
                                   "takes steps set by the accuracy, not by the stiffness") for r in ros]
-    # Cost rule: RK4 when its steps cost less than ROS23's predicted ones (each ROS23 step costs
-    # ROS23_STEP_COST RK4 steps: a Jacobian and an LU); ROS23's step count follows the input.
+    # Cost rule: the cheapest of RK4, ROS23 and RODAS4P2 by predicted steps times the cost of a step
+    # (in RK4 steps: a Jacobian and an LU besides the stages); the Rosenbrock step counts follow the input.
     n_ros = ROS23_STEPS * (omega_in * duration) ** (2.0 / 3.0) * (rtol / ROS23_STEPS_RTOL) ** (-1.0 / 3.0)
+    n_rodas = RODAS_STEPS * (omega_in * duration) ** (2.0 / 3.0) * (rtol / RODAS_STEPS_RTOL) ** (-1.0 / 4.0)
+    rodas = RODAS_STEP_COST * n_rodas < ROS23_STEP_COST * n_ros
+    ros = [replace(r, method="RODAS4P2") if rodas[d] else r for d, r in enumerate(ros)]
+    n_ros = np.where(rodas, n_rodas, n_ros)                # the chosen Rosenbrock method's steps and cost
+    step_cost = np.where(rodas, RODAS_STEP_COST, ROS23_STEP_COST)
     ladder = ladder_for(duration)
     first = first_stable(ladder, lam)
     n_rk4 = np.where(first < ladder.size, duration / ladder[np.minimum(first, ladder.size - 1)], math.inf)
-    try_rk4 = np.flatnonzero(ROS23_STEP_COST * n_ros >= n_rk4)
+    try_rk4 = np.flatnonzero(step_cost * n_ros >= n_rk4)
     rk4 = dict(zip(try_rk4, _rk4_choices(robot, lam[try_rk4], V[try_rk4], Vinv[try_rk4], f0[try_rk4],
                                          B[try_rk4], omega, c, ladder, first[try_rk4], duration, accuracy,
                                          rho[try_rk4], omega_in, what))) if try_rk4.size else {}
     out = []
     for d in range(D):
         why = (f"{what} slow against the hydraulic modes (ω_in = {omega_in:.2g} rad/s, max |λ| = {rho[d]:.2g} "
-               f"rad/s): ROS23 (~{n_ros[d]:.0f} steps) is cheaper than RK4 at its stability limit "
+               f"rad/s): {ros[d].method} (~{n_ros[d]:.0f} steps) is cheaper than RK4 at its stability limit "
                f"({n_rk4[d]:.0f} steps)")
         if d in rk4:
             choice = rk4[d]
-            if choice is not None and duration / choice.dt <= ROS23_STEP_COST * n_ros[d]:
+            if choice is not None and duration / choice.dt <= step_cost[d] * n_ros[d]:
                 out.append(choice)
                 continue
             why = (f"{what} near the hydraulic modes (max |λ| = {rho[d]:.2g} rad/s), but RK4 would need "
                    f"{'more than ' if choice is None else ''}"
-                   f"{duration / (choice.dt if choice else ladder[-1]):.0f} steps for the accuracy: ROS23 "
+                   f"{duration / (choice.dt if choice else ladder[-1]):.0f} steps for the accuracy: {ros[d].method} "
                    f"(~{n_ros[d]:.0f} steps)")
         out.append(replace(ros[d], reason=why))
     return out
@@ -641,27 +654,29 @@ def _rk4_choices(robot, lam, V, Vinv, f0, B, omega, c, ladder, first, duration, 
 def auto_groups(choices: list, opts, target: float, eng) -> tuple[list, dict]:
     """The runs of a ``method="auto"`` batch from every design's choice
     (:func:`hydropin.simulation.auto.choose_methods`):
-    one per distinct choice, so every design runs as it would alone. RK4 steps and ROS23 tolerances come
-    from short ladders, so a few runs cover a batch (on the reference engine ROS23 runs as Radau).
+    one per distinct choice, so every design runs as it would alone. RK4 steps and Rosenbrock tolerances
+    come from short ladders, so a few runs cover a batch (on the reference engine they run as Radau).
 
     Returns
     -------
     groups : list of (method, rtol, dt, positions)
-        The RK4 runs from the largest step down, then the ROS23 runs from the largest tolerance down;
+        The RK4 runs from the largest step down, then the Rosenbrock runs (ROS23, then RODAS4P2) from the
+        largest tolerance down;
         ``positions`` index ``choices``.
     stats : dict
         The batch's ``auto_*`` entries; ``auto_groups`` lists the runs with their designs' positions.
     """
     by_choice: dict = {}
     for k, c in enumerate(choices):
-        by_choice.setdefault((c.method == "RK4", c.dt or 0.0, c.rtol or 0.0), []).append(k)
-    groups = [("RK4", opts.rtol, dt, ks) if rk4 else ("ROS23" if "ROS23" in eng.methods else "Radau", rtol, None, ks)
-              for (rk4, dt, rtol), ks in sorted(by_choice.items(), reverse=True)]
+        by_choice.setdefault((c.method == "RK4", c.method, c.dt or 0.0, c.rtol or 0.0), []).append(k)
+    groups = [("RK4", opts.rtol, dt, ks) if rk4 else (m if m in eng.methods else "Radau", rtol, None, ks)
+              for (rk4, m, dt, rtol), ks in sorted(by_choice.items(), reverse=True)]
     n_rk4 = sum(len(ks) for m, _, _, ks in groups if m == "RK4")
+    n_rodas = sum(c.method == "RODAS4P2" for c in choices)
     runs = "; ".join(f"{len(ks)} {m} at " + (f"dt = {d:.3g} s" if d else f"rtol = {r:.3g}") for m, r, d, ks in groups)
     stats = {"requested_method": "auto", "auto_accuracy": target,
              "auto_error_estimate": max(c.error_estimate for c in choices),
-             "auto_methods": {"RK4": n_rk4, "ROS23": len(choices) - n_rk4},
+             "auto_methods": {"RK4": n_rk4, "ROS23": len(choices) - n_rk4 - n_rodas, "RODAS4P2": n_rodas},
              "auto_reason": f"{n_rk4} of {len(choices)} designs chose RK4; each design runs at its own choice: {runs}",
              "auto_groups": [{"method": m, "rtol": None if d else r, "dt": d, "designs": ks}
                              for m, r, d, ks in groups]}

@@ -12,7 +12,8 @@ import numpy as np
 from hydropin.cache import Cache
 
 __all__ = ["STABILITY_MARGIN", "RK4_SAFETY", "ROS23_ERROR_PER_RTOL", "ROS23_ERROR_PER_RTOL_RAD", "ROS23_SAFETY",
-           "ROS23_STEPS", "ROS23_STEPS_RTOL", "ROS23_RTOL_PER_OCTAVE", "ROS23_STEP_COST", "LADDER_MANTISSAS",
+           "ROS23_STEPS", "ROS23_STEPS_RTOL", "ROS23_RTOL_PER_OCTAVE", "ROS23_STEP_COST", "RODAS_STEPS",
+           "RODAS_STEPS_RTOL", "RODAS_STEP_COST", "LADDER_MANTISSAS",
            "TRANSIENT_SAMPLES", "FD_STEP", "rk4_linear_error", "rk4_error", "rk4_stable", "eig_many", "ladder_for",
            "first_stable", "rtol_ladder"]
 
@@ -46,6 +47,15 @@ ROS23_RTOL_PER_OCTAVE = 4
 #: Cost of a ROS23 step in RK4 steps (a Jacobian and an LU besides the stages; measured on paper_2dof,
 #: docs/speed.md §2).
 ROS23_STEP_COST = 3.0
+#: RODAS4P2 steps over a run of ``ω_in T`` input radians at rtol RODAS_STEPS_RTOL: RODAS_STEPS (ω_in T)^(2/3),
+#: scaling as rtol^(-1/4) (fourth order). Measured on paper_2dof, rtol 1e-5, 1 s: 22, 46, 91, 203, 802 steps
+#: at 1, 3, 10, 30, 100 Hz (5.8–10.9 × (ω T)^(2/3); 6.5 up to 30 Hz, where it competes with RK4).
+RODAS_STEPS = 7.0
+RODAS_STEPS_RTOL = 1e-5
+#: Cost of a RODAS4P2 step in RK4 steps: six stages (six RHS and six triangular solves) besides the Jacobian
+#: and the LU: about twice a ROS23 step (22.7–25.9 µs against 10.5–15.3 µs per step on paper_2dof at 100 Hz,
+#: one run on a loaded machine, docs/speed.md).
+RODAS_STEP_COST = 6.0
 #: Step-count mantissas of the RK4 ladder: n = mantissa × 10^k steps over the run.
 LADDER_MANTISSAS = (1.0, 1.25, 1.6, 2.0, 2.5, 3.2, 4.0, 5.0, 6.4, 8.0)
 #: Time samples (log-spaced step indices) at which the transient error is evaluated.

@@ -267,7 +267,7 @@ def test_a_stiff_but_affordable_explicit_run_is_warned_about(paper):
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         tr = hp.simulate(robot, x0, duration=2.0, inputs=sine, method="auto", max_wall_time=WALL)
-    assert tr.stats["method"] == "ROS23"
+    assert tr.stats["method"] == "RODAS4P2"     # a sine: the fourth-order L-stable Rosenbrock
     assert not [w for w in caught if "stiffer than an explicit method" in str(w.message)]
 
 
@@ -276,4 +276,4 @@ def test_auto_runs_what_the_default_refuses(paper, fields):
     robot = _with(paper, **fields)
     tr = _quiet(hp.simulate, robot, robot.rest_state(), duration=0.2, inputs=hp.inputs.sine(1e-3, 10.0),
                 method="auto", max_wall_time=WALL)
-    assert tr.stats["method"] == "ROS23" and np.all(np.isfinite(tr.q))
+    assert tr.stats["method"] == "RODAS4P2" and np.all(np.isfinite(tr.q))

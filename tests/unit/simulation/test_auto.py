@@ -136,14 +136,14 @@ def test_paper_2dof_fast_sine_gets_rk4_and_meets_the_accuracy(paper, accuracy):
 
 
 @pytest.mark.parametrize("accuracy", [1e-6, 1e-5])
-def test_paper_2dof_slow_sine_gets_ros23_and_meets_the_accuracy(paper, accuracy):
+def test_paper_2dof_slow_sine_gets_rodas4p2_and_meets_the_accuracy(paper, accuracy):
     x0s, rep, x0, P = _setup(paper)
     inp = hp.inputs.sine(1e-3, 1.0).check(paper.m)
     choice = choose_method(paper, rep, x0, P, inp, 1.0, accuracy=accuracy)
-    assert choice.method == "ROS23" and choice.dt is None
+    assert choice.method == "RODAS4P2" and choice.dt is None    # fourth order: cheaper than ROS23 on a sine
     assert accuracy <= choice.rtol <= 20 * accuracy
     err = _err_q(paper, x0s, inp, choice)
-    print(f"1 Hz accuracy {accuracy:.0e}: ROS23 rtol {choice.rtol:.3g} err_q {err:.2e} "
+    print(f"1 Hz accuracy {accuracy:.0e}: RODAS4P2 rtol {choice.rtol:.3g} err_q {err:.2e} "
           f"(estimate {choice.error_estimate:.2e})")
     assert err <= accuracy
 
@@ -171,7 +171,7 @@ def test_arm_1dof_defective_linearisation_meets_the_accuracy(freq):
     x0s, rep, x0, P = _setup(robot)
     inp = hp.inputs.sine(1e-3, freq).check(robot.m)
     choice = choose_method(robot, rep, x0, P, inp, 1.0, accuracy=1e-6)
-    assert choice.method == ("RK4" if freq > 100 else "ROS23")
+    assert choice.method == ("RK4" if freq > 100 else "RODAS4P2")
     assert _err_q(robot, x0s, inp, choice) <= 1e-6
 
 
@@ -212,7 +212,7 @@ def test_accuracy_holds_across_designs(paper, rng):
     failures = []
     for i, robot in enumerate(designs):
         x0s, rep, x0, P = _setup(robot)
-        for freq, method in ((300.0, "RK4"), (1.0, "ROS23")):
+        for freq, method in ((300.0, "RK4"), (1.0, "RODAS4P2")):
             inp = hp.inputs.sine(1e-3, freq).check(robot.m)
             choice = choose_method(robot, rep, x0, P, inp, 1.0, accuracy=1e-6)
             err = _err_q(robot, x0s, inp, choice)
@@ -227,20 +227,20 @@ def test_accuracy_holds_across_designs(paper, rng):
 def test_a_batch_chooses_what_each_design_chooses_alone(paper, rng, representation):
     """choose_methods (one C call, stacked eigendecompositions, the error model for all designs at
     once) gives every design exactly the AutoChoice its own choose_method call gives: the same method,
-    step, tolerance, estimate and reason, bit for bit; at 5 Hz some designs choose RK4, others ROS23."""
+    step, tolerance, estimate and reason, bit for bit; at 7 Hz some designs choose RK4, others RODAS4P2."""
     designs = _random_designs(paper, rng, 12) + [paper]
     reps = [make_representation(r, representation) for r in designs]
     X0 = np.stack([initial_vector(r, r.rest_state(), rep) for r, rep in zip(designs, reps)])
     P = np.stack([pack_params(r) for r in designs])
-    for inp in (hp.inputs.sine(1e-3, 300.0), hp.inputs.sine(1e-3, 5.0), hp.inputs.sine(1e-3, 1.0),
+    for inp in (hp.inputs.sine(1e-3, 300.0), hp.inputs.sine(1e-3, 7.0), hp.inputs.sine(1e-3, 1.0),
                 hp.inputs.step(2e-4, 0.1), None):
         auto._plans.clear()                         # no memo shared between the two ways
         batched = choose_methods(designs, reps, X0, P, inp, 1.0, accuracy=1e-6)
         auto._plans.clear()
         alone = [choose_method(r, rep, x, p, inp, 1.0, accuracy=1e-6) for r, rep, x, p in zip(designs, reps, X0, P)]
         assert batched == alone
-        if isinstance(inp, hp.inputs.Sine) and inp.params["frequency"] == 5.0:
-            assert {c.method for c in batched} == {"RK4", "ROS23"}
+        if isinstance(inp, hp.inputs.Sine) and inp.params["frequency"] == 7.0:
+            assert {c.method for c in batched} == {"RK4", "RODAS4P2"}
 
 
 def test_stacked_eigendecompositions_split_a_defective_matrix_alone():
@@ -284,7 +284,7 @@ def test_reference_rhs_fallback_matches_the_compiled_rhs(paper):
 @pytest.mark.parametrize("engine", ["compiled", "reference"])
 def test_simulate_auto_meets_the_accuracy_and_reports_its_choice(paper, engine):
     x0 = paper.rest_state()
-    for freq, chosen in ((300.0, "RK4"), (1.0, "ROS23" if engine == "compiled" else "Radau")):
+    for freq, chosen in ((300.0, "RK4"), (1.0, "RODAS4P2" if engine == "compiled" else "Radau")):
         inp = hp.inputs.sine(1e-3, freq)
         duration = 1.0 if engine == "compiled" else 0.2     # the reference engine is slow
         te = np.linspace(0.0, duration, 51)
@@ -320,11 +320,11 @@ def test_batch_auto_holds_the_accuracy_for_every_design(paper, rng):
 
 
 
-@pytest.mark.parametrize("freq", [300.0, 3.0, 1.0])
+@pytest.mark.parametrize("freq", [300.0, 7.0, 1.0])
 def test_batch_auto_runs_every_design_as_alone(paper, rng, freq):
     """Every design of a method="auto" batch runs at its own choice: its row is its single auto run, bit for
-    bit (at 3 Hz RK4 and ROS23 designs share the batch), one run per distinct choice. The runs partition
-    the designs, the ROS23 tolerances lie on their ladder, and a thread pool gives the same rows."""
+    bit (at 7 Hz RK4 and RODAS4P2 designs share the batch), one run per distinct choice. The runs partition
+    the designs, the Rosenbrock tolerances lie on their ladder, and a thread pool gives the same rows."""
     designs = _random_designs(paper, rng, 8) + [paper]
     te = np.linspace(0.0, 0.5, 51)
     inp = hp.inputs.sine(1e-3, freq)
@@ -333,7 +333,7 @@ def test_batch_auto_runs_every_design_as_alone(paper, rng, freq):
     singles = [hp.simulate(r, r.rest_state(), 0.5, inp, engine="compiled", method="auto", t_eval=te)
                for r in designs]
     methods = {s.stats["method"] for s in singles}
-    assert methods == ({"RK4", "ROS23"} if freq == 3.0 else {"RK4"} if freq == 300.0 else {"ROS23"})
+    assert methods == ({"RK4", "RODAS4P2"} if freq == 7.0 else {"RK4"} if freq == 300.0 else {"RODAS4P2"})
     for b, single in enumerate(singles):
         np.testing.assert_array_equal(res.states[b], single.states)
         assert res.steps[b] == single.stats["steps"] and res.rhs_count[b] == single.stats["rhs_count"]
