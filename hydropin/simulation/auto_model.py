@@ -49,12 +49,12 @@ ROS23_RTOL_PER_OCTAVE = 4
 ROS23_STEP_COST = 3.0
 #: RODAS4P2 steps over a run of ``ω_in T`` input radians at rtol RODAS_STEPS_RTOL: RODAS_STEPS (ω_in T)^(2/3),
 #: scaling as rtol^(-1/4) (fourth order). Measured on paper_2dof, rtol 1e-5, 1 s: 22, 46, 91, 203, 802 steps
-#: at 1, 3, 10, 30, 100 Hz (5.8–10.9 × (ω T)^(2/3); 6.5 up to 30 Hz, where it competes with RK4).
+#: at 1, 3, 10, 30, 100 Hz (5.8–10.9 × (ω T)^(2/3); 6.5 up to 30 Hz, where it competes with RK4;
+#: ``python benchmarks/bench_rodas.py --calibrate``). Its err_q / rtol stays within ROS23's model.
 RODAS_STEPS = 7.0
 RODAS_STEPS_RTOL = 1e-5
 #: Cost of a RODAS4P2 step in RK4 steps: six stages (six RHS and six triangular solves) besides the Jacobian
-#: and the LU: about twice a ROS23 step (22.7–25.9 µs against 10.5–15.3 µs per step on paper_2dof at 100 Hz,
-#: one run on a loaded machine, docs/speed.md).
+#: and the LU: about twice a ROS23 step (measured 2.1x, 100 Hz, 3000–4300 steps, one run on a loaded machine).
 RODAS_STEP_COST = 6.0
 #: Step-count mantissas of the RK4 ladder: n = mantissa × 10^k steps over the run.
 LADDER_MANTISSAS = (1.0, 1.25, 1.6, 2.0, 2.5, 3.2, 4.0, 5.0, 6.4, 8.0)
