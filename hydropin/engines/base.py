@@ -26,6 +26,7 @@ from typing import Any, Callable
 import numpy as np
 
 from hydropin.engines.abi import STATS_COLUMNS, STATUS_TEXT, Status
+from hydropin.engines.integrators import ROSENBROCK_METHODS
 
 __all__ = ["Engine", "RawRun", "RunOptions", "Stats", "Status", "STATUS_TEXT", "failure_message", "state_component",
            "DEFAULT_DT",
@@ -297,7 +298,8 @@ def failure_message(robot, method: str, engine: str, st: Stats, who: str = "",
                 f"piston at its stroke end{_component_clause(robot, st, representation, False)}); reduce `dt`/`rtol`, "
                 "the input amplitude, or the duration.")
     if code == Status.MAX_STEPS:
-        stiff = "" if method == "ROS23" else ", or use method='ROS23' (engine='compiled') if the run is stiff"
+        stiff = ("" if method in ROSENBROCK_METHODS
+                 else ", or use method='ROS23' (engine='compiled') if the run is stiff")
         return (f"{method} on {on} stopped at t = {t_stop:.6g} s for {where}: the maximum number of steps "
                 f"(max_steps) was reached after {st.steps} steps; raise `max_steps` or loosen `rtol`/`atol`{stiff}.")
     if code == Status.STEP_UNDERFLOW:
