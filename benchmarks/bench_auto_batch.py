@@ -64,7 +64,7 @@ def main() -> None:
                                                for r, rep, x, p in zip(robots, reps, X0, P)], args.trials)
         t_batch, batched = _timed(lambda inp=inp: auto.choose_methods(robots, reps, X0, P, inp, 1.0, 1e-6),
                                   args.trials)
-        methods = {m: sum(c.method == m for c in batched) for m in ("RK4", "ROS23")}
+        methods = {m: sum(c.method == m for c in batched) for m in ("RK4", "ROS23", "RODAS4P2")}
         n = len(robots)
         lines.append(f"| {label} | {n} | {1e3 * t_one / n:.3f} | {1e3 * t_batch / n:.3f} | {t_one / t_batch:.1f} | "
                      f"{methods} | {batched == alone} |")
