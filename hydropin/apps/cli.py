@@ -142,6 +142,7 @@ def _cmd_simulate(args) -> int:
     import hydropin as hp
     from hydropin.engines import resolve_engine
     from hydropin.engines.compiled.engine import COMPILED_METHODS
+    from hydropin.engines.integrators import ROSENBROCK_METHODS
     from hydropin.io.paths import check_output_file
     from hydropin.simulation.preparation import check_output_budget
 
@@ -155,8 +156,8 @@ def _cmd_simulate(args) -> int:
         if args.method not in COMPILED_METHODS:
             raise UsageError(f"--method {args.method} is not available with --engine compiled; choose one of "
                              f"{', '.join(COMPILED_METHODS)}, or use --engine reference (or auto).")
-    elif args.method == "ROS23" and resolve_engine(args.engine) == "reference":
-        raise UsageError("--method ROS23 (Rosenbrock with the exact Jacobian) needs the compiled engine "
+    elif args.method in ROSENBROCK_METHODS and resolve_engine(args.engine) == "reference":
+        raise UsageError(f"--method {args.method} (Rosenbrock with the exact Jacobian) needs the compiled engine "
                          "(--engine compiled, or auto with casadi installed).")
     for option, target, suffixes in (("--out", args.out, None), ("--plot", args.plot, PLOT_SUFFIXES)):
         if target:
@@ -328,7 +329,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
 
 def _simulate_arguments(p: argparse.ArgumentParser) -> None:
     """The options of ``hydropin simulate``."""
-    from hydropin.engines.integrators import FIXED_STEP_METHODS, SCIPY_METHODS
+    from hydropin.engines.integrators import FIXED_STEP_METHODS, ROSENBROCK_METHODS, SCIPY_METHODS
     from hydropin.physics.representations import REPRESENTATIONS
 
     p.add_argument("robot", help="bundled robot name, URDF, sidecar .hydro.toml, or example-robot-data name")
@@ -336,9 +337,10 @@ def _simulate_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--representation", default="pressure", choices=sorted(REPRESENTATIONS), help="state form")
     p.add_argument("--input", metavar="SPEC", help="valve input; see above (default: zero, valves closed)")
     p.add_argument("--duration", type=positive_float, default=1.0, help="simulated time [s]")
-    p.add_argument("--method", default="auto", choices=("auto",) + SCIPY_METHODS + FIXED_STEP_METHODS + ("ROS23",),
-                   help="integrator; auto picks RK4 or ROS23 and its step or tolerance for --accuracy "
-                        "(ROS23: compiled engine only)")
+    p.add_argument("--method", default="auto",
+                   choices=("auto",) + SCIPY_METHODS + FIXED_STEP_METHODS + ROSENBROCK_METHODS,
+                   help="integrator; auto picks RK4, ROS23 or RODAS4P2 and its step or tolerance for --accuracy "
+                        "(the Rosenbrock methods ROS23, RODAS4, RODAS4P2: compiled engine only)")
     p.add_argument("--accuracy", type=positive_float,
                    help="with --method auto: target max joint error [rad]; 1e-6 if not given")
     p.add_argument("--rtol", type=positive_float, default=1e-8,
