@@ -554,6 +554,20 @@ static long hp_jac_repair(hp_ctx_t* c, double t, const double* y, const double* 
   return bad;
 }
 
+/* What every Rosenbrock step starts with (ROS23 and the RODAS family): the exact Jacobian J = df/dx,
+   repaired where non-finite, and the time derivative T = f_t = (df/du) u'(t) of the held input.
+   Returns the column that stays non-finite (named if the step collapses), or -1. */
+static long hp_rosenbrock_head(hp_ctx_t* c, double t, const double* y, const double* atol, double rtol,
+                               double* J, double* Fu, double* du, double* T) {
+  long culprit;
+  int i, j;
+  hp_jac_eval(c, t, y, J, Fu);
+  culprit = hp_jac_repair(c, t, y, atol, rtol, J);
+  hp_input_rate(c, t, du);
+  for (i = 0; i < NX; ++i) { double a = 0.0; for (j = 0; j < NU; ++j) a += Fu[i + j * NX] * du[j]; T[i] = a; }
+  return culprit;
+}
+
 /* In-place LU with partial pivoting of a row-major NX x NX matrix; 0 if singular. */
 static int hp_lu(double* A, int* piv) {
   int i, j, k;
@@ -609,10 +623,7 @@ static int hp_ros23(hp_ctx_t* c, const double* x0, double t0, double t1, double 
     int accepted = 0, rejected = 0;
     long culprit = -1;
     if ((status = hp_step_head(c, steps, max_steps, t, max_step, &h_abs, &min_step)) != 0) break;
-    hp_jac_eval(c, t, y, J, Fu);
-    culprit = hp_jac_repair(c, t, y, atol, rtol, J);   /* a column still non-finite: named if the step collapses */
-    hp_input_rate(c, t, du);
-    for (i = 0; i < NX; ++i) { double a = 0.0; for (j = 0; j < NU; ++j) a += Fu[i + j * NX] * du[j]; T[i] = a; }
+    culprit = hp_rosenbrock_head(c, t, y, atol, rtol, J, Fu, du, T);
     while (!accepted) {
       double err;
       if (h_abs < min_step) { status = HP_STATUS_STEP_UNDERFLOW; c->fail_comp = culprit; break; }
@@ -751,10 +762,7 @@ static int hp_rodas(hp_ctx_t* c, const hp_rodas_tableau_t* tb, const double* x0,
     int accepted = 0, rejected = 0;
     long culprit = -1;
     if ((status = hp_step_head(c, steps, max_steps, t, max_step, &h_abs, &min_step)) != 0) break;
-    hp_jac_eval(c, t, y, J, Fu);
-    culprit = hp_jac_repair(c, t, y, atol, rtol, J);   /* a column still non-finite: named if the step collapses */
-    hp_input_rate(c, t, du);
-    for (i = 0; i < NX; ++i) { double a = 0.0; for (j = 0; j < NU; ++j) a += Fu[i + j * NX] * du[j]; T[i] = a; }
+    culprit = hp_rosenbrock_head(c, t, y, atol, rtol, J, Fu, du, T);
     while (!accepted) {
       double err, hg;
       int ok = 1;
