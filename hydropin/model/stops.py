@@ -62,8 +62,9 @@ def moving_masses(model, q: np.ndarray, cylinders: Sequence[Cylinder]) -> np.nda
         pb, jb = _point_jacobian(model, data, c.base_joint, np.asarray(c.base_point_joint))
         pr, jr = _point_jacobian(model, data, c.rod_joint, np.asarray(c.rod_point_joint))
         rows.append((pr - pb) / max(float(np.linalg.norm(pr - pb)), 1e-300) @ (jr - jb))
-    g = np.array(rows)                                                   # (m, nv)
-    mobility = np.einsum("ij,ji->i", g, np.linalg.solve(mass, g.T))       # diag(G M⁻¹ Gᵀ) [1/kg]
+    # one solve per cylinder: a cylinder's number must not depend on which others are derived with it
+    # (a blocked solve of several right-hand sides may round differently)
+    mobility = np.array([float(g @ np.linalg.solve(mass, g)) for g in rows])   # g M⁻¹ gᵀ [1/kg]
     total = float(pin.computeTotalMass(model))
     with np.errstate(divide="ignore"):
         return np.where(np.isfinite(mobility) & (mobility > 1e-12 / max(total, 1e-12)), 1.0 / mobility, total)

@@ -108,3 +108,16 @@ def test_moved_pins_keep_the_number_and_reload_exactly(tmp_path):
     back = hp.load_robot(moved.save_sidecar(tmp_path / "moved.hydro.toml"))
     np.testing.assert_array_equal(back.params.end_stop_damping, moved.params.end_stop_damping)
     assert back.design_fingerprint() == moved.design_fingerprint()
+
+
+@pytest.mark.parametrize("name", ["excavator_3dof", "hyq_floating"])
+def test_a_cylinders_number_does_not_depend_on_the_others_derived_with_it(name):
+    """A file that gives some dampings derives the others alone: the same bits as all derived together
+    (else a saved design reloads with another number and another fingerprint)."""
+    from hydropin.model.stops import derived_damping
+
+    robot = hp.load_robot(name)
+    together = derived_damping(robot.model, robot.q_nominal, robot.cylinders)
+    for i, c in enumerate(robot.cylinders):
+        alone = derived_damping(robot.model, robot.q_nominal, [c])
+        assert alone[0] == together[i]
