@@ -332,7 +332,8 @@ PIN_ROBOTS = ["excavator_3dof",
 @pytest.mark.parametrize("representation", ["pressure", "casimir"])
 @pytest.mark.parametrize("name", PIN_ROBOTS)
 def test_pin_robot_rhs_equals_independent_rhs(name, representation, rng):
-    robot = hp.load_robot(name)
+    # the plain liquid of the independent RHS (its states reach -0.1 p_s, below the default cavitation floor)
+    robot = hp.load_robot(name).with_fluid(vapour_pressure=None)
     kin, dyn, hyd, = pin_setup(robot)
     np.testing.assert_allclose(robot.params.mid_length, hyd.lmid, rtol=1e-13)
     n, m = robot.nv, robot.m
