@@ -128,7 +128,8 @@ def test_sidecar_content(tmp_path):
     path = robot.save_sidecar(tmp_path / "v.hydro.toml")
     doc = tomllib.loads(path.read_text(encoding="utf-8"))["hydraulics"]
     assert doc["urdf"] == str(robot.urdf_path.resolve())       # outside the sidecar's folder: absolute
-    assert doc["pump_flow"] == 2e-3 and "vapour_pressure" not in doc   # off = left out
+    assert doc["pump_flow"] == 2e-3 and "accumulator_volume" not in doc   # the default: left out
+    assert doc["vapour_pressure"] == "off"   # off where the default is on (the paper's arm has no cavitation floor)
     c0, c1 = doc["cylinder"]
     assert c0["coulomb_friction"] == 30.0 and c0["spool_time_constant"] == 5e-3 and "mid_length" not in c0
     assert c1["mid_length"] == robot.cylinders[1].mid_length and "internal_leakage" not in c1
