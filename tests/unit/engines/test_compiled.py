@@ -70,7 +70,8 @@ def panda(tmp_path_factory):
         pytest.skip("example-robot-data not installed")
     path = tmp_path_factory.mktemp("panda") / "panda.hydro.toml"
     path.write_text(PANDA_SIDECAR)
-    return hp.load_robot(path)
+    # the plain liquid, as robot_by_name's: the engines are compared in every representation, reduced included
+    return hp.load_robot(path).with_fluid(vapour_pressure=None)
 
 
 def _robot(name, panda=None):

@@ -47,7 +47,8 @@ CHILD = textwrap.dedent("""
     tr = hp.simulate(robot, robot.rest_state(), 0.01, hp.inputs.sine(1e-3, 300.0), engine="compiled",
                      method="RK4", dt=1e-4)
     print("KERNEL", tr.stats["kernel"])
-    print("SUM %.17g" % float(np.sum(tr.q) + np.sum(tr.p_cap) * 1e-9))
+    # the force needs the derived-quantity evaluator (the pressure form's pressures are state columns)
+    print("SUM %.17g" % float(np.sum(tr.q) + np.sum(tr.p_cap) * 1e-9 + np.sum(tr.force) * 1e-9))
 """)
 
 
