@@ -56,9 +56,23 @@ CASES = {
 }
 
 
+_BUILT: dict = {}
+
+
+def _case(name: str):
+    """(robot, run(engine), the all-at-once trajectory) of ``CASES[name]``, built once per session."""
+    if name not in _BUILT:
+        _BUILT[name] = _build(name)
+    return _BUILT[name]
+
+
 @pytest.fixture(scope="module", params=sorted(CASES))
 def case(request):
-    make, representation, inputs, *more = CASES[request.param]
+    return _case(request.param)
+
+
+def _build(name: str):
+    make, representation, inputs, *more = CASES[name]
     options = more[0] if more else {}
     robot = make()
 
@@ -94,11 +108,11 @@ def test_each_field_read_alone_equals_all_at_once(case, name):
     assert tr.materialised
 
 
-def test_pressures_of_the_pressure_form_need_no_evaluation(case):
-    robot, run, together = case
+@pytest.mark.parametrize("name", sorted(n for n in CASES if CASES[n][1] == "pressure"))
+def test_pressures_of_the_pressure_form_need_no_evaluation(name):
+    robot, run, together = _case(name)   # the Casimir form's pressures need the volumes: not this test's
     tr = run()
-    if tr.representation != "pressure":
-        pytest.skip("the Casimir form's pressures need the volumes")
+    assert tr.representation == "pressure"
     calls = []
     tr.derived._compute = lambda: calls.append("all") or together    # what would be computed
     p_cap, p_head = tr.p_cap, tr.p_head
@@ -115,10 +129,9 @@ def test_moment_arms_alone_equal_the_complete_ones(case):
     np.testing.assert_array_equal(G, together.moment_arms)
 
 
-def test_reference_engine_pressures_alone(case):
-    robot, run, _ = case
-    if robot.name != "paper_2dof":
-        pytest.skip("one robot is enough for the reference engine")
+@pytest.mark.parametrize("name", ["paper_2dof-pressure", "paper_2dof-casimir"])
+def test_reference_engine_pressures_alone(name):
+    robot, run, _ = _case(name)   # the reference engine is the slow one: the paper's arm in both forms
     tr, full = run("reference"), run("reference")
     full.derived.compute()
     for name in ("p_cap", "p_head", "force", "energy"):
