@@ -173,8 +173,10 @@ def check_stiffness(robot, rep, x0, o: SimOptions, method: str, duration, inputs
 
     c = robot.circuit
     # The ideal circuit's modes (oil columns, end stops) are what explicit methods are tuned on; the effects
-    # below add rates without bound (leakage β c/V, friction F_c/(v_f m), a spool 1/τ, a loop's gains).
-    if not (c.leakage or c.friction or c.n_spool or c.air or c.cavitation or c.pump or robot.elements):
+    # below add rates without bound (leakage β c/V, friction F_c/(v_f m), a spool 1/τ, a loop's gains). The
+    # cavitation floor (on by default) is not one: it only softens the oil, and only near p_v, never at a rest
+    # start, so it would cost every default run a linearisation that cannot find anything.
+    if not (c.leakage or c.friction or c.n_spool or c.air or c.pump or robot.elements):
         return
     if callable(external_force) or (inputs is not None and not isinstance(inputs, Input) and callable(inputs)):
         return

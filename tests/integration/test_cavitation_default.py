@@ -72,3 +72,21 @@ def test_both_engines_run_the_default_floor_alike(representation):
     gap = (min(plain.p_cap.min(), plain.p_head.min()) - DEFAULT_VAPOUR_PRESSURE) / robot.fluid.cavitation_width
     assert gap > 5   # this run stays far from it
     np.testing.assert_allclose(com.p_cap, plain.p_cap, rtol=1e-6, atol=robot.fluid.cavitation_width * np.exp(-gap) * 10)
+
+
+def test_the_default_floor_costs_an_explicit_run_no_stiffness_linearisation(monkeypatch):
+    """The door's stiffness estimate is for effects that add rates without bound; the floor only softens the
+    oil near p_v, so a default robot's RK45 run (the default method) is not linearised for it."""
+    import hydropin.simulation.auto as auto
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("linearised")
+    monkeypatch.setattr(auto, "linearise", refuse)
+    robot = hp.load_robot("excavator_3dof")
+    assert robot.circuit.cavitation
+    tr = hp.simulate(robot, robot.rest_state(), 0.01, hp.inputs.sine(1e-3, 5.0), engine="compiled", method="RK45")
+    assert np.all(np.isfinite(tr.q))
+    # an effect that does add rates (leakage) still is, and the door's own handler does not swallow the assertion
+    leaky = robot.replace_cylinder(0, internal_leakage=1e-11)
+    with pytest.raises(AssertionError, match="linearised"):
+        hp.simulate(leaky, leaky.rest_state(), 0.01, hp.inputs.sine(1e-3, 5.0), engine="compiled", method="RK45")
