@@ -25,7 +25,8 @@ from hydropin.errors import OutputError, TrajectoryFileError
 from hydropin.io.paths import check_target
 from hydropin.physics.schema import CYLINDER_CHOICES, CYLINDER_FIELDS, FLUID_FIELDS
 
-__all__ = ["ARRAYS", "CIRCUIT_ARRAYS", "OPTIONAL_ARRAYS", "POWER_TERMS", "FORMAT", "MAX_LOAD_BYTES", "META_DEFAULTS",
+__all__ = ["ARRAYS", "CIRCUIT_ARRAYS", "OPTIONAL_ARRAYS", "OPTIONAL_FLUID_FIELDS", "POWER_TERMS", "FORMAT",
+           "MAX_LOAD_BYTES", "META_DEFAULTS",
            "check_design_table", "jsonable", "read", "source_for_file", "source_from_meta", "write"]
 
 FORMAT = "hydropin-trajectory/1"
@@ -104,8 +105,8 @@ _META_TYPES = {"robot_name": str, "representation": str, "cylinder_names": list,
                "element_states": int}
 _CYLINDER_FIELDS = tuple(f.name for f in CYLINDER_FIELDS)
 _FLUID_FIELDS = frozenset(f.name for f in FLUID_FIELDS)
-#: Fluid fields whose saved value may be null: an effect switched off ("off" in files).
-_OPTIONAL_FLUID_FIELDS = frozenset(f.name for f in FLUID_FIELDS if f.optional)
+#: Fluid fields whose saved value may be null: an optional effect switched off ("off" in files).
+OPTIONAL_FLUID_FIELDS = frozenset(f.name for f in FLUID_FIELDS if f.optional)
 #: Cylinder fields whose saved values are numbers (or points: lists of numbers).
 _NUMERIC_CYLINDER_FIELDS = frozenset(f.name for f in CYLINDER_FIELDS if not isinstance(f.default, str))
 
@@ -387,7 +388,7 @@ def check_design_table(design: Any, n_joints: int, cylinder_names: list, *, nq: 
     if "fluid" in design:
         fluid = design["fluid"]
         if not isinstance(fluid, dict) or set(fluid) - _FLUID_FIELDS or not all(
-                _number(v) or (v is None and k in _OPTIONAL_FLUID_FIELDS) for k, v in fluid.items()):
+                _number(v) or (v is None and k in OPTIONAL_FLUID_FIELDS) for k, v in fluid.items()):
             raise TrajectoryFileError(f"design table `fluid` must map {sorted(_FLUID_FIELDS)} to numbers, "
                                       f"got {fluid!r:.200}.")
     rows = design.get("cylinders", [])

@@ -14,7 +14,7 @@ from collections.abc import Mapping
 import pinocchio as pin
 
 from hydropin.errors import HydropinError
-from hydropin.physics.schema import FLUID_FIELDS
+from hydropin.io.trajectory_file import OPTIONAL_FLUID_FIELDS
 from hydropin.results.trajectory import robot_for_trajectory
 
 from .adapter import RobotView, fingerprint_of
@@ -30,10 +30,6 @@ def _design_error(what: str, expected: str, got) -> VizError:
         f"the trajectory's design table is malformed: `{what}` must be {expected}, got {text}. "
         "The file is damaged or was edited; fix: re-run the simulation and save it again"
     )
-
-
-#: Fluid fields a design table may give as null: an optional effect switched off.
-_OPTIONAL_FLUID = frozenset(f.name for f in FLUID_FIELDS if f.optional)
 
 
 def _is_number(v) -> bool:
@@ -82,7 +78,7 @@ def check_design_table(robot, design) -> None:
     if not isinstance(fluid, Mapping):
         raise _design_error("fluid", "a table of fluid settings", fluid)
     for k, v in fluid.items():
-        if v is None and k in _OPTIONAL_FLUID:   # an effect switched off (the paper's arms: no cavitation floor)
+        if v is None and k in OPTIONAL_FLUID_FIELDS:   # an effect switched off (the paper's arms: no cavitation floor)
             continue
         _check_numbers(f"fluid.{k}", v, None)
     model = robot.model
