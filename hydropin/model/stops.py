@@ -21,6 +21,7 @@ import pinocchio as pin
 
 from hydropin.cache import memo
 from hydropin.model.parts import Cylinder
+from hydropin.physics.kinematics import PinocchioPoints
 
 __all__ = ["END_STOP_DAMPING_RATIO", "derived_damping", "moving_masses", "with_derived_damping", "left_out"]
 
@@ -28,20 +29,6 @@ __all__ = ["END_STOP_DAMPING_RATIO", "derived_damping", "moving_masses", "with_d
 END_STOP_DAMPING_RATIO = 1.0
 #: Largest derived damping [N·s/m]: the top of the field's plausible range.
 _MAX_DAMPING = 1e10
-
-
-def _point_jacobian(model, data, joint: int, point: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """World position (3,) [m] and translational Jacobian (3, nv) of a point fixed in joint ``joint``'s
-    frame (``point`` in that frame); the world (joint 0) does not move."""
-    if joint == 0:
-        return np.asarray(point, dtype=float), np.zeros((3, model.nv))
-    placement = data.oMi[joint]
-    arm = placement.rotation @ np.asarray(point, dtype=float)
-    # (6, nv) even for nv = 1, which Pinocchio's binding returns as a vector
-    jac = np.reshape(pin.getJointJacobian(model, data, joint, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED), (6, model.nv))
-    # v_point = v_origin + ω × r, with both taken in world-aligned axes at the joint origin
-    skew = np.array([[0.0, -arm[2], arm[1]], [arm[2], 0.0, -arm[0]], [-arm[1], arm[0], 0.0]])
-    return placement.translation + arm, jac[:3] - skew @ jac[3:]
 
 
 def moving_masses(model, q: np.ndarray, cylinders: Sequence[Cylinder]) -> np.ndarray:
@@ -54,13 +41,13 @@ def moving_masses(model, q: np.ndarray, cylinders: Sequence[Cylinder]) -> np.nda
     if not len(cylinders):
         return np.zeros(0)
     data = model.createData()
-    pin.computeJointJacobians(model, data, q)
+    points = PinocchioPoints(model, data, q)   # the joint Jacobians at q, as the cylinder kinematics read them
     mass = np.reshape(pin.crba(model, data, q), (model.nv, model.nv))
     mass = np.triu(mass) + np.triu(mass, 1).T
     rows = []
     for c in cylinders:
-        pb, jb = _point_jacobian(model, data, c.base_joint, np.asarray(c.base_point_joint))
-        pr, jr = _point_jacobian(model, data, c.rod_joint, np.asarray(c.rod_point_joint))
+        pb, jb = points.point(c.base_joint, np.asarray(c.base_point_joint, dtype=float))
+        pr, jr = points.point(c.rod_joint, np.asarray(c.rod_point_joint, dtype=float))
         rows.append((pr - pb) / max(float(np.linalg.norm(pr - pb)), 1e-300) @ (jr - jb))
     # one solve per cylinder: a cylinder's number must not depend on which others are derived with it
     # (a blocked solve of several right-hand sides may round differently)
