@@ -83,10 +83,9 @@ def constant_force(external_force) -> np.ndarray:
     """A constant external force as a checked (3,) array [N] (booleans refused, as every vector at the door)."""
     try:
         d = checked_vector(external_force, 3, "external_force", OptionError)
-    except OptionError as exc:
-        why = " (a boolean is not a force)" if "boolean" in str(exc) else ""
-        raise OptionError("`external_force` must be a finite (3,) world-frame force [N] or a callable d(t); "
-                          f"got {external_force!r:.200}{why}.") from None
+    except OptionError as exc:   # the door's reason (shape, finiteness, a boolean), with what else is accepted
+        raise OptionError("`external_force` must be a finite (3,) world-frame force [N] or a callable d(t): "
+                          f"{exc}") from None
     return d
 
 
