@@ -47,6 +47,14 @@ from hydropin.engines.compiled.kernel_cache import (  # noqa: F401 (re-exported)
     seal_file,
     signing_key,
 )
+from hydropin.engines.compiled.toolchain import (
+    COLD_FLAGS,
+    HOT_FLAGS,
+    Unit,
+    compile_units,
+    jacobian_units,
+    prototypes,
+)
 from hydropin.engines.watch import WATCH_STATS
 from hydropin.errors import SimulationError
 from hydropin.progress import announce
@@ -363,26 +371,39 @@ def kernel_key(*parts: str) -> str:
     the platform (a cache folder shared between machines never hands out a foreign binary)."""
     h = hashlib.sha256()
     for part in (*parts, DRIVER_VERSION, _GENERATOR_DIGEST, _casadi_version(), " ".join(COMPILE_FLAGS),
-                 _PLATFORM):
+                 " ".join(HOT_FLAGS), " ".join(COLD_FLAGS), _PLATFORM):
         h.update(part.encode())
         h.update(b"\0")
     return h.hexdigest()[:24]
 
 
-def _compile(so: Path, f, driver_files: dict[str, str], compiler: str | None) -> None:
-    """Generate ``f`` (a casadi Function or a list of them) as C next to the driver files
-    (name -> text, the main one ``hp_driver.c``), compile to a shared library and move it to ``so``."""
+def _generate(folder: Path, name: str, fns, extra: str = "") -> None:
+    """Write casadi Functions ``fns`` as ``folder/name`` (C, no header), then ``extra``."""
+    import casadi as ca
+
+    cg = ca.CodeGenerator(name, {"with_header": False})
+    for fn in fns:
+        cg.add(fn)
+    cg.generate(str(folder) + os.sep)
+    if extra:
+        with open(folder / name, "a", encoding="utf-8") as fh:
+            fh.write(extra)
+
+
+def _compiler(compiler: str | None) -> str:
     cc = compiler or find_compiler()
     if cc is None:
         raise SimulationError("no C compiler found (tried $CC, gcc, cc, clang); install gcc or set $CC.")
-    import casadi as ca
+    return cc
 
+
+def _compile(so: Path, f, driver_files: dict[str, str], compiler: str | None) -> None:
+    """Generate ``f`` (a casadi Function or a list of them) as C next to the driver files
+    (name -> text, the main one ``hp_driver.c``), compile to a shared library and move it to ``so``."""
+    cc = _compiler(compiler)
     with tempfile.TemporaryDirectory(dir=so.parent) as tmp:
         tmp = Path(tmp)
-        cg = ca.CodeGenerator("hp_rhs_gen.c", {"with_header": False})
-        for fn in (f if isinstance(f, (list, tuple)) else [f]):
-            cg.add(fn)
-        cg.generate(str(tmp) + os.sep)
+        _generate(tmp, "hp_rhs_gen.c", f if isinstance(f, (list, tuple)) else [f])
         for name, text in driver_files.items():
             (tmp / name).write_text(text)
         out = tmp / "lib.so"
@@ -441,31 +462,46 @@ def build_kernel(key: str, make_function, *, nx: int, nu: int, np_: int, nq: int
         announce(f"compiling the C kernel{' for ' + label if label else ''} (once per robot topology, then "
                  f"cached in {so.parent}) ...")
         f = make_function()
-        fns = [f]
-        if with_jacobian:
-            xs, us, ps = f.sx_in()
-            dx = f(xs, us, ps)
-            fns.append(ca.Function("hp_jac", [xs, us, ps],
-                                   [ca.densify(ca.jacobian(dx, xs)), ca.densify(ca.jacobian(dx, us))]))
-        with_stroke = make_stroke is not None
-        if with_stroke:
+        hot = [f]          # in the loop's translation unit: gcc may inline them into the steps
+        if make_stroke is not None:
             g = make_stroke()
             if g.name() != "hp_stroke":
                 g = ca.Function("hp_stroke", g.sx_in(), g.call(g.sx_in()))
-            fns.append(g)
-        m_stroke = fns[-1].size1_out(0) if with_stroke else 0
+            hot.append(g)
+        m_stroke = hot[-1].size1_out(0) if make_stroke is not None else 0
+        cold = []          # called once per output sample or sample instant: a unit of their own
         n_check = n_watch = 0
         if make_watch is not None:
             for fname, fn in zip(("hp_check", "hp_watch"), make_watch()):
-                fns.append(ca.Function(fname, fn.sx_in(), fn.call(fn.sx_in())))
-            n_check, n_watch = fns[-2].size1_out(0), fns[-1].size1_out(0)
+                cold.append(ca.Function(fname, fn.sx_in(), fn.call(fn.sx_in())))
+            n_check, n_watch = cold[0].size1_out(0), cold[1].size1_out(0)
         if make_update is not None:
             up = make_update()
-            fns.append(ca.Function("hp_update", up.sx_in(), up.call(up.sx_in())))
-        size = {k: max(getattr(fn, k)() for fn in fns) for k in ("sz_arg", "sz_res", "sz_iw", "sz_w")}
-        _compile(so, fns, render_driver(nx=nx, nu=nu, np_=np_, nq=nq, with_jacobian=with_jacobian,
-                                        m_stroke=m_stroke, n_check=n_check, n_watch=n_watch,
-                                        with_update=make_update is not None, **size), compiler)
+            cold.append(ca.Function("hp_update", up.sx_in(), up.call(up.sx_in())))
+        # the Jacobian brings work arrays of its own (toolchain.jacobian_glue): the loop's fit the others
+        loop_fns = hot + cold
+        size = {k: max(getattr(fn, k)() for fn in loop_fns) for k in ("sz_arg", "sz_res", "sz_iw", "sz_w")}
+        files = render_driver(nx=nx, nu=nu, np_=np_, nq=nq, with_jacobian=with_jacobian, m_stroke=m_stroke,
+                              n_check=n_check, n_watch=n_watch, with_update=make_update is not None, **size)
+        elsewhere = [fn.name() for fn in cold] + (["hp_jac"] if with_jacobian else [])
+        cc = _compiler(compiler)
+        with tempfile.TemporaryDirectory(dir=so.parent) as tmp:
+            tmp = Path(tmp)
+            out = tmp / "lib.so"
+            with compile_units(tmp, cc, out) as submit:
+                # the loop first (the longest single compile), then the rest while it runs
+                _generate(tmp, "hp_rhs_gen.c", hot, prototypes(elsewhere) if elsewhere else "")
+                for name, text in files.items():
+                    (tmp / name).write_text(text)
+                submit(Unit("hp_driver.c", HOT_FLAGS))
+                if cold:
+                    _generate(tmp, "hp_aux_gen.c", cold)
+                    submit(Unit("hp_aux_gen.c", HOT_FLAGS))
+                if with_jacobian:
+                    for unit in jacobian_units(ca, f, tmp):
+                        submit(unit)
+            seal_file(out)
+            os.replace(out, so)  # atomic: concurrent builders never see a half-written file
 
     kernel, built = load_kernel(so, build, lambda: CompiledKernel(so, nx, nu, np_))
     kernel.built = built

@@ -1,0 +1,261 @@
+"""Translation units of a kernel build, compiled in parallel; the Jacobian as a unit of its own.
+
+Step of the data flow: *engines / compiled*. :func:`hydropin.engines.compiled.codegen.build_kernel`
+writes the time loop with its right-hand side as one translation unit (gcc may inline the RHS into the
+stepping loops) and the parts called less often -- the watched quantities, a sampled controller's
+update, the exact Jacobian -- as translation units of their own. They compile at once, one gcc per
+usable core, and are linked into one library. The Jacobian is the largest generated function by far
+(several times the RHS, evaluated once per implicit step) and gcc's optimiser spends most of a
+build on it, so it is compiled with ``-Og``: straight-line arithmetic keeps nearly the code of
+``-O2`` at a fraction of the optimiser's work. No floating-point operation is reordered by either
+level (no ``-ffast-math``, no contraction on the baseline x86-64 target), so every number is the
+same bit for bit; ``tests/unit/engines/test_kernel_build.py`` checks it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from hydropin.errors import SimulationError
+
+__all__ = ["Unit", "compile_units", "jacobian_units", "prototypes", "build_slots", "HOT_FLAGS", "COLD_FLAGS"]
+
+#: Flags of the loop's translation unit and of the small generated functions.
+HOT_FLAGS = ("-O2", "-fPIC", "-fno-math-errno")
+#: Flags of the Jacobian's blocks: large straight-line code evaluated once per implicit step.
+COLD_FLAGS = ("-Og", "-fPIC", "-fno-math-errno")
+#: Statements per segment of the Jacobian (one translation unit each); 0: one segment. gcc at ``-Og``
+#: compiles the whole function in less CPU time than the sum of its parts (it falls back to cheaper
+#: algorithms on very large functions), so segments pay only where many cores compile them at once.
+SEGMENT_LINES = 0
+
+
+@dataclass(frozen=True)
+class Unit:
+    """One C file of a build: ``name`` (``*.c`` in the build folder) and its compiler flags."""
+
+    name: str
+    flags: tuple[str, ...]
+
+
+def build_slots() -> int:
+    """Compilers run at once: the cores this process may use (at least 1)."""
+    try:
+        n = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        n = os.cpu_count() or 1
+    return max(1, n)
+
+
+def _prototype(name: str) -> str:
+    return (f"int {name}(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);")
+
+
+def prototypes(names) -> str:
+    """C declarations of casadi-generated functions defined in other translation units."""
+    lines = ["/* Defined in other translation units of this build (hydropin.engines.compiled.toolchain). */"]
+    return "\n".join(lines + [_prototype(n) for n in names]) + "\n"
+
+
+def _split_body(text: str, fname: str):
+    """(prelude, statements) of the generated function ``fname`` in casadi's C ``text`` (``avoid_stack``:
+    one statement per line on ``arg``, ``res`` and ``w``), or None if the text is not of that form."""
+    lines = text.splitlines()
+    try:
+        start = next(i for i, line in enumerate(lines) if line.startswith(f"static int {fname}("))
+        stop = next(i for i in range(start + 1, len(lines)) if lines[i] == "  return 0;")
+    except StopIteration:
+        return None
+    body = lines[start + 1:stop]
+    if lines[stop + 1] != "}" or not all(line.startswith(("  w[", "  if (res[")) and line.endswith(";")
+                                          and "iw" not in line and "mem" not in line for line in body):
+        return None
+    head = start - 1 if lines[start - 1].startswith("/*") else start
+    return "\n".join(lines[:head]) + "\n", body
+
+
+_W = re.compile(r"w\[(\d+)\]")
+
+
+def _segments(chunks: list[list[str]]) -> list[list[str]]:
+    """Each chunk of work-array statements as a body whose own results are local scalars: an entry it
+    reads before writing it is read from ``w``, one a later chunk reads is stored back at its end.
+
+    Locals rather than ``w[i]`` keep gcc's alias analysis (quadratic in the stores through one pointer)
+    out of the segment, and reading the inputs where they are used keeps their live ranges short; the
+    operations and their order are unchanged."""
+    bodies, reads_first, writes = [], [], []
+    for chunk in chunks:
+        written: set[int] = set()
+        first: set[int] = set()
+
+        def local(m, written=written, first=first):
+            i = int(m.group(1))
+            if i in written:
+                return f"v{i}"
+            first.add(i)
+            return m.group(0)
+
+        body = []
+        for line in chunk:
+            if line.startswith("  w["):
+                target, expr = line.split("=", 1)
+                expr = _W.sub(local, expr)
+                i = int(_W.findall(target)[0])
+                written.add(i)
+                body.append(f"  v{i}={expr}")
+            else:
+                body.append(_W.sub(local, line))
+        bodies.append(body)
+        reads_first.append(first)
+        writes.append(written)
+    live_after: list[set[int]] = [set() for _ in chunks]
+    for k in range(len(chunks) - 2, -1, -1):
+        live_after[k] = reads_first[k + 1] | (live_after[k + 1] - writes[k + 1])
+    out = []
+    for k, body in enumerate(bodies):
+        used = sorted(writes[k])
+        seg = [f"  casadi_real {', '.join(f'v{i}' for i in used[j:j + 16])};" for j in range(0, len(used), 16)]
+        seg += body
+        seg += [f"  w[{i}]=v{i};" for i in sorted(writes[k] & live_after[k])]
+        out.append(seg)
+    return out
+
+
+def jacobian_units(ca, f, folder: Path, *, lines_per_unit: int | None = None) -> list[Unit]:
+    """Write the exact Jacobian ``hp_jac(x, u, p) -> (df/dx, df/du)`` of ``f(x, u, p) -> dx`` as C files
+    in ``folder``: its straight-line code cut into consecutive segments, one translation unit each, run
+    one after the other by ``hp_jac`` (work arrays of its own: the loop's are sized for the RHS).
+
+    The segments run exactly the statements of the single generated function in their order, with the
+    intermediate values in the work array between them, so the matrix is the same bit for bit.
+
+    Returns
+    -------
+    list of Unit
+        The files to compile (:data:`COLD_FLAGS` for the segments).
+    """
+    xs, us, ps = f.sx_in()
+    dx = f(xs, us, ps)
+    jac = ca.Function("hp_jac", [xs, us, ps], [ca.densify(ca.jacobian(dx, xs)), ca.densify(ca.jacobian(dx, us))])
+    cg = ca.CodeGenerator("hp_jac_gen.c", {"with_header": False, "avoid_stack": True})
+    cg.add(jac)
+    text = cg.dump()
+    split = _split_body(text, "casadi_f0")
+    if split is None:   # another casadi layout: the generated file as it is, one unit
+        (folder / "hp_jac_gen.c").write_text(text)
+        return [Unit("hp_jac_gen.c", HOT_FLAGS)]
+    prelude, body = split
+    n = lines_per_unit or SEGMENT_LINES or max(len(body), 1)
+    segments = _segments([body[i:i + n] for i in range(0, len(body), n)] or [[]])
+    units = []
+    for k, seg in enumerate(segments):
+        name = f"hp_jac_{k}.c"
+        head = f"void hp_jac_seg{k}(const casadi_real** arg, casadi_real** res, casadi_real* w) {{\n"
+        (folder / name).write_text(prelude.replace("hp_jac_gen_", f"hp_jac_{k}_") + head + "\n".join(seg) + "\n}\n")
+        units.append(Unit(name, COLD_FLAGS))
+    glue = ["/* Generated by hydropin.engines.compiled.toolchain: the Jacobian from its segments. */",
+            "#include <stdlib.h>", "#ifndef casadi_real", "#define casadi_real double", "#endif",
+            "#ifndef casadi_int", "#define casadi_int long long int", "#endif"]
+    glue += [f"void hp_jac_seg{k}(const casadi_real** arg, casadi_real** res, casadi_real* w);"
+             for k in range(len(segments))]
+    glue += ["int hp_jac(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {",
+             f"  casadi_real* work = (casadi_real*)malloc(sizeof(casadi_real) * {jac.sz_w() + 1});",
+             "  (void)iw; (void)w; (void)mem;",
+             "  if (!work) return 1;"]
+    glue += [f"  hp_jac_seg{k}(arg, res, work);" for k in range(len(segments))]
+    glue += ["  free(work);", "  return 0;", "}"]
+    (folder / "hp_jac_glue.c").write_text("\n".join(glue) + "\n")
+    return [*units, Unit("hp_jac_glue.c", HOT_FLAGS)]
+
+
+def _die_with_parent():   # pragma: no cover - runs in the child between fork and exec
+    if _PRCTL is not None:
+        _PRCTL(1, int(signal.SIGKILL))   # PR_SET_PDEATHSIG: a killed Python takes its compilers along
+
+
+try:
+    _PRCTL = ctypes.CDLL(None, use_errno=True).prctl if sys.platform.startswith("linux") else None
+except (OSError, AttributeError):
+    _PRCTL = None
+
+
+class _Pool:
+    """gcc processes of one build, at most :func:`build_slots` at once; every one still running is
+    killed (with its own children) when the build ends early."""
+
+    def __init__(self, folder: Path):
+        self.folder, self.slots = folder, build_slots()
+        self.queue: list[list[str]] = []
+        self.running: list[tuple[subprocess.Popen, list[str], Path]] = []
+        self.started = 0
+
+    def submit(self, cmd: list[str]) -> None:
+        self.queue.append(cmd)
+        self._fill()
+
+    def _fill(self) -> None:
+        while self.queue and len(self.running) < self.slots:
+            cmd = self.queue.pop(0)
+            self.started += 1
+            log = self.folder / f"cc{self.started}.log"
+            with open(log, "wb") as fh:
+                proc = subprocess.Popen(cmd, cwd=self.folder, stdout=fh, stderr=subprocess.STDOUT,
+                                        stdin=subprocess.DEVNULL, start_new_session=True,
+                                        preexec_fn=_die_with_parent if _PRCTL is not None else None)
+            self.running.append((proc, cmd, log))
+
+    def wait(self) -> None:
+        """Until every submitted command has finished; raise on the first that failed."""
+        while self.running or self.queue:
+            for item in list(self.running):
+                proc, cmd, log = item
+                if proc.poll() is None:
+                    continue
+                self.running.remove(item)
+                if proc.returncode != 0:
+                    text = log.read_text(errors="replace")
+                    raise SimulationError(f"compiling the kernel failed ({' '.join(cmd)}):\n{text[-4000:]}")
+            self._fill()
+            if self.running:
+                time.sleep(0.002)
+
+    def kill(self) -> None:
+        for proc, _, _ in self.running:
+            with contextlib.suppress(OSError):
+                os.killpg(proc.pid, signal.SIGKILL)
+            with contextlib.suppress(OSError):
+                proc.kill()
+            proc.wait()
+        self.running, self.queue = [], []
+
+
+@contextlib.contextmanager
+def compile_units(folder: Path, compiler: str, out: Path):
+    """A context giving ``submit(unit)``: each unit is compiled to an object file as soon as a slot is
+    free; on leaving, the objects are linked into the shared library ``out``. An exception inside (or
+    a failed compile) kills the compilers still running."""
+    pool = _Pool(folder)
+    objects: list[str] = []
+
+    def submit(unit: Unit) -> None:
+        obj = unit.name[:-2] + ".o"
+        objects.append(obj)
+        pool.submit([compiler, *unit.flags, "-c", unit.name, "-o", obj])
+
+    try:
+        yield submit
+        pool.wait()
+        pool.submit([compiler, "-shared", "-fPIC", *objects, "-o", str(out), "-lm"])
+        pool.wait()
+    finally:
+        pool.kill()

@@ -1,0 +1,107 @@
+"""The kernel build in translation units: the Jacobian unit (in one segment or many) gives the very bits of
+the single generated function compiled at -O2, a failed unit names its compiler output, and the pieces of a
+build link into one library."""
+
+from __future__ import annotations
+
+import ctypes
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import hydropin as hp
+from hydropin.engines.compiled import toolchain
+from hydropin.engines.compiled.codegen import find_compiler
+from hydropin.engines.compiled.rhs import build_rhs_function, pack_params
+from hydropin.errors import SimulationError
+from hydropin.simulation.simulate import initial_vector
+
+needs_cc = pytest.mark.skipif(find_compiler() is None, reason="no C compiler")
+
+
+def test_segments_keep_every_statement_in_order():
+    """Work-array statements become locals; an entry read before it is written is read from w, one a later
+    segment reads is stored back at the end."""
+    chunks = [["  w[0]=arg[0]? arg[0][0] : 0;", "  w[1]=(w[0]*w[0]);"],
+              ["  w[2]=(w[1]+w[0]);", "  w[1]=(w[2]?w[1]:0);"],
+              ["  if (res[0]!=0) res[0][0]=w[1];"]]
+    a, b, c = toolchain._segments(chunks)
+    assert a == ["  casadi_real v0, v1;", "  v0=arg[0]? arg[0][0] : 0;", "  v1=(v0*v0);", "  w[0]=v0;", "  w[1]=v1;"]
+    assert b == ["  casadi_real v1, v2;", "  v2=(w[1]+w[0]);", "  v1=(v2?w[1]:0);", "  w[1]=v1;"]
+    assert c == ["  if (res[0]!=0) res[0][0]=w[1];"]
+
+
+def _jacobian_library(folder: Path, f, lines_per_unit: int | None):
+    """A library of hp_jac only: the units of toolchain.jacobian_units (None: the single function, -O2)."""
+    import casadi as ca
+
+    folder.mkdir()
+    out = folder / "lib.so"
+    with toolchain.compile_units(folder, find_compiler(), out) as submit:
+        if lines_per_unit is None:
+            xs, us, ps = f.sx_in()
+            dx = f(xs, us, ps)
+            jac = ca.Function("hp_jac", [xs, us, ps], [ca.densify(ca.jacobian(dx, xs)),
+                                                       ca.densify(ca.jacobian(dx, us))])
+            cg = ca.CodeGenerator("hp_jac_gen.c", {"with_header": False})
+            cg.add(jac)
+            cg.generate(str(folder) + "/")
+            submit(toolchain.Unit("hp_jac_gen.c", toolchain.HOT_FLAGS))
+        else:
+            units = toolchain.jacobian_units(ca, f, folder, lines_per_unit=lines_per_unit)
+            assert len(units) > (2 if lines_per_unit < 1000 else 1)
+            for unit in units:
+                submit(unit)
+    lib = ctypes.CDLL(str(out))
+    lib.hp_jac.restype = ctypes.c_int
+    return lib
+
+
+def _evaluate(lib, x, u, p, nx, nu):
+    dp = ctypes.POINTER(ctypes.c_double)
+    J, Fu = np.full((nx, nx), np.nan), np.full((nu, nx), np.nan)   # column-major (nx, nx) and (nx, nu)
+    arg = (dp * 3)(*(a.ctypes.data_as(dp) for a in (x, u, p)))
+    res = (dp * 2)(J.ctypes.data_as(dp), Fu.ctypes.data_as(dp))
+    w = np.zeros(200000)
+    assert lib.hp_jac(arg, res, None, w.ctypes.data_as(dp), 0) == 0
+    return J.T.copy(), Fu.T.copy()
+
+
+@needs_cc
+@pytest.mark.parametrize("robot_name", ["paper_2dof", "excavator_3dof"])
+def test_jacobian_units_give_the_single_functions_bits(tmp_path, robot_name):
+    """The Jacobian in one unit at -Og, and cut into many segments, equals the single function at -O2 bit for
+    bit at random states (the exact derivative is not recomputed: its operations run in their order)."""
+    robot = hp.load_robot(robot_name)
+    f = build_rhs_function(robot, "pressure")
+    ref = _jacobian_library(tmp_path / "single", f, None)
+    one = _jacobian_library(tmp_path / "one", f, 10 ** 9)
+    many = _jacobian_library(tmp_path / "many", f, 150)
+    rng = np.random.default_rng(3)
+    x0 = np.asarray(initial_vector(robot, robot.rest_state(), "pressure"), dtype=float)
+    p = np.ascontiguousarray(pack_params(robot), dtype=float)
+    for _ in range(5):
+        x = np.ascontiguousarray(x0 * (1 + 0.05 * rng.standard_normal(x0.size)) + 1e-3 * rng.standard_normal(x0.size))
+        u = np.ascontiguousarray(1e-3 * rng.standard_normal(robot.nu))
+        want = _evaluate(ref, x, u, p, robot.nx, robot.nu)
+        assert np.all(np.isfinite(want[0]))
+        for lib in (one, many):
+            got = _evaluate(lib, x, u, p, robot.nx, robot.nu)
+            np.testing.assert_array_equal(got[0], want[0])
+            np.testing.assert_array_equal(got[1], want[1])
+
+
+@needs_cc
+def test_a_failed_unit_names_the_compiler_output(tmp_path):
+    (tmp_path / "good.c").write_text("int good(void) { return 1; }\n")
+    (tmp_path / "bad.c").write_text("int bad(void) { return not_declared; }\n")
+    with pytest.raises(SimulationError, match="not_declared"):
+        with toolchain.compile_units(tmp_path, find_compiler(), tmp_path / "lib.so") as submit:
+            submit(toolchain.Unit("good.c", toolchain.HOT_FLAGS))
+            submit(toolchain.Unit("bad.c", toolchain.HOT_FLAGS))
+    assert not (tmp_path / "lib.so").exists()
+
+
+def test_build_slots_is_a_positive_count():
+    assert toolchain.build_slots() >= 1
