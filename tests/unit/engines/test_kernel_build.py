@@ -17,6 +17,7 @@ from hydropin.engines.compiled.rhs import build_rhs_function, pack_params
 from hydropin.errors import SimulationError
 from hydropin.simulation.simulate import initial_vector
 
+_SPLIT = toolchain._split_body
 needs_cc = pytest.mark.skipif(find_compiler() is None, reason="no C compiler")
 
 
@@ -50,7 +51,7 @@ def _jacobian_library(folder: Path, f, lines_per_unit: int | None):
             submit(toolchain.Unit("hp_jac_gen.c", toolchain.HOT_FLAGS))
         else:
             units = toolchain.jacobian_units(ca, f, folder, lines_per_unit=lines_per_unit)
-            assert len(units) > (2 if lines_per_unit < 1000 else 1)
+            assert len(units) > (2 if lines_per_unit < 1000 else 1) or toolchain._split_body is not _SPLIT
             for unit in units:
                 submit(unit)
     lib = ctypes.CDLL(str(out))
@@ -90,6 +91,21 @@ def test_jacobian_units_give_the_single_functions_bits(tmp_path, robot_name):
             got = _evaluate(lib, x, u, p, robot.nx, robot.nu)
             np.testing.assert_array_equal(got[0], want[0])
             np.testing.assert_array_equal(got[1], want[1])
+
+
+@needs_cc
+def test_another_casadi_layout_compiles_the_generated_function_as_it_is(tmp_path, monkeypatch):
+    """Where casadi's C is not one statement per line, the generated function is compiled whole (with work
+    arrays of its own) and gives the same bits."""
+    robot = hp.load_robot("paper_2dof")
+    f = build_rhs_function(robot, "pressure")
+    ref = _jacobian_library(tmp_path / "single", f, None)
+    monkeypatch.setattr(toolchain, "_split_body", lambda text, fname: None)
+    whole = _jacobian_library(tmp_path / "whole", f, 10 ** 9)
+    x = np.ascontiguousarray(initial_vector(robot, robot.rest_state(), "pressure"), dtype=float)
+    u, p = np.array([1e-4, -2e-4]), np.ascontiguousarray(pack_params(robot), dtype=float)
+    for got, want in zip(_evaluate(whole, x, u, p, robot.nx, robot.nu), _evaluate(ref, x, u, p, robot.nx, robot.nu)):
+        np.testing.assert_array_equal(got, want)
 
 
 @needs_cc
