@@ -57,6 +57,7 @@ class Status(_Coded):
     INTERRUPTED = -7, "interrupted (Ctrl-C, SIGTERM or the wall-clock budget)"
     INVALID_DESIGN = -8, "the design is invalid (not run)"
     NO_MEMORY = -9, "out of memory (run fewer designs at a time, or fewer output samples)"
+    BAD_INPUT = -10, "a held command is not finite (nothing was run)"
 
 
 #: Status code -> message (plain integers as keys).
@@ -147,6 +148,13 @@ OPTION_FIELDS = (
     Field("x_end", "double*", "(B, NX) the state each design reached, written unless NULL"),
     Field("h_carry", "double*", "(B,) in: the first step [s] (<= 0: first_step), out: the step an adaptive method "
           "proposed last; unused if NULL"),
+    Field("skip", "const int*", "(B,) 1: design b is not run (its state, step and statistics row are left as "
+          "they are); unused if NULL"),
+    Field("stats", "long*", "hp_step: (B, HP_NSTATS) statistics rows"),
+    Field("t_stop", "double*", "hp_step: (B,) time reached [s]"),
+    Field("wall_budget", "double", "hp_step: wall-clock seconds for the whole call (inf: none)"),
+    Field("ctx", "void*", "hp_ctx_size() bytes of work memory kept by the caller from call to call, or NULL (allocated "
+          "per call)"),
 )
 
 #: ``int hp_simulate(...)``: the options and what changes from one run to the next (the initial states, the
@@ -227,10 +235,15 @@ def _body() -> list[str]:
     lines += ["  } while (0)", f"#define HP_OPTIONS_N {len(OPTION_FIELDS)}", "",
               "/* Arguments: " + "; ".join(f"{f.name}: {f.doc}" for f in SIMULATE_ARGS) + ". */",
               _prototype("int", "hp_simulate", SIMULATE_ARGS), "",
+              "/* One control period of step-by-step runs: hp_simulate from the states x_end holds (written over by"
+              " the states reached), no output samples, the options' stats, t_stop and wall_budget, no interruption"
+              " fd. */",
+              "int hp_step(const hp_options_t* options);", "",
               "/* Arguments: " + "; ".join(f"{f.name}: {f.doc}" for f in EVAL_ARGS) + ". */",
               _prototype("int", "hp_eval_many", EVAL_ARGS), "",
               "/* HP_ABI_HASH, and sizeof(hp_options_t) with HP_OPTIONS_OFFSETS written into offsets. */",
-              "unsigned int hp_abi_hash(void);", "long hp_options_layout(long* offsets);"]
+              "unsigned int hp_abi_hash(void);", "long hp_options_layout(long* offsets);",
+              "/* Bytes of the work memory hp_options_t.ctx points to. */", "long hp_ctx_size(void);"]
     return lines
 
 

@@ -474,7 +474,9 @@ class Simulator:
     t = property(lambda self: self.stepper.t, doc="The clock [s] of step(): k dt.")
     state = property(lambda self: self.stepper.state, doc="A State (one environment) or the (n_envs, nx) vectors.")
     x = property(lambda self: self.stepper.x, doc="State vectors, (nx,) or (n_envs, nx).")
-    q = property(lambda self: self.stepper.q, doc="Joint positions [rad or m], (nq,) or (n_envs, nq).")
+    # q is what a control loop reads every period: the copy is made here, without going through stepper.q
+    q = property(lambda self: (self._stepper or self.stepper)._q_src.copy(),
+                 doc="Joint positions [rad or m], (nq,) or (n_envs, nq) (a copy).")
     v = property(lambda self: self.stepper.v, doc="Joint velocities [rad/s or m/s], (nv,) or (n_envs, nv).")
     p_cap = property(lambda self: self.stepper.p_cap, doc="Cap-side pressures [Pa], (m,) or (n_envs, m).")
     p_head = property(lambda self: self.stepper.p_head, doc="Head-side pressures [Pa], (m,) or (n_envs, m).")

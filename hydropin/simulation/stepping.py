@@ -90,6 +90,8 @@ class StepEvents:
     are computed from the states on first access (one evaluation for all environments).
     """
 
+    __slots__ = ("_stepper", "_stats", "_k", "_flags")
+
     def __init__(self, stepper: "Stepper", stats: np.ndarray) -> None:
         self._stepper = stepper
         self._stats = stats      # this step's own copy of the loop's statistics rows
@@ -154,20 +156,21 @@ class StepEvents:
 class _Block:
     """The C arguments of one contiguous block of environments: an options struct whose times change per step."""
 
-    def __init__(self, lib, base: dict, P, atol, per_env_atol: bool, data, X, H, stats, t_stop, nx: int,
-                 wall: float) -> None:
+    def __init__(self, lib, base: dict, P, atol, per_env_atol: bool, data, X, H, stats, t_stop, skip, nx: int,
+                 wall: float, ctx_size: int) -> None:
         self.P, self.atol, self.data = P, atol, data    # kept alive: the struct holds their addresses
-        self.X, self.H, self.stats, self.t_stop = X, H, stats, t_stop
+        self.X, self.H, self.stats, self.t_stop, self.skip = X, H, stats, t_stop, skip
+        self.ctx = np.zeros(ctx_size + 64, dtype=np.uint8)   # the loop's work memory, this block's own
+        ctx = _address(self.ctx)
+        ctx += -ctx % 64                                     # aligned as malloc's would be (and then some)
         B = X.shape[0]
         # x_end is x0 itself: the loop copies a design's start before it writes where that design ended
         self.options = Options(nbatch=B, p=_address(P), atol=_address(atol), atol_stride=nx if per_env_atol else 0,
                                in_data=_address(data), in_stride=data.shape[1], x_end=_address(X), h_carry=_address(H),
-                               t_eval=_address(_ONE), **base)
-        # the arguments converted to ctypes once (ctypes converts plain ints anew at every call)
-        vp = ctypes.c_void_p
-        self.call = functools.partial(lib.hp_simulate, vp(ctypes.addressof(self.options)), vp(_address(X)),
-                                      ctypes.c_long(0), vp(_address(_SCRATCH)), vp(_address(_ONE)), vp(_address(stats)),
-                                      vp(_address(t_stop)), vp(_address(_ONE)), ctypes.c_int(-1), ctypes.c_double(wall))
+                               t_eval=_address(_ONE), skip=_address(skip), ctx=ctx, stats=_address(stats),
+                               t_stop=_address(t_stop), wall_budget=wall, **base)
+        # one argument, converted to ctypes once (ctypes converts a plain int anew at every call)
+        self.call = functools.partial(lib.hp_step, ctypes.c_void_p(ctypes.addressof(self.options)))
 
     def __call__(self, t0: float, t1: float) -> int:
         """Step the block from t0 to t1 [s]; returns the worst status (0: every environment finished)."""
@@ -177,9 +180,8 @@ class _Block:
         return self.call()
 
 
-#: Buffers the loop is handed where it writes nothing (no output samples, no summary).
+#: The output times the loop is handed (it writes no output samples).
 _ONE = np.zeros(1)
-_SCRATCH = np.zeros(1)
 
 
 class Stepper:
@@ -274,6 +276,11 @@ class Stepper:
         self._data = np.zeros((N, 1 + nu))           # per environment: the knot time (0) and the held command
         self._stats = np.zeros((N, len(STATS_COLUMNS)), dtype=_LONG)
         self._t_stop = np.zeros(N)
+        self._skip = np.zeros(N, dtype=np.intc)      # 1: failed, not stepped until its reset
+        self._skipping = False
+        self._ok = np.zeros_like(self._stats)          # the rows of a step every environment finished
+        self._ok[:, _FAIL_CYLINDER] = -1
+        self._ok.flags.writeable = False
         base = dict(method=METHOD_CODES[method], dt=float(step or 0.0), rtol=float(rtol),
                     first_step=float(opts.first_step or 0.0), max_step=float(opts.max_step),
                     max_steps=int(opts.max_steps), in_kind=_HELD, in_n=1, watch=0, share_out=0,
@@ -283,13 +290,15 @@ class Stepper:
         for a, b in zip(edges[:-1], edges[1:]):
             self._blocks.append(_Block(lib, base, P[a:b], self._atol[a:b] if per_env else self._atol, per_env,
                                        self._data[a:b], self._X[a:b], self._H[a:b], self._stats[a:b],
-                                       self._t_stop[a:b], nx, float(o.max_wall_time)))
+                                       self._t_stop[a:b], self._skip[a:b], nx, float(o.max_wall_time),
+                                       kernel.impl.ctx_size))
         self._options, self._loop = self._blocks[0].options, self._blocks[0].call
         self._pool = ThreadPoolExecutor(len(self._blocks)) if len(self._blocks) > 1 else None
         self._u_view = self._data[:, 1:1 + robot.nu]
         self._u_shapes = {(robot.nu,), (self.n_envs, robot.nu)}
         self._nq, self._nv = robot.nq, robot.nv
         self._single = self.n_envs == 1
+        self._q_src = self._X[0, :robot.nq] if self._single else self._X[:, :robot.nq]
         self._nu = robot.nu
         self._controller_targets = robot.controller is not None
         self._k = 0
@@ -300,8 +309,6 @@ class Stepper:
         self._anchors = None       # the contacts' joints and points, for the contact flag
         self._limits = None
         self._rest: np.ndarray | None = None
-        self._dead: np.ndarray | None = None     # environments that failed and wait for a reset
-        self._dead_stats = None
         self.reset(None if x_rest is None else x_rest)
 
     # ------------------------------------------------------------------ set-up
@@ -432,17 +439,16 @@ class Stepper:
         self._invalidate(idx)
 
     def _revive(self, idx) -> None:
-        if self._dead is not None:
-            self._dead[idx] = False
-            if not self._dead.any():
-                self._dead = None
+        self._skip[idx] = 0
+        self._skipping = bool(self._skip.any())
 
     def _invalidate(self, idx) -> None:
         self._derived = None
         ev = self._events
         if ev is not None:   # a reset environment starts without events
-            ev._stats[idx] = 0
-            ev._stats[idx, _FAIL_CYLINDER] = -1
+            if ev._stats is not self._ok:
+                ev._stats[idx] = 0
+                ev._stats[idx, _FAIL_CYLINDER] = -1
             ev._flags = None
 
     # ------------------------------------------------------------------ stepping
@@ -455,18 +461,14 @@ class Stepper:
         StepEvents
             Also :attr:`events`.
         """
-        # the common command first: a float array of the full width, finite (u·u is finite unless an entry is
-        # not, or it overflows: _set_input then decides)
-        if type(u) is np.ndarray and u.dtype == _F64 and u.shape in self._u_shapes and \
-                math.isfinite(u.dot(u) if u.ndim == 1 else np.vdot(u, u)):
+        # the common command first: a float array of the full width (the loop checks that every value it is to
+        # hold is finite before it runs anything, and _failed then names the culprit)
+        if type(u) is np.ndarray and u.dtype == _F64 and u.shape in self._u_shapes:
             self._u_view[...] = u
         else:
             self._set_input(u)
         k = self._k + 1
         t1 = k * self.dt      # the knots of the equivalent run, k dt (not a sum of dt's)
-        dead = self._dead
-        if dead is not None:
-            kept = self._X[dead]
         if self._pool is None:   # the loop writes the states reached over the starts
             o = self._options
             o.t0 = self.t
@@ -474,25 +476,30 @@ class Stepper:
             worst = self._loop()
         else:
             worst = self._call_blocks(self.t, t1)
-        stats = self._stats.copy()
-        if dead is not None:   # failed environments keep the state they failed at, and their failure
-            self._X[dead] = kept
-            stats[dead] = self._dead_stats[dead]
         if worst:
-            failed = stats[:, _STATUS] != 0
-            if dead is None:
-                self._dead, self._dead_stats = failed, stats.copy()
-            else:
-                new = failed & ~dead
-                self._dead_stats[new] = stats[new]
-                self._dead = dead | failed
+            self._failed(worst, u)
         self._k = k
         self.t = t1
         self._derived = None
-        ev = self._events = StepEvents(self, stats)
+        # the rows are copied when they say something: every environment finished, they are those of _ok
+        ev = self._events = StepEvents(self, self._stats.copy() if worst or self._skipping else self._ok)
         return ev
 
+    def _failed(self, worst: int, u) -> None:
+        """After a call that did not finish everywhere: a command that is not finite is refused (nothing was
+        run), environments that failed are held at the state they failed at (the loop skips them, leaving their
+        statistics row) until their reset."""
+        if worst == Status.BAD_INPUT:
+            self._set_input(u)      # raises, naming what is wrong
+            raise OptionError("`u` must be finite (valve commands [m]).")
+        self._skip[self._stats[:, _STATUS] != 0] = 1
+        self._skipping = True
+
     def _call_blocks(self, t0: float, t1: float) -> int:
+        # every block's commands are checked before any block runs (a block refuses only its own)
+        live = self._skip == 0
+        if not np.isfinite(self._data[live]).all():
+            return Status.BAD_INPUT
         return min(self._pool.map(lambda blk: blk(t0, t1), self._blocks))
 
     def _set_input(self, u) -> None:
@@ -525,21 +532,18 @@ class Stepper:
 
     # ------------------------------------------------------------------ views
     def _one(self, a: np.ndarray) -> np.ndarray:
-        a = a[0] if self._single else a
-        a.flags.writeable = False
-        return a
+        return a[0] if self._single else a
 
     @property
     def x(self) -> np.ndarray:
-        """State vectors of the run's representation, (nx,) or (n_envs, nx) (a read-only copy)."""
+        """State vectors of the run's representation, (nx,) or (n_envs, nx) (a copy: writing into it changes
+        nothing here; :meth:`set_state` does)."""
         return self._one(self._X.copy())
 
     @property
     def q(self) -> np.ndarray:
-        """Joint positions [rad or m], (nq,) or (n_envs, nq)."""
-        a = self._X[0, :self._nq].copy() if self._single else self._X[:, :self._nq].copy()
-        a.flags.writeable = False
-        return a
+        """Joint positions [rad or m], (nq,) or (n_envs, nq) (a copy)."""
+        return self._q_src.copy()
 
     @property
     def v(self) -> np.ndarray:

@@ -135,8 +135,8 @@ class CompiledKernel:
     def __init__(self, path: Path, nx: int, nu: int, np_: int):
         self.path = Path(path)
         lib = load_library(self.path)
-        f_nx, f_nu, f_np, _, _, f_nw = kernel_symbols(lib, self.path, ("hp_nx", "hp_nu", "hp_np", "hp_simulate",
-                                                                  "hp_eval_rhs", "hp_watch_n"))
+        f_nx, f_nu, f_np, _, _, f_nw, f_ctx = kernel_symbols(lib, self.path, ("hp_nx", "hp_nu", "hp_np", "hp_simulate",
+                                                                         "hp_eval_rhs", "hp_watch_n", "hp_ctx_size"))
         check_abi(lib, self.path)
         sizes = (f_nx(), f_nu(), f_np())
         if sizes != (nx, nu, np_):
@@ -154,6 +154,11 @@ class CompiledKernel:
         self.watch_n = tuple(f_nw(code) for code in sorted(WATCH_CODES.values()))
         lib.hp_eval_rhs.restype = ctypes.c_int
         lib.hp_eval_rhs.argtypes = [dp, dp, dp, dp]
+        f_ctx.restype, f_ctx.argtypes = ctypes.c_long, []
+        (f_step,) = kernel_symbols(lib, self.path, ("hp_step",))
+        f_step.restype, f_step.argtypes = ctypes.c_int, [dp]
+        #: Bytes of the loop's work memory (``hp_options_t.ctx``: kept by a caller that calls many times).
+        self.ctx_size = int(f_ctx())
         self._lib = lib
         self.nx, self.nu, self.np = nx, nu, np_
         self.built = False  # set by build_kernel: compiled by this process (else loaded from disk)

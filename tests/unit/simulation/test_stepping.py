@@ -117,8 +117,9 @@ def test_a_single_environment_gives_a_state_and_flat_views(paper):
     rest = paper.rest_state()
     np.testing.assert_allclose(s.p_cap, rest.p_cap, rtol=1e-12)
     assert sim.q.shape == (paper.nq,) and sim.p_cap.shape == (paper.m,)
-    with pytest.raises(ValueError):
-        sim.q[0] = 1.0                      # read-only views
+    q = sim.q
+    q[0] = 1.0                              # a copy: the simulator's state is not touched
+    assert sim.q[0] != 1.0 and sim.x[0] != 1.0
     sim.step([1e-4, 0.0])                   # a list is accepted
     # the State round-trips: set_state of it gives the same q, v and pressures
     st = sim.state
@@ -265,3 +266,24 @@ def test_a_sampled_controller_steps_as_its_run(paper):
     np.testing.assert_allclose(sim.x, traj.states[-1], rtol=1e-12, atol=1e-9)
     with pytest.raises(OptionError, match="sample periods"):
         hp.Simulator(robot, method="RK4", engine="compiled", dt=1.5e-3, substeps=10).reset()
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_a_command_that_is_not_finite_runs_nothing(paper, threads):
+    """The common path (a float array of the full width) is checked by the loop before it runs anything: the
+    refusal names the command, and no environment, clock or step size has moved."""
+    sim = hp.Simulator(paper, method="RK45", engine="compiled", dt=DT, n_envs=3, threads=threads)
+    sim.reset()
+    sim.step(np.full((3, paper.m), 1e-4))
+    x, t = sim.x, sim.t
+    for bad in (np.nan, np.inf):
+        u = np.full((3, paper.m), 1e-4)
+        u[2, 1] = bad
+        with pytest.raises(OptionError, match="finite"):
+            sim.step(u)
+        np.testing.assert_array_equal(sim.x, x)
+        assert sim.t == t
+    with pytest.raises(OptionError, match="finite"):
+        hp.Simulator(paper, method="RK4", engine="compiled", dt=DT).step(np.array([0.0, np.nan]))
+    ev = sim.step(np.full((3, paper.m), 1e-4))   # a good command goes on from where it was
+    assert not ev.failed.any() and sim.t == pytest.approx(t + DT)

@@ -966,6 +966,7 @@ int hp_nx(void) { return NX; }
 int hp_nu(void) { return NU; }
 int hp_np(void) { return NP; }
 int hp_driver_version(void) { return HP_DRIVER_VERSION; }
+long hp_ctx_size(void) { return (long)sizeof(hp_ctx_t); }
 int hp_watch_n(int level) { return level == HP_WATCH_CHECK ? HP_CHECK_N : level == HP_WATCH_FULL ? HP_WATCH_N : 0; }
 unsigned int hp_abi_hash(void) { return HP_ABI_HASH; }
 long hp_options_layout(long* offsets) { HP_OPTIONS_OFFSETS(offsets); return (long)sizeof(hp_options_t); }
@@ -1007,7 +1008,19 @@ int hp_simulate(const hp_options_t* options, const double* x0, long n_eval, doub
   const long nw = hp_watch_n(o->watch);
   long b;
   int worst = HP_STATUS_OK;
-  hp_ctx_t* c = (hp_ctx_t*)calloc(1, sizeof(hp_ctx_t));
+  hp_ctx_t* c;
+  if (o->in_stride > 0) { /* one held command per design (step by step): all finite, or nothing runs */
+    for (b = 0; b < nbatch; ++b) {
+      long k;
+      if (o->skip && o->skip[b]) continue;
+      for (k = 0; k < o->in_stride; ++k)
+        if (!isfinite(o->in_data[b * o->in_stride + k])) return HP_STATUS_BAD_INPUT;
+    }
+  }
+  /* The caller's work memory (kept from step to step: no allocation per call), else one per call. The
+     casadi work arrays need no clearing (written before read); the loop's own fields start at zero. */
+  c = o->ctx ? (hp_ctx_t*)o->ctx : (hp_ctx_t*)calloc(1, sizeof(hp_ctx_t));
+  if (c && o->ctx) memset(&c->p, 0, sizeof(hp_ctx_t) - offsetof(hp_ctx_t, p));
   if (!c) {
     for (b = 0; b < nbatch; ++b) {
       long k;
@@ -1028,6 +1041,7 @@ int hp_simulate(const hp_options_t* options, const double* x0, long n_eval, doub
     const double* atol = o->atol + b * o->atol_stride;
     double first_step;
     int st;
+    if (o->skip && o->skip[b]) continue; /* a failed environment waits for its reset */
     if (c->watch) {
       c->wsum = summary + b * nw * HP_NSTAT;
       for (k = 0; k < nw * HP_NSTAT; ++k) c->wsum[k] = NAN;
@@ -1045,7 +1059,7 @@ int hp_simulate(const hp_options_t* options, const double* x0, long n_eval, doub
       row[HP_STAT_STATUS] = HP_STATUS_INTERRUPTED; row[HP_STAT_OUTPUTS] = (n_eval < 0) ? 0 : nout;
       row[HP_STAT_JACOBIAN_COUNT] = 0; row[HP_STAT_FAIL_CYLINDER] = -1; row[HP_STAT_FAIL_COMPONENT] = -1;
       t_stop[b] = t0; worst = HP_STATUS_INTERRUPTED;
-      if (o->x_end) memcpy(o->x_end + b * NX, x0 + b * NX, sizeof(double) * NX);
+      if (o->x_end && o->x_end != x0) memcpy(o->x_end + b * NX, x0 + b * NX, sizeof(double) * NX);
       continue;
     }
     if (o->in_stride > 0) c->in_data = o->in_data + b * o->in_stride;
@@ -1071,6 +1085,12 @@ int hp_simulate(const hp_options_t* options, const double* x0, long n_eval, doub
     t_stop[b] = c->t_stop;
     if (st < worst) worst = st;
   }
-  free(c);
+  if (!o->ctx) free(c);
   return worst;
+}
+
+int hp_step(const hp_options_t* options) {
+  double spare[1] = {0.0};
+  return hp_simulate(options, options->x_end, 0, spare, spare, options->stats, options->t_stop, spare, -1,
+                     options->wall_budget);
 }
