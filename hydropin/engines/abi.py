@@ -153,6 +153,8 @@ OPTION_FIELDS = (
     Field("stats", "long*", "hp_step: (B, HP_NSTATS) statistics rows"),
     Field("t_stop", "double*", "hp_step: (B,) time reached [s]"),
     Field("wall_budget", "double", "hp_step: wall-clock seconds for the whole call (inf: none)"),
+    Field("progress", "double*", "(2,) written at every stop check (each 256 steps): the designs done, and the "
+          "time reached by the one running [s]; unused if NULL"),
     Field("ctx", "void*", "hp_ctx_size() bytes of work memory kept by the caller from call to call, or NULL (allocated "
           "per call)"),
 )

@@ -147,7 +147,7 @@ class SimOptions:
         Memory budget of a call's outputs (states, derived arrays, a Python loop's grid), default 2 GiB;
         a run that would need more is refused before it starts.
     progress : bool or None
-        A progress bar on stderr in simulated seconds with an ETA (reference engine). Default None: when
+        A progress bar on stderr in simulated seconds with an ETA (both engines). Default None: when
         stderr is a terminal and the run lasts more than :data:`hydropin.progress.AUTO_DELAY` seconds.
     warn : bool
         Check the finished run's samples and issue one :class:`~hydropin.errors.HydropinWarning` per cause

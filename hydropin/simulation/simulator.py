@@ -237,14 +237,18 @@ def execute(setup: RunSetup, x0, *, raw: bool = False, start: float | None = Non
     robot, eng, rep, opts, P, method = setup.robot, setup.eng, setup.rep, setup.opts, setup.P, setup.method
     warn = setup.warn
     y0 = initial_vector(robot, x0, rep, setup.initial_representation, setup.casimir_reference)
-    # The reference engine reports its simulated time (the compiled C loop does not)
-    bar = None if setup.progress is False or eng.name != "reference" else \
+    # A bar in simulated seconds (None: on a terminal, once the run has taken AUTO_DELAY seconds). The C loop
+    # writes the time it reached where a thread reads it; the reference engine calls the bar itself.
+    bar = None if setup.progress is False else \
         Progress(f"simulate {robot.name} [{rep.name}, {method}]", opts.duration, setup.progress, unit="s")
     if bar is None or not bar.enabled:
         run = setup.run(y0[None, :])      # the engine's set-up was done once, in build_setup
     else:
         try:
-            run = eng.run(robot, rep, y0[None, :], P[None, :], dataclasses.replace(opts, progress=bar))
+            if eng.name == "compiled":
+                run = setup.run(y0[None, :], progress=bar)
+            else:
+                run = eng.run(robot, rep, y0[None, :], P[None, :], dataclasses.replace(opts, progress=bar))
         finally:
             bar.close()
     st = run.stats[0]

@@ -286,8 +286,11 @@ class KernelCall:
         self._n_eval = None if self.record else self.t_eval.size
 
     def __call__(self, x0: np.ndarray, *, capacity: int = 0, t_stop: np.ndarray | None = None, irq_fd: int = -1,
-                 wall_budget: float = float("inf")):
-        """Run from ``x0`` (B, nx); returns ``(t, X, stats, summary)`` as :meth:`CompiledKernel.simulate`."""
+                 wall_budget: float = float("inf"), progress: np.ndarray | None = None):
+        """Run from ``x0`` (B, nx); returns ``(t, X, stats, summary)`` as :meth:`CompiledKernel.simulate`.
+
+        ``progress``, a (2,) float array, is written by the loop while it runs (designs done, time reached [s]).
+        """
         kernel, B, nx = self.kernel, self.B, self.kernel.nx
         if not (type(x0) is np.ndarray and x0.dtype == np.float64 and x0.flags.c_contiguous):
             x0 = np.ascontiguousarray(np.atleast_2d(x0), dtype=float)
@@ -311,7 +314,12 @@ class KernelCall:
             into = address(summary)
         else:
             summary, into = None, _ONE_ADDRESS
-        kernel._lib.hp_simulate(self._options, address(x0), n_eval, address(out), rec, address(stats),
+        options = self._options
+        if progress is not None:   # this call's own copy of the options (a bound setting may run in many threads)
+            mine = Options.from_buffer_copy(self.options)
+            mine.progress = address(progress)
+            options = ctypes.addressof(mine)
+        kernel._lib.hp_simulate(options, address(x0), n_eval, address(out), rec, address(stats),
                                 address(t_stop), into, int(irq_fd), float(wall_budget))
         return t_rec, out, stats, summary
 

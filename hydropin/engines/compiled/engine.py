@@ -26,6 +26,7 @@ import signal
 import threading
 import time
 import warnings
+from collections.abc import Callable
 
 import numpy as np
 
@@ -279,8 +280,12 @@ class BoundKernel:
             input_kind=kind, input_n=n_in, input_data=data, t_eval=t_out, watch=level, keep_states=keep_states,
             sample_period=period or 0.0)
 
-    def __call__(self, X0: np.ndarray):
-        """Run from ``X0`` (B, nx); returns ``(t, X, stats, wall, summary)`` as :func:`run_kernel`."""
+    def __call__(self, X0: np.ndarray, progress: Callable[[float], None] | None = None):
+        """Run from ``X0`` (B, nx); returns ``(t, X, stats, wall, summary)`` as :func:`run_kernel`.
+
+        ``progress(t)`` is called with the time reached [s], from a thread, a few times a second while the
+        C loop runs (the casadi fallback reports nothing).
+        """
         if self._fallback is not None:
             kernel, P, args = self.kernel, self.P, dict(self._fallback)
             if args["t_out"] is not None:    # its own times (returned to the caller, who may change them)
@@ -295,9 +300,9 @@ class BoundKernel:
         deadline = time.monotonic() + self.max_wall_time
         while True:
             start = time.perf_counter()
-            with interrupt_fd() as fd:
+            with interrupt_fd() as fd, _reporting(progress) as reached:
                 t_rec, X, stats, summary = call(X0, capacity=cap, t_stop=t_stop, irq_fd=fd,
-                                                wall_budget=max(deadline - time.monotonic(), 0.0))
+                                                wall_budget=max(deadline - time.monotonic(), 0.0), progress=reached)
             wall = time.perf_counter() - start
             # the statuses as Python ints: cheaper than a numpy reduction for the few designs of most calls
             if t_rec is None or Status.RECORD_FULL not in stats[:, _STATUS].tolist():
@@ -313,6 +318,33 @@ class BoundKernel:
                     summary)
         # a copy: the caller may change its times in place, and the loop reads these for every run
         return (None if self._t_out is None else self._t_out.copy()), X, stats, wall, summary
+
+
+#: Seconds between two progress reports of a running C loop.
+PROGRESS_INTERVAL = 0.2
+
+
+@contextlib.contextmanager
+def _reporting(progress: Callable[[float], None] | None):
+    """The (2,) array the C loop writes its progress into, read by a thread that calls ``progress(t)`` every
+    :data:`PROGRESS_INTERVAL` seconds until the block ends (None without ``progress``)."""
+    if progress is None:
+        yield None
+        return
+    reached = np.zeros(2)
+    done = threading.Event()
+
+    def report() -> None:
+        while not done.wait(PROGRESS_INTERVAL):
+            progress(float(reached[1]))
+
+    watcher = threading.Thread(target=report, name="hydropin-progress", daemon=True)
+    watcher.start()
+    try:
+        yield reached
+    finally:
+        done.set()
+        watcher.join()
 
 
 def _fallback_stats(kernel: _Kernel, st: np.ndarray, t, X, P: np.ndarray, duration: float) -> np.ndarray:
@@ -369,8 +401,8 @@ class CompiledEngine(Engine):
             period=sample_period(robot))
         info = [{"kernel": kernel.source, "kernel_time": kernel.build_time}]
 
-        def run(X0) -> RawRun:
-            t, X, st, wall, summary = loop(np.atleast_2d(X0))
+        def run(X0, progress: Callable[[float], None] | None = None) -> RawRun:
+            t, X, st, wall, summary = loop(np.atleast_2d(X0), progress)
             # the first run reports how its kernel was found; later runs found it in memory
             facts = info.pop() if info else {"kernel": "memory", "kernel_time": 0.0}
             return RawRun(t, X, [Stats.from_row(row) for row in st.tolist()], wall, facts, summary)

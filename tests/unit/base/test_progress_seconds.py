@@ -103,3 +103,37 @@ def test_a_reference_run_shows_its_simulated_time(stderr):
                      progress=True, t_eval=np.linspace(0, 0.05, 3))
     assert tr.t[-1] == pytest.approx(0.05)
     assert "s simulated" in stderr.getvalue() and "/ 0.05 s simulated" in stderr.getvalue()
+
+
+def test_a_compiled_run_shows_its_simulated_time_while_the_loop_runs(stderr):
+    """The C loop writes the time it reached; a thread reads it while the loop runs (one call, no chunks)."""
+    import tqdm  # noqa: F401 -- in the test extra (design): missing it is a failure
+    robot = hp.load_robot("arm_1dof")
+    duration = 0.4
+    # a fixed step small enough for the loop to run for about a second: several reports of the thread
+    tr = hp.simulate(robot, robot.rest_state(), duration, hp.inputs.step(1e-4), engine="compiled", method="RK4",
+                     dt=2e-7, progress=True, t_eval=np.linspace(0, duration, 3))
+    assert tr.t[-1] == pytest.approx(duration)
+    text = stderr.getvalue()
+    assert f"/ {duration:.4g} s simulated" in text and not RAW_FLOAT.search(text), text
+
+
+def test_the_loop_reports_times_that_grow_to_the_end(monkeypatch):
+    """The values the thread reads: increasing, inside the run, more than one, without a terminal."""
+    from hydropin.engines.compiled import engine as compiled_engine
+    from hydropin.engines.compiled.engine import BoundKernel, get_kernel
+    from hydropin.simulation.preparation import initial_vector, make_representation, packed_params
+
+    monkeypatch.setattr(compiled_engine, "PROGRESS_INTERVAL", 0.02)
+    robot = hp.load_robot("arm_1dof")
+    rep = make_representation(robot, "pressure", None)
+    kernel = get_kernel(robot, rep)
+    x0 = initial_vector(robot, robot.rest_state(), rep, "pressure", None)
+    P = packed_params(robot, None)[None, :]
+    seen = []
+    loop = BoundKernel(kernel, "RK4", P, duration=0.2, dt=2e-7, rtol=1e-6, atol=np.full(robot.nx, 1e-9),
+                       t_eval=np.array([0.0, 0.2]), inputs=hp.inputs.step(1e-4))
+    t, X, stats, wall, _ = loop(x0[None, :], seen.append)
+    assert stats[0, 3] == 0 and len(seen) >= 3, seen
+    assert all(0.0 <= a <= b <= 0.2 + 1e-12 for a, b in zip(seen, seen[1:])), seen
+    assert seen[-1] > 0.0

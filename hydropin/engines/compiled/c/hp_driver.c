@@ -74,6 +74,7 @@ typedef struct {
   double uh[NU1];
   double h_next;       /* the step an adaptive method proposed last (carried to the next segment or call) */
   int cont;            /* 1: this integrator call continues a segmented run (record mode: its start is recorded) */
+  double* prog;        /* hp_options_t.progress, or NULL */
 } hp_ctx_t;
 
 static double hp_now(void) {
@@ -89,6 +90,7 @@ static double hp_now(void) {
 static int hp_poll_stop(hp_ctx_t* c) {
   char buf[16];
   c->tick = 0;
+  if (c->prog) c->prog[1] = c->t_stop; /* read by a progress bar's thread while the loop runs */
   if (c->irq_fd >= 0 && read(c->irq_fd, buf, sizeof buf) > 0) c->stop = 1;
   if (hp_now() > c->deadline) c->stop = 1;
   return c->stop;
@@ -1035,6 +1037,7 @@ int hp_simulate(const hp_options_t* options, const double* x0, long n_eval, doub
   c->irq_fd = irq_fd;
   c->deadline = hp_now() + wall_budget;
   c->watch = nw > 0 ? o->watch : HP_WATCH_NONE;
+  c->prog = o->progress;
   for (b = 0; b < nbatch; ++b) {
     long nacc = 0, nrej = 0, nrec = 0, k;
     long* row = stats + HP_NSTATS * b;
@@ -1042,6 +1045,7 @@ int hp_simulate(const hp_options_t* options, const double* x0, long n_eval, doub
     double first_step;
     int st;
     if (o->skip && o->skip[b]) continue; /* a failed environment waits for its reset */
+    if (c->prog) { c->prog[0] = (double)b; c->prog[1] = t0; }
     if (c->watch) {
       c->wsum = summary + b * nw * HP_NSTAT;
       for (k = 0; k < nw * HP_NSTAT; ++k) c->wsum[k] = NAN;
