@@ -8,6 +8,7 @@ seed, so a failure reproduces exactly.
 from __future__ import annotations
 
 import importlib.metadata
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -110,3 +111,20 @@ def random_posture(robot: hp.Robot, rng: np.random.Generator, spread: float = 0.
         if np.all(np.abs(x) < margin * half):
             return q
     raise RuntimeError(f"no posture inside the stroke found for {robot.name}")
+
+
+#: Node ids marked ``slow`` beside the decorated tests (the file says how they were chosen).
+SLOW_LIST = Path(__file__).with_name("slow_tests.txt")
+
+
+def slow_ids() -> frozenset[str]:
+    """The node ids of :data:`SLOW_LIST`."""
+    lines = (line.strip() for line in SLOW_LIST.read_text(encoding="utf-8").splitlines())
+    return frozenset(line for line in lines if line and not line.startswith("#"))
+
+
+def pytest_collection_modifyitems(config, items):
+    slow = slow_ids()
+    for item in items:
+        if item.nodeid in slow:
+            item.add_marker(pytest.mark.slow)
