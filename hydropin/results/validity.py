@@ -50,7 +50,7 @@ from hydropin.physics.xp import NUMPY
 
 __all__ = ["CAUSES", "VAPOUR_PRESSURE", "OVERPRESSURE_FACTOR", "JOINT_LIMIT_SLACK", "Finding", "Limits",
            "check_trajectory", "check_batch", "check_states", "dominant_joints", "find_problems", "limits",
-           "states_problems", "summary_causes", "vapour_threshold"]
+           "states_problems", "summary_causes", "check_plan", "vapour_threshold"]
 
 #: Gauge pressure [Pa] at which oil cavitates when the fluid gives no ``vapour_pressure``
 #: (physics.md errata 13: "real systems cavitate near −0.1 MPa gauge").
@@ -393,19 +393,26 @@ def _check_plan(robot) -> dict:
             "limits": list(zip(lo.tolist(), hi.tolist(), cause_lo.tolist(), cause_hi.tolist()))}
 
 
-def summary_causes(robot, summary) -> list[str]:
+def check_plan(robot) -> dict:
+    """The thresholds :func:`summary_causes` compares a summary with (shared by the designs with the same model,
+    fluid and strokes); a caller that checks many runs of one robot may keep it and pass it on."""
+    return model_memo(robot, ("check_plan", robot.fluid, robot.params.stroke.tobytes()), lambda: _check_plan(robot))
+
+
+def summary_causes(robot, summary, plan: dict | None = None) -> list[str]:
     """The causes a run's :class:`~hydropin.results.summary.Summary` (check level or more) may show, in microseconds.
 
     Exactly the tests of :func:`find_problems` on the extremes of the same samples, so an empty
     list means :func:`find_problems` finds nothing; a cause listed here is then looked up sample by
     sample for its message. (A dead point is listed whenever the first sample's dominant moment arm
-    is exactly zero: there the sample test decides.) ``summary`` may also be its (W, K) table.
+    is exactly zero: there the sample test decides.) ``summary`` may also be its (W, K) table; ``plan`` is
+    :func:`check_plan` of the robot (looked up when None).
     """
     m = robot.m
     if m == 0:
         return []
-    # it reads the limits and the sizes only: shared like them (:func:`limits`)
-    plan = model_memo(robot, ("check_plan", robot.fluid, robot.params.stroke.tobytes()), lambda: _check_plan(robot))
+    if plan is None:   # it reads the limits and the sizes only: shared like them (:func:`limits`)
+        plan = check_plan(robot)
     tab = summary if isinstance(summary, np.ndarray) else summary.table
     p0, s0, g0 = plan["rows"]
     nv = plan["nv"]

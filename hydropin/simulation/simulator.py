@@ -20,6 +20,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import itertools
+import sys
 import time
 import warnings
 from typing import Any, NamedTuple
@@ -41,7 +42,7 @@ from hydropin.results.derived import alone, trajectory
 from hydropin.results.plotting import contact_planes
 from hydropin.results.summary import summarize
 from hydropin.results.trajectory import Trajectory, robot_metadata
-from hydropin.results.validity import check_states, check_trajectory, summary_causes
+from hydropin.results.validity import check_plan, check_states, check_trajectory, summary_causes
 from hydropin.simulation.options import DEFAULT_MAX_STEPS, SimOptions, positive, value_key
 from hydropin.simulation.preparation import (
     choose_engine,
@@ -86,6 +87,7 @@ class RunSetup(NamedTuple):   # a tuple: built on every set-up, where a frozen d
     warn: bool
     run: Any              # eng.bind(robot, rep, P, opts): the engine's run from X0, its set-up done once
     robot_stats: dict     # stats entries read from the robot alone (controller targets, contact planes)
+    check_plan: Any       # the validity checks' thresholds (results.validity.check_plan), or None without checks
 
 
 def build_setup(robot, options: SimOptions, x0, duration, inputs, *, controller=None, environment=None,
@@ -133,7 +135,8 @@ def build_setup(robot, options: SimOptions, x0, duration, inputs, *, controller=
     P = packed_params(robot, d_const)
     return RunSetup(robot, eng, rep, opts, P, derived, method, rtol, dt, o.atol, auto_stats, external_force,
                     o.initial_representation, o.casimir_reference, o.progress, bool(o.warn),
-                    eng.bind(robot, rep, P[None, :], opts), _robot_stats(robot))
+                    eng.bind(robot, rep, P[None, :], opts), _robot_stats(robot),
+                    check_plan(robot) if o.warn and robot.m else None)
 
 
 def _robot_stats(robot) -> dict:
@@ -239,8 +242,9 @@ def execute(setup: RunSetup, x0, *, raw: bool = False, start: float | None = Non
     y0 = initial_vector(robot, x0, rep, setup.initial_representation, setup.casimir_reference)
     # A bar in simulated seconds (None: on a terminal, once the run has taken AUTO_DELAY seconds). The C loop
     # writes the time it reached where a thread reads it; the reference engine calls the bar itself.
-    bar = None if setup.progress is False else \
-        Progress(f"simulate {robot.name} [{rep.name}, {method}]", opts.duration, setup.progress, unit="s")
+    shown = setup.progress if setup.progress is not None else sys.stderr.isatty()
+    bar = Progress(f"simulate {robot.name} [{rep.name}, {method}]", opts.duration, setup.progress, unit="s") \
+        if shown else None
     if bar is None or not bar.enabled:
         run = setup.run(y0[None, :])      # the engine's set-up was done once, in build_setup
     else:
@@ -275,7 +279,7 @@ def execute(setup: RunSetup, x0, *, raw: bool = False, start: float | None = Non
         stats.update(copy.deepcopy(setup.robot_stats))
     check = None if run.summary is None else run.summary[0]   # the loop's reductions: a summary table
     if raw:
-        if warn and (check is None or summary_causes(robot, check)):
+        if warn and (check is None or summary_causes(robot, check, setup.check_plan)):
             check_states(robot, rep, t, X)
         stats["call_time"] = time.perf_counter() - start
         return t, X, stats
@@ -294,7 +298,7 @@ def execute(setup: RunSetup, x0, *, raw: bool = False, start: float | None = Non
     if warn:
         if check is None:      # an engine without the loop's reductions: the samples, from the states
             check_states(robot, rep, t, X)
-        elif summary_causes(robot, check):   # rare: the messages need the samples
+        elif summary_causes(robot, check, setup.check_plan):   # rare: the messages need the samples
             _ = traj.x   # computes the derived arrays, with the moment arms
             check_trajectory(robot, traj, G=traj.moment_arms)
     # wall_time is the time loop alone; call_time the whole call (checks included) [s]. The derived

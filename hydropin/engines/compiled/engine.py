@@ -182,35 +182,41 @@ def _wake_pipe() -> tuple[int, int]:
     return pipe
 
 
-@contextlib.contextmanager
-def interrupt_fd():
-    """A non-blocking fd that becomes readable when a signal arrives (Ctrl-C, SIGTERM), or -1.
+class interrupt_fd:
+    """``with interrupt_fd() as fd``: a non-blocking fd that becomes readable when a signal arrives (Ctrl-C,
+    SIGTERM), or -1.
 
     Python's C-level signal handler writes to the wakeup fd even while the compiled loop holds the
     thread, so the loop can poll it and stop within milliseconds; the Python-level handler (e.g.
     KeyboardInterrupt) then runs as usual once the call returns. Only the main thread receives
-    signals, so elsewhere this yields -1. One pipe per process serves every run (a pipe per run would
-    add two system calls to every call); it is drained before a run.
+    signals, so elsewhere this gives -1. One pipe per process serves every run (a pipe per run would
+    add two system calls to every call); it is drained before a run. A class rather than a generator
+    context manager: it is entered around every compiled call.
     """
-    if threading.current_thread() is not threading.main_thread():
-        yield -1
-        return
-    try:
-        r, w = _wake_pipe()
-        while True:      # bytes of signals a previous run did not read
-            try:
-                if not os.read(r, 256):
+
+    __slots__ = ("_old",)
+
+    def __enter__(self) -> int:
+        self._old = None
+        if threading.current_thread() is not threading.main_thread():
+            return -1
+        try:
+            r, w = _wake_pipe()
+            while True:      # bytes of signals a previous run did not read
+                try:
+                    if not os.read(r, 256):
+                        break
+                except BlockingIOError:
                     break
-            except BlockingIOError:
-                break
-        old = signal.set_wakeup_fd(w, warn_on_full_buffer=False)
-    except (ValueError, OSError):   # e.g. an embedded interpreter without signal support
-        yield -1
-        return
-    try:
-        yield r
-    finally:
-        signal.set_wakeup_fd(old)
+            self._old = signal.set_wakeup_fd(w, warn_on_full_buffer=False)
+        except (ValueError, OSError):   # e.g. an embedded interpreter without signal support
+            return -1
+        return r
+
+    def __exit__(self, *exc) -> bool:
+        if self._old is not None:
+            signal.set_wakeup_fd(self._old)
+        return False
 
 
 def run_kernel(kernel: _Kernel, method: str, X0: np.ndarray, P: np.ndarray, *, duration: float,
@@ -300,9 +306,14 @@ class BoundKernel:
         deadline = time.monotonic() + self.max_wall_time
         while True:
             start = time.perf_counter()
-            with interrupt_fd() as fd, _reporting(progress) as reached:
-                t_rec, X, stats, summary = call(X0, capacity=cap, t_stop=t_stop, irq_fd=fd,
-                                                wall_budget=max(deadline - time.monotonic(), 0.0), progress=reached)
+            budget = max(deadline - time.monotonic(), 0.0)
+            if progress is None:
+                with interrupt_fd() as fd:
+                    t_rec, X, stats, summary = call(X0, capacity=cap, t_stop=t_stop, irq_fd=fd, wall_budget=budget)
+            else:
+                with interrupt_fd() as fd, _reporting(progress) as reached:
+                    t_rec, X, stats, summary = call(X0, capacity=cap, t_stop=t_stop, irq_fd=fd, wall_budget=budget,
+                                                    progress=reached)
             wall = time.perf_counter() - start
             # the statuses as Python ints: cheaper than a numpy reduction for the few designs of most calls
             if t_rec is None or Status.RECORD_FULL not in stats[:, _STATUS].tolist():
@@ -325,12 +336,9 @@ PROGRESS_INTERVAL = 0.2
 
 
 @contextlib.contextmanager
-def _reporting(progress: Callable[[float], None] | None):
+def _reporting(progress: Callable[[float], None]):
     """The (2,) array the C loop writes its progress into, read by a thread that calls ``progress(t)`` every
-    :data:`PROGRESS_INTERVAL` seconds until the block ends (None without ``progress``)."""
-    if progress is None:
-        yield None
-        return
+    :data:`PROGRESS_INTERVAL` seconds until the block ends."""
     reached = np.zeros(2)
     done = threading.Event()
 
