@@ -11,10 +11,12 @@ closed interval [t, t + dt], exactly as a piecewise-constant input of :func:`hyd
 of the same knots bit for bit, with the same integrator and step (an adaptive method carries its step size
 from one call to the next as the run does from one knot to the next).
 
-One :meth:`Stepper.step` is one call of the generated C loop (``hp_simulate``) for all environments: each
-environment's command is its row of one input buffer (``in_stride``), the loop writes the states reached
-(``x_end``) and the step sizes to go on with (``h_carry``). With ``threads > 1`` the environments are split
-into that many contiguous blocks, each stepped by its own call from a thread pool (the loop holds no GIL).
+One :meth:`Stepper.step` is one call of the generated C loop (``hp_step``, whose one argument is the options
+struct) for all environments: each environment's command is its row of one input buffer (``in_stride``),
+the loop writes the states reached (``x_end``) and the step sizes to go on with (``h_carry``), keeps its
+work memory from call to call (``ctx``), skips the environments that failed (``skip``) and refuses a
+command that is not finite before it runs anything. With ``threads > 1`` the environments are split into
+that many contiguous blocks, each stepped by its own call from a thread pool (the loop holds no GIL).
 
 Step of the data flow: *simulation* (above *engines* and *results*).
 """
