@@ -153,8 +153,8 @@ OPTION_FIELDS = (
     Field("stats", "long*", "hp_step: (B, HP_NSTATS) statistics rows"),
     Field("t_stop", "double*", "hp_step: (B,) time reached [s]"),
     Field("wall_budget", "double", "hp_step: wall-clock seconds for the whole call (inf: none)"),
-    Field("progress", "double*", "(2,) written at every stop check (each 256 steps): the designs done, and the "
-          "time reached by the one running [s]; unused if NULL"),
+    Field("progress", "double*", "(1,) the time the running design has reached [s], written at every stop check "
+          "(each 256 steps); unused if NULL"),
     Field("ctx", "void*", "hp_ctx_size() bytes of work memory kept by the caller from call to call, or NULL (allocated "
           "per call)"),
 )
@@ -237,9 +237,10 @@ def _body() -> list[str]:
     lines += ["  } while (0)", f"#define HP_OPTIONS_N {len(OPTION_FIELDS)}", "",
               "/* Arguments: " + "; ".join(f"{f.name}: {f.doc}" for f in SIMULATE_ARGS) + ". */",
               _prototype("int", "hp_simulate", SIMULATE_ARGS), "",
-              "/* One control period of step-by-step runs: hp_simulate from the states x_end holds (written over by"
-              " the states reached), no output samples, the options' stats, t_stop and wall_budget, no interruption"
-              " fd. */",
+              "/* One control period of step-by-step runs: HP_STATUS_BAD_INPUT (nothing run) unless every held"
+              " command of a design not skipped is finite, else hp_simulate from the states x_end holds (written"
+              " over by the states reached), no output samples, the options' stats, t_stop and wall_budget, no"
+              " interruption fd. */",
               "int hp_step(const hp_options_t* options);", "",
               "/* Arguments: " + "; ".join(f"{f.name}: {f.doc}" for f in EVAL_ARGS) + ". */",
               _prototype("int", "hp_eval_many", EVAL_ARGS), "",

@@ -216,9 +216,10 @@ def rest_state(robot, q: Any = None, *, balance: bool = True, external_force: An
     StateError
         A load refused as ``strict`` says, naming the cylinder or joints, the numbers and the fix.
     """
-    defaults = q is None and external_force is None and strict is None and balance is True
-    if defaults:   # the call in every quick start and benchmark loop: the kept state, without the checks again
-        kept = ROBOT_CACHE.peek(robot, _DEFAULT_REST)
+    if q is None and (external_force is None or not balance):
+        # at q_nominal without a force (every quick start and benchmark loop): the state rest_states keeps,
+        # found before the posture's checks run again (q_nominal was checked at load)
+        kept = kept_rest_state(robot, balance=balance, strict=strict)
         if kept is not None:
             return kept.copy()
     q = robot.q_nominal.copy() if q is None else checked_vector(q, robot.nq, "q", StateError)
@@ -229,10 +230,7 @@ def rest_state(robot, q: Any = None, *, balance: bool = True, external_force: An
     if q.tobytes() != robot.q_nominal.tobytes():
         return _raised(_rest_at(robot, q, balance, d, strict))
     if d is None:
-        kept = _raised(rest_states([robot], balance=balance, strict=strict)[0])
-        if defaults:
-            ROBOT_CACHE.put(robot, _DEFAULT_REST, kept)
-        return kept.copy()
+        return _raised(rest_states([robot], balance=balance, strict=strict)[0]).copy()
     # At q_nominal, kept per design and arguments (other postures are not kept: a loop over postures
     # would flush the design's entries).
     return memo(robot, _rest_key(balance, d, strict),
@@ -281,9 +279,9 @@ def rest_pressures(robots: Sequence[Any], *, balance: bool = True, strict: bool 
 def _strictness(strict: bool | None, robot) -> bool | None:
     """``strict`` as a key: None is True on a robot with a cylinder per balanced joint (the same results: a
     residual there is left by degenerate cylinders alone), so that the two share their kept states."""
-    if strict is None:
-        rows = held_velocity_rows(robot.model)
-        return True if robot.m >= len(range(robot.nv)[rows]) else None
+    if strict is None:   # read before every rest state: kept per robot
+        return memo(robot, "rest_strictness",
+                    lambda: True if robot.m >= len(range(robot.nv)[held_velocity_rows(robot.model)]) else None)
     return bool(strict)
 
 
@@ -329,10 +327,6 @@ def _gravity_loads(robots: Sequence[Any]) -> list:
             g, last = nominal_gravity(r), r
         out.append(g.copy())
     return out
-
-
-#: ``rest_state(robot)`` with every default: the kept state of rest_states (read-only), found in one lookup.
-_DEFAULT_REST = ("rest_state", "defaults")
 
 
 def _rest_key(balance: bool, d: np.ndarray | None, strict: bool | None) -> tuple:

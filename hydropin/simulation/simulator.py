@@ -245,7 +245,7 @@ def execute(setup: RunSetup, x0, *, raw: bool = False, start: float | None = Non
     shown = setup.progress if setup.progress is not None else sys.stderr.isatty()
     bar = Progress(f"simulate {robot.name} [{rep.name}, {method}]", opts.duration, setup.progress, unit="s") \
         if shown else None
-    if bar is None or not bar.enabled:
+    if bar is None:
         run = setup.run(y0[None, :])      # the engine's set-up was done once, in build_setup
     else:
         try:
@@ -482,9 +482,7 @@ class Simulator:
     t = property(lambda self: self.stepper.t, doc="The clock [s] of step(): k dt.")
     state = property(lambda self: self.stepper.state, doc="A State (one environment) or the (n_envs, nx) vectors.")
     x = property(lambda self: self.stepper.x, doc="State vectors, (nx,) or (n_envs, nx).")
-    # q is what a control loop reads every period: the copy is made here, without going through stepper.q
-    q = property(lambda self: (self._stepper or self.stepper)._q_src.copy(),
-                 doc="Joint positions [rad or m], (nq,) or (n_envs, nq) (a copy).")
+    q = property(lambda self: self.stepper.q, doc="Joint positions [rad or m], (nq,) or (n_envs, nq).")
     v = property(lambda self: self.stepper.v, doc="Joint velocities [rad/s or m/s], (nv,) or (n_envs, nv).")
     p_cap = property(lambda self: self.stepper.p_cap, doc="Cap-side pressures [Pa], (m,) or (n_envs, m).")
     p_head = property(lambda self: self.stepper.p_head, doc="Head-side pressures [Pa], (m,) or (n_envs, m).")

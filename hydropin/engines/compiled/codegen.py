@@ -289,7 +289,7 @@ class KernelCall:
                  wall_budget: float = float("inf"), progress: np.ndarray | None = None):
         """Run from ``x0`` (B, nx); returns ``(t, X, stats, summary)`` as :meth:`CompiledKernel.simulate`.
 
-        ``progress``, a (2,) float array, is written by the loop while it runs (designs done, time reached [s]).
+        ``progress``, a (1,) float array, is written by the loop while it runs (the time reached [s]).
         """
         kernel, B, nx = self.kernel, self.B, self.kernel.nx
         if not (type(x0) is np.ndarray and x0.dtype == np.float64 and x0.flags.c_contiguous):

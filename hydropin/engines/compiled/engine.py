@@ -337,14 +337,14 @@ PROGRESS_INTERVAL = 0.2
 
 @contextlib.contextmanager
 def _reporting(progress: Callable[[float], None]):
-    """The (2,) array the C loop writes its progress into, read by a thread that calls ``progress(t)`` every
-    :data:`PROGRESS_INTERVAL` seconds until the block ends."""
-    reached = np.zeros(2)
+    """The (1,) array the C loop writes the time it reached into, read by a thread that calls ``progress(t)``
+    every :data:`PROGRESS_INTERVAL` seconds until the block ends."""
+    reached = np.zeros(1)
     done = threading.Event()
 
     def report() -> None:
         while not done.wait(PROGRESS_INTERVAL):
-            progress(float(reached[1]))
+            progress(float(reached[0]))
 
     watcher = threading.Thread(target=report, name="hydropin-progress", daemon=True)
     watcher.start()

@@ -90,7 +90,7 @@ static double hp_now(void) {
 static int hp_poll_stop(hp_ctx_t* c) {
   char buf[16];
   c->tick = 0;
-  if (c->prog) c->prog[1] = c->t_stop; /* read by a progress bar's thread while the loop runs */
+  if (c->prog) *c->prog = c->t_stop; /* read by a progress bar's thread while the loop runs */
   if (c->irq_fd >= 0 && read(c->irq_fd, buf, sizeof buf) > 0) c->stop = 1;
   if (hp_now() > c->deadline) c->stop = 1;
   return c->stop;
@@ -1011,14 +1011,6 @@ int hp_simulate(const hp_options_t* options, const double* x0, long n_eval, doub
   long b;
   int worst = HP_STATUS_OK;
   hp_ctx_t* c;
-  if (o->in_stride > 0) { /* one held command per design (step by step): all finite, or nothing runs */
-    for (b = 0; b < nbatch; ++b) {
-      long k;
-      if (o->skip && o->skip[b]) continue;
-      for (k = 0; k < o->in_stride; ++k)
-        if (!isfinite(o->in_data[b * o->in_stride + k])) return HP_STATUS_BAD_INPUT;
-    }
-  }
   /* The caller's work memory (kept from step to step: no allocation per call), else one per call. The
      casadi work arrays need no clearing (written before read); the loop's own fields start at zero. */
   c = o->ctx ? (hp_ctx_t*)o->ctx : (hp_ctx_t*)calloc(1, sizeof(hp_ctx_t));
@@ -1045,7 +1037,7 @@ int hp_simulate(const hp_options_t* options, const double* x0, long n_eval, doub
     double first_step;
     int st;
     if (o->skip && o->skip[b]) continue; /* a failed environment waits for its reset */
-    if (c->prog) { c->prog[0] = (double)b; c->prog[1] = t0; }
+    if (c->prog) *c->prog = t0;
     if (c->watch) {
       c->wsum = summary + b * nw * HP_NSTAT;
       for (k = 0; k < nw * HP_NSTAT; ++k) c->wsum[k] = NAN;
@@ -1094,7 +1086,14 @@ int hp_simulate(const hp_options_t* options, const double* x0, long n_eval, doub
 }
 
 int hp_step(const hp_options_t* options) {
+  const hp_options_t* o = options;
   double spare[1] = {0.0};
+  long b, k;
+  for (b = 0; b < o->nbatch; ++b) { /* every held command finite, or nothing runs (the door of a step) */
+    if (o->skip && o->skip[b]) continue;
+    for (k = 0; k < o->in_stride; ++k)
+      if (!isfinite(o->in_data[b * o->in_stride + k])) return HP_STATUS_BAD_INPUT;
+  }
   return hp_simulate(options, options->x_end, 0, spare, spare, options->stats, options->t_stop, spare, -1,
                      options->wall_budget);
 }
