@@ -485,10 +485,12 @@ def build_kernel(key: str, make_function, *, nx: int, nu: int, np_: int, nq: int
         m_stroke = hot[-1].size1_out(0) if make_stroke is not None else 0
         cold = []          # called once per output sample or sample instant: a unit of their own
         n_check = n_watch = 0
+        check_uses_u = True
         if make_watch is not None:
             for fname, fn in zip(("hp_check", "hp_watch"), make_watch()):
                 cold.append(ca.Function(fname, fn.sx_in(), fn.call(fn.sx_in())))
             n_check, n_watch = cold[0].size1_out(0), cold[1].size1_out(0)
+            check_uses_u = cold[0].sparsity_jac(1, 0).nnz() > 0
         if make_update is not None:
             up = make_update()
             cold.append(ca.Function("hp_update", up.sx_in(), up.call(up.sx_in())))
@@ -496,7 +498,8 @@ def build_kernel(key: str, make_function, *, nx: int, nu: int, np_: int, nq: int
         loop_fns = hot + cold
         size = {k: max(getattr(fn, k)() for fn in loop_fns) for k in ("sz_arg", "sz_res", "sz_iw", "sz_w")}
         files = render_driver(nx=nx, nu=nu, np_=np_, nq=nq, with_jacobian=with_jacobian, m_stroke=m_stroke,
-                              n_check=n_check, n_watch=n_watch, with_update=make_update is not None, **size)
+                              n_check=n_check, n_watch=n_watch, check_uses_u=check_uses_u,
+                              with_update=make_update is not None, **size)
         elsewhere = [fn.name() for fn in cold] + (["hp_jac"] if with_jacobian else [])
         cc = _compiler(compiler)
         with tempfile.TemporaryDirectory(dir=so.parent) as tmp:

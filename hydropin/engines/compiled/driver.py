@@ -32,7 +32,7 @@ from pathlib import Path
 
 from hydropin.engines.abi import HEADER_NAME, header
 
-DRIVER_VERSION = "17"
+DRIVER_VERSION = "18"
 C_DIR = Path(__file__).resolve().parent / "c"
 #: The C sources of the engine (shipped as package data).
 C_SOURCES = ("hp_driver.c", "hp_eval.c")
@@ -52,7 +52,7 @@ def _config(values: dict) -> str:
 
 def render_driver(*, nx: int, nu: int, np_: int, nq: int, sz_arg: int, sz_res: int, sz_iw: int,
                   sz_w: int, with_jacobian: bool = False, m_stroke: int = 0, n_check: int = 0,
-                  n_watch: int = 0, with_update: bool = False) -> dict[str, str]:
+                  n_watch: int = 0, check_uses_u: bool = True, with_update: bool = False) -> dict[str, str]:
     """The files of one time-loop build: ``hp_config.h`` (the sizes), ``hp_abi.h`` and ``hp_driver.c``.
 
     Parameters
@@ -69,6 +69,8 @@ def render_driver(*, nx: int, nu: int, np_: int, nq: int, sz_arg: int, sz_res: i
     n_check, n_watch : int
         > 0: ``hp_check`` / ``hp_watch(x, u, p) -> w`` are compiled in (the watched quantities of
         :mod:`hydropin.results.summary`, reduced over the output samples).
+    check_uses_u : bool
+        ``hp_check`` reads its input ``u`` (False: the loop does not evaluate the input for it).
     with_update : bool
         ``hp_update(x, u, p) -> x_new`` is compiled in (a sampled controller's jump at its sample instants).
 
@@ -81,6 +83,7 @@ def render_driver(*, nx: int, nu: int, np_: int, nq: int, sz_arg: int, sz_res: i
                       "HP_SZ_RES": max(sz_res, 2), "HP_SZ_IW": sz_iw, "HP_SZ_W": sz_w,
                       "HP_WITH_JAC": int(bool(with_jacobian)), "HP_STROKE_M": int(m_stroke),
                       "HP_CHECK_N": int(n_check), "HP_WATCH_N": int(n_watch),
+                      "HP_CHECK_USES_U": int(bool(check_uses_u)),
                       "HP_WITH_UPDATE": int(bool(with_update))})
     return {"hp_config.h": config, HEADER_NAME: header(), "hp_driver.c": c_source("hp_driver.c")}
 

@@ -127,6 +127,16 @@ def endpoint_force_symbolic(ca, Je, tau, live: list[int]):
     return F
 
 
+def _function(ca, name: str, inputs: list, outputs: list, names: list[str]):
+    """``name(x_in, u_in, p_in) -> outputs`` with common subexpressions merged.
+
+    The symbolic physics builds equal subexpressions more than once (the moment arms differentiate the
+    cylinder lengths, whose sines and cosines the lengths already hold); merging them leaves every value
+    bit for bit as it was (each merged node is the same operation on the same operands) and makes the
+    generated C shorter and faster."""
+    return ca.Function(name, inputs, ca.cse(outputs), ["x_in", "u_in", "p_in"], names)
+
+
 def _watch_function(ca, robot, name, level, X, U, P, q, st, world, points):
     """``name(x, u, p) -> w (W,)``: the watched quantities of :func:`hydropin.results.summary.watch_layout`."""
     m = robot.m
@@ -143,7 +153,7 @@ def _watch_function(ca, robot, name, level, X, U, P, q, st, world, points):
     w = ca.densify(ca.vertcat(*parts))
     if w.shape[0] != watch_size(robot, level):   # guards watch_layout against this builder
         raise RuntimeError(f"watch layout mismatch: {w.shape[0]} != {watch_size(robot, level)}")
-    return ca.Function(name, [X, U, P], [w], ["x_in", "u_in", "p_in"], ["w"])
+    return _function(ca, name, [X, U, P], [w], ["w"])
 
 
 def build_rhs_function(robot, representation, *, with_external_force: bool = False,
@@ -217,11 +227,11 @@ def build_rhs_function(robot, representation, *, with_external_force: bool = Fal
     if outputs == "stroke":  # r_i >= 1: past an end cap (no end stop) or a crushed chamber
         l, _, _, _ = cylinder_geometry(xp, points, params, m, nv)
         r = stroke_ratio(xp, params, l - params.mid_length)
-        return ca.Function(name, [X, U, P], [ca.densify(r)], ["x_in", "u_in", "p_in"], ["r"])
+        return _function(ca, name, [X, U, P], [ca.densify(r)], ["r"])
     if outputs == "update":   # a sampled controller's states just after a sample instant
         zn = system_update(xp, robot, rep, points, q, v, h1, h2, ze, U, pe)
         new = ca.densify(ca.vertcat(X[:nx - ze.shape[0]], *zn))
-        return ca.Function(name, [X, U, P], [new], ["x_in", "u_in", "p_in"], ["x_new"])
+        return _function(ca, name, [X, U, P], [new], ["x_new"])
     st = system_terms(xp, robot, rep, points, q, v, h1, h2, z, ze, U, pe, damping, rates=outputs not in WATCH_LEVELS)
     if outputs in WATCH_LEVELS:
         return _watch_function(ca, robot, name, outputs, X, U, P, q, st, world, points)
@@ -257,4 +267,4 @@ def build_rhs_function(robot, representation, *, with_external_force: bool = Fal
                 extra["ee_jacobian"] = ca.vec(points.derivative(r_e))   # (3, nv) column-major
         outs += [ca.densify(e) for e in extra.values()]
         names += list(extra)
-    return ca.Function(name, [X, U, P], outs, ["x_in", "u_in", "p_in"], names)
+    return _function(ca, name, [X, U, P], outs, names)

@@ -30,9 +30,9 @@ from hydropin.errors import SimulationError
 __all__ = ["Unit", "compile_units", "jacobian_units", "prototypes", "build_slots", "HOT_FLAGS", "COLD_FLAGS"]
 
 #: Flags of the loop's translation unit and of the small generated functions.
-HOT_FLAGS = ("-O2", "-fPIC", "-fno-math-errno")
+HOT_FLAGS = ("-O2", "-fPIC", "-fno-math-errno", "-fno-semantic-interposition")
 #: Flags of the Jacobian's blocks: large straight-line code evaluated once per implicit step.
-COLD_FLAGS = ("-Og", "-fPIC", "-fno-math-errno")
+COLD_FLAGS = ("-Og", "-fPIC", "-fno-math-errno", "-fno-semantic-interposition")
 #: Statements per segment of the Jacobian (one translation unit each); 0: one segment. gcc at ``-Og``
 #: compiles the whole function in less CPU time than the sum of its parts (it falls back to cheaper
 #: algorithms on very large functions), so segments pay only where many cores compile them at once.

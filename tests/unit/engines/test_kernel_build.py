@@ -121,3 +121,27 @@ def test_a_failed_unit_names_the_compiler_output(tmp_path):
 
 def test_build_slots_is_a_positive_count():
     assert toolchain.build_slots() >= 1
+
+
+@pytest.mark.parametrize("robot_name,outputs", [("paper_2dof", "all"), ("paper_2dof", "check"),
+                                                 ("excavator_3dof", "full"), ("excavator_3dof", "rhs")])
+def test_merged_subexpressions_give_the_same_bits(monkeypatch, robot_name, outputs):
+    """The generated functions merge equal subexpressions (``casadi.cse``): at random states every output
+    equals, bit for bit, the function built without merging, and the merged one has fewer instructions."""
+    import casadi as ca
+
+    robot = hp.load_robot(robot_name)
+    merged = build_rhs_function(robot, "pressure", outputs=outputs)
+    monkeypatch.setattr(ca, "cse", lambda exprs: exprs)
+    plain = build_rhs_function(robot, "pressure", outputs=outputs)
+    assert merged.n_instructions() < plain.n_instructions()
+    rng = np.random.default_rng(5)
+    x0 = np.asarray(initial_vector(robot, robot.rest_state(), "pressure"), dtype=float)
+    p = pack_params(robot)
+    for _ in range(5):
+        x = x0 * (1 + 0.05 * rng.standard_normal(x0.size)) + 1e-3 * rng.standard_normal(x0.size)
+        u = 1e-3 * rng.standard_normal(robot.nu)
+        for a, b in zip(merged(x, u, p) if merged.n_out() > 1 else [merged(x, u, p)],
+                        plain(x, u, p) if plain.n_out() > 1 else [plain(x, u, p)]):
+            assert np.all(np.isfinite(np.asarray(b)))
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))

@@ -15,7 +15,7 @@
 #include <time.h>
 #include <unistd.h>
 
-#include "hp_config.h"   /* NX, NU, NP, NQ, HP_WITH_JAC, HP_STROKE_M, HP_CHECK_N, HP_WATCH_N, HP_SZ_*, HP_DRIVER_VERSION */
+#include "hp_config.h"   /* NX, NU, NP, NQ, HP_WITH_JAC, HP_STROKE_M, HP_CHECK_N, HP_WATCH_N, HP_CHECK_USES_U, HP_SZ_*, HP_DRIVER_VERSION */
 #include "hp_abi.h"      /* HP_STATUS_*, HP_METHOD_*, HP_INPUT_*, HP_WATCH_*, HP_STAT_*, hp_options_t */
 /* casadi's generated functions take work arrays they do not always use. */
 #pragma GCC diagnostic push
@@ -32,6 +32,9 @@
 #ifndef HP_WATCH_N
 #define HP_WATCH_N 0
 #define HP_CHECK_N 0
+#endif
+#ifndef HP_CHECK_USES_U
+#define HP_CHECK_USES_U 1
 #endif
 #define HP_WATCH1 (HP_WATCH_N > 0 ? HP_WATCH_N : 1)
 /* HP_WITH_UPDATE: hp_update(x, u, p) -> x_new is compiled in: the state just after a sample instant of
@@ -178,7 +181,8 @@ static void hp_watch_sample(hp_ctx_t* c, double t, const double* x) {
   int i, n;
   if (!c->watch) return;
   n = c->watch == HP_WATCH_CHECK ? HP_CHECK_N : HP_WATCH_N;
-  hp_input(c, t, c->u);
+  /* the check level reads the state only (positions, pressures, moment arms): no input to evaluate */
+  if (c->watch != HP_WATCH_CHECK || HP_CHECK_USES_U) hp_input(c, t, c->u);
   c->arg[0] = x; c->arg[1] = c->u; c->arg[2] = c->p;
   c->res[0] = w;
   if (c->watch == HP_WATCH_CHECK) hp_check(c->arg, c->res, c->iw, c->w, 0);
