@@ -54,6 +54,7 @@ from hydropin.engines.compiled.toolchain import (
     compile_units,
     jacobian_units,
     prototypes,
+    usable_flags,
 )
 from hydropin.engines.watch import WATCH_STATS
 from hydropin.errors import SimulationError
@@ -62,7 +63,7 @@ from hydropin.progress import announce
 __all__ = ["CompiledKernel", "KernelLoadError", "cache_dir", "signing_key", "find_compiler", "build_kernel",
            "METHOD_CODES"]
 
-COMPILE_FLAGS = ("-O2", "-fPIC", "-shared", "-fno-math-errno")
+COMPILE_FLAGS = ("-O2", "-fPIC", "-shared", "-fno-math-errno", "-fno-semantic-interposition")
 
 #: Libraries loaded by this process, by cache key (a library evicted here is loaded again from disk).
 LIBRARIES = Cache("engines.compiled.libraries", maxsize=256)
@@ -421,7 +422,7 @@ def _compile(so: Path, f, driver_files: dict[str, str], compiler: str | None) ->
         for name, text in driver_files.items():
             (tmp / name).write_text(text)
         out = tmp / "lib.so"
-        cmd = [cc, *COMPILE_FLAGS, "hp_driver.c", "-o", str(out), "-lm"]
+        cmd = [cc, *usable_flags(cc, COMPILE_FLAGS), "hp_driver.c", "-o", str(out), "-lm"]
         res = subprocess.run(cmd, cwd=tmp, capture_output=True, text=True)
         if res.returncode != 0:
             raise SimulationError(f"compiling the kernel failed ({' '.join(cmd)}):\n{res.stderr[-4000:]}")

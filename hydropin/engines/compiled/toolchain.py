@@ -25,14 +25,21 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from hydropin.cache import Cache
 from hydropin.errors import SimulationError
 
-__all__ = ["Unit", "compile_units", "jacobian_units", "prototypes", "build_slots", "HOT_FLAGS", "COLD_FLAGS"]
+__all__ = ["Unit", "compile_units", "jacobian_units", "prototypes", "build_slots", "usable_flags", "HOT_FLAGS",
+           "COLD_FLAGS", "OPTIONAL_FLAGS"]
 
-#: Flags of the loop's translation unit and of the small generated functions.
+#: Flags of the loop's translation unit and of the small generated functions. ``-fno-semantic-interposition``
+#: lets gcc inline and call directly the functions a unit defines (casadi's helpers such as ``sq``, the RHS
+#: into the steps): in a ``-fPIC`` library it otherwise calls each through the PLT.
 HOT_FLAGS = ("-O2", "-fPIC", "-fno-math-errno", "-fno-semantic-interposition")
 #: Flags of the Jacobian's blocks: large straight-line code evaluated once per implicit step.
 COLD_FLAGS = ("-Og", "-fPIC", "-fno-math-errno", "-fno-semantic-interposition")
+#: Flags that only make the code faster (every number is the same without them): left out for a compiler
+#: that refuses them (an older clang, say) instead of failing the build.
+OPTIONAL_FLAGS = frozenset({"-fno-semantic-interposition"})
 #: Statements per segment of the Jacobian (one translation unit each); 0: one segment. gcc at ``-Og``
 #: compiles the whole function in less CPU time than the sum of its parts (it falls back to cheaper
 #: algorithms on very large functions), so segments pay only where many cores compile them at once.
@@ -45,6 +52,28 @@ class Unit:
 
     name: str
     flags: tuple[str, ...]
+
+
+_ACCEPTED = Cache("engines.compiled.accepted_flags", maxsize=32)
+
+
+def _accepts(compiler: str, flag: str) -> bool:
+    """Whether ``compiler`` compiles a one-line C file with ``flag`` (warnings as errors: clang only warns about
+    some optimisation flags it ignores); asked once per compiler and flag."""
+    def probe() -> bool:
+        try:
+            res = subprocess.run([compiler, flag, "-Werror", "-x", "c", "-c", "-", "-o", os.devnull],
+                                 input=b"int hp_probe;\n", capture_output=True, timeout=120)
+        except (OSError, subprocess.SubprocessError):
+            return False
+        return res.returncode == 0
+
+    return _ACCEPTED.get((compiler, flag), probe)
+
+
+def usable_flags(compiler: str, flags) -> tuple[str, ...]:
+    """``flags`` without the :data:`OPTIONAL_FLAGS` that ``compiler`` refuses."""
+    return tuple(f for f in flags if f not in OPTIONAL_FLAGS or _accepts(compiler, f))
 
 
 def build_slots() -> int:
@@ -255,7 +284,7 @@ def compile_units(folder: Path, compiler: str, out: Path):
     def submit(unit: Unit) -> None:
         obj = unit.name[:-2] + ".o"
         objects.append(obj)
-        pool.submit([compiler, *unit.flags, "-c", unit.name, "-o", obj])
+        pool.submit([compiler, *usable_flags(compiler, unit.flags), "-c", unit.name, "-o", obj])
 
     try:
         yield submit

@@ -145,3 +145,25 @@ def test_merged_subexpressions_give_the_same_bits(monkeypatch, robot_name, outpu
                         plain(x, u, p) if plain.n_out() > 1 else [plain(x, u, p)]):
             assert np.all(np.isfinite(np.asarray(b)))
             np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+@needs_cc
+def test_a_compiler_that_refuses_an_optional_flag_builds_without_it(tmp_path):
+    """A compiler that does not know ``-fno-semantic-interposition`` (an older clang) builds the library without
+    that flag, and one that knows it gets it; a required flag is never dropped."""
+    refusing = tmp_path / "oldcc"
+    refusing.write_text("#!/bin/sh\nfor a in \"$@\"; do [ \"$a\" = -fno-semantic-interposition ] && "
+                        "{ echo \"unknown argument: $a\" >&2; exit 1; }; done\n"
+                        f"exec {find_compiler()} \"$@\"\n")
+    refusing.chmod(0o755)
+    flags = toolchain.HOT_FLAGS
+    assert "-fno-semantic-interposition" in toolchain.usable_flags(find_compiler(), flags)
+    assert toolchain.usable_flags(str(refusing), flags) == tuple(f for f in flags if f not in toolchain.OPTIONAL_FLAGS)
+    assert {"-O2", "-fPIC"} <= set(toolchain.usable_flags(str(refusing), flags))
+    (tmp_path / "a.c").write_text("double hp_twice(double x) { return 2.0 * x; }\n")
+    out = tmp_path / "lib.so"
+    with toolchain.compile_units(tmp_path, str(refusing), out) as submit:
+        submit(toolchain.Unit("a.c", flags))
+    lib = ctypes.CDLL(str(out))
+    lib.hp_twice.restype, lib.hp_twice.argtypes = ctypes.c_double, [ctypes.c_double]
+    assert lib.hp_twice(1.5) == 3.0
