@@ -20,6 +20,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import itertools
+import operator
 import sys
 import time
 import warnings
@@ -358,6 +359,27 @@ def options_keyable(options) -> bool:
 
 
 # ------------------------------------------------------------------------------------------ Simulator
+
+class _Unbuilt:
+    """A Simulator's ``_stepper`` before its first use: any attribute read builds the Stepper (the ``stepper``
+    property) and reads it there."""
+
+    __slots__ = ("_sim",)
+
+    def __init__(self, sim: "Simulator") -> None:
+        self._sim = sim
+
+    def __getattr__(self, name: str):
+        if name.startswith("__"):    # copy / pickle probing for their hooks: no Stepper built for them
+            raise AttributeError(name)
+        return getattr(self._sim.stepper, name)
+
+
+def _stepping_view(name: str, doc: str) -> property:
+    """A Simulator property reading the Stepper's ``name`` (read once per control period, so without a Python
+    frame of its own: ``attrgetter`` reads ``_stepper.name``, building the Stepper on first use)."""
+    return property(operator.attrgetter(f"_stepper.{name}"), doc=doc)
+
 class Simulator:
     """A robot with one set of options, for many runs: ``sim = hp.Simulator(robot, method="auto")``, then
     ``sim.run(x0, 1.0, hp.inputs.sine(1e-3, 300.0))``.
@@ -427,7 +449,7 @@ class Simulator:
         self.options = options
         self.dt = control_dt
         self._stepping = stepping if stepping is not None else dict(n_envs=1, designs=None, threads=1, substeps=None)
-        self._stepper = None
+        self._stepper: Any = _Unbuilt(self)
         try:
             self._key = options.key() if options_keyable(options) else None
         except (TypeError, ValueError, OverflowError):
@@ -450,7 +472,7 @@ class Simulator:
     def stepper(self):
         """The :class:`hydropin.simulation.stepping.Stepper` behind :meth:`step` (built on first use: the
         compiled loop, the environments' parameters and buffers)."""
-        if self._stepper is None:
+        if type(self._stepper) is _Unbuilt:
             from hydropin.simulation.stepping import Stepper
 
             if self.dt is None:
@@ -479,18 +501,18 @@ class Simulator:
         return int(self._stepping["n_envs"])
 
     # the stepping views are the Stepper's (:class:`hydropin.simulation.stepping.Stepper`)
-    t = property(lambda self: self.stepper.t, doc="The clock [s] of step(): k dt.")
-    state = property(lambda self: self.stepper.state, doc="A State (one environment) or the (n_envs, nx) vectors.")
-    x = property(lambda self: self.stepper.x, doc="State vectors, (nx,) or (n_envs, nx).")
-    q = property(lambda self: self.stepper.q, doc="Joint positions [rad or m], (nq,) or (n_envs, nq).")
-    v = property(lambda self: self.stepper.v, doc="Joint velocities [rad/s or m/s], (nv,) or (n_envs, nv).")
-    p_cap = property(lambda self: self.stepper.p_cap, doc="Cap-side pressures [Pa], (m,) or (n_envs, m).")
-    p_head = property(lambda self: self.stepper.p_head, doc="Head-side pressures [Pa], (m,) or (n_envs, m).")
-    positions = property(lambda self: self.stepper.positions, doc="Piston positions [m], (m,) or (n_envs, m).")
-    forces = property(lambda self: self.stepper.forces, doc="Cylinder forces [N], (m,) or (n_envs, m).")
-    events = property(lambda self: self.stepper.events, doc="StepEvents of the last step (None before one).")
-    method = property(lambda self: self.stepper.method, doc="The integrator of step() (method='auto' resolved).")
-    substeps = property(lambda self: self.stepper.substeps, doc="Steps of a fixed-step method per period.")
+    t = _stepping_view("t", "The clock [s] of step(): k dt.")
+    state = _stepping_view("state", "A State (one environment) or the (n_envs, nx) vectors.")
+    x = _stepping_view("x", "State vectors, (nx,) or (n_envs, nx).")
+    q = _stepping_view("q", "Joint positions [rad or m], (nq,) or (n_envs, nq).")
+    v = _stepping_view("v", "Joint velocities [rad/s or m/s], (nv,) or (n_envs, nv).")
+    p_cap = _stepping_view("p_cap", "Cap-side pressures [Pa], (m,) or (n_envs, m).")
+    p_head = _stepping_view("p_head", "Head-side pressures [Pa], (m,) or (n_envs, m).")
+    positions = _stepping_view("positions", "Piston positions [m], (m,) or (n_envs, m).")
+    forces = _stepping_view("forces", "Cylinder forces [N], (m,) or (n_envs, m).")
+    events = _stepping_view("events", "StepEvents of the last step (None before one).")
+    method = _stepping_view("method", "The integrator of step() (method='auto' resolved).")
+    substeps = _stepping_view("substeps", "Steps of a fixed-step method per period.")
 
     def setup(self, x0=None, duration: float = 1.0, inputs=None, *, controller=None, environment=None,
               external_force=None, external_force_frame: str | None = None) -> RunSetup:

@@ -298,6 +298,9 @@ class Stepper:
         self._pool = ThreadPoolExecutor(len(self._blocks)) if len(self._blocks) > 1 else None
         self._u_view = self._data[:, 1:1 + robot.nu]
         self._u_shapes = {(robot.nu,), (self.n_envs, robot.nu)}
+        # where step()'s common command goes, by its ndim: a (nu,) command of one environment into its row
+        # (a copy without broadcasting), else broadcast over the environments
+        self._u_into = (None, self._data[0, 1:1 + robot.nu] if self.n_envs == 1 else self._u_view, self._u_view)
         self._nq, self._nv = robot.nq, robot.nv
         self._single = self.n_envs == 1
         self._q_src = self._X[0, :robot.nq] if self._single else self._X[:, :robot.nq]
@@ -466,7 +469,7 @@ class Stepper:
         # the common command first: a float array of the full width (the loop checks that every value it is to
         # hold is finite before it runs anything, and _failed then names the culprit)
         if type(u) is np.ndarray and u.dtype == _F64 and u.shape in self._u_shapes:
-            self._u_view[...] = u
+            self._u_into[u.ndim][...] = u
         else:
             self._set_input(u)
         k = self._k + 1
