@@ -287,3 +287,22 @@ def test_a_command_that_is_not_finite_runs_nothing(paper, threads):
         hp.Simulator(paper, method="RK4", engine="compiled", dt=DT).step(np.array([0.0, np.nan]))
     ev = sim.step(np.full((3, paper.m), 1e-4))   # a good command goes on from where it was
     assert not ev.failed.any() and sim.t == pytest.approx(t + DT)
+
+
+@pytest.mark.parametrize("substeps", [1, 3])
+def test_a_fixed_step_period_evaluates_the_rhs_four_times_per_substep(paper, substeps):
+    """RK4 over a control period needs f at its start and three stages per substep; the derivative at the
+    period's end (read only by output samples and a next step within the same call) is not evaluated, and
+    the states still equal those of one run, bit for bit."""
+    from hydropin.engines.abi import STATS_COLUMNS
+
+    us = _commands(50, paper.m, seed=4)
+    traj = _run(paper, us, "RK4", dt=DT / substeps, t_eval=np.arange(51) * DT)
+    sim = hp.Simulator(paper, method="RK4", engine="compiled", dt=DT, substeps=substeps)
+    sim.reset()
+    counts = []
+    for k in range(50):
+        sim.step(us[k])
+        counts.append(int(sim.stepper._stats[0, STATS_COLUMNS.index("rhs_count")]))
+        np.testing.assert_array_equal(sim.x, traj.states[k + 1])
+    assert counts == [4 * substeps] * 50

@@ -78,6 +78,9 @@ typedef struct {
   double h_next;       /* the step an adaptive method proposed last (carried to the next segment or call) */
   int cont;            /* 1: this integrator call continues a segmented run (record mode: its start is recorded) */
   double* prog;        /* hp_options_t.progress, or NULL */
+  int end_free;        /* 1 (hp_step): the caller takes over at t1 (a control period), so the derivative at the
+                          end of the last fixed step, read only by output samples and a following step, is not
+                          evaluated */
 } hp_ctx_t;
 
 static double hp_now(void) {
@@ -288,15 +291,18 @@ static int hp_fixed(hp_ctx_t* c, int abm, const double* x0, double t0, double t1
       for (i = 0; i < NX; ++i)
         xn[i] = x[i] + h / 24.0 * (9.0 * k2[i] + 19.0 * hist[0][i] - 5.0 * hist[1][i] + hist[2][i]);
     }
-    hp_f(c, tb, xn, fn);
+    const int end = abm || k + 1 < n_steps || n_eval != 0 || !c->end_free;  /* someone reads f(tb, xn) */
+    if (end) hp_f(c, tb, xn, fn);
     c->t_stop = tb;
-    if (!hp_finite(xn)) { status = HP_STATUS_NON_FINITE; c->fail_comp = hp_worst(xn); memcpy(x, xn, sizeof x); memcpy(f, fn, sizeof f); *nsteps_out = k + 1; break; }
+    if (!hp_finite(xn)) { status = HP_STATUS_NON_FINITE; c->fail_comp = hp_worst(xn); memcpy(x, xn, sizeof x); *nsteps_out = k + 1; break; }
     if (!hp_in_stroke(c, xn)) { status = HP_STATUS_STROKE; *nsteps_out = k + 1; break; }
-    hp_emit_fixed(c, ta, tb, x, f, xn, fn, n_eval, t_eval, &je, out, k + 1 == n_steps);
-    memmove(hist[1], hist[0], sizeof(double) * 3 * NX);
-    memcpy(hist[0], fn, sizeof fn);
+    if (end) {
+      hp_emit_fixed(c, ta, tb, x, f, xn, fn, n_eval, t_eval, &je, out, k + 1 == n_steps);
+      memmove(hist[1], hist[0], sizeof(double) * 3 * NX);
+      memcpy(hist[0], fn, sizeof fn);
+      memcpy(f, fn, sizeof f);
+    }
     memcpy(x, xn, sizeof x);
-    memcpy(f, fn, sizeof f);
     *nsteps_out = k + 1;
   }
   c->h_next = dt;
@@ -1004,8 +1010,8 @@ int hp_eval_rhs(const double* x, const double* u, const double* p, double* xdot)
    share_out: with t_eval given, every design writes its samples into the same (|n_eval|, NX) buffer
    (the caller keeps only the summary: memory independent of the batch size).
    sample_period > 0 (needs t_eval and hp_update): a sampled controller's period [s] (hp_sampled). */
-int hp_simulate(const hp_options_t* options, const double* x0, long n_eval, double* out, double* t_rec, long* stats,
-                double* t_stop, double* summary, int irq_fd, double wall_budget) {
+static int hp_run(const hp_options_t* options, const double* x0, long n_eval, double* out, double* t_rec, long* stats,
+                  double* t_stop, double* summary, int irq_fd, double wall_budget, int end_free) {
   const hp_options_t* o = options;
   const long nbatch = o->nbatch;
   const double t0 = o->t0;
@@ -1034,6 +1040,7 @@ int hp_simulate(const hp_options_t* options, const double* x0, long n_eval, doub
   c->deadline = hp_now() + wall_budget;
   c->watch = nw > 0 ? o->watch : HP_WATCH_NONE;
   c->prog = o->progress;
+  c->end_free = end_free;
   for (b = 0; b < nbatch; ++b) {
     long nacc = 0, nrej = 0, nrec = 0, k;
     long* row = stats + HP_NSTATS * b;
@@ -1089,6 +1096,11 @@ int hp_simulate(const hp_options_t* options, const double* x0, long n_eval, doub
   return worst;
 }
 
+int hp_simulate(const hp_options_t* options, const double* x0, long n_eval, double* out, double* t_rec, long* stats,
+                double* t_stop, double* summary, int irq_fd, double wall_budget) {
+  return hp_run(options, x0, n_eval, out, t_rec, stats, t_stop, summary, irq_fd, wall_budget, 0);
+}
+
 int hp_step(const hp_options_t* options) {
   const hp_options_t* o = options;
   double spare[1] = {0.0};
@@ -1098,6 +1110,6 @@ int hp_step(const hp_options_t* options) {
     for (k = 0; k < o->in_stride; ++k)
       if (!isfinite(o->in_data[b * o->in_stride + k])) return HP_STATUS_BAD_INPUT;
   }
-  return hp_simulate(options, options->x_end, 0, spare, spare, options->stats, options->t_stop, spare, -1,
-                     options->wall_budget);
+  return hp_run(options, options->x_end, 0, spare, spare, options->stats, options->t_stop, spare, -1,
+                options->wall_budget, 1);
 }
