@@ -60,6 +60,7 @@ typedef struct {
   int logging;
   casadi_int iw[HP_OUT_SZ_IW + 1];
   casadi_real w[HP_OUT_SZ_W + 1];
+  void* ctx;        /* the loop's work memory (hp_ctx_size() bytes), kept from step to step: no allocation per step */
 } hp_fmu_t;
 
 static const double HP_X0[NX] = HP_FMU_X0;
@@ -142,7 +143,8 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
   c = (hp_fmu_t*)calloc(1, sizeof(hp_fmu_t));
   if (!c) return NULL;
   c->name = (char*)malloc(strlen(instanceName ? instanceName : "") + 1);
-  if (!c->name) { free(c); return NULL; }
+  c->ctx = malloc((size_t)hp_ctx_size());
+  if (!c->name || !c->ctx) { free(c->name); free(c->ctx); free(c); return NULL; }
   strcpy(c->name, instanceName ? instanceName : "");
   c->logger = functions->logger;
   c->env = functions->componentEnvironment;
@@ -155,6 +157,7 @@ void fmi2FreeInstance(fmi2Component comp) {
   hp_fmu_t* c = (hp_fmu_t*)comp;
   if (!c) return;
   free(c->name);
+  free(c->ctx);
   free(c);
 }
 
@@ -453,6 +456,7 @@ fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real currentCommunicationPoint, fm
   o.x_end = x_end;
   h_carry = c->d.h;
   o.h_carry = &h_carry;
+  o.ctx = c->ctx;
   st = hp_simulate(&o, c->d.x, 0, spare, spare, stats, &t_stop, spare, -1, INFINITY);
   if (st != HP_STATUS_OK) {
     const long cyl = stats[HP_STAT_FAIL_CYLINDER], comp_ = stats[HP_STAT_FAIL_COMPONENT];
