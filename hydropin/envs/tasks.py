@@ -279,13 +279,16 @@ class StandTask(Task):
 
     def __init__(self, n: int, *, push: float = 0.4, spool_limit: float = 1e-3) -> None:
         from hydropin.model.loader import load_robot
-        from hydropin.physics.plant.environment import ground, joint_servo, standing_state
+        from hydropin.physics.plant.stance import ground_stance
 
         super().__init__(n)
         what = "hydropin/HyQStand-v0"
         self.push = _positive(push, "push", what)
         self.u_max = _positive(spool_limit, "spool_limit", what)
-        self.robot, state = _stance(load_robot("hyq_floating"), ground, joint_servo, standing_state)
+        # hydropin.apps.quadruped.hyq()'s stance: the feet on 2e5 N/m ground contacts, the hip-abduction joints on a
+        # PD servo with the standing state's residual as feed-forward
+        stance = ground_stance(load_robot("hyq_floating"), ["lf_foot", "lh_foot", "rf_foot", "rh_foot"])
+        self.robot, state = stance.robot, stance.state
         self.robot = _limited(self.robot, self.u_max)
         self.x_rest = self.robot.state(state.q, state.v, state.p_cap, state.p_head).vector(self.robot)
         r = self.robot
@@ -332,23 +335,3 @@ class StandTask(Task):
 
     def task_info(self, sim, obs):
         return {"base_height": obs[:, 2].copy(), "tilt": self._tilt(obs)}
-
-
-def _stance(robot, ground, joint_servo, standing_state):
-    """``hydropin.apps.quadruped.hyq()``'s stance (its numbers): feet on 2e5 N/m ground contacts, the
-    hip-abduction joints on a PD servo with the standing state's residual as feed-forward."""
-    from hydropin.physics.plant.control import spanned_joints
-
-    feet = ["lf_foot", "lh_foot", "rf_foot", "rh_foot"]
-    model = robot.model
-    driven = spanned_joints(robot)
-    servo = [model.names[j] for j in range(1, model.njoints)
-             if model.joints[j].nq == 1 and model.joints[j].nv == 1 and model.names[j] not in driven]
-    on_ground = robot.with_environment(ground(feet, stiffness=2e5, damping=2e3, friction=0.8, slip_velocity=1e-3))
-    state, info = standing_state(on_ground)
-    ids = [model.getJointId(n) for n in servo]
-    iq = [model.joints[j].idx_q for j in ids]
-    iv = [model.joints[j].idx_v for j in ids]
-    on_ground = on_ground.with_environment(joint_servo(servo, kp=3000.0, kd=60.0, reference=state.q[iq],
-                                                       feedforward=info["residual"][iv]))
-    return on_ground, on_ground.state(state.q, state.v, state.p_cap, state.p_head)

@@ -623,9 +623,7 @@ class Stepper:
         robot = self.robot
         if self._anchors is None:   # each contact's joint and point, resolved once (Contact.check)
             contacts = [e for e in robot.elements if isinstance(e, Contact)] if robot.elements else []
-            for c in contacts:
-                c.check(robot)
-            self._anchors = [(c._joint, np.asarray(c._pt, float), c.origin, c.normal) for c in contacts]
+            self._anchors = [(*c.anchor(robot), c.origin, c.normal) for c in contacts]
         touch = np.zeros(self.n_envs, dtype=bool)
         if not self._anchors:
             return touch

@@ -173,6 +173,11 @@ class Contact(Element):
     def check(self, robot) -> None:
         self._joint, self._pt = frame_anchor(robot, self.frame, self.point, what=f"contact at '{self.frame}'")
 
+    def anchor(self, robot) -> tuple[int, np.ndarray]:
+        """The contact point on ``robot``: ``(joint index, (3,) point in that joint's frame [m])`` (checked)."""
+        self.check(robot)
+        return self._joint, np.asarray(self._pt, dtype=float)
+
     def key(self, robot) -> str:
         self.check(robot)
         return f"{self._joint}:" + ",".join(f"{v:.17g}" for v in self._pt)
