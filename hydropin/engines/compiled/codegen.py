@@ -507,17 +507,18 @@ def build_kernel(key: str, make_function, *, nx: int, nu: int, np_: int, nq: int
             tmp = Path(tmp)
             out = tmp / "lib.so"
             with compile_units(tmp, cc, out) as submit:
-                # the loop first (the longest single compile), then the rest while it runs
+                # The loop first, then the Jacobian (by far the longest compile when there is one: queued behind
+                # the watch functions it would wait for a free core), then the watch functions.
                 generate_c(tmp, "hp_rhs_gen.c", hot, prototypes(elsewhere) if elsewhere else "")
                 for name, text in files.items():
                     (tmp / name).write_text(text)
                 submit(Unit("hp_driver.c", HOT_FLAGS))
-                if cold:
-                    generate_c(tmp, "hp_aux_gen.c", cold)
-                    submit(Unit("hp_aux_gen.c", HOT_FLAGS))
                 if with_jacobian:
                     for unit in jacobian_units(ca, f, tmp):
                         submit(unit)
+                if cold:
+                    generate_c(tmp, "hp_aux_gen.c", cold)
+                    submit(Unit("hp_aux_gen.c", HOT_FLAGS))
             seal_file(out)
             os.replace(out, so)  # atomic: concurrent builders never see a half-written file
 
