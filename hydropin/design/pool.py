@@ -55,11 +55,19 @@ def _die_with_parent(parent: int) -> None:
     threading.Thread(target=watch, name="hydropin-parent-watchdog", daemon=True).start()
 
 
+def _quiet_exit(signum, frame) -> None:
+    os._exit(128 + signum)
+
+
 def _init(parent: int) -> None:
     _die_with_parent(parent)
-    # Ctrl-C reaches the whole process group: let the parent decide, the worker keeps quiet.
     with contextlib.suppress(ValueError, OSError):
+        # Ctrl-C reaches the whole process group: let the parent decide, the worker keeps quiet.
         signal.signal(signal.SIGINT, signal.SIG_IGN)
+        # stop_pool ends a worker with SIGTERM: it exits at once and says nothing (the parent reports), instead
+        # of running the parent's handler a forked worker inherits (terminate_on_sigterm's message and
+        # SystemExit, which can meet the worker in the middle of reading its task queue)
+        signal.signal(signal.SIGTERM, _quiet_exit)
 
 
 def worker_pool(workers: int):
@@ -68,12 +76,14 @@ def worker_pool(workers: int):
 
 
 def stop_pool(pool) -> None:
-    """Cancel what has not started and end the workers now (SIGTERM), without waiting for them."""
+    """End the workers now (SIGTERM: each exits at once, see ``_init``), then cancel what has not started; the
+    workers are gone before the pool closes the queues they read (a worker reading a queue being closed
+    would die with a traceback)."""
     procs = list((getattr(pool, "_processes", None) or {}).values())
-    pool.shutdown(wait=False, cancel_futures=True)
     for p in procs:
         with contextlib.suppress(Exception):
             p.terminate()
+    pool.shutdown(wait=False, cancel_futures=True)
     for p in procs:
         with contextlib.suppress(Exception):
             p.join(timeout=2.0)

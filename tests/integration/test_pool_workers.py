@@ -95,6 +95,8 @@ def test_pool_workers_die_with_the_sweep(tmp_path, sig):
         if sig == signal.SIGTERM:
             assert "Traceback" not in err, err
             assert proc.returncode == 128 + signal.SIGTERM and "terminated (SIGTERM)" in err, err
+            # the parent says it once; the workers it ends with SIGTERM exit without a word
+            assert err.count("terminated (SIGTERM)") == 1, err
     finally:
         try:
             os.killpg(proc.pid, signal.SIGKILL)           # clean up whatever this test started
