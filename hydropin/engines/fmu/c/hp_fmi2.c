@@ -143,7 +143,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
   c = (hp_fmu_t*)calloc(1, sizeof(hp_fmu_t));
   if (!c) return NULL;
   c->name = (char*)malloc(strlen(instanceName ? instanceName : "") + 1);
-  c->ctx = malloc((size_t)hp_ctx_size());
+  c->ctx = calloc(1, (size_t)hp_ctx_size());   /* zeroed, as the Stepper's is: the first step sees what a per-call calloc gave */
   if (!c->name || !c->ctx) { free(c->name); free(c->ctx); free(c); return NULL; }
   strcpy(c->name, instanceName ? instanceName : "");
   c->logger = functions->logger;
