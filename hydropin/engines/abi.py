@@ -157,6 +157,8 @@ OPTION_FIELDS = (
           "(each 256 steps); unused if NULL"),
     Field("ctx", "void*", "hp_ctx_size() bytes of work memory kept by the caller from call to call, or NULL (allocated "
           "per call)"),
+    Field("period", "double", "hp_step: the control period T [s]"),
+    Field("k", "long", "hp_step: periods stepped so far (a step runs from k T to (k + 1) T, then adds 1 to k)"),
 )
 
 #: ``int hp_simulate(...)``: the options and what changes from one run to the next (the initial states, the
@@ -237,11 +239,13 @@ def _body() -> list[str]:
     lines += ["  } while (0)", f"#define HP_OPTIONS_N {len(OPTION_FIELDS)}", "",
               "/* Arguments: " + "; ".join(f"{f.name}: {f.doc}" for f in SIMULATE_ARGS) + ". */",
               _prototype("int", "hp_simulate", SIMULATE_ARGS), "",
-              "/* One control period of step-by-step runs: HP_STATUS_BAD_INPUT (nothing run) unless every held"
-              " command of a design not skipped is finite, else hp_simulate from the states x_end holds (written"
-              " over by the states reached), no output samples, the options' stats, t_stop and wall_budget, no"
-              " interruption fd. */",
-              "int hp_step(const hp_options_t* options);", "",
+              "/* One control period of step-by-step runs, from k period to (k + 1) period: u (unless NULL) is"
+              " copied into the held commands first (rows 0: one (NU,) command for every design, 1: (B, NU), one"
+              " per design); then HP_STATUS_BAD_INPUT (nothing run, k kept) unless every held command of a design"
+              " not skipped is finite, else hp_simulate from the states x_end holds (written over by the states"
+              " reached), no output samples, the options' stats, t_stop and wall_budget, no interruption fd;"
+              " k + 1 after. */",
+              "int hp_step(hp_options_t* options, const double* u, int rows);", "",
               "/* Arguments: " + "; ".join(f"{f.name}: {f.doc}" for f in EVAL_ARGS) + ". */",
               _prototype("int", "hp_eval_many", EVAL_ARGS), "",
               "/* HP_ABI_HASH, and sizeof(hp_options_t) with HP_OPTIONS_OFFSETS written into offsets. */",

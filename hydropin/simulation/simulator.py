@@ -504,8 +504,10 @@ class Simulator:
     t = _stepping_view("t", "The clock [s] of step(): k dt.")
     state = _stepping_view("state", "A State (one environment) or the (n_envs, nx) vectors.")
     x = _stepping_view("x", "State vectors, (nx,) or (n_envs, nx).")
-    q = _stepping_view("q", "Joint positions [rad or m], (nq,) or (n_envs, nq).")
-    v = _stepping_view("v", "Joint velocities [rad/s or m/s], (nv,) or (n_envs, nv).")
+    # q and v, read at every control period by most loops: the Stepper's arrays copied in one frame
+    q = property(lambda self: self._stepper._q_src.copy(), doc="Joint positions [rad or m], (nq,) or (n_envs, nq).")
+    v = property(lambda self: self._stepper._v_src.copy(),
+                 doc="Joint velocities [rad/s or m/s], (nv,) or (n_envs, nv).")
     p_cap = _stepping_view("p_cap", "Cap-side pressures [Pa], (m,) or (n_envs, m).")
     p_head = _stepping_view("p_head", "Head-side pressures [Pa], (m,) or (n_envs, m).")
     positions = _stepping_view("positions", "Piston positions [m], (m,) or (n_envs, m).")

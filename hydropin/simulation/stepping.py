@@ -11,11 +11,12 @@ closed interval [t, t + dt], exactly as a piecewise-constant input of :func:`hyd
 of the same knots bit for bit, with the same integrator and step (an adaptive method carries its step size
 from one call to the next as the run does from one knot to the next).
 
-One :meth:`Stepper.step` is one call of the generated C loop (``hp_step``, whose one argument is the options
-struct) for all environments: each environment's command is its row of one input buffer (``in_stride``),
-the loop writes the states reached (``x_end``) and the step sizes to go on with (``h_carry``), keeps its
-work memory from call to call (``ctx``), skips the environments that failed (``skip``) and refuses a
-command that is not finite before it runs anything. With ``threads > 1`` the environments are split into
+One :meth:`Stepper.step` is one call of the generated C loop (``hp_step``: the options struct, and the command
+it copies into its rows) for all environments: each environment's command is its row of one input buffer
+(``in_stride``), the loop keeps the clock (the period ``period`` and the periods stepped ``k``), writes the
+states reached (``x_end``) and the step sizes to go on with (``h_carry``), keeps its work memory from call to
+call (``ctx``), skips the environments that failed (``skip``) and refuses a command that is not finite before
+it runs anything. With ``threads > 1`` the environments are split into
 that many contiguous blocks, each stepped by its own call from a thread pool (the loop holds no GIL).
 
 Step of the data flow: *simulation* (above *engines* and *results*).
@@ -56,6 +57,7 @@ _FAIL_CYLINDER = STATS_COLUMNS.index("fail_cylinder")
 _LONG = np.int64 if ctypes.sizeof(ctypes.c_long) == 8 else np.int32
 _HELD = INPUT_CODES["piecewise_constant"]
 _F64 = np.dtype(np.float64)
+_new = object.__new__
 
 
 def _address(a: np.ndarray) -> int:
@@ -170,16 +172,17 @@ class _Block:
         self.options = Options(nbatch=B, p=_address(P), atol=_address(atol), atol_stride=nx if per_env_atol else 0,
                                in_data=_address(data), in_stride=data.shape[1], x_end=_address(X), h_carry=_address(H),
                                t_eval=_address(_ONE), skip=_address(skip), ctx=ctx, stats=_address(stats),
-                               t_stop=_address(t_stop), wall_budget=wall, **base)
-        # one argument, converted to ctypes once (ctypes converts a plain int anew at every call)
-        self.call = functools.partial(lib.hp_step, ctypes.c_void_p(ctypes.addressof(self.options)))
+                               t_stop=_address(t_stop), wall_budget=wall, k=0, **base)
+        # ``call(u, rows)``: hp_step(options, u, rows), the options' address converted to ctypes once. Its
+        # arguments are passed as they are (no argtypes to convert them through at every call): u a bytes
+        # object of the doubles or None, rows a small int; the loop's clock (options.k) advances in C.
+        step = ctypes.CFUNCTYPE(ctypes.c_int)(ctypes.cast(lib.hp_step, ctypes.c_void_p).value)
+        self.call = functools.partial(step, ctypes.c_void_p(ctypes.addressof(self.options)))
 
-    def __call__(self, t0: float, t1: float) -> int:
-        """Step the block from t0 to t1 [s]; returns the worst status (0: every environment finished)."""
-        o = self.options
-        o.t0 = t0
-        o.t1 = t1
-        return self.call()
+    def __call__(self) -> int:
+        """Step the block by one period with the commands its rows hold; returns the worst status (0: every
+        environment finished)."""
+        return self.call(None, 0)
 
 
 #: The output times the loop is handed (it writes no output samples).
@@ -286,7 +289,7 @@ class Stepper:
         base = dict(method=METHOD_CODES[method], dt=float(step or 0.0), rtol=float(rtol),
                     first_step=float(opts.first_step or 0.0), max_step=float(opts.max_step),
                     max_steps=int(opts.max_steps), in_kind=_HELD, in_n=1, watch=0, share_out=0,
-                    sample_period=float(period or 0.0))
+                    sample_period=float(period or 0.0), period=self.dt)
         self._blocks = []
         edges = np.linspace(0, N, min(self.threads, N) + 1).round().astype(int)
         for a, b in zip(edges[:-1], edges[1:]):
@@ -297,13 +300,16 @@ class Stepper:
         self._options, self._loop = self._blocks[0].options, self._blocks[0].call
         self._pool = ThreadPoolExecutor(len(self._blocks)) if len(self._blocks) > 1 else None
         self._u_view = self._data[:, 1:1 + robot.nu]
-        self._u_shapes = {(robot.nu,), (self.n_envs, robot.nu)}
+        self._u_shape, self._u_shapes = (robot.nu,), {(robot.nu,), (self.n_envs, robot.nu)}
         # where step()'s common command goes, by its ndim: a (nu,) command of one environment into its row
         # (a copy without broadcasting), else broadcast over the environments
         self._u_into = (None, self._data[0, 1:1 + robot.nu] if self.n_envs == 1 else self._u_view, self._u_view)
         self._nq, self._nv = robot.nq, robot.nv
         self._single = self.n_envs == 1
+        # what the q and v views copy (hydropin.Simulator reads them directly: one Python frame per read)
         self._q_src = self._X[0, :robot.nq] if self._single else self._X[:, :robot.nq]
+        v_cols = slice(robot.nq, robot.nq + robot.nv)
+        self._v_src = self._X[0, v_cols] if self._single else self._X[:, v_cols]
         self._nu = robot.nu
         self._controller_targets = robot.controller is not None
         self._k = 0
@@ -428,6 +434,8 @@ class Stepper:
         self._revive(idx)
         if envs is None:
             self._k, self.t = 0, 0.0
+            for blk in self._blocks:   # the loop's own clock
+                blk.options.k = 0
         self._invalidate(idx)
         return self.state
 
@@ -466,28 +474,28 @@ class Stepper:
         StepEvents
             Also :attr:`events`.
         """
-        # the common command first: a float array of the full width (the loop checks that every value it is to
-        # hold is finite before it runs anything, and _failed then names the culprit)
-        if type(u) is np.ndarray and u.dtype == _F64 and u.shape in self._u_shapes:
-            self._u_into[u.ndim][...] = u
+        # the common command, a float array of the full width, is copied by the loop itself (one environment
+        # block); the loop checks that every value it is to hold is finite before it runs anything, and _failed
+        # then names the culprit. The loop steps from k dt to (k + 1) dt (its own clock, options.k) and writes
+        # the states reached over the starts.
+        if type(u) is np.ndarray and u.dtype == _F64 and (u.shape == self._u_shape or u.shape in self._u_shapes):
+            if self._pool is None:
+                worst = self._loop(u.tobytes() if self._nu else None, u.ndim - 1)
+            else:
+                self._u_into[u.ndim][...] = u
+                worst = self._call_blocks()
         else:
             self._set_input(u)
-        k = self._k + 1
-        t1 = k * self.dt      # the knots of the equivalent run, k dt (not a sum of dt's)
-        if self._pool is None:   # the loop writes the states reached over the starts
-            o = self._options
-            o.t0 = self.t
-            o.t1 = t1
-            worst = self._loop()
-        else:
-            worst = self._call_blocks(self.t, t1)
+            worst = self._loop(None, 0) if self._pool is None else self._call_blocks()
         if worst:
             self._failed(worst, u)
-        self._k = k
-        self.t = t1
+        k = self._k = self._k + 1
+        self.t = k * self.dt      # the knots of the equivalent run, k dt (not a sum of dt's): the loop's own
         self._derived = None
         # the rows are copied when they say something: every environment finished, they are those of _ok
-        ev = self._events = StepEvents(self, self._stats.copy() if worst or self._skipping else self._ok)
+        ev = self._events = _new(StepEvents)
+        ev._stepper, ev._k, ev._flags = self, k, None
+        ev._stats = self._stats.copy() if worst or self._skipping else self._ok
         return ev
 
     def _failed(self, worst: int, u) -> None:
@@ -500,12 +508,13 @@ class Stepper:
         self._skip[self._stats[:, _STATUS] != 0] = 1
         self._skipping = True
 
-    def _call_blocks(self, t0: float, t1: float) -> int:
-        # every block's commands are checked before any block runs (a block refuses only its own)
+    def _call_blocks(self) -> int:
+        # every block's commands are checked before any block runs (a block refuses only its own, and a block
+        # that refused would keep its clock while the others advance theirs)
         live = self._skip == 0
         if not np.isfinite(self._data[live]).all():
             return Status.BAD_INPUT
-        return min(self._pool.map(lambda blk: blk(t0, t1), self._blocks))
+        return min(self._pool.map(_Block.__call__, self._blocks))
 
     def _set_input(self, u) -> None:
         """Any other command than step()'s common one: checked, with an error naming what is wrong."""
@@ -553,7 +562,7 @@ class Stepper:
     @property
     def v(self) -> np.ndarray:
         """Joint velocities [rad/s or m/s], (nv,) or (n_envs, nv)."""
-        return self._one(self._X[:, self._nq:self._nq + self._nv].copy())
+        return self._v_src.copy()
 
     def _outputs(self) -> dict:
         if self._derived is None:

@@ -286,7 +286,13 @@ def test_a_command_that_is_not_finite_runs_nothing(paper, threads):
     with pytest.raises(OptionError, match="finite"):
         hp.Simulator(paper, method="RK4", engine="compiled", dt=DT).step(np.array([0.0, np.nan]))
     ev = sim.step(np.full((3, paper.m), 1e-4))   # a good command goes on from where it was
-    assert not ev.failed.any() and sim.t == pytest.approx(t + DT)
+    assert not ev.failed.any() and sim.t == 2 * DT
+    # the loop keeps its own clock: a refused command did not advance it, and a reset sets it back
+    assert [(b.options.t0, b.options.t1) for b in sim.stepper._blocks] == [(DT, 2 * DT)] * len(sim.stepper._blocks)
+    sim.reset()
+    sim.step(np.full((3, paper.m), 1e-4))
+    assert [(b.options.t0, b.options.t1) for b in sim.stepper._blocks] == [(0.0, DT)] * len(sim.stepper._blocks)
+    assert sim.t == DT
 
 
 @pytest.mark.parametrize("substeps", [1, 3])

@@ -1101,15 +1101,26 @@ int hp_simulate(const hp_options_t* options, const double* x0, long n_eval, doub
   return hp_run(options, x0, n_eval, out, t_rec, stats, t_stop, summary, irq_fd, wall_budget, 0);
 }
 
-int hp_step(const hp_options_t* options) {
-  const hp_options_t* o = options;
+int hp_step(hp_options_t* options, const double* u, int rows) {
+  hp_options_t* o = options;
   double spare[1] = {0.0};
   long b, k;
+  int st;
+  if (u) { /* the command to hold: one for the whole block (rows 0) or one row per design (rows 1), written
+              into the stepper's own (writable) input rows, which the loop then reads as any input's data */
+    double* data = (double*)(size_t)o->in_data;
+    for (b = 0; b < o->nbatch; ++b)
+      if (NU > 0) memcpy(data + b * o->in_stride + 1, u + (rows ? b * NU : 0), sizeof(double) * NU);
+  }
   for (b = 0; b < o->nbatch; ++b) { /* every held command finite, or nothing runs (the door of a step) */
     if (o->skip && o->skip[b]) continue;
     for (k = 0; k < o->in_stride; ++k)
       if (!isfinite(o->in_data[b * o->in_stride + k])) return HP_STATUS_BAD_INPUT;
   }
-  return hp_run(options, options->x_end, 0, spare, spare, options->stats, options->t_stop, spare, -1,
-                options->wall_budget, 1);
+  /* the period's knots k T and (k + 1) T, each one product (as the equivalent run's, not a sum of T's) */
+  o->t0 = (double)o->k * o->period;
+  o->t1 = (double)(o->k + 1) * o->period;
+  st = hp_run(o, o->x_end, 0, spare, spare, o->stats, o->t_stop, spare, -1, o->wall_budget, 1);
+  o->k += 1;
+  return st;
 }
