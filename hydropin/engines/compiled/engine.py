@@ -22,11 +22,13 @@ from __future__ import annotations
 
 import contextlib
 import os
+import select
 import signal
 import threading
 import time
 import warnings
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -165,21 +167,30 @@ def get_kernel(robot, representation: str, *, with_external_force: bool = False,
     return KERNELS.get(key, lambda: k)
 
 
-_WAKE: dict[int, tuple[int, int]] = {}   # pid -> (read, write) end of this process's wakeup pipe
+_WAKE: list = []   # [(read, write), poll]: this process's wakeup pipe, and a poll object on its read end
 
 
-def _wake_pipe() -> tuple[int, int]:
-    """This process's non-blocking wakeup pipe, made once (a forked child makes its own: a signal to
-    the child must not stop the parent's loop)."""
-    pid = os.getpid()
-    pipe = _WAKE.get(pid)
-    if pipe is None:
+def _forget_wake_pipe() -> None:   # a forked child makes its own: a signal to the child must not stop the parent
+    _WAKE.clear()
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_forget_wake_pipe)
+
+
+def _wake_pipe() -> tuple[tuple[int, int], Any]:
+    """This process's non-blocking wakeup pipe and a poll object on its read end (None where select.poll is
+    missing), made once per process."""
+    if not _WAKE:
         pipe = os.pipe()
         for fd in pipe:
             os.set_blocking(fd, False)
-        _WAKE.clear()
-        _WAKE[pid] = pipe
-    return pipe
+        poll = None
+        if hasattr(select, "poll"):
+            poll = select.poll()
+            poll.register(pipe[0], select.POLLIN)
+        _WAKE[:] = [pipe, poll]
+    return _WAKE[0], _WAKE[1]
 
 
 class interrupt_fd:
@@ -201,8 +212,9 @@ class interrupt_fd:
         if threading.current_thread() is not threading.main_thread():
             return -1
         try:
-            r, w = _wake_pipe()
-            while True:      # bytes of signals a previous run did not read
+            (r, w), poll = _wake_pipe()
+            # bytes of signals a previous run did not read (asked first: an empty read raises, which costs more)
+            while poll is None or poll.poll(0):
                 try:
                     if not os.read(r, 256):
                         break

@@ -109,6 +109,32 @@ def test_a_signal_stops_the_compiled_loop_within_half_a_second(tmp_path, sig):
     assert took < 1.5, f"the loop took {took:.2f} s to stop"   # 0.5 s to act, plus interpreter exit
 
 
+def test_bytes_an_earlier_signal_left_in_the_wakeup_pipe_do_not_stop_the_next_run(paper):
+    """A signal that arrived after a loop finished leaves its byte in the process's wakeup pipe: the next run
+    drains it first and runs to its end; a forked child makes a pipe of its own."""
+    from hydropin.engines.compiled import engine
+
+    x0 = paper.rest_state()
+    hp.simulate(paper, x0, 1e-3, None, engine="compiled", method="RK4", dt=1e-4)
+    (r, w), _ = engine._wake_pipe()
+    os.write(w, b"\x02" * 300)   # more than one read of 256 takes
+    traj = hp.simulate(paper, x0, 1e-3, None, engine="compiled", method="RK4", dt=1e-4)
+    assert traj.stats["steps"] == 10
+    with pytest.raises(BlockingIOError):
+        os.read(r, 1)
+    if hasattr(os, "fork"):
+        rd, wr = os.pipe()
+        pid = os.fork()
+        if pid == 0:   # pragma: no cover - the child reports through the pipe
+            os.write(wr, b"1" if engine._wake_pipe()[0] != (r, w) else b"0")
+            os._exit(0)
+        os.waitpid(pid, 0)
+        assert os.read(rd, 1) == b"1"
+        os.close(rd)
+        os.close(wr)
+        assert engine._wake_pipe()[0] == (r, w)
+
+
 def test_reference_engine_reports_the_real_stroke_exit_time(paper_no_stops):
     """An event gives the exit time, not the next output sample (the compiled loop checks every step)."""
     paper = paper_no_stops   # leaving the stroke is an error only without end stops
