@@ -18,10 +18,9 @@ from hydropin.errors import ModelError
 from hydropin.physics.plant.control import PositionController, position, position_gains
 from hydropin.physics.plant.stance import Stance, ground_stance
 from hydropin.physics.plant.targets import Target, constant, sampled
+from hydropin.robots import HYQ_FEET
 
 __all__ = ["Stance", "ground_stance", "leg_controller", "squat_targets", "hyq", "HYQ_FEET"]
-
-HYQ_FEET = ("lf_foot", "lh_foot", "rf_foot", "rh_foot")
 
 
 #: The most target samples :func:`squat_targets` makes (their arrays are (samples, joints) each).

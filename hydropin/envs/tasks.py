@@ -280,6 +280,7 @@ class StandTask(Task):
     def __init__(self, n: int, *, push: float = 0.4, spool_limit: float = 1e-3) -> None:
         from hydropin.model.loader import load_robot
         from hydropin.physics.plant.stance import ground_stance
+        from hydropin.robots import HYQ_FEET
 
         super().__init__(n)
         what = "hydropin/HyQStand-v0"
@@ -287,7 +288,7 @@ class StandTask(Task):
         self.u_max = _positive(spool_limit, "spool_limit", what)
         # hydropin.apps.quadruped.hyq()'s stance: the feet on 2e5 N/m ground contacts, the hip-abduction joints on a
         # PD servo with the standing state's residual as feed-forward
-        stance = ground_stance(load_robot("hyq_floating"), ["lf_foot", "lh_foot", "rf_foot", "rh_foot"])
+        stance = ground_stance(load_robot("hyq_floating"), HYQ_FEET)
         self.robot, state = stance.robot, stance.state
         self.robot = _limited(self.robot, self.u_max)
         self.x_rest = self.robot.state(state.q, state.v, state.p_cap, state.p_head).vector(self.robot)

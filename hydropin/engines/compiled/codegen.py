@@ -488,10 +488,11 @@ def build_kernel(key: str, make_function, *, nx: int, nu: int, np_: int, nq: int
         n_check = n_watch = 0
         check_uses_u = True
         if make_watch is not None:
-            for fname, fn in zip(("hp_check", "hp_watch"), make_watch()):
-                cold.append(ca.Function(fname, fn.sx_in(), fn.call(fn.sx_in())))
-            n_check, n_watch = cold[0].size1_out(0), cold[1].size1_out(0)
-            check_uses_u = cold[0].sparsity_jac(1, 0).nnz() > 0
+            check, watch = (ca.Function(fname, fn.sx_in(), fn.call(fn.sx_in()))
+                            for fname, fn in zip(("hp_check", "hp_watch"), make_watch()))
+            cold += [check, watch]
+            n_check, n_watch = check.size1_out(0), watch.size1_out(0)
+            check_uses_u = check.sparsity_jac(1, 0).nnz() > 0   # does the check read u (input 1)?
         if make_update is not None:
             up = make_update()
             cold.append(ca.Function("hp_update", up.sx_in(), up.call(up.sx_in())))
