@@ -22,7 +22,7 @@ from typing import NamedTuple
 
 from hydropin.engines.watch import WATCH_LEVELS, WATCH_STATS
 
-__all__ = ["Status", "STATUS_TEXT", "Method", "METHOD_CODES", "InputKind", "INPUT_CODES", "WATCH_CODES",
+__all__ = ["Status", "STATUS_TEXT", "STEP_SLOW", "Method", "METHOD_CODES", "InputKind", "INPUT_CODES", "WATCH_CODES",
            "STATS_COLUMNS", "Field", "OPTION_FIELDS", "SIMULATE_ARGS", "EVAL_ARGS", "Options", "CTYPES",
            "argtypes", "header", "ABI_HASH", "HEADER_NAME"]
 
@@ -159,7 +159,13 @@ OPTION_FIELDS = (
           "per call)"),
     Field("period", "double", "hp_step: the control period T [s]"),
     Field("k", "long", "hp_step: periods stepped so far (a step runs from k T to (k + 1) T, then adds 1 to k)"),
+    Field("slow_steps", "long", "hp_step: > 0: a step that finished everywhere returns HP_STEP_SLOW when an "
+          "environment took more integrator steps than this"),
 )
+
+#: What ``hp_step`` returns for a step that finished everywhere but took more than ``slow_steps`` integrator steps
+#: in some environment (a stiff phase for an explicit method).
+STEP_SLOW = 1
 
 #: ``int hp_simulate(...)``: the options and what changes from one run to the next (the initial states, the
 #: buffers the loop writes, the record capacity, the interruption fd and the wall-clock budget).
@@ -245,7 +251,9 @@ def _body() -> list[str]:
               " not skipped is finite, else hp_simulate from the states x_end holds (written over by the states"
               " reached), no output samples, the options' stats, t_stop and wall_budget, no interruption fd;"
               " k + 1 after. */",
-              "int hp_step(hp_options_t* options, const double* u, int rows);", "",
+              "int hp_step(hp_options_t* options, const double* u, int rows);",
+              _define("HP_STEP_SLOW", STEP_SLOW, "hp_step: finished everywhere, more than slow_steps steps somewhere"),
+              "",
               "/* Arguments: " + "; ".join(f"{f.name}: {f.doc}" for f in EVAL_ARGS) + ". */",
               _prototype("int", "hp_eval_many", EVAL_ARGS), "",
               "/* HP_ABI_HASH, and sizeof(hp_options_t) with HP_OPTIONS_OFFSETS written into offsets. */",

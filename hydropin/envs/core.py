@@ -12,6 +12,7 @@ Every quantity is SI: valve commands [m], angles [rad], pressures [Pa], forces [
 
 from __future__ import annotations
 
+import inspect
 from typing import Any
 
 import gymnasium
@@ -144,7 +145,26 @@ def make_simulator(task: Task, n_envs: int, threads: int = 1):
                         **task.sim_options)
 
 
+def make_task(env, n: int, render_mode: str | None, task_options: dict) -> Task:
+    """The task of ``env`` for ``n`` rows, after the gymnasium keywords are checked: a ``render_mode`` (the
+    environments draw nothing while they step) or an option the task does not take is refused by name."""
+    name = type(env).__name__
+    if render_mode is not None:
+        raise OptionError(f"{name}: render_mode={render_mode!r}: hydropin's environments draw nothing while they "
+                          "step (metadata['render_modes'] is empty); leave render_mode out, and replay an episode's "
+                          "states with hp.viz.record(robot, traj, 'episode.html') (docs/stepping.md).")
+    takes = [p for p in inspect.signature(env.task_class.__init__).parameters if p not in ("self", "n")]
+    unknown = sorted(set(task_options) - set(takes))
+    if unknown:
+        raise OptionError(f"{name}: unknown option(s) {unknown}; it takes {takes}, max_episode_steps and threads.")
+    return env.task_class(n, **task_options)
+
+
 def check_action(action, shape: tuple, name: str) -> np.ndarray:
+    kind = np.asarray(action).dtype.kind
+    if kind not in "fiu":
+        raise OptionError(f"{name}.step: the action must be real numbers (valve commands [m]), got an array of "
+                          f"{np.asarray(action).dtype} (booleans, complex numbers and objects are refused).")
     u = np.asarray(action, dtype=float)
     if u.shape != shape:
         raise OptionError(f"{name}.step: the action must be valve commands of shape {shape} [m], got shape {u.shape}; "
@@ -164,8 +184,10 @@ class HydraulicEnv(gymnasium.Env):
     metadata = {"render_modes": []}
     task_class: type = Task
 
-    def __init__(self, max_episode_steps: int | None = None, threads: int = 1, **task_options: Any) -> None:
-        self.task = self.task_class(1, **task_options)
+    def __init__(self, max_episode_steps: int | None = None, threads: int = 1, render_mode: str | None = None,
+                 **task_options: Any) -> None:
+        self.render_mode = render_mode
+        self.task = make_task(self, 1, render_mode, task_options)
         self.sim = make_simulator(self.task, 1, threads)
         self.action_space = self.task.action_box(self.task.robot.params.spool_limit)
         self.observation_space = self.task.observation_box()
@@ -220,11 +242,12 @@ class HydraulicVectorEnv(VectorEnv):
     task_class: type = Task
 
     def __init__(self, num_envs: int = 1, max_episode_steps: int | None = None, threads: int = 1,
-                 **task_options: Any) -> None:
+                 render_mode: str | None = None, **task_options: Any) -> None:
         if not (isinstance(num_envs, (int, np.integer)) and num_envs >= 1):
             raise OptionError(f"{type(self).__name__}: `num_envs` must be a whole number >= 1, got {num_envs!r}.")
         self.num_envs = int(num_envs)
-        self.task = self.task_class(self.num_envs, **task_options)
+        self.render_mode = render_mode
+        self.task = make_task(self, self.num_envs, render_mode, task_options)
         self.sim = make_simulator(self.task, self.num_envs, threads)
         self.single_action_space = self.task.action_box(self.task.robot.params.spool_limit)
         self.single_observation_space = self.task.observation_box()

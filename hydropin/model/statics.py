@@ -182,8 +182,10 @@ def rest_state(robot, q: Any = None, *, balance: bool = True, external_force: An
     own bodies and cannot carry its weight, so only the joint rows of ``v`` after the base's six
     (:func:`hydropin.physics.configuration.held_velocity_rows`) are balanced, with the base where ``q``
     puts it — the gravity torques of a fixed-base robot at the same joint angles. The base's
-    six rows (weight, wrench about the base) are left to ground contacts or a fixture, which
-    hydropin does not model (their residual is 0); ``v`` is zero, the base included.
+    six rows (weight, wrench about the base) are left to ground contacts or a fixture (their
+    residual is 0); ``v`` is zero, the base included. A robot with no contact element
+    (``hp.environment.ground``, :func:`hydropin.physics.plant.stance.ground_stance`) is warned about
+    once per model: nothing carries its weight, so it falls from rest.
 
     Parameters
     ----------
@@ -458,7 +460,23 @@ def _balanced(robots: Sequence[Any], q: np.ndarray | None, kins: Sequence[Any], 
             worst[names] = (r, most)
     for names, (r, most) in worst.items():
         _warn_residual(r, names, most)
+    for b, r in enumerate(robots):
+        if errors[b] is None and loads[b] is not None and held_velocity_rows(r.model).start == 6 and \
+                not any(getattr(e, "kind", None) == "contact" for e in getattr(r, "elements", ()) or ()):
+            _warn_unsupported(r, float(np.linalg.norm(loads[b][:3])))
     return p_cap, p_head, errors, residuals
+
+
+def _warn_unsupported(robot, weight: float) -> None:
+    """The one warning (per model) of a floating-base rest state with nothing under the base."""
+    def issue():
+        _warn(f"robot '{robot.name}' has a floating base and no ground contact: the rest state balances its joints "
+              f"with the base where q puts it, but nothing carries its weight ({weight:.4g} N), so it falls from "
+              "rest. Stand it on contacts: hp.apps.quadruped.ground_stance(robot, feet) (for HyQ, "
+              "hp.apps.quadruped.hyq()), or robot.with_environment(hp.environment.ground([foot frames])).")
+        return True
+
+    model_memo(robot, ("rest_unsupported_warned",), issue)
 
 
 def _servo_rows(robot) -> np.ndarray:

@@ -448,6 +448,11 @@ class Simulator:
         self.robot = robot
         self.options = options
         self.dt = control_dt
+        if stepping is not None:   # checked now, not at the first step (the Stepper itself is built then)
+            from hydropin.simulation.stepping import check_stepping
+
+            given = (stepping["n_envs"], stepping["threads"], stepping["substeps"]) != (1, 1, None)
+            check_stepping(stepping["n_envs"], stepping["threads"], stepping["substeps"], options, explicit=given)
         self._stepping = stepping if stepping is not None else dict(n_envs=1, designs=None, threads=1, substeps=None)
         self._stepper: Any = _Unbuilt(self)
         try:

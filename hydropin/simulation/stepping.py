@@ -33,9 +33,9 @@ from typing import Any
 import numpy as np
 
 from hydropin.cache import memo
-from hydropin.engines.abi import INPUT_CODES, METHOD_CODES, STATS_COLUMNS, Options, Status
+from hydropin.engines.abi import INPUT_CODES, METHOD_CODES, STATS_COLUMNS, STEP_SLOW, Options, Status
 from hydropin.engines.integrators import FIXED_STEP_METHODS
-from hydropin.errors import OptionError, SimulationError, StateError
+from hydropin.errors import OptionError, StateError, warn
 from hydropin.model.robot import Robot, State
 from hydropin.physics.inputs import piecewise_constant
 from hydropin.physics.plant.elements import sample_period
@@ -49,112 +49,25 @@ from hydropin.simulation.preparation import (
     packed_params,
     prepare_run,
 )
+from hydropin.simulation.step_events import StepEvents
 
 __all__ = ["Stepper", "StepEvents"]
 
 _STATUS = STATS_COLUMNS.index("status")
+_STEPS = STATS_COLUMNS.index("steps")
+#: An explicit adaptive method's steps per simulated second above which a step is announced as slow (once per
+#: Simulator): a stiff phase (an end stop, a contact, a closed chamber) where an implicit method takes a few.
+SLOW_STEPS_PER_SECOND = 1e6
 _FAIL_CYLINDER = STATS_COLUMNS.index("fail_cylinder")
 _LONG = np.int64 if ctypes.sizeof(ctypes.c_long) == 8 else np.int32
 _HELD = INPUT_CODES["piecewise_constant"]
 _F64 = np.dtype(np.float64)
 _new = object.__new__
+_LINE = 64   # bytes of a cache line
 
 
 def _address(a: np.ndarray) -> int:
     return a.ctypes.data
-
-
-class StepEvents:
-    """What happened to each environment in the last step: flags, not exceptions.
-
-    Attributes
-    ----------
-    status : (n_envs,) int array
-        :class:`hydropin.engines.abi.Status` code of the step (0: it finished).
-    failed : (n_envs,) bool array
-        The step did not finish (a piston left its stroke, non-finite values, a step underflow or a budget):
-        the environment keeps the state it failed at and is not stepped on until it is reset.
-    non_finite, stroke : (n_envs,) bool arrays
-        The failure was non-finite values / a piston past its end cap (or a chamber crushed through a soft
-        end stop); ``fail_cylinder`` names the cylinder (-1: none).
-    end_stop : (n_envs,) bool array
-        A piston is on an end stop at the end of the step (|x| > L/2: the stop's spring is compressed).
-    cavitation : (n_envs,) bool array
-        A chamber pressure is below the vapour threshold at the end of the step
-        (:func:`hydropin.results.validity.vapour_threshold`).
-    contact : (n_envs,) bool array
-        An environment contact (``hp.environment.contact``, ``ground``, ``wall``) touches (penetration > 0)
-        at the end of the step.
-    terminated : (n_envs,) bool array
-        ``failed`` (what ends a learning episode without a reset).
-
-    Notes
-    -----
-    ``status``, ``failed``, ``non_finite``, ``stroke`` and ``fail_cylinder`` come with the step; the others
-    are computed from the states on first access (one evaluation for all environments).
-    """
-
-    __slots__ = ("_stepper", "_stats", "_k", "_flags")
-
-    def __init__(self, stepper: "Stepper", stats: np.ndarray) -> None:
-        self._stepper = stepper
-        self._stats = stats      # this step's own copy of the loop's statistics rows
-        self._k = stepper._k
-        self._flags: dict | None = None
-
-    @property
-    def status(self) -> np.ndarray:
-        return self._stats[:, _STATUS]
-
-    @property
-    def fail_cylinder(self) -> np.ndarray:
-        return self._stats[:, _FAIL_CYLINDER]
-
-    @property
-    def failed(self) -> np.ndarray:
-        return self._stats[:, _STATUS] != Status.OK
-
-    @property
-    def non_finite(self) -> np.ndarray:
-        return self._stats[:, _STATUS] == Status.NON_FINITE
-
-    @property
-    def stroke(self) -> np.ndarray:
-        return self._stats[:, _STATUS] == Status.STROKE
-
-    @property
-    def terminated(self) -> np.ndarray:
-        return self.failed
-
-    @property
-    def any_failed(self) -> bool:
-        """True when some environment failed this step."""
-        return bool(self._stats[:, _STATUS].any())
-
-    def _flag(self, name: str) -> np.ndarray:
-        flags = self._flags if self._flags is not None else {}
-        if name not in flags:
-            if self._stepper._k != self._k:
-                raise SimulationError(f"`{name}` of an earlier step: it is computed from the states when first read, "
-                                      "and the environments have been stepped since; read it before the next step.")
-            flags = self._flags = {**flags, **self._stepper.state_flags(contact=name == "contact")}
-        return flags[name]
-
-    @property
-    def end_stop(self) -> np.ndarray:
-        return self._flag("end_stop")
-
-    @property
-    def cavitation(self) -> np.ndarray:
-        return self._flag("cavitation")
-
-    @property
-    def contact(self) -> np.ndarray:
-        return self._flag("contact")
-
-    def __repr__(self) -> str:
-        return (f"StepEvents(failed={self.failed.tolist()}, status={self.status.tolist()})"
-                if self.status.size <= 8 else f"StepEvents({int(self.failed.sum())} of {self.status.size} failed)")
 
 
 class _Block:
@@ -164,15 +77,21 @@ class _Block:
                  wall: float, ctx_size: int) -> None:
         self.P, self.atol, self.data = P, atol, data    # kept alive: the struct holds their addresses
         self.X, self.H, self.stats, self.t_stop, self.skip = X, H, stats, t_stop, skip
-        self.ctx = np.zeros(ctx_size + 64, dtype=np.uint8)   # the loop's work memory, this block's own
+        self.ctx = np.zeros(ctx_size + 2 * _LINE, dtype=np.uint8)   # the loop's work memory, this block's own
         ctx = _address(self.ctx)
-        ctx += -ctx % 64                                     # aligned as malloc's would be (and then some)
+        ctx += -ctx % _LINE               # aligned, and no line shared with memory another thread writes
         B = X.shape[0]
         # x_end is x0 itself: the loop copies a design's start before it writes where that design ended
-        self.options = Options(nbatch=B, p=_address(P), atol=_address(atol), atol_stride=nx if per_env_atol else 0,
-                               in_data=_address(data), in_stride=data.shape[1], x_end=_address(X), h_carry=_address(H),
-                               t_eval=_address(_ONE), skip=_address(skip), ctx=ctx, stats=_address(stats),
-                               t_stop=_address(t_stop), wall_budget=wall, k=0, **base)
+        # The struct on cache lines of its own: the loop reads it for every environment and writes its clock at
+        # every step, and two blocks' structs made by ctypes (small buffers from one pool) may share a line.
+        self._options_memory = np.zeros(ctypes.sizeof(Options) + 3 * _LINE, dtype=np.uint8)
+        self.options = Options.from_buffer(self._options_memory, _LINE - _address(self._options_memory) % _LINE)
+        fields = dict(nbatch=B, p=_address(P), atol=_address(atol), atol_stride=nx if per_env_atol else 0,
+                      in_data=_address(data), in_stride=data.shape[1], x_end=_address(X), h_carry=_address(H),
+                      t_eval=_address(_ONE), skip=_address(skip), ctx=ctx, stats=_address(stats),
+                      t_stop=_address(t_stop), wall_budget=wall, k=0, **base)
+        for name, value in fields.items():
+            setattr(self.options, name, value)
         # ``call(u, rows)``: hp_step(options, u, rows), the options' address converted to ctypes once. Its
         # arguments are passed as they are (no argtypes to convert them through at every call): u a bytes
         # object of the doubles or None, rows a small int; the loop's clock (options.k) advances in C.
@@ -214,19 +133,14 @@ class Stepper:
     def __init__(self, robot: Robot, options: SimOptions, dt: float, n_envs: int = 1, designs=None,
                  threads: int = 1, substeps: int | None = None) -> None:
         self.dt = positive(dt, "dt", " of seconds (the control period)")
-        if isinstance(n_envs, bool) or not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
-            raise OptionError(f"`n_envs` must be a positive whole number of environments, got {n_envs!r}.")
-        if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1:
-            raise OptionError(f"`threads` must be a positive whole number, got {threads!r}.")
-        self.n_envs, self.threads = int(n_envs), int(threads)
+        self.n_envs, self.threads, substeps = check_stepping(n_envs, threads, substeps, options)
         self.robot, self.options = robot, options
         self.designs = self._designs(robot, designs)
         o = options
         rep = self.rep = make_representation(robot, o.representation, o.casimir_reference)
         hold = piecewise_constant([0.0], np.zeros((1, robot.nu)))
         if o.engine == "reference":
-            raise OptionError("step-by-step runs are the compiled C loop's (one call per step for all environments): "
-                              "use engine='auto' or 'compiled' (a C compiler and casadi: pip install hydropin[fast]).")
+            raise OptionError(_REFERENCE_REFUSED)
         eng = choose_engine(o.engine, robot, method=o.method, inputs=hold, external_force=None,
                             external_force_frame=None, compiler=o.compiler)
         if eng.name != "compiled":
@@ -234,8 +148,6 @@ class Stepper:
                               "(casadi missing, or a part it cannot generate); hp.simulate with engine='reference' "
                               "runs it whole.")
         method, rtol = o.method, o.rtol
-        if substeps is not None:
-            substeps = check_whole(substeps, "substeps")
         x_rest = None
         if method == "auto":   # the choice for a held command over a period, from the rest state
             x_rest = robot.rest_state(strict=False)
@@ -289,7 +201,8 @@ class Stepper:
         base = dict(method=METHOD_CODES[method], dt=float(step or 0.0), rtol=float(rtol),
                     first_step=float(opts.first_step or 0.0), max_step=float(opts.max_step),
                     max_steps=int(opts.max_steps), in_kind=_HELD, in_n=1, watch=0, share_out=0,
-                    sample_period=float(period or 0.0), period=self.dt)
+                    sample_period=float(period or 0.0), period=self.dt,
+                    slow_steps=max(1000, int(SLOW_STEPS_PER_SECOND * self.dt)) if method in ("RK45", "RK23") else 0)
         self._blocks = []
         edges = np.linspace(0, N, min(self.threads, N) + 1).round().astype(int)
         for a, b in zip(edges[:-1], edges[1:]):
@@ -377,7 +290,7 @@ class Stepper:
             raise OptionError(f"`envs` has an index outside 0..{N - 1}: {idx.tolist()}.")
         return idx % N
 
-    def _states_for(self, x0, idx: np.ndarray) -> np.ndarray:
+    def _states_for(self, x0, idx: np.ndarray, name: str = "x0") -> np.ndarray:
         nx = self.robot.nx
         if x0 is None:
             if self._rest is None:
@@ -394,7 +307,7 @@ class Stepper:
         if x.shape == (nx,):
             return np.array([self._vector(x, self.designs[i]) for i in idx]) if idx.size else np.zeros((0, nx))
         if x.shape != (idx.size, nx):
-            raise StateError(f"`x0` must be a State, a vector of {nx} numbers or one row per environment reset "
+            raise StateError(f"`{name}` must be a State, a vector of {nx} numbers or one row per environment set "
                              f"({idx.size}, {nx}), got shape {x.shape}.")
         return np.array([self._vector(x[k], self.designs[i]) for k, i in enumerate(idx)])
 
@@ -445,7 +358,7 @@ class Stepper:
             raise StateError("`set_state` needs a state (a State, a vector or one row per environment); "
                              "`reset()` goes back to the rest state.")
         idx = self._envs(envs)
-        self._X[idx] = self._states_for(x, idx)
+        self._X[idx] = self._states_for(x, idx, "x")
         self._H[idx] = 0.0
         self._stats[idx] = 0
         self._revive(idx)
@@ -502,6 +415,16 @@ class Stepper:
         """After a call that did not finish everywhere: a command that is not finite is refused (nothing was
         run), environments that failed are held at the state they failed at (the loop skips them, leaving their
         statistics row) until their reset."""
+        if worst == STEP_SLOW:   # finished everywhere, but an explicit method crawled: said once
+            steps = self._stats[:, _STEPS] * (self._skip == 0)
+            b = int(np.argmax(steps))
+            warn(f"a step() of {self.dt:g} s took {int(steps[b])} {self.method} steps (environment {b}): the robot "
+                 "is stiff there (an end stop, a contact or a closed chamber), where an explicit method needs tiny "
+                 "steps. method='auto' (or 'ROS23', implicit with the exact Jacobian) takes a few: "
+                 f"hp.Simulator(robot, dt={self.dt:g}, method='auto'). (Said once per Simulator.)")
+            for blk in self._blocks:
+                blk.options.slow_steps = 0
+            return
         if worst == Status.BAD_INPUT:
             self._set_input(u)      # raises, naming what is wrong
             raise OptionError("`u` must be finite (valve commands [m]).")
@@ -514,12 +437,20 @@ class Stepper:
         live = self._skip == 0
         if not np.isfinite(self._data[live]).all():
             return Status.BAD_INPUT
-        return min(self._pool.map(_Block.__call__, self._blocks))
+        results = list(self._pool.map(_Block.__call__, self._blocks))
+        worst = min(results)
+        return worst if worst < 0 else max(results)    # a failure first, else a slow step (STEP_SLOW)
 
     def _set_input(self, u) -> None:
         """Any other command than step()'s common one: checked, with an error naming what is wrong."""
         view = self._u_view
         nu, N = self._nu, self.n_envs
+        try:
+            complex_u = np.iscomplexobj(u)
+        except (TypeError, ValueError):   # a ragged list: refused below
+            complex_u = False
+        if complex_u:
+            raise OptionError("`u` must be real numbers (valve commands [m]), got complex ones.")
         try:
             a = np.asarray(u, dtype=float)
         except (TypeError, ValueError):
@@ -532,9 +463,12 @@ class Stepper:
         if a.shape == (width,) or a.shape == (N, width) or (a.ndim == 0 and width == 1):
             pass
         else:
-            what = "targets" if self._controller_targets else "valve commands"
-            raise OptionError(f"`u` must have shape ({width},) or ({N}, {width}) ({what}, one per "
-                              f"{'target' if self._controller_targets else 'cylinder'}), got {a.shape}.")
+            if self._controller_targets:
+                n = nu // 2
+                raise OptionError(f"`u` must be the controller's targets: shape ({n},) or ({N}, {n}), or the targets "
+                                  f"and their rates: ({nu},) or ({N}, {nu}); got {a.shape}.")
+            raise OptionError(f"`u` must have shape ({width},) or ({N}, {width}) (valve commands, one per cylinder), "
+                              f"got {a.shape}.")
         if not np.isfinite(a).all():
             raise OptionError(f"`u` must be finite; got {a.tolist() if a.size <= 8 else 'NaN or inf entries'}.")
         view[...] = a
@@ -607,9 +541,9 @@ class Stepper:
         return State(x[:r.nq].copy(), x[r.nq:r.nq + r.nv].copy(), out["p_cap"][0].copy(), out["p_head"][0].copy())
 
     def state_flags(self, contact: bool = False) -> dict:
-        """``end_stop`` and ``cavitation`` (from one evaluation of the outputs), or ``contact`` (the batched joint
-        frames of every environment), of the current states; (n_envs,) bool each."""
-        from hydropin.results.validity import vapour_threshold
+        """``end_stop``, ``cavitation`` and ``overpressure`` (from one evaluation of the outputs), or ``contact``
+        (the batched joint frames of every environment), of the current states; (n_envs,) bool each."""
+        from hydropin.results.validity import OVERPRESSURE_FACTOR, limits
 
         if contact:
             return {"contact": self._contacts(self._X)}
@@ -617,13 +551,19 @@ class Stepper:
         if self._limits is None:
             uniq = self._unique_designs()
             half = np.array([0.5 * np.asarray(d.params.stroke, float) for d in uniq])[self._design_index]
-            vap = np.array([vapour_threshold(d.fluid) for d in uniq])[self._design_index]
-            self._limits = (half, vap)
-        half, vap = self._limits
+            lim = [limits(d) for d in uniq]
+            vap = np.array([li.vapour for li in lim])[self._design_index]
+            relief = np.array([np.nan if li.relief is None else li.relief for li in lim])[self._design_index]
+            self._limits = (half, vap, relief)
+        half, vap, relief = self._limits
         with np.errstate(invalid="ignore"):
             end = np.any(np.abs(out["x"]) > half, axis=1)
             cav = np.any(np.minimum(out["p_cap"], out["p_head"]) < vap[:, None], axis=1)
-        return {"end_stop": end, "cavitation": cav}
+            # as find_problems: a chamber far above the supply, which no real circuit reaches (an integrator
+            # step too long for the chambers' stiffness, typically)
+            top = np.where(np.isnan(relief), OVERPRESSURE_FACTOR * out["p_supply"][:, 0], relief)
+            high = np.max(np.maximum(out["p_cap"], out["p_head"]), axis=1) > top
+        return {"end_stop": end, "cavitation": cav, "overpressure": high}
 
     def _contacts(self, X: np.ndarray) -> np.ndarray:
         from hydropin.physics.batch_kinematics import batch_kinematics
@@ -670,6 +610,34 @@ def _auto(robot, eng, rep, x0, o: SimOptions, dt: float):
     inp = piecewise_constant([0.0, 0.5 * T], np.zeros((2, robot.nu)))
     y0 = initial_vector(robot, x0, rep, o.initial_representation, o.casimir_reference)
     return choose_method(robot, rep, y0, packed_params(robot, None), inp, T, o.target_accuracy, engine=eng.name)
+
+
+_REFERENCE_REFUSED = ("step-by-step runs are the compiled C loop's (one call per step for all environments): use "
+                      "engine='auto' or 'compiled' (a C compiler and casadi: pip install hydropin[fast]).")
+
+
+def check_stepping(n_envs: Any, threads: Any, substeps: Any, options: SimOptions,
+                   explicit: bool = True) -> tuple[int, int, int | None]:
+    """``n_envs``, ``threads`` and ``substeps`` checked against each other and the options: what
+    :class:`hydropin.Simulator` checks when it is made (``explicit``: some was given, so stepping is meant) and
+    the :class:`Stepper` when it is built.
+
+    Returns
+    -------
+    (n_envs, threads, substeps) : (int, int, int or None)
+    """
+    if isinstance(n_envs, bool) or not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
+        raise OptionError(f"`n_envs` must be a positive whole number of environments, got {n_envs!r}.")
+    if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1:
+        raise OptionError(f"`threads` must be a positive whole number, got {threads!r}.")
+    if substeps is not None:
+        substeps = check_whole(substeps, "substeps")
+        if options.method != "auto" and options.method not in FIXED_STEP_METHODS:
+            raise OptionError(f"`substeps` sets the steps of a fixed-step method per period; method "
+                              f"{options.method!r} chooses its own steps (set `rtol`/`max_step`), or use method='RK4'.")
+    if explicit and options.engine == "reference":
+        raise OptionError(_REFERENCE_REFUSED)
+    return int(n_envs), int(threads), substeps
 
 
 def check_whole(value: Any, name: str) -> int:

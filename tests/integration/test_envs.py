@@ -167,6 +167,25 @@ def test_a_wrong_action_shape_says_what_is_expected():
         henvs.PaperArmReachVectorEnv(num_envs=0)
 
 
+def test_gymnasium_keywords_and_actions_are_checked_by_name():
+    """render_mode (nothing is drawn while stepping), an option the task does not take, and actions that are not
+    real numbers are refused with a message naming them; render_mode=None is accepted."""
+    import gymnasium
+
+    env = gymnasium.make("hydropin/PaperArmReach-v0", render_mode=None)
+    env.reset(seed=0)
+    for bad in ([True, False], np.array([1e-3 + 1e-3j, 0.0]), ["a", "b"]):
+        with pytest.raises(OptionError, match="real numbers"):
+            env.step(bad)
+    env.close()
+    with pytest.raises(OptionError, match="render_mode='human'.*draw nothing"):
+        gymnasium.make("hydropin/PaperArmReach-v0", render_mode="human")
+    with pytest.raises(OptionError, match=r"unknown option\(s\) \['spool_limt'\]; it takes \['spool_limit'"):
+        gymnasium.make("hydropin/PaperArmReach-v0", spool_limt=0.1)
+    with pytest.raises(OptionError, match="render_mode"):
+        henvs.PaperArmReachVectorEnv(num_envs=2, render_mode="rgb_array")
+
+
 @pytest.mark.parametrize("task_class", [henvs.ReachTask, henvs.DigTask])
 def test_the_planar_piston_positions_are_the_simulators(task_class):
     task = task_class(4)

@@ -214,6 +214,31 @@ def test_hyq_floating_rest_state_holds_the_base(hyq_floating, hyq):
     assert np.abs(g[:6]).max() > 100.0   # the weight the base holder carries
 
 
+def test_a_floating_base_without_ground_contact_is_warned_once_with_its_weight():
+    """Nothing under the base: the rest state says the robot falls, naming its weight (m g) and the fix; standing
+    on ground contacts (hp.apps.quadruped.hyq()) it does not."""
+    import subprocess
+    import sys
+
+    code = ("import warnings, hydropin as hp, pinocchio as pin\n"
+            "from hydropin.apps.quadruped import hyq\n"
+            "with warnings.catch_warnings(record=True) as w:\n"   # on its feet first: nothing said
+            "    warnings.simplefilter('always')\n"
+            "    hyq()\n"
+            "print(sum('no ground contact' in str(x.message) for x in w))\n"
+            "r = hp.load_robot('hyq_floating')\n"
+            "r.rest_state(strict=False); r.rest_state(strict=False)\n"
+            "print(pin.computeTotalMass(r.model) * 9.81)\n")
+    out = subprocess.run([sys.executable, "-W", "always", "-c", code], capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr
+    on_feet, weight = out.stdout.split()
+    assert on_feet == "0"
+    said = [line for line in out.stderr.splitlines() if "no ground contact" in line]
+    assert len(said) == 1, out.stderr
+    weight = float(weight)
+    assert f"({weight:.4g} N)" in said[0] and "ground_stance" in said[0]
+
+
 def test_hyq_floating_moment_arms_and_batch(hyq_floating):
     rng = np.random.default_rng(3)
     bk = BatchKinematics(hyq_floating)

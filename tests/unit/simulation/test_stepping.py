@@ -163,6 +163,8 @@ def test_a_failed_environment_fails_alone_and_waits_for_its_reset(paper_no_stops
     assert failed_at is not None
     assert ev.status[0] == Status.STROKE and ev.stroke[0] and ev.fail_cylinder[0] >= 0
     assert not ev.failed[1]
+    assert ev.reason == ["a piston left its stroke", ""] and "reason=['a piston left its stroke', '']" in repr(ev)
+    assert np.all(np.abs(sim.positions[0]) < 0.5 * robot.params.stroke)   # the last accepted state, inside
     x_failed = sim.x[0].copy()
     ev = sim.step(np.zeros((2, robot.m)))
     assert ev.failed[0] and not ev.failed[1]
@@ -177,6 +179,7 @@ def test_a_failed_environment_fails_alone_and_waits_for_its_reset(paper_no_stops
     ([np.nan, 0.0], "finite"),
     ([True, False], "boolean"),
     ("open", "numbers"),
+    (np.array([1e-4 + 1e-4j, 0.0]), "real"),
 ])
 def test_bad_commands_are_refused_by_name(paper, u, match):
     sim = hp.Simulator(paper, method="RK4", engine="compiled", dt=DT, substeps=10)
@@ -312,3 +315,57 @@ def test_a_fixed_step_period_evaluates_the_rhs_four_times_per_substep(paper, sub
         counts.append(int(sim.stepper._stats[0, STATS_COLUMNS.index("rhs_count")]))
         np.testing.assert_array_equal(sim.x, traj.states[k + 1])
     assert counts == [4 * substeps] * 50
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_an_explicit_method_crawling_on_an_end_stop_is_announced_once(paper, threads):
+    """The valves wide open drive a piston onto its end stop: RK45 then needs thousands of steps per period (the
+    stop's spring is stiff). The step finishes, and says so once, naming method='auto'; ROS23 does not crawl."""
+    import warnings
+
+    from hydropin.errors import HydropinWarning
+
+    u = np.full((2, paper.m), 1.0)
+    sim = hp.Simulator(paper, engine="compiled", dt=DT, n_envs=2, threads=threads)
+    assert sim.method == "RK45"
+    sim.reset()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        taken = 0
+        while taken < 400 and not caught:
+            ev = sim.step(u)
+            taken += 1
+        assert not ev.failed.any()
+        said = [w for w in caught if issubclass(w.category, HydropinWarning)]
+        assert len(said) == 1 and "method='auto'" in str(said[0].message) and "RK45 steps" in str(said[0].message)
+        assert ev.end_stop.any()
+        steps = int(str(said[0].message).split(" took ")[1].split()[0])
+        assert steps > 1000
+        for _ in range(5):   # still crawling, not said again
+            sim.step(u)
+        assert len(caught) == 1
+    implicit = hp.Simulator(paper, engine="compiled", dt=DT, method="ROS23")
+    implicit.reset()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", HydropinWarning)
+        for _ in range(taken + 20):
+            implicit.step(u[0])
+    assert implicit.events.end_stop.any()
+
+
+def test_the_overpressure_flag_is_find_problems_test_of_the_step_end(paper):
+    """RK4 at 1 ms with the valves wide open is too long a step for the chambers' stiffness: pressures swing far
+    outside [tank, supply]. The flag is exactly 'some chamber above 1.5 x the supply pressure' at each step's end."""
+    sim = hp.Simulator(paper, method="RK4", engine="compiled", dt=DT, n_envs=2)
+    sim.reset()
+    u = np.array([[1.0, 1.0], [0.0, 0.0]])    # the second environment stays at rest
+    seen = 0
+    for _ in range(40):
+        ev = sim.step(u)
+        if ev.failed.any():
+            break
+        top = np.maximum(sim.p_cap, sim.p_head).max(axis=1)
+        np.testing.assert_array_equal(ev.overpressure, top > 1.5 * paper.fluid.supply_pressure)
+        seen += int(ev.overpressure[0])
+        assert not ev.overpressure[1]
+    assert seen > 0

@@ -1122,5 +1122,8 @@ int hp_step(hp_options_t* options, const double* u, int rows) {
   o->t1 = (double)(o->k + 1) * o->period;
   st = hp_run(o, o->x_end, 0, spare, spare, o->stats, o->t_stop, spare, -1, o->wall_budget, 1);
   o->k += 1;
+  if (st == HP_STATUS_OK && o->slow_steps > 0) /* told once by the caller, which then sets slow_steps to 0 */
+    for (b = 0; b < o->nbatch; ++b)
+      if (!(o->skip && o->skip[b]) && o->stats[b * HP_NSTATS + HP_STAT_STEPS] > o->slow_steps) return HP_STEP_SLOW;
   return st;
 }
