@@ -22,6 +22,11 @@ _STATUS = STATS_COLUMNS.index("status")
 _FAIL_CYLINDER = STATS_COLUMNS.index("fail_cylinder")
 
 
+def _state_flag(name: str, doc: str) -> property:
+    """A :class:`StepEvents` flag computed from the states when first read (``StepEvents._flag``)."""
+    return property(lambda self: self._flag(name), doc=doc)
+
+
 class StepEvents:
     """What happened to each environment in the last step: flags, not exceptions.
 
@@ -111,21 +116,11 @@ class StepEvents:
             flags = self._flags = {**flags, **self._stepper.state_flags(contact=name == "contact")}
         return flags[name]
 
-    @property
-    def end_stop(self) -> np.ndarray:
-        return self._flag("end_stop")
-
-    @property
-    def cavitation(self) -> np.ndarray:
-        return self._flag("cavitation")
-
-    @property
-    def overpressure(self) -> np.ndarray:
-        return self._flag("overpressure")
-
-    @property
-    def contact(self) -> np.ndarray:
-        return self._flag("contact")
+    end_stop = _state_flag("end_stop", "(n_envs,) bool: a piston on an end stop at the end of the step.")
+    cavitation = _state_flag("cavitation", "(n_envs,) bool: a chamber below the vapour threshold.")
+    overpressure = _state_flag("overpressure", "(n_envs,) bool: a chamber above 1.5 x the relief (else supply) "
+                               "pressure.")
+    contact = _state_flag("contact", "(n_envs,) bool: an environment contact touches.")
 
     def __repr__(self) -> str:
         if self.status.size <= 8:
