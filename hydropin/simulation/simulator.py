@@ -157,6 +157,9 @@ def _robot_stats(robot) -> dict:
 EXPLICIT_STABILITY = {"RK45": 3.3, "RK23": 2.5, "DOP853": 6.0}
 #: Predicted steps above which an explicit run is announced as slow (a warning naming method='auto').
 STIFF_WARNING_STEPS = 5_000_000
+#: An explicit method's steps per simulated second above which a finished run says it crawled (a stiff phase on
+#: the way, such as an end stop, which the check at the start cannot foresee), and at least this many steps.
+CRAWL_STEPS_PER_SECOND, CRAWL_MIN_STEPS = 1e6, 100_000
 
 
 def check_stiffness(robot, rep, x0, o: SimOptions, method: str, duration, inputs, external_force, *,
@@ -279,6 +282,9 @@ def execute(setup: RunSetup, x0, *, raw: bool = False, start: float | None = Non
     if setup.robot_stats:   # made once in build_setup; copied, as a run's stats are the caller's to change
         stats.update(copy.deepcopy(setup.robot_stats))
     check = None if run.summary is None else run.summary[0]   # the loop's reductions: a summary table
+    if warn and method in EXPLICIT_STABILITY and \
+            st.steps > max(CRAWL_MIN_STEPS, CRAWL_STEPS_PER_SECOND * opts.duration):
+        _warn_crawl(robot, method, st.steps, opts.duration)
     if raw:
         if warn and (check is None or summary_causes(robot, check, setup.check_plan)):
             check_states(robot, rep, t, X)
@@ -306,6 +312,13 @@ def execute(setup: RunSetup, x0, *, raw: bool = False, start: float | None = Non
     # arrays are computed on first access, outside call_time.
     stats["call_time"] = time.perf_counter() - start
     return traj
+
+
+def _warn_crawl(robot, method: str, steps: int, duration: float) -> None:
+    warn(f"robot '{robot.name}': the run took {steps:.3g} {method} steps for {duration:g} s "
+         f"({steps / duration:.3g} per second): a stiff phase on the way (an end stop, a contact, a closed chamber), "
+         "where an explicit method needs tiny steps. method='auto' (or 'ROS23' on the compiled engine, 'Radau' on "
+         "the reference engine) takes far fewer there.")
 
 
 # ------------------------------------------------------------------------------------------ keys

@@ -144,3 +144,19 @@ def test_a_simulator_pickles_as_its_robot_and_options(paper):
     back = pickle.loads(pickle.dumps(sim))
     assert back.options == sim.options and back.robot.name == paper.name
     assert np.array_equal(back.run(back.robot.rest_state(), 0.002).states, sim.run(paper.rest_state(), 0.002).states)
+
+
+def test_an_explicit_run_that_crawled_through_an_end_stop_says_so(paper):
+    """The check at the start cannot foresee an end stop reached later: a finished RK45 run that took more than
+    1e6 steps per simulated second says it crawled, naming method='auto'; a stiff-free run says nothing."""
+    import warnings
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        traj = hp.simulate(paper, paper.rest_state(), 0.29, 1.0, engine="compiled")   # on its stop from 0.27 s
+    crawl = [str(w.message) for w in caught if "steps for 0.29 s" in str(w.message)]
+    assert traj.stats["steps"] > 1e6 * 0.29
+    assert len(crawl) == 1 and f"{traj.stats['steps']:.3g} RK45 steps" in crawl[0] and "method='auto'" in crawl[0]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", hp.HydropinWarning)
+        hp.simulate(paper, paper.rest_state(), 1.0, hp.inputs.sine(1e-3, 300.0), engine="compiled")
