@@ -8,6 +8,7 @@ seed, so a failure reproduces exactly.
 from __future__ import annotations
 
 import importlib.metadata
+import signal
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +17,11 @@ import pytest
 import hydropin as hp
 
 SEED = 20260613
+
+# A test run a shell started in the background without job control (``cmd &`` in a script) inherits Ctrl-C
+# ignored, and so would every process it starts: the tests that send SIGINT to a child would wait in vain.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 #: bundled robots defined by URDFs in the repository
 LOCAL_ROBOTS = ("arm_1dof", "paper_2dof", "excavator_3dof")
