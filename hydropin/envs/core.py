@@ -161,10 +161,10 @@ def make_task(env, n: int, render_mode: str | None, task_options: dict) -> Task:
 
 
 def check_action(action, shape: tuple, name: str) -> np.ndarray:
-    kind = np.asarray(action).dtype.kind
-    if kind not in "fiu":
+    dtype = np.asarray(action).dtype
+    if dtype.kind not in "fiu":
         raise OptionError(f"{name}.step: the action must be real numbers (valve commands [m]), got an array of "
-                          f"{np.asarray(action).dtype} (booleans, complex numbers and objects are refused).")
+                          f"{dtype} (booleans, complex numbers and objects are refused).")
     u = np.asarray(action, dtype=float)
     if u.shape != shape:
         raise OptionError(f"{name}.step: the action must be valve commands of shape {shape} [m], got shape {u.shape}; "

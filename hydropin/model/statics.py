@@ -19,7 +19,7 @@ from hydropin.cache import ROBOT_CACHE, memo, model_memo
 from hydropin.errors import StateError
 from hydropin.errors import warn as _warn
 from hydropin.model.validation import check_pressures, pressures_accepted
-from hydropin.physics.configuration import check_configuration, held_velocity_rows
+from hydropin.physics.configuration import check_configuration, held_velocity_rows, is_floating_base
 from hydropin.physics.kinematics import (
     checked_vector,
     cylinder_kinematics,
@@ -461,8 +461,8 @@ def _balanced(robots: Sequence[Any], q: np.ndarray | None, kins: Sequence[Any], 
     for names, (r, most) in worst.items():
         _warn_residual(r, names, most)
     for b, r in enumerate(robots):
-        if errors[b] is None and loads[b] is not None and held_velocity_rows(r.model).start == 6 and \
-                not any(getattr(e, "kind", None) == "contact" for e in getattr(r, "elements", ()) or ()):
+        if errors[b] is None and loads[b] is not None and is_floating_base(r.model) and \
+                not any(getattr(e, "kind", None) == "contact" for e in r.elements or ()):
             _warn_unsupported(r, float(np.linalg.norm(loads[b][:3])))
     return p_cap, p_head, errors, residuals
 

@@ -6,15 +6,12 @@ Step of the data flow: *simulation* (above *engines* and *results*).
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import Any
 
 import numpy as np
 
 from hydropin.engines.abi import STATS_COLUMNS, STATUS_TEXT, Status
 from hydropin.errors import SimulationError
-
-if TYPE_CHECKING:
-    from hydropin.simulation.stepping import Stepper
 
 __all__ = ["StepEvents"]
 
@@ -67,10 +64,10 @@ class StepEvents:
 
     __slots__ = ("_stepper", "_stats", "_k", "_flags")
 
-    def __init__(self, stepper: "Stepper", stats: np.ndarray) -> None:
-        self._stepper = stepper
+    def __init__(self, stepper: Any, k: int, stats: np.ndarray) -> None:
+        self._stepper = stepper  # the Stepper (hydropin.simulation.stepping), for the flags read from its states
+        self._k = k              # the step these are of
         self._stats = stats      # this step's own copy of the loop's statistics rows
-        self._k = stepper._k
         self._flags: dict | None = None
 
     @property

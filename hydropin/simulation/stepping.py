@@ -62,7 +62,6 @@ _FAIL_CYLINDER = STATS_COLUMNS.index("fail_cylinder")
 _LONG = np.int64 if ctypes.sizeof(ctypes.c_long) == 8 else np.int32
 _HELD = INPUT_CODES["piecewise_constant"]
 _F64 = np.dtype(np.float64)
-_new = object.__new__
 _LINE = 64   # bytes of a cache line
 
 
@@ -210,14 +209,10 @@ class Stepper:
                                        self._data[a:b], self._X[a:b], self._H[a:b], self._stats[a:b],
                                        self._t_stop[a:b], self._skip[a:b], nx, float(o.max_wall_time),
                                        kernel.impl.ctx_size))
-        self._options, self._loop = self._blocks[0].options, self._blocks[0].call
+        self._loop = self._blocks[0].call
         self._pool = ThreadPoolExecutor(len(self._blocks)) if len(self._blocks) > 1 else None
         self._u_view = self._data[:, 1:1 + robot.nu]
         self._u_shape, self._u_shapes = (robot.nu,), {(robot.nu,), (self.n_envs, robot.nu)}
-        # where step()'s common command goes, by its ndim: a (nu,) command of one environment into its row
-        # (a copy without broadcasting), else broadcast over the environments
-        self._u_into = (None, self._data[0, 1:1 + robot.nu] if self.n_envs == 1 else self._u_view, self._u_view)
-        self._nq, self._nv = robot.nq, robot.nv
         self._single = self.n_envs == 1
         # what the q and v views copy (hydropin.Simulator reads them directly: one Python frame per read)
         self._q_src = self._X[0, :robot.nq] if self._single else self._X[:, :robot.nq]
@@ -395,7 +390,7 @@ class Stepper:
             if self._pool is None:
                 worst = self._loop(u.tobytes() if self._nu else None, u.ndim - 1)
             else:
-                self._u_into[u.ndim][...] = u
+                self._u_view[...] = u      # (m,) broadcast over the environments, or one row each
                 worst = self._call_blocks()
         else:
             self._set_input(u)
@@ -406,9 +401,7 @@ class Stepper:
         self.t = k * self.dt      # the knots of the equivalent run, k dt (not a sum of dt's): the loop's own
         self._derived = None
         # the rows are copied when they say something: every environment finished, they are those of _ok
-        ev = self._events = _new(StepEvents)
-        ev._stepper, ev._k, ev._flags = self, k, None
-        ev._stats = self._stats.copy() if worst or self._skipping else self._ok
+        ev = self._events = StepEvents(self, k, self._stats.copy() if worst or self._skipping else self._ok)
         return ev
 
     def _failed(self, worst: int, u) -> None:
