@@ -64,7 +64,8 @@ def cylinder_geometry(xp, points, params, m: int, nv: int):
         fixed in a joint frame (joint 0 = the world) and its linear Jacobian. A symbolic points
         object returns ``J = None`` and provides ``derivative(l) -> ∂l/∂q`` instead (automatic
         differentiation of the very lengths computed here, which makes leaner generated code
-        than the chain rule below).
+        than the chain rule below) and ``difference(joint_a, point_a, joint_b, point_b)``, the vector
+        between two points in any frame (the lengths use it).
     params : CylinderParams or symbolic equivalent
         ``base_joint``, ``rod_joint`` (ints) and ``base_point[i]``, ``rod_point[i]`` (3,) [m].
 
@@ -78,9 +79,12 @@ def cylinder_geometry(xp, points, params, m: int, nv: int):
     """
     lengths, rows, r_base, r_rod = [], [], [], []
     for i in range(m):
-        rb, Jb = points.point(int(params.base_joint[i]), params.base_point[i])
-        rr, Jr = points.point(int(params.rod_joint[i]), params.rod_point[i])
-        d = rr - rb
+        jb, jr = int(params.base_joint[i]), int(params.rod_joint[i])
+        rb, Jb = points.point(jb, params.base_point[i])
+        rr, Jr = points.point(jr, params.rod_point[i])
+        # a symbolic points object gives the pin-to-pin vector in the two links' nearest common frame:
+        # the length then holds only the joints between them, and so do its generated derivatives
+        d = points.difference(jb, params.base_point[i], jr, params.rod_point[i]) if Jb is None else rr - rb
         li = xp.sqrt(xp.dot(d, d))
         lengths.append(li)
         if Jb is not None:

@@ -54,6 +54,7 @@ from hydropin.engines.compiled.toolchain import (
     compile_units,
     jacobian_units,
     prototypes,
+    rhs_jacobian,
     usable_flags,
 )
 from hydropin.engines.watch import WATCH_STATS
@@ -432,7 +433,8 @@ def _compile(so: Path, f, driver_files: dict[str, str], compiler: str | None) ->
 
 def build_kernel(key: str, make_function, *, nx: int, nu: int, np_: int, nq: int,
                  compiler: str | None = None, with_jacobian: bool = False,
-                 make_stroke=None, make_watch=None, make_update=None, label: str = "") -> CompiledKernel:
+                 make_stroke=None, make_watch=None, make_update=None, make_jacobian=None,
+                 label: str = "") -> CompiledKernel:
     """Return the compiled kernel for ``key``, building it on a cache miss.
 
     Parameters
@@ -458,6 +460,10 @@ def build_kernel(key: str, make_function, *, nx: int, nu: int, np_: int, nq: int
     make_update : callable, optional
         ``make_update() -> casadi.Function (x, u, p) -> x_new``: a sampled controller's jump at its sample
         instants, compiled in as ``hp_update``.
+    make_jacobian : callable, optional
+        ``make_jacobian() -> (casadi.Function, int or None)``: the Jacobian function and its first acceleration
+        row (:func:`hydropin.engines.compiled.toolchain.jacobian_units`). Default: casadi's derivatives of
+        ``make_function()``.
     label : str
         What the kernel is for (robot, representation), named in the note printed before compiling.
 
@@ -515,7 +521,8 @@ def build_kernel(key: str, make_function, *, nx: int, nu: int, np_: int, nq: int
                     (tmp / name).write_text(text)
                 submit(Unit("hp_driver.c", HOT_FLAGS))
                 if with_jacobian:
-                    for unit in jacobian_units(ca, f, tmp):
+                    jac, rows = make_jacobian() if make_jacobian is not None else (rhs_jacobian(ca, f), None)
+                    for unit in jacobian_units(ca, jac, tmp, accelerations=rows):
                         submit(unit)
                 if cold:
                     generate_c(tmp, "hp_aux_gen.c", cold)

@@ -141,6 +141,10 @@ def get_kernel(robot, representation: str, *, with_external_force: bool = False,
         return tuple(build_rhs_function(robot, representation, name=f"hp_{level}", outputs=level)
                      for level in WATCH_LEVELS)
 
+    def jacobian_factory():
+        return (build_rhs_function(robot, representation, with_external_force=with_external_force,
+                                   name="hp_jac_full", outputs="jacobian"), nq)
+
     def update_factory():
         return build_rhs_function(robot, representation, name="hp_update", outputs="update")
 
@@ -160,7 +164,7 @@ def get_kernel(robot, representation: str, *, with_external_force: bool = False,
     impl = build_kernel(key, factory, nx=nx, nu=robot.nu, np_=lay.size, nq=nq, compiler=cc,
                         with_jacobian=with_jacobian, make_stroke=stroke_factory if m else None,
                         make_watch=watch_factory if m else None,
-                        make_update=update_factory if sample_period(robot) else None,
+                        make_update=update_factory if sample_period(robot) else None, make_jacobian=jacobian_factory,
                         label=f"'{robot.name}' ({rep_name}{jac_label if with_jacobian else ''})")
     k = _Kernel(impl, "built" if impl.built else "disk", time.perf_counter() - start, factory,
                 stroke_factory if m else None)

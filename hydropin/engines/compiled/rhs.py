@@ -73,11 +73,19 @@ class _SymbolicPoints:
     ``tangent`` (nq, nv): ∂q̇/∂v of a model with nq != nv (continuous joints, a floating base), so that
     derivatives are taken along the velocity space: ``∂l/∂q · ∂q̇/∂v``."""
 
-    def __init__(self, ca, world, q, tangent=None):
-        self._ca, self._world, self._q, self._tangent = ca, world, q, tangent
+    def __init__(self, ca, world, q, tangent=None, relative=None):
+        self._ca, self._world, self._q, self._tangent, self._relative = ca, world, q, tangent, relative
 
     def point(self, joint: int, point):
         return self._world(joint, point), None
+
+    def difference(self, joint_a: int, point_a, joint_b: int, point_b):
+        """``r_b − r_a`` in the nearest frame both points move with: a rotation of the world difference, of
+        the same length, made of the joints between them only (the placement above them, a floating base's
+        included, drops out of the lengths and of their derivatives)."""
+        if self._relative is None:
+            return self._world(joint_b, point_b) - self._world(joint_a, point_a)
+        return self._relative(joint_a, point_a, joint_b, point_b)
 
     def derivative(self, l):
         J = self._ca.jacobian(l, self._q)
@@ -156,6 +164,28 @@ def _watch_function(ca, robot, name, level, X, U, P, q, st, world, points):
     return _function(ca, name, [X, U, P], [w], ["w"])
 
 
+def _jacobian_function(ca, name: str, sr, X, U, P, q, v, a, g):
+    """``name(x, u, p) -> (J, Fu, M)``: the exact Jacobian of the RHS through the inverse dynamics.
+
+    The accelerations ``a = ABA(q, v, τ(x, u))`` satisfy ``RNEA(q, v, a) = τ(x, u)``; differentiating that
+    identity gives their rows of the Jacobian as ``M(q)⁻¹ (∂τ/∂(x, u) − ∂RNEA/∂(q, v))``, with RNEA's
+    derivatives taken at the accelerations. Those are far smaller expressions than casadi's derivatives
+    through the articulated-body recursion, and M is factored in C (``toolchain.jacobian_units``).
+
+    ``g`` is the RHS with τ in place of the accelerations. Returns ``J`` and ``Fu`` with the
+    acceleration rows holding ``∂τ/∂(x, u) − ∂RNEA/∂(q, v)`` (the other rows exact), and ``M`` (nv, nv).
+    """
+    nq, nv, nx = q.shape[0], v.shape[0], X.shape[0]
+    A = ca.SX.sym("a", nv)
+    r = sr.rnea(q, v, A)
+    dr = ca.substitute(ca.jacobian(r, ca.vertcat(q, v)), A, a)     # RNEA's derivatives at the accelerations
+    J = ca.jacobian(g, X) - ca.vertcat(ca.SX(nq, nx), ca.horzcat(dr, ca.SX(nv, nx - nq - nv)),
+                                       ca.SX(nx - nq - nv, nx))
+    M = ca.jacobian(r, A)      # RNEA is linear in a: M(q)
+    return _function(ca, name, [X, U, P], [ca.densify(J), ca.densify(ca.jacobian(g, U)), ca.densify(M)],
+                     ["J", "Fu", "M"])
+
+
 def build_rhs_function(robot, representation, *, with_external_force: bool = False,
                        name: str = "hp_rhs", outputs: str = "rhs", mechanics=None):
     """casadi Function of the full hydraulic RHS of ``robot`` in ``representation``.
@@ -170,12 +200,15 @@ def build_rhs_function(robot, representation, *, with_external_force: bool = Fal
     with_external_force : bool
         Add ``J_eᵀ d`` with ``d`` read from the parameter vector (needs an end effector).
     name : str
-    outputs : {"rhs", "all", "stroke", "check", "full"}
+    outputs : {"rhs", "all", "stroke", "check", "full", "update", "jacobian"}
         ``"rhs"``: one dense output ``xdot``. ``"all"``: also ``l, x, xdot, G (m x nv, column-major),
         p_cap, p_head, flow_cap, flow_head, force, tau, vol_cap, vol_head, Gt_force`` and energies
         (for tests and derived quantities). ``"stroke"``: only ``r (m,) = x / (L/2)``, the piston
         positions relative to half the stroke (the compiled loop's end-cap check). ``"check"`` /
         ``"full"``: the watched quantities of :func:`hydropin.results.summary.watch_layout` at that level.
+        ``"update"``: a sampled controller's jump. ``"jacobian"``: ``(J (nx, nx), Fu (nx, m), M (nv, nv))``
+        of :func:`_jacobian_function`, the exact Jacobian but for its acceleration rows, which are ``M⁻¹``
+        times those given (with ``mechanics``: ``(J, Fu)`` exact, differentiated through its ``aba``).
     mechanics : object, optional
         Replaces the generic rigid-body part (used by the closed-form benchmark floor): it must
         provide ``world(q, joint, point) -> (3,) SX`` (a point fixed in a joint frame, in world
@@ -206,7 +239,8 @@ def build_rhs_function(robot, representation, *, with_external_force: bool = Fal
     qdot, tangent = v, None
     if mechanics is None:
         sr = SymbolicRobot(model)
-        oM = sr.forward_kinematics(q)
+        loc = sr.local_placements(q)
+        oM = sr.forward_kinematics(q, loc)
         if nq != nv:   # continuous joints or a floating base: q̇ = V(q) v, derivatives along v
             qdot = sr.configuration_rate(q, v)
             tangent = ca.jacobian(qdot, v)
@@ -216,14 +250,21 @@ def build_rhs_function(robot, representation, *, with_external_force: bool = Fal
                 return point
             return sr.point_position(oM, joint, point)
 
+        def relative(joint_a, point_a, joint_b, point_b):
+            frame = sr.common_ancestor(joint_a, joint_b)
+            if frame == 0:
+                return world(joint_b, point_b) - world(joint_a, point_a)
+            return sr.point_in(loc, frame, joint_b, point_b) - sr.point_in(loc, frame, joint_a, point_a)
+
         aba = sr.aba
     else:
         def world(joint, point):
             return mechanics.world(q, joint, point)
 
+        relative = None
         aba = mechanics.aba
 
-    points = _SymbolicPoints(ca, world, q, tangent)
+    points = _SymbolicPoints(ca, world, q, tangent, relative)
     if outputs == "stroke":  # r_i >= 1: past an end cap (no end stop) or a crushed chamber
         l, _, _, _ = cylinder_geometry(xp, points, params, m, nv)
         r = stroke_ratio(xp, params, l - params.mid_length)
@@ -240,8 +281,15 @@ def build_rhs_function(robot, representation, *, with_external_force: bool = Fal
         jid, pt_ee = _ee_point(robot)
         r_e = world(jid, ca.DM(pt_ee))
         tau = tau + ca.mtimes(points.derivative(r_e).T, dvec)
+    rest = [ht.dh1, ht.dh2, *([] if ht.dz is None else [ht.dz]), *st.d_elements]
     a = aba(q, v, tau)
-    dx = ca.densify(ca.vertcat(qdot, a, ht.dh1, ht.dh2, *([] if ht.dz is None else [ht.dz]), *st.d_elements))
+    if outputs == "jacobian":
+        if mechanics is not None:   # no inverse dynamics to differentiate: casadi's derivatives of the RHS
+            dx = ca.densify(ca.vertcat(qdot, a, *rest))
+            return _function(ca, name, [X, U, P], [ca.densify(ca.jacobian(dx, X)), ca.densify(ca.jacobian(dx, U))],
+                             ["J", "Fu"])
+        return _jacobian_function(ca, name, sr, X, U, P, q, v, a, ca.vertcat(qdot, tau, *rest))
+    dx = ca.densify(ca.vertcat(qdot, a, *rest))
     outs = [dx]
     names = ["dx"]
     if outputs == "all":

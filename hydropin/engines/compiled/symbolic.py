@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import hashlib
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 
@@ -220,6 +221,60 @@ def _quat_rate(ca, quat, w):
     return 0.5 * ca.vertcat(qw * w + ca.cross(u, w), -ca.dot(u, w))
 
 
+# ----------------------------------------------------------------- spatial algebra of the recursions
+def _act_inv_motion(ca, M, lin, ang):
+    """A motion (linear, angular) given in M's parent frame, expressed in M's own frame."""
+    R, p = M
+    Rt = R.T
+    return ca.mtimes(Rt, lin - ca.cross(p, ang)), ca.mtimes(Rt, ang)
+
+
+def _act_force(ca, M, f, n_):
+    """A force (force, moment) given in M's own frame, expressed in its parent's."""
+    R, p = M
+    f2 = ca.mtimes(R, f)
+    return f2, ca.mtimes(R, n_) + ca.cross(p, f2)
+
+
+def _sub(ca, j: JointInfo, vec6):
+    """S^T x: the joint's component of a spatial vector (linear-first layout)."""
+    a = ca.DM(j.axis)
+    if j.revolute:
+        part = vec6[3:6]
+    else:
+        part = vec6[0:3]
+    if j.aligned is not None:
+        return part["XYZ".index(j.aligned)]
+    return ca.dot(a, part)
+
+
+def _col(ca, j: JointInfo, mat6):
+    """mat @ S: column of a 6x6 matrix along the joint's motion subspace."""
+    if j.aligned is not None:
+        k = "XYZ".index(j.aligned) + (3 if j.revolute else 0)
+        return mat6[:, k]
+    a = ca.DM(j.axis)
+    blk = mat6[:, 3:6] if j.revolute else mat6[:, 0:3]
+    return ca.mtimes(blk, a)
+
+
+def _S_times(ca, j: JointInfo, s):
+    """S s: the joint's motion (linear, angular) for joint rates ``s``."""
+    zero3 = ca.SX.zeros(3, 1)
+    if j.kind in _MULTI_COLS:
+        s6 = ca.vertcat(ca.SX.zeros(3, 1), s) if j.kind == "S" else s
+        return s6[0:3], s6[3:6]
+    a = ca.DM(j.axis)
+    if j.revolute:
+        return zero3, a * s
+    return a * s, zero3
+
+
+def _v_of(j: JointInfo, x):
+    """The joint's block of a velocity-sized vector (a scalar for a 1-DOF joint)."""
+    return x[j.idx_v] if j.nv == 1 else x[j.idx_v:j.idx_v + j.nv]
+
+
 class SymbolicRobot:
     """Featherstone ABA and forward kinematics of a Pinocchio model in casadi SX.
 
@@ -348,12 +403,15 @@ class SymbolicRobot:
         return ca.vertcat(*out)
 
     # ----------------------------------------------------------------- kinematics
-    def forward_kinematics(self, q):
+    def forward_kinematics(self, q, loc=None):
         """World placements oMi of all joint frames.
 
         Parameters
         ----------
         q : casadi SX (nq, 1)
+        loc : list of (R, p), optional
+            The local placements of ``q`` already built (:meth:`local_placements`), shared with other
+            expressions.
 
         Returns
         -------
@@ -362,13 +420,41 @@ class SymbolicRobot:
             fixed in joint frame ``i`` is at ``R @ r + p`` in the world.
         """
         ca = self._ca
-        loc = self._local_placements(q)
+        loc = self._local_placements(q) if loc is None else loc
         oM = [loc[0]]
         for jid in range(1, len(loc)):
             Rp, pp = oM[self.parents[jid]]
             Rl, pl = loc[jid]
             oM.append((ca.mtimes(Rp, Rl), ca.mtimes(Rp, pl) + pp))
         return oM
+
+    def local_placements(self, q):
+        """liMi of every joint frame in its parent's: list of (R (3,3) SX, p (3,1) SX), index 0 the world."""
+        return self._local_placements(q)
+
+    def common_ancestor(self, a: int, b: int) -> int:
+        """The deepest joint frame that both joint ``a`` and joint ``b`` move with or below (0: the world)."""
+        up = set(self._chain(a))
+        return next(j for j in self._chain(b) if j in up)
+
+    def _chain(self, j: int) -> list[int]:
+        out = [j]
+        while j > 0:
+            j = self.parents[j]
+            out.append(j)
+        return out
+
+    def point_in(self, loc, frame: int, joint: int, point):
+        """Position of a point fixed in joint frame ``joint``, in the frame of ``frame``, one of its
+        ancestors: the placements from ``frame`` down to ``joint`` only (``loc`` from
+        :meth:`local_placements`)."""
+        ca = self._ca
+        r = point
+        while joint != frame:
+            R, p = loc[joint]
+            r = ca.mtimes(R, r) + p
+            joint = self.parents[joint]
+        return r
 
     @staticmethod
     def point_position(oM, joint: int, point):
@@ -433,48 +519,9 @@ class SymbolicRobot:
         loc = self._local_placements(q)
         zero3 = ca.SX.zeros(3, 1)
 
-        def act_inv_motion(M, lin, ang):
-            R, p = M
-            Rt = R.T
-            return ca.mtimes(Rt, lin - ca.cross(p, ang)), ca.mtimes(Rt, ang)
-
-        def act_force(M, f, n_):
-            R, p = M
-            f2 = ca.mtimes(R, f)
-            return f2, ca.mtimes(R, n_) + ca.cross(p, f2)
-
-        def sub(j: JointInfo, vec6):
-            """S^T x: the joint's component of a spatial vector (linear-first layout)."""
-            a = ca.DM(j.axis)
-            if j.revolute:
-                part = vec6[3:6]
-            else:
-                part = vec6[0:3]
-            if j.aligned is not None:
-                return part["XYZ".index(j.aligned)]
-            return ca.dot(a, part)
-
-        def col(j: JointInfo, mat6):
-            """mat @ S: column of a 6x6 matrix along the joint's motion subspace."""
-            if j.aligned is not None:
-                k = "XYZ".index(j.aligned) + (3 if j.revolute else 0)
-                return mat6[:, k]
-            a = ca.DM(j.axis)
-            blk = mat6[:, 3:6] if j.revolute else mat6[:, 0:3]
-            return ca.mtimes(blk, a)
-
-        def S_times(j: JointInfo, s):
-            if j.kind in _MULTI_COLS:
-                s6 = ca.vertcat(ca.SX.zeros(3, 1), s) if j.kind == "S" else s
-                return s6[0:3], s6[3:6]
-            a = ca.DM(j.axis)
-            if j.revolute:
-                return zero3, a * s
-            return a * s, zero3
-
-        def v_of(j: JointInfo, x):
-            """The joint's block of a velocity-sized vector (a scalar for a 1-DOF joint)."""
-            return x[j.idx_v] if j.nv == 1 else x[j.idx_v:j.idx_v + j.nv]
+        act_inv_motion, act_force = partial(_act_inv_motion, ca), partial(_act_force, ca)
+        sub, col, S_times = partial(_sub, ca), partial(_col, ca), partial(_S_times, ca)
+        v_of = _v_of
 
         vel = [(zero3, zero3)] * (n + 1)
         cbias = [None] * (n + 1)
@@ -547,3 +594,53 @@ class SymbolicRobot:
             sl, sa = S_times(j, qddj)
             acc[jid] = (a6[0:3] + sl, a6[3:6] + sa)
         return ca.vertcat(*qdd)
+
+    def rnea(self, q, v, a):
+        """Inverse dynamics with gravity: ``tau = M(q) a + c(q, v) + g(q)``, the torques for which
+        :meth:`aba` gives ``a`` (Featherstone's recursive Newton-Euler algorithm, the same spatial
+        conventions as :meth:`aba`).
+
+        Parameters
+        ----------
+        q, v, a : casadi SX (nq, 1), (nv, 1), (nv, 1)
+
+        Returns
+        -------
+        casadi SX (nv, 1)
+            Joint torques and forces [N m or N] (a free-flyer's block: the local-frame wrench, force first).
+        """
+        ca = self._ca
+        n = len(self.joints)
+        loc = self._local_placements(q)
+        zero3 = ca.SX.zeros(3, 1)
+        vel = [(zero3, zero3)] * (n + 1)
+        acc = [None] * (n + 1)
+        acc[0] = (ca.DM(-self._gravity), ca.DM.zeros(3, 1))
+        f = [None] * (n + 1)
+        for jid, j in enumerate(self.joints, start=1):
+            vj_lin, vj_ang = _S_times(ca, j, _v_of(j, v))
+            pl, pa = _act_inv_motion(ca, loc[jid], *vel[self.parents[jid]])
+            lin, ang = pl + vj_lin, pa + vj_ang
+            vel[jid] = (lin, ang)
+            al, aa = _act_inv_motion(ca, loc[jid], *acc[self.parents[jid]])
+            sl, sa = _S_times(ca, j, _v_of(j, a))
+            al = al + ca.cross(ang, vj_lin) + ca.cross(lin, vj_ang) + sl
+            aa = aa + ca.cross(ang, vj_ang) + sa
+            acc[jid] = (al, aa)
+            I6 = ca.DM(self._inertias[jid])
+            h = ca.mtimes(I6, ca.vertcat(lin, ang))
+            hf, hn = h[0:3], h[3:6]
+            bias = ca.vertcat(ca.cross(ang, hf), ca.cross(ang, hn) + ca.cross(lin, hf))   # v x* (I v)
+            f[jid] = ca.mtimes(I6, ca.vertcat(al, aa)) + bias
+        tau = [None] * self.nv
+        for jid in range(n, 0, -1):
+            j = self.joints[jid - 1]
+            if j.kind in _MULTI_COLS:
+                tau[j.idx_v:j.idx_v + j.nv] = [f[jid][c] for c in _MULTI_COLS[j.kind]]
+            else:
+                tau[j.idx_v] = _sub(ca, j, f[jid])
+            par = self.parents[jid]
+            if par > 0:
+                f2, n2 = _act_force(ca, loc[jid], f[jid][0:3], f[jid][3:6])
+                f[par] = f[par] + ca.vertcat(f2, n2)
+        return ca.vertcat(*tau)

@@ -28,8 +28,8 @@ from pathlib import Path
 from hydropin.cache import Cache
 from hydropin.errors import SimulationError
 
-__all__ = ["Unit", "compile_units", "jacobian_units", "prototypes", "build_slots", "usable_flags", "HOT_FLAGS",
-           "COLD_FLAGS", "OPTIONAL_FLAGS"]
+__all__ = ["Unit", "compile_units", "jacobian_units", "rhs_jacobian", "prototypes", "build_slots", "usable_flags",
+           "HOT_FLAGS", "COLD_FLAGS", "OPTIONAL_FLAGS"]
 
 #: Flags of the loop's translation unit and of the small generated functions. ``-fno-semantic-interposition``
 #: lets gcc inline and call directly the functions a unit defines (casadi's helpers such as ``sq``, the RHS
@@ -160,37 +160,101 @@ def _segments(chunks: list[list[str]]) -> list[list[str]]:
     return out
 
 
-def jacobian_units(ca, f, folder: Path, *, lines_per_unit: int | None = None) -> list[Unit]:
-    """Write the exact Jacobian ``hp_jac(x, u, p) -> (df/dx, df/du)`` of ``f(x, u, p) -> dx`` as C files
-    in ``folder``: its straight-line code cut into consecutive segments, one translation unit each, run
-    one after the other by ``hp_jac`` (work arrays of its own: the loop's are sized for the RHS).
+def rhs_jacobian(ca, f):
+    """``hp_jac_full(x, u, p) -> (df/dx, df/du)``, casadi's exact derivatives of ``f(x, u, p) -> dx``."""
+    xs, us, ps = f.sx_in()
+    dx = f(xs, us, ps)
+    return ca.Function("hp_jac_full", [xs, us, ps], [ca.densify(ca.jacobian(dx, xs)), ca.densify(ca.jacobian(dx, us))])
+
+
+def _solve_glue(nx: int, nu: int, row: int, nv: int) -> list[str]:
+    """C that turns the acceleration rows ``row .. row + nv`` of J (nx, nx) and Fu (nx, nu), both column-major,
+    into ``M⁻¹`` times themselves: M (nv, nv) factored by Cholesky (a mass matrix is symmetric positive
+    definite). A factor that fails (a non-finite or singular M) leaves those rows NaN, which the loop's
+    Jacobian repair replaces by differences of the RHS."""
+    return [
+        "static void hp_jac_solve(double* M, double* J, double* Fu) {",
+        f"  enum {{ NV = {nv}, ROW = {row}, NXJ = {nx}, NUJ = {nu} }};",
+        "  long i, j, k;",
+        "  int ok = 1;",
+        "  for (j = 0; j < NV && ok; ++j) {   /* M = L L^T, L (lower) over M's lower triangle */",
+        "    double d = M[j * NV + j];",
+        "    for (k = 0; k < j; ++k) d -= M[k * NV + j] * M[k * NV + j];",
+        "    if (!(d > 0.0) || !isfinite(d)) { ok = 0; break; }",
+        "    d = sqrt(d);",
+        "    M[j * NV + j] = d;",
+        "    for (i = j + 1; i < NV; ++i) {",
+        "      double s = M[j * NV + i];",
+        "      for (k = 0; k < j; ++k) s -= M[k * NV + i] * M[k * NV + j];",
+        "      M[j * NV + i] = s / d;",
+        "    }",
+        "  }",
+        "  for (j = 0; j < NXJ + NUJ; ++j) {",
+        "    double* y = (j < NXJ ? J + j * NXJ : Fu + (j - NXJ) * NXJ) + ROW;",
+        "    if (!ok) { for (i = 0; i < NV; ++i) y[i] = NAN; continue; }",
+        "    for (i = 0; i < NV; ++i) {          /* L z = b */",
+        "      double s = y[i];",
+        "      for (k = 0; k < i; ++k) s -= M[k * NV + i] * y[k];",
+        "      y[i] = s / M[i * NV + i];",
+        "    }",
+        "    for (i = NV - 1; i >= 0; --i) {     /* L^T y = z */",
+        "      double s = y[i];",
+        "      for (k = i + 1; k < NV; ++k) s -= M[i * NV + k] * y[k];",
+        "      y[i] = s / M[i * NV + i];",
+        "    }",
+        "  }",
+        "}",
+    ]
+
+
+def jacobian_units(ca, jac, folder: Path, *, accelerations: int | None = None,
+                   lines_per_unit: int | None = None) -> list[Unit]:
+    """Write the exact Jacobian ``hp_jac(x, u, p) -> (df/dx, df/du)`` as C files in ``folder``: the
+    straight-line code of ``jac`` cut into consecutive segments, one translation unit each, run one after
+    the other by ``hp_jac`` (work arrays of its own: the loop's are sized for the RHS).
 
     The segments run exactly the statements of the single generated function in their order, with the
     intermediate values in the work array between them, so the matrix is the same bit for bit.
+
+    Parameters
+    ----------
+    jac : casadi.Function
+        ``(x, u, p) -> (J (nx, nx), Fu (nx, nu))`` (:func:`rhs_jacobian`), or with ``accelerations``
+        ``(J, Fu, M (nv, nv))`` whose rows ``accelerations .. accelerations + nv`` are ``M`` times the
+        Jacobian's (``build_rhs_function(..., outputs="jacobian")``): ``hp_jac`` then solves them with M.
+    accelerations : int, optional
+        The first acceleration row (nq).
 
     Returns
     -------
     list of Unit
         The files to compile (:data:`COLD_FLAGS` for the segments).
     """
-    xs, us, ps = f.sx_in()
-    dx = f(xs, us, ps)
-    jac = ca.Function("hp_jac_full", [xs, us, ps], [ca.densify(ca.jacobian(dx, xs)),
-                                                     ca.densify(ca.jacobian(dx, us))])
+    if jac.name() != "hp_jac_full":
+        jac = ca.Function("hp_jac_full", jac.sx_in(), jac.call(jac.sx_in()))
+    nx, nu = jac.size1_out(0), jac.size2_out(1)
+    solve = accelerations is not None
+    nv = jac.size1_out(2) if solve else 0
     cg = ca.CodeGenerator("hp_jac_gen.c", {"with_header": False, "avoid_stack": True})
     cg.add(jac)
     text = cg.dump()
     split = _split_body(text, "casadi_f0")
     head = ["/* Generated by hydropin.engines.compiled.toolchain: hp_jac with work arrays of its own. */",
-            "#include <stdlib.h>", "#ifndef casadi_real", "#define casadi_real double", "#endif",
+            "#include <math.h>", "#include <stdlib.h>", "#ifndef casadi_real", "#define casadi_real double", "#endif",
             "#ifndef casadi_int", "#define casadi_int long long int", "#endif"]
+    if solve:
+        head += _solve_glue(nx, nu, accelerations, nv)
     entry = ["int hp_jac(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {",
              f"  casadi_int iwork[{jac.sz_iw() + 1}];",
-             f"  casadi_real* work = (casadi_real*)malloc(sizeof(casadi_real) * {jac.sz_w() + 1});",
+             f"  casadi_real* work = (casadi_real*)malloc(sizeof(casadi_real) * {jac.sz_w() + nv * nv + 1});",
              "  int status = 0;",
              "  (void)iw; (void)w; (void)mem; (void)iwork;",
              "  if (!work) return 1;"]
-    tail = ["  free(work);", "  return status;", "}"]
+    if solve:   # M in the work memory after casadi's own; res is the caller's (J, Fu): a copy with M's place
+        entry += ["  casadi_real* out[3];", "  out[0] = res[0]; out[1] = res[1];",
+                  f"  out[2] = work + {jac.sz_w() + 1};", "  res = out;"]
+    tail = (["  if (status == 0) hp_jac_solve(res[2], res[0], res[1]);"] if solve else []) + \
+        ["  free(work);", "  return status;", "}"]
     if split is None:   # another casadi layout: the generated function as it is, one unit
         (folder / "hp_jac_gen.c").write_text(text)
         glue = head + [_prototype("hp_jac_full")] + entry + ["  status = hp_jac_full(arg, res, iwork, work, 0);"]

@@ -133,7 +133,9 @@ def write_sources(s: FmuSetting, folder: Path) -> list[Unit]:
         (folder / name).write_text(text, encoding="utf-8")
     units = [Unit("hp_driver.c", HOT_FLAGS)]
     if with_jac:
-        units += jacobian_units(ca, f, folder)
+        jac = build_rhs_function(robot, rep, with_external_force=robot.end_effector_id is not None,
+                                 name="hp_jac_full", outputs="jacobian")
+        units += jacobian_units(ca, jac, folder, accelerations=robot.nq)
     out_fn = output_function(robot, rep, s.layout)
     generate_c(folder, "hp_fmu_out_gen.c", [out_fn])
     units.append(Unit("hp_fmu_out_gen.c", HOT_FLAGS))

@@ -33,24 +33,24 @@ def test_segments_keep_every_statement_in_order():
     assert c == ["  if (res[0]!=0) res[0][0]=w[1];"]
 
 
-def _jacobian_library(folder: Path, f, lines_per_unit: int | None):
-    """A library of hp_jac only: the units of toolchain.jacobian_units (None: the single function, -O2)."""
+def _jacobian_library(folder: Path, f, lines_per_unit: int | None, accelerations: int | None = None):
+    """A library of hp_jac only: the units of toolchain.jacobian_units for the Jacobian function ``f``, or for
+    casadi's derivatives of the RHS ``f`` (None: the single function, -O2)."""
     import casadi as ca
 
     folder.mkdir()
     out = folder / "lib.so"
+    jac = f if accelerations is not None else toolchain.rhs_jacobian(ca, f)
     with toolchain.compile_units(folder, find_compiler(), out) as submit:
         if lines_per_unit is None:
-            xs, us, ps = f.sx_in()
-            dx = f(xs, us, ps)
-            jac = ca.Function("hp_jac", [xs, us, ps], [ca.densify(ca.jacobian(dx, xs)),
-                                                       ca.densify(ca.jacobian(dx, us))])
+            jac = ca.Function("hp_jac", jac.sx_in(), jac.call(jac.sx_in()))
             cg = ca.CodeGenerator("hp_jac_gen.c", {"with_header": False})
             cg.add(jac)
             cg.generate(str(folder) + "/")
             submit(toolchain.Unit("hp_jac_gen.c", toolchain.HOT_FLAGS))
         else:
-            units = toolchain.jacobian_units(ca, f, folder, lines_per_unit=lines_per_unit)
+            units = toolchain.jacobian_units(ca, jac, folder, accelerations=accelerations,
+                                             lines_per_unit=lines_per_unit)
             assert len(units) > (2 if lines_per_unit < 1000 else 1) or toolchain._split_body is not _SPLIT
             for unit in units:
                 submit(unit)
@@ -91,6 +91,36 @@ def test_jacobian_units_give_the_single_functions_bits(tmp_path, robot_name):
             got = _evaluate(lib, x, u, p, robot.nx, robot.nu)
             np.testing.assert_array_equal(got[0], want[0])
             np.testing.assert_array_equal(got[1], want[1])
+
+
+@needs_cc
+@pytest.mark.parametrize("robot_name", ["paper_2dof", "ur5", "hyq_floating"])
+def test_the_jacobian_through_the_inverse_dynamics_is_casadis_derivative_of_the_rhs(tmp_path, robot_name):
+    """The kernel's Jacobian (acceleration rows M⁻¹ (∂τ/∂x − ∂RNEA/∂(q, v)), M factored in C) equals casadi's
+    derivatives of the RHS through the articulated-body algorithm, evaluated in casadi's virtual machine, to
+    rounding, at random states: a fixed base, a 6-joint arm, and a floating base (quaternion coordinates)."""
+    import casadi as ca
+
+    robot = hp.load_robot(robot_name)
+    f = build_rhs_function(robot, "pressure")
+    ref = toolchain.rhs_jacobian(ca, f)
+    parts = build_rhs_function(robot, "pressure", name="hp_jac_full", outputs="jacobian")
+    assert parts.n_instructions() < ref.n_instructions()
+    lib = _jacobian_library(tmp_path / "parts", parts, 10 ** 9, accelerations=robot.nq)
+    rng = np.random.default_rng(5)
+    x0 = np.asarray(initial_vector(robot, robot.rest_state(), "pressure"), dtype=float)
+    p = np.ascontiguousarray(pack_params(robot), dtype=float)
+    acc = slice(robot.nq, robot.nq + robot.nv)
+    for _ in range(3):
+        x = np.ascontiguousarray(x0 * (1 + 0.05 * rng.standard_normal(x0.size)) + 1e-3 * rng.standard_normal(x0.size))
+        u = np.ascontiguousarray(1e-3 * rng.standard_normal(robot.nu))
+        J, Fu = _evaluate(lib, x, u, p, robot.nx, robot.nu)
+        J_ref, Fu_ref = (np.array(m) for m in ref(x, u, p))
+        assert np.all(np.isfinite(J)) and np.abs(J_ref[acc]).max() > 0
+        for got, want in ((J, J_ref), (Fu, Fu_ref)):
+            for rows in (acc, np.r_[0:robot.nq, robot.nq + robot.nv:robot.nx]):
+                scale = max(np.abs(want[rows]).max(), 1e-300)
+                np.testing.assert_allclose(got[rows], want[rows], rtol=0, atol=1e-11 * scale)
 
 
 @needs_cc
