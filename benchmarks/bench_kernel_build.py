@@ -53,9 +53,11 @@ wall = time.perf_counter() - t0
 ru = resource.getrusage(resource.RUSAGE_CHILDREN)
 assert kernel.source == "built", kernel.source
 f = build_rhs_function(robot, "pressure")
-xs, us, ps = f.sx_in()
-dx = f(xs, us, ps)
-j = ca.Function("j", [xs, us, ps], [ca.jacobian(dx, xs), ca.jacobian(dx, us)])
+j = build_rhs_function(robot, "pressure", outputs="jacobian")   # the Jacobian the kernel compiles
+if j.n_out() != 3:   # a checkout before the Jacobian through the inverse dynamics (--source): casadi's of the RHS
+    xs, us, ps = f.sx_in()
+    dx = f(xs, us, ps)
+    j = ca.Function("j", [xs, us, ps], [ca.jacobian(dx, xs), ca.jacobian(dx, us)])
 print(json.dumps({"wall": wall, "cc_cpu": ru.ru_utime + ru.ru_stime, "nx": robot.nx,
                   "rhs": f.n_instructions(), "jac": j.n_instructions()}))
 """

@@ -50,8 +50,11 @@ from hydropin.engines.compiled.kernel_cache import (  # noqa: F401 (re-exported)
 from hydropin.engines.compiled.toolchain import (
     COLD_FLAGS,
     HOT_FLAGS,
+    LARGE_RHS,
+    LARGE_RHS_FLAGS,
     Unit,
     compile_units,
+    declarations,
     jacobian_units,
     prototypes,
     rhs_jacobian,
@@ -386,7 +389,7 @@ def kernel_key(*parts: str) -> str:
     the platform (a cache folder shared between machines never hands out a foreign binary)."""
     h = hashlib.sha256()
     for part in (*parts, DRIVER_VERSION, _GENERATOR_DIGEST, _casadi_version(), " ".join(COMPILE_FLAGS),
-                 " ".join(HOT_FLAGS), " ".join(COLD_FLAGS), _PLATFORM):
+                 " ".join(HOT_FLAGS), " ".join(COLD_FLAGS), " ".join(LARGE_RHS_FLAGS), str(LARGE_RHS), _PLATFORM):
         h.update(part.encode())
         h.update(b"\0")
     return h.hexdigest()[:24]
@@ -515,8 +518,14 @@ def build_kernel(key: str, make_function, *, nx: int, nu: int, np_: int, nq: int
             out = tmp / "lib.so"
             with compile_units(tmp, cc, out) as submit:
                 # The loop first, then the Jacobian (by far the longest compile when there is one: queued behind
-                # the watch functions it would wait for a free core), then the watch functions.
-                generate_c(tmp, "hp_rhs_gen.c", hot, prototypes(elsewhere) if elsewhere else "")
+                # the watch functions it would wait for a free core), then the watch functions. A large RHS is a
+                # unit of its own (LARGE_RHS_FLAGS), started first, and the loop's unit reads its declarations.
+                if f.n_instructions() > LARGE_RHS:
+                    generate_c(tmp, "hp_rhs_large.c", hot)
+                    submit(Unit("hp_rhs_large.c", LARGE_RHS_FLAGS))
+                    (tmp / "hp_rhs_gen.c").write_text(declarations([fn.name() for fn in hot] + elsewhere))
+                else:
+                    generate_c(tmp, "hp_rhs_gen.c", hot, prototypes(elsewhere) if elsewhere else "")
                 for name, text in files.items():
                     (tmp / name).write_text(text)
                 submit(Unit("hp_driver.c", HOT_FLAGS))

@@ -28,8 +28,8 @@ from pathlib import Path
 from hydropin.cache import Cache
 from hydropin.errors import SimulationError
 
-__all__ = ["Unit", "compile_units", "jacobian_units", "rhs_jacobian", "prototypes", "build_slots", "usable_flags",
-           "HOT_FLAGS", "COLD_FLAGS", "OPTIONAL_FLAGS"]
+__all__ = ["Unit", "compile_units", "jacobian_units", "rhs_jacobian", "prototypes", "declarations", "build_slots",
+           "usable_flags", "HOT_FLAGS", "COLD_FLAGS", "LARGE_RHS_FLAGS", "LARGE_RHS", "OPTIONAL_FLAGS"]
 
 #: Flags of the loop's translation unit and of the small generated functions. ``-fno-semantic-interposition``
 #: lets gcc inline and call directly the functions a unit defines (casadi's helpers such as ``sq``, the RHS
@@ -37,6 +37,13 @@ __all__ = ["Unit", "compile_units", "jacobian_units", "rhs_jacobian", "prototype
 HOT_FLAGS = ("-O2", "-fPIC", "-fno-math-errno", "-fno-semantic-interposition")
 #: Flags of the Jacobian's blocks: large straight-line code evaluated once per implicit step.
 COLD_FLAGS = ("-Og", "-fPIC", "-fno-math-errno", "-fno-semantic-interposition")
+#: Flags of a large generated RHS (more than :data:`LARGE_RHS` instructions), compiled as a unit of its own
+#: beside the loop's: gcc's ``-O2`` passes cost a multiple of ``-O1``'s on a function of many thousand
+#: statements (``tree PRE`` and scheduling above all) and gain little on straight-line code that casadi has
+#: already freed of common subexpressions. Neither level reorders a floating-point operation: the same bits.
+LARGE_RHS_FLAGS = ("-O1", "-fPIC", "-fno-math-errno", "-fno-semantic-interposition")
+#: Generated instructions (casadi's count) above which the RHS is compiled with :data:`LARGE_RHS_FLAGS`.
+LARGE_RHS = 4000
 #: Flags that only make the code faster (every number is the same without them): left out for a compiler
 #: that refuses them (an older clang, say) instead of failing the build.
 OPTIONAL_FLAGS = frozenset({"-fno-semantic-interposition"})
@@ -93,6 +100,14 @@ def prototypes(names) -> str:
     """C declarations of casadi-generated functions defined in other translation units."""
     lines = ["/* Defined in other translation units of this build (hydropin.engines.compiled.toolchain). */"]
     return "\n".join(lines + [_prototype(n) for n in names]) + "\n"
+
+
+def declarations(names) -> str:
+    """What the time loop's unit needs of generated functions compiled elsewhere: casadi's scalar types and
+    the functions' declarations (the text the loop includes in place of their code)."""
+    head = ["#include <math.h>", "#ifndef casadi_real", "#define casadi_real double", "#endif",
+            "#ifndef casadi_int", "#define casadi_int long long int", "#endif"]
+    return "\n".join(head) + "\n" + prototypes(names)
 
 
 def _split_body(text: str, fname: str):

@@ -197,3 +197,29 @@ def test_a_compiler_that_refuses_an_optional_flag_builds_without_it(tmp_path):
     lib = ctypes.CDLL(str(out))
     lib.hp_twice.restype, lib.hp_twice.argtypes = ctypes.c_double, [ctypes.c_double]
     assert lib.hp_twice(1.5) == 3.0
+
+
+@needs_cc
+def test_a_large_rhs_compiled_as_a_unit_of_its_own_gives_the_same_runs(tmp_path, monkeypatch):
+    """Above LARGE_RHS instructions the RHS is a translation unit of its own at -O1 (the loop's unit reads its
+    declarations): the runs of every method family are those of the RHS compiled inside the loop's unit at
+    -O2, bit for bit (no level reorders a floating-point operation)."""
+    from hydropin.engines.compiled import codegen
+
+    monkeypatch.setenv("HYDROPIN_CACHE_DIR", str(tmp_path))
+    runs = {}
+    for threshold in (10 ** 9, 0):
+        monkeypatch.setattr(codegen, "LARGE_RHS", threshold)
+        robot = hp.load_robot("paper_2dof").with_fluid()   # a robot object of its own: its kernel key anew
+        for method in ("RK45", "ROS23"):
+            traj = hp.simulate(robot, robot.rest_state(), 0.3, inputs=hp.inputs.sine(2e-3, 3.0), method=method,
+                               engine="compiled")
+            runs.setdefault(method, []).append((traj.q, traj.p_cap, traj.stats["steps"]))
+    built = sorted(p.name for p in tmp_path.rglob("hp_*.so"))
+    assert len(built) == 4, built          # two kernels (RHS, with the Jacobian) for each threshold
+    own_unit = [hasattr(ctypes.CDLL(str(p)), "hp_rhs_large_casadi_int_size") for p in tmp_path.rglob("hp_*.so")]
+    assert sorted(own_unit) == [False, False, True, True]
+    for method, ((q0, p0, n0), (q1, p1, n1)) in runs.items():
+        assert n0 == n1 > 10, method
+        np.testing.assert_array_equal(q0, q1)
+        np.testing.assert_array_equal(p0, p1)

@@ -4,7 +4,7 @@
    the build writes hp_config.h (sizes of the generated functions, HP_DRIVER_VERSION), hp_abi.h (the
    codes, the options struct and the prototypes, generated from hydropin/engines/abi.py) and
    hp_rhs_gen.c next to this file, so gcc sees one translation unit and can inline the RHS into
-   the stepping loops. Python calls hp_simulate() once per simulation or batch; no Python runs per
+   the stepping loops (a large RHS is a translation unit of its own, and hp_rhs_gen.c declares it). Python calls hp_simulate() once per simulation or batch; no Python runs per
    step. Every status, method, input kind and watch level is named by its HP_* macro of hp_abi.h. */
 #ifndef _GNU_SOURCE
 #define _GNU_SOURCE 1   /* clock_gettime, read; the glibc default set (gnu17), not strict POSIX */
