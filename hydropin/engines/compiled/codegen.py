@@ -485,54 +485,57 @@ def build_kernel(key: str, make_function, *, nx: int, nu: int, np_: int, nq: int
 
         announce(f"compiling the C kernel{' for ' + label if label else ''} (once per robot topology, then "
                  f"cached in {so.parent}) ...")
-        f = make_function()
-        hot = [f]          # in the loop's translation unit: gcc may inline them into the steps
-        if make_stroke is not None:
-            g = make_stroke()
-            if g.name() != "hp_stroke":
-                g = ca.Function("hp_stroke", g.sx_in(), g.call(g.sx_in()))
-            hot.append(g)
-        m_stroke = hot[-1].size1_out(0) if make_stroke is not None else 0
-        cold = []          # called once per output sample or sample instant: a unit of their own
-        n_check = n_watch = 0
-        check_uses_u = True
-        if make_watch is not None:
-            check, watch = (ca.Function(fname, fn.sx_in(), fn.call(fn.sx_in()))
-                            for fname, fn in zip(("hp_check", "hp_watch"), make_watch()))
-            cold += [check, watch]
-            n_check, n_watch = check.size1_out(0), watch.size1_out(0)
-            check_uses_u = check.sparsity_jac(1, 0).nnz() > 0   # does the check read u (input 1)?
-        if make_update is not None:
-            up = make_update()
-            cold.append(ca.Function("hp_update", up.sx_in(), up.call(up.sx_in())))
-        # the Jacobian brings work arrays of its own (toolchain.jacobian_glue): the loop's fit the others
-        loop_fns = hot + cold
-        size = {k: max(getattr(fn, k)() for fn in loop_fns) for k in ("sz_arg", "sz_res", "sz_iw", "sz_w")}
-        files = render_driver(nx=nx, nu=nu, np_=np_, nq=nq, with_jacobian=with_jacobian, m_stroke=m_stroke,
-                              n_check=n_check, n_watch=n_watch, check_uses_u=check_uses_u,
-                              with_update=make_update is not None, **size)
-        elsewhere = [fn.name() for fn in cold] + (["hp_jac"] if with_jacobian else [])
         cc = _compiler(compiler)
+        # The names the loop calls in other translation units (known before their expressions are built).
+        elsewhere = ((["hp_check", "hp_watch"] if make_watch is not None else [])
+                     + (["hp_update"] if make_update is not None else []) + (["hp_jac"] if with_jacobian else []))
         with tempfile.TemporaryDirectory(dir=so.parent) as tmp:
             tmp = Path(tmp)
             out = tmp / "lib.so"
             with compile_units(tmp, cc, out) as submit:
-                # The loop first, then the Jacobian (by far the longest compile when there is one: queued behind
-                # the watch functions it would wait for a free core), then the watch functions. A large RHS is a
-                # unit of its own (LARGE_RHS_FLAGS), started first, and the loop's unit reads its declarations.
+                # Each unit is submitted as soon as its expressions exist, the longest compiles first (a unit queued
+                # behind shorter ones would wait for a free core): a large RHS (a unit of its own, LARGE_RHS_FLAGS,
+                # whose declarations the loop's unit reads), the Jacobian, the loop, the watch functions. The RHS
+                # goes first: its expressions take a fraction of the Jacobian's to build, and the Jacobian's are
+                # built while it compiles on one core.
+                f = make_function()
+                hot = [f]          # in the loop's translation unit (or the large RHS's): gcc may inline them
+                if make_stroke is not None:
+                    g = make_stroke()
+                    if g.name() != "hp_stroke":
+                        g = ca.Function("hp_stroke", g.sx_in(), g.call(g.sx_in()))
+                    hot.append(g)
+                m_stroke = hot[-1].size1_out(0) if make_stroke is not None else 0
                 if f.n_instructions() > LARGE_RHS:
                     generate_c(tmp, "hp_rhs_large.c", hot)
                     submit(Unit("hp_rhs_large.c", LARGE_RHS_FLAGS))
                     (tmp / "hp_rhs_gen.c").write_text(declarations([fn.name() for fn in hot] + elsewhere))
                 else:
                     generate_c(tmp, "hp_rhs_gen.c", hot, prototypes(elsewhere) if elsewhere else "")
-                for name, text in files.items():
-                    (tmp / name).write_text(text)
-                submit(Unit("hp_driver.c", HOT_FLAGS))
                 if with_jacobian:
                     jac, rows = make_jacobian() if make_jacobian is not None else (rhs_jacobian(ca, f), None)
                     for unit in jacobian_units(ca, jac, tmp, accelerations=rows):
                         submit(unit)
+                cold = []          # called once per output sample or sample instant: a unit of their own
+                n_check = n_watch = 0
+                check_uses_u = True
+                if make_watch is not None:
+                    check, watch = (ca.Function(fname, fn.sx_in(), fn.call(fn.sx_in()))
+                                    for fname, fn in zip(("hp_check", "hp_watch"), make_watch()))
+                    cold += [check, watch]
+                    n_check, n_watch = check.size1_out(0), watch.size1_out(0)
+                    check_uses_u = check.sparsity_jac(1, 0).nnz() > 0   # does the check read u (input 1)?
+                if make_update is not None:
+                    up = make_update()
+                    cold.append(ca.Function("hp_update", up.sx_in(), up.call(up.sx_in())))
+                # the Jacobian brings work arrays of its own (toolchain.jacobian_units): the loop's fit the others
+                size = {k: max(getattr(fn, k)() for fn in hot + cold) for k in ("sz_arg", "sz_res", "sz_iw", "sz_w")}
+                files = render_driver(nx=nx, nu=nu, np_=np_, nq=nq, with_jacobian=with_jacobian, m_stroke=m_stroke,
+                                      n_check=n_check, n_watch=n_watch, check_uses_u=check_uses_u,
+                                      with_update=make_update is not None, **size)
+                for name, text in files.items():
+                    (tmp / name).write_text(text)
+                submit(Unit("hp_driver.c", HOT_FLAGS))
                 if cold:
                     generate_c(tmp, "hp_aux_gen.c", cold)
                     submit(Unit("hp_aux_gen.c", HOT_FLAGS))

@@ -38,15 +38,16 @@ HOT_FLAGS = ("-O2", "-fPIC", "-fno-math-errno", "-fno-semantic-interposition")
 #: Flags of the Jacobian's blocks: large straight-line code evaluated once per implicit step.
 COLD_FLAGS = ("-Og", "-fPIC", "-fno-math-errno", "-fno-semantic-interposition")
 #: Flags of a large generated RHS (more than :data:`LARGE_RHS` instructions), compiled as a unit of its own
-#: beside the loop's: gcc's ``-O2`` passes cost a multiple of ``-O1``'s on a function of many thousand
-#: statements (``tree PRE`` and scheduling above all) and gain little on straight-line code that casadi has
-#: already freed of common subexpressions. Neither level reorders a floating-point operation: the same bits.
-LARGE_RHS_FLAGS = ("-O1", "-fPIC", "-fno-math-errno", "-fno-semantic-interposition")
+#: beside the loop's: ``-O2`` without partial-redundancy elimination, the pass that costs most on a function
+#: of many thousand statements and finds little in straight-line code whose common subexpressions casadi has
+#: already merged (``-O1`` would halve the compile again, but the RHS then runs about a tenth slower). No
+#: floating-point operation is reordered: the same bits.
+LARGE_RHS_FLAGS = ("-O2", "-fno-tree-pre", "-fPIC", "-fno-math-errno", "-fno-semantic-interposition")
 #: Generated instructions (casadi's count) above which the RHS is compiled with :data:`LARGE_RHS_FLAGS`.
 LARGE_RHS = 4000
 #: Flags that only make the code faster (every number is the same without them): left out for a compiler
 #: that refuses them (an older clang, say) instead of failing the build.
-OPTIONAL_FLAGS = frozenset({"-fno-semantic-interposition"})
+OPTIONAL_FLAGS = frozenset({"-fno-semantic-interposition", "-fno-tree-pre"})
 #: Statements per segment of the Jacobian (one translation unit each); 0: one segment. gcc at ``-Og``
 #: compiles the whole function in less CPU time than the sum of its parts (it falls back to cheaper
 #: algorithms on very large functions), so segments pay only where many cores compile them at once.

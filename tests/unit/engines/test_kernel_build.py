@@ -201,9 +201,9 @@ def test_a_compiler_that_refuses_an_optional_flag_builds_without_it(tmp_path):
 
 @needs_cc
 def test_a_large_rhs_compiled_as_a_unit_of_its_own_gives_the_same_runs(tmp_path, monkeypatch):
-    """Above LARGE_RHS instructions the RHS is a translation unit of its own at -O1 (the loop's unit reads its
-    declarations): the runs of every method family are those of the RHS compiled inside the loop's unit at
-    -O2, bit for bit (no level reorders a floating-point operation)."""
+    """Above LARGE_RHS instructions the RHS is a translation unit of its own with LARGE_RHS_FLAGS (the loop's
+    unit reads its declarations): the runs of every method family are those of the RHS compiled inside the
+    loop's unit at -O2, bit for bit (no flag reorders a floating-point operation)."""
     from hydropin.engines.compiled import codegen
 
     monkeypatch.setenv("HYDROPIN_CACHE_DIR", str(tmp_path))
