@@ -54,7 +54,7 @@ ru = resource.getrusage(resource.RUSAGE_CHILDREN)
 assert kernel.source == "built", kernel.source
 f = build_rhs_function(robot, "pressure")
 j = build_rhs_function(robot, "pressure", outputs="jacobian")   # the Jacobian the kernel compiles
-if j.n_out() != 3:   # a checkout before the Jacobian through the inverse dynamics (--source): casadi's of the RHS
+if j.n_out() != 3:   # a checkout before it (--source), whose build_rhs_function returns the RHS: casadi's derivatives
     xs, us, ps = f.sx_in()
     dx = f(xs, us, ps)
     j = ca.Function("j", [xs, us, ps], [ca.jacobian(dx, xs), ca.jacobian(dx, us)])

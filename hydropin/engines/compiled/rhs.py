@@ -221,6 +221,9 @@ def build_rhs_function(robot, representation, *, with_external_force: bool = Fal
     """
     import casadi as ca
 
+    known = ("rhs", "all", "stroke", "update", "jacobian", *WATCH_LEVELS)
+    if outputs not in known:   # an unknown value would otherwise build the plain RHS, silently
+        raise ValueError(f"build_rhs_function: unknown outputs={outputs!r}; expected one of {known}.")
     xp = casadi_namespace()
     model = robot.model
     nq, nv, m = model.nq, model.nv, robot.m

@@ -223,3 +223,9 @@ def test_a_large_rhs_compiled_as_a_unit_of_its_own_gives_the_same_runs(tmp_path,
         assert n0 == n1 > 10, method
         np.testing.assert_array_equal(q0, q1)
         np.testing.assert_array_equal(p0, p1)
+
+
+def test_an_unknown_output_kind_is_refused_by_name():
+    """build_rhs_function refuses an ``outputs`` it does not know instead of building the plain RHS."""
+    with pytest.raises(ValueError, match="outputs='jacobians'"):
+        build_rhs_function(hp.load_robot("paper_2dof"), "pressure", outputs="jacobians")
