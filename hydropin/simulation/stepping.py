@@ -34,6 +34,7 @@ import numpy as np
 
 from hydropin.cache import memo
 from hydropin.engines.abi import INPUT_CODES, METHOD_CODES, STATS_COLUMNS, STEP_SLOW, Options, Status
+from hydropin.engines.compiled.lanes import LANES
 from hydropin.engines.integrators import FIXED_STEP_METHODS
 from hydropin.errors import OptionError, StateError, warn
 from hydropin.model.robot import Robot, State
@@ -172,11 +173,15 @@ class Stepper:
                               inputs=hold, external_force=None, external_force_frame=None,
                               max_wall_time=o.max_wall_time, engine_options=o.engine_options(), watch=None)
         self.method, self.rtol = method, rtol
-        kernel = eng.kernel(robot, rep, opts)
+        # Many environments of RK4 periods are stepped in vector lanes, by a kernel of their own (built once).
+        lanes = method == "RK4" and self.n_envs >= 2 * LANES
+        kernel = eng.kernel(robot, rep, opts, lanes=True) if lanes else eng.kernel(robot, rep, opts)
         if kernel.impl is None:
             raise OptionError("step-by-step runs need the compiled C loop: no C compiler was found (install gcc, or "
                               "set $CC); hp.simulate still runs whole trajectories in casadi's virtual machine.")
         lib = kernel.impl._lib
+        #: environments stepped together per vector (0: one by one; a kernel without lanes, or RK4 not chosen)
+        self.lanes = int(lib.hp_lanes()) if lanes and hasattr(lib, "hp_lanes") else 0
         nx, nu = robot.nx, max(robot.nu, 1)
         P = np.ascontiguousarray([packed_params(d, None) for d in self.designs], dtype=float)
         for b, d in enumerate(self.designs):

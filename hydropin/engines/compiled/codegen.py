@@ -47,9 +47,11 @@ from hydropin.engines.compiled.kernel_cache import (  # noqa: F401 (re-exported)
     seal_file,
     signing_key,
 )
+from hydropin.engines.compiled.lanes import LANES, lane_helpers, lane_source
 from hydropin.engines.compiled.toolchain import (
     COLD_FLAGS,
     HOT_FLAGS,
+    LANE_FLAGS,
     LARGE_RHS,
     LARGE_RHS_FLAGS,
     Unit,
@@ -389,7 +391,8 @@ def kernel_key(*parts: str) -> str:
     the platform (a cache folder shared between machines never hands out a foreign binary)."""
     h = hashlib.sha256()
     for part in (*parts, DRIVER_VERSION, _GENERATOR_DIGEST, _casadi_version(), " ".join(COMPILE_FLAGS),
-                 " ".join(HOT_FLAGS), " ".join(COLD_FLAGS), " ".join(LARGE_RHS_FLAGS), str(LARGE_RHS), _PLATFORM):
+                 " ".join(HOT_FLAGS), " ".join(LANE_FLAGS), " ".join(COLD_FLAGS), " ".join(LARGE_RHS_FLAGS),
+                 str(LARGE_RHS), _PLATFORM):
         h.update(part.encode())
         h.update(b"\0")
     return h.hexdigest()[:24]
@@ -437,7 +440,7 @@ def _compile(so: Path, f, driver_files: dict[str, str], compiler: str | None) ->
 def build_kernel(key: str, make_function, *, nx: int, nu: int, np_: int, nq: int,
                  compiler: str | None = None, with_jacobian: bool = False,
                  make_stroke=None, make_watch=None, make_update=None, make_jacobian=None,
-                 label: str = "") -> CompiledKernel:
+                 lanes: bool = False, label: str = "") -> CompiledKernel:
     """Return the compiled kernel for ``key``, building it on a cache miss.
 
     Parameters
@@ -467,6 +470,10 @@ def build_kernel(key: str, make_function, *, nx: int, nu: int, np_: int, nq: int
         ``make_jacobian() -> (casadi.Function, int or None)``: the Jacobian function and its first acceleration
         row (:func:`hydropin.engines.compiled.toolchain.jacobian_units`). Default: casadi's derivatives of
         ``make_function()``.
+    lanes : bool
+        Also compile the RHS and the stroke check on vector lanes (:mod:`.lanes`): the loop then steps
+        :data:`~hydropin.engines.compiled.lanes.LANES` environments of a held RK4 period at once. Left out (a
+        kernel that steps one environment at a time) when an operator has no lane rule.
     label : str
         What the kernel is for (robot, representation), named in the note printed before compiling.
 
@@ -530,12 +537,15 @@ def build_kernel(key: str, make_function, *, nx: int, nu: int, np_: int, nq: int
                     cold.append(ca.Function("hp_update", up.sx_in(), up.call(up.sx_in())))
                 # the Jacobian brings work arrays of its own (toolchain.jacobian_units): the loop's fit the others
                 size = {k: max(getattr(fn, k)() for fn in hot + cold) for k in ("sz_arg", "sz_res", "sz_iw", "sz_w")}
+                lane_text = _lane_file(ca, hot) if lanes else None
                 files = render_driver(nx=nx, nu=nu, np_=np_, nq=nq, with_jacobian=with_jacobian, m_stroke=m_stroke,
                                       n_check=n_check, n_watch=n_watch, check_uses_u=check_uses_u,
-                                      with_update=make_update is not None, **size)
+                                      with_update=make_update is not None, lanes=LANES if lane_text else 0, **size)
+                if lane_text:
+                    files["hp_lanes_gen.c"] = lane_text
                 for name, text in files.items():
                     (tmp / name).write_text(text)
-                submit(Unit("hp_driver.c", HOT_FLAGS))
+                submit(Unit("hp_driver.c", LANE_FLAGS if lane_text else HOT_FLAGS))
                 if cold:
                     generate_c(tmp, "hp_aux_gen.c", cold)
                     submit(Unit("hp_aux_gen.c", HOT_FLAGS))
@@ -545,6 +555,18 @@ def build_kernel(key: str, make_function, *, nx: int, nu: int, np_: int, nq: int
     kernel, built = load_kernel(so, build, lambda: CompiledKernel(so, nx, nu, np_))
     kernel.built = built
     return LIBRARIES.get(key, lambda: kernel)
+
+
+def _lane_file(ca, hot) -> str | None:
+    """``hp_lanes_gen.c``: the RHS (and the stroke check) of ``hot`` on vector lanes, or None (an operator without
+    a lane rule)."""
+    parts = [lane_helpers()]
+    for fn in hot:
+        text = lane_source(ca, fn, f"{fn.name()}_lanes")
+        if text is None:
+            return None
+        parts.append(text)
+    return "\n".join(parts)
 
 
 class EvalKernel:

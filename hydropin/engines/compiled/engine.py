@@ -104,7 +104,7 @@ _warned_fallback = False
 
 
 def get_kernel(robot, representation: str, *, with_external_force: bool = False,
-               compiler: str | None = None, with_jacobian: bool = False) -> _Kernel:
+               compiler: str | None = None, with_jacobian: bool = False, lanes: bool = False) -> _Kernel:
     """The compiled kernel for a robot topology and representation (memory -> disk cache -> gcc).
 
     Parameters
@@ -117,14 +117,17 @@ def get_kernel(robot, representation: str, *, with_external_force: bool = False,
     with_jacobian : bool
         Also compile the exact Jacobian and the Rosenbrock methods (``method="ROS23"``, ``"RODAS4"``,
         ``"RODAS4P2"``); another binary, built on first use.
+    lanes : bool
+        Also step environments in vector lanes (:mod:`hydropin.engines.compiled.lanes`; many environments of a
+        :class:`hydropin.Simulator` with RK4); another binary, built on first use.
     """
     global _warned_fallback
     start = time.perf_counter()
     rep_key = representation.key() if hasattr(representation, "key") else str(representation)
     topo = memo(robot, ("topology", rep_key, with_external_force),
                 lambda: topology_key(robot, representation, with_external_force=with_external_force))
-    key = memo(robot, ("kernel_key", topo, with_jacobian),
-               lambda: kernel_key(topo, "jacobian" if with_jacobian else "rhs"))
+    key = memo(robot, ("kernel_key", topo, with_jacobian, lanes),
+               lambda: kernel_key(topo, "jacobian" if with_jacobian else "rhs", *(["lanes"] if lanes else [])))
     k = None if compiler == "none" else KERNELS.peek(key)
     if k is not None:
         return _Kernel(k.impl, "memory", time.perf_counter() - start, k.function_factory, k.stroke_factory)
@@ -165,7 +168,7 @@ def get_kernel(robot, representation: str, *, with_external_force: bool = False,
                         with_jacobian=with_jacobian, make_stroke=stroke_factory if m else None,
                         make_watch=watch_factory if m else None,
                         make_update=update_factory if sample_period(robot) else None, make_jacobian=jacobian_factory,
-                        label=f"'{robot.name}' ({rep_name}{jac_label if with_jacobian else ''})")
+                        lanes=lanes, label=f"'{robot.name}' ({rep_name}{jac_label if with_jacobian else ''})")
     k = _Kernel(impl, "built" if impl.built else "disk", time.perf_counter() - start, factory,
                 stroke_factory if m else None)
     return KERNELS.get(key, lambda: k)
@@ -404,10 +407,10 @@ class CompiledEngine(Engine):
     option_names = ("compiler", "derived")
     runs_without_cylinders = False   # the generated code's inputs are (m,) vectors
 
-    def kernel(self, robot, representation, options: RunOptions) -> "_Kernel":
+    def kernel(self, robot, representation, options: RunOptions, *, lanes: bool = False) -> "_Kernel":
         return get_kernel(robot, representation, with_external_force=options.external_force_frame is not None,
                           compiler=options.engine_options.get("compiler"),
-                          with_jacobian=options.method in ROSENBROCK_METHODS)
+                          with_jacobian=options.method in ROSENBROCK_METHODS, lanes=lanes)
 
     def run(self, robot, representation, X0, params, options: RunOptions) -> RawRun:
         return self.bind(robot, representation, params, options)(X0)

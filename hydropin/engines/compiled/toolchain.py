@@ -29,12 +29,15 @@ from hydropin.cache import Cache
 from hydropin.errors import SimulationError
 
 __all__ = ["Unit", "compile_units", "jacobian_units", "rhs_jacobian", "prototypes", "declarations", "build_slots",
-           "usable_flags", "HOT_FLAGS", "COLD_FLAGS", "LARGE_RHS_FLAGS", "LARGE_RHS", "OPTIONAL_FLAGS"]
+           "usable_flags", "HOT_FLAGS", "LANE_FLAGS", "COLD_FLAGS", "LARGE_RHS_FLAGS", "LARGE_RHS", "OPTIONAL_FLAGS"]
 
 #: Flags of the loop's translation unit and of the small generated functions. ``-fno-semantic-interposition``
 #: lets gcc inline and call directly the functions a unit defines (casadi's helpers such as ``sq``, the RHS
 #: into the steps): in a ``-fPIC`` library it otherwise calls each through the PLT.
 HOT_FLAGS = ("-O2", "-fPIC", "-fno-math-errno", "-fno-semantic-interposition")
+#: Flags of the loop's unit in a kernel that steps environments in vector lanes (:mod:`.lanes`): no
+#: contraction into fused multiply-adds, which the AVX-512 clone could otherwise form (the scalar path has none).
+LANE_FLAGS = (*HOT_FLAGS, "-ffp-contract=off")
 #: Flags of the Jacobian's blocks: large straight-line code evaluated once per implicit step.
 COLD_FLAGS = ("-Og", "-fPIC", "-fno-math-errno", "-fno-semantic-interposition")
 #: Flags of a large generated RHS (more than :data:`LARGE_RHS` instructions), compiled as a unit of its own

@@ -1,0 +1,143 @@
+"""Generated C that evaluates a casadi SX function for several environments at once, one per vector lane.
+
+Step of the data flow: *engines / compiled*. casadi's own C generator writes one scalar statement per
+instruction of an SX function; :func:`lane_source` writes the same instructions on GCC vector types
+(``hpv``, :data:`LANES` doubles), so a block of environments stepped together (:class:`hydropin.Simulator`
+with ``n_envs`` > 1) evaluates its right-hand side in SIMD lanes. Every lane performs the very operations
+of casadi's scalar code, in the same order: the arithmetic (``+ - * /``) is IEEE-exact in both, the
+comparisons and selections are bit masks, and every library call (``sin``, ``sqrt``, ``fmax`` ...) is the
+same libm call lane by lane. So an environment stepped in a block ends bit for bit where it ends alone
+(tested). The arrays are ``(n, LANES)`` blocks: entry ``i`` of lane ``l`` at ``[i * LANES + l]``.
+"""
+
+from __future__ import annotations
+
+import math
+
+__all__ = ["LANES", "lane_source", "lane_ops"]
+
+#: Doubles per vector (256 bits: AVX2 where the CPU has it, else two SSE2 halves; 512 bits ran slower here).
+LANES = 4
+
+# operator name -> C on the vector operands x, y (None: by lane through a libm function of that name)
+_BINARY = {"OP_ADD": "{x} + {y}", "OP_SUB": "{x} - {y}", "OP_MUL": "{x} * {y}", "OP_DIV": "{x} / {y}",
+           "OP_LT": "hpv_b({x} < {y})", "OP_LE": "hpv_b({x} <= {y})", "OP_EQ": "hpv_b({x} == {y})",
+           "OP_NE": "hpv_b({x} != {y})", "OP_AND": "hpv_b(({x} != 0.0) & ({y} != 0.0))",
+           "OP_OR": "hpv_b(({x} != 0.0) | ({y} != 0.0))", "OP_IF_ELSE_ZERO": "hpv_sel({x} != 0.0, {y}, HPV_ZERO)"}
+_UNARY = {"OP_ASSIGN": "{x}", "OP_NEG": "-{x}", "OP_TWICE": "2.0 * {x}", "OP_INV": "1.0 / {x}",
+          "OP_SQ": "{x} * {x}", "OP_FABS": "hpv_fabs({x})", "OP_NOT": "hpv_b({x} == 0.0)",
+          "OP_SIGN": "hpv_sign({x})"}
+# casadi's scalar code calls these libm functions (casadi_fmin/casadi_fmax are fmin/fmax in C99)
+_LIBM1 = {"OP_SQRT": "sqrt", "OP_SIN": "sin", "OP_COS": "cos", "OP_TAN": "tan", "OP_ASIN": "asin",
+          "OP_ACOS": "acos", "OP_ATAN": "atan", "OP_EXP": "exp", "OP_LOG": "log", "OP_SINH": "sinh",
+          "OP_COSH": "cosh", "OP_TANH": "tanh", "OP_ASINH": "asinh", "OP_ACOSH": "acosh", "OP_ATANH": "atanh",
+          "OP_FLOOR": "floor", "OP_CEIL": "ceil", "OP_ERF": "erf", "OP_LOG1P": "log1p", "OP_EXPM1": "expm1"}
+_LIBM2 = {"OP_POW": "pow", "OP_CONSTPOW": "pow", "OP_ATAN2": "atan2", "OP_FMOD": "fmod", "OP_HYPOT": "hypot",
+          "OP_COPYSIGN": "copysign"}
+# fmin / fmax by masks where the operands are ordered and unequal, or the same bits (any fmax returns the larger
+# one there), by libm lane by lane for a NaN or zeros of both signs (where libm implementations differ)
+_BINARY.update({"OP_FMIN": "hpv_fmin({x}, {y})", "OP_FMAX": "hpv_fmax({x}, {y})"})
+
+
+def lane_ops(ca) -> dict[int, str]:
+    """casadi's operator codes -> their names (``OP_*``) for the operators :func:`lane_source` writes."""
+    known = {**_BINARY, **_UNARY, **_LIBM1, **_LIBM2, "OP_CONST": "", "OP_INPUT": "", "OP_OUTPUT": ""}
+    return {getattr(ca, name): name for name in known if hasattr(ca, name)}
+
+
+def _literal(value: float) -> str:
+    if math.isnan(value):
+        return "NAN"
+    if math.isinf(value):
+        return "INFINITY" if value > 0 else "-INFINITY"
+    return repr(float(value))   # the shortest text that reads back as this double
+
+
+def lane_source(ca, fn, name: str) -> str | None:
+    """C of ``static void name(const double* const* arg, const int* bcast, double* const* res)``: ``fn`` on lanes.
+
+    Input ``i`` is an ``(n, LANES)`` block, or with ``bcast[i]`` one ``(n,)`` vector every lane shares (the
+    parameters of environments of one design).
+
+    Parameters
+    ----------
+    ca : module
+        casadi.
+    fn : casadi.Function
+        An SX function with dense column-vector inputs; each output is written in full (its structural
+        zeros as 0).
+    name : str
+        The C function's name.
+
+    Returns
+    -------
+    str or None
+        The C text (it uses the ``hpv`` helpers of ``hp_driver.c``), or None when ``fn`` holds an operator
+        written here by no rule (then the loop steps every environment alone).
+    """
+    if not fn.is_a("SXFunction"):
+        return None
+    ops = lane_ops(ca)
+    for i in range(fn.n_in()):
+        if not fn.sparsity_in(i).is_dense() or fn.size2_in(i) > 1:
+            return None
+    lines = [f"HP_LANE_TARGET static void {name}(const double* const* arg, const int* bcast, double* const* res) {{"]
+    n_w = fn.sz_w()
+    if n_w:
+        lines.append("  hpv " + ", ".join(f"w{k}" for k in range(n_w)) + ";")
+    for i in range(fn.n_out()):   # structural zeros of an output: written as 0 once, before the instructions
+        sp = fn.sparsity_out(i)
+        if sp.size2() > 1:
+            return None
+        rows = set(sp.row())
+        for r in range(sp.size1()):
+            if r not in rows:
+                lines.append(f"  hpv_st(res[{i}] + {r} * HP_W, HPV_ZERO);")
+    rows_out = [fn.sparsity_out(i).row() for i in range(fn.n_out())]
+    for k in range(fn.n_instructions()):
+        op = ops.get(fn.instruction_id(k))
+        if op is None:
+            return None
+        a, o = fn.instruction_input(k), fn.instruction_output(k)
+        if op == "OP_INPUT":
+            i, nz = a
+            lines.append(f"  w{o[0]} = bcast[{i}] ? hpv_splat(arg[{i}][{nz}]) : hpv_ld(arg[{i}] + {nz} * HP_W);")
+            continue
+        if op == "OP_OUTPUT":
+            lines.append(f"  hpv_st(res[{o[0]}] + {rows_out[o[0]][o[1]]} * HP_W, w{a[0]});")
+            continue
+        if op == "OP_CONST":
+            lines.append(f"  w{o[0]} = hpv_splat({_literal(fn.instruction_constant(k))});")
+            continue
+        x = f"w{a[0]}"
+        y = f"w{a[1]}" if len(a) > 1 else ""
+        if op in _BINARY:
+            expr = _BINARY[op].format(x=x, y=y)
+        elif op in _UNARY:
+            expr = _UNARY[op].format(x=x)
+        elif op in _LIBM1:
+            expr = f"hpv_{_LIBM1[op]}({x})"
+        else:
+            expr = f"hpv_{_LIBM2[op]}({x}, {y})"
+        lines.append(f"  w{o[0]} = {expr};")
+    lines.append("}")
+    return "\n".join(lines) + "\n"
+
+
+def lane_helpers() -> str:
+    """The by-lane libm wrappers :func:`lane_source`'s code calls (``hpv_sin`` ...), as C text."""
+    out = []
+    for fn in sorted(set(_LIBM1.values())):
+        out.append(f"static inline hpv hpv_{fn}(hpv a) {{ hpv r; int l; for (l = 0; l < HP_W; ++l) r[l] = {fn}(a[l]); "
+                   "return r; }")
+    for fn in sorted(set(_LIBM2.values())):
+        out.append(f"static inline hpv hpv_{fn}(hpv a, hpv b) {{ hpv r; int l; for (l = 0; l < HP_W; ++l) "
+                   f"r[l] = {fn}(a[l], b[l]); return r; }}")
+    for fn, gt in (("fmax", ">"), ("fmin", "<")):
+        out.append(f"static inline hpv hpv_{fn}(hpv a, hpv b) {{\n"
+                   f"  hpm m = a {gt} b, n = (a == a) & (b == b) & ((a != b) | ((hpm)a == (hpm)b));\n"
+                   "  hpv r = hpv_sel(m, a, b); int l;\n"
+                   f"  if (hpv_all(n)) return r;\n"
+                   f"  for (l = 0; l < HP_W; ++l) if (!n[l]) r[l] = {fn}(a[l], b[l]);\n"
+                   "  return r;\n}")
+    return "\n".join(out) + "\n"

@@ -1,0 +1,122 @@
+"""Environments in vector lanes (engines/compiled/lanes.py): the same bits as the scalar path."""
+
+from __future__ import annotations
+
+import ctypes
+
+import numpy as np
+import pytest
+
+import hydropin as hp
+from hydropin.engines.abi import STATS_COLUMNS
+from hydropin.engines.compiled.lanes import LANES
+
+ca = pytest.importorskip("casadi")
+
+
+def _every_operator():
+    """An SX function (x (6), u (2), p (2)) -> (n,) that holds every operator lane_source writes a rule for."""
+    x, u, p = ca.SX.sym("x", 6), ca.SX.sym("u", 2), ca.SX.sym("p", 2)
+    a, b, c = x[0], x[1], x[2]
+    out = [a + b, a - b, a * b, a / b, -a, a * a, 2 * a, 1 / a, ca.sqrt(ca.fabs(a)), ca.sin(a), ca.cos(b),
+           ca.tan(c), ca.exp(-ca.fabs(a)), ca.log(ca.fabs(b) + 1), ca.tanh(a), ca.atan2(a, b), ca.fabs(a) ** b,
+           c ** 3, ca.fmin(a, b), ca.fmax(a, b), ca.fmin(x[3], x[4]), ca.fmax(x[3], x[4]), ca.sign(a),
+           a < b, a <= b, a == b, a != b, ca.logic_not(a), ca.logic_and(a, b), ca.logic_or(a, c),
+           ca.if_else(a > 0, b, 0), ca.if_else(a < b, c, u[0]), ca.floor(a * 3), ca.ceil(b * 3), ca.fmod(a, b),
+           ca.erf(a), ca.asin(ca.tanh(a)), ca.acos(ca.tanh(b)), ca.atan(a), ca.sinh(a / 10), ca.cosh(b / 10),
+           ca.fmax(p[0], x[5]) * u[1] + p[1]]
+    return ca.Function("hp_rhs", [x, u, p], [ca.vertcat(*out)])
+
+
+def _kernel(tmp_path, monkeypatch, fn):
+    from hydropin.engines.compiled.codegen import build_kernel, find_compiler, kernel_key
+
+    if find_compiler() is None:
+        pytest.skip("no C compiler")
+    monkeypatch.setenv("HYDROPIN_CACHE_DIR", str(tmp_path))
+    n = fn.size1_out(0)
+    assert n > 6
+    # the RHS's state is its output: pad x with inputs that are not read
+    x, u, p = ca.SX.sym("x", n), fn.sx_in(1), fn.sx_in(2)
+    f = ca.Function("hp_rhs", [x, u, p], [fn(x[:6], u, p)])
+    return build_kernel(kernel_key("test-lanes-every-operator", str(tmp_path)), lambda: f, nx=n, nu=2, np_=2, nq=1,
+                        lanes=True), n
+
+
+def _lanes_of(values, n):
+    """(LANES, n) rows -> the (n, LANES) block the lane code reads."""
+    return np.ascontiguousarray(np.asarray(values, dtype=float).reshape(LANES, n).T)
+
+
+def test_every_operator_on_lanes_gives_the_scalar_codes_bits(tmp_path, monkeypatch):
+    kernel, n = _kernel(tmp_path, monkeypatch, _every_operator())
+    lib = kernel._lib
+    assert lib.hp_lanes() == LANES
+    dp = ctypes.POINTER(ctypes.c_double)
+    rng = np.random.default_rng(3)
+    special = [0.0, -0.0, np.nan, np.inf, -np.inf, 1.0, -1.0, 0.5]
+    trials = 0
+    for k in range(60):
+        X = rng.normal(size=(LANES, n)) * rng.choice([1e-3, 1.0, 1e3], size=(LANES, 1))
+        if k % 3 == 0:   # ties, signed zeros, NaN and infinities in every operand of fmin / fmax / comparisons
+            X[:, :6] = rng.choice(special, size=(LANES, 6))
+        if k % 3 == 1:
+            X[:, 1] = X[:, 0]
+            X[:, 4] = -X[:, 3] * 0.0
+        U = rng.normal(size=(LANES, 2))
+        P = rng.normal(size=(LANES, 2))
+        out = np.zeros((n, LANES))
+        xl, ul, pl = _lanes_of(X, n), _lanes_of(U, 2), _lanes_of(P, 2)
+        with np.errstate(all="ignore"):
+            lib.hp_eval_rhs_lanes(xl.ctypes.data_as(dp), ul.ctypes.data_as(dp), pl.ctypes.data_as(dp),
+                                  out.ctypes.data_as(dp))
+        for lane in range(LANES):
+            alone = kernel.eval_rhs(X[lane], U[lane], P[lane])
+            got = out[:, lane]
+            same = (alone.view(np.int64) == got.view(np.int64)) | (np.isnan(alone) & np.isnan(got))
+            assert same.all(), (k, lane, np.flatnonzero(~same), alone[~same], got[~same])
+            trials += 1
+    assert trials == 60 * LANES
+
+
+def test_an_operator_without_a_lane_rule_leaves_the_lanes_out():
+    from hydropin.engines.compiled.lanes import lane_source
+
+    x = ca.SX.sym("x", 2)
+    f = ca.Function("f", [x], [ca.erfinv(x[0]) + x[1]])
+    assert lane_source(ca, f, "f_lanes") is None
+    g = ca.Function("g", [x], [ca.sin(x[0]) * x[1]])
+    assert "hpv_sin(" in lane_source(ca, g, "g_lanes")
+
+
+def test_environments_in_lanes_end_where_each_ends_alone_bit_for_bit(paper_no_stops):
+    """Eleven environments (two groups of lanes, three alone), of two designs, some driven out of their stroke:
+    each one's state, statistics and failure equal its own Simulator's, stepped alone, bit for bit."""
+    robot = paper_no_stops
+    N, n, dt, substeps = 2 * LANES + 3, 1100, 0.01, 30   # driven out within about 10 s
+    rng = np.random.default_rng(5)
+    us = rng.uniform(-1e-3, 1e-3, (n, N, robot.m))
+    us[:, [1, 6], :] = 8e-3          # these two leave their stroke (no end stops: the run ends there)
+    us[:, 9, :] = -8e-3
+    bigger = robot.replace_cylinder(0, cap_area=1.3 * robot.cylinders[0].cap_area)
+    designs = [robot] * LANES + [bigger, robot, robot, bigger] + [robot, bigger, robot]   # group 2 mixes designs
+    sim = hp.Simulator(robot, method="RK4", engine="compiled", dt=dt, substeps=substeps, n_envs=N, designs=designs)
+    assert sim.stepper.lanes == LANES
+    sim.reset()
+    rows = {"status": [], "x": []}
+    for k in range(n):
+        sim.step(us[k])
+        rows["x"].append(sim.x.copy())
+        rows["status"].append(sim.stepper._stats.copy())
+    failed = sim.events.failed
+    assert failed[1] and failed[6] and failed[9] and failed.sum() == 3   # in lanes (1, 6) and alone (9)
+    cols = [STATS_COLUMNS.index(c) for c in ("rhs_count", "steps", "status", "fail_cylinder", "fail_component")]
+    for b in range(N):
+        alone = hp.Simulator(designs[b], method="RK4", engine="compiled", dt=dt, substeps=substeps)
+        assert alone.stepper.lanes == 0
+        alone.reset()
+        for k in range(n):
+            alone.step(us[k, b])
+            assert np.array_equal(alone.x, rows["x"][k][b]), (b, k)
+            assert np.array_equal(alone.stepper._stats[0, cols], rows["status"][k][b, cols]), (b, k)
+    assert not np.array_equal(rows["x"][-1][0], rows["x"][-1][4])   # the designs reach the lanes
