@@ -17,7 +17,10 @@ it copies into its rows) for all environments: each environment's command is its
 states reached (``x_end``) and the step sizes to go on with (``h_carry``), keeps its work memory from call to
 call (``ctx``), skips the environments that failed (``skip``) and refuses a command that is not finite before
 it runs anything. With ``threads > 1`` the environments are split into
-that many contiguous blocks, each stepped by its own call from a thread pool (the loop holds no GIL).
+that many contiguous blocks, stepped at once by one call (``hp_step_blocks``: the first block on the calling
+thread, the others on the C loop's worker threads; the call holds no GIL). Eight environments or more of RK4
+periods are stepped four at a time in vector lanes (:mod:`hydropin.engines.compiled.lanes`), by a kernel of
+their own.
 
 Step of the data flow: *simulation* (above *engines* and *results*).
 """
@@ -27,7 +30,6 @@ from __future__ import annotations
 import ctypes
 import functools
 import math
-from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
@@ -215,7 +217,13 @@ class Stepper:
                                        self._t_stop[a:b], self._skip[a:b], nx, float(o.max_wall_time),
                                        kernel.impl.ctx_size))
         self._loop = self._blocks[0].call
-        self._pool = ThreadPoolExecutor(len(self._blocks)) if len(self._blocks) > 1 else None
+        self._pool = None
+        if len(self._blocks) > 1:   # hp_step_blocks(options[], n): block 0 here, the others on the C loop's workers
+            self._block_ptrs = (ctypes.c_void_p * len(self._blocks))(*[ctypes.addressof(b.options)
+                                                                        for b in self._blocks])
+            many = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_int)(
+                ctypes.cast(lib.hp_step_blocks, ctypes.c_void_p).value)
+            self._pool = functools.partial(many, self._block_ptrs, len(self._blocks))
         self._u_view = self._data[:, 1:1 + robot.nu]
         self._u_shape, self._u_shapes = (robot.nu,), {(robot.nu,), (self.n_envs, robot.nu)}
         self._single = self.n_envs == 1
@@ -435,9 +443,7 @@ class Stepper:
         live = self._skip == 0
         if not np.isfinite(self._data[live]).all():
             return Status.BAD_INPUT
-        results = list(self._pool.map(_Block.__call__, self._blocks))
-        worst = min(results)
-        return worst if worst < 0 else max(results)    # a failure first, else a slow step (STEP_SLOW)
+        return self._pool()    # a failure first, else a slow step (STEP_SLOW), else 0
 
     def _set_input(self, u) -> None:
         """Any other command than step()'s common one: checked, with an error naming what is wrong."""

@@ -540,7 +540,8 @@ def build_kernel(key: str, make_function, *, nx: int, nu: int, np_: int, nq: int
                 lane_text = _lane_file(ca, hot) if lanes else None
                 files = render_driver(nx=nx, nu=nu, np_=np_, nq=nq, with_jacobian=with_jacobian, m_stroke=m_stroke,
                                       n_check=n_check, n_watch=n_watch, check_uses_u=check_uses_u,
-                                      with_update=make_update is not None, lanes=LANES if lane_text else 0, **size)
+                                      with_update=make_update is not None, lanes=LANES if lane_text else 0, pool=True,
+                                      **size)
                 if lane_text:
                     files["hp_lanes_gen.c"] = lane_text
                 for name, text in files.items():

@@ -32,7 +32,7 @@ from pathlib import Path
 
 from hydropin.engines.abi import HEADER_NAME, header
 
-DRIVER_VERSION = "22"
+DRIVER_VERSION = "23"
 C_DIR = Path(__file__).resolve().parent / "c"
 #: The C sources of the engine (shipped as package data).
 C_SOURCES = ("hp_driver.c", "hp_eval.c")
@@ -53,7 +53,7 @@ def _config(values: dict) -> str:
 def render_driver(*, nx: int, nu: int, np_: int, nq: int, sz_arg: int, sz_res: int, sz_iw: int,
                   sz_w: int, with_jacobian: bool = False, m_stroke: int = 0, n_check: int = 0,
                   n_watch: int = 0, check_uses_u: bool = True, with_update: bool = False,
-                  lanes: int = 0) -> dict[str, str]:
+                  lanes: int = 0, pool: bool = False) -> dict[str, str]:
     """The files of one time-loop build: ``hp_config.h`` (the sizes), ``hp_abi.h`` and ``hp_driver.c``.
 
     Parameters
@@ -77,6 +77,9 @@ def render_driver(*, nx: int, nu: int, np_: int, nq: int, sz_arg: int, sz_res: i
     lanes : int
         > 0: ``hp_rhs_lanes`` and ``hp_stroke_lanes`` (``hp_lanes_gen.c``, :mod:`.lanes`) are compiled in, and a
         held RK4 period steps that many environments at once.
+    pool : bool
+        Compile in ``hp_step_blocks`` (blocks of environments on worker threads: POSIX threads, linked with
+        ``-pthread``).
 
     Returns
     -------
@@ -88,7 +91,8 @@ def render_driver(*, nx: int, nu: int, np_: int, nq: int, sz_arg: int, sz_res: i
                       "HP_WITH_JAC": int(bool(with_jacobian)), "HP_STROKE_M": int(m_stroke),
                       "HP_CHECK_N": int(n_check), "HP_WATCH_N": int(n_watch),
                       "HP_CHECK_USES_U": int(bool(check_uses_u)),
-                      "HP_WITH_UPDATE": int(bool(with_update)), "HP_LANES": int(lanes)})
+                      "HP_WITH_UPDATE": int(bool(with_update)), "HP_LANES": int(lanes),
+                      "HP_POOL": int(bool(pool))})
     return {"hp_config.h": config, HEADER_NAME: header(), "hp_driver.c": c_source("hp_driver.c")}
 
 

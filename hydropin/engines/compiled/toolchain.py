@@ -372,7 +372,7 @@ def compile_units(folder: Path, compiler: str, out: Path):
     try:
         yield submit
         pool.wait()
-        pool.submit([compiler, "-shared", "-fPIC", *objects, "-o", str(out), "-lm"])
+        pool.submit([compiler, "-shared", "-fPIC", "-pthread", *objects, "-o", str(out), "-lm"])
         pool.wait()
     finally:
         pool.kill()

@@ -46,6 +46,10 @@
 #ifndef HP_LANES
 #define HP_LANES 0
 #endif
+/* HP_POOL: hp_step_blocks steps several blocks of environments on worker threads (POSIX threads). */
+#ifndef HP_POOL
+#define HP_POOL 0
+#endif
 
 #ifndef M_PI
 #define M_PI 3.14159265358979323846
@@ -1333,3 +1337,128 @@ int hp_step(hp_options_t* options, const double* u, int rows) {
       if (!(o->skip && o->skip[b]) && o->stats[b * HP_NSTATS + HP_STAT_STEPS] > o->slow_steps) return HP_STEP_SLOW;
   return st;
 }
+
+/* ------------------------------------------------------------------------ blocks on worker threads */
+#if HP_POOL
+/* HP_POOL (kernels built for this process; not the FMU's sources): hp_step_blocks runs several blocks of
+   environments (hp.Simulator's threads) at once, block 0 on the calling thread and the others on worker threads
+   of this library. A worker spins for a little while after its block (a control loop calls again within
+   microseconds), then sleeps on a condition variable. Workers block every signal (Python's handlers run on
+   its main thread) and belong to the process that started them: a forked child starts its own. */
+#include <pthread.h>
+#include <sched.h>
+#include <signal.h>
+#define HP_POOL_MAX 64
+#define HP_POOL_SPIN 2e-4 /* seconds a worker waits awake for the next call */
+static struct {
+  pthread_mutex_t call;   /* one caller at a time; another caller runs its blocks one after the other */
+  pthread_mutex_t mu;
+  pthread_cond_t wake;
+  pid_t pid;
+  int n_threads, sleeping;
+  long gen, pending;
+  hp_options_t* job[HP_POOL_MAX];
+  long job_gen[HP_POOL_MAX];   /* the generation job[i] belongs to: a late worker never runs another call's job */
+  int result[HP_POOL_MAX];
+} hp_pool;
+static pthread_mutex_t hp_pool_init = PTHREAD_MUTEX_INITIALIZER;
+
+static inline void hp_relax(void) {
+#if defined(__x86_64__) || defined(__i386__)
+  __builtin_ia32_pause();
+#endif
+}
+
+static void* hp_worker(void* arg) {
+  const int i = (int)(size_t)arg;
+  long seen = -1;   /* no generation: a job published before this thread ran is found at once (gen >= 0) */
+  for (;;) {
+    double until = hp_now() + HP_POOL_SPIN;
+    long k = 0;
+    while (__atomic_load_n(&hp_pool.gen, __ATOMIC_ACQUIRE) == seen) {
+      hp_relax();
+      if ((++k & 255) == 0 && hp_now() > until) {
+        pthread_mutex_lock(&hp_pool.mu);
+        hp_pool.sleeping++;
+        while (__atomic_load_n(&hp_pool.gen, __ATOMIC_ACQUIRE) == seen) pthread_cond_wait(&hp_pool.wake, &hp_pool.mu);
+        hp_pool.sleeping--;
+        pthread_mutex_unlock(&hp_pool.mu);
+      }
+    }
+    seen = __atomic_load_n(&hp_pool.gen, __ATOMIC_ACQUIRE);
+    if (__atomic_load_n(&hp_pool.job_gen[i], __ATOMIC_ACQUIRE) == seen) {
+      hp_pool.result[i] = hp_step(hp_pool.job[i], NULL, 0);
+      __atomic_sub_fetch(&hp_pool.pending, 1, __ATOMIC_RELEASE);
+    }
+  }
+  return NULL;
+}
+
+/* Workers 1..n-1 running in this process (started on first use, or again in a forked child); returns how many
+   blocks may run at once (1: none could be started). */
+static int hp_pool_ready(int n) {
+  int ok;
+  pthread_mutex_lock(&hp_pool_init);
+  if (hp_pool.pid != getpid()) { /* first use, or a child: the parent's workers and locks are not ours */
+    memset(&hp_pool, 0, sizeof hp_pool);
+    pthread_mutex_init(&hp_pool.call, NULL);
+    pthread_mutex_init(&hp_pool.mu, NULL);
+    pthread_cond_init(&hp_pool.wake, NULL);
+    hp_pool.pid = getpid();
+    hp_pool.n_threads = 1;   /* the caller */
+  }
+  while (hp_pool.n_threads < n && hp_pool.n_threads < HP_POOL_MAX) {
+    pthread_t th;
+    sigset_t all, old;
+    sigfillset(&all);
+    pthread_sigmask(SIG_SETMASK, &all, &old);
+    ok = pthread_create(&th, NULL, hp_worker, (void*)(size_t)hp_pool.n_threads) == 0;
+    pthread_sigmask(SIG_SETMASK, &old, NULL);
+    if (!ok) break;
+    pthread_detach(th);
+    hp_pool.n_threads++;
+  }
+  ok = hp_pool.n_threads;
+  pthread_mutex_unlock(&hp_pool_init);
+  return ok;
+}
+
+/* Step n blocks (options structs of hp_step, commands already in their rows) by one period: block 0 on the
+   calling thread, the others on worker threads; returns the worst status (a failure first, else HP_STEP_SLOW
+   when some block returned it), as the blocks stepped one after the other would. */
+int hp_step_blocks(hp_options_t** blocks, int n) {
+  int i, worst = HP_STATUS_OK, slow = 0, threads = n > 1 ? hp_pool_ready(n) : 1;
+  if (threads < n || pthread_mutex_trylock(&hp_pool.call) != 0) { /* no workers, or another caller has them */
+    for (i = 0; i < n; ++i) {
+      int st = hp_step(blocks[i], NULL, 0);
+      if (st < worst) worst = st;
+      if (st == HP_STEP_SLOW) slow = 1;
+    }
+    return worst < 0 ? worst : (slow ? HP_STEP_SLOW : worst);
+  }
+  {
+    const long g = hp_pool.gen + 1;
+    for (i = 1; i < n; ++i) {
+      hp_pool.job[i] = blocks[i];
+      __atomic_store_n(&hp_pool.job_gen[i], g, __ATOMIC_RELEASE);
+    }
+  }
+  __atomic_store_n(&hp_pool.pending, (long)(n - 1), __ATOMIC_RELAXED);
+  pthread_mutex_lock(&hp_pool.mu);
+  __atomic_add_fetch(&hp_pool.gen, 1, __ATOMIC_RELEASE);
+  if (hp_pool.sleeping) pthread_cond_broadcast(&hp_pool.wake);
+  pthread_mutex_unlock(&hp_pool.mu);
+  hp_pool.result[0] = hp_step(blocks[0], NULL, 0);
+  {
+    long k = 0;
+    while (__atomic_load_n(&hp_pool.pending, __ATOMIC_ACQUIRE) > 0)
+      if ((++k & 1023) == 0) sched_yield(); else hp_relax();
+  }
+  for (i = 0; i < n; ++i) {
+    if (hp_pool.result[i] < worst) worst = hp_pool.result[i];
+    if (hp_pool.result[i] == HP_STEP_SLOW) slow = 1;
+  }
+  pthread_mutex_unlock(&hp_pool.call);
+  return worst < 0 ? worst : (slow ? HP_STEP_SLOW : worst);
+}
+#endif
