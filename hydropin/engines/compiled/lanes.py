@@ -94,11 +94,21 @@ def lane_source(ca, fn, name: str) -> str | None:
             if r not in rows:
                 lines.append(f"  hpv_st(res[{i}] + {r} * HP_W, HPV_ZERO);")
     rows_out = [fn.sparsity_out(i).row() for i in range(fn.n_out())]
+    pairs = _sincos_pairs(ca, fn)
+    if pairs:
+        lines.append("  hpv " + ", ".join(f"c{k}" for k in pairs) + ";")
+    paired = {cos_k: sin_k for sin_k, cos_k in pairs.items()}
     for k in range(fn.n_instructions()):
         op = ops.get(fn.instruction_id(k))
         if op is None:
             return None
         a, o = fn.instruction_input(k), fn.instruction_output(k)
+        if k in pairs:   # sin(x) with a cos(x) later: both by one sincos (glibc's gives the same bits as sin, cos)
+            lines.append(f"  hpv_sincos(w{a[0]}, &w{o[0]}, &c{k});")
+            continue
+        if k in paired:
+            lines.append(f"  w{o[0]} = c{paired[k]};")
+            continue
         if op == "OP_INPUT":
             i, nz = a
             lines.append(f"  w{o[0]} = bcast[{i}] ? hpv_splat(arg[{i}][{nz}]) : hpv_ld(arg[{i}] + {nz} * HP_W);")
@@ -124,6 +134,21 @@ def lane_source(ca, fn, name: str) -> str | None:
     return "\n".join(lines) + "\n"
 
 
+def _sincos_pairs(ca, fn) -> dict[int, int]:
+    """Instruction of a sin -> the later cos of the same value (its work register not written in between)."""
+    pairs, open_sin = {}, {}   # register -> the sin instruction reading it, while that register holds its value
+    for k in range(fn.n_instructions()):
+        op = fn.instruction_id(k)
+        a = fn.instruction_input(k)
+        if op == ca.OP_COS and a[0] in open_sin:
+            pairs[open_sin.pop(a[0])] = k
+        elif op == ca.OP_SIN and a[0] not in open_sin:
+            open_sin[a[0]] = k
+        if op != ca.OP_OUTPUT:   # an output instruction writes no work register
+            open_sin.pop(fn.instruction_output(k)[0], None)
+    return pairs
+
+
 def lane_helpers() -> str:
     """The by-lane libm wrappers :func:`lane_source`'s code calls (``hpv_sin`` ...), as C text."""
     out = []
@@ -133,6 +158,12 @@ def lane_helpers() -> str:
     for fn in sorted(set(_LIBM2.values())):
         out.append(f"static inline hpv hpv_{fn}(hpv a, hpv b) {{ hpv r; int l; for (l = 0; l < HP_W; ++l) "
                    f"r[l] = {fn}(a[l], b[l]); return r; }}")
+    # glibc's sincos returns sin's and cos's very bits (its own routines); elsewhere the two calls
+    out.append("#ifdef __GLIBC__\n"
+               "static inline void hpv_sincos(hpv a, hpv* s, hpv* c) { int l; "
+               "for (l = 0; l < HP_W; ++l) sincos(a[l], &(*s)[l], &(*c)[l]); }\n#else\n"
+               "static inline void hpv_sincos(hpv a, hpv* s, hpv* c) { *s = hpv_sin(a); *c = hpv_cos(a); }\n"
+               "#endif")
     for fn, gt in (("fmax", ">"), ("fmin", "<")):
         out.append(f"static inline hpv hpv_{fn}(hpv a, hpv b) {{\n"
                    f"  hpm m = a {gt} b, n = (a == a) & (b == b) & ((a != b) | ((hpm)a == (hpm)b));\n"

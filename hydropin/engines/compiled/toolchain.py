@@ -34,7 +34,11 @@ __all__ = ["Unit", "compile_units", "jacobian_units", "rhs_jacobian", "prototype
 #: Flags of the loop's translation unit and of the small generated functions. ``-fno-semantic-interposition``
 #: lets gcc inline and call directly the functions a unit defines (casadi's helpers such as ``sq``, the RHS
 #: into the steps): in a ``-fPIC`` library it otherwise calls each through the PLT.
-HOT_FLAGS = ("-O2", "-fPIC", "-fno-math-errno", "-fno-semantic-interposition")
+#: ``-fno-builtin-fmin/-fmax``: gcc treats the builtins as commutative and swaps their operands at will, and libm
+#: returns one argument or the other for zeros of both signs, so the sign of such a zero would depend on the call
+#: site; as plain calls they take their operands in casadi's order everywhere (the lane code's fallback too).
+LIBM_CALLS = ("-fno-builtin-fmin", "-fno-builtin-fmax")
+HOT_FLAGS = ("-O2", "-fPIC", "-fno-math-errno", "-fno-semantic-interposition", *LIBM_CALLS)
 #: Flags of the loop's unit in a kernel that steps environments in vector lanes (:mod:`.lanes`): no
 #: contraction into fused multiply-adds, which the AVX-512 clone could otherwise form (the scalar path has none).
 LANE_FLAGS = (*HOT_FLAGS, "-ffp-contract=off")
@@ -45,7 +49,7 @@ COLD_FLAGS = ("-Og", "-fPIC", "-fno-math-errno", "-fno-semantic-interposition")
 #: of many thousand statements and finds little in straight-line code whose common subexpressions casadi has
 #: already merged (``-O1`` would halve the compile again, but the RHS then runs about a tenth slower). No
 #: floating-point operation is reordered: the same bits.
-LARGE_RHS_FLAGS = ("-O2", "-fno-tree-pre", "-fPIC", "-fno-math-errno", "-fno-semantic-interposition")
+LARGE_RHS_FLAGS = ("-O2", "-fno-tree-pre", "-fPIC", "-fno-math-errno", "-fno-semantic-interposition", *LIBM_CALLS)
 #: Generated instructions (casadi's count) above which the RHS is compiled with :data:`LARGE_RHS_FLAGS`.
 LARGE_RHS = 4000
 #: Flags that only make the code faster (every number is the same without them): left out for a compiler

@@ -18,7 +18,9 @@ def _every_operator():
     """An SX function (x (6), u (2), p (2)) -> (n,) that holds every operator lane_source writes a rule for."""
     x, u, p = ca.SX.sym("x", 6), ca.SX.sym("u", 2), ca.SX.sym("p", 2)
     a, b, c = x[0], x[1], x[2]
-    out = [a + b, a - b, a * b, a / b, -a, a * a, 2 * a, 1 / a, ca.sqrt(ca.fabs(a)), ca.sin(a), ca.cos(b),
+    t = a * c   # sin and cos of one value: one sincos on lanes
+    out = [ca.sin(t), x[3] * ca.cos(t), ca.sin(c), ca.cos(c),
+           a + b, a - b, a * b, a / b, -a, a * a, 2 * a, 1 / a, ca.sqrt(ca.fabs(a)), ca.sin(a), ca.cos(b),
            ca.tan(c), ca.exp(-ca.fabs(a)), ca.log(ca.fabs(b) + 1), ca.tanh(a), ca.atan2(a, b), ca.fabs(a) ** b,
            c ** 3, ca.fmin(a, b), ca.fmax(a, b), ca.fmin(x[3], x[4]), ca.fmax(x[3], x[4]), ca.sign(a),
            a < b, a <= b, a == b, a != b, ca.logic_not(a), ca.logic_and(a, b), ca.logic_or(a, c),
@@ -46,6 +48,20 @@ def _kernel(tmp_path, monkeypatch, fn):
 def _lanes_of(values, n):
     """(LANES, n) rows -> the (n, LANES) block the lane code reads."""
     return np.ascontiguousarray(np.asarray(values, dtype=float).reshape(LANES, n).T)
+
+
+def test_sin_and_cos_of_one_value_are_paired_only_while_it_is_held():
+    from hydropin.engines.compiled.lanes import _sincos_pairs
+
+    fn = _every_operator()
+    pairs = _sincos_pairs(ca, fn)
+    assert len(pairs) == 2
+    for s, c in pairs.items():
+        assert fn.instruction_id(s) == ca.OP_SIN and fn.instruction_id(c) == ca.OP_COS
+        assert fn.instruction_input(s)[0] == fn.instruction_input(c)[0]
+    x = ca.SX.sym("x")
+    y = ca.sin(x)   # x's register is free after its last reader: cos(sin(x)) reads another value
+    assert not _sincos_pairs(ca, ca.Function("f", [x], [ca.cos(y) + y]))
 
 
 def test_every_operator_on_lanes_gives_the_scalar_codes_bits(tmp_path, monkeypatch):
