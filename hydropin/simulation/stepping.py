@@ -438,12 +438,10 @@ class Stepper:
         self._skipping = True
 
     def _call_blocks(self) -> int:
-        # every block's commands are checked before any block runs (a block refuses only its own, and a block
-        # that refused would keep its clock while the others advance theirs)
-        live = self._skip == 0
-        if not np.isfinite(self._data[live]).all():
-            return Status.BAD_INPUT
-        return self._pool()    # a failure first, else a slow step (STEP_SLOW), else 0
+        # hp_step_blocks checks every block's commands before any block runs (a block refusing only its own
+        # would keep its clock while the others advance theirs): BAD_INPUT, else a failure first, else a slow
+        # step (STEP_SLOW), else 0
+        return self._pool()
 
     def _set_input(self, u) -> None:
         """Any other command than step()'s common one: checked, with an error naming what is wrong."""

@@ -1311,10 +1311,21 @@ int hp_simulate(const hp_options_t* options, const double* x0, long n_eval, doub
   return hp_run(options, x0, n_eval, out, t_rec, stats, t_stop, summary, irq_fd, wall_budget, 0);
 }
 
+/* Whether every held command of the environments not skipped is finite (the door of a step). */
+static int hp_held_finite(const hp_options_t* o) {
+  long b, k;
+  for (b = 0; b < o->nbatch; ++b) {
+    if (o->skip && o->skip[b]) continue;
+    for (k = 0; k < o->in_stride; ++k)
+      if (!isfinite(o->in_data[b * o->in_stride + k])) return 0;
+  }
+  return 1;
+}
+
 int hp_step(hp_options_t* options, const double* u, int rows) {
   hp_options_t* o = options;
   double spare[1] = {0.0};
-  long b, k;
+  long b;
   int st;
   if (u) { /* the command to hold: one for the whole block (rows 0) or one row per design (rows 1), written
               into the stepper's own (writable) input rows, which the loop then reads as any input's data */
@@ -1322,11 +1333,7 @@ int hp_step(hp_options_t* options, const double* u, int rows) {
     for (b = 0; b < o->nbatch; ++b)
       if (NU > 0) memcpy(data + b * o->in_stride + 1, u + (rows ? b * NU : 0), sizeof(double) * NU);
   }
-  for (b = 0; b < o->nbatch; ++b) { /* every held command finite, or nothing runs (the door of a step) */
-    if (o->skip && o->skip[b]) continue;
-    for (k = 0; k < o->in_stride; ++k)
-      if (!isfinite(o->in_data[b * o->in_stride + k])) return HP_STATUS_BAD_INPUT;
-  }
+  if (!hp_held_finite(o)) return HP_STATUS_BAD_INPUT; /* every held command finite, or nothing runs */
   /* the period's knots k T and (k + 1) T, each one product (as the equivalent run's, not a sum of T's) */
   o->t0 = (double)o->k * o->period;
   o->t1 = (double)(o->k + 1) * o->period;
@@ -1424,10 +1431,14 @@ static int hp_pool_ready(int n) {
 }
 
 /* Step n blocks (options structs of hp_step, commands already in their rows) by one period: block 0 on the
-   calling thread, the others on worker threads; returns the worst status (a failure first, else HP_STEP_SLOW
-   when some block returned it), as the blocks stepped one after the other would. */
+   calling thread, the others on worker threads; returns HP_STATUS_BAD_INPUT (nothing run) when a command to
+   hold is not finite, else the worst status (a failure first, else HP_STEP_SLOW when some block returned it),
+   as the blocks stepped one after the other would. */
 int hp_step_blocks(hp_options_t** blocks, int n) {
-  int i, worst = HP_STATUS_OK, slow = 0, threads = n > 1 ? hp_pool_ready(n) : 1;
+  int i, worst = HP_STATUS_OK, slow = 0, threads;
+  for (i = 0; i < n; ++i) /* every block's commands before any block runs: a refused step moves no clock */
+    if (!hp_held_finite(blocks[i])) return HP_STATUS_BAD_INPUT;
+  threads = n > 1 ? hp_pool_ready(n) : 1;
   if (threads < n || pthread_mutex_trylock(&hp_pool.call) != 0) { /* no workers, or another caller has them */
     for (i = 0; i < n; ++i) {
       int st = hp_step(blocks[i], NULL, 0);
