@@ -103,8 +103,9 @@ def lane_source(ca, fn, name: str) -> str | None:
         if op is None:
             return None
         a, o = fn.instruction_input(k), fn.instruction_output(k)
-        if k in pairs:   # sin(x) with a cos(x) later: both by one sincos (glibc's gives the same bits as sin, cos)
-            lines.append(f"  hpv_sincos(w{a[0]}, &w{o[0]}, &c{k});")
+        if k in pairs:   # sin(x) and cos(x) by one sincos (glibc's gives the very bits of sin and cos)
+            both = (f"&w{o[0]}", f"&c{k}") if op == "OP_SIN" else (f"&c{k}", f"&w{o[0]}")
+            lines.append(f"  hpv_sincos(w{a[0]}, {both[0]}, {both[1]});")
             continue
         if k in paired:
             lines.append(f"  w{o[0]} = c{paired[k]};")
@@ -135,17 +136,21 @@ def lane_source(ca, fn, name: str) -> str | None:
 
 
 def _sincos_pairs(ca, fn) -> dict[int, int]:
-    """Instruction of a sin -> the later cos of the same value (its work register not written in between)."""
-    pairs, open_sin = {}, {}   # register -> the sin instruction reading it, while that register holds its value
+    """Instruction of a sin (or cos) -> the later cos (or sin) of the same value, its work register not written
+    in between."""
+    pairs, first = {}, {}   # register -> the sin or cos instruction reading it, while that register holds its value
+    other = {ca.OP_SIN: ca.OP_COS, ca.OP_COS: ca.OP_SIN}
     for k in range(fn.n_instructions()):
         op = fn.instruction_id(k)
         a = fn.instruction_input(k)
-        if op == ca.OP_COS and a[0] in open_sin:
-            pairs[open_sin.pop(a[0])] = k
-        elif op == ca.OP_SIN and a[0] not in open_sin:
-            open_sin[a[0]] = k
+        if op in other:
+            j = first.get(a[0])
+            if j is not None and fn.instruction_id(j) == other[op]:
+                pairs[first.pop(a[0])] = k
+            elif j is None:
+                first[a[0]] = k
         if op != ca.OP_OUTPUT:   # an output instruction writes no work register
-            open_sin.pop(fn.instruction_output(k)[0], None)
+            first.pop(fn.instruction_output(k)[0], None)
     return pairs
 
 

@@ -19,7 +19,7 @@ def _every_operator():
     x, u, p = ca.SX.sym("x", 6), ca.SX.sym("u", 2), ca.SX.sym("p", 2)
     a, b, c = x[0], x[1], x[2]
     t = a * c   # sin and cos of one value: one sincos on lanes
-    out = [ca.sin(t), x[3] * ca.cos(t), ca.sin(c), ca.cos(c),
+    out = [ca.sin(t), x[3] * ca.cos(t), ca.cos(c), ca.sin(c),
            a + b, a - b, a * b, a / b, -a, a * a, 2 * a, 1 / a, ca.sqrt(ca.fabs(a)), ca.sin(a), ca.cos(b),
            ca.tan(c), ca.exp(-ca.fabs(a)), ca.log(ca.fabs(b) + 1), ca.tanh(a), ca.atan2(a, b), ca.fabs(a) ** b,
            c ** 3, ca.fmin(a, b), ca.fmax(a, b), ca.fmin(x[3], x[4]), ca.fmax(x[3], x[4]), ca.sign(a),
@@ -56,9 +56,10 @@ def test_sin_and_cos_of_one_value_are_paired_only_while_it_is_held():
     fn = _every_operator()
     pairs = _sincos_pairs(ca, fn)
     assert len(pairs) == 2
-    for s, c in pairs.items():
-        assert fn.instruction_id(s) == ca.OP_SIN and fn.instruction_id(c) == ca.OP_COS
-        assert fn.instruction_input(s)[0] == fn.instruction_input(c)[0]
+    assert sorted((fn.instruction_id(a), fn.instruction_id(b)) for a, b in pairs.items()) == \
+        sorted([(ca.OP_SIN, ca.OP_COS), (ca.OP_COS, ca.OP_SIN)])    # either order
+    for a, b in pairs.items():
+        assert a < b and fn.instruction_input(a)[0] == fn.instruction_input(b)[0]
     x = ca.SX.sym("x")
     y = ca.sin(x)   # x's register is free after its last reader: cos(sin(x)) reads another value
     assert not _sincos_pairs(ca, ca.Function("f", [x], [ca.cos(y) + y]))
