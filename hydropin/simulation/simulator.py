@@ -47,7 +47,6 @@ from hydropin.results.validity import check_plan, check_states, check_trajectory
 from hydropin.simulation.options import DEFAULT_MAX_STEPS, SimOptions, positive, value_key
 from hydropin.simulation.preparation import (
     choose_engine,
-    default_atol,
     initial_vector,
     input_of,
     make_representation,
@@ -175,8 +174,7 @@ def check_stiffness(robot, rep, x0, o: SimOptions, method: str, duration, inputs
     OptionError
         The run would exceed its step budget at the stability limit alone.
     """
-    from hydropin.engines.base import state_component
-    from hydropin.simulation.auto import linearise
+    from hydropin.simulation.auto import linearise, mode_component
 
     c = robot.circuit
     # The ideal circuit's modes (oil columns, end stops) are what explicit methods are tuned on; the effects
@@ -209,8 +207,7 @@ def check_stiffness(robot, rep, x0, o: SimOptions, method: str, duration, inputs
     budget = o.max_steps or DEFAULT_MAX_STEPS
     if steps <= min(budget, STIFF_WARNING_STEPS):
         return
-    scale = default_atol(robot, rep, 1.0)     # a pressure and an angle on one footing
-    where = state_component(robot, int(np.argmax(np.abs(vec[:, k]) / scale)), rep.name)
+    where = mode_component(robot, rep, vec[:, k])
     text = (f"{method} needs about {steps:.3g} steps for {T:g} s of robot '{robot.name}': its fastest mode at the "
             f"start, |λ| = {rho:.3g} rad/s, mostly {where}, is stiffer than an explicit method can step over "
             "(a large leakage, friction, gain or a fast spool)")

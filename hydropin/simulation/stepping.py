@@ -166,6 +166,12 @@ class Stepper:
         else:
             step = None
         self.substeps = substeps
+        if o.method == "RK4" and o.warn:   # a step beyond RK4's stability blows up within a few periods
+            from hydropin.simulation.auto import check_rk4_step
+
+            x_rest = robot.rest_state(strict=False) if x_rest is None else x_rest
+            y_rest = initial_vector(robot, x_rest, rep, o.initial_representation, o.casimir_reference)
+            check_rk4_step(robot, rep, y_rest, step, dt=self.dt)
         period = sample_period(robot)
         if period and abs(self.dt / period - round(self.dt / period)) > 1e-9:
             raise OptionError(f"`dt` = {self.dt:g} s must be a whole number of the controller's sample periods "

@@ -370,3 +370,29 @@ def test_the_overpressure_flag_is_find_problems_test_of_the_step_end(paper):
         seen += int(ev.overpressure[0])
         assert not ev.overpressure[1]
     assert seen > 0
+
+
+def _rk4_warnings(robot, **kw):
+    import warnings
+
+    sim = hp.Simulator(robot, method="RK4", engine="compiled", **kw)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        sim.reset()    # the first use builds the stepping loop, and checks its step
+    return sim, [str(w.message) for w in caught if "RK4 with a step" in str(w.message)]
+
+
+def test_an_rk4_step_beyond_its_stability_is_announced_with_the_substeps_that_hold(paper):
+    # paper_2dof's fastest mode at rest is about 1.7e3 rad/s: RK4's region ends near h|λ| = 2.8
+    sim, said = _rk4_warnings(paper, dt=2e-3)
+    assert len(said) == 1 and "substeps=2" in said[0] and "paper_2dof" in said[0], said
+    # the warning is right: from rest, the 2 ms step blows up and two 1 ms sub-steps do not
+    for _ in range(100):
+        events = sim.step(np.zeros(paper.m))
+    assert events.failed.all()
+    held, said = _rk4_warnings(paper, dt=2e-3, substeps=2)
+    assert not said
+    for _ in range(100):
+        events = held.step(np.zeros(paper.m))
+    assert not events.failed.any() and np.all(np.isfinite(held.x))
+    assert not _rk4_warnings(paper, dt=1e-3)[1]
