@@ -158,19 +158,19 @@ def lane_helpers() -> str:
     """The by-lane libm wrappers :func:`lane_source`'s code calls (``hpv_sin`` ...), as C text."""
     out = []
     for fn in sorted(set(_LIBM1.values())):
-        out.append(f"static inline hpv hpv_{fn}(hpv a) {{ hpv r; int l; for (l = 0; l < HP_W; ++l) r[l] = {fn}(a[l]); "
+        out.append(f"HPV_INLINE hpv hpv_{fn}(hpv a) {{ hpv r; int l; for (l = 0; l < HP_W; ++l) r[l] = {fn}(a[l]); "
                    "return r; }")
     for fn in sorted(set(_LIBM2.values())):
-        out.append(f"static inline hpv hpv_{fn}(hpv a, hpv b) {{ hpv r; int l; for (l = 0; l < HP_W; ++l) "
+        out.append(f"HPV_INLINE hpv hpv_{fn}(hpv a, hpv b) {{ hpv r; int l; for (l = 0; l < HP_W; ++l) "
                    f"r[l] = {fn}(a[l], b[l]); return r; }}")
     # glibc's sincos returns sin's and cos's very bits (its own routines); elsewhere the two calls
     out.append("#ifdef __GLIBC__\n"
-               "static inline void hpv_sincos(hpv a, hpv* s, hpv* c) { int l; "
+               "HPV_INLINE void hpv_sincos(hpv a, hpv* s, hpv* c) { int l; "
                "for (l = 0; l < HP_W; ++l) sincos(a[l], &(*s)[l], &(*c)[l]); }\n#else\n"
-               "static inline void hpv_sincos(hpv a, hpv* s, hpv* c) { *s = hpv_sin(a); *c = hpv_cos(a); }\n"
+               "HPV_INLINE void hpv_sincos(hpv a, hpv* s, hpv* c) { *s = hpv_sin(a); *c = hpv_cos(a); }\n"
                "#endif")
     for fn, gt in (("fmax", ">"), ("fmin", "<")):
-        out.append(f"static inline hpv hpv_{fn}(hpv a, hpv b) {{\n"
+        out.append(f"HPV_INLINE hpv hpv_{fn}(hpv a, hpv b) {{\n"
                    f"  hpm m = a {gt} b, n = (a == a) & (b == b) & ((a != b) | ((hpm)a == (hpm)b));\n"
                    "  hpv r = hpv_sel(m, a, b); int l;\n"
                    f"  if (hpv_all(n)) return r;\n"

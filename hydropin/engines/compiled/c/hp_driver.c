@@ -995,16 +995,20 @@ typedef long long hpm __attribute__((vector_size(8 * HP_W)));
 /* AVX2 where the CPU has it (chosen when the library loads), else SSE2; never FMA, which would
    round differently from the scalar path. */
 #define HP_LANE_TARGET __attribute__((target_clones("avx2", "default")))
-static inline hpv hpv_ld(const double* a) { hpv v; memcpy(&v, a, sizeof v); return v; }
-static inline void hpv_st(double* a, hpv v) { memcpy(a, &v, sizeof v); }
-static inline hpv hpv_splat(double a) { hpv v; int l; for (l = 0; l < HP_W; ++l) v[l] = a; return v; }
+/* Every vector helper is inlined into its caller: called out of line from the AVX2 clone, a vector argument
+   would pass in a register the default-target helper does not read (a lane RHS compiled under another
+   optimisation level by a pragma crashed so: gcc inlines nothing across such a change unless told to). */
+#define HPV_INLINE static inline __attribute__((always_inline))
+HPV_INLINE hpv hpv_ld(const double* a) { hpv v; memcpy(&v, a, sizeof v); return v; }
+HPV_INLINE void hpv_st(double* a, hpv v) { memcpy(a, &v, sizeof v); }
+HPV_INLINE hpv hpv_splat(double a) { hpv v; int l; for (l = 0; l < HP_W; ++l) v[l] = a; return v; }
 /* m ? a : b by bits (m: all ones or all zeros per lane, as a vector comparison gives) */
-static inline hpv hpv_sel(hpm m, hpv a, hpv b) { return (hpv)(((hpm)a & m) | ((hpm)b & ~m)); }
-static inline hpv hpv_b(hpm m) { return hpv_sel(m, hpv_splat(1.0), HPV_ZERO); }   /* C's 1 / 0 of a comparison */
-static inline hpv hpv_fabs(hpv a) { return (hpv)((hpm)a & ~(hpm)hpv_splat(-0.0)); }
+HPV_INLINE hpv hpv_sel(hpm m, hpv a, hpv b) { return (hpv)(((hpm)a & m) | ((hpm)b & ~m)); }
+HPV_INLINE hpv hpv_b(hpm m) { return hpv_sel(m, hpv_splat(1.0), HPV_ZERO); }   /* C's 1 / 0 of a comparison */
+HPV_INLINE hpv hpv_fabs(hpv a) { return (hpv)((hpm)a & ~(hpm)hpv_splat(-0.0)); }
 /* casadi_sign: x < 0 ? -1 : x > 0 ? 1 : x (zero and NaN give themselves) */
-static inline int hpv_all(hpm m) { int l; for (l = 0; l < HP_W; ++l) if (!m[l]) return 0; return 1; }
-static inline hpv hpv_sign(hpv a) { return hpv_sel(a < 0.0, hpv_splat(-1.0), hpv_sel(a > 0.0, hpv_splat(1.0), a)); }
+HPV_INLINE int hpv_all(hpm m) { int l; for (l = 0; l < HP_W; ++l) if (!m[l]) return 0; return 1; }
+HPV_INLINE hpv hpv_sign(hpv a) { return hpv_sel(a < 0.0, hpv_splat(-1.0), hpv_sel(a > 0.0, hpv_splat(1.0), a)); }
 #pragma GCC diagnostic push
 #pragma GCC diagnostic ignored "-Wunused-function"
 #include "hp_lanes_gen.c"
