@@ -73,16 +73,17 @@ def test_many_environments_in_one_call_equal_each_alone_and_threads_change_nothi
     us = np.stack([_commands(n, paper.m, seed=s) for s in range(N)], axis=1)    # (n, N, m)
     bigger = paper.replace_cylinder(0, cap_area=1.2 * paper.cylinders[0].cap_area)
     designs = [paper, bigger, paper, bigger, paper]
-    # 2 and 3 threads stepped call by call in turn: one kernel's workers serve blocks of both
+    # 2, 3 and 5 threads (more blocks than this machine's CPUs: a queue) stepped call by call in turn: one
+    # kernel's workers serve blocks of each
     sims = {threads: hp.Simulator(paper, method="RK4", engine="compiled", dt=DT, substeps=10, n_envs=N,
-                                  designs=designs, threads=threads) for threads in (1, 2, 3)}
+                                  designs=designs, threads=threads) for threads in (1, 2, 3, 5)}
     for sim in sims.values():
         sim.reset()
     for k in range(n):
         for sim in sims.values():
             sim.step(us[k])
     results = {threads: sim.x for threads, sim in sims.items()}
-    assert np.array_equal(results[1], results[2]) and np.array_equal(results[1], results[3])
+    assert all(np.array_equal(results[1], results[t]) for t in (2, 3, 5))
     for b in range(N):
         alone = hp.Simulator(designs[b], method="RK4", engine="compiled", dt=DT, substeps=10)
         alone.reset()

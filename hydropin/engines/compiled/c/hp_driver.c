@@ -1352,24 +1352,29 @@ int hp_step(hp_options_t* options, const double* u, int rows) {
 /* ------------------------------------------------------------------------ blocks on worker threads */
 #if HP_POOL
 /* HP_POOL (kernels built for this process; not the FMU's sources): hp_step_blocks runs several blocks of
-   environments (hp.Simulator's threads) at once, block 0 on the calling thread and the others on worker threads
-   of this library. A worker spins for a little while after its block (a control loop calls again within
-   microseconds), then sleeps on a condition variable. Workers block every signal (Python's handlers run on
-   its main thread) and belong to the process that started them: a forked child starts its own. */
+   environments (hp.Simulator's threads) at once, on the calling thread and on worker threads of this library,
+   never more threads than the process may run on CPUs at once (more would wait for each other's spinning).
+   The blocks are a queue each thread takes the next block from. A worker spins for a little while after a call
+   (a control loop calls again within microseconds), then sleeps on a condition variable. Workers block every
+   signal (Python's handlers run on its main thread) and belong to the process that started them: a forked
+   child starts its own. */
 #include <pthread.h>
 #include <sched.h>
 #include <signal.h>
 #define HP_POOL_MAX 64
 #define HP_POOL_SPIN 2e-4 /* seconds a worker waits awake for the next call */
 static struct {
-  pthread_mutex_t call;   /* one caller at a time; another caller runs its blocks one after the other */
+  pthread_mutex_t call; /* one caller at a time; another caller runs its blocks one after the other */
   pthread_mutex_t mu;
   pthread_cond_t wake;
   pid_t pid;
-  int n_threads, sleeping;
-  long gen, pending;
+  int n_threads, n_cpus, sleeping;
+  long gen;
+  /* the queue in one word, so that a block is taken with the call it belongs to: (call << 32) | (blocks << 24) |
+     next block; blocks 0 between calls */
+  unsigned long long queue;
+  long done; /* blocks finished in this call */
   hp_options_t* job[HP_POOL_MAX];
-  long job_gen[HP_POOL_MAX];   /* the generation job[i] belongs to: a late worker never runs another call's job */
   int result[HP_POOL_MAX];
 } hp_pool;
 static pthread_mutex_t hp_pool_init = PTHREAD_MUTEX_INITIALIZER;
@@ -1380,35 +1385,62 @@ static inline void hp_relax(void) {
 #endif
 }
 
+/* Take and step blocks until the queue is empty. A block is taken by one thread only (one atomic add on the
+   queue's word, which also says how many blocks the call has); a thread late for a call finds it closed, or
+   takes blocks of the call that is open (their jobs were written before it opened, and it stays open until
+   they are done). */
+static void hp_pool_drain(void) {
+  for (;;) {
+    unsigned long long w = __atomic_fetch_add(&hp_pool.queue, 1ULL, __ATOMIC_ACQ_REL);
+    long i = (long)(w & 0xffffffULL);
+    if (i >= (long)((w >> 24) & 0xffULL)) return;
+    hp_pool.result[i] = hp_step(hp_pool.job[i], NULL, 0);
+    __atomic_add_fetch(&hp_pool.done, 1, __ATOMIC_RELEASE);
+  }
+}
+
 static void* hp_worker(void* arg) {
-  const int i = (int)(size_t)arg;
-  long seen = -1;   /* no generation: a job published before this thread ran is found at once (gen >= 0) */
+  long seen = -1; /* no generation: a call opened before this thread ran is served at once (gen >= 0) */
+  (void)arg;
   for (;;) {
     double until = hp_now() + HP_POOL_SPIN;
     long k = 0;
     while (__atomic_load_n(&hp_pool.gen, __ATOMIC_ACQUIRE) == seen) {
       hp_relax();
-      if ((++k & 255) == 0 && hp_now() > until) {
-        pthread_mutex_lock(&hp_pool.mu);
-        hp_pool.sleeping++;
-        while (__atomic_load_n(&hp_pool.gen, __ATOMIC_ACQUIRE) == seen) pthread_cond_wait(&hp_pool.wake, &hp_pool.mu);
-        hp_pool.sleeping--;
-        pthread_mutex_unlock(&hp_pool.mu);
+      if ((++k & 255) == 0) {
+        if (hp_now() > until) {
+          pthread_mutex_lock(&hp_pool.mu);
+          hp_pool.sleeping++;
+          while (__atomic_load_n(&hp_pool.gen, __ATOMIC_ACQUIRE) == seen) pthread_cond_wait(&hp_pool.wake, &hp_pool.mu);
+          hp_pool.sleeping--;
+          pthread_mutex_unlock(&hp_pool.mu);
+        } else {
+          sched_yield(); /* a thread of this or another process may be waiting for the CPU */
+        }
       }
     }
     seen = __atomic_load_n(&hp_pool.gen, __ATOMIC_ACQUIRE);
-    if (__atomic_load_n(&hp_pool.job_gen[i], __ATOMIC_ACQUIRE) == seen) {
-      hp_pool.result[i] = hp_step(hp_pool.job[i], NULL, 0);
-      __atomic_sub_fetch(&hp_pool.pending, 1, __ATOMIC_RELEASE);
-    }
+    hp_pool_drain();
   }
   return NULL;
 }
 
-/* Workers 1..n-1 running in this process (started on first use, or again in a forked child); returns how many
-   blocks may run at once (1: none could be started). */
+/* CPUs this process may run on (its affinity mask where the system has one), at least 1. */
+static int hp_pool_cpus(void) {
+#if defined(__linux__) && defined(CPU_COUNT)
+  cpu_set_t set;
+  if (sched_getaffinity(0, sizeof set, &set) == 0 && CPU_COUNT(&set) > 0) return CPU_COUNT(&set);
+#endif
+  {
+    long n = sysconf(_SC_NPROCESSORS_ONLN);
+    return n > 0 ? (int)n : 1;
+  }
+}
+
+/* Workers running in this process for n blocks (started on first use, or again in a forked child); returns
+   how many threads, the caller's included, step blocks at once (1: none could be started). */
 static int hp_pool_ready(int n) {
-  int ok;
+  int ok, want;
   pthread_mutex_lock(&hp_pool_init);
   if (hp_pool.pid != getpid()) { /* first use, or a child: the parent's workers and locks are not ours */
     memset(&hp_pool, 0, sizeof hp_pool);
@@ -1416,34 +1448,38 @@ static int hp_pool_ready(int n) {
     pthread_mutex_init(&hp_pool.mu, NULL);
     pthread_cond_init(&hp_pool.wake, NULL);
     hp_pool.pid = getpid();
-    hp_pool.n_threads = 1;   /* the caller */
+    hp_pool.n_threads = 1; /* the caller */
+    hp_pool.n_cpus = hp_pool_cpus();
   }
-  while (hp_pool.n_threads < n && hp_pool.n_threads < HP_POOL_MAX) {
+  want = n < hp_pool.n_cpus ? n : hp_pool.n_cpus;
+  while (hp_pool.n_threads < want && hp_pool.n_threads < HP_POOL_MAX) {
     pthread_t th;
     sigset_t all, old;
     sigfillset(&all);
     pthread_sigmask(SIG_SETMASK, &all, &old);
-    ok = pthread_create(&th, NULL, hp_worker, (void*)(size_t)hp_pool.n_threads) == 0;
+    ok = pthread_create(&th, NULL, hp_worker, NULL) == 0;
     pthread_sigmask(SIG_SETMASK, &old, NULL);
     if (!ok) break;
     pthread_detach(th);
     hp_pool.n_threads++;
   }
-  ok = hp_pool.n_threads;
+  ok = hp_pool.n_threads < want ? hp_pool.n_threads : want;
   pthread_mutex_unlock(&hp_pool_init);
   return ok;
 }
 
-/* Step n blocks (options structs of hp_step, commands already in their rows) by one period: block 0 on the
-   calling thread, the others on worker threads; returns HP_STATUS_BAD_INPUT (nothing run) when a command to
-   hold is not finite, else the worst status (a failure first, else HP_STEP_SLOW when some block returned it),
-   as the blocks stepped one after the other would. */
+/* Step n blocks (options structs of hp_step, commands already in their rows) by one period, on the calling
+   thread and the workers; returns HP_STATUS_BAD_INPUT (nothing run) when a command to hold is not finite, else
+   the worst status (a failure first, else HP_STEP_SLOW when some block returned it), as the blocks stepped one
+   after the other would. */
 int hp_step_blocks(hp_options_t** blocks, int n) {
   int i, worst = HP_STATUS_OK, slow = 0, threads;
+  unsigned long long call;
   for (i = 0; i < n; ++i) /* every block's commands before any block runs: a refused step moves no clock */
     if (!hp_held_finite(blocks[i])) return HP_STATUS_BAD_INPUT;
   threads = n > 1 ? hp_pool_ready(n) : 1;
-  if (threads < n || pthread_mutex_trylock(&hp_pool.call) != 0) { /* no workers, or another caller has them */
+  if (threads < 2 || n > HP_POOL_MAX || pthread_mutex_trylock(&hp_pool.call) != 0) {
+    /* no workers, or another caller has them: one after the other here */
     for (i = 0; i < n; ++i) {
       int st = hp_step(blocks[i], NULL, 0);
       if (st < worst) worst = st;
@@ -1451,24 +1487,22 @@ int hp_step_blocks(hp_options_t** blocks, int n) {
     }
     return worst < 0 ? worst : (slow ? HP_STEP_SLOW : worst);
   }
-  {
-    const long g = hp_pool.gen + 1;
-    for (i = 1; i < n; ++i) {
-      hp_pool.job[i] = blocks[i];
-      __atomic_store_n(&hp_pool.job_gen[i], g, __ATOMIC_RELEASE);
-    }
-  }
-  __atomic_store_n(&hp_pool.pending, (long)(n - 1), __ATOMIC_RELAXED);
+  /* the queue is closed (0 blocks) between calls: write the jobs, then open it */
+  for (i = 0; i < n; ++i) hp_pool.job[i] = blocks[i];
+  __atomic_store_n(&hp_pool.done, 0L, __ATOMIC_RELAXED);
+  call = (unsigned long long)(hp_pool.gen + 1) << 32;
+  __atomic_store_n(&hp_pool.queue, call | ((unsigned long long)n << 24), __ATOMIC_RELEASE);
   pthread_mutex_lock(&hp_pool.mu);
   __atomic_add_fetch(&hp_pool.gen, 1, __ATOMIC_RELEASE);
   if (hp_pool.sleeping) pthread_cond_broadcast(&hp_pool.wake);
   pthread_mutex_unlock(&hp_pool.mu);
-  hp_pool.result[0] = hp_step(blocks[0], NULL, 0);
+  hp_pool_drain();
   {
     long k = 0;
-    while (__atomic_load_n(&hp_pool.pending, __ATOMIC_ACQUIRE) > 0)
+    while (__atomic_load_n(&hp_pool.done, __ATOMIC_ACQUIRE) < n)
       if ((++k & 1023) == 0) sched_yield(); else hp_relax();
   }
+  __atomic_store_n(&hp_pool.queue, call, __ATOMIC_RELEASE);
   for (i = 0; i < n; ++i) {
     if (hp_pool.result[i] < worst) worst = hp_pool.result[i];
     if (hp_pool.result[i] == HP_STEP_SLOW) slow = 1;
