@@ -36,8 +36,8 @@ from typing import Any
 
 import numpy as np
 
-from hydropin.cache import Cache, memo
-from hydropin.errors import HydropinError, OptionError, warn
+from hydropin.cache import Cache
+from hydropin.errors import OptionError
 from hydropin.physics.inputs import Input, MinimumJerk, Sampled, Sine, Step, Zero
 from hydropin.physics.plant.elements import element_scale
 from hydropin.simulation.auto_model import (  # noqa: F401  (the constants are this module's tables too)
@@ -63,10 +63,8 @@ from hydropin.simulation.auto_model import (  # noqa: F401  (the constants are t
     rtol_ladder,
 )
 from hydropin.simulation.options import check_accuracy
-from hydropin.simulation.preparation import default_atol, packed_params
 
-__all__ = ["AutoChoice", "choose_method", "choose_methods", "linearise", "linearise_many", "check_rk4_step",
-           "mode_component", "rk4_linear_error",
+__all__ = ["AutoChoice", "choose_method", "choose_methods", "linearise", "linearise_many", "rk4_linear_error",
            "input_components", "auto_groups"]
 
 @dataclass(frozen=True)
@@ -198,67 +196,6 @@ _NAMES = itertools.count()
 
 def _plan(robot, representation, compiled: bool = True) -> _Plan:
     return _plans.get((robot, representation, compiled), lambda: _Plan(robot, representation, compiled))
-
-
-def mode_component(robot, rep, vec: np.ndarray) -> str:
-    """The state component a mode's eigenvector ``vec`` (nx,) lies along most, a pressure and an angle on one
-    footing (each scaled by its default absolute tolerance), named as :func:`state_component` names it."""
-    from hydropin.engines.base import state_component
-
-    scale = default_atol(robot, rep, 1.0)
-    return state_component(robot, int(np.argmax(np.abs(vec) / scale)), rep.name)
-
-
-def _rk4_excess(z: np.ndarray) -> np.ndarray:
-    """|R(z)| of RK4's stability function R(z) = 1 + z + z²/2 + z³/6 + z⁴/24 over what the ODE itself does
-    in a step, max(1, e^Re z) (a linearisation that grows, e.g. a load past its balance, may grow as the ODE
-    does): > 1 where RK4 amplifies a mode that the ODE does not."""
-    R = np.abs(1.0 + z * (1.0 + z * (0.5 + z * (1.0 / 6.0 + z / 24.0))))
-    return R / np.maximum(1.0, np.exp(np.minimum(z.real, 700.0)))
-
-
-#: RK4 sub-steps :func:`check_rk4_step` looks for before it names only method='auto'.
-RK4_MAX_SUBSTEPS = 1000
-
-
-def check_rk4_step(robot, rep, x0: np.ndarray, h: float, *, dt: float | None = None) -> None:
-    """Warn when RK4's step ``h`` [s] lies outside its stability region at ``x0`` (a state vector of ``rep``,
-    the valves closed): there the linearised state grows by ``max |R(h λ)| > 1`` per step (``λ`` the
-    eigenvalues of ∂f/∂x, from central differences of the reference RHS) and a run from ``x0`` blows up
-    within a few steps. The warning names the mode, the gain and the sub-steps (of the control period
-    ``dt``, when given) that bring every ``h λ`` inside the region. Nothing is said when the model cannot be
-    linearised there (the run's own checks name what is wrong).
-    """
-    try:
-        P = packed_params(robot, None)
-        with np.errstate(all="ignore"):
-            _, A, _ = memo(robot, ("rk4_linearisation", rep.key(), np.asarray(x0, dtype=float).tobytes()),
-                           lambda: linearise(robot, rep, x0, P, np.zeros(robot.m), compiled=False))
-            if not np.all(np.isfinite(A)):
-                return
-            lam, vec = np.linalg.eig(A)
-    except (HydropinError, np.linalg.LinAlgError, ValueError, TypeError):
-        return
-    gain = _rk4_excess(h * lam)
-    k = int(np.argmax(gain))
-    if gain[k] <= 1.0 + 1e-9:
-        return
-    span = dt if dt is not None else h
-    subs = next((n for n in range(2, RK4_MAX_SUBSTEPS + 1) if _rk4_excess(span / n * lam).max() <= 1.0 + 1e-9), None)
-    growth = gain[k] * max(1.0, math.exp(min((h * lam[k]).real, 700.0)))
-    text = (f"robot '{robot.name}': RK4 with a step of {h:.3g} s is unstable at the start state: its mode "
-            f"λ = {lam[k]:.3g} rad/s (mostly {mode_component(robot, rep, vec[:, k])}) grows by |R(hλ)| = "
-            f"{growth:.3g} per step, so the run blows up within a few steps")
-    if subs is None:
-        fix = (f"no step above {span / RK4_MAX_SUBSTEPS:.2g} s is stable there: use method='auto' (it chooses the "
-               "integrator and its step) or 'ROS23' (implicit)")
-    elif dt is not None:
-        fix = (f"substeps={subs} (steps of {span / subs:.3g} s) is stable there, or method='auto' (it chooses the "
-               "integrator and its step) or 'ROS23' (implicit, any step)")
-    else:
-        fix = (f"dt={span / subs:.3g} is stable there, or method='auto' (it chooses the integrator and its step) or "
-               "'ROS23' (implicit, any step)")
-    warn(f"{text}. {fix}.")
 
 
 def linearise(robot, representation, x0: np.ndarray, params: np.ndarray,

@@ -174,7 +174,8 @@ def check_stiffness(robot, rep, x0, o: SimOptions, method: str, duration, inputs
     OptionError
         The run would exceed its step budget at the stability limit alone.
     """
-    from hydropin.simulation.auto import linearise, mode_component
+    from hydropin.simulation.auto import linearise
+    from hydropin.simulation.stability import mode_component
 
     c = robot.circuit
     # The ideal circuit's modes (oil columns, end stops) are what explicit methods are tuned on; the effects

@@ -167,7 +167,7 @@ class Stepper:
             step = None
         self.substeps = substeps
         if o.method == "RK4" and o.warn:   # a step beyond RK4's stability blows up within a few periods
-            from hydropin.simulation.auto import check_rk4_step
+            from hydropin.simulation.stability import check_rk4_step
 
             x_rest = robot.rest_state(strict=False) if x_rest is None else x_rest
             y_rest = initial_vector(robot, x_rest, rep, o.initial_representation, o.casimir_reference)

@@ -4,6 +4,7 @@ alone, and the same answer on every path and in every process."""
 from __future__ import annotations
 
 import dataclasses
+import os
 import pickle
 import subprocess
 import sys
@@ -138,8 +139,12 @@ def test_two_processes_give_the_same_answer(paper):
     robot = paper.replace_cylinder(0, rod_point=(0.22, 0.0, 0.0))
     s = robot.rest_state()
     tr = hp.simulate(robot, s, 0.01, hp.inputs.sine(1e-3, 300.0), engine="reference", method="RK4", dt=1e-4)
+    # a bare environment (no hash seed, no cache folder of ours), but the BLAS configuration kept: e.g.
+    # OPENBLAS_CORETYPE picks OpenBLAS's kernels, and other kernels round the reference engine's products
+    # differently (a machine that sets it failed this test without it)
+    blas = {k: v for k, v in os.environ.items() if k.startswith(("OPENBLAS_", "OMP_", "MKL_", "NPY_"))}
     out = subprocess.run([sys.executable, "-c", _CHILD], capture_output=True, check=True,
-                         env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"}).stdout
+                         env={**blas, "PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"}).stdout
     assert pickle.loads(out) == (s.p_cap.tobytes(), tr.states.tobytes())
 
 
