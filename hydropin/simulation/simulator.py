@@ -261,6 +261,12 @@ def execute(setup: RunSetup, x0, *, raw: bool = False, start: float | None = Non
     if not st.ok:
         cls = SimulationInterrupted if st.status == Status.INTERRUPTED else SimulationError
         message = failure_message(robot, method, eng.name, st, representation=rep.name)
+        if method == "RK4" and cls is SimulationError:   # a step beyond RK4's stability: said, with the step that holds
+            from hydropin.simulation.stability import rk4_step_problem
+
+            problem = rk4_step_problem(robot, rep, y0, fixed_grid(opts.duration, setup.dt)[1])
+            if problem is not None:
+                message += f" The likely cause: {problem}"
         if setup.auto is not None and cls is SimulationError:   # the tolerances were auto's, not the user's
             chose = (f"dt = {setup.dt:.3g} s" if setup.dt is not None else f"rtol = {setup.rtol:.3g}")
             message += (f" (method='auto' chose {method} at {chose} for accuracy = {setup.auto['auto_accuracy']:g}: "

@@ -16,7 +16,7 @@ from hydropin.errors import HydropinError, warn
 from hydropin.simulation.auto import linearise
 from hydropin.simulation.preparation import default_atol, packed_params
 
-__all__ = ["check_rk4_step", "mode_component", "RK4_MAX_SUBSTEPS"]
+__all__ = ["check_rk4_step", "rk4_step_problem", "mode_component", "RK4_MAX_SUBSTEPS"]
 
 
 def mode_component(robot, rep, vec: np.ndarray) -> str:
@@ -36,17 +36,26 @@ def _rk4_excess(z: np.ndarray) -> np.ndarray:
     return R / np.maximum(1.0, np.exp(np.minimum(z.real, 700.0)))
 
 
-#: RK4 sub-steps :func:`check_rk4_step` looks for before it names only method='auto'.
+#: RK4 sub-steps :func:`rk4_step_problem` looks for before it names only method='auto'.
 RK4_MAX_SUBSTEPS = 1000
 
 
 def check_rk4_step(robot, rep, x0: np.ndarray, h: float, *, dt: float | None = None) -> None:
-    """Warn when RK4's step ``h`` [s] lies outside its stability region at ``x0`` (a state vector of ``rep``,
-    the valves closed): there the linearised state grows by ``max |R(h λ)| > 1`` per step (``λ`` the
+    """Warn when RK4's step ``h`` [s] lies outside its stability region at ``x0``: :func:`rk4_step_problem`'s
+    text as a :class:`~hydropin.errors.HydropinWarning`."""
+    problem = rk4_step_problem(robot, rep, x0, h, dt=dt)
+    if problem is not None:
+        warn(problem)
+
+
+def rk4_step_problem(robot, rep, x0: np.ndarray, h: float, *, dt: float | None = None) -> str | None:
+    """Why RK4's step ``h`` [s] blows up from ``x0`` (a state vector of ``rep``, the valves closed), or None.
+
+    Outside RK4's stability region the linearised state grows by ``max |R(h λ)| > 1`` per step (``λ`` the
     eigenvalues of ∂f/∂x, from central differences of the reference RHS) and a run from ``x0`` blows up
-    within a few steps. The warning names the mode, the gain and the sub-steps (of the control period
-    ``dt``, when given) that bring every ``h λ`` inside the region. Nothing is said when the model cannot be
-    linearised there (the run's own checks name what is wrong).
+    within a few steps. The text names the mode, the growth and the sub-steps (of the control period ``dt``,
+    when given; else the step ``dt``) that bring every ``h λ`` inside the region. None also when the model
+    cannot be linearised there (the run's own checks name what is wrong).
     """
     try:
         P = packed_params(robot, None)
@@ -54,14 +63,14 @@ def check_rk4_step(robot, rep, x0: np.ndarray, h: float, *, dt: float | None = N
             _, A, _ = memo(robot, ("rk4_linearisation", rep.key(), np.asarray(x0, dtype=float).tobytes()),
                            lambda: linearise(robot, rep, x0, P, np.zeros(robot.m), compiled=False))
             if not np.all(np.isfinite(A)):
-                return
+                return None
             lam, vec = np.linalg.eig(A)
     except (HydropinError, np.linalg.LinAlgError, ValueError, TypeError):
-        return
+        return None
     gain = _rk4_excess(h * lam)
     k = int(np.argmax(gain))
     if gain[k] <= 1.0 + 1e-9:
-        return
+        return None
     span = dt if dt is not None else h
     subs = next((n for n in range(2, RK4_MAX_SUBSTEPS + 1) if _rk4_excess(span / n * lam).max() <= 1.0 + 1e-9), None)
     growth = gain[k] * max(1.0, math.exp(min((h * lam[k]).real, 700.0)))
@@ -77,4 +86,4 @@ def check_rk4_step(robot, rep, x0: np.ndarray, h: float, *, dt: float | None = N
     else:
         fix = (f"dt={span / subs:.3g} is stable there, or method='auto' (it chooses the integrator and its step) or "
                "'ROS23' (implicit, any step)")
-    warn(f"{text}. {fix}.")
+    return f"{text}. {fix}."

@@ -160,3 +160,16 @@ def test_an_explicit_run_that_crawled_through_an_end_stop_says_so(paper):
     with warnings.catch_warnings():
         warnings.simplefilter("error", hp.HydropinWarning)
         hp.simulate(paper, paper.rest_state(), 1.0, hp.inputs.sine(1e-3, 300.0), engine="compiled")
+
+
+def test_a_run_that_rk4_blew_up_names_the_step_that_holds(paper, paper_no_stops):
+    # paper_2dof's fastest mode at rest is about 1.7e3 rad/s: RK4's region ends near h|λ| = 2.8
+    with pytest.raises(hp.errors.SimulationError) as err:
+        hp.simulate(paper, paper.rest_state(), 0.2, None, method="RK4", dt=2e-3, engine="compiled")
+    assert "RK4 with a step of 0.002 s is unstable" in str(err.value) and "dt=0.001 is stable" in str(err.value)
+    hp.simulate(paper, paper.rest_state(), 0.2, None, method="RK4", dt=1e-3, engine="compiled")   # as it says
+    # a stable step that fails for another reason (a piston out of its stroke) is not blamed on the step
+    with pytest.raises(hp.errors.SimulationError) as err:
+        hp.simulate(paper_no_stops, paper_no_stops.rest_state(), 1.0, hp.inputs.step(1.0), method="RK4",
+                    dt=1e-4, engine="compiled")
+    assert "left its stroke" in str(err.value) and "RK4 with a step" not in str(err.value)
