@@ -223,7 +223,7 @@ class HydraulicEnv(gymnasium.Env):
 
 
 def close_simulator(env) -> None:
-    """Stop the thread pool of an environment's Simulator (built by its first reset)."""
+    """Close an environment's Simulator (built by its first reset): :meth:`Stepper.close`."""
     if env._started:
         env.sim.stepper.close()
 

@@ -1,6 +1,6 @@
-"""A fixed step against the stability of the robot it integrates: :func:`check_rk4_step` warns before a run
-whose RK4 step lies outside RK4's stability region at its start (the linearised RHS's eigenvalues), and
-:func:`mode_component` names the state a mode lies along.
+"""A fixed step against the stability of the robot it integrates: :func:`rk4_step_problem` says why an RK4 step
+outside RK4's stability region at the start (the linearised RHS's eigenvalues) blows up, :func:`check_rk4_step`
+warns it before a Simulator steps, and :func:`mode_component` names the state a mode lies along.
 
 Step of the data flow: *simulation* (beside :mod:`hydropin.simulation.auto`, whose linearisation it uses).
 """
@@ -53,9 +53,9 @@ def rk4_step_problem(robot, rep, x0: np.ndarray, h: float, *, dt: float | None =
 
     Outside RK4's stability region the linearised state grows by ``max |R(h λ)| > 1`` per step (``λ`` the
     eigenvalues of ∂f/∂x, from central differences of the reference RHS) and a run from ``x0`` blows up
-    within a few steps. The text names the mode, the growth and the sub-steps (of the control period ``dt``,
-    when given; else the step ``dt``) that bring every ``h λ`` inside the region. None also when the model
-    cannot be linearised there (the run's own checks name what is wrong).
+    within a few steps. The text names the mode, the growth per step and the fix that brings every ``h λ``
+    inside the region: the ``substeps`` of the control period ``dt`` when it is given, else a smaller step
+    ``dt``. None also when the model cannot be linearised there (the run's own checks name what is wrong).
     """
     try:
         P = packed_params(robot, None)

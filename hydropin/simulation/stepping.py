@@ -16,11 +16,10 @@ it copies into its rows) for all environments: each environment's command is its
 (``in_stride``), the loop keeps the clock (the period ``period`` and the periods stepped ``k``), writes the
 states reached (``x_end``) and the step sizes to go on with (``h_carry``), keeps its work memory from call to
 call (``ctx``), skips the environments that failed (``skip``) and refuses a command that is not finite before
-it runs anything. With ``threads > 1`` the environments are split into
-that many contiguous blocks, stepped at once by one call (``hp_step_blocks``: the first block on the calling
-thread, the others on the C loop's worker threads; the call holds no GIL). Eight environments or more of RK4
-periods are stepped four at a time in vector lanes (:mod:`hydropin.engines.compiled.lanes`), by a kernel of
-their own.
+it runs anything. With ``threads > 1`` the environments are split into that many contiguous blocks, stepped at
+once by one call (``hp_step_blocks``: the calling thread and the C loop's worker threads take them from a queue,
+at most one thread per CPU; the call holds no GIL). Eight environments or more of RK4 periods are stepped four
+at a time in vector lanes (:mod:`hydropin.engines.compiled.lanes`), by a kernel of their own.
 
 Step of the data flow: *simulation* (above *engines* and *results*).
 """
@@ -183,13 +182,13 @@ class Stepper:
         self.method, self.rtol = method, rtol
         # Many environments of RK4 periods are stepped in vector lanes, by a kernel of their own (built once).
         lanes = method == "RK4" and self.n_envs >= 2 * LANES
-        kernel = eng.kernel(robot, rep, opts, lanes=True) if lanes else eng.kernel(robot, rep, opts)
+        kernel = eng.kernel(robot, rep, opts, lanes=lanes)
         if kernel.impl is None:
             raise OptionError("step-by-step runs need the compiled C loop: no C compiler was found (install gcc, or "
                               "set $CC); hp.simulate still runs whole trajectories in casadi's virtual machine.")
         lib = kernel.impl._lib
         #: environments stepped together per vector (0: one by one; a kernel without lanes, or RK4 not chosen)
-        self.lanes = int(lib.hp_lanes()) if lanes and hasattr(lib, "hp_lanes") else 0
+        self.lanes = int(lib.hp_lanes())
         nx, nu = robot.nx, max(robot.nu, 1)
         P = np.ascontiguousarray([packed_params(d, None) for d in self.designs], dtype=float)
         for b, d in enumerate(self.designs):
@@ -224,7 +223,7 @@ class Stepper:
                                        kernel.impl.ctx_size))
         self._loop = self._blocks[0].call
         self._pool = None
-        if len(self._blocks) > 1:   # hp_step_blocks(options[], n): block 0 here, the others on the C loop's workers
+        if len(self._blocks) > 1:   # hp_step_blocks(options[], n): the blocks on this thread and the C loop's workers
             self._block_ptrs = (ctypes.c_void_p * len(self._blocks))(*[ctypes.addressof(b.options)
                                                                         for b in self._blocks])
             many = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_int)(
@@ -410,10 +409,10 @@ class Stepper:
                 worst = self._loop(u.tobytes() if self._nu else None, u.ndim - 1)
             else:
                 self._u_view[...] = u      # (m,) broadcast over the environments, or one row each
-                worst = self._call_blocks()
+                worst = self._pool()
         else:
             self._set_input(u)
-            worst = self._loop(None, 0) if self._pool is None else self._call_blocks()
+            worst = self._loop(None, 0) if self._pool is None else self._pool()
         if worst:
             self._failed(worst, u)
         k = self._k = self._k + 1
@@ -442,12 +441,6 @@ class Stepper:
             raise OptionError("`u` must be finite (valve commands [m]).")
         self._skip[self._stats[:, _STATUS] != 0] = 1
         self._skipping = True
-
-    def _call_blocks(self) -> int:
-        # hp_step_blocks checks every block's commands before any block runs (a block refusing only its own
-        # would keep its clock while the others advance theirs): BAD_INPUT, else a failure first, else a slow
-        # step (STEP_SLOW), else 0
-        return self._pool()
 
     def _set_input(self, u) -> None:
         """Any other command than step()'s common one: checked, with an error naming what is wrong."""
@@ -598,16 +591,9 @@ class Stepper:
         return touch
 
     def close(self) -> None:
-        """Stop the thread pool (also done when the Stepper is collected)."""
-        if self._pool is not None:
-            self._pool.shutdown(wait=False)
-            self._pool = None
-
-    def __del__(self) -> None:
-        try:
-            self.close()
-        except Exception:   # interpreter shutdown
-            pass
+        """Nothing to release: the worker threads of ``threads > 1`` belong to the compiled kernel (shared by
+        its Simulators) and sleep on their own a fraction of a millisecond after a step. Kept so that code
+        written for a thread pool (a gymnasium environment's ``close``) runs; the Stepper steps on after it."""
 
 
 def _auto(robot, eng, rep, x0, o: SimOptions, dt: float):

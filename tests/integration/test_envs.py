@@ -208,6 +208,7 @@ def test_two_threads_step_the_same_environments():
         for _ in range(20):
             obs, reward, *_ = venv.step((rng.uniform(-1, 1, (6, 3)) * venv.single_action_space.high).astype(np.float32))
         runs.append((obs, reward))
+        venv.close()   # a threaded Simulator closes too (it raised AttributeError once its pool moved into C)
     np.testing.assert_array_equal(runs[0][0], runs[1][0])
     np.testing.assert_array_equal(runs[0][1], runs[1][1])
 

@@ -54,10 +54,8 @@ def _literal(value: float) -> str:
 
 
 def lane_source(ca, fn, name: str) -> str | None:
-    """C of ``static void name(const double* const* arg, const int* bcast, double* const* res)``: ``fn`` on lanes.
-
-    Input ``i`` is an ``(n, LANES)`` block, or with ``bcast[i]`` one ``(n,)`` vector every lane shares (the
-    parameters of environments of one design).
+    """C of ``static void name(const double* const* arg, double* const* res)``: ``fn`` on lanes, every input and
+    output an ``(n, LANES)`` block.
 
     Parameters
     ----------
@@ -81,7 +79,7 @@ def lane_source(ca, fn, name: str) -> str | None:
     for i in range(fn.n_in()):
         if not fn.sparsity_in(i).is_dense() or fn.size2_in(i) > 1:
             return None
-    lines = [f"HP_LANE_TARGET static void {name}(const double* const* arg, const int* bcast, double* const* res) {{"]
+    lines = [f"HP_LANE_TARGET static void {name}(const double* const* arg, double* const* res) {{"]
     n_w = fn.sz_w()
     if n_w:
         lines.append("  hpv " + ", ".join(f"w{k}" for k in range(n_w)) + ";")
@@ -112,7 +110,7 @@ def lane_source(ca, fn, name: str) -> str | None:
             continue
         if op == "OP_INPUT":
             i, nz = a
-            lines.append(f"  w{o[0]} = bcast[{i}] ? hpv_splat(arg[{i}][{nz}]) : hpv_ld(arg[{i}] + {nz} * HP_W);")
+            lines.append(f"  w{o[0]} = hpv_ld(arg[{i}] + {nz} * HP_W);")
             continue
         if op == "OP_OUTPUT":
             lines.append(f"  hpv_st(res[{o[0]}] + {rows_out[o[0]][o[1]]} * HP_W, w{a[0]});")

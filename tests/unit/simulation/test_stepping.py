@@ -84,6 +84,11 @@ def test_many_environments_in_one_call_equal_each_alone_and_threads_change_nothi
             sim.step(us[k])
     results = {threads: sim.x for threads, sim in sims.items()}
     assert all(np.array_equal(results[1], results[t]) for t in (2, 3, 5))
+    # close() (a gymnasium environment's) leaves a threaded Simulator stepping every block
+    for sim in sims.values():
+        sim.stepper.close()
+        sim.step(us[0])
+    assert all(np.array_equal(sims[1].x, sims[t].x) for t in (2, 3, 5))
     for b in range(N):
         alone = hp.Simulator(designs[b], method="RK4", engine="compiled", dt=DT, substeps=10)
         alone.reset()

@@ -1018,33 +1018,31 @@ HPV_INLINE hpv hpv_sign(hpv a) { return hpv_sel(a < 0.0, hpv_splat(-1.0), hpv_se
 static void hp_lane_get(const double* a, int n, int l, double* v) { int i; for (i = 0; i < n; ++i) v[i] = a[i * HP_W + l]; }
 static void hp_lane_put(double* a, int n, int l, const double* v) { int i; for (i = 0; i < n; ++i) a[i * HP_W + l] = v[i]; }
 
-/* p: the parameters, (NP, HP_W), or with pb one (NP,) vector of every lane */
-static void hp_f_lanes(const double* x, const double* u, const double* p, int pb, double* dx) {
+/* x (NX, HP_W), u (NU, HP_W), p (NP, HP_W) -> dx (NX, HP_W) */
+static void hp_f_lanes(const double* x, const double* u, const double* p, double* dx) {
   const double* arg[3] = {x, u, p};
-  const int bcast[3] = {0, 0, pb};
   double* res[1] = {dx};
-  hp_rhs_lanes(arg, bcast, res);
+  hp_rhs_lanes(arg, res);
 }
 
 /* Every lane's stroke check (hp_in_stroke, lane by lane): ok[l] = 0 and cyl[l] the first cylinder past an end
    cap where lane l left its stroke. */
-static void hp_stroke_check_lanes(const double* x, const double* u, const double* p, int pb, int* ok, long* cyl) {
+static void hp_stroke_check_lanes(const double* x, const double* u, const double* p, int* ok, long* cyl) {
   int l;
   for (l = 0; l < HP_W; ++l) { ok[l] = 1; cyl[l] = -1; }
 #if HP_STROKE_M > 0
   {
     double r[HP_STROKE_M * HP_W];
     const double* arg[3] = {x, u, p};
-    const int bcast[3] = {0, 0, pb};
     double* res[1] = {r};
     int i;
-    hp_stroke_lanes(arg, bcast, res);
+    hp_stroke_lanes(arg, res);
     for (l = 0; l < HP_W; ++l)
       for (i = 0; i < HP_STROKE_M; ++i)
         if (!(fabs(r[i * HP_W + l]) < 1.0)) { ok[l] = 0; cyl[l] = i; break; }
   }
 #else
-  (void)x; (void)u; (void)p; (void)pb;
+  (void)x; (void)u; (void)p;
 #endif
 }
 
@@ -1056,9 +1054,8 @@ static void hp_rk4_lanes(hp_ctx_t* c, const hp_options_t* o, const double* x0, c
   double x[NX * HP_W], f[NX * HP_W], fn[NX * HP_W], xn[NX * HP_W], k2[NX * HP_W], k3[NX * HP_W], k4[NX * HP_W];
   double tmp[NX * HP_W], U[NU1 * HP_W], P[(NP > 0 ? NP : 1) * HP_W], ts[HP_W], v[NX];
   long nfev[HP_W], nsteps[HP_W], fcyl[HP_W], fcomp[HP_W], cyl[HP_W], k, n_steps;
-  int status[HP_W], live[HP_W], ok[HP_W], l, i, any, pb = 1;
+  int status[HP_W], live[HP_W], ok[HP_W], l, i, any;
   const double t0 = o->t0, t1 = o->t1;
-  const double* p = o->p + idx[0] * NP;
   double h;
   /* hp_held's step for RK4 (the segment is the whole period), then hp_fixed's grid on it */
   n_steps = (long)ceil((t1 - t0) / o->dt - 1e-9);
@@ -1069,15 +1066,11 @@ static void hp_rk4_lanes(hp_ctx_t* c, const hp_options_t* o, const double* x0, c
     const double* data = o->in_data + (o->in_stride > 0 ? idx[l] * o->in_stride : 0);
     hp_lane_put(x, NX, l, x0 + idx[l] * NX);
     hp_lane_put(U, NU, l, data + 1);   /* the knot's value: one knot at or before t0 (hp_run checked) */
-    if (NP > 0 && l > 0 && memcmp(o->p + idx[l] * NP, p, sizeof(double) * NP) != 0) pb = 0;
+    hp_lane_put(P, NP, l, o->p + idx[l] * NP);
     nfev[l] = 1; nsteps[l] = 0; fcyl[l] = -1; fcomp[l] = -1; ts[l] = t0; status[l] = HP_STATUS_OK; live[l] = 1;
   }
-  if (!pb) { /* environments of several designs: their parameters as lanes */
-    for (l = 0; l < HP_W; ++l) hp_lane_put(P, NP, l, o->p + idx[l] * NP);
-    p = P;
-  }
-  hp_f_lanes(x, U, p, pb, f);
-  hp_stroke_check_lanes(x, U, p, pb, ok, cyl);
+  hp_f_lanes(x, U, P, f);
+  hp_stroke_check_lanes(x, U, P, ok, cyl);
   for (l = 0; l < HP_W; ++l) {
     if (!ok[l]) { status[l] = HP_STATUS_STROKE; fcyl[l] = cyl[l]; live[l] = 0; continue; }
     hp_lane_get(f, NX, l, v);
@@ -1094,16 +1087,16 @@ static void hp_rk4_lanes(hp_ctx_t* c, const hp_options_t* o, const double* x0, c
     }
     /* hp_rk4_step on whole vectors (the same expressions, lane by lane) */
     for (i = 0; i < NX; ++i) hpv_st(tmp + i * HP_W, hpv_ld(x + i * HP_W) + 0.5 * hh * hpv_ld(f + i * HP_W));
-    hp_f_lanes(tmp, U, p, pb, k2);
+    hp_f_lanes(tmp, U, P, k2);
     for (i = 0; i < NX; ++i) hpv_st(tmp + i * HP_W, hpv_ld(x + i * HP_W) + 0.5 * hh * hpv_ld(k2 + i * HP_W));
-    hp_f_lanes(tmp, U, p, pb, k3);
+    hp_f_lanes(tmp, U, P, k3);
     for (i = 0; i < NX; ++i) hpv_st(tmp + i * HP_W, hpv_ld(x + i * HP_W) + hh * hpv_ld(k3 + i * HP_W));
-    hp_f_lanes(tmp, U, p, pb, k4);
+    hp_f_lanes(tmp, U, P, k4);
     for (i = 0; i < NX; ++i)
       hpv_st(xn + i * HP_W, hpv_ld(x + i * HP_W) + hh / 6.0 * (hpv_ld(f + i * HP_W) + 2.0 * hpv_ld(k2 + i * HP_W)
                                                       + 2.0 * hpv_ld(k3 + i * HP_W) + hpv_ld(k4 + i * HP_W)));
-    if (end) hp_f_lanes(xn, U, p, pb, fn);
-    hp_stroke_check_lanes(xn, U, p, pb, ok, cyl);
+    if (end) hp_f_lanes(xn, U, P, fn);
+    hp_stroke_check_lanes(xn, U, P, ok, cyl);
     for (l = 0; l < HP_W; ++l) {
       if (!live[l]) continue;
       nfev[l] += end ? 4 : 3;
@@ -1156,7 +1149,7 @@ int hp_lanes(void) { return HP_LANES; }
 #if HP_LANES > 0
 /* One RHS evaluation on lanes (tests): x (NX, HP_W), u (NU, HP_W), p (NP, HP_W) -> xdot (NX, HP_W). */
 int hp_eval_rhs_lanes(const double* x, const double* u, const double* p, double* xdot) {
-  hp_f_lanes(x, u, p, 0, xdot);
+  hp_f_lanes(x, u, p, xdot);
   return HP_STATUS_OK;
 }
 #endif
@@ -1326,19 +1319,12 @@ static int hp_held_finite(const hp_options_t* o) {
   return 1;
 }
 
-int hp_step(hp_options_t* options, const double* u, int rows) {
-  hp_options_t* o = options;
+/* One period of a block whose held commands were checked (by hp_step's door, or hp_step_blocks'): from k T to
+   (k + 1) T, each knot one product (as the equivalent run's, not a sum of T's). */
+static int hp_step_checked(hp_options_t* o) {
   double spare[1] = {0.0};
   long b;
   int st;
-  if (u) { /* the command to hold: one for the whole block (rows 0) or one row per design (rows 1), written
-              into the stepper's own (writable) input rows, which the loop then reads as any input's data */
-    double* data = (double*)(size_t)o->in_data;
-    for (b = 0; b < o->nbatch; ++b)
-      if (NU > 0) memcpy(data + b * o->in_stride + 1, u + (rows ? b * NU : 0), sizeof(double) * NU);
-  }
-  if (!hp_held_finite(o)) return HP_STATUS_BAD_INPUT; /* every held command finite, or nothing runs */
-  /* the period's knots k T and (k + 1) T, each one product (as the equivalent run's, not a sum of T's) */
   o->t0 = (double)o->k * o->period;
   o->t1 = (double)(o->k + 1) * o->period;
   st = hp_run(o, o->x_end, 0, spare, spare, o->stats, o->t_stop, spare, -1, o->wall_budget, 1);
@@ -1347,6 +1333,19 @@ int hp_step(hp_options_t* options, const double* u, int rows) {
     for (b = 0; b < o->nbatch; ++b)
       if (!(o->skip && o->skip[b]) && o->stats[b * HP_NSTATS + HP_STAT_STEPS] > o->slow_steps) return HP_STEP_SLOW;
   return st;
+}
+
+int hp_step(hp_options_t* options, const double* u, int rows) {
+  hp_options_t* o = options;
+  long b;
+  if (u) { /* the command to hold: one for the whole block (rows 0) or one row per design (rows 1), written
+              into the stepper's own (writable) input rows, which the loop then reads as any input's data */
+    double* data = (double*)(size_t)o->in_data;
+    for (b = 0; b < o->nbatch; ++b)
+      if (NU > 0) memcpy(data + b * o->in_stride + 1, u + (rows ? b * NU : 0), sizeof(double) * NU);
+  }
+  if (!hp_held_finite(o)) return HP_STATUS_BAD_INPUT; /* every held command finite, or nothing runs */
+  return hp_step_checked(o);
 }
 
 /* ------------------------------------------------------------------------ blocks on worker threads */
@@ -1394,7 +1393,7 @@ static void hp_pool_drain(void) {
     unsigned long long w = __atomic_fetch_add(&hp_pool.queue, 1ULL, __ATOMIC_ACQ_REL);
     long i = (long)(w & 0xffffffULL);
     if (i >= (long)((w >> 24) & 0xffULL)) return;
-    hp_pool.result[i] = hp_step(hp_pool.job[i], NULL, 0);
+    hp_pool.result[i] = hp_step_checked(hp_pool.job[i]);
     __atomic_add_fetch(&hp_pool.done, 1, __ATOMIC_RELEASE);
   }
 }
@@ -1468,24 +1467,27 @@ static int hp_pool_ready(int n) {
   return ok;
 }
 
+/* Blocks' statuses folded into one: a failure first, else HP_STEP_SLOW when some block returned it, else OK. */
+static void hp_fold(int st, int* worst, int* slow) {
+  if (st < *worst) *worst = st;
+  if (st == HP_STEP_SLOW) *slow = 1;
+}
+static int hp_folded(int worst, int slow) { return worst < 0 ? worst : (slow ? HP_STEP_SLOW : HP_STATUS_OK); }
+
 /* Step n blocks (options structs of hp_step, commands already in their rows) by one period, on the calling
    thread and the workers; returns HP_STATUS_BAD_INPUT (nothing run) when a command to hold is not finite, else
    the worst status (a failure first, else HP_STEP_SLOW when some block returned it), as the blocks stepped one
    after the other would. */
 int hp_step_blocks(hp_options_t** blocks, int n) {
-  int i, worst = HP_STATUS_OK, slow = 0, threads;
+  int i, threads, worst = HP_STATUS_OK, slow = 0;
   unsigned long long call;
   for (i = 0; i < n; ++i) /* every block's commands before any block runs: a refused step moves no clock */
     if (!hp_held_finite(blocks[i])) return HP_STATUS_BAD_INPUT;
   threads = n > 1 ? hp_pool_ready(n) : 1;
   if (threads < 2 || n > HP_POOL_MAX || pthread_mutex_trylock(&hp_pool.call) != 0) {
     /* no workers, or another caller has them: one after the other here */
-    for (i = 0; i < n; ++i) {
-      int st = hp_step(blocks[i], NULL, 0);
-      if (st < worst) worst = st;
-      if (st == HP_STEP_SLOW) slow = 1;
-    }
-    return worst < 0 ? worst : (slow ? HP_STEP_SLOW : worst);
+    for (i = 0; i < n; ++i) hp_fold(hp_step_checked(blocks[i]), &worst, &slow);
+    return hp_folded(worst, slow);
   }
   /* the queue is closed (0 blocks) between calls: write the jobs, then open it */
   for (i = 0; i < n; ++i) hp_pool.job[i] = blocks[i];
@@ -1503,11 +1505,8 @@ int hp_step_blocks(hp_options_t** blocks, int n) {
       if ((++k & 1023) == 0) sched_yield(); else hp_relax();
   }
   __atomic_store_n(&hp_pool.queue, call, __ATOMIC_RELEASE);
-  for (i = 0; i < n; ++i) {
-    if (hp_pool.result[i] < worst) worst = hp_pool.result[i];
-    if (hp_pool.result[i] == HP_STEP_SLOW) slow = 1;
-  }
+  for (i = 0; i < n; ++i) hp_fold(hp_pool.result[i], &worst, &slow);
   pthread_mutex_unlock(&hp_pool.call);
-  return worst < 0 ? worst : (slow ? HP_STEP_SLOW : worst);
+  return hp_folded(worst, slow);
 }
 #endif
