@@ -12,7 +12,9 @@ over the trials and the median of the per-call ratio; the kernel is built and wa
 run per row). Targets (issue 14): call ≤ 1.0 ms at 300 Hz and ≤ 0.3 ms at 1 Hz at err_q ≤ 1e-6
 rad; call ≤ 1.3x loop. *prepared* is the same run through ``run = hp.prepare(robot, 1.0, inputs,
 **options)``, ``run(x0)`` (checked and built once; the calls alternate with the ``hp.simulate`` ones,
-so both see the same machine state), its call and ratio to its own loop.
+so both see the same machine state), its call and ratio to its own loop. *inline + pressures* is the call as
+users write it, timed in the same trials: the input built in the call and ``traj.p_cap`` read after it,
+against its own loop (issue 25: ≤ 1.3x, the first read of the pressures included).
 
 A second table, timed after the first, interleaves three ways of calling ``hp.simulate`` (each trial
 runs all three in turn): the input object *reused* (as above); the input built *inline*, afresh in the
@@ -61,19 +63,20 @@ def main() -> None:
     x0 = robot.rest_state()
     print(f"Machine: {machine()}\n")
     print("| input | setting | loop [ms] | call [ms] | call / loop | prepared call [ms] | prepared / loop | "
-          "derived [ms] | err_q [rad] | RHS |")
-    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+          "derived [ms] | inline + pressures [ms] | / loop | err_q [rad] | RHS |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     warnings.simplefilter("ignore")
     for label, freq, options in CASES:
         inputs = hp.inputs.sine(1e-3, freq)
         try:
             tr = hp.simulate(robot, x0, 1.0, inputs, engine="compiled", **options)
         except (TypeError, hp.errors.HydropinError) as exc:     # an older release without this option
-            print(f"| {label} | {options['method']} | n/a | n/a | n/a | n/a | n/a | {type(exc).__name__} |")
+            print(f"| {label} | {options['method']} | n/a | n/a | n/a | n/a | n/a | n/a | n/a | n/a | "
+                  f"{type(exc).__name__} |")
             continue
         prepared = getattr(hp, "prepare", None)
         run = prepared(robot, 1.0, inputs, engine="compiled", **options) if prepared else None
-        loops, calls, ratios, derived, p_calls, p_ratios = [], [], [], [], [], []
+        loops, calls, ratios, derived, p_calls, p_ratios, r_calls, r_ratios = [], [], [], [], [], [], [], []
         for _ in range(args.trials):     # calls back to back, as the earlier releases were timed
             start = time.perf_counter()
             tr = hp.simulate(robot, x0, 1.0, inputs, engine="compiled", **options)
@@ -81,6 +84,12 @@ def main() -> None:
             calls.append(call)
             loops.append(tr.stats["wall_time"])
             ratios.append(call / tr.stats["wall_time"])
+            start = time.perf_counter()     # as users write it: the input inline, the pressures read
+            tr = hp.simulate(robot, x0, 1.0, hp.inputs.sine(1e-3, freq), engine="compiled", **options)
+            _ = tr.p_cap
+            call = time.perf_counter() - start
+            r_calls.append(call)
+            r_ratios.append(call / tr.stats["wall_time"])
             if run is not None:
                 start = time.perf_counter()
                 tp = run(x0)
@@ -97,7 +106,8 @@ def main() -> None:
         pc = f"{statistics.median(p_calls) * 1e3:.3f} | {statistics.median(p_ratios):.2f}" if p_calls else "n/a | n/a"
         print(f"| {label} | {_setting(tr.stats, options)} | {statistics.median(loops) * 1e3:.3f} | "
               f"{statistics.median(calls) * 1e3:.3f} | {statistics.median(ratios):.2f} | {pc} | "
-              f"{statistics.median(derived) * 1e3:.3f} | {err:.1e} | {tr.stats['rhs_count']} |")
+              f"{statistics.median(derived) * 1e3:.3f} | {statistics.median(r_calls) * 1e3:.3f} | "
+              f"{statistics.median(r_ratios):.2f} | {err:.1e} | {tr.stats['rhs_count']} |")
     print("\n| input | setting | reused input [ms] | inline input [ms] | inline / reused | raw=True [ms] | "
           "raw / Trajectory |")
     print("|---|---|---:|---:|---:|---:|---:|")

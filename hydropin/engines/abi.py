@@ -23,7 +23,7 @@ from typing import NamedTuple
 from hydropin.engines.watch import WATCH_LEVELS, WATCH_STATS
 
 __all__ = ["Status", "STATUS_TEXT", "STEP_SLOW", "Method", "METHOD_CODES", "InputKind", "INPUT_CODES", "WATCH_CODES",
-           "STATS_COLUMNS", "Field", "OPTION_FIELDS", "SIMULATE_ARGS", "EVAL_ARGS", "Options", "CTYPES",
+           "STATS_COLUMNS", "CHECK_HEAD", "Field", "OPTION_FIELDS", "SIMULATE_ARGS", "EVAL_ARGS", "Options", "CTYPES",
            "argtypes", "header", "ABI_HASH", "HEADER_NAME"]
 
 HEADER_NAME = "hp_abi.h"
@@ -108,7 +108,16 @@ WATCH_CODES = {None: 0, **{level: 1 + i for i, level in enumerate(WATCH_LEVELS)}
 
 #: Columns of one row of the loop's ``stats`` (C ``long``), in order.
 STATS_COLUMNS = ("rhs_count", "steps", "rejected_steps", "status", "outputs", "jacobian_count", "fail_cylinder",
-                 "fail_component")
+                 "fail_component", "causes")
+
+
+#: The head of the thresholds ``hp_options_t.check`` (doubles, in order), then ``rows`` rows of (lo, hi,
+#: cause_lo, cause_hi): a summary row's minimum below ``lo`` shows cause ``cause_lo``, its maximum above ``hi``
+#: cause ``cause_hi``. Rows ``p0 .. s0 - 1`` are the chamber pressures and ``s0`` the supply pressure (with
+#: ``overpressure_factor`` > 0, a pressure's maximum above that factor times the supply's maximum shows
+#: ``overpressure_cause``); the ``m nv`` rows from ``g0`` are the moment arms, column-major, and a cylinder whose
+#: largest first-sample arm is zero or changes sign shows ``dead_point_cause`` (hydropin.results.validity).
+CHECK_HEAD = ("rows", "p0", "s0", "g0", "m", "nv", "overpressure_factor", "overpressure_cause", "dead_point_cause")
 
 
 class Field(NamedTuple):
@@ -161,6 +170,8 @@ OPTION_FIELDS = (
     Field("k", "long", "hp_step: periods stepped so far (a step runs from k T to (k + 1) T, then adds 1 to k)"),
     Field("slow_steps", "long", "hp_step: > 0: a step that finished everywhere returns HP_STEP_SLOW when an "
           "environment took more integrator steps than this"),
+    Field("check", "const double*", "NULL, or the thresholds hp_causes compares every design's summary with (watch > "
+          "0; the layout: hydropin.results.validity.check_vector); the verdict goes into HP_STAT_CAUSES, else -1"),
 )
 
 #: What ``hp_step`` returns for a step that finished everywhere but took more than ``slow_steps`` integrator steps
@@ -235,6 +246,9 @@ def _body() -> list[str]:
     lines += ["", "/* Columns of a statistics row (long). */"]
     lines += [_define(f"HP_STAT_{_c_name(c)}", i, c) for i, c in enumerate(STATS_COLUMNS)]
     lines += [_define("HP_NSTATS", len(STATS_COLUMNS), "columns of a statistics row")]
+    lines += ["", "/* The head of hp_options_t.check (doubles), then its rows of (lo, hi, cause_lo, cause_hi). */"]
+    lines += [_define(f"HP_CHECK_{_c_name(c)}", i, c) for i, c in enumerate(CHECK_HEAD)]
+    lines += [_define("HP_CHECK_HEAD", len(CHECK_HEAD), "doubles before the rows")]
     lines += ["", "/* The loop's options, passed by pointer (ctypes: hydropin.engines.abi.Options). */",
               "typedef struct {"]
     lines += [f"  {f.ctype} {f.name};  /* {f.doc} */" for f in OPTION_FIELDS]
@@ -256,6 +270,9 @@ def _body() -> list[str]:
               "",
               "/* Arguments: " + "; ".join(f"{f.name}: {f.doc}" for f in EVAL_ARGS) + ". */",
               _prototype("int", "hp_eval_many", EVAL_ARGS), "",
+              "/* The causes a summary table (hp_watch_n rows, HP_NSTAT columns) shows against the thresholds `check`"
+              " (hp_options_t.check): bit k set for cause code k. */",
+              "long hp_causes(const double* check, const double* table);", "",
               "/* HP_ABI_HASH, and sizeof(hp_options_t) with HP_OPTIONS_OFFSETS written into offsets. */",
               "unsigned int hp_abi_hash(void);", "long hp_options_layout(long* offsets);",
               "/* Bytes of the work memory hp_options_t.ctx points to. */", "long hp_ctx_size(void);"]

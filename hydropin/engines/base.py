@@ -58,6 +58,9 @@ class Stats:
     fail_component : int
         State component that failed the run, else -1: the one with the largest scaled error when the
         step collapsed (``Status.STEP_UNDERFLOW``), the first non-finite one (``Status.NON_FINITE``).
+    causes : int
+        The validity causes the loop found in the run's summary, bit k for ``hydropin.results.validity.CAUSES[k]``;
+        -1: not compared in the loop (:attr:`RunOptions.check`).
     t_stop : float [s]
         Time reached (the duration unless the run failed; NaN when the solver did not say).
     """
@@ -70,6 +73,7 @@ class Stats:
     jacobian_count: int = 0
     fail_cylinder: int = -1
     fail_component: int = -1
+    causes: int = -1
     t_stop: float = math.nan
     #: What exactly was not finite, when the engine knows.
     detail: str = ""
@@ -149,6 +153,10 @@ class RunOptions:
     keep_states : bool
         False: only the reductions are wanted (an engine may then return the samples of one
         design only, with memory independent of the batch size).
+    check : (K,) array or None
+        The validity thresholds (:func:`hydropin.results.validity.check_vector`, shared by every design) an
+        engine with the loop's reductions compares each design's summary with (:attr:`Stats.causes`); None:
+        the caller compares.
     """
 
     method: str
@@ -168,6 +176,7 @@ class RunOptions:
     engine_options: dict = field(default_factory=dict)
     watch: str | None = None
     keep_states: bool = True
+    check: np.ndarray | None = None
 
 
 def fixed_grid(duration: float, dt: float | None) -> tuple[int, float]:

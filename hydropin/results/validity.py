@@ -41,6 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hydropin.cache import model_memo
+from hydropin.engines.abi import CHECK_HEAD
 from hydropin.errors import warn as _warn
 from hydropin.model.validation import LIMIT_TOLERANCE, unlimited_mask
 from hydropin.physics import hydraulics
@@ -50,7 +51,7 @@ from hydropin.physics.xp import NUMPY
 
 __all__ = ["CAUSES", "VAPOUR_PRESSURE", "OVERPRESSURE_FACTOR", "JOINT_LIMIT_SLACK", "Finding", "Limits",
            "check_trajectory", "check_batch", "check_states", "dominant_joints", "find_problems", "limits",
-           "states_problems", "summary_causes", "check_plan", "vapour_threshold"]
+           "states_problems", "summary_causes", "check_plan", "check_vector", "causes_of", "vapour_threshold"]
 
 #: Gauge pressure [Pa] at which oil cavitates when the fluid gives no ``vapour_pressure``
 #: (physics.md errata 13: "real systems cavitate near −0.1 MPa gauge").
@@ -387,10 +388,31 @@ def _check_plan(robot) -> dict:
         hi[p0:s0], cause_hi[p0:s0] = lim.relief, CAUSES.index("overpressure")
     if lim.supply_sag is not None:
         lo[s0], cause_lo[s0] = lim.supply_sag, CAUSES.index("supply_sag")
-    return {"lo": lo, "hi": hi, "cause_lo": cause_lo, "cause_hi": cause_hi, "relief": lim.relief is not None,
+    relief = lim.relief is not None
+    head = {"rows": rows, "p0": p0, "s0": s0, "g0": s0 + 1, "m": m, "nv": nv,
+            "overpressure_factor": 0.0 if relief else OVERPRESSURE_FACTOR,
+            "overpressure_cause": CAUSES.index("overpressure"), "dead_point_cause": CAUSES.index("dead_point")}
+    vector = np.concatenate([[float(head[k]) for k in CHECK_HEAD],
+                             np.column_stack([lo, hi, cause_lo, cause_hi]).ravel()])
+    vector.flags.writeable = False
+    return {"lo": lo, "hi": hi, "cause_lo": cause_lo, "cause_hi": cause_hi, "relief": relief,
             "rows": (p0, s0, s0 + 1), "nv": nv, "dom": np.arange(m),
             # the same limits as Python numbers, for summary_causes
-            "limits": list(zip(lo.tolist(), hi.tolist(), cause_lo.tolist(), cause_hi.tolist()))}
+            "limits": list(zip(lo.tolist(), hi.tolist(), cause_lo.tolist(), cause_hi.tolist())),
+            # and as the compiled loop reads them (hydropin.engines.abi.CHECK_HEAD, then the rows)
+            "vector": vector}
+
+
+def check_vector(robot) -> np.ndarray | None:
+    """The thresholds of :func:`summary_causes` as the compiled loop compares a summary with them
+    (``hp_causes``; layout :data:`hydropin.engines.abi.CHECK_HEAD`, then one row of (lo, hi, cause_lo, cause_hi)
+    per bounded summary row), read-only; None for a robot without cylinders (nothing to check)."""
+    return check_plan(robot)["vector"] if robot.m else None
+
+
+def causes_of(bits: int) -> list[str]:
+    """The cause names of a bit set of :attr:`hydropin.engines.base.Stats.causes`, in :data:`CAUSES` order."""
+    return [c for k, c in enumerate(CAUSES) if bits >> k & 1]
 
 
 def check_plan(robot) -> dict:

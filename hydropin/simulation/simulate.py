@@ -111,10 +111,22 @@ def _simulate(robot, x0, duration, inputs, options, controller, environment, ext
     if key is None:
         setup = _build(robot, options, option_values, x0, duration, inputs, controller, environment,
                        external_force, external_force_frame)
-    else:
-        setup = SETUPS.get(key, lambda: _build(robot, options, option_values, x0, duration, inputs, None, None,
-                                               external_force, external_force_frame))
-    return execute(setup, x0, raw=raw, start=start)
+        return execute(setup, x0, raw=raw, start=start)
+    setup, y0 = SETUPS.get(key, lambda: _build_kept(robot, options, option_values, x0, duration, inputs,
+                                                    external_force, external_force_frame, key[-1][-1] is not None))
+    return execute(setup, x0, raw=raw, start=start, y0=None if y0 is None else y0.copy())
+
+
+def _build_kept(robot, options, option_values, x0, duration, inputs, external_force, external_force_frame,
+                with_start: bool):
+    """A set-up to keep, with the start vector when the key holds the start (the call's own copy is taken)."""
+    setup = _build(robot, options, option_values, x0, duration, inputs, None, None, external_force,
+                   external_force_frame)
+    if not with_start:
+        return setup, None
+    y0 = initial_vector(robot, x0, setup.rep, setup.initial_representation, setup.casimir_reference)
+    y0.flags.writeable = False
+    return setup, y0
 
 
 def _build(robot, options, option_values, x0, duration, inputs, controller, environment, external_force,

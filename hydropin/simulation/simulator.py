@@ -43,7 +43,7 @@ from hydropin.results.derived import alone, trajectory
 from hydropin.results.plotting import contact_planes
 from hydropin.results.summary import summarize
 from hydropin.results.trajectory import Trajectory, robot_metadata
-from hydropin.results.validity import check_plan, check_states, check_trajectory, summary_causes
+from hydropin.results.validity import check_plan, check_states, check_trajectory, check_vector, summary_causes
 from hydropin.simulation.options import DEFAULT_MAX_STEPS, SimOptions, positive, value_key
 from hydropin.simulation.preparation import (
     choose_engine,
@@ -129,6 +129,8 @@ def build_setup(robot, options: SimOptions, x0, duration, inputs, *, controller=
         external_force=external_force, external_force_frame=external_force_frame, max_wall_time=o.max_wall_time,
         engine_options=engine_options, max_output_bytes=o.max_output_bytes,
         watch="check" if o.warn else None)   # the loop reduces what the validity checks read (results.summary)
+    if o.warn and robot.m:   # and compares them with the thresholds (Stats.causes)
+        opts = dataclasses.replace(opts, check=check_vector(robot))
     derived = opts.engine_options.get("derived", "compiled")
     auto_stats = None if auto is None else {**auto.as_stats(), "requested_method": "auto",
                                             "auto_accuracy": o.target_accuracy}
@@ -235,13 +237,14 @@ def _auto_choice(robot, eng, rep, x0, o: SimOptions, duration, inputs, external_
     return choose_method(robot, rep, y0, P, inp, duration, o.target_accuracy, engine=eng.name)
 
 
-def execute(setup: RunSetup, x0, *, raw: bool = False, start: float | None = None):
+def execute(setup: RunSetup, x0, *, raw: bool = False, start: float | None = None, y0: np.ndarray | None = None):
     """One run of a checked set-up from ``x0``: the engine's loop, the validity checks, the Trajectory (or
-    ``(t, X, stats)`` with ``raw``)."""
+    ``(t, X, stats)`` with ``raw``). ``y0``: ``x0`` as the run's state vector, when the caller has it."""
     start = time.perf_counter() if start is None else start
     robot, eng, rep, opts, P, method = setup.robot, setup.eng, setup.rep, setup.opts, setup.P, setup.method
     warn = setup.warn
-    y0 = initial_vector(robot, x0, rep, setup.initial_representation, setup.casimir_reference)
+    if y0 is None:
+        y0 = initial_vector(robot, x0, rep, setup.initial_representation, setup.casimir_reference)
     # A bar in simulated seconds (None: on a terminal, once the run has taken AUTO_DELAY seconds). The C loop
     # writes the time it reached where a thread reads it; the reference engine calls the bar itself.
     shown = setup.progress if setup.progress is not None else sys.stderr.isatty()
@@ -290,7 +293,7 @@ def execute(setup: RunSetup, x0, *, raw: bool = False, start: float | None = Non
             st.steps > max(CRAWL_MIN_STEPS, CRAWL_STEPS_PER_SECOND * opts.duration):
         _warn_crawl(robot, method, st.steps, opts.duration)
     if raw:
-        if warn and (check is None or summary_causes(robot, check, setup.check_plan)):
+        if warn and (check is None or _shows_causes(robot, st, check, setup.check_plan)):
             check_states(robot, rep, t, X)
         stats["call_time"] = time.perf_counter() - start
         return t, X, stats
@@ -309,13 +312,19 @@ def execute(setup: RunSetup, x0, *, raw: bool = False, start: float | None = Non
     if warn:
         if check is None:      # an engine without the loop's reductions: the samples, from the states
             check_states(robot, rep, t, X)
-        elif summary_causes(robot, check, setup.check_plan):   # rare: the messages need the samples
+        elif _shows_causes(robot, st, check, setup.check_plan):   # rare: the messages need the samples
             _ = traj.x   # computes the derived arrays, with the moment arms
             check_trajectory(robot, traj, G=traj.moment_arms)
     # wall_time is the time loop alone; call_time the whole call (checks included) [s]. The derived
     # arrays are computed on first access, outside call_time.
     stats["call_time"] = time.perf_counter() - start
     return traj
+
+
+def _shows_causes(robot, st, summary, plan) -> bool:
+    """Whether a finished run's summary shows a validity cause: the loop's verdict (``st.causes``), else
+    :func:`summary_causes` of the summary table."""
+    return st.causes > 0 if st.causes >= 0 else bool(summary_causes(robot, summary, plan))
 
 
 def _warn_crawl(robot, method: str, steps: int, duration: float) -> None:
@@ -332,8 +341,8 @@ _STATE_FIELDS = tuple(f.name for f in dataclasses.fields(State))
 def state_key(x0) -> tuple:
     """An exact, hashable image of an initial state (a State's arrays, or a vector)."""
     if isinstance(x0, State):
-        return ("state",) + tuple(None if (a := getattr(x0, name)) is None else np.asarray(a, dtype=float).tobytes()
-                                  for name in _STATE_FIELDS)
+        return ("state", *[None if (a := getattr(x0, name)) is None else np.asarray(a, dtype=float).tobytes()
+                           for name in _STATE_FIELDS])
     try:
         return ("vector", np.asarray(x0, dtype=float).tobytes())
     except (TypeError, ValueError):

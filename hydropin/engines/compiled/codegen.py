@@ -187,7 +187,7 @@ class CompiledKernel:
     def bind(self, method: str, p: np.ndarray, *, t0: float, t1: float, dt: float, rtol: float,
              atol: np.ndarray, first_step: float, max_step: float, max_steps: int, input_kind: int, input_n: int,
              input_data: np.ndarray, t_eval: np.ndarray | None, watch: int = 0, keep_states: bool = True,
-             sample_period: float = 0.0) -> "KernelCall":
+             sample_period: float = 0.0, check: np.ndarray | None = None) -> "KernelCall":
         """The loop's arguments that do not change from one start to the next, checked and converted once.
 
         ``bind(...)(x0, capacity=...)`` equals :meth:`simulate` with the same arguments; a caller that
@@ -197,7 +197,7 @@ class CompiledKernel:
         return KernelCall(self, method, p, t0=t0, t1=t1, dt=dt, rtol=rtol, atol=atol, first_step=first_step,
                           max_step=max_step, max_steps=max_steps, input_kind=input_kind, input_n=input_n,
                           input_data=input_data, t_eval=t_eval, watch=watch, keep_states=keep_states,
-                          sample_period=sample_period)
+                          sample_period=sample_period, check=check)
 
     def simulate(self, method: str, x0: np.ndarray, p: np.ndarray, *, t0: float, t1: float,
                  dt: float, rtol: float, atol: np.ndarray, first_step: float, max_step: float,
@@ -264,7 +264,8 @@ class KernelCall:
     def __init__(self, kernel: CompiledKernel, method: str, p: np.ndarray, *, t0: float, t1: float, dt: float,
                  rtol: float, atol: np.ndarray, first_step: float, max_step: float, max_steps: int,
                  input_kind: int, input_n: int, input_data: np.ndarray, t_eval: np.ndarray | None,
-                 watch: int = 0, keep_states: bool = True, sample_period: float = 0.0):
+                 watch: int = 0, keep_states: bool = True, sample_period: float = 0.0,
+                 check: np.ndarray | None = None):
         self.kernel = kernel
         nx = kernel.nx
         self.p = np.ascontiguousarray(np.atleast_2d(p), dtype=float)
@@ -289,6 +290,10 @@ class KernelCall:
             first_step=float(first_step), max_step=float(max_step), max_steps=int(max_steps),
             in_kind=int(input_kind), in_n=int(input_n), in_data=address(self.data), t_eval=address(self.t_eval),
             watch=self.watch, share_out=int(self.share), sample_period=float(sample_period))
+        # the validity thresholds: the loop says which causes each summary shows (stats column "causes")
+        self.check = None if check is None or not self.nw else np.ascontiguousarray(check, dtype=float)
+        if self.check is not None:
+            self.options.check = address(self.check)
         self._options = ctypes.addressof(self.options)
         self._n_eval = None if self.record else self.t_eval.size
 
@@ -304,10 +309,11 @@ class KernelCall:
         if x0.shape != (B, nx):
             raise SimulationError(f"kernel expects x0 ({B}, {nx}) and p ({B}, {kernel.np}); "
                                   f"got {x0.shape} and {self.p.shape}.")
+        # the buffers made here are writable and contiguous: their addresses straight from ctypes (address())
         if self.record:
             n = int(capacity)
             t_rec = np.empty((B, n))
-            n_eval, rec = -n, address(t_rec)
+            n_eval, rec = -n, _addressof(_char_at(t_rec)) if n else address(t_rec)
         else:
             n = n_eval = self._n_eval
             t_rec, rec = None, _ONE_ADDRESS
@@ -318,7 +324,7 @@ class KernelCall:
         nw = self.nw
         if nw:
             summary = np.empty((B, nw, len(WATCH_STATS)))
-            into = address(summary)
+            into = _addressof(_char_at(summary))
         else:
             summary, into = None, _ONE_ADDRESS
         options = self._options
@@ -326,7 +332,7 @@ class KernelCall:
             mine = Options.from_buffer_copy(self.options)
             mine.progress = address(progress)
             options = ctypes.addressof(mine)
-        kernel._lib.hp_simulate(options, address(x0), n_eval, address(out), rec, address(stats),
+        kernel._lib.hp_simulate(options, address(x0), n_eval, address(out), rec, _addressof(_char_at(stats)),
                                 address(t_stop), into, int(irq_fd), float(wall_budget))
         return t_rec, out, stats, summary
 

@@ -278,7 +278,8 @@ class BoundKernel:
     def __init__(self, kernel: _Kernel, method: str, P: np.ndarray, *, duration: float, dt: float | None,
                  rtol: float, atol: np.ndarray, t_eval: np.ndarray | None, inputs, max_step: float = np.inf,
                  first_step: float | None = None, max_steps: int = 50_000_000, max_wall_time: float = np.inf,
-                 watch: str | None = None, keep_states: bool = True, period: float | None = None):
+                 watch: str | None = None, keep_states: bool = True, period: float | None = None,
+                 check: np.ndarray | None = None):
         kind, n_in, data = encode_input(inputs, inputs.m)
         if period and kernel.impl is None:
             raise OptionError("a sampled controller (rate=...) needs the compiled loop (a C compiler); without one "
@@ -303,7 +304,7 @@ class BoundKernel:
             method, P, t0=0.0, t1=duration, dt=h, rtol=rtol, atol=atol,
             first_step=0.0 if first_step is None else first_step, max_step=max_step, max_steps=max_steps,
             input_kind=kind, input_n=n_in, input_data=data, t_eval=t_out, watch=level, keep_states=keep_states,
-            sample_period=period or 0.0)
+            sample_period=period or 0.0, check=check)
 
     def __call__(self, X0: np.ndarray, progress: Callable[[float], None] | None = None):
         """Run from ``X0`` (B, nx); returns ``(t, X, stats, wall, summary)`` as :func:`run_kernel`.
@@ -338,12 +339,9 @@ class BoundKernel:
             if t_rec is None or Status.RECORD_FULL not in stats[:, _STATUS].tolist():
                 break
             cap = int(stats[:, _OUTPUTS].max()) + 1
-        rows = np.empty((B, _T_STOP + 1))     # the loop's counts, then the time reached (Stats.ROW)
-        rows[:, :_T_STOP] = stats
-        rows[:, _T_STOP] = t_stop
-        stats = rows
+        counts = stats[:, _OUTPUTS].tolist()
+        stats = np.concatenate((stats, t_stop[:, None]), axis=1)   # the loop's counts, then the time reached (ROW)
         if t_rec is not None:
-            counts = stats[:, _OUTPUTS].astype(int).tolist()
             return ([t_rec[b, :counts[b]] for b in range(B)], [X[b, :counts[b]] for b in range(B)], stats, wall,
                     summary)
         # a copy: the caller may change its times in place, and the loop reads these for every run
@@ -425,11 +423,11 @@ class CompiledEngine(Engine):
             rtol=options.rtol, atol=options.atol, t_eval=options.t_eval, inputs=options.inputs,
             max_step=options.max_step, first_step=options.first_step, max_steps=options.max_steps,
             max_wall_time=options.max_wall_time, watch=options.watch, keep_states=options.keep_states,
-            period=sample_period(robot))
+            period=sample_period(robot), check=options.check)
         info = [{"kernel": kernel.source, "kernel_time": kernel.build_time}]
 
         def run(X0, progress: Callable[[float], None] | None = None) -> RawRun:
-            t, X, st, wall, summary = loop(np.atleast_2d(X0), progress)
+            t, X, st, wall, summary = loop(X0 if getattr(X0, "ndim", 0) == 2 else np.atleast_2d(X0), progress)
             # the first run reports how its kernel was found; later runs found it in memory
             facts = info.pop() if info else {"kernel": "memory", "kernel_time": 0.0}
             return RawRun(t, X, [Stats.from_row(row) for row in st.tolist()], wall, facts, summary)

@@ -381,3 +381,60 @@ def test_force_capacity_against_a_direction_sweep(paper):
     value = FORCE_CAPACITY(paper)
     assert value > 0 and value == pytest.approx(best, rel=2e-5)
     assert best >= value * (1 - 1e-9)               # no direction holds less than the capacity
+
+
+def test_the_loops_verdict_is_the_fast_filter_on_any_table(paper, excavator):
+    """``hp_causes`` in the compiled loop (:attr:`Stats.causes`) gives exactly the causes
+    :func:`summary_causes` gives: on random summary tables with entries on, just inside and just outside
+    every threshold, zeros, ties and sign changes of the moment arms, with and without a relief valve; and
+    on the runs of the filter test through the engine."""
+    import ctypes
+
+    from hydropin.engines.compiled.engine import get_kernel
+    from hydropin.results.validity import CAUSES, causes_of, check_plan, check_vector
+
+    relief = paper.with_fluid(pump_flow=2e-5, supply_volume=1e-4, relief_pressure=2.5e7)
+    rng = np.random.default_rng(7)
+    for robot in (paper, relief, excavator):
+        f = get_kernel(robot, make_representation(robot, "pressure")).impl._lib.hp_causes
+        f.restype, f.argtypes = ctypes.c_long, [ctypes.c_void_p, ctypes.c_void_p]
+        plan, vec = check_plan(robot), check_vector(robot)
+        W = sum(k for _, k in watch_layout(robot, "check"))
+        lo, hi, p0, s0, g0 = plan["lo"], plan["hi"], *plan["rows"]
+        possible = {CAUSES[c] for c, e in zip(plan["cause_lo"], lo) if np.isfinite(e)}
+        possible |= {CAUSES[c] for c, e in zip(plan["cause_hi"], hi) if np.isfinite(e)}
+        possible |= {"dead_point"} | (set() if plan["relief"] else {"overpressure"})
+        seen = set()
+        for trial in range(3000):
+            tab = rng.normal(size=(W, len(WATCH_STATS))) * 0.01
+            tab[:, 2] = np.minimum(tab[:, 2], tab[:, 3])
+            for r in range(lo.size):   # each bounded row: somewhere around its thresholds
+                for col, edge in ((2, lo[r]), (3, hi[r])):
+                    if np.isfinite(edge) and rng.random() < 0.5:
+                        tab[r, col] = rng.choice([edge, np.nextafter(edge, -np.inf), np.nextafter(edge, np.inf),
+                                                  edge * (1 + 0.1 * rng.normal())])
+            tab[s0, 3] = 1e7 * rng.random()
+            near = 1.5 * tab[s0, 3] * (1 + 1e-3 * rng.normal(size=s0 - p0))   # about the overpressure line
+            tab[p0:s0, 3] = np.where(rng.random(s0 - p0) < 0.3, near, tab[p0:s0, 3])
+            g = tab[g0:]
+            g[rng.random(g.shape[0]) < 0.3, 0] = 0.0   # zero first-sample arms, and ties of |G|
+            g[rng.random(g.shape[0]) < 0.2, 0] = -g[0, 0]
+            got = causes_of(f(vec.ctypes.data, tab.ctypes.data))
+            want = summary_causes(robot, tab, plan)
+            assert got == want, (robot.name, trial, got, want)
+            seen.update(want)
+        assert seen == possible, (robot.name, seen, possible)
+    # runs: the verdict the loop wrote equals the filter on the summary the loop wrote
+    eng = get_engine("compiled")
+    rest = paper.rest_state()
+    swung = paper.state(rest.q, [2.0, 0.0], rest.p_cap, rest.p_head)
+    for x0, inputs in ((rest, hp.inputs.sine(1e-3, 1.0)), (swung, None)):
+        r = make_representation(paper, "pressure")
+        opts, _ = prepare_run(paper, eng, r, duration=0.05, method="RK45", rtol=1e-7, atol=None, t_eval=None,
+                              dt=None, max_step=np.inf, first_step=None, max_steps=None, inputs=inputs,
+                              external_force=None, external_force_frame=None, max_wall_time=np.inf)
+        opts = dataclasses.replace(opts, watch="check", check=check_vector(paper))
+        run = eng.run(paper, r, initial_vector(paper, x0, r)[None], pack_params(paper)[None], opts)
+        assert run.stats[0].causes >= 0
+        assert causes_of(run.stats[0].causes) == summary_causes(paper, run.summary[0])
+    assert causes_of(run.stats[0].causes) == ["cavitation", "overpressure"]

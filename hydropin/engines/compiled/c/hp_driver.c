@@ -1120,7 +1120,7 @@ static void hp_rk4_lanes(hp_ctx_t* c, const hp_options_t* o, const double* x0, c
     if (o->h_carry) o->h_carry[idx[l]] = h;
     row[HP_STAT_RHS_COUNT] = nfev[l]; row[HP_STAT_STEPS] = nsteps[l]; row[HP_STAT_REJECTED_STEPS] = 0;
     row[HP_STAT_STATUS] = status[l]; row[HP_STAT_OUTPUTS] = 0; row[HP_STAT_JACOBIAN_COUNT] = 0;
-    row[HP_STAT_FAIL_CYLINDER] = fcyl[l]; row[HP_STAT_FAIL_COMPONENT] = fcomp[l];
+    row[HP_STAT_FAIL_CYLINDER] = fcyl[l]; row[HP_STAT_FAIL_COMPONENT] = fcomp[l]; row[HP_STAT_CAUSES] = -1;
     t_stop[idx[l]] = ts[l];
   }
 }
@@ -1181,6 +1181,37 @@ int hp_eval_rhs(const double* x, const double* u, const double* p, double* xdot)
    share_out: with t_eval given, every design writes its samples into the same (|n_eval|, NX) buffer
    (the caller keeps only the summary: memory independent of the batch size).
    sample_period > 0 (needs t_eval and hp_update): a sampled controller's period [s] (hp_sampled). */
+/* The causes a design's summary table shows against the thresholds `check` (layout: HP_CHECK_* of hp_abi.h),
+   bit k for cause code k: exactly the tests of hydropin.results.validity.summary_causes, on the same numbers. */
+long hp_causes(const double* check, const double* table) {
+  const long rows = (long)check[HP_CHECK_ROWS], p0 = (long)check[HP_CHECK_P0], s0 = (long)check[HP_CHECK_S0];
+  const long g0 = (long)check[HP_CHECK_G0], m = (long)check[HP_CHECK_M], nv = (long)check[HP_CHECK_NV];
+  const double factor = check[HP_CHECK_OVERPRESSURE_FACTOR];
+  const double* lim = check + HP_CHECK_HEAD;
+  long found = 0, r, i, j;
+  for (r = 0; r < rows; ++r) {
+    const double* row = table + r * HP_NSTAT; /* first, last, min, max, ... */
+    if (row[2] < lim[4 * r]) found |= 1L << (long)lim[4 * r + 2];
+    if (row[3] > lim[4 * r + 1]) found |= 1L << (long)lim[4 * r + 3];
+  }
+  if (factor > 0.0 && s0 > p0) { /* no relief valve: against the factor times the largest supply sample */
+    double top = table[p0 * HP_NSTAT + 3];
+    for (r = p0 + 1; r < s0; ++r)
+      if (table[r * HP_NSTAT + 3] > top) top = table[r * HP_NSTAT + 3];
+    if (top > factor * table[s0 * HP_NSTAT + 3]) found |= 1L << (long)check[HP_CHECK_OVERPRESSURE_CAUSE];
+  }
+  for (i = 0; nv > 0 && i < m; ++i) { /* the dominant arm: the first largest |G[i, j]| of the first sample */
+    const double* g = table + (g0 + i) * HP_NSTAT;
+    for (j = i + m; j < m * nv; j += m)
+      if (fabs(table[(g0 + j) * HP_NSTAT]) > fabs(g[0])) g = table + (g0 + j) * HP_NSTAT;
+    if (g[0] == 0.0 || (g[0] > 0.0 && g[2] < 0.0) || (g[0] < 0.0 && g[3] > 0.0)) {
+      found |= 1L << (long)check[HP_CHECK_DEAD_POINT_CAUSE];
+      break;
+    }
+  }
+  return found;
+}
+
 /* One design b of hp_run (skipped ones excepted): its integration and its rows of the results. */
 static int hp_design(hp_ctx_t* c, const hp_options_t* o, long b, const double* x0, long n_eval, double* out,
                      double* t_rec, long* stats, double* t_stop, double* summary) {
@@ -1210,6 +1241,7 @@ static int hp_design(hp_ctx_t* c, const hp_options_t* o, long b, const double* x
     row[HP_STAT_RHS_COUNT] = 0; row[HP_STAT_STEPS] = 0; row[HP_STAT_REJECTED_STEPS] = 0;
     row[HP_STAT_STATUS] = HP_STATUS_INTERRUPTED; row[HP_STAT_OUTPUTS] = (n_eval < 0) ? 0 : nout;
     row[HP_STAT_JACOBIAN_COUNT] = 0; row[HP_STAT_FAIL_CYLINDER] = -1; row[HP_STAT_FAIL_COMPONENT] = -1;
+    row[HP_STAT_CAUSES] = -1;
     t_stop[b] = t0;
     if (o->x_end && o->x_end != x0) memcpy(o->x_end + b * NX, x0 + b * NX, sizeof(double) * NX);
     return HP_STATUS_INTERRUPTED;
@@ -1234,6 +1266,7 @@ static int hp_design(hp_ctx_t* c, const hp_options_t* o, long b, const double* x
   row[HP_STAT_STATUS] = st; row[HP_STAT_OUTPUTS] = (n_eval < 0) ? nrec : nout;
   row[HP_STAT_JACOBIAN_COUNT] = c->njev; row[HP_STAT_FAIL_CYLINDER] = c->fail_cyl;
   row[HP_STAT_FAIL_COMPONENT] = c->fail_comp;
+  row[HP_STAT_CAUSES] = (c->watch && o->check) ? hp_causes(o->check, c->wsum) : -1;
   t_stop[b] = c->t_stop;
   return st;
 }
@@ -1259,7 +1292,7 @@ static int hp_run(const hp_options_t* options, const double* x0, long n_eval, do
       long k;
       for (k = 0; k < HP_NSTATS; ++k) stats[HP_NSTATS * b + k] = 0;
       stats[HP_NSTATS * b + HP_STAT_STATUS] = HP_STATUS_NO_MEMORY; stats[HP_NSTATS * b + HP_STAT_FAIL_CYLINDER] = -1;
-      stats[HP_NSTATS * b + HP_STAT_FAIL_COMPONENT] = -1;
+      stats[HP_NSTATS * b + HP_STAT_FAIL_COMPONENT] = -1; stats[HP_NSTATS * b + HP_STAT_CAUSES] = -1;
       t_stop[b] = t0;
     }
     return HP_STATUS_NO_MEMORY;
