@@ -240,7 +240,7 @@ def test_c_sources_compile_clean_with_all_warnings(paper, tmp_path):
     import subprocess
 
     from hydropin.engines.abi import HEADER_NAME, header
-    from hydropin.engines.compiled.codegen import find_compiler
+    from hydropin.engines.compiled.codegen import find_compiler, generate_c
     from hydropin.engines.compiled.driver import C_DIR, C_SOURCES, render_driver, render_eval
     from hydropin.engines.compiled.rhs import build_rhs_function
 
@@ -264,10 +264,7 @@ def test_c_sources_compile_clean_with_all_warnings(paper, tmp_path):
     for label, (functions, files) in builds.items():
         d = tmp_path / label
         d.mkdir()
-        cg = casadi.CodeGenerator("hp_rhs_gen.c", {"with_header": False})
-        for fn in functions:
-            cg.add(fn)
-        cg.generate(str(d) + "/")
+        generate_c(d, "hp_rhs_gen.c", functions)   # as the engine writes it (hp_math.h first)
         for name, text in files.items():
             (d / name).write_text(text)
         res = subprocess.run([cc, "-O2", "-fPIC", "-shared", "-Wall", "-Wextra", "-Werror", "hp_driver.c", "-o",

@@ -150,8 +150,8 @@ def test_a_failure_message_names_the_component(paper, status, phrase, component)
 def test_the_loop_reports_a_component_column():
     from hydropin.engines.abi import STATS_COLUMNS
 
-    assert STATS_COLUMNS[-1] == "fail_component"
-    assert Stats.ROW.index("fail_component") == len(STATS_COLUMNS) - 1
+    assert STATS_COLUMNS[-2:] == ("fail_component", "causes")   # the loop's validity verdict after it
+    assert Stats.ROW.index("fail_component") == len(STATS_COLUMNS) - 2 and Stats.ROW[-1] == "t_stop"
 
 
 # ------------------------------------------------------------------ E.23: non-finite linearisation

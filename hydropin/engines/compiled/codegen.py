@@ -36,7 +36,7 @@ from hydropin.engines.abi import (
     Status,
     argtypes,
 )
-from hydropin.engines.compiled.driver import DRIVER_VERSION, render_driver, render_eval
+from hydropin.engines.compiled.driver import DRIVER_VERSION, MATH_HEADER, render_driver, render_eval, write_math_header
 from hydropin.engines.compiled.kernel_cache import (  # noqa: F401 (re-exported)
     KEY_FILE,
     KernelLoadError,
@@ -412,10 +412,9 @@ def generate_c(folder: Path, name: str, fns, extra: str = "") -> None:
     cg = ca.CodeGenerator(name, {"with_header": False})
     for fn in fns:
         cg.add(fn)
-    cg.generate(str(folder) + os.sep)
-    if extra:
-        with open(folder / name, "a", encoding="utf-8") as fh:
-            fh.write(extra)
+    write_math_header(folder)
+    # hp_math.h first: the generated sin and cos are its own (the bits the vector lanes give too)
+    (folder / name).write_text(f'#include "{MATH_HEADER}"\n' + cg.dump() + extra, encoding="utf-8")
 
 
 def _compiler(compiler: str | None) -> str:
@@ -550,8 +549,10 @@ def build_kernel(key: str, make_function, *, nx: int, nu: int, np_: int, nq: int
                                       **size)
                 if lane_text:
                     files["hp_lanes_gen.c"] = lane_text
-                for name, text in files.items():
-                    (tmp / name).write_text(text)
+                for name, text in files.items():   # hp_math.h is there already (units compile meanwhile)
+                    if name != MATH_HEADER:
+                        (tmp / name).write_text(text)
+                write_math_header(tmp)
                 submit(Unit("hp_driver.c", LANE_FLAGS if lane_text else HOT_FLAGS))
                 if cold:
                     generate_c(tmp, "hp_aux_gen.c", cold)

@@ -5,8 +5,9 @@ instruction of an SX function; :func:`lane_source` writes the same instructions 
 (``hpv``, :data:`LANES` doubles), so a block of environments stepped together (:class:`hydropin.Simulator`
 with ``n_envs`` > 1) evaluates its right-hand side in SIMD lanes. Every lane performs the very operations
 of casadi's scalar code, in the same order: the arithmetic (``+ - * /``) is IEEE-exact in both, the
-comparisons and selections are bit masks, and every library call (``sin``, ``sqrt``, ``fmax`` ...) is the
-same libm call lane by lane. So an environment stepped in a block ends bit for bit where it ends alone
+comparisons and selections are bit masks, ``sin`` and ``cos`` are ``hp_math.h``'s (the generated scalar
+code's too, written once for both), and every other library call (``sqrt``, ``fmax`` ...) is the same libm
+call lane by lane. So an environment stepped in a block ends bit for bit where it ends alone
 (tested). The arrays are ``(n, LANES)`` blocks: entry ``i`` of lane ``l`` at ``[i * LANES + l]``.
 """
 
@@ -101,7 +102,7 @@ def lane_source(ca, fn, name: str) -> str | None:
         if op is None:
             return None
         a, o = fn.instruction_input(k), fn.instruction_output(k)
-        if k in pairs:   # sin(x) and cos(x) by one sincos (glibc's gives the very bits of sin and cos)
+        if k in pairs:   # sin(x) and cos(x) by one sincos (hp_math.h's: the bits of its sin and its cos)
             both = (f"&w{o[0]}", f"&c{k}") if op == "OP_SIN" else (f"&c{k}", f"&w{o[0]}")
             lines.append(f"  hpv_sincos(w{a[0]}, {both[0]}, {both[1]});")
             continue
@@ -155,18 +156,15 @@ def _sincos_pairs(ca, fn) -> dict[int, int]:
 def lane_helpers() -> str:
     """The by-lane libm wrappers :func:`lane_source`'s code calls (``hpv_sin`` ...), as C text."""
     out = []
-    for fn in sorted(set(_LIBM1.values())):
+    for fn in sorted(set(_LIBM1.values()) - {"sin", "cos"}):
         out.append(f"HPV_INLINE hpv hpv_{fn}(hpv a) {{ hpv r; int l; for (l = 0; l < HP_W; ++l) r[l] = {fn}(a[l]); "
                    "return r; }")
+    # sin and cos are hp_math.h's, the generated scalar code's too: on lanes by hpv_sincos (hp_driver.c)
+    out.append("HPV_INLINE hpv hpv_sin(hpv a) { hpv s, c; hpv_sincos(a, &s, &c); return s; }")
+    out.append("HPV_INLINE hpv hpv_cos(hpv a) { hpv s, c; hpv_sincos(a, &s, &c); return c; }")
     for fn in sorted(set(_LIBM2.values())):
         out.append(f"HPV_INLINE hpv hpv_{fn}(hpv a, hpv b) {{ hpv r; int l; for (l = 0; l < HP_W; ++l) "
                    f"r[l] = {fn}(a[l], b[l]); return r; }}")
-    # glibc's sincos returns sin's and cos's very bits (its own routines); elsewhere the two calls
-    out.append("#ifdef __GLIBC__\n"
-               "HPV_INLINE void hpv_sincos(hpv a, hpv* s, hpv* c) { int l; "
-               "for (l = 0; l < HP_W; ++l) sincos(a[l], &(*s)[l], &(*c)[l]); }\n#else\n"
-               "HPV_INLINE void hpv_sincos(hpv a, hpv* s, hpv* c) { *s = hpv_sin(a); *c = hpv_cos(a); }\n"
-               "#endif")
     for fn, gt in (("fmax", ">"), ("fmin", "<")):
         out.append(f"HPV_INLINE hpv hpv_{fn}(hpv a, hpv b) {{\n"
                    f"  hpm m = a {gt} b, n = (a == a) & (b == b) & ((a != b) | ((hpm)a == (hpm)b));\n"

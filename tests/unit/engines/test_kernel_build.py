@@ -12,7 +12,7 @@ import pytest
 
 import hydropin as hp
 from hydropin.engines.compiled import toolchain
-from hydropin.engines.compiled.codegen import find_compiler
+from hydropin.engines.compiled.codegen import find_compiler, generate_c
 from hydropin.engines.compiled.rhs import build_rhs_function, pack_params
 from hydropin.errors import SimulationError
 from hydropin.simulation.simulate import initial_vector
@@ -44,9 +44,7 @@ def _jacobian_library(folder: Path, f, lines_per_unit: int | None, accelerations
     with toolchain.compile_units(folder, find_compiler(), out) as submit:
         if lines_per_unit is None:
             jac = ca.Function("hp_jac", jac.sx_in(), jac.call(jac.sx_in()))
-            cg = ca.CodeGenerator("hp_jac_gen.c", {"with_header": False})
-            cg.add(jac)
-            cg.generate(str(folder) + "/")
+            generate_c(folder, "hp_jac_gen.c", [jac])   # as the engine writes a unit (hp_math.h's sin and cos)
             submit(toolchain.Unit("hp_jac_gen.c", toolchain.HOT_FLAGS))
         else:
             units = toolchain.jacobian_units(ca, jac, folder, accelerations=accelerations,

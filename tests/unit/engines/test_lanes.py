@@ -31,18 +31,22 @@ def _every_operator():
 
 
 def _kernel(tmp_path, monkeypatch, fn):
+    n = fn.size1_out(0)
+    assert n > 6
+    # the RHS's state is its output: pad x with inputs that are not read
+    x, u, p = ca.SX.sym("x", n), fn.sx_in(1), fn.sx_in(2)
+    return _kernel_of(tmp_path, monkeypatch, ca.Function("hp_rhs", [x, u, p], [fn(x[:6], u, p)]), n)
+
+
+def _kernel_of(tmp_path, monkeypatch, f, n):
+    """A lanes kernel of ``f`` (x (n), u (2), p (2)) -> (n,), built in ``tmp_path``."""
     from hydropin.engines.compiled.codegen import build_kernel, find_compiler, kernel_key
 
     if find_compiler() is None:
         pytest.skip("no C compiler")
     monkeypatch.setenv("HYDROPIN_CACHE_DIR", str(tmp_path))
-    n = fn.size1_out(0)
-    assert n > 6
-    # the RHS's state is its output: pad x with inputs that are not read
-    x, u, p = ca.SX.sym("x", n), fn.sx_in(1), fn.sx_in(2)
-    f = ca.Function("hp_rhs", [x, u, p], [fn(x[:6], u, p)])
-    return build_kernel(kernel_key("test-lanes-every-operator", str(tmp_path)), lambda: f, nx=n, nu=2, np_=2, nq=1,
-                        lanes=True), n
+    return build_kernel(kernel_key("test-lanes", f.name(), str(n), str(f), str(tmp_path)), lambda: f, nx=n, nu=2,
+                        np_=2, nq=1, lanes=True), n
 
 
 def _lanes_of(values, n):
@@ -137,3 +141,69 @@ def test_environments_in_lanes_end_where_each_ends_alone_bit_for_bit(paper_no_st
             assert np.array_equal(alone.x, rows["x"][k][b]), (b, k)
             assert np.array_equal(alone.stepper._stats[0, cols], rows["status"][k][b, cols]), (b, k)
     assert not np.array_equal(rows["x"][-1][0], rows["x"][-1][4])   # the designs reach the lanes
+
+
+def _trig_arguments(rng) -> np.ndarray:
+    """Arguments where a sine is hard: near multiples of pi/2 (the reduction's cancellation, all three rounds),
+    the edges of the reduction's range, tiny, subnormal and signed zero, infinities and NaN, and plain values."""
+    k = np.concatenate([np.arange(-200, 201), rng.integers(-1_000_000, 1_000_000, 2000)]).astype(float)
+    near = k * (np.pi / 2)
+    near = np.concatenate([near, np.nextafter(near, np.inf), np.nextafter(near, -np.inf),
+                           near * (1 + 1e-15 * rng.normal(size=near.size))])
+    limit = 1647099.0
+    edges = [limit, np.nextafter(limit, 0), np.nextafter(limit, np.inf), -limit, 1e22, -1e300, 5e-324, -5e-324,
+             2.2e-308, 1e-300, 0.0, -0.0, np.inf, -np.inf, np.nan, np.pi / 4, np.nextafter(np.pi / 4, 1.0),
+             np.pi, 1.5707963267948966, 3.1415926535897931, 6.283185307179586]
+    plain = np.concatenate([rng.uniform(-10, 10, 20000), rng.uniform(-2e6, 2e6, 5000),
+                            np.exp(rng.uniform(np.log(1e-300), np.log(1.6e6), 5000)) * rng.choice([-1, 1], 5000)])
+    return np.concatenate([near, edges, plain])
+
+
+def test_the_generated_sine_and_cosine_agree_on_lanes_and_alone_and_err_below_an_ulp(tmp_path, monkeypatch):
+    """hp_math.h's sin and cos (the generated code's): a lane gives the scalar code's bits, paired (one sincos)
+    or not; every finite result is within one ulp of the long-double sine and cosine (the exact values to
+    about 2^-64), and libm's beyond the reduction's range."""
+    K = 32
+    x = ca.SX.sym("x", 3 * K)
+    a = x[:K]
+    f = ca.Function("hp_rhs", [x, ca.SX.sym("u", 2), ca.SX.sym("p", 2)],
+                    [ca.vertcat(ca.sin(a), ca.cos(a), ca.sin(x[K:2 * K]))])
+    kernel, n = _kernel_of(tmp_path, monkeypatch, f, 3 * K)
+    lib = kernel._lib
+    dp = ctypes.POINTER(ctypes.c_double)
+    args = _trig_arguments(np.random.default_rng(11))
+    block = LANES * K
+    args = np.concatenate([args, np.zeros((-args.size) % block)])
+    u, p = np.zeros(2), np.zeros(2)
+    sin_out, cos_out = np.empty_like(args), np.empty_like(args)
+    for start in range(0, args.size, block):
+        X = np.zeros((LANES, n))
+        X[:, :K] = args[start:start + block].reshape(LANES, K)
+        X[:, K:2 * K] = X[:, :K]          # the same arguments again, for a sin alone (no cos of that value)
+        out = np.zeros((n, LANES))
+        with np.errstate(all="ignore"):
+            lib.hp_eval_rhs_lanes(_lanes_of(X, n).ctypes.data_as(dp), _lanes_of(np.zeros((LANES, 2)), 2).ctypes
+                                  .data_as(dp), _lanes_of(np.zeros((LANES, 2)), 2).ctypes.data_as(dp),
+                                  out.ctypes.data_as(dp))
+        for lane in range(LANES):
+            with np.errstate(all="ignore"):
+                alone = kernel.eval_rhs(X[lane], u, p)
+            got = out[:, lane]
+            same = (alone.view(np.int64) == got.view(np.int64)) | (np.isnan(alone) & np.isnan(got))
+            assert same.all(), (start, lane, X[lane, :K][same[:K] == 0], alone[~same], got[~same])
+            assert np.array_equal(alone[2 * K:], alone[:K], equal_nan=True)   # sin alone: sin paired with its cos
+            assert np.array_equal(np.signbit(alone[2 * K:]), np.signbit(alone[:K]))
+        sin_out[start:start + block] = out[:K].T.ravel()
+        cos_out[start:start + block] = out[K:2 * K].T.ravel()
+    finite = np.isfinite(args)
+    assert np.isnan(sin_out[~finite]).all() and np.isnan(cos_out[~finite]).all()
+    big = np.abs(args) >= 1647099.0
+    with np.errstate(all="ignore"):
+        assert np.array_equal(sin_out[big & finite], np.sin(args[big & finite]))
+    xl = args[finite].astype(np.longdouble)
+    for got, exact in ((sin_out[finite], np.sin(xl)), (cos_out[finite], np.cos(xl))):
+        ulp = np.spacing(np.abs(exact.astype(float))).astype(np.longdouble)
+        err = np.abs(got.astype(np.longdouble) - exact) / ulp
+        assert float(err.max()) < 1.0, (float(err.max()), args[finite][np.argmax(err)])
+    assert sin_out[args == -0.0][np.signbit(args[args == -0.0])].tolist() == [-0.0] and np.signbit(
+        sin_out[np.flatnonzero((args == 0) & np.signbit(args))]).all()

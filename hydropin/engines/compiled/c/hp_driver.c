@@ -22,6 +22,11 @@
 #pragma GCC diagnostic ignored "-Wunused-parameter"
 #include "hp_rhs_gen.c"
 #pragma GCC diagnostic pop
+/* The generated code's sin and cos are hp_math.h's (hp_sincos: the bits the lanes give too); the loop's own
+   (a sine input) are libm's. */
+#include "hp_math.h" /* (its functions, for the lanes, also when the generated RHS is a unit of its own) */
+#undef sin
+#undef cos
 
 #define NU1 (NU > 0 ? NU : 1)
 /* HP_WITH_JAC: hp_jac(x, u, p) -> (df/dx, df/du) is compiled in (methods ROS23 and RODAS4).
@@ -1009,6 +1014,51 @@ HPV_INLINE hpv hpv_fabs(hpv a) { return (hpv)((hpm)a & ~(hpm)hpv_splat(-0.0)); }
 /* casadi_sign: x < 0 ? -1 : x > 0 ? 1 : x (zero and NaN give themselves) */
 HPV_INLINE int hpv_all(hpm m) { int l; for (l = 0; l < HP_W; ++l) if (!m[l]) return 0; return 1; }
 HPV_INLINE hpv hpv_sign(hpv a) { return hpv_sel(a < 0.0, hpv_splat(-1.0), hpv_sel(a > 0.0, hpv_splat(1.0), a)); }
+HPV_INLINE int hpv_any(hpm m) { int l; for (l = 0; l < HP_W; ++l) if (m[l]) return 1; return 0; }
+/* hp_sincos of hp_math.h on lanes, with its operations: the same reduction rounds (a lane that needs no
+   further round keeps its values, by selection), the same kernels, the same quadrant choice. */
+HP_SC_KERNELS(HPV_INLINE, hpv_sc_kernels, hpv)
+HPV_INLINE void hpv_sincos(hpv x, hpv* s, hpv* c) {
+  hpv t, fn, r, w, y0, y1, ks, kc, sa, ca;
+  hpm n, ex, ey, m2;
+  if (!hpv_all(hpv_fabs(x) < HP_SC_LIMIT)) { /* a large, infinite or NaN lane: lane by lane */
+    int l;
+    for (l = 0; l < HP_W; ++l) hp_sincos(x[l], &(*s)[l], &(*c)[l]);
+    return;
+  }
+  t = x * HP_INVPIO2 + HP_SC_TOINT;
+  fn = t - HP_SC_TOINT;
+  n = (hpm)t & 3;
+  r = x - fn * HP_PIO2_1;
+  w = fn * HP_PIO2_1T;
+  y0 = r - w;
+  ex = ((hpm)x >> 52) & 0x7ff;
+  ey = ((hpm)y0 >> 52) & 0x7ff;
+  m2 = (ex - ey) > 16;
+  if (hpv_any(m2)) {
+    hpv tt = r, w2 = fn * HP_PIO2_2, r2 = tt - w2, y2;
+    hpm m3;
+    w2 = fn * HP_PIO2_2T - ((tt - r2) - w2);
+    y2 = r2 - w2;
+    m3 = m2 & ((ex - (((hpm)y2 >> 52) & 0x7ff)) > 49);
+    if (hpv_any(m3)) {
+      hpv t3 = r2, w3 = fn * HP_PIO2_3, r3 = t3 - w3;
+      w3 = fn * HP_PIO2_3T - ((t3 - r3) - w3);
+      r2 = hpv_sel(m3, r3, r2);
+      w2 = hpv_sel(m3, w3, w2);
+      y2 = hpv_sel(m3, r3 - w3, y2);
+    }
+    r = hpv_sel(m2, r2, r);
+    w = hpv_sel(m2, w2, w);
+    y0 = hpv_sel(m2, y2, y0);
+  }
+  y1 = (r - y0) - w;
+  hpv_sc_kernels(y0, y1, &ks, &kc);
+  sa = hpv_sel((n & 1) != 0, kc, ks);
+  ca = hpv_sel((n & 1) != 0, ks, kc);
+  *s = hpv_sel((n & 2) != 0, -sa, sa);
+  *c = hpv_sel(((n + 1) & 2) != 0, -ca, ca);
+}
 #pragma GCC diagnostic push
 #pragma GCC diagnostic ignored "-Wunused-function"
 #include "hp_lanes_gen.c"
