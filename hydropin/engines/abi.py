@@ -172,6 +172,9 @@ OPTION_FIELDS = (
           "environment took more integrator steps than this"),
     Field("check", "const double*", "NULL, or the thresholds hp_causes compares every design's summary with (watch > "
           "0; the layout: hydropin.results.validity.check_vector); the verdict goes into HP_STAT_CAUSES, else -1"),
+    Field("p_lanes", "const double*", "NULL, or p laid out for the lanes (HP_LANES > 0): group g of HP_LANES designs "
+          "from g HP_LANES at p_lanes + g NP HP_LANES, entry i of lane l at [i HP_LANES + l]; read by a group of "
+          "consecutive designs from a multiple of HP_LANES"),
 )
 
 #: What ``hp_step`` returns for a step that finished everywhere but took more than ``slow_steps`` integrator steps

@@ -75,8 +75,13 @@ class _Block:
     """The C arguments of one contiguous block of environments: an options struct whose times change per step."""
 
     def __init__(self, lib, base: dict, P, atol, per_env_atol: bool, data, X, H, stats, t_stop, skip, nx: int,
-                 wall: float, ctx_size: int) -> None:
+                 wall: float, ctx_size: int, lanes: int = 0) -> None:
         self.P, self.atol, self.data = P, atol, data    # kept alive: the struct holds their addresses
+        # the parameters as the lanes read them, group by group of `lanes` environments (laid out once: the loop
+        # would otherwise copy every group's rows into lanes at every step)
+        groups = P.shape[0] // lanes if lanes else 0
+        self.P_lanes = np.ascontiguousarray(P[:groups * lanes].reshape(groups, lanes, -1).transpose(0, 2, 1)) \
+            if groups else None
         self.X, self.H, self.stats, self.t_stop, self.skip = X, H, stats, t_stop, skip
         self.ctx = np.zeros(ctx_size + 2 * _LINE, dtype=np.uint8)   # the loop's work memory, this block's own
         ctx = _address(self.ctx)
@@ -90,7 +95,8 @@ class _Block:
         fields = dict(nbatch=B, p=_address(P), atol=_address(atol), atol_stride=nx if per_env_atol else 0,
                       in_data=_address(data), in_stride=data.shape[1], x_end=_address(X), h_carry=_address(H),
                       t_eval=_address(_ONE), skip=_address(skip), ctx=ctx, stats=_address(stats),
-                      t_stop=_address(t_stop), wall_budget=wall, k=0, **base)
+                      t_stop=_address(t_stop), wall_budget=wall, k=0,
+                      p_lanes=0 if self.P_lanes is None else _address(self.P_lanes), **base)
         for name, value in fields.items():
             setattr(self.options, name, value)
         # ``call(u, rows)``: hp_step(options, u, rows), the options' address converted to ctypes once. Its
@@ -220,7 +226,7 @@ class Stepper:
             self._blocks.append(_Block(lib, base, P[a:b], self._atol[a:b] if per_env else self._atol, per_env,
                                        self._data[a:b], self._X[a:b], self._H[a:b], self._stats[a:b],
                                        self._t_stop[a:b], self._skip[a:b], nx, float(o.max_wall_time),
-                                       kernel.impl.ctx_size))
+                                       kernel.impl.ctx_size, self.lanes))
         self._loop = self._blocks[0].call
         self._pool = None
         if len(self._blocks) > 1:   # hp_step_blocks(options[], n): the blocks on this thread and the C loop's workers

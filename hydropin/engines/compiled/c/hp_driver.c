@@ -1112,15 +1112,19 @@ static void hp_rk4_lanes(hp_ctx_t* c, const hp_options_t* o, const double* x0, c
   h = (t1 - t0) / (double)(n_steps < 1 ? 1 : n_steps);
   n_steps = (long)ceil((t1 - t0) / h - 1e-9);
   if (n_steps < 1) n_steps = 1;
+  /* the parameters in lanes: the caller's layout for a group of consecutive designs from a multiple of HP_W (no
+     copy), else copied here */
+  const double* Pl = (o->p_lanes && idx[0] % HP_W == 0 && idx[HP_W - 1] == idx[0] + HP_W - 1)
+                         ? o->p_lanes + (idx[0] / HP_W) * NP * HP_W : P;
   for (l = 0; l < HP_W; ++l) {
     const double* data = o->in_data + (o->in_stride > 0 ? idx[l] * o->in_stride : 0);
     hp_lane_put(x, NX, l, x0 + idx[l] * NX);
     hp_lane_put(U, NU, l, data + 1);   /* the knot's value: one knot at or before t0 (hp_run checked) */
-    hp_lane_put(P, NP, l, o->p + idx[l] * NP);
+    if (Pl == P) hp_lane_put(P, NP, l, o->p + idx[l] * NP);
     nfev[l] = 1; nsteps[l] = 0; fcyl[l] = -1; fcomp[l] = -1; ts[l] = t0; status[l] = HP_STATUS_OK; live[l] = 1;
   }
-  hp_f_lanes(x, U, P, f);
-  hp_stroke_check_lanes(x, U, P, ok, cyl);
+  hp_f_lanes(x, U, Pl, f);
+  hp_stroke_check_lanes(x, U, Pl, ok, cyl);
   for (l = 0; l < HP_W; ++l) {
     if (!ok[l]) { status[l] = HP_STATUS_STROKE; fcyl[l] = cyl[l]; live[l] = 0; continue; }
     hp_lane_get(f, NX, l, v);
@@ -1137,16 +1141,16 @@ static void hp_rk4_lanes(hp_ctx_t* c, const hp_options_t* o, const double* x0, c
     }
     /* hp_rk4_step on whole vectors (the same expressions, lane by lane) */
     for (i = 0; i < NX; ++i) hpv_st(tmp + i * HP_W, hpv_ld(x + i * HP_W) + 0.5 * hh * hpv_ld(f + i * HP_W));
-    hp_f_lanes(tmp, U, P, k2);
+    hp_f_lanes(tmp, U, Pl, k2);
     for (i = 0; i < NX; ++i) hpv_st(tmp + i * HP_W, hpv_ld(x + i * HP_W) + 0.5 * hh * hpv_ld(k2 + i * HP_W));
-    hp_f_lanes(tmp, U, P, k3);
+    hp_f_lanes(tmp, U, Pl, k3);
     for (i = 0; i < NX; ++i) hpv_st(tmp + i * HP_W, hpv_ld(x + i * HP_W) + hh * hpv_ld(k3 + i * HP_W));
-    hp_f_lanes(tmp, U, P, k4);
+    hp_f_lanes(tmp, U, Pl, k4);
     for (i = 0; i < NX; ++i)
       hpv_st(xn + i * HP_W, hpv_ld(x + i * HP_W) + hh / 6.0 * (hpv_ld(f + i * HP_W) + 2.0 * hpv_ld(k2 + i * HP_W)
                                                       + 2.0 * hpv_ld(k3 + i * HP_W) + hpv_ld(k4 + i * HP_W)));
-    if (end) hp_f_lanes(xn, U, P, fn);
-    hp_stroke_check_lanes(xn, U, P, ok, cyl);
+    if (end) hp_f_lanes(xn, U, Pl, fn);
+    hp_stroke_check_lanes(xn, U, Pl, ok, cyl);
     for (l = 0; l < HP_W; ++l) {
       if (!live[l]) continue;
       nfev[l] += end ? 4 : 3;
