@@ -221,6 +221,7 @@ class Stepper:
                     sample_period=float(period or 0.0), period=self.dt,
                     slow_steps=max(1000, int(SLOW_STEPS_PER_SECOND * self.dt)) if method in ("RK45", "RK23") else 0)
         self._blocks = []
+        self._start_checked = False     # options.start_checked of the blocks (0 until a step has run)
         edges = np.linspace(0, N, min(self.threads, N) + 1).round().astype(int)
         for a, b in zip(edges[:-1], edges[1:]):
             self._blocks.append(_Block(lib, base, P[a:b], self._atol[a:b] if per_env else self._atol, per_env,
@@ -386,6 +387,10 @@ class Stepper:
     def _revive(self, idx) -> None:
         self._skip[idx] = 0
         self._skipping = bool(self._skip.any())
+        if self._start_checked:   # states from outside the loop: the next step checks its starts' strokes
+            self._start_checked = False
+            for blk in self._blocks:
+                blk.options.start_checked = 0
 
     def _invalidate(self, idx) -> None:
         self._derived = None
@@ -421,6 +426,10 @@ class Stepper:
             worst = self._loop(None, 0) if self._pool is None else self._pool()
         if worst:
             self._failed(worst, u)
+        if not self._start_checked:   # every environment stepped on starts where the loop checked its stroke
+            self._start_checked = True
+            for blk in self._blocks:
+                blk.options.start_checked = 1
         k = self._k = self._k + 1
         self.t = k * self.dt      # the knots of the equivalent run, k dt (not a sum of dt's): the loop's own
         self._derived = None

@@ -94,6 +94,7 @@ typedef struct {
   int end_free;        /* 1 (hp_step): the caller takes over at t1 (a control period), so the derivative at the
                           end of the last fixed step, read only by output samples and a following step, is not
                           evaluated */
+  int start_checked;   /* hp_options_t.start_checked: the start states passed the stroke check where they were reached */
 } hp_ctx_t;
 
 static double hp_now(void) {
@@ -287,7 +288,7 @@ static int hp_fixed(hp_ctx_t* c, int abm, const double* x0, double t0, double t1
   hp_f(c, t0, x, f);
   memcpy(hist[0], f, sizeof f);
   c->t_stop = t0;
-  if (!hp_in_stroke(c, x)) { status = HP_STATUS_STROKE; n_steps = 0; }
+  if (!c->start_checked && !hp_in_stroke(c, x)) { status = HP_STATUS_STROKE; n_steps = 0; }
   else if (!hp_finite(f)) { status = HP_STATUS_NON_FINITE; n_steps = 0; } /* the model or x0, not the step size */
   for (k = 0; k < n_steps; ++k) {
     if (hp_should_stop(c)) { status = HP_STATUS_INTERRUPTED; break; }
@@ -1124,7 +1125,8 @@ static void hp_rk4_lanes(hp_ctx_t* c, const hp_options_t* o, const double* x0, c
     nfev[l] = 1; nsteps[l] = 0; fcyl[l] = -1; fcomp[l] = -1; ts[l] = t0; status[l] = HP_STATUS_OK; live[l] = 1;
   }
   hp_f_lanes(x, U, Pl, f);
-  hp_stroke_check_lanes(x, U, Pl, ok, cyl);
+  if (c->start_checked) { for (l = 0; l < HP_W; ++l) ok[l] = 1; } /* as the scalar path: checked where reached */
+  else hp_stroke_check_lanes(x, U, Pl, ok, cyl);
   for (l = 0; l < HP_W; ++l) {
     if (!ok[l]) { status[l] = HP_STATUS_STROKE; fcyl[l] = cyl[l]; live[l] = 0; continue; }
     hp_lane_get(f, NX, l, v);
@@ -1357,6 +1359,7 @@ static int hp_run(const hp_options_t* options, const double* x0, long n_eval, do
   c->watch = hp_watch_n(o->watch) > 0 ? o->watch : HP_WATCH_NONE;
   c->prog = o->progress;
   c->end_free = end_free;
+  c->start_checked = o->start_checked;
 #if HP_LANES > 0
   /* a control period of held RK4 without output samples: environments in lanes, HP_W at a time */
   lanes = o->method == HP_METHOD_RK4 && o->sample_period <= 0.0 && o->in_kind == HP_INPUT_PIECEWISE_CONSTANT
