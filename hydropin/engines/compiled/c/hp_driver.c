@@ -1153,6 +1153,19 @@ static void hp_rk4_lanes(hp_ctx_t* c, const hp_options_t* o, const double* x0, c
                                                       + 2.0 * hpv_ld(k3 + i * HP_W) + hpv_ld(k4 + i * HP_W)));
     if (end) hp_f_lanes(xn, U, Pl, fn);
     hp_stroke_check_lanes(xn, U, Pl, ok, cyl);
+    { /* every lane live, finite and inside its stroke (the common case): whole vectors, no lane by lane */
+      hpm good = hpv_splat(0.0) == 0.0; /* all ones */
+      for (i = 0; i < NX; ++i) { hpv a = hpv_ld(xn + i * HP_W); good &= (a - a) == 0.0; } /* finite: x - x is 0 */
+      for (l = 0; l < HP_W; ++l) if (!live[l] || !ok[l]) good[l] = 0;
+      if (hpv_all(good)) {
+        for (l = 0; l < HP_W; ++l) { nfev[l] += end ? 4 : 3; ts[l] = tb; nsteps[l] = k + 1; }
+        for (i = 0; i < NX * HP_W; i += HP_W) {
+          if (end) hpv_st(f + i, hpv_ld(fn + i));
+          hpv_st(x + i, hpv_ld(xn + i));
+        }
+        continue;
+      }
+    }
     for (l = 0; l < HP_W; ++l) {
       if (!live[l]) continue;
       nfev[l] += end ? 4 : 3;
