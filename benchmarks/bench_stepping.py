@@ -175,9 +175,10 @@ def many(robot, env_counts, trials: int, with_gym: bool) -> dict:
         text += f" {ratio.get((n, 1), float('nan')):.1f}x | {ratio.get((n, 2), float('nan')):.1f}x |"
         print(text, flush=True)
     if (256, 1) in ratio:
-        per_round = [a / b for a, b in zip(runs[256, 1], runs[1, 1])]
-        print(f"\n**ratio 256 environments together / one alone (1 thread): {ratio[256, 1]:.1f}x** "
-              f"(rounds {min(per_round):.1f}–{max(per_round):.1f}; issue: ≥ 30x)")
+        for t in (1, 2):   # the issue's 256 environments "in one call, with a thread pool option": both said
+            per_round = [a / b for a, b in zip(runs[256, t], runs[1, 1])]
+            print(f"\n**ratio 256 environments together ({t} thread{'s' if t > 1 else ''}) / one alone: "
+                  f"{ratio[256, t]:.1f}x** (rounds {min(per_round):.1f}–{max(per_round):.1f}; issue: ≥ 30x)")
     rates["ratio"] = ratio
     return rates
 
@@ -239,7 +240,8 @@ def main(argv=None) -> int:
     print(f"- 1000 step() / one 1 s hp.simulate: {med['step'] / med['simulate']:.2f}x (≤ 3x asked)")
     print(f"- 1000 step() / that run's C loop: {med['step'] / med['c_loop']:.2f}x")
     if (256, 1) in rates["ratio"]:
-        print(f"- 256 environments / one: {rates['ratio'][256, 1]:.1f}x env-steps/s (≥ 30x asked)")
+        print(f"- 256 environments / one: {rates['ratio'][256, 1]:.1f}x env-steps/s on 1 thread, "
+              f"{rates['ratio'][256, 2]:.1f}x on 2 (≥ 30x asked)")
     for solver, (_, one, batch) in peer.items():
         print(f"- hydropin one environment stepped / Exudyn {solver} with its hook: {one:.2f}x env-steps/s; "
               f"256 environments stepped together / Exudyn {solver}: {batch:.0f}x")
