@@ -44,7 +44,7 @@ HOT_FLAGS = ("-O2", "-fPIC", "-fno-math-errno", "-fno-semantic-interposition", *
 #: contraction into fused multiply-adds, which the AVX-512 clone could otherwise form (the scalar path has none).
 LANE_FLAGS = (*HOT_FLAGS, "-ffp-contract=off")
 #: Flags of the Jacobian's blocks: large straight-line code evaluated once per implicit step.
-COLD_FLAGS = ("-Og", "-fPIC", "-fno-math-errno", "-fno-semantic-interposition")
+COLD_FLAGS = ("-Og", "-fPIC", "-fno-math-errno", "-fno-semantic-interposition", "-DHP_SC_COLD")
 #: Flags of a large generated RHS (more than :data:`LARGE_RHS` instructions), compiled as a unit of its own
 #: beside the loop's: ``-O2`` without partial-redundancy elimination, the pass that costs most on a function
 #: of many thousand statements and finds little in straight-line code whose common subexpressions casadi has

@@ -53,15 +53,30 @@
     *kc = cw + (((1.0 - cw) - hz) + (z * rc - y0 * y1));                                                   \
   }
 
-HP_SC_KERNELS(static inline, hp_sc_kernels, double)
+/* HP_SC_COLD (defined by toolchain.COLD_FLAGS for the units compiled at -Og, the Jacobian's): hp_sincos is one
+   function of the unit compiled at -O2 (at -Og its code was slow enough to slow the Rosenbrock loops down, and
+   inlined at every sine it made the large Jacobians build for seconds longer); elsewhere it is inlined. The
+   same operations either way, so the same bits. */
+#if defined(HP_SC_COLD) && defined(__GNUC__) && !defined(__clang__)
+#define HP_SC_INLINE static inline __attribute__((always_inline, optimize("O2")))
+#define HP_SC_ENTRY static __attribute__((noinline, optimize("O2")))
+#else
+#define HP_SC_INLINE static inline __attribute__((always_inline))
+#define HP_SC_ENTRY static inline
+#endif
+HP_SC_KERNELS(HP_SC_INLINE, hp_sc_kernels, double)
 
-static inline int64_t hp_bits(double x) { int64_t i; memcpy(&i, &x, sizeof i); return i; }
+HP_SC_INLINE int64_t hp_bits(double x) { int64_t i; memcpy(&i, &x, sizeof i); return i; }
 
-/* sin(x) into *s and cos(x) into *c. */
-static inline void hp_sincos(double x, double* s, double* c) {
-  double t, fn, r, w, y0, y1, ks, kc, sa, ca;
-  int64_t n, ex, ey;
-  if (!(fabs(x) < HP_SC_LIMIT)) { /* large, infinite or NaN */
+/* sin(x) into *s and cos(x) into *c. The second and third reduction rounds are computed always and chosen by
+   selection (the lanes compute them when a lane needs them, and choose the same way): no branch but libm's, so
+   gcc schedules a sine's reduction and kernels as one straight piece (a sin and a cos of one value in a row cost
+   about what libm's sincos costs, a sin alone less than libm's sin). */
+HP_SC_ENTRY void hp_sincos(double x, double* s, double* c) {
+  double t, fn, r, w, y0, y1, ks, kc, sa, ca, r2, w2, y2, r3, w3, y3;
+  int64_t n, ex, ey, ey2;
+  int m2, m3;
+  if (__builtin_expect(!(fabs(x) < HP_SC_LIMIT), 0)) { /* large, infinite or NaN */
     *s = sin(x);
     *c = cos(x);
     return;
@@ -74,21 +89,22 @@ static inline void hp_sincos(double x, double* s, double* c) {
   y0 = r - w;
   ex = (hp_bits(x) >> 52) & 0x7ff;
   ey = (hp_bits(y0) >> 52) & 0x7ff;
-  if (ex - ey > 16) { /* cancellation: the second round (118 bits) */
-    double tt = r;
-    w = fn * HP_PIO2_2;
-    r = tt - w;
-    w = fn * HP_PIO2_2T - ((tt - r) - w);
-    y0 = r - w;
-    ey = (hp_bits(y0) >> 52) & 0x7ff;
-    if (ex - ey > 49) { /* the third (151 bits: every double) */
-      tt = r;
-      w = fn * HP_PIO2_3;
-      r = tt - w;
-      w = fn * HP_PIO2_3T - ((tt - r) - w);
-      y0 = r - w;
-    }
-  }
+  /* cancellation: the second round (118 bits) where ex - ey > 16, the third (151 bits: every double) where,
+     after the second, ex - ey > 49 */
+  w2 = fn * HP_PIO2_2;
+  r2 = r - w2;
+  w2 = fn * HP_PIO2_2T - ((r - r2) - w2);
+  y2 = r2 - w2;
+  ey2 = (hp_bits(y2) >> 52) & 0x7ff;
+  w3 = fn * HP_PIO2_3;
+  r3 = r2 - w3;
+  w3 = fn * HP_PIO2_3T - ((r2 - r3) - w3);
+  y3 = r3 - w3;
+  m2 = ex - ey > 16;
+  m3 = m2 && ex - ey2 > 49;
+  r = m3 ? r3 : m2 ? r2 : r;
+  w = m3 ? w3 : m2 ? w2 : w;
+  y0 = m3 ? y3 : m2 ? y2 : y0;
   y1 = (r - y0) - w;
   hp_sc_kernels(y0, y1, &ks, &kc);
   sa = (n & 1) ? kc : ks;
@@ -97,8 +113,8 @@ static inline void hp_sincos(double x, double* s, double* c) {
   *c = ((n + 1) & 2) ? -ca : ca;
 }
 
-static inline double hp_sin(double x) { double s, c; hp_sincos(x, &s, &c); return s; }
-static inline double hp_cos(double x) { double s, c; hp_sincos(x, &s, &c); return c; }
+HP_SC_INLINE double hp_sin(double x) { double s, c; hp_sincos(x, &s, &c); return s; }
+HP_SC_INLINE double hp_cos(double x) { double s, c; hp_sincos(x, &s, &c); return c; }
 
 #endif /* HP_MATH_H */
 
