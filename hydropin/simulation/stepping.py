@@ -230,10 +230,10 @@ class Stepper:
                                        kernel.impl.ctx_size, self.lanes))
         self._loop = self._blocks[0].call
         self._pool = None
-        if len(self._blocks) > 1:   # hp_step_blocks(options[], n): the blocks on this thread and the C loop's workers
+        if len(self._blocks) > 1:   # hp_step_blocks(options[], n, u, rows): the blocks on this thread and the workers
             self._block_ptrs = (ctypes.c_void_p * len(self._blocks))(*[ctypes.addressof(b.options)
                                                                         for b in self._blocks])
-            many = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_int)(
+            many = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_int)(
                 ctypes.cast(lib.hp_step_blocks, ctypes.c_void_p).value)
             self._pool = functools.partial(many, self._block_ptrs, len(self._blocks))
         self._u_view = self._data[:, 1:1 + robot.nu]
@@ -416,14 +416,11 @@ class Stepper:
         # then names the culprit. The loop steps from k dt to (k + 1) dt (its own clock, options.k) and writes
         # the states reached over the starts.
         if type(u) is np.ndarray and u.dtype == _F64 and (u.shape == self._u_shape or u.shape in self._u_shapes):
-            if self._pool is None:
-                worst = self._loop(u.tobytes() if self._nu else None, u.ndim - 1)
-            else:
-                self._u_view[...] = u      # (m,) broadcast over the environments, or one row each
-                worst = self._pool()
+            # (m,) held by every environment, or one row each: copied into the rows by the loop
+            worst = (self._loop if self._pool is None else self._pool)(u.tobytes() if self._nu else None, u.ndim - 1)
         else:
             self._set_input(u)
-            worst = self._loop(None, 0) if self._pool is None else self._pool()
+            worst = (self._loop if self._pool is None else self._pool)(None, 0)
         if worst:
             self._failed(worst, u)
         if not self._start_checked:   # every environment stepped on starts where the loop checked its stroke

@@ -34,7 +34,7 @@ from pathlib import Path
 
 from hydropin.engines.abi import HEADER_NAME, header
 
-DRIVER_VERSION = "25"
+DRIVER_VERSION = "26"
 C_DIR = Path(__file__).resolve().parent / "c"
 #: The C sources of the engine (shipped as package data).
 C_SOURCES = ("hp_driver.c", "hp_eval.c")

@@ -89,6 +89,18 @@ def test_many_environments_in_one_call_equal_each_alone_and_threads_change_nothi
         sim.stepper.close()
         sim.step(us[0])
     assert all(np.array_equal(sims[1].x, sims[t].x) for t in (2, 3, 5))
+    # one (m,) command held by every environment of every block equals that row given to each
+    rowwise = {t: hp.Simulator(paper, method="RK4", engine="compiled", dt=DT, substeps=10, n_envs=N,
+                               designs=designs, threads=t) for t in (1, 3)}
+    for t, sim in rowwise.items():   # the same history (the clock sets each step's grid), then the row given to each
+        sim.reset()
+        for k in [*range(n), 0]:
+            sim.step(us[k])
+        sim.step(np.tile(us[1, 2], (N, 1)))
+    for sim in sims.values():
+        sim.step(us[1, 2])
+    assert all(np.array_equal(sims[t].x, rowwise[1].x) for t in (1, 2, 3, 5)) and np.array_equal(rowwise[3].x,
+                                                                                                rowwise[1].x)
     for b in range(N):
         alone = hp.Simulator(designs[b], method="RK4", engine="compiled", dt=DT, substeps=10)
         alone.reset()

@@ -1438,15 +1438,18 @@ static int hp_step_checked(hp_options_t* o) {
   return st;
 }
 
+/* The command to hold: one for the whole block (rows 0) or one row per design (rows 1), written into the
+   stepper's own (writable) input rows, which the loop then reads as any input's data. */
+static void hp_hold(hp_options_t* o, const double* u, int rows) {
+  double* data = (double*)(size_t)o->in_data;
+  long b;
+  for (b = 0; b < o->nbatch; ++b)
+    if (NU > 0) memcpy(data + b * o->in_stride + 1, u + (rows ? b * NU : 0), sizeof(double) * NU);
+}
+
 int hp_step(hp_options_t* options, const double* u, int rows) {
   hp_options_t* o = options;
-  long b;
-  if (u) { /* the command to hold: one for the whole block (rows 0) or one row per design (rows 1), written
-              into the stepper's own (writable) input rows, which the loop then reads as any input's data */
-    double* data = (double*)(size_t)o->in_data;
-    for (b = 0; b < o->nbatch; ++b)
-      if (NU > 0) memcpy(data + b * o->in_stride + 1, u + (rows ? b * NU : 0), sizeof(double) * NU);
-  }
+  if (u) hp_hold(o, u, rows);
   if (!hp_held_finite(o)) return HP_STATUS_BAD_INPUT; /* every held command finite, or nothing runs */
   return hp_step_checked(o);
 }
@@ -1577,13 +1580,21 @@ static void hp_fold(int st, int* worst, int* slow) {
 }
 static int hp_folded(int worst, int slow) { return worst < 0 ? worst : (slow ? HP_STEP_SLOW : HP_STATUS_OK); }
 
-/* Step n blocks (options structs of hp_step, commands already in their rows) by one period, on the calling
-   thread and the workers; returns HP_STATUS_BAD_INPUT (nothing run) when a command to hold is not finite, else
+/* Step n blocks (options structs of hp_step) by one period, on the calling thread and the workers, with u
+   (unless NULL: the commands already in their rows) held as hp_step holds it (rows 1: one row per design, the
+   blocks' designs in order); returns HP_STATUS_BAD_INPUT (nothing run) when a command to hold is not finite, else
    the worst status (a failure first, else HP_STEP_SLOW when some block returned it), as the blocks stepped one
    after the other would. */
-int hp_step_blocks(hp_options_t** blocks, int n) {
+int hp_step_blocks(hp_options_t** blocks, int n, const double* u, int rows) {
   int i, threads, worst = HP_STATUS_OK, slow = 0;
   unsigned long long call;
+  if (u) { /* as hp_step's, block by block: a block's rows of u follow the previous blocks' */
+    long first = 0;
+    for (i = 0; i < n; ++i) {
+      hp_hold(blocks[i], u + (rows ? first * NU : 0), rows);
+      first += blocks[i]->nbatch;
+    }
+  }
   for (i = 0; i < n; ++i) /* every block's commands before any block runs: a refused step moves no clock */
     if (!hp_held_finite(blocks[i])) return HP_STATUS_BAD_INPUT;
   threads = n > 1 ? hp_pool_ready(n) : 1;
