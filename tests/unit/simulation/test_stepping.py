@@ -92,7 +92,7 @@ def test_many_environments_in_one_call_equal_each_alone_and_threads_change_nothi
     # one (m,) command held by every environment of every block equals that row given to each
     rowwise = {t: hp.Simulator(paper, method="RK4", engine="compiled", dt=DT, substeps=10, n_envs=N,
                                designs=designs, threads=t) for t in (1, 3)}
-    for t, sim in rowwise.items():   # the same history (the clock sets each step's grid), then the row given to each
+    for sim in rowwise.values():   # the same history (the clock sets each step's grid), then the row given to each
         sim.reset()
         for k in [*range(n), 0]:
             sim.step(us[k])
