@@ -176,7 +176,8 @@ OPTION_FIELDS = (
           "from g HP_LANES at p_lanes + g NP HP_LANES, entry i of lane l at [i HP_LANES + l]; read by a group of "
           "consecutive designs from a multiple of HP_LANES"),
     Field("start_checked", "int", "1: every design starts where a call of hp_step ended it, its state checked against "
-          "the stroke there (RK4 and ABM4 then skip that check at the start)"),
+          "the stroke there (RK4 and ABM4 then skip that check at the start); hp_step sets it after a period, the "
+          "caller clears it when it sets a state"),
 )
 
 #: What ``hp_step`` returns for a step that finished everywhere but took more than ``slow_steps`` integrator steps

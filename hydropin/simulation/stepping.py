@@ -221,21 +221,21 @@ class Stepper:
                     sample_period=float(period or 0.0), period=self.dt,
                     slow_steps=max(1000, int(SLOW_STEPS_PER_SECOND * self.dt)) if method in ("RK45", "RK23") else 0)
         self._blocks = []
-        self._start_checked = False     # options.start_checked of the blocks (0 until a step has run)
         edges = np.linspace(0, N, min(self.threads, N) + 1).round().astype(int)
         for a, b in zip(edges[:-1], edges[1:]):
             self._blocks.append(_Block(lib, base, P[a:b], self._atol[a:b] if per_env else self._atol, per_env,
                                        self._data[a:b], self._X[a:b], self._H[a:b], self._stats[a:b],
                                        self._t_stop[a:b], self._skip[a:b], nx, float(o.max_wall_time),
                                        kernel.impl.ctx_size, self.lanes))
-        self._loop = self._blocks[0].call
-        self._pool = None
-        if len(self._blocks) > 1:   # hp_step_blocks(options[], n, u, rows): the blocks on this thread and the workers
+        # ``_call(u, rows)``: one period of every environment, hp_step of the one block, or hp_step_blocks(options[], n,
+        # u, rows) of several (on this thread and the kernel's workers)
+        self._call = self._blocks[0].call
+        if len(self._blocks) > 1:
             self._block_ptrs = (ctypes.c_void_p * len(self._blocks))(*[ctypes.addressof(b.options)
                                                                         for b in self._blocks])
             many = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_int)(
                 ctypes.cast(lib.hp_step_blocks, ctypes.c_void_p).value)
-            self._pool = functools.partial(many, self._block_ptrs, len(self._blocks))
+            self._call = functools.partial(many, self._block_ptrs, len(self._blocks))
         self._u_view = self._data[:, 1:1 + robot.nu]
         self._u_shape, self._u_shapes = (robot.nu,), {(robot.nu,), (self.n_envs, robot.nu)}
         self._single = self.n_envs == 1
@@ -387,10 +387,8 @@ class Stepper:
     def _revive(self, idx) -> None:
         self._skip[idx] = 0
         self._skipping = bool(self._skip.any())
-        if self._start_checked:   # states from outside the loop: the next step checks its starts' strokes
-            self._start_checked = False
-            for blk in self._blocks:
-                blk.options.start_checked = 0
+        for blk in self._blocks:   # states from outside the loop: the next step checks its starts' strokes
+            blk.options.start_checked = 0
 
     def _invalidate(self, idx) -> None:
         self._derived = None
@@ -417,16 +415,12 @@ class Stepper:
         # the states reached over the starts.
         if type(u) is np.ndarray and u.dtype == _F64 and (u.shape == self._u_shape or u.shape in self._u_shapes):
             # (m,) held by every environment, or one row each: copied into the rows by the loop
-            worst = (self._loop if self._pool is None else self._pool)(u.tobytes() if self._nu else None, u.ndim - 1)
+            worst = self._call(u.tobytes() if self._nu else None, u.ndim - 1)
         else:
             self._set_input(u)
-            worst = (self._loop if self._pool is None else self._pool)(None, 0)
+            worst = self._call(None, 0)
         if worst:
             self._failed(worst, u)
-        if not self._start_checked:   # every environment stepped on starts where the loop checked its stroke
-            self._start_checked = True
-            for blk in self._blocks:
-                blk.options.start_checked = 1
         k = self._k = self._k + 1
         self.t = k * self.dt      # the knots of the equivalent run, k dt (not a sum of dt's): the loop's own
         self._derived = None

@@ -309,11 +309,10 @@ class KernelCall:
         if x0.shape != (B, nx):
             raise SimulationError(f"kernel expects x0 ({B}, {nx}) and p ({B}, {kernel.np}); "
                                   f"got {x0.shape} and {self.p.shape}.")
-        # the buffers made here are writable and contiguous: their addresses straight from ctypes (address())
         if self.record:
             n = int(capacity)
             t_rec = np.empty((B, n))
-            n_eval, rec = -n, _addressof(_char_at(t_rec)) if n else address(t_rec)
+            n_eval, rec = -n, address(t_rec)
         else:
             n = n_eval = self._n_eval
             t_rec, rec = None, _ONE_ADDRESS
@@ -324,7 +323,7 @@ class KernelCall:
         nw = self.nw
         if nw:
             summary = np.empty((B, nw, len(WATCH_STATS)))
-            into = _addressof(_char_at(summary))
+            into = address(summary)
         else:
             summary, into = None, _ONE_ADDRESS
         options = self._options
@@ -332,7 +331,7 @@ class KernelCall:
             mine = Options.from_buffer_copy(self.options)
             mine.progress = address(progress)
             options = ctypes.addressof(mine)
-        kernel._lib.hp_simulate(options, address(x0), n_eval, address(out), rec, _addressof(_char_at(stats)),
+        kernel._lib.hp_simulate(options, address(x0), n_eval, address(out), rec, address(stats),
                                 address(t_stop), into, int(irq_fd), float(wall_budget))
         return t_rec, out, stats, summary
 
@@ -549,10 +548,8 @@ def build_kernel(key: str, make_function, *, nx: int, nu: int, np_: int, nq: int
                                       **size)
                 if lane_text:
                     files["hp_lanes_gen.c"] = lane_text
-                for name, text in files.items():   # hp_math.h is there already (units compile meanwhile)
-                    if name != MATH_HEADER:
-                        (tmp / name).write_text(text)
-                write_math_header(tmp)
+                for name, text in files.items():
+                    (tmp / name).write_text(text)
                 submit(Unit("hp_driver.c", LANE_FLAGS if lane_text else HOT_FLAGS))
                 if cold:
                     generate_c(tmp, "hp_aux_gen.c", cold)

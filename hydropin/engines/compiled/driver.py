@@ -50,9 +50,9 @@ def c_source(name: str) -> str:
 
 
 def write_math_header(folder: Path) -> None:
-    """Put :data:`MATH_HEADER` into a build folder (the generated units include it), once: units of the folder may
-    be compiling already (a rewrite would show them an empty file), so it is written whole, under another name,
-    and renamed into place."""
+    """Put :data:`MATH_HEADER` into a build folder (every generated unit includes it; whatever writes one calls
+    this), once: units of the folder may be compiling already (a rewrite would show them an empty file), so it is
+    written whole, under another name, and renamed into place."""
     path = Path(folder) / MATH_HEADER
     if path.exists():
         return
@@ -72,7 +72,8 @@ def render_driver(*, nx: int, nu: int, np_: int, nq: int, sz_arg: int, sz_res: i
                   sz_w: int, with_jacobian: bool = False, m_stroke: int = 0, n_check: int = 0,
                   n_watch: int = 0, check_uses_u: bool = True, with_update: bool = False,
                   lanes: int = 0, pool: bool = False) -> dict[str, str]:
-    """The files of one time-loop build: ``hp_config.h`` (the sizes), ``hp_abi.h``, ``hp_math.h`` and ``hp_driver.c``.
+    """The files of one time-loop build: ``hp_config.h`` (the sizes), ``hp_abi.h`` and ``hp_driver.c`` (which also
+    reads :data:`MATH_HEADER`, put beside the generated code by whatever writes it: ``generate_c``).
 
     Parameters
     ----------
@@ -111,8 +112,7 @@ def render_driver(*, nx: int, nu: int, np_: int, nq: int, sz_arg: int, sz_res: i
                       "HP_CHECK_USES_U": int(bool(check_uses_u)),
                       "HP_WITH_UPDATE": int(bool(with_update)), "HP_LANES": int(lanes),
                       "HP_POOL": int(bool(pool))})
-    return {"hp_config.h": config, HEADER_NAME: header(), MATH_HEADER: c_source(MATH_HEADER),
-            "hp_driver.c": c_source("hp_driver.c")}
+    return {"hp_config.h": config, HEADER_NAME: header(), "hp_driver.c": c_source("hp_driver.c")}
 
 
 def render_eval(*, nx: int, nu: int, np_: int, nout: int, fname: str, sz_arg: int, sz_res: int,
@@ -120,5 +120,4 @@ def render_eval(*, nx: int, nu: int, np_: int, nout: int, fname: str, sz_arg: in
     """The files of a many-sample evaluator of one casadi Function ``fname(x, u, p) -> (nout,)``."""
     config = _config({"NX": nx, "NU": nu, "NP": np_, "NO": nout, "HP_FNAME": fname, "HP_SZ_ARG": max(sz_arg, 3),
                       "HP_SZ_RES": max(sz_res, 1), "HP_SZ_IW": sz_iw, "HP_SZ_W": sz_w})
-    return {"hp_config.h": config, HEADER_NAME: header(), MATH_HEADER: c_source(MATH_HEADER),
-            "hp_driver.c": c_source("hp_eval.c")}
+    return {"hp_config.h": config, HEADER_NAME: header(), "hp_driver.c": c_source("hp_eval.c")}

@@ -205,5 +205,56 @@ def test_the_generated_sine_and_cosine_agree_on_lanes_and_alone_and_err_below_an
         ulp = np.spacing(np.abs(exact.astype(float))).astype(np.longdouble)
         err = np.abs(got.astype(np.longdouble) - exact) / ulp
         assert float(err.max()) < 1.0, (float(err.max()), args[finite][np.argmax(err)])
-    assert sin_out[args == -0.0][np.signbit(args[args == -0.0])].tolist() == [-0.0] and np.signbit(
-        sin_out[np.flatnonzero((args == 0) & np.signbit(args))]).all()
+    zero = args == 0.0
+    assert np.array_equal(np.signbit(sin_out[zero]), np.signbit(args[zero])) and (cos_out[zero] == 1.0).all()  # ±0
+
+
+def test_a_lane_that_blows_up_ends_where_it_ends_alone(paper):
+    """RK4 beyond its stability (paper_2dof at 3 ms: the swing grows out of the stroke within a few hundred steps),
+    and states that overflow within a step: every environment in lanes fails when, with the state, statistics
+    and component, it fails stepped alone, and the lanes still live meanwhile go on as they go on alone."""
+    import warnings
+
+    from hydropin.engines.abi import Status
+
+    N, n, dt = 2 * LANES, 400, 3e-3
+    rng = np.random.default_rng(9)
+    us = rng.uniform(-1e-3, 1e-3, (n, N, paper.m)) * rng.uniform(0.0, 1.0, (1, N, 1))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")   # the step check warns about this step: that is the point
+        lanes = hp.Simulator(paper, method="RK4", engine="compiled", dt=dt, n_envs=N)
+        alone = [hp.Simulator(paper, method="RK4", engine="compiled", dt=dt) for _ in range(N)]
+    assert lanes.stepper.lanes == LANES
+    for sim in [lanes, *alone]:
+        sim.reset()
+    cols = [STATS_COLUMNS.index(c) for c in ("rhs_count", "steps", "status", "fail_cylinder", "fail_component")]
+    failed_at = {}
+    for k in range(n):
+        with np.errstate(all="ignore"):
+            lanes.step(us[k])
+            for b, sim in enumerate(alone):
+                if b not in failed_at:
+                    sim.step(us[k, b])
+        for b, sim in enumerate(alone):
+            assert np.array_equal(sim.x, lanes.x[b], equal_nan=True), (k, b)
+            assert np.array_equal(sim.stepper._stats[0, cols], lanes.stepper._stats[b, cols]), (k, b)
+            if sim.events.failed[0]:
+                failed_at.setdefault(b, k)
+    assert set(failed_at) == set(range(N)) and len(set(failed_at.values())) > 1, failed_at   # lanes failed apart
+    assert (lanes.events.status == Status.STROKE).all()     # the swing grows until a piston leaves its stroke
+    # a state that overflows within one step (velocities of 1e150 in two lanes): non-finite there, alone too,
+    # the other lanes of their groups step on
+    for sim in [lanes, *alone]:
+        sim.reset()
+    x = lanes.x.copy()
+    x[[3, 5], paper.nq] = [1e150, -1e150]
+    lanes.set_state(x)
+    with np.errstate(all="ignore"):
+        lanes.step(us[0])
+        for b, sim in enumerate(alone):
+            sim.set_state(x[b])
+            sim.step(us[0, b])
+    for b, sim in enumerate(alone):
+        assert np.array_equal(sim.x, lanes.x[b], equal_nan=True), b
+        assert np.array_equal(sim.stepper._stats[0, cols], lanes.stepper._stats[b, cols]), b
+    assert lanes.events.status.tolist() == [0, 0, 0, Status.NON_FINITE, 0, Status.NON_FINITE, 0, 0]

@@ -1153,34 +1153,34 @@ static void hp_rk4_lanes(hp_ctx_t* c, const hp_options_t* o, const double* x0, c
                                                       + 2.0 * hpv_ld(k3 + i * HP_W) + hpv_ld(k4 + i * HP_W)));
     if (end) hp_f_lanes(xn, U, Pl, fn);
     hp_stroke_check_lanes(xn, U, Pl, ok, cyl);
-    { /* every lane live, finite and inside its stroke (the common case): whole vectors, no lane by lane */
-      hpm good = hpv_splat(0.0) == 0.0; /* all ones */
-      for (i = 0; i < NX; ++i) { hpv a = hpv_ld(xn + i * HP_W); good &= (a - a) == 0.0; } /* finite: x - x is 0 */
-      for (l = 0; l < HP_W; ++l) if (!live[l] || !ok[l]) good[l] = 0;
-      if (hpv_all(good)) {
-        for (l = 0; l < HP_W; ++l) { nfev[l] += end ? 4 : 3; ts[l] = tb; nsteps[l] = k + 1; }
-        for (i = 0; i < NX * HP_W; i += HP_W) {
-          if (end) hpv_st(f + i, hpv_ld(fn + i));
-          hpv_st(x + i, hpv_ld(xn + i));
+    { /* each lane's outcome; a lane finite and inside its stroke takes xn (and fn) by one selection per state
+         entry, a lane that fails keeps what it failed at (a non-finite state itself, as the scalar path) */
+      hpm fin = hpv_splat(0.0) == 0.0, keep = fin; /* all ones */
+      for (i = 0; i < NX; ++i) { hpv a = hpv_ld(xn + i * HP_W); fin &= (a - a) == 0.0; } /* finite: x - x is 0 */
+      for (l = 0; l < HP_W; ++l) {
+        keep[l] = 0;
+        if (!live[l]) continue;
+        nfev[l] += end ? 4 : 3;
+        ts[l] = tb;
+        nsteps[l] = k + 1;
+        if (!fin[l]) {
+          hp_lane_get(xn, NX, l, v);
+          status[l] = HP_STATUS_NON_FINITE; fcomp[l] = hp_worst(v); hp_lane_put(x, NX, l, v); live[l] = 0;
+        } else if (!ok[l]) {
+          status[l] = HP_STATUS_STROKE; fcyl[l] = cyl[l]; live[l] = 0;
+        } else {
+          keep[l] = -1;
         }
-        continue;
       }
-    }
-    for (l = 0; l < HP_W; ++l) {
-      if (!live[l]) continue;
-      nfev[l] += end ? 4 : 3;
-      ts[l] = tb;
-      hp_lane_get(xn, NX, l, v);
-      if (!hp_finite(v)) {
-        status[l] = HP_STATUS_NON_FINITE; fcomp[l] = hp_worst(v); hp_lane_put(x, NX, l, v); nsteps[l] = k + 1;
-        live[l] = 0; continue;
+      if (hpv_all(keep)) { /* (the common case: plain copies) */
+        if (end) memcpy(f, fn, sizeof f);
+        memcpy(x, xn, sizeof x);
+      } else {
+        for (i = 0; i < NX * HP_W; i += HP_W) {
+          if (end) hpv_st(f + i, hpv_sel(keep, hpv_ld(fn + i), hpv_ld(f + i)));
+          hpv_st(x + i, hpv_sel(keep, hpv_ld(xn + i), hpv_ld(x + i)));
+        }
       }
-      if (!ok[l]) { status[l] = HP_STATUS_STROKE; fcyl[l] = cyl[l]; nsteps[l] = k + 1; live[l] = 0; continue; }
-      for (i = 0; i < NX; ++i) {
-        if (end) f[i * HP_W + l] = fn[i * HP_W + l];
-        x[i * HP_W + l] = v[i];
-      }
-      nsteps[l] = k + 1;
     }
   }
   for (l = 0; l < HP_W; ++l) {
@@ -1431,6 +1431,9 @@ static int hp_step_checked(hp_options_t* o) {
   o->t0 = (double)o->k * o->period;
   o->t1 = (double)(o->k + 1) * o->period;
   st = hp_run(o, o->x_end, 0, spare, spare, o->stats, o->t_stop, spare, -1, o->wall_budget, 1);
+  /* every state the next period starts from was checked against the stroke where this one reached it (a design
+     that failed waits for its reset, which clears this) */
+  o->start_checked = 1;
   o->k += 1;
   if (st == HP_STATUS_OK && o->slow_steps > 0) /* told once by the caller, which then sets slow_steps to 0 */
     for (b = 0; b < o->nbatch; ++b)
