@@ -111,6 +111,16 @@ class _Block:
         return self.call(None, 0)
 
 
+def _block_edges(n: int, threads: int, unit: int) -> np.ndarray:
+    """Edges of ``threads`` blocks of ``n`` environments, as equal as can be in whole units of ``unit`` environments
+    (what one lane call advances: a unit split between blocks is stepped apart) where each block gets one."""
+    if n // unit < threads:
+        return np.linspace(0, n, min(threads, n) + 1).round().astype(int)
+    edges = (np.linspace(0, n // unit, threads + 1).round() * unit).astype(int)
+    edges[-1] = n
+    return edges
+
+
 #: The output times the loop is handed (it writes no output samples).
 _ONE = np.zeros(1)
 
@@ -221,7 +231,7 @@ class Stepper:
                     sample_period=float(period or 0.0), period=self.dt,
                     slow_steps=max(1000, int(SLOW_STEPS_PER_SECOND * self.dt)) if method in ("RK45", "RK23") else 0)
         self._blocks = []
-        edges = np.linspace(0, N, min(self.threads, N) + 1).round().astype(int)
+        edges = _block_edges(N, self.threads, self.lanes * int(lib.hp_lane_groups()) if self.lanes else 1)
         for a, b in zip(edges[:-1], edges[1:]):
             self._blocks.append(_Block(lib, base, P[a:b], self._atol[a:b] if per_env else self._atol, per_env,
                                        self._data[a:b], self._X[a:b], self._H[a:b], self._stats[a:b],

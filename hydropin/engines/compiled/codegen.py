@@ -47,7 +47,7 @@ from hydropin.engines.compiled.kernel_cache import (  # noqa: F401 (re-exported)
     seal_file,
     signing_key,
 )
-from hydropin.engines.compiled.lanes import LANES, lane_helpers, lane_source
+from hydropin.engines.compiled.lanes import LANES, lane_groups, lane_helpers, lane_source
 from hydropin.engines.compiled.toolchain import (
     COLD_FLAGS,
     HOT_FLAGS,
@@ -541,10 +541,12 @@ def build_kernel(key: str, make_function, *, nx: int, nu: int, np_: int, nq: int
                     cold.append(ca.Function("hp_update", up.sx_in(), up.call(up.sx_in())))
                 # the Jacobian brings work arrays of its own (toolchain.jacobian_units): the loop's fit the others
                 size = {k: max(getattr(fn, k)() for fn in hot + cold) for k in ("sz_arg", "sz_res", "sz_iw", "sz_w")}
-                lane_text = _lane_file(ca, hot) if lanes else None
+                groups = lane_groups(f)
+                lane_text = _lane_file(ca, hot, groups) if lanes else None
                 files = render_driver(nx=nx, nu=nu, np_=np_, nq=nq, with_jacobian=with_jacobian, m_stroke=m_stroke,
                                       n_check=n_check, n_watch=n_watch, check_uses_u=check_uses_u,
-                                      with_update=make_update is not None, lanes=LANES if lane_text else 0, pool=True,
+                                      with_update=make_update is not None, lanes=LANES if lane_text else 0,
+                                      lane_groups=groups, pool=True,
                                       **size)
                 if lane_text:
                     files["hp_lanes_gen.c"] = lane_text
@@ -562,12 +564,12 @@ def build_kernel(key: str, make_function, *, nx: int, nu: int, np_: int, nq: int
     return LIBRARIES.get(key, lambda: kernel)
 
 
-def _lane_file(ca, hot) -> str | None:
-    """``hp_lanes_gen.c``: the RHS (and the stroke check) of ``hot`` on vector lanes, or None (an operator without
-    a lane rule)."""
+def _lane_file(ca, hot, groups: int) -> str | None:
+    """``hp_lanes_gen.c``: the RHS (and the stroke check) of ``hot`` on vector lanes, ``groups`` vectors at once, or
+    None (an operator without a lane rule)."""
     parts = [lane_helpers()]
     for fn in hot:
-        text = lane_source(ca, fn, f"{fn.name()}_lanes")
+        text = lane_source(ca, fn, f"{fn.name()}_lanes", groups)
         if text is None:
             return None
         parts.append(text)

@@ -34,7 +34,7 @@ from pathlib import Path
 
 from hydropin.engines.abi import HEADER_NAME, header
 
-DRIVER_VERSION = "26"
+DRIVER_VERSION = "27"
 C_DIR = Path(__file__).resolve().parent / "c"
 #: The C sources of the engine (shipped as package data).
 C_SOURCES = ("hp_driver.c", "hp_eval.c")
@@ -71,7 +71,7 @@ def _config(values: dict) -> str:
 def render_driver(*, nx: int, nu: int, np_: int, nq: int, sz_arg: int, sz_res: int, sz_iw: int,
                   sz_w: int, with_jacobian: bool = False, m_stroke: int = 0, n_check: int = 0,
                   n_watch: int = 0, check_uses_u: bool = True, with_update: bool = False,
-                  lanes: int = 0, pool: bool = False) -> dict[str, str]:
+                  lanes: int = 0, lane_groups: int = 1, pool: bool = False) -> dict[str, str]:
     """The files of one time-loop build: ``hp_config.h`` (the sizes), ``hp_abi.h`` and ``hp_driver.c`` (which also
     reads :data:`MATH_HEADER`, put beside the generated code by whatever writes it: ``generate_c``).
 
@@ -95,7 +95,9 @@ def render_driver(*, nx: int, nu: int, np_: int, nq: int, sz_arg: int, sz_res: i
         ``hp_update(x, u, p) -> x_new`` is compiled in (a sampled controller's jump at its sample instants).
     lanes : int
         > 0: ``hp_rhs_lanes`` and ``hp_stroke_lanes`` (``hp_lanes_gen.c``, :mod:`.lanes`) are compiled in, and a
-        held RK4 period steps that many environments at once.
+        held RK4 period steps that many environments per vector at once.
+    lane_groups : int
+        Vectors of environments the lane functions advance together (:func:`.lanes.lane_groups`).
     pool : bool
         Compile in ``hp_step_blocks`` (blocks of environments on worker threads: POSIX threads, linked with
         ``-pthread``).
@@ -111,6 +113,7 @@ def render_driver(*, nx: int, nu: int, np_: int, nq: int, sz_arg: int, sz_res: i
                       "HP_CHECK_N": int(n_check), "HP_WATCH_N": int(n_watch),
                       "HP_CHECK_USES_U": int(bool(check_uses_u)),
                       "HP_WITH_UPDATE": int(bool(with_update)), "HP_LANES": int(lanes),
+                      "HP_LANE_G": int(lane_groups),
                       "HP_POOL": int(bool(pool))})
     return {"hp_config.h": config, HEADER_NAME: header(), "hp_driver.c": c_source("hp_driver.c")}
 

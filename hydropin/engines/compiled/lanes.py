@@ -8,17 +8,29 @@ of casadi's scalar code, in the same order: the arithmetic (``+ - * /``) is IEEE
 comparisons and selections are bit masks, ``sin`` and ``cos`` are ``hp_math.h``'s (the generated scalar
 code's too, written once for both), and every other library call (``sqrt``, ``fmax`` ...) is the same libm
 call lane by lane. So an environment stepped in a block ends bit for bit where it ends alone
-(tested). The arrays are ``(n, LANES)`` blocks: entry ``i`` of lane ``l`` at ``[i * LANES + l]``.
+(tested). The arrays are ``(groups, n, LANES)`` blocks: entry ``i`` of lane ``l`` of group ``g`` at
+``[(g * n + i) * LANES + l]``. With two groups each instruction is written for both, one after the other: the
+two environments' chains of divisions and square roots then overlap in the CPU (a group alone waits on them).
 """
 
 from __future__ import annotations
 
 import math
 
-__all__ = ["LANES", "lane_source", "lane_ops"]
+__all__ = ["LANES", "LANE_GROUPS", "GROUPED_MAX", "lane_groups", "lane_source", "lane_ops"]
 
 #: Doubles per vector (256 bits: AVX2 where the CPU has it, else two SSE2 halves; 512 bits ran slower here).
 LANES = 4
+#: Vectors of environments one lane function advances at once, written interleaved (see the module docstring).
+LANE_GROUPS = 2
+#: Instructions of an RHS above which its lanes are one group (its own chains overlap; twice the text would
+#: lengthen the build for little).
+GROUPED_MAX = 4000
+
+
+def lane_groups(fn) -> int:
+    """Groups of :data:`LANES` environments the lane code of the RHS ``fn`` (a casadi Function) advances at once."""
+    return LANE_GROUPS if fn.n_instructions() <= GROUPED_MAX else 1
 
 # operator name -> C on the vector operands x, y (None: by lane through a libm function of that name)
 _BINARY = {"OP_ADD": "{x} + {y}", "OP_SUB": "{x} - {y}", "OP_MUL": "{x} * {y}", "OP_DIV": "{x} / {y}",
@@ -54,9 +66,9 @@ def _literal(value: float) -> str:
     return repr(float(value))   # the shortest text that reads back as this double
 
 
-def lane_source(ca, fn, name: str) -> str | None:
+def lane_source(ca, fn, name: str, groups: int = 1) -> str | None:
     """C of ``static void name(const double* const* arg, double* const* res)``: ``fn`` on lanes, every input and
-    output an ``(n, LANES)`` block.
+    output a ``(groups, n, LANES)`` block.
 
     Parameters
     ----------
@@ -67,6 +79,8 @@ def lane_source(ca, fn, name: str) -> str | None:
         zeros as 0).
     name : str
         The C function's name.
+    groups : int
+        Vectors of environments evaluated together, each instruction written for one after the other.
 
     Returns
     -------
@@ -81,9 +95,12 @@ def lane_source(ca, fn, name: str) -> str | None:
         if not fn.sparsity_in(i).is_dense() or fn.size2_in(i) > 1:
             return None
     lines = [f"HP_LANE_TARGET static void {name}(const double* const* arg, double* const* res) {{"]
+    gs = range(groups)
+    n_in = [fn.nnz_in(i) for i in range(fn.n_in())]
+    n_out = [fn.sparsity_out(i).size1() for i in range(fn.n_out())]
     n_w = fn.sz_w()
     if n_w:
-        lines.append("  hpv " + ", ".join(f"w{k}" for k in range(n_w)) + ";")
+        lines.append("  hpv " + ", ".join(f"w{k}_{g}" for k in range(n_w) for g in gs) + ";")
     for i in range(fn.n_out()):   # structural zeros of an output: written as 0 once, before the instructions
         sp = fn.sparsity_out(i)
         if sp.size2() > 1:
@@ -91,11 +108,11 @@ def lane_source(ca, fn, name: str) -> str | None:
         rows = set(sp.row())
         for r in range(sp.size1()):
             if r not in rows:
-                lines.append(f"  hpv_st(res[{i}] + {r} * HP_W, HPV_ZERO);")
+                lines += [f"  hpv_st(res[{i}] + {g * n_out[i] + r} * HP_W, HPV_ZERO);" for g in gs]
     rows_out = [fn.sparsity_out(i).row() for i in range(fn.n_out())]
     pairs = _sincos_pairs(ca, fn)
     if pairs:
-        lines.append("  hpv " + ", ".join(f"c{k}" for k in pairs) + ";")
+        lines.append("  hpv " + ", ".join(f"c{k}_{g}" for k in pairs for g in gs) + ";")
     paired = {cos_k: sin_k for sin_k, cos_k in pairs.items()}
     for k in range(fn.n_instructions()):
         op = ops.get(fn.instruction_id(k))
@@ -103,33 +120,36 @@ def lane_source(ca, fn, name: str) -> str | None:
             return None
         a, o = fn.instruction_input(k), fn.instruction_output(k)
         if k in pairs:   # sin(x) and cos(x) by one sincos (hp_math.h's: the bits of its sin and its cos)
-            both = (f"&w{o[0]}", f"&c{k}") if op == "OP_SIN" else (f"&c{k}", f"&w{o[0]}")
-            lines.append(f"  hpv_sincos(w{a[0]}, {both[0]}, {both[1]});")
+            both = ("&w{o}_{g}", "&c{k}_{g}") if op == "OP_SIN" else ("&c{k}_{g}", "&w{o}_{g}")
+            text = f"  hpv_sincos(w{{a}}_{{g}}, {both[0]}, {both[1]});"
+            lines += [text.format(a=a[0], o=o[0], k=k, g=g) for g in gs]
             continue
         if k in paired:
-            lines.append(f"  w{o[0]} = c{paired[k]};")
+            lines += [f"  w{o[0]}_{g} = c{paired[k]}_{g};" for g in gs]
             continue
         if op == "OP_INPUT":
             i, nz = a
-            lines.append(f"  w{o[0]} = hpv_ld(arg[{i}] + {nz} * HP_W);")
+            lines += [f"  w{o[0]}_{g} = hpv_ld(arg[{i}] + {g * n_in[i] + nz} * HP_W);" for g in gs]
             continue
         if op == "OP_OUTPUT":
-            lines.append(f"  hpv_st(res[{o[0]}] + {rows_out[o[0]][o[1]]} * HP_W, w{a[0]});")
+            row = rows_out[o[0]][o[1]]
+            lines += [f"  hpv_st(res[{o[0]}] + {g * n_out[o[0]] + row} * HP_W, w{a[0]}_{g});" for g in gs]
             continue
         if op == "OP_CONST":
-            lines.append(f"  w{o[0]} = hpv_splat({_literal(fn.instruction_constant(k))});")
+            lines += [f"  w{o[0]}_{g} = hpv_splat({_literal(fn.instruction_constant(k))});" for g in gs]
             continue
-        x = f"w{a[0]}"
-        y = f"w{a[1]}" if len(a) > 1 else ""
         if op in _BINARY:
-            expr = _BINARY[op].format(x=x, y=y)
+            rule = _BINARY[op]
         elif op in _UNARY:
-            expr = _UNARY[op].format(x=x)
+            rule = _UNARY[op]
         elif op in _LIBM1:
-            expr = f"hpv_{_LIBM1[op]}({x})"
+            rule = f"hpv_{_LIBM1[op]}({{x}})"
         else:
-            expr = f"hpv_{_LIBM2[op]}({x}, {y})"
-        lines.append(f"  w{o[0]} = {expr};")
+            rule = f"hpv_{_LIBM2[op]}({{x}}, {{y}})"
+        for g in gs:
+            x = f"w{a[0]}_{g}"
+            y = f"w{a[1]}_{g}" if len(a) > 1 else ""
+            lines.append(f"  w{o[0]}_{g} = {rule.format(x=x, y=y)};")
     lines.append("}")
     return "\n".join(lines) + "\n"
 

@@ -50,8 +50,14 @@ def _kernel_of(tmp_path, monkeypatch, f, n):
 
 
 def _lanes_of(values, n):
-    """(LANES, n) rows -> the (n, LANES) block the lane code reads."""
-    return np.ascontiguousarray(np.asarray(values, dtype=float).reshape(LANES, n).T)
+    """(slots, n) rows (slots = groups x LANES) -> the (groups, n, LANES) block the lane code reads."""
+    values = np.asarray(values, dtype=float)
+    return np.ascontiguousarray(values.reshape(-1, LANES, n).transpose(0, 2, 1))
+
+
+def _slot(out, s):
+    """Slot s of a (groups, n, LANES) block: its (n,) entries."""
+    return out[s // LANES, :, s % LANES]
 
 
 def test_sin_and_cos_of_one_value_are_paired_only_while_it_is_held():
@@ -72,32 +78,33 @@ def test_sin_and_cos_of_one_value_are_paired_only_while_it_is_held():
 def test_every_operator_on_lanes_gives_the_scalar_codes_bits(tmp_path, monkeypatch):
     kernel, n = _kernel(tmp_path, monkeypatch, _every_operator())
     lib = kernel._lib
-    assert lib.hp_lanes() == LANES
+    assert lib.hp_lanes() == LANES and lib.hp_lane_groups() == 2   # a small RHS: two vectors interleaved
+    slots = LANES * lib.hp_lane_groups()
     dp = ctypes.POINTER(ctypes.c_double)
     rng = np.random.default_rng(3)
     special = [0.0, -0.0, np.nan, np.inf, -np.inf, 1.0, -1.0, 0.5]
     trials = 0
     for k in range(60):
-        X = rng.normal(size=(LANES, n)) * rng.choice([1e-3, 1.0, 1e3], size=(LANES, 1))
+        X = rng.normal(size=(slots, n)) * rng.choice([1e-3, 1.0, 1e3], size=(slots, 1))
         if k % 3 == 0:   # ties, signed zeros, NaN and infinities in every operand of fmin / fmax / comparisons
-            X[:, :6] = rng.choice(special, size=(LANES, 6))
+            X[:, :6] = rng.choice(special, size=(slots, 6))
         if k % 3 == 1:
             X[:, 1] = X[:, 0]
             X[:, 4] = -X[:, 3] * 0.0
-        U = rng.normal(size=(LANES, 2))
-        P = rng.normal(size=(LANES, 2))
-        out = np.zeros((n, LANES))
+        U = rng.normal(size=(slots, 2))
+        P = rng.normal(size=(slots, 2))
+        out = np.zeros((slots // LANES, n, LANES))
         xl, ul, pl = _lanes_of(X, n), _lanes_of(U, 2), _lanes_of(P, 2)
         with np.errstate(all="ignore"):
             lib.hp_eval_rhs_lanes(xl.ctypes.data_as(dp), ul.ctypes.data_as(dp), pl.ctypes.data_as(dp),
                                   out.ctypes.data_as(dp))
-        for lane in range(LANES):
-            alone = kernel.eval_rhs(X[lane], U[lane], P[lane])
-            got = out[:, lane]
+        for s in range(slots):
+            alone = kernel.eval_rhs(X[s], U[s], P[s])
+            got = _slot(out, s)
             same = (alone.view(np.int64) == got.view(np.int64)) | (np.isnan(alone) & np.isnan(got))
-            assert same.all(), (k, lane, np.flatnonzero(~same), alone[~same], got[~same])
+            assert same.all(), (k, s, np.flatnonzero(~same), alone[~same], got[~same])
             trials += 1
-    assert trials == 60 * LANES
+    assert trials == 60 * slots
 
 
 def test_an_operator_without_a_lane_rule_leaves_the_lanes_out():
@@ -110,17 +117,19 @@ def test_an_operator_without_a_lane_rule_leaves_the_lanes_out():
     assert "hpv_sin(" in lane_source(ca, g, "g_lanes")
 
 
-def test_environments_in_lanes_end_where_each_ends_alone_bit_for_bit(paper_no_stops):
-    """Eleven environments (two groups of lanes, three alone), of two designs, some driven out of their stroke:
-    each one's state, statistics and failure equal its own Simulator's, stepped alone, bit for bit."""
+@pytest.mark.parametrize("N", [2 * LANES + 3, 4 * LANES - 1])
+def test_environments_in_lanes_end_where_each_ends_alone_bit_for_bit(paper_no_stops, N):
+    """Eleven environments (a lane call of two vectors, three alone) or fifteen (a call, then seven in the slots of
+    another, the last environment in two), of two designs, some driven out of their stroke: each one's state,
+    statistics and failure equal its own Simulator's, stepped alone, bit for bit."""
     robot = paper_no_stops
-    N, n, dt, substeps = 2 * LANES + 3, 1100, 0.01, 30   # driven out within about 10 s
+    n, dt, substeps = 1100, 0.01, 30   # driven out within about 10 s
     rng = np.random.default_rng(5)
     us = rng.uniform(-1e-3, 1e-3, (n, N, robot.m))
     us[:, [1, 6], :] = 8e-3          # these two leave their stroke (no end stops: the run ends there)
     us[:, 9, :] = -8e-3
     bigger = robot.replace_cylinder(0, cap_area=1.3 * robot.cylinders[0].cap_area)
-    designs = [robot] * LANES + [bigger, robot, robot, bigger] + [robot, bigger, robot]   # group 2 mixes designs
+    designs = ([robot] * LANES + [bigger, robot, robot, bigger] + [robot, bigger, robot, bigger] * 2)[:N]  # mixed
     sim = hp.Simulator(robot, method="RK4", engine="compiled", dt=dt, substeps=substeps, n_envs=N, designs=designs)
     assert sim.stepper.lanes == LANES
     sim.reset()
@@ -130,7 +139,7 @@ def test_environments_in_lanes_end_where_each_ends_alone_bit_for_bit(paper_no_st
         rows["x"].append(sim.x.copy())
         rows["status"].append(sim.stepper._stats.copy())
     failed = sim.events.failed
-    assert failed[1] and failed[6] and failed[9] and failed.sum() == 3   # in lanes (1, 6) and alone (9)
+    assert failed[1] and failed[6] and failed[9] and failed.sum() == 3   # in lanes (1, 6), 9 alone or in lanes
     cols = [STATS_COLUMNS.index(c) for c in ("rhs_count", "steps", "status", "fail_cylinder", "fail_component")]
     for b in range(N):
         alone = hp.Simulator(designs[b], method="RK4", engine="compiled", dt=dt, substeps=substeps)
@@ -172,29 +181,31 @@ def test_the_generated_sine_and_cosine_agree_on_lanes_and_alone_and_err_below_an
     lib = kernel._lib
     dp = ctypes.POINTER(ctypes.c_double)
     args = _trig_arguments(np.random.default_rng(11))
-    block = LANES * K
+    slots = LANES * lib.hp_lane_groups()
+    block = slots * K
     args = np.concatenate([args, np.zeros((-args.size) % block)])
     u, p = np.zeros(2), np.zeros(2)
     sin_out, cos_out = np.empty_like(args), np.empty_like(args)
     for start in range(0, args.size, block):
-        X = np.zeros((LANES, n))
-        X[:, :K] = args[start:start + block].reshape(LANES, K)
+        X = np.zeros((slots, n))
+        X[:, :K] = args[start:start + block].reshape(slots, K)
         X[:, K:2 * K] = X[:, :K]          # the same arguments again, for a sin alone (no cos of that value)
-        out = np.zeros((n, LANES))
+        out = np.zeros((slots // LANES, n, LANES))
         with np.errstate(all="ignore"):
-            lib.hp_eval_rhs_lanes(_lanes_of(X, n).ctypes.data_as(dp), _lanes_of(np.zeros((LANES, 2)), 2).ctypes
-                                  .data_as(dp), _lanes_of(np.zeros((LANES, 2)), 2).ctypes.data_as(dp),
+            lib.hp_eval_rhs_lanes(_lanes_of(X, n).ctypes.data_as(dp), _lanes_of(np.zeros((slots, 2)), 2).ctypes
+                                  .data_as(dp), _lanes_of(np.zeros((slots, 2)), 2).ctypes.data_as(dp),
                                   out.ctypes.data_as(dp))
-        for lane in range(LANES):
+        got_all = np.stack([_slot(out, s) for s in range(slots)])   # (slots, n)
+        for s in range(slots):
             with np.errstate(all="ignore"):
-                alone = kernel.eval_rhs(X[lane], u, p)
-            got = out[:, lane]
+                alone = kernel.eval_rhs(X[s], u, p)
+            got = got_all[s]
             same = (alone.view(np.int64) == got.view(np.int64)) | (np.isnan(alone) & np.isnan(got))
-            assert same.all(), (start, lane, X[lane, :K][same[:K] == 0], alone[~same], got[~same])
+            assert same.all(), (start, s, X[s, :K][same[:K] == 0], alone[~same], got[~same])
             assert np.array_equal(alone[2 * K:], alone[:K], equal_nan=True)   # sin alone: sin paired with its cos
             assert np.array_equal(np.signbit(alone[2 * K:]), np.signbit(alone[:K]))
-        sin_out[start:start + block] = out[:K].T.ravel()
-        cos_out[start:start + block] = out[K:2 * K].T.ravel()
+        sin_out[start:start + block] = got_all[:, :K].ravel()
+        cos_out[start:start + block] = got_all[:, K:2 * K].ravel()
     finite = np.isfinite(args)
     assert np.isnan(sin_out[~finite]).all() and np.isnan(cos_out[~finite]).all()
     big = np.abs(args) >= 1647099.0

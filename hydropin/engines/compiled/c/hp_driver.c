@@ -47,9 +47,13 @@
 #ifndef HP_WITH_UPDATE
 #define HP_WITH_UPDATE 0
 #endif
-/* HP_LANES > 0: hp_rhs_lanes / hp_stroke_lanes (hp_lanes_gen.c) step that many environments at once. */
+/* HP_LANES > 0: hp_rhs_lanes / hp_stroke_lanes (hp_lanes_gen.c) step that many environments per vector, HP_LANE_G
+   vectors at once. */
 #ifndef HP_LANES
 #define HP_LANES 0
+#endif
+#ifndef HP_LANE_G
+#define HP_LANE_G 1
 #endif
 /* HP_POOL: hp_step_blocks steps several blocks of environments on worker threads (POSIX threads). */
 #ifndef HP_POOL
@@ -1065,132 +1069,154 @@ HPV_INLINE void hpv_sincos(hpv x, hpv* s, hpv* c) {
 #include "hp_lanes_gen.c"
 #pragma GCC diagnostic pop
 
-/* Lane l of the (n, HP_W) block a into the (n,) vector v, and back. */
-static void hp_lane_get(const double* a, int n, int l, double* v) { int i; for (i = 0; i < n; ++i) v[i] = a[i * HP_W + l]; }
-static void hp_lane_put(double* a, int n, int l, const double* v) { int i; for (i = 0; i < n; ++i) a[i * HP_W + l] = v[i]; }
+/* The environments one lane call advances: HP_G vectors of HP_W. An array of n entries per environment is an
+   (HP_G, n, HP_W) block: entry i of slot s (vector s / HP_W, lane s % HP_W) at [(s / HP_W * n + i) * HP_W + s % HP_W]. */
+#define HP_G HP_LANE_G
+#define HP_GW (HP_G * HP_W)
+static void hp_lane_get(const double* a, int n, int s, double* v) {
+  int i; a += (s / HP_W) * n * HP_W + s % HP_W;
+  for (i = 0; i < n; ++i) v[i] = a[i * HP_W];
+}
+static void hp_lane_put(double* a, int n, int s, const double* v) {
+  int i; a += (s / HP_W) * n * HP_W + s % HP_W;
+  for (i = 0; i < n; ++i) a[i * HP_W] = v[i];
+}
 
-/* x (NX, HP_W), u (NU, HP_W), p (NP, HP_W) -> dx (NX, HP_W) */
+/* x (HP_G, NX, HP_W), u (HP_G, NU, HP_W), p (HP_G, NP, HP_W) -> dx (HP_G, NX, HP_W) */
 static void hp_f_lanes(const double* x, const double* u, const double* p, double* dx) {
   const double* arg[3] = {x, u, p};
   double* res[1] = {dx};
   hp_rhs_lanes(arg, res);
 }
 
-/* Every lane's stroke check (hp_in_stroke, lane by lane): ok[l] = 0 and cyl[l] the first cylinder past an end
-   cap where lane l left its stroke. */
+/* fin[s]: every entry of slot s of the (HP_G, NX, HP_W) block a is finite (x - x is 0 for finite x only). */
+HPV_INLINE void hpv_finite_slots(const double* a, int* fin) {
+  int g, i, l;
+  for (g = 0; g < HP_G; ++g) {
+    hpm m = HPV_ZERO == 0.0;   /* all ones */
+    for (i = 0; i < NX; ++i) { hpv v = hpv_ld(a + (g * NX + i) * HP_W); m &= (v - v) == 0.0; }
+    for (l = 0; l < HP_W; ++l) fin[g * HP_W + l] = m[l] != 0;
+  }
+}
+
+/* Every slot's stroke check (hp_in_stroke, slot by slot): ok[s] = 0 and cyl[s] the first cylinder past an end
+   cap where slot s left its stroke. */
 static void hp_stroke_check_lanes(const double* x, const double* u, const double* p, int* ok, long* cyl) {
-  int l;
-  for (l = 0; l < HP_W; ++l) { ok[l] = 1; cyl[l] = -1; }
+  int s;
+  for (s = 0; s < HP_GW; ++s) { ok[s] = 1; cyl[s] = -1; }
 #if HP_STROKE_M > 0
   {
-    double r[HP_STROKE_M * HP_W];
+    double r[HP_STROKE_M * HP_GW];
     const double* arg[3] = {x, u, p};
     double* res[1] = {r};
     int i;
     hp_stroke_lanes(arg, res);
-    for (l = 0; l < HP_W; ++l)
+    for (s = 0; s < HP_GW; ++s)
       for (i = 0; i < HP_STROKE_M; ++i)
-        if (!(fabs(r[i * HP_W + l]) < 1.0)) { ok[l] = 0; cyl[l] = i; break; }
+        if (!(fabs(r[((s / HP_W) * HP_STROKE_M + i) * HP_W + s % HP_W]) < 1.0)) { ok[s] = 0; cyl[s] = i; break; }
   }
 #else
   (void)x; (void)u; (void)p;
 #endif
 }
 
-/* The environments idx[0..HP_W) of a held RK4 period with no output samples (the conditions hp_run checks),
-   advanced together; writes their rows of x_end, h_carry, stats and t_stop as hp_run does. */
+/* The environments idx[0..HP_GW) of a held RK4 period with no output samples (the conditions hp_run checks),
+   advanced together; writes their rows of x_end, h_carry, stats and t_stop as hp_run does. An environment may
+   fill several slots (the last, incomplete call): its slots compute the same bits and write the same rows. */
 HP_LANE_TARGET
 static void hp_rk4_lanes(hp_ctx_t* c, const hp_options_t* o, const double* x0, const long* idx, long* stats,
                          double* t_stop) {
-  double x[NX * HP_W], f[NX * HP_W], fn[NX * HP_W], xn[NX * HP_W], k2[NX * HP_W], k3[NX * HP_W], k4[NX * HP_W];
-  double tmp[NX * HP_W], U[NU1 * HP_W], P[(NP > 0 ? NP : 1) * HP_W], ts[HP_W], v[NX];
-  long nfev[HP_W], nsteps[HP_W], fcyl[HP_W], fcomp[HP_W], cyl[HP_W], k, n_steps;
-  int status[HP_W], live[HP_W], ok[HP_W], l, i, any;
+  enum { N = NX * HP_GW };
+  double x[N], f[N], fn[N], xn[N], k2[N], k3[N], k4[N], tmp[N], U[NU1 * HP_GW], P[(NP > 0 ? NP : 1) * HP_GW],
+      ts[HP_GW];
+  long nfev[HP_GW], nsteps[HP_GW], fcyl[HP_GW], fcomp[HP_GW], cyl[HP_GW], k, n_steps;
+  int status[HP_GW], live[HP_GW], ok[HP_GW], fin[HP_GW], s, g, i, any;
   const double t0 = o->t0, t1 = o->t1;
-  double h;
+  double h, v[NX];
   /* hp_held's step for RK4 (the segment is the whole period), then hp_fixed's grid on it */
   n_steps = (long)ceil((t1 - t0) / o->dt - 1e-9);
   h = (t1 - t0) / (double)(n_steps < 1 ? 1 : n_steps);
   n_steps = (long)ceil((t1 - t0) / h - 1e-9);
   if (n_steps < 1) n_steps = 1;
-  /* the parameters in lanes: the caller's layout for a group of consecutive designs from a multiple of HP_W (no
-     copy), else copied here */
-  const double* Pl = (o->p_lanes && idx[0] % HP_W == 0 && idx[HP_W - 1] == idx[0] + HP_W - 1)
+  /* the parameters in lanes: the caller's layout for consecutive designs from a multiple of HP_W (no copy), else
+     copied here */
+  const double* Pl = (o->p_lanes && idx[0] % HP_W == 0 && idx[HP_GW - 1] == idx[0] + HP_GW - 1)
                          ? o->p_lanes + (idx[0] / HP_W) * NP * HP_W : P;
-  for (l = 0; l < HP_W; ++l) {
-    const double* data = o->in_data + (o->in_stride > 0 ? idx[l] * o->in_stride : 0);
-    hp_lane_put(x, NX, l, x0 + idx[l] * NX);
-    hp_lane_put(U, NU, l, data + 1);   /* the knot's value: one knot at or before t0 (hp_run checked) */
-    if (Pl == P) hp_lane_put(P, NP, l, o->p + idx[l] * NP);
-    nfev[l] = 1; nsteps[l] = 0; fcyl[l] = -1; fcomp[l] = -1; ts[l] = t0; status[l] = HP_STATUS_OK; live[l] = 1;
+  for (s = 0; s < HP_GW; ++s) {
+    const double* data = o->in_data + (o->in_stride > 0 ? idx[s] * o->in_stride : 0);
+    hp_lane_put(x, NX, s, x0 + idx[s] * NX);
+    hp_lane_put(U, NU, s, data + 1);   /* the knot's value: one knot at or before t0 (hp_run checked) */
+    if (Pl == P) hp_lane_put(P, NP, s, o->p + idx[s] * NP);
+    nfev[s] = 1; nsteps[s] = 0; fcyl[s] = -1; fcomp[s] = -1; ts[s] = t0; status[s] = HP_STATUS_OK; live[s] = 1;
   }
   hp_f_lanes(x, U, Pl, f);
-  if (c->start_checked) { for (l = 0; l < HP_W; ++l) ok[l] = 1; } /* as the scalar path: checked where reached */
+  if (c->start_checked) { for (s = 0; s < HP_GW; ++s) ok[s] = 1; } /* as the scalar path: checked where reached */
   else hp_stroke_check_lanes(x, U, Pl, ok, cyl);
-  for (l = 0; l < HP_W; ++l) {
-    if (!ok[l]) { status[l] = HP_STATUS_STROKE; fcyl[l] = cyl[l]; live[l] = 0; continue; }
-    hp_lane_get(f, NX, l, v);
-    if (!hp_finite(v)) { status[l] = HP_STATUS_NON_FINITE; live[l] = 0; }
+  hpv_finite_slots(f, fin);
+  for (s = 0; s < HP_GW; ++s) {
+    if (!ok[s]) { status[s] = HP_STATUS_STROKE; fcyl[s] = cyl[s]; live[s] = 0; }
+    else if (!fin[s]) { status[s] = HP_STATUS_NON_FINITE; live[s] = 0; }
   }
   for (k = 0; k < n_steps; ++k) {
     const double ta = t0 + k * h, tb = t0 + (k + 1) * h, hh = tb - ta;
     const int end = k + 1 < n_steps || !c->end_free;
-    for (any = 0, l = 0; l < HP_W; ++l) any |= live[l];
+    hpm keep[HP_G];
+    int all = 1;
+    for (any = 0, s = 0; s < HP_GW; ++s) any |= live[s];
     if (!any) break;
     if (hp_should_stop(c)) {
-      for (l = 0; l < HP_W; ++l) if (live[l]) { status[l] = HP_STATUS_INTERRUPTED; live[l] = 0; }
+      for (s = 0; s < HP_GW; ++s) if (live[s]) { status[s] = HP_STATUS_INTERRUPTED; live[s] = 0; }
       break;
     }
     /* hp_rk4_step on whole vectors (the same expressions, lane by lane) */
-    for (i = 0; i < NX; ++i) hpv_st(tmp + i * HP_W, hpv_ld(x + i * HP_W) + 0.5 * hh * hpv_ld(f + i * HP_W));
+    for (i = 0; i < N; i += HP_W) hpv_st(tmp + i, hpv_ld(x + i) + 0.5 * hh * hpv_ld(f + i));
     hp_f_lanes(tmp, U, Pl, k2);
-    for (i = 0; i < NX; ++i) hpv_st(tmp + i * HP_W, hpv_ld(x + i * HP_W) + 0.5 * hh * hpv_ld(k2 + i * HP_W));
+    for (i = 0; i < N; i += HP_W) hpv_st(tmp + i, hpv_ld(x + i) + 0.5 * hh * hpv_ld(k2 + i));
     hp_f_lanes(tmp, U, Pl, k3);
-    for (i = 0; i < NX; ++i) hpv_st(tmp + i * HP_W, hpv_ld(x + i * HP_W) + hh * hpv_ld(k3 + i * HP_W));
+    for (i = 0; i < N; i += HP_W) hpv_st(tmp + i, hpv_ld(x + i) + hh * hpv_ld(k3 + i));
     hp_f_lanes(tmp, U, Pl, k4);
-    for (i = 0; i < NX; ++i)
-      hpv_st(xn + i * HP_W, hpv_ld(x + i * HP_W) + hh / 6.0 * (hpv_ld(f + i * HP_W) + 2.0 * hpv_ld(k2 + i * HP_W)
-                                                      + 2.0 * hpv_ld(k3 + i * HP_W) + hpv_ld(k4 + i * HP_W)));
+    for (i = 0; i < N; i += HP_W)
+      hpv_st(xn + i, hpv_ld(x + i) + hh / 6.0 * (hpv_ld(f + i) + 2.0 * hpv_ld(k2 + i) + 2.0 * hpv_ld(k3 + i)
+                                                + hpv_ld(k4 + i)));
     if (end) hp_f_lanes(xn, U, Pl, fn);
     hp_stroke_check_lanes(xn, U, Pl, ok, cyl);
-    { /* each lane's outcome; a lane finite and inside its stroke takes xn (and fn) by one selection per state
-         entry, a lane that fails keeps what it failed at (a non-finite state itself, as the scalar path) */
-      hpm fin = hpv_splat(0.0) == 0.0, keep = fin; /* all ones */
-      for (i = 0; i < NX; ++i) { hpv a = hpv_ld(xn + i * HP_W); fin &= (a - a) == 0.0; } /* finite: x - x is 0 */
-      for (l = 0; l < HP_W; ++l) {
-        keep[l] = 0;
-        if (!live[l]) continue;
-        nfev[l] += end ? 4 : 3;
-        ts[l] = tb;
-        nsteps[l] = k + 1;
-        if (!fin[l]) {
-          hp_lane_get(xn, NX, l, v);
-          status[l] = HP_STATUS_NON_FINITE; fcomp[l] = hp_worst(v); hp_lane_put(x, NX, l, v); live[l] = 0;
-        } else if (!ok[l]) {
-          status[l] = HP_STATUS_STROKE; fcyl[l] = cyl[l]; live[l] = 0;
-        } else {
-          keep[l] = -1;
-        }
-      }
-      if (hpv_all(keep)) { /* (the common case: plain copies) */
-        if (end) memcpy(f, fn, sizeof f);
-        memcpy(x, xn, sizeof x);
+    /* each slot's outcome; a slot finite and inside its stroke takes xn (and fn) by one selection per state
+       entry, a slot that fails keeps what it failed at (a non-finite state itself, as the scalar path) */
+    hpv_finite_slots(xn, fin);
+    for (g = 0; g < HP_G; ++g) keep[g] = HPV_ZERO != 0.0;   /* all zeros */
+    for (s = 0; s < HP_GW; ++s) {
+      if (!live[s]) { all = 0; continue; }
+      nfev[s] += end ? 4 : 3;
+      ts[s] = tb;
+      nsteps[s] = k + 1;
+      if (!fin[s]) {
+        hp_lane_get(xn, NX, s, v);
+        status[s] = HP_STATUS_NON_FINITE; fcomp[s] = hp_worst(v); hp_lane_put(x, NX, s, v); live[s] = 0; all = 0;
+      } else if (!ok[s]) {
+        status[s] = HP_STATUS_STROKE; fcyl[s] = cyl[s]; live[s] = 0; all = 0;
       } else {
-        for (i = 0; i < NX * HP_W; i += HP_W) {
-          if (end) hpv_st(f + i, hpv_sel(keep, hpv_ld(fn + i), hpv_ld(f + i)));
-          hpv_st(x + i, hpv_sel(keep, hpv_ld(xn + i), hpv_ld(x + i)));
-        }
+        keep[s / HP_W][s % HP_W] = -1;
       }
     }
+    if (all) { /* (the common case: plain copies) */
+      if (end) memcpy(f, fn, sizeof f);
+      memcpy(x, xn, sizeof x);
+    } else {
+      for (g = 0; g < HP_G; ++g)
+        for (i = g * NX * HP_W; i < (g + 1) * NX * HP_W; i += HP_W) {
+          if (end) hpv_st(f + i, hpv_sel(keep[g], hpv_ld(fn + i), hpv_ld(f + i)));
+          hpv_st(x + i, hpv_sel(keep[g], hpv_ld(xn + i), hpv_ld(x + i)));
+        }
+    }
   }
-  for (l = 0; l < HP_W; ++l) {
-    long* row = stats + HP_NSTATS * idx[l];
-    if (o->x_end) hp_lane_get(x, NX, l, o->x_end + idx[l] * NX);
-    if (o->h_carry) o->h_carry[idx[l]] = h;
-    row[HP_STAT_RHS_COUNT] = nfev[l]; row[HP_STAT_STEPS] = nsteps[l]; row[HP_STAT_REJECTED_STEPS] = 0;
-    row[HP_STAT_STATUS] = status[l]; row[HP_STAT_OUTPUTS] = 0; row[HP_STAT_JACOBIAN_COUNT] = 0;
-    row[HP_STAT_FAIL_CYLINDER] = fcyl[l]; row[HP_STAT_FAIL_COMPONENT] = fcomp[l]; row[HP_STAT_CAUSES] = -1;
-    t_stop[idx[l]] = ts[l];
+  for (s = 0; s < HP_GW; ++s) {
+    long* row = stats + HP_NSTATS * idx[s];
+    if (o->x_end) hp_lane_get(x, NX, s, o->x_end + idx[s] * NX);
+    if (o->h_carry) o->h_carry[idx[s]] = h;
+    row[HP_STAT_RHS_COUNT] = nfev[s]; row[HP_STAT_STEPS] = nsteps[s]; row[HP_STAT_REJECTED_STEPS] = 0;
+    row[HP_STAT_STATUS] = status[s]; row[HP_STAT_OUTPUTS] = 0; row[HP_STAT_JACOBIAN_COUNT] = 0;
+    row[HP_STAT_FAIL_CYLINDER] = fcyl[s]; row[HP_STAT_FAIL_COMPONENT] = fcomp[s]; row[HP_STAT_CAUSES] = -1;
+    t_stop[idx[s]] = ts[s];
   }
 }
 
@@ -1212,11 +1238,13 @@ int hp_watch_n(int level) { return level == HP_WATCH_CHECK ? HP_CHECK_N : level 
 unsigned int hp_abi_hash(void) { return HP_ABI_HASH; }
 long hp_options_layout(long* offsets) { HP_OPTIONS_OFFSETS(offsets); return (long)sizeof(hp_options_t); }
 
-/* Environments per vector of the lane path (0: every environment is stepped alone). */
+/* Environments per vector of the lane path (0: every environment is stepped alone), and vectors per lane call. */
 int hp_lanes(void) { return HP_LANES; }
+int hp_lane_groups(void) { return HP_LANE_G; }
 
 #if HP_LANES > 0
-/* One RHS evaluation on lanes (tests): x (NX, HP_W), u (NU, HP_W), p (NP, HP_W) -> xdot (NX, HP_W). */
+/* One RHS evaluation on lanes (tests): x (HP_G, NX, HP_W), u (HP_G, NU, HP_W), p (HP_G, NP, HP_W) -> xdot
+   (HP_G, NX, HP_W). */
 int hp_eval_rhs_lanes(const double* x, const double* u, const double* p, double* xdot) {
   hp_f_lanes(x, u, p, xdot);
   return HP_STATUS_OK;
@@ -1349,7 +1377,7 @@ static int hp_run(const hp_options_t* options, const double* x0, long n_eval, do
   int worst = HP_STATUS_OK;
   hp_ctx_t* c;
 #if HP_LANES > 0
-  long idx[HP_W], n_idx = 0;
+  long idx[HP_GW], n_idx = 0;
   int lanes;
 #endif
   /* The caller's work memory (kept from step to step: no allocation per call), else one per call. The
@@ -1385,10 +1413,10 @@ static int hp_run(const hp_options_t* options, const double* x0, long n_eval, do
     if (lanes && !c->stop && hp_lane_ok(o, b)) {
       long l;
       idx[n_idx++] = b;
-      if (n_idx < HP_W) continue;
+      if (n_idx < HP_GW) continue;
       n_idx = 0;
       hp_rk4_lanes(c, o, x0, idx, stats, t_stop);
-      for (l = 0; l < HP_W; ++l)
+      for (l = 0; l < HP_GW; ++l)
         if (stats[HP_NSTATS * idx[l] + HP_STAT_STATUS] < worst) worst = (int)stats[HP_NSTATS * idx[l] + HP_STAT_STATUS];
       continue;
     }
@@ -1397,7 +1425,15 @@ static int hp_run(const hp_options_t* options, const double* x0, long n_eval, do
     if (st < worst) worst = st;
   }
 #if HP_LANES > 0
-  for (b = 0; b < n_idx; ++b) { /* the last, incomplete group of lanes: one by one */
+  if (n_idx >= HP_W) { /* the last, incomplete call of at least a vector: its last environment fills the slots left */
+    long l;
+    for (l = n_idx; l < HP_GW; ++l) idx[l] = idx[n_idx - 1];
+    hp_rk4_lanes(c, o, x0, idx, stats, t_stop);
+    for (l = 0; l < n_idx; ++l)
+      if (stats[HP_NSTATS * idx[l] + HP_STAT_STATUS] < worst) worst = (int)stats[HP_NSTATS * idx[l] + HP_STAT_STATUS];
+    n_idx = 0;
+  }
+  for (b = 0; b < n_idx; ++b) { /* fewer than a vector: one by one */
     int st = hp_design(c, o, idx[b], x0, n_eval, out, t_rec, stats, t_stop, summary);
     if (st < worst) worst = st;
   }
