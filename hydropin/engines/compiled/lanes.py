@@ -114,11 +114,20 @@ def lane_source(ca, fn, name: str, groups: int = 1) -> str | None:
     if pairs:
         lines.append("  hpv " + ", ".join(f"c{k}_{g}" for k in pairs for g in gs) + ";")
     paired = {cos_k: sin_k for sin_k, cos_k in pairs.items()}
+    consts: dict[int, float] = {}   # work register -> the constant it holds (written by OP_CONST, not since)
     for k in range(fn.n_instructions()):
         op = ops.get(fn.instruction_id(k))
         if op is None:
             return None
         a, o = fn.instruction_input(k), fn.instruction_output(k)
+        bound = _bound_rule(op, a, consts) if op in ("OP_FMAX", "OP_FMIN") else None
+        if op != "OP_OUTPUT":    # every other instruction writes its output register
+            consts.pop(o[0], None)
+        if op == "OP_CONST":
+            consts[o[0]] = fn.instruction_constant(k)
+        if bound is not None:
+            lines += [f"  w{o[0]}_{g} = {bound.format(g=g)};" for g in gs]
+            continue
         if k in pairs:   # sin(x) and cos(x) by one sincos (hp_math.h's: the bits of its sin and its cos)
             both = ("&w{o}_{g}", "&c{k}_{g}") if op == "OP_SIN" else ("&c{k}_{g}", "&w{o}_{g}")
             text = f"  hpv_sincos(w{{a}}_{{g}}, {both[0]}, {both[1]});"
@@ -154,6 +163,21 @@ def lane_source(ca, fn, name: str, groups: int = 1) -> str | None:
     return "\n".join(lines) + "\n"
 
 
+def _bound_rule(op: str, a, consts: dict[int, float]) -> str | None:
+    """C (with ``{g}`` for the group) of ``fmax``/``fmin`` where one operand is a constant that is not a NaN (a bound,
+    as ``fmax(p, 0)``), or None. libm's result there is a comparison and a selection (C99 F.10.9.2: a quiet NaN
+    operand gives the constant; no signalling NaN reaches the loop, whose states, commands and parameters are
+    checked finite), except for the zero of the other sign against a zero constant, which goes to libm."""
+    x, y = a[0], a[1]
+    k, v, k_first = (y, x, 0) if y in consts else (x, y, 1) if x in consts else (None, None, 0)
+    if k is None or math.isnan(consts[k]):
+        return None
+    fn = "fmax" if op == "OP_FMAX" else "fmin"
+    if consts[k] != 0.0:
+        return f"hpv_{fn}k(w{v}_{{g}}, w{k}_{{g}})"
+    return f"hpv_{fn}z(w{v}_{{g}}, w{k}_{{g}}, {k_first})"
+
+
 def _sincos_pairs(ca, fn) -> dict[int, int]:
     """Instruction of a sin (or cos) -> the later cos (or sin) of the same value, its work register not written
     in between."""
@@ -186,6 +210,13 @@ def lane_helpers() -> str:
         out.append(f"HPV_INLINE hpv hpv_{fn}(hpv a, hpv b) {{ hpv r; int l; for (l = 0; l < HP_W; ++l) "
                    f"r[l] = {fn}(a[l], b[l]); return r; }}")
     for fn, gt in (("fmax", ">"), ("fmin", "<")):
+        # against a constant k that is not a NaN (_bound_rule); a zero k: a lane of the other zero goes to libm
+        out.append(f"HPV_INLINE hpv hpv_{fn}k(hpv v, hpv k) {{ return hpv_sel(v {gt} k, v, k); }}")
+        out.append(f"HPV_INLINE hpv hpv_{fn}z(hpv v, hpv k, int k_first) {{\n"
+                   f"  hpv r = hpv_sel(v {gt} k, v, k); hpm z = (hpm)v == ((hpm)k ^ (hpm)hpv_splat(-0.0)); int l;\n"
+                   "  if (!hpv_any(z)) return r;\n"
+                   f"  for (l = 0; l < HP_W; ++l) if (z[l]) r[l] = k_first ? {fn}(k[l], v[l]) : {fn}(v[l], k[l]);\n"
+                   "  return r;\n}")
         out.append(f"HPV_INLINE hpv hpv_{fn}(hpv a, hpv b) {{\n"
                    f"  hpm m = a {gt} b, n = (a == a) & (b == b) & ((a != b) | ((hpm)a == (hpm)b));\n"
                    "  hpv r = hpv_sel(m, a, b); int l;\n"

@@ -26,7 +26,11 @@ def _every_operator():
            a < b, a <= b, a == b, a != b, ca.logic_not(a), ca.logic_and(a, b), ca.logic_or(a, c),
            ca.if_else(a > 0, b, 0), ca.if_else(a < b, c, u[0]), ca.floor(a * 3), ca.ceil(b * 3), ca.fmod(a, b),
            ca.erf(a), ca.asin(ca.tanh(a)), ca.acos(ca.tanh(b)), ca.atan(a), ca.sinh(a / 10), ca.cosh(b / 10),
-           ca.fmax(p[0], x[5]) * u[1] + p[1]]
+           ca.fmax(p[0], x[5]) * u[1] + p[1],
+           # against constants (a bound: a comparison, libm for the zero of the other sign), in either order
+           ca.fmax(a, 0.0), ca.fmin(b, 0.0), ca.fmax(0.0, x[3]), ca.fmin(0.0, x[4]), ca.fmax(a, -0.0),
+           ca.fmin(-0.0, b), ca.fmax(b, 1.0), ca.fmin(1.0, a), ca.fmax(-2.5, c), ca.fmin(c, ca.inf),
+           ca.fmax(x[3], -ca.inf), ca.fmin(x[4], 0.5), ca.fmax(x[3], float("nan"))]
     return ca.Function("hp_rhs", [x, u, p], [ca.vertcat(*out)])
 
 
