@@ -58,6 +58,8 @@ from hydropin.engines.compiled.toolchain import (
     compile_units,
     declarations,
     jacobian_units,
+    lane_flags,
+    lane_isa,
     prototypes,
     rhs_jacobian,
     usable_flags,
@@ -552,7 +554,7 @@ def build_kernel(key: str, make_function, *, nx: int, nu: int, np_: int, nq: int
                     files["hp_lanes_gen.c"] = lane_text
                 for name, text in files.items():
                     (tmp / name).write_text(text)
-                submit(Unit("hp_driver.c", LANE_FLAGS if lane_text else HOT_FLAGS))
+                submit(Unit("hp_driver.c", (*LANE_FLAGS, *lane_flags(cc, lane_isa())) if lane_text else HOT_FLAGS))
                 if cold:
                     generate_c(tmp, "hp_aux_gen.c", cold)
                     submit(Unit("hp_aux_gen.c", HOT_FLAGS))

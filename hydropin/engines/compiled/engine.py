@@ -38,6 +38,7 @@ from hydropin.engines.base import Engine, RawRun, RunOptions, Stats, fixed_grid
 from hydropin.engines.compiled.codegen import build_kernel, find_compiler, kernel_key
 from hydropin.engines.compiled.fallback import run_fallback
 from hydropin.engines.compiled.rhs import build_rhs_function, topology_key
+from hydropin.engines.compiled.toolchain import lane_isa
 from hydropin.engines.integrators import ROSENBROCK_METHODS
 from hydropin.engines.watch import WATCH_LEVELS
 from hydropin.errors import OptionError
@@ -127,7 +128,8 @@ def get_kernel(robot, representation: str, *, with_external_force: bool = False,
     topo = memo(robot, ("topology", rep_key, with_external_force),
                 lambda: topology_key(robot, representation, with_external_force=with_external_force))
     key = memo(robot, ("kernel_key", topo, with_jacobian, lanes),
-               lambda: kernel_key(topo, "jacobian" if with_jacobian else "rhs", *(["lanes"] if lanes else [])))
+               lambda: kernel_key(topo, "jacobian" if with_jacobian else "rhs",
+                                  *(["lanes", lane_isa()] if lanes else [])))
     k = None if compiler == "none" else KERNELS.peek(key)
     if k is not None:
         return _Kernel(k.impl, "memory", time.perf_counter() - start, k.function_factory, k.stroke_factory)

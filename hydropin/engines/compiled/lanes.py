@@ -94,7 +94,7 @@ def lane_source(ca, fn, name: str, groups: int = 1) -> str | None:
     for i in range(fn.n_in()):
         if not fn.sparsity_in(i).is_dense() or fn.size2_in(i) > 1:
             return None
-    lines = [f"HP_LANE_TARGET static void {name}(const double* const* arg, double* const* res) {{"]
+    lines = [f"static void {name}(const double* const* arg, double* const* res) {{"]
     gs = range(groups)
     n_in = [fn.nnz_in(i) for i in range(fn.n_in())]
     n_out = [fn.sparsity_out(i).size1() for i in range(fn.n_out())]

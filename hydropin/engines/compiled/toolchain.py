@@ -17,6 +17,7 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import os
+import platform
 import re
 import signal
 import subprocess
@@ -30,7 +31,8 @@ from hydropin.engines.compiled.driver import MATH_HEADER, write_math_header
 from hydropin.errors import SimulationError
 
 __all__ = ["Unit", "compile_units", "jacobian_units", "rhs_jacobian", "prototypes", "declarations", "build_slots",
-           "usable_flags", "HOT_FLAGS", "LANE_FLAGS", "COLD_FLAGS", "LARGE_RHS_FLAGS", "LARGE_RHS", "OPTIONAL_FLAGS"]
+           "usable_flags", "lane_isa", "lane_flags", "LANE_ISAS", "HOT_FLAGS", "LANE_FLAGS",
+           "COLD_FLAGS", "LARGE_RHS_FLAGS", "LARGE_RHS", "OPTIONAL_FLAGS"]
 
 #: Flags of the loop's translation unit and of the small generated functions. ``-fno-semantic-interposition``
 #: lets gcc inline and call directly the functions a unit defines (casadi's helpers such as ``sq``, the RHS
@@ -40,9 +42,16 @@ __all__ = ["Unit", "compile_units", "jacobian_units", "rhs_jacobian", "prototype
 #: site; as plain calls they take their operands in casadi's order everywhere (the lane code's fallback too).
 LIBM_CALLS = ("-fno-builtin-fmin", "-fno-builtin-fmax")
 HOT_FLAGS = ("-O2", "-fPIC", "-fno-math-errno", "-fno-semantic-interposition", *LIBM_CALLS)
-#: Flags of the loop's unit in a kernel that steps environments in vector lanes (:mod:`.lanes`): no
-#: contraction into fused multiply-adds, which the AVX-512 clone could otherwise form (the scalar path has none).
+#: Flags of the loop's unit in a kernel that steps environments in vector lanes (:mod:`.lanes`), beside the
+#: instruction set of :func:`lane_flags`: no contraction into fused multiply-adds, which AVX2 and AVX-512 could
+#: otherwise form (the scalar path has none).
 LANE_FLAGS = (*HOT_FLAGS, "-ffp-contract=off")
+#: Instruction sets of a lanes kernel's loop unit, best first: (name, gcc flags). A lanes kernel is built for the
+#: CPU it runs on (an FMU's sources have no lanes), so for one set, not as clones for several (a clone for the
+#: baseline doubled hyq_floating's build); the set is in the kernel's key, so a cache folder shared with another
+#: CPU never hands over a binary it cannot run. x86-64-v4 (AVX-512, 32 vector registers) ran the lanes of
+#: paper_2dof about 4 % faster than AVX2 here.
+LANE_ISAS = (("x86-64-v4", ("-march=x86-64-v4", "-mtune=generic")), ("avx2", ("-mavx2",)), ("baseline", ()))
 #: Flags of the Jacobian's blocks: large straight-line code evaluated once per implicit step.
 COLD_FLAGS = ("-Og", "-fPIC", "-fno-math-errno", "-fno-semantic-interposition", "-DHP_SC_COLD")
 #: Flags of a large generated RHS (more than :data:`LARGE_RHS` instructions), compiled as a unit of its own
@@ -85,6 +94,50 @@ def _accepts(compiler: str, flag: str) -> bool:
         return res.returncode == 0
 
     return _ACCEPTED.get((compiler, flag), probe)
+
+
+def lane_isa() -> str:
+    """The best of :data:`LANE_ISAS` this CPU runs: numpy's detection of its features (the operating system's
+    support included), else the flags of ``/proc/cpuinfo``; "baseline" elsewhere (another architecture)."""
+    return _LANE_ISA.get("isa", _detect_isa)
+
+
+def _cpu_has(feature: str) -> bool:
+    try:   # numpy 2 (numpy 1: numpy.core)
+        from numpy._core._multiarray_umath import __cpu_features__ as found
+    except ImportError:
+        try:
+            from numpy.core._multiarray_umath import __cpu_features__ as found
+        except ImportError:
+            found = None
+    if found is not None and feature in found:
+        return bool(found[feature])
+    try:
+        flags = Path("/proc/cpuinfo").read_text().split("\nflags", 1)[1].split("\n", 1)[0].split()
+    except (OSError, IndexError):
+        return False
+    needs = {"AVX2": ["avx2"], "AVX512_SKX": ["avx512f", "avx512bw", "avx512cd", "avx512dq", "avx512vl"]}
+    return all(f in flags for f in needs.get(feature, [feature.lower()]))
+
+
+def _detect_isa() -> str:
+    if platform.machine().lower() not in ("x86_64", "amd64"):
+        return "baseline"
+    if _cpu_has("AVX512_SKX"):
+        return "x86-64-v4"
+    return "avx2" if _cpu_has("AVX2") else "baseline"
+
+
+_LANE_ISA = Cache("engines.compiled.lane_isa", maxsize=1)
+
+
+def lane_flags(compiler: str, isa: str) -> tuple[str, ...]:
+    """The flags of ``isa`` (:func:`lane_isa`), or of the best set below it that ``compiler`` accepts."""
+    names = [name for name, _ in LANE_ISAS]
+    for _, flags in LANE_ISAS[names.index(isa):]:
+        if all(_accepts(compiler, f) for f in flags):
+            return flags
+    return ()
 
 
 def usable_flags(compiler: str, flags) -> tuple[str, ...]:

@@ -273,3 +273,22 @@ def test_a_lane_that_blows_up_ends_where_it_ends_alone(paper):
         assert np.array_equal(sim.x, lanes.x[b], equal_nan=True), b
         assert np.array_equal(sim.stepper._stats[0, cols], lanes.stepper._stats[b, cols]), b
     assert lanes.events.status.tolist() == [0, 0, 0, Status.NON_FINITE, 0, Status.NON_FINITE, 0, 0]
+
+
+def test_the_lanes_unit_is_built_for_the_cpus_instruction_set_or_the_best_the_compiler_takes(monkeypatch):
+    """One instruction set per lanes kernel, in its key: the CPU's best (x86-64-v4, avx2, baseline), lowered to
+    what the compiler accepts; another architecture builds the baseline."""
+    from hydropin.engines.compiled import toolchain as tc
+
+    names = [name for name, _ in tc.LANE_ISAS]
+    assert tc.lane_isa() in names
+    monkeypatch.setattr(tc, "_accepts", lambda cc, flag: flag != "-march=x86-64-v4")
+    assert tc.lane_flags("cc", "x86-64-v4") == ("-mavx2",)
+    assert tc.lane_flags("cc", "avx2") == ("-mavx2",)
+    monkeypatch.setattr(tc, "_accepts", lambda cc, flag: False)
+    assert tc.lane_flags("cc", "x86-64-v4") == ()
+    monkeypatch.setattr(tc.platform, "machine", lambda: "aarch64")
+    assert tc._detect_isa() == "baseline"
+    monkeypatch.setattr(tc.platform, "machine", lambda: "x86_64")
+    monkeypatch.setattr(tc, "_cpu_has", lambda feature: feature == "AVX2")
+    assert tc._detect_isa() == "avx2"

@@ -1002,12 +1002,9 @@ static int hp_held(hp_ctx_t* c, int method, const double* x0, double t0, double 
 typedef double hpv __attribute__((vector_size(8 * HP_W)));
 typedef long long hpm __attribute__((vector_size(8 * HP_W)));
 #define HPV_ZERO ((hpv){0})
-/* AVX2 where the CPU has it (chosen when the library loads), else SSE2; never FMA, which would
-   round differently from the scalar path. */
-#define HP_LANE_TARGET __attribute__((target_clones("avx2", "default")))
-/* Every vector helper is inlined into its caller: called out of line from the AVX2 clone, a vector argument
-   would pass in a register the default-target helper does not read (a lane RHS compiled under another
-   optimisation level by a pragma crashed so: gcc inlines nothing across such a change unless told to). */
+/* The unit is compiled for the CPU's vector instructions (toolchain.lane_flags: AVX-512 or AVX2 where it has
+   them), never with FMA, which would round differently from the scalar path. Every vector helper is inlined
+   into its caller (gcc keeps a helper out of line under a function of another optimisation level). */
 #define HPV_INLINE static inline __attribute__((always_inline))
 HPV_INLINE hpv hpv_ld(const double* a) { hpv v; memcpy(&v, a, sizeof v); return v; }
 HPV_INLINE void hpv_st(double* a, hpv v) { memcpy(a, &v, sizeof v); }
@@ -1123,7 +1120,6 @@ static void hp_stroke_check_lanes(const double* x, const double* u, const double
 /* The environments idx[0..HP_GW) of a held RK4 period with no output samples (the conditions hp_run checks),
    advanced together; writes their rows of x_end, h_carry, stats and t_stop as hp_run does. An environment may
    fill several slots (the last, incomplete call): its slots compute the same bits and write the same rows. */
-HP_LANE_TARGET
 static void hp_rk4_lanes(hp_ctx_t* c, const hp_options_t* o, const double* x0, const long* idx, long* stats,
                          double* t_stop) {
   enum { N = NX * HP_GW };
