@@ -14,6 +14,9 @@
 #include <string.h>
 #include <time.h>
 #include <unistd.h>
+#if defined(__AVX__)
+#include <immintrin.h>   /* (the lanes' mask tests, in a unit built for AVX) */
+#endif
 
 #include "hp_config.h"   /* NX, NU, NP, NQ, HP_WITH_JAC, HP_STROKE_M, HP_CHECK_N, HP_WATCH_N, HP_CHECK_USES_U, HP_SZ_*, HP_DRIVER_VERSION */
 #include "hp_abi.h"      /* HP_STATUS_*, HP_METHOD_*, HP_INPUT_*, HP_WATCH_*, HP_STAT_*, hp_options_t */
@@ -1013,10 +1016,17 @@ HPV_INLINE hpv hpv_splat(double a) { hpv v; int l; for (l = 0; l < HP_W; ++l) v[
 HPV_INLINE hpv hpv_sel(hpm m, hpv a, hpv b) { return (hpv)(((hpm)a & m) | ((hpm)b & ~m)); }
 HPV_INLINE hpv hpv_b(hpm m) { return hpv_sel(m, hpv_splat(1.0), HPV_ZERO); }   /* C's 1 / 0 of a comparison */
 HPV_INLINE hpv hpv_fabs(hpv a) { return (hpv)((hpm)a & ~(hpm)hpv_splat(-0.0)); }
-/* casadi_sign: x < 0 ? -1 : x > 0 ? 1 : x (zero and NaN give themselves) */
+/* whether every / some lane of a mask (all ones or all zeros per lane) is set: one instruction for the lanes' sign
+   bits where the unit is built for AVX (toolchain.lane_flags), else lane by lane */
+#if defined(__AVX__) && HP_W == 4
+HPV_INLINE int hpv_all(hpm m) { return _mm256_movemask_pd((__m256d)m) == 0xF; }
+HPV_INLINE int hpv_any(hpm m) { return _mm256_movemask_pd((__m256d)m) != 0; }
+#else
 HPV_INLINE int hpv_all(hpm m) { int l; for (l = 0; l < HP_W; ++l) if (!m[l]) return 0; return 1; }
-HPV_INLINE hpv hpv_sign(hpv a) { return hpv_sel(a < 0.0, hpv_splat(-1.0), hpv_sel(a > 0.0, hpv_splat(1.0), a)); }
 HPV_INLINE int hpv_any(hpm m) { int l; for (l = 0; l < HP_W; ++l) if (m[l]) return 1; return 0; }
+#endif
+/* casadi_sign: x < 0 ? -1 : x > 0 ? 1 : x (zero and NaN give themselves) */
+HPV_INLINE hpv hpv_sign(hpv a) { return hpv_sel(a < 0.0, hpv_splat(-1.0), hpv_sel(a > 0.0, hpv_splat(1.0), a)); }
 /* hp_sincos of hp_math.h on lanes, with its operations: the same reduction rounds (a lane that needs no
    further round keeps its values, by selection), the same kernels, the same quadrant choice. */
 HP_SC_KERNELS(HPV_INLINE, hpv_sc_kernels, hpv)
