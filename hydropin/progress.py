@@ -12,8 +12,9 @@ from __future__ import annotations
 import logging
 import sys
 import time
+import weakref
 
-__all__ = ["Progress", "announce", "set_announce", "AUTO_DELAY", "SECONDS_FORMAT"]
+__all__ = ["Progress", "announce", "set_announce", "stderr_is_terminal", "AUTO_DELAY", "SECONDS_FORMAT"]
 
 #: Wall-clock seconds after which a bar with ``enabled=None`` appears.
 AUTO_DELAY = 2.0
@@ -24,6 +25,27 @@ SECONDS_FORMAT = ("{desc}: {percentage:3.0f}%|{bar}| {n:.4g} / {total:.4g} s sim
 _log = logging.getLogger("hydropin")
 #: None: announce when stderr is a terminal; True/False: always / never (the CLI sets it from -q).
 _announce: bool | None = None
+
+
+#: The stream last asked (a weak reference) and whether it is a terminal.
+_TTY: list = [None, False]
+
+
+def stderr_is_terminal() -> bool:
+    """Whether ``sys.stderr`` is a terminal, asked once per stream object: the question is a system call, and
+    every short simulation asks it (a stream replaced, as by pytest's capture, is asked again)."""
+    stream = sys.stderr
+    ref = _TTY[0]
+    if ref is None or ref() is not stream:
+        try:
+            answer = bool(stream.isatty())
+        except (AttributeError, ValueError, OSError):   # None, or a closed stream
+            answer = False
+        try:
+            _TTY[:] = [weakref.ref(stream), answer]
+        except TypeError:   # a stream without weak references: asked every time
+            return answer
+    return _TTY[1]
 
 
 def set_announce(enabled: bool | None) -> None:
@@ -38,7 +60,7 @@ def announce(message: str) -> None:
     Always logged at INFO on the ``hydropin`` logger; printed as ``hydropin: message`` when enabled.
     """
     _log.info(message)
-    enabled = sys.stderr.isatty() if _announce is None else _announce
+    enabled = stderr_is_terminal() if _announce is None else _announce
     if enabled:
         sys.stderr.write(f"hydropin: {message}\n")
         sys.stderr.flush()
@@ -64,7 +86,7 @@ class Progress:
     def __init__(self, label: str, total: float, enabled: bool | None = None, *, initial: float = 0,
                  unit: str = "", delay: float | None = None):
         self.label, self.total, self.unit = label, total, unit
-        self.enabled = sys.stderr.isatty() if enabled is None else bool(enabled)
+        self.enabled = stderr_is_terminal() if enabled is None else bool(enabled)
         self.delay = (AUTO_DELAY if enabled is None else 0.0) if delay is None else float(delay)
         self._start = time.perf_counter()
         self._last = 0.0

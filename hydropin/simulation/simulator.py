@@ -21,7 +21,6 @@ import copy
 import dataclasses
 import itertools
 import operator
-import sys
 import time
 import warnings
 from typing import Any, NamedTuple
@@ -38,7 +37,7 @@ from hydropin.model.robot import Robot, State
 from hydropin.physics.inputs import Input
 from hydropin.physics.plant.elements import sample_period
 from hydropin.physics.representations import Representation
-from hydropin.progress import Progress
+from hydropin.progress import Progress, stderr_is_terminal
 from hydropin.results.derived import alone, trajectory
 from hydropin.results.plotting import contact_planes
 from hydropin.results.summary import summarize
@@ -247,7 +246,7 @@ def execute(setup: RunSetup, x0, *, raw: bool = False, start: float | None = Non
         y0 = initial_vector(robot, x0, rep, setup.initial_representation, setup.casimir_reference)
     # A bar in simulated seconds (None: on a terminal, once the run has taken AUTO_DELAY seconds). The C loop
     # writes the time it reached where a thread reads it; the reference engine calls the bar itself.
-    shown = setup.progress if setup.progress is not None else sys.stderr.isatty()
+    shown = setup.progress if setup.progress is not None else stderr_is_terminal()
     bar = Progress(f"simulate {robot.name} [{rep.name}, {method}]", opts.duration, setup.progress, unit="s") \
         if shown else None
     if bar is None:
