@@ -30,7 +30,11 @@ def _every_operator():
            # against constants (a bound: a comparison, libm for the zero of the other sign), in either order
            ca.fmax(a, 0.0), ca.fmin(b, 0.0), ca.fmax(0.0, x[3]), ca.fmin(0.0, x[4]), ca.fmax(a, -0.0),
            ca.fmin(-0.0, b), ca.fmax(b, 1.0), ca.fmin(1.0, a), ca.fmax(-2.5, c), ca.fmin(c, ca.inf),
-           ca.fmax(x[3], -ca.inf), ca.fmin(x[4], 0.5), ca.fmax(x[3], float("nan"))]
+           ca.fmax(x[3], -ca.inf), ca.fmin(x[4], 0.5), ca.fmax(x[3], float("nan")),
+           # conditions of comparisons and logic (their masks read directly), and of other values
+           ca.if_else(ca.logic_and(a < b, c > 0), u[0], 0), ca.logic_or(a <= b, ca.logic_not(b == c)),
+           ca.if_else(ca.logic_not(a < c), b, 0), ca.if_else(ca.logic_or(a != c, x[3]), x[4], 0),
+           ca.logic_and(ca.logic_not(a), b >= c)]
     return ca.Function("hp_rhs", [x, u, p], [ca.vertcat(*out)])
 
 
