@@ -43,6 +43,10 @@ METADATA_FIELDS = ("robot_name", "cylinder_names", "joint_names", "robot_fingerp
 STATE_FIELDS = ("t", "q", "v", "states", "representation", "stats")
 
 
+#: A value not known yet (None is a field's value).
+_UNKNOWN = object()
+
+
 class Derived:
     """The derived arrays and the robot's metadata of one trajectory, computed on first access.
 
@@ -97,10 +101,9 @@ class Derived:
 
     def get(self, name: str) -> Any:
         """The value of ``name``, computing the arrays (or the metadata) if it is not known yet."""
-        try:
-            return self.values[name]
-        except KeyError:
-            pass
+        value = self.values.get(name, _UNKNOWN)
+        if value is not _UNKNOWN:
+            return value
         if name in METADATA_FIELDS and self._describe is not None:
             describe, self._describe = self._describe, None
             for key, val in describe().items():
@@ -384,10 +387,8 @@ class _Held:
         if obj is None:
             return self
         derived = obj.derived
-        try:
-            return derived.values[self.name]
-        except KeyError:
-            return derived.get(self.name)
+        value = derived.values.get(self.name, _UNKNOWN)   # (no KeyError raised on a first read: it costs more)
+        return derived.get(self.name) if value is _UNKNOWN else value
 
     def __set__(self, obj, value) -> None:
         obj.derived.values[self.name] = value
