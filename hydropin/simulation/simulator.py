@@ -535,8 +535,8 @@ class Simulator:
     state = _stepping_view("state", "A State (one environment) or the (n_envs, nx) vectors.")
     x = _stepping_view("x", "State vectors, (nx,) or (n_envs, nx).")
     # q and v, read at every control period by most loops: the Stepper's arrays copied in one frame
-    q = property(lambda self: self._stepper._q_src.copy(), doc="Joint positions [rad or m], (nq,) or (n_envs, nq).")
-    v = property(lambda self: self._stepper._v_src.copy(),
+    q = property(lambda self: self._stepper._q_read(), doc="Joint positions [rad or m], (nq,) or (n_envs, nq).")
+    v = property(lambda self: self._stepper._v_read(),
                  doc="Joint velocities [rad/s or m/s], (nv,) or (n_envs, nv).")
     p_cap = _stepping_view("p_cap", "Cap-side pressures [Pa], (m,) or (n_envs, m).")
     p_head = _stepping_view("p_head", "Head-side pressures [Pa], (m,) or (n_envs, m).")

@@ -249,10 +249,11 @@ class Stepper:
         self._u_view = self._data[:, 1:1 + robot.nu]
         self._u_shape, self._u_shapes = (robot.nu,), {(robot.nu,), (self.n_envs, robot.nu)}
         self._single = self.n_envs == 1
-        # what the q and v views copy (hydropin.Simulator reads them directly: one Python frame per read)
-        self._q_src = self._X[0, :robot.nq] if self._single else self._X[:, :robot.nq]
-        v_cols = slice(robot.nq, robot.nq + robot.nv)
-        self._v_src = self._X[0, v_cols] if self._single else self._X[:, v_cols]
+        # q and v, copied out of the states (hydropin.Simulator calls these directly: one Python frame per read):
+        # one environment's row slice copied, many environments' columns taken by flat index (numpy copies a
+        # strided (n_envs, nq) view row by row, several times slower)
+        self._q_read = self._reader(0, robot.nq)
+        self._v_read = self._reader(robot.nq, robot.nv)
         self._nu = robot.nu
         self._controller_targets = robot.controller is not None
         self._k = 0
@@ -505,15 +506,22 @@ class Stepper:
         nothing here; :meth:`set_state` does)."""
         return self._one(self._X.copy())
 
+    def _reader(self, start: int, n: int):
+        """A callable returning a copy of state columns ``start:start + n``, (n,) or (n_envs, n)."""
+        if self._single:
+            return self._X[0, start:start + n].copy
+        index = np.arange(self.n_envs)[:, None] * self._X.shape[1] + np.arange(start, start + n)
+        return functools.partial(self._X.reshape(-1).take, index)
+
     @property
     def q(self) -> np.ndarray:
         """Joint positions [rad or m], (nq,) or (n_envs, nq) (a copy)."""
-        return self._q_src.copy()
+        return self._q_read()
 
     @property
     def v(self) -> np.ndarray:
         """Joint velocities [rad/s or m/s], (nv,) or (n_envs, nv)."""
-        return self._v_src.copy()
+        return self._v_read()
 
     def _outputs(self) -> dict:
         if self._derived is None:
