@@ -1456,12 +1456,14 @@ int hp_simulate(const hp_options_t* options, const double* x0, long n_eval, doub
 /* Whether every held command of the environments not skipped is finite (the door of a step). */
 static int hp_held_finite(const hp_options_t* o) {
   long b, k;
+  double acc = 0.0; /* x - x is 0 for a finite x, NaN otherwise: one sum, no branch per value */
   for (b = 0; b < o->nbatch; ++b) {
-    if (o->skip && o->skip[b]) continue;
-    for (k = 0; k < o->in_stride; ++k)
-      if (!isfinite(o->in_data[b * o->in_stride + k])) return 0;
+    const double* d = o->in_data + b * o->in_stride;
+    double row = 0.0;
+    for (k = 0; k < o->in_stride; ++k) row += d[k] - d[k];
+    if (!(o->skip && o->skip[b])) acc += row;
   }
-  return 1;
+  return acc == 0.0;
 }
 
 /* One period of a block whose held commands were checked (by hp_step's door, or hp_step_blocks'): from k T to
