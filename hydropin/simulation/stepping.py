@@ -35,7 +35,7 @@ import numpy as np
 
 from hydropin.cache import memo
 from hydropin.engines.abi import INPUT_CODES, METHOD_CODES, STATS_COLUMNS, STEP_SLOW, Options, Status
-from hydropin.engines.compiled.lanes import LANES
+from hydropin.engines.compiled.lanes import MIN_ENVS
 from hydropin.engines.integrators import FIXED_STEP_METHODS
 from hydropin.errors import OptionError, StateError, warn
 from hydropin.model.robot import Robot, State
@@ -197,7 +197,7 @@ class Stepper:
                               max_wall_time=o.max_wall_time, engine_options=o.engine_options(), watch=None)
         self.method, self.rtol = method, rtol
         # Many environments of RK4 periods are stepped in vector lanes, by a kernel of their own (built once).
-        lanes = method == "RK4" and self.n_envs >= 2 * LANES
+        lanes = method == "RK4" and self.n_envs >= MIN_ENVS
         kernel = eng.kernel(robot, rep, opts, lanes=lanes)
         if kernel.impl is None:
             raise OptionError("step-by-step runs need the compiled C loop: no C compiler was found (install gcc, or "

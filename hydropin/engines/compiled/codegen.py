@@ -47,7 +47,7 @@ from hydropin.engines.compiled.kernel_cache import (  # noqa: F401 (re-exported)
     seal_file,
     signing_key,
 )
-from hydropin.engines.compiled.lanes import LANES, lane_groups, lane_helpers, lane_source
+from hydropin.engines.compiled.lanes import lane_groups, lane_helpers, lane_source, lane_width
 from hydropin.engines.compiled.toolchain import (
     COLD_FLAGS,
     HOT_FLAGS,
@@ -58,8 +58,8 @@ from hydropin.engines.compiled.toolchain import (
     compile_units,
     declarations,
     jacobian_units,
-    lane_flags,
     lane_isa,
+    lane_target,
     prototypes,
     rhs_jacobian,
     usable_flags,
@@ -478,8 +478,8 @@ def build_kernel(key: str, make_function, *, nx: int, nu: int, np_: int, nq: int
         ``make_function()``.
     lanes : bool
         Also compile the RHS and the stroke check on vector lanes (:mod:`.lanes`): the loop then steps
-        :data:`~hydropin.engines.compiled.lanes.LANES` environments of a held RK4 period at once. Left out (a
-        kernel that steps one environment at a time) when an operator has no lane rule.
+        :func:`~hydropin.engines.compiled.lanes.lane_width` environments per vector of a held RK4 period at
+        once. Left out (a kernel that steps one environment at a time) when an operator has no lane rule.
     label : str
         What the kernel is for (robot, representation), named in the note printed before compiling.
 
@@ -543,18 +543,20 @@ def build_kernel(key: str, make_function, *, nx: int, nu: int, np_: int, nq: int
                     cold.append(ca.Function("hp_update", up.sx_in(), up.call(up.sx_in())))
                 # the Jacobian brings work arrays of its own (toolchain.jacobian_units): the loop's fit the others
                 size = {k: max(getattr(fn, k)() for fn in hot + cold) for k in ("sz_arg", "sz_res", "sz_iw", "sz_w")}
-                groups = lane_groups(f)
+                isa, isa_flags = lane_target(cc, lane_isa())
+                width = lane_width(isa)
+                groups = lane_groups(f, width)
                 lane_text = _lane_file(ca, hot, groups) if lanes else None
                 files = render_driver(nx=nx, nu=nu, np_=np_, nq=nq, with_jacobian=with_jacobian, m_stroke=m_stroke,
                                       n_check=n_check, n_watch=n_watch, check_uses_u=check_uses_u,
-                                      with_update=make_update is not None, lanes=LANES if lane_text else 0,
+                                      with_update=make_update is not None, lanes=width if lane_text else 0,
                                       lane_groups=groups, pool=True,
                                       **size)
                 if lane_text:
                     files["hp_lanes_gen.c"] = lane_text
                 for name, text in files.items():
                     (tmp / name).write_text(text)
-                submit(Unit("hp_driver.c", (*LANE_FLAGS, *lane_flags(cc, lane_isa())) if lane_text else HOT_FLAGS))
+                submit(Unit("hp_driver.c", (*LANE_FLAGS, *isa_flags) if lane_text else HOT_FLAGS))
                 if cold:
                     generate_c(tmp, "hp_aux_gen.c", cold)
                     submit(Unit("hp_aux_gen.c", HOT_FLAGS))

@@ -2,35 +2,48 @@
 
 Step of the data flow: *engines / compiled*. casadi's own C generator writes one scalar statement per
 instruction of an SX function; :func:`lane_source` writes the same instructions on GCC vector types
-(``hpv``, :data:`LANES` doubles), so a block of environments stepped together (:class:`hydropin.Simulator`
+(``hpv``, :func:`lane_width` doubles), so a block of environments stepped together (:class:`hydropin.Simulator`
 with ``n_envs`` > 1) evaluates its right-hand side in SIMD lanes. Every lane performs the very operations
 of casadi's scalar code, in the same order: the arithmetic (``+ - * /``) is IEEE-exact in both, the
 comparisons and selections are bit masks, ``sin`` and ``cos`` are ``hp_math.h``'s (the generated scalar
 code's too, written once for both), and every other library call (``sqrt``, ``fmax`` ...) is the same libm
 call lane by lane. So an environment stepped in a block ends bit for bit where it ends alone
-(tested). The arrays are ``(groups, n, LANES)`` blocks: entry ``i`` of lane ``l`` of group ``g`` at
-``[(g * n + i) * LANES + l]``. With two groups each instruction is written for both, one after the other: the
-two environments' chains of divisions and square roots then overlap in the CPU (a group alone waits on them).
+(tested). The arrays are ``(groups, n, W)`` blocks (W lanes per vector): entry ``i`` of lane ``l`` of group ``g``
+at ``[(g * n + i) * W + l]``. With two groups each instruction is written for both, one after the other: the
+two vectors' chains of divisions and square roots then overlap in the CPU (a group alone waits on them).
 """
 
 from __future__ import annotations
 
 import math
 
-__all__ = ["LANES", "LANE_GROUPS", "GROUPED_MAX", "lane_groups", "lane_source", "lane_ops"]
+__all__ = ["LANES", "MIN_ENVS", "LANE_GROUPS", "GROUPED_MAX", "lane_width", "lane_groups", "lane_source", "lane_ops"]
 
-#: Doubles per vector (256 bits: AVX2 where the CPU has it, else two SSE2 halves; 512 bits ran slower here).
+#: Doubles per vector where the lanes' unit has no AVX-512 (256 bits: AVX2, or two SSE2 halves).
 LANES = 4
-#: Vectors of environments one lane function advances at once, written interleaved (see the module docstring).
+#: Environments from which a Simulator of RK4 periods builds a lanes kernel (one call's worth of every width).
+MIN_ENVS = 8
+#: Vectors of environments one lane function advances at once, written interleaved (see the module docstring),
+#: with 256-bit vectors.
 LANE_GROUPS = 2
 #: Instructions of an RHS above which its lanes are one group (its own chains overlap; twice the text would
 #: lengthen the build for little).
 GROUPED_MAX = 4000
 
 
-def lane_groups(fn) -> int:
-    """Groups of :data:`LANES` environments the lane code of the RHS ``fn`` (a casadi Function) advances at once."""
-    return LANE_GROUPS if fn.n_instructions() <= GROUPED_MAX else 1
+def lane_width(isa: str) -> int:
+    """Doubles per vector for the lanes' instruction set (``toolchain.lane_isa()``): 8 with AVX-512 (x86-64-v4:
+    one 512-bit instruction does what two 256-bit ones do, so the RHS's instructions, not its arithmetic, halve),
+    else :data:`LANES`."""
+    return 8 if isa == "x86-64-v4" else LANES
+
+
+def lane_groups(fn, width: int = LANES) -> int:
+    """Vectors of ``width`` environments the lane code of the RHS ``fn`` (a casadi Function) advances at once: two
+    interleaved for 256-bit vectors and an RHS of at most :data:`GROUPED_MAX` instructions, else one (512-bit
+    vectors gained nothing measurable from a second)."""
+    return LANE_GROUPS if width < 8 and fn.n_instructions() <= GROUPED_MAX else 1
+
 
 # operator name -> C on the vector operands x, y (None: by lane through a libm function of that name)
 _BINARY = {"OP_ADD": "{x} + {y}", "OP_SUB": "{x} - {y}", "OP_MUL": "{x} * {y}", "OP_DIV": "{x} / {y}",
@@ -68,7 +81,7 @@ def _literal(value: float) -> str:
 
 def lane_source(ca, fn, name: str, groups: int = 1) -> str | None:
     """C of ``static void name(const double* const* arg, double* const* res)``: ``fn`` on lanes, every input and
-    output a ``(groups, n, LANES)`` block.
+    output a ``(groups, n, W)`` block (W = ``HP_W`` of the C that includes it).
 
     Parameters
     ----------

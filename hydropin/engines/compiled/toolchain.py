@@ -31,7 +31,7 @@ from hydropin.engines.compiled.driver import MATH_HEADER, write_math_header
 from hydropin.errors import SimulationError
 
 __all__ = ["Unit", "compile_units", "jacobian_units", "rhs_jacobian", "prototypes", "declarations", "build_slots",
-           "usable_flags", "lane_isa", "lane_flags", "LANE_ISAS", "HOT_FLAGS", "LANE_FLAGS",
+           "usable_flags", "lane_isa", "lane_target", "LANE_ISAS", "HOT_FLAGS", "LANE_FLAGS",
            "COLD_FLAGS", "LARGE_RHS_FLAGS", "LARGE_RHS", "OPTIONAL_FLAGS"]
 
 #: Flags of the loop's translation unit and of the small generated functions. ``-fno-semantic-interposition``
@@ -43,14 +43,14 @@ __all__ = ["Unit", "compile_units", "jacobian_units", "rhs_jacobian", "prototype
 LIBM_CALLS = ("-fno-builtin-fmin", "-fno-builtin-fmax")
 HOT_FLAGS = ("-O2", "-fPIC", "-fno-math-errno", "-fno-semantic-interposition", *LIBM_CALLS)
 #: Flags of the loop's unit in a kernel that steps environments in vector lanes (:mod:`.lanes`), beside the
-#: instruction set of :func:`lane_flags`: no contraction into fused multiply-adds, which AVX2 and AVX-512 could
+#: instruction set of :func:`lane_target`: no contraction into fused multiply-adds, which AVX2 and AVX-512 could
 #: otherwise form (the scalar path has none).
 LANE_FLAGS = (*HOT_FLAGS, "-ffp-contract=off")
 #: Instruction sets of a lanes kernel's loop unit, best first: (name, gcc flags). A lanes kernel is built for the
 #: CPU it runs on (an FMU's sources have no lanes), so for one set, not as clones for several (a clone for the
 #: baseline doubled hyq_floating's build); the set is in the kernel's key, so a cache folder shared with another
-#: CPU never hands over a binary it cannot run. x86-64-v4 (AVX-512, 32 vector registers) ran the lanes of
-#: paper_2dof about 4 % faster than AVX2 here.
+#: CPU never hands over a binary it cannot run. With x86-64-v4 (AVX-512) the lanes are 512-bit vectors
+#: (:func:`hydropin.engines.compiled.lanes.lane_width`).
 LANE_ISAS = (("x86-64-v4", ("-march=x86-64-v4", "-mtune=generic")), ("avx2", ("-mavx2",)), ("baseline", ()))
 #: Flags of the Jacobian's blocks: large straight-line code evaluated once per implicit step.
 COLD_FLAGS = ("-Og", "-fPIC", "-fno-math-errno", "-fno-semantic-interposition", "-DHP_SC_COLD")
@@ -131,13 +131,13 @@ def _detect_isa() -> str:
 _LANE_ISA = Cache("engines.compiled.lane_isa", maxsize=1)
 
 
-def lane_flags(compiler: str, isa: str) -> tuple[str, ...]:
-    """The flags of ``isa`` (:func:`lane_isa`), or of the best set below it that ``compiler`` accepts."""
+def lane_target(compiler: str, isa: str) -> tuple[str, tuple[str, ...]]:
+    """``(name, flags)`` of ``isa`` (:func:`lane_isa`), or of the best set below it that ``compiler`` accepts."""
     names = [name for name, _ in LANE_ISAS]
-    for _, flags in LANE_ISAS[names.index(isa):]:
+    for name, flags in LANE_ISAS[names.index(isa):]:
         if all(_accepts(compiler, f) for f in flags):
-            return flags
-    return ()
+            return name, flags
+    return LANE_ISAS[-1]
 
 
 def usable_flags(compiler: str, flags) -> tuple[str, ...]:

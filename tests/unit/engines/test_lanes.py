@@ -9,7 +9,7 @@ import pytest
 
 import hydropin as hp
 from hydropin.engines.abi import STATS_COLUMNS
-from hydropin.engines.compiled.lanes import LANES
+from hydropin.engines.compiled.lanes import MIN_ENVS
 
 ca = pytest.importorskip("casadi")
 
@@ -57,15 +57,16 @@ def _kernel_of(tmp_path, monkeypatch, f, n):
                         np_=2, nq=1, lanes=True), n
 
 
-def _lanes_of(values, n):
-    """(slots, n) rows (slots = groups x LANES) -> the (groups, n, LANES) block the lane code reads."""
+def _lanes_of(values, n, w):
+    """(slots, n) rows (slots = groups x w lanes) -> the (groups, n, w) block the lane code reads."""
     values = np.asarray(values, dtype=float)
-    return np.ascontiguousarray(values.reshape(-1, LANES, n).transpose(0, 2, 1))
+    return np.ascontiguousarray(values.reshape(-1, w, n).transpose(0, 2, 1))
 
 
 def _slot(out, s):
-    """Slot s of a (groups, n, LANES) block: its (n,) entries."""
-    return out[s // LANES, :, s % LANES]
+    """Slot s of a (groups, n, w) block: its (n,) entries."""
+    w = out.shape[2]
+    return out[s // w, :, s % w]
 
 
 def test_sin_and_cos_of_one_value_are_paired_only_while_it_is_held():
@@ -86,8 +87,12 @@ def test_sin_and_cos_of_one_value_are_paired_only_while_it_is_held():
 def test_every_operator_on_lanes_gives_the_scalar_codes_bits(tmp_path, monkeypatch):
     kernel, n = _kernel(tmp_path, monkeypatch, _every_operator())
     lib = kernel._lib
-    assert lib.hp_lanes() == LANES and lib.hp_lane_groups() == 2   # a small RHS: two vectors interleaved
-    slots = LANES * lib.hp_lane_groups()
+    w = lib.hp_lanes()
+    from hydropin.engines.compiled.lanes import lane_width
+    from hydropin.engines.compiled.toolchain import lane_isa
+
+    assert w == lane_width(lane_isa()) and lib.hp_lane_groups() == (2 if w == 4 else 1)   # a small RHS
+    slots = w * lib.hp_lane_groups()
     dp = ctypes.POINTER(ctypes.c_double)
     rng = np.random.default_rng(3)
     special = [0.0, -0.0, np.nan, np.inf, -np.inf, 1.0, -1.0, 0.5]
@@ -101,8 +106,8 @@ def test_every_operator_on_lanes_gives_the_scalar_codes_bits(tmp_path, monkeypat
             X[:, 4] = -X[:, 3] * 0.0
         U = rng.normal(size=(slots, 2))
         P = rng.normal(size=(slots, 2))
-        out = np.zeros((slots // LANES, n, LANES))
-        xl, ul, pl = _lanes_of(X, n), _lanes_of(U, 2), _lanes_of(P, 2)
+        out = np.zeros((slots // w, n, w))
+        xl, ul, pl = _lanes_of(X, n, w), _lanes_of(U, 2, w), _lanes_of(P, 2, w)
         with np.errstate(all="ignore"):
             lib.hp_eval_rhs_lanes(xl.ctypes.data_as(dp), ul.ctypes.data_as(dp), pl.ctypes.data_as(dp),
                                   out.ctypes.data_as(dp))
@@ -125,7 +130,7 @@ def test_an_operator_without_a_lane_rule_leaves_the_lanes_out():
     assert "hpv_sin(" in lane_source(ca, g, "g_lanes")
 
 
-@pytest.mark.parametrize("N", [2 * LANES + 3, 4 * LANES - 1])
+@pytest.mark.parametrize("N", [MIN_ENVS + 3, 2 * MIN_ENVS - 1])
 def test_environments_in_lanes_end_where_each_ends_alone_bit_for_bit(paper_no_stops, N):
     """Eleven environments (a lane call of two vectors, three alone) or fifteen (a call, then seven in the slots of
     another, the last environment in two), of two designs, some driven out of their stroke: each one's state,
@@ -137,9 +142,9 @@ def test_environments_in_lanes_end_where_each_ends_alone_bit_for_bit(paper_no_st
     us[:, [1, 6], :] = 8e-3          # these two leave their stroke (no end stops: the run ends there)
     us[:, 9, :] = -8e-3
     bigger = robot.replace_cylinder(0, cap_area=1.3 * robot.cylinders[0].cap_area)
-    designs = ([robot] * LANES + [bigger, robot, robot, bigger] + [robot, bigger, robot, bigger] * 2)[:N]  # mixed
+    designs = ([robot] * 4 + [bigger, robot, robot, bigger] + [robot, bigger, robot, bigger] * 2)[:N]  # mixed
     sim = hp.Simulator(robot, method="RK4", engine="compiled", dt=dt, substeps=substeps, n_envs=N, designs=designs)
-    assert sim.stepper.lanes == LANES
+    assert sim.stepper.lanes in (4, 8)
     sim.reset()
     rows = {"status": [], "x": []}
     for k in range(n):
@@ -189,7 +194,8 @@ def test_the_generated_sine_and_cosine_agree_on_lanes_and_alone_and_err_below_an
     lib = kernel._lib
     dp = ctypes.POINTER(ctypes.c_double)
     args = _trig_arguments(np.random.default_rng(11))
-    slots = LANES * lib.hp_lane_groups()
+    w = lib.hp_lanes()
+    slots = w * lib.hp_lane_groups()
     block = slots * K
     args = np.concatenate([args, np.zeros((-args.size) % block)])
     u, p = np.zeros(2), np.zeros(2)
@@ -198,10 +204,10 @@ def test_the_generated_sine_and_cosine_agree_on_lanes_and_alone_and_err_below_an
         X = np.zeros((slots, n))
         X[:, :K] = args[start:start + block].reshape(slots, K)
         X[:, K:2 * K] = X[:, :K]          # the same arguments again, for a sin alone (no cos of that value)
-        out = np.zeros((slots // LANES, n, LANES))
+        out = np.zeros((slots // w, n, w))
         with np.errstate(all="ignore"):
-            lib.hp_eval_rhs_lanes(_lanes_of(X, n).ctypes.data_as(dp), _lanes_of(np.zeros((slots, 2)), 2).ctypes
-                                  .data_as(dp), _lanes_of(np.zeros((slots, 2)), 2).ctypes.data_as(dp),
+            lib.hp_eval_rhs_lanes(_lanes_of(X, n, w).ctypes.data_as(dp), _lanes_of(np.zeros((slots, 2)), 2, w)
+                                  .ctypes.data_as(dp), _lanes_of(np.zeros((slots, 2)), 2, w).ctypes.data_as(dp),
                                   out.ctypes.data_as(dp))
         got_all = np.stack([_slot(out, s) for s in range(slots)])   # (slots, n)
         for s in range(slots):
@@ -236,14 +242,14 @@ def test_a_lane_that_blows_up_ends_where_it_ends_alone(paper):
 
     from hydropin.engines.abi import Status
 
-    N, n, dt = 2 * LANES, 400, 3e-3
+    N, n, dt = MIN_ENVS, 400, 3e-3
     rng = np.random.default_rng(9)
     us = rng.uniform(-1e-3, 1e-3, (n, N, paper.m)) * rng.uniform(0.0, 1.0, (1, N, 1))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")   # the step check warns about this step: that is the point
         lanes = hp.Simulator(paper, method="RK4", engine="compiled", dt=dt, n_envs=N)
         alone = [hp.Simulator(paper, method="RK4", engine="compiled", dt=dt) for _ in range(N)]
-    assert lanes.stepper.lanes == LANES
+    assert lanes.stepper.lanes in (4, 8)
     for sim in [lanes, *alone]:
         sim.reset()
     cols = [STATS_COLUMNS.index(c) for c in ("rhs_count", "steps", "status", "fail_cylinder", "fail_component")]
@@ -283,14 +289,16 @@ def test_the_lanes_unit_is_built_for_the_cpus_instruction_set_or_the_best_the_co
     """One instruction set per lanes kernel, in its key: the CPU's best (x86-64-v4, avx2, baseline), lowered to
     what the compiler accepts; another architecture builds the baseline."""
     from hydropin.engines.compiled import toolchain as tc
+    from hydropin.engines.compiled.lanes import lane_width
 
     names = [name for name, _ in tc.LANE_ISAS]
     assert tc.lane_isa() in names
     monkeypatch.setattr(tc, "_accepts", lambda cc, flag: flag != "-march=x86-64-v4")
-    assert tc.lane_flags("cc", "x86-64-v4") == ("-mavx2",)
-    assert tc.lane_flags("cc", "avx2") == ("-mavx2",)
+    assert tc.lane_target("cc", "x86-64-v4") == ("avx2", ("-mavx2",))
+    assert tc.lane_target("cc", "avx2") == ("avx2", ("-mavx2",))
     monkeypatch.setattr(tc, "_accepts", lambda cc, flag: False)
-    assert tc.lane_flags("cc", "x86-64-v4") == ()
+    assert tc.lane_target("cc", "x86-64-v4") == ("baseline", ())
+    assert lane_width("x86-64-v4") == 8 and lane_width("avx2") == lane_width("baseline") == 4
     monkeypatch.setattr(tc.platform, "machine", lambda: "aarch64")
     assert tc._detect_isa() == "baseline"
     monkeypatch.setattr(tc.platform, "machine", lambda: "x86_64")

@@ -1005,7 +1005,7 @@ static int hp_held(hp_ctx_t* c, int method, const double* x0, double t0, double 
 typedef double hpv __attribute__((vector_size(8 * HP_W)));
 typedef long long hpm __attribute__((vector_size(8 * HP_W)));
 #define HPV_ZERO ((hpv){0})
-/* The unit is compiled for the CPU's vector instructions (toolchain.lane_flags: AVX-512 or AVX2 where it has
+/* The unit is compiled for the CPU's vector instructions (toolchain.lane_target: AVX-512 or AVX2 where it has
    them), never with FMA, which would round differently from the scalar path. Every vector helper is inlined
    into its caller (gcc keeps a helper out of line under a function of another optimisation level). */
 #define HPV_INLINE static inline __attribute__((always_inline))
@@ -1017,10 +1017,13 @@ HPV_INLINE hpv hpv_sel(hpm m, hpv a, hpv b) { return (hpv)(((hpm)a & m) | ((hpm)
 HPV_INLINE hpv hpv_b(hpm m) { return hpv_sel(m, hpv_splat(1.0), HPV_ZERO); }   /* C's 1 / 0 of a comparison */
 HPV_INLINE hpv hpv_fabs(hpv a) { return (hpv)((hpm)a & ~(hpm)hpv_splat(-0.0)); }
 /* whether every / some lane of a mask (all ones or all zeros per lane) is set: one instruction for the lanes' sign
-   bits where the unit is built for AVX (toolchain.lane_flags), else lane by lane */
+   bits where the unit is built for AVX or AVX-512 (toolchain.lane_target), else lane by lane */
 #if defined(__AVX__) && HP_W == 4
 HPV_INLINE int hpv_all(hpm m) { return _mm256_movemask_pd((__m256d)m) == 0xF; }
 HPV_INLINE int hpv_any(hpm m) { return _mm256_movemask_pd((__m256d)m) != 0; }
+#elif defined(__AVX512DQ__) && HP_W == 8
+HPV_INLINE int hpv_all(hpm m) { return _mm512_movepi64_mask((__m512i)m) == 0xFF; }
+HPV_INLINE int hpv_any(hpm m) { return _mm512_movepi64_mask((__m512i)m) != 0; }
 #else
 HPV_INLINE int hpv_all(hpm m) { int l; for (l = 0; l < HP_W; ++l) if (!m[l]) return 0; return 1; }
 HPV_INLINE int hpv_any(hpm m) { int l; for (l = 0; l < HP_W; ++l) if (m[l]) return 1; return 0; }
@@ -1410,7 +1413,7 @@ static int hp_run(const hp_options_t* options, const double* x0, long n_eval, do
 #if HP_LANES > 0
   /* a control period of held RK4 without output samples: environments in lanes, HP_W at a time */
   lanes = o->method == HP_METHOD_RK4 && o->sample_period <= 0.0 && o->in_kind == HP_INPUT_PIECEWISE_CONSTANT
-          && o->in_n == 1 && n_eval == 0 && c->watch == HP_WATCH_NONE && nbatch >= HP_W;
+          && o->in_n == 1 && n_eval == 0 && c->watch == HP_WATCH_NONE && 2 * nbatch >= HP_GW;
 #endif
   for (b = 0; b < nbatch; ++b) {
     int st;
@@ -1431,7 +1434,7 @@ static int hp_run(const hp_options_t* options, const double* x0, long n_eval, do
     if (st < worst) worst = st;
   }
 #if HP_LANES > 0
-  if (n_idx >= HP_W) { /* the last, incomplete call of at least a vector: its last environment fills the slots left */
+  if (2 * n_idx >= HP_GW) { /* the last, incomplete call, at least half full: its last environment fills the rest */
     long l;
     for (l = n_idx; l < HP_GW; ++l) idx[l] = idx[n_idx - 1];
     hp_rk4_lanes(c, o, x0, idx, stats, t_stop);
@@ -1439,7 +1442,7 @@ static int hp_run(const hp_options_t* options, const double* x0, long n_eval, do
       if (stats[HP_NSTATS * idx[l] + HP_STAT_STATUS] < worst) worst = (int)stats[HP_NSTATS * idx[l] + HP_STAT_STATUS];
     n_idx = 0;
   }
-  for (b = 0; b < n_idx; ++b) { /* fewer than a vector: one by one */
+  for (b = 0; b < n_idx; ++b) { /* fewer than half a call: one by one */
     int st = hp_design(c, o, idx[b], x0, n_eval, out, t_rec, stats, t_stop, summary);
     if (st < worst) worst = st;
   }
