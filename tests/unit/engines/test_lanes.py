@@ -84,14 +84,26 @@ def test_sin_and_cos_of_one_value_are_paired_only_while_it_is_held():
     assert not _sincos_pairs(ca, ca.Function("f", [x], [ca.cos(y) + y]))
 
 
-def test_every_operator_on_lanes_gives_the_scalar_codes_bits(tmp_path, monkeypatch):
+def _isas() -> list[str]:
+    """The lanes' instruction sets this CPU runs (each is tested: a CI machine may build another than this one)."""
+    from hydropin.engines.compiled import toolchain as tc
+
+    names = [name for name, _ in tc.LANE_ISAS]
+    return names[names.index(tc.lane_isa()):]
+
+
+@pytest.mark.parametrize("isa", _isas())
+def test_every_operator_on_lanes_gives_the_scalar_codes_bits(tmp_path, monkeypatch, isa):
+    """Every operator with a lane rule, on random, tied and special operands: each lane's bits are the scalar
+    code's, for every instruction set this CPU runs (8 lanes of 512 bits, 2 x 4 of 256 bits, the baseline)."""
+    from hydropin.engines.compiled import codegen
+    from hydropin.engines.compiled.lanes import lane_width
+
+    monkeypatch.setattr(codegen, "lane_isa", lambda: isa)
     kernel, n = _kernel(tmp_path, monkeypatch, _every_operator())
     lib = kernel._lib
     w = lib.hp_lanes()
-    from hydropin.engines.compiled.lanes import lane_width
-    from hydropin.engines.compiled.toolchain import lane_isa
-
-    assert w == lane_width(lane_isa()) and lib.hp_lane_groups() == (2 if w == 4 else 1)   # a small RHS
+    assert w == lane_width(isa) and lib.hp_lane_groups() == (2 if w == 4 else 1)   # a small RHS
     slots = w * lib.hp_lane_groups()
     dp = ctypes.POINTER(ctypes.c_double)
     rng = np.random.default_rng(3)
