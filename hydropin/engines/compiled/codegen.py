@@ -543,7 +543,8 @@ def build_kernel(key: str, make_function, *, nx: int, nu: int, np_: int, nq: int
                     cold.append(ca.Function("hp_update", up.sx_in(), up.call(up.sx_in())))
                 # the Jacobian brings work arrays of its own (toolchain.jacobian_units): the loop's fit the others
                 size = {k: max(getattr(fn, k)() for fn in hot + cold) for k in ("sz_arg", "sz_res", "sz_iw", "sz_w")}
-                isa, isa_flags = lane_target(cc, lane_isa())
+                # the lanes' instruction set (the compiler is asked once whether it takes its flags), width, groups
+                isa, isa_flags = lane_target(cc, lane_isa()) if lanes else ("baseline", ())
                 width = lane_width(isa)
                 groups = lane_groups(f, width)
                 lane_text = _lane_file(ca, hot, groups) if lanes else None
