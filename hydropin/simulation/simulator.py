@@ -128,7 +128,7 @@ def build_setup(robot, options: SimOptions, x0, duration, inputs, *, controller=
         external_force=external_force, external_force_frame=external_force_frame, max_wall_time=o.max_wall_time,
         engine_options=engine_options, max_output_bytes=o.max_output_bytes,
         watch="check" if o.warn else None)   # the loop reduces what the validity checks read (results.summary)
-    if o.warn and robot.m:   # and compares them with the thresholds (Stats.causes)
+    if o.warn:   # and compares them with the thresholds (Stats.causes; None without cylinders)
         opts = dataclasses.replace(opts, check=check_vector(robot))
     derived = opts.engine_options.get("derived", "compiled")
     auto_stats = None if auto is None else {**auto.as_stats(), "requested_method": "auto",

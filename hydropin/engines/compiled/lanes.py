@@ -38,7 +38,7 @@ def lane_width(isa: str) -> int:
     return 8 if isa == "x86-64-v4" else LANES
 
 
-def lane_groups(fn, width: int = LANES) -> int:
+def lane_groups(fn, width: int) -> int:
     """Vectors of ``width`` environments the lane code of the RHS ``fn`` (a casadi Function) advances at once: two
     interleaved for 256-bit vectors and an RHS of at most :data:`GROUPED_MAX` instructions, else one (512-bit
     vectors gained nothing measurable from a second)."""

@@ -98,12 +98,14 @@ def test_every_operator_on_lanes_gives_the_scalar_codes_bits(tmp_path, monkeypat
     code's, for every instruction set this CPU runs (8 lanes of 512 bits, 2 x 4 of 256 bits, the baseline)."""
     from hydropin.engines.compiled import codegen
     from hydropin.engines.compiled.lanes import lane_width
+    from hydropin.engines.compiled.toolchain import lane_target
 
     monkeypatch.setattr(codegen, "lane_isa", lambda: isa)
     kernel, n = _kernel(tmp_path, monkeypatch, _every_operator())
     lib = kernel._lib
     w = lib.hp_lanes()
-    assert w == lane_width(isa) and lib.hp_lane_groups() == (2 if w == 4 else 1)   # a small RHS
+    built = lane_target(codegen.find_compiler(), isa)[0]   # the set, or the best below it the compiler takes
+    assert w == lane_width(built) and lib.hp_lane_groups() == (2 if w == 4 else 1)   # a small RHS
     slots = w * lib.hp_lane_groups()
     dp = ctypes.POINTER(ctypes.c_double)
     rng = np.random.default_rng(3)

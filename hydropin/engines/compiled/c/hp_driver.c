@@ -1231,9 +1231,18 @@ static void hp_rk4_lanes(hp_ctx_t* c, const hp_options_t* o, const double* x0, c
 
 /* 1 if environment b of this call may be stepped in lanes: a held RK4 period of one knot at or before t0, no
    output samples, no sampled controller, no watch (the call's part is checked once by hp_run). */
-static int hp_lane_ok(const hp_options_t* o, long b) {
-  if (o->skip && o->skip[b]) return 0;
-  return o->in_data[b * o->in_stride] <= o->t0;
+static int hp_lane_ok(const hp_options_t* o, long b) { return o->in_data[b * o->in_stride] <= o->t0; }
+
+/* One lane call of the n environments idx[0..n) (n <= HP_GW; the last fills the slots left): the worst status. */
+static int hp_lane_call(hp_ctx_t* c, const hp_options_t* o, const double* x0, long* idx, long n, long* stats,
+                        double* t_stop) {
+  long l;
+  int worst = HP_STATUS_OK;
+  for (l = n; l < HP_GW; ++l) idx[l] = idx[n - 1];
+  hp_rk4_lanes(c, o, x0, idx, stats, t_stop);
+  for (l = 0; l < n; ++l)
+    if (stats[HP_NSTATS * idx[l] + HP_STAT_STATUS] < worst) worst = (int)stats[HP_NSTATS * idx[l] + HP_STAT_STATUS];
+  return worst;
 }
 #endif
 
@@ -1420,13 +1429,11 @@ static int hp_run(const hp_options_t* options, const double* x0, long n_eval, do
     if (o->skip && o->skip[b]) continue; /* a failed environment waits for its reset */
 #if HP_LANES > 0
     if (lanes && !c->stop && hp_lane_ok(o, b)) {
-      long l;
       idx[n_idx++] = b;
       if (n_idx < HP_GW) continue;
       n_idx = 0;
-      hp_rk4_lanes(c, o, x0, idx, stats, t_stop);
-      for (l = 0; l < HP_GW; ++l)
-        if (stats[HP_NSTATS * idx[l] + HP_STAT_STATUS] < worst) worst = (int)stats[HP_NSTATS * idx[l] + HP_STAT_STATUS];
+      st = hp_lane_call(c, o, x0, idx, HP_GW, stats, t_stop);
+      if (st < worst) worst = st;
       continue;
     }
 #endif
@@ -1434,12 +1441,9 @@ static int hp_run(const hp_options_t* options, const double* x0, long n_eval, do
     if (st < worst) worst = st;
   }
 #if HP_LANES > 0
-  if (2 * n_idx >= HP_GW) { /* the last, incomplete call, at least half full: its last environment fills the rest */
-    long l;
-    for (l = n_idx; l < HP_GW; ++l) idx[l] = idx[n_idx - 1];
-    hp_rk4_lanes(c, o, x0, idx, stats, t_stop);
-    for (l = 0; l < n_idx; ++l)
-      if (stats[HP_NSTATS * idx[l] + HP_STAT_STATUS] < worst) worst = (int)stats[HP_NSTATS * idx[l] + HP_STAT_STATUS];
+  if (2 * n_idx >= HP_GW) { /* the last, incomplete call, at least half full */
+    int st = hp_lane_call(c, o, x0, idx, n_idx, stats, t_stop);
+    if (st < worst) worst = st;
     n_idx = 0;
   }
   for (b = 0; b < n_idx; ++b) { /* fewer than half a call: one by one */
