@@ -47,8 +47,8 @@ def _numbers(value, key: str, kind: str, scalar: bool = False) -> None:
 def _number_key(v) -> Any:
     """A hashable, exact image of one input parameter by value: a nonzero float itself, any other number by its
     float bits, an array or a list by its shape and bytes (so an array changed in place gets a new key)."""
-    if type(v) is float and v:
-        return v
+    if type(v) is float:
+        return v if v else v.hex()    # a zero by its sign too
     if isinstance(v, (np.ndarray, list, tuple)):
         a = np.asarray(v, dtype=float)
         return (a.shape, a.tobytes())
@@ -166,7 +166,8 @@ class Input:
         state outside ``params`` (a user's subclass): such an input cannot be compared by value."""
         if type(self).__dict__.get("_by_value") is not True:
             return None
-        return (type(self), self.kind, tuple(self._params), *map(_number_key, self._params.values()))
+        params = self._params
+        return (type(self), self.kind, *params, *map(_number_key, params.values()))
 
     def bound(self, m: int) -> "Input":
         """A checked copy for ``m`` cylinders (or channels), with its own read-only copy of the numbers: later
@@ -248,7 +249,8 @@ class Sine(Input):
         super().__init__()
         self._params = {"amplitude": amplitude, "frequency": frequency, "phase": phase, "offset": offset}
         for k, v in self._params.items():
-            _numbers(v, k, "sine")
+            if type(v) is not float or not math.isfinite(v):    # (a finite float is the common case)
+                _numbers(v, k, "sine")
 
     def evaluate(self, xp, t):
         a, f, ph, off = (xp.const(c) for c in self._columns("amplitude", "frequency", "phase", "offset"))

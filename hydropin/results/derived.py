@@ -6,12 +6,14 @@ sample, so any engine's raw states give the same outputs. The compiled engine ev
 single-source expressions for all samples at once in generated code
 (:func:`hydropin.engines.compiled.derived.derived_arrays`); :func:`trajectory` picks one.
 Either way :func:`assemble` adds the fluid terms (:mod:`hydropin.physics.energy`) and the robot's
-metadata. :func:`alone` gives a trajectory's arrays one at a time, each equal to :func:`trajectory`'s
+metadata. :class:`RunArrays` gives a trajectory's arrays one at a time, each equal to :func:`trajectory`'s
 bit for bit: the pressure form's pressures from the states, the compiled engine's other arrays from
 one shared evaluation (:class:`~hydropin.engines.compiled.derived.DerivedColumns`).
 """
 
 from __future__ import annotations
+
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -24,9 +26,10 @@ from hydropin.physics.inputs import as_input
 from hydropin.physics.kinematics import frame_position, point_jacobian_frame
 from hydropin.physics.representations import get_representation
 from hydropin.physics.schema import unpack_params
+from hydropin.results.summary import summarize
 from hydropin.results.trajectory import ARRAYS, CIRCUIT_ARRAYS, OPTIONAL_ARRAYS, POWER_TERMS, Trajectory, robot_metadata
 
-__all__ = ["FLUID_FIELDS", "alone", "assemble", "compiled_trajectory", "fluid_fields", "trajectory",
+__all__ = ["FLUID_FIELDS", "RunArrays", "RunSource", "assemble", "compiled_trajectory", "fluid_fields", "trajectory",
            "trajectory_from_states"]
 
 
@@ -51,47 +54,114 @@ def trajectory(robot, rep, t, X, P, options: RunOptions, stats: dict, *, engine:
                                   external_force=external_force, external_force_frame=frame), None
 
 
-def alone(robot, rep, t, X, P, options: RunOptions, *, engine: str, derived: str = "compiled"):
-    """The derived arrays of the run :func:`trajectory` describes, one at a time
-    (:class:`hydropin.results.trajectory.Derived`'s ``alone``): ``name -> dict or None``.
+class RunSource(NamedTuple):
+    """What the derived arrays of a set-up's runs read besides their samples (:class:`RunArrays`).
 
-    The pressures of the pressure form are the states' columns with either engine. With the compiled
-    engine's derived arrays, the commands, the external force and the targets are the input and the
-    parameters at the samples (:func:`hydropin.engines.compiled.derived.state_arrays`); every other array
-    is assembled alone from one evaluation of the generated outputs, shared by all the arrays read
-    (:class:`~hydropin.engines.compiled.derived.DerivedColumns`), the fluid terms (Casimirs, energy, power
-    terms) together. ``"G"`` gives the moment arms. Each equals the value :func:`trajectory` gives, bit
-    for bit; None (for the other engine's other arrays) means "with the complete trajectory".
+    Attributes
+    ----------
+    robot : Robot
+    rep : Representation
+    P : (np,) array
+        The packed parameters.
+    options : RunOptions
+        The run options (the bound input, the external force's frame, the compiler).
+    engine : str
+        The engine that runs them.
+    derived : str
+        Who evaluates the derived arrays of a compiled run (``"compiled"`` or ``"reference"``).
+    external_force : None, (3,) array or callable d(t) [N]
     """
-    compiled = engine == "compiled" and derived == "compiled"
-    made: dict = {}
 
-    def force():     # the constant external force of the compiled run, as trajectory() reads it
-        if "d" not in made:
-            made["d"] = None if options.external_force_frame is None else unpack_params(robot, P)[3]
-        return made["d"]
+    robot: Any
+    rep: Any
+    P: np.ndarray
+    options: RunOptions
+    engine: str
+    derived: str
+    external_force: Any = None
 
-    def columns() -> DerivedColumns:
-        if "columns" not in made:
-            made["columns"] = DerivedColumns(robot, rep, t, X, options.inputs, external_force=force(),
-                                             compiler=options.engine_options.get("compiler"), params=P)
-        return made["columns"]
 
-    def one(name: str):
-        d = force() if compiled and name == "external_force" else None
-        got = state_arrays(robot, rep, name, t, X, options.inputs, external_force=d, evaluated_input=compiled)
+class RunArrays:
+    """The derived arrays of one run, made when a lazy Trajectory first reads them
+    (:meth:`hydropin.results.trajectory.Trajectory.deferred`'s callables are this object's methods).
+
+    :meth:`compute` gives the complete trajectory (:func:`trajectory`); :meth:`alone` one array at a time,
+    each equal to the complete one bit for bit: the pressures of the pressure form are the states' columns
+    with either engine; with the compiled engine's derived arrays the commands, the external force and the
+    targets are the input and the parameters at the samples
+    (:func:`hydropin.engines.compiled.derived.state_arrays`), and every other array is assembled alone from
+    one evaluation of the generated outputs, shared by all the arrays read
+    (:class:`~hydropin.engines.compiled.derived.DerivedColumns`), the fluid terms (Casimirs, energy, power
+    terms) together. ``"G"`` gives the moment arms. None (for the other engine's other arrays) means
+    "with the complete trajectory".
+
+    Parameters
+    ----------
+    source : RunSource
+        The set-up's robot, representation, parameters and options.
+    t : (N,) array [s]
+    X : (N, nx) array
+        The run's states.
+    stats : dict
+        Its stats, kept by the complete trajectory.
+    """
+
+    __slots__ = ("source", "t", "X", "stats", "_made")
+
+    def __init__(self, source: RunSource, t, X, stats: dict) -> None:
+        self.source, self.t, self.X, self.stats, self._made = source, t, X, stats, None
+
+    def compute(self) -> tuple[Trajectory, np.ndarray | None]:
+        """The complete trajectory and the moment arms (:func:`trajectory`)."""
+        s = self.source
+        return trajectory(s.robot, s.rep, self.t, self.X, s.P, s.options, self.stats, engine=s.engine,
+                          derived=s.derived, external_force=s.external_force)
+
+    def describe(self) -> dict:
+        """The robot's metadata fields (:func:`robot_metadata`)."""
+        return robot_metadata(self.source.robot)
+
+    def summarize(self, traj: Trajectory):
+        """``traj``'s :class:`~hydropin.results.summary.Summary` (:func:`~hydropin.results.summary.summarize`)."""
+        return summarize(self.source.robot, traj)
+
+    def alone(self, name: str) -> dict | None:
+        """``name``'s array and what came with it, or None for "only with the complete trajectory"."""
+        s = self.source
+        compiled = s.engine == "compiled" and s.derived == "compiled"
+        d = self._force() if compiled and name == "external_force" else None
+        got = state_arrays(s.robot, s.rep, name, self.t, self.X, s.options.inputs, external_force=d,
+                           evaluated_input=compiled)
         if got is not None or not compiled:
             return got
         if name in FLUID_FIELDS:
-            return fluid_fields(robot, X, columns())
+            return fluid_fields(s.robot, self.X, self._columns())
         if name in DerivedColumns.NAMES:
             try:
-                return {name: columns().get(name)}
+                return {name: self._columns().get(name)}
             except KeyError:     # `target` without a controller
                 return None
         return None
 
-    return one
+    def _force(self):
+        """The constant external force of the compiled run, as :func:`trajectory` reads it."""
+        made, s = self._started(), self.source
+        if "d" not in made:
+            made["d"] = None if s.options.external_force_frame is None else unpack_params(s.robot, s.P)[3]
+        return made["d"]
+
+    def _columns(self) -> DerivedColumns:
+        made, s = self._started(), self.source
+        if "columns" not in made:
+            made["columns"] = DerivedColumns(s.robot, s.rep, self.t, self.X, s.options.inputs,
+                                             external_force=self._force(),
+                                             compiler=s.options.engine_options.get("compiler"), params=s.P)
+        return made["columns"]
+
+    def _started(self) -> dict:
+        if self._made is None:
+            self._made = {}
+        return self._made
 
 
 #: The Trajectory fields :func:`assemble` makes from :func:`~hydropin.physics.energy.fluid_columns`.

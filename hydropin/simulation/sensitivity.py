@@ -25,7 +25,6 @@ import numpy as np
 from hydropin.cache import memo
 from hydropin.engines import ENGINES
 from hydropin.engines.abi import Status
-from hydropin.engines.base import Stats
 from hydropin.engines.compiled.engine import BoundKernel
 from hydropin.engines.compiled.sensitivity import (
     OUTPUT_CHANNELS,
@@ -284,7 +283,7 @@ class SensitivityRun:
             t, Z = t[0], Z[0]
         else:
             Z = Z[0]
-        row = Stats.from_row(st[0].tolist())
+        row = st[0]
         if row.status != Status.OK:
             raise SimulationError(f"the sensitivity run of robot '{robot.name}' failed at t = {row.t_stop:.6g} s: "
                                   f"{Status(int(row.status)).text}. Check the parameters {dict(zip(d.labels, theta))} "

@@ -142,7 +142,7 @@ def _call_key(robot, x0, duration, inputs, external_force, external_force_frame,
     if not options_keyable(option_values) or (options is not None and not options_keyable(options)):
         return None
     try:
-        opts = tuple([(k, value_key(v)) for k, v in option_values.items()])   # in the caller's order
+        opts = (*option_values, *map(value_key, option_values.values()))   # the names in the caller's order
         base = None if options is None else options.key()
     except (TypeError, ValueError, OverflowError):
         return None

@@ -38,10 +38,9 @@ from hydropin.physics.inputs import Input
 from hydropin.physics.plant.elements import sample_period
 from hydropin.physics.representations import Representation
 from hydropin.progress import Progress, stderr_is_terminal
-from hydropin.results.derived import alone, trajectory
+from hydropin.results.derived import RunArrays, RunSource
 from hydropin.results.plotting import contact_planes
-from hydropin.results.summary import summarize
-from hydropin.results.trajectory import Trajectory, robot_metadata
+from hydropin.results.trajectory import Trajectory
 from hydropin.results.validity import check_plan, check_states, check_trajectory, check_vector, summary_causes
 from hydropin.simulation.options import DEFAULT_MAX_STEPS, SimOptions, positive, value_key
 from hydropin.simulation.preparation import (
@@ -73,13 +72,11 @@ class RunSetup(NamedTuple):   # a tuple: built on every set-up, where a frozen d
     rep: Representation
     opts: RunOptions
     P: np.ndarray
-    derived: str
     method: str
     rtol: float
     dt: Any
     atol: Any
     auto: Any             # the auto choice's stats entries, or None
-    external_force: Any
     initial_representation: Any
     casimir_reference: str
     progress: Any
@@ -87,6 +84,9 @@ class RunSetup(NamedTuple):   # a tuple: built on every set-up, where a frozen d
     run: Any              # eng.bind(robot, rep, P, opts): the engine's run from X0, its set-up done once
     robot_stats: dict     # stats entries read from the robot alone (controller targets, contact planes)
     check_plan: Any       # the validity checks' thresholds (results.validity.check_plan), or None without checks
+    stats: dict           # a run's stats entries known before it runs, in order (execute copies and fills them)
+    arrays: RunSource     # what the runs' derived arrays read besides the samples
+    sizes: tuple          # (nq, nv)
 
 
 def build_setup(robot, options: SimOptions, x0, duration, inputs, *, controller=None, environment=None,
@@ -134,10 +134,18 @@ def build_setup(robot, options: SimOptions, x0, duration, inputs, *, controller=
     auto_stats = None if auto is None else {**auto.as_stats(), "requested_method": "auto",
                                             "auto_accuracy": o.target_accuracy}
     P = packed_params(robot, d_const)
-    return RunSetup(robot, eng, rep, opts, P, derived, method, rtol, dt, o.atol, auto_stats, external_force,
+    force = external_force if external_force is None or callable(external_force) else np.array(external_force)
+    stats = {"engine": eng.name, "method": method, "representation": rep.name, "rtol": rtol, "atol": None,
+             **dict.fromkeys(("rhs_count", "steps", "rejected_steps", "jacobian_count", "wall_time")),
+             "duration": opts.duration}
+    if method in FIXED_STEP_METHODS:
+        stats["dt"] = fixed_grid(opts.duration, dt)[1]
+    stats.update(auto_stats or {})
+    return RunSetup(robot, eng, rep, opts, P, method, rtol, dt, o.atol, auto_stats,
                     o.initial_representation, o.casimir_reference, o.progress, bool(o.warn),
                     eng.bind(robot, rep, P[None, :], opts), _robot_stats(robot),
-                    check_plan(robot) if o.warn and robot.m else None)
+                    check_plan(robot) if o.warn and robot.m else None, stats,
+                    RunSource(robot, rep, P, opts, eng.name, derived, force), (robot.nq, robot.nv))
 
 
 def _robot_stats(robot) -> dict:
@@ -276,16 +284,13 @@ def execute(setup: RunSetup, x0, *, raw: bool = False, start: float | None = Non
         raise cls(message)
     t = run.t[0] if isinstance(run.t, list) else run.t
     X = run.X[0]
-    atol = setup.atol
-    stats = {"engine": eng.name, "method": method, "representation": rep.name, "rtol": setup.rtol,
-             "atol": None if atol is None else np.asarray(atol).tolist(), "rhs_count": st.rhs_count,
-             "steps": st.steps, "rejected_steps": st.rejected_steps, "jacobian_count": st.jacobian_count,
-             "wall_time": run.wall_time, "duration": opts.duration, **run.info}
-    if method in FIXED_STEP_METHODS:
-        stats["dt"] = fixed_grid(opts.duration, setup.dt)[1]
-    if setup.auto is not None:
-        stats.update(setup.auto)     # the choice's stats entries, made once in build_setup
-    if setup.robot_stats:   # made once in build_setup; copied, as a run's stats are the caller's to change
+    stats = setup.stats.copy()   # the entries made once in build_setup, in order; then this run's
+    stats["rhs_count"], stats["steps"], stats["rejected_steps"] = st.rhs_count, st.steps, st.rejected_steps
+    stats["jacobian_count"], stats["wall_time"] = st.jacobian_count, run.wall_time
+    stats.update(run.info)
+    if setup.atol is not None:   # the caller's own list (a run's stats are the caller's to change)
+        stats["atol"] = np.asarray(setup.atol).tolist()
+    if setup.robot_stats:
         stats.update(copy.deepcopy(setup.robot_stats))
     check = None if run.summary is None else run.summary[0]   # the loop's reductions: a summary table
     if warn and method in EXPLICIT_STABILITY and \
@@ -297,17 +302,10 @@ def execute(setup: RunSetup, x0, *, raw: bool = False, start: float | None = Non
         stats["call_time"] = time.perf_counter() - start
         return t, X, stats
 
-    frozen = opts        # the derived arrays, computed later, read the set-up's bound input
-    external_force = setup.external_force
-    force = external_force if external_force is None or callable(external_force) else np.array(external_force)
-    derived = setup.derived
-
-    def derive():   # (Trajectory, moment arms G or None)
-        return trajectory(robot, rep, t, X, P, frozen, stats, engine=eng.name, derived=derived, external_force=force)
-
-    traj = Trajectory.deferred(t, X, robot.nq, robot.nv, rep.name, stats, derive, lambda: robot_metadata(robot),
-                                   summary=lambda tr: summarize(robot, tr),
-                                   alone=alone(robot, rep, t, X, P, frozen, engine=eng.name, derived=derived))
+    arrays = RunArrays(setup.arrays, t, X, stats)   # computed on first access, from the set-up's bound input
+    nq, nv = setup.sizes
+    traj = Trajectory.deferred(t, X, nq, nv, rep.name, stats, arrays.compute, arrays.describe,
+                               summary=arrays.summarize, alone=arrays.alone)
     if warn:
         if check is None:      # an engine without the loop's reductions: the samples, from the states
             check_states(robot, rep, t, X)
@@ -334,14 +332,15 @@ def _warn_crawl(robot, method: str, steps: int, duration: float) -> None:
 
 
 # ------------------------------------------------------------------------------------------ keys
-_STATE_FIELDS = tuple(f.name for f in dataclasses.fields(State))
+_STATE_FIELDS = operator.attrgetter(*(f.name for f in dataclasses.fields(State)))
+_FLOAT, _ARRAY = np.dtype(float), np.ndarray
 
 
 def state_key(x0) -> tuple:
     """An exact, hashable image of an initial state (a State's arrays, or a vector)."""
-    if isinstance(x0, State):
-        return ("state", *[None if (a := getattr(x0, name)) is None else np.asarray(a, dtype=float).tobytes()
-                           for name in _STATE_FIELDS])
+    if isinstance(x0, State):   # each array's float64 bytes in C order (its own where it has them)
+        return ("state", *[None if a is None else a.tobytes() if type(a) is _ARRAY and a.dtype is _FLOAT
+                           else np.asarray(a, dtype=float).tobytes() for a in _STATE_FIELDS(x0)])
     try:
         return ("vector", np.asarray(x0, dtype=float).tobytes())
     except (TypeError, ValueError):

@@ -54,6 +54,7 @@ COMPILED_METHODS = tuple(METHOD_CODES)
 INPUT_KINDS = {k.kind: (int(k), k.text) for k in InputKind}
 RECORD_CAPACITY = 4096
 _STATUS, _OUTPUTS = Stats.ROW.index("status"), Stats.ROW.index("outputs")
+_RECORD_FULL = int(Status.RECORD_FULL)
 _FAIL_CYLINDER, _T_STOP = Stats.ROW.index("fail_cylinder"), Stats.ROW.index("t_stop")
 
 
@@ -257,8 +258,8 @@ def run_kernel(kernel: _Kernel, method: str, X0: np.ndarray, P: np.ndarray, *, d
         Output times (a list only for adaptive runs without ``t_eval``, where each design has its
         own steps).
     X : (B, N, nx) array, or list of (N_b, nx) arrays (same case)
-    stats : (B, 8) float array
-        Rows in the column order of :data:`hydropin.engines.base.Stats.ROW`.
+    stats : list of B Stats
+        Each design's counts, status and time reached.
     wall : float
         Seconds spent in the loop.
     summary : (B, W, len(WATCH_STATS)) array or None
@@ -320,7 +321,8 @@ class BoundKernel:
                 args["t_out"] = args["t_out"].copy()
             duration = args["duration"]
             t_f, X_f, st_f, wall_f = run_fallback(kernel.function(), X0=X0, P=P, **args)
-            return t_f, X_f, _fallback_stats(kernel, st_f, t_f, X_f, P, duration), wall_f, None
+            rows = _fallback_stats(kernel, st_f, t_f, X_f, P, duration).tolist()
+            return t_f, X_f, [Stats.from_row(row) for row in rows], wall_f, None
         call = self._call
         B = call.B
         cap = RECORD_CAPACITY
@@ -337,17 +339,17 @@ class BoundKernel:
                     t_rec, X, stats, summary = call(X0, capacity=cap, t_stop=t_stop, irq_fd=fd, wall_budget=budget,
                                                     progress=reached)
             wall = time.perf_counter() - start
-            # the statuses as Python ints: cheaper than a numpy reduction for the few designs of most calls
-            if t_rec is None or Status.RECORD_FULL not in stats[:, _STATUS].tolist():
+            # the rows as Python ints: cheaper than numpy reductions for the few designs of most calls
+            rows = stats.tolist()
+            if t_rec is None or _RECORD_FULL not in [row[_STATUS] for row in rows]:
                 break
-            cap = int(stats[:, _OUTPUTS].max()) + 1
-        counts = stats[:, _OUTPUTS].tolist()
-        stats = np.concatenate((stats, t_stop[:, None]), axis=1)   # the loop's counts, then the time reached (ROW)
+            cap = max(row[_OUTPUTS] for row in rows) + 1
+        runs = [Stats(*row, t) for row, t in zip(rows, t_stop.tolist())]   # the loop's counts, the time reached
         if t_rec is not None:
-            return ([t_rec[b, :counts[b]] for b in range(B)], [X[b, :counts[b]] for b in range(B)], stats, wall,
-                    summary)
+            return [t_rec[b, :row[_OUTPUTS]] for b, row in enumerate(rows)], \
+                [X[b, :row[_OUTPUTS]] for b, row in enumerate(rows)], runs, wall, summary
         # a copy: the caller may change its times in place, and the loop reads these for every run
-        return (None if self._t_out is None else self._t_out.copy()), X, stats, wall, summary
+        return (None if self._t_out is None else self._t_out.copy()), X, runs, wall, summary
 
 
 #: Seconds between two progress reports of a running C loop.
@@ -431,7 +433,7 @@ class CompiledEngine(Engine):
         def run(X0, progress: Callable[[float], None] | None = None) -> RawRun:
             t, X, st, wall, summary = loop(X0 if getattr(X0, "ndim", 0) == 2 else np.atleast_2d(X0), progress)
             # the first run reports how its kernel was found; later runs found it in memory
-            facts = info.pop() if info else {"kernel": "memory", "kernel_time": 0.0}
-            return RawRun(t, X, [Stats.from_row(row) for row in st.tolist()], wall, facts, summary)
+            return RawRun(t, X, st, wall, info.pop() if info else {"kernel": "memory", "kernel_time": 0.0},
+                          summary)
 
         return run

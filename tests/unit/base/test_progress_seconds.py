@@ -120,7 +120,7 @@ def test_a_compiled_run_shows_its_simulated_time_while_the_loop_runs(stderr):
 
 def test_the_loop_reports_times_that_grow_to_the_end(monkeypatch):
     """The values the thread reads: increasing, inside the run, more than one, without a terminal."""
-    from hydropin.engines.abi import STATS_COLUMNS, Status
+    from hydropin.engines.abi import Status
     from hydropin.engines.compiled import engine as compiled_engine
     from hydropin.engines.compiled.engine import BoundKernel, get_kernel
     from hydropin.simulation.preparation import initial_vector, make_representation, packed_params
@@ -135,6 +135,6 @@ def test_the_loop_reports_times_that_grow_to_the_end(monkeypatch):
     loop = BoundKernel(kernel, "RK4", P, duration=0.2, dt=2e-7, rtol=1e-6, atol=np.full(robot.nx, 1e-9),
                        t_eval=np.array([0.0, 0.2]), inputs=hp.inputs.step(1e-4))
     t, X, stats, wall, _ = loop(x0[None, :], seen.append)
-    assert stats[0, STATS_COLUMNS.index("status")] == Status.OK and len(seen) >= 3, seen
+    assert stats[0].status == Status.OK and len(seen) >= 3, seen
     assert all(0.0 <= a <= b <= 0.2 + 1e-12 for a, b in zip(seen, seen[1:])), seen
     assert seen[-1] > 0.0

@@ -256,6 +256,6 @@ def test_a_full_record_buffer_is_a_status_the_loop_retries(paper):
     assert stats[0, abi.STATS_COLUMNS.index("status")] == Status.RECORD_FULL
     needed = int(stats[0, abi.STATS_COLUMNS.index("outputs")])
     t, X, stats, _, _ = bound(X0)       # the loop runs again with the room it asked for
-    assert stats[0, Stats.ROW.index("status")] == Status.OK and len(t[0]) == needed
+    assert stats[0].status == Status.OK and len(t[0]) == needed
     message = failure_message(paper, "RK45", "compiled", Stats(status=int(Status.RECORD_FULL), t_stop=0.05))
     assert Status.RECORD_FULL.text in message
