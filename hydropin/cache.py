@@ -61,7 +61,8 @@ class Cache:
         self._lock = threading.RLock()
         _register(name, self)
 
-    def get(self, key: Hashable, make: Callable[[], Any]) -> Any:
+    def get(self, key: Hashable, make: Callable[..., Any], *args: Any) -> Any:
+        """The kept value of ``key``, else ``make(*args)``, kept (``args``: so a caller needs no closure)."""
         with self._lock:
             try:
                 self._data.move_to_end(key)
@@ -69,7 +70,7 @@ class Cache:
             except KeyError:
                 pass
         # Made outside the lock: ``make`` may itself use caches (or take long, as a compile does).
-        value = _frozen(make())
+        value = _frozen(make(*args))
         with self._lock:
             value = self._data.setdefault(key, value)
             self._data.move_to_end(key)

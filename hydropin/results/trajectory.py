@@ -39,6 +39,7 @@ __all__ = ["ARRAYS", "CIRCUIT_ARRAYS", "OPTIONAL_ARRAYS", "POWER_TERMS", "FORMAT
 #: Fields that describe the robot (:func:`robot_metadata`), computed apart from the arrays.
 METADATA_FIELDS = ("robot_name", "cylinder_names", "joint_names", "robot_fingerprint", "design_fingerprint",
                    "design", "robot_source", "element_states")
+_METADATA = frozenset(METADATA_FIELDS)
 #: Fields a :class:`Trajectory` holds itself; every other field is read through its :class:`Derived`.
 STATE_FIELDS = ("t", "q", "v", "states", "representation", "stats")
 
@@ -101,21 +102,23 @@ class Derived:
 
     def get(self, name: str) -> Any:
         """The value of ``name``, computing the arrays (or the metadata) if it is not known yet."""
-        value = self.values.get(name, _UNKNOWN)
+        values = self.values
+        value = values.get(name, _UNKNOWN)
         if value is not _UNKNOWN:
             return value
-        if name in METADATA_FIELDS and self._describe is not None:
+        metadata = name in _METADATA
+        if metadata and self._describe is not None:
             describe, self._describe = self._describe, None
             for key, val in describe().items():
-                self.values.setdefault(key, val)
-            if name in self.values:
-                return self.values[name]
-        if self._alone is not None and name not in METADATA_FIELDS:
+                values.setdefault(key, val)
+            if name in values:
+                return values[name]
+        if self._alone is not None and not metadata:
             got = self._alone(name)
             if got is not None and name in got:
                 for key, val in got.items():
-                    self.values.setdefault(key, val)
-                return self.values[name]
+                    values.setdefault(key, val)
+                return values[name]
         if self._compute is not None:
             self.compute()
             return self.values[name]

@@ -113,8 +113,8 @@ def _simulate(robot, x0, duration, inputs, options, controller, environment, ext
                        external_force, external_force_frame)
         return execute(setup, x0, raw=raw, start=start)
     with_start = key[-1][-1] is not None   # run_key's last entry: the start's key, where the set-up reads it
-    setup, y0 = SETUPS.get(key, lambda: _build_kept(robot, options, option_values, x0, duration, inputs,
-                                                    external_force, external_force_frame, with_start))
+    setup, y0 = SETUPS.get(key, _build_kept, robot, options, option_values, x0, duration, inputs, external_force,
+                           external_force_frame, with_start)
     return execute(setup, x0, raw=raw, start=start, y0=None if y0 is None else y0.copy())
 
 

@@ -30,6 +30,7 @@ import numpy as np
 from hydropin.cache import Cache, memo
 from hydropin.engines.abi import Status
 from hydropin.engines.base import Engine, RunOptions, failure_message, fixed_grid
+from hydropin.engines.compiled.derived import pressure_columns
 from hydropin.engines.integrators import FIXED_STEP_METHODS, ROSENBROCK_METHODS
 from hydropin.engines.reference import constant_force
 from hydropin.errors import HydropinError, OptionError, SimulationError, SimulationInterrupted, StateError, warn
@@ -145,7 +146,8 @@ def build_setup(robot, options: SimOptions, x0, duration, inputs, *, controller=
                     o.initial_representation, o.casimir_reference, o.progress, bool(o.warn),
                     eng.bind(robot, rep, P[None, :], opts), _robot_stats(robot),
                     check_plan(robot) if o.warn and robot.m else None, stats,
-                    RunSource(robot, rep, P, opts, eng.name, derived, force), (robot.nq, robot.nv))
+                    RunSource(robot, rep, P, opts, eng.name, derived, force, pressure_columns(robot, rep)),
+                    (robot.nq, robot.nv))
 
 
 def _robot_stats(robot) -> dict:

@@ -22,7 +22,8 @@ from hydropin.physics.inputs import as_input
 from hydropin.physics.representations.pressure import PressureRepresentation
 from hydropin.physics.schema import ParamLayout, pack_params
 
-__all__ = ["STATE_ARRAYS", "DerivedColumns", "derived_arrays", "evaluate_outputs", "evaluator_key", "state_arrays"]
+__all__ = ["STATE_ARRAYS", "DerivedColumns", "derived_arrays", "evaluate_outputs", "evaluator_key", "pressure_arrays",
+           "pressure_columns", "state_arrays"]
 
 #: The derived arrays :func:`state_arrays` can give (which ones it does depends on the representation).
 STATE_ARRAYS = ("p_cap", "p_head", "u", "external_force", "target")
@@ -269,9 +270,18 @@ class DerivedColumns:
         # u: the commands applied (a controller's output); the target input is kept as `target` then.
         return o[self._RENAMED.get(name, name)]
 
-def _pressures_are_states(rep) -> bool:
-    """True when ``rep``'s chamber states are the pressures themselves (``pressures`` returns them as they are)."""
-    return getattr(type(rep), "pressures", None) is PressureRepresentation.pressures
+def pressure_columns(robot, rep) -> tuple[slice, slice] | None:
+    """The state columns of the cap-side and head-side pressures when ``rep``'s chamber states are the
+    pressures themselves (``pressures`` returns them as they are), else None."""
+    if getattr(type(rep), "pressures", None) is not PressureRepresentation.pressures:
+        return None
+    m, start = robot.m, robot.nq + robot.nv
+    return slice(start, start + m), slice(start + m, start + 2 * m)
+
+
+def pressure_arrays(X: np.ndarray, columns: tuple[slice, slice]) -> dict[str, np.ndarray]:
+    """``{"p_cap", "p_head"}`` (N, m) [Pa], copies of the states' ``columns`` (:func:`pressure_columns`)."""
+    return {"p_cap": X[:, columns[0]].copy(), "p_head": X[:, columns[1]].copy()}
 
 
 def state_arrays(robot, rep, name: str, t: np.ndarray, X: np.ndarray, inputs=None, *, external_force=None,
@@ -305,15 +315,12 @@ def state_arrays(robot, rep, name: str, t: np.ndarray, X: np.ndarray, inputs=Non
     dict or None
         ``{"p_cap", "p_head"}`` (N, m) [Pa] together, or ``{name: array}``.
     """
-    m, nq, nv = robot.m, robot.nq, robot.nv
     if name in ("p_cap", "p_head"):
-        if not _pressures_are_states(rep):
-            return None
-        start = nq + nv
-        return {"p_cap": X[:, start:start + m].copy(), "p_head": X[:, start + m:start + 2 * m].copy()}
+        columns = pressure_columns(robot, rep)
+        return None if columns is None else pressure_arrays(X, columns)
     if not evaluated_input:
         return None
-    ctrl = robot.controller
+    m, ctrl = robot.m, robot.controller
     if name == "u" and ctrl is None:
         return {"u": np.ascontiguousarray(as_input(inputs, m).values(np.asarray(t, dtype=float)))[:, :m]}
     if name == "target":
