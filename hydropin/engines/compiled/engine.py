@@ -52,6 +52,8 @@ COMPILED_METHODS = tuple(METHOD_CODES)
 #: Input kinds of :mod:`hydropin.physics.inputs` -> code of the C driver and layout of its data
 #: (:class:`hydropin.engines.abi.InputKind`).
 INPUT_KINDS = {k.kind: (int(k), k.text) for k in InputKind}
+#: Steps an adaptive run without output times records before it asks for more room (a bound setting then keeps
+#: the room its runs needed).
 RECORD_CAPACITY = 4096
 _STATUS, _OUTPUTS = Stats.ROW.index("status"), Stats.ROW.index("outputs")
 _RECORD_FULL = int(Status.RECORD_FULL)
@@ -300,6 +302,9 @@ class BoundKernel:
             return
         self._fallback = None
         self._t_out = t_out
+        # the recorded steps a run of this setting has room for: grown to what a run needed, so a setting
+        # that needs more than RECORD_CAPACITY steps runs its loop twice once, not on every call
+        self._capacity = RECORD_CAPACITY
         if watch not in WATCH_CODES:
             raise OptionError(f"`watch` must be one of {list(WATCH_CODES)}, got {watch!r}.")
         level = WATCH_CODES[watch]
@@ -325,9 +330,10 @@ class BoundKernel:
             return t_f, X_f, [Stats.from_row(row) for row in rows], wall_f, None
         call = self._call
         B = call.B
-        cap = RECORD_CAPACITY
+        cap = self._capacity
         t_stop = np.empty(B)
         deadline = time.monotonic() + self.max_wall_time
+        wall = 0.0
         while True:
             start = time.perf_counter()
             budget = max(deadline - time.monotonic(), 0.0)
@@ -338,12 +344,12 @@ class BoundKernel:
                 with interrupt_fd() as fd, _reporting(progress) as reached:
                     t_rec, X, stats, summary = call(X0, capacity=cap, t_stop=t_stop, irq_fd=fd, wall_budget=budget,
                                                     progress=reached)
-            wall = time.perf_counter() - start
+            wall += time.perf_counter() - start   # a run that ran out of room counts too
             # the rows as Python ints: cheaper than numpy reductions for the few designs of most calls
             rows = stats.tolist()
             if t_rec is None or _RECORD_FULL not in [row[_STATUS] for row in rows]:
                 break
-            cap = max(row[_OUTPUTS] for row in rows) + 1
+            cap = self._capacity = max(row[_OUTPUTS] for row in rows) + 1
         runs = [Stats(*row, t) for row, t in zip(rows, t_stop.tolist())]   # the loop's counts, the time reached
         if t_rec is not None:
             return [t_rec[b, :row[_OUTPUTS]] for b, row in enumerate(rows)], \

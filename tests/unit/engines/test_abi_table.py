@@ -259,3 +259,37 @@ def test_a_full_record_buffer_is_a_status_the_loop_retries(paper):
     assert stats[0].status == Status.OK and len(t[0]) == needed
     message = failure_message(paper, "RK45", "compiled", Stats(status=int(Status.RECORD_FULL), t_stop=0.05))
     assert Status.RECORD_FULL.text in message
+
+
+@needs_cc
+def test_a_bound_setting_keeps_the_room_its_runs_needed(paper, monkeypatch):
+    """A setting whose runs record more steps than the first buffer holds runs its loop twice on its first
+    call only, and its loop time counts both runs."""
+    from hydropin.engines.compiled import engine as compiled_engine
+    from hydropin.physics.schema import pack_params
+    from hydropin.simulation.simulate import initial_vector
+
+    monkeypatch.setattr(compiled_engine, "RECORD_CAPACITY", 3)
+    kernel = compiled_engine.get_kernel(paper, "pressure")
+    X0 = np.atleast_2d(initial_vector(paper, paper.rest_state(), "pressure"))
+    bound = compiled_engine.BoundKernel(kernel, "RK45", np.atleast_2d(pack_params(paper)), duration=0.05, dt=None,
+                                        rtol=1e-8, atol=np.full(paper.nx, 1e-6), t_eval=None,
+                                        inputs=hp.inputs.sine(1e-3, 5.0).check(paper.m))
+    runs = []
+
+    class Counted:      # the setting's C call, counting the loop's runs and their statuses
+        B = bound._call.B
+
+        def __call__(self, *args, _loop=bound._call, **kwargs):
+            out = _loop(*args, **kwargs)
+            runs.append(out[2][0, abi.STATS_COLUMNS.index("status")])
+            return out
+
+    bound._call = Counted()
+    t1, X1, st1, wall1, _ = bound(X0)
+    assert runs == [Status.RECORD_FULL, Status.OK] and len(t1[0]) > 3
+    runs.clear()
+    t2, X2, st2, _, _ = bound(X0)
+    assert runs == [Status.OK] and st2[0].status == Status.OK    # once: with the room the first call needed
+    np.testing.assert_array_equal(t2[0], t1[0])
+    np.testing.assert_array_equal(X2[0], X1[0])
