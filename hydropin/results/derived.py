@@ -70,7 +70,7 @@ class RunSource(NamedTuple):
     derived : str
         Who evaluates the derived arrays of a compiled run (``"compiled"`` or ``"reference"``).
     external_force : None, (3,) array or callable d(t) [N]
-    pressures : (slice, slice) or None
+    pressures : ((m,) array, (m,) array) or None
         The pressures' state columns where the states hold them
         (:func:`~hydropin.engines.compiled.derived.pressure_columns`).
     """

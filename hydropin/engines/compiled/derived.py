@@ -270,18 +270,19 @@ class DerivedColumns:
         # u: the commands applied (a controller's output); the target input is kept as `target` then.
         return o[self._RENAMED.get(name, name)]
 
-def pressure_columns(robot, rep) -> tuple[slice, slice] | None:
-    """The state columns of the cap-side and head-side pressures when ``rep``'s chamber states are the
+def pressure_columns(robot, rep) -> tuple[np.ndarray, np.ndarray] | None:
+    """The state columns (m,) of the cap-side and head-side pressures when ``rep``'s chamber states are the
     pressures themselves (``pressures`` returns them as they are), else None."""
     if getattr(type(rep), "pressures", None) is not PressureRepresentation.pressures:
         return None
     m, start = robot.m, robot.nq + robot.nv
-    return slice(start, start + m), slice(start + m, start + 2 * m)
+    return np.arange(start, start + m), np.arange(start + m, start + 2 * m)
 
 
-def pressure_arrays(X: np.ndarray, columns: tuple[slice, slice]) -> dict[str, np.ndarray]:
-    """``{"p_cap", "p_head"}`` (N, m) [Pa], copies of the states' ``columns`` (:func:`pressure_columns`)."""
-    return {"p_cap": X[:, columns[0]].copy(), "p_head": X[:, columns[1]].copy()}
+def pressure_arrays(X: np.ndarray, columns: tuple[np.ndarray, np.ndarray]) -> dict[str, np.ndarray]:
+    """``{"p_cap", "p_head"}`` (N, m) [Pa], C-ordered copies of the states' ``columns`` (:func:`pressure_columns`;
+    ``take``, as a strided copy of a few columns goes row by row at several times the cost)."""
+    return {"p_cap": X.take(columns[0], axis=1), "p_head": X.take(columns[1], axis=1)}
 
 
 def state_arrays(robot, rep, name: str, t: np.ndarray, X: np.ndarray, inputs=None, *, external_force=None,
