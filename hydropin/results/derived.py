@@ -18,7 +18,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from hydropin.engines.base import RunOptions
-from hydropin.engines.compiled.derived import DerivedColumns, derived_arrays, pressure_arrays, state_arrays
+from hydropin.engines.compiled.derived import DerivedColumns, derived_arrays, state_arrays
 from hydropin.engines.reference import ReferenceRHS
 from hydropin.physics.endpoint import endpoint_force
 from hydropin.physics.energy import bristle_deflections, fluid_columns, joint_power, mechanical_energy
@@ -132,11 +132,9 @@ class RunArrays:
     def alone(self, name: str) -> dict | None:
         """``name``'s array and what came with it, or None for "only with the complete trajectory"."""
         s = self.source
-        if s.pressures is not None and name in _PRESSURES:   # the states' columns (state_arrays' answer)
-            return pressure_arrays(self.X, s.pressures)
         compiled = s.engine == "compiled" and s.derived == "compiled"
         d = self._force() if compiled and name == "external_force" else None
-        got = state_arrays(s.robot, s.rep, name, self.t, self.X, s.options.inputs, external_force=d,
+        got = state_arrays(s.robot, name, self.t, self.X, s.options.inputs, pressures=s.pressures, external_force=d,
                            evaluated_input=compiled)
         if got is not None or not compiled:
             return got
@@ -169,8 +167,6 @@ class RunArrays:
             self._made = {}
         return self._made
 
-
-_PRESSURES = frozenset(("p_cap", "p_head"))
 
 #: The Trajectory fields :func:`assemble` makes from :func:`~hydropin.physics.energy.fluid_columns`.
 FLUID_FIELDS = ("casimir_cap", "casimir_head", "energy", *(k for k in POWER_TERMS.values()

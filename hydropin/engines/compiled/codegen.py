@@ -543,15 +543,17 @@ def build_kernel(key: str, make_function, *, nx: int, nu: int, np_: int, nq: int
                     cold.append(ca.Function("hp_update", up.sx_in(), up.call(up.sx_in())))
                 # the Jacobian brings work arrays of its own (toolchain.jacobian_units): the loop's fit the others
                 size = {k: max(getattr(fn, k)() for fn in hot + cold) for k in ("sz_arg", "sz_res", "sz_iw", "sz_w")}
-                # the lanes' instruction set (the compiler is asked once whether it takes its flags), width, groups
-                isa, isa_flags = lane_target(cc, lane_isa()) if lanes else ("baseline", ())
-                width = lane_width(isa)
-                groups = lane_groups(f, width)
-                lane_text = _lane_file(ca, hot, groups) if lanes else None
+                lane_text, width, groups, isa_flags = None, 0, 1, ()
+                if lanes:   # the instruction set (the compiler asked once whether it takes its flags), width, groups
+                    isa, isa_flags = lane_target(cc, lane_isa())
+                    width = lane_width(isa)
+                    groups = lane_groups(f, width)
+                    lane_text = _lane_file(ca, hot, groups)
+                if lane_text is None:   # no lanes (none asked, or an operator without a lane rule)
+                    width, groups = 0, 1
                 files = render_driver(nx=nx, nu=nu, np_=np_, nq=nq, with_jacobian=with_jacobian, m_stroke=m_stroke,
                                       n_check=n_check, n_watch=n_watch, check_uses_u=check_uses_u,
-                                      with_update=make_update is not None, lanes=width if lane_text else 0,
-                                      lane_groups=groups, pool=True,
+                                      with_update=make_update is not None, lanes=width, lane_groups=groups, pool=True,
                                       **size)
                 if lane_text:
                     files["hp_lanes_gen.c"] = lane_text

@@ -285,7 +285,7 @@ def pressure_arrays(X: np.ndarray, columns: tuple[np.ndarray, np.ndarray]) -> di
     return {"p_cap": X.take(columns[0], axis=1), "p_head": X.take(columns[1], axis=1)}
 
 
-def state_arrays(robot, rep, name: str, t: np.ndarray, X: np.ndarray, inputs=None, *, external_force=None,
+def state_arrays(robot, name: str, t: np.ndarray, X: np.ndarray, inputs=None, *, pressures=None, external_force=None,
                  evaluated_input: bool = True) -> dict[str, np.ndarray] | None:
     """The derived array ``name`` when it needs no evaluation of the physics, else None.
 
@@ -297,14 +297,15 @@ def state_arrays(robot, rep, name: str, t: np.ndarray, X: np.ndarray, inputs=Non
     Parameters
     ----------
     robot : Robot
-    rep : Representation
-        The run's instance.
     name : str
         A Trajectory field.
     t : (N,) array [s]
     X : (N, nx) array
-        States of ``rep``.
+        The run's states.
     inputs : Input or None
+    pressures : ((m,) array, (m,) array), optional
+        The pressures' state columns, :func:`pressure_columns` of the run's representation (None: its states
+        are not the pressures).
     external_force : (3,) array [N], optional
         The constant external force (a callable one: None is returned for ``external_force``).
     evaluated_input : bool
@@ -317,8 +318,7 @@ def state_arrays(robot, rep, name: str, t: np.ndarray, X: np.ndarray, inputs=Non
         ``{"p_cap", "p_head"}`` (N, m) [Pa] together, or ``{name: array}``.
     """
     if name in ("p_cap", "p_head"):
-        columns = pressure_columns(robot, rep)
-        return None if columns is None else pressure_arrays(X, columns)
+        return None if pressures is None else pressure_arrays(X, pressures)
     if not evaluated_input:
         return None
     m, ctrl = robot.m, robot.controller

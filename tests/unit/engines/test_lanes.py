@@ -318,3 +318,14 @@ def test_the_lanes_unit_is_built_for_the_cpus_instruction_set_or_the_best_the_co
     monkeypatch.setattr(tc.platform, "machine", lambda: "x86_64")
     monkeypatch.setattr(tc, "_cpu_has", lambda feature: feature == "AVX2")
     assert tc._detect_isa() == "avx2"
+
+
+def test_a_kernel_without_lanes_says_it_has_none(paper):
+    """A kernel that steps one environment at a time reports no lanes and one vector per (absent) lane call, and a
+    lanes kernel of the same robot its width and groups (what the Simulator splits its blocks by)."""
+    from hydropin.engines.compiled.engine import get_kernel
+
+    alone = get_kernel(paper, "pressure").impl._lib
+    assert alone.hp_lanes() == 0 and alone.hp_lane_groups() == 1
+    lanes = get_kernel(paper, "pressure", lanes=True).impl._lib
+    assert lanes.hp_lanes() in (4, 8) and lanes.hp_lane_groups() == (2 if lanes.hp_lanes() == 4 else 1)
